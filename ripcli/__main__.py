@@ -1,0 +1,6 @@
+"""``python -m ripcli``."""
+
+from ripcli.cli import main
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,113 @@
+"""What every command shares: the two consoles, exit codes, and turning errors into one line.
+
+Shell module: click and rich live here and in the command modules only.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import click
+from rich.console import Console
+
+from ripcli.errors import RipcliError, RipcliWarning
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+EXIT_NOT_RECOGNISED = 3
+
+EXIT_CODES_HELP = (
+    "Exit codes: 0 ok; 1 error (bad input, unwritable output); 2 usage error; "
+    "3 not recognised (recognise only)."
+)
+
+
+class State:
+    """Options of the top-level group, reachable from every command through the click context."""
+
+    def __init__(self, verbosity: int = 0) -> None:
+        self.verbosity = verbosity  # -1 quiet, 0 normal, 1+ verbose
+        self.stdout = Console(markup=False, highlight=False, soft_wrap=True)
+        self.stderr = Console(stderr=True, markup=False, highlight=False, soft_wrap=True)
+
+    @property
+    def quiet(self) -> bool:
+        return self.verbosity < 0
+
+    def info(self, message: str) -> None:
+        """Progress and summaries for people: stderr, silenced by -q."""
+        if not self.quiet:
+            self.stderr.print(message)
+
+    def debug(self, message: str) -> None:
+        if self.verbosity > 0:
+            self.stderr.print(message)
+
+    def warn(self, message: str) -> None:
+        self.stderr.print(f"ripcli: warning: {message}")
+
+    @property
+    def show_progress(self) -> bool:
+        """Progress bars only on a terminal, so CI logs stay clean."""
+        return self.stderr.is_terminal and not self.quiet
+
+
+def state() -> State:
+    """The State of the running command (a default one outside click, for library callers)."""
+    ctx = click.get_current_context(silent=True)
+    while ctx is not None:
+        if isinstance(ctx.obj, State):
+            return ctx.obj
+        ctx = ctx.parent
+    return State()
+
+
+@contextmanager
+def shown_warnings() -> Iterator[None]:
+    """Route ripcli warnings raised by the library to stderr as one line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RipcliWarning)
+        try:
+            yield
+        finally:
+            for item in caught:
+                if issubclass(item.category, RipcliWarning):
+                    state().warn(str(item.message))
+                else:
+                    warnings.showwarning(item.message, item.category, item.filename, item.lineno)
+
+
+def fail(message: str, code: int = EXIT_ERROR) -> None:
+    """Print ``ripcli: error: message`` on stderr and exit with ``code``."""
+    state().stderr.print(f"ripcli: error: {message}")
+    raise SystemExit(code)
+
+
+class ReportedError(click.ClickException):
+    """A RipcliError on its way out: one line on stderr, exit code 1."""
+
+    exit_code = EXIT_ERROR
+
+    def show(self, file: Any = None) -> None:
+        Console(stderr=True, markup=False, highlight=False, soft_wrap=True).print(
+            f"ripcli: error: {self.message}")
+
+
+class RipcliGroup(click.Group):
+    """A click group that reports ripcli errors and interrupts as one line, never a traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            with shown_warnings():
+                return super().invoke(ctx)
+        except RipcliError as exc:
+            raise ReportedError(str(exc)) from exc
+        except KeyboardInterrupt:
+            Console(stderr=True).print("ripcli: interrupted")
+            ctx.exit(130)
+        except BrokenPipeError:  # e.g. `ripcli inspect m.json | head`
+            ctx.exit(EXIT_OK)

@@ -1,0 +1,133 @@
+"""The demonstration: the one value that every reader produces and every algorithm consumes.
+
+Core module: numpy only. Times are float seconds from the first sample here; integer nanoseconds
+live only at the MCAP boundary (``start_ns`` keeps the absolute origin so a round trip is exact).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def frozen_array(values: Any, *, ndim: int, name: str) -> FloatArray:
+    """A read-only float64 copy of ``values`` with ``ndim`` dimensions (ValueError names ``name``)."""
+    array = np.array(values, dtype=np.float64, copy=True)
+    if array.ndim != ndim:
+        raise ValueError(f"`{name}` must have {ndim} dimension(s), got shape {array.shape}.")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class FiducialTrack:
+    """Where one fiducial (scene object) is over time; piecewise constant between updates.
+
+    The paper's eq. 3 subtracts x_fid,j(t), so a fiducial may move during a demonstration.
+
+    times : ndarray of shape (m,)        s, from the demonstration's first sample, strictly increasing
+    positions : ndarray of shape (m, d)  m, position from each time until the next
+    """
+
+    times: FloatArray
+    positions: FloatArray
+
+    def __post_init__(self) -> None:
+        times = frozen_array(self.times, ndim=1, name="times")
+        positions = frozen_array(self.positions, ndim=2, name="positions")
+        if len(times) == 0 or len(times) != len(positions):
+            raise ValueError(f"a fiducial track needs >= 1 time and one position per time, "
+                             f"got {len(times)} times and {len(positions)} positions.")
+        if np.any(np.diff(times) <= 0):
+            raise ValueError("fiducial track times must be strictly increasing.")
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(positions))):
+            raise ValueError("fiducial track has non-finite values.")
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "positions", positions)
+
+    @classmethod
+    def fixed(cls, position: Any) -> FiducialTrack:
+        """A fiducial that never moves."""
+        return cls(times=np.zeros(1), positions=np.asarray(position, dtype=np.float64)[None, :])
+
+    @property
+    def initial(self) -> FloatArray:
+        """The position at the start of the demonstration, shape (d,)."""
+        return self.positions[0]
+
+    @property
+    def is_static(self) -> bool:
+        return len(self.times) == 1 or bool(np.all(self.positions == self.positions[0]))
+
+    def at(self, times: FloatArray) -> FloatArray:
+        """Position in force at each time, shape (n, d); before the first update, the first."""
+        index = np.searchsorted(self.times, np.asarray(times, dtype=np.float64), side="right") - 1
+        return self.positions[np.clip(index, 0, len(self.times) - 1)]
+
+
+@dataclass(frozen=True, eq=False)
+class Demonstration:
+    """One recorded demonstration of a behaviour.
+
+    times : ndarray of shape (n,)        s from the first sample (times[0] == 0), strictly increasing
+    positions : ndarray of shape (n, d)  m, manipulator (stylus tip) position x_m(t); d is 2 or 3
+    fiducials : mapping name -> FiducialTrack, the scene objects ("fiducials", section 2.1)
+    start_ns : int                       ns, absolute log time of the first sample
+    metadata : mapping of JSON-compatible values (scenario, source, seed, ...)
+    """
+
+    times: FloatArray
+    positions: FloatArray
+    fiducials: Mapping[str, FiducialTrack]
+    start_ns: int = 0
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        times = frozen_array(self.times, ndim=1, name="times")
+        positions = frozen_array(self.positions, ndim=2, name="positions")
+        if len(times) < 2 or len(times) != len(positions):
+            raise ValueError(f"a demonstration needs >= 2 samples and one position per time, "
+                             f"got {len(times)} times and {len(positions)} positions.")
+        if positions.shape[1] not in (2, 3):
+            raise ValueError(f"positions must be 2-D or 3-D, got {positions.shape[1]} columns.")
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(positions))):
+            raise ValueError("demonstration has non-finite samples.")
+        if np.any(np.diff(times) <= 0):
+            raise ValueError("demonstration times must be strictly increasing.")
+        for name, track in self.fiducials.items():
+            if track.positions.shape[1] != positions.shape[1]:
+                raise ValueError(f"fiducial {name!r} is {track.positions.shape[1]}-D but the "
+                                 f"trace is {positions.shape[1]}-D.")
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "positions", positions)
+        object.__setattr__(self, "fiducials", MappingProxyType(dict(self.fiducials)))
+        object.__setattr__(self, "start_ns", int(self.start_ns))
+        object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.times)
+
+    @property
+    def n_dims(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def duration(self) -> float:
+        """s, time of the last sample."""
+        return float(self.times[-1])
+
+    def fiducial_at(self, name: str, times: FloatArray | None = None) -> FloatArray:
+        """x_fid,j(t) of eq. 3 at ``times`` (default: every sample time), shape (n, d)."""
+        return self.fiducials[name].at(self.times if times is None else times)
+
+    def relative_to(self, name: str) -> FloatArray:
+        """x_rel,j(t) = x_m(t) - x_fid,j(t), eq. 3, shape (n, d)."""
+        return self.positions - self.fiducial_at(name)

@@ -1,0 +1,69 @@
+"""Atomic outputs: write to a temporary file beside the target, then rename over it.
+
+Boundary module. An interrupted run never leaves a half-written file under the target name, and
+two processes writing one target leave one complete file (the last rename wins).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import IO
+
+from ripcli.errors import OutputError
+
+
+def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.PathLike[str]] = ()) -> Path:
+    """The target as a Path, after checking that its directory exists and it is not an input."""
+    path = Path(target)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputError(f"{path}: output directory {parent} does not exist (create it first).")
+    if path.is_dir():
+        raise OutputError(f"{path}: is a directory; give a file name.")
+    resolved = path.resolve()
+    for source in inputs:
+        if Path(source).resolve() == resolved:
+            raise OutputError(f"{path}: output would overwrite an input; choose another name.")
+    return path
+
+
+@contextlib.contextmanager
+def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
+    """Open a temporary file in the target's directory; on success fsync and rename onto the target.
+
+    On any exception (or KeyboardInterrupt) the temporary file is removed and the target untouched.
+    """
+    path = check_output_path(target)
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write in {path.parent} ({exc.strerror}).") from exc
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; outputs get the usual permissions
+        text_options = {} if "b" in mode else {"encoding": "utf-8", "newline": ""}
+        with os.fdopen(fd, mode, **text_options) as handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp_name)
+        raise
+
+
+def write_bytes_atomic(target: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``target`` atomically."""
+    with atomic_output(target, "wb") as handle:
+        handle.write(data)
+
+
+def write_text_atomic(target: str | os.PathLike[str], text: str) -> None:
+    """Write UTF-8 ``text`` to ``target`` atomically."""
+    write_bytes_atomic(target, text.encode("utf-8"))
