@@ -3,7 +3,11 @@
 import subprocess
 import sys
 
-CORE = ["ripcli.demonstration", "ripcli.frames"]
+CORE = [
+    "ripcli.demonstration", "ripcli.frames", "ripcli.segmentation", "ripcli.model", "ripcli.gmm", "ripcli.rips",
+    "ripcli.stylus", "ripcli.scenarios", "ripcli.pipeline", "ripcli.reproduction", "ripcli.recognition",
+    "ripcli.obstacles",
+]
 
 
 def test_core_imports_no_click_or_rich() -> None:

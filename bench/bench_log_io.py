@@ -1,0 +1,108 @@
+"""Loading a long canonical log: ripcli's reader against a raw mcap iteration of the same file.
+
+A 10-minute demonstration at 1 kHz (600k samples; quick: 1 minute) is written once. Then, in
+alternation and best of a few repeats: the raw rate -- ``make_reader(f)`` + ``iter_messages()``
+(file order, no decoding, no CRC checks: the cheapest way the mcap library reads every message)
+-- and ripcli's ``read_demonstration`` (all three CRCs checked, JSON decoded into float64 arrays,
+a Demonstration built). Goal: ripcli loads at >= 0.5x the raw rate.
+
+Run as a script for one result line, or through ``bench.run`` (``run(quick) -> dict``).
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+
+from ripcli import mcap_io
+from ripcli.demonstration import Demonstration, FiducialTrack
+
+GOAL = 0.5
+RATE = 1000.0  # Hz
+
+
+def long_demo(seconds: float, rng: np.random.Generator) -> Demonstration:
+    """A random-walk stylus trace at 1 kHz with three fiducials, one of which moves twice."""
+    n = int(seconds * RATE)
+    positions = np.cumsum(rng.normal(scale=1e-4, size=(n, 3)), axis=0)
+    fiducials = {"start": FiducialTrack.fixed(positions[0]), "cup": FiducialTrack.fixed([0.1, 0.05, 0.0]),
+                 "paper": FiducialTrack(times=[0.0, seconds / 3, 2 * seconds / 3],
+                                        positions=[[0.0, -0.1, 0.0], [0.01, -0.1, 0.0], [0.02, -0.1, 0.0]])}
+    return Demonstration(times=np.arange(n) / RATE, positions=positions, fiducials=fiducials,
+                         start_ns=1_700_000_000_000_000_000, metadata={"scenario": "bench", "seed": 0})
+
+
+def raw_iteration(path: Path, log_time_order: bool = False, validate_crcs: bool = False) -> int:
+    with path.open("rb") as handle:
+        reader = make_reader(handle, validate_crcs=validate_crcs)
+        return sum(1 for _ in reader.iter_messages(log_time_order=log_time_order))
+
+
+def timed(fn, *args, **kwargs) -> tuple[float, object]:
+    start = time.perf_counter()
+    value = fn(*args, **kwargs)
+    return time.perf_counter() - start, value
+
+
+def run(quick: bool = False) -> dict:
+    seconds = 60.0 if quick else 600.0
+    repeats = 3 if quick else 2
+    demo = long_demo(seconds, np.random.default_rng(20261212))
+    with tempfile.TemporaryDirectory(prefix="ripcli-bench-") as folder:
+        path = Path(folder) / "long.mcap"
+        write_s, _ = timed(mcap_io.write_demonstration, path, demo)
+        size = path.stat().st_size
+        raw, ours, raw_crc, raw_ordered = [], [], [], []
+        for _ in range(repeats):  # alternate so machine load drifts hit both alike
+            t, count = timed(raw_iteration, path)
+            raw.append(t)
+            t, loaded = timed(mcap_io.read_demonstration, path)
+            ours.append(t)
+        raw_crc.append(timed(raw_iteration, path, validate_crcs=True)[0])
+        raw_ordered.append(timed(raw_iteration, path, log_time_order=True)[0])
+    exact = loaded.positions.tobytes() == demo.positions.tobytes() and loaded.n_samples == demo.n_samples
+    n = demo.n_samples
+    ratio = min(raw) / min(ours)
+    table = "\n".join([
+        "| reader | best time s | messages/s | vs raw |",
+        "|---|---:|---:|---:|",
+        f"| raw `iter_messages` (file order, no CRC) | {min(raw):.2f} | {count / min(raw):,.0f} | 1.00 |",
+        f"| raw `iter_messages` (file order, CRC) | {min(raw_crc):.2f} | {count / min(raw_crc):,.0f} | "
+        f"{min(raw) / min(raw_crc):.2f} |",
+        f"| raw `iter_messages` (log-time order) | {min(raw_ordered):.2f} | "
+        f"{count / min(raw_ordered):,.0f} | "
+        f"{min(raw) / min(raw_ordered):.2f} |",
+        f"| ripcli `read_demonstration` | {min(ours):.2f} | {n / min(ours):,.0f} samples/s | {ratio:.2f} |",
+    ])
+    return {
+        "title": "Log loading (canonical MCAP)",
+        "goal": f"read_demonstration at >= {GOAL}x the raw mcap iteration rate on a "
+                f"{seconds / 60:g}-minute 1 kHz log",
+        "met": bool(ratio >= GOAL and exact),
+        "markdown": table,
+        "samples": n,
+        "file_mb": round(size / 1e6, 2),
+        "bytes_per_sample": round(size / n, 1),
+        "write_s": round(write_s, 2),
+        "raw_s": round(min(raw), 3),
+        "ripcli_s": round(min(ours), 3),
+        "ratio": round(ratio, 3),
+        "exact_round_trip": exact,
+    }
+
+
+def main(argv: list[str]) -> int:
+    result = run(quick="--quick" in argv)
+    print(f"log_io: {result['samples']} samples, {result['file_mb']} MB; raw {result['raw_s']} s, "
+          f"ripcli {result['ripcli_s']} s -> {result['ratio']:.2f}x the raw rate (goal >= {GOAL}); "
+          f"exact={result['exact_round_trip']}")
+    return 0 if result["met"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -1,0 +1,60 @@
+"""``ripcli inspect``: what a model file holds, and whether it is intact."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.cli.render import model_summary_table, rips_table
+from ripcli.model import BehaviourModel
+from ripcli.model_file import load_model, model_to_dict
+
+
+@click.command(epilog=EXIT_CODES_HELP)
+@click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.option("--verify", is_flag=True,
+              help="Only check the file (schema, numbers, digest); print 'ok' and exit 0, or the problem and 1.")
+def inspect(model_path: Path, as_json: bool, verify: bool) -> None:
+    """Show a model's RIPs, segments, components and size in doubles (paper section 4)."""
+    st = state()
+    model = load_model(model_path)  # validates everything and checks the digest
+    if verify:
+        st.stdout.print(f"{model_path}: ok ({model_to_dict(model)['digest']})")
+        return
+    if as_json:
+        st.stdout.print_json(json.dumps(inspect_json(model)))
+        return
+    st.stdout.print(rips_table(model))
+    st.stdout.print(model_summary_table(model))
+    if model.calibration is not None:
+        loo = model.calibration.loo_scores
+        st.stdout.print(f"calibration: {len(loo)} training demonstrations, leave-one-out per-sample "
+                        f"log-likelihood {loo.min():.2f} .. {loo.max():.2f}")
+
+
+def inspect_json(model: BehaviourModel) -> dict:
+    return {
+        "name": model.name,
+        "n_dims": model.n_dims,
+        "units": model.units,
+        "fiducials": list(model.fiducials),
+        "required_fiducials": list(model.required_fiducials),
+        "n_doubles": model.n_doubles,
+        "n_rips": len(model.rips),
+        "n_segments": len(model.segments),
+        "n_components": [s.mixture.n_components for s in model.segments],
+        "rips": [{"kind": r.kind, "fiducials": list(r.fiducials), "offset": [float(v) for v in r.offset],
+                  "K": r.K, "spread": r.spread, "normalised_time": r.normalised_time} for r in model.rips],
+        "segments": [{"start_rip": s.start_rip, "end_rip": s.end_rip, "normalisation": s.kind,
+                      "duration_mean": s.duration_mean, "duration_std": s.duration_std,
+                      "n_components": s.mixture.n_components} for s in model.segments],
+        "calibration": None if model.calibration is None else {
+            "training_scores": [float(v) for v in model.calibration.training_scores],
+            "loo_scores": [float(v) for v in model.calibration.loo_scores]},
+        "provenance": dict(model.provenance),
+        "digest": model_to_dict(model)["digest"],
+    }

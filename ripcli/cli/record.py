@@ -1,0 +1,98 @@
+"""``ripcli record``: demonstrations into canonical MCAP logs (replay a trace, or synthesise a set)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import click
+from rich.table import Table
+
+from ripcli import mcap_io, recording
+from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.demonstration import Demonstration
+from ripcli.errors import OutputError
+from ripcli.fsio import check_output_path
+
+
+@click.group(epilog=EXIT_CODES_HELP)
+def record() -> None:
+    """Make canonical demonstration logs (docs/log-format.md): replay a trace, or synthesise."""
+
+
+def _summary(rows: Sequence[tuple[Path, Demonstration]]) -> Table:
+    """One row per written log; file names only (the directory is in the title) so it fits a terminal."""
+    folder = rows[0][0].parent if rows else Path(".")
+    table = Table(title=f"Recorded demonstrations in {folder}", title_justify="left")
+    for column, justify in [("file", "left"), ("samples", "right"), ("duration s", "right"),
+                            ("fiducials", "left")]:
+        table.add_column(column, justify=justify)
+    for path, demo in rows:
+        table.add_row(path.name, str(demo.n_samples), f"{demo.duration:.3f}", ", ".join(demo.fiducials))
+    return table
+
+
+@record.command(epilog=EXIT_CODES_HELP)
+@click.argument("trace", type=click.Path(path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Canonical log to write (.mcap, written atomically).")
+@click.option("--fiducials", "fiducials_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Fiducial file (JSON, metres) [default: <TRACE stem>.fiducials.json if it exists].")
+@click.option("--topic", help="Pose topic of an MCAP trace [default: the only pose-typed topic].")
+@click.option("--units", type=click.Choice(["m", "mm"]),
+              help="Units of the trace [default: m; mm for /Geomagic/pose].")
+@click.option("--rate", type=click.FloatRange(min=0.0, min_open=True),
+              help="Resample onto a uniform grid at this rate, Hz (linear interpolation) "
+                   "[default: as recorded].")
+def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | None, units: str | None,
+           rate: float | None) -> None:
+    """Turn a CSV trace, a ROS 2 bag (MCAP) or a Foxglove-style MCAP into one canonical log.
+
+    \b
+    CSV: header t,x,y[,z]; t in seconds (any origin >= 0), positions in --units.
+    ROS 2 bag: geometry_msgs/msg/PoseStamped or PointStamped on --topic; fiducials from
+    /tf and /tf_static children of the pose frame. Times are header stamps when all are
+    non-zero, else log times. A fiducial named `start` is added at the first sample if missing.
+    """
+    st = state()
+    sources = [trace] + [p for p in [recording.fiducial_source(trace, fiducials_path)] if p is not None]
+    check_output_path(output, sources)
+    demo = recording.replay(trace, fiducials_path=fiducials_path, topic=topic, units=units, rate=rate)
+    mcap_io.write_demonstration(output, demo)
+    if not st.quiet:
+        st.stderr.print(_summary([(output, demo)]))
+
+
+@record.command(epilog=EXIT_CODES_HELP)
+@click.option("--scenario", default="line-drawing", show_default=True, help="Scenario to synthesise.")
+@click.option("--variant", default="correct", show_default=True,
+              help="Variant of the scenario (line-drawing: correct, skip-dip, line-elsewhere, reversed).")
+@click.option("--demos", "n_demos", required=True, type=click.IntRange(min=1),
+              help="How many demonstrations.")
+@click.option("--seed", required=True, type=click.IntRange(min=0), help="Seed; demo i uses child i of it.")
+@click.option("--rate", type=click.FloatRange(min=0.0, min_open=True),
+              help="Log rate, Hz [default: the scenario's, 1000].")
+@click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Directory for demo-000.mcap, demo-001.mcap, ... (created if missing).")
+def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | None, out_dir: Path) -> None:
+    """Synthesise demonstrations with the simulated stylus; same seed, same bytes."""
+    from ripcli.scenarios import SCENARIOS  # deferred: loads the simulation stack
+
+    if scenario not in SCENARIOS:
+        raise click.BadParameter(f"{scenario!r}; known: {', '.join(SCENARIOS)}", param_hint="--scenario")
+    if variant not in SCENARIOS[scenario]:
+        raise click.BadParameter(f"{variant!r}; {scenario} has {', '.join(SCENARIOS[scenario])}",
+                                 param_hint="--variant")
+    st = state()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot create the output directory ({exc.strerror})") from exc
+    rows = []
+    demos = recording.synthesise_set(scenario, n=n_demos, seed=seed, variant=variant, rate=rate)
+    for index, demo in enumerate(demos):
+        path = out_dir / recording.demo_file_name(index)
+        mcap_io.write_demonstration(path, demo)
+        rows.append((path, demo))
+    if not st.quiet:
+        st.stderr.print(_summary(rows))

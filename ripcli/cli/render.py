@@ -1,0 +1,65 @@
+"""Tables and summaries shared by the commands (rich only; no computation here)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from rich.table import Table
+
+from ripcli.model import BehaviourModel
+
+
+def mm(values: Any) -> str:
+    """Metres as a compact millimetre string: ``(12.0, -3.5, 40.2)``."""
+    array = np.atleast_1d(np.asarray(values, dtype=np.float64)) * 1000.0
+    return "(" + ", ".join(f"{v:.1f}" for v in array) + ")"
+
+
+def rip_report_table(verdicts: Sequence[Any], kept: Sequence[Any]) -> Table:
+    """Every candidate RIP: what it is, how tight, when, and what became of it (2.1.1-2.1.2)."""
+    kept_index = {id(rip): i for i, rip in enumerate(kept)}
+    table = Table(title="Relational interest points (candidates)", title_justify="left")
+    for column, justify in [("#", "right"), ("fiducial(s)", "left"), ("type", "left"),
+                            ("offset mm", "right"), ("spread mm", "right"), ("time", "right"),
+                            ("verdict", "left")]:
+        table.add_column(column, justify=justify)
+    for i, verdict in enumerate(verdicts):
+        rip = verdict.rip
+        kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
+        status = f"kept as RIP {kept_index[id(rip)]}" if verdict.kept else f"culled: {verdict.reason}"
+        table.add_row(str(i), "/".join(rip.fiducials), kind, mm(rip.offset), f"{rip.spread * 1000:.2f}",
+                      f"{float(np.mean(rip.normalised_times)):.3f}", status)
+    return table
+
+
+def model_summary_table(model: BehaviourModel) -> Table:
+    """Segments and their mixtures, one row each."""
+    table = Table(title=f"Model {model.name!r}: {len(model.rips)} RIPs, {len(model.segments)} segments, "
+                        f"{model.n_doubles} doubles", title_justify="left")
+    for column in ("segment", "from", "to", "normalisation", "duration s", "components"):
+        table.add_column(column)
+    for i, segment in enumerate(model.segments):
+        table.add_row(str(i), anchor_label(model, segment.start_rip, "trace start"),
+                      anchor_label(model, segment.end_rip, "trace end"), segment.kind,
+                      f"{segment.duration_mean:.2f} ± {segment.duration_std:.2f}",
+                      str(segment.mixture.n_components))
+    return table
+
+
+def rips_table(model: BehaviourModel) -> Table:
+    table = Table(title="RIPs", title_justify="left")
+    for column in ("RIP", "fiducial(s)", "type", "offset mm", "spread mm", "time"):
+        table.add_column(column)
+    for i, rip in enumerate(model.rips):
+        kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
+        table.add_row(str(i), "/".join(rip.fiducials), kind, mm(rip.offset), f"{rip.spread * 1000:.2f}",
+                      f"{rip.normalised_time:.3f}")
+    return table
+
+
+def anchor_label(model: BehaviourModel, index: int | None, default: str) -> str:
+    if index is None:
+        return default
+    return f"RIP {index} ({model.rips[index].label})"

@@ -1,0 +1,1040 @@
+r"""Gaussian mixture modelling of subtrajectories: the split/merge EM of section 2.1.4 (eq. 6-12).
+
+Core module: numpy and scipy only; no files, no printing, no clock. Every random choice comes from
+the ``numpy.random.Generator`` passed in.
+
+The data X has shape (S, D): S samples, D features. For a segment of normalised subtrajectories
+D = 1 + d: column 0 is time (s from the segment start), then d = 2 or 3 normalised spatial
+coordinates. The kernels (``log_density``, ``em``, ...) work in whatever units X is in;
+``fit_mixture`` standardises each column first (see there).
+
+The paper's steps map onto named functions:
+
+1. initialisation ............ :func:`initial_mixture`
+2. standard EM (eq. 7-11) .... :func:`em`
+3. eigenvalue floor .......... :func:`floor_eigenvalues` (inside every M-step of ``em``)
+4. elimination ............... :func:`annihilate`
+5. merge ..................... :func:`merge_candidates`, :func:`merge_components`
+6. split (eq. 12) ............ :func:`split_divergence`, :func:`split_component`
+7-8. iteration ............... :func:`fit_mixture` (keeps the best mixture by a stated criterion)
+
+Gaussian mixture regression (:func:`regress`) and conditioning (:func:`condition`) serve
+reproduction (section 2.2) and the benchmarks.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Literal
+
+import numpy as np
+from scipy import special
+
+from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.errors import ConvergenceWarning
+
+LOG_2PI = math.log(2.0 * math.pi)
+WEIGHT_SUM_TOLERANCE = 1e-9  # |sum(weights) - 1| allowed by GaussianMixture
+SYMMETRY_TOLERANCE = 1e-8  # max |C - C^T| relative to max |C| allowed per covariance
+SPLIT_RADIUS = 2.0  # Mahalanobis radius of the points that enter eq. 12 ("within two standard deviations")
+SPLIT_SCALE = (0.5, 0.8)  # children sit at mu +- u sqrt(lambda) v, u ~ U(SPLIT_SCALE)
+
+Criterion = Literal["mml", "bic"]
+
+
+# --------------------------------------------------------------------------------------------------
+# The mixture value (eq. 6)
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class GaussianMixture:
+    r"""A Gaussian mixture with full covariances, G(x) = sum_i pi_i N(x | mu_i, Sigma_i) (paper eq. 6).
+
+    weights : ndarray of shape (n_components,)                         pi_i >= 0, summing to 1
+    means : ndarray of shape (n_components, n_features)                units of the data
+    covariances : ndarray of shape (n_components, n_features, n_features)
+        symmetric positive definite, units of the data squared
+
+    All three are read-only float64 copies. Invalid input raises ValueError naming the field.
+    """
+
+    weights: FloatArray
+    means: FloatArray
+    covariances: FloatArray
+
+    def __post_init__(self) -> None:
+        weights = frozen_array(self.weights, ndim=1, name="weights")
+        means = frozen_array(self.means, ndim=2, name="means")
+        covariances = frozen_array(self.covariances, ndim=3, name="covariances")
+        k, d = means.shape
+        if k == 0 or d == 0:
+            raise ValueError(f"a mixture needs >= 1 component and >= 1 feature, got `means` of shape "
+                             f"{means.shape}.")
+        if weights.shape != (k,) or covariances.shape != (k, d, d):
+            raise ValueError(f"mixture shapes disagree: `weights` {weights.shape}, `means` {means.shape}, "
+                             f"`covariances` {covariances.shape}; expected (K,), (K, D), (K, D, D).")
+        for name, array in (("weights", weights), ("means", means), ("covariances", covariances)):
+            if not np.all(np.isfinite(array)):
+                raise ValueError(f"`{name}` has non-finite values.")
+        if np.any(weights < 0):
+            raise ValueError(f"`weights` must be >= 0, got {weights.min():.6g} at component "
+                             f"{int(np.argmin(weights))}.")
+        total = float(weights.sum())
+        if abs(total - 1.0) > WEIGHT_SUM_TOLERANCE:
+            raise ValueError(f"`weights` must sum to 1 (within {WEIGHT_SUM_TOLERANCE:g}), got {total:.12g}; "
+                             f"divide them by their sum.")
+        asymmetry = np.abs(covariances - covariances.transpose(0, 2, 1)).max(axis=(1, 2))
+        scale = np.maximum(np.abs(covariances).max(axis=(1, 2)), np.finfo(np.float64).tiny)
+        bad = np.flatnonzero(asymmetry > SYMMETRY_TOLERANCE * scale)
+        if bad.size:
+            raise ValueError(f"`covariances[{bad[0]}]` must be symmetric, got max |C - C^T| = "
+                             f"{asymmetry[bad[0]]:.3g}.")
+        object.__setattr__(self, "weights", weights)
+        object.__setattr__(self, "means", means)
+        object.__setattr__(self, "covariances", covariances)
+        self.cholesky  # noqa: B018 - computing the cached factor is the positive-definiteness check
+
+    @property
+    def n_components(self) -> int:
+        return int(self.means.shape[0])
+
+    @property
+    def n_features(self) -> int:
+        return int(self.means.shape[1])
+
+    @cached_property
+    def cholesky(self) -> FloatArray:
+        """Lower Cholesky factors L_k, Sigma_k = L_k L_k^T, shape (K, D, D), read-only."""
+        try:
+            factor = np.linalg.cholesky(self.covariances)
+        except np.linalg.LinAlgError:
+            factor = None
+        if factor is None or not np.all(np.diagonal(factor, axis1=1, axis2=2) > 0):
+            eigenvalues = np.linalg.eigvalsh(self.covariances)[:, 0]
+            k = int(np.argmin(eigenvalues))
+            raise ValueError(f"`covariances[{k}]` must be positive definite, got smallest eigenvalue "
+                             f"{eigenvalues[k]:.3g}; floor the eigenvalues (floor_eigenvalues) or drop "
+                             f"the component.")
+        factor.setflags(write=False)
+        return factor
+
+    @cached_property
+    def precision_cholesky(self) -> FloatArray:
+        """P_k = L_k^{-1} (lower triangular) so that Sigma_k^{-1} = P_k^T P_k, shape (K, D, D), read-only."""
+        inverse = _inverse_lower(self.cholesky)
+        inverse.setflags(write=False)
+        return inverse
+
+    @cached_property
+    def log_determinants(self) -> FloatArray:
+        """log det Sigma_k = 2 sum log diag L_k, shape (K,), read-only."""
+        values = 2.0 * np.log(np.diagonal(self.cholesky, axis1=1, axis2=2)).sum(axis=1)
+        values.setflags(write=False)
+        return values
+
+
+def parameters_per_component(n_features: int) -> int:
+    """Free parameters of one full-covariance component: D means + D(D+1)/2 covariances.
+
+    This is the paper's K of step 4 and Figueiredo and Jain's N (the weight is counted separately).
+    """
+    return n_features + n_features * (n_features + 1) // 2
+
+
+# --------------------------------------------------------------------------------------------------
+# Densities (eq. 6-7)
+# --------------------------------------------------------------------------------------------------
+
+
+def _inverse_lower(lower: FloatArray) -> FloatArray:
+    """P = L^{-1} for a stack of lower-triangular Cholesky factors L (K, D, D); P is lower triangular.
+
+    One batched LAPACK call for all components (a loop of ``solve_triangular`` costs ~10 us per
+    component, which the EM loop cannot afford); ``tril`` clears rounding above the diagonal.
+    """
+    return np.tril(np.linalg.inv(lower))
+
+
+def _log_gaussians(XT: FloatArray, means: FloatArray, precision_chol: FloatArray,
+                   log_dets: FloatArray) -> FloatArray:
+    """log N(x_j | mu_k, Sigma_k) as a (K, n) array, from the samples transposed, XT of shape (D, n).
+
+    ||L_k^{-1}(x - mu_k)||^2 = ||P_k x - P_k mu_k||^2 for all k at once: one (K D, D) x (D, n) product.
+    Samples run along the last (contiguous) axis so every elementwise loop is n long, not D long.
+    """
+    k, d = means.shape
+    white = precision_chol.reshape(k * d, d) @ XT
+    white -= np.matmul(precision_chol, means[:, :, None]).reshape(k * d, 1)
+    white *= white
+    mahalanobis = white.reshape(k, d, -1).sum(axis=1)
+    return -0.5 * ((d * LOG_2PI) + log_dets[:, None] + mahalanobis)
+
+
+def _logsumexp0(values: FloatArray) -> FloatArray:
+    """log sum_k exp(values[k, j]) over axis 0, with the max shifted out so nothing overflows."""
+    peak = values.max(axis=0)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    return peak + np.log(np.exp(values - peak).sum(axis=0))
+
+
+def _log_weights(weights: FloatArray) -> FloatArray:
+    """log pi_k, with log 0 = -inf for a component that has lost all its weight (a valid value here)."""
+    out = np.full(weights.shape, -np.inf)
+    return np.log(weights, out=out, where=weights > 0)
+
+
+def _check_samples(X: object, n_features: int | None = None, name: str = "X") -> FloatArray:
+    samples = np.asarray(X, dtype=np.float64)
+    if samples.ndim != 2 or samples.shape[0] == 0:
+        raise ValueError(f"`{name}` must be a 2-D array (n_samples, n_features) with >= 1 row, got shape "
+                         f"{samples.shape}.")
+    if n_features is not None and samples.shape[1] != n_features:
+        raise ValueError(f"`{name}` has {samples.shape[1]} features but the mixture has {n_features}.")
+    if not np.all(np.isfinite(samples)):
+        raise ValueError(f"`{name}` has non-finite values.")
+    return samples
+
+
+def log_component_densities(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
+    r"""log N(x_j | mu_k, Sigma_k) for every sample and component, shape (n_samples, n_components).
+
+    With Sigma_k = L_k L_k^T, log N = -1/2 (D log 2pi + 2 sum log diag L_k + ||L_k^{-1}(x - mu_k)||^2);
+    the triangular inverse L_k^{-1} (forward substitution, cached on the mixture) replaces Sigma_k^{-1}.
+    """
+    samples = _check_samples(X, mixture.n_features)
+    values = _log_gaussians(samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
+    return np.ascontiguousarray(values.T)
+
+
+def log_density(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
+    """log G(x_j), eq. 6, shape (n_samples,): logsumexp over log pi_k + log N(x_j | mu_k, Sigma_k)."""
+    samples = _check_samples(X, mixture.n_features)
+    log_joint = _log_weights(mixture.weights)[:, None] + _log_gaussians(
+        samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
+    return _logsumexp0(log_joint)
+
+
+def responsibilities(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
+    """p_{k,j} of eq. 7, shape (n_samples, n_components), rows sum to 1; normalised in log space."""
+    samples = _check_samples(X, mixture.n_features)
+    log_joint = _log_weights(mixture.weights)[:, None] + _log_gaussians(
+        samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
+    return np.ascontiguousarray(np.exp(log_joint - _logsumexp0(log_joint)).T)
+
+
+# --------------------------------------------------------------------------------------------------
+# Standard EM with the eigenvalue floor (steps 2-3, eq. 7-11)
+# --------------------------------------------------------------------------------------------------
+
+
+def _floor(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
+    try:  # fast path: Sigma - floor I positive definite <=> every eigenvalue above the floor
+        np.linalg.cholesky(covariances - min_eigenvalue * np.eye(covariances.shape[-1]))
+        return covariances
+    except np.linalg.LinAlgError:
+        pass
+    eigenvalues, eigenvectors = np.linalg.eigh(covariances)
+    low = eigenvalues[:, 0] < min_eigenvalue  # eigh sorts ascending
+    if not low.any():
+        return covariances
+    raised = np.maximum(eigenvalues[low], min_eigenvalue)
+    rebuilt = np.matmul(eigenvectors[low] * raised[:, None, :], eigenvectors[low].transpose(0, 2, 1))
+    out = covariances.copy()
+    out[low] = 0.5 * (rebuilt + rebuilt.transpose(0, 2, 1))
+    return out
+
+
+def floor_eigenvalues(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
+    r"""Step 3: raise every eigenvalue of each covariance below ``min_eigenvalue`` to it.
+
+    Sigma = V diag(lambda) V^T becomes V diag(max(lambda, floor)) V^T; a covariance whose eigenvalues
+    are all >= the floor is returned unchanged (bit for bit). This is also the exact maximiser of the
+    M-step objective under the constraint lambda_min(Sigma) >= floor, so EM stays monotone with it.
+
+    covariances : ndarray of shape (K, D, D), symmetric; min_eigenvalue > 0 in data units squared.
+    Returns a new (K, D, D) array.
+    """
+    covs = np.array(covariances, dtype=np.float64, copy=True)
+    if covs.ndim != 3 or covs.shape[1] != covs.shape[2]:
+        raise ValueError(f"`covariances` must have shape (K, D, D), got {covs.shape}.")
+    if not (math.isfinite(min_eigenvalue) and min_eigenvalue > 0):
+        raise ValueError(f"`min_eigenvalue` must be a finite number > 0, got {min_eigenvalue!r}.")
+    if not np.all(np.isfinite(covs)):
+        raise ValueError("`covariances` has non-finite values.")
+    return _floor(covs, float(min_eigenvalue))
+
+
+@dataclass(frozen=True, eq=False)
+class EMResult:
+    """What :func:`em` returns.
+
+    mixture : GaussianMixture         after the last M-step
+    log_likelihood : float            nats per sample, mean log G(x_j) of ``mixture`` on the data
+    history : ndarray (n_iter + 1,)   mean log-likelihood of the initial mixture and after each M-step
+    n_iter : int                      M-steps taken
+    converged : bool                  the last change was <= tol before max_iter ran out
+    """
+
+    mixture: GaussianMixture
+    log_likelihood: float
+    history: FloatArray
+    n_iter: int
+    converged: bool
+
+
+def _e_step(XT: FloatArray, weights: FloatArray, means: FloatArray,
+            covariances: FloatArray) -> tuple[FloatArray, float]:
+    """Responsibilities (K, n) of eq. 7 and the mean log-likelihood of the current parameters."""
+    chol = np.linalg.cholesky(covariances)
+    log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+    log_joint = _log_gaussians(XT, means, _inverse_lower(chol), log_dets)
+    log_joint += _log_weights(weights)[:, None]
+    log_norm = _logsumexp0(log_joint)
+    log_joint -= log_norm
+    return np.exp(log_joint), float(log_norm.mean())
+
+
+def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, covariances: FloatArray,
+            min_eigenvalue: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eq. 8-11 then the step-3 floor. A component with no responsibility keeps its mean and covariance
+    and gets weight 0 (elimination, step 4, removes it)."""
+    totals = resp.sum(axis=1)  # E_k, eq. 8
+    empty = totals <= 0.0
+    safe = np.where(empty, 1.0, totals)
+    new_means = (resp @ X) / safe[:, None]  # eq. 10
+    centred = XT[None, :, :] - new_means[:, :, None]  # (K, D, n)
+    scatter = np.matmul(centred * resp[:, None, :], centred.transpose(0, 2, 1))
+    scatter /= safe[:, None, None]
+    scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))  # eq. 11
+    if empty.any():
+        new_means[empty] = means[empty]
+        scatter[empty] = covariances[empty]
+    return totals / totals.sum(), new_means, _floor(scatter, min_eigenvalue)  # eq. 9: E_k / S
+
+
+Parameters = tuple[FloatArray, FloatArray, FloatArray]  # weights, means, covariances
+
+
+def _extrapolate(theta0: Parameters, theta1: Parameters, theta2: Parameters) -> Parameters | None:
+    r"""SQUAREM's extrapolation (Varadhan and Roland 2008, scheme S3) from two EM steps.
+
+    theta' = theta0 - 2 a r + a^2 v with r = theta1 - theta0, v = theta2 - 2 theta1 + theta0,
+    a = -|r| / |v|; a is halved towards -1 (where theta' = theta2) until the weights are >= 0 and
+    every covariance is positive definite. None when no step beyond theta2 is valid.
+    """
+    r = [b - a for a, b in zip(theta0, theta1, strict=True)]
+    v = [c - 2.0 * b + a for a, b, c in zip(theta0, theta1, theta2, strict=True)]
+    norm_r = math.sqrt(sum(float(np.vdot(x, x)) for x in r))
+    norm_v = math.sqrt(sum(float(np.vdot(x, x)) for x in v))
+    if norm_v == 0.0:
+        return None
+    alpha = -norm_r / norm_v
+    for _ in range(8):
+        if alpha > -1.0 - 1e-3:  # a = -1 is theta2 itself
+            return None
+        weights, means, covs = (a - 2.0 * alpha * b + alpha * alpha * c for a, b, c in zip(theta0, r, v,
+                                                                                         strict=True))
+        if np.all(weights >= 0):
+            try:
+                np.linalg.cholesky(covs)
+                return weights, means, covs
+            except np.linalg.LinAlgError:
+                pass
+        alpha = 0.5 * (alpha - 1.0)
+    return None
+
+
+def _em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: float,
+               min_eigenvalue: float, accelerate: bool = False) -> EMResult:
+    """EM on plain arrays. ``accelerate``: after every two EM steps try a SQUAREM extrapolation,
+    followed by one EM step, and keep it only if it beats the second step (so the likelihood still
+    never falls and the fixed points are EM's)."""
+    XT = np.ascontiguousarray(X.T)
+    theta: Parameters = (mixture.weights, mixture.means, mixture.covariances)
+    resp, log_lik = _e_step(XT, *theta)
+    history = [log_lik]
+    converged = False
+
+    def em_step(params: Parameters, params_resp: FloatArray) -> tuple[Parameters, FloatArray, float]:
+        new = _m_step(X, XT, params_resp, params[1], params[2], min_eigenvalue)
+        return (new, *_e_step(XT, *new))
+
+    while len(history) <= max_iter and not converged:
+        previous = theta
+        theta, resp, new_log_lik = em_step(theta, resp)
+        history.append(new_log_lik)
+        converged, log_lik = new_log_lik - log_lik <= tol, new_log_lik
+        if converged or not accelerate or len(history) > max_iter:
+            continue
+        first = theta
+        theta, resp, new_log_lik = em_step(theta, resp)
+        history.append(new_log_lik)
+        converged, log_lik = new_log_lik - log_lik <= tol, new_log_lik
+        if converged or len(history) > max_iter:
+            continue
+        jump = _extrapolate(previous, first, theta)
+        if jump is not None:
+            jumped, jumped_resp, jumped_log_lik = em_step(jump, _e_step(XT, *jump)[0])
+            if jumped_log_lik >= log_lik:
+                history.append(jumped_log_lik)
+                theta, resp, log_lik = jumped, jumped_resp, jumped_log_lik
+    result = GaussianMixture(*theta)
+    history_array = np.array(history)
+    history_array.setflags(write=False)
+    return EMResult(result, history[-1], history_array, len(history) - 1, converged)
+
+
+def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: float = 1e-6,
+       min_eigenvalue: float = 1e-6, accelerate: bool = False) -> EMResult:
+    r"""Standard EM (steps 2-3, eq. 7-11) from ``initial`` until the mean log-likelihood gains <= ``tol``.
+
+    E-step: responsibilities p_{k,j} (eq. 7) in log space; M-step: E_k (eq. 8), pi_k = E_k / S (eq. 9),
+    means (eq. 10), covariances (eq. 11), then the eigenvalue floor (step 3, :func:`floor_eigenvalues`)
+    with ``min_eigenvalue`` in the units of X squared. Running out of ``max_iter`` warns
+    (ConvergenceWarning) and returns ``converged=False``.
+
+    ``accelerate`` adds SQUAREM (Varadhan and Roland 2008): after every two EM steps the parameters are
+    extrapolated along the path and one EM step is taken from there; the result is kept only if its
+    likelihood beats the second step's. The likelihood still never falls, the fixed points are EM's,
+    and slowly converging fits (overlapping components along a trajectory) need 2-4x fewer steps.
+    ``n_iter`` and ``history`` then count the M-steps kept.
+    """
+    samples = _check_samples(X, initial.n_features)
+    _check_iteration_options(max_iter=max_iter, tol=tol, min_eigenvalue=min_eigenvalue)
+    result = _em_arrays(samples, initial, max_iter, tol, min_eigenvalue, accelerate)
+    if not result.converged:
+        warnings.warn(
+            f"em: stopped at max_iter={max_iter} before the mean log-likelihood gain fell to tol={tol:g} "
+            f"(last gain {result.history[-1] - result.history[-2]:.3g}); raise max_iter or tol.",
+            ConvergenceWarning, stacklevel=2)
+    return result
+
+
+def _check_iteration_options(*, max_iter: int, tol: float, min_eigenvalue: float) -> None:
+    if int(max_iter) != max_iter or max_iter < 1:
+        raise ValueError(f"`max_iter` must be an integer >= 1, got {max_iter!r}.")
+    if not (math.isfinite(tol) and tol >= 0):
+        raise ValueError(f"`tol` must be a finite number >= 0, got {tol!r}.")
+    if not (math.isfinite(min_eigenvalue) and min_eigenvalue > 0):
+        raise ValueError(f"`min_eigenvalue` must be a finite number > 0, got {min_eigenvalue!r}.")
+
+
+# --------------------------------------------------------------------------------------------------
+# Steps 1, 4, 5, 6
+# --------------------------------------------------------------------------------------------------
+
+
+def initial_mixture(X: FloatArray, rng: np.random.Generator, *, min_eigenvalue: float) -> GaussianMixture:
+    """Step 1: one component with its mean at a random sample and the data covariance (floored)."""
+    samples = _check_samples(X)
+    centred = samples - samples.mean(axis=0)
+    covariance = _floor((centred.T @ centred / len(samples))[None], min_eigenvalue)
+    mean = samples[int(rng.integers(len(samples)))]
+    return GaussianMixture(np.ones(1), mean[None, :], covariance)
+
+
+def annihilate(mixture: GaussianMixture, n_samples: int) -> tuple[GaussianMixture, tuple[int, ...]]:
+    """Step 4: destroy every component with pi_i < K/S, K = :func:`parameters_per_component`.
+
+    A component that explains fewer samples than it has parameters cannot have a covariance estimated
+    from its data. The survivors' weights are renormalised. If every component falls below the
+    threshold (S < K), the heaviest one survives: a mixture needs a component.
+    Returns the new mixture and the removed indices (ascending).
+    """
+    if int(n_samples) != n_samples or n_samples < 1:
+        raise ValueError(f"`n_samples` must be an integer >= 1, got {n_samples!r}.")
+    threshold = parameters_per_component(mixture.n_features) / n_samples
+    keep = mixture.weights >= threshold
+    if not keep.any():
+        keep[int(np.argmax(mixture.weights))] = True
+    removed = tuple(int(i) for i in np.flatnonzero(~keep))
+    if not removed:
+        return mixture, ()
+    weights = mixture.weights[keep]
+    return GaussianMixture(weights / weights.sum(), mixture.means[keep], mixture.covariances[keep]), removed
+
+
+def bhattacharyya_distances(mixture: GaussianMixture) -> FloatArray:
+    r"""Bhattacharyya distance between every pair of components, shape (K, K), zero diagonal.
+
+    D_B = 1/8 d^T Sigma^{-1} d + 1/2 log(det Sigma / sqrt(det Sigma_i det Sigma_j)),
+    d = mu_i - mu_j, Sigma = (Sigma_i + Sigma_j) / 2. The first term measures how near the means are
+    (in units of the pair's average spread), the second how different the covariances are; exp(-D_B)
+    is the overlap integral of the two densities. D_B is invariant to any affine change of coordinates,
+    so the merge test does not depend on the units of the columns.
+    """
+    covs = mixture.covariances
+    average = 0.5 * (covs[:, None] + covs[None, :])
+    chol = np.linalg.cholesky(average)
+    diff = mixture.means[:, None, :] - mixture.means[None, :, :]
+    k, d = mixture.means.shape
+    white = np.matmul(_inverse_lower(chol.reshape(k * k, d, d)), diff.reshape(k * k, d, 1)).reshape(k, k, d)
+    log_det_average = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)
+    log_dets = mixture.log_determinants
+    distances = (np.einsum("ijd,ijd->ij", white, white) / 8.0
+                 + 0.5 * (log_det_average - 0.5 * (log_dets[:, None] + log_dets[None, :])))
+    np.fill_diagonal(distances, 0.0)
+    return np.maximum(distances, 0.0)  # >= 0 in exact arithmetic; clip rounding
+
+
+def merge_candidates(mixture: GaussianMixture, threshold: float = 0.1) -> tuple[tuple[int, int], ...]:
+    """Step 5's test: disjoint pairs (i < j) with Bhattacharyya distance < ``threshold``, closest first.
+
+    Greedy: the closest pair is taken, its members leave the pool, and so on. The default 0.1 (overlap
+    exp(-0.1) = 0.90) fuses two components of equal covariance whose means are within ~0.9 of their
+    standard deviation, or equal means whose covariances differ by about a factor 2.5 along one axis.
+    """
+    if not (math.isfinite(threshold) and threshold >= 0):
+        raise ValueError(f"`merge_threshold` must be a finite number >= 0, got {threshold!r}.")
+    distances = bhattacharyya_distances(mixture)
+    i_upper, j_upper = np.triu_indices(mixture.n_components, k=1)
+    order = np.argsort(distances[i_upper, j_upper], kind="stable")
+    taken: set[int] = set()
+    pairs: list[tuple[int, int]] = []
+    for index in order:
+        i, j = int(i_upper[index]), int(j_upper[index])
+        if distances[i, j] >= threshold:
+            break
+        if i not in taken and j not in taken:
+            pairs.append((i, j))
+            taken.update((i, j))
+    return tuple(pairs)
+
+
+def merge_components(mixture: GaussianMixture, pairs: Sequence[tuple[int, int]]) -> GaussianMixture:
+    r"""Step 5: fuse each pair (i, j) into one moment-matched component at index min(i, j).
+
+    pi = pi_i + pi_j, mu = (pi_i mu_i + pi_j mu_j) / pi,
+    Sigma = sum_{c in i,j} pi_c (Sigma_c + (mu_c - mu)(mu_c - mu)^T) / pi: the pair's own mean and
+    covariance, so the fused component is positive definite whenever its parents are.
+    """
+    members = [index for pair in pairs for index in pair]
+    k = mixture.n_components
+    if any(not 0 <= index < k for index in members) or len(set(members)) != len(members):
+        raise ValueError(f"merge pairs must be disjoint component indices in [0, {k}), got {list(pairs)}.")
+    weights = mixture.weights.copy()
+    means = mixture.means.copy()
+    covs = mixture.covariances.copy()
+    drop = []
+    for i, j in pairs:
+        keep, gone = min(i, j), max(i, j)
+        total = weights[i] + weights[j]
+        share = np.array([0.5, 0.5]) if total == 0 else np.array([weights[i], weights[j]]) / total
+        mean = share[0] * means[i] + share[1] * means[j]
+        spread = [covs[c] + np.outer(means[c] - mean, means[c] - mean) for c in (i, j)]
+        covs[keep] = share[0] * spread[0] + share[1] * spread[1]
+        means[keep] = mean
+        weights[keep] = total
+        drop.append(gone)
+    kept = np.setdiff1d(np.arange(k), drop)
+    covs = 0.5 * (covs + covs.transpose(0, 2, 1))
+    return GaussianMixture(weights[kept] / weights[kept].sum(), means[kept], covs[kept])
+
+
+def principal_axes(mixture: GaussianMixture) -> tuple[FloatArray, FloatArray]:
+    """Eigen-decomposition of each covariance, largest first.
+
+    Returns (eigenvalues (K, D) descending, eigenvectors (K, D, D) with axis a in column [:, :, a]).
+    """
+    eigenvalues, eigenvectors = np.linalg.eigh(mixture.covariances)
+    return eigenvalues[:, ::-1].copy(), eigenvectors[:, :, ::-1].copy()
+
+
+def _histogram_bins(count: int) -> int:
+    """Rice's rule, ceil(2 n^(1/3)), at least 3: the n^(1/3) growth of the optimal histogram resolution
+    (Scott; Freedman and Diaconis) with enough bins to show a dip between two modes."""
+    return max(3, math.ceil(2.0 * count ** (1.0 / 3.0)))
+
+
+def _truncated_marginal(centres: FloatArray, n_features: int) -> FloatArray:
+    r"""Probability of each bin for one whitened coordinate of N(0, I_D) restricted to |z| < 2.
+
+    The other D-1 coordinates contribute chi^2_{D-1} <= 4 - c^2, so the marginal is
+    phi(c) F_{chi^2_{D-1}}(4 - c^2); evaluated at bin centres and renormalised over the bins.
+    """
+    density = np.exp(-0.5 * centres**2)  # the constant of phi cancels in the renormalisation
+    if n_features > 1:  # chi^2_nu cdf at x is the regularised lower incomplete gamma P(nu/2, x/2)
+        density = density * special.gammainc(0.5 * (n_features - 1), 0.5 * (SPLIT_RADIUS**2 - centres**2))
+    return density / density.sum()
+
+
+def split_divergence_axes(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
+    r"""Eq. 12 per component and principal axis, shape (K, D) (axes ordered as :func:`principal_axes`).
+
+    For component k, the samples within Mahalanobis distance 2 ("within two standard deviations") are
+    mapped to whitened principal coordinates z = Lambda^{-1/2} V^T (x - mu). On each axis a, f is the
+    histogram of z_a on [-2, 2] with ceil(2 m^(1/3)) bins (m samples), p the component's own density
+    for the same selection (the Gaussian marginal restricted to the ball, at bin centres, renormalised),
+    and J_a = sum over non-empty bins f log(f / p) - (occupied - 1) / (2 m). The last term removes the
+    plug-in estimator's upward bias (Miller-Madow), so sparsely covered components do not look
+    non-Gaussian from sampling noise alone. One-dimensional histograms are used because a joint
+    histogram in D = 3-4 dimensions would have more bins than a component has samples. A component with
+    fewer than 2 samples inside gets -inf (no evidence).
+    """
+    samples = _check_samples(X, mixture.n_features)
+    eigenvalues, eigenvectors = principal_axes(mixture)
+    k_count, d = mixture.means.shape
+    white = np.matmul(samples[None, :, :] - mixture.means[:, None, :], eigenvectors)
+    white /= np.sqrt(eigenvalues)[:, None, :]
+    inside = np.einsum("knd,knd->kn", white, white) < SPLIT_RADIUS**2
+    divergences = np.full((k_count, d), -np.inf)
+    for k in range(k_count):
+        points = white[k, inside[k]]
+        m = len(points)
+        if m < 2:
+            continue
+        bins = _histogram_bins(m)
+        width = 2.0 * SPLIT_RADIUS / bins
+        centres = -SPLIT_RADIUS + width * (np.arange(bins) + 0.5)
+        p = _truncated_marginal(centres, d)
+        index = np.clip(((points + SPLIT_RADIUS) / width).astype(np.int64), 0, bins - 1)
+        counts = np.bincount((index + bins * np.arange(d)).ravel(), minlength=bins * d).reshape(d, bins)
+        f = counts / m
+        with np.errstate(divide="ignore", invalid="ignore"):
+            terms = np.where(counts > 0, f * np.log(f / p), 0.0)
+        divergences[k] = terms.sum(axis=1) - ((counts > 0).sum(axis=1) - 1) / (2.0 * m)
+    return divergences
+
+
+def splittable_axes(mixture: GaussianMixture, min_eigenvalue: float = 0.0) -> FloatArray:
+    """Which principal axes (K, D) can be split: the children's variance along the axis,
+    lambda (1 - u^2), stays >= ``min_eigenvalue`` for every u of :func:`split_component`.
+
+    An axis at (or near) the eigenvalue floor holds data thinner than the floor allows; its histogram
+    looks far from Gaussian, but splitting along it cannot help, so it is left out.
+    """
+    eigenvalues, _ = principal_axes(mixture)
+    return eigenvalues * (1.0 - SPLIT_SCALE[1] ** 2) >= min_eigenvalue
+
+
+def split_divergence(X: FloatArray, mixture: GaussianMixture, *, min_eigenvalue: float = 0.0) -> FloatArray:
+    """J(k) of eq. 12, shape (K,): the sum of :func:`split_divergence_axes` over the component's
+    :func:`splittable_axes` (all axes when ``min_eigenvalue`` is 0); -inf when none counts."""
+    per_axis = split_divergence_axes(X, mixture)
+    usable = splittable_axes(mixture, min_eigenvalue) & np.isfinite(per_axis)
+    total = np.where(usable, per_axis, 0.0).sum(axis=1)
+    return np.where(usable.any(axis=1), total, -np.inf)
+
+
+def split_component(mixture: GaussianMixture, k: int, rng: np.random.Generator, *,
+                    axis: int = 0) -> GaussianMixture:
+    r"""Step 6: replace component k by two children placed randomly near it, at indices k and k + 1.
+
+    Along principal axis ``axis`` (0 = largest eigenvalue lambda, eigenvector v), with u ~ U(0.5, 0.8):
+    mu_{1,2} = mu +- u sqrt(lambda) v, Sigma_child = Sigma - u^2 lambda v v^T, pi_child = pi / 2.
+    The pair keeps the parent's weight, mean and covariance (a moment-preserving split), and the
+    children's covariance stays positive definite because u < 1.
+    """
+    if not 0 <= k < mixture.n_components:
+        raise ValueError(f"split component index must be in [0, {mixture.n_components}), got {k}.")
+    if not 0 <= axis < mixture.n_features:
+        raise ValueError(f"split axis must be in [0, {mixture.n_features}), got {axis}.")
+    eigenvalues, eigenvectors = principal_axes(mixture)
+    lam, v = eigenvalues[k, axis], eigenvectors[k, :, axis]
+    u = rng.uniform(*SPLIT_SCALE)
+    offset = u * math.sqrt(lam) * v
+    child_cov = mixture.covariances[k] - (u * u * lam) * np.outer(v, v)
+    child_cov = 0.5 * (child_cov + child_cov.T)
+    weights = np.concatenate([mixture.weights[:k], [mixture.weights[k] / 2] * 2, mixture.weights[k + 1 :]])
+    means = np.concatenate([mixture.means[:k], [mixture.means[k] + offset, mixture.means[k] - offset],
+                            mixture.means[k + 1 :]])
+    covs = np.concatenate([mixture.covariances[:k], [child_cov, child_cov], mixture.covariances[k + 1 :]])
+    return GaussianMixture(weights, means, covs)
+
+
+# --------------------------------------------------------------------------------------------------
+# Model selection criteria
+# --------------------------------------------------------------------------------------------------
+
+
+def _message_length(total_log_lik: float, mixture: GaussianMixture, n: int) -> float:
+    n_par = parameters_per_component(mixture.n_features)
+    alive = mixture.weights[mixture.weights > 0]
+    k = len(alive)
+    return float(-total_log_lik + 0.5 * n_par * np.log(n * alive / 12.0).sum()
+                 + 0.5 * k * math.log(n / 12.0) + 0.5 * k * (n_par + 1))
+
+
+def _bic(total_log_lik: float, mixture: GaussianMixture, n: int) -> float:
+    k = mixture.n_components
+    n_free = k * parameters_per_component(mixture.n_features) + k - 1
+    return float(-2.0 * total_log_lik + n_free * math.log(n))
+
+
+def message_length(X: FloatArray, mixture: GaussianMixture) -> float:
+    r"""Minimum message length of Figueiredo and Jain (2002, eq. 15), nats; lower is better.
+
+    L = -log p(X | theta) + (N/2) sum_{k: pi_k > 0} log(S pi_k / 12) + (k/2) log(S / 12) + k (N + 1) / 2,
+    N = :func:`parameters_per_component`, k = number of components with pi_k > 0, S = len(X).
+    """
+    samples = _check_samples(X, mixture.n_features)
+    return _message_length(float(log_density(samples, mixture).sum()), mixture, len(samples))
+
+
+def bic(X: FloatArray, mixture: GaussianMixture) -> float:
+    """Bayesian information criterion, -2 log p(X | theta) + P log S with P = K N + K - 1; lower is better
+    (scikit-learn's convention)."""
+    samples = _check_samples(X, mixture.n_features)
+    return _bic(float(log_density(samples, mixture).sum()), mixture, len(samples))
+
+
+_CRITERIA: dict[str, Callable[[float, GaussianMixture, int], float]] = {"mml": _message_length,
+                                                                        "bic": _bic}
+
+
+# --------------------------------------------------------------------------------------------------
+# Coordinates
+# --------------------------------------------------------------------------------------------------
+
+
+def column_scaling(X: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Per-column mean and standard deviation of X, shape (D,) each; a constant column gets scale 1."""
+    samples = _check_samples(X)
+    offset = samples.mean(axis=0)
+    scale = samples.std(axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    return offset, scale
+
+
+def affine_mixture(mixture: GaussianMixture, scale: FloatArray, offset: FloatArray) -> GaussianMixture:
+    """The mixture of x' = scale * x + offset (per column): mu' = s mu + o, Sigma' = diag(s) Sigma diag(s)."""
+    s = np.asarray(scale, dtype=np.float64)
+    o = np.asarray(offset, dtype=np.float64)
+    if s.shape != (mixture.n_features,) or o.shape != (mixture.n_features,) or np.any(s == 0):
+        raise ValueError(f"`scale` and `offset` must have shape ({mixture.n_features},) with scale != 0, "
+                         f"got {s.shape} and {o.shape}.")
+    return GaussianMixture(mixture.weights, mixture.means * s + o,
+                           mixture.covariances * s[None, :, None] * s[None, None, :])
+
+
+# --------------------------------------------------------------------------------------------------
+# The split/merge EM loop (steps 1-8)
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class FitProgress:
+    """One outer iteration of :func:`fit_mixture` (passed to ``callback`` and kept in the history).
+
+    iteration : int          1-based outer iteration
+    max_outer : int
+    n_components : int       of the mixture evaluated this iteration (after EM and elimination)
+    log_likelihood : float   nats per sample, mean log G(x) in the units of X
+    criterion : float        its criterion value (lower is better)
+    move : str               what was done after evaluation: "merge 0+2", "split 1 (axis 0)", ...
+    em_iterations : int      EM steps this iteration (all EM runs)
+    em_converged : bool      every EM run this iteration converged
+    best_criterion : float   best so far, including this iteration
+    best_iteration : int
+    """
+
+    iteration: int
+    max_outer: int
+    n_components: int
+    log_likelihood: float
+    criterion: float
+    move: str
+    em_iterations: int
+    em_converged: bool
+    best_criterion: float
+    best_iteration: int
+
+
+@dataclass(frozen=True, eq=False)
+class MixtureFit:
+    """What :func:`fit_mixture` returns.
+
+    mixture : GaussianMixture           the best by ``criterion_name`` over all outer iterations, X's units
+    criterion : float                   its value (nats for "mml"; -2 x nats + penalty for "bic")
+    criterion_name : str                "mml" or "bic"
+    log_likelihood : float              nats per sample, mean log G(x) of ``mixture`` on X
+    n_components : int
+    best_iteration : int                1-based outer iteration that produced ``mixture``
+    history : tuple of FitProgress      one per outer iteration run
+    moves : tuple of str                the ``move`` of each outer iteration
+    converged : bool                    the EM runs behind ``mixture`` converged within max_em
+    stop_reason : str                   "max_outer", "patience" or "no move"
+    """
+
+    mixture: GaussianMixture
+    criterion: float
+    criterion_name: str
+    log_likelihood: float
+    n_components: int
+    best_iteration: int
+    history: tuple[FitProgress, ...]
+    moves: tuple[str, ...]
+    converged: bool
+    stop_reason: str
+
+
+def _choose_split(Z: FloatArray, mixture: GaussianMixture, min_eigenvalue: float,
+                  exclude: set[int]) -> int | None:
+    """The component with the largest J(k) (eq. 12) among those not in ``exclude`` that can feed two
+    children past elimination (pi_k S >= 2 K) and whose major axis can be split; None if there is none."""
+    n = len(Z)
+    eligible = mixture.weights * n >= 2 * parameters_per_component(mixture.n_features)
+    eligible[[k for k in exclude if k >= 0]] = False
+    if not eligible.any():
+        return None
+    per_axis = split_divergence_axes(Z, mixture)
+    usable = splittable_axes(mixture, min_eigenvalue) & np.isfinite(per_axis) & eligible[:, None]
+    if not usable[:, 0].any():  # axis 0 (the major axis) is the one split_component uses
+        return None
+    total = np.where(usable[:, 0], np.where(usable, per_axis, 0.0).sum(axis=1), -np.inf)
+    k = int(np.argmax(total))
+    return k
+
+
+_MERGE_ONLY = -1  # marks "merge without a split" in the set of moves tried from the best mixture
+
+
+@dataclass(frozen=True)
+class _Best:
+    value: float
+    standardised: GaussianMixture
+    in_units: GaussianMixture
+    iteration: int
+    converged: bool
+    log_likelihood: float
+
+
+def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45, max_em: int = 500,
+                tol: float = 1e-6, criterion: Criterion = "mml", min_eigenvalue: float = 1e-2,
+                merge_threshold: float = 0.1, patience: int | None = 10, revert_worse: bool = True,
+                accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None) -> MixtureFit:
+    r"""The split/merge EM of section 2.1.4: fit a Gaussian mixture of unknown size to X (S, D).
+
+    Each column is standardised (mean 0, std 1; a constant column keeps std 1) and the result mapped
+    back, so ``min_eigenvalue`` (step 3) is in standardised units, whatever each column's unit (s or
+    normalised length), and rescaling a column does not change the fit. The default 1e-2 keeps every
+    component's standard deviation >= 10 % of the data's in every direction: with a few demonstrations
+    a thinner component hugs one demonstration and generalises badly to the next (see the design notes).
+
+    Outer iteration t = 1..max_outer:
+
+    1. (t = 1) one component, :func:`initial_mixture`;
+    2-3. :func:`em` with the floor, at most ``max_em`` steps, until the mean gain is <= ``tol``;
+    4. :func:`annihilate` components with pi < K/S, re-running EM after a removal;
+    * score the result by ``criterion`` and keep the best mixture seen (the paper admits its stopping
+      rule is imprecise). "mml" (default) is Figueiredo and Jain's message length
+      (:func:`message_length`), derived for mixtures: each component is charged by the samples it
+      explains, the same reasoning as elimination; "bic" (:func:`bic`) is the classical alternative.
+      With ``revert_worse`` (default) a result that does not lower the criterion is undone and the
+      next move starts again from the best mixture, skipping the splits already tried from it (the
+      acceptance test of SMEM, the paper's ref. [9]); ``revert_worse=False`` continues from the last
+      mixture, as the paper does;
+    5. :func:`merge_candidates` (Bhattacharyya distance < ``merge_threshold``) -> :func:`merge_components`;
+    6. split (:func:`split_component`, along the major axis) the component of largest J(k) (eq. 12,
+       :func:`split_divergence`) among those with pi S >= 2K; not on the last iteration;
+    7-8. stop after ``max_outer`` iterations; or when the criterion has not improved for ``patience``
+       iterations (``patience=None`` never stops on this ground); or when every move from the best
+       mixture has been tried ("exhausted"), or no move is possible at all ("no move").
+
+    EM runs that exhaust ``max_em`` produce one ConvergenceWarning at the end. Deterministic: the
+    same X and the same seeded ``rng`` give a bit-identical mixture.
+    """
+    samples = _check_samples(X)
+    if len(samples) < 2:
+        raise ValueError(f"`X` needs >= 2 samples to fit a mixture, got {len(samples)}.")
+    _check_iteration_options(max_iter=max_em, tol=tol, min_eigenvalue=min_eigenvalue)
+    if int(max_outer) != max_outer or max_outer < 1:
+        raise ValueError(f"`max_outer` must be an integer >= 1, got {max_outer!r}.")
+    if patience is not None and (int(patience) != patience or patience < 1):
+        raise ValueError(f"`patience` must be an integer >= 1 or None, got {patience!r}.")
+    if criterion not in _CRITERIA:
+        raise ValueError(f"`criterion` must be one of {sorted(_CRITERIA)}, got {criterion!r}.")
+    score = _CRITERIA[criterion]
+    n = len(samples)
+    offset, scale = column_scaling(samples)
+    Z = (samples - offset) / scale
+
+    current = initial_mixture(Z, rng, min_eigenvalue=min_eigenvalue)
+    history: list[FitProgress] = []
+    best: _Best | None = None
+    tried: set[int] = set()  # split candidates already tried from the best mixture (revert_worse)
+    unconverged_runs = 0
+    stop_reason = "max_outer"
+    for iteration in range(1, max_outer + 1):
+        result = _em_arrays(Z, current, max_em, tol, min_eigenvalue, accelerate)
+        steps, converged, moves = result.n_iter, result.converged, []
+        mixture, removed = annihilate(result.mixture, n)
+        while removed:
+            unconverged_runs += not result.converged
+            moves.append("annihilate " + ",".join(map(str, removed)))
+            result = _em_arrays(Z, mixture, max_em, tol, min_eigenvalue, accelerate)
+            steps, converged = steps + result.n_iter, converged and result.converged
+            mixture, removed = annihilate(result.mixture, n)
+        unconverged_runs += not result.converged
+
+        in_units = affine_mixture(mixture, scale, offset)
+        total_log_lik = float(log_density(samples, in_units).sum())
+        mean_log_lik = total_log_lik / n
+        value = score(total_log_lik, in_units, n)
+        improved = best is None or value < best.value
+        if improved:
+            best = _Best(value, mixture, in_units, iteration, converged, mean_log_lik)
+            tried = set()
+        elif patience is not None and iteration - best.iteration >= patience:
+            stop_reason = "patience"
+        base = mixture
+        if not improved and revert_worse:
+            base = best.standardised
+            moves.append(f"revert to {best.iteration}")
+
+        if iteration < max_outer and stop_reason == "max_outer":
+            pairs = merge_candidates(base, merge_threshold)
+            merged = merge_components(base, pairs) if pairs else base
+            choice = _choose_split(Z, merged, min_eigenvalue, tried if revert_worse else set())
+            if choice is not None:
+                if revert_worse:
+                    tried.add(choice)
+                current = split_component(merged, choice, rng)
+                moves.append(("merge " + ", ".join(f"{i}+{j}" for i, j in pairs) + "; " if pairs else "")
+                             + f"split {choice}")
+            elif pairs and not (revert_worse and _MERGE_ONLY in tried):
+                tried.add(_MERGE_ONLY)
+                current = merged
+                moves.append("merge " + ", ".join(f"{i}+{j}" for i, j in pairs))
+            else:
+                stop_reason = "exhausted" if tried else "no move"
+
+        progress = FitProgress(
+            iteration=iteration, max_outer=max_outer, n_components=in_units.n_components,
+            log_likelihood=mean_log_lik, criterion=value,
+            move="; ".join(moves) if moves else "none", em_iterations=steps, em_converged=converged,
+            best_criterion=best.value, best_iteration=best.iteration)
+        history.append(progress)
+        if callback is not None:
+            callback(progress)
+        if stop_reason != "max_outer":
+            break
+
+    if unconverged_runs:
+        warnings.warn(
+            f"fit_mixture: {unconverged_runs} EM run(s) stopped at max_em={max_em} before the mean "
+            f"log-likelihood gain fell to tol={tol:g}; raise max_em or tol.", ConvergenceWarning,
+            stacklevel=2)
+    return MixtureFit(
+        mixture=best.in_units, criterion=best.value, criterion_name=criterion,
+        log_likelihood=best.log_likelihood,
+        n_components=best.in_units.n_components, best_iteration=best.iteration, history=tuple(history),
+        moves=tuple(p.move for p in history), converged=best.converged, stop_reason=stop_reason)
+
+
+# --------------------------------------------------------------------------------------------------
+# Marginals, conditioning and Gaussian mixture regression
+# --------------------------------------------------------------------------------------------------
+
+
+def _split_dims(mixture: GaussianMixture, input_dims: Sequence[int]) -> tuple[FloatArray, FloatArray]:
+    dims = np.asarray(input_dims, dtype=np.int64).ravel()
+    d = mixture.n_features
+    if dims.size == 0 or dims.size >= d or len(set(dims.tolist())) != dims.size or np.any(dims < 0) \
+            or np.any(dims >= d):
+        raise ValueError(f"`input_dims` must be distinct indices in [0, {d}) leaving >= 1 output, "
+                         f"got {list(input_dims)}.")
+    return dims, np.setdiff1d(np.arange(d), dims)
+
+
+def _check_inputs(inputs: object, n_inputs: int) -> FloatArray:
+    values = np.asarray(inputs, dtype=np.float64)
+    if values.ndim == 1 and n_inputs == 1:
+        values = values[:, None]
+    if values.ndim != 2 or values.shape[1] != n_inputs or not np.all(np.isfinite(values)):
+        raise ValueError(f"`inputs` must be finite with shape (m, {n_inputs}), got shape {values.shape}.")
+    return values
+
+
+def marginal(mixture: GaussianMixture, dims: Sequence[int]) -> GaussianMixture:
+    """The mixture of the selected features (same weights, sub-means, sub-covariances)."""
+    index = np.asarray(dims, dtype=np.int64).ravel()
+    if index.size == 0 or np.any(index < 0) or np.any(index >= mixture.n_features):
+        raise ValueError(f"`dims` must be indices in [0, {mixture.n_features}), got {list(dims)}.")
+    return GaussianMixture(mixture.weights, mixture.means[:, index],
+                           mixture.covariances[:, index[:, None], index[None, :]])
+
+
+def _conditional_parts(mixture: GaussianMixture, inputs: FloatArray, dims_in: FloatArray,
+                       dims_out: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per input row and component: weights h (m, K), means (m, K, O); covariances (K, O, O)."""
+    covs = mixture.covariances
+    s_ii = covs[:, dims_in[:, None], dims_in[None, :]]
+    s_oi = covs[:, dims_out[:, None], dims_in[None, :]]
+    s_oo = covs[:, dims_out[:, None], dims_out[None, :]]
+    gain = np.linalg.solve(s_ii, s_oi.transpose(0, 2, 1)).transpose(0, 2, 1)  # Sigma_oi Sigma_ii^{-1}
+    shift = inputs[:, None, :] - mixture.means[None, :, dims_in]  # (m, K, I)
+    means = mixture.means[None, :, dims_out] + np.einsum("koi,mki->mko", gain, shift)
+    cond_covs = s_oo - np.matmul(gain, s_oi.transpose(0, 2, 1))
+    cond_covs = 0.5 * (cond_covs + cond_covs.transpose(0, 2, 1))
+    input_mixture = marginal(mixture, dims_in)
+    log_joint = _log_weights(mixture.weights)[:, None] + _log_gaussians(
+        inputs.T, input_mixture.means, input_mixture.precision_cholesky, input_mixture.log_determinants)
+    h = np.exp(log_joint - _logsumexp0(log_joint)).T
+    return h, means, cond_covs
+
+
+def condition(mixture: GaussianMixture, value: FloatArray,
+              input_dims: Sequence[int] = (0,)) -> GaussianMixture:
+    r"""p(x_out | x_in = value) as a Gaussian mixture over the remaining dims (ascending order).
+
+    Component k: weight h_k proportional to pi_k N(value | mu_k^in, Sigma_k^in,in), mean
+    mu_k^out + Sigma_k^out,in (Sigma_k^in,in)^{-1} (value - mu_k^in), covariance
+    Sigma_k^out,out - Sigma_k^out,in (Sigma_k^in,in)^{-1} Sigma_k^in,out.
+    """
+    dims_in, dims_out = _split_dims(mixture, input_dims)
+    point = _check_inputs(np.atleast_1d(np.asarray(value, dtype=np.float64))[None, :], len(dims_in))
+    h, means, covs = _conditional_parts(mixture, point, dims_in, dims_out)
+    weights = h[0] / h[0].sum()
+    return GaussianMixture(weights, means[0], covs)
+
+
+def regress(mixture: GaussianMixture, inputs: FloatArray,
+            input_dims: Sequence[int] = (0,)) -> tuple[FloatArray, FloatArray]:
+    r"""Gaussian mixture regression (GMR) of the remaining dims given ``input_dims``.
+
+    inputs : shape (m, len(input_dims)), or (m,) for one input dim (e.g. times in s).
+    Returns the mean (m, O) and covariance (m, O, O) of p(x_out | x_in) for each row: the moments of
+    the conditional mixture (:func:`condition`), mean = sum_k h_k mu_k|in and
+    covariance = sum_k h_k (Sigma_k|in + (mu_k|in - mean)(mu_k|in - mean)^T).
+    """
+    dims_in, dims_out = _split_dims(mixture, input_dims)
+    values = _check_inputs(inputs, len(dims_in))
+    h, means, covs = _conditional_parts(mixture, values, dims_in, dims_out)
+    mean = np.einsum("mk,mko->mo", h, means)
+    spread = means - mean[:, None, :]
+    covariance = (np.einsum("mk,kab->mab", h, covs) + np.einsum("mk,mka,mkb->mab", h, spread, spread))
+    return mean, covariance
+
+
+def conditional_log_density(outputs: FloatArray, mixture: GaussianMixture, inputs: FloatArray,
+                            input_dims: Sequence[int] = (0,)) -> FloatArray:
+    """log p(x_out | x_in) = log G(x) - log G_in(x_in) for paired rows, shape (m,).
+
+    outputs : (m, O) in the remaining dims' ascending order; inputs : (m, len(input_dims)) or (m,).
+    """
+    dims_in, dims_out = _split_dims(mixture, input_dims)
+    values = _check_inputs(inputs, len(dims_in))
+    out = np.asarray(outputs, dtype=np.float64)
+    if out.ndim == 1 and len(dims_out) == 1:
+        out = out[:, None]
+    if out.shape != (len(values), len(dims_out)):
+        raise ValueError(f"`outputs` must have shape ({len(values)}, {len(dims_out)}), got {out.shape}.")
+    joint = np.empty((len(values), mixture.n_features))
+    joint[:, dims_in] = values
+    joint[:, dims_out] = out
+    return log_density(joint, mixture) - log_density(values, marginal(mixture, dims_in))
+
+
+def sample(mixture: GaussianMixture, n: int, rng: np.random.Generator) -> FloatArray:
+    """n draws from the mixture, shape (n, D): component labels then L_k z + mu_k."""
+    if int(n) != n or n < 0:
+        raise ValueError(f"`n` must be an integer >= 0, got {n!r}.")
+    labels = rng.choice(mixture.n_components, size=int(n), p=mixture.weights)
+    noise = rng.standard_normal((int(n), mixture.n_features))
+    return mixture.means[labels] + np.einsum("nij,nj->ni", mixture.cholesky[labels], noise)

@@ -1,0 +1,884 @@
+"""Demonstration logs in MCAP: the canonical ripcli format, and the foreign pose logs it replays.
+
+Boundary module. The canonical log (docs/log-format.md) is one demonstration per file: profile
+"", JSON messages with Foxglove's well-known schemas so Foxglove opens it as is:
+
+- ``/stylus/pose``      foxglove.PoseInFrame, one message per sample, metres, frame "world";
+                        log_time = publish_time = sample time (ns), sequence = sample index;
+- ``/tf``               foxglove.FrameTransforms, world -> object/<name>, at the first sample and
+                        whenever a fiducial moves;
+- ``/scene/objects``    foxglove.SceneUpdate, a labelled sphere per fiducial, locked to its frame;
+- metadata ``ripcli.demonstration``: string map of JSON-encoded values (scenario, units, rate,
+  frames, source, seed, n_dims, ripcli_version, and the rest of Demonstration.metadata).
+
+Written with zstd chunks, every index, chunk/summary/data-section CRCs, atomically, and byte for
+byte the same for the same Demonstration (no clock; the header names ripcli and its version).
+Reading checks all three CRCs. Foreign logs (``read_pose_log``) are ROS 2 bags (cdr
+geometry_msgs PoseStamped/PointStamped, tf2_msgs TFMessage) or Foxglove-style JSON logs.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import struct
+import warnings
+import zlib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from itertools import chain
+from pathlib import Path
+from types import MappingProxyType
+from typing import IO, Any
+
+import numpy as np
+import zstandard
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, IndexType, Writer
+from numpy.typing import NDArray
+
+from ripcli import __version__, cdr
+from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.errors import DataError, LogError, RipcliWarning
+from ripcli.fsio import atomic_output
+
+POSE_TOPIC = "/stylus/pose"
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+SCENE_TOPIC = "/scene/objects"
+METADATA_NAME = "ripcli.demonstration"
+WORLD_FRAME = "world"
+OBJECT_PREFIX = "object/"
+POSE_IN_FRAME = "foxglove.PoseInFrame"
+FRAME_TRANSFORMS = "foxglove.FrameTransforms"
+SCENE_UPDATE = "foxglove.SceneUpdate"
+LIBRARY = f"ripcli {__version__}"  # fixed header string: no mcap version, no clock
+CHUNK_SIZE = 256 * 1024  # bytes before compression: small enough that a truncated log keeps most chunks
+NS_PER_S = 1_000_000_000
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+FIDUCIAL_RADIUS = 0.01  # m, drawn sphere radius
+
+Int64Array = NDArray[np.int64]
+FloatArray = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------- JSON schemas
+def _number() -> dict:
+    return {"type": "number"}
+
+
+def _object(title: str, properties: dict[str, dict], description: str = "") -> dict:
+    schema = {"title": title, "type": "object", "properties": properties, "required": list(properties)}
+    if description:
+        schema["description"] = description
+    return schema
+
+
+def _time() -> dict:
+    return {"type": "object", "title": "time", "required": ["sec", "nsec"], "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": NS_PER_S - 1}}}
+
+
+def _vector3(title: str = "foxglove.Vector3") -> dict:
+    return _object(title, {"x": _number(), "y": _number(), "z": _number()})
+
+
+def _quaternion() -> dict:
+    return _object("foxglove.Quaternion", {"x": _number(), "y": _number(), "z": _number(), "w": _number()})
+
+
+def _pose() -> dict:
+    return _object("foxglove.Pose", {"position": _vector3(), "orientation": _quaternion()})
+
+
+def _color() -> dict:
+    return _object("foxglove.Color", {"r": _number(), "g": _number(), "b": _number(), "a": _number()})
+
+
+def _array(items: dict) -> dict:
+    return {"type": "array", "items": items}
+
+
+def _pose_in_frame_schema() -> dict:
+    return _object(POSE_IN_FRAME, {"timestamp": _time(), "frame_id": {"type": "string"}, "pose": _pose()},
+                   "A timestamped pose for an object or reference frame in 3D space")
+
+
+def _frame_transforms_schema() -> dict:
+    transform = _object("foxglove.FrameTransform", {
+        "timestamp": _time(), "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
+        "translation": _vector3(), "rotation": _quaternion()})
+    return _object(FRAME_TRANSFORMS, {"transforms": _array(transform)}, "An array of FrameTransform messages")
+
+
+def _scene_update_schema() -> dict:
+    """SceneUpdate with the primitives ripcli draws spelled out; the others are declared as arrays."""
+    sized = {"pose": _pose(), "size": _vector3(), "color": _color()}
+    text = _object("foxglove.TextPrimitive", {
+        "pose": _pose(), "billboard": {"type": "boolean"}, "font_size": _number(),
+        "scale_invariant": {"type": "boolean"}, "color": _color(), "text": {"type": "string"}})
+    entity = _object("foxglove.SceneEntity", {
+        "timestamp": _time(), "frame_id": {"type": "string"}, "id": {"type": "string"},
+        "lifetime": {"type": "object", "title": "duration", "required": ["sec", "nsec"], "properties": {
+            "sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0, "maximum": NS_PER_S - 1}}},
+        "frame_locked": {"type": "boolean"},
+        "metadata": _array(_object("foxglove.KeyValuePair", {"key": {"type": "string"},
+                                                              "value": {"type": "string"}})),
+        "arrows": {"type": "array"},
+        "cubes": _array(_object("foxglove.CubePrimitive", sized)),
+        "spheres": _array(_object("foxglove.SpherePrimitive", sized)),
+        "cylinders": {"type": "array"}, "lines": {"type": "array"}, "triangles": {"type": "array"},
+        "texts": _array(text), "models": {"type": "array"}})
+    deletion = {"title": "foxglove.SceneEntityDeletion", "type": "object",
+                "required": ["timestamp", "type", "id"],
+                "properties": {"timestamp": _time(), "type": {"type": "integer", "enum": [0, 1]},
+                               "id": {"type": "string"}}}
+    return _object(SCENE_UPDATE, {"deletions": _array(deletion), "entities": _array(entity)},
+                   "An update to the entities displayed in a 3D scene")
+
+
+SCHEMAS: Mapping[str, dict] = MappingProxyType({
+    POSE_IN_FRAME: _pose_in_frame_schema(),
+    FRAME_TRANSFORMS: _frame_transforms_schema(),
+    SCENE_UPDATE: _scene_update_schema(),
+})
+
+
+# --------------------------------------------------------------------------- writing
+def sample_times_ns(demo: Demonstration) -> Int64Array:
+    """Absolute sample times in ns: start_ns + round(times * 1e9) (the log quantises time to 1 ns)."""
+    offsets = np.rint(demo.times * NS_PER_S)
+    if offsets[-1] >= 2**63 - demo.start_ns or demo.start_ns < 0:
+        raise DataError(f"demonstration times {demo.start_ns} ns + {demo.duration} s do not fit MCAP's "
+                        f"unsigned 64-bit ns (start_ns must be >= 0)")
+    ns = demo.start_ns + offsets.astype(np.int64)
+    if np.any(np.diff(ns) <= 0):
+        index = int(np.flatnonzero(np.diff(ns) <= 0)[0])
+        raise DataError(f"samples {index} and {index + 1} are less than 1 ns apart; the log keeps "
+                        f"integer ns (resample with --rate)")
+    return ns
+
+
+def _stamp(ns: int) -> str:
+    sec, nsec = divmod(ns, NS_PER_S)
+    return f'{{"sec":{sec},"nsec":{nsec}}}'
+
+
+_IDENTITY = '{"x":0.0,"y":0.0,"z":0.0,"w":1.0}'
+
+
+def _xyz(point: Iterable[float]) -> str:
+    x, y, z = (list(point) + [0.0, 0.0])[:3]
+    return f'{{"x":{float(x)!r},"y":{float(y)!r},"z":{float(z)!r}}}'
+
+
+def _pose_payloads(ns: Int64Array, positions: FloatArray) -> list[bytes]:
+    """foxglove.PoseInFrame JSON per sample; f-strings (repr is exact and json.dumps-identical)."""
+    full = positions if positions.shape[1] == 3 else np.column_stack([positions, np.zeros(len(positions))])
+    out = []
+    for t, (x, y, z) in zip(ns.tolist(), full.tolist(), strict=True):
+        out.append(f'{{"timestamp":{_stamp(t)},"frame_id":"{WORLD_FRAME}","pose":{{"position":'
+                   f'{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":{_IDENTITY}}}}}'.encode())
+    return out
+
+
+def _fiducial_events(demo: Demonstration, start_ns: int) -> list[tuple[int, dict[str, FloatArray]]]:
+    """(log time, name -> position) for the first sample (every fiducial) and each later move."""
+    events: dict[int, dict[str, FloatArray]] = {start_ns: {}}
+    for name, track in demo.fiducials.items():
+        events[start_ns][name] = track.at(np.zeros(1))[0]
+        for t, position in zip(track.times.tolist(), track.positions, strict=True):
+            if t > 0:
+                events.setdefault(start_ns + int(np.rint(t * NS_PER_S)), {})[name] = position
+    return sorted(events.items())
+
+
+def _frame_transforms_payload(ns: int, moved: Mapping[str, FloatArray]) -> bytes:
+    transforms = [f'{{"timestamp":{_stamp(ns)},"parent_frame_id":"{WORLD_FRAME}","child_frame_id":'
+                  f'{json.dumps(OBJECT_PREFIX + name)},"translation":{_xyz(p)},"rotation":{_IDENTITY}}}'
+                  for name, p in moved.items()]
+    return ('{"transforms":[' + ",".join(transforms) + "]}").encode()
+
+
+_PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
+            (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5)]
+
+
+def _scene_update_payload(ns: int, names: Iterable[str]) -> bytes:
+    """One labelled sphere per fiducial, frame-locked to object/<name> so /tf moves it."""
+    entities = []
+    for i, name in enumerate(names):
+        r, g, b = _PALETTE[i % len(_PALETTE)]
+        identity = json.loads(_IDENTITY)
+        origin = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": identity}
+        label_at = {"position": {"x": 0.0, "y": 0.0, "z": 2 * FIDUCIAL_RADIUS}, "orientation": identity}
+        diameter = 2 * FIDUCIAL_RADIUS
+        entities.append({
+            "timestamp": json.loads(_stamp(ns)), "frame_id": OBJECT_PREFIX + name, "id": name,
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": True,
+            "metadata": [{"key": "fiducial", "value": name}],
+            "arrows": [], "cubes": [],
+            "spheres": [{"pose": origin, "size": {"x": diameter, "y": diameter, "z": diameter},
+                         "color": {"r": r, "g": g, "b": b, "a": 1.0}}],
+            "cylinders": [], "lines": [], "triangles": [],
+            "texts": [{"pose": label_at, "billboard": True, "font_size": 14.0, "scale_invariant": True,
+                       "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": name}],
+            "models": []})
+    return json.dumps({"deletions": [], "entities": entities}, separators=(",", ":")).encode()
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON")
+
+
+def estimate_rate(times_ns: Int64Array) -> float:
+    """Hz, from the median sample interval (6 significant digits)."""
+    median = float(np.median(np.diff(times_ns)))
+    return float(f"{NS_PER_S / median:.6g}")
+
+
+def log_metadata(demo: Demonstration, ns: Int64Array) -> dict[str, str]:
+    """The ``ripcli.demonstration`` record: every key sorted, every value JSON-encoded."""
+    values: dict[str, Any] = {"scenario": None, "source": None, "seed": None}
+    values.update(demo.metadata)
+    values.setdefault("rate", estimate_rate(ns))
+    values.update({
+        "units": "m", "n_dims": demo.n_dims, "ripcli_version": __version__,
+        "frames": {"positions": WORLD_FRAME, "fiducials": {n: OBJECT_PREFIX + n for n in demo.fiducials}}})
+    encoded = {}
+    for key in sorted(values):
+        try:
+            encoded[str(key)] = json.dumps(values[key], sort_keys=True, separators=(",", ":"),
+                                           allow_nan=False, default=_json_default)
+        except (TypeError, ValueError) as exc:
+            raise DataError(f"metadata {key!r} = {values[key]!r} cannot be stored as JSON ({exc})") from exc
+    return encoded
+
+
+def encode_demonstration(stream: IO[bytes], demo: Demonstration) -> None:
+    """Write ``demo`` as a canonical log to a binary stream (deterministic bytes)."""
+    ns = sample_times_ns(demo)
+    writer = Writer(stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
+                    index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
+                    use_chunking=True, use_statistics=True, use_summary_offsets=True,
+                    enable_crcs=True, enable_data_crcs=True)
+    writer.start(profile="", library=LIBRARY)
+    writer.add_metadata(METADATA_NAME, log_metadata(demo, ns))  # first, so a truncated log keeps it
+    channels = {}
+    for topic, schema_name in ((POSE_TOPIC, POSE_IN_FRAME), (TF_TOPIC, FRAME_TRANSFORMS),
+                               (SCENE_TOPIC, SCENE_UPDATE)):
+        schema = json.dumps(SCHEMAS[schema_name], separators=(",", ":")).encode()
+        schema_id = writer.register_schema(schema_name, "jsonschema", schema)
+        channels[topic] = writer.register_channel(topic, "json", schema_id)
+    events = _fiducial_events(demo, int(ns[0])) if demo.fiducials else []
+    if demo.fiducials:
+        t0 = int(ns[0])
+        writer.add_message(channels[SCENE_TOPIC], t0, _scene_update_payload(t0, demo.fiducials), t0, 0)
+    payloads = _pose_payloads(ns, demo.positions)
+    next_sample = 0
+    pose_channel = channels[POSE_TOPIC]
+    for sequence, (t_event, moved) in enumerate(events + [(None, {})]):
+        stop = len(ns) if t_event is None else int(np.searchsorted(ns, t_event, side="left"))
+        for i in range(next_sample, stop):  # samples strictly before the event
+            t = int(ns[i])
+            writer.add_message(pose_channel, t, payloads[i], t, i)
+        next_sample = max(next_sample, stop)
+        if t_event is not None:
+            writer.add_message(channels[TF_TOPIC], t_event, _frame_transforms_payload(t_event, moved),
+                               t_event, sequence)
+    writer.finish()
+
+
+def demonstration_bytes(demo: Demonstration) -> bytes:
+    """The canonical log of ``demo`` in memory."""
+    buffer = io.BytesIO()
+    encode_demonstration(buffer, demo)
+    return buffer.getvalue()
+
+
+def write_demonstration(path: str | os.PathLike[str], demo: Demonstration) -> None:
+    """Write ``demo`` to ``path`` as a canonical log, atomically (OutputError if it cannot)."""
+    with atomic_output(path, "wb") as handle:
+        encode_demonstration(handle, demo)
+
+
+# --------------------------------------------------------------------------- reading: containers
+@dataclass(frozen=True, eq=False)
+class PoseLog:
+    """The pose trace and fiducials of one log, in the log's own units (boundary value).
+
+    times_ns : ndarray (n,) int64        ns, absolute, strictly increasing
+    positions : ndarray (n, 3) float64   source units (m for canonical logs)
+    fiducials : name -> (times_ns (m,) int64 absolute, positions (m, 3) float64)
+    topic, schema_name : the pose channel read
+    frame_id : the pose messages' frame
+    time_source : "log_time" or "header.stamp"
+    metadata : decoded ``ripcli.demonstration`` record ({} for a foreign log)
+    profile : MCAP header profile ("" or "ros2", ...)
+    truncated : True when the file was cut short and this is what could be recovered
+    """
+
+    times_ns: Int64Array
+    positions: FloatArray
+    fiducials: Mapping[str, tuple[Int64Array, FloatArray]]
+    topic: str
+    schema_name: str
+    frame_id: str
+    time_source: str
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+    profile: str = ""
+    truncated: bool = False
+
+
+@dataclass
+class _Content:
+    """Schemas, channels, wanted messages and metadata of one file, however it was read."""
+
+    schemas: dict[int, Schema]
+    channels: dict[int, Channel]
+    messages: dict[int, tuple[list[bytes], list[int]]]  # channel id -> (payloads, log times)
+    metadata: dict[str, dict[str, str]]
+    profile: str
+    truncated: bool = False
+    counts: dict[int, int] = field(default_factory=dict)  # channel id -> messages (from statistics)
+
+    def schema_name(self, channel: Channel) -> str:
+        schema = self.schemas.get(channel.schema_id)
+        return schema.name if schema is not None else ""
+
+
+POSE_SCHEMAS = {POSE_IN_FRAME: "json", cdr.POSE_STAMPED: "cdr", cdr.POINT_STAMPED: "cdr"}
+TF_SCHEMAS = {FRAME_TRANSFORMS: "json", cdr.TF_MESSAGE: "cdr"}
+KNOWN_SCHEMAS = {**POSE_SCHEMAS, **TF_SCHEMAS}
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise LogError(f"{path}: no such file") from exc
+    except IsADirectoryError as exc:
+        raise LogError(f"{path}: is a directory, not an MCAP log") from exc
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read ({exc.strerror})") from exc
+    if not data.startswith(MCAP_MAGIC):
+        raise LogError(f"{path}: not an MCAP file (starts with {data[:8]!r}, not the MCAP magic)")
+    return data
+
+
+_FOOTER_SIZE = 1 + 8 + 20
+_DATA_END_SIZE = 1 + 8 + 4
+
+
+def _footer(data: bytes) -> tuple[int, int, int] | None:
+    """(summary_start, summary_offset_start, summary_crc), or None when the file is cut short."""
+    if len(data) < 2 * len(MCAP_MAGIC) + _FOOTER_SIZE or not data.endswith(MCAP_MAGIC):
+        return None
+    at = len(data) - len(MCAP_MAGIC) - _FOOTER_SIZE
+    opcode, length = struct.unpack_from("<BQ", data, at)
+    if opcode != 0x02 or length != 20:
+        return None
+    return struct.unpack_from("<QQI", data, at + 9)
+
+
+def _check_crcs(path: Path, data: bytes, footer: tuple[int, int, int]) -> None:
+    """Summary CRC (footer) and data-section CRC (DataEnd); 0 means the writer did not compute one."""
+    summary_start, _, summary_crc = footer
+    footer_at = len(data) - len(MCAP_MAGIC) - _FOOTER_SIZE
+    if summary_crc and summary_start:
+        if zlib.crc32(memoryview(data)[summary_start:footer_at + 1 + 8 + 16]) != summary_crc:
+            raise LogError(f"{path}: summary CRC mismatch - the file is corrupt (re-record or restore it)")
+    data_end_at = (summary_start or footer_at) - _DATA_END_SIZE
+    if data_end_at > 0:
+        opcode, length, data_crc = struct.unpack_from("<BQI", data, data_end_at)
+        if opcode != 0x0F or length != 4:
+            raise LogError(f"{path}: no DataEnd record before the summary - the file is corrupt")
+        if data_crc and zlib.crc32(memoryview(data)[:data_end_at]) != data_crc:
+            raise LogError(f"{path}: data CRC mismatch - the file is corrupt (re-record or restore it)")
+
+
+def _wanted(schemas: Mapping[int, Schema], channel: Channel) -> bool:
+    schema = schemas.get(channel.schema_id)
+    return schema is not None and schema.name in KNOWN_SCHEMAS
+
+
+def _read_indexed(data: bytes) -> _Content | None:
+    """Read a complete file through its summary; None when it has no usable summary."""
+    reader = make_reader(io.BytesIO(data), validate_crcs=True)
+    header = reader.get_header()
+    summary = reader.get_summary()
+    if summary is None or not summary.channels or not summary.chunk_indexes:
+        return None
+    content = _Content(schemas=dict(summary.schemas), channels=dict(summary.channels), messages={},
+                       metadata={}, profile=header.profile)
+    if summary.statistics is not None:
+        content.counts = dict(summary.statistics.channel_message_counts)
+    for record in reader.iter_metadata():
+        content.metadata.setdefault(record.name, dict(record.metadata))
+    wanted = {c.id for c in content.channels.values() if _wanted(content.schemas, c)}
+    if wanted:
+        for chunk in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            _chunk_messages(data, chunk.chunk_start_offset, wanted, content.messages)
+    return content
+
+
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start time, end time, uncompressed size, crc
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQ")  # channel id, sequence, log time (publish time follows)
+_MESSAGE_FIXED = 2 + 4 + 8 + 8
+
+
+def _decompress(compression: str, raw: bytes | memoryview, size: int) -> bytes:
+    if compression == "zstd":
+        return zstandard.ZstdDecompressor().decompress(raw, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame  # the mcap package's optional dependency; only lz4 chunks need it
+
+        return lz4.frame.decompress(bytes(raw))
+    if compression == "":
+        return bytes(raw)
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def _chunk_messages(data: bytes, offset: int, wanted: set[int],
+                    out: dict[int, tuple[list[bytes], list[int]]]) -> None:
+    """Append the wanted messages of the chunk record at ``offset`` (CRC checked) to ``out``.
+
+    The mcap reader's per-record Python parsing costs ~6 us a message; walking the decompressed
+    chunk with struct.unpack_from costs well under 1 us, which is what makes 600k samples load fast.
+    """
+    opcode, length, _, _, size, crc = _CHUNK_HEAD.unpack_from(data, offset)
+    if opcode != 0x06:
+        raise ValueError(f"chunk index points at opcode 0x{opcode:02x}, not a chunk")
+    at = offset + _CHUNK_HEAD.size
+    name_length = int.from_bytes(data[at:at + 4], "little")
+    compression = data[at + 4:at + 4 + name_length].decode()
+    at += 4 + name_length
+    records_length = int.from_bytes(data[at:at + 8], "little")
+    at += 8
+    if at + records_length > offset + 9 + length or at + records_length > len(data):
+        raise ValueError(f"chunk at byte {offset} runs past its record")
+    records = _decompress(compression, memoryview(data)[at:at + records_length], size)
+    if len(records) != size or (crc and zlib.crc32(records) != crc):
+        raise ValueError(f"crc validation failed in the chunk at byte {offset}")
+    position, end = 0, len(records)
+    while position < end:
+        opcode, length = _RECORD_HEAD.unpack_from(records, position)
+        body = position + 9
+        position = body + length
+        if opcode == 0x05 and length >= _MESSAGE_FIXED:
+            channel_id, _, log_time = _MESSAGE_HEAD.unpack_from(records, body)
+            if channel_id in wanted:
+                bucket = out.setdefault(channel_id, ([], []))
+                bucket[0].append(records[body + _MESSAGE_FIXED:position])
+                bucket[1].append(log_time)
+    if position != end:
+        raise ValueError(f"the last record of the chunk at byte {offset} runs past the chunk")
+
+
+def _read_stream(data: bytes, *, tolerate_truncation: bool) -> _Content:
+    """Read record by record from the start; with tolerate_truncation, stop at the first failure."""
+    content = _Content(schemas={}, channels={}, messages={}, metadata={}, profile="")
+    records = StreamReader(io.BytesIO(data), validate_crcs=True).records
+    try:
+        for record in records:
+            if isinstance(record, Schema):
+                content.schemas[record.id] = record
+            elif isinstance(record, Channel):
+                content.channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = content.channels.get(record.channel_id)
+                if channel is not None and _wanted(content.schemas, channel):
+                    bucket = content.messages.setdefault(record.channel_id, ([], []))
+                    bucket[0].append(record.data)
+                    bucket[1].append(record.log_time)
+            elif isinstance(record, Metadata):
+                content.metadata.setdefault(record.name, dict(record.metadata))
+            elif isinstance(record, Header):
+                content.profile = record.profile
+    except Exception:  # noqa: BLE001 - in a cut-short file any failure marks the end of what is readable
+        if not tolerate_truncation:
+            raise
+        content.truncated = True
+    return content
+
+
+def _load_content(path: Path, *, salvage: bool) -> _Content:
+    data = _read_bytes(path)
+    footer = _footer(data)
+    try:
+        if footer is not None:
+            _check_crcs(path, data, footer)
+            content = _read_indexed(data)
+            if content is not None:
+                return content
+            return _read_stream(data, tolerate_truncation=False)
+        content = _read_stream(data, tolerate_truncation=True)
+    except LogError:
+        raise
+    except (McapError, ValueError, struct.error, EOFError, RuntimeError, IndexError, KeyError,
+            zstandard.ZstdError) as exc:
+        raise LogError(f"{path}: corrupt MCAP ({_describe(exc)}) - re-record or restore the file") from exc
+    content.truncated = True
+    if not any(content.messages.get(c.id) for c in content.channels.values()
+               if content.schema_name(c) in POSE_SCHEMAS):
+        raise LogError(f"{path}: truncated MCAP (no footer) with no complete chunk of pose samples - "
+                       f"nothing can be recovered (re-record it)")
+    if not salvage:
+        raise LogError(f"{path}: truncated MCAP (no footer) - {_recoverable(content)} are readable; "
+                       f"salvage them with `ripcli record replay {path} -o FIXED.mcap`")
+    return content
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0][:120]
+
+
+def _recoverable(content: _Content) -> str:
+    pose = [c for c in content.channels.values() if content.schema_name(c) in POSE_SCHEMAS]
+    counts = [len(content.messages.get(c.id, ([], []))[1]) for c in pose]
+    total = sum(counts)
+    if total == 0:
+        return "no pose samples"
+    times = [t for c in pose for t in content.messages.get(c.id, ([], []))[1]]
+    return f"{total} pose samples over {(max(times) - min(times)) / NS_PER_S:.3f} s"
+
+
+# --------------------------------------------------------------------------- reading: decoding
+_NUM = rb"(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)"
+_POSITION = re.compile(rb'"pose":\{"position":\{"x":' + _NUM + rb',"y":' + _NUM + rb',"z":' + _NUM + rb"\}")
+_TIMESTAMP = re.compile(rb'"timestamp":\{"sec":([0-9]+),"nsec":([0-9]+)\}')
+
+
+def _fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArray, Int64Array | None] | None:
+    """One regex over all payloads; None unless every message has exactly one canonical position.
+
+    Exact: the regex admits only JSON number tokens, and float() of such a token is the value
+    json.loads gives. Any other layout falls back to the strict per-message decoder.
+    """
+    n = len(payloads)
+    joined = b"\n".join(payloads)
+    if joined.count(b'"position"') != n or not all(b'"position"' in p for p in payloads):
+        return None
+    matches = _POSITION.findall(joined)
+    if len(matches) != n:
+        return None
+    positions = np.fromiter(map(float, chain.from_iterable(matches)), dtype=np.float64, count=3 * n)
+    stamps = None
+    if want_stamps:
+        if joined.count(b'"timestamp"') != n or not all(b'"timestamp"' in p for p in payloads):
+            return None
+        found = _TIMESTAMP.findall(joined)
+        if len(found) != n:
+            return None
+        pairs = np.array([(int(s), int(ns)) for s, ns in found], dtype=np.int64).reshape(n, 2)
+        if np.any(pairs[:, 1] >= NS_PER_S):
+            return None
+        stamps = pairs[:, 0] * NS_PER_S + pairs[:, 1]
+    return positions.reshape(n, 3), stamps
+
+
+def _field(document: Any, *keys: str) -> Any:
+    for key in keys:
+        if not isinstance(document, dict) or key not in document:
+            raise KeyError(".".join(keys))
+        document = document[key]
+    return document
+
+
+def _number_field(document: Any, *keys: str) -> float:
+    value = _field(document, *keys)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise KeyError(".".join(keys))
+    return float(value)
+
+
+def _stamp_field(document: Any, key: str) -> int:
+    sec, nsec = _field(document, key, "sec"), _field(document, key, "nsec")
+    valid = all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in (sec, nsec))
+    if not valid or nsec >= NS_PER_S:
+        raise KeyError(f"{key}.sec/nsec")
+    return sec * NS_PER_S + nsec
+
+
+def _strict_pose_json(path: Path, topic: str, payloads: list[bytes]) -> tuple[FloatArray, Int64Array, str]:
+    positions = np.empty((len(payloads), 3))
+    stamps = np.empty(len(payloads), dtype=np.int64)
+    frame_id = ""
+    for i, payload in enumerate(payloads):
+        try:
+            document = json.loads(payload)
+            positions[i] = [_number_field(document, "pose", "position", axis) for axis in "xyz"]
+            stamps[i] = _stamp_field(document, "timestamp")
+            if i == 0:
+                frame_id = str(document.get("frame_id", ""))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise LogError(f"{path}: message {i} on {topic} is not JSON ({_describe(exc)})") from exc
+        except KeyError as exc:
+            raise LogError(f"{path}: message {i} on {topic} is not a {POSE_IN_FRAME} "
+                           f"(missing or invalid {exc.args[0]})") from exc
+    return positions, stamps, frame_id
+
+
+def _decode_pose_json(path: Path, topic: str, payloads: list[bytes],
+                      want_stamps: bool) -> tuple[FloatArray, Int64Array | None, str]:
+    fast = _fast_pose_json(payloads, want_stamps)
+    if fast is None:
+        return _strict_pose_json(path, topic, payloads)
+    match = re.search(rb'"frame_id":"((?:[^"\\]|\\.)*)"', payloads[0])
+    frame_id = json.loads(b'"' + match.group(1) + b'"') if match else ""
+    return fast[0], fast[1], frame_id
+
+
+def _decode_pose_cdr(path: Path, topic: str, schema_name: str,
+                     payloads: list[bytes]) -> tuple[FloatArray, Int64Array, str]:
+    decode = cdr.STAMPED_DECODERS[schema_name]
+    positions = np.empty((len(payloads), 3))
+    stamps = np.empty(len(payloads), dtype=np.int64)
+    frames: set[str] = set()
+    first_frame = ""
+    for i, payload in enumerate(payloads):
+        try:
+            message = decode(payload)
+        except cdr.CdrError as exc:
+            raise LogError(f"{path}: message {i} on {topic} is not a valid {schema_name} ({exc})") from exc
+        positions[i] = message.position
+        stamps[i] = message.stamp_ns
+        if i == 0:
+            first_frame = message.frame_id
+        frames.add(message.frame_id)
+    if len(frames) > 1:
+        warnings.warn(f"{path}: {topic} poses are in several frames ({', '.join(sorted(frames))}); "
+                      f"positions are used as given", RipcliWarning, stacklevel=3)
+    return positions, stamps, first_frame
+
+
+@dataclass(frozen=True)
+class _TransformEntry:
+    time_ns: int
+    name: str
+    position: tuple[float, float, float]
+
+
+def _fiducial_name(parent: str, child: str, frame_id: str) -> str | None:
+    """object/<name> under the pose frame -> name; other frames are not fiducials."""
+    if parent.lstrip("/") != frame_id.lstrip("/"):
+        return None
+    child = child.lstrip("/")
+    name = child[len(OBJECT_PREFIX):] if child.startswith(OBJECT_PREFIX) else child
+    return name or None
+
+
+def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool) -> list[_TransformEntry]:
+    entries = []
+    for channel in content.channels.values():
+        schema_name = content.schema_name(channel)
+        if schema_name not in TF_SCHEMAS or channel.topic not in (TF_TOPIC, TF_STATIC_TOPIC):
+            continue
+        static = channel.topic == TF_STATIC_TOPIC
+        payloads, log_times = content.messages.get(channel.id, ([], []))
+        for i, (payload, log_time) in enumerate(zip(payloads, log_times, strict=True)):
+            try:
+                items = _decode_transforms(schema_name, payload)
+            except (ValueError, KeyError, TypeError, cdr.CdrError) as exc:
+                raise LogError(f"{path}: message {i} on {channel.topic} is not a valid {schema_name} "
+                               f"({_describe(exc)})") from exc
+            for stamp, parent, child, translation in items:
+                name = _fiducial_name(parent, child, frame_id)
+                if name is None:
+                    continue
+                when = 0 if static else (stamp if use_stamps and stamp else log_time)
+                entries.append(_TransformEntry(when, name, translation))
+    return entries
+
+
+def _decode_transforms(schema_name: str, payload: bytes) -> list[tuple[int, str, str, tuple]]:
+    if schema_name == cdr.TF_MESSAGE:
+        return [(t.stamp_ns, t.parent_frame_id, t.child_frame_id, t.translation)
+                for t in cdr.decode_tf_message(payload)]
+    document = json.loads(payload)
+    out = []
+    for item in _field(document, "transforms"):
+        translation = tuple(_number_field(item, "translation", axis) for axis in "xyz")
+        out.append((_stamp_field(item, "timestamp"), str(_field(item, "parent_frame_id")),
+                    str(_field(item, "child_frame_id")), translation))
+    return out
+
+
+def _fiducial_tracks(entries: list[_TransformEntry], start_ns: int, dedupe: bool) -> dict[str, tuple]:
+    """name -> (times_ns, positions (m, 3)); updates before the first sample collapse onto it."""
+    by_name: dict[str, list[_TransformEntry]] = {}
+    for entry in sorted(entries, key=lambda e: e.time_ns):  # stable: file order breaks ties
+        by_name.setdefault(entry.name, []).append(entry)
+    tracks = {}
+    for name, items in by_name.items():
+        times: list[int] = []
+        points: list[tuple[float, float, float]] = []
+        for entry in items:
+            when = max(entry.time_ns, start_ns)
+            if times and times[-1] == when:
+                points[-1] = entry.position
+            elif not (dedupe and points and points[-1] == entry.position):
+                times.append(when)
+                points.append(entry.position)
+        if times[0] > start_ns:  # a fiducial first seen later is taken to be there from the start
+            times[0] = start_ns
+        tracks[name] = (np.array(times, dtype=np.int64), np.array(points, dtype=np.float64))
+    return tracks
+
+
+def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
+    channels = list(content.channels.values())
+    if topic is not None:
+        matching = [c for c in channels if c.topic == topic]
+        if not matching:
+            found = ", ".join(sorted({c.topic for c in channels})) or "no channels"
+            raise LogError(f"{path}: no topic {topic}; found {found}")
+        channel = matching[0]
+        name = content.schema_name(channel)
+        if name not in POSE_SCHEMAS or POSE_SCHEMAS[name] != channel.message_encoding:
+            supported = ", ".join(f"{k} ({v})" for k, v in POSE_SCHEMAS.items())
+            raise LogError(f"{path}: {topic} carries unsupported message type {name or '(none)'} "
+                           f"({channel.message_encoding}); supported: {supported}")
+        return channel
+    candidates = [c for c in channels
+                  if POSE_SCHEMAS.get(content.schema_name(c)) == c.message_encoding]
+    canonical = [c for c in candidates if c.topic == POSE_TOPIC]
+    if len(candidates) == 1 or len(canonical) == 1:
+        return (canonical or candidates)[0]
+    if not candidates:
+        found = ", ".join(f"{c.topic} ({content.schema_name(c) or 'no schema'})"
+                          for c in sorted(channels, key=lambda c: c.topic)) or "no channels"
+        raise LogError(f"{path}: no pose topic; found {found} (use --topic; supported types: "
+                       f"{', '.join(POSE_SCHEMAS)})")
+    listed = ", ".join(f"{c.topic} ({content.schema_name(c)})"
+                       for c in sorted(candidates, key=lambda c: c.topic))
+    raise LogError(f"{path}: several pose topics: {listed} (choose one with --topic)")
+
+
+def _choose_times(path: Path, topic: str, log_times: Int64Array, stamps: Int64Array | None,
+                  use_stamps: bool) -> tuple[Int64Array, str]:
+    if not use_stamps or stamps is None:
+        return log_times, "log_time"
+    zero = stamps == 0
+    if not np.any(zero):
+        return stamps, "header.stamp"
+    if not np.all(zero):
+        warnings.warn(f"{path}: {int(zero.sum())} of {len(zero)} messages on {topic} have a zero header "
+                      f"stamp; using log_time for all", RipcliWarning, stacklevel=3)
+    return log_times, "log_time"
+
+
+def _decode_metadata(path: Path, record: Mapping[str, str] | None) -> dict[str, Any]:
+    if record is None:
+        return {}
+    values = {}
+    for key, text in record.items():
+        try:
+            values[key] = json.loads(text)
+        except ValueError as exc:
+            raise LogError(f"{path}: metadata {METADATA_NAME}.{key} is not JSON ({text[:40]!r})") from exc
+    return values
+
+
+def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool) -> PoseLog:
+    content = _load_content(path, salvage=salvage)
+    if canonical and not any(c.topic == POSE_TOPIC for c in content.channels.values()):
+        found = ", ".join(sorted({c.topic for c in content.channels.values()})) or "no channels"
+        raise LogError(f"{path}: not a ripcli demonstration log - no {POSE_TOPIC} topic (found {found}); "
+                       f"convert it with `ripcli record replay`")
+    channel = _pose_channel(path, content, POSE_TOPIC if canonical else topic)
+    schema_name = content.schema_name(channel)
+    if canonical and schema_name != POSE_IN_FRAME:
+        raise LogError(f"{path}: {POSE_TOPIC} is {schema_name}, not {POSE_IN_FRAME} - not a ripcli log "
+                       f"(convert it with `ripcli record replay`)")
+    payloads, log_list = content.messages.get(channel.id, ([], []))
+    if not payloads:
+        what = "truncated before any pose sample" if content.truncated else f"no messages on {channel.topic}"
+        raise LogError(f"{path}: {what} - nothing to read")
+    log_times = np.array(log_list, dtype=np.int64)
+    use_stamps = not canonical
+    if POSE_SCHEMAS[schema_name] == "json":
+        positions, stamps, frame_id = _decode_pose_json(path, channel.topic, payloads, use_stamps)
+    else:
+        positions, stamps, frame_id = _decode_pose_cdr(path, channel.topic, schema_name, payloads)
+    times_ns, time_source = _choose_times(path, channel.topic, log_times, stamps, use_stamps)
+    order = np.argsort(times_ns, kind="stable")
+    times_ns, positions = times_ns[order], positions[order]
+    repeated = np.flatnonzero(np.diff(times_ns) == 0)
+    if len(repeated):
+        raise LogError(f"{path}: two samples on {channel.topic} at {int(times_ns[repeated[0]])} ns "
+                       f"({time_source}) - sample times must be distinct")
+    if not np.all(np.isfinite(positions)):
+        raise LogError(f"{path}: non-finite position on {channel.topic}")
+    entries = _transforms(path, content, frame_id or WORLD_FRAME, use_stamps)
+    tracks = _fiducial_tracks(entries, int(times_ns[0]), dedupe=not canonical)
+    metadata = _decode_metadata(path, content.metadata.get(METADATA_NAME))
+    if content.truncated:
+        span = (times_ns[-1] - times_ns[0]) / NS_PER_S
+        warnings.warn(f"{path}: truncated MCAP; recovered {len(times_ns)} samples on {channel.topic} "
+                      f"spanning {span:.3f} s (the rest is lost)", RipcliWarning, stacklevel=3)
+    return PoseLog(times_ns=times_ns, positions=positions, fiducials=tracks, topic=channel.topic,
+                   schema_name=schema_name, frame_id=frame_id, time_source=time_source, metadata=metadata,
+                   profile=content.profile, truncated=content.truncated)
+
+
+def read_pose_log(path: str | os.PathLike[str], *, topic: str | None = None, salvage: bool = True) -> PoseLog:
+    """The pose trace and fiducials of a ROS 2 bag or Foxglove-style MCAP (LogError names the file).
+
+    The pose topic is ``topic`` or the one channel of a supported type (PoseInFrame, PoseStamped,
+    PointStamped); times are header stamps when every stamp is non-zero, else log times.
+    Fiducials are the /tf and /tf_static children of the pose frame ("object/" stripped).
+    A truncated file is salvaged up to its last complete chunk, with a RipcliWarning.
+    """
+    return _scan(Path(path), topic=topic, salvage=salvage, canonical=False)
+
+
+def _n_dims(path: Path, metadata: Mapping[str, Any]) -> int:
+    n_dims = metadata.get("n_dims", 3)
+    if n_dims not in (2, 3) or isinstance(n_dims, bool):
+        raise LogError(f"{path}: metadata n_dims = {n_dims!r}; must be 2 or 3")
+    return int(n_dims)
+
+
+def pose_log_to_demonstration(path: str | os.PathLike[str], log: PoseLog, *, n_dims: int = 3,
+                              metadata: Mapping[str, Any] | None = None) -> Demonstration:
+    """A Demonstration from a PoseLog: times from the first sample, positions (n, n_dims) as logged."""
+    path = Path(path)
+    positions = log.positions
+    if n_dims == 2 and np.any(log.positions[:, 2] != 0):
+        index = int(np.flatnonzero(log.positions[:, 2] != 0)[0])
+        raise LogError(f"{path}: n_dims = 2 but sample {index} has z = {log.positions[index, 2]!r}")
+    start_ns = int(log.times_ns[0])
+    fiducials = {}
+    for name, (times_ns, points) in log.fiducials.items():
+        fiducials[name] = FiducialTrack(times=(times_ns - start_ns) / NS_PER_S, positions=points[:, :n_dims])
+    try:
+        return Demonstration(times=(log.times_ns - start_ns) / NS_PER_S, positions=positions[:, :n_dims],
+                             fiducials=fiducials, start_ns=start_ns,
+                             metadata=dict(log.metadata if metadata is None else metadata))
+    except ValueError as exc:
+        raise LogError(f"{path}: not a usable demonstration ({exc})") from exc
+
+
+def read_demonstration(path: str | os.PathLike[str]) -> Demonstration:
+    """Read a canonical ripcli log (CRCs checked; truncated or foreign logs are LogErrors).
+
+    times: float64 s from the first sample; start_ns: the first sample's log_time; positions
+    (n, n_dims) m; fiducials from /tf; metadata from the ``ripcli.demonstration`` record.
+    """
+    path = Path(path)
+    log = _scan(path, topic=None, salvage=False, canonical=True)
+    return pose_log_to_demonstration(path, log, n_dims=_n_dims(path, log.metadata))
+

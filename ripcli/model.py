@@ -1,0 +1,165 @@
+"""The behaviour model: what characterise learns and what reproduce and recognise consume.
+
+Core module. The paper's "behaviour compression system" (section 4): the kept RIPs with their
+parameters and one Gaussian mixture over (time, normalised space) per segment between them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.frames import rotation_onto_x
+from ripcli.gmm import GaussianMixture
+
+DISPLACEMENT = "displacement"  # eq. 2: x_rip = x_fid + x_a
+PAIR = "pair"                  # eq. 1: x_rip = (x_ref1 - x_ref2)(1 + K) + x_ref2 (+ an offset off the line)
+
+
+@dataclass(frozen=True, eq=False)
+class ModelRip:
+    """A kept relational interest point as the model stores it (no per-demonstration data).
+
+    kind : DISPLACEMENT (eq. 2) or PAIR (eq. 1)
+    fiducials : (j,) or (ref1, ref2)
+    offset : ndarray of shape (d,)  m; DISPLACEMENT: the mean x_a; PAIR: the mean position in the
+             pair's frame (x along ref2 -> ref1, roll convention of ripcli.frames), of which only the
+             lateral part offset[1:] is used: the along-line part is carried by K
+    K : float or None               eq. 1's extrapolation factor (PAIR only)
+    spread : float                  m, sqrt of eq. 5's variance over the demonstrations
+    normalised_time : float         mean of T_k / duration_k (section 2.1.2)
+    time_spread : float             std of T_k / duration_k
+    """
+
+    kind: str
+    fiducials: tuple[str, ...]
+    offset: FloatArray
+    K: float | None
+    spread: float
+    normalised_time: float
+    time_spread: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
+        object.__setattr__(self, "fiducials", tuple(self.fiducials))
+        expected = 1 if self.kind == DISPLACEMENT else 2 if self.kind == PAIR else None
+        if expected is None:
+            raise ValueError(f"RIP kind must be {DISPLACEMENT!r} or {PAIR!r}, got {self.kind!r}.")
+        if len(self.fiducials) != expected:
+            raise ValueError(f"a {self.kind} RIP names {expected} fiducial(s), got {len(self.fiducials)}.")
+        if (self.K is None) != (self.kind == DISPLACEMENT):
+            raise ValueError(f"K is required for a pair RIP and absent for a displacement RIP ({self.kind}).")
+
+    @property
+    def label(self) -> str:
+        """A short human name: ``ink_cup`` or ``paper->start (K=0.25)``."""
+        if self.kind == DISPLACEMENT:
+            return self.fiducials[0]
+        return f"{self.fiducials[0]}<-{self.fiducials[1]} (K={self.K:.3g})"
+
+    def locate(self, fiducials: Mapping[str, FloatArray]) -> FloatArray:
+        """The most likely position of this RIP in a scene (section 2.2.1), shape (d,)."""
+        if self.kind == DISPLACEMENT:
+            return np.asarray(fiducials[self.fiducials[0]], dtype=np.float64) + self.offset
+        ref1 = np.asarray(fiducials[self.fiducials[0]], dtype=np.float64)
+        ref2 = np.asarray(fiducials[self.fiducials[1]], dtype=np.float64)
+        direction = ref1 - ref2
+        along = direction * (1.0 + float(self.K))
+        if not np.any(self.offset[1:]):
+            return ref2 + along
+        lateral = np.concatenate([[0.0], self.offset[1:]]) @ rotation_onto_x(direction)
+        return ref2 + along + lateral
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentModel:
+    """One segment between consecutive anchors and its mixture over (t, normalised position).
+
+    start_rip, end_rip : index into the model's RIPs, or None for the trace's start / end
+    kind : "full" or "translate" (ripcli.segmentation)
+    duration_mean, duration_std : s, of the training pieces
+    mixture : GaussianMixture over columns (t [s], x_n, y_n[, z_n])
+    """
+
+    start_rip: int | None
+    end_rip: int | None
+    kind: str
+    duration_mean: float
+    duration_std: float
+    mixture: GaussianMixture
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """Recognition's calibration data: per-sample mean log-likelihoods of the training demonstrations.
+
+    training_scores : ndarray of shape (N,)  under the model fitted to all of them
+    loo_scores : ndarray of shape (N,)       each under the model refitted without it (leave-one-out)
+    """
+
+    training_scores: FloatArray
+    loo_scores: FloatArray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "training_scores", frozen_array(self.training_scores, ndim=1,
+                                                                  name="training_scores"))
+        object.__setattr__(self, "loo_scores", frozen_array(self.loo_scores, ndim=1, name="loo_scores"))
+
+
+@dataclass(frozen=True, eq=False)
+class BehaviourModel:
+    """RIPs + one mixture per segment: everything reproduction and recognition need.
+
+    name : str
+    n_dims : int                 2 or 3
+    fiducials : tuple of str     every fiducial the demonstrations had (sorted)
+    rips : tuple of ModelRip     in temporal order
+    segments : tuple of SegmentModel, in temporal order
+    calibration : Calibration or None
+    provenance : JSON-compatible mapping (input digests, seed, parameters, version)
+    """
+
+    name: str
+    n_dims: int
+    fiducials: tuple[str, ...]
+    rips: tuple[ModelRip, ...]
+    segments: tuple[SegmentModel, ...]
+    calibration: Calibration | None = None
+    provenance: Mapping[str, Any] = field(default_factory=dict)
+    units: str = "m"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fiducials", tuple(self.fiducials))
+        object.__setattr__(self, "rips", tuple(self.rips))
+        object.__setattr__(self, "segments", tuple(self.segments))
+        object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
+        for segment in self.segments:
+            for rip in (segment.start_rip, segment.end_rip):
+                if rip is not None and not 0 <= rip < len(self.rips):
+                    raise ValueError(f"segment refers to RIP {rip}, but the model has {len(self.rips)}.")
+            if segment.mixture.n_features != self.n_dims + 1:
+                raise ValueError(f"a segment's mixture has {segment.mixture.n_features} features; "
+                                 f"a {self.n_dims}-D model needs {self.n_dims + 1} (t and space).")
+
+    @property
+    def required_fiducials(self) -> tuple[str, ...]:
+        """The fiducials a scene must give to place every RIP."""
+        return tuple(sorted({name for rip in self.rips for name in rip.fiducials}))
+
+    @property
+    def n_doubles(self) -> int:
+        """Doubles needed to reproduce: RIP offsets (and K), per segment its duration and mixture.
+
+        Covariances count as lower triangles, as the model file stores them (section 4's ~100).
+        """
+        d = self.n_dims
+        total = sum(d + (rip.K is not None) for rip in self.rips)
+        for segment in self.segments:
+            k, n = segment.mixture.n_components, segment.mixture.n_features
+            total += 1 + k * (1 + n + n * (n + 1) // 2)
+        return total

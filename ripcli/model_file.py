@@ -1,0 +1,356 @@
+"""The model file: versioned JSON that other teams receive (docs/model-format.md).
+
+Boundary module. Never pickle, never import-by-name: the file is data, validated in full on load,
+with limits checked before anything is allocated, and a digest of the numeric payload so a
+corrupted copy is detected.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ripcli.errors import ModelFileError, RipcliWarning
+from ripcli.fsio import write_text_atomic
+from ripcli.gmm import GaussianMixture
+from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
+
+FORMAT = "ripcli-model"
+VERSION = (1, 0)
+
+MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
+MAX_RIPS = 256
+MAX_COMPONENTS = 64                # per segment
+MAX_CALIBRATION = 10_000           # training demonstrations
+
+_TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
+             "calibration", "provenance", "digest"}
+_RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread"}
+_SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
+_MIXTURE_KEYS = {"n_components", "weights", "means", "covariances"}
+
+
+# ---------------------------------------------------------------------------------------------- save
+
+def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
+    """The model as the JSON document, digest included."""
+    payload = _payload(model)
+    document: dict[str, Any] = {"format": FORMAT, "version": f"{VERSION[0]}.{VERSION[1]}",
+                                "name": model.name, "units": model.units}
+    document.update(payload)
+    document["provenance"] = dict(model.provenance)
+    document["digest"] = payload_digest(payload)
+    return document
+
+
+def _payload(model: BehaviourModel) -> dict[str, Any]:
+    payload: dict[str, Any] = {
+        "n_dims": model.n_dims,
+        "fiducials": list(model.fiducials),
+        "rips": [_rip_to_dict(rip) for rip in model.rips],
+        "segments": [_segment_to_dict(segment) for segment in model.segments],
+    }
+    if model.calibration is not None:
+        payload["calibration"] = {"training_scores": _floats(model.calibration.training_scores),
+                                  "loo_scores": _floats(model.calibration.loo_scores)}
+    return payload
+
+
+def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
+    return {"kind": rip.kind, "fiducials": list(rip.fiducials), "offset": _floats(rip.offset),
+            "K": None if rip.K is None else float(rip.K), "spread": float(rip.spread),
+            "normalised_time": float(rip.normalised_time), "time_spread": float(rip.time_spread)}
+
+
+def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
+    mixture = segment.mixture
+    rows, cols = np.tril_indices(mixture.n_features)
+    return {
+        "start_rip": segment.start_rip, "end_rip": segment.end_rip, "normalisation": segment.kind,
+        "duration": {"mean": float(segment.duration_mean), "std": float(segment.duration_std)},
+        "mixture": {"n_components": mixture.n_components, "weights": _floats(mixture.weights),
+                    "means": [_floats(mean) for mean in mixture.means],
+                    "covariances": [_floats(cov[rows, cols]) for cov in mixture.covariances]},
+    }
+
+
+def _floats(values: Any) -> list[float]:
+    return [float(v) for v in np.asarray(values, dtype=np.float64).ravel()]
+
+
+def payload_digest(payload: Mapping[str, Any]) -> str:
+    """SHA-256 of the numeric payload in a canonical form (sorted keys, shortest float repr)."""
+    canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return "sha256:" + hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+
+
+def dumps_model(model: BehaviourModel) -> str:
+    """The model file's text: objects indented, lists of numbers on one line (compact and diffable)."""
+    return _format(model_to_dict(model), 0) + "\n"
+
+
+def _format(value: Any, depth: int) -> str:
+    pad, inner = "  " * depth, "  " * (depth + 1)
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        items = [f"{inner}{json.dumps(key)}: {_format(item, depth + 1)}" for key, item in value.items()]
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    if isinstance(value, list) and value and any(isinstance(item, (dict, list)) for item in value):
+        if all(isinstance(item, list) and not any(isinstance(x, (dict, list)) for x in item) for item in value):
+            return "[" + ", ".join(_format(item, depth + 1) for item in value) + "]"
+        return "[\n" + ",\n".join(inner + _format(item, depth + 1) for item in value) + "\n" + pad + "]"
+    return json.dumps(value, allow_nan=False)
+
+
+def save_model(path: str | os.PathLike[str], model: BehaviourModel) -> None:
+    """Write the model file atomically."""
+    write_text_atomic(path, dumps_model(model))
+
+
+# ---------------------------------------------------------------------------------------------- load
+
+def load_model(path: str | os.PathLike[str], *, verify: bool = True) -> BehaviourModel:
+    """Read and validate a model file; ModelFileError (naming the file) on any problem."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ModelFileError(f"{path}: {size} bytes is over the model file limit of "
+                                 f"{MAX_FILE_BYTES} bytes; not a ripcli model.")
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError as exc:
+        raise ModelFileError(f"{path}: no such model file.") from exc
+    except IsADirectoryError as exc:
+        raise ModelFileError(f"{path}: is a directory, not a model file.") from exc
+    except PermissionError as exc:
+        raise ModelFileError(f"{path}: cannot read ({exc.strerror}).") from exc
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(f"{path}: not UTF-8 text; not a ripcli model.") from exc
+    return model_from_text(text, source=str(path), verify=verify)
+
+
+def model_from_text(text: str, *, source: str = "<model>", verify: bool = True) -> BehaviourModel:
+    """Parse and validate a model document."""
+    try:
+        document = json.loads(text, parse_constant=_reject_constant)
+    except RecursionError as exc:
+        raise ModelFileError(f"{source}: JSON nested too deeply; not a ripcli model.") from exc
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise ModelFileError(f"{source}: not valid JSON ({exc}).") from exc
+    return model_from_dict(document, source=source, verify=verify)
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not allowed in a model file")
+
+
+def model_from_dict(document: Any, *, source: str = "<model>", verify: bool = True) -> BehaviourModel:
+    """Validate a parsed document and build the model."""
+    reader = _Reader(source)
+    return reader.model(document, verify=verify)
+
+
+class _Reader:
+    """Validation with messages that say where: ``m.json: segments[1].mixture.weights: ...``."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, where: str, problem: str) -> ModelFileError:
+        return ModelFileError(f"{self.source}: {where}: {problem}")
+
+    # -- primitives
+    def obj(self, value: Any, where: str, keys: set[str], required: set[str]) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise self.fail(where, f"expected an object, got {type(value).__name__}.")
+        missing = sorted(required - value.keys())
+        if missing:
+            raise self.fail(where, f"missing {', '.join(missing)}.")
+        unknown = sorted(value.keys() - keys)
+        if unknown:
+            warnings.warn(f"{self.source}: {where}: ignoring unknown field(s) {', '.join(unknown)}.",
+                          RipcliWarning, stacklevel=4)
+        return value
+
+    def number(self, value: Any, where: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(where, f"expected a number, got {type(value).__name__}.")
+        number = float(value)
+        if not math.isfinite(number):
+            raise self.fail(where, f"non-finite number {value}.")
+        if positive and number <= 0:
+            raise self.fail(where, f"must be positive, got {number}.")
+        if nonnegative and number < 0:
+            raise self.fail(where, f"must be non-negative, got {number}.")
+        return number
+
+    def integer(self, value: Any, where: str, low: int, high: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(where, f"expected an integer, got {type(value).__name__}.")
+        if not low <= value <= high:
+            raise self.fail(where, f"must be within {low}..{high}, got {value}.")
+        return value
+
+    def vector(self, value: Any, where: str, length: int) -> np.ndarray:
+        if not isinstance(value, list):
+            raise self.fail(where, f"expected a list of {length} numbers, got {type(value).__name__}.")
+        if len(value) != length:
+            raise self.fail(where, f"expected {length} numbers, got {len(value)}.")
+        return np.array([self.number(v, f"{where}[{i}]") for i, v in enumerate(value)], dtype=np.float64)
+
+    def listing(self, value: Any, where: str, limit: int, *, nonempty: bool = False) -> list[Any]:
+        if not isinstance(value, list):
+            raise self.fail(where, f"expected a list, got {type(value).__name__}.")
+        if len(value) > limit:
+            raise self.fail(where, f"{len(value)} entries is over the limit of {limit}.")
+        if nonempty and not value:
+            raise self.fail(where, "must not be empty.")
+        return value
+
+    def name(self, value: Any, where: str) -> str:
+        if not isinstance(value, str) or not value or len(value) > 256:
+            raise self.fail(where, "expected a non-empty name of at most 256 characters.")
+        return value
+
+    # -- the document
+    def model(self, document: Any, *, verify: bool) -> BehaviourModel:
+        if not isinstance(document, dict) or document.get("format") != FORMAT:
+            raise ModelFileError(f"{self.source}: not a ripcli model (expected \"format\": \"{FORMAT}\").")
+        self.version(document.get("version"))
+        doc = self.obj(document, "model", _TOP_KEYS,
+                       {"format", "version", "name", "n_dims", "fiducials", "rips", "segments"})
+        n_dims = self.integer(doc["n_dims"], "n_dims", 2, 3)
+        units = doc.get("units", "m")
+        if units != "m":
+            raise self.fail("units", f"only metres (\"m\") are supported, got {units!r}.")
+        fiducials = tuple(self.name(v, f"fiducials[{i}]") for i, v in
+                          enumerate(self.listing(doc["fiducials"], "fiducials", MAX_RIPS * 2)))
+        rips = tuple(self.rip(v, f"rips[{i}]", n_dims, set(fiducials))
+                     for i, v in enumerate(self.listing(doc["rips"], "rips", MAX_RIPS)))
+        segments = tuple(self.segment(v, f"segments[{i}]", n_dims, len(rips))
+                         for i, v in enumerate(self.listing(doc["segments"], "segments", MAX_RIPS + 1,
+                                                            nonempty=True)))
+        calibration = self.calibration(doc["calibration"]) if doc.get("calibration") is not None else None
+        provenance = doc.get("provenance", {})
+        if not isinstance(provenance, dict):
+            raise self.fail("provenance", "expected an object.")
+        if verify:
+            self.digest(doc)
+        try:
+            return BehaviourModel(name=self.name(doc["name"], "name"), n_dims=n_dims, fiducials=fiducials,
+                                  rips=rips, segments=segments, calibration=calibration,
+                                  provenance=provenance, units=units)
+        except ValueError as exc:
+            raise self.fail("model", str(exc)) from exc
+
+    def version(self, value: Any) -> None:
+        if not isinstance(value, str) or not _is_version(value):
+            raise ModelFileError(f"{self.source}: version must be \"MAJOR.MINOR\", got {value!r}.")
+        major, minor = (int(part) for part in value.split("."))
+        if major > VERSION[0]:
+            raise ModelFileError(f"{self.source}: model format version {value} is newer than this ripcli "
+                                 f"reads ({VERSION[0]}.{VERSION[1]}); upgrade ripcli.")
+        if major < 1:
+            raise ModelFileError(f"{self.source}: model format version {value} is not supported.")
+        if minor > VERSION[1]:
+            warnings.warn(f"{self.source}: model format {value} is newer than {VERSION[0]}.{VERSION[1]}; "
+                          "fields this ripcli does not know are ignored.", RipcliWarning, stacklevel=4)
+
+    def rip(self, value: Any, where: str, n_dims: int, fiducials: set[str]) -> ModelRip:
+        rip = self.obj(value, where, _RIP_KEYS, {"kind", "fiducials", "offset", "spread", "normalised_time"})
+        kind = rip["kind"]
+        if kind not in (DISPLACEMENT, PAIR):
+            raise self.fail(f"{where}.kind", f"expected {DISPLACEMENT!r} or {PAIR!r}, got {kind!r}.")
+        names = tuple(self.name(v, f"{where}.fiducials[{i}]")
+                      for i, v in enumerate(self.listing(rip["fiducials"], f"{where}.fiducials", 2)))
+        unknown = sorted(set(names) - fiducials)
+        if unknown:
+            raise self.fail(f"{where}.fiducials", f"{', '.join(unknown)} not among the model's fiducials.")
+        k_value = rip.get("K")
+        K = None if k_value is None else self.number(k_value, f"{where}.K")
+        try:
+            return ModelRip(kind=kind, fiducials=names, offset=self.vector(rip["offset"], f"{where}.offset", n_dims),
+                            K=K, spread=self.number(rip["spread"], f"{where}.spread", nonnegative=True),
+                            normalised_time=self.number(rip["normalised_time"], f"{where}.normalised_time"),
+                            time_spread=self.number(rip.get("time_spread", 0.0), f"{where}.time_spread",
+                                                    nonnegative=True))
+        except ValueError as exc:
+            raise self.fail(where, str(exc)) from exc
+
+    def segment(self, value: Any, where: str, n_dims: int, n_rips: int) -> SegmentModel:
+        seg = self.obj(value, where, _SEGMENT_KEYS, _SEGMENT_KEYS)
+        anchors = []
+        for key in ("start_rip", "end_rip"):
+            anchors.append(None if seg[key] is None else self.integer(seg[key], f"{where}.{key}", 0, n_rips - 1))
+        if seg["normalisation"] not in ("full", "translate"):
+            raise self.fail(f"{where}.normalisation", f"expected 'full' or 'translate', got {seg['normalisation']!r}.")
+        duration = self.obj(seg["duration"], f"{where}.duration", {"mean", "std"}, {"mean", "std"})
+        return SegmentModel(
+            start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"],
+            duration_mean=self.number(duration["mean"], f"{where}.duration.mean", positive=True),
+            duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
+            mixture=self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1),
+        )
+
+    def mixture(self, value: Any, where: str, n_features: int) -> GaussianMixture:
+        mix = self.obj(value, where, _MIXTURE_KEYS, {"weights", "means", "covariances"})
+        weights = self.listing(mix["weights"], f"{where}.weights", MAX_COMPONENTS, nonempty=True)
+        k = len(weights)
+        means = self.listing(mix["means"], f"{where}.means", MAX_COMPONENTS)
+        covariances = self.listing(mix["covariances"], f"{where}.covariances", MAX_COMPONENTS)
+        if "n_components" in mix and mix["n_components"] != k:
+            raise self.fail(f"{where}.n_components", f"says {mix['n_components']} but there are {k} weights.")
+        if len(means) != k or len(covariances) != k:
+            raise self.fail(where, f"{k} weights but {len(means)} means and {len(covariances)} covariances.")
+        n_lower = n_features * (n_features + 1) // 2
+        rows, cols = np.tril_indices(n_features)
+        full = np.zeros((k, n_features, n_features))
+        for i, lower in enumerate(covariances):
+            full[i, rows, cols] = self.vector(lower, f"{where}.covariances[{i}]", n_lower)
+            full[i, cols, rows] = full[i, rows, cols]
+        w = np.array([self.number(v, f"{where}.weights[{i}]", nonnegative=True) for i, v in enumerate(weights)])
+        if abs(w.sum() - 1.0) > 1e-6:
+            raise self.fail(f"{where}.weights", f"must sum to 1, got {w.sum():.6g}.")
+        mu = np.array([self.vector(m, f"{where}.means[{i}]", n_features) for i, m in enumerate(means)])
+        for i in range(k):
+            if not np.all(np.linalg.eigvalsh(full[i]) > 0):
+                raise self.fail(f"{where}.covariances[{i}]", "not positive definite.")
+        try:
+            return GaussianMixture(weights=w / w.sum(), means=mu, covariances=full)
+        except ValueError as exc:
+            raise self.fail(where, str(exc)) from exc
+
+    def calibration(self, value: Any) -> Calibration:
+        cal = self.obj(value, "calibration", {"training_scores", "loo_scores"}, {"training_scores", "loo_scores"})
+        scores = []
+        for key in ("training_scores", "loo_scores"):
+            entries = self.listing(cal[key], f"calibration.{key}", MAX_CALIBRATION, nonempty=True)
+            scores.append([self.number(v, f"calibration.{key}[{i}]") for i, v in enumerate(entries)])
+        return Calibration(training_scores=np.array(scores[0]), loo_scores=np.array(scores[1]))
+
+    def digest(self, doc: dict[str, Any]) -> None:
+        stated = doc.get("digest")
+        if stated is None:
+            warnings.warn(f"{self.source}: no digest; cannot check the file for corruption.",
+                          RipcliWarning, stacklevel=4)
+            return
+        payload = {key: doc[key] for key in ("n_dims", "fiducials", "rips", "segments", "calibration")
+                   if key in doc}
+        actual = payload_digest(payload)
+        if stated != actual:
+            raise ModelFileError(f"{self.source}: digest mismatch (file says {str(stated)[:19]}..., content "
+                                 f"gives {actual[:19]}...); the file is corrupted or was edited.")
+
+
+def _is_version(value: str) -> bool:
+    parts = value.split(".")
+    return len(parts) == 2 and all(part.isdigit() and len(part) <= 6 for part in parts)

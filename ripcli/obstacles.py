@@ -1,0 +1,178 @@
+"""Obstacles of a scene as signed-distance shapes, for the collision term of reproduction.
+
+Core module (numpy only). The paper (section 1, 2.2) proposes collision avoidance "in the form of
+something like a potential field" as another cost term of the path optimiser; the potential is built
+on the signed distance of a point to each obstacle: negative inside, zero on the surface, positive
+outside, in metres. Shapes work in 2-D (disc, rectangle) and 3-D (ball, box) alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ripcli.demonstration import FloatArray, frozen_array
+
+
+def _points(points: FloatArray, n_dims: int) -> FloatArray:
+    array = np.asarray(points, dtype=np.float64)
+    if array.ndim == 1:
+        array = array[None, :]
+    if array.ndim != 2 or array.shape[1] != n_dims:
+        raise ValueError(f"points must have shape (n, {n_dims}) for a {n_dims}-D obstacle, "
+                         f"got {array.shape}.")
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Sphere:
+    """A ball (3-D) or disc (2-D).
+
+    centre : ndarray of shape (d,)  m
+    radius : float                  m, >= 0 (0: a point to keep the clearance from)
+    name : str                      how messages name it (e.g. ``obstacles[0]``)
+    """
+
+    centre: FloatArray
+    radius: float
+    name: str = "sphere"
+
+    def __post_init__(self) -> None:
+        centre = frozen_array(self.centre, ndim=1, name="centre")
+        if centre.shape[0] not in (2, 3) or not np.all(np.isfinite(centre)):
+            raise ValueError(f"a sphere's centre must be 2 or 3 finite numbers, got {centre.tolist()}.")
+        if not (np.isfinite(self.radius) and self.radius >= 0):
+            raise ValueError(f"a sphere's radius must be finite and >= 0, got {self.radius}.")
+        object.__setattr__(self, "centre", centre)
+        object.__setattr__(self, "radius", float(self.radius))
+
+    @property
+    def n_dims(self) -> int:
+        return int(self.centre.shape[0])
+
+    @property
+    def label(self) -> str:
+        centre = ", ".join(f"{v:.4g}" for v in self.centre)
+        return f"{self.name} (sphere at ({centre}), radius {self.radius:.4g} m)"
+
+    def signed_distance(self, points: FloatArray) -> FloatArray:
+        """|p - centre| - radius for each point, shape (n,), m."""
+        p = _points(points, self.n_dims)
+        return np.linalg.norm(p - self.centre, axis=1) - self.radius
+
+
+@dataclass(frozen=True, eq=False)
+class Box:
+    """An axis-aligned box (3-D) or rectangle (2-D).
+
+    min, max : ndarray of shape (d,)  m, the corners with the smallest / largest coordinates (the
+                                      scene file's names), min <= max on every axis
+    name : str                        how messages name it
+    """
+
+    min: FloatArray
+    max: FloatArray
+    name: str = "box"
+
+    def __post_init__(self) -> None:
+        low = frozen_array(self.min, ndim=1, name="min")
+        high = frozen_array(self.max, ndim=1, name="max")
+        if low.shape != high.shape or low.shape[0] not in (2, 3):
+            raise ValueError(f"a box's corners must both have 2 or 3 numbers, got {low.tolist()} and "
+                             f"{high.tolist()}.")
+        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(high >= low)):
+            raise ValueError(f"a box needs finite corners with min <= max on every axis, got min "
+                             f"{low.tolist()} and max {high.tolist()}.")
+        object.__setattr__(self, "min", low)
+        object.__setattr__(self, "max", high)
+
+    @property
+    def n_dims(self) -> int:
+        return int(self.min.shape[0])
+
+    @property
+    def label(self) -> str:
+        low = ", ".join(f"{v:.4g}" for v in self.min)
+        high = ", ".join(f"{v:.4g}" for v in self.max)
+        return f"{self.name} (box from ({low}) to ({high}))"
+
+    def signed_distance(self, points: FloatArray) -> FloatArray:
+        """Exact Euclidean signed distance to the box surface, shape (n,), m.
+
+        With q = |p - centre| - half-size per axis: outside, |max(q, 0)|; inside, max_i q_i (< 0).
+        """
+        p = _points(points, self.n_dims)
+        centre = 0.5 * (self.min + self.max)
+        q = np.abs(p - centre) - 0.5 * (self.max - self.min)
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        inside = np.minimum(q.max(axis=1), 0.0)
+        return outside + inside
+
+
+Obstacle = Sphere | Box
+
+
+def as_obstacles(items: Sequence[object]) -> tuple[Obstacle, ...]:
+    """Sphere/Box values from anything shaped like them (``centre`` + ``radius``, or ``min`` + ``max``).
+
+    Unnamed shapes are named by position, ``obstacles[i]``, as in the scene file.
+    """
+    result: list[Obstacle] = []
+    for i, item in enumerate(items):
+        if isinstance(item, Sphere | Box):
+            result.append(item)
+        elif hasattr(item, "centre") and hasattr(item, "radius"):
+            result.append(Sphere(item.centre, item.radius, name=getattr(item, "name", f"obstacles[{i}]")))
+        elif hasattr(item, "min") and hasattr(item, "max"):
+            result.append(Box(item.min, item.max, name=getattr(item, "name", f"obstacles[{i}]")))
+        else:
+            raise TypeError(f"obstacles[{i}] is neither a sphere nor a box: {item!r}")
+    return tuple(result)
+
+
+@dataclass(frozen=True, eq=False)
+class ObstacleField:
+    """Several obstacles stacked for vectorised signed distances (the reproduction cost's hot loop).
+
+    sphere_centres : (S, d) m;  sphere_radii : (S,) m;  box_centres, box_halves : (B, d) m
+    obstacles : the original shapes in order spheres then boxes (for messages)
+    """
+
+    sphere_centres: FloatArray
+    sphere_radii: FloatArray
+    box_centres: FloatArray
+    box_halves: FloatArray
+    obstacles: tuple[Obstacle, ...]
+
+    @classmethod
+    def of(cls, obstacles: Sequence[Obstacle], n_dims: int) -> ObstacleField:
+        """Stack ``obstacles`` (all ``n_dims``-D; ValueError naming the first that is not)."""
+        for obstacle in obstacles:
+            if obstacle.n_dims != n_dims:
+                raise ValueError(f"{obstacle.label} is {obstacle.n_dims}-D but the scene is {n_dims}-D.")
+        spheres = [o for o in obstacles if isinstance(o, Sphere)]
+        boxes = [o for o in obstacles if isinstance(o, Box)]
+        centres = np.array([s.centre for s in spheres]).reshape(-1, n_dims)
+        radii = np.array([s.radius for s in spheres], dtype=np.float64)
+        box_centres = np.array([0.5 * (b.min + b.max) for b in boxes]).reshape(-1, n_dims)
+        box_halves = np.array([0.5 * (b.max - b.min) for b in boxes]).reshape(-1, n_dims)
+        return cls(centres, radii, box_centres, box_halves, (*spheres, *boxes))
+
+    def __len__(self) -> int:
+        return len(self.obstacles)
+
+    def signed_distances(self, points: FloatArray) -> FloatArray:
+        """Signed distance of each point (n, d) to each obstacle, shape (n, n_obstacles), m."""
+        parts = []
+        if len(self.sphere_radii):
+            offsets = points[:, None, :] - self.sphere_centres[None, :, :]
+            parts.append(np.sqrt(np.einsum("nsd,nsd->ns", offsets, offsets)) - self.sphere_radii)
+        if len(self.box_centres):
+            q = np.abs(points[:, None, :] - self.box_centres[None, :, :]) - self.box_halves
+            outside = np.sqrt(np.einsum("nbd,nbd->nb", np.maximum(q, 0.0), np.maximum(q, 0.0)))
+            parts.append(outside + np.minimum(q.max(axis=2), 0.0))
+        if not parts:
+            return np.zeros((len(points), 0))
+        return np.concatenate(parts, axis=1)

@@ -1,0 +1,149 @@
+"""The library's front door: the same steps the CLI runs, for Python users.
+
+Core module (no files, no printing): ``characterise`` turns demonstrations into a BehaviourModel
+(section 2.1); reproduction and recognition live in their own modules.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ripcli import __version__, rips
+from ripcli.demonstration import Demonstration
+from ripcli.errors import DataError
+from ripcli.gmm import MixtureFit, fit_mixture
+from ripcli.model import BehaviourModel, ModelRip, SegmentModel
+from ripcli.segmentation import Segment, segment_demonstrations, segment_samples
+
+MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
+
+
+@dataclass(frozen=True)
+class CharacteriseConfig:
+    """Parameters of section 2.1 (defaults: the paper's section 3 where it gives them)."""
+
+    rip_threshold: float = rips.DEFAULT_THRESHOLD_FRACTION  # fraction of the workspace diagonal (spread)
+    iterations: int = 45          # outer split/merge iterations (paper: 45)
+    em_iterations: int = 500      # EM iterations per outer iteration (paper: 500)
+    samples_per_segment: int = 100  # resampled points per demonstration and segment
+    templates: tuple[str, ...] = ("displacement", "pair")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
+                "em_iterations": self.em_iterations, "samples_per_segment": self.samples_per_segment,
+                "templates": list(self.templates)}
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What a callback hears: the stage, and how far it is."""
+
+    stage: str        # "rips", "segment"
+    done: int
+    total: int
+    detail: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class Characterisation:
+    """Everything characterise found: the model, and the audit trail behind it."""
+
+    model: BehaviourModel
+    candidates: tuple[rips.RelationalInterestPoint, ...]
+    verdicts: tuple[rips.RipVerdict, ...]
+    kept: tuple[rips.RelationalInterestPoint, ...]
+    segments: tuple[Segment, ...]
+    fits: tuple[MixtureFit, ...]
+    threshold: float = 0.0  # m^2, the RIP variance threshold used
+    provenance: Mapping[str, Any] = field(default_factory=dict)
+
+
+def check_demonstrations(demos: Sequence[Demonstration], names: Sequence[str] | None = None) -> None:
+    """Two or more demonstrations of one kind: same dimensions, same fiducial names."""
+    names = list(names) if names is not None else [f"demonstration {i}" for i in range(len(demos))]
+    if len(demos) < 2:
+        raise DataError(f"characterise needs at least 2 demonstrations, got {len(demos)}.")
+    dims = {demo.n_dims for demo in demos}
+    if len(dims) > 1:
+        listing = ", ".join(f"{name}: {demo.n_dims}-D" for name, demo in zip(names, demos, strict=True))
+        raise DataError(f"demonstrations differ in dimensions ({listing}).")
+    reference = set(demos[0].fiducials)
+    for name, demo in zip(names[1:], demos[1:], strict=True):
+        theirs = set(demo.fiducials)
+        if theirs != reference:
+            missing = sorted(reference - theirs)
+            extra = sorted(theirs - reference)
+            parts = ([f"missing {', '.join(missing)}"] if missing else []) + (
+                [f"has extra {', '.join(extra)}"] if extra else [])
+            raise DataError(f"{name}: fiducials differ from {names[0]} ({'; '.join(parts)}).")
+
+
+def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = CharacteriseConfig(), *,
+                 rng: np.random.Generator, name: str = "behaviour", names: Sequence[str] | None = None,
+                 provenance: Mapping[str, Any] | None = None,
+                 callback: Callable[[Progress], None] | None = None) -> Characterisation:
+    """Section 2.1 end to end: RIPs (2.1.1), culling (2.1.2), segments (2.1.3), mixtures (2.1.4)."""
+    check_demonstrations(demos, names)
+    notify = callback or (lambda progress: None)
+    notify(Progress("rips", 0, 1, "searching"))
+    candidates = tuple(rips.extract_rips(demos, threshold_fraction=config.rip_threshold,
+                                         kinds=config.templates))
+    culled = rips.cull_rips(candidates)
+    notify(Progress("rips", 1, 1, f"{len(culled.kept)} kept of {len(candidates)}"))
+    if not culled.kept:
+        raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
+                        "the demonstrations share no precise moment at that tolerance (try a larger value).")
+    rip_indices = np.array([rip.sample_indices for rip in culled.kept])
+    segments = segment_demonstrations(demos, rip_indices)
+    seeds = rng.integers(0, 2**63 - 1, size=len(segments))
+    fits = []
+    for i, segment in enumerate(segments):
+        notify(Progress("segment", i, len(segments), _segment_label(segment, culled.kept)))
+        fits.append(fit_segment(segment, config, np.random.default_rng(seeds[i]), i, culled.kept))
+    notify(Progress("segment", len(segments), len(segments)))
+    model = BehaviourModel(
+        name=name, n_dims=demos[0].n_dims, fiducials=tuple(sorted(demos[0].fiducials)),
+        rips=tuple(model_rip(rip) for rip in culled.kept),
+        segments=tuple(segment_model(segment, fit) for segment, fit in zip(segments, fits, strict=True)),
+        provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
+    )
+    return Characterisation(model=model, candidates=candidates, verdicts=tuple(culled.verdicts),
+                            kept=tuple(culled.kept), segments=segments, fits=tuple(fits),
+                            threshold=rips.rip_threshold(demos, config.rip_threshold),
+                            provenance=model.provenance)
+
+
+def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, index: int = 0,
+                kept: Sequence[rips.RelationalInterestPoint] = ()) -> MixtureFit:
+    """The split/merge EM of section 2.1.4 on one segment's resampled pieces."""
+    samples = segment_samples(segment, config.samples_per_segment)
+    if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
+        raise DataError(f"segment {index} ({_segment_label(segment, kept)}) is too short to fit: "
+                        f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
+    return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations)
+
+
+def model_rip(rip: rips.RelationalInterestPoint) -> ModelRip:
+    """The model's copy of a kept RIP: no per-demonstration data."""
+    return ModelRip(kind=rip.kind, fiducials=tuple(rip.fiducials), offset=rip.offset, K=rip.K,
+                    spread=float(rip.spread), normalised_time=float(np.mean(rip.normalised_times)),
+                    time_spread=float(np.std(rip.normalised_times)))
+
+
+def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:
+    durations = segment.durations
+    return SegmentModel(start_rip=segment.start_rip, end_rip=segment.end_rip, kind=segment.kind,
+                        duration_mean=float(durations.mean()), duration_std=float(durations.std()),
+                        mixture=fit.mixture)
+
+
+def _segment_label(segment: Segment, kept: Sequence[rips.RelationalInterestPoint]) -> str:
+    def anchor(index: int | None, default: str) -> str:
+        if index is None:
+            return default
+        return f"RIP {index}" + (f" ({'/'.join(kept[index].fiducials)})" if index < len(kept) else "")
+    return f"{anchor(segment.start_rip, 'trace start')} -> {anchor(segment.end_rip, 'trace end')}"

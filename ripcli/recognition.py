@@ -1,0 +1,563 @@
+r"""Behaviour recognition: how well a behaviour model explains a new log (paper sections 1, 2 and 4).
+
+Core module (numpy only). The paper says the model "can also be used in behaviour recognition" and
+stops there; this module is our reading of it, in four steps:
+
+1. ``place_rips``: put the model's RIPs in the log's scene at every sample time (section 2.2.1,
+   ``ModelRip.locate``), since fiducials may move during a log (eq. 3).
+2. ``match_rips``: find where the trace passes the RIPs in the model's order -- a dynamic programme
+   over sample indices that minimises the summed negative log-likelihood of the matches (an isotropic
+   Gaussian of each RIP's spread, plus a weak prior on the normalised time of section 2.1.2).
+3. ``score_demonstration``: cut the trace at the matched samples, normalise every piece exactly as
+   characterise does (section 2.1.3, ``normalisation_between``) and score every sample under its
+   segment's mixture over (t, normalised space) (eq. 6), plus each RIP's own likelihood.
+4. ``calibrate`` / ``default_threshold`` / ``recognise_log``: a threshold per model from
+   leave-one-out scores of its training demonstrations, and a decision among several models.
+
+The headline score is
+
+    log_likelihood = <log G_s(t_i, p_n,i)>_samples + <log N(x_r | rip_r, s_r^2 / d I)>_RIPs
+
+where <.>_samples is a time-weighted mean over the samples of every segment (trapezoid weights, so it
+is the plain per-sample mean for a uniformly sampled log and does not depend on the log's length or
+rate), each sample's log-density floored at log(1e-16) (the paper's reproduction threshold L, so one
+glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs. The RIP term gets as much weight as
+the whole trace because RIPs are what "must be reproduced faithfully" (section 2.1.1): a trace that
+misses the ink cup must fail even if its shape between the RIPs looks right.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ripcli.demonstration import Demonstration, FloatArray, frozen_array
+from ripcli.errors import DataError
+from ripcli.gmm import GaussianMixture, log_density
+from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.segmentation import TRANSLATE, Normalisation, Segment, normalisation_between
+
+SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The RIP search keeps the tuple
+#                             of least variance, so a kept spread from 2-5 demonstrations is optimistic
+#                             (0.1-0.5 mm for milestones drawn with 0.9 mm RMS), and chance alignments
+#                             of loose via points pass as RIPs; held-out demonstrations miss those by
+#                             up to ~15 mm, wrong behaviours miss real RIPs by 60-150 mm.
+TIME_SPREAD_FLOOR = 0.03    # normalised time: the order prior never pins a RIP tighter than 3 % of the log
+LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
+MIN_ANCHOR_DISTANCE = 1e-9  # m: a FULL piece whose anchors coincide cannot be rotated; it is translated
+
+MISSED_SPREADS = 4.0        # a RIP matched further than this many spreads away is reported as missed
+MATCH_CAP_SPREADS = 8.0     # beyond this the matcher treats a RIP as missed, wherever it is placed
+ORDER_SLACK = 0.25          # normalised time a RIP may drift before "reached late/early" is reported
+DURATION_RATIO = 2.0        # a piece this many times longer or shorter than trained is reported
+OFF_MODEL_FRACTION = 0.9    # a segment with this share of samples at the density floor is reported
+MAX_ORDER_REASONS = 3       # order inversions listed (a reversed log has one per pair of RIPs)
+
+THRESHOLD_MARGIN = 3.0      # threshold = min(LOO) - THRESHOLD_MARGIN * scale
+SCALE_FLOOR = 2.0           # nats/sample: the smallest LOO spread trusted (2-5 demonstrations estimate it
+#                             poorly; held-out line drawings spread by 2-5 nats/sample)
+
+
+# ------------------------------------------------------------------------------------------- values
+
+@dataclass(frozen=True, eq=False)
+class RipMatch:
+    """Where the trace passes one RIP, in the model's order.
+
+    rip : int                index into model.rips
+    sample : int             index of the matched sample in the log
+    time : float             s, where the trace passes closest to the RIP within half a sample of it
+    normalised_time : float  time / log duration (section 2.1.2's measure)
+    distance : float         m, from the trace at ``time`` to the RIP's position
+    spreads : float          distance / max(spread, SPREAD_FLOOR)
+    log_likelihood : float   log N(x | rip, s^2/d I), s = max(spread, SPREAD_FLOOR); x in m
+    """
+
+    rip: int
+    sample: int
+    time: float
+    normalised_time: float
+    distance: float
+    spreads: float
+    log_likelihood: float
+
+
+@dataclass(frozen=True, eq=False)
+class Score:
+    """How well one model explains one log.
+
+    log_likelihood : float           the headline (module docstring): per-sample segment mean + per-RIP mean
+    sample_log_likelihood : float    the segment term alone, time-weighted mean over samples
+    rip_log_likelihood : float       the RIP term alone, mean over RIPs (0.0 for a model without RIPs)
+    segment_scores : ndarray (n_segments,)     time-weighted mean log-density of each segment's samples
+    segment_durations : ndarray (n_segments,)  s, duration of each matched piece
+    segment_off_model : ndarray (n_segments,)  share of each piece's samples below the density floor
+    rip_matches : tuple of RipMatch, one per RIP in model order
+    n_samples : int                  samples in the log
+    diagnosis : tuple of str         human reasons the log departs from the model, worst first
+    """
+
+    log_likelihood: float
+    sample_log_likelihood: float
+    rip_log_likelihood: float
+    segment_scores: FloatArray
+    segment_durations: FloatArray
+    segment_off_model: FloatArray
+    rip_matches: tuple[RipMatch, ...]
+    n_samples: int
+    diagnosis: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "segment_scores", frozen_array(self.segment_scores, ndim=1,
+                                                                 name="segment_scores"))
+        for name in ("segment_durations", "segment_off_model"):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), ndim=1, name=name))
+        object.__setattr__(self, "rip_matches", tuple(self.rip_matches))
+        object.__setattr__(self, "diagnosis", tuple(self.diagnosis))
+
+
+@dataclass(frozen=True, eq=False)
+class ModelResult:
+    """One model's verdict on one log.
+
+    model_index : int      position of the model in the list given to ``recognise_log``
+    model_name : str
+    score : Score
+    threshold : float      nats/sample: recognised when score.log_likelihood >= threshold
+    scale : float          nats/sample: the model's LOO spread (floored), the unit of ``margin``
+    margin : float         (log_likelihood - threshold) / scale; comparable between models
+    recognised : bool
+    """
+
+    model_index: int
+    model_name: str
+    score: Score
+    threshold: float
+    scale: float
+    margin: float
+    recognised: bool
+
+
+@dataclass(frozen=True, eq=False)
+class Decision:
+    """Which model, if any, explains a log.
+
+    results : tuple of ModelResult, best first (largest margin)
+    winner : index into ``results``' models (ModelResult.model_index) or None when no model clears
+             its threshold
+    label : the winning model's name, or "unknown"
+    reason : one line saying why
+    """
+
+    results: tuple[ModelResult, ...]
+    winner: int | None
+    label: str
+    reason: str
+
+
+# ------------------------------------------------------------------------------------- RIP matching
+
+def check_log(model: BehaviourModel, demo: Demonstration) -> None:
+    """DataError unless the log has the model's dimensions, every fiducial it needs, and enough samples."""
+    if demo.n_dims != model.n_dims:
+        raise DataError(f"log is {demo.n_dims}-D but model {model.name!r} is {model.n_dims}-D; "
+                        "score it against a model learnt from logs of the same kind.")
+    missing = [name for name in model.required_fiducials if name not in demo.fiducials]
+    if missing:
+        found = ", ".join(sorted(demo.fiducials)) or "none"
+        raise DataError(f"log lacks fiducial(s) {', '.join(missing)} that model {model.name!r} needs; "
+                        f"found {found} (record the scene with every object the model names).")
+    if demo.n_samples < len(model.rips):
+        raise DataError(f"log has {demo.n_samples} samples, fewer than model {model.name!r}'s "
+                        f"{len(model.rips)} RIPs; it cannot pass them in order.")
+
+
+def place_rips(model: BehaviourModel, demo: Demonstration) -> FloatArray:
+    """Each RIP's position at each sample time, shape (n_rips, n_samples, d), in m (section 2.2.1).
+
+    Fiducial tracks are piecewise constant, so each RIP is located once per change of its fiducials
+    (an "epoch") and the samples index into those positions.
+    """
+    check_log(model, demo)
+    placed = np.empty((len(model.rips), demo.n_samples, demo.n_dims))
+    for r, rip in enumerate(model.rips):
+        tracks = [demo.fiducials[name] for name in rip.fiducials]
+        epochs = np.unique(np.concatenate([track.times for track in tracks]))
+        located = np.array([rip.locate({name: track.at(np.array([t]))[0]
+                                        for name, track in zip(rip.fiducials, tracks, strict=True)})
+                            for t in epochs])
+        index = np.clip(np.searchsorted(epochs, demo.times, side="right") - 1, 0, len(epochs) - 1)
+        placed[r] = located[index]
+    return placed
+
+
+def effective_spread(rip: ModelRip) -> float:
+    """m, the spread a RIP is scored with: its own, or SPREAD_FLOOR if tighter."""
+    return max(float(rip.spread), SPREAD_FLOOR)
+
+
+def rip_log_density(distance: FloatArray, spread: float, n_dims: int) -> FloatArray:
+    r"""log N(x | rip, (s^2 / d) I) from the distance |x - rip|, so that E|x - rip|^2 = s^2 (eq. 5)."""
+    variance = spread**2 / n_dims
+    return -0.5 * n_dims * np.log(2.0 * np.pi * variance) - 0.5 * np.asarray(distance) ** 2 / variance
+
+
+def match_costs(model: BehaviourModel, demo: Demonstration,
+                placed: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """Cost of matching each RIP at each sample, and the distances, both shape (n_rips, n_samples).
+
+    cost = softmin(d/2 (|x_i - rip_r(t_i)| / s_r)^2, d/2 MATCH_CAP_SPREADS^2)
+           + 1/2 ((t_i / T - nt_r) / max(ts_r, TIME_SPREAD_FLOOR))^2
+
+    The first term is -log N(x_i | rip_r, s_r^2/d I) up to a constant, mixed with a flat "missed" outcome
+    (softmin(a, b) = -log(e^-a + e^-b)): a RIP the trace never comes near costs the same everywhere, so
+    it cannot drag the RIPs after it out of place. The second is a weak prior from the RIP's normalised
+    time (section 2.1.2) that breaks near-ties between passes of the same place and places missed RIPs.
+    """
+    placed = place_rips(model, demo) if placed is None else placed
+    distances = np.linalg.norm(demo.positions[None, :, :] - placed, axis=2)
+    tau = demo.times / demo.duration
+    cap = 0.5 * demo.n_dims * MATCH_CAP_SPREADS**2
+    costs = np.empty_like(distances)
+    for r, rip in enumerate(model.rips):
+        spatial = 0.5 * demo.n_dims * (distances[r] / effective_spread(rip)) ** 2
+        time_spread = max(float(rip.time_spread), TIME_SPREAD_FLOOR)
+        costs[r] = -np.logaddexp(-spatial, -cap) + 0.5 * ((tau - rip.normalised_time) / time_spread) ** 2
+    return costs, distances
+
+
+def ordered_assignment(costs: FloatArray) -> tuple[np.ndarray, float]:
+    """Strictly increasing indices i_0 < i_1 < ... minimising sum_r costs[r, i_r]; O(n_rips * n).
+
+    F_0 = costs_0 and F_r(i) = costs_r(i) + min_{j < i} F_{r-1}(j); the running minimum and its argmin
+    are kept per row so the optimum is traced back without a second pass over the costs.
+    Returns (indices, total cost). costs : (n_rips, n) with n >= n_rips.
+    """
+    costs = np.asarray(costs, dtype=np.float64)
+    n_rips, n = costs.shape
+    if n_rips == 0:
+        return np.zeros(0, dtype=np.int64), 0.0
+    if n < n_rips:
+        raise ValueError(f"cannot place {n_rips} RIPs at strictly increasing indices among {n} samples.")
+    positions = np.arange(n)
+    best_before = np.empty((n_rips, n), dtype=np.int64)  # argmin_{j <= i} F_r(j)
+    total = costs[0].copy()
+    for r in range(1, n_rips + 1):
+        prefix_min = np.minimum.accumulate(total)
+        best_before[r - 1] = np.maximum.accumulate(np.where(total == prefix_min, positions, 0))
+        if r == n_rips:
+            break
+        shifted = np.full(n, np.inf)
+        shifted[1:] = prefix_min[:-1]  # strictly earlier
+        total = costs[r] + shifted
+    indices = np.empty(n_rips, dtype=np.int64)
+    indices[-1] = best_before[-1][-1]
+    for r in range(n_rips - 2, -1, -1):
+        indices[r] = best_before[r][indices[r + 1] - 1]
+    return indices, float(costs[np.arange(n_rips), indices].sum())
+
+
+def match_rips(model: BehaviourModel, demo: Demonstration) -> np.ndarray:
+    """Sample index where the trace passes each RIP, shape (n_rips,), strictly increasing (model order)."""
+    costs, _ = match_costs(model, demo)
+    return ordered_assignment(costs)[0]
+
+
+# ------------------------------------------------------------------------------------------ scoring
+
+def piece_normalisation(segment: SegmentModel, start: FloatArray | None,
+                        end: FloatArray | None) -> Normalisation:
+    """The section 2.1.3 map of one piece, exactly as ripcli.segmentation builds it for the segment's kind.
+
+    TRANSLATE is anchored at the start sample, or the end sample when the segment has no start RIP.
+    """
+    if segment.kind == TRANSLATE:
+        return normalisation_between(start if start is not None else end, None)
+    if np.linalg.norm(np.asarray(end) - np.asarray(start)) < MIN_ANCHOR_DISTANCE:
+        return normalisation_between(start, None)  # coincident anchors: nothing to rotate onto
+    return normalisation_between(start, end, min_length=0.0)
+
+
+def trapezoid_weights(times: FloatArray) -> FloatArray:
+    """s, each sample's share of the piece's duration; uniform if the piece is a single sample."""
+    if len(times) < 2:
+        return np.ones(len(times))
+    gaps = np.diff(times)
+    weights = np.zeros(len(times))
+    weights[:-1] += gaps / 2
+    weights[1:] += gaps / 2
+    return weights
+
+
+def refine_matches(demo: Demonstration, placed: FloatArray,
+                   matched: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """Sub-sample anchors: where the trace passes closest to each RIP near its matched sample.
+
+    The closest point of the polyline within half a sample of the match, as a fractional sample index
+    u (shape (n_rips,)), with its distance to the RIP in m. Anchoring the pieces there instead of at
+    the sample makes the cut, and so the normalisation, independent of the log's rate: a one-sample
+    shift of an anchor at 100 Hz moves it ~1 mm, enough to change a segment's score by tens of nats
+    under a mixture whose components are a fraction of a millimetre wide.
+    Half a sample each way keeps the anchors in model order (the matches are strictly increasing).
+    """
+    u = np.asarray(matched, dtype=np.float64).copy()
+    distances = np.empty(len(u))
+    last = demo.n_samples - 1
+    for r, i in enumerate(np.asarray(matched, dtype=np.int64)):
+        target = placed[r, i]
+        best_u = float(i)
+        best = float(np.linalg.norm(demo.positions[i] - target))
+        for neighbour in (i - 1, i + 1):
+            if not 0 <= neighbour <= last:
+                continue
+            step = demo.positions[neighbour] - demo.positions[i]
+            length2 = float(step @ step)
+            if length2 == 0.0:
+                continue
+            fraction = float(np.clip((target - demo.positions[i]) @ step / length2, 0.0, 0.5))
+            distance = float(np.linalg.norm(demo.positions[i] + fraction * step - target))
+            if distance < best:
+                best, best_u = distance, i + fraction * (neighbour - i)
+        u[r], distances[r] = best_u, best
+    return u, distances
+
+
+def interpolate(demo: Demonstration, u: float) -> tuple[float, FloatArray]:
+    """Time (s) and position (d,) m at fractional sample index u, linear between samples."""
+    i = min(int(np.floor(u)), demo.n_samples - 2)
+    fraction = u - i
+    time = demo.times[i] + fraction * (demo.times[i + 1] - demo.times[i])
+    return float(time), demo.positions[i] + fraction * (demo.positions[i + 1] - demo.positions[i])
+
+
+def segment_rows(model: BehaviourModel, demo: Demonstration, anchors: FloatArray) -> list[FloatArray]:
+    """Each segment's piece of the log as rows (t [s], normalised position), shape (n_piece, 1 + d).
+
+    anchors : (n_rips,) sample index of each RIP in the log, fractional allowed (``refine_matches``).
+    A piece runs from its start anchor to its end anchor (the trace's first / last sample when the
+    segment has no start / end RIP): the interpolated anchor points plus the samples strictly
+    between them. With integer anchors these are exactly the pieces characterise cuts (section
+    2.1.3), normalised by the same rule: the anchors are the trace's own points, not the RIPs'
+    nominal positions.
+    """
+    anchors = np.asarray(anchors, dtype=np.float64)
+    rows = []
+    for segment in model.segments:
+        u_start = 0.0 if segment.start_rip is None else float(anchors[segment.start_rip])
+        u_end = float(demo.n_samples - 1) if segment.end_rip is None else float(anchors[segment.end_rip])
+        t_start, p_start = interpolate(demo, u_start)
+        t_end, p_end = interpolate(demo, u_end)
+        inside = np.arange(int(np.floor(u_start)) + 1, int(np.ceil(u_end)))
+        if u_end > u_start:
+            times = np.concatenate([[t_start], demo.times[inside], [t_end]])
+            points = np.vstack([p_start, demo.positions[inside], p_end])
+        else:  # a piece of no duration (a RIP on the first or last sample)
+            times, points = np.array([t_start]), p_start[None, :]
+        norm = piece_normalisation(segment, p_start if segment.start_rip is not None else None,
+                                   p_end if segment.end_rip is not None else None)
+        rows.append(np.column_stack([times - t_start, norm.apply(points)]))
+    return rows
+
+
+def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
+    """Score a log under a model: match RIPs, cut, normalise (2.1.3), and evaluate eq. 6 per sample.
+
+    One log_density call per segment: the cost is O(n_samples * n_components) per model.
+    """
+    placed = place_rips(model, demo)
+    costs, distances = match_costs(model, demo, placed)
+    matched, _ = ordered_assignment(costs)
+    anchors, anchor_distances = refine_matches(demo, placed, matched)
+    rip_matches = tuple(_rip_match(model, demo, r, int(matched[r]), float(anchors[r]),
+                                   float(anchor_distances[r])) for r in range(len(matched)))
+
+    n_segments = len(model.segments)
+    segment_scores, durations, off_model = np.empty(n_segments), np.empty(n_segments), np.empty(n_segments)
+    weighted_sum, weight_total = 0.0, 0.0
+    for s, (segment, rows) in enumerate(zip(model.segments, segment_rows(model, demo, anchors), strict=True)):
+        raw = log_density(rows, segment.mixture)
+        values = np.maximum(raw, LOG_DENSITY_FLOOR)
+        weights = trapezoid_weights(rows[:, 0])
+        segment_scores[s] = weights @ values / weights.sum()
+        durations[s] = rows[-1, 0]
+        off_model[s] = np.mean(raw <= LOG_DENSITY_FLOOR)
+        weighted_sum += float(weights @ values)
+        weight_total += float(weights.sum())
+
+    sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
+    rip_term = float(np.mean([m.log_likelihood for m in rip_matches])) if rip_matches else 0.0
+    return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
+                 rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
+                 segment_off_model=off_model, rip_matches=rip_matches, n_samples=demo.n_samples,
+                 diagnosis=diagnose(model, demo, distances, rip_matches, off_model, durations))
+
+
+def _rip_match(model: BehaviourModel, demo: Demonstration, r: int, sample: int, u: float,
+               distance: float) -> RipMatch:
+    spread = effective_spread(model.rips[r])
+    time = interpolate(demo, u)[0]
+    return RipMatch(rip=r, sample=sample, time=time, normalised_time=time / demo.duration, distance=distance,
+                    spreads=distance / spread,
+                    log_likelihood=float(rip_log_density(distance, spread, demo.n_dims)))
+
+
+# ---------------------------------------------------------------------------------------- diagnosis
+
+def rip_name(model: BehaviourModel, r: int) -> str:
+    """``RIP 1 (ink_cup)``: the index users see in ``ripcli inspect`` plus the fiducial(s)."""
+    return f"RIP {r} ({model.rips[r].label})"
+
+
+def segment_name(model: BehaviourModel, s: int) -> str:
+    segment = model.segments[s]
+    start = "trace start" if segment.start_rip is None else f"RIP {segment.start_rip}"
+    end = "trace end" if segment.end_rip is None else f"RIP {segment.end_rip}"
+    return f"segment {s} ({start} -> {end})"
+
+
+def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, matches: Sequence[RipMatch],
+             off_model: FloatArray, durations: FloatArray) -> tuple[str, ...]:
+    """Human reasons a log departs from the model, worst first.
+
+    Order of severity: steps out of order (the root cause of the misses that follow: a RIP missed in
+    the model's order that the trace passes at another time); missed RIPs, most spreads first;
+    segments mostly off their mixture; segments of a very different duration.
+    """
+    reasons: list[str] = []
+    n_rips = len(model.rips)
+    spreads = np.array([effective_spread(rip) for rip in model.rips])
+    # Where the trace comes closest to each RIP ignoring order. A RIP missed in the model's order but
+    # passed closely out of order says "wrong order", not "never went there".
+    nearest = np.argmin(distances, axis=1) if n_rips else np.zeros(0, dtype=np.int64)
+    closest = distances[np.arange(n_rips), nearest]
+    hit = [m.spreads <= MISSED_SPREADS for m in matches]
+    out_of_order = {r for r in range(n_rips) if not hit[r] and closest[r] / spreads[r] <= MISSED_SPREADS}
+    visit = {r: (matches[r].sample if hit[r] else int(nearest[r])) for r in range(n_rips)
+             if hit[r] or r in out_of_order}
+    inversions = [(a, b) for a in visit for b in visit
+                  if a < b and visit[a] > visit[b] and (a in out_of_order or b in out_of_order)]
+    for a, b in inversions[:MAX_ORDER_REASONS]:
+        reasons.append(f"steps out of order: passes {rip_name(model, b)} at {demo.times[visit[b]]:.2f} s "
+                       f"before {rip_name(model, a)} at {demo.times[visit[a]]:.2f} s")
+    for m in sorted((m for m in matches if m.spreads > MISSED_SPREADS), key=lambda m: -m.spreads):
+        if closest[m.rip] / spreads[m.rip] > MISSED_SPREADS:
+            reasons.append(f"missed {rip_name(model, m.rip)} by {closest[m.rip] * 1000:.0f} mm = "
+                           f"{closest[m.rip] / spreads[m.rip]:.0f} spreads (the trace's closest approach)")
+        else:
+            reasons.append(f"missed {rip_name(model, m.rip)} in the model's order by "
+                           f"{m.distance * 1000:.0f} mm = {m.spreads:.0f} spreads (passes within "
+                           f"{closest[m.rip] * 1000:.0f} mm at {demo.times[nearest[m.rip]]:.2f} s, "
+                           "out of order)")
+    for m in matches:
+        expected = model.rips[m.rip].normalised_time
+        if m.spreads <= MISSED_SPREADS and abs(m.normalised_time - expected) > ORDER_SLACK:
+            reasons.append(f"reached {rip_name(model, m.rip)} at {m.normalised_time:.0%} of the log; "
+                           f"the model expects {expected:.0%}")
+    for fraction, s in sorted(zip(off_model, range(len(off_model)), strict=True), reverse=True):
+        if fraction >= OFF_MODEL_FRACTION:
+            reasons.append(f"{segment_name(model, s)}: {fraction:.0%} of its samples lie off the mixture "
+                           f"(density below {np.exp(LOG_DENSITY_FLOOR):.0e})")
+    for s, (segment, duration) in enumerate(zip(model.segments, durations, strict=True)):
+        if not segment.duration_mean / DURATION_RATIO <= duration <= segment.duration_mean * DURATION_RATIO:
+            reasons.append(f"{segment_name(model, s)} lasted {duration:.2f} s; trained "
+                           f"{segment.duration_mean:.2f} ± {segment.duration_std:.2f} s")
+    return tuple(reasons)
+
+
+# -------------------------------------------------------------------------------------- calibration
+
+def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
+              refit: Callable[[Segment, int], GaussianMixture]) -> Calibration:
+    """Training and leave-one-out scores of the demonstrations a model was characterised from.
+
+    segments : the Segment of each model segment (ripcli.segmentation), pieces in ``demos`` order
+    refit(segment, index) : fits segment ``index``'s mixture to the given pieces (characterise's fit)
+    Training score k = score_demonstration(model, demo_k). LOO score k = the same under the model whose
+    segment mixtures were refitted without demo k's pieces; the RIPs are kept, so LOO measures how
+    the mixtures generalise (a held-out demonstration that misses a RIP is a different behaviour).
+    """
+    if len(segments) != len(model.segments):
+        raise ValueError(f"{len(segments)} segments given for a model with {len(model.segments)}.")
+    if len(demos) < 2:
+        raise DataError(f"calibration needs at least 2 demonstrations (leave-one-out), got {len(demos)}.")
+    training = [score_demonstration(model, demo).log_likelihood for demo in demos]
+    loo = []
+    for k, demo in enumerate(demos):
+        refitted = []
+        for s, (segment_model, segment) in enumerate(zip(model.segments, segments, strict=True)):
+            if len(segment.pieces) != len(demos):
+                raise ValueError(f"segment {s} has {len(segment.pieces)} pieces for "
+                                 f"{len(demos)} demonstrations.")
+            held_out = replace(segment, pieces=segment.pieces[:k] + segment.pieces[k + 1:])
+            refitted.append(replace(segment_model, mixture=refit(held_out, s)))
+        loo_model = replace(model, segments=tuple(refitted), calibration=None)
+        loo.append(score_demonstration(loo_model, demo).log_likelihood)
+    return Calibration(training_scores=np.array(training), loo_scores=np.array(loo))
+
+
+def threshold_scale(calibration: Calibration) -> float:
+    """nats/sample: the spread of the LOO scores (std, ddof=1), floored at SCALE_FLOOR."""
+    loo = calibration.loo_scores
+    spread = float(np.std(loo, ddof=1)) if len(loo) > 1 else 0.0
+    return max(spread, SCALE_FLOOR)
+
+
+def default_threshold(calibration: Calibration) -> float:
+    """min(LOO) - THRESHOLD_MARGIN * max(std(LOO), SCALE_FLOOR), in nats/sample.
+
+    Every held-out training demonstration passes by construction with a margin; the margin is in units
+    of the LOO spread because per-sample log-likelihoods have model-dependent offsets, and floored
+    because 2-5 demonstrations estimate a spread poorly.
+    """
+    return float(np.min(calibration.loo_scores)) - THRESHOLD_MARGIN * threshold_scale(calibration)
+
+
+# ----------------------------------------------------------------------------------------- decision
+
+def evaluate(model: BehaviourModel, score: Score, threshold: float | None = None,
+             index: int = 0) -> ModelResult:
+    """A score against a model's threshold (its default from calibration unless ``threshold`` is given)."""
+    if threshold is None:
+        if model.calibration is None:
+            raise DataError(f"model {model.name!r} has no calibration to set a threshold from; "
+                            "pass --threshold or re-run characterise.")
+        threshold = default_threshold(model.calibration)
+    scale = threshold_scale(model.calibration) if model.calibration is not None else SCALE_FLOOR
+    margin = (score.log_likelihood - threshold) / scale
+    return ModelResult(model_index=index, model_name=model.name, score=score, threshold=float(threshold),
+                       scale=scale, margin=float(margin), recognised=bool(score.log_likelihood >= threshold))
+
+
+def decide(results: Sequence[ModelResult]) -> Decision:
+    """Rank models by margin over their own thresholds; the best that clears its threshold wins.
+
+    Raw per-sample log-likelihoods are not comparable between models (each segment is normalised
+    differently and the densities carry different units), so the ranking uses the margin in units of
+    each model's own LOO spread: how many "typical training deviations" above its threshold a log is.
+    """
+    ranked = tuple(sorted(results, key=lambda result: (-result.margin, result.model_index)))
+    if not ranked:
+        return Decision(results=(), winner=None, label="unknown", reason="no model could score this log")
+    best = ranked[0]
+    if best.recognised:
+        runner = (f"; next {ranked[1].model_name!r} at {ranked[1].margin:+.1f}" if len(ranked) > 1 else "")
+        return Decision(results=ranked, winner=best.model_index, label=best.model_name,
+                        reason=f"{best.model_name!r} clears its threshold by {best.margin:.1f} LOO "
+                               f"spreads{runner}")
+    why = best.score.diagnosis[0] if best.score.diagnosis else (
+        f"log-likelihood {best.score.log_likelihood:.2f} below threshold {best.threshold:.2f}")
+    return Decision(results=ranked, winner=None, label="unknown",
+                    reason=f"no model clears its threshold; closest {best.model_name!r}: {why}")
+
+
+def recognise_log(demo: Demonstration, models: Sequence[BehaviourModel],
+                  thresholds: Sequence[float | None] | None = None) -> Decision:
+    """Score one log under every model and decide which (if any) it is an instance of."""
+    thresholds = [None] * len(models) if thresholds is None else list(thresholds)
+    if len(thresholds) != len(models):
+        raise ValueError(f"{len(thresholds)} thresholds for {len(models)} models.")
+    results = [evaluate(model, score_demonstration(model, demo), threshold, index)
+               for index, (model, threshold) in enumerate(zip(models, thresholds, strict=True))]
+    return decide(results)

@@ -1,0 +1,217 @@
+"""Recording demonstrations: replay a foreign trace into a canonical log, or synthesise a set.
+
+Boundary module (files, units, validation); the command ``ripcli record`` is a thin shell over
+``replay`` and ``synthesise_set``.
+
+Replay reads one trace -- a CSV (``csv_io``), a ROS 2 bag in MCAP, or a Foxglove-style MCAP
+(``mcap_io.read_pose_log``) -- and makes one Demonstration: times and positions exactly as
+recorded (ns and float64) unless ``rate`` resamples them by linear interpolation onto a uniform
+grid; positions divided by 1000 when the trace is in mm; fiducials from the log's /tf, then from
+the fiducial file (``--fiducials``, or the sidecar ``<trace stem>.fiducials.json``), whose entries
+replace the log's of the same name. A trace without a ``start`` fiducial gets its first sample's
+position as ``start``. One trace makes one log: a bag holding several demonstrations must be cut
+first.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ripcli import __version__, csv_io, mcap_io, scene
+from ripcli.demonstration import Demonstration, FiducialTrack, FloatArray
+from ripcli.errors import InputError, LogError, RipcliWarning, SceneError
+
+NS_PER_S = 1_000_000_000
+UNITS = {"m": 1.0, "mm": 1000.0}  # units per metre: positions are divided by this
+# Drivers known to publish millimetres: the Geomagic Touch / OpenHaptics ROS driver.
+MM_TOPICS = frozenset({"/Geomagic/pose"})
+LARGE_EXTENT = 5.0  # m: a desktop haptic trace spanning more than this was surely recorded in mm
+START = "start"
+
+
+@dataclass(frozen=True, eq=False)
+class Trace:
+    """A recorded stylus trace before it becomes a Demonstration (boundary value).
+
+    times_ns : ndarray (n,) int64     ns, absolute, strictly increasing
+    positions : ndarray (n, d)        source units
+    fiducials : name -> (times_ns (m,) int64, positions (m, d)) from the log itself, source units
+    kind : "csv", "ros2" or "foxglove"
+    details : what the metadata should say about where it came from (topic, time source, ...)
+    """
+
+    times_ns: np.ndarray
+    positions: FloatArray
+    fiducials: Mapping[str, tuple[np.ndarray, FloatArray]]
+    kind: str
+    details: Mapping[str, Any]
+
+
+def trace_kind(path: Path) -> str:
+    """"mcap" when the file starts with the MCAP magic, else "csv" (by content, then by extension)."""
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(len(mcap_io.MCAP_MAGIC))
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such file") from exc
+    except IsADirectoryError as exc:
+        raise InputError(f"{path}: is a directory, not a trace") from exc
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
+    if head == mcap_io.MCAP_MAGIC:
+        return "mcap"
+    suffix = path.suffix.lower()
+    if suffix == ".mcap":
+        raise LogError(f"{path}: not an MCAP file (starts with {head!r}, not the MCAP magic)")
+    if suffix in (".db3", ".bag"):
+        raise LogError(f"{path}: {suffix} bags are not supported - convert to MCAP first "
+                       f"(ros2 bag convert, or record with --storage mcap)")
+    return "csv"
+
+
+def read_trace(path: str | os.PathLike[str], *, topic: str | None = None) -> Trace:
+    """The trace in ``path`` (CSV or MCAP), in its own units."""
+    path = Path(path)
+    if trace_kind(path) == "csv":
+        if topic is not None:
+            raise InputError(f"{path}: --topic applies to MCAP logs, not to a CSV trace")
+        times_ns, positions, _ = csv_io.read_trace_csv(path)
+        return Trace(times_ns, positions, {}, "csv", {"input": path.name, "input_format": "csv"})
+    log = mcap_io.read_pose_log(path, topic=topic, salvage=True)
+    n_dims = log.metadata.get("n_dims", 3) if log.metadata else 3
+    if n_dims not in (2, 3):
+        raise LogError(f"{path}: metadata n_dims = {n_dims!r}; must be 2 or 3")
+    if n_dims == 2 and np.any(log.positions[:, 2] != 0):
+        raise LogError(f"{path}: metadata says 2-D but some z are non-zero")
+    kind = "ros2" if log.profile == "ros2" or log.schema_name.startswith("geometry_msgs/") else "foxglove"
+    details = {**log.metadata, "input": path.name, "input_format": kind, "topic": log.topic,
+               "time_source": log.time_source}
+    if log.truncated:
+        details["salvaged"] = True
+    fiducials = {name: (times, points[:, :n_dims]) for name, (times, points) in log.fiducials.items()}
+    return Trace(log.times_ns, log.positions[:, :n_dims], fiducials, kind, details)
+
+
+def resolve_units(trace: Trace, units: str | None, source: Path) -> str:
+    """The unit of the trace: as given, else mm for a topic known to be in mm, else m (warned)."""
+    if units is not None:
+        if units not in UNITS:
+            raise InputError(f"--units must be m or mm, got {units!r}")
+        return units
+    topic = trace.details.get("topic")
+    if topic in MM_TOPICS:
+        warnings.warn(f"{source}: assuming {topic} is in mm (the Geomagic driver publishes mm); "
+                      f"pass --units m if it is not", RipcliWarning, stacklevel=2)
+        return "mm"
+    with np.errstate(over="ignore"):
+        extent = float(np.max(np.max(trace.positions, axis=0) - np.min(trace.positions, axis=0)))
+    if extent > LARGE_EXTENT:
+        warnings.warn(f"{source}: the trace spans {extent:.4g} units - is it in mm? (pass --units mm)",
+                      RipcliWarning, stacklevel=2)
+    return "m"
+
+
+def resample_uniform(times_ns: np.ndarray, positions: FloatArray,
+                     rate: float) -> tuple[np.ndarray, FloatArray]:
+    """Linear interpolation onto t0 + round(k * 1e9 / rate) ns, k = 0 .. while within the trace."""
+    if not (np.isfinite(rate) and rate > 0):
+        raise InputError(f"--rate must be a positive number of Hz, got {rate}")
+    span = int(times_ns[-1] - times_ns[0])
+    count = int(np.floor(span * rate / NS_PER_S + 1e-9)) + 1
+    grid = times_ns[0] + np.rint(np.arange(count) * (NS_PER_S / rate)).astype(np.int64)
+    grid = grid[grid <= times_ns[-1]]
+    if len(grid) < 2 or np.any(np.diff(grid) <= 0):
+        raise InputError(f"--rate {rate:g} Hz gives {len(grid)} distinct samples over "
+                         f"{span / NS_PER_S:.3f} s; need at least 2 (raise the rate, at most 1e9 Hz)")
+    relative = (times_ns - times_ns[0]).astype(np.float64)
+    at = (grid - times_ns[0]).astype(np.float64)
+    columns = [np.interp(at, relative, positions[:, k]) for k in range(positions.shape[1])]
+    return grid, np.column_stack(columns)
+
+
+def sidecar_fiducials(trace_path: Path) -> Path:
+    """``<trace stem>.fiducials.json`` beside the trace."""
+    return trace_path.with_name(f"{trace_path.stem}.fiducials.json")
+
+
+def fiducial_source(trace_path: str | os.PathLike[str],
+                    fiducials_path: str | os.PathLike[str] | None) -> Path | None:
+    """The fiducial file to use: the one given, else the sidecar if it exists, else None."""
+    if fiducials_path is not None:
+        return Path(fiducials_path)
+    sidecar = sidecar_fiducials(Path(trace_path))
+    return sidecar if sidecar.is_file() else None
+
+
+def _tracks(trace: Trace, divisor: float, start_ns: int, file_fiducials: Mapping[str, FloatArray],
+            first: FloatArray) -> dict[str, FiducialTrack]:
+    tracks = {name: FiducialTrack(times=(times - start_ns) / NS_PER_S, positions=points / divisor)
+              for name, (times, points) in trace.fiducials.items()}
+    for name, position in file_fiducials.items():
+        tracks[name] = FiducialTrack.fixed(position)
+    tracks.setdefault(START, FiducialTrack.fixed(first))
+    return tracks
+
+
+def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathLike[str] | None = None,
+           topic: str | None = None, units: str | None = None, rate: float | None = None) -> Demonstration:
+    """One trace file -> one Demonstration in metres (see the module docstring for every rule)."""
+    trace_path = Path(trace_path)
+    trace = read_trace(trace_path, topic=topic)
+    unit = resolve_units(trace, units, trace_path)
+    divisor = UNITS[unit]
+    times_ns, positions = trace.times_ns, trace.positions / divisor if divisor != 1.0 else trace.positions
+    if rate is not None:
+        times_ns, positions = resample_uniform(times_ns, positions, rate)
+    fid_path = fiducial_source(trace_path, fiducials_path)
+    file_fiducials = scene.read_fiducials(fid_path) if fid_path is not None else {}
+    n_dims = positions.shape[1]
+    for name, position in file_fiducials.items():
+        if len(position) != n_dims:
+            raise SceneError(f"{fid_path}: fiducial {name!r} is {len(position)}-D but the trace is "
+                             f"{n_dims}-D")
+    start_ns = int(times_ns[0])
+    metadata = {key: value for key, value in trace.details.items()
+                if key not in ("units", "n_dims", "ripcli_version", "frames")}
+    metadata.update({"source": "replay", "input_units": unit})
+    if rate is not None:
+        metadata["rate"] = float(rate)
+    if fid_path is not None:
+        metadata["fiducials_file"] = fid_path.name
+    tracks = _tracks(trace, divisor, start_ns, file_fiducials, positions[0])
+    try:
+        return Demonstration(times=(times_ns - start_ns) / NS_PER_S, positions=positions, fiducials=tracks,
+                             start_ns=start_ns, metadata=metadata)
+    except ValueError as exc:
+        raise InputError(f"{trace_path}: not a usable demonstration ({exc})") from exc
+
+
+def demo_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
+    """One child SeedSequence per demonstration: child i depends on (seed, i) only, not on n."""
+    return np.random.SeedSequence(seed).spawn(n)
+
+
+def synthesise_set(scenario: str, *, n: int, seed: int, variant: str = "correct",
+                   rate: float | None = None) -> Iterator[Demonstration]:
+    """Demonstration i from ``default_rng(SeedSequence(seed).spawn(n)[i])``, metadata with seed and index."""
+    from ripcli import scenarios  # deferred: the scenario stack (stylus, scipy.signal) loads on use
+
+    if n < 1:
+        raise InputError(f"--demos must be at least 1, got {n}")
+    options = {} if rate is None else {"rate": float(rate)}
+    for index, child in enumerate(demo_seeds(seed, n)):
+        demo = scenarios.synthesise(scenario, rng=np.random.default_rng(child), variant=variant, **options)
+        # no n in the metadata: adding demonstrations leaves the earlier files byte-identical
+        metadata = {**demo.metadata, "seed": seed, "demo_index": index, "ripcli_version": __version__}
+        yield replace(demo, metadata=metadata)
+
+
+def demo_file_name(index: int) -> str:
+    return f"demo-{index:03d}.mcap"

@@ -1,0 +1,929 @@
+r"""Reproduction: the most likely path through a new scene (paper section 2.2 and section 3).
+
+Core module: numpy and scipy only; no files, no printing, no clock. Reproduction makes no random
+choice: the same model, scene and config give the same path, bit for bit.
+
+The steps map onto named functions:
+
+* 2.2.1 start and end points of the subtrajectories .... :func:`locate_rips` (``ModelRip.locate``)
+* 2.2.2 (1)-(4) generation of a subtrajectory ........... :func:`generate_subtrajectory`, one
+  Nelder-Mead step per time T in :func:`optimise_point`; the threshold L in :func:`log_threshold`
+* 2.2.2 "a low pass filter ... then a spline fit" ....... :func:`low_pass`, :func:`fit_spline`
+* section 1's extra cost terms: obstacles as a potential with a clearance margin and a minimum
+  radius of curvature ................................... :class:`StepCost`
+* the GMR mean path the paper argues against ............ :func:`gmr_path`
+* execution on the simulated PD-controlled stylus ......... :func:`execute`
+
+Frames. Every segment's mixture lives in the frame its training pieces were normalised to
+(ripcli.segmentation): FULL maps the start RIP to the origin and the end RIP to (1, 0[, 0]);
+TRANSLATE shifts the start RIP (or, without one, the end RIP) to the origin. Reproduction builds
+the same map from the RIPs located in the new scene and inverts it, so the pinned normalised ends are
+exactly the RIPs in the world.
+
+Two variants (``ReproductionConfig.variant``):
+
+* ``literal`` -- the paper as written: each Nelder-Mead search starts at the previous accepted point
+  with scipy's default simplex (5 % of each coordinate), tolerances 1e-4, and accepts a point when
+  p(x, T) > 1e-16 (section 3; an absolute density, so its meaning depends on the units).
+* ``robust`` (default) -- the search starts at the best of the components' conditional means at T
+  and the GMR mean (judged by the full step cost, so the mid-point term chooses the route the path is
+  on), the initial simplex is the chosen component's conditional covariance factor (one simplex edge
+  = ``simplex_scale`` standard deviations), tolerances are in standard deviations, and the threshold
+  is relative: L is the density level below which ``threshold_quantile`` of the segment's own
+  mixture's probability mass lies (1 %: outside the model's 99 % highest-density region; see
+  :func:`log_threshold`). Rescaling the data rescales p and L alike.
+
+When the route the path follows fades out at some T (its components' time support ends) while the
+model still supports T elsewhere, the literal algorithm skips that T -- and every later one, since
+the mid-points keep pulling towards the stale last point. The robust variant then searches once more
+without the mid-point term and, if that point clears L, continues from it (``rerouted``): the path
+changes route once instead of losing the rest of the segment.
+
+Both variants optimise log p (a sum of logs for the mid-points), never p itself, so far from the
+model the cost keeps its slope instead of underflowing to a flat zero.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.optimize import brentq, minimize
+from scipy.stats import chi2
+
+from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
+from ripcli.gmm import GaussianMixture, regress
+from ripcli.obstacles import Obstacle, ObstacleField, as_obstacles
+from ripcli.segmentation import FULL, TRANSLATE, Normalisation, normalisation_between
+from ripcli.stylus import StylusParameters, StylusRun, simulate
+
+ROBUST = "robust"
+LITERAL = "literal"
+GMR = "gmr"  # the variant label of :func:`gmr_path`'s result
+VARIANTS = (ROBUST, LITERAL)
+
+LOG_2PI = math.log(2.0 * math.pi)
+_TINY = 1e-300  # a shifted density sum below this has underflowed: take the exact, slower path
+_MIN_RESPONSIBILITY = 1e-6  # components less responsible for T than this are not tried as seeds
+_MIN_FULL_LENGTH = 1e-9  # m: a FULL segment's RIPs closer than this cannot fix a direction
+
+
+@dataclass(frozen=True)
+class ReproductionConfig:
+    """Parameters of section 2.2.2 (defaults: the paper's section 3 where it gives them)."""
+
+    points: int = 100                 # times T per segment, 0 .. duration inclusive (paper: 100)
+    variant: str = ROBUST             # "robust" or "literal" (module docstring)
+    threshold_quantile: float = 0.01  # robust: L leaves this fraction of the mixture's own mass below it
+    literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
+    midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
+    smoothing: float = 1.0            # low-pass kernel std, in steps of T (0: no filter)
+    min_radius: float | None = None   # m, least radius of curvature of the path (None: no term)
+    clearance: float = 0.01           # m, margin kept from obstacles
+    obstacle_weight: float = 1e4      # nats of cost at the obstacle surface (quadratic inside the margin)
+    curvature_weight: float = 1e3     # nats of cost at curvature 2 / min_radius (quadratic above 1 / R)
+    xatol: float = 0.1                # robust: Nelder-Mead position tolerance, in standard deviations
+    fatol: float = 1e-2               # robust: Nelder-Mead cost tolerance, nats
+    maxiter: int = 100                # robust: Nelder-Mead iteration cap per point
+    simplex_scale: float = 0.1        # robust: initial simplex edge, in standard deviations
+    reroute: bool = True              # robust: leave a faded route instead of skipping (module docstring)
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {self.variant!r} "
+                             f"(use --variant).")
+        if int(self.points) != self.points or self.points < 2:
+            raise InputError(f"points must be an integer >= 2, got {self.points} (use --points).")
+        if not 0.0 < self.threshold_quantile < 1.0:
+            raise InputError(f"threshold_quantile must be in (0, 1), got {self.threshold_quantile}.")
+        if not self.literal_threshold > 0.0:
+            raise InputError(f"literal_threshold must be positive, got {self.literal_threshold}.")
+        if int(self.midpoints) != self.midpoints or self.midpoints < 0:
+            raise InputError(f"midpoints must be an integer >= 0, got {self.midpoints}.")
+        if not (self.smoothing >= 0.0 and math.isfinite(self.smoothing)):
+            raise InputError(f"smoothing must be >= 0, got {self.smoothing}.")
+        if self.min_radius is not None and not (self.min_radius > 0.0 and math.isfinite(self.min_radius)):
+            raise InputError(f"min_radius must be positive, got {self.min_radius} m (use --min-radius).")
+        for name in ("clearance", "obstacle_weight", "curvature_weight", "xatol", "fatol", "simplex_scale"):
+            value = getattr(self, name)
+            if not (value > 0.0 and math.isfinite(value)):
+                raise InputError(f"{name} must be positive, got {value}.")
+        if int(self.maxiter) != self.maxiter or self.maxiter < 1:
+            raise InputError(f"maxiter must be an integer >= 1, got {self.maxiter}.")
+
+
+# --------------------------------------------------------------------------------------------------
+# Values
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentPath:
+    """One segment's generated subtrajectory (section 2.2.2) and how it was found.
+
+    index : int                           position in the model's segments
+    start_time : float                    s, global time of T = 0
+    duration : float                      s, the segment's mean duration (T_end)
+    normalisation : Normalisation         world <-> normalised map built from the located RIPs
+    grid : ndarray of shape (p,)          s, the times T of section 2.2.2 (relative to start_time)
+    normalised : ndarray of shape (p, d)  each T's point in the normalised frame (pins at pinned ends;
+                                          rejected points kept for diagnosis)
+    log_densities : ndarray of shape (p,) log p(x, T) at each point (model units)
+    accepted : ndarray of shape (p,) bool the point became a knot (pins always; step 3 otherwise)
+    pinned : ndarray of shape (p,) bool   the point is a RIP, not optimised
+    constrained : ndarray of shape (p,) bool  an obstacle or curvature term was active at the optimum
+    rerouted : ndarray of shape (p,) bool     robust: the point left a faded route (searched without
+                                              the mid-point term after failing step 3 with it)
+    n_evaluations : ndarray of shape (p,) int  cost evaluations (nfev) per point, 0 for pins
+    converged : ndarray of shape (p,) bool     Nelder-Mead's success flag (True for pins)
+    log_threshold : float                 log L of step 3
+    knot_times : ndarray of shape (q,)    s, global times of this segment's knots
+    knots : ndarray of shape (q, d)       m, the accepted, filtered knots in the world
+    """
+
+    index: int
+    start_time: float
+    duration: float
+    normalisation: Normalisation
+    grid: FloatArray
+    normalised: FloatArray
+    log_densities: FloatArray
+    accepted: np.ndarray
+    pinned: np.ndarray
+    constrained: np.ndarray
+    rerouted: np.ndarray
+    n_evaluations: np.ndarray
+    converged: np.ndarray
+    log_threshold: float
+    knot_times: FloatArray
+    knots: FloatArray
+
+    def __post_init__(self) -> None:
+        for name in ("grid", "log_densities", "knot_times"):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), ndim=1, name=name))
+        for name in ("normalised", "knots"):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), ndim=2, name=name))
+        for name, dtype in (("accepted", bool), ("pinned", bool), ("constrained", bool), ("rerouted", bool),
+                            ("n_evaluations", np.int64), ("converged", bool)):
+            array = np.array(getattr(self, name), dtype=dtype)
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+
+    @property
+    def n_accepted(self) -> int:
+        """Optimised points that passed step 3 (pins not counted)."""
+        return int(np.count_nonzero(self.accepted & ~self.pinned))
+
+    @property
+    def n_skipped(self) -> int:
+        """Times T skipped by step 3."""
+        return int(np.count_nonzero(~self.accepted))
+
+    @property
+    def total_evaluations(self) -> int:
+        return int(self.n_evaluations.sum())
+
+
+@dataclass(frozen=True, eq=False)
+class Reproduction:
+    """A reproduced behaviour: the knots, the spline through them, and the per-segment record.
+
+    times : ndarray of shape (n,)           s, knot times from 0, strictly increasing
+    positions : ndarray of shape (n, d)     m, knots in the world (every RIP among them)
+    spline : scipy.interpolate.CubicSpline  the path, C2, clamped (zero velocity at both ends);
+                                            ``spline.x`` breakpoints (n,), ``spline.c`` (4, n-1, d)
+                                            with p(t) = sum_k c[k, i] (t - x[i])^(3-k) on piece i
+    segments : tuple of SegmentPath
+    rip_positions : ndarray of shape (n_rips, d)  m, the located RIPs (section 2.2.1)
+    rip_times : ndarray of shape (n_rips,)        s, when the path passes each RIP
+    variant : str                           "robust", "literal" or "gmr"
+    min_clearance : float or None           m, least signed distance of the spline (sampled at 1 kHz)
+                                            to an obstacle; None without obstacles
+    """
+
+    times: FloatArray
+    positions: FloatArray
+    spline: CubicSpline
+    segments: tuple[SegmentPath, ...]
+    rip_positions: FloatArray
+    rip_times: FloatArray
+    variant: str
+    min_clearance: float | None = None
+    config: ReproductionConfig = field(default_factory=ReproductionConfig)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "times", frozen_array(self.times, ndim=1, name="times"))
+        object.__setattr__(self, "positions", frozen_array(self.positions, ndim=2, name="positions"))
+        object.__setattr__(self, "rip_positions",
+                           frozen_array(self.rip_positions, ndim=2, name="rip_positions"))
+        object.__setattr__(self, "rip_times", frozen_array(self.rip_times, ndim=1, name="rip_times"))
+        object.__setattr__(self, "segments", tuple(self.segments))
+
+    @property
+    def duration(self) -> float:
+        """s, time of the last knot."""
+        return float(self.times[-1])
+
+    @property
+    def n_dims(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def total_evaluations(self) -> int:
+        return sum(segment.total_evaluations for segment in self.segments)
+
+    def sample(self, rate: float) -> tuple[FloatArray, FloatArray]:
+        """The spline at ``rate`` Hz from t = 0 (k / rate <= duration), times (m,) s and positions (m, d)."""
+        return sample_spline(self.spline, self.duration, rate)
+
+
+def sample_spline(spline: CubicSpline, duration: float, rate: float) -> tuple[FloatArray, FloatArray]:
+    """A spline at t = k / rate for k = 0 .. floor(duration * rate), with the last knot appended."""
+    if not (rate > 0 and math.isfinite(rate)):
+        raise InputError(f"sample rate must be positive, got {rate} Hz (use --rate).")
+    n = int(math.floor(duration * rate + 1e-9)) + 1
+    times = np.arange(n) / rate
+    if duration - times[-1] > 1e-9:
+        times = np.append(times, duration)  # end exactly at the last RIP / point
+    return times, spline(times)
+
+
+# --------------------------------------------------------------------------------------------------
+# Scene checks and 2.2.1
+# --------------------------------------------------------------------------------------------------
+
+
+def check_scene_fiducials(model, fiducials: Mapping[str, FloatArray], *, source: str = "scene",
+                          warn_unknown: bool = True) -> dict[str, FloatArray]:
+    """The scene's fiducials the model can use, as (d,) float arrays; SceneError if it cannot.
+
+    Missing required fiducials (all named), a wrong dimension or a non-finite coordinate are errors;
+    fiducials the model has never seen are warned about (RipcliWarning) and ignored.
+    """
+    missing = [name for name in model.required_fiducials if name not in fiducials]
+    if missing:
+        raise SceneError(f"{source}: missing fiducial(s) {', '.join(missing)} that the model needs "
+                         f"(the model uses {', '.join(model.required_fiducials)}).")
+    unknown = sorted(name for name in fiducials if name not in model.fiducials)
+    if unknown and warn_unknown:
+        warnings.warn(f"{source}: ignoring fiducial(s) {', '.join(unknown)} unknown to the model "
+                      f"(it knows {', '.join(model.fiducials)}).", RipcliWarning, stacklevel=2)
+    checked: dict[str, FloatArray] = {}
+    for name, value in fiducials.items():
+        if name in unknown:
+            continue
+        point = np.asarray(value, dtype=np.float64)
+        if point.shape != (model.n_dims,):
+            raise SceneError(f"{source}: fiducial {name!r} has {point.size} coordinate(s); the model is "
+                             f"{model.n_dims}-D (give {model.n_dims} numbers).")
+        if not np.all(np.isfinite(point)):
+            raise SceneError(f"{source}: fiducial {name!r} has a non-finite coordinate {point.tolist()}.")
+        checked[name] = point
+    return checked
+
+
+def locate_rips(model, fiducials: Mapping[str, FloatArray]) -> FloatArray:
+    """The most likely position of every RIP in the new scene (section 2.2.1), shape (n_rips, d), m."""
+    if not model.rips:
+        return np.zeros((0, model.n_dims))
+    return np.array([rip.locate(fiducials) for rip in model.rips], dtype=np.float64)
+
+
+def segment_normalisation(segment, rip_positions: FloatArray) -> Normalisation:
+    """The normalisation of segment ``segment`` in the new scene: section 2.1.3 with the located RIPs.
+
+    FULL: start RIP -> origin, end RIP -> (1, 0[, 0]). TRANSLATE: shifted to the start RIP, or to the
+    end RIP when the segment has no start RIP (as ripcli.segmentation anchored the training pieces).
+    """
+    start = None if segment.start_rip is None else rip_positions[segment.start_rip]
+    end = None if segment.end_rip is None else rip_positions[segment.end_rip]
+    if segment.kind == FULL:
+        if start is None or end is None:
+            raise DataError("a FULL segment needs a RIP at both ends; the model file is inconsistent.")
+        length = float(np.linalg.norm(end - start))
+        if length < _MIN_FULL_LENGTH:
+            raise DataError(f"RIPs {segment.start_rip} and {segment.end_rip} coincide in this scene "
+                            f"({length:.3g} m apart) but the model's segment between them needs a direction "
+                            f"(move the fiducials apart).")
+        return normalisation_between(start, end, min_length=0.0)
+    anchor = start if start is not None else end
+    return normalisation_between(anchor, None)
+
+
+def _pins(segment, normalisation: Normalisation, rip_positions: FloatArray) -> tuple[FloatArray | None,
+                                                                                     FloatArray | None]:
+    """The normalised positions of the segment's RIPs: its fixed start and end (None: free)."""
+    def at(rip: int | None) -> FloatArray | None:
+        return None if rip is None else normalisation.apply(rip_positions[rip][None])[0]
+
+    start, end = at(segment.start_rip), at(segment.end_rip)
+    if segment.kind == FULL:  # exact, not rounded through the map
+        d = len(normalisation.origin)
+        start, end = np.zeros(d), np.eye(d)[0]
+    elif segment.kind == TRANSLATE and start is not None:
+        start = np.zeros(len(normalisation.origin))
+    elif end is not None:
+        end = np.zeros(len(normalisation.origin))
+    return start, end
+
+
+# --------------------------------------------------------------------------------------------------
+# The density p(x, T) of one segment, fast
+# --------------------------------------------------------------------------------------------------
+
+
+class SegmentDensity:
+    r"""p(x, T) of a segment's mixture over (t, x), rearranged for fixed times.
+
+    With the time block separated, component k factors as
+    w_k N(T | m_k, s_k) N(x | mu_k + g_k (T - m_k), C_k), with gain g_k = Sigma_k^{xt} / s_k and the
+    conditional covariance C_k = Sigma_k^{xx} - Sigma_k^{xt} Sigma_k^{tx} / s_k independent of T. Its
+    Cholesky factor and inverse are computed once per segment, so a time slice costs a few
+    multiply-adds and a point's log-density one triangular product per component.
+    """
+
+    def __init__(self, mixture: GaussianMixture) -> None:
+        means, covs = mixture.means, mixture.covariances
+        self.mixture = mixture
+        self.n_components, self.n_dims = means.shape[0], means.shape[1] - 1
+        with np.errstate(divide="ignore"):
+            self.log_weights = np.log(mixture.weights)
+        self.time_means = means[:, 0].copy()
+        self.time_variances = covs[:, 0, 0].copy()
+        self.gains = covs[:, 1:, 0] / self.time_variances[:, None]              # (K, d)
+        self.space_means = means[:, 1:].copy()                                   # (K, d)
+        conditional = covs[:, 1:, 1:] - self.gains[:, :, None] * covs[:, None, 0, 1:]
+        conditional = 0.5 * (conditional + conditional.transpose(0, 2, 1))
+        self.conditional_covariances = conditional                               # (K, d, d) C_k
+        self.conditional_cholesky = np.linalg.cholesky(conditional)             # (K, d, d) lower
+        eye = np.broadcast_to(np.eye(self.n_dims), conditional.shape)
+        self.precision_cholesky = np.linalg.solve(self.conditional_cholesky, eye)  # L_k^{-1}
+        self.precision_cholesky_t = np.ascontiguousarray(self.precision_cholesky.transpose(0, 2, 1))
+        self.precisions = np.matmul(self.precision_cholesky_t, self.precision_cholesky)   # C_k^{-1}
+        self.precisions_flat = self.precisions.reshape(self.n_components, -1)
+        self.conditional_std_min = np.sqrt(np.linalg.eigvalsh(conditional)[:, 0])   # (K,)
+        log_det = np.log(np.diagonal(self.conditional_cholesky, axis1=1, axis2=2)).sum(axis=1)
+        self.log_space_norm = -0.5 * self.n_dims * LOG_2PI - log_det
+        self.log_time_norm = -0.5 * (LOG_2PI + np.log(self.time_variances))
+
+    def slices(self, times: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Per time and component: conditional means (n, K, d) and log offsets (n, K).
+
+        The offset is log w_k + log N(T | m_k, s_k) + log of C_k's normaliser, so that
+        log p(x, T) = logsumexp_k (offset - 1/2 ||L_k^{-1}(x - mean)||^2).
+        """
+        dt = np.asarray(times, dtype=np.float64)[:, None] - self.time_means[None, :]
+        means = self.space_means[None, :, :] + dt[:, :, None] * self.gains[None, :, :]
+        offsets = (self.log_weights + self.log_time_norm + self.log_space_norm
+                   - 0.5 * dt**2 / self.time_variances)
+        return means, offsets
+
+    def log_density(self, points: FloatArray, times: FloatArray) -> FloatArray:
+        """log p(x_j, T_j) for paired rows, shape (n,): exact, any distance from the model."""
+        means, offsets = self.slices(times)
+        diff = np.asarray(points, dtype=np.float64)[:, None, :] - means
+        white = np.einsum("kij,nkj->nki", self.precision_cholesky, diff)
+        values = offsets - 0.5 * np.einsum("nki,nki->nk", white, white)
+        peak = values.max(axis=1)
+        peak = np.where(np.isfinite(peak), peak, 0.0)
+        return peak + np.log(np.exp(values - peak[:, None]).sum(axis=1))
+
+    def responsibilities(self, time: float) -> FloatArray:
+        """How much each component owns time T, h_k(T) summing to 1, shape (K,)."""
+        dt = time - self.time_means
+        log_h = self.log_weights + self.log_time_norm - 0.5 * dt**2 / self.time_variances
+        log_h -= log_h.max()
+        h = np.exp(log_h)
+        return h / h.sum()
+
+
+def log_threshold(density: SegmentDensity, config: ReproductionConfig) -> float:
+    r"""log L of section 2.2.2 step 3 for one segment.
+
+    literal: log of the paper's absolute 1e-16. robust: the level l at which the mixture itself puts
+    ``threshold_quantile`` of its mass below density e^l, taking each component alone:
+    a draw from component k has log w_k N(x | mu_k, Sigma_k) = a_k - chi^2_D / 2 with
+    a_k = log w_k - (D log 2 pi + log det Sigma_k) / 2, so l solves
+    sum_k w_k P(chi^2_D > 2 (a_k - l)) = threshold_quantile. Overlapping components only raise the
+    density of their draws, so this l is at or below the mixture's exact quantile (slightly lenient).
+    No random draws: the level is a property of the model, in its own units.
+    """
+    if config.variant == LITERAL:
+        return math.log(config.literal_threshold)
+    mixture = density.mixture
+    n_features = mixture.n_features
+    with np.errstate(divide="ignore"):
+        peaks = np.log(mixture.weights) - 0.5 * (n_features * LOG_2PI + mixture.log_determinants)
+    keep = mixture.weights > 0
+    weights, peaks = mixture.weights[keep], peaks[keep]
+    q = config.threshold_quantile
+
+    def mass_below(level: float) -> float:
+        return float(weights @ chi2.sf(2.0 * np.maximum(peaks - level, 0.0), n_features)) - q
+
+    low = float(peaks.min() - 0.5 * chi2.isf(q * weights.min(), n_features)) - 1.0
+    high = float(peaks.max())
+    return float(brentq(mass_below, low, high, xtol=1e-6))
+
+
+# --------------------------------------------------------------------------------------------------
+# One step of 2.2.2
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Constraints:
+    """The extra cost terms of section 1 in one segment's frame.
+
+    field : ObstacleField or None            obstacles (signed distances in the world, m)
+    to_world : (d, d), origin : (d,)         world = normalised @ to_world + origin
+    clearance, obstacle_weight               m, nats
+    min_radius, curvature_weight             m, nats (min_radius None: no curvature term)
+    history : (h, d) world points            for the curvature term: the last accepted point and, before
+                                             it, the latest one at least min_radius / 2 away (h <= 2)
+    """
+
+    field: ObstacleField | None
+    to_world: FloatArray
+    origin: FloatArray
+    clearance: float
+    obstacle_weight: float
+    min_radius: float | None
+    curvature_weight: float
+    history: FloatArray
+
+    @property
+    def active(self) -> bool:
+        return (self.field is not None and len(self.field) > 0) or (
+            self.min_radius is not None and len(self.history) >= 2)
+
+
+class StepCost:
+    r"""The cost of section 2.2.2 step 2 for one time T: minus the log-likelihood of x and its mid-points.
+
+    cost(x) = -[log p(x, T) + (1/m) sum_j log p(a + s_j (x - a), t_a + s_j (T - t_a))] + penalties,
+    s_j = j / (m + 1), with a the last accepted point (fixed) at time t_a. Per component,
+    log N of a point linear in x is a quadratic in x, so all (m + 1) x K terms are one matrix product
+    with the features [vec(x x^T), x, 1]; a per-slice shift keeps exp() from overflowing, and an
+    underflow (x far from everything) falls back to the exact log-sum-exp.
+
+    Penalties (world frame): obstacle_weight * ((clearance - distance) / clearance)^2 for each point
+    and mid-point inside an obstacle's margin; curvature_weight * (kappa min_radius - 1)^2 when the
+    circle through the two previous points and x has curvature kappa > 1 / min_radius.
+    """
+
+    def __init__(self, density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
+                 midpoints: int, constraints: Constraints | None = None) -> None:
+        d = density.n_dims
+        if last is None:
+            fractions = np.ones(1)
+            anchor = np.zeros(d)
+            times = np.array([time])
+            weights = np.ones(1)
+        else:
+            fractions = np.concatenate([[1.0], np.arange(1, midpoints + 1) / (midpoints + 1)])
+            anchor = np.asarray(last, dtype=np.float64)
+            times = last_time + fractions * (time - last_time)
+            weights = np.concatenate([[1.0], np.full(midpoints, 1.0 / max(midpoints, 1))])
+        means, offsets = density.slices(times)                                  # (n, K, d), (n, K)
+        P, PT = density.precision_cholesky, density.precision_cholesky_t
+        # q_nk = P_k ((1 - s_n) a - mean_nk): the x-independent part of the whitened residual
+        q = np.matmul(P, ((1.0 - fractions)[:, None, None] * anchor - means)[..., None])   # (n, K, d, 1)
+        linear = -fractions[:, None, None] * np.matmul(PT, q)[..., 0]                     # (n, K, d)
+        constant = offsets - 0.5 * (q[..., 0] ** 2).sum(axis=2)
+        shift = offsets.max(axis=1)                                               # >= every log term
+        quadratic = (-0.5 * fractions**2)[:, None, None] * density.precisions_flat  # (n, K, d*d)
+        n, k = offsets.shape
+        self.matrix = np.concatenate([quadratic, linear, (constant - shift[:, None])[:, :, None]],
+                                     axis=2).reshape(n * k, -1)
+        self.head = self.matrix[:k]  # the point itself (slice 0, fraction 1)
+        self.n_slices, self.n_components = n, k
+        # each component's own optimum of the weighted quadratic: C_k sum_n w_n linear_nk / sum_n w_n s_n^2
+        pull = (weights @ linear.reshape(n, -1)).reshape(k, d) / float(weights @ fractions**2)
+        self.component_optima = np.matmul(density.conditional_covariances, pull[..., None])[..., 0]
+        self.conditional_means = means[0]                      # (K, d) at T
+        self.peak = float(offsets[0].max())                    # log of the best component's peak at T
+        self.shift_head = float(shift[0])
+        self.weights = weights
+        self.shift_total = float(weights @ shift)
+        self.fractions, self.anchor, self.times = fractions, anchor, times
+        self.density = density
+        self.one = np.ones(1)
+        self.constraints = constraints if constraints is not None and constraints.active else None
+        if self.constraints is not None:
+            c = self.constraints
+            self.world_base = ((1.0 - fractions)[:, None] * anchor) @ c.to_world + c.origin
+        self.n_calls = 0
+
+    def log_likelihood(self, x: FloatArray) -> float:
+        """The weighted log-likelihood of x and its mid-points (no penalties)."""
+        z = np.concatenate(((x[:, None] * x).ravel(), x, self.one))
+        terms = np.exp(self.matrix @ z)
+        sums = terms.reshape(self.n_slices, self.n_components).sum(axis=1)
+        if sums.min() > _TINY:
+            return float(self.weights @ np.log(sums)) + self.shift_total
+        points = self.anchor + self.fractions[:, None] * (x - self.anchor)
+        return float(self.weights @ self.density.log_density(points, self.times))
+
+    def point_log_density(self, x: FloatArray) -> float:
+        """log p(x, T) of the point alone (section 2.2.2 step 3's test)."""
+        z = np.concatenate(((x[:, None] * x).ravel(), x, self.one))
+        total = float(np.exp(self.head @ z).sum())
+        if total > _TINY:
+            return math.log(total) + self.shift_head
+        return float(self.density.log_density(x[None], self.times[:1])[0])
+
+    def batch(self, X: FloatArray) -> FloatArray:
+        """The cost at several points (m, d) at once, shape (m,) (seed scoring; not counted as calls)."""
+        X = np.asarray(X, dtype=np.float64)
+        z = np.hstack([(X[:, :, None] * X[:, None, :]).reshape(len(X), -1), X, np.ones((len(X), 1))])
+        terms = np.exp(z @ self.matrix.T).reshape(len(X), self.n_slices, self.n_components).sum(axis=2)
+        with np.errstate(divide="ignore"):
+            values = np.log(terms) @ self.weights + self.shift_total
+        for i in np.flatnonzero(~(terms.min(axis=1) > _TINY)):
+            points = self.anchor + self.fractions[:, None] * (X[i] - self.anchor)
+            values[i] = float(self.weights @ self.density.log_density(points, self.times))
+        costs = -values
+        if self.constraints is not None:
+            costs += np.array([self.penalty(x) for x in X])
+        return costs
+
+    def penalty(self, x: FloatArray) -> float:
+        """The obstacle and curvature terms at x, nats (0 without constraints)."""
+        c = self.constraints
+        if c is None:
+            return 0.0
+        world = self.world_base + self.fractions[:, None] * (x @ c.to_world)
+        total = 0.0
+        if c.field is not None and len(c.field):
+            distance = c.field.signed_distances(world)
+            violation = np.maximum(c.clearance - distance, 0.0) / c.clearance
+            total += c.obstacle_weight * float(np.sum(violation**2))
+        if c.min_radius is not None and len(c.history) >= 2:
+            kappa = _curvature(c.history[0], c.history[1], world[0])
+            excess = kappa * c.min_radius - 1.0
+            if excess > 0.0:
+                total += c.curvature_weight * excess**2
+        return total
+
+    def __call__(self, x: FloatArray) -> float:
+        self.n_calls += 1
+        value = -self.log_likelihood(x)
+        if self.constraints is not None:
+            value += self.penalty(x)
+        return value
+
+
+def _curvature_anchors(history: FloatArray, min_radius: float | None) -> FloatArray:
+    """The two points the curvature term's circle passes through besides x: the last accepted point
+    and the latest earlier one at least min_radius / 2 from it.
+
+    A chord comparable to the radius measures the turn robustly: three consecutive knots a few mm
+    apart would call a 0.2 mm wobble a 2 cm radius and leave the optimiser a band too thin to find.
+    """
+    if min_radius is None or len(history) < 2:
+        return history[-1:]
+    last = history[-1]
+    far = np.linalg.norm(history[:-1] - last, axis=1) >= 0.5 * min_radius
+    if not far.any():
+        return history[-1:]
+    return np.vstack([history[:-1][np.flatnonzero(far)[-1]], last])
+
+
+def _curvature(a: FloatArray, b: FloatArray, c: FloatArray) -> float:
+    """1 / radius of the circle through three points (0 if collinear), 1/m."""
+    ab, bc, ca = b - a, c - b, a - c
+    if len(a) == 2:
+        area2 = abs(ab[0] * bc[1] - ab[1] * bc[0])
+    else:
+        area2 = float(np.linalg.norm(np.cross(ab, bc)))
+    lengths = float(np.linalg.norm(ab) * np.linalg.norm(bc) * np.linalg.norm(ca))
+    return 2.0 * area2 / lengths if lengths > 0.0 else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class PointResult:
+    """Verdict of one Nelder-Mead step: the point, its log p(x, T), nfev, success, constraint state."""
+
+    x: FloatArray
+    log_density: float
+    n_evaluations: int
+    converged: bool
+    constrained: bool
+    supported: bool  # the model supports T: its best component's peak at T clears L
+    message: str = ""
+
+
+def _default_simplex(x0: FloatArray) -> FloatArray:
+    """scipy's own initial simplex, made explicit: x0 and x0 with one coordinate scaled by 1.05."""
+    simplex = np.tile(x0, (len(x0) + 1, 1))
+    for i in range(len(x0)):
+        simplex[i + 1, i] = x0[i] * 1.05 if x0[i] != 0 else 0.00025
+    return simplex
+
+
+def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
+                   config: ReproductionConfig, log_l: float,
+                   constraints: Constraints | None = None) -> PointResult:
+    """Section 2.2.2 step 2: Nelder-Mead maximises p(x, T) and the mid-points' likelihood; step 3's test.
+
+    The last accepted point ``last`` (at ``last_time``) is not changed. Seeding, simplex and
+    tolerances follow ``config.variant`` (module docstring). A point is accepted when
+    log p(x, T) >= log L; a point that an obstacle or curvature term moved is accepted when the
+    model supports T at all (the peak of its best component at T clears L), so the path keeps the
+    detour instead of skipping it and cutting through.
+    """
+    cost = StepCost(density, time, last, last_time, config.midpoints, constraints)
+    d = density.n_dims
+    if config.variant == LITERAL:
+        x0 = np.zeros(d) if last is None else np.asarray(last, dtype=np.float64)
+        factor = np.eye(d)
+        options = {"xatol": 1e-4, "fatol": 1e-4, "maxiter": 200 * d, "maxfev": 200 * d,
+                   "initial_simplex": _default_simplex(x0) - x0, "adaptive": False}
+    else:
+        h = density.responsibilities(time)
+        active = np.flatnonzero(h >= _MIN_RESPONSIBILITY)
+        seeds = np.vstack([cost.component_optima[active], h @ cost.conditional_means])
+        owners = np.append(active, int(np.argmax(h)))
+        best = int(np.argmin(cost.batch(seeds)))
+        x0 = seeds[best]
+        # search in the chosen component's whitened coordinates, x = x0 + L w: the simplex and xatol
+        # are then in standard deviations along every axis, whatever the frame's units
+        factor = density.conditional_cholesky[owners[best]]
+        options = {"xatol": config.xatol, "fatol": config.fatol, "maxiter": config.maxiter,
+                   "maxfev": 2 * config.maxiter,
+                   "initial_simplex": np.vstack([np.zeros(d), config.simplex_scale * np.eye(d)]),
+                   "adaptive": False}
+
+    def objective(w: FloatArray) -> float:
+        return cost(x0 + factor @ w)
+
+    result = minimize(objective, np.zeros(d), method="Nelder-Mead", options=options)
+    x = x0 + factor @ np.asarray(result.x, dtype=np.float64)
+    constrained = cost.constraints is not None and cost.penalty(x) > 0.0
+    return PointResult(x=x, log_density=cost.point_log_density(x), n_evaluations=cost.n_calls,
+                       converged=bool(result.success), constrained=constrained,
+                       supported=cost.peak >= log_l, message=str(result.message))
+
+
+def _accept(point: PointResult, log_l: float) -> bool:
+    return point.log_density >= log_l or (point.constrained and point.supported)
+
+
+# --------------------------------------------------------------------------------------------------
+# A whole subtrajectory, filtering, spline
+# --------------------------------------------------------------------------------------------------
+
+
+def generate_subtrajectory(segment, index: int, start_time: float, rip_positions: FloatArray,
+                           config: ReproductionConfig, *,
+                           field: ObstacleField | None = None,
+                           history: FloatArray | None = None) -> SegmentPath:
+    """Section 2.2.2 (1)-(4) for one segment, then the low-pass filter, in the new scene.
+
+    T runs over ``config.points`` equal steps from 0 to the segment's mean duration. A RIP end is
+    pinned (normalised origin, and (1, 0[, 0]) for FULL) and not optimised.
+    """
+    density = SegmentDensity(segment.mixture)
+    normalisation = segment_normalisation(segment, rip_positions)
+    start_pin, end_pin = _pins(segment, normalisation, rip_positions)
+    log_l = log_threshold(density, config)
+    grid = np.linspace(0.0, float(segment.duration_mean), int(config.points))
+    scale = np.ones(density.n_dims)
+    scale[0] = normalisation.length
+    to_world = scale[:, None] * normalisation.rotation  # world = p_n @ to_world + origin
+    world_history = np.zeros((0, density.n_dims)) if history is None else np.asarray(history)
+
+    n, d = len(grid), density.n_dims
+    normalised = np.zeros((n, d))
+    log_densities = np.zeros(n)
+    accepted = np.zeros(n, dtype=bool)
+    pinned = np.zeros(n, dtype=bool)
+    constrained = np.zeros(n, dtype=bool)
+    rerouted = np.zeros(n, dtype=bool)
+    evaluations = np.zeros(n, dtype=np.int64)
+    converged = np.ones(n, dtype=bool)
+    last, last_time = None, 0.0
+    for i, time in enumerate(grid):
+        pin = start_pin if i == 0 else end_pin if i == n - 1 else None
+        if pin is not None:
+            normalised[i], accepted[i], pinned[i] = pin, True, True
+            log_densities[i] = density.log_density(pin[None], np.array([time]))[0]
+        else:
+            constraints = None
+            if field is not None or config.min_radius is not None:
+                constraints = Constraints(field=field, to_world=to_world, origin=normalisation.origin,
+                                          clearance=config.clearance, obstacle_weight=config.obstacle_weight,
+                                          min_radius=config.min_radius,
+                                          curvature_weight=config.curvature_weight,
+                                          history=_curvature_anchors(world_history, config.min_radius))
+            point = optimise_point(density, float(time), last, last_time, config, log_l, constraints)
+            n_evaluations = point.n_evaluations
+            if not _accept(point, log_l) and point.supported and last is not None and config.reroute \
+                    and config.variant == ROBUST:
+                # the route the path is on has faded at this T while the model still supports T: leave it
+                # for the best supported point rather than skip every remaining T (module docstring)
+                retry = optimise_point(density, float(time), None, 0.0, config, log_l, constraints)
+                n_evaluations += retry.n_evaluations
+                if _accept(retry, log_l):
+                    point, rerouted[i] = retry, True
+            normalised[i], log_densities[i] = point.x, point.log_density
+            evaluations[i], converged[i], constrained[i] = n_evaluations, point.converged, point.constrained
+            accepted[i] = _accept(point, log_l)
+        if accepted[i]:
+            last, last_time = normalised[i], float(time)
+            world_history = np.vstack([world_history, normalisation.invert(normalised[i][None])])
+    if np.count_nonzero(accepted) < 2:
+        raise DataError(f"segment {index}: only {np.count_nonzero(accepted)} of {n} points cleared the "
+                        f"likelihood threshold; the model gives this scene no path (try --variant robust "
+                        f"or more --points).")
+    times = grid[accepted]
+    world = normalisation.invert(normalised[accepted])
+    step = grid[1] - grid[0] if n > 1 else 1.0
+    knots = low_pass(times, world, pinned[accepted], config.smoothing * step)
+    return SegmentPath(index=index, start_time=start_time, duration=float(segment.duration_mean),
+                       normalisation=normalisation, grid=grid, normalised=normalised,
+                       log_densities=log_densities, accepted=accepted, pinned=pinned, constrained=constrained,
+                       rerouted=rerouted, n_evaluations=evaluations, converged=converged, log_threshold=log_l,
+                       knot_times=start_time + times, knots=knots)
+
+
+def low_pass(times: FloatArray, positions: FloatArray, fixed: np.ndarray, width: float) -> FloatArray:
+    r"""The low-pass filter of section 2.2.2: zero-phase local-linear Gaussian smoothing, pins kept.
+
+    Each knot becomes the value at its time of a straight line fitted by least squares with weights
+    exp(-(t_j - t_i)^2 / (2 width^2)) -- a Gaussian low-pass filter that copes with skipped times
+    (uneven spacing) and, unlike a moving average, does not pull free ends inwards. ``fixed`` knots
+    (the RIPs) keep their positions. width in s; 0 returns the knots unchanged.
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    if width <= 0.0 or len(times) < 3:
+        return positions.copy()
+    dt = times[None, :] - times[:, None]                       # (i, j): t_j - t_i
+    w = np.exp(-0.5 * (dt / width) ** 2)
+    s0, s1, s2 = w.sum(axis=1), (w * dt).sum(axis=1), (w * dt**2).sum(axis=1)
+    # the fitted line at t_i is sum_j w_ij (s2 - s1 dt_ij) y_j / (s0 s2 - s1^2)
+    kernel = w * (s2[:, None] - s1[:, None] * dt)
+    determinant = s0 * s2 - s1**2  # = kernel row sum; ~0 when a knot has no neighbour within the width
+    isolated = ~(determinant > 1e-9 * s0 * s2)
+    kernel[isolated] = np.eye(len(times))[isolated]
+    kernel /= kernel.sum(axis=1, keepdims=True)
+    smoothed = kernel @ positions
+    smoothed[fixed] = positions[fixed]
+    return smoothed
+
+
+def fit_spline(times: FloatArray, positions: FloatArray) -> CubicSpline:
+    """The cubic spline of section 2.2.2 / 3.2 through every knot: C2, zero velocity at both ends."""
+    return CubicSpline(times, positions, axis=0, bc_type="clamped")
+
+
+# --------------------------------------------------------------------------------------------------
+# The whole behaviour
+# --------------------------------------------------------------------------------------------------
+
+
+def check_obstacles(model, rip_positions: FloatArray, obstacles: Sequence[Obstacle]) -> ObstacleField | None:
+    """The obstacles stacked for the cost; DataError if one swallows a RIP (the path must reach it)."""
+    shapes = as_obstacles(obstacles)
+    if not shapes:
+        return None
+    field = ObstacleField.of(shapes, model.n_dims)
+    if len(rip_positions):
+        distance = field.signed_distances(rip_positions)
+        inside = np.argwhere(distance < 0.0)
+        if len(inside):
+            r, o = (int(v) for v in inside[0])
+            position = ", ".join(f"{v:.4g}" for v in rip_positions[r])
+            raise DataError(f"{field.obstacles[o].label} contains RIP {r} ({model.rips[r].label}) at "
+                            f"({position}), {-distance[r, o]:.3g} m deep; the path must pass through that "
+                            f"RIP (move the obstacle or the fiducials).")
+    return field
+
+
+def _rip_times(model, segments: Sequence[SegmentPath]) -> FloatArray:
+    times = np.full(len(model.rips), np.nan)
+    for path, seg in zip(segments, model.segments, strict=True):
+        if seg.start_rip is not None and np.isnan(times[seg.start_rip]):
+            times[seg.start_rip] = path.start_time
+        if seg.end_rip is not None:
+            times[seg.end_rip] = path.start_time + path.duration
+    return times
+
+
+def _join(paths: Sequence[SegmentPath], model) -> tuple[FloatArray, FloatArray]:
+    """All segments' knots on one time axis; a shared RIP at a join appears once."""
+    times, positions = [], []
+    for k, path in enumerate(paths):
+        t, p = path.knot_times, path.knots
+        if k > 0 and times and abs(t[0] - times[-1][-1]) < 1e-12:
+            previous, current = model.segments[k - 1], model.segments[k]
+            if previous.end_rip is not None and current.start_rip is not None \
+                    and previous.end_rip != current.start_rip:
+                gap = float(np.linalg.norm(p[0] - positions[-1][-1]))
+                warnings.warn(f"RIPs {previous.end_rip} and {current.start_rip} fall at the same moment "
+                              f"but {gap:.3g} m apart in this scene; the path passes RIP "
+                              f"{current.start_rip} only.", RipcliWarning, stacklevel=3)
+            times[-1], positions[-1] = times[-1][:-1], positions[-1][:-1]
+        times.append(t)
+        positions.append(p)
+    return np.concatenate(times), np.vstack(positions)
+
+
+def reproduce(model, fiducials: Mapping[str, FloatArray], *, obstacles: Sequence[Obstacle] = (),
+              config: ReproductionConfig = ReproductionConfig(),
+              rng: np.random.Generator | None = None) -> Reproduction:
+    """Section 2.2: locate the RIPs (2.2.1), generate every subtrajectory (2.2.2), one spline through all.
+
+    Segments follow each other in time, each lasting its mean duration; the global spline through
+    every accepted, filtered, world-frame knot (the RIPs among them) is C2, so position and velocity
+    are continuous at the joins. Raises SceneError for an unusable scene and DataError when an
+    obstacle contains a RIP or a segment keeps fewer than two points.
+
+    ``rng`` is accepted for the house signature; neither variant draws a random number (the robust
+    threshold is computed, not sampled), so the result depends on the model, scene and config only.
+    """
+    scene = check_scene_fiducials(model, fiducials, warn_unknown=False)
+    rip_positions = locate_rips(model, scene)
+    field = check_obstacles(model, rip_positions, obstacles)
+    paths: list[SegmentPath] = []
+    start_time = 0.0
+    history = np.zeros((0, model.n_dims))
+    for k, segment in enumerate(model.segments):
+        path = generate_subtrajectory(segment, k, start_time, rip_positions, config, field=field,
+                                      history=history)
+        paths.append(path)
+        history = path.knots
+        start_time += path.duration
+    times, positions = _join(paths, model)
+    spline = fit_spline(times, positions)
+    return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
+                        rip_positions=rip_positions, rip_times=_rip_times(model, paths),
+                        variant=config.variant, min_clearance=_min_clearance(spline, times[-1], field),
+                        config=config)
+
+
+def _min_clearance(spline: CubicSpline, duration: float, field: ObstacleField | None) -> float | None:
+    if field is None:
+        return None
+    _, samples = sample_spline(spline, duration, 1000.0)
+    return float(field.signed_distances(samples).min())
+
+
+def gmr_path(model, fiducials: Mapping[str, FloatArray], *,
+             config: ReproductionConfig = ReproductionConfig()) -> Reproduction:
+    """The Gaussian-mixture-regression mean path (the approach of the paper's ref. [5]), for comparison.
+
+    Per segment the GMR mean E[x | T] on the same grid of T, RIP ends pinned as in :func:`reproduce`,
+    mapped to the world and splined the same way (no optimiser, no threshold, no filter). Section 1:
+    "a mean path may not be highly probable in the density" -- it runs between two routes.
+    """
+    scene = check_scene_fiducials(model, fiducials, warn_unknown=False)
+    rip_positions = locate_rips(model, scene)
+    paths = []
+    start_time = 0.0
+    for k, segment in enumerate(model.segments):
+        density = SegmentDensity(segment.mixture)
+        normalisation = segment_normalisation(segment, rip_positions)
+        start_pin, end_pin = _pins(segment, normalisation, rip_positions)
+        grid = np.linspace(0.0, float(segment.duration_mean), int(config.points))
+        normalised, _ = regress(segment.mixture, grid)
+        pinned = np.zeros(len(grid), dtype=bool)
+        if start_pin is not None:
+            normalised[0], pinned[0] = start_pin, True
+        if end_pin is not None:
+            normalised[-1], pinned[-1] = end_pin, True
+        n = len(grid)
+        paths.append(SegmentPath(
+            index=k, start_time=start_time, duration=float(segment.duration_mean),
+            normalisation=normalisation,
+            grid=grid, normalised=normalised, log_densities=density.log_density(normalised, grid),
+            accepted=np.ones(n, dtype=bool), pinned=pinned, constrained=np.zeros(n, dtype=bool),
+            rerouted=np.zeros(n, dtype=bool),
+            n_evaluations=np.zeros(n, dtype=np.int64), converged=np.ones(n, dtype=bool),
+            log_threshold=-math.inf, knot_times=start_time + grid, knots=normalisation.invert(normalised)))
+        start_time += float(segment.duration_mean)
+    times, positions = _join(paths, model)
+    spline = fit_spline(times, positions)
+    return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
+                        rip_positions=rip_positions, rip_times=_rip_times(model, paths), variant=GMR,
+                        config=config)
+
+
+def execute(reproduction: Reproduction, params: StylusParameters | None = None, *,
+            rng: np.random.Generator) -> StylusRun:
+    """Drive the simulated PD stylus along the path (section 2.1: "a PD set point controller that was
+    fed points provided by imitation architecture").
+
+    The spline sampled at the servo rate becomes the set points; the tip starts at rest at the first
+    point. ``rng`` draws the sensor noise (ripcli.stylus.simulate).
+    """
+    params = StylusParameters() if params is None else params
+    times, setpoints = reproduction.sample(params.rate)
+    return simulate(times, setpoints, params, rng=rng, initial_position=setpoints[0],
+                    initial_velocity=np.zeros(reproduction.n_dims))

@@ -1,0 +1,677 @@
+r"""Relational interest points: extraction (section 2.1.1, eq. 1-5) and temporal culling (2.1.2).
+
+Core module: numpy and scipy only.
+
+The paper keeps every tuple T = (T_1..T_N), one sample per demonstration, whose N positions in a
+template's frame have empirical variance sigma^2 (eq. 4-5) below a threshold tau. Around a milestone
+that set is a blob of near-identical tuples (a dwell of 50 samples gives 50^N), so the search returns
+one representative per milestone, by a rule that a fast search computes exactly:
+
+1. Anchored candidates. For every sample t of the anchor demonstration a (default 0), A(t) has
+   A_a = t and, for every other k, A_k = the sample i of demonstration k nearest to the anchor sample
+   in space-time: minimising ||x_k(i) - x_a(t)||^2 + s^2 (i/(I_k-1) - t/(I_a-1))^2, ties to the lowest
+   index. s (``time_scale``, default 6 sqrt(tau)) only separates equally near passes over one place
+   (down and up a dip); along a path it moves the choice by a negligible amount. With s = 0, A(t) is
+   the tuple containing x_a(t) that minimises sum_k ||x_k(T_k) - x_a(t)||^2. The candidates are the
+   A(t) with sigma^2(A(t)) < tau (eq. 5 on positions only).
+2. Runs. Candidates consecutive in the anchor's sample order are linked when they are one moment: in
+   every demonstration k their samples are within ``windows[k]`` samples (2 % of its length) of each
+   other, or demonstration k stays within a box of diagonal ``stay_radius`` (2 sqrt(tau)) between
+   them (a dwell longer than the window). A run is a maximal chain of links: one visit of the anchor
+   to a place where all demonstrations agree.
+3. Pieces. A run is split at the saddles between its significant minima of variance (1-D persistence
+   along the run: a minimum counts when the variance rises by >= tau/2 before reaching a lower one;
+   the run's lowest always counts), so the two precise ends of one repeated line stay two RIPs. Each
+   piece is represented by its lowest-variance candidate (ties: the lexicographically smallest tuple),
+   with the samples the piece covers in every demonstration (``span``).
+
+Why not "all local minima of the spread" (fixed points of nearest-sample reassignment): descent seeded
+from the samples can miss a fixed point (two demonstrations of two samples suffice, docs/design.md), so
+that rule has no exact search that scales, and descent mixes two passes over one path. Step 1 is a
+per-tuple property that brute force checks on all I^N tuples; it costs N - 1 nearest-neighbour queries
+per anchor sample, O(N I log I). With s = 0, every tuple T of the paper's set shares its anchor sample
+with a candidate of variance <= sigma^2(T) + ||x_a(T_a) - mu(T)||^2.
+
+Distances and variances are evaluated by one sequential formula (``_sq_dist``, ``_tuple_stats``) in
+both searches, so the fast search and brute force agree bitwise, ties included.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from ripcli.demonstration import Demonstration, FloatArray, frozen_array
+from ripcli.errors import DataError
+from ripcli.frames import rotation_onto_x
+
+IntArray = NDArray[np.int64]
+
+DISPLACEMENT = "displacement"  # eq. 2-3: x_rip = x_fid,j + x_a
+PAIR = "pair"                  # eq. 1: x_rip = (x_ref1 - x_ref2)(1 + K) + x_ref2
+KINDS = (DISPLACEMENT, PAIR)
+
+# Spread tolerance sqrt(tau) as a fraction of the workspace diagonal. 0.6 % of a 0.4-0.5 m drawing
+# workspace is 2.4-3 mm: above the ~1 mm repeatability of a precise milestone (a line's end, the bottom
+# of a dip), below the several-mm disagreement of loosely repeated motion (the middle of a bowed line).
+DEFAULT_THRESHOLD_FRACTION = 0.006
+DEFAULT_WINDOW = 0.02          # same-moment window, fraction of each demonstration's length
+STAY_RADIUS_FACTOR = 2.0       # a demonstration "stays" while its samples fit a box of 2 sqrt(tau)
+PROMINENCE_FACTOR = 0.5        # step 3: a second minimum in a run must be tau/2 below the saddle
+MARGIN_FACTOR = 0.1            # step 3: of the tuples within tau/10 of a piece's best, the slowest
+TIME_SCALE_FACTOR = 6.0        # step 1: a whole demonstration's time counts as 6 sqrt(tau) of distance
+MAX_SEARCH_SAMPLES = 2000      # extract_rips searches a decimated copy of at most this many samples
+MAX_BRUTE_FORCE_TUPLES = 2_000_000
+_NN_CANDIDATES = 2             # tree neighbours re-ranked exactly per query (ties to lowest index)
+_TIE_TOLERANCE = 1e-9          # relative: a k-th neighbour this close to the best may hide a tie
+
+
+@dataclass(frozen=True, eq=False)
+class RipTuple:
+    """One representative tuple of the search (eq. 4-5).
+
+    sample_indices : ndarray of shape (N,)  int, T_k: the sample of demonstration k
+    variance : float                        m^2, sigma^2 of eq. 5
+    mean : ndarray of shape (D,)            m, mu of eq. 4 in the template's frame
+    span : ndarray of shape (N, 2)          int, first and last sample of demonstration k among the
+                                            candidates of the run this tuple represents
+    """
+
+    sample_indices: IntArray
+    variance: float
+    mean: FloatArray
+    span: IntArray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "sample_indices", _frozen_ints(self.sample_indices, (-1,)))
+        object.__setattr__(self, "variance", float(self.variance))
+        object.__setattr__(self, "mean", frozen_array(self.mean, ndim=1, name="mean"))
+        object.__setattr__(self, "span", _frozen_ints(self.span, (-1, 2)))
+        if len(self.span) != len(self.sample_indices):
+            raise ValueError(f"span has {len(self.span)} rows for {len(self.sample_indices)} samples.")
+
+
+def _frozen_ints(values: object, shape: tuple[int, ...]) -> IntArray:
+    array = np.array(values, dtype=np.int64, copy=True).reshape(shape)
+    array.setflags(write=False)
+    return array
+
+
+# --- the search engine (eq. 4-5) ------------------------------------------------------------------
+
+def _sq_dist(points: FloatArray, centre: FloatArray) -> FloatArray:
+    """||points - centre||^2 over the last axis, summed in a fixed order so every caller agrees bitwise."""
+    diff = points - centre
+    out = diff[..., 0] * diff[..., 0]
+    for i in range(1, diff.shape[-1]):
+        out = out + diff[..., i] * diff[..., i]
+    return out
+
+
+def _tuple_stats(features: Sequence[FloatArray], tuples: IntArray) -> tuple[FloatArray, FloatArray]:
+    """sigma^2 (M,) and mu (M, D) of eq. 4-5 for tuples (M, N), summed over k in order."""
+    points = [x[tuples[:, k]] for k, x in enumerate(features)]
+    total = points[0].copy()
+    for p in points[1:]:
+        total += p
+    mean = total / len(points)
+    variance = _sq_dist(points[0], mean)
+    for p in points[1:]:
+        variance += _sq_dist(p, mean)
+    return variance / len(points), mean
+
+
+def _nearest_exact(points: FloatArray, queries: FloatArray) -> IntArray:
+    """Index of the nearest point to each query by ``_sq_dist``, ties to the lowest index (np.argmin)."""
+    out = np.empty(len(queries), dtype=np.int64)
+    step = max(1, 4_000_000 // max(1, len(points)))
+    for start in range(0, len(queries), step):
+        block = queries[start:start + step]
+        out[start:start + step] = np.argmin(_sq_dist(points[None, :, :], block[:, None, :]), axis=1)
+    return out
+
+
+def _nearest_tree(tree: cKDTree, points: FloatArray, queries: FloatArray) -> IntArray:
+    """``_nearest_exact`` from a k-d tree: its few best candidates are re-ranked by ``_sq_dist``;
+    rows where a point beyond them could tie (the k-th candidate is as near as the best) go exhaustive."""
+    if len(queries) == 0:
+        return np.empty(0, dtype=np.int64)
+    k = min(_NN_CANDIDATES, len(points))
+    _, index = tree.query(queries, k=k)
+    index = np.asarray(index, dtype=np.int64).reshape(len(queries), k)
+    dist = _sq_dist(points[index], queries[:, None, :])
+    best = dist.min(axis=1)
+    choice = np.where(dist == best[:, None], index, len(points)).min(axis=1)
+    if k < len(points):
+        risky = np.flatnonzero(dist.max(axis=1) <= best * (1.0 + _TIE_TOLERANCE))
+        if risky.size:
+            choice[risky] = _nearest_exact(points, queries[risky])
+    return choice
+
+
+class _RangeBox:
+    """Bounding-box diagonal of samples i..j of one demonstration in O(1) (sparse tables of min/max)."""
+
+    def __init__(self, points: FloatArray) -> None:
+        self.lows, self.highs = [points], [points]
+        width = 1
+        while 2 * width <= len(points):
+            lo, hi = self.lows[-1], self.highs[-1]
+            self.lows.append(np.minimum(lo[:-width], lo[width:]))
+            self.highs.append(np.maximum(hi[:-width], hi[width:]))
+            width *= 2
+
+    def diagonal(self, first: IntArray, last: IntArray) -> FloatArray:
+        """sqrt of ``_sq_dist`` between the corners of the box of samples first..last (inclusive)."""
+        a, b = np.minimum(first, last), np.maximum(first, last)
+        level = np.frexp((b - a + 1).astype(np.float64))[1].astype(np.int64) - 1  # floor(log2), exact
+        low = np.empty((len(a), self.lows[0].shape[1]))
+        high = np.empty_like(low)
+        for p in np.unique(level):
+            rows = level == p
+            tail = b[rows] - (1 << int(p)) + 1
+            low[rows] = np.minimum(self.lows[p][a[rows]], self.lows[p][tail])
+            high[rows] = np.maximum(self.highs[p][a[rows]], self.highs[p][tail])
+        return np.sqrt(_sq_dist(high, low))
+
+
+def same_moment_windows(sizes: Sequence[int], window: float = DEFAULT_WINDOW) -> IntArray:
+    """Samples per demonstration within which two samples are one moment: window * (I_k - 1), >= 1."""
+    return np.array([max(1, math.floor(window * (size - 1))) for size in sizes], dtype=np.int64)
+
+
+def _runs(features: Sequence[FloatArray], candidates: IntArray, windows: IntArray,
+          stay_radius: float) -> IntArray:
+    """Step 2: run label of each candidate (rows sorted by the anchor sample)."""
+    if len(candidates) < 2:
+        return np.zeros(len(candidates), dtype=np.int64)
+    first, second = candidates[:-1], candidates[1:]
+    linked = np.ones(len(first), dtype=bool)
+    for k, x in enumerate(features):
+        near = np.abs(second[:, k] - first[:, k]) <= windows[k]
+        far = np.flatnonzero(linked & ~near)
+        if far.size:
+            stays = _RangeBox(x).diagonal(first[far, k], second[far, k]) <= stay_radius
+            linked[far] = stays
+    return np.concatenate([[0], np.cumsum(~linked)])
+
+
+def _pieces(rank: IntArray, variance: FloatArray, prominence: float) -> list[tuple[int, int]]:
+    """Step 3 within one run: split at the saddles between significant minima of the variance profile.
+
+    rank : (m,) total order of the run's candidates (variance, then tuple); variance : (m,) in chain
+    order. 1-D persistence: a local minimum is significant when the profile rises by >= ``prominence``
+    before reaching a better minimum; the run's best always is. Returns [start, stop) pieces, each
+    holding one significant minimum, cut at the highest candidate between neighbouring minima.
+    """
+    m = len(rank)
+    owner = np.full(m, -1, dtype=np.int64)  # component id = chain index of its minimum
+    parent: dict[int, int] = {}
+
+    def root(c: int) -> int:
+        while parent[c] != c:
+            parent[c] = parent[parent[c]]
+            c = parent[c]
+        return c
+
+    significant = []
+    for i in np.argsort(rank):
+        near = {root(int(owner[j])) for j in (i - 1, i + 1) if 0 <= j < m and owner[j] >= 0}
+        if not near:
+            parent[int(i)] = int(i)
+            owner[i] = i
+            continue
+        elder = min(near, key=lambda c: rank[c])
+        for c in near - {elder}:  # the younger minimum dies here
+            if variance[i] - variance[c] >= prominence:
+                significant.append(c)
+            parent[c] = elder
+        owner[i] = elder
+    significant.append(root(int(owner[0])))
+    minima = sorted(significant)
+    cuts = [a + int(np.argmax(variance[a:b + 1])) for a, b in zip(minima[:-1], minima[1:], strict=True)]
+    bounds = [0, *cuts, m]
+    return list(zip(bounds[:-1], bounds[1:], strict=True))
+
+
+def _representatives(features: Sequence[FloatArray], candidates: IntArray, anchor: int, threshold: float,
+                     window: float, stay_radius: float) -> list[RipTuple]:
+    """Steps 2-3 from the candidates of step 1 (one per anchor sample), shared by both searches."""
+    if len(candidates) == 0:
+        return []
+    candidates = candidates[np.argsort(candidates[:, anchor], kind="stable")]
+    labels = _runs(features, candidates, same_moment_windows([len(x) for x in features], window),
+                   stay_radius)
+    variance, mean = _tuple_stats(features, candidates)
+    rank = np.empty(len(candidates), dtype=np.int64)
+    rank[np.lexsort((*_lex_keys(candidates), variance))] = np.arange(len(candidates))
+    steps = [_steps(x) for x in features]
+    speed = steps[0][candidates[:, 0]].copy()
+    for k in range(1, len(features)):
+        speed += steps[k][candidates[:, k]]
+    out = []
+    starts = np.flatnonzero(np.diff(labels, prepend=-1))
+    for a, b in zip(starts, [*starts[1:], len(candidates)], strict=True):
+        for lo, hi in _pieces(rank[a:b], variance[a:b], PROMINENCE_FACTOR * threshold):
+            piece = np.arange(a + lo, a + hi)
+            best = piece[np.argmin(rank[piece])]
+            near_best = piece[variance[piece] <= variance[best] + MARGIN_FACTOR * threshold]
+            i = near_best[np.lexsort((rank[near_best], speed[near_best]))[0]]
+            members = candidates[piece]
+            span = np.column_stack([members.min(axis=0), members.max(axis=0)])
+            out.append(RipTuple(candidates[i], variance[i], mean[i], span))
+    return out
+
+
+def _steps(x: FloatArray) -> FloatArray:
+    """m per sample at each sample: half the distance between its neighbours (one-sided at the ends)."""
+    if len(x) < 2:
+        return np.zeros(len(x))
+    index = np.arange(len(x))
+    before, after = np.maximum(index - 1, 0), np.minimum(index + 1, len(x) - 1)
+    return np.sqrt(_sq_dist(x[after], x[before])) / (after - before)
+
+
+def _lex_keys(tuples: IntArray) -> list[IntArray]:
+    """np.lexsort keys (the last is primary) that order rows lexicographically."""
+    return [tuples[:, k] for k in reversed(range(tuples.shape[1]))]
+
+
+def _check_features(features: Sequence[object], threshold: float, anchor: int) -> list[FloatArray]:
+    arrays = [np.asarray(x, dtype=np.float64) for x in features]
+    if len(arrays) < 2:
+        raise DataError(f"RIP search - needs >= 2 demonstrations - got {len(arrays)} - add demonstrations.")
+    if any(x.ndim != 2 or len(x) == 0 for x in arrays) or len({x.shape[1] for x in arrays}) != 1:
+        shapes = ", ".join(str(x.shape) for x in arrays)
+        raise DataError(f"RIP search - features must be non-empty (I_k, D) arrays of one D - got {shapes}.")
+    if not all(np.all(np.isfinite(x)) for x in arrays):
+        raise DataError("RIP search - features must be finite - got NaN or inf - drop the bad samples.")
+    if not (np.isfinite(threshold) and threshold > 0):
+        raise DataError(f"RIP search - threshold must be a positive variance (m^2) - got {threshold!r}.")
+    if not 0 <= anchor < len(arrays):
+        raise DataError(f"RIP search - anchor must index a demonstration - got {anchor} of {len(arrays)}.")
+    return arrays
+
+
+def search_rips(features: Sequence[FloatArray], threshold: float, *, anchor: int = 0,
+                window: float = DEFAULT_WINDOW, stay_radius: float | None = None,
+                time_scale: float | None = None) -> list[RipTuple]:
+    """The RIPs of one template (section 2.1.1, eq. 4-5) by the module's rule, fast and exact.
+
+    features : N arrays of shape (I_k, D), m, demonstration k's samples in the template's frame
+               (e.g. x_rel,j(t) of eq. 3), sampled at a fixed rate
+    threshold : tau, m^2, the variance below which a tuple is a RIP (eq. 5)
+    anchor : the demonstration whose samples seed the candidates (step 1)
+    window : same-moment window, fraction of each demonstration's samples (step 2)
+    stay_radius : m, box diagonal within which a demonstration stays at one moment (default 2 sqrt(tau))
+    time_scale : m per unit of normalised time in step 1's distance (default 6 sqrt(tau))
+
+    One k-d tree per non-anchor demonstration, queried with all anchor samples at once. Returns the
+    representatives in the anchor's sample order.
+    """
+    features = _check_features(features, threshold, anchor)
+    space_time = _space_time(features, threshold, time_scale)
+    anchored = np.empty((len(features[anchor]), len(features)), dtype=np.int64)
+    for k, x in enumerate(space_time):
+        anchored[:, k] = (np.arange(len(x)) if k == anchor
+                          else _nearest_tree(cKDTree(x), x, space_time[anchor]))
+    variance, _ = _tuple_stats(features, anchored)
+    return _representatives(features, anchored[variance < threshold], anchor, threshold, window,
+                            _stay(threshold, stay_radius))
+
+
+def search_brute_force(features: Sequence[FloatArray], threshold: float, *, anchor: int = 0,
+                       window: float = DEFAULT_WINDOW, stay_radius: float | None = None,
+                       time_scale: float | None = None,
+                       max_tuples: int = MAX_BRUTE_FORCE_TUPLES) -> list[RipTuple]:
+    """Reference for ``search_rips``: step 1 decided on every one of the I^N tuples (eq. 4-5).
+
+    Each tuple with sigma^2 < tau is kept when every T_k (k != anchor) is demonstration k's sample
+    nearest to the anchor's sample T_anchor in space-time, found by exhaustive search. Refuses more
+    than ``max_tuples`` tuples.
+    """
+    features = _check_features(features, threshold, anchor)
+    sizes = [len(x) for x in features]
+    total = math.prod(sizes)
+    if total > max_tuples:
+        raise DataError(f"brute-force RIP search - at most {max_tuples} tuples - got {total:.3g} "
+                        f"({' x '.join(map(str, sizes))}) - use search_rips or fewer samples.")
+    space_time = _space_time(features, threshold, time_scale)
+    nearest = [_nearest_exact(x, space_time[anchor]) for x in space_time]
+    found = [np.empty((0, len(features)), dtype=np.int64)]
+    for block in _all_tuples(sizes, max(1, 200_000 // (total // sizes[0]))):
+        variance, _ = _tuple_stats(features, block)
+        block = block[variance < threshold]
+        anchored = np.ones(len(block), dtype=bool)
+        for k in range(len(features)):
+            if k != anchor:
+                anchored &= block[:, k] == nearest[k][block[:, anchor]]
+        found.append(block[anchored])
+    return _representatives(features, np.concatenate(found), anchor, threshold, window,
+                            _stay(threshold, stay_radius))
+
+
+def _space_time(features: Sequence[FloatArray], threshold: float,
+                time_scale: float | None) -> list[FloatArray]:
+    """Step 1's coordinates: the samples with a last column time_scale * i / (I_k - 1), i.e. normalised
+    time at a fixed sample rate, so that of two equally near passes over one place the one at a
+    similar point of the demonstration wins (down and up a dip are different moments)."""
+    scale = TIME_SCALE_FACTOR * math.sqrt(threshold) if time_scale is None else float(time_scale)
+    return [np.column_stack([x, scale * np.linspace(0.0, 1.0, len(x))]) for x in features]
+
+
+def _all_tuples(sizes: Sequence[int], heads_per_block: int) -> Iterator[IntArray]:
+    """Every tuple of range(sizes[0]) x range(sizes[1]) x ..., in blocks of first indices."""
+    rest = np.array(list(itertools.product(*[range(s) for s in sizes[1:]])), dtype=np.int64)
+    rest = rest.reshape(-1, len(sizes) - 1)
+    for start in range(0, sizes[0], heads_per_block):
+        heads = np.arange(start, min(sizes[0], start + heads_per_block), dtype=np.int64)
+        yield np.column_stack([np.repeat(heads, len(rest)), np.tile(rest, (len(heads), 1))])
+
+
+def _stay(threshold: float, stay_radius: float | None) -> float:
+    return STAY_RADIUS_FACTOR * math.sqrt(threshold) if stay_radius is None else float(stay_radius)
+
+
+# --- templates (eq. 1-3) and the RIP value ---------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class RelationalInterestPoint:
+    """A RIP found in the demonstrations (section 2.1.1), before or after culling (2.1.2).
+
+    kind : DISPLACEMENT (eq. 2) or PAIR (eq. 1)
+    fiducials : (j,) or (ref1, ref2)
+    sample_indices : ndarray of shape (N,)      int, T_k in each demonstration (original samples)
+    times : ndarray of shape (N,)               s, the time of sample T_k
+    normalised_times : ndarray of shape (N,)    times / duration_k (section 2.1.2)
+    offset : ndarray of shape (d,)              m, mean position in the template's frame: x_a of eq. 2,
+                                                or (Lbar (1 + K), lateral...) in the pair's frame
+    K : float or None                           eq. 1's extrapolation factor (PAIR only)
+    spread : float                              m, sqrt of eq. 5's variance
+    normalised_spans : ndarray of shape (N, 2)  first and last normalised time, per demonstration, of
+                                                the run of tuples this RIP represents
+    """
+
+    kind: str
+    fiducials: tuple[str, ...]
+    sample_indices: IntArray
+    times: FloatArray
+    normalised_times: FloatArray
+    offset: FloatArray
+    K: float | None
+    spread: float
+    normalised_spans: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fiducials", tuple(self.fiducials))
+        expected = {DISPLACEMENT: 1, PAIR: 2}.get(self.kind)
+        if expected is None:
+            raise ValueError(f"RIP kind must be {DISPLACEMENT!r} or {PAIR!r}, got {self.kind!r}.")
+        if len(self.fiducials) != expected:
+            raise ValueError(f"a {self.kind} RIP names {expected} fiducial(s), got {len(self.fiducials)}.")
+        if (self.K is None) != (self.kind == DISPLACEMENT):
+            raise ValueError(f"K is required for a pair RIP and absent for a displacement RIP ({self.kind}).")
+        indices = _frozen_ints(self.sample_indices, (-1,))
+        normalised = frozen_array(self.normalised_times, ndim=1, name="normalised_times")
+        spans = np.column_stack([normalised, normalised]) if self.normalised_spans is None \
+            else self.normalised_spans
+        object.__setattr__(self, "sample_indices", indices)
+        object.__setattr__(self, "times", frozen_array(self.times, ndim=1, name="times"))
+        object.__setattr__(self, "normalised_times", normalised)
+        object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
+        object.__setattr__(self, "normalised_spans", frozen_array(spans, ndim=2, name="normalised_spans"))
+        object.__setattr__(self, "K", None if self.K is None else float(self.K))
+        object.__setattr__(self, "spread", float(self.spread))
+        n = len(indices)
+        if len(self.times) != n or len(normalised) != n or self.normalised_spans.shape != (n, 2):
+            raise ValueError(f"a RIP needs one time, normalised time and span per demonstration ({n}).")
+
+    @property
+    def n_demos(self) -> int:
+        return len(self.sample_indices)
+
+    @property
+    def time_variance(self) -> float:
+        """The culling metric of section 2.1.2: empirical variance of T_k / duration_k."""
+        return float(np.var(self.normalised_times))
+
+    @property
+    def label(self) -> str:
+        """``ink_cup`` or ``paper<-start (K=0.25)``."""
+        if self.kind == DISPLACEMENT:
+            return self.fiducials[0]
+        return f"{self.fiducials[0]}<-{self.fiducials[1]} (K={self.K:.3g})"
+
+    def locate(self, fiducials: Mapping[str, FloatArray]) -> FloatArray:
+        """The most likely position of this RIP in a scene (section 2.2.1), shape (d,).
+
+        Displacement: x_j + offset. Pair: x_ref2 + (x_ref1 - x_ref2)(1 + K) + the lateral offset
+        offset[1:] (m) in the pair's frame, rotated back with ripcli.frames' roll convention.
+        """
+        if self.kind == DISPLACEMENT:
+            return np.asarray(fiducials[self.fiducials[0]], dtype=np.float64) + self.offset
+        ref1 = np.asarray(fiducials[self.fiducials[0]], dtype=np.float64)
+        ref2 = np.asarray(fiducials[self.fiducials[1]], dtype=np.float64)
+        direction = ref1 - ref2
+        lateral = np.concatenate([[0.0], self.offset[1:]]) @ rotation_onto_x(direction)
+        return ref2 + direction * (1.0 + self.K) + lateral
+
+
+def workspace_size(demos: Sequence[Demonstration]) -> float:
+    """m: the diagonal of the axis-aligned bounding box of every manipulator sample of every demo."""
+    points = np.vstack([demo.positions for demo in demos])
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+def rip_threshold(demos: Sequence[Demonstration], fraction: float = DEFAULT_THRESHOLD_FRACTION) -> float:
+    """tau of eq. 5, m^2: (fraction * workspace_size)^2, "scaled according to the workspace size"."""
+    if not (np.isfinite(fraction) and fraction > 0):
+        raise DataError(f"rip_threshold - must be a positive fraction of the workspace - got {fraction!r} "
+                        "(try 0.006).")
+    size = workspace_size(demos)
+    if size <= 0:
+        raise DataError("rip_threshold - the demonstrations must move - every sample is at one point.")
+    return (fraction * size) ** 2
+
+
+def pair_length(demos: Sequence[Demonstration], ref1: str, ref2: str) -> float:
+    """m: Lbar, the mean over demonstrations of the mean over samples of |x_ref1(t) - x_ref2(t)|."""
+    return float(np.mean([np.linalg.norm(demo.fiducial_at(ref1) - demo.fiducial_at(ref2), axis=1).mean()
+                          for demo in demos]))
+
+
+def template_features(demo: Demonstration, kind: str, fiducials: Sequence[str], *,
+                      length: float | None = None) -> FloatArray:
+    """The demonstration's samples in a template's frame, shape (n, d), m.
+
+    DISPLACEMENT (j,): x_rel,j(t) = x_m(t) - x_fid,j(t), eq. 3.
+    PAIR (ref1, ref2): origin x_ref2(t), x-axis along d(t) = x_ref1(t) - x_ref2(t) with
+    ripcli.frames.rotation_onto_x's roll, x scaled by length / |d(t)| so ref1 sits at x = length
+    (default: |d(t)| itself, no scaling). A point of eq. 1 then has x = length (1 + K), lateral 0.
+    """
+    if kind == DISPLACEMENT:
+        (name,) = fiducials
+        return demo.relative_to(name)
+    if kind != PAIR:
+        raise ValueError(f"template kind must be {DISPLACEMENT!r} or {PAIR!r}, got {kind!r}.")
+    ref1, ref2 = fiducials
+    origin = demo.fiducial_at(ref2)
+    direction = demo.fiducial_at(ref1) - origin
+    # fiducial tracks are piecewise constant: one rotation per run of equal directions
+    starts = np.flatnonzero(np.concatenate([[True], np.any(direction[1:] != direction[:-1], axis=1)]))
+    runs = np.diff(np.append(starts, len(direction)))
+    rotations = np.repeat(np.stack([rotation_onto_x(direction[i]) for i in starts]), runs, axis=0)
+    out = np.einsum("nij,nj->ni", rotations, demo.positions - origin)
+    norms = np.linalg.norm(direction, axis=1)
+    out[:, 0] *= (norms if length is None else length) / norms
+    return out
+
+
+def _templates(names: Sequence[str], kinds: Sequence[str]) -> list[tuple[str, tuple[str, ...]]]:
+    """Displacement per fiducial, then one pair per unordered pair of names (ref1 < ref2 by name):
+    the reversed pair's frame is the same for every demonstration up to one fixed isometry, so it
+    would give the same tuples."""
+    out: list[tuple[str, tuple[str, ...]]] = []
+    if DISPLACEMENT in kinds:
+        out += [(DISPLACEMENT, (name,)) for name in names]
+    if PAIR in kinds:
+        out += [(PAIR, pair) for pair in itertools.combinations(names, 2)]
+    return out
+
+
+def _decimate(x: FloatArray, max_samples: int) -> int:
+    """Stride that keeps at most max_samples samples of x."""
+    return max(1, math.ceil(len(x) / max_samples))
+
+
+def _refine(features: Sequence[FloatArray], strides: Sequence[int], rip: RipTuple) -> IntArray:
+    """Original samples near a decimated tuple: within +-(stride - 1), the one nearest to its mean."""
+    out = np.empty(len(features), dtype=np.int64)
+    for k, (x, s) in enumerate(zip(features, strides, strict=True)):
+        centre = int(rip.sample_indices[k]) * s
+        lo, hi = max(0, centre - s + 1), min(len(x), centre + s)
+        out[k] = lo + int(np.argmin(_sq_dist(x[lo:hi], rip.mean)))
+    return out
+
+
+def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION,
+                 kinds: Sequence[str] = KINDS, window: float = DEFAULT_WINDOW,
+                 max_samples: int = MAX_SEARCH_SAMPLES) -> list[RelationalInterestPoint]:
+    """Every candidate RIP of every template (section 2.1.1), before culling.
+
+    Templates: a displacement (eq. 2-3) per fiducial (the start fiducial included) and a pair (eq. 1)
+    per unordered pair of fiducials, skipped when the two come closer than sqrt(tau) (no direction at
+    that tolerance). Each template is searched by ``search_rips`` on a copy decimated to at most
+    ``max_samples`` samples per demonstration (every s-th sample); the tuple found is mapped back and
+    refined on the original samples (``_refine``), which only lowers its variance.
+    Order: template by template, each template's RIPs in time order.
+    """
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown:
+        raise DataError(f"RIP templates - must be {' or '.join(KINDS)} - got {', '.join(unknown)}.")
+    names = sorted(demos[0].fiducials)
+    for i, demo in enumerate(demos):
+        if sorted(demo.fiducials) != names:
+            raise DataError(f"demonstration {i} - must have fiducials {', '.join(names)} - "
+                            f"has {', '.join(sorted(demo.fiducials))}.")
+    threshold = rip_threshold(demos, threshold_fraction)
+    strides = [_decimate(demo.positions, max_samples) for demo in demos]
+    rips: list[RelationalInterestPoint] = []
+    for kind, fiducials in _templates(names, kinds):
+        length = None
+        if kind == PAIR:
+            separation = min(np.linalg.norm(d.fiducial_at(fiducials[0]) - d.fiducial_at(fiducials[1]),
+                                            axis=1).min() for d in demos)
+            if separation < math.sqrt(threshold):
+                continue
+            length = pair_length(demos, *fiducials)
+        features = [template_features(d, kind, fiducials, length=length) for d in demos]
+        decimated = [x[::s] for x, s in zip(features, strides, strict=True)]
+        for found in search_rips(decimated, threshold, window=window):
+            rips.append(_make_rip(demos, features, strides, found, kind, fiducials, length))
+    return rips
+
+
+def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], strides: Sequence[int],
+              found: RipTuple, kind: str, fiducials: tuple[str, ...], length: float | None
+              ) -> RelationalInterestPoint:
+    indices = _refine(features, strides, found)
+    variance, mean = _tuple_stats(features, indices[None, :])
+    durations = np.array([demo.duration for demo in demos])
+    times = np.array([demo.times[i] for demo, i in zip(demos, indices, strict=True)])
+    span = np.minimum(found.span * np.asarray(strides)[:, None],
+                      np.array([demo.n_samples - 1 for demo in demos])[:, None])
+    span_times = np.array([demo.times[row] for demo, row in zip(demos, span, strict=True)])
+    return RelationalInterestPoint(
+        kind=kind, fiducials=fiducials, sample_indices=indices, times=times,
+        normalised_times=times / durations, offset=mean[0],
+        K=None if length is None else float(mean[0, 0] / length - 1.0),
+        spread=float(np.sqrt(variance[0])), normalised_spans=span_times / durations[:, None])
+
+
+# --- culling (section 2.1.2) -----------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class RipVerdict:
+    """What culling decided about one candidate: kept, or why not ("contradicts order of RIP 3",
+    "duplicate of RIP 0 (same moment via fiducial ink_cup)"); RIP n is the n-th candidate (from 0)."""
+
+    rip: RelationalInterestPoint
+    kept: bool
+    reason: str
+
+
+@dataclass(frozen=True, eq=False)
+class CullResult:
+    """kept : the surviving RIPs in temporal order (the same order in every demonstration)
+    verdicts : one per candidate, in the candidates' order"""
+
+    kept: tuple[RelationalInterestPoint, ...]
+    verdicts: tuple[RipVerdict, ...]
+
+
+def same_moment(a: RelationalInterestPoint, b: RelationalInterestPoint,
+                window: float = DEFAULT_WINDOW) -> bool:
+    """True when, in every demonstration, one RIP's time lies within the other's span (widened by
+    ``window``, normalised time): a second template finding the same visit. Neighbouring pieces of one
+    run are not the same moment: each one's time is outside the other's span in the anchor."""
+    def inside(t: FloatArray, spans: FloatArray) -> NDArray[np.bool_]:
+        return (spans[:, 0] - window <= t) & (t <= spans[:, 1] + window)
+
+    return bool(np.all(inside(a.normalised_times, b.normalised_spans)
+                       | inside(b.normalised_times, a.normalised_spans)))
+
+
+def contradicts(a: RelationalInterestPoint, b: RelationalInterestPoint) -> bool:
+    """True when a and b are not in one strict order in every demonstration (an equal sample counts)."""
+    step = np.sign(a.sample_indices - b.sample_indices)
+    return bool(np.any(step == 0) or (np.any(step > 0) and np.any(step < 0)))
+
+
+def _via(rip: RelationalInterestPoint) -> str:
+    if rip.kind == DISPLACEMENT:
+        return f"fiducial {rip.fiducials[0]}"
+    return f"fiducials {rip.fiducials[0]}, {rip.fiducials[1]}"
+
+
+def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAULT_WINDOW) -> CullResult:
+    """Temporal consistency (section 2.1.2).
+
+    1. Duplicates: candidates in preference order (displacement before pair, then lower spread, then
+       lower time variance, then input order); each one that is the same moment (``same_moment``) as
+       an earlier-preferred survivor is a duplicate of it.
+    2. Order: the survivors in ascending time variance (the paper's metric, ties by preference); each
+       is accepted unless it ``contradicts`` one already accepted.
+    """
+    rips = list(rips)
+    if len({rip.n_demos for rip in rips}) > 1:
+        raise DataError("cull_rips - every RIP must span the same demonstrations - got differing counts.")
+    preference = sorted(range(len(rips)), key=lambda i: (rips[i].kind != DISPLACEMENT, rips[i].spread,
+                                                         rips[i].time_variance, i))
+    reasons: dict[int, str] = {}
+    leaders: list[int] = []
+    for i in preference:
+        twin = next((j for j in leaders if same_moment(rips[i], rips[j], window)), None)
+        if twin is None:
+            leaders.append(i)
+        else:
+            reasons[i] = f"duplicate of RIP {twin} (same moment via {_via(rips[twin])})"
+    rank = {i: r for r, i in enumerate(preference)}
+    accepted: list[int] = []
+    for i in sorted(leaders, key=lambda i: (rips[i].time_variance, rank[i])):
+        rival = next((j for j in accepted if contradicts(rips[i], rips[j])), None)
+        if rival is None:
+            accepted.append(i)
+            reasons[i] = "kept"
+        else:
+            reasons[i] = f"contradicts order of RIP {rival}"
+    kept = sorted(accepted, key=lambda i: int(rips[i].sample_indices[0]))
+    verdicts = tuple(RipVerdict(rip, reasons[i] == "kept", reasons[i]) for i, rip in enumerate(rips))
+    return CullResult(kept=tuple(rips[i] for i in kept), verdicts=verdicts)
+

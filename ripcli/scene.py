@@ -1,0 +1,217 @@
+"""Fiducial and scene files: where the scene objects are, and what to keep clear of.
+
+Boundary module. A fiducial file is JSON ``{"fiducials": {"name": [x, y, z], ...}}`` in metres
+(two numbers per fiducial for a 2-D task). A scene file is the same plus optional obstacles::
+
+    {"fiducials": {"start": [0, 0, 0], "cup": [0.3, 0.1, 0]},
+     "obstacles": [{"sphere": {"centre": [0.15, 0.05, 0], "radius": 0.02}},
+                   {"box": {"min": [0.2, -0.1, 0], "max": [0.25, 0.0, 0.1]}}]}
+
+Every problem is a SceneError naming the file: not JSON, not an object, no "fiducials", a bad
+name, mixed or wrong dimensions, a non-finite number, a negative radius, a box with min > max,
+or a file over MAX_SCENE_BYTES. Unknown top-level keys are warned about, not rejected.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.errors import RipcliWarning, SceneError
+
+MAX_SCENE_BYTES = 1 << 20  # 1 MiB: far above any real scene, small enough to refuse junk quickly
+_KNOWN_KEYS = ("fiducials", "obstacles")
+
+
+@dataclass(frozen=True, eq=False)
+class Sphere:
+    """A spherical obstacle. centre : ndarray (d,) m; radius : float m (>= 0)."""
+
+    centre: FloatArray
+    radius: float  # m
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "centre", frozen_array(self.centre, ndim=1, name="centre"))
+        object.__setattr__(self, "radius", float(self.radius))
+
+
+@dataclass(frozen=True, eq=False)
+class Box:
+    """An axis-aligned box obstacle. min, max : ndarray (d,) m, min <= max componentwise."""
+
+    min: FloatArray
+    max: FloatArray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "min", frozen_array(self.min, ndim=1, name="min"))
+        object.__setattr__(self, "max", frozen_array(self.max, ndim=1, name="max"))
+
+
+Obstacle = Sphere | Box
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """The fiducials of a new scene (section 2.2) and optional obstacles for collision avoidance.
+
+    fiducials : mapping name -> ndarray (d,), m
+    obstacles : tuple of Sphere | Box, m
+    n_dims : int, 2 or 3
+    """
+
+    fiducials: Mapping[str, FloatArray]
+    obstacles: tuple[Obstacle, ...] = ()
+    n_dims: int = 3
+
+    def __post_init__(self) -> None:
+        fiducials = {name: frozen_array(value, ndim=1, name=f"fiducial {name!r}")
+                     for name, value in self.fiducials.items()}
+        if self.n_dims not in (2, 3):
+            raise ValueError(f"a scene is 2-D or 3-D, got n_dims = {self.n_dims}.")
+        for name, value in fiducials.items():
+            if value.shape != (self.n_dims,):
+                raise ValueError(f"fiducial {name!r} has shape {value.shape}, the scene is {self.n_dims}-D.")
+        object.__setattr__(self, "fiducials", MappingProxyType(fiducials))
+        object.__setattr__(self, "obstacles", tuple(self.obstacles))
+
+
+def _where(source: str, key: str) -> str:
+    return f"{source}: {key}"
+
+
+def _point(value: Any, source: str, key: str) -> FloatArray:
+    """A list of 2 or 3 finite numbers."""
+    if not isinstance(value, list) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+        raise SceneError(f"{_where(source, key)} must be a list of 2 or 3 numbers, "
+                         f"got {json.dumps(value)[:60]}")
+    if len(value) not in (2, 3):
+        raise SceneError(f"{_where(source, key)} must have 2 or 3 coordinates, got {len(value)}")
+    if not all(math.isfinite(v) for v in value):
+        raise SceneError(f"{_where(source, key)} has a non-finite coordinate {value}")
+    return np.array(value, dtype=np.float64)
+
+
+def parse_fiducials_mapping(mapping: Any, *, source: str = "fiducials") -> dict[str, FloatArray]:
+    """``{"name": [x, y(, z)], ...}`` -> name -> ndarray (d,); one dimension for all (SceneError)."""
+    if not isinstance(mapping, Mapping):
+        raise SceneError(f"{source}: \"fiducials\" must be an object of name -> [x, y(, z)], "
+                         f"got {type(mapping).__name__}")
+    if not mapping:
+        raise SceneError(f"{source}: \"fiducials\" is empty - give at least one fiducial")
+    fiducials: dict[str, FloatArray] = {}
+    for name, value in mapping.items():
+        if not isinstance(name, str) or not name.strip():
+            raise SceneError(f"{source}: fiducial names must be non-empty strings, got {name!r}")
+        fiducials[name] = _point(value, source, f"fiducial {name!r}")
+    dims = sorted({len(v) for v in fiducials.values()})
+    if len(dims) > 1:
+        raise SceneError(f"{source}: fiducials mix 2-D and 3-D positions - use one dimension throughout")
+    for value in fiducials.values():
+        value.setflags(write=False)
+    return fiducials
+
+
+def _obstacle(item: Any, index: int, source: str, n_dims: int) -> Obstacle:
+    key = f"obstacles[{index}]"
+    if not isinstance(item, Mapping) or len(item) != 1 or next(iter(item)) not in ("sphere", "box"):
+        raise SceneError(f"{_where(source, key)} must be {{\"sphere\": {{...}}}} or {{\"box\": {{...}}}}, "
+                         f"got {json.dumps(item)[:60]}")
+    kind, body = next(iter(item.items()))
+    fields = ("centre", "radius") if kind == "sphere" else ("min", "max")
+    if not isinstance(body, Mapping) or sorted(body) != sorted(fields):
+        raise SceneError(f"{_where(source, key)}: a {kind} needs exactly {' and '.join(fields)}")
+    if kind == "sphere":
+        centre = _point(body["centre"], source, f"{key}.centre")
+        radius = body["radius"]
+        if isinstance(radius, bool) or not isinstance(radius, int | float) or not math.isfinite(radius):
+            raise SceneError(f"{_where(source, key)}.radius must be a finite number, got {radius!r}")
+        if radius < 0:
+            raise SceneError(f"{_where(source, key)}.radius must be >= 0, got {radius}")
+        points, obstacle = [centre], Sphere(centre, radius)
+    else:
+        low, high = _point(body["min"], source, f"{key}.min"), _point(body["max"], source, f"{key}.max")
+        if len(low) == len(high) and np.any(low > high):
+            raise SceneError(f"{_where(source, key)}: min {low.tolist()} exceeds max {high.tolist()} "
+                             f"in some coordinate")
+        points, obstacle = [low, high], Box(low, high)
+    if any(len(p) != n_dims for p in points):
+        raise SceneError(f"{_where(source, key)} is not {n_dims}-D like the fiducials")
+    return obstacle
+
+
+def parse_scene(document: Any, *, source: str = "scene") -> Scene:
+    """A decoded JSON document -> Scene (SceneError names ``source``)."""
+    if not isinstance(document, Mapping):
+        raise SceneError(f"{source}: must be a JSON object with \"fiducials\", got {type(document).__name__}")
+    if "fiducials" not in document:
+        raise SceneError(f"{source}: missing \"fiducials\" - expected "
+                         f"{{\"fiducials\": {{\"name\": [x, y, z]}}}}")
+    unknown = [key for key in document if key not in _KNOWN_KEYS]
+    if unknown:
+        warnings.warn(f"{source}: ignoring unknown key(s) {', '.join(map(repr, unknown))}",
+                      RipcliWarning, stacklevel=2)
+    fiducials = parse_fiducials_mapping(document["fiducials"], source=source)
+    n_dims = len(next(iter(fiducials.values())))
+    raw_obstacles = document.get("obstacles", [])
+    if not isinstance(raw_obstacles, list):
+        raise SceneError(f"{source}: \"obstacles\" must be a list, got {type(raw_obstacles).__name__}")
+    obstacles = tuple(_obstacle(item, i, source, n_dims) for i, item in enumerate(raw_obstacles))
+    return Scene(fiducials=fiducials, obstacles=obstacles, n_dims=n_dims)
+
+
+def _load_json(path: str | os.PathLike[str]) -> Any:
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_SCENE_BYTES:
+            raise SceneError(f"{path}: {size} bytes is over the {MAX_SCENE_BYTES}-byte limit for a "
+                             f"scene file (is this the right file?)")
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise SceneError(f"{path}: no such file") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
+        raise SceneError(f"{path}: cannot read ({reason})") from exc
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from exc
+    except ValueError as exc:
+        raise SceneError(f"{path}: {exc}") from exc
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a finite number (JSON has no NaN or Infinity)")
+
+
+def read_scene(path: str | os.PathLike[str]) -> Scene:
+    """Read a scene file (fiducials + optional obstacles)."""
+    return parse_scene(_load_json(path), source=str(path))
+
+
+def read_fiducials(path: str | os.PathLike[str]) -> dict[str, FloatArray]:
+    """Read a fiducial file: name -> ndarray (d,) m. Obstacles, if present, are ignored."""
+    return dict(read_scene(path).fiducials)
+
+
+def scene_to_json(scene: Scene) -> str:
+    """The scene as the JSON that read_scene reads back to equal arrays (floats as shortest repr)."""
+    fiducials = {name: value.tolist() for name, value in scene.fiducials.items()}
+    document: dict[str, Any] = {"fiducials": fiducials}
+    if scene.obstacles:
+        document["obstacles"] = [
+            {"sphere": {"centre": o.centre.tolist(), "radius": o.radius}} if isinstance(o, Sphere)
+            else {"box": {"min": o.min.tolist(), "max": o.max.tolist()}}
+            for o in scene.obstacles]
+    return json.dumps(document, indent=2) + "\n"

@@ -1,0 +1,202 @@
+"""Segmentation and normalisation of demonstrations at the RIPs (section 2.1.3).
+
+Core module. Each demonstration is cut at the kept RIPs' sample indices; every piece
+("subtrajectory") is shifted so that its start is the origin, rotated so that its end lies on the
+x-axis, and its x-coordinate scaled so that the end sits at 1. Only x is scaled, as in the paper:
+lateral coordinates stay in metres, so an arc over a cup's lip keeps its height in a new scene.
+
+Degenerate cases (stated in docs/design.md):
+- a piece whose start and end (nearly) coincide -- a dwell, a dip and back -- cannot be rotated or
+  scaled; it is shifted only ("translate");
+- the last segment (no end RIP) and a first segment that does not start at a RIP have one anchor; they
+  are shifted to that anchor only, in the world's orientation ("translate").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ripcli.demonstration import Demonstration, FloatArray, frozen_array
+from ripcli.frames import rotation_onto_x
+
+FULL = "full"            # shift, rotate the end onto +x, scale x by 1/length
+TRANSLATE = "translate"  # shift only
+
+MIN_SEGMENT_LENGTH = 0.005  # m: below this the start->end direction is noise, so do not rotate/scale
+
+
+@dataclass(frozen=True, eq=False)
+class Normalisation:
+    r"""The map of section 2.1.3: p_n = D R (p - origin), D = diag(1/length, 1[, 1]).
+
+    origin : ndarray of shape (d,)     m, the anchor that becomes the origin
+    rotation : ndarray of shape (d, d) rows are the new axes in world coordinates (identity for translate)
+    length : float                     m, start-to-end distance (1.0 for translate)
+    kind : str                         FULL or TRANSLATE
+    """
+
+    origin: FloatArray
+    rotation: FloatArray
+    length: float
+    kind: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "origin", frozen_array(self.origin, ndim=1, name="origin"))
+        object.__setattr__(self, "rotation", frozen_array(self.rotation, ndim=2, name="rotation"))
+        if self.kind not in (FULL, TRANSLATE):
+            raise ValueError(f"normalisation kind must be {FULL!r} or {TRANSLATE!r}, got {self.kind!r}.")
+        if not self.length > 0:
+            raise ValueError(f"normalisation length must be positive, got {self.length}.")
+
+    @property
+    def _scale(self) -> FloatArray:
+        scale = np.ones(len(self.origin))
+        scale[0] = 1.0 / self.length
+        return scale
+
+    def apply(self, points: FloatArray) -> FloatArray:
+        """World points (n, d) -> normalised points (n, d)."""
+        return ((np.asarray(points, dtype=np.float64) - self.origin) @ self.rotation.T) * self._scale
+
+    def invert(self, points: FloatArray) -> FloatArray:
+        """Normalised points (n, d) -> world points (n, d); the inverse of ``apply``."""
+        return (np.asarray(points, dtype=np.float64) / self._scale) @ self.rotation + self.origin
+
+
+def normalisation_between(start: FloatArray | None, end: FloatArray | None,
+                          *, min_length: float = MIN_SEGMENT_LENGTH) -> Normalisation:
+    """The normalisation of a piece from ``start`` to ``end`` (either may be None: one anchor only).
+
+    Both anchors and |end - start| >= min_length: FULL (the paper's scheme). Otherwise TRANSLATE to
+    the start (or, without a start, to the end).
+    """
+    if start is None and end is None:
+        raise ValueError("a segment needs at least one anchor (a RIP at its start or end).")
+    anchor = np.asarray(start if start is not None else end, dtype=np.float64)
+    identity = np.eye(len(anchor))
+    if start is None or end is None:
+        return Normalisation(anchor, identity, 1.0, TRANSLATE)
+    direction = np.asarray(end, dtype=np.float64) - anchor
+    length = float(np.linalg.norm(direction))
+    if length < min_length:
+        return Normalisation(anchor, identity, 1.0, TRANSLATE)
+    return Normalisation(anchor, rotation_onto_x(direction), length, FULL)
+
+
+@dataclass(frozen=True, eq=False)
+class Subtrajectory:
+    """One demonstration's piece of one segment, normalised.
+
+    times : ndarray of shape (n,)        s from the piece's first sample
+    positions : ndarray of shape (n, d)  normalised coordinates (x dimensionless for FULL, else m)
+    normalisation : the map that produced ``positions`` from the world samples
+    """
+
+    times: FloatArray
+    positions: FloatArray
+    normalisation: Normalisation
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+
+@dataclass(frozen=True, eq=False)
+class Segment:
+    """The corresponding pieces of every demonstration between two consecutive anchors.
+
+    start_rip, end_rip : index into the kept RIPs, or None for the trace's start / end
+    kind : FULL or TRANSLATE, the same for every piece (TRANSLATE if any piece is degenerate)
+    pieces : one Subtrajectory per demonstration
+    """
+
+    start_rip: int | None
+    end_rip: int | None
+    kind: str
+    pieces: tuple[Subtrajectory, ...]
+
+    @property
+    def durations(self) -> FloatArray:
+        return np.array([piece.duration for piece in self.pieces])
+
+
+def segment_bounds(n_samples: Sequence[int], rip_indices: FloatArray) -> list[tuple[int | None, int | None]]:
+    """The (start RIP, end RIP) of every segment worth modelling, in order.
+
+    rip_indices : (n_rips, N) sample index of each kept RIP in each demonstration, increasing down
+    the columns. A segment is dropped when it has no duration in any demonstration (a RIP at the
+    first or last sample, e.g. the start RIP at t = 0).
+    """
+    rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(n_samples))
+    last = np.asarray(n_samples) - 1
+    bounds = np.vstack([np.zeros(len(n_samples), dtype=np.int64), rip_indices, last])
+    anchors: list[int | None] = [None, *range(len(rip_indices)), None]
+    kept = []
+    for i in range(len(bounds) - 1):
+        if np.all(bounds[i + 1] - bounds[i] <= 0):
+            continue
+        kept.append((anchors[i], anchors[i + 1]))
+    return kept
+
+
+def segment_demonstrations(demos: Sequence[Demonstration], rip_indices: FloatArray,
+                           *, min_length: float = MIN_SEGMENT_LENGTH) -> tuple[Segment, ...]:
+    """Cut every demonstration at the RIPs and normalise each piece (section 2.1.3).
+
+    rip_indices : (n_rips, N) sample index of each kept RIP in each demonstration.
+    """
+    rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(demos))
+    n_samples = [demo.n_samples for demo in demos]
+    segments = []
+    for start_rip, end_rip in segment_bounds(n_samples, rip_indices):
+        spans = []
+        for k, demo in enumerate(demos):
+            first = 0 if start_rip is None else int(rip_indices[start_rip, k])
+            stop = demo.n_samples - 1 if end_rip is None else int(rip_indices[end_rip, k])
+            spans.append((first, stop))
+        kind = _segment_kind(demos, spans, start_rip, end_rip, min_length)
+        pieces = []
+        for demo, (first, stop) in zip(demos, spans, strict=True):
+            start = demo.positions[first] if start_rip is not None else None
+            end = demo.positions[stop] if end_rip is not None else None
+            if kind == TRANSLATE:
+                # one convention for every piece of a segment: anchored at the start when there is one
+                norm = normalisation_between(start if start is not None else end, None)
+            else:
+                norm = normalisation_between(start, end, min_length=0.0)
+            pieces.append(Subtrajectory(
+                times=demo.times[first:stop + 1] - demo.times[first],
+                positions=norm.apply(demo.positions[first:stop + 1]),
+                normalisation=norm,
+            ))
+        segments.append(Segment(start_rip, end_rip, kind, tuple(pieces)))
+    return tuple(segments)
+
+
+def _segment_kind(demos: Sequence[Demonstration], spans: list[tuple[int, int]], start_rip: int | None,
+                  end_rip: int | None, min_length: float) -> str:
+    if start_rip is None or end_rip is None:
+        return TRANSLATE
+    lengths = [np.linalg.norm(demo.positions[stop] - demo.positions[first])
+               for demo, (first, stop) in zip(demos, spans, strict=True)]
+    return FULL if min(lengths) >= min_length else TRANSLATE
+
+
+def resample_piece(piece: Subtrajectory, n_points: int) -> FloatArray:
+    """The piece as (n_points, 1 + d) rows of (t, normalised position), uniform in time.
+
+    Every demonstration then weighs the same in the segment's mixture whatever its sample rate.
+    """
+    if len(piece.times) < 2:
+        return np.hstack([piece.times[:, None], piece.positions])
+    grid = np.linspace(0.0, piece.duration, n_points)
+    columns = [np.interp(grid, piece.times, piece.positions[:, i]) for i in range(piece.positions.shape[1])]
+    return np.column_stack([grid, *columns])
+
+
+def segment_samples(segment: Segment, n_points: int) -> FloatArray:
+    """The data a segment's mixture is fitted to: every piece resampled, stacked, shape (S, 1 + d)."""
+    return np.vstack([resample_piece(piece, n_points) for piece in segment.pieces])

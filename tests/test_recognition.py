@@ -1,0 +1,326 @@
+"""Recognition: the RIP-matching DP against brute force, scores against closed forms, and the
+line-drawing scenario -- held-out demonstrations recognised, wrong behaviours rejected for the right reason."""
+
+from __future__ import annotations
+
+import itertools
+import subprocess
+import sys
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.stats import multivariate_normal
+
+from ripcli import pipeline, recognition, scenarios
+from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.errors import DataError
+from ripcli.gmm import GaussianMixture
+from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.segmentation import FULL, TRANSLATE, segment_demonstrations
+from tests.conftest import SEED
+
+# ------------------------------------------------------------------------------------ the dynamic programme
+
+
+def brute_force(costs: np.ndarray) -> float:
+    n_rips, n = costs.shape
+    return min(costs[np.arange(n_rips), list(combo)].sum() for combo in itertools.combinations(range(n), n_rips))
+
+
+@given(st.integers(1, 4).flatmap(lambda r: st.integers(r, 8).flatmap(
+    lambda n: arrays(np.float64, (r, n), elements=st.floats(-10, 10, allow_nan=False)))))
+def test_ordered_assignment_matches_brute_force(costs: np.ndarray) -> None:
+    indices, total = recognition.ordered_assignment(costs)
+    assert np.all(np.diff(indices) > 0)
+    assert indices[0] >= 0 and indices[-1] < costs.shape[1]
+    assert total == pytest.approx(costs[np.arange(len(costs)), indices].sum())
+    assert total == pytest.approx(brute_force(costs), abs=1e-9)
+
+
+def test_ordered_assignment_is_not_greedy() -> None:
+    # Greedy would take RIP 0 at its best sample (3) and leave RIP 1 nothing good after it.
+    costs = np.array([[5.0, 4.0, 4.0, 0.0, 9.0],
+                      [9.0, 9.0, 0.0, 9.0, 9.0 + 1e-3]])
+    indices, total = recognition.ordered_assignment(costs)
+    assert indices.tolist() == [1, 2] and total == 4.0
+
+
+def test_ordered_assignment_needs_enough_samples() -> None:
+    with pytest.raises(ValueError, match="3 RIPs at strictly increasing indices among 2 samples"):
+        recognition.ordered_assignment(np.zeros((3, 2)))
+    indices, total = recognition.ordered_assignment(np.zeros((0, 4)))
+    assert indices.shape == (0,) and total == 0.0
+
+
+# ---------------------------------------------------------------------------------------- hand-made models
+
+
+def gaussian(mean: list[float], variances: list[float]) -> GaussianMixture:
+    return GaussianMixture(weights=np.ones(1), means=np.array([mean]), covariances=np.diag(variances)[None])
+
+
+def straight_demo(n: int = 41, fiducials: dict | None = None) -> Demonstration:
+    """2-D: along x from (-0.1, 0) to (0.1, 0) in 2 s, uniformly sampled."""
+    times = np.linspace(0.0, 2.0, n)
+    positions = np.column_stack([np.linspace(-0.1, 0.1, n), np.zeros(n)])
+    tracks = fiducials or {"a": FiducialTrack.fixed([0.0, 0.001])}
+    return Demonstration(times=times, positions=positions, fiducials=tracks)
+
+
+def one_rip_model(spread: float = 0.004) -> BehaviourModel:
+    rip = ModelRip(kind=DISPLACEMENT, fiducials=("a",), offset=np.zeros(2), K=None, spread=spread,
+                   normalised_time=0.5, time_spread=0.05)
+    before = SegmentModel(start_rip=None, end_rip=0, kind=TRANSLATE, duration_mean=1.0, duration_std=0.1,
+                          mixture=gaussian([0.5, -0.05, 0.0], [0.1, 0.002, 1e-4]))
+    after = SegmentModel(start_rip=0, end_rip=None, kind=TRANSLATE, duration_mean=1.0, duration_std=0.1,
+                         mixture=gaussian([0.5, 0.05, 0.0], [0.1, 0.002, 1e-4]))
+    return BehaviourModel(name="one", n_dims=2, fiducials=("a",), rips=(rip,), segments=(before, after))
+
+
+def test_score_matches_closed_form() -> None:
+    model, demo = one_rip_model(), straight_demo()
+    score = recognition.score_demonstration(model, demo)
+    k = 20  # the sample at x = 0, nearest the RIP at (0, 0.001)
+    assert [m.sample for m in score.rip_matches] == [k]
+    match = score.rip_matches[0]
+    assert match.distance == pytest.approx(0.001)
+    assert match.spreads == pytest.approx(0.25)
+    assert match.log_likelihood == pytest.approx(
+        multivariate_normal.logpdf(demo.positions[k], [0.0, 0.001], 0.004**2 / 2 * np.eye(2)))
+    # TRANSLATE pieces: the first anchored at its end (no start RIP), the second at its start.
+    anchor = demo.positions[k]
+    pieces = [(slice(0, k + 1), model.segments[0]), (slice(k, None), model.segments[1])]
+    sums, weights_total, means = 0.0, 0.0, []
+    for span, segment in pieces:
+        t = demo.times[span] - demo.times[span][0]
+        rows = np.column_stack([t, demo.positions[span] - anchor])
+        values = np.maximum(multivariate_normal.logpdf(rows, segment.mixture.means[0],
+                                                       segment.mixture.covariances[0]),
+                            recognition.LOG_DENSITY_FLOOR)
+        weights = np.full(len(t), t[1]); weights[[0, -1]] /= 2  # noqa: E702 - trapezoid rule
+        means.append(weights @ values / weights.sum())
+        sums, weights_total = sums + weights @ values, weights_total + weights.sum()
+    np.testing.assert_allclose(score.segment_scores, means)
+    assert score.sample_log_likelihood == pytest.approx(sums / weights_total)
+    assert score.log_likelihood == pytest.approx(sums / weights_total + match.log_likelihood)
+    np.testing.assert_allclose(score.segment_durations, [1.0, 1.0])
+    assert score.n_samples == 41
+
+
+def test_rip_log_density_is_isotropic_gaussian_with_spread_as_rms_distance() -> None:
+    x, centre = np.array([0.01, -0.02, 0.005]), np.array([0.0, 0.0, 0.01])
+    expected = multivariate_normal.logpdf(x, centre, 0.003**2 / 3 * np.eye(3))
+    assert recognition.rip_log_density(np.linalg.norm(x - centre), 0.003, 3) == pytest.approx(expected)
+
+
+def test_pieces_are_normalised_exactly_as_characterise_does(rng: np.random.Generator) -> None:
+    demos = [Demonstration(times=np.arange(60) * 0.05,
+                           positions=np.cumsum(rng.normal(0.0, 0.004, size=(60, 3)), axis=0),
+                           fiducials={"a": FiducialTrack.fixed(np.zeros(3))}) for _ in range(2)]
+    rip_indices = np.array([[10, 12], [40, 35]])
+    segments = segment_demonstrations(demos, rip_indices)
+    assert [s.kind for s in segments] == [TRANSLATE, FULL, TRANSLATE]
+    rips = tuple(ModelRip(kind=DISPLACEMENT, fiducials=("a",), offset=np.zeros(3), K=None, spread=0.01,
+                          normalised_time=0.5) for _ in range(2))
+    model = BehaviourModel(name="m", n_dims=3, fiducials=("a",), rips=rips, segments=tuple(
+        SegmentModel(s.start_rip, s.end_rip, s.kind, 1.0, 0.1, gaussian([0, 0, 0, 0], [1, 1, 1, 1]))
+        for s in segments))
+    for k, demo in enumerate(demos):
+        rows = recognition.segment_rows(model, demo, rip_indices[:, k])
+        for segment, piece_rows in zip(segments, rows, strict=True):
+            piece = segment.pieces[k]
+            np.testing.assert_allclose(piece_rows, np.column_stack([piece.times, piece.positions]), atol=1e-12)
+
+
+def test_place_rips_follows_moving_fiducials() -> None:
+    # Fiducial "b" jumps at t = 0.95 s; both RIP kinds must follow it from that sample on.
+    tracks = {"a": FiducialTrack.fixed([0.0, 0.0]),
+              "b": FiducialTrack(times=np.array([0.0, 0.95]), positions=np.array([[0.1, 0.0], [0.1, 0.05]]))}
+    demo = straight_demo(fiducials=tracks)
+    displacement = ModelRip(kind=DISPLACEMENT, fiducials=("b",), offset=np.array([0.0, 0.01]), K=None,
+                            spread=0.002, normalised_time=0.3)
+    pair = ModelRip(kind=PAIR, fiducials=("b", "a"), offset=np.array([0.0, 0.02]), K=-0.5, spread=0.002,
+                    normalised_time=0.6)
+    model = BehaviourModel(name="m", n_dims=2, fiducials=("a", "b"), rips=(displacement, pair), segments=(
+        SegmentModel(0, 1, FULL, 1.0, 0.1, gaussian([0, 0, 0], [1, 1, 1])),))
+    placed = recognition.place_rips(model, demo)
+    assert placed.shape == (2, demo.n_samples, 2)
+    for i, t in enumerate(demo.times):
+        scene = {name: track.at(np.array([t]))[0] for name, track in tracks.items()}
+        np.testing.assert_allclose(placed[0, i], displacement.locate(scene))
+        np.testing.assert_allclose(placed[1, i], pair.locate(scene))
+    assert not np.allclose(placed[:, 0], placed[:, -1])
+
+
+def test_log_with_other_dimensions_or_missing_fiducial_is_refused() -> None:
+    model = one_rip_model()
+    three_d = Demonstration(times=np.arange(5.0), positions=np.zeros((5, 3)),
+                            fiducials={"a": FiducialTrack.fixed(np.zeros(3))})
+    with pytest.raises(DataError, match=r"log is 3-D but model 'one' is 2-D"):
+        recognition.score_demonstration(model, three_d)
+    lacking = straight_demo(fiducials={"paper": FiducialTrack.fixed([0.0, 0.0])})
+    with pytest.raises(DataError, match=r"lacks fiducial\(s\) a that model 'one' needs; found paper"):
+        recognition.score_demonstration(model, lacking)
+
+
+# ---------------------------------------------------------------------------------- thresholds, decisions
+
+
+def test_default_threshold_rule() -> None:
+    narrow = Calibration(training_scores=np.array([9.0, 9.0, 9.0]), loo_scores=np.array([1.0, 2.0, 3.0]))
+    assert recognition.threshold_scale(narrow) == recognition.SCALE_FLOOR  # std 1 is below the floor
+    assert recognition.default_threshold(narrow) == pytest.approx(1.0 - 3.0 * recognition.SCALE_FLOOR)
+    wide = Calibration(training_scores=np.zeros(3), loo_scores=np.array([0.0, 10.0, 20.0]))
+    assert recognition.default_threshold(wide) == pytest.approx(0.0 - 3.0 * 10.0)
+
+
+def fake_score(log_likelihood: float) -> recognition.Score:
+    return recognition.Score(log_likelihood=log_likelihood, sample_log_likelihood=log_likelihood,
+                             rip_log_likelihood=0.0, segment_scores=np.zeros(1), segment_durations=np.ones(1),
+                             segment_off_model=np.zeros(1), rip_matches=(), n_samples=10,
+                             diagnosis=("missed RIP 1 (ink_cup) by 38 mm = 19 spreads",))
+
+
+def calibrated(name: str, loo: list[float]) -> BehaviourModel:
+    return replace(one_rip_model(), name=name,
+                   calibration=Calibration(training_scores=np.array(loo) + 5, loo_scores=np.array(loo)))
+
+
+def test_models_are_ranked_by_margin_not_raw_log_likelihood() -> None:
+    high = calibrated("high", [100.0, 110.0, 120.0])   # threshold 70, scale 10
+    low = calibrated("low", [0.0, 1.0, 2.0])           # threshold -6, scale 2
+    results = [recognition.evaluate(high, fake_score(75.0), index=0),
+               recognition.evaluate(low, fake_score(1.0), index=1)]
+    assert [r.margin for r in results] == pytest.approx([0.5, 3.5])
+    decision = recognition.decide(results)
+    assert decision.winner == 1 and decision.label == "low"
+    assert [r.model_name for r in decision.results] == ["low", "high"]
+
+
+def test_no_model_clearing_its_threshold_is_unknown_with_the_reason() -> None:
+    results = [recognition.evaluate(calibrated("line", [0.0, 1.0, 2.0]), fake_score(-50.0), index=0)]
+    decision = recognition.decide(results)
+    assert decision.winner is None and decision.label == "unknown"
+    assert "closest 'line': missed RIP 1 (ink_cup) by 38 mm" in decision.reason
+    assert recognition.decide([]).label == "unknown"
+
+
+def test_explicit_threshold_and_missing_calibration() -> None:
+    result = recognition.evaluate(one_rip_model(), fake_score(3.0), threshold=2.0)
+    assert result.recognised and result.threshold == 2.0 and result.scale == recognition.SCALE_FLOOR
+    with pytest.raises(DataError, match="has no calibration to set a threshold from; pass --threshold"):
+        recognition.evaluate(one_rip_model(), fake_score(3.0))
+
+
+# ------------------------------------------------------------------------------ the line-drawing scenario
+
+
+@pytest.fixture(scope="module")
+def line_model() -> tuple[BehaviourModel, list[Demonstration], int]:
+    """Characterised from 3 synthesised demonstrations (100 Hz) and calibrated; also the refit count."""
+    rng = np.random.default_rng(SEED)
+    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
+    config = pipeline.CharacteriseConfig(iterations=20)
+    calls = []
+
+    def refit(segment, index):
+        calls.append(index)
+        return pipeline.fit_segment(segment, config, np.random.default_rng([SEED, index]), index).mixture
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED))
+        calibration = recognition.calibrate(demos, result.model, result.segments, refit)
+    return replace(result.model, calibration=calibration), demos, len(calls)
+
+
+def test_calibration_scores(line_model) -> None:
+    model, demos, calls = line_model
+    assert calls == len(demos) * len(model.segments)
+    training = [recognition.score_demonstration(model, demo).log_likelihood for demo in demos]
+    np.testing.assert_allclose(model.calibration.training_scores, training)
+    # Held out of the mixtures, each demonstration scores lower than when it helped fit them.
+    assert np.all(model.calibration.loo_scores < model.calibration.training_scores)
+
+
+def test_characterise_finds_the_scenario_rips(line_model) -> None:
+    model, _, _ = line_model
+    names = {rip.fiducials for rip in model.rips}
+    assert ("ink_cup",) in names and ("paper",) in names
+
+
+def test_held_out_correct_demonstrations_are_recognised(line_model) -> None:
+    model, _, _ = line_model
+    rng = np.random.default_rng([SEED, 1])
+    for _ in range(8):
+        result = recognition.evaluate(model, recognition.score_demonstration(
+            model, scenarios.synthesise(rng=rng, rate=100.0)))
+        assert result.recognised, (result.score.log_likelihood, result.threshold, result.score.diagnosis)
+        assert result.margin > 0
+
+
+def wrong(model: BehaviourModel, variant: str, seed: int) -> recognition.ModelResult:
+    demo = scenarios.synthesise(rng=np.random.default_rng([SEED, seed]), variant=variant, rate=100.0)
+    result = recognition.evaluate(model, recognition.score_demonstration(model, demo))
+    assert not result.recognised and result.margin < -10
+    return result
+
+
+def test_skipping_the_dip_is_rejected_as_a_missed_ink_cup_rip(line_model) -> None:
+    model, _, _ = line_model
+    for seed in (2, 3):
+        diagnosis = wrong(model, "skip-dip", seed).score.diagnosis
+        assert diagnosis[0].startswith("missed RIP") and "ink_cup" in diagnosis[0]
+        assert "spreads (the trace's closest approach)" in diagnosis[0]
+        assert not any(reason.startswith("missed") and "(paper)" in reason for reason in diagnosis)
+
+
+def test_line_elsewhere_is_rejected_as_missed_paper_rips(line_model) -> None:
+    model, _, _ = line_model
+    for seed in (4, 5):
+        diagnosis = wrong(model, "line-elsewhere", seed).score.diagnosis
+        assert diagnosis[0].startswith("missed RIP") and "(paper)" in diagnosis[0]
+        assert not any(reason.startswith("missed") and "(ink_cup)" in reason for reason in diagnosis)
+
+
+def test_reversed_steps_are_rejected_as_out_of_order(line_model) -> None:
+    model, _, _ = line_model
+    for seed in (6, 7):
+        diagnosis = wrong(model, "reversed", seed).score.diagnosis
+        assert diagnosis[0].startswith("steps out of order: passes RIP")
+        assert any("(ink_cup)" in reason for reason in diagnosis if reason.startswith("steps out of order"))
+
+
+def test_score_barely_changes_with_the_log_rate(line_model) -> None:
+    model, _, _ = line_model
+    for seed in (8, 9):
+        # The same motion (same seed) logged at three rates: the per-sample mean stays put.
+        scores = [recognition.score_demonstration(model, scenarios.synthesise(
+            rng=np.random.default_rng([SEED, seed]), rate=rate)).log_likelihood for rate in (50.0, 100.0, 200.0)]
+        assert np.ptp(scores) < 0.75 * recognition.SCALE_FLOOR, scores
+
+
+def test_recognise_log_picks_the_right_model(line_model) -> None:
+    model, _, _ = line_model
+    # A second behaviour: the same task with the line drawn elsewhere, modelled by shifting the paper RIPs.
+    shift = np.array([*scenarios.LineDrawingGeometry().elsewhere_offset, 0.0])
+    elsewhere = replace(model, name="elsewhere", rips=tuple(
+        replace(rip, offset=rip.offset + shift) if rip.fiducials == ("paper",) else rip for rip in model.rips))
+    demo = scenarios.synthesise(rng=np.random.default_rng([SEED, 10]), variant="line-elsewhere", rate=100.0)
+    decision = recognition.recognise_log(demo, [model, elsewhere])
+    assert decision.label == "elsewhere" and decision.winner == 1
+    assert [r.model_name for r in decision.results] == ["elsewhere", model.name]
+    skip = scenarios.synthesise(rng=np.random.default_rng([SEED, 11]), variant="skip-dip", rate=100.0)
+    assert recognition.recognise_log(skip, [model, elsewhere]).label == "unknown"
+
+
+def test_core_imports_no_click_or_rich() -> None:
+    code = ("import sys, ripcli.recognition\n"
+            "print(','.join(sorted(m for m in ('click', 'rich') if m in sys.modules)))\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == ""

@@ -1,0 +1,462 @@
+"""Section 2.2: the reproduced path is likely, passes every RIP, is C1, avoids obstacles, and is cheap.
+
+Models are built by hand (mixtures along known routes), so every expectation has a closed form: the
+route the path must follow, the RIPs it must pass, where the GMR mean must fail.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.stats import multivariate_normal
+
+from ripcli import reproduction as R
+from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
+from ripcli.gmm import GaussianMixture, log_density, regress
+from ripcli.model import DISPLACEMENT, BehaviourModel, ModelRip, SegmentModel
+from ripcli.obstacles import Box, ObstacleField, Sphere
+from ripcli.segmentation import FULL, TRANSLATE
+from ripcli.stylus import tracking_error
+
+NOISE = 0.002     # m, lateral std of the hand-made demonstrations
+BUMP = 0.05       # m, sideways bow of the arc route
+DURATION = 2.0    # s
+SCENE = {"a": np.array([0.0, 0.0, 0.1]), "b": np.array([0.3, 0.1, 0.1])}
+
+# "known good" Nelder-Mead evaluation counts of the arc model (ARC_MODEL with the tail, SCENE);
+# a change that makes reproduction slower fails here (allowed: +20 %)
+PINNED_EVALUATIONS = {"robust": 1100, "literal": 9000}
+
+
+# --------------------------------------------------------------------------------------------------
+# Hand-made models
+# --------------------------------------------------------------------------------------------------
+
+
+def chain_mixture(route, duration: float, n_components: int, noise: float, n: int = 400) -> GaussianMixture:
+    """A mixture over (t, position) along ``route(s)``, s in [0, 1] at t = s * duration.
+
+    The route's samples are cut into consecutive chunks, one component per chunk (its mean and
+    covariance), with ``noise``^2 added to the spatial variances: what EM gives for a tube of
+    demonstrations of that width around the route.
+    """
+    s = np.linspace(0.0, 1.0, n)
+    samples = np.column_stack([s * duration, route(s)])
+    d = samples.shape[1]
+    means, covariances = [], []
+    for chunk in np.array_split(np.arange(n), n_components):
+        block = samples[chunk]
+        means.append(block.mean(axis=0))
+        covariances.append(np.cov(block.T, bias=True) + np.diag([1e-6, *([noise**2] * (d - 1))]))
+    return GaussianMixture(np.full(n_components, 1.0 / n_components), np.array(means), np.array(covariances))
+
+
+def join_mixtures(*mixtures: GaussianMixture) -> GaussianMixture:
+    """Equal-weight union of mixtures (e.g. two routes)."""
+    weights = np.concatenate([m.weights for m in mixtures]) / len(mixtures)
+    return GaussianMixture(weights, np.vstack([m.means for m in mixtures]),
+                           np.vstack([m.covariances for m in mixtures]))
+
+
+def arc(sign: float = 1.0, bump: float = BUMP):
+    """The normalised (FULL) arc from (0, 0, 0) to (1, 0, 0), bowing sideways by ``bump`` m."""
+    return lambda s: np.column_stack([s, sign * bump * np.sin(np.pi * s), np.zeros_like(s)])
+
+
+def lift(s: np.ndarray) -> np.ndarray:
+    """A TRANSLATE tail: 5 cm straight up from the last RIP."""
+    return np.column_stack([np.zeros_like(s), np.zeros_like(s), 0.05 * s])
+
+
+def rips_ab() -> tuple[ModelRip, ...]:
+    return (ModelRip(DISPLACEMENT, ("a",), np.zeros(3), None, 0.001, 0.0),
+            ModelRip(DISPLACEMENT, ("b",), np.zeros(3), None, 0.001, 0.8))
+
+
+def model_of(*segments: SegmentModel, rips: tuple[ModelRip, ...] | None = None) -> BehaviourModel:
+    return BehaviourModel(name="test", n_dims=3, fiducials=("a", "b"), rips=rips_ab() if rips is None else rips,
+                          segments=segments)
+
+
+def arc_model(*, tail: bool = True, mixture: GaussianMixture | None = None) -> BehaviourModel:
+    """RIP 0 (at fiducial a) -> arc -> RIP 1 (at b) [-> 5 cm lift]."""
+    main = SegmentModel(0, 1, FULL, DURATION, 0.1, mixture or chain_mixture(arc(), DURATION, 8, NOISE))
+    segments = [main]
+    if tail:
+        segments.append(SegmentModel(1, None, TRANSLATE, 0.5, 0.05, chain_mixture(lift, 0.5, 3, NOISE)))
+    return model_of(*segments)
+
+
+def bimodal_model() -> BehaviourModel:
+    """Half the demonstrations bow left of the line a -> b, half right: the middle is empty."""
+    mixture = join_mixtures(chain_mixture(arc(+1.0), DURATION, 8, NOISE), chain_mixture(arc(-1.0), DURATION, 8, NOISE))
+    return model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, mixture))
+
+
+@pytest.fixture(scope="module")
+def arc_result() -> R.Reproduction:
+    return R.reproduce(arc_model(), SCENE)
+
+
+def world_route(result: R.Reproduction, route, segment: int = 0) -> np.ndarray:
+    s = np.linspace(0.0, 1.0, 2001)
+    return result.segments[segment].normalisation.invert(route(s))
+
+
+def distance_to(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Least distance of each point to the densely sampled polyline's vertices, shape (n,)."""
+    return np.linalg.norm(points[:, None, :] - polyline[None, :, :], axis=2).min(axis=1)
+
+
+# --------------------------------------------------------------------------------------------------
+# The density kernels against references
+# --------------------------------------------------------------------------------------------------
+
+
+def test_segment_density_matches_gmm_and_scipy(rng: np.random.Generator) -> None:
+    mixture = chain_mixture(arc(), DURATION, 5, NOISE)
+    density = R.SegmentDensity(mixture)
+    points = np.column_stack([rng.uniform(0, DURATION, 50), rng.normal(0.5, 0.4, 50), rng.normal(0, 0.05, (50, 2))])
+    ours = density.log_density(points[:, 1:], points[:, 0])
+    np.testing.assert_allclose(ours, log_density(points, mixture), rtol=1e-10, atol=1e-9)
+    with np.errstate(divide="ignore"):  # far points underflow scipy's linear densities to 0
+        reference = np.log(sum(w * multivariate_normal(m, c).pdf(points) for w, m, c in
+                               zip(mixture.weights, mixture.means, mixture.covariances, strict=True)))
+    finite = np.isfinite(reference)
+    np.testing.assert_allclose(ours[finite], reference[finite], rtol=1e-8, atol=1e-8)
+
+
+def brute_step_log_likelihood(mixture: GaussianMixture, x: np.ndarray, time: float, last: np.ndarray,
+                              last_time: float, midpoints: int) -> float:
+    fractions = np.arange(1, midpoints + 1) / (midpoints + 1)
+    mids = np.column_stack([last_time + fractions * (time - last_time), last + fractions[:, None] * (x - last)])
+    point = log_density(np.concatenate([[time], x])[None], mixture)[0]
+    return float(point + log_density(mids, mixture).mean())
+
+
+@given(arrays(np.float64, (3,), elements=st.floats(-3.0, 3.0)))
+def test_step_cost_is_the_likelihood_of_the_point_and_its_midpoints(x: np.ndarray) -> None:
+    mixture = chain_mixture(arc(), DURATION, 6, NOISE)
+    density = R.SegmentDensity(mixture)
+    last = np.array([0.4, 0.04, 0.001])
+    cost = R.StepCost(density, 1.0, last, 0.9, 3)
+    expected = brute_step_log_likelihood(mixture, x, 1.0, last, 0.9, 3)
+    # far points underflow the shifted sum and take the exact fallback; both must agree
+    assert cost.log_likelihood(x) == pytest.approx(expected, rel=1e-9, abs=1e-7)
+    assert cost(x) == pytest.approx(-expected, rel=1e-9, abs=1e-7)
+    assert cost.point_log_density(x) == pytest.approx(
+        log_density(np.concatenate([[1.0], x])[None], mixture)[0], rel=1e-9, abs=1e-7)
+
+
+def test_step_cost_batch_equals_single_calls(rng: np.random.Generator) -> None:
+    density = R.SegmentDensity(chain_mixture(arc(), DURATION, 6, NOISE))
+    cost = R.StepCost(density, 0.7, np.array([0.3, 0.04, 0.0]), 0.6, 3)
+    X = np.vstack([rng.normal([0.35, 0.045, 0.0], 0.01, (5, 3)), [[50.0, 50.0, 50.0]]])
+    np.testing.assert_allclose(cost.batch(X), [cost(x) for x in X], rtol=1e-12)
+
+
+def test_component_optima_are_the_single_component_optima() -> None:
+    """Seeds: with one component the weighted quadratic's minimiser is the exact optimum of the cost."""
+    mixture = chain_mixture(arc(), DURATION, 1, NOISE)
+    density = R.SegmentDensity(mixture)
+    cost = R.StepCost(density, 1.2, np.array([0.5, 0.01, 0.0]), 1.0, 3)
+    optimum = cost.component_optima[0]
+    for direction in np.eye(3):
+        for step in (1e-4, -1e-4):
+            assert cost(optimum + step * direction) > cost(optimum)
+
+
+# --------------------------------------------------------------------------------------------------
+# Threshold
+# --------------------------------------------------------------------------------------------------
+
+
+def test_robust_threshold_is_the_mixture_mass_quantile(rng: np.random.Generator) -> None:
+    """Well-separated components: the computed level leaves 1 % of the model's own draws below it."""
+    mixture = GaussianMixture(np.array([0.3, 0.7]), np.array([[0.0, 0.0, 0.0, 0.0], [5.0, 3.0, 0.0, 0.0]]),
+                              np.array([np.diag([0.1, 0.01, 0.02, 0.03]), np.diag([0.2, 0.05, 0.01, 0.01])]))
+    density = R.SegmentDensity(mixture)
+    level = R.log_threshold(density, R.ReproductionConfig())
+    draws = np.vstack([rng.multivariate_normal(m, c, size=int(200_000 * w))
+                       for w, m, c in zip(mixture.weights, mixture.means, mixture.covariances, strict=True)])
+    below = np.mean(log_density(draws, mixture) < level)
+    assert below == pytest.approx(0.01, abs=0.0015)
+
+
+def test_robust_threshold_is_unit_free_and_literal_is_absolute() -> None:
+    mixture = chain_mixture(arc(), DURATION, 6, NOISE)
+    scale = np.array([1000.0, 1.0, 1000.0, 1000.0])  # time in ms, lateral in mm
+    scaled = GaussianMixture(mixture.weights, mixture.means * scale, mixture.covariances * np.outer(scale, scale))
+    robust = R.ReproductionConfig()
+    shift = R.log_threshold(R.SegmentDensity(scaled), robust) - R.log_threshold(R.SegmentDensity(mixture), robust)
+    assert shift == pytest.approx(-np.log(scale).sum(), abs=1e-6)  # exactly the density's change of units
+    literal = R.ReproductionConfig(variant="literal")
+    assert R.log_threshold(R.SegmentDensity(scaled), literal) == pytest.approx(math.log(1e-16))
+
+
+def test_robust_skips_times_the_model_does_not_support_and_literal_does_not() -> None:
+    """Components with a 0.4 s gap in time: p(x, T) mid-gap is < e^-10 of the peak; 1e-16 still accepts it."""
+    first = chain_mixture(lambda s: arc()(0.4 * s), 0.8, 4, NOISE)
+    second = chain_mixture(lambda s: arc()(0.6 + 0.4 * s), 0.8, 4, NOISE)
+    shifted = GaussianMixture(second.weights, second.means + [1.2, 0, 0, 0], second.covariances)
+    model = model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, join_mixtures(first, shifted)))
+    robust = R.reproduce(model, SCENE).segments[0]
+    literal = R.reproduce(model, SCENE, config=R.ReproductionConfig(variant="literal")).segments[0]
+    skipped = robust.grid[~robust.accepted]
+    assert len(skipped) >= 6 and skipped.min() > 0.8 and skipped.max() < 1.2
+    assert literal.accepted.all()
+    mid_gap = np.abs(literal.grid - 1.0) < 0.05
+    assert literal.log_densities[mid_gap].max() < literal.log_densities.max() - 10
+
+
+# --------------------------------------------------------------------------------------------------
+# The path: RIPs, continuity, route, determinism, cost
+# --------------------------------------------------------------------------------------------------
+
+
+def test_path_passes_through_every_rip_exactly(arc_result: R.Reproduction) -> None:
+    np.testing.assert_allclose(arc_result.rip_positions, [SCENE["a"], SCENE["b"]], atol=0)
+    np.testing.assert_allclose(arc_result.rip_times, [0.0, DURATION])
+    np.testing.assert_allclose(arc_result.spline(arc_result.rip_times), arc_result.rip_positions, atol=1e-12)
+
+
+def test_path_is_c1_everywhere_and_starts_and_ends_at_rest(arc_result: R.Reproduction) -> None:
+    spline = arc_result.spline
+    x, c = spline.x, spline.c  # p(t) = sum_k c[k, i] (t - x[i])^(3 - k)
+    h = np.diff(x)[:, None]
+    end_of_piece = c[0] * h**3 + c[1] * h**2 + c[2] * h + c[3]
+    slope_at_end = 3 * c[0] * h**2 + 2 * c[1] * h + c[2]
+    np.testing.assert_allclose(end_of_piece[:-1], c[3, 1:], atol=1e-12)   # position continuous
+    np.testing.assert_allclose(slope_at_end[:-1], c[2, 1:], atol=1e-9)    # velocity continuous
+    join = np.searchsorted(x, DURATION)
+    assert x[join] == DURATION  # the RIP between the two segments is a breakpoint
+    np.testing.assert_allclose(spline(0.0, 1), 0.0, atol=1e-12)
+    np.testing.assert_allclose(spline(arc_result.duration, 1), 0.0, atol=1e-12)
+
+
+def test_path_follows_the_demonstrated_route(arc_result: R.Reproduction) -> None:
+    _, samples = arc_result.sample(200.0)
+    first = samples[: int(DURATION * 200)]
+    assert distance_to(first, world_route(arc_result, arc())).max() < 2 * NOISE
+    segment = arc_result.segments[0]
+    assert segment.n_accepted == 98 and segment.n_skipped == 0
+    assert segment.converged.all()
+
+
+def test_translate_tail_is_anchored_at_its_start_rip(arc_result: R.Reproduction) -> None:
+    tail = arc_result.segments[1]
+    np.testing.assert_allclose(tail.normalisation.origin, SCENE["b"])
+    np.testing.assert_allclose(tail.normalisation.rotation, np.eye(3))
+    np.testing.assert_allclose(arc_result.positions[-1], SCENE["b"] + [0, 0, 0.05], atol=2 * NOISE)
+
+
+def test_evaluation_counts_stay_within_the_pinned_budget() -> None:
+    for variant, pinned in PINNED_EVALUATIONS.items():
+        result = R.reproduce(arc_model(), SCENE, config=R.ReproductionConfig(variant=variant))
+        assert result.total_evaluations <= pinned * 1.2, (variant, result.total_evaluations)
+
+
+def test_same_inputs_same_bits() -> None:
+    first = R.reproduce(arc_model(), SCENE)
+    second = R.reproduce(arc_model(), {name: value.copy() for name, value in SCENE.items()})
+    assert first.positions.tobytes() == second.positions.tobytes()
+    assert first.spline.c.tobytes() == second.spline.c.tobytes()
+
+
+def test_literal_variant_seeds_from_the_previous_point() -> None:
+    robust = R.reproduce(arc_model(tail=False), SCENE).segments[0]
+    literal = R.reproduce(arc_model(tail=False), SCENE, config=R.ReproductionConfig(variant="literal")).segments[0]
+    assert literal.log_threshold == pytest.approx(math.log(1e-16))
+    # from the previous point with a 5 % simplex every step is a real search; the robust seed is the optimum
+    assert literal.n_evaluations[1:-1].min() > robust.n_evaluations[1:-1].max()
+    np.testing.assert_allclose(literal.knots, robust.knots, atol=5e-4)
+
+
+def test_the_path_keeps_to_one_route_where_the_gmr_mean_takes_the_empty_middle() -> None:
+    model = bimodal_model()
+    result = R.reproduce(model, SCENE)
+    mean = R.gmr_path(model, SCENE)
+    segment = result.segments[0]
+    lateral = segment.normalised[segment.accepted, 1]
+    middle = (segment.grid[segment.accepted] > 0.2 * DURATION) & (segment.grid[segment.accepted] < 0.8 * DURATION)
+    assert np.all(np.sign(lateral[middle]) == np.sign(lateral[middle][0]))  # one route throughout
+    assert np.abs(lateral[middle]).min() > 0.5 * BUMP
+    assert np.abs(mean.segments[0].normalised[1:-1, 1]).max() < 0.2 * BUMP  # GMR: the empty middle
+
+    def min_log_density_along(path: R.Reproduction) -> float:
+        times, samples = path.sample(100.0)
+        inside = times < DURATION
+        normalised = path.segments[0].normalisation.apply(samples[inside])
+        return float(log_density(np.column_stack([times[inside], normalised]), model.segments[0].mixture).min())
+
+    assert min_log_density_along(result) > min_log_density_along(mean) + math.log(1e6)
+
+
+def test_gmr_path_is_the_regression_mean_through_the_rips() -> None:
+    model = arc_model(tail=False)
+    mean = R.gmr_path(model, SCENE)
+    segment = mean.segments[0]
+    expected, _ = regress(model.segments[0].mixture, segment.grid)
+    np.testing.assert_allclose(segment.normalised[1:-1], expected[1:-1], atol=1e-12)
+    np.testing.assert_allclose(mean.spline(mean.rip_times), mean.rip_positions, atol=1e-12)
+    assert mean.variant == R.GMR and mean.total_evaluations == 0
+
+
+# --------------------------------------------------------------------------------------------------
+# Extra cost terms
+# --------------------------------------------------------------------------------------------------
+
+
+def test_an_obstacle_on_the_route_is_avoided_with_clearance() -> None:
+    plain = R.reproduce(arc_model(), SCENE)
+    on_route = plain.segments[0].normalisation.invert(arc()(np.array([0.5])))[0]
+    ball = Sphere(on_route, 0.015, name="obstacles[0]")
+    config = R.ReproductionConfig(clearance=0.01)
+    result = R.reproduce(arc_model(), SCENE, obstacles=[ball], config=config)
+    _, samples = result.sample(1000.0)
+    assert ball.signed_distance(samples).min() > 0.5 * config.clearance
+    assert result.min_clearance == pytest.approx(ball.signed_distance(samples).min(), abs=1e-3)
+    assert plain.min_clearance is None and ball.signed_distance(plain.sample(1000.0)[1]).min() < 0
+    np.testing.assert_allclose(result.spline(result.rip_times), result.rip_positions, atol=1e-12)
+    assert result.segments[0].constrained.any()
+
+
+def test_a_box_on_the_route_is_avoided_too() -> None:
+    plain = R.reproduce(arc_model(tail=False), SCENE)
+    centre = plain.segments[0].normalisation.invert(arc()(np.array([0.5])))[0]
+    box = Box(centre - 0.01, centre + 0.01, name="obstacles[0]")
+    result = R.reproduce(arc_model(tail=False), SCENE, obstacles=[box])
+    assert box.signed_distance(result.sample(1000.0)[1]).min() > 0.005
+
+
+def test_an_obstacle_that_swallows_a_rip_is_a_clear_error() -> None:
+    ball = Sphere(SCENE["b"] + [0.005, 0.0, 0.0], 0.02, name="obstacles[1]")
+    with pytest.raises(DataError, match=r"obstacles\[1\].*contains RIP 1 \(b\)"):
+        R.reproduce(arc_model(), SCENE, obstacles=[ball])
+
+
+def corner(s: np.ndarray) -> np.ndarray:
+    """A normalised route with a right-angle corner: out 0.1 m sideways, then along to the end."""
+    leg = np.minimum(s / 0.3, 1.0)
+    along = np.clip((s - 0.3) / 0.7, 0.0, 1.0)
+    return np.column_stack([along, 0.1 * leg, np.zeros_like(s)])
+
+
+def max_curvature(result: R.Reproduction, low: float, high: float) -> float:
+    t = np.linspace(low, high, 4000)
+    v, a = result.spline(t, 1), result.spline(t, 2)
+    speed = np.linalg.norm(v, axis=1)
+    return float((np.linalg.norm(np.cross(v, a), axis=1) / np.maximum(speed, 1e-9) ** 3).max())
+
+
+def test_min_radius_reduces_the_max_curvature() -> None:
+    model = model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, chain_mixture(corner, DURATION, 10, NOISE)))
+    sharp = R.reproduce(model, SCENE)
+    round_ = R.reproduce(model, SCENE, config=R.ReproductionConfig(min_radius=0.05))
+    window = (0.2 * DURATION, 0.45 * DURATION)  # around the corner, away from the pinned ends
+    assert max_curvature(round_, *window) < 0.5 * max_curvature(sharp, *window)
+    np.testing.assert_allclose(round_.spline(round_.rip_times), round_.rip_positions, atol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------------
+# Scene checks and configuration
+# --------------------------------------------------------------------------------------------------
+
+
+def test_missing_fiducials_are_named() -> None:
+    with pytest.raises(SceneError, match=r"scene.json: missing fiducial\(s\) a, b"):
+        R.check_scene_fiducials(arc_model(), {"c": np.zeros(3)}, source="scene.json", warn_unknown=False)
+    with pytest.raises(SceneError, match=r"missing fiducial\(s\) b"):
+        R.reproduce(arc_model(), {"a": np.zeros(3)})
+
+
+def test_unknown_fiducials_warn_and_are_ignored() -> None:
+    with pytest.warns(RipcliWarning, match="ignoring fiducial.*lamp"):
+        checked = R.check_scene_fiducials(arc_model(), {**SCENE, "lamp": np.ones(3)}, source="s.json")
+    assert sorted(checked) == ["a", "b"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        R.reproduce(arc_model(tail=False), {**SCENE, "lamp": np.ones(3)})
+
+
+@pytest.mark.parametrize(("value", "message"), [
+    (np.zeros(2), "fiducial 'a' has 2 coordinate"), (np.array([0.0, np.nan, 0.0]), "non-finite")])
+def test_bad_fiducial_values_are_scene_errors(value: np.ndarray, message: str) -> None:
+    with pytest.raises(SceneError, match=message):
+        R.reproduce(arc_model(), {**SCENE, "a": value})
+
+
+def test_coincident_rips_of_a_full_segment_are_an_error() -> None:
+    with pytest.raises(DataError, match="RIPs 0 and 1 coincide"):
+        R.reproduce(arc_model(), {"a": SCENE["a"], "b": SCENE["a"].copy()})
+
+
+@pytest.mark.parametrize("bad", [{"variant": "fast"}, {"points": 1}, {"min_radius": -1.0},
+                                 {"threshold_quantile": 1.5}, {"clearance": 0.0}])
+def test_bad_configuration_is_an_input_error(bad: dict) -> None:
+    with pytest.raises(InputError):
+        R.ReproductionConfig(**bad)
+
+
+# --------------------------------------------------------------------------------------------------
+# Filter, obstacles, execution
+# --------------------------------------------------------------------------------------------------
+
+
+@given(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(0.01, 0.5))
+def test_low_pass_leaves_straight_lines_alone(slope: float, offset: float, width: float) -> None:
+    times = np.sort(np.concatenate([np.linspace(0.0, 1.0, 30), [0.111, 0.5001]]))
+    line = np.column_stack([offset + slope * times, 2 * offset - slope * times])
+    np.testing.assert_allclose(R.low_pass(times, line, np.zeros(len(times), bool), width), line, atol=1e-9)
+
+
+def test_low_pass_smooths_noise_and_keeps_pins(rng: np.random.Generator) -> None:
+    times = np.linspace(0.0, 1.0, 100)
+    noisy = np.column_stack([np.sin(times), np.cos(times)]) + rng.normal(0, 0.01, (100, 2))
+    fixed = np.zeros(100, bool)
+    fixed[[0, -1]] = True
+    smoothed = R.low_pass(times, noisy, fixed, 0.02)
+    np.testing.assert_array_equal(smoothed[fixed], noisy[fixed])
+    assert np.abs(np.diff(smoothed, 2, axis=0)).mean() < 0.3 * np.abs(np.diff(noisy, 2, axis=0)).mean()
+
+
+def test_low_pass_keeps_isolated_knots() -> None:
+    times = np.array([0.0, 0.01, 5.0, 9.99, 10.0])
+    values = np.arange(10.0).reshape(5, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = R.low_pass(times, values, np.zeros(5, bool), 0.001)
+    np.testing.assert_allclose(out[2], values[2])
+
+
+def brute_box_distance(point: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:
+    outside = np.linalg.norm(point - np.clip(point, low, high))
+    if outside > 0:
+        return float(outside)
+    return -float(min(np.min(point - low), np.min(high - point)))
+
+
+@given(arrays(np.float64, (3,), elements=st.floats(-1.0, 1.0)))
+def test_signed_distances_match_brute_force(point: np.ndarray) -> None:
+    box = Box(np.array([-0.2, -0.1, 0.0]), np.array([0.3, 0.1, 0.4]))
+    ball = Sphere(np.array([0.1, 0.2, -0.1]), 0.25)
+    assert box.signed_distance(point)[0] == pytest.approx(brute_box_distance(point, box.min, box.max), abs=1e-12)
+    assert ball.signed_distance(point)[0] == pytest.approx(np.linalg.norm(point - ball.centre) - 0.25, abs=1e-12)
+    field = ObstacleField.of([box, ball], 3)
+    np.testing.assert_allclose(field.signed_distances(point[None])[0],
+                               [ball.signed_distance(point)[0], box.signed_distance(point)[0]], atol=1e-12)
+
+
+def test_execution_starts_at_rest_and_tracks_closely(arc_result: R.Reproduction) -> None:
+    run = R.execute(arc_result, rng=np.random.default_rng(0))
+    np.testing.assert_allclose(run.true_positions[0], arc_result.positions[0])
+    np.testing.assert_allclose(run.velocities[0], 0.0)
+    assert run.times[-1] == pytest.approx(arc_result.duration, abs=1e-3)
+    error = tracking_error(run)
+    assert error.rms < 0.002 and error.max < 0.005

@@ -1,0 +1,473 @@
+"""RIP extraction (section 2.1.1) and culling (2.1.2): fast search == brute force, planted milestones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from ripcli import rips
+from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.errors import DataError
+from ripcli.frames import rotation_onto_x
+
+# --- builders ---------------------------------------------------------------------------------------
+
+
+def smooth_walk(rng: np.random.Generator, n: int, d: int = 3, scale: float = 0.1) -> np.ndarray:
+    """A random smooth trajectory of n samples spanning about ``scale`` m."""
+    walk = np.cumsum(rng.normal(size=(n + 8, d)), axis=0)
+    kernel = np.ones(9) / 9
+    walk = np.column_stack([np.convolve(walk[:, i], kernel, mode="valid") for i in range(d)])[:n]
+    return (walk - walk.mean(axis=0)) / max(np.ptp(walk), 1e-12) * scale
+
+
+def planted_features(rng: np.random.Generator, sizes: list[int], milestones: list[np.ndarray],
+                     dwell: int = 4, noise: float = 2e-4) -> tuple[list[np.ndarray], list[list[int]]]:
+    """Smooth random features that dwell at every milestone in order, at phases (m + 1) / (M + 1)
+    +- 0.1 of each demonstration; returns the features and each dwell's first sample."""
+    features, starts = [], []
+    for n in sizes:
+        x = smooth_walk(rng, n)
+        phases = (np.arange(len(milestones)) + 1) / (len(milestones) + 1) + rng.uniform(-0.1, 0.1, len(milestones))
+        slots = (phases * (n - dwell)).astype(int)
+        for start, point in zip(slots, milestones, strict=True):
+            x[start:start + dwell] = point + rng.normal(scale=noise, size=(dwell, x.shape[1]))
+        features.append(x)
+        starts.append([int(s) for s in slots])
+    return features, starts
+
+
+def minimum_jerk(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    s = np.linspace(0.0, 1.0, max(n, 2))
+    s = 10 * s**3 - 15 * s**4 + 6 * s**5
+    return a + np.outer(s, b - a)
+
+
+def demonstration(pieces: list[np.ndarray], fiducials: dict[str, FiducialTrack], rng: np.random.Generator,
+                  rate: float = 500.0, noise: float = 1e-4) -> Demonstration:
+    positions = np.vstack(pieces)
+    positions = positions + rng.normal(scale=noise, size=positions.shape)
+    return Demonstration(times=np.arange(len(positions)) / rate, positions=positions, fiducials=fiducials)
+
+
+def as_lists(found: list[rips.RipTuple]) -> list[tuple]:
+    return [(tuple(r.sample_indices), r.variance, tuple(r.mean), tuple(r.span.ravel())) for r in found]
+
+
+def space_time_nearest(x: np.ndarray, point: np.ndarray, t: float, scale: float) -> int:
+    """Independent reference of step 1's choice (numpy's own norm, lowest index on ties)."""
+    cost = np.sum((x - point) ** 2, axis=1) + (scale * (np.linspace(0, 1, len(x)) - t)) ** 2
+    return int(np.flatnonzero(cost == cost.min())[0])
+
+
+# --- the search engine: fast == brute force -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("n_demos", [2, 3])
+@pytest.mark.parametrize("anchor", [0, 1])
+def test_fast_search_equals_brute_force_with_planted_milestones(rng: np.random.Generator, n_demos: int,
+                                                                anchor: int) -> None:
+    milestones = [np.array([0.02, -0.01, 0.03]), np.array([-0.03, 0.02, 0.0])]
+    for _ in range(4):
+        sizes = [int(s) for s in rng.integers(30, 61, size=n_demos)]
+        features, starts = planted_features(rng, sizes, milestones)
+        tau = (2e-3) ** 2
+        fast = rips.search_rips(features, tau, anchor=anchor)
+        brute = rips.search_brute_force(features, tau, anchor=anchor)
+        assert as_lists(fast) == as_lists(brute)
+        # every planted dwell is represented by a tuple inside it in every demonstration
+        for m, point in enumerate(milestones):
+            hits = [r for r in fast if all(starts[k][m] <= r.sample_indices[k] < starts[k][m] + 4
+                                           for k in range(n_demos))]
+            assert len(hits) >= 1
+            assert np.linalg.norm(hits[0].mean - point) < 1e-3
+
+
+@given(
+    data=st.data(),
+    n_demos=st.integers(2, 3),
+    dims=st.integers(1, 3),
+    tau=st.sampled_from([1e-7, 1e-6, 4e-6, 2e-5]),
+    time_scale=st.sampled_from([None, 0.0, 0.004]),
+    window=st.sampled_from([0.02, 0.3]),
+)
+def test_fast_search_equals_brute_force_on_generated_inputs(data: st.DataObject, n_demos: int, dims: int,
+                                                            tau: float, time_scale: float | None,
+                                                            window: float) -> None:
+    # a coarse integer grid (mm) makes exact ties between samples common
+    sizes = data.draw(st.lists(st.integers(1, 14), min_size=n_demos, max_size=n_demos))
+    features = [np.array(data.draw(st.lists(st.lists(st.integers(0, 4), min_size=dims, max_size=dims),
+                                            min_size=n, max_size=n)), dtype=float) * 1e-3 for n in sizes]
+    anchor = data.draw(st.integers(0, n_demos - 1))
+    fast = rips.search_rips(features, tau, anchor=anchor, window=window, time_scale=time_scale)
+    brute = rips.search_brute_force(features, tau, anchor=anchor, window=window, time_scale=time_scale)
+    assert as_lists(fast) == as_lists(brute)
+
+
+def test_representatives_satisfy_the_rule_independently(rng: np.random.Generator) -> None:
+    """Each tuple is in S (eq. 5 by numpy's var), anchored (step 1 by an independent argmin), inside its span."""
+    features, _ = planted_features(rng, [300, 280, 320, 260], [np.array([0.01, 0.0, 0.02])], dwell=12)
+    tau = (2e-3) ** 2
+    scale = rips.TIME_SCALE_FACTOR * np.sqrt(tau)
+    found = rips.search_rips(features, tau)
+    assert found
+    for r in found:
+        points = np.array([x[i] for x, i in zip(features, r.sample_indices, strict=True)])
+        assert r.variance == pytest.approx(np.var(points, axis=0).sum(), rel=1e-12)
+        assert r.variance < tau
+        np.testing.assert_allclose(r.mean, points.mean(axis=0), rtol=0, atol=1e-15)
+        t = r.sample_indices[0] / (len(features[0]) - 1)
+        for k in range(1, 4):
+            assert r.sample_indices[k] == space_time_nearest(features[k], features[0][r.sample_indices[0]], t,
+                                                             scale)
+        assert np.all(r.span[:, 0] <= r.sample_indices) and np.all(r.sample_indices <= r.span[:, 1])
+
+
+def test_every_tuple_of_the_papers_set_has_a_close_candidate(rng: np.random.Generator) -> None:
+    """The stated recall bound (time_scale = 0): T in S -> sigma^2(A(T_a)) <= sigma^2(T) + |x_a - mu|^2."""
+    features, _ = planted_features(rng, [25, 22, 24], [np.array([0.0, 0.01, 0.0])], dwell=3, noise=1e-3)
+    tau = (3e-3) ** 2
+    grid = np.stack(np.meshgrid(*[np.arange(len(x)) for x in features], indexing="ij"), -1).reshape(-1, 3)
+    points = np.stack([features[k][grid[:, k]] for k in range(3)], axis=1)
+    variance = np.var(points, axis=1).sum(axis=1)
+    members = grid[variance < tau]
+    assert len(members) > 10
+    for tup in members:
+        anchor_point = features[0][tup[0]]
+        candidate = [tup[0]] + [space_time_nearest(features[k], anchor_point, 0.0, 0.0) for k in (1, 2)]
+        pts = np.array([features[k][candidate[k]] for k in range(3)])
+        own = np.array([features[k][tup[k]] for k in range(3)])
+        bound = np.var(own, axis=0).sum() + np.sum((anchor_point - own.mean(axis=0)) ** 2)
+        assert np.var(pts, axis=0).sum() <= bound + 1e-18
+
+
+def test_a_dwell_longer_than_the_window_is_one_rip(rng: np.random.Generator) -> None:
+    sizes = [400, 420, 380]
+    features = [smooth_walk(rng, n) for n in sizes]
+    point = np.array([0.01, 0.02, -0.01])
+    for x in features:  # a 60-sample dwell, three times the 2 % window, with sensor noise
+        x[150:210] = point + rng.normal(scale=3e-4, size=(60, 3))
+    found = rips.search_rips(features, (2e-3) ** 2)
+    in_dwell = [r for r in found if all(150 <= i < 210 for i in r.sample_indices)]
+    assert len(in_dwell) == 1
+    assert np.all(in_dwell[0].span[:, 0] <= 165) and np.all(in_dwell[0].span[:, 1] >= 195)  # most of it
+
+
+def dip_features(rng: np.random.Generator, n: int = 4) -> list[np.ndarray]:
+    """Into a cup and out again: a precise point above the cup passed twice, a loose bottom between."""
+    features = []
+    top = np.array([0.0, 0.0, 0.06])
+    for _ in range(n):
+        bottom = np.r_[rng.uniform(-0.006, 0.006, 2), 0.0]
+        pieces = [minimum_jerk(rng.uniform(-0.1, 0.1, 3) + [0, 0, 0.1], top, int(rng.integers(60, 90))),
+                  minimum_jerk(top, bottom, int(rng.integers(40, 60))),
+                  np.repeat(bottom[None], int(rng.integers(20, 40)), axis=0),
+                  minimum_jerk(bottom, top, int(rng.integers(40, 60))),
+                  minimum_jerk(top, rng.uniform(-0.1, 0.1, 3) + [0, 0, 0.1], int(rng.integers(60, 90)))]
+        features.append(np.vstack(pieces) + rng.normal(scale=2e-4, size=(sum(map(len, pieces)), 3)))
+    return features
+
+
+def test_two_passes_over_one_place_stay_apart(rng: np.random.Generator) -> None:
+    """Down into a cup and up again are two moments: step 1's time term keeps tuples from mixing them
+    (space alone, time_scale = 0, mixes them in most tuples and shatters each pass into many RIPs)."""
+    counts = {None: [0, 0], 0.0: [0, 0]}  # time_scale -> [representatives, mixing down and up]
+    for _ in range(8):
+        features = dip_features(rng)
+        bottoms = [np.flatnonzero(x[:, 2] < 1e-3)[[0, -1]] for x in features]
+        for time_scale, count in counts.items():
+            for r in rips.search_rips(features, (2e-3) ** 2, time_scale=time_scale):
+                passes = {"down" if i < lo else "up" if i > hi else "bottom"
+                          for (lo, hi), i in zip(bottoms, r.sample_indices, strict=True)}
+                count[0] += 1
+                count[1] += len(passes) > 1
+    (total, mixed), (total_space, mixed_space) = counts[None], counts[0.0]
+    assert total <= 8 * 3 and mixed <= 0.15 * total  # about one RIP per pass
+    assert total_space > 5 * total and mixed_space > 0.5 * total_space
+
+
+def test_brute_force_refuses_too_many_tuples() -> None:
+    features = [np.zeros((200, 2)), np.zeros((200, 2)), np.zeros((200, 2))]
+    with pytest.raises(DataError, match=r"at most 2000000 tuples - got 8e\+06 \(200 x 200 x 200\)"):
+        rips.search_brute_force(features, 1e-6)
+
+
+@pytest.mark.parametrize(("features", "threshold", "message"), [
+    ([np.zeros((3, 2))], 1e-6, "needs >= 2 demonstrations - got 1"),
+    ([np.zeros((3, 2)), np.zeros((3, 3))], 1e-6, r"one D - got \(3, 2\), \(3, 3\)"),
+    ([np.zeros((3, 2)), np.zeros((0, 2))], 1e-6, "non-empty"),
+    ([np.zeros((3, 2)), np.full((3, 2), np.nan)], 1e-6, "must be finite"),
+    ([np.zeros((3, 2)), np.zeros((3, 2))], 0.0, "positive variance"),
+])
+def test_search_rejects_bad_input(features: list[np.ndarray], threshold: float, message: str) -> None:
+    with pytest.raises(DataError, match=message):
+        rips.search_rips(features, threshold)
+
+
+def test_fast_search_on_six_demos_of_2000_samples_finishes(rng: np.random.Generator) -> None:
+    milestones = [np.array([0.03, 0.0, 0.0]), np.array([-0.02, 0.04, 0.01])]
+    features, starts = planted_features(rng, [2000] * 6, milestones, dwell=40)
+    found = rips.search_rips(features, (2e-3) ** 2)
+    for m in range(2):
+        assert any(all(starts[k][m] <= r.sample_indices[k] < starts[k][m] + 40 for k in range(6))
+                   for r in found)
+
+
+# --- templates and the RIP value ------------------------------------------------------------------------
+
+
+def test_workspace_size_and_threshold() -> None:
+    fid = {"a": FiducialTrack.fixed([0.0, 0.0])}
+    demos = [Demonstration(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [0.3, 0.1]]), fid),
+             Demonstration(np.array([0.0, 1.0]), np.array([[-0.1, 0.0], [0.2, 0.4]]), fid)]
+    assert rips.workspace_size(demos) == pytest.approx(np.hypot(0.4, 0.4))
+    assert rips.rip_threshold(demos, 0.01) == pytest.approx((0.01 * np.hypot(0.4, 0.4)) ** 2)
+    with pytest.raises(DataError, match="positive fraction"):
+        rips.rip_threshold(demos, 0.0)
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_pair_frame_puts_ref1_at_the_mean_length(rng: np.random.Generator, dims: int) -> None:
+    a0, b0, a1 = rng.normal(size=dims), rng.normal(size=dims), rng.normal(size=dims)
+    track_a = FiducialTrack(times=np.array([0.0, 0.5]), positions=np.vstack([a0, a1]))  # ref1 moves
+    track_b = FiducialTrack.fixed(b0)
+    times = np.linspace(0.0, 1.0, 11)
+    ref1 = track_a.at(times)
+    K = 0.3
+    positions = b0 + (ref1 - b0) * (1 + K)  # the eq. 1 point, wherever ref1 is
+    demo = Demonstration(times, positions, {"a": track_a, "b": track_b})
+    x = rips.template_features(demo, rips.PAIR, ("a", "b"), length=2.0)
+    np.testing.assert_allclose(x, np.tile(np.r_[2.0 * (1 + K), np.zeros(dims - 1)], (11, 1)), atol=1e-12)
+    own = rips.template_features(demo, rips.PAIR, ("a", "b"))
+    np.testing.assert_allclose(own[:, 0], np.linalg.norm(ref1 - b0, axis=1) * (1 + K))
+    np.testing.assert_allclose(rips.template_features(demo, rips.DISPLACEMENT, ("b",)), positions - b0)
+
+
+@given(
+    ref1=st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+    ref2=st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+    K=st.floats(-2, 2),
+    lateral=st.lists(st.floats(-0.2, 0.2), min_size=2, max_size=2),
+)
+def test_pair_locate_round_trips_through_the_frame(ref1: list[float], ref2: list[float], K: float,
+                                                   lateral: list[float]) -> None:
+    """locate() then the pair frame gives back (|d| (1 + K), lateral): offsets off the line included."""
+    ref1_, ref2_ = np.array(ref1), np.array(ref2)
+    if np.linalg.norm(ref1_ - ref2_) < 1e-3:
+        return
+    rip = rips.RelationalInterestPoint(
+        kind=rips.PAIR, fiducials=("p", "q"), sample_indices=[0, 0], times=[0.0, 0.0],
+        normalised_times=[0.0, 0.0], offset=[0.5 * (1 + K), *lateral], K=K, spread=0.0)
+    point = rip.locate({"p": ref1_, "q": ref2_})
+    direction = ref1_ - ref2_
+    back = rotation_onto_x(direction) @ (point - ref2_)
+    np.testing.assert_allclose(back, [np.linalg.norm(direction) * (1 + K), *lateral], atol=1e-9)
+
+
+def moving_fiducial_demos(rng: np.random.Generator, offset: np.ndarray) -> list[Demonstration]:
+    """The cup is moved at t = 0.4 s; later the stylus dwells at a fixed offset from where it now is."""
+    demos = []
+    for _ in range(3):
+        cup0, cup1 = rng.uniform(-0.1, 0.1, 3), rng.uniform(-0.1, 0.1, 3)
+        start = rng.uniform(-0.1, 0.1, 3)
+        target = cup1 + offset + rng.normal(scale=3e-4, size=3)
+        pieces = [minimum_jerk(start, rng.uniform(-0.1, 0.1, 3), int(rng.integers(250, 350))),
+                  np.empty((0, 3))]
+        pieces[1] = minimum_jerk(pieces[0][-1], target, int(rng.integers(150, 250)))
+        pieces += [np.repeat(target[None], int(rng.integers(100, 150)), axis=0),
+                   minimum_jerk(target, rng.uniform(-0.1, 0.1, 3), int(rng.integers(150, 250)))]
+        cup = FiducialTrack(times=np.array([0.0, 0.4]), positions=np.vstack([cup0, cup1]))
+        demos.append(demonstration(pieces, {"cup": cup, "start": FiducialTrack.fixed(start)}, rng))
+    return demos
+
+
+def test_dwell_relative_to_a_moving_fiducial_is_found_and_located(rng: np.random.Generator) -> None:
+    offset = np.array([0.0, 0.01, 0.03])
+    demos = moving_fiducial_demos(rng, offset)
+    found = [r for r in rips.extract_rips(demos, kinds=("displacement",)) if r.fiducials == ("cup",)]
+    best = min(found, key=lambda r: r.spread)
+    np.testing.assert_allclose(best.offset, offset, atol=1e-3)
+    assert best.spread < 1e-3 and best.K is None
+    assert np.all(best.times > 0.4)
+    np.testing.assert_allclose(best.locate({"cup": np.array([0.2, 0.0, 0.1])}), [0.2, 0.0, 0.1] + offset,
+                               atol=1e-3)
+    assert best.time_variance == pytest.approx(np.var(best.normalised_times))
+
+
+def pair_demos(rng: np.random.Generator, K: float, n: int = 3) -> list[Demonstration]:
+    """Fiducials at random places and distances; each demonstration dwells at eq. 1's point."""
+    demos = []
+    for _ in range(n):
+        cup = rng.uniform(-0.1, 0.1, 3)
+        paper = cup + rotation_onto_x(rng.normal(size=3)).T @ [rng.uniform(0.15, 0.3), 0, 0]
+        target = paper + (cup - paper) * (1 + K) + rng.normal(scale=3e-4, size=3)
+        start = rng.uniform(-0.2, 0.2, 3)
+        pieces = [minimum_jerk(start, target, int(rng.integers(200, 300))),
+                  np.repeat(target[None], int(rng.integers(60, 120)), axis=0),
+                  minimum_jerk(target, rng.uniform(-0.2, 0.2, 3), int(rng.integers(200, 300)))]
+        fids = {"cup": FiducialTrack.fixed(cup), "paper": FiducialTrack.fixed(paper),
+                "start": FiducialTrack.fixed(start)}
+        demos.append(demonstration(pieces, fids, rng))
+    return demos
+
+
+@pytest.mark.parametrize("K", [-0.4, 0.3])
+def test_point_on_the_line_of_two_fiducials_recovers_K(rng: np.random.Generator, K: float) -> None:
+    demos = pair_demos(rng, K)
+    found = [r for r in rips.extract_rips(demos) if r.fiducials == ("cup", "paper")]
+    best = min(found, key=lambda r: r.spread)
+    assert best.kind == rips.PAIR
+    assert best.K == pytest.approx(K, abs=0.01)
+    assert np.linalg.norm(best.offset[1:]) < 1e-3
+    scene = {"cup": np.array([0.3, 0.1, 0.0]), "paper": np.array([0.0, 0.1, 0.0])}
+    np.testing.assert_allclose(best.locate(scene), [0.3 * (1 + K), 0.1, 0.0], atol=2e-3)
+    # no single fiducial explains the point: the displacement templates find nothing this precise there
+    moment = [r for r in rips.extract_rips(demos, kinds=("displacement",))
+              if rips.same_moment(r, best) and r.fiducials != ("start",)]
+    assert all(r.spread > 3 * best.spread for r in moment)
+
+
+def line_demos(rng: np.random.Generator, n: int = 4, bow: float = 0.008) -> list[Demonstration]:
+    """Every demonstration draws a 10 cm line on the paper: ends within ~0.5 mm, middle bowed +-bow."""
+    demos = []
+    bows = np.linspace(-bow, bow, n)
+    rng.shuffle(bows)
+    for b in bows:
+        paper = np.r_[rng.uniform(-0.1, 0.1, 2), 0.0]
+        start = rng.uniform(-0.15, 0.15, 3) + [0, 0, 0.1]
+        a = paper + [-0.05, 0, 0] + np.r_[rng.normal(scale=3e-4, size=2), 0]
+        e = paper + [0.05, 0, 0] + np.r_[rng.normal(scale=3e-4, size=2), 0]
+        s = np.linspace(0, 1, int(rng.integers(300, 400)))
+        line = a + np.outer(s, e - a) + np.outer(np.sin(np.pi * s), [0, b, 0])
+        hover = a + np.r_[rng.uniform(-0.02, 0.02, 2), 0.03]  # the brush comes down from anywhere
+        pieces = [minimum_jerk(start, hover, int(rng.integers(200, 300))),
+                  minimum_jerk(hover, a, 60), line,
+                  minimum_jerk(e, e + np.r_[rng.uniform(-0.03, 0.03, 2), 0.05], int(rng.integers(100, 200)))]
+        demos.append(demonstration(pieces, {"paper": FiducialTrack.fixed(paper),
+                                            "start": FiducialTrack.fixed(start)}, rng))
+    return demos
+
+
+def test_a_drawn_line_gives_rips_at_its_ends_only(rng: np.random.Generator) -> None:
+    demos = line_demos(rng)
+    fraction = 2.5e-3 / rips.workspace_size(demos)  # sqrt(tau) = 2.5 mm; the bow spreads ~5 mm
+    found = [r for r in rips.extract_rips(demos, threshold_fraction=fraction, kinds=("displacement",))
+             if r.fiducials == ("paper",) and abs(r.offset[2]) < 2e-3]  # on the paper
+    x = sorted(r.offset[0] for r in found)
+    assert x and x[0] < -0.045 and x[-1] > 0.045
+    assert all(abs(v) > 0.035 for v in x)  # nothing in the middle of the line
+
+
+def test_extract_maps_decimated_indices_to_original_samples(rng: np.random.Generator) -> None:
+    demos = pair_demos(rng, 0.3)
+    full = [r for r in rips.extract_rips(demos, max_samples=10_000) if r.fiducials == ("cup", "paper")]
+    coarse = [r for r in rips.extract_rips(demos, max_samples=150) if r.fiducials == ("cup", "paper")]
+    a, b = min(full, key=lambda r: r.spread), min(coarse, key=lambda r: r.spread)
+    assert b.K == pytest.approx(a.K, abs=0.005)
+    for demo, i in zip(demos, b.sample_indices, strict=True):
+        assert 0 <= i < demo.n_samples
+    np.testing.assert_array_equal(b.times, [d.times[i] for d, i in zip(demos, b.sample_indices, strict=True)])
+    np.testing.assert_allclose(b.normalised_times, b.times / [d.duration for d in demos])
+
+
+def test_extract_rejects_mismatched_fiducials(rng: np.random.Generator) -> None:
+    demos = pair_demos(rng, 0.3, n=2)
+    other = Demonstration(demos[1].times, demos[1].positions, {"cup": demos[1].fiducials["cup"]})
+    with pytest.raises(DataError, match="demonstration 1 - must have fiducials cup, paper, start - has cup"):
+        rips.extract_rips([demos[0], other])
+
+
+# --- culling (section 2.1.2) ------------------------------------------------------------------------------
+
+
+def rip_at(indices: list[int], durations: list[float], kind: str = rips.DISPLACEMENT,
+           fiducials: tuple[str, ...] = ("cup",), spread: float = 1e-3,
+           spans: list[list[float]] | None = None) -> rips.RelationalInterestPoint:
+    """A RIP at sample indices, 1 sample per second."""
+    times = np.array(indices, dtype=float)
+    return rips.RelationalInterestPoint(
+        kind=kind, fiducials=fiducials, sample_indices=indices, times=times,
+        normalised_times=times / durations, offset=np.zeros(3), K=None if kind == rips.DISPLACEMENT else 0.1,
+        spread=spread, normalised_spans=None if spans is None else np.array(spans))
+
+
+TABLE_1 = [[223, 221, 158], [248, 186, 123], [315, 98, 109], [319, 90, 103], [457, 401, 252]]
+
+
+def test_table_1_contradiction_drops_the_weaker() -> None:
+    durations = [500.0, 450.0, 300.0]
+    candidates = [rip_at(row, durations) for row in TABLE_1]
+    assert candidates[0].time_variance < candidates[1].time_variance  # RIP 1 is the stronger here
+    result = rips.cull_rips(candidates)
+    reasons = [v.reason for v in result.verdicts]
+    assert reasons[1] == "contradicts order of RIP 0"
+    assert reasons[0] == "kept" and reasons[4] == "kept"
+    assert reasons[2] == "contradicts order of RIP 0"
+    assert reasons[3] == "duplicate of RIP 2 (same moment via fiducial cup)"  # 4/500, 8/450, 6/300 apart
+    assert [tuple(r.sample_indices) for r in result.kept] == [(223, 221, 158), (457, 401, 252)]
+    assert [v.rip for v in result.verdicts] == candidates
+
+
+def test_table_1_with_other_durations_drops_the_other() -> None:
+    durations = [560.0, 380.0, 240.0]
+    candidates = [rip_at(row, durations) for row in TABLE_1[:2]]
+    assert candidates[1].time_variance < candidates[0].time_variance  # now RIP 2 is the stronger
+    result = rips.cull_rips(candidates)
+    assert [v.reason for v in result.verdicts] == ["contradicts order of RIP 1", "kept"]
+
+
+def test_duplicates_prefer_displacement_then_lower_spread() -> None:
+    durations = [1000.0, 1000.0, 1000.0]
+    pair = rip_at([100, 200, 300], durations, kind=rips.PAIR, fiducials=("cup", "paper"), spread=1e-4)
+    wide = rip_at([105, 195, 300], durations, fiducials=("paper",), spread=9e-4)
+    tight = rip_at([102, 205, 301], durations, fiducials=("cup",), spread=5e-4)
+    result = rips.cull_rips([pair, wide, tight])
+    assert [v.reason for v in result.verdicts] == [
+        "duplicate of RIP 2 (same moment via fiducial cup)",
+        "duplicate of RIP 2 (same moment via fiducial cup)",
+        "kept",
+    ]
+    assert result.kept == (tight,)
+
+
+def test_same_moment_uses_the_spans_of_a_long_dwell() -> None:
+    durations = [1000.0, 1000.0]
+    spans = [[0.10, 0.30], [0.40, 0.60]]  # a dwell covering 20 % of each demonstration
+    dwell = rip_at([110, 590], durations, spans=spans)
+    other = rip_at([290, 410], durations, kind=rips.PAIR, fiducials=("cup", "paper"))
+    assert rips.same_moment(dwell, other)
+    assert not rips.same_moment(rip_at([110, 590], durations), other)
+    assert rips.cull_rips([dwell, other]).verdicts[1].reason.startswith("duplicate of RIP 0")
+
+
+def test_an_equal_sample_is_a_contradiction_unless_the_same_moment() -> None:
+    durations = [1000.0, 1000.0, 1000.0]
+    a = rip_at([100, 200, 300], durations)
+    b = rip_at([100, 600, 700], durations, fiducials=("paper",))
+    assert rips.contradicts(a, b) and not rips.same_moment(a, b)
+    assert sum(v.kept for v in rips.cull_rips([a, b]).verdicts) == 1
+
+
+def test_kept_rips_are_in_one_order_in_every_demonstration(rng: np.random.Generator) -> None:
+    durations = [1000.0, 900.0, 1100.0]
+    candidates = [rip_at([int(v) for v in rng.integers(0, 900, size=3)], durations,
+                         fiducials=(f"f{i}",)) for i in range(40)]
+    result = rips.cull_rips(candidates)
+    assert len(result.verdicts) == 40 and result.kept
+    order = np.array([r.sample_indices for r in result.kept])
+    assert np.all(np.diff(order, axis=0) > 0)
+    accepted = {id(r) for r in result.kept}
+    assert all(v.kept == (id(v.rip) in accepted) for v in result.verdicts)
+
+
+def test_extract_then_cull_on_a_line_drawing(rng: np.random.Generator) -> None:
+    demos = line_demos(rng, n=3)
+    candidates = rips.extract_rips(demos)
+    result = rips.cull_rips(candidates)
+    assert len(result.verdicts) == len(candidates) and result.kept
+    order = np.array([r.sample_indices for r in result.kept])
+    assert np.all(np.diff(order, axis=0) > 0)
+    for v in result.verdicts:
+        assert v.reason == "kept" or v.reason.startswith(("contradicts order of RIP ", "duplicate of RIP "))
