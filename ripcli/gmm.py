@@ -16,7 +16,8 @@ The paper's steps map onto named functions:
 4. elimination ............... :func:`annihilate`
 5. merge ..................... :func:`merge_candidates`, :func:`merge_components`
 6. split (eq. 12) ............ :func:`split_divergence`, :func:`split_component`
-7-8. iteration ............... :func:`fit_mixture` (keeps the best mixture by a stated criterion)
+7-8. iteration ............... :func:`fit_mixture` (keeps the best mixture by BIC or MML:
+                               :func:`bic`, :func:`message_length`)
 
 Gaussian mixture regression (:func:`regress`) and conditioning (:func:`condition`) serve
 reproduction (section 2.2) and the benchmarks.
@@ -32,6 +33,7 @@ from functools import cached_property
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import special
 
 from ripcli.demonstration import FloatArray, frozen_array
@@ -242,11 +244,10 @@ def _floor(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
     low = eigenvalues[:, 0] < min_eigenvalue  # eigh sorts ascending
     if not low.any():
         return covariances
-    raised = np.maximum(eigenvalues[low], min_eigenvalue)
-    rebuilt = np.matmul(eigenvectors[low] * raised[:, None, :], eigenvectors[low].transpose(0, 2, 1))
-    out = covariances.copy()
-    out[low] = 0.5 * (rebuilt + rebuilt.transpose(0, 2, 1))
-    return out
+    rebuilt = np.matmul(eigenvectors * np.maximum(eigenvalues, min_eigenvalue)[:, None, :],
+                        eigenvectors.transpose(0, 2, 1))
+    rebuilt = 0.5 * (rebuilt + rebuilt.transpose(0, 2, 1))
+    return np.where(low[:, None, None], rebuilt, covariances)
 
 
 def floor_eigenvalues(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
@@ -486,8 +487,8 @@ def merge_candidates(mixture: GaussianMixture, threshold: float = 0.1) -> tuple[
     """Step 5's test: disjoint pairs (i < j) with Bhattacharyya distance < ``threshold``, closest first.
 
     Greedy: the closest pair is taken, its members leave the pool, and so on. The default 0.1 (overlap
-    exp(-0.1) = 0.90) fuses two components of equal covariance whose means are within ~0.9 of their
-    standard deviation, or equal means whose covariances differ by about a factor 2.5 along one axis.
+    exp(-0.1) = 0.90) fuses two components of equal covariance whose means are less than 0.9 standard
+    deviations apart, or two with equal means whose variances along one axis differ by less than ~3.7x.
     """
     if not (math.isfinite(threshold) and threshold >= 0):
         raise ValueError(f"`merge_threshold` must be a finite number >= 0, got {threshold!r}.")
@@ -601,7 +602,7 @@ def split_divergence_axes(X: FloatArray, mixture: GaussianMixture) -> FloatArray
     return divergences
 
 
-def splittable_axes(mixture: GaussianMixture, min_eigenvalue: float = 0.0) -> FloatArray:
+def splittable_axes(mixture: GaussianMixture, min_eigenvalue: float = 0.0) -> NDArray[np.bool_]:
     """Which principal axes (K, D) can be split: the children's variance along the axis,
     lambda (1 - u^2), stays >= ``min_eigenvalue`` for every u of :func:`split_component`.
 
@@ -794,7 +795,7 @@ def _choose_split(Z: FloatArray, mixture: GaussianMixture, min_eigenvalue: float
 _MERGE_ONLY = -1  # marks "merge without a split" in the set of moves tried from the best mixture
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Best:
     value: float
     standardised: GaussianMixture
@@ -805,7 +806,7 @@ class _Best:
 
 
 def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45, max_em: int = 500,
-                tol: float = 1e-6, criterion: Criterion = "mml", min_eigenvalue: float = 1e-2,
+                tol: float = 1e-6, criterion: Criterion = "bic", min_eigenvalue: float = 1e-2,
                 merge_threshold: float = 0.1, patience: int | None = 10, revert_worse: bool = True,
                 accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None) -> MixtureFit:
     r"""The split/merge EM of section 2.1.4: fit a Gaussian mixture of unknown size to X (S, D).
@@ -822,9 +823,13 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     2-3. :func:`em` with the floor, at most ``max_em`` steps, until the mean gain is <= ``tol``;
     4. :func:`annihilate` components with pi < K/S, re-running EM after a removal;
     * score the result by ``criterion`` and keep the best mixture seen (the paper admits its stopping
-      rule is imprecise). "mml" (default) is Figueiredo and Jain's message length
-      (:func:`message_length`), derived for mixtures: each component is charged by the samples it
-      explains, the same reasoning as elimination; "bic" (:func:`bic`) is the classical alternative.
+      rule is imprecise). "bic" (default, :func:`bic`) charges every component (N + 1)/2 log S nats;
+      "mml" (:func:`message_length`, Figueiredo and Jain 2002) charges a component only
+      (N/2) log(S pi / 12) plus a constant, so small components are cheap: it kept a split child of
+      one Gaussian blob in 5 of 8 seeded three-blob sets, and on synthetic trajectory sets it fits
+      about 1.5-2x as many components for a held-out likelihood 0.18 nats/sample lower on one and
+      0.09 higher on the other. Samples along a trajectory are strongly
+      correlated (the effective sample size is far below S), so the heavier penalty is the safer one.
       With ``revert_worse`` (default) a result that does not lower the criterion is undone and the
       next move starts again from the best mixture, skipping the splits already tried from it (the
       acceptance test of SMEM, the paper's ref. [9]); ``revert_worse=False`` continues from the last
@@ -836,8 +841,10 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
        iterations (``patience=None`` never stops on this ground); or when every move from the best
        mixture has been tried ("exhausted"), or no move is possible at all ("no move").
 
-    EM runs that exhaust ``max_em`` produce one ConvergenceWarning at the end. Deterministic: the
-    same X and the same seeded ``rng`` give a bit-identical mixture.
+    Every EM run uses SQUAREM acceleration unless ``accelerate=False`` (see :func:`em`); EM runs that
+    exhaust ``max_em`` produce one ConvergenceWarning at the end. ``callback`` receives a
+    :class:`FitProgress` after every outer iteration. Deterministic: the same X and the same seeded
+    ``rng`` give a bit-identical mixture (the only draws are step 1's sample and each split's u).
     """
     samples = _check_samples(X)
     if len(samples) < 2:
@@ -932,7 +939,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
 # --------------------------------------------------------------------------------------------------
 
 
-def _split_dims(mixture: GaussianMixture, input_dims: Sequence[int]) -> tuple[FloatArray, FloatArray]:
+def _split_dims(mixture: GaussianMixture,
+                input_dims: Sequence[int]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     dims = np.asarray(input_dims, dtype=np.int64).ravel()
     d = mixture.n_features
     if dims.size == 0 or dims.size >= d or len(set(dims.tolist())) != dims.size or np.any(dims < 0) \
@@ -960,8 +968,8 @@ def marginal(mixture: GaussianMixture, dims: Sequence[int]) -> GaussianMixture:
                            mixture.covariances[:, index[:, None], index[None, :]])
 
 
-def _conditional_parts(mixture: GaussianMixture, inputs: FloatArray, dims_in: FloatArray,
-                       dims_out: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _conditional_parts(mixture: GaussianMixture, inputs: FloatArray, dims_in: NDArray[np.int64],
+                       dims_out: NDArray[np.int64]) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per input row and component: weights h (m, K), means (m, K, O); covariances (K, O, O)."""
     covs = mixture.covariances
     s_ii = covs[:, dims_in[:, None], dims_in[None, :]]

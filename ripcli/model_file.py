@@ -276,13 +276,15 @@ class _Reader:
         if unknown:
             raise self.fail(f"{where}.fiducials", f"{', '.join(unknown)} not among the model's fiducials.")
         k_value = rip.get("K")
-        K = None if k_value is None else self.number(k_value, f"{where}.K")
+        fields = dict(
+            offset=self.vector(rip["offset"], f"{where}.offset", n_dims),
+            K=None if k_value is None else self.number(k_value, f"{where}.K"),
+            spread=self.number(rip["spread"], f"{where}.spread", nonnegative=True),
+            normalised_time=self.number(rip["normalised_time"], f"{where}.normalised_time"),
+            time_spread=self.number(rip.get("time_spread", 0.0), f"{where}.time_spread", nonnegative=True),
+        )
         try:
-            return ModelRip(kind=kind, fiducials=names, offset=self.vector(rip["offset"], f"{where}.offset", n_dims),
-                            K=K, spread=self.number(rip["spread"], f"{where}.spread", nonnegative=True),
-                            normalised_time=self.number(rip["normalised_time"], f"{where}.normalised_time"),
-                            time_spread=self.number(rip.get("time_spread", 0.0), f"{where}.time_spread",
-                                                    nonnegative=True))
+            return ModelRip(kind=kind, fiducials=names, **fields)
         except ValueError as exc:
             raise self.fail(where, str(exc)) from exc
 
@@ -326,7 +328,7 @@ class _Reader:
                 raise self.fail(f"{where}.covariances[{i}]", "not positive definite.")
         try:
             return GaussianMixture(weights=w / w.sum(), means=mu, covariances=full)
-        except ValueError as exc:
+        except ValueError as exc:  # anything the mixture checks beyond the above (symmetry, scale)
             raise self.fail(where, str(exc)) from exc
 
     def calibration(self, value: Any) -> Calibration:

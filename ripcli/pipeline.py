@@ -7,16 +7,16 @@ Core module (no files, no printing): ``characterise`` turns demonstrations into 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from ripcli import __version__, rips
+from ripcli import __version__, recognition, rips
 from ripcli.demonstration import Demonstration
 from ripcli.errors import DataError
-from ripcli.gmm import MixtureFit, fit_mixture
-from ripcli.model import BehaviourModel, ModelRip, SegmentModel
+from ripcli.gmm import GaussianMixture, MixtureFit, fit_mixture
+from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.segmentation import Segment, segment_demonstrations, segment_samples
 
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
@@ -30,12 +30,15 @@ class CharacteriseConfig:
     iterations: int = 45          # outer split/merge iterations (paper: 45)
     em_iterations: int = 500      # EM iterations per outer iteration (paper: 500)
     samples_per_segment: int = 100  # resampled points per demonstration and segment
+    covariance_floor: float = 1e-2  # step 3's eigenvalue floor, in units of each column's variance
     templates: tuple[str, ...] = ("displacement", "pair")
+    calibrate: bool = True          # leave-one-out scores for recognition's default threshold
 
     def as_dict(self) -> dict[str, Any]:
         return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
                 "em_iterations": self.em_iterations, "samples_per_segment": self.samples_per_segment,
-                "templates": list(self.templates)}
+                "covariance_floor": self.covariance_floor,
+                "templates": list(self.templates), "calibrate": self.calibrate}
 
 
 @dataclass(frozen=True)
@@ -111,10 +114,29 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
         segments=tuple(segment_model(segment, fit) for segment, fit in zip(segments, fits, strict=True)),
         provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
     )
+    if config.calibrate:
+        model = replace(model, calibration=calibrate(demos, model, segments, config, rng, culled.kept, notify))
     return Characterisation(model=model, candidates=candidates, verdicts=tuple(culled.verdicts),
                             kept=tuple(culled.kept), segments=segments, fits=tuple(fits),
                             threshold=rips.rip_threshold(demos, config.rip_threshold),
                             provenance=model.provenance)
+
+
+def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
+              config: CharacteriseConfig, rng: np.random.Generator,
+              kept: Sequence[rips.RelationalInterestPoint], notify: Callable[[Progress], None]) -> Calibration:
+    """Recognition's calibration: training and leave-one-out scores (RIPs fixed, mixtures refitted).
+
+    The leave-one-out seeds are drawn after the model's own fits, so calibrating leaves the model's
+    mixtures bit-identical to an uncalibrated run.
+    """
+    loo_seeds = rng.integers(0, 2**63 - 1, size=len(segments))
+
+    def refit(segment: Segment, index: int) -> GaussianMixture:
+        return fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept).mixture
+
+    return recognition.calibrate(demos, model, segments, refit,
+                                 callback=lambda done, total: notify(Progress("calibrate", done, total)))
 
 
 def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, index: int = 0,
@@ -124,7 +146,8 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
     if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
         raise DataError(f"segment {index} ({_segment_label(segment, kept)}) is too short to fit: "
                         f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
-    return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations)
+    return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
+                       min_eigenvalue=config.covariance_floor)
 
 
 def model_rip(rip: rips.RelationalInterestPoint) -> ModelRip:

@@ -6,24 +6,29 @@ stops there; this module is our reading of it, in four steps:
 1. ``place_rips``: put the model's RIPs in the log's scene at every sample time (section 2.2.1,
    ``ModelRip.locate``), since fiducials may move during a log (eq. 3).
 2. ``match_rips``: find where the trace passes the RIPs in the model's order -- a dynamic programme
-   over sample indices that minimises the summed negative log-likelihood of the matches (an isotropic
-   Gaussian of each RIP's spread, plus a weak prior on the normalised time of section 2.1.2).
-3. ``score_demonstration``: cut the trace at the matched samples, normalise every piece exactly as
-   characterise does (section 2.1.3, ``normalisation_between``) and score every sample under its
-   segment's mixture over (t, normalised space) (eq. 6), plus each RIP's own likelihood.
+   over sample indices (``ordered_assignment``, O(n_rips * n)) minimising the summed negative
+   log-likelihood of the matches: an isotropic Gaussian of each RIP's spread mixed with a flat
+   "missed" outcome, plus a weak prior on the RIP's normalised time (section 2.1.2). Each match is
+   then refined to the closest point of the trace within half a sample (``refine_matches``).
+3. ``score_demonstration``: cut the trace at the matches, normalise every piece exactly as
+   characterise does (section 2.1.3, ``normalisation_between``, same FULL/TRANSLATE kind as the
+   model's segment) and score every sample under its segment's mixture over (t, normalised space)
+   (eq. 6) widened by the log's measurement noise (``observed_mixture``), plus each RIP's own
+   likelihood; ``diagnose`` says in words where the log departs from the model.
 4. ``calibrate`` / ``default_threshold`` / ``recognise_log``: a threshold per model from
    leave-one-out scores of its training demonstrations, and a decision among several models.
 
-The headline score is
+The headline score (nats) is
 
-    log_likelihood = <log G_s(t_i, p_n,i)>_samples + <log N(x_r | rip_r, s_r^2 / d I)>_RIPs
+    log_likelihood = <log (G_s * N(0, S))(t_i, p_n,i)>_samples + <log N(x_r | rip_r, s_r^2 / d I)>_RIPs
 
 where <.>_samples is a time-weighted mean over the samples of every segment (trapezoid weights, so it
 is the plain per-sample mean for a uniformly sampled log and does not depend on the log's length or
 rate), each sample's log-density floored at log(1e-16) (the paper's reproduction threshold L, so one
-glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs. The RIP term gets as much weight as
-the whole trace because RIPs are what "must be reproduced faithfully" (section 2.1.1): a trace that
-misses the ink cup must fail even if its shape between the RIPs looks right.
+glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs, s_r = max(spread, SPREAD_FLOOR).
+The RIP term weighs as much as the whole trace because RIPs are what "must be reproduced
+faithfully" (section 2.1.1): a trace that misses the ink cup must fail even if its shape between
+the RIPs looks right.
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The 
 TIME_SPREAD_FLOOR = 0.03    # normalised time: the order prior never pins a RIP tighter than 3 % of the log
 LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
 MIN_ANCHOR_DISTANCE = 1e-9  # m: a FULL piece whose anchors coincide cannot be rotated; it is translated
+OBSERVATION_STD = 0.0005    # m: measurement uncertainty of a log's positions (anchor placement, encoder)
+OBSERVATION_TIME_STD = 0.01  # s: measurement uncertainty of a piece's times (an anchor placed to a sample)
 
 MISSED_SPREADS = 4.0        # a RIP matched further than this many spreads away is reported as missed
 MATCH_CAP_SPREADS = 8.0     # beyond this the matcher treats a RIP as missed, wherever it is placed
@@ -145,8 +152,8 @@ class Decision:
     """Which model, if any, explains a log.
 
     results : tuple of ModelResult, best first (largest margin)
-    winner : index into ``results``' models (ModelResult.model_index) or None when no model clears
-             its threshold
+    winner : the winning model's position in the list given to ``recognise_log`` (its
+             ModelResult.model_index), or None when no model clears its threshold
     label : the winning model's name, or "unknown"
     reason : one line saying why
     """
@@ -161,6 +168,9 @@ class Decision:
 
 def check_log(model: BehaviourModel, demo: Demonstration) -> None:
     """DataError unless the log has the model's dimensions, every fiducial it needs, and enough samples."""
+    if not model.rips:
+        raise DataError(f"model {model.name!r} has no RIPs, so nothing anchors its segments in a log; "
+                        "re-run characterise.")
     if demo.n_dims != model.n_dims:
         raise DataError(f"log is {demo.n_dims}-D but model {model.name!r} is {model.n_dims}-D; "
                         "score it against a model learnt from logs of the same kind.")
@@ -213,8 +223,9 @@ def match_costs(model: BehaviourModel, demo: Demonstration,
 
     The first term is -log N(x_i | rip_r, s_r^2/d I) up to a constant, mixed with a flat "missed" outcome
     (softmin(a, b) = -log(e^-a + e^-b)): a RIP the trace never comes near costs the same everywhere, so
-    it cannot drag the RIPs after it out of place. The second is a weak prior from the RIP's normalised
-    time (section 2.1.2) that breaks near-ties between passes of the same place and places missed RIPs.
+    it cannot drag the RIPs after it out of place. The second is a prior from the RIP's normalised
+    time (section 2.1.2) that breaks near-ties between passes of the same place and dwells, and places
+    missed RIPs.
     """
     placed = place_rips(model, demo) if placed is None else placed
     distances = np.linalg.norm(demo.positions[None, :, :] - placed, axis=2)
@@ -332,8 +343,10 @@ def interpolate(demo: Demonstration, u: float) -> tuple[float, FloatArray]:
     return float(time), demo.positions[i] + fraction * (demo.positions[i + 1] - demo.positions[i])
 
 
-def segment_rows(model: BehaviourModel, demo: Demonstration, anchors: FloatArray) -> list[FloatArray]:
-    """Each segment's piece of the log as rows (t [s], normalised position), shape (n_piece, 1 + d).
+def segment_pieces(model: BehaviourModel, demo: Demonstration,
+                   anchors: FloatArray) -> list[tuple[FloatArray, Normalisation]]:
+    """Each segment's piece of the log as rows (t [s], normalised position), shape (n_piece, 1 + d),
+    with the normalisation that produced them.
 
     anchors : (n_rips,) sample index of each RIP in the log, fractional allowed (``refine_matches``).
     A piece runs from its start anchor to its end anchor (the trace's first / last sample when the
@@ -357,8 +370,31 @@ def segment_rows(model: BehaviourModel, demo: Demonstration, anchors: FloatArray
             times, points = np.array([t_start]), p_start[None, :]
         norm = piece_normalisation(segment, p_start if segment.start_rip is not None else None,
                                    p_end if segment.end_rip is not None else None)
-        rows.append(np.column_stack([times - t_start, norm.apply(points)]))
+        rows.append((np.column_stack([times - t_start, norm.apply(points)]), norm))
     return rows
+
+
+def segment_rows(model: BehaviourModel, demo: Demonstration, anchors: FloatArray) -> list[FloatArray]:
+    """The rows of ``segment_pieces`` alone."""
+    return [rows for rows, _ in segment_pieces(model, demo, anchors)]
+
+
+def observed_mixture(mixture: GaussianMixture, kind: str, length: float) -> GaussianMixture:
+    r"""The segment's mixture convolved with the log's measurement uncertainty: Sigma_k + diag(s_t^2, s_p^2).
+
+    A log is observed through encoder steps, sensor noise and anchors placed to a sample, so it is
+    scored under G * N(0, S), S = diag(OBSERVATION_TIME_STD^2, s_x^2, OBSERVATION_STD^2[, ...]), with
+    s_x = OBSERVATION_STD / length on the x-axis of a FULL piece (normalised by its length, m) and
+    OBSERVATION_STD on every axis of a TRANSLATE piece; the convolution of a Gaussian mixture with a
+    Gaussian adds the covariances. Without it, components fitted 10 um thin (a line on the paper,
+    where z never changes) turn one encoder step or a 1 mm shift of an anchor into tens of nats.
+    """
+    spatial = np.full(mixture.n_features - 1, OBSERVATION_STD**2)
+    if kind != TRANSLATE:
+        spatial[0] = (OBSERVATION_STD / length) ** 2
+    noise = np.diag(np.concatenate([[OBSERVATION_TIME_STD**2], spatial]))
+    return GaussianMixture(weights=mixture.weights, means=mixture.means,
+                           covariances=mixture.covariances + noise[None, :, :])
 
 
 def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
@@ -376,8 +412,9 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     n_segments = len(model.segments)
     segment_scores, durations, off_model = np.empty(n_segments), np.empty(n_segments), np.empty(n_segments)
     weighted_sum, weight_total = 0.0, 0.0
-    for s, (segment, rows) in enumerate(zip(model.segments, segment_rows(model, demo, anchors), strict=True)):
-        raw = log_density(rows, segment.mixture)
+    pieces = segment_pieces(model, demo, anchors)
+    for s, (segment, (rows, norm)) in enumerate(zip(model.segments, pieces, strict=True)):
+        raw = log_density(rows, observed_mixture(segment.mixture, norm.kind, norm.length))
         values = np.maximum(raw, LOG_DENSITY_FLOOR)
         weights = trapezoid_weights(rows[:, 0])
         segment_scores[s] = weights @ values / weights.sum()
@@ -433,7 +470,9 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
     nearest = np.argmin(distances, axis=1) if n_rips else np.zeros(0, dtype=np.int64)
     closest = distances[np.arange(n_rips), nearest]
     hit = [m.spreads <= MISSED_SPREADS for m in matches]
-    out_of_order = {r for r in range(n_rips) if not hit[r] and closest[r] / spreads[r] <= MISSED_SPREADS}
+    # Out of order: the matcher gave up on the RIP in order (beyond its cap) though the trace does pass it.
+    out_of_order = {r for r in range(n_rips)
+                    if matches[r].spreads > MATCH_CAP_SPREADS and closest[r] / spreads[r] <= MISSED_SPREADS}
     visit = {r: (matches[r].sample if hit[r] else int(nearest[r])) for r in range(n_rips)
              if hit[r] or r in out_of_order}
     inversions = [(a, b) for a in visit for b in visit
@@ -441,15 +480,16 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
     for a, b in inversions[:MAX_ORDER_REASONS]:
         reasons.append(f"steps out of order: passes {rip_name(model, b)} at {demo.times[visit[b]]:.2f} s "
                        f"before {rip_name(model, a)} at {demo.times[visit[a]]:.2f} s")
-    for m in sorted((m for m in matches if m.spreads > MISSED_SPREADS), key=lambda m: -m.spreads):
+    for m in sorted((m for m in matches if not hit[m.rip]), key=lambda m: -m.spreads):
+        near = f"{closest[m.rip] * 1000:.0f} mm at {demo.times[nearest[m.rip]]:.2f} s"
         if closest[m.rip] / spreads[m.rip] > MISSED_SPREADS:
             reasons.append(f"missed {rip_name(model, m.rip)} by {closest[m.rip] * 1000:.0f} mm = "
                            f"{closest[m.rip] / spreads[m.rip]:.0f} spreads (the trace's closest approach)")
         else:
-            reasons.append(f"missed {rip_name(model, m.rip)} in the model's order by "
-                           f"{m.distance * 1000:.0f} mm = {m.spreads:.0f} spreads (passes within "
-                           f"{closest[m.rip] * 1000:.0f} mm at {demo.times[nearest[m.rip]]:.2f} s, "
-                           "out of order)")
+            in_order = (f"missed {rip_name(model, m.rip)} in the model's order by "
+                        f"{m.distance * 1000:.0f} mm = {m.spreads:.0f} spreads")
+            reasons.append(f"{in_order} (passes within {near}, out of order)" if m.rip in out_of_order
+                           else f"{in_order} (closest approach {near})")
     for m in matches:
         expected = model.rips[m.rip].normalised_time
         if m.spreads <= MISSED_SPREADS and abs(m.normalised_time - expected) > ORDER_SLACK:
@@ -469,11 +509,13 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
 # -------------------------------------------------------------------------------------- calibration
 
 def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
-              refit: Callable[[Segment, int], GaussianMixture]) -> Calibration:
+              refit: Callable[[Segment, int], GaussianMixture], *,
+              callback: Callable[[int, int], None] | None = None) -> Calibration:
     """Training and leave-one-out scores of the demonstrations a model was characterised from.
 
     segments : the Segment of each model segment (ripcli.segmentation), pieces in ``demos`` order
     refit(segment, index) : fits segment ``index``'s mixture to the given pieces (characterise's fit)
+    callback(done, total) : called after each held-out demonstration (total = len(demos))
     Training score k = score_demonstration(model, demo_k). LOO score k = the same under the model whose
     segment mixtures were refitted without demo k's pieces; the RIPs are kept, so LOO measures how
     the mixtures generalise (a held-out demonstration that misses a RIP is a different behaviour).
@@ -494,6 +536,8 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
             refitted.append(replace(segment_model, mixture=refit(held_out, s)))
         loo_model = replace(model, segments=tuple(refitted), calibration=None)
         loo.append(score_demonstration(loo_model, demo).log_likelihood)
+        if callback is not None:
+            callback(k + 1, len(demos))
     return Calibration(training_scores=np.array(training), loo_scores=np.array(loo))
 
 

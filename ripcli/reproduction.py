@@ -9,8 +9,8 @@ The steps map onto named functions:
 * 2.2.2 (1)-(4) generation of a subtrajectory ........... :func:`generate_subtrajectory`, one
   Nelder-Mead step per time T in :func:`optimise_point`; the threshold L in :func:`log_threshold`
 * 2.2.2 "a low pass filter ... then a spline fit" ....... :func:`low_pass`, :func:`fit_spline`
-* section 1's extra cost terms: obstacles as a potential with a clearance margin and a minimum
-  radius of curvature ................................... :class:`StepCost`
+* section 1's extra cost terms: obstacles as a potential with a clearance margin (in every
+  step, :class:`StepCost`) and a minimum radius of curvature (:func:`relax_curvature`)
 * the GMR mean path the paper argues against ............ :func:`gmr_path`
 * execution on the simulated PD-controlled stylus ......... :func:`execute`
 
@@ -25,10 +25,11 @@ Two variants (``ReproductionConfig.variant``):
 * ``literal`` -- the paper as written: each Nelder-Mead search starts at the previous accepted point
   with scipy's default simplex (5 % of each coordinate), tolerances 1e-4, and accepts a point when
   p(x, T) > 1e-16 (section 3; an absolute density, so its meaning depends on the units).
-* ``robust`` (default) -- the search starts at the best of the components' conditional means at T
-  and the GMR mean (judged by the full step cost, so the mid-point term chooses the route the path is
-  on), the initial simplex is the chosen component's conditional covariance factor (one simplex edge
-  = ``simplex_scale`` standard deviations), tolerances are in standard deviations, and the threshold
+* ``robust`` (default) -- the search starts at the best (by the full step cost, so the mid-point
+  term chooses the route the path is on) of the GMR mean at T and, for every component active at T,
+  the exact optimum of the step cost with that component alone (a quadratic: its conditional mean
+  at T pulled towards the mid-points' line); it runs in that component's whitened coordinates, so
+  the initial simplex (edge ``simplex_scale``) and ``xatol`` are in standard deviations; the threshold
   is relative: L is the density level below which ``threshold_quantile`` of the segment's own
   mixture's probability mass lies (1 %: outside the model's 99 % highest-density region; see
   :func:`log_threshold`). Rescaling the data rescales p and L alike.
@@ -58,6 +59,7 @@ from scipy.stats import chi2
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
 from ripcli.gmm import GaussianMixture, regress
+from ripcli.model import BehaviourModel, SegmentModel
 from ripcli.obstacles import Obstacle, ObstacleField, as_obstacles
 from ripcli.segmentation import FULL, TRANSLATE, Normalisation, normalisation_between
 from ripcli.stylus import StylusParameters, StylusRun, simulate
@@ -86,12 +88,13 @@ class ReproductionConfig:
     min_radius: float | None = None   # m, least radius of curvature of the path (None: no term)
     clearance: float = 0.01           # m, margin kept from obstacles
     obstacle_weight: float = 1e4      # nats of cost at the obstacle surface (quadratic inside the margin)
-    curvature_weight: float = 1e3     # nats of cost at curvature 2 / min_radius (quadratic above 1 / R)
+    curvature_weight: float = 100.0   # nats of cost at curvature 2 / min_radius (quadratic above 1 / R)
     xatol: float = 0.1                # robust: Nelder-Mead position tolerance, in standard deviations
     fatol: float = 1e-2               # robust: Nelder-Mead cost tolerance, nats
     maxiter: int = 100                # robust: Nelder-Mead iteration cap per point
     simplex_scale: float = 0.1        # robust: initial simplex edge, in standard deviations
     reroute: bool = True              # robust: leave a faded route instead of skipping (module docstring)
+    curvature_sweeps: int = 4         # with min_radius: relaxation sweeps over the points (relax_curvature)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -204,6 +207,7 @@ class Reproduction:
     variant : str                           "robust", "literal" or "gmr"
     min_clearance : float or None           m, least signed distance of the spline (sampled at 1 kHz)
                                             to an obstacle; None without obstacles
+    config : ReproductionConfig             the parameters used
     """
 
     times: FloatArray
@@ -258,8 +262,8 @@ def sample_spline(spline: CubicSpline, duration: float, rate: float) -> tuple[Fl
 # --------------------------------------------------------------------------------------------------
 
 
-def check_scene_fiducials(model, fiducials: Mapping[str, FloatArray], *, source: str = "scene",
-                          warn_unknown: bool = True) -> dict[str, FloatArray]:
+def check_scene_fiducials(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
+                          source: str = "scene", warn_unknown: bool = True) -> dict[str, FloatArray]:
     """The scene's fiducials the model can use, as (d,) float arrays; SceneError if it cannot.
 
     Missing required fiducials (all named), a wrong dimension or a non-finite coordinate are errors;
@@ -287,14 +291,14 @@ def check_scene_fiducials(model, fiducials: Mapping[str, FloatArray], *, source:
     return checked
 
 
-def locate_rips(model, fiducials: Mapping[str, FloatArray]) -> FloatArray:
+def locate_rips(model: BehaviourModel, fiducials: Mapping[str, FloatArray]) -> FloatArray:
     """The most likely position of every RIP in the new scene (section 2.2.1), shape (n_rips, d), m."""
     if not model.rips:
         return np.zeros((0, model.n_dims))
     return np.array([rip.locate(fiducials) for rip in model.rips], dtype=np.float64)
 
 
-def segment_normalisation(segment, rip_positions: FloatArray) -> Normalisation:
+def segment_normalisation(segment: SegmentModel, rip_positions: FloatArray) -> Normalisation:
     """The normalisation of segment ``segment`` in the new scene: section 2.1.3 with the located RIPs.
 
     FULL: start RIP -> origin, end RIP -> (1, 0[, 0]). TRANSLATE: shifted to the start RIP, or to the
@@ -315,8 +319,8 @@ def segment_normalisation(segment, rip_positions: FloatArray) -> Normalisation:
     return normalisation_between(anchor, None)
 
 
-def _pins(segment, normalisation: Normalisation, rip_positions: FloatArray) -> tuple[FloatArray | None,
-                                                                                     FloatArray | None]:
+def _pins(segment: SegmentModel, normalisation: Normalisation,
+          rip_positions: FloatArray) -> tuple[FloatArray | None, FloatArray | None]:
     """The normalised positions of the segment's RIPs: its fixed start and end (None: free)."""
     def at(rip: int | None) -> FloatArray | None:
         return None if rip is None else normalisation.apply(rip_positions[rip][None])[0]
@@ -335,6 +339,31 @@ def _pins(segment, normalisation: Normalisation, rip_positions: FloatArray) -> t
 # --------------------------------------------------------------------------------------------------
 # The density p(x, T) of one segment, fast
 # --------------------------------------------------------------------------------------------------
+
+
+_ONE = np.ones(1)
+
+
+@dataclass(frozen=True, eq=False)
+class _Stencil:
+    """Mid-point fractions s_n (the point itself first, s = 1), their weights and derived constants."""
+
+    fractions: FloatArray        # (n,)
+    weights: FloatArray          # (n,) 1 for the point, midpoint_weight / m for each mid-point
+    complement: FloatArray       # (n, 1, 1) 1 - s_n
+    minus_fractions: FloatArray  # (n, 1, 1) -s_n
+    quadratic: FloatArray        # (n, K, d*d + d + 1), -s_n^2 / 2 vec(C_k^{-1}) then zeros
+    inverse_curvature: float     # 1 / sum_n w_n s_n^2
+
+    @classmethod
+    def of(cls, density: SegmentDensity, midpoints: int, midpoint_weight: float = 1.0) -> _Stencil:
+        fractions = np.concatenate([[1.0], np.arange(1, midpoints + 1) / (midpoints + 1)])
+        weights = np.concatenate([[1.0], np.full(midpoints, midpoint_weight / max(midpoints, 1))])
+        d, k = density.n_dims, density.n_components
+        quadratic = np.zeros((len(fractions), k, d * d + d + 1))
+        quadratic[:, :, : d * d] = (-0.5 * fractions**2)[:, None, None] * density.precisions_flat
+        return cls(fractions, weights, (1.0 - fractions)[:, None, None], -fractions[:, None, None],
+                   quadratic, 1.0 / float(weights @ fractions**2))
 
 
 class SegmentDensity:
@@ -370,6 +399,15 @@ class SegmentDensity:
         log_det = np.log(np.diagonal(self.conditional_cholesky, axis1=1, axis2=2)).sum(axis=1)
         self.log_space_norm = -0.5 * self.n_dims * LOG_2PI - log_det
         self.log_time_norm = -0.5 * (LOG_2PI + np.log(self.time_variances))
+        self._stencils: dict[tuple[int, float], _Stencil] = {}
+
+    def stencil(self, midpoints: int, midpoint_weight: float = 1.0) -> _Stencil:
+        """The x-independent parts of a step cost with ``midpoints`` mid-points (cached)."""
+        key = (midpoints, midpoint_weight)
+        cached = self._stencils.get(key)
+        if cached is None:
+            cached = self._stencils[key] = _Stencil.of(self, midpoints, midpoint_weight)
+        return cached
 
     def slices(self, times: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Per time and component: conditional means (n, K, d) and log offsets (n, K).
@@ -444,8 +482,8 @@ class Constraints:
     to_world : (d, d), origin : (d,)         world = normalised @ to_world + origin
     clearance, obstacle_weight               m, nats
     min_radius, curvature_weight             m, nats (min_radius None: no curvature term)
-    history : (h, d) world points            for the curvature term: the last accepted point and, before
-                                             it, the latest one at least min_radius / 2 away (h <= 2)
+    behind, ahead : (d,) world points        the path about min_radius / 2 before and after the point
+                                             (None: no curvature term)
     """
 
     field: ObstacleField | None
@@ -453,67 +491,74 @@ class Constraints:
     origin: FloatArray
     clearance: float
     obstacle_weight: float
-    min_radius: float | None
-    curvature_weight: float
-    history: FloatArray
+    min_radius: float | None = None
+    curvature_weight: float = 0.0
+    behind: FloatArray | None = None
+    ahead: FloatArray | None = None
+
+    @property
+    def curving(self) -> bool:
+        return self.min_radius is not None and self.behind is not None and self.ahead is not None
 
     @property
     def active(self) -> bool:
-        return (self.field is not None and len(self.field) > 0) or (
-            self.min_radius is not None and len(self.history) >= 2)
+        return (self.field is not None and len(self.field) > 0) or self.curving
 
 
 class StepCost:
     r"""The cost of section 2.2.2 step 2 for one time T: minus the log-likelihood of x and its mid-points.
 
-    cost(x) = -[log p(x, T) + (1/m) sum_j log p(a + s_j (x - a), t_a + s_j (T - t_a))] + penalties,
-    s_j = j / (m + 1), with a the last accepted point (fixed) at time t_a. Per component,
+    cost(x) = -[log p(x, T) + (w/m) sum_j log p(a + s_j (x - a), t_a + s_j (T - t_a))] + penalties,
+    s_j = j / (m + 1), with a the last accepted point (fixed) at time t_a and w = ``midpoint_weight``
+    (1; 0 when rerouting, where the mid-points still carry the obstacle penalty). Per component,
     log N of a point linear in x is a quadratic in x, so all (m + 1) x K terms are one matrix product
     with the features [vec(x x^T), x, 1]; a per-slice shift keeps exp() from overflowing, and an
     underflow (x far from everything) falls back to the exact log-sum-exp.
 
     Penalties (world frame): obstacle_weight * ((clearance - distance) / clearance)^2 for each point
     and mid-point inside an obstacle's margin; curvature_weight * (kappa min_radius - 1)^2 when the
-    circle through the two previous points and x has curvature kappa > 1 / min_radius.
+    circle through the path behind x, x and the path ahead of x (``Constraints.behind``/``ahead``,
+    set by :func:`relax_curvature`) has curvature kappa > 1 / min_radius.
     """
 
     def __init__(self, density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
-                 midpoints: int, constraints: Constraints | None = None) -> None:
+                 midpoints: int, constraints: Constraints | None = None,
+                 midpoint_weight: float = 1.0) -> None:
         d = density.n_dims
         if last is None:
-            fractions = np.ones(1)
-            anchor = np.zeros(d)
-            times = np.array([time])
-            weights = np.ones(1)
+            anchor, times = np.zeros(d), np.array([time])
+            stencil = density.stencil(0)
         else:
-            fractions = np.concatenate([[1.0], np.arange(1, midpoints + 1) / (midpoints + 1)])
+            stencil = density.stencil(midpoints, midpoint_weight)
             anchor = np.asarray(last, dtype=np.float64)
-            times = last_time + fractions * (time - last_time)
-            weights = np.concatenate([[1.0], np.full(midpoints, 1.0 / max(midpoints, 1))])
+            times = last_time + stencil.fractions * (time - last_time)
+        fractions, weights = stencil.fractions, stencil.weights
         means, offsets = density.slices(times)                                  # (n, K, d), (n, K)
-        P, PT = density.precision_cholesky, density.precision_cholesky_t
         # q_nk = P_k ((1 - s_n) a - mean_nk): the x-independent part of the whitened residual
-        q = np.matmul(P, ((1.0 - fractions)[:, None, None] * anchor - means)[..., None])   # (n, K, d, 1)
-        linear = -fractions[:, None, None] * np.matmul(PT, q)[..., 0]                     # (n, K, d)
-        constant = offsets - 0.5 * (q[..., 0] ** 2).sum(axis=2)
+        q = np.matmul(density.precision_cholesky, (stencil.complement * anchor - means)[..., None])
+        linear = stencil.minus_fractions * np.matmul(density.precision_cholesky_t, q)[..., 0]  # (n, K, d)
         shift = offsets.max(axis=1)                                               # >= every log term
-        quadratic = (-0.5 * fractions**2)[:, None, None] * density.precisions_flat  # (n, K, d*d)
         n, k = offsets.shape
-        self.matrix = np.concatenate([quadratic, linear, (constant - shift[:, None])[:, :, None]],
-                                     axis=2).reshape(n * k, -1)
+        matrix = stencil.quadratic.copy()                      # (n, K, d*d + d + 1), quadratic part set
+        matrix[:, :, d * d:-1] = linear
+        matrix[:, :, -1] = offsets - 0.5 * (q[..., 0] ** 2).sum(axis=2) - shift[:, None]
+        self.matrix = matrix.reshape(n * k, -1)
         self.head = self.matrix[:k]  # the point itself (slice 0, fraction 1)
         self.n_slices, self.n_components = n, k
         # each component's own optimum of the weighted quadratic: C_k sum_n w_n linear_nk / sum_n w_n s_n^2
-        pull = (weights @ linear.reshape(n, -1)).reshape(k, d) / float(weights @ fractions**2)
+        pull = (weights @ linear.reshape(n, -1)).reshape(k, d) * stencil.inverse_curvature
         self.component_optima = np.matmul(density.conditional_covariances, pull[..., None])[..., 0]
         self.conditional_means = means[0]                      # (K, d) at T
         self.peak = float(offsets[0].max())                    # log of the best component's peak at T
+        log_h = offsets[0] - density.log_space_norm            # log w_k N(T | m_k, s_k)
+        h = np.exp(log_h - log_h.max())
+        self.responsibilities = h / h.sum()                    # h_k(T), as SegmentDensity.responsibilities
         self.shift_head = float(shift[0])
         self.weights = weights
         self.shift_total = float(weights @ shift)
         self.fractions, self.anchor, self.times = fractions, anchor, times
         self.density = density
-        self.one = np.ones(1)
+        self.one = _ONE
         self.constraints = constraints if constraints is not None and constraints.active else None
         if self.constraints is not None:
             c = self.constraints
@@ -564,9 +609,8 @@ class StepCost:
             distance = c.field.signed_distances(world)
             violation = np.maximum(c.clearance - distance, 0.0) / c.clearance
             total += c.obstacle_weight * float(np.sum(violation**2))
-        if c.min_radius is not None and len(c.history) >= 2:
-            kappa = _curvature(c.history[0], c.history[1], world[0])
-            excess = kappa * c.min_radius - 1.0
+        if c.curving:
+            excess = _curvature(c.behind, world[0], c.ahead) * c.min_radius - 1.0
             if excess > 0.0:
                 total += c.curvature_weight * excess**2
         return total
@@ -577,22 +621,6 @@ class StepCost:
         if self.constraints is not None:
             value += self.penalty(x)
         return value
-
-
-def _curvature_anchors(history: FloatArray, min_radius: float | None) -> FloatArray:
-    """The two points the curvature term's circle passes through besides x: the last accepted point
-    and the latest earlier one at least min_radius / 2 from it.
-
-    A chord comparable to the radius measures the turn robustly: three consecutive knots a few mm
-    apart would call a 0.2 mm wobble a 2 cm radius and leave the optimiser a band too thin to find.
-    """
-    if min_radius is None or len(history) < 2:
-        return history[-1:]
-    last = history[-1]
-    far = np.linalg.norm(history[:-1] - last, axis=1) >= 0.5 * min_radius
-    if not far.any():
-        return history[-1:]
-    return np.vstack([history[:-1][np.flatnonzero(far)[-1]], last])
 
 
 def _curvature(a: FloatArray, b: FloatArray, c: FloatArray) -> float:
@@ -628,8 +656,8 @@ def _default_simplex(x0: FloatArray) -> FloatArray:
 
 
 def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
-                   config: ReproductionConfig, log_l: float,
-                   constraints: Constraints | None = None) -> PointResult:
+                   config: ReproductionConfig, log_l: float, constraints: Constraints | None = None,
+                   midpoint_weight: float = 1.0) -> PointResult:
     """Section 2.2.2 step 2: Nelder-Mead maximises p(x, T) and the mid-points' likelihood; step 3's test.
 
     The last accepted point ``last`` (at ``last_time``) is not changed. Seeding, simplex and
@@ -638,7 +666,7 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
     model supports T at all (the peak of its best component at T clears L), so the path keeps the
     detour instead of skipping it and cutting through.
     """
-    cost = StepCost(density, time, last, last_time, config.midpoints, constraints)
+    cost = StepCost(density, time, last, last_time, config.midpoints, constraints, midpoint_weight)
     d = density.n_dims
     if config.variant == LITERAL:
         x0 = np.zeros(d) if last is None else np.asarray(last, dtype=np.float64)
@@ -646,7 +674,7 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
         options = {"xatol": 1e-4, "fatol": 1e-4, "maxiter": 200 * d, "maxfev": 200 * d,
                    "initial_simplex": _default_simplex(x0) - x0, "adaptive": False}
     else:
-        h = density.responsibilities(time)
+        h = cost.responsibilities
         active = np.flatnonzero(h >= _MIN_RESPONSIBILITY)
         seeds = np.vstack([cost.component_optima[active], h @ cost.conditional_means])
         owners = np.append(active, int(np.argmax(h)))
@@ -680,14 +708,14 @@ def _accept(point: PointResult, log_l: float) -> bool:
 # --------------------------------------------------------------------------------------------------
 
 
-def generate_subtrajectory(segment, index: int, start_time: float, rip_positions: FloatArray,
+def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float, rip_positions: FloatArray,
                            config: ReproductionConfig, *,
-                           field: ObstacleField | None = None,
-                           history: FloatArray | None = None) -> SegmentPath:
+                           field: ObstacleField | None = None) -> SegmentPath:
     """Section 2.2.2 (1)-(4) for one segment, then the low-pass filter, in the new scene.
 
     T runs over ``config.points`` equal steps from 0 to the segment's mean duration. A RIP end is
-    pinned (normalised origin, and (1, 0[, 0]) for FULL) and not optimised.
+    pinned (normalised origin, and (1, 0[, 0]) for FULL) and not optimised. With ``min_radius`` the
+    accepted points are then relaxed by :func:`relax_curvature`.
     """
     density = SegmentDensity(segment.mixture)
     normalisation = segment_normalisation(segment, rip_positions)
@@ -697,7 +725,6 @@ def generate_subtrajectory(segment, index: int, start_time: float, rip_positions
     scale = np.ones(density.n_dims)
     scale[0] = normalisation.length
     to_world = scale[:, None] * normalisation.rotation  # world = p_n @ to_world + origin
-    world_history = np.zeros((0, density.n_dims)) if history is None else np.asarray(history)
 
     n, d = len(grid), density.n_dims
     normalised = np.zeros((n, d))
@@ -716,19 +743,18 @@ def generate_subtrajectory(segment, index: int, start_time: float, rip_positions
             log_densities[i] = density.log_density(pin[None], np.array([time]))[0]
         else:
             constraints = None
-            if field is not None or config.min_radius is not None:
+            if field is not None:
                 constraints = Constraints(field=field, to_world=to_world, origin=normalisation.origin,
-                                          clearance=config.clearance, obstacle_weight=config.obstacle_weight,
-                                          min_radius=config.min_radius,
-                                          curvature_weight=config.curvature_weight,
-                                          history=_curvature_anchors(world_history, config.min_radius))
+                                          clearance=config.clearance, obstacle_weight=config.obstacle_weight)
             point = optimise_point(density, float(time), last, last_time, config, log_l, constraints)
             n_evaluations = point.n_evaluations
             if not _accept(point, log_l) and point.supported and last is not None and config.reroute \
                     and config.variant == ROBUST:
                 # the route the path is on has faded at this T while the model still supports T: leave it
                 # for the best supported point rather than skip every remaining T (module docstring)
-                retry = optimise_point(density, float(time), None, 0.0, config, log_l, constraints)
+                # (the mid-points still keep the jump clear of obstacles; only their likelihood goes)
+                retry = optimise_point(density, float(time), last, last_time, config, log_l, constraints,
+                                       midpoint_weight=0.0)
                 n_evaluations += retry.n_evaluations
                 if _accept(retry, log_l):
                     point, rerouted[i] = retry, True
@@ -737,20 +763,88 @@ def generate_subtrajectory(segment, index: int, start_time: float, rip_positions
             accepted[i] = _accept(point, log_l)
         if accepted[i]:
             last, last_time = normalised[i], float(time)
-            world_history = np.vstack([world_history, normalisation.invert(normalised[i][None])])
     if np.count_nonzero(accepted) < 2:
         raise DataError(f"segment {index}: only {np.count_nonzero(accepted)} of {n} points cleared the "
                         f"likelihood threshold; the model gives this scene no path (try --variant robust "
                         f"or more --points).")
+    if config.min_radius is not None:
+        evaluations += relax_curvature(density, grid, normalised, accepted, pinned, to_world,
+                                       normalisation.origin, config, field)
+        log_densities = density.log_density(normalised, grid)
+        constrained |= accepted & ~pinned & (log_densities < log_l)
     times = grid[accepted]
     world = normalisation.invert(normalised[accepted])
     step = grid[1] - grid[0] if n > 1 else 1.0
-    knots = low_pass(times, world, pinned[accepted], config.smoothing * step)
+    width = config.smoothing * step
+    if config.min_radius is not None and len(times) > 1:
+        # the relaxation bends the path at the chord scale (min_radius / 2); filter at that scale too,
+        # or the single points it moved leave knot-scale kinks in the spline
+        speed = np.linalg.norm(np.diff(world, axis=0), axis=1).sum() / (times[-1] - times[0])
+        width = max(width, 0.5 * config.min_radius / max(speed, 1e-9))
+    knots = low_pass(times, world, pinned[accepted], width)
     return SegmentPath(index=index, start_time=start_time, duration=float(segment.duration_mean),
                        normalisation=normalisation, grid=grid, normalised=normalised,
                        log_densities=log_densities, accepted=accepted, pinned=pinned, constrained=constrained,
                        rerouted=rerouted, n_evaluations=evaluations, converged=converged, log_threshold=log_l,
                        knot_times=start_time + times, knots=knots)
+
+
+def _chord_neighbours(world: FloatArray, m: int, chord: float) -> tuple[int, int]:
+    """The latest knot before m and the first after it at least ``chord`` away (else the ends)."""
+    distance = np.linalg.norm(world - world[m], axis=1)
+    before = np.flatnonzero(distance[:m] >= chord)
+    after = np.flatnonzero(distance[m + 1:] >= chord)
+    return (int(before[-1]) if len(before) else 0), (m + 1 + int(after[0]) if len(after) else len(world) - 1)
+
+
+def relax_curvature(density: SegmentDensity, grid: FloatArray, normalised: FloatArray, accepted: np.ndarray,
+                    pinned: np.ndarray, to_world: FloatArray, origin: FloatArray, config: ReproductionConfig,
+                    field: ObstacleField | None) -> np.ndarray:
+    r"""Section 1's minimum radius of curvature as a cost term, by sweeps over the accepted points.
+
+    A greedy forward pass cannot take a corner it does not see coming: it overshoots, leaves the
+    model and has to jump back. Once every point is placed, both sides of each point are known, so
+    each point whose circle through the path min_radius / 2 behind and ahead of it has a radius
+    below min_radius is re-optimised (Nelder-Mead, as in :func:`optimise_point`) with the cost
+    -log p(x, T) + curvature_weight (kappa min_radius - 1)^2 [+ obstacles], its neighbours fixed --
+    an elastic band in the sense of the paper's ref. [8], at most ``curvature_sweeps`` sweeps.
+    Updates ``normalised`` in place; returns the evaluations spent per point.
+    """
+    evaluations = np.zeros(len(grid), dtype=np.int64)
+    index = np.flatnonzero(accepted)
+    radius = float(config.min_radius)
+    d = density.n_dims
+    for _ in range(config.curvature_sweeps):
+        world = normalised[index] @ to_world + origin
+        moved = False
+        for m in range(1, len(index) - 1):
+            i = index[m]
+            if pinned[i]:
+                continue
+            behind, ahead = _chord_neighbours(world, m, 0.5 * radius)
+            if _curvature(world[behind], world[m], world[ahead]) * radius <= 1.0:
+                continue
+            constraints = Constraints(field=field, to_world=to_world, origin=origin,
+                                      clearance=config.clearance, obstacle_weight=config.obstacle_weight,
+                                      min_radius=radius,
+                                      curvature_weight=config.curvature_weight, behind=world[behind],
+                                      ahead=world[ahead])
+            cost = StepCost(density, float(grid[i]), None, 0.0, 0, constraints)
+            x0 = normalised[i].copy()
+            factor = density.conditional_cholesky[int(np.argmax(density.responsibilities(float(grid[i]))))]
+            options = {"xatol": config.xatol, "fatol": config.fatol, "maxiter": config.maxiter,
+                       "maxfev": 2 * config.maxiter,
+                       "initial_simplex": np.vstack([np.zeros(d), config.simplex_scale * np.eye(d)]),
+                       "adaptive": False}
+            result = minimize(lambda w, c=cost, x=x0, f=factor: c(x + f @ w), np.zeros(d),
+                              method="Nelder-Mead", options=options)
+            normalised[i] = x0 + factor @ result.x
+            world[m] = normalised[i] @ to_world + origin
+            evaluations[i] += cost.n_calls
+            moved = True
+        if not moved:
+            break
+    return evaluations
 
 
 def low_pass(times: FloatArray, positions: FloatArray, fixed: np.ndarray, width: float) -> FloatArray:
@@ -788,12 +882,16 @@ def fit_spline(times: FloatArray, positions: FloatArray) -> CubicSpline:
 # --------------------------------------------------------------------------------------------------
 
 
-def check_obstacles(model, rip_positions: FloatArray, obstacles: Sequence[Obstacle]) -> ObstacleField | None:
+def check_obstacles(model: BehaviourModel, rip_positions: FloatArray,
+                    obstacles: Sequence[Obstacle]) -> ObstacleField | None:
     """The obstacles stacked for the cost; DataError if one swallows a RIP (the path must reach it)."""
     shapes = as_obstacles(obstacles)
     if not shapes:
         return None
-    field = ObstacleField.of(shapes, model.n_dims)
+    try:
+        field = ObstacleField.of(shapes, model.n_dims)
+    except ValueError as exc:
+        raise SceneError(f"{exc} (give every obstacle {model.n_dims} coordinates)") from exc
     if len(rip_positions):
         distance = field.signed_distances(rip_positions)
         inside = np.argwhere(distance < 0.0)
@@ -806,7 +904,7 @@ def check_obstacles(model, rip_positions: FloatArray, obstacles: Sequence[Obstac
     return field
 
 
-def _rip_times(model, segments: Sequence[SegmentPath]) -> FloatArray:
+def _rip_times(model: BehaviourModel, segments: Sequence[SegmentPath]) -> FloatArray:
     times = np.full(len(model.rips), np.nan)
     for path, seg in zip(segments, model.segments, strict=True):
         if seg.start_rip is not None and np.isnan(times[seg.start_rip]):
@@ -816,7 +914,7 @@ def _rip_times(model, segments: Sequence[SegmentPath]) -> FloatArray:
     return times
 
 
-def _join(paths: Sequence[SegmentPath], model) -> tuple[FloatArray, FloatArray]:
+def _join(paths: Sequence[SegmentPath], model: BehaviourModel) -> tuple[FloatArray, FloatArray]:
     """All segments' knots on one time axis; a shared RIP at a join appears once."""
     times, positions = [], []
     for k, path in enumerate(paths):
@@ -835,8 +933,8 @@ def _join(paths: Sequence[SegmentPath], model) -> tuple[FloatArray, FloatArray]:
     return np.concatenate(times), np.vstack(positions)
 
 
-def reproduce(model, fiducials: Mapping[str, FloatArray], *, obstacles: Sequence[Obstacle] = (),
-              config: ReproductionConfig = ReproductionConfig(),
+def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
+              obstacles: Sequence[Obstacle] = (), config: ReproductionConfig = ReproductionConfig(),
               rng: np.random.Generator | None = None) -> Reproduction:
     """Section 2.2: locate the RIPs (2.2.1), generate every subtrajectory (2.2.2), one spline through all.
 
@@ -853,12 +951,9 @@ def reproduce(model, fiducials: Mapping[str, FloatArray], *, obstacles: Sequence
     field = check_obstacles(model, rip_positions, obstacles)
     paths: list[SegmentPath] = []
     start_time = 0.0
-    history = np.zeros((0, model.n_dims))
     for k, segment in enumerate(model.segments):
-        path = generate_subtrajectory(segment, k, start_time, rip_positions, config, field=field,
-                                      history=history)
+        path = generate_subtrajectory(segment, k, start_time, rip_positions, config, field=field)
         paths.append(path)
-        history = path.knots
         start_time += path.duration
     times, positions = _join(paths, model)
     spline = fit_spline(times, positions)
@@ -875,7 +970,7 @@ def _min_clearance(spline: CubicSpline, duration: float, field: ObstacleField | 
     return float(field.signed_distances(samples).min())
 
 
-def gmr_path(model, fiducials: Mapping[str, FloatArray], *,
+def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
              config: ReproductionConfig = ReproductionConfig()) -> Reproduction:
     """The Gaussian-mixture-regression mean path (the approach of the paper's ref. [5]), for comparison.
 

@@ -10,27 +10,34 @@ one representative per milestone, by a rule that a fast search computes exactly:
 1. Anchored candidates. For every sample t of the anchor demonstration a (default 0), A(t) has
    A_a = t and, for every other k, A_k = the sample i of demonstration k nearest to the anchor sample
    in space-time: minimising ||x_k(i) - x_a(t)||^2 + s^2 (i/(I_k-1) - t/(I_a-1))^2, ties to the lowest
-   index. s (``time_scale``, default 6 sqrt(tau)) only separates equally near passes over one place
-   (down and up a dip); along a path it moves the choice by a negligible amount. With s = 0, A(t) is
-   the tuple containing x_a(t) that minimises sum_k ||x_k(T_k) - x_a(t)||^2. The candidates are the
-   A(t) with sigma^2(A(t)) < tau (eq. 5 on positions only).
-2. Runs. Candidates consecutive in the anchor's sample order are linked when they are one moment: in
-   every demonstration k their samples are within ``windows[k]`` samples (2 % of its length) of each
-   other, or demonstration k stays within a box of diagonal ``stay_radius`` (2 sqrt(tau)) between
-   them (a dwell longer than the window). A run is a maximal chain of links: one visit of the anchor
-   to a place where all demonstrations agree.
-3. Pieces. A run is split at the saddles between its significant minima of variance (1-D persistence
-   along the run: a minimum counts when the variance rises by >= tau/2 before reaching a lower one;
-   the run's lowest always counts), so the two precise ends of one repeated line stay two RIPs. Each
-   piece is represented by its lowest-variance candidate (ties: the lexicographically smallest tuple),
-   with the samples the piece covers in every demonstration (``span``).
+   index. s (``time_scale``, default 6 sqrt(tau)) separates equally near passes over one place (down
+   and up a dip); along a path it moves the choice negligibly. With s = 0, A(t) is the tuple containing
+   x_a(t) that minimises sum_k ||x_k(T_k) - x_a(t)||^2. The candidates are the A(t) with
+   sigma^2(A(t)) < tau (eq. 5, positions only).
+2. Runs. Candidates are single-linked when they are one moment: their anchor samples, and their
+   samples in every demonstration k, are within ``windows[k]`` samples (2 % of its length) of each
+   other; consecutive candidates (anchor order) are also linked when every demonstration is within its
+   window, or stays inside a box of diagonal ``stay_radius`` (2 sqrt(tau)) between their samples (a
+   dwell longer than the window), or -- any but the anchor -- has the two samples within
+   ``stay_radius`` of each other (it switched between two passes over one place, as nearest
+   neighbours do inside a cup entered and left along one path). A run is one continuous visit of the
+   anchor to a place where all demonstrations agree.
+3. Pieces. Each run, in anchor order, is split at the saddles between its significant minima of
+   variance (1-D persistence: a minimum counts when, before a lower one, the variance rises to a
+   saddle at least 4 times its value and at least tau/4 -- the spread doubles, to at least half the
+   tolerance; the run's lowest always counts), so the two precise ends of one line stay two RIPs.
+   A piece is represented by the candidate, among those within tau/10 of its lowest variance, where
+   the demonstrations move least (sum over k of the sample step at T_k; a milestone is where
+   motion pauses), ties to lower variance then the lexicographically smallest tuple; ``span`` holds
+   the first and last sample of the piece in every demonstration.
 
 Why not "all local minima of the spread" (fixed points of nearest-sample reassignment): descent seeded
 from the samples can miss a fixed point (two demonstrations of two samples suffice, docs/design.md), so
 that rule has no exact search that scales, and descent mixes two passes over one path. Step 1 is a
-per-tuple property that brute force checks on all I^N tuples; it costs N - 1 nearest-neighbour queries
-per anchor sample, O(N I log I). With s = 0, every tuple T of the paper's set shares its anchor sample
-with a candidate of variance <= sigma^2(T) + ||x_a(T_a) - mu(T)||^2.
+per-tuple property that brute force checks on all I^N tuples; it costs at most N - 1 nearest-neighbour
+queries per anchor sample, O(N I log I), fewer because an anchor sample with no sample of some
+demonstration within sqrt(2 N tau) cannot give a candidate. With s = 0, every tuple T of the paper's
+set shares its anchor sample with a candidate of variance <= sigma^2(T) + ||x_a(T_a) - mu(T)||^2.
 
 Distances and variances are evaluated by one sequential formula (``_sq_dist``, ``_tuple_stats``) in
 both searches, so the fast search and brute force agree bitwise, ties included.
@@ -45,6 +52,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
@@ -63,7 +72,8 @@ KINDS = (DISPLACEMENT, PAIR)
 DEFAULT_THRESHOLD_FRACTION = 0.006
 DEFAULT_WINDOW = 0.02          # same-moment window, fraction of each demonstration's length
 STAY_RADIUS_FACTOR = 2.0       # a demonstration "stays" while its samples fit a box of 2 sqrt(tau)
-PROMINENCE_FACTOR = 0.5        # step 3: a second minimum in a run must be tau/2 below the saddle
+SADDLE_RATIO = 4.0             # step 3: a second minimum in a run needs the variance to rise 4-fold
+SADDLE_FLOOR = 0.25            #   (spread doubles) to at least tau/4 (spread sqrt(tau)/2) around it
 MARGIN_FACTOR = 0.1            # step 3: of the tuples within tau/10 of a piece's best, the slowest
 TIME_SCALE_FACTOR = 6.0        # step 1: a whole demonstration's time counts as 6 sqrt(tau) of distance
 MAX_SEARCH_SAMPLES = 2000      # extract_rips searches a decimated copy of at most this many samples
@@ -80,7 +90,7 @@ class RipTuple:
     variance : float                        m^2, sigma^2 of eq. 5
     mean : ndarray of shape (D,)            m, mu of eq. 4 in the template's frame
     span : ndarray of shape (N, 2)          int, first and last sample of demonstration k among the
-                                            candidates of the run this tuple represents
+                                            candidates of the piece this tuple represents (step 3)
     """
 
     sample_indices: IntArray
@@ -137,19 +147,24 @@ def _nearest_exact(points: FloatArray, queries: FloatArray) -> IntArray:
     return out
 
 
-def _nearest_tree(tree: cKDTree, points: FloatArray, queries: FloatArray) -> IntArray:
-    """``_nearest_exact`` from a k-d tree: its few best candidates are re-ranked by ``_sq_dist``;
-    rows where a point beyond them could tie (the k-th candidate is as near as the best) go exhaustive."""
+def _nearest_tree(tree: cKDTree, points: FloatArray, queries: FloatArray, bound: float = np.inf) -> IntArray:
+    """``_nearest_exact`` from a k-d tree, or -1 where nothing lies within ``bound`` (m, search radius).
+
+    The tree's few best candidates are re-ranked by ``_sq_dist``; rows where a point beyond them
+    could tie (the k-th candidate is as near as the best) go exhaustive.
+    """
     if len(queries) == 0:
         return np.empty(0, dtype=np.int64)
     k = min(_NN_CANDIDATES, len(points))
-    _, index = tree.query(queries, k=k)
+    _, index = tree.query(queries, k=k, distance_upper_bound=bound)
     index = np.asarray(index, dtype=np.int64).reshape(len(queries), k)
-    dist = _sq_dist(points[index], queries[:, None, :])
+    found = index < len(points)  # the tree marks "none within bound" with len(points)
+    dist = np.where(found, _sq_dist(points[np.minimum(index, len(points) - 1)], queries[:, None, :]), np.inf)
     best = dist.min(axis=1)
     choice = np.where(dist == best[:, None], index, len(points)).min(axis=1)
+    choice[~found[:, 0]] = -1
     if k < len(points):
-        risky = np.flatnonzero(dist.max(axis=1) <= best * (1.0 + _TIE_TOLERANCE))
+        risky = np.flatnonzero(found[:, -1] & (dist.max(axis=1) <= best * (1.0 + _TIE_TOLERANCE)))
         if risky.size:
             choice[risky] = _nearest_exact(points, queries[risky])
     return choice
@@ -186,29 +201,54 @@ def same_moment_windows(sizes: Sequence[int], window: float = DEFAULT_WINDOW) ->
     return np.array([max(1, math.floor(window * (size - 1))) for size in sizes], dtype=np.int64)
 
 
-def _runs(features: Sequence[FloatArray], candidates: IntArray, windows: IntArray,
+def _runs(features: Sequence[FloatArray], candidates: IntArray, anchor: int, windows: IntArray,
           stay_radius: float) -> IntArray:
-    """Step 2: run label of each candidate (rows sorted by the anchor sample)."""
-    if len(candidates) < 2:
-        return np.zeros(len(candidates), dtype=np.int64)
-    first, second = candidates[:-1], candidates[1:]
-    linked = np.ones(len(first), dtype=bool)
-    for k, x in enumerate(features):
-        near = np.abs(second[:, k] - first[:, k]) <= windows[k]
-        far = np.flatnonzero(linked & ~near)
-        if far.size:
-            stays = _RangeBox(x).diagonal(first[far, k], second[far, k]) <= stay_radius
-            linked[far] = stays
-    return np.concatenate([[0], np.cumsum(~linked)])
+    """Step 2: run label of each candidate (rows sorted by the anchor sample), numbered in that order.
+
+    Single linkage of candidates whose anchor samples are within the anchor's window and whose samples
+    are within the window in every demonstration; consecutive candidates are also linked when each
+    demonstration is within the window, or stays within a box of diagonal ``stay_radius`` between
+    their samples, or (not the anchor) has them within ``stay_radius`` of each other.
+    """
+    m = len(candidates)
+    pairs = []
+    for d in range(1, m):
+        first, second = candidates[:-d], candidates[d:]
+        close = second[:, anchor] - first[:, anchor] <= windows[anchor]
+        if not close.any():
+            break
+        near = np.abs(second - first) <= windows
+        linked = close & near.all(axis=1)
+        if d == 1:
+            for k, x in enumerate(features):
+                far = np.flatnonzero(close & ~linked & ~near[:, k])
+                if far.size == 0:
+                    continue
+                # a dwell longer than the window: the demonstration stays inside a small box
+                stays = _RangeBox(x).diagonal(first[far, k], second[far, k]) <= stay_radius
+                if k != anchor:  # or it is at the same place on another pass (into a cup and out)
+                    stays |= np.sqrt(_sq_dist(x[first[far, k]], x[second[far, k]])) <= stay_radius
+                near[far, k] = stays
+            linked = close & near.all(axis=1)
+        rows = np.flatnonzero(linked)
+        pairs.append(np.column_stack([rows, rows + d]))
+    edges = np.concatenate(pairs) if pairs else np.empty((0, 2), dtype=np.int64)
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(m, m))
+    _, labels = connected_components(graph, directed=False)
+    _, first_seen, inverse = np.unique(labels, return_index=True, return_inverse=True)
+    order = np.empty(len(first_seen), dtype=np.int64)
+    order[np.argsort(first_seen)] = np.arange(len(first_seen))
+    return order[inverse.reshape(-1)]
 
 
-def _pieces(rank: IntArray, variance: FloatArray, prominence: float) -> list[tuple[int, int]]:
+def _pieces(rank: IntArray, variance: FloatArray, floor: float) -> list[tuple[int, int]]:
     """Step 3 within one run: split at the saddles between significant minima of the variance profile.
 
     rank : (m,) total order of the run's candidates (variance, then tuple); variance : (m,) in chain
-    order. 1-D persistence: a local minimum is significant when the profile rises by >= ``prominence``
-    before reaching a better minimum; the run's best always is. Returns [start, stop) pieces, each
-    holding one significant minimum, cut at the highest candidate between neighbouring minima.
+    order. 1-D persistence: a local minimum is significant when, before reaching a better minimum, the
+    profile rises to a saddle >= SADDLE_RATIO times its value and >= ``floor``; the run's best always
+    is. Returns [start, stop) pieces, each holding one significant minimum, cut at the highest
+    candidate between neighbouring minima.
     """
     m = len(rank)
     owner = np.full(m, -1, dtype=np.int64)  # component id = chain index of its minimum
@@ -229,7 +269,7 @@ def _pieces(rank: IntArray, variance: FloatArray, prominence: float) -> list[tup
             continue
         elder = min(near, key=lambda c: rank[c])
         for c in near - {elder}:  # the younger minimum dies here
-            if variance[i] - variance[c] >= prominence:
+            if variance[i] >= max(SADDLE_RATIO * variance[c], floor):
                 significant.append(c)
             parent[c] = elder
         owner[i] = elder
@@ -246,7 +286,7 @@ def _representatives(features: Sequence[FloatArray], candidates: IntArray, ancho
     if len(candidates) == 0:
         return []
     candidates = candidates[np.argsort(candidates[:, anchor], kind="stable")]
-    labels = _runs(features, candidates, same_moment_windows([len(x) for x in features], window),
+    labels = _runs(features, candidates, anchor, same_moment_windows([len(x) for x in features], window),
                    stay_radius)
     variance, mean = _tuple_stats(features, candidates)
     rank = np.empty(len(candidates), dtype=np.int64)
@@ -256,10 +296,10 @@ def _representatives(features: Sequence[FloatArray], candidates: IntArray, ancho
     for k in range(1, len(features)):
         speed += steps[k][candidates[:, k]]
     out = []
-    starts = np.flatnonzero(np.diff(labels, prepend=-1))
-    for a, b in zip(starts, [*starts[1:], len(candidates)], strict=True):
-        for lo, hi in _pieces(rank[a:b], variance[a:b], PROMINENCE_FACTOR * threshold):
-            piece = np.arange(a + lo, a + hi)
+    for label in range(labels.max() + 1):
+        run = np.flatnonzero(labels == label)  # in anchor order: the chain of step 3
+        for lo, hi in _pieces(rank[run], variance[run], SADDLE_FLOOR * threshold):
+            piece = run[lo:hi]
             best = piece[np.argmin(rank[piece])]
             near_best = piece[variance[piece] <= variance[best] + MARGIN_FACTOR * threshold]
             i = near_best[np.lexsort((rank[near_best], speed[near_best]))[0]]
@@ -299,6 +339,12 @@ def _check_features(features: Sequence[object], threshold: float, anchor: int) -
     return arrays
 
 
+def _check_options(window: float, stay_radius: float | None, time_scale: float | None) -> None:
+    for name, value in (("window", window), ("stay_radius", stay_radius), ("time_scale", time_scale)):
+        if value is not None and not (np.isfinite(value) and value >= 0):
+            raise DataError(f"RIP search - {name} must be finite and >= 0 - got {value!r}.")
+
+
 def search_rips(features: Sequence[FloatArray], threshold: float, *, anchor: int = 0,
                 window: float = DEFAULT_WINDOW, stay_radius: float | None = None,
                 time_scale: float | None = None) -> list[RipTuple]:
@@ -316,11 +362,25 @@ def search_rips(features: Sequence[FloatArray], threshold: float, *, anchor: int
     representatives in the anchor's sample order.
     """
     features = _check_features(features, threshold, anchor)
-    space_time = _space_time(features, threshold, time_scale)
-    anchored = np.empty((len(features[anchor]), len(features)), dtype=np.int64)
+    _check_options(window, stay_radius, time_scale)
+    space_time, scale = _space_time(features, threshold, time_scale)
+    # Any tuple of S has ||x_k - x_a||^2 <= 2 (|x_k - mu|^2 + |x_a - mu|^2) < 2 N tau, so an anchor
+    # sample whose nearest sample in some demonstration is farther cannot give a candidate: drop it
+    # before querying the next demonstration. The margin keeps the filter conservative.
+    limit = 2.0 * len(features) * threshold * (1.0 + 1e-9)
+    bound = math.sqrt((limit + scale**2) * (1.0 + 1e-9))  # space-time cost <= spatial + scale^2
+    live = np.arange(len(features[anchor]))
+    anchored = np.empty((len(live), len(features)), dtype=np.int64)
+    anchored[:, anchor] = live
     for k, x in enumerate(space_time):
-        anchored[:, k] = (np.arange(len(x)) if k == anchor
-                          else _nearest_tree(cKDTree(x), x, space_time[anchor]))
+        if k == anchor or live.size == 0:
+            continue
+        chosen = _nearest_tree(cKDTree(x), x, space_time[anchor][live], bound)
+        near = chosen >= 0
+        near[near] = _sq_dist(features[k][chosen[near]], features[anchor][live[near]]) < limit
+        anchored[live[near], k] = chosen[near]
+        live = live[near]
+    anchored = anchored[live]
     variance, _ = _tuple_stats(features, anchored)
     return _representatives(features, anchored[variance < threshold], anchor, threshold, window,
                             _stay(threshold, stay_radius))
@@ -337,12 +397,13 @@ def search_brute_force(features: Sequence[FloatArray], threshold: float, *, anch
     than ``max_tuples`` tuples.
     """
     features = _check_features(features, threshold, anchor)
+    _check_options(window, stay_radius, time_scale)
     sizes = [len(x) for x in features]
     total = math.prod(sizes)
     if total > max_tuples:
         raise DataError(f"brute-force RIP search - at most {max_tuples} tuples - got {total:.3g} "
                         f"({' x '.join(map(str, sizes))}) - use search_rips or fewer samples.")
-    space_time = _space_time(features, threshold, time_scale)
+    space_time, _ = _space_time(features, threshold, time_scale)
     nearest = [_nearest_exact(x, space_time[anchor]) for x in space_time]
     found = [np.empty((0, len(features)), dtype=np.int64)]
     for block in _all_tuples(sizes, max(1, 200_000 // (total // sizes[0]))):
@@ -358,12 +419,12 @@ def search_brute_force(features: Sequence[FloatArray], threshold: float, *, anch
 
 
 def _space_time(features: Sequence[FloatArray], threshold: float,
-                time_scale: float | None) -> list[FloatArray]:
-    """Step 1's coordinates: the samples with a last column time_scale * i / (I_k - 1), i.e. normalised
+                time_scale: float | None) -> tuple[list[FloatArray], float]:
+    """Step 1's coordinates and s: the samples with a last column s * i / (I_k - 1), the normalised
     time at a fixed sample rate, so that of two equally near passes over one place the one at a
     similar point of the demonstration wins (down and up a dip are different moments)."""
     scale = TIME_SCALE_FACTOR * math.sqrt(threshold) if time_scale is None else float(time_scale)
-    return [np.column_stack([x, scale * np.linspace(0.0, 1.0, len(x))]) for x in features]
+    return [np.column_stack([x, scale * np.linspace(0.0, 1.0, len(x))]) for x in features], scale
 
 
 def _all_tuples(sizes: Sequence[int], heads_per_block: int) -> Iterator[IntArray]:
@@ -395,7 +456,7 @@ class RelationalInterestPoint:
     K : float or None                           eq. 1's extrapolation factor (PAIR only)
     spread : float                              m, sqrt of eq. 5's variance
     normalised_spans : ndarray of shape (N, 2)  first and last normalised time, per demonstration, of
-                                                the run of tuples this RIP represents
+                                                the piece of tuples this RIP represents
     """
 
     kind: str
@@ -552,6 +613,8 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
     refined on the original samples (``_refine``), which only lowers its variance.
     Order: template by template, each template's RIPs in time order.
     """
+    if len(demos) < 2:
+        raise DataError(f"RIP extraction - needs >= 2 demonstrations - got {len(demos)} - record more.")
     unknown = sorted(set(kinds) - set(KINDS))
     if unknown:
         raise DataError(f"RIP templates - must be {' or '.join(KINDS)} - got {', '.join(unknown)}.")
@@ -634,6 +697,10 @@ def contradicts(a: RelationalInterestPoint, b: RelationalInterestPoint) -> bool:
     return bool(np.any(step == 0) or (np.any(step > 0) and np.any(step < 0)))
 
 
+def _template(rip: RelationalInterestPoint) -> tuple[str, tuple[str, ...]]:
+    return rip.kind, rip.fiducials
+
+
 def _via(rip: RelationalInterestPoint) -> str:
     if rip.kind == DISPLACEMENT:
         return f"fiducial {rip.fiducials[0]}"
@@ -645,7 +712,8 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
 
     1. Duplicates: candidates in preference order (displacement before pair, then lower spread, then
        lower time variance, then input order); each one that is the same moment (``same_moment``) as
-       an earlier-preferred survivor is a duplicate of it.
+       an earlier-preferred survivor of another template is a duplicate of it. (One template's RIPs
+       are distinct visits or pieces by construction; if they overlap, step 2 decides.)
     2. Order: the survivors in ascending time variance (the paper's metric, ties by preference); each
        is accepted unless it ``contradicts`` one already accepted.
     """
@@ -656,8 +724,9 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
                                                          rips[i].time_variance, i))
     reasons: dict[int, str] = {}
     leaders: list[int] = []
-    for i in preference:
-        twin = next((j for j in leaders if same_moment(rips[i], rips[j], window)), None)
+    for i in preference:  # one template's RIPs are distinct by construction (steps 2-3)
+        twin = next((j for j in leaders if _template(rips[j]) != _template(rips[i])
+                     and same_moment(rips[i], rips[j], window)), None)
         if twin is None:
             leaders.append(i)
         else:

@@ -68,7 +68,10 @@ class LineDrawingGeometry:
     rim_clearance: tuple[float, float] = (0.01, 0.04)  # m, range of via-point heights above the rim
     arc_rise: float = 0.03  # m, most extra height of a transfer arc at mid-move
     arc_sideways: float = 0.02  # m, std of a transfer arc's sideways bow at mid-move (clipped at 2 std)
-    via_jitter: float = 0.015  # m, most horizontal offset of a via point above the cup or the line
+    via_jitter: float = 0.008  # m, most horizontal offset of a via point above the line
+    hover_height: float = 0.025  # m, above the rim: the demonstrator aims the brush over the cup's
+    #                              centre (a precise point, a short hover) before dipping and after
+    cup_bow: float = 0.006  # m, std of the sideways bow of the moves inside the cup (clipped at 2 std)
     lift: tuple[float, float] = (0.03, 0.07)  # m, range of the final lift's height
     lift_sideways: float = 0.015  # m, most horizontal travel of the final lift
     milestone_std: float = 0.0005  # m, per-axis std of the precise points (about +-1 mm)
@@ -329,11 +332,16 @@ class _Script:
         bow = sideways * across + [0.0, 0.0, self.rng.uniform(0.0, self.g.arc_rise)]
         self.move(target, 0.45, 0.4, bow=bow, blend=True)
 
-    def descend(self, target: FloatArray) -> None:
-        self.move(target, 0.3, 0.3, blend=True)
+    def descend(self, target: FloatArray, *, bow: FloatArray | None = None) -> None:
+        self.move(target, 0.3, 0.3, bow=bow, blend=True)
 
-    def rise(self, target: FloatArray) -> None:
-        self.move(target, 0.3, 0.3)
+    def rise(self, target: FloatArray, *, bow: FloatArray | None = None) -> None:
+        self.move(target, 0.3, 0.3, bow=bow)
+
+    def cup_bow(self) -> FloatArray:
+        """A sideways bow (3,) for a move inside the cup: loose, but well inside the wall."""
+        most = 2 * self.g.cup_bow
+        return np.clip(self.rng.normal(0.0, self.g.cup_bow, size=3), -most, most) * [1.0, 1.0, 0.0]
 
     def rise_to_transfer_height(self) -> None:
         self.rise([*self.at[:2], self.transfer_height()])
@@ -363,15 +371,21 @@ class _Script:
 
 
 def _dip(script: _Script, cup: FloatArray) -> None:
-    """Over the lip, down into the ink to a precise bottom, a pause, and back up over the lip."""
+    """Over the lip to a hover above the cup's centre, down into the ink to a precise bottom, a
+    pause, back up to the hover, and away: precise where the cup demands it, loose in between."""
     g = script.g
     if script.at[2] < g.rim + g.rim_clearance[0]:
         script.rise_to_transfer_height()
-    script.transfer(script.via_above(cup))
-    script.descend(script.precise(cup + [0.0, 0.0, g.dip_height]))
+    hover = cup + [0.0, 0.0, g.rim + g.hover_height]
+    script.transfer(script.precise(hover))
+    script.mark("hover")
+    script.pause(0.15)
+    script.descend(script.precise(cup + [0.0, 0.0, g.dip_height]), bow=script.cup_bow())
     script.mark("dip")
     script.pause(0.3)
-    script.rise(script.via_above(cup))
+    script.rise(script.precise(hover), bow=script.cup_bow())
+    script.mark("hover")
+    script.pause(0.1)
 
 
 def _draw_line(script: _Script, paper: FloatArray, *, elsewhere: bool) -> None:

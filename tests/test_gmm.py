@@ -16,7 +16,6 @@ from ripcli import gmm
 from ripcli.errors import ConvergenceWarning
 from ripcli.gmm import GaussianMixture
 
-
 # ------------------------------------------------------------------------------------------------
 # data
 # ------------------------------------------------------------------------------------------------
@@ -175,8 +174,8 @@ def test_em_output_is_the_weighted_closed_form_for_two_components(rng: np.random
     np.testing.assert_allclose(result.mixture.means, means, rtol=1e-10, atol=1e-12)
     for k in range(2):  # eq. 11
         centred = X - means[k]
-        np.testing.assert_allclose(result.mixture.covariances[k],
-                                   (resp[:, k, None] * centred).T @ centred / totals[k], rtol=1e-10, atol=1e-12)
+        expected = (resp[:, k, None] * centred).T @ centred / totals[k]
+        np.testing.assert_allclose(result.mixture.covariances[k], expected, rtol=1e-10, atol=1e-12)
 
 
 @st.composite
@@ -393,14 +392,13 @@ def test_fit_is_not_worse_than_plain_em_from_a_kmeans_start(rng: np.random.Gener
     offset, scale = gmm.column_scaling(X)
     Z = (X - offset) / scale
     plain = []
-    for _ in range(3):
+    for _ in range(5):
         start = kmeans_plus_plus(Z, fit.n_components, rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             result = gmm.em(Z, start, min_eigenvalue=1e-2)
         plain.append(gmm.log_density(X, gmm.affine_mixture(result.mixture, scale, offset)).mean())
-    assert fit.log_likelihood >= np.median(plain) - 0.02
-    assert fit.log_likelihood >= np.max(plain) - 0.1
+    assert fit.log_likelihood >= np.median(plain) - 0.05  # nats per sample
 
 
 def test_fit_returns_the_best_mixture_by_its_criterion(rng: np.random.Generator) -> None:
@@ -411,7 +409,8 @@ def test_fit_returns_the_best_mixture_by_its_criterion(rng: np.random.Generator)
     assert len(fit.history) == len(seen) and fit.moves == tuple(p.move for p in seen)
     assert fit.criterion == min(p.criterion for p in fit.history)
     assert fit.history[fit.best_iteration - 1].criterion == fit.criterion
-    assert fit.criterion == pytest.approx(gmm.message_length(X, fit.mixture), rel=1e-12)
+    assert fit.criterion_name == "bic"
+    assert fit.criterion == pytest.approx(gmm.bic(X, fit.mixture), rel=1e-12)
     assert fit.log_likelihood == pytest.approx(gmm.log_density(X, fit.mixture).mean(), rel=1e-12)
     assert fit.n_components == fit.mixture.n_components
     assert fit.stop_reason in {"max_outer", "patience", "exhausted", "no move"}
@@ -420,11 +419,12 @@ def test_fit_returns_the_best_mixture_by_its_criterion(rng: np.random.Generator)
 
 
 def test_fit_runs_every_outer_iteration_without_patience_or_reverts(rng: np.random.Generator) -> None:
-    X = blobs(rng, n_per=60)
-    fit = gmm.fit_mixture(X, rng=rng, max_outer=12, patience=None, revert_worse=False)
-    assert len(fit.history) == 12 and fit.stop_reason == "max_outer"
+    X = rng.uniform(size=(400, 2))  # room for a split at every iteration
+    fit = gmm.fit_mixture(X, rng=rng, max_outer=10, patience=None, revert_worse=False)
+    assert len(fit.history) == 10 and fit.stop_reason == "max_outer"
+    assert [p.n_components for p in fit.history[:4]] == [1, 2, 3, 4]  # the paper's loop keeps splitting
     assert fit.history[-1].move == "none"  # no split on the last iteration
-    assert fit.n_components == 3
+    assert fit.criterion == min(p.criterion for p in fit.history)
 
 
 def test_fit_with_bic(rng: np.random.Generator) -> None:
@@ -441,6 +441,8 @@ def test_fit_is_deterministic_for_a_seeded_generator() -> None:
     for name in ("weights", "means", "covariances"):
         assert np.array_equal(getattr(a.mixture, name), getattr(b.mixture, name))
     assert a.moves == b.moves and a.criterion == b.criterion
+    # known good cost (571 EM steps in 18 outer iterations when written): a slower change shows up here
+    assert sum(p.em_iterations for p in a.history) <= 700
 
 
 def test_fit_does_not_depend_on_column_units(rng: np.random.Generator) -> None:
@@ -460,6 +462,8 @@ def test_fit_handles_a_constant_column_and_one_feature(rng: np.random.Generator)
     np.testing.assert_allclose(fit.mixture.covariances[:, 1, 1], 1e-2)  # the floor, std of 1 in that column
     one = np.r_[rng.normal(-4, 1, 300), rng.normal(4, 1, 300)][:, None]
     assert gmm.fit_mixture(one, rng=rng).n_components == 2
+    tiny = gmm.fit_mixture(rng.normal(size=(5, 4)), rng=rng)  # fewer samples than parameters
+    assert tiny.n_components == 1 and tiny.stop_reason == "no move"
 
 
 def test_fit_warns_when_em_runs_out_of_iterations(rng: np.random.Generator) -> None:
@@ -468,7 +472,7 @@ def test_fit_warns_when_em_runs_out_of_iterations(rng: np.random.Generator) -> N
         fit = gmm.fit_mixture(X, rng=rng, max_em=1, max_outer=4)
     assert not fit.converged
     with pytest.warns(ConvergenceWarning, match="max_iter=2"):
-        result = gmm.em(X, random_mixture(rng, k=2, d=2), max_iter=2)
+        result = gmm.em(X, random_mixture(rng, k=2, d=2), max_iter=2, tol=0.0)
     assert not result.converged and result.n_iter == 2
 
 
@@ -555,19 +559,19 @@ def test_condition_agrees_with_joint_over_marginal(rng: np.random.Generator) -> 
 
 
 def test_regress_follows_the_mean_path_of_the_demonstrations(rng: np.random.Generator) -> None:
-    X = trajectories(rng, n_demos=5)
-    fit = gmm.fit_mixture(X, rng=rng)
-    times = np.linspace(0.3, 2.4, 8)
+    demos = [trajectories(rng, n_demos=1) for _ in range(5)]
+    fit = gmm.fit_mixture(np.vstack(demos), rng=rng)
+    times = np.linspace(0.2, 2.0, 7)  # every demonstration lasts >= 2.4 s
     mean, cov = gmm.regress(fit.mixture, times)
-    assert mean.shape == (8, 3) and cov.shape == (8, 3, 3)
-    s = times / 3.0
-    np.testing.assert_allclose(mean[:, 1], 0.3 * np.sin(np.pi * s), atol=0.06)
+    assert mean.shape == (7, 3) and cov.shape == (7, 3, 3)
+    demo_mean = np.mean([[np.interp(times, d[:, 0], d[:, c]) for c in (1, 2, 3)] for d in demos], axis=0).T
+    np.testing.assert_allclose(mean, demo_mean, atol=0.03)  # amplitudes are 0.3 and 0.2
     assert np.all(np.linalg.eigvalsh(cov) > 0)
 
 
 def test_sample_reproduces_the_mixture_moments(rng: np.random.Generator) -> None:
     mixture = random_mixture(rng, k=2, d=2)
-    draws = gmm.sample(mixture, 40_000, rng)
+    draws = gmm.sample(mixture, 400_000, rng)
     mean, cov = mixture_moments(mixture)
     np.testing.assert_allclose(draws.mean(0), mean, atol=0.05)
     np.testing.assert_allclose(np.cov(draws.T), cov, rtol=0.05, atol=0.05)

@@ -1,5 +1,5 @@
 """Recognition: the RIP-matching DP against brute force, scores against closed forms, and the
-line-drawing scenario -- held-out demonstrations recognised, wrong behaviours rejected for the right reason."""
+line-drawing scenario: held-out demonstrations recognised, wrong behaviours rejected for the right reason."""
 
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ from tests.conftest import SEED
 
 def brute_force(costs: np.ndarray) -> float:
     n_rips, n = costs.shape
-    return min(costs[np.arange(n_rips), list(combo)].sum() for combo in itertools.combinations(range(n), n_rips))
+    return min(costs[np.arange(n_rips), list(combo)].sum()
+               for combo in itertools.combinations(range(n), n_rips))
 
 
 @given(st.integers(1, 4).flatmap(lambda r: st.integers(r, 8).flatmap(
@@ -99,8 +100,9 @@ def test_score_matches_closed_form() -> None:
     for span, segment in pieces:
         t = demo.times[span] - demo.times[span][0]
         rows = np.column_stack([t, demo.positions[span] - anchor])
-        values = np.maximum(multivariate_normal.logpdf(rows, segment.mixture.means[0],
-                                                       segment.mixture.covariances[0]),
+        s, st = recognition.OBSERVATION_STD, recognition.OBSERVATION_TIME_STD
+        observed = segment.mixture.covariances[0] + np.diag([st**2, s**2, s**2])
+        values = np.maximum(multivariate_normal.logpdf(rows, segment.mixture.means[0], observed),
                             recognition.LOG_DENSITY_FLOOR)
         weights = np.full(len(t), t[1]); weights[[0, -1]] /= 2  # noqa: E702 - trapezoid rule
         means.append(weights @ values / weights.sum())
@@ -110,6 +112,34 @@ def test_score_matches_closed_form() -> None:
     assert score.log_likelihood == pytest.approx(sums / weights_total + match.log_likelihood)
     np.testing.assert_allclose(score.segment_durations, [1.0, 1.0])
     assert score.n_samples == 41
+
+
+def test_observed_mixture_adds_measurement_noise_in_normalised_units() -> None:
+    mixture = gaussian([0.5, 0.5, 0.0, 0.0], [0.1, 0.01, 1e-10, 1e-6])
+    full = recognition.observed_mixture(mixture, FULL, 0.05)
+    s, st = recognition.OBSERVATION_STD, recognition.OBSERVATION_TIME_STD
+    np.testing.assert_allclose(np.diag(full.covariances[0]),
+                               [0.1 + st**2, 0.01 + (s / 0.05) ** 2, 1e-10 + s**2, 1e-6 + s**2])
+    translate = recognition.observed_mixture(mixture, TRANSLATE, 1.0)
+    np.testing.assert_allclose(np.diag(translate.covariances[0])[1:],
+                               [0.01 + s**2, 1e-10 + s**2, 1e-6 + s**2])
+    np.testing.assert_array_equal(full.means, mixture.means)
+
+
+def test_anchors_are_refined_between_samples() -> None:
+    # Samples every 2 cm along x; the RIP sits 1 mm off the line at x = 0.005, between samples 5 and 6.
+    demo = Demonstration(times=np.arange(11) * 0.1, positions=np.column_stack([np.linspace(-0.1, 0.1, 11),
+                                                                                 np.zeros(11)]),
+                         fiducials={"a": FiducialTrack.fixed([0.005, 0.001])})
+    model = one_rip_model()
+    placed = recognition.place_rips(model, demo)
+    u, distances = recognition.refine_matches(demo, placed, np.array([5]))
+    assert u[0] == pytest.approx(5.25) and distances[0] == pytest.approx(0.001)
+    score = recognition.score_demonstration(model, demo)
+    assert score.rip_matches[0].sample == 5 and score.rip_matches[0].time == pytest.approx(0.525)
+    rows = recognition.segment_rows(model, demo, u)
+    np.testing.assert_allclose(rows[0][-1], [0.525, 0.0, 0.0], atol=1e-12)  # the piece ends at the anchor
+    np.testing.assert_allclose(rows[1][:2, 0], [0.0, 0.075])
 
 
 def test_rip_log_density_is_isotropic_gaussian_with_spread_as_rms_distance() -> None:
@@ -134,7 +164,8 @@ def test_pieces_are_normalised_exactly_as_characterise_does(rng: np.random.Gener
         rows = recognition.segment_rows(model, demo, rip_indices[:, k])
         for segment, piece_rows in zip(segments, rows, strict=True):
             piece = segment.pieces[k]
-            np.testing.assert_allclose(piece_rows, np.column_stack([piece.times, piece.positions]), atol=1e-12)
+            expected = np.column_stack([piece.times, piece.positions])
+            np.testing.assert_allclose(piece_rows, expected, atol=1e-12)
 
 
 def test_place_rips_follows_moving_fiducials() -> None:
@@ -226,7 +257,7 @@ def line_model() -> tuple[BehaviourModel, list[Demonstration], int]:
     rng = np.random.default_rng(SEED)
     demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
     config = pipeline.CharacteriseConfig(iterations=20)
-    calls = []
+    calls, progress = [], []
 
     def refit(segment, index):
         calls.append(index)
@@ -235,7 +266,9 @@ def line_model() -> tuple[BehaviourModel, list[Demonstration], int]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED))
-        calibration = recognition.calibrate(demos, result.model, result.segments, refit)
+        calibration = recognition.calibrate(demos, result.model, result.segments, refit,
+                                            callback=lambda done, total: progress.append((done, total)))
+    assert progress == [(1, 3), (2, 3), (3, 3)]
     return replace(result.model, calibration=calibration), demos, len(calls)
 
 
@@ -285,7 +318,7 @@ def test_line_elsewhere_is_rejected_as_missed_paper_rips(line_model) -> None:
     for seed in (4, 5):
         diagnosis = wrong(model, "line-elsewhere", seed).score.diagnosis
         assert diagnosis[0].startswith("missed RIP") and "(paper)" in diagnosis[0]
-        assert not any(reason.startswith("missed") and "(ink_cup)" in reason for reason in diagnosis)
+        assert "mm = " in diagnosis[0] and "spreads" in diagnosis[0]
 
 
 def test_reversed_steps_are_rejected_as_out_of_order(line_model) -> None:
@@ -300,8 +333,9 @@ def test_score_barely_changes_with_the_log_rate(line_model) -> None:
     model, _, _ = line_model
     for seed in (8, 9):
         # The same motion (same seed) logged at three rates: the per-sample mean stays put.
-        scores = [recognition.score_demonstration(model, scenarios.synthesise(
-            rng=np.random.default_rng([SEED, seed]), rate=rate)).log_likelihood for rate in (50.0, 100.0, 200.0)]
+        logs = [scenarios.synthesise(rng=np.random.default_rng([SEED, seed]), rate=rate)
+                for rate in (50.0, 100.0, 200.0)]
+        scores = [recognition.score_demonstration(model, demo).log_likelihood for demo in logs]
         assert np.ptp(scores) < 0.75 * recognition.SCALE_FLOOR, scores
 
 
@@ -310,7 +344,8 @@ def test_recognise_log_picks_the_right_model(line_model) -> None:
     # A second behaviour: the same task with the line drawn elsewhere, modelled by shifting the paper RIPs.
     shift = np.array([*scenarios.LineDrawingGeometry().elsewhere_offset, 0.0])
     elsewhere = replace(model, name="elsewhere", rips=tuple(
-        replace(rip, offset=rip.offset + shift) if rip.fiducials == ("paper",) else rip for rip in model.rips))
+        replace(rip, offset=rip.offset + shift) if rip.fiducials == ("paper",) else rip
+        for rip in model.rips))
     demo = scenarios.synthesise(rng=np.random.default_rng([SEED, 10]), variant="line-elsewhere", rate=100.0)
     decision = recognition.recognise_log(demo, [model, elsewhere])
     assert decision.label == "elsewhere" and decision.winner == 1

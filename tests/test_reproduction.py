@@ -31,7 +31,7 @@ SCENE = {"a": np.array([0.0, 0.0, 0.1]), "b": np.array([0.3, 0.1, 0.1])}
 
 # "known good" Nelder-Mead evaluation counts of the arc model (ARC_MODEL with the tail, SCENE);
 # a change that makes reproduction slower fails here (allowed: +20 %)
-PINNED_EVALUATIONS = {"robust": 1100, "literal": 9000}
+PINNED_EVALUATIONS = {"robust": 790, "literal": 8830}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -80,8 +80,8 @@ def rips_ab() -> tuple[ModelRip, ...]:
 
 
 def model_of(*segments: SegmentModel, rips: tuple[ModelRip, ...] | None = None) -> BehaviourModel:
-    return BehaviourModel(name="test", n_dims=3, fiducials=("a", "b"), rips=rips_ab() if rips is None else rips,
-                          segments=segments)
+    return BehaviourModel(name="test", n_dims=3, fiducials=("a", "b"),
+                          rips=rips_ab() if rips is None else rips, segments=segments)
 
 
 def arc_model(*, tail: bool = True, mixture: GaussianMixture | None = None) -> BehaviourModel:
@@ -95,7 +95,8 @@ def arc_model(*, tail: bool = True, mixture: GaussianMixture | None = None) -> B
 
 def bimodal_model() -> BehaviourModel:
     """Half the demonstrations bow left of the line a -> b, half right: the middle is empty."""
-    mixture = join_mixtures(chain_mixture(arc(+1.0), DURATION, 8, NOISE), chain_mixture(arc(-1.0), DURATION, 8, NOISE))
+    mixture = join_mixtures(chain_mixture(arc(+1.0), DURATION, 8, NOISE),
+                            chain_mixture(arc(-1.0), DURATION, 8, NOISE))
     return model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, mixture))
 
 
@@ -122,7 +123,8 @@ def distance_to(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
 def test_segment_density_matches_gmm_and_scipy(rng: np.random.Generator) -> None:
     mixture = chain_mixture(arc(), DURATION, 5, NOISE)
     density = R.SegmentDensity(mixture)
-    points = np.column_stack([rng.uniform(0, DURATION, 50), rng.normal(0.5, 0.4, 50), rng.normal(0, 0.05, (50, 2))])
+    points = np.column_stack([rng.uniform(0, DURATION, 50), rng.normal(0.5, 0.4, 50),
+                              rng.normal(0, 0.05, (50, 2))])
     ours = density.log_density(points[:, 1:], points[:, 0])
     np.testing.assert_allclose(ours, log_density(points, mixture), rtol=1e-10, atol=1e-9)
     with np.errstate(divide="ignore"):  # far points underflow scipy's linear densities to 0
@@ -135,7 +137,8 @@ def test_segment_density_matches_gmm_and_scipy(rng: np.random.Generator) -> None
 def brute_step_log_likelihood(mixture: GaussianMixture, x: np.ndarray, time: float, last: np.ndarray,
                               last_time: float, midpoints: int) -> float:
     fractions = np.arange(1, midpoints + 1) / (midpoints + 1)
-    mids = np.column_stack([last_time + fractions * (time - last_time), last + fractions[:, None] * (x - last)])
+    mids = np.column_stack([last_time + fractions * (time - last_time),
+                            last + fractions[:, None] * (x - last)])
     point = log_density(np.concatenate([[time], x])[None], mixture)[0]
     return float(point + log_density(mids, mixture).mean())
 
@@ -192,9 +195,11 @@ def test_robust_threshold_is_the_mixture_mass_quantile(rng: np.random.Generator)
 def test_robust_threshold_is_unit_free_and_literal_is_absolute() -> None:
     mixture = chain_mixture(arc(), DURATION, 6, NOISE)
     scale = np.array([1000.0, 1.0, 1000.0, 1000.0])  # time in ms, lateral in mm
-    scaled = GaussianMixture(mixture.weights, mixture.means * scale, mixture.covariances * np.outer(scale, scale))
+    scaled = GaussianMixture(mixture.weights, mixture.means * scale,
+                             mixture.covariances * np.outer(scale, scale))
     robust = R.ReproductionConfig()
-    shift = R.log_threshold(R.SegmentDensity(scaled), robust) - R.log_threshold(R.SegmentDensity(mixture), robust)
+    shift = (R.log_threshold(R.SegmentDensity(scaled), robust)
+             - R.log_threshold(R.SegmentDensity(mixture), robust))
     assert shift == pytest.approx(-np.log(scale).sum(), abs=1e-6)  # exactly the density's change of units
     literal = R.ReproductionConfig(variant="literal")
     assert R.log_threshold(R.SegmentDensity(scaled), literal) == pytest.approx(math.log(1e-16))
@@ -271,7 +276,8 @@ def test_same_inputs_same_bits() -> None:
 
 def test_literal_variant_seeds_from_the_previous_point() -> None:
     robust = R.reproduce(arc_model(tail=False), SCENE).segments[0]
-    literal = R.reproduce(arc_model(tail=False), SCENE, config=R.ReproductionConfig(variant="literal")).segments[0]
+    literal = R.reproduce(arc_model(tail=False), SCENE,
+                          config=R.ReproductionConfig(variant="literal")).segments[0]
     assert literal.log_threshold == pytest.approx(math.log(1e-16))
     # from the previous point with a 5 % simplex every step is a real search; the robust seed is the optimum
     assert literal.n_evaluations[1:-1].min() > robust.n_evaluations[1:-1].max()
@@ -284,7 +290,8 @@ def test_the_path_keeps_to_one_route_where_the_gmr_mean_takes_the_empty_middle()
     mean = R.gmr_path(model, SCENE)
     segment = result.segments[0]
     lateral = segment.normalised[segment.accepted, 1]
-    middle = (segment.grid[segment.accepted] > 0.2 * DURATION) & (segment.grid[segment.accepted] < 0.8 * DURATION)
+    times = segment.grid[segment.accepted]
+    middle = (times > 0.2 * DURATION) & (times < 0.8 * DURATION)
     assert np.all(np.sign(lateral[middle]) == np.sign(lateral[middle][0]))  # one route throughout
     assert np.abs(lateral[middle]).min() > 0.5 * BUMP
     assert np.abs(mean.segments[0].normalised[1:-1, 1]).max() < 0.2 * BUMP  # GMR: the empty middle
@@ -293,7 +300,8 @@ def test_the_path_keeps_to_one_route_where_the_gmr_mean_takes_the_empty_middle()
         times, samples = path.sample(100.0)
         inside = times < DURATION
         normalised = path.segments[0].normalisation.apply(samples[inside])
-        return float(log_density(np.column_stack([times[inside], normalised]), model.segments[0].mixture).min())
+        rows = np.column_stack([times[inside], normalised])
+        return float(log_density(rows, model.segments[0].mixture).min())
 
     assert min_log_density_along(result) > min_log_density_along(mean) + math.log(1e6)
 
@@ -359,7 +367,7 @@ def test_min_radius_reduces_the_max_curvature() -> None:
     model = model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, chain_mixture(corner, DURATION, 10, NOISE)))
     sharp = R.reproduce(model, SCENE)
     round_ = R.reproduce(model, SCENE, config=R.ReproductionConfig(min_radius=0.05))
-    window = (0.2 * DURATION, 0.45 * DURATION)  # around the corner, away from the pinned ends
+    window = (0.15 * DURATION, 0.75 * DURATION)  # around the corner (t = 0.6 s), away from the pinned ends
     assert max_curvature(round_, *window) < 0.5 * max_curvature(sharp, *window)
     np.testing.assert_allclose(round_.spline(round_.rip_times), round_.rip_positions, atol=1e-12)
 
@@ -446,8 +454,10 @@ def brute_box_distance(point: np.ndarray, low: np.ndarray, high: np.ndarray) -> 
 def test_signed_distances_match_brute_force(point: np.ndarray) -> None:
     box = Box(np.array([-0.2, -0.1, 0.0]), np.array([0.3, 0.1, 0.4]))
     ball = Sphere(np.array([0.1, 0.2, -0.1]), 0.25)
-    assert box.signed_distance(point)[0] == pytest.approx(brute_box_distance(point, box.min, box.max), abs=1e-12)
-    assert ball.signed_distance(point)[0] == pytest.approx(np.linalg.norm(point - ball.centre) - 0.25, abs=1e-12)
+    expected_box = brute_box_distance(point, box.min, box.max)
+    assert box.signed_distance(point)[0] == pytest.approx(expected_box, abs=1e-12)
+    expected_ball = np.linalg.norm(point - ball.centre) - 0.25
+    assert ball.signed_distance(point)[0] == pytest.approx(expected_ball, abs=1e-12)
     field = ObstacleField.of([box, ball], 3)
     np.testing.assert_allclose(field.signed_distances(point[None])[0],
                                [ball.signed_distance(point)[0], box.signed_distance(point)[0]], atol=1e-12)
@@ -460,3 +470,79 @@ def test_execution_starts_at_rest_and_tracks_closely(arc_result: R.Reproduction)
     assert run.times[-1] == pytest.approx(arc_result.duration, abs=1e-3)
     error = tracking_error(run)
     assert error.rms < 0.002 and error.max < 0.005
+
+
+# --------------------------------------------------------------------------------------------------
+# End to end: synthesised demonstrations -> characterise -> reproduce in a new scene -> execute
+# --------------------------------------------------------------------------------------------------
+
+LINE_TOLERANCE = 0.005  # m: RIP spread (~1 mm) + the stylus's lag on a slow line (~1 mm) + margin
+NEW_SCENES = (2024, 2025, 2026)  # no demonstration used these seeds
+
+
+@pytest.fixture(scope="module")
+def line_model() -> BehaviourModel:
+    from ripcli import pipeline, scenarios
+
+    demos = [scenarios.synthesise(rng=np.random.default_rng(100 + i), rate=100.0) for i in range(4)]
+    return pipeline.characterise(demos, rng=np.random.default_rng(1)).model
+
+
+def cup_wall(cup: np.ndarray, radius: float = 0.004) -> list[Sphere]:
+    """The cup's wall below the rim as overlapping balls (1.5 radii apart), for the obstacle term."""
+    from ripcli.scenarios import LineDrawingGeometry
+
+    g = LineDrawingGeometry()
+    count = int(np.ceil(2 * np.pi * g.cup_radius / (1.5 * radius)))
+    around = np.linspace(0.0, 2 * np.pi, count, endpoint=False)
+    return [Sphere(cup + [g.cup_radius * np.cos(a), g.cup_radius * np.sin(a), h], radius, name="cup wall")
+            for h in np.arange(radius, g.rim + 1e-9, 1.5 * radius) for a in around]
+
+
+@pytest.mark.parametrize("seed", NEW_SCENES)
+def test_line_drawing_is_reproduced_and_executed_in_a_new_scene(line_model: BehaviourModel,
+                                                                 seed: int) -> None:
+    from ripcli import scenarios
+
+    scene = scenarios.random_scene(np.random.default_rng(seed))
+    result = R.reproduce(line_model, scene)
+    run = R.execute(result, rng=np.random.default_rng(seed))
+    check = scenarios.line_drawing_checks(run.positions, scene)
+    assert check.dipped and abs(check.dip_depth_error) < 0.003
+    assert check.drew_on_paper
+    assert check.line_start_error <= LINE_TOLERANCE and check.line_end_error <= LINE_TOLERANCE
+    assert check.events == ("dip", "line_start", "line_end")
+    assert tracking_error(run).max < 0.02
+    assert all(segment.n_skipped == 0 for segment in result.segments)
+
+
+@pytest.mark.parametrize("seed", NEW_SCENES)
+def test_with_the_cup_wall_as_obstacles_the_executed_path_never_crosses_it(line_model: BehaviourModel,
+                                                                           seed: int) -> None:
+    """Alone, the model's likeliest route clips the wall in some scenes (bench_reproduce; a model
+    limitation reported to the lead); the obstacle term keeps the path and its execution clear."""
+    from ripcli import scenarios
+
+    scene = scenarios.random_scene(np.random.default_rng(seed))
+    result = R.reproduce(line_model, scene, obstacles=cup_wall(scene["ink_cup"]))
+    assert result.min_clearance > 0.005
+    run = R.execute(result, rng=np.random.default_rng(seed))
+    check = scenarios.line_drawing_checks(run.positions, scene)
+    assert not check.passes_through_wall and check.min_wall_clearance > 0.005
+    assert check.dipped and check.events == ("dip", "line_start", "line_end")
+    assert check.line_start_error <= LINE_TOLERANCE and check.line_end_error <= LINE_TOLERANCE
+
+
+def test_core_modules_import_no_click_or_rich() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, ripcli.reproduction, ripcli.obstacles\n"
+            "print(','.join(m for m in ('click', 'rich') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == ""
+
+
+def test_an_obstacle_of_the_wrong_dimension_is_a_scene_error() -> None:
+    with pytest.raises(SceneError, match="obstacles\\[0\\].*2-D but the scene is 3-D"):
+        R.reproduce(arc_model(), SCENE, obstacles=[Sphere(np.zeros(2), 0.1, name="obstacles[0]")])

@@ -162,7 +162,7 @@ def test_the_plan_is_smooth_and_starts_and_ends_at_rest() -> None:
     assert np.abs(jerk).max() < 300.0  # m/s^3 (measured 130): no jump in acceleration beyond 0.3 m/s^2
     np.testing.assert_array_equal(plan.setpoints[0], scene["start"])
     assert np.abs(velocity[:100]).max() == 0.0 and np.abs(velocity[-100:]).max() < 1e-12
-    assert [name for name, _ in plan.events] == ["dip", "line_start", "line_end"]
+    assert [name for name, _ in plan.events] == ["hover", "dip", "hover", "line_start", "line_end"]
     check = line_drawing_checks(plan.setpoints, scene)
     assert check.dipped and not check.passes_through_wall
 

@@ -16,11 +16,11 @@ from rich.table import Table
 
 from ripcli import mcap_io, recognition
 from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, state
-from ripcli.errors import ModelFileError, RipcliError
+from ripcli.errors import ModelFileError, RipcliError, RipcliWarning
 from ripcli.model import BehaviourModel
 from ripcli.model_file import load_model
 
-EPILOG = """\b
+EPILOG = f"""\b
 Exit codes:
   0  every log is recognised by some model
   1  error: an unreadable log or model, an empty model directory, a log whose
@@ -29,16 +29,16 @@ Exit codes:
   2  usage error
   3  at least one log is recognised by no model ("unknown")
 
-\b
 A log is recognised by a model when its per-sample log-likelihood reaches the
-model's threshold: by default min(leave-one-out scores) - 3 x max(their std, 2),
-from the calibration characterise stores; --threshold sets one for every model.
-Models are ranked per log by their margin over their own threshold, in units of
-their leave-one-out spread."""
+model's threshold: by default min(leave-one-out scores) - {recognition.THRESHOLD_MARGIN:g} x
+max(their std, {recognition.SCALE_FLOOR:g}), from the calibration characterise stores;
+--threshold sets one for every model. Models are ranked per log by their margin
+over their own threshold, in units of their leave-one-out spread."""
 
 
 @click.command(epilog=EPILOG)
-@click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("logs", nargs=-1, required=True, metavar="LOG...",
+                type=click.Path(dir_okay=False, path_type=Path))
 @click.option("-m", "--model", "model_args", multiple=True, required=True, metavar="MODEL",
               type=click.Path(path_type=Path),
               help="A model file, or a directory of model files (*.json); repeatable.")
@@ -61,6 +61,8 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], model_args: tuple[Path
                                  "(pass --threshold, or re-run characterise).")
     outcomes = score_logs([str(log) for log in logs], [str(p) for p in paths], models, threshold, jobs, st)
     for outcome in outcomes:
+        for message in outcome["warnings"]:
+            st.warn(message)
         for error in outcome["errors"]:
             st.stderr.print(f"ripcli: error: {error['message']}")
     code = exit_code(outcomes)
@@ -127,11 +129,16 @@ def score_logs(logs: Sequence[str], paths: Sequence[str], models: Sequence[Behav
 def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
               threshold: float | None) -> dict[str, Any]:
     """Every model's score for one log, its decision, and the errors met (JSON-ready)."""
-    outcome: dict[str, Any] = {"log": log, "results": [], "errors": [], "decision": None}
-    try:
-        demo = mcap_io.read_demonstration(log)
-    except RipcliError as exc:
-        outcome["errors"].append({"log": log, "model": None, "message": str(exc)})
+    outcome: dict[str, Any] = {"log": log, "results": [], "errors": [], "warnings": [], "decision": None}
+    with warnings.catch_warnings(record=True) as caught:  # shown by the parent, also from a worker
+        warnings.simplefilter("always", RipcliWarning)
+        try:
+            demo = mcap_io.read_demonstration(log)
+        except RipcliError as exc:
+            demo = None
+            outcome["errors"].append({"log": log, "model": None, "message": str(exc)})
+    outcome["warnings"] = [str(item.message) for item in caught if issubclass(item.category, RipcliWarning)]
+    if demo is None:
         return outcome
     results = []
     for index, (path, model) in enumerate(zip(paths, models, strict=True)):
@@ -140,6 +147,8 @@ def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
             results.append(recognition.evaluate(model, score, threshold, index))
         except RipcliError as exc:
             outcome["errors"].append({"log": log, "model": path, "message": f"{log} vs {path}: {exc}"})
+    if not results:  # every pair failed: no decision, the errors say why
+        return outcome
     decision = recognition.decide(results)
     by_index = {result.model_index: result for result in results}
     outcome["results"] = [result_json(log, paths[i], models[i], by_index[i]) for i in sorted(by_index)]
@@ -232,11 +241,15 @@ def decision_table(outcomes: Sequence[dict[str, Any]]) -> Table:
             table.add_row(outcome["log"], "-", "-", "-", "error", message)
             continue
         best = next(r for r in outcome["results"] if r["model"] == decision["ranking"][0])
-        verdict = f"recognised ({best['model_name']})" if decision["recognised"] else "unknown"
+        verdict = "recognised" if decision["recognised"] else "unknown"
         diagnosis = "-" if decision["recognised"] else "; ".join(best["diagnosis"][:2]) or decision["reason"]
-        table.add_row(outcome["log"], best["model"], f"{best['log_likelihood']:.2f}",
-                      f"{best['threshold']:.2f}", verdict, diagnosis)
+        table.add_row(outcome["log"], best["model_name"], _fixed(best["log_likelihood"]),
+                      _fixed(best["threshold"]), verdict, diagnosis)
     return table
+
+
+def _fixed(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
 
 
 class _progress:

@@ -1,0 +1,147 @@
+"""Recognition throughput: 100 logs x 30 models, end to end through ``ripcli recognise``.
+
+Models are characterised (and calibrated) from a few distinct seeds of the synthesised line-drawing
+task and copied under new names up to 30: the scoring cost depends on a model's size (RIPs,
+segments, components), not on which demonstrations it came from. Logs are synthesised drawings of
+every variant (70 % correct), logged at 200 Hz: 750-1450 samples each, about the 1000 of a
+ten-second log at 100 Hz. Reported: the library's own scoring loop (one process) and the command
+with --jobs 1 and --jobs 2 (a fresh interpreter each, MCAP reading and JSON output included), and
+whether the decisions were right.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ripcli import mcap_io, pipeline, recognition, scenarios
+from ripcli.model_file import load_model, save_model
+
+GOAL_SECONDS = 10.0
+RATE = 200.0  # Hz: the drawings last 4-7 s, so this gives about the samples of a 10 s log at 100 Hz
+WRONG = ("skip-dip", "line-elsewhere", "reversed")
+
+
+def refit_with(config: pipeline.CharacteriseConfig, seed: int):
+    """characterise's own fit, seeded per segment: what calibrate refits without each demonstration."""
+    def refit(segment, index):
+        return pipeline.fit_segment(segment, config, np.random.default_rng([seed, index]), index).mixture
+    return refit
+
+
+def build_models(directory: Path, n_distinct: int, n_models: int) -> list[Path]:
+    """``n_models`` calibrated model files, cycling through ``n_distinct`` characterisations."""
+    config = pipeline.CharacteriseConfig(iterations=20)
+    distinct = []
+    for seed in range(n_distinct):
+        rng = np.random.default_rng([7, seed])
+        demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = pipeline.characterise(demos, config, rng=np.random.default_rng(seed))
+            refit = refit_with(config, seed)
+            calibration = recognition.calibrate(demos, result.model, result.segments, refit)
+        distinct.append(replace(result.model, calibration=calibration))
+    paths = []
+    for i in range(n_models):
+        path = directory / f"model-{i:02d}.json"
+        save_model(path, replace(distinct[i % n_distinct], name=f"line-drawing-{i:02d}"))
+        paths.append(path)
+    return paths
+
+
+def build_logs(directory: Path, n_logs: int) -> list[tuple[Path, str]]:
+    rng = np.random.default_rng(11)
+    logs = []
+    for i in range(n_logs):
+        variant = WRONG[(i // 10) % 3] if i % 10 >= 7 else "correct"
+        path = directory / f"log-{i:03d}-{variant}.mcap"
+        mcap_io.write_demonstration(path, scenarios.synthesise(rng=rng, variant=variant, rate=RATE))
+        logs.append((path, variant))
+    return logs
+
+
+def time_library(model_paths: list[Path], logs: list[tuple[Path, str]]) -> tuple[float, int]:
+    """Seconds to score every pair in this process (files already read), and the pair count."""
+    models = [load_model(path) for path in model_paths]
+    demos = [mcap_io.read_demonstration(path) for path, _ in logs]
+    started = time.perf_counter()
+    for demo in demos:
+        recognition.recognise_log(demo, models)
+    return time.perf_counter() - started, len(models) * len(demos)
+
+
+def time_command(model_dir: Path, logs: list[tuple[Path, str]], jobs: int) -> tuple[float, str, int]:
+    command = [sys.executable, "-m", "ripcli", "recognise", *(str(path) for path, _ in logs),
+               "--model", str(model_dir), "--json", "--jobs", str(jobs)]
+    started = time.perf_counter()
+    process = subprocess.run(command, capture_output=True, text=True, check=False)
+    seconds = time.perf_counter() - started
+    if process.returncode not in (0, 3):
+        raise RuntimeError(f"ripcli recognise failed ({process.returncode}): {process.stderr.strip()}")
+    return seconds, process.stdout, process.returncode
+
+
+def run(quick: bool) -> dict:
+    n_logs, n_models, n_distinct = (20, 6, 2) if quick else (100, 30, 5)
+    with tempfile.TemporaryDirectory(prefix="bench-recognise-") as tmp:
+        root = Path(tmp)
+        (root / "models").mkdir()
+        model_paths = build_models(root / "models", n_distinct, n_models)
+        logs = build_logs(root, n_logs)
+        samples = [mcap_io.read_demonstration(path).n_samples for path, _ in logs]
+        library_seconds, pairs = time_library(model_paths, logs)
+        one_seconds, one_out, _ = time_command(root / "models", logs, 1)
+        two_seconds, two_out, code = time_command(root / "models", logs, 2)
+    decisions = json.loads(two_out)["decisions"]
+    verdicts = [(decision["recognised"], variant == "correct")
+                for decision, (_, variant) in zip(decisions, logs, strict=True)]
+    right = sum(got == expected for got, expected in verdicts)
+    n_correct = sum(expected for _, expected in verdicts)
+    recognised = sum(got and expected for got, expected in verdicts)
+    markdown = "\n".join([
+        f"{n_logs} logs ({min(samples)}-{max(samples)} samples each, mean {np.mean(samples):.0f}) x "
+        f"{n_models} models = {pairs} pairs.",
+        "",
+        "| run | seconds | pairs/s |",
+        "|---|---|---|",
+        f"| library loop, 1 process (scoring only) | {library_seconds:.2f} | {pairs / library_seconds:.0f} |",
+        f"| `ripcli recognise --jobs 1` (end to end) | {one_seconds:.2f} | {pairs / one_seconds:.0f} |",
+        f"| `ripcli recognise --jobs 2` (end to end) | {two_seconds:.2f} | {pairs / two_seconds:.0f} |",
+        "",
+        f"Decisions right: {right}/{n_logs} (held-out correct recognised {recognised}/{n_correct}; "
+        f"wrong variants rejected {right - recognised}/{n_logs - n_correct}). "
+        f"--jobs 1 and --jobs 2 print identical JSON: {one_out == two_out}. Exit code {code}.",
+    ])
+    return {
+        "title": "Recognition throughput",
+        "goal": f"{n_logs} logs x {n_models} models in < {GOAL_SECONDS:g} s with --jobs 2"
+                + (" (quick subset)" if quick else ""),
+        "met": two_seconds < GOAL_SECONDS and one_out == two_out,
+        "markdown": markdown,
+        "library_seconds": library_seconds,
+        "jobs1_seconds": one_seconds,
+        "jobs2_seconds": two_seconds,
+        "speedup_jobs2": one_seconds / two_seconds,
+        "ms_per_pair_library": 1000 * library_seconds / pairs,
+        "decisions_right": f"{right}/{n_logs}",
+    }
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true")
+    outcome = run(quick=parser.parse_args().quick)
+    print(outcome.pop("markdown"))
+    for key, value in outcome.items():
+        print(f"{key}: {value}")

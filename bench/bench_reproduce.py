@@ -1,0 +1,217 @@
+"""Benchmark: reproduction (section 2.2) of the line-drawing behaviour -- time, cost and outcome.
+
+The model is characterised once from four synthesised line-drawing demonstrations (seeds 100-103,
+ripcli.scenarios + ripcli.pipeline.characterise). For new scenes (seeds none of the demonstrations
+used) it reports, per method:
+
+* wall-clock time of one reproduction (median, min, max over repeats; the goal is a median of
+  at most 100 ms for the robust default), and the Nelder-Mead evaluations it spent;
+* the outcome of executing the path on the simulated stylus, judged by
+  ripcli.scenarios.line_drawing_checks: dipped, wall crossings, line start / end errors;
+* skipped points (section 2.2.2 step 3) and the least log-density along the path.
+
+Methods: ``robust`` (the default), ``literal`` (the paper as written), ``gmr`` (the GMR mean,
+the approach the paper argues against) and ``robust+wall`` (robust, with the cup's wall below the
+rim given as 444 ball obstacles: the extra cost term of section 1). A second table puts the first
+three on a two-route model (half the demonstrations pass left of the line, half right), where the
+mean path runs through the empty middle.
+
+Run ``python -m bench.bench_reproduce [--quick] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ripcli import pipeline, scenarios
+from ripcli import reproduction as R
+from ripcli.gmm import GaussianMixture, log_density
+from ripcli.model import DISPLACEMENT, BehaviourModel, ModelRip, SegmentModel
+from ripcli.obstacles import Sphere
+from ripcli.segmentation import FULL
+from ripcli.stylus import tracking_error
+
+GOAL_S = 0.100
+DEMO_SEEDS = (100, 101, 102, 103)
+SCENE_SEEDS = tuple(range(2024, 2036))
+
+
+def line_drawing_model() -> BehaviourModel:
+    demos = [scenarios.synthesise(rng=np.random.default_rng(seed), rate=100.0) for seed in DEMO_SEEDS]
+    return pipeline.characterise(demos, rng=np.random.default_rng(1), name="line-drawing").model
+
+
+def timed(fn: Callable[[], Any], repeats: int) -> tuple[list[float], Any]:
+    times, value = [], None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        value = fn()
+        times.append(time.perf_counter() - started)
+    return times, value
+
+
+def cup_wall(cup: np.ndarray, radius: float = 0.004) -> list[Sphere]:
+    """The cup's wall below the rim as overlapping balls (1.5 radii apart)."""
+    g = scenarios.LineDrawingGeometry()
+    count = int(np.ceil(2 * np.pi * g.cup_radius / (1.5 * radius)))
+    around = np.linspace(0.0, 2 * np.pi, count, endpoint=False)
+    return [Sphere(cup + [g.cup_radius * np.cos(a), g.cup_radius * np.sin(a), h], radius, name="cup wall")
+            for h in np.arange(radius, g.rim + 1e-9, 1.5 * radius) for a in around]
+
+
+def reproducer(method: str) -> Callable[[BehaviourModel, dict], R.Reproduction]:
+    if method == "gmr":
+        return lambda model, scene: R.gmr_path(model, scene)
+    if method == "robust+wall":
+        return lambda model, scene: R.reproduce(model, scene, obstacles=cup_wall(scene["ink_cup"]))
+    config = R.ReproductionConfig(variant=method)
+    return lambda model, scene: R.reproduce(model, scene, config=config)
+
+
+def min_log_density(model: BehaviourModel, result: R.Reproduction) -> float:
+    """The least log p(x, T) along the spline (100 Hz), over every segment, in the model's units."""
+    times, samples = result.sample(100.0)
+    values = []
+    for path, segment in zip(result.segments, model.segments, strict=True):
+        inside = (times >= path.start_time) & (times <= path.start_time + path.duration)
+        rows = np.column_stack([times[inside] - path.start_time, path.normalisation.apply(samples[inside])])
+        values.append(float(log_density(rows, segment.mixture).min()))
+    return min(values)
+
+
+def line_drawing_rows(model: BehaviourModel, scenes: list[dict], repeats: int) -> list[dict]:
+    rows = []
+    for method in ("robust", "literal", "gmr", "robust+wall"):
+        make = reproducer(method)
+        seconds, outcomes = [], []
+        for k, scene in enumerate(scenes):
+            times, result = timed(lambda s=scene, f=make: f(model, s), repeats)
+            seconds += times
+            run = R.execute(result, rng=np.random.default_rng(k))
+            check = scenarios.line_drawing_checks(run.positions, scene)
+            outcomes.append({
+                "dipped": check.dipped, "wall": check.passes_through_wall,
+                "line_error": max(check.line_start_error, check.line_end_error),
+                "skipped": sum(path.n_skipped for path in result.segments),
+                "evaluations": result.total_evaluations, "tracking_max": tracking_error(run).max,
+                "min_log_density": min_log_density(model, result)})
+        rows.append({
+            "method": method, "median_ms": 1e3 * statistics.median(seconds), "min_ms": 1e3 * min(seconds),
+            "max_ms": 1e3 * max(seconds), "scenes": len(scenes),
+            "evaluations": statistics.median(o["evaluations"] for o in outcomes),
+            "dipped": sum(o["dipped"] for o in outcomes), "wall_crossings": sum(o["wall"] for o in outcomes),
+            "max_line_error_mm": 1e3 * max(o["line_error"] for o in outcomes),
+            "skipped": sum(o["skipped"] for o in outcomes),
+            "max_tracking_mm": 1e3 * max(o["tracking_max"] for o in outcomes),
+            "worst_min_log_density": min(o["min_log_density"] for o in outcomes)})
+    return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# The two-route model: GMR's mean runs through the empty middle
+# --------------------------------------------------------------------------------------------------
+
+
+def route_mixture(sign: float, n_components: int = 8, duration: float = 2.0,
+                  noise: float = 0.002) -> GaussianMixture:
+    s = np.linspace(0.0, 1.0, 400)
+    samples = np.column_stack([s * duration, s, sign * 0.05 * np.sin(np.pi * s), np.zeros_like(s)])
+    means, covariances = [], []
+    for chunk in np.array_split(np.arange(len(s)), n_components):
+        block = samples[chunk]
+        means.append(block.mean(axis=0))
+        covariances.append(np.cov(block.T, bias=True) + np.diag([1e-6, noise**2, noise**2, noise**2]))
+    return GaussianMixture(np.full(n_components, 1.0 / n_components), np.array(means), np.array(covariances))
+
+
+def two_route_model() -> BehaviourModel:
+    left, right = route_mixture(+1.0), route_mixture(-1.0)
+    mixture = GaussianMixture(np.concatenate([left.weights, right.weights]) / 2,
+                              np.vstack([left.means, right.means]),
+                              np.vstack([left.covariances, right.covariances]))
+    rips = (ModelRip(DISPLACEMENT, ("a",), np.zeros(3), None, 0.001, 0.0),
+            ModelRip(DISPLACEMENT, ("b",), np.zeros(3), None, 0.001, 1.0))
+    return BehaviourModel("two-routes", 3, ("a", "b"), rips, (SegmentModel(0, 1, FULL, 2.0, 0.1, mixture),))
+
+
+def two_route_rows(repeats: int) -> list[dict]:
+    model = two_route_model()
+    scene = {"a": np.array([0.0, 0.0, 0.1]), "b": np.array([0.3, 0.1, 0.1])}
+    rows = []
+    for method in ("robust", "literal", "gmr"):
+        seconds, result = timed(lambda m=method: reproducer(m)(model, scene), repeats)
+        lateral = result.segments[0].normalised[1:-1, 1]
+        rows.append({"method": method, "median_ms": 1e3 * statistics.median(seconds),
+                     "min_log_density": min_log_density(model, result),
+                     "least_lateral_mm": 1e3 * float(np.abs(lateral[20:-20]).min()),
+                     "one_route": bool(np.all(np.sign(lateral[20:-20]) == np.sign(lateral[20])))})
+    return rows
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def markdown(line_rows: list[dict], route_rows: list[dict], n_segments: int, n_components: list[int]) -> str:
+    out = [f"Line-drawing model: {n_segments} segments, components per segment {n_components}, "
+           f"100 points per segment; {line_rows[0]['scenes']} new scenes.", "",
+           "| method | median ms | min ms | max ms | NM evaluations | dipped | wall crossings | "
+           "max line error mm | skipped points | max tracking mm | worst min log p |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in line_rows:
+        out.append(f"| {r['method']} | {r['median_ms']:.1f} | {r['min_ms']:.1f} | {r['max_ms']:.1f} | "
+                   f"{r['evaluations']:.0f} | {r['dipped']}/{r['scenes']} | {r['wall_crossings']} | "
+                   f"{r['max_line_error_mm']:.2f} | {r['skipped']} | {r['max_tracking_mm']:.1f} | "
+                   f"{r['worst_min_log_density']:.1f} |")
+    out += ["", "Two-route model (half the demonstrations bow 5 cm left, half right):", "",
+            "| method | median ms | min log p along path | least lateral offset mm | one route |",
+            "|---|---|---|---|---|"]
+    for r in route_rows:
+        out.append(f"| {r['method']} | {r['median_ms']:.1f} | {r['min_log_density']:.1f} | "
+                   f"{r['least_lateral_mm']:.1f} | {r['one_route']} |")
+    return "\n".join(out) + "\n"
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    model = line_drawing_model()
+    seeds = SCENE_SEEDS[:4] if quick else SCENE_SEEDS
+    scenes = [scenarios.random_scene(np.random.default_rng(seed)) for seed in seeds]
+    repeats = 3 if quick else 7
+    line_rows = line_drawing_rows(model, scenes, repeats)
+    route_rows = two_route_rows(repeats)
+    robust = line_rows[0]
+    return {
+        "title": "Reproduction (section 2.2)",
+        "goal": f"robust reproduction of the line-drawing behaviour <= {GOAL_S * 1e3:.0f} ms median",
+        "met": robust["median_ms"] <= GOAL_S * 1e3,
+        "markdown": markdown(line_rows, route_rows, len(model.segments),
+                             [s.mixture.n_components for s in model.segments]),
+        "robust_median_ms": robust["median_ms"],
+        "gmr_median_ms": line_rows[2]["median_ms"],
+        "line_drawing": line_rows,
+        "two_routes": route_rows,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer scenes and repeats")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    args = parser.parse_args()
+    result = run(quick=args.quick)
+    if args.json:
+        print(json.dumps({k: v for k, v in result.items() if k != "markdown"}, indent=2))
+        return
+    print(result["markdown"])
+    print(f"goal: {result['goal']} -> {'met' if result['met'] else 'not met'} "
+          f"(robust median {result['robust_median_ms']:.1f} ms; GMR mean {result['gmr_median_ms']:.1f} ms)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,236 @@
+"""Reproduced paths on disk: CSV samples, the JSON spline, or a canonical MCAP log.
+
+Boundary module. The output's extension picks the format; every file is written atomically
+(ripcli.fsio) and is byte for byte the same for the same reproduction (no clock, no random):
+
+- ``.csv``: header ``t,x,y,z`` (``t,x,y`` in 2-D), the spline sampled at ``rate`` Hz from t = 0
+  (the last knot appended when the duration is not a whole number of periods), s and m, shortest
+  round-trip float text;
+- ``.json``: ``{"format": "ripcli-path", "version": "1.0", "spline": ..., "samples": ..., "summary": ...}``.
+  The spline is exact: ``breakpoints`` (n,) s and ``coefficients`` (n - 1, 4, d); on piece i
+  (breakpoints[i] <= t <= breakpoints[i + 1]) p(t) = sum_k coefficients[i][k] u^(3 - k) with
+  u = t - breakpoints[i] (scipy's PPoly convention, transposed to piece-major);
+- ``.mcap``: the canonical layout of ripcli.mcap_io -- ``/reproduce/path`` one foxglove.PosesInFrame
+  (the samples), ``/tf`` foxglove.FrameTransforms world -> object/<fiducial>, ``/scene/objects``
+  foxglove.SceneUpdate (fiducials, and obstacles in the world frame), with ``--simulate`` the
+  executed trajectory (the stylus reading at the servo rate) on ``/stylus/pose``, and a metadata
+  record ``ripcli.reproduction`` holding the summary.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.writer import CompressionType, IndexType, Writer
+
+from ripcli import mcap_io
+from ripcli.demonstration import FloatArray
+from ripcli.errors import OutputError
+from ripcli.fsio import check_output_path, write_bytes_atomic, write_text_atomic
+from ripcli.model import BehaviourModel
+from ripcli.obstacles import Obstacle, Sphere, as_obstacles
+from ripcli.reproduction import Reproduction
+from ripcli.stylus import StylusRun, tracking_error
+
+FORMAT = "ripcli-path"
+VERSION = "1.0"
+FORMATS = (".csv", ".json", ".mcap")
+PATH_TOPIC = "/reproduce/path"
+POSES_IN_FRAME = "foxglove.PosesInFrame"
+METADATA_NAME = "ripcli.reproduction"
+SPLINE_CONVENTION = ("p(t) = sum_k coefficients[i][k] * (t - breakpoints[i])**(3 - k) for "
+                     "breakpoints[i] <= t <= breakpoints[i + 1]; t in s, p in m")
+
+
+def output_format(path: str | os.PathLike[str]) -> str:
+    """The format an output path asks for (its lower-case suffix); OutputError if unsupported."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in FORMATS:
+        shown = suffix or "no extension"
+        raise OutputError(f"{path}: unsupported output format ({shown}); use .csv, .json or .mcap.")
+    return suffix
+
+
+# ------------------------------------------------------------------------------------------- summary
+
+def _floats(values: Any) -> list:
+    return np.asarray(values, dtype=np.float64).tolist()
+
+
+def summary(reproduction: Reproduction, model: BehaviourModel, *,
+            run: StylusRun | None = None) -> dict[str, Any]:
+    """What a person or a script wants to know about a reproduction (JSON-compatible, deterministic)."""
+    segments = []
+    for path, segment in zip(reproduction.segments, model.segments, strict=True):
+        segments.append({
+            "index": path.index, "start_rip": segment.start_rip, "end_rip": segment.end_rip,
+            "normalisation": segment.kind, "start_s": path.start_time, "duration_s": path.duration,
+            "points": len(path.grid), "accepted": path.n_accepted, "skipped": path.n_skipped,
+            "pinned": int(path.pinned.sum()), "rerouted": int(path.rerouted.sum()),
+            "constrained": int(path.constrained.sum()), "evaluations": path.total_evaluations,
+            "not_converged": int((~path.converged).sum()), "log_threshold": path.log_threshold,
+            "min_log_density": float(path.log_densities[path.accepted].min()),
+        })
+    document: dict[str, Any] = {
+        "model": model.name, "variant": reproduction.variant, "n_dims": reproduction.n_dims,
+        "duration_s": reproduction.duration, "knots": len(reproduction.times),
+        "points_per_segment": reproduction.config.points, "evaluations": reproduction.total_evaluations,
+        "rips": [{"index": i, "label": rip.label, "position_m": _floats(reproduction.rip_positions[i]),
+                  "time_s": float(reproduction.rip_times[i])} for i, rip in enumerate(model.rips)],
+        "segments": segments,
+        "min_radius_m": reproduction.config.min_radius,
+        "min_clearance_m": reproduction.min_clearance,
+        "tracking_error": None,
+    }
+    if run is not None:
+        error = tracking_error(run)
+        document["tracking_error"] = {"rms_m": error.rms, "max_m": error.max,
+                                      "saturated_ticks": run.n_saturated, "ticks": len(run.times)}
+    return document
+
+
+# ----------------------------------------------------------------------------------------------- CSV
+
+def csv_text(times: FloatArray, positions: FloatArray) -> str:
+    """``t,x,y[,z]`` rows; floats in Python's shortest round-trip form."""
+    names = ("x", "y", "z")[: positions.shape[1]]
+    lines = [",".join(("t", *names))]
+    for t, row in zip(times.tolist(), positions.tolist(), strict=True):
+        lines.append(",".join(repr(v) for v in (t, *row)))
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------- JSON
+
+def path_document(reproduction: Reproduction, model: BehaviourModel, rate: float, *,
+                  run: StylusRun | None = None) -> dict:
+    """The .json document: the exact spline, its samples at ``rate`` Hz, and the summary."""
+    spline = reproduction.spline
+    times, positions = reproduction.sample(rate)
+    document: dict[str, Any] = {
+        "format": FORMAT, "version": VERSION, "units": {"t": "s", "position": "m"},
+        "spline": {"kind": "cubic", "boundary": "clamped (zero velocity at both ends)",
+                   "convention": SPLINE_CONVENTION, "breakpoints": _floats(spline.x),
+                   "coefficients": _floats(np.transpose(spline.c, (1, 0, 2)))},
+        "knots": {"t": _floats(reproduction.times), "positions": _floats(reproduction.positions)},
+        "samples": {"rate_hz": float(rate), "t": _floats(times), "positions": _floats(positions)},
+        "summary": summary(reproduction, model, run=run),
+    }
+    if run is not None:
+        document["executed"] = {"rate_hz": 1.0 / float(run.times[1] - run.times[0]) if len(run.times) > 1
+                                else None, "t": _floats(run.times - run.times[0]),
+                                "positions": _floats(run.positions)}
+    return document
+
+
+# ---------------------------------------------------------------------------------------------- MCAP
+
+def _poses_in_frame_schema() -> dict:
+    return mcap_io._object(POSES_IN_FRAME, {"timestamp": mcap_io._time(), "frame_id": {"type": "string"},
+                                            "poses": mcap_io._array(mcap_io._pose())},
+                           "An array of timestamped poses for an object or reference frame in 3D space")
+
+
+def _ns(seconds: FloatArray) -> np.ndarray:
+    return np.rint(np.asarray(seconds, dtype=np.float64) * mcap_io.NS_PER_S).astype(np.int64)
+
+
+def _path_payload(positions: FloatArray) -> bytes:
+    full = positions if positions.shape[1] == 3 else np.column_stack([positions, np.zeros(len(positions))])
+    poses = [f'{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":{mcap_io._IDENTITY}}}'
+             for x, y, z in full.tolist()]
+    return (f'{{"timestamp":{mcap_io._stamp(0)},"frame_id":"{mcap_io.WORLD_FRAME}","poses":['
+            + ",".join(poses) + "]}").encode()
+
+
+def _obstacle_payload(obstacles: Sequence[Obstacle]) -> bytes:
+    """The obstacles as translucent spheres and cubes in the world frame (ids ``obstacle/<i>``)."""
+    identity = json.loads(mcap_io._IDENTITY)
+    colour = {"r": 0.84, "g": 0.15, "b": 0.16, "a": 0.35}
+    entities = []
+    for i, obstacle in enumerate(obstacles):
+        if isinstance(obstacle, Sphere):
+            centre, size, kind = obstacle.centre, np.full(3, 2 * obstacle.radius), "spheres"
+        else:
+            centre, size, kind = 0.5 * (obstacle.min + obstacle.max), obstacle.max - obstacle.min, "cubes"
+        centre3 = (list(map(float, centre)) + [0.0])[:3]
+        size3 = (list(map(float, size)) + [0.0])[:3]
+        primitive = {"pose": {"position": dict(zip("xyz", centre3, strict=True)), "orientation": identity},
+                     "size": dict(zip("xyz", size3, strict=True)), "color": colour}
+        entity = {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": mcap_io.WORLD_FRAME, "id": f"obstacle/{i}",
+                  "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False,
+                  "metadata": [{"key": "obstacle", "value": obstacle.label}],
+                  "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [], "triangles": [],
+                  "texts": [], "models": []}
+        entity[kind] = [primitive]
+        entities.append(entity)
+    return json.dumps({"deletions": [], "entities": entities}, separators=(",", ":")).encode()
+
+
+def mcap_bytes(reproduction: Reproduction, model: BehaviourModel, fiducials: Mapping[str, FloatArray],
+               obstacles: Sequence[Obstacle], rate: float, *, run: StylusRun | None = None) -> bytes:
+    """The .mcap log in memory (deterministic bytes); log times are ns from the path's t = 0."""
+    buffer = io.BytesIO()
+    writer = Writer(buffer, chunk_size=mcap_io.CHUNK_SIZE, compression=CompressionType.ZSTD,
+                    index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
+                    use_chunking=True, use_statistics=True, use_summary_offsets=True,
+                    enable_crcs=True, enable_data_crcs=True)
+    writer.start(profile="", library=mcap_io.LIBRARY)
+    record = summary(reproduction, model, run=run)
+    writer.add_metadata(METADATA_NAME, {key: json.dumps(record[key], sort_keys=True, separators=(",", ":"))
+                                        for key in sorted(record)})
+    schemas = {**mcap_io.SCHEMAS, POSES_IN_FRAME: _poses_in_frame_schema()}
+    channels = {}
+    topics = [(PATH_TOPIC, POSES_IN_FRAME), (mcap_io.TF_TOPIC, mcap_io.FRAME_TRANSFORMS),
+              (mcap_io.SCENE_TOPIC, mcap_io.SCENE_UPDATE)]
+    if run is not None:
+        topics.append((mcap_io.POSE_TOPIC, mcap_io.POSE_IN_FRAME))
+    for topic, schema_name in topics:
+        schema = json.dumps(schemas[schema_name], separators=(",", ":")).encode()
+        schema_id = writer.register_schema(schema_name, "jsonschema", schema)
+        channels[topic] = writer.register_channel(topic, "json", schema_id)
+    names = sorted(fiducials)
+    writer.add_message(channels[mcap_io.TF_TOPIC], 0,
+                       mcap_io._frame_transforms_payload(0, {name: fiducials[name] for name in names}), 0, 0)
+    writer.add_message(channels[mcap_io.SCENE_TOPIC], 0, mcap_io._scene_update_payload(0, names), 0, 0)
+    if obstacles:
+        writer.add_message(channels[mcap_io.SCENE_TOPIC], 0, _obstacle_payload(obstacles), 0, 1)
+    _, positions = reproduction.sample(rate)
+    writer.add_message(channels[PATH_TOPIC], 0, _path_payload(positions), 0, 0)
+    if run is not None:
+        ns = _ns(run.times - run.times[0])
+        for sequence, (t, payload) in enumerate(zip(ns.tolist(), mcap_io._pose_payloads(ns, run.positions),
+                                                    strict=True)):
+            writer.add_message(channels[mcap_io.POSE_TOPIC], t, payload, t, sequence)
+    writer.finish()
+    return buffer.getvalue()
+
+
+# --------------------------------------------------------------------------------------------- write
+
+def write_path(target: str | os.PathLike[str], reproduction: Reproduction, model: BehaviourModel, *,
+               rate: float, fiducials: Mapping[str, FloatArray] | None = None, obstacles: Sequence[Any] = (),
+               run: StylusRun | None = None) -> None:
+    """Write the reproduction in the format of ``target``'s extension, atomically.
+
+    rate : Hz of the samples (CSV rows, JSON samples, MCAP path poses).
+    """
+    kind = output_format(target)
+    check_output_path(target)
+    if not (rate > 0 and np.isfinite(rate)):
+        raise OutputError(f"{target}: sample rate must be positive, got {rate} Hz (use --rate).")
+    if kind == ".csv":
+        write_text_atomic(target, csv_text(*reproduction.sample(rate)))
+    elif kind == ".json":
+        document = path_document(reproduction, model, rate, run=run)
+        write_text_atomic(target, json.dumps(document, separators=(",", ":"), allow_nan=False) + "\n")
+    else:
+        shapes = as_obstacles(obstacles)
+        write_bytes_atomic(target, mcap_bytes(reproduction, model, fiducials or {}, shapes, rate, run=run))
+

@@ -1,0 +1,160 @@
+"""The model file: round trips exactly, is byte-stable, and refuses what it cannot trust."""
+
+from __future__ import annotations
+
+import copy
+import re
+import json
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+from ripcli.errors import ModelFileError, RipcliWarning
+from ripcli.gmm import GaussianMixture
+from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.model_file import dumps_model, load_model, model_from_dict, model_to_dict, save_model
+
+SCHEMA = json.loads((Path(__file__).parents[1] / "docs" / "model.schema.json").read_text())
+
+
+def random_mixture(rng: np.random.Generator, k: int, n: int) -> GaussianMixture:
+    weights = rng.dirichlet(np.ones(k))
+    means = rng.normal(size=(k, n))
+    factors = rng.normal(size=(k, n, n))
+    covariances = factors @ factors.transpose(0, 2, 1) + 0.1 * np.eye(n)
+    return GaussianMixture(weights=weights, means=means, covariances=covariances)
+
+
+def make_model(rng: np.random.Generator, n_dims: int = 3) -> BehaviourModel:
+    rips = (
+        ModelRip("displacement", ("start",), np.zeros(n_dims), None, 1e-5, 0.0),
+        ModelRip("displacement", ("ink_cup",), rng.normal(size=n_dims) * 0.01, None, 4e-4, 0.33, 0.03),
+        ModelRip("pair", ("paper", "ink_cup"), np.array([0.1, 0.002, 0.0][:n_dims]), 0.25, 7e-4, 0.7, 0.02),
+    )
+    segments = (
+        SegmentModel(0, 1, "full", 1.9, 0.2, random_mixture(rng, 2, n_dims + 1)),
+        SegmentModel(1, 2, "full", 2.1, 0.1, random_mixture(rng, 3, n_dims + 1)),
+        SegmentModel(2, None, "translate", 0.9, 0.05, random_mixture(rng, 1, n_dims + 1)),
+    )
+    return BehaviourModel(name="test", n_dims=n_dims, fiducials=("ink_cup", "paper", "start"), rips=rips,
+                          segments=segments, calibration=Calibration(np.array([4.0, 4.2, 3.9]),
+                                                                     np.array([3.1, 3.3, 2.8])),
+                          provenance={"seed": 3})
+
+
+def assert_models_equal(a: BehaviourModel, b: BehaviourModel) -> None:
+    assert (a.name, a.n_dims, a.fiducials) == (b.name, b.n_dims, b.fiducials)
+    for ra, rb in zip(a.rips, b.rips, strict=True):
+        assert (ra.kind, ra.fiducials, ra.K, ra.spread, ra.normalised_time) == (
+            rb.kind, rb.fiducials, rb.K, rb.spread, rb.normalised_time)
+        np.testing.assert_array_equal(ra.offset, rb.offset)
+    for sa, sb in zip(a.segments, b.segments, strict=True):
+        assert (sa.start_rip, sa.end_rip, sa.kind, sa.duration_mean) == (sb.start_rip, sb.end_rip, sb.kind,
+                                                                           sb.duration_mean)
+        np.testing.assert_array_equal(sa.mixture.weights, sb.mixture.weights)
+        np.testing.assert_array_equal(sa.mixture.means, sb.mixture.means)
+        np.testing.assert_array_equal(sa.mixture.covariances, sb.mixture.covariances)
+
+
+@pytest.mark.parametrize("n_dims", [2, 3])
+def test_round_trip_is_exact_and_byte_stable(rng: np.random.Generator, tmp_path: Path, n_dims: int) -> None:
+    model = make_model(rng, n_dims)
+    path = tmp_path / "m.json"
+    save_model(path, model)
+    loaded = load_model(path)
+    assert_models_equal(model, loaded)
+    assert dumps_model(loaded) == path.read_text()
+    jsonschema.validate(json.loads(path.read_text()), SCHEMA)
+
+
+def test_n_doubles_counts_lower_triangles(rng: np.random.Generator) -> None:
+    model = make_model(rng)
+    # RIPs: 3 + 3 + (3 + K); segments: (1 + k * (1 + 4 + 10)) for k = 2, 3, 1
+    assert model.n_doubles == 10 + (1 + 30) + (1 + 45) + (1 + 15)
+
+
+def _document(rng: np.random.Generator) -> dict:
+    return model_to_dict(make_model(rng))
+
+
+MUTATIONS = {
+    "nan mean": (lambda d: d["segments"][0]["mixture"]["means"][0].__setitem__(0, float("nan")), "non-finite"),
+    "weights not summing to one": (lambda d: d["segments"][0]["mixture"]["weights"].__setitem__(0, 0.99),
+                                   "sum to 1"),
+    "not positive definite": (lambda d: d["segments"][0]["mixture"]["covariances"].__setitem__(
+        0, [-1.0] + d["segments"][0]["mixture"]["covariances"][0][1:]), "positive definite"),
+    "newer major version": (lambda d: d.__setitem__("version", "2.0"), "newer than this ripcli"),
+    "wrong format": (lambda d: d.__setitem__("format", "other"), "not a ripcli model"),
+    "bad kind": (lambda d: d["rips"][0].__setitem__("kind", "magic"), "rips[0].kind"),
+    "offset of wrong length": (lambda d: d["rips"][1].__setitem__("offset", [0.0, 1.0]), "rips[1].offset"),
+    "unknown fiducial": (lambda d: d["rips"][1].__setitem__("fiducials", ["moon"]), "moon"),
+    "segment anchor out of range": (lambda d: d["segments"][0].__setitem__("end_rip", 9), "end_rip"),
+    "too many components": (lambda d: d["segments"][0]["mixture"].__setitem__("weights", [1e-7] * 10**5),
+                            "over the limit"),
+    "n_dims 7": (lambda d: d.__setitem__("n_dims", 7), "n_dims"),
+    "missing segments": (lambda d: d.pop("segments"), "missing segments"),
+    "string spread": (lambda d: d["rips"][0].__setitem__("spread", "0.1"), "expected a number"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(MUTATIONS))
+def test_mutated_models_are_rejected_by_loader_and_schema(rng: np.random.Generator, name: str) -> None:
+    mutate, message = MUTATIONS[name]
+    document = _document(rng)
+    mutate(document)
+    with pytest.raises(ModelFileError, match=re.escape(message)):
+        model_from_dict(copy.deepcopy(document), source="m.json", verify=False)
+    # the schema states shapes and types, the loader the arithmetic; NaN cannot reach the schema
+    # through JSON text at all (the parser refuses it), only through a parsed document like this one
+    semantic_only = {"nan mean", "weights not summing to one", "not positive definite", "unknown fiducial",
+                     "segment anchor out of range", "too many components"}
+    if name not in semantic_only:
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate(document, SCHEMA)
+
+
+def test_digest_detects_a_changed_number(rng: np.random.Generator, tmp_path: Path) -> None:
+    path = tmp_path / "m.json"
+    save_model(path, make_model(rng))
+    document = json.loads(path.read_text())
+    document["rips"][1]["spread"] *= 1.0000001
+    path.write_text(json.dumps(document))
+    with pytest.raises(ModelFileError, match="digest mismatch"):
+        load_model(path)
+
+
+def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
+    document = _document(rng)
+    document["comment"] = "from team B"
+    document["version"] = "1.7"
+    with pytest.warns(RipcliWarning, match="comment"):
+        model = model_from_dict(document, source="m.json", verify=False)
+    assert len(model.rips) == 3
+
+
+@pytest.mark.parametrize("text, message", [
+    ("{", "not valid JSON"),
+    ("[" * 100000 + "]" * 100000, "nested too deeply|not valid JSON"),
+    ('{"format": "ripcli-model", "version": "1.0", "n_dims": NaN}', "not valid JSON"),
+    ("", "not valid JSON"),
+])
+def test_unparseable_text(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "m.json"
+    path.write_text(text)
+    with pytest.raises(ModelFileError, match=message):
+        load_model(path)
+
+
+def test_size_limit_is_checked_before_reading(tmp_path: Path) -> None:
+    path = tmp_path / "big.json"
+    with path.open("wb") as handle:
+        handle.truncate(9 * 1024 * 1024)
+    with pytest.raises(ModelFileError, match="over the model file limit"):
+        load_model(path)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ModelFileError, match="no such model file"):
+        load_model(tmp_path / "absent.json")

@@ -1,0 +1,213 @@
+"""``ripcli recognise``: exit codes, the table, --json, --jobs, model directories, and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ripcli import mcap_io, pipeline, recognition, scenarios
+from ripcli.cli import cli
+from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.model_file import load_model, save_model
+from tests.conftest import SEED
+
+VARIANTS = ("correct", "correct", "skip-dip", "line-elsewhere", "reversed")
+WIDE = {"COLUMNS": "300"}  # rich wraps table cells at the terminal width
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A calibrated line-drawing model and logs of every variant (held out of the model)."""
+    root = tmp_path_factory.mktemp("recognise")
+    rng = np.random.default_rng(SEED)
+    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
+    config = pipeline.CharacteriseConfig(iterations=20)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED), name="line-drawing")
+        calibration = recognition.calibrate(demos, result.model, result.segments, lambda segment, i: (
+            pipeline.fit_segment(segment, config, np.random.default_rng([SEED, i]), i).mixture))
+    paths = {"model": root / "line.json", "uncalibrated": root / "uncalibrated.json"}
+    save_model(paths["model"], replace(result.model, calibration=calibration))
+    save_model(paths["uncalibrated"], result.model)
+    for i, variant in enumerate(VARIANTS):
+        paths[f"log{i}"] = root / f"{i}-{variant}.mcap"
+        demo = scenarios.synthesise(rng=rng, variant=variant, rate=100.0)
+        mcap_io.write_demonstration(paths[f"log{i}"], demo)
+    held_out = scenarios.synthesise(rng=rng, rate=100.0)
+    paths["no_cup"] = root / "no-cup.mcap"
+    mcap_io.write_demonstration(paths["no_cup"], Demonstration(
+        times=held_out.times, positions=held_out.positions,
+        fiducials={name: track for name, track in held_out.fiducials.items() if name != "ink_cup"}))
+    paths["flat"] = root / "flat.mcap"
+    mcap_io.write_demonstration(paths["flat"], Demonstration(
+        times=held_out.times, positions=held_out.positions[:, :2],
+        fiducials={name: FiducialTrack.fixed(track.initial[:2])
+                   for name, track in held_out.fiducials.items()},
+        metadata={"n_dims": 2}))
+    paths["garbage"] = root / "garbage.mcap"
+    paths["garbage"].write_bytes(b"not an mcap file at all")
+    paths["not_a_model"] = root / "not-a-model.json"
+    paths["not_a_model"].write_text("{}")
+    paths["models"] = root / "models"
+    paths["models"].mkdir()
+    for name in ("a.json", "b.json"):
+        (paths["models"] / name).write_bytes(paths["model"].read_bytes())
+    paths["empty"] = root / "empty"
+    paths["empty"].mkdir()
+    return paths
+
+
+def run(*args: object) -> object:
+    return CliRunner().invoke(cli, ["recognise", *map(str, args)], env=WIDE)
+
+
+def logs(files: dict[str, Path], *indices: int) -> list[Path]:
+    return [files[f"log{i}"] for i in indices]
+
+
+def error_lines(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if line.startswith("ripcli: error:")]
+
+
+def test_correct_logs_are_recognised_exit_0(files) -> None:
+    result = run(*logs(files, 0, 1), "--model", files["model"])
+    assert result.exit_code == 0, result.output
+    rows = [line for line in result.stdout.splitlines() if ".mcap" in line]
+    assert len(rows) == 2 and all("recognised" in row and "line-drawing" in row for row in rows)
+    assert result.stderr == ""
+
+
+def test_wrong_logs_exit_3_with_the_reason_in_the_table(files) -> None:
+    result = run(*logs(files, 0, 2, 3, 4), "--model", files["model"])
+    assert result.exit_code == 3
+    rows = {Path(line.split()[1]).name: line for line in result.stdout.splitlines() if ".mcap" in line}
+    assert "recognised" in rows["0-correct.mcap"]
+    assert "unknown" in rows["2-skip-dip.mcap"] and "missed RIP" in rows["2-skip-dip.mcap"]
+    assert "ink_cup" in rows["2-skip-dip.mcap"]
+    assert "missed RIP" in rows["3-line-elsewhere.mcap"] and "(paper)" in rows["3-line-elsewhere.mcap"]
+    assert "steps out of order" in rows["4-reversed.mcap"]
+
+
+def test_json_has_every_pair_and_a_decision_per_log(files) -> None:
+    result = run(*logs(files, 0, 1, 2, 3, 4), "--model", files["model"], "--json")
+    assert result.exit_code == 3
+    document = json.loads(result.stdout)
+    assert [r["log"] for r in document["results"]] == [str(p) for p in logs(files, 0, 1, 2, 3, 4)]
+    for entry in document["results"]:
+        assert {"log", "model", "log_likelihood", "threshold", "recognised", "diagnosis", "rips",
+                "segments"} <= set(entry)
+        assert entry["recognised"] == (entry["log_likelihood"] >= entry["threshold"])
+    assert [d["recognised"] for d in document["decisions"]] == [v == "correct" for v in VARIANTS]
+    assert [d["label"] for d in document["decisions"]] == ["line-drawing"] * 2 + ["unknown"] * 3
+    assert document["decisions"][2]["reason"].startswith("no model clears its threshold; closest")
+    assert document["errors"] == [] and document["exit_code"] == 3
+    skip = document["results"][2]
+    assert max(rip["spreads"] for rip in skip["rips"]) > recognition.MISSED_SPREADS
+    calibration = load_model(files["model"]).calibration
+    assert document["models"][0]["threshold"] == pytest.approx(recognition.default_threshold(calibration))
+    assert document["models"][0]["threshold_source"] == "calibration"
+
+
+def test_jobs_2_gives_the_same_output_as_jobs_1(files) -> None:
+    args = [*logs(files, 4, 0, 2, 1, 3), "--model", files["models"], "--json"]
+    one, two = run(*args, "--jobs", "1"), run(*args, "--jobs", "2")
+    assert one.exit_code == two.exit_code == 3
+    assert one.stdout == two.stdout
+    document = json.loads(two.stdout)
+    assert [d["log"] for d in document["decisions"]] == [str(p) for p in logs(files, 4, 0, 2, 1, 3)]
+    table_one, table_two = run(*args[:-1], "--jobs", "1"), run(*args[:-1], "--jobs", "2")
+    assert table_one.stdout == table_two.stdout
+
+
+def test_a_directory_of_models_is_expanded_in_name_order(files) -> None:
+    result = run(files["log0"], "--model", files["models"], "--json")
+    assert result.exit_code == 0
+    document = json.loads(result.stdout)
+    assert [m["model"] for m in document["models"]] == [str(files["models"] / "a.json"),
+                                                       str(files["models"] / "b.json")]
+    assert len(document["results"]) == 2 and len(document["decisions"]) == 1
+
+
+def test_empty_model_directory_is_one_line_exit_1(files) -> None:
+    result = run(files["log0"], "--model", files["empty"])
+    assert result.exit_code == 1
+    assert error_lines(result.stderr) == [f"ripcli: error: {files['empty']}: no model files (*.json) in this "
+                                          "directory (give model files, or a directory that has some)."]
+    assert "Traceback" not in result.output
+
+
+def test_invalid_model_is_one_line_exit_1(files) -> None:
+    result = run(files["log0"], "--model", files["not_a_model"])
+    assert result.exit_code == 1
+    lines = error_lines(result.stderr)
+    assert len(lines) == 1 and "not-a-model.json: not a ripcli model" in lines[0]
+    assert "Traceback" not in result.output
+
+
+def test_model_without_calibration_needs_a_threshold(files) -> None:
+    refused = run(files["log0"], "--model", files["uncalibrated"])
+    assert refused.exit_code == 1
+    assert "has no calibration" in refused.stderr and "--threshold" in refused.stderr
+    accepted = run(files["log0"], "--model", files["uncalibrated"], "--threshold", "-1000", "--json")
+    assert accepted.exit_code == 0
+    assert json.loads(accepted.stdout)["models"][0]["threshold_source"] == "--threshold"
+
+
+def test_missing_fiducial_is_reported_for_that_pair_and_the_rest_is_scored(files) -> None:
+    result = run(files["no_cup"], files["log0"], "--model", files["model"], "--json")
+    assert result.exit_code == 1
+    lines = error_lines(result.stderr)
+    assert len(lines) == 1 and str(files["no_cup"]) in lines[0]
+    assert "lacks fiducial(s) ink_cup" in lines[0]
+    document = json.loads(result.stdout)
+    assert [r["log"] for r in document["results"]] == [str(files["log0"])]
+    assert document["decisions"][1]["recognised"] and document["decisions"][0]["label"] == "error"
+    assert document["errors"][0]["model"] == str(files["model"]) and document["exit_code"] == 1
+
+
+def test_log_of_other_dimensions_and_unreadable_log_are_errors(files) -> None:
+    result = run(files["flat"], files["garbage"], files["log0"], "--model", files["model"])
+    assert result.exit_code == 1
+    lines = error_lines(result.stderr)
+    assert len(lines) == 2
+    assert "log is 2-D but model 'line-drawing' is 3-D" in lines[0]
+    assert str(files["garbage"]) in lines[1]
+    rows = [line for line in result.stdout.splitlines() if ".mcap" in line]
+    assert len(rows) == 3 and "recognised" in rows[2]
+    assert "Traceback" not in result.output
+
+
+def test_threshold_overrides_every_model(files) -> None:
+    assert run(*logs(files, 0, 1), "--model", files["model"], "--threshold", "1e9").exit_code == 3
+    assert run(*logs(files, 2, 3), "--model", files["model"], "--threshold", "-1e9").exit_code == 0
+
+
+@pytest.mark.parametrize("args", [["LOG"], ["--model", "MODEL"], ["LOG", "--model", "MODEL", "--jobs", "0"]])
+def test_usage_errors_exit_2(files, args: list[str]) -> None:
+    replaced = [{"LOG": str(files["log0"]), "MODEL": str(files["model"])}.get(a, a) for a in args]
+    assert run(*replaced).exit_code == 2
+
+
+def test_help_documents_the_exit_codes() -> None:
+    result = run("--help")
+    assert result.exit_code == 0
+    for text in ("Exit codes:", "0  every log is recognised by some model", "1  error",
+                 "2  usage error", "3  at least one log is recognised by no model", "--jobs", "--threshold"):
+        assert text in result.stdout
+
+
+def test_installed_command_runs_in_a_subprocess(files) -> None:
+    process = subprocess.run([sys.executable, "-m", "ripcli", "recognise", str(files["log2"]), "--model",
+                              str(files["model"]), "--json"], capture_output=True, text=True, timeout=120)
+    assert process.returncode == 3, process.stderr
+    assert json.loads(process.stdout)["decisions"][0]["label"] == "unknown"
+    assert process.stderr == ""
