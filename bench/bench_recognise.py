@@ -39,7 +39,7 @@ def refit_with(config: pipeline.CharacteriseConfig, seed: int):
 
 def build_models(directory: Path, n_distinct: int, n_models: int) -> list[Path]:
     """``n_models`` calibrated model files, cycling through ``n_distinct`` characterisations."""
-    config = pipeline.CharacteriseConfig(iterations=20)
+    config = pipeline.CharacteriseConfig(iterations=20, calibrate=False)
     distinct = []
     for seed in range(n_distinct):
         rng = np.random.default_rng([7, seed])

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 from numpy.typing import NDArray
+from scipy.spatial.distance import cdist
 from scipy.stats import rankdata
 
 from ripcli.demonstration import Demonstration, FiducialTrack
@@ -119,57 +120,78 @@ def resample_arclength(path: FloatArray, n: int) -> FloatArray:
 
 def pairwise_distances(a: FloatArray, b: FloatArray) -> FloatArray:
     """Euclidean distances between rows, shape (..., n, m) for a (..., n, d) and b (..., m, d)."""
+    stack, batch = _distance_stack(a, b)
+    return np.moveaxis(stack, -1, 0).reshape(*batch, *stack.shape[:2])
+
+
+def _distance_stack(a: FloatArray, b: FloatArray) -> tuple[FloatArray, tuple[int, ...]]:
+    """Distances as (n, m, B) with the broadcast batch flattened last, and the batch shape."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    return np.sqrt(np.maximum(((a[..., :, None, :] - b[..., None, :, :]) ** 2).sum(axis=-1), 0.0))
+    batch = np.broadcast_shapes(a.shape[:-2], b.shape[:-2])
+    (n, d), m = a.shape[-2:], b.shape[-2]
+    if a.ndim == 2:  # one path against many: a single cdist call
+        flat_b = np.broadcast_to(b, (*batch, m, d)).reshape(-1, d)
+        stack = cdist(a, flat_b).reshape(n, -1, m).transpose(0, 2, 1)
+    else:
+        a = np.broadcast_to(a, (*batch, n, d)).reshape(-1, n, d)
+        b = np.broadcast_to(b, (*batch, m, d)).reshape(-1, m, d)
+        stack = np.stack([cdist(x, y) for x, y in zip(a, b, strict=True)], axis=-1)
+    return np.ascontiguousarray(stack), batch
 
 
-def _anti_diagonals(cost: FloatArray, frechet: bool) -> tuple[FloatArray, NDArray[np.int64]]:
-    """The DTW (sum) or Frechet (max) recursion over cost (..., n, m): value and path length at (n-1, m-1).
+def _anti_diagonals(a: FloatArray, b: FloatArray, frechet: bool, count: bool = True
+                    ) -> tuple[FloatArray, NDArray[np.int64] | None]:
+    """The DTW (sum) or Frechet (max) recursion over the point distances: value and pair count at the end.
 
-    D[i, j] = cost[i, j] (+ or max) min(D[i-1, j-1], D[i-1, j], D[i, j-1]); D[0, 0] = cost[0, 0].
-    Diagonal k holds the cells i + j = k, indexed by i; out-of-range cells are +inf. Ties choose
-    the diagonal step, then (i-1, j), then (i, j-1), so the pair count is that of a fixed optimum.
+    D[i, j] = c[i, j] (+ or max) min(D[i-1, j-1], D[i-1, j], D[i, j-1]); D[0, 0] = c[0, 0], with
+    c[i, j] = |a_i - b_j|. Diagonal k holds the cells i + j = k at row i + 1 (row 0 and cells off
+    the matrix are +inf, so the three predecessors are plain slices); the batch runs along the last
+    axis, contiguous. Ties choose the diagonal step, then (i-1, j), then (i, j-1), so the pair count
+    (``count``) is that of one fixed optimal path.
     """
-    cost = np.asarray(cost, dtype=np.float64)
-    *batch, n, m = cost.shape
-    rows = np.arange(n)
-    shape = (*batch, n)
+    flat, batch = _distance_stack(a, b)
+    n, m = flat.shape[:2]
+    shape = (n + 1, flat.shape[-1])
     previous, before = np.full(shape, np.inf), np.full(shape, np.inf)
-    length_prev, length_before = np.zeros(shape, np.int64), np.zeros(shape, np.int64)
+    steps_prev, steps_before = np.zeros(shape, np.int64), np.zeros(shape, np.int64)
     for k in range(n + m - 1):
-        cols = k - rows
-        valid = (cols >= 0) & (cols < m)
-        here = np.full(shape, np.inf)
-        here[..., valid] = cost[..., rows[valid], cols[valid]]
+        lo, hi = max(0, k - m + 1), min(n - 1, k)
+        rows = np.arange(lo, hi + 1)
+        here = flat[rows, k - rows]
+        current = np.full(shape, np.inf)
+        steps = np.zeros(shape, np.int64) if count else steps_prev
         if k == 0:
-            current, length = here, np.ones(shape, np.int64)
+            current[1], steps[1] = here[0], 1
         else:
-            inf = np.full((*batch, 1), np.inf)
-            zero = np.zeros((*batch, 1), np.int64)
-            options = np.stack([np.concatenate([inf, before[..., :-1]], axis=-1),     # (i-1, j-1)
-                                np.concatenate([inf, previous[..., :-1]], axis=-1),   # (i-1, j)
-                                previous])                                            # (i, j-1)
-            lengths = np.stack([np.concatenate([zero, length_before[..., :-1]], axis=-1),
-                                np.concatenate([zero, length_prev[..., :-1]], axis=-1),
-                                length_prev])
-            choice = np.argmin(options, axis=0)
-            best = np.take_along_axis(options, choice[None], axis=0)[0]
-            current = np.maximum(here, best) if frechet else here + best
-            length = np.take_along_axis(lengths, choice[None], axis=0)[0] + 1
-            current[..., ~valid] = np.inf
+            diag, up, left = before[lo:hi + 1], previous[lo:hi + 1], previous[lo + 1:hi + 2]
+            best = np.minimum(np.minimum(diag, up), left)
+            current[lo + 1:hi + 2] = np.maximum(here, best) if frechet else here + best
+            if count:
+                take_diag = diag <= np.minimum(up, left)
+                take_up = ~take_diag & (up <= left)
+                steps[lo + 1:hi + 2] = 1 + np.where(
+                    take_diag, steps_before[lo:hi + 1],
+                    np.where(take_up, steps_prev[lo:hi + 1], steps_prev[lo + 1:hi + 2]))
         before, previous = previous, current
-        length_before, length_prev = length_prev, length
-    return previous[..., n - 1], length_prev[..., n - 1]
+        steps_before, steps_prev = steps_prev, steps
+    value = previous[n].reshape(batch)
+    return value, (steps_prev[n].reshape(batch) if count else None)
 
 
 def discrete_frechet(a: FloatArray, b: FloatArray) -> FloatArray:
     """Discrete Frechet distance between paths a (..., n, d) and b (..., m, d), in their units."""
-    return _anti_diagonals(pairwise_distances(a, b), frechet=True)[0]
+    return _anti_diagonals(a, b, frechet=True, count=False)[0]
 
 
 def dtw(a: FloatArray, b: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
     """DTW of paths a (..., n, d) and b (..., m, d): least total Euclidean cost and its pair count."""
-    return _anti_diagonals(pairwise_distances(a, b), frechet=False)
+    total, pairs = _anti_diagonals(a, b, frechet=False)
+    return total, pairs
+
+
+def dtw_total(a: FloatArray, b: FloatArray) -> FloatArray:
+    """The least total DTW cost alone (no pair count: faster, for nearest-neighbour search)."""
+    return _anti_diagonals(a, b, frechet=False, count=False)[0]
 
 
 def dtw_mean(a: FloatArray, b: FloatArray) -> FloatArray:

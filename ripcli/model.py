@@ -19,6 +19,7 @@ from ripcli.gmm import GaussianMixture
 
 DISPLACEMENT = "displacement"  # eq. 2: x_rip = x_fid + x_a
 PAIR = "pair"                  # eq. 1: x_rip = (x_ref1 - x_ref2)(1 + K) + x_ref2 (+ an offset off the line)
+PAUSE_SPEED = 0.01             # m/s: below this mean speed at a RIP the demonstrations rest there
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,6 +35,7 @@ class ModelRip:
     spread : float                  m, sqrt of eq. 5's variance over the demonstrations
     normalised_time : float         mean of T_k / duration_k (section 2.1.2)
     time_spread : float             std of T_k / duration_k
+    speed : float or None           m/s, mean speed of the demonstrations at the RIP (None: unknown)
     """
 
     kind: str
@@ -43,6 +45,7 @@ class ModelRip:
     spread: float
     normalised_time: float
     time_spread: float = 0.0
+    speed: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
@@ -54,6 +57,11 @@ class ModelRip:
             raise ValueError(f"a {self.kind} RIP names {expected} fiducial(s), got {len(self.fiducials)}.")
         if (self.K is None) != (self.kind == DISPLACEMENT):
             raise ValueError(f"K is required for a pair RIP and absent for a displacement RIP ({self.kind}).")
+
+    @property
+    def pauses(self) -> bool:
+        """The demonstrations rest at this RIP (a dwell): reproduction brings the path to rest there."""
+        return self.speed is not None and self.speed < PAUSE_SPEED
 
     @property
     def label(self) -> str:

@@ -33,7 +33,7 @@ MAX_CALIBRATION = 10_000           # training demonstrations
 
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
              "calibration", "provenance", "digest"}
-_RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread"}
+_RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances"}
 
@@ -67,7 +67,8 @@ def _payload(model: BehaviourModel) -> dict[str, Any]:
 def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
     return {"kind": rip.kind, "fiducials": list(rip.fiducials), "offset": _floats(rip.offset),
             "K": None if rip.K is None else float(rip.K), "spread": float(rip.spread),
-            "normalised_time": float(rip.normalised_time), "time_spread": float(rip.time_spread)}
+            "normalised_time": float(rip.normalised_time), "time_spread": float(rip.time_spread),
+            "speed": None if rip.speed is None else float(rip.speed)}
 
 
 def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
@@ -282,6 +283,8 @@ class _Reader:
             spread=self.number(rip["spread"], f"{where}.spread", nonnegative=True),
             normalised_time=self.number(rip["normalised_time"], f"{where}.normalised_time"),
             time_spread=self.number(rip.get("time_spread", 0.0), f"{where}.time_spread", nonnegative=True),
+            speed=None if rip.get("speed") is None else self.number(rip["speed"], f"{where}.speed",
+                                                                     nonnegative=True),
         )
         try:
             return ModelRip(kind=kind, fiducials=names, **fields)

@@ -29,8 +29,8 @@ class CharacteriseConfig:
     rip_threshold: float = rips.DEFAULT_THRESHOLD_FRACTION  # fraction of the workspace diagonal (spread)
     iterations: int = 45          # outer split/merge iterations (paper: 45)
     em_iterations: int = 500      # EM iterations per outer iteration (paper: 500)
-    samples_per_segment: int = 100  # resampled points per demonstration and segment
-    covariance_floor: float = 1e-2  # step 3's eigenvalue floor, in units of each column's variance
+    samples_per_segment: int = 25   # resampled points per demonstration and segment (see docs/design.md)
+    covariance_floor: float = 0.1   # step 3's eigenvalue floor, in units of each column's variance
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
 
@@ -110,7 +110,7 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     notify(Progress("segment", len(segments), len(segments)))
     model = BehaviourModel(
         name=name, n_dims=demos[0].n_dims, fiducials=tuple(sorted(demos[0].fiducials)),
-        rips=tuple(model_rip(rip) for rip in culled.kept),
+        rips=tuple(model_rip(rip, demos) for rip in culled.kept),
         segments=tuple(segment_model(segment, fit) for segment, fit in zip(segments, fits, strict=True)),
         provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
     )
@@ -150,11 +150,21 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
                        min_eigenvalue=config.covariance_floor)
 
 
-def model_rip(rip: rips.RelationalInterestPoint) -> ModelRip:
-    """The model's copy of a kept RIP: no per-demonstration data."""
+def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:
+    """The model's copy of a kept RIP: no per-demonstration data, but how fast they passed it."""
     return ModelRip(kind=rip.kind, fiducials=tuple(rip.fiducials), offset=rip.offset, K=rip.K,
                     spread=float(rip.spread), normalised_time=float(np.mean(rip.normalised_times)),
-                    time_spread=float(np.std(rip.normalised_times)))
+                    time_spread=float(np.std(rip.normalised_times)),
+                    speed=float(np.mean([speed_at(demo, int(i)) for demo, i in
+                                         zip(demos, rip.sample_indices, strict=True)])))
+
+
+def speed_at(demo: Demonstration, index: int) -> float:
+    """m/s, the demonstration's speed at a sample (central difference over about 50 ms)."""
+    half = np.searchsorted(demo.times, demo.times[index] + 0.025) - index
+    first, last = max(index - max(half, 1), 0), min(index + max(half, 1), demo.n_samples - 1)
+    step = demo.positions[last] - demo.positions[first]
+    return float(np.linalg.norm(step) / (demo.times[last] - demo.times[first]))
 
 
 def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:

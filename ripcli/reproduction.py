@@ -52,7 +52,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PPoly
 from scipy.optimize import brentq, minimize
 from scipy.stats import chi2
 
@@ -84,7 +84,7 @@ class ReproductionConfig:
     threshold_quantile: float = 0.01  # robust: L leaves this fraction of the mixture's own mass below it
     literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
     midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
-    smoothing: float = 1.0            # low-pass kernel std, in steps of T (0: no filter)
+    smoothing: float = 4.0            # low-pass kernel std, in steps of T (0: no filter): ~30 ms, below the stylus bandwidth
     min_radius: float | None = None   # m, least radius of curvature of the path (None: no term)
     clearance: float = 0.01           # m, margin kept from obstacles
     obstacle_weight: float = 1e4      # nats of cost at the obstacle surface (quadratic inside the margin)
@@ -198,7 +198,7 @@ class Reproduction:
 
     times : ndarray of shape (n,)           s, knot times from 0, strictly increasing
     positions : ndarray of shape (n, d)     m, knots in the world (every RIP among them)
-    spline : scipy.interpolate.CubicSpline  the path, C2, clamped (zero velocity at both ends);
+    spline : scipy.interpolate.PPoly  the path: cubic, at rest at both ends and at pausing RIPs;
                                             ``spline.x`` breakpoints (n,), ``spline.c`` (4, n-1, d)
                                             with p(t) = sum_k c[k, i] (t - x[i])^(3-k) on piece i
     segments : tuple of SegmentPath
@@ -212,7 +212,7 @@ class Reproduction:
 
     times: FloatArray
     positions: FloatArray
-    spline: CubicSpline
+    spline: PPoly
     segments: tuple[SegmentPath, ...]
     rip_positions: FloatArray
     rip_times: FloatArray
@@ -246,7 +246,7 @@ class Reproduction:
         return sample_spline(self.spline, self.duration, rate)
 
 
-def sample_spline(spline: CubicSpline, duration: float, rate: float) -> tuple[FloatArray, FloatArray]:
+def sample_spline(spline: PPoly, duration: float, rate: float) -> tuple[FloatArray, FloatArray]:
     """A spline at t = k / rate for k = 0 .. floor(duration * rate), with the last knot appended."""
     if not (rate > 0 and math.isfinite(rate)):
         raise InputError(f"sample rate must be positive, got {rate} Hz (use --rate).")
@@ -781,7 +781,9 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
         # or the single points it moved leave knot-scale kinks in the spline
         speed = np.linalg.norm(np.diff(world, axis=0), axis=1).sum() / (times[-1] - times[0])
         width = max(width, 0.5 * config.min_radius / max(speed, 1e-9))
-    knots = low_pass(times, world, pinned[accepted], width)
+    # obstacle-constrained knots stay put: smoothing them would pull a detour back into the obstacle
+    held = pinned | constrained if field is not None else pinned
+    knots = low_pass(times, world, held[accepted], width)
     return SegmentPath(index=index, start_time=start_time, duration=float(segment.duration_mean),
                        normalisation=normalisation, grid=grid, normalised=normalised,
                        log_densities=log_densities, accepted=accepted, pinned=pinned, constrained=constrained,
@@ -872,9 +874,27 @@ def low_pass(times: FloatArray, positions: FloatArray, fixed: np.ndarray, width:
     return smoothed
 
 
-def fit_spline(times: FloatArray, positions: FloatArray) -> CubicSpline:
-    """The cubic spline of section 2.2.2 / 3.2 through every knot: C2, zero velocity at both ends."""
-    return CubicSpline(times, positions, axis=0, bc_type="clamped")
+def fit_spline(times: FloatArray, positions: FloatArray, stops: Sequence[float] = ()) -> PPoly:
+    """The cubic spline of section 2.2.2 / 3.2 through every knot, at rest at both ends.
+
+    ``stops`` are knot times where the demonstrations paused (RIPs with ModelRip.pauses): there the
+    path comes to rest too (zero velocity on both sides, so still C1), since a PD-driven tip
+    overshoots a milestone the plan sweeps through at speed. Between stops the spline is C2.
+    """
+    cuts = sorted({float(t) for t in stops if times[0] < t < times[-1]})
+    if not cuts:
+        return CubicSpline(times, positions, axis=0, bc_type="clamped")
+    edges = np.searchsorted(times, cuts)
+    pieces = []
+    for first, last in zip([0, *edges], [*edges, len(times) - 1], strict=True):
+        pieces.append(CubicSpline(times[first:last + 1], positions[first:last + 1], axis=0, bc_type="clamped"))
+    breakpoints = np.concatenate([pieces[0].x] + [piece.x[1:] for piece in pieces[1:]])
+    coefficients = np.concatenate([piece.c for piece in pieces], axis=1)
+    return PPoly(coefficients, breakpoints)
+
+
+def _stop_times(model: BehaviourModel, rip_times: FloatArray) -> list[float]:
+    return [float(t) for rip, t in zip(model.rips, rip_times, strict=True) if rip.pauses and np.isfinite(t)]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -956,14 +976,15 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
         paths.append(path)
         start_time += path.duration
     times, positions = _join(paths, model)
-    spline = fit_spline(times, positions)
+    rip_times = _rip_times(model, paths)
+    spline = fit_spline(times, positions, _stop_times(model, rip_times))
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
-                        rip_positions=rip_positions, rip_times=_rip_times(model, paths),
+                        rip_positions=rip_positions, rip_times=rip_times,
                         variant=config.variant, min_clearance=_min_clearance(spline, times[-1], field),
                         config=config)
 
 
-def _min_clearance(spline: CubicSpline, duration: float, field: ObstacleField | None) -> float | None:
+def _min_clearance(spline: PPoly, duration: float, field: ObstacleField | None) -> float | None:
     if field is None:
         return None
     _, samples = sample_spline(spline, duration, 1000.0)
@@ -1004,9 +1025,10 @@ def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
             log_threshold=-math.inf, knot_times=start_time + grid, knots=normalisation.invert(normalised)))
         start_time += float(segment.duration_mean)
     times, positions = _join(paths, model)
-    spline = fit_spline(times, positions)
+    rip_times = _rip_times(model, paths)
+    spline = fit_spline(times, positions, _stop_times(model, rip_times))
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
-                        rip_positions=rip_positions, rip_times=_rip_times(model, paths), variant=GMR,
+                        rip_positions=rip_positions, rip_times=rip_times, variant=GMR,
                         config=config)
 
 

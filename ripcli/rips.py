@@ -10,7 +10,7 @@ one representative per milestone, by a rule that a fast search computes exactly:
 1. Anchored candidates. For every sample t of the anchor demonstration a (default 0), A(t) has
    A_a = t and, for every other k, A_k = the sample i of demonstration k nearest to the anchor sample
    in space-time: minimising ||x_k(i) - x_a(t)||^2 + s^2 (i/(I_k-1) - t/(I_a-1))^2, ties to the lowest
-   index. s (``time_scale``, default 6 sqrt(tau)) separates equally near passes over one place (down
+   index. s (``time_scale``, default 10 sqrt(tau)) separates equally near passes over one place (down
    and up a dip); along a path it moves the choice negligibly. With s = 0, A(t) is the tuple containing
    x_a(t) that minimises sum_k ||x_k(T_k) - x_a(t)||^2. The candidates are the A(t) with
    sigma^2(A(t)) < tau (eq. 5, positions only).
@@ -75,7 +75,7 @@ STAY_RADIUS_FACTOR = 2.0       # a demonstration "stays" while its samples fit a
 SADDLE_RATIO = 4.0             # step 3: a second minimum in a run needs the variance to rise 4-fold
 SADDLE_FLOOR = 0.25            #   (spread doubles) to at least tau/4 (spread sqrt(tau)/2) around it
 MARGIN_FACTOR = 0.1            # step 3: of the tuples within tau/10 of a piece's best, the slowest
-TIME_SCALE_FACTOR = 6.0        # step 1: a whole demonstration's time counts as 6 sqrt(tau) of distance
+TIME_SCALE_FACTOR = 10.0       # step 1: a whole demonstration's time counts as 10 sqrt(tau) of distance
 MAX_SEARCH_SAMPLES = 2000      # extract_rips searches a decimated copy of at most this many samples
 MAX_BRUTE_FORCE_TUPLES = 2_000_000
 _NN_CANDIDATES = 2             # tree neighbours re-ranked exactly per query (ties to lowest index)
@@ -356,7 +356,7 @@ def search_rips(features: Sequence[FloatArray], threshold: float, *, anchor: int
     anchor : the demonstration whose samples seed the candidates (step 1)
     window : same-moment window, fraction of each demonstration's samples (step 2)
     stay_radius : m, box diagonal within which a demonstration stays at one moment (default 2 sqrt(tau))
-    time_scale : m per unit of normalised time in step 1's distance (default 6 sqrt(tau))
+    time_scale : m per unit of normalised time in step 1's distance (default 10 sqrt(tau))
 
     One k-d tree per non-anchor demonstration, queried with all anchor samples at once. Returns the
     representatives in the anchor's sample order.

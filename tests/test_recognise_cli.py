@@ -29,7 +29,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("recognise")
     rng = np.random.default_rng(SEED)
     demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
-    config = pipeline.CharacteriseConfig(iterations=20)
+    config = pipeline.CharacteriseConfig(iterations=20, calibrate=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED), name="line-drawing")

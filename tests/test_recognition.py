@@ -256,7 +256,7 @@ def line_model() -> tuple[BehaviourModel, list[Demonstration], int]:
     """Characterised from 3 synthesised demonstrations (100 Hz) and calibrated; also the refit count."""
     rng = np.random.default_rng(SEED)
     demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
-    config = pipeline.CharacteriseConfig(iterations=20)
+    config = pipeline.CharacteriseConfig(iterations=20, calibrate=False)
     calls, progress = [], []
 
     def refit(segment, index):

@@ -365,8 +365,9 @@ def max_curvature(result: R.Reproduction, low: float, high: float) -> float:
 
 def test_min_radius_reduces_the_max_curvature() -> None:
     model = model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, chain_mixture(corner, DURATION, 10, NOISE)))
-    sharp = R.reproduce(model, SCENE)
-    round_ = R.reproduce(model, SCENE, config=R.ReproductionConfig(min_radius=0.05))
+    # the same light filter on both, so the difference is the min-radius term's own
+    sharp = R.reproduce(model, SCENE, config=R.ReproductionConfig(smoothing=1.0))
+    round_ = R.reproduce(model, SCENE, config=R.ReproductionConfig(smoothing=1.0, min_radius=0.05))
     window = (0.15 * DURATION, 0.75 * DURATION)  # around the corner (t = 0.6 s), away from the pinned ends
     assert max_curvature(round_, *window) < 0.5 * max_curvature(sharp, *window)
     np.testing.assert_allclose(round_.spline(round_.rip_times), round_.rip_positions, atol=1e-12)

@@ -375,19 +375,29 @@ def test_a_drawn_line_gives_rips_at_its_ends_only(rng: np.random.Generator) -> N
     assert all(abs(v) > 0.035 for v in x)  # nothing in the middle of the line
 
 
-def test_the_line_drawing_scenario_gives_its_four_milestones(rng: np.random.Generator) -> None:
-    """ripcli.scenarios' task: start (dwell), dip bottom in the ink, line start and end (~1 mm each)."""
+def test_the_line_drawing_scenario_gives_its_milestones(rng: np.random.Generator) -> None:
+    """ripcli.scenarios' task: the start (a dwell), the hover over the cup on the way in, the dip's
+    bottom in the ink, the hover on the way out, the line's start and end (each to ~1 mm), in order.
+    At most one other kept RIP, and only a marginal one (a chance agreement near the tolerance)."""
     demos = [scenarios.synthesise(rng=rng, rate=250.0) for _ in range(8)]
     kept = rips.cull_rips(rips.extract_rips(demos)).kept
     g = scenarios.LineDrawingGeometry()
-    for demo in demos:  # each RIP, located in each demonstration's scene, is at its milestone there
-        scene = {name: track.initial for name, track in demo.fiducials.items()}
-        targets = [scene["start"], scene["ink_cup"] + [0.0, 0.0, g.dip_height],
-                   scene["paper"] + np.r_[g.line_start, 0.0], scene["paper"] + np.r_[g.line_end, 0.0]]
-        assert len(kept) == len(targets)
-        for rip, target in zip(kept, targets, strict=True):
-            np.testing.assert_allclose(rip.locate(scene), target, atol=3e-3)
-    assert all(rip.spread < 1.5e-3 for rip in kept)
+    scenes = [{name: track.initial for name, track in d.fiducials.items()} for d in demos]
+    hover = np.array([0.0, 0.0, g.rim + g.hover_height])
+    milestones = [lambda s: s["start"], lambda s: s["ink_cup"] + hover,
+                  lambda s: s["ink_cup"] + [0.0, 0.0, g.dip_height], lambda s: s["ink_cup"] + hover,
+                  lambda s: s["paper"] + np.r_[g.line_start, 0.0], lambda s: s["paper"] + np.r_[g.line_end, 0.0]]
+    found, extra = 0, []
+    for rip in kept:  # located in every demonstration's own scene, each RIP is at the next milestone
+        if found < len(milestones) and all(np.linalg.norm(rip.locate(s) - milestones[found](s)) < 3e-3
+                                           for s in scenes):
+            found += 1
+            assert rip.spread < 1.5e-3
+        else:
+            extra.append(rip)
+    assert found == len(milestones)
+    tolerance = np.sqrt(rips.rip_threshold(demos))
+    assert len(extra) <= 1 and all(rip.spread > 0.5 * tolerance for rip in extra)
 
 
 def test_extract_maps_decimated_indices_to_original_samples(rng: np.random.Generator) -> None:

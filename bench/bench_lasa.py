@@ -1,0 +1,354 @@
+"""Benchmark: reproducing the LASA handwriting shapes, ripcli against DMP and GMR in the same run.
+
+Protocol (per shape, leave-one-out over its 7 demonstrations: 30 x 7 = 210 folds):
+
+* ripcli: ``characterise`` on the 6 training demonstrations with fiducials ``start`` and ``goal``
+  (each demonstration's first and last point), defaults throughout (``calibrate=False``: the
+  calibration only serves recognition and leaves the model's mixtures bit-identical), then
+  ``reproduce`` from the held-out start to the held-out goal with the ``robust`` default and the
+  paper's ``literal`` Nelder-Mead; also the GMR mean path of ripcli's own model (``gmr_path``);
+* DMP (movement_primitives): ``imitate`` the time-normalised mean of the 6 demonstrations (each
+  resampled to the same phase grid, duration the mean duration), then ``configure`` the held-out
+  start and goal and run ``open_loop``;
+* GMR (gmr): a K = 8 ``GMM`` fitted (k-means++ init) on the (t, x, y) samples of the 6
+  demonstrations in mm, the conditional mean path E[x, y | t] for t in [0, mean duration], shifted
+  to the held-out start and goal by adding (1 - s) (start' - p(0)) + s (goal' - p(T)), s = t / T --
+  the linear blend of the two end offsets a user would apply.
+
+Every path and the held-out demonstration are resampled to 200 points equally spaced in arc length
+(bench.lasa) and compared by discrete Frechet distance, mean DTW distance per aligned pair, and
+end-point error (last point to the held-out goal), all in mm. A failure is no path (an exception)
+or a non-finite one; a shape "fails" for a method when any of its folds does. Time per fold is the
+wall-clock time of fitting plus producing one path (for ripcli: characterise + reproduce).
+
+Run ``python -m bench.bench_lasa [--quick]``; the grid plot goes to docs/img/lasa-grid.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench import lasa
+from ripcli import pipeline
+from ripcli import reproduction as R
+
+N_POINTS = 200            # arc-length resampling of every compared path
+GMR_COMPONENTS = 8
+PHASE_SAMPLES = 1000      # DMP / GMR time grid (the LASA demonstrations have 1000 samples)
+SAMPLE_RATE = 200.0       # Hz, ripcli's spline sampled for comparison
+QUICK_SHAPES = 6
+QUICK_FOLDS = (0, 3)
+RIPCLI = ("ripcli robust", "ripcli literal", "ripcli gmr_path")
+PEERS = ("DMP", "GMR")
+METHODS = RIPCLI + PEERS
+IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
+
+
+@dataclass
+class Outcome:
+    """One method on one fold (metrics in mm, NaN when it failed)."""
+
+    shape: str
+    fold: int
+    method: str
+    frechet: float = float("nan")
+    dtw: float = float("nan")
+    endpoint: float = float("nan")
+    seconds: float = float("nan")
+    error: str = ""
+    warnings: list[str] = field(default_factory=list)
+    path: np.ndarray | None = None  # mm, the compared path before resampling
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.error)
+
+
+# ------------------------------------------------------------------------------------------- peers
+
+def phase_mean(demos: list[lasa.LasaDemo]) -> tuple[np.ndarray, np.ndarray]:
+    """The time-normalised mean of the demonstrations: times (PHASE_SAMPLES,) s and positions mm."""
+    phase = np.linspace(0.0, 1.0, PHASE_SAMPLES)
+    stack = [np.column_stack([np.interp(phase * d.times[-1], d.times, d.positions[:, j]) for j in range(2)])
+             for d in demos]
+    duration = float(np.mean([d.times[-1] for d in demos]))
+    return phase * duration, np.mean(stack, axis=0)
+
+
+def dmp_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarray, seed: int) -> np.ndarray:
+    from movement_primitives.dmp import DMP
+
+    times, mean = phase_mean(train)
+    dmp = DMP(n_dims=2, execution_time=float(times[-1]), dt=float(times[1] - times[0]))
+    dmp.imitate(times, mean)
+    dmp.configure(start_y=start, goal_y=goal)
+    return dmp.open_loop()[1]
+
+
+def gmr_peer_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarray, seed: int) -> np.ndarray:
+    from gmr import GMM
+
+    samples = np.vstack([np.column_stack([d.times, d.positions]) for d in train])
+    gmm = GMM(n_components=GMR_COMPONENTS, random_state=seed).from_samples(samples, init_params="kmeans++")
+    duration = float(np.mean([d.times[-1] for d in train]))
+    times = np.linspace(0.0, duration, PHASE_SAMPLES)
+    mean = gmm.predict(np.array([0]), times[:, None])
+    s = (times / duration)[:, None]
+    return mean + (1.0 - s) * (start - mean[0]) + s * (goal - mean[-1])
+
+
+PEER_PATHS: dict[str, Callable[..., np.ndarray]] = {"DMP": dmp_path, "GMR": gmr_peer_path}
+
+
+# ----------------------------------------------------------------------------------------- a fold
+
+def measure(outcome: Outcome, path: np.ndarray, held: lasa.LasaDemo) -> Outcome:
+    """Fill in the metrics of a path (mm) against the held-out demonstration, or mark it failed."""
+    path = np.asarray(path, dtype=np.float64)
+    if path.ndim != 2 or len(path) < 2 or not np.all(np.isfinite(path)):
+        outcome.error = f"non-finite or empty path (shape {path.shape})"
+        return outcome
+    ours = lasa.resample_arclength(path, N_POINTS)
+    theirs = lasa.resample_arclength(held.positions, N_POINTS)
+    outcome.frechet = float(lasa.discrete_frechet(ours, theirs))
+    outcome.dtw = float(lasa.dtw_mean(ours, theirs))
+    outcome.endpoint = float(np.linalg.norm(path[-1] - held.positions[-1]))
+    outcome.path = path
+    return outcome
+
+
+def one_line(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+
+
+def run_fold(demos: list[lasa.LasaDemo], fold: int, seed: int) -> tuple[list[Outcome], dict[str, Any]]:
+    """Every method on one leave-one-out fold; also what characterise found (RIPs, segments)."""
+    held = demos[fold]
+    train = [d for k, d in enumerate(demos) if k != fold]
+    shape = held.shape
+    outcomes = []
+    scene = {"start": held.positions[0] * lasa.MM, "goal": held.positions[-1] * lasa.MM}
+    info: dict[str, Any] = {"rips": None, "segments": None, "error": ""}
+    started = time.perf_counter()
+    model = None
+    try:
+        config = pipeline.CharacteriseConfig(calibrate=False)
+        model = pipeline.characterise([lasa.to_demonstration(d) for d in train], config,
+                                      rng=np.random.default_rng(seed), name=shape).model
+        info["rips"] = [rip.label for rip in model.rips]
+        info["segments"] = len(model.segments)
+    except Exception as exc:  # noqa: BLE001 - a characterise failure is a result to report
+        info["error"] = one_line(exc)
+    characterise_seconds = time.perf_counter() - started
+    for method in RIPCLI:
+        outcome = Outcome(shape, fold, method)
+        if model is None:
+            outcome.error = f"characterise: {info['error']}"
+            outcomes.append(outcome)
+            continue
+        started = time.perf_counter()
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                if method == "ripcli gmr_path":
+                    result = R.gmr_path(model, scene)
+                else:
+                    variant = method.split()[1]
+                    result = R.reproduce(model, scene, config=R.ReproductionConfig(variant=variant))
+            _, path = result.sample(SAMPLE_RATE)
+            outcome.seconds = characterise_seconds + time.perf_counter() - started
+            outcome.warnings = sorted({one_line(w.message) for w in caught})
+            measure(outcome, path / lasa.MM, held)
+        except Exception as exc:  # noqa: BLE001 - a failed reproduction is a result to report
+            outcome.error = one_line(exc)
+        outcomes.append(outcome)
+    for method in PEERS:
+        outcome = Outcome(shape, fold, method)
+        started = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                path = PEER_PATHS[method](train, held.positions[0], held.positions[-1], seed)
+            outcome.seconds = time.perf_counter() - started
+            measure(outcome, path, held)
+        except Exception as exc:  # noqa: BLE001
+            outcome.error = one_line(exc)
+        outcomes.append(outcome)
+    return outcomes, info
+
+
+# ------------------------------------------------------------------------------------------ tables
+
+def _stats(values: list[float]) -> tuple[float, float, float]:
+    values = [v for v in values if np.isfinite(v)]
+    if not values:
+        return float("nan"), float("nan"), float("nan")
+    return statistics.median(values), statistics.fmean(values), max(values)
+
+
+def summarise(outcomes: list[Outcome]) -> dict[str, dict[str, Any]]:
+    summary = {}
+    for method in METHODS:
+        mine = [o for o in outcomes if o.method == method]
+        summary[method] = {
+            "folds": len(mine),
+            "failed_folds": sum(o.failed for o in mine),
+            "failed_shapes": sorted({o.shape for o in mine if o.failed}),
+            "frechet": _stats([o.frechet for o in mine]),
+            "dtw": _stats([o.dtw for o in mine]),
+            "endpoint": _stats([o.endpoint for o in mine]),
+            "seconds": statistics.median([o.seconds for o in mine if np.isfinite(o.seconds)] or [float("nan")]),
+        }
+    return summary
+
+
+def method_table(summary: dict[str, dict[str, Any]], n_shapes: int) -> list[str]:
+    out = ["| method | failed folds | failed shapes | Frechet mm median / mean / max | "
+           "DTW mm median / mean / max | end-point mm median / mean / max | s per fold (median) |",
+           "|---|---|---|---|---|---|---|"]
+    for method, s in summary.items():
+        cells = [" / ".join(f"{v:.2f}" for v in s[key]) for key in ("frechet", "dtw", "endpoint")]
+        out.append(f"| {method} | {s['failed_folds']}/{s['folds']} | {len(s['failed_shapes'])}/{n_shapes} | "
+                   f"{' | '.join(cells)} | {s['seconds']:.3f} |")
+    return out
+
+
+def shape_table(outcomes: list[Outcome], shapes: list[str], infos: dict[str, list[dict]]) -> list[str]:
+    out = ["| shape | RIPs kept (fold 0) | " + " | ".join(METHODS) + " |",
+           "|---|---|" + "---|" * len(METHODS)]
+    for shape in shapes:
+        cells = []
+        for method in METHODS:
+            mine = [o for o in outcomes if o.shape == shape and o.method == method]
+            good = [o.frechet for o in mine if not o.failed]
+            failed = sum(o.failed for o in mine)
+            cell = f"{statistics.median(good):.2f}" if good else "-"
+            cells.append(cell + (f" ({failed} failed)" if failed else ""))
+        first = infos[shape][0]
+        rips = ", ".join(first["rips"]) if first["rips"] is not None else "characterise failed"
+        out.append(f"| {shape} | {rips} | " + " | ".join(cells) + " |")
+    return out
+
+
+def failure_lines(outcomes: list[Outcome], infos: dict[str, list[dict]]) -> list[str]:
+    """Distinct failure and warning messages per method, with the shapes and folds they hit."""
+    seen: dict[tuple[str, str], list[str]] = {}
+    for o in outcomes:
+        for message in ([o.error] if o.failed else []) + [f"warning: {w}" for w in o.warnings]:
+            seen.setdefault((o.method, message), []).append(f"{o.shape}/{o.fold}")
+    if not seen:
+        return ["No failures and no warnings."]
+    out = ["| method | message | shape/fold |", "|---|---|---|"]
+    for (method, message), where in sorted(seen.items()):
+        listing = ", ".join(where[:8]) + (f" and {len(where) - 8} more" if len(where) > 8 else "")
+        out.append(f"| {method} | {message.replace('|', '/')} | {listing} |")
+    return out
+
+
+def grid_plot(shapes: list[str], data: dict[str, list[lasa.LasaDemo]], outcomes: list[Outcome],
+              path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = 6
+    rows = int(np.ceil(len(shapes) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
+    for ax in axes.ravel()[len(shapes):]:
+        ax.axis("off")
+    for ax, shape in zip(axes.ravel(), shapes, strict=False):
+        for demo in data[shape]:
+            ax.plot(demo.positions[:, 0], demo.positions[:, 1], color="0.7", lw=1.0)
+        for method, style in (("DMP", dict(color="tab:green", lw=0.7, ls="--")),
+                              ("GMR", dict(color="tab:blue", lw=0.7, ls=":")),
+                              ("ripcli robust", dict(color="tab:red", lw=0.9))):
+            for o in outcomes:
+                if o.shape == shape and o.method == method and o.path is not None:
+                    ax.plot(o.path[:, 0], o.path[:, 1], **style)
+        ax.plot(0.0, 0.0, "k.", ms=4)
+        ax.set_title(shape, fontsize=8)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle("LASA leave-one-out: demonstrations (grey), ripcli robust (red), DMP (green --), "
+                 "GMR (blue :)", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------- the run
+
+def run(quick: bool = False) -> dict[str, Any]:
+    started = time.perf_counter()
+    folder = lasa.data_folder()
+    names = lasa.shape_names(folder)
+    shapes = names[:: len(names) // QUICK_SHAPES][:QUICK_SHAPES] if quick else names
+    folds = QUICK_FOLDS if quick else tuple(range(7))
+    data = {shape: lasa.load_shape(shape, folder) for shape in shapes}
+    outcomes: list[Outcome] = []
+    infos: dict[str, list[dict]] = {}
+    for s, shape in enumerate(shapes):
+        for fold in folds:
+            fold_outcomes, info = run_fold(data[shape], fold, seed=1000 * names.index(shape) + fold)
+            outcomes += fold_outcomes
+            infos.setdefault(shape, []).append(info)
+    summary = summarise(outcomes)
+    robust, literal = summary["ripcli robust"], summary["ripcli literal"]
+    best_peer = min(PEERS, key=lambda m: summary[m]["frechet"][0])
+    ratio = robust["frechet"][0] / summary[best_peer]["frechet"][0]
+    characterise_errors = sum(bool(i["error"]) for infos_ in infos.values() for i in infos_)
+    image = IMG / ("lasa-grid-quick.png" if quick else "lasa-grid.png")
+    grid_plot(shapes, data, outcomes, image)
+    n = len(shapes)
+    fewer = len(robust["failed_shapes"]) < len(literal["failed_shapes"])
+    md = [f"{n} shapes x {len(folds)} leave-one-out folds ({len(shapes) * len(folds)} folds); every path "
+          f"and the held-out demonstration resampled to {N_POINTS} points by arc length; metrics in mm over "
+          f"the folds that gave a path. Best peer by median Frechet: **{best_peer}**; ripcli robust / "
+          f"{best_peer} median Frechet = **{ratio:.2f}**. ripcli's characterise failed on "
+          f"{characterise_errors} fold(s).", "",
+          *method_table(summary, n), "",
+          "Per shape: median Frechet distance (mm) over the folds, and the RIPs ripcli kept on fold 0:", "",
+          *shape_table(outcomes, shapes, infos), "",
+          "Failures and warnings:", "", *failure_lines(outcomes, infos), "",
+          f"![LASA grid](img/{image.name})", ""]
+    return {
+        "title": "LASA handwriting: reproduction (leave-one-out)",
+        "goal": (f"ripcli robust's median Frechet below the best peer's (DMP, GMR), and the robust variant "
+                 f"failing on fewer shapes than the literal one"),
+        "met": bool(ratio < 1.0 and fewer),
+        "markdown": "\n".join(md),
+        "folds": len(shapes) * len(folds),
+        "frechet_ratio_robust_to_best_peer": ratio,
+        "best_peer": best_peer,
+        "robust_median_frechet_mm": robust["frechet"][0],
+        "literal_median_frechet_mm": literal["frechet"][0],
+        "robust_failed_shapes": len(robust["failed_shapes"]),
+        "literal_failed_shapes": len(literal["failed_shapes"]),
+        "characterise_errors": characterise_errors,
+        "seconds": time.perf_counter() - started,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="6 shapes x 2 folds")
+    args = parser.parse_args()
+    result = run(quick=args.quick)
+    print(result["markdown"])
+    print({k: v for k, v in result.items() if k != "markdown"})
+
+
+if __name__ == "__main__":
+    main()
