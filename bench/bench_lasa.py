@@ -10,8 +10,10 @@ Protocol (per shape, leave-one-out over its 7 demonstrations: 30 x 7 = 210 folds
 * DMP (movement_primitives): ``imitate`` the time-normalised mean of the 6 demonstrations (each
   resampled to the same phase grid, duration the mean duration), then ``configure`` the held-out
   start and goal and run ``open_loop``;
-* GMR (gmr): a K = 8 ``GMM`` fitted (k-means++ init) on the (t, x, y) samples of the 6
-  demonstrations in mm, the conditional mean path E[x, y | t] for t in [0, mean duration], shifted
+* GMR (gmr): a K = 8 Gaussian mixture over the (t, x, y) samples of the 6 demonstrations in mm,
+  fitted by scikit-learn's ``GaussianMixture`` (full covariances, k-means init; gmr's own
+  ``from_samples`` EM takes 13-16 s per fold on these 6000 samples), handed to ``gmr.GMM`` for the
+  regression: the conditional mean path E[x, y | t] for t in [0, mean duration], shifted
   to the held-out start and goal by adding (1 - s) (start' - p(0)) + s (goal' - p(T)), s = t / T --
   the linear blend of the two end offsets a user would apply.
 
@@ -19,7 +21,8 @@ Every path and the held-out demonstration are resampled to 200 points equally sp
 (bench.lasa) and compared by discrete Frechet distance, mean DTW distance per aligned pair, and
 end-point error (last point to the held-out goal), all in mm. A failure is no path (an exception)
 or a non-finite one; a shape "fails" for a method when any of its folds does. Time per fold is the
-wall-clock time of fitting plus producing one path (for ripcli: characterise + reproduce).
+wall-clock time of fitting plus producing one path (for ripcli: characterise + reproduce), with
+BLAS and OpenMP limited to one thread for every method.
 
 Run ``python -m bench.bench_lasa [--quick]``; the grid plot goes to docs/img/lasa-grid.png.
 """
@@ -96,9 +99,13 @@ def dmp_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarray, se
 
 def gmr_peer_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarray, seed: int) -> np.ndarray:
     from gmr import GMM
+    from sklearn.mixture import GaussianMixture
 
     samples = np.vstack([np.column_stack([d.times, d.positions]) for d in train])
-    gmm = GMM(n_components=GMR_COMPONENTS, random_state=seed).from_samples(samples, init_params="kmeans++")
+    fit = GaussianMixture(n_components=GMR_COMPONENTS, covariance_type="full",
+                          random_state=seed).fit(samples)
+    gmm = GMM(n_components=GMR_COMPONENTS, priors=fit.weights_, means=fit.means_,
+              covariances=fit.covariances_)
     duration = float(np.mean([d.times[-1] for d in train]))
     times = np.linspace(0.0, duration, PHASE_SAMPLES)
     mean = gmm.predict(np.array([0]), times[:, None])
@@ -206,7 +213,8 @@ def summarise(outcomes: list[Outcome]) -> dict[str, dict[str, Any]]:
             "frechet": _stats([o.frechet for o in mine]),
             "dtw": _stats([o.dtw for o in mine]),
             "endpoint": _stats([o.endpoint for o in mine]),
-            "seconds": statistics.median([o.seconds for o in mine if np.isfinite(o.seconds)] or [float("nan")]),
+            "seconds": statistics.median([o.seconds for o in mine if np.isfinite(o.seconds)]
+                                         or [float("nan")]),
         }
     return summary
 
@@ -291,6 +299,13 @@ def grid_plot(shapes: list[str], data: dict[str, list[lasa.LasaDemo]], outcomes:
 # ----------------------------------------------------------------------------------------- the run
 
 def run(quick: bool = False) -> dict[str, Any]:
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):  # BLAS/OpenMP threads oversubscribe 2 shared cores (sklearn EM: 7x)
+        return _run(quick)
+
+
+def _run(quick: bool) -> dict[str, Any]:
     started = time.perf_counter()
     folder = lasa.data_folder()
     names = lasa.shape_names(folder)
@@ -299,7 +314,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     data = {shape: lasa.load_shape(shape, folder) for shape in shapes}
     outcomes: list[Outcome] = []
     infos: dict[str, list[dict]] = {}
-    for s, shape in enumerate(shapes):
+    for shape in shapes:
         for fold in folds:
             fold_outcomes, info = run_fold(data[shape], fold, seed=1000 * names.index(shape) + fold)
             outcomes += fold_outcomes
@@ -325,8 +340,8 @@ def run(quick: bool = False) -> dict[str, Any]:
           f"![LASA grid](img/{image.name})", ""]
     return {
         "title": "LASA handwriting: reproduction (leave-one-out)",
-        "goal": (f"ripcli robust's median Frechet below the best peer's (DMP, GMR), and the robust variant "
-                 f"failing on fewer shapes than the literal one"),
+        "goal": ("ripcli robust's median Frechet below the best peer's (DMP, GMR), and the robust variant "
+                 "failing on fewer shapes than the literal one"),
         "met": bool(ratio < 1.0 and fewer),
         "markdown": "\n".join(md),
         "folds": len(shapes) * len(folds),

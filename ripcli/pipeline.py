@@ -29,8 +29,8 @@ class CharacteriseConfig:
     rip_threshold: float = rips.DEFAULT_THRESHOLD_FRACTION  # fraction of the workspace diagonal (spread)
     iterations: int = 45          # outer split/merge iterations (paper: 45)
     em_iterations: int = 500      # EM iterations per outer iteration (paper: 500)
-    samples_per_segment: int = 25   # resampled points per demonstration and segment (see docs/design.md)
-    covariance_floor: float = 0.1   # step 3's eigenvalue floor, in units of each column's variance
+    samples_per_segment: int = 100  # resampled points per demonstration and segment (see docs/design.md)
+    covariance_floor: float = 0.01  # step 3's eigenvalue floor, in units of each column's variance
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -392,7 +392,7 @@ def segment_figure(model: BehaviourModel, demos: Sequence[Demonstration], names:
                 ax.set_xlabel(f"{AXIS_NAMES[i]}_n ({unit})")
                 ax.set_ylabel(f"{AXIS_NAMES[j]}_n (mm)")
                 if segment.kind == TRANSLATE:  # mm on both axes
-                    ax.set_aspect("equal", adjustable="datalim")
+                    ax.set_aspect("equal", adjustable="box")  # the limits are set: the box gives
             _same_limits(top, bottom)
         start = "trace start" if segment.start_rip is None else f"RIP {segment.start_rip}"
         end = "trace end" if segment.end_rip is None else f"RIP {segment.end_rip}"
@@ -443,8 +443,8 @@ def _draw_obstacles(ax: Axes, obstacles: Sequence[Any], i: int, j: int, *, label
             ax.add_patch(Rectangle((low[i], low[j]), high[i] - low[i], high[j] - low[j], **style))
 
 
-def reproduction_figure(model: BehaviourModel, reproduction: Reproduction, fiducials: dict[str, FloatArray],
-                        obstacles: Sequence[Any] = ()) -> Figure:
+def reproduction_figure(model: BehaviourModel, reproduction: Reproduction,
+                        fiducials: Mapping[str, FloatArray], obstacles: Sequence[Any] = ()) -> Figure:
     """Fig. 6: the reproduced path, the labelled fiducials (large black circles), obstacles, the located
     RIPs (small red circles) and the end of the path (red star)."""
     planes = world_planes(model.n_dims)

@@ -84,7 +84,9 @@ class ReproductionConfig:
     threshold_quantile: float = 0.01  # robust: L leaves this fraction of the mixture's own mass below it
     literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
     midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
-    smoothing: float = 4.0            # low-pass kernel std, in steps of T (0: no filter): ~30 ms, below the stylus bandwidth
+    blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
+    smoothing: float = 4.0            # low-pass kernel std in steps of T (0: none): tens of ms, inside the
+    #                                   stylus bandwidth, so the PD tip can follow the plan
     min_radius: float | None = None   # m, least radius of curvature of the path (None: no term)
     clearance: float = 0.01           # m, margin kept from obstacles
     obstacle_weight: float = 1e4      # nats of cost at the obstacle surface (quadratic inside the margin)
@@ -108,6 +110,8 @@ class ReproductionConfig:
             raise InputError(f"literal_threshold must be positive, got {self.literal_threshold}.")
         if int(self.midpoints) != self.midpoints or self.midpoints < 0:
             raise InputError(f"midpoints must be an integer >= 0, got {self.midpoints}.")
+        if not (0.0 <= self.blend <= 0.5):
+            raise InputError(f"blend must be within 0..0.5 (a fraction of each segment), got {self.blend}.")
         if not (self.smoothing >= 0.0 and math.isfinite(self.smoothing)):
             raise InputError(f"smoothing must be >= 0, got {self.smoothing}.")
         if self.min_radius is not None and not (self.min_radius > 0.0 and math.isfinite(self.min_radius)):
@@ -767,6 +771,8 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
         raise DataError(f"segment {index}: only {np.count_nonzero(accepted)} of {n} points cleared the "
                         f"likelihood threshold; the model gives this scene no path (try --variant robust "
                         f"or more --points).")
+    if config.variant == ROBUST and config.blend > 0.0:
+        blend_to_pins(grid, normalised, accepted, pinned, config.blend * float(segment.duration_mean))
     if config.min_radius is not None:
         evaluations += relax_curvature(density, grid, normalised, accepted, pinned, to_world,
                                        normalisation.origin, config, field)
@@ -789,6 +795,32 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                        log_densities=log_densities, accepted=accepted, pinned=pinned, constrained=constrained,
                        rerouted=rerouted, n_evaluations=evaluations, converged=converged, log_threshold=log_l,
                        knot_times=start_time + times, knots=knots)
+
+
+def blend_to_pins(grid: FloatArray, normalised: FloatArray, accepted: np.ndarray, pinned: np.ndarray,
+                  width: float) -> None:
+    """Bend the optimised points smoothly onto the pinned RIPs (in place; robust variant only).
+
+    The most likely points near a segment's end need not lead to its end RIP (the demonstrations
+    arrive at different times), and a spline through both would jump. The free path is extrapolated
+    linearly to the pin's T; the gap between that and the pin is added to the free points within
+    ``width`` seconds of the pin with a smoothstep weight (1 at the pin, 0 at ``width``), so the path
+    reaches the RIP with no jump in position or velocity and is unchanged where it already would.
+    """
+    free = np.flatnonzero(accepted & ~pinned)
+    if len(free) == 0 or width <= 0.0:
+        return
+    for pin_index, near in ((0, free[:2]), (len(grid) - 1, free[-2:][::-1])):
+        if not pinned[pin_index]:
+            continue
+        reach = normalised[near[0]]
+        if len(near) == 2 and grid[near[0]] != grid[near[1]]:
+            slope = (normalised[near[0]] - normalised[near[1]]) / (grid[near[0]] - grid[near[1]])
+            reach = reach + slope * (grid[pin_index] - grid[near[0]])
+        gap = normalised[pin_index] - reach
+        u = 1.0 - np.abs(grid[free] - grid[pin_index]) / width
+        weight = np.where(u > 0.0, u * u * (3.0 - 2.0 * u), 0.0)
+        normalised[free] += weight[:, None] * gap
 
 
 def _chord_neighbours(world: FloatArray, m: int, chord: float) -> tuple[int, int]:

@@ -682,8 +682,8 @@ class CullResult:
 def same_moment(a: RelationalInterestPoint, b: RelationalInterestPoint,
                 window: float = DEFAULT_WINDOW) -> bool:
     """True when, in every demonstration, one RIP's time lies within the other's span (widened by
-    ``window``, normalised time): a second template finding the same visit. Neighbouring pieces of one
-    run are not the same moment: each one's time is outside the other's span in the anchor."""
+    ``window``, normalised time): two templates finding one visit (a long dwell included, where each
+    template may pick different samples of it)."""
     def inside(t: FloatArray, spans: FloatArray) -> NDArray[np.bool_]:
         return (spans[:, 0] - window <= t) & (t <= spans[:, 1] + window)
 

@@ -26,6 +26,7 @@ FULL = "full"            # shift, rotate the end onto +x, scale x by 1/length
 TRANSLATE = "translate"  # shift only
 
 MIN_SEGMENT_LENGTH = 0.005  # m: below this the start->end direction is noise, so do not rotate/scale
+MIN_PIECE_STEPS = 2         # a segment no demonstration spends more samples steps in is no segment
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,7 +137,7 @@ def segment_bounds(n_samples: Sequence[int], rip_indices: FloatArray) -> list[tu
     anchors: list[int | None] = [None, *range(len(rip_indices)), None]
     kept = []
     for i in range(len(bounds) - 1):
-        if np.all(bounds[i + 1] - bounds[i] <= 0):
+        if np.all(bounds[i + 1] - bounds[i] <= MIN_PIECE_STEPS) and (i == 0 or i == len(bounds) - 2):
             continue
         kept.append((anchors[i], anchors[i + 1]))
     return kept

@@ -19,7 +19,7 @@ from typing import IO
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from ripcli import cdr, mcap_io, recording
+from ripcli import cdr, mcap_io, recording, scenarios
 
 BAG_LIBRARY = "ripcli-tests ros2 bag"  # fixed: the mcap library's default names its version
 TRACE_START_NS = 1_712_345_678_000_000_000
@@ -114,7 +114,17 @@ def build(out_dir: Path) -> list[Path]:
     replayed = recording.replay(bag, units="mm")
     mcap_io.write_demonstration(out_dir / "geomagic.mcap", replayed)
     written += [bag, out_dir / "geomagic.mcap"]
+    written.append(write_new_scene(out_dir / "scenes" / "line-drawing-new.json"))
     return written
+
+
+def write_new_scene(path: Path) -> Path:
+    """A line-drawing scene none of the synthesised demonstrations used (make demo reproduces it)."""
+    path.parent.mkdir(exist_ok=True)
+    scene = scenarios.random_scene(np.random.default_rng(2026))
+    fiducials = {name: [round(float(v), 4) for v in scene[name]] for name in sorted(scene)}
+    path.write_text(json.dumps({"fiducials": fiducials}, indent=2) + "\n")
+    return path
 
 
 def main(argv: list[str]) -> int:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import itertools
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -20,7 +20,7 @@ def frechet_recursive(a: np.ndarray, b: np.ndarray) -> float:
     """Eiter & Mannila's recursion, memoised, straight from the definition."""
     d = lambda i, j: float(np.linalg.norm(a[i] - b[j]))  # noqa: E731
 
-    @lru_cache(maxsize=None)
+    @cache
     def c(i: int, j: int) -> float:
         if i == 0 and j == 0:
             return d(0, 0)

@@ -152,9 +152,10 @@ def test_png_of_every_kind(tmp_path: Path, data: Data, kind: str) -> None:
 
 
 @pytest.mark.parametrize("kind", ["demos", "rips", "segments", "reproduction"])
-def test_svg_of_every_kind(tmp_path: Path, data: Data, kind: str) -> None:
+def test_svg_of_every_kind(tmp_path: Path, data2: Data, kind: str) -> None:
+    """2-D here; a 3-D SVG is checked for identical bytes below (each figure costs ~0.5 s)."""
     out = tmp_path / "figure.svg"
-    result = run("-q", "plot", *data.args(kind), "--kind", kind, "-o", out)
+    result = run("-q", "plot", *data2.args(kind), "--kind", kind, "-o", out)
     assert result.exit_code == 0, result.output
     assert result.stderr == ""
     root = ET.parse(out).getroot()
@@ -165,17 +166,17 @@ def test_svg_of_every_kind(tmp_path: Path, data: Data, kind: str) -> None:
     assert "<dc:date>" not in text and "Matplotlib v" not in text  # no date, no version
 
 
-def test_same_inputs_same_bytes_even_with_a_changed_rc(tmp_path: Path, data3: Data) -> None:
+def test_same_inputs_same_bytes_whatever_the_rc(tmp_path: Path, data3: Data) -> None:
+    """The second run has different matplotlib settings (as a user's matplotlibrc would give)."""
     import matplotlib
 
     for suffix, kind in ((".png", "reproduction"), (".svg", "segments")):
-        first, second, third = (tmp_path / f"{name}{suffix}" for name in ("a", "b", "c"))
+        first, second = tmp_path / f"a{suffix}", tmp_path / f"b{suffix}"
         assert run("plot", *data3.args(kind), "--kind", kind, "-o", first).exit_code == 0
-        assert run("plot", *data3.args(kind), "--kind", kind, "-o", second).exit_code == 0
-        assert first.read_bytes() == second.read_bytes()
         with matplotlib.rc_context({"lines.linewidth": 7.0, "font.size": 30.0, "axes.grid": False}):
-            assert run("plot", *data3.args(kind), "--kind", kind, "-o", third).exit_code == 0
-        assert third.read_bytes() == first.read_bytes()
+            assert run("plot", *data3.args(kind), "--kind", kind, "-o", second).exit_code == 0
+        assert first.read_bytes() == second.read_bytes()
+        assert len(ET.parse(first).getroot()) > 0 if suffix == ".svg" else png_size(first.read_bytes())
 
 
 def test_png_has_no_software_or_date_chunk(tmp_path: Path, data2: Data) -> None:
@@ -286,9 +287,9 @@ def test_invalid_files_are_one_line_errors(tmp_path: Path, data2: Data, data3: D
     one_line_error(run("plot", data2.logs[0], data3.logs[0], "--kind", "demos", "-o", out), 1,
                    f"cannot draw 2-D and 3-D data in one figure ({data2.logs[0].name}: 2-D, "
                    f"{data3.logs[0].name}: 3-D); plot them separately.")
-    one_line_error(run("plot", data2.logs[0], "--kind", "demos", "-o", data2.logs[0].with_suffix(".png") / "x"),
-                   1, f"{data2.logs[0].with_suffix('.png')}/x: output directory "
-                      f"{data2.logs[0].with_suffix('.png')} does not exist (create it first).")
+    one_line_error(run("plot", data2.logs[0], "--kind", "demos", "-o", tmp_path / "missing" / "x.png"), 1,
+                   f"{tmp_path}/missing/x.png: output directory {tmp_path}/missing does not exist "
+                   "(create it first).")
     assert not out.exists()
 
 

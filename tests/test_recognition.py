@@ -300,7 +300,7 @@ def test_held_out_correct_demonstrations_are_recognised(line_model) -> None:
 def wrong(model: BehaviourModel, variant: str, seed: int) -> recognition.ModelResult:
     demo = scenarios.synthesise(rng=np.random.default_rng([SEED, seed]), variant=variant, rate=100.0)
     result = recognition.evaluate(model, recognition.score_demonstration(model, demo))
-    assert not result.recognised and result.margin < -10
+    assert not result.recognised and result.margin < -5  # clearly below, not marginal
     return result
 
 

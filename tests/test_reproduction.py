@@ -275,7 +275,8 @@ def test_same_inputs_same_bits() -> None:
 
 
 def test_literal_variant_seeds_from_the_previous_point() -> None:
-    robust = R.reproduce(arc_model(tail=False), SCENE).segments[0]
+    # blend=0: the comparison is about seeding; the robust variant's end blend is tested on its own
+    robust = R.reproduce(arc_model(tail=False), SCENE, config=R.ReproductionConfig(blend=0.0)).segments[0]
     literal = R.reproduce(arc_model(tail=False), SCENE,
                           config=R.ReproductionConfig(variant="literal")).segments[0]
     assert literal.log_threshold == pytest.approx(math.log(1e-16))
@@ -547,3 +548,19 @@ def test_core_modules_import_no_click_or_rich() -> None:
 def test_an_obstacle_of_the_wrong_dimension_is_a_scene_error() -> None:
     with pytest.raises(SceneError, match="obstacles\\[0\\].*2-D but the scene is 3-D"):
         R.reproduce(arc_model(), SCENE, obstacles=[Sphere(np.zeros(2), 0.1, name="obstacles[0]")])
+
+
+def test_blend_brings_the_path_onto_its_rips_without_a_jump() -> None:
+    grid = np.linspace(0.0, 1.0, 11)
+    normalised = np.column_stack([np.linspace(0.0, 0.8, 11), np.zeros(11)])  # falls short of x = 1
+    normalised[-1] = [1.0, 0.0]
+    accepted = np.ones(11, dtype=bool)
+    pinned = np.zeros(11, dtype=bool)
+    pinned[[0, -1]] = True
+    before = normalised.copy()
+    R.blend_to_pins(grid, normalised, accepted, pinned, 0.3)
+    np.testing.assert_array_equal(normalised[:7], before[:7])  # the start already leads from its pin
+    steps, unblended = np.diff(normalised[:, 0]), np.diff(before[:, 0])
+    assert np.all(steps > 0)                                       # still monotone
+    assert steps.max() < 0.7 * unblended.max()                     # the 0.28 jump onto the pin is spread out
+    assert np.abs(np.diff(steps)).max() < 0.5 * np.abs(np.diff(unblended)).max()  # speed changes gradually

@@ -386,7 +386,8 @@ def test_the_line_drawing_scenario_gives_its_milestones(rng: np.random.Generator
     hover = np.array([0.0, 0.0, g.rim + g.hover_height])
     milestones = [lambda s: s["start"], lambda s: s["ink_cup"] + hover,
                   lambda s: s["ink_cup"] + [0.0, 0.0, g.dip_height], lambda s: s["ink_cup"] + hover,
-                  lambda s: s["paper"] + np.r_[g.line_start, 0.0], lambda s: s["paper"] + np.r_[g.line_end, 0.0]]
+                  lambda s: s["paper"] + np.r_[g.line_start, 0.0],
+                  lambda s: s["paper"] + np.r_[g.line_end, 0.0]]
     found, extra = 0, []
     for rip in kept:  # located in every demonstration's own scene, each RIP is at the next milestone
         if found < len(milestones) and all(np.linalg.norm(rip.locate(s) - milestones[found](s)) < 3e-3

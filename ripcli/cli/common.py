@@ -5,6 +5,7 @@ Shell module: click and rich live here and in the command modules only.
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -26,13 +27,21 @@ EXIT_CODES_HELP = (
 )
 
 
+def _console(*, stderr: bool) -> Console:
+    """A plain console; off a terminal (CI logs, pipes) tables get 120 columns rather than 80."""
+    console = Console(stderr=stderr, markup=False, highlight=False, soft_wrap=True)
+    if not console.is_terminal and "COLUMNS" not in os.environ:
+        console.width = 120
+    return console
+
+
 class State:
     """Options of the top-level group, reachable from every command through the click context."""
 
     def __init__(self, verbosity: int = 0) -> None:
         self.verbosity = verbosity  # -1 quiet, 0 normal, 1+ verbose
-        self.stdout = Console(markup=False, highlight=False, soft_wrap=True)
-        self.stderr = Console(stderr=True, markup=False, highlight=False, soft_wrap=True)
+        self.stdout = _console(stderr=False)
+        self.stderr = _console(stderr=True)
 
     @property
     def quiet(self) -> bool:
