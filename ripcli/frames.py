@@ -12,7 +12,7 @@ import numpy as np
 
 from ripcli.demonstration import FloatArray
 
-_VERTICAL_TOLERANCE = 1e-9  # |sin| of the angle to vertical below which the fallback applies
+_VERTICAL_TOLERANCE = 1e-6  # |sin| of the angle to vertical below which the fallback applies
 
 
 def rotation_onto_x(direction: FloatArray) -> FloatArray:
@@ -36,4 +36,6 @@ def rotation_onto_x(direction: FloatArray) -> FloatArray:
         z_axis = side - x_axis * (x_axis @ side)
     z_axis /= np.linalg.norm(z_axis)
     y_axis = np.cross(z_axis, x_axis)
+    y_axis /= np.linalg.norm(y_axis)
+    z_axis = np.cross(x_axis, y_axis)  # exactly orthonormal even when z_axis came from a small difference
     return np.vstack([x_axis, y_axis, z_axis])

@@ -662,8 +662,9 @@ def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], st
 
 @dataclass(frozen=True, eq=False)
 class RipVerdict:
-    """What culling decided about one candidate: kept, or why not ("contradicts order of RIP 3",
-    "duplicate of RIP 0 (same moment via fiducial ink_cup)"); RIP n is the n-th candidate (from 0)."""
+    """What culling decided about one candidate: kept, or why not ("contradicts order of candidate
+    #3", "duplicate of candidate #0 (same moment via fiducial ink_cup)"); #n is the n-th candidate
+    (from 0), the # column of ``characterise --report``."""
 
     rip: RelationalInterestPoint
     kept: bool
@@ -730,7 +731,7 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
         if twin is None:
             leaders.append(i)
         else:
-            reasons[i] = f"duplicate of RIP {twin} (same moment via {_via(rips[twin])})"
+            reasons[i] = f"duplicate of candidate #{twin} (same moment via {_via(rips[twin])})"
     rank = {i: r for r, i in enumerate(preference)}
     accepted: list[int] = []
     for i in sorted(leaders, key=lambda i: (rips[i].time_variance, rank[i])):
@@ -739,7 +740,7 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
             accepted.append(i)
             reasons[i] = "kept"
         else:
-            reasons[i] = f"contradicts order of RIP {rival}"
+            reasons[i] = f"contradicts order of candidate #{rival}"
     kept = sorted(accepted, key=lambda i: int(rips[i].sample_indices[0]))
     verdicts = tuple(RipVerdict(rip, reasons[i] == "kept", reasons[i]) for i, rip in enumerate(rips))
     return CullResult(kept=tuple(rips[i] for i in kept), verdicts=verdicts)

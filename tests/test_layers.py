@@ -1,21 +1,37 @@
-"""The core never imports the shell: click and rich stay out of sys.modules."""
+"""Imports point inward: the core and the boundary never load the shell (click, rich) or matplotlib."""
 
 import subprocess
 import sys
+
+import pytest
 
 CORE = [
     "ripcli.demonstration", "ripcli.frames", "ripcli.segmentation", "ripcli.model", "ripcli.gmm", "ripcli.rips",
     "ripcli.stylus", "ripcli.scenarios", "ripcli.pipeline", "ripcli.reproduction", "ripcli.recognition",
     "ripcli.obstacles",
 ]
+BOUNDARY = [
+    "ripcli.mcap_io", "ripcli.cdr", "ripcli.csv_io", "ripcli.scene", "ripcli.model_file", "ripcli.fsio",
+    "ripcli.recording", "ripcli.path_io", "ripcli.plotting",
+]
 
 
-def test_core_imports_no_click_or_rich() -> None:
+def loaded_after_import(modules: list[str], watched: tuple[str, ...]) -> set[str]:
     code = (
         "import sys, importlib\n"
-        f"for name in {CORE!r}:\n"
+        f"for name in {modules!r}:\n"
         "    importlib.import_module(name)\n"
-        "print(','.join(sorted(m for m in ('click', 'rich') if m in sys.modules)))\n"
+        f"print(','.join(sorted(m for m in {watched!r} if m in sys.modules)))\n"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert result.stdout.strip() == ""
+    return {name for name in result.stdout.strip().split(",") if name}
+
+
+@pytest.mark.parametrize("layer", [CORE, BOUNDARY], ids=["core", "boundary"])
+def test_no_shell_or_plotting_below_the_cli(layer: list[str]) -> None:
+    assert loaded_after_import(layer, ("click", "rich", "matplotlib")) == set()
+
+
+def test_core_reads_no_files_and_needs_no_boundary() -> None:
+    boundary = tuple(BOUNDARY)
+    assert loaded_after_import(CORE, boundary) == set()

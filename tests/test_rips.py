@@ -457,9 +457,9 @@ def test_table_1_contradiction_drops_the_weaker() -> None:
     assert candidates[0].time_variance < candidates[1].time_variance  # RIP 1 is the stronger here
     result = rips.cull_rips(candidates)
     reasons = [v.reason for v in result.verdicts]
-    assert reasons[1] == "contradicts order of RIP 0"
+    assert reasons[1] == "contradicts order of candidate #0"
     assert reasons[0] == "kept" and reasons[4] == "kept"
-    assert reasons[2] == reasons[3] == "contradicts order of RIP 0"
+    assert reasons[2] == reasons[3] == "contradicts order of candidate #0"
     assert [tuple(r.sample_indices) for r in result.kept] == [(223, 221, 158), (457, 401, 252)]
     assert [v.rip for v in result.verdicts] == candidates
 
@@ -469,7 +469,7 @@ def test_table_1_with_other_durations_drops_the_other() -> None:
     candidates = [rip_at(row, durations) for row in TABLE_1[:2]]
     assert candidates[1].time_variance < candidates[0].time_variance  # now RIP 2 is the stronger
     result = rips.cull_rips(candidates)
-    assert [v.reason for v in result.verdicts] == ["contradicts order of RIP 1", "kept"]
+    assert [v.reason for v in result.verdicts] == ["contradicts order of candidate #1", "kept"]
 
 
 def test_rips_3_and_4_of_table_1_are_one_moment_when_found_by_two_templates() -> None:
@@ -478,9 +478,9 @@ def test_rips_3_and_4_of_table_1_are_one_moment_when_found_by_two_templates() ->
     fourth = rip_at(TABLE_1[3], durations, kind=rips.PAIR, fiducials=("cup", "paper"))
     assert rips.same_moment(third, fourth)
     assert rips.cull_rips([third, fourth]).verdicts[1].reason == (
-        "duplicate of RIP 0 (same moment via fiducial cup)")
+        "duplicate of candidate #0 (same moment via fiducial cup)")
     same_template = rips.cull_rips([third, rip_at(TABLE_1[3], durations)])
-    assert same_template.verdicts[1].reason == "contradicts order of RIP 0"  # one template: two visits
+    assert same_template.verdicts[1].reason == "contradicts order of candidate #0"  # one template: two visits
 
 
 def test_duplicates_prefer_displacement_then_lower_spread() -> None:
@@ -490,8 +490,8 @@ def test_duplicates_prefer_displacement_then_lower_spread() -> None:
     tight = rip_at([102, 205, 301], durations, fiducials=("cup",), spread=5e-4)
     result = rips.cull_rips([pair, wide, tight])
     assert [v.reason for v in result.verdicts] == [
-        "duplicate of RIP 2 (same moment via fiducial cup)",
-        "duplicate of RIP 2 (same moment via fiducial cup)",
+        "duplicate of candidate #2 (same moment via fiducial cup)",
+        "duplicate of candidate #2 (same moment via fiducial cup)",
         "kept",
     ]
     assert result.kept == (tight,)
@@ -504,7 +504,7 @@ def test_same_moment_uses_the_spans_of_a_long_dwell() -> None:
     other = rip_at([290, 410], durations, kind=rips.PAIR, fiducials=("cup", "paper"))
     assert rips.same_moment(dwell, other)
     assert not rips.same_moment(rip_at([110, 590], durations), other)
-    assert rips.cull_rips([dwell, other]).verdicts[1].reason.startswith("duplicate of RIP 0")
+    assert rips.cull_rips([dwell, other]).verdicts[1].reason.startswith("duplicate of candidate #0")
 
 
 def test_an_equal_sample_is_a_contradiction_unless_the_same_moment() -> None:
@@ -535,4 +535,4 @@ def test_extract_then_cull_on_a_line_drawing(rng: np.random.Generator) -> None:
     order = np.array([r.sample_indices for r in result.kept])
     assert np.all(np.diff(order, axis=0) > 0)
     for v in result.verdicts:
-        assert v.reason == "kept" or v.reason.startswith(("contradicts order of RIP ", "duplicate of RIP "))
+        assert v.reason == "kept" or v.reason.startswith(("contradicts order of candidate #", "duplicate of candidate #"))

@@ -118,3 +118,11 @@ def test_resampled_samples_are_uniform_in_time() -> None:
     rows = resample_piece(segment.pieces[0], 5)
     np.testing.assert_allclose(rows[:, 0], [0, 0.25, 0.5, 0.75, 1.0])
     assert segment_samples(segment, 5).shape == (10, 3)
+
+
+@given(st.floats(1e-12, 1e-3), st.floats(0.0, 2 * np.pi))
+def test_rotation_stays_orthonormal_near_vertical(tilt: float, azimuth: float) -> None:
+    direction = np.array([tilt * np.cos(azimuth), tilt * np.sin(azimuth), 1.0])
+    rotation = rotation_onto_x(direction)
+    np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(rotation @ direction, [np.linalg.norm(direction), 0, 0], atol=1e-12)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from ripcli import __version__
+from ripcli.cli import characterise, inspect, plot, recognise, record, reproduce
 from ripcli.cli.common import EXIT_CODES_HELP, RipcliGroup, State
 
 CONTEXT_SETTINGS = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
@@ -18,28 +19,14 @@ CONTEXT_SETTINGS = {"help_option_names": ["-h", "--help"], "max_content_width": 
 def cli(ctx: click.Context, quiet: bool, verbose: int) -> None:
     """Learn a robot behaviour from a few demonstrations, then reproduce and recognise it.
 
-    \b
-    record        demonstrations into canonical MCAP logs (replay a trace, or synthesise)
-    characterise  logs -> relational interest points + Gaussian mixtures -> model.json
-    reproduce     model + a new scene -> the most likely path (and its simulated execution)
-    recognise     score logs against models by log-likelihood
-    inspect       show (and verify) a model file
+    The pipeline: record -> characterise -> reproduce / recognise (docs/cli.md).
     """
     ctx.obj = State(verbosity=-1 if quiet else verbose)
 
 
-def _register() -> None:
-    for name in ("record", "characterise", "reproduce", "recognise", "inspect", "plot"):
-        try:
-            module = __import__(f"ripcli.cli.{name}", fromlist=[name])
-        except ModuleNotFoundError as exc:
-            if exc.name != f"ripcli.cli.{name}":
-                raise
-            continue
-        cli.add_command(getattr(module, name))
-
-
-_register()
+for _command in (record.record, characterise.characterise, reproduce.reproduce, recognise.recognise,
+                 inspect.inspect, plot.plot):
+    cli.add_command(_command)
 
 
 def main() -> None:
