@@ -20,9 +20,12 @@ Protocol (per shape, leave-one-out over its 7 demonstrations: 30 x 7 = 210 folds
 Every path and the held-out demonstration are resampled to 200 points equally spaced in arc length
 (bench.lasa) and compared by discrete Frechet distance, mean DTW distance per aligned pair, and
 end-point error (last point to the held-out goal), all in mm. A failure is no path (an exception)
-or a non-finite one; a shape "fails" for a method when any of its folds does. Time per fold is the
-wall-clock time of fitting plus producing one path (for ripcli: characterise + reproduce), with
-BLAS and OpenMP limited to one thread for every method.
+or a non-finite one. A path is off-shape when its Frechet distance to the held-out demonstration
+exceeds the shape's own spread: the largest Frechet distance between two of its 7 demonstrations
+(so an off-shape path is further from the held-out demonstration than any demonstration is from
+any other). A shape counts against a method when any of its folds failed or went off-shape.
+Time per fold is the wall-clock time of fitting plus producing one path (for ripcli: characterise
++ reproduce), with BLAS and OpenMP limited to one thread for every method.
 
 Run ``python -m bench.bench_lasa [--quick]``; the grid plot goes to docs/img/lasa-grid.png.
 """
@@ -70,10 +73,15 @@ class Outcome:
     error: str = ""
     warnings: list[str] = field(default_factory=list)
     path: np.ndarray | None = None  # mm, the compared path before resampling
+    off_shape: bool = False         # Frechet above the shape's demonstration spread
 
     @property
     def failed(self) -> bool:
         return bool(self.error)
+
+    @property
+    def bad(self) -> bool:
+        return self.failed or self.off_shape
 
 
 # ------------------------------------------------------------------------------------------- peers
@@ -117,6 +125,13 @@ PEER_PATHS: dict[str, Callable[..., np.ndarray]] = {"DMP": dmp_path, "GMR": gmr_
 
 
 # ----------------------------------------------------------------------------------------- a fold
+
+def shape_spread(demos: list[lasa.LasaDemo]) -> float:
+    """mm, the largest discrete Frechet distance between two of a shape's demonstrations."""
+    paths = [lasa.resample_arclength(d.positions, N_POINTS) for d in demos]
+    return max(float(lasa.discrete_frechet(paths[i], paths[j]))
+               for i in range(len(paths)) for j in range(i + 1, len(paths)))
+
 
 def measure(outcome: Outcome, path: np.ndarray, held: lasa.LasaDemo) -> Outcome:
     """Fill in the metrics of a path (mm) against the held-out demonstration, or mark it failed."""
@@ -210,6 +225,8 @@ def summarise(outcomes: list[Outcome]) -> dict[str, dict[str, Any]]:
             "folds": len(mine),
             "failed_folds": sum(o.failed for o in mine),
             "failed_shapes": sorted({o.shape for o in mine if o.failed}),
+            "off_shape_folds": sum(o.off_shape for o in mine),
+            "bad_shapes": sorted({o.shape for o in mine if o.bad}),
             "frechet": _stats([o.frechet for o in mine]),
             "dtw": _stats([o.dtw for o in mine]),
             "endpoint": _stats([o.endpoint for o in mine]),
@@ -220,30 +237,33 @@ def summarise(outcomes: list[Outcome]) -> dict[str, dict[str, Any]]:
 
 
 def method_table(summary: dict[str, dict[str, Any]], n_shapes: int) -> list[str]:
-    out = ["| method | failed folds | failed shapes | Frechet mm median / mean / max | "
-           "DTW mm median / mean / max | end-point mm median / mean / max | s per fold (median) |",
-           "|---|---|---|---|---|---|---|"]
+    out = ["| method | failed folds (no path) | off-shape folds | shapes failed or off-shape | "
+           "Frechet mm median / mean / max | DTW mm median / mean / max | end-point mm median / mean / max | "
+           "s per fold (median) |",
+           "|---|---|---|---|---|---|---|---|"]
     for method, s in summary.items():
         cells = [" / ".join(f"{v:.2f}" for v in s[key]) for key in ("frechet", "dtw", "endpoint")]
-        out.append(f"| {method} | {s['failed_folds']}/{s['folds']} | {len(s['failed_shapes'])}/{n_shapes} | "
-                   f"{' | '.join(cells)} | {s['seconds']:.3f} |")
+        out.append(f"| {method} | {s['failed_folds']}/{s['folds']} | {s['off_shape_folds']}/{s['folds']} | "
+                   f"{len(s['bad_shapes'])}/{n_shapes} | {' | '.join(cells)} | {s['seconds']:.3f} |")
     return out
 
 
-def shape_table(outcomes: list[Outcome], shapes: list[str], infos: dict[str, list[dict]]) -> list[str]:
-    out = ["| shape | RIPs kept (fold 0) | " + " | ".join(METHODS) + " |",
-           "|---|---|" + "---|" * len(METHODS)]
+def shape_table(outcomes: list[Outcome], shapes: list[str], infos: dict[str, list[dict]],
+                spreads: dict[str, float]) -> list[str]:
+    out = ["| shape | spread mm | RIPs kept (fold 0) | " + " | ".join(METHODS) + " |",
+           "|---|---|---|" + "---|" * len(METHODS)]
     for shape in shapes:
         cells = []
         for method in METHODS:
             mine = [o for o in outcomes if o.shape == shape and o.method == method]
             good = [o.frechet for o in mine if not o.failed]
-            failed = sum(o.failed for o in mine)
+            failed, off = sum(o.failed for o in mine), sum(o.off_shape for o in mine)
             cell = f"{statistics.median(good):.2f}" if good else "-"
-            cells.append(cell + (f" ({failed} failed)" if failed else ""))
+            notes = [f"{failed} failed"] * bool(failed) + [f"{off} off"] * bool(off)
+            cells.append(cell + (f" ({', '.join(notes)})" if notes else ""))
         first = infos[shape][0]
         rips = ", ".join(first["rips"]) if first["rips"] is not None else "characterise failed"
-        out.append(f"| {shape} | {rips} | " + " | ".join(cells) + " |")
+        out.append(f"| {shape} | {spreads[shape]:.1f} | {rips} | " + " | ".join(cells) + " |")
     return out
 
 
@@ -312,11 +332,14 @@ def _run(quick: bool) -> dict[str, Any]:
     shapes = names[:: len(names) // QUICK_SHAPES][:QUICK_SHAPES] if quick else names
     folds = QUICK_FOLDS if quick else tuple(range(7))
     data = {shape: lasa.load_shape(shape, folder) for shape in shapes}
+    spreads = {shape: shape_spread(data[shape]) for shape in shapes}
     outcomes: list[Outcome] = []
     infos: dict[str, list[dict]] = {}
     for shape in shapes:
         for fold in folds:
             fold_outcomes, info = run_fold(data[shape], fold, seed=1000 * names.index(shape) + fold)
+            for o in fold_outcomes:
+                o.off_shape = not o.failed and o.frechet > spreads[shape]
             outcomes += fold_outcomes
             infos.setdefault(shape, []).append(info)
     summary = summarise(outcomes)
@@ -327,21 +350,24 @@ def _run(quick: bool) -> dict[str, Any]:
     image = IMG / ("lasa-grid-quick.png" if quick else "lasa-grid.png")
     grid_plot(shapes, data, outcomes, image)
     n = len(shapes)
-    fewer = len(robust["failed_shapes"]) < len(literal["failed_shapes"])
+    fewer = len(robust["bad_shapes"]) < len(literal["bad_shapes"])
     md = [f"{n} shapes x {len(folds)} leave-one-out folds ({len(shapes) * len(folds)} folds); every path "
           f"and the held-out demonstration resampled to {N_POINTS} points by arc length; metrics in mm over "
           f"the folds that gave a path. Best peer by median Frechet: **{best_peer}**; ripcli robust / "
           f"{best_peer} median Frechet = **{ratio:.2f}**. ripcli's characterise failed on "
           f"{characterise_errors} fold(s).", "",
           *method_table(summary, n), "",
-          "Per shape: median Frechet distance (mm) over the folds, and the RIPs ripcli kept on fold 0:", "",
-          *shape_table(outcomes, shapes, infos), "",
+          "Per shape: the demonstrations' spread (largest Frechet distance between two of them), the RIPs "
+          "ripcli kept on fold 0, and each method's median Frechet distance (mm) over the folds "
+          "(\"off\": folds above the spread):", "",
+          *shape_table(outcomes, shapes, infos, spreads), "",
           "Failures and warnings:", "", *failure_lines(outcomes, infos), "",
           f"![LASA grid](img/{image.name})", ""]
     return {
         "title": "LASA handwriting: reproduction (leave-one-out)",
         "goal": ("ripcli robust's median Frechet below the best peer's (DMP, GMR), and the robust variant "
-                 "failing on fewer shapes than the literal one"),
+                 "failing on fewer shapes than the literal one (failing: a fold with no path or an "
+                 "off-shape path)"),
         "met": bool(ratio < 1.0 and fewer),
         "markdown": "\n".join(md),
         "folds": len(shapes) * len(folds),
@@ -351,6 +377,8 @@ def _run(quick: bool) -> dict[str, Any]:
         "literal_median_frechet_mm": literal["frechet"][0],
         "robust_failed_shapes": len(robust["failed_shapes"]),
         "literal_failed_shapes": len(literal["failed_shapes"]),
+        "robust_failed_or_off_shapes": len(robust["bad_shapes"]),
+        "literal_failed_or_off_shapes": len(literal["bad_shapes"]),
         "characterise_errors": characterise_errors,
         "seconds": time.perf_counter() - started,
     }
