@@ -9,7 +9,8 @@ Protocol (per shape, leave-one-out over its 7 demonstrations: 30 x 7 = 210 folds
   paper's ``literal`` Nelder-Mead; also the GMR mean path of ripcli's own model (``gmr_path``);
 * DMP (movement_primitives): ``imitate`` the time-normalised mean of the 6 demonstrations (each
   resampled to the same phase grid, duration the mean duration), then ``configure`` the held-out
-  start and goal and run ``open_loop``;
+  start and goal and run ``open_loop``; the package's defaults otherwise (10 weights per
+  dimension, alpha_y = 25, beta_y = 6.25);
 * GMR (gmr): a K = 8 Gaussian mixture over the (t, x, y) samples of the 6 demonstrations in mm,
   fitted by scikit-learn's ``GaussianMixture`` (full covariances, k-means init; gmr's own
   ``from_samples`` EM takes 13-16 s per fold on these 6000 samples), handed to ``gmr.GMM`` for the
@@ -27,7 +28,12 @@ any other). A shape counts against a method when any of its folds failed or went
 Time per fold is the wall-clock time of fitting plus producing one path (for ripcli: characterise
 + reproduce), with BLAS and OpenMP limited to one thread for every method.
 
-Run ``python -m bench.bench_lasa [--quick]``; the grid plot goes to docs/img/lasa-grid.png.
+The best peer is DMP or GMR, whichever has the smaller median Frechet distance (ripcli's
+``gmr_path`` is a row for the paper's GMR-versus-optimisation question, not a peer). ``quick``: 6
+shapes (every fifth by name), folds 0 and 3.
+
+Run ``python -m bench.bench_lasa [--quick]``; the grid plot goes to docs/img/lasa-grid.png
+(quick: docs/img/lasa-grid-quick.png).
 """
 
 from __future__ import annotations

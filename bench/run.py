@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ["lasa", "recognise", "rips", "gmm", "reproduce", "log_io"]
+SECTIONS = ["lasa", "lasa_recognition", "rips", "gmm", "reproduce", "log_io", "recognise"]
 
 
 def machine() -> str:

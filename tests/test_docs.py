@@ -34,7 +34,8 @@ def test_exit_codes_are_the_documented_ones() -> None:
     text = (ROOT / "docs" / "cli.md").read_text()
     for code in ("| 0 |", "| 1 |", "| 2 |", "| 3 |"):
         assert code in text
-    assert "3 not recognised" in CliRunner().invoke(cli, ["--help"]).output.replace("\n", " ").replace("  ", " ")
+    help_text = " ".join(CliRunner().invoke(cli, ["--help"]).output.split())
+    assert "3 not recognised" in help_text
 
 
 def test_readme_gives_the_two_setup_commands() -> None:

@@ -535,4 +535,5 @@ def test_extract_then_cull_on_a_line_drawing(rng: np.random.Generator) -> None:
     order = np.array([r.sample_indices for r in result.kept])
     assert np.all(np.diff(order, axis=0) > 0)
     for v in result.verdicts:
-        assert v.reason == "kept" or v.reason.startswith(("contradicts order of candidate #", "duplicate of candidate #"))
+        culled = ("contradicts order of candidate #", "duplicate of candidate #")
+        assert v.reason == "kept" or v.reason.startswith(culled)
