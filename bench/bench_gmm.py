@@ -1,154 +1,252 @@
 """Benchmark: ripcli's split/merge EM (section 2.1.4) against scikit-learn with a BIC sweep.
 
-For each synthetic trajectory-like data set (normalised subtrajectories: column 0 time in s, then 2 or 3
-normalised coordinates) and seed, both methods fit the training demonstrations and are scored on
-held-out demonstrations drawn from the same generator:
+Data: the segments the pipeline actually fits.
 
-* ``held_out``: mean log-likelihood per held-out sample (nats, higher is better);
-* ``K``: the number of components chosen;
-* ``seconds``: wall-clock fit time;
-* ``gmr_rmse``: RMS distance between the GMR mean (ripcli.gmm.regress given time) and the held-out
-  demonstrations' mean path, over the times every held-out demonstration covers.
+* ``line drawing``: ``pipeline.characterise`` (defaults, ``calibrate=False``, which leaves the
+  mixtures unchanged) on synthesised line-drawing demonstrations at 100 Hz; every segment of the
+  result, its pieces resampled as the pipeline does (``segment_samples(segment, 100)``: rows of
+  (t s, normalised position));
+* ``LASA``: each handwriting shape's 7 demonstrations as one segment of time-indexed (t s, x m, y m)
+  pieces, resampled the same way (100 points each).
 
-Methods: ``ripcli`` (fit_mixture defaults), ``ripcli-paper`` (the paper's literal loop: 45 outer
-iterations, no revert, no early stop), ``ripcli-floor3e-2`` (defaults with a 3x larger eigenvalue
-floor, to show how much held-out likelihood depends on it), ``sklearn-bic``
-(sklearn.mixture.GaussianMixture, full covariances, K = 1..8, lowest BIC; its defaults, raw columns)
-and ``sklearn-bic-std`` (the same on standardised columns with reg_covar = 1e-2, i.e. ripcli's
-eigenvalue floor as a ridge). scikit-learn is a bench-only dependency; without it those rows are
-skipped.
+Folds: leave one piece out -- fit on the other pieces' samples, score the left-out piece resampled
+to 100 points. (The line-drawing cuts come from RIPs found with every demonstration, the held-out
+one included; both methods see the same cuts.) Per fold and method:
 
-Run ``python bench/bench_gmm.py [--quick] [--json]``.
+* ``held-out``: mean log-likelihood per held-out sample (nats, in the segment's units; higher is
+  better; a difference d means the better model gives exp(d) times the density per sample);
+* ``K``: components chosen; ``time``: wall-clock fit time (s), BLAS limited to one thread for both.
+
+Methods: ``ripcli`` (``pipeline.fit_segment`` with the default ``CharacteriseConfig``: what
+``ripcli characterise`` fits), ``sklearn BIC`` (``sklearn.mixture.GaussianMixture``, full
+covariances, K = 1..8, lowest BIC; its defaults on the raw columns) and ``sklearn BIC std`` (the
+same sweep on standardised columns with ``reg_covar`` = 1e-2 -- ripcli's eigenvalue floor as a
+ridge). Ratios are per fold (peer / ripcli for time; ripcli - peer for held-out), then the median.
+A full run also times ripcli's configurations on one segment (default, no SQUAREM, the paper's
+literal loop).
+
+Run ``python -m bench.bench_gmm [--quick] [--json]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
-from ripcli import gmm
+from ripcli import gmm, pipeline, scenarios
 from ripcli.errors import ConvergenceWarning
+from ripcli.segmentation import TRANSLATE, Normalisation, Segment, Subtrajectory, resample_piece, segment_samples
 
-Generator = Callable[[np.random.Generator, int], list[np.ndarray]]
-
-
-# ----------------------------------------------------------------------------------------------
-# data: lists of demonstrations, each (n_i, 1 + d) with time first
-# ----------------------------------------------------------------------------------------------
-
-
-def arc_3d(rng: np.random.Generator, n_demos: int) -> list[np.ndarray]:
-    """An arc from (0,0,0) to (1,0,0) with a vertical S; durations, timing and amplitude vary."""
-    demos = []
-    for _ in range(n_demos):
-        duration = 3.0 * rng.uniform(0.8, 1.2)
-        t = np.arange(0.0, duration, 0.03)
-        s = t / duration
-        s = s + 0.05 * np.sin(np.pi * s) * rng.normal()
-        amplitude = rng.uniform(0.8, 1.2)
-        y = 0.3 * amplitude * np.sin(np.pi * s) + 0.01 * rng.normal(size=s.size)
-        z = 0.2 * amplitude * np.sin(2 * np.pi * s) + 0.01 * rng.normal(size=s.size)
-        demos.append(np.column_stack([t, s, y, z]))
-    return demos
+N_POINTS = 100          # per piece, the pipeline's samples_per_segment
+K_RANGE = range(1, 9)   # scikit-learn's BIC sweep
+CONFIG = pipeline.CharacteriseConfig(calibrate=False)
+LINE_SEEDS = {True: (0,), False: (0, 1, 2)}       # characterisations (quick, full)
+LINE_DEMOS = {True: 4, False: 5}                  # demonstrations per characterisation
+LASA_SHAPES = {True: 6, False: 30}
+LASA_HELD_OUT = {True: (0,), False: tuple(range(7))}
 
 
-def two_routes_2d(rng: np.random.Generator, n_demos: int) -> list[np.ndarray]:
-    """Two ways round an obstacle: alternate demonstrations bulge to y = +0.4 and y = -0.4."""
-    demos = []
-    for i in range(n_demos):
-        duration = 3.0 * rng.uniform(0.9, 1.1)
-        t = np.arange(0.0, duration, 0.03)
-        s = t / duration
-        sign = 1.0 if i % 2 == 0 else -1.0
-        y = sign * 0.4 * np.sin(np.pi * s) * rng.uniform(0.9, 1.1) + 0.01 * rng.normal(size=s.size)
-        demos.append(np.column_stack([t, s, y]))
-    return demos
+@dataclass(frozen=True)
+class Fold:
+    """One held-out piece of one segment."""
 
-
-def dip_2d(rng: np.random.Generator, n_demos: int) -> list[np.ndarray]:
-    """A 'dipping' motion sampled at 100 Hz (S ~ 1500 for 5 demonstrations): out, down into a cup, up."""
-    demos = []
-    for _ in range(n_demos):
-        duration = 3.0 * rng.uniform(0.85, 1.15)
-        t = np.arange(0.0, duration, 0.01)
-        s = t / duration
-        depth = rng.uniform(0.25, 0.35)
-        y = (-depth * np.exp(-((s - 0.5) / 0.12) ** 2) + 0.05 * np.sin(np.pi * s)
-             + 0.005 * rng.normal(size=s.size))
-        demos.append(np.column_stack([t, s + 0.01 * rng.normal(size=s.size), y]))
-    return demos
-
-
-DATASETS: dict[str, tuple[Generator, int]] = {  # generator, training demonstrations
-    "arc3d-3demos": (arc_3d, 3),
-    "routes2d-6demos": (two_routes_2d, 6),
-    "dip2d-5demos": (dip_2d, 5),
-}
-
-
-def mean_path(demos: list[np.ndarray], n_times: int = 50) -> tuple[np.ndarray, np.ndarray]:
-    """Times covered by every demonstration and the demonstrations' mean position at each."""
-    end = min(d[-1, 0] for d in demos)
-    times = np.linspace(0.0, end, n_times)
-    coords = [np.column_stack([np.interp(times, d[:, 0], d[:, c]) for c in range(1, d.shape[1])])
-              for d in demos]
-    return times, np.mean(coords, axis=0)
+    dataset: str       # "line drawing" or "LASA"
+    segment: str       # label of the segment (line drawing) or the shape (LASA)
+    held_out: int      # index of the left-out piece
+    train: Segment     # the other pieces
+    test: np.ndarray   # (N_POINTS, 1 + d), the left-out piece resampled
 
 
 # ----------------------------------------------------------------------------------------------
-# methods: each returns a ripcli GaussianMixture in data units
+# data
 # ----------------------------------------------------------------------------------------------
 
 
-def fit_ripcli(X: np.ndarray, seed: int) -> tuple[gmm.GaussianMixture, dict]:
-    fit = gmm.fit_mixture(X, rng=np.random.default_rng(seed))
-    return fit.mixture, {"outer": len(fit.history), "em_steps": sum(p.em_iterations for p in fit.history),
-                         "stop": fit.stop_reason}
+def leave_one_out(dataset: str, label: str, segment: Segment, held_out: tuple[int, ...] | None) -> list[Fold]:
+    indices = range(len(segment.pieces)) if held_out is None else held_out
+    return [Fold(dataset, label, k, replace(segment, pieces=segment.pieces[:k] + segment.pieces[k + 1:]),
+                 resample_piece(segment.pieces[k], N_POINTS)) for k in indices]
 
 
-def fit_ripcli_paper(X: np.ndarray, seed: int) -> tuple[gmm.GaussianMixture, dict]:
-    fit = gmm.fit_mixture(X, rng=np.random.default_rng(seed), max_outer=45, patience=None, revert_worse=False)
-    return fit.mixture, {"outer": len(fit.history), "em_steps": sum(p.em_iterations for p in fit.history),
-                         "stop": fit.stop_reason}
+def line_drawing_folds(quick: bool) -> tuple[list[Fold], list[Segment]]:
+    folds, segments = [], []
+    for seed in LINE_SEEDS[quick]:
+        rng = np.random.default_rng([31, seed])
+        demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(LINE_DEMOS[quick])]
+        result = pipeline.characterise(demos, CONFIG, rng=np.random.default_rng(seed))
+        for i, segment in enumerate(result.segments):
+            label = f"set {seed} seg {i} ({segment.kind})"
+            folds += leave_one_out("line drawing", label, segment, None)
+            segments.append(segment)
+    return folds, segments
 
 
-def fit_ripcli_floor_3e2(X: np.ndarray, seed: int) -> tuple[gmm.GaussianMixture, dict]:
-    fit = gmm.fit_mixture(X, rng=np.random.default_rng(seed), min_eigenvalue=3e-2)
-    return fit.mixture, {"outer": len(fit.history), "stop": fit.stop_reason}
+def lasa_segment(name: str) -> Segment:
+    """A shape's demonstrations as one segment: (t, x, y) pieces in s and m, not normalised."""
+    from bench import lasa
+
+    identity = Normalisation(np.zeros(2), np.eye(2), 1.0, TRANSLATE)
+    pieces = tuple(Subtrajectory(demo.times, demo.positions * lasa.MM, identity) for demo in lasa.load_shape(name))
+    return Segment(None, None, TRANSLATE, pieces)
 
 
-def _sklearn_sweep(X: np.ndarray, seed: int, **options: float) -> tuple[gmm.GaussianMixture, dict]:
+def lasa_folds(quick: bool) -> list[Fold]:
+    from bench import lasa
+
+    names = lasa.shape_names()
+    shapes = names[:: len(names) // LASA_SHAPES[quick]][:LASA_SHAPES[quick]]
+    folds = []
+    for name in shapes:
+        folds += leave_one_out("LASA", name, lasa_segment(name), LASA_HELD_OUT[quick])
+    return folds
+
+
+# ----------------------------------------------------------------------------------------------
+# methods: each fits a Segment and returns a ripcli GaussianMixture in the data's units
+# ----------------------------------------------------------------------------------------------
+
+
+def fit_ripcli(segment: Segment, seed: int) -> gmm.GaussianMixture:
+    return pipeline.fit_segment(segment, CONFIG, np.random.default_rng(seed)).mixture
+
+
+def _sklearn_sweep(X: np.ndarray, seed: int, **options: float) -> gmm.GaussianMixture:
+    from sklearn.exceptions import ConvergenceWarning as SkConvergenceWarning
     from sklearn.mixture import GaussianMixture as SkMixture
 
-    models = [SkMixture(k, covariance_type="full", random_state=seed, **options).fit(X) for k in range(1, 9)]
-    scores = [m.bic(X) for m in models]
-    best = models[int(np.argmin(scores))]
-    weights = best.weights_ / best.weights_.sum()
-    mixture = gmm.GaussianMixture(weights, best.means_, best.covariances_)
-    return mixture, {"bic": [round(s, 1) for s in scores]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SkConvergenceWarning)
+        models = [SkMixture(k, covariance_type="full", random_state=seed, **options).fit(X) for k in K_RANGE]
+    best = models[int(np.argmin([m.bic(X) for m in models]))]
+    return gmm.GaussianMixture(best.weights_ / best.weights_.sum(), best.means_, best.covariances_)
 
 
-def fit_sklearn(X: np.ndarray, seed: int) -> tuple[gmm.GaussianMixture, dict]:
-    return _sklearn_sweep(X, seed)
+def fit_sklearn(segment: Segment, seed: int) -> gmm.GaussianMixture:
+    return _sklearn_sweep(segment_samples(segment, N_POINTS), seed)
 
 
-def fit_sklearn_standardised(X: np.ndarray, seed: int) -> tuple[gmm.GaussianMixture, dict]:
+def fit_sklearn_standardised(segment: Segment, seed: int) -> gmm.GaussianMixture:
+    X = segment_samples(segment, N_POINTS)
     offset, scale = gmm.column_scaling(X)
-    mixture, info = _sklearn_sweep((X - offset) / scale, seed, reg_covar=1e-2)
-    return gmm.affine_mixture(mixture, scale, offset), info
+    return gmm.affine_mixture(_sklearn_sweep((X - offset) / scale, seed, reg_covar=1e-2), scale, offset)
 
 
-def sklearn_available() -> bool:
-    try:
-        import sklearn  # noqa: F401
-    except ImportError:
-        return False
-    return True
+METHODS: dict[str, Callable[[Segment, int], gmm.GaussianMixture]] = {
+    "ripcli": fit_ripcli, "sklearn BIC": fit_sklearn, "sklearn BIC std": fit_sklearn_standardised}
+PEERS = ("sklearn BIC", "sklearn BIC std")
+
+
+def evaluate(fold: Fold, seed: int) -> dict[str, dict[str, float]]:
+    """Every method on one fold: held-out mean log-likelihood, K, fit time."""
+    out = {}
+    for name, method in METHODS.items():
+        started = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            mixture = method(fold.train, seed)
+        seconds = time.perf_counter() - started
+        out[name] = {"held_out": float(gmm.log_density(fold.test, mixture).mean()),
+                     "K": mixture.n_components, "seconds": seconds}
+    return out
+
+
+def speed(segment: Segment, repeats: int) -> list[dict[str, Any]]:
+    """ripcli's fit time on one segment for the main configurations (median, min, max)."""
+    X = segment_samples(segment, N_POINTS)
+    configs = {
+        "default": {},
+        "default, no SQUAREM": {"accelerate": False},
+        "paper loop (45 outer, no revert, no early stop)": {"patience": None, "revert_worse": False},
+        "paper loop, no SQUAREM": {"patience": None, "revert_worse": False, "accelerate": False},
+    }
+    rows = []
+    for name, options in configs.items():
+        times = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                fit = gmm.fit_mixture(X, rng=np.random.default_rng(1), max_outer=CONFIG.iterations,
+                                      max_em=CONFIG.em_iterations, min_eigenvalue=CONFIG.covariance_floor,
+                                      **options)
+            times.append(time.perf_counter() - started)
+        rows.append({"config": name, "samples": len(X), "median_s": statistics.median(times),
+                     "min_s": min(times), "max_s": max(times), "outer": len(fit.history), "K": fit.n_components,
+                     "em_steps": sum(p.em_iterations for p in fit.history), "stop": fit.stop_reason})
+    return rows
+
+
+# ----------------------------------------------------------------------------------------------
+# summary
+# ----------------------------------------------------------------------------------------------
+
+
+def spread(values: list[float]) -> tuple[float, float, float]:
+    return statistics.median(values), min(values), max(values)
+
+
+def summarise(rows: list[dict]) -> dict[str, dict[str, Any]]:
+    """Per method: medians [min, max] over folds, and the per-fold ratios against ripcli."""
+    out = {}
+    for name in METHODS:
+        held = [r["scores"][name]["held_out"] for r in rows]
+        diff = [r["scores"]["ripcli"]["held_out"] - r["scores"][name]["held_out"] for r in rows]
+        ratio = [r["scores"][name]["seconds"] / r["scores"]["ripcli"]["seconds"] for r in rows]
+        out[name] = {"held_out": spread(held), "ripcli_minus": spread(diff),
+                     "ripcli_better": sum(d > 0 for d in diff), "K": spread([r["scores"][name]["K"] for r in rows]),
+                     "seconds": spread([r["scores"][name]["seconds"] for r in rows]),
+                     "total_s": sum(r["scores"][name]["seconds"] for r in rows), "time_ratio": spread(ratio)}
+    return out
+
+
+def _triple(values: tuple[float, float, float], fmt: str) -> str:
+    return f"{values[0]:{fmt}} [{values[1]:{fmt}}, {values[2]:{fmt}}]"
+
+
+def method_table(summary: dict[str, dict[str, Any]], n_folds: int) -> list[str]:
+    lines = ["| method | held-out log-lik / sample | ripcli - method | folds ripcli higher | K | fit time s | "
+             "time / ripcli | total fit s |", "|---|---|---|---|---|---|---|---|"]
+    for name, s in summary.items():
+        own = name == "ripcli"
+        better = "" if own else f"{s['ripcli_better']}/{n_folds}"
+        lines.append(
+            f"| {name} | {_triple(s['held_out'], '.2f')} | {'' if own else _triple(s['ripcli_minus'], '.2f')} | "
+            f"{better} | {_triple(s['K'], '.0f')} | "
+            f"{_triple(s['seconds'], '.3f')} | {'1' if own else _triple(s['time_ratio'], '.2f')} | "
+            f"{s['total_s']:.1f} |")
+    return lines
+
+
+def segment_table(rows: list[dict]) -> list[str]:
+    """Line drawing per segment: median held-out and K of each method over its folds."""
+    labels = list(dict.fromkeys(r["segment"] for r in rows))
+    lines = ["| segment | pieces | " + " | ".join(f"{m} held-out (K)" for m in METHODS) + " |",
+             "|---|---|" + "---|" * len(METHODS)]
+    for label in labels:
+        mine = [r for r in rows if r["segment"] == label]
+        cells = []
+        for m in METHODS:
+            held = statistics.median(r["scores"][m]["held_out"] for r in mine)
+            ks = sorted({r["scores"][m]["K"] for r in mine})
+            cells.append(f"{held:.2f} ({', '.join(map(str, ks))})")
+        lines.append(f"| {label} | {mine[0]['pieces']} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def speed_table(rows: list[dict]) -> list[str]:
+    lines = [f"ripcli's fit on one line-drawing segment ({rows[0]['samples']} samples x 4), median [min, max]:", "",
+             "| configuration | fit time s | outer iterations | EM steps | K | stop |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r['config']} | {r['median_s']:.3f} [{r['min_s']:.3f}, {r['max_s']:.3f}] | {r['outer']} | "
+              f"{r['em_steps']} | {r['K']} | {r['stop']} |" for r in rows]
+    return lines
 
 
 # ----------------------------------------------------------------------------------------------
@@ -156,106 +254,70 @@ def sklearn_available() -> bool:
 # ----------------------------------------------------------------------------------------------
 
 
-def evaluate(method: Callable[[np.ndarray, int], tuple[gmm.GaussianMixture, dict]], train: list[np.ndarray],
-             test: list[np.ndarray], seed: int) -> dict:
-    X = np.vstack(train)
-    start = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        mixture, info = method(X, seed)
-    seconds = time.perf_counter() - start
-    times, path = mean_path(test)
-    gmr_mean, _ = gmm.regress(mixture, times)
-    return {"held_out": float(gmm.log_density(np.vstack(test), mixture).mean()),
-            "train": float(gmm.log_density(X, mixture).mean()), "K": mixture.n_components,
-            "seconds": seconds, "gmr_rmse": float(np.sqrt(np.mean(np.sum((gmr_mean - path) ** 2, axis=1)))),
-            **info}
+def run(quick: bool = False) -> dict[str, Any]:
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):  # both sides single-threaded: 2 shared cores oversubscribe otherwise
+        return _run(quick)
 
 
-def speed(quick: bool) -> dict:
-    """Fit time on the 300 x 4 arc data set (3 demonstrations) for the main configurations."""
-    X = np.vstack(arc_3d(np.random.default_rng(0), 3))
-    configs = {
-        "default": {},
-        "default, no SQUAREM": {"accelerate": False},
-        "paper loop, 45 outer": {"max_outer": 45, "patience": None, "revert_worse": False},
-        "paper loop, 45 outer, no SQUAREM": {"max_outer": 45, "patience": None, "revert_worse": False,
-                                             "accelerate": False},
+def _run(quick: bool) -> dict[str, Any]:
+    line, segments = line_drawing_folds(quick)
+    datasets = {"line drawing": line, "LASA": lasa_folds(quick)}
+    results: dict[str, list[dict]] = {}
+    for dataset, folds in datasets.items():
+        results[dataset] = [{"segment": f.segment, "held_out_piece": f.held_out, "pieces": len(f.train.pieces) + 1,
+                             "scores": evaluate(f, seed)} for seed, f in enumerate(folds)]
+    summaries = {dataset: summarise(rows) for dataset, rows in results.items()}
+    md = []
+    for dataset, rows in results.items():
+        n_sets = len(LINE_SEEDS[quick])
+        where = (f"{len(set(r['segment'] for r in rows))} segments of {n_sets} characterisation(s) of "
+                 f"{LINE_DEMOS[quick]} synthesised demonstrations at 100 Hz" if dataset == "line drawing" else
+                 f"{len(set(r['segment'] for r in rows))} shapes, 7 demonstrations each as one (t, x, y) segment")
+        md += [f"**{dataset}**: {where}; {len(rows)} leave-one-piece-out folds, median [min, max] over folds.", "",
+               *method_table(summaries[dataset], len(rows)), ""]
+    md += [f"scikit-learn's sweep stops at K = {K_RANGE[-1]}: folds where it chose the ceiling: "
+           + ", ".join(f"{d} {sum(r['scores']['sklearn BIC']['K'] == K_RANGE[-1] for r in rows)}/{len(rows)} (raw), "
+                       f"{sum(r['scores']['sklearn BIC std']['K'] == K_RANGE[-1] for r in rows)}/{len(rows)} (std)"
+                       for d, rows in results.items()) + ".", ""]
+    md += ["Line drawing, per segment (median held-out over its folds; the K chosen):", "",
+           *segment_table(results["line drawing"]), ""]
+    speed_rows = [] if quick else speed(max(segments, key=lambda s: len(s.pieces[0].times)), repeats=3)
+    if speed_rows:
+        md += speed_table(speed_rows) + [""]
+    out: dict[str, Any] = {
+        "title": "Gaussian mixtures (section 2.1.4): split/merge EM vs scikit-learn BIC sweep",
+        "goal": "held-out log-likelihood, chosen K and fit time of ripcli's split/merge EM against scikit-learn's "
+                "GaussianMixture with a BIC sweep over K = 1..8, on line-drawing segments and LASA shapes "
+                "(a comparison; no pass mark)",
+        "met": None,
+        "markdown": "\n".join(md),
     }
-    repeats = 1 if quick else 3
-    out = {"shape": list(X.shape)}
-    for name, options in configs.items():
-        best = np.inf
-        for _ in range(repeats):
-            start = time.perf_counter()
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                fit = gmm.fit_mixture(X, rng=np.random.default_rng(1), **options)
-            best = min(best, time.perf_counter() - start)
-        out[name] = {"seconds": best, "outer": len(fit.history), "K": fit.n_components,
-                     "em_steps": sum(p.em_iterations for p in fit.history)}
+    for dataset, summary in summaries.items():
+        key = dataset.replace(" ", "_")
+        for peer in PEERS:
+            pk = peer.replace(" ", "_").replace("BIC", "bic")
+            out[f"{key}: ripcli - {pk} held-out (median)"] = summary[peer]["ripcli_minus"][0]
+            out[f"{key}: {pk} / ripcli time (median)"] = summary[peer]["time_ratio"][0]
+        out[f"{key}: ripcli K (median)"] = summary["ripcli"]["K"][0]
+        out[f"{key}: sklearn_bic K (median)"] = summary["sklearn BIC"]["K"][0]
+    out["folds"] = results
+    out["speed"] = speed_rows
     return out
 
 
-def run(quick: bool) -> dict:
-    """Every data set x method x seed; quick: 2 seeds and no paper-loop rows."""
-    seeds = range(2) if quick else range(8)
-    methods: dict[str, Callable] = {"ripcli": fit_ripcli}
-    if not quick:
-        methods["ripcli-paper"] = fit_ripcli_paper
-        methods["ripcli-floor3e-2"] = fit_ripcli_floor_3e2
-    if sklearn_available():
-        methods["sklearn-bic"] = fit_sklearn
-        methods["sklearn-bic-std"] = fit_sklearn_standardised
-    results: dict = {"datasets": {}, "speed": speed(quick), "sklearn": sklearn_available()}
-    for name, (generator, n_train) in DATASETS.items():
-        rows: dict[str, list[dict]] = {m: [] for m in methods}
-        for seed in seeds:
-            rng = np.random.default_rng(1000 + seed)
-            train = generator(rng, n_train)
-            test = generator(rng, 10)
-            for method_name, method in methods.items():
-                rows[method_name].append(evaluate(method, train, test, seed))
-        results["datasets"][name] = {
-            "S": int(sum(len(d) for d in generator(np.random.default_rng(1000), n_train))),
-            "D": int(generator(np.random.default_rng(0), 1)[0].shape[1]),
-            "methods": {m: summarise(r) for m, r in rows.items()}, "runs": rows}
-    return results
-
-
-def summarise(rows: list[dict]) -> dict:
-    return {"held_out": float(np.mean([r["held_out"] for r in rows])),
-            "held_out_median": float(np.median([r["held_out"] for r in rows])),
-            "train": float(np.mean([r["train"] for r in rows])),
-            "K": [r["K"] for r in rows], "seconds": float(np.mean([r["seconds"] for r in rows])),
-            "gmr_rmse": float(np.mean([r["gmr_rmse"] for r in rows]))}
-
-
-def print_report(results: dict) -> None:
-    for name, data in results["datasets"].items():
-        print(f"\n{name}  (S ~ {data['S']}, D = {data['D']})")
-        print(f"  {'method':18s} {'held-out':>9s} {'median':>8s} {'train':>7s} {'GMR rmse':>9s} "
-              f"{'time s':>7s}  K")
-        for method, s in data["methods"].items():
-            print(f"  {method:18s} {s['held_out']:9.3f} {s['held_out_median']:8.3f} {s['train']:7.3f} "
-                  f"{s['gmr_rmse']:9.4f} {s['seconds']:7.3f}  {s['K']}")
-    sp = results["speed"]
-    print(f"\nfit time on {sp['shape'][0]} x {sp['shape'][1]} (arc3d, 3 demonstrations), best of runs:")
-    for name, row in sp.items():
-        if name != "shape":
-            print(f"  {name:34s} {row['seconds']:6.3f} s  outer {row['outer']:2d}  "
-                  f"EM steps {row['em_steps']:5d}  K {row['K']}")
-    if not results["sklearn"]:
-        print("\n(scikit-learn not installed: sklearn rows skipped)")
-
-
-if __name__ == "__main__":
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="2 seeds, no paper-loop rows")
+    parser.add_argument("--quick", action="store_true", help="fewer folds and shapes, no speed table")
     parser.add_argument("--json", action="store_true", help="print the result dict as JSON")
     args = parser.parse_args()
     out = run(args.quick)
     if args.json:
-        print(json.dumps(out, indent=2))
+        print(json.dumps({k: v for k, v in out.items() if k != "markdown"}, indent=2))
     else:
-        print_report(out)
+        print(out["markdown"])
+
+
+if __name__ == "__main__":
+    main()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import re
+import warnings
 from pathlib import Path
 
 import jsonschema
@@ -129,8 +130,12 @@ def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
     document = _document(rng)
     document["comment"] = "from team B"
     document["version"] = "1.7"
-    with pytest.warns(RipcliWarning, match="comment"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         model = model_from_dict(document, source="m.json", verify=False)
+    messages = [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
+    assert any("ignoring unknown field(s) comment" in m for m in messages)
+    assert any("1.7 is newer than 1.0" in m for m in messages)
     assert len(model.rips) == 3
 
 

@@ -1,0 +1,123 @@
+"""`ripcli characterise` and `ripcli inspect` end to end on the real fixture logs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ripcli import mcap_io
+from ripcli.cli import cli
+from ripcli.demonstration import Demonstration
+from ripcli.model_file import load_model
+
+FIXTURES = Path(__file__).parents[1] / "fixtures" / "line-drawing"
+LOGS = sorted(str(p) for p in FIXTURES.glob("demo-*.mcap"))
+
+
+def run(*args: str) -> object:
+    return CliRunner().invoke(cli, list(args))
+
+
+@pytest.fixture(scope="module")
+def characterised(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    root = tmp_path_factory.mktemp("characterise")
+    (root / "again").mkdir()
+    first = run("characterise", *LOGS, "-o", str(root / "a.json"), "--seed", "3", "--json")
+    second = run("characterise", *LOGS, "-o", str(root / "again" / "a.json"), "--seed", "3", "--report")
+    return {"root": root, "first": first, "second": second}
+
+
+def test_characterise_writes_a_model_and_a_json_summary(characterised: dict) -> None:
+    result = characterised["first"]
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    model = load_model(characterised["root"] / "a.json")
+    assert summary["n_doubles"] == model.n_doubles and summary["n_dims"] == 3
+    assert [r["fiducials"] for r in summary["rips"]] == [list(r.fiducials) for r in model.rips]
+    assert {c["kept"] for c in summary["candidates"]} == {True, False} or all(c["kept"] for c in summary["candidates"])
+    assert len(summary["segments"]) == len(model.segments) >= 3
+
+
+def test_the_scenario_milestones_are_the_rips(characterised: dict) -> None:
+    model = load_model(characterised["root"] / "a.json")
+    labels = [(rip.fiducials[0], round(float(rip.offset[2]) * 100)) for rip in model.rips]
+    # start; hover over the cup (9.5 cm above its base); dip bottom (1.5 cm); hover; the line's two ends
+    assert [name for name, _ in labels] == ["start", "ink_cup", "ink_cup", "ink_cup", "paper", "paper"]
+    heights = [height for _, height in labels]
+    assert heights[1] == heights[3] == 9 or heights[1] == heights[3] == 10
+    assert heights[2] in (1, 2) and heights[4] == heights[5] == 0
+    line = np.array([rip.offset for rip in model.rips[4:]])
+    np.testing.assert_allclose(line[:, :2], [[-0.04, -0.03], [0.04, -0.03]], atol=0.002)
+
+
+def test_same_logs_and_seed_give_the_same_bytes(characterised: dict) -> None:
+    root = characterised["root"]
+    assert characterised["second"].exit_code == 0
+    assert (root / "a.json").read_bytes() == (root / "again" / "a.json").read_bytes()
+
+
+def test_report_lists_every_candidate_with_its_verdict(characterised: dict) -> None:
+    out = characterised["second"].stdout
+    assert "Relational interest points" in out and "kept as RIP 0" in out
+    assert "culled:" in out and "spread mm" in out
+
+
+def test_inspect_shows_the_model_and_its_size(characterised: dict) -> None:
+    path = str(characterised["root"] / "a.json")
+    summary = json.loads(run("inspect", path, "--json").stdout)
+    model = load_model(path)
+    assert summary["n_doubles"] == model.n_doubles
+    assert summary["n_components"] == [s.mixture.n_components for s in model.segments]
+    assert len(summary["calibration"]["loo_scores"]) == 3
+    verified = run("inspect", path, "--verify")
+    assert verified.exit_code == 0 and "ok (sha256:" in verified.stdout
+
+
+def test_inspect_verify_catches_a_corrupted_copy(characterised: dict, tmp_path: Path) -> None:
+    text = (characterised["root"] / "a.json").read_text()
+    document = json.loads(text)
+    document["segments"][0]["duration"]["mean"] += 0.5
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(document))
+    result = run("inspect", str(bad), "--verify")
+    assert result.exit_code == 1 and "digest mismatch" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_one_log_is_not_enough(tmp_path: Path) -> None:
+    result = run("characterise", LOGS[0], "-o", str(tmp_path / "m.json"))
+    assert result.exit_code == 1
+    assert "at least 2 demonstrations, got 1" in result.stderr
+    assert not (tmp_path / "m.json").exists()
+
+
+def test_fiducials_that_differ_are_listed(tmp_path: Path) -> None:
+    demo = mcap_io.read_demonstration(LOGS[1])
+    other = tmp_path / "no-paper.mcap"
+    mcap_io.write_demonstration(other, Demonstration(
+        times=demo.times, positions=demo.positions,
+        fiducials={k: v for k, v in demo.fiducials.items() if k != "paper"}))
+    result = run("characterise", LOGS[0], str(other), "-o", str(tmp_path / "m.json"))
+    assert result.exit_code == 1 and "missing paper" in result.stderr and str(other) in result.stderr
+    assert not (tmp_path / "m.json").exists()
+
+
+def test_a_tiny_threshold_finds_no_rip_and_says_what_to_change(tmp_path: Path) -> None:
+    result = run("characterise", *LOGS, "-o", str(tmp_path / "m.json"), "--rip-threshold", "1e-9")
+    assert result.exit_code == 1
+    assert "no relational interest point" in result.stderr or "too short" in result.stderr
+    assert not (tmp_path / "m.json").exists()
+
+
+def test_the_installed_command_runs(tmp_path: Path) -> None:
+    ripcli = Path(sys.executable).with_name("ripcli")
+    out = tmp_path / "m.json"
+    done = subprocess.run([str(ripcli), "-q", "characterise", *LOGS, "-o", str(out), "--iterations", "10"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "" and load_model(out).n_dims == 3
