@@ -511,18 +511,18 @@ def test_line_drawing_is_reproduced_and_executed_in_a_new_scene(line_model: Beha
     run = R.execute(result, rng=np.random.default_rng(seed))
     check = scenarios.line_drawing_checks(run.positions, scene)
     assert check.dipped and abs(check.dip_depth_error) < 0.003
+    assert not check.passes_through_wall and check.min_wall_clearance > 0.003  # over the lip, no obstacles given
     assert check.drew_on_paper
     assert check.line_start_error <= LINE_TOLERANCE and check.line_end_error <= LINE_TOLERANCE
     assert check.events == ("dip", "line_start", "line_end")
-    assert tracking_error(run).max < 0.02
+    assert tracking_error(run).max < 0.005
     assert all(segment.n_skipped == 0 for segment in result.segments)
 
 
 @pytest.mark.parametrize("seed", NEW_SCENES)
 def test_with_the_cup_wall_as_obstacles_the_executed_path_never_crosses_it(line_model: BehaviourModel,
                                                                            seed: int) -> None:
-    """Alone, the model's likeliest route clips the wall in some scenes (bench_reproduce; a model
-    limitation reported to the lead); the obstacle term keeps the path and its execution clear."""
+    """The obstacle term on top: with the wall given as obstacles the path keeps a clearance margin."""
     from ripcli import scenarios
 
     scene = scenarios.random_scene(np.random.default_rng(seed))
