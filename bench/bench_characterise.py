@@ -79,8 +79,8 @@ def run(quick: bool = False) -> dict[str, Any]:
                                                for k in ("total", "rips", "mixtures", "calibration")) + " |")
     runs = rows["default (calibrate=True)"]
     md += ["", f"Segments per set: {sorted({r['segments'] for r in runs})}; kept RIPs: "
-           f"{sorted({r['kept'] for r in runs})}; mixture components in all: {sorted({r['components'] for r in runs})}; "
-           f"warnings raised: {sum(r['warnings'] for r in runs)}."]
+           f"{sorted({r['kept'] for r in runs})}; mixture components in all: "
+           f"{sorted({r['components'] for r in runs})}; warnings raised: {sum(r['warnings'] for r in runs)}."]
     return {
         "title": "Characterise: 3 line-drawing demonstrations end to end",
         "goal": f"pipeline.characterise of {N_DEMOS} line-drawing demonstrations (100 Hz) in < {GOAL_S:g} s, "

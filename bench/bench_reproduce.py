@@ -4,8 +4,10 @@ The model is characterised once from four synthesised line-drawing demonstration
 ripcli.scenarios + ripcli.pipeline.characterise). For new scenes (seeds none of the demonstrations
 used) it reports, per method:
 
-* wall-clock time of one reproduction (median, min, max over repeats; the goal is a median of
-  at most 100 ms for the robust default), and the Nelder-Mead evaluations it spent;
+* wall-clock time of one reproduction (median, min, max over scenes x repeats: 12 scenes x 7
+  repeats, the slow ``literal`` and ``robust+wall`` 12 x 3; quick: 4 x 3, the slow ones 2 x 1; the
+  goal is a median of at most 100 ms for the robust default), its ratio to robust's median, and
+  the Nelder-Mead evaluations it spent;
 * the outcome of executing the path on the simulated stylus, judged by
   ripcli.scenarios.line_drawing_checks: dipped, wall crossings, line start / end errors;
 * skipped points (section 2.2.2 step 3) and the least log-density along the path.
@@ -41,11 +43,14 @@ from ripcli.stylus import tracking_error
 GOAL_S = 0.100
 DEMO_SEEDS = (100, 101, 102, 103)
 SCENE_SEEDS = tuple(range(2024, 2036))
+METHODS = ("robust", "literal", "gmr", "robust+wall")
+SLOW = ("literal", "robust+wall")  # about 1-2 s each: fewer scenes and repeats
 
 
 def line_drawing_model() -> BehaviourModel:
     demos = [scenarios.synthesise(rng=np.random.default_rng(seed), rate=100.0) for seed in DEMO_SEEDS]
-    return pipeline.characterise(demos, rng=np.random.default_rng(1), name="line-drawing").model
+    config = pipeline.CharacteriseConfig(calibrate=False)  # calibration serves recognition only
+    return pipeline.characterise(demos, config, rng=np.random.default_rng(1), name="line-drawing").model
 
 
 def timed(fn: Callable[[], Any], repeats: int) -> tuple[list[float], Any]:
@@ -86,13 +91,15 @@ def min_log_density(model: BehaviourModel, result: R.Reproduction) -> float:
     return min(values)
 
 
-def line_drawing_rows(model: BehaviourModel, scenes: list[dict], repeats: int) -> list[dict]:
+def line_drawing_rows(model: BehaviourModel, scenes: list[dict], repeats: dict[str, int],
+                      n_scenes: dict[str, int]) -> list[dict]:
+    """Every method on its first ``n_scenes[method]`` scenes, each reproduction timed ``repeats[method]`` times."""
     rows = []
-    for method in ("robust", "literal", "gmr", "robust+wall"):
+    for method in METHODS:
         make = reproducer(method)
         seconds, outcomes = [], []
-        for k, scene in enumerate(scenes):
-            times, result = timed(lambda s=scene, f=make: f(model, s), repeats)
+        for k, scene in enumerate(scenes[:n_scenes[method]]):
+            times, result = timed(lambda s=scene, f=make: f(model, s), repeats[method])
             seconds += times
             run = R.execute(result, rng=np.random.default_rng(k))
             check = scenarios.line_drawing_checks(run.positions, scene)
@@ -104,7 +111,7 @@ def line_drawing_rows(model: BehaviourModel, scenes: list[dict], repeats: int) -
                 "min_log_density": min_log_density(model, result)})
         rows.append({
             "method": method, "median_ms": 1e3 * statistics.median(seconds), "min_ms": 1e3 * min(seconds),
-            "max_ms": 1e3 * max(seconds), "scenes": len(scenes),
+            "max_ms": 1e3 * max(seconds), "scenes": len(outcomes), "timings": len(seconds),
             "evaluations": statistics.median(o["evaluations"] for o in outcomes),
             "dipped": sum(o["dipped"] for o in outcomes), "wall_crossings": sum(o["wall"] for o in outcomes),
             "max_line_error_mm": 1e3 * max(o["line_error"] for o in outcomes),
@@ -159,13 +166,16 @@ def two_route_rows(repeats: int) -> list[dict]:
 
 
 def markdown(line_rows: list[dict], route_rows: list[dict], n_segments: int, n_components: list[int]) -> str:
+    robust = line_rows[0]["median_ms"]
     out = [f"Line-drawing model: {n_segments} segments, components per segment {n_components}, "
-           f"100 points per segment; {line_rows[0]['scenes']} new scenes.", "",
-           "| method | median ms | min ms | max ms | NM evaluations | dipped | wall crossings | "
-           "max line error mm | skipped points | max tracking mm | worst min log p |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "100 points per segment; new scenes (timings: reproductions timed, over scenes x repeats). "
+           "Outcomes from executing each path on the simulated stylus.", "",
+           "| method | scenes | timings | median ms | min ms | max ms | time / robust | NM evaluations | dipped | "
+           "wall crossings | max line error mm | skipped points | max tracking mm | worst min log p |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in line_rows:
-        out.append(f"| {r['method']} | {r['median_ms']:.1f} | {r['min_ms']:.1f} | {r['max_ms']:.1f} | "
+        out.append(f"| {r['method']} | {r['scenes']} | {r['timings']} | {r['median_ms']:.1f} | {r['min_ms']:.1f} | "
+                   f"{r['max_ms']:.1f} | {r['median_ms'] / robust:.2f} | "
                    f"{r['evaluations']:.0f} | {r['dipped']}/{r['scenes']} | {r['wall_crossings']} | "
                    f"{r['max_line_error_mm']:.2f} | {r['skipped']} | {r['max_tracking_mm']:.1f} | "
                    f"{r['worst_min_log_density']:.1f} |")
@@ -182,9 +192,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     model = line_drawing_model()
     seeds = SCENE_SEEDS[:4] if quick else SCENE_SEEDS
     scenes = [scenarios.random_scene(np.random.default_rng(seed)) for seed in seeds]
-    repeats = 3 if quick else 7
-    line_rows = line_drawing_rows(model, scenes, repeats)
-    route_rows = two_route_rows(repeats)
+    repeats = {m: (1 if quick else 3) if m in SLOW else (3 if quick else 7) for m in METHODS}
+    n_scenes = {m: 2 if quick and m in SLOW else len(scenes) for m in METHODS}
+    line_rows = line_drawing_rows(model, scenes, repeats, n_scenes)
+    route_rows = two_route_rows(3 if quick else 7)
     robust = line_rows[0]
     return {
         "title": "Reproduction (section 2.2)",
@@ -194,6 +205,7 @@ def run(quick: bool = False) -> dict[str, Any]:
                              [s.mixture.n_components for s in model.segments]),
         "robust_median_ms": robust["median_ms"],
         "gmr_median_ms": line_rows[2]["median_ms"],
+        "robust_over_gmr_time": robust["median_ms"] / line_rows[2]["median_ms"],
         "line_drawing": line_rows,
         "two_routes": route_rows,
     }

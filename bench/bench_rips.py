@@ -6,7 +6,9 @@
 over N demonstrations and I samples, the ratio time(N=12) / time(N=3) at I = 2000, and the total time of
 ``extract_rips`` + ``cull_rips`` on 10 demonstrations x 3 fiducials (6 templates): a random scene of
 2000 samples, and ripcli.scenarios' line drawing at ~2000 and ~6000 samples per demonstration.
-Times are the best of a few repeats (the machine is shared), in seconds.
+Times are the median of a few repeats (min and max kept; the machine is shared), in seconds; brute
+force runs once. ``run`` also writes the log-log plot of time against N and I to
+docs/img/rip-search.png (quick: docs/img/rip-search-quick.png).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from ripcli import rips, scenarios
 from ripcli.demonstration import Demonstration, FiducialTrack
 
 SEED = 20261212
+IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
 TAU = (2e-3) ** 2  # m^2: a 2 mm spread tolerance on ~0.1 m trajectories
 
 
@@ -76,13 +79,14 @@ def scene_demos(rng: np.random.Generator, n_demos: int, n_samples: int) -> list[
     return demos
 
 
-def best_time(function: Callable[[], Any], repeats: int) -> tuple[float, Any]:
-    best, result = np.inf, None
+def timed(function: Callable[[], Any], repeats: int) -> tuple[dict[str, float], Any]:
+    """Median, min and max seconds over ``repeats`` calls, and the last call's result."""
+    times, result = [], None
     for _ in range(repeats):
         start = time.perf_counter()
         result = function()
-        best = min(best, time.perf_counter() - start)
-    return best, result
+        times.append(time.perf_counter() - start)
+    return {"median": float(np.median(times)), "min": min(times), "max": max(times)}, result
 
 
 def same(a: list[rips.RipTuple], b: list[rips.RipTuple]) -> bool:
@@ -94,16 +98,16 @@ def same(a: list[rips.RipTuple], b: list[rips.RipTuple]) -> bool:
 
 def run(quick: bool = False) -> dict[str, Any]:
     rng = np.random.default_rng(SEED)
-    repeats = 2 if quick else 3
+    repeats = 3 if quick else 5
     brute_cases = [(2, 100), (2, 400), (3, 30), (3, 60)] if quick else \
         [(2, 100), (2, 400), (2, 1000), (3, 30), (3, 60), (3, 100), (3, 125)]
     brute = []
     for n_demos, n_samples in brute_cases:
         features = planted(rng, n_demos, n_samples)
-        t_brute, expected = best_time(lambda f=features: rips.search_brute_force(f, TAU), 1)
-        t_fast, found = best_time(lambda f=features: rips.search_rips(f, TAU), repeats)
+        t_brute, expected = timed(lambda f=features: rips.search_brute_force(f, TAU), 1)
+        t_fast, found = timed(lambda f=features: rips.search_rips(f, TAU), repeats)
         brute.append({"n_demos": n_demos, "n_samples": n_samples, "tuples": n_samples ** n_demos,
-                      "brute_s": t_brute, "fast_s": t_fast, "equal": same(found, expected),
+                      "brute_s": t_brute["median"], "fast_s": t_fast["median"], "equal": same(found, expected),
                       "n_rips": len(found)})
 
     demo_counts = [2, 3, 6, 12] if quick else [2, 3, 4, 6, 8, 10, 12]
@@ -113,9 +117,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         for n_samples in sample_counts:
             for n_demos in demo_counts:
                 features = make(rng, n_demos, n_samples)
-                seconds, found = best_time(lambda f=features: rips.search_rips(f, TAU), repeats)
-                fast.append({"data": data, "n_demos": n_demos, "n_samples": n_samples, "fast_s": seconds,
-                             "n_rips": len(found)})
+                seconds, found = timed(lambda f=features: rips.search_rips(f, TAU), repeats)
+                fast.append({"data": data, "n_demos": n_demos, "n_samples": n_samples, "fast_s": seconds["median"],
+                             "fast_min_s": seconds["min"], "fast_max_s": seconds["max"], "n_rips": len(found)})
     ratios = {}
     for data in ("planted", "shared path"):
         at_2000 = {r["n_demos"]: r["fast_s"] for r in fast if r["n_samples"] == 2000 and r["data"] == data}
@@ -127,17 +131,20 @@ def run(quick: bool = False) -> dict[str, Any]:
                          [scenarios.synthesise(rng=rng, rate=1000.0 / 3) for _ in range(10)]),
                         ("line drawing, ~6000 samples (1 kHz, decimated)",
                          [scenarios.synthesise(rng=rng) for _ in range(10)])):
-        seconds, culled = best_time(lambda d=demos: rips.cull_rips(rips.extract_rips(d)), repeats)
-        extract[name] = {"seconds": seconds, "samples": int(np.mean([d.n_samples for d in demos])),
+        seconds, culled = timed(lambda d=demos: rips.cull_rips(rips.extract_rips(d)), repeats)
+        extract[name] = {"seconds": seconds["median"], "min_s": seconds["min"], "max_s": seconds["max"],
+                         "samples": int(np.mean([d.n_samples for d in demos])),
                          "candidates": len(culled.verdicts), "kept": [r.label for r in culled.kept]}
     slowest_extract = max(e["seconds"] for e in extract.values())
     met = (all(r["equal"] for r in brute) and max(ratios.values()) <= 6.0 and slowest_extract < 2.0)
+    image = IMG / ("rip-search-quick.png" if quick else "rip-search.png")
+    plot(fast, image)
     return {
         "title": "RIP search (section 2.1.1): brute force vs fast, scaling in N and I",
         "goal": "fast == brute force wherever brute force runs; time(N=12)/time(N=3) <= 6 at I = 2000; "
                 "extract + cull of 10 demonstrations x 3 fiducials (6 templates) under 2 s",
         "met": met,
-        "markdown": _markdown(brute, fast, extract),
+        "markdown": _markdown(brute, fast, extract) + f"\n\n![RIP search time against N and I](img/{image.name})",
         "ratio_12_over_3_planted": ratios["planted"],
         "ratio_12_over_3_shared_path": ratios["shared path"],
         "slowest_extract_s": slowest_extract,
@@ -154,7 +161,7 @@ def _markdown(brute: list[dict], fast: list[dict], extract: dict[str, dict]) -> 
     lines += [f"| {r['n_demos']} | {r['n_samples']} | {r['tuples']:.2e} | {r['brute_s']:.3f} | "
               f"{r['fast_s'] * 1000:.1f} | {r['equal']} | {r['n_rips']} |" for r in brute]
     sizes = sorted({r["n_samples"] for r in fast})
-    lines += ["", "search_rips time (ms) by N (rows) and I (columns); `shared path`: every demonstration "
+    lines += ["", "search_rips time (ms, median) by N (rows) and I (columns); `shared path`: every demonstration "
               "on one path (the worst case: every anchor sample is a candidate)", "",
               "| data | N | " + " | ".join(f"I={i}" for i in sizes) + " |",
               "|---|---|" + "---|" * len(sizes)]
@@ -162,20 +169,20 @@ def _markdown(brute: list[dict], fast: list[dict], extract: dict[str, dict]) -> 
         for n in sorted({r["n_demos"] for r in fast}):
             cells = {r["n_samples"]: r["fast_s"] for r in fast if r["data"] == data and r["n_demos"] == n}
             lines.append(f"| {data} | {n} | " + " | ".join(f"{cells[i] * 1000:.1f}" for i in sizes) + " |")
-    lines += ["", "| extract_rips + cull_rips, 10 demonstrations | samples | s | candidates | kept |",
-              "|---|---|---|---|---|"]
-    lines += [f"| {name} | {e['samples']} | {e['seconds']:.3f} | {e['candidates']} | {', '.join(e['kept'])} |"
-              for name, e in extract.items()]
+    lines += ["", "| extract_rips + cull_rips, 10 demonstrations | samples | s, median [min, max] | candidates | "
+              "kept |", "|---|---|---|---|---|"]
+    lines += [f"| {name} | {e['samples']} | {e['seconds']:.3f} [{e['min_s']:.3f}, {e['max_s']:.3f}] | "
+              f"{e['candidates']} | {', '.join(e['kept'])} |" for name, e in extract.items()]
     return "\n".join(lines)
 
 
-def plot(result: dict[str, Any], path: Path) -> None:
+def plot(rows: list[dict[str, Any]], path: Path) -> None:
+    """Log-log: search time against N (one line per I) and against I (one line per N)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = result["fast"]
     demo_counts = sorted({r["n_demos"] for r in rows})
     sample_counts = sorted({r["n_samples"] for r in rows})
     fig, (by_n, by_i) = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
@@ -197,7 +204,8 @@ def plot(result: dict[str, Any], path: Path) -> None:
         axis.set_ylabel("search_rips time (s)")
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=6, ncol=2)
-    fig.suptitle("Fast RIP search: time against N and I (log-log)")
+    fig.suptitle("Fast RIP search: median time against N and I (log-log)")
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -224,7 +232,7 @@ def main() -> None:
         print(f"extract_rips + cull_rips, 10 demos x 3 fiducials, {name}: {e['seconds']:.3f} s "
               f"({e['candidates']} candidates, kept {', '.join(e['kept'])})")
     if args.plot:
-        plot(result, args.plot)
+        plot(result["fast"], args.plot)
         print(f"wrote {args.plot}")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))

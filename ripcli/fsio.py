@@ -2,6 +2,12 @@
 
 Boundary module. An interrupted run never leaves a half-written file under the target name, and
 two processes writing one target leave one complete file (the last rename wins).
+
+A process killed outright (SIGKILL, power loss) may leave its temporary file behind: a hidden
+``.<target name>.<random>.part`` in the target's directory. It never shadows the target (no
+reader looks for it, and the target only ever changes by rename) and is not cleaned up
+automatically, because it may belong to a writer that is still running; delete stale ones at will.
+Any exception, KeyboardInterrupt, or the SIGTERM the CLI turns into one, removes it.
 """
 
 from __future__ import annotations
@@ -56,6 +62,30 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
         raise
+    _sync_directory(path.parent)
+
+
+def _sync_directory(directory: Path) -> None:
+    """Make the rename itself durable (best effort: not every file system can fsync a directory)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def read_bounded(path: str | os.PathLike[str], limit: int) -> bytes | None:
+    """The bytes of ``path``, or None when it holds more than ``limit`` bytes.
+
+    The size is checked before reading and at most ``limit + 1`` bytes are read, so a sparse
+    1 GB file, /dev/zero or a growing file cost no more than the limit. OSErrors pass through.
+    """
+    with open(path, "rb") as handle:
+        if os.fstat(handle.fileno()).st_size > limit:
+            return None
+        data = handle.read(limit + 1)
+    return None if len(data) > limit else data
 
 
 def write_bytes_atomic(target: str | os.PathLike[str], data: bytes) -> None:

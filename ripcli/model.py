@@ -11,14 +11,10 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-import numpy as np
-
 from ripcli.demonstration import FloatArray, frozen_array
-from ripcli.frames import rotation_onto_x
 from ripcli.gmm import GaussianMixture
+from ripcli.rips import DISPLACEMENT, PAIR, locate_rip, rip_label
 
-DISPLACEMENT = "displacement"  # eq. 2: x_rip = x_fid + x_a
-PAIR = "pair"                  # eq. 1: x_rip = (x_ref1 - x_ref2)(1 + K) + x_ref2 (+ an offset off the line)
 PAUSE_SPEED = 0.01             # m/s: below this mean speed at a RIP the demonstrations rest there
 
 
@@ -65,23 +61,12 @@ class ModelRip:
 
     @property
     def label(self) -> str:
-        """A short human name: ``ink_cup`` or ``paper->start (K=0.25)``."""
-        if self.kind == DISPLACEMENT:
-            return self.fiducials[0]
-        return f"{self.fiducials[0]}<-{self.fiducials[1]} (K={self.K:.3g})"
+        """A short human name: ``ink_cup`` or ``paper<-start (K=0.25)``."""
+        return rip_label(self.kind, self.fiducials, self.K)
 
     def locate(self, fiducials: Mapping[str, FloatArray]) -> FloatArray:
         """The most likely position of this RIP in a scene (section 2.2.1), shape (d,)."""
-        if self.kind == DISPLACEMENT:
-            return np.asarray(fiducials[self.fiducials[0]], dtype=np.float64) + self.offset
-        ref1 = np.asarray(fiducials[self.fiducials[0]], dtype=np.float64)
-        ref2 = np.asarray(fiducials[self.fiducials[1]], dtype=np.float64)
-        direction = ref1 - ref2
-        along = direction * (1.0 + float(self.K))
-        if not np.any(self.offset[1:]):
-            return ref2 + along
-        lateral = np.concatenate([[0.0], self.offset[1:]]) @ rotation_onto_x(direction)
-        return ref2 + along + lateral
+        return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials)
 
 
 @dataclass(frozen=True, eq=False)

@@ -11,6 +11,8 @@ import hashlib
 import json
 import math
 import os
+import re
+import unicodedata
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -18,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from ripcli.errors import ModelFileError, RipcliWarning
-from ripcli.fsio import write_text_atomic
+from ripcli.errors import DataError, ModelFileError, RipcliWarning
+from ripcli.fsio import read_bounded, write_text_atomic
 from ripcli.gmm import GaussianMixture
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 
@@ -30,6 +32,13 @@ MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
 MAX_COMPONENTS = 64                # per segment
 MAX_CALIBRATION = 10_000           # training demonstrations
+MAX_NAME = 256                     # characters in a name
+# Magnitudes no real model reaches; far beyond them the optimiser's and scorer's arithmetic overflows
+# (a model with an offset of 1e300 m made reproduce and recognise loop), so they are refused on load.
+MAX_MAGNITUDE = 1e6                # m, s, m/s, K, normalised coordinates
+MAX_COVARIANCE = 1e12              # squares of the above
+MAX_SCORE = 1e12                   # per-sample log-likelihoods in the calibration
+_VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only, like the schema
 
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
              "calibration", "provenance", "digest"}
@@ -113,51 +122,85 @@ def _format(value: Any, depth: int) -> str:
 
 
 def save_model(path: str | os.PathLike[str], model: BehaviourModel) -> None:
-    """Write the model file atomically."""
-    write_text_atomic(path, dumps_model(model))
+    """Write the model file atomically, after checking that ripcli can read it back.
+
+    A model that load_model would refuse (no segments, a number over the limits) is a DataError
+    and nothing is written: characterise never leaves a file that reproduce cannot use.
+    """
+    text = dumps_model(model)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RipcliWarning)
+            model_from_text(text, source=str(path))
+    except ModelFileError as exc:
+        problem = str(exc).removeprefix(f"{path}: ")
+        raise DataError(f"{path}: not written - the model would not load back ({problem})") from exc
+    write_text_atomic(path, text)
 
 
 # ---------------------------------------------------------------------------------------------- load
 
-def load_model(path: str | os.PathLike[str], *, verify: bool = True) -> BehaviourModel:
-    """Read and validate a model file; ModelFileError (naming the file) on any problem."""
+def load_model(path: str | os.PathLike[str], *, verify: bool = True,
+               require_digest: bool = False) -> BehaviourModel:
+    """Read and validate a model file; ModelFileError (naming the file) on any problem.
+
+    The size limit is checked before reading, and at most MAX_FILE_BYTES + 1 bytes are ever read,
+    so a sparse 1 GB file or a device that never ends costs nothing.
+    """
     path = Path(path)
     try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise ModelFileError(f"{path}: {size} bytes is over the model file limit of "
-                                 f"{MAX_FILE_BYTES} bytes; not a ripcli model.")
-        text = path.read_bytes().decode("utf-8")
+        data = read_bounded(path, MAX_FILE_BYTES)
     except FileNotFoundError as exc:
         raise ModelFileError(f"{path}: no such model file.") from exc
     except IsADirectoryError as exc:
         raise ModelFileError(f"{path}: is a directory, not a model file.") from exc
-    except PermissionError as exc:
-        raise ModelFileError(f"{path}: cannot read ({exc.strerror}).") from exc
+    except OSError as exc:
+        raise ModelFileError(f"{path}: cannot read ({exc.strerror or exc}).") from exc
+    if data is None:
+        raise ModelFileError(f"{path}: {_size(path, MAX_FILE_BYTES)} is over the model file limit of "
+                             f"{MAX_FILE_BYTES} bytes; not a ripcli model.")
+    try:
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ModelFileError(f"{path}: not UTF-8 text; not a ripcli model.") from exc
-    return model_from_text(text, source=str(path), verify=verify)
+    return model_from_text(text, source=str(path), verify=verify, require_digest=require_digest)
 
 
-def model_from_text(text: str, *, source: str = "<model>", verify: bool = True) -> BehaviourModel:
+def model_from_text(text: str, *, source: str = "<model>", verify: bool = True,
+                    require_digest: bool = False) -> BehaviourModel:
     """Parse and validate a model document."""
     try:
         document = json.loads(text, parse_constant=_reject_constant)
     except RecursionError as exc:
         raise ModelFileError(f"{source}: JSON nested too deeply; not a ripcli model.") from exc
     except (json.JSONDecodeError, ValueError) as exc:
-        raise ModelFileError(f"{source}: not valid JSON ({exc}).") from exc
-    return model_from_dict(document, source=source, verify=verify)
+        raise ModelFileError(f"{source}: not valid JSON ({_first_line(exc)}).") from exc
+    return model_from_dict(document, source=source, verify=verify, require_digest=require_digest)
+
+
+def _size(path: Path, limit: int) -> str:
+    """'N bytes' from stat, or 'more than LIMIT bytes' for a file that grows or a device."""
+    size = path.stat().st_size
+    return f"{size} bytes" if size > limit else f"more than {limit} bytes"
+
+
+def _first_line(exc: BaseException) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:120]
 
 
 def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not allowed in a model file")
 
 
-def model_from_dict(document: Any, *, source: str = "<model>", verify: bool = True) -> BehaviourModel:
-    """Validate a parsed document and build the model."""
+def model_from_dict(document: Any, *, source: str = "<model>", verify: bool = True,
+                    require_digest: bool = False) -> BehaviourModel:
+    """Validate a parsed document and build the model.
+
+    verify checks the digest when there is one; require_digest also refuses a file without one
+    (``inspect --verify``).
+    """
     reader = _Reader(source)
-    return reader.model(document, verify=verify)
+    return reader.model(document, verify=verify, require_digest=require_digest)
 
 
 class _Reader:
@@ -178,16 +221,24 @@ class _Reader:
             raise self.fail(where, f"missing {', '.join(missing)}.")
         unknown = sorted(value.keys() - keys)
         if unknown:
-            warnings.warn(f"{self.source}: {where}: ignoring unknown field(s) {', '.join(unknown)}.",
+            shown = ", ".join(key if key.isprintable() and len(key) <= 40 else _shown(key)
+                              for key in unknown[:5]) + (", ..." if len(unknown) > 5 else "")
+            warnings.warn(f"{self.source}: {where}: ignoring unknown field(s) {shown}.",
                           RipcliWarning, stacklevel=4)
         return value
 
-    def number(self, value: Any, where: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    def number(self, value: Any, where: str, *, positive: bool = False, nonnegative: bool = False,
+               limit: float = MAX_MAGNITUDE) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(where, f"expected a number, got {type(value).__name__}.")
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer literal with hundreds of digits
+            number = math.inf
         if not math.isfinite(number):
-            raise self.fail(where, f"non-finite number {value}.")
+            raise self.fail(where, f"non-finite number {_shown(value)}.")
+        if abs(number) > limit:
+            raise self.fail(where, f"{number:.6g} is beyond the limit of +-{limit:g}.")
         if positive and number <= 0:
             raise self.fail(where, f"must be positive, got {number}.")
         if nonnegative and number < 0:
@@ -195,18 +246,21 @@ class _Reader:
         return number
 
     def integer(self, value: Any, where: str, low: int, high: int) -> int:
+        if isinstance(value, float) and value.is_integer():  # JSON (and its schema) make 3.0 == 3
+            value = int(value)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(where, f"expected an integer, got {type(value).__name__}.")
         if not low <= value <= high:
-            raise self.fail(where, f"must be within {low}..{high}, got {value}.")
+            raise self.fail(where, f"must be within {low}..{high}, got {_shown(value)}.")
         return value
 
-    def vector(self, value: Any, where: str, length: int) -> np.ndarray:
+    def vector(self, value: Any, where: str, length: int, *, limit: float = MAX_MAGNITUDE) -> np.ndarray:
         if not isinstance(value, list):
             raise self.fail(where, f"expected a list of {length} numbers, got {type(value).__name__}.")
         if len(value) != length:
             raise self.fail(where, f"expected {length} numbers, got {len(value)}.")
-        return np.array([self.number(v, f"{where}[{i}]") for i, v in enumerate(value)], dtype=np.float64)
+        return np.array([self.number(v, f"{where}[{i}]", limit=limit) for i, v in enumerate(value)],
+                        dtype=np.float64)
 
     def listing(self, value: Any, where: str, limit: int, *, nonempty: bool = False) -> list[Any]:
         if not isinstance(value, list):
@@ -218,12 +272,14 @@ class _Reader:
         return value
 
     def name(self, value: Any, where: str) -> str:
-        if not isinstance(value, str) or not value or len(value) > 256:
-            raise self.fail(where, "expected a non-empty name of at most 256 characters.")
+        if not isinstance(value, str) or not value or len(value) > MAX_NAME:
+            raise self.fail(where, f"expected a non-empty name of at most {MAX_NAME} characters.")
+        if any(unicodedata.category(c) in ("Cc", "Cs") for c in value):  # terminal escapes, lone surrogates
+            raise self.fail(where, f"name {_shown(value)} has control characters or lone surrogates.")
         return value
 
     # -- the document
-    def model(self, document: Any, *, verify: bool) -> BehaviourModel:
+    def model(self, document: Any, *, verify: bool, require_digest: bool = False) -> BehaviourModel:
         if not isinstance(document, dict) or document.get("format") != FORMAT:
             raise ModelFileError(f"{self.source}: not a ripcli model (expected \"format\": \"{FORMAT}\").")
         self.version(document.get("version"))
@@ -245,7 +301,7 @@ class _Reader:
         if not isinstance(provenance, dict):
             raise self.fail("provenance", "expected an object.")
         if verify:
-            self.digest(doc)
+            self.digest(doc, required=require_digest)
         try:
             return BehaviourModel(name=self.name(doc["name"], "name"), n_dims=n_dims, fiducials=fiducials,
                                   rips=rips, segments=segments, calibration=calibration,
@@ -254,9 +310,10 @@ class _Reader:
             raise self.fail("model", str(exc)) from exc
 
     def version(self, value: Any) -> None:
-        if not isinstance(value, str) or not _is_version(value):
-            raise ModelFileError(f"{self.source}: version must be \"MAJOR.MINOR\", got {value!r}.")
-        major, minor = (int(part) for part in value.split("."))
+        match = _VERSION.fullmatch(value) if isinstance(value, str) else None
+        if match is None:
+            raise ModelFileError(f"{self.source}: version must be \"MAJOR.MINOR\", got {_shown(value)}.")
+        major, minor = int(match[1]), int(match[2])
         if major > VERSION[0]:
             raise ModelFileError(f"{self.source}: model format version {value} is newer than this ripcli "
                                  f"reads ({VERSION[0]}.{VERSION[1]}); upgrade ripcli.")
@@ -312,50 +369,64 @@ class _Reader:
         k = len(weights)
         means = self.listing(mix["means"], f"{where}.means", MAX_COMPONENTS)
         covariances = self.listing(mix["covariances"], f"{where}.covariances", MAX_COMPONENTS)
-        if "n_components" in mix and mix["n_components"] != k:
-            raise self.fail(f"{where}.n_components", f"says {mix['n_components']} but there are {k} weights.")
+        if "n_components" in mix:
+            stated = self.integer(mix["n_components"], f"{where}.n_components", 1, MAX_COMPONENTS)
+            if stated != k:
+                raise self.fail(f"{where}.n_components", f"says {stated} but there are {k} weights.")
         if len(means) != k or len(covariances) != k:
             raise self.fail(where, f"{k} weights but {len(means)} means and {len(covariances)} covariances.")
         n_lower = n_features * (n_features + 1) // 2
         rows, cols = np.tril_indices(n_features)
         full = np.zeros((k, n_features, n_features))
         for i, lower in enumerate(covariances):
-            full[i, rows, cols] = self.vector(lower, f"{where}.covariances[{i}]", n_lower)
+            full[i, rows, cols] = self.vector(lower, f"{where}.covariances[{i}]", n_lower, limit=MAX_COVARIANCE)
             full[i, cols, rows] = full[i, rows, cols]
         w = np.array([self.number(v, f"{where}.weights[{i}]", nonnegative=True) for i, v in enumerate(weights)])
         if abs(w.sum() - 1.0) > 1e-6:
             raise self.fail(f"{where}.weights", f"must sum to 1, got {w.sum():.6g}.")
         mu = np.array([self.vector(m, f"{where}.means[{i}]", n_features) for i, m in enumerate(means)])
         for i in range(k):
-            if not np.all(np.linalg.eigvalsh(full[i]) > 0):
+            try:
+                definite = bool(np.all(np.linalg.eigvalsh(full[i]) > 0))
+            except np.linalg.LinAlgError:  # LAPACK did not converge: no usable covariance either
+                definite = False
+            if not definite:
                 raise self.fail(f"{where}.covariances[{i}]", "not positive definite.")
         try:
             return GaussianMixture(weights=w / w.sum(), means=mu, covariances=full)
-        except ValueError as exc:  # anything the mixture checks beyond the above (symmetry, scale)
-            raise self.fail(where, str(exc)) from exc
+        except (ValueError, np.linalg.LinAlgError) as exc:  # what the mixture checks beyond the above
+            raise self.fail(where, _first_line(exc)) from exc
 
     def calibration(self, value: Any) -> Calibration:
         cal = self.obj(value, "calibration", {"training_scores", "loo_scores"}, {"training_scores", "loo_scores"})
         scores = []
         for key in ("training_scores", "loo_scores"):
             entries = self.listing(cal[key], f"calibration.{key}", MAX_CALIBRATION, nonempty=True)
-            scores.append([self.number(v, f"calibration.{key}[{i}]") for i, v in enumerate(entries)])
+            scores.append([self.number(v, f"calibration.{key}[{i}]", limit=MAX_SCORE)
+                           for i, v in enumerate(entries)])
         return Calibration(training_scores=np.array(scores[0]), loo_scores=np.array(scores[1]))
 
-    def digest(self, doc: dict[str, Any]) -> None:
+    def digest(self, doc: dict[str, Any], *, required: bool = False) -> None:
         stated = doc.get("digest")
         if stated is None:
+            if required:
+                raise ModelFileError(f"{self.source}: no digest - nothing to verify the numbers against "
+                                     f"(re-save the model with ripcli characterise).")
             warnings.warn(f"{self.source}: no digest; cannot check the file for corruption.",
                           RipcliWarning, stacklevel=4)
             return
         payload = {key: doc[key] for key in ("n_dims", "fiducials", "rips", "segments", "calibration")
                    if key in doc}
-        actual = payload_digest(payload)
+        try:
+            actual = payload_digest(payload)
+        except (RecursionError, ValueError) as exc:  # unknown fields nested deeply, or lone surrogates
+            raise ModelFileError(f"{self.source}: cannot compute the digest ({_first_line(exc)}).") from exc
         if stated != actual:
             raise ModelFileError(f"{self.source}: digest mismatch (file says {str(stated)[:19]}..., content "
                                  f"gives {actual[:19]}...); the file is corrupted or was edited.")
 
 
-def _is_version(value: str) -> bool:
-    parts = value.split(".")
-    return len(parts) == 2 and all(part.isdigit() and len(part) <= 6 for part in parts)
+def _shown(value: Any) -> str:
+    """A value for an error message: repr, cut short (a 10^5-character field stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

@@ -505,23 +505,34 @@ class RelationalInterestPoint:
     @property
     def label(self) -> str:
         """``ink_cup`` or ``paper<-start (K=0.25)``."""
-        if self.kind == DISPLACEMENT:
-            return self.fiducials[0]
-        return f"{self.fiducials[0]}<-{self.fiducials[1]} (K={self.K:.3g})"
+        return rip_label(self.kind, self.fiducials, self.K)
 
     def locate(self, fiducials: Mapping[str, FloatArray]) -> FloatArray:
-        """The most likely position of this RIP in a scene (section 2.2.1), shape (d,).
+        """The most likely position of this RIP in a scene (section 2.2.1), shape (d,)."""
+        return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials)
 
-        Displacement: x_j + offset. Pair: x_ref2 + (x_ref1 - x_ref2)(1 + K) + the lateral offset
-        offset[1:] (m) in the pair's frame, rotated back with ripcli.frames' roll convention.
-        """
-        if self.kind == DISPLACEMENT:
-            return np.asarray(fiducials[self.fiducials[0]], dtype=np.float64) + self.offset
-        ref1 = np.asarray(fiducials[self.fiducials[0]], dtype=np.float64)
-        ref2 = np.asarray(fiducials[self.fiducials[1]], dtype=np.float64)
-        direction = ref1 - ref2
-        lateral = np.concatenate([[0.0], self.offset[1:]]) @ rotation_onto_x(direction)
-        return ref2 + direction * (1.0 + self.K) + lateral
+
+def rip_label(kind: str, names: Sequence[str], K: float | None) -> str:
+    """A short human name of a RIP: ``ink_cup`` or ``paper<-start (K=0.25)``."""
+    if kind == DISPLACEMENT:
+        return names[0]
+    return f"{names[0]}<-{names[1]} (K={K:.3g})"
+
+
+def locate_rip(kind: str, names: Sequence[str], offset: FloatArray, K: float | None,
+               fiducials: Mapping[str, FloatArray]) -> FloatArray:
+    """Section 2.2.1: a RIP's most likely position in a scene, shape (d,).
+
+    Displacement (eq. 2): x_j + offset. Pair (eq. 1): x_ref2 + (x_ref1 - x_ref2)(1 + K) + the lateral
+    offset offset[1:] (m) in the pair's frame, rotated back with ripcli.frames' roll convention.
+    """
+    if kind == DISPLACEMENT:
+        return np.asarray(fiducials[names[0]], dtype=np.float64) + offset
+    ref1 = np.asarray(fiducials[names[0]], dtype=np.float64)
+    ref2 = np.asarray(fiducials[names[1]], dtype=np.float64)
+    direction = ref1 - ref2
+    lateral = np.concatenate([[0.0], offset[1:]]) @ rotation_onto_x(direction)
+    return ref2 + direction * (1.0 + float(K)) + lateral
 
 
 def workspace_size(demos: Sequence[Demonstration]) -> float:

@@ -8,8 +8,9 @@ Boundary module. A fiducial file is JSON ``{"fiducials": {"name": [x, y, z], ...
                    {"box": {"min": [0.2, -0.1, 0], "max": [0.25, 0.0, 0.1]}}]}
 
 Every problem is a SceneError naming the file: not JSON, not an object, no "fiducials", a bad
-name, mixed or wrong dimensions, a non-finite number, a negative radius, a box with min > max,
-or a file over MAX_SCENE_BYTES. Unknown top-level keys are warned about, not rejected.
+name (empty, control characters), mixed or wrong dimensions, a non-finite number or one beyond
++-MAX_COORDINATE, a negative radius, a box with min > max, or a file over MAX_SCENE_BYTES (checked
+before reading). Unknown top-level keys are warned about, not rejected.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import unicodedata
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -28,8 +30,10 @@ import numpy as np
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import RipcliWarning, SceneError
+from ripcli.fsio import read_bounded
 
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: far above any real scene, small enough to refuse junk quickly
+MAX_COORDINATE = 1e6       # m: no workspace is larger; near 1e300 reproduction's arithmetic overflows
 _KNOWN_KEYS = ("fiducials", "obstacles")
 
 
@@ -97,9 +101,26 @@ def _point(value: Any, source: str, key: str) -> FloatArray:
                          f"got {json.dumps(value)[:60]}")
     if len(value) not in (2, 3):
         raise SceneError(f"{_where(source, key)} must have 2 or 3 coordinates, got {len(value)}")
-    if not all(math.isfinite(v) for v in value):
-        raise SceneError(f"{_where(source, key)} has a non-finite coordinate {value}")
-    return np.array(value, dtype=np.float64)
+    return np.array([_finite(v, source, key) for v in value], dtype=np.float64)
+
+
+def _finite(value: int | float, source: str, key: str) -> float:
+    """A coordinate or radius as a float within +-MAX_COORDINATE (huge integer literals included)."""
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise SceneError(f"{_where(source, key)} has a non-finite number {_short(value)}")
+    if abs(number) > MAX_COORDINATE:
+        raise SceneError(f"{_where(source, key)} has {number:.6g} m, beyond +-{MAX_COORDINATE:g} m "
+                         f"(is the unit wrong?)")
+    return number
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def parse_fiducials_mapping(mapping: Any, *, source: str = "fiducials") -> dict[str, FloatArray]:
@@ -113,6 +134,9 @@ def parse_fiducials_mapping(mapping: Any, *, source: str = "fiducials") -> dict[
     for name, value in mapping.items():
         if not isinstance(name, str) or not name.strip():
             raise SceneError(f"{source}: fiducial names must be non-empty strings, got {name!r}")
+        if len(name) > 256 or any(unicodedata.category(c) in ("Cc", "Cs") for c in name):
+            raise SceneError(f"{source}: fiducial name {_short(name)} is over 256 characters or has "
+                             f"control characters")
         fiducials[name] = _point(value, source, f"fiducial {name!r}")
     dims = sorted({len(v) for v in fiducials.values()})
     if len(dims) > 1:
@@ -134,8 +158,9 @@ def _obstacle(item: Any, index: int, source: str, n_dims: int) -> Obstacle:
     if kind == "sphere":
         centre = _point(body["centre"], source, f"{key}.centre")
         radius = body["radius"]
-        if isinstance(radius, bool) or not isinstance(radius, int | float) or not math.isfinite(radius):
-            raise SceneError(f"{_where(source, key)}.radius must be a finite number, got {radius!r}")
+        if isinstance(radius, bool) or not isinstance(radius, int | float):
+            raise SceneError(f"{_where(source, key)}.radius must be a finite number, got {_short(radius)}")
+        radius = _finite(radius, source, f"{key}.radius")
         if radius < 0:
             raise SceneError(f"{_where(source, key)}.radius must be >= 0, got {radius}")
         points, obstacle = [centre], Sphere(centre, radius)
@@ -173,22 +198,26 @@ def parse_scene(document: Any, *, source: str = "scene") -> Scene:
 def _load_json(path: str | os.PathLike[str]) -> Any:
     path = Path(path)
     try:
-        size = path.stat().st_size
-        if size > MAX_SCENE_BYTES:
-            raise SceneError(f"{path}: {size} bytes is over the {MAX_SCENE_BYTES}-byte limit for a "
+        data = read_bounded(path, MAX_SCENE_BYTES)
+        if data is None:
+            size = path.stat().st_size
+            shown = f"{size} bytes" if size > MAX_SCENE_BYTES else f"more than {MAX_SCENE_BYTES} bytes"
+            raise SceneError(f"{path}: {shown} is over the {MAX_SCENE_BYTES}-byte limit for a "
                              f"scene file (is this the right file?)")
-        text = path.read_text(encoding="utf-8")
+        text = data.decode("utf-8")
     except FileNotFoundError as exc:
         raise SceneError(f"{path}: no such file") from exc
     except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
+        reason = (exc.strerror or str(exc)) if isinstance(exc, OSError) else "not UTF-8 text"
         raise SceneError(f"{path}: cannot read ({reason})") from exc
     try:
         return json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as exc:
         raise SceneError(f"{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from exc
+    except RecursionError as exc:
+        raise SceneError(f"{path}: JSON nested too deeply - not a scene file") from exc
     except ValueError as exc:
-        raise SceneError(f"{path}: {exc}") from exc
+        raise SceneError(f"{path}: {str(exc).splitlines()[0][:120]}") from exc
 
 
 def _reject_constant(name: str) -> Any:
