@@ -374,7 +374,7 @@ def _run(quick: bool) -> dict[str, Any]:
         "goal": ("ripcli robust's median Frechet below the best peer's (DMP, GMR), and the robust variant "
                  "failing on fewer shapes than the literal one (failing: a fold with no path or an "
                  "off-shape path)"),
-        "met": bool(ratio < 1.0 and fewer),
+        "met": None if quick else bool(ratio < 1.0 and fewer),  # a 12-fold subset measures no goal
         "markdown": "\n".join(md),
         "folds": len(shapes) * len(folds),
         "frechet_ratio_robust_to_best_peer": ratio,

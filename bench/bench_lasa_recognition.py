@@ -1,6 +1,7 @@
 """Benchmark: recognising the LASA handwriting shapes, ripcli's models against DTW 1-nearest-neighbour.
 
-Protocol (leave-one-out folds k = 0..6; quick: fold 0 only):
+Protocol (leave-one-out folds k = 0..6; quick: fold 0 of every third shape, 10 models and 10
+queries, a smoke test whose accuracies are not comparable with the 30-class run):
 
 * for every fold k, 30 ripcli models, one per shape, each characterised (defaults, with the
   calibration that sets recognition's threshold) from that shape's 6 demonstrations other than k,
@@ -40,6 +41,7 @@ from ripcli.model import BehaviourModel
 
 N_POINTS = 200
 QUICK_FOLDS = (0,)
+QUICK_SHAPE_STEP = 3
 
 
 @dataclass
@@ -172,14 +174,18 @@ def _run(quick: bool) -> dict[str, Any]:
     started = time.perf_counter()
     folder = lasa.data_folder()
     shapes = lasa.shape_names(folder)
+    if quick:
+        shapes = shapes[::QUICK_SHAPE_STEP]
     data = {shape: lasa.load_shape(shape, folder) for shape in shapes}
     folds = QUICK_FOLDS if quick else tuple(range(7))
     errors: list[str] = []
     queries: list[Query] = []
     characterise_seconds: list[float] = []
     score_seconds = 0.0
+    failed_models = 0
     for fold in folds:
         models, seconds = fold_models(data, shapes, fold, errors)
+        failed_models += sum(model is None for model in models)
         characterise_seconds += seconds
         begun = time.perf_counter()
         queries += [score_query(data[shape][fold], s, fold, models, errors) for s, shape in enumerate(shapes)]
@@ -211,7 +217,8 @@ def _run(quick: bool) -> dict[str, Any]:
           f"DTW 1-NN {1e3 * dtw_seconds / n_queries:.0f} ms per query "
           f"({(len(data[shapes[0]]) - 1) * len(shapes)} candidates).", ""]
     if errors:
-        md += ["Errors:", "", *[f"- {e}" for e in errors[:40]],
+        md += [f"Errors ({failed_models} model(s) failed to characterise; their shape's held-out "
+               "demonstrations count as misclassified by ripcli):", "", *[f"- {e}" for e in errors[:40]],
                *([f"- ... and {len(errors) - 40} more"] if len(errors) > 40 else []), ""]
     return {
         "title": "LASA handwriting: recognition (30 shapes)",
@@ -224,6 +231,7 @@ def _run(quick: bool) -> dict[str, Any]:
         "dtw_1nn_accuracy": dtw_accuracy,
         "accuracy_ratio_ripcli_to_dtw": ratio,
         "auc_margin": rates["auc_margin"],
+        "characterise_errors": failed_models,
         "errors": len(errors),
         "seconds": time.perf_counter() - started,
     }
@@ -231,7 +239,7 @@ def _run(quick: bool) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fold 0 only (30 models, 30 queries)")
+    parser.add_argument("--quick", action="store_true", help="fold 0 of every third shape")
     args = parser.parse_args()
     result = run(quick=args.quick)
     print(result["markdown"])

@@ -1,10 +1,12 @@
 """Loading a long canonical log: ripcli's reader against a raw mcap iteration of the same file.
 
 A 10-minute demonstration at 1 kHz (600k samples; quick: 1 minute) is written once. Then, in
-alternation and best of a few repeats: the raw rate -- ``make_reader(f)`` + ``iter_messages()``
+alternation, three times each (median, min and max reported): the raw rate -- ``make_reader(f)`` + ``iter_messages()``
 (file order, no decoding, no CRC checks: the cheapest way the mcap library reads every message)
 -- and ripcli's ``read_demonstration`` (all three CRCs checked, JSON decoded into float64 arrays,
-a Demonstration built). Goal: ripcli loads at >= 0.5x the raw rate.
+a Demonstration built). Goal: ripcli loads at >= 0.5x the raw rate, judged on the median of the
+per-pair ratios raw time / ripcli time. The raw reader with CRC checks and in log-time order run
+once each, for scale.
 
 Run as a script for one result line, or through ``bench.run`` (``run(quick) -> dict``).
 """
@@ -51,7 +53,7 @@ def timed(fn, *args, **kwargs) -> tuple[float, object]:
 
 def run(quick: bool = False) -> dict:
     seconds = 60.0 if quick else 600.0
-    repeats = 3 if quick else 2
+    repeats = 3
     demo = long_demo(seconds, np.random.default_rng(20261212))
     with tempfile.TemporaryDirectory(prefix="ripcli-bench-") as folder:
         path = Path(folder) / "long.mcap"
@@ -67,17 +69,27 @@ def run(quick: bool = False) -> dict:
         raw_ordered.append(timed(raw_iteration, path, log_time_order=True)[0])
     exact = loaded.positions.tobytes() == demo.positions.tobytes() and loaded.n_samples == demo.n_samples
     n = demo.n_samples
-    ratio = min(raw) / min(ours)
+    ratios = [r / o for r, o in zip(raw, ours, strict=True)]
+    ratio = float(np.median(ratios))
+    raw_s, ours_s = float(np.median(raw)), float(np.median(ours))
+
+    def spread(values: list[float]) -> str:
+        return f"{np.median(values):.2f} [{min(values):.2f}, {max(values):.2f}]"
+
     table = "\n".join([
-        "| reader | best time s | messages/s | vs raw |",
-        "|---|---:|---:|---:|",
-        f"| raw `iter_messages` (file order, no CRC) | {min(raw):.2f} | {count / min(raw):,.0f} | 1.00 |",
-        f"| raw `iter_messages` (file order, CRC) | {min(raw_crc):.2f} | {count / min(raw_crc):,.0f} | "
-        f"{min(raw) / min(raw_crc):.2f} |",
-        f"| raw `iter_messages` (log-time order) | {min(raw_ordered):.2f} | "
-        f"{count / min(raw_ordered):,.0f} | "
-        f"{min(raw) / min(raw_ordered):.2f} |",
-        f"| ripcli `read_demonstration` | {min(ours):.2f} | {n / min(ours):,.0f} samples/s | {ratio:.2f} |",
+        f"{n:,} samples, {size / 1e6:.1f} MB ({size / n:.1f} bytes per sample), written in {write_s:.1f} s; "
+        f"{count:,} messages. A rate / raw rate above 1 is faster than the raw iteration.",
+        "",
+        "| reader | time s, median [min, max] | runs | rate | rate / raw rate |",
+        "|---|---:|---:|---:|---:|",
+        f"| raw `iter_messages` (file order, no CRC) | {spread(raw)} | {len(raw)} | {count / raw_s:,.0f} msg/s "
+        "| 1.00 |",
+        f"| raw `iter_messages` (file order, CRC) | {raw_crc[0]:.2f} | 1 | {count / raw_crc[0]:,.0f} msg/s | "
+        f"{raw_s / raw_crc[0]:.2f} |",
+        f"| raw `iter_messages` (log-time order) | {raw_ordered[0]:.2f} | 1 | {count / raw_ordered[0]:,.0f} msg/s | "
+        f"{raw_s / raw_ordered[0]:.2f} |",
+        f"| ripcli `read_demonstration` | {spread(ours)} | {len(ours)} | {n / ours_s:,.0f} samples/s | "
+        f"{spread(ratios)} |",
     ])
     return {
         "title": "Log loading (canonical MCAP)",
@@ -89,8 +101,8 @@ def run(quick: bool = False) -> dict:
         "file_mb": round(size / 1e6, 2),
         "bytes_per_sample": round(size / n, 1),
         "write_s": round(write_s, 2),
-        "raw_s": round(min(raw), 3),
-        "ripcli_s": round(min(ours), 3),
+        "raw_s": round(raw_s, 3),
+        "ripcli_s": round(ours_s, 3),
         "ratio": round(ratio, 3),
         "exact_round_trip": exact,
     }

@@ -5,8 +5,10 @@ task and copied under new names up to 30: the scoring cost depends on a model's 
 segments, components), not on which demonstrations it came from. Logs are synthesised drawings of
 every variant (70 % correct), logged at 200 Hz: 750-1450 samples each, about the 1000 of a
 ten-second log at 100 Hz. Reported: the library's own scoring loop (one process) and the command
-with --jobs 1 and --jobs 2 (a fresh interpreter each, MCAP reading and JSON output included), and
-whether the decisions were right.
+with --jobs 1 and --jobs 2 (a fresh interpreter each, MCAP reading and JSON output included;
+three runs each, alternating, median [min, max]; quick: one), and whether the decisions were right.
+The goal is judged on the full size only: a quick run (20 logs x 6 models) reports its numbers
+without a verdict.
 """
 
 from __future__ import annotations
@@ -90,6 +92,10 @@ def time_command(model_dir: Path, logs: list[tuple[Path, str]], jobs: int) -> tu
     return seconds, process.stdout, process.returncode
 
 
+def spread(values: list[float]) -> str:
+    return f"{np.median(values):.2f} [{min(values):.2f}, {max(values):.2f}]"
+
+
 def run(quick: bool) -> dict:
     n_logs, n_models, n_distinct = (20, 6, 2) if quick else (100, 30, 5)
     with tempfile.TemporaryDirectory(prefix="bench-recognise-") as tmp:
@@ -99,8 +105,13 @@ def run(quick: bool) -> dict:
         logs = build_logs(root, n_logs)
         samples = [mcap_io.read_demonstration(path).n_samples for path, _ in logs]
         library_seconds, pairs = time_library(model_paths, logs)
-        one_seconds, one_out, _ = time_command(root / "models", logs, 1)
-        two_seconds, two_out, code = time_command(root / "models", logs, 2)
+        ones, twos = [], []
+        for _ in range(1 if quick else 3):  # alternate so drifting machine load hits both alike
+            seconds, one_out, _ = time_command(root / "models", logs, 1)
+            ones.append(seconds)
+            seconds, two_out, code = time_command(root / "models", logs, 2)
+            twos.append(seconds)
+    one_seconds, two_seconds = float(np.median(ones)), float(np.median(twos))
     decisions = json.loads(two_out)["decisions"]
     verdicts = [(decision["recognised"], variant == "correct")
                 for decision, (_, variant) in zip(decisions, logs, strict=True)]
@@ -111,11 +122,11 @@ def run(quick: bool) -> dict:
         f"{n_logs} logs ({min(samples)}-{max(samples)} samples each, mean {np.mean(samples):.0f}) x "
         f"{n_models} models = {pairs} pairs.",
         "",
-        "| run | seconds | pairs/s |",
-        "|---|---|---|",
-        f"| library loop, 1 process (scoring only) | {library_seconds:.2f} | {pairs / library_seconds:.0f} |",
-        f"| `ripcli recognise --jobs 1` (end to end) | {one_seconds:.2f} | {pairs / one_seconds:.0f} |",
-        f"| `ripcli recognise --jobs 2` (end to end) | {two_seconds:.2f} | {pairs / two_seconds:.0f} |",
+        "| run | runs | seconds, median [min, max] | pairs/s |",
+        "|---|---|---|---|",
+        f"| library loop, 1 process (scoring only) | 1 | {library_seconds:.2f} | {pairs / library_seconds:.0f} |",
+        f"| `ripcli recognise --jobs 1` (end to end) | {len(ones)} | {spread(ones)} | {pairs / one_seconds:.0f} |",
+        f"| `ripcli recognise --jobs 2` (end to end) | {len(twos)} | {spread(twos)} | {pairs / two_seconds:.0f} |",
         "",
         f"Decisions right: {right}/{n_logs} (held-out correct recognised {recognised}/{n_correct}; "
         f"wrong variants rejected {right - recognised}/{n_logs - n_correct}). "
@@ -123,9 +134,9 @@ def run(quick: bool) -> dict:
     ])
     return {
         "title": "Recognition throughput",
-        "goal": f"{n_logs} logs x {n_models} models in < {GOAL_SECONDS:g} s with --jobs 2"
-                + (" (quick subset)" if quick else ""),
-        "met": two_seconds < GOAL_SECONDS and one_out == two_out,
+        "goal": f"100 logs x 30 models in < {GOAL_SECONDS:g} s with `ripcli recognise --jobs 2`, median"
+                + (f" (quick: a {n_logs} x {n_models} subset, no verdict)" if quick else ""),
+        "met": None if quick else two_seconds < GOAL_SECONDS and one_out == two_out,
         "markdown": markdown,
         "library_seconds": library_seconds,
         "jobs1_seconds": one_seconds,

@@ -177,33 +177,42 @@ def _markdown(brute: list[dict], fast: list[dict], extract: dict[str, dict]) -> 
 
 
 def plot(rows: list[dict[str, Any]], path: Path) -> None:
-    """Log-log: search time against N (one line per I) and against I (one line per N)."""
+    """Log-log: search time against N (one line per I) and against I (one line per N).
+
+    Colour: the size held fixed; solid circles: planted milestones; dashed squares: shared path.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FixedLocator, NullLocator, ScalarFormatter
 
     demo_counts = sorted({r["n_demos"] for r in rows})
     sample_counts = sorted({r["n_samples"] for r in rows})
+    shown_n = [n for n in demo_counts if n in (2, 3, 6, 12)] or demo_counts
+    colours = plt.get_cmap("viridis")
     fig, (by_n, by_i) = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
     for data, style in (("planted", "o-"), ("shared path", "s--")):
-        for n_samples in sample_counts:
+        for j, n_samples in enumerate(sample_counts):
             sel = [r for r in rows if r["n_samples"] == n_samples and r["data"] == data]
             by_n.loglog([r["n_demos"] for r in sel], [r["fast_s"] for r in sel], style,
-                        label=f"{data}, I = {n_samples}")
-        for n_demos in [n for n in demo_counts if n in (2, 6, 12)] or demo_counts:
+                        color=colours(j / max(len(sample_counts) - 1, 1) * 0.9), label=f"{data}, I = {n_samples}")
+        for j, n_demos in enumerate(shown_n):
             sel = [r for r in rows if r["n_demos"] == n_demos and r["data"] == data]
             by_i.loglog([r["n_samples"] for r in sel], [r["fast_s"] for r in sel], style,
-                        label=f"{data}, N = {n_demos}")
+                        color=colours(j / max(len(shown_n) - 1, 1) * 0.9), label=f"{data}, N = {n_demos}")
     first = min(r["fast_s"] for r in rows)
     for axis, xlabel, points in ((by_n, "demonstrations N", demo_counts),
                                  (by_i, "samples per demonstration I", sample_counts)):
         reference = np.array(points, dtype=float)
         axis.loglog(reference, first * reference / reference[0], "k:", label="slope 1 (linear)")
+        axis.xaxis.set_major_locator(FixedLocator(points))
+        axis.xaxis.set_minor_locator(NullLocator())
+        axis.xaxis.set_major_formatter(ScalarFormatter())
         axis.set_xlabel(xlabel)
         axis.set_ylabel("search_rips time (s)")
         axis.grid(True, which="both", alpha=0.3)
-        axis.legend(fontsize=6, ncol=2)
+        axis.legend(fontsize=7, ncol=2)
     fig.suptitle("Fast RIP search: median time against N and I (log-log)")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

@@ -21,15 +21,26 @@ from ripcli.errors import TraceError
 
 NS_PER_S = 1_000_000_000
 MAX_TIME_NS = 2**63 - 1  # int64 ns (MCAP's uint64 log times, within numpy's int64)
-_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+# one way to match each number: "[0-9]+\.?[0-9]*" would backtrack quadratically on a long bad cell
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NS = Decimal(NS_PER_S)
 
 
+MAX_EXPONENT = 12  # decimal exponent of the seconds; 1e12 s is far past int64 ns, and 1e999990 s
+                  # would otherwise be expanded into a million-digit integer (half a minute a cell)
+
+
 def parse_seconds_ns(text: str) -> int:
-    """A decimal number of seconds -> integer ns, rounding half to even below 1 ns (ValueError)."""
+    """A decimal number of seconds -> integer ns, rounding half to even below 1 ns.
+
+    ValueError if it is not a decimal number; OverflowError if it is 1e12 s or more.
+    """
     if not _NUMBER.fullmatch(text):
         raise ValueError(text)
-    return int((Decimal(text) * _NS).to_integral_value(rounding=ROUND_HALF_EVEN))
+    seconds = Decimal(text)
+    if seconds and seconds.adjusted() >= MAX_EXPONENT:
+        raise OverflowError(text)
+    return int((seconds * _NS).to_integral_value(rounding=ROUND_HALF_EVEN))
 
 
 def _parse_float(text: str) -> float:
@@ -38,16 +49,21 @@ def _parse_float(text: str) -> float:
     return float(text)
 
 
+def _cut(text: str, limit: int = 60) -> str:
+    """Enough of a cell or a row for an error message to stay one short line."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]]:
     """Indices of t and of x, y[, z] in the header row."""
     names = [cell.strip().lower() for cell in cells]
     if all(_NUMBER.fullmatch(cell.strip()) for cell in cells if cell.strip()):
         raise TraceError(f"{path}:{line_no}: missing header row - expected column names t,x,y[,z], "
-                         f"got numbers {','.join(c.strip() for c in cells)!r} (add a header line)")
+                         f"got numbers {_cut(','.join(c.strip() for c in cells))!r} (add a header line)")
     missing = [name for name in ("t", "x", "y") if name not in names]
     if missing:
         raise TraceError(f"{path}:{line_no}: header lacks column(s) {', '.join(missing)} - need t,x,y[,z]; "
-                         f"got {','.join(n for n in names)!r}")
+                         f"got {_cut(','.join(names))!r}")
     dims = ["x", "y", "z"] if "z" in names else ["x", "y"]
     for name in ["t", *dims]:
         if names.count(name) > 1:
@@ -87,7 +103,7 @@ def read_trace_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.int64], NDA
         rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
         if len(times) > 1 and times[-1] <= times[-2]:
             verb = "repeats" if times[-1] == times[-2] else "goes backwards"
-            raise TraceError(f"{path}:{line_no}: timestamp {cells[t_col].strip()} {verb} - t must "
+            raise TraceError(f"{path}:{line_no}: timestamp {_cut(cells[t_col].strip())} {verb} - t must "
                              f"strictly increase")
     if t_col is None:
         raise TraceError(f"{path}: empty file - expected a header row t,x,y[,z] and samples")
@@ -100,11 +116,14 @@ def _cell_time(path: Path, line_no: int, cell: str) -> int:
     text = cell.strip()
     try:
         ns = parse_seconds_ns(text)
+    except OverflowError:
+        ns = MAX_TIME_NS + 1
     except (ValueError, ArithmeticError):
-        raise TraceError(f"{path}:{line_no}: t = {text!r} is not a finite decimal number of "
+        raise TraceError(f"{path}:{line_no}: t = {_cut(text)!r} is not a finite decimal number of "
                          f"seconds") from None
     if not 0 <= ns <= MAX_TIME_NS:
-        raise TraceError(f"{path}:{line_no}: t = {text} s is outside 0 .. 9.2e9 s (shift the clock origin)")
+        raise TraceError(f"{path}:{line_no}: t = {_cut(text)} s is outside 0 .. 9.2e9 s (shift the clock "
+                         f"origin)")
     return ns
 
 
@@ -114,8 +133,8 @@ def _cell_float(path: Path, line_no: int, cell: str, col: int) -> float:
         value = _parse_float(text)
     except ValueError:
         if text.lower().lstrip("+-") in ("nan", "inf", "infinity"):
-            raise TraceError(f"{path}:{line_no}: column {col + 1} = {text!r} is not finite") from None
-        raise TraceError(f"{path}:{line_no}: column {col + 1} = {text!r} is not a number") from None
+            raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not finite") from None
+        raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not a number") from None
     if not np.isfinite(value):
-        raise TraceError(f"{path}:{line_no}: column {col + 1} = {text!r} is not finite")
+        raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not finite")
     return value

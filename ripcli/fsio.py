@@ -19,7 +19,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO
 
-from ripcli.errors import OutputError
+from ripcli.errors import OutputError, RipcliError
 
 
 def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.PathLike[str]] = ()) -> Path:
@@ -41,7 +41,8 @@ def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.
 def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
     """Open a temporary file in the target's directory; on success fsync and rename onto the target.
 
-    On any exception (or KeyboardInterrupt) the temporary file is removed and the target untouched.
+    On any exception (or KeyboardInterrupt) the temporary file is removed and the target untouched;
+    an OSError on the way (disk full, file system gone read-only) becomes an OutputError.
     """
     path = check_output_path(target)
     try:
@@ -58,9 +59,11 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp_name, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
+        if isinstance(exc, OSError) and not isinstance(exc, RipcliError):
+            raise OutputError(f"{path}: cannot write ({exc.strerror or exc}); nothing was written.") from exc
         raise
     _sync_directory(path.parent)
 

@@ -26,7 +26,7 @@ import re
 import struct
 import warnings
 import zlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from itertools import chain
 from pathlib import Path
@@ -35,7 +35,10 @@ from typing import IO, Any
 
 import numpy as np
 import zstandard
+from mcap import records as mcap_records
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -45,7 +48,7 @@ from numpy.typing import NDArray
 from ripcli import __version__, cdr
 from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, RipcliWarning
-from ripcli.fsio import atomic_output
+from ripcli.fsio import atomic_output, read_bounded
 
 POSE_TOPIC = "/stylus/pose"
 TF_TOPIC = "/tf"
@@ -61,6 +64,9 @@ LIBRARY = f"ripcli {__version__}"  # fixed header string: no mcap version, no cl
 CHUNK_SIZE = 256 * 1024  # bytes before compression: small enough that a truncated log keeps most chunks
 NS_PER_S = 1_000_000_000
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+MAX_LOG_BYTES = 2 * 1024**3  # one demonstration; a 10-minute 1 kHz log is 37 MB
+MAX_CHUNK_BYTES = 1024**3    # uncompressed; refuses a chunk header that would allocate without bound
+MAX_STAMP_SEC = (2**63 - 1) // 1_000_000_000  # int64 ns
 FIDUCIAL_RADIUS = 0.01  # m, drawn sphere radius
 
 Int64Array = NDArray[np.int64]
@@ -364,13 +370,18 @@ KNOWN_SCHEMAS = {**POSE_SCHEMAS, **TF_SCHEMAS}
 
 def _read_bytes(path: Path) -> bytes:
     try:
-        data = path.read_bytes()
+        data = read_bounded(path, MAX_LOG_BYTES)
+        if data is None:
+            raise LogError(f"{path}: over the {MAX_LOG_BYTES // 1024**3} GiB limit for one demonstration "
+                           f"log (cut it into one demonstration per file)")
     except FileNotFoundError as exc:
         raise LogError(f"{path}: no such file") from exc
     except IsADirectoryError as exc:
         raise LogError(f"{path}: is a directory, not an MCAP log") from exc
     except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror})") from exc
+        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    except MemoryError as exc:
+        raise LogError(f"{path}: too large to read into memory") from exc
     if not data.startswith(MCAP_MAGIC):
         raise LogError(f"{path}: not an MCAP file (starts with {data[:8]!r}, not the MCAP magic)")
     return data
@@ -460,6 +471,8 @@ def _chunk_messages(data: bytes, offset: int, wanted: set[int],
     opcode, length, _, _, size, crc = _CHUNK_HEAD.unpack_from(data, offset)
     if opcode != 0x06:
         raise ValueError(f"chunk index points at opcode 0x{opcode:02x}, not a chunk")
+    if size > MAX_CHUNK_BYTES:
+        raise ValueError(f"the chunk at byte {offset} claims {size} uncompressed bytes")
     at = offset + _CHUNK_HEAD.size
     name_length = int.from_bytes(data[at:at + 4], "little")
     compression = data[at + 4:at + 4 + name_length].decode()
@@ -487,9 +500,11 @@ def _chunk_messages(data: bytes, offset: int, wanted: set[int],
 
 
 def _read_stream(data: bytes, *, tolerate_truncation: bool) -> _Content:
-    """Read record by record from the start; with tolerate_truncation, stop at the first failure."""
+    """Read record by record from the start; with tolerate_truncation (a file with no footer), by
+    the strict salvage scan, stopping at the first record that does not check out."""
     content = _Content(schemas={}, channels={}, messages={}, metadata={}, profile="")
-    records = StreamReader(io.BytesIO(data), validate_crcs=True).records
+    records = _salvage_records(data) if tolerate_truncation else StreamReader(io.BytesIO(data),
+                                                                              validate_crcs=True).records
     try:
         for record in records:
             if isinstance(record, Schema):
@@ -513,6 +528,78 @@ def _read_stream(data: bytes, *, tolerate_truncation: bool) -> _Content:
     return content
 
 
+_RECORD_READERS = {  # every top-level record of MCAP v0 but chunks, messages and the two that end it
+    Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read,
+    Opcode.METADATA: Metadata.read, Opcode.MESSAGE_INDEX: mcap_records.MessageIndex.read,
+    Opcode.CHUNK_INDEX: mcap_records.ChunkIndex.read, Opcode.ATTACHMENT: mcap_records.Attachment.read,
+    Opcode.ATTACHMENT_INDEX: mcap_records.AttachmentIndex.read,
+    Opcode.STATISTICS: mcap_records.Statistics.read, Opcode.METADATA_INDEX: mcap_records.MetadataIndex.read,
+    Opcode.SUMMARY_OFFSET: mcap_records.SummaryOffset.read,
+}
+_IN_CHUNK = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read}
+
+
+def _exact(reader: Any, body: bytes | memoryview, opcode: int) -> Any:
+    """The record in ``body``, parsed so that it uses exactly every byte (else ValueError)."""
+    stream = ReadDataStream(io.BytesIO(body))
+    record = Message.read(stream, len(body)) if opcode == Opcode.MESSAGE else reader(stream)
+    if stream.count != len(body):
+        raise ValueError(f"record 0x{opcode:02x} does not fill its {len(body)} bytes")
+    return record
+
+
+def _salvage_records(data: bytes) -> Iterator[Any]:
+    """The records of a file cut short, from the start, up to the first one that does not check out.
+
+    A linear scan stricter than the mcap StreamReader: every record must be of a known type and
+    parse to exactly its stated length, and a chunk must decompress to its stated size and CRC,
+    so a damaged byte ends the scan rather than, say, turning a chunk's opcode into an unknown one
+    that a forward-compatible reader would skip (leaving a gap in the samples). The messages
+    returned are therefore an exact prefix of the file's.
+    """
+    position = len(MCAP_MAGIC)
+    while position + _RECORD_HEAD.size <= len(data):
+        opcode, length = _RECORD_HEAD.unpack_from(data, position)
+        body_at = position + _RECORD_HEAD.size
+        end = body_at + length
+        if end > len(data) or opcode not in (*_RECORD_READERS, Opcode.CHUNK, Opcode.MESSAGE):
+            return  # cut inside this record, the data section ended, or damage
+        try:
+            if opcode == Opcode.CHUNK:
+                records = list(_salvage_chunk(data, position))
+            else:
+                records = [_exact(_RECORD_READERS.get(opcode), memoryview(data)[body_at:end], opcode)]
+        except Exception:  # noqa: BLE001 - whatever a damaged record provokes, it ends the scan
+            return
+        yield from records
+        position = end
+
+
+def _salvage_chunk(data: bytes, offset: int) -> Iterator[Any]:
+    """The schemas, channels and messages of the chunk at ``offset``, all checked before any is given."""
+    opcode, length, _, _, size, crc = _CHUNK_HEAD.unpack_from(data, offset)
+    at = offset + _CHUNK_HEAD.size
+    name_length = int.from_bytes(data[at:at + 4], "little")
+    compression = bytes(data[at + 4:at + 4 + name_length]).decode()
+    at += 4 + name_length
+    records_length = int.from_bytes(data[at:at + 8], "little")
+    at += 8
+    if at + records_length != offset + _RECORD_HEAD.size + length or size > MAX_CHUNK_BYTES:
+        raise ValueError("chunk fields disagree with its length")
+    records = _decompress(compression, memoryview(data)[at:at + records_length], size)
+    if len(records) != size or (crc and zlib.crc32(records) != crc):
+        raise ValueError("chunk CRC mismatch")
+    out, position = [], 0
+    while position < len(records):
+        opcode, length = _RECORD_HEAD.unpack_from(records, position)
+        body_at = position + _RECORD_HEAD.size
+        position = body_at + length
+        if position > len(records) or opcode not in (*_IN_CHUNK, Opcode.MESSAGE):
+            raise ValueError("a record in the chunk does not check out")
+        out.append(_exact(_IN_CHUNK.get(opcode), memoryview(records)[body_at:position], opcode))
+    return iter(out)
+
+
 def _load_content(path: Path, *, salvage: bool) -> _Content:
     data = _read_bytes(path)
     footer = _footer(data)
@@ -526,8 +613,8 @@ def _load_content(path: Path, *, salvage: bool) -> _Content:
         content = _read_stream(data, tolerate_truncation=True)
     except LogError:
         raise
-    except (McapError, ValueError, struct.error, EOFError, RuntimeError, IndexError, KeyError,
-            zstandard.ZstdError) as exc:
+    except (McapError, ValueError, struct.error, EOFError, RuntimeError, LookupError, zstandard.ZstdError,
+            ArithmeticError, TypeError, AttributeError, MemoryError) as exc:  # anything a crafted file provokes
         raise LogError(f"{path}: corrupt MCAP ({_describe(exc)}) - re-record or restore the file") from exc
     content.truncated = True
     if not any(content.messages.get(c.id) for c in content.channels.values()
@@ -558,7 +645,7 @@ def _recoverable(content: _Content) -> str:
 # --------------------------------------------------------------------------- reading: decoding
 _NUM = rb"(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)"
 _POSITION = re.compile(rb'"pose":\{"position":\{"x":' + _NUM + rb',"y":' + _NUM + rb',"z":' + _NUM + rb"\}")
-_TIMESTAMP = re.compile(rb'"timestamp":\{"sec":([0-9]+),"nsec":([0-9]+)\}')
+_TIMESTAMP = re.compile(rb'"timestamp":\{"sec":([0-9]{1,10}),"nsec":([0-9]{1,9})\}')  # else strict
 
 
 def _fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArray, Int64Array | None] | None:
@@ -583,8 +670,8 @@ def _fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArra
         if len(found) != n:
             return None
         pairs = np.array([(int(s), int(ns)) for s, ns in found], dtype=np.int64).reshape(n, 2)
-        if np.any(pairs[:, 1] >= NS_PER_S):
-            return None
+        if np.any(pairs[:, 1] >= NS_PER_S) or np.any(pairs[:, 0] > MAX_STAMP_SEC):
+            return None  # the strict decoder says which message
         stamps = pairs[:, 0] * NS_PER_S + pairs[:, 1]
     return positions.reshape(n, 3), stamps
 
@@ -601,13 +688,16 @@ def _number_field(document: Any, *keys: str) -> float:
     value = _field(document, *keys)
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise KeyError(".".join(keys))
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # an integer literal with hundreds of digits: the finiteness check refuses it
+        return float("inf")
 
 
 def _stamp_field(document: Any, key: str) -> int:
     sec, nsec = _field(document, key, "sec"), _field(document, key, "nsec")
     valid = all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in (sec, nsec))
-    if not valid or nsec >= NS_PER_S:
+    if not valid or nsec >= NS_PER_S or sec * NS_PER_S + nsec > 2**63 - 1:
         raise KeyError(f"{key}.sec/nsec")
     return sec * NS_PER_S + nsec
 
@@ -771,6 +861,8 @@ def _choose_times(path: Path, topic: str, log_times: Int64Array, stamps: Int64Ar
                   use_stamps: bool) -> tuple[Int64Array, str]:
     if not use_stamps or stamps is None:
         return log_times, "log_time"
+    if np.array_equal(stamps, log_times):  # a canonical log: a stamp of 0 is then a real t = 0
+        return stamps, "header.stamp"
     zero = stamps == 0
     if not np.any(zero):
         return stamps, "header.stamp"
@@ -786,10 +878,15 @@ def _decode_metadata(path: Path, record: Mapping[str, str] | None) -> dict[str, 
     values = {}
     for key, text in record.items():
         try:
-            values[key] = json.loads(text)
-        except ValueError as exc:
-            raise LogError(f"{path}: metadata {METADATA_NAME}.{key} is not JSON ({text[:40]!r})") from exc
+            values[key] = json.loads(text, parse_constant=_no_constant)  # ripcli writes no NaN
+        except (ValueError, RecursionError) as exc:
+            shown = key if key.isprintable() and len(key) <= 40 else repr(key[:40])
+            raise LogError(f"{path}: metadata {METADATA_NAME}.{shown} is not JSON ({text[:40]!r})") from exc
     return values
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number")
 
 
 def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool) -> PoseLog:

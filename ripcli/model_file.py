@@ -22,7 +22,7 @@ import numpy as np
 
 from ripcli.errors import DataError, ModelFileError, RipcliWarning
 from ripcli.fsio import read_bounded, write_text_atomic
-from ripcli.gmm import GaussianMixture
+from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 
 FORMAT = "ripcli-model"
@@ -38,6 +38,7 @@ MAX_NAME = 256                     # characters in a name
 MAX_MAGNITUDE = 1e6                # m, s, m/s, K, normalised coordinates
 MAX_COVARIANCE = 1e12              # squares of the above
 MAX_SCORE = 1e12                   # per-sample log-likelihoods in the calibration
+MIN_DURATION = 1e-6                # s: a segment's mean duration; shorter ones underflow the time grid
 _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only, like the schema
 
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
@@ -358,7 +359,7 @@ class _Reader:
         duration = self.obj(seg["duration"], f"{where}.duration", {"mean", "std"}, {"mean", "std"})
         return SegmentModel(
             start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"],
-            duration_mean=self.number(duration["mean"], f"{where}.duration.mean", positive=True),
+            duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
             mixture=self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1),
         )
@@ -393,9 +394,18 @@ class _Reader:
             if not definite:
                 raise self.fail(f"{where}.covariances[{i}]", "not positive definite.")
         try:
-            return GaussianMixture(weights=w / w.sum(), means=mu, covariances=full)
+            # as stored (so load(save(m)) has m's bits), unless a hand-made file is off by more than
+            # the mixture's own tolerance but within the file's 1e-6: then rescaled
+            weights_used = w if abs(w.sum() - 1.0) <= WEIGHT_SUM_TOLERANCE else w / w.sum()
+            return GaussianMixture(weights=weights_used, means=mu, covariances=full)
         except (ValueError, np.linalg.LinAlgError) as exc:  # what the mixture checks beyond the above
             raise self.fail(where, _first_line(exc)) from exc
+
+    def duration(self, value: Any, where: str) -> float:
+        seconds = self.number(value, where, positive=True)
+        if seconds < MIN_DURATION:
+            raise self.fail(where, f"{seconds:.3g} s is shorter than the {MIN_DURATION:g} s a segment needs.")
+        return seconds
 
     def calibration(self, value: Any) -> Calibration:
         cal = self.obj(value, "calibration", {"training_scores", "loo_scores"}, {"training_scores", "loo_scores"})

@@ -133,7 +133,12 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
     loo_seeds = rng.integers(0, 2**63 - 1, size=len(segments))
 
     def refit(segment: Segment, index: int) -> GaussianMixture:
-        return fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept).mixture
+        try:
+            return fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept).mixture
+        except DataError:
+            # without one demonstration a short segment may have too few samples to refit: score the
+            # held-out one under the full model's mixture there (optimistic for that segment only)
+            return model.segments[index].mixture
 
     return recognition.calibrate(demos, model, segments, refit,
                                  callback=lambda done, total: notify(Progress("calibrate", done, total)))

@@ -8,9 +8,11 @@ Boundary module. A fiducial file is JSON ``{"fiducials": {"name": [x, y, z], ...
                    {"box": {"min": [0.2, -0.1, 0], "max": [0.25, 0.0, 0.1]}}]}
 
 Every problem is a SceneError naming the file: not JSON, not an object, no "fiducials", a bad
-name (empty, control characters), mixed or wrong dimensions, a non-finite number or one beyond
-+-MAX_COORDINATE, a negative radius, a box with min > max, or a file over MAX_SCENE_BYTES (checked
-before reading). Unknown top-level keys are warned about, not rejected.
+name, mixed or wrong dimensions, a non-finite number, a negative radius, a box with min > max,
+or a file over MAX_SCENE_BYTES (checked before reading). Unknown top-level keys are warned about,
+not rejected. A scene read from a file (``read_scene``) must also keep within the limits of what
+a real scene can be: every coordinate and radius within +-MAX_COORDINATE, names of at most 256
+characters without control characters (they would reach terminals in messages and tables).
 """
 
 from __future__ import annotations
@@ -105,16 +107,13 @@ def _point(value: Any, source: str, key: str) -> FloatArray:
 
 
 def _finite(value: int | float, source: str, key: str) -> float:
-    """A coordinate or radius as a float within +-MAX_COORDINATE (huge integer literals included)."""
+    """A coordinate or radius as a finite float (an integer literal with 400 digits is not one)."""
     try:
         number = float(value)
     except OverflowError:
         number = math.inf
     if not math.isfinite(number):
-        raise SceneError(f"{_where(source, key)} has a non-finite number {_short(value)}")
-    if abs(number) > MAX_COORDINATE:
-        raise SceneError(f"{_where(source, key)} has {number:.6g} m, beyond +-{MAX_COORDINATE:g} m "
-                         f"(is the unit wrong?)")
+        raise SceneError(f"{_where(source, key)} has a non-finite coordinate {_short(value)}")
     return number
 
 
@@ -133,10 +132,7 @@ def parse_fiducials_mapping(mapping: Any, *, source: str = "fiducials") -> dict[
     fiducials: dict[str, FloatArray] = {}
     for name, value in mapping.items():
         if not isinstance(name, str) or not name.strip():
-            raise SceneError(f"{source}: fiducial names must be non-empty strings, got {name!r}")
-        if len(name) > 256 or any(unicodedata.category(c) in ("Cc", "Cs") for c in name):
-            raise SceneError(f"{source}: fiducial name {_short(name)} is over 256 characters or has "
-                             f"control characters")
+            raise SceneError(f"{source}: fiducial names must be non-empty strings, got {_short(name)}")
         fiducials[name] = _point(value, source, f"fiducial {name!r}")
     dims = sorted({len(v) for v in fiducials.values()})
     if len(dims) > 1:
@@ -224,9 +220,31 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a finite number (JSON has no NaN or Infinity)")
 
 
+def check_limits(scene: Scene, *, source: str = "scene") -> Scene:
+    """The scene, if every number is within +-MAX_COORDINATE and every name is short and printable."""
+    for name, value in scene.fiducials.items():
+        if len(name) > 256 or any(unicodedata.category(c) in ("Cc", "Cs") for c in name):
+            raise SceneError(f"{source}: fiducial name {_short(name)} is over 256 characters or has "
+                             f"control characters")
+        _within(value, source, f"fiducial {name!r}")
+    for index, obstacle in enumerate(scene.obstacles):
+        if isinstance(obstacle, Sphere):
+            _within(np.append(obstacle.centre, obstacle.radius), source, f"obstacles[{index}]")
+        else:
+            _within(np.append(obstacle.min, obstacle.max), source, f"obstacles[{index}]")
+    return scene
+
+
+def _within(values: FloatArray, source: str, key: str) -> None:
+    worst = float(np.max(np.abs(values)))
+    if worst > MAX_COORDINATE:
+        raise SceneError(f"{_where(source, key)} has {worst:.6g} m, beyond the +-{MAX_COORDINATE:g} m a "
+                         f"scene can span (is the unit wrong?)")
+
+
 def read_scene(path: str | os.PathLike[str]) -> Scene:
-    """Read a scene file (fiducials + optional obstacles)."""
-    return parse_scene(_load_json(path), source=str(path))
+    """Read a scene file (fiducials + optional obstacles) and check it is within the limits."""
+    return check_limits(parse_scene(_load_json(path), source=str(path)), source=str(path))
 
 
 def read_fiducials(path: str | os.PathLike[str]) -> dict[str, FloatArray]:

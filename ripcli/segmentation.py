@@ -137,8 +137,9 @@ def segment_bounds(n_samples: Sequence[int], rip_indices: FloatArray) -> list[tu
     anchors: list[int | None] = [None, *range(len(rip_indices)), None]
     kept = []
     for i in range(len(bounds) - 1):
-        if np.all(bounds[i + 1] - bounds[i] <= MIN_PIECE_STEPS) and (i == 0 or i == len(bounds) - 2):
-            continue
+        short = bounds[i + 1] - bounds[i] <= MIN_PIECE_STEPS
+        if (i == 0 or i == len(bounds) - 2) and np.count_nonzero(short) * 2 > len(short):
+            continue  # most demonstrations start (end) at this RIP: the behaviour has no such segment
         kept.append((anchors[i], anchors[i + 1]))
     return kept
 

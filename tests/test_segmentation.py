@@ -126,3 +126,10 @@ def test_rotation_stays_orthonormal_near_vertical(tilt: float, azimuth: float) -
     rotation = rotation_onto_x(direction)
     np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(rotation @ direction, [np.linalg.norm(direction), 0, 0], atol=1e-12)
+
+
+def test_an_end_segment_most_demonstrations_lack_is_dropped() -> None:
+    # two of three demonstrations end at the last RIP; the third lingers 3 samples: no segment
+    assert segment_bounds([10, 10, 10], np.array([[0, 0, 0], [9, 9, 6]])) == [(0, 1)]
+    # two of three linger: the segment is real
+    assert segment_bounds([10, 10, 10], np.array([[0, 0, 0], [9, 6, 5]])) == [(0, 1), (1, None)]

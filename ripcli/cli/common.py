@@ -6,6 +6,9 @@ Shell module: click and rich live here and in the command modules only.
 from __future__ import annotations
 
 import os
+import signal
+import threading
+import traceback
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -20,6 +23,8 @@ EXIT_OK = 0
 EXIT_ERROR = 1
 EXIT_USAGE = 2
 EXIT_NOT_RECOGNISED = 3
+EXIT_INTERRUPTED = 130  # 128 + SIGINT
+EXIT_TERMINATED = 143   # 128 + SIGTERM
 
 EXIT_CODES_HELP = (
     "Exit codes: 0 ok; 1 error (bad input, unwritable output); 2 usage error; "
@@ -106,17 +111,65 @@ class ReportedError(click.ClickException):
             f"ripcli: error: {self.message}")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a cancelled CI job) as an exception, so temporary outputs are removed on the way out."""
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise Terminated()
+
+
+@contextmanager
+def terminate_cleanly() -> Iterator[None]:
+    """While a command runs, SIGTERM unwinds like Ctrl-C (atomic_output deletes its temporary file).
+
+    Only from the main thread and only over the default action, so a host program's own handler
+    (or a library caller's) is left alone.
+    """
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 class RipcliGroup(click.Group):
-    """A click group that reports ripcli errors and interrupts as one line, never a traceback."""
+    """A click group that reports errors and interrupts as one line, never a traceback.
+
+    ripcli errors are the expected kind (exit 1). Anything else escaping a command is a bug in
+    ripcli: it is still one line (exit 1) saying so, and ``-v`` prints the traceback for a report.
+    """
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
-            with shown_warnings():
+            with terminate_cleanly(), shown_warnings():
                 return super().invoke(ctx)
         except RipcliError as exc:
             raise ReportedError(str(exc)) from exc
+        except (click.ClickException, click.exceptions.Exit, click.Abort):
+            raise
+        except Terminated:
+            _stderr().print("ripcli: terminated")
+            ctx.exit(EXIT_TERMINATED)
         except KeyboardInterrupt:
-            Console(stderr=True).print("ripcli: interrupted")
-            ctx.exit(130)
+            _stderr().print("ripcli: interrupted")
+            ctx.exit(EXIT_INTERRUPTED)
         except BrokenPipeError:  # e.g. `ripcli inspect m.json | head`
             ctx.exit(EXIT_OK)
+        except MemoryError as exc:
+            raise ReportedError("out of memory - the input is larger than this machine can hold") from exc
+        except Exception as exc:  # noqa: BLE001 - a bug, but CI logs still get one line, not a traceback
+            if isinstance(ctx.obj, State) and ctx.obj.verbosity > 0:
+                _stderr().print("".join(traceback.format_exception(exc)), end="")
+            message = (str(exc).strip().splitlines() or [""])[0][:200]
+            raise ReportedError(f"internal error ({type(exc).__name__}: {message}) - this is a bug in "
+                                f"ripcli; please report it with the command line (-v shows the "
+                                f"traceback)") from exc
+
+
+def _stderr() -> Console:
+    return Console(stderr=True, markup=False, highlight=False, soft_wrap=True)

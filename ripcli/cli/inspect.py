@@ -21,7 +21,7 @@ from ripcli.model_file import load_model, model_to_dict
 def inspect(model_path: Path, as_json: bool, verify: bool) -> None:
     """Show a model's RIPs, segments, components and size in doubles (paper section 4)."""
     st = state()
-    model = load_model(model_path)  # validates everything and checks the digest
+    model = load_model(model_path, require_digest=verify)  # validates everything, checks the digest
     if verify:
         st.stdout.print(f"{model_path}: ok ({model_to_dict(model)['digest']})")
         return

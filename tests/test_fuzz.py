@@ -1,0 +1,473 @@
+"""Property-based fuzzing of the boundary parsers: model loader, fiducial and scene parsers, CSV
+reader, MCAP reader.
+
+The property: any input either parses into a valid value (checked here against the value's own
+invariants) or raises that module's ripcli error -- never another exception type, never a hang
+(every example runs under a 10 s alarm). Inputs are arbitrary JSON values, edits of a valid
+document (a field replaced, deleted or set to an awkward number, with the digest recomputed or
+not), character edits of valid text, grammar-built CSV, and byte edits of a valid log.
+
+The normal suite runs each property with the conftest profile (``ci``: derandomized, 60
+examples); ``-m slow`` runs each 3000 times (or as the ``fuzz`` profile says).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import functools
+import json
+import math
+import signal
+import unicodedata
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ripcli import csv_io, mcap_io
+from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.errors import LogError, ModelFileError, SceneError, TraceError
+from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture
+from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.model_file import (
+    MAX_COMPONENTS,
+    MAX_COVARIANCE,
+    MAX_MAGNITUDE,
+    dumps_model,
+    load_model,
+    model_from_dict,
+    model_from_text,
+    model_to_dict,
+    payload_digest,
+)
+from ripcli.scene import MAX_COORDINATE, Box, Scene, Sphere, parse_fiducials_mapping, parse_scene, read_scene
+from tests.conftest import SEED
+
+THOUSANDS = settings(max_examples=3000, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+class Hang(BaseException):
+    """Raised by the alarm; a BaseException so no ``except Exception`` in the code under test eats it."""
+
+
+@contextlib.contextmanager
+def no_hang(seconds: float = 10.0) -> Iterator[None]:
+    def ring(signum: int, frame: object) -> None:
+        raise Hang(f"no answer within {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, ring)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # unknown fields and the like warn; that is allowed
+            yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+# -------------------------------------------------------------------------------------- strategies
+awkward_numbers = st.sampled_from([0, -1, 1, 2, 3, 64, 65, 10**7, 10**400, -10**400, 1e300, -1e300, 1e-300,
+                                   5e-324, 1e6, 1e6 + 1, 1e12, 1e13, 0.5, -0.0, True, False, 1.0, 3.0,
+                                   float("nan"), float("inf"), -float("inf")])
+json_scalars = (st.none() | st.booleans() | st.integers() | st.floats() | awkward_numbers
+                | st.text(max_size=12) | st.sampled_from(["", "1.0", "2.0", "m", "full", "pair", "start"]))
+json_values = st.recursive(json_scalars, lambda children: st.lists(children, max_size=6)
+                           | st.dictionaries(st.text(max_size=8), children, max_size=6), max_leaves=25)
+
+
+def edit_document(data: st.DataObject, document: object, json_leaf: st.SearchStrategy = json_values) -> object:
+    """1-3 edits: walk to a random place and replace, delete, or set an awkward number there."""
+    document = copy.deepcopy(document)
+    for _ in range(data.draw(st.integers(1, 3))):
+        parent, key, node = None, None, document
+        for _ in range(data.draw(st.integers(0, 7))):
+            if isinstance(node, dict) and node:
+                parent, key = node, data.draw(st.sampled_from(sorted(node)))
+            elif isinstance(node, list) and node:
+                parent, key = node, data.draw(st.integers(0, len(node) - 1))
+            else:
+                break
+            node = parent[key]
+        if parent is None:
+            continue
+        action = data.draw(st.sampled_from(["replace", "number", "delete", "grow"]))
+        if action == "replace":
+            parent[key] = data.draw(json_leaf)
+        elif action == "number":
+            parent[key] = data.draw(awkward_numbers)
+        elif action == "delete":
+            del parent[key]
+        elif isinstance(node, list):
+            node.extend(copy.deepcopy(node[:1]) * data.draw(st.integers(1, 70)))
+        elif isinstance(parent, dict):
+            parent[data.draw(st.text(max_size=6))] = data.draw(json_leaf)
+    return document
+
+
+def edit_text(data: st.DataObject, text: str) -> str:
+    """1-4 character edits: delete, insert or replace, with characters JSON cares about."""
+    characters = st.sampled_from(list('{}[]",:0123456789.eE-+ \n\\tfnaNI') + ["\u0000", "\u00e9", "\ud800"])
+    for _ in range(data.draw(st.integers(1, 4))):
+        at = data.draw(st.integers(0, len(text)))
+        action = data.draw(st.sampled_from(["delete", "insert", "replace"]))
+        if action == "delete":
+            text = text[:at] + text[at + 1:]
+        elif action == "insert":
+            text = text[:at] + data.draw(characters) + text[at:]
+        else:
+            text = text[:at] + data.draw(characters) + text[at + 1:]
+    return text
+
+
+def with_digest(document: object) -> object:
+    """Recompute the digest when the document still has the fields it covers (so the semantic
+    checks, not the digest, are what an edit meets)."""
+    if isinstance(document, dict):
+        payload = {key: document[key] for key in ("n_dims", "fiducials", "rips", "segments", "calibration")
+                   if key in document}
+        with contextlib.suppress(ValueError, TypeError, RecursionError):
+            document["digest"] = payload_digest(payload)
+    return document
+
+
+# ------------------------------------------------------------------------------------ valid inputs
+def small_model() -> BehaviourModel:
+    """A 3-D model with a displacement and a pair RIP and three segments (seeded, deterministic)."""
+    rng = np.random.default_rng(SEED)
+
+    def mixture(k: int) -> GaussianMixture:
+        factors = rng.normal(size=(k, 4, 4))
+        return GaussianMixture(weights=np.full(k, 1.0 / k), means=rng.normal(size=(k, 4)),
+                               covariances=factors @ factors.transpose(0, 2, 1) + 0.1 * np.eye(4))
+
+    rips = (ModelRip("displacement", ("cup",), np.array([0.0, 0.0, 0.01]), None, 1e-3, 0.3, 0.02, 0.001),
+            ModelRip("pair", ("paper", "cup"), np.array([0.1, 0.002, 0.0]), 0.25, 7e-4, 0.7, 0.02))
+    segments = (SegmentModel(None, 0, "translate", 1.0, 0.1, mixture(2)),
+                SegmentModel(0, 1, "full", 2.0, 0.2, mixture(3)),
+                SegmentModel(1, None, "translate", 0.5, 0.05, mixture(1)))
+    return BehaviourModel(name="fuzz", n_dims=3, fiducials=("cup", "paper", "start"), rips=rips, segments=segments,
+                          calibration=Calibration(np.array([4.0, 4.2]), np.array([3.1, 3.3])))
+
+
+@functools.cache
+def model_document() -> dict:
+    return model_to_dict(small_model())
+
+
+@functools.cache
+def model_text() -> str:
+    return dumps_model(small_model())
+
+
+SCENE_DOCUMENT = {"fiducials": {"start": [0.0, 0.0, 0.1], "cup": [0.1, 0.0, 0.0], "paper": [0.2, 0.1, 0.0]},
+                  "obstacles": [{"sphere": {"centre": [0.05, 0.0, 0.0], "radius": 0.01}},
+                                {"box": {"min": [0.1, 0.1, 0.0], "max": [0.2, 0.2, 0.1]}}]}
+
+
+# --------------------------------------------------------------------------------- validity checks
+def assert_valid_model(model: BehaviourModel) -> None:
+    """What every loaded model guarantees to reproduce and recognise."""
+    assert isinstance(model, BehaviourModel) and model.n_dims in (2, 3) and model.segments
+    for name in (model.name, *model.fiducials):
+        assert isinstance(name, str) and 0 < len(name) <= 256
+        assert not any(unicodedata.category(c) in ("Cc", "Cs") for c in name)
+    for rip in model.rips:
+        assert rip.offset.shape == (model.n_dims,) and set(rip.fiducials) <= set(model.fiducials)
+        assert np.all(np.abs(rip.offset) <= MAX_MAGNITUDE) and 0 <= rip.spread <= MAX_MAGNITUDE
+        assert (rip.K is None) == (rip.kind == "displacement")
+    for segment in model.segments:
+        mixture = segment.mixture
+        assert 1 <= mixture.n_components <= MAX_COMPONENTS and mixture.n_features == model.n_dims + 1
+        assert abs(mixture.weights.sum() - 1.0) <= WEIGHT_SUM_TOLERANCE and np.all(mixture.weights >= 0)
+        assert np.all(np.isfinite(mixture.means)) and np.all(np.abs(mixture.covariances) <= MAX_COVARIANCE)
+        assert np.all(np.linalg.eigvalsh(mixture.covariances) > 0)
+        assert 0 < segment.duration_mean <= MAX_MAGNITUDE
+        for anchor in (segment.start_rip, segment.end_rip):
+            assert anchor is None or 0 <= anchor < len(model.rips)
+
+
+def check_model_document(document: object) -> None:
+    with no_hang():
+        try:
+            model = model_from_dict(document, source="fuzz.json")
+        except ModelFileError as exc:
+            assert str(exc).startswith("fuzz.json: ") and "\n" not in str(exc)
+            return
+    assert_valid_model(model)
+
+
+def check_model_text(text: str, folder: Path) -> None:
+    path = folder / "fuzz-model.json"
+    path.write_bytes(text.encode("utf-8", "surrogatepass"))
+    with no_hang():
+        try:
+            model = load_model(path)
+        except ModelFileError as exc:
+            assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+            return
+    assert_valid_model(model)
+    assert model_from_text(dumps_model(model)).n_doubles == model.n_doubles  # and it saves and loads back
+
+
+def assert_valid_scene(scene: Scene, *, from_file: bool) -> None:
+    assert scene.n_dims in (2, 3) and scene.fiducials
+    for name, value in scene.fiducials.items():
+        assert isinstance(name, str) and name.strip() and value.shape == (scene.n_dims,)
+        assert np.all(np.isfinite(value)) and (not from_file or np.all(np.abs(value) <= MAX_COORDINATE))
+    for obstacle in scene.obstacles:
+        if isinstance(obstacle, Sphere):
+            assert obstacle.centre.shape == (scene.n_dims,) and math.isfinite(obstacle.radius)
+            assert obstacle.radius >= 0
+        else:
+            assert isinstance(obstacle, Box) and obstacle.min.shape == obstacle.max.shape == (scene.n_dims,)
+            assert np.all(obstacle.min <= obstacle.max)
+
+
+def check_scene_document(document: object) -> None:
+    with no_hang():
+        try:
+            scene = parse_scene(document, source="fuzz.json")
+        except SceneError as exc:
+            assert str(exc).startswith("fuzz.json: ") and "\n" not in str(exc)
+            return
+    assert_valid_scene(scene, from_file=False)
+
+
+def check_scene_text(text: str, folder: Path) -> None:
+    path = folder / "fuzz-scene.json"
+    path.write_bytes(text.encode("utf-8", "surrogatepass"))
+    with no_hang():
+        try:
+            scene = read_scene(path)
+        except SceneError as exc:
+            assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+            return
+    assert_valid_scene(scene, from_file=True)
+
+
+def check_fiducials(mapping: object) -> None:
+    with no_hang():
+        try:
+            fiducials = parse_fiducials_mapping(mapping, source="fid.json")
+        except SceneError as exc:
+            assert str(exc).startswith("fid.json: ")
+            return
+    assert fiducials and len({len(v) for v in fiducials.values()}) == 1
+    assert all(np.all(np.isfinite(v)) and not v.flags.writeable for v in fiducials.values())
+
+
+def check_csv(content: bytes, folder: Path) -> None:
+    path = folder / "fuzz.csv"
+    path.write_bytes(content)
+    with no_hang():
+        try:
+            times, positions, n_dims = csv_io.read_trace_csv(path)
+        except TraceError as exc:
+            assert str(exc).startswith(f"{path}") and "\n" not in str(exc)
+            return
+    assert times.dtype == np.int64 and len(times) >= 2 and np.all(np.diff(times) > 0)
+    assert 0 <= times[0] and times[-1] <= csv_io.MAX_TIME_NS
+    assert n_dims in (2, 3) and positions.shape == (len(times), n_dims) and np.all(np.isfinite(positions))
+
+
+# -------------------------------------------------------------------------------------- the models
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("fuzz")
+
+
+def test_the_valid_inputs_are_valid(folder: Path) -> None:
+    assert_valid_model(model_from_dict(copy.deepcopy(model_document()), source="m.json"))
+    check_model_text(model_text(), folder)
+    assert_valid_scene(parse_scene(copy.deepcopy(SCENE_DOCUMENT)), from_file=False)
+
+
+@given(json_values)
+def test_model_loader_any_json(document: object) -> None:
+    check_model_document(document)
+
+
+@given(st.data())
+def test_model_loader_edited_documents(data: st.DataObject) -> None:
+    document = edit_document(data, model_document())
+    check_model_document(with_digest(document) if data.draw(st.booleans()) else document)
+
+
+@settings(suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_model_loader_edited_text(folder: Path, data: st.DataObject) -> None:
+    check_model_text(edit_text(data, model_text()), folder)
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(json_values)
+def test_model_loader_any_json_thousands(document: object) -> None:
+    check_model_document(document)
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(st.data())
+def test_model_loader_edited_documents_thousands(data: st.DataObject) -> None:
+    document = edit_document(data, model_document())
+    check_model_document(with_digest(document) if data.draw(st.booleans()) else document)
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(st.data())
+def test_model_loader_edited_text_thousands(folder: Path, data: st.DataObject) -> None:
+    check_model_text(edit_text(data, model_text()), folder)
+
+
+# -------------------------------------------------------------------------------------- the scenes
+@given(json_values)
+def test_scene_parser_any_json(document: object) -> None:
+    check_scene_document(document)
+    if isinstance(document, dict):
+        check_fiducials(document)
+
+
+@given(st.data())
+def test_scene_parser_edited_documents(data: st.DataObject) -> None:
+    check_scene_document(edit_document(data, SCENE_DOCUMENT))
+
+
+@given(st.data())
+def test_scene_file_edited_text(folder: Path, data: st.DataObject) -> None:
+    check_scene_text(edit_text(data, json.dumps(SCENE_DOCUMENT)), folder)
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(json_values)
+def test_scene_parser_any_json_thousands(document: object) -> None:
+    check_scene_document(document)
+    if isinstance(document, dict):
+        check_fiducials(document)
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(st.data())
+def test_scene_parser_edited_documents_thousands(data: st.DataObject) -> None:
+    check_scene_document(edit_document(data, SCENE_DOCUMENT))
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(st.data())
+def test_scene_file_edited_text_thousands(folder: Path, data: st.DataObject) -> None:
+    check_scene_text(edit_text(data, json.dumps(SCENE_DOCUMENT)), folder)
+
+
+# ------------------------------------------------------------------------------------------ the CSV
+cells = st.one_of(
+    st.sampled_from(["0", "1", "-1", "1.5", ".5", "5.", "1e3", "1E-3", "1e999999", "1e-400", "nan", "NaN", "inf",
+                     "-Infinity", "", " ", "abc", "0x10", "1_000", "\u0661", "9" * 40, "+2", "--1", "1.2.3", "e5",
+                     "9223372036.854775807", "9223372036.854775808", "0.0000000005", "0.0000000015"]),
+    st.floats().map(repr), st.integers(-10**20, 10**20).map(str), st.text(max_size=6))
+headers = st.sampled_from(["t,x,y,z", "t,x,y", "T, X ,Y", "x,y,t", "t,x,y,z,button", "t,t,x,y", "a,b,c", "",
+                           "t;x;y", "\ufefft,x,y"]) | st.lists(st.sampled_from(["t", "x", "y", "z", "w", ""]),
+                                                               max_size=6).map(",".join)
+increasing_rows = st.lists(st.tuples(st.integers(0, 10**12), st.lists(cells, max_size=4)), max_size=8).map(
+    lambda rows: [",".join([str(t), *rest]) for t, rest in sorted(rows)])
+free_rows = st.lists(st.lists(cells, max_size=5).map(",".join), max_size=8)
+
+
+@st.composite
+def csv_texts(draw: st.DrawFn) -> bytes:
+    lines = [draw(headers), *draw(increasing_rows | free_rows)]
+    if draw(st.booleans()):
+        lines.insert(draw(st.integers(0, len(lines))), "")
+    text = draw(st.sampled_from(["\n", "\r\n", "\r"])).join(lines)
+    raw = text.encode("utf-8", "surrogatepass")
+    if draw(st.integers(0, 9)) == 0:
+        raw = draw(st.binary(max_size=40)) + raw
+    return raw
+
+
+@given(csv_texts())
+def test_csv_reader(folder: Path, content: bytes) -> None:
+    check_csv(content, folder)
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(csv_texts())
+def test_csv_reader_thousands(folder: Path, content: bytes) -> None:
+    check_csv(content, folder)
+
+
+# ------------------------------------------------------------------------------------------ the log
+@pytest.fixture(scope="module")
+def small_log() -> tuple[Demonstration, bytes]:
+    rng = np.random.default_rng(SEED)
+    demo = Demonstration(times=np.arange(300) / 100.0, positions=rng.normal(size=(300, 3)) * 0.01,
+                         fiducials={"start": FiducialTrack.fixed([0.0, 0.0, 0.0]),
+                                    "cup": FiducialTrack(times=[0.0, 1.5], positions=[[0.1, 0, 0], [0.2, 0, 0]])},
+                         start_ns=1_700_000_000_000_000_000, metadata={"scenario": "fuzz"})
+    return demo, mcap_io.demonstration_bytes(demo)
+
+
+@st.composite
+def edited_bytes(draw: st.DrawFn, data: bytes) -> bytes:
+    """A cut, or 1-3 byte edits (flip, insert, delete), of ``data``."""
+    if draw(st.integers(0, 3)) == 0:
+        return data[:draw(st.integers(0, len(data)))]
+    edited = bytearray(data)
+    for _ in range(draw(st.integers(1, 3))):
+        at = draw(st.integers(0, len(edited) - 1))
+        action = draw(st.sampled_from(["flip", "insert", "delete"]))
+        if action == "flip":
+            edited[at] ^= draw(st.integers(1, 255))
+        elif action == "insert":
+            edited[at:at] = draw(st.binary(min_size=1, max_size=4))
+        else:
+            del edited[at]
+    return bytes(edited)
+
+
+def check_log(demo: Demonstration, content: bytes, folder: Path) -> None:
+    """The strict reader gives the original samples or a LogError; the salvaging one an exact
+    prefix of them (never other samples) or a LogError."""
+    path = folder / "fuzz.mcap"
+    path.write_bytes(content)
+    with no_hang():
+        try:
+            again = mcap_io.read_demonstration(path)
+        except LogError as exc:
+            assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+        else:
+            assert again.positions.tobytes() == demo.positions.tobytes() and again.start_ns == demo.start_ns
+        try:
+            log = mcap_io.read_pose_log(path)
+        except LogError as exc:
+            assert str(exc).startswith(f"{path}: ")
+            return
+    k = len(log.times_ns)
+    assert 0 < k <= demo.n_samples
+    assert log.positions.tobytes() == demo.positions[:k].tobytes()
+    assert log.times_ns.tolist() == mcap_io.sample_times_ns(demo)[:k].tolist()
+
+
+@settings(suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(st.data())
+def test_log_readers_edited_bytes(small_log: tuple, folder: Path, data: st.DataObject) -> None:
+    demo, content = small_log
+    check_log(demo, data.draw(edited_bytes(content)), folder)
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(st.data())
+def test_log_readers_edited_bytes_thousands(small_log: tuple, folder: Path, data: st.DataObject) -> None:
+    demo, content = small_log
+    check_log(demo, data.draw(edited_bytes(content)), folder)
