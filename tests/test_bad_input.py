@@ -17,6 +17,7 @@ which a truncated log leaves without a CRC.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import io
 import json
@@ -28,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 from click.testing import CliRunner, Result
@@ -947,3 +949,133 @@ def test_flips_in_a_truncated_log_thoroughly(long_log: tuple, tmp_path: Path) ->
         offsets = truncated_offsets(data, cut, np.random.default_rng([SEED, int(fraction * 100)]), 1500, step=1)
         outcomes = check_truncated_flips(demo, data, cut, offsets, tmp_path / "t.mcap", masks=(0x01, 0x80))
         assert sum(outcomes.values()) == 2 * len(offsets)
+
+
+# ------------------------------------------------------------- the model schema and the loader agree
+SCHEMA = json.loads((ROOT / "docs" / "model.schema.json").read_text())
+
+
+def schema_accepts(document: object) -> bool:
+    return jsonschema.Draft202012Validator(SCHEMA).is_valid(document)
+
+
+def loader_accepts(document: object) -> bool:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RipcliWarning)
+        try:
+            model_from_dict(copy.deepcopy(document), source="m.json")
+        except ModelFileError:
+            return False
+    return True
+
+
+def test_every_fixture_model_matches_the_schema_and_loads(valid: Valid) -> None:
+    """fixtures/models/*.json (when the fixture builder makes some) and a freshly characterised one."""
+    models = [valid.model, *sorted((FIXTURES / "models").glob("*.json"))]
+    for path in models:
+        document = json.loads(path.read_text())
+        jsonschema.validate(document, SCHEMA)
+        assert loader_accepts(document), path
+
+
+def _set(*where: object) -> Callable[[dict], None]:
+    """A mutation: document[where[0]][where[1]]... = where[-1]."""
+    *keys, value = where
+
+    def mutate(document: dict) -> None:
+        node = document
+        for key in keys[:-1]:
+            node = node[key]
+        node[keys[-1]] = value
+    return mutate
+
+
+def _drop(*keys: object) -> Callable[[dict], None]:
+    def mutate(document: dict) -> None:
+        node = document
+        for key in keys[:-1]:
+            node = node[key]
+        del node[keys[-1]]
+    return mutate
+
+
+MIX = ("segments", 0, "mixture")
+REFUSED_BY_BOTH = {
+    "newer major version": _set("version", "2.0"),
+    "version with a leading zero": _set("version", "01.0"),
+    "other format": _set("format", "other"),
+    "4 dimensions": _set("n_dims", 4),
+    "n_dims as text": _set("n_dims", "3"),
+    "empty name": _set("name", ""),
+    "257-character name": _set("name", "x" * 257),
+    "fiducials not a list": _set("fiducials", {"a": 1}),
+    "unknown RIP kind": _set("rips", 0, "kind", "magic"),
+    "RIP without fiducials": _set("rips", 0, "fiducials", []),
+    "RIP with three fiducials": _set("rips", 0, "fiducials", ["start", "paper", "ink_cup"]),
+    "2 offsets in 3-D": _set("rips", 1, "offset", [0.0, 0.1]),
+    "negative spread": _set("rips", 0, "spread", -1.0),
+    "spread as text": _set("rips", 0, "spread", "0.1"),
+    "K as text": _set("rips", 0, "K", "x"),
+    "negative speed": _set("rips", 0, "speed", -1.0),
+    "no segments": _set("segments", []),
+    "unknown normalisation": _set("segments", 0, "normalisation", "rotate"),
+    "zero duration": _set("segments", 0, "duration", "mean", 0.0),
+    "duration without std": _drop("segments", 0, "duration", "std"),
+    "negative anchor": _set("segments", 0, "end_rip", -1),
+    "fractional anchor": _set("segments", 0, "end_rip", 0.5),
+    "no weights": _set(*MIX, "weights", []),
+    "65 weights": _set(*MIX, "weights", [1 / 65] * 65),
+    "negative weight": _set(*MIX, "weights", 0, -0.1),
+    "n_components 0": _set(*MIX, "n_components", 0),
+    "n_components true": _set(*MIX, "n_components", True),
+    "mean of 3 numbers in 3-D": _set(*MIX, "means", 0, [0.0, 0.0, 0.0]),
+    "covariance of 6 numbers in 3-D": _set(*MIX, "covariances", 0, [1.0, 0.0, 1.0, 0.0, 0.0, 1.0]),
+    "empty calibration scores": _set("calibration", "loo_scores", []),
+    "provenance a list": _set("provenance", []),
+    "digest of another kind": _set("digest", "md5:0123"),
+    "millimetres": _set("units", "mm"),
+    "no name": _drop("name"),
+}
+# What JSON Schema cannot say: arithmetic, cross-references, limits of trust, the digest's value
+REFUSED_BY_THE_LOADER_ONLY = {
+    "weights summing to 0.9": lambda doc: doc["segments"][0]["mixture"].__setitem__(
+        "weights", [w * 0.9 for w in doc["segments"][0]["mixture"]["weights"]]),
+    "covariance not positive definite": _not_definite,
+    "anchor past the last RIP": _set("segments", 0, "end_rip", 99),
+    "RIP on an unknown fiducial": _set("rips", 1, "fiducials", ["moon"]),
+    "offset of 1e300 m": _set("rips", 1, "offset", 0, 1e300),
+    "duration of 1e-300 s": _set("segments", 1, "duration", "mean", 1e-300),
+    "escape in the name": _set("name", "x\u001b[2J"),
+    "n_components 3 with other weights": lambda doc: doc["segments"][0]["mixture"].__setitem__(
+        "n_components", len(doc["segments"][0]["mixture"]["weights"]) + 1),
+    "fewer means than weights": lambda doc: next(s["mixture"]["means"] for s in doc["segments"]
+                                                 if len(s["mixture"]["means"]) > 1).pop(),
+}
+
+
+@pytest.mark.parametrize("name", sorted(REFUSED_BY_BOTH))
+def test_mutated_models_are_refused_by_schema_and_loader(valid: Valid, name: str) -> None:
+    document = valid.document
+    REFUSED_BY_BOTH[name](document)
+    if name != "digest of another kind":
+        with_digest(document)
+    assert not schema_accepts(document)
+    assert not loader_accepts(document)
+
+
+@pytest.mark.parametrize("name", sorted(REFUSED_BY_THE_LOADER_ONLY))
+def test_semantic_mutations_are_refused_by_the_loader(valid: Valid, name: str) -> None:
+    document = valid.document
+    REFUSED_BY_THE_LOADER_ONLY[name](document)
+    with_digest(document)
+    assert schema_accepts(document)  # if the schema learns to say it, move the case up
+    assert not loader_accepts(document)
+
+
+def test_integral_floats_are_integers_to_both(valid: Valid) -> None:
+    """JSON (and JSON Schema) do not tell 3 from 3.0; neither does the loader."""
+    document = valid.document
+    document["n_dims"] = 3.0
+    document["segments"][1]["start_rip"] = float(document["segments"][1]["start_rip"])
+    document = json.loads(json.dumps(with_digest(document)))
+    assert schema_accepts(document) and loader_accepts(document)

@@ -24,6 +24,7 @@ import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -48,6 +49,8 @@ from ripcli.model_file import (
 from ripcli.scene import MAX_COORDINATE, Box, Scene, Sphere, parse_fiducials_mapping, parse_scene, read_scene
 from tests.conftest import SEED
 
+SCHEMA = jsonschema.Draft202012Validator(json.loads(
+    (Path(__file__).resolve().parents[1] / "docs" / "model.schema.json").read_text()))
 THOUSANDS = settings(max_examples=3000, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
@@ -284,6 +287,7 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_the_valid_inputs_are_valid(folder: Path) -> None:
     assert_valid_model(model_from_dict(copy.deepcopy(model_document()), source="m.json"))
+    assert SCHEMA.is_valid(model_document())
     check_model_text(model_text(), folder)
     assert_valid_scene(parse_scene(copy.deepcopy(SCENE_DOCUMENT)), from_file=False)
 
@@ -303,6 +307,29 @@ def test_model_loader_edited_documents(data: st.DataObject) -> None:
 @given(st.data())
 def test_model_loader_edited_text(folder: Path, data: st.DataObject) -> None:
     check_model_text(edit_text(data, model_text()), folder)
+
+
+def check_schema_agrees(document: object) -> None:
+    """What the loader accepts, the schema accepts (the loader may refuse more: the arithmetic)."""
+    document = json.loads(json.dumps(with_digest(document), allow_nan=True))
+    with no_hang():
+        try:
+            model_from_dict(copy.deepcopy(document), source="fuzz.json")
+        except ModelFileError:
+            return
+    assert SCHEMA.is_valid(document), list(SCHEMA.iter_errors(document))[:1]
+
+
+@given(st.data())
+def test_what_the_loader_accepts_the_schema_accepts(data: st.DataObject) -> None:
+    check_schema_agrees(edit_document(data, model_document()))
+
+
+@pytest.mark.slow
+@THOUSANDS
+@given(st.data())
+def test_what_the_loader_accepts_the_schema_accepts_thousands(data: st.DataObject) -> None:
+    check_schema_agrees(edit_document(data, model_document()))
 
 
 @pytest.mark.slow
