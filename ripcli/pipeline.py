@@ -6,6 +6,7 @@ Core module (no files, no printing): ``characterise`` turns demonstrations into 
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -66,7 +67,7 @@ class Characterisation:
 
 
 def check_demonstrations(demos: Sequence[Demonstration], names: Sequence[str] | None = None) -> None:
-    """Two or more demonstrations of one kind: same dimensions, same fiducial names."""
+    """Two or more distinct demonstrations of one kind: same dimensions, same fiducial names."""
     names = list(names) if names is not None else [f"demonstration {i}" for i in range(len(demos))]
     if len(demos) < 2:
         raise DataError(f"characterise needs at least 2 demonstrations, got {len(demos)}.")
@@ -83,6 +84,15 @@ def check_demonstrations(demos: Sequence[Demonstration], names: Sequence[str] | 
             parts = ([f"missing {', '.join(missing)}"] if missing else []) + (
                 [f"has extra {', '.join(extra)}"] if extra else [])
             raise DataError(f"{name}: fiducials differ from {names[0]} ({'; '.join(parts)}).")
+    # copies would pass for agreement: every RIP's spread over them is zero, and leave-one-out
+    # calibration would score a demonstration the model has already seen
+    seen: dict[bytes, str] = {}
+    for name, demo in zip(names, demos, strict=True):
+        key = hashlib.sha256(demo.times.tobytes() + demo.positions.tobytes()).digest()
+        if key in seen:
+            raise DataError(f"{seen[key]} and {name} hold the same demonstration (identical samples); "
+                            "characterise needs distinct recordings of the behaviour.")
+        seen[key] = name
 
 
 def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = CharacteriseConfig(), *,
@@ -102,6 +112,9 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                         "the demonstrations share no precise moment at that tolerance (try a larger value).")
     rip_indices = np.array([rip.sample_indices for rip in culled.kept])
     segments = segment_demonstrations(demos, rip_indices)
+    if not segments:
+        raise DataError(f"the demonstrations have nothing between their {len(culled.kept)} RIP(s) to model: "
+                        "every piece is under 3 samples (record at a higher --rate, or longer demonstrations).")
     seeds = rng.integers(0, 2**63 - 1, size=len(segments))
     fits = []
     for i, segment in enumerate(segments):

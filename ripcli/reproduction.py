@@ -292,6 +292,12 @@ def check_scene_fiducials(model: BehaviourModel, fiducials: Mapping[str, FloatAr
         if not np.all(np.isfinite(point)):
             raise SceneError(f"{source}: fiducial {name!r} has a non-finite coordinate {point.tolist()}.")
         checked[name] = point
+    for i, rip in enumerate(model.rips):
+        if len(rip.fiducials) == 2:
+            a, b = rip.fiducials
+            if np.linalg.norm(checked[a] - checked[b]) < 1e-9:
+                raise SceneError(f"{source}: fiducials {a} and {b} coincide; RIP {i} ({rip.label}) lies on the "
+                                 f"line through them, so they must be apart.")
     return checked
 
 

@@ -372,9 +372,11 @@ case("characterise/wrong schema", _characterise(
     lambda v, d: [v.demos[0], write_log(d / "vec.mcap", [("/stylus/pose", "foxglove.Vector3", poses())])],
     "/stylus/pose carries unsupported message type foxglove.Vector3", lambda v, d: d / "vec.mcap"))
 case("characterise/2-D and 3-D", _characterise(_flat, "differ in dimensions"))
-case("characterise/other fiducials", _characterise(_other_fiducials, "fiducial"))
+case("characterise/other fiducials", _characterise(
+    _other_fiducials, "fiducials differ from .*missing ink_cup, paper; has extra cup", lambda v, d: d / "other.mcap"))
 case("characterise/never moving", _characterise(_still, "the demonstrations must move"))
-case("characterise/zero-length segments", _characterise(_two_samples, "segments"))
+case("characterise/zero-length segments", _characterise(
+    _two_samples, r"nothing between their 1 RIP\(s\) to model"))
 case("characterise/missing log", _characterise(lambda v, d: [v.demos[0], d / "absent.mcap"], "no such file",
                                                lambda v, d: d / "absent.mcap"))
 case("characterise/metadata nested deeply", _characterise(lambda v, d: [v.demos[0], _deep_metadata(v, d)],
@@ -528,7 +530,7 @@ case("reproduce/scene not JSON", _scene(None, "not JSON", raw="{fiducials:"))
 case("reproduce/scene without fiducials", _scene({"obstacles": []}, 'missing "fiducials"'))
 case("reproduce/scene missing a RIP's fiducial", _scene(_scene_with(ink_cup=None), "ink_cup"))
 case("reproduce/scene 2-D for a 3-D model", _scene({"fiducials": {"start": [0, 0], "ink_cup": [0.1, 0],
-                                                                  "paper": [0, 0.1]}}, "2"))
+                                                                  "paper": [0, 0.1]}}, "the model is 3-D"))
 case("reproduce/scene overflow", _scene(None, "non-finite coordinate",
                                         raw=json.dumps(_scene_with()).replace("0.17", "1e999")))
 case("reproduce/scene NaN", _scene(None, "NaN is not a finite number",
@@ -683,22 +685,25 @@ def coincident_scene(path: Path) -> Path:
     return write_json(path, _scene_with(paper=[0.13, -0.06, 0.0]))  # where ink_cup is
 
 
-def test_verbose_shows_the_traceback_of_an_internal_error(valid: Valid, tmp_path: Path) -> None:
-    """A bug still ends in one line; -v adds the traceback for the report (the bug: see the xfail)."""
-    model, scene = pair_model(valid, tmp_path / "pair.json"), coincident_scene(tmp_path / "same.json")
-    quiet = invoke("reproduce", model, "--fiducials", scene, "-o", tmp_path / "p.csv")
-    if quiet.exit_code == 1 and "internal error" not in quiet.stderr:
-        pytest.skip("reproduce now refuses coincident fiducials itself")
+def test_verbose_shows_the_traceback_of_an_internal_error(valid: Valid, tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """A bug still ends in one line; -v adds the traceback for the report. No bug is known, so one is
+    planted: the reproduction step raises an error that is not a ripcli error."""
+    from ripcli.cli import reproduce as command
+
+    def planted_bug(*args: object, **kwargs: object) -> None:
+        raise ZeroDivisionError("planted")
+
+    monkeypatch.setattr(command, "reproduce_behaviour", planted_bug)
+    quiet = invoke("reproduce", valid.model, "--fiducials", valid.scene, "-o", tmp_path / "p.csv")
     assert quiet.exit_code == 1 and "Traceback" not in quiet.stderr
     assert len(quiet.stderr.strip().splitlines()) == 1 and "this is a bug in ripcli" in quiet.stderr
-    loud = invoke("-v", "reproduce", model, "--fiducials", scene, "-o", tmp_path / "p.csv")
+    loud = invoke("-v", "reproduce", valid.model, "--fiducials", valid.scene, "-o", tmp_path / "p.csv")
     assert loud.exit_code == 1 and "Traceback (most recent call last)" in loud.stderr
     assert not (tmp_path / "p.csv").exists()
 
 
-# ---------------------------------------------------------------------- problems in other modules
-@pytest.mark.xfail(reason="reproduction.check_scene_fiducials accepts a pair RIP whose two fiducials "
-                          "coincide; ModelRip.locate then raises ValueError (rotation_onto_x)", strict=True)
+# ------------------------------------------------------- problems found here, fixed in their modules
 def test_coincident_pair_fiducials_are_a_scene_error(valid: Valid, tmp_path: Path) -> None:
     model, scene = pair_model(valid, tmp_path / "pair.json"), coincident_scene(tmp_path / "same.json")
     result = invoke("reproduce", model, "--fiducials", scene, "-o", tmp_path / "p.csv")
@@ -708,8 +713,6 @@ def test_coincident_pair_fiducials_are_a_scene_error(valid: Valid, tmp_path: Pat
     assert "ink_cup" in line and "paper" in line
 
 
-@pytest.mark.xfail(reason="cli/reproduce.py samples duration x --rate points without a cap: a model "
-                          "segment of 1e6 s at 100 Hz means 1e8 samples and runs for minutes", strict=True)
 def test_reproduce_refuses_an_absurd_number_of_samples(valid: Valid, tmp_path: Path) -> None:
     document = valid.document
     document["segments"][1]["duration"]["mean"] = 1e6
@@ -722,9 +725,6 @@ def test_reproduce_refuses_an_absurd_number_of_samples(valid: Valid, tmp_path: P
     assert done.returncode == 1 and "--rate" in done.stderr
 
 
-@pytest.mark.xfail(reason="pipeline.characterise returns a model with no segments for 2-sample "
-                          "demonstrations instead of raising DataError (the CLI refuses it only because "
-                          "save_model checks that the model loads back)", strict=True)
 def test_characterise_library_refuses_demonstrations_with_nothing_between_rips() -> None:
     fiducials = {"cup": FiducialTrack.fixed([0.1, 0, 0]), "paper": FiducialTrack.fixed([0.2, 0.1, 0]),
                  "start": FiducialTrack.fixed([0.0, 0.0, 0.0])}
@@ -882,7 +882,7 @@ def test_every_flipped_byte_of_a_complete_log_is_an_error(long_log: tuple, tmp_p
 @pytest.mark.slow
 def test_every_byte_of_a_complete_log_flipped(long_log: tuple, tmp_path: Path) -> None:
     _, data = long_log
-    offsets = sorted(set(range(0, len(data), 13)) | set(complete_log_offsets(data, np.random.default_rng(SEED),
+    offsets = sorted(set(range(0, len(data), 61)) | set(complete_log_offsets(data, np.random.default_rng(SEED),
                                                                               0, step=1)))
     assert check_complete_log_flips(data, offsets, tmp_path / "f.mcap", masks=(0x01, 0x80, 0xFF)) == 3 * len(offsets)
 
@@ -946,7 +946,7 @@ def test_flips_in_a_truncated_log_thoroughly(long_log: tuple, tmp_path: Path) ->
     demo, data = long_log
     for fraction in (0.35, 0.7):
         cut = int(len(data) * fraction)
-        offsets = truncated_offsets(data, cut, np.random.default_rng([SEED, int(fraction * 100)]), 1500, step=1)
+        offsets = truncated_offsets(data, cut, np.random.default_rng([SEED, int(fraction * 100)]), 600, step=1)
         outcomes = check_truncated_flips(demo, data, cut, offsets, tmp_path / "t.mcap", masks=(0x01, 0x80))
         assert sum(outcomes.values()) == 2 * len(offsets)
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Sequence
 from pathlib import Path
 
 import click
@@ -14,8 +13,6 @@ from ripcli import mcap_io, pipeline, rips
 from ripcli.cli.common import EXIT_CODES_HELP, state
 from ripcli.cli.progress import progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
-from ripcli.demonstration import Demonstration
-from ripcli.errors import DataError
 from ripcli.fsio import check_output_path
 from ripcli.model_file import save_model
 
@@ -41,7 +38,6 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
     st = state()
     check_output_path(output, logs)
     demos = [mcap_io.read_demonstration(path) for path in logs]
-    check_distinct(logs, demos)
     for path, demo in zip(logs, demos, strict=True):
         if demo.metadata.get("salvaged"):
             st.warn(f"{path}: salvaged from a truncated recording ({demo.n_samples} samples, "
@@ -62,21 +58,6 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
     if not st.quiet:
         st.stderr.print(model_summary_table(result.model))
         st.info(f"wrote {output} ({result.model.n_doubles} doubles)")
-
-
-def check_distinct(paths: Sequence[Path], demos: Sequence[Demonstration]) -> None:
-    """DataError naming both logs when two hold the same samples (a file given twice, or a copy).
-
-    Copies would pass for agreement: every RIP's spread over them is zero and the leave-one-out
-    calibration scores a demonstration the model has already seen.
-    """
-    seen: dict[bytes, Path] = {}
-    for path, demo in zip(paths, demos, strict=True):
-        key = hashlib.sha256(demo.times.tobytes() + demo.positions.tobytes()).digest()
-        if key in seen:
-            raise DataError(f"{seen[key]} and {path} hold the same demonstration (identical samples); "
-                            f"characterise needs distinct recordings of the behaviour")
-        seen[key] = path
 
 
 def summary_json(result: pipeline.Characterisation, output: Path) -> dict:

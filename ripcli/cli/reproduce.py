@@ -11,6 +11,7 @@ import numpy as np
 
 from ripcli import path_io
 from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.errors import DataError
 from ripcli.fsio import check_output_path
 from ripcli.model_file import load_model
 from ripcli.reproduction import LITERAL, ROBUST, ReproductionConfig, check_scene_fiducials, execute
@@ -55,6 +56,7 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, points: int, rat
     model = load_model(model_path)
     scene = read_scene(scene_path)
     fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
+    check_sample_count(model_path, sum(segment.duration_mean for segment in model.segments), rate, simulate)
     config = ReproductionConfig(points=points, variant=variant, min_radius=min_radius)
     started = time.perf_counter()
     result = reproduce_behaviour(model, fiducials, obstacles=scene.obstacles, config=config)
@@ -81,3 +83,16 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, points: int, rat
                 f"max {error['max_m'] * 1000:.2f} mm")
     st.info(f"wrote {output} ({result.duration:.3g} s path, {len(result.rip_positions)} RIPs, "
             f"{report['timings_s']['reproduce'] * 1000:.0f} ms)")
+
+
+MAX_SAMPLES = 10_000_000  # samples of a written path or a simulated run: ~10 min at 1 kHz is plenty
+
+
+def check_sample_count(model_path: Path, duration: float, rate: float, simulate: bool) -> None:
+    """Refuse a path that would take millions of samples to write or simulate, before any work."""
+    if duration * rate > MAX_SAMPLES:
+        raise DataError(f"{model_path}: the path lasts {duration:.3g} s, {duration * rate:.3g} samples at --rate "
+                        f"{rate:g} Hz, over the limit of {MAX_SAMPLES:.0e} (lower --rate).")
+    if simulate and duration * 1000.0 > MAX_SAMPLES:
+        raise DataError(f"{model_path}: the path lasts {duration:.3g} s; --simulate runs the stylus at 1 kHz, "
+                        f"over the limit of {MAX_SAMPLES:.0e} samples (--rate does not change that).")
