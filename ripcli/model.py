@@ -13,7 +13,7 @@ from typing import Any
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.gmm import GaussianMixture
-from ripcli.rips import DISPLACEMENT, PAIR, locate_rip, rip_label
+from ripcli.rips import check_rip_kind, locate_rip, rip_label
 
 PAUSE_SPEED = 0.01             # m/s: below this mean speed at a RIP the demonstrations rest there
 
@@ -46,13 +46,7 @@ class ModelRip:
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
-        expected = 1 if self.kind == DISPLACEMENT else 2 if self.kind == PAIR else None
-        if expected is None:
-            raise ValueError(f"RIP kind must be {DISPLACEMENT!r} or {PAIR!r}, got {self.kind!r}.")
-        if len(self.fiducials) != expected:
-            raise ValueError(f"a {self.kind} RIP names {expected} fiducial(s), got {len(self.fiducials)}.")
-        if (self.K is None) != (self.kind == DISPLACEMENT):
-            raise ValueError(f"K is required for a pair RIP and absent for a displacement RIP ({self.kind}).")
+        check_rip_kind(self.kind, self.fiducials, self.K)
 
     @property
     def pauses(self) -> bool:

@@ -471,13 +471,7 @@ class RelationalInterestPoint:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
-        expected = {DISPLACEMENT: 1, PAIR: 2}.get(self.kind)
-        if expected is None:
-            raise ValueError(f"RIP kind must be {DISPLACEMENT!r} or {PAIR!r}, got {self.kind!r}.")
-        if len(self.fiducials) != expected:
-            raise ValueError(f"a {self.kind} RIP names {expected} fiducial(s), got {len(self.fiducials)}.")
-        if (self.K is None) != (self.kind == DISPLACEMENT):
-            raise ValueError(f"K is required for a pair RIP and absent for a displacement RIP ({self.kind}).")
+        check_rip_kind(self.kind, self.fiducials, self.K)
         indices = _frozen_ints(self.sample_indices, (-1,))
         normalised = frozen_array(self.normalised_times, ndim=1, name="normalised_times")
         spans = np.column_stack([normalised, normalised]) if self.normalised_spans is None \
@@ -510,6 +504,17 @@ class RelationalInterestPoint:
     def locate(self, fiducials: Mapping[str, FloatArray]) -> FloatArray:
         """The most likely position of this RIP in a scene (section 2.2.1), shape (d,)."""
         return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials)
+
+
+def check_rip_kind(kind: str, names: Sequence[str], K: float | None) -> None:
+    """ValueError unless the kind is known, names its number of fiducials, and has K exactly for pairs."""
+    expected = {DISPLACEMENT: 1, PAIR: 2}.get(kind)
+    if expected is None:
+        raise ValueError(f"RIP kind must be {DISPLACEMENT!r} or {PAIR!r}, got {kind!r}.")
+    if len(names) != expected:
+        raise ValueError(f"a {kind} RIP names {expected} fiducial(s), got {len(names)}.")
+    if (K is None) != (kind == DISPLACEMENT):
+        raise ValueError(f"K is required for a pair RIP and absent for a displacement RIP ({kind}).")
 
 
 def rip_label(kind: str, names: Sequence[str], K: float | None) -> str:
