@@ -13,7 +13,9 @@ from typing import Any
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.gmm import GaussianMixture
-from ripcli.rips import check_rip_kind, locate_rip, rip_label
+from ripcli.rips import DISPLACEMENT, PAIR, check_rip_kind, locate_rip, rip_label
+
+__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "SegmentModel"]
 
 PAUSE_SPEED = 0.01             # m/s: below this mean speed at a RIP the demonstrations rest there
 
