@@ -330,23 +330,36 @@ def test_two_cli_runs_on_one_output(tmp_path: Path) -> None:
 
 @needs_ripcli
 def test_sigterm_mid_write_removes_the_temporary_and_exits_143(writers: dict[str, Writer], tmp_path: Path) -> None:
-    """SIGTERM sent as soon as the output's temporary file appears: no output, no temporary."""
+    """SIGTERM sent as soon as the output's temporary file appears: no output, no temporary.
+
+    On a loaded machine the writer can finish between seeing its temporary and the signal; such a
+    run must then have left one complete file, and the test tries again (up to 5 times).
+    """
     source = tmp_path / "long.mcap"
     source.write_bytes(writers["log"].versions[0])  # 40 000 samples: writing the copy takes a while
-    out = tmp_path / "out"
-    out.mkdir()
-    process = subprocess.Popen([str(RIPCLI), "record", "replay", str(source), "-o", str(out / "copy.mcap")],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (out.is_dir() and any(p.name.endswith(".part") for p in out.iterdir())):
-        assert process.poll() is None, "finished before its temporary file was seen"
-        assert time.monotonic() < deadline
-        time.sleep(0.002)
-    process.send_signal(signal.SIGTERM)
-    code = process.wait(timeout=60)
-    assert code == 143, process.stderr.read()
-    assert process.stderr.read().strip().splitlines()[-1] == "ripcli: terminated"
-    assert list(out.iterdir()) == []
+    interrupted = 0
+    for attempt in range(5):
+        out = tmp_path / f"out{attempt}"
+        out.mkdir()
+        process = subprocess.Popen([str(RIPCLI), "record", "replay", str(source), "-o", str(out / "copy.mcap")],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while process.poll() is None and not any(p.name.endswith(".part") for p in out.iterdir()):
+            assert time.monotonic() < deadline
+            time.sleep(0.002)
+        process.send_signal(signal.SIGTERM)
+        code = process.wait(timeout=60)
+        stderr = process.stderr.read()
+        if code == 0:  # finished first: one complete file, no temporary
+            assert [p.name for p in out.iterdir()] == ["copy.mcap"]
+            mcap_io.read_demonstration(out / "copy.mcap")
+            continue
+        assert code == 143, stderr
+        assert stderr.strip().splitlines()[-1] == "ripcli: terminated"
+        assert list(out.iterdir()) == []
+        interrupted += 1
+        break
+    assert interrupted == 1, "the writer finished before the signal in every attempt"
 
 
 def test_leftover_temporary_files_never_shadow_the_target(writers: dict[str, Writer], tmp_path: Path) -> None:
