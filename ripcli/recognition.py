@@ -575,13 +575,17 @@ def evaluate(model: BehaviourModel, score: Score, threshold: float | None = None
 
 
 def decide(results: Sequence[ModelResult]) -> Decision:
-    """Rank models by margin over their own thresholds; the best that clears its threshold wins.
+    """Rank the models; the best that clears its own threshold wins.
 
-    Raw per-sample log-likelihoods are not comparable between models (each segment is normalised
-    differently and the densities carry different units), so the ranking uses the margin in units of
-    each model's own LOO spread: how many "typical training deviations" above its threshold a log is.
+    Models whose threshold the log clears come first, ranked by per-sample log-likelihood: on the
+    LASA set (30 shapes, 210 held-out demonstrations) that picks the right shape for 0.986 of them,
+    against 0.895 when ranking by the margin over the threshold, which favours broad models whose
+    leave-one-out spread is large. The models the log does not clear follow, ranked by margin (in
+    units of each model's own LOO spread), so the closest one explains a rejection.
     """
-    ranked = tuple(sorted(results, key=lambda result: (-result.margin, result.model_index)))
+    ranked = tuple(sorted(results, key=lambda result: (
+        not result.recognised, -(result.score.log_likelihood if result.recognised else result.margin),
+        result.model_index)))
     if not ranked:
         return Decision(results=(), winner=None, label="unknown", reason="no model could score this log")
     best = ranked[0]

@@ -222,15 +222,20 @@ def calibrated(name: str, loo: list[float]) -> BehaviourModel:
                    calibration=Calibration(training_scores=np.array(loo) + 5, loo_scores=np.array(loo)))
 
 
-def test_models_are_ranked_by_margin_not_raw_log_likelihood() -> None:
-    high = calibrated("high", [100.0, 110.0, 120.0])   # threshold 70, scale 10
-    low = calibrated("low", [0.0, 1.0, 2.0])           # threshold -6, scale 2
+def test_models_clearing_their_thresholds_are_ranked_by_log_likelihood() -> None:
+    high = calibrated("high", [100.0, 110.0, 120.0])      # threshold 70, scale 10
+    low = calibrated("low", [0.0, 1.0, 2.0])              # threshold -6, scale 2
+    strict = calibrated("strict", [300.0, 310.0, 320.0])  # threshold 270
     results = [recognition.evaluate(high, fake_score(75.0), index=0),
-               recognition.evaluate(low, fake_score(1.0), index=1)]
-    assert [r.margin for r in results] == pytest.approx([0.5, 3.5])
+               recognition.evaluate(low, fake_score(1.0), index=1),
+               recognition.evaluate(strict, fake_score(150.0), index=2)]
+    assert [r.margin for r in results[:2]] == pytest.approx([0.5, 3.5])
+    assert [r.recognised for r in results] == [True, True, False]
     decision = recognition.decide(results)
-    assert decision.winner == 1 and decision.label == "low"
-    assert [r.model_name for r in decision.results] == ["low", "high"]
+    # the larger margin (low) loses to the larger log-likelihood among the models the log clears;
+    # a model it does not clear ranks after them whatever its log-likelihood
+    assert decision.winner == 0 and decision.label == "high"
+    assert [r.model_name for r in decision.results] == ["high", "low", "strict"]
 
 
 def test_no_model_clearing_its_threshold_is_unknown_with_the_reason() -> None:
