@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -45,11 +46,16 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
     an OSError on the way (disk full, file system gone read-only) becomes an OutputError.
     """
     path = check_output_path(target)
+    # SIGTERM (which the CLI turns into an exception) is held off until the temporary file is under
+    # the try below; otherwise one arriving just after mkstemp would leave the file behind
+    held = _hold_termination()
     try:
         fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     except OSError as exc:
+        _release_termination(held)
         raise OutputError(f"{path}: cannot write in {path.parent} ({exc.strerror}).") from exc
     try:
+        _release_termination(held)
         umask = os.umask(0)
         os.umask(umask)
         os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; outputs get the usual permissions
@@ -66,6 +72,20 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
             raise OutputError(f"{path}: cannot write ({exc.strerror or exc}); nothing was written.") from exc
         raise
     _sync_directory(path.parent)
+
+
+def _hold_termination() -> bool:
+    """Block SIGTERM for this thread (POSIX); True if it was blocked here and must be released."""
+    if not hasattr(signal, "pthread_sigmask"):
+        return False
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+    return signal.SIGTERM not in previous
+
+
+def _release_termination(held: bool) -> None:
+    """Unblock SIGTERM again; a signal that arrived meanwhile is delivered now, inside the try."""
+    if held:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
 
 
 def _sync_directory(directory: Path) -> None:

@@ -332,8 +332,8 @@ def test_two_cli_runs_on_one_output(tmp_path: Path) -> None:
 def test_sigterm_mid_write_removes_the_temporary_and_exits_143(writers: dict[str, Writer], tmp_path: Path) -> None:
     """SIGTERM sent as soon as the output's temporary file appears: no output, no temporary.
 
-    On a loaded machine the writer can finish between seeing its temporary and the signal; such a
-    run must then have left one complete file, and the test tries again (up to 5 times).
+    On a loaded machine the writer can finish (or rename) between seeing its temporary and the
+    signal; such a run must then have left one complete file, and the test tries again (up to 5 times).
     """
     source = tmp_path / "long.mcap"
     source.write_bytes(writers["log"].versions[0])  # 40 000 samples: writing the copy takes a while
@@ -356,7 +356,11 @@ def test_sigterm_mid_write_removes_the_temporary_and_exits_143(writers: dict[str
             continue
         assert code == 143, stderr
         assert stderr.strip().splitlines()[-1] == "ripcli: terminated"
-        assert list(out.iterdir()) == []
+        left = [p.name for p in out.iterdir()]
+        if left:  # the signal came after the rename: the copy is complete, and nothing else is there
+            assert left == ["copy.mcap"]
+            mcap_io.read_demonstration(out / "copy.mcap")
+            continue
         interrupted += 1
         break
     assert interrupted == 1, "the writer finished before the signal in every attempt"
