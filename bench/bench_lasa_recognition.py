@@ -195,12 +195,12 @@ def _run(quick: bool) -> dict[str, Any]:
     dtw_seconds = dtw_nearest(queries, resampled)
     table, accuracy = accuracy_table(queries)
     rates = open_set(queries)
-    ripcli_accuracy = accuracy["ripcli largest margin (closed set)"]
+    ripcli_accuracy = next(value for key, value in accuracy.items() if key.startswith("ripcli decision"))
     dtw_accuracy = accuracy["DTW 1-NN (arc length, 200 points)"]
     ratio = ripcli_accuracy / dtw_accuracy if dtw_accuracy > 0 else float("nan")
     n_queries = len(queries)
     md = [f"{len(shapes)} models per fold x {len(folds)} fold(s); {n_queries} held-out demonstrations, each "
-          f"scored under all {len(shapes)} models. ripcli accuracy (largest margin) / DTW 1-NN accuracy = "
+          f"scored under all {len(shapes)} models. ripcli accuracy (its decision) / DTW 1-NN accuracy = "
           f"**{ratio:.2f}**.", "", *table, "",
           "Open set, pooled over the queries: own-shape margin (positives) against the other models' "
           "margins (negatives).", "",

@@ -32,8 +32,9 @@ Exit codes:
 A log is recognised by a model when its per-sample log-likelihood reaches the
 model's threshold: by default min(leave-one-out scores) - {recognition.THRESHOLD_MARGIN:g} x
 max(their std, {recognition.SCALE_FLOOR:g}), from the calibration characterise stores;
---threshold sets one for every model. Models are ranked per log by their margin
-over their own threshold, in units of their leave-one-out spread."""
+--threshold sets one for every model. Per log, the models whose threshold it clears
+are ranked by log-likelihood and the best wins; the others follow by their margin
+below their threshold (in leave-one-out spreads), the closest giving the reason."""
 
 
 @click.command(epilog=EPILOG)
