@@ -432,8 +432,8 @@ class _Reader:
         except (RecursionError, ValueError) as exc:  # unknown fields nested deeply, or lone surrogates
             raise ModelFileError(f"{self.source}: cannot compute the digest ({_first_line(exc)}).") from exc
         if stated != actual:
-            raise ModelFileError(f"{self.source}: digest mismatch (file says {str(stated)[:19]}..., content "
-                                 f"gives {actual[:19]}...); the file is corrupted or was edited.")
+            raise ModelFileError(f"{self.source}: digest mismatch (file says {_shown(stated)}, content gives "
+                                 f"{actual[:19]}...); the file is corrupted or was edited.")
 
 
 def _shown(value: Any) -> str:
