@@ -98,6 +98,24 @@ def _sync_directory(directory: Path) -> None:
             os.close(fd)
 
 
+@contextlib.contextmanager
+def read_errors(path: str | os.PathLike[str], error: type[Exception], *, what: str = "file",
+                expected: str = "a file", end: str = "") -> Iterator[None]:
+    """While reading ``path``, turn the OSErrors a user can cause into one-line ``error``s.
+
+    ``{path}: no such {what}``, ``{path}: is a directory, not {expected}``, ``{path}: cannot read
+    (reason)``, each followed by ``end``.
+    """
+    try:
+        yield
+    except FileNotFoundError as exc:
+        raise error(f"{path}: no such {what}{end}") from exc
+    except IsADirectoryError as exc:
+        raise error(f"{path}: is a directory, not {expected}{end}") from exc
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror or exc}){end}") from exc
+
+
 def read_bounded(path: str | os.PathLike[str], limit: int) -> bytes | None:
     """The bytes of ``path``, or None when it holds more than ``limit`` bytes.
 

@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 from ripcli import __version__, cdr
 from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, RipcliWarning
-from ripcli.fsio import atomic_output, read_bounded
+from ripcli.fsio import atomic_output, read_bounded, read_errors
 
 POSE_TOPIC = "/stylus/pose"
 TF_TOPIC = "/tf"
@@ -370,18 +370,13 @@ KNOWN_SCHEMAS = {**POSE_SCHEMAS, **TF_SCHEMAS}
 
 def _read_bytes(path: Path) -> bytes:
     try:
-        data = read_bounded(path, MAX_LOG_BYTES)
-        if data is None:
-            raise LogError(f"{path}: over the {MAX_LOG_BYTES // 1024**3} GiB limit for one demonstration "
-                           f"log (cut it into one demonstration per file)")
-    except FileNotFoundError as exc:
-        raise LogError(f"{path}: no such file") from exc
-    except IsADirectoryError as exc:
-        raise LogError(f"{path}: is a directory, not an MCAP log") from exc
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+        with read_errors(path, LogError, expected="an MCAP log"):
+            data = read_bounded(path, MAX_LOG_BYTES)
     except MemoryError as exc:
         raise LogError(f"{path}: too large to read into memory") from exc
+    if data is None:
+        raise LogError(f"{path}: over the {MAX_LOG_BYTES // 1024**3} GiB limit for one demonstration "
+                       f"log (cut it into one demonstration per file)")
     if not data.startswith(MCAP_MAGIC):
         raise LogError(f"{path}: not an MCAP file (starts with {data[:8]!r}, not the MCAP magic)")
     return data

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ripcli.errors import DataError, ModelFileError, RipcliWarning
-from ripcli.fsio import read_bounded, write_text_atomic
+from ripcli.fsio import read_bounded, read_errors, write_text_atomic
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 
@@ -149,14 +149,8 @@ def load_model(path: str | os.PathLike[str], *, verify: bool = True,
     so a sparse 1 GB file or a device that never ends costs nothing.
     """
     path = Path(path)
-    try:
+    with read_errors(path, ModelFileError, what="model file", expected="a model file", end="."):
         data = read_bounded(path, MAX_FILE_BYTES)
-    except FileNotFoundError as exc:
-        raise ModelFileError(f"{path}: no such model file.") from exc
-    except IsADirectoryError as exc:
-        raise ModelFileError(f"{path}: is a directory, not a model file.") from exc
-    except OSError as exc:
-        raise ModelFileError(f"{path}: cannot read ({exc.strerror or exc}).") from exc
     if data is None:
         raise ModelFileError(f"{path}: {_size(path, MAX_FILE_BYTES)} is over the model file limit of "
                              f"{MAX_FILE_BYTES} bytes; not a ripcli model.")

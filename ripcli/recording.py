@@ -27,6 +27,7 @@ import numpy as np
 from ripcli import __version__, csv_io, mcap_io, scene
 from ripcli.demonstration import Demonstration, FiducialTrack, FloatArray
 from ripcli.errors import InputError, LogError, RipcliWarning, SceneError
+from ripcli.fsio import read_errors
 
 NS_PER_S = 1_000_000_000
 UNITS = {"m": 1.0, "mm": 1000.0}  # units per metre: positions are divided by this
@@ -56,15 +57,8 @@ class Trace:
 
 def trace_kind(path: Path) -> str:
     """"mcap" when the file starts with the MCAP magic, else "csv" (by content, then by extension)."""
-    try:
-        with path.open("rb") as handle:
-            head = handle.read(len(mcap_io.MCAP_MAGIC))
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such file") from exc
-    except IsADirectoryError as exc:
-        raise InputError(f"{path}: is a directory, not a trace") from exc
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
+    with read_errors(path, InputError, expected="a trace"), path.open("rb") as handle:
+        head = handle.read(len(mcap_io.MCAP_MAGIC))
     if head == mcap_io.MCAP_MAGIC:
         return "mcap"
     suffix = path.suffix.lower()
