@@ -38,7 +38,6 @@ Run ``python -m bench.bench_lasa [--quick]``; the grid plot goes to docs/img/las
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 import warnings
@@ -391,12 +390,7 @@ def _run(quick: bool) -> dict[str, Any]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="6 shapes x 2 folds")
-    args = parser.parse_args()
-    result = run(quick=args.quick)
-    print(result["markdown"])
-    print({k: v for k, v in result.items() if k != "markdown"})
+    lasa.bench_main(run, __doc__.splitlines()[0], "6 shapes x 2 folds")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ Run ``python -m bench.bench_lasa_recognition [--quick]``.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 import warnings
@@ -238,12 +237,7 @@ def _run(quick: bool) -> dict[str, Any]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fold 0 of every third shape")
-    args = parser.parse_args()
-    result = run(quick=args.quick)
-    print(result["markdown"])
-    print({k: v for k, v in result.items() if k != "markdown"})
+    lasa.bench_main(run, __doc__.splitlines()[0], "fold 0 of every third shape")
 
 
 if __name__ == "__main__":

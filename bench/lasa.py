@@ -20,6 +20,7 @@ with a common length costs the same number of steps.
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
@@ -209,3 +210,12 @@ def auc(positives: FloatArray, negatives: FloatArray) -> float:
     ranks = rankdata(np.concatenate([positives, negatives]))  # average ranks: ties count one half
     u = ranks[: len(positives)].sum() - len(positives) * (len(positives) + 1) / 2.0
     return float(u / (len(positives) * len(negatives)))
+
+
+def bench_main(run, description: str, quick_help: str) -> None:
+    """The command line of a LASA bench module: ``--quick``, then the report and its numbers."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    result = run(quick=parser.parse_args().quick)
+    print(result["markdown"])
+    print({k: v for k, v in result.items() if k != "markdown"})

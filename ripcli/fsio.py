@@ -23,6 +23,16 @@ from typing import IO
 from ripcli.errors import OutputError, RipcliError
 
 
+def output_suffix(path: str | os.PathLike[str], formats: tuple[str, ...], what: str) -> str:
+    """The lower-case suffix of an output path if it is one of ``formats``; OutputError otherwise."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in formats:
+        shown = suffix or "no extension"
+        raise OutputError(f"{path}: unsupported {what} format ({shown}); use {', '.join(formats[:-1])} or "
+                          f"{formats[-1]}.")
+    return suffix
+
+
 def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.PathLike[str]] = ()) -> Path:
     """The target as a Path, after checking that its directory exists and it is not an input."""
     path = Path(target)

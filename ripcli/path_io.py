@@ -23,7 +23,6 @@ import io
 import json
 import os
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,7 +31,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from ripcli import mcap_io
 from ripcli.demonstration import FloatArray
 from ripcli.errors import OutputError
-from ripcli.fsio import check_output_path, write_bytes_atomic, write_text_atomic
+from ripcli.fsio import check_output_path, output_suffix, write_bytes_atomic, write_text_atomic
 from ripcli.model import BehaviourModel
 from ripcli.obstacles import Obstacle, Sphere, as_obstacles
 from ripcli.reproduction import Reproduction
@@ -50,11 +49,7 @@ SPLINE_CONVENTION = ("p(t) = sum_k coefficients[i][k] * (t - breakpoints[i])**(3
 
 def output_format(path: str | os.PathLike[str]) -> str:
     """The format an output path asks for (its lower-case suffix); OutputError if unsupported."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in FORMATS:
-        shown = suffix or "no extension"
-        raise OutputError(f"{path}: unsupported output format ({shown}); use .csv, .json or .mcap.")
-    return suffix
+    return output_suffix(path, FORMATS, "output")
 
 
 # ------------------------------------------------------------------------------------------- summary

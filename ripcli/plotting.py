@@ -26,14 +26,13 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator, Mapping, Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ripcli.demonstration import Demonstration, FloatArray
-from ripcli.errors import DataError, OutputError, RipcliError
-from ripcli.fsio import atomic_output
+from ripcli.errors import DataError, RipcliError
+from ripcli.fsio import atomic_output, output_suffix
 from ripcli.model import BehaviourModel
 from ripcli.obstacles import Sphere, as_obstacles
 from ripcli.recognition import match_rips, segment_pieces
@@ -82,11 +81,7 @@ def require_matplotlib() -> None:
 
 def figure_format(path: str | os.PathLike[str]) -> str:
     """The figure format an output path asks for (its lower-case suffix); OutputError if unsupported."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in FORMATS:
-        shown = suffix or "no extension"
-        raise OutputError(f"{path}: unsupported figure format ({shown}); use .png or .svg.")
-    return suffix
+    return output_suffix(path, FORMATS, "figure")
 
 
 @contextlib.contextmanager
