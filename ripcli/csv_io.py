@@ -2,9 +2,9 @@
 
 Boundary module. ``t`` is in seconds on any clock (>= 0) and is parsed as a decimal string into
 integer nanoseconds, so no float rounding touches a timestamp; positions go through ``float()``,
-which is exact for the shortest repr of a float64. Columns other than t, x, y, z are ignored;
-whitespace around cells is ignored; blank lines are skipped. Every error is a TraceError naming
-the file and the line.
+which is exact for the shortest repr of a float64. Columns other than t, x, y, z are ignored, but
+a value beyond the header's columns is an error; whitespace around cells is ignored; blank lines
+are skipped. Every error is a TraceError naming the file and the line.
 """
 
 from __future__ import annotations
@@ -95,10 +95,13 @@ def read_trace_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.int64], NDA
         cells = line.split(",")
         if t_col is None:
             t_col, dim_cols = _columns(path, line_no, cells)
-            width = max(t_col, *dim_cols) + 1
+            width, named = max(t_col, *dim_cols) + 1, len(cells)
             continue
         if len(cells) < width:
             raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header needs {width}")
+        if len(cells) > named and any(cell.strip() for cell in cells[named:]):  # else silently dropped
+            raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header names {named} "
+                             f"columns (a value under no column would be lost; name it in the header)")
         times.append(_cell_time(path, line_no, cells[t_col]))
         rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
         if len(times) > 1 and times[-1] <= times[-2]:

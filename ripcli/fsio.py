@@ -8,13 +8,19 @@ A process killed outright (SIGKILL, power loss) may leave its temporary file beh
 reader looks for it, and the target only ever changes by rename) and is not cleaned up
 automatically, because it may belong to a writer that is still running; delete stale ones at will.
 Any exception, KeyboardInterrupt, or the SIGTERM the CLI turns into one, removes it.
+
+A target that exists and is a character device or a FIFO (``-o /dev/null``, ``-o /dev/stdout``,
+a named pipe) is written in place, with no rename, so it stays what it is; block devices and
+sockets are refused.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import signal
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -24,12 +30,18 @@ from ripcli.errors import OutputError, RipcliError
 
 
 def output_suffix(path: str | os.PathLike[str], formats: tuple[str, ...], what: str) -> str:
-    """The lower-case suffix of an output path if it is one of ``formats``; OutputError otherwise."""
+    """The lower-case suffix of an output path if it is one of ``formats``; OutputError otherwise.
+
+    An output of one format may also be an existing character device or FIFO of any name
+    (``-o /dev/null``): it is written in place, and has no other file's content to lose.
+    """
     suffix = Path(path).suffix.lower()
+    if suffix not in formats and len(formats) == 1 and _is_device_or_fifo(Path(path)):
+        return formats[0]
     if suffix not in formats:
         shown = suffix or "no extension"
-        raise OutputError(f"{path}: unsupported {what} format ({shown}); use {', '.join(formats[:-1])} or "
-                          f"{formats[-1]}.")
+        choices = formats[0] if len(formats) == 1 else f"{', '.join(formats[:-1])} or {formats[-1]}"
+        raise OutputError(f"{path}: unsupported {what} format ({shown}); use {choices}.")
     return suffix
 
 
@@ -41,6 +53,7 @@ def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.
         raise OutputError(f"{path}: output directory {parent} does not exist (create it first).")
     if path.is_dir():
         raise OutputError(f"{path}: is a directory; give a file name.")
+    _special_file(path)  # a block device or a socket is refused before any work
     resolved = path.resolve()
     for source in inputs:
         if Path(source).resolve() == resolved:
@@ -56,6 +69,10 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
     an OSError on the way (disk full, file system gone read-only) becomes an OutputError.
     """
     path = check_output_path(target)
+    if _special_file(path):
+        with _written_through(path, mode) as handle:
+            yield handle
+        return
     # SIGTERM (which the CLI turns into an exception) is held off until the temporary file is under
     # the try below; otherwise one arriving just after mkstemp would leave the file behind
     held = _hold_termination()
@@ -82,6 +99,57 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
             raise OutputError(f"{path}: cannot write ({exc.strerror or exc}); nothing was written.") from exc
         raise
     _sync_directory(path.parent)
+
+
+def _is_device_or_fifo(path: Path) -> bool:
+    try:
+        kind = os.stat(path).st_mode
+    except OSError:
+        return False
+    return stat.S_ISCHR(kind) or stat.S_ISFIFO(kind)
+
+
+def _special_file(path: Path) -> bool:
+    """True when ``path`` (through any symlink) is a character device or a FIFO, which is written in
+    place: a rename would replace the node itself (as root, ``-o /dev/null`` would replace /dev/null).
+    Block devices and sockets are refused; a regular file, or nothing, is False."""
+    try:
+        kind = os.stat(path).st_mode
+    except OSError:  # absent, or a dangling symlink: an ordinary new file
+        return False
+    if stat.S_ISCHR(kind) or stat.S_ISFIFO(kind):
+        return True
+    if stat.S_ISBLK(kind) or stat.S_ISSOCK(kind):
+        what = "a block device" if stat.S_ISBLK(kind) else "a socket"
+        raise OutputError(f"{path}: is {what}; ripcli writes regular files, character devices and FIFOs "
+                          f"only (give a file name).")
+    return False
+
+
+@contextlib.contextmanager
+def _written_through(path: Path, mode: str) -> Iterator[IO]:
+    """Collect the output in memory; on success write it to the existing node, which stays what it is.
+
+    Nothing reaches the node when the command fails; the node is opened without O_CREAT, and a
+    regular file found there after all (replaced meanwhile) is refused rather than overwritten."""
+    buffer = io.BytesIO()
+    handle: IO = buffer if "b" in mode else io.TextIOWrapper(buffer, encoding="utf-8", newline="")
+    yield handle
+    handle.flush()
+    data = memoryview(buffer.getvalue())
+    try:
+        fd = os.open(path, os.O_WRONLY | getattr(os, "O_NOCTTY", 0))
+        try:
+            if stat.S_ISREG(os.fstat(fd).st_mode):
+                raise OutputError(f"{path}: became a regular file while ripcli ran; nothing was written.")
+            while data:
+                data = data[os.write(fd, data):]
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        if isinstance(exc, RipcliError):
+            raise
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc}).") from exc
 
 
 def _hold_termination() -> bool:
@@ -133,10 +201,22 @@ def read_bounded(path: str | os.PathLike[str], limit: int) -> bytes | None:
     1 GB file, /dev/zero or a growing file cost no more than the limit. OSErrors pass through.
     """
     with open(path, "rb") as handle:
-        if os.fstat(handle.fileno()).st_size > limit:
+        size = os.fstat(handle.fileno()).st_size
+        if size > limit:
             return None
-        data = handle.read(limit + 1)
-    return None if len(data) > limit else data
+        # read(limit + 1) would allocate the whole limit up front (2 GiB for a log), which fails
+        # under an address-space limit (ulimit -v); read what the file holds, then in pieces
+        parts, total, want = [], 0, size + 1
+        while total <= limit:
+            part = handle.read(min(want, limit + 1 - total))
+            if not part:
+                break
+            parts.append(part)
+            total += len(part)
+            want = 1 << 20
+    if total > limit:
+        return None
+    return parts[0] if len(parts) == 1 else b"".join(parts)
 
 
 def write_bytes_atomic(target: str | os.PathLike[str], data: bytes) -> None:

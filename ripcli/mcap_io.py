@@ -41,7 +41,6 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 from numpy.typing import NDArray
 
@@ -444,16 +443,41 @@ _MESSAGE_HEAD = struct.Struct("<HIQ")  # channel id, sequence, log time (publish
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
 
 
+_MIN_ZSTD_WINDOW = 1 << 23  # 8 MiB: what the zstd format asks every decoder to support
+
+
 def _decompress(compression: str, raw: bytes | memoryview, size: int) -> bytes:
+    """The chunk's records, decompressed to at most ``size + 1`` bytes whatever the frame claims.
+
+    ``ZstdDecompressor.decompress`` allocates what the frame header states, not ``max_output_size``:
+    a 66 KB frame stating 2 GiB took 2 GiB. Streaming reads stop one byte past the chunk's own
+    claim (the caller refuses a length other than ``size``), and the zstd window is bounded too.
+    """
+    if size > MAX_CHUNK_BYTES:
+        raise ValueError(f"a chunk claims {size} uncompressed bytes, over the {MAX_CHUNK_BYTES}-byte limit")
     if compression == "zstd":
-        return zstandard.ZstdDecompressor().decompress(raw, max_output_size=size)
+        window = max(_MIN_ZSTD_WINDOW, size)
+        reader = zstandard.ZstdDecompressor(max_window_size=window).stream_reader(raw)
+        return _read_at_most(reader.read, size + 1)
     if compression == "lz4":
         import lz4.frame  # the mcap package's optional dependency; only lz4 chunks need it
 
-        return lz4.frame.decompress(bytes(raw))
+        decompressor = lz4.frame.LZ4FrameDecompressor()
+        return decompressor.decompress(bytes(raw), max_length=size + 1)
     if compression == "":
         return bytes(raw)
     raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def _read_at_most(read: Any, limit: int) -> bytes:
+    parts, total = [], 0
+    while total < limit:
+        part = read(limit - total)
+        if not part:
+            break
+        parts.append(part)
+        total += len(part)
+    return b"".join(parts)
 
 
 def _chunk_messages(data: bytes, offset: int, wanted: set[int],
@@ -490,6 +514,8 @@ def _chunk_messages(data: bytes, offset: int, wanted: set[int],
                 bucket = out.setdefault(channel_id, ([], []))
                 bucket[0].append(records[body + _MESSAGE_FIXED:position])
                 bucket[1].append(log_time)
+        elif opcode not in _IN_CHUNK:  # a chunk holds schemas, channels and messages only
+            raise ValueError(f"the chunk at byte {offset} holds a record of opcode 0x{opcode:02x}")
     if position != end:
         raise ValueError(f"the last record of the chunk at byte {offset} runs past the chunk")
 
@@ -498,8 +524,7 @@ def _read_stream(data: bytes, *, tolerate_truncation: bool) -> _Content:
     """Read record by record from the start; with tolerate_truncation (a file with no footer), by
     the strict salvage scan, stopping at the first record that does not check out."""
     content = _Content(schemas={}, channels={}, messages={}, metadata={}, profile="")
-    records = _salvage_records(data) if tolerate_truncation else StreamReader(io.BytesIO(data),
-                                                                              validate_crcs=True).records
+    records = _salvage_records(data, strict=not tolerate_truncation)
     try:
         for record in records:
             if isinstance(record, Schema):
@@ -543,7 +568,7 @@ def _exact(reader: Any, body: bytes | memoryview, opcode: int) -> Any:
     return record
 
 
-def _salvage_records(data: bytes) -> Iterator[Any]:
+def _salvage_records(data: bytes, *, strict: bool = False) -> Iterator[Any]:
     """The records of a file cut short, from the start, up to the first one that does not check out.
 
     A linear scan stricter than the mcap StreamReader: every record must be of a known type and
@@ -551,12 +576,24 @@ def _salvage_records(data: bytes) -> Iterator[Any]:
     so a damaged byte ends the scan rather than, say, turning a chunk's opcode into an unknown one
     that a forward-compatible reader would skip (leaving a gap in the samples). The messages
     returned are therefore an exact prefix of the file's.
+
+    ``strict`` reads the data section of a complete file (one with a footer but no usable index)
+    the same way, up to its DataEnd: a record that does not check out is a ValueError, and records
+    of unknown type are skipped as MCAP asks. (The mcap StreamReader is not used: it decompresses a
+    chunk to whatever its zstd frame states, 2 GiB for a 66 KB bomb, then walks the zeros.)
     """
     position = len(MCAP_MAGIC)
     while position + _RECORD_HEAD.size <= len(data):
         opcode, length = _RECORD_HEAD.unpack_from(data, position)
         body_at = position + _RECORD_HEAD.size
         end = body_at + length
+        if strict and opcode == Opcode.DATA_END:
+            return
+        if strict and end > len(data):
+            raise ValueError(f"the record at byte {position} runs past the end of the file")
+        if strict and opcode not in (*_RECORD_READERS, Opcode.CHUNK, Opcode.MESSAGE):
+            position = end
+            continue
         if end > len(data) or opcode not in (*_RECORD_READERS, Opcode.CHUNK, Opcode.MESSAGE):
             return  # cut inside this record, the data section ended, or damage
         try:
@@ -565,9 +602,13 @@ def _salvage_records(data: bytes) -> Iterator[Any]:
             else:
                 records = [_exact(_RECORD_READERS.get(opcode), memoryview(data)[body_at:end], opcode)]
         except Exception:  # noqa: BLE001 - whatever a damaged record provokes, it ends the scan
+            if strict:
+                raise
             return
         yield from records
         position = end
+    if strict:
+        raise ValueError("the data section has no DataEnd record")
 
 
 def _salvage_chunk(data: bytes, offset: int) -> Iterator[Any]:
@@ -824,12 +865,18 @@ def _fiducial_tracks(entries: list[_TransformEntry], start_ns: int, dedupe: bool
 
 
 def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
+    """The one pose channel: ``topic``'s, or the only pose-typed one (or the only /stylus/pose).
+
+    One rule for every reader (recognise, characterise, plot, record replay): a topic that two
+    channels carry is refused, never silently read from one of them.
+    """
     channels = list(content.channels.values())
     if topic is not None:
         matching = [c for c in channels if c.topic == topic]
         if not matching:
             found = ", ".join(sorted({c.topic for c in channels})) or "no channels"
             raise LogError(f"{path}: no topic {topic}; found {found}")
+        _one_channel(path, topic, matching)
         channel = matching[0]
         name = content.schema_name(channel)
         if name not in POSE_SCHEMAS or POSE_SCHEMAS[name] != channel.message_encoding:
@@ -840,6 +887,7 @@ def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
     candidates = [c for c in channels
                   if POSE_SCHEMAS.get(content.schema_name(c)) == c.message_encoding]
     canonical = [c for c in candidates if c.topic == POSE_TOPIC]
+    _one_channel(path, POSE_TOPIC, canonical)
     if len(candidates) == 1 or len(canonical) == 1:
         return (canonical or candidates)[0]
     if not candidates:
@@ -847,9 +895,18 @@ def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
                           for c in sorted(channels, key=lambda c: c.topic)) or "no channels"
         raise LogError(f"{path}: no pose topic; found {found} (use --topic; supported types: "
                        f"{', '.join(POSE_SCHEMAS)})")
+    if len({c.topic for c in candidates}) == 1:
+        _one_channel(path, candidates[0].topic, candidates)
     listed = ", ".join(f"{c.topic} ({content.schema_name(c)})"
                        for c in sorted(candidates, key=lambda c: c.topic))
     raise LogError(f"{path}: several pose topics: {listed} (choose one with --topic)")
+
+
+def _one_channel(path: Path, topic: str, matching: list[Channel]) -> None:
+    if len(matching) > 1:
+        ids = ", ".join(str(c.id) for c in sorted(matching, key=lambda c: c.id))
+        raise LogError(f"{path}: {len(matching)} channels carry {topic} (ids {ids}) - a log holds one pose "
+                       f"stream per topic; split the log, or re-record it with one channel per topic")
 
 
 def _choose_times(path: Path, topic: str, log_times: Int64Array, stamps: Int64Array | None,

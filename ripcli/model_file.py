@@ -269,8 +269,9 @@ class _Reader:
     def name(self, value: Any, where: str) -> str:
         if not isinstance(value, str) or not value or len(value) > MAX_NAME:
             raise self.fail(where, f"expected a non-empty name of at most {MAX_NAME} characters.")
-        if any(unicodedata.category(c) in ("Cc", "Cs") for c in value):  # terminal escapes, lone surrogates
-            raise self.fail(where, f"name {_shown(value)} has control characters or lone surrogates.")
+        if any(unicodedata.category(c) in ("Cc", "Cf", "Cs") for c in value):  # escapes, bidi, surrogates
+            raise self.fail(where, f"name {_shown(value)} has control characters, format characters (such as "
+                                   f"bidi overrides) or lone surrogates.")
         return value
 
     # -- the document

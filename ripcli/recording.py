@@ -35,6 +35,7 @@ UNITS = {"m": 1.0, "mm": 1000.0}  # units per metre: positions are divided by th
 MM_TOPICS = frozenset({"/Geomagic/pose"})
 LARGE_EXTENT = 5.0  # m: a desktop haptic trace spanning more than this was surely recorded in mm
 START = "start"
+MAX_LOG_SAMPLES = 10_000_000  # one log: 2.8 h at 1 kHz, ~0.6 GB; resampling checks it before allocating
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,6 +119,11 @@ def resample_uniform(times_ns: np.ndarray, positions: FloatArray,
     if not (np.isfinite(rate) and rate > 0):
         raise InputError(f"--rate must be a positive number of Hz, got {rate}")
     span = int(times_ns[-1] - times_ns[0])
+    if span / NS_PER_S * rate >= MAX_LOG_SAMPLES:  # before np.arange: 1e9 Hz over 10 s is 80 GB
+        highest = (MAX_LOG_SAMPLES - 1) * NS_PER_S / span
+        raise InputError(f"--rate {rate:g} Hz over {span / NS_PER_S:.3f} s would give "
+                         f"{span / NS_PER_S * rate:.3g} samples, over the limit of {MAX_LOG_SAMPLES:.0e} "
+                         f"samples in one log (at most {highest:.6g} Hz for this trace)")
     count = int(np.floor(span * rate / NS_PER_S + 1e-9)) + 1
     grid = times_ns[0] + np.rint(np.arange(count) * (NS_PER_S / rate)).astype(np.int64)
     grid = grid[grid <= times_ns[-1]]
@@ -163,7 +169,10 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
     divisor = UNITS[unit]
     times_ns, positions = trace.times_ns, trace.positions / divisor if divisor != 1.0 else trace.positions
     if rate is not None:
-        times_ns, positions = resample_uniform(times_ns, positions, rate)
+        try:
+            times_ns, positions = resample_uniform(times_ns, positions, rate)
+        except InputError as exc:
+            raise InputError(f"{trace_path}: {exc}") from exc
     fid_path = fiducial_source(trace_path, fiducials_path)
     file_fiducials = scene.read_fiducials(fid_path) if fid_path is not None else {}
     n_dims = positions.shape[1]

@@ -622,7 +622,7 @@ class StepCost:
         if c.curving:
             excess = _curvature(c.behind, world[0], c.ahead) * c.min_radius - 1.0
             if excess > 0.0:
-                total += c.curvature_weight * excess**2
+                total += c.curvature_weight * excess * excess  # float ** 2 raises OverflowError near 1e154
         return total
 
     def __call__(self, x: FloatArray) -> float:
@@ -940,23 +940,27 @@ def _stop_times(model: BehaviourModel, rip_times: FloatArray) -> list[float]:
 # --------------------------------------------------------------------------------------------------
 
 
-def check_obstacles(model: BehaviourModel, rip_positions: FloatArray,
-                    obstacles: Sequence[Obstacle]) -> ObstacleField | None:
-    """The obstacles stacked for the cost; DataError if one swallows a RIP (the path must reach it)."""
+def check_obstacles(model: BehaviourModel, rip_positions: FloatArray, obstacles: Sequence[Obstacle], *,
+                    source: str | None = None) -> ObstacleField | None:
+    """The obstacles stacked for the cost; DataError if one swallows a RIP (the path must reach it).
+
+    ``source`` (the scene file) starts every message when given.
+    """
+    prefix = "" if source is None else f"{source}: "
     shapes = as_obstacles(obstacles)
     if not shapes:
         return None
     try:
         field = ObstacleField.of(shapes, model.n_dims)
     except ValueError as exc:
-        raise SceneError(f"{exc} (give every obstacle {model.n_dims} coordinates)") from exc
+        raise SceneError(f"{prefix}{exc} (give every obstacle {model.n_dims} coordinates)") from exc
     if len(rip_positions):
         distance = field.signed_distances(rip_positions)
         inside = np.argwhere(distance < 0.0)
         if len(inside):
             r, o = (int(v) for v in inside[0])
             position = ", ".join(f"{v:.4g}" for v in rip_positions[r])
-            raise DataError(f"{field.obstacles[o].label} contains RIP {r} ({model.rips[r].label}) at "
+            raise DataError(f"{prefix}{field.obstacles[o].label} contains RIP {r} ({model.rips[r].label}) at "
                             f"({position}), {-distance[r, o]:.3g} m deep; the path must pass through that "
                             f"RIP (move the obstacle or the fiducials).")
     return field

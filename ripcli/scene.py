@@ -7,12 +7,12 @@ Boundary module. A fiducial file is JSON ``{"fiducials": {"name": [x, y, z], ...
      "obstacles": [{"sphere": {"centre": [0.15, 0.05, 0], "radius": 0.02}},
                    {"box": {"min": [0.2, -0.1, 0], "max": [0.25, 0.0, 0.1]}}]}
 
-Every problem is a SceneError naming the file: not JSON, not an object, no "fiducials", a bad
+Every problem is a SceneError naming the file: not JSON, a key given twice, not an object, no "fiducials", a bad
 name, mixed or wrong dimensions, a non-finite number, a negative radius, a box with min > max,
 or a file over MAX_SCENE_BYTES (checked before reading). Unknown top-level keys are warned about,
 not rejected. A scene read from a file (``read_scene``) must also keep within the limits of what
 a real scene can be: every coordinate and radius within +-MAX_COORDINATE, names of at most 256
-characters without control characters (they would reach terminals in messages and tables).
+characters without control or format characters (they would reach terminals in messages and tables).
 """
 
 from __future__ import annotations
@@ -207,13 +207,23 @@ def _load_json(path: str | os.PathLike[str]) -> Any:
         reason = (exc.strerror or str(exc)) if isinstance(exc, OSError) else "not UTF-8 text"
         raise SceneError(f"{path}: cannot read ({reason})") from exc
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise SceneError(f"{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from exc
     except RecursionError as exc:
         raise SceneError(f"{path}: JSON nested too deeply - not a scene file") from exc
     except ValueError as exc:
         raise SceneError(f"{path}: {str(exc).splitlines()[0][:120]}") from exc
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are distinct: a fiducial given twice is a mistake, not last-wins."""
+    seen: set[str] = set()
+    for key, _ in pairs:
+        if key in seen:
+            raise ValueError(f"key {_short(key)} appears twice in one object (give each once)")
+        seen.add(key)
+    return dict(pairs)
 
 
 def _reject_constant(name: str) -> Any:
@@ -223,9 +233,11 @@ def _reject_constant(name: str) -> Any:
 def check_limits(scene: Scene, *, source: str = "scene") -> Scene:
     """The scene, if every number is within +-MAX_COORDINATE and every name is short and printable."""
     for name, value in scene.fiducials.items():
-        if len(name) > 256 or any(unicodedata.category(c) in ("Cc", "Cs") for c in name):
+        # control characters (terminal escapes), format characters (U+202E turns the rest of a line
+        # around), lone surrogates: a name reaches terminals in messages and tables
+        if len(name) > 256 or any(unicodedata.category(c) in ("Cc", "Cf", "Cs") for c in name):
             raise SceneError(f"{source}: fiducial name {_short(name)} is over 256 characters or has "
-                             f"control characters")
+                             f"control characters (or format characters such as bidi overrides)")
         _within(value, source, f"fiducial {name!r}")
     for index, obstacle in enumerate(scene.obstacles):
         if isinstance(obstacle, Sphere):

@@ -6,7 +6,7 @@ import click
 
 from ripcli import __version__
 from ripcli.cli import characterise, inspect, plot, recognise, record, reproduce
-from ripcli.cli.common import EXIT_CODES_HELP, RipcliGroup, State
+from ripcli.cli.common import EXIT_CODES_HELP, RipcliGroup, State, exit_after
 
 CONTEXT_SETTINGS = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
@@ -30,5 +30,5 @@ for _command in (record.record, characterise.characterise, reproduce.reproduce, 
 
 
 def main() -> None:
-    """Console-script entry point."""
-    cli.main(prog_name="ripcli")
+    """Console-script entry point (a late Ctrl-C still exits 130: see ``exit_after``)."""
+    exit_after(lambda: cli.main(prog_name="ripcli"))

@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 
 import click
 import numpy as np
 
 from ripcli import mcap_io, pipeline, rips
-from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.cli.common import EXIT_CODES_HELP, json_text, state
 from ripcli.cli.progress import progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
-from ripcli.fsio import check_output_path
+from ripcli.fsio import check_output_path, output_suffix
 from ripcli.model_file import save_model
 
 
@@ -21,7 +20,8 @@ from ripcli.model_file import save_model
 @click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Model file to write (JSON, written atomically).")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of every random choice.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Seed of every random choice (>= 0).")
 @click.option("--name", default=None, help="Behaviour name stored in the model [default: output stem].")
 @click.option("--rip-threshold", default=rips.DEFAULT_THRESHOLD_FRACTION, show_default=True,
               type=click.FloatRange(min=0.0, min_open=True, max=1.0),
@@ -37,6 +37,7 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
     """Learn a behaviour model from two or more demonstration logs (paper section 2.1)."""
     st = state()
     check_output_path(output, logs)
+    output_suffix(output, (".json",), "model")  # a mistyped `-o demo.mcap` must not replace a log
     demos = [mcap_io.read_demonstration(path) for path in logs]
     for path, demo in zip(logs, demos, strict=True):
         if demo.metadata.get("salvaged"):
@@ -51,7 +52,7 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
                                        provenance=provenance, callback=callback)
     save_model(output, result.model)
     if as_json:
-        st.stdout.print_json(json.dumps(summary_json(result, output)))
+        st.stdout.print_json(json_text(summary_json(result, output)))
         return
     if report:
         st.stdout.print(rip_report_table(result.verdicts, result.kept))

@@ -5,14 +5,18 @@ Shell module: click and rich live here and in the command modules only.
 
 from __future__ import annotations
 
+import atexit
+import json
+import math
 import os
 import signal
+import sys
 import threading
 import traceback
 import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
-from typing import Any
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
+from typing import Any, NoReturn
 
 import click
 from rich.console import Console
@@ -82,17 +86,64 @@ def state() -> State:
 
 @contextmanager
 def shown_warnings() -> Iterator[None]:
-    """Route ripcli warnings raised by the library to stderr as one line each."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", RipcliWarning)
-        try:
+    """Show the warnings raised while a command runs on stderr, one ``ripcli: warning:`` line each.
+
+    ripcli's own warnings are shown every time; a library's (matplotlib's missing glyph, numpy's
+    overflow) once per distinct message, cut to one short line. They are shown after the
+    recording context has ended: showing one inside it would record it again, forever.
+    """
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RipcliWarning)
             yield
-        finally:
-            for item in caught:
-                if issubclass(item.category, RipcliWarning):
-                    state().warn(str(item.message))
-                else:
-                    warnings.showwarning(item.message, item.category, item.filename, item.lineno)
+    finally:
+        show_warnings(caught)
+
+
+def show_warnings(recorded: list[warnings.WarningMessage]) -> None:
+    """ripcli's own warnings every time; a library's once per distinct message."""
+    shown: set[tuple[type, str]] = set()
+    for item in recorded:
+        if issubclass(item.category, RipcliWarning):
+            state().warn(str(item.message))
+            continue
+        key = (item.category, str(item.message))
+        if key not in shown:
+            shown.add(key)
+            state().warn(foreign_warning(item))
+
+
+def foreign_warning(item: warnings.WarningMessage) -> str:
+    """A library's warning as one printable line: its category, its message, where it came from."""
+    text = " ".join(str(item.message).split())
+    text = "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in text)
+    if len(text) > 200:
+        text = text[:197] + "..."
+    origin = os.path.basename(str(item.filename))
+    return f"{item.category.__name__}: {text} ({origin}:{item.lineno})"
+
+
+def json_text(document: Any, *, indent: int | None = None) -> str:
+    """``--json`` output: strict JSON, with any non-finite number as null (JSON has no NaN)."""
+    return json.dumps(_finite_or_null(document), indent=indent, allow_nan=False)
+
+
+def _finite_or_null(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: _finite_or_null(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_or_null(item) for item in value]
+    return value
+
+
+def finite_float(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
+    """A click callback: a float option must be a finite number (``--threshold nan`` is a usage error)."""
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"{value} is not a finite number.")
+    return value
 
 
 def fail(message: str, code: int = EXIT_ERROR) -> None:
@@ -135,6 +186,51 @@ def terminate_cleanly() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def exit_after(run: Callable[[], Any]) -> NoReturn:
+    """Run the CLI and exit with its code; a Ctrl-C at any moment, even one landing after the
+    command has finished (its output renamed into place), exits 130 with one line.
+
+    Python's own exit would finalise the interpreter, which restores SIGINT's default action
+    while library threads (BLAS) still run: a late Ctrl-C then killed the process outright (exit
+    -2, no message). So once the command is done a Ctrl-C is only noted, the work finalisation
+    does for a CLI -- atexit callbacks, flushing stdout and stderr -- is done here, and the
+    process ends by ``os._exit``; outputs are fsynced and renamed long before.
+    """
+    try:
+        try:
+            run()
+            code = EXIT_OK
+        except SystemExit as exc:
+            code = _exit_code(exc.code)
+        noted: list[int] = []
+        with suppress(ValueError):  # not the main thread: nothing to note with
+            signal.signal(signal.SIGINT, lambda signum, frame: noted.append(signum))
+        atexit._run_exitfuncs()
+        _flush_stdio()
+        if noted:
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        _stderr().print("ripcli: interrupted")
+        _flush_stdio()
+        code = EXIT_INTERRUPTED
+    os._exit(code)
+
+
+def _exit_code(code: int | str | None) -> int:
+    if code is None:
+        return EXIT_OK
+    if isinstance(code, int):
+        return code
+    print(code, file=sys.stderr)  # what sys.exit("message") does
+    return EXIT_ERROR
+
+
+def _flush_stdio() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        with suppress(OSError, ValueError):  # a closed pipe (`| head`) or a closed stream
+            stream.flush()
 
 
 class RipcliGroup(click.Group):

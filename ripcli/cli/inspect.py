@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
-from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.cli.common import EXIT_CODES_HELP, json_text, state
 from ripcli.cli.render import model_summary_table, rips_table
 from ripcli.model import BehaviourModel
 from ripcli.model_file import load_model, model_to_dict
@@ -26,7 +25,7 @@ def inspect(model_path: Path, as_json: bool, verify: bool) -> None:
         st.stdout.print(f"{model_path}: ok ({model_to_dict(model)['digest']})")
         return
     if as_json:
-        st.stdout.print_json(json.dumps(inspect_json(model)))
+        st.stdout.print_json(json_text(inspect_json(model)))
         return
     st.stdout.print(rips_table(model))
     st.stdout.print(model_summary_table(model))

@@ -117,7 +117,7 @@ def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_p
     """Read the inputs and draw the figure of ``kind``."""
     from ripcli import plotting
     from ripcli.model_file import load_model
-    from ripcli.reproduction import check_scene_fiducials, reproduce
+    from ripcli.reproduction import check_obstacles, check_scene_fiducials, locate_rips, reproduce
     from ripcli.scene import read_scene
 
     model = load_model(model_path) if model_path is not None else None
@@ -134,6 +134,7 @@ def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_p
     scene = read_scene(scene_path) if scene_path is not None else None
     if kind == "reproduction":
         fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
+        check_obstacles(model, locate_rips(model, fiducials), scene.obstacles, source=str(scene_path))
         result = reproduce(model, fiducials, obstacles=scene.obstacles)
         return plotting.reproduction_figure(model, result, fiducials, scene.obstacles)
     if scene is not None:

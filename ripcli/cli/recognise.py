@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from collections.abc import Sequence
@@ -15,7 +14,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from ripcli import mcap_io, recognition
-from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, state
+from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, finite_float, json_text, state
 from ripcli.errors import ModelFileError, RipcliError, RipcliWarning
 from ripcli.model import BehaviourModel
 from ripcli.model_file import load_model
@@ -43,7 +42,7 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
 @click.option("-m", "--model", "model_args", multiple=True, required=True, metavar="MODEL",
               type=click.Path(path_type=Path),
               help="A model file, or a directory of model files (*.json); repeatable.")
-@click.option("--threshold", type=float, default=None,
+@click.option("--threshold", type=float, default=None, callback=finite_float,
               help="Per-sample log-likelihood threshold for every model [default: each model's calibration].")
 @click.option("--json", "as_json", is_flag=True,
               help="Print every score, decision and diagnosis as JSON on stdout.")
@@ -68,7 +67,7 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], model_args: tuple[Path
             st.stderr.print(f"ripcli: error: {error['message']}")
     code = exit_code(outcomes)
     if as_json:
-        click.echo(json.dumps(json_document(outcomes, paths, models, threshold, code), indent=2))
+        click.echo(json_text(json_document(outcomes, paths, models, threshold, code), indent=2))
     else:
         st.stdout.print(decision_table(outcomes))
     ctx.exit(code)

@@ -12,7 +12,7 @@ from ripcli import mcap_io, recording
 from ripcli.cli.common import EXIT_CODES_HELP, state
 from ripcli.demonstration import Demonstration
 from ripcli.errors import OutputError
-from ripcli.fsio import check_output_path
+from ripcli.fsio import check_output_path, output_suffix
 
 
 @click.group(epilog=EXIT_CODES_HELP)
@@ -57,6 +57,7 @@ def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | 
     st = state()
     sources = [trace] + [p for p in [recording.fiducial_source(trace, fiducials_path)] if p is not None]
     check_output_path(output, sources)
+    output_suffix(output, (".mcap",), "log")  # a mistyped `-o model.json` must not replace a model
     demo = recording.replay(trace, fiducials_path=fiducials_path, topic=topic, units=units, rate=rate)
     mcap_io.write_demonstration(output, demo)
     if not st.quiet:

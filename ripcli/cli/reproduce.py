@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -10,13 +9,21 @@ import click
 import numpy as np
 
 from ripcli import path_io
-from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.cli.common import EXIT_CODES_HELP, json_text, state
 from ripcli.errors import DataError
 from ripcli.fsio import check_output_path
 from ripcli.model_file import load_model
-from ripcli.reproduction import LITERAL, ROBUST, ReproductionConfig, check_scene_fiducials, execute
+from ripcli.reproduction import (
+    LITERAL,
+    ROBUST,
+    ReproductionConfig,
+    check_obstacles,
+    check_scene_fiducials,
+    execute,
+    locate_rips,
+)
 from ripcli.reproduction import reproduce as reproduce_behaviour
-from ripcli.scene import read_scene
+from ripcli.scene import MAX_COORDINATE, read_scene
 
 EPILOG = """\b
 OUTPUT's extension picks the format:
@@ -40,12 +47,13 @@ OUTPUT's extension picks the format:
               type=click.FloatRange(min=0.0, min_open=True, max=1e5),
               help="Sample rate of the written path, Hz.")
 @click.option("--simulate", is_flag=True, help="Execute the path on the simulated PD stylus (1 kHz).")
-@click.option("--min-radius", type=click.FloatRange(min=0.0, min_open=True), default=None, metavar="R",
-              help="Least radius of curvature of the path, m (extra cost term).")
+@click.option("--min-radius", type=click.FloatRange(min=0.0, min_open=True, max=MAX_COORDINATE), default=None,
+              metavar="R", help="Least radius of curvature of the path, m (extra cost term).")
 @click.option("--variant", type=click.Choice([ROBUST, LITERAL]), default=ROBUST, show_default=True,
               help="robust: model-based seeds, scaled simplex, relative threshold; literal: the paper as "
                    "written (previous-point seeds, default simplex, p > 1e-16).")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the simulated sensor noise.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Seed of the simulated sensor noise (>= 0).")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 def reproduce(model_path: Path, scene_path: Path, output: Path, points: int, rate: float, simulate: bool,
               min_radius: float | None, variant: str, seed: int, as_json: bool) -> None:
@@ -56,6 +64,7 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, points: int, rat
     model = load_model(model_path)
     scene = read_scene(scene_path)
     fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
+    check_obstacles(model, locate_rips(model, fiducials), scene.obstacles, source=str(scene_path))
     check_sample_count(model_path, sum(segment.duration_mean for segment in model.segments), rate, simulate)
     config = ReproductionConfig(points=points, variant=variant, min_radius=min_radius)
     started = time.perf_counter()
@@ -71,7 +80,7 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, points: int, rat
     report["timings_s"] = {"reproduce": reproduced - started, "simulate": simulated - reproduced if simulate
                            else None, "write": written - simulated}
     if as_json:
-        st.stdout.print_json(json.dumps(report))
+        st.stdout.print_json(json_text(report))
         return
     for segment in report["segments"]:
         st.info(f"segment {segment['index']} ({segment['normalisation']}, {segment['duration_s']:.3g} s): "
