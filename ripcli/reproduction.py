@@ -73,6 +73,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 _TINY = 1e-300  # a shifted density sum below this has underflowed: take the exact, slower path
 _MIN_RESPONSIBILITY = 1e-6  # components less responsible for T than this are not tried as seeds
 _MIN_FULL_LENGTH = 1e-9  # m: a FULL segment's RIPs closer than this cannot fix a direction
+MAX_MIN_RADIUS = 1e6  # m, the largest scene (ripcli.scene.MAX_COORDINATE); 1e300 overflowed the penalty
 
 
 @dataclass(frozen=True)
@@ -114,8 +115,9 @@ class ReproductionConfig:
             raise InputError(f"blend must be within 0..0.5 (a fraction of each segment), got {self.blend}.")
         if not (self.smoothing >= 0.0 and math.isfinite(self.smoothing)):
             raise InputError(f"smoothing must be >= 0, got {self.smoothing}.")
-        if self.min_radius is not None and not (self.min_radius > 0.0 and math.isfinite(self.min_radius)):
-            raise InputError(f"min_radius must be positive, got {self.min_radius} m (use --min-radius).")
+        if self.min_radius is not None and not (0.0 < self.min_radius <= MAX_MIN_RADIUS):
+            raise InputError(f"min_radius must be within (0, {MAX_MIN_RADIUS:g}] m, got {self.min_radius} m "
+                             f"(use --min-radius).")
         for name in ("clearance", "obstacle_weight", "curvature_weight", "xatol", "fatol", "simplex_scale"):
             value = getattr(self, name)
             if not (value > 0.0 and math.isfinite(value)):

@@ -719,9 +719,9 @@ def test_reproduce_refuses_an_absurd_number_of_samples(valid: Valid, tmp_path: P
     model = write_json(tmp_path / "long.json", with_digest(document))
     try:
         done = subprocess.run([str(RIPCLI), "reproduce", str(model), "--fiducials", str(valid.scene), "-o",
-                               str(tmp_path / "p.csv")], capture_output=True, text=True, timeout=3)
-    except subprocess.TimeoutExpired:
-        pytest.fail("reproduce ran for more than 3 s instead of refusing")
+                               str(tmp_path / "p.csv")], capture_output=True, text=True, timeout=30)
+    except subprocess.TimeoutExpired:  # the bug ran for minutes; 30 s leaves room for a loaded machine's start-up
+        pytest.fail("reproduce ran for more than 30 s instead of refusing")
     assert done.returncode == 1 and "--rate" in done.stderr
 
 

@@ -15,6 +15,7 @@ from ripcli.fsio import check_output_path
 from ripcli.model_file import load_model
 from ripcli.reproduction import (
     LITERAL,
+    MAX_MIN_RADIUS,
     ROBUST,
     ReproductionConfig,
     check_obstacles,
@@ -23,7 +24,7 @@ from ripcli.reproduction import (
     locate_rips,
 )
 from ripcli.reproduction import reproduce as reproduce_behaviour
-from ripcli.scene import MAX_COORDINATE, read_scene
+from ripcli.scene import read_scene
 
 EPILOG = """\b
 OUTPUT's extension picks the format:
@@ -47,7 +48,7 @@ OUTPUT's extension picks the format:
               type=click.FloatRange(min=0.0, min_open=True, max=1e5),
               help="Sample rate of the written path, Hz.")
 @click.option("--simulate", is_flag=True, help="Execute the path on the simulated PD stylus (1 kHz).")
-@click.option("--min-radius", type=click.FloatRange(min=0.0, min_open=True, max=MAX_COORDINATE), default=None,
+@click.option("--min-radius", type=click.FloatRange(min=0.0, min_open=True, max=MAX_MIN_RADIUS), default=None,
               metavar="R", help="Least radius of curvature of the path, m (extra cost term).")
 @click.option("--variant", type=click.Choice([ROBUST, LITERAL]), default=ROBUST, show_default=True,
               help="robust: model-based seeds, scaled simplex, relative threshold; literal: the paper as "
