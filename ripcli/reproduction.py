@@ -73,6 +73,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 _TINY = 1e-300  # a shifted density sum below this has underflowed: take the exact, slower path
 _MIN_RESPONSIBILITY = 1e-6  # components less responsible for T than this are not tried as seeds
 _MIN_FULL_LENGTH = 1e-9  # m: a FULL segment's RIPs closer than this cannot fix a direction
+MAX_MIN_RADIUS = 1e6  # m, the largest scene (ripcli.scene.MAX_COORDINATE); 1e300 overflowed the penalty
 
 
 @dataclass(frozen=True)
@@ -114,8 +115,9 @@ class ReproductionConfig:
             raise InputError(f"blend must be within 0..0.5 (a fraction of each segment), got {self.blend}.")
         if not (self.smoothing >= 0.0 and math.isfinite(self.smoothing)):
             raise InputError(f"smoothing must be >= 0, got {self.smoothing}.")
-        if self.min_radius is not None and not (self.min_radius > 0.0 and math.isfinite(self.min_radius)):
-            raise InputError(f"min_radius must be positive, got {self.min_radius} m (use --min-radius).")
+        if self.min_radius is not None and not (0.0 < self.min_radius <= MAX_MIN_RADIUS):
+            raise InputError(f"min_radius must be within (0, {MAX_MIN_RADIUS:g}] m, got {self.min_radius} m "
+                             f"(use --min-radius).")
         for name in ("clearance", "obstacle_weight", "curvature_weight", "xatol", "fatol", "simplex_scale"):
             value = getattr(self, name)
             if not (value > 0.0 and math.isfinite(value)):
@@ -622,7 +624,7 @@ class StepCost:
         if c.curving:
             excess = _curvature(c.behind, world[0], c.ahead) * c.min_radius - 1.0
             if excess > 0.0:
-                total += c.curvature_weight * excess**2
+                total += c.curvature_weight * excess * excess  # float ** 2 raises OverflowError near 1e154
         return total
 
     def __call__(self, x: FloatArray) -> float:
@@ -940,23 +942,27 @@ def _stop_times(model: BehaviourModel, rip_times: FloatArray) -> list[float]:
 # --------------------------------------------------------------------------------------------------
 
 
-def check_obstacles(model: BehaviourModel, rip_positions: FloatArray,
-                    obstacles: Sequence[Obstacle]) -> ObstacleField | None:
-    """The obstacles stacked for the cost; DataError if one swallows a RIP (the path must reach it)."""
+def check_obstacles(model: BehaviourModel, rip_positions: FloatArray, obstacles: Sequence[Obstacle], *,
+                    source: str | None = None) -> ObstacleField | None:
+    """The obstacles stacked for the cost; DataError if one swallows a RIP (the path must reach it).
+
+    ``source`` (the scene file) starts every message when given.
+    """
+    prefix = "" if source is None else f"{source}: "
     shapes = as_obstacles(obstacles)
     if not shapes:
         return None
     try:
         field = ObstacleField.of(shapes, model.n_dims)
     except ValueError as exc:
-        raise SceneError(f"{exc} (give every obstacle {model.n_dims} coordinates)") from exc
+        raise SceneError(f"{prefix}{exc} (give every obstacle {model.n_dims} coordinates)") from exc
     if len(rip_positions):
         distance = field.signed_distances(rip_positions)
         inside = np.argwhere(distance < 0.0)
         if len(inside):
             r, o = (int(v) for v in inside[0])
             position = ", ".join(f"{v:.4g}" for v in rip_positions[r])
-            raise DataError(f"{field.obstacles[o].label} contains RIP {r} ({model.rips[r].label}) at "
+            raise DataError(f"{prefix}{field.obstacles[o].label} contains RIP {r} ({model.rips[r].label}) at "
                             f"({position}), {-distance[r, o]:.3g} m deep; the path must pass through that "
                             f"RIP (move the obstacle or the fiducials).")
     return field
