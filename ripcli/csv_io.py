@@ -1,39 +1,66 @@
 """Read a stylus trace from CSV: a header row naming t, x, y[, z], then one sample per row.
 
-Boundary module. ``t`` is in seconds on any clock (>= 0) and is parsed as a decimal string into
-integer nanoseconds, so no float rounding touches a timestamp; positions go through ``float()``,
-which is exact for the shortest repr of a float64. Columns other than t, x, y, z are ignored;
-whitespace around cells is ignored; blank lines are skipped. Every error is a TraceError naming
-the file and the line.
+Boundary module. Rows are split by the stdlib ``csv`` module: quoted cells and headers
+(``QUOTE_ALL``, ``"t","x","y"``), and the delimiter of the header row (comma, semicolon or tab:
+the one that splits it into t, x, y). ``t`` is in seconds on any clock and is parsed as a decimal string
+into integer nanoseconds, so no float rounding touches a timestamp; positions go through
+``float()``, which is exact for the shortest repr of a float64. Times before 0 (a relative clock
+that starts negative) are taken by moving the clock origin to the first sample, with a warning;
+the shift is kept (``CsvTrace.origin_ns``) so the log's metadata can say where 0 was. Columns other
+than t, x, y, z are ignored; whitespace around cells is ignored; blank lines are skipped. Every
+error is a TraceError naming the file and the line.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import re
+import sys
+import warnings
+from dataclasses import dataclass
 from decimal import ROUND_HALF_EVEN, Decimal
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ripcli.errors import TraceError
+from ripcli.errors import RipcliWarning, TraceError
+from ripcli.fsio import read_errors
 
 NS_PER_S = 1_000_000_000
 MAX_TIME_NS = 2**63 - 1  # int64 ns (MCAP's uint64 log times, within numpy's int64)
 # one way to match each number: "[0-9]+\.?[0-9]*" would backtrack quadratically on a long bad cell
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NS = Decimal(NS_PER_S)
+DELIMITERS = ",;\t"
 
 
 MAX_EXPONENT = 12  # decimal exponent of the seconds; 1e12 s is far past int64 ns, and 1e999990 s
                   # would otherwise be expanded into a million-digit integer (half a minute a cell)
 
 
+@dataclass(frozen=True, eq=False)
+class CsvTrace:
+    """A CSV trace (boundary value).
+
+    times_ns : ndarray (n,) int64    ns from the clock origin, >= 0, strictly increasing
+    positions : ndarray (n, d)       the file's units, d = n_dims
+    n_dims : 2 or 3
+    origin_ns : the file's t (ns) that became 0; 0 unless the file's times went below 0
+    """
+
+    times_ns: NDArray[np.int64]
+    positions: NDArray[np.float64]
+    n_dims: int
+    origin_ns: int = 0
+
+
 def parse_seconds_ns(text: str) -> int:
     """A decimal number of seconds -> integer ns, rounding half to even below 1 ns.
 
-    ValueError if it is not a decimal number; OverflowError if it is 1e12 s or more.
+    ValueError if it is not a decimal number; OverflowError if it is 1e12 s or more in size.
     """
     if not _NUMBER.fullmatch(text):
         raise ValueError(text)
@@ -41,12 +68,6 @@ def parse_seconds_ns(text: str) -> int:
     if seconds and seconds.adjusted() >= MAX_EXPONENT:
         raise OverflowError(text)
     return int((seconds * _NS).to_integral_value(rounding=ROUND_HALF_EVEN))
-
-
-def _parse_float(text: str) -> float:
-    if not _NUMBER.fullmatch(text):
-        raise ValueError(text)
-    return float(text)
 
 
 def _cut(text: str, limit: int = 60) -> str:
@@ -71,45 +92,104 @@ def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]
     return names.index("t"), [names.index(name) for name in dims]
 
 
-def read_trace_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
-    """(times in ns, int64 (n,); positions (n, d) float64 in the file's units; d = 2 or 3).
+class _Dialect(csv.excel):
+    """The excel dialect, strict (an unterminated quote is an error, not a cell that eats the file)."""
+
+    strict = True
+
+
+def _dialect(text: str) -> type[csv.Dialect]:
+    """The delimiter among , ; tab whose split of the header row names t, x and y (else comma).
+
+    Tried in that order rather than guessed by csv.Sniffer, which a quoted cell holding another
+    delimiter misleads.
+    """
+    header = next((line for line in text.splitlines() if line.strip()), "")
+    for delimiter in DELIMITERS:
+        dialect = type("TraceDialect", (_Dialect,), {"delimiter": delimiter})
+        try:
+            names = {cell.strip().lower() for cell in next(csv.reader([header], dialect), [])}
+        except csv.Error:
+            continue
+        if {"t", "x", "y"} <= names:
+            return dialect
+    return _Dialect
+
+
+def read_text(path: Path) -> str:
+    """The file as text (UTF-8, a BOM dropped); ``-`` is stdin. TraceError if it cannot be read."""
+    try:
+        with read_errors(path, TraceError, expected="a trace", action="read the trace"):
+            data = sys.stdin.buffer.read() if str(path) == "-" else path.read_bytes()
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise TraceError(f"{path}: cannot read the trace (not UTF-8 text)") from exc
+
+
+def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> CsvTrace:
+    """The trace in ``path`` (or in ``text``, which ``path`` then names: stdin).
 
     Errors: unreadable file, missing header, non-numeric or non-finite cell, short row, fewer than
-    two samples, timestamps that repeat or go backwards, or fall outside MCAP's uint64 ns.
+    two samples, timestamps that repeat or go backwards, or span more than int64 ns.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError as exc:
-        raise TraceError(f"{path}: no such file") from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
-        raise TraceError(f"{path}: cannot read the trace ({reason})") from exc
+    if text is None:
+        text = read_text(path)
+    elif text.startswith("\ufeff"):
+        text = text[1:]
     times: list[int] = []
     rows: list[list[float]] = []
     t_col: int | None = None
     dim_cols: list[int] = []
-    for line_no, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
-        cells = line.split(",")
-        if t_col is None:
-            t_col, dim_cols = _columns(path, line_no, cells)
-            width = max(t_col, *dim_cols) + 1
-            continue
-        if len(cells) < width:
-            raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header needs {width}")
-        times.append(_cell_time(path, line_no, cells[t_col]))
-        rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
-        if len(times) > 1 and times[-1] <= times[-2]:
-            verb = "repeats" if times[-1] == times[-2] else "goes backwards"
-            raise TraceError(f"{path}:{line_no}: timestamp {_cut(cells[t_col].strip())} {verb} - t must "
-                             f"strictly increase")
+    reader = csv.reader(io.StringIO(text, newline=""), _dialect(text))
+    line_no = 0
+    previous = ""
+    try:
+        for cells in reader:
+            line_no = reader.line_num
+            if not cells or not any(cell.strip() for cell in cells):
+                continue
+            if t_col is None:
+                t_col, dim_cols = _columns(path, line_no, cells)
+                width = max(t_col, *dim_cols) + 1
+                continue
+            if len(cells) < width:
+                raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header needs {width}")
+            times.append(_cell_time(path, line_no, cells[t_col]))
+            rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
+            if len(times) > 1 and times[-1] <= times[-2]:
+                verb = "repeats" if times[-1] == times[-2] else "goes backwards"
+                raise TraceError(f"{path}:{line_no}: timestamp {_cut(cells[t_col].strip())} {verb} - t must "
+                                 f"strictly increase")
+            previous = cells[t_col]
+    except csv.Error as exc:
+        raise TraceError(f"{path}:{reader.line_num}: not a CSV row ({str(exc)[:80]})") from exc
     if t_col is None:
         raise TraceError(f"{path}: empty file - expected a header row t,x,y[,z] and samples")
     if len(times) < 2:
         raise TraceError(f"{path}: {len(times)} sample(s) - a trace needs at least 2")
-    return np.array(times, dtype=np.int64), np.array(rows, dtype=np.float64), len(dim_cols)
+    origin = min(times[0], 0)
+    if origin < 0:
+        if times[-1] - origin > MAX_TIME_NS:
+            raise TraceError(f"{path}:{line_no}: t = {_cut(previous.strip())} s is more than 9.2e9 s after the "
+                             f"first sample - the trace does not fit int64 ns")
+        warnings.warn(f"{path}: t starts at {_seconds(origin)} s, before 0; the clock origin is moved "
+                      f"to the first sample (the log keeps the shift as clock_origin_ns)",
+                      RipcliWarning, stacklevel=2)
+    times_ns = np.array(times, dtype=np.int64) - np.int64(origin)
+    return CsvTrace(times_ns, np.array(rows, dtype=np.float64), len(dim_cols), origin)
+
+
+def _seconds(ns: int) -> str:
+    sign = "-" if ns < 0 else ""
+    sec, frac = divmod(abs(ns), NS_PER_S)
+    return f"{sign}{sec}.{frac:09d}".rstrip("0").rstrip(".")
+
+
+def read_trace_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
+    """(times in ns, int64 (n,); positions (n, d) float64 in the file's units; d = 2 or 3)."""
+    trace = read_csv_trace(path)
+    return trace.times_ns, trace.positions, trace.n_dims
 
 
 def _cell_time(path: Path, line_no: int, cell: str) -> int:
@@ -121,20 +201,19 @@ def _cell_time(path: Path, line_no: int, cell: str) -> int:
     except (ValueError, ArithmeticError):
         raise TraceError(f"{path}:{line_no}: t = {_cut(text)!r} is not a finite decimal number of "
                          f"seconds") from None
-    if not 0 <= ns <= MAX_TIME_NS:
-        raise TraceError(f"{path}:{line_no}: t = {_cut(text)} s is outside 0 .. 9.2e9 s (shift the clock "
+    if not -MAX_TIME_NS <= ns <= MAX_TIME_NS:
+        raise TraceError(f"{path}:{line_no}: t = {_cut(text)} s is outside -9.2e9 .. 9.2e9 s (shift the clock "
                          f"origin)")
     return ns
 
 
 def _cell_float(path: Path, line_no: int, cell: str, col: int) -> float:
     text = cell.strip()
-    try:
-        value = _parse_float(text)
-    except ValueError:
+    if not _NUMBER.fullmatch(text):
         if text.lower().lstrip("+-") in ("nan", "inf", "infinity"):
             raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not finite") from None
         raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not a number") from None
-    if not np.isfinite(value):
+    value = float(text)
+    if value in (np.inf, -np.inf):
         raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not finite")
     return value

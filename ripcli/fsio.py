@@ -110,11 +110,11 @@ def _sync_directory(directory: Path) -> None:
 
 @contextlib.contextmanager
 def read_errors(path: str | os.PathLike[str], error: type[Exception], *, what: str = "file",
-                expected: str = "a file", end: str = "") -> Iterator[None]:
+                expected: str = "a file", end: str = "", action: str = "read") -> Iterator[None]:
     """While reading ``path``, turn the OSErrors a user can cause into one-line ``error``s.
 
-    ``{path}: no such {what}``, ``{path}: is a directory, not {expected}``, ``{path}: cannot read
-    (reason)``, each followed by ``end``.
+    ``{path}: no such {what}``, ``{path}: is a directory, not {expected}``, ``{path}: cannot
+    {action} (reason)``, each followed by ``end``.
     """
     try:
         yield
@@ -123,7 +123,7 @@ def read_errors(path: str | os.PathLike[str], error: type[Exception], *, what: s
     except IsADirectoryError as exc:
         raise error(f"{path}: is a directory, not {expected}{end}") from exc
     except OSError as exc:
-        raise error(f"{path}: cannot read ({exc.strerror or exc}){end}") from exc
+        raise error(f"{path}: cannot {action} ({exc.strerror or exc}){end}") from exc
 
 
 def read_bounded(path: str | os.PathLike[str], limit: int) -> bytes | None:

@@ -13,8 +13,10 @@ Boundary module. The canonical log (docs/log-format.md) is one demonstration per
 
 Written with zstd chunks, every index, chunk/summary/data-section CRCs, atomically, and byte for
 byte the same for the same Demonstration (no clock; the header names ripcli and its version).
-Reading checks all three CRCs. Foreign logs (``read_pose_log``) are ROS 2 bags (cdr
-geometry_msgs PoseStamped/PointStamped, tf2_msgs TFMessage) or Foxglove-style JSON logs.
+Reading checks all three CRCs. Foreign logs (``read_pose_log``) are ROS 2 bags or Foxglove-style
+JSON logs. ROS 2 bags are MCAP files (read here, CDR decoded by ``ros2_io`` through rosbags), bag
+directories and .db3 files (read by rosbags), or any of those files zstd-compressed (rosbag2's file
+compression); docs/log-format.md lists the message types.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 from numpy.typing import NDArray
 
-from ripcli import __version__, cdr
+from ripcli import __version__, ros2_io
 from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, RipcliWarning
 from ripcli.fsio import atomic_output, read_bounded, read_errors
@@ -332,6 +334,8 @@ class PoseLog:
     metadata : decoded ``ripcli.demonstration`` record ({} for a foreign log)
     profile : MCAP header profile ("" or "ros2", ...)
     truncated : True when the file was cut short and this is what could be recovered
+    orientations : ndarray (n, 4) float64 or None   the pose messages' quaternions (x, y, z, w), ROS 2
+    fiducial_rotations : name -> (m, 4) quaternions (x, y, z, w) of each fiducial track's entries
     """
 
     times_ns: Int64Array
@@ -344,6 +348,8 @@ class PoseLog:
     metadata: Mapping[str, Any] = field(default_factory=dict)
     profile: str = ""
     truncated: bool = False
+    orientations: FloatArray | None = None
+    fiducial_rotations: Mapping[str, FloatArray] = field(default_factory=dict)
 
 
 @dataclass
@@ -357,15 +363,33 @@ class _Content:
     profile: str
     truncated: bool = False
     counts: dict[int, int] = field(default_factory=dict)  # channel id -> messages (from statistics)
+    distro: str | None = None  # ROS 2 distribution a bag names (metadata.yaml or the rosbag2 record)
+    _decoder: ros2_io.Decoder | None = None
 
     def schema_name(self, channel: Channel) -> str:
         schema = self.schemas.get(channel.schema_id)
         return schema.name if schema is not None else ""
 
+    def decoder(self, path: Path) -> ros2_io.Decoder:
+        """The CDR decoder for this file's ROS 2 types (built once, from the definitions it carries)."""
+        if self._decoder is None:
+            definitions = [(s.name, s.encoding, bytes(s.data).decode("utf-8", "replace"))
+                           for s in self.schemas.values() if s.encoding in ("ros2msg", "ros2idl")]
+            distro = self.distro or self.metadata.get("rosbag2", {}).get("ros_distro")
+            try:
+                self._decoder = ros2_io.Decoder(definitions, distro)
+            except ros2_io.MissingRosbags as exc:
+                raise LogError(f"{path}: {exc}") from exc
+            except ros2_io.Ros2Error as exc:
+                raise LogError(f"{path}: {exc}") from exc
+        return self._decoder
 
-POSE_SCHEMAS = {POSE_IN_FRAME: "json", cdr.POSE_STAMPED: "cdr", cdr.POINT_STAMPED: "cdr"}
-TF_SCHEMAS = {FRAME_TRANSFORMS: "json", cdr.TF_MESSAGE: "cdr"}
+
+ROS2_POSE_TYPES = tuple(ros2_io.POSE_TYPES)
+POSE_SCHEMAS = {POSE_IN_FRAME: "json", **{name: "cdr" for name in ROS2_POSE_TYPES}}
+TF_SCHEMAS = {FRAME_TRANSFORMS: "json", ros2_io.TF_MESSAGE: "cdr"}
 KNOWN_SCHEMAS = {**POSE_SCHEMAS, **TF_SCHEMAS}
+SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -377,9 +401,63 @@ def _read_bytes(path: Path) -> bytes:
     if data is None:
         raise LogError(f"{path}: over the {MAX_LOG_BYTES // 1024**3} GiB limit for one demonstration "
                        f"log (cut it into one demonstration per file)")
-    if not data.startswith(MCAP_MAGIC):
-        raise LogError(f"{path}: not an MCAP file (starts with {data[:8]!r}, not the MCAP magic)")
     return data
+
+
+def _unzstd_file(path: Path, data: bytes) -> bytes:
+    """A zstd-compressed storage file (rosbag2 file compression, ``*.mcap.zstd``), bounded."""
+    try:
+        return _unzstd_bounded(data)
+    except zstandard.ZstdError as exc:
+        raise LogError(f"{path}: zstd-compressed, but it does not decompress ({_describe(exc)})") from exc
+
+
+def _unzstd_bounded(data: bytes) -> bytes:
+    out, size = [], 0
+    for block in zstandard.ZstdDecompressor().read_to_iter(io.BytesIO(data)):
+        size += len(block)
+        if size > MAX_LOG_BYTES:
+            raise zstandard.ZstdError(f"decompresses to over {MAX_LOG_BYTES // 1024**3} GiB")
+        out.append(block)
+    return b"".join(out)
+
+
+def _bag_content(path: Path, bag: Path) -> _Content:
+    """A rosbag2 directory or .db3 file through rosbags, as the same _Content an MCAP gives."""
+    try:
+        found = ros2_io.read_bag(bag, lambda topic, msgtype: msgtype in KNOWN_SCHEMAS)
+    except ros2_io.MissingRosbags as exc:
+        raise LogError(f"{path}: {exc}") from exc
+    except ros2_io.Ros2Error as exc:
+        raise LogError(f"{path}: not a readable rosbag2 bag ({exc})") from exc
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the bag ({exc.strerror or exc})") from exc
+    content = _Content(schemas={}, channels={}, messages={}, metadata={}, profile="ros2", distro=found.distro)
+    schema_ids: dict[str, int] = {}
+    for topic in found.topics:
+        if topic.msgtype not in schema_ids:
+            schema_ids[topic.msgtype] = len(schema_ids) + 1
+            content.schemas[schema_ids[topic.msgtype]] = Schema(
+                id=schema_ids[topic.msgtype], name=topic.msgtype, encoding=topic.encoding,
+                data=topic.definition.encode())
+        channel_id = len(content.channels) + 1
+        content.channels[channel_id] = Channel(id=channel_id, schema_id=schema_ids[topic.msgtype],
+                                               topic=topic.topic, message_encoding="cdr", metadata={})
+        if topic.payloads:
+            content.messages[channel_id] = (topic.payloads, topic.log_times)
+    return content
+
+
+def _db3_content(path: Path, data: bytes, *, copy_needed: bool) -> _Content:
+    """A bare sqlite3 storage file: rosbags opens it by its .db3 name, so a copy gets one if needed."""
+    import tempfile
+
+    if not copy_needed and path.suffix.lower() == ".db3":
+        return _bag_content(path, path)
+    with tempfile.TemporaryDirectory(prefix="ripcli-db3-") as folder:
+        copy = Path(folder) / "bag.db3"
+        copy.write_bytes(data)
+        return _bag_content(path, copy)
 
 
 _FOOTER_SIZE = 1 + 8 + 20
@@ -596,7 +674,16 @@ def _salvage_chunk(data: bytes, offset: int) -> Iterator[Any]:
 
 
 def _load_content(path: Path, *, salvage: bool) -> _Content:
+    if ros2_io.is_bag_directory(path):
+        return _bag_content(path, path)
     data = _read_bytes(path)
+    compressed = data.startswith(ros2_io.ZSTD_MAGIC)
+    if compressed:
+        data = _unzstd_file(path, data)
+    if data.startswith(SQLITE_MAGIC):
+        return _db3_content(path, data, copy_needed=compressed)
+    if not data.startswith(MCAP_MAGIC):
+        raise LogError(f"{path}: not an MCAP file (starts with {data[:8]!r}, not the MCAP magic)")
     footer = _footer(data)
     try:
         if footer is not None:
@@ -726,19 +813,21 @@ def _decode_pose_json(path: Path, topic: str, payloads: list[bytes],
     return fast[0], fast[1], frame_id
 
 
-def _decode_pose_cdr(path: Path, topic: str, schema_name: str,
-                     payloads: list[bytes]) -> tuple[FloatArray, Int64Array, str]:
-    decode = cdr.STAMPED_DECODERS[schema_name]
+def _decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[bytes],
+                     decoder: ros2_io.Decoder) -> tuple[FloatArray, FloatArray, Int64Array, str]:
+    """(positions, orientations (x, y, z, w), header stamps, first frame) of ROS 2 pose messages."""
     positions = np.empty((len(payloads), 3))
+    orientations = np.empty((len(payloads), 4))
     stamps = np.empty(len(payloads), dtype=np.int64)
     frames: set[str] = set()
     first_frame = ""
     for i, payload in enumerate(payloads):
         try:
-            message = decode(payload)
-        except cdr.CdrError as exc:
+            message = decoder.pose(payload, schema_name)
+        except ros2_io.Ros2Error as exc:
             raise LogError(f"{path}: message {i} on {topic} is not a valid {schema_name} ({exc})") from exc
         positions[i] = message.position
+        orientations[i] = message.orientation
         stamps[i] = message.stamp_ns
         if i == 0:
             first_frame = message.frame_id
@@ -746,7 +835,7 @@ def _decode_pose_cdr(path: Path, topic: str, schema_name: str,
     if len(frames) > 1:
         warnings.warn(f"{path}: {topic} poses are in several frames ({', '.join(sorted(frames))}); "
                       f"positions are used as given", RipcliWarning, stacklevel=3)
-    return positions, stamps, first_frame
+    return positions, orientations, stamps, first_frame
 
 
 @dataclass(frozen=True)
@@ -754,6 +843,7 @@ class _TransformEntry:
     time_ns: int
     name: str
     position: tuple[float, float, float]
+    rotation: tuple[float, float, float, float] = ros2_io.IDENTITY
 
 
 def _fiducial_name(parent: str, child: str, frame_id: str) -> str | None:
@@ -765,7 +855,8 @@ def _fiducial_name(parent: str, child: str, frame_id: str) -> str | None:
     return name or None
 
 
-def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool) -> list[_TransformEntry]:
+def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
+                tool_frame: str | None = None) -> list[_TransformEntry]:
     entries = []
     for channel in content.channels.values():
         schema_name = content.schema_name(channel)
@@ -775,52 +866,62 @@ def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool) 
         payloads, log_times = content.messages.get(channel.id, ([], []))
         for i, (payload, log_time) in enumerate(zip(payloads, log_times, strict=True)):
             try:
-                items = _decode_transforms(schema_name, payload)
-            except (ValueError, KeyError, TypeError, cdr.CdrError) as exc:
+                items = _decode_transforms(path, content, schema_name, payload)
+            except (ValueError, KeyError, TypeError) as exc:  # ros2_io.Ros2Error is a ValueError
                 raise LogError(f"{path}: message {i} on {channel.topic} is not a valid {schema_name} "
                                f"({_describe(exc)})") from exc
-            for stamp, parent, child, translation in items:
+            for stamp, parent, child, translation, rotation in items:
+                if tool_frame is not None and child.lstrip("/") == tool_frame.lstrip("/"):
+                    continue  # the tool itself, read as the pose
                 name = _fiducial_name(parent, child, frame_id)
                 if name is None:
                     continue
                 when = 0 if static else (stamp if use_stamps and stamp else log_time)
-                entries.append(_TransformEntry(when, name, translation))
+                entries.append(_TransformEntry(when, name, translation, rotation))
     return entries
 
 
-def _decode_transforms(schema_name: str, payload: bytes) -> list[tuple[int, str, str, tuple]]:
-    if schema_name == cdr.TF_MESSAGE:
-        return [(t.stamp_ns, t.parent_frame_id, t.child_frame_id, t.translation)
-                for t in cdr.decode_tf_message(payload)]
+def _decode_transforms(path: Path, content: _Content, schema_name: str,
+                       payload: bytes) -> list[tuple[int, str, str, tuple, tuple]]:
+    """(stamp ns, parent, child, translation, rotation x y z w) of each transform in a message."""
+    if schema_name == ros2_io.TF_MESSAGE:
+        return [(t.stamp_ns, t.frame_id, t.child_frame_id, t.position, t.orientation)
+                for t in content.decoder(path).transforms(payload)]
     document = json.loads(payload)
     out = []
     for item in _field(document, "transforms"):
         translation = tuple(_number_field(item, "translation", axis) for axis in "xyz")
+        rotation = tuple(_number_field(item, "rotation", axis) for axis in "xyzw") \
+            if isinstance(item, dict) and "rotation" in item else ros2_io.IDENTITY
         out.append((_stamp_field(item, "timestamp"), str(_field(item, "parent_frame_id")),
-                    str(_field(item, "child_frame_id")), translation))
+                    str(_field(item, "child_frame_id")), translation, rotation))
     return out
 
 
-def _fiducial_tracks(entries: list[_TransformEntry], start_ns: int, dedupe: bool) -> dict[str, tuple]:
-    """name -> (times_ns, positions (m, 3)); updates before the first sample collapse onto it."""
+def _fiducial_tracks(entries: list[_TransformEntry], start_ns: int,
+                     dedupe: bool) -> tuple[dict[str, tuple], dict[str, FloatArray]]:
+    """(name -> (times_ns, positions (m, 3)), name -> rotations (m, 4)); updates before the first
+    sample collapse onto it. A pose is one (position, rotation): a turn alone is an update too."""
     by_name: dict[str, list[_TransformEntry]] = {}
     for entry in sorted(entries, key=lambda e: e.time_ns):  # stable: file order breaks ties
         by_name.setdefault(entry.name, []).append(entry)
-    tracks = {}
+    tracks, rotations = {}, {}
     for name, items in by_name.items():
         times: list[int] = []
-        points: list[tuple[float, float, float]] = []
+        poses: list[tuple[tuple, tuple]] = []
         for entry in items:
             when = max(entry.time_ns, start_ns)
+            pose = (entry.position, entry.rotation)
             if times and times[-1] == when:
-                points[-1] = entry.position
-            elif not (dedupe and points and points[-1] == entry.position):
+                poses[-1] = pose
+            elif not (dedupe and poses and poses[-1] == pose):
                 times.append(when)
-                points.append(entry.position)
+                poses.append(pose)
         if times[0] > start_ns:  # a fiducial first seen later is taken to be there from the start
             times[0] = start_ns
-        tracks[name] = (np.array(times, dtype=np.int64), np.array(points, dtype=np.float64))
-    return tracks
+        tracks[name] = (np.array(times, dtype=np.int64), np.array([p for p, _ in poses], dtype=np.float64))
+        rotations[name] = np.array([q for _, q in poses], dtype=np.float64)
+    return tracks, rotations
 
 
 def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
@@ -832,10 +933,12 @@ def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
             raise LogError(f"{path}: no topic {topic}; found {found}")
         channel = matching[0]
         name = content.schema_name(channel)
-        if name not in POSE_SCHEMAS or POSE_SCHEMAS[name] != channel.message_encoding:
-            supported = ", ".join(f"{k} ({v})" for k, v in POSE_SCHEMAS.items())
+        if name in POSE_SCHEMAS and POSE_SCHEMAS[name] != channel.message_encoding:
+            raise LogError(f"{path}: {topic} is {name} in {channel.message_encoding or 'no'} encoding; "
+                           f"ripcli reads {name} as {POSE_SCHEMAS[name]} only{_reencode_hint(name)}")
+        if name not in POSE_SCHEMAS:
             raise LogError(f"{path}: {topic} carries unsupported message type {name or '(none)'} "
-                           f"({channel.message_encoding}); supported: {supported}")
+                           f"({channel.message_encoding}); supported: {_supported()}{_tf_hint(content)}")
         return channel
     candidates = [c for c in channels
                   if POSE_SCHEMAS.get(content.schema_name(c)) == c.message_encoding]
@@ -843,13 +946,78 @@ def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
     if len(candidates) == 1 or len(canonical) == 1:
         return (canonical or candidates)[0]
     if not candidates:
-        found = ", ".join(f"{c.topic} ({content.schema_name(c) or 'no schema'})"
+        found = ", ".join(f"{c.topic} ({content.schema_name(c) or 'no schema'}"
+                          f"{_encoding_note(content, c)})"
                           for c in sorted(channels, key=lambda c: c.topic)) or "no channels"
         raise LogError(f"{path}: no pose topic; found {found} (use --topic; supported types: "
-                       f"{', '.join(POSE_SCHEMAS)})")
+                       f"{_supported()}){_tf_hint(content)}")
     listed = ", ".join(f"{c.topic} ({content.schema_name(c)})"
                        for c in sorted(candidates, key=lambda c: c.topic))
     raise LogError(f"{path}: several pose topics: {listed} (choose one with --topic)")
+
+
+def _supported() -> str:
+    return ", ".join(f"{k} ({v})" for k, v in POSE_SCHEMAS.items())
+
+
+def _encoding_note(content: _Content, channel: Channel) -> str:
+    """", protobuf encoding - not read" for a pose type in an encoding ripcli does not decode."""
+    name = content.schema_name(channel)
+    if name in POSE_SCHEMAS and POSE_SCHEMAS[name] != channel.message_encoding:
+        return f", {channel.message_encoding or 'no'} encoding - read only as {POSE_SCHEMAS[name]}"
+    return ""
+
+
+def _reencode_hint(name: str) -> str:
+    return " (write the log with the Foxglove SDK's JSON encoding)" if name.startswith("foxglove.") else ""
+
+
+def _tf_hint(content: _Content) -> str:
+    """A hint for a bag whose tool pose is only on /tf."""
+    if any(c.topic in (TF_TOPIC, TF_STATIC_TOPIC) and content.schema_name(c) in TF_SCHEMAS
+           for c in content.channels.values()):
+        return "; for a tool pose on /tf, name its frame with --tool-frame"
+    return ""
+
+
+def _tool_frame_samples(path: Path, content: _Content, topic: str | None,
+                        tool_frame: str) -> tuple[str, str, FloatArray, FloatArray, Int64Array, Int64Array, str]:
+    """The pose as the /tf transforms of ``tool_frame``: (topic, schema, positions, rotations,
+    header stamps, log times, parent frame)."""
+    wanted = topic or TF_TOPIC
+    channels = [c for c in content.channels.values() if c.topic == wanted]
+    if not channels:
+        found = ", ".join(sorted({c.topic for c in content.channels.values()})) or "no channels"
+        raise LogError(f"{path}: no topic {wanted} for --tool-frame {tool_frame}; found {found}")
+    channel = channels[0]
+    schema_name = content.schema_name(channel)
+    if schema_name not in TF_SCHEMAS or TF_SCHEMAS[schema_name] != channel.message_encoding:
+        raise LogError(f"{path}: {wanted} carries {schema_name or '(no schema)'}, not a transform list "
+                       f"({', '.join(TF_SCHEMAS)}) - --tool-frame reads the tool pose from /tf")
+    payloads, log_list = content.messages.get(channel.id, ([], []))
+    rows, children = [], set()
+    for i, (payload, log_time) in enumerate(zip(payloads, log_list, strict=True)):
+        try:
+            items = _decode_transforms(path, content, schema_name, payload)
+        except (ValueError, KeyError, TypeError) as exc:
+            raise LogError(f"{path}: message {i} on {wanted} is not a valid {schema_name} "
+                           f"({_describe(exc)})") from exc
+        for stamp, parent, child, translation, rotation in items:
+            children.add(child)
+            if child.lstrip("/") == tool_frame.lstrip("/"):
+                rows.append((stamp, log_time, parent, translation, rotation))
+    if not rows:
+        listed = ", ".join(sorted(children)) or "none"
+        raise LogError(f"{path}: no transform of frame {tool_frame} on {wanted}; child frames: {listed}")
+    parents = sorted({r[2] for r in rows})
+    if len(parents) > 1:
+        raise LogError(f"{path}: frame {tool_frame} hangs under several parents on {wanted} "
+                       f"({', '.join(parents)}); positions would mix frames")
+    stamps = np.array([r[0] for r in rows], dtype=np.int64)
+    log_times = np.array([r[1] for r in rows], dtype=np.int64)
+    positions = np.array([r[3] for r in rows], dtype=np.float64)
+    rotations = np.array([r[4] for r in rows], dtype=np.float64)
+    return f"{wanted}:{tool_frame}", schema_name, positions, rotations, stamps, log_times, parents[0]
 
 
 def _choose_times(path: Path, topic: str, log_times: Int64Array, stamps: Int64Array | None,
@@ -884,57 +1052,69 @@ def _no_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a JSON number")
 
 
-def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool) -> PoseLog:
+def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool,
+          tool_frame: str | None = None) -> PoseLog:
     content = _load_content(path, salvage=salvage)
     if canonical and not any(c.topic == POSE_TOPIC for c in content.channels.values()):
         found = ", ".join(sorted({c.topic for c in content.channels.values()})) or "no channels"
         raise LogError(f"{path}: not a ripcli demonstration log - no {POSE_TOPIC} topic (found {found}); "
                        f"convert it with `ripcli record replay`")
-    channel = _pose_channel(path, content, POSE_TOPIC if canonical else topic)
-    schema_name = content.schema_name(channel)
-    if canonical and schema_name != POSE_IN_FRAME:
-        raise LogError(f"{path}: {POSE_TOPIC} is {schema_name}, not {POSE_IN_FRAME} - not a ripcli log "
-                       f"(convert it with `ripcli record replay`)")
-    payloads, log_list = content.messages.get(channel.id, ([], []))
-    if not payloads:
-        what = "truncated before any pose sample" if content.truncated else f"no messages on {channel.topic}"
-        raise LogError(f"{path}: {what} - nothing to read")
-    log_times = np.array(log_list, dtype=np.int64)
     use_stamps = not canonical
-    if POSE_SCHEMAS[schema_name] == "json":
-        positions, stamps, frame_id = _decode_pose_json(path, channel.topic, payloads, use_stamps)
+    orientations = None
+    if tool_frame is not None:
+        pose_topic, schema_name, positions, orientations, stamps, log_times, frame_id = _tool_frame_samples(
+            path, content, topic, tool_frame)
     else:
-        positions, stamps, frame_id = _decode_pose_cdr(path, channel.topic, schema_name, payloads)
-    times_ns, time_source = _choose_times(path, channel.topic, log_times, stamps, use_stamps)
+        channel = _pose_channel(path, content, POSE_TOPIC if canonical else topic)
+        pose_topic, schema_name = channel.topic, content.schema_name(channel)
+        if canonical and schema_name != POSE_IN_FRAME:
+            raise LogError(f"{path}: {POSE_TOPIC} is {schema_name}, not {POSE_IN_FRAME} - not a ripcli log "
+                           f"(convert it with `ripcli record replay`)")
+        payloads, log_list = content.messages.get(channel.id, ([], []))
+        if not payloads:
+            what = "truncated before any pose sample" if content.truncated else f"no messages on {pose_topic}"
+            raise LogError(f"{path}: {what} - nothing to read")
+        log_times = np.array(log_list, dtype=np.int64)
+        if POSE_SCHEMAS[schema_name] == "json":
+            positions, stamps, frame_id = _decode_pose_json(path, pose_topic, payloads, use_stamps)
+        else:
+            positions, orientations, stamps, frame_id = _decode_pose_cdr(
+                path, pose_topic, schema_name, payloads, content.decoder(path))
+    times_ns, time_source = _choose_times(path, pose_topic, log_times, stamps, use_stamps)
     order = np.argsort(times_ns, kind="stable")
     times_ns, positions = times_ns[order], positions[order]
+    orientations = orientations[order] if orientations is not None else None
     repeated = np.flatnonzero(np.diff(times_ns) == 0)
     if len(repeated):
-        raise LogError(f"{path}: two samples on {channel.topic} at {int(times_ns[repeated[0]])} ns "
+        raise LogError(f"{path}: two samples on {pose_topic} at {int(times_ns[repeated[0]])} ns "
                        f"({time_source}) - sample times must be distinct")
     if not np.all(np.isfinite(positions)):
-        raise LogError(f"{path}: non-finite position on {channel.topic}")
-    entries = _transforms(path, content, frame_id or WORLD_FRAME, use_stamps)
-    tracks = _fiducial_tracks(entries, int(times_ns[0]), dedupe=not canonical)
+        raise LogError(f"{path}: non-finite position on {pose_topic}")
+    entries = _transforms(path, content, frame_id or WORLD_FRAME, use_stamps, tool_frame)
+    tracks, rotations = _fiducial_tracks(entries, int(times_ns[0]), dedupe=not canonical)
     metadata = _decode_metadata(path, content.metadata.get(METADATA_NAME))
     if content.truncated:
         span = (times_ns[-1] - times_ns[0]) / NS_PER_S
-        warnings.warn(f"{path}: truncated MCAP; recovered {len(times_ns)} samples on {channel.topic} "
+        warnings.warn(f"{path}: truncated MCAP; recovered {len(times_ns)} samples on {pose_topic} "
                       f"spanning {span:.3f} s (the rest is lost)", RipcliWarning, stacklevel=3)
-    return PoseLog(times_ns=times_ns, positions=positions, fiducials=tracks, topic=channel.topic,
+    return PoseLog(times_ns=times_ns, positions=positions, fiducials=tracks, topic=pose_topic,
                    schema_name=schema_name, frame_id=frame_id, time_source=time_source, metadata=metadata,
-                   profile=content.profile, truncated=content.truncated)
+                   profile=content.profile, truncated=content.truncated, orientations=orientations,
+                   fiducial_rotations=rotations)
 
 
-def read_pose_log(path: str | os.PathLike[str], *, topic: str | None = None, salvage: bool = True) -> PoseLog:
+def read_pose_log(path: str | os.PathLike[str], *, topic: str | None = None, salvage: bool = True,
+                  tool_frame: str | None = None) -> PoseLog:
     """The pose trace and fiducials of a ROS 2 bag or Foxglove-style MCAP (LogError names the file).
 
-    The pose topic is ``topic`` or the one channel of a supported type (PoseInFrame, PoseStamped,
-    PointStamped); times are header stamps when every stamp is non-zero, else log times.
-    Fiducials are the /tf and /tf_static children of the pose frame ("object/" stripped).
-    A truncated file is salvaged up to its last complete chunk, with a RipcliWarning.
+    ``path`` is an MCAP file, a rosbag2 directory, a .db3 file, or one of those files zstd-compressed.
+    The pose topic is ``topic`` or the one channel of a supported type (POSE_SCHEMAS), or, with
+    ``tool_frame``, the /tf transforms (``topic`` or /tf) whose child is that frame; times are
+    header stamps when every stamp is non-zero, else log times. Fiducials are the /tf and
+    /tf_static children of the pose frame ("object/" stripped), their rotations kept beside them.
+    A truncated MCAP file is salvaged up to its last complete chunk, with a RipcliWarning.
     """
-    return _scan(Path(path), topic=topic, salvage=salvage, canonical=False)
+    return _scan(Path(path), topic=topic, salvage=salvage, canonical=False, tool_frame=tool_frame)
 
 
 def _n_dims(path: Path, metadata: Mapping[str, Any]) -> int:

@@ -18,13 +18,13 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ripcli import __version__, csv_io, mcap_io, scene
+from ripcli import __version__, csv_io, mcap_io, ros2_io, scene
 from ripcli.demonstration import Demonstration, FiducialTrack, FloatArray
 from ripcli.errors import InputError, LogError, RipcliWarning, SceneError
 from ripcli.fsio import read_errors
@@ -53,32 +53,48 @@ class Trace:
     fiducials: Mapping[str, tuple[np.ndarray, FloatArray]]
     kind: str
     details: Mapping[str, Any]
+    fiducial_rotations: Mapping[str, FloatArray] = field(default_factory=dict)  # name -> (m, 4) x, y, z, w
+
+
+BINARY_MAGICS = (mcap_io.MCAP_MAGIC, mcap_io.SQLITE_MAGIC, ros2_io.ZSTD_MAGIC)
 
 
 def trace_kind(path: Path) -> str:
-    """"mcap" when the file starts with the MCAP magic, else "csv" (by content, then by extension)."""
-    with read_errors(path, InputError, expected="a trace"), path.open("rb") as handle:
-        head = handle.read(len(mcap_io.MCAP_MAGIC))
-    if head == mcap_io.MCAP_MAGIC:
-        return "mcap"
+    """"log" for an MCAP, a rosbag2 directory, a .db3 or a zstd-compressed storage file (by
+    content), else "csv"; a .mcap/.db3/.bag name on other content is refused."""
+    if ros2_io.is_bag_directory(path):
+        return "log"
+    with read_errors(path, InputError, expected="a trace (a rosbag2 bag directory holds metadata.yaml)"), \
+            path.open("rb") as handle:
+        head = handle.read(len(mcap_io.MCAP_MAGIC) + len(mcap_io.SQLITE_MAGIC))
+    if any(head.startswith(magic) for magic in BINARY_MAGICS):
+        return "log"
     suffix = path.suffix.lower()
     if suffix == ".mcap":
-        raise LogError(f"{path}: not an MCAP file (starts with {head!r}, not the MCAP magic)")
-    if suffix in (".db3", ".bag"):
-        raise LogError(f"{path}: {suffix} bags are not supported - convert to MCAP first "
-                       f"(ros2 bag convert, or record with --storage mcap)")
+        raise LogError(f"{path}: not an MCAP file (starts with {head[:8]!r}, not the MCAP magic)")
+    if suffix == ".db3":
+        raise LogError(f"{path}: not a sqlite3 bag (starts with {head[:8]!r}, not the SQLite header)")
+    if suffix == ".bag":
+        raise LogError(f"{path}: ROS 1 bags are not supported - convert to a ROS 2 bag first "
+                       f"(rosbags-convert)")
     return "csv"
 
 
-def read_trace(path: str | os.PathLike[str], *, topic: str | None = None) -> Trace:
-    """The trace in ``path`` (CSV or MCAP), in its own units."""
+def read_trace(path: str | os.PathLike[str], *, topic: str | None = None, tool_frame: str | None = None,
+               text: str | None = None) -> Trace:
+    """The trace in ``path`` (CSV, MCAP or ROS 2 bag), in its own units; ``text``: CSV already read
+    (from stdin, ``path`` then only names it)."""
     path = Path(path)
-    if trace_kind(path) == "csv":
-        if topic is not None:
-            raise InputError(f"{path}: --topic applies to MCAP logs, not to a CSV trace")
-        times_ns, positions, _ = csv_io.read_trace_csv(path)
-        return Trace(times_ns, positions, {}, "csv", {"input": path.name, "input_format": "csv"})
-    log = mcap_io.read_pose_log(path, topic=topic, salvage=True)
+    if text is not None or trace_kind(path) == "csv":
+        if topic is not None or tool_frame is not None:
+            option = "--topic" if topic is not None else "--tool-frame"
+            raise InputError(f"{path}: {option} applies to MCAP logs and bags, not to a CSV trace")
+        trace = csv_io.read_csv_trace(path, text=text)
+        details: dict[str, Any] = {"input": path.name, "input_format": "csv"}
+        if trace.origin_ns:
+            details["clock_origin_ns"] = trace.origin_ns
+        return Trace(trace.times_ns, trace.positions, {}, "csv", details)
+    log = mcap_io.read_pose_log(path, topic=topic, salvage=True, tool_frame=tool_frame)
     n_dims = log.metadata.get("n_dims", 3) if log.metadata else 3
     if n_dims not in (2, 3):
         raise LogError(f"{path}: metadata n_dims = {n_dims!r}; must be 2 or 3")
@@ -90,7 +106,8 @@ def read_trace(path: str | os.PathLike[str], *, topic: str | None = None) -> Tra
     if log.truncated:
         details["salvaged"] = True
     fiducials = {name: (times, points[:, :n_dims]) for name, (times, points) in log.fiducials.items()}
-    return Trace(log.times_ns, log.positions[:, :n_dims], fiducials, kind, details)
+    return Trace(log.times_ns, log.positions[:, :n_dims], fiducials, kind, details,
+                 fiducial_rotations=log.fiducial_rotations)
 
 
 def resolve_units(trace: Trace, units: str | None, source: Path) -> str:
@@ -155,17 +172,27 @@ def _tracks(trace: Trace, divisor: float, start_ns: int, file_fiducials: Mapping
 
 
 def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathLike[str] | None = None,
-           topic: str | None = None, units: str | None = None, rate: float | None = None) -> Demonstration:
-    """One trace file -> one Demonstration in metres (see the module docstring for every rule)."""
+           topic: str | None = None, units: str | None = None, rate: float | None = None,
+           tool_frame: str | None = None, text: str | None = None,
+           fiducials_text: str | None = None) -> Demonstration:
+    """One trace file -> one Demonstration in metres (see the module docstring for every rule).
+
+    ``text`` is a CSV trace already read (stdin; no sidecar is looked for), ``fiducials_text`` the
+    fiducial file's content (stdin), named by ``fiducials_path``.
+    """
     trace_path = Path(trace_path)
-    trace = read_trace(trace_path, topic=topic)
+    trace = read_trace(trace_path, topic=topic, tool_frame=tool_frame, text=text)
     unit = resolve_units(trace, units, trace_path)
     divisor = UNITS[unit]
     times_ns, positions = trace.times_ns, trace.positions / divisor if divisor != 1.0 else trace.positions
     if rate is not None:
         times_ns, positions = resample_uniform(times_ns, positions, rate)
-    fid_path = fiducial_source(trace_path, fiducials_path)
-    file_fiducials = scene.read_fiducials(fid_path) if fid_path is not None else {}
+    fid_path = fiducial_source(trace_path, fiducials_path) if text is None or fiducials_path else None
+    if fiducials_text is not None:
+        fid_path = Path(fiducials_path or "-")
+        file_fiducials = scene.parse_fiducials(fid_path, fiducials_text)
+    else:
+        file_fiducials = scene.read_fiducials(fid_path) if fid_path is not None else {}
     n_dims = positions.shape[1]
     for name, position in file_fiducials.items():
         if len(position) != n_dims:

@@ -32,38 +32,14 @@ import numpy as np
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import RipcliWarning, SceneError
-from ripcli.fsio import read_bounded
+from ripcli.obstacles import Box, Obstacle, Sphere  # the shapes reproduction uses; one definition
+from ripcli.fsio import read_bounded, read_errors
 
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: far above any real scene, small enough to refuse junk quickly
 MAX_COORDINATE = 1e6       # m: no workspace is larger; near 1e300 reproduction's arithmetic overflows
 _KNOWN_KEYS = ("fiducials", "obstacles")
 
 
-@dataclass(frozen=True, eq=False)
-class Sphere:
-    """A spherical obstacle. centre : ndarray (d,) m; radius : float m (>= 0)."""
-
-    centre: FloatArray
-    radius: float  # m
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "centre", frozen_array(self.centre, ndim=1, name="centre"))
-        object.__setattr__(self, "radius", float(self.radius))
-
-
-@dataclass(frozen=True, eq=False)
-class Box:
-    """An axis-aligned box obstacle. min, max : ndarray (d,) m, min <= max componentwise."""
-
-    min: FloatArray
-    max: FloatArray
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "min", frozen_array(self.min, ndim=1, name="min"))
-        object.__setattr__(self, "max", frozen_array(self.max, ndim=1, name="max"))
-
-
-Obstacle = Sphere | Box
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,16 +135,16 @@ def _obstacle(item: Any, index: int, source: str, n_dims: int) -> Obstacle:
         radius = _finite(radius, source, f"{key}.radius")
         if radius < 0:
             raise SceneError(f"{_where(source, key)}.radius must be >= 0, got {radius}")
-        points, obstacle = [centre], Sphere(centre, radius)
+        points = [centre]
     else:
         low, high = _point(body["min"], source, f"{key}.min"), _point(body["max"], source, f"{key}.max")
         if len(low) == len(high) and np.any(low > high):
             raise SceneError(f"{_where(source, key)}: min {low.tolist()} exceeds max {high.tolist()} "
                              f"in some coordinate")
-        points, obstacle = [low, high], Box(low, high)
+        points = [low, high]
     if any(len(p) != n_dims for p in points):
         raise SceneError(f"{_where(source, key)} is not {n_dims}-D like the fiducials")
-    return obstacle
+    return Sphere(centre, radius, name=key) if kind == "sphere" else Box(low, high, name=key)
 
 
 def parse_scene(document: Any, *, source: str = "scene") -> Scene:
@@ -193,19 +169,24 @@ def parse_scene(document: Any, *, source: str = "scene") -> Scene:
 
 def _load_json(path: str | os.PathLike[str]) -> Any:
     path = Path(path)
-    try:
+    with read_errors(path, SceneError, expected="a scene file"):
         data = read_bounded(path, MAX_SCENE_BYTES)
         if data is None:
             size = path.stat().st_size
             shown = f"{size} bytes" if size > MAX_SCENE_BYTES else f"more than {MAX_SCENE_BYTES} bytes"
             raise SceneError(f"{path}: {shown} is over the {MAX_SCENE_BYTES}-byte limit for a "
                              f"scene file (is this the right file?)")
+    try:
         text = data.decode("utf-8")
-    except FileNotFoundError as exc:
-        raise SceneError(f"{path}: no such file") from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = (exc.strerror or str(exc)) if isinstance(exc, OSError) else "not UTF-8 text"
-        raise SceneError(f"{path}: cannot read ({reason})") from exc
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{path}: cannot read (not UTF-8 text)") from exc
+    return _decode_json(text, path)
+
+
+def _decode_json(text: str, path: str | os.PathLike[str]) -> Any:
+    if len(text) > MAX_SCENE_BYTES:
+        raise SceneError(f"{path}: more than {MAX_SCENE_BYTES} bytes is over the {MAX_SCENE_BYTES}-byte "
+                         f"limit for a scene file (is this the right file?)")
     try:
         return json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as exc:
@@ -250,6 +231,16 @@ def read_scene(path: str | os.PathLike[str]) -> Scene:
 def read_fiducials(path: str | os.PathLike[str]) -> dict[str, FloatArray]:
     """Read a fiducial file: name -> ndarray (d,) m. Obstacles, if present, are ignored."""
     return dict(read_scene(path).fiducials)
+
+
+def parse_scene_text(text: str, source: str = "-") -> Scene:
+    """A scene file's content already read (stdin), checked like ``read_scene``; ``source`` names it."""
+    return check_limits(parse_scene(_decode_json(text, source), source=source), source=source)
+
+
+def parse_fiducials(source: str | os.PathLike[str], text: str) -> dict[str, FloatArray]:
+    """A fiducial file's content already read (stdin): name -> ndarray (d,) m."""
+    return dict(parse_scene_text(text, str(source)).fiducials)
 
 
 def scene_to_json(scene: Scene) -> str:

@@ -183,7 +183,7 @@ case("replay/csv header without t", csv_case("time,x,y\n0,0,0\n1,1,1\n", r"heade
 case("replay/csv empty", csv_case("", "empty file"))
 case("replay/csv not UTF-8", csv_case(b"t,x,y\n\xff\xfe\x00\x81,1,2\n", "not UTF-8"))
 case("replay/csv short row", csv_case("t,x,y,z\n0,0,0,0\n1,1,1\n", "row has 3 cells, the header needs 4"))
-case("replay/csv negative time", csv_case("t,x,y\n-1,0,0\n0,1,1\n", "outside 0 .. 9.2e9 s"))
+case("replay/csv time out of range", csv_case("t,x,y\n-1e10,0,0\n0,1,1\n", "outside -9.2e9 .. 9.2e9 s"))
 # a million-digit integer would take half a minute per cell to expand: refused by the exponent
 case("replay/csv huge exponent", csv_case("t,x,y\n0,0,0\n1e999990,1,1\n", "t = 1e999990 s is outside"))
 # a cell of 10^5 digits and a letter: the number pattern once backtracked quadratically (minutes)

@@ -9,8 +9,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ripcli.csv_io import parse_seconds_ns, read_trace_csv
-from ripcli.errors import TraceError
+import csv
+import io
+
+from ripcli.csv_io import parse_seconds_ns, read_csv_trace, read_trace_csv
+from ripcli.errors import RipcliWarning, TraceError
 
 
 def write(tmp_path: Path, text: str, name: str = "trace.csv") -> Path:
@@ -81,7 +84,9 @@ def test_positions_are_bit_exact(tmp_path_factory: pytest.TempPathFactory, value
     ("t,x,y\n0,1,2\n1,2\n", ":3: row has 2 cells, the header needs 3"),
     ("t,x,y\n1,1,2\n1.0,2,2\n", ":3: timestamp 1.0 repeats"),
     ("t,x,y\n1,1,2\n2,2,2\n1.5,2,2\n", ":4: timestamp 1.5 goes backwards"),
-    ("t,x,y\n-1,1,2\n1,2,2\n", ":2: t = -1 s is outside"),
+    ("t,x,y\n-1e10,1,2\n1,2,2\n", ":2: t = -1e10 s is outside"),
+    ("t,x,y\n-9e9,1,2\n9e9,2,2\n", ":3: t = 9e9 s is more than 9.2e9 s after the first sample"),
+    ('t,x,y\n0,1,2\n"1,2\n', ":3: not a CSV row"),
     ("t,x,y\n1e10,1,2\n2e10,2,2\n", ":2: t = 1e10 s is outside"),
 ])
 def test_errors_name_file_and_line(tmp_path: Path, text: str, message: str) -> None:
@@ -100,3 +105,32 @@ def test_unreadable_files(tmp_path: Path) -> None:
     binary.write_bytes(b"\xff\xfe\x00junk")
     with pytest.raises(TraceError, match="not UTF-8"):
         read_trace_csv(binary)
+
+
+def test_negative_times_shift_the_clock_origin_with_a_warning(tmp_path: Path) -> None:
+    path = write(tmp_path, "t,x,y\n-1.5,0,0\n-0.000000001,1,1\n2,2,2\n")
+    with pytest.warns(RipcliWarning, match=r"t starts at -1.5 s, before 0; the clock origin is moved"):
+        trace = read_csv_trace(path)
+    assert trace.origin_ns == -1_500_000_000
+    assert trace.times_ns.tolist() == [0, 1_499_999_999, 3_500_000_000]  # exact: Decimal, then integers
+
+
+def test_relative_times_from_zero_need_no_shift(tmp_path: Path) -> None:
+    trace = read_csv_trace(write(tmp_path, "t,x,y\n0,0,0\n0.5,1,1\n"))
+    assert trace.origin_ns == 0 and trace.times_ns.tolist() == [0, 500_000_000]
+
+
+@pytest.mark.parametrize("quoting", [csv.QUOTE_ALL, csv.QUOTE_NONNUMERIC, csv.QUOTE_MINIMAL])
+@pytest.mark.parametrize("delimiter", [",", ";", "\t"])
+def test_stdlib_csv_dialects_quoting_and_delimiters(tmp_path: Path, quoting: int, delimiter: str) -> None:
+    """Files written by the csv module itself, in any quoting and delimiter, read back exactly."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, quoting=quoting, delimiter=delimiter)
+    writer.writerow(["t", "x", "y", "note, with comma"])
+    rows = [("1700000000.123456789", 0.1, -2.5e-7, 'say "hi"'), ("1700000000.2", 1 / 3, 2.0, "")]
+    for t, x, y, note in rows:
+        writer.writerow([t, repr(x), repr(y), note])
+    path = write(tmp_path, buffer.getvalue())
+    trace = read_csv_trace(path)
+    assert trace.times_ns.tolist() == [1_700_000_000_123_456_789, 1_700_000_000_200_000_000]
+    assert trace.positions.tolist() == [[0.1, -2.5e-7], [1 / 3, 2.0]]

@@ -16,10 +16,10 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from ripcli import __version__, cdr, mcap_io
+from ripcli import __version__, mcap_io
 from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import LogError, RipcliWarning
-from tests.make_fixtures import write_ros2_bag
+from tests.make_fixtures import POINT_STAMPED, POSE_STAMPED, write_ros2_bag
 
 START_NS = 1_700_000_000_123_456_789
 
@@ -307,9 +307,7 @@ def bag(tmp_path: Path, name: str = "bag.mcap", **options: object) -> Path:
     options.setdefault("topic", "/phantom/pose")
     options.setdefault("times_ns", [10**9 + 10**7 * k for k in range(30)])
     options.setdefault("positions", np.arange(90, dtype=np.float64).reshape(30, 3) / 7.0)
-    with path.open("wb") as handle:
-        write_ros2_bag(handle, **options)
-    return path
+    return write_ros2_bag(path, **options)
 
 
 def test_ros2_bag_pose_stamped_found_by_type(tmp_path: Path) -> None:
@@ -319,7 +317,7 @@ def test_ros2_bag_pose_stamped_found_by_type(tmp_path: Path) -> None:
                tf=[(10**9 + 10**8, "object/box", (4.0, 5.0, 6.0)),
                    (10**9 + 2 * 10**8, "object/box", (7.0, 8.0, 9.0))])
     log = mcap_io.read_pose_log(path)
-    assert log.topic == "/phantom/pose" and log.schema_name == cdr.POSE_STAMPED and log.profile == "ros2"
+    assert log.topic == "/phantom/pose" and log.schema_name == POSE_STAMPED and log.profile == "ros2"
     assert log.time_source == "header.stamp" and log.times_ns.tolist() == stamps
     assert log.positions.tobytes() == positions.tobytes() and log.frame_id == "world"
     assert log.fiducials["cup"][1].tolist() == [[1.0, 2.0, 3.0]]
@@ -340,9 +338,9 @@ def test_zero_stamps_use_log_time_and_mixed_stamps_warn(tmp_path: Path) -> None:
 
 
 def test_point_stamped_big_endian(tmp_path: Path) -> None:
-    path = bag(tmp_path, topic="/omni1_pose", message_type=cdr.POINT_STAMPED, little_endian=False)
+    path = bag(tmp_path, topic="/omni1_pose", message_type=POINT_STAMPED, little_endian=False)
     log = mcap_io.read_pose_log(path)
-    assert log.schema_name == cdr.POINT_STAMPED and log.positions[3].tolist() == [9 / 7, 10 / 7, 11 / 7]
+    assert log.schema_name == POINT_STAMPED and log.positions[3].tolist() == [9 / 7, 10 / 7, 11 / 7]
 
 
 def test_tf_children_of_other_frames_are_not_fiducials(tmp_path: Path) -> None:
@@ -385,10 +383,13 @@ def test_corrupt_cdr_payload_names_the_message(tmp_path: Path) -> None:
     buffer = io.BytesIO()
     writer = Writer(buffer)
     writer.start(profile="ros2", library="test")
-    definition = cdr.MESSAGE_DEFINITIONS[cdr.POSE_STAMPED].encode()
-    schema = writer.register_schema(cdr.POSE_STAMPED, "ros2msg", definition)
+    source = bag(tmp_path, "good.mcap", times_ns=[10**9], positions=np.array([[1.0, 2.0, 3.0]]))
+    with source.open("rb") as handle:
+        reader = make_reader(handle)
+        (ros_schema,) = [s for s in reader.get_summary().schemas.values() if s.name == POSE_STAMPED]
+        good = next(m.data for _, _, m in reader.iter_messages())
+    schema = writer.register_schema(POSE_STAMPED, "ros2msg", ros_schema.data)
     channel = writer.register_channel("/phantom/pose", "cdr", schema)
-    good = cdr.encode_pose_stamped(10**9, "world", (1.0, 2.0, 3.0))
     writer.add_message(channel, 10**9, good, 10**9, 0)
     writer.add_message(channel, 2 * 10**9, good[:30], 2 * 10**9, 1)
     writer.finish()
@@ -472,12 +473,23 @@ def test_fast_decoder_declines_ambiguous_layouts() -> None:
 def test_chunk_walker_yields_what_the_mcap_library_yields(tmp_path: Path,
                                                           compression: CompressionType) -> None:
     """ripcli walks chunks itself for speed; it must see exactly the library's messages, in file order."""
-    path = tmp_path / "many.mcap"
     positions = np.random.default_rng(3).normal(size=(3000, 3))
-    with path.open("wb") as handle:
-        write_ros2_bag(handle, topic="/phantom/pose", times_ns=[10**9 + 10**6 * k for k in range(3000)],
-                       positions=positions, tf_static={"object/cup": (1.0, 2.0, 3.0)},
-                       compression=compression, chunk_size=64 * 1024)
+    source = write_ros2_bag(tmp_path / "rosbags.mcap", topic="/phantom/pose",
+                            times_ns=[10**9 + 10**6 * k for k in range(3000)],
+                            positions=positions, tf_static={"object/cup": (1.0, 2.0, 3.0)})
+    path = tmp_path / "many.mcap"
+    with source.open("rb") as handle, path.open("wb") as out:  # re-chunked: rosbags writes zstd only
+        reader = make_reader(handle)
+        writer = Writer(out, compression=compression, chunk_size=64 * 1024)
+        writer.start(profile="ros2", library="test")
+        summary = reader.get_summary()
+        schema_ids = {i: writer.register_schema(s.name, s.encoding, s.data) for i, s in summary.schemas.items()}
+        channel_ids = {i: writer.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id])
+                       for i, c in summary.channels.items()}
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time,
+                               message.sequence)
+        writer.finish()
     content = mcap_io._load_content(path, salvage=False)
     with path.open("rb") as handle:
         reader = make_reader(handle, validate_crcs=True)

@@ -125,9 +125,8 @@ def test_rate_resamples_linearly(tmp_path: Path, trace: tuple) -> None:
 def test_replay_ros2_bag_in_mm(tmp_path: Path) -> None:
     times_ns, positions = trace_samples(n=40)
     bag = tmp_path / "touch.mcap"
-    with bag.open("wb") as handle:
-        write_ros2_bag(handle, topic="/Geomagic/pose", times_ns=times_ns, positions=positions * 1000,
-                       tf_static={"object/cup": (120.0, 40.0, 0.0), "object/paper": (-50.0, 10.0, 0.0)})
+    write_ros2_bag(bag, topic="/Geomagic/pose", times_ns=times_ns, positions=positions * 1000,
+                   tf_static={"object/cup": (120.0, 40.0, 0.0), "object/paper": (-50.0, 10.0, 0.0)})
     out = tmp_path / "canonical.mcap"
     result = run("record", "replay", bag, "-o", out)
     assert result.exit_code == 0, result.output
@@ -185,14 +184,13 @@ def bad_inputs(tmp_path: Path) -> dict[str, tuple[list, str]]:
     cases["missing"] = ([tmp_path / "nope.csv"], "nope.csv: no such file")
     cases["directory"] = ([tmp_path], "is a directory")
     cases["not mcap"] = ([file("junk.mcap", b"hello world, not a log")], "junk.mcap: not an MCAP file")
-    cases["db3"] = ([file("old.db3", b"SQLite format 3\x00")], "old.db3: .db3 bags are not supported")
+    cases["db3"] = ([file("old.db3", b"SQLite format 3\x00")], "old.db3: not a readable rosbag2 bag")
     log = tmp_path / "whole.mcap"
     mcap_io.write_demonstration(log, recording.replay(csv))
     cases["truncated to nothing"] = ([file("cut.mcap", log.read_bytes()[:200])], "cut.mcap: truncated MCAP")
     bag = tmp_path / "two.mcap"
-    with bag.open("wb") as handle:
-        write_ros2_bag(handle, topic="/phantom/pose", times_ns=[1, 2, 3], positions=np.zeros((3, 3)),
-                       extra_pose_topics=["/omni1_pose"], tf_static={"object/cup": (0.0, 0.0, 0.0)})
+    write_ros2_bag(bag, topic="/phantom/pose", times_ns=[1, 2, 3], positions=np.zeros((3, 3)),
+                   extra_pose_topics=["/omni1_pose"], tf_static={"object/cup": (0.0, 0.0, 0.0)})
     cases["ambiguous topic"] = ([bag], "two.mcap: several pose topics: /omni1_pose")
     cases["unsupported type"] = ([bag, "--topic", "/tf_static"],
                                  "unsupported message type tf2_msgs/msg/TFMessage")

@@ -1,0 +1,232 @@
+"""ROS 2 messages and bags through ``rosbags``, the pure-Python rosbag2 reader (extra ``ripcli[ros2]``).
+
+Boundary helper: no ripcli types, plain values out. Two jobs:
+
+- ``read_bag``: the connections and messages of a rosbag2 recording that ``mcap_io`` does not read
+  itself: a bag directory (``metadata.yaml`` + storage files, sqlite3 or mcap, file- or
+  message-compressed, split into several files), or a bare ``.db3`` storage file;
+- ``Decoder``: CDR payloads -> stamp, frame and pose, with the type store built from the message
+  definitions the bag carries (ros2msg or ros2idl), or, for a bag without them, the store of the
+  bag's ROS 2 distribution (``ros_distro`` in metadata.yaml; else the latest). Message-compressed
+  payloads (zstd frames) are decompressed first, so a storage file taken out of such a bag reads too.
+
+The pose message types: geometry_msgs PoseStamped, PoseWithCovarianceStamped, PointStamped,
+TransformStamped, nav_msgs Odometry; tf2_msgs TFMessage on /tf and /tf_static.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+NS_PER_S = 1_000_000_000
+INSTALL = "pip install 'ripcli[ros2]'"
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"  # never a CDR encapsulation header (those start 00 0x)
+MAX_MESSAGE_BYTES = 64 * 1024**2  # one decompressed message: a pose is ~100 bytes
+
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POSE_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
+ODOMETRY = "nav_msgs/msg/Odometry"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+
+IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+def _vector(v: Any) -> tuple[float, float, float]:
+    return (float(v.x), float(v.y), float(v.z))
+
+
+def _quaternion(q: Any) -> tuple[float, float, float, float]:
+    return (float(q.x), float(q.y), float(q.z), float(q.w))
+
+
+# type -> message -> (position, orientation x, y, z, w); a point has no orientation
+POSE_TYPES: Mapping[str, Callable[[Any], tuple[tuple, tuple]]] = {
+    POSE_STAMPED: lambda m: (_vector(m.pose.position), _quaternion(m.pose.orientation)),
+    POSE_WITH_COVARIANCE_STAMPED: lambda m: (_vector(m.pose.pose.position), _quaternion(m.pose.pose.orientation)),
+    POINT_STAMPED: lambda m: (_vector(m.point), IDENTITY),
+    TRANSFORM_STAMPED: lambda m: (_vector(m.transform.translation), _quaternion(m.transform.rotation)),
+    ODOMETRY: lambda m: (_vector(m.pose.pose.position), _quaternion(m.pose.pose.orientation)),
+}
+
+
+class Ros2Error(ValueError):
+    """A payload or a bag rosbags cannot read (the caller names the file)."""
+
+
+class MissingRosbags(ImportError):
+    """rosbags is not installed; the message names the install command."""
+
+
+def _rosbags() -> Any:
+    try:
+        import rosbags.rosbag2
+        import rosbags.typesys
+    except ImportError as exc:
+        raise MissingRosbags(f"reading ROS 2 bags needs the rosbags library: {INSTALL}") from exc
+    return rosbags
+
+
+@dataclass(frozen=True)
+class Stamped:
+    """One pose message: header stamp (ns), frame, position and orientation in source units."""
+
+    stamp_ns: int
+    frame_id: str
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    child_frame_id: str = ""
+
+
+def _stamp_ns(header: Any) -> int:
+    sec, nanosec = int(header.stamp.sec), int(header.stamp.nanosec)
+    if not 0 <= nanosec < NS_PER_S:
+        raise Ros2Error(f"header stamp nanosec {nanosec} is not below 1e9")
+    return sec * NS_PER_S + nanosec
+
+
+def store_name(distro: str | None) -> str:
+    """The rosbags type store of a ROS 2 distribution ("humble" -> ROS2_HUMBLE; unknown -> LATEST)."""
+    stores = _rosbags().typesys.Stores
+    name = f"ROS2_{(distro or '').strip().upper()}"
+    return name if name in stores.__members__ else "LATEST"
+
+
+class Decoder:
+    """CDR payloads -> values, with the types of the bag's own definitions (else the distro's store)."""
+
+    def __init__(self, definitions: Iterable[tuple[str, str, str]], distro: str | None = None) -> None:
+        """``definitions``: (message type, format "ros2msg"/"ros2idl", text) as the bag carries them."""
+        typesys = _rosbags().typesys
+        types: dict[str, Any] = {}
+        for msgtype, encoding, text in definitions:
+            if not text.strip():
+                continue
+            try:
+                if encoding == "ros2idl":
+                    types.update(typesys.get_types_from_idl(text))
+                else:
+                    types.update(typesys.get_types_from_msg(text, msgtype))
+            except Exception as exc:  # noqa: BLE001 - whatever a malformed definition provokes
+                raise Ros2Error(f"the message definition of {msgtype} does not parse ({_line(exc)})") from exc
+        self.distro = distro
+        self.typestore = typesys.get_typestore(getattr(typesys.Stores, store_name(distro)))
+        try:
+            self.typestore.register(types)
+        except Exception as exc:  # noqa: BLE001 - a definition that contradicts the store
+            raise Ros2Error(f"the bag's message definitions do not register ({_line(exc)})") from exc
+
+    def knows(self, msgtype: str) -> bool:
+        return msgtype in self.typestore.fielddefs
+
+    def message(self, payload: bytes | memoryview, msgtype: str) -> Any:
+        data = bytes(payload)
+        if data[:4] == ZSTD_MAGIC:  # a message-compressed bag's storage file read on its own
+            data = _unzstd(data)
+        try:
+            return self.typestore.deserialize_cdr(data, msgtype)
+        except Exception as exc:  # noqa: BLE001 - rosbags raises assorted errors on bad bytes
+            raise Ros2Error(_line(exc)) from exc
+
+    def pose(self, payload: bytes | memoryview, msgtype: str) -> Stamped:
+        message = self.message(payload, msgtype)
+        try:
+            position, orientation = POSE_TYPES[msgtype](message)
+            child = str(getattr(message, "child_frame_id", ""))
+            return Stamped(_stamp_ns(message.header), str(message.header.frame_id), position, orientation, child)
+        except (AttributeError, TypeError) as exc:
+            raise Ros2Error(f"fields do not match {msgtype} ({_line(exc)})") from exc
+
+    def transforms(self, payload: bytes | memoryview) -> list[Stamped]:
+        """A TFMessage: each TransformStamped, child frame in ``child_frame_id``."""
+        message = self.message(payload, TF_MESSAGE)
+        try:
+            return [Stamped(_stamp_ns(t.header), str(t.header.frame_id), _vector(t.transform.translation),
+                            _quaternion(t.transform.rotation), str(t.child_frame_id))
+                    for t in message.transforms]
+        except (AttributeError, TypeError) as exc:
+            raise Ros2Error(f"fields do not match {TF_MESSAGE} ({_line(exc)})") from exc
+
+
+def _unzstd(data: bytes) -> bytes:
+    import zstandard  # the mcap package's dependency
+
+    try:
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=MAX_MESSAGE_BYTES)
+    except zstandard.ZstdError as exc:
+        raise Ros2Error(f"a zstd-compressed message does not decompress ({_line(exc)})") from exc
+
+
+def _line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0][:120]
+
+
+@dataclass(frozen=True)
+class BagTopic:
+    """One topic of a bag: type, its definition as stored, payloads and receive times (ns)."""
+
+    topic: str
+    msgtype: str
+    encoding: str  # "ros2msg", "ros2idl" or "" (no definition stored)
+    definition: str
+    payloads: list[bytes]
+    log_times: list[int]
+
+
+@dataclass(frozen=True)
+class Bag:
+    """What ``read_bag`` found: the topics (all of them; payloads only where wanted) and the distro."""
+
+    topics: list[BagTopic]
+    distro: str | None
+    storage: str        # "sqlite3" or "mcap"
+    compression: str    # "", "file" or "message"
+
+
+def read_bag(path: str | os.PathLike[str], wanted: Callable[[str, str], bool]) -> Bag:
+    """A rosbag2 directory or bare .db3 file, decompressed; payloads of the (topic, type)s ``wanted``.
+
+    Ros2Error (one line, no file name) for a bag rosbags refuses; OSErrors pass through.
+    """
+    rosbag2 = _rosbags().rosbag2
+    path = Path(path)
+    try:
+        with rosbag2.Reader(path) as reader:
+            meta = reader.storage.metadata if hasattr(reader, "storage") else reader.metadata
+            storage = "mcap" if any(str(p).endswith((".mcap", ".mcap.zstd")) for p in _storage_files(path)) \
+                else "sqlite3"
+            topics, by_id = [], {}
+            for connection in reader.connections:
+                msgdef = connection.msgdef
+                encoding = {"MSG": "ros2msg", "IDL": "ros2idl"}.get(getattr(msgdef.format, "name", ""), "")
+                topic = BagTopic(connection.topic, connection.msgtype, encoding, msgdef.data if encoding else "",
+                                 [], [])
+                topics.append(topic)
+                if wanted(connection.topic, connection.msgtype):
+                    by_id[connection.id] = topic
+            selected = [c for c in reader.connections if c.id in by_id]
+            if selected:
+                for connection, timestamp, data in reader.messages(connections=selected):
+                    bucket = by_id[connection.id]
+                    bucket.payloads.append(bytes(data))
+                    bucket.log_times.append(int(timestamp))
+            return Bag(topics, getattr(meta, "ros_distro", None) or None, storage,
+                       getattr(meta, "compression_mode", None) or "")
+    except (OSError, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - ReaderError, YAML, sqlite, zstd errors of a damaged bag
+        raise Ros2Error(_line(exc)) from exc
+
+
+def _storage_files(path: Path) -> list[Path]:
+    return sorted(path.iterdir()) if path.is_dir() else [path]
+
+
+def is_bag_directory(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.yaml").is_file()
