@@ -314,6 +314,13 @@ def demonstration_bytes(demo: Demonstration) -> bytes:
     return buffer.getvalue()
 
 
+# the pieces other writers of Foxglove-style logs build on (path_io's reproduced paths)
+object_schema, time_schema, array_schema, pose_schema = _object, _time, _array, _pose
+IDENTITY_JSON = _IDENTITY
+stamp_json, pose_payloads = _stamp, _pose_payloads
+frame_transforms_payload, scene_update_payload = _frame_transforms_payload, _scene_update_payload
+
+
 def write_demonstration(path: str | os.PathLike[str], demo: Demonstration) -> None:
     """Write ``demo`` to ``path`` as a canonical log, atomically (OutputError if it cannot)."""
     with atomic_output(path, "wb") as handle:

@@ -128,6 +128,11 @@ def save_model(path: str | os.PathLike[str], model: BehaviourModel) -> None:
     A model that load_model would refuse (no segments, a number over the limits) is a DataError
     and nothing is written: characterise never leaves a file that reproduce cannot use.
     """
+    write_text_atomic(path, checked_model_text(model, path))
+
+
+def checked_model_text(model: BehaviourModel, path: str | os.PathLike[str] = "-") -> str:
+    """The model file's text, once it is known to load back (DataError naming ``path`` if not)."""
     text = dumps_model(model)
     try:
         with warnings.catch_warnings():
@@ -136,7 +141,7 @@ def save_model(path: str | os.PathLike[str], model: BehaviourModel) -> None:
     except ModelFileError as exc:
         problem = str(exc).removeprefix(f"{path}: ")
         raise DataError(f"{path}: not written - the model would not load back ({problem})") from exc
-    write_text_atomic(path, text)
+    return text
 
 
 # ---------------------------------------------------------------------------------------------- load

@@ -127,9 +127,10 @@ def path_document(reproduction: Reproduction, model: BehaviourModel, rate: float
 # ---------------------------------------------------------------------------------------------- MCAP
 
 def _poses_in_frame_schema() -> dict:
-    return mcap_io._object(POSES_IN_FRAME, {"timestamp": mcap_io._time(), "frame_id": {"type": "string"},
-                                            "poses": mcap_io._array(mcap_io._pose())},
-                           "An array of timestamped poses for an object or reference frame in 3D space")
+    properties = {"timestamp": mcap_io.time_schema(), "frame_id": {"type": "string"},
+                  "poses": mcap_io.array_schema(mcap_io.pose_schema())}
+    return mcap_io.object_schema(POSES_IN_FRAME, properties,
+                                 "An array of timestamped poses for an object or reference frame in 3D space")
 
 
 def _ns(seconds: FloatArray) -> np.ndarray:
@@ -138,15 +139,15 @@ def _ns(seconds: FloatArray) -> np.ndarray:
 
 def _path_payload(positions: FloatArray) -> bytes:
     full = positions if positions.shape[1] == 3 else np.column_stack([positions, np.zeros(len(positions))])
-    poses = [f'{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":{mcap_io._IDENTITY}}}'
+    poses = [f'{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":{mcap_io.IDENTITY_JSON}}}'
              for x, y, z in full.tolist()]
-    return (f'{{"timestamp":{mcap_io._stamp(0)},"frame_id":"{mcap_io.WORLD_FRAME}","poses":['
+    return (f'{{"timestamp":{mcap_io.stamp_json(0)},"frame_id":"{mcap_io.WORLD_FRAME}","poses":['
             + ",".join(poses) + "]}").encode()
 
 
 def _obstacle_payload(obstacles: Sequence[Obstacle]) -> bytes:
     """The obstacles as translucent spheres and cubes in the world frame (ids ``obstacle/<i>``)."""
-    identity = json.loads(mcap_io._IDENTITY)
+    identity = json.loads(mcap_io.IDENTITY_JSON)
     colour = {"r": 0.84, "g": 0.15, "b": 0.16, "a": 0.35}
     entities = []
     for i, obstacle in enumerate(obstacles):
@@ -192,15 +193,15 @@ def mcap_bytes(reproduction: Reproduction, model: BehaviourModel, fiducials: Map
         channels[topic] = writer.register_channel(topic, "json", schema_id)
     names = sorted(fiducials)
     writer.add_message(channels[mcap_io.TF_TOPIC], 0,
-                       mcap_io._frame_transforms_payload(0, {name: fiducials[name] for name in names}), 0, 0)
-    writer.add_message(channels[mcap_io.SCENE_TOPIC], 0, mcap_io._scene_update_payload(0, names), 0, 0)
+                       mcap_io.frame_transforms_payload(0, {name: fiducials[name] for name in names}), 0, 0)
+    writer.add_message(channels[mcap_io.SCENE_TOPIC], 0, mcap_io.scene_update_payload(0, names), 0, 0)
     if obstacles:
         writer.add_message(channels[mcap_io.SCENE_TOPIC], 0, _obstacle_payload(obstacles), 0, 1)
     _, positions = reproduction.sample(rate)
     writer.add_message(channels[PATH_TOPIC], 0, _path_payload(positions), 0, 0)
     if run is not None:
         ns = _ns(run.times - run.times[0])
-        for sequence, (t, payload) in enumerate(zip(ns.tolist(), mcap_io._pose_payloads(ns, run.positions),
+        for sequence, (t, payload) in enumerate(zip(ns.tolist(), mcap_io.pose_payloads(ns, run.positions),
                                                     strict=True)):
             writer.add_message(channels[mcap_io.POSE_TOPIC], t, payload, t, sequence)
     writer.finish()
@@ -208,6 +209,19 @@ def mcap_bytes(reproduction: Reproduction, model: BehaviourModel, fiducials: Map
 
 
 # --------------------------------------------------------------------------------------------- write
+
+def path_text(kind: str, reproduction: Reproduction, model: BehaviourModel, *, rate: float,
+              run: StylusRun | None = None) -> str:
+    """The text of a ``.csv`` or ``.json`` path file (what ``write_path`` writes; stdout takes it too)."""
+    if not (rate > 0 and np.isfinite(rate)):
+        raise OutputError(f"sample rate must be positive, got {rate} Hz (use --rate).")
+    if kind == ".csv":
+        return csv_text(*reproduction.sample(rate))
+    if kind == ".json":
+        document = path_document(reproduction, model, rate, run=run)
+        return json.dumps(document, separators=(",", ":"), allow_nan=False) + "\n"
+    raise OutputError(f"{kind} is not a text format; use .csv or .json")
+
 
 def write_path(target: str | os.PathLike[str], reproduction: Reproduction, model: BehaviourModel, *,
                rate: float, fiducials: Mapping[str, FloatArray] | None = None, obstacles: Sequence[Any] = (),

@@ -3,14 +3,14 @@
 Boundary module (files, units, validation); the command ``ripcli record`` is a thin shell over
 ``replay`` and ``synthesise_set``.
 
-Replay reads one trace -- a CSV (``csv_io``), a ROS 2 bag in MCAP, or a Foxglove-style MCAP
-(``mcap_io.read_pose_log``) -- and makes one Demonstration: times and positions exactly as
-recorded (ns and float64) unless ``rate`` resamples them by linear interpolation onto a uniform
-grid; positions divided by 1000 when the trace is in mm; fiducials from the log's /tf, then from
-the fiducial file (``--fiducials``, or the sidecar ``<trace stem>.fiducials.json``), whose entries
-replace the log's of the same name. A trace without a ``start`` fiducial gets its first sample's
-position as ``start``. One trace makes one log: a bag holding several demonstrations must be cut
-first.
+Replay reads one trace -- a CSV (``csv_io``, from a file or stdin), a ROS 2 bag (directory, .mcap,
+.db3, compressed or not), or a Foxglove-style MCAP (``mcap_io.read_pose_log``) -- and makes one
+Demonstration: times and positions exactly as recorded (ns and float64) unless ``rate`` resamples
+them by linear interpolation onto a uniform grid; positions divided by 1000 when the trace is in
+mm; fiducials from the log's /tf, then from the fiducial file (``--fiducials``, or the sidecar
+``<trace stem>.fiducials.json``), whose entries replace the log's of the same name. A trace without
+a ``start`` fiducial gets its first sample's position as ``start``. One trace makes one log: a bag
+holding several demonstrations must be cut first.
 """
 
 from __future__ import annotations
@@ -154,9 +154,11 @@ def sidecar_fiducials(trace_path: Path) -> Path:
 
 def fiducial_source(trace_path: str | os.PathLike[str],
                     fiducials_path: str | os.PathLike[str] | None) -> Path | None:
-    """The fiducial file to use: the one given, else the sidecar if it exists, else None."""
+    """The fiducial file to use: the one given, else the sidecar if it exists, else None (stdin has none)."""
     if fiducials_path is not None:
         return Path(fiducials_path)
+    if str(trace_path) == "-":
+        return None
     sidecar = sidecar_fiducials(Path(trace_path))
     return sidecar if sidecar.is_file() else None
 
@@ -187,7 +189,7 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
     times_ns, positions = trace.times_ns, trace.positions / divisor if divisor != 1.0 else trace.positions
     if rate is not None:
         times_ns, positions = resample_uniform(times_ns, positions, rate)
-    fid_path = fiducial_source(trace_path, fiducials_path) if text is None or fiducials_path else None
+    fid_path = fiducial_source(trace_path, fiducials_path)
     if fiducials_text is not None:
         fid_path = Path(fiducials_path or "-")
         file_fiducials = scene.parse_fiducials(fid_path, fiducials_text)

@@ -32,8 +32,8 @@ import numpy as np
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import RipcliWarning, SceneError
-from ripcli.obstacles import Box, Obstacle, Sphere  # the shapes reproduction uses; one definition
 from ripcli.fsio import read_bounded, read_errors
+from ripcli.obstacles import Box, Obstacle, Sphere  # the shapes reproduction uses; one definition
 
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: far above any real scene, small enough to refuse junk quickly
 MAX_COORDINATE = 1e6       # m: no workspace is larger; near 1e300 reproduction's arithmetic overflows

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
+import csv
+import io
 from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-import csv
-import io
 
 from ripcli.csv_io import parse_seconds_ns, read_csv_trace, read_trace_csv
 from ripcli.errors import RipcliWarning, TraceError

@@ -10,19 +10,21 @@ import click
 import numpy as np
 
 from ripcli import mcap_io, pipeline, rips
-from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, fail, state
 from ripcli.cli.progress import progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
+from ripcli.cli.stdio import is_stdio, write_stdout
 from ripcli.fsio import check_output_path
-from ripcli.model_file import save_model
+from ripcli.model_file import checked_model_text, save_model
 
 
 @click.command(epilog=EXIT_CODES_HELP)
 @click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Model file to write (JSON, written atomically).")
+              help="Model file to write (JSON, written atomically); - writes it to stdout.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of every random choice.")
-@click.option("--name", default=None, help="Behaviour name stored in the model [default: output stem].")
+@click.option("--name", default=None,
+              help="Behaviour name stored in the model [default: output stem; 'behaviour' with -o -].")
 @click.option("--rip-threshold", default=rips.DEFAULT_THRESHOLD_FRACTION, show_default=True,
               type=click.FloatRange(min=0.0, min_open=True, max=1.0),
               help="RIP spread tolerance as a fraction of the workspace diagonal.")
@@ -36,7 +38,11 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
                  iterations: int, em_iterations: int, report: bool, as_json: bool) -> None:
     """Learn a behaviour model from two or more demonstration logs (paper section 2.1)."""
     st = state()
-    check_output_path(output, logs)
+    to_stdout = is_stdio(output)
+    if to_stdout and as_json:
+        fail("-o - writes the model to stdout; --json would mix a summary into it (choose one)", EXIT_USAGE)
+    if not to_stdout:
+        check_output_path(output, logs)
     demos = [mcap_io.read_demonstration(path) for path in logs]
     for path, demo in zip(logs, demos, strict=True):
         if demo.metadata.get("salvaged"):
@@ -47,9 +53,13 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
     provenance = {"logs": [{"file": path.name, "sha256": _sha256(path)} for path in logs], "seed": seed}
     with progress_callback(st) as callback:
         result = pipeline.characterise(demos, config, rng=np.random.default_rng(seed),
-                                       name=name or output.stem, names=[str(p) for p in logs],
+                                       name=name or ("behaviour" if to_stdout else output.stem),
+                                       names=[str(p) for p in logs],
                                        provenance=provenance, callback=callback)
-    save_model(output, result.model)
+    if to_stdout:
+        write_stdout(checked_model_text(result.model))
+    else:
+        save_model(output, result.model)
     if as_json:
         st.stdout.print_json(json.dumps(summary_json(result, output)))
         return
@@ -57,7 +67,7 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
         st.stdout.print(rip_report_table(result.verdicts, result.kept))
     if not st.quiet:
         st.stderr.print(model_summary_table(result.model))
-        st.info(f"wrote {output} ({result.model.n_doubles} doubles)")
+        st.info(f"wrote {'the model to stdout' if to_stdout else output} ({result.model.n_doubles} doubles)")
 
 
 def summary_json(result: pipeline.Characterisation, output: Path) -> dict:

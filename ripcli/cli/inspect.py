@@ -9,8 +9,9 @@ import click
 
 from ripcli.cli.common import EXIT_CODES_HELP, state
 from ripcli.cli.render import model_summary_table, rips_table
+from ripcli.cli.stdio import is_stdio, read_stdin
 from ripcli.model import BehaviourModel
-from ripcli.model_file import load_model, model_to_dict
+from ripcli.model_file import MAX_FILE_BYTES, load_model, model_from_text, model_to_dict
 
 
 @click.command(epilog=EXIT_CODES_HELP)
@@ -19,9 +20,12 @@ from ripcli.model_file import load_model, model_to_dict
 @click.option("--verify", is_flag=True,
               help="Only check the file (schema, numbers, digest); print 'ok' and exit 0, or the problem and 1.")
 def inspect(model_path: Path, as_json: bool, verify: bool) -> None:
-    """Show a model's RIPs, segments, components and size in doubles (paper section 4)."""
+    """Show a model's RIPs, segments, components and size in doubles (paper section 4); - reads stdin."""
     st = state()
-    model = load_model(model_path, require_digest=verify)  # validates everything, checks the digest
+    if is_stdio(model_path):
+        model = model_from_text(read_stdin("a model file", MAX_FILE_BYTES), source="-", require_digest=verify)
+    else:
+        model = load_model(model_path, require_digest=verify)  # validates everything, checks the digest
     if verify:
         st.stdout.print(f"{model_path}: ok ({model_to_dict(model)['digest']})")
         return

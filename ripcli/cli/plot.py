@@ -6,6 +6,7 @@ ripcli.plotting, which imports matplotlib only when it draws.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -14,6 +15,7 @@ import click
 
 from ripcli import mcap_io
 from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, fail, state
+from ripcli.cli.stdio import is_stdio, not_stdio, read_stdin
 from ripcli.demonstration import Demonstration
 from ripcli.errors import DataError
 from ripcli.fsio import check_output_path
@@ -22,6 +24,8 @@ from ripcli.model import BehaviourModel
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
+
+    from ripcli.scene import Scene
 
 KINDS = ("demos", "rips", "segments", "reproduction")
 NEEDS = {  # kind -> (model, logs, --fiducials): "need", "may" or "no"
@@ -61,7 +65,7 @@ pip install 'ripcli[plot]'.
 def is_log(path: Path) -> bool:
     """A .mcap file, or any file (not .json) that starts with the MCAP magic."""
     suffix = path.suffix.lower()
-    if suffix in (".mcap", ".json"):
+    if suffix in (".mcap", ".json") or str(path) == "-":
         return suffix == ".mcap"
     try:
         with path.open("rb") as handle:
@@ -96,25 +100,44 @@ def split_inputs(kind: str, inputs: Sequence[Path], scene: Path | None) -> tuple
               help="Figure to write, .png or .svg (atomically).")
 @click.option("--segment", "segment_index", type=click.IntRange(min=0), default=None, metavar="N",
               help="Segment to draw with --kind segments, numbered as ripcli inspect does [default: 0].")
+@click.option("--json", "as_json", is_flag=True, help="Print what was drawn as JSON on stdout.")
 def plot(inputs: tuple[Path, ...], kind: str, scene_path: Path | None, output: Path,
-         segment_index: int | None) -> None:
-    """Draw one of the paper's figures for your own logs, model and scene."""
+         segment_index: int | None, as_json: bool) -> None:
+    """Draw one of the paper's figures for your own logs, model and scene (--fiducials - reads stdin)."""
     model_path, log_paths = split_inputs(kind, inputs, scene_path)
+    if any(is_stdio(p) for p in inputs):
+        fail("plot reads MODEL.json and LOGs from files; only --fiducials can be - (stdin)", EXIT_USAGE)
     if segment_index is not None and kind != "segments":
         fail(f"--segment is for --kind segments, not --kind {kind}", EXIT_USAGE)
     from ripcli import plotting  # deferred with the figures: `ripcli --help` loads no plotting code
 
     plotting.figure_format(output)
     plotting.require_matplotlib()
-    check_output_path(output, [*inputs, *([scene_path] if scene_path else [])])
-    figure = build(kind, model_path, log_paths, scene_path, segment_index or 0)
+    check_output_path(output, not_stdio([*inputs, *([scene_path] if scene_path else [])]))
+    from ripcli.scene import MAX_SCENE_BYTES, parse_scene_text
+
+    scene = parse_scene_text(read_stdin("a scene file", MAX_SCENE_BYTES)) if is_stdio(scene_path) else None
+    figure = build(kind, model_path, log_paths, scene_path, segment_index or 0, scene=scene)
     plotting.save_figure(figure, output)
+    if as_json:
+        state().stdout.print_json(json.dumps(plot_json(kind, output, model_path, log_paths, scene_path,
+                                                       segment_index)))
+        return
     state().info(f"wrote {output} (--kind {kind})")
 
 
+def plot_json(kind: str, output: Path, model_path: Path | None, log_paths: Sequence[Path],
+              scene_path: Path | None, segment_index: int | None) -> dict:
+    """``plot --json``: the figure written and what it was drawn from (docs/cli.md)."""
+    return {"figure": str(output), "format": output.suffix.lower().lstrip("."), "kind": kind,
+            "model": None if model_path is None else str(model_path), "logs": [str(p) for p in log_paths],
+            "scene": None if scene_path is None else str(scene_path),
+            "segment": (segment_index or 0) if kind == "segments" else None}
+
+
 def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_path: Path | None,
-          segment_index: int) -> Figure:
-    """Read the inputs and draw the figure of ``kind``."""
+          segment_index: int, scene: Scene | None = None) -> Figure:
+    """Read the inputs and draw the figure of ``kind`` (``scene``: the scene already read, from stdin)."""
     from ripcli import plotting
     from ripcli.model_file import load_model
     from ripcli.reproduction import check_scene_fiducials, reproduce
@@ -131,7 +154,8 @@ def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_p
         check_logs(model, demos, log_paths)
     if kind == "rips":
         return plotting.rips_figure(model, demos, names)
-    scene = read_scene(scene_path) if scene_path is not None else None
+    if scene is None and scene_path is not None:
+        scene = read_scene(scene_path)
     if kind == "reproduction":
         fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
         result = reproduce(model, fiducials, obstacles=scene.obstacles)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -10,6 +11,7 @@ from rich.table import Table
 
 from ripcli import mcap_io, recording
 from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.cli.stdio import is_stdio, not_stdio, one_stdin, read_stdin
 from ripcli.demonstration import Demonstration
 from ripcli.errors import OutputError
 from ripcli.fsio import check_output_path
@@ -32,35 +34,59 @@ def _summary(rows: Sequence[tuple[Path, Demonstration]]) -> Table:
     return table
 
 
+def logs_json(rows: Sequence[tuple[Path, Demonstration]]) -> dict:
+    """``--json`` of both record commands: one entry per written log (docs/cli.md)."""
+    return {"logs": [{"path": str(path), "samples": demo.n_samples, "duration_s": demo.duration,
+                      "start_ns": demo.start_ns, "n_dims": demo.n_dims, "fiducials": sorted(demo.fiducials),
+                      "source": demo.metadata.get("source")} for path, demo in rows]}
+
+
+def _report(rows: Sequence[tuple[Path, Demonstration]], as_json: bool) -> None:
+    st = state()
+    if as_json:
+        st.stdout.print_json(json.dumps(logs_json(rows)))
+    elif not st.quiet:
+        st.stderr.print(_summary(rows))
+
+
 @record.command(epilog=EXIT_CODES_HELP)
 @click.argument("trace", type=click.Path(path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Canonical log to write (.mcap, written atomically).")
 @click.option("--fiducials", "fiducials_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Fiducial file (JSON, metres) [default: <TRACE stem>.fiducials.json if it exists].")
-@click.option("--topic", help="Pose topic of an MCAP trace [default: the only pose-typed topic].")
+@click.option("--topic", help="Pose topic of a log or bag [default: the only pose-typed topic; /tf with "
+                             "--tool-frame].")
+@click.option("--tool-frame", metavar="FRAME",
+              help="Read the pose from the /tf transforms of this child frame (a tool tracked on /tf).")
 @click.option("--units", type=click.Choice(["m", "mm"]),
               help="Units of the trace [default: m; mm for /Geomagic/pose].")
 @click.option("--rate", type=click.FloatRange(min=0.0, min_open=True),
               help="Resample onto a uniform grid at this rate, Hz (linear interpolation) "
                    "[default: as recorded].")
-def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | None, units: str | None,
-           rate: float | None) -> None:
-    """Turn a CSV trace, a ROS 2 bag (MCAP) or a Foxglove-style MCAP into one canonical log.
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
+def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | None, tool_frame: str | None,
+           units: str | None, rate: float | None, as_json: bool) -> None:
+    """Turn a CSV trace (- for stdin), a ROS 2 bag or a Foxglove-style MCAP into one canonical log.
 
     \b
-    CSV: header t,x,y[,z]; t in seconds (any origin >= 0), positions in --units.
-    ROS 2 bag: geometry_msgs/msg/PoseStamped or PointStamped on --topic; fiducials from
+    CSV: header t,x,y[,z] (any csv dialect: quoted cells, comma, semicolon or tab); t in
+    seconds on any clock (a negative start moves the origin, with a warning); positions in --units.
+    ROS 2 bag: a bag directory, a .mcap or .db3 file, compressed or not (needs
+    pip install 'ripcli[ros2]'); PoseStamped, PoseWithCovarianceStamped, PointStamped,
+    TransformStamped or Odometry on --topic, or the /tf frame of --tool-frame; fiducials from
     /tf and /tf_static children of the pose frame. Times are header stamps when all are
     non-zero, else log times. A fiducial named `start` is added at the first sample if missing.
     """
-    st = state()
+    one_stdin(trace, fiducials_path)
+    text = read_stdin("a CSV trace") if is_stdio(trace) else None
+    fiducials_text = read_stdin("a fiducial file") if is_stdio(fiducials_path) else None
     sources = [trace] + [p for p in [recording.fiducial_source(trace, fiducials_path)] if p is not None]
-    check_output_path(output, sources)
-    demo = recording.replay(trace, fiducials_path=fiducials_path, topic=topic, units=units, rate=rate)
+    check_output_path(output, not_stdio(sources))
+    demo = recording.replay(trace, fiducials_path=fiducials_path, topic=topic, units=units, rate=rate,
+                            tool_frame=tool_frame, text=text, fiducials_text=fiducials_text)
     mcap_io.write_demonstration(output, demo)
-    if not st.quiet:
-        st.stderr.print(_summary([(output, demo)]))
+    _report([(output, demo)], as_json)
 
 
 @record.command(epilog=EXIT_CODES_HELP)
@@ -74,7 +100,9 @@ def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | 
               help="Log rate, Hz [default: the scenario's, 1000].")
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Directory for demo-000.mcap, demo-001.mcap, ... (created if missing).")
-def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | None, out_dir: Path) -> None:
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
+def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | None, out_dir: Path,
+          as_json: bool) -> None:
     """Synthesise demonstrations with the simulated stylus; same seed, same bytes."""
     from ripcli.scenarios import SCENARIOS  # deferred: loads the simulation stack
 
@@ -83,7 +111,6 @@ def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | No
     if variant not in SCENARIOS[scenario]:
         raise click.BadParameter(f"{variant!r}; {scenario} has {', '.join(SCENARIOS[scenario])}",
                                  param_hint="--variant")
-    st = state()
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -94,5 +121,4 @@ def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | No
         path = out_dir / recording.demo_file_name(index)
         mcap_io.write_demonstration(path, demo)
         rows.append((path, demo))
-    if not st.quiet:
-        st.stderr.print(_summary(rows))
+    _report(rows, as_json)

@@ -10,19 +10,22 @@ import click
 import numpy as np
 
 from ripcli import path_io
-from ripcli.cli.common import EXIT_CODES_HELP, state
+from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, fail, state
+from ripcli.cli.stdio import is_stdio, not_stdio, one_stdin, read_stdin, write_stdout
 from ripcli.errors import DataError
 from ripcli.fsio import check_output_path
-from ripcli.model_file import load_model
+from ripcli.model_file import MAX_FILE_BYTES, load_model, model_from_text
 from ripcli.reproduction import LITERAL, ROBUST, ReproductionConfig, check_scene_fiducials, execute
 from ripcli.reproduction import reproduce as reproduce_behaviour
-from ripcli.scene import read_scene
+from ripcli.scene import MAX_SCENE_BYTES, parse_scene_text, read_scene
 
 EPILOG = """\b
-OUTPUT's extension picks the format:
+OUTPUT's extension (or --format) picks the format:
   .csv   t,x,y,z rows: the path sampled at --rate Hz from t = 0
   .json  the exact spline (breakpoints + per-piece cubic coefficients), samples, summary
   .mcap  /reproduce/path, /tf, /scene/objects (+ /stylus/pose with --simulate)
+-o - --format csv|json writes the path to stdout (then --json is not allowed).
+MODEL.json or --fiducials may be - (stdin), not both.
 
 """ + EXIT_CODES_HELP
 
@@ -33,7 +36,9 @@ OUTPUT's extension picks the format:
               type=click.Path(dir_okay=False, path_type=Path),
               help='Scene file: {"fiducials": {"name": [x, y, z]}, "obstacles": [...]} in metres.')
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Path file to write (.csv, .json or .mcap), atomically.")
+              help="Path file to write (.csv, .json or .mcap), atomically; - for stdout (with --format).")
+@click.option("--format", "fmt", type=click.Choice(["csv", "json", "mcap"]), default=None,
+              help="Output format [default: OUTPUT's extension; needed with -o -].")
 @click.option("--points", default=100, show_default=True, type=click.IntRange(min=3, max=100_000),
               help="Optimised points per segment (paper: 100).")
 @click.option("--rate", default=100.0, show_default=True,
@@ -47,14 +52,20 @@ OUTPUT's extension picks the format:
                    "written (previous-point seeds, default simplex, p > 1e-16).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the simulated sensor noise.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
-def reproduce(model_path: Path, scene_path: Path, output: Path, points: int, rate: float, simulate: bool,
-              min_radius: float | None, variant: str, seed: int, as_json: bool) -> None:
+def reproduce(model_path: Path, scene_path: Path, output: Path, fmt: str | None, points: int, rate: float,
+              simulate: bool, min_radius: float | None, variant: str, seed: int, as_json: bool) -> None:
     """Reproduce a behaviour in a new scene: the most likely path through its RIPs (paper section 2.2)."""
     st = state()
-    check_output_path(output, [model_path, scene_path])
-    path_io.output_format(output)
-    model = load_model(model_path)
-    scene = read_scene(scene_path)
+    one_stdin(model_path, scene_path)
+    kind = output_kind(output, fmt, as_json)
+    if not is_stdio(output):
+        check_output_path(output, not_stdio([model_path, scene_path]))
+    if is_stdio(model_path):
+        model = model_from_text(read_stdin("a model file", MAX_FILE_BYTES), source="-")
+    else:
+        model = load_model(model_path)
+    scene = parse_scene_text(read_stdin("a scene file", MAX_SCENE_BYTES)) if is_stdio(scene_path) \
+        else read_scene(scene_path)
     fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
     check_sample_count(model_path, sum(segment.duration_mean for segment in model.segments), rate, simulate)
     config = ReproductionConfig(points=points, variant=variant, min_radius=min_radius)
@@ -63,8 +74,11 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, points: int, rat
     reproduced = time.perf_counter()
     run = execute(result, rng=np.random.default_rng(seed)) if simulate else None
     simulated = time.perf_counter()
-    path_io.write_path(output, result, model, rate=rate, fiducials=fiducials, obstacles=scene.obstacles,
-                       run=run)
+    if is_stdio(output):
+        text = path_io.path_text(kind, result, model, rate=rate, run=run)
+    else:
+        path_io.write_path(output, result, model, rate=rate, fiducials=fiducials, obstacles=scene.obstacles,
+                           run=run)
     written = time.perf_counter()
     report = path_io.summary(result, model, run=run)
     report["output"] = str(output)
@@ -81,8 +95,26 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, points: int, rat
         error = report["tracking_error"]
         st.info(f"simulated: tracking error rms {error['rms_m'] * 1000:.2f} mm, "
                 f"max {error['max_m'] * 1000:.2f} mm")
-    st.info(f"wrote {output} ({result.duration:.3g} s path, {len(result.rip_positions)} RIPs, "
-            f"{report['timings_s']['reproduce'] * 1000:.0f} ms)")
+    if is_stdio(output):
+        write_stdout(text)
+    st.info(f"wrote {'the path to stdout' if is_stdio(output) else output} ({result.duration:.3g} s path, "
+            f"{len(result.rip_positions)} RIPs, {report['timings_s']['reproduce'] * 1000:.0f} ms)")
+
+
+def output_kind(output: Path, fmt: str | None, as_json: bool) -> str:
+    """The output format (".csv", ".json", ".mcap"): --format, else the extension; checked for -o -."""
+    if is_stdio(output):
+        if fmt is None:
+            fail("-o - needs --format csv or --format json", EXIT_USAGE)
+        if fmt == "mcap":
+            fail("-o - writes text; MCAP is binary - give a file name for --format mcap", EXIT_USAGE)
+        if as_json:
+            fail("-o - writes the path to stdout; --json would mix a summary into it (choose one)", EXIT_USAGE)
+        return f".{fmt}"
+    kind = path_io.output_format(output)
+    if fmt is not None and kind != f".{fmt}":
+        fail(f"--format {fmt} but {output} ends in {kind}; they must agree", EXIT_USAGE)
+    return kind
 
 
 MAX_SAMPLES = 10_000_000  # samples of a written path or a simulated run: ~10 min at 1 kHz is plenty
