@@ -689,6 +689,9 @@ def _load_content(path: Path, *, salvage: bool) -> _Content:
         data = _unzstd_file(path, data)
     if data.startswith(SQLITE_MAGIC):
         return _db3_content(path, data, copy_needed=compressed)
+    if compressed and not data.startswith(MCAP_MAGIC):
+        raise LogError(f"{path}: zstd-compressed, but it does not decompress to an MCAP or sqlite3 bag "
+                       f"(starts with {data[:8]!r})")
     if not data.startswith(MCAP_MAGIC):
         raise LogError(f"{path}: not an MCAP file (starts with {data[:8]!r}, not the MCAP magic)")
     footer = _footer(data)

@@ -1,0 +1,182 @@
+"""ROS 2 bags as ROS 2 writes them: written by rosbags' own rosbag2 writer, replayed exactly.
+
+Every layout rosbag2 produces (a bag directory or its storage file alone; sqlite3 or mcap; no,
+file or message compression) and every pose message type ripcli reads, through the real
+``ripcli record replay``: each sample, its ns time and every fiducial come back bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner, Result
+
+from ripcli import mcap_io, recording, ros2_io
+from ripcli.cli import cli
+from ripcli.errors import LogError
+from tests.make_fixtures import (
+    ODOMETRY,
+    POINT_STAMPED,
+    POSE_STAMPED,
+    POSE_WITH_COVARIANCE_STAMPED,
+    TRANSFORM_STAMPED,
+    write_ros2_bag,
+)
+
+N = 40
+T0 = 1_712_345_678_123_456_789  # ns: the last digits catch any float rounding of times
+TIMES = [T0 + 10_000_000 * k + (k % 3) for k in range(N)]  # 100 Hz with ns jitter
+STAMPS = [t - 1_000 for t in TIMES]  # header stamps differ from receive times: stamps win
+POSITIONS = np.random.default_rng(13).normal(scale=0.05, size=(N, 3))
+TF_STATIC = {"object/cup": (0.1, 0.2, 0.0), "object/paper": (-0.05, 0.01, 0.0)}
+TF = [(TIMES[10], "object/box", (0.3, 0.3, 0.3)), (TIMES[20] + 5, "object/box", (0.4, 0.3, 0.3))]
+ROTATIONS = {"object/cup": (0.0, 0.0, 0.7071067811865476, 0.7071067811865476)}
+
+
+def run(*args: object, stdin: str | None = None) -> Result:
+    return CliRunner().invoke(cli, [str(a) for a in args], input=stdin)
+
+
+def write_bag(tmp_path: Path, name: str, **options: object) -> Path:
+    options.setdefault("topic", "/phantom/pose")
+    options.setdefault("times_ns", TIMES)
+    options.setdefault("stamps_ns", STAMPS)
+    options.setdefault("positions", POSITIONS)
+    options.setdefault("tf_static", TF_STATIC)
+    options.setdefault("tf", TF)
+    options.setdefault("rotations", ROTATIONS)
+    return write_ros2_bag(tmp_path / name, **options)
+
+
+def check_exact(demo: recording.Demonstration, positions: np.ndarray = POSITIONS) -> None:
+    """Every sample, its ns time, and every fiducial (static, and the one that moves on /tf)."""
+    assert demo.n_samples == N
+    assert demo.start_ns == STAMPS[0]
+    assert (demo.start_ns + np.rint(demo.times * 1e9).astype(np.int64)).tolist() == STAMPS
+    assert demo.positions.tobytes() == positions.tobytes()
+    assert sorted(demo.fiducials) == ["box", "cup", "paper", "start"]
+    assert demo.fiducials["cup"].positions.tolist() == [[0.1, 0.2, 0.0]]
+    assert demo.fiducials["paper"].positions.tolist() == [[-0.05, 0.01, 0.0]]
+    box = demo.fiducials["box"]  # first seen later: there from the start; then it moves at TF[1]
+    assert box.positions.tolist() == [[0.3, 0.3, 0.3], [0.4, 0.3, 0.3]]
+    assert np.rint(box.times * 1e9).astype(np.int64).tolist() == [0, TIMES[20] + 5 - STAMPS[0]]
+    assert demo.fiducials["start"].positions.tobytes() == positions[:1].tobytes()
+
+
+LAYOUTS = [(storage, directory, compression) for storage in ("mcap", "sqlite3") for directory in (True, False)
+           for compression in (None, "file", "message")]
+
+
+@pytest.mark.parametrize(("storage", "directory", "compression"), LAYOUTS,
+                         ids=[f"{s}-{'dir' if d else 'file'}-{c or 'plain'}" for s, d, c in LAYOUTS])
+def test_every_rosbag2_layout_replays_exactly(tmp_path: Path, storage: str, directory: bool,
+                                              compression: str | None) -> None:
+    suffix = {"mcap": ".mcap", "sqlite3": ".db3"}[storage] + (".zstd" if compression == "file" else "")
+    name = "bag" if directory else f"bag{suffix}"
+    bag = write_bag(tmp_path, name, storage=storage, compression=compression, directory=directory)
+    assert bag.is_dir() == directory
+    if directory:
+        stored = sorted(p.name for p in bag.iterdir())
+        assert stored == sorted(["metadata.yaml", f"bag{suffix}"])
+    out = tmp_path / "out.mcap"
+    result = run("record", "replay", bag, "-o", out, "--json")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["logs"][0]["samples"] == N and summary["logs"][0]["start_ns"] == STAMPS[0]
+    demo = mcap_io.read_demonstration(out)
+    check_exact(demo)
+    assert demo.metadata["topic"] == "/phantom/pose" and demo.metadata["time_source"] == "header.stamp"
+    assert demo.metadata["input_format"] == "ros2"
+
+
+@pytest.mark.parametrize("message_type", [POSE_STAMPED, POSE_WITH_COVARIANCE_STAMPED, POINT_STAMPED,
+                                          TRANSFORM_STAMPED, ODOMETRY])
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_every_pose_message_type_replays_exactly(tmp_path: Path, message_type: str, storage: str) -> None:
+    bag = write_bag(tmp_path, "bag", message_type=message_type, storage=storage, directory=True)
+    log = mcap_io.read_pose_log(bag)
+    assert log.schema_name == message_type and log.topic == "/phantom/pose"
+    check_exact(recording.replay(bag))
+
+
+def test_big_endian_cdr_and_every_distro_store(tmp_path: Path) -> None:
+    for distro in ("ROS2_HUMBLE", "ROS2_IRON", "ROS2_JAZZY", "ROS2_FOXY"):
+        bag = write_bag(tmp_path, f"{distro}.mcap", little_endian=False, distro=distro)
+        check_exact(recording.replay(bag))
+
+
+def test_tool_frame_on_tf_is_the_pose_and_keeps_its_rotation(tmp_path: Path) -> None:
+    """TransformStamped of the tool frame on /tf (as a tracker publishes it): --tool-frame reads it."""
+    angles = np.linspace(0.0, 1.0, N)
+    quaternions = np.column_stack([np.zeros(N), np.zeros(N), np.sin(angles / 2), np.cos(angles / 2)])
+    bag = write_bag(tmp_path, "tf.db3", topic="/tf", message_type=TRANSFORM_STAMPED, storage="sqlite3",
+                    orientations=quaternions)
+    with pytest.raises(LogError, match="no pose topic; .*for a tool pose on /tf, name its frame with --tool-frame"):
+        mcap_io.read_pose_log(bag)
+    log = mcap_io.read_pose_log(bag, tool_frame="tool")
+    assert log.topic == "/tf:tool" and log.frame_id == "world"
+    assert log.orientations.tobytes() == quaternions.tobytes()
+    assert "tool" not in log.fiducials  # the tool is the pose, not a fiducial
+    assert log.fiducial_rotations["cup"].tolist() == [list(ROTATIONS["object/cup"])]
+    assert log.fiducial_rotations["paper"].tolist() == [[0.0, 0.0, 0.0, 1.0]]
+    out = tmp_path / "tf.mcap"
+    result = run("record", "replay", bag, "--tool-frame", "tool", "-o", out)
+    assert result.exit_code == 0, result.output
+    check_exact(mcap_io.read_demonstration(out))
+    result = run("record", "replay", bag, "--tool-frame", "stylus", "-o", out)
+    assert result.exit_code == 1
+    assert "no transform of frame stylus on /tf; child frames: object/box, tool" in result.stderr
+
+
+def test_message_compressed_storage_file_taken_out_of_its_directory(tmp_path: Path) -> None:
+    """The zstd frames of a message-compressed bag are recognised without metadata.yaml."""
+    bag = write_bag(tmp_path, "bag", compression="message", directory=True)
+    alone = tmp_path / "alone.mcap"
+    shutil.copy(bag / "bag.mcap", alone)
+    check_exact(recording.replay(alone))
+
+
+def test_rosbag2_fixture_still_reads_as_before() -> None:
+    """fixtures/geomagic.mcap was the replay of the hand-encoded bag; rosbags' bag replays to it byte for byte."""
+    fixtures = Path(__file__).resolve().parents[1] / "fixtures"
+    demo = recording.replay(fixtures / "geomagic-bag.mcap", units="mm")
+    assert mcap_io.demonstration_bytes(demo) == (fixtures / "geomagic.mcap").read_bytes()
+
+
+def test_bad_bags_are_one_line_errors(tmp_path: Path) -> None:
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9}\n")
+    with pytest.raises(LogError, match=r"broken: not a readable rosbag2 bag \(.*\)$"):
+        mcap_io.read_pose_log(broken)
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    result = run("record", "replay", plain, "-o", tmp_path / "x.mcap")
+    assert result.exit_code == 1
+    assert "plain: is a directory, not a trace (a rosbag2 bag directory holds metadata.yaml)" in result.stderr
+    zipped = tmp_path / "junk.mcap.zstd"
+    zipped.write_bytes(ros2_io.ZSTD_MAGIC + b"\x00" * 20)
+    with pytest.raises(LogError, match="junk.mcap.zstd: zstd-compressed, but it does not decompress"):
+        mcap_io.read_pose_log(zipped)
+
+
+def test_missing_rosbags_names_the_install_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without the extra, a bag is refused with the command that installs it (rosbags hidden from import)."""
+    import builtins
+
+    bag = write_bag(tmp_path, "bag.mcap")
+    real_import = builtins.__import__
+
+    def no_rosbags(name: str, *args: object, **kwargs: object) -> object:
+        if name.startswith("rosbags"):
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_rosbags)
+    with pytest.raises(LogError, match=r"bag.mcap: reading ROS 2 bags needs the rosbags library: "
+                                       r"pip install 'ripcli\[ros2\]'"):
+        mcap_io.read_pose_log(bag)
