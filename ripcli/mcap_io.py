@@ -47,7 +47,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 from numpy.typing import NDArray
 
-from ripcli import __version__, ros2_io
+from ripcli import __version__, protobuf_io, ros2_io
 from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, RipcliWarning
 from ripcli.fsio import atomic_output, read_bounded, read_errors
@@ -372,6 +372,7 @@ class _Content:
     counts: dict[int, int] = field(default_factory=dict)  # channel id -> messages (from statistics)
     distro: str | None = None  # ROS 2 distribution a bag names (metadata.yaml or the rosbag2 record)
     _decoder: ros2_io.Decoder | None = None
+    _protobuf: protobuf_io.Decoder | None = None
 
     def schema_name(self, channel: Channel) -> str:
         schema = self.schemas.get(channel.schema_id)
@@ -391,10 +392,21 @@ class _Content:
                 raise LogError(f"{path}: {exc}") from exc
         return self._decoder
 
+    def protobuf(self, path: Path, channel: Channel) -> tuple[protobuf_io.Decoder, Schema]:
+        """The protobuf decoder (mcap-protobuf-support) and the schema of ``channel``."""
+        if self._protobuf is None:
+            try:
+                self._protobuf = protobuf_io.Decoder()
+            except protobuf_io.MissingProtobuf as exc:
+                raise LogError(f"{path}: {channel.topic} is {self.schema_name(channel)} in protobuf encoding; "
+                               f"{exc}") from exc
+        return self._protobuf, self.schemas[channel.schema_id]
+
 
 ROS2_POSE_TYPES = tuple(ros2_io.POSE_TYPES)
-POSE_SCHEMAS = {POSE_IN_FRAME: "json", **{name: "cdr" for name in ROS2_POSE_TYPES}}
-TF_SCHEMAS = {FRAME_TRANSFORMS: "json", ros2_io.TF_MESSAGE: "cdr"}
+# schema name -> the message encodings read
+POSE_SCHEMAS = {POSE_IN_FRAME: ("json", "protobuf"), **{name: ("cdr",) for name in ROS2_POSE_TYPES}}
+TF_SCHEMAS = {FRAME_TRANSFORMS: ("json", "protobuf"), ros2_io.TF_MESSAGE: ("cdr",)}
 KNOWN_SCHEMAS = {**POSE_SCHEMAS, **TF_SCHEMAS}
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
@@ -848,6 +860,24 @@ def _decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[by
     return positions, orientations, stamps, first_frame
 
 
+def _decode_pose_protobuf(path: Path, content: _Content, channel: Channel,
+                          payloads: list[bytes]) -> tuple[FloatArray, FloatArray, Int64Array, str]:
+    """(positions, orientations, timestamps, first frame) of foxglove.PoseInFrame protobuf messages."""
+    decoder, schema = content.protobuf(path, channel)
+    positions = np.empty((len(payloads), 3))
+    orientations = np.empty((len(payloads), 4))
+    stamps = np.empty(len(payloads), dtype=np.int64)
+    frame_id = ""
+    for i, payload in enumerate(payloads):
+        try:
+            stamp, frame, position, orientation = decoder.pose(schema, payload)
+        except protobuf_io.ProtobufError as exc:
+            raise LogError(f"{path}: message {i} on {channel.topic} is not a valid {schema.name} ({exc})") from exc
+        positions[i], orientations[i], stamps[i] = position, orientation, stamp
+        frame_id = frame if i == 0 else frame_id
+    return positions, orientations, stamps, frame_id
+
+
 @dataclass(frozen=True)
 class _TransformEntry:
     time_ns: int
@@ -870,13 +900,14 @@ def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
     entries = []
     for channel in content.channels.values():
         schema_name = content.schema_name(channel)
-        if schema_name not in TF_SCHEMAS or channel.topic not in (TF_TOPIC, TF_STATIC_TOPIC):
+        if channel.message_encoding not in TF_SCHEMAS.get(schema_name, ()) or \
+                channel.topic not in (TF_TOPIC, TF_STATIC_TOPIC):
             continue
         static = channel.topic == TF_STATIC_TOPIC
         payloads, log_times = content.messages.get(channel.id, ([], []))
         for i, (payload, log_time) in enumerate(zip(payloads, log_times, strict=True)):
             try:
-                items = _decode_transforms(path, content, schema_name, payload)
+                items = _decode_transforms(path, content, channel, payload)
             except (ValueError, KeyError, TypeError) as exc:  # ros2_io.Ros2Error is a ValueError
                 raise LogError(f"{path}: message {i} on {channel.topic} is not a valid {schema_name} "
                                f"({_describe(exc)})") from exc
@@ -891,12 +922,15 @@ def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
     return entries
 
 
-def _decode_transforms(path: Path, content: _Content, schema_name: str,
+def _decode_transforms(path: Path, content: _Content, channel: Channel,
                        payload: bytes) -> list[tuple[int, str, str, tuple, tuple]]:
     """(stamp ns, parent, child, translation, rotation x y z w) of each transform in a message."""
-    if schema_name == ros2_io.TF_MESSAGE:
+    if content.schema_name(channel) == ros2_io.TF_MESSAGE:
         return [(t.stamp_ns, t.frame_id, t.child_frame_id, t.position, t.orientation)
                 for t in content.decoder(path).transforms(payload)]
+    if channel.message_encoding == "protobuf":
+        decoder, schema = content.protobuf(path, channel)
+        return decoder.transforms(schema, payload)
     document = json.loads(payload)
     out = []
     for item in _field(document, "transforms"):
@@ -943,15 +977,15 @@ def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
             raise LogError(f"{path}: no topic {topic}; found {found}")
         channel = matching[0]
         name = content.schema_name(channel)
-        if name in POSE_SCHEMAS and POSE_SCHEMAS[name] != channel.message_encoding:
+        if name in POSE_SCHEMAS and channel.message_encoding not in POSE_SCHEMAS[name]:
             raise LogError(f"{path}: {topic} is {name} in {channel.message_encoding or 'no'} encoding; "
-                           f"ripcli reads {name} as {POSE_SCHEMAS[name]} only{_reencode_hint(name)}")
+                           f"ripcli reads {name} as {' or '.join(POSE_SCHEMAS[name])} only")
         if name not in POSE_SCHEMAS:
             raise LogError(f"{path}: {topic} carries unsupported message type {name or '(none)'} "
                            f"({channel.message_encoding}); supported: {_supported()}{_tf_hint(content)}")
         return channel
     candidates = [c for c in channels
-                  if POSE_SCHEMAS.get(content.schema_name(c)) == c.message_encoding]
+                  if c.message_encoding in POSE_SCHEMAS.get(content.schema_name(c), ())]
     canonical = [c for c in candidates if c.topic == POSE_TOPIC]
     if len(candidates) == 1 or len(canonical) == 1:
         return (canonical or candidates)[0]
@@ -967,24 +1001,20 @@ def _pose_channel(path: Path, content: _Content, topic: str | None) -> Channel:
 
 
 def _supported() -> str:
-    return ", ".join(f"{k} ({v})" for k, v in POSE_SCHEMAS.items())
+    return ", ".join(f"{k} ({'/'.join(v)})" for k, v in POSE_SCHEMAS.items())
 
 
 def _encoding_note(content: _Content, channel: Channel) -> str:
-    """", protobuf encoding - not read" for a pose type in an encoding ripcli does not decode."""
+    """", flatbuffer encoding - read only as json/protobuf" for a pose type in an encoding not read."""
     name = content.schema_name(channel)
-    if name in POSE_SCHEMAS and POSE_SCHEMAS[name] != channel.message_encoding:
-        return f", {channel.message_encoding or 'no'} encoding - read only as {POSE_SCHEMAS[name]}"
+    if name in POSE_SCHEMAS and channel.message_encoding not in POSE_SCHEMAS[name]:
+        return f", {channel.message_encoding or 'no'} encoding - read only as {'/'.join(POSE_SCHEMAS[name])}"
     return ""
-
-
-def _reencode_hint(name: str) -> str:
-    return " (write the log with the Foxglove SDK's JSON encoding)" if name.startswith("foxglove.") else ""
 
 
 def _tf_hint(content: _Content) -> str:
     """A hint for a bag whose tool pose is only on /tf."""
-    if any(c.topic in (TF_TOPIC, TF_STATIC_TOPIC) and content.schema_name(c) in TF_SCHEMAS
+    if any(c.topic in (TF_TOPIC, TF_STATIC_TOPIC) and c.message_encoding in TF_SCHEMAS.get(content.schema_name(c), ())
            for c in content.channels.values()):
         return "; for a tool pose on /tf, name its frame with --tool-frame"
     return ""
@@ -1001,14 +1031,14 @@ def _tool_frame_samples(path: Path, content: _Content, topic: str | None,
         raise LogError(f"{path}: no topic {wanted} for --tool-frame {tool_frame}; found {found}")
     channel = channels[0]
     schema_name = content.schema_name(channel)
-    if schema_name not in TF_SCHEMAS or TF_SCHEMAS[schema_name] != channel.message_encoding:
+    if channel.message_encoding not in TF_SCHEMAS.get(schema_name, ()):
         raise LogError(f"{path}: {wanted} carries {schema_name or '(no schema)'}, not a transform list "
                        f"({', '.join(TF_SCHEMAS)}) - --tool-frame reads the tool pose from /tf")
     payloads, log_list = content.messages.get(channel.id, ([], []))
     rows, children = [], set()
     for i, (payload, log_time) in enumerate(zip(payloads, log_list, strict=True)):
         try:
-            items = _decode_transforms(path, content, schema_name, payload)
+            items = _decode_transforms(path, content, channel, payload)
         except (ValueError, KeyError, TypeError) as exc:
             raise LogError(f"{path}: message {i} on {wanted} is not a valid {schema_name} "
                            f"({_describe(exc)})") from exc
@@ -1085,8 +1115,10 @@ def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool,
             what = "truncated before any pose sample" if content.truncated else f"no messages on {pose_topic}"
             raise LogError(f"{path}: {what} - nothing to read")
         log_times = np.array(log_list, dtype=np.int64)
-        if POSE_SCHEMAS[schema_name] == "json":
+        if channel.message_encoding == "json":
             positions, stamps, frame_id = _decode_pose_json(path, pose_topic, payloads, use_stamps)
+        elif channel.message_encoding == "protobuf":
+            positions, orientations, stamps, frame_id = _decode_pose_protobuf(path, content, channel, payloads)
         else:
             positions, orientations, stamps, frame_id = _decode_pose_cdr(
                 path, pose_topic, schema_name, payloads, content.decoder(path))
