@@ -34,7 +34,14 @@ def one_stdin(*paths: str | os.PathLike[str] | None) -> None:
 def read_stdin(what: str, limit: int = MAX_STDIN_BYTES, *, text_only: bool = True) -> str:
     """All of stdin as text; InputError ("-: ...") when it is binary, too large, or not UTF-8."""
     stream = click.get_binary_stream("stdin")
-    data = stream.read(limit + 1)
+    blocks, size = [], 0
+    while size <= limit:  # in blocks: read(limit) would allocate the whole limit up front
+        block = stream.read(min(1 << 20, limit + 1 - size))
+        if not block:
+            break
+        blocks.append(block)
+        size += len(block)
+    data = b"".join(blocks)
     if len(data) > limit:
         raise InputError(f"-: stdin holds more than {limit} bytes - not {what}")
     if text_only and data.startswith(_BINARY_MAGICS):
