@@ -1,0 +1,81 @@
+"""Foreign traces: a ROS 2 bag through rosbags, and a CSV through the stdlib csv module.
+
+Peers in the same run, alternated so machine load hits both alike:
+- bag: ``ripcli``'s ``read_pose_log`` of a rosbag2 directory (mcap storage, rosbags-written) vs
+  rosbags' own ``AnyReader`` loop that deserialises every message (the least any rosbags user pays);
+- CSV: ``csv_io.read_trace_csv`` (exact Decimal ns, checked cells) vs ``numpy.loadtxt`` (floats,
+  no checks), on the same file.
+Both of ripcli's readers are also checked exact against what was written.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ripcli import csv_io, mcap_io
+
+
+def _timed(fn, *args, **kwargs) -> tuple[float, object]:
+    start = time.perf_counter()
+    value = fn(*args, **kwargs)
+    return time.perf_counter() - start, value
+
+
+def _rosbags_loop(path: Path) -> int:
+    from rosbags.highlevel import AnyReader
+
+    count = 0
+    with AnyReader([path]) as reader:
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            count += 1
+    return count
+
+
+def run(quick: bool = False) -> dict:
+    from tests.make_fixtures import write_ros2_bag
+
+    n = 5_000 if quick else 30_000
+    rows = 20_000 if quick else 100_000
+    rng = np.random.default_rng(20261217)
+    times = [1_700_000_000_000_000_000 + 1_000_000 * k + k % 7 for k in range(n)]
+    positions = rng.normal(scale=0.05, size=(n, 3))
+    repeats = 3
+    with tempfile.TemporaryDirectory(prefix="ripcli-bench-") as folder:
+        bag = write_ros2_bag(Path(folder) / "bag", topic="/phantom/pose", times_ns=times, positions=positions,
+                             tf_static={"object/cup": (0.1, 0.2, 0.0)}, directory=True)
+        ours, peer = [], []
+        for _ in range(repeats):
+            t, log = _timed(mcap_io.read_pose_log, bag)
+            ours.append(t)
+            peer.append(_timed(_rosbags_loop, bag)[0])
+        bag_exact = log.times_ns.tolist() == times and log.positions.tobytes() == positions.tobytes()
+        csv_path = Path(folder) / "trace.csv"
+        values = rng.normal(size=(rows, 3))
+        lines = ["t,x,y,z"] + [f"{1_700_000_000 + k // 1000}.{k % 1000:03d},{x!r},{y!r},{z!r}"
+                               for k, (x, y, z) in enumerate(values.tolist())]
+        csv_path.write_text("\n".join(lines) + "\n")
+        csv_ours, csv_peer = [], []
+        for _ in range(repeats):
+            t, (times_ns, read, _) = _timed(csv_io.read_trace_csv, csv_path)
+            csv_ours.append(t)
+            csv_peer.append(_timed(np.loadtxt, csv_path, delimiter=",", skiprows=1)[0])
+        csv_exact = read.tobytes() == values.tobytes() and bool(np.all(np.diff(times_ns) == 1_000_000))
+    bag_s, peer_s = float(np.median(ours)), float(np.median(peer))
+    csv_s, loadtxt_s = float(np.median(csv_ours)), float(np.median(csv_peer))
+    markdown = "\n".join([
+        "| what | ripcli | peer | ripcli / peer | exact |",
+        "|---|---|---|---|---|",
+        f"| ROS 2 bag directory, {n} PoseStamped + /tf_static | {bag_s:.3f} s ({bag_s / n * 1e6:.1f} us/msg) | "
+        f"rosbags AnyReader + deserialize {peer_s:.3f} s | {bag_s / peer_s:.2f} | {bag_exact} |",
+        f"| CSV, {rows} rows t,x,y,z | {csv_s:.3f} s ({csv_s / rows * 1e6:.1f} us/row) | numpy.loadtxt "
+        f"{loadtxt_s:.3f} s | {csv_s / loadtxt_s:.2f} | {csv_exact} |",
+    ])
+    return {"title": "Foreign traces (ROS 2 bag, CSV)",
+            "goal": "bags and CSV read exactly, at a cost near the library a user would use by hand",
+            "met": bool(bag_exact and csv_exact), "markdown": markdown,
+            "bag_s": bag_s, "rosbags_loop_s": peer_s, "csv_s": csv_s, "loadtxt_s": loadtxt_s}
