@@ -11,7 +11,8 @@ CORE = [
     "ripcli.obstacles",
 ]
 BOUNDARY = [
-    "ripcli.mcap_io", "ripcli.ros2_io", "ripcli.csv_io", "ripcli.scene", "ripcli.model_file", "ripcli.fsio",
+    "ripcli.mcap_io", "ripcli.ros2_io", "ripcli.protobuf_io", "ripcli.csv_io", "ripcli.scene", "ripcli.model_file",
+    "ripcli.fsio",
     "ripcli.recording", "ripcli.path_io", "ripcli.plotting",
 ]
 
