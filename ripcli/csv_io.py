@@ -7,8 +7,8 @@ into integer nanoseconds, so no float rounding touches a timestamp; positions go
 ``float()``, which is exact for the shortest repr of a float64. Times before 0 (a relative clock
 that starts negative) are taken by moving the clock origin to the first sample, with a warning;
 the shift is kept (``CsvTrace.origin_ns``) so the log's metadata can say where 0 was. Columns other
-than t, x, y, z are ignored; whitespace around cells is ignored; blank lines are skipped. Every
-error is a TraceError naming the file and the line.
+than t, x, y, z are ignored, but a value beyond the header's columns is an error; whitespace around
+cells is ignored; blank lines are skipped. Every error is a TraceError naming the file and the line.
 """
 
 from __future__ import annotations
@@ -151,10 +151,13 @@ def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> 
                 continue
             if t_col is None:
                 t_col, dim_cols = _columns(path, line_no, cells)
-                width = max(t_col, *dim_cols) + 1
+                width, named = max(t_col, *dim_cols) + 1, len(cells)
                 continue
             if len(cells) < width:
                 raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header needs {width}")
+            if len(cells) > named and any(cell.strip() for cell in cells[named:]):  # else silently dropped
+                raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header names {named} "
+                                 f"columns (a value under no column would be lost; name it in the header)")
             times.append(_cell_time(path, line_no, cells[t_col]))
             rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
             if len(times) > 1 and times[-1] <= times[-2]:

@@ -81,6 +81,7 @@ def test_positions_are_bit_exact(tmp_path_factory: pytest.TempPathFactory, value
     ("t,x,y\n0,1,2\nnan,1,2\n", ":3: t = 'nan' is not a finite decimal"),
     ("t,x,y\n0,1,2\n,1,2\n", ":3: t = ''"),
     ("t,x,y\n0,1,2\n1,2\n", ":3: row has 2 cells, the header needs 3"),
+    ("t,x,y\n0,1,2\n1,2,3,4\n", ":3: row has 4 cells, the header names 3 columns"),
     ("t,x,y\n1,1,2\n1.0,2,2\n", ":3: timestamp 1.0 repeats"),
     ("t,x,y\n1,1,2\n2,2,2\n1.5,2,2\n", ":4: timestamp 1.5 goes backwards"),
     ("t,x,y\n-1e10,1,2\n1,2,2\n", ":2: t = -1e10 s is outside"),
