@@ -1,24 +1,58 @@
-"""Rotations that carry a direction onto the x-axis, with a fixed roll convention.
+"""Rotations that carry a direction onto the x-axis, with a roll referred to a stated world direction.
 
 Core module. Used by segment normalisation (section 2.1.3) and by the two-fiducial RIP frame
-(eq. 1). In 3-D the roll about x is free; the convention keeps the world's vertical (+z) in the
-x-z plane with a non-negative z component, falling back to the world's +y when the direction is
-(nearly) vertical. In 2-D the rotation is unique.
+(eq. 1). In 3-D the roll about x is free; it is fixed by a *reference* direction r: the new z-axis
+is r's component perpendicular to the direction (so r lies in the new x-z plane with a non-negative
+z component). The frame is then continuous in the direction wherever the direction stays away from
++-r, and rotates by about angle / sin(angle to r) when the direction turns by a small angle.
+
+The reference of a segment is chosen once per segment, from all its demonstrations' chords, by
+:func:`roll_reference` (world up, or a world horizontal for segments within 45 degrees of vertical),
+and stored in the model so that reproduction and recognition build the same frame. In 2-D the
+rotation is unique and no reference is used.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from ripcli.demonstration import FloatArray
 
-_VERTICAL_TOLERANCE = 1e-6  # |sin| of the angle to vertical below which the fallback applies
+_VERTICAL_TOLERANCE = 1e-6  # |sin| of the angle to the reference below which the fallback applies
+UP = np.array([0.0, 0.0, 1.0])
+HORIZONTAL = np.array([1.0, 0.0, 0.0])
+VERTICAL_CONE = math.radians(45.0)  # a segment whose mean chord is this close to vertical refers to HORIZONTAL
 
 
-def rotation_onto_x(direction: FloatArray) -> FloatArray:
+def roll_reference(chords: FloatArray) -> FloatArray:
+    """The roll reference of one segment (section 2.1.3), from its demonstrations' chords (N, 3).
+
+    World up (+z), unless the mean of the unit chords lies within 45 degrees of vertical, where
+    up's perpendicular part is ill-conditioned (at 1 degree from vertical a 1 degree change of the
+    chord turns it by up to ~60 degrees, and through vertical by 180): then world +x. Either way the
+    reference is >= 45 degrees from the mean chord, so chords within a few degrees of each other get
+    lateral frames within a few degrees of each other (at most ~1.4x the chord difference).
+    """
+    chords = np.asarray(chords, dtype=np.float64).reshape(-1, 3)
+    norms = np.linalg.norm(chords, axis=1)
+    units = chords[norms > 0] / norms[norms > 0, None]
+    mean = units.sum(axis=0)
+    length = float(np.linalg.norm(mean))
+    if length == 0.0:
+        return UP.copy()
+    vertical = abs(float(mean @ UP)) / length
+    return HORIZONTAL.copy() if vertical > math.cos(VERTICAL_CONE) else UP.copy()
+
+
+def rotation_onto_x(direction: FloatArray, reference: FloatArray | None = None) -> FloatArray:
     """Orthonormal R (d x d, det +1) with R @ direction = (|direction|, 0[, 0]).
 
-    Rows of R are the new axes expressed in world coordinates.
+    Rows of R are the new axes expressed in world coordinates. In 3-D the new z-axis is the
+    ``reference``'s part perpendicular to the direction (default world up, the rule of ripcli's model
+    format 1.0); when the direction is within 1e-6 of the reference, world up and then world +y
+    serve instead.
     """
     v = np.asarray(direction, dtype=np.float64)
     norm = float(np.linalg.norm(v))
@@ -29,12 +63,14 @@ def rotation_onto_x(direction: FloatArray) -> FloatArray:
         return np.array([[x_axis[0], x_axis[1]], [-x_axis[1], x_axis[0]]])
     if v.shape != (3,):
         raise ValueError(f"direction must have 2 or 3 components, got shape {v.shape}.")
-    up = np.array([0.0, 0.0, 1.0])
-    z_axis = up - x_axis * (x_axis @ up)
-    if np.linalg.norm(z_axis) < _VERTICAL_TOLERANCE:
-        side = np.array([0.0, 1.0, 0.0])
-        z_axis = side - x_axis * (x_axis @ side)
-    z_axis /= np.linalg.norm(z_axis)
+    candidates = [UP, np.array([0.0, 1.0, 0.0])]
+    if reference is not None:
+        candidates.insert(0, np.asarray(reference, dtype=np.float64))
+    for candidate in candidates:
+        z_axis = candidate - x_axis * (x_axis @ candidate)
+        if np.linalg.norm(z_axis) >= _VERTICAL_TOLERANCE * np.linalg.norm(candidate):
+            break
+    z_axis = z_axis / np.linalg.norm(z_axis)
     y_axis = np.cross(z_axis, x_axis)
     y_axis /= np.linalg.norm(y_axis)
     z_axis = np.cross(x_axis, y_axis)  # exactly orthonormal even when z_axis came from a small difference

@@ -234,7 +234,30 @@ def responsibilities(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
 # --------------------------------------------------------------------------------------------------
 
 
-def _floor(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
+def _floor(covariances: FloatArray, min_eigenvalue: float | FloatArray) -> FloatArray:
+    """Raise each covariance to the floor: scalar f, Sigma >= f I; vector f (D,), Sigma >= diag(f) (Loewner)."""
+    if np.ndim(min_eigenvalue) == 0:
+        return _floor_scalar(covariances, float(min_eigenvalue))
+    floor = np.asarray(min_eigenvalue, dtype=np.float64)
+    try:  # fast path, as for a scalar floor: Sigma - diag(f) positive definite
+        np.linalg.cholesky(covariances - np.diag(floor))
+        return covariances
+    except np.linalg.LinAlgError:
+        pass
+    # in coordinates scaled by sqrt(f) the floor is the identity: floor the eigenvalues there at 1
+    root = np.sqrt(floor)
+    outer = root[:, None] * root[None, :]
+    white = covariances / outer
+    eigenvalues, eigenvectors = np.linalg.eigh(white)
+    low = eigenvalues[:, 0] < 1.0
+    if not low.any():
+        return covariances
+    rebuilt = np.matmul(eigenvectors * np.maximum(eigenvalues, 1.0)[:, None, :], eigenvectors.transpose(0, 2, 1))
+    rebuilt = 0.5 * (rebuilt + rebuilt.transpose(0, 2, 1)) * outer
+    return np.where(low[:, None, None], rebuilt, covariances)
+
+
+def _floor_scalar(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
     try:  # fast path: Sigma - floor I positive definite <=> every eigenvalue above the floor
         np.linalg.cholesky(covariances - min_eigenvalue * np.eye(covariances.shape[-1]))
         return covariances
@@ -250,7 +273,7 @@ def _floor(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
     return np.where(low[:, None, None], rebuilt, covariances)
 
 
-def floor_eigenvalues(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
+def floor_eigenvalues(covariances: FloatArray, min_eigenvalue: float | FloatArray) -> FloatArray:
     r"""Step 3: raise every eigenvalue of each covariance below ``min_eigenvalue`` to it.
 
     Sigma = V diag(lambda) V^T becomes V diag(max(lambda, floor)) V^T; a covariance whose eigenvalues
@@ -258,16 +281,18 @@ def floor_eigenvalues(covariances: FloatArray, min_eigenvalue: float) -> FloatAr
     M-step objective under the constraint lambda_min(Sigma) >= floor, so EM stays monotone with it.
 
     covariances : ndarray of shape (K, D, D), symmetric; min_eigenvalue > 0 in data units squared.
+    A vector floor f of shape (D,) (one variance per column, e.g. s^2 and m^2) floors
+    Sigma >= diag(f) instead: the same operation in coordinates scaled by sqrt(f), so still the exact
+    constrained M-step.
     Returns a new (K, D, D) array.
     """
     covs = np.array(covariances, dtype=np.float64, copy=True)
     if covs.ndim != 3 or covs.shape[1] != covs.shape[2]:
         raise ValueError(f"`covariances` must have shape (K, D, D), got {covs.shape}.")
-    if not (math.isfinite(min_eigenvalue) and min_eigenvalue > 0):
-        raise ValueError(f"`min_eigenvalue` must be a finite number > 0, got {min_eigenvalue!r}.")
+    _check_floor(min_eigenvalue, covs.shape[1])
     if not np.all(np.isfinite(covs)):
         raise ValueError("`covariances` has non-finite values.")
-    return _floor(covs, float(min_eigenvalue))
+    return _floor(covs, min_eigenvalue if np.ndim(min_eigenvalue) else float(min_eigenvalue))
 
 
 @dataclass(frozen=True, eq=False)
@@ -301,7 +326,7 @@ def _e_step(XT: FloatArray, weights: FloatArray, means: FloatArray,
 
 
 def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, covariances: FloatArray,
-            min_eigenvalue: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+            min_eigenvalue: float | FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Eq. 8-11 then the step-3 floor. A component with no responsibility keeps its mean and covariance
     and gets weight 0 (elimination, step 4, removes it)."""
     totals = resp.sum(axis=1)  # E_k, eq. 8
@@ -351,7 +376,7 @@ def _extrapolate(theta0: Parameters, theta1: Parameters, theta2: Parameters) -> 
 
 
 def _em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: float,
-               min_eigenvalue: float, accelerate: bool = False) -> EMResult:
+               min_eigenvalue: float | FloatArray, accelerate: bool = False) -> EMResult:
     """EM on plain arrays. ``accelerate``: after every two EM steps try a SQUAREM extrapolation,
     followed by one EM step, and keep it only if it beats the second step (so the likelihood still
     never falls and the fixed points are EM's)."""
@@ -416,13 +441,20 @@ def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: flo
     return result
 
 
-def _check_iteration_options(*, max_iter: int, tol: float, min_eigenvalue: float) -> None:
+def _check_iteration_options(*, max_iter: int, tol: float, min_eigenvalue: float | FloatArray) -> None:
     if int(max_iter) != max_iter or max_iter < 1:
         raise ValueError(f"`max_iter` must be an integer >= 1, got {max_iter!r}.")
     if not (math.isfinite(tol) and tol >= 0):
         raise ValueError(f"`tol` must be a finite number >= 0, got {tol!r}.")
-    if not (math.isfinite(min_eigenvalue) and min_eigenvalue > 0):
-        raise ValueError(f"`min_eigenvalue` must be a finite number > 0, got {min_eigenvalue!r}.")
+    _check_floor(min_eigenvalue)
+
+
+def _check_floor(min_eigenvalue: float | FloatArray, n_features: int | None = None) -> None:
+    values = np.asarray(min_eigenvalue, dtype=np.float64)
+    if values.ndim > 1 or (values.ndim == 1 and n_features is not None and values.shape != (n_features,)) \
+            or not (np.all(np.isfinite(values)) and np.all(values > 0)) or values.size == 0:
+        raise ValueError(f"`min_eigenvalue` must be a finite number > 0 (or one per feature), "
+                         f"got {min_eigenvalue!r}.")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -430,7 +462,8 @@ def _check_iteration_options(*, max_iter: int, tol: float, min_eigenvalue: float
 # --------------------------------------------------------------------------------------------------
 
 
-def initial_mixture(X: FloatArray, rng: np.random.Generator, *, min_eigenvalue: float) -> GaussianMixture:
+def initial_mixture(X: FloatArray, rng: np.random.Generator, *,
+                    min_eigenvalue: float | FloatArray) -> GaussianMixture:
     """Step 1: one component with its mean at a random sample and the data covariance (floored)."""
     samples = _check_samples(X)
     centred = samples - samples.mean(axis=0)
@@ -439,16 +472,17 @@ def initial_mixture(X: FloatArray, rng: np.random.Generator, *, min_eigenvalue: 
     return GaussianMixture(np.ones(1), mean[None, :], covariance)
 
 
-def annihilate(mixture: GaussianMixture, n_samples: int) -> tuple[GaussianMixture, tuple[int, ...]]:
+def annihilate(mixture: GaussianMixture, n_samples: float) -> tuple[GaussianMixture, tuple[int, ...]]:
     """Step 4: destroy every component with pi_i < K/S, K = :func:`parameters_per_component`.
 
     A component that explains fewer samples than it has parameters cannot have a covariance estimated
     from its data. The survivors' weights are renormalised. If every component falls below the
     threshold (S < K), the heaviest one survives: a mixture needs a component.
-    Returns the new mixture and the removed indices (ascending).
+    ``n_samples`` is S, the number of independent observations (``fit_mixture``'s ``n_effective``);
+    it need not be an integer. Returns the new mixture and the removed indices (ascending).
     """
-    if int(n_samples) != n_samples or n_samples < 1:
-        raise ValueError(f"`n_samples` must be an integer >= 1, got {n_samples!r}.")
+    if not (math.isfinite(n_samples) and n_samples >= 1):
+        raise ValueError(f"`n_samples` must be a number >= 1, got {n_samples!r}.")
     threshold = parameters_per_component(mixture.n_features) / n_samples
     keep = mixture.weights >= threshold
     if not keep.any():
@@ -602,18 +636,23 @@ def split_divergence_axes(X: FloatArray, mixture: GaussianMixture) -> FloatArray
     return divergences
 
 
-def splittable_axes(mixture: GaussianMixture, min_eigenvalue: float = 0.0) -> NDArray[np.bool_]:
+def splittable_axes(mixture: GaussianMixture, min_eigenvalue: float | FloatArray = 0.0) -> NDArray[np.bool_]:
     """Which principal axes (K, D) can be split: the children's variance along the axis,
     lambda (1 - u^2), stays >= ``min_eigenvalue`` for every u of :func:`split_component`.
 
     An axis at (or near) the eigenvalue floor holds data thinner than the floor allows; its histogram
     looks far from Gaussian, but splitting along it cannot help, so it is left out.
     """
-    eigenvalues, _ = principal_axes(mixture)
-    return eigenvalues * (1.0 - SPLIT_SCALE[1] ** 2) >= min_eigenvalue
+    eigenvalues, eigenvectors = principal_axes(mixture)
+    if np.ndim(min_eigenvalue) == 0:
+        along = min_eigenvalue
+    else:  # a per-feature floor diag(f) along axis v is v^T diag(f) v
+        along = np.einsum("kda,d->ka", eigenvectors**2, np.asarray(min_eigenvalue, dtype=np.float64))
+    return eigenvalues * (1.0 - SPLIT_SCALE[1] ** 2) >= along
 
 
-def split_divergence(X: FloatArray, mixture: GaussianMixture, *, min_eigenvalue: float = 0.0) -> FloatArray:
+def split_divergence(X: FloatArray, mixture: GaussianMixture, *,
+                     min_eigenvalue: float | FloatArray = 0.0) -> FloatArray:
     """J(k) of eq. 12, shape (K,): the sum of :func:`split_divergence_axes` over the component's
     :func:`splittable_axes` (all axes when ``min_eigenvalue`` is 0); -inf when none counts."""
     per_axis = split_divergence_axes(X, mixture)
@@ -760,6 +799,8 @@ class MixtureFit:
     moves : tuple of str                the ``move`` of each outer iteration
     converged : bool                    the EM runs behind ``mixture`` converged within max_em
     stop_reason : str                   "max_outer", "patience" or "no move"
+    by_size : tuple of GaussianMixture  per number of components seen, the one of lowest criterion,
+                                        ascending in size (what a budget may fall back to)
     """
 
     mixture: GaussianMixture
@@ -772,13 +813,14 @@ class MixtureFit:
     moves: tuple[str, ...]
     converged: bool
     stop_reason: str
+    by_size: tuple[GaussianMixture, ...] = ()
 
 
-def _choose_split(Z: FloatArray, mixture: GaussianMixture, min_eigenvalue: float,
-                  exclude: set[int]) -> int | None:
+def _choose_split(Z: FloatArray, mixture: GaussianMixture, min_eigenvalue: float | FloatArray,
+                  exclude: set[int], n_effective: float | None = None) -> int | None:
     """The component with the largest J(k) (eq. 12) among those not in ``exclude`` that can feed two
     children past elimination (pi_k S >= 2 K) and whose major axis can be split; None if there is none."""
-    n = len(Z)
+    n = len(Z) if n_effective is None else n_effective
     eligible = mixture.weights * n >= 2 * parameters_per_component(mixture.n_features)
     eligible[[k for k in exclude if k >= 0]] = False
     if not eligible.any():
@@ -808,7 +850,8 @@ class _Best:
 def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45, max_em: int = 500,
                 tol: float = 1e-6, criterion: Criterion = "bic", min_eigenvalue: float = 1e-2,
                 merge_threshold: float = 0.1, patience: int | None = 10, revert_worse: bool = True,
-                accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None) -> MixtureFit:
+                accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None,
+                floor: FloatArray | None = None, n_effective: float | None = None) -> MixtureFit:
     r"""The split/merge EM of section 2.1.4: fit a Gaussian mixture of unknown size to X (S, D).
 
     Each column is standardised (mean 0, std 1; a constant column keeps std 1) and the result mapped
@@ -841,6 +884,14 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
        iterations (``patience=None`` never stops on this ground); or when every move from the best
        mixture has been tried ("exhausted"), or no move is possible at all ("no move").
 
+    ``floor`` (D,), in X's units squared, replaces ``min_eigenvalue`` by a per-column floor
+    Sigma >= diag(floor) (e.g. s^2 for time, m^2 for space: a floor with a physical meaning rather than
+    a fraction of each column's spread). ``n_effective`` is the number of independent observations
+    the S rows stand for (rows interpolated densely along a few trajectories are not independent):
+    the criterion then scores the log-likelihood scaled by n_effective / S and charges log n_effective
+    per parameter, elimination (step 4) destroys components with pi < K / n_effective, and a split
+    needs pi n_effective >= 2K. None: every row is an observation (the paper's S).
+
     Every EM run uses SQUAREM acceleration unless ``accelerate=False`` (see :func:`em`); EM runs that
     exhaust ``max_em`` produce one ConvergenceWarning at the end. ``callback`` receives a
     :class:`FitProgress` after every outer iteration. Deterministic: the same X and the same seeded
@@ -850,6 +901,10 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     if len(samples) < 2:
         raise ValueError(f"`X` needs >= 2 samples to fit a mixture, got {len(samples)}.")
     _check_iteration_options(max_iter=max_em, tol=tol, min_eigenvalue=min_eigenvalue)
+    if floor is not None:
+        _check_floor(floor, samples.shape[1])
+    if n_effective is not None and not (math.isfinite(n_effective) and 1 <= n_effective):
+        raise ValueError(f"`n_effective` must be a number >= 1, got {n_effective!r}.")
     if int(max_outer) != max_outer or max_outer < 1:
         raise ValueError(f"`max_outer` must be an integer >= 1, got {max_outer!r}.")
     if patience is not None and (int(patience) != patience or patience < 1):
@@ -858,31 +913,37 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         raise ValueError(f"`criterion` must be one of {sorted(_CRITERIA)}, got {criterion!r}.")
     score = _CRITERIA[criterion]
     n = len(samples)
+    evidence = float(n if n_effective is None else n_effective)
     offset, scale = column_scaling(samples)
     Z = (samples - offset) / scale
+    if floor is not None:  # the per-column floor in standardised units
+        min_eigenvalue = np.asarray(floor, dtype=np.float64) / scale**2
 
     current = initial_mixture(Z, rng, min_eigenvalue=min_eigenvalue)
     history: list[FitProgress] = []
     best: _Best | None = None
     tried: set[int] = set()  # split candidates already tried from the best mixture (revert_worse)
+    per_size: dict[int, tuple[float, GaussianMixture]] = {}
     unconverged_runs = 0
     stop_reason = "max_outer"
     for iteration in range(1, max_outer + 1):
         result = _em_arrays(Z, current, max_em, tol, min_eigenvalue, accelerate)
         steps, converged, moves = result.n_iter, result.converged, []
-        mixture, removed = annihilate(result.mixture, n)
+        mixture, removed = annihilate(result.mixture, evidence)
         while removed:
             unconverged_runs += not result.converged
             moves.append("annihilate " + ",".join(map(str, removed)))
             result = _em_arrays(Z, mixture, max_em, tol, min_eigenvalue, accelerate)
             steps, converged = steps + result.n_iter, converged and result.converged
-            mixture, removed = annihilate(result.mixture, n)
+            mixture, removed = annihilate(result.mixture, evidence)
         unconverged_runs += not result.converged
 
         in_units = affine_mixture(mixture, scale, offset)
         total_log_lik = float(log_density(samples, in_units).sum())
         mean_log_lik = total_log_lik / n
-        value = score(total_log_lik, in_units, n)
+        value = score(total_log_lik * evidence / n, in_units, evidence)
+        if in_units.n_components not in per_size or value < per_size[in_units.n_components][0]:
+            per_size[in_units.n_components] = (value, in_units)
         improved = best is None or value < best.value
         if improved:
             best = _Best(value, mixture, in_units, iteration, converged, mean_log_lik)
@@ -897,7 +958,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         if iteration < max_outer and stop_reason == "max_outer":
             pairs = merge_candidates(base, merge_threshold)
             merged = merge_components(base, pairs) if pairs else base
-            choice = _choose_split(Z, merged, min_eigenvalue, tried if revert_worse else set())
+            choice = _choose_split(Z, merged, min_eigenvalue, tried if revert_worse else set(), evidence)
             if choice is not None:
                 if revert_worse:
                     tried.add(choice)
@@ -931,7 +992,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         mixture=best.in_units, criterion=best.value, criterion_name=criterion,
         log_likelihood=best.log_likelihood,
         n_components=best.in_units.n_components, best_iteration=best.iteration, history=tuple(history),
-        moves=tuple(p.move for p in history), converged=best.converged, stop_reason=stop_reason)
+        moves=tuple(p.move for p in history), converged=best.converged, stop_reason=stop_reason,
+        by_size=tuple(per_size[k][1] for k in sorted(per_size)))
 
 
 # --------------------------------------------------------------------------------------------------

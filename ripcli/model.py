@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+import numpy as np
+
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.gmm import GaussianMixture
 from ripcli.rips import DISPLACEMENT, PAIR, check_rip_kind, locate_rip, rip_label
@@ -73,6 +75,8 @@ class SegmentModel:
     kind : "full" or "translate" (ripcli.segmentation)
     duration_mean, duration_std : s, of the training pieces
     mixture : GaussianMixture over columns (t [s], x_n, y_n[, z_n])
+    reference : ndarray of shape (3,) or None  the world direction a 3-D FULL frame's roll refers to
+                (ripcli.frames.roll_reference); None: world up (model format 1.0's rule)
     """
 
     start_rip: int | None
@@ -81,6 +85,14 @@ class SegmentModel:
     duration_mean: float
     duration_std: float
     mixture: GaussianMixture
+    reference: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        if self.reference is not None:
+            reference = frozen_array(self.reference, ndim=1, name="reference")
+            if reference.shape != (3,) or not np.isclose(np.linalg.norm(reference), 1.0, atol=1e-9):
+                raise ValueError(f"a segment's roll reference must be a unit 3-vector, got {reference.tolist()}.")
+            object.__setattr__(self, "reference", reference)
 
 
 @dataclass(frozen=True, eq=False)

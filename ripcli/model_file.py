@@ -26,7 +26,7 @@ from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 
 FORMAT = "ripcli-model"
-VERSION = (1, 0)
+VERSION = (1, 1)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -44,7 +44,8 @@ _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
              "calibration", "provenance", "digest"}
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed"}
-_SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
+_SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference"}
+_SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances"}
 
 
@@ -84,13 +85,16 @@ def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
 def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
     mixture = segment.mixture
     rows, cols = np.tril_indices(mixture.n_features)
-    return {
+    out: dict[str, Any] = {
         "start_rip": segment.start_rip, "end_rip": segment.end_rip, "normalisation": segment.kind,
         "duration": {"mean": float(segment.duration_mean), "std": float(segment.duration_std)},
         "mixture": {"n_components": mixture.n_components, "weights": _floats(mixture.weights),
                     "means": [_floats(mean) for mean in mixture.means],
                     "covariances": [_floats(cov[rows, cols]) for cov in mixture.covariances]},
     }
+    if segment.reference is not None:
+        out["roll_reference"] = _floats(segment.reference)
+    return out
 
 
 def _floats(values: Any) -> list[float]:
@@ -345,18 +349,27 @@ class _Reader:
             raise self.fail(where, str(exc)) from exc
 
     def segment(self, value: Any, where: str, n_dims: int, n_rips: int) -> SegmentModel:
-        seg = self.obj(value, where, _SEGMENT_KEYS, _SEGMENT_KEYS)
+        seg = self.obj(value, where, _SEGMENT_KEYS, _SEGMENT_REQUIRED)
         anchors = []
         for key in ("start_rip", "end_rip"):
             anchors.append(None if seg[key] is None else self.integer(seg[key], f"{where}.{key}", 0, n_rips - 1))
         if seg["normalisation"] not in ("full", "translate"):
             raise self.fail(f"{where}.normalisation", f"expected 'full' or 'translate', got {seg['normalisation']!r}.")
         duration = self.obj(seg["duration"], f"{where}.duration", {"mean", "std"}, {"mean", "std"})
+        reference = None
+        if seg.get("roll_reference") is not None:
+            if n_dims != 3 or seg["normalisation"] != "full":
+                raise self.fail(f"{where}.roll_reference", "only a 3-D full segment has a roll reference.")
+            reference = self.vector(seg["roll_reference"], f"{where}.roll_reference", 3)
+            if not abs(float(np.linalg.norm(reference)) - 1.0) <= 1e-9:
+                raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
+                                                          f"{float(np.linalg.norm(reference)):.6g}.")
         return SegmentModel(
             start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"],
             duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
             mixture=self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1),
+            reference=reference,
         )
 
     def mixture(self, value: Any, where: str, n_features: int) -> GaussianMixture:

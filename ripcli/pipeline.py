@@ -7,6 +7,7 @@ Core module (no files, no printing): ``characterise`` turns demonstrations into 
 from __future__ import annotations
 
 import hashlib
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -15,10 +16,11 @@ import numpy as np
 
 from ripcli import __version__, recognition, rips
 from ripcli.demonstration import Demonstration
-from ripcli.errors import DataError
+from ripcli.errors import DataError, RipcliWarning
 from ripcli.gmm import GaussianMixture, MixtureFit, fit_mixture
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.segmentation import Segment, segment_demonstrations, segment_samples
+from ripcli.demonstration import FloatArray
+from ripcli.segmentation import FULL, Segment, segment_demonstrations, segment_samples
 
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
@@ -31,14 +33,20 @@ class CharacteriseConfig:
     iterations: int = 45          # outer split/merge iterations (paper: 45)
     em_iterations: int = 500      # EM iterations per outer iteration (paper: 500)
     samples_per_segment: int = 100  # resampled points per demonstration and segment (see docs/design.md)
-    covariance_floor: float = 0.01  # step 3's eigenvalue floor, in units of each column's variance
+    covariance_floor: float | None = None  # None: the physical floor below; a number: the floor in units
+    #                                        of each column's variance (ripcli <= 0.5's rule)
+    position_floor: float = 5e-4    # m, least std of a component in space (>= the stylus's 20 um step)
+    time_floor: float = 0.01        # s, least std of a component in time (a sample at 100 Hz)
+    observation_interval: float | None = 0.1  # s, samples closer than this are one observation for
+    #                                            model selection (None: every resampled row counts)
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
 
     def as_dict(self) -> dict[str, Any]:
         return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
                 "em_iterations": self.em_iterations, "samples_per_segment": self.samples_per_segment,
-                "covariance_floor": self.covariance_floor,
+                "covariance_floor": self.covariance_floor, "position_floor": self.position_floor,
+                "time_floor": self.time_floor, "observation_interval": self.observation_interval,
                 "templates": list(self.templates), "calibrate": self.calibrate}
 
 
@@ -148,9 +156,12 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
     def refit(segment: Segment, index: int) -> GaussianMixture:
         try:
             return fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept).mixture
-        except DataError:
+        except DataError as exc:
             # without one demonstration a short segment may have too few samples to refit: score the
-            # held-out one under the full model's mixture there (optimistic for that segment only)
+            # held-out one under the full model's mixture there -- optimistic, so say so
+            warnings.warn(f"calibration: {exc} Without one demonstration it cannot be refitted; its "
+                          f"leave-one-out score uses the full model's mixture there (an optimistic "
+                          f"threshold).", RipcliWarning, stacklevel=2)
             return model.segments[index].mixture
 
     return recognition.calibrate(demos, model, segments, refit,
@@ -164,8 +175,31 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
     if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
         raise DataError(f"segment {index} ({_segment_label(segment, kept)}) is too short to fit: "
                         f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
+    if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
+        return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
+                           min_eigenvalue=config.covariance_floor)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
-                       min_eigenvalue=config.covariance_floor)
+                       floor=physical_floor(segment, config), n_effective=independent_observations(segment, config))
+
+
+def physical_floor(segment: Segment, config: CharacteriseConfig) -> FloatArray:
+    """Step 3's floor per column of (t, normalised space), as variances: time_floor^2 (s^2), and
+    position_floor^2 (m^2) mapped into the segment's frame (x of a FULL segment is divided by its length)."""
+    d = segment.pieces[0].positions.shape[1]
+    spatial = np.full(d, config.position_floor)
+    if segment.kind == FULL:
+        spatial[0] /= float(np.mean([piece.normalisation.length for piece in segment.pieces]))
+    return np.concatenate([[config.time_floor], spatial]) ** 2
+
+
+def independent_observations(segment: Segment, config: CharacteriseConfig) -> float:
+    """The evidence a segment holds for model selection: per piece, its recorded samples, but at most one
+    per ``observation_interval`` (a demonstrated movement is smooth: closer samples repeat each other)."""
+    if config.observation_interval is None:
+        return float(len(segment.pieces) * config.samples_per_segment)
+    counts = [min(len(piece.times), 1.0 + piece.duration / config.observation_interval)
+              for piece in segment.pieces]
+    return max(float(sum(counts)), 1.0)
 
 
 def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:
@@ -189,7 +223,7 @@ def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:
     durations = segment.durations
     return SegmentModel(start_rip=segment.start_rip, end_rip=segment.end_rip, kind=segment.kind,
                         duration_mean=float(durations.mean()), duration_std=float(durations.std()),
-                        mixture=fit.mixture)
+                        mixture=fit.mixture, reference=segment.reference)
 
 
 def _segment_label(segment: Segment, kept: Sequence[rips.RelationalInterestPoint]) -> str:

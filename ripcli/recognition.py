@@ -11,8 +11,8 @@ stops there; this module is our reading of it, in four steps:
    "missed" outcome, plus a weak prior on the RIP's normalised time (section 2.1.2). Each match is
    then refined to the closest point of the trace within half a sample (``refine_matches``).
 3. ``score_demonstration``: cut the trace at the matches, normalise every piece exactly as
-   characterise does (section 2.1.3, ``normalisation_between``, same FULL/TRANSLATE kind as the
-   model's segment) and score every sample under its segment's mixture over (t, normalised space)
+   characterise does (section 2.1.3, ``segmentation.piece_normalisation``: the same rule, kind and
+   roll reference as the model's segment) and score every sample under its segment's mixture over (t, normalised space)
    (eq. 6) widened by the log's measurement noise (``observed_mixture``), plus each RIP's own
    likelihood; ``diagnose`` says in words where the log departs from the model.
 4. ``calibrate`` / ``default_threshold`` / ``recognise_log``: a threshold per model from
@@ -42,7 +42,8 @@ from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.errors import DataError
 from ripcli.gmm import GaussianMixture, log_density
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.segmentation import TRANSLATE, Normalisation, Segment, normalisation_between
+from ripcli import segmentation
+from ripcli.segmentation import TRANSLATE, Normalisation, Segment
 
 SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The RIP search keeps the tuple
 #                             of least variance, so a kept spread from 2-5 demonstrations is optimistic
@@ -51,7 +52,6 @@ SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The 
 #                             up to ~15 mm, wrong behaviours miss real RIPs by 60-150 mm.
 TIME_SPREAD_FLOOR = 0.03    # normalised time: the order prior never pins a RIP tighter than 3 % of the log
 LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
-MIN_ANCHOR_DISTANCE = 1e-9  # m: a FULL piece whose anchors coincide cannot be rotated; it is translated
 OBSERVATION_STD = 0.0005    # m: measurement uncertainty of a log's positions (anchor placement, encoder)
 OBSERVATION_TIME_STD = 0.01  # s: measurement uncertainty of a piece's times (an anchor placed to a sample)
 
@@ -280,15 +280,9 @@ def match_rips(model: BehaviourModel, demo: Demonstration) -> np.ndarray:
 
 def piece_normalisation(segment: SegmentModel, start: FloatArray | None,
                         end: FloatArray | None) -> Normalisation:
-    """The section 2.1.3 map of one piece, exactly as ripcli.segmentation builds it for the segment's kind.
-
-    TRANSLATE is anchored at the start sample, or the end sample when the segment has no start RIP.
-    """
-    if segment.kind == TRANSLATE:
-        return normalisation_between(start if start is not None else end, None)
-    if np.linalg.norm(np.asarray(end) - np.asarray(start)) < MIN_ANCHOR_DISTANCE:
-        return normalisation_between(start, None)  # coincident anchors: nothing to rotate onto
-    return normalisation_between(start, end, min_length=0.0)
+    """The section 2.1.3 map of one piece of a log: characterise's one rule
+    (ripcli.segmentation.piece_normalisation) for the segment's kind and roll reference."""
+    return segmentation.piece_normalisation(segment.kind, start, end, segment.reference)
 
 
 def trapezoid_weights(times: FloatArray) -> FloatArray:

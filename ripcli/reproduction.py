@@ -326,7 +326,7 @@ def segment_normalisation(segment: SegmentModel, rip_positions: FloatArray) -> N
             raise DataError(f"RIPs {segment.start_rip} and {segment.end_rip} coincide in this scene "
                             f"({length:.3g} m apart) but the model's segment between them needs a direction "
                             f"(move the fiducials apart).")
-        return normalisation_between(start, end, min_length=0.0)
+        return normalisation_between(start, end, min_length=0.0, reference=segment.reference)
     anchor = start if start is not None else end
     return normalisation_between(anchor, None)
 

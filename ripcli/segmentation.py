@@ -5,11 +5,21 @@ Core module. Each demonstration is cut at the kept RIPs' sample indices; every p
 x-axis, and its x-coordinate scaled so that the end sits at 1. Only x is scaled, as in the paper:
 lateral coordinates stay in metres, so an arc over a cup's lip keeps its height in a new scene.
 
-Degenerate cases (stated in docs/design.md):
-- a piece whose start and end (nearly) coincide -- a dwell, a dip and back -- cannot be rotated or
-  scaled; it is shifted only ("translate");
+Degenerate pieces follow one rule (:func:`piece_normalisation`, stated in docs/design.md), used by
+characterise here and by recognition on a log's pieces:
+- a piece whose start and end are closer than MIN_SEGMENT_LENGTH -- a dwell, a dip and back -- has no
+  direction to rotate onto and no length to scale by; it is shifted only ("translate"). A segment is
+  FULL only when every demonstration's piece is long enough (:func:`segment_kind`);
 - the last segment (no end RIP) and a first segment that does not start at a RIP have one anchor; they
-  are shifted to that anchor only, in the world's orientation ("translate").
+  are shifted to that anchor only, in the world's orientation ("translate");
+- such a boundary segment is modelled only when every demonstration moves in it (:func:`segment_bounds`):
+  more than MIN_PIECE_STEPS sample steps and away from its anchor by at least MIN_SEGMENT_LENGTH.
+  Otherwise the behaviour starts (ends) at its RIP: a dwell before the first RIP is no movement to
+  reproduce.
+
+The roll of a FULL segment's frame (3-D) is referred to one world direction per segment,
+``Segment.reference`` (:func:`ripcli.frames.roll_reference` of all its pieces' chords), so that the
+demonstrations' lateral frames agree with each other and with reproduction's.
 """
 
 from __future__ import annotations
@@ -20,13 +30,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
-from ripcli.frames import rotation_onto_x
+from ripcli.frames import roll_reference, rotation_onto_x
 
 FULL = "full"            # shift, rotate the end onto +x, scale x by 1/length
 TRANSLATE = "translate"  # shift only
 
 MIN_SEGMENT_LENGTH = 0.005  # m: below this the start->end direction is noise, so do not rotate/scale
-MIN_PIECE_STEPS = 2         # a segment no demonstration spends more samples steps in is no segment
+MIN_PIECE_STEPS = 2         # a boundary piece of this many sample steps or fewer is no movement
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,11 +78,13 @@ class Normalisation:
 
 
 def normalisation_between(start: FloatArray | None, end: FloatArray | None,
-                          *, min_length: float = MIN_SEGMENT_LENGTH) -> Normalisation:
+                          *, min_length: float = MIN_SEGMENT_LENGTH,
+                          reference: FloatArray | None = None) -> Normalisation:
     """The normalisation of a piece from ``start`` to ``end`` (either may be None: one anchor only).
 
-    Both anchors and |end - start| >= min_length: FULL (the paper's scheme). Otherwise TRANSLATE to
-    the start (or, without a start, to the end).
+    Both anchors and |end - start| >= min_length: FULL (the paper's scheme), its roll referred to
+    ``reference`` (ripcli.frames; None: world up). Otherwise TRANSLATE to the start (or, without a
+    start, to the end).
     """
     if start is None and end is None:
         raise ValueError("a segment needs at least one anchor (a RIP at its start or end).")
@@ -84,7 +96,21 @@ def normalisation_between(start: FloatArray | None, end: FloatArray | None,
     length = float(np.linalg.norm(direction))
     if length < min_length:
         return Normalisation(anchor, identity, 1.0, TRANSLATE)
-    return Normalisation(anchor, rotation_onto_x(direction), length, FULL)
+    return Normalisation(anchor, rotation_onto_x(direction, reference), length, FULL)
+
+
+def piece_normalisation(kind: str, start: FloatArray | None, end: FloatArray | None,
+                        reference: FloatArray | None = None) -> Normalisation:
+    """The one rule for a piece of a segment of ``kind`` (characterise's pieces and recognition's alike).
+
+    TRANSLATE: shifted to its start, or to its end when it has no start. FULL: shifted, rotated and
+    scaled (section 2.1.3) -- unless its anchors are closer than MIN_SEGMENT_LENGTH, where the
+    direction is noise and it is shifted to its start instead (a log's piece can be that short even
+    though every training piece was longer; it then scores off the segment's mixture).
+    """
+    if kind == TRANSLATE or start is None or end is None:
+        return normalisation_between(start if start is not None else end, None)
+    return normalisation_between(start, end, min_length=MIN_SEGMENT_LENGTH, reference=reference)
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,79 +138,92 @@ class Segment:
     start_rip, end_rip : index into the kept RIPs, or None for the trace's start / end
     kind : FULL or TRANSLATE, the same for every piece (TRANSLATE if any piece is degenerate)
     pieces : one Subtrajectory per demonstration
+    reference : (3,) world direction the FULL frames' roll refers to (ripcli.frames), None otherwise
     """
 
     start_rip: int | None
     end_rip: int | None
     kind: str
     pieces: tuple[Subtrajectory, ...]
+    reference: FloatArray | None = None
 
     @property
     def durations(self) -> FloatArray:
         return np.array([piece.duration for piece in self.pieces])
 
 
-def segment_bounds(n_samples: Sequence[int], rip_indices: FloatArray) -> list[tuple[int | None, int | None]]:
+def segment_bounds(demos: Sequence[Demonstration], rip_indices: FloatArray) -> list[tuple[int | None, int | None]]:
     """The (start RIP, end RIP) of every segment worth modelling, in order.
 
     rip_indices : (n_rips, N) sample index of each kept RIP in each demonstration, increasing down
-    the columns. A segment is dropped when it has no duration in any demonstration (a RIP at the
-    first or last sample, e.g. the start RIP at t = 0).
+    the columns. Every segment between two RIPs is kept. A boundary segment (trace start -> first
+    RIP, last RIP -> trace end) is kept only when every demonstration moves in it: more than
+    MIN_PIECE_STEPS sample steps and at least MIN_SEGMENT_LENGTH away from the RIP at some sample.
+    Otherwise the behaviour starts (ends) at the RIP (module docstring).
     """
-    rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(n_samples))
-    last = np.asarray(n_samples) - 1
-    bounds = np.vstack([np.zeros(len(n_samples), dtype=np.int64), rip_indices, last])
-    anchors: list[int | None] = [None, *range(len(rip_indices)), None]
-    kept = []
-    for i in range(len(bounds) - 1):
-        short = bounds[i + 1] - bounds[i] <= MIN_PIECE_STEPS
-        if (i == 0 or i == len(bounds) - 2) and np.count_nonzero(short) * 2 > len(short):
-            continue  # most demonstrations start (end) at this RIP: the behaviour has no such segment
-        kept.append((anchors[i], anchors[i + 1]))
+    rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(demos))
+    n_rips = len(rip_indices)
+    kept: list[tuple[int | None, int | None]] = []
+    if n_rips and all(_moves(demo, 0, int(rip_indices[0, k]), int(rip_indices[0, k]))
+                      for k, demo in enumerate(demos)):
+        kept.append((None, 0))
+    kept += [(r, r + 1) for r in range(n_rips - 1)]
+    if n_rips and all(_moves(demo, int(rip_indices[-1, k]), demo.n_samples - 1, int(rip_indices[-1, k]))
+                      for k, demo in enumerate(demos)):
+        kept.append((n_rips - 1, None))
+    if not n_rips:
+        kept.append((None, None))
     return kept
 
 
-def segment_demonstrations(demos: Sequence[Demonstration], rip_indices: FloatArray,
-                           *, min_length: float = MIN_SEGMENT_LENGTH) -> tuple[Segment, ...]:
+def _moves(demo: Demonstration, first: int, last: int, anchor: int) -> bool:
+    """The piece [first, last] has more than MIN_PIECE_STEPS steps and leaves the anchor sample."""
+    if last - first <= MIN_PIECE_STEPS:
+        return False
+    reach = np.linalg.norm(demo.positions[first:last + 1] - demo.positions[anchor], axis=1).max()
+    return bool(reach >= MIN_SEGMENT_LENGTH)
+
+
+def segment_demonstrations(demos: Sequence[Demonstration], rip_indices: FloatArray) -> tuple[Segment, ...]:
     """Cut every demonstration at the RIPs and normalise each piece (section 2.1.3).
 
     rip_indices : (n_rips, N) sample index of each kept RIP in each demonstration.
     """
     rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(demos))
-    n_samples = [demo.n_samples for demo in demos]
     segments = []
-    for start_rip, end_rip in segment_bounds(n_samples, rip_indices):
+    for start_rip, end_rip in segment_bounds(demos, rip_indices):
         spans = []
         for k, demo in enumerate(demos):
             first = 0 if start_rip is None else int(rip_indices[start_rip, k])
             stop = demo.n_samples - 1 if end_rip is None else int(rip_indices[end_rip, k])
             spans.append((first, stop))
-        kind = _segment_kind(demos, spans, start_rip, end_rip, min_length)
+        kind = segment_kind(demos, spans, start_rip, end_rip)
+        reference = None
+        if kind == FULL and demos[0].n_dims == 3:
+            reference = roll_reference([demo.positions[stop] - demo.positions[first]
+                                        for demo, (first, stop) in zip(demos, spans, strict=True)])
         pieces = []
         for demo, (first, stop) in zip(demos, spans, strict=True):
             start = demo.positions[first] if start_rip is not None else None
             end = demo.positions[stop] if end_rip is not None else None
-            if kind == TRANSLATE:
-                # one convention for every piece of a segment: anchored at the start when there is one
-                norm = normalisation_between(start if start is not None else end, None)
-            else:
-                norm = normalisation_between(start, end, min_length=0.0)
+            norm = piece_normalisation(kind, start, end, reference)
             pieces.append(Subtrajectory(
                 times=demo.times[first:stop + 1] - demo.times[first],
                 positions=norm.apply(demo.positions[first:stop + 1]),
                 normalisation=norm,
             ))
-        segments.append(Segment(start_rip, end_rip, kind, tuple(pieces)))
+        segments.append(Segment(start_rip, end_rip, kind, tuple(pieces), reference))
     return tuple(segments)
 
 
-def _segment_kind(demos: Sequence[Demonstration], spans: list[tuple[int, int]], start_rip: int | None,
-                  end_rip: int | None, min_length: float) -> str:
+def segment_kind(demos: Sequence[Demonstration], spans: list[tuple[int, int]], start_rip: int | None,
+                 end_rip: int | None) -> str:
+    """FULL when the segment has both RIPs and every piece's anchors are MIN_SEGMENT_LENGTH apart."""
     if start_rip is None or end_rip is None:
         return TRANSLATE
     lengths = [np.linalg.norm(demo.positions[stop] - demo.positions[first])
                for demo, (first, stop) in zip(demos, spans, strict=True)]
-    return FULL if min(lengths) >= min_length else TRANSLATE
+    return FULL if min(lengths) >= MIN_SEGMENT_LENGTH else TRANSLATE
 
 
 def resample_piece(piece: Subtrajectory, n_points: int) -> FloatArray:

@@ -77,11 +77,17 @@ def _demo(times: np.ndarray, positions: np.ndarray) -> Demonstration:
     return Demonstration(times=times, positions=positions, fiducials={"start": FiducialTrack.fixed(positions[0])})
 
 
+def _line(n: int, length: float = 0.1) -> Demonstration:
+    t = np.linspace(0.0, 1.0, n)
+    return _demo(t, np.column_stack([t * length, np.zeros(n)]))
+
+
 def test_segment_bounds_drop_empty_ends() -> None:
+    demos = [_line(10), _line(12)]
     # a RIP at sample 0 in every demonstration (the start) leaves no first segment
-    assert segment_bounds([10, 12], np.array([[0, 0], [4, 6]])) == [(0, 1), (1, None)]
+    assert segment_bounds(demos, np.array([[0, 0], [4, 6]])) == [(0, 1), (1, None)]
     # a RIP at the last sample leaves no last segment
-    assert segment_bounds([10, 12], np.array([[3, 5], [9, 11]])) == [(None, 0), (0, 1)]
+    assert segment_bounds(demos, np.array([[3, 5], [9, 11]])) == [(None, 0), (0, 1)]
 
 
 def test_segments_cut_at_rips_and_are_normalised() -> None:
@@ -128,8 +134,22 @@ def test_rotation_stays_orthonormal_near_vertical(tilt: float, azimuth: float) -
     np.testing.assert_allclose(rotation @ direction, [np.linalg.norm(direction), 0, 0], atol=1e-12)
 
 
-def test_an_end_segment_most_demonstrations_lack_is_dropped() -> None:
-    # two of three demonstrations end at the last RIP; the third lingers 3 samples: no segment
-    assert segment_bounds([10, 10, 10], np.array([[0, 0, 0], [9, 9, 6]])) == [(0, 1)]
-    # two of three linger: the segment is real
-    assert segment_bounds([10, 10, 10], np.array([[0, 0, 0], [9, 6, 5]])) == [(0, 1), (1, None)]
+def test_an_end_segment_any_demonstration_lacks_is_dropped() -> None:
+    demos = [_line(10), _line(10), _line(10)]
+    # one of three demonstrations ends at the last RIP: the behaviour ends there (was kept by majority)
+    assert segment_bounds(demos, np.array([[0, 0, 0], [9, 6, 5]])) == [(0, 1)]
+    # every demonstration moves on for more than 2 steps and more than 5 mm: the segment is real
+    assert segment_bounds(demos, np.array([[0, 0, 0], [6, 6, 5]])) == [(0, 1), (1, None)]
+
+
+def test_a_dwell_before_the_first_rip_is_no_segment() -> None:
+    # 4 samples within 0.1 mm of the first RIP (a start dwell, as in fixtures/line-drawing) and then a move
+    t = np.linspace(0.0, 1.0, 50)
+    x = np.where(np.arange(50) < 5, 1e-5 * np.arange(50), 0.002 * np.arange(50))
+    demos = [_demo(t, np.column_stack([x + shift, np.zeros(50)])) for shift in (0.0, 1e-4, 2e-4)]
+    assert segment_bounds(demos, np.array([[4, 3, 4], [40, 40, 40]])) == [(0, 1), (1, None)]
+
+
+def test_with_two_demonstrations_a_one_sample_piece_adds_no_segment() -> None:
+    demos = [_line(10), _line(10)]
+    assert segment_bounds(demos, np.array([[1, 5], [9, 9]])) == [(0, 1)]

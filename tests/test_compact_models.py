@@ -1,0 +1,135 @@
+"""Issue 15: mixtures that count their evidence, a physical floor, one degeneracy rule, honest calibration."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ripcli import gmm, mcap_io, pipeline, recognition, scenarios, segmentation
+from ripcli.errors import DataError, RipcliWarning
+from ripcli.model import SegmentModel
+from ripcli.segmentation import FULL, MIN_SEGMENT_LENGTH, TRANSLATE, resample_piece
+from tests.conftest import SEED
+
+
+FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "line-drawing"
+
+
+@pytest.fixture(scope="module")
+def characterised() -> tuple[pipeline.Characterisation, list]:
+    """The issue's measurement set: fixtures/line-drawing (seed 0), characterised with seed 0."""
+    demos = [mcap_io.read_demonstration(path) for path in sorted(FIXTURES.glob("*.mcap"))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = pipeline.characterise(demos, pipeline.CharacteriseConfig(calibrate=False),
+                                       rng=np.random.default_rng(0))
+    return result, demos
+
+
+def test_components_are_no_thinner_than_the_physical_floor(characterised) -> None:
+    result, _ = characterised
+    config = pipeline.CharacteriseConfig()
+    for segment, fit in zip(result.segments, result.fits, strict=True):
+        floor = pipeline.physical_floor(segment, config)
+        for covariance in fit.mixture.covariances:  # Sigma >= diag(floor): no direction thinner
+            assert np.linalg.eigvalsh(covariance - np.diag(floor)).min() >= -1e-12 * covariance.max()
+        # in metres: the thinnest spatial direction is at least the position floor (0.5 mm >= 20 um)
+        length = np.mean([p.normalisation.length for p in segment.pieces]) if segment.kind == FULL else 1.0
+        scale = np.ones(fit.mixture.n_features - 1)
+        scale[0] = length
+        for covariance in fit.mixture.covariances:
+            spatial = covariance[1:, 1:] * np.outer(scale, scale)
+            assert np.sqrt(np.linalg.eigvalsh(spatial).min()) >= config.position_floor * (1 - 1e-9)
+
+
+def test_no_component_is_one_demonstration_s(characterised) -> None:
+    # on ripcli 0.5 40 of 55 components took >= 90 % of their responsibility from one demonstration
+    result, _ = characterised
+    dominated = total = 0
+    for segment, fit in zip(result.segments, result.fits, strict=True):
+        resp = np.array([gmm.responsibilities(resample_piece(p, 100), fit.mixture).sum(axis=0)
+                         for p in segment.pieces])
+        dominated += int(np.sum(resp.max(axis=0) / resp.sum(axis=0) >= 0.9))
+        total += fit.mixture.n_components
+    assert dominated <= total // 4, (dominated, total)
+
+
+def test_held_out_demonstrations_are_likely(characterised) -> None:
+    # leave one piece out: on ripcli 0.5 the median was -36 nats/sample here (the mixtures memorised)
+    result, _ = characterised
+    config = pipeline.CharacteriseConfig(calibrate=False)
+    values = []
+    for i, segment in enumerate(result.segments):
+        for k in range(len(segment.pieces)):
+            train = segmentation.Segment(segment.start_rip, segment.end_rip, segment.kind,
+                                         segment.pieces[:k] + segment.pieces[k + 1:], segment.reference)
+            mixture = pipeline.fit_segment(train, config, np.random.default_rng(k), i).mixture
+            values.append(float(gmm.log_density(resample_piece(segment.pieces[k], 100), mixture).mean()))
+    assert np.median(values) > 0.0, values
+
+
+def test_evidence_counts_observations_not_interpolated_rows(characterised) -> None:
+    result, _ = characterised
+    config = pipeline.CharacteriseConfig()
+    for segment in result.segments:
+        n = pipeline.independent_observations(segment, config)
+        rows = len(segment.pieces) * config.samples_per_segment
+        expected = sum(min(len(p.times), 1 + p.duration / config.observation_interval) for p in segment.pieces)
+        assert n == pytest.approx(expected) and n < rows
+    literal = pipeline.CharacteriseConfig(observation_interval=None)
+    assert pipeline.independent_observations(result.segments[0], literal) == 3 * literal.samples_per_segment
+
+
+def test_fewer_observations_charge_more_per_component() -> None:
+    # two touching blobs: 600 rows as 600 observations justify two components, as 12 they do not
+    rng = np.random.default_rng(3)
+    X = np.vstack([rng.normal([0, 0], 1.0, (300, 2)), rng.normal([3.2, 0], 1.0, (300, 2))])
+    many = gmm.fit_mixture(X, rng=np.random.default_rng(1), min_eigenvalue=1e-3)
+    few = gmm.fit_mixture(X, rng=np.random.default_rng(1), min_eigenvalue=1e-3, n_effective=12)
+    assert many.n_components == 2 and few.n_components == 1
+
+
+def test_a_vector_floor_is_the_scalar_floor_in_scaled_coordinates(rng: np.random.Generator) -> None:
+    A = rng.normal(size=(5, 3, 3))
+    covs = A @ A.transpose(0, 2, 1) * 1e-3
+    floor = np.array([4e-2, 1e-4, 9e-6])
+    root = np.sqrt(floor)
+    expected = gmm.floor_eigenvalues(covs / np.outer(root, root), 1.0) * np.outer(root, root)
+    np.testing.assert_allclose(gmm.floor_eigenvalues(covs, floor), expected, rtol=1e-10, atol=1e-18)
+    above = covs + np.diag(floor) * 2
+    assert np.array_equal(gmm.floor_eigenvalues(above, floor), above)  # untouched, bit for bit
+
+
+def test_characterise_and_recognise_share_the_degeneracy_rule() -> None:
+    # a 3 mm piece of a FULL segment: too short to rotate by characterise's 5 mm rule, so recognition
+    # translates it too (it used 1e-9 m and rotated and scaled it by 1/3 mm)
+    segment = SegmentModel(0, 1, FULL, 1.0, 0.1, gmm.GaussianMixture(np.ones(1), np.zeros((1, 4)),
+                                                                     np.eye(4)[None]))
+    start, end = np.zeros(3), np.array([0.003, 0.0, 0.0])
+    assert 0.003 < MIN_SEGMENT_LENGTH
+    mine = recognition.piece_normalisation(segment, start, end)
+    theirs = segmentation.piece_normalisation(FULL, start, end, None)
+    assert mine.kind == theirs.kind == TRANSLATE
+    long = recognition.piece_normalisation(segment, start, np.array([0.006, 0.0, 0.0]))
+    assert long.kind == FULL and long.length == pytest.approx(0.006)
+
+
+def test_a_segment_that_cannot_be_refitted_warns_in_calibration(monkeypatch) -> None:
+    rng = np.random.default_rng([SEED, 16])
+    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
+    real_fit = pipeline.fit_segment
+    calls = {"n": 0}
+
+    def fit_or_fail(segment, config, rng, index=0, kept=()):
+        if len(segment.pieces) < 3 and index == 1:
+            calls["n"] += 1
+            raise DataError(f"segment {index} is too short to fit.")
+        return real_fit(segment, config, rng, index, kept)
+
+    monkeypatch.setattr(pipeline, "fit_segment", fit_or_fail)
+    with pytest.warns(RipcliWarning, match="segment 1 is too short to fit. Without one demonstration it cannot"):
+        pipeline.characterise(demos, pipeline.CharacteriseConfig(iterations=5), rng=np.random.default_rng(1))
+    assert calls["n"] == 3

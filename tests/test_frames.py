@@ -1,0 +1,89 @@
+"""The segment frame's roll rule (ripcli.frames, section 2.1.3): continuous, and the same for every
+demonstration of a segment and at reproduction."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.frames import roll_reference, rotation_onto_x
+from ripcli.segmentation import segment_demonstrations
+
+
+def _direction(polar: float, azimuth: float) -> np.ndarray:
+    return np.array([math.sin(polar) * math.cos(azimuth), math.sin(polar) * math.sin(azimuth), math.cos(polar)])
+
+
+def _angle_between_frames(a: np.ndarray, b: np.ndarray) -> float:
+    """Degrees of the rotation carrying frame a onto frame b."""
+    cosine = (np.trace(a @ b.T) - 1.0) / 2.0
+    return math.degrees(math.acos(min(1.0, max(-1.0, cosine))))
+
+
+def _nearby(direction: np.ndarray, degrees: float, turn: float) -> np.ndarray:
+    """A unit direction ``degrees`` away from ``direction``, turned by ``turn`` about it."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(direction, helper)
+    u /= np.linalg.norm(u)
+    w = np.cross(direction, u)
+    offset = math.cos(turn) * u + math.sin(turn) * w
+    return math.cos(math.radians(degrees)) * direction + math.sin(math.radians(degrees)) * offset
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(0.0, math.pi), st.floats(0.0, 2 * math.pi), st.floats(0.0, 2 * math.pi),
+       st.floats(0.9, 1.1))
+def test_chords_a_degree_apart_get_frames_within_a_few_degrees(polar: float, azimuth: float, turn: float,
+                                                              stretch: float) -> None:
+    first = _direction(polar, azimuth)
+    second = _nearby(first, 1.0, turn) * stretch
+    reference = roll_reference(np.vstack([first, second]))
+    a, b = rotation_onto_x(first, reference), rotation_onto_x(second, reference)
+    for rotation, direction in ((a, first), (b, second)):
+        np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(rotation @ direction, [np.linalg.norm(direction), 0, 0], atol=1e-12)
+    assert _angle_between_frames(a, b) <= 3.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(0.0, math.radians(1.0)), st.floats(0.0, 2 * math.pi), st.floats(0.0, 2 * math.pi),
+       st.sampled_from([1.0, -1.0]))
+def test_near_vertical_chords_a_degree_apart_get_frames_within_a_few_degrees(tilt: float, azimuth: float,
+                                                                             turn: float, sign: float) -> None:
+    # within 1 degree of vertical, up or down: world up's perpendicular part flipped by 180 degrees here
+    first = _direction(tilt, azimuth) * np.array([1.0, 1.0, sign])
+    second = _nearby(first, 1.0, turn)
+    reference = roll_reference(np.vstack([first, second]))
+    assert _angle_between_frames(rotation_onto_x(first, reference), rotation_onto_x(second, reference)) <= 3.0
+
+
+def test_world_up_keeps_the_rule_of_format_1_0() -> None:
+    # no reference: up in the x-z plane, +y when vertical (what a 1.0 model file means)
+    np.testing.assert_allclose(rotation_onto_x(np.array([1.0, 0.0, 0.0])), np.eye(3))
+    np.testing.assert_allclose(rotation_onto_x(np.array([0.0, 0.0, 1.0]))[2], [0.0, 1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(roll_reference(np.array([[1.0, 0.2, 0.3]])), [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(roll_reference(np.array([[0.01, 0.0, -1.0]])), [1.0, 0.0, 0.0])
+
+
+def _vertical_demo(tilt: np.ndarray) -> Demonstration:
+    # a dip: straight down 80 mm with a 3 mm sideways bow, its chord ``tilt`` off vertical
+    t = np.linspace(0.0, 1.0, 101)
+    s = 0.5 - 0.5 * np.cos(np.pi * t)
+    positions = np.column_stack([tilt[0] * s + 0.003 * np.sin(np.pi * s), tilt[1] * s, -0.08 * s])
+    return Demonstration(times=t, positions=positions, fiducials={"start": FiducialTrack.fixed(positions[0])})
+
+
+def test_near_vertical_demonstrations_share_their_lateral_frame() -> None:
+    # chords 0.3-1.0 degrees from vertical in different azimuths (the line drawing's dips): on the old
+    # roll rule their lateral frames differed by up to 180 degrees and the bow landed in random axes
+    tilts = [0.08 * math.tan(math.radians(a)) * np.array([math.cos(b), math.sin(b)])
+             for a, b in ((0.3, 0.0), (1.0, 2.0), (0.6, 4.0))]
+    (segment,) = segment_demonstrations([_vertical_demo(t) for t in tilts], np.array([[0, 0, 0], [100, 100, 100]]))
+    rotations = [piece.normalisation.rotation for piece in segment.pieces]
+    assert max(_angle_between_frames(rotations[0], r) for r in rotations[1:]) <= 3.0
+    bows = np.array([piece.positions[50, 1:] for piece in segment.pieces])  # the bow, in lateral (y, z)
+    np.testing.assert_allclose(bows, np.tile(bows[0], (3, 1)), atol=2e-4)
