@@ -7,7 +7,7 @@ z component). The frame is then continuous in the direction wherever the directi
 +-r, and rotates by about angle / sin(angle to r) when the direction turns by a small angle.
 
 The reference of a segment is chosen once per segment, from all its demonstrations' chords, by
-:func:`roll_reference` (world up, or a world horizontal for segments within 45 degrees of vertical),
+:func:`roll_reference` (world up, or a world horizontal for segments within 15 degrees of vertical),
 and stored in the model so that reproduction and recognition build the same frame. In 2-D the
 rotation is unique and no reference is used.
 """
@@ -23,17 +23,20 @@ from ripcli.demonstration import FloatArray
 _VERTICAL_TOLERANCE = 1e-6  # |sin| of the angle to the reference below which the fallback applies
 UP = np.array([0.0, 0.0, 1.0])
 HORIZONTAL = np.array([1.0, 0.0, 0.0])
-VERTICAL_CONE = math.radians(45.0)  # a segment whose mean chord is this close to vertical refers to HORIZONTAL
+VERTICAL_CONE = math.radians(15.0)  # a segment whose mean chord is this close to vertical refers to HORIZONTAL
+#   (not wider: world up turns with the scene's azimuth and a world horizontal does not; at 45 degrees the
+#   hover -> paper move of the line drawing took the +x reference and its arc over the cup's lip went
+#   sideways in new scenes: 4-6 wall crossings in 12 instead of 0)
 
 
 def roll_reference(chords: FloatArray) -> FloatArray:
     """The roll reference of one segment (section 2.1.3), from its demonstrations' chords (N, 3).
 
-    World up (+z), unless the mean of the unit chords lies within 45 degrees of vertical, where
+    World up (+z), unless the mean of the unit chords lies within 15 degrees of vertical, where
     up's perpendicular part is ill-conditioned (at 1 degree from vertical a 1 degree change of the
     chord turns it by up to ~60 degrees, and through vertical by 180): then world +x. Either way the
-    reference is >= 45 degrees from the mean chord, so chords within a few degrees of each other get
-    lateral frames within a few degrees of each other (at most ~1.4x the chord difference).
+    reference is >= 15 degrees from the mean chord, so chords 1 degree apart get lateral frames at
+    most ~4.5 degrees apart (1 / sin 15 degrees, plus the chord's own turn).
     """
     chords = np.asarray(chords, dtype=np.float64).reshape(-1, 3)
     norms = np.linalg.norm(chords, axis=1)

@@ -801,6 +801,7 @@ class MixtureFit:
     stop_reason : str                   "max_outer", "patience" or "no move"
     by_size : tuple of GaussianMixture  per number of components seen, the one of lowest criterion,
                                         ascending in size (what a budget may fall back to)
+    by_size_criterion : tuple of float  their criterion values
     """
 
     mixture: GaussianMixture
@@ -814,6 +815,7 @@ class MixtureFit:
     converged: bool
     stop_reason: str
     by_size: tuple[GaussianMixture, ...] = ()
+    by_size_criterion: tuple[float, ...] = ()
 
 
 def _choose_split(Z: FloatArray, mixture: GaussianMixture, min_eigenvalue: float | FloatArray,
@@ -993,7 +995,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         log_likelihood=best.log_likelihood,
         n_components=best.in_units.n_components, best_iteration=best.iteration, history=tuple(history),
         moves=tuple(p.move for p in history), converged=best.converged, stop_reason=stop_reason,
-        by_size=tuple(per_size[k][1] for k in sorted(per_size)))
+        by_size=tuple(per_size[k][1] for k in sorted(per_size)),
+        by_size_criterion=tuple(per_size[k][0] for k in sorted(per_size)))
 
 
 # --------------------------------------------------------------------------------------------------

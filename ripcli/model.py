@@ -158,9 +158,20 @@ class BehaviourModel:
 
         Covariances count as lower triangles, as the model file stores them (section 4's ~100).
         """
-        d = self.n_dims
-        total = sum(d + (rip.K is not None) for rip in self.rips)
-        for segment in self.segments:
-            k, n = segment.mixture.n_components, segment.mixture.n_features
-            total += 1 + k * (1 + n + n * (n + 1) // 2)
-        return total
+        return self.rip_doubles + sum(self.segment_doubles)
+
+    @property
+    def rip_doubles(self) -> int:
+        """Doubles of the RIPs: each offset (d) and K for a pair."""
+        return sum(self.n_dims + (rip.K is not None) for rip in self.rips)
+
+    @property
+    def segment_doubles(self) -> tuple[int, ...]:
+        """Doubles of each segment: its duration and per component a weight, a mean and a lower triangle."""
+        return tuple(segment_doubles(segment.mixture.n_components, segment.mixture.n_features)
+                     for segment in self.segments)
+
+
+def segment_doubles(n_components: int, n_features: int) -> int:
+    """Doubles of one segment with ``n_components`` components over ``n_features`` columns."""
+    return 1 + n_components * (1 + n_features + n_features * (n_features + 1) // 2)

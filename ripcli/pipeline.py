@@ -18,7 +18,7 @@ from ripcli import __version__, recognition, rips
 from ripcli.demonstration import Demonstration
 from ripcli.errors import DataError, RipcliWarning
 from ripcli.gmm import GaussianMixture, MixtureFit, fit_mixture
-from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
 from ripcli.demonstration import FloatArray
 from ripcli.segmentation import FULL, Segment, segment_demonstrations, segment_samples
 
@@ -39,6 +39,7 @@ class CharacteriseConfig:
     time_floor: float = 0.01        # s, least std of a component in time (a sample at 100 Hz)
     observation_interval: float | None = 0.1  # s, samples closer than this are one observation for
     #                                            model selection (None: every resampled row counts)
+    max_doubles: int | None = None  # a ceiling on the model's size (None: what the criterion chooses)
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
 
@@ -47,6 +48,7 @@ class CharacteriseConfig:
                 "em_iterations": self.em_iterations, "samples_per_segment": self.samples_per_segment,
                 "covariance_floor": self.covariance_floor, "position_floor": self.position_floor,
                 "time_floor": self.time_floor, "observation_interval": self.observation_interval,
+                "max_doubles": self.max_doubles,
                 "templates": list(self.templates), "calibrate": self.calibrate}
 
 
@@ -129,6 +131,11 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
         notify(Progress("segment", i, len(segments), _segment_label(segment, culled.kept)))
         fits.append(fit_segment(segment, config, np.random.default_rng(seeds[i]), i, culled.kept))
     notify(Progress("segment", len(segments), len(segments)))
+    caps: list[int | None] = [None] * len(segments)
+    if config.max_doubles is not None:
+        rip_doubles = sum(demos[0].n_dims + (rip.K is not None) for rip in culled.kept)
+        caps = budget_components(fits, config.max_doubles, demos[0].n_dims + 1, rip_doubles)
+        fits = [capped(fit, cap) for fit, cap in zip(fits, caps, strict=True)]
     model = BehaviourModel(
         name=name, n_dims=demos[0].n_dims, fiducials=tuple(sorted(demos[0].fiducials)),
         rips=tuple(model_rip(rip, demos) for rip in culled.kept),
@@ -136,7 +143,8 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
         provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
     )
     if config.calibrate:
-        model = replace(model, calibration=calibrate(demos, model, segments, config, rng, culled.kept, notify))
+        model = replace(model, calibration=calibrate(demos, model, segments, config, rng, culled.kept, notify,
+                                                     caps))
     return Characterisation(model=model, candidates=candidates, verdicts=tuple(culled.verdicts),
                             kept=tuple(culled.kept), segments=segments, fits=tuple(fits),
                             threshold=rips.rip_threshold(demos, config.rip_threshold),
@@ -145,17 +153,21 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
 
 def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
               config: CharacteriseConfig, rng: np.random.Generator,
-              kept: Sequence[rips.RelationalInterestPoint], notify: Callable[[Progress], None]) -> Calibration:
+              kept: Sequence[rips.RelationalInterestPoint], notify: Callable[[Progress], None],
+              caps: Sequence[int | None] | None = None) -> Calibration:
     """Recognition's calibration: training and leave-one-out scores (RIPs fixed, mixtures refitted).
 
     The leave-one-out seeds are drawn after the model's own fits, so calibrating leaves the model's
-    mixtures bit-identical to an uncalibrated run.
+    mixtures bit-identical to an uncalibrated run. ``caps``: the most components each refit may keep
+    (a --max-doubles budget's allocation), so the threshold is calibrated on models of the same size.
     """
+    caps = [None] * len(segments) if caps is None else list(caps)
     loo_seeds = rng.integers(0, 2**63 - 1, size=len(segments))
 
     def refit(segment: Segment, index: int) -> GaussianMixture:
         try:
-            return fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept).mixture
+            fit = fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept)
+            return capped(fit, caps[index]).mixture
         except DataError as exc:
             # without one demonstration a short segment may have too few samples to refit: score the
             # held-out one under the full model's mixture there -- optimistic, so say so
@@ -180,6 +192,48 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
                            min_eigenvalue=config.covariance_floor)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                        floor=physical_floor(segment, config), n_effective=independent_observations(segment, config))
+
+
+def budget_components(fits: Sequence[MixtureFit], budget: int, n_features: int, fixed: int = 0) -> list[int]:
+    """How many components each segment keeps so that the model fits in ``budget`` doubles, ``fixed``
+    of which the RIPs take.
+
+    Every segment starts at its smallest candidate (one component); then, greedily, the move that buys
+    the most criterion per double (BIC, counting independent observations: an estimate of how much
+    held-out log-likelihood a component adds) is taken while it fits, never beyond the size the
+    criterion chose unbudgeted. DataError when even one component per segment does not fit.
+    """
+    need = fixed + sum(segment_doubles(1, n_features) for _ in fits)
+    if budget < need:
+        raise DataError(f"--max-doubles {budget} is below the {need} doubles this model needs at least: "
+                        f"{fixed} for its RIPs and {need - fixed} for one component in each of its "
+                        f"{len(fits)} segments.")
+    sizes = [[m.n_components for m in fit.by_size if m.n_components <= fit.n_components] or [1] for fit in fits]
+    values = [list(fit.by_size_criterion[:len(s)]) or [0.0] for fit, s in zip(fits, sizes, strict=True)]
+    chosen = [0] * len(fits)
+    spent = need
+    while True:
+        best, move = 0.0, None
+        for s, (ks, vs) in enumerate(zip(sizes, values, strict=True)):
+            for j in range(chosen[s] + 1, len(ks)):
+                cost = segment_doubles(ks[j], n_features) - segment_doubles(ks[chosen[s]], n_features)
+                gain = vs[chosen[s]] - vs[j]  # lower criterion is better
+                if spent + cost <= budget and gain / cost > best:
+                    best, move = gain / cost, (s, j, cost)
+        if move is None:
+            return [ks[c] for ks, c in zip(sizes, chosen, strict=True)]
+        s, j, cost = move
+        chosen[s], spent = j, spent + cost
+
+
+def capped(fit: MixtureFit, cap: int | None) -> MixtureFit:
+    """The fit, or its best candidate of at most ``cap`` components (``MixtureFit.by_size``)."""
+    if cap is None or fit.n_components <= cap:
+        return fit
+    index = max(i for i, m in enumerate(fit.by_size) if m.n_components <= cap)
+    mixture = fit.by_size[index]
+    return replace(fit, mixture=mixture, n_components=mixture.n_components,
+                   criterion=fit.by_size_criterion[index])
 
 
 def physical_floor(segment: Segment, config: CharacteriseConfig) -> FloatArray:

@@ -46,7 +46,7 @@ def test_chords_a_degree_apart_get_frames_within_a_few_degrees(polar: float, azi
     for rotation, direction in ((a, first), (b, second)):
         np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
         np.testing.assert_allclose(rotation @ direction, [np.linalg.norm(direction), 0, 0], atol=1e-12)
-    assert _angle_between_frames(a, b) <= 3.0
+    assert _angle_between_frames(a, b) <= 4.5
 
 
 @settings(max_examples=300, deadline=None)
@@ -67,6 +67,7 @@ def test_world_up_keeps_the_rule_of_format_1_0() -> None:
     np.testing.assert_allclose(rotation_onto_x(np.array([0.0, 0.0, 1.0]))[2], [0.0, 1.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(roll_reference(np.array([[1.0, 0.2, 0.3]])), [0.0, 0.0, 1.0])
     np.testing.assert_allclose(roll_reference(np.array([[0.01, 0.0, -1.0]])), [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(roll_reference(np.array([[0.3, 0.0, -1.0]])), [0.0, 0.0, 1.0])  # 17 degrees
 
 
 def _vertical_demo(tilt: np.ndarray) -> Demonstration:

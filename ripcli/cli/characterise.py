@@ -30,10 +30,14 @@ from ripcli.model_file import save_model
               help="Outer split/merge iterations per segment (paper: 45).")
 @click.option("--em-iterations", default=500, show_default=True, type=click.IntRange(min=1),
               help="EM iterations per outer iteration (paper: 500).")
+@click.option("--max-doubles", default=None, type=click.IntRange(min=1),
+              help="Most doubles the model may hold (paper section 4): components go where they buy the "
+                   "most likelihood; at least the RIPs plus one component per segment.  [default: no limit]")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | None, rip_threshold: float,
-                 iterations: int, em_iterations: int, report: bool, as_json: bool) -> None:
+                 iterations: int, em_iterations: int, max_doubles: int | None, report: bool,
+                 as_json: bool) -> None:
     """Learn a behaviour model from two or more demonstration logs (paper section 2.1)."""
     st = state()
     check_output_path(output, logs)
@@ -44,7 +48,7 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
             st.warn(f"{path}: salvaged from a truncated recording ({demo.n_samples} samples, "
                     f"{demo.duration:.3f} s); it may end before the behaviour does")
     config = pipeline.CharacteriseConfig(rip_threshold=rip_threshold, iterations=iterations,
-                                         em_iterations=em_iterations)
+                                         em_iterations=em_iterations, max_doubles=max_doubles)
     provenance = {"logs": [{"file": path.name, "sha256": _sha256(path)} for path in logs], "seed": seed}
     with progress_callback(st) as callback:
         result = pipeline.characterise(demos, config, rng=np.random.default_rng(seed),

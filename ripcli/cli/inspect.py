@@ -43,6 +43,8 @@ def inspect_json(model: BehaviourModel) -> dict:
         "fiducials": list(model.fiducials),
         "required_fiducials": list(model.required_fiducials),
         "n_doubles": model.n_doubles,
+        "rip_doubles": model.rip_doubles,
+        "segment_doubles": list(model.segment_doubles),
         "n_rips": len(model.rips),
         "n_segments": len(model.segments),
         "n_components": [s.mixture.n_components for s in model.segments],

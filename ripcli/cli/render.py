@@ -37,14 +37,15 @@ def rip_report_table(verdicts: Sequence[Any], kept: Sequence[Any]) -> Table:
 def model_summary_table(model: BehaviourModel) -> Table:
     """Segments and their mixtures, one row each."""
     table = Table(title=f"Model {model.name!r}: {len(model.rips)} RIPs, {len(model.segments)} segments, "
-                        f"{model.n_doubles} doubles", title_justify="left")
-    for column in ("segment", "from", "to", "normalisation", "duration s", "components"):
+                        f"{model.n_doubles} doubles ({model.rip_doubles} in the RIPs, "
+                        f"{sum(model.segment_doubles)} in the segments)", title_justify="left")
+    for column in ("segment", "from", "to", "normalisation", "duration s", "components", "doubles"):
         table.add_column(column)
-    for i, segment in enumerate(model.segments):
+    for i, (segment, doubles) in enumerate(zip(model.segments, model.segment_doubles, strict=True)):
         table.add_row(str(i), anchor_label(model, segment.start_rip, "trace start"),
                       anchor_label(model, segment.end_rip, "trace end"), segment.kind,
                       f"{segment.duration_mean:.2f} ± {segment.duration_std:.2f}",
-                      str(segment.mixture.n_components))
+                      str(segment.mixture.n_components), str(doubles))
     return table
 
 
