@@ -86,8 +86,9 @@ class ReproductionConfig:
     literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
     midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
     blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
-    smoothing: float = 4.0            # low-pass kernel std in steps of T (0: none): tens of ms, inside the
-    #                                   stylus bandwidth, so the PD tip can follow the plan
+    smoothing: float = 8.0            # low-pass kernel std in steps of T (0: none): ~0.1 s, inside the
+    #                                   stylus bandwidth, so the PD tip can follow the plan (4 before
+    #                                   compact mixtures: their paths switch components with a kink)
     min_radius: float | None = None   # m, least radius of curvature of the path (None: no term)
     clearance: float = 0.01           # m, margin kept from obstacles
     obstacle_weight: float = 1e4      # nats of cost at the obstacle surface (quadratic inside the margin)
@@ -98,6 +99,8 @@ class ReproductionConfig:
     simplex_scale: float = 0.1        # robust: initial simplex edge, in standard deviations
     reroute: bool = True              # robust: leave a faded route instead of skipping (module docstring)
     curvature_sweeps: int = 4         # with min_radius: relaxation sweeps over the points (relax_curvature)
+    join_smoothing: float = 4.0       # robust: low-pass width (steps of T) over the joined path, through
+    #                                   the RIPs the demonstrations did not pause at (smooth_through_rips)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -115,6 +118,8 @@ class ReproductionConfig:
             raise InputError(f"blend must be within 0..0.5 (a fraction of each segment), got {self.blend}.")
         if not (self.smoothing >= 0.0 and math.isfinite(self.smoothing)):
             raise InputError(f"smoothing must be >= 0, got {self.smoothing}.")
+        if not (self.join_smoothing >= 0.0 and math.isfinite(self.join_smoothing)):
+            raise InputError(f"join_smoothing must be >= 0, got {self.join_smoothing}.")
         if self.min_radius is not None and not (0.0 < self.min_radius <= MAX_MIN_RADIUS):
             raise InputError(f"min_radius must be within (0, {MAX_MIN_RADIUS:g}] m, got {self.min_radius} m "
                              f"(use --min-radius).")
@@ -1021,11 +1026,73 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
         start_time += path.duration
     times, positions = _join(paths, model)
     rip_times = _rip_times(model, paths)
-    spline = fit_spline(times, positions, _stop_times(model, rip_times))
+    stops = _stop_times(model, rip_times)
+    if config.variant == ROBUST and field is None:
+        if config.blend > 0.0:
+            positions = ease_into_pauses(times, positions, stops, paths, config.blend)
+        if config.join_smoothing > 0.0:
+            positions = smooth_through_rips(times, positions, stops, config.join_smoothing * float(
+                np.median(np.diff(times))))
+    spline = fit_spline(times, positions, stops)
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
                         rip_positions=rip_positions, rip_times=rip_times,
                         variant=config.variant, min_clearance=_min_clearance(spline, times[-1], field),
                         config=config)
+
+
+def _ease(u: FloatArray) -> FloatArray:
+    """A time warp on [0, 1]: g(0) = 0, g'(0) = 1, g''(0) = 0, g(1) = 1, g'(1) = g''(1) = 0, monotone."""
+    return u + 4.0 * u**3 - 7.0 * u**4 + 3.0 * u**5
+
+
+def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[float],
+                     paths: Sequence[SegmentPath], blend: float) -> FloatArray:
+    """Re-time the path near every RIP the demonstrations paused at so it arrives and leaves at rest.
+
+    The spline stops at such a RIP (``fit_spline``), but a path from a compact mixture runs into it at
+    the speed of its component's conditional mean and would have to brake within one knot. Over the
+    last (first) ``blend`` of the segment before (after) the pause, the knot at time t takes the
+    path's position at time T_s - w + w g(u) (u = (t - T_s + w) / w; mirrored after), with :func:`_ease`
+    g: the same route, unchanged at the window's edge in position, speed and acceleration, slowing to
+    rest at the pause, as the demonstrations do. Robust variant, without obstacles.
+    """
+    out = np.array(positions, dtype=np.float64, copy=True)
+    for stop in stops:
+        for path in paths:
+            before = abs(path.start_time + path.duration - stop) < 1e-9
+            after = abs(path.start_time - stop) < 1e-9
+            if not (before or after):
+                continue
+            width = blend * path.duration
+            if width <= 0.0:
+                continue
+            if before:
+                inside = (times > stop - width) & (times < stop)
+                warped = stop - width + width * _ease((times[inside] - stop + width) / width)
+            else:
+                inside = (times > stop) & (times < stop + width)
+                warped = stop + width - width * _ease((stop + width - times[inside]) / width)
+            for axis in range(out.shape[1]):
+                out[inside, axis] = np.interp(warped, times, positions[:, axis])
+    return out
+
+
+def smooth_through_rips(times: FloatArray, positions: FloatArray, stops: Sequence[float],
+                        width: float) -> FloatArray:
+    """The low-pass filter (:func:`low_pass`) once more over the joined path, holding only its ends and
+    the RIPs where the demonstrations paused (robust variant, without obstacles).
+
+    Each segment's path is filtered with its RIPs held, so where two segments' paths meet at a RIP
+    the demonstrations passed through without pausing, the velocity can jump: a path from a compact
+    mixture leaves a RIP along its component's conditional mean, which need not match the speed it
+    arrived with (a 0.5 m/s kink gave 3 mm of tracking error on the simulated stylus). Passing such a
+    RIP within the filter's reach instead of exactly costs a fraction of a millimetre.
+    """
+    held = np.zeros(len(times), dtype=bool)
+    held[[0, -1]] = True
+    for stop in stops:
+        held[np.argmin(np.abs(times - stop))] = True
+    return low_pass(times, positions, held, width)
 
 
 def _min_clearance(spline: PPoly, duration: float, field: ObstacleField | None) -> float | None:
