@@ -15,11 +15,15 @@ one included; both methods see the same cuts.) Per fold and method:
 
 * ``held-out``: mean log-likelihood per held-out sample (nats, in the segment's units; higher is
   better; a difference d means the better model gives exp(d) times the density per sample);
-* ``K``: components chosen; ``time``: wall-clock fit time (s), BLAS limited to one thread for both.
+* ``K``: components chosen; ``time``: wall-clock fit time (s), BLAS limited to one thread for both;
+* ``one-piece components``: the share of components that take >= 90 % of their responsibility on
+  the training pieces from a single piece (a component that memorises one demonstration).
 
 Methods: ``ripcli`` (``pipeline.fit_segment`` with the default ``CharacteriseConfig``: what
-``ripcli characterise`` fits), ``sklearn BIC`` (``sklearn.mixture.GaussianMixture``, full
-covariances, K = 1..8, lowest BIC; its defaults on the raw columns) and ``sklearn BIC std`` (the
+``ripcli characterise`` fits), ``ripcli 0.5`` (the same with ripcli 0.5's selection: floor relative
+to each column's spread, every resampled row counted as an observation), ``sklearn BIC``
+(``sklearn.mixture.GaussianMixture``, full covariances, K = 1..15, lowest BIC; its defaults on the
+raw columns) and ``sklearn BIC std`` (the
 same sweep on standardised columns with ``reg_covar`` = 1e-2 -- ripcli's eigenvalue floor as a
 ridge). Ratios are per fold (peer / ripcli for time; ripcli - peer for held-out), then the median.
 A full run also times ripcli's configurations on one segment (default, no SQUAREM, the paper's
@@ -46,8 +50,11 @@ from ripcli.errors import ConvergenceWarning
 from ripcli.segmentation import TRANSLATE, Normalisation, Segment, Subtrajectory, resample_piece, segment_samples
 
 N_POINTS = 100          # per piece, the pipeline's samples_per_segment
-K_RANGE = range(1, 9)   # scikit-learn's BIC sweep
+K_RANGE = range(1, 16)  # scikit-learn's BIC sweep
 CONFIG = pipeline.CharacteriseConfig(calibrate=False)
+# ripcli <= 0.5's selection, side by side: the floor relative to each column's spread, every row an observation
+OLD_CONFIG = pipeline.CharacteriseConfig(calibrate=False, covariance_floor=0.01, observation_interval=None)
+DOMINATED = 0.9  # a component taking this share of its responsibility from one piece is that piece's
 LINE_SEEDS = {True: (0,), False: (0, 1, 2)}       # characterisations (quick, full)
 LINE_DEMOS = {True: 4, False: 5}                  # demonstrations per characterisation
 LASA_SHAPES = {True: 6, False: 30}
@@ -118,6 +125,17 @@ def fit_ripcli(segment: Segment, seed: int) -> gmm.GaussianMixture:
     return pipeline.fit_segment(segment, CONFIG, np.random.default_rng(seed)).mixture
 
 
+def fit_ripcli_old(segment: Segment, seed: int) -> gmm.GaussianMixture:
+    return pipeline.fit_segment(segment, OLD_CONFIG, np.random.default_rng(seed)).mixture
+
+
+def dominated_share(segment: Segment, mixture: gmm.GaussianMixture) -> tuple[int, int]:
+    """Components taking >= DOMINATED of their responsibility from one piece, and all components."""
+    resp = np.array([gmm.responsibilities(resample_piece(piece, N_POINTS), mixture).sum(axis=0)
+                     for piece in segment.pieces])
+    return int(np.sum(resp.max(axis=0) / np.maximum(resp.sum(axis=0), 1e-300) >= DOMINATED)), mixture.n_components
+
+
 def _sklearn_sweep(X: np.ndarray, seed: int, **options: float) -> gmm.GaussianMixture:
     from sklearn.exceptions import ConvergenceWarning as SkConvergenceWarning
     from sklearn.mixture import GaussianMixture as SkMixture
@@ -140,8 +158,9 @@ def fit_sklearn_standardised(segment: Segment, seed: int) -> gmm.GaussianMixture
 
 
 METHODS: dict[str, Callable[[Segment, int], gmm.GaussianMixture]] = {
-    "ripcli": fit_ripcli, "sklearn BIC": fit_sklearn, "sklearn BIC std": fit_sklearn_standardised}
-PEERS = ("sklearn BIC", "sklearn BIC std")
+    "ripcli": fit_ripcli, "ripcli 0.5": fit_ripcli_old, "sklearn BIC": fit_sklearn,
+    "sklearn BIC std": fit_sklearn_standardised}
+PEERS = ("ripcli 0.5", "sklearn BIC", "sklearn BIC std")
 
 
 def evaluate(fold: Fold, seed: int) -> dict[str, dict[str, float]]:
@@ -153,8 +172,9 @@ def evaluate(fold: Fold, seed: int) -> dict[str, dict[str, float]]:
             warnings.simplefilter("ignore", ConvergenceWarning)
             mixture = method(fold.train, seed)
         seconds = time.perf_counter() - started
+        dominated, total = dominated_share(fold.train, mixture)
         out[name] = {"held_out": float(gmm.log_density(fold.test, mixture).mean()),
-                     "K": mixture.n_components, "seconds": seconds}
+                     "K": mixture.n_components, "seconds": seconds, "dominated": dominated}
     return out
 
 
@@ -201,7 +221,9 @@ def summarise(rows: list[dict]) -> dict[str, dict[str, Any]]:
         diff = [r["scores"]["ripcli"]["held_out"] - r["scores"][name]["held_out"] for r in rows]
         ratio = [r["scores"][name]["seconds"] / r["scores"]["ripcli"]["seconds"] for r in rows]
         out[name] = {"held_out": spread(held), "ripcli_minus": spread(diff),
-                     "ripcli_better": sum(d > 0 for d in diff), "K": spread([r["scores"][name]["K"] for r in rows]),
+                     "ripcli_better": sum(d >= 0 for d in diff), "K": spread([r["scores"][name]["K"] for r in rows]),
+                     "dominated": (sum(r["scores"][name]["dominated"] for r in rows)
+                                   / max(sum(r["scores"][name]["K"] for r in rows), 1)),
                      "seconds": spread([r["scores"][name]["seconds"] for r in rows]),
                      "total_s": sum(r["scores"][name]["seconds"] for r in rows), "time_ratio": spread(ratio)}
     return out
@@ -212,14 +234,15 @@ def _triple(values: tuple[float, float, float], fmt: str) -> str:
 
 
 def method_table(summary: dict[str, dict[str, Any]], n_folds: int) -> list[str]:
-    lines = ["| method | held-out log-lik / sample | ripcli - method | folds ripcli higher | K | fit time s | "
-             "time / ripcli | total fit s |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| method | held-out log-lik / sample | ripcli - method | folds ripcli at least level | K | "
+             "one-piece components | fit time s | time / ripcli | total fit s |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, s in summary.items():
         own = name == "ripcli"
         better = "" if own else f"{s['ripcli_better']}/{n_folds}"
         lines.append(
             f"| {name} | {_triple(s['held_out'], '.2f')} | {'' if own else _triple(s['ripcli_minus'], '.2f')} | "
-            f"{better} | {_triple(s['K'], '.0f')} | "
+            f"{better} | {_triple(s['K'], '.0f')} | {s['dominated']:.0%} | "
             f"{_triple(s['seconds'], '.3f')} | {'1' if own else _triple(s['time_ratio'], '.2f')} | "
             f"{s['total_s']:.1f} |")
     return lines
@@ -238,6 +261,16 @@ def segment_table(rows: list[dict]) -> list[str]:
             ks = sorted({r["scores"][m]["K"] for r in mine})
             cells.append(f"{held:.2f} ({', '.join(map(str, ks))})")
         lines.append(f"| {label} | {mine[0]['pieces']} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def fold_table(rows: list[dict]) -> list[str]:
+    """Held-out log-likelihood per fold (line drawing), every method side by side."""
+    lines = ["| segment | held-out piece | " + " | ".join(f"{m} (K)" for m in METHODS) + " |",
+             "|---|---|" + "---|" * len(METHODS)]
+    for r in rows:
+        cells = [f"{r['scores'][m]['held_out']:.2f} ({r['scores'][m]['K']})" for m in METHODS]
+        lines.append(f"| {r['segment']} | {r['held_out_piece']} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -282,16 +315,19 @@ def _run(quick: bool) -> dict[str, Any]:
                        f"{sum(r['scores']['sklearn BIC std']['K'] == K_RANGE[-1] for r in rows)}/{len(rows)} (std)"
                        for d, rows in results.items()) + ".", ""]
     md += ["Line drawing, per segment (median held-out over its folds; the K chosen):", "",
-           *segment_table(results["line drawing"]), ""]
+           *segment_table(results["line drawing"]), "",
+           "Line drawing, per fold (held-out log-likelihood per sample, K):", "",
+           *fold_table(results["line drawing"]), ""]
     speed_rows = [] if quick else speed(max(segments, key=lambda s: len(s.pieces[0].times)), repeats=3)
     if speed_rows:
         md += speed_table(speed_rows) + [""]
     out: dict[str, Any] = {
         "title": "Gaussian mixtures (section 2.1.4): split/merge EM vs scikit-learn BIC sweep",
-        "goal": "held-out log-likelihood, chosen K and fit time of ripcli's split/merge EM against scikit-learn's "
-                "GaussianMixture with a BIC sweep over K = 1..8, on line-drawing segments and LASA shapes "
-                "(a comparison; no pass mark)",
-        "met": None,
+        "goal": "held-out log-likelihood per sample at least scikit-learn's BIC sweep (K = 1..15) on >= 2/3 of "
+                "the line-drawing folds and on LASA, median difference >= 0 (issue 15); ripcli 0.5's selection "
+                "side by side",
+        "met": all(summaries[d]["sklearn BIC"]["ripcli_better"] * 3 >= 2 * len(results[d])
+                   and summaries[d]["sklearn BIC"]["ripcli_minus"][0] >= 0 for d in results),
         "markdown": "\n".join(md),
     }
     for dataset, summary in summaries.items():
@@ -301,6 +337,10 @@ def _run(quick: bool) -> dict[str, Any]:
             out[f"{key}: ripcli - {pk} held-out (median)"] = summary[peer]["ripcli_minus"][0]
             out[f"{key}: {pk} / ripcli time (median)"] = summary[peer]["time_ratio"][0]
         out[f"{key}: ripcli K (median)"] = summary["ripcli"]["K"][0]
+        out[f"{key}: ripcli folds at least level with sklearn_bic"] = (
+            f"{summary['sklearn BIC']['ripcli_better']}/{len(results[dataset])}")
+        out[f"{key}: ripcli one-piece components"] = summary["ripcli"]["dominated"]
+        out[f"{key}: ripcli 0.5 one-piece components"] = summary["ripcli 0.5"]["dominated"]
         out[f"{key}: sklearn_bic K (median)"] = summary["sklearn BIC"]["K"][0]
     out["folds"] = results
     out["speed"] = speed_rows

@@ -15,11 +15,10 @@ from typing import Any
 import numpy as np
 
 from ripcli import __version__, recognition, rips
-from ripcli.demonstration import Demonstration
+from ripcli.demonstration import Demonstration, FloatArray
 from ripcli.errors import DataError, RipcliWarning
 from ripcli.gmm import GaussianMixture, MixtureFit, fit_mixture
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
-from ripcli.demonstration import FloatArray
 from ripcli.segmentation import FULL, Segment, segment_demonstrations, segment_samples
 
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features

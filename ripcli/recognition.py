@@ -38,11 +38,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ripcli import segmentation
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.errors import DataError
 from ripcli.gmm import GaussianMixture, log_density
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli import segmentation
 from ripcli.segmentation import TRANSLATE, Normalisation, Segment
 
 SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The RIP search keeps the tuple

@@ -1031,7 +1031,9 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
         if config.blend > 0.0:
             positions = ease_into_pauses(times, positions, stops, paths, config.blend)
         if config.join_smoothing > 0.0:
-            positions = smooth_through_rips(times, positions, stops, config.join_smoothing * float(
+            passed = [float(t) for rip, t in zip(model.rips, rip_times, strict=True)
+                      if not rip.pauses and np.isfinite(t)]
+            positions = smooth_through_rips(times, positions, passed, config.join_smoothing * float(
                 np.median(np.diff(times))))
     spline = fit_spline(times, positions, stops)
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
@@ -1077,22 +1079,33 @@ def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[f
     return out
 
 
-def smooth_through_rips(times: FloatArray, positions: FloatArray, stops: Sequence[float],
+def smooth_through_rips(times: FloatArray, positions: FloatArray, rip_times: Sequence[float],
                         width: float) -> FloatArray:
-    """The low-pass filter (:func:`low_pass`) once more over the joined path, holding only its ends and
-    the RIPs where the demonstrations paused (robust variant, without obstacles).
+    """Smooth the joined path across every RIP passed without pausing, still through the RIP exactly
+    (robust variant, without obstacles).
 
     Each segment's path is filtered with its RIPs held, so where two segments' paths meet at a RIP
-    the demonstrations passed through without pausing, the velocity can jump: a path from a compact
-    mixture leaves a RIP along its component's conditional mean, which need not match the speed it
-    arrived with (a 0.5 m/s kink gave 3 mm of tracking error on the simulated stylus). Passing such a
-    RIP within the filter's reach instead of exactly costs a fraction of a millimetre.
+    the demonstrations passed in motion, the velocity can jump: a path from a compact mixture leaves
+    a RIP along its component's conditional mean, at a speed unrelated to its arrival (a 0.5 m/s
+    kink gave 3 mm of tracking error on the simulated stylus). Around each such RIP (within 4 filter
+    widths) the knots are low-passed (:func:`low_pass`, the window's ends held), and the offset this
+    leaves at the RIP is added back with a smoothstep weight that is 1 at the RIP and 0 at the
+    window's ends: the path still passes the RIP, with no kink, and is unchanged further away.
     """
-    held = np.zeros(len(times), dtype=bool)
-    held[[0, -1]] = True
-    for stop in stops:
-        held[np.argmin(np.abs(times - stop))] = True
-    return low_pass(times, positions, held, width)
+    out = np.array(positions, dtype=np.float64, copy=True)
+    reach = 4.0 * width
+    for rip_time in rip_times:
+        inside = np.flatnonzero(np.abs(times - rip_time) < reach)
+        if len(inside) < 5 or inside[0] == 0 or inside[-1] == len(times) - 1:
+            continue
+        held = np.zeros(len(inside), dtype=bool)
+        held[[0, -1]] = True
+        smoothed = low_pass(times[inside], out[inside], held, width)
+        at = int(np.argmin(np.abs(times[inside] - rip_time)))
+        gap = out[inside[at]] - smoothed[at]
+        u = np.clip(1.0 - np.abs(times[inside] - times[inside[at]]) / reach, 0.0, 1.0)
+        out[inside] = smoothed + (u * u * (3.0 - 2.0 * u))[:, None] * gap
+    return out
 
 
 def _min_clearance(spline: PPoly, duration: float, field: ObstacleField | None) -> float | None:

@@ -14,7 +14,6 @@ from ripcli.model import SegmentModel
 from ripcli.segmentation import FULL, MIN_SEGMENT_LENGTH, TRANSLATE, resample_piece
 from tests.conftest import SEED
 
-
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "line-drawing"
 
 
@@ -133,3 +132,52 @@ def test_a_segment_that_cannot_be_refitted_warns_in_calibration(monkeypatch) -> 
     with pytest.warns(RipcliWarning, match="segment 1 is too short to fit. Without one demonstration it cannot"):
         pipeline.characterise(demos, pipeline.CharacteriseConfig(iterations=5), rng=np.random.default_rng(1))
     assert calls["n"] == 3
+
+
+def test_max_doubles_is_honoured_down_to_one_component_per_segment(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from ripcli.cli import cli
+    from ripcli.model_file import load_model
+
+    logs = sorted(str(p) for p in FIXTURES.glob("*.mcap"))
+    free = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(tmp_path / "free.json"), "--seed", "0"])
+    assert free.exit_code == 0, free.output
+    unbudgeted = load_model(tmp_path / "free.json")
+    least = unbudgeted.rip_doubles + 16 * len(unbudgeted.segments)  # one 4-D component + duration each
+    assert unbudgeted.n_doubles > least
+    for budget in (least, least + 15, unbudgeted.n_doubles + 100):
+        out = tmp_path / f"m{budget}.json"
+        result = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(out), "--seed", "0",
+                                          "--max-doubles", str(budget)])
+        assert result.exit_code == 0, result.output
+        model = load_model(out)
+        assert model.n_doubles <= budget
+        if budget != least + 15:  # the least model exactly; a generous budget changes nothing
+            assert model.n_doubles == min(budget, unbudgeted.n_doubles)
+    assert [s.mixture.n_components for s in load_model(tmp_path / f"m{least}.json").segments] == \
+        [1] * len(unbudgeted.segments)
+    refused = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(tmp_path / "no.json"),
+                                       "--max-doubles", str(least - 1)])
+    assert refused.exit_code != 0 and "Traceback" not in refused.output
+    assert f"is below the {least} doubles this model needs at least: {unbudgeted.rip_doubles} for its RIPs" \
+        in refused.output
+    shown = CliRunner().invoke(cli, ["inspect", str(tmp_path / "free.json")])
+    assert f"{unbudgeted.n_doubles} doubles ({unbudgeted.rip_doubles} in the RIPs" in shown.output
+    assert "┃ doubles ┃" in shown.output
+
+
+def test_old_models_load_with_the_old_roll_rule() -> None:
+    from ripcli.model_file import model_from_dict, model_to_dict
+
+    result = pipeline.characterise(
+        [mcap_io.read_demonstration(p) for p in sorted(FIXTURES.glob("*.mcap"))],
+        pipeline.CharacteriseConfig(calibrate=False, iterations=3), rng=np.random.default_rng(0))
+    document = model_to_dict(result.model)
+    assert document["version"] == "1.1"
+    assert any(seg.get("roll_reference") == [1.0, 0.0, 0.0] for seg in document["segments"])  # the dips
+    for seg in document["segments"]:
+        seg.pop("roll_reference", None)
+    document["version"] = "1.0"
+    old = model_from_dict(document, verify=False)
+    assert all(segment.reference is None for segment in old.segments)

@@ -48,8 +48,8 @@ def one_line_error(result: Result, code: int, message: str) -> None:
 # --------------------------------------------------------------------------------------- inputs
 
 def sine_demonstrations(rng: np.random.Generator, n: int = 3) -> list[Demonstration]:
-    """2-D: from a `start` to a `goal` fiducial along one period of a sine, with pauses at both ends,
-    each in its own scene, with 0.3 mm of noise."""
+    """2-D: a 3 cm approach to a `start` fiducial, then to a `goal` fiducial along one period of a sine,
+    with pauses at both ends, each in its own scene, with 0.3 mm of noise."""
     demos = []
     t = np.arange(0.0, 2.5, 0.01)  # s, 100 Hz
     s = np.clip((t - 0.3) / 1.8, 0.0, 1.0)
@@ -59,8 +59,9 @@ def sine_demonstrations(rng: np.random.Generator, n: int = 3) -> list[Demonstrat
         goal = start + np.array([0.25, 0.05]) + rng.uniform(-0.03, 0.03, 2)
         along = goal - start
         normal = np.array([-along[1], along[0]]) / np.linalg.norm(along)
+        lead = np.clip(1.0 - t / 0.2, 0.0, 1.0) ** 3  # the approach, at rest from 0.2 s
         positions = (start + s[:, None] * along + (0.03 * np.sin(2 * np.pi * s))[:, None] * normal
-                     + rng.normal(0.0, 3e-4, (len(t), 2)))
+                     + lead[:, None] * np.array([-0.03, 0.01]) + rng.normal(0.0, 3e-4, (len(t), 2)))
         demos.append(Demonstration(times=t, positions=positions,
                                    fiducials={"start": FiducialTrack.fixed(start),
                                               "goal": FiducialTrack.fixed(goal)}))
