@@ -7,6 +7,7 @@ Core module (no files, no printing): ``characterise`` turns demonstrations into 
 from __future__ import annotations
 
 import hashlib
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -14,11 +15,11 @@ from typing import Any
 import numpy as np
 
 from ripcli import __version__, recognition, rips
-from ripcli.demonstration import Demonstration
-from ripcli.errors import DataError
+from ripcli.demonstration import Demonstration, FloatArray
+from ripcli.errors import DataError, RipcliWarning
 from ripcli.gmm import GaussianMixture, MixtureFit, fit_mixture
-from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.segmentation import Segment, segment_demonstrations, segment_samples
+from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
+from ripcli.segmentation import FULL, Segment, segment_demonstrations, segment_samples
 
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
@@ -31,14 +32,22 @@ class CharacteriseConfig:
     iterations: int = 45          # outer split/merge iterations (paper: 45)
     em_iterations: int = 500      # EM iterations per outer iteration (paper: 500)
     samples_per_segment: int = 100  # resampled points per demonstration and segment (see docs/design.md)
-    covariance_floor: float = 0.01  # step 3's eigenvalue floor, in units of each column's variance
+    covariance_floor: float | None = None  # None: the physical floor below; a number: the floor in units
+    #                                        of each column's variance (ripcli <= 0.5's rule)
+    position_floor: float = 5e-4    # m, least std of a component in space (>= the stylus's 20 um step)
+    time_floor: float = 0.1         # s, least std of a component in time (how well a person repeats timing)
+    observation_interval: float | None = 0.1  # s, samples closer than this are one observation for
+    #                                            model selection (None: every resampled row counts)
+    max_doubles: int | None = None  # a ceiling on the model's size (None: what the criterion chooses)
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
 
     def as_dict(self) -> dict[str, Any]:
         return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
                 "em_iterations": self.em_iterations, "samples_per_segment": self.samples_per_segment,
-                "covariance_floor": self.covariance_floor,
+                "covariance_floor": self.covariance_floor, "position_floor": self.position_floor,
+                "time_floor": self.time_floor, "observation_interval": self.observation_interval,
+                "max_doubles": self.max_doubles,
                 "templates": list(self.templates), "calibrate": self.calibrate}
 
 
@@ -121,6 +130,11 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
         notify(Progress("segment", i, len(segments), _segment_label(segment, culled.kept)))
         fits.append(fit_segment(segment, config, np.random.default_rng(seeds[i]), i, culled.kept))
     notify(Progress("segment", len(segments), len(segments)))
+    caps: list[int | None] = [None] * len(segments)
+    if config.max_doubles is not None:
+        rip_doubles = sum(demos[0].n_dims + (rip.K is not None) for rip in culled.kept)
+        caps = budget_components(fits, config.max_doubles, demos[0].n_dims + 1, rip_doubles)
+        fits = [capped(fit, cap) for fit, cap in zip(fits, caps, strict=True)]
     model = BehaviourModel(
         name=name, n_dims=demos[0].n_dims, fiducials=tuple(sorted(demos[0].fiducials)),
         rips=tuple(model_rip(rip, demos) for rip in culled.kept),
@@ -128,7 +142,8 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
         provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
     )
     if config.calibrate:
-        model = replace(model, calibration=calibrate(demos, model, segments, config, rng, culled.kept, notify))
+        model = replace(model, calibration=calibrate(demos, model, segments, config, rng, culled.kept, notify,
+                                                     caps))
     return Characterisation(model=model, candidates=candidates, verdicts=tuple(culled.verdicts),
                             kept=tuple(culled.kept), segments=segments, fits=tuple(fits),
                             threshold=rips.rip_threshold(demos, config.rip_threshold),
@@ -137,20 +152,27 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
 
 def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
               config: CharacteriseConfig, rng: np.random.Generator,
-              kept: Sequence[rips.RelationalInterestPoint], notify: Callable[[Progress], None]) -> Calibration:
+              kept: Sequence[rips.RelationalInterestPoint], notify: Callable[[Progress], None],
+              caps: Sequence[int | None] | None = None) -> Calibration:
     """Recognition's calibration: training and leave-one-out scores (RIPs fixed, mixtures refitted).
 
     The leave-one-out seeds are drawn after the model's own fits, so calibrating leaves the model's
-    mixtures bit-identical to an uncalibrated run.
+    mixtures bit-identical to an uncalibrated run. ``caps``: the most components each refit may keep
+    (a --max-doubles budget's allocation), so the threshold is calibrated on models of the same size.
     """
+    caps = [None] * len(segments) if caps is None else list(caps)
     loo_seeds = rng.integers(0, 2**63 - 1, size=len(segments))
 
     def refit(segment: Segment, index: int) -> GaussianMixture:
         try:
-            return fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept).mixture
-        except DataError:
+            fit = fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept)
+            return capped(fit, caps[index]).mixture
+        except DataError as exc:
             # without one demonstration a short segment may have too few samples to refit: score the
-            # held-out one under the full model's mixture there (optimistic for that segment only)
+            # held-out one under the full model's mixture there -- optimistic, so say so
+            warnings.warn(f"calibration: {exc} Without one demonstration it cannot be refitted; its "
+                          f"leave-one-out score uses the full model's mixture there (an optimistic "
+                          f"threshold).", RipcliWarning, stacklevel=2)
             return model.segments[index].mixture
 
     return recognition.calibrate(demos, model, segments, refit,
@@ -164,8 +186,73 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
     if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
         raise DataError(f"segment {index} ({_segment_label(segment, kept)}) is too short to fit: "
                         f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
+    if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
+        return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
+                           min_eigenvalue=config.covariance_floor)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
-                       min_eigenvalue=config.covariance_floor)
+                       floor=physical_floor(segment, config), n_effective=independent_observations(segment, config))
+
+
+def budget_components(fits: Sequence[MixtureFit], budget: int, n_features: int, fixed: int = 0) -> list[int]:
+    """How many components each segment keeps so that the model fits in ``budget`` doubles, ``fixed``
+    of which the RIPs take.
+
+    Every segment starts at its smallest candidate (one component); then, greedily, the move that buys
+    the most criterion per double (BIC, counting independent observations: an estimate of how much
+    held-out log-likelihood a component adds) is taken while it fits, never beyond the size the
+    criterion chose unbudgeted. DataError when even one component per segment does not fit.
+    """
+    need = fixed + sum(segment_doubles(1, n_features) for _ in fits)
+    if budget < need:
+        raise DataError(f"--max-doubles {budget} is below the {need} doubles this model needs at least: "
+                        f"{fixed} for its RIPs and {need - fixed} for one component in each of its "
+                        f"{len(fits)} segments.")
+    sizes = [[m.n_components for m in fit.by_size if m.n_components <= fit.n_components] or [1] for fit in fits]
+    values = [list(fit.by_size_criterion[:len(s)]) or [0.0] for fit, s in zip(fits, sizes, strict=True)]
+    chosen = [0] * len(fits)
+    spent = need
+    while True:
+        best, move = 0.0, None
+        for s, (ks, vs) in enumerate(zip(sizes, values, strict=True)):
+            for j in range(chosen[s] + 1, len(ks)):
+                cost = segment_doubles(ks[j], n_features) - segment_doubles(ks[chosen[s]], n_features)
+                gain = vs[chosen[s]] - vs[j]  # lower criterion is better
+                if spent + cost <= budget and gain / cost > best:
+                    best, move = gain / cost, (s, j, cost)
+        if move is None:
+            return [ks[c] for ks, c in zip(sizes, chosen, strict=True)]
+        s, j, cost = move
+        chosen[s], spent = j, spent + cost
+
+
+def capped(fit: MixtureFit, cap: int | None) -> MixtureFit:
+    """The fit, or its best candidate of at most ``cap`` components (``MixtureFit.by_size``)."""
+    if cap is None or fit.n_components <= cap:
+        return fit
+    index = max(i for i, m in enumerate(fit.by_size) if m.n_components <= cap)
+    mixture = fit.by_size[index]
+    return replace(fit, mixture=mixture, n_components=mixture.n_components,
+                   criterion=fit.by_size_criterion[index])
+
+
+def physical_floor(segment: Segment, config: CharacteriseConfig) -> FloatArray:
+    """Step 3's floor per column of (t, normalised space), as variances: time_floor^2 (s^2), and
+    position_floor^2 (m^2) mapped into the segment's frame (x of a FULL segment is divided by its length)."""
+    d = segment.pieces[0].positions.shape[1]
+    spatial = np.full(d, config.position_floor)
+    if segment.kind == FULL:
+        spatial[0] /= float(np.mean([piece.normalisation.length for piece in segment.pieces]))
+    return np.concatenate([[config.time_floor], spatial]) ** 2
+
+
+def independent_observations(segment: Segment, config: CharacteriseConfig) -> float:
+    """The evidence a segment holds for model selection: per piece, its recorded samples, but at most one
+    per ``observation_interval`` (a demonstrated movement is smooth: closer samples repeat each other)."""
+    if config.observation_interval is None:
+        return float(len(segment.pieces) * config.samples_per_segment)
+    counts = [min(len(piece.times), 1.0 + piece.duration / config.observation_interval)
+              for piece in segment.pieces]
+    return max(float(sum(counts)), 1.0)
 
 
 def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:
@@ -189,7 +276,7 @@ def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:
     durations = segment.durations
     return SegmentModel(start_rip=segment.start_rip, end_rip=segment.end_rip, kind=segment.kind,
                         duration_mean=float(durations.mean()), duration_std=float(durations.std()),
-                        mixture=fit.mixture)
+                        mixture=fit.mixture, reference=segment.reference)
 
 
 def _segment_label(segment: Segment, kept: Sequence[rips.RelationalInterestPoint]) -> str:

@@ -86,8 +86,9 @@ class ReproductionConfig:
     literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
     midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
     blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
-    smoothing: float = 4.0            # low-pass kernel std in steps of T (0: none): tens of ms, inside the
-    #                                   stylus bandwidth, so the PD tip can follow the plan
+    smoothing: float = 8.0            # low-pass kernel std in steps of T (0: none): ~0.1 s, inside the
+    #                                   stylus bandwidth, so the PD tip can follow the plan (4 before
+    #                                   compact mixtures: their paths switch components with a kink)
     min_radius: float | None = None   # m, least radius of curvature of the path (None: no term)
     clearance: float = 0.01           # m, margin kept from obstacles
     obstacle_weight: float = 1e4      # nats of cost at the obstacle surface (quadratic inside the margin)
@@ -98,6 +99,8 @@ class ReproductionConfig:
     simplex_scale: float = 0.1        # robust: initial simplex edge, in standard deviations
     reroute: bool = True              # robust: leave a faded route instead of skipping (module docstring)
     curvature_sweeps: int = 4         # with min_radius: relaxation sweeps over the points (relax_curvature)
+    join_smoothing: float = 4.0       # robust: low-pass width (steps of T) over the joined path, through
+    #                                   the RIPs the demonstrations did not pause at (smooth_through_rips)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -115,6 +118,8 @@ class ReproductionConfig:
             raise InputError(f"blend must be within 0..0.5 (a fraction of each segment), got {self.blend}.")
         if not (self.smoothing >= 0.0 and math.isfinite(self.smoothing)):
             raise InputError(f"smoothing must be >= 0, got {self.smoothing}.")
+        if not (self.join_smoothing >= 0.0 and math.isfinite(self.join_smoothing)):
+            raise InputError(f"join_smoothing must be >= 0, got {self.join_smoothing}.")
         if self.min_radius is not None and not (0.0 < self.min_radius <= MAX_MIN_RADIUS):
             raise InputError(f"min_radius must be within (0, {MAX_MIN_RADIUS:g}] m, got {self.min_radius} m "
                              f"(use --min-radius).")
@@ -326,7 +331,7 @@ def segment_normalisation(segment: SegmentModel, rip_positions: FloatArray) -> N
             raise DataError(f"RIPs {segment.start_rip} and {segment.end_rip} coincide in this scene "
                             f"({length:.3g} m apart) but the model's segment between them needs a direction "
                             f"(move the fiducials apart).")
-        return normalisation_between(start, end, min_length=0.0)
+        return normalisation_between(start, end, min_length=0.0, reference=segment.reference)
     anchor = start if start is not None else end
     return normalisation_between(anchor, None)
 
@@ -1021,11 +1026,86 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
         start_time += path.duration
     times, positions = _join(paths, model)
     rip_times = _rip_times(model, paths)
-    spline = fit_spline(times, positions, _stop_times(model, rip_times))
+    stops = _stop_times(model, rip_times)
+    if config.variant == ROBUST and field is None:
+        if config.blend > 0.0:
+            positions = ease_into_pauses(times, positions, stops, paths, config.blend)
+        if config.join_smoothing > 0.0:
+            passed = [float(t) for rip, t in zip(model.rips, rip_times, strict=True)
+                      if not rip.pauses and np.isfinite(t)]
+            positions = smooth_through_rips(times, positions, passed, config.join_smoothing * float(
+                np.median(np.diff(times))))
+    spline = fit_spline(times, positions, stops)
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
                         rip_positions=rip_positions, rip_times=rip_times,
                         variant=config.variant, min_clearance=_min_clearance(spline, times[-1], field),
                         config=config)
+
+
+def _ease(u: FloatArray) -> FloatArray:
+    """A time warp on [0, 1]: g(0) = 0, g'(0) = 1, g''(0) = 0, g(1) = 1, g'(1) = g''(1) = 0, monotone."""
+    return u + 4.0 * u**3 - 7.0 * u**4 + 3.0 * u**5
+
+
+def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[float],
+                     paths: Sequence[SegmentPath], blend: float) -> FloatArray:
+    """Re-time the path near every RIP the demonstrations paused at so it arrives and leaves at rest.
+
+    The spline stops at such a RIP (``fit_spline``), but a path from a compact mixture runs into it at
+    the speed of its component's conditional mean and would have to brake within one knot. Over the
+    last (first) ``blend`` of the segment before (after) the pause, the knot at time t takes the
+    path's position at time T_s - w + w g(u) (u = (t - T_s + w) / w; mirrored after), with :func:`_ease`
+    g: the same route, unchanged at the window's edge in position, speed and acceleration, slowing to
+    rest at the pause, as the demonstrations do. Robust variant, without obstacles.
+    """
+    out = np.array(positions, dtype=np.float64, copy=True)
+    for stop in stops:
+        for path in paths:
+            before = abs(path.start_time + path.duration - stop) < 1e-9
+            after = abs(path.start_time - stop) < 1e-9
+            if not (before or after):
+                continue
+            width = blend * path.duration
+            if width <= 0.0:
+                continue
+            if before:
+                inside = (times > stop - width) & (times < stop)
+                warped = stop - width + width * _ease((times[inside] - stop + width) / width)
+            else:
+                inside = (times > stop) & (times < stop + width)
+                warped = stop + width - width * _ease((stop + width - times[inside]) / width)
+            for axis in range(out.shape[1]):
+                out[inside, axis] = np.interp(warped, times, positions[:, axis])
+    return out
+
+
+def smooth_through_rips(times: FloatArray, positions: FloatArray, rip_times: Sequence[float],
+                        width: float) -> FloatArray:
+    """Smooth the joined path across every RIP passed without pausing, still through the RIP exactly
+    (robust variant, without obstacles).
+
+    Each segment's path is filtered with its RIPs held, so where two segments' paths meet at a RIP
+    the demonstrations passed in motion, the velocity can jump: a path from a compact mixture leaves
+    a RIP along its component's conditional mean, at a speed unrelated to its arrival (a 0.5 m/s
+    kink gave 3 mm of tracking error on the simulated stylus). Around each such RIP (within 4 filter
+    widths) the knots are low-passed (:func:`low_pass`, the window's ends held), and the offset this
+    leaves at the RIP is added back with a smoothstep weight that is 1 at the RIP and 0 at the
+    window's ends: the path still passes the RIP, with no kink, and is unchanged further away.
+    """
+    out = np.array(positions, dtype=np.float64, copy=True)
+    reach = 4.0 * width
+    for rip_time in rip_times:
+        inside = np.flatnonzero(np.abs(times - rip_time) < reach)
+        if len(inside) < 5 or inside[0] == 0 or inside[-1] == len(times) - 1:
+            continue
+        held = np.zeros(len(inside), dtype=bool)
+        held[[0, -1]] = True
+        smoothed = low_pass(times[inside], out[inside], held, width)
+        at = int(np.argmin(np.abs(times[inside] - rip_time)))
+        gap = out[inside[at]] - smoothed[at]
+        u = np.clip(1.0 - np.abs(times[inside] - times[inside[at]]) / reach, 0.0, 1.0)
+        out[inside] = smoothed + (u * u * (3.0 - 2.0 * u))[:, None] * gap
+    return out
 
 
 def _min_clearance(spline: PPoly, duration: float, field: ObstacleField | None) -> float | None:
