@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
 import warnings
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +14,9 @@ import click
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from ripcli import mcap_io, recognition
+from ripcli import fleet, mcap_io, recognition
 from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, finite_float, json_text, state
+from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
 from ripcli.errors import ModelFileError, RipcliError, RipcliWarning
 from ripcli.model import BehaviourModel
 from ripcli.model_file import load_model
@@ -37,8 +39,9 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
 
 
 @click.command(epilog=EPILOG)
-@click.argument("logs", nargs=-1, required=True, metavar="LOG...",
+@click.argument("logs", nargs=-1, required=False, metavar="LOG...",
                 type=click.Path(dir_okay=False, path_type=Path))
+@logs_from_option
 @click.option("-m", "--model", "model_args", multiple=True, required=True, metavar="MODEL",
               type=click.Path(path_type=Path),
               help="A model file, or a directory of model files (*.json); repeatable.")
@@ -46,29 +49,42 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
               help="Per-sample log-likelihood threshold for every model [default: each model's calibration].")
 @click.option("--json", "as_json", is_flag=True,
               help="Print every score, decision and diagnosis as JSON on stdout.")
+@click.option("--jsonl", "as_jsonl", is_flag=True,
+              help="Stream one JSON line per log (input order) as logs finish; memory stays flat.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
               help="Worker processes scoring logs in parallel (output order never changes).")
+@scheduler_option
 @click.pass_context
-def recognise(ctx: click.Context, logs: tuple[Path, ...], model_args: tuple[Path, ...],
-              threshold: float | None, as_json: bool, jobs: int) -> None:
-    """Score LOG files against behaviour models by log-likelihood and name the behaviour of each."""
+def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None, model_args: tuple[Path, ...],
+              threshold: float | None, as_json: bool, as_jsonl: bool, jobs: int, scheduler: str | None) -> None:
+    """Score LOG files against behaviour models by log-likelihood and name the behaviour of each.
+
+    A LOG of '-' reads the paths of the logs from stdin, one a line: ls *.mcap | ripcli recognise - -m M.json
+    """
     st = state()
+    if as_json and as_jsonl:
+        raise click.UsageError("--json and --jsonl are exclusive: choose one document or one line per log")
+    names = gather_logs(logs, logs_from)
     paths = model_paths(model_args)
     models = [load_model(path) for path in paths]
     for path, model in zip(paths, models, strict=True):
         if threshold is None and model.calibration is None:
             raise ModelFileError(f"{path}: model has no calibration to set a threshold from "
                                  "(pass --threshold, or re-run characterise).")
-    outcomes = score_logs([str(log) for log in logs], [str(p) for p in paths], models, threshold, jobs, st)
-    for outcome in outcomes:
+    outcomes, code = [], EXIT_OK
+    for outcome in score_logs(names, [str(p) for p in paths], models, threshold, jobs, st, scheduler):
         for message in outcome["warnings"]:
             st.warn(message)
         for error in outcome["errors"]:
             st.stderr.print(f"ripcli: error: {error['message']}")
-    code = exit_code(outcomes)
+        code = _worse(code, exit_code([outcome]))
+        if as_jsonl:  # one line per log, flushed as it is ready; nothing is kept
+            click.echo(json_text(outcome_json(outcome)))
+        else:
+            outcomes.append(outcome)
     if as_json:
         click.echo(json_text(json_document(outcomes, paths, models, threshold, code), indent=2))
-    else:
+    elif not as_jsonl:
         st.stdout.print(decision_table(outcomes))
     ctx.exit(code)
 
@@ -90,54 +106,61 @@ def model_paths(args: Sequence[Path]) -> list[Path]:
 
 # ------------------------------------------------------------------------------- scoring, maybe in workers
 
-_WORKER: dict[str, Any] = {}
+@dataclass(frozen=True)
+class Scoring:
+    """What every task shares: sent once per worker (scattered on a cluster), not once per log."""
+
+    paths: tuple[str, ...]
+    models: tuple[BehaviourModel, ...]
+    threshold: float | None
+    cwd: str  # the client's: relative log paths are read from here, wherever the worker runs
 
 
-def _init_worker(paths: Sequence[str], threshold: float | None) -> None:
-    with warnings.catch_warnings():  # the parent has already shown the models' warnings
-        warnings.simplefilter("ignore")
-        _WORKER["models"] = [load_model(path) for path in paths]
-    _WORKER["paths"], _WORKER["threshold"] = list(paths), threshold
-
-
-def _score_in_worker(log: str) -> dict[str, Any]:
-    return score_log(log, _WORKER["paths"], _WORKER["models"], _WORKER["threshold"])
+def score_task(log: str, scoring: Scoring) -> dict[str, Any]:
+    """One log's outcome, the same function in this process, a --jobs worker or a Dask worker."""
+    return score_log(log, scoring.paths, scoring.models, scoring.threshold,
+                     source=fleet.resolve(log, scoring.cwd))
 
 
 def score_logs(logs: Sequence[str], paths: Sequence[str], models: Sequence[BehaviourModel],
-               threshold: float | None, jobs: int, st: Any) -> list[dict[str, Any]]:
-    """One outcome per log, in input order; in a process pool of ``jobs`` workers when jobs > 1.
+               threshold: float | None, jobs: int, st: Any, scheduler: str | None = None) -> Iterator[dict[str, Any]]:
+    """One outcome per log, in input order, as they are ready: here, in ``jobs`` local processes, or
+    on the Dask cluster at ``scheduler``. The models reach each worker once."""
+    scoring = Scoring(tuple(paths), tuple(models), threshold, os.getcwd())
+    with _progress(st, len(logs)) as advance, fleet.open_pool(min(jobs, len(logs)), scheduler) as pool:
+        yield from pool.map(score_task, logs, scoring, on_done=lambda index, outcome: advance(),
+                            on_error=failed_outcome)
 
-    Workers receive paths, not models: each loads the model files once when it starts.
-    """
-    outcomes: list[dict[str, Any] | None] = [None] * len(logs)
-    with _progress(st, len(logs)) as advance:
-        if jobs == 1 or len(logs) == 1:
-            for i, log in enumerate(logs):
-                outcomes[i] = score_log(log, paths, models, threshold)
-                advance()
-        else:
-            with ProcessPoolExecutor(max_workers=min(jobs, len(logs)), initializer=_init_worker,
-                                     initargs=(list(paths), threshold)) as pool:
-                futures = {pool.submit(_score_in_worker, log): i for i, log in enumerate(logs)}
-                for future in as_completed(futures):
-                    outcomes[futures[future]] = future.result()
-                    advance()
-    return [outcome for outcome in outcomes if outcome is not None]
+
+def failed_outcome(log: str, exc: BaseException) -> dict[str, Any]:
+    """A log whose task raised instead of returning: that log's error, the other logs still count."""
+    if fleet.is_killed_worker(exc):
+        message = f"{log}: every Dask worker that scored it died ({exc.args[2] + 1} tries); the log may crash them"
+    else:
+        text = (str(exc).strip().splitlines() or [""])[0][:200]
+        message = f"{log}: internal error ({type(exc).__name__}: {text}) - this is a bug in ripcli; please report it"
+    return {"log": log, "results": [], "errors": [{"log": log, "model": None, "message": message}],
+            "warnings": [], "decision": None}
 
 
 def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
-              threshold: float | None) -> dict[str, Any]:
-    """Every model's score for one log, its decision, and the errors met (JSON-ready)."""
+              threshold: float | None, *, source: str | None = None) -> dict[str, Any]:
+    """Every model's score for one log, its decision, and the errors met (JSON-ready).
+
+    ``source`` is where to read the log when that is not ``log`` itself (a worker in another
+    directory); the outcome and its messages still name ``log``, so they do not depend on where it ran.
+    """
+    source = log if source is None else source
     outcome: dict[str, Any] = {"log": log, "results": [], "errors": [], "warnings": [], "decision": None}
     with warnings.catch_warnings(record=True) as caught:  # shown by the parent, also from a worker
         warnings.simplefilter("always", RipcliWarning)
         try:
-            demo = mcap_io.read_demonstration(log)
+            demo = mcap_io.read_demonstration(source)
         except RipcliError as exc:
             demo = None
-            outcome["errors"].append({"log": log, "model": None, "message": str(exc)})
-    outcome["warnings"] = [str(item.message) for item in caught if issubclass(item.category, RipcliWarning)]
+            outcome["errors"].append({"log": log, "model": None, "message": str(exc).replace(source, log)})
+    outcome["warnings"] = [str(item.message).replace(source, log)
+                           for item in caught if issubclass(item.category, RipcliWarning)]
     if demo is None:
         return outcome
     results = []
@@ -161,6 +184,12 @@ def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
         "ranking": [paths[result.model_index] for result in decision.results],
     }
     return outcome
+
+
+def _worse(code: int, other: int) -> int:
+    """The exit code that says more: an error over "not recognised" over ok."""
+    order = (EXIT_OK, EXIT_NOT_RECOGNISED, EXIT_ERROR)
+    return max(code, other, key=order.index)
 
 
 def exit_code(outcomes: Sequence[dict[str, Any]]) -> int:
@@ -220,12 +249,21 @@ def json_document(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path], mod
     return {
         "models": model_rows,
         "results": [result for outcome in outcomes for result in outcome["results"]],
-        "decisions": [outcome["decision"] or {"log": outcome["log"], "recognised": False, "model": None,
-                                              "label": "error", "reason": outcome["errors"][0]["message"],
-                                              "ranking": []} for outcome in outcomes],
+        "decisions": [_decision(outcome) for outcome in outcomes],
         "errors": [error for outcome in outcomes for error in outcome["errors"]],
         "exit_code": code,
     }
+
+
+def _decision(outcome: dict[str, Any]) -> dict[str, Any]:
+    return outcome["decision"] or {"log": outcome["log"], "recognised": False, "model": None, "label": "error",
+                                   "reason": outcome["errors"][0]["message"], "ranking": []}
+
+
+def outcome_json(outcome: dict[str, Any]) -> dict[str, Any]:
+    """One --jsonl line: a log's decision, its results and errors, as in the --json document."""
+    return {"log": outcome["log"], "decision": _decision(outcome), "results": outcome["results"],
+            "errors": outcome["errors"]}
 
 
 def decision_table(outcomes: Sequence[dict[str, Any]]) -> Table:

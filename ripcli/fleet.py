@@ -1,0 +1,316 @@
+"""Fleets of logs: one task per item, here, in local processes, or on an existing Dask cluster.
+
+Boundary module (no click, no rich). ``Pool.map(task, items, shared)`` runs ``task(item, shared)``
+for every item and yields the results **in input order**, keeping at most ``window`` items in
+flight or waiting for an earlier one, so memory stays flat however many items there are.
+``shared`` (the models, say) travels once per worker: by the initializer of a local process, or
+scattered to every Dask worker; items (log paths) travel one per task, and the workers read the
+files themselves (shared storage, as on a cluster).
+
+Which pool: ``open_pool(jobs, scheduler)``. The task must be a module-level function (it travels
+by reference) and the same function runs whatever the pool, so results are identical by
+construction. A task that raises is that item's failure (``on_error`` turns it into the item's
+result); a Dask worker that dies is Dask's to handle (its tasks are rescheduled on the others),
+and leaving ``map`` early (Ctrl-C, an error) cancels every task still pending.
+
+Dask (``distributed``) is imported only when a scheduler address is given: it is the optional
+``ripcli[dask]`` extra.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import importlib.metadata
+import logging
+import os
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, BinaryIO
+
+from ripcli.errors import InputError, RipcliError
+
+INSTALL_DASK = "pip install 'ripcli[dask]'"
+CONNECT_TIMEOUT = 10.0  # s, to reach the scheduler and for a first worker to be there
+TASKS_PER_THREAD = 8    # window per worker thread: enough queued that no worker waits on the client
+
+
+class ClusterError(RipcliError):
+    """The Dask cluster cannot be used: not installed, unreachable, no workers, or another ripcli."""
+
+
+# --------------------------------------------------------------------------------------- lists of logs
+
+def read_log_list(stream: BinaryIO, source: str) -> list[str]:
+    """The paths listed in ``stream``, one a line, in order (``source`` names it in errors).
+
+    Lines are decoded as file names are (``os.fsdecode``, so any path the file system allows comes
+    through); the line ending is dropped, nothing else is stripped. Blank lines and lines whose first
+    non-blank character is ``#`` are skipped (a path that starts with ``#`` is written ``./#...``).
+    """
+    paths = []
+    for number, raw in enumerate(stream, start=1):
+        line = raw.rstrip(b"\r\n") if raw.endswith(b"\n") else raw
+        if b"\0" in line:
+            raise InputError(f"{source}: line {number} holds a NUL byte; give one path a line "
+                             "(find -print, not -print0)")
+        stripped = line.strip()
+        if not stripped or stripped.startswith(b"#"):
+            continue
+        paths.append(os.fsdecode(line))
+    return paths
+
+
+# ---------------------------------------------------------------------------------------------- pools
+
+class Pool:
+    """Where tasks run; ``map`` is the same for every pool, the subclasses say how to submit and wait."""
+
+    window = 1
+
+    def __enter__(self) -> Pool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the pool's resources (workers, connections)."""
+
+    def map(self, task: Callable[[Any, Any], Any], items: Iterable[Any], shared: Any, *,
+            on_done: Callable[[int, Any], None] | None = None,
+            on_error: Callable[[Any, BaseException], Any] | None = None) -> Iterator[Any]:
+        """``task(item, shared)`` for every item, yielded in input order.
+
+        ``on_done(index, result)`` is called as each item finishes, in whatever order they finish
+        (progress, or writing a file as soon as it is ready). ``on_error(item, exc)`` turns a task's
+        exception into that item's result; without it the exception ends the run.
+        """
+        handle = self._share(shared)
+        pending: dict[Any, tuple[int, Any]] = {}
+        ready: dict[int, Any] = {}
+        todo = iter(enumerate(items))
+        exhausted, next_out = False, 0
+        try:
+            while True:
+                while not exhausted and len(pending) + len(ready) < self.window:
+                    entry = next(todo, None)
+                    if entry is None:
+                        exhausted = True
+                        break
+                    index, item = entry
+                    pending[self._submit(task, item, handle, index)] = entry
+                while next_out in ready:
+                    yield ready.pop(next_out)
+                    next_out += 1
+                if not pending:
+                    if exhausted:
+                        return
+                    continue
+                for future, outcome in self._wait(pending):
+                    index, item = pending.pop(future)
+                    result = self._result(future, outcome, item, on_error)
+                    if on_done is not None:
+                        on_done(index, result)
+                    ready[index] = result
+        finally:
+            if pending:
+                self._cancel(list(pending))
+
+    # what a subclass provides
+
+    def _share(self, shared: Any) -> Any:
+        raise NotImplementedError
+
+    def _submit(self, task: Callable[[Any, Any], Any], item: Any, handle: Any, index: int) -> Any:
+        raise NotImplementedError
+
+    def _wait(self, pending: dict[Any, Any]) -> list[tuple[Any, Any]]:
+        """(future, outcome) for at least one finished future; outcome is the future itself here."""
+        done, _ = concurrent.futures.wait(pending, return_when=concurrent.futures.FIRST_COMPLETED)
+        return [(future, future) for future in done]
+
+    def _result(self, future: Any, outcome: Any, item: Any,
+                on_error: Callable[[Any, BaseException], Any] | None) -> Any:
+        try:
+            return outcome.result()
+        except concurrent.futures.process.BrokenProcessPool as exc:
+            raise RipcliError(f"a worker process died ({exc}); the run is abandoned") from exc
+        except Exception as exc:
+            if on_error is None:
+                raise
+            return on_error(item, exc)
+
+    def _cancel(self, futures: list[Any]) -> None:
+        for future in futures:
+            future.cancel()
+
+
+class SerialPool(Pool):
+    """Every task in this process, one at a time (``--jobs 1``)."""
+
+    def _share(self, shared: Any) -> Any:
+        return shared
+
+    def _submit(self, task: Callable[[Any, Any], Any], item: Any, handle: Any, index: int) -> Any:
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        try:
+            future.set_result(task(item, handle))
+        except Exception as exc:  # noqa: BLE001 - the item's failure, handed to on_error like a worker's
+            future.set_exception(exc)
+        return future
+
+
+_SHARED: dict[str, Any] = {}
+
+
+def _keep_shared(shared: Any) -> None:
+    _SHARED["shared"] = shared
+
+
+def _call_with_shared(task: Callable[[Any, Any], Any], item: Any) -> Any:
+    return task(item, _SHARED["shared"])
+
+
+class ProcessPool(Pool):
+    """``jobs`` local worker processes (``--jobs N``); ``shared`` reaches each once, by its initializer."""
+
+    def __init__(self, jobs: int) -> None:
+        self.jobs = jobs
+        self.window = TASKS_PER_THREAD * jobs
+        self.executor: concurrent.futures.ProcessPoolExecutor | None = None
+
+    def _share(self, shared: Any) -> Any:
+        self.close()
+        self.executor = concurrent.futures.ProcessPoolExecutor(
+            max_workers=self.jobs, initializer=_keep_shared, initargs=(shared,))
+        return None
+
+    def _submit(self, task: Callable[[Any, Any], Any], item: Any, handle: Any, index: int) -> Any:
+        assert self.executor is not None
+        return self.executor.submit(_call_with_shared, task, item)
+
+    def close(self) -> None:
+        if self.executor is not None:
+            self.executor.shutdown(wait=True, cancel_futures=True)
+            self.executor = None
+
+
+def _import_distributed() -> Any:
+    try:
+        import distributed
+    except ImportError as exc:
+        raise ClusterError(f"--scheduler needs Dask's distributed package, which is not installed "
+                           f"({INSTALL_DASK})") from exc
+    return distributed
+
+
+class DaskPool(Pool):
+    """The workers of an existing Dask cluster, reached through its scheduler (``--scheduler``).
+
+    The shared value is scattered to every worker once (``broadcast``); each item is one task, keyed
+    ``ripcli-<run>-<index>`` so the dashboard shows whose tasks they are. Dask reschedules the tasks
+    of a worker that dies; a task whose workers keep dying (Dask's ``allowed-failures``) fails as
+    that item's ``KilledWorker``. Every worker must run the client's ripcli version.
+    """
+
+    def __init__(self, address: str, *, timeout: float = CONNECT_TIMEOUT) -> None:
+        self.distributed = _import_distributed()
+        self.address = address
+        # distributed logs connection chatter (a worker lost, a retry) at WARNING; the client's
+        # messages are ripcli's own, so only its errors get through while the pool is open
+        self._logger = logging.getLogger("distributed")
+        self._level = self._logger.level
+        self._logger.setLevel(logging.ERROR)
+        try:
+            self.client = self.distributed.Client(address, timeout=timeout, set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            self._logger.setLevel(self._level)
+            raise ClusterError(f"{address}: cannot reach a Dask scheduler ({_first_line(exc)}); "
+                               "check the address (tcp://host:8786) and that the scheduler runs") from exc
+        try:
+            self._check_workers(timeout)
+        except BaseException:
+            self.close()
+            raise
+        self.window = max(64, TASKS_PER_THREAD * sum(self.client.nthreads().values()))
+        self.run_id = uuid.uuid4().hex[:8]
+        self.completed: Any = None
+
+    def _check_workers(self, timeout: float) -> None:
+        try:
+            self.client.wait_for_workers(1, timeout=timeout)
+        except TimeoutError as exc:
+            raise ClusterError(f"{self.address}: no Dask worker joined the scheduler within {timeout:g} s "
+                               "(start some: dask worker ADDRESS)") from exc
+        mine = importlib.metadata.version("ripcli")
+        try:
+            versions = self.client.run(importlib.metadata.version, "ripcli")
+        except importlib.metadata.PackageNotFoundError as exc:
+            raise ClusterError(f"{self.address}: ripcli is not installed on every Dask worker "
+                               f"(install ripcli {mine} where the workers run)") from exc
+        for worker, version in sorted(versions.items()):
+            if version != mine:
+                raise ClusterError(f"{worker}: the Dask worker has ripcli {version}, this client {mine} "
+                                   f"(install ripcli {mine} on every worker: results must not depend "
+                                   "on where they ran)")
+
+    def _share(self, shared: Any) -> Any:
+        self.completed = self.distributed.as_completed(loop=self.client.loop, with_results=True,
+                                                       raise_errors=False)
+        [future] = self.client.scatter([shared], broadcast=True, hash=False)
+        return future
+
+    def _submit(self, task: Callable[[Any, Any], Any], item: Any, handle: Any, index: int) -> Any:
+        future = self.client.submit(task, item, handle, key=f"ripcli-{self.run_id}-{index}")
+        self.completed.add(future)
+        return future
+
+    def _wait(self, pending: dict[Any, Any]) -> list[tuple[Any, Any]]:
+        return self.completed.next_batch(block=True)
+
+    def _result(self, future: Any, outcome: Any, item: Any,
+                on_error: Callable[[Any, BaseException], Any] | None) -> Any:
+        if future.status == "cancelled" or isinstance(outcome, BaseException):
+            # cancelled by someone else: the scheduler was lost, restarted or shut down
+            raise ClusterError(f"{self.address}: the Dask scheduler cancelled the run "
+                               f"({_first_line(outcome) if isinstance(outcome, BaseException) else 'cancelled'})")
+        if future.status == "error":
+            exc = outcome[1]  # (type, exception, traceback): the task raised, or its workers kept dying
+            if on_error is None:
+                raise exc
+            return on_error(item, exc)
+        return outcome
+
+    def _cancel(self, futures: list[Any]) -> None:
+        with contextlib.suppress(Exception):  # leaving anyway; a scheduler gone away cancels them too
+            self.client.cancel(futures, force=True)
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.client.close()
+        self._logger.setLevel(self._level)
+
+
+def open_pool(jobs: int = 1, scheduler: str | None = None) -> Pool:
+    """The pool for ``--scheduler ADDRESS`` (a Dask cluster), else ``--jobs N`` local processes."""
+    if scheduler:
+        return DaskPool(scheduler)
+    return SerialPool() if jobs <= 1 else ProcessPool(jobs)
+
+
+def is_killed_worker(exc: BaseException) -> bool:
+    """True for Dask's KilledWorker: every worker that ran the task died while running it."""
+    return type(exc).__name__ == "KilledWorker"
+
+
+def resolve(path: str, cwd: str) -> str:
+    """``path`` as seen from ``cwd`` (the client's working directory) by a worker that may run elsewhere."""
+    if os.path.isabs(path) or os.getcwd() == cwd:
+        return path
+    return os.path.join(cwd, path)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0][:200]
