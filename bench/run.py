@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ["lasa", "lasa_recognition", "rips", "characterise", "gmm", "reproduce", "log_io", "recognise"]
+SECTIONS = ["lasa", "lasa_recognition", "rips", "characterise", "gmm", "reproduce", "log_io", "recognise", "fleet"]
 
 
 def machine() -> str:

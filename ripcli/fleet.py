@@ -214,7 +214,8 @@ class DaskPool(Pool):
     that item's ``KilledWorker``. Every worker must run the client's ripcli version.
     """
 
-    def __init__(self, address: str, *, timeout: float = CONNECT_TIMEOUT) -> None:
+    def __init__(self, address: str, *, timeout: float | None = None) -> None:
+        timeout = CONNECT_TIMEOUT if timeout is None else timeout
         self.distributed = _import_distributed()
         self.address = address
         # distributed logs connection chatter (a worker lost, a retry) at WARNING; the client's
@@ -314,3 +315,53 @@ def resolve(path: str, cwd: str) -> str:
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip() or type(exc).__name__
     return text.splitlines()[0][:200]
+
+
+# ------------------------------------------------------------------------------------------ manifests
+
+def read_manifest(path: str) -> list[tuple[str, list[str]]]:
+    """(behaviour name, its logs) in file order, from ``{"name": ["log", ...], ...}``.
+
+    Relative log paths are read from the manifest's directory (stdin's ``-``: the working directory),
+    so a manifest moves with its logs. A name becomes a file name (``NAME.json``): no path separators,
+    no leading dot.
+    """
+    import json
+
+    base = "" if path == "-" else os.path.dirname(path)
+    try:
+        if path == "-":
+            import sys
+
+            text = sys.stdin.buffer.read().decode("utf-8")
+        else:
+            from ripcli.fsio import read_errors
+
+            with read_errors(path, InputError, what="manifest", expected="a manifest"), open(path, "rb") as handle:
+                text = handle.read().decode("utf-8")
+        document = json.loads(text, object_pairs_hook=_unique_keys(path))
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: manifest is not UTF-8 text") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: manifest is not JSON ({exc.msg} at line {exc.lineno})") from exc
+    if not isinstance(document, dict) or not document:
+        raise InputError(f'{path}: a manifest is a non-empty JSON object {{"behaviour": ["log", ...]}}')
+    behaviours = []
+    for name, logs in document.items():
+        if not name or name.startswith(".") or any(c in name for c in "/\\\0") or len(name) > 200:
+            raise InputError(f"{path}: behaviour name {name!r} cannot be a file name (no '/', no leading '.')")
+        if not isinstance(logs, list) or not all(isinstance(log, str) and log for log in logs):
+            raise InputError(f"{path}: behaviour {name!r} must list its logs as strings, got {logs!r:.80}")
+        behaviours.append((name, [os.path.join(base, log) for log in logs]))
+    return behaviours
+
+
+def _unique_keys(path: str) -> Callable[[list[tuple[str, Any]]], dict[str, Any]]:
+    def build(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        document: dict[str, Any] = {}
+        for key, value in pairs:
+            if key in document:
+                raise InputError(f"{path}: behaviour {key!r} appears twice in the manifest")
+            document[key] = value
+        return document
+    return build

@@ -12,7 +12,7 @@ CORE = [
 ]
 BOUNDARY = [
     "ripcli.mcap_io", "ripcli.cdr", "ripcli.csv_io", "ripcli.scene", "ripcli.model_file", "ripcli.fsio",
-    "ripcli.recording", "ripcli.path_io", "ripcli.plotting",
+    "ripcli.recording", "ripcli.path_io", "ripcli.plotting", "ripcli.fleet",
 ]
 
 

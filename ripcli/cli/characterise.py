@@ -3,23 +3,34 @@
 from __future__ import annotations
 
 import hashlib
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
 
-from ripcli import mcap_io, pipeline, rips
-from ripcli.cli.common import EXIT_CODES_HELP, json_text, state
-from ripcli.cli.progress import progress_callback
+from ripcli import fleet, mcap_io, pipeline, rips
+from ripcli.cli.common import EXIT_CODES_HELP, EXIT_ERROR, EXIT_OK, State, json_text, state
+from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
+from ripcli.cli.progress import counter, progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
+from ripcli.errors import RipcliError, RipcliWarning
 from ripcli.fsio import check_output_path, output_suffix
-from ripcli.model_file import save_model
+from ripcli.model_file import dumps_model, model_from_text, save_model
 
 
 @click.command(epilog=EXIT_CODES_HELP)
-@click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Model file to write (JSON, written atomically).")
+@click.argument("logs", nargs=-1, required=False, type=click.Path(dir_okay=False, path_type=Path))
+@logs_from_option
+@click.option("--manifest", metavar="BEHAVIOURS.json", default=None,
+              type=click.Path(dir_okay=False, allow_dash=True, path_type=str),
+              help='Fit one model per behaviour of {"name": ["log", ...]} into -o DIR/name.json.')
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
+              help="Model file to write (JSON, written atomically); with --manifest, its directory.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="Seed of every random choice (>= 0).")
 @click.option("--name", default=None, help="Behaviour name stored in the model [default: output stem].")
@@ -32,24 +43,32 @@ from ripcli.model_file import save_model
               help="EM iterations per outer iteration (paper: 500).")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
-def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | None, rip_threshold: float,
-                 iterations: int, em_iterations: int, report: bool, as_json: bool) -> None:
-    """Learn a behaviour model from two or more demonstration logs (paper section 2.1)."""
+@click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
+              help="With --manifest: behaviours fitted in parallel worker processes.")
+@scheduler_option
+@click.pass_context
+def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None, manifest: str | None,
+                 output: Path, seed: int, name: str | None, rip_threshold: float, iterations: int,
+                 em_iterations: int, report: bool, as_json: bool, jobs: int, scheduler: str | None) -> None:
+    """Learn a behaviour model from two or more demonstration logs (paper section 2.1).
+
+    With --manifest, one model per behaviour, locally (--jobs) or on a Dask cluster (--scheduler).
+    """
     st = state()
-    check_output_path(output, logs)
-    output_suffix(output, (".json",), "model")  # a mistyped `-o demo.mcap` must not replace a log
-    demos = [mcap_io.read_demonstration(path) for path in logs]
-    for path, demo in zip(logs, demos, strict=True):
-        if demo.metadata.get("salvaged"):
-            st.warn(f"{path}: salvaged from a truncated recording ({demo.n_samples} samples, "
-                    f"{demo.duration:.3f} s); it may end before the behaviour does")
     config = pipeline.CharacteriseConfig(rip_threshold=rip_threshold, iterations=iterations,
                                          em_iterations=em_iterations)
-    provenance = {"logs": [{"file": path.name, "sha256": _sha256(path)} for path in logs], "seed": seed}
+    if manifest is not None:
+        if logs or logs_from is not None or name is not None or report:
+            raise click.UsageError("--manifest names the behaviours and their logs: give no LOG, --logs-from, "
+                                   "--name or --report with it")
+        fitting = Fitting(config, seed, os.getcwd())
+        ctx.exit(characterise_manifest(st, manifest, output, fitting, jobs, scheduler, as_json))
+    logs = tuple(Path(log) for log in gather_logs(logs, logs_from, allow_dash=False))
+    check_output_path(output, logs)
+    output_suffix(output, (".json",), "model")  # a mistyped `-o demo.mcap` must not replace a log
     with progress_callback(st) as callback:
-        result = pipeline.characterise(demos, config, rng=np.random.default_rng(seed),
-                                       name=name or output.stem, names=[str(p) for p in logs],
-                                       provenance=provenance, callback=callback)
+        result = fit_model(logs, name=name or output.stem, seed=seed, config=config, warn=st.warn,
+                           callback=callback)
     save_model(output, result.model)
     if as_json:
         st.stdout.print_json(json_text(summary_json(result, output)))
@@ -59,6 +78,92 @@ def characterise(logs: tuple[Path, ...], output: Path, seed: int, name: str | No
     if not st.quiet:
         st.stderr.print(model_summary_table(result.model))
         st.info(f"wrote {output} ({result.model.n_doubles} doubles)")
+
+
+def fit_model(logs: Sequence[Path], *, name: str, seed: int, config: pipeline.CharacteriseConfig,
+              warn: Callable[[str], None], callback: Any = None) -> pipeline.Characterisation:
+    """Read the logs and characterise them: one model, the same whether alone or from a manifest."""
+    demos = [mcap_io.read_demonstration(path) for path in logs]
+    for path, demo in zip(logs, demos, strict=True):
+        if demo.metadata.get("salvaged"):
+            warn(f"{path}: salvaged from a truncated recording ({demo.n_samples} samples, "
+                 f"{demo.duration:.3f} s); it may end before the behaviour does")
+    provenance = {"logs": [{"file": path.name, "sha256": _sha256(path)} for path in logs], "seed": seed}
+    return pipeline.characterise(demos, config, rng=np.random.default_rng(seed), name=name,
+                                 names=[str(p) for p in logs], provenance=provenance, callback=callback)
+
+
+# ------------------------------------------------------------------------- --manifest: many behaviours
+
+@dataclass(frozen=True)
+class Fitting:
+    """What every behaviour's fit shares (sent once per worker)."""
+
+    config: pipeline.CharacteriseConfig
+    seed: int
+    cwd: str  # the client's: relative log paths are read from here, wherever the worker runs
+
+
+def fit_task(item: tuple[str, tuple[str, ...], str], fitting: Fitting) -> dict[str, Any]:
+    """One behaviour of a manifest: its model and summary, or its error (a local or Dask worker)."""
+    name, logs, output = item
+    messages: list[str] = []
+    outcome: dict[str, Any] = {"behaviour": name, "model": output, "summary": None, "error": None}
+    with warnings.catch_warnings(record=True) as caught:  # shown by the client
+        warnings.simplefilter("always", RipcliWarning)
+        try:
+            result = fit_model([Path(fleet.resolve(log, fitting.cwd)) for log in logs], name=name,
+                               seed=fitting.seed, config=fitting.config, warn=messages.append)
+            # the model travels as its file's text: a model holds read-only views that do not pickle
+            outcome["summary"], outcome["text"] = summary_json(result, Path(output)), dumps_model(result.model)
+        except RipcliError as exc:
+            outcome["error"] = f"{name}: {exc}"
+    outcome["warnings"] = messages + [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
+    return outcome
+
+
+def characterise_manifest(st: State, manifest: str, out_dir: Path, fitting: Fitting, jobs: int,
+                          scheduler: str | None, as_json: bool) -> int:
+    """Fit every behaviour of the manifest; each model file is written as soon as its fit is done."""
+    behaviours = fleet.read_manifest(manifest)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise click.UsageError(f"-o {out_dir}: with --manifest, -o is the directory of the models")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    items = []
+    for name, logs in behaviours:
+        target = out_dir / f"{name}.json"
+        check_output_path(target, logs)
+        items.append((name, tuple(logs), str(target)))
+
+    def finished(index: int, outcome: dict[str, Any]) -> None:
+        advance()
+        for message in outcome["warnings"]:
+            st.warn(message)
+        if outcome["error"] is not None:
+            st.stderr.print(f"ripcli: error: {outcome['error']}")
+            return
+        try:
+            save_model(outcome["model"], model_from_text(outcome.pop("text"), source=outcome["model"]))
+        except RipcliError as exc:
+            outcome["summary"], outcome["error"] = None, f"{outcome['behaviour']}: {exc}"
+            st.stderr.print(f"ripcli: error: {outcome['error']}")
+            return
+        st.info(f"wrote {outcome['model']} ({outcome['summary']['n_doubles']} doubles)")
+
+    def failed(item: tuple[str, tuple[str, ...], str], exc: BaseException) -> dict[str, Any]:
+        reason = "every Dask worker that fitted it died" if fleet.is_killed_worker(exc) else \
+            f"internal error ({type(exc).__name__}: {exc}) - this is a bug in ripcli; please report it"
+        return {"behaviour": item[0], "model": item[2], "summary": None, "error": f"{item[0]}: {reason}",
+                "warnings": []}
+
+    with counter(st, "characterise", len(items)) as advance, \
+            fleet.open_pool(min(jobs, len(items)), scheduler) as pool:
+        outcomes = list(pool.map(fit_task, items, fitting, on_done=finished, on_error=failed))
+    code = EXIT_ERROR if any(outcome["error"] for outcome in outcomes) else EXIT_OK
+    if as_json:
+        rows = [{key: outcome[key] for key in ("behaviour", "model", "error", "summary")} for outcome in outcomes]
+        st.stdout.print_json(json_text({"models": rows, "exit_code": code}))
+    return code
 
 
 def summary_json(result: pipeline.Characterisation, output: Path) -> dict:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,6 @@ def gather_logs(args: Sequence[Path], logs_from: str | None, *, allow_dash: bool
 
 def _read_list(source: str) -> list[str]:
     if source == "-":
-        return fleet.read_log_list(click.get_binary_stream("stdin"), "stdin")
+        return fleet.read_log_list(sys.stdin.buffer, "stdin")
     with read_errors(source, InputError, what="log list", expected="a log list"), open(source, "rb") as handle:
         return fleet.read_log_list(handle, source)

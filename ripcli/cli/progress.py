@@ -29,3 +29,16 @@ def progress_callback(st: State) -> Iterator[Callable[[Any], None]]:
 
     with bar:
         yield update
+
+
+@contextmanager
+def counter(st: State, label: str, total: int) -> Iterator[Callable[[], None]]:
+    """A bar counting finished items (``advance()`` each), in whatever order they finish."""
+    if not st.show_progress:
+        yield lambda: None
+        return
+    bar = Progress(TextColumn(label), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                   TimeElapsedColumn(), console=st.stderr, transient=True)
+    with bar:
+        task = bar.add_task(label, total=total)
+        yield lambda: bar.advance(task)

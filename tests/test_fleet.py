@@ -1,0 +1,288 @@
+"""Fleets of logs: ``recognise`` over ``--logs-from`` / ``-`` lists, ``--jsonl``, and ``--scheduler`` on a
+real Dask cluster (a scheduler and two workers on 127.0.0.1, see tests/dask_cluster.py)."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ripcli import fleet, mcap_io, pipeline, recognition, scenarios
+from ripcli.cli import cli
+from ripcli.errors import InputError
+from ripcli.model_file import save_model
+from tests.conftest import SEED
+from tests.dask_cluster import dask_cluster, peak_rss_mib
+
+RIPCLI = [sys.executable, "-m", "ripcli"]
+VARIANTS = ("correct", "skip-dip", "correct", "line-elsewhere", "reversed", "correct")
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A calibrated model, distinct logs of every variant, damaged logs, and 10-Hz "tiny" logs."""
+    root = tmp_path_factory.mktemp("fleet")
+    rng = np.random.default_rng(SEED)
+    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
+    config = pipeline.CharacteriseConfig(iterations=20, calibrate=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED), name="line-drawing")
+        calibration = recognition.calibrate(demos, result.model, result.segments, lambda segment, i: (
+            pipeline.fit_segment(segment, config, np.random.default_rng([SEED, i]), i).mixture))
+    save_model(root / "m.json", replace(result.model, calibration=calibration))
+    (root / "logs").mkdir()
+    for i, variant in enumerate(VARIANTS):
+        demo = scenarios.synthesise(rng=rng, variant=variant, rate=100.0)
+        mcap_io.write_demonstration(root / "logs" / f"{i}-{variant}.mcap", demo)
+    good = (root / "logs" / "0-correct.mcap").read_bytes()
+    (root / "damaged").mkdir()
+    (root / "damaged" / "garbage.mcap").write_bytes(b"not an mcap file at all")
+    (root / "damaged" / "cut.mcap").write_bytes(good[: len(good) // 2])
+    (root / "tiny").mkdir()
+    for i in range(4):
+        mcap_io.write_demonstration(root / "tiny" / f"{i}.mcap", scenarios.synthesise(rng=rng, rate=10.0))
+    return root
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory):
+    with dask_cluster(tmp_path_factory.mktemp("cluster")) as running:
+        yield running
+
+
+def good_logs() -> list[str]:
+    return [f"logs/{i}-{variant}.mcap" for i, variant in enumerate(VARIANTS)]
+
+
+def copies(data: Path, source: str, n: int, name: str) -> list[str]:
+    """``n`` hard links of a few logs under ``data/name`` (distinct paths, no synthesis cost)."""
+    folder = data / name
+    if not folder.exists():
+        folder.mkdir()
+        sources = sorted((data / source).glob("*.mcap"))
+        for i in range(n):
+            os.link(sources[i % len(sources)], folder / f"{i:05d}.mcap")
+    return [f"{name}/{i:05d}.mcap" for i in range(n)]
+
+
+def run(data: Path, *args: str, stdin: str | None = None, env: dict | None = None):
+    """The command in-process, from ``data`` (so log paths are relative, as users give them)."""
+    cwd = os.getcwd()
+    os.chdir(data)
+    try:
+        return CliRunner().invoke(cli, ["recognise", *args], input=stdin, env=env)
+    finally:
+        os.chdir(cwd)
+
+
+# ----------------------------------------------------------------------------------- lists of logs
+
+def test_read_log_list_keeps_paths_exactly_and_skips_blanks_and_comments() -> None:
+    text = b"a.mcap\n\n  # a comment\n#another\n dir/with space.mcap \r\n./#hash.mcap\nlast.mcap"
+    assert fleet.read_log_list(io.BytesIO(text), "list.txt") == [
+        "a.mcap", " dir/with space.mcap ", "./#hash.mcap", "last.mcap"]
+    assert fleet.read_log_list(io.BytesIO(b"caf\xe9.mcap\n"), "x") == [os.fsdecode(b"caf\xe9.mcap")]
+    with pytest.raises(InputError, match=r"^find0: line 1 holds a NUL byte; .*-print0"):
+        fleet.read_log_list(io.BytesIO(b"a.mcap\0b.mcap\0"), "find0")
+
+
+def test_logs_from_a_file_and_dash_on_stdin_equal_the_argv_form(data: Path) -> None:
+    logs = good_logs()
+    (data / "list.txt").write_text("# tonight's logs\n" + "\n".join(logs[:3]) + "\n\n" + "\n".join(logs[3:]) + "\n")
+    direct = run(data, *logs, "-m", "m.json", "--json")
+    assert direct.exit_code == 3, direct.output
+    from_file = run(data, "--logs-from", "list.txt", "-m", "m.json", "--json")
+    from_stdin = run(data, "--logs-from", "-", "-m", "m.json", "--json", stdin="\n".join(logs))
+    dash = run(data, "-", "-m", "m.json", "--json", stdin="\n".join(logs))
+    assert from_file.stdout == from_stdin.stdout == dash.stdout == direct.stdout
+    # '-' stands where it is; --logs-from comes after the named logs
+    mixed = run(data, logs[0], "-", logs[5], "--logs-from", "list.txt", "-m", "m.json", "--json",
+                stdin="\n".join(logs[1:5]))
+    decided = [d["log"] for d in json.loads(mixed.stdout)["decisions"]]
+    assert decided == logs + logs
+
+
+@pytest.mark.parametrize(("args", "stdin", "message"), [
+    (["-", "--logs-from", "-"], "a.mcap\n", "stdin can be read once"),
+    (["-", "-"], "a.mcap\n", "'-' (the log list on stdin) can be given once"),
+    (["--logs-from", "-"], "# nothing\n\n", "no logs given (the list was empty)"),
+    ([], None, "no logs given: name LOG files, '-' or --logs-from FILE"),
+    (["logs/0-correct.mcap", "--json", "--jsonl"], None, "--json and --jsonl are exclusive"),
+])
+def test_log_list_usage_errors_exit_2(data: Path, args: list[str], stdin: str | None, message: str) -> None:
+    result = run(data, *args, "-m", "m.json", stdin=stdin)
+    assert result.exit_code == 2
+    assert message in result.stderr
+
+
+def test_missing_list_file_is_one_line_exit_1(data: Path) -> None:
+    result = run(data, "--logs-from", "nowhere.txt", "-m", "m.json")
+    assert result.exit_code == 1
+    assert result.stderr.strip() == "ripcli: error: nowhere.txt: no such log list"
+
+
+def test_shell_pipeline_find_into_logs_from_dash_into_json_tool(data: Path) -> None:
+    script = ("set -o pipefail; find logs -name '*.mcap' | sort | "
+              f"{' '.join(RIPCLI)} recognise --logs-from - --model m.json --json | {sys.executable} -m json.tool")
+    process = subprocess.run(["bash", "-c", script], cwd=data, capture_output=True, text=True, timeout=300)
+    assert process.returncode == 3, process.stderr  # some variants are wrong: "not recognised" comes through
+    document = json.loads(process.stdout)
+    assert [d["log"] for d in document["decisions"]] == sorted(good_logs())
+    assert document["exit_code"] == 3 and document["errors"] == []
+
+
+# ------------------------------------------------------------------------------------------- --jsonl
+
+def test_jsonl_is_one_line_per_log_in_input_order_matching_json(data: Path) -> None:
+    logs = [*good_logs(), "damaged/garbage.mcap"]
+    document = json.loads(run(data, *logs, "-m", "m.json", "--json").stdout)
+    for jobs in ("1", "2"):
+        streamed = run(data, *logs, "-m", "m.json", "--jsonl", "--jobs", jobs)
+        assert streamed.exit_code == 1
+        lines = [json.loads(line) for line in streamed.stdout.splitlines()]
+        assert [line["log"] for line in lines] == logs
+        assert [line["decision"] for line in lines] == document["decisions"]
+        assert [r for line in lines for r in line["results"]] == document["results"]
+        assert [e for line in lines for e in line["errors"]] == document["errors"]
+        assert lines[-1]["decision"]["label"] == "error"
+
+
+def test_jsonl_memory_stays_flat_from_100_to_800_logs(data: Path) -> None:
+    peaks = {}
+    for n in (100, 800):
+        listing = data / f"tiny-{n}.txt"
+        listing.write_text("\n".join(copies(data, "tiny", 800, "tiny-many")[:n]) + "\n")
+        code, peaks[n], stdout = peak_rss_mib([*RIPCLI, "recognise", "--logs-from", listing.name, "-m", "m.json",
+                                               "--jsonl"], cwd=data)
+        assert code in (0, 3)
+        assert len(stdout.splitlines()) == n
+    # an outcome is 7.3 KiB of dicts (tracemalloc): 700 more kept would be 5 MiB; streamed, none is kept
+    assert peaks[800] - peaks[100] < 2.0, peaks
+
+
+# ---------------------------------------------------------------------------------- a real cluster
+
+def test_scheduler_output_equals_local_output_byte_for_byte(data: Path, cluster) -> None:
+    """Relative paths, workers in another directory, a damaged and a missing log among good ones."""
+    logs = [*good_logs(), "damaged/garbage.mcap", "damaged/cut.mcap", "logs/missing.mcap", good_logs()[0]]
+    for form in (["--json"], ["--jsonl"], []):
+        local = run(data, *logs, "-m", "m.json", *form, env={"COLUMNS": "300"})
+        remote = run(data, *logs, "-m", "m.json", *form, "--scheduler", cluster.address, env={"COLUMNS": "300"})
+        assert local.exit_code == remote.exit_code == 1
+        assert remote.stdout == local.stdout
+        assert remote.stderr == local.stderr
+    document = json.loads(run(data, *logs, "-m", "m.json", "--json").stdout)
+    decisions = document["decisions"]
+    assert [d["log"] for d in decisions] == logs
+    assert [d["label"] for d in decisions[6:9]] == ["error"] * 3  # the damaged and missing logs ...
+    assert decisions[6]["reason"].startswith("damaged/garbage.mcap: not an MCAP file")
+    assert decisions[8]["reason"] == "logs/missing.mcap: no such file"
+    assert all(d["ranking"] == ["m.json"] for d in decisions[:6] + decisions[9:])  # ... the rest scored
+    assert len(document["results"]) == 7
+
+
+def test_scheduler_from_the_environment_variable(data: Path, cluster) -> None:
+    local = run(data, *good_logs()[:2], "-m", "m.json", "--json")
+    remote = run(data, *good_logs()[:2], "-m", "m.json", "--json", env={"RIPCLI_SCHEDULER": cluster.address})
+    assert remote.exit_code == local.exit_code and remote.stdout == local.stdout
+
+
+def test_models_are_scattered_once_and_no_task_is_left_behind(data: Path, cluster) -> None:
+    result = run(data, *copies(data, "logs", 24, "two-dozen"), "-m", "m.json", "--jsonl",
+                 "--scheduler", cluster.address)
+    assert result.exit_code in (0, 3) and len(result.stdout.splitlines()) == 24
+    deadline = time.monotonic() + 10
+    while cluster.tasks() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert cluster.tasks() == []  # released: the client let go of its futures and the scattered models
+
+
+def test_ctrl_c_cancels_the_futures_and_exits_130(data: Path, cluster) -> None:
+    listing = data / "interrupt.txt"
+    listing.write_text("\n".join(copies(data, "logs", 600, "six-hundred")) + "\n")
+    process = subprocess.Popen([*RIPCLI, "recognise", "--logs-from", listing.name, "-m", "m.json", "--jsonl",
+                                "--scheduler", cluster.address], cwd=data, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    first = process.stdout.readline()  # the run is under way
+    assert json.loads(first)["log"] == "six-hundred/00000.mcap"
+    assert cluster.tasks()  # ... with tasks on the cluster
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130
+    assert stderr.strip().splitlines()[-1] == "ripcli: interrupted"
+    assert len(stdout.splitlines()) < 599
+    deadline = time.monotonic() + 20
+    while cluster.tasks() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert cluster.tasks() == []
+
+
+def test_killing_a_worker_mid_run_still_gives_every_result_once(data: Path, tmp_path: Path) -> None:
+    logs = copies(data, "logs", 150, "one-fifty")
+    listing = data / "kill.txt"
+    listing.write_text("\n".join(logs) + "\n")
+    expected = run(data, "--logs-from", listing.name, "-m", "m.json", "--jsonl")
+    with dask_cluster(tmp_path / "cluster") as own:
+        process = subprocess.Popen([*RIPCLI, "recognise", "--logs-from", listing.name, "-m", "m.json", "--jsonl",
+                                    "--scheduler", own.address], cwd=data, stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE)
+        head = [process.stdout.readline() for _ in range(10)]
+        victim = own.workers[0]
+        assert own.processing()["w0"] > 0  # it holds tasks, which must be run again elsewhere
+        victim.kill()
+        victim.wait()
+        rest, stderr = process.communicate(timeout=300)
+        assert own.processing().keys() == {"w1"}
+    assert process.returncode == expected.exit_code, stderr
+    stdout = b"".join(head) + rest
+    bad = [line for line in stdout.splitlines() if not line.startswith(b'{"log": ')]
+    assert bad == [], bad[:3]
+    assert [json.loads(line)["log"] for line in stdout.splitlines()] == logs  # every log once, in order
+    assert stdout == expected.stdout_bytes
+
+
+def test_unreachable_scheduler_is_one_line_exit_1(data: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(fleet, "CONNECT_TIMEOUT", 1.0)
+    result = run(data, good_logs()[0], "-m", "m.json", "--scheduler", "tcp://127.0.0.1:9")
+    assert result.exit_code == 1
+    assert result.stderr.startswith("ripcli: error: tcp://127.0.0.1:9: cannot reach a Dask scheduler (")
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_without_distributed_scheduler_says_how_to_install_it(data: Path) -> None:
+    code = ("import sys; sys.modules['distributed'] = None\n"  # as if the extra were not installed
+            "from ripcli.cli import main; sys.argv = ['ripcli'] + sys.argv[1:]; main()")
+    process = subprocess.run([sys.executable, "-c", code, "recognise", good_logs()[0], "-m", "m.json",
+                              "--scheduler", "tcp://127.0.0.1:8786"], cwd=data, capture_output=True, text=True,
+                             timeout=120)
+    assert process.returncode == 1
+    assert process.stderr == ("ripcli: error: --scheduler needs Dask's distributed package, which is not "
+                              "installed (pip install 'ripcli[dask]')\n")
+
+
+@pytest.mark.slow
+def test_jsonl_peak_rss_at_1000_and_10000_logs_locally_and_on_the_cluster(data: Path, cluster) -> None:
+    peaks = {}
+    for n in (1000, 10000):
+        listing = data / f"tiny-{n}.txt"
+        listing.write_text("\n".join(copies(data, "tiny", 10000, "tiny-lots")[:n]) + "\n")
+        for where in ("local", "cluster"):
+            extra = ["--scheduler", cluster.address] if where == "cluster" else []
+            code, peaks[where, n], stdout = peak_rss_mib(
+                [*RIPCLI, "recognise", "--logs-from", listing.name, "-m", "m.json", "--jsonl", *extra], cwd=data)
+            assert code in (0, 3) and len(stdout.splitlines()) == n
+    print("peak RSS MiB:", peaks)
+    for where in ("local", "cluster"):
+        assert peaks[where, 10000] - peaks[where, 1000] < 8.0, peaks  # the 9000 more paths are ~1 MiB
