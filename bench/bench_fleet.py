@@ -43,7 +43,7 @@ def overhead(pool: fleet.Pool, n: int) -> float:
 
 
 def run(quick: bool) -> dict:
-    n_logs, n_models, runs, n_trivial = (16, 2, 1, 300) if quick else (60, 4, 3, 2000)
+    n_logs, n_models, runs, n_trivial = (16, 2, 1, 300) if quick else (40, 4, 3, 2000)
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         root = Path(tmp)
         (root / "models").mkdir()

@@ -219,7 +219,8 @@ def test_ctrl_c_cancels_the_futures_and_exits_130(data: Path, cluster) -> None:
     assert json.loads(first)["log"] == "six-hundred/00000.mcap"
     assert cluster.tasks()  # ... with tasks on the cluster
     process.send_signal(signal.SIGINT)
-    stdout, stderr = process.communicate(timeout=60)
+    stdout, stderr = process.stdout.read(), process.stderr.read()
+    process.wait(timeout=60)
     assert process.returncode == 130
     assert stderr.strip().splitlines()[-1] == "ripcli: interrupted"
     assert len(stdout.splitlines()) < 599
@@ -243,7 +244,9 @@ def test_killing_a_worker_mid_run_still_gives_every_result_once(data: Path, tmp_
         assert own.processing()["w0"] > 0  # it holds tasks, which must be run again elsewhere
         victim.kill()
         victim.wait()
-        rest, stderr = process.communicate(timeout=300)
+        # read on through the same buffered pipe: communicate() would skip what readline() buffered
+        rest, stderr = process.stdout.read(), process.stderr.read()
+        process.wait(timeout=300)
         assert own.processing().keys() == {"w1"}
     assert process.returncode == expected.exit_code, stderr
     stdout = b"".join(head) + rest
