@@ -27,3 +27,12 @@ def pytest_report_header(config: pytest.Config) -> str:
 def rng() -> np.random.Generator:
     """A fresh, seeded generator for each test."""
     return np.random.default_rng(SEED)
+
+
+@pytest.fixture(scope="session")
+def cluster(tmp_path_factory: pytest.TempPathFactory):
+    """A real Dask cluster (a scheduler and two workers on 127.0.0.1), shared by the fleet tests."""
+    from tests.dask_cluster import dask_cluster
+
+    with dask_cluster(tmp_path_factory.mktemp("cluster")) as running:
+        yield running

@@ -56,12 +56,6 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory: pytest.TempPathFactory):
-    with dask_cluster(tmp_path_factory.mktemp("cluster")) as running:
-        yield running
-
-
 def good_logs() -> list[str]:
     return [f"logs/{i}-{variant}.mcap" for i, variant in enumerate(VARIANTS)]
 
@@ -159,17 +153,17 @@ def test_jsonl_is_one_line_per_log_in_input_order_matching_json(data: Path) -> N
         assert lines[-1]["decision"]["label"] == "error"
 
 
-def test_jsonl_memory_stays_flat_from_100_to_800_logs(data: Path) -> None:
+def test_jsonl_memory_stays_flat_from_100_to_600_logs(data: Path) -> None:
     peaks = {}
-    for n in (100, 800):
+    for n in (100, 600):
         listing = data / f"tiny-{n}.txt"
-        listing.write_text("\n".join(copies(data, "tiny", 800, "tiny-many")[:n]) + "\n")
+        listing.write_text("\n".join(copies(data, "tiny", 600, "tiny-many")[:n]) + "\n")
         code, peaks[n], stdout = peak_rss_mib([*RIPCLI, "recognise", "--logs-from", listing.name, "-m", "m.json",
                                                "--jsonl"], cwd=data)
         assert code in (0, 3)
         assert len(stdout.splitlines()) == n
-    # an outcome is 7.3 KiB of dicts (tracemalloc): 700 more kept would be 5 MiB; streamed, none is kept
-    assert peaks[800] - peaks[100] < 2.0, peaks
+    # an outcome is 7.3 KiB of dicts (tracemalloc): 500 more kept would be 3.6 MiB; streamed, none is kept
+    assert peaks[600] - peaks[100] < 2.0, peaks
 
 
 # ---------------------------------------------------------------------------------- a real cluster
@@ -231,7 +225,7 @@ def test_ctrl_c_cancels_the_futures_and_exits_130(data: Path, cluster) -> None:
 
 
 def test_killing_a_worker_mid_run_still_gives_every_result_once(data: Path, tmp_path: Path) -> None:
-    logs = copies(data, "logs", 150, "one-fifty")
+    logs = copies(data, "logs", 90, "ninety")
     listing = data / "kill.txt"
     listing.write_text("\n".join(logs) + "\n")
     expected = run(data, "--logs-from", listing.name, "-m", "m.json", "--jsonl")

@@ -12,7 +12,6 @@ import pytest
 from click.testing import CliRunner
 
 from ripcli.cli import cli
-from tests.dask_cluster import dask_cluster
 
 FIXTURES = Path(__file__).parents[1] / "fixtures" / "line-drawing"
 FAST = ["--iterations", "3", "--em-iterations", "40", "--seed", "4"]
@@ -71,10 +70,9 @@ def test_manifest_with_two_jobs_gives_the_same_models(behaviours: Path) -> None:
     check(behaviours, "jobs2", result)
 
 
-def test_manifest_on_a_dask_cluster_gives_the_same_models(behaviours: Path, tmp_path: Path) -> None:
-    with dask_cluster(tmp_path / "cluster") as cluster:
-        result = run("--manifest", "behaviours.json", "-o", "cluster", *FAST, "--json",
-                     "--scheduler", cluster.address, cwd=behaviours)
+def test_manifest_on_a_dask_cluster_gives_the_same_models(behaviours: Path, cluster) -> None:
+    result = run("--manifest", "behaviours.json", "-o", "cluster", *FAST, "--json",
+                 "--scheduler", cluster.address, cwd=behaviours)
     check(behaviours, "cluster", result)
 
 
