@@ -59,7 +59,10 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
               threshold: float | None, as_json: bool, as_jsonl: bool, jobs: int, scheduler: str | None) -> None:
     """Score LOG files against behaviour models by log-likelihood and name the behaviour of each.
 
-    A LOG of '-' reads the paths of the logs from stdin, one a line: ls *.mcap | ripcli recognise - -m M.json
+    A LOG of '-' reads the paths of the logs from stdin, one a line:
+
+    \b
+      find logs -name '*.mcap' | ripcli recognise - -m models/ --jsonl
     """
     st = state()
     if as_json and as_jsonl:
