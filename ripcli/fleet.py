@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
-import importlib.metadata
 import logging
 import os
 import uuid
@@ -239,6 +238,8 @@ class DaskPool(Pool):
         self.completed: Any = None
 
     def _check_workers(self, timeout: float) -> None:
+        import importlib.metadata  # here, not at import: it costs ~0.1 s of every command's start
+
         try:
             self.client.wait_for_workers(1, timeout=timeout)
         except TimeoutError as exc:
