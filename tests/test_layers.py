@@ -13,7 +13,7 @@ CORE = [
 BOUNDARY = [
     "ripcli.mcap_io", "ripcli.ros2_io", "ripcli.protobuf_io", "ripcli.csv_io", "ripcli.scene", "ripcli.model_file",
     "ripcli.fsio",
-    "ripcli.recording", "ripcli.path_io", "ripcli.plotting",
+    "ripcli.recording", "ripcli.path_io", "ripcli.plotting", "ripcli.fleet",
 ]
 
 

@@ -8,10 +8,9 @@ command has succeeded by then), so a failed run prints nothing that a pipeline c
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Iterable
 from pathlib import Path
-
-import click
 
 from ripcli.cli.common import EXIT_USAGE, fail
 from ripcli.errors import InputError
@@ -33,7 +32,7 @@ def one_stdin(*paths: str | os.PathLike[str] | None) -> None:
 
 def read_stdin(what: str, limit: int = MAX_STDIN_BYTES, *, text_only: bool = True) -> str:
     """All of stdin as text; InputError ("-: ...") when it is binary, too large, or not UTF-8."""
-    stream = click.get_binary_stream("stdin")
+    stream = sys.stdin.buffer  # click.get_binary_stream is deprecated (click 8.5)
     blocks, size = [], 0
     while size <= limit:  # in blocks: read(limit) would allocate the whole limit up front
         block = stream.read(min(1 << 20, limit + 1 - size))
@@ -55,7 +54,7 @@ def read_stdin(what: str, limit: int = MAX_STDIN_BYTES, *, text_only: bool = Tru
 
 def write_stdout(text: str) -> None:
     """Write ``text`` to stdout as is (no console markup or wrapping) and flush it."""
-    stream = click.get_text_stream("stdout")
+    stream = sys.stdout
     stream.write(text)
     stream.flush()
 
