@@ -46,7 +46,7 @@ from tests.conftest import SEED
 ROOT = Path(__file__).resolve().parents[1]
 RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 FIXTURES = ROOT / "fixtures"
-HAS_PLOT = "plot" in cli.commands
+HAS_PLOT = "plot" in cli.list_commands(None)
 BIG_FILE = 64 * 1024 * 1024  # inputs larger than this are fingerprinted by stat, not hashed
 
 

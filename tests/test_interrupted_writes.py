@@ -301,7 +301,7 @@ def test_sigkill_of_the_real_cli(tmp_path: Path) -> None:
 @needs_ripcli
 @pytest.mark.parametrize("command", ["synth", "characterise", "reproduce", "plot"])
 def test_sigkill_of_the_real_cli_at_many_moments(tmp_path: Path, command: str) -> None:
-    if command == "plot" and "plot" not in cli.commands:
+    if command == "plot" and "plot" not in cli.list_commands(None):
         pytest.skip("ripcli plot is not there yet")
     interrupted = cli_kills(command, tmp_path / command, np.random.default_rng([SEED, 8, len(command)]), 10)
     assert interrupted >= 5  # most runs were really killed, not finished before the signal

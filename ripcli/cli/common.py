@@ -16,10 +16,12 @@ import traceback
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import click
-from rich.console import Console
+
+if TYPE_CHECKING:  # rich loads when a command runs, not for --help / --version
+    from rich.console import Console
 
 from ripcli.errors import RipcliError, RipcliWarning
 
@@ -38,6 +40,8 @@ EXIT_CODES_HELP = (
 
 def _console(*, stderr: bool) -> Console:
     """A plain console; off a terminal (CI logs, pipes) tables get 120 columns rather than 80."""
+    from rich.console import Console
+
     console = Console(stderr=stderr, markup=False, highlight=False, soft_wrap=True)
     if not console.is_terminal and "COLUMNS" not in os.environ:
         console.width = 120
@@ -158,6 +162,8 @@ class ReportedError(click.ClickException):
     exit_code = EXIT_ERROR
 
     def show(self, file: Any = None) -> None:
+        from rich.console import Console
+
         Console(stderr=True, markup=False, highlight=False, soft_wrap=True).print(
             f"ripcli: error: {self.message}")
 
@@ -268,4 +274,6 @@ class RipcliGroup(click.Group):
 
 
 def _stderr() -> Console:
+    from rich.console import Console
+
     return Console(stderr=True, markup=False, highlight=False, soft_wrap=True)
