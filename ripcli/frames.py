@@ -74,7 +74,15 @@ def rotation_onto_x(direction: FloatArray, reference: FloatArray | None = None) 
         if np.linalg.norm(z_axis) >= _VERTICAL_TOLERANCE * np.linalg.norm(candidate):
             break
     z_axis = z_axis / np.linalg.norm(z_axis)
-    y_axis = np.cross(z_axis, x_axis)
+    y_axis = _cross(z_axis, x_axis)
     y_axis /= np.linalg.norm(y_axis)
-    z_axis = np.cross(x_axis, y_axis)  # exactly orthonormal even when z_axis came from a small difference
+    z_axis = _cross(x_axis, y_axis)  # exactly orthonormal even when z_axis came from a small difference
     return np.vstack([x_axis, y_axis, z_axis])
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """np.cross of two 3-vectors, the same products and differences, without its 10 us of set-up
+    (recognition builds one rotation per piece and model)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])

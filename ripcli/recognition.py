@@ -41,7 +41,7 @@ import numpy as np
 from ripcli import segmentation
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.errors import DataError
-from ripcli.gmm import GaussianMixture, log_density
+from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.segmentation import TRANSLATE, Normalisation, Segment
 
@@ -194,6 +194,10 @@ def place_rips(model: BehaviourModel, demo: Demonstration) -> FloatArray:
     placed = np.empty((len(model.rips), demo.n_samples, demo.n_dims))
     for r, rip in enumerate(model.rips):
         tracks = [demo.fiducials[name] for name in rip.fiducials]
+        if all(len(track.times) == 1 for track in tracks):  # fixed fiducials (the usual case): one epoch
+            placed[r] = rip.locate({name: track.positions[0] for name, track in zip(rip.fiducials, tracks,
+                                                                                    strict=True)})
+            continue
         epochs = np.unique(np.concatenate([track.times for track in tracks]))
         located = np.array([rip.locate({name: track.at(np.array([t]))[0]
                                         for name, track in zip(rip.fiducials, tracks, strict=True)})
@@ -383,12 +387,45 @@ def observed_mixture(mixture: GaussianMixture, kind: str, length: float) -> Gaus
     Gaussian adds the covariances. Without it, components fitted 10 um thin (a line on the paper,
     where z never changes) turn one encoder step or a 1 mm shift of an anchor into tens of nats.
     """
-    spatial = np.full(mixture.n_features - 1, OBSERVATION_STD**2)
-    if kind != TRANSLATE:
-        spatial[0] = (OBSERVATION_STD / length) ** 2
-    noise = np.diag(np.concatenate([[OBSERVATION_TIME_STD**2], spatial]))
+    noise = np.diag(_observation_variances(mixture.n_features, kind, length))
     return GaussianMixture(weights=mixture.weights, means=mixture.means,
                            covariances=mixture.covariances + noise[None, :, :])
+
+
+def observed_log_density(rows: FloatArray, mixture: GaussianMixture, kind: str, length: float) -> FloatArray:
+    """``log_density(rows, observed_mixture(mixture, kind, length))`` without building the mixture.
+
+    The model's mixture was validated when it was loaded, and Sigma_k + S stays positive definite, so
+    scoring skips the GaussianMixture checks and caches: one batched Cholesky factor and inverse per
+    (piece, segment), the per-pair cost that dominated recognition (docs/design.md, "Speed").
+    """
+    d = mixture.n_features
+    covariances = mixture.covariances.copy()
+    diagonal = np.arange(d)
+    covariances[:, diagonal, diagonal] += _observation_variances(d, kind, length)
+    cholesky = np.linalg.cholesky(covariances)
+    precision = np.tril(np.linalg.inv(cholesky))                                    # L_k^{-1}
+    log_dets = 2.0 * np.log(np.diagonal(cholesky, axis1=1, axis2=2)).sum(axis=1)
+    k = mixture.n_components
+    white = precision.reshape(k * d, d) @ np.asarray(rows, dtype=np.float64).T
+    white -= np.matmul(precision, mixture.means[:, :, None]).reshape(k * d, 1)
+    white *= white
+    log_weights = np.full(k, -np.inf)
+    np.log(mixture.weights, out=log_weights, where=mixture.weights > 0)
+    # the operations of gmm.log_density in its order, so the scores are bit-identical to it
+    values = log_weights[:, None] + -0.5 * ((d * LOG_2PI) + log_dets[:, None] + white.reshape(k, d, -1).sum(axis=1))
+    peak = values.max(axis=0)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    return peak + np.log(np.exp(values - peak).sum(axis=0))
+
+
+def _observation_variances(n_features: int, kind: str, length: float) -> FloatArray:
+    """diag(S) of ``observed_mixture``: time, then space (x of a FULL piece in units of its length)."""
+    variances = np.full(n_features, OBSERVATION_STD**2)
+    variances[0] = OBSERVATION_TIME_STD**2
+    if kind != TRANSLATE:
+        variances[1] = (OBSERVATION_STD / length) ** 2
+    return variances
 
 
 def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
@@ -408,7 +445,7 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     weighted_sum, weight_total = 0.0, 0.0
     pieces = segment_pieces(model, demo, anchors)
     for s, (segment, (rows, norm)) in enumerate(zip(model.segments, pieces, strict=True)):
-        raw = log_density(rows, observed_mixture(segment.mixture, norm.kind, norm.length))
+        raw = observed_log_density(rows, segment.mixture, norm.kind, norm.length)
         values = np.maximum(raw, LOG_DENSITY_FLOOR)
         weights = trapezoid_weights(rows[:, 0])
         segment_scores[s] = weights @ values / weights.sum()

@@ -19,7 +19,7 @@ from scipy.stats import multivariate_normal
 from ripcli import pipeline, recognition, scenarios
 from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError
-from ripcli.gmm import GaussianMixture
+from ripcli.gmm import GaussianMixture, log_density
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.segmentation import FULL, TRANSLATE, segment_demonstrations
 from tests.conftest import SEED
@@ -364,3 +364,13 @@ def test_core_imports_no_click_or_rich() -> None:
             "print(','.join(sorted(m for m in ('click', 'rich') if m in sys.modules)))\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == ""
+
+
+@pytest.mark.parametrize("kind, length", [(FULL, 0.05), (FULL, 0.3), (TRANSLATE, 1.0)])
+def test_observed_log_density_is_log_density_under_the_observed_mixture(kind: str, length: float) -> None:
+    rng = np.random.default_rng([SEED, 41])
+    mixture = GaussianMixture(np.array([0.2, 0.5, 0.3, 0.0]), rng.normal(size=(4, 4)),
+                              np.stack([np.diag(rng.uniform(1e-6, 1e-2, 4)) for _ in range(4)]))
+    rows = np.vstack([rng.normal(size=(50, 4)), mixture.means + 40.0])  # near and very far (underflow)
+    expected = log_density(rows, recognition.observed_mixture(mixture, kind, length))
+    assert np.array_equal(recognition.observed_log_density(rows, mixture, kind, length), expected)
