@@ -16,11 +16,12 @@ import numpy as np
 
 from ripcli import __version__, recognition, rips
 from ripcli.demonstration import Demonstration, FloatArray
-from ripcli.errors import DataError, RipcliWarning
-from ripcli.gmm import GaussianMixture, MixtureFit, fit_mixture
+from ripcli.errors import ConvergenceWarning, DataError, RipcliWarning
+from ripcli.gmm import GaussianMixture, MixtureFit, affine_mixture, annihilate, column_scaling, em, fit_mixture
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
 from ripcli.segmentation import FULL, Segment, segment_demonstrations, segment_samples
 
+LOO_REFITS = ("warm", "full")
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
 
@@ -41,6 +42,8 @@ class CharacteriseConfig:
     max_doubles: int | None = None  # a ceiling on the model's size (None: what the criterion chooses)
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
+    loo_refit: str = "warm"         # calibration's refits: "warm" (EM from the full fit) or "full" (refit_segment)
+    loo_em_iterations: int = 100    # "warm": EM steps per leave-one-out refit at most
 
     def as_dict(self) -> dict[str, Any]:
         return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
@@ -48,7 +51,11 @@ class CharacteriseConfig:
                 "covariance_floor": self.covariance_floor, "position_floor": self.position_floor,
                 "time_floor": self.time_floor, "observation_interval": self.observation_interval,
                 "max_doubles": self.max_doubles,
-                "templates": list(self.templates), "calibrate": self.calibrate}
+                "templates": list(self.templates), "calibrate": self.calibrate, "loo_refit": self.loo_refit}
+
+    def __post_init__(self) -> None:
+        if self.loo_refit not in LOO_REFITS:
+            raise ValueError(f"loo_refit must be one of {', '.join(LOO_REFITS)}, got {self.loo_refit!r}.")
 
 
 @dataclass(frozen=True)
@@ -159,12 +166,18 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
     The leave-one-out seeds are drawn after the model's own fits, so calibrating leaves the model's
     mixtures bit-identical to an uncalibrated run. ``caps``: the most components each refit may keep
     (a --max-doubles budget's allocation), so the threshold is calibrated on models of the same size.
+    ``config.loo_refit`` "full" refits each segment without the held-out demonstration by the whole
+    split/merge EM (N refits of N - 1 demonstrations: quadratic in N); "warm" (default) runs EM from
+    the full model's mixture instead (:func:`warm_refit`, linear in practice; docs/design.md, "Speed"),
+    which keeps the full model's (capped) size by construction.
     """
     caps = [None] * len(segments) if caps is None else list(caps)
     loo_seeds = rng.integers(0, 2**63 - 1, size=len(segments))
 
     def refit(segment: Segment, index: int) -> GaussianMixture:
         try:
+            if config.loo_refit == "warm":
+                return warm_refit(segment, model.segments[index].mixture, config, index, kept)
             fit = fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept)
             return capped(fit, caps[index]).mixture
         except DataError as exc:
@@ -253,6 +266,37 @@ def independent_observations(segment: Segment, config: CharacteriseConfig) -> fl
     counts = [min(len(piece.times), 1.0 + piece.duration / config.observation_interval)
               for piece in segment.pieces]
     return max(float(sum(counts)), 1.0)
+
+
+def warm_refit(segment: Segment, mixture: GaussianMixture, config: CharacteriseConfig, index: int = 0,
+               kept: Sequence[rips.RelationalInterestPoint] = ()) -> GaussianMixture:
+    """A leave-one-out refit for calibration: EM (with step 3's floor and step 4's elimination) on the
+    remaining pieces, started from the full fit's ``mixture``, at most ``config.loo_em_iterations`` steps.
+
+    The split/merge search is not repeated: the held-out demonstration still took part in choosing the
+    number of components, but every weight, mean and covariance is refitted without it, which is
+    what the held-out score measures (bench_characterise compares it with ``loo_refit="full"``).
+    The data is standardised per column as ``fit_mixture`` does, so the floor means the same.
+    """
+    samples = segment_samples(segment, config.samples_per_segment)
+    if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
+        raise DataError(f"segment {index} ({_segment_label(segment, kept)}) is too short to refit: "
+                        f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
+    offset, scale = column_scaling(samples)
+    standardised = (samples - offset) / scale
+    # step 3's floor in standardised units, exactly as fit_segment hands it to fit_mixture
+    floor = config.covariance_floor if config.covariance_floor is not None else \
+        physical_floor(segment, config) / scale**2
+    current = affine_mixture(mixture, 1.0 / scale, -offset / scale)
+    with warnings.catch_warnings():  # a capped warm start is expected to stop before tol
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        for _ in range(current.n_components):  # re-run EM after each elimination, as fit_mixture does
+            current = em(standardised, current, max_iter=config.loo_em_iterations, min_eigenvalue=floor,
+                         accelerate=True).mixture
+            current, removed = annihilate(current, len(standardised))
+            if not removed:
+                break
+    return affine_mixture(current, scale, offset)
 
 
 def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:
