@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -672,6 +672,104 @@ def _default_simplex(x0: FloatArray) -> FloatArray:
     return simplex
 
 
+@dataclass(frozen=True, eq=False)
+class SimplexResult:
+    """What :func:`nelder_mead` found: the best vertex, its cost, evaluations, and whether it converged."""
+
+    x: FloatArray
+    fun: float
+    nfev: int
+    nit: int
+    success: bool
+    message: str
+
+
+def nelder_mead(cost: Callable[[FloatArray], float], simplex: FloatArray, *, xatol: float, fatol: float,
+                maxiter: int, maxfev: int,
+                batch: Callable[[FloatArray], FloatArray] | None = None) -> SimplexResult:
+    """Nelder-Mead (non-adaptive: reflection 1, expansion 2, contraction 1/2, shrink 1/2), move for move
+    and stopping rule for stopping rule the algorithm of ``scipy.optimize.minimize(method="Nelder-Mead")``.
+
+    Why our own: reproduction runs one small search per time T, most of which stop on the initial
+    simplex (the robust seed is already near the optimum), and scipy's per-call set-up, argument
+    wrapping and per-evaluation copies cost more than the search itself. Here ``batch`` (if given)
+    evaluates the d + 1 vertices of the initial simplex in one product; every later evaluation is one
+    ``cost`` call. tests/test_reproduction.py checks that it returns scipy's point and evaluation count.
+    """
+    sim = np.array(simplex, dtype=np.float64)
+    n = sim.shape[1]
+    if batch is not None and maxfev >= n + 1:
+        fsim = np.asarray(batch(sim), dtype=np.float64).copy()
+        nfev = n + 1
+    else:
+        fsim = np.full(n + 1, np.inf)
+        nfev = 0
+        for k in range(min(n + 1, maxfev)):
+            fsim[k] = cost(sim[k])
+            nfev += 1
+    order = np.argsort(fsim)
+    sim, fsim = sim[order], fsim[order]
+    iterations = 1
+
+    def call(x: FloatArray) -> float:
+        nonlocal nfev
+        if nfev >= maxfev:
+            raise _OutOfEvaluations
+        nfev += 1
+        return cost(x)
+
+    while nfev < maxfev and iterations < maxiter:
+        try:
+            if np.max(np.abs(sim[1:] - sim[0])) <= xatol and np.max(np.abs(fsim[0] - fsim[1:])) <= fatol:
+                break
+            xbar = np.add.reduce(sim[:-1], 0) / n
+            xr = 2.0 * xbar - sim[-1]
+            fxr = call(xr)
+            if fxr < fsim[0]:
+                xe = 3.0 * xbar - 2.0 * sim[-1]
+                fxe = call(xe)
+                sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
+            elif fxr < fsim[-2]:
+                sim[-1], fsim[-1] = xr, fxr
+            else:
+                shrink = False
+                if fxr < fsim[-1]:
+                    xc = 1.5 * xbar - 0.5 * sim[-1]
+                    fxc = call(xc)
+                    if fxc <= fxr:
+                        sim[-1], fsim[-1] = xc, fxc
+                    else:
+                        shrink = True
+                else:
+                    xcc = 0.5 * xbar + 0.5 * sim[-1]
+                    fxcc = call(xcc)
+                    if fxcc < fsim[-1]:
+                        sim[-1], fsim[-1] = xcc, fxcc
+                    else:
+                        shrink = True
+                if shrink:
+                    for j in range(1, n + 1):
+                        sim[j] = sim[0] + 0.5 * (sim[j] - sim[0])
+                        fsim[j] = call(sim[j])
+            iterations += 1
+        except _OutOfEvaluations:
+            pass
+        order = np.argsort(fsim)
+        sim, fsim = sim[order], fsim[order]
+    if nfev >= maxfev:
+        success, message = False, "Maximum number of function evaluations has been exceeded."
+    elif iterations >= maxiter:
+        success, message = False, "Maximum number of iterations has been exceeded."
+    else:
+        success, message = True, "Optimization terminated successfully."
+    return SimplexResult(x=sim[0].copy(), fun=float(np.min(fsim)), nfev=nfev, nit=iterations, success=success,
+                         message=message)
+
+
+class _OutOfEvaluations(Exception):
+    """nelder_mead's evaluation budget is spent (scipy's _MaxFuncCallError)."""
+
+
 def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
                    config: ReproductionConfig, log_l: float, constraints: Constraints | None = None,
                    midpoint_weight: float = 1.0) -> PointResult:
@@ -708,12 +806,19 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
     def objective(w: FloatArray) -> float:
         return cost(x0 + factor @ w)
 
-    result = minimize(objective, np.zeros(d), method="Nelder-Mead", options=options)
-    x = x0 + factor @ np.asarray(result.x, dtype=np.float64)
+    if config.variant == LITERAL:  # the paper's search, through scipy as it always was
+        result = minimize(objective, np.zeros(d), method="Nelder-Mead", options=options)
+        w, success, message, n_evaluations = result.x, result.success, result.message, cost.n_calls
+    else:  # the same search without scipy's per-call overhead (nelder_mead's docstring)
+        found = nelder_mead(objective, options["initial_simplex"], xatol=options["xatol"],
+                            fatol=options["fatol"], maxiter=options["maxiter"], maxfev=options["maxfev"],
+                            batch=lambda W: cost.batch(x0 + W @ factor.T))
+        w, success, message, n_evaluations = found.x, found.success, found.message, found.nfev
+    x = x0 + factor @ np.asarray(w, dtype=np.float64)
     constrained = cost.constraints is not None and cost.penalty(x) > 0.0
-    return PointResult(x=x, log_density=cost.point_log_density(x), n_evaluations=cost.n_calls,
-                       converged=bool(result.success), constrained=constrained,
-                       supported=cost.peak >= log_l, message=str(result.message))
+    return PointResult(x=x, log_density=cost.point_log_density(x), n_evaluations=n_evaluations,
+                       converged=bool(success), constrained=constrained,
+                       supported=cost.peak >= log_l, message=str(message))
 
 
 def _accept(point: PointResult, log_l: float) -> bool:
