@@ -685,21 +685,21 @@ class SimplexResult:
 
 
 def nelder_mead(cost: Callable[[FloatArray], float], simplex: FloatArray, *, xatol: float, fatol: float,
-                maxiter: int, maxfev: int,
-                batch: Callable[[FloatArray], FloatArray] | None = None) -> SimplexResult:
+                maxiter: int, maxfev: int, values: FloatArray | None = None) -> SimplexResult:
     """Nelder-Mead (non-adaptive: reflection 1, expansion 2, contraction 1/2, shrink 1/2), move for move
     and stopping rule for stopping rule the algorithm of ``scipy.optimize.minimize(method="Nelder-Mead")``.
 
     Why our own: reproduction runs one small search per time T, most of which stop on the initial
     simplex (the robust seed is already near the optimum), and scipy's per-call set-up, argument
-    wrapping and per-evaluation copies cost more than the search itself. Here ``batch`` (if given)
-    evaluates the d + 1 vertices of the initial simplex in one product; every later evaluation is one
-    ``cost`` call. tests/test_reproduction.py checks that it returns scipy's point and evaluation count.
+    wrapping and per-evaluation copies cost more than the search itself. ``values`` (if given) are the
+    costs of the initial simplex's d + 1 vertices, computed by the caller in one batch (counted as d + 1
+    evaluations); every later evaluation is one ``cost`` call. tests/test_reproduction.py checks that
+    it returns scipy's point and evaluation count.
     """
     sim = np.array(simplex, dtype=np.float64)
     n = sim.shape[1]
-    if batch is not None and maxfev >= n + 1:
-        fsim = np.asarray(batch(sim), dtype=np.float64).copy()
+    if values is not None and maxfev >= n + 1:
+        fsim = np.array(values, dtype=np.float64)
         nfev = n + 1
     else:
         fsim = np.full(n + 1, np.inf)
@@ -793,15 +793,18 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
         active = np.flatnonzero(h >= _MIN_RESPONSIBILITY)
         seeds = np.vstack([cost.component_optima[active], h @ cost.conditional_means])
         owners = np.append(active, int(np.argmax(h)))
-        best = int(np.argmin(cost.batch(seeds)))
-        x0 = seeds[best]
         # search in the chosen component's whitened coordinates, x = x0 + L w: the simplex and xatol
-        # are then in standard deviations along every axis, whatever the frame's units
-        factor = density.conditional_cholesky[owners[best]]
+        # are then in standard deviations along every axis, whatever the frame's units. Every seed's
+        # initial simplex is costed in one batch (its first vertex is the seed itself), so choosing
+        # the seed and starting the search take one product
+        simplex = np.vstack([np.zeros(d), config.simplex_scale * np.eye(d)])
+        factors = density.conditional_cholesky[owners]
+        vertices = seeds[:, None, :] + np.matmul(simplex, factors.transpose(0, 2, 1))   # (seeds, d + 1, d)
+        values = cost.batch(vertices.reshape(-1, d)).reshape(len(seeds), d + 1)
+        best = int(np.argmin(values[:, 0]))
+        x0, factor = seeds[best], factors[best]
         options = {"xatol": config.xatol, "fatol": config.fatol, "maxiter": config.maxiter,
-                   "maxfev": 2 * config.maxiter,
-                   "initial_simplex": np.vstack([np.zeros(d), config.simplex_scale * np.eye(d)]),
-                   "adaptive": False}
+                   "maxfev": 2 * config.maxiter, "initial_simplex": simplex, "adaptive": False}
 
     def objective(w: FloatArray) -> float:
         return cost(x0 + factor @ w)
@@ -812,7 +815,7 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
     else:  # the same search without scipy's per-call overhead (nelder_mead's docstring)
         found = nelder_mead(objective, options["initial_simplex"], xatol=options["xatol"],
                             fatol=options["fatol"], maxiter=options["maxiter"], maxfev=options["maxfev"],
-                            batch=lambda W: cost.batch(x0 + W @ factor.T))
+                            values=values[best])
         w, success, message, n_evaluations = found.x, found.success, found.message, found.nfev
     x = x0 + factor @ np.asarray(w, dtype=np.float64)
     constrained = cost.constraints is not None and cost.penalty(x) > 0.0

@@ -164,6 +164,46 @@ def test_step_cost_batch_equals_single_calls(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(cost.batch(X), [cost(x) for x in X], rtol=1e-12)
 
 
+@pytest.mark.parametrize("case", range(40))
+def test_our_nelder_mead_is_scipys_move_for_move(case: int) -> None:
+    """The robust search's kernel (R.nelder_mead) against scipy.optimize.minimize on real step costs:
+    the same point, cost and evaluation count, whether it stops on the initial simplex or runs on."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng([20261217, case])
+    density = R.SegmentDensity(bimodal_model().segments[0].mixture)
+    time = float(rng.uniform(0.1, 1.9))
+    last = np.array([time / DURATION - 0.02, rng.normal(0.0, 0.03), rng.normal(0.0, 0.003)])
+    cost = R.StepCost(density, time, last, time - 0.02, 3)
+    factor = density.conditional_cholesky[int(rng.integers(density.n_components))]
+    x0 = last + rng.normal(0.0, 0.01, 3)
+    scale = [0.1, 1.0, 5.0][case % 3]  # the default simplex, and larger ones that make it search
+    xatol, fatol = [(0.1, 1e-2), (1e-4, 1e-6)][case % 2]
+    simplex = np.vstack([np.zeros(3), scale * np.eye(3)])
+    options = {"xatol": xatol, "fatol": fatol, "maxiter": 100, "maxfev": 200, "initial_simplex": simplex}
+    expected = minimize(lambda w: cost(x0 + factor @ w), np.zeros(3), method="Nelder-Mead", options=options)
+    values = [cost(x0 + factor @ w) for w in simplex]
+    found = R.nelder_mead(lambda w: cost(x0 + factor @ w), simplex, xatol=xatol, fatol=fatol, maxiter=100,
+                          maxfev=200, values=values)
+    np.testing.assert_array_equal(found.x, expected.x)
+    assert (found.fun, found.nfev, found.nit, found.success) == \
+        (expected.fun, expected.nfev, expected.nit, expected.success)
+
+
+def test_our_nelder_mead_finds_scipys_minimum_of_rosenbrock() -> None:
+    from scipy.optimize import minimize, rosen
+
+    simplex = np.array([[-1.2, 1.0], [-1.1, 1.0], [-1.2, 1.1]])
+    options = {"xatol": 1e-10, "fatol": 1e-12, "maxiter": 2000, "maxfev": 4000, "initial_simplex": simplex}
+    expected = minimize(rosen, simplex[0], method="Nelder-Mead", options=options)
+    found = R.nelder_mead(rosen, simplex, xatol=1e-10, fatol=1e-12, maxiter=2000, maxfev=4000)
+    np.testing.assert_array_equal(found.x, expected.x)
+    np.testing.assert_allclose(found.x, [1.0, 1.0], atol=1e-8)
+    assert found.nfev == expected.nfev and found.success
+    capped = R.nelder_mead(rosen, simplex, xatol=1e-10, fatol=1e-12, maxiter=2000, maxfev=30)
+    assert capped.nfev == 30 and not capped.success and "evaluations" in capped.message
+
+
 def test_component_optima_are_the_single_component_optima() -> None:
     """Seeds: with one component the weighted quadratic's minimiser is the exact optimum of the cost."""
     mixture = chain_mixture(arc(), DURATION, 1, NOISE)
