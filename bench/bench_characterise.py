@@ -8,6 +8,11 @@ times; the time of each stage comes from the pipeline's progress callback (the b
 clock, the core does not). The same runs with ``calibrate=False`` show the paper's steps alone
 (the mixtures are bit-identical either way).
 
+Then the scaling in the number of demonstrations (3 and 12 line drawings at 1 kHz, the default
+configuration; quick: 3 and 6) against linear, the calibration's share of the time, and how close
+the default warm-started leave-one-out refits come to full split/merge refits (``loo_refit="full"``):
+LOO scores, thresholds, and the decisions on held-out correct and wrong-variant drawings.
+
 Run ``python -m bench.bench_characterise [--quick]``.
 """
 
@@ -21,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import pipeline, scenarios
+from ripcli import pipeline, recognition, scenarios
 
 GOAL_S = 3.0
 N_DEMOS = 3
@@ -44,10 +49,74 @@ def timed_characterise(demos: list, config: pipeline.CharacteriseConfig, seed: i
         warnings.simplefilter("always")
         result = pipeline.characterise(demos, config, rng=np.random.default_rng(seed), callback=callback)
     ended = time.perf_counter()
-    return {"total": ended - started, "rips": marks["rips"] - started,
+    return {"model": result.model, "total": ended - started, "rips": marks["rips"] - started,
             "mixtures": marks["segments"] - marks["rips"], "calibration": ended - marks["segments"],
             "segments": len(result.segments), "kept": len(result.kept),
             "components": sum(fit.n_components for fit in result.fits), "warnings": len(caught)}
+
+
+SCALING_GOAL_RATIO = 4.5     # time(12 demonstrations) / time(3), same scenario and rate
+SCALING_GOAL_S = 10.0        # 12 demonstrations of the 1 kHz line drawing
+CALIBRATION_GOAL_SHARE = 0.25
+SCALING_RATE = 1000.0        # Hz, the default of `ripcli record synth`
+WRONG = ("skip-dip", "line-elsewhere", "reversed")
+
+
+def scaling(quick: bool) -> tuple[list[str], dict[str, Any]]:
+    """characterise of 3 and of 12 demonstrations (1 kHz), the default configuration, one run each."""
+    counts = (3, 6) if quick else (3, 12)
+    runs = {}
+    for n in counts:
+        rng = np.random.default_rng([43, n])
+        demos = [scenarios.synthesise(rng=rng, rate=SCALING_RATE) for _ in range(n)]
+        runs[n] = timed_characterise(demos, pipeline.CharacteriseConfig(), seed=n)
+        runs[n]["samples"] = sum(demo.n_samples for demo in demos) / n
+    small, large = runs[counts[0]], runs[counts[1]]
+    md = ["", f"Scaling in the number of demonstrations ({SCALING_RATE:g} Hz line drawings, default "
+          "configuration, one run each):", "",
+          "| demonstrations | mean samples | total s | mixtures s | calibration s | calibration share | components |",
+          "|---|---|---|---|---|---|---|"]
+    for n, r in runs.items():
+        md.append(f"| {n} | {r['samples']:.0f} | {r['total']:.2f} | {r['mixtures']:.2f} | {r['calibration']:.2f} | "
+                  f"{r['calibration'] / r['total']:.2f} | {r['components']} |")
+    ratio = large["total"] / small["total"]
+    md.append(f"\ntime({counts[1]}) / time({counts[0]}) = **{ratio:.2f}** (linear would be {counts[1] / counts[0]:g}).")
+    shares = [r["calibration"] / r["total"] for r in runs.values()]
+    return md, {"ratio": ratio, "large_s": large["total"], "share": max(shares), "counts": counts}
+
+
+def calibration_fidelity(quick: bool) -> tuple[list[str], dict[str, Any]]:
+    """Warm-started leave-one-out refits (the default) against full split/merge refits, same models."""
+    sets = [(3, [41, 0])] if quick else [(3, [41, 0]), (3, [41, 1]), (3, [41, 2]), (6, [41, 6])]
+    md = ["", "Calibration: leave-one-out scores from warm-started refits (default, `loo_refit=\"warm\"`) "
+          "against full split/merge refits (`\"full\"`), on the same models (100 Hz); the decisions are "
+          "held-out correct drawings (5 per set) and one drawing of each wrong variant per set, each "
+          "against the model's threshold from either calibration.", "",
+          "| set | demonstrations | max abs LOO difference (nats/sample) | threshold warm | threshold full | "
+          "calibration s warm | calibration s full | decisions that agree |", "|---|---|---|---|---|---|---|---|"]
+    worst, agree, total, speedups = 0.0, 0, 0, []
+    for index, (n, seed) in enumerate(sets):
+        rng = np.random.default_rng(seed)
+        demos = [scenarios.synthesise(rng=rng, rate=RATE) for _ in range(n)]
+        tests = [scenarios.synthesise(rng=rng, rate=RATE) for _ in range(5)] + \
+                [scenarios.synthesise(rng=rng, variant=variant, rate=RATE) for variant in WRONG]
+        results = {}
+        for mode in ("warm", "full"):
+            run = timed_characterise(demos, pipeline.CharacteriseConfig(loo_refit=mode), seed=index)
+            results[mode] = run
+        warm, full = results["warm"]["model"], results["full"]["model"]
+        difference = float(np.max(np.abs(warm.calibration.loo_scores - full.calibration.loo_scores)))
+        worst = max(worst, difference)
+        scores = [recognition.score_demonstration(warm, demo).log_likelihood for demo in tests]
+        thresholds = {mode: recognition.default_threshold(results[mode]["model"].calibration)
+                      for mode in results}
+        same = sum((score >= thresholds["warm"]) == (score >= thresholds["full"]) for score in scores)
+        agree, total = agree + same, total + len(scores)
+        speedups.append(results["full"]["calibration"] / results["warm"]["calibration"])
+        md.append(f"| {index} | {n} | {difference:.3f} | {thresholds['warm']:.2f} | {thresholds['full']:.2f} | "
+                  f"{results['warm']['calibration']:.2f} | {results['full']['calibration']:.2f} | "
+                  f"{same}/{len(scores)} |")
+    return md, {"worst": worst, "agree": agree, "total": total, "speedup": statistics.median(speedups)}
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -81,7 +150,27 @@ def run(quick: bool = False) -> dict[str, Any]:
     md += ["", f"Segments per set: {sorted({r['segments'] for r in runs})}; kept RIPs: "
            f"{sorted({r['kept'] for r in runs})}; mixture components in all: "
            f"{sorted({r['components'] for r in runs})}; warnings raised: {sum(r['warnings'] for r in runs)}."]
+    scaling_md, scale = scaling(quick)
+    fidelity_md, fidelity = calibration_fidelity(quick)
+    md += scaling_md + fidelity_md
+    n_small, n_large = scale["counts"]
     return {
+        "goals": [
+            (f"time({n_large} demonstrations) / time({n_small}) <= {SCALING_GOAL_RATIO:g} at 1 kHz (now "
+             f"{scale['ratio']:.2f})", None if quick else scale["ratio"] <= SCALING_GOAL_RATIO),
+            (f"12 demonstrations of the 1 kHz line drawing in <= {SCALING_GOAL_S:g} s (now "
+             f"{scale['large_s']:.1f} s)", None if quick else scale["large_s"] <= SCALING_GOAL_S),
+            (f"calibration <= {CALIBRATION_GOAL_SHARE:.0%} of characterise's time (worst share "
+             f"{scale['share']:.2f})", scale["share"] <= CALIBRATION_GOAL_SHARE),
+            (f"cheap leave-one-out calibration keeps the held-out-vs-wrong decisions ({fidelity['agree']}/"
+             f"{fidelity['total']} agree with full refits; LOO scores within {fidelity['worst']:.2f} nats/sample)",
+             fidelity["agree"] == fidelity["total"]),
+        ],
+        "scaling_ratio": scale["ratio"],
+        "twelve_demos_1khz_s": scale["large_s"],
+        "worst_calibration_share": scale["share"],
+        "loo_max_abs_difference": fidelity["worst"],
+        "calibration_speedup_warm_over_full": fidelity["speedup"],
         "title": "Characterise: 3 line-drawing demonstrations end to end",
         "goal": f"pipeline.characterise of {N_DEMOS} line-drawing demonstrations (100 Hz) in < {GOAL_S:g} s, "
                 "median, with the default configuration (calibration included)",

@@ -27,7 +27,7 @@ import numpy as np
 from ripcli import mcap_io, pipeline, recognition, scenarios
 from ripcli.model_file import load_model, save_model
 
-GOAL_SECONDS = 10.0
+GOAL_SECONDS = 3.0  # issue 11 (was 10 s; 6.3 s measured before the speed work)
 RATE = 200.0  # Hz: the drawings last 4-7 s, so this gives about the samples of a 10 s log at 100 Hz
 WRONG = ("skip-dip", "line-elsewhere", "reversed")
 
@@ -134,9 +134,10 @@ def run(quick: bool) -> dict:
     ])
     return {
         "title": "Recognition throughput",
-        "goal": f"100 logs x 30 models in < {GOAL_SECONDS:g} s with `ripcli recognise --jobs 2`, median"
+        "goal": f"100 logs x 30 models in <= {GOAL_SECONDS:g} s with `ripcli recognise --jobs 2`, median, "
+                "identical output to --jobs 1"
                 + (f" (quick: a {n_logs} x {n_models} subset, no verdict)" if quick else ""),
-        "met": None if quick else two_seconds < GOAL_SECONDS and one_out == two_out,
+        "met": None if quick else two_seconds <= GOAL_SECONDS and one_out == two_out,
         "markdown": markdown,
         "library_seconds": library_seconds,
         "jobs1_seconds": one_seconds,

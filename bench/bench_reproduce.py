@@ -6,8 +6,8 @@ used) it reports, per method:
 
 * wall-clock time of one reproduction (median, min, max over scenes x repeats: 12 scenes x 7
   repeats, the slow ``literal`` and ``robust+wall`` 12 x 3; quick: 4 x 3, the slow ones 2 x 1; the
-  goal is a median of at most 100 ms for the robust default), its ratio to robust's median, and
-  the Nelder-Mead evaluations it spent;
+  goals: a median of at most 30 ms for the robust default, at most 3x the GMR mean path's), its
+  ratio to robust's median, and the Nelder-Mead evaluations it spent;
 * the outcome of executing the path on the simulated stylus, judged by
   ripcli.scenarios.line_drawing_checks: dipped, wall crossings, line start / end errors;
 * skipped points (section 2.2.2 step 3) and the least log-density along the path.
@@ -40,7 +40,13 @@ from ripcli.obstacles import Sphere
 from ripcli.segmentation import FULL
 from ripcli.stylus import tracking_error
 
-GOAL_S = 0.100
+GOAL_S = 0.030           # robust line-drawing reproduction, median (issue 11: replanning rate)
+GOAL_GMR_RATIO = 3.0     # ... and at most this many times the GMR mean path's time in the same run
+# the outcome figures before the speed work (docs/benchmarks.md, 12 scenes): the speed-up must keep them
+REFERENCE = {"robust": {"dipped": 12, "wall_crossings": 0, "skipped": 0, "max_line_error_mm": 0.15,
+                        "max_tracking_mm": 0.7},
+             "robust+wall": {"dipped": 12, "wall_crossings": 0, "skipped": 0, "max_line_error_mm": 0.15,
+                             "max_tracking_mm": 0.7}}
 DEMO_SEEDS = (100, 101, 102, 103)
 SCENE_SEEDS = tuple(range(2024, 2036))
 METHODS = ("robust", "literal", "gmr", "robust+wall")
@@ -197,10 +203,21 @@ def run(quick: bool = False) -> dict[str, Any]:
     line_rows = line_drawing_rows(model, scenes, repeats, n_scenes)
     route_rows = two_route_rows(3 if quick else 7)
     robust = line_rows[0]
+    ratio = robust["median_ms"] / line_rows[2]["median_ms"]
+    rows = {row["method"]: row for row in line_rows}
+    kept = all(rows[m]["dipped"] == ref["dipped"] * rows[m]["scenes"] // 12 and
+               rows[m]["wall_crossings"] == ref["wall_crossings"] and rows[m]["skipped"] == ref["skipped"] and
+               round(rows[m]["max_line_error_mm"], 2) <= ref["max_line_error_mm"] and
+               round(rows[m]["max_tracking_mm"], 1) <= ref["max_tracking_mm"]
+               for m, ref in REFERENCE.items()) if not quick else None
     return {
         "title": "Reproduction (section 2.2)",
         "goal": f"robust reproduction of the line-drawing behaviour <= {GOAL_S * 1e3:.0f} ms median",
         "met": robust["median_ms"] <= GOAL_S * 1e3,
+        "goals": [(f"robust line-drawing reproduction <= {GOAL_GMR_RATIO:g}x the GMR mean path's time in the "
+                   f"same run (now {ratio:.1f}x)", ratio <= GOAL_GMR_RATIO),
+                  ("every robust and robust+wall outcome figure (12 scenes: dipped, wall crossings, skipped "
+                   "points, max line error, max tracking) as before the speed work or better", kept)],
         "markdown": markdown(line_rows, route_rows, len(model.segments),
                              [s.mixture.n_components for s in model.segments]),
         "robust_median_ms": robust["median_ms"],

@@ -1,7 +1,8 @@
 """Run every benchmark section and write docs/benchmarks.md.
 
 Each section is a module ``bench.bench_<name>`` with ``run(quick: bool) -> dict``. A section's dict
-may carry ``title``, ``goal``, ``met`` (bool or None) and ``markdown`` (its tables); any other
+may carry ``title``, ``goal``, ``met`` (bool or None), ``goals`` (further (goal, met) pairs, one
+summary row each) and ``markdown`` (its tables); any other
 scalar entries are shown as a key/value table. Peers and ripcli run in the same process on the same
 data, and sections report ratios, since absolute times on a shared machine drift.
 """
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ["lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "log_io", "recognise",
+SECTIONS = ["cli", "lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "log_io", "recognise",
             "ros2_csv", "fleet"]
 
 
@@ -75,9 +76,11 @@ def render(name: str, result: dict, seconds: float) -> str:
     lines = [f"## {title}", ""]
     if "goal" in result:
         lines += [f"**Goal:** {result['goal']} — **{verdict(result)}**", ""]
+    for goal, met in result.get("goals", ()):
+        lines += [f"**Goal:** {goal} — **{verdict({'met': met})}**", ""]
     if "markdown" in result:
         lines += [result["markdown"].rstrip(), ""]
-    scalars = {k: v for k, v in result.items() if k not in {"title", "goal", "met", "markdown"}
+    scalars = {k: v for k, v in result.items() if k not in {"title", "goal", "met", "markdown", "goals"}
                and isinstance(v, (int, float, str, bool))}
     if scalars:
         lines += ["| quantity | value |", "|---|---|"]
@@ -117,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(render(name, result, seconds))
         summary.append(f"| {result.get('title', name)} | {result.get('goal', '')} | {verdict(result)} | "
                        f"{seconds:.0f} |")
+        for goal, met in result.get("goals", ()):  # a section's further goals: one row each
+            summary.append(f"| {result.get('title', name)} | {goal} | {verdict({'met': met})} | |")
         total = time.perf_counter() - started_all
         table = ["## Summary", "", "| section | goal | verdict | time s |", "|---|---|---|---|", *summary, "",
                  f"Total time: {total:.0f} s.", ""]

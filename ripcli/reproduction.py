@@ -52,9 +52,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import special  # chi-square tails as scipy.stats.chi2 computes them, without loading scipy.stats
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.optimize import brentq, minimize
-from scipy.stats import chi2
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
@@ -479,9 +479,9 @@ def log_threshold(density: SegmentDensity, config: ReproductionConfig) -> float:
     q = config.threshold_quantile
 
     def mass_below(level: float) -> float:
-        return float(weights @ chi2.sf(2.0 * np.maximum(peaks - level, 0.0), n_features)) - q
+        return float(weights @ special.chdtrc(n_features, 2.0 * np.maximum(peaks - level, 0.0))) - q
 
-    low = float(peaks.min() - 0.5 * chi2.isf(q * weights.min(), n_features)) - 1.0
+    low = float(peaks.min() - 0.5 * special.chdtri(n_features, q * weights.min())) - 1.0
     high = float(peaks.max())
     return float(brentq(mass_below, low, high, xtol=1e-6))
 

@@ -38,7 +38,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import InputError
@@ -208,6 +207,10 @@ def _integrate_linear(feedforward: FloatArray, x0: FloatArray, v0: FloatArray, e
     x_{k+1} = c1 x_k + c2 x_{k-1} + (h^2 / m)(u_k + f_ext), u_k = kp r_k + kd r'_k, with
     c1 = 2 - h kd / m - h^2 kp / m, c2 = h kd / m - 1 and x_{-1} = x_0 - h v_0.
     """
+    # imported here: scipy.signal loads scipy.stats (~0.5 s), and `ripcli reproduce` without --simulate
+    # (like every command but `record synth`) never runs the stylus
+    from scipy.signal import lfilter
+
     h, m = params.period, params.mass
     c1 = 2.0 - h * params.kd / m - h * h * params.kp / m
     c2 = h * params.kd / m - 1.0

@@ -88,6 +88,7 @@ def test_a_command_imports_only_its_own_module(name: str) -> None:
         assert not {"ripcli.reproduction", "scipy.optimize", "scipy.interpolate"} & modules
     if name != "plot":
         assert "matplotlib" not in modules
+    assert "scipy.stats" not in modules  # 0.4-0.5 s that no command needs before it runs
 
 
 def test_unknown_command_is_a_usage_error_without_loading_any() -> None:
