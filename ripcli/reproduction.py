@@ -794,14 +794,20 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
         seeds = np.vstack([cost.component_optima[active], h @ cost.conditional_means])
         owners = np.append(active, int(np.argmax(h)))
         # search in the chosen component's whitened coordinates, x = x0 + L w: the simplex and xatol
-        # are then in standard deviations along every axis, whatever the frame's units. Every seed's
-        # initial simplex is costed in one batch (its first vertex is the seed itself), so choosing
-        # the seed and starting the search take one product
+        # are then in standard deviations along every axis, whatever the frame's units. Without
+        # obstacles every seed's initial simplex is costed in one batch (its first vertex is the seed
+        # itself), so choosing the seed and starting the search take one product; an obstacle penalty
+        # costs a distance query per point, so then the seeds first and the chosen simplex after
         simplex = np.vstack([np.zeros(d), config.simplex_scale * np.eye(d)])
         factors = density.conditional_cholesky[owners]
-        vertices = seeds[:, None, :] + np.matmul(simplex, factors.transpose(0, 2, 1))   # (seeds, d + 1, d)
-        values = cost.batch(vertices.reshape(-1, d)).reshape(len(seeds), d + 1)
-        best = int(np.argmin(values[:, 0]))
+        if cost.constraints is None:
+            vertices = seeds[:, None, :] + np.matmul(simplex, factors.transpose(0, 2, 1))  # (seeds, d + 1, d)
+            values = cost.batch(vertices.reshape(-1, d)).reshape(len(seeds), d + 1)
+            best = int(np.argmin(values[:, 0]))
+            start = values[best]
+        else:
+            best = int(np.argmin(cost.batch(seeds)))
+            start = cost.batch(seeds[best] + simplex @ factors[best].T)
         x0, factor = seeds[best], factors[best]
         options = {"xatol": config.xatol, "fatol": config.fatol, "maxiter": config.maxiter,
                    "maxfev": 2 * config.maxiter, "initial_simplex": simplex, "adaptive": False}
@@ -815,7 +821,7 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
     else:  # the same search without scipy's per-call overhead (nelder_mead's docstring)
         found = nelder_mead(objective, options["initial_simplex"], xatol=options["xatol"],
                             fatol=options["fatol"], maxiter=options["maxiter"], maxfev=options["maxfev"],
-                            values=values[best])
+                            values=start)
         w, success, message, n_evaluations = found.x, found.success, found.message, found.nfev
     x = x0 + factor @ np.asarray(w, dtype=np.float64)
     constrained = cost.constraints is not None and cost.penalty(x) > 0.0
