@@ -4,13 +4,16 @@ Each command runs in a fresh interpreter (the console script's own ``python``), 
 from spawn to exit; median [min, max] over the runs, alternating with the peers so drifting machine
 load hits all alike. Peers in the same run: the bare interpreter (``python -c pass``, the floor),
 ``import click`` (the CLI framework alone) and ``import numpy`` (what --version used to pay at
-least). The imported modules come from ``python -X importtime``.
+least). The imported modules come from ``python -X importtime``. The verdict is on the process's
+CPU time (user + system): on this shared machine the wall time of bare ``python -c pass`` ranges
+from 0.02 s to 0.4 s with the load, the CPU time far less; the wall times are in the table.
 
 Run ``python -m bench.bench_cli [--quick]``.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import subprocess
 import sys
@@ -30,10 +33,15 @@ RUNS = {
 }
 
 
-def wall(command: list[str]) -> float:
+def wall(command: list[str]) -> tuple[float, float]:
+    """Wall seconds from spawn to exit, and the child's CPU seconds (user + system)."""
     started = time.perf_counter()
-    subprocess.run(command, capture_output=True, check=True)
-    return time.perf_counter() - started
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.waitstatus_to_exitcode(status)
+    if process.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} exited with {process.returncode}")
+    return time.perf_counter() - started, usage.ru_utime + usage.ru_stime
 
 
 def imported(command: list[str]) -> set[str]:
@@ -45,30 +53,44 @@ def imported(command: list[str]) -> set[str]:
 def run(quick: bool = False) -> dict[str, Any]:
     repeats = 5 if quick else 15
     times: dict[str, list[float]] = {name: [] for name in RUNS}
+    cpu: dict[str, list[float]] = {name: [] for name in RUNS}
     for command in RUNS.values():
         wall(command)  # warm the file cache
     for _ in range(repeats):
         for name, command in RUNS.items():
-            times[name].append(wall(command))
+            seconds, cpu_seconds = wall(command)
+            times[name].append(seconds)
+            cpu[name].append(cpu_seconds)
     median = {name: statistics.median(values) for name, values in times.items()}
+    cpu_median = {name: statistics.median(values) for name, values in cpu.items()}
     heavy = {name: sorted(m for m in imported(RUNS[name]) if m.split(".")[0] in HEAVY and "." not in m)
              for name in ("ripcli --version", "ripcli --help", "ripcli inspect --help")}
     floor = median["python -c pass"]
-    md = [f"Wall time from spawn to exit, {repeats} runs each, alternating; seconds.", "",
-          "| command | median s | min s | max s | over bare python | heavy packages imported |",
-          "|---|---|---|---|---|---|"]
+    md = [f"Wall time from spawn to exit and the child's CPU time (user + system), {repeats} runs each, "
+          "alternating; seconds. On a loaded machine the wall time of even bare Python grows several-fold; "
+          "the CPU time and the ratios to the peers in the same run hold better.", "",
+          "| command | median s | min s | max s | CPU s, median | over bare python | over `import click` | "
+          "heavy packages imported |", "|---|---|---|---|---|---|---|---|"]
+    click_time = median["python -c 'import click'"]
     for name, values in times.items():
         md.append(f"| `{name}` | {median[name]:.3f} | {min(values):.3f} | {max(values):.3f} | "
-                  f"{median[name] / floor:.2f} | {', '.join(heavy.get(name, [])) or '-'} |")
+                  f"{cpu_median[name]:.3f} | {median[name] / floor:.2f} | {median[name] / click_time:.2f} | "
+                  f"{', '.join(heavy.get(name, [])) or '-'} |")
     start = max(median["ripcli --version"], median["ripcli --help"])
+    start_cpu = max(cpu_median["ripcli --version"], cpu_median["ripcli --help"])
     clean = not heavy["ripcli --version"] and not heavy["ripcli --help"]
+    over_click = start / click_time
     return {
+        "goals": [(f"`ripcli --version` and `--help` cost no more than importing click: <= 1.3x `python -c "
+                   f"'import click'` in the same run (now {over_click:.2f}x; CPU {start_cpu:.3f} s)",
+                   clean and over_click <= 1.3)],
         "title": "CLI start",
         "goal": f"`ripcli --version` and `ripcli --help` import neither numpy nor scipy and take <= {GOAL_S:g} s "
-                "(median)",
-        "met": clean and start <= GOAL_S,
+                f"(median CPU time of the process, {start_cpu:.3f} s; wall {start:.3f} s on this machine's load)",
+        "met": clean and start_cpu <= GOAL_S,
         "markdown": "\n".join(md),
         "version_median_s": median["ripcli --version"],
+        "version_cpu_median_s": cpu_median["ripcli --version"],
         "help_median_s": median["ripcli --help"],
         "numpy_import_median_s": median["python -c 'import numpy'"],
         "version_over_bare_python": median["ripcli --version"] / floor,
