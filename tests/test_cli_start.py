@@ -16,19 +16,13 @@ import pytest
 from ripcli.cli import COMMANDS, cli
 
 DRIVER = """
-import json, sys
+import atexit, json, sys
+# main() ends the process itself (common.exit_after runs the atexit callbacks, then os._exit)
+atexit.register(lambda: print("\\n" + json.dumps(sorted(sys.modules)), file=sys.stderr, flush=True))
 from ripcli.cli import main
 sys.argv = ["ripcli", *json.loads(sys.argv[1])]
-code = 0
-try:
-    main()
-except SystemExit as exc:
-    code = exc.code
-sys.stdout.flush()
-print("\\n" + json.dumps(sorted(sys.modules)), file=sys.stderr)
-sys.exit(code)
+main()
 """
-
 
 def run(*args: str) -> tuple[subprocess.CompletedProcess, set[str]]:
     """``ripcli ARGS`` in a fresh interpreter, and the modules it imported."""
