@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ["cli", "lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "log_io", "recognise",
-            "ros2_csv", "fleet"]
+SECTIONS = ["cli", "lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "log_io",
+            "recognise", "ros2_csv", "fleet"]
 
 
 def machine() -> str:
