@@ -130,7 +130,9 @@ def test_a_segment_that_cannot_be_refitted_warns_in_calibration(monkeypatch) -> 
 
     monkeypatch.setattr(pipeline, "fit_segment", fit_or_fail)
     with pytest.warns(RipcliWarning, match="segment 1 is too short to fit. Without one demonstration it cannot"):
-        pipeline.characterise(demos, pipeline.CharacteriseConfig(iterations=5), rng=np.random.default_rng(1))
+        # the full refits call fit_segment (the default warm refits start EM from the full fit instead)
+        pipeline.characterise(demos, pipeline.CharacteriseConfig(iterations=5, loo_refit="full"),
+                              rng=np.random.default_rng(1))
     assert calls["n"] == 3
 
 
