@@ -48,13 +48,13 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import special  # chi-square tails as scipy.stats.chi2 computes them, without loading scipy.stats
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.optimize import brentq, minimize
-from scipy.stats import chi2
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
@@ -479,9 +479,9 @@ def log_threshold(density: SegmentDensity, config: ReproductionConfig) -> float:
     q = config.threshold_quantile
 
     def mass_below(level: float) -> float:
-        return float(weights @ chi2.sf(2.0 * np.maximum(peaks - level, 0.0), n_features)) - q
+        return float(weights @ special.chdtrc(n_features, 2.0 * np.maximum(peaks - level, 0.0))) - q
 
-    low = float(peaks.min() - 0.5 * chi2.isf(q * weights.min(), n_features)) - 1.0
+    low = float(peaks.min() - 0.5 * special.chdtri(n_features, q * weights.min())) - 1.0
     high = float(peaks.max())
     return float(brentq(mass_below, low, high, xtol=1e-6))
 
@@ -672,6 +672,104 @@ def _default_simplex(x0: FloatArray) -> FloatArray:
     return simplex
 
 
+@dataclass(frozen=True, eq=False)
+class SimplexResult:
+    """What :func:`nelder_mead` found: the best vertex, its cost, evaluations, and whether it converged."""
+
+    x: FloatArray
+    fun: float
+    nfev: int
+    nit: int
+    success: bool
+    message: str
+
+
+def nelder_mead(cost: Callable[[FloatArray], float], simplex: FloatArray, *, xatol: float, fatol: float,
+                maxiter: int, maxfev: int, values: FloatArray | None = None) -> SimplexResult:
+    """Nelder-Mead (non-adaptive: reflection 1, expansion 2, contraction 1/2, shrink 1/2), move for move
+    and stopping rule for stopping rule the algorithm of ``scipy.optimize.minimize(method="Nelder-Mead")``.
+
+    Why our own: reproduction runs one small search per time T, most of which stop on the initial
+    simplex (the robust seed is already near the optimum), and scipy's per-call set-up, argument
+    wrapping and per-evaluation copies cost more than the search itself. ``values`` (if given) are the
+    costs of the initial simplex's d + 1 vertices, computed by the caller in one batch (counted as d + 1
+    evaluations); every later evaluation is one ``cost`` call. tests/test_reproduction.py checks that
+    it returns scipy's point and evaluation count.
+    """
+    sim = np.array(simplex, dtype=np.float64)
+    n = sim.shape[1]
+    if values is not None and maxfev >= n + 1:
+        fsim = np.array(values, dtype=np.float64)
+        nfev = n + 1
+    else:
+        fsim = np.full(n + 1, np.inf)
+        nfev = 0
+        for k in range(min(n + 1, maxfev)):
+            fsim[k] = cost(sim[k])
+            nfev += 1
+    order = np.argsort(fsim)
+    sim, fsim = sim[order], fsim[order]
+    iterations = 1
+
+    def call(x: FloatArray) -> float:
+        nonlocal nfev
+        if nfev >= maxfev:
+            raise _OutOfEvaluations
+        nfev += 1
+        return cost(x)
+
+    while nfev < maxfev and iterations < maxiter:
+        try:
+            if np.max(np.abs(sim[1:] - sim[0])) <= xatol and np.max(np.abs(fsim[0] - fsim[1:])) <= fatol:
+                break
+            xbar = np.add.reduce(sim[:-1], 0) / n
+            xr = 2.0 * xbar - sim[-1]
+            fxr = call(xr)
+            if fxr < fsim[0]:
+                xe = 3.0 * xbar - 2.0 * sim[-1]
+                fxe = call(xe)
+                sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
+            elif fxr < fsim[-2]:
+                sim[-1], fsim[-1] = xr, fxr
+            else:
+                shrink = False
+                if fxr < fsim[-1]:
+                    xc = 1.5 * xbar - 0.5 * sim[-1]
+                    fxc = call(xc)
+                    if fxc <= fxr:
+                        sim[-1], fsim[-1] = xc, fxc
+                    else:
+                        shrink = True
+                else:
+                    xcc = 0.5 * xbar + 0.5 * sim[-1]
+                    fxcc = call(xcc)
+                    if fxcc < fsim[-1]:
+                        sim[-1], fsim[-1] = xcc, fxcc
+                    else:
+                        shrink = True
+                if shrink:
+                    for j in range(1, n + 1):
+                        sim[j] = sim[0] + 0.5 * (sim[j] - sim[0])
+                        fsim[j] = call(sim[j])
+            iterations += 1
+        except _OutOfEvaluations:
+            pass
+        order = np.argsort(fsim)
+        sim, fsim = sim[order], fsim[order]
+    if nfev >= maxfev:
+        success, message = False, "Maximum number of function evaluations has been exceeded."
+    elif iterations >= maxiter:
+        success, message = False, "Maximum number of iterations has been exceeded."
+    else:
+        success, message = True, "Optimization terminated successfully."
+    return SimplexResult(x=sim[0].copy(), fun=float(np.min(fsim)), nfev=nfev, nit=iterations, success=success,
+                         message=message)
+
+
+class _OutOfEvaluations(Exception):
+    """nelder_mead's evaluation budget is spent (scipy's _MaxFuncCallError)."""
+
+
 def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
                    config: ReproductionConfig, log_l: float, constraints: Constraints | None = None,
                    midpoint_weight: float = 1.0) -> PointResult:
@@ -695,25 +793,41 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
         active = np.flatnonzero(h >= _MIN_RESPONSIBILITY)
         seeds = np.vstack([cost.component_optima[active], h @ cost.conditional_means])
         owners = np.append(active, int(np.argmax(h)))
-        best = int(np.argmin(cost.batch(seeds)))
-        x0 = seeds[best]
         # search in the chosen component's whitened coordinates, x = x0 + L w: the simplex and xatol
-        # are then in standard deviations along every axis, whatever the frame's units
-        factor = density.conditional_cholesky[owners[best]]
+        # are then in standard deviations along every axis, whatever the frame's units. Without
+        # obstacles every seed's initial simplex is costed in one batch (its first vertex is the seed
+        # itself), so choosing the seed and starting the search take one product; an obstacle penalty
+        # costs a distance query per point, so then the seeds first and the chosen simplex after
+        simplex = np.vstack([np.zeros(d), config.simplex_scale * np.eye(d)])
+        factors = density.conditional_cholesky[owners]
+        if cost.constraints is None:
+            vertices = seeds[:, None, :] + np.matmul(simplex, factors.transpose(0, 2, 1))  # (seeds, d + 1, d)
+            values = cost.batch(vertices.reshape(-1, d)).reshape(len(seeds), d + 1)
+            best = int(np.argmin(values[:, 0]))
+            start = values[best]
+        else:
+            best = int(np.argmin(cost.batch(seeds)))
+            start = cost.batch(seeds[best] + simplex @ factors[best].T)
+        x0, factor = seeds[best], factors[best]
         options = {"xatol": config.xatol, "fatol": config.fatol, "maxiter": config.maxiter,
-                   "maxfev": 2 * config.maxiter,
-                   "initial_simplex": np.vstack([np.zeros(d), config.simplex_scale * np.eye(d)]),
-                   "adaptive": False}
+                   "maxfev": 2 * config.maxiter, "initial_simplex": simplex, "adaptive": False}
 
     def objective(w: FloatArray) -> float:
         return cost(x0 + factor @ w)
 
-    result = minimize(objective, np.zeros(d), method="Nelder-Mead", options=options)
-    x = x0 + factor @ np.asarray(result.x, dtype=np.float64)
+    if config.variant == LITERAL:  # the paper's search, through scipy as it always was
+        result = minimize(objective, np.zeros(d), method="Nelder-Mead", options=options)
+        w, success, message, n_evaluations = result.x, result.success, result.message, cost.n_calls
+    else:  # the same search without scipy's per-call overhead (nelder_mead's docstring)
+        found = nelder_mead(objective, options["initial_simplex"], xatol=options["xatol"],
+                            fatol=options["fatol"], maxiter=options["maxiter"], maxfev=options["maxfev"],
+                            values=start)
+        w, success, message, n_evaluations = found.x, found.success, found.message, found.nfev
+    x = x0 + factor @ np.asarray(w, dtype=np.float64)
     constrained = cost.constraints is not None and cost.penalty(x) > 0.0
-    return PointResult(x=x, log_density=cost.point_log_density(x), n_evaluations=cost.n_calls,
-                       converged=bool(result.success), constrained=constrained,
-                       supported=cost.peak >= log_l, message=str(result.message))
+    return PointResult(x=x, log_density=cost.point_log_density(x), n_evaluations=n_evaluations,
+                       converged=bool(success), constrained=constrained,
+                       supported=cost.peak >= log_l, message=str(message))
 
 
 def _accept(point: PointResult, log_l: float) -> bool:
