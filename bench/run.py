@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 SECTIONS = ["lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "log_io", "recognise",
-            "ros2_csv", "fleet"]
+            "ros2_csv", "fleet", "oriented"]
 
 
 def machine() -> str:

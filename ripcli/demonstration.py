@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ripcli.object_frames import rotation_matrices, to_object_frame, unit_quaternions
+
 FloatArray = NDArray[np.float64]
 
 
@@ -34,10 +36,15 @@ class FiducialTrack:
 
     times : ndarray of shape (m,)        s, from the demonstration's first sample, strictly increasing
     positions : ndarray of shape (m, d)  m, position from each time until the next
+    orientations : ndarray of shape (m, 4) or None
+                                         unit quaternions (qx, qy, qz, qw), object -> world, from each
+                                         time until the next (normalised here); None: a point whose
+                                         orientation is unknown (ripcli.object_frames)
     """
 
     times: FloatArray
     positions: FloatArray
+    orientations: FloatArray | None = None
 
     def __post_init__(self) -> None:
         times = frozen_array(self.times, ndim=1, name="times")
@@ -51,11 +58,37 @@ class FiducialTrack:
             raise ValueError("fiducial track has non-finite values.")
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "positions", positions)
+        if self.orientations is not None:
+            orientations = unit_quaternions(self.orientations)
+            if len(orientations) != len(times):
+                raise ValueError(f"a fiducial track needs one orientation per time, got {len(orientations)} "
+                                 f"for {len(times)} times.")
+            object.__setattr__(self, "orientations", orientations)
 
     @classmethod
-    def fixed(cls, position: Any) -> FiducialTrack:
-        """A fiducial that never moves."""
-        return cls(times=np.zeros(1), positions=np.asarray(position, dtype=np.float64)[None, :])
+    def fixed(cls, position: Any, orientation: Any = None) -> FiducialTrack:
+        """A fiducial that never moves (and, given an orientation (4,), never turns)."""
+        return cls(times=np.zeros(1), positions=np.asarray(position, dtype=np.float64)[None, :],
+                   orientations=None if orientation is None else np.asarray(orientation, dtype=np.float64)[None, :])
+
+    @property
+    def oriented(self) -> bool:
+        """The track carries an orientation (an object frame), not only a point."""
+        return self.orientations is not None
+
+    def orientation_at(self, times: FloatArray) -> FloatArray:
+        """Quaternion (x, y, z, w) in force at each time, shape (n, 4); ValueError for a point track."""
+        if self.orientations is None:
+            raise ValueError("this fiducial is a point: it has no orientation.")
+        return self.orientations[self._index(times)]
+
+    def rotation_at(self, times: FloatArray) -> FloatArray:
+        """R_j(t) (object -> world) in force at each time, shape (n, d, d) (ripcli.object_frames)."""
+        return rotation_matrices(self.orientation_at(times), self.positions.shape[1])
+
+    def _index(self, times: FloatArray) -> NDArray[np.intp]:
+        index = np.searchsorted(self.times, np.asarray(times, dtype=np.float64), side="right") - 1
+        return np.clip(index, 0, len(self.times) - 1)
 
     @property
     def initial(self) -> FloatArray:
@@ -64,12 +97,13 @@ class FiducialTrack:
 
     @property
     def is_static(self) -> bool:
-        return len(self.times) == 1 or bool(np.all(self.positions == self.positions[0]))
+        moves = len(self.times) > 1 and not bool(np.all(self.positions == self.positions[0]))
+        turns = self.orientations is not None and not bool(np.all(self.orientations == self.orientations[0]))
+        return not (moves or turns)
 
     def at(self, times: FloatArray) -> FloatArray:
         """Position in force at each time, shape (n, d); before the first update, the first."""
-        index = np.searchsorted(self.times, np.asarray(times, dtype=np.float64), side="right") - 1
-        return self.positions[np.clip(index, 0, len(self.times) - 1)]
+        return self.positions[self._index(times)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,3 +165,13 @@ class Demonstration:
     def relative_to(self, name: str) -> FloatArray:
         """x_rel,j(t) = x_m(t) - x_fid,j(t), eq. 3, shape (n, d)."""
         return self.positions - self.fiducial_at(name)
+
+    def relative_in_frame(self, name: str) -> FloatArray:
+        """R_j(t)^T (x_m(t) - x_fid,j(t)): eq. 3 in fiducial j's own frame, shape (n, d).
+
+        Tracks are piecewise constant, so one rotation per update is applied to its run of samples.
+        """
+        track = self.fiducials[name]
+        index = track._index(self.times)
+        rotations = track.rotation_at(track.times)[index]
+        return to_object_frame(self.positions, track.positions[index], rotations)

@@ -6,7 +6,9 @@ Boundary module. The canonical log (docs/log-format.md) is one demonstration per
 - ``/stylus/pose``      foxglove.PoseInFrame, one message per sample, metres, frame "world";
                         log_time = publish_time = sample time (ns), sequence = sample index;
 - ``/tf``               foxglove.FrameTransforms, world -> object/<name>, at the first sample and
-                        whenever a fiducial moves;
+                        whenever a fiducial moves; the rotation is the fiducial's orientation
+                        (identity for a point fiducial; metadata ``oriented_fiducials`` lists the
+                        fiducials whose rotation is real, so a round trip keeps points points);
 - ``/scene/objects``    foxglove.SceneUpdate, a labelled sphere per fiducial, locked to its frame;
 - metadata ``ripcli.demonstration``: string map of JSON-encoded values (scenario, units, rate,
   frames, source, seed, n_dims, ripcli_version, and the rest of Demonstration.metadata).
@@ -195,21 +197,32 @@ def _pose_payloads(ns: Int64Array, positions: FloatArray) -> list[bytes]:
     return out
 
 
-def _fiducial_events(demo: Demonstration, start_ns: int) -> list[tuple[int, dict[str, FloatArray]]]:
-    """(log time, name -> position) for the first sample (every fiducial) and each later move."""
-    events: dict[int, dict[str, FloatArray]] = {start_ns: {}}
+def _fiducial_events(demo: Demonstration, start_ns: int) -> list[tuple[int, dict[str, tuple]]]:
+    """(log time, name -> (position, quaternion or None)) for the first sample (every fiducial) and
+    each later move or turn."""
+    events: dict[int, dict[str, tuple]] = {start_ns: {}}
     for name, track in demo.fiducials.items():
-        events[start_ns][name] = track.at(np.zeros(1))[0]
-        for t, position in zip(track.times.tolist(), track.positions, strict=True):
+        rotations = track.orientations if track.oriented else [None] * len(track.times)
+        events[start_ns][name] = (track.at(np.zeros(1))[0], rotations[0])
+        for t, position, rotation in zip(track.times.tolist(), track.positions, rotations, strict=True):
             if t > 0:
-                events.setdefault(start_ns + int(np.rint(t * NS_PER_S)), {})[name] = position
+                events.setdefault(start_ns + int(np.rint(t * NS_PER_S)), {})[name] = (position, rotation)
     return sorted(events.items())
 
 
-def _frame_transforms_payload(ns: int, moved: Mapping[str, FloatArray]) -> bytes:
+def _quaternion_json(q: FloatArray | None) -> str:
+    if q is None:
+        return _IDENTITY
+    x, y, z, w = (float(v) for v in q)
+    return f'{{"x":{x!r},"y":{y!r},"z":{z!r},"w":{w!r}}}'
+
+
+def _frame_transforms_payload(ns: int, moved: Mapping[str, Any]) -> bytes:
+    """One FrameTransforms message; each value a position, or a (position, quaternion or None) pair."""
+    pairs = {name: value if isinstance(value, tuple) else (value, None) for name, value in moved.items()}
     transforms = [f'{{"timestamp":{_stamp(ns)},"parent_frame_id":"{WORLD_FRAME}","child_frame_id":'
-                  f'{json.dumps(OBJECT_PREFIX + name)},"translation":{_xyz(p)},"rotation":{_IDENTITY}}}'
-                  for name, p in moved.items()]
+                  f'{json.dumps(OBJECT_PREFIX + name)},"translation":{_xyz(p)},"rotation":{_quaternion_json(q)}}}'
+                  for name, (p, q) in pairs.items()]
     return ('{"transforms":[' + ",".join(transforms) + "]}").encode()
 
 
@@ -259,6 +272,10 @@ def log_metadata(demo: Demonstration, ns: Int64Array) -> dict[str, str]:
     values: dict[str, Any] = {"scenario": None, "source": None, "seed": None}
     values.update(demo.metadata)
     values.setdefault("rate", estimate_rate(ns))
+    values.pop("oriented_fiducials", None)  # stated by the tracks themselves, never copied from a source
+    oriented = sorted(name for name, track in demo.fiducials.items() if track.oriented)
+    if oriented:  # absent when there are none: logs of point fiducials keep their bytes
+        values["oriented_fiducials"] = oriented
     values.update({
         "units": "m", "n_dims": demo.n_dims, "ripcli_version": __version__,
         "frames": {"positions": WORLD_FRAME, "fiducials": {n: OBJECT_PREFIX + n for n in demo.fiducials}}})
@@ -342,6 +359,7 @@ class PoseLog:
     truncated : True when the file was cut short and this is what could be recovered
     orientations : ndarray (n, 4) float64 or None   the pose messages' quaternions (x, y, z, w), ROS 2
     fiducial_rotations : name -> (m, 4) quaternions (x, y, z, w) of each fiducial track's entries
+                         (``log_orientations``: which of them a log stands for)
     """
 
     times_ns: Int64Array
@@ -356,6 +374,25 @@ class PoseLog:
     truncated: bool = False
     orientations: FloatArray | None = None
     fiducial_rotations: Mapping[str, FloatArray] = field(default_factory=dict)
+
+
+def log_orientations(log: PoseLog) -> dict[str, FloatArray]:
+    """The fiducials' orientations a log stands for: every /tf rotation of a foreign log (ROS 2 and
+    Foxglove transforms carry one); in a ripcli log only those of the fiducials its metadata lists as
+    ``oriented_fiducials`` (the others are points, written with the identity)."""
+    if log.metadata:
+        listed = log.metadata.get("oriented_fiducials", [])
+        names = set(listed) if isinstance(listed, list) else set()
+        return {name: q for name, q in log.fiducial_rotations.items() if name in names}
+    out = {}
+    for name, q in log.fiducial_rotations.items():
+        norms = np.linalg.norm(q, axis=1)
+        if np.all(np.isfinite(norms)) and np.all(norms > 1e-12):
+            out[name] = q
+        else:  # an unset (all-zero) rotation in a hand-made bag: the position is still good
+            warnings.warn(f"fiducial {name!r}: a /tf rotation is zero or non-finite; taking it as a point "
+                          f"(orientation unknown)", RipcliWarning, stacklevel=2)
+    return out
 
 
 @dataclass
@@ -1233,8 +1270,13 @@ def pose_log_to_demonstration(path: str | os.PathLike[str], log: PoseLog, *, n_d
         raise LogError(f"{path}: n_dims = 2 but sample {index} has z = {log.positions[index, 2]!r}")
     start_ns = int(log.times_ns[0])
     fiducials = {}
+    oriented = log_orientations(log)
     for name, (times_ns, points) in log.fiducials.items():
-        fiducials[name] = FiducialTrack(times=(times_ns - start_ns) / NS_PER_S, positions=points[:, :n_dims])
+        try:
+            fiducials[name] = FiducialTrack(times=(times_ns - start_ns) / NS_PER_S, positions=points[:, :n_dims],
+                                            orientations=oriented.get(name))
+        except ValueError as exc:
+            raise LogError(f"{path}: fiducial {name!r} on /tf: {exc}") from exc
     try:
         return Demonstration(times=(log.times_ns - start_ns) / NS_PER_S, positions=positions[:, :n_dims],
                              fiducials=fiducials, start_ns=start_ns,

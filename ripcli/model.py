@@ -15,6 +15,7 @@ import numpy as np
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.gmm import GaussianMixture
+from ripcli.object_frames import OBJECT, WORLD, segment_object_frame
 from ripcli.rips import DISPLACEMENT, PAIR, check_rip_kind, locate_rip, rip_label
 
 __all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "SegmentModel"]
@@ -36,6 +37,8 @@ class ModelRip:
     normalised_time : float         mean of T_k / duration_k (section 2.1.2)
     time_spread : float             std of T_k / duration_k
     speed : float or None           m/s, mean speed of the demonstrations at the RIP (None: unknown)
+    frame : "world" or "object"     the axes of a displacement's offset: the world's (eq. 2), or the
+                                    fiducial's own (x_rip = x_j + R_j offset; ripcli.object_frames)
     """
 
     kind: str
@@ -46,11 +49,12 @@ class ModelRip:
     normalised_time: float
     time_spread: float = 0.0
     speed: float | None = None
+    frame: str = WORLD
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
-        check_rip_kind(self.kind, self.fiducials, self.K)
+        check_rip_kind(self.kind, self.fiducials, self.K, self.frame)
 
     @property
     def pauses(self) -> bool:
@@ -59,12 +63,20 @@ class ModelRip:
 
     @property
     def label(self) -> str:
-        """A short human name: ``ink_cup`` or ``paper<-start (K=0.25)``."""
-        return rip_label(self.kind, self.fiducials, self.K)
+        """A short human name: ``ink_cup``, ``paper [object frame]`` or ``paper<-start (K=0.25)``."""
+        return rip_label(self.kind, self.fiducials, self.K, self.frame)
 
-    def locate(self, fiducials: Mapping[str, FloatArray]) -> FloatArray:
-        """The most likely position of this RIP in a scene (section 2.2.1), shape (d,)."""
-        return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials)
+    @property
+    def object_frame(self) -> str | None:
+        """The fiducial whose own frame the offset is in, or None (world frame)."""
+        return self.fiducials[0] if self.frame == OBJECT else None
+
+    def locate(self, fiducials: Mapping[str, FloatArray],
+               orientations: Mapping[str, FloatArray] | None = None) -> FloatArray:
+        """The most likely position of this RIP in a scene (section 2.2.1), shape (d,); an object-frame
+        RIP needs its fiducial's quaternion in ``orientations``."""
+        return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials, frame=self.frame,
+                          orientations=orientations)
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,6 +163,16 @@ class BehaviourModel:
     def required_fiducials(self) -> tuple[str, ...]:
         """The fiducials a scene must give to place every RIP."""
         return tuple(sorted({name for rip in self.rips for name in rip.fiducials}))
+
+    @property
+    def oriented_fiducials(self) -> tuple[str, ...]:
+        """The fiducials a scene must give with an orientation: those of object-frame RIPs."""
+        return tuple(sorted({rip.object_frame for rip in self.rips if rip.object_frame is not None}))
+
+    def segment_frame(self, segment: SegmentModel) -> str | None:
+        """The fiducial in whose frame a segment is normalised: both its ends are RIPs in that one
+        object's frame (ripcli.segmentation); None: the world's axes."""
+        return segment_object_frame([rip.object_frame for rip in self.rips], segment.start_rip, segment.end_rip)
 
     @property
     def n_doubles(self) -> int:

@@ -24,9 +24,10 @@ from ripcli.errors import DataError, ModelFileError, RipcliWarning
 from ripcli.fsio import read_bounded, read_errors, write_text_atomic
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.object_frames import OBJECT, WORLD
 
 FORMAT = "ripcli-model"
-VERSION = (1, 1)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up)
+VERSION = (1, 2)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -43,7 +44,7 @@ _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only
 
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
              "calibration", "provenance", "digest"}
-_RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed"}
+_RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances"}
@@ -79,7 +80,7 @@ def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
     return {"kind": rip.kind, "fiducials": list(rip.fiducials), "offset": _floats(rip.offset),
             "K": None if rip.K is None else float(rip.K), "spread": float(rip.spread),
             "normalised_time": float(rip.normalised_time), "time_spread": float(rip.time_spread),
-            "speed": None if rip.speed is None else float(rip.speed)}
+            "speed": None if rip.speed is None else float(rip.speed), "frame": rip.frame}
 
 
 def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
@@ -339,6 +340,10 @@ class _Reader:
         if unknown:
             raise self.fail(f"{where}.fiducials", f"{', '.join(unknown)} not among the model's fiducials.")
         k_value = rip.get("K")
+        frame = rip.get("frame", WORLD)  # absent in 1.0 files: the paper's world frame
+        if frame not in (WORLD, OBJECT) or (frame == OBJECT and kind != DISPLACEMENT):
+            raise self.fail(f"{where}.frame", f"expected {WORLD!r} or, for a displacement, {OBJECT!r}; "
+                                              f"got {_shown(frame)}.")
         fields = dict(
             offset=self.vector(rip["offset"], f"{where}.offset", n_dims),
             K=None if k_value is None else self.number(k_value, f"{where}.K"),
@@ -349,7 +354,7 @@ class _Reader:
                                                                      nonnegative=True),
         )
         try:
-            return ModelRip(kind=kind, fiducials=names, **fields)
+            return ModelRip(kind=kind, fiducials=names, frame=frame, **fields)
         except ValueError as exc:
             raise self.fail(where, str(exc)) from exc
 

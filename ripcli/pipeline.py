@@ -19,6 +19,7 @@ from ripcli.demonstration import Demonstration, FloatArray
 from ripcli.errors import DataError, RipcliWarning
 from ripcli.gmm import GaussianMixture, MixtureFit, fit_mixture
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
+from ripcli.object_frames import OBJECT
 from ripcli.segmentation import FULL, Segment, segment_demonstrations, segment_samples
 
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
@@ -120,7 +121,7 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
                         "the demonstrations share no precise moment at that tolerance (try a larger value).")
     rip_indices = np.array([rip.sample_indices for rip in culled.kept])
-    segments = segment_demonstrations(demos, rip_indices)
+    segments = segment_demonstrations(demos, rip_indices, frames=object_frames(culled.kept))
     if not segments:
         raise DataError(f"the demonstrations have nothing between their {len(culled.kept)} RIP(s) to model: "
                         "every piece is under 3 samples (record at a higher --rate, or longer demonstrations).")
@@ -257,11 +258,16 @@ def independent_observations(segment: Segment, config: CharacteriseConfig) -> fl
 
 def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:
     """The model's copy of a kept RIP: no per-demonstration data, but how fast they passed it."""
-    return ModelRip(kind=rip.kind, fiducials=tuple(rip.fiducials), offset=rip.offset, K=rip.K,
+    return ModelRip(kind=rip.kind, fiducials=tuple(rip.fiducials), offset=rip.offset, K=rip.K, frame=rip.frame,
                     spread=float(rip.spread), normalised_time=float(np.mean(rip.normalised_times)),
                     time_spread=float(np.std(rip.normalised_times)),
                     speed=float(np.mean([speed_at(demo, int(i)) for demo, i in
                                          zip(demos, rip.sample_indices, strict=True)])))
+
+
+def object_frames(kept: Sequence[rips.RelationalInterestPoint]) -> list[str | None]:
+    """Per kept RIP, the fiducial whose own frame its offset is in (None: the world's)."""
+    return [rip.fiducials[0] if rip.frame == OBJECT else None for rip in kept]
 
 
 def speed_at(demo: Demonstration, index: int) -> float:

@@ -43,7 +43,7 @@ from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.errors import DataError
 from ripcli.gmm import GaussianMixture, log_density
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.segmentation import TRANSLATE, Normalisation, Segment
+from ripcli.segmentation import TRANSLATE, Normalisation, Segment, piece_in_object_frame
 
 SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The RIP search keeps the tuple
 #                             of least variance, so a kept spread from 2-5 demonstrations is optimistic
@@ -179,6 +179,10 @@ def check_log(model: BehaviourModel, demo: Demonstration) -> None:
         found = ", ".join(sorted(demo.fiducials)) or "none"
         raise DataError(f"log lacks fiducial(s) {', '.join(missing)} that model {model.name!r} needs; "
                         f"found {found} (record the scene with every object the model names).")
+    points = [name for name in model.oriented_fiducials if not demo.fiducials[name].oriented]
+    if points:
+        raise DataError(f"log gives fiducial(s) {', '.join(points)} as a point only, but model {model.name!r} "
+                        f"places RIPs in their own frame (record their orientation on /tf).")
     if demo.n_samples < len(model.rips):
         raise DataError(f"log has {demo.n_samples} samples, fewer than model {model.name!r}'s "
                         f"{len(model.rips)} RIPs; it cannot pass them in order.")
@@ -196,7 +200,10 @@ def place_rips(model: BehaviourModel, demo: Demonstration) -> FloatArray:
         tracks = [demo.fiducials[name] for name in rip.fiducials]
         epochs = np.unique(np.concatenate([track.times for track in tracks]))
         located = np.array([rip.locate({name: track.at(np.array([t]))[0]
-                                        for name, track in zip(rip.fiducials, tracks, strict=True)})
+                                        for name, track in zip(rip.fiducials, tracks, strict=True)},
+                                       {name: track.orientation_at(np.array([t]))[0]
+                                        for name, track in zip(rip.fiducials, tracks, strict=True)
+                                        if track.oriented})
                             for t in epochs])
         index = np.clip(np.searchsorted(epochs, demo.times, side="right") - 1, 0, len(epochs) - 1)
         placed[r] = located[index]
@@ -279,9 +286,12 @@ def match_rips(model: BehaviourModel, demo: Demonstration) -> np.ndarray:
 # ------------------------------------------------------------------------------------------ scoring
 
 def piece_normalisation(segment: SegmentModel, start: FloatArray | None,
-                        end: FloatArray | None) -> Normalisation:
+                        end: FloatArray | None, rotation: FloatArray | None = None) -> Normalisation:
     """The section 2.1.3 map of one piece of a log: characterise's one rule
-    (ripcli.segmentation.piece_normalisation) for the segment's kind and roll reference."""
+    (ripcli.segmentation.piece_normalisation) for the segment's kind and roll reference; with
+    ``rotation`` (R_j of the object both its RIPs are in, at the piece's start) in that object's frame."""
+    if rotation is not None and start is not None and end is not None:
+        return piece_in_object_frame(segment.kind, start, end, rotation, segment.reference)
     return segmentation.piece_normalisation(segment.kind, start, end, segment.reference)
 
 
@@ -362,8 +372,10 @@ def segment_pieces(model: BehaviourModel, demo: Demonstration,
             points = np.vstack([p_start, demo.positions[inside], p_end])
         else:  # a piece of no duration (a RIP on the first or last sample)
             times, points = np.array([t_start]), p_start[None, :]
+        frame = model.segment_frame(segment)
+        rotation = None if frame is None else demo.fiducials[frame].rotation_at(np.array([t_start]))[0]
         norm = piece_normalisation(segment, p_start if segment.start_rip is not None else None,
-                                   p_end if segment.end_rip is not None else None)
+                                   p_end if segment.end_rip is not None else None, rotation)
         rows.append((np.column_stack([times - t_start, norm.apply(points)]), norm))
     return rows
 

@@ -8,7 +8,9 @@ Replay reads one trace -- a CSV (``csv_io``, from a file or stdin), a ROS 2 bag 
 Demonstration: times and positions exactly as recorded (ns and float64) unless ``rate`` resamples
 them by linear interpolation onto a uniform grid; positions divided by 1000 when the trace is in
 mm; fiducials from the log's /tf, then from the fiducial file (``--fiducials``, or the sidecar
-``<trace stem>.fiducials.json``), whose entries replace the log's of the same name. A trace without
+``<trace stem>.fiducials.json``), whose entries replace the log's of the same name. Orientations
+come along: the log's /tf rotations (for a ripcli log, those of the fiducials it lists as oriented)
+and a file entry's "orientation"; a file entry given as a point is a point. A trace without
 a ``start`` fiducial gets its first sample's position as ``start``. One trace makes one log: a bag
 holding several demonstrations must be cut first.
 """
@@ -47,6 +49,8 @@ class Trace:
     fiducials : name -> (times_ns (m,) int64, positions (m, d)) from the log itself, source units
     kind : "csv", "ros2" or "foxglove"
     details : what the metadata should say about where it came from (topic, time source, ...)
+    fiducial_rotations : name -> quaternions (m, 4) (x, y, z, w) aligned with that fiducial's times,
+                   for the fiducials whose rotation the log stands for (``mcap_io.log_orientations``)
     """
 
     times_ns: np.ndarray
@@ -108,7 +112,7 @@ def read_trace(path: str | os.PathLike[str], *, topic: str | None = None, tool_f
         details["salvaged"] = True
     fiducials = {name: (times, points[:, :n_dims]) for name, (times, points) in log.fiducials.items()}
     return Trace(log.times_ns, log.positions[:, :n_dims], fiducials, kind, details,
-                 fiducial_rotations=log.fiducial_rotations)
+                 fiducial_rotations=mcap_io.log_orientations(log))
 
 
 def resolve_units(trace: Trace, units: str | None, source: Path) -> str:
@@ -170,11 +174,12 @@ def fiducial_source(trace_path: str | os.PathLike[str],
 
 
 def _tracks(trace: Trace, divisor: float, start_ns: int, file_fiducials: Mapping[str, FloatArray],
-            first: FloatArray) -> dict[str, FiducialTrack]:
-    tracks = {name: FiducialTrack(times=(times - start_ns) / NS_PER_S, positions=points / divisor)
+            first: FloatArray, file_orientations: Mapping[str, FloatArray] | None = None) -> dict[str, FiducialTrack]:
+    tracks = {name: FiducialTrack(times=(times - start_ns) / NS_PER_S, positions=points / divisor,
+                                  orientations=trace.fiducial_rotations.get(name))
               for name, (times, points) in trace.fiducials.items()}
     for name, position in file_fiducials.items():
-        tracks[name] = FiducialTrack.fixed(position)
+        tracks[name] = FiducialTrack.fixed(position, (file_orientations or {}).get(name))
     tracks.setdefault(START, FiducialTrack.fixed(first))
     return tracks
 
@@ -201,9 +206,11 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
     fid_path = fiducial_source(trace_path, fiducials_path)
     if fiducials_text is not None:
         fid_path = Path(fiducials_path or "-")
-        file_fiducials = scene.parse_fiducials(fid_path, fiducials_text)
+        file_scene: scene.Scene | None = scene.parse_scene_text(fiducials_text, str(fid_path))
     else:
-        file_fiducials = scene.read_fiducials(fid_path) if fid_path is not None else {}
+        file_scene = scene.read_scene(fid_path) if fid_path is not None else None
+    file_fiducials = dict(file_scene.fiducials) if file_scene is not None else {}
+    file_orientations = dict(file_scene.orientations) if file_scene is not None else {}
     n_dims = positions.shape[1]
     for name, position in file_fiducials.items():
         if len(position) != n_dims:
@@ -217,7 +224,7 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
         metadata["rate"] = float(rate)
     if fid_path is not None:
         metadata["fiducials_file"] = fid_path.name
-    tracks = _tracks(trace, divisor, start_ns, file_fiducials, positions[0])
+    tracks = _tracks(trace, divisor, start_ns, file_fiducials, positions[0], file_orientations)
     try:
         return Demonstration(times=(times_ns - start_ns) / NS_PER_S, positions=positions, fiducials=tracks,
                              start_ns=start_ns, metadata=metadata)
@@ -231,13 +238,15 @@ def demo_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
 
 
 def synthesise_set(scenario: str, *, n: int, seed: int, variant: str = "correct",
-                   rate: float | None = None) -> Iterator[Demonstration]:
+                   rate: float | None = None, turn_objects: bool = False) -> Iterator[Demonstration]:
     """Demonstration i from ``default_rng(SeedSequence(seed).spawn(n)[i])``, metadata with seed and index."""
     from ripcli import scenarios  # deferred: the scenario stack (stylus, scipy.signal) loads on use
 
     if n < 1:
         raise InputError(f"--demos must be at least 1, got {n}")
-    options = {} if rate is None else {"rate": float(rate)}
+    options: dict[str, Any] = {} if rate is None else {"rate": float(rate)}
+    if turn_objects:  # only then: the default scenario's demonstrations keep their bytes
+        options["turn_objects"] = True
     for index, child in enumerate(demo_seeds(seed, n)):
         demo = scenarios.synthesise(scenario, rng=np.random.default_rng(child), variant=variant, **options)
         # no n in the metadata: adding demonstrations leaves the earlier files byte-identical

@@ -19,6 +19,9 @@ Frames. Every segment's mixture lives in the frame its training pieces were norm
 TRANSLATE shifts the start RIP (or, without one, the end RIP) to the origin. Reproduction builds
 the same map from the RIPs located in the new scene and inverts it, so the pinned normalised ends are
 exactly the RIPs in the world.
+An object-frame RIP is located at x_j + R_j offset with the scene's orientation of fiducial j, and
+a segment between two RIPs in one object's frame is normalised in that frame (ripcli.object_frames);
+a scene that gives such a fiducial only as a point is refused (``check_scene_orientations``).
 
 Two variants (``ReproductionConfig.variant``):
 
@@ -60,8 +63,9 @@ from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
 from ripcli.gmm import GaussianMixture, regress
 from ripcli.model import BehaviourModel, SegmentModel
+from ripcli.object_frames import in_object_frame, rotation_matrix, unit_quaternions
 from ripcli.obstacles import Obstacle, ObstacleField, as_obstacles
-from ripcli.segmentation import FULL, TRANSLATE, Normalisation, normalisation_between
+from ripcli.segmentation import FULL, TRANSLATE, Normalisation, normalisation_between, piece_in_object_frame
 from ripcli.stylus import StylusParameters, StylusRun, simulate
 
 ROBUST = "robust"
@@ -308,18 +312,52 @@ def check_scene_fiducials(model: BehaviourModel, fiducials: Mapping[str, FloatAr
     return checked
 
 
-def locate_rips(model: BehaviourModel, fiducials: Mapping[str, FloatArray]) -> FloatArray:
-    """The most likely position of every RIP in the new scene (section 2.2.1), shape (n_rips, d), m."""
+def check_scene_orientations(model: BehaviourModel, orientations: Mapping[str, FloatArray] | None, *,
+                              source: str = "scene") -> dict[str, FloatArray]:
+    """The scene's quaternions (x, y, z, w), normalised; SceneError naming every fiducial the model
+    needs oriented (its object-frame RIPs') that the scene gives only as a point, or a bad quaternion."""
+    given = dict(orientations or {})
+    missing = [name for name in model.oriented_fiducials if name not in given]
+    if missing:
+        raise SceneError(f"{source}: fiducial(s) {', '.join(missing)} given as a point only, but the model "
+                         f"places RIPs in their own frame - give {{\"position\": [...], \"orientation\": "
+                         f"[qx, qy, qz, qw]}} for {', '.join(missing)}.")
+    checked = {}
+    for name, value in given.items():
+        try:
+            checked[name] = unit_quaternions(np.asarray(value, dtype=np.float64).reshape(1, -1))[0]
+        except ValueError as exc:
+            raise SceneError(f"{source}: fiducial {name!r}: {exc}") from exc
+    return checked
+
+
+def locate_rips(model: BehaviourModel, fiducials: Mapping[str, FloatArray],
+                orientations: Mapping[str, FloatArray] | None = None) -> FloatArray:
+    """The most likely position of every RIP in the new scene (section 2.2.1), shape (n_rips, d), m;
+    object-frame RIPs turn with their fiducial's orientation."""
     if not model.rips:
         return np.zeros((0, model.n_dims))
-    return np.array([rip.locate(fiducials) for rip in model.rips], dtype=np.float64)
+    return np.array([rip.locate(fiducials, orientations) for rip in model.rips], dtype=np.float64)
 
 
-def segment_normalisation(segment: SegmentModel, rip_positions: FloatArray) -> Normalisation:
+def segment_rotations(model: BehaviourModel,
+                      orientations: Mapping[str, FloatArray] | None) -> list[FloatArray | None]:
+    """Per segment, R_j (object -> world) of the object it is normalised in (None: the world's axes)."""
+    out: list[FloatArray | None] = []
+    for segment in model.segments:
+        frame = model.segment_frame(segment)
+        out.append(None if frame is None else rotation_matrix((orientations or {})[frame], model.n_dims))
+    return out
+
+
+def segment_normalisation(segment: SegmentModel, rip_positions: FloatArray,
+                          rotation: FloatArray | None = None) -> Normalisation:
     """The normalisation of segment ``segment`` in the new scene: section 2.1.3 with the located RIPs.
 
     FULL: start RIP -> origin, end RIP -> (1, 0[, 0]). TRANSLATE: shifted to the start RIP, or to the
     end RIP when the segment has no start RIP (as ripcli.segmentation anchored the training pieces).
+    ``rotation``: the segment is in an object's frame (both ends are RIPs in it), R_j of that object
+    in the scene (ripcli.segmentation.piece_in_object_frame).
     """
     start = None if segment.start_rip is None else rip_positions[segment.start_rip]
     end = None if segment.end_rip is None else rip_positions[segment.end_rip]
@@ -331,8 +369,13 @@ def segment_normalisation(segment: SegmentModel, rip_positions: FloatArray) -> N
             raise DataError(f"RIPs {segment.start_rip} and {segment.end_rip} coincide in this scene "
                             f"({length:.3g} m apart) but the model's segment between them needs a direction "
                             f"(move the fiducials apart).")
+        if rotation is not None:  # the same map in the object's axes (ripcli.object_frames)
+            return in_object_frame(normalisation_between, start, end, rotation, min_length=0.0,
+                                   reference=segment.reference)
         return normalisation_between(start, end, min_length=0.0, reference=segment.reference)
     anchor = start if start is not None else end
+    if rotation is not None and start is not None:
+        return piece_in_object_frame(TRANSLATE, start, end, rotation)
     return normalisation_between(anchor, None)
 
 
@@ -727,7 +770,7 @@ def _accept(point: PointResult, log_l: float) -> bool:
 
 def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float, rip_positions: FloatArray,
                            config: ReproductionConfig, *,
-                           field: ObstacleField | None = None) -> SegmentPath:
+                           field: ObstacleField | None = None, rotation: FloatArray | None = None) -> SegmentPath:
     """Section 2.2.2 (1)-(4) for one segment, then the low-pass filter, in the new scene.
 
     T runs over ``config.points`` equal steps from 0 to the segment's mean duration. A RIP end is
@@ -735,7 +778,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
     accepted points are then relaxed by :func:`relax_curvature`.
     """
     density = SegmentDensity(segment.mixture)
-    normalisation = segment_normalisation(segment, rip_positions)
+    normalisation = segment_normalisation(segment, rip_positions, rotation)
     start_pin, end_pin = _pins(segment, normalisation, rip_positions)
     log_l = log_threshold(density, config)
     grid = np.linspace(0.0, float(segment.duration_mean), int(config.points))
@@ -1004,7 +1047,8 @@ def _join(paths: Sequence[SegmentPath], model: BehaviourModel) -> tuple[FloatArr
 
 def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
               obstacles: Sequence[Obstacle] = (), config: ReproductionConfig = ReproductionConfig(),
-              rng: np.random.Generator | None = None) -> Reproduction:
+              rng: np.random.Generator | None = None,
+              orientations: Mapping[str, FloatArray] | None = None) -> Reproduction:
     """Section 2.2: locate the RIPs (2.2.1), generate every subtrajectory (2.2.2), one spline through all.
 
     Segments follow each other in time, each lasting its mean duration; the global spline through
@@ -1014,14 +1058,18 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
 
     ``rng`` is accepted for the house signature; neither variant draws a random number (the robust
     threshold is computed, not sampled), so the result depends on the model, scene and config only.
+    ``orientations`` (name -> quaternion x y z w) places object-frame RIPs and segments.
     """
     scene = check_scene_fiducials(model, fiducials, warn_unknown=False)
-    rip_positions = locate_rips(model, scene)
+    turned = check_scene_orientations(model, orientations)
+    rip_positions = locate_rips(model, scene, turned)
+    rotations = segment_rotations(model, turned)
     field = check_obstacles(model, rip_positions, obstacles)
     paths: list[SegmentPath] = []
     start_time = 0.0
     for k, segment in enumerate(model.segments):
-        path = generate_subtrajectory(segment, k, start_time, rip_positions, config, field=field)
+        path = generate_subtrajectory(segment, k, start_time, rip_positions, config, field=field,
+                                      rotation=rotations[k])
         paths.append(path)
         start_time += path.duration
     times, positions = _join(paths, model)
@@ -1116,7 +1164,8 @@ def _min_clearance(spline: PPoly, duration: float, field: ObstacleField | None) 
 
 
 def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
-             config: ReproductionConfig = ReproductionConfig()) -> Reproduction:
+             config: ReproductionConfig = ReproductionConfig(),
+             orientations: Mapping[str, FloatArray] | None = None) -> Reproduction:
     """The Gaussian-mixture-regression mean path (the approach of the paper's ref. [5]), for comparison.
 
     Per segment the GMR mean E[x | T] on the same grid of T, RIP ends pinned as in :func:`reproduce`,
@@ -1124,12 +1173,14 @@ def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     "a mean path may not be highly probable in the density" -- it runs between two routes.
     """
     scene = check_scene_fiducials(model, fiducials, warn_unknown=False)
-    rip_positions = locate_rips(model, scene)
+    turned = check_scene_orientations(model, orientations)
+    rip_positions = locate_rips(model, scene, turned)
+    rotations = segment_rotations(model, turned)
     paths = []
     start_time = 0.0
     for k, segment in enumerate(model.segments):
         density = SegmentDensity(segment.mixture)
-        normalisation = segment_normalisation(segment, rip_positions)
+        normalisation = segment_normalisation(segment, rip_positions, rotations[k])
         start_pin, end_pin = _pins(segment, normalisation, rip_positions)
         grid = np.linspace(0.0, float(segment.duration_mean), int(config.points))
         normalised, _ = regress(segment.mixture, grid)

@@ -59,12 +59,17 @@ from scipy.spatial import cKDTree
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.errors import DataError
 from ripcli.frames import rotation_onto_x
+from ripcli.object_frames import FRAMES, OBJECT, WORLD, from_object_frame, rotation_matrix, same_rotation
 
 IntArray = NDArray[np.int64]
 
 DISPLACEMENT = "displacement"  # eq. 2-3: x_rip = x_fid,j + x_a
 PAIR = "pair"                  # eq. 1: x_rip = (x_ref1 - x_ref2)(1 + K) + x_ref2
 KINDS = (DISPLACEMENT, PAIR)
+# Culling prefers the lower spread; an object-frame candidate must beat the world-frame one by more
+# than rounding (a fiducial that turned identically in every demonstration ties exactly in exact
+# arithmetic), so ties go to the world frame, the paper's eq. 2.
+OBJECT_FRAME_TIE = 1e-9
 
 # Spread tolerance sqrt(tau) as a fraction of the workspace diagonal. 0.6 % of a 0.4-0.5 m drawing
 # workspace is 2.4-3 mm: above the ~1 mm repeatability of a precise milestone (a line's end, the bottom
@@ -457,6 +462,8 @@ class RelationalInterestPoint:
     spread : float                              m, sqrt of eq. 5's variance
     normalised_spans : ndarray of shape (N, 2)  first and last normalised time, per demonstration, of
                                                 the piece of tuples this RIP represents
+    frame : WORLD or OBJECT                     the axes of ``offset``: the world's (eq. 2), or, for a
+                                                displacement from an oriented fiducial, its own
     """
 
     kind: str
@@ -468,10 +475,11 @@ class RelationalInterestPoint:
     K: float | None
     spread: float
     normalised_spans: FloatArray | None = None
+    frame: str = WORLD
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
-        check_rip_kind(self.kind, self.fiducials, self.K)
+        check_rip_kind(self.kind, self.fiducials, self.K, self.frame)
         indices = _frozen_ints(self.sample_indices, (-1,))
         normalised = frozen_array(self.normalised_times, ndim=1, name="normalised_times")
         spans = np.column_stack([normalised, normalised]) if self.normalised_spans is None \
@@ -498,16 +506,19 @@ class RelationalInterestPoint:
 
     @property
     def label(self) -> str:
-        """``ink_cup`` or ``paper<-start (K=0.25)``."""
-        return rip_label(self.kind, self.fiducials, self.K)
+        """``ink_cup``, ``paper [object frame]`` or ``paper<-start (K=0.25)``."""
+        return rip_label(self.kind, self.fiducials, self.K, self.frame)
 
-    def locate(self, fiducials: Mapping[str, FloatArray]) -> FloatArray:
+    def locate(self, fiducials: Mapping[str, FloatArray],
+               orientations: Mapping[str, FloatArray] | None = None) -> FloatArray:
         """The most likely position of this RIP in a scene (section 2.2.1), shape (d,)."""
-        return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials)
+        return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials, frame=self.frame,
+                          orientations=orientations)
 
 
-def check_rip_kind(kind: str, names: Sequence[str], K: float | None) -> None:
-    """ValueError unless the kind is known, names its number of fiducials, and has K exactly for pairs."""
+def check_rip_kind(kind: str, names: Sequence[str], K: float | None, frame: str = WORLD) -> None:
+    """ValueError unless the kind is known, names its number of fiducials, and has K exactly for pairs;
+    an object frame is for displacement RIPs only (a pair's frame is its two fiducials')."""
     expected = {DISPLACEMENT: 1, PAIR: 2}.get(kind)
     if expected is None:
         raise ValueError(f"RIP kind must be {DISPLACEMENT!r} or {PAIR!r}, got {kind!r}.")
@@ -515,24 +526,34 @@ def check_rip_kind(kind: str, names: Sequence[str], K: float | None) -> None:
         raise ValueError(f"a {kind} RIP names {expected} fiducial(s), got {len(names)}.")
     if (K is None) != (kind == DISPLACEMENT):
         raise ValueError(f"K is required for a pair RIP and absent for a displacement RIP ({kind}).")
+    if frame not in FRAMES or (frame == OBJECT and kind != DISPLACEMENT):
+        raise ValueError(f"RIP frame must be {WORLD!r} or (displacement only) {OBJECT!r}, got {frame!r} "
+                         f"for a {kind} RIP.")
 
 
-def rip_label(kind: str, names: Sequence[str], K: float | None) -> str:
-    """A short human name of a RIP: ``ink_cup`` or ``paper<-start (K=0.25)``."""
+def rip_label(kind: str, names: Sequence[str], K: float | None, frame: str = WORLD) -> str:
+    """A short human name of a RIP: ``ink_cup``, ``paper [object frame]`` or ``paper<-start (K=0.25)``."""
     if kind == DISPLACEMENT:
-        return names[0]
+        return names[0] if frame == WORLD else f"{names[0]} [object frame]"
     return f"{names[0]}<-{names[1]} (K={K:.3g})"
 
 
 def locate_rip(kind: str, names: Sequence[str], offset: FloatArray, K: float | None,
-               fiducials: Mapping[str, FloatArray]) -> FloatArray:
+               fiducials: Mapping[str, FloatArray], *, frame: str = WORLD,
+               orientations: Mapping[str, FloatArray] | None = None) -> FloatArray:
     """Section 2.2.1: a RIP's most likely position in a scene, shape (d,).
 
-    Displacement (eq. 2): x_j + offset. Pair (eq. 1): x_ref2 + (x_ref1 - x_ref2)(1 + K) + the lateral
-    offset offset[1:] (m) in the pair's frame, rotated back with ripcli.frames' roll convention.
+    Displacement (eq. 2): x_j + offset; in the object frame x_j + R_j offset, R_j from the fiducial's
+    quaternion in ``orientations`` (KeyError if the scene has none for it). Pair (eq. 1): x_ref2 +
+    (x_ref1 - x_ref2)(1 + K) + the lateral offset offset[1:] (m) in the pair's frame, rotated back
+    with ripcli.frames' roll convention.
     """
     if kind == DISPLACEMENT:
-        return np.asarray(fiducials[names[0]], dtype=np.float64) + offset
+        origin = np.asarray(fiducials[names[0]], dtype=np.float64)
+        if frame == OBJECT:
+            quaternion = (orientations or {})[names[0]]
+            return from_object_frame(offset, origin, rotation_matrix(quaternion, len(origin)))
+        return origin + offset
     ref1 = np.asarray(fiducials[names[0]], dtype=np.float64)
     ref2 = np.asarray(fiducials[names[1]], dtype=np.float64)
     direction = ref1 - ref2
@@ -564,17 +585,18 @@ def pair_length(demos: Sequence[Demonstration], ref1: str, ref2: str) -> float:
 
 
 def template_features(demo: Demonstration, kind: str, fiducials: Sequence[str], *,
-                      length: float | None = None) -> FloatArray:
+                      length: float | None = None, frame: str = WORLD) -> FloatArray:
     """The demonstration's samples in a template's frame, shape (n, d), m.
 
-    DISPLACEMENT (j,): x_rel,j(t) = x_m(t) - x_fid,j(t), eq. 3.
+    DISPLACEMENT (j,): x_rel,j(t) = x_m(t) - x_fid,j(t), eq. 3; with ``frame`` OBJECT, in fiducial
+    j's own axes, R_j(t)^T x_rel,j(t).
     PAIR (ref1, ref2): origin x_ref2(t), x-axis along d(t) = x_ref1(t) - x_ref2(t) with
     ripcli.frames.rotation_onto_x's roll, x scaled by length / |d(t)| so ref1 sits at x = length
     (default: |d(t)| itself, no scaling). A point of eq. 1 then has x = length (1 + K), lateral 0.
     """
     if kind == DISPLACEMENT:
         (name,) = fiducials
-        return demo.relative_to(name)
+        return demo.relative_in_frame(name) if frame == OBJECT else demo.relative_to(name)
     if kind != PAIR:
         raise ValueError(f"template kind must be {DISPLACEMENT!r} or {PAIR!r}, got {kind!r}.")
     ref1, ref2 = fiducials
@@ -590,15 +612,35 @@ def template_features(demo: Demonstration, kind: str, fiducials: Sequence[str], 
     return out
 
 
-def _templates(names: Sequence[str], kinds: Sequence[str]) -> list[tuple[str, tuple[str, ...]]]:
-    """Displacement per fiducial, then one pair per unordered pair of names (ref1 < ref2 by name):
-    the reversed pair's frame is the same for every demonstration up to one fixed isometry, so it
-    would give the same tuples."""
-    out: list[tuple[str, tuple[str, ...]]] = []
+def _templates(names: Sequence[str], kinds: Sequence[str],
+               turning: Sequence[str] = ()) -> list[tuple[str, tuple[str, ...], str]]:
+    """(kind, fiducials, frame): displacement per fiducial in the world frame, then in the object
+    frame of each ``turning`` fiducial, then one pair per unordered pair of names (ref1 < ref2 by
+    name): the reversed pair's frame is the same for every demonstration up to one fixed isometry,
+    so it would give the same tuples."""
+    out: list[tuple[str, tuple[str, ...], str]] = []
     if DISPLACEMENT in kinds:
-        out += [(DISPLACEMENT, (name,)) for name in names]
+        out += [(DISPLACEMENT, (name,), WORLD) for name in names]
+        out += [(DISPLACEMENT, (name,), OBJECT) for name in names if name in turning]
     if PAIR in kinds:
-        out += [(PAIR, pair) for pair in itertools.combinations(names, 2)]
+        out += [(PAIR, pair, WORLD) for pair in itertools.combinations(names, 2)]
+    return out
+
+
+def turning_fiducials(demos: Sequence[Demonstration]) -> list[str]:
+    """Fiducials oriented in every demonstration whose orientation is not one rotation throughout.
+
+    Only these get an object-frame template: when every demonstration holds fiducial j at one
+    rotation R, R^T x_rel,j is x_rel,j up to that fixed rotation -- the same tuples, the same spread
+    -- so the world-frame template already says all the demonstrations can.
+    """
+    out = []
+    for name in sorted(demos[0].fiducials):
+        tracks = [demo.fiducials[name] for demo in demos]
+        if all(track.oriented for track in tracks):
+            stacked = np.vstack([track.orientations for track in tracks])
+            if not same_rotation(stacked):
+                out.append(name)
     return out
 
 
@@ -642,7 +684,7 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
     threshold = rip_threshold(demos, threshold_fraction)
     strides = [_decimate(demo.positions, max_samples) for demo in demos]
     rips: list[RelationalInterestPoint] = []
-    for kind, fiducials in _templates(names, kinds):
+    for kind, fiducials, frame in _templates(names, kinds, turning_fiducials(demos)):
         length = None
         if kind == PAIR:
             separation = min(np.linalg.norm(d.fiducial_at(fiducials[0]) - d.fiducial_at(fiducials[1]),
@@ -650,16 +692,16 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
             if separation < math.sqrt(threshold):
                 continue
             length = pair_length(demos, *fiducials)
-        features = [template_features(d, kind, fiducials, length=length) for d in demos]
+        features = [template_features(d, kind, fiducials, length=length, frame=frame) for d in demos]
         decimated = [x[::s] for x, s in zip(features, strides, strict=True)]
         for found in search_rips(decimated, threshold, window=window):
-            rips.append(_make_rip(demos, features, strides, found, kind, fiducials, length))
+            rips.append(_make_rip(demos, features, strides, found, kind, fiducials, length, frame))
     return rips
 
 
 def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], strides: Sequence[int],
-              found: RipTuple, kind: str, fiducials: tuple[str, ...], length: float | None
-              ) -> RelationalInterestPoint:
+              found: RipTuple, kind: str, fiducials: tuple[str, ...], length: float | None,
+              frame: str = WORLD) -> RelationalInterestPoint:
     indices = _refine(features, strides, found)
     variance, mean = _tuple_stats(features, indices[None, :])
     durations = np.array([demo.duration for demo in demos])
@@ -671,7 +713,7 @@ def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], st
         kind=kind, fiducials=fiducials, sample_indices=indices, times=times,
         normalised_times=times / durations, offset=mean[0],
         K=None if length is None else float(mean[0, 0] / length - 1.0),
-        spread=float(np.sqrt(variance[0])), normalised_spans=span_times / durations[:, None])
+        spread=float(np.sqrt(variance[0])), normalised_spans=span_times / durations[:, None], frame=frame)
 
 
 # --- culling (section 2.1.2) -----------------------------------------------------------------------
@@ -714,14 +756,18 @@ def contradicts(a: RelationalInterestPoint, b: RelationalInterestPoint) -> bool:
     return bool(np.any(step == 0) or (np.any(step > 0) and np.any(step < 0)))
 
 
-def _template(rip: RelationalInterestPoint) -> tuple[str, tuple[str, ...]]:
-    return rip.kind, rip.fiducials
+def _template(rip: RelationalInterestPoint) -> tuple[str, tuple[str, ...], str]:
+    return rip.kind, rip.fiducials, rip.frame
 
 
 def _via(rip: RelationalInterestPoint) -> str:
     if rip.kind == DISPLACEMENT:
-        return f"fiducial {rip.fiducials[0]}"
+        return f"fiducial {rip.fiducials[0]}" + (" in its own frame" if rip.frame == OBJECT else "")
     return f"fiducials {rip.fiducials[0]}, {rip.fiducials[1]}"
+
+
+def _spread_key(rip: RelationalInterestPoint) -> float:
+    return rip.spread * (1.0 + OBJECT_FRAME_TIE) if rip.frame == OBJECT else rip.spread
 
 
 def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAULT_WINDOW) -> CullResult:
@@ -730,14 +776,17 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
     1. Duplicates: candidates in preference order (displacement before pair, then lower spread, then
        lower time variance, then input order); each one that is the same moment (``same_moment``) as
        an earlier-preferred survivor of another template is a duplicate of it. (One template's RIPs
-       are distinct visits or pieces by construction; if they overlap, step 2 decides.)
+       are distinct visits or pieces by construction; if they overlap, step 2 decides.) A
+       fiducial's object-frame and world-frame candidates for one moment are two templates, so the
+       one the demonstrations agree on better (lower spread; ties, within OBJECT_FRAME_TIE, to
+       the world frame) is kept and the other reported as its duplicate.
     2. Order: the survivors in ascending time variance (the paper's metric, ties by preference); each
        is accepted unless it ``contradicts`` one already accepted.
     """
     rips = list(rips)
     if len({rip.n_demos for rip in rips}) > 1:
         raise DataError("cull_rips - every RIP must span the same demonstrations - got differing counts.")
-    preference = sorted(range(len(rips)), key=lambda i: (rips[i].kind != DISPLACEMENT, rips[i].spread,
+    preference = sorted(range(len(rips)), key=lambda i: (rips[i].kind != DISPLACEMENT, _spread_key(rips[i]),
                                                          rips[i].time_variance, i))
     reasons: dict[int, str] = {}
     leaders: list[int] = []

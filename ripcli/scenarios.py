@@ -12,7 +12,10 @@ x in +-0.1905, y in +-0.1335, z in [0, 0.191] (381 x 267 x 191 mm). Fiducials:
 * ``start``: where the nib starts, in the air (the first set point);
 * ``ink_cup``: the centre of the cup's base; the cup is an upright thin-walled cylinder;
 * ``paper``: the centre of the sheet; the sheet lies on the table with its edges along x and y, so the
-  line's place is a fixed displacement from the fiducial (the paper's eq. 2 RIP).
+  line's place is a fixed displacement from the fiducial (the paper's eq. 2 RIP). With
+  ``turn_objects`` the sheet also turns on the table: its yaw is uniform over +-180 deg, the line is
+  fixed on the sheet (so in the world it turns with it), and the paper fiducial carries the sheet's
+  orientation (a quaternion about +z); a behaviour only an object-frame RIP can learn.
 
 Precise points ("milestones", the RIPs to be found): the start (a dwell), the dip bottom relative to the
 cup, the line's start and end relative to the paper (each to ~1 mm, each with a short pause). The
@@ -39,6 +42,7 @@ import numpy as np
 
 from ripcli.demonstration import Demonstration, FiducialTrack, FloatArray, frozen_array
 from ripcli.errors import InputError, SceneError
+from ripcli.object_frames import rotation_matrix, yaw_quaternion
 from ripcli.stylus import StylusParameters, simulate
 
 SCENARIOS: dict[str, tuple[str, ...]] = {
@@ -90,9 +94,16 @@ class LineDrawingGeometry:
         """m, length of the intended line."""
         return float(np.hypot(self.line_end[0] - self.line_start[0], self.line_end[1] - self.line_start[1]))
 
-    def line_ends(self, paper: FloatArray, *, elsewhere: bool = False) -> tuple[FloatArray, FloatArray]:
-        """World positions (3,) of the intended line's start and end for a paper fiducial (3,)."""
+    def line_ends(self, paper: FloatArray, *, elsewhere: bool = False,
+                  yaw: float = 0.0) -> tuple[FloatArray, FloatArray]:
+        """World positions (3,) of the intended line's start and end for a paper fiducial (3,) whose
+        sheet is turned by ``yaw`` rad about +z (the line is fixed on the sheet)."""
         shift = np.array([*self.elsewhere_offset, 0.0]) if elsewhere else np.zeros(3)
+        if yaw:
+            turn = _yaw_matrix(yaw)
+            start = np.asarray(paper, dtype=np.float64) + turn @ (np.array([*self.line_start, 0.0]) + shift)
+            end = np.asarray(paper, dtype=np.float64) + turn @ (np.array([*self.line_end, 0.0]) + shift)
+            return start, end
         start = np.asarray(paper, dtype=np.float64) + np.array([*self.line_start, 0.0]) + shift
         end = np.asarray(paper, dtype=np.float64) + np.array([*self.line_end, 0.0]) + shift
         return start, end
@@ -179,22 +190,62 @@ def random_scene(rng: np.random.Generator, scenario: str = "line-drawing", *,
     return {"start": start, "ink_cup": np.array([*cup, 0.0]), "paper": np.array([*paper, 0.0])}
 
 
+def random_turned_scene(rng: np.random.Generator, *, geometry: LineDrawingGeometry = LineDrawingGeometry()
+                        ) -> tuple[dict[str, FloatArray], float]:
+    """``random_scene`` with the sheet turned: fiducial positions (3,) m and the sheet's yaw (rad),
+    uniform over [-pi, pi).
+
+    The paper's centre keeps every line point of both variants ``placement_margin`` inside the
+    workspace at any yaw (a disc of the farthest line point's radius); the cup keeps
+    ``placement_margin`` from the turned sheet (the gap computed in the sheet's frame).
+    """
+    g = geometry
+    half = np.array(g.workspace[:2]) / 2
+    line_points = np.array([g.line_start, g.line_end,
+                            np.add(g.line_start, g.elsewhere_offset), np.add(g.line_end, g.elsewhere_offset)])
+    reach = float(np.linalg.norm(line_points, axis=1).max())
+    paper_low, paper_high = -half + g.placement_margin + reach, half - g.placement_margin - reach
+    cup_reach = half - g.cup_radius
+    paper_half = np.array(g.paper_size) / 2
+    for _ in range(10_000):
+        paper = rng.uniform(paper_low, paper_high)
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        cup = rng.uniform(-cup_reach, cup_reach)
+        local = _yaw_matrix(yaw)[:2, :2].T @ (cup - paper)
+        if _disc_rectangle_gap(local, g.cup_radius, np.zeros(2), paper_half) >= g.placement_margin:
+            break
+    else:  # unreachable with the default geometry
+        raise InputError("line-drawing geometry: cup and turned paper do not fit apart in the workspace "
+                         "(shrink them or the placement_margin).")
+    start_xy = rng.uniform(-half + 0.02, half - 0.02)
+    start = np.array([*start_xy, rng.uniform(*g.start_height)])
+    return {"start": start, "ink_cup": np.array([*cup, 0.0]), "paper": np.array([*paper, 0.0])}, yaw
+
+
+def paper_yaw(orientations: Mapping[str, FloatArray] | None) -> float:
+    """rad, the sheet's yaw from the paper fiducial's quaternion (x, y, z, w); 0 without one."""
+    if not orientations or "paper" not in orientations:
+        return 0.0
+    matrix = rotation_matrix(np.asarray(orientations["paper"], dtype=np.float64), 3)
+    return float(math.atan2(matrix[1, 0], matrix[0, 0]))
+
+
 def plan_line_drawing(scene: Mapping[str, FloatArray], *, rng: np.random.Generator,
                       variant: str = "correct", rate: float = 1000.0,
-                      geometry: LineDrawingGeometry = LineDrawingGeometry()) -> DemonstrationPlan:
+                      geometry: LineDrawingGeometry = LineDrawingGeometry(), yaw: float = 0.0) -> DemonstrationPlan:
     """The demonstrator's set-point trajectory for one variant of the line-drawing task (section 2.1).
 
     correct: start -> over the lip -> dip (pause) -> back over the lip -> line start (pause) -> line
     -> line end (pause) -> lift. skip-dip: no cup visit. line-elsewhere: the line is shifted by
     ``elsewhere_offset`` on the paper. reversed: the line first, then the dip. Set points are
-    sampled at ``rate`` Hz from t = 0.
+    sampled at ``rate`` Hz from t = 0. ``yaw`` (rad): the sheet is turned, the line with it.
     """
     _check_scenario("line-drawing", variant)
     start, cup, paper = (_fiducial(scene, name) for name in LINE_DRAWING_FIDUCIALS)
     script = _Script(start, rng, geometry)
     script.pause(0.5)
     if variant == "reversed":
-        _draw_line(script, paper, elsewhere=False)
+        _draw_line(script, paper, elsewhere=False, yaw=yaw)
         script.rise_to_transfer_height()
         _dip(script, cup)
         script.lift(script.at + _sideways(rng, geometry.lift_sideways)
@@ -202,7 +253,7 @@ def plan_line_drawing(scene: Mapping[str, FloatArray], *, rng: np.random.Generat
     else:
         if variant != "skip-dip":
             _dip(script, cup)
-        _draw_line(script, paper, elsewhere=variant == "line-elsewhere")
+        _draw_line(script, paper, elsewhere=variant == "line-elsewhere", yaw=yaw)
         script.lift(script.at + _sideways(rng, geometry.lift_sideways)
                     + [0.0, 0.0, rng.uniform(*geometry.lift)])
     script.pause(0.3)
@@ -212,37 +263,50 @@ def plan_line_drawing(scene: Mapping[str, FloatArray], *, rng: np.random.Generat
 def synthesise(scenario: str = "line-drawing", *, rng: np.random.Generator, variant: str = "correct",
                rate: float = 1000.0, scene: Mapping[str, FloatArray] | None = None,
                stylus: StylusParameters = _DEFAULT_STYLUS,
-               geometry: LineDrawingGeometry = LineDrawingGeometry()) -> Demonstration:
+               geometry: LineDrawingGeometry = LineDrawingGeometry(), turn_objects: bool = False,
+               orientations: Mapping[str, FloatArray] | None = None) -> Demonstration:
     """One synthetic demonstration: the plan followed by the simulated stylus, logged at ``rate`` Hz.
 
-    Draws from ``rng`` in this order: the scene (only when ``scene`` is None, see ``random_scene``),
-    the plan (``plan_line_drawing``), the stylus's sensor noise (``stylus.simulate``). The log
-    samples the servo-rate reading at the latest tick at or before each k / rate (a logger polling
-    the device), so times are servo ticks from 0.
+    Draws from ``rng`` in this order: the scene (only when ``scene`` is None, see ``random_scene``,
+    or ``random_turned_scene`` with ``turn_objects``), the plan (``plan_line_drawing``), the stylus's
+    sensor noise (``stylus.simulate``). The log samples the servo-rate reading at the latest tick at
+    or before each k / rate (a logger polling the device), so times are servo ticks from 0.
+    ``turn_objects`` (or a given ``orientations`` with a "paper" quaternion): the sheet is turned and
+    the paper fiducial carries its orientation.
     """
     _check_scenario(scenario, variant)
     if not (0 < rate <= stylus.rate):
         raise InputError(f"log rate must be in (0, {stylus.rate:g}] Hz (the servo rate), got {rate} "
                          f"(use a lower --rate).")
-    fiducials = random_scene(rng, scenario, geometry=geometry) if scene is None else scene
-    plan = plan_line_drawing(fiducials, rng=rng, variant=variant, rate=stylus.rate, geometry=geometry)
+    yaw = paper_yaw(orientations)
+    if scene is not None:
+        fiducials = scene
+    elif turn_objects:
+        fiducials, yaw = random_turned_scene(rng, geometry=geometry)
+    else:
+        fiducials = random_scene(rng, scenario, geometry=geometry)
+    turned = turn_objects or (orientations is not None and "paper" in orientations)
+    plan = plan_line_drawing(fiducials, rng=rng, variant=variant, rate=stylus.rate, geometry=geometry, yaw=yaw)
     run = simulate(plan.times, plan.setpoints, stylus, rng=rng)
     n_log = int(math.floor(run.times[-1] * rate + 1e-9)) + 1
     ticks = np.floor(np.arange(n_log) * (stylus.rate / rate) + 1e-9).astype(np.int64)
     ticks = ticks[ticks < len(run.times)]
-    return Demonstration(
-        times=run.times[ticks] - run.times[0],
-        positions=run.positions[ticks],
-        fiducials={name: FiducialTrack.fixed(_fiducial(fiducials, name)) for name in LINE_DRAWING_FIDUCIALS},
-        start_ns=0,
-        metadata={"scenario": scenario, "variant": variant, "rate": float(rate), "source": "synth",
-                  "units": "m", "n_dims": 3},
-    )
+    tracks = {name: FiducialTrack.fixed(_fiducial(fiducials, name)) for name in LINE_DRAWING_FIDUCIALS}
+    metadata: dict[str, object] = {"scenario": scenario, "variant": variant, "rate": float(rate),
+                                   "source": "synth", "units": "m", "n_dims": 3}
+    if turned:  # only then: the default scenario's logs keep their bytes
+        tracks["paper"] = FiducialTrack.fixed(_fiducial(fiducials, "paper"), yaw_quaternion(yaw))
+        metadata["turn_objects"] = True
+    return Demonstration(times=run.times[ticks] - run.times[0], positions=run.positions[ticks],
+                         fiducials=tracks, start_ns=0, metadata=metadata)
 
 
 def line_drawing_checks(positions: FloatArray, scene: Mapping[str, FloatArray],
-                        geometry: LineDrawingGeometry = LineDrawingGeometry()) -> LineDrawingCheck:
-    """Did a path (n, 3) m dip in the ink, avoid the cup wall, and draw the intended line, in what order?"""
+                        geometry: LineDrawingGeometry = LineDrawingGeometry(),
+                        orientations: Mapping[str, FloatArray] | None = None) -> LineDrawingCheck:
+    """Did a path (n, 3) m dip in the ink, avoid the cup wall, and draw the intended line, in what order?
+
+    ``orientations``: the paper's quaternion, when the sheet is turned (``turn_objects``)."""
     path = np.asarray(positions, dtype=np.float64)
     if path.ndim != 2 or path.shape[1] != 3 or len(path) < 2:
         raise InputError(f"line-drawing checks need a 3-D path of shape (n >= 2, 3), got {path.shape}.")
@@ -258,8 +322,9 @@ def line_drawing_checks(positions: FloatArray, scene: Mapping[str, FloatArray],
     below_rim_gap = np.maximum.reduce([np.zeros(len(path)), height_in_cup - g.rim, -height_in_cup])
     clearance = float(np.hypot(radial - g.cup_radius, below_rim_gap).min())
 
-    start, end = g.line_ends(paper)
-    on_paper = _touching_paper(path, paper, g)
+    yaw = paper_yaw(orientations)
+    start, end = g.line_ends(paper, yaw=yaw)
+    on_paper = _touching_paper(path, paper, g, yaw)
     start_index, start_error = _closest_touch(path, on_paper, start)
     end_index, end_error = _closest_touch(path, on_paper, end)
     return LineDrawingCheck(
@@ -388,12 +453,12 @@ def _dip(script: _Script, cup: FloatArray) -> None:
     script.pause(0.1)
 
 
-def _draw_line(script: _Script, paper: FloatArray, *, elsewhere: bool) -> None:
+def _draw_line(script: _Script, paper: FloatArray, *, elsewhere: bool, yaw: float = 0.0) -> None:
     """Over to the line's start, touch down (pause), draw the bowed line to its end (pause)."""
     g = script.g
     if script.at[2] < g.rim + g.rim_clearance[0]:
         script.rise_to_transfer_height()
-    start, end = g.line_ends(paper, elsewhere=elsewhere)
+    start, end = g.line_ends(paper, elsewhere=elsewhere, yaw=yaw)
     start, end = script.precise(start, vertical=False), script.precise(end, vertical=False)
     script.transfer(script.via_above(start))
     script.descend(start)
@@ -421,9 +486,12 @@ def _disc_rectangle_gap(centre: FloatArray, radius: float, middle: FloatArray, h
     return float(np.linalg.norm(outside)) - radius
 
 
-def _touching_paper(path: FloatArray, paper: FloatArray, g: LineDrawingGeometry) -> np.ndarray:
-    """Samples within contact_tolerance of the paper's plane, over the sheet."""
-    over_sheet = np.all(np.abs(path[:, :2] - paper[:2]) <= np.array(g.paper_size) / 2, axis=1)
+def _touching_paper(path: FloatArray, paper: FloatArray, g: LineDrawingGeometry, yaw: float = 0.0) -> np.ndarray:
+    """Samples within contact_tolerance of the paper's plane, over the (turned) sheet."""
+    local = path[:, :2] - paper[:2]
+    if yaw:
+        local = local @ _yaw_matrix(yaw)[:2, :2]  # rows R^T (x - paper): the sheet's own axes
+    over_sheet = np.all(np.abs(local) <= np.array(g.paper_size) / 2, axis=1)
     return over_sheet & (np.abs(path[:, 2] - paper[2]) <= g.contact_tolerance)
 
 
@@ -471,6 +539,11 @@ def _crosses_wall(path: FloatArray, cup: FloatArray, g: LineDrawingGeometry) -> 
         if np.any(crosses & (z >= 0) & (z <= g.rim)):
             return True
     return False
+
+
+def _yaw_matrix(yaw: float) -> FloatArray:
+    """R (3, 3) of a turn by ``yaw`` rad about +z (object -> world), from the quaternion."""
+    return rotation_matrix(yaw_quaternion(yaw), 3)
 
 
 def _check_scenario(scenario: str, variant: str) -> None:

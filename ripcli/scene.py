@@ -7,6 +7,11 @@ Boundary module. A fiducial file is JSON ``{"fiducials": {"name": [x, y, z], ...
      "obstacles": [{"sphere": {"centre": [0.15, 0.05, 0], "radius": 0.02}},
                    {"box": {"min": [0.2, -0.1, 0], "max": [0.25, 0.0, 0.1]}}]}
 
+A fiducial is either a point ``[x, y, z]`` (orientation unknown) or an oriented object
+``{"position": [x, y, z], "orientation": [qx, qy, qz, qw]}``: a quaternion in the x y z w order of ROS
+and Foxglove, object -> world, normalised on read (a zero or non-finite one is an error naming the
+fiducial). Models with object-frame RIPs need the orientation (ripcli.object_frames).
+
 Every problem is a SceneError naming the file: not JSON, a key given twice, not an object, no "fiducials", a bad
 name, mixed or wrong dimensions, a non-finite number, a negative radius, a box with min > max,
 or a file over MAX_SCENE_BYTES (checked before reading). Unknown top-level keys are warned about,
@@ -23,7 +28,7 @@ import os
 import unicodedata
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -33,6 +38,7 @@ import numpy as np
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import RipcliWarning, SceneError
 from ripcli.fsio import read_bounded, read_errors
+from ripcli.object_frames import unit_quaternions
 from ripcli.obstacles import Box, Obstacle, Sphere  # the shapes reproduction uses; one definition
 
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: far above any real scene, small enough to refuse junk quickly
@@ -49,11 +55,14 @@ class Scene:
     fiducials : mapping name -> ndarray (d,), m
     obstacles : tuple of Sphere | Box, m
     n_dims : int, 2 or 3
+    orientations : mapping name -> ndarray (4,), unit quaternion (qx, qy, qz, qw), for the fiducials
+                   given with one
     """
 
     fiducials: Mapping[str, FloatArray]
     obstacles: tuple[Obstacle, ...] = ()
     n_dims: int = 3
+    orientations: Mapping[str, FloatArray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         fiducials = {name: frozen_array(value, ndim=1, name=f"fiducial {name!r}")
@@ -65,6 +74,12 @@ class Scene:
                 raise ValueError(f"fiducial {name!r} has shape {value.shape}, the scene is {self.n_dims}-D.")
         object.__setattr__(self, "fiducials", MappingProxyType(fiducials))
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
+        orientations = {}
+        for name, value in self.orientations.items():
+            if name not in fiducials:
+                raise ValueError(f"orientation for {name!r}, which is not a fiducial of the scene.")
+            orientations[name] = unit_quaternions(np.asarray(value, dtype=np.float64).reshape(1, -1))[0]
+        object.__setattr__(self, "orientations", MappingProxyType(orientations))
 
 
 def _where(source: str, key: str) -> str:
@@ -109,13 +124,48 @@ def parse_fiducials_mapping(mapping: Any, *, source: str = "fiducials") -> dict[
     for name, value in mapping.items():
         if not isinstance(name, str) or not name.strip():
             raise SceneError(f"{source}: fiducial names must be non-empty strings, got {_short(name)}")
-        fiducials[name] = _point(value, source, f"fiducial {name!r}")
+        fiducials[name] = _point(_position(value, source, name), source, f"fiducial {name!r}")
     dims = sorted({len(v) for v in fiducials.values()})
     if len(dims) > 1:
         raise SceneError(f"{source}: fiducials mix 2-D and 3-D positions - use one dimension throughout")
     for value in fiducials.values():
         value.setflags(write=False)
     return fiducials
+
+
+def _position(value: Any, source: str, name: str) -> Any:
+    """The position part of a fiducial entry: the entry itself, or its "position" (checked by _point)."""
+    if not isinstance(value, Mapping):
+        return value
+    unknown = sorted(set(value) - {"position", "orientation"})
+    if "position" not in value or unknown:
+        raise SceneError(f"{_where(source, f'fiducial {name!r}')} must be [x, y(, z)] or "
+                         f"{{\"position\": [x, y(, z)], \"orientation\": [qx, qy, qz, qw]}}, "
+                         f"got keys {', '.join(map(repr, value))}")
+    return value["position"]
+
+
+def parse_fiducial_orientations(mapping: Any, *, source: str = "fiducials") -> dict[str, FloatArray]:
+    """name -> unit quaternion (4,) (qx, qy, qz, qw) for every fiducial given with an "orientation";
+    SceneError naming the fiducial for a malformed, zero or non-finite quaternion."""
+    out: dict[str, FloatArray] = {}
+    if not isinstance(mapping, Mapping):
+        return out
+    for name, value in mapping.items():
+        if not isinstance(value, Mapping) or "orientation" not in value:
+            continue
+        where = _where(source, f"fiducial {name!r}.orientation")
+        raw = value["orientation"]
+        if not isinstance(raw, list) or len(raw) != 4 or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in raw):
+            raise SceneError(f"{where} must be a quaternion of 4 numbers [qx, qy, qz, qw], "
+                             f"got {json.dumps(raw)[:60]}")
+        numbers = [_finite(v, source, f"fiducial {name!r}.orientation") for v in raw]
+        try:
+            out[name] = unit_quaternions([numbers])[0]
+        except ValueError as exc:
+            raise SceneError(f"{where}: {exc}") from exc
+    return out
 
 
 def _obstacle(item: Any, index: int, source: str, n_dims: int) -> Obstacle:
@@ -164,7 +214,8 @@ def parse_scene(document: Any, *, source: str = "scene") -> Scene:
     if not isinstance(raw_obstacles, list):
         raise SceneError(f"{source}: \"obstacles\" must be a list, got {type(raw_obstacles).__name__}")
     obstacles = tuple(_obstacle(item, i, source, n_dims) for i, item in enumerate(raw_obstacles))
-    return Scene(fiducials=fiducials, obstacles=obstacles, n_dims=n_dims)
+    return Scene(fiducials=fiducials, obstacles=obstacles, n_dims=n_dims,
+                 orientations=parse_fiducial_orientations(document["fiducials"], source=source))
 
 
 def _load_json(path: str | os.PathLike[str]) -> Any:
@@ -257,7 +308,9 @@ def parse_fiducials(source: str | os.PathLike[str], text: str) -> dict[str, Floa
 
 def scene_to_json(scene: Scene) -> str:
     """The scene as the JSON that read_scene reads back to equal arrays (floats as shortest repr)."""
-    fiducials = {name: value.tolist() for name, value in scene.fiducials.items()}
+    fiducials: dict[str, Any] = {name: value.tolist() for name, value in scene.fiducials.items()}
+    for name, quaternion in scene.orientations.items():
+        fiducials[name] = {"position": fiducials[name], "orientation": quaternion.tolist()}
     document: dict[str, Any] = {"fiducials": fiducials}
     if scene.obstacles:
         document["obstacles"] = [

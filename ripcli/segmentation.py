@@ -31,6 +31,7 @@ import numpy as np
 
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.frames import roll_reference, rotation_onto_x
+from ripcli.object_frames import in_object_frame, segment_object_frame
 
 FULL = "full"            # shift, rotate the end onto +x, scale x by 1/length
 TRANSLATE = "translate"  # shift only
@@ -184,10 +185,14 @@ def _moves(demo: Demonstration, first: int, last: int, anchor: int) -> bool:
     return bool(reach >= MIN_SEGMENT_LENGTH)
 
 
-def segment_demonstrations(demos: Sequence[Demonstration], rip_indices: FloatArray) -> tuple[Segment, ...]:
+def segment_demonstrations(demos: Sequence[Demonstration], rip_indices: FloatArray, *,
+                           frames: Sequence[str | None] | None = None) -> tuple[Segment, ...]:
     """Cut every demonstration at the RIPs and normalise each piece (section 2.1.3).
 
     rip_indices : (n_rips, N) sample index of each kept RIP in each demonstration.
+    frames : per kept RIP, the fiducial whose own frame its offset is in, or None (world). A segment
+             whose two ends are in one object's frame is normalised in that frame, at the object's
+             orientation at the piece's start (``piece_in_object_frame``).
     """
     rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(demos))
     segments = []
@@ -198,15 +203,22 @@ def segment_demonstrations(demos: Sequence[Demonstration], rip_indices: FloatArr
             stop = demo.n_samples - 1 if end_rip is None else int(rip_indices[end_rip, k])
             spans.append((first, stop))
         kind = segment_kind(demos, spans, start_rip, end_rip)
+        frame = segment_object_frame(frames, start_rip, end_rip) if frames is not None else None
+        rotations = [None if frame is None else demo.fiducials[frame].rotation_at(demo.times[first:first + 1])[0]
+                     for demo, (first, _) in zip(demos, spans, strict=True)]
         reference = None
-        if kind == FULL and demos[0].n_dims == 3:
-            reference = roll_reference([demo.positions[stop] - demo.positions[first]
-                                        for demo, (first, stop) in zip(demos, spans, strict=True)])
+        if kind == FULL and demos[0].n_dims == 3:  # in an object's frame, the chords as the object sees them
+            chords = [demo.positions[stop] - demo.positions[first]
+                      for demo, (first, stop) in zip(demos, spans, strict=True)]
+            reference = roll_reference([c if r is None else r.T @ c for c, r in zip(chords, rotations, strict=True)])
         pieces = []
-        for demo, (first, stop) in zip(demos, spans, strict=True):
+        for demo, (first, stop), rotation in zip(demos, spans, rotations, strict=True):
             start = demo.positions[first] if start_rip is not None else None
             end = demo.positions[stop] if end_rip is not None else None
-            norm = piece_normalisation(kind, start, end, reference)
+            if rotation is not None:
+                norm = piece_in_object_frame(kind, start, end, rotation, reference)
+            else:
+                norm = piece_normalisation(kind, start, end, reference)
             pieces.append(Subtrajectory(
                 times=demo.times[first:stop + 1] - demo.times[first],
                 positions=norm.apply(demo.positions[first:stop + 1]),
@@ -214,6 +226,14 @@ def segment_demonstrations(demos: Sequence[Demonstration], rip_indices: FloatArr
             ))
         segments.append(Segment(start_rip, end_rip, kind, tuple(pieces), reference))
     return tuple(segments)
+
+
+def piece_in_object_frame(kind: str, start: FloatArray, end: FloatArray, rotation: FloatArray,
+                          reference: FloatArray | None = None) -> Normalisation:
+    """``piece_normalisation`` in an object's frame (rotation R: object -> world): the rule applied to
+    R^T start and R^T end, composed with R^T (ripcli.object_frames.in_object_frame); ``reference`` is
+    then in the object's axes. The lateral shape turns with the object."""
+    return in_object_frame(lambda s, e: piece_normalisation(kind, s, e, reference), start, end, rotation)
 
 
 def segment_kind(demos: Sequence[Demonstration], spans: list[tuple[int, int]], start_rip: int | None,

@@ -8,7 +8,7 @@ import pytest
 CORE = [
     "ripcli.demonstration", "ripcli.frames", "ripcli.segmentation", "ripcli.model", "ripcli.gmm", "ripcli.rips",
     "ripcli.stylus", "ripcli.scenarios", "ripcli.pipeline", "ripcli.reproduction", "ripcli.recognition",
-    "ripcli.obstacles",
+    "ripcli.obstacles", "ripcli.object_frames",
 ]
 BOUNDARY = [
     "ripcli.mcap_io", "ripcli.ros2_io", "ripcli.protobuf_io", "ripcli.csv_io", "ripcli.scene", "ripcli.model_file",

@@ -190,9 +190,10 @@ def summary_json(result: pipeline.Characterisation, output: Path) -> dict:
         "n_doubles": model.n_doubles,
         "threshold_spread_m": float(np.sqrt(result.threshold)),
         "rips": [{"index": i, "kind": rip.kind, "fiducials": list(rip.fiducials), "offset": list(rip.offset),
-                  "K": rip.K, "spread": rip.spread, "normalised_time": rip.normalised_time}
+                  "K": rip.K, "spread": rip.spread, "normalised_time": rip.normalised_time, "frame": rip.frame}
                  for i, rip in enumerate(model.rips)],
-        "candidates": [{"fiducials": list(v.rip.fiducials), "kind": v.rip.kind, "kept": v.kept,
+        "candidates": [{"fiducials": list(v.rip.fiducials), "kind": v.rip.kind, "frame": v.rip.frame,
+                        "kept": v.kept,
                         "rip": kept_index.get(id(v.rip)), "reason": v.reason,
                         "spread": float(v.rip.spread),
                         "normalised_time": float(np.mean(v.rip.normalised_times))} for v in result.verdicts],

@@ -46,6 +46,7 @@ def inspect_json(model: BehaviourModel) -> dict:
         "units": model.units,
         "fiducials": list(model.fiducials),
         "required_fiducials": list(model.required_fiducials),
+        "oriented_fiducials": list(model.oriented_fiducials),
         "n_doubles": model.n_doubles,
         "rip_doubles": model.rip_doubles,
         "segment_doubles": list(model.segment_doubles),
@@ -53,7 +54,8 @@ def inspect_json(model: BehaviourModel) -> dict:
         "n_segments": len(model.segments),
         "n_components": [s.mixture.n_components for s in model.segments],
         "rips": [{"kind": r.kind, "fiducials": list(r.fiducials), "offset": [float(v) for v in r.offset],
-                  "K": r.K, "spread": r.spread, "normalised_time": r.normalised_time} for r in model.rips],
+                  "K": r.K, "spread": r.spread, "normalised_time": r.normalised_time, "frame": r.frame}
+                 for r in model.rips],
         "segments": [{"start_rip": s.start_rip, "end_rip": s.end_rip, "normalisation": s.kind,
                       "duration_mean": s.duration_mean, "duration_std": s.duration_std,
                       "n_components": s.mixture.n_components} for s in model.segments],

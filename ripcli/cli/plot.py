@@ -139,7 +139,13 @@ def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_p
     """Read the inputs and draw the figure of ``kind`` (``scene``: the scene already read, from stdin)."""
     from ripcli import plotting
     from ripcli.model_file import load_model
-    from ripcli.reproduction import check_obstacles, check_scene_fiducials, locate_rips, reproduce
+    from ripcli.reproduction import (
+        check_obstacles,
+        check_scene_fiducials,
+        check_scene_orientations,
+        locate_rips,
+        reproduce,
+    )
     from ripcli.scene import read_scene
 
     model = load_model(model_path) if model_path is not None else None
@@ -157,17 +163,20 @@ def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_p
         scene = read_scene(scene_path)
     if kind == "reproduction":
         fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
-        check_obstacles(model, locate_rips(model, fiducials), scene.obstacles, source=str(scene_path))
-        result = reproduce(model, fiducials, obstacles=scene.obstacles)
+        orientations = check_scene_orientations(model, scene.orientations, source=str(scene_path))
+        check_obstacles(model, locate_rips(model, fiducials, orientations), scene.obstacles, source=str(scene_path))
+        result = reproduce(model, fiducials, obstacles=scene.obstacles, orientations=orientations)
         return plotting.reproduction_figure(model, result, fiducials, scene.obstacles)
     if scene is not None:
         fiducials, obstacles = check_scene_fiducials(model, scene.fiducials, source=str(scene_path)), \
             scene.obstacles
+        orientations = check_scene_orientations(model, scene.orientations, source=str(scene_path))
     else:  # the first log's scene, at its start
         fiducials = {name: track.initial for name, track in demos[0].fiducials.items()}
+        orientations = {name: track.orientations[0] for name, track in demos[0].fiducials.items() if track.oriented}
         obstacles = ()
     try:
-        result, reason = reproduce(model, fiducials, obstacles=obstacles), ""
+        result, reason = reproduce(model, fiducials, obstacles=obstacles, orientations=orientations), ""
     except DataError as exc:  # the top row still says something; the warning says why the bottom is empty
         state().warn(f"no generated path for the lower panels: {exc}")
         result, reason = None, str(exc)

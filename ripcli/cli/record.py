@@ -100,9 +100,12 @@ def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | 
               help="Log rate, Hz [default: the scenario's, 1000].")
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Directory for demo-000.mcap, demo-001.mcap, ... (created if missing).")
+@click.option("--turn-objects", is_flag=True,
+              help="line-drawing: turn the paper on the table (yaw uniform over +-180 deg, the line fixed on "
+                   "the sheet); the paper fiducial carries its orientation.")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
 def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | None, out_dir: Path,
-          as_json: bool) -> None:
+          turn_objects: bool, as_json: bool) -> None:
     """Synthesise demonstrations with the simulated stylus; same seed, same bytes."""
     from ripcli.scenarios import SCENARIOS  # deferred: loads the simulation stack
 
@@ -116,7 +119,8 @@ def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | No
     except OSError as exc:
         raise OutputError(f"{out_dir}: cannot create the output directory ({exc.strerror})") from exc
     rows = []
-    demos = recording.synthesise_set(scenario, n=n_demos, seed=seed, variant=variant, rate=rate)
+    demos = recording.synthesise_set(scenario, n=n_demos, seed=seed, variant=variant, rate=rate,
+                                     turn_objects=turn_objects)
     for index, demo in enumerate(demos):
         path = out_dir / recording.demo_file_name(index)
         mcap_io.write_demonstration(path, demo)

@@ -21,7 +21,7 @@ def rip_report_table(verdicts: Sequence[Any], kept: Sequence[Any]) -> Table:
     """Every candidate RIP: what it is, how tight, when, and what became of it (2.1.1-2.1.2)."""
     kept_index = {id(rip): i for i, rip in enumerate(kept)}
     table = Table(title="Relational interest points (candidates)", title_justify="left")
-    for column, justify in [("#", "right"), ("fiducial(s)", "left"), ("type", "left"),
+    for column, justify in [("#", "right"), ("fiducial(s)", "left"), ("type", "left"), ("frame", "left"),
                             ("offset mm", "right"), ("spread mm", "right"), ("time", "right"),
                             ("verdict", "left")]:
         table.add_column(column, justify=justify)
@@ -29,8 +29,8 @@ def rip_report_table(verdicts: Sequence[Any], kept: Sequence[Any]) -> Table:
         rip = verdict.rip
         kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
         status = f"kept as RIP {kept_index[id(rip)]}" if verdict.kept else f"culled: {verdict.reason}"
-        table.add_row(str(i), "/".join(rip.fiducials), kind, mm(rip.offset), f"{rip.spread * 1000:.2f}",
-                      f"{float(np.mean(rip.normalised_times)):.3f}", status)
+        table.add_row(str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
+                      f"{rip.spread * 1000:.2f}", f"{float(np.mean(rip.normalised_times)):.3f}", status)
     return table
 
 
@@ -51,13 +51,18 @@ def model_summary_table(model: BehaviourModel) -> Table:
 
 def rips_table(model: BehaviourModel) -> Table:
     table = Table(title="RIPs", title_justify="left")
-    for column in ("RIP", "fiducial(s)", "type", "offset mm", "spread mm", "time"):
+    for column in ("RIP", "fiducial(s)", "type", "frame", "offset mm", "spread mm", "time"):
         table.add_column(column)
     for i, rip in enumerate(model.rips):
         kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
-        table.add_row(str(i), "/".join(rip.fiducials), kind, mm(rip.offset), f"{rip.spread * 1000:.2f}",
-                      f"{rip.normalised_time:.3f}")
+        table.add_row(str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
+                      f"{rip.spread * 1000:.2f}", f"{rip.normalised_time:.3f}")
     return table
+
+
+def frame_label(rip: Any) -> str:
+    """The axes of a RIP's offset: ``world``, or ``object`` (its fiducial's own, turning with it)."""
+    return rip.frame
 
 
 def anchor_label(model: BehaviourModel, index: int | None, default: str) -> str:

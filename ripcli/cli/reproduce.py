@@ -21,6 +21,7 @@ from ripcli.reproduction import (
     ReproductionConfig,
     check_obstacles,
     check_scene_fiducials,
+    check_scene_orientations,
     execute,
     locate_rips,
 )
@@ -76,11 +77,13 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, fmt: str | None,
     scene = parse_scene_text(read_stdin("a scene file", MAX_SCENE_BYTES)) if is_stdio(scene_path) \
         else read_scene(scene_path)
     fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
-    check_obstacles(model, locate_rips(model, fiducials), scene.obstacles, source=str(scene_path))
+    orientations = check_scene_orientations(model, scene.orientations, source=str(scene_path))
+    check_obstacles(model, locate_rips(model, fiducials, orientations), scene.obstacles, source=str(scene_path))
     check_sample_count(model_path, sum(segment.duration_mean for segment in model.segments), rate, simulate)
     config = ReproductionConfig(points=points, variant=variant, min_radius=min_radius)
     started = time.perf_counter()
-    result = reproduce_behaviour(model, fiducials, obstacles=scene.obstacles, config=config)
+    result = reproduce_behaviour(model, fiducials, obstacles=scene.obstacles, config=config,
+                                 orientations=orientations)
     reproduced = time.perf_counter()
     run = execute(result, rng=np.random.default_rng(seed)) if simulate else None
     simulated = time.perf_counter()

@@ -1,0 +1,113 @@
+r"""Object frames: a fiducial's orientation, and points and normalisations expressed in its frame.
+
+Core module: numpy and scipy only. The paper's fiducials are points (section 2.1); an oriented
+fiducial also carries a rotation R_j (object -> world), a unit quaternion (qx, qy, qz, qw) in the
+order ROS and Foxglove use. The displacement template (eq. 2-3) is then also evaluated in the
+object's own frame, x_obj = R_j^T (x_m - x_fid,j), and a segment whose two ends are in that frame is
+normalised there (section 2.1.3 applied to R_j^T (x - x_start)), so what the demonstrator did
+relative to the sheet turns with the sheet.
+
+In a 2-D task the rotation is the quaternion's yaw about z (the plane's normal): R = [[c, -s], [s, c]].
+Quaternion arithmetic is scipy.spatial.transform.Rotation's (``scalar_first=False``, the ROS order).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+WORLD = "world"    # a RIP's offset is in world axes (the paper's eq. 2)
+OBJECT = "object"  # a RIP's offset is in its fiducial's own axes: x_rip = x_j + R_j x_a
+FRAMES = (WORLD, OBJECT)
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])  # qx, qy, qz, qw
+
+
+def unit_quaternions(values: Any) -> FloatArray:
+    """Quaternions (m, 4) in x y z w order, normalised to unit length; ValueError if one is zero or
+    non-finite (a direction cannot be read from it). A read-only copy."""
+    q = np.array(values, dtype=np.float64, copy=True)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise ValueError(f"orientations must be quaternions of 4 numbers (x, y, z, w), got shape {q.shape}.")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("orientation quaternion has non-finite components.")
+    norms = np.linalg.norm(q, axis=1)
+    if np.any(norms < 1e-12):
+        raise ValueError("orientation quaternion is zero; it has no rotation (use [0, 0, 0, 1] for none).")
+    q /= norms[:, None]
+    q.setflags(write=False)
+    return q
+
+
+def rotation_matrices(quaternions: FloatArray, n_dims: int) -> FloatArray:
+    """R_j (object -> world) for each quaternion, shape (m, d, d); in 2-D the yaw about z."""
+    from scipy.spatial.transform import Rotation  # deferred: logs and models of points never need it
+
+    q = np.asarray(quaternions, dtype=np.float64).reshape(-1, 4)
+    matrices = Rotation.from_quat(q).as_matrix()
+    if n_dims == 3:
+        return matrices
+    if n_dims != 2:
+        raise ValueError(f"object frames are 2-D or 3-D, got {n_dims}.")
+    yaw = np.arctan2(matrices[:, 1, 0], matrices[:, 0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+
+
+def rotation_matrix(quaternion: FloatArray, n_dims: int) -> FloatArray:
+    """R_j of one quaternion (4,), shape (d, d)."""
+    return rotation_matrices(np.asarray(quaternion, dtype=np.float64)[None, :], n_dims)[0]
+
+
+def yaw_quaternion(yaw: float) -> FloatArray:
+    """The unit quaternion (x, y, z, w) of a rotation by ``yaw`` rad about +z."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("z", float(yaw)).as_quat()
+
+
+def to_object_frame(points: FloatArray, origins: FloatArray, rotations: FloatArray) -> FloatArray:
+    """R_j(t)^T (x(t) - x_j(t)) row by row: points (n, d), origins (n, d), rotations (n, d, d)."""
+    return np.einsum("nji,nj->ni", rotations, np.asarray(points) - np.asarray(origins))
+
+
+def from_object_frame(offset: FloatArray, origin: FloatArray, rotation: FloatArray) -> FloatArray:
+    """x_j + R_j offset: an object-frame offset (d,) placed in the world."""
+    return np.asarray(origin, dtype=np.float64) + np.asarray(rotation) @ np.asarray(offset, dtype=np.float64)
+
+
+def same_rotation(quaternions: FloatArray, tolerance: float = 1e-9) -> bool:
+    """True when every quaternion (m, 4) is the same rotation (q and -q are one rotation)."""
+    q = np.asarray(quaternions, dtype=np.float64).reshape(-1, 4)
+    return bool(np.all(np.abs(np.abs(q @ q[0]) - 1.0) <= tolerance))
+
+
+def in_object_frame(normalise: Callable[..., Any], start: FloatArray | None, end: FloatArray | None,
+                    rotation: FloatArray, **options: Any) -> Any:
+    """Section 2.1.3 in an object's frame: ``normalise`` (e.g. segmentation.normalisation_between) of
+    the anchors seen from the object, R^T start and R^T end, composed with R^T.
+
+    The result maps a world point p to D Q R^T (p - start) (Q, D the map ``normalise`` builds in the
+    object's axes), so its ``apply`` takes world points and its rotation rows are the new axes in
+    world coordinates: a Normalisation like any other. Whatever roll convention ``normalise`` keeps
+    (the world's vertical, say) it now keeps for the object's axes, so the lateral shape of the
+    segment turns with the object.
+    """
+    r = np.asarray(rotation, dtype=np.float64)
+    local = normalise(None if start is None else r.T @ np.asarray(start, dtype=np.float64),
+                      None if end is None else r.T @ np.asarray(end, dtype=np.float64), **options)
+    return type(local)(origin=r @ local.origin, rotation=local.rotation @ r.T, length=local.length,
+                       kind=local.kind)
+
+
+def segment_object_frame(frames: Sequence[str | None], start_rip: int | None, end_rip: int | None) -> str | None:
+    """The object whose frame a segment between two RIPs is normalised in: the fiducial both ends'
+    offsets are in (frames[i]: RIP i's object frame or None), else None (section 2.1.3 in the world)."""
+    if start_rip is None or end_rip is None:
+        return None
+    start, end = frames[start_rip], frames[end_rip]
+    return start if start is not None and start == end else None
