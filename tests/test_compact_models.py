@@ -174,7 +174,7 @@ def test_old_models_load_with_the_old_roll_rule() -> None:
         [mcap_io.read_demonstration(p) for p in sorted(FIXTURES.glob("*.mcap"))],
         pipeline.CharacteriseConfig(calibrate=False, iterations=3), rng=np.random.default_rng(0))
     document = model_to_dict(result.model)
-    assert document["version"] == "1.1"
+    assert tuple(map(int, document["version"].split("."))) >= (1, 1)  # roll_reference since 1.1
     assert any(seg.get("roll_reference") == [1.0, 0.0, 0.0] for seg in document["segments"])  # the dips
     for seg in document["segments"]:
         seg.pop("roll_reference", None)

@@ -135,7 +135,7 @@ def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
         model = model_from_dict(document, source="m.json", verify=False)
     messages = [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
     assert any("ignoring unknown field(s) comment" in m for m in messages)
-    assert any("1.7 is newer than 1.1" in m for m in messages)
+    assert any("1.7 is newer than 1.2" in m for m in messages)
     assert len(model.rips) == 3
 
 
