@@ -199,10 +199,9 @@ def place_rips(model: BehaviourModel, demo: Demonstration) -> FloatArray:
     for r, rip in enumerate(model.rips):
         tracks = [demo.fiducials[name] for name in rip.fiducials]
         if all(len(track.times) == 1 for track in tracks):  # fixed fiducials (the usual case): one epoch
-            placed[r] = rip.locate({name: track.positions[0] for name, track in zip(rip.fiducials, tracks,
-                                                                                    strict=True)})
-            continue
-        epochs = np.unique(np.concatenate([track.times for track in tracks]))
+            epochs = tracks[0].times[:1]
+        else:
+            epochs = np.unique(np.concatenate([track.times for track in tracks]))
         located = np.array([rip.locate({name: track.at(np.array([t]))[0]
                                         for name, track in zip(rip.fiducials, tracks, strict=True)},
                                        {name: track.orientation_at(np.array([t]))[0]
