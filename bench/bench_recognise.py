@@ -149,11 +149,6 @@ def run(quick: bool) -> dict:
 
 
 if __name__ == "__main__":
-    import argparse
+    from bench.lasa import bench_main
 
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true")
-    outcome = run(quick=parser.parse_args().quick)
-    print(outcome.pop("markdown"))
-    for key, value in outcome.items():
-        print(f"{key}: {value}")
+    bench_main(run, __doc__.splitlines()[0], "the quick subset")

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -36,3 +38,18 @@ def cluster(tmp_path_factory: pytest.TempPathFactory):
 
     with dask_cluster(tmp_path_factory.mktemp("cluster")) as running:
         yield running
+
+
+def calibrated_line_drawing(rng: np.random.Generator):
+    """A line-drawing model of three 100-Hz demonstrations drawn from ``rng``, with 20 outer iterations:
+    (the model without calibration, the model with its leave-one-out calibration)."""
+    from ripcli import pipeline, recognition, scenarios
+
+    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
+    config = pipeline.CharacteriseConfig(iterations=20, calibrate=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED), name="line-drawing")
+        calibration = recognition.calibrate(demos, result.model, result.segments, lambda segment, i: (
+            pipeline.fit_segment(segment, config, np.random.default_rng([SEED, i]), i).mixture))
+    return result.model, replace(result.model, calibration=calibration)

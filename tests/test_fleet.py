@@ -10,19 +10,17 @@ import signal
 import subprocess
 import sys
 import time
-import warnings
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ripcli import fleet, mcap_io, pipeline, recognition, scenarios
+from ripcli import fleet, mcap_io, scenarios
 from ripcli.cli import cli
 from ripcli.errors import InputError
 from ripcli.model_file import save_model
-from tests.conftest import SEED
+from tests.conftest import SEED, calibrated_line_drawing
 from tests.dask_cluster import dask_cluster, peak_rss_mib
 
 RIPCLI = [sys.executable, "-m", "ripcli"]
@@ -34,14 +32,7 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A calibrated model, distinct logs of every variant, damaged logs, and 10-Hz "tiny" logs."""
     root = tmp_path_factory.mktemp("fleet")
     rng = np.random.default_rng(SEED)
-    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
-    config = pipeline.CharacteriseConfig(iterations=20, calibrate=False)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED), name="line-drawing")
-        calibration = recognition.calibrate(demos, result.model, result.segments, lambda segment, i: (
-            pipeline.fit_segment(segment, config, np.random.default_rng([SEED, i]), i).mixture))
-    save_model(root / "m.json", replace(result.model, calibration=calibration))
+    save_model(root / "m.json", calibrated_line_drawing(rng)[1])
     (root / "logs").mkdir()
     for i, variant in enumerate(VARIANTS):
         demo = scenarios.synthesise(rng=rng, variant=variant, rate=100.0)

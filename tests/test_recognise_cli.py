@@ -5,19 +5,17 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import warnings
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ripcli import mcap_io, pipeline, recognition, scenarios
+from ripcli import mcap_io, recognition, scenarios
 from ripcli.cli import cli
 from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.model_file import load_model, save_model
-from tests.conftest import SEED
+from tests.conftest import SEED, calibrated_line_drawing
 
 VARIANTS = ("correct", "correct", "skip-dip", "line-elsewhere", "reversed")
 WIDE = {"COLUMNS": "300"}  # rich wraps table cells at the terminal width
@@ -28,16 +26,10 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A calibrated line-drawing model and logs of every variant (held out of the model)."""
     root = tmp_path_factory.mktemp("recognise")
     rng = np.random.default_rng(SEED)
-    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
-    config = pipeline.CharacteriseConfig(iterations=20, calibrate=False)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED), name="line-drawing")
-        calibration = recognition.calibrate(demos, result.model, result.segments, lambda segment, i: (
-            pipeline.fit_segment(segment, config, np.random.default_rng([SEED, i]), i).mixture))
+    uncalibrated, calibrated = calibrated_line_drawing(rng)
     paths = {"model": root / "line.json", "uncalibrated": root / "uncalibrated.json"}
-    save_model(paths["model"], replace(result.model, calibration=calibration))
-    save_model(paths["uncalibrated"], result.model)
+    save_model(paths["model"], calibrated)
+    save_model(paths["uncalibrated"], uncalibrated)
     for i, variant in enumerate(VARIANTS):
         paths[f"log{i}"] = root / f"{i}-{variant}.mcap"
         demo = scenarios.synthesise(rng=rng, variant=variant, rate=100.0)
