@@ -181,6 +181,10 @@ def evaluate(fold: Fold, seed: int) -> dict[str, dict[str, float]]:
 def speed(segment: Segment, repeats: int) -> list[dict[str, Any]]:
     """ripcli's fit time on one segment for the main configurations (median, min, max)."""
     X = segment_samples(segment, N_POINTS)
+    # step 3's floor and the evidence count exactly as characterise hands them to fit_mixture
+    floor_options = ({"min_eigenvalue": CONFIG.covariance_floor} if CONFIG.covariance_floor is not None else
+                     {"floor": pipeline.physical_floor(segment, CONFIG),
+                      "n_effective": pipeline.independent_observations(segment, CONFIG)})
     configs = {
         "default": {},
         "default, no SQUAREM": {"accelerate": False},
@@ -195,8 +199,7 @@ def speed(segment: Segment, repeats: int) -> list[dict[str, Any]]:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ConvergenceWarning)
                 fit = gmm.fit_mixture(X, rng=np.random.default_rng(1), max_outer=CONFIG.iterations,
-                                      max_em=CONFIG.em_iterations, min_eigenvalue=CONFIG.covariance_floor,
-                                      **options)
+                                      max_em=CONFIG.em_iterations, **floor_options, **options)
             times.append(time.perf_counter() - started)
         rows.append({"config": name, "samples": len(X), "median_s": statistics.median(times),
                      "min_s": min(times), "max_s": max(times), "outer": len(fit.history), "K": fit.n_components,
