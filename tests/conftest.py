@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import builtins
 import os
 import warnings
 from dataclasses import replace
@@ -29,6 +30,22 @@ def pytest_report_header(config: pytest.Config) -> str:
 def rng() -> np.random.Generator:
     """A fresh, seeded generator for each test."""
     return np.random.default_rng(SEED)
+
+
+@pytest.fixture
+def hide_package(monkeypatch: pytest.MonkeyPatch):
+    """``hide_package("rosbags")``: importing that package raises ImportError, as without its extra."""
+    real_import = builtins.__import__
+
+    def hide(prefix: str) -> None:
+        def guarded(name: str, *args: object, **kwargs: object) -> object:
+            if name.startswith(prefix):
+                raise ImportError(name)
+            return real_import(name, *args, **kwargs)
+
+        monkeypatch.setattr(builtins, "__import__", guarded)
+
+    return hide
 
 
 @pytest.fixture(scope="session")

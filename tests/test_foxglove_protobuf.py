@@ -3,7 +3,6 @@ official protobuf writer (mcap-protobuf-support) with the official schemas, repl
 
 from __future__ import annotations
 
-import builtins
 from pathlib import Path
 
 import numpy as np
@@ -57,17 +56,9 @@ def test_protobuf_pose_in_frame_replays_exactly(tmp_path: Path) -> None:
     assert recording.read_trace(path).kind == "foxglove"
 
 
-def test_without_the_extra_the_encoding_and_the_install_are_named(tmp_path: Path,
-                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+def test_without_the_extra_the_encoding_and_the_install_are_named(tmp_path: Path, hide_package) -> None:
     path = write_log(tmp_path / "sdk.mcap", topic="/hand")
-    real_import = builtins.__import__
-
-    def no_protobuf(name: str, *args: object, **kwargs: object) -> object:
-        if name.startswith("mcap_protobuf"):
-            raise ImportError(name)
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_protobuf)
+    hide_package("mcap_protobuf")
     with pytest.raises(LogError, match=r"sdk.mcap: /hand is foxglove.PoseInFrame in protobuf encoding; reading "
                                        r"Foxglove protobuf logs needs mcap-protobuf-support: "
                                        r"pip install 'ripcli\[foxglove\]'"):

@@ -164,19 +164,10 @@ def test_bad_bags_are_one_line_errors(tmp_path: Path) -> None:
         mcap_io.read_pose_log(zipped)
 
 
-def test_missing_rosbags_names_the_install_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_missing_rosbags_names_the_install_command(tmp_path: Path, hide_package) -> None:
     """Without the extra, a bag is refused with the command that installs it (rosbags hidden from import)."""
-    import builtins
-
     bag = write_bag(tmp_path, "bag.mcap")
-    real_import = builtins.__import__
-
-    def no_rosbags(name: str, *args: object, **kwargs: object) -> object:
-        if name.startswith("rosbags"):
-            raise ImportError(name)
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_rosbags)
+    hide_package("rosbags")
     with pytest.raises(LogError, match=r"bag.mcap: reading ROS 2 bags needs the rosbags library: "
                                        r"pip install 'ripcli\[ros2\]'"):
         mcap_io.read_pose_log(bag)
