@@ -605,21 +605,23 @@ def test_bad_input_is_one_line_and_changes_nothing(valid: Valid, tmp_path: Path,
 
 
 def test_ten_million_components_fail_fast(valid: Valid, tmp_path: Path) -> None:
-    """By the file size limit (stat, before reading), and in memory by the component limit."""
+    """By the file size limit (stat, before reading), and in memory by the component limit.
+
+    CPU time, not wall time: the bound is about the work done, which a loaded machine does not change."""
     path = _ten_million_components(valid, tmp_path / "huge.json")
-    started = time.perf_counter()
+    started = time.process_time()
     result = invoke("inspect", path)
-    assert time.perf_counter() - started < 2.0
+    assert time.process_time() - started < 2.0
     assert result.exit_code == 1 and "over the model file limit" in result.stderr
     document = valid.document
     document["segments"][0]["mixture"]["weights"] = [0.0] * 10**7
-    started = time.perf_counter()
+    started = time.process_time()
     with pytest.raises(ModelFileError, match=r"weights: 10000000 entries is over the limit of 64"):
         model_from_dict(document, source="m.json")
     text = path.read_text()
     with pytest.raises(ModelFileError, match=r"weights: 10000000 entries is over the limit of 64"):
         model_from_text(text, source="m.json")  # past the size limit: json parses, the limit refuses
-    assert time.perf_counter() - started < 2.0
+    assert time.process_time() - started < 2.0
     assert len(text) > MAX_FILE_BYTES
 
 
