@@ -458,6 +458,82 @@ def _check_floor(min_eigenvalue: float | FloatArray, n_features: int | None = No
 
 
 # --------------------------------------------------------------------------------------------------
+# Leave-one-group-out M-steps by downdating sufficient statistics (calibration; docs/design.md, "Speed")
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class GroupStatistics:
+    """The M-step's sufficient statistics (eq. 8, 10, 11) per group of rows, under one mixture's
+    responsibilities: what :func:`downdated_m_step` subtracts a held-out group from.
+
+    mixture : GaussianMixture           whose responsibilities (eq. 7) weigh the rows
+    counts : ndarray (G, K)             sum_j p_kj over the group's rows
+    sums : ndarray (G, K, D)            sum_j p_kj (x_j - mu_k)
+    scatters : ndarray (G, K, D, D)     sum_j p_kj (x_j - mu_k)(x_j - mu_k)^T
+    Centred at the mixture's own means mu_k, so removing a group cancels nothing large.
+    """
+
+    mixture: GaussianMixture
+    counts: FloatArray
+    sums: FloatArray
+    scatters: FloatArray
+
+
+def group_statistics(X: FloatArray, mixture: GaussianMixture, groups: Sequence[int]) -> GroupStatistics:
+    """Responsibilities of ``mixture`` on X (S, D), once, summed per group (``groups``: a label
+    0..G-1 per row)."""
+    samples = _check_samples(X, mixture.n_features)
+    labels = np.asarray(groups, dtype=np.int64)
+    if labels.shape != (len(samples),) or labels.min() < 0:
+        raise ValueError(f"`groups` must hold one label >= 0 per row ({len(samples)}), got shape {labels.shape}.")
+    resp = responsibilities(samples, mixture)                       # (S, K)
+    centred = samples[None, :, :] - mixture.means[:, None, :]       # (K, S, D)
+    weighted = resp.T[:, :, None] * centred                         # (K, S, D)
+    n_groups = int(labels.max()) + 1
+    counts = np.zeros((n_groups, mixture.n_components))
+    sums = np.zeros((n_groups, *mixture.means.shape))
+    scatters = np.zeros((n_groups, *mixture.covariances.shape))
+    for g in range(n_groups):
+        rows = labels == g
+        counts[g] = resp[rows].sum(axis=0)
+        sums[g] = weighted[:, rows].sum(axis=1)
+        scatters[g] = np.matmul(weighted[:, rows].transpose(0, 2, 1), centred[:, rows])
+    return GroupStatistics(mixture, counts, sums, scatters)
+
+
+def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
+                     min_eigenvalue: float | FloatArray) -> GaussianMixture:
+    r"""One M-step (eq. 8-11, then step 3's floor) on every group but ``held_out``, with the
+    responsibilities of ``statistics.mixture``: the same mixture as the M-step on the remaining rows,
+    from the per-group statistics in O(K D^2) instead of a pass over the data.
+
+    With E_k, s_k, C_k the remaining sums of p, p (x - mu_k) and p (x - mu_k)(x - mu_k)^T:
+    pi_k = E_k / sum E, mu_k' = mu_k + s_k / E_k, Sigma_k' = C_k / E_k - (s_k / E_k)(s_k / E_k)^T.
+    A component with no responsibility left keeps its mean and covariance with weight 0 (elimination,
+    step 4, removes it), as in :func:`em`.
+    """
+    _check_floor(min_eigenvalue, statistics.mixture.n_features)
+    n_groups = len(statistics.counts)
+    if not 0 <= held_out < n_groups:
+        raise ValueError(f"`held_out` must be a group in [0, {n_groups}), got {held_out}.")
+    keep = np.arange(n_groups) != held_out
+    totals = statistics.counts[keep].sum(axis=0)
+    if not totals.sum() > 0:
+        raise ValueError("no rows remain without the held-out group.")
+    empty = totals <= 0.0
+    safe = np.where(empty, 1.0, totals)
+    shift = statistics.sums[keep].sum(axis=0) / safe[:, None]
+    scatter = statistics.scatters[keep].sum(axis=0) / safe[:, None, None] - shift[:, :, None] * shift[:, None, :]
+    scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
+    means = statistics.mixture.means + shift
+    if empty.any():
+        means[empty] = statistics.mixture.means[empty]
+        scatter[empty] = statistics.mixture.covariances[empty]
+    return GaussianMixture(totals / totals.sum(), means, _floor(scatter, min_eigenvalue))
+
+
+# --------------------------------------------------------------------------------------------------
 # Steps 1, 4, 5, 6
 # --------------------------------------------------------------------------------------------------
 

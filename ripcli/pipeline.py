@@ -17,12 +17,23 @@ import numpy as np
 from ripcli import __version__, recognition, rips
 from ripcli.demonstration import Demonstration, FloatArray
 from ripcli.errors import ConvergenceWarning, DataError, RipcliWarning
-from ripcli.gmm import GaussianMixture, MixtureFit, affine_mixture, annihilate, column_scaling, em, fit_mixture
+from ripcli.gmm import (
+    GaussianMixture,
+    GroupStatistics,
+    MixtureFit,
+    affine_mixture,
+    annihilate,
+    column_scaling,
+    downdated_m_step,
+    em,
+    fit_mixture,
+    group_statistics,
+)
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
 from ripcli.object_frames import OBJECT
-from ripcli.segmentation import FULL, Segment, segment_demonstrations, segment_samples
+from ripcli.segmentation import FULL, Segment, resample_piece, segment_demonstrations, segment_samples
 
-LOO_REFITS = ("warm", "full")
+LOO_REFITS = ("warm", "full", "downdate")
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
 
@@ -43,7 +54,8 @@ class CharacteriseConfig:
     max_doubles: int | None = None  # a ceiling on the model's size (None: what the criterion chooses)
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
-    loo_refit: str = "warm"         # calibration's refits: "warm" (EM from the full fit) or "full" (refit_segment)
+    loo_refit: str = "downdate"     # calibration's refits: "warm" (EM from the full fit), "full" (fit_segment)
+    #                                 or "downdate" (one M-step from the full fit's statistics)
     loo_em_iterations: int = 100    # "warm": EM steps per leave-one-out refit at most
 
     def as_dict(self) -> dict[str, Any]:
@@ -168,15 +180,23 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
     mixtures bit-identical to an uncalibrated run. ``caps``: the most components each refit may keep
     (a --max-doubles budget's allocation), so the threshold is calibrated on models of the same size.
     ``config.loo_refit`` "full" refits each segment without the held-out demonstration by the whole
-    split/merge EM (N refits of N - 1 demonstrations: quadratic in N); "warm" (default) runs EM from
-    the full model's mixture instead (:func:`warm_refit`, linear in practice; docs/design.md, "Speed"),
-    which keeps the full model's (capped) size by construction.
+    split/merge EM (N refits of N - 1 demonstrations: quadratic in N); "warm" runs EM from the full
+    model's mixture instead (:func:`warm_refit`); "downdate" (default) takes one M-step from the full
+    fit's per-piece statistics (:func:`downdated_refit`: one pass over the data per segment for all N
+    refits; docs/design.md, "Speed"). Both cheap refits keep the full model's (capped) size.
     """
     caps = [None] * len(segments) if caps is None else list(caps)
     loo_seeds = rng.integers(0, 2**63 - 1, size=len(segments))
+    statistics: dict[int, PieceStatistics] = {}  # per segment, computed once for its N refits
 
     def refit(segment: Segment, index: int) -> GaussianMixture:
         try:
+            if config.loo_refit == "downdate":
+                full = segments[index]
+                if index not in statistics:
+                    statistics[index] = piece_statistics(full, model.segments[index].mixture, config)
+                return downdated_refit(full, held_out_piece(full, segment), statistics[index], config, index,
+                                       kept)
             if config.loo_refit == "warm":
                 return warm_refit(segment, model.segments[index].mixture, config, index, kept)
             fit = fit_segment(segment, config, np.random.default_rng(loo_seeds[index]), index, kept)
@@ -298,6 +318,58 @@ def warm_refit(segment: Segment, mixture: GaussianMixture, config: CharacteriseC
             if not removed:
                 break
     return affine_mixture(current, scale, offset)
+
+
+@dataclass(frozen=True, eq=False)
+class PieceStatistics:
+    """A segment's resampled rows, which piece each row comes from, and the full fit's per-piece
+    sufficient statistics (gmm.group_statistics): what every leave-one-out downdate starts from."""
+
+    samples: FloatArray
+    pieces: np.ndarray   # (S,) piece index per row
+    statistics: GroupStatistics
+
+
+def piece_statistics(segment: Segment, mixture: GaussianMixture, config: CharacteriseConfig) -> PieceStatistics:
+    """The full fit's responsibilities on the segment's rows (as fit_segment resamples them), summed
+    per piece: one pass over the data for all N leave-one-out refits."""
+    blocks = [resample_piece(piece, config.samples_per_segment) for piece in segment.pieces]
+    samples = np.vstack(blocks)
+    labels = np.repeat(np.arange(len(blocks)), [len(block) for block in blocks])
+    return PieceStatistics(samples, labels, group_statistics(samples, mixture, labels))
+
+
+def held_out_piece(segment: Segment, remaining: Segment) -> int:
+    """Which piece of ``segment`` ``remaining`` lacks (the pieces keep their order and identity)."""
+    if len(remaining.pieces) != len(segment.pieces) - 1:
+        raise ValueError(f"expected {len(segment.pieces) - 1} remaining pieces, got {len(remaining.pieces)}.")
+    for i, piece in enumerate(remaining.pieces):
+        if piece is not segment.pieces[i]:
+            return i
+    return len(remaining.pieces)
+
+
+def downdated_refit(segment: Segment, held_out: int, statistics: PieceStatistics, config: CharacteriseConfig,
+                    index: int = 0, kept: Sequence[rips.RelationalInterestPoint] = ()) -> GaussianMixture:
+    """A leave-one-out refit for calibration at O(K D^2) per demonstration: one M-step (eq. 8-11 with
+    step 3's floor, then step 4's elimination) on the pieces other than ``held_out``, weighted by
+    the full fit's responsibilities, obtained by subtracting the held-out piece's sufficient
+    statistics from the totals (gmm.downdated_m_step) instead of running EM over N - 1 pieces.
+
+    Floor and elimination as :func:`warm_refit` applies them to the same rows, so this is its first
+    EM step; the number of components is the full fit's (minus any eliminated).
+    """
+    rows = statistics.samples[statistics.pieces != held_out]
+    if len(rows) < MIN_SEGMENT_SAMPLES or np.ptp(rows[:, 0]) <= 0:
+        raise DataError(f"segment {index} ({_segment_label(segment, kept)}) is too short to refit: "
+                        f"{len(rows)} samples spanning {np.ptp(rows[:, 0]):.3g} s.")
+    if config.covariance_floor is not None:  # the relative floor, in units of the remaining rows' spread
+        floor = config.covariance_floor * column_scaling(rows)[1] ** 2
+    else:
+        floor = physical_floor(replace(segment, pieces=segment.pieces[:held_out] + segment.pieces[held_out + 1:]),
+                               config)
+    mixture = downdated_m_step(statistics.statistics, held_out, min_eigenvalue=floor)
+    return annihilate(mixture, len(rows))[0]
 
 
 def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:

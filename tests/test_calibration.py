@@ -1,4 +1,5 @@
-"""Calibration's leave-one-out refits: warm-started EM (default) and the full split/merge refits it replaces."""
+"""Calibration's leave-one-out refits: the downdated M-step (default), warm-started EM, and the full
+split/merge refits they replace."""
 
 from __future__ import annotations
 
@@ -7,9 +8,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from ripcli import pipeline, recognition, scenarios
-from ripcli.gmm import log_density
+from ripcli.gmm import GaussianMixture, downdated_m_step, floor_eigenvalues, group_statistics, log_density
 from ripcli.segmentation import segment_samples
 from tests.conftest import SEED
 
@@ -58,7 +61,7 @@ def test_full_refits_are_characterises_own_fits(characterised) -> None:
     np.testing.assert_array_equal(got.training_scores, expected.training_scores)
 
 
-def test_warm_and_full_leave_one_out_scores_are_close(characterised) -> None:
+def test_cheap_and_full_leave_one_out_scores_are_close(characterised) -> None:
     demos, result = characterised
     scores = {}
     for mode in pipeline.LOO_REFITS:
@@ -67,11 +70,76 @@ def test_warm_and_full_leave_one_out_scores_are_close(characterised) -> None:
             warnings.simplefilter("ignore")
             scores[mode] = pipeline.calibrate(demos, result.model, result.segments, config,
                                               np.random.default_rng(SEED), result.kept, lambda p: None)
-    np.testing.assert_array_equal(scores["warm"].training_scores, scores["full"].training_scores)
-    # held-out line drawings spread by 2-5 nats/sample; the two refits agree far closer than that
-    assert np.max(np.abs(scores["warm"].loo_scores - scores["full"].loo_scores)) < 1.5
+    # held-out line drawings spread by 2-5 nats/sample; the cheap refits agree far closer than that
+    for cheap in ("warm", "downdate"):
+        np.testing.assert_array_equal(scores[cheap].training_scores, scores["full"].training_scores)
+        assert np.max(np.abs(scores[cheap].loo_scores - scores["full"].loo_scores)) < 1.5
 
 
 def test_unknown_loo_refit_is_refused() -> None:
-    with pytest.raises(ValueError, match="loo_refit must be one of warm, full"):
+    with pytest.raises(ValueError, match="loo_refit must be one of warm, full, downdate"):
         pipeline.CharacteriseConfig(loo_refit="cheap")
+
+
+def explicit_m_step(X, resp, floor):
+    """Eq. 8-11 and the floor, written out component by component on the rows given."""
+    weights, means, covariances = [], [], []
+    for k in range(resp.shape[1]):
+        r = resp[:, k]
+        mean = (r[:, None] * X).sum(axis=0) / r.sum()
+        centred = X - mean
+        weights.append(r.sum() / len(X))
+        means.append(mean)
+        covariances.append(sum(r[j] * np.outer(centred[j], centred[j]) for j in range(len(X))) / r.sum())
+    return np.array(weights), np.array(means), floor_eigenvalues(np.array(covariances), floor)
+
+
+@given(seed=st.integers(0, 2**32 - 1), held_out=st.integers(0, 3))
+def test_downdated_m_step_is_the_m_step_on_the_remaining_rows(seed, held_out) -> None:
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(4 * 30, 3)) * [1.0, 3.0, 0.2] + rng.normal(size=3) * 5
+    groups = np.repeat(np.arange(4), 30)
+    covs = np.array([np.diag(rng.uniform(0.5, 2.0, 3)) for _ in range(3)])
+    mixture = GaussianMixture(rng.dirichlet(np.ones(3)), X[rng.choice(len(X), 3, replace=False)], covs)
+    floor = np.array([0.05, 0.3, 0.02])
+    got = downdated_m_step(group_statistics(X, mixture, groups), held_out, min_eigenvalue=floor)
+    keep = groups != held_out
+    resp = np.exp(np.log(mixture.weights) - 0.5 * np.stack([  # eq. 7 by hand, normalised per row
+        np.einsum("nd,de,ne->n", X - m, np.linalg.inv(c), X - m) + np.linalg.slogdet(c)[1]
+        for m, c in zip(mixture.means, mixture.covariances, strict=True)], axis=1))
+    resp /= resp.sum(axis=1, keepdims=True)
+    weights, means, covariances = explicit_m_step(X[keep], resp[keep], floor)
+    np.testing.assert_allclose(got.weights, weights, rtol=1e-10)
+    np.testing.assert_allclose(got.means, means, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(got.covariances, covariances, rtol=1e-9, atol=1e-12)
+
+
+def test_a_component_left_without_responsibility_keeps_its_shape_at_weight_zero() -> None:
+    X = np.array([[0.0, 0.0], [0.1, 0.2], [-0.1, 0.1], [9.0, 9.0], [9.1, 8.9], [8.9, 9.2]])
+    mixture = GaussianMixture(np.array([0.5, 0.5]), np.array([[0.0, 0.1], [9.0, 9.0]]),
+                              np.array([np.eye(2) * 0.01, np.eye(2) * 0.02]))
+    got = downdated_m_step(group_statistics(X, mixture, [0, 0, 0, 1, 1, 1]), 1, min_eigenvalue=1e-4)
+    np.testing.assert_allclose(got.weights, [1.0, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(got.means[1], mixture.means[1])
+    np.testing.assert_array_equal(got.covariances[1], mixture.covariances[1])
+    with pytest.raises(ValueError, match="held_out` must be a group in \\[0, 2\\), got 2"):
+        downdated_m_step(group_statistics(X, mixture, [0, 0, 0, 1, 1, 1]), 2, min_eigenvalue=1e-4)
+
+
+def test_downdated_refit_is_the_first_step_of_the_warm_refit(characterised) -> None:
+    """Same floor, same elimination, same rows: one EM step from the full fit, computed two ways."""
+    _, result = characterised
+    one_step = replace(CONFIG, loo_em_iterations=1)
+    for index, (segment, model_segment) in enumerate(zip(result.segments, result.model.segments, strict=True)):
+        statistics = pipeline.piece_statistics(segment, model_segment.mixture, CONFIG)
+        for held_out in range(len(segment.pieces)):
+            remaining = replace(segment, pieces=segment.pieces[:held_out] + segment.pieces[held_out + 1:])
+            assert pipeline.held_out_piece(segment, remaining) == held_out
+            got = pipeline.downdated_refit(segment, held_out, statistics, CONFIG, index)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                expected = pipeline.warm_refit(remaining, model_segment.mixture, one_step, index)
+            assert got.n_components == expected.n_components
+            np.testing.assert_allclose(got.weights, expected.weights, rtol=1e-8, atol=1e-12)
+            np.testing.assert_allclose(got.means, expected.means, rtol=1e-8, atol=1e-10)
+            np.testing.assert_allclose(got.covariances, expected.covariances, rtol=1e-6, atol=1e-14)
