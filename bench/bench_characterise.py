@@ -5,13 +5,15 @@ split/merge EM fit per segment (2.1.4) and, by default, recognition's leave-one-
 on 3 demonstrations synthesised by ``ripcli.scenarios.synthesise`` at 100 Hz, with the default
 ``CharacteriseConfig``. Several demonstration sets (different seeds), each characterised a few
 times; the time of each stage comes from the pipeline's progress callback (the bench reads the
-clock, the core does not). The same runs with ``calibrate=False`` show the paper's steps alone
-(the mixtures are bit-identical either way).
+clock, the core does not), as CPU time of the process (``time.process_time``: a shared machine's
+load does not count). The same runs with ``calibrate=False`` show the paper's steps alone (the
+mixtures are bit-identical either way).
 
 Then the scaling in the number of demonstrations (3 and 12 line drawings at 1 kHz, the default
 configuration; quick: 3 and 6) against linear, the calibration's share of the time, and how close
-the default warm-started leave-one-out refits come to full split/merge refits (``loo_refit="full"``):
-LOO scores, thresholds, and the decisions on held-out correct and wrong-variant drawings.
+the cheap leave-one-out refits (the default downdated M-step, ``loo_refit="downdate"``, and
+warm-started EM, ``"warm"``) come to full split/merge refits (``"full"``): LOO scores, thresholds,
+and the decisions on held-out correct and wrong-variant drawings.
 
 Run ``python -m bench.bench_characterise [--quick]``.
 """
@@ -34,21 +36,21 @@ RATE = 100.0  # Hz
 
 
 def timed_characterise(demos: list, config: pipeline.CharacteriseConfig, seed: int) -> dict[str, Any]:
-    """One characterise run: total seconds and the seconds of each stage, from the progress callback."""
+    """One characterise run: total CPU seconds and those of each stage, from the progress callback."""
     marks: dict[str, float] = {}
 
     def callback(progress: pipeline.Progress) -> None:
-        now = time.perf_counter()
+        now = time.process_time()
         if progress.stage == "rips" and progress.done == progress.total:
             marks["rips"] = now
         elif progress.stage == "segment" and progress.done == progress.total:
             marks["segments"] = now
 
-    started = time.perf_counter()
+    started = time.process_time()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         result = pipeline.characterise(demos, config, rng=np.random.default_rng(seed), callback=callback)
-    ended = time.perf_counter()
+    ended = time.process_time()
     return {"model": result.model, "total": ended - started, "rips": marks["rips"] - started,
             "mixtures": marks["segments"] - marks["rips"], "calibration": ended - marks["segments"],
             "segments": len(result.segments), "kept": len(result.kept),
@@ -60,24 +62,37 @@ SCALING_GOAL_S = 10.0        # 12 demonstrations of the 1 kHz line drawing
 CALIBRATION_GOAL_SHARE = 0.25
 SCALING_RATE = 1000.0        # Hz, the default of `ripcli record synth`
 WRONG = ("skip-dip", "line-elsewhere", "reversed")
+SCALING_REPEATS = 3          # runs per count, alternated; the median counts
+CHEAP = ("downdate", "warm")  # the cheap leave-one-out refits, each against "full"
 
 
 def scaling(quick: bool) -> tuple[list[str], dict[str, Any]]:
-    """characterise of 3 and of 12 demonstrations (1 kHz), the default configuration, one run each."""
+    """characterise of 3 and of 12 demonstrations (1 kHz), the default configuration, median CPU times
+    of SCALING_REPEATS alternated runs."""
     counts = (3, 6) if quick else (3, 12)
-    runs = {}
+    sets = {}
     for n in counts:
         rng = np.random.default_rng([43, n])
-        demos = [scenarios.synthesise(rng=rng, rate=SCALING_RATE) for _ in range(n)]
-        runs[n] = timed_characterise(demos, pipeline.CharacteriseConfig(), seed=n)
-        runs[n]["samples"] = sum(demo.n_samples for demo in demos) / n
+        sets[n] = [scenarios.synthesise(rng=rng, rate=SCALING_RATE) for _ in range(n)]
+    trials: dict[int, list[dict[str, Any]]] = {n: [] for n in counts}
+    for _ in range(SCALING_REPEATS):
+        for n in counts:
+            trials[n].append(timed_characterise(sets[n], pipeline.CharacteriseConfig(), seed=n))
+    runs = {}
+    for n in counts:
+        runs[n] = {key: statistics.median(t[key] for t in trials[n])
+                   for key in ("total", "rips", "mixtures", "calibration")}
+        runs[n]["components"] = trials[n][0]["components"]
+        runs[n]["samples"] = sum(demo.n_samples for demo in sets[n]) / n
     small, large = runs[counts[0]], runs[counts[1]]
     md = ["", f"Scaling in the number of demonstrations ({SCALING_RATE:g} Hz line drawings, default "
-          "configuration, one run each):", "",
-          "| demonstrations | mean samples | total s | mixtures s | calibration s | calibration share | components |",
-          "|---|---|---|---|---|---|---|"]
+          f"configuration; CPU seconds, median of {SCALING_REPEATS} alternated runs):", "",
+          "| demonstrations | mean samples | total s | RIPs s | mixtures s | calibration s | calibration share | "
+          "components |",
+          "|---|---|---|---|---|---|---|---|"]
     for n, r in runs.items():
-        md.append(f"| {n} | {r['samples']:.0f} | {r['total']:.2f} | {r['mixtures']:.2f} | {r['calibration']:.2f} | "
+        md.append(f"| {n} | {r['samples']:.0f} | {r['total']:.2f} | {r['rips']:.2f} | {r['mixtures']:.2f} | "
+                  f"{r['calibration']:.2f} | "
                   f"{r['calibration'] / r['total']:.2f} | {r['components']} |")
     ratio = large["total"] / small["total"]
     md.append(f"\ntime({counts[1]}) / time({counts[0]}) = **{ratio:.2f}** (linear would be {counts[1] / counts[0]:g}).")
@@ -86,37 +101,52 @@ def scaling(quick: bool) -> tuple[list[str], dict[str, Any]]:
 
 
 def calibration_fidelity(quick: bool) -> tuple[list[str], dict[str, Any]]:
-    """Warm-started leave-one-out refits (the default) against full split/merge refits, same models."""
-    sets = [(3, [41, 0])] if quick else [(3, [41, 0]), (3, [41, 1]), (3, [41, 2]), (6, [41, 6])]
-    md = ["", "Calibration: leave-one-out scores from warm-started refits (default, `loo_refit=\"warm\"`) "
-          "against full split/merge refits (`\"full\"`), on the same models (100 Hz); the decisions are "
-          "held-out correct drawings (5 per set) and one drawing of each wrong variant per set, each "
-          "against the model's threshold from either calibration.", "",
-          "| set | demonstrations | max abs LOO difference (nats/sample) | threshold warm | threshold full | "
-          "calibration s warm | calibration s full | decisions that agree |", "|---|---|---|---|---|---|---|---|"]
-    worst, agree, total, speedups = 0.0, 0, 0, []
+    """The cheap leave-one-out refits (CHEAP) against full split/merge refits, on the same models."""
+    sets = [(3, [41, 0])] if quick else [(3, [41, 0]), (3, [41, 1]), (3, [41, 2]), (6, [41, 6]), (12, [41, 12])]
+    md = ["", "Calibration: leave-one-out scores from the cheap refits (the default downdated M-step, "
+          "`loo_refit=\"downdate\"`, and warm-started EM, `\"warm\"`) against full split/merge refits "
+          "(`\"full\"`), on the same models (100 Hz; CPU seconds); the decisions are held-out correct "
+          "drawings (5 per set) and one drawing of each wrong variant per set, each against the model's "
+          "threshold from either calibration.", "",
+          "| set | demonstrations | max abs LOO difference downdate / warm (nats/sample) | threshold downdate / "
+          "warm / full | calibration s downdate / warm / full | decisions that agree downdate / warm |",
+          "|---|---|---|---|---|---|"]
+    worst = dict.fromkeys(CHEAP, 0.0)
+    agree = dict.fromkeys(CHEAP, 0)
+    differences: dict[str, list[float]] = {mode: [] for mode in CHEAP}
+    total, speedups = 0, []
     for index, (n, seed) in enumerate(sets):
         rng = np.random.default_rng(seed)
         demos = [scenarios.synthesise(rng=rng, rate=RATE) for _ in range(n)]
         tests = [scenarios.synthesise(rng=rng, rate=RATE) for _ in range(5)] + \
                 [scenarios.synthesise(rng=rng, variant=variant, rate=RATE) for variant in WRONG]
-        results = {}
-        for mode in ("warm", "full"):
-            run = timed_characterise(demos, pipeline.CharacteriseConfig(loo_refit=mode), seed=index)
-            results[mode] = run
-        warm, full = results["warm"]["model"], results["full"]["model"]
-        difference = float(np.max(np.abs(warm.calibration.loo_scores - full.calibration.loo_scores)))
-        worst = max(worst, difference)
-        scores = [recognition.score_demonstration(warm, demo).log_likelihood for demo in tests]
-        thresholds = {mode: recognition.default_threshold(results[mode]["model"].calibration)
-                      for mode in results}
-        same = sum((score >= thresholds["warm"]) == (score >= thresholds["full"]) for score in scores)
-        agree, total = agree + same, total + len(scores)
-        speedups.append(results["full"]["calibration"] / results["warm"]["calibration"])
-        md.append(f"| {index} | {n} | {difference:.3f} | {thresholds['warm']:.2f} | {thresholds['full']:.2f} | "
-                  f"{results['warm']['calibration']:.2f} | {results['full']['calibration']:.2f} | "
-                  f"{same}/{len(scores)} |")
-    return md, {"worst": worst, "agree": agree, "total": total, "speedup": statistics.median(speedups)}
+        results = {mode: timed_characterise(demos, pipeline.CharacteriseConfig(loo_refit=mode), seed=index)
+                   for mode in (*CHEAP, "full")}
+        full = results["full"]["model"]
+        scores = [recognition.score_demonstration(full, demo).log_likelihood for demo in tests]
+        thresholds = {mode: recognition.default_threshold(r["model"].calibration) for mode, r in results.items()}
+        same = {}
+        for mode in CHEAP:
+            gap = np.abs(results[mode]["model"].calibration.loo_scores - full.calibration.loo_scores)
+            differences[mode] += gap.tolist()
+            worst[mode] = max(worst[mode], float(gap.max()))
+            same[mode] = sum((score >= thresholds[mode]) == (score >= thresholds["full"]) for score in scores)
+            agree[mode] += same[mode]
+        total += len(scores)
+        speedups.append(results["full"]["calibration"] / results["downdate"]["calibration"])
+        gaps = {mode: float(np.max(np.abs(results[mode]["model"].calibration.loo_scores
+                                          - full.calibration.loo_scores))) for mode in CHEAP}
+        md.append(f"| {index} | {n} | " + " / ".join(f"{gaps[m]:.3f}" for m in CHEAP) + " | "
+                  + " / ".join(f"{thresholds[m]:.2f}" for m in (*CHEAP, "full")) + " | "
+                  + " / ".join(f"{results[m]['calibration']:.2f}" for m in (*CHEAP, "full")) + " | "
+                  + " / ".join(f"{same[m]}/{len(scores)}" for m in CHEAP) + " |")
+    md.append("\nLOO score differences from full refits, median / max over all held-out demonstrations: "
+              + "; ".join(f"{mode} {statistics.median(differences[mode]):.2f} / {worst[mode]:.2f}"
+                          for mode in CHEAP) + " nats/sample.")
+    return md, {"worst": worst["downdate"], "agree": agree["downdate"], "total": total,
+                "warm_worst": worst["warm"], "warm_agree": agree["warm"],
+                "median_difference": statistics.median(differences["downdate"]),
+                "speedup": statistics.median(speedups)}
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -163,14 +193,17 @@ def run(quick: bool = False) -> dict[str, Any]:
             (f"calibration <= {CALIBRATION_GOAL_SHARE:.0%} of characterise's time (worst share "
              f"{scale['share']:.2f})", scale["share"] <= CALIBRATION_GOAL_SHARE),
             (f"cheap leave-one-out calibration keeps the held-out-vs-wrong decisions ({fidelity['agree']}/"
-             f"{fidelity['total']} agree with full refits; LOO scores within {fidelity['worst']:.2f} nats/sample)",
+             f"{fidelity['total']} agree with full refits; LOO scores within {fidelity['worst']:.2f} nats/sample, "
+             f"median {fidelity['median_difference']:.2f}; warm EM refits: {fidelity['warm_agree']}/"
+             f"{fidelity['total']}, within {fidelity['warm_worst']:.2f})",
              fidelity["agree"] == fidelity["total"]),
         ],
         "scaling_ratio": scale["ratio"],
         "twelve_demos_1khz_s": scale["large_s"],
         "worst_calibration_share": scale["share"],
         "loo_max_abs_difference": fidelity["worst"],
-        "calibration_speedup_warm_over_full": fidelity["speedup"],
+        "loo_median_abs_difference": fidelity["median_difference"],
+        "calibration_speedup_downdate_over_full": fidelity["speedup"],
         "title": "Characterise: 3 line-drawing demonstrations end to end",
         "goal": f"pipeline.characterise of {N_DEMOS} line-drawing demonstrations (100 Hz) in < {GOAL_S:g} s, "
                 "median, with the default configuration (calibration included)",

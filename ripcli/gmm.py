@@ -511,7 +511,8 @@ def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
     With E_k, s_k, C_k the remaining sums of p, p (x - mu_k) and p (x - mu_k)(x - mu_k)^T:
     pi_k = E_k / sum E, mu_k' = mu_k + s_k / E_k, Sigma_k' = C_k / E_k - (s_k / E_k)(s_k / E_k)^T.
     A component with no responsibility left keeps its mean and covariance with weight 0 (elimination,
-    step 4, removes it), as in :func:`em`.
+    step 4, removes it), as in :func:`em`. Covariance entries that are exactly zero in the mixture
+    (a block-diagonal structure) stay zero: the M-step takes the other entries' blocks and floors them.
     """
     _check_floor(min_eigenvalue, statistics.mixture.n_features)
     n_groups = len(statistics.counts)
@@ -530,7 +531,10 @@ def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
     if empty.any():
         means[empty] = statistics.mixture.means[empty]
         scatter[empty] = statistics.mixture.covariances[empty]
-    return GaussianMixture(totals / totals.sum(), means, _floor(scatter, min_eigenvalue))
+    structure = statistics.mixture.covariances != 0.0
+    if structure.all():
+        return GaussianMixture(totals / totals.sum(), means, _floor(scatter, min_eigenvalue))
+    return GaussianMixture(totals / totals.sum(), means, _floor(scatter * structure, min_eigenvalue) * structure)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -14,21 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import __version__, recognition, rips
+from ripcli import __version__, gmm, recognition, rips
 from ripcli.demonstration import Demonstration, FloatArray
 from ripcli.errors import ConvergenceWarning, DataError, RipcliWarning
-from ripcli.gmm import (
-    GaussianMixture,
-    GroupStatistics,
-    MixtureFit,
-    affine_mixture,
-    annihilate,
-    column_scaling,
-    downdated_m_step,
-    em,
-    fit_mixture,
-    group_statistics,
-)
+from ripcli.gmm import GaussianMixture, MixtureFit, affine_mixture, annihilate, column_scaling, em, fit_mixture
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
 from ripcli.object_frames import OBJECT
 from ripcli.segmentation import FULL, Segment, resample_piece, segment_demonstrations, segment_samples
@@ -327,7 +316,7 @@ class PieceStatistics:
 
     samples: FloatArray
     pieces: np.ndarray   # (S,) piece index per row
-    statistics: GroupStatistics
+    statistics: gmm.GroupStatistics
 
 
 def piece_statistics(segment: Segment, mixture: GaussianMixture, config: CharacteriseConfig) -> PieceStatistics:
@@ -336,7 +325,7 @@ def piece_statistics(segment: Segment, mixture: GaussianMixture, config: Charact
     blocks = [resample_piece(piece, config.samples_per_segment) for piece in segment.pieces]
     samples = np.vstack(blocks)
     labels = np.repeat(np.arange(len(blocks)), [len(block) for block in blocks])
-    return PieceStatistics(samples, labels, group_statistics(samples, mixture, labels))
+    return PieceStatistics(samples, labels, gmm.group_statistics(samples, mixture, labels))
 
 
 def held_out_piece(segment: Segment, remaining: Segment) -> int:
@@ -368,7 +357,7 @@ def downdated_refit(segment: Segment, held_out: int, statistics: PieceStatistics
     else:
         floor = physical_floor(replace(segment, pieces=segment.pieces[:held_out] + segment.pieces[held_out + 1:]),
                                config)
-    mixture = downdated_m_step(statistics.statistics, held_out, min_eigenvalue=floor)
+    mixture = gmm.downdated_m_step(statistics.statistics, held_out, min_eigenvalue=floor)
     return annihilate(mixture, len(rows))[0]
 
 

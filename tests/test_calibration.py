@@ -99,7 +99,7 @@ def test_downdated_m_step_is_the_m_step_on_the_remaining_rows(seed, held_out) ->
     rng = np.random.default_rng(seed)
     X = rng.normal(size=(4 * 30, 3)) * [1.0, 3.0, 0.2] + rng.normal(size=3) * 5
     groups = np.repeat(np.arange(4), 30)
-    covs = np.array([np.diag(rng.uniform(0.5, 2.0, 3)) for _ in range(3)])
+    covs = np.array([np.diag(rng.uniform(0.5, 2.0, 3)) + 0.1 for _ in range(3)])  # full: no zero entry
     mixture = GaussianMixture(rng.dirichlet(np.ones(3)), X[rng.choice(len(X), 3, replace=False)], covs)
     floor = np.array([0.05, 0.3, 0.02])
     got = downdated_m_step(group_statistics(X, mixture, groups), held_out, min_eigenvalue=floor)
@@ -143,3 +143,22 @@ def test_downdated_refit_is_the_first_step_of_the_warm_refit(characterised) -> N
             np.testing.assert_allclose(got.weights, expected.weights, rtol=1e-8, atol=1e-12)
             np.testing.assert_allclose(got.means, expected.means, rtol=1e-8, atol=1e-10)
             np.testing.assert_allclose(got.covariances, expected.covariances, rtol=1e-6, atol=1e-14)
+
+
+def test_downdated_m_step_keeps_a_block_diagonal_structure() -> None:
+    """Entries exactly zero in the full fit (a block-diagonal component) stay zero in every refit."""
+    rng = np.random.default_rng(SEED)
+    X = rng.normal(size=(90, 3)) @ np.array([[1.0, 0.5, 0.2], [0.0, 1.0, 0.3], [0.0, 0.0, 1.0]])
+    groups = np.repeat(np.arange(3), 30)
+    block = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.4], [0.0, 0.4, 1.0]])  # time apart from space
+    mixture = GaussianMixture(np.array([0.5, 0.5]), X[[0, 50]], np.array([block, np.eye(3) * 2.0 + 0.1]))
+    got = downdated_m_step(group_statistics(X, mixture, groups), 0, min_eigenvalue=np.array([0.01, 0.02, 0.03]))
+    mask = mixture.covariances != 0
+    assert np.all(got.covariances[~mask] == 0.0) and np.all(got.covariances[1] != 0.0)
+    resp = np.exp(np.log(mixture.weights) - 0.5 * np.stack([
+        np.einsum("nd,de,ne->n", X - m, np.linalg.inv(c), X - m) + np.linalg.slogdet(c)[1]
+        for m, c in zip(mixture.means, mixture.covariances, strict=True)], axis=1))
+    resp /= resp.sum(axis=1, keepdims=True)
+    _, _, full = explicit_m_step(X[30:], resp[30:], np.array([0.01, 0.02, 0.03]))
+    # the time block is the scalar variance, the space block its own 2x2 maximum-likelihood estimate
+    np.testing.assert_allclose(got.covariances[0][mask[0]], (full[0] * mask[0])[mask[0]], rtol=1e-9)
