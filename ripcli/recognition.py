@@ -550,6 +550,36 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
 
 # -------------------------------------------------------------------------------------- calibration
 
+def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
+                          mixture_sets: Sequence[Sequence[GaussianMixture]]) -> FloatArray:
+    """``score_demonstration(model', demo).log_likelihood`` for each model' that is ``model`` with its
+    segment mixtures replaced by one of ``mixture_sets`` (one mixture per segment each), shape (M,).
+
+    The RIPs are the model's in every model', so matching them and cutting the log happen once:
+    what calibration's training and leave-one-out scores of a demonstration share. Bit-identical
+    to score_demonstration (the same operations in its order).
+    """
+    placed = place_rips(model, demo)
+    costs, _ = match_costs(model, demo, placed)
+    matched, _ = ordered_assignment(costs)
+    anchors, anchor_distances = refine_matches(demo, placed, matched)
+    rip_term = float(np.mean([_rip_match(model, demo, r, int(matched[r]), float(anchors[r]),
+                                         float(anchor_distances[r])).log_likelihood
+                              for r in range(len(matched))])) if len(matched) else 0.0
+    pieces = segment_pieces(model, demo, anchors)
+    weights = [trapezoid_weights(rows[:, 0]) for rows, _ in pieces]
+    scores = np.empty(len(mixture_sets))
+    for m, mixtures in enumerate(mixture_sets):
+        weighted_sum, weight_total = 0.0, 0.0
+        for mixture, (rows, norm), w in zip(mixtures, pieces, weights, strict=True):
+            values = np.maximum(observed_log_density(rows, mixture, norm.kind, norm.length), LOG_DENSITY_FLOOR)
+            weighted_sum += float(w @ values)
+            weight_total += float(w.sum())
+        sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
+        scores[m] = sample_term + rip_term
+    return scores
+
+
 def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
               refit: Callable[[Segment, int], GaussianMixture], *,
               callback: Callable[[int, int], None] | None = None) -> Calibration:
@@ -566,18 +596,18 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
         raise ValueError(f"{len(segments)} segments given for a model with {len(model.segments)}.")
     if len(demos) < 2:
         raise DataError(f"calibration needs at least 2 demonstrations (leave-one-out), got {len(demos)}.")
-    training = [score_demonstration(model, demo).log_likelihood for demo in demos]
-    loo = []
+    training, loo = [], []
+    full = [segment_model.mixture for segment_model in model.segments]
     for k, demo in enumerate(demos):
         refitted = []
-        for s, (segment_model, segment) in enumerate(zip(model.segments, segments, strict=True)):
+        for s, segment in enumerate(segments):
             if len(segment.pieces) != len(demos):
                 raise ValueError(f"segment {s} has {len(segment.pieces)} pieces for "
                                  f"{len(demos)} demonstrations.")
-            held_out = replace(segment, pieces=segment.pieces[:k] + segment.pieces[k + 1:])
-            refitted.append(replace(segment_model, mixture=refit(held_out, s)))
-        loo_model = replace(model, segments=tuple(refitted), calibration=None)
-        loo.append(score_demonstration(loo_model, demo).log_likelihood)
+            refitted.append(refit(replace(segment, pieces=segment.pieces[:k] + segment.pieces[k + 1:]), s))
+        both = scores_under_mixtures(model, demo, (full, refitted))  # one matching for both scores
+        training.append(float(both[0]))
+        loo.append(float(both[1]))
         if callback is not None:
             callback(k + 1, len(demos))
     return Calibration(training_scores=np.array(training), loo_scores=np.array(loo))

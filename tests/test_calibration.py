@@ -162,3 +162,19 @@ def test_downdated_m_step_keeps_a_block_diagonal_structure() -> None:
     _, _, full = explicit_m_step(X[30:], resp[30:], np.array([0.01, 0.02, 0.03]))
     # the time block is the scalar variance, the space block its own 2x2 maximum-likelihood estimate
     np.testing.assert_allclose(got.covariances[0][mask[0]], (full[0] * mask[0])[mask[0]], rtol=1e-9)
+
+
+def test_scores_under_mixtures_are_score_demonstrations(characterised) -> None:
+    """Training and leave-one-out scores share the matching; each is score_demonstration's, bit for bit."""
+    demos, result = characterised
+    model = result.model
+    full = [segment.mixture for segment in model.segments]
+    other = [pipeline.warm_refit(replace(segment, pieces=segment.pieces[1:]), mixture, CONFIG, index)
+             for index, (segment, mixture) in enumerate(zip(result.segments, full, strict=True))]
+    swapped = replace(model, segments=tuple(replace(s, mixture=m) for s, m in zip(model.segments, other,
+                                                                                   strict=True)))
+    for demo in demos + [scenarios.synthesise(rng=np.random.default_rng(SEED), variant="skip-dip", rate=100.0)]:
+        got = recognition.scores_under_mixtures(model, demo, (full, other))
+        assert got[0] == recognition.score_demonstration(model, demo).log_likelihood
+        assert got[1] == recognition.score_demonstration(swapped, demo).log_likelihood
+        assert got[0] != got[1]
