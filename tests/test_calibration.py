@@ -12,6 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from ripcli import pipeline, recognition, scenarios
+from ripcli.errors import RipcliWarning
 from ripcli.gmm import GaussianMixture, downdated_m_step, floor_eigenvalues, group_statistics, log_density
 from ripcli.segmentation import segment_samples
 from tests.conftest import SEED
@@ -178,3 +179,13 @@ def test_scores_under_mixtures_are_score_demonstrations(characterised) -> None:
         assert got[0] == recognition.score_demonstration(model, demo).log_likelihood
         assert got[1] == recognition.score_demonstration(swapped, demo).log_likelihood
         assert got[0] != got[1]
+
+
+def test_a_segment_too_short_to_refit_warns_and_keeps_the_full_mixture(characterised) -> None:
+    demos, result = characterised
+    config = pipeline.CharacteriseConfig(iterations=20, samples_per_segment=3)  # 2 x 3 rows remain: < 8
+    with pytest.warns(RipcliWarning, match=r"segment 0 \(.*\) is too short to refit: 6 samples.*full model's"):
+        calibration = pipeline.calibrate(demos[:3], result.model, result.segments, config,
+                                         np.random.default_rng(SEED), result.kept, lambda p: None)
+    # every segment scored under the full model's mixture: leave-one-out equals training
+    np.testing.assert_array_equal(calibration.loo_scores, calibration.training_scores)
