@@ -62,7 +62,7 @@ def test_full_refits_are_characterises_own_fits(characterised) -> None:
     np.testing.assert_array_equal(got.training_scores, expected.training_scores)
 
 
-def test_cheap_and_full_leave_one_out_scores_are_close(characterised) -> None:
+def test_warm_and_full_leave_one_out_scores_are_close(characterised) -> None:
     demos, result = characterised
     scores = {}
     for mode in pipeline.LOO_REFITS:
