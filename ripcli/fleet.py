@@ -32,6 +32,10 @@ from ripcli.errors import InputError, RipcliError
 INSTALL_DASK = "pip install 'ripcli[dask]'"
 CONNECT_TIMEOUT = 10.0  # s, to reach the scheduler and for a first worker to be there
 TASKS_PER_THREAD = 8    # window per worker thread: enough queued that no worker waits on the client
+# distributed keeps the last ``low-level-log-length`` (1000) batches a client sent the scheduler, for
+# debugging comms; a batch is every message of a 10-ms interval, so with short tasks that is 10^4
+# submit/release messages (about 1 KiB each) before the log is full. A batch run needs few of them.
+CLIENT_MESSAGE_LOG = 16
 
 
 class ClusterError(RipcliError):
@@ -222,10 +226,14 @@ class DaskPool(Pool):
         self._logger = logging.getLogger("distributed")
         self._level = self._logger.level
         self._logger.setLevel(logging.ERROR)
+        # for the pool's lifetime: the setting is read whenever the client (re)connects
+        import dask.config  # distributed's own dependency
+
+        self._config: Any = dask.config.set({"distributed.admin.low-level-log-length": CLIENT_MESSAGE_LOG})
         try:
             self.client = self.distributed.Client(address, timeout=timeout, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
-            self._logger.setLevel(self._level)
+            self._restore()
             raise ClusterError(f"{address}: cannot reach a Dask scheduler ({_first_line(exc)}); "
                                "check the address (tcp://host:8786) and that the scheduler runs") from exc
         try:
@@ -291,7 +299,13 @@ class DaskPool(Pool):
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self.client.close()
-        self._logger.setLevel(self._level)
+        self._restore()
+
+    def _restore(self) -> None:
+        if self._config is not None:
+            self._config.__exit__(None, None, None)
+            self._config = None
+            self._logger.setLevel(self._level)
 
 
 def open_pool(jobs: int = 1, scheduler: str | None = None) -> Pool:

@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -94,11 +95,24 @@ def _address(scheduler_file: Path, scheduler: subprocess.Popen) -> str:
     raise RuntimeError("dask scheduler did not write its address within 60 s")
 
 
+# Runs the command and writes its peak RSS (KiB) to the file named first. A child's ru_maxrss starts at
+# the RSS its parent had when it exec'd the command (the kernel carries the pre-exec high-water mark
+# over), so measured straight from pytest (~150 MiB and growing) it reports pytest, not the command.
+# This launcher is ~10 MiB, below any ripcli process, so the figure it reports is the command's own.
+_LAUNCHER = """
+import os, subprocess, sys
+process = subprocess.Popen(sys.argv[2:])
+_, status, usage = os.wait4(process.pid, 0)
+with open(sys.argv[1], "w") as out:
+    out.write(str(usage.ru_maxrss))
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
 def peak_rss_mib(command: list[str], **kwargs: object) -> tuple[int, float, bytes]:
-    """Run ``command``; its exit code, peak resident memory in MiB (its own, from wait4), and stdout."""
-    with open(os.devnull, "wb") as sink:
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=sink, **kwargs)
-        stdout = process.stdout.read()
-        _, status, usage = os.wait4(process.pid, 0)
-        process.returncode = os.waitstatus_to_exitcode(status)
-    return process.returncode, usage.ru_maxrss / 1024, stdout
+    """Run ``command``; its exit code, its own peak resident memory in MiB, and stdout."""
+    with tempfile.TemporaryDirectory(prefix="peak-rss-") as tmp, open(os.devnull, "wb") as sink:
+        report = Path(tmp) / "maxrss"
+        process = subprocess.run([sys.executable, "-c", _LAUNCHER, str(report), *command], stdout=subprocess.PIPE,
+                                 stderr=sink, check=False, **kwargs)
+        return process.returncode, int(report.read_text()) / 1024, process.stdout
