@@ -3,6 +3,7 @@ real Dask cluster (a scheduler and two workers on 127.0.0.1, see tests/dask_clus
 
 from __future__ import annotations
 
+import gc
 import io
 import json
 import os
@@ -260,6 +261,10 @@ def test_without_distributed_scheduler_says_how_to_install_it(data: Path) -> Non
                               "installed (pip install 'ripcli[dask]')\n")
 
 
+# flat: under 0.5 KiB a log more (the 9,000 more paths in the list alone are about 0.1 KiB each)
+PEAK_GROWTH_MIB = 9000 * 0.5 / 1024
+
+
 def peaks_at_1000_and_10000(data: Path, extra: list[str]) -> dict[int, float]:
     peaks = {}
     for n in (1000, 10000):
@@ -275,12 +280,25 @@ def peaks_at_1000_and_10000(data: Path, extra: list[str]) -> dict[int, float]:
 @pytest.mark.slow
 def test_jsonl_peak_rss_at_1000_and_10000_logs_locally(data: Path) -> None:
     peaks = peaks_at_1000_and_10000(data, [])
-    assert peaks[10000] - peaks[1000] < 8.0, peaks  # measured 148.3 -> 155.0 MiB; 9000 outcomes kept: 63 MiB
+    assert peaks[10000] - peaks[1000] < PEAK_GROWTH_MIB, peaks  # measured 91.6 -> 93.0 MiB; 9000 outcomes kept: 63 MiB
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="known gap: the Dask client's RSS grows about 5 KiB per task (153 -> 198 MiB from "
-                          "10^3 to 10^4 logs); not yet traced to its holder", strict=False)
 def test_jsonl_peak_rss_at_1000_and_10000_logs_on_the_cluster(data: Path, cluster) -> None:
     peaks = peaks_at_1000_and_10000(data, ["--scheduler", cluster.address])
-    assert peaks[10000] - peaks[1000] < 8.0, peaks
+    assert peaks[10000] - peaks[1000] < PEAK_GROWTH_MIB, peaks  # measured 98.9 -> 100.9 MiB
+
+
+def test_the_dask_client_holds_nothing_per_task(cluster) -> None:
+    """The client's own memory, in allocator blocks (exact, no tracing cost), over trivial tasks: the
+    most messages a second, the worst case. distributed's log of the client's last 1000 message
+    batches held 10-20 blocks a task until it was full (some 10^4 tasks); ripcli keeps 16 batches."""
+    with fleet.DaskPool(cluster.address) as pool:
+        def blocks_after(first: int, last: int) -> int:
+            assert list(pool.map(max, range(first, last), 0)) == list(range(first, last))  # in order
+            gc.collect()
+            return sys.getallocatedblocks()
+
+        start = blocks_after(0, 300)  # connected, scattered, the window and the log filled
+        end = blocks_after(300, 1800)
+    assert (end - start) / 1500 < 1.0, (start, end)  # 30 a task with distributed's default log
