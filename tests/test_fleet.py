@@ -197,19 +197,20 @@ def test_models_are_scattered_once_and_no_task_is_left_behind(data: Path, cluste
 
 def test_ctrl_c_cancels_the_futures_and_exits_130(data: Path, cluster) -> None:
     listing = data / "interrupt.txt"
-    listing.write_text("\n".join(copies(data, "logs", 600, "six-hundred")) + "\n")
+    # enough logs that a loaded machine cannot finish them between the first line and the signal
+    listing.write_text("\n".join(copies(data, "logs", 5000, "five-thousand")) + "\n")
     process = subprocess.Popen([*RIPCLI, "recognise", "--logs-from", listing.name, "-m", "m.json", "--jsonl",
                                 "--scheduler", cluster.address], cwd=data, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
     first = process.stdout.readline()  # the run is under way
-    assert json.loads(first)["log"] == "six-hundred/00000.mcap"
+    assert json.loads(first)["log"] == "five-thousand/00000.mcap"
     assert cluster.tasks()  # ... with tasks on the cluster
     process.send_signal(signal.SIGINT)
     stdout, stderr = process.stdout.read(), process.stderr.read()
     process.wait(timeout=60)
     assert process.returncode == 130
     assert stderr.strip().splitlines()[-1] == "ripcli: interrupted"
-    assert len(stdout.splitlines()) < 599
+    assert len(stdout.splitlines()) < 4999
     deadline = time.monotonic() + 20
     while cluster.tasks() and time.monotonic() < deadline:
         time.sleep(0.2)
