@@ -33,6 +33,7 @@ the RIPs looks right.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
@@ -439,47 +440,239 @@ def _observation_variances(n_features: int, kind: str, length: float) -> FloatAr
     return variances
 
 
+# ------------------------------------------------------------------------------- scoring, the fast way
+#
+# score_demonstration does what the functions above describe (place_rips, match_costs,
+# ordered_assignment, refine_matches, segment_pieces, observed_log_density) with the per-RIP and
+# per-segment loops vectorised, and its per-model constants kept with the model: the per-pair cost
+# was numpy call overhead on arrays of a few elements (docs/design.md, "Speed"). The formulas and
+# their order are the same; tests check its scores against the step functions and against scipy.
+
+
+@dataclass(frozen=True, eq=False)
+class _ModelConstants:
+    """What scoring needs of a model, gathered once per model object (not per log)."""
+
+    spreads: FloatArray           # (n_rips,) effective_spread
+    time_spreads: FloatArray      # (n_rips,) max(time_spread, TIME_SPREAD_FLOOR)
+    normalised_times: FloatArray  # (n_rips,)
+    starts: tuple[int | None, ...]
+    ends: tuple[int | None, ...]
+    frames: tuple[str | None, ...]
+    component_slices: tuple[slice, ...]   # each segment's components in the stacked arrays
+    log_weights: FloatArray       # (K,) all segments' components stacked
+    means: FloatArray             # (K, d + 1)
+    covariances: FloatArray       # (K, d + 1, d + 1)
+    base_variances: FloatArray    # (K, d + 1) diag(S) without a FULL piece's length
+    component_segments: np.ndarray  # (K,) the segment of each component
+
+
+_CONSTANTS: weakref.WeakKeyDictionary[BehaviourModel, _ModelConstants] = weakref.WeakKeyDictionary()
+
+
+def _constants(model: BehaviourModel) -> _ModelConstants:
+    known = _CONSTANTS.get(model)
+    if known is not None:
+        return known
+    mixtures = [segment.mixture for segment in model.segments]
+    bounds = np.cumsum([0] + [mixture.n_components for mixture in mixtures])
+    weights = np.concatenate([mixture.weights for mixture in mixtures])
+    log_weights = np.full(len(weights), -np.inf)
+    np.log(weights, out=log_weights, where=weights > 0)
+    n_features = model.n_dims + 1
+    base = np.vstack([np.tile(_observation_variances(n_features, TRANSLATE, 1.0), (m.n_components, 1))
+                      for m in mixtures])
+    constants = _ModelConstants(
+        spreads=np.array([effective_spread(rip) for rip in model.rips]),
+        time_spreads=np.array([max(float(rip.time_spread), TIME_SPREAD_FLOOR) for rip in model.rips]),
+        normalised_times=np.array([float(rip.normalised_time) for rip in model.rips]),
+        starts=tuple(segment.start_rip for segment in model.segments),
+        ends=tuple(segment.end_rip for segment in model.segments),
+        frames=tuple(model.segment_frame(segment) for segment in model.segments),
+        component_slices=tuple(slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)),
+        log_weights=log_weights,
+        means=np.concatenate([mixture.means for mixture in mixtures]),
+        covariances=np.concatenate([mixture.covariances for mixture in mixtures]),
+        base_variances=base,
+        component_segments=np.repeat(np.arange(len(mixtures)), np.diff(bounds)))
+    _CONSTANTS[model] = constants
+    return constants
+
+
+def _rip_positions(model: BehaviourModel, demo: Demonstration) -> FloatArray:
+    """``place_rips``, as a broadcast view of one position per RIP when every fiducial is fixed."""
+    tracks = demo.fiducials
+    if not all(len(tracks[name].times) == 1 for name in model.required_fiducials):
+        return place_rips(model, demo)
+    poses = {name: tracks[name].positions[0] for name in model.required_fiducials}
+    turns = {name: tracks[name].orientations[0] for name in model.required_fiducials
+             if tracks[name].orientations is not None}
+    located = np.array([rip.locate({name: poses[name] for name in rip.fiducials},
+                                   {name: turns[name] for name in rip.fiducials if name in turns})
+                        for rip in model.rips])
+    return np.broadcast_to(located[:, None, :], (len(model.rips), demo.n_samples, demo.n_dims))
+
+
+def _refine(positions: FloatArray, targets: FloatArray, matched: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """``refine_matches`` for every RIP at once: targets (n_rips, d) are the RIPs at their matches."""
+    last = len(positions) - 1
+    here = positions[matched]
+    best = np.sqrt(((here - targets) ** 2).sum(axis=1))
+    best_u = matched.astype(np.float64)
+    for side in (-1, 1):  # the earlier neighbour first, as refine_matches
+        neighbour = matched + side
+        valid = (neighbour >= 0) & (neighbour <= last)
+        step = positions[np.clip(neighbour, 0, last)] - here
+        length2 = (step * step).sum(axis=1)
+        valid &= length2 != 0.0
+        safe = np.where(valid, length2, 1.0)
+        fraction = np.clip(((targets - here) * step).sum(axis=1) / safe, 0.0, 0.5)
+        distance = np.sqrt(((here + fraction[:, None] * step - targets) ** 2).sum(axis=1))
+        better = valid & (distance < best)
+        best = np.where(better, distance, best)
+        best_u = np.where(better, matched + fraction * side, best_u)
+    return best_u, best
+
+
+def _interpolate(demo: Demonstration, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``interpolate`` at every u (k,): times (k,) and positions (k, d)."""
+    i = np.minimum(np.floor(u).astype(np.int64), demo.n_samples - 2)
+    fraction = u - i
+    times, positions = demo.times, demo.positions
+    return (times[i] + fraction * (times[i + 1] - times[i]),
+            positions[i] + fraction[:, None] * (positions[i + 1] - positions[i]))
+
+
 def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     """Score a log under a model: match RIPs, cut, normalise (2.1.3), and evaluate eq. 6 per sample.
 
-    One log_density call per segment: the cost is O(n_samples * n_components) per model.
+    The cost is O(n_samples * (n_rips + n_components)) per model, in a fixed number of array
+    operations per RIP-free step and a few per segment.
     """
-    placed = place_rips(model, demo)
-    costs, distances = match_costs(model, demo, placed)
+    check_log(model, demo)
+    constants = _constants(model)
+    placed = _rip_positions(model, demo)
+    d, n = demo.n_dims, demo.n_samples
+    distances = np.linalg.norm(demo.positions[None, :, :] - placed, axis=2)
+    tau = demo.times / demo.duration
+    spatial = 0.5 * d * (distances / constants.spreads[:, None]) ** 2
+    cap = 0.5 * d * MATCH_CAP_SPREADS**2
+    costs = -np.logaddexp(-spatial, -cap) + 0.5 * ((tau - constants.normalised_times[:, None])
+                                                   / constants.time_spreads[:, None]) ** 2
     matched, _ = ordered_assignment(costs)
-    anchors, anchor_distances = refine_matches(demo, placed, matched)
-    rip_matches = tuple(_rip_match(model, demo, r, int(matched[r]), float(anchors[r]),
-                                   float(anchor_distances[r])) for r in range(len(matched)))
+    n_rips = len(matched)
+    anchors, anchor_distances = _refine(demo.positions, placed[np.arange(n_rips), matched], matched)
+    rip_matches = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
 
+    scored = _segment_values(model, demo, constants, anchors)
+    values, raw, weights, offsets, durations = scored
     n_segments = len(model.segments)
-    segment_scores, durations, off_model = np.empty(n_segments), np.empty(n_segments), np.empty(n_segments)
+    weighted = np.add.reduceat(weights * values, offsets)
+    totals = np.add.reduceat(weights, offsets)
+    counts = np.diff(np.append(offsets, len(values)))
+    segment_scores = weighted / totals
+    off_model = np.add.reduceat((raw <= LOG_DENSITY_FLOOR).astype(np.float64), offsets) / counts
     weighted_sum, weight_total = 0.0, 0.0
-    pieces = segment_pieces(model, demo, anchors)
-    for s, (segment, (rows, norm)) in enumerate(zip(model.segments, pieces, strict=True)):
-        raw = observed_log_density(rows, segment.mixture, norm.kind, norm.length)
-        values = np.maximum(raw, LOG_DENSITY_FLOOR)
-        weights = trapezoid_weights(rows[:, 0])
-        segment_scores[s] = weights @ values / weights.sum()
-        durations[s] = rows[-1, 0]
-        off_model[s] = np.mean(raw <= LOG_DENSITY_FLOOR)
-        weighted_sum += float(weights @ values)
-        weight_total += float(weights.sum())
-
+    for s in range(n_segments):
+        weighted_sum += float(weighted[s])
+        weight_total += float(totals[s])
     sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
     rip_term = float(np.mean([m.log_likelihood for m in rip_matches])) if rip_matches else 0.0
     return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
                  rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
-                 segment_off_model=off_model, rip_matches=rip_matches, n_samples=demo.n_samples,
+                 segment_off_model=off_model, rip_matches=rip_matches, n_samples=n,
                  diagnosis=diagnose(model, demo, distances, rip_matches, off_model, durations))
 
 
-def _rip_match(model: BehaviourModel, demo: Demonstration, r: int, sample: int, u: float,
-               distance: float) -> RipMatch:
-    spread = effective_spread(model.rips[r])
-    time = interpolate(demo, u)[0]
-    return RipMatch(rip=r, sample=sample, time=time, normalised_time=time / demo.duration, distance=distance,
-                    spreads=distance / spread,
-                    log_likelihood=float(rip_log_density(distance, spread, demo.n_dims)))
+def _rip_matches(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants, matched: np.ndarray,
+                 anchors: FloatArray, distances: FloatArray) -> tuple[RipMatch, ...]:
+    times, _ = _interpolate(demo, anchors)
+    spreads = constants.spreads
+    log_likelihoods = rip_log_density(distances, spreads, demo.n_dims)
+    return tuple(RipMatch(rip=r, sample=sample, time=time, normalised_time=time / demo.duration,
+                          distance=distance, spreads=distance / spread, log_likelihood=log_likelihood)
+                 for r, (sample, time, distance, spread, log_likelihood) in enumerate(zip(
+                     matched.tolist(), times.tolist(), distances.tolist(), spreads.tolist(),
+                     log_likelihoods.tolist(), strict=True)))
+
+
+def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants,
+                    anchors: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, FloatArray]:
+    """Every segment's piece scored under its observed mixture, concatenated in segment order:
+    (floored values, raw log-densities, trapezoid weights, each piece's first row, durations)."""
+    n = demo.n_samples
+    n_segments = len(model.segments)
+    ends_u = np.append(anchors, [0.0, float(n - 1)])  # index -2: the trace's start, -1: its end
+    u_start = ends_u[[-2 if s is None else s for s in constants.starts]]
+    u_end = ends_u[[-1 if e is None else e for e in constants.ends]]
+    t_start, p_start = _interpolate(demo, u_start)
+    t_end, p_end = _interpolate(demo, u_end)
+    times, points = demo.times, demo.positions
+    time_parts, point_parts, origins, maps, lengths, counts = [], [], [], [], [], []
+    first = np.floor(u_start).astype(np.int64) + 1
+    stop = np.ceil(u_end).astype(np.int64)
+    for s, segment in enumerate(model.segments):
+        if u_end[s] > u_start[s]:
+            time_parts += [t_start[s:s + 1], times[first[s]:stop[s]], t_end[s:s + 1]]
+            point_parts += [p_start[s:s + 1], points[first[s]:stop[s]], p_end[s:s + 1]]
+            counts.append(max(stop[s] - first[s], 0) + 2)
+        else:  # a piece of no duration (a RIP on the first or last sample)
+            time_parts.append(t_start[s:s + 1])
+            point_parts.append(p_start[s:s + 1])
+            counts.append(1)
+        start = p_start[s] if segment.start_rip is not None else None
+        end = p_end[s] if segment.end_rip is not None else None
+        frame = constants.frames[s]
+        rotation = None if frame is None else demo.fiducials[frame].rotation_at(t_start[s:s + 1])[0]
+        norm = piece_normalisation(segment, start, end, rotation)
+        origins.append(norm.origin)
+        scale = np.ones(demo.n_dims)
+        scale[0] = 1.0 / norm.length
+        maps.append(norm.rotation * scale[:, None])  # D R: p_n = D R (p - origin)
+        lengths.append(norm.length if norm.kind != TRANSLATE else None)
+    counts_array = np.array(counts)
+    offsets = np.concatenate([[0], np.cumsum(counts_array)[:-1]])
+    t_rel = np.concatenate(time_parts) - np.repeat(t_start, counts_array)
+    relative = np.concatenate(point_parts) - np.repeat(np.array(origins), counts_array, axis=0)
+    rows = np.column_stack([t_rel, relative])  # (t from the piece's start, p - origin): p_n = D R (p - origin)
+    n_features = demo.n_dims + 1
+    variances = constants.base_variances.copy()
+    for s, length in enumerate(lengths):
+        if length is not None:  # a FULL piece: x in units of its length (_observation_variances)
+            variances[constants.component_slices[s], 1] = (OBSERVATION_STD / length) ** 2
+    covariances = constants.covariances.copy()
+    diagonal = np.arange(n_features)
+    covariances[:, diagonal, diagonal] += variances
+    cholesky = np.linalg.cholesky(covariances)  # observed_log_density's, every segment's in one call
+    precision = np.tril(np.linalg.inv(cholesky))
+    log_dets = 2.0 * np.log(np.diagonal(cholesky, axis1=1, axis2=2)).sum(axis=1)
+    piece_maps = np.zeros((n_segments, n_features, n_features))
+    piece_maps[:, 0, 0] = 1.0
+    piece_maps[:, 1:, 1:] = maps
+    whiten = precision @ piece_maps[constants.component_segments]  # L_k^-1 diag(1, D R)
+    centres = np.matmul(precision, constants.means[:, :, None])      # L_k^-1 mu_k
+    raw = np.empty(len(rows))
+    for s, components in enumerate(constants.component_slices):
+        k, o, m = components.stop - components.start, offsets[s], counts[s]
+        white = whiten[components].reshape(k * n_features, n_features) @ rows[o:o + m].T
+        white -= centres[components].reshape(k * n_features, 1)
+        white *= white
+        values = constants.log_weights[components, None] + -0.5 * (
+            (n_features * LOG_2PI) + log_dets[components, None] + white.reshape(k, n_features, -1).sum(axis=1))
+        if k == 1:  # logsumexp of one term is the term
+            raw[o:o + m] = values[0]
+            continue
+        peak = values.max(axis=0)
+        peak = np.where(np.isfinite(peak), peak, 0.0)
+        raw[o:o + m] = peak + np.log(np.exp(values - peak).sum(axis=0))
+    gaps = np.diff(t_rel) / 2  # trapezoid_weights of every piece, no gap across pieces
+    gaps[offsets[1:] - 1] = 0.0
+    weights = np.zeros(len(rows))
+    weights[:-1] += gaps
+    weights[1:] += gaps
+    weights[offsets[counts_array == 1]] = 1.0
+    durations = t_rel[offsets + counts_array - 1]
+    return np.maximum(raw, LOG_DENSITY_FLOOR), raw, weights, offsets, durations
 
 
 # ---------------------------------------------------------------------------------------- diagnosis
