@@ -33,6 +33,7 @@ the RIPs looks right.
 
 from __future__ import annotations
 
+import math
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -42,6 +43,8 @@ import numpy as np
 from ripcli import segmentation
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.errors import DataError
+from ripcli.frames import _VERTICAL_TOLERANCE as VERTICAL_TOLERANCE
+from ripcli.frames import UP
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.segmentation import TRANSLATE, Normalisation, Segment, piece_in_object_frame
@@ -465,6 +468,10 @@ class _ModelConstants:
     covariances: FloatArray       # (K, d + 1, d + 1)
     base_variances: FloatArray    # (K, d + 1) diag(S) without a FULL piece's length
     component_segments: np.ndarray  # (K,) the segment of each component
+    has_start: np.ndarray         # (S,) bool: the segment starts at a RIP
+    full: np.ndarray              # (S,) bool: a FULL segment with both RIPs, in the world's axes
+    references: FloatArray        # (S, 3) each 3-D segment's roll reference (world up if it has none)
+    object_frame_segments: tuple[int, ...]  # segments normalised in an object's frame
 
 
 _CONSTANTS: weakref.WeakKeyDictionary[BehaviourModel, _ModelConstants] = weakref.WeakKeyDictionary()
@@ -482,21 +489,40 @@ def _constants(model: BehaviourModel) -> _ModelConstants:
     n_features = model.n_dims + 1
     base = np.vstack([np.tile(_observation_variances(n_features, TRANSLATE, 1.0), (m.n_components, 1))
                       for m in mixtures])
+    frames = tuple(model.segment_frame(segment) for segment in model.segments)
     constants = _ModelConstants(
         spreads=np.array([effective_spread(rip) for rip in model.rips]),
         time_spreads=np.array([max(float(rip.time_spread), TIME_SPREAD_FLOOR) for rip in model.rips]),
         normalised_times=np.array([float(rip.normalised_time) for rip in model.rips]),
         starts=tuple(segment.start_rip for segment in model.segments),
         ends=tuple(segment.end_rip for segment in model.segments),
-        frames=tuple(model.segment_frame(segment) for segment in model.segments),
+        frames=frames,
         component_slices=tuple(slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)),
         log_weights=log_weights,
         means=np.concatenate([mixture.means for mixture in mixtures]),
         covariances=np.concatenate([mixture.covariances for mixture in mixtures]),
         base_variances=base,
-        component_segments=np.repeat(np.arange(len(mixtures)), np.diff(bounds)))
+        component_segments=np.repeat(np.arange(len(mixtures)), np.diff(bounds)),
+        has_start=np.array([segment.start_rip is not None for segment in model.segments]),
+        full=np.array([segment.kind != TRANSLATE and segment.start_rip is not None and segment.end_rip is not None
+                       and frame is None for segment, frame in zip(model.segments, frames, strict=True)]),
+        references=np.array([UP if segment.reference is None else segment.reference for segment in model.segments]),
+        object_frame_segments=tuple(s for s, frame in enumerate(frames) if frame is not None))
     _CONSTANTS[model] = constants
     return constants
+
+
+_LOG_VIEWS: weakref.WeakKeyDictionary[Demonstration, tuple[FloatArray, FloatArray]] = weakref.WeakKeyDictionary()
+
+
+def _log_view(demo: Demonstration) -> tuple[FloatArray, FloatArray]:
+    """What every model's scoring of a log shares: its positions by axis (d, n), contiguous, and its
+    normalised times t / T (n,); made once per log."""
+    known = _LOG_VIEWS.get(demo)
+    if known is None:
+        known = (np.ascontiguousarray(demo.positions.T), demo.times / demo.duration)
+        _LOG_VIEWS[demo] = known
+    return known
 
 
 def _rip_positions(model: BehaviourModel, demo: Demonstration) -> FloatArray:
@@ -553,12 +579,24 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     constants = _constants(model)
     placed = _rip_positions(model, demo)
     d, n = demo.n_dims, demo.n_samples
-    distances = np.linalg.norm(demo.positions[None, :, :] - placed, axis=2)
-    tau = demo.times / demo.duration
-    spatial = 0.5 * d * (distances / constants.spreads[:, None]) ** 2
+    columns, tau = _log_view(demo)
+    if placed.strides[1] == 0:  # fixed RIPs: one position each, the sum of squares per axis
+        located = placed[:, 0, :]
+        squared = (columns[0] - located[:, 0, None]) ** 2
+        for axis in range(1, d):
+            squared += (columns[axis] - located[:, axis, None]) ** 2
+    else:
+        difference = demo.positions[None, :, :] - placed
+        squared = (difference * difference).sum(axis=2)
+    distances = np.sqrt(squared)
+    # match_costs' cost; softmin(a, cap) is min(a, cap) within e^-40 where |a - cap| >= 40, so the
+    # logarithms are only taken near the cap
+    spatial = squared * (0.5 * d / constants.spreads**2)[:, None]
     cap = 0.5 * d * MATCH_CAP_SPREADS**2
-    costs = -np.logaddexp(-spatial, -cap) + 0.5 * ((tau - constants.normalised_times[:, None])
-                                                   / constants.time_spreads[:, None]) ** 2
+    costs = np.minimum(spatial, cap)
+    near = np.abs(spatial - cap) < 40.0
+    costs[near] = -np.logaddexp(-spatial[near], -cap)
+    costs += 0.5 * ((tau - constants.normalised_times[:, None]) / constants.time_spreads[:, None]) ** 2
     matched, _ = ordered_assignment(costs)
     n_rips = len(matched)
     anchors, anchor_distances = _refine(demo.positions, placed[np.arange(n_rips), matched], matched)
@@ -596,6 +634,62 @@ def _rip_matches(model: BehaviourModel, demo: Demonstration, constants: _ModelCo
                      log_likelihoods.tolist(), strict=True)))
 
 
+def _piece_frames(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants, t_start: FloatArray,
+                  p_start: FloatArray, p_end: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``piece_normalisation`` of every piece at once: origins (S, d), maps D R (S, d, d), and the
+    length of each FULL piece (NaN for a piece shifted only)."""
+    n_segments, d = len(model.segments), demo.n_dims
+    origins = np.where(constants.has_start[:, None], p_start, p_end)
+    maps = np.broadcast_to(np.eye(d), (n_segments, d, d)).copy()
+    lengths = np.full(n_segments, np.nan)
+    direction = p_end - p_start
+    length = np.sqrt((direction * direction).sum(axis=1))
+    full = constants.full & (length >= segmentation.MIN_SEGMENT_LENGTH)
+    if np.any(full):
+        x_axis = direction[full] / length[full, None]
+        if d == 2:
+            rotations = np.stack([x_axis, np.column_stack([-x_axis[:, 1], x_axis[:, 0]])], axis=1)
+        else:
+            rotations = _rotations_onto_x(x_axis, constants.references[full])
+        scale = np.ones(d)
+        maps[full] = rotations
+        maps[full, 0, :] /= length[full, None]  # D R, D = diag(1 / length, 1[, 1])
+        lengths[full] = length[full]
+    for s in constants.object_frame_segments:  # both RIPs in one object's frame: the general rule
+        segment = model.segments[s]
+        rotation = demo.fiducials[constants.frames[s]].rotation_at(t_start[s:s + 1])[0]
+        norm = piece_normalisation(segment, p_start[s] if segment.start_rip is not None else None,
+                                   p_end[s] if segment.end_rip is not None else None, rotation)
+        scale = np.ones(d)
+        scale[0] = 1.0 / norm.length
+        origins[s], maps[s] = norm.origin, norm.rotation * scale[:, None]
+        lengths[s] = norm.length if norm.kind != TRANSLATE else np.nan
+    return origins, maps, lengths
+
+
+def _rotations_onto_x(x_axes: FloatArray, references: FloatArray) -> FloatArray:
+    """``frames.rotation_onto_x`` of a few unit directions (k, 3) with their references (k, 3), in
+    Python floats: for k <= a dozen that is faster than any array expression."""
+    rotations = []
+    for x, reference in zip(x_axes.tolist(), references.tolist(), strict=True):
+        for candidate in (reference, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]):
+            along = x[0] * candidate[0] + x[1] * candidate[1] + x[2] * candidate[2]
+            z = [candidate[i] - x[i] * along for i in range(3)]
+            z_norm = math.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
+            if z_norm >= VERTICAL_TOLERANCE * math.sqrt(sum(c * c for c in candidate)):
+                break
+        z = [c / z_norm for c in z]
+        y = _cross3(z, x)
+        y_norm = math.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+        y = [c / y_norm for c in y]
+        rotations.append([x, y, _cross3(x, y)])
+    return np.array(rotations)
+
+
+def _cross3(a: list[float], b: list[float]) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
 def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants,
                     anchors: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, FloatArray]:
     """Every segment's piece scored under its observed mixture, concatenated in segment order:
@@ -608,38 +702,29 @@ def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _Mode
     t_start, p_start = _interpolate(demo, u_start)
     t_end, p_end = _interpolate(demo, u_end)
     times, points = demo.times, demo.positions
-    time_parts, point_parts, origins, maps, lengths, counts = [], [], [], [], [], []
-    first = np.floor(u_start).astype(np.int64) + 1
-    stop = np.ceil(u_end).astype(np.int64)
-    for s, segment in enumerate(model.segments):
-        if u_end[s] > u_start[s]:
-            time_parts += [t_start[s:s + 1], times[first[s]:stop[s]], t_end[s:s + 1]]
-            point_parts += [p_start[s:s + 1], points[first[s]:stop[s]], p_end[s:s + 1]]
-            counts.append(max(stop[s] - first[s], 0) + 2)
+    time_parts, point_parts, counts = [], [], []
+    spans = zip(u_start.tolist(), u_end.tolist(), (np.floor(u_start).astype(np.int64) + 1).tolist(),
+                np.ceil(u_end).astype(np.int64).tolist(), strict=True)
+    for s, (u_first, u_last, first, stop) in enumerate(spans):
+        if u_last > u_first:
+            time_parts += [t_start[s:s + 1], times[first:stop], t_end[s:s + 1]]
+            point_parts += [p_start[s:s + 1], points[first:stop], p_end[s:s + 1]]
+            counts.append(max(stop - first, 0) + 2)
         else:  # a piece of no duration (a RIP on the first or last sample)
             time_parts.append(t_start[s:s + 1])
             point_parts.append(p_start[s:s + 1])
             counts.append(1)
-        start = p_start[s] if segment.start_rip is not None else None
-        end = p_end[s] if segment.end_rip is not None else None
-        frame = constants.frames[s]
-        rotation = None if frame is None else demo.fiducials[frame].rotation_at(t_start[s:s + 1])[0]
-        norm = piece_normalisation(segment, start, end, rotation)
-        origins.append(norm.origin)
-        scale = np.ones(demo.n_dims)
-        scale[0] = 1.0 / norm.length
-        maps.append(norm.rotation * scale[:, None])  # D R: p_n = D R (p - origin)
-        lengths.append(norm.length if norm.kind != TRANSLATE else None)
+    origins, maps, lengths = _piece_frames(model, demo, constants, t_start, p_start, p_end)
     counts_array = np.array(counts)
     offsets = np.concatenate([[0], np.cumsum(counts_array)[:-1]])
     t_rel = np.concatenate(time_parts) - np.repeat(t_start, counts_array)
-    relative = np.concatenate(point_parts) - np.repeat(np.array(origins), counts_array, axis=0)
+    relative = np.concatenate(point_parts) - np.repeat(origins, counts_array, axis=0)
     rows = np.column_stack([t_rel, relative])  # (t from the piece's start, p - origin): p_n = D R (p - origin)
     n_features = demo.n_dims + 1
     variances = constants.base_variances.copy()
-    for s, length in enumerate(lengths):
-        if length is not None:  # a FULL piece: x in units of its length (_observation_variances)
-            variances[constants.component_slices[s], 1] = (OBSERVATION_STD / length) ** 2
+    full = ~np.isnan(lengths)  # a FULL piece: x in units of its length (_observation_variances)
+    variances[full[constants.component_segments], 1] = ((OBSERVATION_STD / lengths) ** 2)[
+        constants.component_segments][full[constants.component_segments]]
     covariances = constants.covariances.copy()
     diagonal = np.arange(n_features)
     covariances[:, diagonal, diagonal] += variances
