@@ -34,7 +34,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import special
 
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.errors import ConvergenceWarning
@@ -672,6 +671,8 @@ def _truncated_marginal(centres: FloatArray, n_features: int) -> FloatArray:
     The other D-1 coordinates contribute chi^2_{D-1} <= 4 - c^2, so the marginal is
     phi(c) F_{chi^2_{D-1}}(4 - c^2); evaluated at bin centres and renormalised over the bins.
     """
+    from scipy import special  # here, not at import: recognition never splits, and scipy costs ~0.3 s
+
     density = np.exp(-0.5 * centres**2)  # the constant of phi cancels in the renormalisation
     if n_features > 1:  # chi^2_nu cdf at x is the regularised lower incomplete gamma P(nu/2, x/2)
         density = density * special.gammainc(0.5 * (n_features - 1), 0.5 * (SPLIT_RADIUS**2 - centres**2))

@@ -49,12 +49,10 @@ import itertools
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.errors import DataError
@@ -152,7 +150,7 @@ def _nearest_exact(points: FloatArray, queries: FloatArray) -> IntArray:
     return out
 
 
-def _nearest_tree(tree: cKDTree, points: FloatArray, queries: FloatArray, bound: float = np.inf) -> IntArray:
+def _nearest_tree(tree: Any, points: FloatArray, queries: FloatArray, bound: float = np.inf) -> IntArray:
     """``_nearest_exact`` from a k-d tree, or -1 where nothing lies within ``bound`` (m, search radius).
 
     The tree's few best candidates are re-ranked by ``_sq_dist``; rows where a point beyond them
@@ -238,6 +236,9 @@ def _runs(features: Sequence[FloatArray], candidates: IntArray, anchor: int, win
         rows = np.flatnonzero(linked)
         pairs.append(np.column_stack([rows, rows + d]))
     edges = np.concatenate(pairs) if pairs else np.empty((0, 2), dtype=np.int64)
+    from scipy.sparse import coo_matrix  # here, not at import: recognition never searches for RIPs
+    from scipy.sparse.csgraph import connected_components
+
     graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(m, m))
     _, labels = connected_components(graph, directed=False)
     _, first_seen, inverse = np.unique(labels, return_index=True, return_inverse=True)
@@ -380,6 +381,8 @@ def search_rips(features: Sequence[FloatArray], threshold: float, *, anchor: int
     for k, x in enumerate(space_time):
         if k == anchor or live.size == 0:
             continue
+        from scipy.spatial import cKDTree  # here, not at import (see _runs)
+
         chosen = _nearest_tree(cKDTree(x), x, space_time[anchor][live], bound)
         near = chosen >= 0
         near[near] = _sq_dist(features[k][chosen[near]], features[anchor][live[near]]) < limit

@@ -80,6 +80,8 @@ def test_a_command_imports_only_its_own_module(name: str) -> None:
     assert not modules & others
     if name in ("inspect", "recognise", "record", "characterise"):  # none of them reproduces a path
         assert not {"ripcli.reproduction", "scipy.optimize", "scipy.interpolate"} & modules
+    if name in ("inspect", "recognise"):  # scoring needs numpy only: scipy is 0.3-0.5 s of a CI loop's every call
+        assert not {m for m in modules if m.split(".")[0] == "scipy"}
     if name != "plot":
         assert "matplotlib" not in modules
     assert "scipy.stats" not in modules  # 0.4-0.5 s that no command needs before it runs
