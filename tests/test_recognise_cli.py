@@ -120,6 +120,28 @@ def test_jobs_2_gives_the_same_output_as_jobs_1(files) -> None:
     assert table_one.stdout == table_two.stdout
 
 
+def test_json_spliced_from_the_workers_text_is_the_document_json_dumps_writes(files) -> None:
+    # --json has each worker render its results; the client splices them into the document. The
+    # bytes must be those of rendering the whole document at once: scored pairs, a pair that failed
+    # (no ink cup), a log that could not be read, and a document with no results at all.
+    from ripcli.cli import recognise as command
+    from ripcli.cli.common import json_text
+
+    paths = [files["model"], files["uncalibrated"]]
+    models = [load_model(path) for path in paths]
+    names = [str(files["log0"]), str(files["no_cup"]), str(files["garbage"]), str(files["log2"])]
+    plain, rendered = (command.Scoring(tuple(map(str, paths)), tuple(models), 1.5, str(Path.cwd()), render=render)
+                       for render in (False, True))
+    outcomes = [command.score_task(name, plain) for name in names]
+    spliced = [command.score_task(name, rendered) for name in names]
+    assert [len(outcome["results"]) for outcome in outcomes] == [2, 0, 0, 2]
+    assert [len(outcome["results_json"]) for outcome in spliced] == [2, 0, 0, 2]
+    for chosen in (slice(None), slice(2, 3)):
+        expected = json_text(command.json_document(outcomes[chosen], paths, models, 1.5, 1), indent=2)
+        assert command.json_document_text(spliced[chosen], paths, models, 1.5, 1) == expected
+        assert command.json_document_text(outcomes[chosen], paths, models, 1.5, 1) == expected
+
+
 def test_a_directory_of_models_is_expanded_in_name_order(files) -> None:
     result = run(files["log0"], "--model", files["models"], "--json")
     assert result.exit_code == 0

@@ -75,7 +75,8 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
             raise ModelFileError(f"{path}: model has no calibration to set a threshold from "
                                  "(pass --threshold, or re-run characterise).")
     outcomes, code = [], EXIT_OK
-    for outcome in score_logs(names, [str(p) for p in paths], models, threshold, jobs, st, scheduler):
+    for outcome in score_logs(names, [str(p) for p in paths], models, threshold, jobs, st, scheduler,
+                              render=as_json):
         for message in outcome["warnings"]:
             st.warn(message)
         for error in outcome["errors"]:
@@ -86,7 +87,7 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
         else:
             outcomes.append(outcome)
     if as_json:
-        click.echo(json_text(json_document(outcomes, paths, models, threshold, code), indent=2))
+        click.echo(json_document_text(outcomes, paths, models, threshold, code))
     elif not as_jsonl:
         st.stdout.print(decision_table(outcomes))
     ctx.exit(code)
@@ -117,19 +118,31 @@ class Scoring:
     models: tuple[BehaviourModel, ...]
     threshold: float | None
     cwd: str  # the client's: relative log paths are read from here, wherever the worker runs
+    render: bool = False  # --json: results travel as their text in the document (``results_json``)
 
 
 def score_task(log: str, scoring: Scoring) -> dict[str, Any]:
-    """One log's outcome, the same function in this process, a --jobs worker or a Dask worker."""
-    return score_log(log, scoring.paths, scoring.models, scoring.threshold,
-                     source=fleet.resolve(log, scoring.cwd))
+    """One log's outcome, the same function in this process, a --jobs worker or a Dask worker.
+
+    With ``render`` the results come back as their --json text instead of dicts: rendering the
+    document's results was the client's largest serial cost (10 MB for 100 logs x 30 models), so
+    the workers do it, in parallel, and send less."""
+    outcome = score_log(log, scoring.paths, scoring.models, scoring.threshold,
+                        source=fleet.resolve(log, scoring.cwd))
+    if scoring.render:
+        outcome["results_json"] = [_indented(json_text(result, indent=JSON_INDENT), 2)
+                                   for result in outcome.pop("results")]
+        outcome["results"] = []
+    return outcome
 
 
 def score_logs(logs: Sequence[str], paths: Sequence[str], models: Sequence[BehaviourModel],
-               threshold: float | None, jobs: int, st: Any, scheduler: str | None = None) -> Iterator[dict[str, Any]]:
+               threshold: float | None, jobs: int, st: Any, scheduler: str | None = None,
+               *, render: bool = False) -> Iterator[dict[str, Any]]:
     """One outcome per log, in input order, as they are ready: here, in ``jobs`` local processes, or
-    on the Dask cluster at ``scheduler``. The models reach each worker once."""
-    scoring = Scoring(tuple(paths), tuple(models), threshold, os.getcwd())
+    on the Dask cluster at ``scheduler``. The models reach each worker once. ``render``: see
+    ``score_task``."""
+    scoring = Scoring(tuple(paths), tuple(models), threshold, os.getcwd(), render)
     with _progress(st, len(logs)) as advance, fleet.open_pool(min(jobs, len(logs)), scheduler) as pool:
         yield from pool.map(score_task, logs, scoring, on_done=lambda index, outcome: advance(),
                             on_error=failed_outcome)
@@ -256,6 +269,31 @@ def json_document(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path], mod
         "errors": [error for outcome in outcomes for error in outcome["errors"]],
         "exit_code": code,
     }
+
+
+JSON_INDENT = 2
+
+
+def json_document_text(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path],
+                       models: Sequence[BehaviourModel], threshold: float | None, code: int) -> str:
+    """``json_text(json_document(...), indent=2)``, the results spliced in as the workers rendered
+    them (``score_task``); outcomes whose results are dicts are rendered here."""
+    results = [text for outcome in outcomes for text in outcome.get("results_json") or
+               [_indented(json_text(result, indent=JSON_INDENT), 2) for result in outcome["results"]]]
+    document = json_document(outcomes, paths, models, threshold, code)
+    document["results"] = []
+    text = json_text(document, indent=JSON_INDENT)
+    if not results:
+        return text
+    pad = " " * JSON_INDENT
+    empty = f'\n{pad}"results": [],\n'  # the top level's key: nested keys are indented deeper
+    filled = f'\n{pad}"results": [\n{pad * 2}' + f",\n{pad * 2}".join(results) + f"\n{pad}],\n"
+    return text.replace(empty, filled, 1)
+
+
+def _indented(text: str, levels: int) -> str:
+    """JSON text rendered at the top level, as it reads nested ``levels`` deep (strings hold no newline)."""
+    return text.replace("\n", "\n" + " " * (JSON_INDENT * levels))
 
 
 def _decision(outcome: dict[str, Any]) -> dict[str, Any]:
