@@ -543,22 +543,22 @@ def _refine(positions: FloatArray, targets: FloatArray, matched: np.ndarray) -> 
     """``refine_matches`` for every RIP at once: targets (n_rips, d) are the RIPs at their matches."""
     last = len(positions) - 1
     here = positions[matched]
-    best = np.sqrt(((here - targets) ** 2).sum(axis=1))
+    offset = targets - here
+    best = np.sqrt((offset * offset).sum(axis=1))
     best_u = matched.astype(np.float64)
-    for side in (-1, 1):  # the earlier neighbour first, as refine_matches
-        neighbour = matched + side
-        valid = (neighbour >= 0) & (neighbour <= last)
-        step = positions[np.clip(neighbour, 0, last)] - here
-        length2 = (step * step).sum(axis=1)
-        valid &= length2 != 0.0
-        safe = np.where(valid, length2, 1.0)
-        fraction = np.clip(((targets - here) * step).sum(axis=1) / safe, 0.0, 0.5)
-        distance = np.sqrt(((here + fraction[:, None] * step - targets) ** 2).sum(axis=1))
-        better = valid & (distance < best)
-        best = np.where(better, distance, best)
-        best_u = np.where(better, matched + fraction * side, best_u)
+    sides = np.array([[-1], [1]])  # the earlier neighbour first, as refine_matches
+    neighbours = matched + sides                                   # (2, n_rips)
+    steps = positions[np.minimum(np.maximum(neighbours, 0), last)] - here   # (2, n_rips, d)
+    length2 = (steps * steps).sum(axis=2)
+    valid = (neighbours >= 0) & (neighbours <= last) & (length2 != 0.0)
+    fractions = np.minimum(np.maximum((offset * steps).sum(axis=2) / np.where(valid, length2, 1.0), 0.0), 0.5)
+    gaps = here + fractions[:, :, None] * steps - targets
+    distances = np.sqrt((gaps * gaps).sum(axis=2))
+    for side in range(2):
+        better = valid[side] & (distances[side] < best)
+        best = np.where(better, distances[side], best)
+        best_u = np.where(better, matched + fractions[side] * sides[side], best_u)
     return best_u, best
-
 
 def _interpolate(demo: Demonstration, u: FloatArray) -> tuple[FloatArray, FloatArray]:
     """``interpolate`` at every u (k,): times (k,) and positions (k, d)."""
@@ -910,6 +910,17 @@ def default_threshold(calibration: Calibration) -> float:
 
 # ----------------------------------------------------------------------------------------- decision
 
+_THRESHOLDS: weakref.WeakKeyDictionary[Calibration, tuple[float, float]] = weakref.WeakKeyDictionary()
+
+
+def _calibrated(calibration: Calibration) -> tuple[float, float]:
+    """(default_threshold, threshold_scale) of a calibration, worked out once per model, not per log."""
+    known = _THRESHOLDS.get(calibration)
+    if known is None:
+        known = _THRESHOLDS[calibration] = (default_threshold(calibration), threshold_scale(calibration))
+    return known
+
+
 def evaluate(model: BehaviourModel, score: Score, threshold: float | None = None,
              index: int = 0) -> ModelResult:
     """A score against a model's threshold (its default from calibration unless ``threshold`` is given)."""
@@ -917,8 +928,8 @@ def evaluate(model: BehaviourModel, score: Score, threshold: float | None = None
         if model.calibration is None:
             raise DataError(f"model {model.name!r} has no calibration to set a threshold from; "
                             "pass --threshold or re-run characterise.")
-        threshold = default_threshold(model.calibration)
-    scale = threshold_scale(model.calibration) if model.calibration is not None else SCALE_FLOOR
+        threshold = _calibrated(model.calibration)[0]
+    scale = _calibrated(model.calibration)[1] if model.calibration is not None else SCALE_FLOOR
     margin = (score.log_likelihood - threshold) / scale
     return ModelResult(model_index=index, model_name=model.name, score=score, threshold=float(threshold),
                        scale=scale, margin=float(margin), recognised=bool(score.log_likelihood >= threshold))
