@@ -256,8 +256,9 @@ def match_costs(model: BehaviourModel, demo: Demonstration,
 def ordered_assignment(costs: FloatArray) -> tuple[np.ndarray, float]:
     """Strictly increasing indices i_0 < i_1 < ... minimising sum_r costs[r, i_r]; O(n_rips * n).
 
-    F_0 = costs_0 and F_r(i) = costs_r(i) + min_{j < i} F_{r-1}(j); the running minimum and its argmin
-    are kept per row so the optimum is traced back without a second pass over the costs.
+    F_0 = costs_0 and F_r(i) = costs_r(i) + min_{j < i} F_{r-1}(j) (a running minimum per row). The
+    optimum is traced back from the last row's minimum: i_r is where F_r is least before i_{r+1}
+    (the latest such index on a tie), so no argmin is kept for every sample.
     Returns (indices, total cost). costs : (n_rips, n) with n >= n_rips.
     """
     costs = np.asarray(costs, dtype=np.float64)
@@ -266,23 +267,16 @@ def ordered_assignment(costs: FloatArray) -> tuple[np.ndarray, float]:
         return np.zeros(0, dtype=np.int64), 0.0
     if n < n_rips:
         raise ValueError(f"cannot place {n_rips} RIPs at strictly increasing indices among {n} samples.")
-    positions = np.arange(n)
-    best_before = np.empty((n_rips, n), dtype=np.int64)  # argmin_{j <= i} F_r(j)
-    total = costs[0].copy()
-    for r in range(1, n_rips + 1):
-        prefix_min = np.minimum.accumulate(total)
-        best_before[r - 1] = np.maximum.accumulate(np.where(total == prefix_min, positions, 0))
-        if r == n_rips:
-            break
-        shifted = np.full(n, np.inf)
-        shifted[1:] = prefix_min[:-1]  # strictly earlier
-        total = costs[r] + shifted
+    totals = np.empty((n_rips, n))
+    totals[0] = costs[0]
+    for r in range(1, n_rips):
+        totals[r, 0] = np.inf  # nothing strictly earlier
+        np.add(costs[r, 1:], np.minimum.accumulate(totals[r - 1])[:-1], out=totals[r, 1:])
     indices = np.empty(n_rips, dtype=np.int64)
-    indices[-1] = best_before[-1][-1]
-    for r in range(n_rips - 2, -1, -1):
-        indices[r] = best_before[r][indices[r + 1] - 1]
+    end = n
+    for r in range(n_rips - 1, -1, -1):
+        end = indices[r] = end - 1 - int(np.argmin(totals[r, end - 1::-1]))
     return indices, float(costs[np.arange(n_rips), indices].sum())
-
 
 def match_rips(model: BehaviourModel, demo: Demonstration) -> np.ndarray:
     """Sample index where the trace passes each RIP, shape (n_rips,), strictly increasing (model order)."""
