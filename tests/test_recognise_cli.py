@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 
 from ripcli import mcap_io, recognition, scenarios
 from ripcli.cli import cli
@@ -140,6 +142,21 @@ def test_json_spliced_from_the_workers_text_is_the_document_json_dumps_writes(fi
         expected = json_text(command.json_document(outcomes[chosen], paths, models, 1.5, 1), indent=2)
         assert command.json_document_text(spliced[chosen], paths, models, 1.5, 1) == expected
         assert command.json_document_text(outcomes[chosen], paths, models, 1.5, 1) == expected
+
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=30)
+
+
+@given(JSON_VALUES, st.integers(0, 3))
+def test_indented_json_is_json_dumps_with_indent_2(value: object, level: int) -> None:
+    from ripcli.cli.common import json_text
+    from ripcli.cli.recognise import indented_json
+
+    nested = json_text(value, indent=2).replace("\n", "\n" + "  " * level)
+    assert indented_json(value, level) == nested
 
 
 def test_a_directory_of_models_is_expanded_in_name_order(files) -> None:
