@@ -594,14 +594,12 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     matched, _ = ordered_assignment(costs)
     n_rips = len(matched)
     anchors, anchor_distances = _refine(demo.positions, placed[np.arange(n_rips), matched], matched)
-    rip_matches = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
+    rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
 
-    scored = _segment_values(model, demo, constants, anchors)
-    values, raw, weights, offsets, durations = scored
+    values, raw, weights, offsets, counts, durations = _segment_values(model, demo, constants, anchors)
     n_segments = len(model.segments)
     weighted = np.add.reduceat(weights * values, offsets)
     totals = np.add.reduceat(weights, offsets)
-    counts = np.diff(np.append(offsets, len(values)))
     segment_scores = weighted / totals
     off_model = np.add.reduceat((raw <= LOG_DENSITY_FLOOR).astype(np.float64), offsets) / counts
     weighted_sum, weight_total = 0.0, 0.0
@@ -609,7 +607,7 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
         weighted_sum += float(weighted[s])
         weight_total += float(totals[s])
     sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
-    rip_term = float(np.mean([m.log_likelihood for m in rip_matches])) if rip_matches else 0.0
+    rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
     return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
                  rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
                  segment_off_model=off_model, rip_matches=rip_matches, n_samples=n,
@@ -617,7 +615,7 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
 
 
 def _rip_matches(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants, matched: np.ndarray,
-                 anchors: FloatArray, distances: FloatArray) -> tuple[RipMatch, ...]:
+                 anchors: FloatArray, distances: FloatArray) -> tuple[tuple[RipMatch, ...], FloatArray]:
     times, _ = _interpolate(demo, anchors)
     spreads = constants.spreads
     log_likelihoods = rip_log_density(distances, spreads, demo.n_dims)
@@ -625,7 +623,7 @@ def _rip_matches(model: BehaviourModel, demo: Demonstration, constants: _ModelCo
                           distance=distance, spreads=distance / spread, log_likelihood=log_likelihood)
                  for r, (sample, time, distance, spread, log_likelihood) in enumerate(zip(
                      matched.tolist(), times.tolist(), distances.tolist(), spreads.tolist(),
-                     log_likelihoods.tolist(), strict=True)))
+                     log_likelihoods.tolist(), strict=True))), log_likelihoods
 
 
 def _piece_frames(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants, t_start: FloatArray,
@@ -685,16 +683,19 @@ def _cross3(a: list[float], b: list[float]) -> list[float]:
 
 
 def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants,
-                    anchors: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, FloatArray]:
+                    anchors: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, np.ndarray,
+                                                  FloatArray]:
     """Every segment's piece scored under its observed mixture, concatenated in segment order:
-    (floored values, raw log-densities, trapezoid weights, each piece's first row, durations)."""
+    (floored values, raw log-densities, trapezoid weights, each piece's first row and row count,
+    durations)."""
     n = demo.n_samples
     n_segments = len(model.segments)
     ends_u = np.append(anchors, [0.0, float(n - 1)])  # index -2: the trace's start, -1: its end
     u_start = ends_u[[-2 if s is None else s for s in constants.starts]]
     u_end = ends_u[[-1 if e is None else e for e in constants.ends]]
-    t_start, p_start = _interpolate(demo, u_start)
-    t_end, p_end = _interpolate(demo, u_end)
+    n_segments = len(u_start)
+    ends_t, ends_p = _interpolate(demo, np.concatenate([u_start, u_end]))
+    t_start, t_end, p_start, p_end = ends_t[:n_segments], ends_t[n_segments:], ends_p[:n_segments], ends_p[n_segments:]
     times, points = demo.times, demo.positions
     time_parts, point_parts, counts = [], [], []
     spans = zip(u_start.tolist(), u_end.tolist(), (np.floor(u_start).astype(np.int64) + 1).tolist(),
@@ -713,7 +714,7 @@ def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _Mode
     offsets = np.concatenate([[0], np.cumsum(counts_array)[:-1]])
     t_rel = np.concatenate(time_parts) - np.repeat(t_start, counts_array)
     relative = np.concatenate(point_parts) - np.repeat(origins, counts_array, axis=0)
-    rows = np.column_stack([t_rel, relative])  # (t from the piece's start, p - origin): p_n = D R (p - origin)
+    rows = np.column_stack([t_rel, relative, np.ones(len(t_rel))])  # (t from the piece's start, p - origin, 1)
     n_features = demo.n_dims + 1
     variances = constants.base_variances.copy()
     full = ~np.isnan(lengths)  # a FULL piece: x in units of its length (_observation_variances)
@@ -728,21 +729,21 @@ def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _Mode
     piece_maps = np.zeros((n_segments, n_features, n_features))
     piece_maps[:, 0, 0] = 1.0
     piece_maps[:, 1:, 1:] = maps
-    whiten = precision @ piece_maps[constants.component_segments]  # L_k^-1 diag(1, D R)
-    centres = np.matmul(precision, constants.means[:, :, None])      # L_k^-1 mu_k
+    # [L_k^-1 diag(1, D R) | -L_k^-1 mu_k] applied to (t, p - origin, 1): the whitened rows in one product
+    whiten = np.concatenate([precision @ piece_maps[constants.component_segments],
+                             -np.matmul(precision, constants.means[:, :, None])], axis=2)
+    norms = ((n_features * LOG_2PI) + log_dets)[:, None]
     raw = np.empty(len(rows))
     for s, components in enumerate(constants.component_slices):
         k, o, m = components.stop - components.start, offsets[s], counts[s]
-        white = whiten[components].reshape(k * n_features, n_features) @ rows[o:o + m].T
-        white -= centres[components].reshape(k * n_features, 1)
+        white = whiten[components].reshape(k * n_features, n_features + 1) @ rows[o:o + m].T
         white *= white
         values = constants.log_weights[components, None] + -0.5 * (
-            (n_features * LOG_2PI) + log_dets[components, None] + white.reshape(k, n_features, -1).sum(axis=1))
+            norms[components] + white.reshape(k, n_features, -1).sum(axis=1))
         if k == 1:  # logsumexp of one term is the term
             raw[o:o + m] = values[0]
             continue
-        peak = values.max(axis=0)
-        peak = np.where(np.isfinite(peak), peak, 0.0)
+        peak = values.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
         raw[o:o + m] = peak + np.log(np.exp(values - peak).sum(axis=0))
     gaps = np.diff(t_rel) / 2  # trapezoid_weights of every piece, no gap across pieces
     gaps[offsets[1:] - 1] = 0.0
@@ -751,7 +752,7 @@ def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _Mode
     weights[1:] += gaps
     weights[offsets[counts_array == 1]] = 1.0
     durations = t_rel[offsets + counts_array - 1]
-    return np.maximum(raw, LOG_DENSITY_FLOOR), raw, weights, offsets, durations
+    return np.maximum(raw, LOG_DENSITY_FLOOR), raw, weights, offsets, counts_array, durations
 
 
 # ---------------------------------------------------------------------------------------- diagnosis
