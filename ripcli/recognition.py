@@ -46,7 +46,8 @@ from ripcli.errors import DataError
 from ripcli.frames import _VERTICAL_TOLERANCE as VERTICAL_TOLERANCE
 from ripcli.frames import UP
 from ripcli.gmm import LOG_2PI, GaussianMixture
-from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.model import DISPLACEMENT, BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.object_frames import WORLD
 from ripcli.segmentation import TRANSLATE, Normalisation, Segment, piece_in_object_frame
 
 SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The RIP search keeps the tuple
@@ -463,8 +464,10 @@ class _ModelConstants:
     base_variances: FloatArray    # (K, d + 1) diag(S) without a FULL piece's length
     component_segments: np.ndarray  # (K,) the segment of each component
     has_start: np.ndarray         # (S,) bool: the segment starts at a RIP
-    full: np.ndarray              # (S,) bool: a FULL segment with both RIPs, in the world's axes
-    references: FloatArray        # (S, 3) each 3-D segment's roll reference (world up if it has none)
+    reference_lists: tuple[list[float], ...]  # each segment's roll reference (world up if it has none)
+    full_indices: tuple[int, ...]  # FULL segments with both RIPs, in the world's axes
+    identity_maps: FloatArray     # (S, d, d) identities
+    displacements: tuple[tuple[str, ...], FloatArray] | None  # every RIP a world displacement: fiducials, offsets
     object_frame_segments: tuple[int, ...]  # segments normalised in an object's frame
 
 
@@ -484,6 +487,8 @@ def _constants(model: BehaviourModel) -> _ModelConstants:
     base = np.vstack([np.tile(_observation_variances(n_features, TRANSLATE, 1.0), (m.n_components, 1))
                       for m in mixtures])
     frames = tuple(model.segment_frame(segment) for segment in model.segments)
+    full_segments = [segment.kind != TRANSLATE and segment.start_rip is not None and segment.end_rip is not None
+                     and frame is None for segment, frame in zip(model.segments, frames, strict=True)]
     constants = _ModelConstants(
         spreads=np.array([effective_spread(rip) for rip in model.rips]),
         time_spreads=np.array([max(float(rip.time_spread), TIME_SPREAD_FLOOR) for rip in model.rips]),
@@ -498,9 +503,13 @@ def _constants(model: BehaviourModel) -> _ModelConstants:
         base_variances=base,
         component_segments=np.repeat(np.arange(len(mixtures)), np.diff(bounds)),
         has_start=np.array([segment.start_rip is not None for segment in model.segments]),
-        full=np.array([segment.kind != TRANSLATE and segment.start_rip is not None and segment.end_rip is not None
-                       and frame is None for segment, frame in zip(model.segments, frames, strict=True)]),
-        references=np.array([UP if segment.reference is None else segment.reference for segment in model.segments]),
+        reference_lists=tuple((UP if segment.reference is None else segment.reference).tolist()
+                              for segment in model.segments),
+        full_indices=tuple(int(s) for s in np.flatnonzero(full_segments)),
+        displacements=((tuple(rip.fiducials[0] for rip in model.rips), np.array([rip.offset for rip in model.rips]))
+                       if model.rips and all(rip.kind == DISPLACEMENT and rip.frame == WORLD for rip in model.rips)
+                       else None),
+        identity_maps=np.broadcast_to(np.eye(model.n_dims), (len(mixtures), model.n_dims, model.n_dims)).copy(),
         object_frame_segments=tuple(s for s, frame in enumerate(frames) if frame is not None))
     _CONSTANTS[model] = constants
     return constants
@@ -524,6 +533,11 @@ def _rip_positions(model: BehaviourModel, demo: Demonstration) -> FloatArray:
     tracks = demo.fiducials
     if not all(len(tracks[name].times) == 1 for name in model.required_fiducials):
         return place_rips(model, demo)
+    constants = _constants(model)
+    if constants.displacements is not None:  # x_j + offset for every RIP (eq. 2): one sum
+        names, offsets = constants.displacements
+        located = np.array([tracks[name].positions[0] for name in names]) + offsets
+        return np.broadcast_to(located[:, None, :], (len(model.rips), demo.n_samples, demo.n_dims))
     poses = {name: tracks[name].positions[0] for name in model.required_fiducials}
     turns = {name: tracks[name].orientations[0] for name in model.required_fiducials
              if tracks[name].orientations is not None}
@@ -632,21 +646,23 @@ def _piece_frames(model: BehaviourModel, demo: Demonstration, constants: _ModelC
     length of each FULL piece (NaN for a piece shifted only)."""
     n_segments, d = len(model.segments), demo.n_dims
     origins = np.where(constants.has_start[:, None], p_start, p_end)
-    maps = np.broadcast_to(np.eye(d), (n_segments, d, d)).copy()
+    maps = constants.identity_maps.copy()
     lengths = np.full(n_segments, np.nan)
-    direction = p_end - p_start
-    length = np.sqrt((direction * direction).sum(axis=1))
-    full = constants.full & (length >= segmentation.MIN_SEGMENT_LENGTH)
-    if np.any(full):
-        x_axis = direction[full] / length[full, None]
-        if d == 2:
-            rotations = np.stack([x_axis, np.column_stack([-x_axis[:, 1], x_axis[:, 0]])], axis=1)
-        else:
-            rotations = _rotations_onto_x(x_axis, constants.references[full])
-        scale = np.ones(d)
+    full, rotations = [], []
+    starts, ends = p_start.tolist(), p_end.tolist()  # a few 3-vectors: floats beat array calls
+    for s in constants.full_indices:
+        direction = [b - a for a, b in zip(starts[s], ends[s], strict=True)]
+        length = math.sqrt(sum(c * c for c in direction))
+        if length >= segmentation.MIN_SEGMENT_LENGTH:  # else shifted only, as piece_normalisation
+            x_axis = [c / length for c in direction]
+            rotation = ([x_axis, [-x_axis[1], x_axis[0]]] if d == 2
+                        else _rotation_onto_x(x_axis, constants.reference_lists[s]))
+            rotation[0] = [c / length for c in rotation[0]]  # D R, D = diag(1 / length, 1[, 1])
+            full.append(s)
+            rotations.append(rotation)
+            lengths[s] = length
+    if full:
         maps[full] = rotations
-        maps[full, 0, :] /= length[full, None]  # D R, D = diag(1 / length, 1[, 1])
-        lengths[full] = length[full]
     for s in constants.object_frame_segments:  # both RIPs in one object's frame: the general rule
         segment = model.segments[s]
         rotation = demo.fiducials[constants.frames[s]].rotation_at(t_start[s:s + 1])[0]
@@ -659,23 +675,19 @@ def _piece_frames(model: BehaviourModel, demo: Demonstration, constants: _ModelC
     return origins, maps, lengths
 
 
-def _rotations_onto_x(x_axes: FloatArray, references: FloatArray) -> FloatArray:
-    """``frames.rotation_onto_x`` of a few unit directions (k, 3) with their references (k, 3), in
-    Python floats: for k <= a dozen that is faster than any array expression."""
-    rotations = []
-    for x, reference in zip(x_axes.tolist(), references.tolist(), strict=True):
-        for candidate in (reference, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]):
-            along = x[0] * candidate[0] + x[1] * candidate[1] + x[2] * candidate[2]
-            z = [candidate[i] - x[i] * along for i in range(3)]
-            z_norm = math.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
-            if z_norm >= VERTICAL_TOLERANCE * math.sqrt(sum(c * c for c in candidate)):
-                break
-        z = [c / z_norm for c in z]
-        y = _cross3(z, x)
-        y_norm = math.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
-        y = [c / y_norm for c in y]
-        rotations.append([x, y, _cross3(x, y)])
-    return np.array(rotations)
+def _rotation_onto_x(x: list[float], reference: list[float]) -> list[list[float]]:
+    """``frames.rotation_onto_x`` of a unit direction with its reference, in Python floats."""
+    for candidate in (reference, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]):
+        along = x[0] * candidate[0] + x[1] * candidate[1] + x[2] * candidate[2]
+        z = [candidate[i] - x[i] * along for i in range(3)]
+        z_norm = math.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
+        if z_norm >= VERTICAL_TOLERANCE * math.sqrt(sum(c * c for c in candidate)):
+            break
+    z = [c / z_norm for c in z]
+    y = _cross3(z, x)
+    y_norm = math.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+    y = [c / y_norm for c in y]
+    return [x, y, _cross3(x, y)]
 
 
 def _cross3(a: list[float], b: list[float]) -> list[float]:
