@@ -374,3 +374,66 @@ def test_observed_log_density_is_log_density_under_the_observed_mixture(kind: st
     rows = np.vstack([rng.normal(size=(50, 4)), mixture.means + 40.0])  # near and very far (underflow)
     expected = log_density(rows, recognition.observed_mixture(mixture, kind, length))
     assert np.array_equal(recognition.observed_log_density(rows, mixture, kind, length), expected)
+
+
+def reference_score(model: BehaviourModel, demo: Demonstration) -> dict:
+    """The score as the module docstring states it, step by step: the step functions (place_rips,
+    match_costs, ordered_assignment, refine_matches, segment_pieces) and scipy's multivariate normal
+    under Sigma_k + S, logsumexp over components, the floor and trapezoid weights written out."""
+    from scipy.special import logsumexp
+
+    placed = recognition.place_rips(model, demo)
+    costs, _ = recognition.match_costs(model, demo, placed)
+    matched, _ = recognition.ordered_assignment(costs)
+    anchors, distances = recognition.refine_matches(demo, placed, matched)
+    spreads = np.array([max(rip.spread, recognition.SPREAD_FLOOR) for rip in model.rips])
+    rip_ll = [multivariate_normal.logpdf(np.zeros(demo.n_dims), np.eye(demo.n_dims)[0] * dist,
+                                         s**2 / demo.n_dims * np.eye(demo.n_dims))
+              for dist, s in zip(distances, spreads, strict=True)]
+    segment_scores, durations, off_model, sums, totals = [], [], [], 0.0, 0.0
+    s_p, s_t = recognition.OBSERVATION_STD, recognition.OBSERVATION_TIME_STD
+    for segment, (rows, norm) in zip(model.segments, recognition.segment_pieces(model, demo, anchors), strict=True):
+        mixture = segment.mixture
+        noise = [s_t**2] + [s_p**2] * demo.n_dims
+        if norm.kind == FULL:
+            noise[1] = (s_p / norm.length) ** 2
+        with np.errstate(divide="ignore"):
+            terms = [np.log(w) + multivariate_normal.logpdf(rows, mean, cov + np.diag(noise)).reshape(-1)
+                     for w, mean, cov in zip(mixture.weights, mixture.means, mixture.covariances, strict=True)]
+        raw = logsumexp(np.array(terms), axis=0)
+        values = np.maximum(raw, recognition.LOG_DENSITY_FLOOR)
+        t = rows[:, 0]
+        weights = np.ones(1) if len(t) == 1 else np.concatenate([[0.0], np.diff(t) / 2]) + np.concatenate(
+            [np.diff(t) / 2, [0.0]])
+        segment_scores.append(np.sum(weights * values) / np.sum(weights))
+        durations.append(t[-1])
+        off_model.append(np.mean(raw <= recognition.LOG_DENSITY_FLOOR))
+        sums, totals = sums + np.sum(weights * values), totals + np.sum(weights)
+    return {"log_likelihood": sums / totals + np.mean(rip_ll), "rip_log_likelihood": np.mean(rip_ll),
+            "segment_scores": segment_scores, "segment_durations": durations, "segment_off_model": off_model,
+            "samples": matched.tolist(), "distances": distances, "rip_lls": rip_ll}
+
+
+def moved_cup(demo: Demonstration) -> Demonstration:
+    """The same log with the ink cup's track given twice (not fixed): RIPs placed at every sample."""
+    cup = demo.fiducials["ink_cup"]
+    track = FiducialTrack(times=np.array([0.0, demo.duration / 2]), positions=np.vstack([cup.positions] * 2))
+    return replace(demo, fiducials={**demo.fiducials, "ink_cup": track})
+
+
+def test_fast_scores_equal_the_step_by_step_reference_to_1e_12(line_model) -> None:
+    # score_demonstration vectorises every step (docs/design.md, "Speed"); it must give the
+    # stated formulas' numbers: same matched samples, scores within 1e-12 relative.
+    model, _, _ = line_model
+    rng = np.random.default_rng([SEED, 12])
+    logs = [scenarios.synthesise(rng=rng, variant=variant, rate=rate)
+            for variant in ("correct", "skip-dip", "line-elsewhere", "reversed") for rate in (100.0, 237.0)]
+    for demo in [*logs, moved_cup(logs[0])]:
+        score, expected = recognition.score_demonstration(model, demo), reference_score(model, demo)
+        assert [m.sample for m in score.rip_matches] == expected["samples"]
+        np.testing.assert_allclose([m.distance for m in score.rip_matches], expected["distances"], rtol=1e-12)
+        np.testing.assert_allclose([m.log_likelihood for m in score.rip_matches], expected["rip_lls"], rtol=1e-12)
+        for name in ("segment_scores", "segment_durations", "segment_off_model"):
+            np.testing.assert_allclose(getattr(score, name), expected[name], rtol=1e-12, atol=1e-300)
+        assert score.log_likelihood == pytest.approx(expected["log_likelihood"], rel=1e-12)
+        assert score.rip_log_likelihood == pytest.approx(expected["rip_log_likelihood"], rel=1e-12)
