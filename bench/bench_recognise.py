@@ -14,6 +14,7 @@ without a verdict.
 from __future__ import annotations
 
 import json
+import resource
 import subprocess
 import sys
 import tempfile
@@ -27,7 +28,7 @@ import numpy as np
 from ripcli import mcap_io, pipeline, recognition, scenarios
 from ripcli.model_file import load_model, save_model
 
-GOAL_SECONDS = 3.0  # issue 11 (was 10 s; 6.3 s measured before the speed work)
+GOAL_SECONDS = 3.0  # issue 11 (was 10 s; 6.3-6.65 s measured before the speed work)
 RATE = 200.0  # Hz: the drawings last 4-7 s, so this gives about the samples of a 10 s log at 100 Hz
 WRONG = ("skip-dip", "line-elsewhere", "reversed")
 
@@ -71,25 +72,31 @@ def build_logs(directory: Path, n_logs: int) -> list[tuple[Path, str]]:
     return logs
 
 
-def time_library(model_paths: list[Path], logs: list[tuple[Path, str]]) -> tuple[float, int]:
-    """Seconds to score every pair in this process (files already read), and the pair count."""
+def time_library(model_paths: list[Path], logs: list[tuple[Path, str]]) -> tuple[float, float, int]:
+    """Wall and CPU seconds to score every pair in this process (files already read), and the pair count."""
     models = [load_model(path) for path in model_paths]
     demos = [mcap_io.read_demonstration(path) for path, _ in logs]
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     for demo in demos:
         recognition.recognise_log(demo, models)
-    return time.perf_counter() - started, len(models) * len(demos)
+    return time.perf_counter() - started, time.process_time() - cpu, len(models) * len(demos)
 
 
-def time_command(model_dir: Path, logs: list[tuple[Path, str]], jobs: int) -> tuple[float, str, int]:
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def time_command(model_dir: Path, logs: list[tuple[Path, str]], jobs: int) -> tuple[float, float, str, int]:
+    """Wall seconds, CPU seconds (the command and its workers), stdout and exit code of one run."""
     command = [sys.executable, "-m", "ripcli", "recognise", *(str(path) for path, _ in logs),
                "--model", str(model_dir), "--json", "--jobs", str(jobs)]
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), _children_cpu()
     process = subprocess.run(command, capture_output=True, text=True, check=False)
     seconds = time.perf_counter() - started
     if process.returncode not in (0, 3):
         raise RuntimeError(f"ripcli recognise failed ({process.returncode}): {process.stderr.strip()}")
-    return seconds, process.stdout, process.returncode
+    return seconds, _children_cpu() - cpu, process.stdout, process.returncode
 
 
 def spread(values: list[float]) -> str:
@@ -104,13 +111,15 @@ def run(quick: bool) -> dict:
         model_paths = build_models(root / "models", n_distinct, n_models)
         logs = build_logs(root, n_logs)
         samples = [mcap_io.read_demonstration(path).n_samples for path, _ in logs]
-        library_seconds, pairs = time_library(model_paths, logs)
-        ones, twos = [], []
+        library_seconds, library_cpu, pairs = time_library(model_paths, logs)
+        ones, twos, one_cpus, two_cpus = [], [], [], []
         for _ in range(1 if quick else 3):  # alternate so drifting machine load hits both alike
-            seconds, one_out, _ = time_command(root / "models", logs, 1)
+            seconds, cpu, one_out, _ = time_command(root / "models", logs, 1)
             ones.append(seconds)
-            seconds, two_out, code = time_command(root / "models", logs, 2)
+            one_cpus.append(cpu)
+            seconds, cpu, two_out, code = time_command(root / "models", logs, 2)
             twos.append(seconds)
+            two_cpus.append(cpu)
     one_seconds, two_seconds = float(np.median(ones)), float(np.median(twos))
     decisions = json.loads(two_out)["decisions"]
     verdicts = [(decision["recognised"], variant == "correct")
@@ -122,11 +131,17 @@ def run(quick: bool) -> dict:
         f"{n_logs} logs ({min(samples)}-{max(samples)} samples each, mean {np.mean(samples):.0f}) x "
         f"{n_models} models = {pairs} pairs.",
         "",
-        "| run | runs | seconds, median [min, max] | pairs/s |",
-        "|---|---|---|---|",
-        f"| library loop, 1 process (scoring only) | 1 | {library_seconds:.2f} | {pairs / library_seconds:.0f} |",
-        f"| `ripcli recognise --jobs 1` (end to end) | {len(ones)} | {spread(ones)} | {pairs / one_seconds:.0f} |",
-        f"| `ripcli recognise --jobs 2` (end to end) | {len(twos)} | {spread(twos)} | {pairs / two_seconds:.0f} |",
+        "| run | runs | seconds, median [min, max] | pairs/s | CPU seconds (median) | CPU ms per pair |",
+        "|---|---|---|---|---|---|",
+        f"| library loop, 1 process (scoring only) | 1 | {library_seconds:.2f} | {pairs / library_seconds:.0f} "
+        f"| {library_cpu:.2f} | {1000 * library_cpu / pairs:.2f} |",
+        f"| `ripcli recognise --jobs 1` (end to end) | {len(ones)} | {spread(ones)} | {pairs / one_seconds:.0f} "
+        f"| {np.median(one_cpus):.2f} | {1000 * np.median(one_cpus) / pairs:.2f} |",
+        f"| `ripcli recognise --jobs 2` (end to end) | {len(twos)} | {spread(twos)} | {pairs / two_seconds:.0f} "
+        f"| {np.median(two_cpus):.2f} | {1000 * np.median(two_cpus) / pairs:.2f} |",
+        "",
+        "CPU seconds: this process's (library) or the command's and its workers' (getrusage), which a busy "
+        "machine inflates far less than the wall time.",
         "",
         f"Decisions right: {right}/{n_logs} (held-out correct recognised {recognised}/{n_correct}; "
         f"wrong variants rejected {right - recognised}/{n_logs - n_correct}). "
@@ -144,6 +159,8 @@ def run(quick: bool) -> dict:
         "jobs2_seconds": two_seconds,
         "speedup_jobs2": one_seconds / two_seconds,
         "ms_per_pair_library": 1000 * library_seconds / pairs,
+        "cpu_ms_per_pair_library": 1000 * library_cpu / pairs,
+        "jobs2_cpu_seconds": float(np.median(two_cpus)),
         "decisions_right": f"{right}/{n_logs}",
     }
 
