@@ -282,7 +282,7 @@ def json_document_text(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path]
                [indented_json(result, 2) for result in outcome["results"]]]
     document = json_document(outcomes, paths, models, threshold, code)
     document["results"] = []
-    text = json_text(document, indent=JSON_INDENT)
+    text = indented_json(document)
     if not results:
         return text
     pad = " " * JSON_INDENT
