@@ -137,7 +137,7 @@ def test_json_spliced_from_the_workers_text_is_the_document_json_dumps_writes(fi
     outcomes = [command.score_task(name, plain) for name in names]
     spliced = [command.score_task(name, rendered) for name in names]
     assert [len(outcome["results"]) for outcome in outcomes] == [2, 0, 0, 2]
-    assert [len(outcome["results_json"]) for outcome in spliced] == [2, 0, 0, 2]
+    assert [len(outcome.get("results_json", [])) for outcome in spliced] == [2, 0, 0, 2]
     for chosen in (slice(None), slice(2, 3)):
         expected = json_text(command.json_document(outcomes[chosen], paths, models, 1.5, 1), indent=2)
         assert command.json_document_text(spliced[chosen], paths, models, 1.5, 1) == expected

@@ -128,12 +128,8 @@ def score_task(log: str, scoring: Scoring) -> dict[str, Any]:
     With ``render`` the results come back as their --json text instead of dicts: rendering the
     document's results was the client's largest serial cost (10 MB for 100 logs x 30 models), so
     the workers do it, in parallel, and send less."""
-    outcome = score_log(log, scoring.paths, scoring.models, scoring.threshold,
-                        source=fleet.resolve(log, scoring.cwd))
-    if scoring.render:
-        outcome["results_json"] = [indented_json(result, 2) for result in outcome.pop("results")]
-        outcome["results"] = []
-    return outcome
+    return score_log(log, scoring.paths, scoring.models, scoring.threshold,
+                     source=fleet.resolve(log, scoring.cwd), render=scoring.render)
 
 
 def score_logs(logs: Sequence[str], paths: Sequence[str], models: Sequence[BehaviourModel],
@@ -160,8 +156,9 @@ def failed_outcome(log: str, exc: BaseException) -> dict[str, Any]:
 
 
 def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
-              threshold: float | None, *, source: str | None = None) -> dict[str, Any]:
-    """Every model's score for one log, its decision, and the errors met (JSON-ready).
+              threshold: float | None, *, source: str | None = None, render: bool = False) -> dict[str, Any]:
+    """Every model's score for one log, its decision, and the errors met (JSON-ready); with
+    ``render`` the results as their --json text (``results_json``), not dicts.
 
     ``source`` is where to read the log when that is not ``log`` itself (a worker in another
     directory); the outcome and its messages still name ``log``, so they do not depend on where it ran.
@@ -190,7 +187,10 @@ def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
         return outcome
     decision = recognition.decide(results)
     by_index = {result.model_index: result for result in results}
-    outcome["results"] = [result_json(log, paths[i], models[i], by_index[i]) for i in sorted(by_index)]
+    if render:
+        outcome["results_json"] = [result_text(log, paths[i], models[i], by_index[i]) for i in sorted(by_index)]
+    else:
+        outcome["results"] = [result_json(log, paths[i], models[i], by_index[i]) for i in sorted(by_index)]
     outcome["decision"] = {
         "log": log,
         "recognised": decision.winner is not None,
@@ -248,6 +248,46 @@ def result_json(log: str, path: str, model: BehaviourModel,
                   "log_likelihood": _number(m.log_likelihood)} for m in score.rip_matches],
         "diagnosis": list(score.diagnosis),
     }
+
+
+def result_text(log: str, path: str, model: BehaviourModel, result: recognition.ModelResult,
+                level: int = 2) -> str:
+    """``indented_json(result_json(...), level)`` written out directly: the same bytes (tested), in
+    a fraction of the time, for the 10 MB of a large --json run."""
+    score = result.score
+    pad1, pad2, pad3 = ("\n" + " " * (JSON_INDENT * (level + j)) for j in (1, 2, 3))
+    number, text = _number_text, encode_basestring_ascii
+    segments = ["{" + pad3 + f'"index": {s},' + pad3 + f'"start_rip": {_int_text(segment.start_rip)},' + pad3
+                + f'"end_rip": {_int_text(segment.end_rip)},' + pad3
+                + f'"log_likelihood": {number(score.segment_scores[s])},' + pad3
+                + f'"duration": {number(score.segment_durations[s])},' + pad3
+                + f'"off_model": {number(score.segment_off_model[s])}' + pad2 + "}"
+                for s, segment in enumerate(model.segments)]
+    rips = ["{" + pad3 + f'"index": {m.rip},' + pad3 + f'"label": {text(model.rips[m.rip].label)},' + pad3
+            + f'"sample": {m.sample},' + pad3 + f'"time": {number(m.time)},' + pad3
+            + f'"distance": {number(m.distance)},' + pad3 + f'"spreads": {number(m.spreads)},' + pad3
+            + f'"log_likelihood": {number(m.log_likelihood)}' + pad2 + "}" for m in score.rip_matches]
+    fields = [f'"log": {text(log)}', f'"model": {text(path)}', f'"model_name": {text(result.model_name)}',
+              f'"log_likelihood": {number(score.log_likelihood)}',
+              f'"sample_log_likelihood": {number(score.sample_log_likelihood)}',
+              f'"rip_log_likelihood": {number(score.rip_log_likelihood)}',
+              f'"threshold": {number(result.threshold)}', f'"margin": {number(result.margin)}',
+              f'"recognised": {"true" if result.recognised else "false"}', f'"n_samples": {score.n_samples}',
+              '"segments": ' + _list_text(segments, pad1, pad2), '"rips": ' + _list_text(rips, pad1, pad2),
+              '"diagnosis": ' + _list_text([text(reason) for reason in score.diagnosis], pad1, pad2)]
+    return "{" + pad1 + ("," + pad1).join(fields) + "\n" + " " * (JSON_INDENT * level) + "}"
+
+
+def _number_text(value: float) -> str:
+    return float.__repr__(float(value)) if math.isfinite(value) else "null"
+
+
+def _int_text(value: int | None) -> str:
+    return "null" if value is None else int.__repr__(value)
+
+
+def _list_text(items: list[str], outer: str, inner: str) -> str:
+    return "[" + inner + ("," + inner).join(items) + outer + "]" if items else "[]"
 
 
 def json_document(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path], models: Sequence[BehaviourModel],
