@@ -583,10 +583,27 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     The cost is O(n_samples * (n_rips + n_components)) per model, in a fixed number of array
     operations per RIP-free step and a few per segment.
     """
-    check_log(model, demo)
     constants = _constants(model)
+    distances, matched, anchors, anchor_distances = _match(model, demo, constants)
+    rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
+    pieces = _pieces(model, demo, constants, anchors)
+    raw = _piece_log_densities(constants, pieces)
+    sample_term, segment_scores, off_model = _sample_term(raw, pieces)
+    rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
+    durations = pieces.durations
+    return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
+                 rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
+                 segment_off_model=off_model, rip_matches=rip_matches, n_samples=demo.n_samples,
+                 diagnosis=diagnose(model, demo, distances, rip_matches, off_model, durations))
+
+
+def _match(model: BehaviourModel, demo: Demonstration,
+           constants: _ModelConstants) -> tuple[FloatArray, np.ndarray, FloatArray, FloatArray]:
+    """match_costs, ordered_assignment and refine_matches for every RIP at once:
+    (distances (n_rips, n), matched samples, refined anchors, their distances)."""
+    check_log(model, demo)
     placed = _rip_positions(model, demo)
-    d, n = demo.n_dims, demo.n_samples
+    d = demo.n_dims
     columns, tau = _log_view(demo)
     if placed.strides[1] == 0:  # fixed RIPs: one position each, the sum of squares per axis
         located = placed[:, 0, :]
@@ -606,26 +623,23 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     costs[near] = -np.logaddexp(-spatial[near], -cap)
     costs += 0.5 * ((tau - constants.normalised_times[:, None]) / constants.time_spreads[:, None]) ** 2
     matched, _ = ordered_assignment(costs)
-    n_rips = len(matched)
-    anchors, anchor_distances = _refine(demo.positions, placed[np.arange(n_rips), matched], matched)
-    rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
+    anchors, anchor_distances = _refine(demo.positions, placed[np.arange(len(matched)), matched], matched)
+    return distances, matched, anchors, anchor_distances
 
-    values, raw, weights, offsets, counts, durations = _segment_values(model, demo, constants, anchors)
-    n_segments = len(model.segments)
-    weighted = np.add.reduceat(weights * values, offsets)
-    totals = np.add.reduceat(weights, offsets)
-    segment_scores = weighted / totals
-    off_model = np.add.reduceat((raw <= LOG_DENSITY_FLOOR).astype(np.float64), offsets) / counts
+
+def _sample_term(raw: FloatArray, pieces: _Pieces) -> tuple[float, FloatArray, FloatArray]:
+    """The time-weighted mean of the floored log-densities over every piece, each segment's mean,
+    and each segment's share of samples at the floor."""
+    values = np.maximum(raw, LOG_DENSITY_FLOOR)
+    weighted = np.add.reduceat(pieces.weights * values, pieces.offsets)
+    totals = np.add.reduceat(pieces.weights, pieces.offsets)
+    off_model = np.add.reduceat((raw <= LOG_DENSITY_FLOOR).astype(np.float64), pieces.offsets) / pieces.counts
     weighted_sum, weight_total = 0.0, 0.0
-    for s in range(n_segments):
-        weighted_sum += float(weighted[s])
-        weight_total += float(totals[s])
+    for part, total in zip(weighted.tolist(), totals.tolist(), strict=True):
+        weighted_sum += part
+        weight_total += total
     sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
-    rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
-    return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
-                 rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
-                 segment_off_model=off_model, rip_matches=rip_matches, n_samples=n,
-                 diagnosis=diagnose(model, demo, distances, rip_matches, off_model, durations))
+    return sample_term, weighted / totals, off_model
 
 
 def _rip_matches(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants, matched: np.ndarray,
@@ -694,12 +708,21 @@ def _cross3(a: list[float], b: list[float]) -> list[float]:
     return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
-def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants,
-                    anchors: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, np.ndarray,
-                                                  FloatArray]:
-    """Every segment's piece scored under its observed mixture, concatenated in segment order:
-    (floored values, raw log-densities, trapezoid weights, each piece's first row and row count,
-    durations)."""
+@dataclass(frozen=True, eq=False)
+class _Pieces:
+    """Every segment's piece of a log, concatenated in segment order (``segment_pieces`` at once)."""
+
+    rows: FloatArray        # (M, d + 2): t from the piece's start, p - origin, 1
+    offsets: np.ndarray     # (S,) each piece's first row
+    counts: np.ndarray      # (S,) rows of each piece
+    maps: FloatArray        # (S, d, d) D R of each piece
+    lengths: FloatArray     # (S,) length of each FULL piece, NaN for a piece shifted only
+    weights: FloatArray     # (M,) trapezoid_weights of each piece
+    durations: FloatArray   # (S,) s
+
+
+def _pieces(model: BehaviourModel, demo: Demonstration, constants: _ModelConstants, anchors: FloatArray) -> _Pieces:
+    """Cut and normalise the log at the anchors: what every mixture of the model scores."""
     n = demo.n_samples
     n_segments = len(model.segments)
     ends_u = np.append(anchors, [0.0, float(n - 1)])  # index -2: the trace's start, -1: its end
@@ -727,7 +750,21 @@ def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _Mode
     t_rel = np.concatenate(time_parts) - np.repeat(t_start, counts_array)
     relative = np.concatenate(point_parts) - np.repeat(origins, counts_array, axis=0)
     rows = np.column_stack([t_rel, relative, np.ones(len(t_rel))])  # (t from the piece's start, p - origin, 1)
-    n_features = demo.n_dims + 1
+    gaps = np.diff(t_rel) / 2  # trapezoid_weights of every piece, no gap across pieces
+    gaps[offsets[1:] - 1] = 0.0
+    weights = np.zeros(len(rows))
+    weights[:-1] += gaps
+    weights[1:] += gaps
+    weights[offsets[counts_array == 1]] = 1.0
+    durations = t_rel[offsets + counts_array - 1]
+    return _Pieces(rows=rows, offsets=offsets, counts=counts_array, maps=maps, lengths=lengths, weights=weights,
+                   durations=durations)
+
+
+def _piece_log_densities(constants: _ModelConstants, pieces: _Pieces) -> FloatArray:
+    """``observed_log_density`` of every piece's rows under its segment's mixture, concatenated (M,)."""
+    rows, offsets, counts, lengths, maps = pieces.rows, pieces.offsets, pieces.counts, pieces.lengths, pieces.maps
+    n_segments, n_features = len(offsets), rows.shape[1] - 1
     variances = constants.base_variances.copy()
     full = ~np.isnan(lengths)  # a FULL piece: x in units of its length (_observation_variances)
     variances[full[constants.component_segments], 1] = ((OBSERVATION_STD / lengths) ** 2)[
@@ -757,14 +794,7 @@ def _segment_values(model: BehaviourModel, demo: Demonstration, constants: _Mode
             continue
         peak = values.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
         raw[o:o + m] = peak + np.log(np.exp(values - peak).sum(axis=0))
-    gaps = np.diff(t_rel) / 2  # trapezoid_weights of every piece, no gap across pieces
-    gaps[offsets[1:] - 1] = 0.0
-    weights = np.zeros(len(rows))
-    weights[:-1] += gaps
-    weights[1:] += gaps
-    weights[offsets[counts_array == 1]] = 1.0
-    durations = t_rel[offsets + counts_array - 1]
-    return np.maximum(raw, LOG_DENSITY_FLOOR), raw, weights, offsets, counts_array, durations
+    return raw
 
 
 # ---------------------------------------------------------------------------------------- diagnosis
@@ -842,26 +872,18 @@ def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
 
     The RIPs are the model's in every model', so matching them and cutting the log happen once:
     what calibration's training and leave-one-out scores of a demonstration share. Bit-identical
-    to score_demonstration (the same operations in its order).
+    to score_demonstration (the same functions).
     """
-    placed = place_rips(model, demo)
-    costs, _ = match_costs(model, demo, placed)
-    matched, _ = ordered_assignment(costs)
-    anchors, anchor_distances = refine_matches(demo, placed, matched)
-    rip_term = float(np.mean([_rip_match(model, demo, r, int(matched[r]), float(anchors[r]),
-                                         float(anchor_distances[r])).log_likelihood
-                              for r in range(len(matched))])) if len(matched) else 0.0
-    pieces = segment_pieces(model, demo, anchors)
-    weights = [trapezoid_weights(rows[:, 0]) for rows, _ in pieces]
+    constants = _constants(model)
+    _, matched, anchors, anchor_distances = _match(model, demo, constants)
+    rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
+    rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
+    pieces = _pieces(model, demo, constants, anchors)
     scores = np.empty(len(mixture_sets))
     for m, mixtures in enumerate(mixture_sets):
-        weighted_sum, weight_total = 0.0, 0.0
-        for mixture, (rows, norm), w in zip(mixtures, pieces, weights, strict=True):
-            values = np.maximum(observed_log_density(rows, mixture, norm.kind, norm.length), LOG_DENSITY_FLOOR)
-            weighted_sum += float(w @ values)
-            weight_total += float(w.sum())
-        sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
-        scores[m] = sample_term + rip_term
+        variant = replace(model, segments=tuple(replace(segment, mixture=mixture) for segment, mixture
+                                                in zip(model.segments, mixtures, strict=True)), calibration=None)
+        scores[m] = _sample_term(_piece_log_densities(_constants(variant), pieces), pieces)[0] + rip_term
     return scores
 
 
