@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 
 from ripcli import mcap_io, recognition, scenarios
 from ripcli.cli import cli
@@ -118,6 +120,43 @@ def test_jobs_2_gives_the_same_output_as_jobs_1(files) -> None:
     assert [d["log"] for d in document["decisions"]] == [str(p) for p in logs(files, 4, 0, 2, 1, 3)]
     table_one, table_two = run(*args[:-1], "--jobs", "1"), run(*args[:-1], "--jobs", "2")
     assert table_one.stdout == table_two.stdout
+
+
+def test_json_spliced_from_the_workers_text_is_the_document_json_dumps_writes(files) -> None:
+    # --json has each worker render its results; the client splices them into the document. The
+    # bytes must be those of rendering the whole document at once: scored pairs, a pair that failed
+    # (no ink cup), a log that could not be read, and a document with no results at all.
+    from ripcli.cli import recognise as command
+    from ripcli.cli.common import json_text
+
+    paths = [files["model"], files["uncalibrated"]]
+    models = [load_model(path) for path in paths]
+    names = [str(files["log0"]), str(files["no_cup"]), str(files["garbage"]), str(files["log2"])]
+    plain, rendered = (command.Scoring(tuple(map(str, paths)), tuple(models), 1.5, str(Path.cwd()), render=render)
+                       for render in (False, True))
+    outcomes = [command.score_task(name, plain) for name in names]
+    spliced = [command.score_task(name, rendered) for name in names]
+    assert [len(outcome["results"]) for outcome in outcomes] == [2, 0, 0, 2]
+    assert [len(outcome.get("results_json", [])) for outcome in spliced] == [2, 0, 0, 2]
+    for chosen in (slice(None), slice(2, 3)):
+        expected = json_text(command.json_document(outcomes[chosen], paths, models, 1.5, 1), indent=2)
+        assert command.json_document_text(spliced[chosen], paths, models, 1.5, 1) == expected
+        assert command.json_document_text(outcomes[chosen], paths, models, 1.5, 1) == expected
+
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=30)
+
+
+@given(JSON_VALUES, st.integers(0, 3))
+def test_indented_json_is_json_dumps_with_indent_2(value: object, level: int) -> None:
+    from ripcli.cli.common import json_text
+    from ripcli.cli.recognise import indented_json
+
+    nested = json_text(value, indent=2).replace("\n", "\n" + "  " * level)
+    assert indented_json(value, level) == nested
 
 
 def test_a_directory_of_models_is_expanded_in_name_order(files) -> None:

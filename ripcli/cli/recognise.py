@@ -7,6 +7,7 @@ import os
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from json.encoder import encode_basestring_ascii
 from pathlib import Path
 from typing import Any
 
@@ -75,7 +76,8 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
             raise ModelFileError(f"{path}: model has no calibration to set a threshold from "
                                  "(pass --threshold, or re-run characterise).")
     outcomes, code = [], EXIT_OK
-    for outcome in score_logs(names, [str(p) for p in paths], models, threshold, jobs, st, scheduler):
+    for outcome in score_logs(names, [str(p) for p in paths], models, threshold, jobs, st, scheduler,
+                              render=as_json):
         for message in outcome["warnings"]:
             st.warn(message)
         for error in outcome["errors"]:
@@ -86,7 +88,7 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
         else:
             outcomes.append(outcome)
     if as_json:
-        click.echo(json_text(json_document(outcomes, paths, models, threshold, code), indent=2))
+        click.echo(json_document_text(outcomes, paths, models, threshold, code))
     elif not as_jsonl:
         st.stdout.print(decision_table(outcomes))
     ctx.exit(code)
@@ -117,19 +119,26 @@ class Scoring:
     models: tuple[BehaviourModel, ...]
     threshold: float | None
     cwd: str  # the client's: relative log paths are read from here, wherever the worker runs
+    render: bool = False  # --json: results travel as their text in the document (``results_json``)
 
 
 def score_task(log: str, scoring: Scoring) -> dict[str, Any]:
-    """One log's outcome, the same function in this process, a --jobs worker or a Dask worker."""
+    """One log's outcome, the same function in this process, a --jobs worker or a Dask worker.
+
+    With ``render`` the results come back as their --json text instead of dicts: rendering the
+    document's results was the client's largest serial cost (10 MB for 100 logs x 30 models), so
+    the workers do it, in parallel, and send less."""
     return score_log(log, scoring.paths, scoring.models, scoring.threshold,
-                     source=fleet.resolve(log, scoring.cwd))
+                     source=fleet.resolve(log, scoring.cwd), render=scoring.render)
 
 
 def score_logs(logs: Sequence[str], paths: Sequence[str], models: Sequence[BehaviourModel],
-               threshold: float | None, jobs: int, st: Any, scheduler: str | None = None) -> Iterator[dict[str, Any]]:
+               threshold: float | None, jobs: int, st: Any, scheduler: str | None = None,
+               *, render: bool = False) -> Iterator[dict[str, Any]]:
     """One outcome per log, in input order, as they are ready: here, in ``jobs`` local processes, or
-    on the Dask cluster at ``scheduler``. The models reach each worker once."""
-    scoring = Scoring(tuple(paths), tuple(models), threshold, os.getcwd())
+    on the Dask cluster at ``scheduler``. The models reach each worker once. ``render``: see
+    ``score_task``."""
+    scoring = Scoring(tuple(paths), tuple(models), threshold, os.getcwd(), render)
     with _progress(st, len(logs)) as advance, fleet.open_pool(min(jobs, len(logs)), scheduler) as pool:
         yield from pool.map(score_task, logs, scoring, on_done=lambda index, outcome: advance(),
                             on_error=failed_outcome)
@@ -147,8 +156,9 @@ def failed_outcome(log: str, exc: BaseException) -> dict[str, Any]:
 
 
 def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
-              threshold: float | None, *, source: str | None = None) -> dict[str, Any]:
-    """Every model's score for one log, its decision, and the errors met (JSON-ready).
+              threshold: float | None, *, source: str | None = None, render: bool = False) -> dict[str, Any]:
+    """Every model's score for one log, its decision, and the errors met (JSON-ready); with
+    ``render`` the results as their --json text (``results_json``), not dicts.
 
     ``source`` is where to read the log when that is not ``log`` itself (a worker in another
     directory); the outcome and its messages still name ``log``, so they do not depend on where it ran.
@@ -177,7 +187,10 @@ def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
         return outcome
     decision = recognition.decide(results)
     by_index = {result.model_index: result for result in results}
-    outcome["results"] = [result_json(log, paths[i], models[i], by_index[i]) for i in sorted(by_index)]
+    if render:
+        outcome["results_json"] = [result_text(log, paths[i], models[i], by_index[i]) for i in sorted(by_index)]
+    else:
+        outcome["results"] = [result_json(log, paths[i], models[i], by_index[i]) for i in sorted(by_index)]
     outcome["decision"] = {
         "log": log,
         "recognised": decision.winner is not None,
@@ -237,6 +250,46 @@ def result_json(log: str, path: str, model: BehaviourModel,
     }
 
 
+def result_text(log: str, path: str, model: BehaviourModel, result: recognition.ModelResult,
+                level: int = 2) -> str:
+    """``indented_json(result_json(...), level)`` written out directly: the same bytes (tested), in
+    a fraction of the time, for the 10 MB of a large --json run."""
+    score = result.score
+    pad1, pad2, pad3 = ("\n" + " " * (JSON_INDENT * (level + j)) for j in (1, 2, 3))
+    number, text = _number_text, encode_basestring_ascii
+    segments = ["{" + pad3 + f'"index": {s},' + pad3 + f'"start_rip": {_int_text(segment.start_rip)},' + pad3
+                + f'"end_rip": {_int_text(segment.end_rip)},' + pad3
+                + f'"log_likelihood": {number(score.segment_scores[s])},' + pad3
+                + f'"duration": {number(score.segment_durations[s])},' + pad3
+                + f'"off_model": {number(score.segment_off_model[s])}' + pad2 + "}"
+                for s, segment in enumerate(model.segments)]
+    rips = ["{" + pad3 + f'"index": {m.rip},' + pad3 + f'"label": {text(model.rips[m.rip].label)},' + pad3
+            + f'"sample": {m.sample},' + pad3 + f'"time": {number(m.time)},' + pad3
+            + f'"distance": {number(m.distance)},' + pad3 + f'"spreads": {number(m.spreads)},' + pad3
+            + f'"log_likelihood": {number(m.log_likelihood)}' + pad2 + "}" for m in score.rip_matches]
+    fields = [f'"log": {text(log)}', f'"model": {text(path)}', f'"model_name": {text(result.model_name)}',
+              f'"log_likelihood": {number(score.log_likelihood)}',
+              f'"sample_log_likelihood": {number(score.sample_log_likelihood)}',
+              f'"rip_log_likelihood": {number(score.rip_log_likelihood)}',
+              f'"threshold": {number(result.threshold)}', f'"margin": {number(result.margin)}',
+              f'"recognised": {"true" if result.recognised else "false"}', f'"n_samples": {score.n_samples}',
+              '"segments": ' + _list_text(segments, pad1, pad2), '"rips": ' + _list_text(rips, pad1, pad2),
+              '"diagnosis": ' + _list_text([text(reason) for reason in score.diagnosis], pad1, pad2)]
+    return "{" + pad1 + ("," + pad1).join(fields) + "\n" + " " * (JSON_INDENT * level) + "}"
+
+
+def _number_text(value: float) -> str:
+    return float.__repr__(float(value)) if math.isfinite(value) else "null"
+
+
+def _int_text(value: int | None) -> str:
+    return "null" if value is None else int.__repr__(value)
+
+
+def _list_text(items: list[str], outer: str, inner: str) -> str:
+    return "[" + inner + ("," + inner).join(items) + outer + "]" if items else "[]"
+
+
 def json_document(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path], models: Sequence[BehaviourModel],
                   threshold: float | None, code: int) -> dict[str, Any]:
     model_rows = []
@@ -256,6 +309,55 @@ def json_document(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path], mod
         "errors": [error for outcome in outcomes for error in outcome["errors"]],
         "exit_code": code,
     }
+
+
+JSON_INDENT = 2
+
+
+def json_document_text(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path],
+                       models: Sequence[BehaviourModel], threshold: float | None, code: int) -> str:
+    """``json_text(json_document(...), indent=2)``, the results spliced in as the workers rendered
+    them (``score_task``); outcomes whose results are dicts are rendered here."""
+    results = [text for outcome in outcomes for text in outcome.get("results_json") or
+               [indented_json(result, 2) for result in outcome["results"]]]
+    document = json_document(outcomes, paths, models, threshold, code)
+    document["results"] = []
+    text = indented_json(document)
+    if not results:
+        return text
+    pad = " " * JSON_INDENT
+    empty = f'\n{pad}"results": [],\n'  # the top level's key: nested keys are indented deeper
+    filled = f'\n{pad}"results": [\n{pad * 2}' + f",\n{pad * 2}".join(results) + f"\n{pad}],\n"
+    return text.replace(empty, filled, 1)
+
+
+def indented_json(value: Any, level: int = 0) -> str:
+    """``json_text(value, indent=2)`` as it reads nested ``level`` deep in a document.
+
+    The same bytes (tested against json.dumps): strings escaped to ASCII by json's own encoder,
+    floats by float.__repr__, non-finite numbers as null; a third of the time of json.dumps'
+    pure-Python indenting encoder, which was most of the cost of rendering the results."""
+    if isinstance(value, str):
+        return encode_basestring_ascii(value)
+    if value is None or value is True or value is False:
+        return "null" if value is None else ("true" if value else "false")
+    if isinstance(value, float):
+        return float.__repr__(value) if math.isfinite(value) else "null"
+    if isinstance(value, int):
+        return int.__repr__(value)
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        inner = "\n" + " " * (JSON_INDENT * (level + 1))
+        items = [encode_basestring_ascii(key) + ": " + indented_json(item, level + 1) for key, item in value.items()]
+        return "{" + inner + ("," + inner).join(items) + "\n" + " " * (JSON_INDENT * level) + "}"
+    if isinstance(value, list | tuple):
+        if not value:
+            return "[]"
+        inner = "\n" + " " * (JSON_INDENT * (level + 1))
+        items = [indented_json(item, level + 1) for item in value]
+        return "[" + inner + ("," + inner).join(items) + "\n" + " " * (JSON_INDENT * level) + "]"
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
 def _decision(outcome: dict[str, Any]) -> dict[str, Any]:
