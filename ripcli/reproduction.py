@@ -102,6 +102,8 @@ class ReproductionConfig:
     maxiter: int = 100                # robust: Nelder-Mead iteration cap per point
     simplex_scale: float = 0.1        # robust: initial simplex edge, in standard deviations
     reroute: bool = True              # robust: leave a faded route instead of skipping (module docstring)
+    keep_mean: bool = True            # robust: the GMR mean where it is about as likely as the best mode
+    #                                   (robust_points; False: always a mode, the 'squared' paths of 3.2)
     curvature_sweeps: int = 4         # with min_radius: relaxation sweeps over the points (relax_curvature)
     join_smoothing: float = 4.0       # robust: low-pass width (steps of T) over the joined path, through
     #                                   the RIPs the demonstrations did not pause at (smooth_through_rips)
@@ -878,6 +880,276 @@ def _accept(point: PointResult, log_l: float) -> bool:
 
 
 # --------------------------------------------------------------------------------------------------
+# The robust step for every time of a segment at once
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ModeSearch:
+    """What :func:`conditional_modes` reached per time and seed.
+
+    points : (n, S, d)       the local maxima of p(x, T) over x
+    log_densities : (n, S)   log p(x, T) there
+    iterations : (n, S) int  fixed-point iterations spent
+    converged : (n, S) bool  the last step moved less than the tolerance
+    """
+
+    points: FloatArray
+    log_densities: FloatArray
+    iterations: np.ndarray
+    converged: np.ndarray
+
+
+def conditional_modes(density: SegmentDensity, times: FloatArray, seeds: FloatArray, *, xtol: float = 1e-3,
+                      maxiter: int = 300) -> ModeSearch:
+    r"""Section 2.2.2 step 2 without the mid-point term, for every time T and seed at once: the local
+    maximum of p(x, T) over x that each seed climbs to, by the fixed-point iteration for Gaussian
+    mixtures (Carreira-Perpinan 2000, "Mode-finding for mixtures of Gaussian distributions").
+
+    At fixed T the mixture is sum_k c_k(T) N(x | mu_k(T), C_k) (:class:`SegmentDensity`). With r_k(x)
+    the posterior of component k at x the gradient vanishes where
+    x = (sum_k r_k C_k^{-1})^{-1} sum_k r_k C_k^{-1} mu_k(T). Iterating this map is a
+    minorise-maximise step (Jensen's bound on log sum_k is a concave quadratic in x, maximised
+    exactly), so log p(x, T) never decreases; with one component it lands on mu_k(T), the
+    conditional mean, in one step. ``seeds`` (n, S, d): S starts per time. A point stops when its step
+    is below ``xtol`` times the smallest conditional standard deviation, or after ``maxiter`` steps.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    points = np.array(seeds, dtype=np.float64)
+    n, s, d = points.shape
+    means, offsets = density.slices(times)                                      # (n, K, d), (n, K)
+    weighted_means = np.einsum("kij,nkj->nki", density.precisions, means)       # C_k^{-1} mu_k(T)
+    flat = points.reshape(n * s, d)
+    owner = np.repeat(np.arange(n), s)
+    iterations = np.zeros(n * s, dtype=np.int64)
+    converged = np.zeros(n * s, dtype=bool)
+    tolerance = xtol * float(density.conditional_std_min.min())
+    active = np.arange(n * s)
+    for _ in range(maxiter):
+        x, rows = flat[active], owner[active]
+        white = np.einsum("kij,akj->aki", density.precision_cholesky, x[:, None, :] - means[rows])
+        log_r = offsets[rows] - 0.5 * np.einsum("aki,aki->ak", white, white)
+        r = np.exp(log_r - log_r.max(axis=1, keepdims=True))
+        r /= r.sum(axis=1, keepdims=True)
+        matrix = np.einsum("ak,kij->aij", r, density.precisions)
+        target = np.einsum("ak,aki->ai", r, weighted_means[rows])
+        moved = np.linalg.solve(matrix, target[..., None])[..., 0]
+        flat[active] = moved
+        iterations[active] += 1
+        done = np.abs(moved - x).max(axis=1) <= tolerance
+        converged[active[done]] = True
+        active = active[~done]
+        if len(active) == 0:
+            break
+    log_densities = density.log_density(flat, times[owner]).reshape(n, s)
+    return ModeSearch(points=flat.reshape(n, s, d), log_densities=log_densities,
+                      iterations=iterations.reshape(n, s), converged=converged.reshape(n, s))
+
+
+def midpoint_log_likelihoods(density: SegmentDensity, anchors: FloatArray, anchor_times: FloatArray,
+                             points: FloatArray, times: FloatArray, midpoints: int) -> tuple[FloatArray, FloatArray]:
+    r"""The mid-point term of section 2.2.2 step 2 for many steps at once.
+
+    For each row i, every anchor a (``anchors[i]``, (A, d), at ``anchor_times[i]``) and every point x
+    (``points[i]``, (C, d), at ``times[i]``): the mean over j = 1..m of log p(a + s_j (x - a),
+    t_a + s_j (T - t_a)), s_j = j / (m + 1) -- what :class:`StepCost` adds to log p(x, T) -- and the
+    least of those m log-densities (a step that straddles a region of low likelihood has a low one).
+    Shapes (n, A, C) each; zeros without mid-points.
+    """
+    anchors, points = np.asarray(anchors, dtype=np.float64), np.asarray(points, dtype=np.float64)
+    n, a, _ = anchors.shape
+    c = points.shape[1]
+    if midpoints == 0:
+        return np.zeros((n, a, c)), np.zeros((n, a, c))
+    s = np.arange(1, midpoints + 1) / (midpoints + 1)                                # (m,)
+    rows = anchors[:, :, None, None, :] + s[:, None] * (points[:, None, :, None, :] - anchors[:, :, None, None, :])
+    row_times = np.asarray(anchor_times)[:, None] + s * (np.asarray(times) - np.asarray(anchor_times))[:, None]
+    row_times = np.broadcast_to(row_times[:, None, None, :], rows.shape[:-1])
+    values = density.log_density(rows.reshape(-1, rows.shape[-1]), row_times.reshape(-1)).reshape(n, a, c, midpoints)
+    return values.mean(axis=3), values.min(axis=3)
+
+
+def mean_margin(n_dims: int, quantile: float) -> float:
+    r"""Nats: how far below the most likely point the GMR mean may lie and still be kept
+    (:func:`robust_points`). A d-dimensional Gaussian puts 1 - q of its mass where its log-density is
+    within chi^2_d(1 - q) / 2 of its peak, so a mean within this margin of the best mode lies inside
+    the conditional density's (1 - q) highest-density region as a Gaussian around that mode sees it."""
+    return 0.5 * float(special.chdtri(n_dims, quantile))
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentPoints:
+    """Section 2.2.2's points of one segment before filtering (the per-T fields of :class:`SegmentPath`)."""
+
+    normalised: FloatArray
+    log_densities: FloatArray
+    accepted: np.ndarray
+    pinned: np.ndarray
+    constrained: np.ndarray
+    rerouted: np.ndarray
+    n_evaluations: np.ndarray
+    converged: np.ndarray
+
+
+def nelder_mead_step(density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
+                     config: ReproductionConfig, log_l: float,
+                     constraints: Constraints | None) -> tuple[PointResult, int, bool]:
+    """Section 2.2.2 steps 2-3 for one T by Nelder-Mead (:func:`optimise_point`), with the robust
+    variant's reroute: (the point, evaluations spent, whether it left a faded route)."""
+    point = optimise_point(density, time, last, last_time, config, log_l, constraints)
+    evaluations = point.n_evaluations
+    if not _accept(point, log_l) and point.supported and last is not None and config.reroute \
+            and config.variant == ROBUST:
+        # the route the path is on has faded at this T while the model still supports T: leave it
+        # for the best supported point rather than skip every remaining T (module docstring)
+        # (the mid-points still keep the jump clear of obstacles; only their likelihood goes)
+        retry = optimise_point(density, time, last, last_time, config, log_l, constraints, midpoint_weight=0.0)
+        evaluations += retry.n_evaluations
+        if _accept(retry, log_l):
+            return retry, evaluations, True
+    return point, evaluations, False
+
+
+def _sequential_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArray | None,
+                       end_pin: FloatArray | None, config: ReproductionConfig, log_l: float,
+                       constraints: Constraints | None) -> SegmentPoints:
+    """Section 2.2.2 (1)-(4) as written: one Nelder-Mead search per T, each from the last accepted point."""
+    n, d = len(grid), density.n_dims
+    out = _empty_points(n, d)
+    last, last_time = None, 0.0
+    for i, time in enumerate(grid):
+        pin = start_pin if i == 0 else end_pin if i == n - 1 else None
+        if pin is not None:
+            out.normalised[i], out.accepted[i], out.pinned[i] = pin, True, True
+            out.log_densities[i] = density.log_density(pin[None], np.array([time]))[0]
+        else:
+            point, evaluations, rerouted = nelder_mead_step(density, float(time), last, last_time, config, log_l,
+                                                            constraints)
+            out.normalised[i], out.log_densities[i], out.rerouted[i] = point.x, point.log_density, rerouted
+            out.n_evaluations[i], out.converged[i], out.constrained[i] = evaluations, point.converged, point.constrained
+            out.accepted[i] = _accept(point, log_l)
+        if out.accepted[i]:
+            last, last_time = out.normalised[i], float(time)
+    return out
+
+
+def _empty_points(n: int, d: int) -> SegmentPoints:
+    return SegmentPoints(normalised=np.zeros((n, d)), log_densities=np.zeros(n),
+                         accepted=np.zeros(n, dtype=bool), pinned=np.zeros(n, dtype=bool),
+                         constrained=np.zeros(n, dtype=bool), rerouted=np.zeros(n, dtype=bool),
+                         n_evaluations=np.zeros(n, dtype=np.int64), converged=np.ones(n, dtype=bool))
+
+
+def _near_obstacles(constraints: Constraints, last: FloatArray | None, x: FloatArray, midpoints: int) -> bool:
+    """Whether x or a mid-point between ``last`` and x lies within the clearance margin of an obstacle."""
+    if constraints.field is None or not len(constraints.field):
+        return False
+    fractions = np.concatenate([[1.0], np.arange(1, midpoints + 1) / (midpoints + 1)]) if last is not None \
+        else np.ones(1)
+    anchor = np.zeros_like(x) if last is None else last
+    world = (anchor + fractions[:, None] * (x - anchor)) @ constraints.to_world + constraints.origin
+    return bool(constraints.field.signed_distances(world).min() < constraints.clearance)
+
+
+def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArray | None,
+                  end_pin: FloatArray | None, config: ReproductionConfig, log_l: float,
+                  constraints: Constraints | None = None) -> SegmentPoints:
+    r"""Section 2.2.2 (1)-(4), robust variant: every T's candidates at once, then the route, point by point.
+
+    Candidates per T: the modes of p(x, T) that the fixed-point iteration (:func:`conditional_modes`)
+    climbs to from every component's conditional mean and from the GMR mean, and the GMR mean itself.
+    The point at T is (reading of 2.2.2 and 3.2, docs/design.md):
+
+    * the GMR mean, when ``keep_mean`` and its log p(x, T) is within :func:`mean_margin` of the best
+      mode -- where the density at T has no distinct modes, its ridge, not the axis of whichever wide
+      component dominates (section 3.2's 'squared' paths);
+    * otherwise the mode with the best step cost (log p(x, T) plus the mid-point term from the last
+      accepted point, :func:`midpoint_log_likelihoods`): the route the path is on (step 2's purpose);
+    * step 3: accepted if log p(x, T) >= log L; if not, and the model supports T, the best mode by
+      log p(x, T) alone (reroute).
+
+    Nelder-Mead (:func:`nelder_mead_step`) decides instead where this cannot: a point or its
+    mid-points inside an obstacle's clearance margin, and a step whose mid-points fall below L (it
+    straddles a region of low likelihood). ``n_evaluations`` counts those searches' evaluations only.
+    """
+    n, d = len(grid), density.n_dims
+    means, offsets = density.slices(grid)
+    log_h = offsets - density.log_space_norm
+    h = np.exp(log_h - log_h.max(axis=1, keepdims=True))
+    h /= h.sum(axis=1, keepdims=True)
+    gmr = np.einsum("nk,nki->ni", h, means)
+    search = conditional_modes(density, grid, np.concatenate([means, gmr[:, None]], axis=1))
+    candidates = np.concatenate([search.points, gmr[:, None]], axis=1)             # (n, C, d), GMR mean last
+    values = np.concatenate([search.log_densities, density.log_density(gmr, grid)[:, None]], axis=1)
+    fixed_converged = np.concatenate([search.converged, np.ones((n, 1), dtype=bool)], axis=1)
+    out = _empty_points(n, d)
+    for i, pin in ((0, start_pin), (n - 1, end_pin)):
+        if pin is not None:
+            candidates[i], out.pinned[i] = pin, True
+            values[i] = density.log_density(pin[None], grid[i:i + 1])[0]
+    mean_kept = np.zeros(n, dtype=bool)
+    if config.keep_mean:
+        mean_kept = values[:, -1] >= search.log_densities.max(axis=1) - mean_margin(d, config.threshold_quantile)
+    supported = offsets.max(axis=1) >= log_l
+    if constraints is not None and constraints.field is not None and len(constraints.field):
+        world = candidates @ constraints.to_world + constraints.origin                     # (n, C, d)
+        clear = constraints.field.signed_distances(world.reshape(-1, d)).min(axis=1).reshape(n, -1)
+    else:
+        constraints, clear = None, None
+    # the mid-point term of every step from a candidate at T_i to one at T_i+1; between two kept means
+    # (a pin's candidates are all the pin) only the step from mean to mean is needed
+    mean_row = mean_kept | out.pinned
+    full = ~(mean_row[:-1] & mean_row[1:])
+    step_mean = np.full((n - 1,) + values.shape[1:] * 2, -np.inf)
+    step_min = np.full_like(step_mean, -np.inf)
+    for rows, slot in ((np.flatnonzero(full), slice(None)), (np.flatnonzero(~full), slice(-1, None))):
+        step_mean[rows, slot, slot], step_min[rows, slot, slot] = midpoint_log_likelihoods(
+            density, candidates[rows, slot], grid[rows], candidates[rows + 1, slot], grid[rows + 1], config.midpoints)
+    mean = values.shape[1] - 1
+    last: tuple[int, int] | None = None  # (index of T, candidate; -1: a Nelder-Mead point)
+    for i in range(n):
+        if out.pinned[i]:
+            out.normalised[i], out.log_densities[i], out.accepted[i] = candidates[i, 0], values[i, 0], True
+            last = (i, mean)
+            continue
+        if last is None:
+            through, lowest = np.zeros(len(values[i])), np.full(len(values[i]), np.inf)
+        elif last[0] == i - 1 and (last[1] == mean or (last[1] >= 0 and full[i - 1])):
+            through, lowest = step_mean[i - 1, last[1]], step_min[i - 1, last[1]]
+        else:
+            through, lowest = (v[0, 0] for v in midpoint_log_likelihoods(
+                density, out.normalised[last[0]][None, None], grid[last[0]:last[0] + 1], candidates[i][None],
+                grid[i:i + 1], config.midpoints))
+        c = mean if mean_kept[i] else int(np.argmax(values[i, :-1] + through[:-1]))
+        ok = values[i, c] >= log_l
+        if not ok and supported[i] and last is not None and config.reroute:
+            best = int(np.argmax(values[i, :-1]))
+            if values[i, best] >= log_l:
+                c, ok, out.rerouted[i] = best, True, True
+        anchor = None if last is None else out.normalised[last[0]]
+        near = False
+        if clear is not None:  # signed distance is 1-Lipschitz: only a candidate this close needs the exact test
+            reach = 0.0 if anchor is None else float(np.linalg.norm((candidates[i, c] - anchor) @ constraints.to_world))
+            near = clear[i, c] - reach < constraints.clearance and \
+                _near_obstacles(constraints, anchor, candidates[i, c], config.midpoints)
+        if near or (ok and not out.rerouted[i] and lowest[c] < log_l):
+            point, evaluations, rerouted = nelder_mead_step(density, float(grid[i]), anchor,
+                                                            float(grid[last[0]]) if last else 0.0, config, log_l,
+                                                            constraints)
+            out.normalised[i], out.log_densities[i], out.rerouted[i] = point.x, point.log_density, rerouted
+            out.n_evaluations[i], out.converged[i], out.constrained[i] = evaluations, point.converged, point.constrained
+            out.accepted[i] = _accept(point, log_l)
+            if out.accepted[i]:
+                last = (i, -1)
+            continue
+        out.normalised[i], out.log_densities[i], out.accepted[i] = candidates[i, c], values[i, c], ok
+        out.converged[i] = fixed_converged[i, c]
+        if ok:
+            last = (i, c)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
 # A whole subtrajectory, filtering, spline
 # --------------------------------------------------------------------------------------------------
 
@@ -900,43 +1172,16 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
     scale[0] = normalisation.length
     to_world = scale[:, None] * normalisation.rotation  # world = p_n @ to_world + origin
 
-    n, d = len(grid), density.n_dims
-    normalised = np.zeros((n, d))
-    log_densities = np.zeros(n)
-    accepted = np.zeros(n, dtype=bool)
-    pinned = np.zeros(n, dtype=bool)
-    constrained = np.zeros(n, dtype=bool)
-    rerouted = np.zeros(n, dtype=bool)
-    evaluations = np.zeros(n, dtype=np.int64)
-    converged = np.ones(n, dtype=bool)
-    last, last_time = None, 0.0
-    for i, time in enumerate(grid):
-        pin = start_pin if i == 0 else end_pin if i == n - 1 else None
-        if pin is not None:
-            normalised[i], accepted[i], pinned[i] = pin, True, True
-            log_densities[i] = density.log_density(pin[None], np.array([time]))[0]
-        else:
-            constraints = None
-            if field is not None:
-                constraints = Constraints(field=field, to_world=to_world, origin=normalisation.origin,
-                                          clearance=config.clearance, obstacle_weight=config.obstacle_weight)
-            point = optimise_point(density, float(time), last, last_time, config, log_l, constraints)
-            n_evaluations = point.n_evaluations
-            if not _accept(point, log_l) and point.supported and last is not None and config.reroute \
-                    and config.variant == ROBUST:
-                # the route the path is on has faded at this T while the model still supports T: leave it
-                # for the best supported point rather than skip every remaining T (module docstring)
-                # (the mid-points still keep the jump clear of obstacles; only their likelihood goes)
-                retry = optimise_point(density, float(time), last, last_time, config, log_l, constraints,
-                                       midpoint_weight=0.0)
-                n_evaluations += retry.n_evaluations
-                if _accept(retry, log_l):
-                    point, rerouted[i] = retry, True
-            normalised[i], log_densities[i] = point.x, point.log_density
-            evaluations[i], converged[i], constrained[i] = n_evaluations, point.converged, point.constrained
-            accepted[i] = _accept(point, log_l)
-        if accepted[i]:
-            last, last_time = normalised[i], float(time)
+    constraints = None
+    if field is not None:
+        constraints = Constraints(field=field, to_world=to_world, origin=normalisation.origin,
+                                  clearance=config.clearance, obstacle_weight=config.obstacle_weight)
+    points = (robust_points if config.variant == ROBUST else _sequential_points)(
+        density, grid, start_pin, end_pin, config, log_l, constraints)
+    n = len(grid)
+    normalised, log_densities, accepted, pinned = points.normalised, points.log_densities, points.accepted, points.pinned
+    constrained, rerouted, evaluations, converged = (points.constrained, points.rerouted, points.n_evaluations,
+                                                     points.converged)
     if np.count_nonzero(accepted) < 2:
         raise DataError(f"segment {index}: only {np.count_nonzero(accepted)} of {n} points cleared the "
                         f"likelihood threshold; the model gives this scene no path (try --variant robust "
@@ -1189,7 +1434,8 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     times, positions = _join(paths, model)
     rip_times = _rip_times(model, paths)
     stops = _stop_times(model, rip_times)
-    if config.variant == ROBUST and field is None:
+    if config.variant == ROBUST:
+        joined = positions
         if config.blend > 0.0:
             positions = ease_into_pauses(times, positions, stops, paths, config.blend)
         if config.join_smoothing > 0.0:
@@ -1197,6 +1443,8 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
                       if not rip.pauses and np.isfinite(t)]
             positions = smooth_through_rips(times, positions, passed, config.join_smoothing * float(
                 np.median(np.diff(times))))
+        if field is not None:  # a knot the re-timing or smoothing moved towards an obstacle stays put
+            positions = keep_clearance(field, joined, positions, config.clearance)
     spline = fit_spline(times, positions, stops)
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
                         rip_positions=rip_positions, rip_times=rip_times,
@@ -1267,6 +1515,20 @@ def smooth_through_rips(times: FloatArray, positions: FloatArray, rip_times: Seq
         gap = out[inside[at]] - smoothed[at]
         u = np.clip(1.0 - np.abs(times[inside] - times[inside[at]]) / reach, 0.0, 1.0)
         out[inside] = smoothed + (u * u * (3.0 - 2.0 * u))[:, None] * gap
+    return out
+
+
+def keep_clearance(field: ObstacleField, before: FloatArray, after: FloatArray, clearance: float) -> FloatArray:
+    """``after`` (knots re-timed or smoothed), except that a knot closer to an obstacle than both the
+    clearance margin and its ``before`` position is reset to ``before``: the smoothing of the joined
+    path (:func:`ease_into_pauses`, :func:`smooth_through_rips`) never pulls a detour into the margin."""
+    if not len(field):
+        return after
+    near = field.signed_distances(after).min(axis=1)
+    was = field.signed_distances(before).min(axis=1)
+    out = np.array(after, dtype=np.float64, copy=True)
+    reset = near < np.minimum(was, clearance)
+    out[reset] = before[reset]
     return out
 
 
