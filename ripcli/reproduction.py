@@ -6,8 +6,9 @@ choice: the same model, scene and config give the same path, bit for bit.
 The steps map onto named functions:
 
 * 2.2.1 start and end points of the subtrajectories .... :func:`locate_rips` (``ModelRip.locate``)
-* 2.2.2 (1)-(4) generation of a subtrajectory ........... :func:`generate_subtrajectory`, one
-  Nelder-Mead step per time T in :func:`optimise_point`; the threshold L in :func:`log_threshold`
+* 2.2.2 (1)-(4) generation of a subtrajectory ........... :func:`generate_subtrajectory`; robust:
+  :func:`robust_points` (all T at once, :func:`conditional_modes`), literal: one Nelder-Mead step
+  per time T in :func:`optimise_point`; the threshold L in :func:`log_threshold`
 * 2.2.2 "a low pass filter ... then a spline fit" ....... :func:`low_pass`, :func:`fit_spline`
 * section 1's extra cost terms: obstacles as a potential with a clearance margin (in every
   step, :class:`StepCost`) and a minimum radius of curvature (:func:`relax_curvature`)
@@ -28,14 +29,16 @@ Two variants (``ReproductionConfig.variant``):
 * ``literal`` -- the paper as written: each Nelder-Mead search starts at the previous accepted point
   with scipy's default simplex (5 % of each coordinate), tolerances 1e-4, and accepts a point when
   p(x, T) > 1e-16 (section 3; an absolute density, so its meaning depends on the units).
-* ``robust`` (default) -- the search starts at the best (by the full step cost, so the mid-point
-  term chooses the route the path is on) of the GMR mean at T and, for every component active at T,
-  the exact optimum of the step cost with that component alone (a quadratic: its conditional mean
-  at T pulled towards the mid-points' line); it runs in that component's whitened coordinates, so
-  the initial simplex (edge ``simplex_scale``) and ``xatol`` are in standard deviations; the threshold
-  is relative: L is the density level below which ``threshold_quantile`` of the segment's own
-  mixture's probability mass lies (1 %: outside the model's 99 % highest-density region; see
-  :func:`log_threshold`). Rescaling the data rescales p and L alike.
+* ``robust`` (default) -- every T of a segment at once (:func:`robust_points`): the modes of
+  p(x, T) by a fixed-point iteration from every component's conditional mean and the GMR mean
+  (:func:`conditional_modes`); the point at T is the GMR mean where it passes step 3's test, else
+  the mode with the best step cost (log p plus the mid-point term from the last accepted point);
+  Nelder-Mead (:func:`optimise_point`: seeds from the component optima and the GMR mean, a simplex
+  in the best component's whitened coordinates) only where a point nears an obstacle or a step
+  straddles a region below L. The threshold is relative: L is the density level below which
+  ``threshold_quantile`` of the segment's own mixture's probability mass lies (1 %: outside the
+  model's 99 % highest-density region; see :func:`log_threshold`). Rescaling the data rescales p
+  and L alike.
 
 When the route the path follows fades out at some T (its components' time support ends) while the
 model still supports T elsewhere, the literal algorithm skips that T -- and every later one, since
@@ -90,9 +93,9 @@ class ReproductionConfig:
     literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
     midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
     blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
-    smoothing: float = 8.0            # low-pass kernel std in steps of T (0: none): ~0.1 s, inside the
-    #                                   stylus bandwidth, so the PD tip can follow the plan (4 before
-    #                                   compact mixtures: their paths switch components with a kink)
+    smoothing: float = 0.05           # s, low-pass kernel std (0: none): inside the stylus bandwidth, so
+    #                                   the PD tip can follow the plan; in seconds, not steps of T, so a
+    #                                   long segment is not smoothed wider (docs/design.md, Reproduction)
     min_radius: float | None = None   # m, least radius of curvature of the path (None: no term)
     clearance: float = 0.01           # m, margin kept from obstacles
     obstacle_weight: float = 1e4      # nats of cost at the obstacle surface (quadratic inside the margin)
@@ -969,14 +972,6 @@ def midpoint_log_likelihoods(density: SegmentDensity, anchors: FloatArray, ancho
     return values.mean(axis=3), values.min(axis=3)
 
 
-def mean_margin(n_dims: int, quantile: float) -> float:
-    r"""Nats: how far below the most likely point the GMR mean may lie and still be kept
-    (:func:`robust_points`). A d-dimensional Gaussian puts 1 - q of its mass where its log-density is
-    within chi^2_d(1 - q) / 2 of its peak, so a mean within this margin of the best mode lies inside
-    the conditional density's (1 - q) highest-density region as a Gaussian around that mode sees it."""
-    return 0.5 * float(special.chdtri(n_dims, quantile))
-
-
 @dataclass(frozen=True, eq=False)
 class SegmentPoints:
     """Section 2.2.2's points of one segment before filtering (the per-T fields of :class:`SegmentPath`)."""
@@ -1060,9 +1055,9 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
     climbs to from every component's conditional mean and from the GMR mean, and the GMR mean itself.
     The point at T is (reading of 2.2.2 and 3.2, docs/design.md):
 
-    * the GMR mean, when ``keep_mean`` and its log p(x, T) is within :func:`mean_margin` of the best
-      mode -- where the density at T has no distinct modes, its ridge, not the axis of whichever wide
-      component dominates (section 3.2's 'squared' paths);
+    * the GMR mean, when ``keep_mean`` and it passes step 3's own test (log p(x, T) >= log L): where
+      the mean is a likely point it follows the ridge through the components' hand-over instead of
+      jumping from one wide component's axis to the next (section 3.2's 'squared' paths);
     * otherwise the mode with the best step cost (log p(x, T) plus the mid-point term from the last
       accepted point, :func:`midpoint_log_likelihoods`): the route the path is on (step 2's purpose);
     * step 3: accepted if log p(x, T) >= log L; if not, and the model supports T, the best mode by
@@ -1089,7 +1084,7 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
             values[i] = density.log_density(pin[None], grid[i:i + 1])[0]
     mean_kept = np.zeros(n, dtype=bool)
     if config.keep_mean:
-        mean_kept = values[:, -1] >= search.log_densities.max(axis=1) - mean_margin(d, config.threshold_quantile)
+        mean_kept = values[:, -1] >= log_l
     supported = offsets.max(axis=1) >= log_l
     if constraints is not None and constraints.field is not None and len(constraints.field):
         world = candidates @ constraints.to_world + constraints.origin                     # (n, C, d)
@@ -1179,7 +1174,8 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
     points = (robust_points if config.variant == ROBUST else _sequential_points)(
         density, grid, start_pin, end_pin, config, log_l, constraints)
     n = len(grid)
-    normalised, log_densities, accepted, pinned = points.normalised, points.log_densities, points.accepted, points.pinned
+    normalised, log_densities, accepted = points.normalised, points.log_densities, points.accepted
+    pinned = points.pinned
     constrained, rerouted, evaluations, converged = (points.constrained, points.rerouted, points.n_evaluations,
                                                      points.converged)
     if np.count_nonzero(accepted) < 2:
@@ -1195,8 +1191,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
         constrained |= accepted & ~pinned & (log_densities < log_l)
     times = grid[accepted]
     world = normalisation.invert(normalised[accepted])
-    step = grid[1] - grid[0] if n > 1 else 1.0
-    width = config.smoothing * step
+    width = config.smoothing
     if config.min_radius is not None and len(times) > 1:
         # the relaxation bends the path at the chord scale (min_radius / 2); filter at that scale too,
         # or the single points it moved leave knot-scale kinks in the spline
@@ -1466,7 +1461,7 @@ def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[f
     last (first) ``blend`` of the segment before (after) the pause, the knot at time t takes the
     path's position at time T_s - w + w g(u) (u = (t - T_s + w) / w; mirrored after), with :func:`_ease`
     g: the same route, unchanged at the window's edge in position, speed and acceleration, slowing to
-    rest at the pause, as the demonstrations do. Robust variant, without obstacles.
+    rest at the pause, as the demonstrations do. Robust variant (with obstacles, :func:`keep_clearance` afterwards).
     """
     out = np.array(positions, dtype=np.float64, copy=True)
     for stop in stops:
@@ -1492,7 +1487,7 @@ def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[f
 def smooth_through_rips(times: FloatArray, positions: FloatArray, rip_times: Sequence[float],
                         width: float) -> FloatArray:
     """Smooth the joined path across every RIP passed without pausing, still through the RIP exactly
-    (robust variant, without obstacles).
+    (robust variant; with obstacles, :func:`keep_clearance` afterwards).
 
     Each segment's path is filtered with its RIPs held, so where two segments' paths meet at a RIP
     the demonstrations passed in motion, the velocity can jump: a path from a compact mixture leaves
@@ -1501,6 +1496,7 @@ def smooth_through_rips(times: FloatArray, positions: FloatArray, rip_times: Seq
     widths) the knots are low-passed (:func:`low_pass`, the window's ends held), and the offset this
     leaves at the RIP is added back with a smoothstep weight that is 1 at the RIP and 0 at the
     window's ends: the path still passes the RIP, with no kink, and is unchanged further away.
+    Robust variant (with obstacles, :func:`keep_clearance` afterwards).
     """
     out = np.array(positions, dtype=np.float64, copy=True)
     reach = 4.0 * width

@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.stats import multivariate_normal
@@ -407,8 +407,8 @@ def max_curvature(result: R.Reproduction, low: float, high: float) -> float:
 def test_min_radius_reduces_the_max_curvature() -> None:
     model = model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, chain_mixture(corner, DURATION, 10, NOISE)))
     # the same light filter on both, so the difference is the min-radius term's own
-    sharp = R.reproduce(model, SCENE, config=R.ReproductionConfig(smoothing=1.0))
-    round_ = R.reproduce(model, SCENE, config=R.ReproductionConfig(smoothing=1.0, min_radius=0.05))
+    sharp = R.reproduce(model, SCENE, config=R.ReproductionConfig(smoothing=0.02))
+    round_ = R.reproduce(model, SCENE, config=R.ReproductionConfig(smoothing=0.02, min_radius=0.05))
     window = (0.15 * DURATION, 0.75 * DURATION)  # around the corner (t = 0.6 s), away from the pinned ends
     assert max_curvature(round_, *window) < 0.5 * max_curvature(sharp, *window)
     np.testing.assert_allclose(round_.spline(round_.rip_times), round_.rip_positions, atol=1e-12)
@@ -604,3 +604,112 @@ def test_blend_brings_the_path_onto_its_rips_without_a_jump() -> None:
     assert np.all(steps > 0)                                       # still monotone
     assert steps.max() < 0.7 * unblended.max()                     # the 0.28 jump onto the pin is spread out
     assert np.abs(np.diff(steps)).max() < 0.5 * np.abs(np.diff(unblended)).max()  # speed changes gradually
+
+
+# --------------------------------------------------------------------------------------------------
+# The robust step for every T at once (conditional_modes, midpoint_log_likelihoods, robust_points)
+# --------------------------------------------------------------------------------------------------
+
+
+def test_conditional_mode_of_one_gaussian_is_its_conditional_mean() -> None:
+    """Closed form: with one component the mode of p(x, T) over x is the regression mean E[x | T]."""
+    mixture = chain_mixture(arc(), DURATION, 1, NOISE)
+    density = R.SegmentDensity(mixture)
+    times = np.linspace(0.0, DURATION, 7)
+    expected, _ = regress(mixture, times)
+    seeds = expected[:, None, :] + np.array([[0.3, -0.2, 0.1], [-1.0, 2.0, 0.5]])  # far from the answer
+    found = R.conditional_modes(density, times, seeds)
+    np.testing.assert_allclose(found.points, np.repeat(expected[:, None, :], 2, axis=1), atol=1e-12)
+    assert found.converged.all() and found.iterations.max() == 2  # lands in one step, stops on the next
+    np.testing.assert_allclose(found.log_densities[:, 0], density.log_density(expected, times), rtol=1e-12)
+
+
+@pytest.mark.parametrize("case", range(12))
+def test_conditional_modes_are_scipys_nelder_mead_optima(case: int) -> None:
+    """Where both run (no mid-point term), against scipy's Nelder-Mead on -log p(x, T) with tight
+    tolerances: on one route of wide overlapping components (a unimodal slice) both end at the same
+    maximum from the same seed; on two routes scipy, started at each fixed point, stays there."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng([20261218, case])
+    one_route = chain_mixture(arc(), DURATION, 4, 5 * NOISE)
+    two_routes = join_mixtures(one_route, chain_mixture(arc(-1.0, 0.5 * BUMP), DURATION, 3, 3 * NOISE))
+    time = float(rng.uniform(0.05, 1.95))
+    options = {"xatol": 1e-10, "fatol": 1e-12, "maxiter": 20000, "maxfev": 40000}
+    for mixture, from_seed in ((one_route, True), (two_routes, False)):
+        density = R.SegmentDensity(mixture)
+        means, _ = density.slices(np.array([time]))
+        seeds = means + rng.normal(0.0, 0.01, means.shape)                       # (1, K, 3)
+        found = R.conditional_modes(density, np.array([time]), seeds, xtol=1e-9, maxiter=5000)
+        assert found.converged.all()
+        for seed, point, value in zip(seeds[0], found.points[0], found.log_densities[0], strict=True):
+            expected = minimize(lambda x, d=density: -d.log_density(x[None], np.array([time]))[0],
+                                seed if from_seed else point, method="Nelder-Mead", options=options)
+            assert expected.success
+            np.testing.assert_allclose(point, expected.x, atol=1e-6)
+            assert value == pytest.approx(-expected.fun, abs=1e-8)
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(max_examples=25, deadline=None)
+def test_the_fixed_point_step_never_lowers_the_density(seed: int) -> None:
+    """Each step of conditional_modes maximises a minorant of log p(x, T): log p never decreases."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(2, 5))
+    means = np.column_stack([rng.uniform(0, 1, k), rng.normal(0, 0.05, (k, 2))])
+    covariances = np.array([np.diag([0.05, *rng.uniform(1e-4, 1e-2, 2)]) for _ in range(k)])
+    covariances[:, 0, 1] = covariances[:, 1, 0] = 0.3 * np.sqrt(covariances[:, 0, 0] * covariances[:, 1, 1])
+    density = R.SegmentDensity(GaussianMixture(rng.dirichlet(np.ones(k)), means, covariances))
+    times = np.array([float(rng.uniform(0, 1))])
+    path = [rng.normal(0.0, 0.2, (1, 3, 2))]
+    for _ in range(15):
+        path.append(R.conditional_modes(density, times, path[-1], maxiter=1).points)
+    values = np.array([density.log_density(p[0], np.repeat(times, 3)) for p in path])
+    assert np.all(np.diff(values, axis=0) >= -1e-9)
+
+
+def test_midpoint_term_is_the_step_costs() -> None:
+    """The batched mid-point term equals StepCost's (its own matrix-product implementation)."""
+    density = R.SegmentDensity(bimodal_model().segments[0].mixture)
+    anchors = np.array([[[0.30, 0.04, 0.0], [0.31, -0.04, 0.001]]])
+    points = np.array([[[0.33, 0.045, 0.0], [0.32, -0.03, 0.0], [0.5, 0.0, 0.0]]])
+    mean, least = R.midpoint_log_likelihoods(density, anchors, np.array([0.6]), points, np.array([0.66]), 3)
+    for a, anchor in enumerate(anchors[0]):
+        cost = R.StepCost(density, 0.66, anchor, 0.6, 3)
+        for c, x in enumerate(points[0]):
+            assert mean[0, a, c] == pytest.approx(cost.log_likelihood(x) - cost.point_log_density(x), abs=1e-9)
+            s = np.arange(1, 4) / 4
+            singles = density.log_density(anchor + s[:, None] * (x - anchor), 0.6 + s * 0.06)
+            assert least[0, a, c] == pytest.approx(singles.min(), abs=1e-12)
+
+
+def test_robust_points_are_the_gmr_mean_where_it_is_likely_and_a_mode_where_not() -> None:
+    """The reading of 2.2.2 / 3.2: on one route the path is the GMR mean wherever it clears L; on two
+    routes the mean (the empty middle) fails L and every point is a mode of p(x, T), on one route."""
+    for model, kept in ((arc_model(tail=False), True), (bimodal_model(), False)):
+        segment = model.segments[0]
+        density = R.SegmentDensity(segment.mixture)
+        grid = np.linspace(0.0, DURATION, 100)
+        log_l = R.log_threshold(density, R.ReproductionConfig())
+        start, end = np.zeros(3), np.eye(3)[0]
+        found = R.robust_points(density, grid, start, end, R.ReproductionConfig(), log_l)
+        mean, _ = regress(segment.mixture, grid)
+        inner = slice(1, -1)
+        likely = density.log_density(mean, grid)[inner] >= log_l
+        assert likely.all() == kept and (kept or not likely[20:-20].any())
+        at_mean = np.all(np.isclose(found.normalised[inner], mean[inner], atol=1e-12), axis=1)
+        np.testing.assert_array_equal(at_mean[likely], True)
+        means, _ = density.slices(grid)
+        modes = R.conditional_modes(density, grid, means).points
+        at_mode = np.isclose(found.normalised[inner, None, :], modes[inner], atol=1e-6).all(axis=2).any(axis=1)
+        assert np.all(at_mode[~likely]) and found.accepted.all() and found.n_evaluations.sum() == 0
+        lateral = found.normalised[20:-20, 1]
+        assert np.all(np.sign(lateral) == np.sign(lateral[0]))
+
+
+def test_keep_clearance_resets_only_knots_pulled_into_the_margin() -> None:
+    field = ObstacleField.of([Sphere(np.zeros(3), 0.1)], 3)
+    before = np.array([[0.2, 0.0, 0.0], [0.0, 0.115, 0.0], [0.0, 0.0, 0.3]])
+    after = np.array([[0.25, 0.0, 0.0], [0.0, 0.105, 0.0], [0.0, 0.0, 0.29]])
+    kept = R.keep_clearance(field, before, after, clearance=0.01)
+    np.testing.assert_array_equal(kept, [after[0], before[1], after[2]])
