@@ -57,8 +57,9 @@ MODEL.json or --fiducials may be - (stdin), not both.
 @click.option("--min-radius", type=click.FloatRange(min=0.0, min_open=True, max=MAX_MIN_RADIUS), default=None,
               metavar="R", help="Least radius of curvature of the path, m (extra cost term).")
 @click.option("--variant", type=click.Choice([ROBUST, LITERAL]), default=ROBUST, show_default=True,
-              help="robust: model-based seeds, scaled simplex, relative threshold; literal: the paper as "
-                   "written (previous-point seeds, default simplex, p > 1e-16).")
+              help="robust: all times at once, the GMR mean where it is likely, else the best mode on the "
+                   "path's route (Nelder-Mead near obstacles), relative threshold; literal: the paper as "
+                   "written (Nelder-Mead from the previous point, default simplex, p > 1e-16).")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="Seed of the simulated sensor noise (>= 0).")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
