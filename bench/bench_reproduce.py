@@ -4,7 +4,7 @@ The model is characterised once from four synthesised line-drawing demonstration
 ripcli.scenarios + ripcli.pipeline.characterise). For new scenes (seeds none of the demonstrations
 used) it reports, per method:
 
-* wall-clock time of one reproduction (median, min, max over scenes x repeats: 12 scenes x 7
+* CPU time of one reproduction (median, min, max over scenes x repeats: 12 scenes x 7
   repeats, the slow ``literal`` and ``robust+wall`` 12 x 3; quick: 4 x 3, the slow ones 2 x 1; the
   goals: a median of at most 30 ms for the robust default, at most 3x the GMR mean path's), its
   ratio to robust's median, and the Nelder-Mead evaluations it spent;
@@ -61,11 +61,12 @@ def line_drawing_model() -> BehaviourModel:
 
 
 def timed(fn: Callable[[], Any], repeats: int) -> tuple[list[float], Any]:
+    """CPU seconds of each call (time.process_time: the machine is shared, wall-clock is noise there)."""
     times, value = [], None
     for _ in range(repeats):
-        started = time.perf_counter()
+        started = time.process_time()
         value = fn()
-        times.append(time.perf_counter() - started)
+        times.append(time.process_time() - started)
     return times, value
 
 
@@ -175,7 +176,7 @@ def two_route_rows(repeats: int) -> list[dict]:
 def markdown(line_rows: list[dict], route_rows: list[dict], n_segments: int, n_components: list[int]) -> str:
     robust = line_rows[0]["median_ms"]
     out = [f"Line-drawing model: {n_segments} segments, components per segment {n_components}, "
-           "100 points per segment; new scenes (timings: reproductions timed, over scenes x repeats). "
+           "100 points per segment; new scenes (timings: CPU time of reproductions, over scenes x repeats). "
            "Outcomes from executing each path on the simulated stylus.", "",
            "| method | scenes | timings | median ms | min ms | max ms | time / robust | NM evaluations | dipped | "
            "wall crossings | max line error mm | skipped points | max tracking mm | worst min log p |",
