@@ -555,7 +555,7 @@ def test_line_drawing_is_reproduced_and_executed_in_a_new_scene(line_model: Beha
     assert check.drew_on_paper
     assert check.line_start_error <= LINE_TOLERANCE and check.line_end_error <= LINE_TOLERANCE
     assert check.events == ("dip", "line_start", "line_end")
-    assert tracking_error(run).max < 0.005
+    assert tracking_error(run).max < 0.0007  # issue 15: no worse than before the compact mixtures
     assert all(segment.n_skipped == 0 for segment in result.segments)
 
 
@@ -573,6 +573,8 @@ def test_with_the_cup_wall_as_obstacles_the_executed_path_never_crosses_it(line_
     assert not check.passes_through_wall and check.min_wall_clearance > 0.005
     assert check.dipped and check.events == ("dip", "line_start", "line_end")
     assert check.line_start_error <= LINE_TOLERANCE and check.line_end_error <= LINE_TOLERANCE
+    # the re-timing into pauses and the join smoothing run with obstacles too (2.2 mm without them)
+    assert tracking_error(run).max < 0.0007
 
 
 def test_core_modules_import_no_click_or_rich() -> None:
