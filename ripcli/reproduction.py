@@ -949,6 +949,27 @@ def conditional_modes(density: SegmentDensity, times: FloatArray, seeds: FloatAr
                       iterations=iterations.reshape(n, s), converged=converged.reshape(n, s))
 
 
+def distinct_modes(density: SegmentDensity, search: ModeSearch, tolerance: float = 0.01) -> ModeSearch:
+    """The modes of ``search`` with the seeds that climbed to the same one merged: per T the distinct
+    modes first (closer than ``tolerance`` of the smallest conditional standard deviation counts as
+    the same), as many columns as the T with the most; a T with fewer repeats its first mode there
+    with log-density -inf, so it is never chosen. Many seeds share a mode (16 components, 2 routes:
+    2-3 modes), and the mid-point term is evaluated for every pair of candidates."""
+    points = search.points
+    scale = tolerance * float(density.conditional_std_min.min())
+    close = np.abs(points[:, :, None, :] - points[:, None, :, :]).max(axis=3) <= scale      # (n, S, S)
+    duplicate = np.tril(close, k=-1).any(axis=2)                  # an earlier seed reached the same mode
+    order = np.argsort(duplicate, axis=1, kind="stable")
+    width = int((~duplicate).sum(axis=1).max())
+    order = order[:, :width]
+    rows = np.arange(len(points))[:, None]
+    padded = duplicate[rows, order]
+    order = np.where(padded, order[:, :1], order)
+    log_densities = np.where(padded, -np.inf, search.log_densities[rows, order])
+    return ModeSearch(points=points[rows, order], log_densities=log_densities,
+                      iterations=search.iterations[rows, order], converged=search.converged[rows, order])
+
+
 def midpoint_log_likelihoods(density: SegmentDensity, anchors: FloatArray, anchor_times: FloatArray,
                              points: FloatArray, times: FloatArray, midpoints: int) -> tuple[FloatArray, FloatArray]:
     r"""The mid-point term of section 2.2.2 step 2 for many steps at once.
@@ -1073,7 +1094,7 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
     h = np.exp(log_h - log_h.max(axis=1, keepdims=True))
     h /= h.sum(axis=1, keepdims=True)
     gmr = np.einsum("nk,nki->ni", h, means)
-    search = conditional_modes(density, grid, np.concatenate([means, gmr[:, None]], axis=1))
+    search = distinct_modes(density, conditional_modes(density, grid, np.concatenate([means, gmr[:, None]], axis=1)))
     candidates = np.concatenate([search.points, gmr[:, None]], axis=1)             # (n, C, d), GMR mean last
     values = np.concatenate([search.log_densities, density.log_density(gmr, grid)[:, None]], axis=1)
     fixed_converged = np.concatenate([search.converged, np.ones((n, 1), dtype=bool)], axis=1)

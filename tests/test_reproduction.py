@@ -715,3 +715,25 @@ def test_keep_clearance_resets_only_knots_pulled_into_the_margin() -> None:
     after = np.array([[0.25, 0.0, 0.0], [0.0, 0.105, 0.0], [0.0, 0.0, 0.29]])
     kept = R.keep_clearance(field, before, after, clearance=0.01)
     np.testing.assert_array_equal(kept, [after[0], before[1], after[2]])
+
+
+def test_distinct_modes_merges_seeds_that_reach_the_same_mode() -> None:
+    """One Gaussian: every seed climbs to its conditional mean, one candidate left; two routes: at
+    least one mode on each side, and the merged set is the set of distinct points."""
+    grid = np.linspace(0.1, 1.9, 9)
+    single = R.SegmentDensity(chain_mixture(arc(), DURATION, 1, NOISE))
+    expected, _ = regress(single.mixture, grid)
+    seeds = expected[:, None, :] + np.array([[0.0, 0.01, 0.0], [0.02, 0.0, 0.0], [0.0, 0.0, -0.01]])
+    merged = R.distinct_modes(single, R.conditional_modes(single, grid, seeds))
+    assert merged.points.shape == (9, 1, 3)
+    np.testing.assert_allclose(merged.points[:, 0], expected, atol=1e-12)
+    density = R.SegmentDensity(bimodal_model().segments[0].mixture)
+    means, _ = density.slices(grid)
+    found = R.conditional_modes(density, grid, means)
+    merged = R.distinct_modes(density, found)
+    kept = np.isfinite(merged.log_densities)
+    for i in range(len(grid)):
+        distinct = {tuple(np.round(p / 1e-4)) for p in found.points[i]}
+        assert kept[i].sum() <= len(distinct) and kept[i].sum() >= 2
+        lateral = merged.points[i, kept[i], 1]
+        assert lateral.max() > 0.5 * BUMP * np.sin(np.pi * grid[i] / DURATION) > 0 > lateral.min()
