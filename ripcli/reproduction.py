@@ -6,8 +6,9 @@ choice: the same model, scene and config give the same path, bit for bit.
 The steps map onto named functions:
 
 * 2.2.1 start and end points of the subtrajectories .... :func:`locate_rips` (``ModelRip.locate``)
-* 2.2.2 (1)-(4) generation of a subtrajectory ........... :func:`generate_subtrajectory`, one
-  Nelder-Mead step per time T in :func:`optimise_point`; the threshold L in :func:`log_threshold`
+* 2.2.2 (1)-(4) generation of a subtrajectory ........... :func:`generate_subtrajectory`; robust:
+  :func:`robust_points` (all T at once, :func:`conditional_modes`), literal: one Nelder-Mead step
+  per time T in :func:`optimise_point`; the threshold L in :func:`log_threshold`
 * 2.2.2 "a low pass filter ... then a spline fit" ....... :func:`low_pass`, :func:`fit_spline`
 * section 1's extra cost terms: obstacles as a potential with a clearance margin (in every
   step, :class:`StepCost`) and a minimum radius of curvature (:func:`relax_curvature`)
@@ -28,14 +29,16 @@ Two variants (``ReproductionConfig.variant``):
 * ``literal`` -- the paper as written: each Nelder-Mead search starts at the previous accepted point
   with scipy's default simplex (5 % of each coordinate), tolerances 1e-4, and accepts a point when
   p(x, T) > 1e-16 (section 3; an absolute density, so its meaning depends on the units).
-* ``robust`` (default) -- the search starts at the best (by the full step cost, so the mid-point
-  term chooses the route the path is on) of the GMR mean at T and, for every component active at T,
-  the exact optimum of the step cost with that component alone (a quadratic: its conditional mean
-  at T pulled towards the mid-points' line); it runs in that component's whitened coordinates, so
-  the initial simplex (edge ``simplex_scale``) and ``xatol`` are in standard deviations; the threshold
-  is relative: L is the density level below which ``threshold_quantile`` of the segment's own
-  mixture's probability mass lies (1 %: outside the model's 99 % highest-density region; see
-  :func:`log_threshold`). Rescaling the data rescales p and L alike.
+* ``robust`` (default) -- every T of a segment at once (:func:`robust_points`): the modes of
+  p(x, T) by a fixed-point iteration from every component's conditional mean and the GMR mean
+  (:func:`conditional_modes`); the point at T is the GMR mean where it passes step 3's test, else
+  the mode with the best step cost (log p plus the mid-point term from the last accepted point);
+  Nelder-Mead (:func:`optimise_point`: seeds from the component optima and the GMR mean, a simplex
+  in the best component's whitened coordinates) only where a point nears an obstacle or a step
+  straddles a region below L. The threshold is relative: L is the density level below which
+  ``threshold_quantile`` of the segment's own mixture's probability mass lies (1 %: outside the
+  model's 99 % highest-density region; see :func:`log_threshold`). Rescaling the data rescales p
+  and L alike.
 
 When the route the path follows fades out at some T (its components' time support ends) while the
 model still supports T elsewhere, the literal algorithm skips that T -- and every later one, since
@@ -90,9 +93,9 @@ class ReproductionConfig:
     literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
     midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
     blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
-    smoothing: float = 8.0            # low-pass kernel std in steps of T (0: none): ~0.1 s, inside the
-    #                                   stylus bandwidth, so the PD tip can follow the plan (4 before
-    #                                   compact mixtures: their paths switch components with a kink)
+    smoothing: float = 0.05           # s, low-pass kernel std (0: none): inside the stylus bandwidth, so
+    #                                   the PD tip can follow the plan; in seconds, not steps of T, so a
+    #                                   long segment is not smoothed wider (docs/design.md, Reproduction)
     min_radius: float | None = None   # m, least radius of curvature of the path (None: no term)
     clearance: float = 0.01           # m, margin kept from obstacles
     obstacle_weight: float = 1e4      # nats of cost at the obstacle surface (quadratic inside the margin)
@@ -102,6 +105,8 @@ class ReproductionConfig:
     maxiter: int = 100                # robust: Nelder-Mead iteration cap per point
     simplex_scale: float = 0.1        # robust: initial simplex edge, in standard deviations
     reroute: bool = True              # robust: leave a faded route instead of skipping (module docstring)
+    keep_mean: bool = True            # robust: the GMR mean where it is about as likely as the best mode
+    #                                   (robust_points; False: always a mode, the 'squared' paths of 3.2)
     curvature_sweeps: int = 4         # with min_radius: relaxation sweeps over the points (relax_curvature)
     join_smoothing: float = 4.0       # robust: low-pass width (steps of T) over the joined path, through
     #                                   the RIPs the demonstrations did not pause at (smooth_through_rips)
@@ -878,6 +883,289 @@ def _accept(point: PointResult, log_l: float) -> bool:
 
 
 # --------------------------------------------------------------------------------------------------
+# The robust step for every time of a segment at once
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ModeSearch:
+    """What :func:`conditional_modes` reached per time and seed.
+
+    points : (n, S, d)       the local maxima of p(x, T) over x
+    log_densities : (n, S)   log p(x, T) there
+    iterations : (n, S) int  fixed-point iterations spent
+    converged : (n, S) bool  the last step moved less than the tolerance
+    """
+
+    points: FloatArray
+    log_densities: FloatArray
+    iterations: np.ndarray
+    converged: np.ndarray
+
+
+def conditional_modes(density: SegmentDensity, times: FloatArray, seeds: FloatArray, *, xtol: float = 1e-3,
+                      maxiter: int = 300) -> ModeSearch:
+    r"""Section 2.2.2 step 2 without the mid-point term, for every time T and seed at once: the local
+    maximum of p(x, T) over x that each seed climbs to, by the fixed-point iteration for Gaussian
+    mixtures (Carreira-Perpinan 2000, "Mode-finding for mixtures of Gaussian distributions").
+
+    At fixed T the mixture is sum_k c_k(T) N(x | mu_k(T), C_k) (:class:`SegmentDensity`). With r_k(x)
+    the posterior of component k at x the gradient vanishes where
+    x = (sum_k r_k C_k^{-1})^{-1} sum_k r_k C_k^{-1} mu_k(T). Iterating this map is a
+    minorise-maximise step (Jensen's bound on log sum_k is a concave quadratic in x, maximised
+    exactly), so log p(x, T) never decreases; with one component it lands on mu_k(T), the
+    conditional mean, in one step. ``seeds`` (n, S, d): S starts per time. A point stops when its step
+    is below ``xtol`` times the smallest conditional standard deviation, or after ``maxiter`` steps.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    points = np.array(seeds, dtype=np.float64)
+    n, s, d = points.shape
+    means, offsets = density.slices(times)                                      # (n, K, d), (n, K)
+    weighted_means = np.einsum("kij,nkj->nki", density.precisions, means)       # C_k^{-1} mu_k(T)
+    flat = points.reshape(n * s, d)
+    owner = np.repeat(np.arange(n), s)
+    iterations = np.zeros(n * s, dtype=np.int64)
+    converged = np.zeros(n * s, dtype=bool)
+    tolerance = xtol * float(density.conditional_std_min.min())
+    active = np.arange(n * s)
+    for _ in range(maxiter):
+        x, rows = flat[active], owner[active]
+        white = np.einsum("kij,akj->aki", density.precision_cholesky, x[:, None, :] - means[rows])
+        log_r = offsets[rows] - 0.5 * np.einsum("aki,aki->ak", white, white)
+        r = np.exp(log_r - log_r.max(axis=1, keepdims=True))
+        r /= r.sum(axis=1, keepdims=True)
+        matrix = np.einsum("ak,kij->aij", r, density.precisions)
+        target = np.einsum("ak,aki->ai", r, weighted_means[rows])
+        moved = np.linalg.solve(matrix, target[..., None])[..., 0]
+        flat[active] = moved
+        iterations[active] += 1
+        done = np.abs(moved - x).max(axis=1) <= tolerance
+        converged[active[done]] = True
+        active = active[~done]
+        if len(active) == 0:
+            break
+    log_densities = density.log_density(flat, times[owner]).reshape(n, s)
+    return ModeSearch(points=flat.reshape(n, s, d), log_densities=log_densities,
+                      iterations=iterations.reshape(n, s), converged=converged.reshape(n, s))
+
+
+def distinct_modes(density: SegmentDensity, search: ModeSearch, tolerance: float = 0.01) -> ModeSearch:
+    """The modes of ``search`` with the seeds that climbed to the same one merged: per T the distinct
+    modes first (closer than ``tolerance`` of the smallest conditional standard deviation counts as
+    the same), as many columns as the T with the most; a T with fewer repeats its first mode there
+    with log-density -inf, so it is never chosen. Many seeds share a mode (16 components, 2 routes:
+    2-3 modes), and the mid-point term is evaluated for every pair of candidates."""
+    points = search.points
+    scale = tolerance * float(density.conditional_std_min.min())
+    close = np.abs(points[:, :, None, :] - points[:, None, :, :]).max(axis=3) <= scale      # (n, S, S)
+    duplicate = np.tril(close, k=-1).any(axis=2)                  # an earlier seed reached the same mode
+    order = np.argsort(duplicate, axis=1, kind="stable")
+    width = int((~duplicate).sum(axis=1).max())
+    order = order[:, :width]
+    rows = np.arange(len(points))[:, None]
+    padded = duplicate[rows, order]
+    order = np.where(padded, order[:, :1], order)
+    log_densities = np.where(padded, -np.inf, search.log_densities[rows, order])
+    return ModeSearch(points=points[rows, order], log_densities=log_densities,
+                      iterations=search.iterations[rows, order], converged=search.converged[rows, order])
+
+
+def midpoint_log_likelihoods(density: SegmentDensity, anchors: FloatArray, anchor_times: FloatArray,
+                             points: FloatArray, times: FloatArray, midpoints: int) -> tuple[FloatArray, FloatArray]:
+    r"""The mid-point term of section 2.2.2 step 2 for many steps at once.
+
+    For each row i, every anchor a (``anchors[i]``, (A, d), at ``anchor_times[i]``) and every point x
+    (``points[i]``, (C, d), at ``times[i]``): the mean over j = 1..m of log p(a + s_j (x - a),
+    t_a + s_j (T - t_a)), s_j = j / (m + 1) -- what :class:`StepCost` adds to log p(x, T) -- and the
+    least of those m log-densities (a step that straddles a region of low likelihood has a low one).
+    Shapes (n, A, C) each; zeros without mid-points.
+    """
+    anchors, points = np.asarray(anchors, dtype=np.float64), np.asarray(points, dtype=np.float64)
+    n, a, _ = anchors.shape
+    c = points.shape[1]
+    if midpoints == 0:
+        return np.zeros((n, a, c)), np.zeros((n, a, c))
+    s = np.arange(1, midpoints + 1) / (midpoints + 1)                                # (m,)
+    rows = anchors[:, :, None, None, :] + s[:, None] * (points[:, None, :, None, :] - anchors[:, :, None, None, :])
+    row_times = np.asarray(anchor_times)[:, None] + s * (np.asarray(times) - np.asarray(anchor_times))[:, None]
+    row_times = np.broadcast_to(row_times[:, None, None, :], rows.shape[:-1])
+    values = density.log_density(rows.reshape(-1, rows.shape[-1]), row_times.reshape(-1)).reshape(n, a, c, midpoints)
+    return values.mean(axis=3), values.min(axis=3)
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentPoints:
+    """Section 2.2.2's points of one segment before filtering (the per-T fields of :class:`SegmentPath`)."""
+
+    normalised: FloatArray
+    log_densities: FloatArray
+    accepted: np.ndarray
+    pinned: np.ndarray
+    constrained: np.ndarray
+    rerouted: np.ndarray
+    n_evaluations: np.ndarray
+    converged: np.ndarray
+
+
+def nelder_mead_step(density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
+                     config: ReproductionConfig, log_l: float,
+                     constraints: Constraints | None) -> tuple[PointResult, int, bool]:
+    """Section 2.2.2 steps 2-3 for one T by Nelder-Mead (:func:`optimise_point`), with the robust
+    variant's reroute: (the point, evaluations spent, whether it left a faded route)."""
+    point = optimise_point(density, time, last, last_time, config, log_l, constraints)
+    evaluations = point.n_evaluations
+    if not _accept(point, log_l) and point.supported and last is not None and config.reroute \
+            and config.variant == ROBUST:
+        # the route the path is on has faded at this T while the model still supports T: leave it
+        # for the best supported point rather than skip every remaining T (module docstring)
+        # (the mid-points still keep the jump clear of obstacles; only their likelihood goes)
+        retry = optimise_point(density, time, last, last_time, config, log_l, constraints, midpoint_weight=0.0)
+        evaluations += retry.n_evaluations
+        if _accept(retry, log_l):
+            return retry, evaluations, True
+    return point, evaluations, False
+
+
+def _sequential_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArray | None,
+                       end_pin: FloatArray | None, config: ReproductionConfig, log_l: float,
+                       constraints: Constraints | None) -> SegmentPoints:
+    """Section 2.2.2 (1)-(4) as written: one Nelder-Mead search per T, each from the last accepted point."""
+    n, d = len(grid), density.n_dims
+    out = _empty_points(n, d)
+    last, last_time = None, 0.0
+    for i, time in enumerate(grid):
+        pin = start_pin if i == 0 else end_pin if i == n - 1 else None
+        if pin is not None:
+            out.normalised[i], out.accepted[i], out.pinned[i] = pin, True, True
+            out.log_densities[i] = density.log_density(pin[None], np.array([time]))[0]
+        else:
+            point, evaluations, rerouted = nelder_mead_step(density, float(time), last, last_time, config, log_l,
+                                                            constraints)
+            out.normalised[i], out.log_densities[i], out.rerouted[i] = point.x, point.log_density, rerouted
+            out.n_evaluations[i], out.converged[i], out.constrained[i] = evaluations, point.converged, point.constrained
+            out.accepted[i] = _accept(point, log_l)
+        if out.accepted[i]:
+            last, last_time = out.normalised[i], float(time)
+    return out
+
+
+def _empty_points(n: int, d: int) -> SegmentPoints:
+    return SegmentPoints(normalised=np.zeros((n, d)), log_densities=np.zeros(n),
+                         accepted=np.zeros(n, dtype=bool), pinned=np.zeros(n, dtype=bool),
+                         constrained=np.zeros(n, dtype=bool), rerouted=np.zeros(n, dtype=bool),
+                         n_evaluations=np.zeros(n, dtype=np.int64), converged=np.ones(n, dtype=bool))
+
+
+def _near_obstacles(constraints: Constraints, last: FloatArray | None, x: FloatArray, midpoints: int) -> bool:
+    """Whether x or a mid-point between ``last`` and x lies within the clearance margin of an obstacle."""
+    if constraints.field is None or not len(constraints.field):
+        return False
+    fractions = np.concatenate([[1.0], np.arange(1, midpoints + 1) / (midpoints + 1)]) if last is not None \
+        else np.ones(1)
+    anchor = np.zeros_like(x) if last is None else last
+    world = (anchor + fractions[:, None] * (x - anchor)) @ constraints.to_world + constraints.origin
+    return bool(constraints.field.signed_distances(world).min() < constraints.clearance)
+
+
+def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArray | None,
+                  end_pin: FloatArray | None, config: ReproductionConfig, log_l: float,
+                  constraints: Constraints | None = None) -> SegmentPoints:
+    r"""Section 2.2.2 (1)-(4), robust variant: every T's candidates at once, then the route, point by point.
+
+    Candidates per T: the modes of p(x, T) that the fixed-point iteration (:func:`conditional_modes`)
+    climbs to from every component's conditional mean and from the GMR mean, and the GMR mean itself.
+    The point at T is (reading of 2.2.2 and 3.2, docs/design.md):
+
+    * the GMR mean, when ``keep_mean`` and it passes step 3's own test (log p(x, T) >= log L): where
+      the mean is a likely point it follows the ridge through the components' hand-over instead of
+      jumping from one wide component's axis to the next (section 3.2's 'squared' paths);
+    * otherwise the mode with the best step cost (log p(x, T) plus the mid-point term from the last
+      accepted point, :func:`midpoint_log_likelihoods`): the route the path is on (step 2's purpose);
+    * step 3: accepted if log p(x, T) >= log L; if not, and the model supports T, the best mode by
+      log p(x, T) alone (reroute).
+
+    Nelder-Mead (:func:`nelder_mead_step`) decides instead where this cannot: a point or its
+    mid-points inside an obstacle's clearance margin, and a step whose mid-points fall below L (it
+    straddles a region of low likelihood). ``n_evaluations`` counts those searches' evaluations only.
+    """
+    n, d = len(grid), density.n_dims
+    means, offsets = density.slices(grid)
+    log_h = offsets - density.log_space_norm
+    h = np.exp(log_h - log_h.max(axis=1, keepdims=True))
+    h /= h.sum(axis=1, keepdims=True)
+    gmr = np.einsum("nk,nki->ni", h, means)
+    search = distinct_modes(density, conditional_modes(density, grid, np.concatenate([means, gmr[:, None]], axis=1)))
+    candidates = np.concatenate([search.points, gmr[:, None]], axis=1)             # (n, C, d), GMR mean last
+    values = np.concatenate([search.log_densities, density.log_density(gmr, grid)[:, None]], axis=1)
+    fixed_converged = np.concatenate([search.converged, np.ones((n, 1), dtype=bool)], axis=1)
+    out = _empty_points(n, d)
+    for i, pin in ((0, start_pin), (n - 1, end_pin)):
+        if pin is not None:
+            candidates[i], out.pinned[i] = pin, True
+            values[i] = density.log_density(pin[None], grid[i:i + 1])[0]
+    mean_kept = np.zeros(n, dtype=bool)
+    if config.keep_mean:
+        mean_kept = values[:, -1] >= log_l
+    supported = offsets.max(axis=1) >= log_l
+    if constraints is not None and constraints.field is not None and len(constraints.field):
+        world = candidates @ constraints.to_world + constraints.origin                     # (n, C, d)
+        clear = constraints.field.signed_distances(world.reshape(-1, d)).min(axis=1).reshape(n, -1)
+    else:
+        constraints, clear = None, None
+    # the mid-point term of every step from a candidate at T_i to one at T_i+1; between two kept means
+    # (a pin's candidates are all the pin) only the step from mean to mean is needed
+    mean_row = mean_kept | out.pinned
+    full = ~(mean_row[:-1] & mean_row[1:])
+    step_mean = np.full((n - 1,) + values.shape[1:] * 2, -np.inf)
+    step_min = np.full_like(step_mean, -np.inf)
+    for rows, slot in ((np.flatnonzero(full), slice(None)), (np.flatnonzero(~full), slice(-1, None))):
+        step_mean[rows, slot, slot], step_min[rows, slot, slot] = midpoint_log_likelihoods(
+            density, candidates[rows, slot], grid[rows], candidates[rows + 1, slot], grid[rows + 1], config.midpoints)
+    mean = values.shape[1] - 1
+    last: tuple[int, int] | None = None  # (index of T, candidate; -1: a Nelder-Mead point)
+    for i in range(n):
+        if out.pinned[i]:
+            out.normalised[i], out.log_densities[i], out.accepted[i] = candidates[i, 0], values[i, 0], True
+            last = (i, mean)
+            continue
+        if last is None:
+            through, lowest = np.zeros(len(values[i])), np.full(len(values[i]), np.inf)
+        elif last[0] == i - 1 and (last[1] == mean or (last[1] >= 0 and full[i - 1])):
+            through, lowest = step_mean[i - 1, last[1]], step_min[i - 1, last[1]]
+        else:
+            through, lowest = (v[0, 0] for v in midpoint_log_likelihoods(
+                density, out.normalised[last[0]][None, None], grid[last[0]:last[0] + 1], candidates[i][None],
+                grid[i:i + 1], config.midpoints))
+        c = mean if mean_kept[i] else int(np.argmax(values[i, :-1] + through[:-1]))
+        ok = values[i, c] >= log_l
+        if not ok and supported[i] and last is not None and config.reroute:
+            best = int(np.argmax(values[i, :-1]))
+            if values[i, best] >= log_l:
+                c, ok, out.rerouted[i] = best, True, True
+        anchor = None if last is None else out.normalised[last[0]]
+        near = False
+        if clear is not None:  # signed distance is 1-Lipschitz: only a candidate this close needs the exact test
+            reach = 0.0 if anchor is None else float(np.linalg.norm((candidates[i, c] - anchor) @ constraints.to_world))
+            near = clear[i, c] - reach < constraints.clearance and \
+                _near_obstacles(constraints, anchor, candidates[i, c], config.midpoints)
+        if near or (ok and not out.rerouted[i] and lowest[c] < log_l):
+            point, evaluations, rerouted = nelder_mead_step(density, float(grid[i]), anchor,
+                                                            float(grid[last[0]]) if last else 0.0, config, log_l,
+                                                            constraints)
+            out.normalised[i], out.log_densities[i], out.rerouted[i] = point.x, point.log_density, rerouted
+            out.n_evaluations[i], out.converged[i], out.constrained[i] = evaluations, point.converged, point.constrained
+            out.accepted[i] = _accept(point, log_l)
+            if out.accepted[i]:
+                last = (i, -1)
+            continue
+        out.normalised[i], out.log_densities[i], out.accepted[i] = candidates[i, c], values[i, c], ok
+        out.converged[i] = fixed_converged[i, c]
+        if ok:
+            last = (i, c)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
 # A whole subtrajectory, filtering, spline
 # --------------------------------------------------------------------------------------------------
 
@@ -900,43 +1188,17 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
     scale[0] = normalisation.length
     to_world = scale[:, None] * normalisation.rotation  # world = p_n @ to_world + origin
 
-    n, d = len(grid), density.n_dims
-    normalised = np.zeros((n, d))
-    log_densities = np.zeros(n)
-    accepted = np.zeros(n, dtype=bool)
-    pinned = np.zeros(n, dtype=bool)
-    constrained = np.zeros(n, dtype=bool)
-    rerouted = np.zeros(n, dtype=bool)
-    evaluations = np.zeros(n, dtype=np.int64)
-    converged = np.ones(n, dtype=bool)
-    last, last_time = None, 0.0
-    for i, time in enumerate(grid):
-        pin = start_pin if i == 0 else end_pin if i == n - 1 else None
-        if pin is not None:
-            normalised[i], accepted[i], pinned[i] = pin, True, True
-            log_densities[i] = density.log_density(pin[None], np.array([time]))[0]
-        else:
-            constraints = None
-            if field is not None:
-                constraints = Constraints(field=field, to_world=to_world, origin=normalisation.origin,
-                                          clearance=config.clearance, obstacle_weight=config.obstacle_weight)
-            point = optimise_point(density, float(time), last, last_time, config, log_l, constraints)
-            n_evaluations = point.n_evaluations
-            if not _accept(point, log_l) and point.supported and last is not None and config.reroute \
-                    and config.variant == ROBUST:
-                # the route the path is on has faded at this T while the model still supports T: leave it
-                # for the best supported point rather than skip every remaining T (module docstring)
-                # (the mid-points still keep the jump clear of obstacles; only their likelihood goes)
-                retry = optimise_point(density, float(time), last, last_time, config, log_l, constraints,
-                                       midpoint_weight=0.0)
-                n_evaluations += retry.n_evaluations
-                if _accept(retry, log_l):
-                    point, rerouted[i] = retry, True
-            normalised[i], log_densities[i] = point.x, point.log_density
-            evaluations[i], converged[i], constrained[i] = n_evaluations, point.converged, point.constrained
-            accepted[i] = _accept(point, log_l)
-        if accepted[i]:
-            last, last_time = normalised[i], float(time)
+    constraints = None
+    if field is not None:
+        constraints = Constraints(field=field, to_world=to_world, origin=normalisation.origin,
+                                  clearance=config.clearance, obstacle_weight=config.obstacle_weight)
+    points = (robust_points if config.variant == ROBUST else _sequential_points)(
+        density, grid, start_pin, end_pin, config, log_l, constraints)
+    n = len(grid)
+    normalised, log_densities, accepted = points.normalised, points.log_densities, points.accepted
+    pinned = points.pinned
+    constrained, rerouted, evaluations, converged = (points.constrained, points.rerouted, points.n_evaluations,
+                                                     points.converged)
     if np.count_nonzero(accepted) < 2:
         raise DataError(f"segment {index}: only {np.count_nonzero(accepted)} of {n} points cleared the "
                         f"likelihood threshold; the model gives this scene no path (try --variant robust "
@@ -950,8 +1212,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
         constrained |= accepted & ~pinned & (log_densities < log_l)
     times = grid[accepted]
     world = normalisation.invert(normalised[accepted])
-    step = grid[1] - grid[0] if n > 1 else 1.0
-    width = config.smoothing * step
+    width = config.smoothing
     if config.min_radius is not None and len(times) > 1:
         # the relaxation bends the path at the chord scale (min_radius / 2); filter at that scale too,
         # or the single points it moved leave knot-scale kinks in the spline
@@ -1189,7 +1450,8 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     times, positions = _join(paths, model)
     rip_times = _rip_times(model, paths)
     stops = _stop_times(model, rip_times)
-    if config.variant == ROBUST and field is None:
+    if config.variant == ROBUST:
+        joined = positions
         if config.blend > 0.0:
             positions = ease_into_pauses(times, positions, stops, paths, config.blend)
         if config.join_smoothing > 0.0:
@@ -1197,6 +1459,8 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
                       if not rip.pauses and np.isfinite(t)]
             positions = smooth_through_rips(times, positions, passed, config.join_smoothing * float(
                 np.median(np.diff(times))))
+        if field is not None:  # a knot the re-timing or smoothing moved towards an obstacle stays put
+            positions = keep_clearance(field, joined, positions, config.clearance)
     spline = fit_spline(times, positions, stops)
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
                         rip_positions=rip_positions, rip_times=rip_times,
@@ -1218,7 +1482,7 @@ def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[f
     last (first) ``blend`` of the segment before (after) the pause, the knot at time t takes the
     path's position at time T_s - w + w g(u) (u = (t - T_s + w) / w; mirrored after), with :func:`_ease`
     g: the same route, unchanged at the window's edge in position, speed and acceleration, slowing to
-    rest at the pause, as the demonstrations do. Robust variant, without obstacles.
+    rest at the pause, as the demonstrations do. Robust variant (with obstacles, :func:`keep_clearance` afterwards).
     """
     out = np.array(positions, dtype=np.float64, copy=True)
     for stop in stops:
@@ -1244,7 +1508,7 @@ def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[f
 def smooth_through_rips(times: FloatArray, positions: FloatArray, rip_times: Sequence[float],
                         width: float) -> FloatArray:
     """Smooth the joined path across every RIP passed without pausing, still through the RIP exactly
-    (robust variant, without obstacles).
+    (robust variant; with obstacles, :func:`keep_clearance` afterwards).
 
     Each segment's path is filtered with its RIPs held, so where two segments' paths meet at a RIP
     the demonstrations passed in motion, the velocity can jump: a path from a compact mixture leaves
@@ -1253,6 +1517,7 @@ def smooth_through_rips(times: FloatArray, positions: FloatArray, rip_times: Seq
     widths) the knots are low-passed (:func:`low_pass`, the window's ends held), and the offset this
     leaves at the RIP is added back with a smoothstep weight that is 1 at the RIP and 0 at the
     window's ends: the path still passes the RIP, with no kink, and is unchanged further away.
+    Robust variant (with obstacles, :func:`keep_clearance` afterwards).
     """
     out = np.array(positions, dtype=np.float64, copy=True)
     reach = 4.0 * width
@@ -1267,6 +1532,20 @@ def smooth_through_rips(times: FloatArray, positions: FloatArray, rip_times: Seq
         gap = out[inside[at]] - smoothed[at]
         u = np.clip(1.0 - np.abs(times[inside] - times[inside[at]]) / reach, 0.0, 1.0)
         out[inside] = smoothed + (u * u * (3.0 - 2.0 * u))[:, None] * gap
+    return out
+
+
+def keep_clearance(field: ObstacleField, before: FloatArray, after: FloatArray, clearance: float) -> FloatArray:
+    """``after`` (knots re-timed or smoothed), except that a knot closer to an obstacle than both the
+    clearance margin and its ``before`` position is reset to ``before``: the smoothing of the joined
+    path (:func:`ease_into_pauses`, :func:`smooth_through_rips`) never pulls a detour into the margin."""
+    if not len(field):
+        return after
+    near = field.signed_distances(after).min(axis=1)
+    was = field.signed_distances(before).min(axis=1)
+    out = np.array(after, dtype=np.float64, copy=True)
+    reset = near < np.minimum(was, clearance)
+    out[reset] = before[reset]
     return out
 
 
