@@ -30,7 +30,7 @@ import numpy as np
 from bench import lasa
 from ripcli import gmm, pipeline, recognition, scenarios
 from ripcli import reproduction as R
-from ripcli.model import BehaviourModel, segment_doubles
+from ripcli.model import BehaviourModel
 from ripcli.segmentation import resample_piece
 
 EXTRAS = (0, 15, 30, 60, 120, None)   # doubles above the minimum; None: unbudgeted
@@ -39,8 +39,8 @@ LASA_SHAPES = {True: 6, False: 10}
 LASA_FOLDS = {True: (0,), False: (0, 3)}
 
 
-def minimum_doubles(model: BehaviourModel) -> int:
-    return model.rip_doubles + sum(segment_doubles(1, model.n_dims + 1) for _ in model.segments)
+def minimum_doubles(result: pipeline.Characterisation) -> int:
+    return pipeline.least_doubles(result.fits, result.model.rip_doubles)
 
 
 def budgeted(result: pipeline.Characterisation, extra: int | None) -> tuple[BehaviourModel, list[int | None]]:
@@ -48,8 +48,7 @@ def budgeted(result: pipeline.Characterisation, extra: int | None) -> tuple[Beha
     model = result.model
     if extra is None:
         return model, [None] * len(model.segments)
-    caps = pipeline.budget_components(result.fits, minimum_doubles(model) + extra, model.n_dims + 1,
-                                      model.rip_doubles)
+    caps = pipeline.budget_components(result.fits, minimum_doubles(result) + extra, model.rip_doubles)
     segments = tuple(replace(seg, mixture=pipeline.capped(fit, cap).mixture)
                      for seg, fit, cap in zip(model.segments, result.fits, caps, strict=True))
     return replace(model, segments=segments), list(caps)

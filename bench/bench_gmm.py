@@ -53,7 +53,8 @@ N_POINTS = 100          # per piece, the pipeline's samples_per_segment
 K_RANGE = range(1, 16)  # scikit-learn's BIC sweep
 CONFIG = pipeline.CharacteriseConfig(calibrate=False)
 # ripcli <= 0.5's selection, side by side: the floor relative to each column's spread, every row an observation
-OLD_CONFIG = pipeline.CharacteriseConfig(calibrate=False, covariance_floor=0.01, observation_interval=None)
+OLD_CONFIG = pipeline.CharacteriseConfig(calibrate=False, covariance_floor=0.01, observation_interval=None,
+                                        covariance="full")
 DOMINATED = 0.9  # a component taking this share of its responsibility from one piece is that piece's
 LINE_SEEDS = {True: (0,), False: (0, 1, 2)}       # characterisations (quick, full)
 LINE_DEMOS = {True: 4, False: 5}                  # demonstrations per characterisation

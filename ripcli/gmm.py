@@ -148,6 +148,71 @@ def parameters_per_component(n_features: int) -> int:
 
 
 # --------------------------------------------------------------------------------------------------
+# Covariance structure: block-diagonal components (a departure from the paper; docs/design.md)
+# --------------------------------------------------------------------------------------------------
+
+Blocks = tuple[tuple[int, ...], ...]  # a partition of the features, e.g. ((0, 1), (2,), (3,)): t-x coupled
+
+
+def block_partitions(n_features: int) -> tuple[Blocks, ...]:
+    """Every partition of the features into blocks, the full covariance first (Bell numbers: 2, 5, 15
+    partitions for D = 2, 3, 4). Blocks are ascending and ordered by their first feature."""
+    partitions: list[list[list[int]]] = [[]]
+    for feature in range(n_features):
+        partitions = [p[:i] + [p[i] + [feature]] + p[i + 1:] for p in partitions for i in range(len(p))] + \
+                     [p + [[feature]] for p in partitions]
+    found = sorted((tuple(tuple(b) for b in p) for p in partitions), key=len)
+    return tuple(found)
+
+
+def block_mask(blocks: Blocks, n_features: int) -> NDArray[np.bool_]:
+    """(D, D) True where a covariance with these blocks may be non-zero."""
+    mask = np.zeros((n_features, n_features), dtype=bool)
+    for block in blocks:
+        mask[np.ix_(block, block)] = True
+    return mask
+
+
+def covariance_blocks(covariance: FloatArray) -> Blocks:
+    """The finest partition of the features such that every entry of ``covariance`` (D, D) between two
+    blocks is exactly zero (the connected components of its non-zero pattern). A full covariance has
+    one block; a diagonal one D blocks."""
+    d = covariance.shape[0]
+    linked = np.asarray(covariance) != 0
+    label = list(range(d))
+    for i in range(d):
+        for j in range(i + 1, d):
+            if linked[i, j] or linked[j, i]:
+                old, new = label[j], label[i]
+                label = [new if value == old else value for value in label]
+    blocks: dict[int, list[int]] = {}
+    for feature, value in enumerate(label):
+        blocks.setdefault(value, []).append(feature)
+    return tuple(tuple(block) for block in sorted(blocks.values()))
+
+
+def mixture_blocks(mixture: GaussianMixture) -> tuple[Blocks, ...]:
+    """:func:`covariance_blocks` of every component."""
+    return tuple(covariance_blocks(covariance) for covariance in mixture.covariances)
+
+
+def covariance_parameters(blocks: Blocks) -> int:
+    """Free entries of a covariance with these blocks: b (b + 1) / 2 per block of b features."""
+    return sum(len(block) * (len(block) + 1) // 2 for block in blocks)
+
+
+def free_parameters(mixture: GaussianMixture) -> int:
+    """Free parameters of the mixture: per component D means and its covariance's free entries, and
+    K - 1 weights (they sum to 1). For full covariances K N + K - 1 (N = parameters_per_component)."""
+    d = mixture.n_features
+    return sum(d + covariance_parameters(blocks) for blocks in mixture_blocks(mixture)) + mixture.n_components - 1
+
+
+def _block_masks(blocks: Sequence[Blocks], n_features: int) -> FloatArray:
+    return np.array([block_mask(b, n_features) for b in blocks], dtype=np.float64)
+
+
+# --------------------------------------------------------------------------------------------------
 # Densities (eq. 6-7)
 # --------------------------------------------------------------------------------------------------
 
@@ -325,9 +390,12 @@ def _e_step(XT: FloatArray, weights: FloatArray, means: FloatArray,
 
 
 def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, covariances: FloatArray,
-            min_eigenvalue: float | FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+            min_eigenvalue: float | FloatArray,
+            masks: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Eq. 8-11 then the step-3 floor. A component with no responsibility keeps its mean and covariance
-    and gets weight 0 (elimination, step 4, removes it)."""
+    and gets weight 0 (elimination, step 4, removes it). ``masks`` (K, D, D) of 0/1: block-diagonal
+    components, whose maximum-likelihood covariance is the blocks of eq. 11's, floored block by block
+    (the floor of a block-diagonal matrix is block-diagonal: a matrix function of it)."""
     totals = resp.sum(axis=1)  # E_k, eq. 8
     empty = totals <= 0.0
     safe = np.where(empty, 1.0, totals)
@@ -339,7 +407,9 @@ def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, 
     if empty.any():
         new_means[empty] = means[empty]
         scatter[empty] = covariances[empty]
-    return totals / totals.sum(), new_means, _floor(scatter, min_eigenvalue)  # eq. 9: E_k / S
+    if masks is None:
+        return totals / totals.sum(), new_means, _floor(scatter, min_eigenvalue)  # eq. 9: E_k / S
+    return totals / totals.sum(), new_means, _floor(scatter * masks, min_eigenvalue) * masks
 
 
 Parameters = tuple[FloatArray, FloatArray, FloatArray]  # weights, means, covariances
@@ -375,10 +445,12 @@ def _extrapolate(theta0: Parameters, theta1: Parameters, theta2: Parameters) -> 
 
 
 def _em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: float,
-               min_eigenvalue: float | FloatArray, accelerate: bool = False) -> EMResult:
+               min_eigenvalue: float | FloatArray, accelerate: bool = False,
+               masks: FloatArray | None = None) -> EMResult:
     """EM on plain arrays. ``accelerate``: after every two EM steps try a SQUAREM extrapolation,
     followed by one EM step, and keep it only if it beats the second step (so the likelihood still
-    never falls and the fixed points are EM's)."""
+    never falls and the fixed points are EM's). ``masks``: fixed block-diagonal structures (_m_step);
+    an extrapolation of block-diagonal steps stays block-diagonal."""
     XT = np.ascontiguousarray(X.T)
     theta: Parameters = (mixture.weights, mixture.means, mixture.covariances)
     resp, log_lik = _e_step(XT, *theta)
@@ -386,7 +458,7 @@ def _em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: floa
     converged = False
 
     def em_step(params: Parameters, params_resp: FloatArray) -> tuple[Parameters, FloatArray, float]:
-        new = _m_step(X, XT, params_resp, params[1], params[2], min_eigenvalue)
+        new = _m_step(X, XT, params_resp, params[1], params[2], min_eigenvalue, masks)
         return (new, *_e_step(XT, *new))
 
     while len(history) <= max_iter and not converged:
@@ -415,7 +487,8 @@ def _em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: floa
 
 
 def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: float = 1e-6,
-       min_eigenvalue: float = 1e-6, accelerate: bool = False) -> EMResult:
+       min_eigenvalue: float = 1e-6, accelerate: bool = False,
+       blocks: Sequence[Blocks] | None = None) -> EMResult:
     r"""Standard EM (steps 2-3, eq. 7-11) from ``initial`` until the mean log-likelihood gains <= ``tol``.
 
     E-step: responsibilities p_{k,j} (eq. 7) in log space; M-step: E_k (eq. 8), pi_k = E_k / S (eq. 9),
@@ -428,10 +501,24 @@ def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: flo
     likelihood beats the second step's. The likelihood still never falls, the fixed points are EM's,
     and slowly converging fits (overlapping components along a trajectory) need 2-4x fewer steps.
     ``n_iter`` and ``history`` then count the M-steps kept.
+
+    ``blocks`` (one :data:`Blocks` per component, e.g. :func:`mixture_blocks` of a fitted mixture) keeps
+    each covariance block-diagonal: the M-step takes the blocks of eq. 11's covariance (their exact
+    maximum-likelihood estimate) and floors each block; the initial covariances are masked to them.
     """
     samples = _check_samples(X, initial.n_features)
     _check_iteration_options(max_iter=max_iter, tol=tol, min_eigenvalue=min_eigenvalue)
-    result = _em_arrays(samples, initial, max_iter, tol, min_eigenvalue, accelerate)
+    masks = None
+    if blocks is not None:
+        if len(blocks) != initial.n_components:
+            raise ValueError(f"`blocks` gives {len(blocks)} structures for {initial.n_components} components.")
+        for structure in blocks:
+            if sorted(f for block in structure for f in block) != list(range(initial.n_features)):
+                raise ValueError(f"`blocks` {structure!r} is not a partition of the {initial.n_features} features.")
+        masks = _block_masks(blocks, initial.n_features)
+        initial = GaussianMixture(initial.weights, initial.means,
+                                  _floor(initial.covariances * masks, min_eigenvalue) * masks)
+    result = _em_arrays(samples, initial, max_iter, tol, min_eigenvalue, accelerate, masks)
     if not result.converged:
         warnings.warn(
             f"em: stopped at max_iter={max_iter} before the mean log-likelihood gain fell to tol={tol:g} "
@@ -781,10 +868,8 @@ def _message_length(total_log_lik: float, mixture: GaussianMixture, n: int) -> f
                  + 0.5 * k * math.log(n / 12.0) + 0.5 * k * (n_par + 1))
 
 
-def _bic(total_log_lik: float, mixture: GaussianMixture, n: int) -> float:
-    k = mixture.n_components
-    n_free = k * parameters_per_component(mixture.n_features) + k - 1
-    return float(-2.0 * total_log_lik + n_free * math.log(n))
+def _bic(total_log_lik: float, mixture: GaussianMixture, n: float) -> float:
+    return float(-2.0 * total_log_lik + free_parameters(mixture) * math.log(n))
 
 
 def message_length(X: FloatArray, mixture: GaussianMixture) -> float:
@@ -798,14 +883,91 @@ def message_length(X: FloatArray, mixture: GaussianMixture) -> float:
 
 
 def bic(X: FloatArray, mixture: GaussianMixture) -> float:
-    """Bayesian information criterion, -2 log p(X | theta) + P log S with P = K N + K - 1; lower is better
-    (scikit-learn's convention)."""
+    """Bayesian information criterion, -2 log p(X | theta) + P log S with P = :func:`free_parameters`
+    (K N + K - 1 for full covariances); lower is better (scikit-learn's convention)."""
     samples = _check_samples(X, mixture.n_features)
     return _bic(float(log_density(samples, mixture).sum()), mixture, len(samples))
 
 
 _CRITERIA: dict[str, Callable[[float, GaussianMixture, int], float]] = {"mml": _message_length,
                                                                         "bic": _bic}
+
+
+# --------------------------------------------------------------------------------------------------
+# Covariance structure selection (BIC over block-diagonal structures)
+# --------------------------------------------------------------------------------------------------
+
+
+def _structure_m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray,
+                      covariances: FloatArray, min_eigenvalue: float | FloatArray, masks: FloatArray,
+                      penalties: FloatArray, scale: float) -> tuple[Parameters, FloatArray]:
+    """Eq. 8-11 and, per component, the block structure (one of ``masks``, (P, D, D)) minimising
+    -2 Q_k scale + penalty: E_k (log det Sigma_P + tr(Sigma_P^{-1} S_k)) scale + penalties[P], with
+    Sigma_P the floored blocks of eq. 11's S_k. Returns the parameters and the chosen penalties (K,)."""
+    totals = resp.sum(axis=1)
+    empty = totals <= 0.0
+    safe = np.where(empty, 1.0, totals)
+    new_means = (resp @ X) / safe[:, None]
+    centred = XT[None, :, :] - new_means[:, :, None]
+    scatter = np.matmul(centred * resp[:, None, :], centred.transpose(0, 2, 1)) / safe[:, None, None]
+    scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
+    k, d = new_means.shape
+    n_masks = len(masks)
+    trial = (scatter[:, None] * masks[None]).reshape(k * n_masks, d, d)
+    floored = _floor(trial, min_eigenvalue).reshape(k, n_masks, d, d) * masks[None]
+    log_dets = 2.0 * np.log(np.diagonal(np.linalg.cholesky(floored), axis1=2, axis2=3)).sum(axis=2)
+    traces = np.trace(np.linalg.solve(floored, np.broadcast_to(scatter[:, None], floored.shape)), axis1=2, axis2=3)
+    choice = np.argmin(totals[:, None] * (log_dets + traces) * scale + penalties[None, :], axis=1)
+    new_covs = floored[np.arange(k), choice]
+    if empty.any():
+        new_means[empty] = means[empty]
+        new_covs[empty] = covariances[empty]
+    return (totals / totals.sum(), new_means, new_covs), penalties[choice]
+
+
+def select_structure(X: FloatArray, mixture: GaussianMixture, *, min_eigenvalue: float | FloatArray,
+                     n_effective: float | None = None, max_iter: int = 500, tol: float = 1e-6) -> GaussianMixture:
+    r"""Each component's covariance structure chosen by BIC: EM over the parameters *and* the structure.
+
+    The structures are the block-diagonal ones (:func:`block_partitions`, the full covariance among
+    them): a block structure says which features vary together, e.g. ((t, x), (y,), (z,)) for a
+    movement whose sideways spread does not change with its progress. Its BIC charges
+    :func:`covariance_parameters` per component instead of D (D + 1) / 2.
+
+    E-step as eq. 7; the M-step maximises the expected complete-data log-likelihood minus BIC's
+    penalty jointly: per component, every structure's maximum-likelihood covariance (the blocks of
+    eq. 11's, floored block by block: the exact constrained M-step) is scored by
+    E_k (log det Sigma + tr(Sigma^{-1} S_k)) n / S + (free entries) log n, and the lowest wins. Since
+    the penalty depends on the structure only, EM's argument carries over: BIC never rises from one
+    step to the next, so the result is at least as good by BIC as ``mixture`` (``n_effective`` is BIC's
+    n, as in :func:`fit_mixture`; None: the number of rows S). Stops when BIC falls by at most
+    2 n ``tol`` (``tol`` in nats per sample, as :func:`em`). Returns covariances with exact zeros
+    between blocks (:func:`mixture_blocks` reads the structure back).
+    """
+    samples = _check_samples(X, mixture.n_features)
+    _check_iteration_options(max_iter=max_iter, tol=tol, min_eigenvalue=min_eigenvalue)
+    evidence = float(len(samples) if n_effective is None else n_effective)
+    if not (math.isfinite(evidence) and evidence >= 1):
+        raise ValueError(f"`n_effective` must be a number >= 1, got {n_effective!r}.")
+    d = mixture.n_features
+    partitions = block_partitions(d)
+    masks = _block_masks(partitions, d)
+    log_n = math.log(evidence)
+    penalties = np.array([covariance_parameters(p) for p in partitions], dtype=np.float64) * log_n
+    XT = np.ascontiguousarray(samples.T)
+    theta: Parameters = (mixture.weights, mixture.means, mixture.covariances)
+    resp, log_lik = _e_step(XT, *theta)
+    value = -2.0 * evidence * log_lik + free_parameters(mixture) * log_n
+    fixed = (mixture.n_components * (d + 1) - 1) * log_n  # means and weights: the same in every structure
+    for _ in range(max_iter):
+        theta, chosen = _structure_m_step(samples, XT, resp, theta[1], theta[2], min_eigenvalue, masks,
+                                          penalties, evidence / len(samples))
+        resp, log_lik = _e_step(XT, *theta)
+        new_value = -2.0 * evidence * log_lik + float(chosen.sum()) + fixed
+        if value - new_value <= 2.0 * evidence * tol:
+            break
+        value = new_value
+    return GaussianMixture(*theta)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -934,7 +1096,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
                 tol: float = 1e-6, criterion: Criterion = "bic", min_eigenvalue: float = 1e-2,
                 merge_threshold: float = 0.1, patience: int | None = 10, revert_worse: bool = True,
                 accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None,
-                floor: FloatArray | None = None, n_effective: float | None = None) -> MixtureFit:
+                floor: FloatArray | None = None, n_effective: float | None = None,
+                covariance: Literal["full", "select"] = "full") -> MixtureFit:
     r"""The split/merge EM of section 2.1.4: fit a Gaussian mixture of unknown size to X (S, D).
 
     Each column is standardised (mean 0, std 1; a constant column keeps std 1) and the result mapped
@@ -975,6 +1138,10 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     per parameter, elimination (step 4) destroys components with pi < K / n_effective, and a split
     needs pi n_effective >= 2K. None: every row is an observation (the paper's S).
 
+    ``covariance="select"`` (BIC only) then chooses each component's covariance structure, full or
+    block-diagonal, by the same criterion: :func:`select_structure` from the best mixture of every
+    size, and the best (size, structure) by BIC wins ("full": the paper's full covariances).
+
     Every EM run uses SQUAREM acceleration unless ``accelerate=False`` (see :func:`em`); EM runs that
     exhaust ``max_em`` produce one ConvergenceWarning at the end. ``callback`` receives a
     :class:`FitProgress` after every outer iteration. Deterministic: the same X and the same seeded
@@ -994,6 +1161,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         raise ValueError(f"`patience` must be an integer >= 1 or None, got {patience!r}.")
     if criterion not in _CRITERIA:
         raise ValueError(f"`criterion` must be one of {sorted(_CRITERIA)}, got {criterion!r}.")
+    if covariance not in ("full", "select") or (covariance == "select" and criterion != "bic"):
+        raise ValueError(f"`covariance` must be 'full' or (with criterion 'bic') 'select', got {covariance!r}.")
     score = _CRITERIA[criterion]
     n = len(samples)
     evidence = float(n if n_effective is None else n_effective)
@@ -1006,7 +1175,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     history: list[FitProgress] = []
     best: _Best | None = None
     tried: set[int] = set()  # split candidates already tried from the best mixture (revert_worse)
-    per_size: dict[int, tuple[float, GaussianMixture]] = {}
+    per_size: dict[int, _Best] = {}
     unconverged_runs = 0
     stop_reason = "max_outer"
     for iteration in range(1, max_outer + 1):
@@ -1025,11 +1194,12 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         total_log_lik = float(log_density(samples, in_units).sum())
         mean_log_lik = total_log_lik / n
         value = score(total_log_lik * evidence / n, in_units, evidence)
-        if in_units.n_components not in per_size or value < per_size[in_units.n_components][0]:
-            per_size[in_units.n_components] = (value, in_units)
+        candidate = _Best(value, mixture, in_units, iteration, converged, mean_log_lik)
+        if in_units.n_components not in per_size or value < per_size[in_units.n_components].value:
+            per_size[in_units.n_components] = candidate
         improved = best is None or value < best.value
         if improved:
-            best = _Best(value, mixture, in_units, iteration, converged, mean_log_lik)
+            best = candidate
             tried = set()
         elif patience is not None and iteration - best.iteration >= patience:
             stop_reason = "patience"
@@ -1071,13 +1241,27 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
             f"fit_mixture: {unconverged_runs} EM run(s) stopped at max_em={max_em} before the mean "
             f"log-likelihood gain fell to tol={tol:g}; raise max_em or tol.", ConvergenceWarning,
             stacklevel=2)
+    if covariance == "select":
+        for size, candidate in list(per_size.items()):
+            structured = select_structure(Z, candidate.standardised, min_eigenvalue=min_eigenvalue,
+                                          n_effective=evidence, max_iter=max_em, tol=tol)
+            structured, removed = annihilate(structured, evidence)
+            if removed:
+                continue
+            in_units = affine_mixture(structured, scale, offset)
+            total_log_lik = float(log_density(samples, in_units).sum())
+            value = score(total_log_lik * evidence / n, in_units, evidence)
+            if value < candidate.value:
+                per_size[size] = _Best(value, structured, in_units, candidate.iteration, candidate.converged,
+                                       total_log_lik / n)
+        best = min(per_size.values(), key=lambda b: b.value)
     return MixtureFit(
         mixture=best.in_units, criterion=best.value, criterion_name=criterion,
         log_likelihood=best.log_likelihood,
         n_components=best.in_units.n_components, best_iteration=best.iteration, history=tuple(history),
         moves=tuple(p.move for p in history), converged=best.converged, stop_reason=stop_reason,
-        by_size=tuple(per_size[k][1] for k in sorted(per_size)),
-        by_size_criterion=tuple(per_size[k][0] for k in sorted(per_size)))
+        by_size=tuple(per_size[k].in_units for k in sorted(per_size)),
+        by_size_criterion=tuple(per_size[k].value for k in sorted(per_size)))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ripcli.demonstration import FloatArray, frozen_array
-from ripcli.gmm import GaussianMixture
+from ripcli.gmm import GaussianMixture, free_parameters
 from ripcli.object_frames import OBJECT, WORLD, segment_object_frame
 from ripcli.rips import DISPLACEMENT, PAIR, check_rip_kind, locate_rip, rip_label
 
@@ -178,7 +178,8 @@ class BehaviourModel:
     def n_doubles(self) -> int:
         """Doubles needed to reproduce: RIP offsets (and K), per segment its duration and mixture.
 
-        Covariances count as lower triangles, as the model file stores them (section 4's ~100).
+        Covariances count as the lower triangles of their blocks, as the model file stores them, and a
+        mixture's weights as K - 1 (section 4's ~100).
         """
         return self.rip_doubles + sum(self.segment_doubles)
 
@@ -189,11 +190,12 @@ class BehaviourModel:
 
     @property
     def segment_doubles(self) -> tuple[int, ...]:
-        """Doubles of each segment: its duration and per component a weight, a mean and a lower triangle."""
-        return tuple(segment_doubles(segment.mixture.n_components, segment.mixture.n_features)
-                     for segment in self.segments)
+        """Doubles of each segment: its duration and its mixture's free parameters."""
+        return tuple(segment_doubles(segment.mixture) for segment in self.segments)
 
 
-def segment_doubles(n_components: int, n_features: int) -> int:
-    """Doubles of one segment with ``n_components`` components over ``n_features`` columns."""
-    return 1 + n_components * (1 + n_features + n_features * (n_features + 1) // 2)
+def segment_doubles(mixture: GaussianMixture) -> int:
+    """Doubles of one segment with this mixture: its duration, and per component a mean and the free
+    entries of its covariance (a lower triangle per block, ``gmm.covariance_blocks``), plus K - 1
+    weights (they sum to 1: a single component's weight is 1 and is not stored)."""
+    return 1 + free_parameters(mixture)

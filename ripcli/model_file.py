@@ -22,12 +22,14 @@ import numpy as np
 
 from ripcli.errors import DataError, ModelFileError, RipcliWarning
 from ripcli.fsio import read_bounded, read_errors, write_text_atomic
-from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture
+from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.object_frames import OBJECT, WORLD
 
 FORMAT = "ripcli-model"
-VERSION = (1, 2)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world)
+VERSION = (1, 3)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+#                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
+#                   no weights for a single component (its weight is 1)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -47,7 +49,7 @@ _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips"
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
-_MIXTURE_KEYS = {"n_components", "weights", "means", "covariances"}
+_MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 
 
 # ---------------------------------------------------------------------------------------------- save
@@ -84,18 +86,35 @@ def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
 
 
 def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
-    mixture = segment.mixture
-    rows, cols = np.tril_indices(mixture.n_features)
     out: dict[str, Any] = {
         "start_rip": segment.start_rip, "end_rip": segment.end_rip, "normalisation": segment.kind,
         "duration": {"mean": float(segment.duration_mean), "std": float(segment.duration_std)},
-        "mixture": {"n_components": mixture.n_components, "weights": _floats(mixture.weights),
-                    "means": [_floats(mean) for mean in mixture.means],
-                    "covariances": [_floats(cov[rows, cols]) for cov in mixture.covariances]},
+        "mixture": _mixture_to_dict(segment.mixture),
     }
     if segment.reference is not None:
         out["roll_reference"] = _floats(segment.reference)
     return out
+
+
+def _mixture_to_dict(mixture: GaussianMixture) -> dict[str, Any]:
+    """Weights (none for one component: its weight is 1), means, and each covariance's free entries:
+    the lower triangle of each of its blocks (``gmm.covariance_blocks``; one block: the full matrix)."""
+    out: dict[str, Any] = {"n_components": mixture.n_components}
+    if mixture.n_components > 1:
+        out["weights"] = _floats(mixture.weights)
+    out["means"] = [_floats(mean) for mean in mixture.means]
+    blocks = mixture_blocks(mixture)
+    out["covariances"] = [_floats(np.concatenate([_lower(cov, block) for block in structure]))
+                          for cov, structure in zip(mixture.covariances, blocks, strict=True)]
+    if any(len(structure) > 1 for structure in blocks):
+        out["blocks"] = [[list(block) for block in structure] for structure in blocks]
+    return out
+
+
+def _lower(covariance: np.ndarray, block: tuple[int, ...]) -> np.ndarray:
+    rows, cols = np.tril_indices(len(block))
+    index = np.asarray(block)
+    return covariance[index[rows], index[cols]]
 
 
 def _floats(values: Any) -> list[float]:
@@ -383,10 +402,15 @@ class _Reader:
         )
 
     def mixture(self, value: Any, where: str, n_features: int) -> GaussianMixture:
-        mix = self.obj(value, where, _MIXTURE_KEYS, {"weights", "means", "covariances"})
-        weights = self.listing(mix["weights"], f"{where}.weights", MAX_COMPONENTS, nonempty=True)
+        mix = self.obj(value, where, _MIXTURE_KEYS, {"means", "covariances"})
+        means = self.listing(mix["means"], f"{where}.means", MAX_COMPONENTS, nonempty=True)
+        if "weights" in mix:
+            weights = self.listing(mix["weights"], f"{where}.weights", MAX_COMPONENTS, nonempty=True)
+        elif len(means) == 1:  # since 1.3: one component, weight 1
+            weights = [1.0]
+        else:
+            raise self.fail(where, f"missing weights ({len(means)} components; only one component may omit them).")
         k = len(weights)
-        means = self.listing(mix["means"], f"{where}.means", MAX_COMPONENTS)
         covariances = self.listing(mix["covariances"], f"{where}.covariances", MAX_COMPONENTS)
         if "n_components" in mix:
             stated = self.integer(mix["n_components"], f"{where}.n_components", 1, MAX_COMPONENTS)
@@ -394,12 +418,18 @@ class _Reader:
                 raise self.fail(f"{where}.n_components", f"says {stated} but there are {k} weights.")
         if len(means) != k or len(covariances) != k:
             raise self.fail(where, f"{k} weights but {len(means)} means and {len(covariances)} covariances.")
-        n_lower = n_features * (n_features + 1) // 2
-        rows, cols = np.tril_indices(n_features)
+        structures = self.blocks(mix.get("blocks"), f"{where}.blocks", k, n_features)
         full = np.zeros((k, n_features, n_features))
-        for i, lower in enumerate(covariances):
-            full[i, rows, cols] = self.vector(lower, f"{where}.covariances[{i}]", n_lower, limit=MAX_COVARIANCE)
-            full[i, cols, rows] = full[i, rows, cols]
+        for i, (entries, structure) in enumerate(zip(covariances, structures, strict=True)):
+            free = self.vector(entries, f"{where}.covariances[{i}]", covariance_parameters(structure),
+                               limit=MAX_COVARIANCE)
+            start = 0
+            for block in structure:  # each block's lower triangle, row-major
+                rows, cols = np.tril_indices(len(block))
+                index = np.asarray(block)
+                full[i, index[rows], index[cols]] = free[start:start + len(rows)]
+                full[i, index[cols], index[rows]] = free[start:start + len(rows)]
+                start += len(rows)
         w = np.array([self.number(v, f"{where}.weights[{i}]", nonnegative=True) for i, v in enumerate(weights)])
         if abs(w.sum() - 1.0) > 1e-6:
             raise self.fail(f"{where}.weights", f"must sum to 1, got {w.sum():.6g}.")
@@ -418,6 +448,26 @@ class _Reader:
             return GaussianMixture(weights=weights_used, means=mu, covariances=full)
         except (ValueError, np.linalg.LinAlgError) as exc:  # what the mixture checks beyond the above
             raise self.fail(where, _first_line(exc)) from exc
+
+    def blocks(self, value: Any, where: str, k: int, n_features: int) -> list[tuple[tuple[int, ...], ...]]:
+        """Per component a partition of the features into blocks (absent: every covariance full)."""
+        if value is None:
+            return [(tuple(range(n_features)),)] * k
+        structures = self.listing(value, where, MAX_COMPONENTS)
+        if len(structures) != k:
+            raise self.fail(where, f"{len(structures)} structures for {k} components.")
+        out = []
+        for i, structure in enumerate(structures):
+            blocks = self.listing(structure, f"{where}[{i}]", n_features, nonempty=True)
+            parsed = tuple(tuple(self.integer(f, f"{where}[{i}][{j}][{m}]", 0, n_features - 1)
+                                 for m, f in enumerate(self.listing(block, f"{where}[{i}][{j}]", n_features,
+                                                                     nonempty=True)))
+                           for j, block in enumerate(blocks))
+            if sorted(f for block in parsed for f in block) != list(range(n_features)):
+                raise self.fail(f"{where}[{i}]", f"must split the features 0..{n_features - 1} into blocks, each "
+                                                 f"once; got {_shown(structure)}.")
+            out.append(parsed)
+        return out
 
     def duration(self, value: Any, where: str) -> float:
         seconds = self.number(value, where, positive=True)

@@ -17,12 +17,22 @@ import numpy as np
 from ripcli import __version__, gmm, recognition, rips
 from ripcli.demonstration import Demonstration, FloatArray
 from ripcli.errors import ConvergenceWarning, DataError, RipcliWarning
-from ripcli.gmm import GaussianMixture, MixtureFit, affine_mixture, annihilate, column_scaling, em, fit_mixture
+from ripcli.gmm import (
+    GaussianMixture,
+    MixtureFit,
+    affine_mixture,
+    annihilate,
+    column_scaling,
+    em,
+    fit_mixture,
+    mixture_blocks,
+)
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
 from ripcli.object_frames import OBJECT
 from ripcli.segmentation import FULL, Segment, resample_piece, segment_demonstrations, segment_samples
 
 LOO_REFITS = ("warm", "full", "downdate")
+COVARIANCES = ("select", "full")
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
 
@@ -41,6 +51,7 @@ class CharacteriseConfig:
     observation_interval: float | None = 0.1  # s, samples closer than this are one observation for
     #                                            model selection (None: every resampled row counts)
     max_doubles: int | None = None  # a ceiling on the model's size (None: what the criterion chooses)
+    covariance: str = "select"      # "select": each component full or block-diagonal by BIC; "full": the paper's
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
     loo_refit: str = "downdate"     # calibration's refits: "warm" (EM from the full fit), "full" (fit_segment)
@@ -52,12 +63,14 @@ class CharacteriseConfig:
                 "em_iterations": self.em_iterations, "samples_per_segment": self.samples_per_segment,
                 "covariance_floor": self.covariance_floor, "position_floor": self.position_floor,
                 "time_floor": self.time_floor, "observation_interval": self.observation_interval,
-                "max_doubles": self.max_doubles,
+                "max_doubles": self.max_doubles, "covariance": self.covariance,
                 "templates": list(self.templates), "calibrate": self.calibrate, "loo_refit": self.loo_refit}
 
     def __post_init__(self) -> None:
         if self.loo_refit not in LOO_REFITS:
             raise ValueError(f"loo_refit must be one of {', '.join(LOO_REFITS)}, got {self.loo_refit!r}.")
+        if self.covariance not in COVARIANCES:
+            raise ValueError(f"covariance must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}.")
 
 
 @dataclass(frozen=True)
@@ -142,7 +155,7 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     caps: list[int | None] = [None] * len(segments)
     if config.max_doubles is not None:
         rip_doubles = sum(demos[0].n_dims + (rip.K is not None) for rip in culled.kept)
-        caps = budget_components(fits, config.max_doubles, demos[0].n_dims + 1, rip_doubles)
+        caps = budget_components(fits, config.max_doubles, rip_doubles)
         fits = [capped(fit, cap) for fit, cap in zip(fits, caps, strict=True)]
     model = BehaviourModel(
         name=name, n_dims=demos[0].n_dims, fiducials=tuple(sorted(demos[0].fiducials)),
@@ -211,41 +224,49 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
                         f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
     if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
         return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
-                           min_eigenvalue=config.covariance_floor)
+                           min_eigenvalue=config.covariance_floor, covariance=config.covariance)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
-                       floor=physical_floor(segment, config), n_effective=independent_observations(segment, config))
+                       floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),
+                       covariance=config.covariance)
 
 
-def budget_components(fits: Sequence[MixtureFit], budget: int, n_features: int, fixed: int = 0) -> list[int]:
+def budget_components(fits: Sequence[MixtureFit], budget: int, fixed: int = 0) -> list[int]:
     """How many components each segment keeps so that the model fits in ``budget`` doubles, ``fixed``
     of which the RIPs take.
 
     Every segment starts at its smallest candidate (one component); then, greedily, the move that buys
     the most criterion per double (BIC, counting independent observations: an estimate of how much
     held-out log-likelihood a component adds) is taken while it fits, never beyond the size the
-    criterion chose unbudgeted. DataError when even one component per segment does not fit.
+    criterion chose unbudgeted. A candidate costs what the model file stores (``segment_doubles``:
+    its covariance structure included). DataError when even one component per segment does not fit.
     """
-    need = fixed + sum(segment_doubles(1, n_features) for _ in fits)
+    need = least_doubles(fits, fixed)
     if budget < need:
         raise DataError(f"--max-doubles {budget} is below the {need} doubles this model needs at least: "
                         f"{fixed} for its RIPs and {need - fixed} for one component in each of its "
                         f"{len(fits)} segments.")
-    sizes = [[m.n_components for m in fit.by_size if m.n_components <= fit.n_components] or [1] for fit in fits]
-    values = [list(fit.by_size_criterion[:len(s)]) or [0.0] for fit, s in zip(fits, sizes, strict=True)]
+    candidates = [[m for m in fit.by_size if m.n_components <= fit.n_components] or [fit.mixture] for fit in fits]
+    values = [list(fit.by_size_criterion[:len(c)]) or [0.0] for fit, c in zip(fits, candidates, strict=True)]
     chosen = [0] * len(fits)
     spent = need
     while True:
         best, move = 0.0, None
-        for s, (ks, vs) in enumerate(zip(sizes, values, strict=True)):
-            for j in range(chosen[s] + 1, len(ks)):
-                cost = segment_doubles(ks[j], n_features) - segment_doubles(ks[chosen[s]], n_features)
+        for s, (ms, vs) in enumerate(zip(candidates, values, strict=True)):
+            for j in range(chosen[s] + 1, len(ms)):
+                # > 0: a component more costs at least 2 D means and a weight, a structure saves less
+                cost = segment_doubles(ms[j]) - segment_doubles(ms[chosen[s]])
                 gain = vs[chosen[s]] - vs[j]  # lower criterion is better
                 if spent + cost <= budget and gain / cost > best:
                     best, move = gain / cost, (s, j, cost)
         if move is None:
-            return [ks[c] for ks, c in zip(sizes, chosen, strict=True)]
+            return [ms[c].n_components for ms, c in zip(candidates, chosen, strict=True)]
         s, j, cost = move
         chosen[s], spent = j, spent + cost
+
+
+def least_doubles(fits: Sequence[MixtureFit], fixed: int = 0) -> int:
+    """Doubles of the least model: ``fixed`` (the RIPs) and each segment's smallest candidate."""
+    return fixed + sum(segment_doubles((fit.by_size or (fit.mixture,))[0]) for fit in fits)
 
 
 def capped(fit: MixtureFit, cap: int | None) -> MixtureFit:
@@ -302,7 +323,7 @@ def warm_refit(segment: Segment, mixture: GaussianMixture, config: CharacteriseC
         warnings.simplefilter("ignore", ConvergenceWarning)
         for _ in range(current.n_components):  # re-run EM after each elimination, as fit_mixture does
             current = em(standardised, current, max_iter=config.loo_em_iterations, min_eigenvalue=floor,
-                         accelerate=True).mixture
+                         accelerate=True, blocks=mixture_blocks(current)).mixture  # the model's structure
             current, removed = annihilate(current, len(standardised))
             if not removed:
                 break

@@ -63,10 +63,17 @@ def test_full_refits_are_characterises_own_fits(characterised) -> None:
 
 
 def test_warm_and_full_leave_one_out_scores_are_close(characterised) -> None:
-    demos, result = characterised
+    # full covariances: with covariance="select" a full refit also re-chooses each component's structure
+    # on N - 1 demonstrations, which the warm refit keeps from the model (4.7 nats/sample apart here)
+    demos, _ = characterised
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = pipeline.characterise(demos, pipeline.CharacteriseConfig(iterations=20, calibrate=False,
+                                                                          covariance="full"),
+                                       rng=np.random.default_rng(SEED))
     scores = {}
     for mode in pipeline.LOO_REFITS:
-        config = pipeline.CharacteriseConfig(iterations=20, loo_refit=mode)
+        config = pipeline.CharacteriseConfig(iterations=20, loo_refit=mode, covariance="full")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             scores[mode] = pipeline.calibrate(demos, result.model, result.segments, config,

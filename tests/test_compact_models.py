@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -146,8 +147,13 @@ def test_max_doubles_is_honoured_down_to_one_component_per_segment(tmp_path: Pat
     free = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(tmp_path / "free.json"), "--seed", "0"])
     assert free.exit_code == 0, free.output
     unbudgeted = load_model(tmp_path / "free.json")
-    least = unbudgeted.rip_doubles + 16 * len(unbudgeted.segments)  # one 4-D component + duration each
-    assert unbudgeted.n_doubles > least
+    refused = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(tmp_path / "no.json"), "--seed", "0",
+                                       "--max-doubles", "1"])
+    assert refused.exit_code != 0 and "Traceback" not in refused.output
+    least = int(re.search(r"is below the (\d+) doubles this model needs at least", refused.output)[1])
+    # one component per segment with its covariance structure: at most a full 4-D one and the duration
+    assert unbudgeted.rip_doubles + 6 * len(unbudgeted.segments) < least <= \
+        unbudgeted.rip_doubles + 15 * len(unbudgeted.segments) < unbudgeted.n_doubles
     for budget in (least, least + 15, unbudgeted.n_doubles + 100):
         out = tmp_path / f"m{budget}.json"
         result = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(out), "--seed", "0",
@@ -159,7 +165,7 @@ def test_max_doubles_is_honoured_down_to_one_component_per_segment(tmp_path: Pat
             assert model.n_doubles == min(budget, unbudgeted.n_doubles)
     assert [s.mixture.n_components for s in load_model(tmp_path / f"m{least}.json").segments] == \
         [1] * len(unbudgeted.segments)
-    refused = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(tmp_path / "no.json"),
+    refused = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(tmp_path / "no.json"), "--seed", "0",
                                        "--max-doubles", str(least - 1)])
     assert refused.exit_code != 0 and "Traceback" not in refused.output
     assert f"is below the {least} doubles this model needs at least: {unbudgeted.rip_doubles} for its RIPs" \
@@ -183,3 +189,98 @@ def test_old_models_load_with_the_old_roll_rule() -> None:
     document["version"] = "1.0"
     old = model_from_dict(document, verify=False)
     assert all(segment.reference is None for segment in old.segments)
+
+
+# ---------------------------------------------------------------- covariance structure (issue 15, goal 1)
+
+
+def test_block_partitions_are_every_partition_once() -> None:
+    for d, bell in ((1, 1), (2, 2), (3, 5), (4, 15)):
+        partitions = gmm.block_partitions(d)
+        assert len(partitions) == len(set(partitions)) == bell and partitions[0] == (tuple(range(d)),)
+        for p in partitions:
+            assert sorted(f for block in p for f in block) == list(range(d))
+
+
+def _brute_force_structure(X: np.ndarray, floor: np.ndarray, n: float) -> tuple:
+    """One Gaussian: each partition's ML covariance (blocks of the sample covariance, floored per block)."""
+    mean, scatter = X.mean(axis=0), np.cov(X.T, bias=True)
+    best = None
+    for blocks in gmm.block_partitions(X.shape[1]):
+        cov = np.zeros_like(scatter)
+        for block in blocks:
+            index = np.ix_(block, block)
+            cov[index] = gmm.floor_eigenvalues(scatter[index][None], floor[list(block)])[0]
+        mixture = gmm.GaussianMixture(np.ones(1), mean[None], cov[None])
+        value = _bic(X, mixture, n)
+        if best is None or value < best[0]:
+            best = (value, blocks)
+    return best
+
+
+@pytest.mark.parametrize("coupled", [False, True])
+def test_one_component_structure_is_the_brute_force_bic_choice(coupled: bool) -> None:
+    # (t, x) coupled by the progress along the path; y and z coupled to them only in the second case
+    rng = np.random.default_rng([SEED, 15, coupled])
+    t = rng.uniform(0, 1, 400)
+    lateral = rng.normal(0, 0.01, (400, 2)) + (np.column_stack([0.03 * t, -0.02 * t]) if coupled else 0)
+    X = np.column_stack([t, t + rng.normal(0, 0.05, 400), lateral])
+    floor = np.full(4, 1e-8)
+    start = gmm.GaussianMixture(np.ones(1), X.mean(axis=0)[None], np.cov(X.T, bias=True)[None])
+    chosen = gmm.select_structure(X, start, min_eigenvalue=floor, n_effective=60.0)
+    value, blocks = _brute_force_structure(X, floor, 60.0)
+    assert gmm.mixture_blocks(chosen) == (blocks,)
+    assert blocks == (((0, 1, 2, 3),) if coupled else ((0, 1), (2,), (3,)))
+    assert gmm.free_parameters(chosen) == 4 + gmm.covariance_parameters(blocks)
+
+
+def _bic(X: np.ndarray, mixture: gmm.GaussianMixture, n: float) -> float:
+    return -2 * gmm.log_density(X, mixture).sum() * n / len(X) + gmm.free_parameters(mixture) * np.log(n)
+
+
+def test_structure_selection_never_raises_bic_and_keeps_exact_zeros(characterised) -> None:
+    result, _ = characterised
+    config = pipeline.CharacteriseConfig()
+    for segment, fit in zip(result.segments, result.fits, strict=True):
+        X = segmentation.segment_samples(segment, config.samples_per_segment)
+        n = pipeline.independent_observations(segment, config)
+        full = pipeline.fit_segment(segment, pipeline.CharacteriseConfig(covariance="full"),
+                                    np.random.default_rng(0)).mixture
+        structured = gmm.select_structure(X, full, min_eigenvalue=pipeline.physical_floor(segment, config),
+                                          n_effective=n)
+        assert _bic(X, structured, n) <= _bic(X, full, n) + 1e-6
+        for cov, blocks in zip(structured.covariances, gmm.mixture_blocks(structured), strict=True):
+            assert np.all(cov[~gmm.block_mask(blocks, 4)] == 0.0)
+        # characterise's own fit chose its structures by the same criterion
+        assert gmm.free_parameters(fit.mixture) <= gmm.free_parameters(full) or fit.n_components != full.n_components
+
+
+def test_em_with_blocks_is_the_block_maximum_likelihood_and_warm_refits_keep_the_structure(characterised) -> None:
+    rng = np.random.default_rng([SEED, 150])
+    X = rng.normal(size=(300, 4)) @ rng.normal(size=(4, 4))
+    blocks = ((0, 2), (1,), (3,))
+    start = gmm.GaussianMixture(np.ones(1), np.zeros((1, 4)), np.eye(4)[None])
+    fitted = gmm.em(X, start, blocks=[blocks], min_eigenvalue=1e-9).mixture
+    scatter = np.cov(X.T, bias=True)
+    np.testing.assert_allclose(fitted.covariances[0], scatter * gmm.block_mask(blocks, 4), rtol=1e-9, atol=1e-12)
+    assert gmm.mixture_blocks(fitted) == (blocks,)
+    result, _ = characterised
+    config = pipeline.CharacteriseConfig()
+    for index, (segment, model_segment) in enumerate(zip(result.segments, result.model.segments, strict=True)):
+        held_out = segmentation.Segment(segment.start_rip, segment.end_rip, segment.kind, segment.pieces[1:],
+                                        segment.reference)
+        refit = pipeline.warm_refit(held_out, model_segment.mixture, config, index)
+        if refit.n_components == model_segment.mixture.n_components:
+            assert gmm.mixture_blocks(refit) == gmm.mixture_blocks(model_segment.mixture)
+
+
+def test_select_is_a_departure_the_paper_s_full_covariances_stay_selectable(characterised) -> None:
+    result, demos = characterised
+    full = pipeline.characterise(demos, pipeline.CharacteriseConfig(calibrate=False, covariance="full"),
+                                 rng=np.random.default_rng(0))
+    assert all(gmm.mixture_blocks(s.mixture) == ((tuple(range(4)),),) * s.mixture.n_components
+               for s in full.model.segments)
+    assert any(len(b) > 1 for s in result.model.segments for b in gmm.mixture_blocks(s.mixture))
+    assert result.model.n_doubles < full.model.n_doubles
+    with pytest.raises(ValueError, match="covariance must be one of select, full"):
+        pipeline.CharacteriseConfig(covariance="diagonal")

@@ -6,12 +6,14 @@ import copy
 import json
 import re
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
 
+from ripcli import gmm
 from ripcli.errors import ModelFileError, RipcliWarning
 from ripcli.gmm import GaussianMixture
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
@@ -72,8 +74,59 @@ def test_round_trip_is_exact_and_byte_stable(rng: np.random.Generator, tmp_path:
 
 def test_n_doubles_counts_lower_triangles(rng: np.random.Generator) -> None:
     model = make_model(rng)
-    # RIPs: 3 + 3 + (3 + K); segments: (1 + k * (1 + 4 + 10)) for k = 2, 3, 1
-    assert model.n_doubles == 10 + (1 + 30) + (1 + 45) + (1 + 15)
+    # RIPs: 3 + 3 + (3 + K); segments: 1 + k (4 + 10) + (k - 1) weights for k = 2, 3, 1
+    assert model.n_doubles == 10 + (1 + 29) + (1 + 44) + (1 + 14)
+
+
+def test_block_diagonal_covariances_store_their_blocks_only(rng: np.random.Generator) -> None:
+    # t-x coupled, y and z apart: 3 + 1 + 1 covariance entries instead of 10; one component, no weight
+    covariance = np.diag([0.04, 0.09, 1e-6, 4e-6])
+    covariance[0, 1] = covariance[1, 0] = 0.05
+    single = GaussianMixture(np.ones(1), rng.normal(size=(1, 4)), covariance[None])
+    pair = GaussianMixture(np.array([0.25, 0.75]), rng.normal(size=(2, 4)),
+                           np.array([covariance, random_mixture(rng, 1, 4).covariances[0]]))
+    model = make_model(rng)
+    model = replace(model, segments=(replace(model.segments[0], mixture=single),
+                                     replace(model.segments[1], mixture=pair), model.segments[2]))
+    document = model_to_dict(model)
+    first, second = (seg["mixture"] for seg in document["segments"][:2])
+    assert "weights" not in first and first["blocks"] == [[[0, 1], [2], [3]]]
+    assert first["covariances"] == [[0.04, 0.05, 0.09, 1e-6, 4e-6]]
+    assert second["blocks"] == [[[0, 1], [2], [3]], [[0, 1, 2, 3]]] and len(second["weights"]) == 2
+    assert [len(c) for c in second["covariances"]] == [5, 10]
+    assert "blocks" not in document["segments"][2]["mixture"]  # all full: the 1.2 layout
+    loaded = model_from_dict(document)
+    assert_models_equal(model, loaded)  # bit for bit, zeros between blocks included
+    assert np.array_equal(loaded.segments[0].mixture.covariances[0], covariance)
+    assert model.segment_doubles[:2] == (1 + 4 + 5, 1 + (4 + 5) + (4 + 10) + 1)
+    assert gmm.covariance_blocks(loaded.segments[1].mixture.covariances[1]) == ((0, 1, 2, 3),)
+
+
+def test_a_1_2_model_still_loads(rng: np.random.Generator) -> None:
+    # before 1.3 every covariance was a full lower triangle and a single component had weights [1.0]
+    model = make_model(rng)
+    document = model_to_dict(model)
+    document["version"] = "1.2"
+    rows, cols = np.tril_indices(4)
+    for seg, segment in zip(document["segments"], model.segments, strict=True):
+        seg["mixture"]["weights"] = [float(w) for w in segment.mixture.weights]
+        seg["mixture"]["covariances"] = [[float(v) for v in c[rows, cols]] for c in segment.mixture.covariances]
+        seg["mixture"].pop("blocks", None)
+    assert_models_equal(model, model_from_dict(document, verify=False))
+
+
+def test_blocks_that_are_no_partition_are_refused(rng: np.random.Generator) -> None:
+    document = model_to_dict(make_model(rng))
+    mixture = document["segments"][0]["mixture"]
+    mixture["blocks"] = [[[0, 1], [1, 2, 3]]] * mixture["n_components"]
+    with pytest.raises(ModelFileError, match=r"segments\[0\]\.mixture\.blocks\[0\]: must split the features 0..3"):
+        model_from_dict(document, verify=False)
+    mixture["blocks"] = [[[0, 1], [2], [3]]] * mixture["n_components"]  # 5 entries each, 10 given
+    with pytest.raises(ModelFileError, match=r"covariances\[0\]: expected 5 numbers, got 10"):
+        model_from_dict(document, verify=False)
+    del mixture["weights"]
+    with pytest.raises(ModelFileError, match="missing weights"):
+        model_from_dict(document, verify=False)
 
 
 def _document(rng: np.random.Generator) -> dict:
@@ -135,7 +188,7 @@ def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
         model = model_from_dict(document, source="m.json", verify=False)
     messages = [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
     assert any("ignoring unknown field(s) comment" in m for m in messages)
-    assert any("1.7 is newer than 1.2" in m for m in messages)
+    assert any("1.7 is newer than 1.3" in m for m in messages)
     assert len(model.rips) == 3
 
 
