@@ -970,6 +970,66 @@ def select_structure(X: FloatArray, mixture: GaussianMixture, *, min_eigenvalue:
     return GaussianMixture(*theta)
 
 
+def _check_groups(groups: object, n: int) -> NDArray[np.int64]:
+    labels = np.asarray(groups)
+    if labels.shape != (n,) or not np.issubdtype(labels.dtype, np.integer):
+        raise ValueError(f"`groups` must be {n} integer labels (one per row), got shape {labels.shape}.")
+    if len(np.unique(labels)) < 2:
+        raise ValueError("`groups` must hold >= 2 groups to leave one out.")
+    return labels.astype(np.int64)
+
+
+def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMixture, *,
+                              min_eigenvalue: float | FloatArray) -> tuple[Blocks, ...]:
+    r"""Each component's block structure by leave-one-group-out likelihood, responsibilities held fixed.
+
+    With the responsibilities r of ``mixture`` fixed, components decouple: for every group g (a
+    demonstration) and structure P, component k's M-step on the other groups (weighted mean, the
+    floored blocks of its weighted covariance) scores g's rows by sum_j r_jk log N(x_j | mu, Sigma_P).
+    The structure with the highest total over the groups wins (ties: the coarser, listed first).
+    Closed form: no EM runs, K x groups x 15 small factorisations for D = 4.
+    """
+    samples = _check_samples(X, mixture.n_features)
+    labels = _check_groups(groups, len(samples))
+    d = mixture.n_features
+    partitions = block_partitions(d)
+    masks = _block_masks(partitions, d)
+    resp = responsibilities(samples, mixture)  # (n, K)
+    score = np.zeros((mixture.n_components, len(partitions)))
+    for g in np.unique(labels):
+        train, test = labels != g, labels == g
+        r = resp[train].T  # (K, n_train)
+        totals = np.maximum(r.sum(axis=1), np.finfo(np.float64).tiny)
+        means = (r @ samples[train]) / totals[:, None]
+        centred = samples[train].T[None, :, :] - means[:, :, None]
+        scatter = np.matmul(centred * r[:, None, :], centred.transpose(0, 2, 1)) / totals[:, None, None]
+        scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
+        k = len(means)
+        trial = _floor((scatter[:, None] * masks[None]).reshape(k * len(masks), d, d), min_eigenvalue)
+        trial = (trial.reshape(k, len(masks), d, d) * masks[None]).reshape(k * len(masks), d, d)
+        chol = np.linalg.cholesky(trial)
+        log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+        log_n = _log_gaussians(samples[test].T, np.repeat(means, len(masks), axis=0), _inverse_lower(chol),
+                               log_dets).reshape(k, len(masks), -1)
+        score += np.einsum("kpj,jk->kp", log_n, resp[test])
+    return tuple(partitions[int(i)] for i in np.argmax(score, axis=1))
+
+
+def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixture, *,
+                            min_eigenvalue: float | FloatArray, max_iter: int = 100) -> float:
+    """Leave-one-group-out mean log-likelihood per sample: for every group g, EM from ``mixture`` (its
+    covariance structure kept, the floor applied) on the other groups' rows, then the mean log G(x)
+    of g's rows under the result; the mean over the groups."""
+    samples = _check_samples(X, mixture.n_features)
+    labels = _check_groups(groups, len(samples))
+    masks = _block_masks(mixture_blocks(mixture), mixture.n_features)
+    values = []
+    for g in np.unique(labels):
+        refit = _em_arrays(samples[labels != g], mixture, max_iter, 1e-6, min_eigenvalue, True, masks).mixture
+        values.append(float(log_density(samples[labels == g], refit).mean()))
+    return float(np.mean(values))
+
+
 # --------------------------------------------------------------------------------------------------
 # Coordinates
 # --------------------------------------------------------------------------------------------------
@@ -1097,7 +1157,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
                 merge_threshold: float = 0.1, patience: int | None = 10, revert_worse: bool = True,
                 accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None,
                 floor: FloatArray | None = None, n_effective: float | None = None,
-                covariance: Literal["full", "select"] = "full") -> MixtureFit:
+                covariance: Literal["full", "select"] = "full", groups: object | None = None) -> MixtureFit:
     r"""The split/merge EM of section 2.1.4: fit a Gaussian mixture of unknown size to X (S, D).
 
     Each column is standardised (mean 0, std 1; a constant column keeps std 1) and the result mapped
@@ -1141,6 +1201,13 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     ``covariance="select"`` (BIC only) then chooses each component's covariance structure, full or
     block-diagonal, by the same criterion: :func:`select_structure` from the best mixture of every
     size, and the best (size, structure) by BIC wins ("full": the paper's full covariances).
+
+    ``groups`` (one integer label per row, e.g. the demonstration it comes from; >= 3 groups) selects
+    by leave-one-group-out likelihood instead of BIC once the split/merge search is done: per size,
+    the best mixture's structures by :func:`cross_validated_structure` (with ``covariance="select"``),
+    EM with them on all rows, and the size of highest :func:`held_out_log_likelihood` wins. The
+    criterion reported is then -2 n_effective x that held-out mean log-likelihood (``criterion_name``
+    "loo"), so lower is still better.
 
     Every EM run uses SQUAREM acceleration unless ``accelerate=False`` (see :func:`em`); EM runs that
     exhaust ``max_em`` produce one ConvergenceWarning at the end. ``callback`` receives a
@@ -1241,7 +1308,23 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
             f"fit_mixture: {unconverged_runs} EM run(s) stopped at max_em={max_em} before the mean "
             f"log-likelihood gain fell to tol={tol:g}; raise max_em or tol.", ConvergenceWarning,
             stacklevel=2)
-    if covariance == "select":
+    if groups is not None:
+        labels = _check_groups(groups, n)
+        log_scale = float(np.log(scale).sum())  # log-densities in X's units = standardised - this
+        for size, candidate in list(per_size.items()):
+            chosen = candidate.standardised
+            if covariance == "select":
+                masks = _block_masks(cross_validated_structure(Z, labels, chosen, min_eigenvalue=min_eigenvalue),
+                                     samples.shape[1])
+                start = GaussianMixture(chosen.weights, chosen.means,
+                                        _floor(chosen.covariances * masks, min_eigenvalue) * masks)
+                chosen = _em_arrays(Z, start, max_em, tol, min_eigenvalue, accelerate, masks).mixture
+            held_out = held_out_log_likelihood(Z, labels, chosen, min_eigenvalue=min_eigenvalue) - log_scale
+            in_units = affine_mixture(chosen, scale, offset)
+            per_size[size] = _Best(-2.0 * evidence * held_out, chosen, in_units, candidate.iteration,
+                                   candidate.converged, float(log_density(samples, in_units).mean()))
+        best = min(per_size.values(), key=lambda b: b.value)
+    elif covariance == "select":
         for size, candidate in list(per_size.items()):
             structured = select_structure(Z, candidate.standardised, min_eigenvalue=min_eigenvalue,
                                           n_effective=evidence, max_iter=max_em, tol=tol)
@@ -1256,7 +1339,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
                                        total_log_lik / n)
         best = min(per_size.values(), key=lambda b: b.value)
     return MixtureFit(
-        mixture=best.in_units, criterion=best.value, criterion_name=criterion,
+        mixture=best.in_units, criterion=best.value, criterion_name=criterion if groups is None else "loo",
         log_likelihood=best.log_likelihood,
         n_components=best.in_units.n_components, best_iteration=best.iteration, history=tuple(history),
         moves=tuple(p.move for p in history), converged=best.converged, stop_reason=stop_reason,

@@ -33,6 +33,8 @@ from ripcli.segmentation import FULL, Segment, resample_piece, segment_demonstra
 
 LOO_REFITS = ("warm", "full", "downdate")
 COVARIANCES = ("select", "full")
+SELECTIONS = ("loo", "bic")
+MIN_LOO_PIECES = 3  # leave-one-out selection needs >= 2 demonstrations left to fit
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
 
@@ -51,7 +53,9 @@ class CharacteriseConfig:
     observation_interval: float | None = 0.1  # s, samples closer than this are one observation for
     #                                            model selection (None: every resampled row counts)
     max_doubles: int | None = None  # a ceiling on the model's size (None: what the criterion chooses)
-    covariance: str = "select"      # "select": each component full or block-diagonal by BIC; "full": the paper's
+    covariance: str = "select"      # "select": each component full or block-diagonal; "full": the paper's
+    selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
+    #                                 likelihood (>= 3 demonstrations; fewer: BIC); "bic": by BIC alone
     templates: tuple[str, ...] = ("displacement", "pair")
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
     loo_refit: str = "downdate"     # calibration's refits: "warm" (EM from the full fit), "full" (fit_segment)
@@ -63,7 +67,7 @@ class CharacteriseConfig:
                 "em_iterations": self.em_iterations, "samples_per_segment": self.samples_per_segment,
                 "covariance_floor": self.covariance_floor, "position_floor": self.position_floor,
                 "time_floor": self.time_floor, "observation_interval": self.observation_interval,
-                "max_doubles": self.max_doubles, "covariance": self.covariance,
+                "max_doubles": self.max_doubles, "covariance": self.covariance, "selection": self.selection,
                 "templates": list(self.templates), "calibrate": self.calibrate, "loo_refit": self.loo_refit}
 
     def __post_init__(self) -> None:
@@ -71,6 +75,8 @@ class CharacteriseConfig:
             raise ValueError(f"loo_refit must be one of {', '.join(LOO_REFITS)}, got {self.loo_refit!r}.")
         if self.covariance not in COVARIANCES:
             raise ValueError(f"covariance must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}.")
+        if self.selection not in SELECTIONS:
+            raise ValueError(f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}.")
 
 
 @dataclass(frozen=True)
@@ -225,9 +231,12 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
     if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
         return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                            min_eigenvalue=config.covariance_floor, covariance=config.covariance)
+    groups = None
+    if config.selection == "loo" and len(segment.pieces) >= MIN_LOO_PIECES:
+        groups = np.repeat(np.arange(len(segment.pieces)), config.samples_per_segment)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                        floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),
-                       covariance=config.covariance)
+                       covariance=config.covariance, groups=groups)
 
 
 def budget_components(fits: Sequence[MixtureFit], budget: int, fixed: int = 0) -> list[int]:

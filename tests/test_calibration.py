@@ -63,17 +63,17 @@ def test_full_refits_are_characterises_own_fits(characterised) -> None:
 
 
 def test_warm_and_full_leave_one_out_scores_are_close(characterised) -> None:
-    # full covariances: with covariance="select" a full refit also re-chooses each component's structure
-    # on N - 1 demonstrations, which the warm refit keeps from the model (4.7 nats/sample apart here)
+    # BIC and full covariances: otherwise a full refit also re-chooses each component's structure (by BIC
+    # on the N - 1 = 2 demonstrations left), which the warm refit keeps from the model (4.7-8 nats/sample)
     demos, _ = characterised
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = pipeline.characterise(demos, pipeline.CharacteriseConfig(iterations=20, calibrate=False,
-                                                                          covariance="full"),
+                                                                          covariance="full", selection="bic"),
                                        rng=np.random.default_rng(SEED))
     scores = {}
     for mode in pipeline.LOO_REFITS:
-        config = pipeline.CharacteriseConfig(iterations=20, loo_refit=mode, covariance="full")
+        config = pipeline.CharacteriseConfig(iterations=20, loo_refit=mode, covariance="full", selection="bic")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             scores[mode] = pipeline.calibrate(demos, result.model, result.segments, config,

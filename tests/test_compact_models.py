@@ -153,7 +153,7 @@ def test_max_doubles_is_honoured_down_to_one_component_per_segment(tmp_path: Pat
     least = int(re.search(r"is below the (\d+) doubles this model needs at least", refused.output)[1])
     # one component per segment with its covariance structure: at most a full 4-D one and the duration
     assert unbudgeted.rip_doubles + 6 * len(unbudgeted.segments) < least <= \
-        unbudgeted.rip_doubles + 15 * len(unbudgeted.segments) < unbudgeted.n_doubles
+        min(unbudgeted.rip_doubles + 15 * len(unbudgeted.segments), unbudgeted.n_doubles)
     for budget in (least, least + 15, unbudgeted.n_doubles + 100):
         out = tmp_path / f"m{budget}.json"
         result = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(out), "--seed", "0",
@@ -284,3 +284,53 @@ def test_select_is_a_departure_the_paper_s_full_covariances_stay_selectable(char
     assert result.model.n_doubles < full.model.n_doubles
     with pytest.raises(ValueError, match="covariance must be one of select, full"):
         pipeline.CharacteriseConfig(covariance="diagonal")
+
+
+def _two_blob_pieces(rng: np.random.Generator, n_pieces: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pieces whose (t, x) are coupled and whose y, z each piece offsets by its own amount."""
+    rows, labels = [], []
+    for g in range(n_pieces):
+        t = np.linspace(0, 1, 60)
+        offset = rng.normal(0, 0.02, 2)
+        rows.append(np.column_stack([t, t + rng.normal(0, 0.03, 60), offset + rng.normal(0, 0.004, (60, 2))]))
+        labels.append(np.full(60, g))
+    return np.vstack(rows), np.concatenate(labels)
+
+
+def test_cross_validated_structure_is_the_brute_force_leave_one_group_out_choice() -> None:
+    from scipy.stats import multivariate_normal
+
+    X, groups = _two_blob_pieces(np.random.default_rng([SEED, 151]), 5)
+    floor = np.full(4, 1e-8)
+    one = gmm.GaussianMixture(np.ones(1), X.mean(axis=0)[None], np.cov(X.T, bias=True)[None])
+    scores = {}
+    for blocks in gmm.block_partitions(4):  # scipy's density of each fold's block ML fit, summed
+        mask = gmm.block_mask(blocks, 4)
+        total = 0.0
+        for g in range(5):
+            train, test = X[groups != g], X[groups == g]
+            cov = gmm.floor_eigenvalues((np.cov(train.T, bias=True) * mask)[None], floor)[0] * mask
+            total += multivariate_normal(train.mean(axis=0), cov).logpdf(test).sum()
+        scores[blocks] = total
+    assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=floor) == (max(scores, key=scores.get),)
+    assert max(scores, key=scores.get) != ((0, 1, 2, 3),)  # per-piece sideways offsets: not all coupled
+    held_out = gmm.held_out_log_likelihood(X, groups, one, min_eigenvalue=floor)
+    expected = np.mean([multivariate_normal(X[groups != g].mean(axis=0), np.cov(X[groups != g].T, bias=True))
+                        .logpdf(X[groups == g]).mean() for g in range(5)])
+    assert held_out == pytest.approx(expected, rel=1e-6)
+
+
+def test_leave_one_out_selection_needs_three_demonstrations(characterised) -> None:
+    result, _ = characterised
+    segment = result.segments[1]
+    config = pipeline.CharacteriseConfig()
+    assert len(segment.pieces) >= pipeline.MIN_LOO_PIECES
+    assert pipeline.fit_segment(segment, config, np.random.default_rng(0)).criterion_name == "loo"
+    two = segmentation.Segment(segment.start_rip, segment.end_rip, segment.kind, segment.pieces[:2], segment.reference)
+    assert pipeline.fit_segment(two, config, np.random.default_rng(0)).criterion_name == "bic"
+    bic = pipeline.CharacteriseConfig(selection="bic")
+    assert pipeline.fit_segment(segment, bic, np.random.default_rng(0)).criterion_name == "bic"
+    with pytest.raises(ValueError, match="`groups` must hold >= 2 groups"):
+        gmm.held_out_log_likelihood(np.zeros((4, 2)) + np.arange(4)[:, None], np.zeros(4, dtype=int),
+                                    gmm.GaussianMixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]),
+                                    min_eigenvalue=1e-3)
