@@ -47,6 +47,11 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
 @click.option("--max-doubles", default=None, type=click.IntRange(min=1),
               help="Most doubles the model may hold (paper section 4): components go where they buy the "
                    "most likelihood; at least the RIPs plus one component per segment.  [default: no limit]")
+@click.option("--selection", default="loo", show_default=True, type=click.Choice(["loo", "bic"]),
+              help="How each segment's components and covariance structures are chosen: by leave-one-"
+                   "demonstration-out likelihood (with >= 3 demonstrations) or by BIC alone.")
+@click.option("--covariance", default="select", show_default=True, type=click.Choice(["select", "full"]),
+              help="Covariances: full or block-diagonal per component, as the selection finds; full: the paper's.")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
@@ -55,15 +60,16 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
 @click.pass_context
 def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None, manifest: str | None,
                  output: Path, seed: int, name: str | None, rip_threshold: float, iterations: int,
-                 em_iterations: int, max_doubles: int | None, report: bool, as_json: bool, jobs: int,
-                 scheduler: str | None) -> None:
+                 em_iterations: int, max_doubles: int | None, selection: str, covariance: str, report: bool,
+                 as_json: bool, jobs: int, scheduler: str | None) -> None:
     """Learn a behaviour model from two or more demonstration logs (paper section 2.1).
 
     With --manifest, one model per behaviour, locally (--jobs) or on a Dask cluster (--scheduler).
     """
     st = state()
     config = pipeline.CharacteriseConfig(rip_threshold=rip_threshold, iterations=iterations,
-                                         em_iterations=em_iterations, max_doubles=max_doubles)
+                                         em_iterations=em_iterations, max_doubles=max_doubles,
+                                         selection=selection, covariance=covariance)
     if manifest is not None:
         if logs or logs_from is not None or name is not None or report:
             raise click.UsageError("--manifest names the behaviours and their logs: give no LOG, --logs-from, "

@@ -9,6 +9,7 @@ import click
 from ripcli.cli.common import EXIT_CODES_HELP, json_text, state
 from ripcli.cli.render import model_summary_table, rips_table
 from ripcli.cli.stdio import is_stdio, read_stdin
+from ripcli.gmm import mixture_blocks
 from ripcli.model import BehaviourModel
 from ripcli.model_file import MAX_FILE_BYTES, load_model, model_from_text, model_to_dict
 
@@ -53,6 +54,8 @@ def inspect_json(model: BehaviourModel) -> dict:
         "n_rips": len(model.rips),
         "n_segments": len(model.segments),
         "n_components": [s.mixture.n_components for s in model.segments],
+        "covariance_blocks": [[[list(b) for b in blocks] for blocks in mixture_blocks(s.mixture)]
+                              for s in model.segments],
         "rips": [{"kind": r.kind, "fiducials": list(r.fiducials), "offset": [float(v) for v in r.offset],
                   "K": r.K, "spread": r.spread, "normalised_time": r.normalised_time, "frame": r.frame}
                  for r in model.rips],

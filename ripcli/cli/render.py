@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from rich.table import Table
 
+from ripcli.gmm import GaussianMixture, mixture_blocks
 from ripcli.model import BehaviourModel
 
 
@@ -39,14 +40,21 @@ def model_summary_table(model: BehaviourModel) -> Table:
     table = Table(title=f"Model {model.name!r}: {len(model.rips)} RIPs, {len(model.segments)} segments, "
                         f"{model.n_doubles} doubles ({model.rip_doubles} in the RIPs, "
                         f"{sum(model.segment_doubles)} in the segments)", title_justify="left")
-    for column in ("segment", "from", "to", "normalisation", "duration s", "components", "doubles"):
+    for column in ("segment", "from", "to", "normalisation", "duration s", "components", "covariances", "doubles"):
         table.add_column(column)
     for i, (segment, doubles) in enumerate(zip(model.segments, model.segment_doubles, strict=True)):
         table.add_row(str(i), anchor_label(model, segment.start_rip, "trace start"),
                       anchor_label(model, segment.end_rip, "trace end"), segment.kind,
                       f"{segment.duration_mean:.2f} ± {segment.duration_std:.2f}",
-                      str(segment.mixture.n_components), str(doubles))
+                      str(segment.mixture.n_components), structure_label(segment.mixture), str(doubles))
     return table
+
+
+def structure_label(mixture: GaussianMixture) -> str:
+    """Each component's covariance blocks over (t, x, y[, z]): ``tx|y|z`` (t and x vary together), ``txyz`` full."""
+    names = "txyz"
+    return " ".join("|".join("".join(names[f] for f in block) for block in blocks)
+                    for blocks in mixture_blocks(mixture))
 
 
 def rips_table(model: BehaviourModel) -> Table:
