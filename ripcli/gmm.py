@@ -504,7 +504,7 @@ def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: flo
 
     ``blocks`` (one :data:`Blocks` per component, e.g. :func:`mixture_blocks` of a fitted mixture) keeps
     each covariance block-diagonal: the M-step takes the blocks of eq. 11's covariance (their exact
-    maximum-likelihood estimate) and floors each block; the initial covariances are masked to them.
+    maximum-likelihood estimate) and floors each block; the initial covariances are cut to them.
     """
     samples = _check_samples(X, initial.n_features)
     _check_iteration_options(max_iter=max_iter, tol=tol, min_eigenvalue=min_eigenvalue)
@@ -515,9 +515,8 @@ def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: flo
         for structure in blocks:
             if sorted(f for block in structure for f in block) != list(range(initial.n_features)):
                 raise ValueError(f"`blocks` {structure!r} is not a partition of the {initial.n_features} features.")
-        masks = _block_masks(blocks, initial.n_features)
-        initial = GaussianMixture(initial.weights, initial.means,
-                                  _floor(initial.covariances * masks, min_eigenvalue) * masks)
+        masks = _block_masks(blocks, initial.n_features)  # the blocks of a PD matrix are PD: no floor needed
+        initial = GaussianMixture(initial.weights, initial.means, initial.covariances * masks)
     result = _em_arrays(samples, initial, max_iter, tol, min_eigenvalue, accelerate, masks)
     if not result.converged:
         warnings.warn(
