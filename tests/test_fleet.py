@@ -199,9 +199,13 @@ def test_ctrl_c_cancels_the_futures_and_exits_130(data: Path, cluster) -> None:
     listing = data / "interrupt.txt"
     # enough logs that a loaded machine cannot finish them between the first line and the signal
     listing.write_text("\n".join(copies(data, "logs", 5000, "five-thousand")) + "\n")
-    process = subprocess.Popen([*RIPCLI, "recognise", "--logs-from", listing.name, "-m", "m.json", "--jsonl",
-                                "--scheduler", cluster.address], cwd=data, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+    # as a shell's foreground job gets it: SIGINT at its default action. A test run started in the
+    # background of a non-interactive shell inherits SIGINT ignored, and Python keeps it ignored
+    restore_sigint = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+                      "os.execv(sys.argv[1], sys.argv[1:])")
+    process = subprocess.Popen([sys.executable, "-c", restore_sigint, *RIPCLI, "recognise", "--logs-from", listing.name,
+                                "-m", "m.json", "--jsonl", "--scheduler", cluster.address], cwd=data,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first = process.stdout.readline()  # the run is under way
     assert json.loads(first)["log"] == "five-thousand/00000.mcap"
     assert cluster.tasks()  # ... with tasks on the cluster
