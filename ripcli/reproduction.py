@@ -146,8 +146,23 @@ class ReproductionConfig:
 
 
 @dataclass(frozen=True, eq=False)
-class SegmentPath:
-    """One segment's generated subtrajectory (section 2.2.2) and how it was found.
+class SegmentPoints:
+    """Section 2.2.2's points of one segment before filtering (the per-T fields of :class:`SegmentPath`)."""
+
+    normalised: FloatArray
+    log_densities: FloatArray
+    accepted: np.ndarray
+    pinned: np.ndarray
+    constrained: np.ndarray
+    rerouted: np.ndarray
+    n_evaluations: np.ndarray
+    converged: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentPath(SegmentPoints):
+    """One segment's generated subtrajectory (section 2.2.2) and how it was found: its points
+    (the :class:`SegmentPoints` fields) and what filtering made of them.
 
     index : int                           position in the model's segments
     start_time : float                    s, global time of T = 0
@@ -174,14 +189,6 @@ class SegmentPath:
     duration: float
     normalisation: Normalisation
     grid: FloatArray
-    normalised: FloatArray
-    log_densities: FloatArray
-    accepted: np.ndarray
-    pinned: np.ndarray
-    constrained: np.ndarray
-    rerouted: np.ndarray
-    n_evaluations: np.ndarray
-    converged: np.ndarray
     log_threshold: float
     knot_times: FloatArray
     knots: FloatArray
@@ -991,20 +998,6 @@ def midpoint_log_likelihoods(density: SegmentDensity, anchors: FloatArray, ancho
     row_times = np.broadcast_to(row_times[:, None, None, :], rows.shape[:-1])
     values = density.log_density(rows.reshape(-1, rows.shape[-1]), row_times.reshape(-1)).reshape(n, a, c, midpoints)
     return values.mean(axis=3), values.min(axis=3)
-
-
-@dataclass(frozen=True, eq=False)
-class SegmentPoints:
-    """Section 2.2.2's points of one segment before filtering (the per-T fields of :class:`SegmentPath`)."""
-
-    normalised: FloatArray
-    log_densities: FloatArray
-    accepted: np.ndarray
-    pinned: np.ndarray
-    constrained: np.ndarray
-    rerouted: np.ndarray
-    n_evaluations: np.ndarray
-    converged: np.ndarray
 
 
 def nelder_mead_step(density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
