@@ -587,6 +587,36 @@ def group_statistics(X: FloatArray, mixture: GaussianMixture, groups: Sequence[i
     return GroupStatistics(mixture, counts, sums, scatters)
 
 
+def _remaining_moments(statistics: GroupStatistics) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """For every group g at once, per component, the responsibility-weighted count (G, K), mean (G, K, D)
+    and unfloored covariance (G, K, D, D) of all groups but g. A component with no responsibility left
+    keeps the mixture's mean and covariance (count 0)."""
+    totals = statistics.counts.sum(axis=0) - statistics.counts
+    empty = totals <= 0.0
+    safe = np.where(empty, 1.0, totals)
+    shift = (statistics.sums.sum(axis=0) - statistics.sums) / safe[:, :, None]
+    scatter = (statistics.scatters.sum(axis=0) - statistics.scatters) / safe[:, :, None, None] \
+        - shift[:, :, :, None] * shift[:, :, None, :]
+    scatter = 0.5 * (scatter + scatter.transpose(0, 1, 3, 2))
+    means = statistics.mixture.means + shift
+    if empty.any():
+        g, k = np.nonzero(empty)
+        means[g, k] = statistics.mixture.means[k]
+        scatter[g, k] = statistics.mixture.covariances[k]
+    return np.maximum(totals, 0.0), means, scatter
+
+
+def _floor_structured(scatter: FloatArray, structure: NDArray[np.bool_],
+                      min_eigenvalue: float | FloatArray) -> FloatArray:
+    """Step 3's floor on a stack (..., K, D, D), keeping ``structure``'s exact zeros (K, D, D) zero."""
+    shape = scatter.shape
+    flat = scatter.reshape(-1, shape[-2], shape[-1])
+    if structure.all():
+        return _floor(flat, min_eigenvalue).reshape(shape)
+    mask = np.broadcast_to(structure, shape).reshape(flat.shape)
+    return (_floor(flat * mask, min_eigenvalue) * mask).reshape(shape)
+
+
 def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
                      min_eigenvalue: float | FloatArray) -> GaussianMixture:
     r"""One M-step (eq. 8-11, then step 3's floor) on every group but ``held_out``, with the
@@ -603,23 +633,11 @@ def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
     n_groups = len(statistics.counts)
     if not 0 <= held_out < n_groups:
         raise ValueError(f"`held_out` must be a group in [0, {n_groups}), got {held_out}.")
-    keep = np.arange(n_groups) != held_out
-    totals = statistics.counts[keep].sum(axis=0)
-    if not totals.sum() > 0:
+    totals, means, scatter = _remaining_moments(statistics)
+    if not totals[held_out].sum() > 0:
         raise ValueError("no rows remain without the held-out group.")
-    empty = totals <= 0.0
-    safe = np.where(empty, 1.0, totals)
-    shift = statistics.sums[keep].sum(axis=0) / safe[:, None]
-    scatter = statistics.scatters[keep].sum(axis=0) / safe[:, None, None] - shift[:, :, None] * shift[:, None, :]
-    scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
-    means = statistics.mixture.means + shift
-    if empty.any():
-        means[empty] = statistics.mixture.means[empty]
-        scatter[empty] = statistics.mixture.covariances[empty]
-    structure = statistics.mixture.covariances != 0.0
-    if structure.all():
-        return GaussianMixture(totals / totals.sum(), means, _floor(scatter, min_eigenvalue))
-    return GaussianMixture(totals / totals.sum(), means, _floor(scatter * structure, min_eigenvalue) * structure)
+    covariances = _floor_structured(scatter[held_out], statistics.mixture.covariances != 0.0, min_eigenvalue)
+    return GaussianMixture(totals[held_out] / totals[held_out].sum(), means[held_out], covariances)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -978,6 +996,11 @@ def _check_groups(groups: object, n: int) -> NDArray[np.int64]:
     return labels.astype(np.int64)
 
 
+def _group_labels(groups: object, n: int) -> NDArray[np.int64]:
+    """The groups as labels 0..G-1 (in the order of their sorted values)."""
+    return np.unique(_check_groups(groups, n), return_inverse=True)[1].astype(np.int64)
+
+
 def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMixture, *,
                               min_eigenvalue: float | FloatArray) -> tuple[Blocks, ...]:
     r"""Each component's block structure by leave-one-group-out likelihood, responsibilities held fixed.
@@ -986,46 +1009,76 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     demonstration) and structure P, component k's M-step on the other groups (weighted mean, the
     floored blocks of its weighted covariance) scores g's rows by sum_j r_jk log N(x_j | mu, Sigma_P).
     The structure with the highest total over the groups wins (ties: the coarser, listed first).
-    Closed form: no EM runs, K x groups x 15 small factorisations for D = 4.
+    Closed form, linear in the rows: the other groups' moments come from the per-group sufficient
+    statistics (:func:`group_statistics`, downdated as in :func:`downdated_m_step`), each row is scored
+    once per structure; K x groups x 15 small factorisations for D = 4.
     """
     samples = _check_samples(X, mixture.n_features)
-    labels = _check_groups(groups, len(samples))
+    labels = _group_labels(groups, len(samples))
     d = mixture.n_features
     partitions = block_partitions(d)
     masks = _block_masks(partitions, d)
+    statistics = group_statistics(samples, mixture, labels)
     resp = responsibilities(samples, mixture)  # (n, K)
     score = np.zeros((mixture.n_components, len(partitions)))
-    for g in np.unique(labels):
-        train, test = labels != g, labels == g
-        r = resp[train].T  # (K, n_train)
-        totals = np.maximum(r.sum(axis=1), np.finfo(np.float64).tiny)
-        means = (r @ samples[train]) / totals[:, None]
-        centred = samples[train].T[None, :, :] - means[:, :, None]
-        scatter = np.matmul(centred * r[:, None, :], centred.transpose(0, 2, 1)) / totals[:, None, None]
-        scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
-        k = len(means)
-        trial = _floor((scatter[:, None] * masks[None]).reshape(k * len(masks), d, d), min_eigenvalue)
-        trial = (trial.reshape(k, len(masks), d, d) * masks[None]).reshape(k * len(masks), d, d)
-        chol = np.linalg.cholesky(trial)
-        log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
-        log_n = _log_gaussians(samples[test].T, np.repeat(means, len(masks), axis=0), _inverse_lower(chol),
-                               log_dets).reshape(k, len(masks), -1)
+    _, means, scatter = _remaining_moments(statistics)  # (G, K, D), (G, K, D, D)
+    n_groups, k = means.shape[:2]
+    trial = (scatter[:, :, None] * masks[None, None]).reshape(-1, d, d)  # every group, component, structure
+    trial = (_floor(trial, min_eigenvalue).reshape(n_groups, k, len(masks), d, d) * masks[None, None])
+    chol = np.linalg.cholesky(trial.reshape(-1, d, d))
+    log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k * len(masks))
+    precision = _inverse_lower(chol).reshape(n_groups, k * len(masks), d, d)
+    centres = np.repeat(means, len(masks), axis=1)  # (G, K P, D)
+    for g in range(n_groups):
+        test = labels == g
+        log_n = _log_gaussians(np.ascontiguousarray(samples[test].T), centres[g], precision[g],
+                               log_dets[g]).reshape(k, len(masks), -1)
         score += np.einsum("kpj,jk->kp", log_n, resp[test])
     return tuple(partitions[int(i)] for i in np.argmax(score, axis=1))
 
 
+def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture,
+                        min_eigenvalue: float | FloatArray) -> float:
+    """Every group's downdated M-step (:func:`downdated_m_step`) at once, each scoring its own rows."""
+    statistics = group_statistics(samples, mixture, labels)
+    totals, means, scatter = _remaining_moments(statistics)
+    covariances = _floor_structured(scatter, mixture.covariances != 0.0, min_eigenvalue)
+    n_groups, k, d = means.shape
+    chol = np.linalg.cholesky(covariances.reshape(n_groups * k, d, d))
+    precision = _inverse_lower(chol).reshape(n_groups, k, d, d)
+    log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k)
+    log_weights = _log_weights(totals / totals.sum(axis=1, keepdims=True))
+    values = []
+    for g in range(n_groups):
+        log_joint = _log_gaussians(np.ascontiguousarray(samples[labels == g].T), means[g], precision[g], log_dets[g])
+        values.append(float(_logsumexp0(log_joint + log_weights[g][:, None]).mean()))
+    return float(np.mean(values))
+
+
 def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixture, *,
-                            min_eigenvalue: float | FloatArray, max_iter: int = 100) -> float:
-    """Leave-one-group-out mean log-likelihood per sample: for every group g, EM from ``mixture`` (its
-    covariance structure kept, the floor applied) on the other groups' rows, then the mean log G(x)
-    of g's rows under the result; the mean over the groups."""
+                            min_eigenvalue: float | FloatArray, refit: Literal["downdate", "em"] = "downdate",
+                            max_iter: int = 100) -> float:
+    """Leave-one-group-out mean log-likelihood per sample: for every group g, ``mixture`` refitted to the
+    other groups' rows (its covariance structure kept, the floor applied), then the mean log G(x) of g's
+    rows under the refit; the mean over the groups.
+
+    ``refit="downdate"`` (default): one M-step with the mixture's responsibilities, from the per-group
+    sufficient statistics (:func:`downdated_m_step`, as calibration's leave-one-out): one E-step and one
+    scoring pass over the rows in all, so linear in the number of groups. ``"em"``: EM from ``mixture``
+    on the other groups' rows, at most ``max_iter`` steps: a pass per step per group, quadratic in the
+    number of groups; on LASA (30 shapes x 7 folds) both select the same held-out figures (docs/design.md).
+    """
     samples = _check_samples(X, mixture.n_features)
-    labels = _check_groups(groups, len(samples))
+    labels = _group_labels(groups, len(samples))
+    if refit == "downdate":
+        return _downdated_held_out(samples, labels, mixture, min_eigenvalue)
+    if refit != "em":
+        raise ValueError(f"`refit` must be 'downdate' or 'em', got {refit!r}.")
     masks = _block_masks(mixture_blocks(mixture), mixture.n_features)
     values = []
-    for g in np.unique(labels):
-        refit = _em_arrays(samples[labels != g], mixture, max_iter, 1e-6, min_eigenvalue, True, masks).mixture
-        values.append(float(log_density(samples[labels == g], refit).mean()))
+    for g in range(int(labels.max()) + 1):
+        refitted = _em_arrays(samples[labels != g], mixture, max_iter, 1e-6, min_eigenvalue, True, masks).mixture
+        values.append(float(log_density(samples[labels == g], refitted).mean()))
     return float(np.mean(values))
 
 
@@ -1149,6 +1202,16 @@ class _Best:
     iteration: int
     converged: bool
     log_likelihood: float
+
+
+def _loo_candidate(Z: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture, candidate: _Best,
+                   evidence: float, min_eigenvalue: float | FloatArray, scale: FloatArray,
+                   offset: FloatArray) -> _Best:
+    """A standardised mixture scored by -2 evidence x its held-out log-likelihood per sample in X's units."""
+    held_out = held_out_log_likelihood(Z, labels, mixture, min_eigenvalue=min_eigenvalue) - float(np.log(scale).sum())
+    in_units = affine_mixture(mixture, scale, offset)
+    return _Best(-2.0 * evidence * held_out, mixture, in_units, candidate.iteration, candidate.converged,
+                 float(log_density(Z, mixture).mean()) - float(np.log(scale).sum()))
 
 
 def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45, max_em: int = 500,
@@ -1309,20 +1372,23 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
             stacklevel=2)
     if groups is not None:
         labels = _check_groups(groups, n)
-        log_scale = float(np.log(scale).sum())  # log-densities in X's units = standardised - this
+        structures: dict[int, FloatArray] = {}
         for size, candidate in list(per_size.items()):
             chosen = candidate.standardised
-            if covariance == "select":
-                masks = _block_masks(cross_validated_structure(Z, labels, chosen, min_eigenvalue=min_eigenvalue),
-                                     samples.shape[1])
-                start = GaussianMixture(chosen.weights, chosen.means,
-                                        _floor(chosen.covariances * masks, min_eigenvalue) * masks)
-                chosen = _em_arrays(Z, start, max_em, tol, min_eigenvalue, accelerate, masks).mixture
-            held_out = held_out_log_likelihood(Z, labels, chosen, min_eigenvalue=min_eigenvalue) - log_scale
-            in_units = affine_mixture(chosen, scale, offset)
-            per_size[size] = _Best(-2.0 * evidence * held_out, chosen, in_units, candidate.iteration,
-                                   candidate.converged, float(log_density(samples, in_units).mean()))
+            if covariance == "select":  # the blocks of the converged fit: the structured M-step, no EM yet
+                structures[size] = _block_masks(
+                    cross_validated_structure(Z, labels, chosen, min_eigenvalue=min_eigenvalue), samples.shape[1])
+                chosen = GaussianMixture(chosen.weights, chosen.means,
+                                         _floor(chosen.covariances * structures[size], min_eigenvalue)
+                                         * structures[size])
+            per_size[size] = _loo_candidate(Z, labels, chosen, candidate, evidence, min_eigenvalue, scale, offset)
         best = min(per_size.values(), key=lambda b: b.value)
+        while covariance == "select" and best.in_units.n_components in structures:
+            # EM with its structure for the best candidate only (not one run a size), until the best is refined
+            size = best.in_units.n_components
+            refined = _em_arrays(Z, best.standardised, max_em, tol, min_eigenvalue, accelerate, structures.pop(size))
+            per_size[size] = _loo_candidate(Z, labels, refined.mixture, best, evidence, min_eigenvalue, scale, offset)
+            best = min(per_size.values(), key=lambda b: b.value)
     elif covariance == "select":
         for size, candidate in list(per_size.items()):
             structured = select_structure(Z, candidate.standardised, min_eigenvalue=min_eigenvalue,

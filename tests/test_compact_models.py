@@ -320,6 +320,79 @@ def test_cross_validated_structure_is_the_brute_force_leave_one_group_out_choice
     assert held_out == pytest.approx(expected, rel=1e-6)
 
 
+def _two_component_mixture(X: np.ndarray) -> gmm.GaussianMixture:
+    """Two components splitting the pieces at t = 0.5, one of them block-diagonal ((t, x), (y,), (z,))."""
+    early = X[:, 0] < 0.5
+    covs = np.stack([np.cov(X[early].T, bias=True), np.cov(X[~early].T, bias=True)])
+    covs[1] *= gmm.block_mask(((0, 1), (2,), (3,)), 4)
+    return gmm.GaussianMixture(np.array([early.mean(), 1 - early.mean()]),
+                               np.stack([X[early].mean(axis=0), X[~early].mean(axis=0)]), covs)
+
+
+def _brute_force_fold_moments(X, groups, mixture, g):
+    """Responsibilities of the whole mixture on the rows outside group g, then their weighted moments."""
+    from scipy.stats import multivariate_normal
+
+    train = X[groups != g]
+    joint = np.column_stack([w * multivariate_normal(m, c).pdf(train)
+                             for w, m, c in zip(mixture.weights, mixture.means, mixture.covariances, strict=True)])
+    resp = joint / joint.sum(axis=1, keepdims=True)
+    totals = resp.sum(axis=0)
+    means = (resp.T @ train) / totals[:, None]
+    covs = np.stack([((train - means[k]).T * resp[:, k]) @ (train - means[k]) / totals[k] for k in range(len(totals))])
+    return resp, totals, means, covs
+
+
+def test_downdated_held_out_likelihood_is_the_brute_force_one_step_refit_per_group() -> None:
+    from scipy.stats import multivariate_normal
+
+    X, groups = _two_blob_pieces(np.random.default_rng([SEED, 152]), 5)
+    mixture = _two_component_mixture(X)
+    floor = np.array([1e-4, 1e-4, 2e-5, 3e-5])
+    per_group = []
+    for g in range(5):
+        _, totals, means, covs = _brute_force_fold_moments(X, groups, mixture, g)
+        covs[1] *= gmm.block_mask(((0, 1), (2,), (3,)), 4)  # the structure is kept ...
+        covs = gmm.floor_eigenvalues(covs, floor)            # ... and floored block by block
+        weights = totals / totals.sum()
+        density = sum(w * multivariate_normal(m, c).pdf(X[groups == g]) for w, m, c in zip(weights, means, covs, strict=True))
+        per_group.append(np.log(density).mean())
+    got = gmm.held_out_log_likelihood(X, groups * 3 + 7, mixture, min_eigenvalue=floor)  # any integer labels
+    assert got == pytest.approx(np.mean(per_group), rel=1e-9)
+    # groups drawn alike from two separated blobs: from the converged fit on all rows, EM refits per
+    # group land where the one-step refits do
+    rng = np.random.default_rng([SEED, 154])
+    blobs = np.vstack([rng.normal([0, 0], 0.3, (300, 2)), rng.normal([4, 1], 0.5, (300, 2))])
+    labels = rng.permutation(np.repeat(np.arange(5), 120))
+    start = gmm.GaussianMixture(np.full(2, 0.5), np.array([[0.2, 0.1], [3.8, 0.9]]), np.stack([np.eye(2)] * 2))
+    fitted = gmm.em(blobs, start, min_eigenvalue=1e-3).mixture
+    one_step = gmm.held_out_log_likelihood(blobs, labels, fitted, min_eigenvalue=1e-3)
+    em = gmm.held_out_log_likelihood(blobs, labels, fitted, min_eigenvalue=1e-3, refit="em")
+    assert abs(em - one_step) < 1e-3 * abs(one_step) and em != one_step
+    with pytest.raises(ValueError, match="`refit` must be 'downdate' or 'em'"):
+        gmm.held_out_log_likelihood(X, groups, mixture, min_eigenvalue=floor, refit="full")
+
+
+def test_cross_validated_structure_of_several_components_is_the_brute_force_choice() -> None:
+    from scipy.stats import multivariate_normal
+
+    X, groups = _two_blob_pieces(np.random.default_rng([SEED, 153]), 6)
+    mixture = _two_component_mixture(X)
+    floor = np.full(4, 1e-8)
+    resp_all = gmm.responsibilities(X, mixture)
+    partitions = gmm.block_partitions(4)
+    scores = np.zeros((2, len(partitions)))
+    for g in range(6):
+        _, _, means, covs = _brute_force_fold_moments(X, groups, mixture, g)
+        for p, blocks in enumerate(partitions):
+            mask = gmm.block_mask(blocks, 4)
+            for k in range(2):
+                cov = gmm.floor_eigenvalues((covs[k] * mask)[None], floor)[0] * mask
+                scores[k, p] += resp_all[groups == g, k] @ multivariate_normal(means[k], cov).logpdf(X[groups == g])
+    expected = tuple(partitions[int(i)] for i in np.argmax(scores, axis=1))
+    assert gmm.cross_validated_structure(X, groups, mixture, min_eigenvalue=floor) == expected
+
+
 def test_leave_one_out_selection_needs_three_demonstrations(characterised) -> None:
     result, _ = characterised
     segment = result.segments[1]
