@@ -248,6 +248,18 @@ def _logsumexp0(values: FloatArray) -> FloatArray:
     return peak + np.log(np.exp(values - peak).sum(axis=0))
 
 
+def _normalised(log_joint: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Eq. 7 from log pi_k + log N (K, n), overwritten: the responsibilities (K, n) and log G(x_j) (n,).
+    One exp serves both (numpy's exp is most of an E-step's time)."""
+    peak = log_joint.max(axis=0)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    log_joint -= peak
+    resp = np.exp(log_joint, out=log_joint)
+    total = resp.sum(axis=0)
+    resp /= total
+    return resp, peak + np.log(total)
+
+
 def _log_weights(weights: FloatArray) -> FloatArray:
     """log pi_k, with log 0 = -inf for a component that has lost all its weight (a valid value here)."""
     out = np.full(weights.shape, -np.inf)
@@ -290,7 +302,7 @@ def responsibilities(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
     samples = _check_samples(X, mixture.n_features)
     log_joint = _log_weights(mixture.weights)[:, None] + _log_gaussians(
         samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
-    return np.ascontiguousarray(np.exp(log_joint - _logsumexp0(log_joint)).T)
+    return np.ascontiguousarray(_normalised(log_joint)[0].T)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -384,9 +396,8 @@ def _e_step(XT: FloatArray, weights: FloatArray, means: FloatArray,
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
     log_joint = _log_gaussians(XT, means, _inverse_lower(chol), log_dets)
     log_joint += _log_weights(weights)[:, None]
-    log_norm = _logsumexp0(log_joint)
-    log_joint -= log_norm
-    return np.exp(log_joint), float(log_norm.mean())
+    resp, log_norm = _normalised(log_joint)
+    return resp, float(log_norm.mean())
 
 
 def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, covariances: FloatArray,
@@ -1267,7 +1278,9 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     ``groups`` (one integer label per row, e.g. the demonstration it comes from; >= 3 groups) selects
     by leave-one-group-out likelihood instead of BIC once the split/merge search is done: per size,
     the best mixture's structures by :func:`cross_validated_structure` (with ``covariance="select"``),
-    EM with them on all rows, and the size of highest :func:`held_out_log_likelihood` wins. The
+    and the size of highest :func:`held_out_log_likelihood` (one downdated M-step per group) wins;
+    the winner is then refined by EM with its structures on all rows (if that lowers its held-out
+    likelihood below another size's, that size is refined in turn, until the best is refined). The
     criterion reported is then -2 n_effective x that held-out mean log-likelihood (``criterion_name``
     "loo"), so lower is still better.
 
