@@ -999,3 +999,304 @@ def recognise_log(demo: Demonstration, models: Sequence[BehaviourModel],
     results = [evaluate(model, score_demonstration(model, demo), threshold, index)
                for index, (model, threshold) in enumerate(zip(models, thresholds, strict=True))]
     return decide(results)
+
+
+# ------------------------------------------------------------------ scoring one log under many models
+#
+# score_demonstrations is score_demonstration for every model of a list on one log, with the
+# per-RIP and per-segment arrays of all the models stacked: one array operation where the per-pair
+# path makes one per model (the per-pair cost was numpy call overhead on a few thousand numbers,
+# and a recognise run scores every log under every model). The arithmetic of each element is the
+# per-pair path's, in its order; tests check the scores against score_demonstration.
+
+
+@dataclass(frozen=True, eq=False)
+class _BatchConstants:
+    """The _ModelConstants of several models, stacked: RIPs (R), segments (S) and components (K)."""
+
+    models: tuple[BehaviourModel, ...]
+    n_rips: np.ndarray            # (B,) RIPs of each model
+    rip_bounds: np.ndarray        # (B + 1,) each model's RIPs in the stacked arrays
+    segment_bounds: np.ndarray    # (B + 1,) each model's segments
+    rip_model: np.ndarray         # (R,) the model of each RIP
+    rip_rank: np.ndarray          # (R,) its index in its model
+    spreads: FloatArray           # (R,) effective_spread
+    time_spreads: FloatArray      # (R,)
+    normalised_times: FloatArray  # (R,)
+    starts: np.ndarray            # (S,) stacked RIP index of each segment's start; R: the trace's start
+    ends: np.ndarray              # (S,) ... of its end; R + 1: the trace's end
+    has_start: np.ndarray         # (S,) bool
+    full_indices: np.ndarray      # FULL segments with both RIPs (world axes), stacked indices
+    references: FloatArray        # (len(full_indices), 3) their roll references (world up if none)
+    identity_maps: FloatArray     # (S, d, d)
+    component_slices: tuple[slice, ...]  # the fields _piece_log_densities reads, stacked
+    log_weights: FloatArray
+    means: FloatArray
+    covariances: FloatArray
+    base_variances: FloatArray
+    component_segments: np.ndarray
+    required_fiducials: tuple[str, ...]
+
+
+def _batchable(model: BehaviourModel) -> bool:
+    """Scored in a batch: models with RIPs and no segment normalised in an object's frame (those
+    take score_demonstration's general rule)."""
+    return bool(model.rips) and not _constants(model).object_frame_segments
+
+
+def _batch_constants(models: tuple[BehaviourModel, ...]) -> _BatchConstants:
+    parts = [_constants(model) for model in models]
+    n_rips = np.array([len(model.rips) for model in models])
+    n_segments = np.array([len(model.segments) for model in models])
+    rip_bounds = np.concatenate([[0], np.cumsum(n_rips)])
+    segment_bounds = np.concatenate([[0], np.cumsum(n_segments)])
+    n_total = int(rip_bounds[-1])
+    starts, ends, full, references = [], [], [], []
+    for b, constants in enumerate(parts):
+        offset = int(rip_bounds[b])
+        starts += [n_total if s is None else offset + s for s in constants.starts]
+        ends += [n_total + 1 if e is None else offset + e for e in constants.ends]
+        full += [int(segment_bounds[b]) + s for s in constants.full_indices]
+        references += [constants.reference_lists[s] for s in constants.full_indices]
+    component_bounds = np.concatenate([[0], np.cumsum([len(c.log_weights) for c in parts])])
+    segment_components = [c.component_slices for c in parts]
+    return _BatchConstants(
+        models=models, n_rips=n_rips, rip_bounds=rip_bounds, segment_bounds=segment_bounds,
+        rip_model=np.repeat(np.arange(len(models)), n_rips),
+        rip_rank=np.concatenate([np.arange(n) for n in n_rips]),
+        spreads=np.concatenate([c.spreads for c in parts]),
+        time_spreads=np.concatenate([c.time_spreads for c in parts]),
+        normalised_times=np.concatenate([c.normalised_times for c in parts]),
+        starts=np.array(starts, dtype=np.int64), ends=np.array(ends, dtype=np.int64),
+        has_start=np.concatenate([c.has_start for c in parts]),
+        full_indices=np.array(full, dtype=np.int64),
+        references=np.array(references, dtype=np.float64).reshape(len(full), -1),
+        identity_maps=np.concatenate([c.identity_maps for c in parts]),
+        component_slices=tuple(slice(int(k0) + s.start, int(k0) + s.stop)
+                               for k0, slices in zip(component_bounds[:-1], segment_components, strict=True)
+                               for s in slices),
+        log_weights=np.concatenate([c.log_weights for c in parts]),
+        means=np.concatenate([c.means for c in parts]),
+        covariances=np.concatenate([c.covariances for c in parts]),
+        base_variances=np.concatenate([c.base_variances for c in parts]),
+        component_segments=np.concatenate([c.component_segments + int(s0)
+                                           for c, s0 in zip(parts, segment_bounds[:-1], strict=True)]),
+        required_fiducials=tuple(sorted({name for model in models for name in model.required_fiducials})))
+
+
+BATCH_ELEMENTS = 50_000  # RIPs x samples of one batch: its (R, n) temporaries stay within what the
+#                          allocator reuses; a batch of 30 models' RIPs over a long log made them page
+#                          faults (0.9 s of system time for 100 logs x 30 models), half this wasted calls
+_RECENT: dict[tuple[int, ...], _BatchConstants] = {}  # the last call's batches: a run scores every log
+#                                                       under one list of models (kept alive until the next)
+
+
+def _batches(models: tuple[BehaviourModel, ...], n_samples: int) -> list[tuple[_BatchConstants, list[int]]]:
+    """The models in batches of at most BATCH_ELEMENTS RIP-samples (one model at least), each
+    with its stacked constants (made once per group of model objects) and its members' positions."""
+    rips = max(1, BATCH_ELEMENTS // max(n_samples, 1))
+    groups, current, count = [], [], 0
+    for m, model in enumerate(models):
+        if current and count + len(model.rips) > rips:
+            groups.append(current)
+            current, count = [], 0
+        current.append(m)
+        count += len(model.rips)
+    if current:
+        groups.append(current)
+    out, recent = [], {}
+    for group in groups:
+        key = tuple(id(models[m]) for m in group)
+        batch = _RECENT.get(key)
+        if batch is None or any(a is not models[m] for a, m in zip(batch.models, group, strict=True)):
+            batch = _batch_constants(tuple(models[m] for m in group))
+        recent[key] = batch
+        out.append((batch, group))
+    _RECENT.clear()
+    _RECENT.update(recent)
+    return out
+
+
+def score_demonstrations(models: Sequence[BehaviourModel], demo: Demonstration) -> list[Score]:
+    """``[score_demonstration(model, demo) for model in models]``, every model's steps in one batch.
+
+    Raises what score_demonstration raises for the first model that cannot score the log
+    (``check_log``). A model normalising a segment in an object's frame, and every model when the
+    log's fiducials move, is scored by score_demonstration itself.
+    """
+    models = tuple(models)
+    for model in models:
+        check_log(model, demo)
+    batched = [m for m, model in enumerate(models) if _batchable(model)]
+    scores: list[Score | None] = [None] * len(models)
+    for batch, members in _batches(tuple(models[m] for m in batched), demo.n_samples):
+        if all(len(demo.fiducials[name].times) == 1 for name in batch.required_fiducials):
+            for m, score in zip(members, _score_batch(batch, demo), strict=True):
+                scores[batched[m]] = score
+    return [score_demonstration(model, demo) if score is None else score
+            for model, score in zip(models, scores, strict=True)]
+
+
+def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
+    """score_demonstration of every model of the batch (fixed fiducials, checked logs)."""
+    located = np.concatenate([_rip_positions(model, demo)[:, 0, :] for model in batch.models])  # (R, d)
+    distances, matched, anchors, anchor_distances = _match_batch(batch, demo, located)
+    times, _ = _interpolate(demo, anchors)
+    rip_log_likelihoods = rip_log_density(anchor_distances, batch.spreads, demo.n_dims)
+    pieces = _pieces_batch(batch, demo, anchors)
+    raw = _piece_log_densities(batch, pieces)  # type: ignore[arg-type]  # the fields it reads, stacked
+    values = np.maximum(raw, LOG_DENSITY_FLOOR)
+    weighted = np.add.reduceat(pieces.weights * values, pieces.offsets)
+    totals = np.add.reduceat(pieces.weights, pieces.offsets)
+    off_model = np.add.reduceat((raw <= LOG_DENSITY_FLOOR).astype(np.float64), pieces.offsets) / pieces.counts
+    segment_scores = weighted / totals
+    weighted_list, totals_list = weighted.tolist(), totals.tolist()
+    columns = (matched.tolist(), times.tolist(), anchor_distances.tolist(), batch.spreads.tolist(),
+               rip_log_likelihoods.tolist())
+    scores = []
+    for b, model in enumerate(batch.models):
+        r0, r1 = int(batch.rip_bounds[b]), int(batch.rip_bounds[b + 1])
+        s0, s1 = int(batch.segment_bounds[b]), int(batch.segment_bounds[b + 1])
+        rip_matches = tuple(RipMatch(rip=r - r0, sample=sample, time=time, normalised_time=time / demo.duration,
+                                     distance=distance, spreads=distance / spread, log_likelihood=log_likelihood)
+                            for r, sample, time, distance, spread, log_likelihood in zip(
+                                range(r0, r1), *(column[r0:r1] for column in columns), strict=True))
+        weighted_sum, weight_total = 0.0, 0.0  # _sample_term's sum, in its order
+        for part, total in zip(weighted_list[s0:s1], totals_list[s0:s1], strict=True):
+            weighted_sum += part
+            weight_total += total
+        sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
+        rip_term = float(np.mean(rip_log_likelihoods[r0:r1]))
+        durations = pieces.durations[s0:s1]
+        scores.append(Score(
+            log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term, rip_log_likelihood=rip_term,
+            segment_scores=segment_scores[s0:s1], segment_durations=durations, segment_off_model=off_model[s0:s1],
+            rip_matches=rip_matches, n_samples=demo.n_samples,
+            diagnosis=diagnose(model, demo, distances[r0:r1], rip_matches, off_model[s0:s1], durations)))
+    return scores
+
+
+def _match_batch(batch: _BatchConstants, demo: Demonstration,
+                 located: FloatArray) -> tuple[FloatArray, np.ndarray, FloatArray, FloatArray]:
+    """_match for every RIP of every model: the costs stacked (R, n), the dynamic programme of
+    ordered_assignment run for every model at once (padded to the most RIPs), then _refine."""
+    d, n = demo.n_dims, demo.n_samples
+    columns, tau = _log_view(demo)
+    squared = (columns[0] - located[:, 0, None]) ** 2
+    for axis in range(1, d):
+        squared += (columns[axis] - located[:, axis, None]) ** 2
+    distances = np.sqrt(squared)
+    spatial = squared * (0.5 * d / batch.spreads**2)[:, None]
+    cap = 0.5 * d * MATCH_CAP_SPREADS**2
+    costs = np.minimum(spatial, cap)
+    near = np.abs(spatial - cap) < 40.0
+    costs[near] = -np.logaddexp(-spatial[near], -cap)
+    costs += 0.5 * ((tau - batch.normalised_times[:, None]) / batch.time_spreads[:, None]) ** 2
+    n_models, most = len(batch.models), int(batch.n_rips.max())
+    totals = np.zeros((n_models, most, n))  # F_r(i) of ordered_assignment, RIP r of every model
+    totals[batch.rip_model, batch.rip_rank] = costs
+    for r in range(1, most):
+        np.add(totals[:, r, 1:], np.minimum.accumulate(totals[:, r - 1], axis=1)[:, :-1], out=totals[:, r, 1:])
+        totals[:, r, 0] = np.inf  # nothing strictly earlier
+    indices = np.zeros((n_models, most), dtype=np.int64)
+    end = np.full(n_models, n)
+    every, samples = np.arange(n_models), np.arange(n)
+    for k in range(most):  # the traceback: each model's k-th RIP from its last
+        rank = batch.n_rips - 1 - k
+        active = rank >= 0
+        row = np.where(samples < end[:, None], totals[every, np.maximum(rank, 0)], np.inf)
+        found = n - 1 - np.argmin(row[:, ::-1], axis=1)  # the latest least F_r before end
+        indices[every[active], rank[active]] = found[active]
+        end = np.where(active, found, end)
+    matched = indices[batch.rip_model, batch.rip_rank]
+    anchors, anchor_distances = _refine(demo.positions, located, matched)
+    return distances, matched, anchors, anchor_distances
+
+
+def _pieces_batch(batch: _BatchConstants, demo: Demonstration, anchors: FloatArray) -> _Pieces:
+    """_pieces of every model: the rows of each piece gathered by index from the log's samples and
+    its interpolated anchor points."""
+    n = demo.n_samples
+    ends_u = np.append(anchors, [0.0, float(n - 1)])
+    u_start, u_end = ends_u[batch.starts], ends_u[batch.ends]
+    n_segments = len(u_start)
+    ends_t, ends_p = _interpolate(demo, np.concatenate([u_start, u_end]))
+    t_start, t_end, p_start, p_end = ends_t[:n_segments], ends_t[n_segments:], ends_p[:n_segments], ends_p[n_segments:]
+    first = np.floor(u_start).astype(np.int64) + 1
+    stop = np.ceil(u_end).astype(np.int64)
+    spanned = u_end > u_start
+    counts = np.where(spanned, np.maximum(stop - first, 0) + 2, 1)
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    # the log's samples, then each piece's start point, then its end point
+    index = np.arange(int(counts.sum())) - np.repeat(offsets - first + 1, counts)
+    segments = np.arange(n_segments)
+    index[offsets] = n + segments
+    index[(offsets + counts - 1)[spanned]] = n + n_segments + segments[spanned]
+    times = np.concatenate([demo.times, t_start, t_end])
+    points = np.concatenate([demo.positions, p_start, p_end])
+    origins, maps, lengths = _piece_frames_batch(batch, demo, p_start, p_end)
+    t_rel = times[index] - np.repeat(t_start, counts)
+    relative = points[index] - np.repeat(origins, counts, axis=0)
+    rows = np.column_stack([t_rel, relative, np.ones(len(t_rel))])
+    gaps = np.diff(t_rel) / 2
+    gaps[offsets[1:] - 1] = 0.0
+    weights = np.zeros(len(rows))
+    weights[:-1] += gaps
+    weights[1:] += gaps
+    weights[offsets[counts == 1]] = 1.0
+    durations = t_rel[offsets + counts - 1]
+    return _Pieces(rows=rows, offsets=offsets, counts=counts, maps=maps, lengths=lengths, weights=weights,
+                   durations=durations)
+
+
+def _piece_frames_batch(batch: _BatchConstants, demo: Demonstration, p_start: FloatArray,
+                        p_end: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """_piece_frames of every segment at once (no object frames): the same float operations, by axis."""
+    d = demo.n_dims
+    origins = np.where(batch.has_start[:, None], p_start, p_end)
+    maps = batch.identity_maps.copy()
+    lengths = np.full(len(origins), np.nan)
+    full = batch.full_indices
+    if not len(full):
+        return origins, maps, lengths
+    direction = p_end[full] - p_start[full]
+    c = [direction[:, i] for i in range(d)]
+    squares = c[0] * c[0]
+    for i in range(1, d):
+        squares = squares + c[i] * c[i]
+    length = np.sqrt(squares)
+    kept = length >= segmentation.MIN_SEGMENT_LENGTH  # else shifted only, as piece_normalisation
+    with np.errstate(divide="ignore", invalid="ignore"):  # the pieces too short to rotate are dropped below
+        x = [ci / length for ci in c]
+        rows = [x, [-x[1], x[0]]] if d == 2 else _rotations_onto_x(x, batch.references)
+        rows[0] = [xi / length for xi in rows[0]]  # D R, D = diag(1 / length, 1[, 1])
+    rotation = np.stack([np.stack(row, axis=1) for row in rows], axis=1)  # (F, d, d)
+    maps[full[kept]] = rotation[kept]
+    lengths[full[kept]] = length[kept]
+    return origins, maps, lengths
+
+
+def _rotations_onto_x(x: list[FloatArray], references: FloatArray) -> list[list[FloatArray]]:
+    """_rotation_onto_x of many unit directions (by axis), each with its reference."""
+    n = len(x[0])
+    candidates = (references, np.tile([0.0, 0.0, 1.0], (n, 1)), np.tile([0.0, 1.0, 0.0], (n, 1)))
+    chosen = [np.zeros(n) for _ in range(4)]  # z and |z| of the first candidate far enough from x
+    settled = np.zeros(n, dtype=bool)
+    for number, candidate in enumerate(candidates):
+        cand = [candidate[:, i] for i in range(3)]
+        along = x[0] * cand[0] + x[1] * cand[1] + x[2] * cand[2]
+        z = [cand[i] - x[i] * along for i in range(3)]
+        z_norm = np.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
+        good = z_norm >= VERTICAL_TOLERANCE * np.sqrt(cand[0] * cand[0] + cand[1] * cand[1] + cand[2] * cand[2])
+        take = ~settled & (good | (number == len(candidates) - 1))  # the last one if none is
+        chosen = [np.where(take, new, old) for new, old in zip([*z, z_norm], chosen, strict=True)]
+        settled |= take
+    z = [chosen[i] / chosen[3] for i in range(3)]
+    y = _cross3_arrays(z, x)
+    y_norm = np.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+    y = [c / y_norm for c in y]
+    return [x, y, _cross3_arrays(x, y)]
+
+
+def _cross3_arrays(a: list[FloatArray], b: list[FloatArray]) -> list[FloatArray]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]

@@ -176,10 +176,14 @@ def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
                            for item in caught if issubclass(item.category, RipcliWarning)]
     if demo is None:
         return outcome
+    try:
+        scores = recognition.score_demonstrations(models, demo)  # every model in one batch
+    except RipcliError:
+        scores = None  # some pair cannot be scored: each on its own, so the others still count
     results = []
     for index, (path, model) in enumerate(zip(paths, models, strict=True)):
         try:
-            score = recognition.score_demonstration(model, demo)
+            score = recognition.score_demonstration(model, demo) if scores is None else scores[index]
             results.append(recognition.evaluate(model, score, threshold, index))
         except RipcliError as exc:
             outcome["errors"].append({"log": log, "model": path, "message": f"{log} vs {path}: {exc}"})
