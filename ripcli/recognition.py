@@ -37,6 +37,7 @@ import math
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -1087,14 +1088,14 @@ def _batch_constants(models: tuple[BehaviourModel, ...]) -> _BatchConstants:
 BATCH_ELEMENTS = 50_000  # RIPs x samples of one batch: its (R, n) temporaries stay within what the
 #                          allocator reuses; a batch of 30 models' RIPs over a long log made them page
 #                          faults (0.9 s of system time for 100 logs x 30 models), half this wasted calls
-_RECENT: dict[tuple[int, ...], _BatchConstants] = {}  # the last call's batches: a run scores every log
-#                                                       under one list of models (kept alive until the next)
+_RECENT: dict[tuple[int, ...], Any] = {}  # the batches of the last list of models (a run scores every log
+#                                          under one list), kept until another list comes; () -> its ids
 
 
 def _batches(models: tuple[BehaviourModel, ...], n_samples: int) -> list[tuple[_BatchConstants, list[int]]]:
     """The models in batches of at most BATCH_ELEMENTS RIP-samples (one model at least), each
     with its stacked constants (made once per group of model objects) and its members' positions."""
-    rips = max(1, BATCH_ELEMENTS // max(n_samples, 1))
+    rips = 2 ** max(0, int(math.log2(max(BATCH_ELEMENTS // max(n_samples, 1), 1))))  # few groupings
     groups, current, count = [], [], 0
     for m, model in enumerate(models):
         if current and count + len(model.rips) > rips:
@@ -1104,16 +1105,16 @@ def _batches(models: tuple[BehaviourModel, ...], n_samples: int) -> list[tuple[_
         count += len(model.rips)
     if current:
         groups.append(current)
-    out, recent = [], {}
+    if _RECENT.get(()) != tuple(map(id, models)):  # another list of models: forget the last one's
+        _RECENT.clear()
+        _RECENT[()] = tuple(map(id, models))
+    out = []
     for group in groups:
         key = tuple(id(models[m]) for m in group)
         batch = _RECENT.get(key)
         if batch is None or any(a is not models[m] for a, m in zip(batch.models, group, strict=True)):
-            batch = _batch_constants(tuple(models[m] for m in group))
-        recent[key] = batch
+            batch = _RECENT[key] = _batch_constants(tuple(models[m] for m in group))
         out.append((batch, group))
-    _RECENT.clear()
-    _RECENT.update(recent)
     return out
 
 

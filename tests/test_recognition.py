@@ -437,3 +437,91 @@ def test_fast_scores_equal_the_step_by_step_reference_to_1e_12(line_model) -> No
             np.testing.assert_allclose(getattr(score, name), expected[name], rtol=1e-12, atol=1e-300)
         assert score.log_likelihood == pytest.approx(expected["log_likelihood"], rel=1e-12)
         assert score.rip_log_likelihood == pytest.approx(expected["rip_log_likelihood"], rel=1e-12)
+
+
+# ------------------------------------------------------------------ one log under many models at once
+
+def assert_same_score(got: recognition.Score, expected: recognition.Score) -> None:
+    """score_demonstrations' score is score_demonstration's (the reference) to 1e-12."""
+    assert got.log_likelihood == pytest.approx(expected.log_likelihood, rel=1e-12)
+    assert got.sample_log_likelihood == pytest.approx(expected.sample_log_likelihood, rel=1e-12)
+    assert got.rip_log_likelihood == pytest.approx(expected.rip_log_likelihood, rel=1e-12)
+    for name in ("segment_scores", "segment_durations", "segment_off_model"):
+        np.testing.assert_allclose(getattr(got, name), getattr(expected, name), rtol=1e-12, atol=1e-300)
+    assert [(m.rip, m.sample) for m in got.rip_matches] == [(m.rip, m.sample) for m in expected.rip_matches]
+    for name in ("time", "normalised_time", "distance", "spreads", "log_likelihood"):
+        np.testing.assert_allclose([getattr(m, name) for m in got.rip_matches],
+                                   [getattr(m, name) for m in expected.rip_matches], rtol=1e-12)
+    assert got.n_samples == expected.n_samples and got.diagnosis == expected.diagnosis
+
+
+def loosened(model: BehaviourModel, factor: float, shift: float) -> BehaviourModel:
+    """Another model of the same task: RIPs looser and later, so each batch member differs."""
+    rips = tuple(replace(rip, spread=rip.spread * factor, normalised_time=min(rip.normalised_time + shift, 1.0))
+                 for rip in model.rips)
+    return replace(model, name=f"{model.name}-{factor:g}", rips=rips)
+
+
+@pytest.mark.parametrize("batch_elements", [1, 3000, recognition.BATCH_ELEMENTS])
+def test_many_models_at_once_score_as_each_alone(line_model, monkeypatch, batch_elements: int) -> None:
+    # score_demonstrations stacks every model's RIPs, segments and components (batches of
+    # BATCH_ELEMENTS RIP-samples, one model at least); each score must be score_demonstration's.
+    monkeypatch.setattr(recognition, "BATCH_ELEMENTS", batch_elements)
+    model, _, _ = line_model
+    last = model.segments[-1]  # from the last RIP to the trace's end: a model a RIP shorter ends there early
+    fewer = replace(model, name="fewer", rips=model.rips[:-1],
+                    segments=(*model.segments[:-2], replace(last, start_rip=last.start_rip - 1)))
+    models = [model, loosened(model, 3.0, 0.1), fewer, loosened(model, 0.5, -0.2), model]
+    rng = np.random.default_rng([SEED, 13])
+    logs = [scenarios.synthesise(rng=rng, variant=variant, rate=rate)
+            for variant in ("correct", "skip-dip", "line-elsewhere", "reversed") for rate in (100.0, 237.0)]
+    for demo in [*logs, moved_cup(logs[0])]:  # a moving fiducial: every model on its own
+        got = recognition.score_demonstrations(models, demo)
+        assert len(got) == len(models)
+        for one, score in zip(models, got, strict=True):
+            assert_same_score(score, recognition.score_demonstration(one, demo))
+
+
+def two_rip_model(gap: float = 0.1) -> BehaviourModel:
+    """2-D: RIPs ``gap`` m apart along x around fiducial a, a FULL segment between them."""
+    rips = tuple(ModelRip(kind=DISPLACEMENT, fiducials=("a",), offset=np.array([x, -0.001]), K=None, spread=0.004,
+                          normalised_time=t, time_spread=0.05) for x, t in ((-gap / 2, 0.25), (gap / 2, 0.75)))
+    segments = (SegmentModel(None, 0, TRANSLATE, 0.5, 0.1, gaussian([0.25, -0.05, 0.0], [0.05, 0.002, 1e-4])),
+                SegmentModel(0, 1, FULL, 1.0, 0.1, gaussian([0.5, 0.5, 0.0], [0.1, 0.05, 1e-4])),
+                SegmentModel(1, None, TRANSLATE, 0.5, 0.1, gaussian([0.25, 0.05, 0.0], [0.05, 0.002, 1e-4])))
+    return BehaviourModel(name="two", n_dims=2, fiducials=("a",), rips=rips, segments=segments)
+
+
+def test_many_2d_models_at_once_score_as_each_alone() -> None:
+    # 2-D pieces (the other rotation rule) and a piece too short to rotate (shifted only)
+    models = [one_rip_model(), two_rip_model(), one_rip_model(spread=0.02), two_rip_model(gap=0.003)]
+    for demo in (straight_demo(), straight_demo(n=57)):
+        for one, score in zip(models, recognition.score_demonstrations(models, demo), strict=True):
+            assert_same_score(score, recognition.score_demonstration(one, demo))
+
+
+def test_many_models_at_once_refuse_a_log_as_the_first_failing_model() -> None:
+    lacking = replace(one_rip_model(), rips=(replace(one_rip_model().rips[0], fiducials=("b",)),))
+    with pytest.raises(DataError) as alone:
+        recognition.score_demonstration(lacking, straight_demo())
+    with pytest.raises(DataError) as batched:
+        recognition.score_demonstrations([one_rip_model(), lacking], straight_demo())
+    assert str(batched.value) == str(alone.value) and "lacks fiducial(s) b" in str(alone.value)
+    assert recognition.score_demonstrations([], straight_demo()) == []
+
+
+unit_vectors = arrays(np.float64, 3, elements=st.floats(-1, 1, allow_nan=False)).filter(
+    lambda v: np.linalg.norm(v) > 1e-3).map(lambda v: v / np.linalg.norm(v))
+
+
+@given(st.lists(st.tuples(unit_vectors, st.sampled_from([None, "x", "z", "own"])), min_size=1, max_size=6))
+def test_rotations_onto_x_at_once_are_each_ones_bit_for_bit(cases) -> None:
+    # the reference parallel to x (or up parallel to x) takes the next candidate, as one at a time
+    x = np.array([v for v, _ in cases])
+    references = np.array([{None: [0.0, 0.0, 1.0], "x": v.tolist(), "z": [0.0, 0.0, 1.0], "own": [0.3, -0.2, 0.9]}[r]
+                           for v, r in cases])
+    x[[r == "z" for _, r in cases]] = [0.0, 0.0, 1.0]
+    got = recognition._rotations_onto_x([x[:, i] for i in range(3)], references)
+    for k in range(len(x)):
+        expected = recognition._rotation_onto_x(x[k].tolist(), references[k].tolist())
+        assert [[float(axis[i][k]) for i in range(3)] for axis in got] == expected
