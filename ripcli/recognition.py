@@ -1037,6 +1037,10 @@ class _BatchConstants:
     base_variances: FloatArray
     component_segments: np.ndarray
     required_fiducials: tuple[str, ...]
+    displaced_rips: np.ndarray    # stacked indices of the RIPs of models whose RIPs are all world displacements
+    displaced_from: np.ndarray    # the fiducial (in required_fiducials) each is displaced from
+    displacements: FloatArray     # (len(displaced_rips), d) their offsets (eq. 2)
+    placed_alone: tuple[int, ...]  # the other models: each places its RIPs itself (_rip_positions)
 
 
 def _batchable(model: BehaviourModel) -> bool:
@@ -1059,6 +1063,10 @@ def _batch_constants(models: tuple[BehaviourModel, ...]) -> _BatchConstants:
         ends += [n_total + 1 if e is None else offset + e for e in constants.ends]
         full += [int(segment_bounds[b]) + s for s in constants.full_indices]
         references += [constants.reference_lists[s] for s in constants.full_indices]
+    required = tuple(sorted({name for model in models for name in model.required_fiducials}))
+    displaced = [b for b, c in enumerate(parts) if c.displacements is not None]
+    displaced_rips = [np.arange(rip_bounds[b], rip_bounds[b + 1]) for b in displaced]
+    displaced_from = [required.index(name) for b in displaced for name in parts[b].displacements[0]]
     component_bounds = np.concatenate([[0], np.cumsum([len(c.log_weights) for c in parts])])
     segment_components = [c.component_slices for c in parts]
     return _BatchConstants(
@@ -1082,7 +1090,12 @@ def _batch_constants(models: tuple[BehaviourModel, ...]) -> _BatchConstants:
         base_variances=np.concatenate([c.base_variances for c in parts]),
         component_segments=np.concatenate([c.component_segments + int(s0)
                                            for c, s0 in zip(parts, segment_bounds[:-1], strict=True)]),
-        required_fiducials=tuple(sorted({name for model in models for name in model.required_fiducials})))
+        required_fiducials=required,
+        displaced_rips=np.concatenate([np.zeros(0, dtype=np.int64), *displaced_rips]),
+        displaced_from=np.array(displaced_from, dtype=np.int64),
+        displacements=np.concatenate([np.zeros((0, models[0].n_dims)),
+                                      *(parts[b].displacements[1] for b in displaced)]),
+        placed_alone=tuple(b for b, c in enumerate(parts) if c.displacements is None))
 
 
 BATCH_ELEMENTS = 50_000  # RIPs x samples of one batch: its (R, n) temporaries stay within what the
@@ -1140,7 +1153,12 @@ def score_demonstrations(models: Sequence[BehaviourModel], demo: Demonstration) 
 
 def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
     """score_demonstration of every model of the batch (fixed fiducials, checked logs)."""
-    located = np.concatenate([_rip_positions(model, demo)[:, 0, :] for model in batch.models])  # (R, d)
+    located = np.empty((int(batch.rip_bounds[-1]), demo.n_dims))  # each RIP's one position (fixed fiducials)
+    if len(batch.displaced_rips):  # x_j + offset (eq. 2), as _rip_positions, for every such model at once
+        fiducials = np.array([demo.fiducials[name].positions[0] for name in batch.required_fiducials])
+        located[batch.displaced_rips] = fiducials[batch.displaced_from] + batch.displacements
+    for b in batch.placed_alone:
+        located[batch.rip_bounds[b]:batch.rip_bounds[b + 1]] = _rip_positions(batch.models[b], demo)[:, 0, :]
     distances, matched, anchors, anchor_distances = _match_batch(batch, demo, located)
     times, _ = _interpolate(demo, anchors)
     rip_log_likelihoods = rip_log_density(anchor_distances, batch.spreads, demo.n_dims)
@@ -1183,16 +1201,23 @@ def _match_batch(batch: _BatchConstants, demo: Demonstration,
     ordered_assignment run for every model at once (padded to the most RIPs), then _refine."""
     d, n = demo.n_dims, demo.n_samples
     columns, tau = _log_view(demo)
-    squared = (columns[0] - located[:, 0, None]) ** 2
+    squared = np.subtract(columns[0], located[:, 0, None])  # in place from here: fewer passes, no new pages
+    np.square(squared, out=squared)
+    work = np.empty_like(squared)
     for axis in range(1, d):
-        squared += (columns[axis] - located[:, axis, None]) ** 2
+        np.square(np.subtract(columns[axis], located[:, axis, None], out=work), out=work)
+        squared += work
     distances = np.sqrt(squared)
-    spatial = squared * (0.5 * d / batch.spreads**2)[:, None]
+    spatial = np.multiply(squared, (0.5 * d / batch.spreads**2)[:, None], out=squared)
     cap = 0.5 * d * MATCH_CAP_SPREADS**2
     costs = np.minimum(spatial, cap)
-    near = np.abs(spatial - cap) < 40.0
+    near = np.abs(np.subtract(spatial, cap, out=work), out=work) < 40.0
     costs[near] = -np.logaddexp(-spatial[near], -cap)
-    costs += 0.5 * ((tau - batch.normalised_times[:, None]) / batch.time_spreads[:, None]) ** 2
+    prior = np.subtract(tau, batch.normalised_times[:, None], out=work)
+    prior /= batch.time_spreads[:, None]
+    np.square(prior, out=prior)
+    prior *= 0.5
+    costs += prior
     n_models, most = len(batch.models), int(batch.n_rips.max())
     totals = np.zeros((n_models, most, n))  # F_r(i) of ordered_assignment, RIP r of every model
     totals[batch.rip_model, batch.rip_rank] = costs
