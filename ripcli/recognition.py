@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -1041,6 +1041,7 @@ class _BatchConstants:
     displaced_from: np.ndarray    # the fiducial (in required_fiducials) each is displaced from
     displacements: FloatArray     # (len(displaced_rips), d) their offsets (eq. 2)
     placed_alone: tuple[int, ...]  # the other models: each places its RIPs itself (_rip_positions)
+    workspace: dict[str, FloatArray] = field(default_factory=dict)  # _workspace's arrays, reused per log
 
 
 def _batchable(model: BehaviourModel) -> bool:
@@ -1098,9 +1099,8 @@ def _batch_constants(models: tuple[BehaviourModel, ...]) -> _BatchConstants:
         placed_alone=tuple(b for b, c in enumerate(parts) if c.displacements is None))
 
 
-BATCH_ELEMENTS = 50_000  # RIPs x samples of one batch: its (R, n) temporaries stay within what the
-#                          allocator reuses; a batch of 30 models' RIPs over a long log made them page
-#                          faults (0.9 s of system time for 100 logs x 30 models), half this wasted calls
+BATCH_ELEMENTS = 2_000_000  # RIPs x samples of one batch at most (its (R, n) arrays are 16 MB): memory
+#                            stays bounded however long the log; 30 models of 6 RIPs over 10^4 samples fit
 _RECENT: dict[tuple[int, ...], Any] = {}  # the batches of the last list of models (a run scores every log
 #                                          under one list), kept until another list comes; () -> its ids
 
@@ -1108,7 +1108,8 @@ _RECENT: dict[tuple[int, ...], Any] = {}  # the batches of the last list of mode
 def _batches(models: tuple[BehaviourModel, ...], n_samples: int) -> list[tuple[_BatchConstants, list[int]]]:
     """The models in batches of at most BATCH_ELEMENTS RIP-samples (one model at least), each
     with its stacked constants (made once per group of model objects) and its members' positions."""
-    rips = 2 ** max(0, int(math.log2(max(BATCH_ELEMENTS // max(n_samples, 1), 1))))  # few groupings
+    rips = 2 ** max(0, int(math.log2(max(BATCH_ELEMENTS // max(n_samples, 1), 1))))  # few groupings, so
+    #                                                                               few stacked constants
     groups, current, count = [], [], 0
     for m, model in enumerate(models):
         if current and count + len(model.rips) > rips:
@@ -1200,17 +1201,18 @@ def _match_batch(batch: _BatchConstants, demo: Demonstration,
     """_match for every RIP of every model: the costs stacked (R, n), the dynamic programme of
     ordered_assignment run for every model at once (padded to the most RIPs), then _refine."""
     d, n = demo.n_dims, demo.n_samples
+    n_rips, n_models, most = len(located), len(batch.models), int(batch.n_rips.max())
     columns, tau = _log_view(demo)
-    squared = np.subtract(columns[0], located[:, 0, None])  # in place from here: fewer passes, no new pages
-    np.square(squared, out=squared)
-    work = np.empty_like(squared)
+    squared, work, distances, costs = (_workspace(batch, name, (n_rips, n))
+                                       for name in ("squared", "work", "distances", "costs"))
+    np.square(np.subtract(columns[0], located[:, 0, None], out=squared), out=squared)
     for axis in range(1, d):
         np.square(np.subtract(columns[axis], located[:, axis, None], out=work), out=work)
         squared += work
-    distances = np.sqrt(squared)
+    np.sqrt(squared, out=distances)
     spatial = np.multiply(squared, (0.5 * d / batch.spreads**2)[:, None], out=squared)
     cap = 0.5 * d * MATCH_CAP_SPREADS**2
-    costs = np.minimum(spatial, cap)
+    np.minimum(spatial, cap, out=costs)
     near = np.abs(np.subtract(spatial, cap, out=work), out=work) < 40.0
     costs[near] = -np.logaddexp(-spatial[near], -cap)
     prior = np.subtract(tau, batch.normalised_times[:, None], out=work)
@@ -1218,25 +1220,36 @@ def _match_batch(batch: _BatchConstants, demo: Demonstration,
     np.square(prior, out=prior)
     prior *= 0.5
     costs += prior
-    n_models, most = len(batch.models), int(batch.n_rips.max())
-    totals = np.zeros((n_models, most, n))  # F_r(i) of ordered_assignment, RIP r of every model
-    totals[batch.rip_model, batch.rip_rank] = costs
+    totals = _workspace(batch, "totals", (n_models, most, n))  # F_r(i) of ordered_assignment, RIP r of every model
+    totals[batch.rip_model, batch.rip_rank] = costs  # the padding rows are never read
     for r in range(1, most):
         np.add(totals[:, r, 1:], np.minimum.accumulate(totals[:, r - 1], axis=1)[:, :-1], out=totals[:, r, 1:])
         totals[:, r, 0] = np.inf  # nothing strictly earlier
     indices = np.zeros((n_models, most), dtype=np.int64)
     end = np.full(n_models, n)
     every, samples = np.arange(n_models), np.arange(n)
+    rows, row = totals.reshape(n_models * most, n), _workspace(batch, "row", (n_models, n))
     for k in range(most):  # the traceback: each model's k-th RIP from its last
         rank = batch.n_rips - 1 - k
         active = rank >= 0
-        row = np.where(samples < end[:, None], totals[every, np.maximum(rank, 0)], np.inf)
+        np.take(rows, every * most + np.maximum(rank, 0), axis=0, out=row)
+        np.copyto(row, np.inf, where=samples >= end[:, None])
         found = n - 1 - np.argmin(row[:, ::-1], axis=1)  # the latest least F_r before end
         indices[every[active], rank[active]] = found[active]
         end = np.where(active, found, end)
     matched = indices[batch.rip_model, batch.rip_rank]
     anchors, anchor_distances = _refine(demo.positions, located, matched)
     return distances, matched, anchors, anchor_distances
+
+
+def _workspace(batch: _BatchConstants, name: str, shape: tuple[int, ...]) -> FloatArray:
+    """A contiguous float array of ``shape`` kept with the batch for the next log: the large
+    per-log arrays are written in place, not allocated (page faults were a third of the time)."""
+    size = math.prod(shape)
+    buffer = batch.workspace.get(name)
+    if buffer is None or len(buffer) < size:
+        buffer = batch.workspace[name] = np.empty(size)
+    return buffer[:size].reshape(shape)
 
 
 def _pieces_batch(batch: _BatchConstants, demo: Demonstration, anchors: FloatArray) -> _Pieces:
