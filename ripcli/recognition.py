@@ -997,8 +997,8 @@ def recognise_log(demo: Demonstration, models: Sequence[BehaviourModel],
     thresholds = [None] * len(models) if thresholds is None else list(thresholds)
     if len(thresholds) != len(models):
         raise ValueError(f"{len(thresholds)} thresholds for {len(models)} models.")
-    results = [evaluate(model, score_demonstration(model, demo), threshold, index)
-               for index, (model, threshold) in enumerate(zip(models, thresholds, strict=True))]
+    results = [evaluate(model, score, threshold, index) for index, (model, score, threshold)
+               in enumerate(zip(models, score_demonstrations(models, demo), thresholds, strict=True))]
     return decide(results)
 
 
