@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
+import weakref
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from json.encoder import encode_basestring_ascii
@@ -261,16 +262,15 @@ def result_text(log: str, path: str, model: BehaviourModel, result: recognition.
     score = result.score
     pad1, pad2, pad3 = ("\n" + " " * (JSON_INDENT * (level + j)) for j in (1, 2, 3))
     number, text = _number_text, encode_basestring_ascii
-    segments = ["{" + pad3 + f'"index": {s},' + pad3 + f'"start_rip": {_int_text(segment.start_rip)},' + pad3
-                + f'"end_rip": {_int_text(segment.end_rip)},' + pad3
-                + f'"log_likelihood": {number(score.segment_scores[s])},' + pad3
-                + f'"duration": {number(score.segment_durations[s])},' + pad3
-                + f'"off_model": {number(score.segment_off_model[s])}' + pad2 + "}"
-                for s, segment in enumerate(model.segments)]
-    rips = ["{" + pad3 + f'"index": {m.rip},' + pad3 + f'"label": {text(model.rips[m.rip].label)},' + pad3
-            + f'"sample": {m.sample},' + pad3 + f'"time": {number(m.time)},' + pad3
-            + f'"distance": {number(m.distance)},' + pad3 + f'"spreads": {number(m.spreads)},' + pad3
-            + f'"log_likelihood": {number(m.log_likelihood)}' + pad2 + "}" for m in score.rip_matches]
+    segment_heads, rip_heads = _model_texts(model, level)
+    duration, off_model, close = f',{pad3}"duration": ', f',{pad3}"off_model": ', pad2 + "}"
+    segments = [head + number(value) + duration + number(length) + off_model + number(off) + close
+                for head, value, length, off in zip(segment_heads, score.segment_scores.tolist(),
+                                                    score.segment_durations.tolist(),
+                                                    score.segment_off_model.tolist(), strict=True)]
+    rips = [rip_heads[m.rip] + f'{m.sample},{pad3}"time": {number(m.time)},{pad3}"distance": {number(m.distance)},'
+            f'{pad3}"spreads": {number(m.spreads)},{pad3}"log_likelihood": {number(m.log_likelihood)}' + close
+            for m in score.rip_matches]
     fields = [f'"log": {text(log)}', f'"model": {text(path)}', f'"model_name": {text(result.model_name)}',
               f'"log_likelihood": {number(score.log_likelihood)}',
               f'"sample_log_likelihood": {number(score.sample_log_likelihood)}',
@@ -280,6 +280,25 @@ def result_text(log: str, path: str, model: BehaviourModel, result: recognition.
               '"segments": ' + _list_text(segments, pad1, pad2), '"rips": ' + _list_text(rips, pad1, pad2),
               '"diagnosis": ' + _list_text([text(reason) for reason in score.diagnosis], pad1, pad2)]
     return "{" + pad1 + ("," + pad1).join(fields) + "\n" + " " * (JSON_INDENT * level) + "}"
+
+
+_MODEL_TEXTS: weakref.WeakKeyDictionary[BehaviourModel, dict[int, tuple[list[str], list[str]]]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _model_texts(model: BehaviourModel, level: int) -> tuple[list[str], list[str]]:
+    """What ``result_text`` writes of a model whatever the log: each segment's text up to its
+    log-likelihood, each RIP's up to its sample; made once per model, not once per result."""
+    known = _MODEL_TEXTS.setdefault(model, {})
+    if level not in known:
+        pad3 = "\n" + " " * (JSON_INDENT * (level + 3))
+        segments = ["{" + pad3 + f'"index": {s},' + pad3 + f'"start_rip": {_int_text(segment.start_rip)},' + pad3
+                    + f'"end_rip": {_int_text(segment.end_rip)},' + pad3 + '"log_likelihood": '
+                    for s, segment in enumerate(model.segments)]
+        rips = ["{" + pad3 + f'"index": {r},' + pad3 + f'"label": {encode_basestring_ascii(rip.label)},' + pad3
+                + '"sample": ' for r, rip in enumerate(model.rips)]
+        known[level] = (segments, rips)
+    return known[level]
 
 
 def _number_text(value: float) -> str:
