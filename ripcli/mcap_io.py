@@ -32,7 +32,8 @@ import warnings
 import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from itertools import chain
+from itertools import chain, repeat
+from operator import contains
 from pathlib import Path
 from types import MappingProxyType
 from typing import IO, Any
@@ -638,16 +639,17 @@ def _chunk_messages(data: bytes, offset: int, wanted: set[int],
     if len(records) != size or (crc and zlib.crc32(records) != crc):
         raise ValueError(f"crc validation failed in the chunk at byte {offset}")
     position, end = 0, len(records)
+    record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from  # local: the loop's cost
     while position < end:
-        opcode, length = _RECORD_HEAD.unpack_from(records, position)
+        opcode, length = record_head(records, position)
         body = position + 9
         position = body + length
         if opcode == 0x05 and length >= _MESSAGE_FIXED:
-            channel_id, _, log_time = _MESSAGE_HEAD.unpack_from(records, body)
+            channel_id, _, log_time = message_head(records, body)
             if channel_id in wanted:
-                bucket = out.setdefault(channel_id, ([], []))
-                bucket[0].append(records[body + _MESSAGE_FIXED:position])
-                bucket[1].append(log_time)
+                payloads, log_times = out.get(channel_id) or out.setdefault(channel_id, ([], []))
+                payloads.append(records[body + _MESSAGE_FIXED:position])
+                log_times.append(log_time)
         elif opcode not in _IN_CHUNK:  # a chunk holds schemas, channels and messages only
             raise ValueError(f"the chunk at byte {offset} holds a record of opcode 0x{opcode:02x}")
     if position != end:
@@ -838,7 +840,7 @@ def _fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArra
     """
     n = len(payloads)
     joined = b"\n".join(payloads)
-    if joined.count(b'"position"') != n or not all(b'"position"' in p for p in payloads):
+    if joined.count(b'"position"') != n or not all(map(contains, payloads, repeat(b'"position"'))):
         return None
     matches = _POSITION.findall(joined)
     if len(matches) != n:
@@ -846,7 +848,7 @@ def _fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArra
     positions = np.fromiter(map(float, chain.from_iterable(matches)), dtype=np.float64, count=3 * n)
     stamps = None
     if want_stamps:
-        if joined.count(b'"timestamp"') != n or not all(b'"timestamp"' in p for p in payloads):
+        if joined.count(b'"timestamp"') != n or not all(map(contains, payloads, repeat(b'"timestamp"'))):
             return None
         found = _TIMESTAMP.findall(joined)
         if len(found) != n:
