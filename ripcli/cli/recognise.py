@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import click
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from ripcli import fleet, mcap_io, recognition
@@ -422,9 +421,13 @@ class _progress:
     """A progress bar over logs on stderr, only when stderr is a terminal; ``advance()`` per log."""
 
     def __init__(self, st: Any, total: int) -> None:
-        columns = (TextColumn("recognise"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                   TimeElapsedColumn())
-        self.bar = Progress(*columns, console=st.stderr, transient=True) if st.show_progress else None
+        self.bar = None
+        if st.show_progress:  # rich.progress only then: 0.06 s of a batch job's start
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            columns = (TextColumn("recognise"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                       TimeElapsedColumn())
+            self.bar = Progress(*columns, console=st.stderr, transient=True)
         self.total = total
 
     def __enter__(self) -> Any:
