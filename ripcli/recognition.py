@@ -764,7 +764,28 @@ def _pieces(model: BehaviourModel, demo: Demonstration, constants: _ModelConstan
 
 def _piece_log_densities(constants: _ModelConstants, pieces: _Pieces) -> FloatArray:
     """``observed_log_density`` of every piece's rows under its segment's mixture, concatenated (M,)."""
-    rows, offsets, counts, lengths, maps = pieces.rows, pieces.offsets, pieces.counts, pieces.lengths, pieces.maps
+    rows, offsets, counts = pieces.rows, pieces.offsets, pieces.counts
+    n_features = rows.shape[1] - 1
+    whiten, norms = _whitening(constants, pieces)
+    raw = np.empty(len(rows))
+    for s, components in enumerate(constants.component_slices):
+        k, o, m = components.stop - components.start, offsets[s], counts[s]
+        white = whiten[components].reshape(k * n_features, n_features + 1) @ rows[o:o + m].T
+        white *= white
+        values = constants.log_weights[components, None] + -0.5 * (
+            norms[components] + white.reshape(k, n_features, -1).sum(axis=1))
+        if k == 1:  # logsumexp of one term is the term
+            raw[o:o + m] = values[0]
+            continue
+        peak = values.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
+        raw[o:o + m] = peak + np.log(np.exp(values - peak).sum(axis=0))
+    return raw
+
+
+def _whitening(constants: _ModelConstants, pieces: _Pieces) -> tuple[FloatArray, FloatArray]:
+    """Each component's [L_k^-1 diag(1, D R) | -L_k^-1 mu_k] (K, d + 1, d + 2), which whitens a row
+    (t, p - origin, 1) of its segment's piece, and its (d + 1) log 2 pi + log|Sigma_k + S| (K, 1)."""
+    rows, offsets, lengths, maps = pieces.rows, pieces.offsets, pieces.lengths, pieces.maps
     n_segments, n_features = len(offsets), rows.shape[1] - 1
     variances = constants.base_variances.copy()
     full = ~np.isnan(lengths)  # a FULL piece: x in units of its length (_observation_variances)
@@ -782,20 +803,7 @@ def _piece_log_densities(constants: _ModelConstants, pieces: _Pieces) -> FloatAr
     # [L_k^-1 diag(1, D R) | -L_k^-1 mu_k] applied to (t, p - origin, 1): the whitened rows in one product
     whiten = np.concatenate([precision @ piece_maps[constants.component_segments],
                              -np.matmul(precision, constants.means[:, :, None])], axis=2)
-    norms = ((n_features * LOG_2PI) + log_dets)[:, None]
-    raw = np.empty(len(rows))
-    for s, components in enumerate(constants.component_slices):
-        k, o, m = components.stop - components.start, offsets[s], counts[s]
-        white = whiten[components].reshape(k * n_features, n_features + 1) @ rows[o:o + m].T
-        white *= white
-        values = constants.log_weights[components, None] + -0.5 * (
-            norms[components] + white.reshape(k, n_features, -1).sum(axis=1))
-        if k == 1:  # logsumexp of one term is the term
-            raw[o:o + m] = values[0]
-            continue
-        peak = values.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
-        raw[o:o + m] = peak + np.log(np.exp(values - peak).sum(axis=0))
-    return raw
+    return whiten, ((n_features * LOG_2PI) + log_dets)[:, None]
 
 
 # ---------------------------------------------------------------------------------------- diagnosis
@@ -1164,7 +1172,7 @@ def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
     times, _ = _interpolate(demo, anchors)
     rip_log_likelihoods = rip_log_density(anchor_distances, batch.spreads, demo.n_dims)
     pieces = _pieces_batch(batch, demo, anchors)
-    raw = _piece_log_densities(batch, pieces)  # type: ignore[arg-type]  # the fields it reads, stacked
+    raw = _piece_log_densities_batch(batch, pieces)
     values = np.maximum(raw, LOG_DENSITY_FLOOR)
     weighted = np.add.reduceat(pieces.weights * values, pieces.offsets)
     totals = np.add.reduceat(pieces.weights, pieces.offsets)
@@ -1213,8 +1221,8 @@ def _match_batch(batch: _BatchConstants, demo: Demonstration,
     spatial = np.multiply(squared, (0.5 * d / batch.spreads**2)[:, None], out=squared)
     cap = 0.5 * d * MATCH_CAP_SPREADS**2
     np.minimum(spatial, cap, out=costs)
-    near = np.abs(np.subtract(spatial, cap, out=work), out=work) < 40.0
-    costs[near] = -np.logaddexp(-spatial[near], -cap)
+    near = np.flatnonzero(np.abs(np.subtract(spatial, cap, out=work), out=work) < 40.0)  # a few %
+    costs.reshape(-1)[near] = -np.logaddexp(-spatial.reshape(-1)[near], -cap)
     prior = np.subtract(tau, batch.normalised_times[:, None], out=work)
     prior /= batch.time_spreads[:, None]
     np.square(prior, out=prior)
@@ -1240,6 +1248,34 @@ def _match_batch(batch: _BatchConstants, demo: Demonstration,
     matched = indices[batch.rip_model, batch.rip_rank]
     anchors, anchor_distances = _refine(demo.positions, located, matched)
     return distances, matched, anchors, anchor_distances
+
+
+def _piece_log_densities_batch(batch: _BatchConstants, pieces: _Pieces) -> FloatArray:
+    """_piece_log_densities of every model's pieces: its whitening product per component (into one
+    array), then the squares, sums and weights of every (component, row) pair in one pass each;
+    only the log-sum-exp of a segment of several components is left per segment."""
+    rows, offsets, counts = pieces.rows, pieces.offsets, pieces.counts
+    n_features = rows.shape[1] - 1
+    whiten, norms = _whitening(batch, pieces)  # type: ignore[arg-type]  # the fields it reads, stacked
+    segments = batch.component_segments
+    spans = counts[segments]                                   # rows each component scores
+    starts = np.concatenate([[0], np.cumsum(spans)[:-1]])      # its first (component, row) pair
+    white = np.empty((n_features, int(spans.sum())))
+    for c, (s, start, span) in enumerate(zip(segments.tolist(), starts.tolist(), spans.tolist(), strict=True)):
+        np.matmul(whiten[c], rows[offsets[s]:offsets[s] + span].T, out=white[:, start:start + span])
+    white *= white
+    component = np.repeat(np.arange(len(segments)), spans)
+    values = batch.log_weights[component] + -0.5 * (norms[component, 0] + white.sum(axis=0))
+    raw = np.empty(len(rows))
+    for components, o, m in zip(batch.component_slices, offsets.tolist(), counts.tolist(), strict=True):
+        k, first = components.stop - components.start, int(starts[components.start])
+        if k == 1:  # logsumexp of one term is the term
+            raw[o:o + m] = values[first:first + m]
+            continue
+        terms = values[first:first + k * m].reshape(k, m)
+        peak = terms.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
+        raw[o:o + m] = peak + np.log(np.exp(terms - peak).sum(axis=0))
+    return raw
 
 
 def _workspace(batch: _BatchConstants, name: str, shape: tuple[int, ...]) -> FloatArray:
