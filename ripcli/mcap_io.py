@@ -46,7 +46,6 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Metadata, Schema
-from mcap.writer import CompressionType, IndexType, Writer
 from numpy.typing import NDArray
 
 from ripcli import __version__, protobuf_io, ros2_io
@@ -292,6 +291,8 @@ def log_metadata(demo: Demonstration, ns: Int64Array) -> dict[str, str]:
 
 def encode_demonstration(stream: IO[bytes], demo: Demonstration) -> None:
     """Write ``demo`` as a canonical log to a binary stream (deterministic bytes)."""
+    from mcap.writer import CompressionType, IndexType, Writer  # here: 0.03 s that reading never needs
+
     ns = sample_times_ns(demo)
     writer = Writer(stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
                     index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
