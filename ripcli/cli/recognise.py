@@ -10,10 +10,9 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from json.encoder import encode_basestring_ascii
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
-from rich.table import Table
 
 from ripcli import fleet, mcap_io, recognition
 from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, finite_float, json_text, state
@@ -21,6 +20,9 @@ from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
 from ripcli.errors import ModelFileError, RipcliError, RipcliWarning
 from ripcli.model import BehaviourModel
 from ripcli.model_file import load_model
+
+if TYPE_CHECKING:  # rich.table loads for the table only, not for --json or --jsonl
+    from rich.table import Table
 
 EPILOG = f"""\b
 Exit codes:
@@ -395,6 +397,8 @@ def outcome_json(outcome: dict[str, Any]) -> dict[str, Any]:
 
 def decision_table(outcomes: Sequence[dict[str, Any]]) -> Table:
     """One row per log: the best model, its score and threshold, the verdict, and why."""
+    from rich.table import Table
+
     table = Table(title="Recognition", title_justify="left")
     for column, justify in [("log", "left"), ("best model", "left"), ("log-likelihood", "right"),
                             ("threshold", "right"), ("verdict", "left"), ("diagnosis", "left")]:
