@@ -830,11 +830,13 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
     """
     reasons: list[str] = []
     n_rips = len(model.rips)
-    spreads = np.array([effective_spread(rip) for rip in model.rips])
+    spreads = [effective_spread(rip) for rip in model.rips]  # Python floats: a few numbers, many uses
     # Where the trace comes closest to each RIP ignoring order. A RIP missed in the model's order but
     # passed closely out of order says "wrong order", not "never went there".
-    nearest = np.argmin(distances, axis=1) if n_rips else np.zeros(0, dtype=np.int64)
-    closest = distances[np.arange(n_rips), nearest]
+    nearest_samples = np.argmin(distances, axis=1) if n_rips else np.zeros(0, dtype=np.int64)
+    closest = distances[np.arange(n_rips), nearest_samples].tolist()
+    nearest = nearest_samples.tolist()
+    off_model, durations = np.asarray(off_model).tolist(), np.asarray(durations).tolist()
     hit = [m.spreads <= MISSED_SPREADS for m in matches]
     # Out of order: the matcher gave up on the RIP in order (beyond its cap) though the trace does pass it.
     out_of_order = {r for r in range(n_rips)
