@@ -1051,6 +1051,8 @@ class _BatchConstants:
     displaced_from: np.ndarray    # the fiducial (in required_fiducials) each is displaced from
     displacements: FloatArray     # (len(displaced_rips), d) their offsets (eq. 2)
     placed_alone: tuple[int, ...]  # the other models: each places its RIPs itself (_rip_positions)
+    padding: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    #                             (model, rank) of the DP's rows past each model's last RIP
     workspace: dict[str, FloatArray] = field(default_factory=dict)  # _workspace's arrays, reused per log
 
 
@@ -1106,7 +1108,8 @@ def _batch_constants(models: tuple[BehaviourModel, ...]) -> _BatchConstants:
         displaced_from=np.array(displaced_from, dtype=np.int64),
         displacements=np.concatenate([np.zeros((0, models[0].n_dims)),
                                       *(parts[b].displacements[1] for b in displaced)]),
-        placed_alone=tuple(b for b, c in enumerate(parts) if c.displacements is None))
+        placed_alone=tuple(b for b, c in enumerate(parts) if c.displacements is None),
+        padding=tuple(np.nonzero(np.arange(n_rips.max()) >= n_rips[:, None])))
 
 
 BATCH_ELEMENTS = 2_000_000  # RIPs x samples of one batch at most (its (R, n) arrays are 16 MB): memory
@@ -1231,7 +1234,8 @@ def _match_batch(batch: _BatchConstants, demo: Demonstration,
     prior *= 0.5
     costs += prior
     totals = _workspace(batch, "totals", (n_models, most, n))  # F_r(i) of ordered_assignment, RIP r of every model
-    totals[batch.rip_model, batch.rip_rank] = costs  # the padding rows are never read
+    totals[batch.rip_model, batch.rip_rank] = costs
+    totals[batch.padding] = 0.0  # rows past a model's last RIP: never read, kept finite (no NaN warnings)
     for r in range(1, most):
         np.add(totals[:, r, 1:], np.minimum.accumulate(totals[:, r - 1], axis=1)[:, :-1], out=totals[:, r, 1:])
         totals[:, r, 0] = np.inf  # nothing strictly earlier
