@@ -34,6 +34,7 @@ the RIPs looks right.
 from __future__ import annotations
 
 import math
+import threading
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -1053,7 +1054,7 @@ class _BatchConstants:
     placed_alone: tuple[int, ...]  # the other models: each places its RIPs itself (_rip_positions)
     padding: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     #                             (model, rank) of the DP's rows past each model's last RIP
-    workspace: dict[str, FloatArray] = field(default_factory=dict)  # _workspace's arrays, reused per log
+    workspace: threading.local = field(default_factory=threading.local)  # _workspace's arrays, per thread
 
 
 def _batchable(model: BehaviourModel) -> bool:
@@ -1266,7 +1267,7 @@ def _piece_log_densities_batch(batch: _BatchConstants, pieces: _Pieces) -> Float
     segments = batch.component_segments
     spans = counts[segments]                                   # rows each component scores
     starts = np.concatenate([[0], np.cumsum(spans)[:-1]])      # its first (component, row) pair
-    white = np.empty((n_features, int(spans.sum())))
+    white = _workspace(batch, "white", (n_features, int(spans.sum())))
     for c, (s, start, span) in enumerate(zip(segments.tolist(), starts.tolist(), spans.tolist(), strict=True)):
         np.matmul(whiten[c], rows[offsets[s]:offsets[s] + span].T, out=white[:, start:start + span])
     white *= white
@@ -1285,12 +1286,15 @@ def _piece_log_densities_batch(batch: _BatchConstants, pieces: _Pieces) -> Float
 
 
 def _workspace(batch: _BatchConstants, name: str, shape: tuple[int, ...]) -> FloatArray:
-    """A contiguous float array of ``shape`` kept with the batch for the next log: the large
-    per-log arrays are written in place, not allocated (page faults were a third of the time)."""
+    """A contiguous float array of ``shape`` kept with the batch for the next log of this thread
+    (threads scoring at once, as a Dask worker's, each have their own): the large per-log arrays
+    are written in place, not allocated, which had the allocator return them to the system and
+    fault them back in for every log (page faults were a third of the scoring time)."""
     size = math.prod(shape)
-    buffer = batch.workspace.get(name)
+    buffers = batch.workspace.__dict__
+    buffer = buffers.get(name)
     if buffer is None or len(buffer) < size:
-        buffer = batch.workspace[name] = np.empty(size)
+        buffer = buffers[name] = np.empty(size)
     return buffer[:size].reshape(shape)
 
 
@@ -1317,8 +1321,10 @@ def _pieces_batch(batch: _BatchConstants, demo: Demonstration, anchors: FloatArr
     points = np.concatenate([demo.positions, p_start, p_end])
     origins, maps, lengths = _piece_frames_batch(batch, demo, p_start, p_end)
     t_rel = times[index] - np.repeat(t_start, counts)
-    relative = points[index] - np.repeat(origins, counts, axis=0)
-    rows = np.column_stack([t_rel, relative, np.ones(len(t_rel))])
+    rows = _workspace(batch, "rows", (len(t_rel), demo.n_dims + 2))  # (t, p - origin, 1), in place
+    rows[:, 0] = t_rel
+    np.subtract(points[index], np.repeat(origins, counts, axis=0), out=rows[:, 1:-1])
+    rows[:, -1] = 1.0
     gaps = np.diff(t_rel) / 2
     gaps[offsets[1:] - 1] = 0.0
     weights = np.zeros(len(rows))

@@ -525,3 +525,20 @@ def test_rotations_onto_x_at_once_are_each_ones_bit_for_bit(cases) -> None:
     for k in range(len(x)):
         expected = recognition._rotation_onto_x(x[k].tolist(), references[k].tolist())
         assert [[float(axis[i][k]) for i in range(3)] for axis in got] == expected
+
+
+def test_threads_scoring_under_one_list_of_models_do_not_share_arrays(line_model) -> None:
+    # a Dask worker runs several tasks at once on the same scattered models: each thread has its
+    # own workspace, so the scores are each log's own
+    from concurrent.futures import ThreadPoolExecutor
+
+    model, _, _ = line_model
+    models = [model, loosened(model, 3.0, 0.1), loosened(model, 0.5, -0.2)]
+    rng = np.random.default_rng([SEED, 14])
+    logs = [scenarios.synthesise(rng=rng, variant=variant, rate=rate)
+            for variant in ("correct", "skip-dip", "reversed") for rate in (100.0, 173.0, 241.0)] * 3
+    expected = [[recognition.score_demonstration(one, demo).log_likelihood for one in models] for demo in logs]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda demo: [s.log_likelihood for s in recognition.score_demonstrations(models, demo)],
+                            logs))
+    assert got == expected
