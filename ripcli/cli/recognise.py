@@ -5,15 +5,14 @@ from __future__ import annotations
 import math
 import os
 import warnings
+import weakref
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from json.encoder import encode_basestring_ascii
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from ripcli import fleet, mcap_io, recognition
 from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, finite_float, json_text, state
@@ -21,6 +20,9 @@ from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
 from ripcli.errors import ModelFileError, RipcliError, RipcliWarning
 from ripcli.model import BehaviourModel
 from ripcli.model_file import load_model
+
+if TYPE_CHECKING:  # rich.table loads for the table only, not for --json or --jsonl
+    from rich.table import Table
 
 EPILOG = f"""\b
 Exit codes:
@@ -176,10 +178,14 @@ def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
                            for item in caught if issubclass(item.category, RipcliWarning)]
     if demo is None:
         return outcome
+    try:
+        scores = recognition.score_demonstrations(models, demo)  # every model in one batch
+    except RipcliError:
+        scores = None  # some pair cannot be scored: each on its own, so the others still count
     results = []
     for index, (path, model) in enumerate(zip(paths, models, strict=True)):
         try:
-            score = recognition.score_demonstration(model, demo)
+            score = recognition.score_demonstration(model, demo) if scores is None else scores[index]
             results.append(recognition.evaluate(model, score, threshold, index))
         except RipcliError as exc:
             outcome["errors"].append({"log": log, "model": path, "message": f"{log} vs {path}: {exc}"})
@@ -257,16 +263,15 @@ def result_text(log: str, path: str, model: BehaviourModel, result: recognition.
     score = result.score
     pad1, pad2, pad3 = ("\n" + " " * (JSON_INDENT * (level + j)) for j in (1, 2, 3))
     number, text = _number_text, encode_basestring_ascii
-    segments = ["{" + pad3 + f'"index": {s},' + pad3 + f'"start_rip": {_int_text(segment.start_rip)},' + pad3
-                + f'"end_rip": {_int_text(segment.end_rip)},' + pad3
-                + f'"log_likelihood": {number(score.segment_scores[s])},' + pad3
-                + f'"duration": {number(score.segment_durations[s])},' + pad3
-                + f'"off_model": {number(score.segment_off_model[s])}' + pad2 + "}"
-                for s, segment in enumerate(model.segments)]
-    rips = ["{" + pad3 + f'"index": {m.rip},' + pad3 + f'"label": {text(model.rips[m.rip].label)},' + pad3
-            + f'"sample": {m.sample},' + pad3 + f'"time": {number(m.time)},' + pad3
-            + f'"distance": {number(m.distance)},' + pad3 + f'"spreads": {number(m.spreads)},' + pad3
-            + f'"log_likelihood": {number(m.log_likelihood)}' + pad2 + "}" for m in score.rip_matches]
+    segment_heads, rip_heads = _model_texts(model, level)
+    duration, off_model, close = f',{pad3}"duration": ', f',{pad3}"off_model": ', pad2 + "}"
+    segments = [head + number(value) + duration + number(length) + off_model + number(off) + close
+                for head, value, length, off in zip(segment_heads, score.segment_scores.tolist(),
+                                                    score.segment_durations.tolist(),
+                                                    score.segment_off_model.tolist(), strict=True)]
+    rips = [rip_heads[m.rip] + f'{m.sample},{pad3}"time": {number(m.time)},{pad3}"distance": {number(m.distance)},'
+            f'{pad3}"spreads": {number(m.spreads)},{pad3}"log_likelihood": {number(m.log_likelihood)}' + close
+            for m in score.rip_matches]
     fields = [f'"log": {text(log)}', f'"model": {text(path)}', f'"model_name": {text(result.model_name)}',
               f'"log_likelihood": {number(score.log_likelihood)}',
               f'"sample_log_likelihood": {number(score.sample_log_likelihood)}',
@@ -276,6 +281,25 @@ def result_text(log: str, path: str, model: BehaviourModel, result: recognition.
               '"segments": ' + _list_text(segments, pad1, pad2), '"rips": ' + _list_text(rips, pad1, pad2),
               '"diagnosis": ' + _list_text([text(reason) for reason in score.diagnosis], pad1, pad2)]
     return "{" + pad1 + ("," + pad1).join(fields) + "\n" + " " * (JSON_INDENT * level) + "}"
+
+
+_MODEL_TEXTS: weakref.WeakKeyDictionary[BehaviourModel, dict[int, tuple[list[str], list[str]]]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _model_texts(model: BehaviourModel, level: int) -> tuple[list[str], list[str]]:
+    """What ``result_text`` writes of a model whatever the log: each segment's text up to its
+    log-likelihood, each RIP's up to its sample; made once per model, not once per result."""
+    known = _MODEL_TEXTS.setdefault(model, {})
+    if level not in known:
+        pad3 = "\n" + " " * (JSON_INDENT * (level + 3))
+        segments = ["{" + pad3 + f'"index": {s},' + pad3 + f'"start_rip": {_int_text(segment.start_rip)},' + pad3
+                    + f'"end_rip": {_int_text(segment.end_rip)},' + pad3 + '"log_likelihood": '
+                    for s, segment in enumerate(model.segments)]
+        rips = ["{" + pad3 + f'"index": {r},' + pad3 + f'"label": {encode_basestring_ascii(rip.label)},' + pad3
+                + '"sample": ' for r, rip in enumerate(model.rips)]
+        known[level] = (segments, rips)
+    return known[level]
 
 
 def _number_text(value: float) -> str:
@@ -373,6 +397,8 @@ def outcome_json(outcome: dict[str, Any]) -> dict[str, Any]:
 
 def decision_table(outcomes: Sequence[dict[str, Any]]) -> Table:
     """One row per log: the best model, its score and threshold, the verdict, and why."""
+    from rich.table import Table
+
     table = Table(title="Recognition", title_justify="left")
     for column, justify in [("log", "left"), ("best model", "left"), ("log-likelihood", "right"),
                             ("threshold", "right"), ("verdict", "left"), ("diagnosis", "left")]:
@@ -399,9 +425,13 @@ class _progress:
     """A progress bar over logs on stderr, only when stderr is a terminal; ``advance()`` per log."""
 
     def __init__(self, st: Any, total: int) -> None:
-        columns = (TextColumn("recognise"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                   TimeElapsedColumn())
-        self.bar = Progress(*columns, console=st.stderr, transient=True) if st.show_progress else None
+        self.bar = None
+        if st.show_progress:  # rich.progress only then: 0.06 s of a batch job's start
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            columns = (TextColumn("recognise"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                       TimeElapsedColumn())
+            self.bar = Progress(*columns, console=st.stderr, transient=True)
         self.total = total
 
     def __enter__(self) -> Any:
