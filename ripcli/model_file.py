@@ -15,6 +15,7 @@ import re
 import unicodedata
 import warnings
 from collections.abc import Mapping
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -111,10 +112,26 @@ def _mixture_to_dict(mixture: GaussianMixture) -> dict[str, Any]:
     return out
 
 
-def _lower(covariance: np.ndarray, block: tuple[int, ...]) -> np.ndarray:
+@lru_cache(maxsize=None)
+def _block_lower(block: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column (in the full matrix) of a block's lower triangle, row-major: the stored order."""
     rows, cols = np.tril_indices(len(block))
     index = np.asarray(block)
-    return covariance[index[rows], index[cols]]
+    full_rows, full_cols = index[rows], index[cols]
+    full_rows.setflags(write=False)  # cached: shared by every caller
+    full_cols.setflags(write=False)
+    return full_rows, full_cols
+
+
+def _lower(covariance: np.ndarray, block: tuple[int, ...]) -> np.ndarray:
+    return covariance[_block_lower(tuple(block))]
+
+
+def _definite(covariance: np.ndarray) -> bool:
+    try:
+        return bool(np.all(np.linalg.eigvalsh(covariance) > 0))
+    except np.linalg.LinAlgError:
+        return False
 
 
 def _floats(values: Any) -> list[float]:
@@ -425,22 +442,20 @@ class _Reader:
                                limit=MAX_COVARIANCE)
             start = 0
             for block in structure:  # each block's lower triangle, row-major
-                rows, cols = np.tril_indices(len(block))
-                index = np.asarray(block)
-                full[i, index[rows], index[cols]] = free[start:start + len(rows)]
-                full[i, index[cols], index[rows]] = free[start:start + len(rows)]
+                rows, cols = _block_lower(tuple(block))
+                full[i, rows, cols] = free[start:start + len(rows)]
+                full[i, cols, rows] = free[start:start + len(rows)]
                 start += len(rows)
         w = np.array([self.number(v, f"{where}.weights[{i}]", nonnegative=True) for i, v in enumerate(weights)])
         if abs(w.sum() - 1.0) > 1e-6:
             raise self.fail(f"{where}.weights", f"must sum to 1, got {w.sum():.6g}.")
         mu = np.array([self.vector(m, f"{where}.means[{i}]", n_features) for i, m in enumerate(means)])
-        for i in range(k):
-            try:
-                definite = bool(np.all(np.linalg.eigvalsh(full[i]) > 0))
-            except np.linalg.LinAlgError:  # LAPACK did not converge: no usable covariance either
-                definite = False
-            if not definite:
-                raise self.fail(f"{where}.covariances[{i}]", "not positive definite.")
+        try:  # all components in one LAPACK call; the first one that is not positive definite is named
+            definite = np.all(np.linalg.eigvalsh(full) > 0, axis=1)
+        except np.linalg.LinAlgError:  # LAPACK did not converge: no usable covariance either
+            definite = np.array([_definite(c) for c in full])
+        if not definite.all():
+            raise self.fail(f"{where}.covariances[{int(np.argmin(definite))}]", "not positive definite.")
         try:
             # as stored (so load(save(m)) has m's bits), unless a hand-made file is off by more than
             # the mixture's own tolerance but within the file's 1e-6: then rescaled

@@ -129,6 +129,16 @@ def test_blocks_that_are_no_partition_are_refused(rng: np.random.Generator) -> N
         model_from_dict(document, verify=False)
 
 
+def test_the_first_covariance_that_is_not_positive_definite_is_named(rng: np.random.Generator) -> None:
+    document = _document(rng)
+    mixture = next(seg["mixture"] for seg in document["segments"] if len(seg["mixture"]["means"]) >= 3)
+    for bad in (2, 1):  # components 1 and 2 broken: the error names 1
+        mixture["covariances"][bad] = [-1.0] + mixture["covariances"][bad][1:]
+    index = document["segments"].index(next(s for s in document["segments"] if s["mixture"] is mixture))
+    with pytest.raises(ModelFileError, match=rf"segments\[{index}\]\.mixture\.covariances\[1\]: not positive definite"):
+        model_from_dict(document, verify=False)
+
+
 def _document(rng: np.random.Generator) -> dict:
     return model_to_dict(make_model(rng))
 
