@@ -25,6 +25,7 @@ reproduction (section 2.2) and the benchmarks.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Callable, Sequence
@@ -212,6 +213,14 @@ def _block_masks(blocks: Sequence[Blocks], n_features: int) -> FloatArray:
     return np.array([block_mask(b, n_features) for b in blocks], dtype=np.float64)
 
 
+@functools.lru_cache(maxsize=None)
+def _partition_masks(n_features: int) -> FloatArray:
+    """The masks of every :func:`block_partitions` structure (P, D, D), built once per D (read-only)."""
+    masks = _block_masks(block_partitions(n_features), n_features)
+    masks.setflags(write=False)
+    return masks
+
+
 # --------------------------------------------------------------------------------------------------
 # Densities (eq. 6-7)
 # --------------------------------------------------------------------------------------------------
@@ -221,9 +230,18 @@ def _inverse_lower(lower: FloatArray) -> FloatArray:
     """P = L^{-1} for a stack of lower-triangular Cholesky factors L (K, D, D); P is lower triangular.
 
     One batched LAPACK call for all components (a loop of ``solve_triangular`` costs ~10 us per
-    component, which the EM loop cannot afford); ``tril`` clears rounding above the diagonal.
+    component, which the EM loop cannot afford); a lower-triangle mask clears rounding above the diagonal.
     """
-    return np.tril(np.linalg.inv(lower))
+    inverse = np.linalg.inv(lower)
+    inverse *= _lower_mask(lower.shape[-1])
+    return inverse
+
+
+@functools.lru_cache(maxsize=None)
+def _lower_mask(n_features: int) -> FloatArray:
+    mask = np.tril(np.ones((n_features, n_features)))
+    mask.setflags(write=False)
+    return mask
 
 
 def _log_gaussians(XT: FloatArray, means: FloatArray, precision_chol: FloatArray,
@@ -979,7 +997,7 @@ def select_structure(X: FloatArray, mixture: GaussianMixture, *, min_eigenvalue:
         raise ValueError(f"`n_effective` must be a number >= 1, got {n_effective!r}.")
     d = mixture.n_features
     partitions = block_partitions(d)
-    masks = _block_masks(partitions, d)
+    masks = _partition_masks(d)
     log_n = math.log(evidence)
     penalties = np.array([covariance_parameters(p) for p in partitions], dtype=np.float64) * log_n
     XT = np.ascontiguousarray(samples.T)
@@ -1028,7 +1046,7 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     labels = _group_labels(groups, len(samples))
     d = mixture.n_features
     partitions = block_partitions(d)
-    masks = _block_masks(partitions, d)
+    masks = _partition_masks(d)
     statistics = group_statistics(samples, mixture, labels)
     resp = responsibilities(samples, mixture)  # (n, K)
     score = np.zeros((mixture.n_components, len(partitions)))
