@@ -213,7 +213,7 @@ def _block_masks(blocks: Sequence[Blocks], n_features: int) -> FloatArray:
     return np.array([block_mask(b, n_features) for b in blocks], dtype=np.float64)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _partition_masks(n_features: int) -> FloatArray:
     """The masks of every :func:`block_partitions` structure (P, D, D), built once per D (read-only)."""
     masks = _block_masks(block_partitions(n_features), n_features)
@@ -237,7 +237,7 @@ def _inverse_lower(lower: FloatArray) -> FloatArray:
     return inverse
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _lower_mask(n_features: int) -> FloatArray:
     mask = np.tril(np.ones((n_features, n_features)))
     mask.setflags(write=False)

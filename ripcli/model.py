@@ -16,7 +16,7 @@ import numpy as np
 from ripcli.demonstration import FloatArray, frozen_array
 from ripcli.gmm import GaussianMixture, free_parameters
 from ripcli.object_frames import OBJECT, WORLD, segment_object_frame
-from ripcli.rips import DISPLACEMENT, PAIR, check_rip_kind, locate_rip, rip_label
+from ripcli.rips import DISPLACEMENT, PAIR, check_pair_reference, check_rip_kind, locate_rip, rip_label
 
 __all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "SegmentModel"]
 
@@ -39,6 +39,8 @@ class ModelRip:
     speed : float or None           m/s, mean speed of the demonstrations at the RIP (None: unknown)
     frame : "world" or "object"     the axes of a displacement's offset: the world's (eq. 2), or the
                                     fiducial's own (x_rip = x_j + R_j offset; ripcli.object_frames)
+    reference : ndarray (3,) or None  a 3-D pair's roll reference (ripcli.rips.pair_reference);
+                                    None: world up (model formats <= 1.3)
     """
 
     kind: str
@@ -50,11 +52,13 @@ class ModelRip:
     time_spread: float = 0.0
     speed: float | None = None
     frame: str = WORLD
+    reference: FloatArray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
         check_rip_kind(self.kind, self.fiducials, self.K, self.frame)
+        object.__setattr__(self, "reference", check_pair_reference(self.kind, self.offset, self.reference))
 
     @property
     def pauses(self) -> bool:
@@ -76,7 +80,7 @@ class ModelRip:
         """The most likely position of this RIP in a scene (section 2.2.1), shape (d,); an object-frame
         RIP needs its fiducial's quaternion in ``orientations``."""
         return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials, frame=self.frame,
-                          orientations=orientations)
+                          orientations=orientations, reference=self.reference)
 
 
 @dataclass(frozen=True, eq=False)

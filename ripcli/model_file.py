@@ -15,7 +15,7 @@ import re
 import unicodedata
 import warnings
 from collections.abc import Mapping
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +28,10 @@ from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelR
 from ripcli.object_frames import OBJECT, WORLD
 
 FORMAT = "ripcli-model"
-VERSION = (1, 3)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 4)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
-#                   no weights for a single component (its weight is 1)
+#                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
+#                   (a 3-D pair's; absent: world up)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -47,7 +48,8 @@ _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only
 
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
              "calibration", "provenance", "digest"}
-_RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame"}
+_RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
+             "roll_reference"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
@@ -80,10 +82,13 @@ def _payload(model: BehaviourModel) -> dict[str, Any]:
 
 
 def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
-    return {"kind": rip.kind, "fiducials": list(rip.fiducials), "offset": _floats(rip.offset),
-            "K": None if rip.K is None else float(rip.K), "spread": float(rip.spread),
-            "normalised_time": float(rip.normalised_time), "time_spread": float(rip.time_spread),
-            "speed": None if rip.speed is None else float(rip.speed), "frame": rip.frame}
+    out = {"kind": rip.kind, "fiducials": list(rip.fiducials), "offset": _floats(rip.offset),
+           "K": None if rip.K is None else float(rip.K), "spread": float(rip.spread),
+           "normalised_time": float(rip.normalised_time), "time_spread": float(rip.time_spread),
+           "speed": None if rip.speed is None else float(rip.speed), "frame": rip.frame}
+    if rip.reference is not None:
+        out["roll_reference"] = _floats(rip.reference)
+    return out
 
 
 def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
@@ -112,7 +117,7 @@ def _mixture_to_dict(mixture: GaussianMixture) -> dict[str, Any]:
     return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def _block_lower(block: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """Row and column (in the full matrix) of a block's lower triangle, row-major: the stored order."""
     rows, cols = np.tril_indices(len(block))
@@ -389,6 +394,14 @@ class _Reader:
             speed=None if rip.get("speed") is None else self.number(rip["speed"], f"{where}.speed",
                                                                      nonnegative=True),
         )
+        if rip.get("roll_reference") is not None:
+            if kind != PAIR or n_dims != 3:
+                raise self.fail(f"{where}.roll_reference", "only a 3-D pair RIP has a roll reference.")
+            reference = self.vector(rip["roll_reference"], f"{where}.roll_reference", 3)
+            if abs(float(np.linalg.norm(reference)) - 1.0) > 1e-9:
+                raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
+                                                           f"{float(np.linalg.norm(reference)):.6g}.")
+            fields["reference"] = reference
         try:
             return ModelRip(kind=kind, fiducials=names, frame=frame, **fields)
         except ValueError as exc:

@@ -394,6 +394,7 @@ def downdated_refit(segment: Segment, held_out: int, statistics: PieceStatistics
 def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:
     """The model's copy of a kept RIP: no per-demonstration data, but how fast they passed it."""
     return ModelRip(kind=rip.kind, fiducials=tuple(rip.fiducials), offset=rip.offset, K=rip.K, frame=rip.frame,
+                    reference=rip.reference,
                     spread=float(rip.spread), normalised_time=float(np.mean(rip.normalised_times)),
                     time_spread=float(np.std(rip.normalised_times)),
                     speed=float(np.mean([speed_at(demo, int(i)) for demo, i in

@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
 from ripcli.errors import DataError
-from ripcli.frames import rotation_onto_x
+from ripcli.frames import UP, roll_reference, rotation_onto_x
 from ripcli.object_frames import FRAMES, OBJECT, WORLD, from_object_frame, rotation_matrix, same_rotation
 
 IntArray = NDArray[np.int64]
@@ -467,6 +467,8 @@ class RelationalInterestPoint:
                                                 the piece of tuples this RIP represents
     frame : WORLD or OBJECT                     the axes of ``offset``: the world's (eq. 2), or, for a
                                                 displacement from an oriented fiducial, its own
+    reference : ndarray of shape (3,) or None   a 3-D pair's roll reference (:func:`pair_reference`);
+                                                None: world up (model formats <= 1.3)
     """
 
     kind: str
@@ -479,6 +481,7 @@ class RelationalInterestPoint:
     spread: float
     normalised_spans: FloatArray | None = None
     frame: str = WORLD
+    reference: FloatArray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
@@ -494,6 +497,7 @@ class RelationalInterestPoint:
         object.__setattr__(self, "normalised_spans", frozen_array(spans, ndim=2, name="normalised_spans"))
         object.__setattr__(self, "K", None if self.K is None else float(self.K))
         object.__setattr__(self, "spread", float(self.spread))
+        object.__setattr__(self, "reference", check_pair_reference(self.kind, self.offset, self.reference))
         n = len(indices)
         if len(self.times) != n or len(normalised) != n or self.normalised_spans.shape != (n, 2):
             raise ValueError(f"a RIP needs one time, normalised time and span per demonstration ({n}).")
@@ -516,7 +520,32 @@ class RelationalInterestPoint:
                orientations: Mapping[str, FloatArray] | None = None) -> FloatArray:
         """The most likely position of this RIP in a scene (section 2.2.1), shape (d,)."""
         return locate_rip(self.kind, self.fiducials, self.offset, self.K, fiducials, frame=self.frame,
-                          orientations=orientations)
+                          orientations=orientations, reference=self.reference)
+
+
+def check_pair_reference(kind: str, offset: FloatArray, reference: object) -> FloatArray | None:
+    """The roll reference as a read-only unit 3-vector (None stays None); ValueError unless it belongs
+    to a 3-D pair RIP and has unit length."""
+    if reference is None:
+        return None
+    if kind != PAIR or len(offset) != 3:
+        raise ValueError("only a 3-D pair RIP has a roll reference.")
+    vector = frozen_array(reference, ndim=1, name="reference")
+    if vector.shape != (3,) or abs(float(np.linalg.norm(vector)) - 1.0) > 1e-9:
+        raise ValueError(f"a roll reference must be a unit 3-vector, got {vector.tolist()}.")
+    return vector
+
+
+def pair_reference(demos: Sequence[Demonstration], ref1: str, ref2: str) -> FloatArray | None:
+    """The roll reference of a 3-D pair template: ripcli.frames.roll_reference of every sample's
+    direction x_ref1 - x_ref2 (world up unless the pair stands within 15 degrees of vertical, where up's
+    perpendicular part is ill-conditioned: then world +x), the rule segments follow (section 2.1.3).
+    None (world up, the pre-1.4 rule) for 2-D demonstrations and where the rule gives world up."""
+    if demos[0].positions.shape[1] != 3:
+        return None
+    directions = np.vstack([demo.fiducial_at(ref1) - demo.fiducial_at(ref2) for demo in demos])
+    reference = roll_reference(directions)
+    return None if np.array_equal(reference, UP) else reference
 
 
 def check_rip_kind(kind: str, names: Sequence[str], K: float | None, frame: str = WORLD) -> None:
@@ -543,13 +572,14 @@ def rip_label(kind: str, names: Sequence[str], K: float | None, frame: str = WOR
 
 def locate_rip(kind: str, names: Sequence[str], offset: FloatArray, K: float | None,
                fiducials: Mapping[str, FloatArray], *, frame: str = WORLD,
-               orientations: Mapping[str, FloatArray] | None = None) -> FloatArray:
+               orientations: Mapping[str, FloatArray] | None = None,
+               reference: FloatArray | None = None) -> FloatArray:
     """Section 2.2.1: a RIP's most likely position in a scene, shape (d,).
 
     Displacement (eq. 2): x_j + offset; in the object frame x_j + R_j offset, R_j from the fiducial's
     quaternion in ``orientations`` (KeyError if the scene has none for it). Pair (eq. 1): x_ref2 +
     (x_ref1 - x_ref2)(1 + K) + the lateral offset offset[1:] (m) in the pair's frame, rotated back
-    with ripcli.frames' roll convention.
+    with ripcli.frames' roll convention about ``reference`` (None: world up).
     """
     if kind == DISPLACEMENT:
         origin = np.asarray(fiducials[names[0]], dtype=np.float64)
@@ -560,7 +590,7 @@ def locate_rip(kind: str, names: Sequence[str], offset: FloatArray, K: float | N
     ref1 = np.asarray(fiducials[names[0]], dtype=np.float64)
     ref2 = np.asarray(fiducials[names[1]], dtype=np.float64)
     direction = ref1 - ref2
-    lateral = np.concatenate([[0.0], offset[1:]]) @ rotation_onto_x(direction)
+    lateral = np.concatenate([[0.0], offset[1:]]) @ rotation_onto_x(direction, reference)
     return ref2 + direction * (1.0 + float(K)) + lateral
 
 
@@ -588,14 +618,16 @@ def pair_length(demos: Sequence[Demonstration], ref1: str, ref2: str) -> float:
 
 
 def template_features(demo: Demonstration, kind: str, fiducials: Sequence[str], *,
-                      length: float | None = None, frame: str = WORLD) -> FloatArray:
+                      length: float | None = None, frame: str = WORLD,
+                      reference: FloatArray | None = None) -> FloatArray:
     """The demonstration's samples in a template's frame, shape (n, d), m.
 
     DISPLACEMENT (j,): x_rel,j(t) = x_m(t) - x_fid,j(t), eq. 3; with ``frame`` OBJECT, in fiducial
     j's own axes, R_j(t)^T x_rel,j(t).
     PAIR (ref1, ref2): origin x_ref2(t), x-axis along d(t) = x_ref1(t) - x_ref2(t) with
-    ripcli.frames.rotation_onto_x's roll, x scaled by length / |d(t)| so ref1 sits at x = length
-    (default: |d(t)| itself, no scaling). A point of eq. 1 then has x = length (1 + K), lateral 0.
+    ripcli.frames.rotation_onto_x's roll about ``reference`` (None: world up; see :func:`pair_reference`),
+    x scaled by length / |d(t)| so ref1 sits at x = length (default: |d(t)| itself, no scaling). A
+    point of eq. 1 then has x = length (1 + K), lateral 0.
     """
     if kind == DISPLACEMENT:
         (name,) = fiducials
@@ -608,7 +640,7 @@ def template_features(demo: Demonstration, kind: str, fiducials: Sequence[str], 
     # fiducial tracks are piecewise constant: one rotation per run of equal directions
     starts = np.flatnonzero(np.concatenate([[True], np.any(direction[1:] != direction[:-1], axis=1)]))
     runs = np.diff(np.append(starts, len(direction)))
-    rotations = np.repeat(np.stack([rotation_onto_x(direction[i]) for i in starts]), runs, axis=0)
+    rotations = np.repeat(np.stack([rotation_onto_x(direction[i], reference) for i in starts]), runs, axis=0)
     out = np.einsum("nij,nj->ni", rotations, demo.positions - origin)
     norms = np.linalg.norm(direction, axis=1)
     out[:, 0] *= (norms if length is None else length) / norms
@@ -688,23 +720,25 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
     strides = [_decimate(demo.positions, max_samples) for demo in demos]
     rips: list[RelationalInterestPoint] = []
     for kind, fiducials, frame in _templates(names, kinds, turning_fiducials(demos)):
-        length = None
+        length = reference = None
         if kind == PAIR:
             separation = min(np.linalg.norm(d.fiducial_at(fiducials[0]) - d.fiducial_at(fiducials[1]),
                                             axis=1).min() for d in demos)
             if separation < math.sqrt(threshold):
                 continue
             length = pair_length(demos, *fiducials)
-        features = [template_features(d, kind, fiducials, length=length, frame=frame) for d in demos]
+            reference = pair_reference(demos, *fiducials)
+        features = [template_features(d, kind, fiducials, length=length, frame=frame, reference=reference)
+                    for d in demos]
         decimated = [x[::s] for x, s in zip(features, strides, strict=True)]
         for found in search_rips(decimated, threshold, window=window):
-            rips.append(_make_rip(demos, features, strides, found, kind, fiducials, length, frame))
+            rips.append(_make_rip(demos, features, strides, found, kind, fiducials, length, frame, reference))
     return rips
 
 
 def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], strides: Sequence[int],
               found: RipTuple, kind: str, fiducials: tuple[str, ...], length: float | None,
-              frame: str = WORLD) -> RelationalInterestPoint:
+              frame: str = WORLD, reference: FloatArray | None = None) -> RelationalInterestPoint:
     indices = _refine(features, strides, found)
     variance, mean = _tuple_stats(features, indices[None, :])
     durations = np.array([demo.duration for demo in demos])
@@ -716,7 +750,8 @@ def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], st
         kind=kind, fiducials=fiducials, sample_indices=indices, times=times,
         normalised_times=times / durations, offset=mean[0],
         K=None if length is None else float(mean[0, 0] / length - 1.0),
-        spread=float(np.sqrt(variance[0])), normalised_spans=span_times / durations[:, None], frame=frame)
+        spread=float(np.sqrt(variance[0])), normalised_spans=span_times / durations[:, None], frame=frame,
+        reference=reference)
 
 
 # --- culling (section 2.1.2) -----------------------------------------------------------------------

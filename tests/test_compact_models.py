@@ -355,7 +355,8 @@ def test_downdated_held_out_likelihood_is_the_brute_force_one_step_refit_per_gro
         covs[1] *= gmm.block_mask(((0, 1), (2,), (3,)), 4)  # the structure is kept ...
         covs = gmm.floor_eigenvalues(covs, floor)            # ... and floored block by block
         weights = totals / totals.sum()
-        density = sum(w * multivariate_normal(m, c).pdf(X[groups == g]) for w, m, c in zip(weights, means, covs, strict=True))
+        density = sum(w * multivariate_normal(m, c).pdf(X[groups == g])
+                      for w, m, c in zip(weights, means, covs, strict=True))
         per_group.append(np.log(density).mean())
     got = gmm.held_out_log_likelihood(X, groups * 3 + 7, mixture, min_eigenvalue=floor)  # any integer labels
     assert got == pytest.approx(np.mean(per_group), rel=1e-9)

@@ -72,6 +72,30 @@ def test_round_trip_is_exact_and_byte_stable(rng: np.random.Generator, tmp_path:
     jsonschema.validate(json.loads(path.read_text()), SCHEMA)
 
 
+def test_a_pair_roll_reference_round_trips_and_is_checked(rng: np.random.Generator, tmp_path: Path) -> None:
+    model = make_model(rng)
+    vertical = replace(model.rips[2], reference=np.array([1.0, 0.0, 0.0]))
+    model = replace(model, rips=(*model.rips[:2], vertical))
+    path = tmp_path / "m.json"
+    save_model(path, model)
+    document = json.loads(path.read_text())
+    assert document["version"] == "1.4" and document["rips"][2]["roll_reference"] == [1.0, 0.0, 0.0]
+    assert all("roll_reference" not in rip for rip in document["rips"][:2])  # written only where it is not up
+    jsonschema.validate(document, SCHEMA)
+    loaded = load_model(path)
+    np.testing.assert_array_equal(loaded.rips[2].reference, [1.0, 0.0, 0.0])
+    assert loaded.rips[0].reference is None
+    scene = {"paper": np.array([0.0, 0.0, 0.0]), "ink_cup": np.array([0.0, 0.0, 0.2])}  # a vertical pair
+    np.testing.assert_array_equal(loaded.rips[2].locate(scene), vertical.locate(scene))
+    assert not np.allclose(vertical.locate(scene), replace(vertical, reference=None).locate(scene))
+    for rip, value, message in ((0, [1.0, 0.0, 0.0], "only a 3-D pair RIP has a roll reference"),
+                                (2, [0.0, 2.0, 0.0], "must be a unit vector")):
+        bad = copy.deepcopy(document)
+        bad["rips"][rip]["roll_reference"] = value
+        with pytest.raises(ModelFileError, match=rf"rips\[{rip}\]\.roll_reference: {message}"):
+            model_from_dict(bad, verify=False)
+
+
 def test_n_doubles_counts_lower_triangles(rng: np.random.Generator) -> None:
     model = make_model(rng)
     # RIPs: 3 + 3 + (3 + K); segments: 1 + k (4 + 10) + (k - 1) weights for k = 2, 3, 1
@@ -198,7 +222,7 @@ def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
         model = model_from_dict(document, source="m.json", verify=False)
     messages = [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
     assert any("ignoring unknown field(s) comment" in m for m in messages)
-    assert any("1.7 is newer than 1.3" in m for m in messages)
+    assert any("1.7 is newer than 1.4" in m for m in messages)
     assert len(model.rips) == 3
 
 

@@ -537,3 +537,63 @@ def test_extract_then_cull_on_a_line_drawing(rng: np.random.Generator) -> None:
     for v in result.verdicts:
         culled = ("contradicts order of candidate #", "duplicate of candidate #")
         assert v.reason == "kept" or v.reason.startswith(culled)
+
+
+def stacked_pair_demos(rng: np.random.Generator, n: int = 4) -> tuple[list[Demonstration], np.ndarray]:
+    """A shelf 0.3 m above a table, tilted by up to 1 degree in a random azimuth per demonstration; each
+    demonstration dwells 4 cm to the world +x side of the pair's midpoint. Returns the demos and the
+    lateral offset in world axes."""
+    beside = np.array([0.04, 0.0, 0.0])
+    demos = []
+    for _ in range(n):
+        table = rng.uniform(-0.1, 0.1, 3)
+        tilt, azimuth = np.radians(rng.uniform(0.2, 1.0)), rng.uniform(0, 2 * np.pi)
+        up = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)])
+        shelf = table + 0.3 * up
+        target = table + 0.5 * (shelf - table) + beside + rng.normal(scale=2e-4, size=3)
+        start = table + rng.uniform(-0.2, 0.2, 3)
+        pieces = [minimum_jerk(start, target, int(rng.integers(200, 300))),
+                  np.repeat(target[None], int(rng.integers(60, 120)), axis=0),
+                  minimum_jerk(target, start, int(rng.integers(200, 300)))]
+        fids = {"shelf": FiducialTrack.fixed(shelf), "table": FiducialTrack.fixed(table),
+                "start": FiducialTrack.fixed(start)}
+        demos.append(demonstration(pieces, fids, rng))
+    return demos, beside
+
+
+def test_a_vertical_pair_gets_a_well_conditioned_frame(rng: np.random.Generator) -> None:
+    demos, beside = stacked_pair_demos(rng)
+    reference = rips.pair_reference(demos, "shelf", "table")
+    np.testing.assert_array_equal(reference, [1.0, 0.0, 0.0])  # within 15 degrees of vertical: world +x
+    dwell = [int(np.argmin(np.linalg.norm(np.diff(d.positions, axis=0), axis=1)[250:])) + 250 for d in demos]
+
+    def laterals(ref):
+        return np.array([rips.template_features(d, rips.PAIR, ("shelf", "table"), reference=ref)[i, 1:]
+                         for d, i in zip(demos, dwell, strict=True)])
+    # world up (the rule before model format 1.4) turns the lateral axes with the tilt's azimuth
+    assert np.ptp(laterals(None), axis=0).max() > 0.02
+    assert np.ptp(laterals(reference), axis=0).max() < 2e-3
+    found = [r for r in rips.extract_rips(demos) if r.fiducials == ("shelf", "table")]
+    best = min(found, key=lambda r: r.spread)
+    assert best.spread < 2e-3 and best.K == pytest.approx(-0.5, abs=0.02)
+    np.testing.assert_array_equal(best.reference, reference)
+    scene = {"shelf": np.array([0.2, 0.1, 0.45]), "table": np.array([0.2, 0.1, 0.05])}  # exactly vertical
+    np.testing.assert_allclose(best.locate(scene), [0.2, 0.1, 0.25] + beside, atol=3e-3)
+    from ripcli.pipeline import model_rip  # the model's copy keeps the reference, and so the location
+
+    np.testing.assert_array_equal(model_rip(best, demos).locate(scene), best.locate(scene))
+
+
+def test_a_horizontal_pair_keeps_world_up_and_2d_pairs_have_no_reference(rng: np.random.Generator) -> None:
+    demos, _ = stacked_pair_demos(rng)
+    swap = [2, 1, 0]  # world z <-> x: the same demonstrations with the pair lying along x
+
+    def mapped(d: Demonstration, columns: list[int]) -> Demonstration:
+        return Demonstration(d.times, d.positions[:, columns],
+                             {k: FiducialTrack.fixed(v.initial[columns]) for k, v in d.fiducials.items()})
+    assert rips.pair_reference([mapped(d, swap) for d in demos], "shelf", "table") is None  # world up, as before
+    assert rips.pair_reference([mapped(d, [0, 2]) for d in demos], "shelf", "table") is None  # 2-D: no roll
+    with pytest.raises(ValueError, match="only a 3-D pair RIP has a roll reference"):
+        rips.check_pair_reference(rips.DISPLACEMENT, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="unit 3-vector"):
+        rips.check_pair_reference(rips.PAIR, np.zeros(3), np.array([2.0, 0.0, 0.0]))
