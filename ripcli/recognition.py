@@ -752,15 +752,21 @@ def _pieces(model: BehaviourModel, demo: Demonstration, constants: _ModelConstan
     t_rel = np.concatenate(time_parts) - np.repeat(t_start, counts_array)
     relative = np.concatenate(point_parts) - np.repeat(origins, counts_array, axis=0)
     rows = np.column_stack([t_rel, relative, np.ones(len(t_rel))])  # (t from the piece's start, p - origin, 1)
-    gaps = np.diff(t_rel) / 2  # trapezoid_weights of every piece, no gap across pieces
-    gaps[offsets[1:] - 1] = 0.0
-    weights = np.zeros(len(rows))
-    weights[:-1] += gaps
-    weights[1:] += gaps
-    weights[offsets[counts_array == 1]] = 1.0
-    durations = t_rel[offsets + counts_array - 1]
+    weights, durations = _piece_weights(t_rel, offsets, counts_array)
     return _Pieces(rows=rows, offsets=offsets, counts=counts_array, maps=maps, lengths=lengths, weights=weights,
                    durations=durations)
+
+
+def _piece_weights(t_rel: FloatArray, offsets: np.ndarray, counts: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """trapezoid_weights of every piece's concatenated times (no gap across pieces; a one-sample piece
+    weighs 1) and each piece's duration."""
+    gaps = np.diff(t_rel) / 2
+    gaps[offsets[1:] - 1] = 0.0
+    weights = np.zeros(len(t_rel))
+    weights[:-1] += gaps
+    weights[1:] += gaps
+    weights[offsets[counts == 1]] = 1.0
+    return weights, t_rel[offsets + counts - 1]
 
 
 def _piece_log_densities(constants: _ModelConstants, pieces: _Pieces) -> FloatArray:
@@ -1325,13 +1331,7 @@ def _pieces_batch(batch: _BatchConstants, demo: Demonstration, anchors: FloatArr
     rows[:, 0] = t_rel
     np.subtract(points[index], np.repeat(origins, counts, axis=0), out=rows[:, 1:-1])
     rows[:, -1] = 1.0
-    gaps = np.diff(t_rel) / 2
-    gaps[offsets[1:] - 1] = 0.0
-    weights = np.zeros(len(rows))
-    weights[:-1] += gaps
-    weights[1:] += gaps
-    weights[offsets[counts == 1]] = 1.0
-    durations = t_rel[offsets + counts - 1]
+    weights, durations = _piece_weights(t_rel, offsets, counts)
     return _Pieces(rows=rows, offsets=offsets, counts=counts, maps=maps, lengths=lengths, weights=weights,
                    durations=durations)
 
