@@ -436,9 +436,7 @@ def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, 
     if empty.any():
         new_means[empty] = means[empty]
         scatter[empty] = covariances[empty]
-    if masks is None:
-        return totals / totals.sum(), new_means, _floor(scatter, min_eigenvalue)  # eq. 9: E_k / S
-    return totals / totals.sum(), new_means, _floor(scatter * masks, min_eigenvalue) * masks
+    return totals / totals.sum(), new_means, _floor_structured(scatter, masks, min_eigenvalue)  # eq. 9: E_k / S
 
 
 Parameters = tuple[FloatArray, FloatArray, FloatArray]  # weights, means, covariances
@@ -601,7 +599,12 @@ def group_statistics(X: FloatArray, mixture: GaussianMixture, groups: Sequence[i
     labels = np.asarray(groups, dtype=np.int64)
     if labels.shape != (len(samples),) or labels.min() < 0:
         raise ValueError(f"`groups` must hold one label >= 0 per row ({len(samples)}), got shape {labels.shape}.")
-    resp = responsibilities(samples, mixture)                       # (S, K)
+    return _group_statistics(samples, mixture, labels, responsibilities(samples, mixture))
+
+
+def _group_statistics(samples: FloatArray, mixture: GaussianMixture, labels: NDArray[np.int64],
+                      resp: FloatArray) -> GroupStatistics:
+    """group_statistics from the responsibilities ``resp`` (S, K) the caller already has."""
     centred = samples[None, :, :] - mixture.means[:, None, :]       # (K, S, D)
     weighted = resp.T[:, :, None] * centred                         # (K, S, D)
     n_groups = int(labels.max()) + 1
@@ -635,12 +638,13 @@ def _remaining_moments(statistics: GroupStatistics) -> tuple[FloatArray, FloatAr
     return np.maximum(totals, 0.0), means, scatter
 
 
-def _floor_structured(scatter: FloatArray, structure: NDArray[np.bool_],
+def _floor_structured(scatter: FloatArray, structure: NDArray[np.bool_] | FloatArray | None,
                       min_eigenvalue: float | FloatArray) -> FloatArray:
-    """Step 3's floor on a stack (..., K, D, D), keeping ``structure``'s exact zeros (K, D, D) zero."""
+    """Step 3's floor on a stack (..., K, D, D), keeping the zeros of ``structure`` (K, D, D; bool or
+    0/1; None: every entry free) zero: the floor of a block-diagonal matrix, floored block by block."""
     shape = scatter.shape
     flat = scatter.reshape(-1, shape[-2], shape[-1])
-    if structure.all():
+    if structure is None or structure.all():
         return _floor(flat, min_eigenvalue).reshape(shape)
     mask = np.broadcast_to(structure, shape).reshape(flat.shape)
     return (_floor(flat * mask, min_eigenvalue) * mask).reshape(shape)
@@ -959,8 +963,7 @@ def _structure_m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: Fl
     scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
     k, d = new_means.shape
     n_masks = len(masks)
-    trial = (scatter[:, None] * masks[None]).reshape(k * n_masks, d, d)
-    floored = _floor(trial, min_eigenvalue).reshape(k, n_masks, d, d) * masks[None]
+    floored = _floor_structured(np.broadcast_to(scatter[:, None], (k, n_masks, d, d)), masks, min_eigenvalue)
     log_dets = 2.0 * np.log(np.diagonal(np.linalg.cholesky(floored), axis1=2, axis2=3)).sum(axis=2)
     traces = np.trace(np.linalg.solve(floored, np.broadcast_to(scatter[:, None], floored.shape)), axis1=2, axis2=3)
     choice = np.argmin(totals[:, None] * (log_dets + traces) * scale + penalties[None, :], axis=1)
@@ -1047,13 +1050,13 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     d = mixture.n_features
     partitions = block_partitions(d)
     masks = _partition_masks(d)
-    statistics = group_statistics(samples, mixture, labels)
-    resp = responsibilities(samples, mixture)  # (n, K)
+    resp = responsibilities(samples, mixture)  # (n, K): the fixed weights and the statistics' own
+    statistics = _group_statistics(samples, mixture, labels, resp)
     score = np.zeros((mixture.n_components, len(partitions)))
     _, means, scatter = _remaining_moments(statistics)  # (G, K, D), (G, K, D, D)
     n_groups, k = means.shape[:2]
-    trial = (scatter[:, :, None] * masks[None, None]).reshape(-1, d, d)  # every group, component, structure
-    trial = (_floor(trial, min_eigenvalue).reshape(n_groups, k, len(masks), d, d) * masks[None, None])
+    trial = _floor_structured(np.broadcast_to(scatter[:, :, None], (n_groups, k, len(masks), d, d)), masks,
+                              min_eigenvalue)  # every group, component and structure
     chol = np.linalg.cholesky(trial.reshape(-1, d, d))
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k * len(masks))
     precision = _inverse_lower(chol).reshape(n_groups, k * len(masks), d, d)
@@ -1237,10 +1240,10 @@ def _loo_candidate(Z: FloatArray, labels: NDArray[np.int64], mixture: GaussianMi
                    evidence: float, min_eigenvalue: float | FloatArray, scale: FloatArray,
                    offset: FloatArray) -> _Best:
     """A standardised mixture scored by -2 evidence x its held-out log-likelihood per sample in X's units."""
-    held_out = held_out_log_likelihood(Z, labels, mixture, min_eigenvalue=min_eigenvalue) - float(np.log(scale).sum())
-    in_units = affine_mixture(mixture, scale, offset)
-    return _Best(-2.0 * evidence * held_out, mixture, in_units, candidate.iteration, candidate.converged,
-                 float(log_density(Z, mixture).mean()) - float(np.log(scale).sum()))
+    log_scale = float(np.log(scale).sum())  # log-densities in X's units = standardised - this
+    held_out = held_out_log_likelihood(Z, labels, mixture, min_eigenvalue=min_eigenvalue) - log_scale
+    return _Best(-2.0 * evidence * held_out, mixture, affine_mixture(mixture, scale, offset), candidate.iteration,
+                 candidate.converged, float(log_density(Z, mixture).mean()) - log_scale)
 
 
 def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45, max_em: int = 500,
@@ -1410,8 +1413,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
                 structures[size] = _block_masks(
                     cross_validated_structure(Z, labels, chosen, min_eigenvalue=min_eigenvalue), samples.shape[1])
                 chosen = GaussianMixture(chosen.weights, chosen.means,
-                                         _floor(chosen.covariances * structures[size], min_eigenvalue)
-                                         * structures[size])
+                                         _floor_structured(chosen.covariances, structures[size], min_eigenvalue))
             per_size[size] = _loo_candidate(Z, labels, chosen, candidate, evidence, min_eigenvalue, scale, offset)
         best = min(per_size.values(), key=lambda b: b.value)
         while covariance == "select" and best.in_units.n_components in structures:

@@ -699,14 +699,22 @@ def _rotation_onto_x(x: list[float], reference: list[float]) -> list[list[float]
         z_norm = math.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
         if z_norm >= VERTICAL_TOLERANCE * math.sqrt(sum(c * c for c in candidate)):
             break
+    return _frame_rows(x, z, z_norm, math.sqrt)
+
+
+def _frame_rows(x: list[Any], z: list[Any], z_norm: Any, sqrt: Callable[[Any], Any]) -> list[list[Any]]:
+    """The rows x, y, z of ``frames.rotation_onto_x`` from the unit direction x and the reference's part
+    perpendicular to it, z of length z_norm, by axis: Python floats (``math.sqrt``) or arrays of many
+    directions (``np.sqrt``) alike."""
     z = [c / z_norm for c in z]
     y = _cross3(z, x)
-    y_norm = math.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+    y_norm = sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
     y = [c / y_norm for c in y]
     return [x, y, _cross3(x, y)]
 
 
-def _cross3(a: list[float], b: list[float]) -> list[float]:
+def _cross3(a: list[Any], b: list[Any]) -> list[Any]:
+    """a x b by axis, for floats or arrays."""
     return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
@@ -1378,12 +1386,4 @@ def _rotations_onto_x(x: list[FloatArray], references: FloatArray) -> list[list[
         take = ~settled & (good | (number == len(candidates) - 1))  # the last one if none is
         chosen = [np.where(take, new, old) for new, old in zip([*z, z_norm], chosen, strict=True)]
         settled |= take
-    z = [chosen[i] / chosen[3] for i in range(3)]
-    y = _cross3_arrays(z, x)
-    y_norm = np.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
-    y = [c / y_norm for c in y]
-    return [x, y, _cross3_arrays(x, y)]
-
-
-def _cross3_arrays(a: list[FloatArray], b: list[FloatArray]) -> list[FloatArray]:
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    return _frame_rows(x, chosen[:3], chosen[3], np.sqrt)

@@ -310,8 +310,9 @@ def _int_text(value: int | None) -> str:
     return "null" if value is None else int.__repr__(value)
 
 
-def _list_text(items: list[str], outer: str, inner: str) -> str:
-    return "[" + inner + ("," + inner).join(items) + outer + "]" if items else "[]"
+def _list_text(items: list[str], outer: str, inner: str, brackets: str = "[]") -> str:
+    """JSON's indented array (or, with brackets "{}", object) of already rendered ``items``."""
+    return brackets[0] + inner + ("," + inner).join(items) + outer + brackets[1] if items else brackets
 
 
 def json_document(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path], models: Sequence[BehaviourModel],
@@ -369,18 +370,12 @@ def indented_json(value: Any, level: int = 0) -> str:
         return float.__repr__(value) if math.isfinite(value) else "null"
     if isinstance(value, int):
         return int.__repr__(value)
+    outer, inner = ("\n" + " " * (JSON_INDENT * (level + j)) for j in (0, 1))
     if isinstance(value, dict):
-        if not value:
-            return "{}"
-        inner = "\n" + " " * (JSON_INDENT * (level + 1))
         items = [encode_basestring_ascii(key) + ": " + indented_json(item, level + 1) for key, item in value.items()]
-        return "{" + inner + ("," + inner).join(items) + "\n" + " " * (JSON_INDENT * level) + "}"
+        return _list_text(items, outer, inner, "{}")
     if isinstance(value, list | tuple):
-        if not value:
-            return "[]"
-        inner = "\n" + " " * (JSON_INDENT * (level + 1))
-        items = [indented_json(item, level + 1) for item in value]
-        return "[" + inner + ("," + inner).join(items) + "\n" + " " * (JSON_INDENT * level) + "]"
+        return _list_text([indented_json(item, level + 1) for item in value], outer, inner)
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
