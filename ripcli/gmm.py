@@ -1072,6 +1072,11 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
 def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture,
                         min_eigenvalue: float | FloatArray) -> float:
     """Every group's downdated M-step (:func:`downdated_m_step`) at once, each scoring its own rows."""
+    return float(np.mean(_downdated_held_out_groups(samples, labels, mixture, min_eigenvalue)))
+
+
+def _downdated_held_out_groups(samples: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture,
+                               min_eigenvalue: float | FloatArray) -> FloatArray:
     statistics = group_statistics(samples, mixture, labels)
     totals, means, scatter = _remaining_moments(statistics)
     covariances = _floor_structured(scatter, mixture.covariances != 0.0, min_eigenvalue)
@@ -1084,7 +1089,15 @@ def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture:
     for g in range(n_groups):
         log_joint = _log_gaussians(np.ascontiguousarray(samples[labels == g].T), means[g], precision[g], log_dets[g])
         values.append(float(_logsumexp0(log_joint + log_weights[g][:, None]).mean()))
-    return float(np.mean(values))
+    return np.array(values)
+
+
+def held_out_by_group(X: FloatArray, groups: object, mixture: GaussianMixture, *,
+                      min_eigenvalue: float | FloatArray) -> FloatArray:
+    """:func:`held_out_log_likelihood` (downdate) per group, shape (G,): group g's mean log G(x) under
+    ``mixture`` refitted without it, in the order of the sorted group labels."""
+    samples = _check_samples(X, mixture.n_features)
+    return _downdated_held_out_groups(samples, _group_labels(groups, len(samples)), mixture, min_eigenvalue)
 
 
 def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixture, *,

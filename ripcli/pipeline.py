@@ -28,13 +28,25 @@ from ripcli.gmm import (
     mixture_blocks,
 )
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
-from ripcli.object_frames import OBJECT
-from ripcli.segmentation import FULL, Segment, resample_piece, segment_demonstrations, segment_samples
+from ripcli.object_frames import OBJECT, segment_object_frame
+from ripcli.segmentation import (
+    FULL,
+    TRANSLATE,
+    Segment,
+    Subtrajectory,
+    piece_normalisation,
+    resample_piece,
+    segment_demonstrations,
+    segment_samples,
+)
 
 LOO_REFITS = ("warm", "full", "downdate")
+NORMALISATIONS = ("select", "full")  # a segment between two RIPs: FULL or TRANSLATE by held-out likelihood; FULL
 COVARIANCES = ("select", "full")
 SELECTIONS = ("loo", "bic")
 MIN_LOO_PIECES = 3  # leave-one-out selection needs >= 2 demonstrations left to fit
+MIN_CHORD_TURN = 10.0  # degrees: chords closer than this in direction (one scene, endpoint noise) say nothing
+#                        about whether a shape turns with its ends (choose_normalisation)
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
 
@@ -54,6 +66,8 @@ class CharacteriseConfig:
     #                                            model selection (None: every resampled row counts)
     max_doubles: int | None = None  # a ceiling on the model's size (None: what the criterion chooses)
     covariance: str = "select"      # "select": each component full or block-diagonal; "full": the paper's
+    normalisation: str = "select"  # "select": a segment between RIPs FULL or TRANSLATE by held-out likelihood
+    #                                (choose_normalisation); "full": the paper's FULL wherever the ends allow
     selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
     #                                 likelihood (>= 3 demonstrations; fewer: BIC); "bic": by BIC alone
     templates: tuple[str, ...] = ("displacement", "pair")
@@ -68,6 +82,7 @@ class CharacteriseConfig:
                 "covariance_floor": self.covariance_floor, "position_floor": self.position_floor,
                 "time_floor": self.time_floor, "observation_interval": self.observation_interval,
                 "max_doubles": self.max_doubles, "covariance": self.covariance, "selection": self.selection,
+                "normalisation": self.normalisation,
                 "templates": list(self.templates), "calibrate": self.calibrate, "loo_refit": self.loo_refit}
 
     def __post_init__(self) -> None:
@@ -77,6 +92,9 @@ class CharacteriseConfig:
             raise ValueError(f"covariance must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}.")
         if self.selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}.")
+        if self.normalisation not in NORMALISATIONS:
+            raise ValueError(f"normalisation must be one of {', '.join(NORMALISATIONS)}, "
+                             f"got {self.normalisation!r}.")
 
 
 @dataclass(frozen=True)
@@ -154,9 +172,19 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                         "every piece is under 3 samples (record at a higher --rate, or longer demonstrations).")
     seeds = rng.integers(0, 2**63 - 1, size=len(segments))
     fits = []
+    frames = object_frames(culled.kept)
+    chosen = []
     for i, segment in enumerate(segments):
         notify(Progress("segment", i, len(segments), _segment_label(segment, culled.kept)))
-        fits.append(fit_segment(segment, config, np.random.default_rng(seeds[i]), i, culled.kept))
+        fit = fit_segment(segment, config, np.random.default_rng(seeds[i]), i, culled.kept)
+        if config.normalisation == "select" and segment.kind == FULL and len(segment.pieces) >= MIN_LOO_PIECES \
+                and config.selection == "loo" and config.covariance_floor is None \
+                and segment_object_frame(frames, segment.start_rip, segment.end_rip) is None:
+            segment, fit = choose_normalisation(segment, fit, config, np.random.default_rng(seeds[i]), i,
+                                                culled.kept)
+        chosen.append(segment)
+        fits.append(fit)
+    segments = tuple(chosen)
     notify(Progress("segment", len(segments), len(segments)))
     caps: list[int | None] = [None] * len(segments)
     if config.max_doubles is not None:
@@ -219,6 +247,78 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
 
     return recognition.calibrate(demos, model, segments, refit,
                                  callback=lambda done, total: notify(Progress("calibrate", done, total)))
+
+
+def translated(segment: Segment) -> Segment:
+    """The segment's pieces from the same world samples, shifted to their start only (TRANSLATE): the
+    alternative to section 2.1.3's rotation and scaling that :func:`choose_normalisation` weighs."""
+    pieces = []
+    for piece in segment.pieces:
+        world = piece.normalisation.invert(piece.positions)
+        norm = piece_normalisation(TRANSLATE, world[0], world[-1])
+        pieces.append(Subtrajectory(piece.times, norm.apply(world), norm))
+    return Segment(segment.start_rip, segment.end_rip, TRANSLATE, tuple(pieces))
+
+
+def world_held_out(segment: Segment, mixture: GaussianMixture, config: CharacteriseConfig) -> FloatArray:
+    """Each piece's leave-one-out mean log-likelihood per sample (:func:`gmm.held_out_by_group`) in world
+    units: a FULL piece's x is divided by its length, so its densities are divided by that length."""
+    samples = segment_samples(segment, config.samples_per_segment)
+    groups = np.repeat(np.arange(len(segment.pieces)), config.samples_per_segment)
+    values = gmm.held_out_by_group(samples, groups, mixture, min_eigenvalue=physical_floor(segment, config))
+    if segment.kind == FULL:
+        values = values - np.log([piece.normalisation.length for piece in segment.pieces])
+    return values
+
+
+def chord_turn(segment: Segment) -> float:
+    """The largest angle (degrees) between two of a FULL segment's chords (start RIP -> end RIP)."""
+    directions = np.array([piece.normalisation.rotation[0] for piece in segment.pieces])
+    return float(np.degrees(np.arccos(np.clip((directions @ directions.T).min(), -1.0, 1.0))))
+
+
+def carried_over(segment: Segment, alternative: Segment, mixture: GaussianMixture,
+                 config: CharacteriseConfig) -> GaussianMixture:
+    """A mixture for ``alternative`` (the same samples, normalised another way) without a search: the
+    moments of its rows under ``mixture``'s responsibilities on ``segment``'s rows, floored, then EM
+    (:func:`warm_refit`)."""
+    resp = gmm.responsibilities(segment_samples(segment, config.samples_per_segment), mixture)  # (S, K)
+    rows = segment_samples(alternative, config.samples_per_segment)
+    totals = resp.sum(axis=0)
+    means = (resp.T @ rows) / totals[:, None]
+    covariances = np.stack([((rows - m).T * r) @ (rows - m) / t for m, r, t in zip(means, resp.T, totals, strict=True)])
+    floored = gmm.floor_eigenvalues(covariances, physical_floor(alternative, config))
+    return warm_refit(alternative, GaussianMixture(totals / totals.sum(), means, floored), config)
+
+
+def _translate_wins(gain: FloatArray) -> bool:
+    return bool(gain.mean() > gain.std(ddof=1) / np.sqrt(len(gain)))
+
+
+def choose_normalisation(segment: Segment, fit: MixtureFit, config: CharacteriseConfig,
+                         rng: np.random.Generator, index: int = 0,
+                         kept: Sequence[rips.RelationalInterestPoint] = ()) -> tuple[Segment, MixtureFit]:
+    """FULL (the paper's rotation onto the chord and scaling) or TRANSLATE for a segment between two RIPs,
+    by which predicts a left-out demonstration better in the world: TRANSLATE when its leave-one-out
+    log-likelihood per sample (:func:`world_held_out`) is higher by more than one standard error of the
+    per-demonstration differences, else FULL (a shape that keeps its world orientation when its ends move,
+    e.g. handwriting, against one that turns and stretches with them; docs/design.md).
+
+    Only when the chords turn by MIN_CHORD_TURN or more between demonstrations: demonstrations whose ends
+    all lie alike cannot show whether the shape turns with them, so the paper's FULL stays. TRANSLATE is
+    first scored with FULL's components carried over (:func:`carried_over`, no search); only if it wins
+    so does it get its own split/merge search, and it must win again with that."""
+    if chord_turn(segment) < MIN_CHORD_TURN:
+        return segment, fit
+    alternative = translated(segment)
+    screen = [world_held_out(s, carried_over(segment, s, fit.mixture, config), config) for s in (alternative, segment)]
+    if not _translate_wins(screen[0] - screen[1]):  # both ways alike: FULL's components, full covariances
+        return segment, fit
+    baseline = world_held_out(segment, fit.mixture, config)
+    alternative_fit = fit_segment(alternative, config, rng, index, kept)
+    if _translate_wins(world_held_out(alternative, alternative_fit.mixture, config) - baseline):
+        return alternative, alternative_fit
+    return segment, fit
 
 
 def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, index: int = 0,

@@ -121,3 +121,25 @@ def test_the_installed_command_runs(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout == "" and load_model(out).n_dims == 3
+
+
+def test_normalisation_option_shifts_a_world_fixed_shape_only_when_selecting(tmp_path: Path) -> None:
+    # six 2-D loops that keep their world orientation while their ends move (tests/test_compact_models.py)
+    from tests.conftest import SEED
+    from tests.test_compact_models import _loop_demo, _loop_paths
+
+    logs = []
+    for k, path in enumerate(_loop_paths("world", np.random.default_rng([SEED, 163]))):
+        logs.append(str(tmp_path / f"loop-{k}.mcap"))
+        mcap_io.write_demonstration(logs[-1], _loop_demo(path))
+    kinds = {}
+    for rule in ("select", "full"):
+        out = tmp_path / f"{rule}.json"
+        result = run("characterise", *logs, "-o", str(out), "--normalisation", rule)
+        assert result.exit_code == 0, result.output
+        model = load_model(out)
+        assert model.provenance["parameters"]["normalisation"] == rule
+        kinds[rule] = [s.kind for s in model.segments if s.start_rip is not None and s.end_rip is not None]
+    assert "translate" in kinds["select"] and kinds["full"] and set(kinds["full"]) == {"full"}
+    bad = run("characterise", *logs, "-o", str(tmp_path / "x.json"), "--normalisation", "chord")
+    assert bad.exit_code == 2 and "'chord' is not one of 'select', 'full'" in bad.output

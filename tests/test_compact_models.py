@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from ripcli import gmm, mcap_io, pipeline, recognition, scenarios, segmentation
+from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, RipcliWarning
 from ripcli.model import SegmentModel
 from ripcli.segmentation import FULL, MIN_SEGMENT_LENGTH, TRANSLATE, resample_piece
@@ -360,6 +361,8 @@ def test_downdated_held_out_likelihood_is_the_brute_force_one_step_refit_per_gro
         per_group.append(np.log(density).mean())
     got = gmm.held_out_log_likelihood(X, groups * 3 + 7, mixture, min_eigenvalue=floor)  # any integer labels
     assert got == pytest.approx(np.mean(per_group), rel=1e-9)
+    np.testing.assert_allclose(gmm.held_out_by_group(X, groups * 3 + 7, mixture, min_eigenvalue=floor), per_group,
+                               rtol=1e-9)
     # groups drawn alike from two separated blobs: from the converged fit on all rows, EM refits per
     # group land where the one-step refits do
     rng = np.random.default_rng([SEED, 154])
@@ -408,3 +411,136 @@ def test_leave_one_out_selection_needs_three_demonstrations(characterised) -> No
         gmm.held_out_log_likelihood(np.zeros((4, 2)) + np.arange(4)[:, None], np.zeros(4, dtype=int),
                                     gmm.GaussianMixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]),
                                     min_eigenvalue=1e-3)
+
+
+# ---------------------------------------------------------------------------------------------------
+# One normalisation per segment, chosen by held-out likelihood in the world (choose_normalisation)
+# ---------------------------------------------------------------------------------------------------
+
+_TIMES = np.linspace(0.0, 2.0, 400)
+_TAU = _TIMES / _TIMES[-1]
+# a loop 16 cm across whose own chord is 3 cm: turning it with a noisy chord moves it a lot
+_LOOP = np.column_stack([0.03 * _TAU + 0.08 * np.sin(2 * np.pi * _TAU), 0.08 * (1 - np.cos(2 * np.pi * _TAU))])
+
+
+def _loop_paths(kind: str, rng: np.random.Generator, n: int = 6) -> list[np.ndarray]:
+    """World paths of one loop: "world" keeps its world orientation while its end moves ~1 cm; "chord"
+    turns (+-57 degrees) and stretches with its chord; "same" is one scene (ends alike up to noise)."""
+    paths = []
+    for _ in range(n):
+        start = rng.uniform(-0.2, 0.2, 2)
+        if kind == "world":
+            path = start + _LOOP + np.outer(_TAU, rng.normal(0.0, 0.01, 2))
+        elif kind == "chord":
+            a, s = rng.uniform(-1.0, 1.0), rng.uniform(0.7, 1.4)
+            path = start + s * _LOOP @ np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+        else:
+            path = start + _LOOP
+        paths.append(path + rng.normal(0.0, 3e-4, path.shape))
+    return paths
+
+
+def _full_segment(paths: list[np.ndarray]) -> segmentation.Segment:
+    pieces = []
+    for path in paths:
+        norm = segmentation.piece_normalisation(FULL, path[0], path[-1])
+        pieces.append(segmentation.Subtrajectory(_TIMES, norm.apply(path), norm))
+    return segmentation.Segment(0, 1, FULL, tuple(pieces))
+
+
+def test_translated_segment_holds_the_same_world_samples_shifted_to_their_starts() -> None:
+    paths = _loop_paths("chord", np.random.default_rng([SEED, 160]))
+    shifted = pipeline.translated(_full_segment(paths))
+    assert shifted.kind == TRANSLATE and (shifted.start_rip, shifted.end_rip) == (0, 1)
+    for piece, path in zip(shifted.pieces, paths, strict=True):
+        np.testing.assert_allclose(piece.positions, path - path[0], atol=1e-12)
+        np.testing.assert_allclose(piece.normalisation.invert(piece.positions), path, atol=1e-12)
+        assert piece.normalisation.kind == TRANSLATE
+
+
+def test_world_held_out_of_full_and_translate_agree_where_the_maps_differ_only_by_scale() -> None:
+    # every chord along +x with one length L: FULL is TRANSLATE with x divided by L, and the fit is
+    # equivariant to that, so the held-out densities in the world agree once FULL's Jacobian 1/L is
+    # applied (without it they would differ by log L = 1.2 nats per sample)
+    rng = np.random.default_rng([SEED, 161])
+    length = 0.3
+    base = np.column_stack([length * _TAU, 0.04 * np.sin(np.pi * _TAU)])
+    paths = []
+    for _ in range(5):
+        path = base + rng.normal(0.0, 2e-3, base.shape) * np.sin(np.pi * _TAU)[:, None]  # ends exact
+        paths.append(rng.uniform(-0.2, 0.2, 2) + path)
+    full = _full_segment(paths)
+    shifted = pipeline.translated(full)
+    config = pipeline.CharacteriseConfig()
+    full_fit = pipeline.fit_segment(full, config, np.random.default_rng(0))
+    shifted_fit = pipeline.fit_segment(shifted, config, np.random.default_rng(0))
+    assert full_fit.n_components == shifted_fit.n_components
+    np.testing.assert_allclose(pipeline.world_held_out(full, full_fit.mixture, config),
+                               pipeline.world_held_out(shifted, shifted_fit.mixture, config), rtol=1e-6)
+    assert abs(np.log(length)) > 1.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_choose_normalisation_keeps_a_world_fixed_shape_and_turns_a_chord_fixed_one(seed: int) -> None:
+    config = pipeline.CharacteriseConfig()
+    chosen = {}
+    for kind in ("world", "chord", "same"):
+        segment = _full_segment(_loop_paths(kind, np.random.default_rng([SEED, 162, seed])))
+        fit = pipeline.fit_segment(segment, config, np.random.default_rng(seed))
+        picked, picked_fit = pipeline.choose_normalisation(segment, fit, config, np.random.default_rng(seed))
+        chosen[kind] = picked.kind
+        assert (picked_fit is fit) == (picked is segment)
+        if kind == "world":  # shifted only, the loop predicts a left-out demonstration better by > 1 nat
+            gain = (pipeline.world_held_out(picked, picked_fit.mixture, config)
+                    - pipeline.world_held_out(segment, fit.mixture, config))
+            assert gain.mean() > 1.0
+        if kind == "same":  # one scene cannot show whether the loop turns with its ends: the paper's rule
+            assert pipeline.chord_turn(segment) < pipeline.MIN_CHORD_TURN
+    assert chosen == {"world": TRANSLATE, "chord": FULL, "same": FULL}
+    assert pipeline.chord_turn(_full_segment(_loop_paths("chord", np.random.default_rng([SEED, 162, seed])))) > 30
+
+
+def _loop_demo(path: np.ndarray) -> Demonstration:
+    return Demonstration(times=_TIMES, positions=path, fiducials={"start": FiducialTrack.fixed(path[0]),
+                                                                  "goal": FiducialTrack.fixed(path[-1])})
+
+
+def test_characterise_shifts_a_world_fixed_shape_and_reproduces_it_closer_in_a_new_scene() -> None:
+    from ripcli import reproduction
+
+    rng = np.random.default_rng([SEED, 163])
+    demos = [_loop_demo(path) for path in _loop_paths("world", rng)]
+    models = {}
+    for rule in ("select", "full"):
+        config = pipeline.CharacteriseConfig(calibrate=False, normalisation=rule)
+        result = pipeline.characterise(demos, config, rng=np.random.default_rng(0))
+        models[rule] = result.model
+        assert result.model.provenance["parameters"]["normalisation"] == rule
+    kinds = {rule: [s.kind for s in model.segments if s.start_rip is not None and s.end_rip is not None]
+             for rule, model in models.items()}
+    assert kinds["full"] and set(kinds["full"]) == {FULL}
+    assert TRANSLATE in kinds["select"]
+    # a new scene: the loop drawn from a new start, its end moved as in the demonstrations
+    truth = np.array([0.05, -0.1]) + _LOOP
+    errors = {}
+    for rule, model in models.items():
+        path = reproduction.reproduce(model, {"start": truth[0], "goal": truth[-1]})
+        on_path = path.spline(np.linspace(path.times[0], path.times[-1], 400))
+        errors[rule] = np.linalg.norm(on_path[:, None, :] - truth[None, :, :], axis=2).min(axis=1).max()
+    assert errors["select"] < 0.5 * errors["full"]
+
+
+def test_normalisation_option_is_checked() -> None:
+    with pytest.raises(ValueError, match="normalisation must be one of select, full, got 'chord'"):
+        pipeline.CharacteriseConfig(normalisation="chord")
+
+
+def test_carried_over_onto_its_own_segment_is_the_converged_full_covariance_fit() -> None:
+    # the moments under a converged EM fit's own responsibilities are that fit (EM's fixed point)
+    segment = _full_segment(_loop_paths("chord", np.random.default_rng([SEED, 164])))
+    config = pipeline.CharacteriseConfig(covariance="full")
+    fit = pipeline.fit_segment(segment, config, np.random.default_rng(0))
+    again = pipeline.carried_over(segment, segment, fit.mixture, config)
+    assert again.n_components == fit.n_components > 1
+    np.testing.assert_allclose(again.weights, fit.mixture.weights, atol=1e-3)
+    np.testing.assert_allclose(again.means, fit.mixture.means, atol=1e-3 * np.abs(fit.mixture.means).max())

@@ -52,6 +52,10 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
                    "demonstration-out likelihood (with >= 3 demonstrations) or by BIC alone.")
 @click.option("--covariance", default="select", show_default=True, type=click.Choice(["select", "full"]),
               help="Covariances: full or block-diagonal per component, as the selection finds; full: the paper's.")
+@click.option("--normalisation", default="select", show_default=True, type=click.Choice(["select", "full"]),
+              help="A segment between two RIPs: rotated and scaled onto its chord (full, the paper's) or "
+                   "shifted only, whichever predicts a left-out demonstration better (select; >= 3 "
+                   "demonstrations whose chords turn >= 10 degrees), or always full.")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
@@ -60,7 +64,8 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
 @click.pass_context
 def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None, manifest: str | None,
                  output: Path, seed: int, name: str | None, rip_threshold: float, iterations: int,
-                 em_iterations: int, max_doubles: int | None, selection: str, covariance: str, report: bool,
+                 em_iterations: int, max_doubles: int | None, selection: str, covariance: str,
+                 normalisation: str, report: bool,
                  as_json: bool, jobs: int, scheduler: str | None) -> None:
     """Learn a behaviour model from two or more demonstration logs (paper section 2.1).
 
@@ -69,7 +74,8 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
     st = state()
     config = pipeline.CharacteriseConfig(rip_threshold=rip_threshold, iterations=iterations,
                                          em_iterations=em_iterations, max_doubles=max_doubles,
-                                         selection=selection, covariance=covariance)
+                                         selection=selection, covariance=covariance,
+                                         normalisation=normalisation)
     if manifest is not None:
         if logs or logs_from is not None or name is not None or report:
             raise click.UsageError("--manifest names the behaviours and their logs: give no LOG, --logs-from, "
