@@ -54,8 +54,8 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
               help="Covariances: full or block-diagonal per component, as the selection finds; full: the paper's.")
 @click.option("--normalisation", default="select", show_default=True, type=click.Choice(["select", "full"]),
               help="A segment between two RIPs: rotated and scaled onto its chord (full, the paper's) or "
-                   "shifted only, whichever predicts a left-out demonstration better (select; >= 3 "
-                   "demonstrations whose chords turn >= 10 degrees), or always full.")
+                   "shifted only, whichever predicts a left-out demonstration better (select; with "
+                   "--selection loo, >= 3 demonstrations whose chords turn >= 10 degrees), or always full.")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
