@@ -688,6 +688,31 @@ def initial_mixture(X: FloatArray, rng: np.random.Generator, *,
     return GaussianMixture(np.ones(1), mean[None, :], covariance)
 
 
+def kmeans_mixture(X: FloatArray, n_components: int, rng: np.random.Generator, *,
+                   min_eigenvalue: float | FloatArray) -> GaussianMixture:
+    """A start of ``n_components`` components from k-means (``scipy.cluster.vq.kmeans2``, k-means++
+    seeding from ``rng``): each cluster's share, mean and covariance (floored, step 3).
+
+    The usual start of EM at a given size (scikit-learn's default); :func:`fit_mixture` uses it for
+    the sizes beyond those its split/merge search reached. A cluster left with fewer than 2 rows is
+    dropped, so the start may hold fewer components.
+    """
+    from scipy.cluster.vq import kmeans2  # here, not at import: scipy costs ~0.3 s (see split_divergence)
+
+    samples = _check_samples(X)
+    if not 1 <= n_components <= len(samples):
+        raise ValueError(f"`n_components` must be in [1, {len(samples)}], got {n_components}.")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "One of the clusters is empty": dropped below
+        _, labels = kmeans2(samples, n_components, minit="++", seed=rng)
+    counts = np.bincount(labels, minlength=n_components)
+    kept = np.flatnonzero(counts >= 2)
+    means = np.array([samples[labels == k].mean(axis=0) for k in kept])
+    d = samples.shape[1]
+    scatter = np.array([np.cov(samples[labels == k].T, bias=True) for k in kept]).reshape(len(kept), d, d)
+    return GaussianMixture(counts[kept] / counts[kept].sum(), means, _floor(scatter, min_eigenvalue))
+
+
 def annihilate(mixture: GaussianMixture, n_samples: float) -> tuple[GaussianMixture, tuple[int, ...]]:
     """Step 4: destroy every component with pi_i < K/S, K = :func:`parameters_per_component`.
 
@@ -1236,6 +1261,7 @@ def _choose_split(Z: FloatArray, mixture: GaussianMixture, min_eigenvalue: float
     return k
 
 
+LOO_GROWTH_PATIENCE = 2  # sizes past the search's largest tried without a held-out gain before stopping
 _MERGE_ONLY = -1  # marks "merge without a split" in the set of moves tried from the best mixture
 
 
@@ -1312,16 +1338,21 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     ``groups`` (one integer label per row, e.g. the demonstration it comes from; >= 3 groups) selects
     by leave-one-group-out likelihood instead of BIC once the split/merge search is done: per size,
     the best mixture's structures by :func:`cross_validated_structure` (with ``covariance="select"``),
-    and the size of highest :func:`held_out_log_likelihood` (one downdated M-step per group) wins;
-    the winner is then refined by EM with its structures on all rows (if that lowers its held-out
-    likelihood below another size's, that size is refined in turn, until the best is refined). The
+    and the size of highest :func:`held_out_log_likelihood` (one downdated M-step per group) wins.
+    BIC's search stops where BIC does, so the sizes past its largest are tried too (EM from
+    :func:`kmeans_mixture`, scored the same way) until ``LOO_GROWTH_PATIENCE`` sizes in a row gain no
+    held-out likelihood, elimination strikes, or a component would hold fewer observations than it
+    has parameters. The winner is then refined by EM with its structures on all rows (if that lowers
+    its held-out likelihood below another size's, that size is refined in turn, until the best is
+    refined). The
     criterion reported is then -2 n_effective x that held-out mean log-likelihood (``criterion_name``
     "loo"), so lower is still better.
 
     Every EM run uses SQUAREM acceleration unless ``accelerate=False`` (see :func:`em`); EM runs that
     exhaust ``max_em`` produce one ConvergenceWarning at the end. ``callback`` receives a
     :class:`FitProgress` after every outer iteration. Deterministic: the same X and the same seeded
-    ``rng`` give a bit-identical mixture (the only draws are step 1's sample and each split's u).
+    ``rng`` give a bit-identical mixture (the only draws are step 1's sample, each split's u and the
+    k-means seeds of the grown sizes).
     """
     samples = _check_samples(X)
     if len(samples) < 2:
@@ -1420,15 +1451,37 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     if groups is not None:
         labels = _check_groups(groups, n)
         structures: dict[int, FloatArray] = {}
-        for size, candidate in list(per_size.items()):
+
+        def held_out(size: int, candidate: _Best) -> _Best:
             chosen = candidate.standardised
             if covariance == "select":  # the blocks of the converged fit: the structured M-step, no EM yet
                 structures[size] = _block_masks(
                     cross_validated_structure(Z, labels, chosen, min_eigenvalue=min_eigenvalue), samples.shape[1])
                 chosen = GaussianMixture(chosen.weights, chosen.means,
                                          _floor_structured(chosen.covariances, structures[size], min_eigenvalue))
-            per_size[size] = _loo_candidate(Z, labels, chosen, candidate, evidence, min_eigenvalue, scale, offset)
+            return _loo_candidate(Z, labels, chosen, candidate, evidence, min_eigenvalue, scale, offset)
+
+        for size, candidate in list(per_size.items()):
+            per_size[size] = held_out(size, candidate)
         best = min(per_size.values(), key=lambda b: b.value)
+        # BIC's search stops where BIC does; held out, larger mixtures may still gain: EM from k-means
+        # starts at the next sizes while the held-out likelihood improves (LOO_GROWTH_PATIENCE misses)
+        size, misses = max(per_size), 0
+        per_component = parameters_per_component(samples.shape[1])
+        while misses < LOO_GROWTH_PATIENCE and (size + 1) * per_component <= evidence:
+            size += 1
+            start = kmeans_mixture(Z, size, rng, min_eigenvalue=min_eigenvalue)
+            result = _em_arrays(Z, start, max_em, tol, min_eigenvalue, accelerate)
+            mixture, removed = annihilate(result.mixture, evidence)
+            if removed or mixture.n_components != size:
+                break
+            in_units = affine_mixture(mixture, scale, offset)
+            total_log_lik = float(log_density(samples, in_units).sum())
+            grown = _Best(score(total_log_lik * evidence / n, in_units, evidence), mixture, in_units,
+                          len(history), result.converged, total_log_lik / n)
+            per_size[size] = held_out(size, grown)
+            misses = 0 if per_size[size].value < best.value else misses + 1
+            best = min(best, per_size[size], key=lambda b: b.value)
         while covariance == "select" and best.in_units.n_components in structures:
             # EM with its structure for the best candidate only (not one run a size), until the best is refined
             size = best.in_units.n_components

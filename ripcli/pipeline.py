@@ -60,7 +60,7 @@ class CharacteriseConfig:
     samples_per_segment: int = 100  # resampled points per demonstration and segment (see docs/design.md)
     covariance_floor: float | None = None  # None: the physical floor below; a number: the floor in units
     #                                        of each column's variance (ripcli <= 0.5's rule)
-    position_floor: float = 5e-4    # m, least std of a component in space (>= the stylus's 20 um step)
+    position_floor: float = 1e-3    # m, least std of a component in space (>= the stylus's 20 um step)
     time_floor: float = 0.1         # s, least std of a component in time (how well a person repeats timing)
     observation_interval: float | None = 0.1  # s, samples closer than this are one observation for
     #                                            model selection (None: every resampled row counts)

@@ -544,3 +544,49 @@ def test_carried_over_onto_its_own_segment_is_the_converged_full_covariance_fit(
     assert again.n_components == fit.n_components > 1
     np.testing.assert_allclose(again.weights, fit.mixture.weights, atol=1e-3)
     np.testing.assert_allclose(again.means, fit.mixture.means, atol=1e-3 * np.abs(fit.mixture.means).max())
+
+
+def test_kmeans_start_is_each_cluster_s_share_mean_and_floored_covariance() -> None:
+    rng = np.random.default_rng([SEED, 161])
+    centres = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    blobs = [c + rng.normal(0, s, (n, 2)) for c, s, n in zip(centres, (0.3, 0.5, 1e-4), (40, 60, 20), strict=True)]
+    X = np.vstack(blobs)
+    floor = np.array([1e-2, 4e-2])
+    start = gmm.kmeans_mixture(X, 3, np.random.default_rng(0), min_eigenvalue=floor)
+    order = [int(np.argmin(np.linalg.norm(start.means - c, axis=1))) for c in centres]
+    assert sorted(order) == [0, 1, 2]  # one cluster per separated blob
+    for k, blob in zip(order, blobs, strict=True):
+        np.testing.assert_allclose(start.means[k], blob.mean(axis=0), atol=1e-12)
+        assert start.weights[k] == pytest.approx(len(blob) / len(X))
+        expected = gmm.floor_eigenvalues(np.cov(blob.T, bias=True)[None], floor)[0]
+        np.testing.assert_allclose(start.covariances[k], expected, rtol=1e-9, atol=1e-15)
+    assert np.allclose(start.covariances[order[2]], np.diag(floor))  # the 0.1 mm-thin blob sits at the floor
+    again = gmm.kmeans_mixture(X, 3, np.random.default_rng(0), min_eigenvalue=floor)
+    assert np.array_equal(again.means, start.means)  # seeded: the same start
+    with pytest.raises(ValueError, match=r"`n_components` must be in \[1, 120\], got 0"):
+        gmm.kmeans_mixture(X, 0, rng, min_eigenvalue=floor)
+
+
+def _blob_pieces(rng: np.random.Generator, n_pieces: int = 5, n_blobs: int = 4,
+                 spacing: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Every piece visits the same overlapping blobs along x: each blob is in every demonstration."""
+    rows = [np.column_stack([np.full(30, b * spacing), np.zeros(30)]) + rng.normal(0, 0.1, (30, 2))
+            for _ in range(n_pieces) for b in range(n_blobs)]
+    return np.vstack(rows), np.repeat(np.arange(n_pieces), 30 * n_blobs)
+
+
+def test_held_out_selection_grows_past_the_size_bic_s_search_stopped_at() -> None:
+    X, groups = _blob_pieces(np.random.default_rng(3))
+    floor = np.array([1e-4, 1e-4])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fit = gmm.fit_mixture(X, rng=np.random.default_rng(0), n_effective=60, groups=groups, floor=floor)
+    searched = max(p.n_components for p in fit.history)
+    assert fit.n_components > searched  # BIC over 60 observations stops early; held out, more components pay
+    held_out = {m.n_components: gmm.held_out_log_likelihood(X, groups, m, min_eigenvalue=floor)
+                for m in fit.by_size}
+    assert max(held_out, key=held_out.get) == fit.n_components
+    assert held_out[fit.n_components] > max(v for k, v in held_out.items() if k <= searched)
+    assert fit.criterion == pytest.approx(-2 * 60 * held_out[fit.n_components], rel=1e-9)
+    # growth stops after at most LOO_GROWTH_PATIENCE sizes without a gain (or where elimination strikes)
+    assert fit.n_components < max(held_out) <= fit.n_components + gmm.LOO_GROWTH_PATIENCE
