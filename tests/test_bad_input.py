@@ -440,8 +440,13 @@ def _not_definite(doc: dict) -> None:
     lower[0] = -abs(lower[0])
 
 
+def _mixed(doc: dict) -> dict:
+    """The first mixture of more than one component (one component's weight is not stored)."""
+    return next(s["mixture"] for s in doc["segments"] if "weights" in s["mixture"])
+
+
 def _weights_off(doc: dict) -> None:
-    doc["segments"][0]["mixture"]["weights"][0] += 0.01
+    _mixed(doc)["weights"][0] += 0.01
 
 
 def _huge_integer(v: Valid) -> str:
@@ -1027,7 +1032,7 @@ REFUSED_BY_BOTH = {
     "fractional anchor": _set("segments", 0, "end_rip", 0.5),
     "no weights": _set(*MIX, "weights", []),
     "65 weights": _set(*MIX, "weights", [1 / 65] * 65),
-    "negative weight": _set(*MIX, "weights", 0, -0.1),
+    "negative weight": lambda doc: _mixed(doc)["weights"].__setitem__(0, -0.1),
     "n_components 0": _set(*MIX, "n_components", 0),
     "n_components true": _set(*MIX, "n_components", True),
     "mean of 3 numbers in 3-D": _set(*MIX, "means", 0, [0.0, 0.0, 0.0]),
@@ -1041,16 +1046,15 @@ REFUSED_BY_BOTH = {
 }
 # What JSON Schema cannot say: arithmetic, cross-references, limits of trust, the digest's value
 REFUSED_BY_THE_LOADER_ONLY = {
-    "weights summing to 0.9": lambda doc: doc["segments"][0]["mixture"].__setitem__(
-        "weights", [w * 0.9 for w in doc["segments"][0]["mixture"]["weights"]]),
+    "weights summing to 0.9": lambda doc: _mixed(doc).__setitem__("weights", [w * 0.9 for w in _mixed(doc)["weights"]]),
     "covariance not positive definite": _not_definite,
     "anchor past the last RIP": _set("segments", 0, "end_rip", 99),
     "RIP on an unknown fiducial": _set("rips", 1, "fiducials", ["moon"]),
     "offset of 1e300 m": _set("rips", 1, "offset", 0, 1e300),
     "duration of 1e-300 s": _set("segments", 1, "duration", "mean", 1e-300),
     "escape in the name": _set("name", "x\u001b[2J"),
-    "n_components 3 with other weights": lambda doc: doc["segments"][0]["mixture"].__setitem__(
-        "n_components", len(doc["segments"][0]["mixture"]["weights"]) + 1),
+    "n_components 3 with other weights": lambda doc: _mixed(doc).__setitem__(
+        "n_components", len(_mixed(doc)["weights"]) + 1),
     "fewer means than weights": lambda doc: next(s["mixture"]["means"] for s in doc["segments"]
                                                  if len(s["mixture"]["means"]) > 1).pop(),
 }
