@@ -439,6 +439,20 @@ def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, 
     return totals / totals.sum(), new_means, _floor_structured(scatter, masks, min_eigenvalue)  # eq. 9: E_k / S
 
 
+def mixture_from_responsibilities(X: FloatArray, resp: FloatArray, *,
+                                  min_eigenvalue: float | FloatArray) -> GaussianMixture:
+    """One M-step (eq. 8-11, then step 3's floor) from given responsibilities ``resp`` (n_samples, K),
+    e.g. another mixture's on the same samples in other coordinates; every component needs some weight."""
+    samples = _check_samples(X)
+    weights = np.asarray(resp, dtype=np.float64)
+    if weights.shape[0] != len(samples) or weights.ndim != 2 or not np.all(weights.sum(axis=0) > 0):
+        raise ValueError(f"`resp` must be (n_samples, K) with weight on every component, got {weights.shape}.")
+    resp_t = np.ascontiguousarray(weights.T)
+    k, d = resp_t.shape[0], samples.shape[1]
+    return GaussianMixture(*_m_step(samples, np.ascontiguousarray(samples.T), resp_t, np.zeros((k, d)),
+                                    np.zeros((k, d, d)), min_eigenvalue))
+
+
 Parameters = tuple[FloatArray, FloatArray, FloatArray]  # weights, means, covariances
 
 
@@ -1095,13 +1109,9 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
 
 
 def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture,
-                        min_eigenvalue: float | FloatArray) -> float:
-    """Every group's downdated M-step (:func:`downdated_m_step`) at once, each scoring its own rows."""
-    return float(np.mean(_downdated_held_out_groups(samples, labels, mixture, min_eigenvalue)))
-
-
-def _downdated_held_out_groups(samples: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture,
-                               min_eigenvalue: float | FloatArray) -> FloatArray:
+                        min_eigenvalue: float | FloatArray) -> FloatArray:
+    """Every group's downdated M-step (:func:`downdated_m_step`) at once, each scoring its own rows:
+    the mean log-likelihood per sample of each group, shape (G,)."""
     statistics = group_statistics(samples, mixture, labels)
     totals, means, scatter = _remaining_moments(statistics)
     covariances = _floor_structured(scatter, mixture.covariances != 0.0, min_eigenvalue)
@@ -1122,7 +1132,7 @@ def held_out_by_group(X: FloatArray, groups: object, mixture: GaussianMixture, *
     """:func:`held_out_log_likelihood` (downdate) per group, shape (G,): group g's mean log G(x) under
     ``mixture`` refitted without it, in the order of the sorted group labels."""
     samples = _check_samples(X, mixture.n_features)
-    return _downdated_held_out_groups(samples, _group_labels(groups, len(samples)), mixture, min_eigenvalue)
+    return _downdated_held_out(samples, _group_labels(groups, len(samples)), mixture, min_eigenvalue)
 
 
 def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixture, *,
@@ -1141,7 +1151,7 @@ def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixt
     samples = _check_samples(X, mixture.n_features)
     labels = _group_labels(groups, len(samples))
     if refit == "downdate":
-        return _downdated_held_out(samples, labels, mixture, min_eigenvalue)
+        return float(np.mean(_downdated_held_out(samples, labels, mixture, min_eigenvalue)))
     if refit != "em":
         raise ValueError(f"`refit` must be 'downdate' or 'em', got {refit!r}.")
     masks = _block_masks(mixture_blocks(mixture), mixture.n_features)

@@ -41,7 +41,7 @@ from ripcli.segmentation import (
 )
 
 LOO_REFITS = ("warm", "full", "downdate")
-NORMALISATIONS = ("select", "full")  # a segment between two RIPs: FULL or TRANSLATE by held-out likelihood; FULL
+NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
 COVARIANCES = ("select", "full")
 SELECTIONS = ("loo", "bic")
 MIN_LOO_PIECES = 3  # leave-one-out selection needs >= 2 demonstrations left to fit
@@ -177,9 +177,7 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     for i, segment in enumerate(segments):
         notify(Progress("segment", i, len(segments), _segment_label(segment, culled.kept)))
         fit = fit_segment(segment, config, np.random.default_rng(seeds[i]), i, culled.kept)
-        if config.normalisation == "select" and segment.kind == FULL and len(segment.pieces) >= MIN_LOO_PIECES \
-                and config.selection == "loo" and config.covariance_floor is None \
-                and segment_object_frame(frames, segment.start_rip, segment.end_rip) is None:
+        if normalisation_choosable(segment, config, segment_object_frame(frames, segment.start_rip, segment.end_rip)):
             segment, fit = choose_normalisation(segment, fit, config, np.random.default_rng(seeds[i]), i,
                                                 culled.kept)
         chosen.append(segment)
@@ -271,24 +269,28 @@ def world_held_out(segment: Segment, mixture: GaussianMixture, config: Character
     return values
 
 
+def normalisation_choosable(segment: Segment, config: CharacteriseConfig, frame: str | None) -> bool:
+    """Whether :func:`choose_normalisation` weighs this segment: ``--normalisation select``, a FULL segment
+    in the world's frame (``frame`` None), and the leave-one-out selection with the physical floor on
+    >= MIN_LOO_PIECES demonstrations (the held-out likelihoods it compares)."""
+    return (config.normalisation == "select" and segment.kind == FULL and frame is None
+            and config.selection == "loo" and config.covariance_floor is None
+            and len(segment.pieces) >= MIN_LOO_PIECES)
+
+
 def chord_turn(segment: Segment) -> float:
     """The largest angle (degrees) between two of a FULL segment's chords (start RIP -> end RIP)."""
     directions = np.array([piece.normalisation.rotation[0] for piece in segment.pieces])
     return float(np.degrees(np.arccos(np.clip((directions @ directions.T).min(), -1.0, 1.0))))
 
 
-def carried_over(segment: Segment, alternative: Segment, mixture: GaussianMixture,
-                 config: CharacteriseConfig) -> GaussianMixture:
-    """A mixture for ``alternative`` (the same samples, normalised another way) without a search: the
-    moments of its rows under ``mixture``'s responsibilities on ``segment``'s rows, floored, then EM
-    (:func:`warm_refit`)."""
-    resp = gmm.responsibilities(segment_samples(segment, config.samples_per_segment), mixture)  # (S, K)
-    rows = segment_samples(alternative, config.samples_per_segment)
-    totals = resp.sum(axis=0)
-    means = (resp.T @ rows) / totals[:, None]
-    covariances = np.stack([((rows - m).T * r) @ (rows - m) / t for m, r, t in zip(means, resp.T, totals, strict=True)])
-    floored = gmm.floor_eigenvalues(covariances, physical_floor(alternative, config))
-    return warm_refit(alternative, GaussianMixture(totals / totals.sum(), means, floored), config)
+def carried_over(resp: FloatArray, alternative: Segment, config: CharacteriseConfig) -> GaussianMixture:
+    """A mixture for ``alternative`` without a search: one M-step of its rows under responsibilities
+    ``resp`` (S, K) that another normalisation's mixture gives the same samples
+    (:func:`gmm.mixture_from_responsibilities`), then EM (:func:`warm_refit`)."""
+    start = gmm.mixture_from_responsibilities(segment_samples(alternative, config.samples_per_segment), resp,
+                                              min_eigenvalue=physical_floor(alternative, config))
+    return warm_refit(alternative, start, config)
 
 
 def _translate_wins(gain: FloatArray) -> bool:
@@ -311,7 +313,8 @@ def choose_normalisation(segment: Segment, fit: MixtureFit, config: Characterise
     if chord_turn(segment) < MIN_CHORD_TURN:
         return segment, fit
     alternative = translated(segment)
-    screen = [world_held_out(s, carried_over(segment, s, fit.mixture, config), config) for s in (alternative, segment)]
+    resp = gmm.responsibilities(segment_samples(segment, config.samples_per_segment), fit.mixture)
+    screen = [world_held_out(s, carried_over(resp, s, config), config) for s in (alternative, segment)]
     if not _translate_wins(screen[0] - screen[1]):  # both ways alike: FULL's components, full covariances
         return segment, fit
     baseline = world_held_out(segment, fit.mixture, config)

@@ -540,7 +540,8 @@ def test_carried_over_onto_its_own_segment_is_the_converged_full_covariance_fit(
     segment = _full_segment(_loop_paths("chord", np.random.default_rng([SEED, 164])))
     config = pipeline.CharacteriseConfig(covariance="full")
     fit = pipeline.fit_segment(segment, config, np.random.default_rng(0))
-    again = pipeline.carried_over(segment, segment, fit.mixture, config)
+    resp = gmm.responsibilities(segmentation.segment_samples(segment, config.samples_per_segment), fit.mixture)
+    again = pipeline.carried_over(resp, segment, config)
     assert again.n_components == fit.n_components > 1
     np.testing.assert_allclose(again.weights, fit.mixture.weights, atol=1e-3)
     np.testing.assert_allclose(again.means, fit.mixture.means, atol=1e-3 * np.abs(fit.mixture.means).max())

@@ -575,3 +575,18 @@ def test_sample_reproduces_the_mixture_moments(rng: np.random.Generator) -> None
     mean, cov = mixture_moments(mixture)
     np.testing.assert_allclose(draws.mean(0), mean, atol=0.05)
     np.testing.assert_allclose(np.cov(draws.T), cov, rtol=0.05, atol=0.05)
+
+
+def test_mixture_from_responsibilities_is_the_weighted_moments_floored() -> None:
+    rng = np.random.default_rng(7)
+    X = rng.normal(size=(200, 3))
+    resp = rng.dirichlet(np.ones(2), size=200)
+    got = gmm.mixture_from_responsibilities(X, resp, min_eigenvalue=1e-3)
+    for k in range(2):
+        w = resp[:, k]
+        mean = w @ X / w.sum()
+        np.testing.assert_allclose(got.means[k], mean, rtol=1e-12)
+        np.testing.assert_allclose(got.covariances[k], np.cov(X.T, aweights=w, bias=True), rtol=1e-10)
+    np.testing.assert_allclose(got.weights, resp.sum(axis=0) / 200, rtol=1e-12)
+    with pytest.raises(ValueError, match="weight on every component"):
+        gmm.mixture_from_responsibilities(X, np.column_stack([np.ones(200), np.zeros(200)]), min_eigenvalue=1e-3)
