@@ -33,6 +33,7 @@ the RIPs looks right.
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import weakref
@@ -69,7 +70,7 @@ DURATION_RATIO = 2.0        # a piece this many times longer or shorter than tra
 OFF_MODEL_FRACTION = 0.9    # a segment with this share of samples at the density floor is reported
 MAX_ORDER_REASONS = 3       # order inversions listed (a reversed log has one per pair of RIPs)
 
-THRESHOLD_MARGIN = 3.0      # threshold = min(LOO) - THRESHOLD_MARGIN * scale
+THRESHOLD_CONFIDENCE = 0.99  # the default threshold: a one-sided 99 % lower prediction bound of a new score
 SCALE_FLOOR = 2.0           # nats/sample: the smallest LOO spread trusted (2-5 demonstrations estimate it
 #                             poorly; held-out line drawings spread by 2-5 nats/sample)
 
@@ -954,13 +955,53 @@ def threshold_scale(calibration: Calibration) -> float:
 
 
 def default_threshold(calibration: Calibration) -> float:
-    """min(LOO) - THRESHOLD_MARGIN * max(std(LOO), SCALE_FLOOR), in nats/sample.
+    """mean(LOO) - t_{N-1}(THRESHOLD_CONFIDENCE) s sqrt(1 + 1/N), s = max(std(LOO), SCALE_FLOOR), in nats/sample.
 
-    Every held-out training demonstration passes by construction with a margin; the margin is in units
-    of the LOO spread because per-sample log-likelihoods have model-dependent offsets, and floored
-    because 2-5 demonstrations estimate a spread poorly.
+    The one-sided lower prediction bound of the next demonstration's score from the N leave-one-out
+    scores (Student's t with N - 1 degrees of freedom): a new demonstration of the behaviour falls
+    below it with probability 1 - THRESHOLD_CONFIDENCE if the scores are normal with spread s. The
+    bound widens as the demonstrations get fewer, because 3 scores say little about the spread of the
+    next one (docs/design.md); in units of the LOO spread because per-sample log-likelihoods have
+    model-dependent offsets, floored because 2-5 demonstrations estimate a spread poorly.
     """
-    return float(np.min(calibration.loo_scores)) - THRESHOLD_MARGIN * threshold_scale(calibration)
+    loo = calibration.loo_scores
+    n = len(loo)
+    quantile = student_t_quantile(THRESHOLD_CONFIDENCE, max(n - 1, 1))
+    return float(np.mean(loo)) - quantile * threshold_scale(calibration) * math.sqrt(1.0 + 1.0 / n)
+
+
+def _student_t_cdf(t: float, dof: int) -> float:
+    """P(T <= t) for Student's t with an integer number of degrees of freedom, in closed form
+    (the finite series in theta = atan(t / sqrt(dof)) of Abramowitz and Stegun 26.7.3-26.7.4)."""
+    theta = math.atan(t / math.sqrt(dof))
+    cos2, series, term = math.cos(theta) ** 2, 0.0, 1.0
+    if dof % 2 == 1:  # 1/2 + (theta + sin cos (1 + 2/3 cos^2 + 2.4/3.5 cos^4 + ...)) / pi
+        for k in range(1, (dof - 1) // 2 + 1):
+            series += term
+            term *= cos2 * (2 * k) / (2 * k + 1)
+        return 0.5 + (theta + math.sin(theta) * math.cos(theta) * series) / math.pi
+    for k in range(1, dof // 2 + 1):  # 1/2 + sin (1 + 1/2 cos^2 + 1.3/2.4 cos^4 + ...) / 2
+        series += term
+        term *= cos2 * (2 * k - 1) / (2 * k)
+    return 0.5 + 0.5 * math.sin(theta) * series
+
+
+@functools.cache
+def student_t_quantile(probability: float, dof: int) -> float:
+    """The ``probability`` quantile (0.5 <= probability < 1) of Student's t with ``dof`` >= 1 degrees of
+    freedom, by bisection on the closed-form CDF. Our own rather than scipy.stats.t.ppf: importing
+    scipy costs every ``ripcli recognise`` call 0.2 s, and recognition needs nothing else of it."""
+    if not (0.5 <= probability < 1.0) or int(dof) != dof or dof < 1:
+        raise ValueError(f"need 0.5 <= probability < 1 and an integer dof >= 1, got {probability!r}, {dof!r}.")
+    low, high = 0.0, 1.0
+    while _student_t_cdf(high, dof) < probability:
+        low, high = high, 2.0 * high
+    for _ in range(200):  # to the last bit of the bracket
+        middle = 0.5 * (low + high)
+        if middle in (low, high):
+            break
+        low, high = (middle, high) if _student_t_cdf(middle, dof) < probability else (low, middle)
+    return high
 
 
 # ----------------------------------------------------------------------------------------- decision

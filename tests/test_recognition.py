@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from scipy import stats
 from scipy.stats import multivariate_normal
 
 from ripcli import pipeline, recognition, scenarios
@@ -203,11 +204,47 @@ def test_log_with_other_dimensions_or_missing_fiducial_is_refused() -> None:
 
 
 def test_default_threshold_rule() -> None:
+    # the one-sided 99 % lower prediction bound: mean - t_{N-1}(0.99) s sqrt(1 + 1/N), t from scipy
     narrow = Calibration(training_scores=np.array([9.0, 9.0, 9.0]), loo_scores=np.array([1.0, 2.0, 3.0]))
     assert recognition.threshold_scale(narrow) == recognition.SCALE_FLOOR  # std 1 is below the floor
-    assert recognition.default_threshold(narrow) == pytest.approx(1.0 - 3.0 * recognition.SCALE_FLOOR)
-    wide = Calibration(training_scores=np.zeros(3), loo_scores=np.array([0.0, 10.0, 20.0]))
-    assert recognition.default_threshold(wide) == pytest.approx(0.0 - 3.0 * 10.0)
+    t2 = stats.t.ppf(0.99, 2)  # 6.9646
+    assert recognition.default_threshold(narrow) == pytest.approx(2.0 - t2 * 2.0 * np.sqrt(4 / 3), rel=1e-10)
+    wide = Calibration(training_scores=np.zeros(6), loo_scores=np.array([0.0, 10.0, 20.0, 5.0, 15.0, 10.0]))
+    spread = np.std(wide.loo_scores, ddof=1)
+    assert recognition.default_threshold(wide) == pytest.approx(10.0 - stats.t.ppf(0.99, 5) * spread * np.sqrt(7 / 6),
+                                                                rel=1e-10)
+
+
+def test_fewer_demonstrations_give_a_wider_threshold() -> None:
+    # same mean and spread: 3 scores bound the next one far more loosely than 12
+    alike = [Calibration(training_scores=np.zeros(n), loo_scores=np.full(n, 10.0)) for n in (2, 3, 4, 6, 12, 50)]
+    margins = [10.0 - recognition.default_threshold(calibration) for calibration in alike]
+    assert margins == sorted(margins, reverse=True)
+    assert margins[1] > 2.5 * margins[4]
+    assert 2.0 * 2.3263 < margins[-1] < 1.05 * 2.0 * 2.3263  # towards the normal's z_0.99 spreads
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_default_threshold_misses_one_in_a_hundred_new_normal_scores(n: int) -> None:
+    # coverage by simulation, independent of the formula: N LOO scores and one new score from the same
+    # normal (spread far above the floor, which would only lower the threshold); the new one falls
+    # below the threshold 1 % of the time
+    rng = np.random.default_rng(n)
+    draws = rng.normal(30.0, 1000.0, size=(20000, n + 1))
+    below = [draws[i, n] < recognition.default_threshold(
+        Calibration(training_scores=draws[i, :n], loo_scores=draws[i, :n])) for i in range(len(draws))]
+    assert np.mean(below) == pytest.approx(0.01, abs=0.0035)
+
+
+@pytest.mark.parametrize("dof", [1, 2, 3, 4, 5, 7, 10, 11, 30, 101])
+def test_student_t_quantile_matches_scipy(dof: int) -> None:
+    for probability in (0.5, 0.75, 0.9, 0.99, 0.995, 0.9999):
+        assert recognition.student_t_quantile(probability, dof) == pytest.approx(stats.t.ppf(probability, dof),
+                                                                                 rel=1e-9, abs=1e-12)
+    with pytest.raises(ValueError, match="integer dof >= 1"):
+        recognition.student_t_quantile(0.99, 0)
+    with pytest.raises(ValueError, match="0.5 <= probability < 1"):
+        recognition.student_t_quantile(1.0, dof)
 
 
 def fake_score(log_likelihood: float) -> recognition.Score:
@@ -223,13 +260,14 @@ def calibrated(name: str, loo: list[float]) -> BehaviourModel:
 
 
 def test_models_clearing_their_thresholds_are_ranked_by_log_likelihood() -> None:
-    high = calibrated("high", [100.0, 110.0, 120.0])      # threshold 70, scale 10
-    low = calibrated("low", [0.0, 1.0, 2.0])              # threshold -6, scale 2
-    strict = calibrated("strict", [300.0, 310.0, 320.0])  # threshold 270
+    bound = stats.t.ppf(0.99, 2) * np.sqrt(4 / 3)            # 8.04 spreads below the mean
+    high = calibrated("high", [100.0, 110.0, 120.0])      # threshold 110 - 80.4, scale 10
+    low = calibrated("low", [0.0, 1.0, 2.0])              # threshold 1 - 16.1, scale 2
+    strict = calibrated("strict", [300.0, 310.0, 320.0])  # threshold 229.6
     results = [recognition.evaluate(high, fake_score(75.0), index=0),
                recognition.evaluate(low, fake_score(1.0), index=1),
                recognition.evaluate(strict, fake_score(150.0), index=2)]
-    assert [r.margin for r in results[:2]] == pytest.approx([0.5, 3.5])
+    assert [r.margin for r in results[:2]] == pytest.approx([bound - 3.5, bound])
     assert [r.recognised for r in results] == [True, True, False]
     decision = recognition.decide(results)
     # the larger margin (low) loses to the larger log-likelihood among the models the log clears;

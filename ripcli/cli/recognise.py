@@ -34,8 +34,9 @@ Exit codes:
   3  at least one log is recognised by no model ("unknown")
 
 A log is recognised by a model when its per-sample log-likelihood reaches the
-model's threshold: by default min(leave-one-out scores) - {recognition.THRESHOLD_MARGIN:g} x
-max(their std, {recognition.SCALE_FLOOR:g}), from the calibration characterise stores;
+model's threshold: by default the one-sided {recognition.THRESHOLD_CONFIDENCE:.0%} lower prediction
+bound (Student's t) of a new demonstration's score from the N leave-one-out scores
+characterise stores: mean - t(N-1) x max(their std, {recognition.SCALE_FLOOR:g}) x sqrt(1 + 1/N);
 --threshold sets one for every model. Per log, the models whose threshold it clears
 are ranked by log-likelihood and the best wins; the others follow by their margin
 below their threshold (in leave-one-out spreads), the closest giving the reason."""
