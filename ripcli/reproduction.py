@@ -93,6 +93,8 @@ class ReproductionConfig:
     literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
     midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
     blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
+    blend_max: float = 0.2            # s, but at most this long: a stylus time scale, so a long segment's
+    #                                   shape is not bent over a second (docs/design.md, Reproduction)
     smoothing: float = 0.05           # s, low-pass kernel std (0: none): inside the stylus bandwidth, so
     #                                   the PD tip can follow the plan; in seconds, not steps of T, so a
     #                                   long segment is not smoothed wider (docs/design.md, Reproduction)
@@ -125,6 +127,8 @@ class ReproductionConfig:
             raise InputError(f"midpoints must be an integer >= 0, got {self.midpoints}.")
         if not (0.0 <= self.blend <= 0.5):
             raise InputError(f"blend must be within 0..0.5 (a fraction of each segment), got {self.blend}.")
+        if not (self.blend_max >= 0.0 and math.isfinite(self.blend_max)):
+            raise InputError(f"blend_max must be >= 0 s, got {self.blend_max}.")
         if not (self.smoothing >= 0.0 and math.isfinite(self.smoothing)):
             raise InputError(f"smoothing must be >= 0, got {self.smoothing}.")
         if not (self.join_smoothing >= 0.0 and math.isfinite(self.join_smoothing)):
@@ -1197,7 +1201,8 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                         f"likelihood threshold; the model gives this scene no path (try --variant robust "
                         f"or more --points).")
     if config.variant == ROBUST and config.blend > 0.0:
-        blend_to_pins(grid, normalised, accepted, pinned, config.blend * float(segment.duration_mean))
+        blend_to_pins(grid, normalised, accepted, pinned, min(config.blend * float(segment.duration_mean),
+                                                              config.blend_max))
     if config.min_radius is not None:
         evaluations += relax_curvature(density, grid, normalised, accepted, pinned, to_world,
                                        normalisation.origin, config, field)

@@ -737,3 +737,21 @@ def test_distinct_modes_merges_seeds_that_reach_the_same_mode() -> None:
         assert kept[i].sum() <= len(distinct) and kept[i].sum() >= 2
         lateral = merged.points[i, kept[i], 1]
         assert lateral.max() > 0.5 * BUMP * np.sin(np.pi * grid[i] / DURATION) > 0 > lateral.min()
+
+
+def test_the_bend_onto_a_rip_spans_at_most_blend_max_seconds() -> None:
+    # a 6 s segment whose demonstrations stop 10 % short of the end RIP: 15 % of it would bend the last
+    # 0.9 s; capped, the path is the unblended one until blend_max before the pin
+    short = lambda s: np.column_stack([0.9 * s, BUMP * np.sin(np.pi * s), np.zeros_like(s)])  # noqa: E731
+    model = model_of(SegmentModel(0, 1, FULL, 6.0, 0.1, chain_mixture(short, 6.0, 8, NOISE)))
+
+    def knots(**options: float) -> R.SegmentPath:
+        return R.reproduce(model, SCENE, config=R.ReproductionConfig(smoothing=0.0, join_smoothing=0.0,
+                                                                     **options)).segments[0]
+
+    free, capped, wide = knots(blend=0.0), knots(), knots(blend_max=10.0)
+    middle = (free.grid > 0.2) & (free.grid < 6.0 - 0.2)  # beyond blend_max of either pin
+    np.testing.assert_allclose(capped.normalised[middle], free.normalised[middle], atol=1e-12)
+    assert np.abs(capped.normalised[-2] - free.normalised[-2]).max() > 0.01  # it does bend near the pin
+    late = middle & (free.grid > 5.3)
+    assert np.abs(wide.normalised[late] - free.normalised[late]).max() > 1e-3  # uncapped: 0.9 s of bend
