@@ -44,6 +44,10 @@ WEIGHT_SUM_TOLERANCE = 1e-9  # |sum(weights) - 1| allowed by GaussianMixture
 SYMMETRY_TOLERANCE = 1e-8  # max |C - C^T| relative to max |C| allowed per covariance
 SPLIT_RADIUS = 2.0  # Mahalanobis radius of the points that enter eq. 12 ("within two standard deviations")
 SPLIT_SCALE = (0.5, 0.8)  # children sit at mu +- u sqrt(lambda) v, u ~ U(SPLIT_SCALE)
+# A vector (physical) floor f's spatial columns also enter every M-step as an additive ridge: Sigma =
+# S + RIDGE_SHARE diag(0, f_x, ...) before the floor. 1/2 of (1 mm)^2 is 2 x (0.5 mm)^2, the variance of
+# two independent measurement errors (a new log's and its anchor's; docs/design.md, "The ridge").
+RIDGE_SHARE = 0.5
 
 Criterion = Literal["mml", "bic"]
 
@@ -432,7 +436,7 @@ def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, 
     centred = XT[None, :, :] - new_means[:, :, None]  # (K, D, n)
     scatter = np.matmul(centred * resp[:, None, :], centred.transpose(0, 2, 1))
     scatter /= safe[:, None, None]
-    scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))  # eq. 11
+    scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1)) + _ridge(min_eigenvalue, X.shape[1])  # eq. 11
     if empty.any():
         new_means[empty] = means[empty]
         scatter[empty] = covariances[empty]
@@ -664,6 +668,16 @@ def _floor_structured(scatter: FloatArray, structure: NDArray[np.bool_] | FloatA
     return (_floor(flat * mask, min_eigenvalue) * mask).reshape(shape)
 
 
+def _ridge(min_eigenvalue: float | FloatArray, n_features: int) -> FloatArray:
+    """The M-step's additive ridge (D, D): RIDGE_SHARE of a vector floor's spatial columns (column 0 is
+    time: none), zero for a scalar floor (the relative rule keeps the paper's pure floor)."""
+    if np.ndim(min_eigenvalue) == 0:
+        return np.zeros((n_features, n_features))
+    share = np.full(n_features, RIDGE_SHARE)
+    share[0] = 0.0
+    return np.diag(share * np.asarray(min_eigenvalue, dtype=np.float64))
+
+
 def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
                      min_eigenvalue: float | FloatArray) -> GaussianMixture:
     r"""One M-step (eq. 8-11, then step 3's floor) on every group but ``held_out``, with the
@@ -683,7 +697,8 @@ def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
     totals, means, scatter = _remaining_moments(statistics)
     if not totals[held_out].sum() > 0:
         raise ValueError("no rows remain without the held-out group.")
-    covariances = _floor_structured(scatter[held_out], statistics.mixture.covariances != 0.0, min_eigenvalue)
+    covariances = _floor_structured(scatter[held_out] + _ridge(min_eigenvalue, scatter.shape[-1]),
+                                    statistics.mixture.covariances != 0.0, min_eigenvalue)
     return GaussianMixture(totals[held_out] / totals[held_out].sum(), means[held_out], covariances)
 
 
@@ -697,7 +712,8 @@ def initial_mixture(X: FloatArray, rng: np.random.Generator, *,
     """Step 1: one component with its mean at a random sample and the data covariance (floored)."""
     samples = _check_samples(X)
     centred = samples - samples.mean(axis=0)
-    covariance = _floor((centred.T @ centred / len(samples))[None], min_eigenvalue)
+    covariance = _floor((centred.T @ centred / len(samples) + _ridge(min_eigenvalue, samples.shape[1]))[None],
+                        min_eigenvalue)
     mean = samples[int(rng.integers(len(samples)))]
     return GaussianMixture(np.ones(1), mean[None, :], covariance)
 
@@ -724,7 +740,8 @@ def kmeans_mixture(X: FloatArray, n_components: int, rng: np.random.Generator, *
     means = np.array([samples[labels == k].mean(axis=0) for k in kept])
     d = samples.shape[1]
     scatter = np.array([np.cov(samples[labels == k].T, bias=True) for k in kept]).reshape(len(kept), d, d)
-    return GaussianMixture(counts[kept] / counts[kept].sum(), means, _floor(scatter, min_eigenvalue))
+    return GaussianMixture(counts[kept] / counts[kept].sum(), means, _floor(scatter + _ridge(min_eigenvalue, d),
+                                                                            min_eigenvalue))
 
 
 def annihilate(mixture: GaussianMixture, n_samples: float) -> tuple[GaussianMixture, tuple[int, ...]]:
@@ -1002,7 +1019,8 @@ def _structure_m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: Fl
     scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
     k, d = new_means.shape
     n_masks = len(masks)
-    floored = _floor_structured(np.broadcast_to(scatter[:, None], (k, n_masks, d, d)), masks, min_eigenvalue)
+    floored = _floor_structured(np.broadcast_to((scatter + _ridge(min_eigenvalue, d))[:, None], (k, n_masks, d, d)),
+                                masks, min_eigenvalue)
     log_dets = 2.0 * np.log(np.diagonal(np.linalg.cholesky(floored), axis1=2, axis2=3)).sum(axis=2)
     traces = np.trace(np.linalg.solve(floored, np.broadcast_to(scatter[:, None], floored.shape)), axis1=2, axis2=3)
     choice = np.argmin(totals[:, None] * (log_dets + traces) * scale + penalties[None, :], axis=1)
@@ -1094,7 +1112,8 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     score = np.zeros((mixture.n_components, len(partitions)))
     _, means, scatter = _remaining_moments(statistics)  # (G, K, D), (G, K, D, D)
     n_groups, k = means.shape[:2]
-    trial = _floor_structured(np.broadcast_to(scatter[:, :, None], (n_groups, k, len(masks), d, d)), masks,
+    trial = _floor_structured(np.broadcast_to((scatter + _ridge(min_eigenvalue, d))[:, :, None],
+                                              (n_groups, k, len(masks), d, d)), masks,
                               min_eigenvalue)  # every group, component and structure
     chol = np.linalg.cholesky(trial.reshape(-1, d, d))
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k * len(masks))
@@ -1114,8 +1133,8 @@ def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture:
     the mean log-likelihood per sample of each group, shape (G,)."""
     statistics = group_statistics(samples, mixture, labels)
     totals, means, scatter = _remaining_moments(statistics)
-    covariances = _floor_structured(scatter, mixture.covariances != 0.0, min_eigenvalue)
     n_groups, k, d = means.shape
+    covariances = _floor_structured(scatter + _ridge(min_eigenvalue, d), mixture.covariances != 0.0, min_eigenvalue)
     chol = np.linalg.cholesky(covariances.reshape(n_groups * k, d, d))
     precision = _inverse_lower(chol).reshape(n_groups, k, d, d)
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k)

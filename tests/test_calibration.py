@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from ripcli import pipeline, recognition, scenarios
 from ripcli.errors import RipcliWarning
-from ripcli.gmm import GaussianMixture, downdated_m_step, floor_eigenvalues, group_statistics, log_density
+from ripcli.gmm import RIDGE_SHARE, GaussianMixture, downdated_m_step, floor_eigenvalues, group_statistics, log_density
 from ripcli.segmentation import segment_samples
 from tests.conftest import SEED
 
@@ -90,7 +90,8 @@ def test_unknown_loo_refit_is_refused() -> None:
 
 
 def explicit_m_step(X, resp, floor):
-    """Eq. 8-11 and the floor, written out component by component on the rows given."""
+    """Eq. 8-11, the ridge (RIDGE_SHARE of a vector floor's spatial columns) and the floor, written out
+    component by component on the rows given."""
     weights, means, covariances = [], [], []
     for k in range(resp.shape[1]):
         r = resp[:, k]
@@ -99,7 +100,8 @@ def explicit_m_step(X, resp, floor):
         weights.append(r.sum() / len(X))
         means.append(mean)
         covariances.append(sum(r[j] * np.outer(centred[j], centred[j]) for j in range(len(X))) / r.sum())
-    return np.array(weights), np.array(means), floor_eigenvalues(np.array(covariances), floor)
+    ridge = np.diag(np.r_[0.0, RIDGE_SHARE * np.asarray(floor)[1:]]) if np.ndim(floor) else 0.0
+    return np.array(weights), np.array(means), floor_eigenvalues(np.array(covariances) + ridge, floor)
 
 
 @given(seed=st.integers(0, 2**32 - 1), held_out=st.integers(0, 3))

@@ -298,6 +298,32 @@ def _two_blob_pieces(rng: np.random.Generator, n_pieces: int) -> tuple[np.ndarra
     return np.vstack(rows), np.concatenate(labels)
 
 
+def _ridge(floor: np.ndarray) -> np.ndarray:
+    """The M-step's ridge for a vector floor, written out: RIDGE_SHARE of the floor off column 0 (time)."""
+    return np.diag(np.r_[0.0, gmm.RIDGE_SHARE * floor[1:]])
+
+
+def test_the_m_step_adds_the_ridge_to_the_spatial_columns_of_a_vector_floor_only() -> None:
+    """Sigma = S + RIDGE_SHARE diag(0, f_x, f_y) then the floor diag(f); a scalar floor adds none."""
+    rng = np.random.default_rng([SEED, 171])
+    X = rng.normal(size=(300, 3)) * [1.0, 0.02, 0.5]  # column 1 thinner than its floor
+    resp = rng.dirichlet(np.ones(2), size=300)
+    floor = np.array([0.04, 0.01, 0.01])
+    got = gmm.mixture_from_responsibilities(X, resp, min_eigenvalue=floor)
+    scalar = gmm.mixture_from_responsibilities(X, resp, min_eigenvalue=1e-6)
+    for k in range(2):
+        scatter = np.cov(X.T, aweights=resp[:, k], bias=True)
+        np.testing.assert_allclose(scalar.covariances[k], scatter, rtol=1e-10)  # above the scalar floor: as is
+        expected = gmm.floor_eigenvalues((scatter + np.diag([0.0, 0.005, 0.005]))[None], floor)[0]
+        np.testing.assert_allclose(got.covariances[k], expected, rtol=1e-10)
+        assert np.linalg.eigvalsh(got.covariances[k] - np.diag(floor)).min() > -1e-12  # never below the floor
+    wide = X * [1.0, 50.0, 1.0]  # every column above its floor: exactly S + the ridge, time untouched
+    above = gmm.mixture_from_responsibilities(wide, resp, min_eigenvalue=floor)
+    for k in range(2):
+        scatter = np.cov(wide.T, aweights=resp[:, k], bias=True)
+        np.testing.assert_allclose(above.covariances[k] - scatter, np.diag([0.0, 0.005, 0.005]), atol=1e-12)
+
+
 def test_cross_validated_structure_is_the_brute_force_leave_one_group_out_choice() -> None:
     from scipy.stats import multivariate_normal
 
@@ -310,14 +336,14 @@ def test_cross_validated_structure_is_the_brute_force_leave_one_group_out_choice
         total = 0.0
         for g in range(5):
             train, test = X[groups != g], X[groups == g]
-            cov = gmm.floor_eigenvalues((np.cov(train.T, bias=True) * mask)[None], floor)[0] * mask
+            cov = gmm.floor_eigenvalues(((np.cov(train.T, bias=True) + _ridge(floor)) * mask)[None], floor)[0] * mask
             total += multivariate_normal(train.mean(axis=0), cov).logpdf(test).sum()
         scores[blocks] = total
     assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=floor) == (max(scores, key=scores.get),)
     assert max(scores, key=scores.get) != ((0, 1, 2, 3),)  # per-piece sideways offsets: not all coupled
     held_out = gmm.held_out_log_likelihood(X, groups, one, min_eigenvalue=floor)
-    expected = np.mean([multivariate_normal(X[groups != g].mean(axis=0), np.cov(X[groups != g].T, bias=True))
-                        .logpdf(X[groups == g]).mean() for g in range(5)])
+    expected = np.mean([multivariate_normal(X[groups != g].mean(axis=0), np.cov(X[groups != g].T, bias=True)
+                                            + _ridge(floor)).logpdf(X[groups == g]).mean() for g in range(5)])
     assert held_out == pytest.approx(expected, rel=1e-6)
 
 
@@ -353,6 +379,7 @@ def test_downdated_held_out_likelihood_is_the_brute_force_one_step_refit_per_gro
     per_group = []
     for g in range(5):
         _, totals, means, covs = _brute_force_fold_moments(X, groups, mixture, g)
+        covs = covs + _ridge(floor)                          # the ridge on the spatial columns,
         covs[1] *= gmm.block_mask(((0, 1), (2,), (3,)), 4)  # the structure is kept ...
         covs = gmm.floor_eigenvalues(covs, floor)            # ... and floored block by block
         weights = totals / totals.sum()
@@ -559,7 +586,7 @@ def test_kmeans_start_is_each_cluster_s_share_mean_and_floored_covariance() -> N
     for k, blob in zip(order, blobs, strict=True):
         np.testing.assert_allclose(start.means[k], blob.mean(axis=0), atol=1e-12)
         assert start.weights[k] == pytest.approx(len(blob) / len(X))
-        expected = gmm.floor_eigenvalues(np.cov(blob.T, bias=True)[None], floor)[0]
+        expected = gmm.floor_eigenvalues((np.cov(blob.T, bias=True) + _ridge(floor))[None], floor)[0]
         np.testing.assert_allclose(start.covariances[k], expected, rtol=1e-9, atol=1e-15)
     assert np.allclose(start.covariances[order[2]], np.diag(floor))  # the 0.1 mm-thin blob sits at the floor
     again = gmm.kmeans_mixture(X, 3, np.random.default_rng(0), min_eigenvalue=floor)
