@@ -12,7 +12,8 @@ The paper's steps map onto named functions:
 
 1. initialisation ............ :func:`initial_mixture`
 2. standard EM (eq. 7-11) .... :func:`em`
-3. eigenvalue floor .......... :func:`floor_eigenvalues` (inside every M-step of ``em``)
+3. eigenvalue floor .......... :func:`floor_eigenvalues` (inside every M-step of ``em``; a vector
+                               floor after the ridge ``RIDGE_SHARE``, see :func:`_ridge`)
 4. elimination ............... :func:`annihilate`
 5. merge ..................... :func:`merge_candidates`, :func:`merge_components`
 6. split (eq. 12) ............ :func:`split_divergence`, :func:`split_component`
