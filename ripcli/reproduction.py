@@ -93,8 +93,8 @@ class ReproductionConfig:
     literal_threshold: float = 1e-16  # literal: L as an absolute density (paper section 3)
     midpoints: int = 3                # mid-points between the last accepted point and x (2.2.2 step 2)
     blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
-    blend_max: float = 0.2            # s, but at most this long: a stylus time scale, so a long segment's
-    #                                   shape is not bent over a second (docs/design.md, Reproduction)
+    blend_max: float = 0.4            # s, but at most this long: the bend eases the stylus onto a RIP,
+    #                                   it does not reshape a long segment's last second (docs/design.md)
     smoothing: float = 0.05           # s, low-pass kernel std (0: none): inside the stylus bandwidth, so
     #                                   the PD tip can follow the plan; in seconds, not steps of T, so a
     #                                   long segment is not smoothed wider (docs/design.md, Reproduction)

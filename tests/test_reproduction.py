@@ -750,8 +750,10 @@ def test_the_bend_onto_a_rip_spans_at_most_blend_max_seconds() -> None:
                                                                      **options)).segments[0]
 
     free, capped, wide = knots(blend=0.0), knots(), knots(blend_max=10.0)
-    middle = (free.grid > 0.2) & (free.grid < 6.0 - 0.2)  # beyond blend_max of either pin
+    reach = R.ReproductionConfig().blend_max
+    assert reach < 0.15 * 6.0
+    middle = (free.grid > reach) & (free.grid < 6.0 - reach)  # beyond blend_max of either pin
     np.testing.assert_allclose(capped.normalised[middle], free.normalised[middle], atol=1e-12)
     assert np.abs(capped.normalised[-2] - free.normalised[-2]).max() > 0.01  # it does bend near the pin
-    late = middle & (free.grid > 5.3)
+    late = middle & (free.grid > 6.0 - 0.15 * 6.0 + 0.1)
     assert np.abs(wide.normalised[late] - free.normalised[late]).max() > 1e-3  # uncapped: 0.9 s of bend
