@@ -679,6 +679,14 @@ def _ridge(min_eigenvalue: float | FloatArray, n_features: int) -> FloatArray:
     return np.diag(share * np.asarray(min_eigenvalue, dtype=np.float64))
 
 
+def _regularised(scatter: FloatArray, structure: NDArray[np.bool_] | FloatArray | None,
+                 min_eigenvalue: float | FloatArray) -> FloatArray:
+    """An estimated covariance stack (..., D, D) made a component's: the ridge (:func:`_ridge`), then step
+    3's floor, block by block (:func:`_floor_structured`). :func:`_m_step` adds the ridge itself, before a
+    component with no responsibility takes back its old covariance."""
+    return _floor_structured(scatter + _ridge(min_eigenvalue, scatter.shape[-1]), structure, min_eigenvalue)
+
+
 def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
                      min_eigenvalue: float | FloatArray) -> GaussianMixture:
     r"""One M-step (eq. 8-11, then step 3's floor) on every group but ``held_out``, with the
@@ -698,8 +706,7 @@ def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
     totals, means, scatter = _remaining_moments(statistics)
     if not totals[held_out].sum() > 0:
         raise ValueError("no rows remain without the held-out group.")
-    covariances = _floor_structured(scatter[held_out] + _ridge(min_eigenvalue, scatter.shape[-1]),
-                                    statistics.mixture.covariances != 0.0, min_eigenvalue)
+    covariances = _regularised(scatter[held_out], statistics.mixture.covariances != 0.0, min_eigenvalue)
     return GaussianMixture(totals[held_out] / totals[held_out].sum(), means[held_out], covariances)
 
 
@@ -713,8 +720,7 @@ def initial_mixture(X: FloatArray, rng: np.random.Generator, *,
     """Step 1: one component with its mean at a random sample and the data covariance (floored)."""
     samples = _check_samples(X)
     centred = samples - samples.mean(axis=0)
-    covariance = _floor((centred.T @ centred / len(samples) + _ridge(min_eigenvalue, samples.shape[1]))[None],
-                        min_eigenvalue)
+    covariance = _regularised((centred.T @ centred / len(samples))[None], None, min_eigenvalue)
     mean = samples[int(rng.integers(len(samples)))]
     return GaussianMixture(np.ones(1), mean[None, :], covariance)
 
@@ -741,8 +747,7 @@ def kmeans_mixture(X: FloatArray, n_components: int, rng: np.random.Generator, *
     means = np.array([samples[labels == k].mean(axis=0) for k in kept])
     d = samples.shape[1]
     scatter = np.array([np.cov(samples[labels == k].T, bias=True) for k in kept]).reshape(len(kept), d, d)
-    return GaussianMixture(counts[kept] / counts[kept].sum(), means, _floor(scatter + _ridge(min_eigenvalue, d),
-                                                                            min_eigenvalue))
+    return GaussianMixture(counts[kept] / counts[kept].sum(), means, _regularised(scatter, None, min_eigenvalue))
 
 
 def annihilate(mixture: GaussianMixture, n_samples: float) -> tuple[GaussianMixture, tuple[int, ...]]:
@@ -1020,8 +1025,7 @@ def _structure_m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: Fl
     scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
     k, d = new_means.shape
     n_masks = len(masks)
-    floored = _floor_structured(np.broadcast_to((scatter + _ridge(min_eigenvalue, d))[:, None], (k, n_masks, d, d)),
-                                masks, min_eigenvalue)
+    floored = _regularised(np.broadcast_to(scatter[:, None], (k, n_masks, d, d)), masks, min_eigenvalue)
     log_dets = 2.0 * np.log(np.diagonal(np.linalg.cholesky(floored), axis1=2, axis2=3)).sum(axis=2)
     traces = np.trace(np.linalg.solve(floored, np.broadcast_to(scatter[:, None], floored.shape)), axis1=2, axis2=3)
     choice = np.argmin(totals[:, None] * (log_dets + traces) * scale + penalties[None, :], axis=1)
@@ -1113,9 +1117,8 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     score = np.zeros((mixture.n_components, len(partitions)))
     _, means, scatter = _remaining_moments(statistics)  # (G, K, D), (G, K, D, D)
     n_groups, k = means.shape[:2]
-    trial = _floor_structured(np.broadcast_to((scatter + _ridge(min_eigenvalue, d))[:, :, None],
-                                              (n_groups, k, len(masks), d, d)), masks,
-                              min_eigenvalue)  # every group, component and structure
+    trial = _regularised(np.broadcast_to(scatter[:, :, None], (n_groups, k, len(masks), d, d)), masks,
+                         min_eigenvalue)  # every group, component and structure
     chol = np.linalg.cholesky(trial.reshape(-1, d, d))
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k * len(masks))
     precision = _inverse_lower(chol).reshape(n_groups, k * len(masks), d, d)
@@ -1135,7 +1138,7 @@ def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture:
     statistics = group_statistics(samples, mixture, labels)
     totals, means, scatter = _remaining_moments(statistics)
     n_groups, k, d = means.shape
-    covariances = _floor_structured(scatter + _ridge(min_eigenvalue, d), mixture.covariances != 0.0, min_eigenvalue)
+    covariances = _regularised(scatter, mixture.covariances != 0.0, min_eigenvalue)
     chol = np.linalg.cholesky(covariances.reshape(n_groups * k, d, d))
     precision = _inverse_lower(chol).reshape(n_groups, k, d, d)
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k)

@@ -127,12 +127,9 @@ class ReproductionConfig:
             raise InputError(f"midpoints must be an integer >= 0, got {self.midpoints}.")
         if not (0.0 <= self.blend <= 0.5):
             raise InputError(f"blend must be within 0..0.5 (a fraction of each segment), got {self.blend}.")
-        if not (self.blend_max >= 0.0 and math.isfinite(self.blend_max)):
-            raise InputError(f"blend_max must be >= 0 s, got {self.blend_max}.")
-        if not (self.smoothing >= 0.0 and math.isfinite(self.smoothing)):
-            raise InputError(f"smoothing must be >= 0, got {self.smoothing}.")
-        if not (self.join_smoothing >= 0.0 and math.isfinite(self.join_smoothing)):
-            raise InputError(f"join_smoothing must be >= 0, got {self.join_smoothing}.")
+        for name in ("blend_max", "smoothing", "join_smoothing"):  # widths: 0 turns the step off
+            if not (getattr(self, name) >= 0.0 and math.isfinite(getattr(self, name))):
+                raise InputError(f"{name} must be >= 0, got {getattr(self, name)}.")
         if self.min_radius is not None and not (0.0 < self.min_radius <= MAX_MIN_RADIUS):
             raise InputError(f"min_radius must be within (0, {MAX_MIN_RADIUS:g}] m, got {self.min_radius} m "
                              f"(use --min-radius).")
