@@ -1114,7 +1114,6 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     masks = _partition_masks(d)
     resp = responsibilities(samples, mixture)  # (n, K): the fixed weights and the statistics' own
     statistics = _group_statistics(samples, mixture, labels, resp)
-    score = np.zeros((mixture.n_components, len(partitions)))
     _, means, scatter = _remaining_moments(statistics)  # (G, K, D), (G, K, D, D)
     n_groups, k = means.shape[:2]
     trial = _regularised(np.broadcast_to(scatter[:, :, None], (n_groups, k, len(masks), d, d)), masks,
@@ -1123,12 +1122,16 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k * len(masks))
     precision = _inverse_lower(chol).reshape(n_groups, k * len(masks), d, d)
     centres = np.repeat(means, len(masks), axis=1)  # (G, K P, D)
+    per_group = np.zeros((n_groups, k, len(partitions)))
     for g in range(n_groups):
         test = labels == g
         log_n = _log_gaussians(np.ascontiguousarray(samples[test].T), centres[g], precision[g],
                                log_dets[g]).reshape(k, len(masks), -1)
-        score += np.einsum("kpj,jk->kp", log_n, resp[test])
-    return tuple(partitions[int(i)] for i in np.argmax(score, axis=1))
+        per_group[g] = np.einsum("kpj,jk->kp", log_n, resp[test])
+    best = np.argmax(per_group.sum(axis=0), axis=1)  # (K,): the highest total, ties to the coarser
+    gains = np.take_along_axis(per_group, best[None, :, None], axis=2)[..., 0] - per_group[..., 0]
+    broad = (gains > 0.0).sum(axis=0) >= n_groups - 1  # the total's winner also wins group by group
+    return tuple(partitions[int(b) if ok else 0] for b, ok in zip(best, broad, strict=True))
 
 
 def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture,

@@ -95,6 +95,8 @@ class ReproductionConfig:
     blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
     blend_max: float = 0.4            # s, but at most this long: the bend eases the stylus onto a RIP,
     #                                   it does not reshape a long segment's last second (docs/design.md)
+    ease: float = 0.15                # fraction of a segment over which the path slows into (out of) a
+    #                                   RIP the demonstrations paused at (ease_into_pauses; 0: none)
     smoothing: float = 0.05           # s, low-pass kernel std (0: none): inside the stylus bandwidth, so
     #                                   the PD tip can follow the plan; in seconds, not steps of T, so a
     #                                   long segment is not smoothed wider (docs/design.md, Reproduction)
@@ -125,8 +127,10 @@ class ReproductionConfig:
             raise InputError(f"literal_threshold must be positive, got {self.literal_threshold}.")
         if int(self.midpoints) != self.midpoints or self.midpoints < 0:
             raise InputError(f"midpoints must be an integer >= 0, got {self.midpoints}.")
-        if not (0.0 <= self.blend <= 0.5):
-            raise InputError(f"blend must be within 0..0.5 (a fraction of each segment), got {self.blend}.")
+        for name in ("blend", "ease"):  # fractions of a segment: the windows at its two ends must not overlap
+            if not (0.0 <= getattr(self, name) <= 0.5):
+                raise InputError(f"{name} must be within 0..0.5 (a fraction of each segment), "
+                                 f"got {getattr(self, name)}.")
         for name in ("blend_max", "smoothing", "join_smoothing"):  # widths: 0 turns the step off
             if not (getattr(self, name) >= 0.0 and math.isfinite(getattr(self, name))):
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}.")
@@ -1447,8 +1451,8 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     stops = _stop_times(model, rip_times)
     if config.variant == ROBUST:
         joined = positions
-        if config.blend > 0.0:
-            positions = ease_into_pauses(times, positions, stops, paths, config.blend)
+        if config.ease > 0.0:
+            positions = ease_into_pauses(times, positions, stops, paths, config.ease)
         if config.join_smoothing > 0.0:
             passed = [float(t) for rip, t in zip(model.rips, rip_times, strict=True)
                       if not rip.pauses and np.isfinite(t)]
@@ -1463,40 +1467,57 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
                         config=config)
 
 
-def _ease(u: FloatArray) -> FloatArray:
-    """A time warp on [0, 1]: g(0) = 0, g'(0) = 1, g''(0) = 0, g(1) = 1, g'(1) = g''(1) = 0, monotone."""
-    return u + 4.0 * u**3 - 7.0 * u**4 + 3.0 * u**5
+def _ramp_integral(u: FloatArray) -> FloatArray:
+    """G(u) = integral_0^u (1 - h), h(u) = 3 u^2 - 2 u^3 the smoothstep: the distance covered while the
+    speed falls from 1 to 0 along 1 - h over a unit window (G(1) = 1/2)."""
+    return u - u**3 + 0.5 * u**4
+
+
+def pause_time_warp(tau: FloatArray, duration: float, width: float, rest_start: bool,
+                    rest_end: bool) -> FloatArray:
+    r"""The segment-local time warp of :func:`ease_into_pauses`: tau in [0, D] -> phi(tau) in [0, D].
+
+    The speed phi' is e_s at 0 and e_e at D (0 at an end that pauses, 1 at one passed in motion),
+    moves to a constant c along a smoothstep over the ``width`` w at each end, and c is the speed
+    that keeps phi(D) = D: c (D - w) = D - (e_s + e_e) w / 2. Both ends in motion: the identity.
+    phi(tau) = c tau + (e_s - c) w G(tau / w) + (e_e - c) w (1/2 - G((D - tau) / w)), G clipped to
+    [0, 1] (:func:`_ramp_integral`); phi is C2 and monotone, phi(0) = 0, phi(D) = D.
+    """
+    e_start, e_end = (0.0 if rest_start else 1.0), (0.0 if rest_end else 1.0)
+    c = (duration - 0.5 * (e_start + e_end) * width) / (duration - width)
+    head = _ramp_integral(np.clip(tau / width, 0.0, 1.0))
+    tail = 0.5 - _ramp_integral(np.clip((duration - tau) / width, 0.0, 1.0))
+    return c * tau + (e_start - c) * width * head + (e_end - c) * width * tail
 
 
 def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[float],
-                     paths: Sequence[SegmentPath], blend: float) -> FloatArray:
-    """Re-time the path near every RIP the demonstrations paused at so it arrives and leaves at rest.
+                     paths: Sequence[SegmentPath], ease: float) -> FloatArray:
+    """Re-time every segment that begins or ends at a RIP the demonstrations paused at, so the path
+    arrives there (leaves there) at rest, on the same route and at the same time.
 
     The spline stops at such a RIP (``fit_spline``), but a path from a compact mixture runs into it at
-    the speed of its component's conditional mean and would have to brake within one knot. Over the
-    last (first) ``blend`` of the segment before (after) the pause, the knot at time t takes the
-    path's position at time T_s - w + w g(u) (u = (t - T_s + w) / w; mirrored after), with :func:`_ease`
-    g: the same route, unchanged at the window's edge in position, speed and acceleration, slowing to
-    rest at the pause, as the demonstrations do. Robust variant (with obstacles, :func:`keep_clearance` afterwards).
+    the speed of its component's conditional mean and would have to brake within one knot. Each such
+    segment's knot at local time tau takes the path's position at local time phi(tau)
+    (:func:`pause_time_warp`): the speed falls to rest over the last (first) ``ease`` of the segment
+    along a smoothstep, and the whole segment runs a little faster (by c = 1 / (1 - ease) with both
+    ends pausing, 1.18 at 0.15) to arrive on time. A warp of the pause window alone must speed up to
+    1.5 times the arrival speed inside the window before braking (its mean speed is the arrival
+    speed and it ends at rest), which tripled the braking and doubled the stylus's tracking error
+    (docs/design.md). The RIPs, the arrival times and the segments passed in motion are unchanged.
+    Robust variant (with obstacles, :func:`keep_clearance` afterwards).
     """
     out = np.array(positions, dtype=np.float64, copy=True)
-    for stop in stops:
-        for path in paths:
-            before = abs(path.start_time + path.duration - stop) < 1e-9
-            after = abs(path.start_time - stop) < 1e-9
-            if not (before or after):
-                continue
-            width = blend * path.duration
-            if width <= 0.0:
-                continue
-            if before:
-                inside = (times > stop - width) & (times < stop)
-                warped = stop - width + width * _ease((times[inside] - stop + width) / width)
-            else:
-                inside = (times > stop) & (times < stop + width)
-                warped = stop + width - width * _ease((stop + width - times[inside]) / width)
-            for axis in range(out.shape[1]):
-                out[inside, axis] = np.interp(warped, times, positions[:, axis])
+    for path in paths:
+        start, end = path.start_time, path.start_time + path.duration
+        rest_start = any(abs(start - stop) < 1e-9 for stop in stops)
+        rest_end = any(abs(end - stop) < 1e-9 for stop in stops)
+        if not (rest_start or rest_end) or ease * path.duration <= 0.0:
+            continue
+        inside = (times > start) & (times < end)
+        warped = start + pause_time_warp(times[inside] - start, path.duration, ease * path.duration,
+                                         rest_start, rest_end)
+        for axis in range(out.shape[1]):
+            out[inside, axis] = np.interp(warped, times, positions[:, axis])
     return out
 
 

@@ -331,16 +331,18 @@ def test_cross_validated_structure_is_the_brute_force_leave_one_group_out_choice
     floor = np.full(4, 1e-8)
     one = gmm.GaussianMixture(np.ones(1), X.mean(axis=0)[None], np.cov(X.T, bias=True)[None])
     scores = {}
-    for blocks in gmm.block_partitions(4):  # scipy's density of each fold's block ML fit, summed
+    for blocks in gmm.block_partitions(4):  # scipy's density of each fold's block ML fit, per fold
         mask = gmm.block_mask(blocks, 4)
-        total = 0.0
+        per_fold = []
         for g in range(5):
             train, test = X[groups != g], X[groups == g]
             cov = gmm.floor_eigenvalues(((np.cov(train.T, bias=True) + _ridge(floor)) * mask)[None], floor)[0] * mask
-            total += multivariate_normal(train.mean(axis=0), cov).logpdf(test).sum()
-        scores[blocks] = total
-    assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=floor) == (max(scores, key=scores.get),)
-    assert max(scores, key=scores.get) != ((0, 1, 2, 3),)  # per-piece sideways offsets: not all coupled
+            per_fold.append(multivariate_normal(train.mean(axis=0), cov).logpdf(test).sum())
+        scores[blocks] = np.array(per_fold)
+    best = max(scores, key=lambda blocks: scores[blocks].sum())
+    assert best != ((0, 1, 2, 3),)  # per-piece sideways offsets: not all coupled ...
+    assert (scores[best] > scores[((0, 1, 2, 3),)]).sum() >= 4  # ... on at least 4 of the 5 folds
+    assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=floor) == (best,)
     held_out = gmm.held_out_log_likelihood(X, groups, one, min_eigenvalue=floor)
     expected = np.mean([multivariate_normal(X[groups != g].mean(axis=0), np.cov(X[groups != g].T, bias=True)
                                             + _ridge(floor)).logpdf(X[groups == g]).mean() for g in range(5)])
@@ -412,16 +414,43 @@ def test_cross_validated_structure_of_several_components_is_the_brute_force_choi
     floor = np.full(4, 1e-8)
     resp_all = gmm.responsibilities(X, mixture)
     partitions = gmm.block_partitions(4)
-    scores = np.zeros((2, len(partitions)))
+    scores = np.zeros((6, 2, len(partitions)))  # fold, component, structure
     for g in range(6):
         _, _, means, covs = _brute_force_fold_moments(X, groups, mixture, g)
         for p, blocks in enumerate(partitions):
             mask = gmm.block_mask(blocks, 4)
             for k in range(2):
                 cov = gmm.floor_eigenvalues((covs[k] * mask)[None], floor)[0] * mask
-                scores[k, p] += resp_all[groups == g, k] @ multivariate_normal(means[k], cov).logpdf(X[groups == g])
-    expected = tuple(partitions[int(i)] for i in np.argmax(scores, axis=1))
-    assert gmm.cross_validated_structure(X, groups, mixture, min_eigenvalue=floor) == expected
+                scores[g, k, p] = resp_all[groups == g, k] @ multivariate_normal(means[k], cov).logpdf(X[groups == g])
+    expected = []
+    for k in range(2):  # the total's best, if it beats the full covariance on 5 of the 6 folds
+        best = int(np.argmax(scores[:, k].sum(axis=0)))
+        expected.append(partitions[best] if (scores[:, k, best] > scores[:, k, 0]).sum() >= 5 else partitions[0])
+    assert gmm.cross_validated_structure(X, groups, mixture, min_eigenvalue=floor) == tuple(expected)
+    assert expected != [partitions[0]] * 2  # the comparison has a block structure to find
+
+
+def test_one_odd_demonstration_does_not_buy_a_block_structure() -> None:
+    """Four demonstrations share a time-space correlation, a fifth runs against it: the diagonal fit's
+    leave-one-out total is higher (it loses a little on four folds and wins a lot on the odd one), but
+    the structure must win on G - 1 folds to replace the full covariance (docs/design.md)."""
+    from scipy.stats import multivariate_normal
+
+    rng = np.random.default_rng([SEED, 155])
+    shared, odd = np.array([[1.0, 0.6], [0.6, 1.0]]), np.array([[1.0, -0.95], [-0.95, 1.0]])
+    X = np.vstack([rng.multivariate_normal([0.0, 0.0], shared, 200) for _ in range(4)]
+                  + [rng.multivariate_normal([0.0, 0.0], odd, 200)])
+    groups = np.repeat(np.arange(5), 200)
+    one = gmm.GaussianMixture(np.ones(1), X.mean(axis=0)[None], np.cov(X.T, bias=True)[None])
+    per_fold = np.zeros((5, 2))  # fold, (full, diagonal)
+    for g in range(5):
+        train, test = X[groups != g], X[groups == g]
+        cov = np.cov(train.T, bias=True)
+        for p, c in enumerate((cov, np.diag(np.diag(cov)))):
+            per_fold[g, p] = multivariate_normal(train.mean(axis=0), c).logpdf(test).sum()
+    assert per_fold[:, 1].sum() > per_fold[:, 0].sum()        # the total prefers the diagonal ...
+    assert (per_fold[:, 1] > per_fold[:, 0]).sum() == 1       # ... because of the odd fold alone
+    assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=1e-8) == (((0, 1),),)
 
 
 def test_leave_one_out_selection_needs_three_demonstrations(characterised) -> None:

@@ -608,6 +608,57 @@ def test_blend_brings_the_path_onto_its_rips_without_a_jump() -> None:
     assert np.abs(np.diff(steps)).max() < 0.5 * np.abs(np.diff(unblended)).max()  # speed changes gradually
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.1, 10.0), st.floats(0.01, 0.5), st.booleans(), st.booleans())
+def test_pause_time_warp_is_the_integral_of_its_speed_profile(duration: float, ease: float, rest_start: bool,
+                                                            rest_end: bool) -> None:
+    """phi' ramps along a smoothstep from e (0 at a pause, 1 in motion) to a constant c over the
+    window at each end; phi(0) = 0, phi(D) = D: checked against the profile integrated numerically."""
+    from scipy.integrate import cumulative_trapezoid
+
+    tau = np.linspace(0.0, duration, 20001)
+    width = ease * duration
+    e_s, e_e = (0.0 if rest_start else 1.0), (0.0 if rest_end else 1.0)
+    c = (duration - 0.5 * (e_s + e_e) * width) / (duration - width)
+
+    def step(u):
+        u = np.clip(u, 0.0, 1.0)
+        return 3 * u**2 - 2 * u**3
+    speed = c + (e_s - c) * (1 - step(tau / width)) + (e_e - c) * (1 - step((duration - tau) / width))
+    expected = cumulative_trapezoid(speed, tau, initial=0.0)
+    got = R.pause_time_warp(tau, duration, width, rest_start, rest_end)
+    np.testing.assert_allclose(got, expected, atol=1e-7 * duration)
+    assert got[0] == 0.0 and got[-1] == pytest.approx(duration, abs=1e-12)
+    assert np.all(np.diff(got) >= 0.0)
+    assert np.diff(got).max() / (tau[1] - tau[0]) <= 1.0 / (1.0 - ease) + 1e-6  # never faster than 1 / (1 - ease)
+    if not (rest_start or rest_end):
+        np.testing.assert_allclose(got, tau, atol=1e-12)
+
+
+def test_a_path_eases_into_a_pause_without_speeding_up() -> None:
+    """A straight segment run at constant speed into a RIP the demonstrations paused at: the path
+    slows to rest there on the same route and at the same time, never faster than 1 / (1 - ease /
+    2) of the constant speed (a re-timing of the pause window alone peaked at 1.5x)."""
+    line = chain_mixture(lambda s: np.column_stack([s, 0 * s, 0 * s]), DURATION, 1, NOISE)
+    rips = (rips_ab()[0], ModelRip(DISPLACEMENT, ("b",), np.zeros(3), None, 0.001, 0.8, speed=0.0))
+    model = model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, line),
+                     SegmentModel(1, None, TRANSLATE, 0.5, 0.05, chain_mixture(lift, 0.5, 1, NOISE)), rips=rips)
+    assert model.rips[1].pauses
+    result = R.reproduce(model, SCENE)
+    chord = float(np.linalg.norm(SCENE["b"] - SCENE["a"]))
+    t = np.linspace(0.6, DURATION, 1401)  # the segment's second part: its start ramps up from t = 0
+    speed = np.linalg.norm(result.spline(t, 1), axis=1)
+    ease = R.ReproductionConfig().ease
+    assert speed.max() <= 1.02 * chord / DURATION / (1.0 - ease / 2)
+    assert speed.max() >= 0.98 * chord / DURATION  # it does move at about the mean speed
+    assert np.linalg.norm(result.spline(DURATION, 1)) < 1e-9 and result.rip_times[1] == DURATION
+    route = result.spline(t)
+    along = (route - SCENE["a"]) @ (SCENE["b"] - SCENE["a"]) / chord
+    lateral = route - SCENE["a"] - np.outer(along / chord, SCENE["b"] - SCENE["a"])
+    assert np.abs(lateral).max() < 1e-4  # on the straight route
+    assert np.all(np.diff(along) > -1e-9)  # never backwards
+
+
 # --------------------------------------------------------------------------------------------------
 # The robust step for every T at once (conditional_modes, midpoint_log_likelihoods, robust_points)
 # --------------------------------------------------------------------------------------------------
