@@ -9,11 +9,11 @@ clock, the core does not), as CPU time of the process (``time.process_time``: a 
 load does not count). The same runs with ``calibrate=False`` show the paper's steps alone (the
 mixtures are bit-identical either way).
 
-Then the scaling in the number of demonstrations (3 and 12 line drawings at 1 kHz, the default
-configuration; quick: 3 and 6) against linear, the calibration's share of the time, and how close
-the cheap leave-one-out refits (the default downdated M-step, ``loo_refit="downdate"``, and
-warm-started EM, ``"warm"``) come to full split/merge refits (``"full"``): LOO scores, thresholds,
-and the decisions on held-out correct and wrong-variant drawings.
+Then the scaling in the number of demonstrations (12 line drawings at 1 kHz against the mean of its
+4 disjoint sets of 3, the default configuration; quick: 6 and 3) against linear, the calibration's
+share of the time, and how close the cheap leave-one-out refits (the default downdated M-step,
+``loo_refit="downdate"``, and warm-started EM, ``"warm"``) come to full split/merge refits
+(``"full"``): LOO scores, thresholds, and the decisions on held-out correct and wrong-variant drawings.
 
 Run ``python -m bench.bench_characterise [--quick]``.
 """
@@ -66,37 +66,52 @@ SCALING_REPEATS = 3          # runs per count, alternated; the median counts
 CHEAP = ("downdate", "warm")  # the cheap leave-one-out refits, each against "full"
 
 
+def scaling_sets(counts: tuple[int, int]) -> tuple[list, list[list]]:
+    """The larger count's demonstrations, and their split into disjoint sets of the smaller count: the
+    issue's "at equal length" holds on average exactly (the small sets' mean length is the large set's),
+    and the small sets' spread shows how much the figure depends on which demonstrations are drawn
+    (independent draws differed by 9 % in mean length, and a 3-demonstration model by 6-9 components)."""
+    small, large = counts
+    rng = np.random.default_rng([43, large])
+    pool = [scenarios.synthesise(rng=rng, rate=SCALING_RATE) for _ in range(large)]
+    return pool, [pool[i:i + small] for i in range(0, large, small)]
+
+
+def _median_run(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    return {key: statistics.median(t[key] for t in trials) for key in ("total", "rips", "mixtures", "calibration")}
+
+
 def scaling(quick: bool) -> tuple[list[str], dict[str, Any]]:
-    """characterise of 3 and of 12 demonstrations (1 kHz), the default configuration, median CPU times
-    of SCALING_REPEATS alternated runs."""
+    """characterise of 12 demonstrations (1 kHz) and of each of its 4 disjoint sets of 3, the default
+    configuration; median CPU times of SCALING_REPEATS alternated runs; the ratio is time(12) over the
+    mean time of the sets of 3."""
     counts = (3, 6) if quick else (3, 12)
-    sets = {}
-    for n in counts:
-        rng = np.random.default_rng([43, n])
-        sets[n] = [scenarios.synthesise(rng=rng, rate=SCALING_RATE) for _ in range(n)]
-    trials: dict[int, list[dict[str, Any]]] = {n: [] for n in counts}
+    pool, parts = scaling_sets(counts)
+    runs: list[tuple[str, list, list[dict[str, Any]]]] = \
+        [(f"{counts[0]} (set {i + 1})", part, []) for i, part in enumerate(parts)] + [(str(counts[1]), pool, [])]
     for _ in range(SCALING_REPEATS):
-        for n in counts:
-            trials[n].append(timed_characterise(sets[n], pipeline.CharacteriseConfig(), seed=n))
-    runs = {}
-    for n in counts:
-        runs[n] = {key: statistics.median(t[key] for t in trials[n])
-                   for key in ("total", "rips", "mixtures", "calibration")}
-        runs[n]["components"] = trials[n][0]["components"]
-        runs[n]["samples"] = sum(demo.n_samples for demo in sets[n]) / n
-    small, large = runs[counts[0]], runs[counts[1]]
+        for _, demos, trials in runs:
+            trials.append(timed_characterise(demos, pipeline.CharacteriseConfig(), seed=len(demos)))
+    medians = [_median_run(trials) for _, _, trials in runs]
+    small = {key: float(np.mean([m[key] for m in medians[:-1]])) for key in medians[0]}
+    large = medians[-1]
     md = ["", f"Scaling in the number of demonstrations ({SCALING_RATE:g} Hz line drawings, default "
-          f"configuration; CPU seconds, median of {SCALING_REPEATS} alternated runs):", "",
+          f"configuration; CPU seconds, median of {SCALING_REPEATS} alternated runs): {counts[1]} "
+          f"demonstrations, and the same demonstrations as {len(parts)} disjoint sets of {counts[0]}:", "",
           "| demonstrations | mean samples | total s | RIPs s | mixtures s | calibration s | calibration share | "
           "components |",
           "|---|---|---|---|---|---|---|---|"]
-    for n, r in runs.items():
-        md.append(f"| {n} | {r['samples']:.0f} | {r['total']:.2f} | {r['rips']:.2f} | {r['mixtures']:.2f} | "
-                  f"{r['calibration']:.2f} | "
-                  f"{r['calibration'] / r['total']:.2f} | {r['components']} |")
+    rows = [(label, demos, trials[0]["components"], m) for (label, demos, trials), m in zip(runs, medians, strict=True)]
+    rows.insert(len(parts), (f"{counts[0]} (mean of the {len(parts)} sets)", pool, None, small))
+    for label, demos, components, r in rows:
+        md.append(f"| {label} | {np.mean([d.n_samples for d in demos]):.0f} | {r['total']:.2f} | {r['rips']:.2f} | "
+                  f"{r['mixtures']:.2f} | {r['calibration']:.2f} | {r['calibration'] / r['total']:.2f} | "
+                  f"{'' if components is None else components} |")
     ratio = large["total"] / small["total"]
-    md.append(f"\ntime({counts[1]}) / time({counts[0]}) = **{ratio:.2f}** (linear would be {counts[1] / counts[0]:g}).")
-    shares = [r["calibration"] / r["total"] for r in runs.values()]
+    md.append(f"\ntime({counts[1]}) / mean time({counts[0]}) = **{ratio:.2f}** (linear would be "
+              f"{counts[1] / counts[0]:g}; against each set of {counts[0]}: "
+              + ", ".join(f"{large['total'] / m['total']:.2f}" for m in medians[:-1]) + ").")
+    shares = [m["calibration"] / m["total"] for m in medians]
     return md, {"ratio": ratio, "large_s": large["total"], "share": max(shares), "counts": counts}
 
 
@@ -186,7 +201,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     n_small, n_large = scale["counts"]
     return {
         "goals": [
-            (f"time({n_large} demonstrations) / time({n_small}) <= {SCALING_GOAL_RATIO:g} at 1 kHz (now "
+            (f"time({n_large} demonstrations) / time({n_small}) <= {SCALING_GOAL_RATIO:g} at 1 kHz and equal "
+             f"length ({n_large} against the mean of its disjoint sets of {n_small}; now "
              f"{scale['ratio']:.2f})", None if quick else scale["ratio"] <= SCALING_GOAL_RATIO),
             (f"12 demonstrations of the 1 kHz line drawing in <= {SCALING_GOAL_S:g} s (now "
              f"{scale['large_s']:.1f} s)", None if quick else scale["large_s"] <= SCALING_GOAL_S),
