@@ -198,3 +198,17 @@ def test_auc_closed_cases():
     assert lasa.auc([1, 1], [1]) == 0.5
     with pytest.raises(ValueError, match="at least one"):
         lasa.auc([], [1.0])
+
+
+def test_scaling_sets_split_the_large_set_into_disjoint_equal_length_sets(monkeypatch):
+    """bench_characterise's "at equal length": the small sets partition the large one, so their mean
+    length is the large set's mean length exactly."""
+    from bench import bench_characterise
+
+    monkeypatch.setattr(bench_characterise, "SCALING_RATE", 100.0)  # the split, not the rate, is tested
+    pool, parts = bench_characterise.scaling_sets((3, 12))
+    assert len(pool) == 12 and [len(p) for p in parts] == [3, 3, 3, 3]
+    assert [id(d) for p in parts for d in p] == [id(d) for d in pool]  # disjoint, in order, every one
+    lengths = [np.mean([d.n_samples for d in p]) for p in parts]
+    assert np.mean(lengths) == pytest.approx(np.mean([d.n_samples for d in pool]), rel=1e-12)
+    assert len({d.n_samples for d in pool}) > 1  # the lengths differ: the split is what makes them equal
