@@ -1102,10 +1102,12 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     With the responsibilities r of ``mixture`` fixed, components decouple: for every group g (a
     demonstration) and structure P, component k's M-step on the other groups (weighted mean, the
     floored blocks of its weighted covariance) scores g's rows by sum_j r_jk log N(x_j | mu, Sigma_P).
-    The structure with the highest total over the groups wins (ties: the coarser, listed first).
-    Closed form, linear in the rows: the other groups' moments come from the per-group sufficient
-    statistics (:func:`group_statistics`, downdated as in :func:`downdated_m_step`), each row is scored
-    once per structure; K x groups x 15 small factorisations for D = 4.
+    Of the structures that beat the full covariance on at least G - 1 of the G groups (and the full
+    covariance itself), the one with the highest total over the groups wins (ties: the coarser,
+    listed first): a total alone is carried by one odd group's gain (docs/design.md). Closed form,
+    linear in the rows: the other groups' moments come from the per-group sufficient statistics
+    (:func:`group_statistics`, downdated as in :func:`downdated_m_step`), each row is scored once per
+    structure; K x groups x 15 small factorisations for D = 4.
     """
     samples = _check_samples(X, mixture.n_features)
     labels = _group_labels(groups, len(samples))
@@ -1128,10 +1130,10 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
         log_n = _log_gaussians(np.ascontiguousarray(samples[test].T), centres[g], precision[g],
                                log_dets[g]).reshape(k, len(masks), -1)
         per_group[g] = np.einsum("kpj,jk->kp", log_n, resp[test])
-    best = np.argmax(per_group.sum(axis=0), axis=1)  # (K,): the highest total, ties to the coarser
-    gains = np.take_along_axis(per_group, best[None, :, None], axis=2)[..., 0] - per_group[..., 0]
-    broad = (gains > 0.0).sum(axis=0) >= n_groups - 1  # the total's winner also wins group by group
-    return tuple(partitions[int(b) if ok else 0] for b, ok in zip(best, broad, strict=True))
+    agreed = (per_group > per_group[..., :1]).sum(axis=0) >= n_groups - 1  # (K, P): beats full on G - 1 groups
+    agreed[:, 0] = True  # the full covariance is always a candidate
+    total = np.where(agreed, per_group.sum(axis=0), -np.inf)
+    return tuple(partitions[int(b)] for b in np.argmax(total, axis=1))
 
 
 def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture,

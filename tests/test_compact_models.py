@@ -339,9 +339,11 @@ def test_cross_validated_structure_is_the_brute_force_leave_one_group_out_choice
             cov = gmm.floor_eigenvalues(((np.cov(train.T, bias=True) + _ridge(floor)) * mask)[None], floor)[0] * mask
             per_fold.append(multivariate_normal(train.mean(axis=0), cov).logpdf(test).sum())
         scores[blocks] = np.array(per_fold)
-    best = max(scores, key=lambda blocks: scores[blocks].sum())
-    assert best != ((0, 1, 2, 3),)  # per-piece sideways offsets: not all coupled ...
-    assert (scores[best] > scores[((0, 1, 2, 3),)]).sum() >= 4  # ... on at least 4 of the 5 folds
+    full = ((0, 1, 2, 3),)
+    agreed = [blocks for blocks in scores if blocks == full or (scores[blocks] > scores[full]).sum() >= 4]
+    best = max(agreed, key=lambda blocks: scores[blocks].sum())  # better than full on 4 of 5 folds, best total
+    assert best != full  # per-piece sideways offsets: not all coupled
+    assert len(agreed) < len(scores)  # and some structure is filtered out by the fold count
     assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=floor) == (best,)
     held_out = gmm.held_out_log_likelihood(X, groups, one, min_eigenvalue=floor)
     expected = np.mean([multivariate_normal(X[groups != g].mean(axis=0), np.cov(X[groups != g].T, bias=True)
@@ -423,9 +425,9 @@ def test_cross_validated_structure_of_several_components_is_the_brute_force_choi
                 cov = gmm.floor_eigenvalues((covs[k] * mask)[None], floor)[0] * mask
                 scores[g, k, p] = resp_all[groups == g, k] @ multivariate_normal(means[k], cov).logpdf(X[groups == g])
     expected = []
-    for k in range(2):  # the total's best, if it beats the full covariance on 5 of the 6 folds
-        best = int(np.argmax(scores[:, k].sum(axis=0)))
-        expected.append(partitions[best] if (scores[:, k, best] > scores[:, k, 0]).sum() >= 5 else partitions[0])
+    for k in range(2):  # of the structures better than full on 5 of the 6 folds (and full), the best total
+        agreed = [p for p in range(len(partitions)) if p == 0 or (scores[:, k, p] > scores[:, k, 0]).sum() >= 5]
+        expected.append(partitions[max(agreed, key=lambda p: scores[:, k, p].sum())])
     assert gmm.cross_validated_structure(X, groups, mixture, min_eigenvalue=floor) == tuple(expected)
     assert expected != [partitions[0]] * 2  # the comparison has a block structure to find
 
@@ -647,3 +649,31 @@ def test_held_out_selection_grows_past_the_size_bic_s_search_stopped_at() -> Non
     assert fit.criterion == pytest.approx(-2 * 60 * held_out[fit.n_components], rel=1e-9)
     # growth stops after at most LOO_GROWTH_PATIENCE sizes without a gain (or where elimination strikes)
     assert fit.n_components < max(held_out) <= fit.n_components + gmm.LOO_GROWTH_PATIENCE
+
+
+def test_a_structure_all_folds_agree_on_beats_the_full_covariance_an_odd_fold_carries() -> None:
+    """t and x share a correlation in four demonstrations and a fifth runs against it (and couples x
+    with y). The diagonal has the highest leave-one-out total (the odd fold's gain), but only
+    ((t, x), (y,)) beats the full covariance on at least G - 1 folds: it wins, not the full covariance
+    (what the total's winner, checked alone, would give)."""
+    from scipy.stats import multivariate_normal
+
+    rng = np.random.default_rng([SEED, 156])
+    shared = np.array([[1.0, 0.5, 0.0], [0.5, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    odd = np.array([[1.0, -0.9, 0.0], [-0.9, 1.0, 0.4], [0.0, 0.4, 1.0]])
+    X = np.vstack([rng.multivariate_normal(np.zeros(3), shared, 300) for _ in range(4)]
+                  + [rng.multivariate_normal(np.zeros(3), odd, 300)])
+    groups = np.repeat(np.arange(5), 300)
+    one = gmm.GaussianMixture(np.ones(1), X.mean(axis=0)[None], np.cov(X.T, bias=True)[None])
+    structures = {"full": ((0, 1, 2),), "tx|y": ((0, 1), (2,)), "diagonal": ((0,), (1,), (2,))}
+    per_fold = {name: np.zeros(5) for name in structures}
+    for g in range(5):  # scipy's density of each fold's block ML fit
+        train, test = X[groups != g], X[groups == g]
+        for name, blocks in structures.items():
+            cov = np.cov(train.T, bias=True) * gmm.block_mask(blocks, 3)
+            per_fold[name][g] = multivariate_normal(train.mean(axis=0), cov).logpdf(test).sum()
+    totals = {name: values.sum() for name, values in per_fold.items()}
+    assert max(totals, key=totals.get) == "diagonal"                           # the total's choice ...
+    assert (per_fold["diagonal"] > per_fold["full"]).sum() < 4                 # ... carried by the odd fold
+    assert (per_fold["tx|y"] > per_fold["full"]).sum() >= 4                    # the folds agree on this one
+    assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=1e-8) == (structures["tx|y"],)
