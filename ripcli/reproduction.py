@@ -1502,9 +1502,9 @@ def ease_into_pauses(times: FloatArray, positions: FloatArray, stops: Sequence[f
     along a smoothstep, and the whole segment runs a little faster (by c = 1 / (1 - ease) with both
     ends pausing, 1.18 at 0.15) to arrive on time. A warp of the pause window alone must speed up to
     1.5 times the arrival speed inside the window before braking (its mean speed is the arrival
-    speed and it ends at rest): 140 -> 278 mm/s before bench_reproduce's RIP 4, max tracking 0.86 mm
-    against 0.65 with this warp (docs/design.md). The RIPs, the arrival times and the segments passed
-    in motion are unchanged.
+    speed and it ends at rest): 140 -> 278 mm/s before RIP 4 of a bench_reproduce model with a
+    one-component segment there, max tracking 0.86 mm against 0.65 with this warp (docs/design.md).
+    The RIPs, the arrival times and the segments passed in motion are unchanged.
     Robust variant (with obstacles, :func:`keep_clearance` afterwards).
     """
     out = np.array(positions, dtype=np.float64, copy=True)
