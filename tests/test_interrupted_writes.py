@@ -250,17 +250,24 @@ def run_reference(args: list[str], cwd: Path) -> float:
     return time.perf_counter() - started
 
 
-def kill_cli(args: list[str], cwd: Path, delay: float) -> int:
+def kill_cli(args: list[str], cwd: Path, delay: float) -> tuple[int, float | None]:
+    """The exit code of a run sent SIGKILL ``delay`` seconds after its start, and its running time if it
+    finished before that (None if it was killed)."""
+    started = time.perf_counter()
     process = subprocess.Popen([str(RIPCLI), "-q", *args], cwd=cwd, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
-    time.sleep(delay)
-    process.send_signal(signal.SIGKILL)
-    return process.wait(timeout=60)
+    try:
+        code = process.wait(timeout=delay)
+        return code, time.perf_counter() - started
+    except subprocess.TimeoutExpired:
+        process.send_signal(signal.SIGKILL)
+        return process.wait(timeout=60), None
 
 
 def cli_kills(command: str, folder: Path, rng: np.random.Generator, kills: int) -> int:
-    """Run ``command`` once for the reference outputs, then ``kills`` times with a SIGKILL at a
-    random moment between 30% and 110% of its running time; each output absent or complete."""
+    """Run ``command`` twice for the reference outputs and its (warm) running time, then ``kills`` times
+    with a SIGKILL at a random moment between 30% and 110% of the shortest running time seen so far;
+    each output absent or complete."""
     folder.mkdir()
     for log in FIXTURE_LOGS:
         (folder / log.name).write_bytes(log.read_bytes())
@@ -279,15 +286,18 @@ def cli_kills(command: str, folder: Path, rng: np.random.Generator, kills: int) 
     }[command]
     out = folder / "out"
     out.mkdir()
-    elapsed = run_reference(args, folder)
+    run_reference(args, folder)  # cold: imports compiled, files read for the first time ...
+    elapsed = run_reference(args, folder)  # ... so the kill moments come from a warm run like the killed ones
     expected = {name: ((out / name).read_bytes(), load) for name in outputs}
     expected = {name: ((content,), load) for name, (content, load) in expected.items()}
     interrupted = 0
-    for delay in rng.uniform(0.3 * elapsed, 1.1 * elapsed, size=kills):
+    for fraction in rng.uniform(0.3, 1.1, size=kills):
         for name in outputs:
             (out / name).unlink(missing_ok=True)
-        code = kill_cli(args, folder, float(delay))
+        code, finished = kill_cli(args, folder, float(fraction * elapsed))
         interrupted += code == -signal.SIGKILL
+        if finished is not None:  # a run faster than the reference: later kills aim within its time
+            elapsed = min(elapsed, finished)
         check_folder(out, expected)
     return interrupted
 
