@@ -432,27 +432,56 @@ def test_cross_validated_structure_of_several_components_is_the_brute_force_choi
     assert expected != [partitions[0]] * 2  # the comparison has a block structure to find
 
 
+def _odd_fold_case(rng: np.random.Generator, shared: np.ndarray, odd: np.ndarray, n: int):
+    """Four demonstrations (groups) of ``n`` rows drawn with covariance ``shared``, a fifth with ``odd``;
+    the one-component mixture of all of them."""
+    zero = np.zeros(len(shared))
+    X = np.vstack([rng.multivariate_normal(zero, shared, n) for _ in range(4)]
+                  + [rng.multivariate_normal(zero, odd, n)])
+    one = gmm.GaussianMixture(np.ones(1), X.mean(axis=0)[None], np.cov(X.T, bias=True)[None])
+    return X, np.repeat(np.arange(5), n), one
+
+
+def _fold_scores(X: np.ndarray, groups: np.ndarray, structures: dict) -> dict:
+    """name -> (G,): scipy's density of each leave-one-group-out block ML fit on the left-out group."""
+    from scipy.stats import multivariate_normal
+
+    per_fold = {name: np.zeros(groups.max() + 1) for name in structures}
+    for g in range(groups.max() + 1):
+        train, test = X[groups != g], X[groups == g]
+        for name, blocks in structures.items():
+            cov = np.cov(train.T, bias=True) * gmm.block_mask(blocks, X.shape[1])
+            per_fold[name][g] = multivariate_normal(train.mean(axis=0), cov).logpdf(test).sum()
+    return per_fold
+
+
 def test_one_odd_demonstration_does_not_buy_a_block_structure() -> None:
     """Four demonstrations share a time-space correlation, a fifth runs against it: the diagonal fit's
     leave-one-out total is higher (it loses a little on four folds and wins a lot on the odd one), but
     the structure must win on G - 1 folds to replace the full covariance (docs/design.md)."""
-    from scipy.stats import multivariate_normal
-
-    rng = np.random.default_rng([SEED, 155])
-    shared, odd = np.array([[1.0, 0.6], [0.6, 1.0]]), np.array([[1.0, -0.95], [-0.95, 1.0]])
-    X = np.vstack([rng.multivariate_normal([0.0, 0.0], shared, 200) for _ in range(4)]
-                  + [rng.multivariate_normal([0.0, 0.0], odd, 200)])
-    groups = np.repeat(np.arange(5), 200)
-    one = gmm.GaussianMixture(np.ones(1), X.mean(axis=0)[None], np.cov(X.T, bias=True)[None])
-    per_fold = np.zeros((5, 2))  # fold, (full, diagonal)
-    for g in range(5):
-        train, test = X[groups != g], X[groups == g]
-        cov = np.cov(train.T, bias=True)
-        for p, c in enumerate((cov, np.diag(np.diag(cov)))):
-            per_fold[g, p] = multivariate_normal(train.mean(axis=0), c).logpdf(test).sum()
-    assert per_fold[:, 1].sum() > per_fold[:, 0].sum()        # the total prefers the diagonal ...
-    assert (per_fold[:, 1] > per_fold[:, 0]).sum() == 1       # ... because of the odd fold alone
+    X, groups, one = _odd_fold_case(np.random.default_rng([SEED, 155]), np.array([[1.0, 0.6], [0.6, 1.0]]),
+                                    np.array([[1.0, -0.95], [-0.95, 1.0]]), 200)
+    per_fold = _fold_scores(X, groups, {"full": ((0, 1),), "diagonal": ((0,), (1,))})
+    assert per_fold["diagonal"].sum() > per_fold["full"].sum()        # the total prefers the diagonal ...
+    assert (per_fold["diagonal"] > per_fold["full"]).sum() == 1       # ... because of the odd fold alone
     assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=1e-8) == (((0, 1),),)
+
+
+def test_a_structure_all_folds_agree_on_beats_the_full_covariance_an_odd_fold_carries() -> None:
+    """t and x share a correlation in four demonstrations and a fifth runs against it (and couples x
+    with y). The diagonal has the highest leave-one-out total (the odd fold's gain), but only
+    ((t, x), (y,)) beats the full covariance on at least G - 1 folds: it wins, not the full covariance
+    (what the total's winner, checked alone, would give)."""
+    X, groups, one = _odd_fold_case(np.random.default_rng([SEED, 156]),
+                                    np.array([[1.0, 0.5, 0.0], [0.5, 1.0, 0.0], [0.0, 0.0, 1.0]]),
+                                    np.array([[1.0, -0.9, 0.0], [-0.9, 1.0, 0.4], [0.0, 0.4, 1.0]]), 300)
+    structures = {"full": ((0, 1, 2),), "tx|y": ((0, 1), (2,)), "diagonal": ((0,), (1,), (2,))}
+    per_fold = _fold_scores(X, groups, structures)
+    totals = {name: values.sum() for name, values in per_fold.items()}
+    assert max(totals, key=totals.get) == "diagonal"                           # the total's choice ...
+    assert (per_fold["diagonal"] > per_fold["full"]).sum() < 4                 # ... carried by the odd fold
+    assert (per_fold["tx|y"] > per_fold["full"]).sum() >= 4                    # the folds agree on this one
+    assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=1e-8) == (structures["tx|y"],)
 
 
 def test_leave_one_out_selection_needs_three_demonstrations(characterised) -> None:
@@ -649,31 +678,3 @@ def test_held_out_selection_grows_past_the_size_bic_s_search_stopped_at() -> Non
     assert fit.criterion == pytest.approx(-2 * 60 * held_out[fit.n_components], rel=1e-9)
     # growth stops after at most LOO_GROWTH_PATIENCE sizes without a gain (or where elimination strikes)
     assert fit.n_components < max(held_out) <= fit.n_components + gmm.LOO_GROWTH_PATIENCE
-
-
-def test_a_structure_all_folds_agree_on_beats_the_full_covariance_an_odd_fold_carries() -> None:
-    """t and x share a correlation in four demonstrations and a fifth runs against it (and couples x
-    with y). The diagonal has the highest leave-one-out total (the odd fold's gain), but only
-    ((t, x), (y,)) beats the full covariance on at least G - 1 folds: it wins, not the full covariance
-    (what the total's winner, checked alone, would give)."""
-    from scipy.stats import multivariate_normal
-
-    rng = np.random.default_rng([SEED, 156])
-    shared = np.array([[1.0, 0.5, 0.0], [0.5, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    odd = np.array([[1.0, -0.9, 0.0], [-0.9, 1.0, 0.4], [0.0, 0.4, 1.0]])
-    X = np.vstack([rng.multivariate_normal(np.zeros(3), shared, 300) for _ in range(4)]
-                  + [rng.multivariate_normal(np.zeros(3), odd, 300)])
-    groups = np.repeat(np.arange(5), 300)
-    one = gmm.GaussianMixture(np.ones(1), X.mean(axis=0)[None], np.cov(X.T, bias=True)[None])
-    structures = {"full": ((0, 1, 2),), "tx|y": ((0, 1), (2,)), "diagonal": ((0,), (1,), (2,))}
-    per_fold = {name: np.zeros(5) for name in structures}
-    for g in range(5):  # scipy's density of each fold's block ML fit
-        train, test = X[groups != g], X[groups == g]
-        for name, blocks in structures.items():
-            cov = np.cov(train.T, bias=True) * gmm.block_mask(blocks, 3)
-            per_fold[name][g] = multivariate_normal(train.mean(axis=0), cov).logpdf(test).sum()
-    totals = {name: values.sum() for name, values in per_fold.items()}
-    assert max(totals, key=totals.get) == "diagonal"                           # the total's choice ...
-    assert (per_fold["diagonal"] > per_fold["full"]).sum() < 4                 # ... carried by the odd fold
-    assert (per_fold["tx|y"] > per_fold["full"]).sum() >= 4                    # the folds agree on this one
-    assert gmm.cross_validated_structure(X, groups, one, min_eigenvalue=1e-8) == (structures["tx|y"],)
