@@ -62,7 +62,7 @@ SCALING_GOAL_S = 10.0        # 12 demonstrations of the 1 kHz line drawing
 CALIBRATION_GOAL_SHARE = 0.25
 SCALING_RATE = 1000.0        # Hz, the default of `ripcli record synth`
 WRONG = ("skip-dip", "line-elsewhere", "reversed")
-SCALING_REPEATS = 3          # runs per count, alternated; the median counts
+SCALING_REPEATS = 5          # runs per count, alternated; the median counts (3 left the ratio +-0.2 between runs)
 CHEAP = ("downdate", "warm")  # the cheap leave-one-out refits, each against "full"
 
 

@@ -126,6 +126,9 @@ class Calibration:
         object.__setattr__(self, "training_scores", frozen_array(self.training_scores, ndim=1,
                                                                   name="training_scores"))
         object.__setattr__(self, "loo_scores", frozen_array(self.loo_scores, ndim=1, name="loo_scores"))
+        if len(self.loo_scores) < 2 or len(self.training_scores) != len(self.loo_scores):
+            raise ValueError(f"calibration needs one training and one leave-one-out score per demonstration "
+                             f"(>= 2), got {len(self.training_scores)} and {len(self.loo_scores)}.")
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +158,12 @@ class BehaviourModel:
         object.__setattr__(self, "rips", tuple(self.rips))
         object.__setattr__(self, "segments", tuple(self.segments))
         object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
+        if len(set(self.fiducials)) != len(self.fiducials):
+            raise ValueError(f"fiducials are listed twice: {', '.join(sorted(self.fiducials))}.")
+        times = [rip.normalised_time for rip in self.rips]
+        if any(later < earlier for earlier, later in zip(times, times[1:])):
+            raise ValueError(f"RIPs must be in temporal order (normalised times {', '.join(f'{t:.3g}' for t in times)}).")
+        self._check_segment_order()
         for segment in self.segments:
             for rip in (segment.start_rip, segment.end_rip):
                 if rip is not None and not 0 <= rip < len(self.rips):
@@ -162,6 +171,17 @@ class BehaviourModel:
             if segment.mixture.n_features != self.n_dims + 1:
                 raise ValueError(f"a segment's mixture has {segment.mixture.n_features} features; "
                                  f"a {self.n_dims}-D model needs {self.n_dims + 1} (t and space).")
+
+    def _check_segment_order(self) -> None:
+        """Segments run forward from RIP to RIP, each after the last (a dropped dwell may leave a gap)."""
+        last = -1  # the trace's start comes before RIP 0; its end after the last RIP
+        for s, segment in enumerate(self.segments):
+            start = -1 if segment.start_rip is None else segment.start_rip
+            end = len(self.rips) if segment.end_rip is None else segment.end_rip
+            if not last <= start < end:
+                raise ValueError(f"segment {s} ({_anchor(segment.start_rip, 'trace start')} -> "
+                                 f"{_anchor(segment.end_rip, 'trace end')}) is out of temporal order.")
+            last = end
 
     @property
     def required_fiducials(self) -> tuple[str, ...]:
@@ -203,3 +223,7 @@ def segment_doubles(mixture: GaussianMixture) -> int:
     entries of its covariance (a lower triangle per block, ``gmm.covariance_blocks``), plus K - 1
     weights (they sum to 1: a single component's weight is 1 and is not stored)."""
     return 1 + free_parameters(mixture)
+
+
+def _anchor(rip: int | None, otherwise: str) -> str:
+    return otherwise if rip is None else f"RIP {rip}"

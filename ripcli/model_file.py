@@ -510,7 +510,10 @@ class _Reader:
             entries = self.listing(cal[key], f"calibration.{key}", MAX_CALIBRATION, nonempty=True)
             scores.append([self.number(v, f"calibration.{key}[{i}]", limit=MAX_SCORE)
                            for i, v in enumerate(entries)])
-        return Calibration(training_scores=np.array(scores[0]), loo_scores=np.array(scores[1]))
+        try:
+            return Calibration(training_scores=np.array(scores[0]), loo_scores=np.array(scores[1]))
+        except ValueError as exc:
+            raise self.fail("calibration", str(exc).removeprefix("calibration ")) from exc
 
     def digest(self, doc: dict[str, Any], *, required: bool = False) -> None:
         stated = doc.get("digest")

@@ -184,6 +184,14 @@ MUTATIONS = {
     "n_dims 7": (lambda d: d.__setitem__("n_dims", 7), "n_dims"),
     "missing segments": (lambda d: d.pop("segments"), "missing segments"),
     "string spread": (lambda d: d["rips"][0].__setitem__("spread", "0.1"), "expected a number"),
+    # found by a black-box run: each loaded, and reproduce or recognise used it
+    "segments reversed": (lambda d: d.__setitem__("segments", d["segments"][::-1]),
+                          "segment 1 (RIP 1 -> RIP 2) is out of temporal order"),
+    "RIPs out of time order": (lambda d: d["rips"][0].__setitem__("normalised_time", 0.9),
+                               "RIPs must be in temporal order (normalised times 0.9, 0.33, 0.7)"),
+    "fiducial listed twice": (lambda d: d["fiducials"].append("paper"), "fiducials are listed twice"),
+    "one leave-one-out score": (lambda d: d["calibration"].__setitem__("loo_scores", [3.1]),
+                                "one training and one leave-one-out score per demonstration (>= 2), got 3 and 1"),
 }
 
 
@@ -197,7 +205,8 @@ def test_mutated_models_are_rejected_by_loader_and_schema(rng: np.random.Generat
     # the schema states shapes and types, the loader the arithmetic; NaN cannot reach the schema
     # through JSON text at all (the parser refuses it), only through a parsed document like this one
     semantic_only = {"nan mean", "weights not summing to one", "not positive definite", "unknown fiducial",
-                     "segment anchor out of range", "too many components"}
+                     "segment anchor out of range", "too many components", "segments reversed",
+                     "RIPs out of time order", "fiducial listed twice", "one leave-one-out score"}
     if name not in semantic_only:
         with pytest.raises(jsonschema.ValidationError):
             jsonschema.validate(document, SCHEMA)
