@@ -7,6 +7,7 @@ Core module (no files, no printing): ``characterise`` turns demonstrations into 
 from __future__ import annotations
 
 import hashlib
+import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -220,6 +221,12 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
     refits; docs/design.md, "Speed"). Both cheap refits keep the full model's (capped) size.
     """
     caps = [None] * len(segments) if caps is None else list(caps)
+    if len(demos) == 2:  # the bound of the next score from two: t_{0.99, 1} = 31.8 spreads wide
+        spreads = recognition.student_t_quantile(recognition.THRESHOLD_CONFIDENCE, 1) * math.sqrt(1.5)
+        warnings.warn(f"calibration: 2 demonstrations give 2 leave-one-out scores, too few to bound the next "
+                      f"one's: the default recognition threshold lies {spreads:.0f} of their spreads below "
+                      f"their mean and accepts almost any log that reaches the RIPs; record at least 3, or "
+                      f"give recognise a --threshold.", RipcliWarning, stacklevel=2)
     loo_seeds = rng.integers(0, 2**63 - 1, size=len(segments))
     statistics: dict[int, PieceStatistics] = {}  # per segment, computed once for its N refits
 

@@ -143,3 +143,14 @@ def test_normalisation_option_shifts_a_world_fixed_shape_only_when_selecting(tmp
     assert "translate" in kinds["select"] and kinds["full"] and set(kinds["full"]) == {"full"}
     bad = run("characterise", *logs, "-o", str(tmp_path / "x.json"), "--normalisation", "chord")
     assert bad.exit_code == 2 and "'chord' is not one of 'select', 'full'" in bad.output
+
+
+def test_two_demonstrations_warn_that_the_threshold_accepts_almost_anything(tmp_path: Path) -> None:
+    result = run("characterise", *LOGS[:2], "-o", str(tmp_path / "two.json"), "--seed", "3")
+    assert result.exit_code == 0, result.output
+    warning = [line for line in result.stderr.splitlines() if "2 demonstrations give 2 leave-one-out" in line]
+    assert len(warning) == 1 and "39 of their spreads below their mean" in warning[0], result.stderr
+    calibration = load_model(tmp_path / "two.json").calibration
+    assert len(calibration.loo_scores) == 2
+    three = run("characterise", *LOGS[:3], "-o", str(tmp_path / "three.json"), "--seed", "3")
+    assert three.exit_code == 0 and "leave-one-out scores, too few" not in three.stderr
