@@ -205,6 +205,15 @@ def test_bad_scene_values(tmp_path: Path, files: tuple[Path, Path], fiducials: d
     assert not out.exists()
 
 
+def test_a_scene_the_model_cannot_be_placed_in_names_both_files(tmp_path: Path, files: tuple[Path, Path]) -> None:
+    model, _ = files
+    scene = write_scene(tmp_path / "together.json", {"a": [0.2, 0.1, 0.1], "b": [0.2, 0.1, 0.1]})
+    out = tmp_path / "p.csv"
+    one_line_error(run("reproduce", model, "--fiducials", scene, "-o", out),
+                   f"{model} in {scene}: RIPs 0 and 1 coincide in this scene")
+    assert not out.exists()
+
+
 def test_unsupported_extension(tmp_path: Path, files: tuple[Path, Path]) -> None:
     model, scene = files
     out = tmp_path / "p.txt"

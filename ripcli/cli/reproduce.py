@@ -83,8 +83,11 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, fmt: str | None,
     check_sample_count(model_path, sum(segment.duration_mean for segment in model.segments), rate, simulate)
     config = ReproductionConfig(points=points, variant=variant, min_radius=min_radius)
     started = time.perf_counter()
-    result = reproduce_behaviour(model, fiducials, obstacles=scene.obstacles, config=config,
-                                 orientations=orientations)
+    try:
+        result = reproduce_behaviour(model, fiducials, obstacles=scene.obstacles, config=config,
+                                     orientations=orientations)
+    except DataError as exc:  # this model in this scene: name both files
+        raise DataError(f"{model_path} in {scene_path}: {exc}") from exc
     reproduced = time.perf_counter()
     run = execute(result, rng=np.random.default_rng(seed)) if simulate else None
     simulated = time.perf_counter()
