@@ -6,6 +6,7 @@ parameters and one Gaussian mixture over (time, normalised space) per segment be
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -161,8 +162,9 @@ class BehaviourModel:
         if len(set(self.fiducials)) != len(self.fiducials):
             raise ValueError(f"fiducials are listed twice: {', '.join(sorted(self.fiducials))}.")
         times = [rip.normalised_time for rip in self.rips]
-        if any(later < earlier for earlier, later in zip(times, times[1:])):
-            raise ValueError(f"RIPs must be in temporal order (normalised times {', '.join(f'{t:.3g}' for t in times)}).")
+        if any(later < earlier for earlier, later in itertools.pairwise(times)):
+            shown = ", ".join(f"{t:.3g}" for t in times)
+            raise ValueError(f"RIPs must be in temporal order (normalised times {shown}).")
         self._check_segment_order()
         for segment in self.segments:
             for rip in (segment.start_rip, segment.end_rip):
