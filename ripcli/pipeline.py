@@ -161,7 +161,8 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     notify(Progress("rips", 0, 1, "searching"))
     candidates = tuple(rips.extract_rips(demos, threshold_fraction=config.rip_threshold,
                                          kinds=config.templates))
-    culled = rips.cull_rips(candidates)
+    culled = rips.cull_rips(candidates, radius=rips.same_place_radius(
+        rips.rip_threshold(demos, config.rip_threshold)))
     notify(Progress("rips", 1, 1, f"{len(culled.kept)} kept of {len(candidates)}"))
     if not culled.kept:
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "

@@ -74,6 +74,8 @@ OBJECT_FRAME_TIE = 1e-9
 # of a dip), below the several-mm disagreement of loosely repeated motion (the middle of a bowed line).
 DEFAULT_THRESHOLD_FRACTION = 0.006
 DEFAULT_WINDOW = 0.02          # same-moment window, fraction of each demonstration's length
+SAME_PLACE_SPREADS = 3.0       # a dwell's samples lie within this many sqrt(tau) of each other (same_moment)
+STOP_SHARE = 0.25              # a RIP the manipulator passes slower than this share of its median speed stops
 STAY_RADIUS_FACTOR = 2.0       # a demonstration "stays" while its samples fit a box of 2 sqrt(tau)
 SADDLE_RATIO = 4.0             # step 3: a second minimum in a run needs the variance to rise 4-fold
 SADDLE_FLOOR = 0.25            #   (spread doubles) to at least tau/4 (spread sqrt(tau)/2) around it
@@ -469,6 +471,11 @@ class RelationalInterestPoint:
                                                 displacement from an oriented fiducial, its own
     reference : ndarray of shape (3,) or None   a 3-D pair's roll reference (:func:`pair_reference`);
                                                 None: world up (model formats <= 1.3)
+    positions : ndarray of shape (N, d) or None  m, the manipulator at T_k in each demonstration (world
+                                                axes); None: unknown (culling then compares times only)
+    relative_speeds : ndarray (N,) or None      the manipulator's speed at T_k over the demonstration's
+                                                median speed (:func:`speeds_at`, :func:`median_speed`);
+                                                None: unknown
     """
 
     kind: str
@@ -482,6 +489,8 @@ class RelationalInterestPoint:
     normalised_spans: FloatArray | None = None
     frame: str = WORLD
     reference: FloatArray | None = None
+    positions: FloatArray | None = None
+    relative_speeds: FloatArray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
@@ -498,9 +507,15 @@ class RelationalInterestPoint:
         object.__setattr__(self, "K", None if self.K is None else float(self.K))
         object.__setattr__(self, "spread", float(self.spread))
         object.__setattr__(self, "reference", check_pair_reference(self.kind, self.offset, self.reference))
+        if self.positions is not None:
+            object.__setattr__(self, "positions", frozen_array(self.positions, ndim=2, name="positions"))
+        if self.relative_speeds is not None:
+            object.__setattr__(self, "relative_speeds", frozen_array(self.relative_speeds, ndim=1,
+                                                                     name="relative_speeds"))
         n = len(indices)
-        if len(self.times) != n or len(normalised) != n or self.normalised_spans.shape != (n, 2):
-            raise ValueError(f"a RIP needs one time, normalised time and span per demonstration ({n}).")
+        if len(self.times) != n or len(normalised) != n or self.normalised_spans.shape != (n, 2) or any(
+                value is not None and len(value) != n for value in (self.positions, self.relative_speeds)):
+            raise ValueError(f"a RIP needs one time, normalised time, span and position per demonstration ({n}).")
 
     @property
     def n_demos(self) -> int:
@@ -718,6 +733,7 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
                             f"has {', '.join(sorted(demo.fiducials))}.")
     threshold = rip_threshold(demos, threshold_fraction)
     strides = [_decimate(demo.positions, max_samples) for demo in demos]
+    typical_speeds = [median_speed(demo) for demo in demos]  # what stops are measured against (culling)
     rips: list[RelationalInterestPoint] = []
     for kind, fiducials, frame in _templates(names, kinds, turning_fiducials(demos)):
         length = reference = None
@@ -732,13 +748,14 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
                     for d in demos]
         decimated = [x[::s] for x, s in zip(features, strides, strict=True)]
         for found in search_rips(decimated, threshold, window=window):
-            rips.append(_make_rip(demos, features, strides, found, kind, fiducials, length, frame, reference))
+            rips.append(_make_rip(demos, features, strides, found, kind, fiducials, length, frame, reference,
+                                  typical_speeds))
     return rips
 
 
 def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], strides: Sequence[int],
               found: RipTuple, kind: str, fiducials: tuple[str, ...], length: float | None,
-              frame: str = WORLD, reference: FloatArray | None = None) -> RelationalInterestPoint:
+              frame: str, reference: FloatArray | None, typical_speeds: Sequence[float]) -> RelationalInterestPoint:
     indices = _refine(features, strides, found)
     variance, mean = _tuple_stats(features, indices[None, :])
     durations = np.array([demo.duration for demo in demos])
@@ -751,7 +768,9 @@ def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], st
         normalised_times=times / durations, offset=mean[0],
         K=None if length is None else float(mean[0, 0] / length - 1.0),
         spread=float(np.sqrt(variance[0])), normalised_spans=span_times / durations[:, None], frame=frame,
-        reference=reference)
+        reference=reference, positions=np.array([demo.positions[i] for demo, i in zip(demos, indices, strict=True)]),
+        relative_speeds=np.array([speeds_at(demo, [i])[0] / typical if typical > 0 else 0.0
+                                  for demo, i, typical in zip(demos, indices, typical_speeds, strict=True)]))
 
 
 # --- culling (section 2.1.2) -----------------------------------------------------------------------
@@ -777,15 +796,51 @@ class CullResult:
 
 
 def same_moment(a: RelationalInterestPoint, b: RelationalInterestPoint,
-                window: float = DEFAULT_WINDOW) -> bool:
-    """True when, in every demonstration, one RIP's time lies within the other's span (widened by
-    ``window``, normalised time): two templates finding one visit (a long dwell included, where each
-    template may pick different samples of it)."""
+                window: float = DEFAULT_WINDOW, radius: float = math.inf) -> bool:
+    """True when, in every demonstration, the two RIPs are one visit: their times within ``window``
+    (normalised time), or one RIP's time within the other's span (widened by ``window``) -- a long
+    dwell, where each template may pick different samples of it -- unless the RIP inside the span
+    stops (:func:`stops`) farther than ``radius`` (m) from the other. A span is the run of tuples a RIP
+    represents, so along a path every demonstration shares it can cover a whole movement; a stop at
+    another place within it is a milestone of its own (an insertion at the end of a shared descent,
+    a grasp below a hover), a point passed in motion is not (positions or speeds unknown: times only)."""
     def inside(t: FloatArray, spans: FloatArray) -> NDArray[np.bool_]:
         return (spans[:, 0] - window <= t) & (t <= spans[:, 1] + window)
 
-    return bool(np.all(inside(a.normalised_times, b.normalised_spans)
-                       | inside(b.normalised_times, a.normalised_spans)))
+    close = np.abs(a.normalised_times - b.normalised_times) <= window
+    apart = np.zeros(len(close), dtype=bool) if a.positions is None or b.positions is None \
+        else np.linalg.norm(a.positions - b.positions, axis=1) > radius
+    a_in_b = inside(a.normalised_times, b.normalised_spans) & ~(apart & stops(a))
+    b_in_a = inside(b.normalised_times, a.normalised_spans) & ~(apart & stops(b))
+    return bool(np.all(close | a_in_b | b_in_a))
+
+
+def stops(rip: RelationalInterestPoint) -> bool:
+    """The manipulator all but rests at this RIP: slower than STOP_SHARE of each demonstration's
+    median speed there, on average over the demonstrations (False when the speeds are unknown)."""
+    return rip.relative_speeds is not None and float(np.mean(rip.relative_speeds)) < STOP_SHARE
+
+
+def speeds_at(demo: Demonstration, indices: Sequence[int] | np.ndarray) -> FloatArray:
+    """m/s, the manipulator's speed at samples ``indices``: central differences over about 50 ms."""
+    at = np.asarray(indices, dtype=np.int64)
+    half = np.maximum(np.searchsorted(demo.times, demo.times[at] + 0.025) - at, 1)
+    first, last = np.maximum(at - half, 0), np.minimum(at + half, demo.n_samples - 1)
+    return np.linalg.norm(demo.positions[last] - demo.positions[first], axis=1) / (demo.times[last] - demo.times[first])
+
+
+def median_speed(demo: Demonstration) -> float:
+    """m/s, the median of :func:`speeds_at` over up to 512 evenly spaced samples: what a RIP's speed is
+    measured against, so a stop is near 0 whatever the units, the rate or the sensor noise (which sets
+    a dwell's apparent speed)."""
+    return float(np.median(speeds_at(demo, np.unique(np.linspace(0, demo.n_samples - 1,
+                                                                 min(demo.n_samples, 512)).astype(np.int64)))))
+
+
+def same_place_radius(threshold: float) -> float:
+    """m: how far apart two samples of one dwell may lie, SAME_PLACE_SPREADS x sqrt(tau) (eq. 5's
+    tolerance as a distance: every RIP's demonstrations agree to within it)."""
+    return SAME_PLACE_SPREADS * math.sqrt(threshold)
 
 
 def contradicts(a: RelationalInterestPoint, b: RelationalInterestPoint) -> bool:
@@ -808,11 +863,13 @@ def _spread_key(rip: RelationalInterestPoint) -> float:
     return rip.spread * (1.0 + OBJECT_FRAME_TIE) if rip.frame == OBJECT else rip.spread
 
 
-def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAULT_WINDOW) -> CullResult:
+def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAULT_WINDOW,
+              radius: float = math.inf) -> CullResult:
     """Temporal consistency (section 2.1.2).
 
     1. Duplicates: candidates in preference order (displacement before pair, then lower spread, then
-       lower time variance, then input order); each one that is the same moment (``same_moment``) as
+       lower time variance, then input order); each one that is the same moment (``same_moment``,
+       ``radius`` m: :func:`same_place_radius`) as
        an earlier-preferred survivor of another template is a duplicate of it. (One template's RIPs
        are distinct visits or pieces by construction; if they overlap, step 2 decides.) A
        fiducial's object-frame and world-frame candidates for one moment are two templates, so the
@@ -830,7 +887,7 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
     leaders: list[int] = []
     for i in preference:  # one template's RIPs are distinct by construction (steps 2-3)
         twin = next((j for j in leaders if _template(rips[j]) != _template(rips[i])
-                     and same_moment(rips[i], rips[j], window)), None)
+                     and same_moment(rips[i], rips[j], window, radius)), None)
         if twin is None:
             leaders.append(i)
         else:

@@ -597,3 +597,73 @@ def test_a_horizontal_pair_keeps_world_up_and_2d_pairs_have_no_reference(rng: np
         rips.check_pair_reference(rips.DISPLACEMENT, np.zeros(3), np.array([1.0, 0.0, 0.0]))
     with pytest.raises(ValueError, match="unit 3-vector"):
         rips.check_pair_reference(rips.PAIR, np.zeros(3), np.array([2.0, 0.0, 0.0]))
+
+
+def _at(rip: rips.RelationalInterestPoint, positions: list, speeds: list) -> rips.RelationalInterestPoint:
+    return rips.RelationalInterestPoint(**{**rip.__dict__, "positions": np.array(positions),
+                                           "relative_speeds": np.array(speeds)})
+
+
+def test_a_stop_elsewhere_in_a_shared_run_is_a_moment_of_its_own() -> None:
+    durations = [1000.0, 1000.0]
+    spans = [[0.30, 0.99], [0.32, 0.98]]  # one run of tuples along a path both demonstrations share
+    approach = _at(rip_at([335, 330], durations, spans=spans), [[0.0, 0.0, 0.12], [0.1, 0.0, 0.12]], [0.9, 1.1])
+    insertion = rip_at([713, 705], durations, kind=rips.PAIR, fiducials=("fixture", "start"))
+    assert rips.same_moment(approach, insertion, radius=0.01)  # the insertion's place unknown: times alone
+    resting = _at(insertion, [[0.0, 0.0, 0.0], [0.1, 0.0, 0.001]], [0.1, 0.2])  # stops 12 cm below
+    assert not rips.same_moment(approach, resting, radius=0.01)
+    assert rips.same_moment(approach, resting, radius=0.15)  # within the radius: one dwell
+    assert rips.same_moment(approach, resting)  # radius inf: the rule of times alone
+    passing = _at(insertion, [[0.0, 0.0, 0.0], [0.1, 0.0, 0.001]], [1.2, 1.6])  # passed in motion: the run's
+    assert rips.same_moment(approach, passing, radius=0.01)
+    assert rips.stops(resting) and not rips.stops(passing) and not rips.stops(insertion)
+    assert [v.kept for v in rips.cull_rips([approach, resting], radius=0.01).verdicts] == [True, True]
+    assert rips.cull_rips([approach, passing], radius=0.01).verdicts[1].reason.startswith("duplicate of candidate #0")
+    assert rips.same_place_radius(1e-4) == pytest.approx(rips.SAME_PLACE_SPREADS * 1e-2)
+
+
+def test_speeds_against_a_closed_form() -> None:
+    times = np.arange(2001) / 1000.0  # 1 kHz: 0.2 m/s along x for 1.5 s, then at rest
+    x = 0.2 * np.minimum(times, 1.5)
+    demo = Demonstration(times, np.column_stack([x, np.zeros_like(x), np.zeros_like(x)]), {})
+    # a central difference of a line is exact; 3/4 of the samples move, so the median is the moving speed
+    np.testing.assert_allclose(rips.speeds_at(demo, [0, 100, 1400, 1800, 2000]), [0.2, 0.2, 0.2, 0.0, 0.0],
+                               atol=1e-12)
+    assert rips.median_speed(demo) == pytest.approx(0.2, abs=1e-12)
+    assert rips.median_speed(Demonstration(times, np.zeros((len(times), 3)), {})) == 0.0
+
+
+def insertion_demos(rng: np.random.Generator, n: int = 5) -> list[Demonstration]:
+    """Start -> 12 cm above a fixture -> straight down into it -> out again, the fixture somewhere new each
+    time: along the descent every demonstration shares the path relative to the fixture."""
+    demos = []
+    for _ in range(n):
+        start = np.array([0.0, 0.0, 0.25]) + rng.normal(scale=0.02, size=3)
+        fixture = np.array([0.35, 0.1, 0.02]) + rng.uniform(-0.08, 0.08, size=3) * [1, 1, 0]
+        above, out = fixture + [0.0, 0.0, 0.12], fixture + [0.0, 0.0, 0.15]
+        sizes = rng.integers(380, 460, size=4)
+        pieces = [minimum_jerk(start, above, sizes[0]), minimum_jerk(above, fixture, sizes[1]),
+                  np.repeat(fixture[None], sizes[2] // 4, axis=0), minimum_jerk(fixture, out, sizes[3])]
+        demos.append(demonstration(pieces, {"start": FiducialTrack.fixed(start),
+                                            "fixture": FiducialTrack.fixed(fixture)}, rng, noise=2e-4))
+    return demos
+
+
+def test_the_insertion_below_an_approach_is_not_culled_as_its_duplicate() -> None:
+    demos = insertion_demos(np.random.default_rng(1))  # a draw where the times-only rule loses the insertion
+    candidates = rips.extract_rips(demos)
+    radius = rips.same_place_radius(rips.rip_threshold(demos))
+    result = rips.cull_rips(candidates, radius=radius)
+
+    def height(rip: rips.RelationalInterestPoint) -> float:  # above the fixture, mean over the demonstrations
+        return round(float(np.mean([d.positions[i, 2] - d.fiducial_at("fixture")[i, 2]
+                                    for d, i in zip(demos, rip.sample_indices, strict=True)])), 2)
+    assert 0.0 in [height(rip) for rip in result.kept]  # the insertion itself
+    for verdict in result.verdicts:  # a duplicate is one visit: the same time, the same place, or in motion
+        if verdict.reason.startswith("duplicate"):
+            twin = candidates[int(verdict.reason.split("#")[1].split()[0])]
+            apart = np.linalg.norm(verdict.rip.positions - twin.positions, axis=1)
+            close = np.abs(verdict.rip.normalised_times - twin.normalised_times) <= rips.DEFAULT_WINDOW
+            assert np.all(close | (apart <= radius)) or not rips.stops(verdict.rip)
+    old = rips.cull_rips(candidates)  # times alone: the descent's run made the insertion the approach's "moment"
+    assert 0.0 not in [height(rip) for rip in old.kept]
