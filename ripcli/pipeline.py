@@ -167,6 +167,7 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     if not culled.kept:
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
                         "the demonstrations share no precise moment at that tolerance (try a larger value).")
+    warn_moved_fiducials(demos, culled.kept, rips.same_place_radius(rips.rip_threshold(demos, config.rip_threshold)))
     rip_indices = np.array([rip.sample_indices for rip in culled.kept])
     segments = segment_demonstrations(demos, rip_indices, frames=object_frames(culled.kept))
     if not segments:
@@ -204,6 +205,17 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                             kept=tuple(culled.kept), segments=segments, fits=tuple(fits),
                             threshold=rips.rip_threshold(demos, config.rip_threshold),
                             provenance=model.provenance)
+
+
+def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rips.RelationalInterestPoint],
+                         radius: float) -> None:
+    """One warning per fiducial that had moved by the time of a RIP relative to it (rips.moved_fiducials)."""
+    for name, (indices, shift) in rips.moved_fiducials(demos, kept, radius).items():
+        listed = ", ".join(f"{r} ({kept[r].label})" for r in indices)
+        warnings.warn(f"fiducial {name!r} had moved up to {shift * 1000:.0f} mm from where it started by the time "
+                      f"of RIP(s) {listed}; a scene gives one position per fiducial, so reproduction places "
+                      f"them relative to that (an object carried by the manipulator is not followed).",
+                      RipcliWarning, stacklevel=3)
 
 
 def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],

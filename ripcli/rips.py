@@ -837,6 +837,23 @@ def median_speed(demo: Demonstration) -> float:
                                                                  min(demo.n_samples, 512)).astype(np.int64)))))
 
 
+def moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[RelationalInterestPoint],
+                    radius: float) -> dict[str, tuple[list[int], float]]:
+    """Fiducials some kept RIP is relative to that had moved farther than ``radius`` (m) from where they
+    started by the RIP's sample in some demonstration: name -> (those RIPs' indices in ``kept``, the
+    largest move, m). A scene gives one position per fiducial (where it stands before the behaviour),
+    so reproduction places such a RIP relative to that, not to where a carried object would be."""
+    moved: dict[str, tuple[list[int], float]] = {}
+    for r, rip in enumerate(kept):
+        for name in rip.fiducials:
+            shift = max(float(np.linalg.norm(demo.fiducial_at(name, demo.times[[i]])[0] - demo.fiducials[name].initial))
+                        for demo, i in zip(demos, rip.sample_indices, strict=True))
+            if shift > radius:
+                indices, largest = moved.get(name, ([], 0.0))
+                moved[name] = ([*indices, r] if r not in indices else indices, max(largest, shift))
+    return moved
+
+
 def same_place_radius(threshold: float) -> float:
     """m: how far apart two samples of one dwell may lie, SAME_PLACE_SPREADS x sqrt(tau) (eq. 5's
     tolerance as a distance: every RIP's demonstrations agree to within it)."""

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from ripcli import rips, scenarios
 from ripcli.demonstration import Demonstration, FiducialTrack
-from ripcli.errors import DataError
+from ripcli.errors import DataError, RipcliWarning
 from ripcli.frames import rotation_onto_x
 
 # --- builders ---------------------------------------------------------------------------------------
@@ -667,3 +667,31 @@ def test_the_insertion_below_an_approach_is_not_culled_as_its_duplicate() -> Non
             assert np.all(close | (apart <= radius)) or not rips.stops(verdict.rip)
     old = rips.cull_rips(candidates)  # times alone: the descent's run made the insertion the approach's "moment"
     assert 0.0 not in [height(rip) for rip in old.kept]
+
+
+def test_a_fiducial_that_moved_before_its_rip_is_reported() -> None:
+    demos = insertion_demos(np.random.default_rng(1))
+    kept = rips.cull_rips(rips.extract_rips(demos), radius=0.01).kept
+    assert rips.moved_fiducials(demos, kept, 0.01) == {}  # nothing moves
+    carried = []
+    for demo in demos:  # the fixture is picked up 5 cm halfway through and put back 40 % later
+        track, middle = demo.fiducials["fixture"], middle_of(demo)
+        carried.append(Demonstration(demo.times, demo.positions, {**demo.fiducials, "fixture": FiducialTrack(
+            times=np.array([0.0, middle, 1.4 * middle]),
+            positions=track.initial + np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.0, 0.0]]))}))
+    halfway = [r for r, rip in enumerate(kept) if "fixture" in rip.fiducials
+               and all(middle_of(d) <= d.times[i] < 1.4 * middle_of(d) for d, i in zip(demos, rip.sample_indices))]
+    assert halfway, "no fixture RIP between the move and the return"
+    moved = rips.moved_fiducials(carried, kept, 0.01)
+    assert list(moved) == ["fixture"]
+    assert moved["fixture"][0] == halfway and moved["fixture"][1] == pytest.approx(0.05)
+    assert rips.moved_fiducials(carried, kept, 0.06) == {}
+    from ripcli import pipeline  # characterise says so, once per fiducial
+
+    with pytest.warns(RipcliWarning, match=r"fiducial 'fixture' had moved up to 50 mm .* RIP\(s\) ") as caught:
+        pipeline.characterise(carried, pipeline.CharacteriseConfig(calibrate=False), rng=np.random.default_rng(0))
+    assert sum("had moved" in str(w.message) for w in caught) == 1
+
+
+def middle_of(demo: Demonstration) -> float:
+    return float(demo.times[-1] / 2)
