@@ -679,8 +679,8 @@ def test_a_fiducial_that_moved_before_its_rip_is_reported() -> None:
         carried.append(Demonstration(demo.times, demo.positions, {**demo.fiducials, "fixture": FiducialTrack(
             times=np.array([0.0, middle, 1.4 * middle]),
             positions=track.initial + np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.0, 0.0]]))}))
-    halfway = [r for r, rip in enumerate(kept) if "fixture" in rip.fiducials
-               and all(middle_of(d) <= d.times[i] < 1.4 * middle_of(d) for d, i in zip(demos, rip.sample_indices, strict=True))]
+    halfway = [r for r, rip in enumerate(kept) if "fixture" in rip.fiducials and all(
+        middle_of(d) <= d.times[i] < 1.4 * middle_of(d) for d, i in zip(demos, rip.sample_indices, strict=True))]
     assert halfway, "no fixture RIP between the move and the return"
     moved = rips.moved_fiducials(carried, kept, 0.01)
     assert list(moved) == ["fixture"]
