@@ -35,7 +35,7 @@ NS_PER_S = 1_000_000_000
 UNITS = {"m": 1.0, "mm": 1000.0}  # units per metre: positions are divided by this
 # Drivers known to publish millimetres: the Geomagic Touch / OpenHaptics ROS driver.
 MM_TOPICS = frozenset({"/Geomagic/pose"})
-LARGE_EXTENT = 5.0  # m: a desktop haptic trace spanning more than this was surely recorded in mm
+LARGE_EXTENT = scene.LARGE_EXTENT
 START = "start"
 MAX_LOG_SAMPLES = 10_000_000  # one log: 2.8 h at 1 kHz, ~0.6 GB; resampling checks it before allocating
 

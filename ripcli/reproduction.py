@@ -68,6 +68,7 @@ from ripcli.gmm import GaussianMixture, regress
 from ripcli.model import BehaviourModel, SegmentModel
 from ripcli.object_frames import in_object_frame, rotation_matrix, unit_quaternions
 from ripcli.obstacles import Obstacle, ObstacleField, as_obstacles
+from ripcli.scene import LARGE_EXTENT
 from ripcli.segmentation import FULL, TRANSLATE, Normalisation, normalisation_between, piece_in_object_frame
 from ripcli.stylus import StylusParameters, StylusRun, simulate
 
@@ -295,18 +296,19 @@ def sample_spline(spline: PPoly, duration: float, rate: float) -> tuple[FloatArr
 
 
 def check_scene_fiducials(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
-                          source: str = "scene", warn_unknown: bool = True) -> dict[str, FloatArray]:
+                          source: str = "scene", warn: bool = True) -> dict[str, FloatArray]:
     """The scene's fiducials the model can use, as (d,) float arrays; SceneError if it cannot.
 
     Missing required fiducials (all named), a wrong dimension or a non-finite coordinate are errors;
-    fiducials the model has never seen are warned about (RipcliWarning) and ignored.
+    fiducials the model has never seen are warned about (RipcliWarning, with ``warn``) and ignored, and
+    so are fiducials spread over more than LARGE_EXTENT m (a scene given in mm).
     """
     missing = [name for name in model.required_fiducials if name not in fiducials]
     if missing:
         raise SceneError(f"{source}: missing fiducial(s) {', '.join(missing)} that the model needs "
                          f"(the model uses {', '.join(model.required_fiducials)}).")
     unknown = sorted(name for name in fiducials if name not in model.fiducials)
-    if unknown and warn_unknown:
+    if unknown and warn:
         warnings.warn(f"{source}: ignoring fiducial(s) {', '.join(unknown)} unknown to the model "
                       f"(it knows {', '.join(model.fiducials)}).", RipcliWarning, stacklevel=2)
     checked: dict[str, FloatArray] = {}
@@ -320,6 +322,10 @@ def check_scene_fiducials(model: BehaviourModel, fiducials: Mapping[str, FloatAr
         if not np.all(np.isfinite(point)):
             raise SceneError(f"{source}: fiducial {name!r} has a non-finite coordinate {point.tolist()}.")
         checked[name] = point
+    extent = float(np.ptp(np.array(list(checked.values())), axis=0).max()) if len(checked) > 1 else 0.0
+    if extent > LARGE_EXTENT and warn:  # as record replay warns of a trace: scenes are in metres
+        warnings.warn(f"{source}: the fiducials span {extent:.4g} m - is the scene in mm? (scenes are in metres)",
+                      RipcliWarning, stacklevel=2)
     for i, rip in enumerate(model.rips):
         if len(rip.fiducials) == 2:
             a, b = rip.fiducials
@@ -1434,7 +1440,7 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     threshold is computed, not sampled), so the result depends on the model, scene and config only.
     ``orientations`` (name -> quaternion x y z w) places object-frame RIPs and segments.
     """
-    scene = check_scene_fiducials(model, fiducials, warn_unknown=False)
+    scene = check_scene_fiducials(model, fiducials, warn=False)
     turned = check_scene_orientations(model, orientations)
     rip_positions = locate_rips(model, scene, turned)
     rotations = segment_rotations(model, turned)
@@ -1582,7 +1588,7 @@ def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     mapped to the world and splined the same way (no optimiser, no threshold, no filter). Section 1:
     "a mean path may not be highly probable in the density" -- it runs between two routes.
     """
-    scene = check_scene_fiducials(model, fiducials, warn_unknown=False)
+    scene = check_scene_fiducials(model, fiducials, warn=False)
     turned = check_scene_orientations(model, orientations)
     rip_positions = locate_rips(model, scene, turned)
     rotations = segment_rotations(model, turned)

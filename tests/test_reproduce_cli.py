@@ -192,6 +192,17 @@ def test_unknown_fiducial_is_a_warning(tmp_path: Path, files: tuple[Path, Path])
     assert "ripcli: warning:" in result.stderr and "lamp" in result.stderr
 
 
+def test_a_scene_in_mm_is_warned_about(tmp_path: Path, files: tuple[Path, Path]) -> None:
+    model, _ = files
+    scene = write_scene(tmp_path / "mm.json", {k: (1000 * v).tolist() for k, v in SCENE.items()})
+    result = run("reproduce", model, "--fiducials", scene, "-o", tmp_path / "p.csv")
+    warned = [line for line in result.stderr.splitlines() if "is the scene in mm?" in line]
+    assert warned == [f"ripcli: warning: {scene}: the fiducials span 300 m - is the scene in mm? "
+                      "(scenes are in metres)"], result.stderr
+    quiet = run("reproduce", model, "--fiducials", files[1], "-o", tmp_path / "q.csv")
+    assert quiet.exit_code == 0 and "in mm?" not in quiet.stderr
+
+
 @pytest.mark.parametrize(("fiducials", "fragment"), [
     ({"a": [0, 0], "b": [0.3, 0.1]}, "has 2 coordinate(s); the model is 3-D"),
     ({"a": [0, 0, 1e999], "b": [0.3, 0.1, 0.1]}, "non-finite"),

@@ -421,7 +421,7 @@ def test_min_radius_reduces_the_max_curvature() -> None:
 
 def test_missing_fiducials_are_named() -> None:
     with pytest.raises(SceneError, match=r"scene.json: missing fiducial\(s\) a, b"):
-        R.check_scene_fiducials(arc_model(), {"c": np.zeros(3)}, source="scene.json", warn_unknown=False)
+        R.check_scene_fiducials(arc_model(), {"c": np.zeros(3)}, source="scene.json", warn=False)
     with pytest.raises(SceneError, match=r"missing fiducial\(s\) b"):
         R.reproduce(arc_model(), {"a": np.zeros(3)})
 
