@@ -161,13 +161,13 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     notify(Progress("rips", 0, 1, "searching"))
     candidates = tuple(rips.extract_rips(demos, threshold_fraction=config.rip_threshold,
                                          kinds=config.templates))
-    culled = rips.cull_rips(candidates, radius=rips.same_place_radius(
-        rips.rip_threshold(demos, config.rip_threshold)))
+    radius = rips.same_place_radius(rips.rip_threshold(demos, config.rip_threshold))  # one dwell, m
+    culled = rips.cull_rips(candidates, radius=radius)
     notify(Progress("rips", 1, 1, f"{len(culled.kept)} kept of {len(candidates)}"))
     if not culled.kept:
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
                         "the demonstrations share no precise moment at that tolerance (try a larger value).")
-    warn_moved_fiducials(demos, culled.kept, rips.same_place_radius(rips.rip_threshold(demos, config.rip_threshold)))
+    warn_moved_fiducials(demos, culled.kept, radius)
     rip_indices = np.array([rip.sample_indices for rip in culled.kept])
     segments = segment_demonstrations(demos, rip_indices, frames=object_frames(culled.kept))
     if not segments:
@@ -530,11 +530,8 @@ def object_frames(kept: Sequence[rips.RelationalInterestPoint]) -> list[str | No
 
 
 def speed_at(demo: Demonstration, index: int) -> float:
-    """m/s, the demonstration's speed at a sample (central difference over about 50 ms)."""
-    half = np.searchsorted(demo.times, demo.times[index] + 0.025) - index
-    first, last = max(index - max(half, 1), 0), min(index + max(half, 1), demo.n_samples - 1)
-    step = demo.positions[last] - demo.positions[first]
-    return float(np.linalg.norm(step) / (demo.times[last] - demo.times[first]))
+    """m/s, the demonstration's speed at a sample (central difference over about 50 ms, rips.speeds_at)."""
+    return float(rips.speeds_at(demo, [index])[0])
 
 
 def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:

@@ -515,7 +515,8 @@ class RelationalInterestPoint:
         n = len(indices)
         if len(self.times) != n or len(normalised) != n or self.normalised_spans.shape != (n, 2) or any(
                 value is not None and len(value) != n for value in (self.positions, self.relative_speeds)):
-            raise ValueError(f"a RIP needs one time, normalised time, span and position per demonstration ({n}).")
+            raise ValueError(f"a RIP needs one time, normalised time and span (and position and speed, if "
+                             f"given) per demonstration ({n}).")
 
     @property
     def n_demos(self) -> int:
@@ -850,7 +851,7 @@ def moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[RelationalInt
                         for demo, i in zip(demos, rip.sample_indices, strict=True))
             if shift > radius:
                 indices, largest = moved.get(name, ([], 0.0))
-                moved[name] = ([*indices, r] if r not in indices else indices, max(largest, shift))
+                moved[name] = ([*indices, r], max(largest, shift))
     return moved
 
 
