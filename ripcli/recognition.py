@@ -181,7 +181,7 @@ def check_log(model: BehaviourModel, demo: Demonstration) -> None:
                         "re-run characterise.")
     if demo.n_dims != model.n_dims:
         raise DataError(f"log is {demo.n_dims}-D but model {model.name!r} is {model.n_dims}-D; "
-                        "score it against a model learnt from logs of the same kind.")
+                        "use a model learnt from logs of the same kind.")
     missing = [name for name in model.required_fiducials if name not in demo.fiducials]
     if missing:
         found = ", ".join(sorted(demo.fiducials)) or "none"

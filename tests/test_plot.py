@@ -226,16 +226,19 @@ def test_without_matplotlib_one_line_says_how_to_install_it(tmp_path: Path, data
 # ---------------------------------------------------------------------------------------- errors
 
 @pytest.mark.parametrize(("kind", "which", "message"), [
-    ("demos", "model+logs", "--kind demos needs at least one LOG (no MODEL.json, no --fiducials)"),
-    ("demos", "nothing", "--kind demos needs at least one LOG (no MODEL.json, no --fiducials)"),
-    ("rips", "model", "--kind rips needs MODEL.json and at least one LOG (no --fiducials)"),
-    ("rips", "logs", "--kind rips needs MODEL.json and at least one LOG (no --fiducials)"),
-    ("rips", "model+logs+scene", "--kind rips needs MODEL.json and at least one LOG (no --fiducials)"),
-    ("segments", "model+scene", "--kind segments needs MODEL.json and at least one LOG "
+    ("demos", "model+logs", "--kind demos got MODEL.json {model}, which it does not take: it needs at least one "
+                            "LOG (no MODEL.json, no --fiducials)"),
+    ("demos", "nothing", "--kind demos got no LOG: it needs at least one LOG (no MODEL.json, no --fiducials)"),
+    ("rips", "model", "--kind rips got no LOG: it needs MODEL.json and at least one LOG (no --fiducials)"),
+    ("rips", "logs", "--kind rips got no MODEL.json: it needs MODEL.json and at least one LOG (no --fiducials)"),
+    ("rips", "model+logs+scene", "--kind rips got --fiducials, which it does not take: it needs MODEL.json and "
+                                 "at least one LOG (no --fiducials)"),
+    ("segments", "model+scene", "--kind segments got no LOG: it needs MODEL.json and at least one LOG "
                                 "(--fiducials optional)"),
-    ("reproduction", "model", "--kind reproduction needs MODEL.json and --fiducials SCENE.json (no LOG)"),
-    ("reproduction", "model+logs+scene", "--kind reproduction needs MODEL.json and --fiducials SCENE.json "
-                                         "(no LOG)"),
+    ("reproduction", "model", "--kind reproduction got no --fiducials: it needs MODEL.json and --fiducials "
+                              "SCENE.json (no LOG)"),
+    ("reproduction", "model+logs+scene", "--kind reproduction got LOGs, which it does not take: it needs "
+                                         "MODEL.json and --fiducials SCENE.json (no LOG)"),
 ])
 def test_wrong_inputs_for_a_kind_is_a_usage_error(tmp_path: Path, data2: Data, kind: str, which: str,
                                                   message: str) -> None:
@@ -243,7 +246,7 @@ def test_wrong_inputs_for_a_kind_is_a_usage_error(tmp_path: Path, data2: Data, k
              "nothing": []}
     args = [arg for part in which.split("+") for arg in parts[part]]
     out = tmp_path / "figure.png"
-    one_line_error(run("plot", *args, "--kind", kind, "-o", out), 2, message)
+    one_line_error(run("plot", *args, "--kind", kind, "-o", out), 2, message.format(model=data2.model))
     assert not out.exists()
 
 
