@@ -7,6 +7,7 @@ Core module (no files, no printing): ``characterise`` turns demonstrations into 
 from __future__ import annotations
 
 import hashlib
+import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -160,11 +161,13 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     notify(Progress("rips", 0, 1, "searching"))
     candidates = tuple(rips.extract_rips(demos, threshold_fraction=config.rip_threshold,
                                          kinds=config.templates))
-    culled = rips.cull_rips(candidates)
+    radius = rips.same_place_radius(rips.rip_threshold(demos, config.rip_threshold))  # one dwell, m
+    culled = rips.cull_rips(candidates, radius=radius)
     notify(Progress("rips", 1, 1, f"{len(culled.kept)} kept of {len(candidates)}"))
     if not culled.kept:
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
                         "the demonstrations share no precise moment at that tolerance (try a larger value).")
+    warn_moved_fiducials(demos, culled.kept, radius)
     rip_indices = np.array([rip.sample_indices for rip in culled.kept])
     segments = segment_demonstrations(demos, rip_indices, frames=object_frames(culled.kept))
     if not segments:
@@ -204,6 +207,17 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                             provenance=model.provenance)
 
 
+def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rips.RelationalInterestPoint],
+                         radius: float) -> None:
+    """One warning per fiducial that had moved by the time of a RIP relative to it (rips.moved_fiducials)."""
+    for name, (indices, shift) in rips.moved_fiducials(demos, kept, radius).items():
+        listed = ", ".join(f"{r} ({kept[r].label})" for r in indices)
+        warnings.warn(f"fiducial {name!r} had moved up to {shift * 1000:.0f} mm from where it started by the time "
+                      f"of RIP(s) {listed}; a scene gives one position per fiducial, so reproduction places "
+                      f"them relative to that (an object carried by the manipulator is not followed).",
+                      RipcliWarning, stacklevel=3)
+
+
 def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
               config: CharacteriseConfig, rng: np.random.Generator,
               kept: Sequence[rips.RelationalInterestPoint], notify: Callable[[Progress], None],
@@ -220,6 +234,12 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
     refits; docs/design.md, "Speed"). Both cheap refits keep the full model's (capped) size.
     """
     caps = [None] * len(segments) if caps is None else list(caps)
+    if len(demos) == 2:  # the bound of the next score from two: t_{0.99, 1} = 31.8 spreads wide
+        spreads = recognition.student_t_quantile(recognition.THRESHOLD_CONFIDENCE, 1) * math.sqrt(1.5)
+        warnings.warn(f"calibration: 2 demonstrations give 2 leave-one-out scores, too few to bound the next "
+                      f"one's: the default recognition threshold lies {spreads:.0f} of their spreads below "
+                      f"their mean and accepts almost any log that reaches the RIPs; record at least 3, or "
+                      f"give recognise a --threshold.", RipcliWarning, stacklevel=2)
     loo_seeds = rng.integers(0, 2**63 - 1, size=len(segments))
     statistics: dict[int, PieceStatistics] = {}  # per segment, computed once for its N refits
 
@@ -510,11 +530,8 @@ def object_frames(kept: Sequence[rips.RelationalInterestPoint]) -> list[str | No
 
 
 def speed_at(demo: Demonstration, index: int) -> float:
-    """m/s, the demonstration's speed at a sample (central difference over about 50 ms)."""
-    half = np.searchsorted(demo.times, demo.times[index] + 0.025) - index
-    first, last = max(index - max(half, 1), 0), min(index + max(half, 1), demo.n_samples - 1)
-    step = demo.positions[last] - demo.positions[first]
-    return float(np.linalg.norm(step) / (demo.times[last] - demo.times[first]))
+    """m/s, the demonstration's speed at a sample (central difference over about 50 ms, rips.speeds_at)."""
+    return float(rips.speeds_at(demo, [index])[0])
 
 
 def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:
