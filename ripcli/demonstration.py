@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from ripcli.object_frames import rotation_matrices, to_object_frame, unit_quaternions
 
 FloatArray = NDArray[np.float64]
+LARGE_EXTENT = 5.0  # m: a desktop haptic trace or scene spanning more than this was surely given in mm
 
 
 def frozen_array(values: Any, *, ndim: int, name: str) -> FloatArray:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ripcli import __version__, csv_io, mcap_io, ros2_io, scene
-from ripcli.demonstration import Demonstration, FiducialTrack, FloatArray
+from ripcli.demonstration import LARGE_EXTENT, Demonstration, FiducialTrack, FloatArray
 from ripcli.errors import InputError, LogError, RipcliWarning, SceneError
 from ripcli.fsio import read_errors
 
@@ -35,7 +35,6 @@ NS_PER_S = 1_000_000_000
 UNITS = {"m": 1.0, "mm": 1000.0}  # units per metre: positions are divided by this
 # Drivers known to publish millimetres: the Geomagic Touch / OpenHaptics ROS driver.
 MM_TOPICS = frozenset({"/Geomagic/pose"})
-LARGE_EXTENT = scene.LARGE_EXTENT
 START = "start"
 MAX_LOG_SAMPLES = 10_000_000  # one log: 2.8 h at 1 kHz, ~0.6 GB; resampling checks it before allocating
 

@@ -62,13 +62,12 @@ from scipy import special  # chi-square tails as scipy.stats.chi2 computes them,
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.optimize import brentq, minimize
 
-from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.demonstration import LARGE_EXTENT, FloatArray, frozen_array
 from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
 from ripcli.gmm import GaussianMixture, regress
 from ripcli.model import BehaviourModel, SegmentModel
 from ripcli.object_frames import in_object_frame, rotation_matrix, unit_quaternions
 from ripcli.obstacles import Obstacle, ObstacleField, as_obstacles
-from ripcli.scene import LARGE_EXTENT
 from ripcli.segmentation import FULL, TRANSLATE, Normalisation, normalisation_between, piece_in_object_frame
 from ripcli.stylus import StylusParameters, StylusRun, simulate
 

@@ -41,8 +41,6 @@ from ripcli.fsio import read_bounded, read_errors
 from ripcli.object_frames import unit_quaternions
 from ripcli.obstacles import Box, Obstacle, Sphere  # the shapes reproduction uses; one definition
 
-LARGE_EXTENT = 5.0  # m: a desktop haptic trace or scene spanning more than this was surely given in mm
-
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: far above any real scene, small enough to refuse junk quickly
 MAX_COORDINATE = 1e6       # m: no workspace is larger; near 1e300 reproduction's arithmetic overflows
 _KNOWN_KEYS = ("fiducials", "obstacles")
