@@ -206,7 +206,7 @@ def test_mutated_models_are_rejected_by_loader_and_schema(rng: np.random.Generat
     # through JSON text at all (the parser refuses it), only through a parsed document like this one
     semantic_only = {"nan mean", "weights not summing to one", "not positive definite", "unknown fiducial",
                      "segment anchor out of range", "too many components", "segments reversed",
-                     "RIPs out of time order", "fiducial listed twice", "one leave-one-out score"}
+                     "RIPs out of time order", "one leave-one-out score"}
     if name not in semantic_only:
         with pytest.raises(jsonschema.ValidationError):
             jsonschema.validate(document, SCHEMA)
