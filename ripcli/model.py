@@ -165,7 +165,6 @@ class BehaviourModel:
         if any(later < earlier for earlier, later in itertools.pairwise(times)):
             shown = ", ".join(f"{t:.3g}" for t in times)
             raise ValueError(f"RIPs must be in temporal order (normalised times {shown}).")
-        self._check_segment_order()
         for segment in self.segments:
             for rip in (segment.start_rip, segment.end_rip):
                 if rip is not None and not 0 <= rip < len(self.rips):
@@ -173,6 +172,7 @@ class BehaviourModel:
             if segment.mixture.n_features != self.n_dims + 1:
                 raise ValueError(f"a segment's mixture has {segment.mixture.n_features} features; "
                                  f"a {self.n_dims}-D model needs {self.n_dims + 1} (t and space).")
+        self._check_segment_order()  # on anchors known to be in range
 
     def _check_segment_order(self) -> None:
         """Segments run forward from RIP to RIP, each after the last (a dropped dwell may leave a gap)."""

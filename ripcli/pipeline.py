@@ -235,7 +235,7 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
     """
     caps = [None] * len(segments) if caps is None else list(caps)
     if len(demos) == 2:  # the bound of the next score from two: t_{0.99, 1} = 31.8 spreads wide
-        spreads = recognition.student_t_quantile(recognition.THRESHOLD_CONFIDENCE, 1) * math.sqrt(1.5)
+        spreads = recognition.student_t_quantile(recognition.THRESHOLD_CONFIDENCE, 1) * math.sqrt(1 + 1 / 2)
         warnings.warn(f"calibration: 2 demonstrations give 2 leave-one-out scores, too few to bound the next "
                       f"one's: the default recognition threshold lies {spreads:.0f} of their spreads below "
                       f"their mean and accepts almost any log that reaches the RIPs; record at least 3, or "

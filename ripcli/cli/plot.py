@@ -83,13 +83,12 @@ def split_inputs(kind: str, inputs: Sequence[Path], scene: Path | None) -> tuple
     model = models[0] if models else None
     given = ((model is not None, "MODEL.json", f"MODEL.json {model}"), (bool(logs), "LOG", "LOGs"),
              (scene is not None, "--fiducials", "--fiducials"))
-    wrong = [f"no {name}" if needs == "need" else shown
-             for needs, (present, name, shown) in zip(NEEDS[kind], given, strict=True)
-             if (needs == "need" and not present) or (needs == "no" and present)]
-    extra = any(needs == "no" and present for needs, (present, _, _) in zip(NEEDS[kind], given, strict=True))
-    if wrong:  # say which input is missing or extra, then what the kind takes
-        fail(f"--kind {kind} got {' and '.join(wrong)}{', which it does not take' if extra else ''}: it needs "
-             f"{USAGE[kind]}", EXIT_USAGE)
+    missing = [f"no {name}" for needs, (present, name, _) in zip(NEEDS[kind], given, strict=True)
+               if needs == "need" and not present]
+    extra = [shown for needs, (present, _, shown) in zip(NEEDS[kind], given, strict=True) if needs == "no" and present]
+    if missing or extra:  # say which input is missing or extra, then what the kind takes
+        fail(f"--kind {kind} got {' and '.join(missing + extra)}{', which it does not take' if extra else ''}: "
+             f"it needs {USAGE[kind]}", EXIT_USAGE)
     return model, logs
 
 
