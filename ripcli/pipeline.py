@@ -72,6 +72,8 @@ class CharacteriseConfig:
     selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
     #                                 likelihood (>= 3 demonstrations; fewer: BIC); "bic": by BIC alone
     templates: tuple[str, ...] = ("displacement", "pair")
+    transit_quorum: int = 0         # RIPs passed in transit need this many demonstrations (0: the paper's
+    #                                 culling keeps them; rips.chance_alignment, docs/design.md)
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
     loo_refit: str = "downdate"     # calibration's refits: "warm" (EM from the full fit), "full" (fit_segment)
     #                                 or "downdate" (one M-step from the full fit's statistics)
@@ -84,9 +86,12 @@ class CharacteriseConfig:
                 "time_floor": self.time_floor, "observation_interval": self.observation_interval,
                 "max_doubles": self.max_doubles, "covariance": self.covariance, "selection": self.selection,
                 "normalisation": self.normalisation,
-                "templates": list(self.templates), "calibrate": self.calibrate, "loo_refit": self.loo_refit}
+                "templates": list(self.templates), "transit_quorum": self.transit_quorum,
+                "calibrate": self.calibrate, "loo_refit": self.loo_refit}
 
     def __post_init__(self) -> None:
+        if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:
+            raise ValueError(f"transit_quorum must be an integer >= 0, got {self.transit_quorum!r}.")
         if self.loo_refit not in LOO_REFITS:
             raise ValueError(f"loo_refit must be one of {', '.join(LOO_REFITS)}, got {self.loo_refit!r}.")
         if self.covariance not in COVARIANCES:
@@ -162,12 +167,13 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     candidates = tuple(rips.extract_rips(demos, threshold_fraction=config.rip_threshold,
                                          kinds=config.templates))
     radius = rips.same_place_radius(rips.rip_threshold(demos, config.rip_threshold))  # one dwell, m
-    culled = rips.cull_rips(candidates, radius=radius)
+    culled = rips.cull_rips(candidates, radius=radius, transit_quorum=config.transit_quorum)
     notify(Progress("rips", 1, 1, f"{len(culled.kept)} kept of {len(candidates)}"))
     if not culled.kept:
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
                         "the demonstrations share no precise moment at that tolerance (try a larger value).")
     warn_moved_fiducials(demos, culled.kept, radius)
+    warn_transit_rips(culled.kept)
     rip_indices = np.array([rip.sample_indices for rip in culled.kept])
     segments = segment_demonstrations(demos, rip_indices, frames=object_frames(culled.kept))
     if not segments:
@@ -216,6 +222,22 @@ def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rips.Rel
                       f"of RIP(s) {listed}; a scene gives one position per fiducial, so reproduction places "
                       f"them relative to that (an object carried by the manipulator is not followed).",
                       RipcliWarning, stacklevel=3)
+
+
+def warn_transit_rips(kept: Sequence[rips.RelationalInterestPoint]) -> None:
+    """One warning naming the kept RIPs that may be chance alignments (rips.chance_alignment): passed in
+    transit by fewer than rips.TRANSIT_QUORUM demonstrations. A real via point looks the same, so they
+    stay; the warning says what a new demonstration that misses them will be told, and what to do."""
+    doubtful = [(r, rip) for r, rip in enumerate(kept) if rips.chance_alignment(rip)]
+    if not doubtful:
+        return
+    listed = ", ".join(f"{r} ({rip.label}, {float(np.mean(rip.relative_speeds)):.1f}x the median speed)"
+                       for r, rip in doubtful)
+    warnings.warn(f"RIP(s) {listed} are passed in transit by only {doubtful[0][1].n_demos} demonstrations: "
+                  f"with so few, paths often meet by chance, and a new demonstration that misses such a RIP "
+                  f"is rejected (\"missed RIP ...\"). Record {rips.TRANSIT_QUORUM} or more demonstrations, or "
+                  f"drop them with --transit-quorum {rips.TRANSIT_QUORUM} if they are not via points.",
+                  RipcliWarning, stacklevel=3)
 
 
 def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],

@@ -76,6 +76,8 @@ DEFAULT_THRESHOLD_FRACTION = 0.006
 DEFAULT_WINDOW = 0.02          # same-moment window, fraction of each demonstration's length
 SAME_PLACE_SPREADS = 3.0       # a dwell's samples lie within this many sqrt(tau) of each other (same_moment)
 STOP_SHARE = 0.25              # a RIP the manipulator passes slower than this share of its median speed stops
+TRANSIT_SHARE = 1.0            # ... and one it passes at least at its median speed is on its way somewhere
+TRANSIT_QUORUM = 4             # demonstrations a RIP passed in transit needs to be told from a chance alignment
 STAY_RADIUS_FACTOR = 2.0       # a demonstration "stays" while its samples fit a box of 2 sqrt(tau)
 SADDLE_RATIO = 4.0             # step 3: a second minimum in a run needs the variance to rise 4-fold
 SADDLE_FLOOR = 0.25            #   (spread doubles) to at least tau/4 (spread sqrt(tau)/2) around it
@@ -822,6 +824,30 @@ def stops(rip: RelationalInterestPoint) -> bool:
     return rip.relative_speeds is not None and float(np.mean(rip.relative_speeds)) < STOP_SHARE
 
 
+def in_transit(rip: RelationalInterestPoint) -> bool:
+    """The manipulator passes this RIP at TRANSIT_SHARE or more of each demonstration's median speed, on
+    average over the demonstrations: a point on its way, not a place it slows down for (False when the
+    speeds are unknown)."""
+    return rip.relative_speeds is not None and float(np.mean(rip.relative_speeds)) >= TRANSIT_SHARE
+
+
+def chance_alignment(rip: RelationalInterestPoint, quorum: int = TRANSIT_QUORUM) -> bool:
+    """True for a RIP passed in transit (:func:`in_transit`) by fewer than ``quorum`` demonstrations.
+
+    Where the manipulator moves, each demonstration's sample can slide along its path, so the tuple
+    search has one free time per demonstration to bring the paths together; at a stop it has none.
+    Three paths through one region pass within a few mm of one another somewhere often enough that
+    such a "milestone" is a coincidence more often than a via point: of 24 synthesised line-drawing
+    sets of 3 demonstrations, 9 kept one, relative to the paper or the cup in mid-transit (1.2-4.9x
+    the median speed, spreads 0.7-2.5 mm); new correct drawings missed it by 25-53 mm and 15 of 144
+    were rejected (0 without it). A real via point looks the same to so few demonstrations: a
+    3-demonstration task through a point 10 cm above an obstacle lost it when such RIPs were dropped
+    (reproductions in new scenes 27 mm from it at the median, up to 110 mm; 1.6 mm kept). So culling
+    drops them only when asked (``cull_rips(transit_quorum=...)``, ``characterise --transit-quorum``)
+    and characterise warns (docs/design.md, Culling)."""
+    return rip.n_demos < quorum and in_transit(rip)
+
+
 def speeds_at(demo: Demonstration, indices: Sequence[int] | np.ndarray) -> FloatArray:
     """m/s, the manipulator's speed at samples ``indices``: central differences over about 50 ms."""
     at = np.asarray(indices, dtype=np.int64)
@@ -877,14 +903,23 @@ def _via(rip: RelationalInterestPoint) -> str:
     return f"fiducials {rip.fiducials[0]}, {rip.fiducials[1]}"
 
 
+def _chance_reason(rip: RelationalInterestPoint, quorum: int) -> str:
+    speed = float(np.mean(rip.relative_speeds))
+    return (f"passed in transit ({speed:.1f}x the median speed) by only {rip.n_demos} demonstrations: likely "
+            f"a chance alignment ({quorum} or more keep it)")
+
+
 def _spread_key(rip: RelationalInterestPoint) -> float:
     return rip.spread * (1.0 + OBJECT_FRAME_TIE) if rip.frame == OBJECT else rip.spread
 
 
 def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAULT_WINDOW,
-              radius: float = math.inf) -> CullResult:
+              radius: float = math.inf, transit_quorum: int = 0) -> CullResult:
     """Temporal consistency (section 2.1.2).
 
+    0. (Departure.) With ``transit_quorum`` (the pipeline passes TRANSIT_QUORUM; 0: the paper's
+       culling), a candidate passed in transit by fewer demonstrations is dropped as a likely chance
+       alignment (:func:`chance_alignment`) before the steps below, so it absorbs nothing.
     1. Duplicates: candidates in preference order (displacement before pair, then lower spread, then
        lower time variance, then input order); each one that is the same moment (``same_moment``,
        ``radius`` m: :func:`same_place_radius`) as
@@ -901,9 +936,10 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
         raise DataError("cull_rips - every RIP must span the same demonstrations - got differing counts.")
     preference = sorted(range(len(rips)), key=lambda i: (rips[i].kind != DISPLACEMENT, _spread_key(rips[i]),
                                                          rips[i].time_variance, i))
-    reasons: dict[int, str] = {}
+    reasons = {i: _chance_reason(rips[i], transit_quorum) for i in preference
+               if chance_alignment(rips[i], transit_quorum)}
     leaders: list[int] = []
-    for i in preference:  # one template's RIPs are distinct by construction (steps 2-3)
+    for i in (i for i in preference if i not in reasons):  # one template's RIPs are distinct by construction
         twin = next((j for j in leaders if _template(rips[j]) != _template(rips[i])
                      and same_moment(rips[i], rips[j], window, radius)), None)
         if twin is None:

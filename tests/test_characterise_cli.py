@@ -154,3 +154,37 @@ def test_two_demonstrations_warn_that_the_threshold_accepts_almost_anything(tmp_
     assert len(calibration.loo_scores) == 2
     three = run("characterise", *LOGS[:3], "-o", str(tmp_path / "three.json"), "--seed", "3")
     assert three.exit_code == 0 and "leave-one-out scores, too few" not in three.stderr
+
+
+def test_a_chance_alignment_in_transit_is_warned_about_and_dropped_on_request(tmp_path: Path) -> None:
+    # three line drawings whose paths meet, relative to the paper, mid-way from the start to the cup: a
+    # draw found by search (9 of 24 three-demonstration sets keep such a RIP; none with four)
+    from ripcli import scenarios
+
+    rng = np.random.default_rng([7, 3, 6])
+    logs, new = [], []
+    for k in range(5):
+        (logs if k < 3 else new).append(str(tmp_path / f"demo-{k}.mcap"))
+        mcap_io.write_demonstration((logs if k < 3 else new)[-1], scenarios.synthesise(rng=rng, rate=100.0))
+    kept = run("characterise", *logs, "-o", str(tmp_path / "kept.json"))
+    assert kept.exit_code == 0, kept.output
+    warning = [line for line in kept.stderr.splitlines() if "passed in transit" in line]
+    assert len(warning) == 1 and "RIP(s) 1 (paper, 4.9x the median speed)" in warning[0], kept.stderr
+    assert "--transit-quorum 4" in warning[0]
+    model = load_model(tmp_path / "kept.json")
+    assert [r.fiducials[0] for r in model.rips] == ["start", "paper", "ink_cup", "ink_cup", "ink_cup", "paper",
+                                                    "paper"]
+    judged = run("recognise", *new, "-m", str(tmp_path / "kept.json"))
+    assert judged.exit_code == 3 and judged.output.count("missed RIP 1 (paper)") == 2, judged.output
+    dropped = run("characterise", *logs, "-o", str(tmp_path / "dropped.json"), "--transit-quorum", "4", "--json")
+    assert dropped.exit_code == 0 and "passed in transit" not in dropped.stderr, dropped.stderr
+    reasons = [c["reason"] for c in json.loads(dropped.stdout)["candidates"]]
+    assert "passed in transit (4.9x the median speed) by only 3 demonstrations: likely a chance alignment (4 or " \
+           "more keep it)" in reasons
+    model = load_model(tmp_path / "dropped.json")
+    assert model.provenance["parameters"]["transit_quorum"] == 4
+    assert [r.fiducials[0] for r in model.rips] == ["start", "ink_cup", "ink_cup", "ink_cup", "paper", "paper"]
+    judged = run("recognise", *new, "-m", str(tmp_path / "dropped.json"))
+    assert judged.exit_code == 0 and judged.output.count("recognised") == 2, judged.output
+    bad = run("characterise", *logs, "-o", str(tmp_path / "x.json"), "--transit-quorum", "-1")
+    assert bad.exit_code == 2 and "-1 is not in the range x>=0" in bad.output

@@ -695,3 +695,58 @@ def test_a_fiducial_that_moved_before_its_rip_is_reported() -> None:
 
 def middle_of(demo: Demonstration) -> float:
     return float(demo.times[-1] / 2)
+
+
+def test_a_rip_passed_in_transit_by_three_demonstrations_is_a_likely_chance_alignment() -> None:
+    durations = [1000.0, 1000.0, 1000.0]
+    places = [[0.0, 0.0, 0.1], [0.1, 0.0, 0.1], [0.2, 0.0, 0.1]]
+    transit = _at(rip_at([140, 150, 130], durations, fiducials=("paper",)), places, [1.8, 2.5, 1.2])
+    slow = _at(rip_at([700, 710, 690], durations, fiducials=("paper",)), places, [0.9, 1.1, 0.8])  # mean 0.93
+    absorbed = rip_at([141, 151, 131], durations, kind=rips.PAIR, fiducials=("cup", "paper"))  # transit's moment
+    assert rips.in_transit(transit) and not rips.in_transit(slow) and not rips.in_transit(absorbed)
+    assert rips.chance_alignment(transit) and not rips.chance_alignment(transit, quorum=3)
+    assert not rips.chance_alignment(slow) and not rips.chance_alignment(absorbed)  # speeds unknown: kept
+    paper = rips.cull_rips([transit, slow, absorbed])  # the paper's culling: the pair is its duplicate
+    assert [v.reason for v in paper.verdicts] == ["kept", "kept", "duplicate of candidate #0 (same moment via "
+                                                                  "fiducial paper)"]
+    quorum = rips.cull_rips([transit, slow, absorbed], transit_quorum=4)
+    assert quorum.verdicts[0].reason == ("passed in transit (1.8x the median speed) by only 3 demonstrations: "
+                                         "likely a chance alignment (4 or more keep it)")
+    assert [v.kept for v in quorum.verdicts] == [False, True, True]  # dropped first, so it absorbs nothing
+    assert quorum.kept == (absorbed, slow)
+    four = _at(rip_at([140, 150, 130, 145], [1000.0] * 4, fiducials=("paper",)), [*places, places[0]],
+               [1.8, 2.5, 1.2, 2.0])
+    assert rips.cull_rips([four], transit_quorum=4).verdicts[0].kept  # enough demonstrations to tell
+
+
+def via_point_demos(rng: np.random.Generator, n: int = 3) -> list[Demonstration]:
+    """Start -> through a point 10 cm above an obstacle, in full motion -> a rest at the goal; the three
+    fiducials move independently between demonstrations."""
+    from scipy.interpolate import CubicSpline
+
+    demos = []
+    for _ in range(n):
+        fiducials = {"start": [0.0, 0.0, 0.05], "goal": [0.5, 0.0, 0.05], "obstacle": [0.25, 0.0, 0.0]}
+        fiducials = {k: np.array(v) + rng.uniform(-0.06, 0.06, 3) * [1, 1, 0] for k, v in fiducials.items()}
+        duration = rng.uniform(2.5, 3.5)
+        path = CubicSpline([0.0, duration * rng.uniform(0.45, 0.55), duration],
+                           [fiducials["start"], fiducials["obstacle"] + [0, 0, 0.1], fiducials["goal"]],
+                           bc_type="clamped")
+        times = np.arange(0.0, duration + 1.0, 0.01)
+        positions = path(np.minimum(times, duration)) + rng.normal(scale=1e-4, size=(len(times), 3))
+        demos.append(Demonstration(times, positions, {k: FiducialTrack.fixed(v) for k, v in fiducials.items()}))
+    return demos
+
+
+def test_a_real_via_point_in_transit_is_kept_unless_a_quorum_is_asked_for() -> None:
+    demos = via_point_demos(np.random.default_rng(3))
+    candidates = rips.extract_rips(demos)
+    radius = rips.same_place_radius(rips.rip_threshold(demos))
+
+    def via(kept: tuple[rips.RelationalInterestPoint, ...]) -> list[rips.RelationalInterestPoint]:
+        return [r for r in kept if r.fiducials == ("obstacle",) and np.linalg.norm(r.offset - [0, 0, 0.1]) < 0.01]
+    kept = via(rips.cull_rips(candidates, radius=radius).kept)  # the paper's culling (and characterise's default)
+    assert len(kept) == 1 and rips.in_transit(kept[0]) and rips.chance_alignment(kept[0])
+    assert via(rips.cull_rips(candidates, radius=radius, transit_quorum=4).kept) == []
+    more = via_point_demos(np.random.default_rng(3), n=4)  # four: kept either way
+    assert len(via(rips.cull_rips(rips.extract_rips(more), radius=radius, transit_quorum=4).kept)) == 1

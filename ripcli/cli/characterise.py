@@ -40,6 +40,10 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
 @click.option("--rip-threshold", default=rips.DEFAULT_THRESHOLD_FRACTION, show_default=True,
               type=click.FloatRange(min=0.0, min_open=True, max=1.0),
               help="RIP spread tolerance as a fraction of the workspace diagonal.")
+@click.option("--transit-quorum", default=0, show_default=True, type=click.IntRange(min=0), metavar="N",
+              help="Drop RIPs the manipulator passes in transit (at or above its median speed) unless N or "
+                   "more demonstrations support them: with 2-3, paths often meet by chance (4 drops those; "
+                   "0 keeps every RIP, as the paper does, via points included).")
 @click.option("--iterations", default=45, show_default=True, type=click.IntRange(min=1),
               help="Outer split/merge iterations per segment (paper: 45).")
 @click.option("--em-iterations", default=500, show_default=True, type=click.IntRange(min=1),
@@ -63,7 +67,8 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
 @scheduler_option
 @click.pass_context
 def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None, manifest: str | None,
-                 output: Path, seed: int, name: str | None, rip_threshold: float, iterations: int,
+                 output: Path, seed: int, name: str | None, rip_threshold: float, transit_quorum: int,
+                 iterations: int,
                  em_iterations: int, max_doubles: int | None, selection: str, covariance: str,
                  normalisation: str, report: bool,
                  as_json: bool, jobs: int, scheduler: str | None) -> None:
@@ -72,7 +77,8 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
     With --manifest, one model per behaviour, locally (--jobs) or on a Dask cluster (--scheduler).
     """
     st = state()
-    config = pipeline.CharacteriseConfig(rip_threshold=rip_threshold, iterations=iterations,
+    config = pipeline.CharacteriseConfig(rip_threshold=rip_threshold, transit_quorum=transit_quorum,
+                                         iterations=iterations,
                                          em_iterations=em_iterations, max_doubles=max_doubles,
                                          selection=selection, covariance=covariance,
                                          normalisation=normalisation)
