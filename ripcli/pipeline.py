@@ -233,10 +233,9 @@ def warn_transit_rips(kept: Sequence[rips.RelationalInterestPoint]) -> None:
         return
     listed = ", ".join(f"{r} ({rip.label}, {float(np.mean(rip.relative_speeds)):.1f}x the median speed)"
                        for r, rip in doubtful)
-    warnings.warn(f"RIP(s) {listed} are passed in transit by only {doubtful[0][1].n_demos} demonstrations: "
-                  f"with so few, paths often meet by chance, and a new demonstration that misses such a RIP "
-                  f"is rejected (\"missed RIP ...\"). Record {rips.TRANSIT_QUORUM} or more demonstrations, or "
-                  f"drop them with --transit-quorum {rips.TRANSIT_QUORUM} if they are not via points.",
+    warnings.warn(f"RIP(s) {listed} are passed in transit by only {doubtful[0][1].n_demos} demonstrations, "
+                  f"whose paths may meet there by chance; if new demonstrations are rejected for missing them, "
+                  f"record a {rips.TRANSIT_QUORUM}th (or drop such RIPs: --transit-quorum {rips.TRANSIT_QUORUM}).",
                   RipcliWarning, stacklevel=3)
 
 

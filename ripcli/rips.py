@@ -842,7 +842,8 @@ def chance_alignment(rip: RelationalInterestPoint, quorum: int = TRANSIT_QUORUM)
     the median speed, spreads 0.7-2.5 mm); new correct drawings missed it by 25-53 mm and 15 of 144
     were rejected (0 without it). A real via point looks the same to so few demonstrations: a
     3-demonstration task through a point 10 cm above an obstacle lost it when such RIPs were dropped
-    (reproductions in new scenes 27 mm from it at the median, up to 110 mm; 1.6 mm kept). So culling
+    (reproductions in new scenes 27 mm from it at the median, up to 110 mm; 1.6 mm kept), and LASA
+    shapes from 3 demonstrations reproduced worse without them (median Frechet 4.47 vs 4.12 mm). So culling
     drops them only when asked (``cull_rips(transit_quorum=...)``, ``characterise --transit-quorum``)
     and characterise warns (docs/design.md, Culling)."""
     return rip.n_demos < quorum and in_transit(rip)
