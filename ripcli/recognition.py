@@ -51,6 +51,7 @@ from ripcli.frames import UP
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import DISPLACEMENT, BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.object_frames import WORLD
+from ripcli.rips import TRANSIT_QUORUM, TRANSIT_SHARE, median_speed
 from ripcli.segmentation import TRANSLATE, Normalisation, Segment, piece_in_object_frame
 
 SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The RIP search keeps the tuple
@@ -836,6 +837,20 @@ def segment_name(model: BehaviourModel, s: int) -> str:
     return f"segment {s} ({start} -> {end})"
 
 
+def _chance_hint(model: BehaviourModel, r: int, demo: Demonstration) -> str:
+    """For a missed RIP that few demonstrations found in transit (rips.chance_alignment, with the log's
+    own median speed standing in for theirs): say it may be a coincidence of those demonstrations."""
+    n_demos = None if model.calibration is None else len(model.calibration.training_scores)
+    speed = model.rips[r].speed
+    if n_demos is None or n_demos >= TRANSIT_QUORUM or speed is None:
+        return ""
+    typical = median_speed(demo)
+    if not (typical > 0 and speed >= TRANSIT_SHARE * typical):
+        return ""
+    return (f"; the model's {n_demos} demonstrations passed it in transit, where paths often meet by chance "
+            f"(characterise --transit-quorum {TRANSIT_QUORUM} drops such RIPs)")
+
+
 def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, matches: Sequence[RipMatch],
              off_model: FloatArray, durations: FloatArray) -> tuple[str, ...]:
     """Human reasons a log departs from the model, worst first.
@@ -868,7 +883,8 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
         near = f"{closest[m.rip] * 1000:.0f} mm at {demo.times[nearest[m.rip]]:.2f} s"
         if closest[m.rip] / spreads[m.rip] > MISSED_SPREADS:
             reasons.append(f"missed {rip_name(model, m.rip)} by {closest[m.rip] * 1000:.0f} mm = "
-                           f"{closest[m.rip] / spreads[m.rip]:.0f} spreads (the trace's closest approach)")
+                           f"{closest[m.rip] / spreads[m.rip]:.0f} spreads (the trace's closest approach)"
+                           + _chance_hint(model, m.rip, demo))
         else:
             in_order = (f"missed {rip_name(model, m.rip)} in the model's order by "
                         f"{m.distance * 1000:.0f} mm = {m.spreads:.0f} spreads")

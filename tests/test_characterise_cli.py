@@ -174,8 +174,13 @@ def test_a_chance_alignment_in_transit_is_warned_about_and_dropped_on_request(tm
     model = load_model(tmp_path / "kept.json")
     assert [r.fiducials[0] for r in model.rips] == ["start", "paper", "ink_cup", "ink_cup", "ink_cup", "paper",
                                                     "paper"]
-    judged = run("recognise", *new, "-m", str(tmp_path / "kept.json"))
-    assert judged.exit_code == 3 and judged.output.count("missed RIP 1 (paper)") == 2, judged.output
+    judged = run("recognise", *new, "-m", str(tmp_path / "kept.json"), "--json")
+    assert judged.exit_code == 3, judged.output
+    for result in json.loads(judged.stdout)["results"]:  # the diagnosis names the likely cause
+        assert result["diagnosis"][0].startswith("missed RIP 1 (paper) by ")
+        assert result["diagnosis"][0].endswith("; the model's 3 demonstrations passed it in transit, where paths "
+                                               "often meet by chance (characterise --transit-quorum 4 drops "
+                                               "such RIPs)")
     dropped = run("characterise", *logs, "-o", str(tmp_path / "dropped.json"), "--transit-quorum", "4", "--json")
     assert dropped.exit_code == 0 and "passed in transit" not in dropped.stderr, dropped.stderr
     reasons = [c["reason"] for c in json.loads(dropped.stdout)["candidates"]]

@@ -352,7 +352,7 @@ def test_skipping_the_dip_is_rejected_as_a_missed_ink_cup_rip(line_model) -> Non
     for seed in (2, 3):
         diagnosis = wrong(model, "skip-dip", seed).score.diagnosis
         assert diagnosis[0].startswith("missed RIP") and "ink_cup" in diagnosis[0]
-        assert "spreads (the trace's closest approach)" in diagnosis[0]
+        assert diagnosis[0].endswith("spreads (the trace's closest approach)")  # a stop: no chance-alignment hint
         assert not any(reason.startswith("missed") and "(paper)" in reason for reason in diagnosis)
 
 
@@ -362,6 +362,7 @@ def test_line_elsewhere_is_rejected_as_missed_paper_rips(line_model) -> None:
         diagnosis = wrong(model, "line-elsewhere", seed).score.diagnosis
         assert diagnosis[0].startswith("missed RIP") and "(paper)" in diagnosis[0]
         assert "mm = " in diagnosis[0] and "spreads" in diagnosis[0]
+        assert not any("in transit" in reason for reason in diagnosis)  # the line's ends are stops
 
 
 def test_reversed_steps_are_rejected_as_out_of_order(line_model) -> None:
