@@ -255,20 +255,23 @@ def _log_gaussians(XT: FloatArray, means: FloatArray, precision_chol: FloatArray
 
     ||L_k^{-1}(x - mu_k)||^2 = ||P_k x - P_k mu_k||^2 for all k at once: one (K D, D) x (D, n) product.
     Samples run along the last (contiguous) axis so every elementwise loop is n long, not D long.
+    Leading axes batch independent sets (XT (G, D, n), means (G, K, D), ... -> (G, K, n)): every set
+    gets the same products and sums, in the same order, as a call of its own.
     """
-    k, d = means.shape
-    white = precision_chol.reshape(k * d, d) @ XT
-    white -= np.matmul(precision_chol, means[:, :, None]).reshape(k * d, 1)
+    *batch, k, d = means.shape
+    white = precision_chol.reshape(*batch, k * d, d) @ XT
+    white -= np.matmul(precision_chol, means[..., None]).reshape(*batch, k * d, 1)
     white *= white
-    mahalanobis = white.reshape(k, d, -1).sum(axis=1)
-    return -0.5 * ((d * LOG_2PI) + log_dets[:, None] + mahalanobis)
+    mahalanobis = white.reshape(*batch, k, d, -1).sum(axis=-2)
+    return -0.5 * ((d * LOG_2PI) + log_dets[..., None] + mahalanobis)
 
 
 def _logsumexp0(values: FloatArray) -> FloatArray:
-    """log sum_k exp(values[k, j]) over axis 0, with the max shifted out so nothing overflows."""
-    peak = values.max(axis=0)
+    """log sum_k exp(values[..., k, j]) over axis -2 (axis 0 of a (K, n) array), with the max shifted
+    out so nothing overflows."""
+    peak = values.max(axis=-2)
     peak = np.where(np.isfinite(peak), peak, 0.0)
-    return peak + np.log(np.exp(values - peak).sum(axis=0))
+    return peak + np.log(np.exp(values - peak[..., None, :]).sum(axis=-2))
 
 
 def _normalised(log_joint: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -322,10 +325,16 @@ def log_density(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
 
 def responsibilities(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
     """p_{k,j} of eq. 7, shape (n_samples, n_components), rows sum to 1; normalised in log space."""
-    samples = _check_samples(X, mixture.n_features)
+    return _posterior(_check_samples(X, mixture.n_features), mixture)[0]
+
+
+def _posterior(samples: FloatArray, mixture: GaussianMixture) -> tuple[FloatArray, FloatArray]:
+    """:func:`responsibilities` (S, K) and :func:`log_density` (S,) from one pass over checked samples,
+    both bit for bit (the same log-sum-exp: _normalised's is _logsumexp0's)."""
     log_joint = _log_weights(mixture.weights)[:, None] + _log_gaussians(
         samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
-    return np.ascontiguousarray(_normalised(log_joint)[0].T)
+    resp, log_norm = _normalised(log_joint)
+    return np.ascontiguousarray(resp.T), log_norm
 
 
 # --------------------------------------------------------------------------------------------------
@@ -338,11 +347,8 @@ def _floor(covariances: FloatArray, min_eigenvalue: float | FloatArray) -> Float
     if np.ndim(min_eigenvalue) == 0:
         return _floor_scalar(covariances, float(min_eigenvalue))
     floor = np.asarray(min_eigenvalue, dtype=np.float64)
-    try:  # fast path, as for a scalar floor: Sigma - diag(f) positive definite
-        np.linalg.cholesky(covariances - np.diag(floor))
+    if not _floor_binds(covariances, floor):  # fast path, as for a scalar floor
         return covariances
-    except np.linalg.LinAlgError:
-        pass
     # in coordinates scaled by sqrt(f) the floor is the identity: floor the eigenvalues there at 1
     root = np.sqrt(floor)
     outer = root[:, None] * root[None, :]
@@ -357,11 +363,8 @@ def _floor(covariances: FloatArray, min_eigenvalue: float | FloatArray) -> Float
 
 
 def _floor_scalar(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
-    try:  # fast path: Sigma - floor I positive definite <=> every eigenvalue above the floor
-        np.linalg.cholesky(covariances - min_eigenvalue * np.eye(covariances.shape[-1]))
+    if not _floor_binds(covariances, min_eigenvalue):
         return covariances
-    except np.linalg.LinAlgError:
-        pass
     eigenvalues, eigenvectors = np.linalg.eigh(covariances)
     low = eigenvalues[:, 0] < min_eigenvalue  # eigh sorts ascending
     if not low.any():
@@ -370,6 +373,27 @@ def _floor_scalar(covariances: FloatArray, min_eigenvalue: float) -> FloatArray:
                         eigenvectors.transpose(0, 2, 1))
     rebuilt = 0.5 * (rebuilt + rebuilt.transpose(0, 2, 1))
     return np.where(low[:, None, None], rebuilt, covariances)
+
+
+def _floor_binds(covariances: FloatArray, floor: float | FloatArray) -> bool:
+    """False when Sigma - f I (scalar f) or Sigma - diag(f) (vector f) has a Cholesky factor for every
+    matrix of the stack (K, D, D): all its eigenvalues are above the floor, which leaves it unchanged.
+
+    A diagonal entry Sigma_ii <= f_i answers True without the factorisation, which nearly every floor in
+    EM fails (a component at the floor stays there) at about the cost of the eigendecomposition that
+    follows. The answer is the factorisation's own: Sigma_ii - f_i rounds to <= 0 (a rounded difference
+    has the sign of the exact one), and every Cholesky algorithm computes pivot i as that entry minus
+    squares, each subtraction rounding to no more than it started from (fused multiply-add or not), so
+    pivot i, if reached, is <= 0 and the factorisation fails.
+    """
+    if np.any(np.diagonal(covariances, axis1=1, axis2=2) <= floor):
+        return True
+    shift = np.diag(floor) if np.ndim(floor) else floor * np.eye(covariances.shape[-1])
+    try:
+        np.linalg.cholesky(covariances - shift)
+        return False
+    except np.linalg.LinAlgError:
+        return True
 
 
 def floor_eigenvalues(covariances: FloatArray, min_eigenvalue: float | FloatArray) -> FloatArray:
@@ -621,21 +645,48 @@ def group_statistics(X: FloatArray, mixture: GaussianMixture, groups: Sequence[i
     return _group_statistics(samples, mixture, labels, responsibilities(samples, mixture))
 
 
+def _block_size(labels: NDArray[np.int64]) -> int | None:
+    """m when the rows are G contiguous blocks of m rows in label order (labels 0, .., 0, 1, .., G-1;
+    the pipeline stacks every piece's resampled rows so), else None."""
+    n_groups = int(labels.max()) + 1
+    size = len(labels) // n_groups
+    return size if np.array_equal(labels, np.repeat(np.arange(n_groups), size)) else None
+
+
 def _group_statistics(samples: FloatArray, mixture: GaussianMixture, labels: NDArray[np.int64],
                       resp: FloatArray) -> GroupStatistics:
     """group_statistics from the responsibilities ``resp`` (S, K) the caller already has."""
     centred = samples[None, :, :] - mixture.means[:, None, :]       # (K, S, D)
     weighted = resp.T[:, :, None] * centred                         # (K, S, D)
     n_groups = int(labels.max()) + 1
-    counts = np.zeros((n_groups, mixture.n_components))
-    sums = np.zeros((n_groups, *mixture.means.shape))
-    scatters = np.zeros((n_groups, *mixture.covariances.shape))
+    k, d = mixture.means.shape
+    size = _block_size(labels)
+    if size is not None:  # equal contiguous blocks (the pipeline's rows): every group in one call, with the
+        # loop's arithmetic: numpy sums along a non-last axis row by row, in order, and a batched matmul is
+        # one BLAS product per matrix of the same layout (checked bit for bit against the loop below)
+        blocked = weighted.reshape(k, n_groups, size, d)
+        counts = resp.reshape(n_groups, size, k).sum(axis=1)
+        sums = np.ascontiguousarray(blocked.sum(axis=2).transpose(1, 0, 2))
+        scatters = np.matmul(blocked.transpose(0, 1, 3, 2), centred.reshape(k, n_groups, size, d))
+        return GroupStatistics(mixture, counts, sums, np.ascontiguousarray(scatters.transpose(1, 0, 2, 3)))
+    counts = np.zeros((n_groups, k))
+    sums = np.zeros((n_groups, k, d))
+    scatters = np.zeros((n_groups, k, d, d))
     for g in range(n_groups):
         rows = labels == g
         counts[g] = resp[rows].sum(axis=0)
         sums[g] = weighted[:, rows].sum(axis=1)
         scatters[g] = np.matmul(weighted[:, rows].transpose(0, 2, 1), centred[:, rows])
     return GroupStatistics(mixture, counts, sums, scatters)
+
+
+def _group_rows(samples: FloatArray, labels: NDArray[np.int64]) -> tuple[FloatArray, int] | None:
+    """Each group's rows transposed, (G, D, m), when the groups are equal contiguous blocks of m rows
+    (:func:`_block_size`), with m; else None. Each group's (D, m) is C-contiguous, as its own copy."""
+    size = _block_size(labels)
+    if size is None:
+        return None
+    return np.ascontiguousarray(samples.reshape(-1, size, samples.shape[1]).transpose(0, 2, 1)), size
 
 
 def _remaining_moments(statistics: GroupStatistics) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -670,13 +721,21 @@ def _floor_structured(scatter: FloatArray, structure: NDArray[np.bool_] | FloatA
 
 
 def _ridge(min_eigenvalue: float | FloatArray, n_features: int) -> FloatArray:
-    """The M-step's additive ridge (D, D): RIDGE_SHARE of a vector floor's spatial columns (column 0 is
-    time: none), zero for a scalar floor (the relative rule keeps the paper's pure floor)."""
+    """The M-step's additive ridge (D, D), read-only: RIDGE_SHARE of a vector floor's spatial columns
+    (column 0 is time: none), zero for a scalar floor (the relative rule keeps the paper's pure floor)."""
     if np.ndim(min_eigenvalue) == 0:
-        return np.zeros((n_features, n_features))
-    share = np.full(n_features, RIDGE_SHARE)
-    share[0] = 0.0
-    return np.diag(share * np.asarray(min_eigenvalue, dtype=np.float64))
+        return _vector_ridge((0.0,) * n_features, 0.0)
+    return _vector_ridge(tuple(np.asarray(min_eigenvalue, dtype=np.float64).tolist()), RIDGE_SHARE)
+
+
+@functools.lru_cache(maxsize=256)
+def _vector_ridge(floor: tuple[float, ...], share: float) -> FloatArray:
+    """_ridge, built once per floor (every M-step of a fit adds the same one)."""
+    shares = np.full(len(floor), share)
+    shares[0] = 0.0
+    ridge = np.diag(shares * np.array(floor))
+    ridge.setflags(write=False)
+    return ridge
 
 
 def _regularised(scatter: FloatArray, structure: NDArray[np.bool_] | FloatArray | None,
@@ -1125,22 +1184,30 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     precision = _inverse_lower(chol).reshape(n_groups, k * len(masks), d, d)
     centres = np.repeat(means, len(masks), axis=1)  # (G, K P, D)
     per_group = np.zeros((n_groups, k, len(partitions)))
+    blocks = _group_rows(samples, labels)
+    if blocks is not None:  # equal contiguous groups: every group's log-densities in one batched call
+        log_n = _log_gaussians(blocks[0], centres, precision, log_dets).reshape(n_groups, k, len(masks), -1)
     for g in range(n_groups):
-        test = labels == g
-        log_n = _log_gaussians(np.ascontiguousarray(samples[test].T), centres[g], precision[g],
-                               log_dets[g]).reshape(k, len(masks), -1)
-        per_group[g] = np.einsum("kpj,jk->kp", log_n, resp[test])
+        if blocks is None:
+            test = labels == g
+            scores = _log_gaussians(np.ascontiguousarray(samples[test].T), centres[g], precision[g],
+                                    log_dets[g]).reshape(k, len(masks), -1)
+            weights = resp[test]
+        else:  # the same (K, P, m) and (m, K) layouts as the copies above
+            scores, weights = log_n[g], resp[g * blocks[1]:(g + 1) * blocks[1]]
+        per_group[g] = np.einsum("kpj,jk->kp", scores, weights)
     agreed = (per_group > per_group[..., :1]).sum(axis=0) >= n_groups - 1  # (K, P): beats full on G - 1 groups
     agreed[:, 0] = True  # the full covariance is always a candidate
     total = np.where(agreed, per_group.sum(axis=0), -np.inf)
     return tuple(partitions[int(b)] for b in np.argmax(total, axis=1))
 
 
-def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture,
+def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], statistics: GroupStatistics,
                         min_eigenvalue: float | FloatArray) -> FloatArray:
     """Every group's downdated M-step (:func:`downdated_m_step`) at once, each scoring its own rows:
-    the mean log-likelihood per sample of each group, shape (G,)."""
-    statistics = group_statistics(samples, mixture, labels)
+    the mean log-likelihood per sample of each group, shape (G,). ``statistics``: group_statistics of
+    the samples and labels."""
+    mixture = statistics.mixture
     totals, means, scatter = _remaining_moments(statistics)
     n_groups, k, d = means.shape
     covariances = _regularised(scatter, mixture.covariances != 0.0, min_eigenvalue)
@@ -1148,6 +1215,10 @@ def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], mixture:
     precision = _inverse_lower(chol).reshape(n_groups, k, d, d)
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k)
     log_weights = _log_weights(totals / totals.sum(axis=1, keepdims=True))
+    blocks = _group_rows(samples, labels)
+    if blocks is not None:  # equal contiguous groups: all at once, each as in the loop below
+        log_joint = _log_gaussians(blocks[0], means, precision, log_dets)
+        return _logsumexp0(log_joint + log_weights[:, :, None]).mean(axis=1)
     values = []
     for g in range(n_groups):
         log_joint = _log_gaussians(np.ascontiguousarray(samples[labels == g].T), means[g], precision[g], log_dets[g])
@@ -1160,7 +1231,8 @@ def held_out_by_group(X: FloatArray, groups: object, mixture: GaussianMixture, *
     """:func:`held_out_log_likelihood` (downdate) per group, shape (G,): group g's mean log G(x) under
     ``mixture`` refitted without it, in the order of the sorted group labels."""
     samples = _check_samples(X, mixture.n_features)
-    return _downdated_held_out(samples, _group_labels(groups, len(samples)), mixture, min_eigenvalue)
+    labels = _group_labels(groups, len(samples))
+    return _downdated_held_out(samples, labels, group_statistics(samples, mixture, labels), min_eigenvalue)
 
 
 def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixture, *,
@@ -1179,7 +1251,8 @@ def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixt
     samples = _check_samples(X, mixture.n_features)
     labels = _group_labels(groups, len(samples))
     if refit == "downdate":
-        return float(np.mean(_downdated_held_out(samples, labels, mixture, min_eigenvalue)))
+        statistics = group_statistics(samples, mixture, labels)
+        return float(np.mean(_downdated_held_out(samples, labels, statistics, min_eigenvalue)))
     if refit != "em":
         raise ValueError(f"`refit` must be 'downdate' or 'em', got {refit!r}.")
     masks = _block_masks(mixture_blocks(mixture), mixture.n_features)
@@ -1318,9 +1391,13 @@ def _loo_candidate(Z: FloatArray, labels: NDArray[np.int64], mixture: GaussianMi
                    offset: FloatArray) -> _Best:
     """A standardised mixture scored by -2 evidence x its held-out log-likelihood per sample in X's units."""
     log_scale = float(np.log(scale).sum())  # log-densities in X's units = standardised - this
-    held_out = held_out_log_likelihood(Z, labels, mixture, min_eigenvalue=min_eigenvalue) - log_scale
+    # held_out_log_likelihood (downdate) and log_density, sharing the one pass of responsibilities
+    groups = _group_labels(labels, len(Z))
+    resp, log_densities = _posterior(Z, mixture)
+    statistics = _group_statistics(Z, mixture, groups, resp)
+    held_out = float(np.mean(_downdated_held_out(Z, groups, statistics, min_eigenvalue))) - log_scale
     return _Best(-2.0 * evidence * held_out, mixture, affine_mixture(mixture, scale, offset), candidate.iteration,
-                 candidate.converged, float(log_density(Z, mixture).mean()) - log_scale)
+                 candidate.converged, float(log_densities.mean()) - log_scale)
 
 
 def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45, max_em: int = 500,
