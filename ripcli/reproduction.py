@@ -95,6 +95,10 @@ class ReproductionConfig:
     blend: float = 0.15               # fraction of a segment over which the path bends onto its RIPs
     blend_max: float = 0.4            # s, but at most this long: the bend eases the stylus onto a RIP,
     #                                   it does not reshape a long segment's last second (docs/design.md)
+    blend_reach: float = 1.5          # robust, FULL segments of one component: a bend lasts >= this many
+    #                                   times as long as the free path stays behind its start RIP or past
+    #                                   its end RIP along the chord (up to half the segment), so the path
+    #                                   does not run back past a RIP (:func:`run_back_widths`; 0: off)
     ease: float = 0.15                # fraction of a segment over which the path slows into (out of) a
     #                                   RIP the demonstrations paused at (ease_into_pauses; 0: none)
     smoothing: float = 0.05           # s, low-pass kernel std (0: none): inside the stylus bandwidth, so
@@ -131,7 +135,7 @@ class ReproductionConfig:
             if not (0.0 <= getattr(self, name) <= 0.5):
                 raise InputError(f"{name} must be within 0..0.5 (a fraction of each segment), "
                                  f"got {getattr(self, name)}.")
-        for name in ("blend_max", "smoothing", "join_smoothing"):  # widths: 0 turns the step off
+        for name in ("blend_max", "blend_reach", "smoothing", "join_smoothing"):  # 0 turns the step off
             if not (getattr(self, name) >= 0.0 and math.isfinite(getattr(self, name))):
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}.")
         if self.min_radius is not None and not (0.0 < self.min_radius <= MAX_MIN_RADIUS):
@@ -1207,8 +1211,12 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                         f"likelihood threshold; the model gives this scene no path (try --variant robust "
                         f"or more --points).")
     if config.variant == ROBUST and config.blend > 0.0:
-        blend_to_pins(grid, normalised, accepted, pinned, min(config.blend * float(segment.duration_mean),
-                                                              config.blend_max))
+        width = min(config.blend * float(segment.duration_mean), config.blend_max)
+        widths = (width, width)
+        if segment.kind == FULL and segment.mixture.n_components == 1 and config.blend_reach > 0.0:
+            widths = run_back_widths(density, grid, normalised, accepted & ~pinned, width, config.blend_reach,
+                                     log_l)
+        blend_to_pins(grid, normalised, accepted, pinned, widths)
     if config.min_radius is not None:
         evaluations += relax_curvature(density, grid, normalised, accepted, pinned, to_world,
                                        normalisation.origin, config, field)
@@ -1232,28 +1240,65 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                        knot_times=start_time + times, knots=knots)
 
 
+def run_back_widths(density: SegmentDensity, grid: FloatArray, normalised: FloatArray, free: np.ndarray,
+                    width: float, reach: float, log_l: float) -> tuple[float, float]:
+    """s: the bend's width at a FULL segment's start and end pins: ``width``, or ``reach`` times as long as
+    the free path runs behind its start (x < 0 along the chord, from the segment's start) or past its
+    end (x > 1, up to its end), if longer -- where the model finds resting at the pin's x just as
+    acceptable (every such point with x moved onto the pin passes step 3's test, log p >= log L); at
+    most half the segment. Where the model puts the demonstrations clearly behind the RIP (a shape
+    that starts backwards), the fixed bend stays.
+
+    Used for a segment of one component (generate_subtrajectory), whose conditional mean is linear in
+    T: it cannot rest at a RIP and then move on, so it leaves a RIP the demonstrations rested at (a
+    dwell, then the move) *backwards*: from the 3-demonstration line drawing's dip (one component: the
+    evidence allows no more) its free path starts 20 mm below the dip and climbs. With more
+    components, a path behind the pin is the model's own (LASA shapes that start backwards).
+    :func:`blend_to_pins` adds the gap with a smoothstep weight over its width w; for a straight free
+    path b (T - t0) that reaches the pin's x at t0, the bent path is b (w v - t0 (3 v^2 - 2 v^3)) at
+    T = v w, never behind the pin once w >= 9/8 t0 (3 v - 2 v^2 is largest, 9/8, at v = 3/4); 1.5 t0
+    keeps it ahead with a margin."""
+    index = np.flatnonzero(free)
+    span = float(grid[-1] - grid[0])
+    widths = [width, width]
+    for end, (order, pin_x) in enumerate(((index, 0.0), (index[::-1], 1.0))):
+        x = normalised[order, 0]
+        behind = (x < pin_x) if end == 0 else (x > pin_x)
+        run = int(np.argmin(behind)) if not behind.all() else len(order)
+        if run == 0 or run == len(order):
+            continue
+        held = normalised[order[:run]].copy()
+        held[:, 0] = pin_x
+        if np.all(density.log_density(held, grid[order[:run]]) >= log_l):
+            widths[end] = max(width, min(reach * abs(float(grid[order[run]] - grid[-end])), 0.5 * span))
+    return widths[0], widths[1]
+
+
 def blend_to_pins(grid: FloatArray, normalised: FloatArray, accepted: np.ndarray, pinned: np.ndarray,
-                  width: float) -> None:
+                  width: float | tuple[float, float]) -> None:
     """Bend the optimised points smoothly onto the pinned RIPs (in place; robust variant only).
 
     The most likely points near a segment's end need not lead to its end RIP (the demonstrations
     arrive at different times), and a spline through both would jump. The free path is extrapolated
     linearly to the pin's T; the gap between that and the pin is added to the free points within
-    ``width`` seconds of the pin with a smoothstep weight (1 at the pin, 0 at ``width``), so the path
-    reaches the RIP with no jump in position or velocity and is unchanged where it already would.
+    ``width`` seconds of the pin (one width, or the start's and the end's) with a smoothstep weight (1
+    at the pin, 0 at ``width``), so the path reaches the RIP with no jump in position or velocity and
+    is unchanged where it already would.
     """
     free = np.flatnonzero(accepted & ~pinned)
-    if len(free) == 0 or width <= 0.0:
+    widths = width if isinstance(width, tuple) else (width, width)
+    if len(free) == 0 or max(widths) <= 0.0:
         return
-    for pin_index, near in ((0, free[:2]), (len(grid) - 1, free[-2:][::-1])):
-        if not pinned[pin_index]:
+    for (pin_index, near), reach_width in zip(((0, free[:2]), (len(grid) - 1, free[-2:][::-1])), widths,
+                                              strict=True):
+        if not pinned[pin_index] or reach_width <= 0.0:
             continue
         reach = normalised[near[0]]
         if len(near) == 2 and grid[near[0]] != grid[near[1]]:
             slope = (normalised[near[0]] - normalised[near[1]]) / (grid[near[0]] - grid[near[1]])
             reach = reach + slope * (grid[pin_index] - grid[near[0]])
         gap = normalised[pin_index] - reach
-        u = 1.0 - np.abs(grid[free] - grid[pin_index]) / width
+        u = 1.0 - np.abs(grid[free] - grid[pin_index]) / reach_width
         weight = np.where(u > 0.0, u * u * (3.0 - 2.0 * u), 0.0)
         normalised[free] += weight[:, None] * gap
 

@@ -808,3 +808,87 @@ def test_the_bend_onto_a_rip_spans_at_most_blend_max_seconds() -> None:
     assert np.abs(capped.normalised[-2] - free.normalised[-2]).max() > 0.01  # it does bend near the pin
     late = middle & (free.grid > 6.0 - 0.15 * 6.0 + 0.1)
     assert np.abs(wide.normalised[late] - free.normalised[late]).max() > 1e-3  # uncapped: 0.9 s of bend
+
+
+def _straight_behind(t0: float, duration: float = 1.0, n: int = 201) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A free path x = (T - t0) / (duration - t0) that starts behind its start pin and ends on its end pin,
+    pinned at both ends: grid, normalised (n, 2), and the free mask."""
+    grid = np.linspace(0.0, duration, n)
+    normalised = np.column_stack([(grid - t0) / (duration - t0), np.zeros(n)])
+    normalised[0] = [0.0, 0.0]
+    free = np.ones(n, dtype=bool)
+    free[[0, -1]] = False
+    return grid, normalised, free
+
+
+def test_a_bend_long_enough_keeps_a_straight_free_path_from_running_back_past_its_pin() -> None:
+    # closed form (run_back_widths' docstring): the smoothstep bend stays ahead of the pin iff w >= 9/8 t0
+    t0 = 0.2
+    broad = R.SegmentDensity(GaussianMixture(np.ones(1), np.array([[0.5, 0.5, 0.0]]),
+                                             np.diag([0.3, 0.5, 0.01])[None]))  # (T, x, y): holding is likely
+
+    def bent(width: float | tuple[float, float]) -> np.ndarray:
+        grid, normalised, free = _straight_behind(t0)
+        R.blend_to_pins(grid, normalised, free | ~free, ~free, width)
+        return normalised[:, 0]
+
+    assert bent(0.15).min() < -0.05                           # the fixed bend: runs back 5 % of the chord
+    assert bent(9 / 8 * t0 * 1.001).min() >= -1e-12           # just long enough
+    assert bent(1.0 * t0).min() < -1e-4                       # 9/8 is the bound, not a margin
+    grid, normalised, free = _straight_behind(t0)
+    widths = R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, -np.inf)
+    assert widths[0] == pytest.approx(1.5 * t0, abs=1e-12) and widths[1] == 0.15  # x reaches 0 at t0, on the grid
+    assert bent(widths).min() >= 0.0
+    # where holding at the pin is unlikely (the model puts the demonstrations behind it), the fixed bend stays
+    assert R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, np.inf) == (0.15, 0.15)
+    assert R.ReproductionConfig().blend_reach == 1.5
+    with pytest.raises(InputError, match="blend_reach must be >= 0"):
+        R.ReproductionConfig(blend_reach=-1.0)
+
+
+def test_a_three_demonstration_line_drawing_does_not_dip_below_its_demonstrations() -> None:
+    # three drawings whose dip -> hover segment gets one component (the evidence allows no more): its
+    # conditional mean starts 20 mm below the dip; the fixed bend left the path 3 mm below every demonstration
+    from ripcli import pipeline, scenarios
+
+    rng = np.random.default_rng([7, 3, 1])
+    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
+    model = pipeline.characterise(demos, pipeline.CharacteriseConfig(calibrate=False),
+                                  rng=np.random.default_rng(1)).model
+    lowest = min(float(np.min(d.positions[:, 2] - d.fiducials["ink_cup"].initial[2],
+                              where=np.linalg.norm(d.positions[:, :2] - d.fiducials["ink_cup"].initial[:2], axis=1)
+                              < 0.02, initial=1.0)) for d in demos)
+    scene = scenarios.random_scene(np.random.default_rng([99, 1, 0]))
+    cup = scene["ink_cup"]
+
+    def bottom(**options: float) -> tuple[float, bool]:
+        _, path = R.reproduce(model, scene, config=R.ReproductionConfig(**options)).sample(200.0)
+        inside = np.linalg.norm(path[:, :2] - cup[:2], axis=1) < 0.02
+        return float((path[inside, 2] - cup[2]).min()), scenarios.line_drawing_checks(path, scene).dipped
+
+    fixed, reached = bottom(blend_reach=0.0), bottom()
+    assert lowest - fixed[0] > 0.002 and not fixed[1]
+    assert lowest - reached[0] < 0.001 and reached[1]
+
+
+def test_only_a_one_component_segment_bends_longer_onto_a_rip_it_runs_back_past() -> None:
+    def route(x):  # along the chord only
+        return lambda s: np.column_stack([x(s), np.zeros_like(s), np.zeros_like(s)])
+
+    def start_of(x, n_components: int, reach: float) -> np.ndarray:
+        mixture = chain_mixture(route(x), DURATION, n_components, NOISE)
+        path = R.reproduce(model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, mixture)), SCENE,
+                           config=R.ReproductionConfig(blend_reach=reach)).segments[0]
+        return path.normalised[:, 0]
+
+    def rest_then_move(s):  # rests at its start RIP for the first quarter
+        return np.clip((s - 0.25) / 0.75, 0.0, 1.0)
+
+    def backwards(s):  # really starts backwards, 10 % of the chord
+        return s - 0.5 * np.sin(np.pi * s)
+
+    one_fixed, one_reached = start_of(rest_then_move, 1, 0.0), start_of(rest_then_move, 1, 1.5)
+    assert one_fixed.min() < -0.03 and one_reached.min() > -0.005  # the line's run back is bent away
+    two = start_of(backwards, 2, 1.5)
+    assert two.min() < -0.02  # two components: the path behind the pin is the model's own, and it stays
+    np.testing.assert_array_equal(two, start_of(backwards, 2, 0.0))
