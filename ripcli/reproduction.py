@@ -97,8 +97,8 @@ class ReproductionConfig:
     #                                   it does not reshape a long segment's last second (docs/design.md)
     blend_reach: float = 1.5          # robust, FULL segments of one component: a bend lasts >= this many
     #                                   times as long as the free path stays behind its start RIP or past
-    #                                   its end RIP along the chord (up to half the segment), so the path
-    #                                   does not run back past a RIP (:func:`run_back_widths`; 0: off)
+    #                                   its end RIP along the chord (up to blend_max), so the path does
+    #                                   not run back past a RIP (:func:`run_back_widths`; 0: off)
     ease: float = 0.15                # fraction of a segment over which the path slows into (out of) a
     #                                   RIP the demonstrations paused at (ease_into_pauses; 0: none)
     smoothing: float = 0.05           # s, low-pass kernel std (0: none): inside the stylus bandwidth, so
@@ -1215,7 +1215,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
         widths = (width, width)
         if segment.kind == FULL and segment.mixture.n_components == 1 and config.blend_reach > 0.0:
             widths = run_back_widths(density, grid, normalised, accepted & ~pinned, width, config.blend_reach,
-                                     log_l)
+                                     log_l, config.blend_max)
         blend_to_pins(grid, normalised, accepted, pinned, widths)
     if config.min_radius is not None:
         evaluations += relax_curvature(density, grid, normalised, accepted, pinned, to_world,
@@ -1241,13 +1241,14 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
 
 
 def run_back_widths(density: SegmentDensity, grid: FloatArray, normalised: FloatArray, free: np.ndarray,
-                    width: float, reach: float, log_l: float) -> tuple[float, float]:
+                    width: float, reach: float, log_l: float, longest: float) -> tuple[float, float]:
     """s: the bend's width at a FULL segment's start and end pins: ``width``, or ``reach`` times as long as
     the free path runs behind its start (x < 0 along the chord, from the segment's start) or past its
     end (x > 1, up to its end), if longer -- where the model finds resting at the pin's x just as
     acceptable (every such point with x moved onto the pin passes step 3's test, log p >= log L); at
-    most half the segment. Where the model puts the demonstrations clearly behind the RIP (a shape
-    that starts backwards), the fixed bend stays.
+    most ``longest`` (blend_max: a bend eases the path onto a RIP, it does not reshape a long
+    segment) and half the segment. Where the model puts the demonstrations clearly behind the RIP (a
+    shape that starts backwards), the fixed bend stays.
 
     Used for a segment of one component (generate_subtrajectory), whose conditional mean is linear in
     T: it cannot rest at a RIP and then move on, so it leaves a RIP the demonstrations rested at (a
@@ -1270,7 +1271,7 @@ def run_back_widths(density: SegmentDensity, grid: FloatArray, normalised: Float
         held = normalised[order[:run]].copy()
         held[:, 0] = pin_x
         if np.all(density.log_density(held, grid[order[:run]]) >= log_l):
-            widths[end] = max(width, min(reach * abs(float(grid[order[run]] - grid[-end])), 0.5 * span))
+            widths[end] = max(width, min(reach * abs(float(grid[order[run]] - grid[-end])), 0.5 * span, longest))
     return widths[0], widths[1]
 
 

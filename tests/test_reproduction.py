@@ -836,11 +836,12 @@ def test_a_bend_long_enough_keeps_a_straight_free_path_from_running_back_past_it
     assert bent(9 / 8 * t0 * 1.001).min() >= -1e-12           # just long enough
     assert bent(1.0 * t0).min() < -1e-4                       # 9/8 is the bound, not a margin
     grid, normalised, free = _straight_behind(t0)
-    widths = R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, -np.inf)
+    widths = R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, -np.inf, 0.4)
     assert widths[0] == pytest.approx(1.5 * t0, abs=1e-12) and widths[1] == 0.15  # x reaches 0 at t0, on the grid
     assert bent(widths).min() >= 0.0
     # where holding at the pin is unlikely (the model puts the demonstrations behind it), the fixed bend stays
-    assert R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, np.inf) == (0.15, 0.15)
+    assert R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, np.inf, 0.4) == (0.15, 0.15)
+    assert R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, -np.inf, 0.25)[0] == 0.25  # blend_max
     assert R.ReproductionConfig().blend_reach == 1.5
     with pytest.raises(InputError, match="blend_reach must be >= 0"):
         R.ReproductionConfig(blend_reach=-1.0)
