@@ -99,16 +99,35 @@ def min_log_density(model: BehaviourModel, result: R.Reproduction) -> float:
     return min(values)
 
 
+def interleaved_timings(model: BehaviourModel, scenes: list[dict], repeats: dict[str, int],
+                        n_scenes: dict[str, int]) -> tuple[dict[str, list[float]], dict[tuple[str, int], Any]]:
+    """CPU seconds of every method's reproductions and the last result per (method, scene): scene by
+    scene, each repeat running every method in turn, so a shared machine's drifting load hits all the
+    methods alike (timed one method after another, the robust / GMR ratio ranged 2.6-4.7 over runs
+    of the same code)."""
+    makers = {method: reproducer(method) for method in METHODS}
+    seconds: dict[str, list[float]] = {method: [] for method in METHODS}
+    results: dict[tuple[str, int], Any] = {}
+    for k, scene in enumerate(scenes):
+        here = [method for method in METHODS if k < n_scenes[method]]
+        for r in range(max((repeats[method] for method in here), default=0)):
+            for method in here:
+                if r < repeats[method]:
+                    times, results[method, k] = timed(lambda s=scene, f=makers[method]: f(model, s), 1)
+                    seconds[method] += times
+    return seconds, results
+
+
 def line_drawing_rows(model: BehaviourModel, scenes: list[dict], repeats: dict[str, int],
                       n_scenes: dict[str, int]) -> list[dict]:
-    """Every method on its first ``n_scenes[method]`` scenes, each reproduction timed ``repeats[method]`` times."""
+    """Every method on its first ``n_scenes[method]`` scenes, each reproduction timed ``repeats[method]`` times
+    (:func:`interleaved_timings`), and the outcomes of executing each scene's path on the stylus."""
     rows = []
+    timings, results = interleaved_timings(model, scenes, repeats, n_scenes)
     for method in METHODS:
-        make = reproducer(method)
-        seconds, outcomes = [], []
+        seconds, outcomes = timings[method], []
         for k, scene in enumerate(scenes[:n_scenes[method]]):
-            times, result = timed(lambda s=scene, f=make: f(model, s), repeats[method])
-            seconds += times
+            result = results[method, k]
             run = R.execute(result, rng=np.random.default_rng(k))
             check = scenarios.line_drawing_checks(run.positions, scene)
             outcomes.append({

@@ -52,6 +52,7 @@ model the cost keeps its slope instead of underflowing to a flat zero.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -526,6 +527,18 @@ class SegmentDensity:
         return h / h.sum()
 
 
+@functools.lru_cache(maxsize=256)
+def segment_density(mixture: GaussianMixture) -> SegmentDensity:
+    """The SegmentDensity of a model's mixture, built once per mixture object (identity; the cache holds
+    the last 256): replanning with one model in scene after scene repeats none of its factorisations."""
+    return SegmentDensity(mixture)
+
+
+@functools.lru_cache(maxsize=256)
+def _robust_log_threshold(density: SegmentDensity, quantile: float) -> float:
+    return _mass_level(density.mixture, quantile)
+
+
 def log_threshold(density: SegmentDensity, config: ReproductionConfig) -> float:
     r"""log L of section 2.2.2 step 3 for one segment.
 
@@ -539,13 +552,16 @@ def log_threshold(density: SegmentDensity, config: ReproductionConfig) -> float:
     """
     if config.variant == LITERAL:
         return math.log(config.literal_threshold)
-    mixture = density.mixture
+    return _robust_log_threshold(density, config.threshold_quantile)
+
+
+def _mass_level(mixture: GaussianMixture, q: float) -> float:
+    """The robust log L of :func:`log_threshold` for ``mixture`` and quantile ``q``."""
     n_features = mixture.n_features
     with np.errstate(divide="ignore"):
         peaks = np.log(mixture.weights) - 0.5 * (n_features * LOG_2PI + mixture.log_determinants)
     keep = mixture.weights > 0
     weights, peaks = mixture.weights[keep], peaks[keep]
-    q = config.threshold_quantile
 
     def mass_below(level: float) -> float:
         return float(weights @ special.chdtrc(n_features, 2.0 * np.maximum(peaks - level, 0.0))) - q
@@ -1186,7 +1202,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
     pinned (normalised origin, and (1, 0[, 0]) for FULL) and not optimised. With ``min_radius`` the
     accepted points are then relaxed by :func:`relax_curvature`.
     """
-    density = SegmentDensity(segment.mixture)
+    density = segment_density(segment.mixture)
     normalisation = segment_normalisation(segment, rip_positions, rotation)
     start_pin, end_pin = _pins(segment, normalisation, rip_positions)
     log_l = log_threshold(density, config)
@@ -1266,12 +1282,13 @@ def run_back_widths(density: SegmentDensity, grid: FloatArray, normalised: Float
         x = normalised[order, 0]
         behind = (x < pin_x) if end == 0 else (x > pin_x)
         run = int(np.argmin(behind)) if not behind.all() else len(order)
-        if run == 0 or run == len(order):
+        longer = min(reach * abs(float(grid[order[run % len(order)]] - grid[-end])), 0.5 * span, longest)
+        if run == 0 or run == len(order) or longer <= width:  # nothing to extend: spare the density
             continue
         held = normalised[order[:run]].copy()
         held[:, 0] = pin_x
         if np.all(density.log_density(held, grid[order[:run]]) >= log_l):
-            widths[end] = max(width, min(reach * abs(float(grid[order[run]] - grid[-end])), 0.5 * span, longest))
+            widths[end] = longer
     return widths[0], widths[1]
 
 
@@ -1640,7 +1657,7 @@ def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     paths = []
     start_time = 0.0
     for k, segment in enumerate(model.segments):
-        density = SegmentDensity(segment.mixture)
+        density = segment_density(segment.mixture)
         normalisation = segment_normalisation(segment, rip_positions, rotations[k])
         start_pin, end_pin = _pins(segment, normalisation, rip_positions)
         grid = np.linspace(0.0, float(segment.duration_mean), int(config.points))
