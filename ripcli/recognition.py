@@ -532,6 +532,17 @@ def _log_view(demo: Demonstration) -> tuple[FloatArray, FloatArray]:
     return known
 
 
+_MEDIAN_SPEEDS: weakref.WeakKeyDictionary[Demonstration, float] = weakref.WeakKeyDictionary()
+
+
+def _median_speed(demo: Demonstration) -> float:
+    """rips.median_speed of a log, once per log (every model's diagnosis of it may ask)."""
+    known = _MEDIAN_SPEEDS.get(demo)
+    if known is None:
+        known = _MEDIAN_SPEEDS[demo] = median_speed(demo)
+    return known
+
+
 def _rip_positions(model: BehaviourModel, demo: Demonstration) -> FloatArray:
     """``place_rips``, as a broadcast view of one position per RIP when every fiducial is fixed."""
     tracks = demo.fiducials
@@ -844,7 +855,7 @@ def _chance_hint(model: BehaviourModel, r: int, demo: Demonstration) -> str:
     speed = model.rips[r].speed
     if n_demos is None or n_demos >= TRANSIT_QUORUM or speed is None:
         return ""
-    typical = median_speed(demo)
+    typical = _median_speed(demo)
     if not (typical > 0 and speed >= TRANSIT_SHARE * typical):
         return ""
     return (f"; the model's {n_demos} demonstrations passed it in transit, where paths often meet by chance "
