@@ -1278,6 +1278,8 @@ def run_back_widths(density: SegmentDensity, grid: FloatArray, normalised: Float
     index = np.flatnonzero(free)
     span = float(grid[-1] - grid[0])
     widths = [width, width]
+    if len(index) == 0:  # only the pins were accepted: nothing to bend
+        return width, width
     for end, (order, pin_x) in enumerate(((index, 0.0), (index[::-1], 1.0))):
         x = normalised[order, 0]
         behind = (x < pin_x) if end == 0 else (x > pin_x)

@@ -918,9 +918,10 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
               radius: float = math.inf, transit_quorum: int = 0) -> CullResult:
     """Temporal consistency (section 2.1.2).
 
-    0. (Departure.) With ``transit_quorum`` (the pipeline passes TRANSIT_QUORUM; 0: the paper's
-       culling), a candidate passed in transit by fewer demonstrations is dropped as a likely chance
-       alignment (:func:`chance_alignment`) before the steps below, so it absorbs nothing.
+    0. (Departure, on request.) With ``transit_quorum`` > 0 (``characterise --transit-quorum``; the
+       default 0 is the paper's culling), a candidate passed in transit by fewer demonstrations is
+       dropped as a likely chance alignment (:func:`chance_alignment`) before the steps below, so it
+       absorbs nothing.
     1. Duplicates: candidates in preference order (displacement before pair, then lower spread, then
        lower time variance, then input order); each one that is the same moment (``same_moment``,
        ``radius`` m: :func:`same_place_radius`) as

@@ -842,6 +842,7 @@ def test_a_bend_long_enough_keeps_a_straight_free_path_from_running_back_past_it
     # where holding at the pin is unlikely (the model puts the demonstrations behind it), the fixed bend stays
     assert R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, np.inf, 0.4) == (0.15, 0.15)
     assert R.run_back_widths(broad, grid, normalised, free, 0.15, 1.5, -np.inf, 0.25)[0] == 0.25  # blend_max
+    assert R.run_back_widths(broad, grid, normalised, ~free & free, 0.15, 1.5, -np.inf, 0.4) == (0.15, 0.15)
     assert R.ReproductionConfig().blend_reach == 1.5
     with pytest.raises(InputError, match="blend_reach must be >= 0"):
         R.ReproductionConfig(blend_reach=-1.0)
