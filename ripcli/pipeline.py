@@ -231,7 +231,7 @@ def warn_transit_rips(kept: Sequence[rips.RelationalInterestPoint]) -> None:
     doubtful = [(r, rip) for r, rip in enumerate(kept) if rips.chance_alignment(rip)]
     if not doubtful:
         return
-    listed = ", ".join(f"{r} ({rip.label}, {float(np.mean(rip.relative_speeds)):.1f}x the median speed)"
+    listed = ", ".join(f"{r} ({rip.label}, {rip.mean_relative_speed:.1f}x the median speed)"
                        for r, rip in doubtful)
     warnings.warn(f"RIP(s) {listed} are passed in transit by only {doubtful[0][1].n_demos} demonstrations, "
                   f"whose paths may meet there by chance; if new demonstrations are rejected for missing them, "
@@ -541,18 +541,13 @@ def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration])
                     reference=rip.reference,
                     spread=float(rip.spread), normalised_time=float(np.mean(rip.normalised_times)),
                     time_spread=float(np.std(rip.normalised_times)),
-                    speed=float(np.mean([speed_at(demo, int(i)) for demo, i in
+                    speed=float(np.mean([rips.speeds_at(demo, [i])[0] for demo, i in
                                          zip(demos, rip.sample_indices, strict=True)])))
 
 
 def object_frames(kept: Sequence[rips.RelationalInterestPoint]) -> list[str | None]:
     """Per kept RIP, the fiducial whose own frame its offset is in (None: the world's)."""
     return [rip.fiducials[0] if rip.frame == OBJECT else None for rip in kept]
-
-
-def speed_at(demo: Demonstration, index: int) -> float:
-    """m/s, the demonstration's speed at a sample (central difference over about 50 ms, rips.speeds_at)."""
-    return float(rips.speeds_at(demo, [index])[0])
 
 
 def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:

@@ -1283,9 +1283,11 @@ def run_back_widths(density: SegmentDensity, grid: FloatArray, normalised: Float
     for end, (order, pin_x) in enumerate(((index, 0.0), (index[::-1], 1.0))):
         x = normalised[order, 0]
         behind = (x < pin_x) if end == 0 else (x > pin_x)
-        run = int(np.argmin(behind)) if not behind.all() else len(order)
-        longer = min(reach * abs(float(grid[order[run % len(order)]] - grid[-end])), 0.5 * span, longest)
-        if run == 0 or run == len(order) or longer <= width:  # nothing to extend: spare the density
+        run = int(np.argmin(behind)) if not behind.all() else len(order)  # free points behind the pin
+        if run == 0 or run == len(order):
+            continue
+        longer = min(reach * abs(float(grid[order[run]] - grid[-end])), 0.5 * span, longest)
+        if longer <= width:  # nothing to extend: spare the density
             continue
         held = normalised[order[:run]].copy()
         held[:, 0] = pin_x

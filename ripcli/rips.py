@@ -525,6 +525,11 @@ class RelationalInterestPoint:
         return len(self.sample_indices)
 
     @property
+    def mean_relative_speed(self) -> float | None:
+        """How fast the RIP is passed: ``relative_speeds`` averaged over the demonstrations (None: unknown)."""
+        return None if self.relative_speeds is None else float(np.mean(self.relative_speeds))
+
+    @property
     def time_variance(self) -> float:
         """The culling metric of section 2.1.2: empirical variance of T_k / duration_k."""
         return float(np.var(self.normalised_times))
@@ -821,14 +826,14 @@ def same_moment(a: RelationalInterestPoint, b: RelationalInterestPoint,
 def stops(rip: RelationalInterestPoint) -> bool:
     """The manipulator all but rests at this RIP: slower than STOP_SHARE of each demonstration's
     median speed there, on average over the demonstrations (False when the speeds are unknown)."""
-    return rip.relative_speeds is not None and float(np.mean(rip.relative_speeds)) < STOP_SHARE
+    return rip.mean_relative_speed is not None and rip.mean_relative_speed < STOP_SHARE
 
 
 def in_transit(rip: RelationalInterestPoint) -> bool:
     """The manipulator passes this RIP at TRANSIT_SHARE or more of each demonstration's median speed, on
     average over the demonstrations: a point on its way, not a place it slows down for (False when the
     speeds are unknown)."""
-    return rip.relative_speeds is not None and float(np.mean(rip.relative_speeds)) >= TRANSIT_SHARE
+    return rip.mean_relative_speed is not None and rip.mean_relative_speed >= TRANSIT_SHARE
 
 
 def chance_alignment(rip: RelationalInterestPoint, quorum: int = TRANSIT_QUORUM) -> bool:
@@ -905,9 +910,8 @@ def _via(rip: RelationalInterestPoint) -> str:
 
 
 def _chance_reason(rip: RelationalInterestPoint, quorum: int) -> str:
-    speed = float(np.mean(rip.relative_speeds))
-    return (f"passed in transit ({speed:.1f}x the median speed) by only {rip.n_demos} demonstrations: likely "
-            f"a chance alignment ({quorum} or more keep it)")
+    return (f"passed in transit ({rip.mean_relative_speed:.1f}x the median speed) by only {rip.n_demos} "
+            f"demonstrations: likely a chance alignment ({quorum} or more keep it)")
 
 
 def _spread_key(rip: RelationalInterestPoint) -> float:
