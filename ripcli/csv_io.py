@@ -2,13 +2,15 @@
 
 Boundary module. Rows are split by the stdlib ``csv`` module: quoted cells and headers
 (``QUOTE_ALL``, ``"t","x","y"``), and the delimiter of the header row (comma, semicolon or tab:
-the one that splits it into t, x, y). ``t`` is in seconds on any clock and is parsed as a decimal string
-into integer nanoseconds, so no float rounding touches a timestamp; positions go through
-``float()``, which is exact for the shortest repr of a float64. Times before 0 (a relative clock
-that starts negative) are taken by moving the clock origin to the first sample, with a warning;
-the shift is kept (``CsvTrace.origin_ns``) so the log's metadata can say where 0 was. Columns other
-than t, x, y, z are ignored, but a value beyond the header's columns is an error; whitespace around
-cells is ignored; blank lines are skipped. Every error is a TraceError naming the file and the line.
+the one that splits it into t, x, y; a leading ``#``, as numpy.savetxt writes it, is dropped).
+``t`` is in seconds on any clock and is parsed as a decimal string into integer nanoseconds, so no
+float rounding touches a timestamp; positions go through ``float()``, which is exact for the
+shortest repr of a float64. Times before 0 (a relative clock that starts negative) are taken by
+moving the clock origin to the first sample, with a warning; the shift is kept
+(``CsvTrace.origin_ns``) so the log's metadata can say where 0 was. Columns other than t, x, y, z
+are ignored, but a value beyond the header's columns is an error; whitespace around cells (also
+before a quoted one) is ignored; blank lines are skipped. Every error is a TraceError naming the
+file and the line.
 """
 
 from __future__ import annotations
@@ -78,6 +80,8 @@ def _cut(text: str, limit: int = 60) -> str:
 def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]]:
     """Indices of t and of x, y[, z] in the header row."""
     names = [cell.strip().lower() for cell in cells]
+    if names and names[0].startswith("#"):  # numpy.savetxt's header: "# t,x,y"
+        names[0] = names[0].lstrip("#").strip()
     if all(_NUMBER.fullmatch(cell.strip()) for cell in cells if cell.strip()):
         raise TraceError(f"{path}:{line_no}: missing header row - expected column names t,x,y[,z], "
                          f"got numbers {_cut(','.join(c.strip() for c in cells))!r} (add a header line)")
@@ -93,9 +97,11 @@ def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]
 
 
 class _Dialect(csv.excel):
-    """The excel dialect, strict (an unterminated quote is an error, not a cell that eats the file)."""
+    """The excel dialect, strict (an unterminated quote is an error, not a cell that eats the file),
+    skipping the spaces after a delimiter (so ``"t", "x", "y"`` is three quoted cells)."""
 
     strict = True
+    skipinitialspace = True
 
 
 def _dialect(text: str) -> type[csv.Dialect]:
@@ -104,7 +110,7 @@ def _dialect(text: str) -> type[csv.Dialect]:
     Tried in that order rather than guessed by csv.Sniffer, which a quoted cell holding another
     delimiter misleads.
     """
-    header = next((line for line in text.splitlines() if line.strip()), "")
+    header = next((line for line in text.splitlines() if line.strip()), "").lstrip().lstrip("#")
     for delimiter in DELIMITERS:
         dialect = type("TraceDialect", (_Dialect,), {"delimiter": delimiter})
         try:

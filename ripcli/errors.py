@@ -33,6 +33,11 @@ class DataError(RipcliError, ValueError):
     """The demonstrations cannot support the requested computation (too few, no RIP, ...)."""
 
 
+class NotApplicableError(DataError):
+    """A log is of another kind than a model describes (its dimensions, a fiducial it lacks): among
+    other models the pair is skipped, on its own it is an error."""
+
+
 class OutputError(RipcliError, OSError):
     """An output cannot be written where asked."""
 

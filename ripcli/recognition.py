@@ -45,7 +45,7 @@ import numpy as np
 
 from ripcli import segmentation
 from ripcli.demonstration import Demonstration, FloatArray, frozen_array
-from ripcli.errors import DataError
+from ripcli.errors import DataError, NotApplicableError
 from ripcli.frames import _VERTICAL_TOLERANCE as VERTICAL_TOLERANCE
 from ripcli.frames import UP
 from ripcli.gmm import LOG_2PI, GaussianMixture
@@ -176,21 +176,22 @@ class Decision:
 # ------------------------------------------------------------------------------------- RIP matching
 
 def check_log(model: BehaviourModel, demo: Demonstration) -> None:
-    """DataError unless the log has the model's dimensions, every fiducial it needs, and enough samples."""
+    """DataError unless the log has the model's dimensions, every fiducial it needs, and enough samples;
+    NotApplicableError (a DataError) when the log is of another kind: dimensions or fiducials."""
     if not model.rips:
         raise DataError(f"model {model.name!r} has no RIPs, so nothing anchors its segments in a log; "
                         "re-run characterise.")
     if demo.n_dims != model.n_dims:
-        raise DataError(f"log is {demo.n_dims}-D but model {model.name!r} is {model.n_dims}-D; "
+        raise NotApplicableError(f"log is {demo.n_dims}-D but model {model.name!r} is {model.n_dims}-D; "
                         "use a model learnt from logs of the same kind.")
     missing = [name for name in model.required_fiducials if name not in demo.fiducials]
     if missing:
         found = ", ".join(sorted(demo.fiducials)) or "none"
-        raise DataError(f"log lacks fiducial(s) {', '.join(missing)} that model {model.name!r} needs; "
+        raise NotApplicableError(f"log lacks fiducial(s) {', '.join(missing)} that model {model.name!r} needs; "
                         f"found {found} (record the scene with every object the model names).")
     points = [name for name in model.oriented_fiducials if not demo.fiducials[name].oriented]
     if points:
-        raise DataError(f"log gives fiducial(s) {', '.join(points)} as a point only, but model {model.name!r} "
+        raise NotApplicableError(f"log gives fiducial(s) {', '.join(points)} as a point only, but model {model.name!r} "
                         f"places RIPs in their own frame (record their orientation on /tf).")
     if demo.n_samples < len(model.rips):
         raise DataError(f"log has {demo.n_samples} samples, fewer than model {model.name!r}'s "

@@ -156,6 +156,18 @@ def resample_uniform(times_ns: np.ndarray, positions: FloatArray,
     return grid, np.column_stack(columns)
 
 
+SLOW_SAMPLING_S = 1.0  # s: no stylus or tracker logs slower than one sample a second (t in ms or ns?)
+
+
+def warn_slow_sampling(times_ns: np.ndarray, source: Path) -> None:
+    """Warn when the median sample interval exceeds SLOW_SAMPLING_S: a trace whose t is in ms or ns
+    reads as one sample every few seconds or years, and would otherwise become a model silently."""
+    interval = float(np.median(np.diff(times_ns))) / NS_PER_S if len(times_ns) > 1 else 0.0
+    if interval > SLOW_SAMPLING_S:
+        warnings.warn(f"{source}: one sample every {interval:.4g} s (median) - t must be in seconds; is it in "
+                      f"ms or ns?", RipcliWarning, stacklevel=3)
+
+
 def sidecar_fiducials(trace_path: Path) -> Path:
     """``<trace stem>.fiducials.json`` beside the trace."""
     return trace_path.with_name(f"{trace_path.stem}.fiducials.json")
@@ -202,7 +214,12 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
             times_ns, positions = resample_uniform(times_ns, positions, rate)
         except InputError as exc:
             raise InputError(f"{trace_path}: {exc}") from exc
+    warn_slow_sampling(times_ns, trace_path)
     fid_path = fiducial_source(trace_path, fiducials_path)
+    if fid_path is None and fiducials_text is None and not trace.fiducials and str(trace_path) != "-":
+        warnings.warn(f"{trace_path}: no fiducial file (looked for {sidecar_fiducials(trace_path).name}, or pass "
+                      f"--fiducials); the log's only fiducial is 'start', the trace's first point",
+                      RipcliWarning, stacklevel=2)
     if fiducials_text is not None:
         fid_path = Path(fiducials_path or "-")
         file_scene: scene.Scene | None = scene.parse_scene_text(fiducials_text, str(fid_path))

@@ -951,8 +951,9 @@ def conditional_modes(density: SegmentDensity, times: FloatArray, seeds: FloatAr
     x = (sum_k r_k C_k^{-1})^{-1} sum_k r_k C_k^{-1} mu_k(T). Iterating this map is a
     minorise-maximise step (Jensen's bound on log sum_k is a concave quadratic in x, maximised
     exactly), so log p(x, T) never decreases; with one component it lands on mu_k(T), the
-    conditional mean, in one step. ``seeds`` (n, S, d): S starts per time. A point stops when its step
-    is below ``xtol`` times the smallest conditional standard deviation, or after ``maxiter`` steps.
+    conditional mean, in one step (and stops there: the map no longer depends on x). ``seeds``
+    (n, S, d): S starts per time. A point stops when its step is below ``xtol`` times the smallest
+    conditional standard deviation, or after ``maxiter`` steps.
     """
     times = np.asarray(times, dtype=np.float64)
     points = np.array(seeds, dtype=np.float64)
@@ -976,6 +977,9 @@ def conditional_modes(density: SegmentDensity, times: FloatArray, seeds: FloatAr
         moved = np.linalg.solve(matrix, target[..., None])[..., 0]
         flat[active] = moved
         iterations[active] += 1
+        if density.n_components == 1:  # r = 1 exactly: the map is constant, its first value is the mode
+            converged[active] = True
+            break
         done = np.abs(moved - x).max(axis=1) <= tolerance
         converged[active[done]] = True
         active = active[~done]
@@ -1122,10 +1126,11 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
     values = np.concatenate([search.log_densities, density.log_density(gmr, grid)[:, None]], axis=1)
     fixed_converged = np.concatenate([search.converged, np.ones((n, 1), dtype=bool)], axis=1)
     out = _empty_points(n, d)
-    for i, pin in ((0, start_pin), (n - 1, end_pin)):
-        if pin is not None:
-            candidates[i], out.pinned[i] = pin, True
-            values[i] = density.log_density(pin[None], grid[i:i + 1])[0]
+    pins = [(i, pin) for i, pin in ((0, start_pin), (n - 1, end_pin)) if pin is not None]
+    if pins:  # both pins' densities in one call
+        at = [i for i, _ in pins]
+        candidates[at], out.pinned[at] = np.array([pin for _, pin in pins])[:, None, :], True
+        values[at] = density.log_density(np.array([pin for _, pin in pins]), grid[at])[:, None]
     mean_kept = np.zeros(n, dtype=bool)
     if config.keep_mean:
         mean_kept = values[:, -1] >= log_l
@@ -1311,18 +1316,34 @@ def blend_to_pins(grid: FloatArray, normalised: FloatArray, accepted: np.ndarray
     widths = width if isinstance(width, tuple) else (width, width)
     if len(free) == 0 or max(widths) <= 0.0:
         return
-    for (pin_index, near), reach_width in zip(((0, free[:2]), (len(grid) - 1, free[-2:][::-1])), widths,
+    for (pin_index, near), reach_width in zip(((0, free[:1]), (len(grid) - 1, free[-1:])), widths,
                                               strict=True):
         if not pinned[pin_index] or reach_width <= 0.0:
             continue
-        reach = normalised[near[0]]
-        if len(near) == 2 and grid[near[0]] != grid[near[1]]:
-            slope = (normalised[near[0]] - normalised[near[1]]) / (grid[near[0]] - grid[near[1]])
-            reach = reach + slope * (grid[pin_index] - grid[near[0]])
+        reach = normalised[near[0]] + _free_velocity(grid, normalised, free, pin_index) * (
+            grid[pin_index] - grid[near[0]])
         gap = normalised[pin_index] - reach
         u = 1.0 - np.abs(grid[free] - grid[pin_index]) / reach_width
         weight = np.where(u > 0.0, u * u * (3.0 - 2.0 * u), 0.0)
         normalised[free] += weight[:, None] * gap
+
+
+def _free_velocity(grid: FloatArray, normalised: FloatArray, free: np.ndarray, pin_index: int) -> FloatArray:
+    """The free path's velocity next to a pin: per axis, the median of the velocities of its last
+    BLEND_VELOCITY_STEPS steps before the pin (or first after it). Not the last step alone: where the
+    mixture's components hand over in that step, its velocity, extrapolated, had the bend push the
+    whole path away from the RIP (a 5 mm step in the last 11 ms)."""
+    near = free[:BLEND_VELOCITY_STEPS + 1] if pin_index == 0 else free[-BLEND_VELOCITY_STEPS - 1:]
+    times, points = grid[near], normalised[near]
+    dt = times[1:] - times[:-1]
+    if len(near) < 2 or dt.min() <= 0.0:
+        return np.zeros(normalised.shape[1])
+    steps = (points[1:] - points[:-1]) / dt[:, None]
+    steps.sort(axis=0)
+    return 0.5 * (steps[(len(steps) - 1) // 2] + steps[len(steps) // 2])  # the median (np.median: 5x the time)
+
+
+BLEND_VELOCITY_STEPS = 5  # steps of T: a median over 5 ignores a hand-over of one or two
 
 
 def _chord_neighbours(world: FloatArray, m: int, chord: float) -> tuple[int, int]:
@@ -1387,25 +1408,65 @@ def low_pass(times: FloatArray, positions: FloatArray, fixed: np.ndarray, width:
     r"""The low-pass filter of section 2.2.2: zero-phase local-linear Gaussian smoothing, pins kept.
 
     Each knot becomes the value at its time of a straight line fitted by least squares with weights
-    exp(-(t_j - t_i)^2 / (2 width^2)) -- a Gaussian low-pass filter that copes with skipped times
+    exp(-(t_j - t_i)^2 / (2 w_i^2)) -- a Gaussian low-pass filter that copes with skipped times
     (uneven spacing) and, unlike a moving average, does not pull free ends inwards. ``fixed`` knots
-    (the RIPs) keep their positions. width in s; 0 returns the knots unchanged.
+    (the RIPs) keep their positions, and near them the kernel narrows: w_i = min(width, |t_i - t_f|)
+    for the nearest fixed knot t_f, so the filtered path runs continuously into a pin. With one width
+    everywhere the knot next to a pin took the fit of a window up to a segment long and the pin did
+    not: on a 0.2 s segment of a fast task that left a 51 mm step in 2 ms. width in s; 0 returns the
+    knots unchanged. Knots further than LOW_PASS_REACH widths away are left out of a fit (weight
+    < 1e-13), and rows are filtered in blocks: memory stays flat in the number of knots.
     """
     positions = np.asarray(positions, dtype=np.float64)
-    if width <= 0.0 or len(times) < 3:
+    times = np.asarray(times, dtype=np.float64)
+    n = len(times)
+    if width <= 0.0 or n < 3:
         return positions.copy()
-    dt = times[None, :] - times[:, None]                       # (i, j): t_j - t_i
-    w = np.exp(-0.5 * (dt / width) ** 2)
-    s0, s1, s2 = w.sum(axis=1), (w * dt).sum(axis=1), (w * dt**2).sum(axis=1)
-    # the fitted line at t_i is sum_j w_ij (s2 - s1 dt_ij) y_j / (s0 s2 - s1^2)
-    kernel = w * (s2[:, None] - s1[:, None] * dt)
-    determinant = s0 * s2 - s1**2  # = kernel row sum; ~0 when a knot has no neighbour within the width
-    isolated = ~(determinant > 1e-9 * s0 * s2)
-    kernel[isolated] = np.eye(len(times))[isolated]
-    kernel /= kernel.sum(axis=1, keepdims=True)
-    smoothed = kernel @ positions
+    fixed = np.asarray(fixed, dtype=bool)
+    widths = np.full(n, float(width))
+    if np.any(fixed):
+        fixed_times = times[fixed]  # knot times ascend: the nearest fixed knot is one of two neighbours
+        after = np.clip(np.searchsorted(fixed_times, times), 1, len(fixed_times))
+        to_fixed = np.minimum(np.abs(times - fixed_times[after - 1]),
+                              np.abs(times - fixed_times[np.minimum(after, len(fixed_times) - 1)]))
+        widths = np.minimum(widths, to_fixed)
+    if n <= _LOW_PASS_BLOCK:  # one block: every knot within reach of every other is as good
+        smoothed = _local_linear(times, times, positions, widths, np.arange(n))
+    else:
+        smoothed = np.empty_like(positions)
+        for first in range(0, n, _LOW_PASS_BLOCK):
+            rows = np.arange(first, min(first + _LOW_PASS_BLOCK, n))
+            low = int(np.searchsorted(times, times[rows[0]] - LOW_PASS_REACH * width, side="left"))
+            high = int(np.searchsorted(times, times[rows[-1]] + LOW_PASS_REACH * width, side="right"))
+            smoothed[rows] = _local_linear(times[rows], times[low:high], positions[low:high], widths[rows],
+                                           rows - low)
     smoothed[fixed] = positions[fixed]
     return smoothed
+
+
+LOW_PASS_REACH = 8.0     # kernel widths: exp(-8^2 / 2) ~ 1e-14, below a double's resolution of the sum
+_LOW_PASS_BLOCK = 512    # rows per block of low_pass
+
+
+def _local_linear(at: FloatArray, times: FloatArray, values: FloatArray, widths: FloatArray,
+                  own: np.ndarray) -> FloatArray:
+    """:func:`low_pass`'s fit for the knots at ``at`` (column ``own`` of ``times`` each) from the knots
+    (times, values), row i with kernel width widths[i]; a knot with no neighbour in reach keeps its own
+    value (a fixed knot's row, width 0, is left to the caller)."""
+    dt = times[None, :] - at[:, None]                          # (i, j): t_j - t_i
+    scaled = dt * (1.0 / np.where(widths > 0.0, widths, 1.0))[:, None]  # a fixed knot's row (width 0): reset later
+    w = np.exp(-0.5 * scaled * scaled)
+    w_dt = w * dt
+    s0, s1, s2 = w.sum(axis=1), w_dt.sum(axis=1), (w_dt * dt).sum(axis=1)
+    # the fitted line at t_i is sum_j w_ij (s2 - s1 dt_ij) y_j / (s0 s2 - s1^2)
+    kernel = w * s2[:, None] - w_dt * s1[:, None]
+    determinant = s0 * s2 - s1**2  # = kernel row sum; ~0 when a knot has no neighbour within the width
+    alone = ~(determinant > 1e-9 * s0 * s2)
+    if np.any(alone):
+        kernel[alone] = 0.0
+        kernel[np.flatnonzero(alone), own[alone]] = 1.0
+        determinant[alone] = 1.0
+    return (kernel @ values) / determinant[:, None]
 
 
 def fit_spline(times: FloatArray, positions: FloatArray, stops: Sequence[float] = ()) -> PPoly:
@@ -1535,7 +1596,7 @@ def reproduce(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     spline = fit_spline(times, positions, stops)
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
                         rip_positions=rip_positions, rip_times=rip_times,
-                        variant=config.variant, min_clearance=_min_clearance(spline, times[-1], field),
+                        variant=config.variant, min_clearance=_min_clearance(spline, times[-1], field, paths),
                         config=config)
 
 
@@ -1638,11 +1699,29 @@ def keep_clearance(field: ObstacleField, before: FloatArray, after: FloatArray, 
     return out
 
 
-def _min_clearance(spline: PPoly, duration: float, field: ObstacleField | None) -> float | None:
+def _min_clearance(spline: PPoly, duration: float, field: ObstacleField | None,
+                   paths: Sequence[SegmentPath] = ()) -> float | None:
+    """m: the spline's least signed distance to the obstacles (sampled at 1 kHz), None without them.
+
+    DataError when the path enters an obstacle: where the model gives no likely way around one, step 3
+    skips the times beside it and the spline joins the points on either side straight through it (a
+    30 mm ball on a pick-and-place route was entered 28.6 mm deep). A plan that collides is refused,
+    not written with a number in its summary nobody reads."""
     if field is None:
         return None
-    _, samples = sample_spline(spline, duration, 1000.0)
-    return float(field.signed_distances(samples).min())
+    times, samples = sample_spline(spline, duration, 1000.0)
+    distances = field.signed_distances(samples)
+    deepest = np.unravel_index(int(np.argmin(distances)), distances.shape)
+    least = float(distances[deepest])
+    if least < 0.0:
+        at = float(times[deepest[0]])
+        skipped = [f"segment {p.index}: {p.n_skipped}" for p in paths
+                   if p.start_time <= at <= p.start_time + p.duration and p.n_skipped]
+        why = f" ({skipped[0]} times skipped: the model finds no likely way around it)" if skipped else ""
+        raise DataError(f"the path enters {field.obstacles[deepest[1]].label} {-least * 1e3:.3g} mm deep at "
+                        f"t = {at:.3f} s{why}; nothing written (move the obstacle or the fiducials, or "
+                        "demonstrate a way around it).")
+    return least
 
 
 def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,

@@ -32,6 +32,15 @@ def test_reads_3d_with_extra_columns_and_whitespace(tmp_path: Path) -> None:
     assert positions.tolist() == [[0.1, -0.2, 0.3], [0.001, 2.0, 3.0]]
 
 
+@pytest.mark.parametrize("header", ['"t", "x", "y"', "# t,x,y", "#t;x;y", '"t",  "x",   "y"'])
+def test_reads_spaced_quoted_and_numpy_savetxt_headers(tmp_path: Path, header: str) -> None:
+    """Spaces after a delimiter before a quoted name, and numpy.savetxt's '# ' before the names."""
+    delimiter = ";" if ";" in header else ","
+    path = write(tmp_path, f"{header}\n0{delimiter}1{delimiter}2\n0.5{delimiter}3{delimiter}4\n")
+    times, positions, d = read_trace_csv(path)
+    assert d == 2 and times.tolist() == [0, 500_000_000] and positions.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+
+
 def test_reads_2d_in_any_column_order_with_bom(tmp_path: Path) -> None:
     path = tmp_path / "t.csv"
     path.write_bytes("\ufeffy,t,x\n2,0,1\n4,0.25,3\n".encode())

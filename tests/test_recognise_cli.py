@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ripcli import mcap_io, recognition, scenarios
+from ripcli import mcap_io, pipeline, recognition, scenarios
 from ripcli.cli import cli
 from ripcli.demonstration import Demonstration, FiducialTrack
 from ripcli.model_file import load_model, save_model
@@ -215,6 +215,38 @@ def test_log_of_other_dimensions_and_unreadable_log_are_errors(files) -> None:
     rows = [line for line in result.stdout.splitlines() if ".mcap" in line]
     assert len(rows) == 3 and "recognised" in rows[2]
     assert "Traceback" not in result.output
+
+
+def flat(demo: Demonstration) -> Demonstration:
+    """The demonstration seen from above: x, y only (a 2-D log of the same scene)."""
+    return Demonstration(times=demo.times, positions=demo.positions[:, :2], metadata={"n_dims": 2},
+                         fiducials={name: FiducialTrack.fixed(track.initial[:2])
+                                    for name, track in demo.fiducials.items()})
+
+
+def test_a_library_of_other_kinds_skips_the_pairs_that_do_not_apply(files, tmp_path: Path) -> None:
+    """A 3-D and a 2-D model in one library: each log is scored by the model of its kind, the other
+    pair is skipped with a note (not an error: exit 0), and --json lists it; alone, the same pair is
+    an error (test_log_of_other_dimensions_and_unreadable_log_are_errors)."""
+    rng = np.random.default_rng(SEED + 1)
+    demos = [flat(scenarios.synthesise(rng=rng, rate=100.0)) for _ in range(4)]
+    save_model(tmp_path / "top.json", pipeline.characterise(demos[:3], rng=rng, name="top").model)
+    mcap_io.write_demonstration(tmp_path / "top.mcap", demos[3])
+    result = run(files["log0"], tmp_path / "top.mcap", "--model", files["model"], "--model", tmp_path / "top.json",
+                 "--threshold", "-1e9", "--json")
+    assert result.exit_code == 0, result.output
+    assert error_lines(result.stderr) == []
+    assert "ripcli: note: 2 (log, model) pair(s) skipped: the log is of another kind" in result.stderr
+    document = json.loads(result.stdout)
+    assert [d["model"] for d in document["decisions"]] == [str(files["model"]), str(tmp_path / "top.json")]
+    skipped = {(pair["log"], pair["model"]): pair["message"] for pair in document["not_applicable"]}
+    assert set(skipped) == {(str(files["log0"]), str(tmp_path / "top.json")),
+                            (str(tmp_path / "top.mcap"), str(files["model"]))}
+    assert "log is 3-D but model 'top' is 2-D" in skipped[(str(files["log0"]), str(tmp_path / "top.json"))]
+    assert document["errors"] == [] and document["exit_code"] == 0
+    table = run(files["log0"], tmp_path / "top.mcap", "--model", files["model"], "--model", tmp_path / "top.json",
+                "--threshold", "-1e9")
+    assert table.exit_code == 0 and "; --json lists them" in table.stderr
 
 
 def test_threshold_overrides_every_model(files) -> None:

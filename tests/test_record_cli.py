@@ -98,6 +98,33 @@ def test_sidecar_and_explicit_fiducials(tmp_path: Path, trace: tuple) -> None:
     assert demo.fiducials["start"].positions.tolist() == [[1.0, 1.0, 1.0]]  # given start is kept
 
 
+def test_replay_warns_without_a_fiducial_file(tmp_path: Path, trace: tuple) -> None:
+    path, _, _ = trace
+    result = run("record", "replay", path, "-o", tmp_path / "a.mcap")
+    assert result.exit_code == 0
+    assert "ripcli: warning: " in result.stderr
+    assert "no fiducial file (looked for stroke.fiducials.json" in result.stderr
+    (tmp_path / "stroke.fiducials.json").write_text(json.dumps({"fiducials": {"cup": [0.1, 0.2, 0.0]}}))
+    quiet = run("record", "replay", path, "-o", tmp_path / "b.mcap")
+    assert quiet.exit_code == 0 and "warning" not in quiet.stderr
+
+
+@pytest.mark.parametrize(("scale", "interval"), [(1000, "20 s"), (1_000_000_000, "2e+07 s")])
+def test_replay_warns_when_t_reads_as_milliseconds_or_nanoseconds(tmp_path: Path, scale: int, interval: str) -> None:
+    """t written in ms (or ns) at 50 Hz reads as one sample every 20 s (or 231 days): a warning says so."""
+    path = tmp_path / "ms.csv"
+    rows = "".join(f"{k * 20 * scale // 1000},{0.001 * k},0,0\n" for k in range(50))
+    path.write_text("t,x,y,z\n" + rows)
+    (tmp_path / "ms.fiducials.json").write_text(json.dumps({"fiducials": {"cup": [0.1, 0.2, 0.0]}}))
+    result = run("record", "replay", path, "-o", tmp_path / "a.mcap")
+    assert result.exit_code == 0
+    assert f"one sample every {interval} (median) - t must be in seconds; is it in ms or ns?" in result.stderr
+    fine = tmp_path / "s.csv"
+    fine.write_text("t,x,y,z\n" + "".join(f"{k * 0.02:.2f},{0.001 * k},0,0\n" for k in range(50)))
+    (tmp_path / "s.fiducials.json").write_text(json.dumps({"fiducials": {"cup": [0.1, 0.2, 0.0]}}))
+    assert "warning" not in run("record", "replay", fine, "-o", tmp_path / "b.mcap").stderr
+
+
 def test_units_mm_divide_by_1000(tmp_path: Path, trace: tuple) -> None:
     path, _, positions = trace
     out = tmp_path / "mm.mcap"

@@ -170,6 +170,19 @@ def test_obstacles_from_the_scene_file_are_avoided(tmp_path: Path, files: tuple[
     assert json.loads(result.stdout)["min_clearance_m"] > 0.005
 
 
+def test_a_path_through_an_obstacle_is_refused_and_not_written(tmp_path: Path, files: tuple[Path, Path]) -> None:
+    """A wall across the whole route (RIPs a and b on either side): no path gets around it, and the plan
+    that would cross it is an error naming the obstacle, not a file with a negative clearance."""
+    model, _ = files
+    wall = {"box": {"min": [0.14, -10.0, -10.0], "max": [0.16, 10.0, 10.0]}}
+    scene = write_scene(tmp_path / "s.json", {k: v.tolist() for k, v in SCENE.items()}, [wall])
+    out = tmp_path / "p.json"
+    result = run("reproduce", model, "--fiducials", scene, "-o", out)
+    one_line_error(result, "the path enters obstacles[0] (box from (0.14, -10, -10)", "mm deep at t = ",
+                   "nothing written")
+    assert not out.exists()
+
+
 # --------------------------------------------------------------------------------------------------
 # Bad input: one line, exit 1, nothing written
 # --------------------------------------------------------------------------------------------------

@@ -384,6 +384,26 @@ def test_a_box_on_the_route_is_avoided_too() -> None:
     assert box.signed_distance(result.sample(1000.0)[1]).min() > 0.005
 
 
+def test_the_clearance_check_refuses_a_spline_that_enters_an_obstacle() -> None:
+    """_min_clearance on a straight spline through a ball of radius 1 cm: the depth (1 cm at the centre,
+    sampled at 1 kHz) and the time are in the error; a ball beside the line gives its clearance."""
+    times = np.linspace(0.0, 1.0, 11)
+    line = np.column_stack([times * 0.2, np.zeros(11), np.zeros(11)])  # 0.2 m/s along x
+    spline = R.fit_spline(times, line)
+    on_line = ObstacleField.of([Sphere(np.array([0.1, 0.0, 0.0]), 0.01, name="obstacles[3]")], 3)
+    with pytest.raises(DataError, match=r"enters obstacles\[3\] \(sphere at \(0.1, 0, 0\), radius 0.01 m\) "
+                                        r"10 mm deep at t = 0.500 s; nothing written"):
+        R._min_clearance(spline, 1.0, on_line)
+    beside = ObstacleField.of([Sphere(np.array([0.1, 0.05, 0.0]), 0.01, name="obstacles[0]")], 3)
+    assert R._min_clearance(spline, 1.0, beside) == pytest.approx(0.04, abs=1e-9)
+
+
+def test_a_wall_across_the_route_is_refused() -> None:
+    wall = Box(np.array([0.14, -10.0, -10.0]), np.array([0.16, 10.0, 10.0]), name="obstacles[0]")
+    with pytest.raises(DataError, match=r"the path enters obstacles\[0\] \(box from .*\) [0-9.]+ mm deep"):
+        R.reproduce(arc_model(), SCENE, obstacles=[wall])
+
+
 def test_an_obstacle_that_swallows_a_rip_is_a_clear_error() -> None:
     ball = Sphere(SCENE["b"] + [0.005, 0.0, 0.0], 0.02, name="obstacles[1]")
     with pytest.raises(DataError, match=r"obstacles\[1\].*contains RIP 1 \(b\)"):
@@ -474,6 +494,61 @@ def test_low_pass_smooths_noise_and_keeps_pins(rng: np.random.Generator) -> None
     smoothed = R.low_pass(times, noisy, fixed, 0.02)
     np.testing.assert_array_equal(smoothed[fixed], noisy[fixed])
     assert np.abs(np.diff(smoothed, 2, axis=0)).mean() < 0.3 * np.abs(np.diff(noisy, 2, axis=0)).mean()
+
+
+def test_low_pass_runs_continuously_into_its_pins() -> None:
+    """A fast segment (0.2 s, a full period of a 10 cm sine) under the default 0.05 s kernel: the knot
+    next to a pin is no further from it than the path's own largest step (one width everywhere put it
+    at the fit of a window half the segment long: a step of several cm)."""
+    times = np.linspace(0.0, 0.2, 100)
+    path = np.column_stack([0.1 * np.sin(2 * np.pi * times / 0.2), 25.0 * times**2])
+    fixed = np.zeros(100, bool)
+    fixed[[0, -1]] = True
+    smoothed = R.low_pass(times, path, fixed, 0.05)
+    largest_step = np.linalg.norm(np.diff(path, axis=0), axis=1).max()
+    assert np.linalg.norm(smoothed[1] - smoothed[0]) <= largest_step
+    assert np.linalg.norm(smoothed[-1] - smoothed[-2]) <= largest_step
+    assert np.linalg.norm(np.diff(smoothed, axis=0), axis=1).max() <= 1.5 * largest_step
+
+
+def weighted_line_fit(times: np.ndarray, values: np.ndarray, i: int, width: float) -> np.ndarray:
+    """The reference: the least-squares line with Gaussian weights around t_i, by numpy's lstsq."""
+    root = np.sqrt(np.exp(-0.5 * ((times - times[i]) / width) ** 2))
+    design = np.column_stack([np.ones_like(times), times - times[i]]) * root[:, None]
+    coefficients = np.linalg.lstsq(design, values * root[:, None], rcond=None)[0]
+    return coefficients[0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(5, 60), st.floats(1.0, 8.0), st.integers(0, 2**32 - 1))
+def test_low_pass_is_the_weighted_line_fit_with_the_width_narrowed_at_pins(n: int, width_steps: float,
+                                                                           seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    step = 0.01
+    times = np.arange(n) * step + rng.uniform(-0.2, 0.2, n) * step
+    values = rng.normal(size=(n, 2))
+    fixed = rng.random(n) < 0.15
+    width = width_steps * step
+    smoothed = R.low_pass(times, values, fixed, width)
+    for i in range(n):
+        if fixed[i]:
+            np.testing.assert_array_equal(smoothed[i], values[i])
+            continue
+        narrowed = min([width] + [abs(times[i] - times[f]) for f in np.flatnonzero(fixed)])
+        np.testing.assert_allclose(smoothed[i], weighted_line_fit(times, values, i, narrowed), atol=1e-9)
+
+
+def test_low_pass_in_blocks_is_the_whole_fit() -> None:
+    """Over three blocks of rows (1,300 knots) the banded fit is the reference's at every knot."""
+    times = np.linspace(0.0, 2.6, 1300)
+    noise = np.random.default_rng(3).normal(0, 0.01, (1300, 2))
+    values = np.column_stack([np.sin(5 * times), np.cos(3 * times)]) + noise
+    fixed = np.zeros(1300, bool)
+    fixed[[0, 640, -1]] = True
+    smoothed = R.low_pass(times, values, fixed, 0.02)
+    for i in (1, 100, 511, 512, 513, 639, 641, 1023, 1024, 1298):
+        narrowed = min(0.02, *(abs(times[i] - times[f]) for f in np.flatnonzero(fixed)))
+        np.testing.assert_allclose(smoothed[i], weighted_line_fit(times, values, i, narrowed), atol=1e-9)
 
 
 def test_low_pass_keeps_isolated_knots() -> None:
@@ -608,6 +683,23 @@ def test_blend_brings_the_path_onto_its_rips_without_a_jump() -> None:
     assert np.abs(np.diff(steps)).max() < 0.5 * np.abs(np.diff(unblended)).max()  # speed changes gradually
 
 
+def test_the_blend_is_not_steered_by_a_hand_over_in_the_last_step() -> None:
+    """The free path rests 0.05 beyond the end RIP and its last point, where the components hand over,
+    is already at the RIP: the bend must not extrapolate that one step's speed (-1 per s) into a gap
+    that pushes the whole end of the path further away (to 1.10: a 5 mm step at the RIP on a 10 cm
+    chord)."""
+    grid = np.linspace(0.0, 1.0, 21)
+    normalised = np.column_stack([np.full(21, 1.05), np.zeros(21)])
+    normalised[0] = [0.0, 0.0]
+    normalised[-2:] = [[1.0, 0.0], [1.0, 0.0]]
+    accepted = np.ones(21, dtype=bool)
+    pinned = np.zeros(21, dtype=bool)
+    pinned[[0, -1]] = True
+    before = normalised.copy()
+    R.blend_to_pins(grid, normalised, accepted, (pinned & (grid > 0.5)), 0.3)
+    assert np.abs(normalised[1:-1, 0] - 1.0).max() <= np.abs(before[1:-1, 0] - 1.0).max() + 1e-12
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.floats(0.1, 10.0), st.floats(0.01, 0.5), st.booleans(), st.booleans())
 def test_pause_time_warp_is_the_integral_of_its_speed_profile(duration: float, ease: float, rest_start: bool,
@@ -673,7 +765,7 @@ def test_conditional_mode_of_one_gaussian_is_its_conditional_mean() -> None:
     seeds = expected[:, None, :] + np.array([[0.3, -0.2, 0.1], [-1.0, 2.0, 0.5]])  # far from the answer
     found = R.conditional_modes(density, times, seeds)
     np.testing.assert_allclose(found.points, np.repeat(expected[:, None, :], 2, axis=1), atol=1e-12)
-    assert found.converged.all() and found.iterations.max() == 2  # lands in one step, stops on the next
+    assert found.converged.all() and found.iterations.max() == 1  # lands in one step and knows it
     np.testing.assert_allclose(found.log_densities[:, 0], density.log_density(expected, times), rtol=1e-12)
 
 

@@ -59,7 +59,8 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
 @click.option("--normalisation", default="select", show_default=True, type=click.Choice(["select", "full"]),
               help="A segment between two RIPs: rotated and scaled onto its chord (full, the paper's) or "
                    "shifted only, whichever predicts a left-out demonstration better (select; with "
-                   "--selection loo, >= 3 demonstrations whose chords turn >= 10 degrees), or always full.")
+                   "--selection loo, >= 3 demonstrations whose chords turn >= 10 degrees), or always full "
+                   "(pieces whose ends are under 5 mm apart, which have no direction, are shifted either way).")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),

@@ -17,7 +17,7 @@ import click
 from ripcli import fleet, mcap_io, recognition
 from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, finite_float, json_text, state
 from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
-from ripcli.errors import ModelFileError, RipcliError, RipcliWarning
+from ripcli.errors import ModelFileError, NotApplicableError, RipcliError, RipcliWarning
 from ripcli.model import BehaviourModel
 from ripcli.model_file import load_model
 
@@ -27,8 +27,9 @@ if TYPE_CHECKING:  # rich.table loads for the table only, not for --json or --js
 EPILOG = f"""\b
 Exit codes:
   0  every log is recognised by some model
-  1  error: an unreadable log or model, an empty model directory, a log whose
-     dimensions differ from a model's or that lacks a fiducial a model needs
+  1  error: an unreadable log or model, an empty model directory, a log that no
+     model given applies to (its dimensions differ, or it lacks a fiducial the
+     model needs; among other models such a pair is skipped, with a note)
      (reported per log and model; the other pairs are still scored)
   2  usage error
   3  at least one log is recognised by no model ("unknown")
@@ -78,7 +79,7 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
         if threshold is None and model.calibration is None:
             raise ModelFileError(f"{path}: model has no calibration to set a threshold from "
                                  "(pass --threshold, or re-run characterise).")
-    outcomes, code = [], EXIT_OK
+    outcomes, code, skipped = [], EXIT_OK, 0
     for outcome in score_logs(names, [str(p) for p in paths], models, threshold, jobs, st, scheduler,
                               render=as_json):
         for message in outcome["warnings"]:
@@ -86,10 +87,14 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
         for error in outcome["errors"]:
             st.stderr.print(f"ripcli: error: {error['message']}")
         code = _worse(code, exit_code([outcome]))
+        skipped += len(outcome.get("not_applicable", []))
         if as_jsonl:  # one line per log, flushed as it is ready; nothing is kept
             click.echo(json_text(outcome_json(outcome)))
         else:
             outcomes.append(outcome)
+    if skipped and not st.quiet:
+        st.stderr.print(f"ripcli: note: {skipped} (log, model) pair(s) skipped: the log is of another kind "
+                        f"(dimensions, or a fiducial the model needs){'; --json lists them' if not as_json else ''}")
     if as_json:
         click.echo(json_document_text(outcomes, paths, models, threshold, code))
     elif not as_jsonl:
@@ -167,7 +172,8 @@ def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
     directory); the outcome and its messages still name ``log``, so they do not depend on where it ran.
     """
     source = log if source is None else source
-    outcome: dict[str, Any] = {"log": log, "results": [], "errors": [], "warnings": [], "decision": None}
+    outcome: dict[str, Any] = {"log": log, "results": [], "errors": [], "warnings": [], "decision": None,
+                               "not_applicable": []}
     with warnings.catch_warnings(record=True) as caught:  # shown by the parent, also from a worker
         warnings.simplefilter("always", RipcliWarning)
         try:
@@ -179,18 +185,31 @@ def score_log(log: str, paths: Sequence[str], models: Sequence[BehaviourModel],
                            for item in caught if issubclass(item.category, RipcliWarning)]
     if demo is None:
         return outcome
-    try:
-        scores = recognition.score_demonstrations(models, demo)  # every model in one batch
-    except RipcliError:
-        scores = None  # some pair cannot be scored: each on its own, so the others still count
-    results = []
+    applicable = []
     for index, (path, model) in enumerate(zip(paths, models, strict=True)):
         try:
-            score = recognition.score_demonstration(model, demo) if scores is None else scores[index]
+            recognition.check_log(model, demo)
+            applicable.append(index)
+        except NotApplicableError as exc:  # a library's model of another task: skipped, said why
+            outcome["not_applicable"].append({"log": log, "model": path, "message": f"{log} vs {path}: {exc}"})
+        except RipcliError:
+            applicable.append(index)  # scored on its own below, which reports the error
+    try:  # every applicable model in one batch
+        scores = dict(zip(applicable, recognition.score_demonstrations([models[i] for i in applicable], demo),
+                          strict=True))
+    except RipcliError:
+        scores = {}  # some pair cannot be scored: each on its own, so the others still count
+    results = []
+    for index in applicable:
+        path, model = paths[index], models[index]
+        try:
+            score = scores[index] if index in scores else recognition.score_demonstration(model, demo)
             results.append(recognition.evaluate(model, score, threshold, index))
         except RipcliError as exc:
             outcome["errors"].append({"log": log, "model": path, "message": f"{log} vs {path}: {exc}"})
-    if not results:  # every pair failed: no decision, the errors say why
+    if not results:  # every pair failed or none applies: no decision, the errors say why
+        outcome["errors"].extend(outcome["not_applicable"])
+        outcome["not_applicable"] = []
         return outcome
     decision = recognition.decide(results)
     by_index = {result.model_index: result for result in results}
@@ -333,6 +352,7 @@ def json_document(outcomes: Sequence[dict[str, Any]], paths: Sequence[Path], mod
         "results": [result for outcome in outcomes for result in outcome["results"]],
         "decisions": [_decision(outcome) for outcome in outcomes],
         "errors": [error for outcome in outcomes for error in outcome["errors"]],
+        "not_applicable": [pair for outcome in outcomes for pair in outcome.get("not_applicable", [])],
         "exit_code": code,
     }
 
@@ -388,7 +408,7 @@ def _decision(outcome: dict[str, Any]) -> dict[str, Any]:
 def outcome_json(outcome: dict[str, Any]) -> dict[str, Any]:
     """One --jsonl line: a log's decision, its results and errors, as in the --json document."""
     return {"log": outcome["log"], "decision": _decision(outcome), "results": outcome["results"],
-            "errors": outcome["errors"]}
+            "errors": outcome["errors"], "not_applicable": outcome.get("not_applicable", [])}
 
 
 def decision_table(outcomes: Sequence[dict[str, Any]]) -> Table:
