@@ -347,14 +347,15 @@ class _Reader:
         provenance = doc.get("provenance", {})
         if not isinstance(provenance, dict):
             raise self.fail("provenance", "expected an object.")
-        if verify:
-            self.digest(doc, required=require_digest)
         try:
-            return BehaviourModel(name=self.name(doc["name"], "name"), n_dims=n_dims, fiducials=fiducials,
-                                  rips=rips, segments=segments, calibration=calibration,
-                                  provenance=provenance, units=units)
+            model = BehaviourModel(name=self.name(doc["name"], "name"), n_dims=n_dims, fiducials=fiducials,
+                                   rips=rips, segments=segments, calibration=calibration,
+                                   provenance=provenance, units=units)
         except ValueError as exc:
             raise self.fail("model", str(exc)) from exc
+        if verify:
+            self.digest(doc, model, required=require_digest)
+        return model
 
     def version(self, value: Any) -> None:
         match = _VERSION.fullmatch(value) if isinstance(value, str) else None
@@ -515,7 +516,10 @@ class _Reader:
         except ValueError as exc:
             raise self.fail("calibration", str(exc).removeprefix("calibration ")) from exc
 
-    def digest(self, doc: dict[str, Any], *, required: bool = False) -> None:
+    def digest(self, doc: dict[str, Any], model: BehaviourModel, *, required: bool = False) -> None:
+        """The stated digest against the file's payload as parsed, else against the payload the writer
+        would give the model read (``_payload``): JSON tools that keep the numbers but not their types
+        (jq and JavaScript write 1.0 as 1) change the first, not the second."""
         stated = doc.get("digest")
         if stated is None:
             if required:
@@ -530,7 +534,7 @@ class _Reader:
             actual = payload_digest(payload)
         except (RecursionError, ValueError) as exc:  # unknown fields nested deeply, or lone surrogates
             raise ModelFileError(f"{self.source}: cannot compute the digest ({_first_line(exc)}).") from exc
-        if stated != actual:
+        if stated != actual and stated != payload_digest(_payload(model)):
             raise ModelFileError(f"{self.source}: digest mismatch (file says {_shown(stated)}, content gives "
                                  f"{actual[:19]}...); the file is corrupted or was edited.")
 

@@ -168,6 +168,29 @@ def warn_slow_sampling(times_ns: np.ndarray, source: Path) -> None:
                       f"ms or ns?", RipcliWarning, stacklevel=3)
 
 
+TOOL_FRAME_TRAVEL = 0.01   # m: a fiducial that travels less than this is a scene object, whatever else
+TOOL_FRAME_SHARE = 0.05    # its offset from the tool varies by less than this share of its travel: carried
+
+
+def warn_tool_frames(tracks: Mapping[str, FiducialTrack], times: np.ndarray, positions: FloatArray,
+                     source: Path) -> None:
+    """Warn about a fiducial that moves with the tool (a robot link on /tf, say): its offset from the tool
+    barely changes while it travels, so it is part of the manipulator, not an object of the scene, and a
+    RIP relative to it (found at once, spread 0) marks no moment of the task and needs it in every scene."""
+    for name, track in tracks.items():
+        if len(track.times) < 3:
+            continue
+        travel = float(np.ptp(track.positions, axis=0).max())
+        after = np.clip(np.searchsorted(times, track.times), 1, len(times) - 1)
+        at = np.where(track.times - times[after - 1] <= times[after] - track.times, after - 1, after)  # nearest
+        offsets = positions[at] - track.positions
+        if travel >= TOOL_FRAME_TRAVEL and float(np.ptp(offsets, axis=0).max()) < TOOL_FRAME_SHARE * travel:
+            warnings.warn(f"{source}: fiducial {name!r} moves with the tool ({travel * 1000:.0f} mm of travel, "
+                          f"its offset from the tool within {np.ptp(offsets, axis=0).max() * 1000:.1f} mm): a frame "
+                          f"of the manipulator, not a scene object? RIPs relative to it would need it in every "
+                          f"scene (record the bag without it).", RipcliWarning, stacklevel=3)
+
+
 def sidecar_fiducials(trace_path: Path) -> Path:
     """``<trace stem>.fiducials.json`` beside the trace."""
     return trace_path.with_name(f"{trace_path.stem}.fiducials.json")
@@ -241,6 +264,7 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
     if fid_path is not None:
         metadata["fiducials_file"] = fid_path.name
     tracks = _tracks(trace, divisor, start_ns, file_fiducials, positions[0], file_orientations)
+    warn_tool_frames(tracks, (times_ns - start_ns) / NS_PER_S, positions, trace_path)
     try:
         return Demonstration(times=(times_ns - start_ns) / NS_PER_S, positions=positions, fiducials=tracks,
                              start_ns=start_ns, metadata=metadata)

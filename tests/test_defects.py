@@ -660,6 +660,22 @@ def test_format_characters_in_names_are_refused_like_control_characters(model: P
         load_model(edited)
 
 
+@pytest.mark.parametrize("command", ["recognise", "reproduce"])
+def test_control_and_format_characters_in_paths_are_escaped_in_messages(model: Path, tmp_path: Path,
+                                                                       command: str) -> None:
+    """A path from the command line is echoed in the error: an ESC there would colour the terminal, a
+    U+202E reverse the rest of the line, a newline split it; all three reach stderr escaped."""
+    weird = tmp_path / "red\x1b[31m\u202etxt.\nmcap"
+    args = [weird, "-m", model] if command == "recognise" else [model, "--fiducials", weird, "-o",
+                                                               tmp_path / "p.csv"]
+    result = invoke(command, *args)
+    assert result.exit_code == 1, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ripcli: error: ")
+    assert "\x1b" not in result.stderr and "\u202e" not in result.stderr
+    assert "red\\x1b[31m\\u202etxt.\\x0amcap" in lines[0]
+
+
 def test_a_key_given_twice_in_a_scene_file_is_refused(model: Path, tmp_path: Path) -> None:
     path = tmp_path / "twice.json"
     path.write_text('{"fiducials": {"start": [0.05, -0.05, 0.17], "ink_cup": [0.13, -0.06, 0.0], '

@@ -5,6 +5,8 @@ from __future__ import annotations
 import copy
 import json
 import re
+import shutil
+import subprocess
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -220,6 +222,38 @@ def test_digest_detects_a_changed_number(rng: np.random.Generator, tmp_path: Pat
     path.write_text(json.dumps(document))
     with pytest.raises(ModelFileError, match="digest mismatch"):
         load_model(path)
+
+
+def integral_floats_as_ints(text: str) -> str:
+    """What jq and JavaScript's JSON.stringify do to a model: the same numbers, 1.0 written as 1."""
+    document = json.loads(text, parse_float=lambda t: int(float(t)) if float(t).is_integer() else float(t))
+    return json.dumps(document, indent=2)
+
+
+def test_a_model_rewritten_by_a_tool_that_drops_float_types_still_verifies(rng: np.random.Generator,
+                                                                         tmp_path: Path) -> None:
+    model = make_model(rng)
+    text = dumps_model(model)
+    rewritten = integral_floats_as_ints(text)
+    assert rewritten.count(".0,") < text.count(".0,")  # the rewrite did turn floats into ints
+    path = tmp_path / "m.json"
+    path.write_text(rewritten)
+    assert_models_equal(load_model(path, require_digest=True), model)
+    edited = json.loads(rewritten)
+    edited["segments"][0]["duration"]["mean"] = 2.0  # an integral number, but another one
+    path.write_text(json.dumps(edited))
+    with pytest.raises(ModelFileError, match="digest mismatch"):
+        load_model(path)
+
+
+@pytest.mark.skipif(shutil.which("jq") is None, reason="jq is not installed")
+def test_a_model_through_jq_still_verifies(rng: np.random.Generator, tmp_path: Path) -> None:
+    model = make_model(rng)
+    source, out = tmp_path / "m.json", tmp_path / "jq.json"
+    save_model(source, model)
+    out.write_text(subprocess.run(["jq", ".", str(source)], capture_output=True, text=True, check=True).stdout)
+    assert out.read_text() != source.read_text()
+    assert_models_equal(load_model(out, require_digest=True), model)
 
 
 def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:

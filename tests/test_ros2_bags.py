@@ -132,6 +132,21 @@ def test_tool_frame_on_tf_is_the_pose_and_keeps_its_rotation(tmp_path: Path) -> 
     assert "no transform of frame stylus on /tf; child frames: object/box, tool" in result.stderr
 
 
+def test_a_frame_that_moves_with_the_tool_is_named_in_a_warning(tmp_path: Path) -> None:
+    """A robot link on /tf (8 cm above the tool at every pose) is read as a fiducial, as every /tf frame
+    is; the warning says it moves with the tool. The box, moved once by hand, gets none."""
+    wrist = [(t, "wrist", tuple(p + [0.0, 0.0, 0.08])) for t, p in zip(TIMES, POSITIONS, strict=True)]
+    bag = write_bag(tmp_path, "wrist.mcap", tf=[*TF, *wrist])
+    result = run("record", "replay", bag, "-o", tmp_path / "out.mcap")
+    assert result.exit_code == 0, result.output
+    warned = [line for line in result.stderr.splitlines() if "moves with the tool" in line]
+    assert len(warned) == 1 and "fiducial 'wrist' moves with the tool" in warned[0]
+    assert "within 0.0 mm" in warned[0] and "'box'" not in result.stderr
+    assert "wrist" in recording.replay(bag).fiducials  # still recorded: the warning only says what it is
+    quiet = run("record", "replay", write_bag(tmp_path, "plain.mcap"), "-o", tmp_path / "plain-out.mcap")
+    assert quiet.exit_code == 0 and "moves with the tool" not in quiet.stderr
+
+
 def test_message_compressed_storage_file_taken_out_of_its_directory(tmp_path: Path) -> None:
     """The zstd frames of a message-compressed bag are recognised without metadata.yaml."""
     bag = write_bag(tmp_path, "bag", compression="message", directory=True)

@@ -61,7 +61,7 @@ class LazyGroup(RipcliGroup):
 
 @click.group(cls=LazyGroup, context_settings=CONTEXT_SETTINGS, epilog=EXIT_CODES_HELP)
 @click.version_option(__version__, "--version", prog_name="ripcli")
-@click.option("-q", "--quiet", is_flag=True, help="Only results and errors; no progress or summaries.")
+@click.option("-q", "--quiet", is_flag=True, help="Only results, warnings and errors; no progress or summaries.")
 @click.option("-v", "--verbose", count=True, help="More detail on stderr (repeatable).")
 @click.pass_context
 def cli(ctx: click.Context, quiet: bool, verbose: int) -> None:

@@ -173,13 +173,13 @@ def characterise_manifest(st: State, manifest: str, out_dir: Path, fitting: Fitt
         for message in outcome["warnings"]:
             st.warn(message)
         if outcome["error"] is not None:
-            st.stderr.print(f"ripcli: error: {outcome['error']}")
+            st.error(outcome['error'])
             return
         try:
             save_model(outcome["model"], model_from_text(outcome.pop("text"), source=outcome["model"]))
         except RipcliError as exc:
             outcome["summary"], outcome["error"] = None, f"{outcome['behaviour']}: {exc}"
-            st.stderr.print(f"ripcli: error: {outcome['error']}")
+            st.error(outcome['error'])
             return
         st.info(f"wrote {outcome['model']} ({outcome['summary']['n_doubles']} doubles)")
 

@@ -70,7 +70,11 @@ class State:
             self.stderr.print(message)
 
     def warn(self, message: str) -> None:
-        self.stderr.print(f"ripcli: warning: {message}")
+        self.stderr.print(f"ripcli: warning: {printable(message)}")
+
+    def error(self, message: str) -> None:
+        """``ripcli: error: message`` on stderr (the exit code is the caller's)."""
+        self.stderr.print(f"ripcli: error: {printable(message)}")
 
     @property
     def show_progress(self) -> bool:
@@ -118,10 +122,20 @@ def show_warnings(recorded: list[warnings.WarningMessage]) -> None:
             state().warn(foreign_warning(item))
 
 
+def printable(text: str) -> str:
+    """A message as it may reach a terminal: control and format characters escaped (an ESC, a bidi
+    override or a zero-width space in a path from the command line would otherwise colour, reverse
+    or hide what follows), line breaks too, so one message stays one line."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else (f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}")
+                   for c in text)
+
+
 def foreign_warning(item: warnings.WarningMessage) -> str:
     """A library's warning as one printable line: its category, its message, where it came from."""
     text = " ".join(str(item.message).split())
-    text = "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in text)
+    text = printable(text)
     if len(text) > 200:
         text = text[:197] + "..."
     origin = os.path.basename(str(item.filename))
@@ -152,7 +166,7 @@ def finite_float(ctx: click.Context, param: click.Parameter, value: float | None
 
 def fail(message: str, code: int = EXIT_ERROR) -> None:
     """Print ``ripcli: error: message`` on stderr and exit with ``code``."""
-    state().stderr.print(f"ripcli: error: {message}")
+    state().error(message)
     raise SystemExit(code)
 
 
@@ -165,7 +179,7 @@ class ReportedError(click.ClickException):
         from rich.console import Console
 
         Console(stderr=True, markup=False, highlight=False, soft_wrap=True).print(
-            f"ripcli: error: {self.message}")
+            f"ripcli: error: {printable(self.message)}")
 
 
 class Terminated(KeyboardInterrupt):

@@ -85,7 +85,7 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
         for message in outcome["warnings"]:
             st.warn(message)
         for error in outcome["errors"]:
-            st.stderr.print(f"ripcli: error: {error['message']}")
+            st.error(error['message'])
         code = _worse(code, exit_code([outcome]))
         skipped += len(outcome.get("not_applicable", []))
         if as_jsonl:  # one line per log, flushed as it is ready; nothing is kept
