@@ -19,6 +19,7 @@ Dask (``distributed``) is imported only when a scheduler address is given: it is
 
 from __future__ import annotations
 
+import codecs
 import concurrent.futures
 import contextlib
 import logging
@@ -48,12 +49,15 @@ def read_log_list(stream: BinaryIO, source: str) -> list[str]:
     """The paths listed in ``stream``, one a line, in order (``source`` names it in errors).
 
     Lines are decoded as file names are (``os.fsdecode``, so any path the file system allows comes
-    through); the line ending is dropped, nothing else is stripped. Blank lines and lines whose first
-    non-blank character is ``#`` are skipped (a path that starts with ``#`` is written ``./#...``).
+    through); the line ending is dropped, and a UTF-8 BOM before the first line (Windows editors write
+    one), nothing else is stripped. Blank lines and lines whose first non-blank character is ``#`` are
+    skipped (a path that starts with ``#`` is written ``./#...``).
     """
     paths = []
     for number, raw in enumerate(stream, start=1):
         line = raw.rstrip(b"\r\n") if raw.endswith(b"\n") else raw
+        if number == 1:
+            line = line.removeprefix(codecs.BOM_UTF8)
         if b"\0" in line:
             raise InputError(f"{source}: line {number} holds a NUL byte; give one path a line "
                              "(find -print, not -print0)")
@@ -348,12 +352,12 @@ def read_manifest(path: str) -> list[tuple[str, list[str]]]:
         if path == "-":
             import sys
 
-            text = sys.stdin.buffer.read().decode("utf-8")
+            text = sys.stdin.buffer.read().decode("utf-8-sig")  # a BOM (Windows editors) is dropped
         else:
             from ripcli.fsio import read_errors
 
             with read_errors(path, InputError, what="manifest", expected="a manifest"), open(path, "rb") as handle:
-                text = handle.read().decode("utf-8")
+                text = handle.read().decode("utf-8-sig")
         document = json.loads(text, object_pairs_hook=_unique_keys(path))
     except UnicodeDecodeError as exc:
         raise InputError(f"{path}: manifest is not UTF-8 text") from exc

@@ -61,6 +61,29 @@ def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.
     return path
 
 
+def make_output_directory(directory: str | os.PathLike[str]) -> Path:
+    """Create ``directory`` (and its parents) if need be and check that a file can be written in it.
+
+    For commands that write many files into one directory: an uncreatable or read-only directory is
+    one OutputError before any work, not one error per file after all of it. The check writes and
+    removes a temporary file, as atomic_output would (permission bits say nothing of a read-only mount).
+    """
+    path = Path(directory)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a parent that is a regular file, a read-only file system, no permission
+        raise OutputError(f"{path}: cannot create the output directory ({exc.strerror or exc}); "
+                          f"choose another directory") from exc
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".ripcli-probe.", suffix=".part", dir=path)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write in the output directory ({exc.strerror or exc}); "
+                          f"choose another directory") from exc
+    os.close(fd)
+    os.unlink(probe)
+    return path
+
+
 @contextlib.contextmanager
 def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
     """Open a temporary file in the target's directory; on success fsync and rename onto the target.

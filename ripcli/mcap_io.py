@@ -486,7 +486,8 @@ def _bag_content(path: Path, bag: Path) -> _Content:
     except ros2_io.MissingRosbags as exc:
         raise LogError(f"{path}: {exc}") from exc
     except ros2_io.Ros2Error as exc:
-        raise LogError(f"{path}: not a readable rosbag2 bag ({exc})") from exc
+        hint = ros2_io.salvage_hint(bag) if bag.is_dir() else ""
+        raise LogError(f"{path}: not a readable rosbag2 bag ({exc}){'; ' + hint if hint else ''}") from exc
     except OSError as exc:
         raise LogError(f"{path}: cannot read the bag ({exc.strerror or exc})") from exc
     content = _Content(schemas={}, channels={}, messages={}, metadata={}, profile="ros2", distro=found.distro)

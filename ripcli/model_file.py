@@ -206,7 +206,8 @@ def load_model(path: str | os.PathLike[str], *, verify: bool = True,
         raise ModelFileError(f"{path}: {_size(path, MAX_FILE_BYTES)} is over the model file limit of "
                              f"{MAX_FILE_BYTES} bytes; not a ripcli model.")
     try:
-        text = data.decode("utf-8")
+        # a BOM (Windows editors write one) is dropped; the digest is over the parsed numbers, not the bytes
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ModelFileError(f"{path}: not UTF-8 text; not a ripcli model.") from exc
     return model_from_text(text, source=str(path), verify=verify, require_digest=require_digest)

@@ -68,8 +68,7 @@ def trace_kind(path: Path) -> str:
     content), else "csv"; a .mcap/.db3/.bag name on other content is refused."""
     if ros2_io.is_bag_directory(path):
         return "log"
-    with read_errors(path, InputError, expected="a trace (a rosbag2 bag directory holds metadata.yaml)"), \
-            path.open("rb") as handle:
+    with read_errors(path, InputError, expected=_not_a_trace(path)), path.open("rb") as handle:
         head = handle.read(len(mcap_io.MCAP_MAGIC) + len(mcap_io.SQLITE_MAGIC))
     if any(head.startswith(magic) for magic in BINARY_MAGICS):
         return "log"
@@ -82,6 +81,14 @@ def trace_kind(path: Path) -> str:
         raise LogError(f"{path}: ROS 1 bags are not supported - convert to a ROS 2 bag first "
                        f"(rosbags-convert)")
     return "csv"
+
+
+def _not_a_trace(path: Path) -> str:
+    """What a directory that is no bag directory is not; rosbag2 writes metadata.yaml only as recording
+    ends, so a directory holding storage files may be a bag whose recorder was killed."""
+    hint = ros2_io.salvage_hint(path) if path.is_dir() else ""
+    hint = f"; for a bag a killed recorder left without it, {hint}" if hint else ""
+    return f"a trace (a rosbag2 bag directory holds metadata.yaml{hint})"
 
 
 def read_trace(path: str | os.PathLike[str], *, topic: str | None = None, tool_frame: str | None = None,

@@ -199,8 +199,8 @@ def read_bag(path: str | os.PathLike[str], wanted: Callable[[str, str], bool]) -
     try:
         with rosbag2.Reader(path) as reader:
             meta = reader.storage.metadata if hasattr(reader, "storage") else reader.metadata
-            storage = "mcap" if any(str(p).endswith((".mcap", ".mcap.zstd")) for p in _storage_files(path)) \
-                else "sqlite3"
+            files = storage_files(path) if path.is_dir() else [path]
+            storage = "mcap" if any(p.name.endswith((".mcap", ".mcap.zstd")) for p in files) else "sqlite3"
             topics, by_id = [], {}
             for connection in reader.connections:
                 msgdef = connection.msgdef
@@ -224,8 +224,27 @@ def read_bag(path: str | os.PathLike[str], wanted: Callable[[str, str], bool]) -
         raise Ros2Error(_line(exc)) from exc
 
 
-def _storage_files(path: Path) -> list[Path]:
-    return sorted(path.iterdir()) if path.is_dir() else [path]
+STORAGE_SUFFIXES = (".mcap", ".db3", ".mcap.zstd", ".db3.zstd")
+
+
+def storage_files(directory: Path) -> list[Path]:
+    """The rosbag2 storage files in a bag directory, by name ([] if it cannot be listed)."""
+    try:
+        return sorted(p for p in directory.iterdir() if p.name.endswith(STORAGE_SUFFIXES) and p.is_file())
+    except OSError:
+        return []
+
+
+def salvage_hint(directory: Path) -> str:
+    """``"pass its storage file DIR/x.mcap to salvage ..."`` for a bag directory that does not read as a
+    whole (a recorder killed mid-run leaves a truncated storage file and no metadata.yaml); "" if the
+    directory holds no storage file. The file alone goes through ripcli's own MCAP reader, which
+    salvages a truncated file."""
+    files = storage_files(directory)
+    if len(files) == 1:
+        return f"pass its storage file {files[0]} to salvage what was recorded"
+    shown = ", ".join(map(str, files[:3])) + (", ..." if len(files) > 3 else "")
+    return f"pass one of its storage files ({shown}) to salvage what it recorded" if files else ""
 
 
 def is_bag_directory(path: Path) -> bool:

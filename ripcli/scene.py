@@ -228,7 +228,7 @@ def _load_json(path: str | os.PathLike[str]) -> Any:
             raise SceneError(f"{path}: {shown} is over the {MAX_SCENE_BYTES}-byte limit for a "
                              f"scene file (is this the right file?)")
     try:
-        text = data.decode("utf-8")
+        text = data.decode("utf-8-sig")  # a BOM, as Windows editors write, is dropped
     except UnicodeDecodeError as exc:
         raise SceneError(f"{path}: cannot read (not UTF-8 text)") from exc
     return _decode_json(text, path)

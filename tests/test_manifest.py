@@ -3,9 +3,12 @@ byte-identical to characterising that behaviour alone."""
 
 from __future__ import annotations
 
+import codecs
 import json
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -101,3 +104,62 @@ def test_characterise_logs_from_a_list(behaviours: Path) -> None:
     result = run("--logs-from", "three.txt", "-o", "listed.json", "--name", "all-three", *FAST, cwd=behaviours)
     assert result.exit_code == 0, result.output
     assert (behaviours / "listed.json").read_bytes() == (behaviours / "alone" / "all-three.json").read_bytes()
+
+
+# ------------------------------------------------- -o DIR: checked before any fit, never '-', BOM allowed
+
+def read_only(directory: Path) -> list[str]:
+    """A command prefix under which ``directory`` is read-only: its permission bits for a user; for root,
+    whom permission bits do not stop, a read-only mount over it in a private mount namespace."""
+    if os.geteuid() != 0:
+        directory.chmod(0o555)
+        return []
+    prefix = ["unshare", "-m", "sh", "-c", 'mount -t tmpfs -o ro tmpfs "$0" && exec "$@"', str(directory)]
+    if shutil.which("unshare") is None or subprocess.run([*prefix, "true"], capture_output=True).returncode:
+        pytest.skip("running as root without unshare -m: no way to make a directory read-only")
+    return prefix
+
+
+def test_an_uncreatable_output_directory_is_one_line_before_any_fit(behaviours: Path, tmp_path: Path) -> None:
+    """-o under a regular file was an internal error (NotADirectoryError); "broken" would add a line if fitted."""
+    (tmp_path / "afile.json").write_text("{}")
+    out = tmp_path / "afile.json" / "sub"
+    result = run("--manifest", "behaviours.json", "-o", str(out), *FAST, cwd=behaviours)
+    assert result.exit_code == 1, result.output
+    assert result.stderr == f"ripcli: error: {out}: cannot create the output directory (Not a directory); " \
+                            f"choose another directory\n"
+    assert (tmp_path / "afile.json").read_text() == "{}"
+
+
+def test_a_read_only_output_directory_is_one_line_before_any_fit(behaviours: Path, tmp_path: Path) -> None:
+    """Each behaviour used to be fitted, then fail on writing its model: one line per behaviour, at the end."""
+    out = tmp_path / "ro"
+    out.mkdir()
+    try:
+        done = subprocess.run([*read_only(out), sys.executable, "-m", "ripcli", "characterise", "--manifest",
+                               "behaviours.json", "-o", str(out), *FAST], capture_output=True, text=True,
+                              cwd=behaviours, timeout=300)
+    finally:
+        out.chmod(0o755)
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.startswith(f"ripcli: error: {out}: cannot write in the output directory (")
+    assert done.stderr.endswith("); choose another directory\n") and done.stderr.count("\n") == 1
+    assert list(out.iterdir()) == []
+
+
+def test_dash_o_with_a_manifest_is_a_usage_error(behaviours: Path) -> None:
+    """'-' is stdout everywhere else in ripcli; it made a directory named '-'."""
+    result = run("--manifest", "behaviours.json", "-o", "-", *FAST, cwd=behaviours)
+    assert result.exit_code == 2, result.output
+    assert "-o -: a manifest writes one model per behaviour into a directory" in result.stderr
+    assert not (behaviours / "-").exists()
+
+
+def test_a_manifest_with_a_utf8_bom_reads(behaviours: Path) -> None:
+    """Windows editors write a BOM; it was 'not JSON (Unexpected UTF-8 BOM ...)'."""
+    manifest = json.dumps({"first-two": ["demos/demo-000.mcap", "demos/demo-001.mcap"]})
+    (behaviours / "bom.json").write_bytes(codecs.BOM_UTF8 + manifest.encode())
+    result = run("--manifest", "bom.json", "-o", "bom", *FAST, cwd=behaviours)
+    assert result.exit_code == 0, result.output
+    assert (behaviours / "bom" / "first-two.json").read_bytes() == \
+        (behaviours / "alone" / "first-two.json").read_bytes()

@@ -8,6 +8,7 @@ file or message compression) and every pose message type ripcli reads, through t
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -171,3 +172,35 @@ def test_missing_rosbags_names_the_install_command(tmp_path: Path, hide_package)
     with pytest.raises(LogError, match=r"bag.mcap: reading ROS 2 bags needs the rosbags library: "
                                        r"pip install 'ripcli\[ros2\]'"):
         mcap_io.read_pose_log(bag)
+
+
+def test_a_truncated_bag_directory_names_the_storage_file_that_salvages_it(tmp_path: Path) -> None:
+    """A recorder killed mid-run: rosbags refuses the directory (it said only "File end magic is invalid."),
+    while the storage file alone goes through ripcli's MCAP reader and is salvaged; the error names it."""
+    n = 20_000  # over 1 MB of poses: rosbags writes 1 MB chunks, and salvage keeps the complete ones
+    times = [T0 + 10_000_000 * k for k in range(n)]
+    bag = write_ros2_bag(tmp_path / "bag", topic="/phantom/pose", times_ns=times, positions=np.zeros((n, 3)),
+                         directory=True)
+    storage = bag / "bag.mcap"
+    storage.write_bytes(storage.read_bytes()[: storage.stat().st_size * 3 // 4])
+    result = run("record", "replay", bag, "-o", tmp_path / "whole.mcap")
+    assert result.exit_code == 1
+    assert re.fullmatch(rf"ripcli: error: {re.escape(str(bag))}: not a readable rosbag2 bag \(.+\); pass its "
+                        rf"storage file {re.escape(str(storage))} to salvage what was recorded\n", result.stderr)
+    result = run("record", "replay", storage, "-o", tmp_path / "salvaged.mcap")
+    assert result.exit_code == 0, result.output
+    assert "truncated MCAP; recovered" in result.stderr
+    assert 0 < mcap_io.read_demonstration(tmp_path / "salvaged.mcap").n_samples < n
+
+
+def test_a_bag_directory_without_metadata_names_its_storage_file(tmp_path: Path) -> None:
+    """rosbag2 writes metadata.yaml as recording ends: a killed recorder leaves the storage file alone
+    (it was "is a directory, not a trace")."""
+    bag = write_bag(tmp_path, "bag", directory=True)
+    (bag / "metadata.yaml").unlink()
+    result = run("record", "replay", bag, "-o", tmp_path / "x.mcap")
+    assert result.exit_code == 1
+    assert result.stderr == (f"ripcli: error: {bag}: is a directory, not a trace (a rosbag2 bag directory holds "
+                             f"metadata.yaml; for a bag a killed recorder left without it, pass its storage file "
+                             f"{bag / 'bag.mcap'} to salvage what was recorded)\n")
+    check_exact(recording.replay(bag / "bag.mcap"))

@@ -4,6 +4,7 @@ whose keys are the ones docs/cli.md documents."""
 
 from __future__ import annotations
 
+import codecs
 import json
 import os
 import re
@@ -145,6 +146,37 @@ def test_record_replay_reads_a_csv_and_fiducials_from_stdin(tmp_path: Path) -> N
     binary = ripcli("record", "replay", "-", "-o", tmp_path / "b.mcap",
                     stdin=(FIXTURES / "trace.mcap").read_bytes())
     assert binary.returncode == 1 and b"-: stdin holds a binary log" in binary.stderr
+
+
+def with_bom(path: Path, target: Path) -> Path:
+    """A copy of ``path`` with a UTF-8 BOM before its text, as Windows editors save it."""
+    target.write_bytes(codecs.BOM_UTF8 + path.read_bytes())
+    return target
+
+
+def test_a_utf8_bom_is_accepted_in_model_scene_and_log_list_files(model: Path, tmp_path: Path) -> None:
+    """CSV traces took a BOM, models and scene files were "not JSON (Unexpected UTF-8 BOM ...)", and a
+    --logs-from list's first path was "no such file" behind its invisible U+FEFF."""
+    verify = ripcli("inspect", with_bom(model, tmp_path / "bom.json"), "--verify")
+    assert verify.returncode == 0, verify.stderr
+    digest = ripcli("inspect", model, "--verify").stdout.decode().split(": ok ")[1]
+    assert verify.stdout.decode() == f"{tmp_path / 'bom.json'}: ok {digest}"  # the same numbers verified
+    edited = json.loads(model.read_text())
+    edited["rips"][0]["spread"] *= 1.0000001
+    (tmp_path / "edited.json").write_text(json.dumps(edited))
+    refused = ripcli("inspect", with_bom(tmp_path / "edited.json", tmp_path / "edited-bom.json"), "--verify")
+    assert refused.returncode == 1 and b"digest mismatch" in refused.stderr  # a BOM hides no edit
+    path = ripcli("-q", "reproduce", model, "--fiducials", SCENE, "-o", "-", "--format", "csv", *POINTS)
+    bommed = ripcli("-q", "reproduce", tmp_path / "bom.json", "--fiducials", with_bom(SCENE, tmp_path / "s.json"),
+                    "-o", "-", "--format", "csv", *POINTS)
+    assert bommed.returncode == 0, bommed.stderr
+    assert bommed.stdout == path.stdout
+    (tmp_path / "logs.txt").write_text(f"{DEMOS[0]}\n{DEMOS[1]}\n")
+    direct = ripcli("recognise", DEMOS[0], DEMOS[1], "-m", model, "--json")
+    for listed in (["--logs-from", with_bom(tmp_path / "logs.txt", tmp_path / "bom.txt")], ["-"]):
+        done = ripcli("recognise", *listed, "-m", model, "--json", stdin=(tmp_path / "bom.txt").read_bytes())
+        assert done.returncode == direct.returncode, done.stderr
+        assert strict_json(done.stdout) == strict_json(direct.stdout)
 
 
 def test_negative_csv_times_move_the_origin_with_a_warning(tmp_path: Path) -> None:

@@ -20,7 +20,7 @@ from ripcli.cli.progress import counter, progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
 from ripcli.cli.stdio import is_stdio, write_stdout
 from ripcli.errors import RipcliError, RipcliWarning
-from ripcli.fsio import check_output_path, output_suffix
+from ripcli.fsio import check_output_path, make_output_directory, output_suffix
 from ripcli.model_file import checked_model_text, dumps_model, model_from_text, save_model
 
 
@@ -87,6 +87,9 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
         if logs or logs_from is not None or name is not None or report:
             raise click.UsageError("--manifest names the behaviours and their logs: give no LOG, --logs-from, "
                                    "--name or --report with it")
+        if is_stdio(output):  # '-' is stdout everywhere else: never a directory named '-'
+            raise click.UsageError("-o -: a manifest writes one model per behaviour into a directory "
+                                   "(-o DIR makes DIR/NAME.json); stdout cannot hold them")
         fitting = Fitting(config, seed, os.getcwd())
         ctx.exit(characterise_manifest(st, manifest, output, fitting, jobs, scheduler, as_json))
     logs = tuple(Path(log) for log in gather_logs(logs, logs_from, allow_dash=False))
@@ -161,7 +164,7 @@ def characterise_manifest(st: State, manifest: str, out_dir: Path, fitting: Fitt
     behaviours = fleet.read_manifest(manifest)
     if out_dir.exists() and not out_dir.is_dir():
         raise click.UsageError(f"-o {out_dir}: with --manifest, -o is the directory of the models")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_output_directory(out_dir)  # before any fit: not one "cannot write" per behaviour after all of them
     items = []
     for name, logs in behaviours:
         target = out_dir / f"{name}.json"
