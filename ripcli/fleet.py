@@ -231,12 +231,7 @@ class DaskPool(Pool):
 
         self._config: Any = dask.config.set({"distributed.admin.low-level-log-length": CLIENT_MESSAGE_LOG})
         try:
-            self.client = self.distributed.Client(address, timeout=timeout, set_as_default=False)
-        except (OSError, TimeoutError, ValueError) as exc:
-            self._restore()
-            raise ClusterError(f"{address}: cannot reach a Dask scheduler ({_first_line(exc)}); "
-                               "check the address (tcp://host:8786) and that the scheduler runs") from exc
-        try:
+            self.client = self._connect(timeout)
             self._check_workers(timeout)
         except BaseException:
             self.close()
@@ -244,6 +239,14 @@ class DaskPool(Pool):
         self.window = max(64, TASKS_PER_THREAD * sum(self.client.nthreads().values()))
         self.run_id = uuid.uuid4().hex[:8]
         self.completed: Any = None
+
+    def _connect(self, timeout: float) -> Any:
+        """A client of the scheduler, once ``_check_scheduler`` has seen it answer as one."""
+        _check_scheduler(self.address, timeout)
+        try:
+            return self.distributed.Client(self.address, timeout=timeout, set_as_default=False)
+        except (OSError, ValueError) as exc:  # TimeoutError is an OSError
+            raise _unreachable(self.address, _first_line(exc)) from exc
 
     def _check_workers(self, timeout: float) -> None:
         import importlib.metadata  # here, not at import: it costs ~0.1 s of every command's start
@@ -306,6 +309,63 @@ class DaskPool(Pool):
             self._config.__exit__(None, None, None)
             self._config = None
             self._logger.setLevel(self._level)
+
+
+def _check_scheduler(address: str, timeout: float) -> None:
+    """A ClusterError unless ``address`` accepts a connection and answers Dask's handshake in time.
+
+    distributed's own connect retries a refused port for the whole timeout, waits for a handshake
+    without any deadline (a port that accepts and never answers hung it forever), and reads
+    another protocol's first bytes as a frame length (an HTTP server: a MemoryError).
+    """
+    import socket
+
+    from distributed.comm import get_address_host_port
+
+    try:
+        host, port = get_address_host_port(address)
+    except ValueError as exc:
+        raise ClusterError(f"{address}: not a Dask scheduler address ({_first_line(exc)}); "
+                           "give tcp://host:8786") from exc
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except TimeoutError as exc:
+        raise _unreachable(address, f"no answer within {timeout:g} s") from exc
+    except ConnectionRefusedError as exc:
+        raise _unreachable(address, "connection refused") from exc
+    except socket.gaierror as exc:
+        raise _unreachable(address, f"unknown host {host!r}") from exc
+    except OSError as exc:
+        raise _unreachable(address, exc.strerror or _first_line(exc)) from exc
+    _check_handshake(address, timeout)
+
+
+def _check_handshake(address: str, timeout: float) -> None:
+    """Dask's handshake with ``address``, on a connection of its own, within ``timeout``."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake() -> None:
+        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+        await comm.close()
+
+    try:
+        asyncio.run(handshake())
+    except TimeoutError as exc:
+        raise _unreachable(address, f"it accepts connections but sent no Dask handshake within {timeout:g} s"
+                           ) from exc
+    except OSError as exc:  # the connection closed, reset, ...
+        raise _unreachable(address, _first_line(exc)) from exc
+    except Exception as exc:  # noqa: BLE001 - any other answer (bytes misread as a frame) is not Dask's
+        raise ClusterError(f"{address} is not a Dask scheduler (it answered in another protocol); give the "
+                           "scheduler's port (tcp://host:8786), not its dashboard's (8787) or another server's"
+                           ) from exc
+
+
+def _unreachable(address: str, reason: str) -> ClusterError:
+    return ClusterError(f"{address}: cannot reach a Dask scheduler ({reason}); "
+                        "check the address (tcp://host:8786) and that the scheduler runs")
 
 
 def open_pool(jobs: int = 1, scheduler: str | None = None) -> Pool:

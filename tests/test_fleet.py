@@ -8,9 +8,13 @@ import io
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import numpy as np
@@ -247,12 +251,78 @@ def test_killing_a_worker_mid_run_still_gives_every_result_once(data: Path, tmp_
     assert stdout == expected.stdout_bytes
 
 
-def test_unreachable_scheduler_is_one_line_exit_1(data: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(fleet, "CONNECT_TIMEOUT", 1.0)
-    result = run(data, good_logs()[0], "-m", "m.json", "--scheduler", "tcp://127.0.0.1:9")
+@contextmanager
+def fake_server(reply: bytes | None) -> Iterator[str]:
+    """A server on 127.0.0.1 that is not Dask's: it sends ``reply`` and closes, or (None) accepts and
+    never answers. Yields its tcp:// address."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen()
+    held: list[socket.socket] = []
+
+    def serve() -> None:
+        with suppress(OSError):  # the listener closed: the test is over
+            while True:
+                connection, _ = listener.accept()
+                if reply is None:
+                    held.append(connection)
+                else:
+                    connection.sendall(reply)
+                    connection.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        yield f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+    finally:
+        listener.close()
+        for connection in held:
+            connection.close()
+
+
+def test_a_refused_connection_is_one_line_exit_1_at_once(data: Path) -> None:
+    with socket.socket() as bound:  # bound, not listening: connecting is refused
+        bound.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{bound.getsockname()[1]}"
+        start = time.monotonic()
+        result = run(data, good_logs()[0], "-m", "m.json", "--scheduler", address)
+    assert time.monotonic() - start < 3  # not distributed's retries for the whole 10-s timeout
     assert result.exit_code == 1
-    assert result.stderr.startswith("ripcli: error: tcp://127.0.0.1:9: cannot reach a Dask scheduler (")
-    assert len(result.stderr.strip().splitlines()) == 1
+    assert result.stderr == (f"ripcli: error: {address}: cannot reach a Dask scheduler (connection refused); "
+                             "check the address (tcp://host:8786) and that the scheduler runs\n")
+
+
+def test_a_port_that_accepts_but_never_answers_is_unreachable_within_the_timeout(data: Path) -> None:
+    # its own process: before the fix the client waited for the handshake forever
+    code = ("import sys; from ripcli import fleet; fleet.CONNECT_TIMEOUT = 1.0\n"
+            "from ripcli.cli import main; sys.argv = ['ripcli'] + sys.argv[1:]; main()")
+    with fake_server(None) as address:
+        start = time.monotonic()
+        process = subprocess.run([sys.executable, "-c", code, "recognise", good_logs()[0], "-m", "m.json",
+                                  "--scheduler", address], cwd=data, capture_output=True, text=True, timeout=30)
+        elapsed = time.monotonic() - start
+    assert process.returncode == 1
+    assert process.stderr == (f"ripcli: error: {address}: cannot reach a Dask scheduler (it accepts connections "
+                              "but sent no Dask handshake within 1 s); check the address (tcp://host:8786) and "
+                              "that the scheduler runs\n")
+    assert elapsed < 15
+
+
+def test_a_server_of_another_protocol_is_not_a_dask_scheduler(data: Path) -> None:
+    reply = b"HTTP/1.1 400 Bad Request\r\nconnection: close\r\ncontent-length: 0\r\n\r\n"
+    with fake_server(reply) as address:
+        result = run(data, good_logs()[0], "-m", "m.json", "--scheduler", address)
+    assert result.exit_code == 1
+    assert result.stderr == (f"ripcli: error: {address} is not a Dask scheduler (it answered in another protocol); "
+                             "give the scheduler's port (tcp://host:8786), not its dashboard's (8787) or another "
+                             "server's\n")
+
+
+@pytest.mark.parametrize("address", ["foo", "http://127.0.0.1:8786"])
+def test_an_address_dask_cannot_use_is_one_line_exit_1(data: Path, address: str) -> None:
+    result = run(data, good_logs()[0], "-m", "m.json", "--scheduler", address)
+    assert result.exit_code == 1
+    assert result.stderr.startswith(f"ripcli: error: {address}: not a Dask scheduler address (")
+    assert result.stderr.endswith("); give tcp://host:8786\n") and result.stderr.count("\n") == 1
 
 
 def test_without_distributed_scheduler_says_how_to_install_it(data: Path) -> None:

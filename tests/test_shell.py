@@ -208,3 +208,32 @@ def test_real_pipelines(model: Path, tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     lines = done.stdout.decode().splitlines()
     assert lines[0] == "t,x,y,z" and len(lines) == 3 and lines[1].startswith("0.0,")
+
+
+MANY = DEMOS * 20  # a --json document of several pipe buffers; --jsonl lines long after the first is read
+
+
+@pytest.mark.parametrize(("args", "take", "unbuffered"), [
+    (["inspect", "MODEL"], 0, False),  # rich's tables
+    (["inspect", "MODEL", "--json"], 0, False),
+    (["-q", "recognise", *MANY, "-m", "MODEL", "--jsonl"], "line", False),  # `| head -1`, pool running
+    (["-q", "recognise", *MANY, "-m", "MODEL", "--json"], 10, True),  # `| head -c 10`, PYTHONUNBUFFERED=1
+], ids=["inspect", "inspect-json", "recognise-jsonl", "recognise-json-unbuffered"])
+def test_stdout_closed_early_exits_141_quietly(model: Path, args: list[str], take: int | str,
+                                               unbuffered: bool) -> None:
+    """The reader of stdout goes away before the output is all written: 128 + SIGPIPE, as for any
+    command killed by SIGPIPE, so `set -o pipefail` sees that not every result arrived."""
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONUNBUFFERED"}
+    if unbuffered:
+        env["PYTHONUNBUFFERED"] = "1"
+    command = [RIPCLI, *(str(model) if a == "MODEL" else a for a in args)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    assert process.stdout is not None
+    if take == "line":
+        assert process.stdout.readline().startswith(b'{"log": ')
+    elif take:
+        assert len(process.stdout.read(take)) == take
+    process.stdout.close()
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 141, stderr
+    assert stderr == b""

@@ -7,6 +7,8 @@ scipy, and each command imports only its own module (``LazyGroup``).
 from __future__ import annotations
 
 import importlib
+import io
+import sys
 
 import click
 
@@ -74,4 +76,18 @@ def cli(ctx: click.Context, quiet: bool, verbose: int) -> None:
 
 def main() -> None:
     """Console-script entry point (a late Ctrl-C still exits 130: see ``exit_after``)."""
+    buffer_stdout()
     exit_after(lambda: cli.main(prog_name="ripcli"))
+
+
+def buffer_stdout() -> None:
+    """Give stdout a buffer again when PYTHONUNBUFFERED (or -u) took it away, line by line as before.
+
+    Unbuffered, text goes straight to the file descriptor and a partial write is not retried: a pipe
+    closed mid-write (`| head -c 10`) lost the rest of a document, nothing raised, and the command
+    exited with its own code. A buffered writer retries partial writes and raises BrokenPipeError
+    (exit EXIT_PIPE).
+    """
+    if isinstance(getattr(sys.stdout, "buffer", None), io.RawIOBase):
+        sys.stdout = open(sys.stdout.fileno(), "w", buffering=1, encoding=sys.stdout.encoding,
+                          errors=sys.stdout.errors, closefd=False)

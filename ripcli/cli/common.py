@@ -30,6 +30,7 @@ EXIT_ERROR = 1
 EXIT_USAGE = 2
 EXIT_NOT_RECOGNISED = 3
 EXIT_INTERRUPTED = 130  # 128 + SIGINT
+EXIT_PIPE = 141         # 128 + SIGPIPE: stdout's reader went away before every result was written (`| head`)
 EXIT_TERMINATED = 143   # 128 + SIGTERM
 
 EXIT_CODES_HELP = (
@@ -45,7 +46,13 @@ def _console(*, stderr: bool) -> Console:
     console = Console(stderr=stderr, markup=False, highlight=False, soft_wrap=True)
     if not console.is_terminal and "COLUMNS" not in os.environ:
         console.width = 120
+    console.on_broken_pipe = _reraise  # type: ignore[method-assign]  # rich exits 1; RipcliGroup decides
     return console
+
+
+def _reraise() -> NoReturn:
+    """Called by rich inside its ``except BrokenPipeError``: pass the error on."""
+    raise
 
 
 class State:
@@ -260,17 +267,35 @@ class RipcliGroup(click.Group):
         except KeyboardInterrupt:
             _stderr().print("ripcli: interrupted")
             ctx.exit(EXIT_INTERRUPTED)
-        except BrokenPipeError:  # e.g. `ripcli inspect m.json | head`
-            ctx.exit(EXIT_OK)
+        except BrokenPipeError as exc:
+            if not stdout_closed():  # another pipe (a worker's, a socket): not the reader's doing
+                raise internal_error(ctx, exc) from exc
+            ctx.exit(EXIT_PIPE)  # `ripcli ... | head`: quietly, as a process killed by SIGPIPE would
         except MemoryError as exc:
             raise ReportedError("out of memory - the input is larger than this machine can hold") from exc
         except Exception as exc:  # noqa: BLE001 - a bug, but CI logs still get one line, not a traceback
-            if isinstance(ctx.obj, State) and ctx.obj.verbosity > 0:
-                _stderr().print("".join(traceback.format_exception(exc)), end="")
-            message = (str(exc).strip().splitlines() or [""])[0][:200]
-            raise ReportedError(f"internal error ({type(exc).__name__}: {message}) - this is a bug in "
-                                f"ripcli; please report it with the command line (-v shows the "
-                                f"traceback)") from exc
+            raise internal_error(ctx, exc) from exc
+
+
+def internal_error(ctx: click.Context, exc: BaseException) -> ReportedError:
+    """A bug in ripcli as one line (``-v`` prints the traceback first)."""
+    if isinstance(ctx.obj, State) and ctx.obj.verbosity > 0:
+        _stderr().print("".join(traceback.format_exception(exc)), end="")
+    message = (str(exc).strip().splitlines() or [""])[0][:200]
+    return ReportedError(f"internal error ({type(exc).__name__}: {message}) - this is a bug in ripcli; please "
+                         f"report it with the command line (-v shows the traceback)")
+
+
+def stdout_closed() -> bool:
+    """True when stdout is a pipe (or socket) whose reader has gone: it polls as an error or hang-up."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & (select.POLLERR | select.POLLHUP) for _, events in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows), no descriptor (a test's stdout)
+        return False
 
 
 def _stderr() -> Console:
