@@ -236,7 +236,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "goal": f"robust reproduction of the line-drawing behaviour <= {GOAL_S * 1e3:.0f} ms median",
         "met": robust["median_ms"] <= GOAL_S * 1e3,
         "goals": [(f"robust line-drawing reproduction <= {GOAL_GMR_RATIO:g}x the GMR mean path's time in the "
-                   f"same run (now {ratio:.1f}x)", ratio <= GOAL_GMR_RATIO),
+                   f"same run (now {ratio:.2f}x)", ratio <= GOAL_GMR_RATIO),
                   ("every robust and robust+wall outcome figure (12 scenes): 12/12 dipped, 0 wall crossings, 0 "
                    "skipped points, line ends <= 0.5 mm, max tracking <= 0.7 mm", kept)],
         "markdown": markdown(line_rows, route_rows, len(model.segments),
