@@ -53,7 +53,8 @@ def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.
         raise OutputError(f"{path}: output directory {parent} does not exist (create it first).")
     if path.is_dir():
         raise OutputError(f"{path}: is a directory; give a file name.")
-    _special_file(path)  # a block device or a socket is refused before any work
+    if not _special_file(path):  # (a block device or a socket is refused) written in place: no temporary
+        _check_writable(parent, f"{path}: cannot write in its directory {parent}")  # before the work, not after
     resolved = path.resolve()
     for source in inputs:
         if Path(source).resolve() == resolved:
@@ -74,14 +75,20 @@ def make_output_directory(directory: str | os.PathLike[str]) -> Path:
     except OSError as exc:  # a parent that is a regular file, a read-only file system, no permission
         raise OutputError(f"{path}: cannot create the output directory ({exc.strerror or exc}); "
                           f"choose another directory") from exc
+    _check_writable(path, f"{path}: cannot write in the output directory")
+    return path
+
+
+def _check_writable(directory: Path, what: str) -> None:
+    """OutputError ``what (reason); choose another directory`` unless a file can be created in
+    ``directory``: written and removed as atomic_output's temporary would be (permission bits say
+    nothing of a read-only mount, and nothing to root)."""
     try:
-        fd, probe = tempfile.mkstemp(prefix=".ripcli-probe.", suffix=".part", dir=path)
+        fd, probe = tempfile.mkstemp(prefix=".ripcli-probe.", suffix=".part", dir=directory)
     except OSError as exc:
-        raise OutputError(f"{path}: cannot write in the output directory ({exc.strerror or exc}); "
-                          f"choose another directory") from exc
+        raise OutputError(f"{what} ({exc.strerror or exc}); choose another directory") from exc
     os.close(fd)
     os.unlink(probe)
-    return path
 
 
 @contextlib.contextmanager

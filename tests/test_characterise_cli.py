@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -193,3 +194,22 @@ def test_a_chance_alignment_in_transit_is_warned_about_and_dropped_on_request(tm
     assert judged.exit_code == 0 and judged.output.count("recognised") == 2, judged.output
     bad = run("characterise", *logs, "-o", str(tmp_path / "x.json"), "--transit-quorum", "-1")
     assert bad.exit_code == 2 and "-1 is not in the range x>=0" in bad.output
+
+
+def test_a_read_only_output_directory_is_refused_before_the_fit(tmp_path: Path) -> None:
+    """The model used to be fitted (and --report printed) before the write failed."""
+    from tests.test_manifest import read_only
+
+    out = tmp_path / "ro"
+    out.mkdir()
+    logs = [str(FIXTURES / f"demo-00{i}.mcap") for i in range(3)]
+    try:
+        done = subprocess.run([*read_only(out), sys.executable, "-m", "ripcli", "characterise", *logs, "-o",
+                               str(out / "m.json"), "--report"], capture_output=True, text=True, timeout=300)
+    finally:
+        out.chmod(0o755)
+    assert done.returncode == 1, done.stderr
+    reason = "Read-only file system" if os.geteuid() == 0 else "Permission denied"  # a mount, or the mode bits
+    assert done.stderr == (f"ripcli: error: {out / 'm.json'}: cannot write in its directory {out} "
+                           f"({reason}); choose another directory\n")
+    assert list(out.iterdir()) == []
