@@ -979,7 +979,7 @@ def _fiducial_name(parent: str, child: str, frame_id: str) -> str | None:
 
 def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
                 tool_frame: str | None = None) -> list[_TransformEntry]:
-    entries = []
+    entries, elsewhere = [], {}
     for channel in content.channels.values():
         schema_name = content.schema_name(channel)
         if channel.message_encoding not in TF_SCHEMAS.get(schema_name, ()) or \
@@ -998,10 +998,26 @@ def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
                     continue  # the tool itself, read as the pose
                 name = _fiducial_name(parent, child, frame_id)
                 if name is None:
+                    elsewhere.setdefault(child.lstrip("/"), parent.lstrip("/"))
                     continue
                 when = 0 if static else (stamp if use_stamps and stamp else log_time)
                 entries.append(_TransformEntry(when, name, translation, rotation))
+    _warn_frames_elsewhere(path, elsewhere, frame_id)
     return entries
+
+
+def _warn_frames_elsewhere(path: Path, elsewhere: Mapping[str, str], frame_id: str) -> None:
+    """One warning naming the /tf frames that hang under another frame than the pose's: they are not
+    read as fiducials (tf chains are not composed), and an object under a table frame would otherwise
+    vanish from the log without a word."""
+    if not elsewhere:
+        return
+    listed = ", ".join(f"{child} (under {parent})" for child, parent in sorted(elsewhere.items())[:5])
+    more = f" and {len(elsewhere) - 5} more" if len(elsewhere) > 5 else ""
+    warnings.warn(f"{path}: {len(elsewhere)} /tf frame(s) not under the pose frame {frame_id.lstrip('/')!r} "
+                  f"are not read as fiducials: {listed}{more} (ripcli reads the pose frame's direct children; "
+                  f"publish the objects under it, or give their positions with --fiducials)",
+                  RipcliWarning, stacklevel=4)
 
 
 def _decode_transforms(path: Path, content: _Content, channel: Channel,

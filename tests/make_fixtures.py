@@ -83,13 +83,15 @@ def write_ros2_bag(target: Path, *, topic: str, times_ns: Sequence[int], positio
                    extra_pose_topics: Sequence[str] = (), little_endian: bool = True,
                    storage: str = "mcap", compression: str | None = None, directory: bool = False,
                    distro: str = "ROS2_JAZZY", orientations: np.ndarray | None = None,
-                   rotations: Mapping[str, Sequence[float]] | None = None) -> Path:
+                   rotations: Mapping[str, Sequence[float]] | None = None,
+                   parents: Mapping[str, str] | None = None) -> Path:
     """A ROS 2 bag written by rosbags' own rosbag2 writer; the path of what was written.
 
     Poses go on ``topic`` (and on each of ``extra_pose_topics``) as ``message_type`` (for
     TransformStamped on /tf: a TFMessage holding the tool frame ``tool`` under ``frame_id``);
     header stamps are ``stamps_ns`` (default: the log times). ``tf_static`` children and ``tf``
-    entries (time, child, xyz) hang under ``frame_id`` (``rotations``: child -> quaternion).
+    entries (time, child, xyz) hang under ``frame_id`` (``rotations``: child -> quaternion; ``parents``:
+    child -> another parent frame for a ``tf_static`` child).
     ``storage`` "mcap" or "sqlite3"; ``compression`` None, "file" or "message" (zstd). With
     ``directory`` the bag directory is ``target``; else its one storage file is moved to ``target``.
     """
@@ -119,8 +121,8 @@ def write_ros2_bag(target: Path, *, topic: str, times_ns: Sequence[int], positio
             t0 = int(times_ns[0])
             if tf_static:
                 static = writer.add_connection("/tf_static", TF_MESSAGE, typestore=typestore)
-                items = [(t0, frame_id, child, xyz, rotations.get(child, (0.0, 0.0, 0.0, 1.0)))
-                         for child, xyz in tf_static.items()]
+                items = [(t0, (parents or {}).get(child, frame_id), child, xyz,
+                          rotations.get(child, (0.0, 0.0, 0.0, 1.0))) for child, xyz in tf_static.items()]
                 writer.write(static, t0, serialise(_tf_message(typestore, items), TF_MESSAGE))
             tf_connection = None
             if tf:

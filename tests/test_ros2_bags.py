@@ -148,6 +148,22 @@ def test_a_frame_that_moves_with_the_tool_is_named_in_a_warning(tmp_path: Path) 
     assert quiet.exit_code == 0 and "moves with the tool" not in quiet.stderr
 
 
+def test_frames_under_another_frame_are_named_in_a_warning(tmp_path: Path) -> None:
+    """world -> table -> object/mug on /tf_static: the mug is not a child of the pose frame, so it is not
+    read (chains are not composed); it used to vanish without a word."""
+    bag = write_bag(tmp_path, "chain.mcap", tf_static={**TF_STATIC, "table": (1.0, 0.0, 0.0),
+                                                     "object/mug": (0.1, 0.0, 0.7)},
+                    parents={"object/mug": "table"})
+    result = run("record", "replay", bag, "-o", tmp_path / "out.mcap")
+    assert result.exit_code == 0, result.output
+    assert ("1 /tf frame(s) not under the pose frame 'world' are not read as fiducials: object/mug (under "
+            "table)") in result.stderr
+    demo = recording.replay(bag)
+    assert "table" in demo.fiducials and "mug" not in demo.fiducials
+    assert "not under the pose frame" not in run("record", "replay", write_bag(tmp_path, "flat.mcap"), "-o",
+                                                tmp_path / "flat-out.mcap").stderr
+
+
 def test_message_compressed_storage_file_taken_out_of_its_directory(tmp_path: Path) -> None:
     """The zstd frames of a message-compressed bag are recognised without metadata.yaml."""
     bag = write_bag(tmp_path, "bag", compression="message", directory=True)
