@@ -26,6 +26,7 @@ from ripcli.fsio import read_bounded, read_errors, write_text_atomic
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.object_frames import OBJECT, WORLD
+from ripcli.scene import unique_keys
 
 FORMAT = "ripcli-model"
 VERSION = (1, 4)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
@@ -217,10 +218,10 @@ def model_from_text(text: str, *, source: str = "<model>", verify: bool = True,
                     require_digest: bool = False) -> BehaviourModel:
     """Parse and validate a model document."""
     try:
-        document = json.loads(text, parse_constant=_reject_constant)
+        document = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=unique_keys)
     except RecursionError as exc:
         raise ModelFileError(f"{source}: JSON nested too deeply; not a ripcli model.") from exc
-    except (json.JSONDecodeError, ValueError) as exc:
+    except (json.JSONDecodeError, ValueError) as exc:  # also NaN, Infinity and a key given twice
         raise ModelFileError(f"{source}: not valid JSON ({_first_line(exc)}).") from exc
     return model_from_dict(document, source=source, verify=verify, require_digest=require_digest)
 

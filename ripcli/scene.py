@@ -239,7 +239,7 @@ def _decode_json(text: str, path: str | os.PathLike[str]) -> Any:
         raise SceneError(f"{path}: more than {MAX_SCENE_BYTES} bytes is over the {MAX_SCENE_BYTES}-byte "
                          f"limit for a scene file (is this the right file?)")
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=unique_keys)
     except json.JSONDecodeError as exc:
         raise SceneError(f"{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from exc
     except RecursionError as exc:
@@ -248,8 +248,9 @@ def _decode_json(text: str, path: str | os.PathLike[str]) -> Any:
         raise SceneError(f"{path}: {str(exc).splitlines()[0][:120]}") from exc
 
 
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    """A JSON object whose keys are distinct: a fiducial given twice is a mistake, not last-wins."""
+def unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are distinct (json's object_pairs_hook): a fiducial or a model field
+    given twice is a mistake, not last-wins; ValueError naming the key."""
     seen: set[str] = set()
     for key, _ in pairs:
         if key in seen:

@@ -256,6 +256,16 @@ def test_a_model_through_jq_still_verifies(rng: np.random.Generator, tmp_path: P
     assert_models_equal(load_model(out, require_digest=True), model)
 
 
+def test_a_key_given_twice_is_refused_not_last_wins(rng: np.random.Generator, tmp_path: Path) -> None:
+    """Scene files refuse a key given twice; a model did not, and took the last one silently."""
+    text = dumps_model(make_model(rng))
+    path = tmp_path / "twice.json"
+    path.write_text(text.replace('"name": "test",', '"name": "test", "name": "other",', 1))
+    assert path.read_text() != text
+    with pytest.raises(ModelFileError, match=r"twice.json: not valid JSON \(key .name. appears twice in one object"):
+        load_model(path)
+
+
 def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
     document = _document(rng)
     document["comment"] = "from team B"

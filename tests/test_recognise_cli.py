@@ -249,6 +249,16 @@ def test_a_library_of_other_kinds_skips_the_pairs_that_do_not_apply(files, tmp_p
     assert table.exit_code == 0 and "; --json lists them" in table.stderr
 
 
+def test_a_model_given_twice_is_scored_once(files) -> None:
+    """-m models -m models/a.json: a.json is one model, in its first place (it was scored twice)."""
+    result = run(files["log0"], "--model", files["models"], "--model", files["models"] / "a.json", "--json")
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.stdout)
+    assert [m["model"] for m in document["models"]] == [str(files["models"] / "a.json"),
+                                                         str(files["models"] / "b.json")]
+    assert len(document["results"]) == 2
+
+
 def test_threshold_overrides_every_model(files) -> None:
     assert run(*logs(files, 0, 1), "--model", files["model"], "--threshold", "1e9").exit_code == 3
     assert run(*logs(files, 2, 3), "--model", files["model"], "--threshold", "-1e9").exit_code == 0

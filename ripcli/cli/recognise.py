@@ -103,7 +103,9 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
 
 
 def model_paths(args: Sequence[Path]) -> list[Path]:
-    """Files as given; directories expand to their *.json files, sorted by name."""
+    """Files as given; directories expand to their *.json files, sorted by name; a file reached twice
+    (``-m lib -m lib/a.json``) is kept once, where it first appears (scored twice it would only repeat
+    its rows)."""
     paths: list[Path] = []
     for arg in args:
         if arg.is_dir():
@@ -114,7 +116,10 @@ def model_paths(args: Sequence[Path]) -> list[Path]:
             paths.extend(found)
         else:
             paths.append(arg)
-    return paths
+    first: dict[Path, Path] = {}
+    for path in paths:
+        first.setdefault(path.resolve(), path)
+    return list(first.values())
 
 
 # ------------------------------------------------------------------------------- scoring, maybe in workers
