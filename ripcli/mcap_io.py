@@ -979,7 +979,7 @@ def _fiducial_name(parent: str, child: str, frame_id: str) -> str | None:
 
 def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
                 tool_frame: str | None = None) -> list[_TransformEntry]:
-    entries, elsewhere = [], {}
+    entries, elsewhere, links = [], {}, {}
     for channel in content.channels.values():
         schema_name = content.schema_name(channel)
         if channel.message_encoding not in TF_SCHEMAS.get(schema_name, ()) or \
@@ -996,27 +996,60 @@ def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
             for stamp, parent, child, translation, rotation in items:
                 if tool_frame is not None and child.lstrip("/") == tool_frame.lstrip("/"):
                     continue  # the tool itself, read as the pose
+                if static:
+                    links[child.lstrip("/")] = (parent.lstrip("/"), translation, rotation)
                 name = _fiducial_name(parent, child, frame_id)
                 if name is None:
                     elsewhere.setdefault(child.lstrip("/"), parent.lstrip("/"))
                     continue
                 when = 0 if static else (stamp if use_stamps and stamp else log_time)
                 entries.append(_TransformEntry(when, name, translation, rotation))
+    for child in [c for c in elsewhere if c in links]:  # world -> table -> cup, all static: composed
+        composed = _static_chain(child, links, frame_id.lstrip("/"))
+        if composed is not None and (name := _fiducial_name(frame_id, child, frame_id)) is not None:
+            entries.append(_TransformEntry(0, name, *composed))
+            del elsewhere[child]
     _warn_frames_elsewhere(path, elsewhere, frame_id)
     return entries
 
 
+MAX_TF_DEPTH = 32  # static links followed up from a frame before giving up (a cycle, or no way to the root)
+
+
+def _static_chain(child: str, links: Mapping[str, tuple[str, tuple, tuple]],
+                  root: str) -> tuple[tuple[float, float, float], tuple[float, float, float, float]] | None:
+    """The pose (translation, rotation x y z w) of ``child`` in ``root`` through /tf_static links
+    (child -> (parent, translation, rotation)) alone, composed as tf2 does; None if they do not reach
+    ``root``. scipy's Rotation composes the quaternions (x y z w, as ROS orders them)."""
+    from scipy.spatial.transform import Rotation
+
+    chain, frame = [], child
+    while frame != root:
+        if frame not in links or len(chain) == MAX_TF_DEPTH:
+            return None
+        parent, translation, rotation = links[frame]
+        chain.append((translation, rotation))
+        frame = parent
+    position, orientation = np.zeros(3), Rotation.identity()
+    for translation, rotation in reversed(chain):  # from the root down: x_parent = R x_child + t
+        position = position + orientation.apply(np.asarray(translation, dtype=np.float64))
+        orientation = orientation * Rotation.from_quat(np.asarray(rotation, dtype=np.float64))
+    x, y, z = (float(v) for v in position)
+    qx, qy, qz, qw = (float(v) for v in orientation.as_quat())
+    return (x, y, z), (qx, qy, qz, qw)
+
+
 def _warn_frames_elsewhere(path: Path, elsewhere: Mapping[str, str], frame_id: str) -> None:
-    """One warning naming the /tf frames that hang under another frame than the pose's: they are not
-    read as fiducials (tf chains are not composed), and an object under a table frame would otherwise
-    vanish from the log without a word."""
+    """One warning naming the /tf frames that no chain of /tf_static links joins to the pose frame (a
+    robot link moving on /tf, a frame under another root): they are not read as fiducials, and would
+    otherwise vanish from the log without a word."""
     if not elsewhere:
         return
     listed = ", ".join(f"{child} (under {parent})" for child, parent in sorted(elsewhere.items())[:5])
     more = f" and {len(elsewhere) - 5} more" if len(elsewhere) > 5 else ""
     warnings.warn(f"{path}: {len(elsewhere)} /tf frame(s) not under the pose frame {frame_id.lstrip('/')!r} "
-                  f"are not read as fiducials: {listed}{more} (ripcli reads the pose frame's direct children; "
-                  f"publish the objects under it, or give their positions with --fiducials)",
+                  f"are not read as fiducials: {listed}{more} (ripcli reads the pose frame's children and frames "
+                  f"joined to it by /tf_static; publish the objects so, or give their positions with --fiducials)",
                   RipcliWarning, stacklevel=4)
 
 

@@ -8,6 +8,7 @@ file or message compression) and every pose message type ripcli reads, through t
 from __future__ import annotations
 
 import json
+import math
 import re
 import shutil
 from pathlib import Path
@@ -148,20 +149,26 @@ def test_a_frame_that_moves_with_the_tool_is_named_in_a_warning(tmp_path: Path) 
     assert quiet.exit_code == 0 and "moves with the tool" not in quiet.stderr
 
 
-def test_frames_under_another_frame_are_named_in_a_warning(tmp_path: Path) -> None:
-    """world -> table -> object/mug on /tf_static: the mug is not a child of the pose frame, so it is not
-    read (chains are not composed); it used to vanish without a word."""
-    bag = write_bag(tmp_path, "chain.mcap", tf_static={**TF_STATIC, "table": (1.0, 0.0, 0.0),
-                                                     "object/mug": (0.1, 0.0, 0.7)},
+def test_a_static_chain_is_composed_and_an_orphan_frame_is_named(tmp_path: Path) -> None:
+    """world -> table (turned 90 degrees about z) -> object/mug on /tf_static: the mug is where tf2 puts
+    it, R_table (0.1, 0, 0.7) + (1, 0, 0) = (1, 0.1, 0.7), turned as the table is. A mug under a frame
+    nothing joins to the pose frame is not read, and a warning names it (it used to vanish silently)."""
+    quarter = (0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5))
+    shelf = {**TF_STATIC, "table": (1.0, 0.0, 0.0), "object/mug": (0.1, 0.0, 0.7)}
+    bag = write_bag(tmp_path, "chain.mcap", tf_static=shelf, rotations={**ROTATIONS, "table": quarter},
                     parents={"object/mug": "table"})
     result = run("record", "replay", bag, "-o", tmp_path / "out.mcap")
     assert result.exit_code == 0, result.output
+    assert "not under the pose frame" not in result.stderr
+    mug = recording.replay(bag).fiducials["mug"]
+    np.testing.assert_allclose(mug.positions, [[1.0, 0.1, 0.7]], atol=1e-12)
+    np.testing.assert_allclose(mug.orientations, [quarter], atol=1e-12)
+    orphan = write_bag(tmp_path, "orphan.mcap", tf_static=shelf, parents={"object/mug": "shelf"})
+    warned = run("record", "replay", orphan, "-o", tmp_path / "orphan-out.mcap")
+    assert warned.exit_code == 0, warned.output
     assert ("1 /tf frame(s) not under the pose frame 'world' are not read as fiducials: object/mug (under "
-            "table)") in result.stderr
-    demo = recording.replay(bag)
-    assert "table" in demo.fiducials and "mug" not in demo.fiducials
-    assert "not under the pose frame" not in run("record", "replay", write_bag(tmp_path, "flat.mcap"), "-o",
-                                                tmp_path / "flat-out.mcap").stderr
+            "shelf)") in warned.stderr
+    assert "mug" not in recording.replay(orphan).fiducials
 
 
 def test_message_compressed_storage_file_taken_out_of_its_directory(tmp_path: Path) -> None:
