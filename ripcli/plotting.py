@@ -392,7 +392,7 @@ def segment_figure(model: BehaviourModel, demos: Sequence[Demonstration], names:
         start = "trace start" if segment.start_rip is None else f"RIP {segment.start_rip}"
         end = "trace end" if segment.end_rip is None else f"RIP {segment.end_rip}"
         figure.suptitle(f"Segment {index} of {model.name!r}: {start} -> {end}, {segment.kind} normalisation, "
-                        f"{segment.mixture.n_components} components")
+                        f"{segment.mixture.n_components} component{'s' if segment.mixture.n_components != 1 else ''}")
         _legend(figure, grid[:, 0], len(planes))
     return figure
 

@@ -60,6 +60,9 @@ def check(root: Path, out: str, result) -> None:
         assert document["models"][["all-three", "first-two"].index(name)]["summary"]["name"] == name
     assert not (root / out / "broken.json").exists()
     assert [p.name for p in (root / out).iterdir() if p.name.startswith(".")] == []  # no temporaries left
+    warned = [line for line in result.stderr.splitlines() if line.startswith("ripcli: warning: ")]
+    assert warned and all(line.startswith(("ripcli: warning: all-three: ", "ripcli: warning: first-two: "))
+                          for line in warned)  # each names its behaviour: with --jobs they interleave
 
 
 def test_manifest_fits_every_behaviour_like_one_at_a_time(behaviours: Path) -> None:

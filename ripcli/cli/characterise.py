@@ -154,7 +154,8 @@ def fit_task(item: tuple[str, tuple[str, ...], str], fitting: Fitting) -> dict[s
             outcome["summary"], outcome["text"] = summary_json(result, Path(output)), dumps_model(result.model)
         except RipcliError as exc:
             outcome["error"] = f"{name}: {exc}"
-    outcome["warnings"] = messages + [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
+    found = messages + [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
+    outcome["warnings"] = [f"{name}: {message}" for message in found]  # which behaviour, with --jobs interleaving
     return outcome
 
 
