@@ -19,6 +19,7 @@ Dask (``distributed``) is imported only when a scheduler address is given: it is
 
 from __future__ import annotations
 
+import codecs
 import concurrent.futures
 import contextlib
 import logging
@@ -48,12 +49,15 @@ def read_log_list(stream: BinaryIO, source: str) -> list[str]:
     """The paths listed in ``stream``, one a line, in order (``source`` names it in errors).
 
     Lines are decoded as file names are (``os.fsdecode``, so any path the file system allows comes
-    through); the line ending is dropped, nothing else is stripped. Blank lines and lines whose first
-    non-blank character is ``#`` are skipped (a path that starts with ``#`` is written ``./#...``).
+    through); the line ending is dropped, and a UTF-8 BOM before the first line (Windows editors write
+    one), nothing else is stripped. Blank lines and lines whose first non-blank character is ``#`` are
+    skipped (a path that starts with ``#`` is written ``./#...``).
     """
     paths = []
     for number, raw in enumerate(stream, start=1):
         line = raw.rstrip(b"\r\n") if raw.endswith(b"\n") else raw
+        if number == 1:
+            line = line.removeprefix(codecs.BOM_UTF8)
         if b"\0" in line:
             raise InputError(f"{source}: line {number} holds a NUL byte; give one path a line "
                              "(find -print, not -print0)")
@@ -231,12 +235,7 @@ class DaskPool(Pool):
 
         self._config: Any = dask.config.set({"distributed.admin.low-level-log-length": CLIENT_MESSAGE_LOG})
         try:
-            self.client = self.distributed.Client(address, timeout=timeout, set_as_default=False)
-        except (OSError, TimeoutError, ValueError) as exc:
-            self._restore()
-            raise ClusterError(f"{address}: cannot reach a Dask scheduler ({_first_line(exc)}); "
-                               "check the address (tcp://host:8786) and that the scheduler runs") from exc
-        try:
+            self.client = self._connect(timeout)
             self._check_workers(timeout)
         except BaseException:
             self.close()
@@ -244,6 +243,14 @@ class DaskPool(Pool):
         self.window = max(64, TASKS_PER_THREAD * sum(self.client.nthreads().values()))
         self.run_id = uuid.uuid4().hex[:8]
         self.completed: Any = None
+
+    def _connect(self, timeout: float) -> Any:
+        """A client of the scheduler, once ``_check_scheduler`` has seen it answer as one."""
+        _check_scheduler(self.address, timeout)
+        try:
+            return self.distributed.Client(self.address, timeout=timeout, set_as_default=False)
+        except (OSError, ValueError) as exc:  # TimeoutError is an OSError
+            raise _unreachable(self.address, _first_line(exc)) from exc
 
     def _check_workers(self, timeout: float) -> None:
         import importlib.metadata  # here, not at import: it costs ~0.1 s of every command's start
@@ -308,6 +315,63 @@ class DaskPool(Pool):
             self._logger.setLevel(self._level)
 
 
+def _check_scheduler(address: str, timeout: float) -> None:
+    """A ClusterError unless ``address`` accepts a connection and answers Dask's handshake in time.
+
+    distributed's own connect retries a refused port for the whole timeout, waits for a handshake
+    without any deadline (a port that accepts and never answers hung it forever), and reads
+    another protocol's first bytes as a frame length (an HTTP server: a MemoryError).
+    """
+    import socket
+
+    from distributed.comm import get_address_host_port
+
+    try:
+        host, port = get_address_host_port(address)
+    except ValueError as exc:
+        raise ClusterError(f"{address}: not a Dask scheduler address ({_first_line(exc)}); "
+                           "give tcp://host:8786") from exc
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except TimeoutError as exc:
+        raise _unreachable(address, f"no answer within {timeout:g} s") from exc
+    except ConnectionRefusedError as exc:
+        raise _unreachable(address, "connection refused") from exc
+    except socket.gaierror as exc:
+        raise _unreachable(address, f"unknown host {host!r}") from exc
+    except OSError as exc:
+        raise _unreachable(address, exc.strerror or _first_line(exc)) from exc
+    _check_handshake(address, timeout)
+
+
+def _check_handshake(address: str, timeout: float) -> None:
+    """Dask's handshake with ``address``, on a connection of its own, within ``timeout``."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake() -> None:
+        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+        await comm.close()
+
+    try:
+        asyncio.run(handshake())
+    except TimeoutError as exc:
+        raise _unreachable(address, f"it accepts connections but sent no Dask handshake within {timeout:g} s"
+                           ) from exc
+    except OSError as exc:  # the connection closed, reset, ...
+        raise _unreachable(address, _first_line(exc)) from exc
+    except Exception as exc:  # noqa: BLE001 - any other answer (bytes misread as a frame) is not Dask's
+        raise ClusterError(f"{address} is not a Dask scheduler (it answered in another protocol); give the "
+                           "scheduler's port (tcp://host:8786), not its dashboard's (8787) or another server's"
+                           ) from exc
+
+
+def _unreachable(address: str, reason: str) -> ClusterError:
+    return ClusterError(f"{address}: cannot reach a Dask scheduler ({reason}); "
+                        "check the address (tcp://host:8786) and that the scheduler runs")
+
+
 def open_pool(jobs: int = 1, scheduler: str | None = None) -> Pool:
     """The pool for ``--scheduler ADDRESS`` (a Dask cluster), else ``--jobs N`` local processes."""
     if scheduler:
@@ -348,12 +412,12 @@ def read_manifest(path: str) -> list[tuple[str, list[str]]]:
         if path == "-":
             import sys
 
-            text = sys.stdin.buffer.read().decode("utf-8")
+            text = sys.stdin.buffer.read().decode("utf-8-sig")  # a BOM (Windows editors) is dropped
         else:
             from ripcli.fsio import read_errors
 
             with read_errors(path, InputError, what="manifest", expected="a manifest"), open(path, "rb") as handle:
-                text = handle.read().decode("utf-8")
+                text = handle.read().decode("utf-8-sig")
         document = json.loads(text, object_pairs_hook=_unique_keys(path))
     except UnicodeDecodeError as exc:
         raise InputError(f"{path}: manifest is not UTF-8 text") from exc

@@ -26,6 +26,7 @@ from ripcli.fsio import read_bounded, read_errors, write_text_atomic
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.object_frames import OBJECT, WORLD
+from ripcli.scene import unique_keys
 
 FORMAT = "ripcli-model"
 VERSION = (1, 4)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
@@ -206,7 +207,8 @@ def load_model(path: str | os.PathLike[str], *, verify: bool = True,
         raise ModelFileError(f"{path}: {_size(path, MAX_FILE_BYTES)} is over the model file limit of "
                              f"{MAX_FILE_BYTES} bytes; not a ripcli model.")
     try:
-        text = data.decode("utf-8")
+        # a BOM (Windows editors write one) is dropped; the digest is over the parsed numbers, not the bytes
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ModelFileError(f"{path}: not UTF-8 text; not a ripcli model.") from exc
     return model_from_text(text, source=str(path), verify=verify, require_digest=require_digest)
@@ -216,10 +218,10 @@ def model_from_text(text: str, *, source: str = "<model>", verify: bool = True,
                     require_digest: bool = False) -> BehaviourModel:
     """Parse and validate a model document."""
     try:
-        document = json.loads(text, parse_constant=_reject_constant)
+        document = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=unique_keys)
     except RecursionError as exc:
         raise ModelFileError(f"{source}: JSON nested too deeply; not a ripcli model.") from exc
-    except (json.JSONDecodeError, ValueError) as exc:
+    except (json.JSONDecodeError, ValueError) as exc:  # also NaN, Infinity and a key given twice
         raise ModelFileError(f"{source}: not valid JSON ({_first_line(exc)}).") from exc
     return model_from_dict(document, source=source, verify=verify, require_digest=require_digest)
 
@@ -347,14 +349,15 @@ class _Reader:
         provenance = doc.get("provenance", {})
         if not isinstance(provenance, dict):
             raise self.fail("provenance", "expected an object.")
-        if verify:
-            self.digest(doc, required=require_digest)
         try:
-            return BehaviourModel(name=self.name(doc["name"], "name"), n_dims=n_dims, fiducials=fiducials,
-                                  rips=rips, segments=segments, calibration=calibration,
-                                  provenance=provenance, units=units)
+            model = BehaviourModel(name=self.name(doc["name"], "name"), n_dims=n_dims, fiducials=fiducials,
+                                   rips=rips, segments=segments, calibration=calibration,
+                                   provenance=provenance, units=units)
         except ValueError as exc:
             raise self.fail("model", str(exc)) from exc
+        if verify:
+            self.digest(doc, model, required=require_digest)
+        return model
 
     def version(self, value: Any) -> None:
         match = _VERSION.fullmatch(value) if isinstance(value, str) else None
@@ -515,7 +518,10 @@ class _Reader:
         except ValueError as exc:
             raise self.fail("calibration", str(exc).removeprefix("calibration ")) from exc
 
-    def digest(self, doc: dict[str, Any], *, required: bool = False) -> None:
+    def digest(self, doc: dict[str, Any], model: BehaviourModel, *, required: bool = False) -> None:
+        """The stated digest against the file's payload as parsed, else against the payload the writer
+        would give the model read (``_payload``): JSON tools that keep the numbers but not their types
+        (jq and JavaScript write 1.0 as 1) change the first, not the second."""
         stated = doc.get("digest")
         if stated is None:
             if required:
@@ -530,7 +536,7 @@ class _Reader:
             actual = payload_digest(payload)
         except (RecursionError, ValueError) as exc:  # unknown fields nested deeply, or lone surrogates
             raise ModelFileError(f"{self.source}: cannot compute the digest ({_first_line(exc)}).") from exc
-        if stated != actual:
+        if stated != actual and stated != payload_digest(_payload(model)):
             raise ModelFileError(f"{self.source}: digest mismatch (file says {_shown(stated)}, content gives "
                                  f"{actual[:19]}...); the file is corrupted or was edited.")
 

@@ -68,8 +68,7 @@ def trace_kind(path: Path) -> str:
     content), else "csv"; a .mcap/.db3/.bag name on other content is refused."""
     if ros2_io.is_bag_directory(path):
         return "log"
-    with read_errors(path, InputError, expected="a trace (a rosbag2 bag directory holds metadata.yaml)"), \
-            path.open("rb") as handle:
+    with read_errors(path, InputError, expected=_not_a_trace(path)), path.open("rb") as handle:
         head = handle.read(len(mcap_io.MCAP_MAGIC) + len(mcap_io.SQLITE_MAGIC))
     if any(head.startswith(magic) for magic in BINARY_MAGICS):
         return "log"
@@ -82,6 +81,14 @@ def trace_kind(path: Path) -> str:
         raise LogError(f"{path}: ROS 1 bags are not supported - convert to a ROS 2 bag first "
                        f"(rosbags-convert)")
     return "csv"
+
+
+def _not_a_trace(path: Path) -> str:
+    """What a directory that is no bag directory is not; rosbag2 writes metadata.yaml only as recording
+    ends, so a directory holding storage files may be a bag whose recorder was killed."""
+    hint = ros2_io.salvage_hint(path) if path.is_dir() else ""
+    hint = f"; for a bag a killed recorder left without it, {hint}" if hint else ""
+    return f"a trace (a rosbag2 bag directory holds metadata.yaml{hint})"
 
 
 def read_trace(path: str | os.PathLike[str], *, topic: str | None = None, tool_frame: str | None = None,
@@ -156,6 +163,41 @@ def resample_uniform(times_ns: np.ndarray, positions: FloatArray,
     return grid, np.column_stack(columns)
 
 
+SLOW_SAMPLING_S = 1.0  # s: no stylus or tracker logs slower than one sample a second (t in ms or ns?)
+
+
+def warn_slow_sampling(times_ns: np.ndarray, source: Path) -> None:
+    """Warn when the median sample interval exceeds SLOW_SAMPLING_S: a trace whose t is in ms or ns
+    reads as one sample every few seconds or years, and would otherwise become a model silently."""
+    interval = float(np.median(np.diff(times_ns))) / NS_PER_S if len(times_ns) > 1 else 0.0
+    if interval > SLOW_SAMPLING_S:
+        warnings.warn(f"{source}: one sample every {interval:.4g} s (median) - t must be in seconds; is it in "
+                      f"ms or ns?", RipcliWarning, stacklevel=3)
+
+
+TOOL_FRAME_TRAVEL = 0.01   # m: a fiducial that travels less than this is a scene object, whatever else
+TOOL_FRAME_SHARE = 0.05    # its offset from the tool varies by less than this share of its travel: carried
+
+
+def warn_tool_frames(tracks: Mapping[str, FiducialTrack], times: np.ndarray, positions: FloatArray,
+                     source: Path) -> None:
+    """Warn about a fiducial that moves with the tool (a robot link on /tf, say): its offset from the tool
+    barely changes while it travels, so it is part of the manipulator, not an object of the scene, and a
+    RIP relative to it (found at once, spread 0) marks no moment of the task and needs it in every scene."""
+    for name, track in tracks.items():
+        if len(track.times) < 3:
+            continue
+        travel = float(np.ptp(track.positions, axis=0).max())
+        after = np.clip(np.searchsorted(times, track.times), 1, len(times) - 1)
+        at = np.where(track.times - times[after - 1] <= times[after] - track.times, after - 1, after)  # nearest
+        offsets = positions[at] - track.positions
+        if travel >= TOOL_FRAME_TRAVEL and float(np.ptp(offsets, axis=0).max()) < TOOL_FRAME_SHARE * travel:
+            warnings.warn(f"{source}: fiducial {name!r} moves with the tool ({travel * 1000:.0f} mm of travel, "
+                          f"its offset from the tool within {np.ptp(offsets, axis=0).max() * 1000:.1f} mm): a frame "
+                          f"of the manipulator, not a scene object? RIPs relative to it would need it in every "
+                          f"scene (record the bag without it).", RipcliWarning, stacklevel=3)
+
+
 def sidecar_fiducials(trace_path: Path) -> Path:
     """``<trace stem>.fiducials.json`` beside the trace."""
     return trace_path.with_name(f"{trace_path.stem}.fiducials.json")
@@ -202,7 +244,12 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
             times_ns, positions = resample_uniform(times_ns, positions, rate)
         except InputError as exc:
             raise InputError(f"{trace_path}: {exc}") from exc
+    warn_slow_sampling(times_ns, trace_path)
     fid_path = fiducial_source(trace_path, fiducials_path)
+    if fid_path is None and fiducials_text is None and not trace.fiducials and str(trace_path) != "-":
+        warnings.warn(f"{trace_path}: no fiducial file (looked for {sidecar_fiducials(trace_path).name}, or pass "
+                      f"--fiducials); the log's only fiducial is 'start', the trace's first point",
+                      RipcliWarning, stacklevel=2)
     if fiducials_text is not None:
         fid_path = Path(fiducials_path or "-")
         file_scene: scene.Scene | None = scene.parse_scene_text(fiducials_text, str(fid_path))
@@ -224,6 +271,7 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
     if fid_path is not None:
         metadata["fiducials_file"] = fid_path.name
     tracks = _tracks(trace, divisor, start_ns, file_fiducials, positions[0], file_orientations)
+    warn_tool_frames(tracks, (times_ns - start_ns) / NS_PER_S, positions, trace_path)
     try:
         return Demonstration(times=(times_ns - start_ns) / NS_PER_S, positions=positions, fiducials=tracks,
                              start_ns=start_ns, metadata=metadata)

@@ -8,6 +8,8 @@ file or message compression) and every pose message type ripcli reads, through t
 from __future__ import annotations
 
 import json
+import math
+import re
 import shutil
 from pathlib import Path
 
@@ -132,6 +134,43 @@ def test_tool_frame_on_tf_is_the_pose_and_keeps_its_rotation(tmp_path: Path) -> 
     assert "no transform of frame stylus on /tf; child frames: object/box, tool" in result.stderr
 
 
+def test_a_frame_that_moves_with_the_tool_is_named_in_a_warning(tmp_path: Path) -> None:
+    """A robot link on /tf (8 cm above the tool at every pose) is read as a fiducial, as every /tf frame
+    is; the warning says it moves with the tool. The box, moved once by hand, gets none."""
+    wrist = [(t, "wrist", tuple(p + [0.0, 0.0, 0.08])) for t, p in zip(TIMES, POSITIONS, strict=True)]
+    bag = write_bag(tmp_path, "wrist.mcap", tf=[*TF, *wrist])
+    result = run("record", "replay", bag, "-o", tmp_path / "out.mcap")
+    assert result.exit_code == 0, result.output
+    warned = [line for line in result.stderr.splitlines() if "moves with the tool" in line]
+    assert len(warned) == 1 and "fiducial 'wrist' moves with the tool" in warned[0]
+    assert "within 0.0 mm" in warned[0] and "'box'" not in result.stderr
+    assert "wrist" in recording.replay(bag).fiducials  # still recorded: the warning only says what it is
+    quiet = run("record", "replay", write_bag(tmp_path, "plain.mcap"), "-o", tmp_path / "plain-out.mcap")
+    assert quiet.exit_code == 0 and "moves with the tool" not in quiet.stderr
+
+
+def test_a_static_chain_is_composed_and_an_orphan_frame_is_named(tmp_path: Path) -> None:
+    """world -> table (turned 90 degrees about z) -> object/mug on /tf_static: the mug is where tf2 puts
+    it, R_table (0.1, 0, 0.7) + (1, 0, 0) = (1, 0.1, 0.7), turned as the table is. A mug under a frame
+    nothing joins to the pose frame is not read, and a warning names it (it used to vanish silently)."""
+    quarter = (0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5))
+    shelf = {**TF_STATIC, "table": (1.0, 0.0, 0.0), "object/mug": (0.1, 0.0, 0.7)}
+    bag = write_bag(tmp_path, "chain.mcap", tf_static=shelf, rotations={**ROTATIONS, "table": quarter},
+                    parents={"object/mug": "table"})
+    result = run("record", "replay", bag, "-o", tmp_path / "out.mcap")
+    assert result.exit_code == 0, result.output
+    assert "not under the pose frame" not in result.stderr
+    mug = recording.replay(bag).fiducials["mug"]
+    np.testing.assert_allclose(mug.positions, [[1.0, 0.1, 0.7]], atol=1e-12)
+    np.testing.assert_allclose(mug.orientations, [quarter], atol=1e-12)
+    orphan = write_bag(tmp_path, "orphan.mcap", tf_static=shelf, parents={"object/mug": "shelf"})
+    warned = run("record", "replay", orphan, "-o", tmp_path / "orphan-out.mcap")
+    assert warned.exit_code == 0, warned.output
+    assert ("1 /tf frame(s) not under the pose frame 'world' are not read as fiducials: object/mug (under "
+            "shelf)") in warned.stderr
+    assert "mug" not in recording.replay(orphan).fiducials
+
+
 def test_message_compressed_storage_file_taken_out_of_its_directory(tmp_path: Path) -> None:
     """The zstd frames of a message-compressed bag are recognised without metadata.yaml."""
     bag = write_bag(tmp_path, "bag", compression="message", directory=True)
@@ -171,3 +210,35 @@ def test_missing_rosbags_names_the_install_command(tmp_path: Path, hide_package)
     with pytest.raises(LogError, match=r"bag.mcap: reading ROS 2 bags needs the rosbags library: "
                                        r"pip install 'ripcli\[ros2\]'"):
         mcap_io.read_pose_log(bag)
+
+
+def test_a_truncated_bag_directory_names_the_storage_file_that_salvages_it(tmp_path: Path) -> None:
+    """A recorder killed mid-run: rosbags refuses the directory (it said only "File end magic is invalid."),
+    while the storage file alone goes through ripcli's MCAP reader and is salvaged; the error names it."""
+    n = 20_000  # over 1 MB of poses: rosbags writes 1 MB chunks, and salvage keeps the complete ones
+    times = [T0 + 10_000_000 * k for k in range(n)]
+    bag = write_ros2_bag(tmp_path / "bag", topic="/phantom/pose", times_ns=times, positions=np.zeros((n, 3)),
+                         directory=True)
+    storage = bag / "bag.mcap"
+    storage.write_bytes(storage.read_bytes()[: storage.stat().st_size * 3 // 4])
+    result = run("record", "replay", bag, "-o", tmp_path / "whole.mcap")
+    assert result.exit_code == 1
+    assert re.fullmatch(rf"ripcli: error: {re.escape(str(bag))}: not a readable rosbag2 bag \(.+\); pass its "
+                        rf"storage file {re.escape(str(storage))} to salvage what was recorded\n", result.stderr)
+    result = run("record", "replay", storage, "-o", tmp_path / "salvaged.mcap")
+    assert result.exit_code == 0, result.output
+    assert "truncated MCAP; recovered" in result.stderr
+    assert 0 < mcap_io.read_demonstration(tmp_path / "salvaged.mcap").n_samples < n
+
+
+def test_a_bag_directory_without_metadata_names_its_storage_file(tmp_path: Path) -> None:
+    """rosbag2 writes metadata.yaml as recording ends: a killed recorder leaves the storage file alone
+    (it was "is a directory, not a trace")."""
+    bag = write_bag(tmp_path, "bag", directory=True)
+    (bag / "metadata.yaml").unlink()
+    result = run("record", "replay", bag, "-o", tmp_path / "x.mcap")
+    assert result.exit_code == 1
+    assert result.stderr == (f"ripcli: error: {bag}: is a directory, not a trace (a rosbag2 bag directory holds "
+                             f"metadata.yaml; for a bag a killed recorder left without it, pass its storage file "
+                             f"{bag / 'bag.mcap'} to salvage what was recorded)\n")
+    check_exact(recording.replay(bag / "bag.mcap"))

@@ -7,6 +7,8 @@ scipy, and each command imports only its own module (``LazyGroup``).
 from __future__ import annotations
 
 import importlib
+import io
+import sys
 
 import click
 
@@ -61,7 +63,7 @@ class LazyGroup(RipcliGroup):
 
 @click.group(cls=LazyGroup, context_settings=CONTEXT_SETTINGS, epilog=EXIT_CODES_HELP)
 @click.version_option(__version__, "--version", prog_name="ripcli")
-@click.option("-q", "--quiet", is_flag=True, help="Only results and errors; no progress or summaries.")
+@click.option("-q", "--quiet", is_flag=True, help="Only results, warnings and errors; no progress or summaries.")
 @click.option("-v", "--verbose", count=True, help="More detail on stderr (repeatable).")
 @click.pass_context
 def cli(ctx: click.Context, quiet: bool, verbose: int) -> None:
@@ -74,4 +76,18 @@ def cli(ctx: click.Context, quiet: bool, verbose: int) -> None:
 
 def main() -> None:
     """Console-script entry point (a late Ctrl-C still exits 130: see ``exit_after``)."""
+    buffer_stdout()
     exit_after(lambda: cli.main(prog_name="ripcli"))
+
+
+def buffer_stdout() -> None:
+    """Give stdout a buffer again when PYTHONUNBUFFERED (or -u) took it away, line by line as before.
+
+    Unbuffered, text goes straight to the file descriptor and a partial write is not retried: a pipe
+    closed mid-write (`| head -c 10`) lost the rest of a document, nothing raised, and the command
+    exited with its own code. A buffered writer retries partial writes and raises BrokenPipeError
+    (exit EXIT_PIPE).
+    """
+    if isinstance(getattr(sys.stdout, "buffer", None), io.RawIOBase):
+        sys.stdout = open(sys.stdout.fileno(), "w", buffering=1, encoding=sys.stdout.encoding,
+                          errors=sys.stdout.errors, closefd=False)

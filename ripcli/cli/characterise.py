@@ -20,7 +20,7 @@ from ripcli.cli.progress import counter, progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
 from ripcli.cli.stdio import is_stdio, write_stdout
 from ripcli.errors import RipcliError, RipcliWarning
-from ripcli.fsio import check_output_path, output_suffix
+from ripcli.fsio import check_output_path, make_output_directory, output_suffix
 from ripcli.model_file import checked_model_text, dumps_model, model_from_text, save_model
 
 
@@ -59,7 +59,8 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
 @click.option("--normalisation", default="select", show_default=True, type=click.Choice(["select", "full"]),
               help="A segment between two RIPs: rotated and scaled onto its chord (full, the paper's) or "
                    "shifted only, whichever predicts a left-out demonstration better (select; with "
-                   "--selection loo, >= 3 demonstrations whose chords turn >= 10 degrees), or always full.")
+                   "--selection loo, >= 3 demonstrations whose chords turn >= 10 degrees), or always full "
+                   "(pieces whose ends are under 5 mm apart, which have no direction, are shifted either way).")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
@@ -86,6 +87,9 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
         if logs or logs_from is not None or name is not None or report:
             raise click.UsageError("--manifest names the behaviours and their logs: give no LOG, --logs-from, "
                                    "--name or --report with it")
+        if is_stdio(output):  # '-' is stdout everywhere else: never a directory named '-'
+            raise click.UsageError("-o -: a manifest writes one model per behaviour into a directory "
+                                   "(-o DIR makes DIR/NAME.json); stdout cannot hold them")
         fitting = Fitting(config, seed, os.getcwd())
         ctx.exit(characterise_manifest(st, manifest, output, fitting, jobs, scheduler, as_json))
     logs = tuple(Path(log) for log in gather_logs(logs, logs_from, allow_dash=False))
@@ -150,7 +154,8 @@ def fit_task(item: tuple[str, tuple[str, ...], str], fitting: Fitting) -> dict[s
             outcome["summary"], outcome["text"] = summary_json(result, Path(output)), dumps_model(result.model)
         except RipcliError as exc:
             outcome["error"] = f"{name}: {exc}"
-    outcome["warnings"] = messages + [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
+    found = messages + [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
+    outcome["warnings"] = [f"{name}: {message}" for message in found]  # which behaviour, with --jobs interleaving
     return outcome
 
 
@@ -160,7 +165,7 @@ def characterise_manifest(st: State, manifest: str, out_dir: Path, fitting: Fitt
     behaviours = fleet.read_manifest(manifest)
     if out_dir.exists() and not out_dir.is_dir():
         raise click.UsageError(f"-o {out_dir}: with --manifest, -o is the directory of the models")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_output_directory(out_dir)  # before any fit: not one "cannot write" per behaviour after all of them
     items = []
     for name, logs in behaviours:
         target = out_dir / f"{name}.json"
@@ -172,13 +177,13 @@ def characterise_manifest(st: State, manifest: str, out_dir: Path, fitting: Fitt
         for message in outcome["warnings"]:
             st.warn(message)
         if outcome["error"] is not None:
-            st.stderr.print(f"ripcli: error: {outcome['error']}")
+            st.error(outcome['error'])
             return
         try:
             save_model(outcome["model"], model_from_text(outcome.pop("text"), source=outcome["model"]))
         except RipcliError as exc:
             outcome["summary"], outcome["error"] = None, f"{outcome['behaviour']}: {exc}"
-            st.stderr.print(f"ripcli: error: {outcome['error']}")
+            st.error(outcome['error'])
             return
         st.info(f"wrote {outcome['model']} ({outcome['summary']['n_doubles']} doubles)")
 
