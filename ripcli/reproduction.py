@@ -1423,13 +1423,7 @@ def low_pass(times: FloatArray, positions: FloatArray, fixed: np.ndarray, width:
     if width <= 0.0 or n < 3:
         return positions.copy()
     fixed = np.asarray(fixed, dtype=bool)
-    widths = np.full(n, float(width))
-    if np.any(fixed):
-        fixed_times = times[fixed]  # knot times ascend: the nearest fixed knot is one of two neighbours
-        after = np.clip(np.searchsorted(fixed_times, times), 1, len(fixed_times))
-        to_fixed = np.minimum(np.abs(times - fixed_times[after - 1]),
-                              np.abs(times - fixed_times[np.minimum(after, len(fixed_times) - 1)]))
-        widths = np.minimum(widths, to_fixed)
+    widths = _narrowed_widths(times, times[fixed], float(width))
     if n <= _LOW_PASS_BLOCK:  # one block: every knot within reach of every other is as good
         smoothed = _local_linear(times, times, positions, widths, np.arange(n))
     else:
@@ -1442,6 +1436,17 @@ def low_pass(times: FloatArray, positions: FloatArray, fixed: np.ndarray, width:
                                            rows - low)
     smoothed[fixed] = positions[fixed]
     return smoothed
+
+
+def _narrowed_widths(times: FloatArray, fixed_times: FloatArray, width: float) -> FloatArray:
+    """:func:`low_pass`'s kernel width per knot: min(width, distance to the nearest fixed knot)."""
+    if len(fixed_times) == 0:
+        return np.full(len(times), width)
+    if len(fixed_times) <= 4:  # a segment's two pins, a window's two ends: one column each
+        return np.minimum(np.abs(times[:, None] - fixed_times[None, :]).min(axis=1), width)
+    after = np.clip(np.searchsorted(fixed_times, times), 1, len(fixed_times))  # ascending: one of two neighbours
+    return np.minimum(np.minimum(np.abs(times - fixed_times[after - 1]),
+                                 np.abs(times - fixed_times[np.minimum(after, len(fixed_times) - 1)])), width)
 
 
 LOW_PASS_REACH = 8.0     # kernel widths: exp(-8^2 / 2) ~ 1e-14, below a double's resolution of the sum
