@@ -45,16 +45,18 @@ def output_suffix(path: str | os.PathLike[str], formats: tuple[str, ...], what: 
     return suffix
 
 
-def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.PathLike[str]] = ()) -> Path:
-    """The target as a Path, after checking that its directory exists and it is not an input."""
+def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.PathLike[str]] = (), *,
+                      writable: bool = True) -> Path:
+    """The target as a Path, after checking that its directory exists (and, with ``writable``, takes a
+    new file) and it is not an input."""
     path = Path(target)
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise OutputError(f"{path}: output directory {parent} does not exist (create it first).")
     if path.is_dir():
         raise OutputError(f"{path}: is a directory; give a file name.")
-    if not _special_file(path):  # (a block device or a socket is refused) written in place: no temporary
-        _check_writable(parent, f"{path}: cannot write in its directory {parent}")  # before the work, not after
+    if not _special_file(path) and writable:  # (a block device or a socket is refused) before the work
+        _check_writable(parent, f"{path}: cannot write in its directory {parent}", prefix=f".{path.name}.")
     resolved = path.resolve()
     for source in inputs:
         if Path(source).resolve() == resolved:
@@ -79,12 +81,13 @@ def make_output_directory(directory: str | os.PathLike[str]) -> Path:
     return path
 
 
-def _check_writable(directory: Path, what: str) -> None:
+def _check_writable(directory: Path, what: str, prefix: str = ".ripcli-probe.") -> None:
     """OutputError ``what (reason); choose another directory`` unless a file can be created in
     ``directory``: written and removed as atomic_output's temporary would be (permission bits say
-    nothing of a read-only mount, and nothing to root)."""
+    nothing of a read-only mount, and nothing to root). Named like that temporary (``prefix``), so a
+    probe a kill leaves behind is the kind of file docs/reliability.md says may be deleted."""
     try:
-        fd, probe = tempfile.mkstemp(prefix=".ripcli-probe.", suffix=".part", dir=directory)
+        fd, probe = tempfile.mkstemp(prefix=prefix, suffix=".part", dir=directory)
     except OSError as exc:
         raise OutputError(f"{what} ({exc.strerror or exc}); choose another directory") from exc
     os.close(fd)
@@ -98,7 +101,7 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
     On any exception (or KeyboardInterrupt) the temporary file is removed and the target untouched;
     an OSError on the way (disk full, file system gone read-only) becomes an OutputError.
     """
-    path = check_output_path(target)
+    path = check_output_path(target, writable=False)  # its own temporary is the test
     if _special_file(path):
         with _written_through(path, mode) as handle:
             yield handle
