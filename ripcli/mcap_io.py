@@ -1214,12 +1214,27 @@ def _choose_times(path: Path, topic: str, log_times: Int64Array, stamps: Int64Ar
     if np.array_equal(stamps, log_times):  # a canonical log: a stamp of 0 is then a real t = 0
         return stamps, "header.stamp"
     zero = stamps == 0
-    if not np.any(zero):
+    if not np.any(zero) or _sim_time_start(stamps, zero, log_times):
         return stamps, "header.stamp"
     if not np.all(zero):
         warnings.warn(f"{path}: {int(zero.sum())} of {len(zero)} messages on {topic} have a zero header "
                       f"stamp; using log_time for all", RipcliWarning, stacklevel=3)
     return log_times, "log_time"
+
+
+def _sim_time_start(stamps: Int64Array, zero: np.ndarray, log_times: Int64Array) -> bool:
+    """A zero stamp is an unset one, except on the first message received, alone, one sampling
+    interval or so before the next stamp: simulated time (use_sim_time) starts at 0, and a bag recorded
+    from the start of a simulation has one stamp of 0 (its other stamps had been thrown away for
+    receive times, up to 7 ms off at 100 Hz)."""
+    if int(zero.sum()) != 1 or int(np.argmax(zero)) != int(np.argmin(log_times)) or len(stamps) < 3:
+        return False
+    rest = np.sort(stamps[~zero])
+    interval = float(np.median(np.diff(rest)))
+    return interval > 0 and rest[0] <= SIM_TIME_START_INTERVALS * interval
+
+
+SIM_TIME_START_INTERVALS = 10  # a first stamp of 0 is sim time's start if the next comes within this many intervals
 
 
 def _decode_metadata(path: Path, record: Mapping[str, str] | None) -> dict[str, Any]:

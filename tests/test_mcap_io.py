@@ -337,6 +337,17 @@ def test_zero_stamps_use_log_time_and_mixed_stamps_warn(tmp_path: Path) -> None:
     assert log.time_source == "log_time"
 
 
+def test_a_first_stamp_of_zero_in_sim_time_keeps_the_stamps(tmp_path: Path) -> None:
+    """Simulated time starts at 0: stamps 0, 10, 20 ms ... are header stamps, not unset ones (the bag's
+    receive times, 1 s later here, were taken for every sample)."""
+    sim = [10**7 * k for k in range(30)]
+    log = mcap_io.read_pose_log(bag(tmp_path, "sim.mcap", stamps_ns=sim))
+    assert log.time_source == "header.stamp" and log.times_ns.tolist() == sim
+    late = [0] + [10**7 * k for k in range(100, 129)]  # the next stamp a second later: 0 was unset
+    with pytest.warns(RipcliWarning, match="1 of 30 messages on /phantom/pose have a zero header stamp"):
+        assert mcap_io.read_pose_log(bag(tmp_path, "late.mcap", stamps_ns=late)).time_source == "log_time"
+
+
 def test_point_stamped_big_endian(tmp_path: Path) -> None:
     path = bag(tmp_path, topic="/omni1_pose", message_type=POINT_STAMPED, little_endian=False)
     log = mcap_io.read_pose_log(path)
