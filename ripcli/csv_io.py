@@ -80,8 +80,8 @@ def _cut(text: str, limit: int = 60) -> str:
 def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]]:
     """Indices of t and of x, y[, z] in the header row."""
     names = [cell.strip().lower() for cell in cells]
-    if names and names[0].startswith("#"):  # numpy.savetxt's header: "# t,x,y"
-        names[0] = names[0].lstrip("#").strip()
+    if names:
+        names[0] = _uncommented(names[0]).strip()
     if all(_NUMBER.fullmatch(cell.strip()) for cell in cells if cell.strip()):
         raise TraceError(f"{path}:{line_no}: missing header row - expected column names t,x,y[,z], "
                          f"got numbers {_cut(','.join(c.strip() for c in cells))!r} (add a header line)")
@@ -94,6 +94,11 @@ def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]
         if names.count(name) > 1:
             raise TraceError(f"{path}:{line_no}: header names column {name!r} twice")
     return names.index("t"), [names.index(name) for name in dims]
+
+
+def _uncommented(header: str) -> str:
+    """A header without the "#" numpy.savetxt writes before it ("# t,x,y")."""
+    return header.lstrip().lstrip("#")
 
 
 class _Dialect(csv.excel):
@@ -110,7 +115,7 @@ def _dialect(text: str) -> type[csv.Dialect]:
     Tried in that order rather than guessed by csv.Sniffer, which a quoted cell holding another
     delimiter misleads.
     """
-    header = next((line for line in text.splitlines() if line.strip()), "").lstrip().lstrip("#")
+    header = _uncommented(next((line for line in text.splitlines() if line.strip()), ""))
     for delimiter in DELIMITERS:
         dialect = type("TraceDialect", (_Dialect,), {"delimiter": delimiter})
         try:

@@ -970,11 +970,13 @@ class _TransformEntry:
 
 def _fiducial_name(parent: str, child: str, frame_id: str) -> str | None:
     """object/<name> under the pose frame -> name; other frames are not fiducials."""
-    if parent.lstrip("/") != frame_id.lstrip("/"):
-        return None
+    return _fiducial_label(child) if parent.lstrip("/") == frame_id.lstrip("/") else None
+
+
+def _fiducial_label(child: str) -> str | None:
+    """A frame's name as a fiducial's: without a leading '/' and an "object/" prefix (None if empty)."""
     child = child.lstrip("/")
-    name = child[len(OBJECT_PREFIX):] if child.startswith(OBJECT_PREFIX) else child
-    return name or None
+    return child.removeprefix(OBJECT_PREFIX) or None
 
 
 def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
@@ -1006,7 +1008,7 @@ def _transforms(path: Path, content: _Content, frame_id: str, use_stamps: bool,
                 entries.append(_TransformEntry(when, name, translation, rotation))
     for child in [c for c in elsewhere if c in links]:  # world -> table -> cup, all static: composed
         composed = _static_chain(child, links, frame_id.lstrip("/"))
-        if composed is not None and (name := _fiducial_name(frame_id, child, frame_id)) is not None:
+        if composed is not None and (name := _fiducial_label(child)) is not None:
             entries.append(_TransformEntry(0, name, *composed))
             del elsewhere[child]
     _warn_frames_elsewhere(path, elsewhere, frame_id)

@@ -1126,11 +1126,11 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
     values = np.concatenate([search.log_densities, density.log_density(gmr, grid)[:, None]], axis=1)
     fixed_converged = np.concatenate([search.converged, np.ones((n, 1), dtype=bool)], axis=1)
     out = _empty_points(n, d)
-    pins = [(i, pin) for i, pin in ((0, start_pin), (n - 1, end_pin)) if pin is not None]
-    if pins:  # both pins' densities in one call
-        at = [i for i, _ in pins]
-        candidates[at], out.pinned[at] = np.array([pin for _, pin in pins])[:, None, :], True
-        values[at] = density.log_density(np.array([pin for _, pin in pins]), grid[at])[:, None]
+    at = [i for i, pin in ((0, start_pin), (n - 1, end_pin)) if pin is not None]
+    if at:  # both pins' densities in one call
+        pins = np.array([pin for pin in (start_pin, end_pin) if pin is not None])
+        candidates[at], out.pinned[at] = pins[:, None, :], True
+        values[at] = density.log_density(pins, grid[at])[:, None]
     mean_kept = np.zeros(n, dtype=bool)
     if config.keep_mean:
         mean_kept = values[:, -1] >= log_l
@@ -1316,12 +1316,11 @@ def blend_to_pins(grid: FloatArray, normalised: FloatArray, accepted: np.ndarray
     widths = width if isinstance(width, tuple) else (width, width)
     if len(free) == 0 or max(widths) <= 0.0:
         return
-    for (pin_index, near), reach_width in zip(((0, free[:1]), (len(grid) - 1, free[-1:])), widths,
-                                              strict=True):
+    for pin_index, nearest, reach_width in ((0, free[0], widths[0]), (len(grid) - 1, free[-1], widths[1])):
         if not pinned[pin_index] or reach_width <= 0.0:
             continue
-        reach = normalised[near[0]] + _free_velocity(grid, normalised, free, pin_index) * (
-            grid[pin_index] - grid[near[0]])
+        reach = normalised[nearest] + _free_velocity(grid, normalised, free, pin_index) * (
+            grid[pin_index] - grid[nearest])
         gap = normalised[pin_index] - reach
         u = 1.0 - np.abs(grid[free] - grid[pin_index]) / reach_width
         weight = np.where(u > 0.0, u * u * (3.0 - 2.0 * u), 0.0)

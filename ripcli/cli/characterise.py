@@ -169,7 +169,7 @@ def characterise_manifest(st: State, manifest: str, out_dir: Path, fitting: Fitt
     items = []
     for name, logs in behaviours:
         target = out_dir / f"{name}.json"
-        check_output_path(target, logs)
+        check_output_path(target, logs, writable=False)  # the directory was probed once, above
         items.append((name, tuple(logs), str(target)))
 
     def finished(index: int, outcome: dict[str, Any]) -> None:
