@@ -238,13 +238,13 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
     trace = read_trace(trace_path, topic=topic, tool_frame=tool_frame, text=text)
     unit = resolve_units(trace, units, trace_path)
     divisor = UNITS[unit]
+    warn_slow_sampling(trace.times_ns, trace_path)  # the trace's own clock: --rate would hide a t in ms
     times_ns, positions = trace.times_ns, trace.positions / divisor if divisor != 1.0 else trace.positions
     if rate is not None:
         try:
             times_ns, positions = resample_uniform(times_ns, positions, rate)
         except InputError as exc:
             raise InputError(f"{trace_path}: {exc}") from exc
-    warn_slow_sampling(times_ns, trace_path)
     fid_path = fiducial_source(trace_path, fiducials_path)
     if fid_path is None and fiducials_text is None and not trace.fiducials and str(trace_path) != "-":
         warnings.warn(f"{trace_path}: no fiducial file (looked for {sidecar_fiducials(trace_path).name}, or pass "

@@ -119,6 +119,9 @@ def test_replay_warns_when_t_reads_as_milliseconds_or_nanoseconds(tmp_path: Path
     result = run("record", "replay", path, "-o", tmp_path / "a.mcap")
     assert result.exit_code == 0
     assert f"one sample every {interval} (median) - t must be in seconds; is it in ms or ns?" in result.stderr
+    if scale == 1000:  # resampling does not hide it: the trace's own clock is what is checked
+        resampled = run("record", "replay", path, "-o", tmp_path / "r.mcap", "--rate", "100")
+        assert resampled.exit_code == 0 and "one sample every 20 s (median)" in resampled.stderr
     fine = tmp_path / "s.csv"
     fine.write_text("t,x,y,z\n" + "".join(f"{k * 0.02:.2f},{0.001 * k},0,0\n" for k in range(50)))
     (tmp_path / "s.fiducials.json").write_text(json.dumps({"fiducials": {"cup": [0.1, 0.2, 0.0]}}))
