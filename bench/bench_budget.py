@@ -28,10 +28,13 @@ from typing import Any
 import numpy as np
 
 from bench import lasa
-from ripcli import gmm, pipeline, recognition, scenarios
-from ripcli import reproduction as R
+from ripcli import gmm
+from ripcli import recognise as recognition
+from ripcli import reproduce as R
+from ripcli.characterise import fitting as pipeline
+from ripcli.characterise.segmentation import resample_piece
 from ripcli.model import BehaviourModel
-from ripcli.segmentation import resample_piece
+from ripcli.simulate import scenarios
 
 EXTRAS = (0, 15, 30, 60, 120, None)   # doubles above the minimum; None: unbudgeted
 CONFIG = pipeline.CharacteriseConfig(calibrate=False)

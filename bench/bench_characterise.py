@@ -2,7 +2,7 @@
 
 ``pipeline.characterise`` -- RIP search and culling (2.1.1-2.1.2), segmentation (2.1.3), one
 split/merge EM fit per segment (2.1.4) and, by default, recognition's leave-one-out calibration --
-on 3 demonstrations synthesised by ``ripcli.scenarios.synthesise`` at 100 Hz, with the default
+on 3 demonstrations synthesised by ``ripcli.simulate.scenarios.synthesise`` at 100 Hz, with the default
 ``CharacteriseConfig``. Several demonstration sets (different seeds), each characterised a few
 times; the time of each stage comes from the pipeline's progress callback (the bench reads the
 clock, the core does not), as CPU time of the process (``time.process_time``: a shared machine's
@@ -28,7 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import pipeline, recognition, scenarios
+from ripcli import recognise as recognition
+from ripcli.characterise import fitting as pipeline
+from ripcli.simulate import scenarios
 
 GOAL_S = 3.0
 N_DEMOS = 3

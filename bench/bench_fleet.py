@@ -6,7 +6,7 @@ are synthesised line drawings at 200 Hz (about the 1000 samples of a ten-second 
 models copies of one calibrated model under new names (the cost depends on a model's size). Each
 command runs end to end in a fresh interpreter (connect, scatter, read, score, JSON out); runs
 alternate so machine load hits all three alike. The per-task overhead is measured apart: trivial
-tasks through ``ripcli.fleet`` (the same window, ordering and bookkeeping as a real run).
+tasks through ``ripcli.api.fleet`` (the same window, ordering and bookkeeping as a real run).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.bench_recognise import build_logs, build_models
-from ripcli import fleet
+from ripcli.api import fleet
 from tests.dask_cluster import dask_cluster
 
 

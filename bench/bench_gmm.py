@@ -45,9 +45,12 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import gmm, pipeline, scenarios
+from ripcli import gmm
+from ripcli.characterise import fitting as pipeline
+from ripcli.characterise.segmentation import resample_piece, segment_samples
+from ripcli.core.normalisation import TRANSLATE, Normalisation, Segment, Subtrajectory
 from ripcli.errors import ConvergenceWarning
-from ripcli.segmentation import TRANSLATE, Normalisation, Segment, Subtrajectory, resample_piece, segment_samples
+from ripcli.simulate import scenarios
 
 N_POINTS = 100          # per piece, the pipeline's samples_per_segment
 K_RANGE = range(1, 16)  # scikit-learn's BIC sweep

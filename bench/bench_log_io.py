@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from ripcli import mcap_io
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.io import mcap as mcap_io
 
 GOAL = 0.5
 RATE = 1000.0  # Hz

@@ -2,7 +2,7 @@
 
 Six line-drawing demonstrations with the sheet turned (``scenarios.synthesise(turn_objects=True)``:
 yaw uniform over +-180 deg, the line fixed on the sheet; seeds 300-305, 100 Hz) are characterised
-twice: with the paper's orientation (object-frame RIPs, ripcli.object_frames) and with the
+twice: with the paper's orientation (object-frame RIPs, ripcli.core.frames) and with the
 orientations dropped (the paper's point fiducials). Both models reproduce the behaviour in 12 new
 scenes at yaws none of the demonstrations had (``random_turned_scene``, seeds 4000-4011); the
 error is the distance from each true line end (``LineDrawingGeometry.line_ends``) to the nearest
@@ -24,10 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import pipeline, recognition, scenarios
-from ripcli import reproduction as R
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli import recognise as recognition
+from ripcli import reproduce as R
+from ripcli.characterise import fitting as pipeline
+from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.model import BehaviourModel
+from ripcli.simulate import scenarios
 
 DEMO_SEEDS = tuple(range(300, 306))
 SCENE_SEEDS = tuple(range(4000, 4012))

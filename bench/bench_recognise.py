@@ -25,8 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ripcli import mcap_io, pipeline, recognition, scenarios
-from ripcli.model_file import load_model, save_model
+from ripcli import recognise as recognition
+from ripcli.characterise import fitting as pipeline
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import load_model, save_model
+from ripcli.simulate import scenarios
 
 GOAL_SECONDS = 3.0  # issue 11 (was 10 s; 6.3-6.65 s measured before the speed work)
 RATE = 200.0  # Hz: the drawings last 4-7 s, so this gives about the samples of a 10 s log at 100 Hz

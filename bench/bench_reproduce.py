@@ -1,7 +1,7 @@
 """Benchmark: reproduction (section 2.2) of the line-drawing behaviour -- time, cost and outcome.
 
 The model is characterised once from four synthesised line-drawing demonstrations (seeds 100-103,
-ripcli.scenarios + ripcli.pipeline.characterise). For new scenes (seeds none of the demonstrations
+ripcli.simulate.scenarios + ripcli.characterise.fitting.characterise). For new scenes (seeds none of the demonstrations
 used) it reports, per method:
 
 * CPU time of one reproduction (median, min, max over scenes x repeats: 12 scenes x 7
@@ -9,7 +9,7 @@ used) it reports, per method:
   goals: a median of at most 30 ms for the robust default, at most 3x the GMR mean path's), its
   ratio to robust's median, and the Nelder-Mead evaluations it spent;
 * the outcome of executing the path on the simulated stylus, judged by
-  ripcli.scenarios.line_drawing_checks: dipped, wall crossings, line start / end errors;
+  ripcli.simulate.scenarios.line_drawing_checks: dipped, wall crossings, line start / end errors;
 * skipped points (section 2.2.2 step 3) and the least log-density along the path.
 
 Methods: ``robust`` (the default), ``literal`` (the paper as written), ``gmr`` (the GMR mean,
@@ -32,13 +32,14 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import pipeline, scenarios
-from ripcli import reproduction as R
+from ripcli import reproduce as R
+from ripcli.characterise import fitting as pipeline
+from ripcli.core.normalisation import FULL
+from ripcli.core.obstacles import Sphere
 from ripcli.gmm import GaussianMixture, log_density
 from ripcli.model import DISPLACEMENT, BehaviourModel, ModelRip, SegmentModel
-from ripcli.obstacles import Sphere
-from ripcli.segmentation import FULL
-from ripcli.stylus import tracking_error
+from ripcli.simulate import scenarios
+from ripcli.simulate.stylus import tracking_error
 
 GOAL_S = 0.030           # robust line-drawing reproduction, median (issue 11: replanning rate)
 GOAL_GMR_RATIO = 3.0     # ... and at most this many times the GMR mean path's time in the same run

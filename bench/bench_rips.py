@@ -5,7 +5,7 @@
 ``run(quick)`` returns a dict: brute-force comparisons (equal results, both times), fast-search times
 over N demonstrations and I samples, the ratio time(N=12) / time(N=3) at I = 2000, and the total time of
 ``extract_rips`` + ``cull_rips`` on 10 demonstrations x 3 fiducials (6 templates): a random scene of
-2000 samples, and ripcli.scenarios' line drawing at ~2000 and ~6000 samples per demonstration.
+2000 samples, and ripcli.simulate.scenarios' line drawing at ~2000 and ~6000 samples per demonstration.
 Times are the median of a few repeats (min and max kept; the machine is shared), in seconds; brute
 force runs once. ``run`` also writes the log-log plot of time against N and I to
 docs/img/rip-search.png (quick: docs/img/rip-search-quick.png).
@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import rips, scenarios
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.characterise import culling, rip_search
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.simulate import scenarios
 
 SEED = 20261212
 IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
@@ -89,7 +90,7 @@ def timed(function: Callable[[], Any], repeats: int) -> tuple[dict[str, float], 
     return {"median": float(np.median(times)), "min": min(times), "max": max(times)}, result
 
 
-def same(a: list[rips.RipTuple], b: list[rips.RipTuple]) -> bool:
+def same(a: list[rip_search.RipTuple], b: list[rip_search.RipTuple]) -> bool:
     return len(a) == len(b) and all(
         np.array_equal(x.sample_indices, y.sample_indices) and x.variance == y.variance
         and np.array_equal(x.mean, y.mean) and np.array_equal(x.span, y.span)
@@ -104,8 +105,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     brute = []
     for n_demos, n_samples in brute_cases:
         features = planted(rng, n_demos, n_samples)
-        t_brute, expected = timed(lambda f=features: rips.search_brute_force(f, TAU), 1)
-        t_fast, found = timed(lambda f=features: rips.search_rips(f, TAU), repeats)
+        t_brute, expected = timed(lambda f=features: rip_search.search_brute_force(f, TAU), 1)
+        t_fast, found = timed(lambda f=features: rip_search.search_rips(f, TAU), repeats)
         brute.append({"n_demos": n_demos, "n_samples": n_samples, "tuples": n_samples ** n_demos,
                       "brute_s": t_brute["median"], "fast_s": t_fast["median"], "equal": same(found, expected),
                       "n_rips": len(found)})
@@ -117,7 +118,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         for n_samples in sample_counts:
             for n_demos in demo_counts:
                 features = make(rng, n_demos, n_samples)
-                seconds, found = timed(lambda f=features: rips.search_rips(f, TAU), repeats)
+                seconds, found = timed(lambda f=features: rip_search.search_rips(f, TAU), repeats)
                 fast.append({"data": data, "n_demos": n_demos, "n_samples": n_samples, "fast_s": seconds["median"],
                              "fast_min_s": seconds["min"], "fast_max_s": seconds["max"], "n_rips": len(found)})
     ratios = {}
@@ -131,7 +132,7 @@ def run(quick: bool = False) -> dict[str, Any]:
                          [scenarios.synthesise(rng=rng, rate=1000.0 / 3) for _ in range(10)]),
                         ("line drawing, ~6000 samples (1 kHz, decimated)",
                          [scenarios.synthesise(rng=rng) for _ in range(10)])):
-        seconds, culled = timed(lambda d=demos: rips.cull_rips(rips.extract_rips(d)), repeats)
+        seconds, culled = timed(lambda d=demos: culling.cull_rips(rip_search.extract_rips(d)), repeats)
         extract[name] = {"seconds": seconds["median"], "min_s": seconds["min"], "max_s": seconds["max"],
                          "samples": int(np.mean([d.n_samples for d in demos])),
                          "candidates": len(culled.verdicts), "kept": [r.label for r in culled.kept]}

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ripcli import csv_io, mcap_io
+from ripcli.io import csv_trace as csv_io
+from ripcli.io import mcap as mcap_io
 
 
 def _timed(fn, *args, **kwargs) -> tuple[float, object]:

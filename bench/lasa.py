@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from scipy.spatial.distance import cdist
 from scipy.stats import rankdata
 
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.core.demonstration import Demonstration, FiducialTrack
 
 FloatArray = NDArray[np.float64]
 

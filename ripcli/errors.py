@@ -48,3 +48,10 @@ class RipcliWarning(UserWarning):
 
 class ConvergenceWarning(RipcliWarning):
     """An iterative algorithm stopped at its iteration limit before converging."""
+
+
+def first_line(exc: BaseException, limit: int = 120) -> str:
+    """The first line of an exception's message (its type's name when it has none), at most ``limit``
+    characters: what a one-line error quotes of a foreign library's exception."""
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0][:limit]

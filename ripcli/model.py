@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.frames import OBJECT, WORLD, segment_object_frame
+from ripcli.core.rips import DISPLACEMENT, PAIR, check_pair_reference, check_rip_kind, locate_rip, rip_label
 from ripcli.gmm import GaussianMixture, free_parameters
-from ripcli.object_frames import OBJECT, WORLD, segment_object_frame
-from ripcli.rips import DISPLACEMENT, PAIR, check_pair_reference, check_rip_kind, locate_rip, rip_label
 
 __all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "SegmentModel"]
 
@@ -31,7 +31,7 @@ class ModelRip:
     kind : DISPLACEMENT (eq. 2) or PAIR (eq. 1)
     fiducials : (j,) or (ref1, ref2)
     offset : ndarray of shape (d,)  m; DISPLACEMENT: the mean x_a; PAIR: the mean position in the
-             pair's frame (x along ref2 -> ref1, roll convention of ripcli.frames), of which only the
+             pair's frame (x along ref2 -> ref1, roll convention of ripcli.core.frames), of which only the
              lateral part offset[1:] is used: the along-line part is carried by K
     K : float or None               eq. 1's extrapolation factor (PAIR only)
     spread : float                  m, sqrt of eq. 5's variance over the demonstrations
@@ -39,8 +39,8 @@ class ModelRip:
     time_spread : float             std of T_k / duration_k
     speed : float or None           m/s, mean speed of the demonstrations at the RIP (None: unknown)
     frame : "world" or "object"     the axes of a displacement's offset: the world's (eq. 2), or the
-                                    fiducial's own (x_rip = x_j + R_j offset; ripcli.object_frames)
-    reference : ndarray (3,) or None  a 3-D pair's roll reference (ripcli.rips.pair_reference);
+                                    fiducial's own (x_rip = x_j + R_j offset; ripcli.core.frames)
+    reference : ndarray (3,) or None  a 3-D pair's roll reference (ripcli.core.rips.pair_reference);
                                     None: world up (model formats <= 1.3)
     """
 
@@ -89,11 +89,11 @@ class SegmentModel:
     """One segment between consecutive anchors and its mixture over (t, normalised position).
 
     start_rip, end_rip : index into the model's RIPs, or None for the trace's start / end
-    kind : "full" or "translate" (ripcli.segmentation)
+    kind : "full" or "translate" (ripcli.characterise.segmentation)
     duration_mean, duration_std : s, of the training pieces
     mixture : GaussianMixture over columns (t [s], x_n, y_n[, z_n])
     reference : ndarray of shape (3,) or None  the world direction a 3-D FULL frame's roll refers to
-                (ripcli.frames.roll_reference); None: world up (model format 1.0's rule)
+                (ripcli.core.frames.roll_reference); None: world up (model format 1.0's rule)
     """
 
     start_rip: int | None
@@ -197,7 +197,7 @@ class BehaviourModel:
 
     def segment_frame(self, segment: SegmentModel) -> str | None:
         """The fiducial in whose frame a segment is normalised: both its ends are RIPs in that one
-        object's frame (ripcli.segmentation); None: the world's axes."""
+        object's frame (ripcli.characterise.segmentation); None: the world's axes."""
         return segment_object_frame([rip.object_frame for rip in self.rips], segment.start_rip, segment.end_rip)
 
     @property

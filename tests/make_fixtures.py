@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import mcap_io, recording, scenarios
+from ripcli.api import record as recording
+from ripcli.io import mcap as mcap_io
+from ripcli.simulate import scenarios
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"

@@ -36,11 +36,12 @@ from click.testing import CliRunner, Result
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from ripcli import mcap_io, pipeline
+from ripcli.characterise import fitting as pipeline
 from ripcli.cli import cli
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, ModelFileError, RipcliWarning
-from ripcli.model_file import MAX_FILE_BYTES, model_from_dict, model_from_text, payload_digest
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import MAX_FILE_BYTES, model_from_dict, model_from_text, payload_digest
 from tests.conftest import SEED
 
 ROOT = Path(__file__).resolve().parents[1]

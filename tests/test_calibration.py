@@ -11,10 +11,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ripcli import pipeline, recognition, scenarios
+from ripcli import recognise as recognition
+from ripcli.characterise import fitting as pipeline
+from ripcli.characterise.segmentation import segment_samples
 from ripcli.errors import RipcliWarning
 from ripcli.gmm import RIDGE_SHARE, GaussianMixture, downdated_m_step, floor_eigenvalues, group_statistics, log_density
-from ripcli.segmentation import segment_samples
+from ripcli.simulate import scenarios
 from tests.conftest import SEED
 
 CONFIG = pipeline.CharacteriseConfig(iterations=20)

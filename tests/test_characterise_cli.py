@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ripcli import mcap_io
 from ripcli.cli import cli
-from ripcli.demonstration import Demonstration
-from ripcli.model_file import load_model
+from ripcli.core.demonstration import Demonstration
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import load_model
 
 FIXTURES = Path(__file__).parents[1] / "fixtures" / "line-drawing"
 LOGS = sorted(str(p) for p in FIXTURES.glob("demo-*.mcap"))
@@ -160,7 +160,7 @@ def test_two_demonstrations_warn_that_the_threshold_accepts_almost_anything(tmp_
 def test_a_chance_alignment_in_transit_is_warned_about_and_dropped_on_request(tmp_path: Path) -> None:
     # three line drawings whose paths meet, relative to the paper, mid-way from the start to the cup: a
     # draw found by search (9 of 24 three-demonstration sets keep such a RIP; none with four)
-    from ripcli import scenarios
+    from ripcli.simulate import scenarios
 
     rng = np.random.default_rng([7, 3, 6])
     logs, new = [], []

@@ -79,7 +79,7 @@ def test_a_command_imports_only_its_own_module(name: str) -> None:
     assert COMMANDS[name][0] in modules
     assert not modules & others
     if name in ("inspect", "recognise", "record", "characterise"):  # none of them reproduces a path
-        assert not {"ripcli.reproduction", "scipy.optimize", "scipy.interpolate"} & modules
+        assert not {"ripcli.reproduce", "scipy.optimize", "scipy.interpolate"} & modules
     if name in ("inspect", "recognise"):  # scoring needs numpy only: scipy is 0.3-0.5 s of a CI loop's every call
         assert not {m for m in modules if m.split(".")[0] == "scipy"}
     if name != "plot":

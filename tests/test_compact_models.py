@@ -9,11 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ripcli import gmm, mcap_io, pipeline, recognition, scenarios, segmentation
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli import gmm
+from ripcli import recognise as recognition
+from ripcli.characterise import fitting as pipeline
+from ripcli.characterise import segmentation
+from ripcli.characterise.segmentation import resample_piece
+from ripcli.core import normalisation
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.normalisation import FULL, MIN_SEGMENT_LENGTH, TRANSLATE
 from ripcli.errors import DataError, RipcliWarning
+from ripcli.io import mcap as mcap_io
 from ripcli.model import SegmentModel
-from ripcli.segmentation import FULL, MIN_SEGMENT_LENGTH, TRANSLATE, resample_piece
+from ripcli.simulate import scenarios
 from tests.conftest import SEED
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "line-drawing"
@@ -65,7 +72,7 @@ def test_held_out_demonstrations_are_likely(characterised) -> None:
     values = []
     for i, segment in enumerate(result.segments):
         for k in range(len(segment.pieces)):
-            train = segmentation.Segment(segment.start_rip, segment.end_rip, segment.kind,
+            train = normalisation.Segment(segment.start_rip, segment.end_rip, segment.kind,
                                          segment.pieces[:k] + segment.pieces[k + 1:], segment.reference)
             mixture = pipeline.fit_segment(train, config, np.random.default_rng(k), i).mixture
             values.append(float(gmm.log_density(resample_piece(segment.pieces[k], 100), mixture).mean()))
@@ -112,7 +119,7 @@ def test_characterise_and_recognise_share_the_degeneracy_rule() -> None:
     start, end = np.zeros(3), np.array([0.003, 0.0, 0.0])
     assert 0.003 < MIN_SEGMENT_LENGTH
     mine = recognition.piece_normalisation(segment, start, end)
-    theirs = segmentation.piece_normalisation(FULL, start, end, None)
+    theirs = normalisation.piece_normalisation(FULL, start, end, None)
     assert mine.kind == theirs.kind == TRANSLATE
     long = recognition.piece_normalisation(segment, start, np.array([0.006, 0.0, 0.0]))
     assert long.kind == FULL and long.length == pytest.approx(0.006)
@@ -142,7 +149,7 @@ def test_max_doubles_is_honoured_down_to_one_component_per_segment(tmp_path: Pat
     from click.testing import CliRunner
 
     from ripcli.cli import cli
-    from ripcli.model_file import load_model
+    from ripcli.io.model_file import load_model
 
     logs = sorted(str(p) for p in FIXTURES.glob("*.mcap"))
     free = CliRunner().invoke(cli, ["characterise", *logs, "-o", str(tmp_path / "free.json"), "--seed", "0"])
@@ -177,7 +184,7 @@ def test_max_doubles_is_honoured_down_to_one_component_per_segment(tmp_path: Pat
 
 
 def test_old_models_load_with_the_old_roll_rule() -> None:
-    from ripcli.model_file import model_from_dict, model_to_dict
+    from ripcli.io.model_file import model_from_dict, model_to_dict
 
     result = pipeline.characterise(
         [mcap_io.read_demonstration(p) for p in sorted(FIXTURES.glob("*.mcap"))],
@@ -268,7 +275,7 @@ def test_em_with_blocks_is_the_block_maximum_likelihood_and_warm_refits_keep_the
     result, _ = characterised
     config = pipeline.CharacteriseConfig()
     for index, (segment, model_segment) in enumerate(zip(result.segments, result.model.segments, strict=True)):
-        held_out = segmentation.Segment(segment.start_rip, segment.end_rip, segment.kind, segment.pieces[1:],
+        held_out = normalisation.Segment(segment.start_rip, segment.end_rip, segment.kind, segment.pieces[1:],
                                         segment.reference)
         refit = pipeline.warm_refit(held_out, model_segment.mixture, config, index)
         if refit.n_components == model_segment.mixture.n_components:
@@ -490,7 +497,7 @@ def test_leave_one_out_selection_needs_three_demonstrations(characterised) -> No
     config = pipeline.CharacteriseConfig()
     assert len(segment.pieces) >= pipeline.MIN_LOO_PIECES
     assert pipeline.fit_segment(segment, config, np.random.default_rng(0)).criterion_name == "loo"
-    two = segmentation.Segment(segment.start_rip, segment.end_rip, segment.kind, segment.pieces[:2], segment.reference)
+    two = normalisation.Segment(segment.start_rip, segment.end_rip, segment.kind, segment.pieces[:2], segment.reference)
     assert pipeline.fit_segment(two, config, np.random.default_rng(0)).criterion_name == "bic"
     bic = pipeline.CharacteriseConfig(selection="bic")
     assert pipeline.fit_segment(segment, bic, np.random.default_rng(0)).criterion_name == "bic"
@@ -527,12 +534,12 @@ def _loop_paths(kind: str, rng: np.random.Generator, n: int = 6) -> list[np.ndar
     return paths
 
 
-def _full_segment(paths: list[np.ndarray]) -> segmentation.Segment:
+def _full_segment(paths: list[np.ndarray]) -> normalisation.Segment:
     pieces = []
     for path in paths:
-        norm = segmentation.piece_normalisation(FULL, path[0], path[-1])
-        pieces.append(segmentation.Subtrajectory(_TIMES, norm.apply(path), norm))
-    return segmentation.Segment(0, 1, FULL, tuple(pieces))
+        norm = normalisation.piece_normalisation(FULL, path[0], path[-1])
+        pieces.append(normalisation.Subtrajectory(_TIMES, norm.apply(path), norm))
+    return normalisation.Segment(0, 1, FULL, tuple(pieces))
 
 
 def test_translated_segment_holds_the_same_world_samples_shifted_to_their_starts() -> None:
@@ -593,7 +600,7 @@ def _loop_demo(path: np.ndarray) -> Demonstration:
 
 
 def test_characterise_shifts_a_world_fixed_shape_and_reproduces_it_closer_in_a_new_scene() -> None:
-    from ripcli import reproduction
+    from ripcli import reproduce as reproduction
 
     rng = np.random.default_rng([SEED, 163])
     demos = [_loop_demo(path) for path in _loop_paths("world", rng)]

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ripcli.csv_io import parse_seconds_ns, read_csv_trace, read_trace_csv
 from ripcli.errors import RipcliWarning, TraceError
+from ripcli.io.csv_trace import parse_seconds_ns, read_csv_trace, read_trace_csv
 
 
 def write(tmp_path: Path, text: str, name: str = "trace.csv") -> Path:

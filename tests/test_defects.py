@@ -39,10 +39,12 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message, Schema
 from mcap.writer import IndexType, Writer
 
-from ripcli import csv_io, mcap_io, scene
 from ripcli.cli import cli
 from ripcli.errors import LogError, ModelFileError, SceneError, TraceError
-from ripcli.model_file import load_model
+from ripcli.io import csv_trace as csv_io
+from ripcli.io import mcap as mcap_io
+from ripcli.io import scene
+from ripcli.io.model_file import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
@@ -558,7 +560,7 @@ def test_a_least_radius_beyond_any_scene_is_refused_by_the_library_too(model: Pa
     """The curvature penalty squared a Python float past 1e154 (OverflowError) for 1e300 m; the
     library takes what the CLI takes, up to the largest scene, and costs stay finite there."""
     from ripcli.errors import InputError
-    from ripcli.reproduction import ReproductionConfig, check_scene_fiducials, reproduce
+    from ripcli.reproduce import ReproductionConfig, check_scene_fiducials, reproduce
 
     with pytest.raises(InputError, match=r"min_radius must be within \(0, 1e\+06\] m, got 1e\+300 m"):
         ReproductionConfig(min_radius=1e300)

@@ -21,10 +21,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ripcli import fleet, mcap_io, scenarios
+from ripcli.api import fleet
 from ripcli.cli import cli
 from ripcli.errors import InputError
-from ripcli.model_file import save_model
+from ripcli.io import manifest
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import save_model
+from ripcli.simulate import scenarios
 from tests.conftest import SEED, calibrated_line_drawing
 from tests.dask_cluster import dask_cluster, peak_rss_mib
 
@@ -81,11 +84,11 @@ def run(data: Path, *args: str, stdin: str | None = None, env: dict | None = Non
 
 def test_read_log_list_keeps_paths_exactly_and_skips_blanks_and_comments() -> None:
     text = b"a.mcap\n\n  # a comment\n#another\n dir/with space.mcap \r\n./#hash.mcap\nlast.mcap"
-    assert fleet.read_log_list(io.BytesIO(text), "list.txt") == [
+    assert manifest.read_log_list(io.BytesIO(text), "list.txt") == [
         "a.mcap", " dir/with space.mcap ", "./#hash.mcap", "last.mcap"]
-    assert fleet.read_log_list(io.BytesIO(b"caf\xe9.mcap\n"), "x") == [os.fsdecode(b"caf\xe9.mcap")]
+    assert manifest.read_log_list(io.BytesIO(b"caf\xe9.mcap\n"), "x") == [os.fsdecode(b"caf\xe9.mcap")]
     with pytest.raises(InputError, match=r"^find0: line 1 holds a NUL byte; .*-print0"):
-        fleet.read_log_list(io.BytesIO(b"a.mcap\0b.mcap\0"), "find0")
+        manifest.read_log_list(io.BytesIO(b"a.mcap\0b.mcap\0"), "find0")
 
 
 def test_logs_from_a_file_and_dash_on_stdin_equal_the_argv_form(data: Path) -> None:
@@ -293,7 +296,7 @@ def test_a_refused_connection_is_one_line_exit_1_at_once(data: Path) -> None:
 
 def test_a_port_that_accepts_but_never_answers_is_unreachable_within_the_timeout(data: Path) -> None:
     # its own process: before the fix the client waited for the handshake forever
-    code = ("import sys; from ripcli import fleet; fleet.CONNECT_TIMEOUT = 1.0\n"
+    code = ("import sys; from ripcli.api import fleet; fleet.CONNECT_TIMEOUT = 1.0\n"
             "from ripcli.cli import main; sys.argv = ['ripcli'] + sys.argv[1:]; main()")
     with fake_server(None) as address:
         start = time.monotonic()

@@ -13,8 +13,9 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap_protobuf.writer import Writer
 
-from ripcli import mcap_io, recording
+from ripcli.api import record as recording
 from ripcli.errors import LogError
+from ripcli.io import mcap as mcap_io
 
 N = 30
 T0 = 1_700_000_000_000_000_007

@@ -1,4 +1,4 @@
-"""The segment frame's roll rule (ripcli.frames, section 2.1.3): continuous, and the same for every
+"""The segment frame's roll rule (ripcli.core.frames, section 2.1.3): continuous, and the same for every
 demonstration of a segment and at reproduction."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ripcli.demonstration import Demonstration, FiducialTrack
-from ripcli.frames import roll_reference, rotation_onto_x
-from ripcli.segmentation import segment_demonstrations
+from ripcli.characterise.segmentation import segment_demonstrations
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.frames import roll_reference, rotation_onto_x
 
 
 def _direction(polar: float, azimuth: float) -> np.ndarray:

@@ -30,12 +30,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ripcli import csv_io, mcap_io
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import LogError, ModelFileError, SceneError, TraceError
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture
-from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.model_file import (
+from ripcli.io import csv_trace as csv_io
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import (
     MAX_COMPONENTS,
     MAX_COVARIANCE,
     MAX_MAGNITUDE,
@@ -46,7 +46,8 @@ from ripcli.model_file import (
     model_to_dict,
     payload_digest,
 )
-from ripcli.scene import MAX_COORDINATE, Box, Scene, Sphere, parse_fiducials_mapping, parse_scene, read_scene
+from ripcli.io.scene import MAX_COORDINATE, Box, Scene, Sphere, parse_fiducials_mapping, parse_scene, read_scene
+from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
 from tests.conftest import SEED
 
 SCHEMA = jsonschema.Draft202012Validator(json.loads(

@@ -1,6 +1,6 @@
 """Interrupted writes: a killed writer leaves its target absent or complete, never half-written.
 
-Every output (logs, models, paths, figures) goes through ripcli.fsio: a temporary file beside the
+Every output (logs, models, paths, figures) goes through ripcli.io.files: a temporary file beside the
 target, fsync, rename. Two ways to interrupt at random moments, the moments drawn from a seeded
 numpy Generator:
 
@@ -34,12 +34,14 @@ import pytest
 from click.testing import CliRunner
 from mcap.reader import make_reader
 
-from ripcli import csv_io, mcap_io, path_io
 from ripcli.cli import cli
-from ripcli.demonstration import Demonstration, FiducialTrack
-from ripcli.model_file import dumps_model, load_model, save_model
-from ripcli.reproduction import check_scene_fiducials, reproduce
-from ripcli.scene import read_scene
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.io import csv_trace as csv_io
+from ripcli.io import mcap as mcap_io
+from ripcli.io import path_file as path_io
+from ripcli.io.model_file import dumps_model, load_model, save_model
+from ripcli.io.scene import read_scene
+from ripcli.reproduce import check_scene_fiducials, reproduce
 from tests.conftest import SEED
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,7 +105,7 @@ def writers(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Writer]:
             versions.append((root / f"p{i}{suffix}").read_bytes())
         found[f"path{suffix}"] = Writer(suffix, write, tuple(versions), load)
     try:
-        from ripcli import plotting
+        from ripcli.io import figures as plotting
 
         plotting.require_matplotlib()
     except Exception:  # noqa: BLE001 - no matplotlib: the figure writer is skipped

@@ -6,14 +6,14 @@ import sys
 import pytest
 
 CORE = [
-    "ripcli.demonstration", "ripcli.frames", "ripcli.segmentation", "ripcli.model", "ripcli.gmm", "ripcli.rips",
-    "ripcli.stylus", "ripcli.scenarios", "ripcli.pipeline", "ripcli.reproduction", "ripcli.recognition",
-    "ripcli.obstacles", "ripcli.object_frames",
+    "ripcli.core.demonstration", "ripcli.core.frames", "ripcli.characterise.segmentation", "ripcli.model", "ripcli.gmm", "ripcli.core.rips",
+    "ripcli.simulate.stylus", "ripcli.simulate.scenarios", "ripcli.characterise.fitting", "ripcli.reproduce", "ripcli.recognise",
+    "ripcli.core.obstacles", "ripcli.core.frames",
 ]
 BOUNDARY = [
-    "ripcli.mcap_io", "ripcli.ros2_io", "ripcli.protobuf_io", "ripcli.csv_io", "ripcli.scene", "ripcli.model_file",
-    "ripcli.fsio",
-    "ripcli.recording", "ripcli.path_io", "ripcli.plotting", "ripcli.fleet",
+    "ripcli.io.mcap", "ripcli.io.ros2", "ripcli.io.protobuf", "ripcli.io.csv_trace", "ripcli.io.scene", "ripcli.io.model_file",
+    "ripcli.io.files",
+    "ripcli.api.record", "ripcli.io.path_file", "ripcli.io.figures", "ripcli.api.fleet",
 ]
 
 

@@ -18,8 +18,8 @@ import pytest
 from ripcli import gmm
 from ripcli.errors import ModelFileError, RipcliWarning
 from ripcli.gmm import GaussianMixture
+from ripcli.io.model_file import dumps_model, load_model, model_from_dict, model_to_dict, save_model
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.model_file import dumps_model, load_model, model_from_dict, model_to_dict, save_model
 
 SCHEMA = json.loads((Path(__file__).parents[1] / "docs" / "model.schema.json").read_text())
 

@@ -13,12 +13,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from ripcli import mcap_io, recording, rips
-from ripcli.demonstration import Demonstration, FiducialTrack
-from ripcli.errors import DataError, ModelFileError, SceneError
-from ripcli.model import BehaviourModel, ModelRip, SegmentModel
-from ripcli.model_file import VERSION, dumps_model, load_model, model_from_dict, model_to_dict, save_model
-from ripcli.object_frames import (
+from ripcli.api import record as recording
+from ripcli.characterise import culling, rip_search
+from ripcli.core import rips
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.frames import (
     OBJECT,
     WORLD,
     in_object_frame,
@@ -27,9 +26,13 @@ from ripcli.object_frames import (
     unit_quaternions,
     yaw_quaternion,
 )
-from ripcli.reproduction import check_scene_orientations, locate_rips
-from ripcli.scene import parse_scene, read_scene, scene_to_json
-from ripcli.segmentation import FULL, TRANSLATE, normalisation_between, piece_in_object_frame
+from ripcli.core.normalisation import FULL, TRANSLATE, normalisation_between, piece_in_object_frame
+from ripcli.errors import DataError, ModelFileError, SceneError
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import VERSION, dumps_model, load_model, model_from_dict, model_to_dict, save_model
+from ripcli.io.scene import parse_scene, read_scene, scene_to_json
+from ripcli.model import BehaviourModel, ModelRip, SegmentModel
+from ripcli.reproduce import check_scene_orientations, locate_rips
 from tests.test_model_file import SCHEMA, random_mixture
 
 quaternions = st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1)
@@ -147,14 +150,14 @@ def turning_demos(rng: np.random.Generator, n: int = 4, offset=(0.05, 0.02, 0.0)
 
 def test_object_frame_rip_found_where_the_world_frame_spreads(rng: np.random.Generator) -> None:
     demos = turning_demos(rng)
-    assert rips.turning_fiducials(demos) == ["box"]
-    candidates = rips.extract_rips(demos, kinds=(rips.DISPLACEMENT,))
+    assert rip_search.turning_fiducials(demos) == ["box"]
+    candidates = rip_search.extract_rips(demos, kinds=(rips.DISPLACEMENT,))
     framed = [r for r in candidates if r.fiducials == ("box",) and r.frame == OBJECT]
     world = [r for r in candidates if r.fiducials == ("box",) and r.frame == WORLD]
     assert len(framed) == 1 and framed[0].spread < 1e-3
     np.testing.assert_allclose(framed[0].offset, [0.05, 0.02, 0.0], atol=1e-3)
     assert world == []  # the dwell's world offset turns over 360 deg: tens of mm of spread
-    kept = rips.cull_rips(candidates).kept
+    kept = culling.cull_rips(candidates).kept
     assert [(r.fiducials, r.frame) for r in kept if r.fiducials == ("box",)] == [(("box",), OBJECT)]
 
 
@@ -166,12 +169,12 @@ def test_a_fiducial_that_never_turns_gets_no_object_template(rng: np.random.Gene
         tracks = dict(demo.fiducials)
         tracks["box"] = FiducialTrack.fixed(tracks["box"].positions[0], yaw_quaternion(0.4))
         fixed.append(Demonstration(times=demo.times, positions=demo.positions, fiducials=tracks))
-    assert rips.turning_fiducials(fixed) == []
-    assert all(r.frame == WORLD for r in rips.extract_rips(fixed))
+    assert rip_search.turning_fiducials(fixed) == []
+    assert all(r.frame == WORLD for r in rip_search.extract_rips(fixed))
 
 
-def _rip(frame: str, spread: float) -> rips.RelationalInterestPoint:
-    return rips.RelationalInterestPoint(kind=rips.DISPLACEMENT, fiducials=("box",), sample_indices=[10, 12],
+def _rip(frame: str, spread: float) -> rip_search.RelationalInterestPoint:
+    return rip_search.RelationalInterestPoint(kind=rips.DISPLACEMENT, fiducials=("box",), sample_indices=[10, 12],
                                         times=[0.1, 0.12], normalised_times=[0.5, 0.5], offset=np.zeros(3), K=None,
                                         spread=spread, frame=frame)
 
@@ -179,7 +182,7 @@ def _rip(frame: str, spread: float) -> rips.RelationalInterestPoint:
 @pytest.mark.parametrize(("world", "framed", "winner"), [(2e-3, 1e-3, OBJECT), (1e-3, 2e-3, WORLD),
                                                           (1e-3, 1e-3, WORLD)])
 def test_culling_keeps_the_frame_the_demonstrations_agree_on(world: float, framed: float, winner: str) -> None:
-    result = rips.cull_rips([_rip(WORLD, world), _rip(OBJECT, framed)])
+    result = culling.cull_rips([_rip(WORLD, world), _rip(OBJECT, framed)])
     assert [r.frame for r in result.kept] == [winner]
     loser = next(v for v in result.verdicts if not v.kept)
     assert loser.reason.startswith("duplicate of candidate #")
@@ -355,7 +358,7 @@ def test_ros2_tf_static_rotations_replay_into_the_log(tmp_path: Path, storage: s
 
 
 def test_recognition_refuses_a_log_with_the_object_as_a_point(rng: np.random.Generator) -> None:
-    from ripcli.recognition import check_log
+    from ripcli.recognise import check_log
 
     demo = Demonstration(times=np.arange(10) / 10, positions=rng.normal(size=(10, 3)),
                          fiducials={"start": FiducialTrack.fixed(np.zeros(3)),

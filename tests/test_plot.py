@@ -16,13 +16,15 @@ from click.testing import CliRunner, Result
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ripcli import mcap_io, pipeline, plotting
+from ripcli.characterise import fitting as pipeline
 from ripcli.cli import cli
 from ripcli.cli.plot import is_log
-from ripcli.demonstration import Demonstration, FiducialTrack
-from ripcli.model_file import load_model, save_model
-from ripcli.recognition import match_rips
-from ripcli.segmentation import FULL, normalisation_between
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.normalisation import FULL, normalisation_between
+from ripcli.io import figures as plotting
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import load_model, save_model
+from ripcli.recognise import match_rips
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FAST = pipeline.CharacteriseConfig(calibrate=False)  # calibration is for recognition, not figures
@@ -202,7 +204,7 @@ def test_segments_without_a_path_still_draws_the_demonstrations(tmp_path: Path, 
 # --------------------------------------------------------------------------- matplotlib optional
 
 def test_nothing_imports_matplotlib_until_a_figure_is_drawn() -> None:
-    code = ("import sys, ripcli.cli, ripcli.plotting, ripcli.cli.plot\n"
+    code = ("import sys, ripcli.cli, ripcli.io.figures, ripcli.cli.plot\n"
             "print('matplotlib' in sys.modules)\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False"

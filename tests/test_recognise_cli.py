@@ -13,10 +13,13 @@ from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ripcli import mcap_io, pipeline, recognition, scenarios
+from ripcli import recognise as recognition
+from ripcli.characterise import fitting as pipeline
 from ripcli.cli import cli
-from ripcli.demonstration import Demonstration, FiducialTrack
-from ripcli.model_file import load_model, save_model
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import load_model, save_model
+from ripcli.simulate import scenarios
 from tests.conftest import SEED, calibrated_line_drawing
 
 VARIANTS = ("correct", "correct", "skip-dip", "line-elsewhere", "reversed")

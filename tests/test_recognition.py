@@ -17,12 +17,15 @@ from hypothesis.extra.numpy import arrays
 from scipy import stats
 from scipy.stats import multivariate_normal
 
-from ripcli import pipeline, recognition, scenarios
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli import recognise as recognition
+from ripcli.characterise import fitting as pipeline
+from ripcli.characterise.segmentation import segment_demonstrations
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.normalisation import FULL, TRANSLATE
 from ripcli.errors import DataError
 from ripcli.gmm import GaussianMixture, log_density
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.segmentation import FULL, TRANSLATE, segment_demonstrations
+from ripcli.simulate import scenarios
 from tests.conftest import SEED
 
 # ------------------------------------------------------------------------------------ the dynamic programme
@@ -399,7 +402,7 @@ def test_recognise_log_picks_the_right_model(line_model) -> None:
 
 
 def test_core_imports_no_click_or_rich() -> None:
-    code = ("import sys, ripcli.recognition\n"
+    code = ("import sys, ripcli.recognise\n"
             "print(','.join(sorted(m for m in ('click', 'rich') if m in sys.modules)))\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == ""

@@ -15,8 +15,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from ripcli import mcap_io, recording
+from ripcli.api import record as recording
 from ripcli.cli import cli
+from ripcli.io import mcap as mcap_io
 from tests.make_fixtures import build, trace_samples, write_ros2_bag, write_trace_csv
 
 ROOT = Path(__file__).resolve().parents[1]

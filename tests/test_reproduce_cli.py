@@ -12,9 +12,9 @@ import pytest
 from click.testing import CliRunner, Result
 from mcap.reader import make_reader
 
-from ripcli import reproduction as R
+from ripcli import reproduce as R
 from ripcli.cli import cli
-from ripcli.model_file import save_model
+from ripcli.io.model_file import save_model
 from tests.test_reproduction import SCENE, arc_model
 
 ROOT = Path(__file__).resolve().parents[1]

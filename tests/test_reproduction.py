@@ -16,13 +16,13 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.stats import multivariate_normal
 
-from ripcli import reproduction as R
+from ripcli import reproduce as R
+from ripcli.core.normalisation import FULL, TRANSLATE
+from ripcli.core.obstacles import Box, ObstacleField, Sphere
 from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
 from ripcli.gmm import GaussianMixture, log_density, regress
 from ripcli.model import DISPLACEMENT, BehaviourModel, ModelRip, SegmentModel
-from ripcli.obstacles import Box, ObstacleField, Sphere
-from ripcli.segmentation import FULL, TRANSLATE
-from ripcli.stylus import tracking_error
+from ripcli.simulate.stylus import tracking_error
 
 NOISE = 0.002     # m, lateral std of the hand-made demonstrations
 BUMP = 0.05       # m, sideways bow of the arc route
@@ -599,7 +599,8 @@ NEW_SCENES = (2024, 2025, 2026)  # no demonstration used these seeds
 
 @pytest.fixture(scope="module")
 def line_model() -> BehaviourModel:
-    from ripcli import pipeline, scenarios
+    from ripcli.characterise import fitting as pipeline
+    from ripcli.simulate import scenarios
 
     demos = [scenarios.synthesise(rng=np.random.default_rng(100 + i), rate=100.0) for i in range(4)]
     return pipeline.characterise(demos, rng=np.random.default_rng(1)).model
@@ -607,7 +608,7 @@ def line_model() -> BehaviourModel:
 
 def cup_wall(cup: np.ndarray, radius: float = 0.004) -> list[Sphere]:
     """The cup's wall below the rim as overlapping balls (1.5 radii apart), for the obstacle term."""
-    from ripcli.scenarios import LineDrawingGeometry
+    from ripcli.simulate.scenarios import LineDrawingGeometry
 
     g = LineDrawingGeometry()
     count = int(np.ceil(2 * np.pi * g.cup_radius / (1.5 * radius)))
@@ -619,7 +620,7 @@ def cup_wall(cup: np.ndarray, radius: float = 0.004) -> list[Sphere]:
 @pytest.mark.parametrize("seed", NEW_SCENES)
 def test_line_drawing_is_reproduced_and_executed_in_a_new_scene(line_model: BehaviourModel,
                                                                  seed: int) -> None:
-    from ripcli import scenarios
+    from ripcli.simulate import scenarios
 
     scene = scenarios.random_scene(np.random.default_rng(seed))
     result = R.reproduce(line_model, scene)
@@ -638,7 +639,7 @@ def test_line_drawing_is_reproduced_and_executed_in_a_new_scene(line_model: Beha
 def test_with_the_cup_wall_as_obstacles_the_executed_path_never_crosses_it(line_model: BehaviourModel,
                                                                            seed: int) -> None:
     """The obstacle term on top: with the wall given as obstacles the path keeps a clearance margin."""
-    from ripcli import scenarios
+    from ripcli.simulate import scenarios
 
     scene = scenarios.random_scene(np.random.default_rng(seed))
     result = R.reproduce(line_model, scene, obstacles=cup_wall(scene["ink_cup"]))
@@ -656,7 +657,7 @@ def test_core_modules_import_no_click_or_rich() -> None:
     import subprocess
     import sys
 
-    code = ("import sys, ripcli.reproduction, ripcli.obstacles\n"
+    code = ("import sys, ripcli.reproduce, ripcli.core.obstacles\n"
             "print(','.join(m for m in ('click', 'rich') if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == ""
@@ -943,7 +944,8 @@ def test_a_bend_long_enough_keeps_a_straight_free_path_from_running_back_past_it
 def test_a_three_demonstration_line_drawing_does_not_dip_below_its_demonstrations() -> None:
     # three drawings whose dip -> hover segment gets one component (the evidence allows no more): its
     # conditional mean starts 20 mm below the dip; the fixed bend left the path 3 mm below every demonstration
-    from ripcli import pipeline, scenarios
+    from ripcli.characterise import fitting as pipeline
+    from ripcli.simulate import scenarios
 
     rng = np.random.default_rng([7, 3, 1])
     demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]

@@ -10,10 +10,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ripcli import rips, scenarios
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.characterise import culling, rip_search
+from ripcli.core import rips
+from ripcli.core.demonstration import Demonstration, FiducialTrack, median_speed, speeds_at
+from ripcli.core.frames import rotation_onto_x
 from ripcli.errors import DataError, RipcliWarning
-from ripcli.frames import rotation_onto_x
+from ripcli.simulate import scenarios
 
 # --- builders ---------------------------------------------------------------------------------------
 
@@ -56,7 +58,7 @@ def demonstration(pieces: list[np.ndarray], fiducials: dict[str, FiducialTrack],
     return Demonstration(times=np.arange(len(positions)) / rate, positions=positions, fiducials=fiducials)
 
 
-def as_lists(found: list[rips.RipTuple]) -> list[tuple]:
+def as_lists(found: list[rip_search.RipTuple]) -> list[tuple]:
     return [(tuple(r.sample_indices), r.variance, tuple(r.mean), tuple(r.span.ravel())) for r in found]
 
 
@@ -78,8 +80,8 @@ def test_fast_search_equals_brute_force_with_planted_milestones(rng: np.random.G
         sizes = [int(s) for s in rng.integers(30, 61, size=n_demos)]
         features, starts = planted_features(rng, sizes, milestones)
         tau = (2e-3) ** 2
-        fast = rips.search_rips(features, tau, anchor=anchor)
-        brute = rips.search_brute_force(features, tau, anchor=anchor)
+        fast = rip_search.search_rips(features, tau, anchor=anchor)
+        brute = rip_search.search_brute_force(features, tau, anchor=anchor)
         assert as_lists(fast) == as_lists(brute)
         # every planted dwell is represented by a tuple inside it in every demonstration
         for m, point in enumerate(milestones):
@@ -105,8 +107,8 @@ def test_fast_search_equals_brute_force_on_generated_inputs(data: st.DataObject,
     features = [np.array(data.draw(st.lists(st.lists(st.integers(0, 4), min_size=dims, max_size=dims),
                                             min_size=n, max_size=n)), dtype=float) * 1e-3 for n in sizes]
     anchor = data.draw(st.integers(0, n_demos - 1))
-    fast = rips.search_rips(features, tau, anchor=anchor, window=window, time_scale=time_scale)
-    brute = rips.search_brute_force(features, tau, anchor=anchor, window=window, time_scale=time_scale)
+    fast = rip_search.search_rips(features, tau, anchor=anchor, window=window, time_scale=time_scale)
+    brute = rip_search.search_brute_force(features, tau, anchor=anchor, window=window, time_scale=time_scale)
     assert as_lists(fast) == as_lists(brute)
 
 
@@ -115,8 +117,8 @@ def test_representatives_satisfy_the_rule_independently(rng: np.random.Generator
     its span."""
     features, _ = planted_features(rng, [300, 280, 320, 260], [np.array([0.01, 0.0, 0.02])], dwell=12)
     tau = (2e-3) ** 2
-    scale = rips.TIME_SCALE_FACTOR * np.sqrt(tau)
-    found = rips.search_rips(features, tau)
+    scale = rip_search.TIME_SCALE_FACTOR * np.sqrt(tau)
+    found = rip_search.search_rips(features, tau)
     assert found
     for r in found:
         points = np.array([x[i] for x, i in zip(features, r.sample_indices, strict=True)])
@@ -154,7 +156,7 @@ def test_a_dwell_longer_than_the_window_is_one_rip(rng: np.random.Generator) -> 
     point = np.array([0.01, 0.02, -0.01])
     for x in features:  # a 60-sample dwell, three times the 2 % window, with sensor noise
         x[150:210] = point + rng.normal(scale=3e-4, size=(60, 3))
-    found = rips.search_rips(features, (2e-3) ** 2)
+    found = rip_search.search_rips(features, (2e-3) ** 2)
     in_dwell = [r for r in found if all(150 <= i < 210 for i in r.sample_indices)]
     assert len(in_dwell) == 1
     assert np.all(in_dwell[0].span[:, 0] <= 165) and np.all(in_dwell[0].span[:, 1] >= 195)  # most of it
@@ -183,7 +185,7 @@ def test_two_passes_over_one_place_stay_apart(rng: np.random.Generator) -> None:
         features = dip_features(rng)
         bottoms = [np.flatnonzero(x[:, 2] < 1e-3)[[0, -1]] for x in features]
         for time_scale, count in counts.items():
-            for r in rips.search_rips(features, (2e-3) ** 2, time_scale=time_scale):
+            for r in rip_search.search_rips(features, (2e-3) ** 2, time_scale=time_scale):
                 passes = {"down" if i < lo else "up" if i > hi else "bottom"
                           for (lo, hi), i in zip(bottoms, r.sample_indices, strict=True)}
                 count[0] += 1
@@ -196,7 +198,7 @@ def test_two_passes_over_one_place_stay_apart(rng: np.random.Generator) -> None:
 def test_brute_force_refuses_too_many_tuples() -> None:
     features = [np.zeros((200, 2)), np.zeros((200, 2)), np.zeros((200, 2))]
     with pytest.raises(DataError, match=r"at most 2000000 tuples - got 8e\+06 \(200 x 200 x 200\)"):
-        rips.search_brute_force(features, 1e-6)
+        rip_search.search_brute_force(features, 1e-6)
 
 
 @pytest.mark.parametrize(("features", "threshold", "message"), [
@@ -208,23 +210,23 @@ def test_brute_force_refuses_too_many_tuples() -> None:
 ])
 def test_search_rejects_bad_input(features: list[np.ndarray], threshold: float, message: str) -> None:
     with pytest.raises(DataError, match=message):
-        rips.search_rips(features, threshold)
+        rip_search.search_rips(features, threshold)
     with pytest.raises(DataError, match=message):
-        rips.search_brute_force(features, threshold)
+        rip_search.search_brute_force(features, threshold)
 
 
 def test_search_rejects_bad_options() -> None:
     features = [np.zeros((3, 2)), np.zeros((3, 2))]
     with pytest.raises(DataError, match="time_scale must be finite and >= 0 - got -1.0"):
-        rips.search_rips(features, 1e-6, time_scale=-1.0)
+        rip_search.search_rips(features, 1e-6, time_scale=-1.0)
     with pytest.raises(DataError, match="anchor must index a demonstration - got 2 of 2"):
-        rips.search_rips(features, 1e-6, anchor=2)
+        rip_search.search_rips(features, 1e-6, anchor=2)
 
 
 def test_fast_search_on_six_demos_of_2000_samples_finishes(rng: np.random.Generator) -> None:
     milestones = [np.array([0.03, 0.0, 0.0]), np.array([-0.02, 0.04, 0.01])]
     features, starts = planted_features(rng, [2000] * 6, milestones, dwell=40)
-    found = rips.search_rips(features, (2e-3) ** 2)
+    found = rip_search.search_rips(features, (2e-3) ** 2)
     for m in range(2):
         assert any(all(starts[k][m] <= r.sample_indices[k] < starts[k][m] + 40 for k in range(6))
                    for r in found)
@@ -237,10 +239,10 @@ def test_workspace_size_and_threshold() -> None:
     fid = {"a": FiducialTrack.fixed([0.0, 0.0])}
     demos = [Demonstration(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [0.3, 0.1]]), fid),
              Demonstration(np.array([0.0, 1.0]), np.array([[-0.1, 0.0], [0.2, 0.4]]), fid)]
-    assert rips.workspace_size(demos) == pytest.approx(np.hypot(0.4, 0.4))
-    assert rips.rip_threshold(demos, 0.01) == pytest.approx((0.01 * np.hypot(0.4, 0.4)) ** 2)
+    assert rip_search.workspace_size(demos) == pytest.approx(np.hypot(0.4, 0.4))
+    assert rip_search.rip_threshold(demos, 0.01) == pytest.approx((0.01 * np.hypot(0.4, 0.4)) ** 2)
     with pytest.raises(DataError, match="positive fraction"):
-        rips.rip_threshold(demos, 0.0)
+        rip_search.rip_threshold(demos, 0.0)
 
 
 @pytest.mark.parametrize("dims", [2, 3])
@@ -253,11 +255,11 @@ def test_pair_frame_puts_ref1_at_the_mean_length(rng: np.random.Generator, dims:
     K = 0.3
     positions = b0 + (ref1 - b0) * (1 + K)  # the eq. 1 point, wherever ref1 is
     demo = Demonstration(times, positions, {"a": track_a, "b": track_b})
-    x = rips.template_features(demo, rips.PAIR, ("a", "b"), length=2.0)
+    x = rip_search.template_features(demo, rips.PAIR, ("a", "b"), length=2.0)
     np.testing.assert_allclose(x, np.tile(np.r_[2.0 * (1 + K), np.zeros(dims - 1)], (11, 1)), atol=1e-12)
-    own = rips.template_features(demo, rips.PAIR, ("a", "b"))
+    own = rip_search.template_features(demo, rips.PAIR, ("a", "b"))
     np.testing.assert_allclose(own[:, 0], np.linalg.norm(ref1 - b0, axis=1) * (1 + K))
-    np.testing.assert_allclose(rips.template_features(demo, rips.DISPLACEMENT, ("b",)), positions - b0)
+    np.testing.assert_allclose(rip_search.template_features(demo, rips.DISPLACEMENT, ("b",)), positions - b0)
 
 
 @given(
@@ -273,7 +275,7 @@ def test_pair_locate_round_trips_through_the_frame(ref1: list[float], ref2: list
     direction = ref1_ - ref2_
     if np.linalg.norm(direction) < 1e-3 or np.linalg.norm(direction[:2]) < 1e-4 * np.linalg.norm(direction):
         return  # (near-)coincident, or within 1e-4 rad of vertical where frames' roll loses precision
-    rip = rips.RelationalInterestPoint(
+    rip = rip_search.RelationalInterestPoint(
         kind=rips.PAIR, fiducials=("p", "q"), sample_indices=[0, 0], times=[0.0, 0.0],
         normalised_times=[0.0, 0.0], offset=[0.5 * (1 + K), *lateral], K=K, spread=0.0)
     point = rip.locate({"p": ref1_, "q": ref2_})
@@ -301,7 +303,7 @@ def moving_fiducial_demos(rng: np.random.Generator, offset: np.ndarray) -> list[
 def test_dwell_relative_to_a_moving_fiducial_is_found_and_located(rng: np.random.Generator) -> None:
     offset = np.array([0.0, 0.01, 0.03])
     demos = moving_fiducial_demos(rng, offset)
-    found = [r for r in rips.extract_rips(demos, kinds=("displacement",)) if r.fiducials == ("cup",)]
+    found = [r for r in rip_search.extract_rips(demos, kinds=("displacement",)) if r.fiducials == ("cup",)]
     best = min(found, key=lambda r: r.spread)
     np.testing.assert_allclose(best.offset, offset, atol=1e-3)
     assert best.spread < 1e-3 and best.K is None
@@ -331,7 +333,7 @@ def pair_demos(rng: np.random.Generator, K: float, n: int = 3) -> list[Demonstra
 @pytest.mark.parametrize("K", [-0.4, 0.3])
 def test_point_on_the_line_of_two_fiducials_recovers_K(rng: np.random.Generator, K: float) -> None:
     demos = pair_demos(rng, K)
-    found = [r for r in rips.extract_rips(demos) if r.fiducials == ("cup", "paper")]
+    found = [r for r in rip_search.extract_rips(demos) if r.fiducials == ("cup", "paper")]
     best = min(found, key=lambda r: r.spread)
     assert best.kind == rips.PAIR
     assert best.K == pytest.approx(K, abs=0.01)
@@ -339,8 +341,8 @@ def test_point_on_the_line_of_two_fiducials_recovers_K(rng: np.random.Generator,
     scene = {"cup": np.array([0.3, 0.1, 0.0]), "paper": np.array([0.0, 0.1, 0.0])}
     np.testing.assert_allclose(best.locate(scene), [0.3 * (1 + K), 0.1, 0.0], atol=2e-3)
     # no single fiducial explains the point: the displacement templates find nothing this precise there
-    moment = [r for r in rips.extract_rips(demos, kinds=("displacement",))
-              if rips.same_moment(r, best) and r.fiducials != ("start",)]
+    moment = [r for r in rip_search.extract_rips(demos, kinds=("displacement",))
+              if culling.same_moment(r, best) and r.fiducials != ("start",)]
     assert all(r.spread > 3 * best.spread for r in moment)
 
 
@@ -367,8 +369,8 @@ def line_demos(rng: np.random.Generator, n: int = 4, bow: float = 0.008) -> list
 
 def test_a_drawn_line_gives_rips_at_its_ends_only(rng: np.random.Generator) -> None:
     demos = line_demos(rng)
-    fraction = 2.5e-3 / rips.workspace_size(demos)  # sqrt(tau) = 2.5 mm; the bow spreads ~5 mm
-    found = [r for r in rips.extract_rips(demos, threshold_fraction=fraction, kinds=("displacement",))
+    fraction = 2.5e-3 / rip_search.workspace_size(demos)  # sqrt(tau) = 2.5 mm; the bow spreads ~5 mm
+    found = [r for r in rip_search.extract_rips(demos, threshold_fraction=fraction, kinds=("displacement",))
              if r.fiducials == ("paper",) and abs(r.offset[2]) < 2e-3]  # on the paper
     x = sorted(r.offset[0] for r in found)
     assert x and x[0] < -0.045 and x[-1] > 0.045
@@ -376,11 +378,11 @@ def test_a_drawn_line_gives_rips_at_its_ends_only(rng: np.random.Generator) -> N
 
 
 def test_the_line_drawing_scenario_gives_its_milestones(rng: np.random.Generator) -> None:
-    """ripcli.scenarios' task: the start (a dwell), the hover over the cup on the way in, the dip's
+    """ripcli.simulate.scenarios' task: the start (a dwell), the hover over the cup on the way in, the dip's
     bottom in the ink, the hover on the way out, the line's start and end (each to ~1 mm), in order.
     At most one other kept RIP, and only a marginal one (a chance agreement near the tolerance)."""
     demos = [scenarios.synthesise(rng=rng, rate=250.0) for _ in range(8)]
-    kept = rips.cull_rips(rips.extract_rips(demos)).kept
+    kept = culling.cull_rips(rip_search.extract_rips(demos)).kept
     g = scenarios.LineDrawingGeometry()
     scenes = [{name: track.initial for name, track in d.fiducials.items()} for d in demos]
     hover = np.array([0.0, 0.0, g.rim + g.hover_height])
@@ -397,14 +399,14 @@ def test_the_line_drawing_scenario_gives_its_milestones(rng: np.random.Generator
         else:
             extra.append(rip)
     assert found == len(milestones)
-    tolerance = np.sqrt(rips.rip_threshold(demos))
+    tolerance = np.sqrt(rip_search.rip_threshold(demos))
     assert len(extra) <= 1 and all(rip.spread > 0.5 * tolerance for rip in extra)
 
 
 def test_extract_maps_decimated_indices_to_original_samples(rng: np.random.Generator) -> None:
     demos = pair_demos(rng, 0.3)
-    full = [r for r in rips.extract_rips(demos, max_samples=10_000) if r.fiducials == ("cup", "paper")]
-    coarse = [r for r in rips.extract_rips(demos, max_samples=150) if r.fiducials == ("cup", "paper")]
+    full = [r for r in rip_search.extract_rips(demos, max_samples=10_000) if r.fiducials == ("cup", "paper")]
+    coarse = [r for r in rip_search.extract_rips(demos, max_samples=150) if r.fiducials == ("cup", "paper")]
     a, b = min(full, key=lambda r: r.spread), min(coarse, key=lambda r: r.spread)
     assert b.K == pytest.approx(a.K, abs=0.005)
     for demo, i in zip(demos, b.sample_indices, strict=True):
@@ -416,13 +418,13 @@ def test_extract_maps_decimated_indices_to_original_samples(rng: np.random.Gener
 def test_pair_of_coincident_fiducials_is_skipped(rng: np.random.Generator) -> None:
     demos = pair_demos(rng, 0.3, n=2)
     demos = [Demonstration(d.times, d.positions, {**d.fiducials, "lid": d.fiducials["cup"]}) for d in demos]
-    found = rips.extract_rips(demos)
+    found = rip_search.extract_rips(demos)
     assert not [r for r in found if r.fiducials == ("cup", "lid")]
     assert [r for r in found if r.fiducials == ("cup", "paper")]
 
 
 def test_the_core_module_imports_no_shell() -> None:
-    code = "import sys, ripcli.rips; print(','.join(m for m in ('click', 'rich') if m in sys.modules))"
+    code = "import sys, ripcli.core.rips; print(','.join(m for m in ('click', 'rich') if m in sys.modules))"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == ""
 
@@ -431,7 +433,7 @@ def test_extract_rejects_mismatched_fiducials(rng: np.random.Generator) -> None:
     demos = pair_demos(rng, 0.3, n=2)
     other = Demonstration(demos[1].times, demos[1].positions, {"cup": demos[1].fiducials["cup"]})
     with pytest.raises(DataError, match="demonstration 1 - must have fiducials cup, paper, start - has cup"):
-        rips.extract_rips([demos[0], other])
+        rip_search.extract_rips([demos[0], other])
 
 
 # --- culling (section 2.1.2) ------------------------------------------------------------------------------
@@ -439,10 +441,10 @@ def test_extract_rejects_mismatched_fiducials(rng: np.random.Generator) -> None:
 
 def rip_at(indices: list[int], durations: list[float], kind: str = rips.DISPLACEMENT,
            fiducials: tuple[str, ...] = ("cup",), spread: float = 1e-3,
-           spans: list[list[float]] | None = None) -> rips.RelationalInterestPoint:
+           spans: list[list[float]] | None = None) -> rip_search.RelationalInterestPoint:
     """A RIP at sample indices, 1 sample per second."""
     times = np.array(indices, dtype=float)
-    return rips.RelationalInterestPoint(
+    return rip_search.RelationalInterestPoint(
         kind=kind, fiducials=fiducials, sample_indices=indices, times=times,
         normalised_times=times / durations, offset=np.zeros(3), K=None if kind == rips.DISPLACEMENT else 0.1,
         spread=spread, normalised_spans=None if spans is None else np.array(spans))
@@ -455,7 +457,7 @@ def test_table_1_contradiction_drops_the_weaker() -> None:
     durations = [500.0, 450.0, 300.0]
     candidates = [rip_at(row, durations) for row in TABLE_1]
     assert candidates[0].time_variance < candidates[1].time_variance  # RIP 1 is the stronger here
-    result = rips.cull_rips(candidates)
+    result = culling.cull_rips(candidates)
     reasons = [v.reason for v in result.verdicts]
     assert reasons[1] == "contradicts order of candidate #0"
     assert reasons[0] == "kept" and reasons[4] == "kept"
@@ -468,7 +470,7 @@ def test_table_1_with_other_durations_drops_the_other() -> None:
     durations = [560.0, 380.0, 240.0]
     candidates = [rip_at(row, durations) for row in TABLE_1[:2]]
     assert candidates[1].time_variance < candidates[0].time_variance  # now RIP 2 is the stronger
-    result = rips.cull_rips(candidates)
+    result = culling.cull_rips(candidates)
     assert [v.reason for v in result.verdicts] == ["contradicts order of candidate #1", "kept"]
 
 
@@ -476,10 +478,10 @@ def test_rips_3_and_4_of_table_1_are_one_moment_when_found_by_two_templates() ->
     durations = [500.0, 450.0, 300.0]  # 4/500, 8/450 and 6/300 apart: within the 2 % window
     third = rip_at(TABLE_1[2], durations)
     fourth = rip_at(TABLE_1[3], durations, kind=rips.PAIR, fiducials=("cup", "paper"))
-    assert rips.same_moment(third, fourth)
-    assert rips.cull_rips([third, fourth]).verdicts[1].reason == (
+    assert culling.same_moment(third, fourth)
+    assert culling.cull_rips([third, fourth]).verdicts[1].reason == (
         "duplicate of candidate #0 (same moment via fiducial cup)")
-    same_template = rips.cull_rips([third, rip_at(TABLE_1[3], durations)])
+    same_template = culling.cull_rips([third, rip_at(TABLE_1[3], durations)])
     assert same_template.verdicts[1].reason == "contradicts order of candidate #0"  # one template: two visits
 
 
@@ -488,7 +490,7 @@ def test_duplicates_prefer_displacement_then_lower_spread() -> None:
     pair = rip_at([100, 200, 300], durations, kind=rips.PAIR, fiducials=("cup", "paper"), spread=1e-4)
     wide = rip_at([105, 195, 300], durations, fiducials=("paper",), spread=9e-4)
     tight = rip_at([102, 205, 301], durations, fiducials=("cup",), spread=5e-4)
-    result = rips.cull_rips([pair, wide, tight])
+    result = culling.cull_rips([pair, wide, tight])
     assert [v.reason for v in result.verdicts] == [
         "duplicate of candidate #2 (same moment via fiducial cup)",
         "duplicate of candidate #2 (same moment via fiducial cup)",
@@ -502,24 +504,24 @@ def test_same_moment_uses_the_spans_of_a_long_dwell() -> None:
     spans = [[0.10, 0.30], [0.40, 0.60]]  # a dwell covering 20 % of each demonstration
     dwell = rip_at([110, 590], durations, spans=spans)
     other = rip_at([290, 410], durations, kind=rips.PAIR, fiducials=("cup", "paper"))
-    assert rips.same_moment(dwell, other)
-    assert not rips.same_moment(rip_at([110, 590], durations), other)
-    assert rips.cull_rips([dwell, other]).verdicts[1].reason.startswith("duplicate of candidate #0")
+    assert culling.same_moment(dwell, other)
+    assert not culling.same_moment(rip_at([110, 590], durations), other)
+    assert culling.cull_rips([dwell, other]).verdicts[1].reason.startswith("duplicate of candidate #0")
 
 
 def test_an_equal_sample_is_a_contradiction_unless_the_same_moment() -> None:
     durations = [1000.0, 1000.0, 1000.0]
     a = rip_at([100, 200, 300], durations)
     b = rip_at([100, 600, 700], durations, fiducials=("paper",))
-    assert rips.contradicts(a, b) and not rips.same_moment(a, b)
-    assert sum(v.kept for v in rips.cull_rips([a, b]).verdicts) == 1
+    assert culling.contradicts(a, b) and not culling.same_moment(a, b)
+    assert sum(v.kept for v in culling.cull_rips([a, b]).verdicts) == 1
 
 
 def test_kept_rips_are_in_one_order_in_every_demonstration(rng: np.random.Generator) -> None:
     durations = [1000.0, 900.0, 1100.0]
     candidates = [rip_at([int(v) for v in rng.integers(0, 900, size=3)], durations,
                          fiducials=(f"f{i}",)) for i in range(40)]
-    result = rips.cull_rips(candidates)
+    result = culling.cull_rips(candidates)
     assert len(result.verdicts) == 40 and result.kept
     order = np.array([r.sample_indices for r in result.kept])
     assert np.all(np.diff(order, axis=0) > 0)
@@ -529,8 +531,8 @@ def test_kept_rips_are_in_one_order_in_every_demonstration(rng: np.random.Genera
 
 def test_extract_then_cull_on_a_line_drawing(rng: np.random.Generator) -> None:
     demos = line_demos(rng, n=3)
-    candidates = rips.extract_rips(demos)
-    result = rips.cull_rips(candidates)
+    candidates = rip_search.extract_rips(demos)
+    result = culling.cull_rips(candidates)
     assert len(result.verdicts) == len(candidates) and result.kept
     order = np.array([r.sample_indices for r in result.kept])
     assert np.all(np.diff(order, axis=0) > 0)
@@ -568,18 +570,18 @@ def test_a_vertical_pair_gets_a_well_conditioned_frame(rng: np.random.Generator)
     dwell = [int(np.argmin(np.linalg.norm(np.diff(d.positions, axis=0), axis=1)[250:])) + 250 for d in demos]
 
     def laterals(ref):
-        return np.array([rips.template_features(d, rips.PAIR, ("shelf", "table"), reference=ref)[i, 1:]
+        return np.array([rip_search.template_features(d, rips.PAIR, ("shelf", "table"), reference=ref)[i, 1:]
                          for d, i in zip(demos, dwell, strict=True)])
     # world up (the rule before model format 1.4) turns the lateral axes with the tilt's azimuth
     assert np.ptp(laterals(None), axis=0).max() > 0.02
     assert np.ptp(laterals(reference), axis=0).max() < 2e-3
-    found = [r for r in rips.extract_rips(demos) if r.fiducials == ("shelf", "table")]
+    found = [r for r in rip_search.extract_rips(demos) if r.fiducials == ("shelf", "table")]
     best = min(found, key=lambda r: r.spread)
     assert best.spread < 2e-3 and best.K == pytest.approx(-0.5, abs=0.02)
     np.testing.assert_array_equal(best.reference, reference)
     scene = {"shelf": np.array([0.2, 0.1, 0.45]), "table": np.array([0.2, 0.1, 0.05])}  # exactly vertical
     np.testing.assert_allclose(best.locate(scene), [0.2, 0.1, 0.25] + beside, atol=3e-3)
-    from ripcli.pipeline import model_rip  # the model's copy keeps the reference, and so the location
+    from ripcli.characterise.fitting import model_rip  # the model's copy keeps the reference, and so the location
 
     np.testing.assert_array_equal(model_rip(best, demos).locate(scene), best.locate(scene))
 
@@ -599,8 +601,8 @@ def test_a_horizontal_pair_keeps_world_up_and_2d_pairs_have_no_reference(rng: np
         rips.check_pair_reference(rips.PAIR, np.zeros(3), np.array([2.0, 0.0, 0.0]))
 
 
-def _at(rip: rips.RelationalInterestPoint, positions: list, speeds: list) -> rips.RelationalInterestPoint:
-    return rips.RelationalInterestPoint(**{**rip.__dict__, "positions": np.array(positions),
+def _at(rip: rip_search.RelationalInterestPoint, positions: list, speeds: list) -> rip_search.RelationalInterestPoint:
+    return rip_search.RelationalInterestPoint(**{**rip.__dict__, "positions": np.array(positions),
                                            "relative_speeds": np.array(speeds)})
 
 
@@ -609,17 +611,17 @@ def test_a_stop_elsewhere_in_a_shared_run_is_a_moment_of_its_own() -> None:
     spans = [[0.30, 0.99], [0.32, 0.98]]  # one run of tuples along a path both demonstrations share
     approach = _at(rip_at([335, 330], durations, spans=spans), [[0.0, 0.0, 0.12], [0.1, 0.0, 0.12]], [0.9, 1.1])
     insertion = rip_at([713, 705], durations, kind=rips.PAIR, fiducials=("fixture", "start"))
-    assert rips.same_moment(approach, insertion, radius=0.01)  # the insertion's place unknown: times alone
+    assert culling.same_moment(approach, insertion, radius=0.01)  # the insertion's place unknown: times alone
     resting = _at(insertion, [[0.0, 0.0, 0.0], [0.1, 0.0, 0.001]], [0.1, 0.2])  # stops 12 cm below
-    assert not rips.same_moment(approach, resting, radius=0.01)
-    assert rips.same_moment(approach, resting, radius=0.15)  # within the radius: one dwell
-    assert rips.same_moment(approach, resting)  # radius inf: the rule of times alone
+    assert not culling.same_moment(approach, resting, radius=0.01)
+    assert culling.same_moment(approach, resting, radius=0.15)  # within the radius: one dwell
+    assert culling.same_moment(approach, resting)  # radius inf: the rule of times alone
     passing = _at(insertion, [[0.0, 0.0, 0.0], [0.1, 0.0, 0.001]], [1.2, 1.6])  # passed in motion: the run's
-    assert rips.same_moment(approach, passing, radius=0.01)
-    assert rips.stops(resting) and not rips.stops(passing) and not rips.stops(insertion)
-    assert [v.kept for v in rips.cull_rips([approach, resting], radius=0.01).verdicts] == [True, True]
-    assert rips.cull_rips([approach, passing], radius=0.01).verdicts[1].reason.startswith("duplicate of candidate #0")
-    assert rips.same_place_radius(1e-4) == pytest.approx(rips.SAME_PLACE_SPREADS * 1e-2)
+    assert culling.same_moment(approach, passing, radius=0.01)
+    assert culling.stops(resting) and not culling.stops(passing) and not culling.stops(insertion)
+    assert [v.kept for v in culling.cull_rips([approach, resting], radius=0.01).verdicts] == [True, True]
+    assert culling.cull_rips([approach, passing], radius=0.01).verdicts[1].reason.startswith("duplicate of candidate #0")
+    assert culling.same_place_radius(1e-4) == pytest.approx(rip_search.SAME_PLACE_SPREADS * 1e-2)
 
 
 def test_speeds_against_a_closed_form() -> None:
@@ -627,10 +629,10 @@ def test_speeds_against_a_closed_form() -> None:
     x = 0.2 * np.minimum(times, 1.5)
     demo = Demonstration(times, np.column_stack([x, np.zeros_like(x), np.zeros_like(x)]), {})
     # a central difference of a line is exact; 3/4 of the samples move, so the median is the moving speed
-    np.testing.assert_allclose(rips.speeds_at(demo, [0, 100, 1400, 1800, 2000]), [0.2, 0.2, 0.2, 0.0, 0.0],
+    np.testing.assert_allclose(speeds_at(demo, [0, 100, 1400, 1800, 2000]), [0.2, 0.2, 0.2, 0.0, 0.0],
                                atol=1e-12)
-    assert rips.median_speed(demo) == pytest.approx(0.2, abs=1e-12)
-    assert rips.median_speed(Demonstration(times, np.zeros((len(times), 3)), {})) == 0.0
+    assert median_speed(demo) == pytest.approx(0.2, abs=1e-12)
+    assert median_speed(Demonstration(times, np.zeros((len(times), 3)), {})) == 0.0
 
 
 def insertion_demos(rng: np.random.Generator, n: int = 5) -> list[Demonstration]:
@@ -651,11 +653,11 @@ def insertion_demos(rng: np.random.Generator, n: int = 5) -> list[Demonstration]
 
 def test_the_insertion_below_an_approach_is_not_culled_as_its_duplicate() -> None:
     demos = insertion_demos(np.random.default_rng(1))  # a draw where the times-only rule loses the insertion
-    candidates = rips.extract_rips(demos)
-    radius = rips.same_place_radius(rips.rip_threshold(demos))
-    result = rips.cull_rips(candidates, radius=radius)
+    candidates = rip_search.extract_rips(demos)
+    radius = culling.same_place_radius(rip_search.rip_threshold(demos))
+    result = culling.cull_rips(candidates, radius=radius)
 
-    def height(rip: rips.RelationalInterestPoint) -> float:  # above the fixture, mean over the demonstrations
+    def height(rip: rip_search.RelationalInterestPoint) -> float:  # above the fixture, mean over the demonstrations
         return round(float(np.mean([d.positions[i, 2] - d.fiducial_at("fixture")[i, 2]
                                     for d, i in zip(demos, rip.sample_indices, strict=True)])), 2)
     assert 0.0 in [height(rip) for rip in result.kept]  # the insertion itself
@@ -663,16 +665,16 @@ def test_the_insertion_below_an_approach_is_not_culled_as_its_duplicate() -> Non
         if verdict.reason.startswith("duplicate"):
             twin = candidates[int(verdict.reason.split("#")[1].split()[0])]
             apart = np.linalg.norm(verdict.rip.positions - twin.positions, axis=1)
-            close = np.abs(verdict.rip.normalised_times - twin.normalised_times) <= rips.DEFAULT_WINDOW
-            assert np.all(close | (apart <= radius)) or not rips.stops(verdict.rip)
-    old = rips.cull_rips(candidates)  # times alone: the descent's run made the insertion the approach's "moment"
+            close = np.abs(verdict.rip.normalised_times - twin.normalised_times) <= rip_search.DEFAULT_WINDOW
+            assert np.all(close | (apart <= radius)) or not culling.stops(verdict.rip)
+    old = culling.cull_rips(candidates)  # times alone: the descent's run made the insertion the approach's "moment"
     assert 0.0 not in [height(rip) for rip in old.kept]
 
 
 def test_a_fiducial_that_moved_before_its_rip_is_reported() -> None:
     demos = insertion_demos(np.random.default_rng(1))
-    kept = rips.cull_rips(rips.extract_rips(demos), radius=0.01).kept
-    assert rips.moved_fiducials(demos, kept, 0.01) == {}  # nothing moves
+    kept = culling.cull_rips(rip_search.extract_rips(demos), radius=0.01).kept
+    assert culling.moved_fiducials(demos, kept, 0.01) == {}  # nothing moves
     carried = []
     for demo in demos:  # the fixture is picked up 5 cm halfway through and put back 40 % later
         track, middle = demo.fiducials["fixture"], middle_of(demo)
@@ -682,11 +684,11 @@ def test_a_fiducial_that_moved_before_its_rip_is_reported() -> None:
     halfway = [r for r, rip in enumerate(kept) if "fixture" in rip.fiducials and all(
         middle_of(d) <= d.times[i] < 1.4 * middle_of(d) for d, i in zip(demos, rip.sample_indices, strict=True))]
     assert halfway, "no fixture RIP between the move and the return"
-    moved = rips.moved_fiducials(carried, kept, 0.01)
+    moved = culling.moved_fiducials(carried, kept, 0.01)
     assert list(moved) == ["fixture"]
     assert moved["fixture"][0] == halfway and moved["fixture"][1] == pytest.approx(0.05)
-    assert rips.moved_fiducials(carried, kept, 0.06) == {}
-    from ripcli import pipeline  # characterise says so, once per fiducial
+    assert culling.moved_fiducials(carried, kept, 0.06) == {}
+    from ripcli.characterise import fitting as pipeline  # characterise says so, once per fiducial
 
     with pytest.warns(RipcliWarning, match=r"fiducial 'fixture' had moved up to 50 mm .* RIP\(s\) ") as caught:
         pipeline.characterise(carried, pipeline.CharacteriseConfig(calibrate=False), rng=np.random.default_rng(0))
@@ -703,20 +705,20 @@ def test_a_rip_passed_in_transit_by_three_demonstrations_is_a_likely_chance_alig
     transit = _at(rip_at([140, 150, 130], durations, fiducials=("paper",)), places, [1.8, 2.5, 1.2])
     slow = _at(rip_at([700, 710, 690], durations, fiducials=("paper",)), places, [0.9, 1.1, 0.8])  # mean 0.93
     absorbed = rip_at([141, 151, 131], durations, kind=rips.PAIR, fiducials=("cup", "paper"))  # transit's moment
-    assert rips.in_transit(transit) and not rips.in_transit(slow) and not rips.in_transit(absorbed)
-    assert rips.chance_alignment(transit) and not rips.chance_alignment(transit, quorum=3)
-    assert not rips.chance_alignment(slow) and not rips.chance_alignment(absorbed)  # speeds unknown: kept
-    paper = rips.cull_rips([transit, slow, absorbed])  # the paper's culling: the pair is its duplicate
+    assert culling.in_transit(transit) and not culling.in_transit(slow) and not culling.in_transit(absorbed)
+    assert culling.chance_alignment(transit) and not culling.chance_alignment(transit, quorum=3)
+    assert not culling.chance_alignment(slow) and not culling.chance_alignment(absorbed)  # speeds unknown: kept
+    paper = culling.cull_rips([transit, slow, absorbed])  # the paper's culling: the pair is its duplicate
     assert [v.reason for v in paper.verdicts] == ["kept", "kept", "duplicate of candidate #0 (same moment via "
                                                                   "fiducial paper)"]
-    quorum = rips.cull_rips([transit, slow, absorbed], transit_quorum=4)
+    quorum = culling.cull_rips([transit, slow, absorbed], transit_quorum=4)
     assert quorum.verdicts[0].reason == ("passed in transit (1.8x the median speed) by only 3 demonstrations: "
                                          "likely a chance alignment (4 or more keep it)")
     assert [v.kept for v in quorum.verdicts] == [False, True, True]  # dropped first, so it absorbs nothing
     assert quorum.kept == (absorbed, slow)
     four = _at(rip_at([140, 150, 130, 145], [1000.0] * 4, fiducials=("paper",)), [*places, places[0]],
                [1.8, 2.5, 1.2, 2.0])
-    assert rips.cull_rips([four], transit_quorum=4).verdicts[0].kept  # enough demonstrations to tell
+    assert culling.cull_rips([four], transit_quorum=4).verdicts[0].kept  # enough demonstrations to tell
 
 
 def via_point_demos(rng: np.random.Generator, n: int = 3) -> list[Demonstration]:
@@ -740,13 +742,13 @@ def via_point_demos(rng: np.random.Generator, n: int = 3) -> list[Demonstration]
 
 def test_a_real_via_point_in_transit_is_kept_unless_a_quorum_is_asked_for() -> None:
     demos = via_point_demos(np.random.default_rng(3))
-    candidates = rips.extract_rips(demos)
-    radius = rips.same_place_radius(rips.rip_threshold(demos))
+    candidates = rip_search.extract_rips(demos)
+    radius = culling.same_place_radius(rip_search.rip_threshold(demos))
 
-    def via(kept: tuple[rips.RelationalInterestPoint, ...]) -> list[rips.RelationalInterestPoint]:
+    def via(kept: tuple[rip_search.RelationalInterestPoint, ...]) -> list[rip_search.RelationalInterestPoint]:
         return [r for r in kept if r.fiducials == ("obstacle",) and np.linalg.norm(r.offset - [0, 0, 0.1]) < 0.01]
-    kept = via(rips.cull_rips(candidates, radius=radius).kept)  # the paper's culling (and characterise's default)
-    assert len(kept) == 1 and rips.in_transit(kept[0]) and rips.chance_alignment(kept[0])
-    assert via(rips.cull_rips(candidates, radius=radius, transit_quorum=4).kept) == []
+    kept = via(culling.cull_rips(candidates, radius=radius).kept)  # the paper's culling (and characterise's default)
+    assert len(kept) == 1 and culling.in_transit(kept[0]) and culling.chance_alignment(kept[0])
+    assert via(culling.cull_rips(candidates, radius=radius, transit_quorum=4).kept) == []
     more = via_point_demos(np.random.default_rng(3), n=4)  # four: kept either way
-    assert len(via(rips.cull_rips(rips.extract_rips(more), radius=radius, transit_quorum=4).kept)) == 1
+    assert len(via(culling.cull_rips(rip_search.extract_rips(more), radius=radius, transit_quorum=4).kept)) == 1

@@ -17,9 +17,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner, Result
 
-from ripcli import mcap_io, recording, ros2_io
+from ripcli.api import record as recording
 from ripcli.cli import cli
 from ripcli.errors import LogError
+from ripcli.io import mcap as mcap_io
+from ripcli.io import ros2 as ros2_io
 from tests.make_fixtures import (
     ODOMETRY,
     POINT_STAMPED,

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from ripcli.demonstration import Demonstration
+from ripcli.core.demonstration import Demonstration
 from ripcli.errors import InputError, SceneError
-from ripcli.scenarios import (
+from ripcli.simulate.scenarios import (
     SCENARIOS,
     LineDrawingGeometry,
     line_drawing_checks,

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from ripcli.errors import RipcliWarning, SceneError
-from ripcli.scene import (
+from ripcli.io.scene import (
     MAX_SCENE_BYTES,
     Box,
     Scene,

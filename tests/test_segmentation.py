@@ -8,17 +8,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from ripcli.demonstration import Demonstration, FiducialTrack
-from ripcli.frames import rotation_onto_x
-from ripcli.segmentation import (
-    FULL,
-    TRANSLATE,
-    normalisation_between,
-    resample_piece,
-    segment_bounds,
-    segment_demonstrations,
-    segment_samples,
-)
+from ripcli.characterise.segmentation import resample_piece, segment_bounds, segment_demonstrations, segment_samples
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.frames import rotation_onto_x
+from ripcli.core.normalisation import FULL, TRANSLATE, normalisation_between
 
 coordinate = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False)
 
@@ -157,6 +150,6 @@ def test_with_two_demonstrations_a_one_sample_piece_adds_no_segment() -> None:
 
 @given(arrays(np.float64, (2, 3), elements=st.floats(-1e3, 1e3, allow_nan=False)))
 def test_the_frames_cross_product_is_numpys_bit_for_bit(pair: np.ndarray) -> None:
-    from ripcli.frames import _cross
+    from ripcli.core.frames import _cross
 
     assert np.array_equal(_cross(pair[0], pair[1]), np.cross(pair[0], pair[1]))

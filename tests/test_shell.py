@@ -17,9 +17,9 @@ from typing import Any
 import pytest
 from click.testing import CliRunner
 
-from ripcli import mcap_io
 from ripcli.cli import cli
-from ripcli.model_file import load_model
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 RIPCLI = str(ROOT / ".venv" / "bin" / "ripcli")

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from ripcli.errors import InputError
-from ripcli.stylus import GRAVITY, StylusParameters, StylusRun, simulate, tracking_error
+from ripcli.simulate.stylus import GRAVITY, StylusParameters, StylusRun, simulate, tracking_error
 
 EXACT = {"noise_std": 0.0, "encoder_resolution": 0.0}  # the reading equals the true position
 

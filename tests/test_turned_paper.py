@@ -17,13 +17,16 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ripcli import mcap_io, pipeline, recognition, scenarios
+from ripcli import recognise as recognition
+from ripcli.characterise import fitting as pipeline
 from ripcli.cli import cli
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.frames import OBJECT
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import save_model
 from ripcli.model import BehaviourModel
-from ripcli.model_file import save_model
-from ripcli.object_frames import OBJECT
-from ripcli.reproduction import reproduce
+from ripcli.reproduce import reproduce
+from ripcli.simulate import scenarios
 
 DEMO_SEEDS = range(300, 306)
 SCENE_SEEDS = range(4000, 4012)

@@ -13,15 +13,19 @@ from typing import Any
 import click
 import numpy as np
 
-from ripcli import fleet, mcap_io, pipeline, rips
+from ripcli.api import fleet
+from ripcli.characterise import fitting as pipeline
+from ripcli.characterise import rip_search
 from ripcli.cli.common import EXIT_CODES_HELP, EXIT_ERROR, EXIT_OK, EXIT_USAGE, State, fail, json_text, state
 from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
 from ripcli.cli.progress import counter, progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
 from ripcli.cli.stdio import is_stdio, write_stdout
 from ripcli.errors import RipcliError, RipcliWarning
-from ripcli.fsio import check_output_path, make_output_directory, output_suffix
-from ripcli.model_file import checked_model_text, dumps_model, model_from_text, save_model
+from ripcli.io.manifest import read_manifest, resolve
+from ripcli.io import mcap as mcap_io
+from ripcli.io.files import check_output_path, make_output_directory, output_suffix
+from ripcli.io.model_file import checked_model_text, dumps_model, model_from_text, save_model
 
 
 @click.command(epilog=EXIT_CODES_HELP)
@@ -37,7 +41,7 @@ from ripcli.model_file import checked_model_text, dumps_model, model_from_text, 
               help="Seed of every random choice (>= 0).")
 @click.option("--name", default=None,
               help="Behaviour name stored in the model [default: output stem; 'behaviour' with -o -].")
-@click.option("--rip-threshold", default=rips.DEFAULT_THRESHOLD_FRACTION, show_default=True,
+@click.option("--rip-threshold", default=rip_search.DEFAULT_THRESHOLD_FRACTION, show_default=True,
               type=click.FloatRange(min=0.0, min_open=True, max=1.0),
               help="RIP spread tolerance as a fraction of the workspace diagonal.")
 @click.option("--transit-quorum", default=0, show_default=True, type=click.IntRange(min=0), metavar="N",
@@ -148,7 +152,7 @@ def fit_task(item: tuple[str, tuple[str, ...], str], fitting: Fitting) -> dict[s
     with warnings.catch_warnings(record=True) as caught:  # shown by the client
         warnings.simplefilter("always", RipcliWarning)
         try:
-            result = fit_model([Path(fleet.resolve(log, fitting.cwd)) for log in logs], name=name,
+            result = fit_model([Path(resolve(log, fitting.cwd)) for log in logs], name=name,
                                seed=fitting.seed, config=fitting.config, warn=messages.append)
             # the model travels as its file's text: a model holds read-only views that do not pickle
             outcome["summary"], outcome["text"] = summary_json(result, Path(output)), dumps_model(result.model)
@@ -162,7 +166,7 @@ def fit_task(item: tuple[str, tuple[str, ...], str], fitting: Fitting) -> dict[s
 def characterise_manifest(st: State, manifest: str, out_dir: Path, fitting: Fitting, jobs: int,
                           scheduler: str | None, as_json: bool) -> int:
     """Fit every behaviour of the manifest; each model file is written as soon as its fit is done."""
-    behaviours = fleet.read_manifest(manifest)
+    behaviours = read_manifest(manifest)
     if out_dir.exists() and not out_dir.is_dir():
         raise click.UsageError(f"-o {out_dir}: with --manifest, -o is the directory of the models")
     make_output_directory(out_dir)  # before any fit: not one "cannot write" per behaviour after all of them

@@ -10,8 +10,8 @@ from ripcli.cli.common import EXIT_CODES_HELP, json_text, state
 from ripcli.cli.render import model_summary_table, rips_table
 from ripcli.cli.stdio import is_stdio, read_stdin
 from ripcli.gmm import mixture_blocks
+from ripcli.io.model_file import MAX_FILE_BYTES, load_model, model_from_text, model_to_dict
 from ripcli.model import BehaviourModel
-from ripcli.model_file import MAX_FILE_BYTES, load_model, model_from_text, model_to_dict
 
 
 @click.command(epilog=EXIT_CODES_HELP)

@@ -9,9 +9,10 @@ from typing import Any
 
 import click
 
-from ripcli import fleet
+from ripcli.api import fleet
 from ripcli.errors import InputError
-from ripcli.fsio import read_errors
+from ripcli.io import manifest
+from ripcli.io.files import read_errors
 
 LOGS_FROM_HELP = ("A file listing logs, one path a line (blank lines and # comments skipped); "
                   "'-' reads the list from stdin.")
@@ -56,6 +57,6 @@ def gather_logs(args: Sequence[Path], logs_from: str | None, *, allow_dash: bool
 
 def _read_list(source: str) -> list[str]:
     if source == "-":
-        return fleet.read_log_list(sys.stdin.buffer, "stdin")
+        return manifest.read_log_list(sys.stdin.buffer, "stdin")
     with read_errors(source, InputError, what="log list", expected="a log list"), open(source, "rb") as handle:
-        return fleet.read_log_list(handle, source)
+        return manifest.read_log_list(handle, source)

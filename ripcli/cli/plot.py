@@ -1,7 +1,7 @@
 """``ripcli plot``: the paper's figures (2, 3, 5, 6) for the user's own logs, models and scenes.
 
 Shell module: parses, checks which inputs a kind takes, calls the library, and hands the values to
-ripcli.plotting, which imports matplotlib only when it draws.
+ripcli.io.figures, which imports matplotlib only when it draws.
 """
 
 from __future__ import annotations
@@ -12,19 +12,19 @@ from typing import TYPE_CHECKING
 
 import click
 
-from ripcli import mcap_io
 from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, fail, json_text, state
 from ripcli.cli.stdio import is_stdio, not_stdio, read_stdin
-from ripcli.demonstration import Demonstration
+from ripcli.core.demonstration import Demonstration
 from ripcli.errors import DataError
-from ripcli.fsio import check_output_path
-from ripcli.mcap_io import MCAP_MAGIC
+from ripcli.io import mcap as mcap_io
+from ripcli.io.files import check_output_path
+from ripcli.io.mcap import MCAP_MAGIC
 from ripcli.model import BehaviourModel
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from ripcli.scene import Scene
+    from ripcli.io.scene import Scene
 
 KINDS = ("demos", "rips", "segments", "reproduction")
 NEEDS = {  # kind -> (model, logs, --fiducials): "need", "may" or "no"
@@ -112,12 +112,12 @@ def plot(inputs: tuple[Path, ...], kind: str, scene_path: Path | None, output: P
         fail("plot reads MODEL.json and LOGs from files; only --fiducials can be - (stdin)", EXIT_USAGE)
     if segment_index is not None and kind != "segments":
         fail(f"--segment is for --kind segments, not --kind {kind}", EXIT_USAGE)
-    from ripcli import plotting  # deferred with the figures: `ripcli --help` loads no plotting code
+    from ripcli.io import figures as plotting  # deferred with the figures: `ripcli --help` loads no plotting code
 
     plotting.figure_format(output)
     plotting.require_matplotlib()
     check_output_path(output, not_stdio([*inputs, *([scene_path] if scene_path else [])]))
-    from ripcli.scene import MAX_SCENE_BYTES, parse_scene_text
+    from ripcli.io.scene import MAX_SCENE_BYTES, parse_scene_text
 
     scene = parse_scene_text(read_stdin("a scene file", MAX_SCENE_BYTES)) if is_stdio(scene_path) else None
     figure = build(kind, model_path, log_paths, scene_path, segment_index or 0, scene=scene)
@@ -141,16 +141,16 @@ def plot_json(kind: str, output: Path, model_path: Path | None, log_paths: Seque
 def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_path: Path | None,
           segment_index: int, scene: Scene | None = None) -> Figure:
     """Read the inputs and draw the figure of ``kind`` (``scene``: the scene already read, from stdin)."""
-    from ripcli import plotting
-    from ripcli.model_file import load_model
-    from ripcli.reproduction import (
+    from ripcli.io import figures as plotting
+    from ripcli.io.model_file import load_model
+    from ripcli.io.scene import read_scene
+    from ripcli.reproduce import (
         check_obstacles,
         check_scene_fiducials,
         check_scene_orientations,
         locate_rips,
         reproduce,
     )
-    from ripcli.scene import read_scene
 
     model = load_model(model_path) if model_path is not None else None
     if model is not None and kind == "segments":
@@ -189,7 +189,7 @@ def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_p
 
 def check_logs(model: BehaviourModel, demos: Sequence[Demonstration], paths: Sequence[Path]) -> None:
     """DataError naming the log unless each has the model's dimensions and the fiducials it needs."""
-    from ripcli.recognition import check_log
+    from ripcli.recognise import check_log
 
     for path, demo in zip(paths, demos, strict=True):
         try:

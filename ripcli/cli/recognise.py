@@ -14,12 +14,15 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from ripcli import fleet, mcap_io, recognition
+from ripcli import recognise as recognition
+from ripcli.api import fleet
 from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, finite_float, json_text, state
 from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
 from ripcli.errors import ModelFileError, NotApplicableError, RipcliError, RipcliWarning
+from ripcli.io import manifest
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import load_model
 from ripcli.model import BehaviourModel
-from ripcli.model_file import load_model
 
 if TYPE_CHECKING:  # rich.table loads for the table only, not for --json or --jsonl
     from rich.table import Table
@@ -142,7 +145,7 @@ def score_task(log: str, scoring: Scoring) -> dict[str, Any]:
     document's results was the client's largest serial cost (10 MB for 100 logs x 30 models), so
     the workers do it, in parallel, and send less."""
     return score_log(log, scoring.paths, scoring.models, scoring.threshold,
-                     source=fleet.resolve(log, scoring.cwd), render=scoring.render)
+                     source=manifest.resolve(log, scoring.cwd), render=scoring.render)
 
 
 def score_logs(logs: Sequence[str], paths: Sequence[str], models: Sequence[BehaviourModel],

@@ -8,12 +8,13 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from ripcli import mcap_io, recording
+from ripcli.api import record as recording
 from ripcli.cli.common import EXIT_CODES_HELP, json_text, state
 from ripcli.cli.stdio import is_stdio, not_stdio, one_stdin, read_stdin
-from ripcli.demonstration import Demonstration
+from ripcli.core.demonstration import Demonstration
 from ripcli.errors import OutputError
-from ripcli.fsio import check_output_path, output_suffix
+from ripcli.io import mcap as mcap_io
+from ripcli.io.files import check_output_path, output_suffix
 
 
 @click.group(epilog=EXIT_CODES_HELP)
@@ -107,7 +108,7 @@ def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | 
 def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | None, out_dir: Path,
           turn_objects: bool, as_json: bool) -> None:
     """Synthesise demonstrations with the simulated stylus; same seed, same bytes."""
-    from ripcli.scenarios import SCENARIOS  # deferred: loads the simulation stack
+    from ripcli.simulate.scenarios import SCENARIOS  # deferred: loads the simulation stack
 
     if scenario not in SCENARIOS:
         raise click.BadParameter(f"{scenario!r}; known: {', '.join(SCENARIOS)}", param_hint="--scenario")

@@ -8,13 +8,14 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ripcli import path_io
 from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, fail, json_text, state
 from ripcli.cli.stdio import is_stdio, not_stdio, one_stdin, read_stdin, write_stdout
 from ripcli.errors import DataError
-from ripcli.fsio import check_output_path
-from ripcli.model_file import MAX_FILE_BYTES, load_model, model_from_text
-from ripcli.reproduction import (
+from ripcli.io import path_file as path_io
+from ripcli.io.files import check_output_path
+from ripcli.io.model_file import MAX_FILE_BYTES, load_model, model_from_text
+from ripcli.io.scene import MAX_SCENE_BYTES, parse_scene_text, read_scene
+from ripcli.reproduce import (
     LITERAL,
     MAX_MIN_RADIUS,
     ROBUST,
@@ -25,8 +26,7 @@ from ripcli.reproduction import (
     execute,
     locate_rips,
 )
-from ripcli.reproduction import reproduce as reproduce_behaviour
-from ripcli.scene import MAX_SCENE_BYTES, parse_scene_text, read_scene
+from ripcli.reproduce import reproduce as reproduce_behaviour
 
 EPILOG = """\b
 OUTPUT's extension (or --format) picks the format:

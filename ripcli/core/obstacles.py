@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.core.arrays import FloatArray, frozen_array
 
 
 def _points(points: FloatArray, n_dims: int) -> FloatArray:

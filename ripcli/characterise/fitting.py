@@ -15,8 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import __version__, gmm, recognition, rips
-from ripcli.demonstration import Demonstration, FloatArray
+from ripcli import __version__, gmm
+from ripcli import recognise as recognition
+from ripcli.characterise import culling, rip_search
+from ripcli.characterise.segmentation import resample_piece, segment_demonstrations, segment_samples
+from ripcli.core import rips
+from ripcli.core.arrays import FloatArray
+from ripcli.core.demonstration import Demonstration, speeds_at
+from ripcli.core.frames import OBJECT, segment_object_frame
+from ripcli.core.normalisation import FULL, TRANSLATE, Segment, Subtrajectory, piece_normalisation
 from ripcli.errors import ConvergenceWarning, DataError, RipcliWarning
 from ripcli.gmm import (
     GaussianMixture,
@@ -29,17 +36,6 @@ from ripcli.gmm import (
     mixture_blocks,
 )
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel, segment_doubles
-from ripcli.object_frames import OBJECT, segment_object_frame
-from ripcli.segmentation import (
-    FULL,
-    TRANSLATE,
-    Segment,
-    Subtrajectory,
-    piece_normalisation,
-    resample_piece,
-    segment_demonstrations,
-    segment_samples,
-)
 
 LOO_REFITS = ("warm", "full", "downdate")
 NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
@@ -55,7 +51,7 @@ MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mix
 class CharacteriseConfig:
     """Parameters of section 2.1 (defaults: the paper's section 3 where it gives them)."""
 
-    rip_threshold: float = rips.DEFAULT_THRESHOLD_FRACTION  # fraction of the workspace diagonal (spread)
+    rip_threshold: float = rip_search.DEFAULT_THRESHOLD_FRACTION  # fraction of the workspace diagonal (spread)
     iterations: int = 45          # outer split/merge iterations (paper: 45)
     em_iterations: int = 500      # EM iterations per outer iteration (paper: 500)
     samples_per_segment: int = 100  # resampled points per demonstration and segment (see docs/design.md)
@@ -73,7 +69,7 @@ class CharacteriseConfig:
     #                                 likelihood (>= 3 demonstrations; fewer: BIC); "bic": by BIC alone
     templates: tuple[str, ...] = ("displacement", "pair")
     transit_quorum: int = 0         # RIPs passed in transit need this many demonstrations (0: the paper's
-    #                                 culling keeps them; rips.chance_alignment, docs/design.md)
+    #                                 culling keeps them; culling.chance_alignment, docs/design.md)
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
     loo_refit: str = "downdate"     # calibration's refits: "warm" (EM from the full fit), "full" (fit_segment)
     #                                 or "downdate" (one M-step from the full fit's statistics)
@@ -118,9 +114,9 @@ class Characterisation:
     """Everything characterise found: the model, and the audit trail behind it."""
 
     model: BehaviourModel
-    candidates: tuple[rips.RelationalInterestPoint, ...]
-    verdicts: tuple[rips.RipVerdict, ...]
-    kept: tuple[rips.RelationalInterestPoint, ...]
+    candidates: tuple[rip_search.RelationalInterestPoint, ...]
+    verdicts: tuple[culling.RipVerdict, ...]
+    kept: tuple[rip_search.RelationalInterestPoint, ...]
     segments: tuple[Segment, ...]
     fits: tuple[MixtureFit, ...]
     threshold: float = 0.0  # m^2, the RIP variance threshold used
@@ -164,10 +160,10 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     check_demonstrations(demos, names)
     notify = callback or (lambda progress: None)
     notify(Progress("rips", 0, 1, "searching"))
-    candidates = tuple(rips.extract_rips(demos, threshold_fraction=config.rip_threshold,
+    candidates = tuple(rip_search.extract_rips(demos, threshold_fraction=config.rip_threshold,
                                          kinds=config.templates))
-    radius = rips.same_place_radius(rips.rip_threshold(demos, config.rip_threshold))  # one dwell, m
-    culled = rips.cull_rips(candidates, radius=radius, transit_quorum=config.transit_quorum)
+    radius = culling.same_place_radius(rip_search.rip_threshold(demos, config.rip_threshold))  # one dwell, m
+    culled = culling.cull_rips(candidates, radius=radius, transit_quorum=config.transit_quorum)
     notify(Progress("rips", 1, 1, f"{len(culled.kept)} kept of {len(candidates)}"))
     if not culled.kept:
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
@@ -209,14 +205,14 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                                                      caps))
     return Characterisation(model=model, candidates=candidates, verdicts=tuple(culled.verdicts),
                             kept=tuple(culled.kept), segments=segments, fits=tuple(fits),
-                            threshold=rips.rip_threshold(demos, config.rip_threshold),
+                            threshold=rip_search.rip_threshold(demos, config.rip_threshold),
                             provenance=model.provenance)
 
 
-def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rips.RelationalInterestPoint],
+def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rip_search.RelationalInterestPoint],
                          radius: float) -> None:
-    """One warning per fiducial that had moved by the time of a RIP relative to it (rips.moved_fiducials)."""
-    for name, (indices, shift) in rips.moved_fiducials(demos, kept, radius).items():
+    """One warning per fiducial that had moved by the time of a RIP relative to it (culling.moved_fiducials)."""
+    for name, (indices, shift) in culling.moved_fiducials(demos, kept, radius).items():
         listed = ", ".join(f"{r} ({kept[r].label})" for r in indices)
         warnings.warn(f"fiducial {name!r} had moved up to {shift * 1000:.0f} mm from where it started by the time "
                       f"of RIP(s) {listed}; a scene gives one position per fiducial, so reproduction places "
@@ -224,11 +220,11 @@ def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rips.Rel
                       RipcliWarning, stacklevel=3)
 
 
-def warn_transit_rips(kept: Sequence[rips.RelationalInterestPoint]) -> None:
-    """One warning naming the kept RIPs that may be chance alignments (rips.chance_alignment): passed in
+def warn_transit_rips(kept: Sequence[rip_search.RelationalInterestPoint]) -> None:
+    """One warning naming the kept RIPs that may be chance alignments (culling.chance_alignment): passed in
     transit by fewer than rips.TRANSIT_QUORUM demonstrations. A real via point looks the same, so they
     stay; the warning says what a new demonstration that misses them will be told, and what to do."""
-    doubtful = [(r, rip) for r, rip in enumerate(kept) if rips.chance_alignment(rip)]
+    doubtful = [(r, rip) for r, rip in enumerate(kept) if culling.chance_alignment(rip)]
     if not doubtful:
         return
     listed = ", ".join(f"{r} ({rip.label}, {rip.mean_relative_speed:.1f}x the median speed)"
@@ -241,7 +237,7 @@ def warn_transit_rips(kept: Sequence[rips.RelationalInterestPoint]) -> None:
 
 def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
               config: CharacteriseConfig, rng: np.random.Generator,
-              kept: Sequence[rips.RelationalInterestPoint], notify: Callable[[Progress], None],
+              kept: Sequence[rip_search.RelationalInterestPoint], notify: Callable[[Progress], None],
               caps: Sequence[int | None] | None = None) -> Calibration:
     """Recognition's calibration: training and leave-one-out scores (RIPs fixed, mixtures refitted).
 
@@ -340,7 +336,7 @@ def _translate_wins(gain: FloatArray) -> bool:
 
 def choose_normalisation(segment: Segment, fit: MixtureFit, config: CharacteriseConfig,
                          rng: np.random.Generator, index: int = 0,
-                         kept: Sequence[rips.RelationalInterestPoint] = ()) -> tuple[Segment, MixtureFit]:
+                         kept: Sequence[rip_search.RelationalInterestPoint] = ()) -> tuple[Segment, MixtureFit]:
     """FULL (the paper's rotation onto the chord and scaling) or TRANSLATE for a segment between two RIPs,
     by which predicts a left-out demonstration better in the world: TRANSLATE when its leave-one-out
     log-likelihood per sample (:func:`world_held_out`) is higher by more than one standard error of the
@@ -366,7 +362,7 @@ def choose_normalisation(segment: Segment, fit: MixtureFit, config: Characterise
 
 
 def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, index: int = 0,
-                kept: Sequence[rips.RelationalInterestPoint] = ()) -> MixtureFit:
+                kept: Sequence[rip_search.RelationalInterestPoint] = ()) -> MixtureFit:
     """The split/merge EM of section 2.1.4 on one segment's resampled pieces."""
     samples = segment_samples(segment, config.samples_per_segment)
     if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
@@ -453,7 +449,7 @@ def independent_observations(segment: Segment, config: CharacteriseConfig) -> fl
 
 
 def warm_refit(segment: Segment, mixture: GaussianMixture, config: CharacteriseConfig, index: int = 0,
-               kept: Sequence[rips.RelationalInterestPoint] = ()) -> GaussianMixture:
+               kept: Sequence[rip_search.RelationalInterestPoint] = ()) -> GaussianMixture:
     """A leave-one-out refit for calibration: EM (with step 3's floor and step 4's elimination) on the
     remaining pieces, started from the full fit's ``mixture``, at most ``config.loo_em_iterations`` steps.
 
@@ -513,7 +509,7 @@ def held_out_piece(segment: Segment, remaining: Segment) -> int:
 
 
 def downdated_refit(segment: Segment, held_out: int, statistics: PieceStatistics, config: CharacteriseConfig,
-                    index: int = 0, kept: Sequence[rips.RelationalInterestPoint] = ()) -> GaussianMixture:
+                    index: int = 0, kept: Sequence[rip_search.RelationalInterestPoint] = ()) -> GaussianMixture:
     """A leave-one-out refit for calibration at O(K D^2) per demonstration: one M-step (eq. 8-11 with
     step 3's floor, then step 4's elimination) on the pieces other than ``held_out``, weighted by
     the full fit's responsibilities, obtained by subtracting the held-out piece's sufficient
@@ -535,17 +531,17 @@ def downdated_refit(segment: Segment, held_out: int, statistics: PieceStatistics
     return annihilate(mixture, len(rows))[0]
 
 
-def model_rip(rip: rips.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:
+def model_rip(rip: rip_search.RelationalInterestPoint, demos: Sequence[Demonstration]) -> ModelRip:
     """The model's copy of a kept RIP: no per-demonstration data, but how fast they passed it."""
     return ModelRip(kind=rip.kind, fiducials=tuple(rip.fiducials), offset=rip.offset, K=rip.K, frame=rip.frame,
                     reference=rip.reference,
                     spread=float(rip.spread), normalised_time=float(np.mean(rip.normalised_times)),
                     time_spread=float(np.std(rip.normalised_times)),
-                    speed=float(np.mean([rips.speeds_at(demo, [i])[0] for demo, i in
+                    speed=float(np.mean([speeds_at(demo, [i])[0] for demo, i in
                                          zip(demos, rip.sample_indices, strict=True)])))
 
 
-def object_frames(kept: Sequence[rips.RelationalInterestPoint]) -> list[str | None]:
+def object_frames(kept: Sequence[rip_search.RelationalInterestPoint]) -> list[str | None]:
     """Per kept RIP, the fiducial whose own frame its offset is in (None: the world's)."""
     return [rip.fiducials[0] if rip.frame == OBJECT else None for rip in kept]
 
@@ -557,7 +553,7 @@ def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:
                         mixture=fit.mixture, reference=segment.reference)
 
 
-def _segment_label(segment: Segment, kept: Sequence[rips.RelationalInterestPoint]) -> str:
+def _segment_label(segment: Segment, kept: Sequence[rip_search.RelationalInterestPoint]) -> str:
     def anchor(index: int | None, default: str) -> str:
         if index is None:
             return default

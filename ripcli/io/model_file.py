@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
+from ripcli.core.frames import OBJECT, WORLD
 from ripcli.errors import DataError, ModelFileError, RipcliWarning
-from ripcli.fsio import read_bounded, read_errors, write_text_atomic
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
+from ripcli.io.files import read_bounded, read_errors, write_text_atomic
+from ripcli.io.scene import unique_keys
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.object_frames import OBJECT, WORLD
-from ripcli.scene import unique_keys
 
 FORMAT = "ripcli-model"
 VERSION = (1, 4)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);

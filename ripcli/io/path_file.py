@@ -1,7 +1,7 @@
 """Reproduced paths on disk: CSV samples, the JSON spline, or a canonical MCAP log.
 
 Boundary module. The output's extension picks the format; every file is written atomically
-(ripcli.fsio) and is byte for byte the same for the same reproduction (no clock, no random):
+(ripcli.io.files) and is byte for byte the same for the same reproduction (no clock, no random):
 
 - ``.csv``: header ``t,x,y,z`` (``t,x,y`` in 2-D), the spline sampled at ``rate`` Hz from t = 0
   (the last knot appended when the duration is not a whole number of periods), s and m, shortest
@@ -10,7 +10,7 @@ Boundary module. The output's extension picks the format; every file is written 
   The spline is exact: ``breakpoints`` (n,) s and ``coefficients`` (n - 1, 4, d); on piece i
   (breakpoints[i] <= t <= breakpoints[i + 1]) p(t) = sum_k coefficients[i][k] u^(3 - k) with
   u = t - breakpoints[i] (scipy's PPoly convention, transposed to piece-major);
-- ``.mcap``: the canonical layout of ripcli.mcap_io -- ``/reproduce/path`` one foxglove.PosesInFrame
+- ``.mcap``: the canonical layout of ripcli.io.mcap -- ``/reproduce/path`` one foxglove.PosesInFrame
   (the samples), ``/tf`` foxglove.FrameTransforms world -> object/<fiducial>, ``/scene/objects``
   foxglove.SceneUpdate (fiducials, and obstacles in the world frame), with ``--simulate`` the
   executed trajectory (the stylus reading at the servo rate) on ``/stylus/pose``, and a metadata
@@ -28,14 +28,14 @@ from typing import Any
 import numpy as np
 from mcap.writer import CompressionType, IndexType, Writer
 
-from ripcli import mcap_io
-from ripcli.demonstration import FloatArray
+from ripcli.core.arrays import FloatArray
+from ripcli.core.obstacles import Obstacle, Sphere, as_obstacles
 from ripcli.errors import OutputError
-from ripcli.fsio import check_output_path, output_suffix, write_bytes_atomic, write_text_atomic
+from ripcli.io import mcap as mcap_io
+from ripcli.io.files import check_output_path, output_suffix, write_bytes_atomic, write_text_atomic
 from ripcli.model import BehaviourModel
-from ripcli.obstacles import Obstacle, Sphere, as_obstacles
-from ripcli.reproduction import Reproduction
-from ripcli.stylus import StylusRun, tracking_error
+from ripcli.reproduce import Reproduction
+from ripcli.simulate.stylus import StylusRun, tracking_error
 
 FORMAT = "ripcli-path"
 VERSION = "1.0"

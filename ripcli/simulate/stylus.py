@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.errors import InputError
 
 GRAVITY = 9.81  # m/s^2, used only when gravity_compensated is False

@@ -30,14 +30,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ripcli.demonstration import Demonstration, FloatArray
+from ripcli.core.arrays import FloatArray
+from ripcli.core.demonstration import Demonstration
+from ripcli.core.normalisation import TRANSLATE
+from ripcli.core.obstacles import Sphere, as_obstacles
 from ripcli.errors import DataError, RipcliError
-from ripcli.fsio import atomic_output, output_suffix
+from ripcli.io.files import atomic_output, output_suffix
 from ripcli.model import BehaviourModel
-from ripcli.obstacles import Sphere, as_obstacles
-from ripcli.recognition import match_rips, segment_pieces
-from ripcli.reproduction import Reproduction
-from ripcli.segmentation import TRANSLATE
+from ripcli.recognise import match_rips, segment_pieces
+from ripcli.reproduce import Reproduction
 
 if TYPE_CHECKING:  # annotations only: matplotlib stays optional
     from matplotlib.axes import Axes

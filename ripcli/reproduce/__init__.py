@@ -16,12 +16,12 @@ The steps map onto named functions:
 * execution on the simulated PD-controlled stylus ......... :func:`execute`
 
 Frames. Every segment's mixture lives in the frame its training pieces were normalised to
-(ripcli.segmentation): FULL maps the start RIP to the origin and the end RIP to (1, 0[, 0]);
+(ripcli.characterise.segmentation): FULL maps the start RIP to the origin and the end RIP to (1, 0[, 0]);
 TRANSLATE shifts the start RIP (or, without one, the end RIP) to the origin. Reproduction builds
 the same map from the RIPs located in the new scene and inverts it, so the pinned normalised ends are
 exactly the RIPs in the world.
 An object-frame RIP is located at x_j + R_j offset with the scene's orientation of fiducial j, and
-a segment between two RIPs in one object's frame is normalised in that frame (ripcli.object_frames);
+a segment between two RIPs in one object's frame is normalised in that frame (ripcli.core.frames);
 a scene that gives such a fiducial only as a point is refused (``check_scene_orientations``).
 
 Two variants (``ReproductionConfig.variant``):
@@ -63,14 +63,15 @@ from scipy import special  # chi-square tails as scipy.stats.chi2 computes them,
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.optimize import brentq, minimize
 
-from ripcli.demonstration import LARGE_EXTENT, FloatArray, frozen_array
+from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.demonstration import LARGE_EXTENT
+from ripcli.core.frames import in_object_frame, rotation_matrix, unit_quaternions
+from ripcli.core.normalisation import FULL, TRANSLATE, Normalisation, normalisation_between, piece_in_object_frame
+from ripcli.core.obstacles import Obstacle, ObstacleField, as_obstacles
 from ripcli.errors import DataError, InputError, RipcliWarning, SceneError
 from ripcli.gmm import GaussianMixture, regress
 from ripcli.model import BehaviourModel, SegmentModel
-from ripcli.object_frames import in_object_frame, rotation_matrix, unit_quaternions
-from ripcli.obstacles import Obstacle, ObstacleField, as_obstacles
-from ripcli.segmentation import FULL, TRANSLATE, Normalisation, normalisation_between, piece_in_object_frame
-from ripcli.stylus import StylusParameters, StylusRun, simulate
+from ripcli.simulate.stylus import StylusParameters, StylusRun, simulate
 
 ROBUST = "robust"
 LITERAL = "literal"
@@ -81,7 +82,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 _TINY = 1e-300  # a shifted density sum below this has underflowed: take the exact, slower path
 _MIN_RESPONSIBILITY = 1e-6  # components less responsible for T than this are not tried as seeds
 _MIN_FULL_LENGTH = 1e-9  # m: a FULL segment's RIPs closer than this cannot fix a direction
-MAX_MIN_RADIUS = 1e6  # m, the largest scene (ripcli.scene.MAX_COORDINATE); 1e300 overflowed the penalty
+MAX_MIN_RADIUS = 1e6  # m, the largest scene (ripcli.io.scene.MAX_COORDINATE); 1e300 overflowed the penalty
 
 
 @dataclass(frozen=True)
@@ -382,9 +383,9 @@ def segment_normalisation(segment: SegmentModel, rip_positions: FloatArray,
     """The normalisation of segment ``segment`` in the new scene: section 2.1.3 with the located RIPs.
 
     FULL: start RIP -> origin, end RIP -> (1, 0[, 0]). TRANSLATE: shifted to the start RIP, or to the
-    end RIP when the segment has no start RIP (as ripcli.segmentation anchored the training pieces).
+    end RIP when the segment has no start RIP (as ripcli.characterise.segmentation anchored the training pieces).
     ``rotation``: the segment is in an object's frame (both ends are RIPs in it), R_j of that object
-    in the scene (ripcli.segmentation.piece_in_object_frame).
+    in the scene (ripcli.core.normalisation.piece_in_object_frame).
     """
     start = None if segment.start_rip is None else rip_positions[segment.start_rip]
     end = None if segment.end_rip is None else rip_positions[segment.end_rip]
@@ -396,7 +397,7 @@ def segment_normalisation(segment: SegmentModel, rip_positions: FloatArray,
             raise DataError(f"RIPs {segment.start_rip} and {segment.end_rip} coincide in this scene "
                             f"({length:.3g} m apart) but the model's segment between them needs a direction "
                             f"(move the fiducials apart).")
-        if rotation is not None:  # the same map in the object's axes (ripcli.object_frames)
+        if rotation is not None:  # the same map in the object's axes (ripcli.core.frames)
             return in_object_frame(normalisation_between, start, end, rotation, min_length=0.0,
                                    reference=segment.reference)
         return normalisation_between(start, end, min_length=0.0, reference=segment.reference)
@@ -1778,7 +1779,7 @@ def execute(reproduction: Reproduction, params: StylusParameters | None = None, 
     fed points provided by imitation architecture").
 
     The spline sampled at the servo rate becomes the set points; the tip starts at rest at the first
-    point. ``rng`` draws the sensor noise (ripcli.stylus.simulate).
+    point. ``rng`` draws the sensor noise (ripcli.simulate.stylus.simulate).
     """
     params = StylusParameters() if params is None else params
     times, setpoints = reproduction.sample(params.rate)

@@ -1,6 +1,6 @@
-r"""Relational interest points: extraction (section 2.1.1, eq. 1-5) and temporal culling (2.1.2).
+r"""Relational interest points: the search of section 2.1.1 (eq. 1-5).
 
-Core module: numpy and scipy only.
+Stage module: numpy and scipy only.
 
 The paper keeps every tuple T = (T_1..T_N), one sample per demonstration, whose N positions in a
 template's frame have empirical variance sigma^2 (eq. 4-5) below a threshold tau. Around a milestone
@@ -54,16 +54,23 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ripcli.demonstration import Demonstration, FloatArray, frozen_array
+from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.demonstration import Demonstration, median_speed, speeds_at
+from ripcli.core.frames import OBJECT, WORLD, rotation_onto_x, same_rotation
+from ripcli.core.rips import (
+    DISPLACEMENT,
+    KINDS,
+    PAIR,
+    check_pair_reference,
+    check_rip_kind,
+    locate_rip,
+    pair_reference,
+    rip_label,
+)
 from ripcli.errors import DataError
-from ripcli.frames import UP, roll_reference, rotation_onto_x
-from ripcli.object_frames import FRAMES, OBJECT, WORLD, from_object_frame, rotation_matrix, same_rotation
 
 IntArray = NDArray[np.int64]
 
-DISPLACEMENT = "displacement"  # eq. 2-3: x_rip = x_fid,j + x_a
-PAIR = "pair"                  # eq. 1: x_rip = (x_ref1 - x_ref2)(1 + K) + x_ref2
-KINDS = (DISPLACEMENT, PAIR)
 # Culling prefers the lower spread; an object-frame candidate must beat the world-frame one by more
 # than rounding (a fiducial that turned identically in every demonstration ties exactly in exact
 # arithmetic), so ties go to the world frame, the paper's eq. 2.
@@ -75,9 +82,6 @@ OBJECT_FRAME_TIE = 1e-9
 DEFAULT_THRESHOLD_FRACTION = 0.006
 DEFAULT_WINDOW = 0.02          # same-moment window, fraction of each demonstration's length
 SAME_PLACE_SPREADS = 3.0       # a dwell's samples lie within this many sqrt(tau) of each other (same_moment)
-STOP_SHARE = 0.25              # a RIP the manipulator passes slower than this share of its median speed stops
-TRANSIT_SHARE = 1.0            # ... and one it passes at least at its median speed is on its way somewhere
-TRANSIT_QUORUM = 4             # demonstrations a RIP passed in transit needs to be told from a chance alignment
 STAY_RADIUS_FACTOR = 2.0       # a demonstration "stays" while its samples fit a box of 2 sqrt(tau)
 SADDLE_RATIO = 4.0             # step 3: a second minimum in a run needs the variance to rise 4-fold
 SADDLE_FLOOR = 0.25            #   (spread doubles) to at least tau/4 (spread sqrt(tau)/2) around it
@@ -546,76 +550,6 @@ class RelationalInterestPoint:
                           orientations=orientations, reference=self.reference)
 
 
-def check_pair_reference(kind: str, offset: FloatArray, reference: object) -> FloatArray | None:
-    """The roll reference as a read-only unit 3-vector (None stays None); ValueError unless it belongs
-    to a 3-D pair RIP and has unit length."""
-    if reference is None:
-        return None
-    if kind != PAIR or len(offset) != 3:
-        raise ValueError("only a 3-D pair RIP has a roll reference.")
-    vector = frozen_array(reference, ndim=1, name="reference")
-    if vector.shape != (3,) or abs(float(np.linalg.norm(vector)) - 1.0) > 1e-9:
-        raise ValueError(f"a roll reference must be a unit 3-vector, got {vector.tolist()}.")
-    return vector
-
-
-def pair_reference(demos: Sequence[Demonstration], ref1: str, ref2: str) -> FloatArray | None:
-    """The roll reference of a 3-D pair template: ripcli.frames.roll_reference of every sample's
-    direction x_ref1 - x_ref2 (world up unless the pair stands within 15 degrees of vertical, where up's
-    perpendicular part is ill-conditioned: then world +x), the rule segments follow (section 2.1.3).
-    None (world up, the pre-1.4 rule) for 2-D demonstrations and where the rule gives world up."""
-    if demos[0].positions.shape[1] != 3:
-        return None
-    directions = np.vstack([demo.fiducial_at(ref1) - demo.fiducial_at(ref2) for demo in demos])
-    reference = roll_reference(directions)
-    return None if np.array_equal(reference, UP) else reference
-
-
-def check_rip_kind(kind: str, names: Sequence[str], K: float | None, frame: str = WORLD) -> None:
-    """ValueError unless the kind is known, names its number of fiducials, and has K exactly for pairs;
-    an object frame is for displacement RIPs only (a pair's frame is its two fiducials')."""
-    expected = {DISPLACEMENT: 1, PAIR: 2}.get(kind)
-    if expected is None:
-        raise ValueError(f"RIP kind must be {DISPLACEMENT!r} or {PAIR!r}, got {kind!r}.")
-    if len(names) != expected:
-        raise ValueError(f"a {kind} RIP names {expected} fiducial(s), got {len(names)}.")
-    if (K is None) != (kind == DISPLACEMENT):
-        raise ValueError(f"K is required for a pair RIP and absent for a displacement RIP ({kind}).")
-    if frame not in FRAMES or (frame == OBJECT and kind != DISPLACEMENT):
-        raise ValueError(f"RIP frame must be {WORLD!r} or (displacement only) {OBJECT!r}, got {frame!r} "
-                         f"for a {kind} RIP.")
-
-
-def rip_label(kind: str, names: Sequence[str], K: float | None, frame: str = WORLD) -> str:
-    """A short human name of a RIP: ``ink_cup``, ``paper [object frame]`` or ``paper<-start (K=0.25)``."""
-    if kind == DISPLACEMENT:
-        return names[0] if frame == WORLD else f"{names[0]} [object frame]"
-    return f"{names[0]}<-{names[1]} (K={K:.3g})"
-
-
-def locate_rip(kind: str, names: Sequence[str], offset: FloatArray, K: float | None,
-               fiducials: Mapping[str, FloatArray], *, frame: str = WORLD,
-               orientations: Mapping[str, FloatArray] | None = None,
-               reference: FloatArray | None = None) -> FloatArray:
-    """Section 2.2.1: a RIP's most likely position in a scene, shape (d,).
-
-    Displacement (eq. 2): x_j + offset; in the object frame x_j + R_j offset, R_j from the fiducial's
-    quaternion in ``orientations`` (KeyError if the scene has none for it). Pair (eq. 1): x_ref2 +
-    (x_ref1 - x_ref2)(1 + K) + the lateral offset offset[1:] (m) in the pair's frame, rotated back
-    with ripcli.frames' roll convention about ``reference`` (None: world up).
-    """
-    if kind == DISPLACEMENT:
-        origin = np.asarray(fiducials[names[0]], dtype=np.float64)
-        if frame == OBJECT:
-            quaternion = (orientations or {})[names[0]]
-            return from_object_frame(offset, origin, rotation_matrix(quaternion, len(origin)))
-        return origin + offset
-    ref1 = np.asarray(fiducials[names[0]], dtype=np.float64)
-    ref2 = np.asarray(fiducials[names[1]], dtype=np.float64)
-    direction = ref1 - ref2
-    lateral = np.concatenate([[0.0], offset[1:]]) @ rotation_onto_x(direction, reference)
-    return ref2 + direction * (1.0 + float(K)) + lateral
-
 
 def workspace_size(demos: Sequence[Demonstration]) -> float:
     """m: the diagonal of the axis-aligned bounding box of every manipulator sample of every demo."""
@@ -648,7 +582,7 @@ def template_features(demo: Demonstration, kind: str, fiducials: Sequence[str], 
     DISPLACEMENT (j,): x_rel,j(t) = x_m(t) - x_fid,j(t), eq. 3; with ``frame`` OBJECT, in fiducial
     j's own axes, R_j(t)^T x_rel,j(t).
     PAIR (ref1, ref2): origin x_ref2(t), x-axis along d(t) = x_ref1(t) - x_ref2(t) with
-    ripcli.frames.rotation_onto_x's roll about ``reference`` (None: world up; see :func:`pair_reference`),
+    ripcli.core.frames.rotation_onto_x's roll about ``reference`` (None: world up; see :func:`pair_reference`),
     x scaled by length / |d(t)| so ref1 sits at x = length (default: |d(t)| itself, no scaling). A
     point of eq. 1 then has x = length (1 + K), lateral 0.
     """
@@ -779,189 +713,4 @@ def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], st
         reference=reference, positions=np.array([demo.positions[i] for demo, i in zip(demos, indices, strict=True)]),
         relative_speeds=np.array([speeds_at(demo, [i])[0] / typical if typical > 0 else 0.0
                                   for demo, i, typical in zip(demos, indices, typical_speeds, strict=True)]))
-
-
-# --- culling (section 2.1.2) -----------------------------------------------------------------------
-
-@dataclass(frozen=True, eq=False)
-class RipVerdict:
-    """What culling decided about one candidate: kept, or why not ("contradicts order of candidate
-    #3", "duplicate of candidate #0 (same moment via fiducial ink_cup)"); #n is the n-th candidate
-    (from 0), the # column of ``characterise --report``."""
-
-    rip: RelationalInterestPoint
-    kept: bool
-    reason: str
-
-
-@dataclass(frozen=True, eq=False)
-class CullResult:
-    """kept : the surviving RIPs in temporal order (the same order in every demonstration)
-    verdicts : one per candidate, in the candidates' order"""
-
-    kept: tuple[RelationalInterestPoint, ...]
-    verdicts: tuple[RipVerdict, ...]
-
-
-def same_moment(a: RelationalInterestPoint, b: RelationalInterestPoint,
-                window: float = DEFAULT_WINDOW, radius: float = math.inf) -> bool:
-    """True when, in every demonstration, the two RIPs are one visit: their times within ``window``
-    (normalised time), or one RIP's time within the other's span (widened by ``window``) -- a long
-    dwell, where each template may pick different samples of it -- unless the RIP inside the span
-    stops (:func:`stops`) farther than ``radius`` (m) from the other. A span is the run of tuples a RIP
-    represents, so along a path every demonstration shares it can cover a whole movement; a stop at
-    another place within it is a milestone of its own (an insertion at the end of a shared descent,
-    a grasp below a hover), a point passed in motion is not (positions or speeds unknown: times only)."""
-    def inside(t: FloatArray, spans: FloatArray) -> NDArray[np.bool_]:
-        return (spans[:, 0] - window <= t) & (t <= spans[:, 1] + window)
-
-    close = np.abs(a.normalised_times - b.normalised_times) <= window
-    apart = np.zeros(len(close), dtype=bool) if a.positions is None or b.positions is None \
-        else np.linalg.norm(a.positions - b.positions, axis=1) > radius
-    a_in_b = inside(a.normalised_times, b.normalised_spans) & ~(apart & stops(a))
-    b_in_a = inside(b.normalised_times, a.normalised_spans) & ~(apart & stops(b))
-    return bool(np.all(close | a_in_b | b_in_a))
-
-
-def stops(rip: RelationalInterestPoint) -> bool:
-    """The manipulator all but rests at this RIP: slower than STOP_SHARE of each demonstration's
-    median speed there, on average over the demonstrations (False when the speeds are unknown)."""
-    return rip.mean_relative_speed is not None and rip.mean_relative_speed < STOP_SHARE
-
-
-def in_transit(rip: RelationalInterestPoint) -> bool:
-    """The manipulator passes this RIP at TRANSIT_SHARE or more of each demonstration's median speed, on
-    average over the demonstrations: a point on its way, not a place it slows down for (False when the
-    speeds are unknown)."""
-    return rip.mean_relative_speed is not None and rip.mean_relative_speed >= TRANSIT_SHARE
-
-
-def chance_alignment(rip: RelationalInterestPoint, quorum: int = TRANSIT_QUORUM) -> bool:
-    """True for a RIP passed in transit (:func:`in_transit`) by fewer than ``quorum`` demonstrations.
-
-    Where the manipulator moves, each demonstration's sample can slide along its path, so the tuple
-    search has one free time per demonstration to bring the paths together; at a stop it has none.
-    Three paths through one region pass within a few mm of one another somewhere often enough that
-    such a "milestone" is a coincidence more often than a via point: of 24 synthesised line-drawing
-    sets of 3 demonstrations, 9 kept one, relative to the paper or the cup in mid-transit (1.2-4.9x
-    the median speed, spreads 0.7-2.5 mm); new correct drawings missed it by 25-53 mm and 15 of 144
-    were rejected (0 without it). A real via point looks the same to so few demonstrations: a
-    3-demonstration task through a point 10 cm above an obstacle lost it when such RIPs were dropped
-    (reproductions in new scenes 27 mm from it at the median, up to 110 mm; 1.6 mm kept), and LASA
-    shapes from 3 demonstrations reproduced worse without them (median Frechet 4.47 vs 4.12 mm). So culling
-    drops them only when asked (``cull_rips(transit_quorum=...)``, ``characterise --transit-quorum``)
-    and characterise warns (docs/design.md, Culling)."""
-    return rip.n_demos < quorum and in_transit(rip)
-
-
-def speeds_at(demo: Demonstration, indices: Sequence[int] | np.ndarray) -> FloatArray:
-    """m/s, the manipulator's speed at samples ``indices``: central differences over about 50 ms."""
-    at = np.asarray(indices, dtype=np.int64)
-    half = np.maximum(np.searchsorted(demo.times, demo.times[at] + 0.025) - at, 1)
-    first, last = np.maximum(at - half, 0), np.minimum(at + half, demo.n_samples - 1)
-    return np.linalg.norm(demo.positions[last] - demo.positions[first], axis=1) / (demo.times[last] - demo.times[first])
-
-
-def median_speed(demo: Demonstration) -> float:
-    """m/s, the median of :func:`speeds_at` over up to 512 evenly spaced samples: what a RIP's speed is
-    measured against, so a stop is near 0 whatever the units, the rate or the sensor noise (which sets
-    a dwell's apparent speed)."""
-    return float(np.median(speeds_at(demo, np.unique(np.linspace(0, demo.n_samples - 1,
-                                                                 min(demo.n_samples, 512)).astype(np.int64)))))
-
-
-def moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[RelationalInterestPoint],
-                    radius: float) -> dict[str, tuple[list[int], float]]:
-    """Fiducials some kept RIP is relative to that had moved farther than ``radius`` (m) from where they
-    started by the RIP's sample in some demonstration: name -> (those RIPs' indices in ``kept``, the
-    largest move, m). A scene gives one position per fiducial (where it stands before the behaviour),
-    so reproduction places such a RIP relative to that, not to where a carried object would be."""
-    moved: dict[str, tuple[list[int], float]] = {}
-    for r, rip in enumerate(kept):
-        for name in rip.fiducials:
-            shift = max(float(np.linalg.norm(demo.fiducial_at(name, demo.times[[i]])[0] - demo.fiducials[name].initial))
-                        for demo, i in zip(demos, rip.sample_indices, strict=True))
-            if shift > radius:
-                indices, largest = moved.get(name, ([], 0.0))
-                moved[name] = ([*indices, r], max(largest, shift))
-    return moved
-
-
-def same_place_radius(threshold: float) -> float:
-    """m: how far apart two samples of one dwell may lie, SAME_PLACE_SPREADS x sqrt(tau) (eq. 5's
-    tolerance as a distance: every RIP's demonstrations agree to within it)."""
-    return SAME_PLACE_SPREADS * math.sqrt(threshold)
-
-
-def contradicts(a: RelationalInterestPoint, b: RelationalInterestPoint) -> bool:
-    """True when a and b are not in one strict order in every demonstration (an equal sample counts)."""
-    step = np.sign(a.sample_indices - b.sample_indices)
-    return bool(np.any(step == 0) or (np.any(step > 0) and np.any(step < 0)))
-
-
-def _template(rip: RelationalInterestPoint) -> tuple[str, tuple[str, ...], str]:
-    return rip.kind, rip.fiducials, rip.frame
-
-
-def _via(rip: RelationalInterestPoint) -> str:
-    if rip.kind == DISPLACEMENT:
-        return f"fiducial {rip.fiducials[0]}" + (" in its own frame" if rip.frame == OBJECT else "")
-    return f"fiducials {rip.fiducials[0]}, {rip.fiducials[1]}"
-
-
-def _chance_reason(rip: RelationalInterestPoint, quorum: int) -> str:
-    return (f"passed in transit ({rip.mean_relative_speed:.1f}x the median speed) by only {rip.n_demos} "
-            f"demonstrations: likely a chance alignment ({quorum} or more keep it)")
-
-
-def _spread_key(rip: RelationalInterestPoint) -> float:
-    return rip.spread * (1.0 + OBJECT_FRAME_TIE) if rip.frame == OBJECT else rip.spread
-
-
-def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAULT_WINDOW,
-              radius: float = math.inf, transit_quorum: int = 0) -> CullResult:
-    """Temporal consistency (section 2.1.2).
-
-    0. (Departure, on request.) With ``transit_quorum`` > 0 (``characterise --transit-quorum``; the
-       default 0 is the paper's culling), a candidate passed in transit by fewer demonstrations is
-       dropped as a likely chance alignment (:func:`chance_alignment`) before the steps below, so it
-       absorbs nothing.
-    1. Duplicates: candidates in preference order (displacement before pair, then lower spread, then
-       lower time variance, then input order); each one that is the same moment (``same_moment``,
-       ``radius`` m: :func:`same_place_radius`) as
-       an earlier-preferred survivor of another template is a duplicate of it. (One template's RIPs
-       are distinct visits or pieces by construction; if they overlap, step 2 decides.) A
-       fiducial's object-frame and world-frame candidates for one moment are two templates, so the
-       one the demonstrations agree on better (lower spread; ties, within OBJECT_FRAME_TIE, to
-       the world frame) is kept and the other reported as its duplicate.
-    2. Order: the survivors in ascending time variance (the paper's metric, ties by preference); each
-       is accepted unless it ``contradicts`` one already accepted.
-    """
-    rips = list(rips)
-    if len({rip.n_demos for rip in rips}) > 1:
-        raise DataError("cull_rips - every RIP must span the same demonstrations - got differing counts.")
-    preference = sorted(range(len(rips)), key=lambda i: (rips[i].kind != DISPLACEMENT, _spread_key(rips[i]),
-                                                         rips[i].time_variance, i))
-    reasons = {i: _chance_reason(rips[i], transit_quorum) for i in preference
-               if chance_alignment(rips[i], transit_quorum)}
-    leaders: list[int] = []
-    for i in (i for i in preference if i not in reasons):  # one template's RIPs are distinct by construction
-        twin = next((j for j in leaders if _template(rips[j]) != _template(rips[i])
-                     and same_moment(rips[i], rips[j], window, radius)), None)
-        if twin is None:
-            leaders.append(i)
-        else:
-            reasons[i] = f"duplicate of candidate #{twin} (same moment via {_via(rips[twin])})"
-    rank = {i: r for r, i in enumerate(preference)}
-    accepted: list[int] = []
-    for i in sorted(leaders, key=lambda i: (rips[i].time_variance, rank[i])):
-        rival = next((j for j in accepted if contradicts(rips[i], rips[j])), None)
-        if rival is None:
-            accepted.append(i)
-            reasons[i] = "kept"
-        else:
-            reasons[i] = f"contradicts order of candidate #{rival}"
-    kept = sorted(accepted, key=lambda i: int(rips[i].sample_indices[0]))
-    verdicts = tuple(RipVerdict(rip, reasons[i] == "kept", reasons[i]) for i, rip in enumerate(rips))
-    return CullResult(kept=tuple(rips[i] for i in kept), verdicts=verdicts)
 

@@ -11,7 +11,7 @@ stops there; this module is our reading of it, in four steps:
    "missed" outcome, plus a weak prior on the RIP's normalised time (section 2.1.2). Each match is
    then refined to the closest point of the trace within half a sample (``refine_matches``).
 3. ``score_demonstration``: cut the trace at the matches, normalise every piece exactly as
-   characterise does (section 2.1.3, ``segmentation.piece_normalisation``: the same rule, kind and
+   characterise does (section 2.1.3, ``normalisation.piece_normalisation``: the same rule, kind and
    roll reference as the model's segment) and score every sample under its segment's mixture over (t, normalised space)
    (eq. 6) widened by the log's measurement noise (``observed_mixture``), plus each RIP's own
    likelihood; ``diagnose`` says in words where the log departs from the model.
@@ -43,16 +43,16 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import segmentation
-from ripcli.demonstration import Demonstration, FloatArray, frozen_array
+from ripcli.core import normalisation
+from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.demonstration import Demonstration, median_speed
+from ripcli.core.frames import _VERTICAL_TOLERANCE as VERTICAL_TOLERANCE
+from ripcli.core.frames import UP, WORLD
+from ripcli.core.normalisation import TRANSLATE, Normalisation, Segment, piece_in_object_frame
+from ripcli.core.rips import TRANSIT_QUORUM, TRANSIT_SHARE
 from ripcli.errors import DataError, NotApplicableError
-from ripcli.frames import _VERTICAL_TOLERANCE as VERTICAL_TOLERANCE
-from ripcli.frames import UP
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import DISPLACEMENT, BehaviourModel, Calibration, ModelRip, SegmentModel
-from ripcli.object_frames import WORLD
-from ripcli.rips import TRANSIT_QUORUM, TRANSIT_SHARE, median_speed
-from ripcli.segmentation import TRANSLATE, Normalisation, Segment, piece_in_object_frame
 
 SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The RIP search keeps the tuple
 #                             of least variance, so a kept spread from 2-5 demonstrations is optimistic
@@ -295,11 +295,11 @@ def match_rips(model: BehaviourModel, demo: Demonstration) -> np.ndarray:
 def piece_normalisation(segment: SegmentModel, start: FloatArray | None,
                         end: FloatArray | None, rotation: FloatArray | None = None) -> Normalisation:
     """The section 2.1.3 map of one piece of a log: characterise's one rule
-    (ripcli.segmentation.piece_normalisation) for the segment's kind and roll reference; with
+    (ripcli.core.normalisation.piece_normalisation) for the segment's kind and roll reference; with
     ``rotation`` (R_j of the object both its RIPs are in, at the piece's start) in that object's frame."""
     if rotation is not None and start is not None and end is not None:
         return piece_in_object_frame(segment.kind, start, end, rotation, segment.reference)
-    return segmentation.piece_normalisation(segment.kind, start, end, segment.reference)
+    return normalisation.piece_normalisation(segment.kind, start, end, segment.reference)
 
 
 def trapezoid_weights(times: FloatArray) -> FloatArray:
@@ -683,7 +683,7 @@ def _piece_frames(model: BehaviourModel, demo: Demonstration, constants: _ModelC
     for s in constants.full_indices:
         direction = [b - a for a, b in zip(starts[s], ends[s], strict=True)]
         length = math.sqrt(sum(c * c for c in direction))
-        if length >= segmentation.MIN_SEGMENT_LENGTH:  # else shifted only, as piece_normalisation
+        if length >= normalisation.MIN_SEGMENT_LENGTH:  # else shifted only, as piece_normalisation
             x_axis = [c / length for c in direction]
             rotation = ([x_axis, [-x_axis[1], x_axis[0]]] if d == 2
                         else _rotation_onto_x(x_axis, constants.reference_lists[s]))
@@ -947,7 +947,7 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
               callback: Callable[[int, int], None] | None = None) -> Calibration:
     """Training and leave-one-out scores of the demonstrations a model was characterised from.
 
-    segments : the Segment of each model segment (ripcli.segmentation), pieces in ``demos`` order
+    segments : the Segment of each model segment (ripcli.characterise.segmentation), pieces in ``demos`` order
     refit(segment, index) : fits segment ``index``'s mixture to the given pieces (characterise's fit)
     callback(done, total) : called after each held-out demonstration (total = len(demos))
     Training score k = score_demonstration(model, demo_k). LOO score k = the same under the model whose
@@ -1429,7 +1429,7 @@ def _piece_frames_batch(batch: _BatchConstants, demo: Demonstration, p_start: Fl
     for i in range(1, d):
         squares = squares + c[i] * c[i]
     length = np.sqrt(squares)
-    kept = length >= segmentation.MIN_SEGMENT_LENGTH  # else shifted only, as piece_normalisation
+    kept = length >= normalisation.MIN_SEGMENT_LENGTH  # else shifted only, as piece_normalisation
     with np.errstate(divide="ignore", invalid="ignore"):  # the pieces too short to rotate are dropped below
         x = [ci / length for ci in c]
         rows = [x, [-x[1], x[0]]] if d == 2 else _rotations_onto_x(x, batch.references)

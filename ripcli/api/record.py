@@ -26,10 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from ripcli import __version__, csv_io, mcap_io, ros2_io, scene
-from ripcli.demonstration import LARGE_EXTENT, Demonstration, FiducialTrack, FloatArray
+from ripcli import __version__
+from ripcli.core.arrays import FloatArray
+from ripcli.core.demonstration import LARGE_EXTENT, Demonstration, FiducialTrack
 from ripcli.errors import InputError, LogError, RipcliWarning, SceneError
-from ripcli.fsio import read_errors
+from ripcli.io import csv_trace as csv_io
+from ripcli.io import mcap as mcap_io
+from ripcli.io import ros2 as ros2_io
+from ripcli.io import scene
+from ripcli.io.files import read_errors
 
 NS_PER_S = 1_000_000_000
 UNITS = {"m": 1.0, "mm": 1000.0}  # units per metre: positions are divided by this
@@ -287,7 +292,7 @@ def demo_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
 def synthesise_set(scenario: str, *, n: int, seed: int, variant: str = "correct",
                    rate: float | None = None, turn_objects: bool = False) -> Iterator[Demonstration]:
     """Demonstration i from ``default_rng(SeedSequence(seed).spawn(n)[i])``, metadata with seed and index."""
-    from ripcli import scenarios  # deferred: the scenario stack (stylus, scipy.signal) loads on use
+    from ripcli.simulate import scenarios  # deferred: the scenario stack (stylus, scipy.signal) loads on use
 
     if n < 1:
         raise InputError(f"--demos must be at least 1, got {n}")

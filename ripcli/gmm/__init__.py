@@ -37,7 +37,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.errors import ConvergenceWarning
 
 LOG_2PI = math.log(2.0 * math.pi)

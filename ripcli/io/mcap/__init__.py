@@ -48,10 +48,12 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Metadata, Schema
 from numpy.typing import NDArray
 
-from ripcli import __version__, protobuf_io, ros2_io
-from ripcli.demonstration import Demonstration, FiducialTrack
+from ripcli import __version__
+from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, RipcliWarning
-from ripcli.fsio import atomic_output, read_bounded, read_errors
+from ripcli.io import protobuf as protobuf_io
+from ripcli.io import ros2 as ros2_io
+from ripcli.io.files import atomic_output, read_bounded, read_errors
 
 POSE_TOPIC = "/stylus/pose"
 TF_TOPIC = "/tf"

@@ -3,7 +3,7 @@ r"""Synthesised demonstrations of the paper's line-drawing task (section 2.1, fi
 Core module (numpy; the stylus uses scipy.signal). A demonstrator takes a brush from a start point in
 the air into an ink cup, makes a "dipping motion" in the ink, and draws a line on a sheet of paper.
 The intent is a smooth set-point trajectory -- a sum of minimum-jerk submovements -- which the
-simulated PD-controlled stylus (``ripcli.stylus``) follows, so the log carries real dynamics,
+simulated PD-controlled stylus (``ripcli.simulate.stylus``) follows, so the log carries real dynamics,
 quantisation and noise.
 
 Coordinates (m): the table is the plane z = 0 and the Phantom Premium 1.5's workspace is the box
@@ -40,10 +40,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ripcli.demonstration import Demonstration, FiducialTrack, FloatArray, frozen_array
+from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.frames import rotation_matrix, yaw_quaternion
 from ripcli.errors import InputError, SceneError
-from ripcli.object_frames import rotation_matrix, yaw_quaternion
-from ripcli.stylus import StylusParameters, simulate
+from ripcli.simulate.stylus import StylusParameters, simulate
 
 SCENARIOS: dict[str, tuple[str, ...]] = {
     "line-drawing": ("correct", "skip-dip", "line-elsewhere", "reversed"),

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ripcli.errors import RipcliWarning, TraceError
-from ripcli.fsio import read_errors
+from ripcli.io.files import read_errors
 
 NS_PER_S = 1_000_000_000
 MAX_TIME_NS = 2**63 - 1  # int64 ns (MCAP's uint64 log times, within numpy's int64)

@@ -6,7 +6,7 @@ live only at the MCAP boundary (``start_ns`` keeps the absolute origin so a roun
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -14,19 +14,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ripcli.object_frames import rotation_matrices, to_object_frame, unit_quaternions
+from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.frames import rotation_matrices, to_object_frame, unit_quaternions
 
-FloatArray = NDArray[np.float64]
 LARGE_EXTENT = 5.0  # m: a desktop haptic trace or scene spanning more than this was surely given in mm
-
-
-def frozen_array(values: Any, *, ndim: int, name: str) -> FloatArray:
-    """A read-only float64 copy of ``values`` with ``ndim`` dimensions (ValueError names ``name``)."""
-    array = np.array(values, dtype=np.float64, copy=True)
-    if array.ndim != ndim:
-        raise ValueError(f"`{name}` must have {ndim} dimension(s), got shape {array.shape}.")
-    array.setflags(write=False)
-    return array
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,7 +31,7 @@ class FiducialTrack:
     orientations : ndarray of shape (m, 4) or None
                                          unit quaternions (qx, qy, qz, qw), object -> world, from each
                                          time until the next (normalised here); None: a point whose
-                                         orientation is unknown (ripcli.object_frames)
+                                         orientation is unknown (ripcli.core.frames)
     """
 
     times: FloatArray
@@ -84,7 +75,7 @@ class FiducialTrack:
         return self.orientations[self._index(times)]
 
     def rotation_at(self, times: FloatArray) -> FloatArray:
-        """R_j(t) (object -> world) in force at each time, shape (n, d, d) (ripcli.object_frames)."""
+        """R_j(t) (object -> world) in force at each time, shape (n, d, d) (ripcli.core.frames)."""
         return rotation_matrices(self.orientation_at(times), self.positions.shape[1])
 
     def _index(self, times: FloatArray) -> NDArray[np.intp]:
@@ -176,3 +167,19 @@ class Demonstration:
         index = track._index(self.times)
         rotations = track.rotation_at(track.times)[index]
         return to_object_frame(self.positions, track.positions[index], rotations)
+
+
+def speeds_at(demo: Demonstration, indices: Sequence[int] | np.ndarray) -> FloatArray:
+    """m/s, the manipulator's speed at samples ``indices``: central differences over about 50 ms."""
+    at = np.asarray(indices, dtype=np.int64)
+    half = np.maximum(np.searchsorted(demo.times, demo.times[at] + 0.025) - at, 1)
+    first, last = np.maximum(at - half, 0), np.minimum(at + half, demo.n_samples - 1)
+    return np.linalg.norm(demo.positions[last] - demo.positions[first], axis=1) / (demo.times[last] - demo.times[first])
+
+
+def median_speed(demo: Demonstration) -> float:
+    """m/s, the median of :func:`speeds_at` over up to 512 evenly spaced samples: what a RIP's speed is
+    measured against, so a stop is near 0 whatever the units, the rate or the sensor noise (which sets
+    a dwell's apparent speed)."""
+    return float(np.median(speeds_at(demo, np.unique(np.linspace(0, demo.n_samples - 1,
+                                                                 min(demo.n_samples, 512)).astype(np.int64)))))

@@ -10,7 +10,7 @@ Boundary module. A fiducial file is JSON ``{"fiducials": {"name": [x, y, z], ...
 A fiducial is either a point ``[x, y, z]`` (orientation unknown) or an oriented object
 ``{"position": [x, y, z], "orientation": [qx, qy, qz, qw]}``: a quaternion in the x y z w order of ROS
 and Foxglove, object -> world, normalised on read (a zero or non-finite one is an error naming the
-fiducial). Models with object-frame RIPs need the orientation (ripcli.object_frames).
+fiducial). Models with object-frame RIPs need the orientation (ripcli.core.frames).
 
 Every problem is a SceneError naming the file: not JSON, a key given twice, not an object, no "fiducials", a bad
 name, mixed or wrong dimensions, a non-finite number, a negative radius, a box with min > max,
@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from ripcli.demonstration import FloatArray, frozen_array
+from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.frames import unit_quaternions
+from ripcli.core.obstacles import Box, Obstacle, Sphere  # the shapes reproduction uses; one definition
 from ripcli.errors import RipcliWarning, SceneError
-from ripcli.fsio import read_bounded, read_errors
-from ripcli.object_frames import unit_quaternions
-from ripcli.obstacles import Box, Obstacle, Sphere  # the shapes reproduction uses; one definition
+from ripcli.io.files import read_bounded, read_errors
 
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: far above any real scene, small enough to refuse junk quickly
 MAX_COORDINATE = 1e6       # m: no workspace is larger; near 1e300 reproduction's arithmetic overflows
