@@ -4,8 +4,9 @@ A group is one demonstration's rows. :func:`group_statistics` sums, per group, t
 weighted counts, first and second moments of one mixture; :func:`downdated_m_step` is the M-step
 (eq. 8-11, then step 3's floor) on every group but one, from those totals in O(K D^2) instead of a
 pass over the data. :func:`held_out_log_likelihood` and :func:`held_out_by_group` score each group
-under the mixture refitted without it: the leave-one-group-out selection of :func:`fit_mixture`
-(``groups``) and calibration's leave-one-out (docs/design.md, "Speed").
+under the mixture refitted without it: the leave-one-group-out selection of ``fit_mixture``
+(``groups``) and characterisation's choice of normalisation; calibration's leave-one-out refits
+by :func:`downdated_m_step` (docs/design.md, "Speed").
 """
 
 from __future__ import annotations
