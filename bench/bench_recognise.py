@@ -54,7 +54,7 @@ def build_models(directory: Path, n_distinct: int, n_models: int) -> list[Path]:
             warnings.simplefilter("ignore")
             result = pipeline.characterise(demos, config, rng=np.random.default_rng(seed))
             refit = refit_with(config, seed)
-            calibration = recognition.calibrate(demos, result.model, result.segments, refit)
+            calibration = recognition.calibration_from_held_out(demos, result.model, result.segments, refit)
         distinct.append(replace(result.model, calibration=calibration))
     paths = []
     for i in range(n_models):

@@ -69,6 +69,7 @@ def calibrated_line_drawing(rng: np.random.Generator):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED), name="line-drawing")
-        calibration = recognition.calibrate(demos, result.model, result.segments, lambda segment, i: (
-            pipeline.fit_segment(segment, config, np.random.default_rng([SEED, i]), i).mixture))
+        calibration = recognition.calibration_from_held_out(
+            demos, result.model, result.segments,
+            lambda segment, i: pipeline.fit_segment(segment, config, np.random.default_rng([SEED, i]), i).mixture)
     return result.model, replace(result.model, calibration=calibration)

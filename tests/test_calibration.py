@@ -57,7 +57,7 @@ def test_full_refits_are_characterises_own_fits(characterised) -> None:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        expected = recognition.calibrate(demos, result.model, result.segments, refit)
+        expected = recognition.calibration_from_held_out(demos, result.model, result.segments, refit)
         got = pipeline.calibrate(demos, result.model, result.segments, config, np.random.default_rng(SEED),
                                  result.kept, lambda progress: None)
     np.testing.assert_array_equal(got.loo_scores, expected.loo_scores)

@@ -118,10 +118,10 @@ def test_characterise_and_recognise_share_the_degeneracy_rule() -> None:
                                                                      np.eye(4)[None]))
     start, end = np.zeros(3), np.array([0.003, 0.0, 0.0])
     assert 0.003 < MIN_SEGMENT_LENGTH
-    mine = recognition.piece_normalisation(segment, start, end)
+    mine = recognition.log_piece_normalisation(segment, start, end)
     theirs = normalisation.piece_normalisation(FULL, start, end, None)
     assert mine.kind == theirs.kind == TRANSLATE
-    long = recognition.piece_normalisation(segment, start, np.array([0.006, 0.0, 0.0]))
+    long = recognition.log_piece_normalisation(segment, start, np.array([0.006, 0.0, 0.0]))
     assert long.kind == FULL and long.length == pytest.approx(0.006)
 
 

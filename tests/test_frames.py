@@ -1,17 +1,19 @@
-"""The segment frame's roll rule (ripcli.core.frames, section 2.1.3): continuous, and the same for every
-demonstration of a segment and at reproduction."""
+"""The segment frame's roll rule (ripcli.core.frames, section 2.1.3): continuous, the same for every
+demonstration of a segment and at reproduction, and the same bits one direction at a time or many at once."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from ripcli.characterise.segmentation import segment_demonstrations
 from ripcli.core.demonstration import Demonstration, FiducialTrack
-from ripcli.core.frames import roll_reference, rotation_onto_x
+from ripcli.core.frames import roll_reference, rotation_onto_x, rotations_onto_x
 
 
 def _direction(polar: float, azimuth: float) -> np.ndarray:
@@ -88,3 +90,31 @@ def test_near_vertical_demonstrations_share_their_lateral_frame() -> None:
     assert max(_angle_between_frames(rotations[0], r) for r in rotations[1:]) <= 3.0
     bows = np.array([piece.positions[50, 1:] for piece in segment.pieces])  # the bow, in lateral (y, z)
     np.testing.assert_allclose(bows, np.tile(bows[0], (3, 1)), atol=2e-4)
+
+
+directions = arrays(np.float64, 3, elements=st.floats(-10, 10, allow_nan=False)).filter(
+    lambda v: np.linalg.norm(v) > 1e-3)
+
+
+@given(st.lists(st.tuples(directions, st.sampled_from([None, "x", "z", "own"])), min_size=1, max_size=6))
+def test_rotations_onto_x_at_once_are_rotation_onto_x_row_for_row_bit_for_bit(cases) -> None:
+    # recognition's pieces are rotated many at once (ripcli.recognise.fast.full_piece_maps); the
+    # reference parallel to the direction (or up parallel to it) takes the next candidate, as one at a time
+    v = np.array([d for d, _ in cases])
+    v[[r == "z" for _, r in cases]] = [0.0, 0.0, 2.0]
+    references = np.array([{None: [0.0, 0.0, 1.0], "x": v[k].tolist(), "z": [0.0, 0.0, 1.0],
+                            "own": [0.3, -0.2, 0.9]}[r] for k, (_, r) in enumerate(cases)])
+    got = rotations_onto_x(v, references)
+    assert got.shape == (len(v), 3, 3)
+    for k in range(len(v)):
+        assert np.array_equal(got[k], rotation_onto_x(v[k], references[k]))
+    for k, rotation in enumerate(rotations_onto_x(v)):  # no references: world up, as rotation_onto_x's default
+        assert np.array_equal(rotation, rotation_onto_x(v[k]))
+    for k, rotation in enumerate(rotations_onto_x(v[:, :2][np.linalg.norm(v[:, :2], axis=1) > 0])):  # 2-D
+        assert np.array_equal(rotation, rotation_onto_x(v[:, :2][np.linalg.norm(v[:, :2], axis=1) > 0][k]))
+
+
+def test_rotations_onto_x_refuse_a_zero_direction_as_rotation_onto_x() -> None:
+    with pytest.raises(ValueError, match="zero-length"):
+        rotations_onto_x(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert rotations_onto_x(np.zeros((0, 3))).shape == (0, 3, 3)

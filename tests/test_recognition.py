@@ -25,6 +25,7 @@ from ripcli.core.normalisation import FULL, TRANSLATE
 from ripcli.errors import DataError
 from ripcli.gmm import GaussianMixture, log_density
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.recognise import batch
 from ripcli.simulate import scenarios
 from tests.conftest import SEED
 
@@ -312,8 +313,8 @@ def line_model() -> tuple[BehaviourModel, list[Demonstration], int]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED))
-        calibration = recognition.calibrate(demos, result.model, result.segments, refit,
-                                            callback=lambda done, total: progress.append((done, total)))
+        calibration = recognition.calibration_from_held_out(demos, result.model, result.segments, refit,
+                                                            callback=lambda done, total: progress.append((done, total)))
     assert progress == [(1, 3), (2, 3), (3, 3)]
     return replace(result.model, calibration=calibration), demos, len(calls)
 
@@ -504,11 +505,11 @@ def loosened(model: BehaviourModel, factor: float, shift: float) -> BehaviourMod
     return replace(model, name=f"{model.name}-{factor:g}", rips=rips)
 
 
-@pytest.mark.parametrize("batch_elements", [1, 3000, recognition.BATCH_ELEMENTS])
+@pytest.mark.parametrize("batch_elements", [1, 3000, batch.BATCH_ELEMENTS])
 def test_many_models_at_once_score_as_each_alone(line_model, monkeypatch, batch_elements: int) -> None:
     # score_demonstrations stacks every model's RIPs, segments and components (batches of
     # BATCH_ELEMENTS RIP-samples, one model at least); each score must be score_demonstration's.
-    monkeypatch.setattr(recognition, "BATCH_ELEMENTS", batch_elements)
+    monkeypatch.setattr(batch, "BATCH_ELEMENTS", batch_elements)
     model, _, _ = line_model
     last = model.segments[-1]  # from the last RIP to the trace's end: a model a RIP shorter ends there early
     fewer = replace(model, name="fewer", rips=model.rips[:-1],
@@ -550,23 +551,6 @@ def test_many_models_at_once_refuse_a_log_as_the_first_failing_model() -> None:
         recognition.score_demonstrations([one_rip_model(), lacking], straight_demo())
     assert str(batched.value) == str(alone.value) and "lacks fiducial(s) b" in str(alone.value)
     assert recognition.score_demonstrations([], straight_demo()) == []
-
-
-unit_vectors = arrays(np.float64, 3, elements=st.floats(-1, 1, allow_nan=False)).filter(
-    lambda v: np.linalg.norm(v) > 1e-3).map(lambda v: v / np.linalg.norm(v))
-
-
-@given(st.lists(st.tuples(unit_vectors, st.sampled_from([None, "x", "z", "own"])), min_size=1, max_size=6))
-def test_rotations_onto_x_at_once_are_each_ones_bit_for_bit(cases) -> None:
-    # the reference parallel to x (or up parallel to x) takes the next candidate, as one at a time
-    x = np.array([v for v, _ in cases])
-    references = np.array([{None: [0.0, 0.0, 1.0], "x": v.tolist(), "z": [0.0, 0.0, 1.0], "own": [0.3, -0.2, 0.9]}[r]
-                           for v, r in cases])
-    x[[r == "z" for _, r in cases]] = [0.0, 0.0, 1.0]
-    got = recognition._rotations_onto_x([x[:, i] for i in range(3)], references)
-    for k in range(len(x)):
-        expected = recognition._rotation_onto_x(x[k].tolist(), references[k].tolist())
-        assert [[float(axis[i][k]) for i in range(3)] for axis in got] == expected
 
 
 def test_threads_scoring_under_one_list_of_models_do_not_share_arrays(line_model) -> None:

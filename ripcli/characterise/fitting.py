@@ -280,8 +280,8 @@ def calibrate(demos: Sequence[Demonstration], model: BehaviourModel, segments: S
                           f"threshold).", RipcliWarning, stacklevel=2)
             return model.segments[index].mixture
 
-    return recognition.calibrate(demos, model, segments, refit,
-                                 callback=lambda done, total: notify(Progress("calibrate", done, total)))
+    return recognition.calibration_from_held_out(
+        demos, model, segments, refit, callback=lambda done, total: notify(Progress("calibrate", done, total)))
 
 
 def translated(segment: Segment) -> Segment:

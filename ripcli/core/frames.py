@@ -125,7 +125,7 @@ def segment_object_frame(frames: Sequence[str | None], start_rip: int | None, en
     return start if start is not None and start == end else None
 
 
-_VERTICAL_TOLERANCE = 1e-6  # |sin| of the angle to the reference below which the fallback applies
+VERTICAL_TOLERANCE = 1e-6  # |sin| of the angle to the reference below which the fallback applies
 UP = np.array([0.0, 0.0, 1.0])
 HORIZONTAL = np.array([1.0, 0.0, 0.0])
 VERTICAL_CONE = math.radians(15.0)  # a segment whose mean chord is this close to vertical refers to HORIZONTAL
@@ -176,7 +176,7 @@ def rotation_onto_x(direction: FloatArray, reference: FloatArray | None = None) 
         candidates.insert(0, np.asarray(reference, dtype=np.float64))
     for candidate in candidates:
         z_axis = candidate - x_axis * (x_axis @ candidate)
-        if np.linalg.norm(z_axis) >= _VERTICAL_TOLERANCE * np.linalg.norm(candidate):
+        if np.linalg.norm(z_axis) >= VERTICAL_TOLERANCE * np.linalg.norm(candidate):
             break
     z_axis = z_axis / np.linalg.norm(z_axis)
     y_axis = _cross(z_axis, x_axis)
@@ -187,7 +187,57 @@ def rotation_onto_x(direction: FloatArray, reference: FloatArray | None = None) 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """np.cross of two 3-vectors, the same products and differences, without its 10 us of set-up
-    (recognition builds one rotation per piece and model)."""
+    (characterise and reproduction build one rotation per piece; recognition builds many at once
+    with :func:`rotations_onto_x`)."""
     a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
     b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def rotations_onto_x(directions: FloatArray, references: FloatArray | None = None) -> FloatArray:
+    """:func:`rotation_onto_x` of many directions at once, shape (n, d, d): row for row its result, bit
+    for bit (the same float operations, axis by axis over the n directions, so one array operation
+    does each step for all of them; tests/test_frames.py checks the bits).
+
+    directions : (n, d), d = 2 or 3, none of zero length
+    references : (n, 3) the roll reference of each (3-D only; None: world up for every direction)
+    """
+    v = np.asarray(directions, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] not in (2, 3):
+        raise ValueError(f"directions must have shape (n, 2) or (n, 3), got {v.shape}.")
+    n, d = v.shape
+    c = [v[:, i] for i in range(d)]
+    squares = c[0] * c[0]
+    for i in range(1, d):
+        squares = squares + c[i] * c[i]
+    length = np.sqrt(squares)
+    if not np.all(np.isfinite(length) & (length > 0.0)):
+        raise ValueError("cannot rotate a zero-length direction onto the x-axis.")
+    x = [ci / length for ci in c]
+    if d == 2:
+        rows = [x, [-x[1], x[0]]]
+    else:
+        fallbacks = [np.tile(UP, (n, 1)), np.tile([0.0, 1.0, 0.0], (n, 1))]
+        candidates = fallbacks if references is None else [np.asarray(references, dtype=np.float64), *fallbacks]
+        chosen = [np.zeros(n) for _ in range(4)]  # z and |z| of the first candidate far enough from x
+        settled = np.zeros(n, dtype=bool)
+        for number, candidate in enumerate(candidates):
+            r = [candidate[:, i] for i in range(3)]
+            along = x[0] * r[0] + x[1] * r[1] + x[2] * r[2]
+            z = [r[i] - x[i] * along for i in range(3)]
+            z_norm = np.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
+            good = z_norm >= VERTICAL_TOLERANCE * np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+            take = ~settled & (good | (number == len(candidates) - 1))  # the last one if none is
+            chosen = [np.where(take, new, old) for new, old in zip([*z, z_norm], chosen, strict=True)]
+            settled |= take
+        z = [ci / chosen[3] for ci in chosen[:3]]
+        y = _cross_by_axis(z, x)
+        y_norm = np.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+        y = [ci / y_norm for ci in y]
+        rows = [x, y, _cross_by_axis(x, y)]
+    return np.stack([np.stack(row, axis=1) for row in rows], axis=1)
+
+
+def _cross_by_axis(a: list[FloatArray], b: list[FloatArray]) -> list[FloatArray]:
+    """a x b of many 3-vectors given axis by axis: ``_cross``'s products and differences."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]

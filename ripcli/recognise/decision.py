@@ -1,0 +1,121 @@
+"""The decision: which model, if any, explains a log (paper sections 1, 4).
+
+The paper says the model "can also be used in behaviour recognition"; here a score is held against
+its model's threshold (``evaluate``: ripcli.recognise.calibration's default, or one given), and the
+models are ranked (``decide``). ``recognise_log`` is the whole of recognition for one log: every
+model's score (``ripcli.recognise.batch.score_demonstrations``), evaluated, decided.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from ripcli.core.demonstration import Demonstration
+from ripcli.errors import DataError
+from ripcli.model import BehaviourModel, Calibration
+from ripcli.recognise.batch import score_demonstrations
+from ripcli.recognise.calibration import SCALE_FLOOR, default_threshold, threshold_scale
+from ripcli.recognise.scoring import Score
+
+
+@dataclass(frozen=True, eq=False)
+class ModelResult:
+    """One model's verdict on one log.
+
+    model_index : int      position of the model in the list given to ``recognise_log``
+    model_name : str
+    score : Score
+    threshold : float      nats/sample: recognised when score.log_likelihood >= threshold
+    scale : float          nats/sample: the model's LOO spread (floored), the unit of ``margin``
+    margin : float         (log_likelihood - threshold) / scale; comparable between models
+    recognised : bool
+    """
+
+    model_index: int
+    model_name: str
+    score: Score
+    threshold: float
+    scale: float
+    margin: float
+    recognised: bool
+
+
+@dataclass(frozen=True, eq=False)
+class Decision:
+    """Which model, if any, explains a log.
+
+    results : tuple of ModelResult, best first (largest margin)
+    winner : the winning model's position in the list given to ``recognise_log`` (its
+             ModelResult.model_index), or None when no model clears its threshold
+    label : the winning model's name, or "unknown"
+    reason : one line saying why
+    """
+
+    results: tuple[ModelResult, ...]
+    winner: int | None
+    label: str
+    reason: str
+
+
+_THRESHOLDS: weakref.WeakKeyDictionary[Calibration, tuple[float, float]] = weakref.WeakKeyDictionary()
+
+
+def _calibrated(calibration: Calibration) -> tuple[float, float]:
+    """(default_threshold, threshold_scale) of a calibration, worked out once per model, not per log."""
+    known = _THRESHOLDS.get(calibration)
+    if known is None:
+        known = _THRESHOLDS[calibration] = (default_threshold(calibration), threshold_scale(calibration))
+    return known
+
+
+def evaluate(model: BehaviourModel, score: Score, threshold: float | None = None,
+             index: int = 0) -> ModelResult:
+    """A score against a model's threshold (its default from calibration unless ``threshold`` is given)."""
+    if threshold is None:
+        if model.calibration is None:
+            raise DataError(f"model {model.name!r} has no calibration to set a threshold from; "
+                            "pass --threshold or re-run characterise.")
+        threshold = _calibrated(model.calibration)[0]
+    scale = _calibrated(model.calibration)[1] if model.calibration is not None else SCALE_FLOOR
+    margin = (score.log_likelihood - threshold) / scale
+    return ModelResult(model_index=index, model_name=model.name, score=score, threshold=float(threshold),
+                       scale=scale, margin=float(margin), recognised=bool(score.log_likelihood >= threshold))
+
+
+def decide(results: Sequence[ModelResult]) -> Decision:
+    """Rank the models; the best that clears its own threshold wins.
+
+    Models whose threshold the log clears come first, ranked by per-sample log-likelihood: on the
+    LASA set (30 shapes, 210 held-out demonstrations) that picks the right shape for 0.986 of them,
+    against 0.895 when ranking by the margin over the threshold, which favours broad models whose
+    leave-one-out spread is large. The models the log does not clear follow, ranked by margin (in
+    units of each model's own LOO spread), so the closest one explains a rejection.
+    """
+    ranked = tuple(sorted(results, key=lambda result: (
+        not result.recognised, -(result.score.log_likelihood if result.recognised else result.margin),
+        result.model_index)))
+    if not ranked:
+        return Decision(results=(), winner=None, label="unknown", reason="no model could score this log")
+    best = ranked[0]
+    if best.recognised:
+        runner = (f"; next {ranked[1].model_name!r} at {ranked[1].margin:+.1f}" if len(ranked) > 1 else "")
+        return Decision(results=ranked, winner=best.model_index, label=best.model_name,
+                        reason=f"{best.model_name!r} clears its threshold by {best.margin:.1f} LOO "
+                               f"spreads{runner}")
+    why = best.score.diagnosis[0] if best.score.diagnosis else (
+        f"log-likelihood {best.score.log_likelihood:.2f} below threshold {best.threshold:.2f}")
+    return Decision(results=ranked, winner=None, label="unknown",
+                    reason=f"no model clears its threshold; closest {best.model_name!r}: {why}")
+
+
+def recognise_log(demo: Demonstration, models: Sequence[BehaviourModel],
+                  thresholds: Sequence[float | None] | None = None) -> Decision:
+    """Score one log under every model and decide which (if any) it is an instance of."""
+    thresholds = [None] * len(models) if thresholds is None else list(thresholds)
+    if len(thresholds) != len(models):
+        raise ValueError(f"{len(thresholds)} thresholds for {len(models)} models.")
+    results = [evaluate(model, score, threshold, index) for index, (model, score, threshold)
+               in enumerate(zip(models, score_demonstrations(models, demo), thresholds, strict=True))]
+    return decide(results)

@@ -1,0 +1,119 @@
+"""Diagnosis: why a log departs from a model, in words (paper sections 2.1.1, 2.1.2, 4).
+
+The paper says the model "can also be used in behaviour recognition"; a verdict alone does not say
+what to fix, so each score carries reasons, worst first: steps out of order, RIPs missed (section
+2.1.1: RIPs "must be reproduced faithfully"), segments off their mixture, segments of a very
+different duration (section 2.1.2's timing).
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Sequence
+
+import numpy as np
+
+from ripcli.core.arrays import FloatArray
+from ripcli.core.demonstration import Demonstration, median_speed
+from ripcli.core.rips import TRANSIT_QUORUM, TRANSIT_SHARE
+from ripcli.model import BehaviourModel
+from ripcli.recognise.matching import MATCH_CAP_SPREADS, RipMatch, effective_spread
+from ripcli.recognise.scoring import LOG_DENSITY_FLOOR
+
+MISSED_SPREADS = 4.0        # a RIP matched further than this many spreads away is reported as missed
+ORDER_SLACK = 0.25          # normalised time a RIP may drift before "reached late/early" is reported
+DURATION_RATIO = 2.0        # a piece this many times longer or shorter than trained is reported
+OFF_MODEL_FRACTION = 0.9    # a segment with this share of samples at the density floor is reported
+MAX_ORDER_REASONS = 3       # order inversions listed (a reversed log has one per pair of RIPs)
+
+
+def rip_name(model: BehaviourModel, r: int) -> str:
+    """``RIP 1 (ink_cup)``: the index users see in ``ripcli inspect`` plus the fiducial(s)."""
+    return f"RIP {r} ({model.rips[r].label})"
+
+
+def segment_name(model: BehaviourModel, s: int) -> str:
+    segment = model.segments[s]
+    start = "trace start" if segment.start_rip is None else f"RIP {segment.start_rip}"
+    end = "trace end" if segment.end_rip is None else f"RIP {segment.end_rip}"
+    return f"segment {s} ({start} -> {end})"
+
+
+def _chance_hint(model: BehaviourModel, r: int, demo: Demonstration) -> str:
+    """For a missed RIP that few demonstrations found in transit (characterise.culling.chance_alignment, with the log's
+    own median speed standing in for theirs): say it may be a coincidence of those demonstrations."""
+    n_demos = None if model.calibration is None else len(model.calibration.training_scores)
+    speed = model.rips[r].speed
+    if n_demos is None or n_demos >= TRANSIT_QUORUM or speed is None:
+        return ""
+    typical = _median_speed(demo)
+    if not (typical > 0 and speed >= TRANSIT_SHARE * typical):
+        return ""
+    return (f"; the model's {n_demos} demonstrations passed it in transit, where paths often meet by chance "
+            f"(characterise --transit-quorum {TRANSIT_QUORUM} drops such RIPs)")
+
+
+def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, matches: Sequence[RipMatch],
+             off_model: FloatArray, durations: FloatArray) -> tuple[str, ...]:
+    """Human reasons a log departs from the model, worst first.
+
+    Order of severity: steps out of order (the root cause of the misses that follow: a RIP missed in
+    the model's order that the trace passes at another time); missed RIPs, most spreads first;
+    segments mostly off their mixture; segments of a very different duration.
+    """
+    reasons: list[str] = []
+    n_rips = len(model.rips)
+    spreads = [effective_spread(rip) for rip in model.rips]  # Python floats: a few numbers, many uses
+    # Where the trace comes closest to each RIP ignoring order. A RIP missed in the model's order but
+    # passed closely out of order says "wrong order", not "never went there".
+    nearest_samples = np.argmin(distances, axis=1) if n_rips else np.zeros(0, dtype=np.int64)
+    closest = distances[np.arange(n_rips), nearest_samples].tolist()
+    nearest = nearest_samples.tolist()
+    off_model, durations = np.asarray(off_model).tolist(), np.asarray(durations).tolist()
+    hit = [m.spreads <= MISSED_SPREADS for m in matches]
+    # Out of order: the matcher gave up on the RIP in order (beyond its cap) though the trace does pass it.
+    out_of_order = {r for r in range(n_rips)
+                    if matches[r].spreads > MATCH_CAP_SPREADS and closest[r] / spreads[r] <= MISSED_SPREADS}
+    visit = {r: (matches[r].sample if hit[r] else int(nearest[r])) for r in range(n_rips)
+             if hit[r] or r in out_of_order}
+    inversions = [(a, b) for a in visit for b in visit
+                  if a < b and visit[a] > visit[b] and (a in out_of_order or b in out_of_order)]
+    for a, b in inversions[:MAX_ORDER_REASONS]:
+        reasons.append(f"steps out of order: passes {rip_name(model, b)} at {demo.times[visit[b]]:.2f} s "
+                       f"before {rip_name(model, a)} at {demo.times[visit[a]]:.2f} s")
+    for m in sorted((m for m in matches if not hit[m.rip]), key=lambda m: -m.spreads):
+        near = f"{closest[m.rip] * 1000:.0f} mm at {demo.times[nearest[m.rip]]:.2f} s"
+        if closest[m.rip] / spreads[m.rip] > MISSED_SPREADS:
+            reasons.append(f"missed {rip_name(model, m.rip)} by {closest[m.rip] * 1000:.0f} mm = "
+                           f"{closest[m.rip] / spreads[m.rip]:.0f} spreads (the trace's closest approach)"
+                           + _chance_hint(model, m.rip, demo))
+        else:
+            in_order = (f"missed {rip_name(model, m.rip)} in the model's order by "
+                        f"{m.distance * 1000:.0f} mm = {m.spreads:.0f} spreads")
+            reasons.append(f"{in_order} (passes within {near}, out of order)" if m.rip in out_of_order
+                           else f"{in_order} (closest approach {near})")
+    for m in matches:
+        expected = model.rips[m.rip].normalised_time
+        if m.spreads <= MISSED_SPREADS and abs(m.normalised_time - expected) > ORDER_SLACK:
+            reasons.append(f"reached {rip_name(model, m.rip)} at {m.normalised_time:.0%} of the log; "
+                           f"the model expects {expected:.0%}")
+    for fraction, s in sorted(zip(off_model, range(len(off_model)), strict=True), reverse=True):
+        if fraction >= OFF_MODEL_FRACTION:
+            reasons.append(f"{segment_name(model, s)}: {fraction:.0%} of its samples lie off the mixture "
+                           f"(density below {np.exp(LOG_DENSITY_FLOOR):.0e})")
+    for s, (segment, duration) in enumerate(zip(model.segments, durations, strict=True)):
+        if not segment.duration_mean / DURATION_RATIO <= duration <= segment.duration_mean * DURATION_RATIO:
+            reasons.append(f"{segment_name(model, s)} lasted {duration:.2f} s; trained "
+                           f"{segment.duration_mean:.2f} ± {segment.duration_std:.2f} s")
+    return tuple(reasons)
+
+
+_MEDIAN_SPEEDS: weakref.WeakKeyDictionary[Demonstration, float] = weakref.WeakKeyDictionary()
+
+
+def _median_speed(demo: Demonstration) -> float:
+    """core.demonstration.median_speed of a log, once per log (every model's diagnosis of it may ask)."""
+    known = _MEDIAN_SPEEDS.get(demo)
+    if known is None:
+        known = _MEDIAN_SPEEDS[demo] = median_speed(demo)
+    return known

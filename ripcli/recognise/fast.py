@@ -1,0 +1,423 @@
+"""Scoring, the fast way: ``score_demonstration``, the rule of ``matching`` and ``scoring`` for one
+(model, log) pair with its loops vectorised (paper sections 2.1.3, 2.1.4, 4).
+
+score_demonstration does what the step functions describe (``matching.place_rips``,
+``match_costs``, ``ordered_assignment``, ``refine_matches``, ``scoring.segment_pieces``,
+``observed_log_density``) with the per-RIP and per-segment loops vectorised, and its per-model
+constants kept with the model (``model_constants``): the per-pair cost was numpy call overhead on
+arrays of a few elements (docs/design.md, "Speed"). The formulas and their order are the same;
+tests/test_recognition.py checks its scores against the step functions and against scipy.
+``scores_under_mixtures`` shares one matching among several sets of mixtures (calibration's
+training and leave-one-out scores); ``ripcli.recognise.batch`` stacks many models.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ripcli.core.arrays import FloatArray
+from ripcli.core.demonstration import Demonstration
+from ripcli.core.frames import UP, WORLD, rotations_onto_x
+from ripcli.core.normalisation import MIN_SEGMENT_LENGTH, TRANSLATE
+from ripcli.gmm import LOG_2PI, GaussianMixture
+from ripcli.model import DISPLACEMENT, BehaviourModel
+from ripcli.recognise.diagnosis import diagnose
+from ripcli.recognise.matching import (
+    MATCH_CAP_SPREADS,
+    TIME_SPREAD_FLOOR,
+    RipMatch,
+    check_log,
+    effective_spread,
+    ordered_assignment,
+    place_rips,
+    rip_log_density,
+)
+from ripcli.recognise.scoring import (
+    LOG_DENSITY_FLOOR,
+    OBSERVATION_STD,
+    Score,
+    log_piece_normalisation,
+    observation_variances,
+)
+
+
+@dataclass(frozen=True, eq=False)
+class ModelConstants:
+    """What scoring needs of a model, gathered once per model object (not per log)."""
+
+    spreads: FloatArray           # (n_rips,) effective_spread
+    time_spreads: FloatArray      # (n_rips,) max(time_spread, TIME_SPREAD_FLOOR)
+    normalised_times: FloatArray  # (n_rips,)
+    starts: tuple[int | None, ...]
+    ends: tuple[int | None, ...]
+    frames: tuple[str | None, ...]
+    component_slices: tuple[slice, ...]   # each segment's components in the stacked arrays
+    log_weights: FloatArray       # (K,) all segments' components stacked
+    means: FloatArray             # (K, d + 1)
+    covariances: FloatArray       # (K, d + 1, d + 1)
+    base_variances: FloatArray    # (K, d + 1) diag(S) without a FULL piece's length
+    component_segments: np.ndarray  # (K,) the segment of each component
+    has_start: np.ndarray         # (S,) bool: the segment starts at a RIP
+    full_indices: np.ndarray      # FULL segments with both RIPs, in the world's axes
+    full_references: FloatArray   # (len(full_indices), 3) their roll references (world up if none)
+    identity_maps: FloatArray     # (S, d, d) identities
+    displacements: tuple[tuple[str, ...], FloatArray] | None  # every RIP a world displacement: fiducials, offsets
+    object_frame_segments: tuple[int, ...]  # segments normalised in an object's frame
+
+
+_CONSTANTS: weakref.WeakKeyDictionary[BehaviourModel, ModelConstants] = weakref.WeakKeyDictionary()
+
+
+def model_constants(model: BehaviourModel) -> ModelConstants:
+    known = _CONSTANTS.get(model)
+    if known is not None:
+        return known
+    mixtures = [segment.mixture for segment in model.segments]
+    bounds = np.cumsum([0] + [mixture.n_components for mixture in mixtures])
+    weights = np.concatenate([mixture.weights for mixture in mixtures])
+    log_weights = np.full(len(weights), -np.inf)
+    np.log(weights, out=log_weights, where=weights > 0)
+    n_features = model.n_dims + 1
+    base = np.vstack([np.tile(observation_variances(n_features, TRANSLATE, 1.0), (m.n_components, 1))
+                      for m in mixtures])
+    frames = tuple(model.segment_frame(segment) for segment in model.segments)
+    full = np.flatnonzero([segment.kind != TRANSLATE and segment.start_rip is not None and segment.end_rip is not None
+                           and frame is None for segment, frame in zip(model.segments, frames, strict=True)])
+    constants = ModelConstants(
+        spreads=np.array([effective_spread(rip) for rip in model.rips]),
+        time_spreads=np.array([max(float(rip.time_spread), TIME_SPREAD_FLOOR) for rip in model.rips]),
+        normalised_times=np.array([float(rip.normalised_time) for rip in model.rips]),
+        starts=tuple(segment.start_rip for segment in model.segments),
+        ends=tuple(segment.end_rip for segment in model.segments),
+        frames=frames,
+        component_slices=tuple(slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)),
+        log_weights=log_weights,
+        means=np.concatenate([mixture.means for mixture in mixtures]),
+        covariances=np.concatenate([mixture.covariances for mixture in mixtures]),
+        base_variances=base,
+        component_segments=np.repeat(np.arange(len(mixtures)), np.diff(bounds)),
+        has_start=np.array([segment.start_rip is not None for segment in model.segments]),
+        full_indices=full,
+        full_references=np.array([(UP if model.segments[s].reference is None else model.segments[s].reference)
+                                  for s in full.tolist()], dtype=np.float64).reshape(len(full), 3),
+        displacements=((tuple(rip.fiducials[0] for rip in model.rips), np.array([rip.offset for rip in model.rips]))
+                       if model.rips and all(rip.kind == DISPLACEMENT and rip.frame == WORLD for rip in model.rips)
+                       else None),
+        identity_maps=np.broadcast_to(np.eye(model.n_dims), (len(mixtures), model.n_dims, model.n_dims)).copy(),
+        object_frame_segments=tuple(s for s, frame in enumerate(frames) if frame is not None))
+    _CONSTANTS[model] = constants
+    return constants
+
+
+_LOG_VIEWS: weakref.WeakKeyDictionary[Demonstration, tuple[FloatArray, FloatArray]] = weakref.WeakKeyDictionary()
+
+
+def log_view(demo: Demonstration) -> tuple[FloatArray, FloatArray]:
+    """What every model's scoring of a log shares: its positions by axis (d, n), contiguous, and its
+    normalised times t / T (n,); made once per log."""
+    known = _LOG_VIEWS.get(demo)
+    if known is None:
+        known = (np.ascontiguousarray(demo.positions.T), demo.times / demo.duration)
+        _LOG_VIEWS[demo] = known
+    return known
+
+
+def rip_positions(model: BehaviourModel, demo: Demonstration) -> FloatArray:
+    """``place_rips``, as a broadcast view of one position per RIP when every fiducial is fixed."""
+    tracks = demo.fiducials
+    if not all(len(tracks[name].times) == 1 for name in model.required_fiducials):
+        return place_rips(model, demo)
+    constants = model_constants(model)
+    if constants.displacements is not None:  # x_j + offset for every RIP (eq. 2): one sum
+        names, offsets = constants.displacements
+        located = np.array([tracks[name].positions[0] for name in names]) + offsets
+        return np.broadcast_to(located[:, None, :], (len(model.rips), demo.n_samples, demo.n_dims))
+    poses = {name: tracks[name].positions[0] for name in model.required_fiducials}
+    turns = {name: tracks[name].orientations[0] for name in model.required_fiducials
+             if tracks[name].orientations is not None}
+    located = np.array([rip.locate({name: poses[name] for name in rip.fiducials},
+                                   {name: turns[name] for name in rip.fiducials if name in turns})
+                        for rip in model.rips])
+    return np.broadcast_to(located[:, None, :], (len(model.rips), demo.n_samples, demo.n_dims))
+
+
+def refine_anchors(positions: FloatArray, targets: FloatArray, matched: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """``refine_matches`` for every RIP at once: targets (n_rips, d) are the RIPs at their matches."""
+    last = len(positions) - 1
+    here = positions[matched]
+    offset = targets - here
+    best = np.sqrt((offset * offset).sum(axis=1))
+    best_u = matched.astype(np.float64)
+    sides = np.array([[-1], [1]])  # the earlier neighbour first, as refine_matches
+    neighbours = matched + sides                                   # (2, n_rips)
+    steps = positions[np.minimum(np.maximum(neighbours, 0), last)] - here   # (2, n_rips, d)
+    length2 = (steps * steps).sum(axis=2)
+    valid = (neighbours >= 0) & (neighbours <= last) & (length2 != 0.0)
+    fractions = np.minimum(np.maximum((offset * steps).sum(axis=2) / np.where(valid, length2, 1.0), 0.0), 0.5)
+    gaps = here + fractions[:, :, None] * steps - targets
+    distances = np.sqrt((gaps * gaps).sum(axis=2))
+    for side in range(2):
+        better = valid[side] & (distances[side] < best)
+        best = np.where(better, distances[side], best)
+        best_u = np.where(better, matched + fractions[side] * sides[side], best_u)
+    return best_u, best
+
+
+def interpolate_at(demo: Demonstration, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``interpolate`` at every u (k,): times (k,) and positions (k, d)."""
+    i = np.minimum(np.floor(u).astype(np.int64), demo.n_samples - 2)
+    fraction = u - i
+    times, positions = demo.times, demo.positions
+    return (times[i] + fraction * (times[i + 1] - times[i]),
+            positions[i] + fraction[:, None] * (positions[i + 1] - positions[i]))
+
+
+def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
+    """Score a log under a model: match RIPs, cut, normalise (2.1.3), and evaluate eq. 6 per sample.
+
+    The cost is O(n_samples * (n_rips + n_components)) per model, in a fixed number of array
+    operations per RIP-free step and a few per segment.
+    """
+    constants = model_constants(model)
+    distances, matched, anchors, anchor_distances = _match(model, demo, constants)
+    rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
+    pieces = _pieces(model, demo, constants, anchors)
+    raw = _piece_log_densities(constants, pieces)
+    sample_term, segment_scores, off_model = _sample_term(raw, pieces)
+    rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
+    durations = pieces.durations
+    return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
+                 rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
+                 segment_off_model=off_model, rip_matches=rip_matches, n_samples=demo.n_samples,
+                 diagnosis=diagnose(model, demo, distances, rip_matches, off_model, durations))
+
+
+def _match(model: BehaviourModel, demo: Demonstration,
+           constants: ModelConstants) -> tuple[FloatArray, np.ndarray, FloatArray, FloatArray]:
+    """match_costs, ordered_assignment and refine_matches for every RIP at once:
+    (distances (n_rips, n), matched samples, refined anchors, their distances)."""
+    check_log(model, demo)
+    placed = rip_positions(model, demo)
+    d = demo.n_dims
+    columns, tau = log_view(demo)
+    if placed.strides[1] == 0:  # fixed RIPs: one position each, the sum of squares per axis
+        located = placed[:, 0, :]
+        squared = (columns[0] - located[:, 0, None]) ** 2
+        for axis in range(1, d):
+            squared += (columns[axis] - located[:, axis, None]) ** 2
+    else:
+        difference = demo.positions[None, :, :] - placed
+        squared = (difference * difference).sum(axis=2)
+    distances = np.sqrt(squared)
+    # match_costs' cost; softmin(a, cap) is min(a, cap) within e^-40 where |a - cap| >= 40, so the
+    # logarithms are only taken near the cap
+    spatial = squared * (0.5 * d / constants.spreads**2)[:, None]
+    cap = 0.5 * d * MATCH_CAP_SPREADS**2
+    costs = np.minimum(spatial, cap)
+    near = np.abs(spatial - cap) < 40.0
+    costs[near] = -np.logaddexp(-spatial[near], -cap)
+    costs += 0.5 * ((tau - constants.normalised_times[:, None]) / constants.time_spreads[:, None]) ** 2
+    matched, _ = ordered_assignment(costs)
+    anchors, anchor_distances = refine_anchors(demo.positions, placed[np.arange(len(matched)), matched], matched)
+    return distances, matched, anchors, anchor_distances
+
+
+def _sample_term(raw: FloatArray, pieces: Pieces) -> tuple[float, FloatArray, FloatArray]:
+    """The time-weighted mean of the floored log-densities over every piece, each segment's mean,
+    and each segment's share of samples at the floor."""
+    values = np.maximum(raw, LOG_DENSITY_FLOOR)
+    weighted = np.add.reduceat(pieces.weights * values, pieces.offsets)
+    totals = np.add.reduceat(pieces.weights, pieces.offsets)
+    off_model = np.add.reduceat((raw <= LOG_DENSITY_FLOOR).astype(np.float64), pieces.offsets) / pieces.counts
+    weighted_sum, weight_total = 0.0, 0.0
+    for part, total in zip(weighted.tolist(), totals.tolist(), strict=True):
+        weighted_sum += part
+        weight_total += total
+    sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
+    return sample_term, weighted / totals, off_model
+
+
+def _rip_matches(model: BehaviourModel, demo: Demonstration, constants: ModelConstants, matched: np.ndarray,
+                 anchors: FloatArray, distances: FloatArray) -> tuple[tuple[RipMatch, ...], FloatArray]:
+    times, _ = interpolate_at(demo, anchors)
+    spreads = constants.spreads
+    log_likelihoods = rip_log_density(distances, spreads, demo.n_dims)
+    return tuple(RipMatch(rip=r, sample=sample, time=time, normalised_time=time / demo.duration,
+                          distance=distance, spreads=distance / spread, log_likelihood=log_likelihood)
+                 for r, (sample, time, distance, spread, log_likelihood) in enumerate(zip(
+                     matched.tolist(), times.tolist(), distances.tolist(), spreads.tolist(),
+                     log_likelihoods.tolist(), strict=True))), log_likelihoods
+
+
+def _piece_frames(model: BehaviourModel, demo: Demonstration, constants: ModelConstants, t_start: FloatArray,
+                  p_start: FloatArray, p_end: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``log_piece_normalisation`` of every piece at once: origins (S, d), maps D R (S, d, d), and the
+    length of each FULL piece (NaN for a piece shifted only)."""
+    d = demo.n_dims
+    origins = np.where(constants.has_start[:, None], p_start, p_end)
+    maps = constants.identity_maps.copy()
+    lengths = np.full(len(model.segments), np.nan)
+    full = constants.full_indices
+    if len(full):
+        kept, rotations, full_lengths = full_piece_maps(p_start[full], p_end[full], constants.full_references)
+        maps[full[kept]] = rotations
+        lengths[full[kept]] = full_lengths[kept]
+    for s in constants.object_frame_segments:  # both RIPs in one object's frame: the general rule
+        segment = model.segments[s]
+        rotation = demo.fiducials[constants.frames[s]].rotation_at(t_start[s:s + 1])[0]
+        norm = log_piece_normalisation(segment, p_start[s] if segment.start_rip is not None else None,
+                                       p_end[s] if segment.end_rip is not None else None, rotation)
+        scale = np.ones(d)
+        scale[0] = 1.0 / norm.length
+        origins[s], maps[s] = norm.origin, norm.rotation * scale[:, None]
+        lengths[s] = norm.length if norm.kind != TRANSLATE else np.nan
+    return origins, maps, lengths
+
+
+def full_piece_maps(p_start: FloatArray, p_end: FloatArray,
+                    references: FloatArray) -> tuple[np.ndarray, FloatArray, FloatArray]:
+    """The D R of FULL pieces between two anchors in the world's axes (``log_piece_normalisation``,
+    section 2.1.3), F pieces at once: p_start, p_end (F, d), references (F, 3) their roll references.
+
+    Returns (kept (F,) bool, maps D R (number kept, d, d), lengths (F,) m). A piece shorter than
+    MIN_SEGMENT_LENGTH is not kept: it is shifted only (``ripcli.core.normalisation``'s rule).
+    """
+    direction = p_end - p_start
+    c = [direction[:, i] for i in range(direction.shape[1])]
+    squares = c[0] * c[0]
+    for ci in c[1:]:
+        squares = squares + ci * ci
+    lengths = np.sqrt(squares)
+    kept = lengths >= MIN_SEGMENT_LENGTH
+    maps = rotations_onto_x(direction[kept], references[kept])
+    maps[:, 0, :] /= lengths[kept, None]  # D R, D = diag(1 / length, 1[, 1])
+    return kept, maps, lengths
+
+
+@dataclass(frozen=True, eq=False)
+class Pieces:
+    """Every segment's piece of a log, concatenated in segment order (``segment_pieces`` at once)."""
+
+    rows: FloatArray        # (M, d + 2): t from the piece's start, p - origin, 1
+    offsets: np.ndarray     # (S,) each piece's first row
+    counts: np.ndarray      # (S,) rows of each piece
+    maps: FloatArray        # (S, d, d) D R of each piece
+    lengths: FloatArray     # (S,) length of each FULL piece, NaN for a piece shifted only
+    weights: FloatArray     # (M,) trapezoid_weights of each piece
+    durations: FloatArray   # (S,) s
+
+
+def _pieces(model: BehaviourModel, demo: Demonstration, constants: ModelConstants, anchors: FloatArray) -> Pieces:
+    """Cut and normalise the log at the anchors: what every mixture of the model scores."""
+    n = demo.n_samples
+    n_segments = len(model.segments)
+    ends_u = np.append(anchors, [0.0, float(n - 1)])  # index -2: the trace's start, -1: its end
+    u_start = ends_u[[-2 if s is None else s for s in constants.starts]]
+    u_end = ends_u[[-1 if e is None else e for e in constants.ends]]
+    n_segments = len(u_start)
+    ends_t, ends_p = interpolate_at(demo, np.concatenate([u_start, u_end]))
+    t_start, t_end, p_start, p_end = ends_t[:n_segments], ends_t[n_segments:], ends_p[:n_segments], ends_p[n_segments:]
+    times, points = demo.times, demo.positions
+    time_parts, point_parts, counts = [], [], []
+    spans = zip(u_start.tolist(), u_end.tolist(), (np.floor(u_start).astype(np.int64) + 1).tolist(),
+                np.ceil(u_end).astype(np.int64).tolist(), strict=True)
+    for s, (u_first, u_last, first, stop) in enumerate(spans):
+        if u_last > u_first:
+            time_parts += [t_start[s:s + 1], times[first:stop], t_end[s:s + 1]]
+            point_parts += [p_start[s:s + 1], points[first:stop], p_end[s:s + 1]]
+            counts.append(max(stop - first, 0) + 2)
+        else:  # a piece of no duration (a RIP on the first or last sample)
+            time_parts.append(t_start[s:s + 1])
+            point_parts.append(p_start[s:s + 1])
+            counts.append(1)
+    origins, maps, lengths = _piece_frames(model, demo, constants, t_start, p_start, p_end)
+    counts_array = np.array(counts)
+    offsets = np.concatenate([[0], np.cumsum(counts_array)[:-1]])
+    t_rel = np.concatenate(time_parts) - np.repeat(t_start, counts_array)
+    relative = np.concatenate(point_parts) - np.repeat(origins, counts_array, axis=0)
+    rows = np.column_stack([t_rel, relative, np.ones(len(t_rel))])  # (t from the piece's start, p - origin, 1)
+    weights, durations = piece_weights(t_rel, offsets, counts_array)
+    return Pieces(rows=rows, offsets=offsets, counts=counts_array, maps=maps, lengths=lengths, weights=weights,
+                  durations=durations)
+
+
+def piece_weights(t_rel: FloatArray, offsets: np.ndarray, counts: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """trapezoid_weights of every piece's concatenated times (no gap across pieces; a one-sample piece
+    weighs 1) and each piece's duration."""
+    gaps = np.diff(t_rel) / 2
+    gaps[offsets[1:] - 1] = 0.0
+    weights = np.zeros(len(t_rel))
+    weights[:-1] += gaps
+    weights[1:] += gaps
+    weights[offsets[counts == 1]] = 1.0
+    return weights, t_rel[offsets + counts - 1]
+
+
+def _piece_log_densities(constants: ModelConstants, pieces: Pieces) -> FloatArray:
+    """``observed_log_density`` of every piece's rows under its segment's mixture, concatenated (M,)."""
+    rows, offsets, counts = pieces.rows, pieces.offsets, pieces.counts
+    n_features = rows.shape[1] - 1
+    whiten, norms = whitening(constants, pieces)
+    raw = np.empty(len(rows))
+    for s, components in enumerate(constants.component_slices):
+        k, o, m = components.stop - components.start, offsets[s], counts[s]
+        white = whiten[components].reshape(k * n_features, n_features + 1) @ rows[o:o + m].T
+        white *= white
+        values = constants.log_weights[components, None] + -0.5 * (
+            norms[components] + white.reshape(k, n_features, -1).sum(axis=1))
+        if k == 1:  # logsumexp of one term is the term
+            raw[o:o + m] = values[0]
+            continue
+        peak = values.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
+        raw[o:o + m] = peak + np.log(np.exp(values - peak).sum(axis=0))
+    return raw
+
+
+def whitening(constants: ModelConstants, pieces: Pieces) -> tuple[FloatArray, FloatArray]:
+    """Each component's [L_k^-1 diag(1, D R) | -L_k^-1 mu_k] (K, d + 1, d + 2), which whitens a row
+    (t, p - origin, 1) of its segment's piece, and its (d + 1) log 2 pi + log|Sigma_k + S| (K, 1)."""
+    rows, offsets, lengths, maps = pieces.rows, pieces.offsets, pieces.lengths, pieces.maps
+    n_segments, n_features = len(offsets), rows.shape[1] - 1
+    variances = constants.base_variances.copy()
+    full = ~np.isnan(lengths)  # a FULL piece: x in units of its length (observation_variances)
+    variances[full[constants.component_segments], 1] = ((OBSERVATION_STD / lengths) ** 2)[
+        constants.component_segments][full[constants.component_segments]]
+    covariances = constants.covariances.copy()
+    diagonal = np.arange(n_features)
+    covariances[:, diagonal, diagonal] += variances
+    cholesky = np.linalg.cholesky(covariances)  # observed_log_density's, every segment's in one call
+    precision = np.tril(np.linalg.inv(cholesky))
+    log_dets = 2.0 * np.log(np.diagonal(cholesky, axis1=1, axis2=2)).sum(axis=1)
+    piece_maps = np.zeros((n_segments, n_features, n_features))
+    piece_maps[:, 0, 0] = 1.0
+    piece_maps[:, 1:, 1:] = maps
+    # [L_k^-1 diag(1, D R) | -L_k^-1 mu_k] applied to (t, p - origin, 1): the whitened rows in one product
+    whiten = np.concatenate([precision @ piece_maps[constants.component_segments],
+                             -np.matmul(precision, constants.means[:, :, None])], axis=2)
+    return whiten, ((n_features * LOG_2PI) + log_dets)[:, None]
+
+
+def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
+                          mixture_sets: Sequence[Sequence[GaussianMixture]]) -> FloatArray:
+    """``score_demonstration(model', demo).log_likelihood`` for each model' that is ``model`` with its
+    segment mixtures replaced by one of ``mixture_sets`` (one mixture per segment each), shape (M,).
+
+    The RIPs are the model's in every model', so matching them and cutting the log happen once:
+    what calibration's training and leave-one-out scores of a demonstration share. Bit-identical
+    to score_demonstration (the same functions).
+    """
+    constants = model_constants(model)
+    _, matched, anchors, anchor_distances = _match(model, demo, constants)
+    rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
+    rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
+    pieces = _pieces(model, demo, constants, anchors)
+    scores = np.empty(len(mixture_sets))
+    for m, mixtures in enumerate(mixture_sets):
+        variant = replace(model, segments=tuple(replace(segment, mixture=mixture) for segment, mixture
+                                                in zip(model.segments, mixtures, strict=True)), calibration=None)
+        scores[m] = _sample_term(_piece_log_densities(model_constants(variant), pieces), pieces)[0] + rip_term
+    return scores

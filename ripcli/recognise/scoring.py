@@ -1,0 +1,194 @@
+r"""Scoring, the rule: how well a model explains a log, step by step (paper sections 2.1.3, 2.1.4, 3, 4).
+
+After the RIPs are matched (``ripcli.recognise.matching``), ``segment_pieces`` cuts the trace at the
+matches and normalises every piece exactly as characterise does (section 2.1.3,
+``ripcli.core.normalisation.piece_normalisation``: the same rule, kind and roll reference as the
+model's segment); every sample is scored under its segment's mixture over (t, normalised space)
+(eq. 6) widened by the log's measurement noise (``observed_mixture``), plus each RIP's own likelihood
+(``ripcli.recognise.matching.rip_log_density``). The headline score (nats) is
+
+    log_likelihood = <log (G_s * N(0, S))(t_i, p_n,i)>_samples + <log N(x_r | rip_r, s_r^2 / d I)>_RIPs
+
+where <.>_samples is a time-weighted mean over the samples of every segment (``trapezoid_weights``,
+so it is the plain per-sample mean for a uniformly sampled log and does not depend on the log's
+length or rate), each sample's log-density floored at log(1e-16) (the paper's reproduction threshold
+L, so one glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs, s_r = max(spread,
+SPREAD_FLOOR). The RIP term weighs as much as the whole trace because RIPs are what "must be
+reproduced faithfully" (section 2.1.1): a trace that misses the ink cup must fail even if its shape
+between the RIPs looks right.
+
+These functions are the rule; ``ripcli.recognise.fast.score_demonstration`` computes the same score
+with the loops vectorised, and ``ripcli.recognise.batch`` for many models at once (tests check both
+against this rule).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ripcli.core import normalisation
+from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.demonstration import Demonstration
+from ripcli.core.normalisation import TRANSLATE, Normalisation, piece_in_object_frame
+from ripcli.gmm import LOG_2PI, GaussianMixture
+from ripcli.model import BehaviourModel, SegmentModel
+from ripcli.recognise.matching import RipMatch
+
+LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
+OBSERVATION_STD = 0.0005    # m: measurement uncertainty of a log's positions (anchor placement, encoder)
+OBSERVATION_TIME_STD = 0.01  # s: measurement uncertainty of a piece's times (an anchor placed to a sample)
+
+
+@dataclass(frozen=True, eq=False)
+class Score:
+    """How well one model explains one log.
+
+    log_likelihood : float           the headline (this module's docstring): per-sample segment mean + per-RIP mean
+    sample_log_likelihood : float    the segment term alone, time-weighted mean over samples
+    rip_log_likelihood : float       the RIP term alone, mean over RIPs (0.0 for a model without RIPs)
+    segment_scores : ndarray (n_segments,)     time-weighted mean log-density of each segment's samples
+    segment_durations : ndarray (n_segments,)  s, duration of each matched piece
+    segment_off_model : ndarray (n_segments,)  share of each piece's samples below the density floor
+    rip_matches : tuple of RipMatch, one per RIP in model order
+    n_samples : int                  samples in the log
+    diagnosis : tuple of str         human reasons the log departs from the model, worst first
+    """
+
+    log_likelihood: float
+    sample_log_likelihood: float
+    rip_log_likelihood: float
+    segment_scores: FloatArray
+    segment_durations: FloatArray
+    segment_off_model: FloatArray
+    rip_matches: tuple[RipMatch, ...]
+    n_samples: int
+    diagnosis: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "segment_scores", frozen_array(self.segment_scores, ndim=1,
+                                                                 name="segment_scores"))
+        for name in ("segment_durations", "segment_off_model"):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), ndim=1, name=name))
+        object.__setattr__(self, "rip_matches", tuple(self.rip_matches))
+        object.__setattr__(self, "diagnosis", tuple(self.diagnosis))
+
+
+
+def log_piece_normalisation(segment: SegmentModel, start: FloatArray | None,
+                            end: FloatArray | None, rotation: FloatArray | None = None) -> Normalisation:
+    """The section 2.1.3 map of one piece of a log: characterise's one rule
+    (ripcli.core.normalisation.piece_normalisation) for the segment's kind and roll reference; with
+    ``rotation`` (R_j of the object both its RIPs are in, at the piece's start) in that object's frame."""
+    if rotation is not None and start is not None and end is not None:
+        return piece_in_object_frame(segment.kind, start, end, rotation, segment.reference)
+    return normalisation.piece_normalisation(segment.kind, start, end, segment.reference)
+
+
+def trapezoid_weights(times: FloatArray) -> FloatArray:
+    """s, each sample's share of the piece's duration; uniform if the piece is a single sample."""
+    if len(times) < 2:
+        return np.ones(len(times))
+    gaps = np.diff(times)
+    weights = np.zeros(len(times))
+    weights[:-1] += gaps / 2
+    weights[1:] += gaps / 2
+    return weights
+
+
+def interpolate(demo: Demonstration, u: float) -> tuple[float, FloatArray]:
+    """Time (s) and position (d,) m at fractional sample index u, linear between samples."""
+    i = min(int(np.floor(u)), demo.n_samples - 2)
+    fraction = u - i
+    time = demo.times[i] + fraction * (demo.times[i + 1] - demo.times[i])
+    return float(time), demo.positions[i] + fraction * (demo.positions[i + 1] - demo.positions[i])
+
+
+def segment_pieces(model: BehaviourModel, demo: Demonstration,
+                   anchors: FloatArray) -> list[tuple[FloatArray, Normalisation]]:
+    """Each segment's piece of the log as rows (t [s], normalised position), shape (n_piece, 1 + d),
+    with the normalisation that produced them.
+
+    anchors : (n_rips,) sample index of each RIP in the log, fractional allowed (``refine_matches``).
+    A piece runs from its start anchor to its end anchor (the trace's first / last sample when the
+    segment has no start / end RIP): the interpolated anchor points plus the samples strictly
+    between them. With integer anchors these are exactly the pieces characterise cuts (section
+    2.1.3), normalised by the same rule: the anchors are the trace's own points, not the RIPs'
+    nominal positions.
+    """
+    anchors = np.asarray(anchors, dtype=np.float64)
+    rows = []
+    for segment in model.segments:
+        u_start = 0.0 if segment.start_rip is None else float(anchors[segment.start_rip])
+        u_end = float(demo.n_samples - 1) if segment.end_rip is None else float(anchors[segment.end_rip])
+        t_start, p_start = interpolate(demo, u_start)
+        t_end, p_end = interpolate(demo, u_end)
+        inside = np.arange(int(np.floor(u_start)) + 1, int(np.ceil(u_end)))
+        if u_end > u_start:
+            times = np.concatenate([[t_start], demo.times[inside], [t_end]])
+            points = np.vstack([p_start, demo.positions[inside], p_end])
+        else:  # a piece of no duration (a RIP on the first or last sample)
+            times, points = np.array([t_start]), p_start[None, :]
+        frame = model.segment_frame(segment)
+        rotation = None if frame is None else demo.fiducials[frame].rotation_at(np.array([t_start]))[0]
+        norm = log_piece_normalisation(segment, p_start if segment.start_rip is not None else None,
+                                       p_end if segment.end_rip is not None else None, rotation)
+        rows.append((np.column_stack([times - t_start, norm.apply(points)]), norm))
+    return rows
+
+
+def segment_rows(model: BehaviourModel, demo: Demonstration, anchors: FloatArray) -> list[FloatArray]:
+    """The rows of ``segment_pieces`` alone."""
+    return [rows for rows, _ in segment_pieces(model, demo, anchors)]
+
+
+def observed_mixture(mixture: GaussianMixture, kind: str, length: float) -> GaussianMixture:
+    r"""The segment's mixture convolved with the log's measurement uncertainty: Sigma_k + diag(s_t^2, s_p^2).
+
+    A log is observed through encoder steps, sensor noise and anchors placed to a sample, so it is
+    scored under G * N(0, S), S = diag(OBSERVATION_TIME_STD^2, s_x^2, OBSERVATION_STD^2[, ...]), with
+    s_x = OBSERVATION_STD / length on the x-axis of a FULL piece (normalised by its length, m) and
+    OBSERVATION_STD on every axis of a TRANSLATE piece; the convolution of a Gaussian mixture with a
+    Gaussian adds the covariances. Without it, components fitted 10 um thin (a line on the paper,
+    where z never changes) turn one encoder step or a 1 mm shift of an anchor into tens of nats.
+    """
+    noise = np.diag(observation_variances(mixture.n_features, kind, length))
+    return GaussianMixture(weights=mixture.weights, means=mixture.means,
+                           covariances=mixture.covariances + noise[None, :, :])
+
+
+def observed_log_density(rows: FloatArray, mixture: GaussianMixture, kind: str, length: float) -> FloatArray:
+    """``log_density(rows, observed_mixture(mixture, kind, length))`` without building the mixture.
+
+    The model's mixture was validated when it was loaded, and Sigma_k + S stays positive definite, so
+    scoring skips the GaussianMixture checks and caches: one batched Cholesky factor and inverse per
+    (piece, segment), the per-pair cost that dominated recognition (docs/design.md, "Speed").
+    """
+    d = mixture.n_features
+    covariances = mixture.covariances.copy()
+    diagonal = np.arange(d)
+    covariances[:, diagonal, diagonal] += observation_variances(d, kind, length)
+    cholesky = np.linalg.cholesky(covariances)
+    precision = np.tril(np.linalg.inv(cholesky))                                    # L_k^{-1}
+    log_dets = 2.0 * np.log(np.diagonal(cholesky, axis1=1, axis2=2)).sum(axis=1)
+    k = mixture.n_components
+    white = precision.reshape(k * d, d) @ np.asarray(rows, dtype=np.float64).T
+    white -= np.matmul(precision, mixture.means[:, :, None]).reshape(k * d, 1)
+    white *= white
+    log_weights = np.full(k, -np.inf)
+    np.log(mixture.weights, out=log_weights, where=mixture.weights > 0)
+    # the operations of gmm.log_density in its order, so the scores are bit-identical to it
+    values = log_weights[:, None] + -0.5 * ((d * LOG_2PI) + log_dets[:, None] + white.reshape(k, d, -1).sum(axis=1))
+    peak = values.max(axis=0)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    return peak + np.log(np.exp(values - peak).sum(axis=0))
+
+
+def observation_variances(n_features: int, kind: str, length: float) -> FloatArray:
+    """diag(S) of ``observed_mixture``: time, then space (x of a FULL piece in units of its length)."""
+    variances = np.full(n_features, OBSERVATION_STD**2)
+    variances[0] = OBSERVATION_TIME_STD**2
+    if kind != TRANSLATE:
+        variances[1] = (OBSERVATION_STD / length) ** 2
+    return variances
