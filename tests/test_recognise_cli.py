@@ -129,22 +129,23 @@ def test_json_spliced_from_the_workers_text_is_the_document_json_dumps_writes(fi
     # --json has each worker render its results; the client splices them into the document. The
     # bytes must be those of rendering the whole document at once: scored pairs, a pair that failed
     # (no ink cup), a log that could not be read, and a document with no results at all.
-    from ripcli.cli import recognise as command
+    from ripcli.api import recognise as api
     from ripcli.cli.common import json_text
+    from ripcli.io import results
 
     paths = [files["model"], files["uncalibrated"]]
     models = [load_model(path) for path in paths]
     names = [str(files["log0"]), str(files["no_cup"]), str(files["garbage"]), str(files["log2"])]
-    plain, rendered = (command.Scoring(tuple(map(str, paths)), tuple(models), 1.5, str(Path.cwd()), render=render)
+    plain, rendered = (api.Scoring(tuple(map(str, paths)), tuple(models), 1.5, str(Path.cwd()), render=render)
                        for render in (False, True))
-    outcomes = [command.score_task(name, plain) for name in names]
-    spliced = [command.score_task(name, rendered) for name in names]
+    outcomes = [api.score_task(name, plain) for name in names]
+    spliced = [api.score_task(name, rendered) for name in names]
     assert [len(outcome["results"]) for outcome in outcomes] == [2, 0, 0, 2]
     assert [len(outcome.get("results_json", [])) for outcome in spliced] == [2, 0, 0, 2]
     for chosen in (slice(None), slice(2, 3)):
-        expected = json_text(command.json_document(outcomes[chosen], paths, models, 1.5, 1), indent=2)
-        assert command.json_document_text(spliced[chosen], paths, models, 1.5, 1) == expected
-        assert command.json_document_text(outcomes[chosen], paths, models, 1.5, 1) == expected
+        expected = json_text(results.json_document(outcomes[chosen], paths, models, 1.5, 1), indent=2)
+        assert results.json_document_text(spliced[chosen], paths, models, 1.5, 1) == expected
+        assert results.json_document_text(outcomes[chosen], paths, models, 1.5, 1) == expected
 
 
 JSON_VALUES = st.recursive(
@@ -156,7 +157,7 @@ JSON_VALUES = st.recursive(
 @given(JSON_VALUES, st.integers(0, 3))
 def test_indented_json_is_json_dumps_with_indent_2(value: object, level: int) -> None:
     from ripcli.cli.common import json_text
-    from ripcli.cli.recognise import indented_json
+    from ripcli.io.results import indented_json
 
     nested = json_text(value, indent=2).replace("\n", "\n" + "  " * level)
     assert indented_json(value, level) == nested
