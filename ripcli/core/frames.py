@@ -9,7 +9,8 @@ z component). The frame is then continuous in the direction wherever the directi
 The reference of a segment is chosen once per segment, from all its demonstrations' chords, by
 :func:`roll_reference` (world up, or a world horizontal for segments within 15 degrees of vertical),
 and stored in the model so that reproduction and recognition build the same frame. In 2-D the
-rotation is unique and no reference is used.
+rotation is unique and no reference is used. :func:`rotation_onto_x` is the rule;
+:func:`rotations_onto_x` builds many at once (recognition's pieces) with the same bits.
 
 
 Object frames. The paper's fiducials are points (section 2.1); an oriented

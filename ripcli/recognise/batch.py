@@ -211,7 +211,7 @@ def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
                                      distance=distance, spreads=distance / spread, log_likelihood=log_likelihood)
                             for r, sample, time, distance, spread, log_likelihood in zip(
                                 range(r0, r1), *(column[r0:r1] for column in columns), strict=True))
-        weighted_sum, weight_total = 0.0, 0.0  # _sample_term's sum, in its order
+        weighted_sum, weight_total = 0.0, 0.0  # fast._sample_term's sum, in its order
         for part, total in zip(weighted_list[s0:s1], totals_list[s0:s1], strict=True):
             weighted_sum += part
             weight_total += total
@@ -228,7 +228,7 @@ def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
 
 def _match_batch(batch: _BatchConstants, demo: Demonstration,
                  located: FloatArray) -> tuple[FloatArray, np.ndarray, FloatArray, FloatArray]:
-    """_match for every RIP of every model: the costs stacked (R, n), the dynamic programme of
+    """fast._match for every RIP of every model: the costs stacked (R, n), the dynamic programme of
     ordered_assignment run for every model at once (padded to the most RIPs), then refine_anchors."""
     d, n = demo.n_dims, demo.n_samples
     n_rips, n_models, most = len(located), len(batch.models), int(batch.n_rips.max())
@@ -274,7 +274,7 @@ def _match_batch(batch: _BatchConstants, demo: Demonstration,
 
 
 def _piece_log_densities_batch(batch: _BatchConstants, pieces: Pieces) -> FloatArray:
-    """_piece_log_densities of every model's pieces: its whitening product per component (into one
+    """fast._piece_log_densities of every model's pieces: its whitening product per component (into one
     array), then the squares, sums and weights of every (component, row) pair in one pass each;
     only the log-sum-exp of a segment of several components is left per segment."""
     rows, offsets, counts = pieces.rows, pieces.offsets, pieces.counts
@@ -315,7 +315,7 @@ def _workspace(batch: _BatchConstants, name: str, shape: tuple[int, ...]) -> Flo
 
 
 def _pieces_batch(batch: _BatchConstants, demo: Demonstration, anchors: FloatArray) -> Pieces:
-    """_pieces of every model: the rows of each piece gathered by index from the log's samples and
+    """fast._pieces of every model: the rows of each piece gathered by index from the log's samples and
     its interpolated anchor points."""
     n = demo.n_samples
     ends_u = np.append(anchors, [0.0, float(n - 1)])
