@@ -543,6 +543,13 @@ def test_many_2d_models_at_once_score_as_each_alone() -> None:
             assert_same_score(score, recognition.score_demonstration(one, demo))
 
 
+def test_models_without_a_full_segment_score_at_once_as_each_alone() -> None:
+    # no segment to rotate in the whole batch (its stacked references were an empty reshape that raised)
+    for one, score in zip([one_rip_model()] * 2, recognition.score_demonstrations([one_rip_model()] * 2,
+                                                                                 straight_demo()), strict=True):
+        assert_same_score(score, recognition.score_demonstration(one, straight_demo()))
+
+
 def test_many_models_at_once_refuse_a_log_as_the_first_failing_model() -> None:
     lacking = replace(one_rip_model(), rips=(replace(one_rip_model().rips[0], fiducials=("b",)),))
     with pytest.raises(DataError) as alone:
