@@ -491,7 +491,7 @@ def test_a_complete_log_without_an_index_still_reads_exactly(tmp_path: Path) -> 
     schema = writer.register_schema(mcap_io.POSE_IN_FRAME, "jsonschema", b"{}")
     channel = writer.register_channel(mcap_io.POSE_TOPIC, "json", schema)
     for sequence, (t, payload) in enumerate(zip(mcap_io.sample_times_ns(demo).tolist(),
-                                                mcap_io._pose_payloads(mcap_io.sample_times_ns(demo),
+                                                mcap_io.pose_payloads(mcap_io.sample_times_ns(demo),
                                                                        demo.positions), strict=True)):
         writer.add_message(channel, t, payload, t, sequence)
     writer.finish()

@@ -31,6 +31,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.core.units import MAX_NS
 from ripcli.errors import LogError, ModelFileError, SceneError, TraceError
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture
 from ripcli.io import csv_trace as csv_io
@@ -276,7 +277,7 @@ def check_csv(content: bytes, folder: Path) -> None:
             assert str(exc).startswith(f"{path}") and "\n" not in str(exc)
             return
     assert times.dtype == np.int64 and len(times) >= 2 and np.all(np.diff(times) > 0)
-    assert 0 <= times[0] and times[-1] <= csv_io.MAX_TIME_NS
+    assert 0 <= times[0] and times[-1] <= MAX_NS
     assert n_dims in (2, 3) and positions.shape == (len(times), n_dims) and np.all(np.isfinite(positions))
 
 

@@ -465,8 +465,8 @@ def test_repeated_sample_times_are_an_error(tmp_path: Path) -> None:
 ])
 def test_fast_and_strict_json_decoders_agree(payload: bytes) -> None:
     path = Path("p.mcap")
-    strict = mcap_io._strict_pose_json(path, "/t", [payload] * 3)
-    decoded = mcap_io._decode_pose_json(path, "/t", [payload] * 3, want_stamps=True)
+    strict = mcap_io.strict_pose_json(path, "/t", [payload] * 3)
+    decoded = mcap_io.decode_pose_json(path, "/t", [payload] * 3, want_stamps=True)
     assert decoded[0].tolist() == strict[0].tolist() == [[1.5, -2e-05, 0.0]] * 3
     assert decoded[1].tolist() == strict[1].tolist() == [10**9 + 2] * 3
 
@@ -474,11 +474,11 @@ def test_fast_and_strict_json_decoders_agree(payload: bytes) -> None:
 def test_fast_decoder_declines_ambiguous_layouts() -> None:
     canonical = (b'{"timestamp":{"sec":1,"nsec":2},"frame_id":"world","pose":{"position":{"x":1,"y":2,"z":3},'
                  b'"orientation":{"x":0,"y":0,"z":0,"w":1}}}')
-    assert mcap_io._fast_pose_json([canonical], want_stamps=True) is not None
+    assert mcap_io.fast_pose_json([canonical], want_stamps=True) is not None
     doubled = canonical[:-1] + b',"extra":{"pose":{"position":{"x":9,"y":9,"z":9}}}}'
-    assert mcap_io._fast_pose_json([doubled, canonical], want_stamps=False) is None
+    assert mcap_io.fast_pose_json([doubled, canonical], want_stamps=False) is None
     nan = canonical.replace(b'"x":1', b'"x":NaN')
-    assert mcap_io._fast_pose_json([nan], want_stamps=False) is None
+    assert mcap_io.fast_pose_json([nan], want_stamps=False) is None
 
 
 @pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.LZ4, CompressionType.NONE])
@@ -502,7 +502,7 @@ def test_chunk_walker_yields_what_the_mcap_library_yields(tmp_path: Path,
             writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time,
                                message.sequence)
         writer.finish()
-    content = mcap_io._load_content(path, salvage=False)
+    content = mcap_io.load_content(path, salvage=False)
     with path.open("rb") as handle:
         reader = make_reader(handle, validate_crcs=True)
         assert len(reader.get_summary().chunk_indexes) > 1

@@ -21,7 +21,7 @@ from ripcli.api import record as recording
 from ripcli.cli import cli
 from ripcli.errors import LogError
 from ripcli.io import mcap as mcap_io
-from ripcli.io import ros2 as ros2_io
+from ripcli.io.compression import ZSTD_MAGIC
 from tests.make_fixtures import (
     ODOMETRY,
     POINT_STAMPED,
@@ -200,7 +200,7 @@ def test_bad_bags_are_one_line_errors(tmp_path: Path) -> None:
     assert result.exit_code == 1
     assert "plain: is a directory, not a trace (a rosbag2 bag directory holds metadata.yaml)" in result.stderr
     zipped = tmp_path / "junk.mcap.zstd"
-    zipped.write_bytes(ros2_io.ZSTD_MAGIC + b"\x00" * 20)
+    zipped.write_bytes(ZSTD_MAGIC + b"\x00" * 20)
     with pytest.raises(LogError, match="junk.mcap.zstd: zstd-compressed, but it does not decompress"):
         mcap_io.read_pose_log(zipped)
 

@@ -26,7 +26,7 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from ripcli.errors import RipcliError
+from ripcli.errors import RipcliError, first_line
 
 INSTALL_DASK = "pip install 'ripcli[dask]'"
 CONNECT_TIMEOUT = 10.0  # s, to reach the scheduler and for a first worker to be there
@@ -358,5 +358,4 @@ def is_killed_worker(exc: BaseException) -> bool:
 
 
 def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0][:200]
+    return first_line(exc, 200)

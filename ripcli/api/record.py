@@ -29,14 +29,15 @@ import numpy as np
 from ripcli import __version__
 from ripcli.core.arrays import FloatArray
 from ripcli.core.demonstration import LARGE_EXTENT, Demonstration, FiducialTrack
+from ripcli.core.units import NS_PER_S
 from ripcli.errors import InputError, LogError, RipcliWarning, SceneError
 from ripcli.io import csv_trace as csv_io
 from ripcli.io import mcap as mcap_io
 from ripcli.io import ros2 as ros2_io
 from ripcli.io import scene
+from ripcli.io.compression import ZSTD_MAGIC
 from ripcli.io.files import read_errors
 
-NS_PER_S = 1_000_000_000
 UNITS = {"m": 1.0, "mm": 1000.0}  # units per metre: positions are divided by this
 # Drivers known to publish millimetres: the Geomagic Touch / OpenHaptics ROS driver.
 MM_TOPICS = frozenset({"/Geomagic/pose"})
@@ -65,7 +66,7 @@ class Trace:
     fiducial_rotations: Mapping[str, FloatArray] = field(default_factory=dict)  # name -> (m, 4) x, y, z, w
 
 
-BINARY_MAGICS = (mcap_io.MCAP_MAGIC, mcap_io.SQLITE_MAGIC, ros2_io.ZSTD_MAGIC)
+BINARY_MAGICS = (mcap_io.MCAP_MAGIC, mcap_io.SQLITE_MAGIC, ZSTD_MAGIC)
 
 
 def trace_kind(path: Path) -> str:
@@ -156,6 +157,7 @@ def resample_uniform(times_ns: np.ndarray, positions: FloatArray,
         raise InputError(f"--rate {rate:g} Hz over {span / NS_PER_S:.3f} s would give "
                          f"{span / NS_PER_S * rate:.3g} samples, over the limit of {MAX_LOG_SAMPLES:.0e} "
                          f"samples in one log (at most {highest:.6g} Hz for this trace)")
+    # core.units.sample_count's rule, with the product taken before the division: kept so, for the same grids
     count = int(np.floor(span * rate / NS_PER_S + 1e-9)) + 1
     grid = times_ns[0] + np.rint(np.arange(count) * (NS_PER_S / rate)).astype(np.int64)
     grid = grid[grid <= times_ns[-1]]

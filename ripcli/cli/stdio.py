@@ -14,9 +14,9 @@ from pathlib import Path
 
 from ripcli.cli.common import EXIT_USAGE, fail
 from ripcli.errors import InputError
+from ripcli.io.files import MAX_STDIN_BYTES, read_stdin_bounded
 
 STDIO = "-"
-MAX_STDIN_BYTES = 2 * 1024**3  # like the largest input file ripcli reads
 _BINARY_MAGICS = (b"\x89MCAP", b"SQLite format 3\x00", b"\x28\xb5\x2f\xfd")
 
 
@@ -32,16 +32,8 @@ def one_stdin(*paths: str | os.PathLike[str] | None) -> None:
 
 def read_stdin(what: str, limit: int = MAX_STDIN_BYTES, *, text_only: bool = True) -> str:
     """All of stdin as text; InputError ("-: ...") when it is binary, too large, or not UTF-8."""
-    stream = sys.stdin.buffer  # click.get_binary_stream is deprecated (click 8.5)
-    blocks, size = [], 0
-    while size <= limit:  # in blocks: read(limit) would allocate the whole limit up front
-        block = stream.read(min(1 << 20, limit + 1 - size))
-        if not block:
-            break
-        blocks.append(block)
-        size += len(block)
-    data = b"".join(blocks)
-    if len(data) > limit:
+    data = read_stdin_bounded(limit)
+    if data is None:
         raise InputError(f"-: stdin holds more than {limit} bytes - not {what}")
     if text_only and data.startswith(_BINARY_MAGICS):
         raise InputError(f"-: stdin holds a binary log (MCAP, sqlite3 or zstd); only text ({what}) is read "

@@ -19,7 +19,6 @@ import csv
 import io
 import os
 import re
-import sys
 import warnings
 from dataclasses import dataclass
 from decimal import ROUND_HALF_EVEN, Decimal
@@ -28,11 +27,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from ripcli.core.units import MAX_NS, NS_PER_S
 from ripcli.errors import RipcliWarning, TraceError
-from ripcli.io.files import read_errors
+from ripcli.io.files import MAX_STDIN_BYTES, read_errors, read_stdin_bounded
 
-NS_PER_S = 1_000_000_000
-MAX_TIME_NS = 2**63 - 1  # int64 ns (MCAP's uint64 log times, within numpy's int64)
 # one way to match each number: "[0-9]+\.?[0-9]*" would backtrack quadratically on a long bad cell
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NS = Decimal(NS_PER_S)
@@ -131,10 +129,17 @@ def read_text(path: Path) -> str:
     """The file as text (UTF-8, a BOM dropped); ``-`` is stdin. TraceError if it cannot be read."""
     try:
         with read_errors(path, TraceError, expected="a trace", action="read the trace"):
-            data = sys.stdin.buffer.read() if str(path) == "-" else path.read_bytes()
+            data = _stdin() if str(path) == "-" else path.read_bytes()
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise TraceError(f"{path}: cannot read the trace (not UTF-8 text)") from exc
+
+
+def _stdin() -> bytes:
+    data = read_stdin_bounded(MAX_STDIN_BYTES)
+    if data is None:
+        raise TraceError(f"-: stdin holds more than {MAX_STDIN_BYTES} bytes - not a trace")
+    return data
 
 
 def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> CsvTrace:
@@ -184,7 +189,7 @@ def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> 
         raise TraceError(f"{path}: {len(times)} sample(s) - a trace needs at least 2")
     origin = min(times[0], 0)
     if origin < 0:
-        if times[-1] - origin > MAX_TIME_NS:
+        if times[-1] - origin > MAX_NS:
             raise TraceError(f"{path}:{line_no}: t = {_cut(previous.strip())} s is more than 9.2e9 s after the "
                              f"first sample - the trace does not fit int64 ns")
         warnings.warn(f"{path}: t starts at {_seconds(origin)} s, before 0; the clock origin is moved "
@@ -211,11 +216,11 @@ def _cell_time(path: Path, line_no: int, cell: str) -> int:
     try:
         ns = parse_seconds_ns(text)
     except OverflowError:
-        ns = MAX_TIME_NS + 1
+        ns = MAX_NS + 1
     except (ValueError, ArithmeticError):
         raise TraceError(f"{path}:{line_no}: t = {_cut(text)!r} is not a finite decimal number of "
                          f"seconds") from None
-    if not -MAX_TIME_NS <= ns <= MAX_TIME_NS:
+    if not -MAX_NS <= ns <= MAX_NS:
         raise TraceError(f"{path}:{line_no}: t = {_cut(text)} s is outside -9.2e9 .. 9.2e9 s (shift the clock "
                          f"origin)")
     return ns

@@ -21,8 +21,9 @@ import io
 import os
 import signal
 import stat
+import sys
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO
 
@@ -250,6 +251,29 @@ def read_bounded(path: str | os.PathLike[str], limit: int) -> bytes | None:
     if total > limit:
         return None
     return parts[0] if len(parts) == 1 else b"".join(parts)
+
+
+READ_BLOCK = 1 << 20  # bytes one read of a stream asks for: no read allocates a whole limit up front
+MAX_STDIN_BYTES = 2 * 1024**3  # like the largest input file ripcli reads
+
+
+def read_at_most(read: Callable[[int], bytes], limit: int) -> bytes:
+    """Up to ``limit`` bytes from ``read(n)`` (a stream's read, a decompressor's), in blocks of at most
+    READ_BLOCK bytes until it gives no more: the one bounded reader of streams (stdin, decompressors)."""
+    parts, total = [], 0
+    while total < limit:
+        part = read(min(READ_BLOCK, limit - total))
+        if not part:
+            break
+        parts.append(part)
+        total += len(part)
+    return parts[0] if len(parts) == 1 else b"".join(parts)
+
+
+def read_stdin_bounded(limit: int = MAX_STDIN_BYTES) -> bytes | None:
+    """All of stdin's bytes, or None when it holds more than ``limit`` bytes (at most ``limit + 1`` read)."""
+    data = read_at_most(sys.stdin.buffer.read, limit + 1)
+    return None if len(data) > limit else data
 
 
 def write_bytes_atomic(target: str | os.PathLike[str], data: bytes) -> None:

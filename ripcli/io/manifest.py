@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import codecs
 import os
-from collections.abc import Callable
-from typing import Any, BinaryIO
+from typing import BinaryIO
 
 from ripcli.errors import InputError
 
@@ -58,18 +57,24 @@ def read_manifest(path: str) -> list[tuple[str, list[str]]]:
     """
     import json
 
+    from ripcli.io import strict_json
+
     base = "" if path == "-" else os.path.dirname(path)
     try:
         if path == "-":
-            import sys
+            from ripcli.io.files import MAX_STDIN_BYTES, read_stdin_bounded
 
-            text = sys.stdin.buffer.read().decode("utf-8-sig")  # a BOM (Windows editors) is dropped
+            data = read_stdin_bounded(MAX_STDIN_BYTES)
+            if data is None:
+                raise InputError(f"-: stdin holds more than {MAX_STDIN_BYTES} bytes - not a manifest")
+            text = strict_json.decode_text(data)  # a BOM (Windows editors) is dropped
         else:
             from ripcli.io.files import read_errors
 
             with read_errors(path, InputError, what="manifest", expected="a manifest"), open(path, "rb") as handle:
-                text = handle.read().decode("utf-8-sig")
-        document = json.loads(text, object_pairs_hook=_unique_keys(path))
+                text = strict_json.decode_text(handle.read())
+        document = strict_json.loads(text, duplicate=lambda key: InputError(
+            f"{path}: behaviour {key!r} appears twice in the manifest"))
     except UnicodeDecodeError as exc:
         raise InputError(f"{path}: manifest is not UTF-8 text") from exc
     except json.JSONDecodeError as exc:
@@ -84,14 +89,3 @@ def read_manifest(path: str) -> list[tuple[str, list[str]]]:
             raise InputError(f"{path}: behaviour {name!r} must list its logs as strings, got {logs!r:.80}")
         behaviours.append((name, [os.path.join(base, log) for log in logs]))
     return behaviours
-
-
-def _unique_keys(path: str) -> Callable[[list[tuple[str, Any]]], dict[str, Any]]:
-    def build(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-        document: dict[str, Any] = {}
-        for key, value in pairs:
-            if key in document:
-                raise InputError(f"{path}: behaviour {key!r} appears twice in the manifest")
-            document[key] = value
-        return document
-    return build

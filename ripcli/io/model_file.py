@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 
 from ripcli.core.frames import OBJECT, WORLD
-from ripcli.errors import DataError, ModelFileError, RipcliWarning
+from ripcli.errors import DataError, ModelFileError, RipcliWarning, first_line
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
+from ripcli.io import strict_json
 from ripcli.io.files import read_bounded, read_errors, write_text_atomic
-from ripcli.io.scene import unique_keys
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 
 FORMAT = "ripcli-model"
@@ -208,7 +208,7 @@ def load_model(path: str | os.PathLike[str], *, verify: bool = True,
                              f"{MAX_FILE_BYTES} bytes; not a ripcli model.")
     try:
         # a BOM (Windows editors write one) is dropped; the digest is over the parsed numbers, not the bytes
-        text = data.decode("utf-8-sig")
+        text = strict_json.decode_text(data)
     except UnicodeDecodeError as exc:
         raise ModelFileError(f"{path}: not UTF-8 text; not a ripcli model.") from exc
     return model_from_text(text, source=str(path), verify=verify, require_digest=require_digest)
@@ -218,11 +218,11 @@ def model_from_text(text: str, *, source: str = "<model>", verify: bool = True,
                     require_digest: bool = False) -> BehaviourModel:
     """Parse and validate a model document."""
     try:
-        document = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=unique_keys)
+        document = strict_json.loads(text, duplicate=strict_json.duplicate_key, constant=_not_allowed)
     except RecursionError as exc:
         raise ModelFileError(f"{source}: JSON nested too deeply; not a ripcli model.") from exc
     except (json.JSONDecodeError, ValueError) as exc:  # also NaN, Infinity and a key given twice
-        raise ModelFileError(f"{source}: not valid JSON ({_first_line(exc)}).") from exc
+        raise ModelFileError(f"{source}: not valid JSON ({first_line(exc)}).") from exc
     return model_from_dict(document, source=source, verify=verify, require_digest=require_digest)
 
 
@@ -232,12 +232,8 @@ def _size(path: Path, limit: int) -> str:
     return f"{size} bytes" if size > limit else f"more than {limit} bytes"
 
 
-def _first_line(exc: BaseException) -> str:
-    return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:120]
-
-
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"{name} is not allowed in a model file")
+def _not_allowed(name: str) -> ValueError:
+    return ValueError(f"{name} is not allowed in a model file")
 
 
 def model_from_dict(document: Any, *, source: str = "<model>", verify: bool = True,
@@ -478,7 +474,7 @@ class _Reader:
             weights_used = w if abs(w.sum() - 1.0) <= WEIGHT_SUM_TOLERANCE else w / w.sum()
             return GaussianMixture(weights=weights_used, means=mu, covariances=full)
         except (ValueError, np.linalg.LinAlgError) as exc:  # what the mixture checks beyond the above
-            raise self.fail(where, _first_line(exc)) from exc
+            raise self.fail(where, first_line(exc)) from exc
 
     def blocks(self, value: Any, where: str, k: int, n_features: int) -> list[tuple[tuple[int, ...], ...]]:
         """Per component a partition of the features into blocks (absent: every covariance full)."""
@@ -535,7 +531,7 @@ class _Reader:
         try:
             actual = payload_digest(payload)
         except (RecursionError, ValueError) as exc:  # unknown fields nested deeply, or lone surrogates
-            raise ModelFileError(f"{self.source}: cannot compute the digest ({_first_line(exc)}).") from exc
+            raise ModelFileError(f"{self.source}: cannot compute the digest ({first_line(exc)}).") from exc
         if stated != actual and stated != payload_digest(_payload(model)):
             raise ModelFileError(f"{self.source}: digest mismatch (file says {_shown(stated)}, content gives "
                                  f"{actual[:19]}...); the file is corrupted or was edited.")

@@ -26,10 +26,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from mcap.writer import CompressionType, IndexType, Writer
 
 from ripcli.core.arrays import FloatArray
 from ripcli.core.obstacles import Obstacle, Sphere, as_obstacles
+from ripcli.core.units import NS_PER_S
 from ripcli.errors import OutputError
 from ripcli.io import mcap as mcap_io
 from ripcli.io.files import check_output_path, output_suffix, write_bytes_atomic, write_text_atomic
@@ -134,7 +134,7 @@ def _poses_in_frame_schema() -> dict:
 
 
 def _ns(seconds: FloatArray) -> np.ndarray:
-    return np.rint(np.asarray(seconds, dtype=np.float64) * mcap_io.NS_PER_S).astype(np.int64)
+    return np.rint(np.asarray(seconds, dtype=np.float64) * NS_PER_S).astype(np.int64)
 
 
 def _path_payload(positions: FloatArray) -> bytes:
@@ -173,24 +173,15 @@ def mcap_bytes(reproduction: Reproduction, model: BehaviourModel, fiducials: Map
                obstacles: Sequence[Obstacle], rate: float, *, run: StylusRun | None = None) -> bytes:
     """The .mcap log in memory (deterministic bytes); log times are ns from the path's t = 0."""
     buffer = io.BytesIO()
-    writer = Writer(buffer, chunk_size=mcap_io.CHUNK_SIZE, compression=CompressionType.ZSTD,
-                    index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
-                    use_chunking=True, use_statistics=True, use_summary_offsets=True,
-                    enable_crcs=True, enable_data_crcs=True)
-    writer.start(profile="", library=mcap_io.LIBRARY)
     record = summary(reproduction, model, run=run)
-    writer.add_metadata(METADATA_NAME, {key: json.dumps(record[key], sort_keys=True, separators=(",", ":"))
-                                        for key in sorted(record)})
-    schemas = {**mcap_io.SCHEMAS, POSES_IN_FRAME: _poses_in_frame_schema()}
-    channels = {}
     topics = [(PATH_TOPIC, POSES_IN_FRAME), (mcap_io.TF_TOPIC, mcap_io.FRAME_TRANSFORMS),
               (mcap_io.SCENE_TOPIC, mcap_io.SCENE_UPDATE)]
     if run is not None:
         topics.append((mcap_io.POSE_TOPIC, mcap_io.POSE_IN_FRAME))
-    for topic, schema_name in topics:
-        schema = json.dumps(schemas[schema_name], separators=(",", ":")).encode()
-        schema_id = writer.register_schema(schema_name, "jsonschema", schema)
-        channels[topic] = writer.register_channel(topic, "json", schema_id)
+    writer, channels = mcap_io.open_log(
+        buffer, METADATA_NAME,
+        {key: json.dumps(record[key], sort_keys=True, separators=(",", ":")) for key in sorted(record)},
+        topics, {**mcap_io.SCHEMAS, POSES_IN_FRAME: _poses_in_frame_schema()})
     names = sorted(fiducials)
     writer.add_message(channels[mcap_io.TF_TOPIC], 0,
                        mcap_io.frame_transforms_payload(0, {name: fiducials[name] for name in names}), 0, 0)

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 from typing import Any
 
-NS_PER_S = 1_000_000_000
+from ripcli.core.units import NS_PER_S, fits_int64_ns
+from ripcli.errors import first_line
+
 INSTALL = "pip install 'ripcli[foxglove]'"
 
 
@@ -20,11 +22,6 @@ class ProtobufError(ValueError):
 
 class MissingProtobuf(ImportError):
     """mcap-protobuf-support is not installed; the message names the install command."""
-
-
-def _line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0][:120]
 
 
 class Decoder:
@@ -45,7 +42,7 @@ class Decoder:
             try:
                 decode = self._factory.decoder_for("protobuf", schema)
             except Exception as exc:  # noqa: BLE001 - a damaged descriptor set raises assorted errors
-                raise ProtobufError(f"schema {schema.name} is not a protobuf descriptor set ({_line(exc)})") \
+                raise ProtobufError(f"schema {schema.name} is not a protobuf descriptor set ({first_line(exc)})") \
                     from exc
             if decode is None:
                 raise ProtobufError(f"schema {schema.name} is not a protobuf schema ({schema.encoding})")
@@ -53,7 +50,7 @@ class Decoder:
         try:
             return decode(bytes(payload))
         except Exception as exc:  # noqa: BLE001 - DecodeError and friends
-            raise ProtobufError(_line(exc)) from exc
+            raise ProtobufError(first_line(exc)) from exc
 
     def pose(self, schema: Any, payload: bytes | memoryview) -> tuple[int, str, tuple, tuple]:
         """foxglove.PoseInFrame -> (timestamp ns, frame_id, position xyz, orientation xyzw)."""
@@ -63,7 +60,7 @@ class Decoder:
             return (_stamp_ns(message.timestamp), str(message.frame_id), _xyz(pose.position),
                     _xyzw(pose.orientation))
         except AttributeError as exc:
-            raise ProtobufError(f"fields do not match foxglove.PoseInFrame ({_line(exc)})") from exc
+            raise ProtobufError(f"fields do not match foxglove.PoseInFrame ({first_line(exc)})") from exc
 
     def transforms(self, schema: Any, payload: bytes | memoryview) -> list[tuple[int, str, str, tuple, tuple]]:
         """foxglove.FrameTransforms -> (timestamp ns, parent, child, translation, rotation) each."""
@@ -72,12 +69,12 @@ class Decoder:
             return [(_stamp_ns(t.timestamp), str(t.parent_frame_id), str(t.child_frame_id), _xyz(t.translation),
                      _xyzw(t.rotation)) for t in message.transforms]
         except AttributeError as exc:
-            raise ProtobufError(f"fields do not match foxglove.FrameTransforms ({_line(exc)})") from exc
+            raise ProtobufError(f"fields do not match foxglove.FrameTransforms ({first_line(exc)})") from exc
 
 
 def _stamp_ns(timestamp: Any) -> int:
     seconds, nanos = int(timestamp.seconds), int(timestamp.nanos)
-    if seconds < 0 or not 0 <= nanos < NS_PER_S or seconds * NS_PER_S + nanos > 2**63 - 1:
+    if not fits_int64_ns(seconds, nanos):
         raise ProtobufError(f"timestamp {seconds} s {nanos} ns is outside 0 .. 2^63 ns")
     return seconds * NS_PER_S + nanos
 

@@ -22,9 +22,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-NS_PER_S = 1_000_000_000
+from ripcli.core import frames
+from ripcli.core.units import NS_PER_S
+from ripcli.errors import first_line
+from ripcli.io.compression import ZSTD_MAGIC, unzstd
+
 INSTALL = "pip install 'ripcli[ros2]'"
-ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"  # never a CDR encapsulation header (those start 00 0x)
 MAX_MESSAGE_BYTES = 64 * 1024**2  # one decompressed message: a pose is ~100 bytes
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
@@ -34,7 +37,7 @@ TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 
-IDENTITY = (0.0, 0.0, 0.0, 1.0)
+IDENTITY = tuple(float(v) for v in frames.IDENTITY)  # x, y, z, w: a point has no orientation
 
 
 def _vector(v: Any) -> tuple[float, float, float]:
@@ -113,13 +116,13 @@ class Decoder:
                 else:
                     types.update(typesys.get_types_from_msg(text, msgtype))
             except Exception as exc:  # noqa: BLE001 - whatever a malformed definition provokes
-                raise Ros2Error(f"the message definition of {msgtype} does not parse ({_line(exc)})") from exc
+                raise Ros2Error(f"the message definition of {msgtype} does not parse ({first_line(exc)})") from exc
         self.distro = distro
         self.typestore = typesys.get_typestore(getattr(typesys.Stores, store_name(distro)))
         try:
             self.typestore.register(types)
         except Exception as exc:  # noqa: BLE001 - a definition that contradicts the store
-            raise Ros2Error(f"the bag's message definitions do not register ({_line(exc)})") from exc
+            raise Ros2Error(f"the bag's message definitions do not register ({first_line(exc)})") from exc
 
     def knows(self, msgtype: str) -> bool:
         return msgtype in self.typestore.fielddefs
@@ -131,7 +134,7 @@ class Decoder:
         try:
             return self.typestore.deserialize_cdr(data, msgtype)
         except Exception as exc:  # noqa: BLE001 - rosbags raises assorted errors on bad bytes
-            raise Ros2Error(_line(exc)) from exc
+            raise Ros2Error(first_line(exc)) from exc
 
     def pose(self, payload: bytes | memoryview, msgtype: str) -> Stamped:
         message = self.message(payload, msgtype)
@@ -140,7 +143,7 @@ class Decoder:
             child = str(getattr(message, "child_frame_id", ""))
             return Stamped(_stamp_ns(message.header), str(message.header.frame_id), position, orientation, child)
         except (AttributeError, TypeError) as exc:
-            raise Ros2Error(f"fields do not match {msgtype} ({_line(exc)})") from exc
+            raise Ros2Error(f"fields do not match {msgtype} ({first_line(exc)})") from exc
 
     def transforms(self, payload: bytes | memoryview) -> list[Stamped]:
         """A TFMessage: each TransformStamped, child frame in ``child_frame_id``."""
@@ -150,21 +153,19 @@ class Decoder:
                             _quaternion(t.transform.rotation), str(t.child_frame_id))
                     for t in message.transforms]
         except (AttributeError, TypeError) as exc:
-            raise Ros2Error(f"fields do not match {TF_MESSAGE} ({_line(exc)})") from exc
+            raise Ros2Error(f"fields do not match {TF_MESSAGE} ({first_line(exc)})") from exc
 
 
 def _unzstd(data: bytes) -> bytes:
     import zstandard  # the mcap package's dependency
 
     try:
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=MAX_MESSAGE_BYTES)
+        out = unzstd(data, MAX_MESSAGE_BYTES)
     except zstandard.ZstdError as exc:
-        raise Ros2Error(f"a zstd-compressed message does not decompress ({_line(exc)})") from exc
-
-
-def _line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0][:120]
+        raise Ros2Error(f"a zstd-compressed message does not decompress ({first_line(exc)})") from exc
+    if len(out) > MAX_MESSAGE_BYTES:
+        raise Ros2Error(f"a zstd-compressed message decompresses to over {MAX_MESSAGE_BYTES // 1024**2} MiB")
+    return out
 
 
 @dataclass(frozen=True)
@@ -221,7 +222,7 @@ def read_bag(path: str | os.PathLike[str], wanted: Callable[[str, str], bool]) -
     except (OSError, MemoryError):
         raise
     except Exception as exc:  # noqa: BLE001 - ReaderError, YAML, sqlite, zstd errors of a damaged bag
-        raise Ros2Error(_line(exc)) from exc
+        raise Ros2Error(first_line(exc)) from exc
 
 
 STORAGE_SUFFIXES = (".mcap", ".db3", ".mcap.zstd", ".db3.zstd")

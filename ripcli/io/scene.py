@@ -38,7 +38,8 @@ import numpy as np
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.frames import unit_quaternions
 from ripcli.core.obstacles import Box, Obstacle, Sphere  # the shapes reproduction uses; one definition
-from ripcli.errors import RipcliWarning, SceneError
+from ripcli.errors import RipcliWarning, SceneError, first_line
+from ripcli.io import strict_json
 from ripcli.io.files import read_bounded, read_errors
 
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: far above any real scene, small enough to refuse junk quickly
@@ -228,7 +229,7 @@ def _load_json(path: str | os.PathLike[str]) -> Any:
             raise SceneError(f"{path}: {shown} is over the {MAX_SCENE_BYTES}-byte limit for a "
                              f"scene file (is this the right file?)")
     try:
-        text = data.decode("utf-8-sig")  # a BOM, as Windows editors write, is dropped
+        text = strict_json.decode_text(data)  # a BOM, as Windows editors write, is dropped
     except UnicodeDecodeError as exc:
         raise SceneError(f"{path}: cannot read (not UTF-8 text)") from exc
     return _decode_json(text, path)
@@ -239,28 +240,17 @@ def _decode_json(text: str, path: str | os.PathLike[str]) -> Any:
         raise SceneError(f"{path}: more than {MAX_SCENE_BYTES} bytes is over the {MAX_SCENE_BYTES}-byte "
                          f"limit for a scene file (is this the right file?)")
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=unique_keys)
+        return strict_json.loads(text, duplicate=strict_json.duplicate_key, constant=_not_finite)
     except json.JSONDecodeError as exc:
         raise SceneError(f"{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from exc
     except RecursionError as exc:
         raise SceneError(f"{path}: JSON nested too deeply - not a scene file") from exc
     except ValueError as exc:
-        raise SceneError(f"{path}: {str(exc).splitlines()[0][:120]}") from exc
+        raise SceneError(f"{path}: {first_line(exc)}") from exc
 
 
-def unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    """A JSON object whose keys are distinct (json's object_pairs_hook): a fiducial or a model field
-    given twice is a mistake, not last-wins; ValueError naming the key."""
-    seen: set[str] = set()
-    for key, _ in pairs:
-        if key in seen:
-            raise ValueError(f"key {_short(key)} appears twice in one object (give each once)")
-        seen.add(key)
-    return dict(pairs)
-
-
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not a finite number (JSON has no NaN or Infinity)")
+def _not_finite(name: str) -> ValueError:
+    return ValueError(f"{name} is not a finite number (JSON has no NaN or Infinity)")
 
 
 def check_limits(scene: Scene, *, source: str = "scene") -> Scene:

@@ -1,0 +1,436 @@
+"""Reading MCAP containers and rosbag2 bags into one ``Content``: schemas, channels, messages, metadata.
+
+Boundary module, no decoding of payloads. ``load_content`` dispatches on what the path holds: a rosbag2
+directory or a .db3 file (through ripcli.io.ros2 and rosbags), any storage file zstd-compressed (rosbag2
+file compression; ripcli.io.compression bounds it), or an MCAP file, which is read here: the summary and
+data-section CRCs checked, chunks walked with struct (fast, bounded, CRC checked), a file without a
+usable index read record by record, and a file cut short (no footer) salvaged up to the first record
+that does not check out. Only the channels of a known pose or transform type keep their payloads.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import zlib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zstandard
+from mcap import records as mcap_records
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import make_reader
+from mcap.records import Channel, Header, Message, Metadata, Schema
+
+from ripcli.core.units import NS_PER_S
+from ripcli.errors import LogError, first_line
+from ripcli.io import protobuf as protobuf_io
+from ripcli.io import ros2 as ros2_io
+from ripcli.io.compression import MIN_ZSTD_WINDOW, ZSTD_MAGIC, unlz4, unzstd
+from ripcli.io.files import read_bounded, read_errors
+from ripcli.io.mcap.schemas import FRAME_TRANSFORMS, POSE_IN_FRAME
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+MAX_LOG_BYTES = 2 * 1024**3  # one demonstration; a 10-minute 1 kHz log is 37 MB
+MAX_CHUNK_BYTES = 1024**3    # uncompressed; refuses a chunk header that would allocate without bound
+
+@dataclass
+class Content:
+    """Schemas, channels, wanted messages and metadata of one file, however it was read."""
+
+    schemas: dict[int, Schema]
+    channels: dict[int, Channel]
+    messages: dict[int, tuple[list[bytes], list[int]]]  # channel id -> (payloads, log times)
+    metadata: dict[str, dict[str, str]]
+    profile: str
+    truncated: bool = False
+    counts: dict[int, int] = field(default_factory=dict)  # channel id -> messages (from statistics)
+    distro: str | None = None  # ROS 2 distribution a bag names (metadata.yaml or the rosbag2 record)
+    _decoder: ros2_io.Decoder | None = None
+    _protobuf: protobuf_io.Decoder | None = None
+
+    def schema_name(self, channel: Channel) -> str:
+        schema = self.schemas.get(channel.schema_id)
+        return schema.name if schema is not None else ""
+
+    def decoder(self, path: Path) -> ros2_io.Decoder:
+        """The CDR decoder for this file's ROS 2 types (built once, from the definitions it carries)."""
+        if self._decoder is None:
+            definitions = [(s.name, s.encoding, bytes(s.data).decode("utf-8", "replace"))
+                           for s in self.schemas.values() if s.encoding in ("ros2msg", "ros2idl")]
+            distro = self.distro or self.metadata.get("rosbag2", {}).get("ros_distro")
+            try:
+                self._decoder = ros2_io.Decoder(definitions, distro)
+            except ros2_io.MissingRosbags as exc:
+                raise LogError(f"{path}: {exc}") from exc
+            except ros2_io.Ros2Error as exc:
+                raise LogError(f"{path}: {exc}") from exc
+        return self._decoder
+
+    def protobuf(self, path: Path, channel: Channel) -> tuple[protobuf_io.Decoder, Schema]:
+        """The protobuf decoder (mcap-protobuf-support) and the schema of ``channel``."""
+        if self._protobuf is None:
+            try:
+                self._protobuf = protobuf_io.Decoder()
+            except protobuf_io.MissingProtobuf as exc:
+                raise LogError(f"{path}: {channel.topic} is {self.schema_name(channel)} in protobuf encoding; "
+                               f"{exc}") from exc
+        return self._protobuf, self.schemas[channel.schema_id]
+
+
+ROS2_POSE_TYPES = tuple(ros2_io.POSE_TYPES)
+# schema name -> the message encodings read
+POSE_SCHEMAS = {POSE_IN_FRAME: ("json", "protobuf"), **{name: ("cdr",) for name in ROS2_POSE_TYPES}}
+TF_SCHEMAS = {FRAME_TRANSFORMS: ("json", "protobuf"), ros2_io.TF_MESSAGE: ("cdr",)}
+KNOWN_SCHEMAS = {**POSE_SCHEMAS, **TF_SCHEMAS}
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+def read_log_bytes(path: Path) -> bytes:
+    try:
+        with read_errors(path, LogError, expected="an MCAP log"):
+            data = read_bounded(path, MAX_LOG_BYTES)
+    except MemoryError as exc:
+        raise LogError(f"{path}: too large to read into memory") from exc
+    if data is None:
+        raise LogError(f"{path}: over the {MAX_LOG_BYTES // 1024**3} GiB limit for one demonstration "
+                       f"log (cut it into one demonstration per file)")
+    return data
+
+
+def _unzstd_file(path: Path, data: bytes) -> bytes:
+    """A zstd-compressed storage file (rosbag2 file compression, ``*.mcap.zstd``), bounded."""
+    try:
+        out = unzstd(data, MAX_LOG_BYTES)
+    except zstandard.ZstdError as exc:
+        raise LogError(f"{path}: zstd-compressed, but it does not decompress ({first_line(exc)})") from exc
+    if len(out) > MAX_LOG_BYTES:
+        raise LogError(f"{path}: zstd-compressed, but it does not decompress (decompresses to over "
+                       f"{MAX_LOG_BYTES // 1024**3} GiB)")
+    return out
+
+
+def _bag_content(path: Path, bag: Path) -> Content:
+    """A rosbag2 directory or .db3 file through rosbags, as the same Content an MCAP gives."""
+    try:
+        found = ros2_io.read_bag(bag, lambda topic, msgtype: msgtype in KNOWN_SCHEMAS)
+    except ros2_io.MissingRosbags as exc:
+        raise LogError(f"{path}: {exc}") from exc
+    except ros2_io.Ros2Error as exc:
+        hint = ros2_io.salvage_hint(bag) if bag.is_dir() else ""
+        raise LogError(f"{path}: not a readable rosbag2 bag ({exc}){'; ' + hint if hint else ''}") from exc
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the bag ({exc.strerror or exc})") from exc
+    content = Content(schemas={}, channels={}, messages={}, metadata={}, profile="ros2", distro=found.distro)
+    schema_ids: dict[str, int] = {}
+    for topic in found.topics:
+        if topic.msgtype not in schema_ids:
+            schema_ids[topic.msgtype] = len(schema_ids) + 1
+            content.schemas[schema_ids[topic.msgtype]] = Schema(
+                id=schema_ids[topic.msgtype], name=topic.msgtype, encoding=topic.encoding,
+                data=topic.definition.encode())
+        channel_id = len(content.channels) + 1
+        content.channels[channel_id] = Channel(id=channel_id, schema_id=schema_ids[topic.msgtype],
+                                               topic=topic.topic, message_encoding="cdr", metadata={})
+        if topic.payloads:
+            content.messages[channel_id] = (topic.payloads, topic.log_times)
+    return content
+
+
+def _db3_content(path: Path, data: bytes, *, copy_needed: bool) -> Content:
+    """A bare sqlite3 storage file: rosbags opens it by its .db3 name, so a copy gets one if needed."""
+    import tempfile
+
+    if not copy_needed and path.suffix.lower() == ".db3":
+        return _bag_content(path, path)
+    with tempfile.TemporaryDirectory(prefix="ripcli-db3-") as folder:
+        copy = Path(folder) / "bag.db3"
+        copy.write_bytes(data)
+        return _bag_content(path, copy)
+
+
+_FOOTER_SIZE = 1 + 8 + 20
+_DATA_END_SIZE = 1 + 8 + 4
+
+
+def _footer(data: bytes) -> tuple[int, int, int] | None:
+    """(summary_start, summary_offset_start, summary_crc), or None when the file is cut short."""
+    if len(data) < 2 * len(MCAP_MAGIC) + _FOOTER_SIZE or not data.endswith(MCAP_MAGIC):
+        return None
+    at = len(data) - len(MCAP_MAGIC) - _FOOTER_SIZE
+    opcode, length = struct.unpack_from("<BQ", data, at)
+    if opcode != 0x02 or length != 20:
+        return None
+    return struct.unpack_from("<QQI", data, at + 9)
+
+
+def _check_crcs(path: Path, data: bytes, footer: tuple[int, int, int]) -> None:
+    """Summary CRC (footer) and data-section CRC (DataEnd); 0 means the writer did not compute one."""
+    summary_start, _, summary_crc = footer
+    footer_at = len(data) - len(MCAP_MAGIC) - _FOOTER_SIZE
+    if summary_crc and summary_start:
+        if zlib.crc32(memoryview(data)[summary_start:footer_at + 1 + 8 + 16]) != summary_crc:
+            raise LogError(f"{path}: summary CRC mismatch - the file is corrupt (re-record or restore it)")
+    data_end_at = (summary_start or footer_at) - _DATA_END_SIZE
+    if data_end_at > 0:
+        opcode, length, data_crc = struct.unpack_from("<BQI", data, data_end_at)
+        if opcode != 0x0F or length != 4:
+            raise LogError(f"{path}: no DataEnd record before the summary - the file is corrupt")
+        if data_crc and zlib.crc32(memoryview(data)[:data_end_at]) != data_crc:
+            raise LogError(f"{path}: data CRC mismatch - the file is corrupt (re-record or restore it)")
+
+
+def _wanted(schemas: Mapping[int, Schema], channel: Channel) -> bool:
+    schema = schemas.get(channel.schema_id)
+    return schema is not None and schema.name in KNOWN_SCHEMAS
+
+
+def _read_indexed(data: bytes) -> Content | None:
+    """Read a complete file through its summary; None when it has no usable summary."""
+    reader = make_reader(io.BytesIO(data), validate_crcs=True)
+    header = reader.get_header()
+    summary = reader.get_summary()
+    if summary is None or not summary.channels or not summary.chunk_indexes:
+        return None
+    content = Content(schemas=dict(summary.schemas), channels=dict(summary.channels), messages={},
+                       metadata={}, profile=header.profile)
+    if summary.statistics is not None:
+        content.counts = dict(summary.statistics.channel_message_counts)
+    for record in reader.iter_metadata():
+        content.metadata.setdefault(record.name, dict(record.metadata))
+    wanted = {c.id for c in content.channels.values() if _wanted(content.schemas, c)}
+    if wanted:
+        for chunk in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            _chunk_messages(data, chunk.chunk_start_offset, wanted, content.messages)
+    return content
+
+
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start time, end time, uncompressed size, crc
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQ")  # channel id, sequence, log time (publish time follows)
+_MESSAGE_FIXED = 2 + 4 + 8 + 8
+
+
+def _decompress(compression: str, raw: bytes | memoryview, size: int) -> bytes:
+    """The chunk's records, decompressed to at most ``size + 1`` bytes whatever the frame claims
+    (ripcli.io.compression streams them; the caller refuses a length other than ``size``), the zstd
+    window bounded by the chunk's own claim too."""
+    if size > MAX_CHUNK_BYTES:
+        raise ValueError(f"a chunk claims {size} uncompressed bytes, over the {MAX_CHUNK_BYTES}-byte limit")
+    if compression == "zstd":
+        return unzstd(raw, size, max_window_size=max(MIN_ZSTD_WINDOW, size))
+    if compression == "lz4":
+        return unlz4(raw, size)
+    if compression == "":
+        return bytes(raw)
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def _chunk_messages(data: bytes, offset: int, wanted: set[int],
+                    out: dict[int, tuple[list[bytes], list[int]]]) -> None:
+    """Append the wanted messages of the chunk record at ``offset`` (CRC checked) to ``out``.
+
+    The mcap reader's per-record Python parsing costs ~6 us a message; walking the decompressed
+    chunk with struct.unpack_from costs well under 1 us, which is what makes 600k samples load fast.
+    """
+    opcode, length, _, _, size, crc = _CHUNK_HEAD.unpack_from(data, offset)
+    if opcode != 0x06:
+        raise ValueError(f"chunk index points at opcode 0x{opcode:02x}, not a chunk")
+    if size > MAX_CHUNK_BYTES:
+        raise ValueError(f"the chunk at byte {offset} claims {size} uncompressed bytes")
+    at = offset + _CHUNK_HEAD.size
+    name_length = int.from_bytes(data[at:at + 4], "little")
+    compression = data[at + 4:at + 4 + name_length].decode()
+    at += 4 + name_length
+    records_length = int.from_bytes(data[at:at + 8], "little")
+    at += 8
+    if at + records_length > offset + 9 + length or at + records_length > len(data):
+        raise ValueError(f"chunk at byte {offset} runs past its record")
+    records = _decompress(compression, memoryview(data)[at:at + records_length], size)
+    if len(records) != size or (crc and zlib.crc32(records) != crc):
+        raise ValueError(f"crc validation failed in the chunk at byte {offset}")
+    position, end = 0, len(records)
+    record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from  # local: the loop's cost
+    while position < end:
+        opcode, length = record_head(records, position)
+        body = position + 9
+        position = body + length
+        if opcode == 0x05 and length >= _MESSAGE_FIXED:
+            channel_id, _, log_time = message_head(records, body)
+            if channel_id in wanted:
+                payloads, log_times = out.get(channel_id) or out.setdefault(channel_id, ([], []))
+                payloads.append(records[body + _MESSAGE_FIXED:position])
+                log_times.append(log_time)
+        elif opcode not in _IN_CHUNK:  # a chunk holds schemas, channels and messages only
+            raise ValueError(f"the chunk at byte {offset} holds a record of opcode 0x{opcode:02x}")
+    if position != end:
+        raise ValueError(f"the last record of the chunk at byte {offset} runs past the chunk")
+
+
+def _read_stream(data: bytes, *, tolerate_truncation: bool) -> Content:
+    """Read record by record from the start; with tolerate_truncation (a file with no footer), by
+    the strict salvage scan, stopping at the first record that does not check out."""
+    content = Content(schemas={}, channels={}, messages={}, metadata={}, profile="")
+    records = _salvage_records(data, strict=not tolerate_truncation)
+    try:
+        for record in records:
+            if isinstance(record, Schema):
+                content.schemas[record.id] = record
+            elif isinstance(record, Channel):
+                content.channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = content.channels.get(record.channel_id)
+                if channel is not None and _wanted(content.schemas, channel):
+                    bucket = content.messages.setdefault(record.channel_id, ([], []))
+                    bucket[0].append(record.data)
+                    bucket[1].append(record.log_time)
+            elif isinstance(record, Metadata):
+                content.metadata.setdefault(record.name, dict(record.metadata))
+            elif isinstance(record, Header):
+                content.profile = record.profile
+    except Exception:  # noqa: BLE001 - in a cut-short file any failure marks the end of what is readable
+        if not tolerate_truncation:
+            raise
+        content.truncated = True
+    return content
+
+
+_RECORD_READERS = {  # every top-level record of MCAP v0 but chunks, messages and the two that end it
+    Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read,
+    Opcode.METADATA: Metadata.read, Opcode.MESSAGE_INDEX: mcap_records.MessageIndex.read,
+    Opcode.CHUNK_INDEX: mcap_records.ChunkIndex.read, Opcode.ATTACHMENT: mcap_records.Attachment.read,
+    Opcode.ATTACHMENT_INDEX: mcap_records.AttachmentIndex.read,
+    Opcode.STATISTICS: mcap_records.Statistics.read, Opcode.METADATA_INDEX: mcap_records.MetadataIndex.read,
+    Opcode.SUMMARY_OFFSET: mcap_records.SummaryOffset.read,
+}
+_IN_CHUNK = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read}
+
+
+def _exact(reader: Any, body: bytes | memoryview, opcode: int) -> Any:
+    """The record in ``body``, parsed so that it uses exactly every byte (else ValueError)."""
+    stream = ReadDataStream(io.BytesIO(body))
+    record = Message.read(stream, len(body)) if opcode == Opcode.MESSAGE else reader(stream)
+    if stream.count != len(body):
+        raise ValueError(f"record 0x{opcode:02x} does not fill its {len(body)} bytes")
+    return record
+
+
+def _salvage_records(data: bytes, *, strict: bool = False) -> Iterator[Any]:
+    """The records of a file cut short, from the start, up to the first one that does not check out.
+
+    A linear scan stricter than the mcap StreamReader: every record must be of a known type and
+    parse to exactly its stated length, and a chunk must decompress to its stated size and CRC,
+    so a damaged byte ends the scan rather than, say, turning a chunk's opcode into an unknown one
+    that a forward-compatible reader would skip (leaving a gap in the samples). The messages
+    returned are therefore an exact prefix of the file's.
+
+    ``strict`` reads the data section of a complete file (one with a footer but no usable index)
+    the same way, up to its DataEnd: a record that does not check out is a ValueError, and records
+    of unknown type are skipped as MCAP asks. (The mcap StreamReader is not used: it decompresses a
+    chunk to whatever its zstd frame states, 2 GiB for a 66 KB bomb, then walks the zeros.)
+    """
+    position = len(MCAP_MAGIC)
+    while position + _RECORD_HEAD.size <= len(data):
+        opcode, length = _RECORD_HEAD.unpack_from(data, position)
+        body_at = position + _RECORD_HEAD.size
+        end = body_at + length
+        if strict and opcode == Opcode.DATA_END:
+            return
+        if strict and end > len(data):
+            raise ValueError(f"the record at byte {position} runs past the end of the file")
+        if strict and opcode not in (*_RECORD_READERS, Opcode.CHUNK, Opcode.MESSAGE):
+            position = end
+            continue
+        if end > len(data) or opcode not in (*_RECORD_READERS, Opcode.CHUNK, Opcode.MESSAGE):
+            return  # cut inside this record, the data section ended, or damage
+        try:
+            if opcode == Opcode.CHUNK:
+                records = list(_salvage_chunk(data, position))
+            else:
+                records = [_exact(_RECORD_READERS.get(opcode), memoryview(data)[body_at:end], opcode)]
+        except Exception:  # noqa: BLE001 - whatever a damaged record provokes, it ends the scan
+            if strict:
+                raise
+            return
+        yield from records
+        position = end
+    if strict:
+        raise ValueError("the data section has no DataEnd record")
+
+
+def _salvage_chunk(data: bytes, offset: int) -> Iterator[Any]:
+    """The schemas, channels and messages of the chunk at ``offset``, all checked before any is given."""
+    opcode, length, _, _, size, crc = _CHUNK_HEAD.unpack_from(data, offset)
+    at = offset + _CHUNK_HEAD.size
+    name_length = int.from_bytes(data[at:at + 4], "little")
+    compression = bytes(data[at + 4:at + 4 + name_length]).decode()
+    at += 4 + name_length
+    records_length = int.from_bytes(data[at:at + 8], "little")
+    at += 8
+    if at + records_length != offset + _RECORD_HEAD.size + length or size > MAX_CHUNK_BYTES:
+        raise ValueError("chunk fields disagree with its length")
+    records = _decompress(compression, memoryview(data)[at:at + records_length], size)
+    if len(records) != size or (crc and zlib.crc32(records) != crc):
+        raise ValueError("chunk CRC mismatch")
+    out, position = [], 0
+    while position < len(records):
+        opcode, length = _RECORD_HEAD.unpack_from(records, position)
+        body_at = position + _RECORD_HEAD.size
+        position = body_at + length
+        if position > len(records) or opcode not in (*_IN_CHUNK, Opcode.MESSAGE):
+            raise ValueError("a record in the chunk does not check out")
+        out.append(_exact(_IN_CHUNK.get(opcode), memoryview(records)[body_at:position], opcode))
+    return iter(out)
+
+
+def load_content(path: Path, *, salvage: bool) -> Content:
+    if ros2_io.is_bag_directory(path):
+        return _bag_content(path, path)
+    data = read_log_bytes(path)
+    compressed = data.startswith(ZSTD_MAGIC)
+    if compressed:
+        data = _unzstd_file(path, data)
+    if data.startswith(SQLITE_MAGIC):
+        return _db3_content(path, data, copy_needed=compressed)
+    if compressed and not data.startswith(MCAP_MAGIC):
+        raise LogError(f"{path}: zstd-compressed, but it does not decompress to an MCAP or sqlite3 bag "
+                       f"(starts with {data[:8]!r})")
+    if not data.startswith(MCAP_MAGIC):
+        raise LogError(f"{path}: not an MCAP file (starts with {data[:8]!r}, not the MCAP magic)")
+    footer = _footer(data)
+    try:
+        if footer is not None:
+            _check_crcs(path, data, footer)
+            content = _read_indexed(data)
+            if content is not None:
+                return content
+            return _read_stream(data, tolerate_truncation=False)
+        content = _read_stream(data, tolerate_truncation=True)
+    except LogError:
+        raise
+    except (McapError, ValueError, struct.error, EOFError, RuntimeError, LookupError, zstandard.ZstdError,
+            ArithmeticError, TypeError, AttributeError, MemoryError) as exc:  # anything a crafted file provokes
+        raise LogError(f"{path}: corrupt MCAP ({first_line(exc)}) - re-record or restore the file") from exc
+    content.truncated = True
+    if not any(content.messages.get(c.id) for c in content.channels.values()
+               if content.schema_name(c) in POSE_SCHEMAS):
+        raise LogError(f"{path}: truncated MCAP (no footer) with no complete chunk of pose samples - "
+                       f"nothing can be recovered (re-record it)")
+    if not salvage:
+        raise LogError(f"{path}: truncated MCAP (no footer) - {_recoverable(content)} are readable; "
+                       f"salvage them with `ripcli record replay {path} -o FIXED.mcap`")
+    return content
+
+
+def _recoverable(content: Content) -> str:
+    pose = [c for c in content.channels.values() if content.schema_name(c) in POSE_SCHEMAS]
+    counts = [len(content.messages.get(c.id, ([], []))[1]) for c in pose]
+    total = sum(counts)
+    if total == 0:
+        return "no pose samples"
+    times = [t for c in pose for t in content.messages.get(c.id, ([], []))[1]]
+    return f"{total} pose samples over {(max(times) - min(times)) / NS_PER_S:.3f} s"
+

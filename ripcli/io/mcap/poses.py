@@ -1,0 +1,163 @@
+"""Pose messages -> arrays: Foxglove PoseInFrame as JSON or protobuf, and the ROS 2 pose types as CDR.
+
+Boundary module. JSON payloads go through one regex over all of them when every message has the canonical
+layout (``fast_pose_json``, exact: the same floats ``json.loads`` gives), else through the strict
+per-message decoder (``strict_pose_json``), which names the message that is wrong; tests check that the
+two agree. CDR payloads are decoded by ripcli.io.ros2 (rosbags), protobuf ones by ripcli.io.protobuf.
+``field_at``, ``number_at`` and ``stamp_at`` are the checked field reads the /tf decoder shares.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import warnings
+from itertools import chain, repeat
+from operator import contains
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.records import Channel
+
+from ripcli.core.arrays import FloatArray, IntArray
+from ripcli.core.units import MAX_NS, NS_PER_S, fits_int64_ns
+from ripcli.errors import LogError, RipcliWarning, first_line
+from ripcli.io import protobuf as protobuf_io
+from ripcli.io import ros2 as ros2_io
+from ripcli.io.mcap.container import Content
+from ripcli.io.mcap.schemas import POSE_IN_FRAME
+
+MAX_STAMP_SEC = MAX_NS // NS_PER_S  # the largest whole second of an int64 ns time
+
+_NUM = rb"(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)"
+_POSITION = re.compile(rb'"pose":\{"position":\{"x":' + _NUM + rb',"y":' + _NUM + rb',"z":' + _NUM + rb"\}")
+_TIMESTAMP = re.compile(rb'"timestamp":\{"sec":([0-9]{1,10}),"nsec":([0-9]{1,9})\}')  # else strict
+
+
+def fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArray, IntArray | None] | None:
+    """One regex over all payloads; None unless every message has exactly one canonical position.
+
+    Exact: the regex admits only JSON number tokens, and float() of such a token is the value
+    json.loads gives. Any other layout falls back to the strict per-message decoder.
+    """
+    n = len(payloads)
+    joined = b"\n".join(payloads)
+    if joined.count(b'"position"') != n or not all(map(contains, payloads, repeat(b'"position"'))):
+        return None
+    matches = _POSITION.findall(joined)
+    if len(matches) != n:
+        return None
+    positions = np.fromiter(map(float, chain.from_iterable(matches)), dtype=np.float64, count=3 * n)
+    stamps = None
+    if want_stamps:
+        if joined.count(b'"timestamp"') != n or not all(map(contains, payloads, repeat(b'"timestamp"'))):
+            return None
+        found = _TIMESTAMP.findall(joined)
+        if len(found) != n:
+            return None
+        pairs = np.array([(int(s), int(ns)) for s, ns in found], dtype=np.int64).reshape(n, 2)
+        sec, nsec = pairs[:, 0], pairs[:, 1]  # fits_int64_ns, for every message at once (before sec * 1e9 wraps)
+        if np.any(nsec >= NS_PER_S) or np.any(sec > MAX_STAMP_SEC) or \
+                np.any((sec == MAX_STAMP_SEC) & (nsec > MAX_NS % NS_PER_S)):
+            return None  # the strict decoder says which message
+        stamps = pairs[:, 0] * NS_PER_S + pairs[:, 1]
+    return positions.reshape(n, 3), stamps
+
+
+def field_at(document: Any, *keys: str) -> Any:
+    for key in keys:
+        if not isinstance(document, dict) or key not in document:
+            raise KeyError(".".join(keys))
+        document = document[key]
+    return document
+
+
+def number_at(document: Any, *keys: str) -> float:
+    value = field_at(document, *keys)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise KeyError(".".join(keys))
+    try:
+        return float(value)
+    except OverflowError:  # an integer literal with hundreds of digits: the finiteness check refuses it
+        return float("inf")
+
+
+def stamp_at(document: Any, key: str) -> int:
+    sec, nsec = field_at(document, key, "sec"), field_at(document, key, "nsec")
+    valid = all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in (sec, nsec))
+    if not valid or not fits_int64_ns(sec, nsec):
+        raise KeyError(f"{key}.sec/nsec")
+    return sec * NS_PER_S + nsec
+
+
+def strict_pose_json(path: Path, topic: str, payloads: list[bytes]) -> tuple[FloatArray, IntArray, str]:
+    positions = np.empty((len(payloads), 3))
+    stamps = np.empty(len(payloads), dtype=np.int64)
+    frame_id = ""
+    for i, payload in enumerate(payloads):
+        try:
+            document = json.loads(payload)
+            positions[i] = [number_at(document, "pose", "position", axis) for axis in "xyz"]
+            stamps[i] = stamp_at(document, "timestamp")
+            if i == 0:
+                frame_id = str(document.get("frame_id", ""))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise LogError(f"{path}: message {i} on {topic} is not JSON ({first_line(exc)})") from exc
+        except KeyError as exc:
+            raise LogError(f"{path}: message {i} on {topic} is not a {POSE_IN_FRAME} "
+                           f"(missing or invalid {exc.args[0]})") from exc
+    return positions, stamps, frame_id
+
+
+def decode_pose_json(path: Path, topic: str, payloads: list[bytes],
+                      want_stamps: bool) -> tuple[FloatArray, IntArray | None, str]:
+    fast = fast_pose_json(payloads, want_stamps)
+    if fast is None:
+        return strict_pose_json(path, topic, payloads)
+    match = re.search(rb'"frame_id":"((?:[^"\\]|\\.)*)"', payloads[0])
+    frame_id = json.loads(b'"' + match.group(1) + b'"') if match else ""
+    return fast[0], fast[1], frame_id
+
+
+def decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[bytes],
+                     decoder: ros2_io.Decoder) -> tuple[FloatArray, FloatArray, IntArray, str]:
+    """(positions, orientations (x, y, z, w), header stamps, first frame) of ROS 2 pose messages."""
+    positions = np.empty((len(payloads), 3))
+    orientations = np.empty((len(payloads), 4))
+    stamps = np.empty(len(payloads), dtype=np.int64)
+    frames: set[str] = set()
+    first_frame = ""
+    for i, payload in enumerate(payloads):
+        try:
+            message = decoder.pose(payload, schema_name)
+        except ros2_io.Ros2Error as exc:
+            raise LogError(f"{path}: message {i} on {topic} is not a valid {schema_name} ({exc})") from exc
+        positions[i] = message.position
+        orientations[i] = message.orientation
+        stamps[i] = message.stamp_ns
+        if i == 0:
+            first_frame = message.frame_id
+        frames.add(message.frame_id)
+    if len(frames) > 1:
+        warnings.warn(f"{path}: {topic} poses are in several frames ({', '.join(sorted(frames))}); "
+                      f"positions are used as given", RipcliWarning, stacklevel=3)
+    return positions, orientations, stamps, first_frame
+
+
+def decode_pose_protobuf(path: Path, content: Content, channel: Channel,
+                          payloads: list[bytes]) -> tuple[FloatArray, FloatArray, IntArray, str]:
+    """(positions, orientations, timestamps, first frame) of foxglove.PoseInFrame protobuf messages."""
+    decoder, schema = content.protobuf(path, channel)
+    positions = np.empty((len(payloads), 3))
+    orientations = np.empty((len(payloads), 4))
+    stamps = np.empty(len(payloads), dtype=np.int64)
+    frame_id = ""
+    for i, payload in enumerate(payloads):
+        try:
+            stamp, frame, position, orientation = decoder.pose(schema, payload)
+        except protobuf_io.ProtobufError as exc:
+            raise LogError(f"{path}: message {i} on {channel.topic} is not a valid {schema.name} ({exc})") from exc
+        positions[i], orientations[i], stamps[i] = position, orientation, stamp
+        frame_id = frame if i == 0 else frame_id
+    return positions, orientations, stamps, frame_id
