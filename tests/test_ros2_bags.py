@@ -244,3 +244,16 @@ def test_a_bag_directory_without_metadata_names_its_storage_file(tmp_path: Path)
                              f"metadata.yaml; for a bag a killed recorder left without it, pass its storage file "
                              f"{bag / 'bag.mcap'} to salvage what was recorded)\n")
     check_exact(recording.replay(bag / "bag.mcap"))
+
+
+def test_a_zstd_frame_stating_a_huge_size_is_read_only_up_to_its_cap() -> None:
+    """zstandard's decompress allocates the content size a frame states, whatever max_output_size says;
+    the one bounded decompressor streams, so a message frame over the cap costs the cap, not the claim."""
+    import zstandard
+
+    from ripcli.io.compression import unzstd
+
+    frame = zstandard.ZstdCompressor().compress(bytes(65 * 1024**2))  # states 65 MiB, ~2 KB on disk
+    assert zstandard.frame_content_size(frame) == 65 * 1024**2
+    assert len(unzstd(frame, 1024)) == 1025
+    assert unzstd(frame, 65 * 1024**2) == bytes(65 * 1024**2)

@@ -37,6 +37,12 @@ WORLD = "world"    # a RIP's offset is in world axes (the paper's eq. 2)
 OBJECT = "object"  # a RIP's offset is in its fiducial's own axes: x_rip = x_j + R_j x_a
 FRAMES = (WORLD, OBJECT)
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])  # qx, qy, qz, qw
+UNIT_TOLERANCE = 1e-9  # |length - 1| a unit vector (a roll reference) may be off by
+
+
+def is_unit_vector(vector: Any) -> bool:
+    """True when ``vector`` has length 1 within UNIT_TOLERANCE (a NaN length is not)."""
+    return abs(float(np.linalg.norm(vector)) - 1.0) <= UNIT_TOLERANCE
 
 
 def unit_quaternions(values: Any) -> FloatArray:

@@ -19,6 +19,7 @@ from ripcli.core.frames import (
     UP,
     WORLD,
     from_object_frame,
+    is_unit_vector,
     roll_reference,
     rotation_matrix,
     rotation_onto_x,
@@ -41,7 +42,7 @@ def check_pair_reference(kind: str, offset: FloatArray, reference: object) -> Fl
     if kind != PAIR or len(offset) != 3:
         raise ValueError("only a 3-D pair RIP has a roll reference.")
     vector = frozen_array(reference, ndim=1, name="reference")
-    if vector.shape != (3,) or abs(float(np.linalg.norm(vector)) - 1.0) > 1e-9:
+    if vector.shape != (3,) or not is_unit_vector(vector):
         raise ValueError(f"a roll reference must be a unit 3-vector, got {vector.tolist()}.")
     return vector
 

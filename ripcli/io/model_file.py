@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ripcli.core.frames import OBJECT, WORLD
+from ripcli.core.frames import OBJECT, WORLD, is_unit_vector
 from ripcli.errors import DataError, ModelFileError, RipcliWarning, first_line
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
 from ripcli.io import strict_json
@@ -397,7 +397,7 @@ class _Reader:
             if kind != PAIR or n_dims != 3:
                 raise self.fail(f"{where}.roll_reference", "only a 3-D pair RIP has a roll reference.")
             reference = self.vector(rip["roll_reference"], f"{where}.roll_reference", 3)
-            if abs(float(np.linalg.norm(reference)) - 1.0) > 1e-9:
+            if not is_unit_vector(reference):
                 raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
                                                            f"{float(np.linalg.norm(reference)):.6g}.")
             fields["reference"] = reference
@@ -419,7 +419,7 @@ class _Reader:
             if n_dims != 3 or seg["normalisation"] != "full":
                 raise self.fail(f"{where}.roll_reference", "only a 3-D full segment has a roll reference.")
             reference = self.vector(seg["roll_reference"], f"{where}.roll_reference", 3)
-            if not abs(float(np.linalg.norm(reference)) - 1.0) <= 1e-9:
+            if not is_unit_vector(reference):
                 raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
                                                           f"{float(np.linalg.norm(reference)):.6g}.")
         return SegmentModel(
