@@ -196,7 +196,7 @@ def _read_indexed(data: bytes) -> Content | None:
     if summary is None or not summary.channels or not summary.chunk_indexes:
         return None
     content = Content(schemas=dict(summary.schemas), channels=dict(summary.channels), messages={},
-                       metadata={}, profile=header.profile)
+                      metadata={}, profile=header.profile)
     if summary.statistics is not None:
         content.counts = dict(summary.statistics.channel_message_counts)
     for record in reader.iter_metadata():

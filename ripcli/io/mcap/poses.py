@@ -111,7 +111,7 @@ def strict_pose_json(path: Path, topic: str, payloads: list[bytes]) -> tuple[Flo
 
 
 def decode_pose_json(path: Path, topic: str, payloads: list[bytes],
-                      want_stamps: bool) -> tuple[FloatArray, IntArray | None, str]:
+                     want_stamps: bool) -> tuple[FloatArray, IntArray | None, str]:
     fast = fast_pose_json(payloads, want_stamps)
     if fast is None:
         return strict_pose_json(path, topic, payloads)
@@ -121,7 +121,7 @@ def decode_pose_json(path: Path, topic: str, payloads: list[bytes],
 
 
 def decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[bytes],
-                     decoder: ros2_io.Decoder) -> tuple[FloatArray, FloatArray, IntArray, str]:
+                    decoder: ros2_io.Decoder) -> tuple[FloatArray, FloatArray, IntArray, str]:
     """(positions, orientations (x, y, z, w), header stamps, first frame) of ROS 2 pose messages."""
     positions = np.empty((len(payloads), 3))
     orientations = np.empty((len(payloads), 4))
@@ -146,7 +146,7 @@ def decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[byt
 
 
 def decode_pose_protobuf(path: Path, content: Content, channel: Channel,
-                          payloads: list[bytes]) -> tuple[FloatArray, FloatArray, IntArray, str]:
+                         payloads: list[bytes]) -> tuple[FloatArray, FloatArray, IntArray, str]:
     """(positions, orientations, timestamps, first frame) of foxglove.PoseInFrame protobuf messages."""
     decoder, schema = content.protobuf(path, channel)
     positions = np.empty((len(payloads), 3))

@@ -3,8 +3,9 @@
 Boundary module; the steps are the sibling modules': the container (container.py), the one pose channel
 (chosen here, one rule for every reader), its messages decoded (poses.py), the time source (header
 stamps or receive times, chosen here, simulated time's first stamp of 0 kept), the fiducials from the
-TF tree (tf.py), and the ``ripcli.demonstration`` metadata (strict JSON). ``pose_log_to_demonstration``
-turns the boundary value ``PoseLog`` into a Demonstration (times in s from the first sample).
+TF tree (tf.py), and the ``ripcli.demonstration`` metadata (JSON values, NaN and Infinity refused).
+``pose_log_to_demonstration`` turns the boundary value ``PoseLog`` into a Demonstration (times in s from
+the first sample).
 """
 
 from __future__ import annotations

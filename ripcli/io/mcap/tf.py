@@ -45,7 +45,7 @@ def _fiducial_label(child: str) -> str | None:
 
 
 def fiducial_transforms(path: Path, content: Content, frame_id: str, use_stamps: bool,
-                tool_frame: str | None = None) -> list[TransformEntry]:
+                        tool_frame: str | None = None) -> list[TransformEntry]:
     entries, elsewhere, links = [], {}, {}
     for channel in content.channels.values():
         schema_name = content.schema_name(channel)
@@ -121,7 +121,7 @@ def _warn_frames_elsewhere(path: Path, elsewhere: Mapping[str, str], frame_id: s
 
 
 def decode_transforms(path: Path, content: Content, channel: Channel,
-                       payload: bytes) -> list[tuple[int, str, str, tuple, tuple]]:
+                      payload: bytes) -> list[tuple[int, str, str, tuple, tuple]]:
     """(stamp ns, parent, child, translation, rotation x y z w) of each transform in a message."""
     if content.schema_name(channel) == ros2_io.TF_MESSAGE:
         return [(t.stamp_ns, t.frame_id, t.child_frame_id, t.position, t.orientation)
@@ -141,7 +141,7 @@ def decode_transforms(path: Path, content: Content, channel: Channel,
 
 
 def fiducial_tracks(entries: list[TransformEntry], start_ns: int,
-                     dedupe: bool) -> tuple[dict[str, tuple], dict[str, FloatArray]]:
+                    dedupe: bool) -> tuple[dict[str, tuple], dict[str, FloatArray]]:
     """(name -> (times_ns, positions (m, 3)), name -> rotations (m, 4)); updates before the first
     sample collapse onto it. A pose is one (position, rotation): a turn alone is an update too."""
     by_name: dict[str, list[TransformEntry]] = {}
@@ -166,7 +166,7 @@ def fiducial_tracks(entries: list[TransformEntry], start_ns: int,
     return tracks, rotations
 
 def tool_frame_samples(path: Path, content: Content, topic: str | None,
-                        tool_frame: str) -> tuple[str, str, FloatArray, FloatArray, IntArray, IntArray, str]:
+                       tool_frame: str) -> tuple[str, str, FloatArray, FloatArray, IntArray, IntArray, str]:
     """The pose as the /tf transforms of ``tool_frame``: (topic, schema, positions, rotations,
     header stamps, log times, parent frame)."""
     wanted = topic or TF_TOPIC
