@@ -393,9 +393,9 @@ def test_the_clearance_check_refuses_a_spline_that_enters_an_obstacle() -> None:
     on_line = ObstacleField.of([Sphere(np.array([0.1, 0.0, 0.0]), 0.01, name="obstacles[3]")], 3)
     with pytest.raises(DataError, match=r"enters obstacles\[3\] \(sphere at \(0.1, 0, 0\), radius 0.01 m\) "
                                         r"10 mm deep at t = 0.500 s; nothing written"):
-        R._min_clearance(spline, 1.0, on_line)
+        R.min_clearance(spline, 1.0, on_line)
     beside = ObstacleField.of([Sphere(np.array([0.1, 0.05, 0.0]), 0.01, name="obstacles[0]")], 3)
-    assert R._min_clearance(spline, 1.0, beside) == pytest.approx(0.04, abs=1e-9)
+    assert R.min_clearance(spline, 1.0, beside) == pytest.approx(0.04, abs=1e-9)
 
 
 def test_a_wall_across_the_route_is_refused() -> None:

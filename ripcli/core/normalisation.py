@@ -31,6 +31,11 @@ FULL = "full"            # shift, rotate the end onto +x, scale x by 1/length
 TRANSLATE = "translate"  # shift only
 
 MIN_SEGMENT_LENGTH = 0.005  # m: below this the start->end direction is noise, so do not rotate/scale
+# m: a FULL segment's RIPs in a new scene closer than this give no direction to map onto x at all
+# (reproduction refuses the scene). Not MIN_SEGMENT_LENGTH: the model already chose FULL from its
+# demonstrations, so RIPs 1 mm apart in a new scene still fix a direction and a length to scale by;
+# only (numerically) coincident ones cannot.
+MIN_FULL_LENGTH = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
