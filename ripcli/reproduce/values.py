@@ -18,6 +18,7 @@ from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.normalisation import (
     Normalisation,
 )
+from ripcli.core.units import sample_count
 from ripcli.errors import InputError
 
 ROBUST = "robust"
@@ -230,7 +231,7 @@ def sample_spline(spline: PPoly, duration: float, rate: float) -> tuple[FloatArr
     """A spline at t = k / rate for k = 0 .. floor(duration * rate), with the last knot appended."""
     if not (rate > 0 and math.isfinite(rate)):
         raise InputError(f"sample rate must be positive, got {rate} Hz (use --rate).")
-    n = int(math.floor(duration * rate + 1e-9)) + 1
+    n = sample_count(duration, rate)
     times = np.arange(n) / rate
     if duration - times[-1] > 1e-9:
         times = np.append(times, duration)  # end exactly at the last RIP / point

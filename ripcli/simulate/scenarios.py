@@ -43,6 +43,7 @@ import numpy as np
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.frames import rotation_matrix, yaw_quaternion
+from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
 from ripcli.simulate.stylus import StylusParameters, simulate
 
@@ -289,7 +290,7 @@ def synthesise(scenario: str = "line-drawing", *, rng: np.random.Generator, vari
     turned = turn_objects or (orientations is not None and "paper" in orientations)
     plan = plan_line_drawing(fiducials, rng=rng, variant=variant, rate=stylus.rate, geometry=geometry, yaw=yaw)
     run = simulate(plan.times, plan.setpoints, stylus, rng=rng)
-    n_log = int(math.floor(run.times[-1] * rate + 1e-9)) + 1
+    n_log = sample_count(run.times[-1], rate)
     ticks = np.floor(np.arange(n_log) * (stylus.rate / rate) + 1e-9).astype(np.int64)
     ticks = ticks[ticks < len(run.times)]
     tracks = {name: FiducialTrack.fixed(_fiducial(fiducials, name)) for name in LINE_DRAWING_FIDUCIALS}
@@ -428,7 +429,7 @@ class _Script:
         return point + (error if vertical else error * [1.0, 1.0, 0.0])
 
     def plan(self, rate: float) -> DemonstrationPlan:
-        n = int(math.floor(self.free_at * rate + 1e-9)) + 1
+        n = sample_count(self.free_at, rate)
         times = np.arange(n) / rate
         begin, duration, displacement, bow = (np.array(column) for column in zip(*self.moves, strict=True))
         tau = np.clip((times[None, :] - begin[:, None]) / duration[:, None], 0.0, 1.0)

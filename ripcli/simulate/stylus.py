@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ripcli.core.arrays import FloatArray, frozen_array
+from ripcli.core.units import sample_count
 from ripcli.errors import InputError
 
 GRAVITY = 9.81  # m/s^2, used only when gravity_compensated is False
@@ -183,7 +184,7 @@ def _servo_reference(times: FloatArray, setpoints: FloatArray, rate: float) -> t
         raise InputError("set-point trajectory has non-finite values (remove nan/inf samples).")
     if np.any(np.diff(t) <= 0):
         raise InputError("set-point times must be strictly increasing (sort or deduplicate them).")
-    n = int(math.floor((t[-1] - t[0]) * rate + 1e-9)) + 1
+    n = sample_count(t[-1] - t[0], rate)
     if n < 2:
         raise InputError(f"set-point trajectory lasts {t[-1] - t[0]:.3g} s, less than one servo "
                          f"period ({1.0 / rate:.3g} s); give a longer trajectory.")
