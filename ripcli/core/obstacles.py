@@ -4,16 +4,56 @@ Core module (numpy only). The paper (section 1, 2.2) proposes collision avoidanc
 something like a potential field" as another cost term of the path optimiser; the potential is built
 on the signed distance of a point to each obstacle: negative inside, zero on the surface, positive
 outside, in metres. Shapes work in 2-D (disc, rectangle) and 3-D (ball, box) alike.
+
+Every shape keeps the :class:`Shape` protocol: its scene-file key and body (``kind``, ``fields``,
+``to_json``), its numbers for the scene's limits (``coordinates``), its signed distance, its Foxglove
+primitive (``scene_primitive``) and its outline in a figure (``outline``). The readers, writers and
+figures call these and never ask which shape they hold, so a new shape is a class here, one entry in
+SHAPES (and Obstacle), its kernel in :class:`ObstacleField`, and its parser in ripcli.io.scene.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 
 from ripcli.core.arrays import FloatArray, frozen_array
+
+
+class Outline(NamedTuple):
+    """A shape's exact projection onto a plane of a figure: ``kind`` "circle" (``xy`` the centre,
+    ``size`` (radius,)) or "rectangle" (``xy`` the lower-left corner, ``size`` (width, height))."""
+
+    kind: str
+    xy: tuple[float, float]
+    size: tuple[float, ...]
+
+
+class Shape(Protocol):
+    """What every obstacle shape provides (the readers, writers, figures and cost use only this)."""
+
+    kind: ClassVar[str]                # the scene file's key: {"<kind>": {<fields>}}
+    fields: ClassVar[tuple[str, ...]]  # the body's keys, also the attributes as_obstacles reads
+    name: str                          # how messages name it (e.g. ``obstacles[0]``)
+
+    @property
+    def n_dims(self) -> int: ...
+
+    @property
+    def label(self) -> str: ...
+
+    def signed_distance(self, points: FloatArray) -> FloatArray: ...
+
+    def to_json(self) -> dict[str, Any]: ...
+
+    def coordinates(self) -> FloatArray: ...
+
+    def scene_primitive(self) -> tuple[str, FloatArray, FloatArray]: ...
+
+    def outline(self, i: int, j: int, scale: float = 1.0) -> Outline: ...
 
 
 def _points(points: FloatArray, n_dims: int) -> FloatArray:
@@ -34,6 +74,9 @@ class Sphere:
     radius : float                  m, >= 0 (0: a point to keep the clearance from)
     name : str                      how messages name it (e.g. ``obstacles[0]``)
     """
+
+    kind: ClassVar[str] = "sphere"
+    fields: ClassVar[tuple[str, ...]] = ("centre", "radius")
 
     centre: FloatArray
     radius: float
@@ -62,6 +105,22 @@ class Sphere:
         p = _points(points, self.n_dims)
         return np.linalg.norm(p - self.centre, axis=1) - self.radius
 
+    def to_json(self) -> dict[str, Any]:
+        """The scene file's body of this shape."""
+        return {"centre": self.centre.tolist(), "radius": self.radius}
+
+    def coordinates(self) -> FloatArray:
+        """Every coordinate and length, m (the scene's limits check): the centre, then the radius."""
+        return np.append(self.centre, self.radius)
+
+    def scene_primitive(self) -> tuple[str, FloatArray, FloatArray]:
+        """The Foxglove SceneEntity field, centre (d,) and size per axis (3,), m: a sphere of diameter 2 r."""
+        return "spheres", self.centre, np.full(3, 2 * self.radius)
+
+    def outline(self, i: int, j: int, scale: float = 1.0) -> Outline:
+        """A circle: the exact projection onto the (i, j) plane, in m times ``scale``."""
+        return Outline("circle", (self.centre[i] * scale, self.centre[j] * scale), (self.radius * scale,))
+
 
 @dataclass(frozen=True, eq=False)
 class Box:
@@ -71,6 +130,9 @@ class Box:
                                       scene file's names), min <= max on every axis
     name : str                        how messages name it
     """
+
+    kind: ClassVar[str] = "box"
+    fields: ClassVar[tuple[str, ...]] = ("min", "max")
 
     min: FloatArray
     max: FloatArray
@@ -110,25 +172,44 @@ class Box:
         inside = np.minimum(q.max(axis=1), 0.0)
         return outside + inside
 
+    def to_json(self) -> dict[str, Any]:
+        """The scene file's body of this shape."""
+        return {"min": self.min.tolist(), "max": self.max.tolist()}
+
+    def coordinates(self) -> FloatArray:
+        """Every coordinate, m (the scene's limits check): min, then max."""
+        return np.append(self.min, self.max)
+
+    def scene_primitive(self) -> tuple[str, FloatArray, FloatArray]:
+        """The Foxglove SceneEntity field, centre (d,) and size per axis (d,), m: a cube."""
+        return "cubes", 0.5 * (self.min + self.max), self.max - self.min
+
+    def outline(self, i: int, j: int, scale: float = 1.0) -> Outline:
+        """A rectangle: the exact projection onto the (i, j) plane, in m times ``scale``."""
+        low, high = self.min * scale, self.max * scale
+        return Outline("rectangle", (low[i], low[j]), (high[i] - low[i], high[j] - low[j]))
+
 
 Obstacle = Sphere | Box
+SHAPES: tuple[type[Obstacle], ...] = (Sphere, Box)  # every shape, in the order as_obstacles tries them
 
 
 def as_obstacles(items: Sequence[object]) -> tuple[Obstacle, ...]:
-    """Sphere/Box values from anything shaped like them (``centre`` + ``radius``, or ``min`` + ``max``).
+    """Shape values from anything shaped like one of SHAPES (its ``fields`` as attributes: ``centre`` +
+    ``radius``, or ``min`` + ``max``).
 
     Unnamed shapes are named by position, ``obstacles[i]``, as in the scene file.
     """
     result: list[Obstacle] = []
     for i, item in enumerate(items):
-        if isinstance(item, Sphere | Box):
+        if isinstance(item, SHAPES):
             result.append(item)
-        elif hasattr(item, "centre") and hasattr(item, "radius"):
-            result.append(Sphere(item.centre, item.radius, name=getattr(item, "name", f"obstacles[{i}]")))
-        elif hasattr(item, "min") and hasattr(item, "max"):
-            result.append(Box(item.min, item.max, name=getattr(item, "name", f"obstacles[{i}]")))
-        else:
-            raise TypeError(f"obstacles[{i}] is neither a sphere nor a box: {item!r}")
+            continue
+        shape = next((s for s in SHAPES if all(hasattr(item, f) for f in s.fields)), None)
+        if shape is None:
+            kinds = " nor ".join(f"a {s.kind}" for s in SHAPES)
+            raise TypeError(f"obstacles[{i}] is neither {kinds}: {item!r}")
+        result.append(shape(*(getattr(item, f) for f in shape.fields), name=getattr(item, "name", f"obstacles[{i}]")))
     return tuple(result)
 
 
@@ -154,6 +235,9 @@ class ObstacleField:
                 raise ValueError(f"{obstacle.label} is {obstacle.n_dims}-D but the scene is {n_dims}-D.")
         spheres = [o for o in obstacles if isinstance(o, Sphere)]
         boxes = [o for o in obstacles if isinstance(o, Box)]
+        if len(spheres) + len(boxes) != len(obstacles):  # a new shape needs its kernel here
+            other = next(o for o in obstacles if not isinstance(o, Sphere | Box))
+            raise TypeError(f"{other.label}: no signed-distance kernel for a {other.kind} in ObstacleField.")
         centres = np.array([s.centre for s in spheres]).reshape(-1, n_dims)
         radii = np.array([s.radius for s in spheres], dtype=np.float64)
         box_centres = np.array([0.5 * (b.min + b.max) for b in boxes]).reshape(-1, n_dims)

@@ -33,7 +33,7 @@ import numpy as np
 from ripcli.core.arrays import FloatArray
 from ripcli.core.demonstration import Demonstration
 from ripcli.core.normalisation import TRANSLATE
-from ripcli.core.obstacles import Sphere, as_obstacles
+from ripcli.core.obstacles import as_obstacles
 from ripcli.errors import DataError, RipcliError
 from ripcli.io.files import atomic_output, output_suffix
 from ripcli.model import BehaviourModel
@@ -425,18 +425,17 @@ def _draw_generated(ax: Axes, reproduction: Reproduction, index: int, i: int, j:
 # ------------------------------------------------------------------------ fig. 6: reproduction
 
 def _draw_obstacles(ax: Axes, obstacles: Sequence[Any], i: int, j: int, *, label: bool) -> None:
-    """Spheres as circles and boxes as rectangles: their exact projections onto the (i, j) plane."""
+    """Every obstacle's outline (spheres as circles, boxes as rectangles): its exact projection onto the
+    (i, j) plane."""
     from matplotlib.patches import Circle, Rectangle
+
+    patches = {"circle": Circle, "rectangle": Rectangle}
 
     for k, obstacle in enumerate(as_obstacles(obstacles)):
         style = {"facecolor": "0.6", "edgecolor": "0.3", "alpha": 0.5, "zorder": 1,
                  "label": "obstacle" if label and k == 0 else None}
-        if isinstance(obstacle, Sphere):
-            ax.add_patch(Circle((obstacle.centre[i] * MM, obstacle.centre[j] * MM), obstacle.radius * MM,
-                                **style))
-        else:
-            low, high = obstacle.min * MM, obstacle.max * MM
-            ax.add_patch(Rectangle((low[i], low[j]), high[i] - low[i], high[j] - low[j], **style))
+        outline = obstacle.outline(i, j, MM)
+        ax.add_patch(patches[outline.kind](outline.xy, *outline.size, **style))
 
 
 def reproduction_figure(model: BehaviourModel, reproduction: Reproduction,

@@ -29,7 +29,7 @@ import numpy as np
 from mcap.writer import CompressionType, IndexType, Writer
 
 from ripcli.core.arrays import FloatArray
-from ripcli.core.obstacles import Obstacle, Sphere, as_obstacles
+from ripcli.core.obstacles import Obstacle, as_obstacles
 from ripcli.errors import OutputError
 from ripcli.io import mcap as mcap_io
 from ripcli.io.files import check_output_path, output_suffix, write_bytes_atomic, write_text_atomic
@@ -151,10 +151,7 @@ def _obstacle_payload(obstacles: Sequence[Obstacle]) -> bytes:
     colour = {"r": 0.84, "g": 0.15, "b": 0.16, "a": 0.35}
     entities = []
     for i, obstacle in enumerate(obstacles):
-        if isinstance(obstacle, Sphere):
-            centre, size, kind = obstacle.centre, np.full(3, 2 * obstacle.radius), "spheres"
-        else:
-            centre, size, kind = 0.5 * (obstacle.min + obstacle.max), obstacle.max - obstacle.min, "cubes"
+        kind, centre, size = obstacle.scene_primitive()
         centre3 = (list(map(float, centre)) + [0.0])[:3]
         size3 = (list(map(float, size)) + [0.0])[:3]
         primitive = {"pose": {"position": dict(zip("xyz", centre3, strict=True)), "orientation": identity},

@@ -273,10 +273,7 @@ def check_limits(scene: Scene, *, source: str = "scene") -> Scene:
                              f"control characters (or format characters such as bidi overrides)")
         _within(value, source, f"fiducial {name!r}")
     for index, obstacle in enumerate(scene.obstacles):
-        if isinstance(obstacle, Sphere):
-            _within(np.append(obstacle.centre, obstacle.radius), source, f"obstacles[{index}]")
-        else:
-            _within(np.append(obstacle.min, obstacle.max), source, f"obstacles[{index}]")
+        _within(obstacle.coordinates(), source, f"obstacles[{index}]")
     return scene
 
 
@@ -314,8 +311,5 @@ def scene_to_json(scene: Scene) -> str:
         fiducials[name] = {"position": fiducials[name], "orientation": quaternion.tolist()}
     document: dict[str, Any] = {"fiducials": fiducials}
     if scene.obstacles:
-        document["obstacles"] = [
-            {"sphere": {"centre": o.centre.tolist(), "radius": o.radius}} if isinstance(o, Sphere)
-            else {"box": {"min": o.min.tolist(), "max": o.max.tolist()}}
-            for o in scene.obstacles]
+        document["obstacles"] = [{o.kind: o.to_json()} for o in scene.obstacles]
     return json.dumps(document, indent=2) + "\n"
