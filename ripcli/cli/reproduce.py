@@ -2,31 +2,18 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import click
-import numpy as np
 
+from ripcli.api.reproduce import reproduce_behaviour
 from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, fail, json_text, state
 from ripcli.cli.stdio import is_stdio, not_stdio, one_stdin, read_stdin, write_stdout
-from ripcli.errors import DataError
 from ripcli.io import path_file as path_io
 from ripcli.io.files import check_output_path
-from ripcli.io.model_file import MAX_FILE_BYTES, load_model, model_from_text
-from ripcli.io.scene import MAX_SCENE_BYTES, parse_scene_text, read_scene
-from ripcli.reproduce import (
-    LITERAL,
-    MAX_MIN_RADIUS,
-    ROBUST,
-    ReproductionConfig,
-    check_obstacles,
-    check_scene_fiducials,
-    check_scene_orientations,
-    execute,
-    locate_rips,
-)
-from ripcli.reproduce import reproduce as reproduce_behaviour
+from ripcli.io.model_file import MAX_FILE_BYTES, model_from_text
+from ripcli.io.scene import MAX_SCENE_BYTES, parse_scene_text
+from ripcli.reproduce import LITERAL, MAX_MIN_RADIUS, ROBUST
 
 EPILOG = """\b
 OUTPUT's extension (or --format) picks the format:
@@ -71,36 +58,13 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, fmt: str | None,
     kind = output_kind(output, fmt, as_json)
     if not is_stdio(output):
         check_output_path(output, not_stdio([model_path, scene_path]))
-    if is_stdio(model_path):
-        model = model_from_text(read_stdin("a model file", MAX_FILE_BYTES), source="-")
-    else:
-        model = load_model(model_path)
-    scene = parse_scene_text(read_stdin("a scene file", MAX_SCENE_BYTES)) if is_stdio(scene_path) \
-        else read_scene(scene_path)
-    fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
-    orientations = check_scene_orientations(model, scene.orientations, source=str(scene_path))
-    check_obstacles(model, locate_rips(model, fiducials, orientations), scene.obstacles, source=str(scene_path))
-    check_sample_count(model_path, sum(segment.duration_mean for segment in model.segments), rate, simulate)
-    config = ReproductionConfig(points=points, variant=variant, min_radius=min_radius)
-    started = time.perf_counter()
-    try:
-        result = reproduce_behaviour(model, fiducials, obstacles=scene.obstacles, config=config,
-                                     orientations=orientations)
-    except DataError as exc:  # this model in this scene: name both files
-        raise DataError(f"{model_path} in {scene_path}: {exc}") from exc
-    reproduced = time.perf_counter()
-    run = execute(result, rng=np.random.default_rng(seed)) if simulate else None
-    simulated = time.perf_counter()
-    if is_stdio(output):
-        text = path_io.path_text(kind, result, model, rate=rate, run=run)
-    else:
-        path_io.write_path(output, result, model, rate=rate, fiducials=fiducials, obstacles=scene.obstacles,
-                           run=run)
-    written = time.perf_counter()
-    report = path_io.summary(result, model, run=run)
-    report["output"] = str(output)
-    report["timings_s"] = {"reproduce": reproduced - started, "simulate": simulated - reproduced if simulate
-                           else None, "write": written - simulated}
+    model = model_from_text(read_stdin("a model file", MAX_FILE_BYTES), source="-") if is_stdio(model_path) \
+        else model_path
+    scene = parse_scene_text(read_stdin("a scene file", MAX_SCENE_BYTES)) if is_stdio(scene_path) else scene_path
+    done = reproduce_behaviour(model, scene, None if is_stdio(output) else output, kind=kind, points=points,
+                               rate=rate, simulate=simulate, min_radius=min_radius, variant=variant, seed=seed,
+                               model_source=str(model_path), scene_source=str(scene_path))
+    report = {**done.summary, "output": str(output), "timings_s": done.timings_s}
     if as_json:
         st.stdout.print_json(json_text(report))
         return
@@ -108,14 +72,14 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, fmt: str | None,
         st.info(f"segment {segment['index']} ({segment['normalisation']}, {segment['duration_s']:.3g} s): "
                 f"{segment['accepted']} accepted, {segment['skipped']} skipped, "
                 f"{segment['evaluations']} evaluations")
-    if run is not None:
+    if done.run is not None:
         error = report["tracking_error"]
         st.info(f"simulated: tracking error rms {error['rms_m'] * 1000:.2f} mm, "
                 f"max {error['max_m'] * 1000:.2f} mm")
-    if is_stdio(output):
-        write_stdout(text)
-    st.info(f"wrote {'the path to stdout' if is_stdio(output) else output} ({result.duration:.3g} s path, "
-            f"{len(result.rip_positions)} RIPs, {report['timings_s']['reproduce'] * 1000:.0f} ms)")
+    if done.text is not None:
+        write_stdout(done.text)
+    st.info(f"wrote {'the path to stdout' if is_stdio(output) else output} ({done.reproduction.duration:.3g} s "
+            f"path, {len(done.reproduction.rip_positions)} RIPs, {report['timings_s']['reproduce'] * 1000:.0f} ms)")
 
 
 def output_kind(output: Path, fmt: str | None, as_json: bool) -> str:
@@ -132,16 +96,3 @@ def output_kind(output: Path, fmt: str | None, as_json: bool) -> str:
     if fmt is not None and kind != f".{fmt}":
         fail(f"--format {fmt} but {output} ends in {kind}; they must agree", EXIT_USAGE)
     return kind
-
-
-MAX_SAMPLES = 10_000_000  # samples of a written path or a simulated run: ~10 min at 1 kHz is plenty
-
-
-def check_sample_count(model_path: Path, duration: float, rate: float, simulate: bool) -> None:
-    """Refuse a path that would take millions of samples to write or simulate, before any work."""
-    if duration * rate > MAX_SAMPLES:
-        raise DataError(f"{model_path}: the path lasts {duration:.3g} s, {duration * rate:.3g} samples at --rate "
-                        f"{rate:g} Hz, over the limit of {MAX_SAMPLES:.0e} (lower --rate).")
-    if simulate and duration * 1000.0 > MAX_SAMPLES:
-        raise DataError(f"{model_path}: the path lasts {duration:.3g} s; --simulate runs the stylus at 1 kHz, "
-                        f"over the limit of {MAX_SAMPLES:.0e} samples (--rate does not change that).")
