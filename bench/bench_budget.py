@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 
 from bench import lasa
+from ripcli import characterise as pipeline
 from ripcli import gmm
 from ripcli import recognise as recognition
 from ripcli import reproduce as R
-from ripcli.characterise import fitting as pipeline
 from ripcli.characterise.segmentation import resample_piece
 from ripcli.model import BehaviourModel
 from ripcli.simulate import scenarios

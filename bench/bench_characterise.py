@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
-from ripcli.characterise import fitting as pipeline
 from ripcli.simulate import scenarios
 
 GOAL_S = 3.0

@@ -45,8 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from ripcli import characterise as pipeline
 from ripcli import gmm
-from ripcli.characterise import fitting as pipeline
 from ripcli.characterise.segmentation import resample_piece, segment_samples
 from ripcli.core.normalisation import TRANSLATE, Normalisation, Segment, Subtrajectory
 from ripcli.errors import ConvergenceWarning

@@ -49,8 +49,8 @@ from typing import Any
 import numpy as np
 
 from bench import lasa
+from ripcli import characterise as pipeline
 from ripcli import reproduce as R
-from ripcli.characterise import fitting as pipeline
 
 N_POINTS = 200            # arc-length resampling of every compared path
 GMR_COMPONENTS = 8

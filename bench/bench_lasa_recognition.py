@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 
 from bench import lasa
+from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
-from ripcli.characterise import fitting as pipeline
 from ripcli.model import BehaviourModel
 
 N_POINTS = 200

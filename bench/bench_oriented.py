@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
 from ripcli import reproduce as R
-from ripcli.characterise import fitting as pipeline
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.model import BehaviourModel
 from ripcli.simulate import scenarios

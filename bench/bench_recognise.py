@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
-from ripcli.characterise import fitting as pipeline
 from ripcli.io import mcap as mcap_io
 from ripcli.io.model_file import load_model, save_model
 from ripcli.simulate import scenarios

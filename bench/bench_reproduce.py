@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from ripcli import characterise as pipeline
 from ripcli import reproduce as R
-from ripcli.characterise import fitting as pipeline
 from ripcli.core.normalisation import FULL
 from ripcli.core.obstacles import Sphere
 from ripcli.gmm import GaussianMixture, log_density

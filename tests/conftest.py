@@ -60,8 +60,8 @@ def cluster(tmp_path_factory: pytest.TempPathFactory):
 def calibrated_line_drawing(rng: np.random.Generator):
     """A line-drawing model of three 100-Hz demonstrations drawn from ``rng``, with 20 outer iterations:
     (the model without calibration, the model with its leave-one-out calibration)."""
+    from ripcli import characterise as pipeline
     from ripcli import recognise as recognition
-    from ripcli.characterise import fitting as pipeline
     from ripcli.simulate import scenarios
 
     demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]

@@ -36,7 +36,7 @@ from click.testing import CliRunner, Result
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from ripcli.characterise import fitting as pipeline
+from ripcli import characterise as pipeline
 from ripcli.cli import cli
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, ModelFileError, RipcliWarning

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
-from ripcli.characterise import fitting as pipeline
 from ripcli.characterise.segmentation import segment_samples
 from ripcli.errors import RipcliWarning
 from ripcli.gmm import RIDGE_SHARE, GaussianMixture, downdated_m_step, floor_eigenvalues, group_statistics, log_density

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ripcli import characterise as pipeline
 from ripcli import gmm
 from ripcli import recognise as recognition
-from ripcli.characterise import fitting as pipeline
-from ripcli.characterise import segmentation
+from ripcli.characterise import calibration, segmentation
 from ripcli.characterise.segmentation import resample_piece
 from ripcli.core import normalisation
 from ripcli.core.demonstration import Demonstration, FiducialTrack
@@ -137,7 +137,7 @@ def test_a_segment_that_cannot_be_refitted_warns_in_calibration(monkeypatch) -> 
             raise DataError(f"segment {index} is too short to fit.")
         return real_fit(segment, config, rng, index, kept)
 
-    monkeypatch.setattr(pipeline, "fit_segment", fit_or_fail)
+    monkeypatch.setattr(calibration, "fit_segment", fit_or_fail)  # the refits' own reference
     with pytest.warns(RipcliWarning, match="segment 1 is too short to fit. Without one demonstration it cannot"):
         # the full refits call fit_segment (the default warm refits start EM from the full fit instead)
         pipeline.characterise(demos, pipeline.CharacteriseConfig(iterations=5, loo_refit="full"),

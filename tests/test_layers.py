@@ -7,7 +7,7 @@ import pytest
 
 CORE = [
     "ripcli.core.demonstration", "ripcli.core.frames", "ripcli.characterise.segmentation", "ripcli.model", "ripcli.gmm", "ripcli.core.rips",
-    "ripcli.simulate.stylus", "ripcli.simulate.scenarios", "ripcli.characterise.fitting", "ripcli.reproduce", "ripcli.recognise",
+    "ripcli.simulate.stylus", "ripcli.simulate.scenarios", "ripcli.characterise", "ripcli.reproduce", "ripcli.recognise",
     "ripcli.core.obstacles", "ripcli.core.frames",
 ]
 BOUNDARY = [

@@ -16,7 +16,7 @@ from click.testing import CliRunner, Result
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ripcli.characterise import fitting as pipeline
+from ripcli import characterise as pipeline
 from ripcli.cli import cli
 from ripcli.cli.plot import is_log
 from ripcli.core.demonstration import Demonstration, FiducialTrack

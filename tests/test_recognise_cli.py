@@ -13,8 +13,8 @@ from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 
+from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
-from ripcli.characterise import fitting as pipeline
 from ripcli.cli import cli
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.io import mcap as mcap_io

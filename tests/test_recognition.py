@@ -17,8 +17,8 @@ from hypothesis.extra.numpy import arrays
 from scipy import stats
 from scipy.stats import multivariate_normal
 
+from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
-from ripcli.characterise import fitting as pipeline
 from ripcli.characterise.segmentation import segment_demonstrations
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.normalisation import FULL, TRANSLATE

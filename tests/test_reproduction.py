@@ -599,7 +599,7 @@ NEW_SCENES = (2024, 2025, 2026)  # no demonstration used these seeds
 
 @pytest.fixture(scope="module")
 def line_model() -> BehaviourModel:
-    from ripcli.characterise import fitting as pipeline
+    from ripcli import characterise as pipeline
     from ripcli.simulate import scenarios
 
     demos = [scenarios.synthesise(rng=np.random.default_rng(100 + i), rate=100.0) for i in range(4)]
@@ -944,7 +944,7 @@ def test_a_bend_long_enough_keeps_a_straight_free_path_from_running_back_past_it
 def test_a_three_demonstration_line_drawing_does_not_dip_below_its_demonstrations() -> None:
     # three drawings whose dip -> hover segment gets one component (the evidence allows no more): its
     # conditional mean starts 20 mm below the dip; the fixed bend left the path 3 mm below every demonstration
-    from ripcli.characterise import fitting as pipeline
+    from ripcli import characterise as pipeline
     from ripcli.simulate import scenarios
 
     rng = np.random.default_rng([7, 3, 1])

@@ -581,7 +581,7 @@ def test_a_vertical_pair_gets_a_well_conditioned_frame(rng: np.random.Generator)
     np.testing.assert_array_equal(best.reference, reference)
     scene = {"shelf": np.array([0.2, 0.1, 0.45]), "table": np.array([0.2, 0.1, 0.05])}  # exactly vertical
     np.testing.assert_allclose(best.locate(scene), [0.2, 0.1, 0.25] + beside, atol=3e-3)
-    from ripcli.characterise.fitting import model_rip  # the model's copy keeps the reference, and so the location
+    from ripcli.characterise.entry import model_rip  # the model's copy keeps the reference, and so the location
 
     np.testing.assert_array_equal(model_rip(best, demos).locate(scene), best.locate(scene))
 
@@ -620,7 +620,8 @@ def test_a_stop_elsewhere_in_a_shared_run_is_a_moment_of_its_own() -> None:
     assert culling.same_moment(approach, passing, radius=0.01)
     assert culling.stops(resting) and not culling.stops(passing) and not culling.stops(insertion)
     assert [v.kept for v in culling.cull_rips([approach, resting], radius=0.01).verdicts] == [True, True]
-    assert culling.cull_rips([approach, passing], radius=0.01).verdicts[1].reason.startswith("duplicate of candidate #0")
+    assert culling.cull_rips([approach, passing], radius=0.01).verdicts[1].reason.startswith(
+        "duplicate of candidate #0")
     assert culling.same_place_radius(1e-4) == pytest.approx(rip_search.SAME_PLACE_SPREADS * 1e-2)
 
 
@@ -688,7 +689,7 @@ def test_a_fiducial_that_moved_before_its_rip_is_reported() -> None:
     assert list(moved) == ["fixture"]
     assert moved["fixture"][0] == halfway and moved["fixture"][1] == pytest.approx(0.05)
     assert culling.moved_fiducials(carried, kept, 0.06) == {}
-    from ripcli.characterise import fitting as pipeline  # characterise says so, once per fiducial
+    from ripcli import characterise as pipeline  # characterise says so, once per fiducial
 
     with pytest.warns(RipcliWarning, match=r"fiducial 'fixture' had moved up to 50 mm .* RIP\(s\) ") as caught:
         pipeline.characterise(carried, pipeline.CharacteriseConfig(calibrate=False), rng=np.random.default_rng(0))

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
-from ripcli.characterise import fitting as pipeline
 from ripcli.cli import cli
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.frames import OBJECT

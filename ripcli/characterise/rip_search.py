@@ -255,7 +255,7 @@ def _runs(features: Sequence[FloatArray], candidates: IntArray, anchor: int, win
     return order[inverse.reshape(-1)]
 
 
-def _pieces(rank: IntArray, variance: FloatArray, floor: float) -> list[tuple[int, int]]:
+def _saddle_pieces(rank: IntArray, variance: FloatArray, floor: float) -> list[tuple[int, int]]:
     """Step 3 within one run: split at the saddles between significant minima of the variance profile.
 
     rank : (m,) total order of the run's candidates (variance, then tuple); variance : (m,) in chain
@@ -312,7 +312,7 @@ def _representatives(features: Sequence[FloatArray], candidates: IntArray, ancho
     out = []
     for label in range(labels.max() + 1):
         run = np.flatnonzero(labels == label)  # in anchor order: the chain of step 3
-        for lo, hi in _pieces(rank[run], variance[run], SADDLE_FLOOR * threshold):
+        for lo, hi in _saddle_pieces(rank[run], variance[run], SADDLE_FLOOR * threshold):
             piece = run[lo:hi]
             best = piece[np.argmin(rank[piece])]
             near_best = piece[variance[piece] <= variance[best] + MARGIN_FACTOR * threshold]
@@ -641,7 +641,7 @@ def _decimate(x: FloatArray, max_samples: int) -> int:
     return max(1, math.ceil(len(x) / max_samples))
 
 
-def _refine(features: Sequence[FloatArray], strides: Sequence[int], rip: RipTuple) -> IntArray:
+def _refine_to_full_rate(features: Sequence[FloatArray], strides: Sequence[int], rip: RipTuple) -> IntArray:
     """Original samples near a decimated tuple: within +-(stride - 1), the one nearest to its mean."""
     out = np.empty(len(features), dtype=np.int64)
     for k, (x, s) in enumerate(zip(features, strides, strict=True)):
@@ -660,7 +660,7 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
     per unordered pair of fiducials, skipped when the two come closer than sqrt(tau) (no direction at
     that tolerance). Each template is searched by ``search_rips`` on a copy decimated to at most
     ``max_samples`` samples per demonstration (every s-th sample); the tuple found is mapped back and
-    refined on the original samples (``_refine``), which only lowers its variance.
+    refined on the original samples (``_refine_to_full_rate``), which only lowers its variance.
     Order: template by template, each template's RIPs in time order.
     """
     if len(demos) < 2:
@@ -698,7 +698,7 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
 def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], strides: Sequence[int],
               found: RipTuple, kind: str, fiducials: tuple[str, ...], length: float | None,
               frame: str, reference: FloatArray | None, typical_speeds: Sequence[float]) -> RelationalInterestPoint:
-    indices = _refine(features, strides, found)
+    indices = _refine_to_full_rate(features, strides, found)
     variance, mean = _tuple_stats(features, indices[None, :])
     durations = np.array([demo.duration for demo in demos])
     times = np.array([demo.times[i] for demo, i in zip(demos, indices, strict=True)])

@@ -1,0 +1,68 @@
+"""One segment's mixture (section 2.1.4): the split/merge EM on its resampled pieces, with step 3's
+physical floor and the evidence (independent observations) its model selection counts.
+
+Core module (no files, no printing).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ripcli.characterise.config import CharacteriseConfig
+from ripcli.characterise.rip_search import RelationalInterestPoint
+from ripcli.characterise.segmentation import segment_samples
+from ripcli.core.arrays import FloatArray
+from ripcli.core.normalisation import FULL, Segment
+from ripcli.errors import DataError
+from ripcli.gmm import MixtureFit, fit_mixture
+
+MIN_LOO_PIECES = 3  # leave-one-out selection needs >= 2 demonstrations left to fit
+MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
+
+
+def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, index: int = 0,
+                kept: Sequence[RelationalInterestPoint] = ()) -> MixtureFit:
+    """The split/merge EM of section 2.1.4 on one segment's resampled pieces."""
+    samples = segment_samples(segment, config.samples_per_segment)
+    if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
+        raise DataError(f"segment {index} ({segment_label(segment, kept)}) is too short to fit: "
+                        f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
+    if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
+        return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
+                           min_eigenvalue=config.covariance_floor, covariance=config.covariance)
+    groups = None
+    if config.selection == "loo" and len(segment.pieces) >= MIN_LOO_PIECES:
+        groups = np.repeat(np.arange(len(segment.pieces)), config.samples_per_segment)
+    return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
+                       floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),
+                       covariance=config.covariance, groups=groups)
+
+
+def physical_floor(segment: Segment, config: CharacteriseConfig) -> FloatArray:
+    """Step 3's floor per column of (t, normalised space), as variances: time_floor^2 (s^2), and
+    position_floor^2 (m^2) mapped into the segment's frame (x of a FULL segment is divided by its length)."""
+    d = segment.pieces[0].positions.shape[1]
+    spatial = np.full(d, config.position_floor)
+    if segment.kind == FULL:
+        spatial[0] /= float(np.mean([piece.normalisation.length for piece in segment.pieces]))
+    return np.concatenate([[config.time_floor], spatial]) ** 2
+
+
+def independent_observations(segment: Segment, config: CharacteriseConfig) -> float:
+    """The evidence a segment holds for model selection: per piece, its recorded samples, but at most one
+    per ``observation_interval`` (a demonstrated movement is smooth: closer samples repeat each other)."""
+    if config.observation_interval is None:
+        return float(len(segment.pieces) * config.samples_per_segment)
+    counts = [min(len(piece.times), 1.0 + piece.duration / config.observation_interval)
+              for piece in segment.pieces]
+    return max(float(sum(counts)), 1.0)
+
+
+def segment_label(segment: Segment, kept: Sequence[RelationalInterestPoint]) -> str:
+    def anchor(index: int | None, default: str) -> str:
+        if index is None:
+            return default
+        return f"RIP {index}" + (f" ({'/'.join(kept[index].fiducials)})" if index < len(kept) else "")
+    return f"{anchor(segment.start_rip, 'trace start')} -> {anchor(segment.end_rip, 'trace end')}"
