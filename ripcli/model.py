@@ -1,7 +1,9 @@
 """The behaviour model: what characterise learns and what reproduce and recognise consume.
 
-Core module. The paper's "behaviour compression system" (section 4): the kept RIPs with their
-parameters and one Gaussian mixture over (time, normalised space) per segment between them.
+Core-layer module (numpy; no files, no printing), above ripcli.core and ripcli.gmm and below the stages:
+ripcli.characterise builds it, ripcli.reproduce and ripcli.recognise read it, ripcli.io.model_file stores
+it. The paper's "behaviour compression system" (section 4): the kept RIPs with their parameters and one
+Gaussian mixture over (time, normalised space) per segment between them.
 """
 
 from __future__ import annotations
@@ -89,7 +91,7 @@ class SegmentModel:
     """One segment between consecutive anchors and its mixture over (t, normalised position).
 
     start_rip, end_rip : index into the model's RIPs, or None for the trace's start / end
-    kind : "full" or "translate" (ripcli.characterise.segmentation)
+    kind : "full" or "translate" (ripcli.core.normalisation's FULL, TRANSLATE: how the pieces were normalised)
     duration_mean, duration_std : s, of the training pieces
     mixture : GaussianMixture over columns (t [s], x_n, y_n[, z_n])
     reference : ndarray of shape (3,) or None  the world direction a 3-D FULL frame's roll refers to
@@ -143,6 +145,7 @@ class BehaviourModel:
     segments : tuple of SegmentModel, in temporal order
     calibration : Calibration or None
     provenance : JSON-compatible mapping (input digests, seed, parameters, version)
+    units : str                  "m": positions in metres, times in seconds
     """
 
     name: str
@@ -197,7 +200,7 @@ class BehaviourModel:
 
     def segment_frame(self, segment: SegmentModel) -> str | None:
         """The fiducial in whose frame a segment is normalised: both its ends are RIPs in that one
-        object's frame (ripcli.characterise.segmentation); None: the world's axes."""
+        object's frame (ripcli.core.frames.segment_object_frame); None: the world's axes."""
         return segment_object_frame([rip.object_frame for rip in self.rips], segment.start_rip, segment.end_rip)
 
     @property

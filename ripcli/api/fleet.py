@@ -1,4 +1,7 @@
-"""Fleets of logs: one task per item, here, in local processes, or on an existing Dask cluster.
+"""Pools: one task per item (a log, a behaviour), here, in local processes, or on an existing Dask cluster.
+
+Only the pools: the log lists and manifests that name the items are read by ripcli.io.manifest, and
+the tasks are the callers' (ripcli.api.characterise's fits, recognise's scores).
 
 Boundary module (no click, no rich). ``Pool.map(task, items, shared)`` runs ``task(item, shared)``
 for every item and yields the results **in input order**, keeping at most ``window`` items in
