@@ -58,6 +58,7 @@ def structure_label(mixture: GaussianMixture) -> str:
 
 
 def rips_table(model: BehaviourModel) -> Table:
+    """A model's RIPs, one row each: what, where (offset), how tight (spread) and when."""
     table = Table(title="RIPs", title_justify="left")
     for column in ("RIP", "fiducial(s)", "type", "frame", "offset mm", "spread mm", "time"):
         table.add_column(column)
@@ -74,6 +75,7 @@ def frame_label(rip: Any) -> str:
 
 
 def anchor_label(model: BehaviourModel, index: int | None, default: str) -> str:
+    """A segment's end as the tables name it: ``RIP 1 (ink_cup)``, or ``default`` (the trace's start / end)."""
     if index is None:
         return default
     return f"RIP {index} ({model.rips[index].label})"
