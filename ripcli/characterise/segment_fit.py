@@ -61,6 +61,7 @@ def independent_observations(segment: Segment, config: CharacteriseConfig) -> fl
 
 
 def segment_label(segment: Segment, kept: Sequence[RelationalInterestPoint]) -> str:
+    """A segment as messages name it: ``RIP 0 (ink_cup) -> RIP 1 (paper)``, ``trace start -> RIP 0 (...)``."""
     def anchor(index: int | None, default: str) -> str:
         if index is None:
             return default
