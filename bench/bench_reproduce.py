@@ -1,7 +1,7 @@
 """Benchmark: reproduction (section 2.2) of the line-drawing behaviour -- time, cost and outcome.
 
 The model is characterised once from four synthesised line-drawing demonstrations (seeds 100-103,
-ripcli.simulate.scenarios + ripcli.characterise.fitting.characterise). For new scenes (seeds none of the demonstrations
+ripcli.simulate.scenarios + ripcli.characterise.characterise). For new scenes (seeds none of the demonstrations
 used) it reports, per method:
 
 * CPU time of one reproduction (median, min, max over scenes x repeats: 12 scenes x 7
@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from ripcli import characterise as pipeline
 from ripcli import reproduce as R
-from ripcli.characterise import fitting as pipeline
 from ripcli.core.normalisation import FULL
 from ripcli.core.obstacles import Sphere
 from ripcli.gmm import GaussianMixture, log_density

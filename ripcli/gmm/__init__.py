@@ -35,7 +35,7 @@ Selection: :func:`fit_mixture` on its own keeps the best mixture by BIC (``crite
 default; or MML) with full covariances. Given ``groups`` (one label per row: its demonstration) it
 chooses the size, and with ``covariance="select"`` each component's block structure, by
 leave-one-group-out likelihood instead. That is what characterisation does by default
-(``ripcli.characterise.fitting``: ``selection="loo"``, ``covariance="select"``, the physical floor,
+(``ripcli.characterise``: ``selection="loo"``, ``covariance="select"``, the physical floor,
 >= 3 demonstrations); with fewer demonstrations, ``selection="bic"`` or a relative
 ``covariance_floor`` it selects by BIC.
 
