@@ -42,7 +42,7 @@ bench-quick: $(VENV)/.bench
 	$(PY) -m bench.run --quick --out docs/benchmarks.md
 
 fixtures: $(VENV)/.core
-	$(PY) -m tests.make_fixtures fixtures
+	$(PY) -m tests.support.make_fixtures fixtures
 
 clean:
 	rm -rf $(VENV) $(DEMO) .pytest_cache .hypothesis

@@ -22,7 +22,7 @@ import numpy as np
 
 from bench.bench_recognise import build_logs, build_models
 from ripcli.api import fleet
-from tests.dask_cluster import dask_cluster
+from tests.support.dask_cluster import dask_cluster
 
 
 def time_command(args: list[str], cwd: Path) -> tuple[float, bytes]:

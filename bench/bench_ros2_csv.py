@@ -38,7 +38,7 @@ def _rosbags_loop(path: Path) -> int:
 
 
 def run(quick: bool = False) -> dict:
-    from tests.make_fixtures import write_ros2_bag
+    from tests.support.make_fixtures import write_ros2_bag
 
     n = 5_000 if quick else 30_000
     rows = 20_000 if quick else 100_000

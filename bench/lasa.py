@@ -5,7 +5,7 @@ inside its wheel. They are read here with scipy.io.loadmat from the installed pa
 found without importing the package (its import prints). Positions are in mm in the files; ripcli
 gets metres (``to_demonstration``) and the metrics are reported in mm.
 
-Metrics (pure numpy; tests/test_bench_metrics.py checks them against brute force):
+Metrics (pure numpy; tests/bench/test_bench_metrics.py checks them against brute force):
 
 * ``resample_arclength``: n points equally spaced along the polyline, both ends kept;
 * ``discrete_frechet``: the discrete Frechet distance (Eiter & Mannila 1994);

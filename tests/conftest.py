@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import builtins
 import os
-import warnings
-from dataclasses import replace
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
-SEED = int(os.environ.get("RIPCLI_TEST_SEED", "20261212"))
+from tests.support.seed import SEED
 
 settings.register_profile(
     "ci", derandomize=True, database=None, deadline=None, max_examples=60,
@@ -51,24 +49,7 @@ def hide_package(monkeypatch: pytest.MonkeyPatch):
 @pytest.fixture(scope="session")
 def cluster(tmp_path_factory: pytest.TempPathFactory):
     """A real Dask cluster (a scheduler and two workers on 127.0.0.1), shared by the fleet tests."""
-    from tests.dask_cluster import dask_cluster
+    from tests.support.dask_cluster import dask_cluster
 
     with dask_cluster(tmp_path_factory.mktemp("cluster")) as running:
         yield running
-
-
-def calibrated_line_drawing(rng: np.random.Generator):
-    """A line-drawing model of three 100-Hz demonstrations drawn from ``rng``, with 20 outer iterations:
-    (the model without calibration, the model with its leave-one-out calibration)."""
-    from ripcli import recognise as recognition
-    from ripcli.characterise import fitting as pipeline
-    from ripcli.simulate import scenarios
-
-    demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(3)]
-    config = pipeline.CharacteriseConfig(iterations=20, calibrate=False)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        result = pipeline.characterise(demos, config, rng=np.random.default_rng(SEED), name="line-drawing")
-        calibration = recognition.calibrate(demos, result.model, result.segments, lambda segment, i: (
-            pipeline.fit_segment(segment, config, np.random.default_rng([SEED, i]), i).mixture))
-    return result.model, replace(result.model, calibration=calibration)

@@ -1,5 +1,5 @@
 """Fleets of logs: ``recognise`` over ``--logs-from`` / ``-`` lists, ``--jsonl``, and ``--scheduler`` on a
-real Dask cluster (a scheduler and two workers on 127.0.0.1, see tests/dask_cluster.py)."""
+real Dask cluster (a scheduler and two workers on 127.0.0.1, see tests/support/dask_cluster.py)."""
 
 from __future__ import annotations
 
@@ -28,8 +28,9 @@ from ripcli.io import manifest
 from ripcli.io import mcap as mcap_io
 from ripcli.io.model_file import save_model
 from ripcli.simulate import scenarios
-from tests.conftest import SEED, calibrated_line_drawing
-from tests.dask_cluster import dask_cluster, peak_rss_mib
+from tests.support.dask_cluster import dask_cluster, peak_rss_mib
+from tests.support.line_drawing import calibrated_line_drawing
+from tests.support.seed import SEED
 
 RIPCLI = [sys.executable, "-m", "ripcli"]
 VARIANTS = ("correct", "skip-dip", "correct", "line-elsewhere", "reversed", "correct")

@@ -15,8 +15,9 @@ import pytest
 from click.testing import CliRunner
 
 from ripcli.cli import cli
+from tests.support.read_only import read_only
 
-FIXTURES = Path(__file__).parents[1] / "fixtures" / "line-drawing"
+FIXTURES = Path(__file__).parents[2] / "fixtures" / "line-drawing"
 FAST = ["--iterations", "3", "--em-iterations", "40", "--seed", "4"]
 
 
@@ -110,18 +111,6 @@ def test_characterise_logs_from_a_list(behaviours: Path) -> None:
 
 
 # ------------------------------------------------- -o DIR: checked before any fit, never '-', BOM allowed
-
-def read_only(directory: Path) -> list[str]:
-    """A command prefix under which ``directory`` is read-only: its permission bits for a user; for root,
-    whom permission bits do not stop, a read-only mount over it in a private mount namespace."""
-    if os.geteuid() != 0:
-        directory.chmod(0o555)
-        return []
-    prefix = ["unshare", "-m", "sh", "-c", 'mount -t tmpfs -o ro tmpfs "$0" && exec "$@"', str(directory)]
-    if shutil.which("unshare") is None or subprocess.run([*prefix, "true"], capture_output=True).returncode:
-        pytest.skip("running as root without unshare -m: no way to make a directory read-only")
-    return prefix
-
 
 def test_an_uncreatable_output_directory_is_one_line_before_any_fit(behaviours: Path, tmp_path: Path) -> None:
     """-o under a regular file was an internal error (NotADirectoryError); "broken" would add a line if fitted."""

@@ -17,7 +17,7 @@ from ripcli.characterise.segmentation import segment_samples
 from ripcli.errors import RipcliWarning
 from ripcli.gmm import RIDGE_SHARE, GaussianMixture, downdated_m_step, floor_eigenvalues, group_statistics, log_density
 from ripcli.simulate import scenarios
-from tests.conftest import SEED
+from tests.support.seed import SEED
 
 CONFIG = pipeline.CharacteriseConfig(iterations=20)
 

@@ -15,15 +15,15 @@ from ripcli.characterise import fitting as pipeline
 from ripcli.characterise import segmentation
 from ripcli.characterise.segmentation import resample_piece
 from ripcli.core import normalisation
-from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.normalisation import FULL, MIN_SEGMENT_LENGTH, TRANSLATE
 from ripcli.errors import DataError, RipcliWarning
 from ripcli.io import mcap as mcap_io
 from ripcli.model import SegmentModel
 from ripcli.simulate import scenarios
-from tests.conftest import SEED
+from tests.support.loops import LOOP, TAU, TIMES, loop_demo, loop_paths
+from tests.support.seed import SEED
 
-FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "line-drawing"
+FIXTURES = Path(__file__).resolve().parents[2] / "fixtures" / "line-drawing"
 
 
 @pytest.fixture(scope="module")
@@ -511,39 +511,16 @@ def test_leave_one_out_selection_needs_three_demonstrations(characterised) -> No
 # One normalisation per segment, chosen by held-out likelihood in the world (choose_normalisation)
 # ---------------------------------------------------------------------------------------------------
 
-_TIMES = np.linspace(0.0, 2.0, 400)
-_TAU = _TIMES / _TIMES[-1]
-# a loop 16 cm across whose own chord is 3 cm: turning it with a noisy chord moves it a lot
-_LOOP = np.column_stack([0.03 * _TAU + 0.08 * np.sin(2 * np.pi * _TAU), 0.08 * (1 - np.cos(2 * np.pi * _TAU))])
-
-
-def _loop_paths(kind: str, rng: np.random.Generator, n: int = 6) -> list[np.ndarray]:
-    """World paths of one loop: "world" keeps its world orientation while its end moves ~1 cm; "chord"
-    turns (+-57 degrees) and stretches with its chord; "same" is one scene (ends alike up to noise)."""
-    paths = []
-    for _ in range(n):
-        start = rng.uniform(-0.2, 0.2, 2)
-        if kind == "world":
-            path = start + _LOOP + np.outer(_TAU, rng.normal(0.0, 0.01, 2))
-        elif kind == "chord":
-            a, s = rng.uniform(-1.0, 1.0), rng.uniform(0.7, 1.4)
-            path = start + s * _LOOP @ np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
-        else:
-            path = start + _LOOP
-        paths.append(path + rng.normal(0.0, 3e-4, path.shape))
-    return paths
-
-
 def _full_segment(paths: list[np.ndarray]) -> normalisation.Segment:
     pieces = []
     for path in paths:
         norm = normalisation.piece_normalisation(FULL, path[0], path[-1])
-        pieces.append(normalisation.Subtrajectory(_TIMES, norm.apply(path), norm))
+        pieces.append(normalisation.Subtrajectory(TIMES, norm.apply(path), norm))
     return normalisation.Segment(0, 1, FULL, tuple(pieces))
 
 
 def test_translated_segment_holds_the_same_world_samples_shifted_to_their_starts() -> None:
-    paths = _loop_paths("chord", np.random.default_rng([SEED, 160]))
+    paths = loop_paths("chord", np.random.default_rng([SEED, 160]))
     shifted = pipeline.translated(_full_segment(paths))
     assert shifted.kind == TRANSLATE and (shifted.start_rip, shifted.end_rip) == (0, 1)
     for piece, path in zip(shifted.pieces, paths, strict=True):
@@ -558,10 +535,10 @@ def test_world_held_out_of_full_and_translate_agree_where_the_maps_differ_only_b
     # applied (without it they would differ by log L = 1.2 nats per sample)
     rng = np.random.default_rng([SEED, 161])
     length = 0.3
-    base = np.column_stack([length * _TAU, 0.04 * np.sin(np.pi * _TAU)])
+    base = np.column_stack([length * TAU, 0.04 * np.sin(np.pi * TAU)])
     paths = []
     for _ in range(5):
-        path = base + rng.normal(0.0, 2e-3, base.shape) * np.sin(np.pi * _TAU)[:, None]  # ends exact
+        path = base + rng.normal(0.0, 2e-3, base.shape) * np.sin(np.pi * TAU)[:, None]  # ends exact
         paths.append(rng.uniform(-0.2, 0.2, 2) + path)
     full = _full_segment(paths)
     shifted = pipeline.translated(full)
@@ -579,7 +556,7 @@ def test_choose_normalisation_keeps_a_world_fixed_shape_and_turns_a_chord_fixed_
     config = pipeline.CharacteriseConfig()
     chosen = {}
     for kind in ("world", "chord", "same"):
-        segment = _full_segment(_loop_paths(kind, np.random.default_rng([SEED, 162, seed])))
+        segment = _full_segment(loop_paths(kind, np.random.default_rng([SEED, 162, seed])))
         fit = pipeline.fit_segment(segment, config, np.random.default_rng(seed))
         picked, picked_fit = pipeline.choose_normalisation(segment, fit, config, np.random.default_rng(seed))
         chosen[kind] = picked.kind
@@ -591,19 +568,14 @@ def test_choose_normalisation_keeps_a_world_fixed_shape_and_turns_a_chord_fixed_
         if kind == "same":  # one scene cannot show whether the loop turns with its ends: the paper's rule
             assert pipeline.chord_turn(segment) < pipeline.MIN_CHORD_TURN
     assert chosen == {"world": TRANSLATE, "chord": FULL, "same": FULL}
-    assert pipeline.chord_turn(_full_segment(_loop_paths("chord", np.random.default_rng([SEED, 162, seed])))) > 30
-
-
-def _loop_demo(path: np.ndarray) -> Demonstration:
-    return Demonstration(times=_TIMES, positions=path, fiducials={"start": FiducialTrack.fixed(path[0]),
-                                                                  "goal": FiducialTrack.fixed(path[-1])})
+    assert pipeline.chord_turn(_full_segment(loop_paths("chord", np.random.default_rng([SEED, 162, seed])))) > 30
 
 
 def test_characterise_shifts_a_world_fixed_shape_and_reproduces_it_closer_in_a_new_scene() -> None:
     from ripcli import reproduce as reproduction
 
     rng = np.random.default_rng([SEED, 163])
-    demos = [_loop_demo(path) for path in _loop_paths("world", rng)]
+    demos = [loop_demo(path) for path in loop_paths("world", rng)]
     models = {}
     for rule in ("select", "full"):
         config = pipeline.CharacteriseConfig(calibrate=False, normalisation=rule)
@@ -615,7 +587,7 @@ def test_characterise_shifts_a_world_fixed_shape_and_reproduces_it_closer_in_a_n
     assert kinds["full"] and set(kinds["full"]) == {FULL}
     assert TRANSLATE in kinds["select"]
     # a new scene: the loop drawn from a new start, its end moved as in the demonstrations
-    truth = np.array([0.05, -0.1]) + _LOOP
+    truth = np.array([0.05, -0.1]) + LOOP
     errors = {}
     for rule, model in models.items():
         path = reproduction.reproduce(model, {"start": truth[0], "goal": truth[-1]})
@@ -631,7 +603,7 @@ def test_normalisation_option_is_checked() -> None:
 
 def test_carried_over_onto_its_own_segment_is_the_converged_full_covariance_fit() -> None:
     # the moments under a converged EM fit's own responsibilities are that fit (EM's fixed point)
-    segment = _full_segment(_loop_paths("chord", np.random.default_rng([SEED, 164])))
+    segment = _full_segment(loop_paths("chord", np.random.default_rng([SEED, 164])))
     config = pipeline.CharacteriseConfig(covariance="full")
     fit = pipeline.fit_segment(segment, config, np.random.default_rng(0))
     resp = gmm.responsibilities(segmentation.segment_samples(segment, config.samples_per_segment), fit.mixture)

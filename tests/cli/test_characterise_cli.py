@@ -17,7 +17,7 @@ from ripcli.core.demonstration import Demonstration
 from ripcli.io import mcap as mcap_io
 from ripcli.io.model_file import load_model
 
-FIXTURES = Path(__file__).parents[1] / "fixtures" / "line-drawing"
+FIXTURES = Path(__file__).parents[2] / "fixtures" / "line-drawing"
 LOGS = sorted(str(p) for p in FIXTURES.glob("demo-*.mcap"))
 
 
@@ -125,14 +125,14 @@ def test_the_installed_command_runs(tmp_path: Path) -> None:
 
 
 def test_normalisation_option_shifts_a_world_fixed_shape_only_when_selecting(tmp_path: Path) -> None:
-    # six 2-D loops that keep their world orientation while their ends move (tests/test_compact_models.py)
-    from tests.conftest import SEED
-    from tests.test_compact_models import _loop_demo, _loop_paths
+    # six 2-D loops that keep their world orientation while their ends move (tests/support/loops.py)
+    from tests.support.loops import loop_demo, loop_paths
+    from tests.support.seed import SEED
 
     logs = []
-    for k, path in enumerate(_loop_paths("world", np.random.default_rng([SEED, 163]))):
+    for k, path in enumerate(loop_paths("world", np.random.default_rng([SEED, 163]))):
         logs.append(str(tmp_path / f"loop-{k}.mcap"))
-        mcap_io.write_demonstration(logs[-1], _loop_demo(path))
+        mcap_io.write_demonstration(logs[-1], loop_demo(path))
     kinds = {}
     for rule in ("select", "full"):
         out = tmp_path / f"{rule}.json"
@@ -198,7 +198,7 @@ def test_a_chance_alignment_in_transit_is_warned_about_and_dropped_on_request(tm
 
 def test_a_read_only_output_directory_is_refused_before_the_fit(tmp_path: Path) -> None:
     """The model used to be fitted (and --report printed) before the write failed."""
-    from tests.test_manifest import read_only
+    from tests.support.read_only import read_only
 
     out = tmp_path / "ro"
     out.mkdir()

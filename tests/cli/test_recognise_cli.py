@@ -20,7 +20,8 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.io import mcap as mcap_io
 from ripcli.io.model_file import load_model, save_model
 from ripcli.simulate import scenarios
-from tests.conftest import SEED, calibrated_line_drawing
+from tests.support.line_drawing import calibrated_line_drawing
+from tests.support.seed import SEED
 
 VARIANTS = ("correct", "correct", "skip-dip", "line-elsewhere", "reversed")
 WIDE = {"COLUMNS": "300"}  # rich wraps table cells at the terminal width

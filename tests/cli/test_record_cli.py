@@ -18,9 +18,9 @@ from mcap.reader import make_reader
 from ripcli.api import record as recording
 from ripcli.cli import cli
 from ripcli.io import mcap as mcap_io
-from tests.make_fixtures import build, trace_samples, write_ros2_bag, write_trace_csv
+from tests.support.make_fixtures import build, trace_samples, write_ros2_bag, write_trace_csv
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "fixtures"
 RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 

@@ -15,9 +15,9 @@ from mcap.reader import make_reader
 from ripcli import reproduce as R
 from ripcli.cli import cli
 from ripcli.io.model_file import save_model
-from tests.test_reproduction import SCENE, arc_model
+from tests.support.hand_models import SCENE, arc_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 
 

@@ -33,7 +33,7 @@ from ripcli.io.model_file import VERSION, dumps_model, load_model, model_from_di
 from ripcli.io.scene import parse_scene, read_scene, scene_to_json
 from ripcli.model import BehaviourModel, ModelRip, SegmentModel
 from ripcli.reproduce import check_scene_orientations, locate_rips
-from tests.test_model_file import SCHEMA, random_mixture
+from tests.support.random_models import SCHEMA, random_mixture
 
 quaternions = st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1)
 points = st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).map(np.array)
@@ -277,11 +277,11 @@ def test_bad_oriented_fiducials_name_the_fiducial(tmp_path: Path, entry: dict, m
     assert str(caught.value).startswith(f"{path}: ") and message in str(caught.value)
 
 
-SCENE_SCHEMA = json.loads((Path(__file__).parents[1] / "docs" / "scene.schema.json").read_text())
+SCENE_SCHEMA = json.loads((Path(__file__).parents[2] / "docs" / "scene.schema.json").read_text())
 
 
 def test_scene_schema_takes_points_oriented_fiducials_and_what_ripcli_writes() -> None:
-    fixture = json.loads((Path(__file__).parents[1] / "fixtures" / "scenes" / "line-drawing-new.json").read_text())
+    fixture = json.loads((Path(__file__).parents[2] / "fixtures" / "scenes" / "line-drawing-new.json").read_text())
     jsonschema.validate(fixture, SCENE_SCHEMA)
     scene = parse_scene({"fiducials": {"start": [0, 0, 0.1], "paper": {"position": [0.1, 0, 0],
                                                                        "orientation": [0, 0, 0.3, 0.9]}},
@@ -339,7 +339,7 @@ def test_sidecar_orientation_reaches_the_log(tmp_path: Path) -> None:
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_ros2_tf_static_rotations_replay_into_the_log(tmp_path: Path, storage: str) -> None:
     """A bag written by rosbags' own rosbag2 writer, objects on /tf_static with rotations."""
-    from tests.make_fixtures import write_ros2_bag
+    from tests.support.make_fixtures import write_ros2_bag
 
     half = math.sqrt(0.5)
     times = [1_700_000_000_000_000_000 + 10_000_000 * i for i in range(20)]

@@ -20,7 +20,7 @@ from ripcli import __version__
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import LogError, RipcliWarning
 from ripcli.io import mcap as mcap_io
-from tests.make_fixtures import POINT_STAMPED, POSE_STAMPED, write_ros2_bag
+from tests.support.make_fixtures import POINT_STAMPED, POSE_STAMPED, write_ros2_bag
 
 START_NS = 1_700_000_000_123_456_789
 

@@ -20,16 +20,7 @@ from ripcli.errors import ModelFileError, RipcliWarning
 from ripcli.gmm import GaussianMixture
 from ripcli.io.model_file import dumps_model, load_model, model_from_dict, model_to_dict, save_model
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-
-SCHEMA = json.loads((Path(__file__).parents[1] / "docs" / "model.schema.json").read_text())
-
-
-def random_mixture(rng: np.random.Generator, k: int, n: int) -> GaussianMixture:
-    weights = rng.dirichlet(np.ones(k))
-    means = rng.normal(size=(k, n))
-    factors = rng.normal(size=(k, n, n))
-    covariances = factors @ factors.transpose(0, 2, 1) + 0.1 * np.eye(n)
-    return GaussianMixture(weights=weights, means=means, covariances=covariances)
+from tests.support.random_models import SCHEMA, random_mixture
 
 
 def make_model(rng: np.random.Generator, n_dims: int = 3) -> BehaviourModel:

@@ -22,7 +22,7 @@ from ripcli.cli import cli
 from ripcli.errors import LogError
 from ripcli.io import mcap as mcap_io
 from ripcli.io import ros2 as ros2_io
-from tests.make_fixtures import (
+from tests.support.make_fixtures import (
     ODOMETRY,
     POINT_STAMPED,
     POSE_STAMPED,
@@ -183,7 +183,7 @@ def test_message_compressed_storage_file_taken_out_of_its_directory(tmp_path: Pa
 
 def test_rosbag2_fixture_still_reads_as_before() -> None:
     """fixtures/geomagic.mcap was the replay of the hand-encoded bag; rosbags' bag replays to it byte for byte."""
-    fixtures = Path(__file__).resolve().parents[1] / "fixtures"
+    fixtures = Path(__file__).resolve().parents[2] / "fixtures"
     demo = recording.replay(fixtures / "geomagic-bag.mcap", units="mm")
     assert mcap_io.demonstration_bytes(demo) == (fixtures / "geomagic.mcap").read_bytes()
 

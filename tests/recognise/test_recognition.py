@@ -26,7 +26,7 @@ from ripcli.errors import DataError
 from ripcli.gmm import GaussianMixture, log_density
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 from ripcli.simulate import scenarios
-from tests.conftest import SEED
+from tests.support.seed import SEED
 
 # ------------------------------------------------------------------------------------ the dynamic programme
 

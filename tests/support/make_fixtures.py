@@ -1,4 +1,4 @@
-"""Write the small logs in fixtures/, byte for byte reproducibly: ``python -m tests.make_fixtures fixtures``.
+"""Write the small logs in fixtures/, byte for byte reproducibly: ``python -m tests.support.make_fixtures fixtures``.
 
 - ``line-drawing/demo-000.mcap`` .. ``demo-002.mcap``: ``ripcli record synth --demos 3 --seed 7 --rate 100``
 - ``trace.csv`` + ``trace.fiducials.json`` (its sidecar) and ``trace.mcap``, the CSV replayed
@@ -212,7 +212,7 @@ def write_new_scene(path: Path) -> Path:
 
 def main(argv: list[str]) -> int:
     if len(argv) != 1:
-        print("usage: python -m tests.make_fixtures OUT_DIR", file=sys.stderr)
+        print("usage: python -m tests.support.make_fixtures OUT_DIR", file=sys.stderr)
         return 2
     for path in build(Path(argv[0])):
         print(f"{path} ({path.stat().st_size} bytes)")

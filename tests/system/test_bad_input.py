@@ -42,9 +42,9 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, ModelFileError, RipcliWarning
 from ripcli.io import mcap as mcap_io
 from ripcli.io.model_file import MAX_FILE_BYTES, model_from_dict, model_from_text, payload_digest
-from tests.conftest import SEED
+from tests.support.seed import SEED
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 FIXTURES = ROOT / "fixtures"
 HAS_PLOT = "plot" in cli.list_commands(None)

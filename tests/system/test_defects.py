@@ -46,7 +46,7 @@ from ripcli.io import mcap as mcap_io
 from ripcli.io import scene
 from ripcli.io.model_file import load_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 LOGS = sorted((ROOT / "fixtures" / "line-drawing").glob("demo-*.mcap"))
 SCENE = ROOT / "fixtures" / "scenes" / "line-drawing-new.json"

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from ripcli.cli import cli
 
-ROOT = Path(__file__).parents[1]
+ROOT = Path(__file__).parents[2]
 
 
 def commands(group: click.Group, prefix: str = "") -> list[tuple[str, click.Command]]:

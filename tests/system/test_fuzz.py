@@ -48,10 +48,10 @@ from ripcli.io.model_file import (
 )
 from ripcli.io.scene import MAX_COORDINATE, Box, Scene, Sphere, parse_fiducials_mapping, parse_scene, read_scene
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
-from tests.conftest import SEED
+from tests.support.seed import SEED
 
 SCHEMA = jsonschema.Draft202012Validator(json.loads(
-    (Path(__file__).resolve().parents[1] / "docs" / "model.schema.json").read_text()))
+    (Path(__file__).resolve().parents[2] / "docs" / "model.schema.json").read_text()))
 THOUSANDS = settings(max_examples=3000, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 

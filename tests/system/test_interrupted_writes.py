@@ -42,9 +42,9 @@ from ripcli.io import path_file as path_io
 from ripcli.io.model_file import dumps_model, load_model, save_model
 from ripcli.io.scene import read_scene
 from ripcli.reproduce import check_scene_fiducials, reproduce
-from tests.conftest import SEED
+from tests.support.seed import SEED
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 FIXTURE_LOGS = sorted((ROOT / "fixtures" / "line-drawing").glob("demo-*.mcap"))
 SCENE = ROOT / "fixtures" / "scenes" / "line-drawing-new.json"

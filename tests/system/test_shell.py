@@ -21,7 +21,7 @@ from ripcli.cli import cli
 from ripcli.io import mcap as mcap_io
 from ripcli.io.model_file import load_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RIPCLI = str(ROOT / ".venv" / "bin" / "ripcli")
 FIXTURES = ROOT / "fixtures"
 DEMOS = sorted(str(p) for p in (FIXTURES / "line-drawing").glob("demo-*.mcap"))

@@ -179,5 +179,5 @@ def test_record_synth_turn_objects_writes_oriented_logs(tmp_path: Path) -> None:
     demo = mcap_io.read_demonstration(first)
     assert demo.fiducials["paper"].oriented and not demo.fiducials["ink_cup"].oriented
     assert demo.metadata["turn_objects"] is True and demo.metadata["oriented_fiducials"] == ["paper"]
-    default = Path(__file__).parents[1] / "fixtures" / "line-drawing" / "demo-001.mcap"
+    default = Path(__file__).parents[2] / "fixtures" / "line-drawing" / "demo-001.mcap"
     assert first.read_bytes() != default.read_bytes()
