@@ -19,7 +19,7 @@ CONTEXT_SETTINGS = {"help_option_names": ["-h", "--help"], "max_content_width": 
 
 # name -> (module, attribute, the first paragraph of its help). The text is the command's own
 # docstring head, kept here so `ripcli --help` can list the commands without importing them;
-# tests/test_cli_start.py checks it against the loaded command.
+# tests/system/test_cli_start.py checks it against the loaded command.
 COMMANDS: dict[str, tuple[str, str, str]] = {
     "characterise": ("ripcli.cli.characterise", "characterise",
                      "Learn a behaviour model from two or more demonstration logs (paper section 2.1)."),

@@ -779,7 +779,7 @@ def nelder_mead(cost: Callable[[FloatArray], float], simplex: FloatArray, *, xat
     simplex (the robust seed is already near the optimum), and scipy's per-call set-up, argument
     wrapping and per-evaluation copies cost more than the search itself. ``values`` (if given) are the
     costs of the initial simplex's d + 1 vertices, computed by the caller in one batch (counted as d + 1
-    evaluations); every later evaluation is one ``cost`` call. tests/test_reproduction.py checks that
+    evaluations); every later evaluation is one ``cost`` call. tests/reproduce/test_reproduction.py checks that
     it returns scipy's point and evaluation count.
     """
     sim = np.array(simplex, dtype=np.float64)
