@@ -1,30 +1,21 @@
 """``ripcli plot``: the paper's figures (2, 3, 5, 6) for the user's own logs, models and scenes.
 
-Shell module: parses, checks which inputs a kind takes, calls the library, and hands the values to
-ripcli.io.figures, which imports matplotlib only when it draws.
+Shell module: parses, checks which inputs a kind takes, calls ripcli.api.plot.draw_figure (which reads the
+inputs and draws through ripcli.io.figures, importing matplotlib only then), and saves the figure.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
+from ripcli.api.plot import draw_figure
 from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, fail, json_text, state
 from ripcli.cli.stdio import is_stdio, not_stdio, read_stdin
-from ripcli.core.demonstration import Demonstration
-from ripcli.errors import DataError
-from ripcli.io import mcap as mcap_io
 from ripcli.io.files import check_output_path
 from ripcli.io.mcap import MCAP_MAGIC
-from ripcli.model import BehaviourModel
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
-
-    from ripcli.io.scene import Scene
 
 KINDS = ("demos", "rips", "segments", "reproduction")
 NEEDS = {  # kind -> (model, logs, --fiducials): "need", "may" or "no"
@@ -120,7 +111,8 @@ def plot(inputs: tuple[Path, ...], kind: str, scene_path: Path | None, output: P
     from ripcli.io.scene import MAX_SCENE_BYTES, parse_scene_text
 
     scene = parse_scene_text(read_stdin("a scene file", MAX_SCENE_BYTES)) if is_stdio(scene_path) else None
-    figure = build(kind, model_path, log_paths, scene_path, segment_index or 0, scene=scene)
+    figure = draw_figure(kind, model_path, log_paths, scene_path, segment_index or 0, scene=scene,
+                         warn=state().warn)
     plotting.save_figure(figure, output)
     if as_json:
         state().stdout.print_json(json_text(plot_json(kind, output, model_path, log_paths, scene_path,
@@ -136,63 +128,3 @@ def plot_json(kind: str, output: Path, model_path: Path | None, log_paths: Seque
             "model": None if model_path is None else str(model_path), "logs": [str(p) for p in log_paths],
             "scene": None if scene_path is None else str(scene_path),
             "segment": (segment_index or 0) if kind == "segments" else None}
-
-
-def build(kind: str, model_path: Path | None, log_paths: Sequence[Path], scene_path: Path | None,
-          segment_index: int, scene: Scene | None = None) -> Figure:
-    """Read the inputs and draw the figure of ``kind`` (``scene``: the scene already read, from stdin)."""
-    from ripcli.io import figures as plotting
-    from ripcli.io.model_file import load_model
-    from ripcli.io.scene import read_scene
-    from ripcli.reproduce import (
-        check_obstacles,
-        check_scene_fiducials,
-        check_scene_orientations,
-        locate_rips,
-        reproduce,
-    )
-
-    model = load_model(model_path) if model_path is not None else None
-    if model is not None and kind == "segments":
-        plotting.segment_index_check(model, segment_index)  # before reading logs or reproducing
-    demos = [mcap_io.read_demonstration(path) for path in log_paths]
-    names = [path.name for path in log_paths]
-    if kind == "demos":
-        return plotting.demos_figure(demos, names)
-    if model is not None:
-        check_logs(model, demos, log_paths)
-    if kind == "rips":
-        return plotting.rips_figure(model, demos, names)
-    if scene is None and scene_path is not None:
-        scene = read_scene(scene_path)
-    if kind == "reproduction":
-        fiducials = check_scene_fiducials(model, scene.fiducials, source=str(scene_path))
-        orientations = check_scene_orientations(model, scene.orientations, source=str(scene_path))
-        check_obstacles(model, locate_rips(model, fiducials, orientations), scene.obstacles, source=str(scene_path))
-        result = reproduce(model, fiducials, obstacles=scene.obstacles, orientations=orientations)
-        return plotting.reproduction_figure(model, result, fiducials, scene.obstacles)
-    if scene is not None:
-        fiducials, obstacles = check_scene_fiducials(model, scene.fiducials, source=str(scene_path)), \
-            scene.obstacles
-        orientations = check_scene_orientations(model, scene.orientations, source=str(scene_path))
-    else:  # the first log's scene, at its start
-        fiducials = {name: track.initial for name, track in demos[0].fiducials.items()}
-        orientations = {name: track.orientations[0] for name, track in demos[0].fiducials.items() if track.oriented}
-        obstacles = ()
-    try:
-        result, reason = reproduce(model, fiducials, obstacles=obstacles, orientations=orientations), ""
-    except DataError as exc:  # the top row still says something; the warning says why the bottom is empty
-        state().warn(f"no generated path for the lower panels: {exc}")
-        result, reason = None, str(exc)
-    return plotting.segment_figure(model, demos, names, segment_index, result, no_path_reason=reason)
-
-
-def check_logs(model: BehaviourModel, demos: Sequence[Demonstration], paths: Sequence[Path]) -> None:
-    """DataError naming the log unless each has the model's dimensions and the fiducials it needs."""
-    from ripcli.recognise import check_log
-
-    for path, demo in zip(paths, demos, strict=True):
-        try:
-            check_log(model, demo)
-        except DataError as exc:
-            raise DataError(f"{path}: {exc}") from exc

@@ -17,21 +17,21 @@ from typing import Literal
 import numpy as np
 
 from ripcli.core.arrays import FloatArray
-from ripcli.gmm._em import Parameters, _check_iteration_options, _e_step
-from ripcli.gmm._floor import _regularised
-from ripcli.gmm._loo import _group_labels, _group_rows, _group_statistics, _remaining_moments
+from ripcli.gmm._em import Parameters, check_iteration_options, e_step
+from ripcli.gmm._floor import regularised_scatter
+from ripcli.gmm._loo import group_labels, group_rows, label_statistics, remaining_moments
 from ripcli.gmm._mixture import (
     Blocks,
     GaussianMixture,
-    _check_samples,
-    _inverse_lower,
-    _log_gaussians,
-    _partition_masks,
     block_partitions,
+    check_samples,
     covariance_parameters,
     free_parameters,
+    inverse_lower,
     log_density,
+    log_gaussians,
     parameters_per_component,
+    partition_masks,
     responsibilities,
 )
 
@@ -61,18 +61,18 @@ def message_length(X: FloatArray, mixture: GaussianMixture) -> float:
     L = -log p(X | theta) + (N/2) sum_{k: pi_k > 0} log(S pi_k / 12) + (k/2) log(S / 12) + k (N + 1) / 2,
     N = :func:`parameters_per_component`, k = number of components with pi_k > 0, S = len(X).
     """
-    samples = _check_samples(X, mixture.n_features)
+    samples = check_samples(X, mixture.n_features)
     return _message_length(float(log_density(samples, mixture).sum()), mixture, len(samples))
 
 
 def bic(X: FloatArray, mixture: GaussianMixture) -> float:
     """Bayesian information criterion, -2 log p(X | theta) + P log S with P = :func:`free_parameters`
     (K N + K - 1 for full covariances); lower is better (scikit-learn's convention)."""
-    samples = _check_samples(X, mixture.n_features)
+    samples = check_samples(X, mixture.n_features)
     return _bic(float(log_density(samples, mixture).sum()), mixture, len(samples))
 
 
-_CRITERIA: dict[str, Callable[[float, GaussianMixture, int], float]] = {"mml": _message_length,
+CRITERIA: dict[str, Callable[[float, GaussianMixture, int], float]] = {"mml": _message_length,
                                                                         "bic": _bic}
 
 
@@ -96,7 +96,7 @@ def _structure_m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: Fl
     scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1))
     k, d = new_means.shape
     n_masks = len(masks)
-    floored = _regularised(np.broadcast_to(scatter[:, None], (k, n_masks, d, d)), masks, min_eigenvalue)
+    floored = regularised_scatter(np.broadcast_to(scatter[:, None], (k, n_masks, d, d)), masks, min_eigenvalue)
     log_dets = 2.0 * np.log(np.diagonal(np.linalg.cholesky(floored), axis1=2, axis2=3)).sum(axis=2)
     traces = np.trace(np.linalg.solve(floored, np.broadcast_to(scatter[:, None], floored.shape)), axis1=2, axis2=3)
     choice = np.argmin(totals[:, None] * (log_dets + traces) * scale + penalties[None, :], axis=1)
@@ -126,25 +126,25 @@ def select_structure(X: FloatArray, mixture: GaussianMixture, *, min_eigenvalue:
     2 n ``tol`` (``tol`` in nats per sample, as :func:`em`). Returns covariances with exact zeros
     between blocks (:func:`mixture_blocks` reads the structure back).
     """
-    samples = _check_samples(X, mixture.n_features)
-    _check_iteration_options(max_iter=max_iter, tol=tol, min_eigenvalue=min_eigenvalue)
+    samples = check_samples(X, mixture.n_features)
+    check_iteration_options(max_iter=max_iter, tol=tol, min_eigenvalue=min_eigenvalue)
     evidence = float(len(samples) if n_effective is None else n_effective)
     if not (math.isfinite(evidence) and evidence >= 1):
         raise ValueError(f"`n_effective` must be a number >= 1, got {n_effective!r}.")
     d = mixture.n_features
     partitions = block_partitions(d)
-    masks = _partition_masks(d)
+    masks = partition_masks(d)
     log_n = math.log(evidence)
     penalties = np.array([covariance_parameters(p) for p in partitions], dtype=np.float64) * log_n
     XT = np.ascontiguousarray(samples.T)
     theta: Parameters = (mixture.weights, mixture.means, mixture.covariances)
-    resp, log_lik = _e_step(XT, *theta)
+    resp, log_lik = e_step(XT, *theta)
     value = -2.0 * evidence * log_lik + free_parameters(mixture) * log_n
     fixed = (mixture.n_components * (d + 1) - 1) * log_n  # means and weights: the same in every structure
     for _ in range(max_iter):
         theta, chosen = _structure_m_step(samples, XT, resp, theta[1], theta[2], min_eigenvalue, masks,
                                           penalties, evidence / len(samples))
-        resp, log_lik = _e_step(XT, *theta)
+        resp, log_lik = e_step(XT, *theta)
         new_value = -2.0 * evidence * log_lik + float(chosen.sum()) + fixed
         if value - new_value <= 2.0 * evidence * tol:
             break
@@ -166,29 +166,29 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     (:func:`group_statistics`, downdated as in :func:`downdated_m_step`), each row is scored once per
     structure; K x groups x 15 small factorisations for D = 4.
     """
-    samples = _check_samples(X, mixture.n_features)
-    labels = _group_labels(groups, len(samples))
+    samples = check_samples(X, mixture.n_features)
+    labels = group_labels(groups, len(samples))
     d = mixture.n_features
     partitions = block_partitions(d)
-    masks = _partition_masks(d)
+    masks = partition_masks(d)
     resp = responsibilities(samples, mixture)  # (n, K): the fixed weights and the statistics' own
-    statistics = _group_statistics(samples, mixture, labels, resp)
-    _, means, scatter = _remaining_moments(statistics)  # (G, K, D), (G, K, D, D)
+    statistics = label_statistics(samples, mixture, labels, resp)
+    _, means, scatter = remaining_moments(statistics)  # (G, K, D), (G, K, D, D)
     n_groups, k = means.shape[:2]
-    trial = _regularised(np.broadcast_to(scatter[:, :, None], (n_groups, k, len(masks), d, d)), masks,
+    trial = regularised_scatter(np.broadcast_to(scatter[:, :, None], (n_groups, k, len(masks), d, d)), masks,
                          min_eigenvalue)  # every group, component and structure
     chol = np.linalg.cholesky(trial.reshape(-1, d, d))
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k * len(masks))
-    precision = _inverse_lower(chol).reshape(n_groups, k * len(masks), d, d)
+    precision = inverse_lower(chol).reshape(n_groups, k * len(masks), d, d)
     centres = np.repeat(means, len(masks), axis=1)  # (G, K P, D)
     per_group = np.zeros((n_groups, k, len(partitions)))
-    blocks = _group_rows(samples, labels)
+    blocks = group_rows(samples, labels)
     if blocks is not None:  # equal contiguous groups: every group's log-densities in one batched call
-        log_n = _log_gaussians(blocks[0], centres, precision, log_dets).reshape(n_groups, k, len(masks), -1)
+        log_n = log_gaussians(blocks[0], centres, precision, log_dets).reshape(n_groups, k, len(masks), -1)
     for g in range(n_groups):
         if blocks is None:
             test = labels == g
-            scores = _log_gaussians(np.ascontiguousarray(samples[test].T), centres[g], precision[g],
+            scores = log_gaussians(np.ascontiguousarray(samples[test].T), centres[g], precision[g],
                                     log_dets[g]).reshape(k, len(masks), -1)
             weights = resp[test]
         else:  # the same (K, P, m) and (m, K) layouts as the copies above

@@ -2,7 +2,7 @@ r"""Standard EM with the eigenvalue floor: steps 2-3 of section 2.1.4 (eq. 7-11)
 
 E-step: the responsibilities of eq. 7 in log space; M-step: E_k (eq. 8), pi_k (eq. 9), means
 (eq. 10), covariances (eq. 11), then step 3's floor (:mod:`._floor`), optionally block by block.
-:func:`em` is the public entry; ``_em_arrays`` is the loop the fit, the leave-one-out EM refits and
+:func:`em` is the public entry; ``em_arrays`` is the loop the fit, the leave-one-out EM refits and
 the grown sizes call directly, with SQUAREM acceleration (Varadhan and Roland 2008).
 :func:`mixture_from_responsibilities` is one M-step from given responsibilities.
 """
@@ -18,16 +18,16 @@ import numpy as np
 
 from ripcli.core.arrays import FloatArray
 from ripcli.errors import ConvergenceWarning
-from ripcli.gmm._floor import _check_floor, _floor_structured, _ridge
+from ripcli.gmm._floor import check_floor, floor_structured, ridge_floor
 from ripcli.gmm._mixture import (
     Blocks,
     GaussianMixture,
-    _block_masks,
-    _check_samples,
-    _inverse_lower,
-    _log_gaussians,
-    _log_weights,
-    _normalised,
+    block_masks,
+    check_samples,
+    inverse_lower,
+    log_gaussians,
+    normalised_log_joint,
+    safe_log_weights,
 )
 
 
@@ -49,14 +49,14 @@ class EMResult:
     converged: bool
 
 
-def _e_step(XT: FloatArray, weights: FloatArray, means: FloatArray,
+def e_step(XT: FloatArray, weights: FloatArray, means: FloatArray,
             covariances: FloatArray) -> tuple[FloatArray, float]:
     """Responsibilities (K, n) of eq. 7 and the mean log-likelihood of the current parameters."""
     chol = np.linalg.cholesky(covariances)
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
-    log_joint = _log_gaussians(XT, means, _inverse_lower(chol), log_dets)
-    log_joint += _log_weights(weights)[:, None]
-    resp, log_norm = _normalised(log_joint)
+    log_joint = log_gaussians(XT, means, inverse_lower(chol), log_dets)
+    log_joint += safe_log_weights(weights)[:, None]
+    resp, log_norm = normalised_log_joint(log_joint)
     return resp, float(log_norm.mean())
 
 
@@ -74,18 +74,18 @@ def _m_step(X: FloatArray, XT: FloatArray, resp: FloatArray, means: FloatArray, 
     centred = XT[None, :, :] - new_means[:, :, None]  # (K, D, n)
     scatter = np.matmul(centred * resp[:, None, :], centred.transpose(0, 2, 1))
     scatter /= safe[:, None, None]
-    scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1)) + _ridge(min_eigenvalue, X.shape[1])  # eq. 11
+    scatter = 0.5 * (scatter + scatter.transpose(0, 2, 1)) + ridge_floor(min_eigenvalue, X.shape[1])  # eq. 11
     if empty.any():
         new_means[empty] = means[empty]
         scatter[empty] = covariances[empty]
-    return totals / totals.sum(), new_means, _floor_structured(scatter, masks, min_eigenvalue)  # eq. 9: E_k / S
+    return totals / totals.sum(), new_means, floor_structured(scatter, masks, min_eigenvalue)  # eq. 9: E_k / S
 
 
 def mixture_from_responsibilities(X: FloatArray, resp: FloatArray, *,
                                   min_eigenvalue: float | FloatArray) -> GaussianMixture:
     """One M-step (eq. 8-11, then step 3's floor) from given responsibilities ``resp`` (n_samples, K),
     e.g. another mixture's on the same samples in other coordinates; every component needs some weight."""
-    samples = _check_samples(X)
+    samples = check_samples(X)
     weights = np.asarray(resp, dtype=np.float64)
     if weights.shape[0] != len(samples) or weights.ndim != 2 or not np.all(weights.sum(axis=0) > 0):
         raise ValueError(f"`resp` must be (n_samples, K) with weight on every component, got {weights.shape}.")
@@ -127,7 +127,7 @@ def _extrapolate(theta0: Parameters, theta1: Parameters, theta2: Parameters) -> 
     return None
 
 
-def _em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: float,
+def em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: float,
                min_eigenvalue: float | FloatArray, accelerate: bool = False,
                masks: FloatArray | None = None) -> EMResult:
     """EM on plain arrays. ``accelerate``: after every two EM steps try a SQUAREM extrapolation,
@@ -136,13 +136,13 @@ def _em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: floa
     an extrapolation of block-diagonal steps stays block-diagonal."""
     XT = np.ascontiguousarray(X.T)
     theta: Parameters = (mixture.weights, mixture.means, mixture.covariances)
-    resp, log_lik = _e_step(XT, *theta)
+    resp, log_lik = e_step(XT, *theta)
     history = [log_lik]
     converged = False
 
     def em_step(params: Parameters, params_resp: FloatArray) -> tuple[Parameters, FloatArray, float]:
         new = _m_step(X, XT, params_resp, params[1], params[2], min_eigenvalue, masks)
-        return (new, *_e_step(XT, *new))
+        return (new, *e_step(XT, *new))
 
     while len(history) <= max_iter and not converged:
         previous = theta
@@ -159,7 +159,7 @@ def _em_arrays(X: FloatArray, mixture: GaussianMixture, max_iter: int, tol: floa
             continue
         jump = _extrapolate(previous, first, theta)
         if jump is not None:
-            jumped, jumped_resp, jumped_log_lik = em_step(jump, _e_step(XT, *jump)[0])
+            jumped, jumped_resp, jumped_log_lik = em_step(jump, e_step(XT, *jump)[0])
             if jumped_log_lik >= log_lik:
                 history.append(jumped_log_lik)
                 theta, resp, log_lik = jumped, jumped_resp, jumped_log_lik
@@ -189,8 +189,8 @@ def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: flo
     each covariance block-diagonal: the M-step takes the blocks of eq. 11's covariance (their exact
     maximum-likelihood estimate) and floors each block; the initial covariances are cut to them.
     """
-    samples = _check_samples(X, initial.n_features)
-    _check_iteration_options(max_iter=max_iter, tol=tol, min_eigenvalue=min_eigenvalue)
+    samples = check_samples(X, initial.n_features)
+    check_iteration_options(max_iter=max_iter, tol=tol, min_eigenvalue=min_eigenvalue)
     masks = None
     if blocks is not None:
         if len(blocks) != initial.n_components:
@@ -198,9 +198,9 @@ def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: flo
         for structure in blocks:
             if sorted(f for block in structure for f in block) != list(range(initial.n_features)):
                 raise ValueError(f"`blocks` {structure!r} is not a partition of the {initial.n_features} features.")
-        masks = _block_masks(blocks, initial.n_features)  # the blocks of a PD matrix are PD: no floor needed
+        masks = block_masks(blocks, initial.n_features)  # the blocks of a PD matrix are PD: no floor needed
         initial = GaussianMixture(initial.weights, initial.means, initial.covariances * masks)
-    result = _em_arrays(samples, initial, max_iter, tol, min_eigenvalue, accelerate, masks)
+    result = em_arrays(samples, initial, max_iter, tol, min_eigenvalue, accelerate, masks)
     if not result.converged:
         warnings.warn(
             f"em: stopped at max_iter={max_iter} before the mean log-likelihood gain fell to tol={tol:g} "
@@ -209,9 +209,9 @@ def em(X: FloatArray, initial: GaussianMixture, *, max_iter: int = 500, tol: flo
     return result
 
 
-def _check_iteration_options(*, max_iter: int, tol: float, min_eigenvalue: float | FloatArray) -> None:
+def check_iteration_options(*, max_iter: int, tol: float, min_eigenvalue: float | FloatArray) -> None:
     if int(max_iter) != max_iter or max_iter < 1:
         raise ValueError(f"`max_iter` must be an integer >= 1, got {max_iter!r}.")
     if not (math.isfinite(tol) and tol >= 0):
         raise ValueError(f"`tol` must be a finite number >= 0, got {tol!r}.")
-    _check_floor(min_eigenvalue)
+    check_floor(min_eigenvalue)

@@ -21,19 +21,19 @@ from numpy.typing import NDArray
 
 from ripcli.core.arrays import FloatArray
 from ripcli.errors import ConvergenceWarning
-from ripcli.gmm._criteria import _CRITERIA, Criterion, cross_validated_structure, select_structure
-from ripcli.gmm._em import _check_iteration_options, _em_arrays
-from ripcli.gmm._floor import _check_floor, _floor_structured
-from ripcli.gmm._loo import _check_groups, _downdated_held_out, _group_labels, _group_statistics
+from ripcli.gmm._criteria import CRITERIA, Criterion, cross_validated_structure, select_structure
+from ripcli.gmm._em import check_iteration_options, em_arrays
+from ripcli.gmm._floor import check_floor, floor_structured
+from ripcli.gmm._loo import check_groups, downdated_held_out, group_labels, label_statistics
 from ripcli.gmm._mixture import (
     GaussianMixture,
-    _block_masks,
-    _check_samples,
-    _posterior,
     affine_mixture,
+    block_masks,
+    check_samples,
     column_scaling,
     log_density,
     parameters_per_component,
+    posterior,
 )
 from ripcli.gmm._moves import (
     annihilate,
@@ -146,10 +146,10 @@ def _loo_candidate(Z: FloatArray, labels: NDArray[np.int64], mixture: GaussianMi
     """A standardised mixture scored by -2 evidence x its held-out log-likelihood per sample in X's units."""
     log_scale = float(np.log(scale).sum())  # log-densities in X's units = standardised - this
     # held_out_log_likelihood (downdate) and log_density, sharing the one pass of responsibilities
-    groups = _group_labels(labels, len(Z))
-    resp, log_densities = _posterior(Z, mixture)
-    statistics = _group_statistics(Z, mixture, groups, resp)
-    held_out = float(np.mean(_downdated_held_out(Z, groups, statistics, min_eigenvalue))) - log_scale
+    groups = group_labels(labels, len(Z))
+    resp, log_densities = posterior(Z, mixture)
+    statistics = label_statistics(Z, mixture, groups, resp)
+    held_out = float(np.mean(downdated_held_out(Z, groups, statistics, min_eigenvalue))) - log_scale
     return _Best(-2.0 * evidence * held_out, mixture, affine_mixture(mixture, scale, offset), candidate.iteration,
                  candidate.converged, float(log_densities.mean()) - log_scale)
 
@@ -223,23 +223,23 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     ``rng`` give a bit-identical mixture (the only draws are step 1's sample, each split's u and the
     k-means seeds of the grown sizes).
     """
-    samples = _check_samples(X)
+    samples = check_samples(X)
     if len(samples) < 2:
         raise ValueError(f"`X` needs >= 2 samples to fit a mixture, got {len(samples)}.")
-    _check_iteration_options(max_iter=max_em, tol=tol, min_eigenvalue=min_eigenvalue)
+    check_iteration_options(max_iter=max_em, tol=tol, min_eigenvalue=min_eigenvalue)
     if floor is not None:
-        _check_floor(floor, samples.shape[1])
+        check_floor(floor, samples.shape[1])
     if n_effective is not None and not (math.isfinite(n_effective) and 1 <= n_effective):
         raise ValueError(f"`n_effective` must be a number >= 1, got {n_effective!r}.")
     if int(max_outer) != max_outer or max_outer < 1:
         raise ValueError(f"`max_outer` must be an integer >= 1, got {max_outer!r}.")
     if patience is not None and (int(patience) != patience or patience < 1):
         raise ValueError(f"`patience` must be an integer >= 1 or None, got {patience!r}.")
-    if criterion not in _CRITERIA:
-        raise ValueError(f"`criterion` must be one of {sorted(_CRITERIA)}, got {criterion!r}.")
+    if criterion not in CRITERIA:
+        raise ValueError(f"`criterion` must be one of {sorted(CRITERIA)}, got {criterion!r}.")
     if covariance not in ("full", "select") or (covariance == "select" and criterion != "bic"):
         raise ValueError(f"`covariance` must be 'full' or (with criterion 'bic') 'select', got {covariance!r}.")
-    score = _CRITERIA[criterion]
+    score = CRITERIA[criterion]
     n = len(samples)
     evidence = float(n if n_effective is None else n_effective)
     offset, scale = column_scaling(samples)
@@ -255,13 +255,13 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     unconverged_runs = 0
     stop_reason = "max_outer"
     for iteration in range(1, max_outer + 1):
-        result = _em_arrays(Z, current, max_em, tol, min_eigenvalue, accelerate)
+        result = em_arrays(Z, current, max_em, tol, min_eigenvalue, accelerate)
         steps, converged, moves = result.n_iter, result.converged, []
         mixture, removed = annihilate(result.mixture, evidence)
         while removed:
             unconverged_runs += not result.converged
             moves.append("annihilate " + ",".join(map(str, removed)))
-            result = _em_arrays(Z, mixture, max_em, tol, min_eigenvalue, accelerate)
+            result = em_arrays(Z, mixture, max_em, tol, min_eigenvalue, accelerate)
             steps, converged = steps + result.n_iter, converged and result.converged
             mixture, removed = annihilate(result.mixture, evidence)
         unconverged_runs += not result.converged
@@ -318,16 +318,16 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
             f"log-likelihood gain fell to tol={tol:g}; raise max_em or tol.", ConvergenceWarning,
             stacklevel=2)
     if groups is not None:
-        labels = _check_groups(groups, n)
+        labels = check_groups(groups, n)
         structures: dict[int, FloatArray] = {}
 
         def held_out(size: int, candidate: _Best) -> _Best:
             chosen = candidate.standardised
             if covariance == "select":  # the blocks of the converged fit: the structured M-step, no EM yet
-                structures[size] = _block_masks(
+                structures[size] = block_masks(
                     cross_validated_structure(Z, labels, chosen, min_eigenvalue=min_eigenvalue), samples.shape[1])
                 chosen = GaussianMixture(chosen.weights, chosen.means,
-                                         _floor_structured(chosen.covariances, structures[size], min_eigenvalue))
+                                         floor_structured(chosen.covariances, structures[size], min_eigenvalue))
             return _loo_candidate(Z, labels, chosen, candidate, evidence, min_eigenvalue, scale, offset)
 
         for size, candidate in list(per_size.items()):
@@ -340,7 +340,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         while misses < LOO_GROWTH_PATIENCE and (size + 1) * per_component <= evidence:
             size += 1
             start = kmeans_mixture(Z, size, rng, min_eigenvalue=min_eigenvalue)
-            result = _em_arrays(Z, start, max_em, tol, min_eigenvalue, accelerate)
+            result = em_arrays(Z, start, max_em, tol, min_eigenvalue, accelerate)
             mixture, removed = annihilate(result.mixture, evidence)
             if removed or mixture.n_components != size:
                 break
@@ -354,7 +354,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         while covariance == "select" and best.in_units.n_components in structures:
             # EM with its structure for the best candidate only (not one run a size), until the best is refined
             size = best.in_units.n_components
-            refined = _em_arrays(Z, best.standardised, max_em, tol, min_eigenvalue, accelerate, structures.pop(size))
+            refined = em_arrays(Z, best.standardised, max_em, tol, min_eigenvalue, accelerate, structures.pop(size))
             per_size[size] = _loo_candidate(Z, labels, refined.mixture, best, evidence, min_eigenvalue, scale, offset)
             best = min(per_size.values(), key=lambda b: b.value)
     elif covariance == "select":

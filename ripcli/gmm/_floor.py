@@ -4,9 +4,9 @@ r"""Step 3 of section 2.1.4: the eigenvalue floor, and the ridge a physical floo
 M-step objective (eq. 11) under lambda_min(Sigma) >= floor, so EM stays monotone. A vector floor f
 (one variance per column, e.g. s^2 and m^2) floors Sigma >= diag(f) instead, after the additive
 ridge ``RIDGE_SHARE`` of f's spatial columns. The downdated leave-one-out M-step, structure
-selection and the starts make their covariances a component's through :func:`_regularised` (ridge,
-then the floor, block by block); EM's M-step adds the ridge itself (:func:`_ridge`) and calls
-:func:`_floor_structured`.
+selection and the starts make their covariances a component's through :func:`regularised_scatter` (ridge,
+then the floor, block by block); EM's M-step adds the ridge itself (:func:`ridge_floor`) and calls
+:func:`floor_structured`.
 """
 
 from __future__ import annotations
@@ -94,13 +94,13 @@ def floor_eigenvalues(covariances: FloatArray, min_eigenvalue: float | FloatArra
     covs = np.array(covariances, dtype=np.float64, copy=True)
     if covs.ndim != 3 or covs.shape[1] != covs.shape[2]:
         raise ValueError(f"`covariances` must have shape (K, D, D), got {covs.shape}.")
-    _check_floor(min_eigenvalue, covs.shape[1])
+    check_floor(min_eigenvalue, covs.shape[1])
     if not np.all(np.isfinite(covs)):
         raise ValueError("`covariances` has non-finite values.")
     return _floor(covs, min_eigenvalue if np.ndim(min_eigenvalue) else float(min_eigenvalue))
 
 
-def _check_floor(min_eigenvalue: float | FloatArray, n_features: int | None = None) -> None:
+def check_floor(min_eigenvalue: float | FloatArray, n_features: int | None = None) -> None:
     values = np.asarray(min_eigenvalue, dtype=np.float64)
     if values.ndim > 1 or (values.ndim == 1 and n_features is not None and values.shape != (n_features,)) \
             or not (np.all(np.isfinite(values)) and np.all(values > 0)) or values.size == 0:
@@ -108,7 +108,7 @@ def _check_floor(min_eigenvalue: float | FloatArray, n_features: int | None = No
                          f"got {min_eigenvalue!r}.")
 
 
-def _floor_structured(scatter: FloatArray, structure: NDArray[np.bool_] | FloatArray | None,
+def floor_structured(scatter: FloatArray, structure: NDArray[np.bool_] | FloatArray | None,
                       min_eigenvalue: float | FloatArray) -> FloatArray:
     """Step 3's floor on a stack (..., K, D, D), keeping the zeros of ``structure`` (K, D, D; bool or
     0/1; None: every entry free) zero: the floor of a block-diagonal matrix, floored block by block."""
@@ -120,7 +120,7 @@ def _floor_structured(scatter: FloatArray, structure: NDArray[np.bool_] | FloatA
     return (_floor(flat * mask, min_eigenvalue) * mask).reshape(shape)
 
 
-def _ridge(min_eigenvalue: float | FloatArray, n_features: int) -> FloatArray:
+def ridge_floor(min_eigenvalue: float | FloatArray, n_features: int) -> FloatArray:
     """The M-step's additive ridge (D, D), read-only: RIDGE_SHARE of a vector floor's spatial columns
     (column 0 is time: none), zero for a scalar floor (the relative rule keeps the paper's pure floor)."""
     if np.ndim(min_eigenvalue) == 0:
@@ -130,7 +130,7 @@ def _ridge(min_eigenvalue: float | FloatArray, n_features: int) -> FloatArray:
 
 @functools.lru_cache(maxsize=256)
 def _vector_ridge(floor: tuple[float, ...], share: float) -> FloatArray:
-    """_ridge, built once per floor (every M-step of a fit adds the same one)."""
+    """ridge_floor, built once per floor (every M-step of a fit adds the same one)."""
     shares = np.full(len(floor), share)
     shares[0] = 0.0
     ridge = np.diag(shares * np.array(floor))
@@ -138,9 +138,9 @@ def _vector_ridge(floor: tuple[float, ...], share: float) -> FloatArray:
     return ridge
 
 
-def _regularised(scatter: FloatArray, structure: NDArray[np.bool_] | FloatArray | None,
+def regularised_scatter(scatter: FloatArray, structure: NDArray[np.bool_] | FloatArray | None,
                  min_eigenvalue: float | FloatArray) -> FloatArray:
-    """An estimated covariance stack (..., D, D) made a component's: the ridge (:func:`_ridge`), then step
-    3's floor, block by block (:func:`_floor_structured`). :func:`_m_step` adds the ridge itself, before a
+    """An estimated covariance stack (..., D, D) made a component's: the ridge (:func:`ridge_floor`), then step
+    3's floor, block by block (:func:`floor_structured`). :func:`_m_step` adds the ridge itself, before a
     component with no responsibility takes back its old covariance."""
-    return _floor_structured(scatter + _ridge(min_eigenvalue, scatter.shape[-1]), structure, min_eigenvalue)
+    return floor_structured(scatter + ridge_floor(min_eigenvalue, scatter.shape[-1]), structure, min_eigenvalue)

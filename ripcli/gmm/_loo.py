@@ -19,19 +19,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ripcli.core.arrays import FloatArray
-from ripcli.gmm._em import _em_arrays
-from ripcli.gmm._floor import _check_floor, _regularised
+from ripcli.gmm._em import em_arrays
+from ripcli.gmm._floor import check_floor, regularised_scatter
 from ripcli.gmm._mixture import (
     GaussianMixture,
-    _block_masks,
-    _check_samples,
-    _inverse_lower,
-    _log_gaussians,
-    _log_weights,
-    _logsumexp0,
+    block_masks,
+    check_samples,
+    inverse_lower,
     log_density,
+    log_gaussians,
+    logsumexp0,
     mixture_blocks,
     responsibilities,
+    safe_log_weights,
 )
 
 
@@ -56,11 +56,11 @@ class GroupStatistics:
 def group_statistics(X: FloatArray, mixture: GaussianMixture, groups: Sequence[int]) -> GroupStatistics:
     """Responsibilities of ``mixture`` on X (S, D), once, summed per group (``groups``: a label
     0..G-1 per row)."""
-    samples = _check_samples(X, mixture.n_features)
+    samples = check_samples(X, mixture.n_features)
     labels = np.asarray(groups, dtype=np.int64)
     if labels.shape != (len(samples),) or labels.min() < 0:
         raise ValueError(f"`groups` must hold one label >= 0 per row ({len(samples)}), got shape {labels.shape}.")
-    return _group_statistics(samples, mixture, labels, responsibilities(samples, mixture))
+    return label_statistics(samples, mixture, labels, responsibilities(samples, mixture))
 
 
 def _block_size(labels: NDArray[np.int64]) -> int | None:
@@ -71,7 +71,7 @@ def _block_size(labels: NDArray[np.int64]) -> int | None:
     return size if np.array_equal(labels, np.repeat(np.arange(n_groups), size)) else None
 
 
-def _group_statistics(samples: FloatArray, mixture: GaussianMixture, labels: NDArray[np.int64],
+def label_statistics(samples: FloatArray, mixture: GaussianMixture, labels: NDArray[np.int64],
                       resp: FloatArray) -> GroupStatistics:
     """group_statistics from the responsibilities ``resp`` (S, K) the caller already has."""
     centred = samples[None, :, :] - mixture.means[:, None, :]       # (K, S, D)
@@ -98,7 +98,7 @@ def _group_statistics(samples: FloatArray, mixture: GaussianMixture, labels: NDA
     return GroupStatistics(mixture, counts, sums, scatters)
 
 
-def _group_rows(samples: FloatArray, labels: NDArray[np.int64]) -> tuple[FloatArray, int] | None:
+def group_rows(samples: FloatArray, labels: NDArray[np.int64]) -> tuple[FloatArray, int] | None:
     """Each group's rows transposed, (G, D, m), when the groups are equal contiguous blocks of m rows
     (:func:`_block_size`), with m; else None. Each group's (D, m) is C-contiguous, as its own copy."""
     size = _block_size(labels)
@@ -107,7 +107,7 @@ def _group_rows(samples: FloatArray, labels: NDArray[np.int64]) -> tuple[FloatAr
     return np.ascontiguousarray(samples.reshape(-1, size, samples.shape[1]).transpose(0, 2, 1)), size
 
 
-def _remaining_moments(statistics: GroupStatistics) -> tuple[FloatArray, FloatArray, FloatArray]:
+def remaining_moments(statistics: GroupStatistics) -> tuple[FloatArray, FloatArray, FloatArray]:
     """For every group g at once, per component, the responsibility-weighted count (G, K), mean (G, K, D)
     and unfloored covariance (G, K, D, D) of all groups but g. A component with no responsibility left
     keeps the mixture's mean and covariance (count 0)."""
@@ -138,18 +138,18 @@ def downdated_m_step(statistics: GroupStatistics, held_out: int, *,
     step 4, removes it), as in :func:`em`. Covariance entries that are exactly zero in the mixture
     (a block-diagonal structure) stay zero: the M-step takes the other entries' blocks and floors them.
     """
-    _check_floor(min_eigenvalue, statistics.mixture.n_features)
+    check_floor(min_eigenvalue, statistics.mixture.n_features)
     n_groups = len(statistics.counts)
     if not 0 <= held_out < n_groups:
         raise ValueError(f"`held_out` must be a group in [0, {n_groups}), got {held_out}.")
-    totals, means, scatter = _remaining_moments(statistics)
+    totals, means, scatter = remaining_moments(statistics)
     if not totals[held_out].sum() > 0:
         raise ValueError("no rows remain without the held-out group.")
-    covariances = _regularised(scatter[held_out], statistics.mixture.covariances != 0.0, min_eigenvalue)
+    covariances = regularised_scatter(scatter[held_out], statistics.mixture.covariances != 0.0, min_eigenvalue)
     return GaussianMixture(totals[held_out] / totals[held_out].sum(), means[held_out], covariances)
 
 
-def _check_groups(groups: object, n: int) -> NDArray[np.int64]:
+def check_groups(groups: object, n: int) -> NDArray[np.int64]:
     labels = np.asarray(groups)
     if labels.shape != (n,) or not np.issubdtype(labels.dtype, np.integer):
         raise ValueError(f"`groups` must be {n} integer labels (one per row), got shape {labels.shape}.")
@@ -158,32 +158,32 @@ def _check_groups(groups: object, n: int) -> NDArray[np.int64]:
     return labels.astype(np.int64)
 
 
-def _group_labels(groups: object, n: int) -> NDArray[np.int64]:
+def group_labels(groups: object, n: int) -> NDArray[np.int64]:
     """The groups as labels 0..G-1 (in the order of their sorted values)."""
-    return np.unique(_check_groups(groups, n), return_inverse=True)[1].astype(np.int64)
+    return np.unique(check_groups(groups, n), return_inverse=True)[1].astype(np.int64)
 
 
-def _downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], statistics: GroupStatistics,
+def downdated_held_out(samples: FloatArray, labels: NDArray[np.int64], statistics: GroupStatistics,
                         min_eigenvalue: float | FloatArray) -> FloatArray:
     """Every group's downdated M-step (:func:`downdated_m_step`) at once, each scoring its own rows:
     the mean log-likelihood per sample of each group, shape (G,). ``statistics``: group_statistics of
     the samples and labels."""
     mixture = statistics.mixture
-    totals, means, scatter = _remaining_moments(statistics)
+    totals, means, scatter = remaining_moments(statistics)
     n_groups, k, d = means.shape
-    covariances = _regularised(scatter, mixture.covariances != 0.0, min_eigenvalue)
+    covariances = regularised_scatter(scatter, mixture.covariances != 0.0, min_eigenvalue)
     chol = np.linalg.cholesky(covariances.reshape(n_groups * k, d, d))
-    precision = _inverse_lower(chol).reshape(n_groups, k, d, d)
+    precision = inverse_lower(chol).reshape(n_groups, k, d, d)
     log_dets = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1).reshape(n_groups, k)
-    log_weights = _log_weights(totals / totals.sum(axis=1, keepdims=True))
-    blocks = _group_rows(samples, labels)
+    log_weights = safe_log_weights(totals / totals.sum(axis=1, keepdims=True))
+    blocks = group_rows(samples, labels)
     if blocks is not None:  # equal contiguous groups: all at once, each as in the loop below
-        log_joint = _log_gaussians(blocks[0], means, precision, log_dets)
-        return _logsumexp0(log_joint + log_weights[:, :, None]).mean(axis=1)
+        log_joint = log_gaussians(blocks[0], means, precision, log_dets)
+        return logsumexp0(log_joint + log_weights[:, :, None]).mean(axis=1)
     values = []
     for g in range(n_groups):
-        log_joint = _log_gaussians(np.ascontiguousarray(samples[labels == g].T), means[g], precision[g], log_dets[g])
-        values.append(float(_logsumexp0(log_joint + log_weights[g][:, None]).mean()))
+        log_joint = log_gaussians(np.ascontiguousarray(samples[labels == g].T), means[g], precision[g], log_dets[g])
+        values.append(float(logsumexp0(log_joint + log_weights[g][:, None]).mean()))
     return np.array(values)
 
 
@@ -191,9 +191,9 @@ def held_out_by_group(X: FloatArray, groups: object, mixture: GaussianMixture, *
                       min_eigenvalue: float | FloatArray) -> FloatArray:
     """:func:`held_out_log_likelihood` (downdate) per group, shape (G,): group g's mean log G(x) under
     ``mixture`` refitted without it, in the order of the sorted group labels."""
-    samples = _check_samples(X, mixture.n_features)
-    labels = _group_labels(groups, len(samples))
-    return _downdated_held_out(samples, labels, group_statistics(samples, mixture, labels), min_eigenvalue)
+    samples = check_samples(X, mixture.n_features)
+    labels = group_labels(groups, len(samples))
+    return downdated_held_out(samples, labels, group_statistics(samples, mixture, labels), min_eigenvalue)
 
 
 def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixture, *,
@@ -209,16 +209,16 @@ def held_out_log_likelihood(X: FloatArray, groups: object, mixture: GaussianMixt
     on the other groups' rows, at most ``max_iter`` steps: a pass per step per group, quadratic in the
     number of groups; on LASA (30 shapes x 7 folds) both select the same held-out figures (docs/design.md).
     """
-    samples = _check_samples(X, mixture.n_features)
-    labels = _group_labels(groups, len(samples))
+    samples = check_samples(X, mixture.n_features)
+    labels = group_labels(groups, len(samples))
     if refit == "downdate":
         statistics = group_statistics(samples, mixture, labels)
-        return float(np.mean(_downdated_held_out(samples, labels, statistics, min_eigenvalue)))
+        return float(np.mean(downdated_held_out(samples, labels, statistics, min_eigenvalue)))
     if refit != "em":
         raise ValueError(f"`refit` must be 'downdate' or 'em', got {refit!r}.")
-    masks = _block_masks(mixture_blocks(mixture), mixture.n_features)
+    masks = block_masks(mixture_blocks(mixture), mixture.n_features)
     values = []
     for g in range(int(labels.max()) + 1):
-        refitted = _em_arrays(samples[labels != g], mixture, max_iter, 1e-6, min_eigenvalue, True, masks).mixture
+        refitted = em_arrays(samples[labels != g], mixture, max_iter, 1e-6, min_eigenvalue, True, masks).mixture
         values.append(float(log_density(samples[labels == g], refitted).mean()))
     return float(np.mean(values))

@@ -5,7 +5,7 @@ cached), the parameter counts of step 4 and of the criteria (:func:`parameters_p
 :func:`free_parameters`), block-diagonal covariance structures (:data:`Blocks`, a departure from the
 paper; docs/design.md), the log densities of eq. 6 and the responsibilities of eq. 7 in log space,
 and affine changes of coordinates (:func:`column_scaling`, :func:`affine_mixture`: ``fit_mixture``
-works on standardised columns). The batched kernels here (``_log_gaussians``, ``_normalised``, ...)
+works on standardised columns). The batched kernels here (``log_gaussians``, ``normalised_log_joint``, ...)
 serve EM, the leave-one-out scores and regression alike (recognition repeats ``log_density``'s
 operations in its order, so its scores are bit-identical to it).
 """
@@ -108,7 +108,7 @@ class GaussianMixture:
     @cached_property
     def precision_cholesky(self) -> FloatArray:
         """P_k = L_k^{-1} (lower triangular) so that Sigma_k^{-1} = P_k^T P_k, shape (K, D, D), read-only."""
-        inverse = _inverse_lower(self.cholesky)
+        inverse = inverse_lower(self.cholesky)
         inverse.setflags(write=False)
         return inverse
 
@@ -189,14 +189,14 @@ def free_parameters(mixture: GaussianMixture) -> int:
     return sum(d + covariance_parameters(blocks) for blocks in mixture_blocks(mixture)) + mixture.n_components - 1
 
 
-def _block_masks(blocks: Sequence[Blocks], n_features: int) -> FloatArray:
+def block_masks(blocks: Sequence[Blocks], n_features: int) -> FloatArray:
     return np.array([block_mask(b, n_features) for b in blocks], dtype=np.float64)
 
 
 @functools.cache
-def _partition_masks(n_features: int) -> FloatArray:
+def partition_masks(n_features: int) -> FloatArray:
     """The masks of every :func:`block_partitions` structure (P, D, D), built once per D (read-only)."""
-    masks = _block_masks(block_partitions(n_features), n_features)
+    masks = block_masks(block_partitions(n_features), n_features)
     masks.setflags(write=False)
     return masks
 
@@ -206,7 +206,7 @@ def _partition_masks(n_features: int) -> FloatArray:
 # --------------------------------------------------------------------------------------------------
 
 
-def _inverse_lower(lower: FloatArray) -> FloatArray:
+def inverse_lower(lower: FloatArray) -> FloatArray:
     """P = L^{-1} for a stack of lower-triangular Cholesky factors L (K, D, D); P is lower triangular.
 
     One batched LAPACK call for all components (a loop of ``solve_triangular`` costs ~10 us per
@@ -224,7 +224,7 @@ def _lower_mask(n_features: int) -> FloatArray:
     return mask
 
 
-def _log_gaussians(XT: FloatArray, means: FloatArray, precision_chol: FloatArray,
+def log_gaussians(XT: FloatArray, means: FloatArray, precision_chol: FloatArray,
                    log_dets: FloatArray) -> FloatArray:
     """log N(x_j | mu_k, Sigma_k) as a (K, n) array, from the samples transposed, XT of shape (D, n).
 
@@ -241,7 +241,7 @@ def _log_gaussians(XT: FloatArray, means: FloatArray, precision_chol: FloatArray
     return -0.5 * ((d * LOG_2PI) + log_dets[..., None] + mahalanobis)
 
 
-def _logsumexp0(values: FloatArray) -> FloatArray:
+def logsumexp0(values: FloatArray) -> FloatArray:
     """log sum_k exp(values[..., k, j]) over axis -2 (axis 0 of a (K, n) array), with the max shifted
     out so nothing overflows."""
     peak = values.max(axis=-2)
@@ -249,7 +249,7 @@ def _logsumexp0(values: FloatArray) -> FloatArray:
     return peak + np.log(np.exp(values - peak[..., None, :]).sum(axis=-2))
 
 
-def _normalised(log_joint: FloatArray) -> tuple[FloatArray, FloatArray]:
+def normalised_log_joint(log_joint: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Eq. 7 from log pi_k + log N (K, n), overwritten: the responsibilities (K, n) and log G(x_j) (n,).
     One exp serves both (numpy's exp is most of an E-step's time)."""
     peak = log_joint.max(axis=0)
@@ -261,13 +261,13 @@ def _normalised(log_joint: FloatArray) -> tuple[FloatArray, FloatArray]:
     return resp, peak + np.log(total)
 
 
-def _log_weights(weights: FloatArray) -> FloatArray:
+def safe_log_weights(weights: FloatArray) -> FloatArray:
     """log pi_k, with log 0 = -inf for a component that has lost all its weight (a valid value here)."""
     out = np.full(weights.shape, -np.inf)
     return np.log(weights, out=out, where=weights > 0)
 
 
-def _check_samples(X: object, n_features: int | None = None, name: str = "X") -> FloatArray:
+def check_samples(X: object, n_features: int | None = None, name: str = "X") -> FloatArray:
     samples = np.asarray(X, dtype=np.float64)
     if samples.ndim != 2 or samples.shape[0] == 0:
         raise ValueError(f"`{name}` must be a 2-D array (n_samples, n_features) with >= 1 row, got shape "
@@ -285,30 +285,30 @@ def log_component_densities(X: FloatArray, mixture: GaussianMixture) -> FloatArr
     With Sigma_k = L_k L_k^T, log N = -1/2 (D log 2pi + 2 sum log diag L_k + ||L_k^{-1}(x - mu_k)||^2);
     the triangular inverse L_k^{-1} (forward substitution, cached on the mixture) replaces Sigma_k^{-1}.
     """
-    samples = _check_samples(X, mixture.n_features)
-    values = _log_gaussians(samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
+    samples = check_samples(X, mixture.n_features)
+    values = log_gaussians(samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
     return np.ascontiguousarray(values.T)
 
 
 def log_density(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
     """log G(x_j), eq. 6, shape (n_samples,): logsumexp over log pi_k + log N(x_j | mu_k, Sigma_k)."""
-    samples = _check_samples(X, mixture.n_features)
-    log_joint = _log_weights(mixture.weights)[:, None] + _log_gaussians(
+    samples = check_samples(X, mixture.n_features)
+    log_joint = safe_log_weights(mixture.weights)[:, None] + log_gaussians(
         samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
-    return _logsumexp0(log_joint)
+    return logsumexp0(log_joint)
 
 
 def responsibilities(X: FloatArray, mixture: GaussianMixture) -> FloatArray:
     """p_{k,j} of eq. 7, shape (n_samples, n_components), rows sum to 1; normalised in log space."""
-    return _posterior(_check_samples(X, mixture.n_features), mixture)[0]
+    return posterior(check_samples(X, mixture.n_features), mixture)[0]
 
 
-def _posterior(samples: FloatArray, mixture: GaussianMixture) -> tuple[FloatArray, FloatArray]:
+def posterior(samples: FloatArray, mixture: GaussianMixture) -> tuple[FloatArray, FloatArray]:
     """:func:`responsibilities` (S, K) and :func:`log_density` (S,) from one pass over checked samples,
-    both bit for bit (the same log-sum-exp: _normalised's is _logsumexp0's)."""
-    log_joint = _log_weights(mixture.weights)[:, None] + _log_gaussians(
+    both bit for bit (the same log-sum-exp: normalised_log_joint's is logsumexp0's)."""
+    log_joint = safe_log_weights(mixture.weights)[:, None] + log_gaussians(
         samples.T, mixture.means, mixture.precision_cholesky, mixture.log_determinants)
-    resp, log_norm = _normalised(log_joint)
+    resp, log_norm = normalised_log_joint(log_joint)
     return np.ascontiguousarray(resp.T), log_norm
 
 
@@ -319,7 +319,7 @@ def _posterior(samples: FloatArray, mixture: GaussianMixture) -> tuple[FloatArra
 
 def column_scaling(X: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Per-column mean and standard deviation of X, shape (D,) each; a constant column gets scale 1."""
-    samples = _check_samples(X)
+    samples = check_samples(X)
     offset = samples.mean(axis=0)
     scale = samples.std(axis=0)
     scale = np.where(scale > 0, scale, 1.0)

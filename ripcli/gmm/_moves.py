@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ripcli.core.arrays import FloatArray
-from ripcli.gmm._floor import _regularised
-from ripcli.gmm._mixture import GaussianMixture, _check_samples, _inverse_lower, parameters_per_component
+from ripcli.gmm._floor import regularised_scatter
+from ripcli.gmm._mixture import GaussianMixture, check_samples, inverse_lower, parameters_per_component
 
 SPLIT_RADIUS = 2.0  # Mahalanobis radius of the points that enter eq. 12 ("within two standard deviations")
 SPLIT_SCALE = (0.5, 0.8)  # children sit at mu +- u sqrt(lambda) v, u ~ U(SPLIT_SCALE)
@@ -27,9 +27,9 @@ SPLIT_SCALE = (0.5, 0.8)  # children sit at mu +- u sqrt(lambda) v, u ~ U(SPLIT_
 def initial_mixture(X: FloatArray, rng: np.random.Generator, *,
                     min_eigenvalue: float | FloatArray) -> GaussianMixture:
     """Step 1: one component with its mean at a random sample and the data covariance (floored)."""
-    samples = _check_samples(X)
+    samples = check_samples(X)
     centred = samples - samples.mean(axis=0)
-    covariance = _regularised((centred.T @ centred / len(samples))[None], None, min_eigenvalue)
+    covariance = regularised_scatter((centred.T @ centred / len(samples))[None], None, min_eigenvalue)
     mean = samples[int(rng.integers(len(samples)))]
     return GaussianMixture(np.ones(1), mean[None, :], covariance)
 
@@ -45,7 +45,7 @@ def kmeans_mixture(X: FloatArray, n_components: int, rng: np.random.Generator, *
     """
     from scipy.cluster.vq import kmeans2  # here, not at import: scipy costs ~0.3 s (see split_divergence)
 
-    samples = _check_samples(X)
+    samples = check_samples(X)
     if not 1 <= n_components <= len(samples):
         raise ValueError(f"`n_components` must be in [1, {len(samples)}], got {n_components}.")
     with warnings.catch_warnings():
@@ -56,7 +56,7 @@ def kmeans_mixture(X: FloatArray, n_components: int, rng: np.random.Generator, *
     means = np.array([samples[labels == k].mean(axis=0) for k in kept])
     d = samples.shape[1]
     scatter = np.array([np.cov(samples[labels == k].T, bias=True) for k in kept]).reshape(len(kept), d, d)
-    return GaussianMixture(counts[kept] / counts[kept].sum(), means, _regularised(scatter, None, min_eigenvalue))
+    return GaussianMixture(counts[kept] / counts[kept].sum(), means, regularised_scatter(scatter, None, min_eigenvalue))
 
 
 def annihilate(mixture: GaussianMixture, n_samples: float) -> tuple[GaussianMixture, tuple[int, ...]]:
@@ -95,7 +95,7 @@ def bhattacharyya_distances(mixture: GaussianMixture) -> FloatArray:
     chol = np.linalg.cholesky(average)
     diff = mixture.means[:, None, :] - mixture.means[None, :, :]
     k, d = mixture.means.shape
-    white = np.matmul(_inverse_lower(chol.reshape(k * k, d, d)), diff.reshape(k * k, d, 1)).reshape(k, k, d)
+    white = np.matmul(inverse_lower(chol.reshape(k * k, d, d)), diff.reshape(k * k, d, 1)).reshape(k, k, d)
     log_det_average = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)
     log_dets = mixture.log_determinants
     distances = (np.einsum("ijd,ijd->ij", white, white) / 8.0
@@ -200,7 +200,7 @@ def split_divergence_axes(X: FloatArray, mixture: GaussianMixture) -> FloatArray
     histogram in D = 3-4 dimensions would have more bins than a component has samples. A component with
     fewer than 2 samples inside gets -inf (no evidence).
     """
-    samples = _check_samples(X, mixture.n_features)
+    samples = check_samples(X, mixture.n_features)
     eigenvalues, eigenvectors = principal_axes(mixture)
     k_count, d = mixture.means.shape
     white = np.matmul(samples[None, :, :] - mixture.means[:, None, :], eigenvectors)

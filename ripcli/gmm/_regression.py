@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ripcli.core.arrays import FloatArray
-from ripcli.gmm._mixture import GaussianMixture, _log_gaussians, _log_weights, _logsumexp0, log_density
+from ripcli.gmm._mixture import GaussianMixture, log_density, log_gaussians, logsumexp0, safe_log_weights
 
 
 def _split_dims(mixture: GaussianMixture,
@@ -59,9 +59,9 @@ def _conditional_parts(mixture: GaussianMixture, inputs: FloatArray, dims_in: ND
     cond_covs = s_oo - np.matmul(gain, s_oi.transpose(0, 2, 1))
     cond_covs = 0.5 * (cond_covs + cond_covs.transpose(0, 2, 1))
     input_mixture = marginal(mixture, dims_in)
-    log_joint = _log_weights(mixture.weights)[:, None] + _log_gaussians(
+    log_joint = safe_log_weights(mixture.weights)[:, None] + log_gaussians(
         inputs.T, input_mixture.means, input_mixture.precision_cholesky, input_mixture.log_determinants)
-    h = np.exp(log_joint - _logsumexp0(log_joint)).T
+    h = np.exp(log_joint - logsumexp0(log_joint)).T
     return h, means, cond_covs
 
 

@@ -146,10 +146,3 @@ def test_a_dwell_before_the_first_rip_is_no_segment() -> None:
 def test_with_two_demonstrations_a_one_sample_piece_adds_no_segment() -> None:
     demos = [_line(10), _line(10)]
     assert segment_bounds(demos, np.array([[1, 5], [9, 9]])) == [(0, 1)]
-
-
-@given(arrays(np.float64, (2, 3), elements=st.floats(-1e3, 1e3, allow_nan=False)))
-def test_the_frames_cross_product_is_numpys_bit_for_bit(pair: np.ndarray) -> None:
-    from ripcli.core.frames import _cross
-
-    assert np.array_equal(_cross(pair[0], pair[1]), np.cross(pair[0], pair[1]))

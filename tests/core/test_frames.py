@@ -118,3 +118,10 @@ def test_rotations_onto_x_refuse_a_zero_direction_as_rotation_onto_x() -> None:
     with pytest.raises(ValueError, match="zero-length"):
         rotations_onto_x(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
     assert rotations_onto_x(np.zeros((0, 3))).shape == (0, 3, 3)
+
+
+@given(arrays(np.float64, (2, 3), elements=st.floats(-1e3, 1e3, allow_nan=False)))
+def test_the_frames_cross_product_is_numpys_bit_for_bit(pair: np.ndarray) -> None:
+    from ripcli.core.frames import _cross
+
+    assert np.array_equal(_cross(pair[0], pair[1]), np.cross(pair[0], pair[1]))

@@ -257,8 +257,11 @@ def read_pose_log(path: str | os.PathLike[str], *, topic: str | None = None, sal
     ``path`` is an MCAP file, a rosbag2 directory, a .db3 file, or one of those files zstd-compressed.
     The pose topic is ``topic`` or the one channel of a supported type (POSE_SCHEMAS), or, with
     ``tool_frame``, the /tf transforms (``topic`` or /tf) whose child is that frame; times are
-    header stamps when every stamp is non-zero, else log times. Fiducials are the /tf and
-    /tf_static children of the pose frame ("object/" stripped), their rotations kept beside them.
+    header stamps when every stamp is non-zero or the only zero is simulated time's start (the first
+    message, within SIM_TIME_START_INTERVALS sampling intervals of the next stamp), else log times (a
+    warning says so when only some stamps are zero). Fiducials are the /tf and /tf_static children of
+    the pose frame and frames a /tf_static chain joins to it ("object/" stripped; ripcli.io.mcap.tf),
+    their rotations kept beside them.
     A truncated MCAP file is salvaged up to its last complete chunk, with a RipcliWarning.
     """
     return _scan(Path(path), topic=topic, salvage=salvage, canonical=False, tool_frame=tool_frame)
