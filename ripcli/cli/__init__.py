@@ -15,6 +15,8 @@ import click
 from ripcli import __version__
 from ripcli.cli.common import EXIT_CODES_HELP, RipcliGroup, State, exit_after
 
+__all__ = ["COMMANDS", "main"]
+
 CONTEXT_SETTINGS = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
 # name -> (module, attribute, the first paragraph of its help). The text is the command's own

@@ -104,30 +104,36 @@ class Run:
         return [line for line in self.stderr.splitlines() if line.strip()]
 
 
+# A child's ru_maxrss starts at the RSS its parent had when it forked (the kernel carries the pre-exec
+# high-water mark over), so measured straight from pytest (150-350 MiB, growing with the tests run before)
+# it reports pytest, not the command. A ~10 MiB launcher runs the command and reports its own usage.
+_MEASURED = """
+import os, resource, subprocess, sys
+limit = int(sys.argv[2])
+process = subprocess.Popen(sys.argv[3:], preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_AS, (limit, limit)))
+_, status, usage = os.wait4(process.pid, 0)
+with open(sys.argv[1], "w") as out:
+    out.write(f"{usage.ru_utime + usage.ru_stime} {usage.ru_maxrss}")
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
 def run_measured(args: list[object], tmp_path: Path, *, timeout: float = 60.0) -> Run:
-    """The installed ripcli in a subprocess, with its own CPU time and peak RSS (os.wait4)."""
-    out, err = tmp_path / ".stdout", tmp_path / ".stderr"
-
-    def limit() -> None:
-        resource.setrlimit(resource.RLIMIT_AS, (ADDRESS_SPACE, ADDRESS_SPACE))
-
+    """The installed ripcli in a subprocess, with its own CPU time and peak RSS (os.wait4 in a launcher)."""
+    out, err, report = tmp_path / ".stdout", tmp_path / ".stderr", tmp_path / ".usage"
     with out.open("wb") as stdout, err.open("wb") as stderr:
         started = time.perf_counter()
-        process = subprocess.Popen([str(RIPCLI), *map(str, args)], stdout=stdout, stderr=stderr,
-                                   preexec_fn=limit)
-        while True:
-            pid, status, usage = os.wait4(process.pid, os.WNOHANG)
-            if pid:
-                break
-            if time.perf_counter() - started > timeout:
-                process.kill()
-                os.wait4(process.pid, 0)
-                process.returncode = -9
-                pytest.fail(f"ripcli {' '.join(map(str, args))} still running after {timeout:.0f} s")
-            time.sleep(0.005)
-        process.returncode = os.waitstatus_to_exitcode(status)
+        process = subprocess.Popen([sys.executable, "-c", _MEASURED, str(report), str(ADDRESS_SPACE), str(RIPCLI),
+                                    *map(str, args)], stdout=stdout, stderr=stderr, start_new_session=True)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+            pytest.fail(f"ripcli {' '.join(map(str, args))} still running after {timeout:.0f} s")
+    cpu_seconds, max_rss = report.read_text().split()
     return Run(process.returncode, out.read_text(errors="replace"), err.read_text(errors="replace"),
-               time.perf_counter() - started, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024)
+               time.perf_counter() - started, float(cpu_seconds), int(max_rss) * 1024)
 
 
 @pytest.fixture(scope="module")

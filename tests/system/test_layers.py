@@ -315,3 +315,26 @@ def test_nothing_below_the_shell_loads_click_rich_or_matplotlib() -> None:
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == ""
+
+
+def design_table() -> dict[str, tuple[int, set[str]]]:
+    """docs/design.md's layer table: layer -> (rank, the third-party packages it names)."""
+    text = (Path(__file__).resolve().parents[2] / "docs" / "design.md").read_text(encoding="utf-8")
+    start = text.index("| rank | layer |")
+    rows = {}
+    for line in text[start:].splitlines()[2:]:
+        if not line.startswith("|"):
+            break
+        rank, layers, packages = (cell.strip() for cell in line.strip("|").split("|"))
+        names = {word.strip() for part in packages.split(";") for word in part.split(" in ")[0].split(",")}
+        for layer in layers.split(","):
+            rows[layer.strip()] = (int(rank), names - {""})
+    return rows
+
+
+def test_the_design_documents_layer_table_is_this_graph() -> None:
+    table = design_table()
+    assert {layer: rank for layer, (rank, _) in table.items()} == RANK
+    for layer, (_, packages) in table.items():
+        one_module = {name for name, home in ONE_MODULE.items() if layer_of(home) == layer}
+        assert packages == set(THIRD_PARTY[layer]) | one_module, layer
