@@ -25,8 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ripcli import mcap_io, pipeline, recognition, scenarios
-from ripcli.model_file import load_model, save_model
+from ripcli import characterise as pipeline
+from ripcli import recognise as recognition
+from ripcli.io import mcap as mcap_io
+from ripcli.io.model_file import load_model, save_model
+from ripcli.simulate import scenarios
 
 GOAL_SECONDS = 3.0  # issue 11 (was 10 s; 6.3-6.65 s measured before the speed work)
 RATE = 200.0  # Hz: the drawings last 4-7 s, so this gives about the samples of a 10 s log at 100 Hz
@@ -51,7 +54,7 @@ def build_models(directory: Path, n_distinct: int, n_models: int) -> list[Path]:
             warnings.simplefilter("ignore")
             result = pipeline.characterise(demos, config, rng=np.random.default_rng(seed))
             refit = refit_with(config, seed)
-            calibration = recognition.calibrate(demos, result.model, result.segments, refit)
+            calibration = recognition.calibration_from_held_out(demos, result.model, result.segments, refit)
         distinct.append(replace(result.model, calibration=calibration))
     paths = []
     for i in range(n_models):

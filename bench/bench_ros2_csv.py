@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ripcli import csv_io, mcap_io
+from ripcli.io import csv_trace as csv_io
+from ripcli.io import mcap as mcap_io
 
 
 def _timed(fn, *args, **kwargs) -> tuple[float, object]:
@@ -37,7 +38,7 @@ def _rosbags_loop(path: Path) -> int:
 
 
 def run(quick: bool = False) -> dict:
-    from tests.make_fixtures import write_ros2_bag
+    from tests.support.make_fixtures import write_ros2_bag
 
     n = 5_000 if quick else 30_000
     rows = 20_000 if quick else 100_000

@@ -1,0 +1,238 @@
+"""Read a stylus trace from CSV: a header row naming t, x, y[, z], then one sample per row.
+
+Boundary module. Rows are split by the stdlib ``csv`` module: quoted cells and headers
+(``QUOTE_ALL``, ``"t","x","y"``), and the delimiter of the header row (comma, semicolon or tab:
+the one that splits it into t, x, y; a leading ``#``, as numpy.savetxt writes it, is dropped).
+``t`` is in seconds on any clock and is parsed as a decimal string into integer nanoseconds, so no
+float rounding touches a timestamp; positions go through ``float()``, which is exact for the
+shortest repr of a float64. Times before 0 (a relative clock that starts negative) are taken by
+moving the clock origin to the first sample, with a warning; the shift is kept
+(``CsvTrace.origin_ns``) so the log's metadata can say where 0 was. Columns other than t, x, y, z
+are ignored, but a value beyond the header's columns is an error; whitespace around cells (also
+before a quoted one) is ignored; blank lines are skipped. Every error is a TraceError naming the
+file and the line.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+import warnings
+from dataclasses import dataclass
+from decimal import ROUND_HALF_EVEN, Decimal
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ripcli.core.units import MAX_NS, NS_PER_S
+from ripcli.errors import RipcliWarning, TraceError
+from ripcli.io.files import MAX_STDIN_BYTES, read_errors, read_stdin_bounded
+
+# one way to match each number: "[0-9]+\.?[0-9]*" would backtrack quadratically on a long bad cell
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_NS = Decimal(NS_PER_S)
+DELIMITERS = ",;\t"
+
+
+MAX_EXPONENT = 12  # decimal exponent of the seconds; 1e12 s is far past int64 ns, and 1e999990 s
+                  # would otherwise be expanded into a million-digit integer (half a minute a cell)
+
+
+@dataclass(frozen=True, eq=False)
+class CsvTrace:
+    """A CSV trace (boundary value).
+
+    times_ns : ndarray (n,) int64    ns from the clock origin, >= 0, strictly increasing
+    positions : ndarray (n, d)       the file's units, d = n_dims
+    n_dims : 2 or 3
+    origin_ns : the file's t (ns) that became 0; 0 unless the file's times went below 0
+    """
+
+    times_ns: NDArray[np.int64]
+    positions: NDArray[np.float64]
+    n_dims: int
+    origin_ns: int = 0
+
+
+def parse_seconds_ns(text: str) -> int:
+    """A decimal number of seconds -> integer ns, rounding half to even below 1 ns.
+
+    ValueError if it is not a decimal number; OverflowError if it is 1e12 s or more in size.
+    """
+    if not _NUMBER.fullmatch(text):
+        raise ValueError(text)
+    seconds = Decimal(text)
+    if seconds and seconds.adjusted() >= MAX_EXPONENT:
+        raise OverflowError(text)
+    return int((seconds * _NS).to_integral_value(rounding=ROUND_HALF_EVEN))
+
+
+def _cut(text: str, limit: int = 60) -> str:
+    """Enough of a cell or a row for an error message to stay one short line."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]]:
+    """Indices of t and of x, y[, z] in the header row."""
+    names = [cell.strip().lower() for cell in cells]
+    if names:
+        names[0] = _uncommented(names[0]).strip()
+    if all(_NUMBER.fullmatch(cell.strip()) for cell in cells if cell.strip()):
+        raise TraceError(f"{path}:{line_no}: missing header row - expected column names t,x,y[,z], "
+                         f"got numbers {_cut(','.join(c.strip() for c in cells))!r} (add a header line)")
+    missing = [name for name in ("t", "x", "y") if name not in names]
+    if missing:
+        raise TraceError(f"{path}:{line_no}: header lacks column(s) {', '.join(missing)} - need t,x,y[,z]; "
+                         f"got {_cut(','.join(names))!r}")
+    dims = ["x", "y", "z"] if "z" in names else ["x", "y"]
+    for name in ["t", *dims]:
+        if names.count(name) > 1:
+            raise TraceError(f"{path}:{line_no}: header names column {name!r} twice")
+    return names.index("t"), [names.index(name) for name in dims]
+
+
+def _uncommented(header: str) -> str:
+    """A header without the "#" numpy.savetxt writes before it ("# t,x,y")."""
+    return header.lstrip().lstrip("#")
+
+
+class _Dialect(csv.excel):
+    """The excel dialect, strict (an unterminated quote is an error, not a cell that eats the file),
+    skipping the spaces after a delimiter (so ``"t", "x", "y"`` is three quoted cells)."""
+
+    strict = True
+    skipinitialspace = True
+
+
+def _dialect(text: str) -> type[csv.Dialect]:
+    """The delimiter among , ; tab whose split of the header row names t, x and y (else comma).
+
+    Tried in that order rather than guessed by csv.Sniffer, which a quoted cell holding another
+    delimiter misleads.
+    """
+    header = _uncommented(next((line for line in text.splitlines() if line.strip()), ""))
+    for delimiter in DELIMITERS:
+        dialect = type("TraceDialect", (_Dialect,), {"delimiter": delimiter})
+        try:
+            names = {cell.strip().lower() for cell in next(csv.reader([header], dialect), [])}
+        except csv.Error:
+            continue
+        if {"t", "x", "y"} <= names:
+            return dialect
+    return _Dialect
+
+
+def read_text(path: Path) -> str:
+    """The file as text (UTF-8, a BOM dropped); ``-`` is stdin. TraceError if it cannot be read."""
+    try:
+        with read_errors(path, TraceError, expected="a trace", action="read the trace"):
+            data = _stdin() if str(path) == "-" else path.read_bytes()
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise TraceError(f"{path}: cannot read the trace (not UTF-8 text)") from exc
+
+
+def _stdin() -> bytes:
+    data = read_stdin_bounded(MAX_STDIN_BYTES)
+    if data is None:
+        raise TraceError(f"-: stdin holds more than {MAX_STDIN_BYTES} bytes - not a trace")
+    return data
+
+
+def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> CsvTrace:
+    """The trace in ``path`` (or in ``text``, which ``path`` then names: stdin).
+
+    Errors: unreadable file, missing header, non-numeric or non-finite cell, short row, fewer than
+    two samples, timestamps that repeat or go backwards, or span more than int64 ns.
+    """
+    path = Path(path)
+    if text is None:
+        text = read_text(path)
+    elif text.startswith("\ufeff"):
+        text = text[1:]
+    times: list[int] = []
+    rows: list[list[float]] = []
+    t_col: int | None = None
+    dim_cols: list[int] = []
+    reader = csv.reader(io.StringIO(text, newline=""), _dialect(text))
+    line_no = 0
+    previous = ""
+    try:
+        for cells in reader:
+            line_no = reader.line_num
+            if not cells or not any(cell.strip() for cell in cells):
+                continue
+            if t_col is None:
+                t_col, dim_cols = _columns(path, line_no, cells)
+                width, named = max(t_col, *dim_cols) + 1, len(cells)
+                continue
+            if len(cells) < width:
+                raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header needs {width}")
+            if len(cells) > named and any(cell.strip() for cell in cells[named:]):  # else silently dropped
+                raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header names {named} "
+                                 f"columns (a value under no column would be lost; name it in the header)")
+            times.append(_cell_time(path, line_no, cells[t_col]))
+            rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
+            if len(times) > 1 and times[-1] <= times[-2]:
+                verb = "repeats" if times[-1] == times[-2] else "goes backwards"
+                raise TraceError(f"{path}:{line_no}: timestamp {_cut(cells[t_col].strip())} {verb} - t must "
+                                 f"strictly increase")
+            previous = cells[t_col]
+    except csv.Error as exc:
+        raise TraceError(f"{path}:{reader.line_num}: not a CSV row ({str(exc)[:80]})") from exc
+    if t_col is None:
+        raise TraceError(f"{path}: empty file - expected a header row t,x,y[,z] and samples")
+    if len(times) < 2:
+        raise TraceError(f"{path}: {len(times)} sample(s) - a trace needs at least 2")
+    origin = min(times[0], 0)
+    if origin < 0:
+        if times[-1] - origin > MAX_NS:
+            raise TraceError(f"{path}:{line_no}: t = {_cut(previous.strip())} s is more than 9.2e9 s after the "
+                             f"first sample - the trace does not fit int64 ns")
+        warnings.warn(f"{path}: t starts at {_seconds(origin)} s, before 0; the clock origin is moved "
+                      f"to the first sample (the log keeps the shift as clock_origin_ns)",
+                      RipcliWarning, stacklevel=2)
+    times_ns = np.array(times, dtype=np.int64) - np.int64(origin)
+    return CsvTrace(times_ns, np.array(rows, dtype=np.float64), len(dim_cols), origin)
+
+
+def _seconds(ns: int) -> str:
+    sign = "-" if ns < 0 else ""
+    sec, frac = divmod(abs(ns), NS_PER_S)
+    return f"{sign}{sec}.{frac:09d}".rstrip("0").rstrip(".")
+
+
+def read_trace_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
+    """(times in ns, int64 (n,); positions (n, d) float64 in the file's units; d = 2 or 3)."""
+    trace = read_csv_trace(path)
+    return trace.times_ns, trace.positions, trace.n_dims
+
+
+def _cell_time(path: Path, line_no: int, cell: str) -> int:
+    text = cell.strip()
+    try:
+        ns = parse_seconds_ns(text)
+    except OverflowError:
+        ns = MAX_NS + 1
+    except (ValueError, ArithmeticError):
+        raise TraceError(f"{path}:{line_no}: t = {_cut(text)!r} is not a finite decimal number of "
+                         f"seconds") from None
+    if not -MAX_NS <= ns <= MAX_NS:
+        raise TraceError(f"{path}:{line_no}: t = {_cut(text)} s is outside -9.2e9 .. 9.2e9 s (shift the clock "
+                         f"origin)")
+    return ns
+
+
+def _cell_float(path: Path, line_no: int, cell: str, col: int) -> float:
+    text = cell.strip()
+    if not _NUMBER.fullmatch(text):
+        if text.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+            raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not finite") from None
+        raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not a number") from None
+    value = float(text)
+    if value in (np.inf, -np.inf):
+        raise TraceError(f"{path}:{line_no}: column {col + 1} = {_cut(text)!r} is not finite")
+    return value
