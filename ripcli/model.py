@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ripcli.core.alignment import check_timing_knots, real_time
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.frames import OBJECT, WORLD, segment_object_frame
 from ripcli.core.rips import DISPLACEMENT, PAIR, check_pair_reference, check_rip_kind, locate_rip, rip_label
@@ -96,6 +97,10 @@ class SegmentModel:
     mixture : GaussianMixture over columns (t [s], x_n, y_n[, z_n])
     reference : ndarray of shape (3,) or None  the world direction a 3-D FULL frame's roll refers to
                 (ripcli.core.frames.roll_reference); None: world up (model format 1.0's rule)
+    timing : ndarray of shape (TIMING_KNOTS - 2,) or None  the pieces were aligned in time before the fit
+             (``characterise --align dtw``, ripcli.core.alignment): the mixture's t is aligned time and
+             these knots map it to the demonstrations' typical real time (:meth:`real_time`); None: t is
+             real time (the paper's)
     """
 
     start_rip: int | None
@@ -105,13 +110,22 @@ class SegmentModel:
     duration_std: float
     mixture: GaussianMixture
     reference: FloatArray | None = None
+    timing: FloatArray | None = None
 
     def __post_init__(self) -> None:
+        if self.timing is not None:
+            object.__setattr__(self, "timing", check_timing_knots(self.timing))
         if self.reference is not None:
             reference = frozen_array(self.reference, ndim=1, name="reference")
             if reference.shape != (3,) or not np.isclose(np.linalg.norm(reference), 1.0, atol=1e-9):
                 raise ValueError(f"a segment's roll reference must be a unit 3-vector, got {reference.tolist()}.")
             object.__setattr__(self, "reference", reference)
+
+    def real_time(self, t: FloatArray) -> FloatArray:
+        """s: real time at the mixture's time(s) ``t`` in [0, duration_mean] (the identity unless aligned)."""
+        if self.timing is None:
+            return np.asarray(t, dtype=np.float64)
+        return real_time(self.timing, float(self.duration_mean), t)
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,8 +233,9 @@ class BehaviourModel:
 
     @property
     def segment_doubles(self) -> tuple[int, ...]:
-        """Doubles of each segment: its duration and its mixture's free parameters."""
-        return tuple(segment_doubles(segment.mixture) for segment in self.segments)
+        """Doubles of each segment: its duration, its mixture's free parameters and its timing map's knots."""
+        return tuple(segment_doubles(segment.mixture) + (0 if segment.timing is None else len(segment.timing))
+                     for segment in self.segments)
 
 
 def segment_doubles(mixture: GaussianMixture) -> int:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ripcli.characterise import rip_search
+from ripcli.core.alignment import ALIGNMENTS
 
 LOO_REFITS = ("warm", "full", "downdate")
 NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
@@ -46,6 +47,8 @@ class CharacteriseConfig:
     loo_refit: str = "downdate"     # calibration's refits: "warm" (EM from the full fit), "full" (fit_segment)
     #                                 or "downdate" (one M-step from the full fit's statistics)
     loo_em_iterations: int = 100    # "warm": EM steps per leave-one-out refit at most
+    align: str = "none"             # "none": the paper's p(x, T) over real time; "dtw": each segment's pieces
+    #                                 registered to their DBA template first (characterise.alignment)
 
     def as_dict(self) -> dict[str, Any]:
         return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
@@ -55,7 +58,8 @@ class CharacteriseConfig:
                 "max_doubles": self.max_doubles, "covariance": self.covariance, "selection": self.selection,
                 "normalisation": self.normalisation,
                 "templates": list(self.templates), "transit_quorum": self.transit_quorum,
-                "calibrate": self.calibrate, "loo_refit": self.loo_refit}
+                "calibrate": self.calibrate, "loo_refit": self.loo_refit,
+                **({"align": self.align} if self.align != "none" else {})}  # older models' bytes kept
 
     def __post_init__(self) -> None:
         if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:
@@ -64,6 +68,8 @@ class CharacteriseConfig:
             raise ValueError(f"loo_refit must be one of {', '.join(LOO_REFITS)}, got {self.loo_refit!r}.")
         if self.covariance not in COVARIANCES:
             raise ValueError(f"covariance must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}.")
+        if self.align not in ALIGNMENTS:
+            raise ValueError(f"align must be one of {', '.join(ALIGNMENTS)}, got {self.align!r}.")
         if self.selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}.")
         if self.normalisation not in NORMALISATIONS:

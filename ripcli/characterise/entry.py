@@ -25,6 +25,7 @@ import numpy as np
 
 from ripcli import __version__
 from ripcli.characterise import culling, rip_search
+from ripcli.characterise.alignment import align_segment
 from ripcli.characterise.budget import budget_components, capped
 from ripcli.characterise.calibration import calibrate
 from ripcli.characterise.config import CharacteriseConfig, Progress
@@ -115,6 +116,12 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
         raise DataError(f"the demonstrations have nothing between their {len(culled.kept)} RIP(s) to model: "
                         "every piece is under 3 samples (record at a higher --rate, or longer demonstrations).")
     seeds = rng.integers(0, 2**63 - 1, size=len(segments))
+    durations = [segment.durations for segment in segments]  # real: alignment puts pieces on one clock
+    timings: list[np.ndarray | None] = [None] * len(segments)
+    if config.align == "dtw":
+        aligned = [align_segment(segment, config.samples_per_segment) for segment in segments]
+        segments = tuple(segment for segment, _ in aligned)
+        timings = [knots for _, knots in aligned]
     fits = []
     frames = object_frames(culled.kept)
     chosen = []
@@ -136,7 +143,8 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     model = BehaviourModel(
         name=name, n_dims=demos[0].n_dims, fiducials=tuple(sorted(demos[0].fiducials)),
         rips=tuple(model_rip(rip, demos) for rip in culled.kept),
-        segments=tuple(segment_model(segment, fit) for segment, fit in zip(segments, fits, strict=True)),
+        segments=tuple(segment_model(segment, fit, real, timing) for segment, fit, real, timing
+                       in zip(segments, fits, durations, timings, strict=True)),
         provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
     )
     if config.calibrate:
@@ -189,8 +197,11 @@ def object_frames(kept: Sequence[rip_search.RelationalInterestPoint]) -> list[st
     return [rip.fiducials[0] if rip.frame == OBJECT else None for rip in kept]
 
 
-def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:
-    durations = segment.durations
+def segment_model(segment: Segment, fit: MixtureFit, durations: np.ndarray | None = None,
+                  timing: np.ndarray | None = None) -> SegmentModel:
+    """The model's segment; ``durations`` (s) the pieces' real ones when ``segment`` holds them aligned,
+    ``timing`` its timing map (characterise.alignment)."""
+    durations = segment.durations if durations is None else durations
     return SegmentModel(start_rip=segment.start_rip, end_rip=segment.end_rip, kind=segment.kind,
                         duration_mean=float(durations.mean()), duration_std=float(durations.std()),
-                        mixture=fit.mixture, reference=segment.reference)
+                        mixture=fit.mixture, reference=segment.reference, timing=timing)

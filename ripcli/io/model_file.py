@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ripcli.core.alignment import TIMING_KNOTS, check_timing_knots
 from ripcli.core.frames import OBJECT, WORLD, is_unit_vector
 from ripcli.errors import DataError, ModelFileError, RipcliWarning, first_line
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
@@ -29,10 +30,11 @@ from ripcli.io.files import read_bounded, read_errors, write_text_atomic
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 
 FORMAT = "ripcli-model"
-VERSION = (1, 4)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 5)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
+#                   1.5: segments[].timing (an aligned segment's timing map; absent: t is real time)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -51,7 +53,8 @@ _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips"
              "calibration", "provenance", "digest"}
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
              "roll_reference"}
-_SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference"}
+_SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference",
+                 "timing"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 
@@ -100,6 +103,8 @@ def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
     }
     if segment.reference is not None:
         out["roll_reference"] = _floats(segment.reference)
+    if segment.timing is not None:
+        out["timing"] = _floats(segment.timing)
     return out
 
 
@@ -422,8 +427,15 @@ class _Reader:
             if not is_unit_vector(reference):
                 raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
                                                           f"{float(np.linalg.norm(reference)):.6g}.")
+        timing = None
+        if seg.get("timing") is not None:
+            timing = self.vector(seg["timing"], f"{where}.timing", TIMING_KNOTS - 2)
+            try:
+                check_timing_knots(timing)
+            except ValueError as exc:
+                raise self.fail(f"{where}.timing", str(exc)) from exc
         return SegmentModel(
-            start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"],
+            start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"], timing=timing,
             duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
             mixture=self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1),

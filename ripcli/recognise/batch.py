@@ -75,9 +75,10 @@ class _BatchConstants:
 
 
 def _batchable(model: BehaviourModel) -> bool:
-    """Scored in a batch: models with RIPs and no segment normalised in an object's frame (those
-    take score_demonstration's general rule)."""
-    return bool(model.rips) and not model_constants(model).object_frame_segments
+    """Scored in a batch: models with RIPs, no segment normalised in an object's frame and none aligned in
+    time (those take score_demonstration's general rule)."""
+    return bool(model.rips) and not model_constants(model).object_frame_segments \
+        and all(segment.timing is None for segment in model.segments)  # aligned: recognise.alignment
 
 
 def _batch_constants(models: tuple[BehaviourModel, ...]) -> _BatchConstants:

@@ -25,6 +25,7 @@ from ripcli.core.frames import UP, WORLD, rotations_onto_x
 from ripcli.core.normalisation import MIN_SEGMENT_LENGTH, TRANSLATE
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import DISPLACEMENT, BehaviourModel
+from ripcli.recognise.alignment import aligned_times
 from ripcli.recognise.diagnosis import diagnose
 from ripcli.recognise.matching import (
     MATCH_CAP_SPREADS,
@@ -341,6 +342,11 @@ def _pieces(model: BehaviourModel, demo: Demonstration, constants: ModelConstant
     relative = np.concatenate(point_parts) - np.repeat(origins, counts_array, axis=0)
     rows = np.column_stack([t_rel, relative, np.ones(len(t_rel))])  # (t from the piece's start, p - origin, 1)
     weights, durations = piece_weights(t_rel, offsets, counts_array)
+    for s, segment in enumerate(model.segments):  # an aligned segment: each sample at its phase's time
+        if segment.timing is not None:
+            o, m = offsets[s], counts_array[s]
+            length = None if np.isnan(lengths[s]) else float(lengths[s])
+            rows[o:o + m, 0] = aligned_times(segment, relative[o:o + m] @ maps[s].T, length)
     return Pieces(rows=rows, offsets=offsets, counts=counts_array, maps=maps, lengths=lengths, weights=weights,
                   durations=durations)
 

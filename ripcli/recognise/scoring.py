@@ -34,6 +34,7 @@ from ripcli.core.demonstration import Demonstration
 from ripcli.core.normalisation import TRANSLATE, Normalisation, piece_in_object_frame
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import BehaviourModel, SegmentModel
+from ripcli.recognise.alignment import aligned_times
 from ripcli.recognise.matching import RipMatch
 
 LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
@@ -115,7 +116,8 @@ def segment_pieces(model: BehaviourModel, demo: Demonstration,
     segment has no start / end RIP): the interpolated anchor points plus the samples strictly
     between them. With integer anchors these are exactly the pieces characterise cuts (section
     2.1.3), normalised by the same rule: the anchors are the trace's own points, not the RIPs'
-    nominal positions.
+    nominal positions. Under a segment with a timing map (``--align dtw``) the time column is the
+    samples' aligned time (:func:`ripcli.recognise.alignment.aligned_times`).
     """
     anchors = np.asarray(anchors, dtype=np.float64)
     rows = []
@@ -134,7 +136,12 @@ def segment_pieces(model: BehaviourModel, demo: Demonstration,
         rotation = None if frame is None else demo.fiducials[frame].rotation_at(np.array([t_start]))[0]
         norm = log_piece_normalisation(segment, p_start if segment.start_rip is not None else None,
                                        p_end if segment.end_rip is not None else None, rotation)
-        rows.append((np.column_stack([times - t_start, norm.apply(points)]), norm))
+        normalised = norm.apply(points)
+        if segment.timing is None:
+            clock = times - t_start
+        else:  # an aligned model: each sample at the aligned time of its phase (recognise.alignment)
+            clock = aligned_times(segment, normalised, None if norm.kind == TRANSLATE else norm.length)
+        rows.append((np.column_stack([clock, normalised]), norm))
     return rows
 
 

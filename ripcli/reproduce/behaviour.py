@@ -56,7 +56,9 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                            field: ObstacleField | None = None, rotation: FloatArray | None = None) -> SegmentPath:
     """Section 2.2.2 (1)-(4) for one segment, then the low-pass filter, in the new scene.
 
-    T runs over ``config.points`` equal steps from 0 to the segment's mean duration. A RIP end is
+    T runs over ``config.points`` equal steps from 0 to the segment's mean duration (of aligned time for a
+    segment with a timing map: the knots then take the demonstrations' typical timing,
+    ``SegmentModel.real_time``, before the filter). A RIP end is
     pinned (normalised origin, and (1, 0[, 0]) for FULL) and not optimised. With ``min_radius`` the
     accepted points are then relaxed by :func:`relax_curvature`.
     """
@@ -96,7 +98,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                                        normalisation.origin, config, field)
         log_densities = density.log_density(normalised, grid)
         constrained |= accepted & ~pinned & (log_densities < log_l)
-    times = grid[accepted]
+    times = segment.real_time(grid[accepted])  # an aligned segment's clock mapped to its typical timing
     world = normalisation.invert(normalised[accepted])
     width = config.smoothing
     if config.min_radius is not None and len(times) > 1:

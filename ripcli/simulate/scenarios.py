@@ -45,10 +45,12 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.frames import rotation_matrix, yaw_quaternion
 from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
+from ripcli.simulate import loops
 from ripcli.simulate.stylus import StylusParameters, simulate
 
 SCENARIOS: dict[str, tuple[str, ...]] = {
     "line-drawing": ("correct", "skip-dip", "line-elsewhere", "reversed"),
+    **dict.fromkeys(loops.LOOP_SCENARIOS, loops.LOOP_VARIANTS),  # ripcli.simulate.loops
 }
 LINE_DRAWING_FIDUCIALS = ("start", "ink_cup", "paper")
 
@@ -277,6 +279,8 @@ def synthesise(scenario: str = "line-drawing", *, rng: np.random.Generator, vari
     the paper fiducial carries its orientation.
     """
     _check_scenario(scenario, variant)
+    if scenario in loops.LOOP_SCENARIOS:  # kinematic, no stylus: the timing is the point
+        return loops.synthesise_loop(scenario, rng=rng, variant=variant, rate=rate, scene=scene)
     if not (0 < rate <= stylus.rate):
         raise InputError(f"log rate must be in (0, {stylus.rate:g}] Hz (the servo rate), got {rate} "
                          f"(use a lower --rate).")
