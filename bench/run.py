@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ["cli", "lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "log_io",
+SECTIONS = ["cli", "lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "loops", "log_io",
             "recognise", "ros2_csv", "fleet", "oriented"]
 
 

@@ -69,7 +69,8 @@ def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
             accepted=np.ones(n, dtype=bool), pinned=pinned, constrained=np.zeros(n, dtype=bool),
             rerouted=np.zeros(n, dtype=bool),
             n_evaluations=np.zeros(n, dtype=np.int64), converged=np.ones(n, dtype=bool),
-            log_threshold=-math.inf, knot_times=start_time + segment.real_time(grid), knots=normalisation.invert(normalised)))
+            log_threshold=-math.inf, knot_times=start_time + segment.real_time(grid),
+            knots=normalisation.invert(normalised)))
         start_time += float(segment.duration_mean)
     times, positions = join_segments(paths, model)
     rip_times = passing_times(model, paths)

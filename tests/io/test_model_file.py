@@ -72,7 +72,7 @@ def test_a_pair_roll_reference_round_trips_and_is_checked(rng: np.random.Generat
     path = tmp_path / "m.json"
     save_model(path, model)
     document = json.loads(path.read_text())
-    assert document["version"] == "1.4" and document["rips"][2]["roll_reference"] == [1.0, 0.0, 0.0]
+    assert document["version"] == "1.5" and document["rips"][2]["roll_reference"] == [1.0, 0.0, 0.0]
     assert all("roll_reference" not in rip for rip in document["rips"][:2])  # written only where it is not up
     jsonschema.validate(document, SCHEMA)
     loaded = load_model(path)
@@ -266,7 +266,7 @@ def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
         model = model_from_dict(document, source="m.json", verify=False)
     messages = [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
     assert any("ignoring unknown field(s) comment" in m for m in messages)
-    assert any("1.7 is newer than 1.4" in m for m in messages)
+    assert any("1.7 is newer than 1.5" in m for m in messages)
     assert len(model.rips) == 3
 
 
@@ -294,3 +294,31 @@ def test_size_limit_is_checked_before_reading(tmp_path: Path) -> None:
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ModelFileError, match="no such model file"):
         load_model(tmp_path / "absent.json")
+
+
+def test_a_timing_map_round_trips_counts_and_is_checked(rng: np.random.Generator, tmp_path: Path) -> None:
+    model = make_model(rng, 2)
+    knots = np.array([0.1, 0.22, 0.35, 0.5, 0.61, 0.77, 0.9])
+    aligned = replace(model, segments=(replace(model.segments[0], timing=knots), *model.segments[1:]))
+    path = tmp_path / "m.json"
+    save_model(path, aligned)
+    document = json.loads(path.read_text())
+    assert document["version"] == "1.5" and document["segments"][0]["timing"] == knots.tolist()
+    assert "timing" not in document["segments"][1]
+    jsonschema.validate(document, SCHEMA)
+    loaded = load_model(path)
+    np.testing.assert_array_equal(loaded.segments[0].timing, knots)
+    assert loaded.segments[1].timing is None
+    assert aligned.n_doubles == model.n_doubles + 7
+    document["segments"][0]["timing"] = [0.1, 0.05, 0.35, 0.5, 0.61, 0.77, 0.9]
+    with pytest.raises(ModelFileError, match=r"segments\[0\]\.timing.*increase strictly"):
+        model_from_dict(document, verify=False)
+
+
+def test_a_1_4_model_loads_unchanged(rng: np.random.Generator) -> None:
+    model = make_model(rng)
+    document = model_to_dict(model)
+    document["version"] = "1.4"
+    loaded = model_from_dict(document, verify=False)
+    assert_models_equal(model, loaded)
+    assert all(segment.timing is None for segment in loaded.segments)

@@ -1,0 +1,105 @@
+"""Benchmark: loops whose timing varies -- aligned (``--align dtw``) against the paper's p(x, T) (issue 27, goal 2).
+
+Per scenario (``ripcli.simulate.loops``: a loop round a post, 2-D and 3-D, timing +-15 % and +-30 %,
+phase warps as well as speed) and seed: 6 demonstrations (rng seed) are characterised with
+``align="none"`` and ``align="dtw"`` (characterise seed = the seed); each model reproduces the loop in
+a new scene (``random_loop_scene``, seed 1000 + seed), measured by ``loop_measures`` against the
+demonstrations' median radius: the radius ratio (goal >= 0.97) and the arc swept within 20 % of that
+radius (goal: the demonstrations' median arc). Recognition: per seed two held-out correct
+demonstrations and one ``slow`` one (seed 2000 + seed) against one each of ``shrunk``, ``partial`` and
+``square``; AUC of the log-likelihoods, and how many correct / slow logs pass the model's default
+threshold and how many wrong ones do.
+
+Run ``python -m bench.run [--quick] --only loops`` (quick: 3 scenarios x 3 seeds; full: 4 x 10).
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+from ripcli import characterise as pipeline
+from ripcli import recognise as recognition
+from ripcli import reproduce as R
+from ripcli.simulate import loops
+
+N_DEMOS = 6
+ALIGNS = ("none", "dtw")
+RADIUS_GOAL = 0.97
+
+
+def _auc(positive: list[float], negative: list[float]) -> float:
+    wins = [(p > n) + 0.5 * (p == n) for p in positive for n in negative]
+    return float(np.mean(wins)) if wins else float("nan")
+
+
+def _post(demo: Any) -> np.ndarray:
+    return demo.fiducials["post"].positions[0]
+
+
+def one(scenario: str, seed: int) -> dict[str, dict[str, float]]:
+    rng = np.random.default_rng(seed)
+    demos = [loops.synthesise_loop(scenario, rng=rng) for _ in range(N_DEMOS)]
+    radius = float(np.median([loops.loop_measures(d.positions, _post(d))[0] for d in demos]))
+    arc = float(np.median([loops.loop_measures(d.positions, _post(d), radius)[1] for d in demos]))
+    test_rng = np.random.default_rng(2000 + seed)
+    correct = [loops.synthesise_loop(scenario, rng=test_rng) for _ in range(2)]
+    correct.append(loops.synthesise_loop(scenario, rng=test_rng, variant="slow"))
+    wrong = [loops.synthesise_loop(scenario, rng=test_rng, variant=v) for v in ("shrunk", "partial", "square")]
+    scene = loops.random_loop_scene(np.random.default_rng(1000 + seed), loops.LOOP_SCENARIOS[scenario][0])
+    out = {}
+    for align in ALIGNS:
+        model = pipeline.characterise(demos, pipeline.CharacteriseConfig(align=align),
+                                      rng=np.random.default_rng(seed)).model
+        rep = R.reproduce(model, scene)
+        path = rep.spline(np.linspace(0.0, rep.times[-1], 4000))
+        r, swept = loops.loop_measures(path, scene["post"], radius)
+        good = [recognition.evaluate(model, recognition.score_demonstration(model, d)) for d in correct]
+        bad = [recognition.evaluate(model, recognition.score_demonstration(model, d)) for d in wrong]
+        out[align] = {"ratio": r / radius, "arc": swept, "demo_arc": arc, "doubles": model.n_doubles,
+                      "good": [g.score.log_likelihood for g in good], "bad": [b.score.log_likelihood for b in bad],
+                      "slow_ok": float(good[-1].recognised), "correct_ok": float(sum(g.recognised for g in good[:2])),
+                      "wrong_ok": float(sum(b.recognised for b in bad))}
+    return out
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    scenarios = ("loop-2d-15", "loop-2d-30", "loop-3d-30") if quick else tuple(loops.LOOP_SCENARIOS)
+    seeds = range(3) if quick else range(10)
+    rows, met = [], True
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for scenario in scenarios:
+            results = [one(scenario, seed) for seed in seeds]
+            for align in ALIGNS:
+                ratios = np.array([res[align]["ratio"] for res in results])
+                arcs = np.array([res[align]["arc"] / res[align]["demo_arc"] for res in results])
+                good = [s for res in results for s in res[align]["good"]]
+                bad = [s for res in results for s in res[align]["bad"]]
+                slow = sum(res[align]["slow_ok"] for res in results)
+                correct = sum(res[align]["correct_ok"] for res in results)
+                wrong = sum(res[align]["wrong_ok"] for res in results)
+                doubles = np.median([res[align]["doubles"] for res in results])
+                rows.append(f"| {scenario} | {align} | {ratios.min():.3f} / {np.median(ratios):.3f} | "
+                            f"{arcs.min():.2f} / {np.median(arcs):.2f} | {_auc(good, bad):.3f} | "
+                            f"{correct:.0f}/{2 * len(results)} | {slow:.0f}/{len(results)} | "
+                            f"{wrong:.0f}/{3 * len(results)} | {doubles:.0f} |")
+                if align == "dtw":
+                    met &= bool(ratios.min() >= RADIUS_GOAL and arcs.min() >= 0.97 and slow == len(results)
+                                and wrong == 0)
+    markdown = "\n".join([
+        f"Seeds {seeds.start}-{seeds.stop - 1}, {N_DEMOS} demonstrations each; radius ratio = reproduced / "
+        "demonstrations' median radius; arc = arc swept within 20 % of that radius / the demonstrations' median.",
+        "",
+        "| scenario | align | radius ratio min / median | arc ratio min / median | AUC vs wrong | correct accepted "
+        "| slow accepted | wrong accepted | doubles (median) |",
+        "|---|---|---|---|---|---|---|---|---|", *rows])
+    return {"title": "Loops whose timing varies: aligned against unaligned",
+            "goal": f"aligned: radius >= {RADIUS_GOAL}x the demonstrations' median and the full arc in every "
+                    "seed; the slow correct log accepted, no wrong shape", "met": met, "markdown": markdown}
+
+
+if __name__ == "__main__":
+    print(run(quick=True)["markdown"])
