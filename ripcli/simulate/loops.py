@@ -3,8 +3,9 @@
 Simulation module (numpy). A demonstration rests at ``start``, spirals in to a circle of radius
 44-55 mm round ``post``, follows it and spirals out to ``goal``, sweeping 340 degrees about the post
 (start and goal 10 degrees either side of the post's -x axis, 12 cm from it; 3-D: the loop rises and
-falls by 2 cm). Its clock is warped: the phase runs at 1 + v c sin(2 pi tau + psi) of its mean rate (|c| = 1: the speed varies by +-v along the loop, not
-only overall), and the whole lasts 3 s x U(1 - v, 1 + v); v is 0.15 or 0.30 by scenario. Variants:
+falls by 2 cm). Its clock is warped: the phase runs at 1 + v c sin(2 pi tau + psi) of its mean rate
+(|c| = 1: the speed varies by +-v along the loop, not only overall), and the whole lasts
+3 s x U(1 - v, 1 + v); v is 0.15 or 0.30 by scenario. Variants:
 ``correct``; ``slow`` (the same shape at 1.25 (1 + v) x 3 s, slower than any of the others); and the
 wrong shapes ``shrunk`` (0.8x the radius), ``partial`` (250 of the 340 degrees, then straight to the
 goal) and ``square`` (a square of the circle's half-width). Positions carry 0.2 mm sensor noise.

@@ -41,7 +41,9 @@ def two_point_check(p: list[float], q: list[float]):
 
 
 def test_the_catalogue_names_the_four_line_drawing_variants() -> None:
-    assert SCENARIOS == {"line-drawing": ("correct", "skip-dip", "line-elsewhere", "reversed")}
+    assert SCENARIOS["line-drawing"] == ("correct", "skip-dip", "line-elsewhere", "reversed")
+    assert {name: variants for name, variants in SCENARIOS.items() if name.startswith("loop-")} == dict.fromkeys(
+        ("loop-2d-15", "loop-2d-30", "loop-3d-15", "loop-3d-30"), ("correct", "slow", "shrunk", "partial", "square"))
 
 
 @pytest.mark.parametrize("seed", SEEDS)
