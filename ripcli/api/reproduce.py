@@ -22,11 +22,13 @@ from ripcli.io.model_file import load_model
 from ripcli.io.scene import Scene, read_scene
 from ripcli.model import BehaviourModel
 from ripcli.reproduce import (
+    RADIUS_SPEED,
     ROBUST,
     Reproduction,
     ReproductionConfig,
     check_scene,
     execute,
+    least_radius,
     reproduce_in_scene,
 )
 from ripcli.simulate.stylus import StylusRun
@@ -58,7 +60,8 @@ def reproduce_behaviour(model: BehaviourModel | str | os.PathLike[str], scene: S
                         output: str | os.PathLike[str] | None, *, kind: str | None = None, points: int = 100,
                         rate: float = 100.0, simulate: bool = False, min_radius: float | None = None,
                         variant: str = ROBUST, seed: int = 0, model_source: str | None = None,
-                        scene_source: str | None = None) -> ReproducedBehaviour:
+                        scene_source: str | None = None, allow_tighter: bool = False,
+                        as_written: bool = False) -> ReproducedBehaviour:
     """Read the model and the scene (paths, or values already read), check the scene once, reproduce,
     optionally execute on the simulated stylus (sensor noise from ``seed``), and write the path.
 
@@ -66,6 +69,9 @@ def reproduce_behaviour(model: BehaviourModel | str | os.PathLike[str], scene: S
              text of a ``kind`` (".csv" or ".json") file is returned in ``text`` instead
     rate : Hz of the written samples; points, min_radius, variant: ripcli.reproduce.ReproductionConfig
     model_source, scene_source : how messages name the inputs (default: their paths)
+    allow_tighter : write a path whose least radius (where it moves faster than RADIUS_SPEED) is below
+             ``min_radius``; without it such a path is a DataError saying where and by how much
+    as_written : literal only: section 2.2.2 exactly as written (ReproductionConfig.as_written)
     Errors name the files: SceneError for an unusable scene, DataError for a path this model cannot give
     in this scene ("MODEL in SCENE: ..."), or one that would take over MAX_SAMPLES samples.
     """
@@ -77,12 +83,14 @@ def reproduce_behaviour(model: BehaviourModel | str | os.PathLike[str], scene: S
         scene = read_scene(scene)
     checked = check_scene(model, scene.fiducials, scene.orientations, scene.obstacles, source=scene_name)
     check_sample_count(model_name, sum(segment.duration_mean for segment in model.segments), rate, simulate)
-    config = ReproductionConfig(points=points, variant=variant, min_radius=min_radius)
+    config = ReproductionConfig(points=points, variant=variant, min_radius=min_radius, as_written=as_written)
     started = time.perf_counter()
     try:
         reproduction = reproduce_in_scene(model, checked, config)
     except DataError as exc:  # this model in this scene: name both files
         raise DataError(f"{model_name} in {scene_name}: {exc}") from exc
+    if min_radius is not None and not allow_tighter:
+        check_radius(reproduction, min_radius, model_name, scene_name)
     reproduced = time.perf_counter()
     run = execute(reproduction, rng=np.random.default_rng(seed)) if simulate else None
     simulated = time.perf_counter()
@@ -99,6 +107,19 @@ def reproduce_behaviour(model: BehaviourModel | str | os.PathLike[str], scene: S
                                summary=path_io.summary(reproduction, model, run=run), timings_s=timings, text=text)
 
 
+RADIUS_TOLERANCE = 1e-3  # relative: a radius this close to --min-radius holds it (1 kHz sampling)
+
+
+def check_radius(reproduction: Reproduction, min_radius: float, model_name: str, scene_name: str) -> None:
+    """DataError unless the path's least radius where it moves faster than RADIUS_SPEED is >= min_radius."""
+    radius, when = least_radius(reproduction.spline, reproduction.duration)
+    if radius < min_radius * (1.0 - RADIUS_TOLERANCE):
+        speed = float(np.linalg.norm(reproduction.spline(when, 1)))
+        raise DataError(f"{model_name} in {scene_name}: --min-radius {min_radius:g} m not held: the path turns at "
+                        f"{radius * 1000:.3g} mm ({(min_radius - radius) * 1000:.3g} mm tighter) at t = {when:.3f} s, "
+                        f"moving {speed:.3g} m/s (above {RADIUS_SPEED:g} m/s); --allow-tighter writes it anyway.")
+
+
 def check_sample_count(model_path: str | os.PathLike[str], duration: float, rate: float, simulate: bool) -> None:
     """Refuse a path that would take millions of samples to write or simulate, before any work."""
     if duration * rate > MAX_SAMPLES:
@@ -109,4 +130,5 @@ def check_sample_count(model_path: str | os.PathLike[str], duration: float, rate
                         f"over the limit of {MAX_SAMPLES:.0e} samples (--rate does not change that).")
 
 
-__all__ = ["MAX_SAMPLES", "ReproducedBehaviour", "check_sample_count", "reproduce_behaviour"]
+__all__ = ["MAX_SAMPLES", "RADIUS_TOLERANCE", "ReproducedBehaviour", "check_radius", "check_sample_count",
+           "reproduce_behaviour"]

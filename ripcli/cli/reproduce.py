@@ -42,16 +42,24 @@ MODEL.json or --fiducials may be - (stdin), not both.
               help="Sample rate of the written path, Hz.")
 @click.option("--simulate", is_flag=True, help="Execute the path on the simulated PD stylus (1 kHz).")
 @click.option("--min-radius", type=click.FloatRange(min=0.0, min_open=True, max=MAX_MIN_RADIUS), default=None,
-              metavar="R", help="Least radius of curvature of the path, m (extra cost term).")
+              metavar="R", help="Least radius of curvature of the path, m, wherever it moves faster than "
+                                "0.1 m/s (extra cost term; a path that cannot hold it is an error, exit 1).")
+@click.option("--allow-tighter", is_flag=True,
+              help="With --min-radius: write the path even where it turns tighter (the summary's min_radius_m "
+                   "says how tight).")
 @click.option("--variant", type=click.Choice([ROBUST, LITERAL]), default=ROBUST, show_default=True,
               help="robust: all times at once, the GMR mean where it is likely, else the best mode on the "
-                   "path's route (Nelder-Mead near obstacles), relative threshold; literal: the paper as "
-                   "written (Nelder-Mead from the previous point, default simplex, p > 1e-16).")
+                   "path's route (Nelder-Mead near obstacles), relative threshold; literal: section 2.2.2 "
+                   "(Nelder-Mead from the previous point, the mid-point term, p > L; docs/design.md's reading).")
+@click.option("--as-written", is_flag=True,
+              help="With --variant literal: 2.2.2 exactly as written (default simplex, p > 1e-16, no bend onto "
+                   "the RIPs).")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="Seed of the simulated sensor noise (>= 0).")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 def reproduce(model_path: Path, scene_path: Path, output: Path, fmt: str | None, points: int, rate: float,
-              simulate: bool, min_radius: float | None, variant: str, seed: int, as_json: bool) -> None:
+              simulate: bool, min_radius: float | None, allow_tighter: bool, variant: str, as_written: bool,
+              seed: int, as_json: bool) -> None:
     """Reproduce a behaviour in a new scene: the most likely path through its RIPs (paper section 2.2)."""
     st = state()
     one_stdin(model_path, scene_path)
@@ -63,7 +71,8 @@ def reproduce(model_path: Path, scene_path: Path, output: Path, fmt: str | None,
     scene = parse_scene_text(read_stdin("a scene file", MAX_SCENE_BYTES)) if is_stdio(scene_path) else scene_path
     done = reproduce_behaviour(model, scene, None if is_stdio(output) else output, kind=kind, points=points,
                                rate=rate, simulate=simulate, min_radius=min_radius, variant=variant, seed=seed,
-                               model_source=str(model_path), scene_source=str(scene_path))
+                               model_source=str(model_path), scene_source=str(scene_path),
+                               allow_tighter=allow_tighter, as_written=as_written)
     report = {**done.summary, "output": str(output), "timings_s": done.timings_s}
     if as_json:
         st.stdout.print_json(json_text(report))

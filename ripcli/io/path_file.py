@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -35,6 +36,7 @@ from ripcli.io import mcap as mcap_io
 from ripcli.io.files import check_output_path, output_suffix, write_bytes_atomic, write_text_atomic
 from ripcli.model import BehaviourModel
 from ripcli.reproduce import Reproduction
+from ripcli.reproduce.cost import RADIUS_SPEED, least_radius
 from ripcli.simulate.stylus import StylusRun, tracking_error
 
 FORMAT = "ripcli-path"
@@ -58,6 +60,12 @@ def _floats(values: Any) -> list:
     return np.asarray(values, dtype=np.float64).tolist()
 
 
+def _achieved_radius(reproduction: Reproduction) -> float | None:
+    """m, the path's least radius of curvature where it moves faster than RADIUS_SPEED (None: never)."""
+    radius, _ = least_radius(reproduction.spline, reproduction.duration)
+    return radius if math.isfinite(radius) else None
+
+
 def summary(reproduction: Reproduction, model: BehaviourModel, *,
             run: StylusRun | None = None) -> dict[str, Any]:
     """What a person or a script wants to know about a reproduction (JSON-compatible, deterministic)."""
@@ -79,7 +87,9 @@ def summary(reproduction: Reproduction, model: BehaviourModel, *,
         "rips": [{"index": i, "label": rip.label, "position_m": _floats(reproduction.rip_positions[i]),
                   "time_s": float(reproduction.rip_times[i])} for i, rip in enumerate(model.rips)],
         "segments": segments,
-        "min_radius_m": reproduction.config.min_radius,
+        "min_radius_m": _achieved_radius(reproduction),
+        "min_radius_requested_m": reproduction.config.min_radius,
+        "min_radius_speed_m_s": RADIUS_SPEED,
         "min_clearance_m": reproduction.min_clearance,
         "tracking_error": None,
     }

@@ -62,7 +62,7 @@ from __future__ import annotations
 
 from ripcli.reproduce.behaviour import generate_subtrajectory, reproduce, reproduce_in_scene
 from ripcli.reproduce.clearance import keep_clearance, min_clearance
-from ripcli.reproduce.cost import Constraints, StepCost, relax_curvature
+from ripcli.reproduce.cost import RADIUS_SPEED, Constraints, StepCost, least_radius, relax_curvature
 from ripcli.reproduce.density import SegmentDensity, log_threshold, segment_density
 from ripcli.reproduce.execute import execute
 from ripcli.reproduce.gmr import gmr_path
@@ -116,6 +116,7 @@ __all__ = [
     "MAX_MIN_RADIUS",
     "ModeSearch",
     "PointResult",
+    "RADIUS_SPEED",
     "ROBUST",
     "Reproduction",
     "ReproductionConfig",
@@ -138,6 +139,7 @@ __all__ = [
     "generate_subtrajectory",
     "gmr_path",
     "keep_clearance",
+    "least_radius",
     "locate_rips",
     "log_threshold",
     "low_pass",

@@ -84,7 +84,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
         raise DataError(f"segment {index}: only {np.count_nonzero(accepted)} of {n} points cleared the "
                         f"likelihood threshold; the model gives this scene no path (try --variant robust "
                         f"or more --points).")
-    if config.variant == ROBUST and config.blend > 0.0:
+    if config.shapes_joins and config.blend > 0.0:
         width = min(config.blend * float(segment.duration_mean), config.blend_max)
         widths = (width, width)
         if segment.kind == FULL and segment.mixture.n_components == 1 and config.blend_reach > 0.0:
@@ -98,7 +98,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
         constrained |= accepted & ~pinned & (log_densities < log_l)
     times = grid[accepted]
     world = normalisation.invert(normalised[accepted])
-    width = config.smoothing
+    width = config.smoothing if config.variant == ROBUST or config.as_written else config.literal_smoothing
     if config.min_radius is not None and len(times) > 1:
         # the relaxation bends the path at the chord scale (min_radius / 2); filter at that scale too,
         # or the single points it moved leave knot-scale kinks in the spline
@@ -177,7 +177,7 @@ def reproduce_in_scene(model: BehaviourModel, scene: CheckedScene,
     times, positions = join_segments(paths, model)
     rip_times = passing_times(model, paths)
     stops = stop_times(model, rip_times)
-    if config.variant == ROBUST:
+    if config.shapes_joins:
         joined = positions
         if config.ease > 0.0:
             positions = ease_into_pauses(times, positions, stops, paths, config.ease)

@@ -188,6 +188,33 @@ def _curvature(a: FloatArray, b: FloatArray, c: FloatArray) -> float:
     return 2.0 * area2 / lengths if lengths > 0.0 else 0.0
 
 
+RADIUS_SPEED = 0.1  # m/s: --min-radius is held (and measured) where the path moves faster than this; a
+#                    path slowing to rest at a pause may turn on the spot, and its curvature there is
+#                    the noise of a near-zero velocity, not a bend the stylus has to take at speed
+
+
+def least_radius(spline, duration: float, *, speed: float = RADIUS_SPEED,
+                 rate: float = 1000.0) -> tuple[float, float]:
+    """The path's least radius of curvature where it moves faster than ``speed`` m/s, and when: (m, s).
+
+    Radius = |v|^3 / |v x a| from the spline's first and second derivatives, sampled at ``rate`` Hz
+    (the stylus's servo rate). (inf, nan) when the path never moves that fast or never bends.
+    """
+    times = np.append(np.arange(int(np.floor(duration * rate)) + 1) / rate, duration)
+    velocity, acceleration = spline(times, 1), spline(times, 2)
+    norm = np.linalg.norm(velocity, axis=1)
+    if velocity.shape[1] == 2:
+        cross = np.abs(velocity[:, 0] * acceleration[:, 1] - velocity[:, 1] * acceleration[:, 0])
+    else:
+        cross = np.linalg.norm(np.cross(velocity, acceleration), axis=1)
+    moving = (norm > speed) & (cross > 0.0)
+    if not moving.any():
+        return math.inf, math.nan
+    radius = norm[moving] ** 3 / cross[moving]
+    k = int(np.argmin(radius))
+    return float(radius[k]), float(times[moving][k])
+
+
 def _chord_neighbours(world: FloatArray, m: int, chord: float) -> tuple[int, int]:
     """The latest knot before m and the first after it at least ``chord`` away (else the ends)."""
     distance = np.linalg.norm(world - world[m], axis=1)

@@ -145,7 +145,7 @@ def log_threshold(density: SegmentDensity, config: ReproductionConfig) -> float:
     density of their draws, so this l is at or below the mixture's exact quantile (slightly lenient).
     No random draws: the level is a property of the model, in its own units.
     """
-    if config.variant == LITERAL:
+    if config.variant == LITERAL and config.as_written:
         return math.log(config.literal_threshold)
     return _robust_log_threshold(density, config.threshold_quantile)
 

@@ -42,6 +42,7 @@ class PointResult:
     constrained: bool
     supported: bool  # the model supports T: its best component's peak at T clears L
     message: str = ""
+    cost: float = float("nan")  # the step cost at x (StepCost, penalties included)
 
 
 def _default_simplex(x0: FloatArray) -> FloatArray:
@@ -152,7 +153,7 @@ class _OutOfEvaluations(Exception):
 
 def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None, last_time: float,
                    config: ReproductionConfig, log_l: float, constraints: Constraints | None = None,
-                   midpoint_weight: float = 1.0) -> PointResult:
+                   midpoint_weight: float = 1.0, from_previous: bool | None = None) -> PointResult:
     """Section 2.2.2 step 2: Nelder-Mead maximises p(x, T) and the mid-points' likelihood; step 3's test.
 
     The last accepted point ``last`` (at ``last_time``) is not changed. Seeding, simplex and
@@ -163,11 +164,24 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
     """
     cost = StepCost(density, time, last, last_time, config.midpoints, constraints, midpoint_weight)
     d = density.n_dims
-    if config.variant == LITERAL:
+    as_written = config.variant == LITERAL and config.as_written
+    if from_previous is None:
+        from_previous = config.variant == LITERAL
+    if as_written:
         x0 = np.zeros(d) if last is None else np.asarray(last, dtype=np.float64)
         factor = np.eye(d)
         options = {"xatol": 1e-4, "fatol": 1e-4, "maxiter": 200 * d, "maxfev": 200 * d,
                    "initial_simplex": _default_simplex(x0) - x0, "adaptive": False}
+    elif from_previous and last is not None:
+        # the paper's start (the previous point), the simplex in the whitened coordinates of the
+        # component most responsible for T: its edges are standard deviations of the model, not 5 % of
+        # a coordinate that is 0 at a RIP (scipy's default: 0.25 mm there, whatever the model's scale)
+        x0 = np.asarray(last, dtype=np.float64)
+        factor = density.conditional_cholesky[int(np.argmax(cost.responsibilities))]
+        simplex = np.vstack([np.zeros(d), config.simplex_scale * np.eye(d)])
+        start = cost.batch(x0 + simplex @ factor.T)
+        options = {"xatol": 1e-2 * config.xatol, "fatol": 1e-2 * config.fatol, "maxiter": 2 * config.maxiter,
+                   "maxfev": 4 * config.maxiter, "initial_simplex": simplex, "adaptive": False}
     else:
         h = cost.responsibilities
         active = np.flatnonzero(h >= _MIN_RESPONSIBILITY)
@@ -195,7 +209,7 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
     def objective(w: FloatArray) -> float:
         return cost(x0 + factor @ w)
 
-    if config.variant == LITERAL:  # the paper's search, through scipy as it always was
+    if as_written:  # the paper's search, through scipy as it always was
         result = minimize(objective, np.zeros(d), method="Nelder-Mead", options=options)
         w, success, message, n_evaluations = result.x, result.success, result.message, cost.n_calls
     else:  # the same search without scipy's per-call overhead (nelder_mead's docstring)
@@ -207,7 +221,7 @@ def optimise_point(density: SegmentDensity, time: float, last: FloatArray | None
     constrained = cost.constraints is not None and cost.penalty(x) > 0.0
     return PointResult(x=x, log_density=cost.point_log_density(x), n_evaluations=n_evaluations,
                        converged=bool(success), constrained=constrained,
-                       supported=cost.peak >= log_l, message=str(message))
+                       supported=cost.peak >= log_l, message=str(message), cost=float(cost(x)))
 
 
 def accepts(point: PointResult, log_l: float) -> bool:
@@ -221,6 +235,17 @@ def nelder_mead_step(density: SegmentDensity, time: float, last: FloatArray | No
     variant's reroute: (the point, evaluations spent, whether it left a faded route)."""
     point = optimise_point(density, time, last, last_time, config, log_l, constraints)
     evaluations = point.n_evaluations
+    if config.variant == LITERAL and not config.as_written and not accepts(point, log_l) and point.supported \
+            and last is not None:
+        # step 3 skips the T where p(x, T) "can be negligible everywhere"; here it is not (the model
+        # supports T): the search from the previous point stayed on a mode whose component's time
+        # support has ended. Step 2 asks for "the most likely location": search again from the
+        # component optima and the GMR mean, the mid-point term kept (docs/design.md)
+        retry = optimise_point(density, time, last, last_time, config, log_l, constraints, from_previous=False)
+        evaluations += retry.n_evaluations
+        if accepts(retry, log_l):
+            return retry, evaluations, True
+        return point, evaluations, False
     if not accepts(point, log_l) and point.supported and last is not None and config.reroute \
             and config.variant == ROBUST:
         # the route the path is on has faded at this T while the model still supports T: leave it

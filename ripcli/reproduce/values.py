@@ -65,6 +65,18 @@ class ReproductionConfig:
     curvature_sweeps: int = 4         # with min_radius: relaxation sweeps over the points (relax_curvature)
     join_smoothing: float = 4.0       # robust: low-pass width (steps of T) over the joined path, through
     #                                   the RIPs the demonstrations did not pause at (smooth_through_rips)
+    literal_smoothing: float = 0.15   # s, literal (not as_written): the low-pass width; the per-T optimum
+    #                                   hands over between modes in one step of T (docs/design.md)
+    as_written: bool = False          # literal: 2.2.2 exactly as written (absolute L, scipy's simplex from
+    #                                   the previous point, no restart, no bend onto the RIPs); False: the
+    #                                   documented reading (docs/design.md, "The paper's method on the
+    #                                   paper's task")
+
+    @property
+    def shapes_joins(self) -> bool:
+        """Whether the bend onto the RIPs, the easing into pauses and the join smoothing run: robust, and
+        literal unless ``as_written``."""
+        return self.variant == ROBUST or not self.as_written
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -82,7 +94,8 @@ class ReproductionConfig:
             if not (0.0 <= getattr(self, name) <= 0.5):
                 raise InputError(f"{name} must be within 0..0.5 (a fraction of each segment), "
                                  f"got {getattr(self, name)}.")
-        for name in ("blend_max", "blend_reach", "smoothing", "join_smoothing"):  # 0 turns the step off
+        # 0 turns the step off
+        for name in ("blend_max", "blend_reach", "smoothing", "literal_smoothing", "join_smoothing"):
             if not (getattr(self, name) >= 0.0 and math.isfinite(getattr(self, name))):
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}.")
         if self.min_radius is not None and not (0.0 < self.min_radius <= MAX_MIN_RADIUS):

@@ -153,10 +153,54 @@ def test_variant_and_min_radius_reach_the_library(tmp_path: Path, files: tuple[P
     literal = json.loads(run("reproduce", model, "--fiducials", scene, "-o", tmp_path / "l.csv",
                              "--variant", "literal", "--json").stdout)
     assert literal["variant"] == "literal"
-    assert literal["segments"][0]["log_threshold"] == pytest.approx(np.log(1e-16))
+    written = json.loads(run("reproduce", model, "--fiducials", scene, "-o", tmp_path / "w.csv",
+                             "--variant", "literal", "--as-written", "--json").stdout)
+    assert written["segments"][0]["log_threshold"] == pytest.approx(np.log(1e-16))
+    assert literal["segments"][0]["log_threshold"] > np.log(1e-16) + 10  # the reading's relative L
     rounded = json.loads(run("reproduce", model, "--fiducials", scene, "-o", tmp_path / "r.csv",
-                             "--min-radius", 0.05, "--json").stdout)
-    assert rounded["min_radius_m"] == 0.05
+                             "--min-radius", 0.003, "--json").stdout)
+    assert rounded["min_radius_requested_m"] == 0.003
+    assert rounded["min_radius_m"] >= 0.003  # held, so written; the summary gives the path's own radius
+
+
+def circumradii(path: Path, speed: float) -> np.ndarray:
+    """Circumradius of every three consecutive samples of a written CSV path whose chord speed exceeds
+    ``speed`` (independent of the spline's derivatives)."""
+    rows = np.loadtxt(path, delimiter=",", skiprows=1)
+    t, x = rows[:, 0], rows[:, 1:]
+    a, b, c = x[:-2], x[1:-1], x[2:]
+    ab, bc, ca = np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1), np.linalg.norm(a - c, axis=1)
+    area2 = np.linalg.norm(np.cross(b - a, c - b), axis=1)
+    fast = (np.minimum(ab / (t[1:-1] - t[:-2]), bc / (t[2:] - t[1:-1])) > speed) & (area2 > 0)
+    return ab[fast] * bc[fast] * ca[fast] / (2.0 * area2[fast])
+
+
+@pytest.mark.parametrize("radius", [0.001, 0.003])
+def test_min_radius_held_is_measured_from_the_samples(tmp_path: Path, files: tuple[Path, Path], radius: float) -> None:
+    model, scene = files
+    out = tmp_path / "p.csv"
+    result = run("reproduce", model, "--fiducials", scene, "-o", out, "--min-radius", radius, "--rate", 1000,
+                 "--json")
+    assert result.exit_code == 0, result.output
+    assert circumradii(out, R.RADIUS_SPEED).min() >= radius * 0.99
+
+
+@pytest.mark.parametrize("radius", [0.05, 0.2])
+def test_min_radius_not_held_is_refused_with_where_and_how_much(tmp_path: Path, files: tuple[Path, Path],
+                                                                  radius: float) -> None:
+    """Base 4043288 wrote such a path (exit 0) and echoed the requested radius as min_radius_m."""
+    model, scene = files
+    out = tmp_path / "p.csv"
+    refused = run("reproduce", model, "--fiducials", scene, "-o", out, "--min-radius", radius)
+    one_line_error(refused, f"--min-radius {radius:g} m not held", "mm tighter) at t = ", "--allow-tighter")
+    assert not out.exists()
+    allowed = run("reproduce", model, "--fiducials", scene, "-o", out, "--min-radius", radius, "--rate", 1000,
+                  "--allow-tighter", "--json")
+    assert allowed.exit_code == 0, allowed.output
+    summary = json.loads(allowed.stdout)
+    measured = circumradii(out, R.RADIUS_SPEED).min()
+    assert summary["min_radius_m"] < radius
+    assert summary["min_radius_m"] == pytest.approx(measured, rel=0.05)
 
 
 def test_obstacles_from_the_scene_file_are_avoided(tmp_path: Path, files: tuple[Path, Path]) -> None:

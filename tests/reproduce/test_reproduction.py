@@ -40,7 +40,7 @@ from tests.support.hand_models import (
 
 # "known good" Nelder-Mead evaluation counts of the arc model (ARC_MODEL with the tail, SCENE);
 # a change that makes reproduction slower fails here (allowed: +20 %)
-PINNED_EVALUATIONS = {"robust": 790, "literal": 8830}
+PINNED_EVALUATIONS = {"robust": 790, "literal": 8830}  # literal: as_written (the reading spends fewer)
 
 
 @pytest.fixture(scope="module")
@@ -184,8 +184,12 @@ def test_robust_threshold_is_unit_free_and_literal_is_absolute() -> None:
     shift = (R.log_threshold(R.SegmentDensity(scaled), robust)
              - R.log_threshold(R.SegmentDensity(mixture), robust))
     assert shift == pytest.approx(-np.log(scale).sum(), abs=1e-6)  # exactly the density's change of units
-    literal = R.ReproductionConfig(variant="literal")
+    literal = R.ReproductionConfig(variant="literal", as_written=True)
     assert R.log_threshold(R.SegmentDensity(scaled), literal) == pytest.approx(math.log(1e-16))
+    # the literal reading's L is the robust level, as unit-free
+    reading = R.ReproductionConfig(variant="literal")
+    assert R.log_threshold(R.SegmentDensity(scaled), reading) == pytest.approx(
+        R.log_threshold(R.SegmentDensity(scaled), robust))
 
 
 def test_robust_skips_times_the_model_does_not_support_and_literal_does_not() -> None:
@@ -195,7 +199,7 @@ def test_robust_skips_times_the_model_does_not_support_and_literal_does_not() ->
     shifted = GaussianMixture(second.weights, second.means + [1.2, 0, 0, 0], second.covariances)
     model = model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, join_mixtures(first, shifted)))
     robust = R.reproduce(model, SCENE).segments[0]
-    literal = R.reproduce(model, SCENE, config=R.ReproductionConfig(variant="literal")).segments[0]
+    literal = R.reproduce(model, SCENE, config=R.ReproductionConfig(variant="literal", as_written=True)).segments[0]
     skipped = robust.grid[~robust.accepted]
     assert len(skipped) >= 6 and skipped.min() > 0.8 and skipped.max() < 1.2
     assert literal.accepted.all()
@@ -246,7 +250,7 @@ def test_translate_tail_is_anchored_at_its_start_rip(arc_result: R.Reproduction)
 
 def test_evaluation_counts_stay_within_the_pinned_budget() -> None:
     for variant, pinned in PINNED_EVALUATIONS.items():
-        result = R.reproduce(arc_model(), SCENE, config=R.ReproductionConfig(variant=variant))
+        result = R.reproduce(arc_model(), SCENE, config=R.ReproductionConfig(variant=variant, as_written=True))
         assert result.total_evaluations <= pinned * 1.2, (variant, result.total_evaluations)
 
 
@@ -261,7 +265,7 @@ def test_literal_variant_seeds_from_the_previous_point() -> None:
     # blend=0: the comparison is about seeding; the robust variant's end blend is tested on its own
     robust = R.reproduce(arc_model(tail=False), SCENE, config=R.ReproductionConfig(blend=0.0)).segments[0]
     literal = R.reproduce(arc_model(tail=False), SCENE,
-                          config=R.ReproductionConfig(variant="literal")).segments[0]
+                          config=R.ReproductionConfig(variant="literal", as_written=True)).segments[0]
     assert literal.log_threshold == pytest.approx(math.log(1e-16))
     # from the previous point with a 5 % simplex every step is a real search; the robust seed is the optimum
     assert literal.n_evaluations[1:-1].min() > robust.n_evaluations[1:-1].max()
