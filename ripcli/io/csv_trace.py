@@ -11,10 +11,16 @@ moving the clock origin to the first sample, with a warning; the shift is kept
 are ignored, but a value beyond the header's columns is an error; whitespace around cells (also
 before a quoted one) is ignored; blank lines are skipped. Every error is a TraceError naming the
 file and the line.
+
+A file is streamed: one pass in 1 MiB blocks checks it is UTF-8, counts its line breaks (a bound on
+its rows, so the arrays are allocated once) and finds the header row; a second parses it row by row,
+a block of rows at a time into those float64 and int64 arrays. Memory does not grow with Python
+objects per row (stdin is read whole, as it must be, within MAX_STDIN_BYTES).
 """
 
 from __future__ import annotations
 
+import codecs
 import csv
 import io
 import os
@@ -142,6 +148,35 @@ def _stdin() -> bytes:
     return data
 
 
+READ_BLOCK = 1 << 20  # bytes a read of the file asks for
+ROW_BLOCK = 1 << 16   # rows parsed into Python values before they are stored in the arrays
+
+
+def _scan_file(path: Path) -> tuple[int, str]:
+    """(line breaks in the file, its text up to the end of the first non-blank line); TraceError if it
+    cannot be read or is not UTF-8 -- before any row is parsed, as when the file was read whole."""
+    decoder = codecs.getincrementaldecoder("utf-8-sig")()
+    breaks, head, found = 0, [], False
+    try:
+        with read_errors(path, TraceError, expected="a trace", action="read the trace"), path.open("rb") as handle:
+            for block in iter(lambda: handle.read(READ_BLOCK), b""):
+                breaks += block.count(b"\n") + block.count(b"\r")
+                text = decoder.decode(block)
+                if not found:
+                    head.append(text)
+                    found = _has_header("".join(head))
+            decoder.decode(b"", final=True)
+    except UnicodeDecodeError as exc:
+        raise TraceError(f"{path}: cannot read the trace (not UTF-8 text)") from exc
+    return breaks, "".join(head)
+
+
+def _has_header(text: str) -> bool:
+    """True once ``text`` holds a complete non-blank line (the header row ``_dialect`` reads)."""
+    lines = text.splitlines()
+    return any(line.strip() for line in lines[:-1])
+
+
 def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> CsvTrace:
     """The trace in ``path`` (or in ``text``, which ``path`` then names: stdin).
 
@@ -149,15 +184,28 @@ def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> 
     two samples, timestamps that repeat or go backwards, or span more than int64 ns.
     """
     path = Path(path)
-    if text is None:
+    if text is None and str(path) == "-":
         text = read_text(path)
-    elif text.startswith("\ufeff"):
-        text = text[1:]
-    times: list[int] = []
-    rows: list[list[float]] = []
+    if text is not None:
+        text = text[1:] if text.startswith("\ufeff") else text
+        return _parse(path, io.StringIO(text, newline=""), text.count("\n") + text.count("\r"), text)
+    breaks, head = _scan_file(path)
+    with read_errors(path, TraceError, expected="a trace", action="read the trace"), \
+            path.open(encoding="utf-8-sig", newline="") as handle:
+        return _parse(path, handle, breaks, head)
+
+
+def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace:
+    """The rows of ``lines`` (at most ``breaks + 1`` of them), the dialect found from ``head``."""
+    capacity = breaks + 1  # np.empty: the pages past the last row are never touched, so never resident
+    times = np.empty(capacity, dtype=np.int64)
+    positions: NDArray[np.float64] | None = None
+    block_times: list[int] = []
+    block_rows: list[list[float]] = []
+    count, last = 0, None
     t_col: int | None = None
     dim_cols: list[int] = []
-    reader = csv.reader(io.StringIO(text, newline=""), _dialect(text))
+    reader = csv.reader(lines, _dialect(head))
     line_no = 0
     previous = ""
     try:
@@ -168,35 +216,57 @@ def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> 
             if t_col is None:
                 t_col, dim_cols = _columns(path, line_no, cells)
                 width, named = max(t_col, *dim_cols) + 1, len(cells)
+                positions = np.empty((capacity, len(dim_cols)), dtype=np.float64)
                 continue
             if len(cells) < width:
                 raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header needs {width}")
             if len(cells) > named and any(cell.strip() for cell in cells[named:]):  # else silently dropped
                 raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header names {named} "
                                  f"columns (a value under no column would be lost; name it in the header)")
-            times.append(_cell_time(path, line_no, cells[t_col]))
-            rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
-            if len(times) > 1 and times[-1] <= times[-2]:
-                verb = "repeats" if times[-1] == times[-2] else "goes backwards"
+            t = _cell_time(path, line_no, cells[t_col])
+            block_rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
+            if last is not None and t <= last:
+                verb = "repeats" if t == last else "goes backwards"
                 raise TraceError(f"{path}:{line_no}: timestamp {_cut(cells[t_col].strip())} {verb} - t must "
                                  f"strictly increase")
+            if last is None:
+                first = t
+            block_times.append(t)
+            last = t
             previous = cells[t_col]
+            if len(block_times) == ROW_BLOCK:
+                count = _store(times, positions, count, block_times, block_rows)
     except csv.Error as exc:
         raise TraceError(f"{path}:{reader.line_num}: not a CSV row ({str(exc)[:80]})") from exc
     if t_col is None:
         raise TraceError(f"{path}: empty file - expected a header row t,x,y[,z] and samples")
-    if len(times) < 2:
-        raise TraceError(f"{path}: {len(times)} sample(s) - a trace needs at least 2")
-    origin = min(times[0], 0)
+    count = _store(times, positions, count, block_times, block_rows)
+    if count < 2:
+        raise TraceError(f"{path}: {count} sample(s) - a trace needs at least 2")
+    origin = min(first, 0)
     if origin < 0:
-        if times[-1] - origin > MAX_NS:
+        if last - origin > MAX_NS:
             raise TraceError(f"{path}:{line_no}: t = {_cut(previous.strip())} s is more than 9.2e9 s after the "
                              f"first sample - the trace does not fit int64 ns")
         warnings.warn(f"{path}: t starts at {_seconds(origin)} s, before 0; the clock origin is moved "
                       f"to the first sample (the log keeps the shift as clock_origin_ns)",
-                      RipcliWarning, stacklevel=2)
-    times_ns = np.array(times, dtype=np.int64) - np.int64(origin)
-    return CsvTrace(times_ns, np.array(rows, dtype=np.float64), len(dim_cols), origin)
+                      RipcliWarning, stacklevel=3)
+    times_ns = times[:count]
+    if origin:
+        times_ns -= np.int64(origin)
+    return CsvTrace(times_ns, positions[:count], len(dim_cols), origin)
+
+
+def _store(times: NDArray[np.int64], positions: NDArray[np.float64], count: int, block_times: list[int],
+           block_rows: list[list[float]]) -> int:
+    """Move a block of parsed rows into the arrays (and empty the block); the new row count."""
+    end = count + len(block_times)
+    if block_times:
+        times[count:end] = block_times
+        positions[count:end] = block_rows
+    block_times.clear()
+    block_rows.clear()
+    return end
 
 
 def _seconds(ns: int) -> str:

@@ -502,7 +502,9 @@ def test_chunk_walker_yields_what_the_mcap_library_yields(tmp_path: Path,
             writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time,
                                message.sequence)
         writer.finish()
-    content = mcap_io.load_content(path, salvage=False)
+    with mcap_io.load_content(path, salvage=False) as content:  # streamed: payloads read back chunk by chunk
+        found = {channel_id: (list(payloads), list(log_times))
+                 for channel_id, (payloads, log_times) in content.messages.items()}
     with path.open("rb") as handle:
         reader = make_reader(handle, validate_crcs=True)
         assert len(reader.get_summary().chunk_indexes) > 1
@@ -511,7 +513,7 @@ def test_chunk_walker_yields_what_the_mcap_library_yields(tmp_path: Path,
             expected.setdefault(channel.id, ([], []))
             expected[channel.id][0].append(message.data)
             expected[channel.id][1].append(message.log_time)
-    assert content.messages == expected
+    assert found == expected
 
 
 def test_unchunked_log_is_read_record_by_record(tmp_path: Path) -> None:

@@ -6,17 +6,26 @@ file compression; ripcli.io.compression bounds it), or an MCAP file, which is re
 data-section CRCs checked, chunks walked with struct (fast, bounded, CRC checked), a file without a
 usable index read record by record, and a file cut short (no footer) salvaged up to the first record
 that does not check out. Only the channels of a known pose or transform type keep their payloads.
+
+A complete, indexed MCAP file is streamed (``_load_indexed_file``): the CRCs are computed over the file
+in 1 MiB blocks, and a chunk's messages are kept as the chunk's offset (with their log times), its
+payloads read back a chunk at a time when the decoder asks (``Payloads.batches``), so memory does not
+grow with the payloads. Any other input (a bag, a compressed or unindexed file, a file cut short) is
+read into memory as before.
 """
 
 from __future__ import annotations
 
 import io
+import os
+import stat
 import struct
 import zlib
+from array import array
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import zstandard
 from mcap import records as mcap_records
@@ -38,13 +47,60 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 MAX_LOG_BYTES = 2 * 1024**3  # one demonstration; a 10-minute 1 kHz log is 37 MB
 MAX_CHUNK_BYTES = 1024**3    # uncompressed; refuses a chunk header that would allocate without bound
 
+class Payloads:
+    """One channel's payloads in file order: held, or read back from their chunk when iterated.
+
+    Sized and iterable like the list it stands for; ``batches()`` gives them a chunk at a time, so a
+    decoder never holds more than one chunk's payloads.
+    """
+
+    def __init__(self, channel_id: int, read_chunk: Any = None) -> None:
+        self._channel_id = channel_id
+        self._read_chunk = read_chunk  # chunk offset -> {channel id: (payloads, log times)}
+        self._pieces: list[list[bytes] | int] = []
+        self._count = 0
+
+    def add_chunk(self, offset: int, count: int) -> None:
+        self._pieces.append(offset)
+        self._count += count
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __iter__(self) -> Iterator[bytes]:
+        for batch in self.batches():
+            yield from batch
+
+    def __getitem__(self, index: int) -> bytes:
+        if index < 0 or index >= self._count:
+            raise IndexError(index)
+        for batch in self.batches():
+            if index < len(batch):
+                return batch[index]
+            index -= len(batch)
+        raise IndexError(index)
+
+    def batches(self) -> Iterator[list[bytes]]:
+        for piece in self._pieces:
+            yield piece if isinstance(piece, list) else self._read_chunk(piece)[self._channel_id][0]
+
+
+def payload_batches(payloads: Payloads | list[bytes], size: int = 4096) -> Iterator[list[bytes]]:
+    """The payloads a batch at a time: a streamed channel's chunk by chunk, a list in slices of ``size``."""
+    if isinstance(payloads, Payloads):
+        yield from payloads.batches()
+    else:
+        for start in range(0, len(payloads), size):
+            yield payloads[start:start + size]
+
+
 @dataclass
 class Content:
     """Schemas, channels, wanted messages and metadata of one file, however it was read."""
 
     schemas: dict[int, Schema]
     channels: dict[int, Channel]
-    messages: dict[int, tuple[list[bytes], list[int]]]  # channel id -> (payloads, log times)
+    messages: dict[int, tuple[list[bytes] | Payloads, list[int] | array]]  # channel id -> (payloads, log times)
     metadata: dict[str, dict[str, str]]
     profile: str
     truncated: bool = False
@@ -52,6 +108,19 @@ class Content:
     distro: str | None = None  # ROS 2 distribution a bag names (metadata.yaml or the rosbag2 record)
     _decoder: ros2_io.Decoder | None = None
     _protobuf: protobuf_io.Decoder | None = None
+    _handle: IO[bytes] | None = None  # a streamed file, open while its payloads may be read back
+
+    def close(self) -> None:
+        """Close the streamed file (payloads held in memory stay readable)."""
+        if self._handle is not None:
+            self._handle.close()
+            self._handle = None
+
+    def __enter__(self) -> Content:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def schema_name(self, channel: Channel) -> str:
         schema = self.schemas.get(channel.schema_id)
@@ -208,6 +277,119 @@ def _read_indexed(data: bytes) -> Content | None:
     return content
 
 
+READ_BLOCK = 1 << 20  # bytes: the CRCs of a streamed file are computed a block at a time
+
+
+def _read_at(handle: IO[bytes], start: int, count: int) -> bytes:
+    handle.seek(start)
+    return handle.read(max(count, 0))
+
+
+def _crc_of(handle: IO[bytes], start: int, end: int) -> int:
+    """CRC-32 of the file's bytes [start, end) (clamped to the file, as a slice would be)."""
+    crc, handle_at = 0, handle.seek(start)
+    remaining = end - handle_at
+    while remaining > 0:
+        block = handle.read(min(READ_BLOCK, remaining))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        remaining -= len(block)
+    return crc
+
+
+def _check_file_crcs(path: Path, handle: IO[bytes], size: int, footer: tuple[int, int, int]) -> None:
+    """``_check_crcs`` on an open file, read a block at a time."""
+    summary_start, _, summary_crc = footer
+    footer_at = size - len(MCAP_MAGIC) - _FOOTER_SIZE
+    if summary_crc and summary_start:
+        if _crc_of(handle, summary_start, footer_at + 1 + 8 + 16) != summary_crc:
+            raise LogError(f"{path}: summary CRC mismatch - the file is corrupt (re-record or restore it)")
+    data_end_at = (summary_start or footer_at) - _DATA_END_SIZE
+    if data_end_at > 0:
+        opcode, length, data_crc = struct.unpack_from("<BQI", _read_at(handle, data_end_at, _DATA_END_SIZE))
+        if opcode != 0x0F or length != 4:
+            raise LogError(f"{path}: no DataEnd record before the summary - the file is corrupt")
+        if data_crc and _crc_of(handle, 0, data_end_at) != data_crc:
+            raise LogError(f"{path}: data CRC mismatch - the file is corrupt (re-record or restore it)")
+
+
+def _chunk_reader(handle: IO[bytes], size: int, wanted: set[int]) -> Any:
+    """offset -> {channel id: (payloads, log times)} of the chunk record at that offset of the file."""
+    def read(offset: int) -> dict[int, tuple[list[bytes], list[int]]]:
+        head = _read_at(handle, offset, _RECORD_HEAD.size)
+        _, length = _RECORD_HEAD.unpack_from(head)
+        record = head + handle.read(max(min(length, size - offset - _RECORD_HEAD.size), 0))
+        found: dict[int, tuple[list[bytes], list[int]]] = {}
+        _chunk_messages(record, 0, wanted, found, at_file=offset)
+        return found
+    return read
+
+
+def _read_indexed_file(handle: IO[bytes], size: int) -> Content | None:
+    """``_read_indexed`` on an open file: each chunk checked once, its messages kept as its offset and
+    their log times (the payloads are read back when iterated); None when there is no usable summary."""
+    handle.seek(0)
+    reader = make_reader(handle, validate_crcs=True)
+    header = reader.get_header()
+    summary = reader.get_summary()
+    if summary is None or not summary.channels or not summary.chunk_indexes:
+        return None
+    content = Content(schemas=dict(summary.schemas), channels=dict(summary.channels), messages={},
+                      metadata={}, profile=header.profile, _handle=handle)
+    if summary.statistics is not None:
+        content.counts = dict(summary.statistics.channel_message_counts)
+    for record in reader.iter_metadata():
+        content.metadata.setdefault(record.name, dict(record.metadata))
+    wanted = {c.id for c in content.channels.values() if _wanted(content.schemas, c)}
+    read_chunk = _chunk_reader(handle, size, wanted)
+    for chunk in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        head = _read_at(handle, chunk.chunk_start_offset, _RECORD_HEAD.size)
+        _, length = _RECORD_HEAD.unpack_from(head)
+        record = head + handle.read(max(min(length, size - chunk.chunk_start_offset - _RECORD_HEAD.size), 0))
+        found: dict[int, tuple[list[bytes], list[int]]] = {}
+        _chunk_messages(record, 0, wanted, found, at_file=chunk.chunk_start_offset, payloads=False)
+        for channel_id, (_, log_times) in found.items():
+            if channel_id not in content.messages:
+                content.messages[channel_id] = (Payloads(channel_id, read_chunk), array("Q"))
+            payloads, kept_times = content.messages[channel_id]
+            payloads.add_chunk(chunk.chunk_start_offset, len(log_times))
+            kept_times.extend(log_times)
+    return content
+
+
+def _load_indexed_file(path: Path) -> Content | None:
+    """A complete, indexed MCAP file streamed from disk; None for anything else (read into memory)."""
+    try:
+        handle = path.open("rb")
+    except OSError:
+        return None  # read_log_bytes says what is wrong
+    try:
+        info = os.fstat(handle.fileno())
+        size = info.st_size
+        if not stat.S_ISREG(info.st_mode) or size > MAX_LOG_BYTES or handle.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            handle.close()
+            return None
+        tail = _read_at(handle, size - 2 * len(MCAP_MAGIC) - _FOOTER_SIZE, 2 * len(MCAP_MAGIC) + _FOOTER_SIZE) \
+            if size >= 2 * len(MCAP_MAGIC) + _FOOTER_SIZE else b""
+        footer = _footer(tail)
+        if footer is None:
+            handle.close()
+            return None
+        _check_file_crcs(path, handle, size, footer)
+        content = _read_indexed_file(handle, size)
+    except LogError:
+        handle.close()
+        raise
+    except (McapError, ValueError, struct.error, EOFError, RuntimeError, LookupError, zstandard.ZstdError,
+            ArithmeticError, TypeError, AttributeError, MemoryError, OSError) as exc:  # as load_content's
+        handle.close()
+        raise LogError(f"{path}: corrupt MCAP ({first_line(exc)}) - re-record or restore the file") from exc
+    if content is None:
+        handle.close()
+    return content
+
+
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start time, end time, uncompressed size, crc
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQ")  # channel id, sequence, log time (publish time follows)
@@ -230,17 +412,21 @@ def _decompress(compression: str, raw: bytes | memoryview, size: int) -> bytes:
 
 
 def _chunk_messages(data: bytes, offset: int, wanted: set[int],
-                    out: dict[int, tuple[list[bytes], list[int]]]) -> None:
-    """Append the wanted messages of the chunk record at ``offset`` (CRC checked) to ``out``.
+                    out: dict[int, tuple[list[bytes], list[int]]], *, at_file: int | None = None,
+                    payloads: bool = True) -> None:
+    """Append the wanted messages of the chunk record at ``offset`` of ``data`` (CRC checked) to ``out``.
 
+    ``at_file``: where ``data`` (then one chunk record read from a file) begins in its file, for the
+    messages; ``payloads=False`` collects the log times only (the payloads list stays empty).
     The mcap reader's per-record Python parsing costs ~6 us a message; walking the decompressed
     chunk with struct.unpack_from costs well under 1 us, which is what makes 600k samples load fast.
     """
+    where = offset if at_file is None else at_file + offset  # the chunk's byte in the file
     opcode, length, _, _, size, crc = _CHUNK_HEAD.unpack_from(data, offset)
     if opcode != 0x06:
         raise ValueError(f"chunk index points at opcode 0x{opcode:02x}, not a chunk")
     if size > MAX_CHUNK_BYTES:
-        raise ValueError(f"the chunk at byte {offset} claims {size} uncompressed bytes")
+        raise ValueError(f"the chunk at byte {where} claims {size} uncompressed bytes")
     at = offset + _CHUNK_HEAD.size
     name_length = int.from_bytes(data[at:at + 4], "little")
     compression = data[at + 4:at + 4 + name_length].decode()
@@ -248,10 +434,10 @@ def _chunk_messages(data: bytes, offset: int, wanted: set[int],
     records_length = int.from_bytes(data[at:at + 8], "little")
     at += 8
     if at + records_length > offset + 9 + length or at + records_length > len(data):
-        raise ValueError(f"chunk at byte {offset} runs past its record")
+        raise ValueError(f"chunk at byte {where} runs past its record")
     records = _decompress(compression, memoryview(data)[at:at + records_length], size)
     if len(records) != size or (crc and zlib.crc32(records) != crc):
-        raise ValueError(f"crc validation failed in the chunk at byte {offset}")
+        raise ValueError(f"crc validation failed in the chunk at byte {where}")
     position, end = 0, len(records)
     record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from  # local: the loop's cost
     while position < end:
@@ -261,13 +447,14 @@ def _chunk_messages(data: bytes, offset: int, wanted: set[int],
         if opcode == 0x05 and length >= _MESSAGE_FIXED:
             channel_id, _, log_time = message_head(records, body)
             if channel_id in wanted:
-                payloads, log_times = out.get(channel_id) or out.setdefault(channel_id, ([], []))
-                payloads.append(records[body + _MESSAGE_FIXED:position])
+                kept, log_times = out.get(channel_id) or out.setdefault(channel_id, ([], []))
+                if payloads:
+                    kept.append(records[body + _MESSAGE_FIXED:position])
                 log_times.append(log_time)
         elif opcode not in _IN_CHUNK:  # a chunk holds schemas, channels and messages only
-            raise ValueError(f"the chunk at byte {offset} holds a record of opcode 0x{opcode:02x}")
+            raise ValueError(f"the chunk at byte {where} holds a record of opcode 0x{opcode:02x}")
     if position != end:
-        raise ValueError(f"the last record of the chunk at byte {offset} runs past the chunk")
+        raise ValueError(f"the last record of the chunk at byte {where} runs past the chunk")
 
 
 def _read_stream(data: bytes, *, tolerate_truncation: bool) -> Content:
@@ -389,6 +576,9 @@ def _salvage_chunk(data: bytes, offset: int) -> Iterator[Any]:
 def load_content(path: Path, *, salvage: bool) -> Content:
     if ros2_io.is_bag_directory(path):
         return _bag_content(path, path)
+    streamed = _load_indexed_file(path)
+    if streamed is not None:
+        return streamed
     data = read_log_bytes(path)
     compressed = data.startswith(ZSTD_MAGIC)
     if compressed:

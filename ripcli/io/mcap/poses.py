@@ -3,7 +3,9 @@
 Boundary module. JSON payloads go through one regex over all of them when every message has the canonical
 layout (``fast_pose_json``, exact: the same floats ``json.loads`` gives), else through the strict
 per-message decoder (``strict_pose_json``), which names the message that is wrong; tests check that the
-two agree. CDR payloads are decoded by ripcli.io.ros2 (rosbags), protobuf ones by ripcli.io.protobuf.
+two agree. The fast one runs a batch of payloads at a time (a chunk's: ``payload_batches``) into arrays
+allocated once, so no per-sample object outlives its batch; the strict one streams them message by
+message. CDR payloads are decoded by ripcli.io.ros2 (rosbags), protobuf ones by ripcli.io.protobuf.
 ``field_at``, ``number_at`` and ``stamp_at`` are the checked field reads the /tf decoder shares.
 """
 
@@ -25,7 +27,7 @@ from ripcli.core.units import MAX_NS, NS_PER_S, fits_int64_ns
 from ripcli.errors import LogError, RipcliWarning, first_line
 from ripcli.io import protobuf as protobuf_io
 from ripcli.io import ros2 as ros2_io
-from ripcli.io.mcap.container import Content
+from ripcli.io.mcap.container import Content, Payloads, payload_batches
 from ripcli.io.mcap.schemas import POSE_IN_FRAME
 
 MAX_STAMP_SEC = MAX_NS // NS_PER_S  # the largest whole second of an int64 ns time
@@ -110,14 +112,25 @@ def strict_pose_json(path: Path, topic: str, payloads: list[bytes]) -> tuple[Flo
     return positions, stamps, frame_id
 
 
-def decode_pose_json(path: Path, topic: str, payloads: list[bytes],
+def decode_pose_json(path: Path, topic: str, payloads: list[bytes] | Payloads,
                      want_stamps: bool) -> tuple[FloatArray, IntArray | None, str]:
-    fast = fast_pose_json(payloads, want_stamps)
-    if fast is None:
-        return strict_pose_json(path, topic, payloads)
-    match = re.search(rb'"frame_id":"((?:[^"\\]|\\.)*)"', payloads[0])
-    frame_id = json.loads(b'"' + match.group(1) + b'"') if match else ""
-    return fast[0], fast[1], frame_id
+    """The fast decoder a batch at a time; the strict one over every message if it declines any batch."""
+    n = len(payloads)
+    positions = np.empty((n, 3))
+    stamps = np.empty(n, dtype=np.int64) if want_stamps else None
+    frame_id, at = "", 0
+    for batch in payload_batches(payloads):
+        fast = fast_pose_json(batch, want_stamps)
+        if fast is None:
+            return strict_pose_json(path, topic, payloads)
+        positions[at:at + len(batch)] = fast[0]
+        if stamps is not None:
+            stamps[at:at + len(batch)] = fast[1]
+        if at == 0:
+            match = re.search(rb'"frame_id":"((?:[^"\\]|\\.)*)"', batch[0])
+            frame_id = json.loads(b'"' + match.group(1) + b'"') if match else ""
+        at += len(batch)
+    return positions, stamps, frame_id
 
 
 def decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[bytes],

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from array import array
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +23,7 @@ from mcap.records import Channel
 
 from ripcli.core.arrays import FloatArray, IntArray
 from ripcli.core.demonstration import Demonstration, FiducialTrack
-from ripcli.core.units import NS_PER_S
+from ripcli.core.units import MAX_NS, NS_PER_S
 from ripcli.errors import LogError, RipcliWarning
 from ripcli.io import strict_json
 from ripcli.io.mcap.container import POSE_SCHEMAS, TF_SCHEMAS, Content, load_content
@@ -199,7 +200,22 @@ def _not_a_number(name: str) -> ValueError:
 
 def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool,
           tool_frame: str | None = None) -> PoseLog:
-    content = load_content(path, salvage=salvage)
+    with load_content(path, salvage=salvage) as content:  # a streamed file stays open while it is decoded
+        return _read_content(path, content, topic=topic, canonical=canonical, tool_frame=tool_frame)
+
+
+def _log_times_ns(path: Path, topic: str, log_list: list[int] | array) -> IntArray:
+    """The messages' log times as int64 ns (a streamed channel's unsigned array viewed, not copied)."""
+    if not isinstance(log_list, array):
+        return np.array(log_list, dtype=np.int64)
+    times = np.frombuffer(log_list, dtype=np.uint64)
+    if len(times) and int(times.max()) > MAX_NS:
+        raise LogError(f"{path}: a log time on {topic} is past {MAX_NS} ns (year 2262) - not a time ripcli reads")
+    return times.view(np.int64)
+
+
+def _read_content(path: Path, content: Content, *, topic: str | None, canonical: bool,
+                  tool_frame: str | None) -> PoseLog:
     if canonical and not any(c.topic == POSE_TOPIC for c in content.channels.values()):
         found = ", ".join(sorted({c.topic for c in content.channels.values()})) or "no channels"
         raise LogError(f"{path}: not a ripcli demonstration log - no {POSE_TOPIC} topic (found {found}); "
@@ -219,7 +235,7 @@ def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool,
         if not payloads:
             what = "truncated before any pose sample" if content.truncated else f"no messages on {pose_topic}"
             raise LogError(f"{path}: {what} - nothing to read")
-        log_times = np.array(log_list, dtype=np.int64)
+        log_times = _log_times_ns(path, pose_topic, log_list)
         if channel.message_encoding == "json":
             positions, stamps, frame_id = decode_pose_json(path, pose_topic, payloads, use_stamps)
         elif channel.message_encoding == "protobuf":
@@ -228,9 +244,10 @@ def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool,
             positions, orientations, stamps, frame_id = decode_pose_cdr(
                 path, pose_topic, schema_name, payloads, content.decoder(path))
     times_ns, time_source = _choose_times(path, pose_topic, log_times, stamps, use_stamps)
-    order = np.argsort(times_ns, kind="stable")
-    times_ns, positions = times_ns[order], positions[order]
-    orientations = orientations[order] if orientations is not None else None
+    if not np.all(times_ns[1:] > times_ns[:-1]):  # in order already (a canonical log): no copies
+        order = np.argsort(times_ns, kind="stable")
+        times_ns, positions = times_ns[order], positions[order]
+        orientations = orientations[order] if orientations is not None else None
     repeated = np.flatnonzero(np.diff(times_ns) == 0)
     if len(repeated):
         raise LogError(f"{path}: two samples on {pose_topic} at {int(times_ns[repeated[0]])} ns "

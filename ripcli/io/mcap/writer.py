@@ -42,6 +42,7 @@ from ripcli.io.mcap.schemas import (
 LIBRARY = f"ripcli {__version__}"  # fixed header string: no mcap version, no clock
 CHUNK_SIZE = 256 * 1024  # bytes before compression: small enough that a truncated log keeps most chunks
 FIDUCIAL_RADIUS = 0.01  # m, drawn sphere radius
+PAYLOAD_BLOCK = 4096  # pose payloads built at a time (~0.7 MB), not one per sample of the whole log
 
 
 def sample_times_ns(demo: Demonstration) -> IntArray:
@@ -212,14 +213,15 @@ def encode_demonstration(stream: IO[bytes], demo: Demonstration) -> None:
     if demo.fiducials:
         t0 = int(ns[0])
         writer.add_message(channels[SCENE_TOPIC], t0, scene_update_payload(t0, demo.fiducials), t0, 0)
-    payloads = pose_payloads(ns, demo.positions)
     next_sample = 0
     pose_channel = channels[POSE_TOPIC]
     for sequence, (t_event, moved) in enumerate(events + [(None, {})]):
         stop = len(ns) if t_event is None else int(np.searchsorted(ns, t_event, side="left"))
-        for i in range(next_sample, stop):  # samples strictly before the event
-            t = int(ns[i])
-            writer.add_message(pose_channel, t, payloads[i], t, i)
+        for block in range(next_sample, stop, PAYLOAD_BLOCK):  # samples strictly before the event
+            end = min(block + PAYLOAD_BLOCK, stop)  # a block's payloads at a time: memory stays flat
+            for i, t, payload in zip(range(block, end), ns[block:end].tolist(),
+                                     pose_payloads(ns[block:end], demo.positions[block:end]), strict=True):
+                writer.add_message(pose_channel, t, payload, t, i)
         next_sample = max(next_sample, stop)
         if t_event is not None:
             writer.add_message(channels[TF_TOPIC], t_event, frame_transforms_payload(t_event, moved),
