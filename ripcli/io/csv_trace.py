@@ -149,7 +149,7 @@ def _stdin() -> bytes:
 
 
 READ_BLOCK = 1 << 20  # bytes a read of the file asks for
-ROW_BLOCK = 1 << 16   # rows parsed into Python values before they are stored in the arrays
+ROW_BLOCK = 4096      # rows parsed into Python values before they are stored in the arrays (~1 MB)
 
 
 def _scan_file(path: Path) -> tuple[int, str]:
