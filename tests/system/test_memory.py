@@ -1,0 +1,86 @@
+"""Peak memory grows with the data, not with Python objects per sample (a loose bound, child processes).
+
+Each command runs in a small launcher process (on Linux a child's ``ru_maxrss`` counts the process
+it was forked from until exec, so the launcher keeps the test process's own memory out of it). The
+bound is loose on purpose: a sample is 32 bytes of data, a Python object per sample costs 100-700
+bytes, so 150 B/sample tells the two apart on any machine. The full table is bench/bench_memory.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.io import mcap as mcap_io
+
+ROOT = Path(__file__).resolve().parents[2]
+BOUND = 150  # bytes of peak memory per extra input sample
+_LAUNCHER = ("import resource, subprocess, sys; code = subprocess.call(sys.argv[1:], stdout=subprocess.DEVNULL, "
+             "stderr=subprocess.DEVNULL); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, code)")
+
+
+def peak_bytes(*args: str, cwd: Path) -> int:
+    """Peak resident bytes of ``python -m ripcli -q *args`` in a child process; it must exit 0."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    shown = subprocess.run([sys.executable, "-c", _LAUNCHER, sys.executable, "-m", "ripcli", "-q", *args],
+                           cwd=cwd, env=env, capture_output=True, text=True, check=True, timeout=600).stdout.split()
+    assert shown[1] == "0", args
+    return int(shown[0]) * 1024  # ru_maxrss is in KiB on Linux
+
+
+def random_walk(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(times s at 1 kHz, positions (n, 3) m): a stylus wandering by 0.1 mm a step."""
+    rng = np.random.default_rng(seed)
+    return np.arange(n) / 1000.0, 0.1 + np.cumsum(rng.normal(scale=1e-4, size=(n, 3)), axis=0)
+
+
+def write_csv(path: Path, n: int, seed: int) -> Path:
+    times, positions = random_walk(n, seed)
+    with path.open("w") as handle:
+        handle.write("t,x,y,z\n")
+        np.savetxt(handle, np.column_stack([1_700_000_000 + times, positions]),
+                   fmt=["%.3f", "%.17g", "%.17g", "%.17g"], delimiter=",")
+    path.with_name(f"{path.stem}.fiducials.json").write_text(json.dumps({"fiducials": {"cup": [0.1, 0.0, 0.0]}}))
+    return path
+
+
+def write_log(path: Path, n: int, seed: int) -> Path:
+    times, positions = random_walk(n, seed)
+    demo = Demonstration(times=times, positions=positions, fiducials={"cup": FiducialTrack.fixed([0.1, 0.0, 0.0])},
+                         start_ns=1_700_000_000_000_000_000)
+    mcap_io.write_demonstration(path, demo)
+    return path
+
+
+def growth(small: int, large: int, run) -> float:
+    """Bytes of peak per extra sample between a log of ``small`` and one of ``large`` samples."""
+    return (run(large) - run(small)) / (large - small)
+
+
+def test_replaying_a_csv_trace_grows_by_less_than_150_bytes_a_sample(tmp_path: Path) -> None:
+    def run(n: int) -> int:
+        trace = write_csv(tmp_path / f"trace-{n}.csv", n, seed=n)
+        return peak_bytes("record", "replay", str(trace), "-o", str(tmp_path / f"out-{n}.mcap"), cwd=tmp_path)
+
+    per_sample = growth(20_000, 200_000, run)
+    assert per_sample < BOUND, f"record replay of a CSV: {per_sample:.0f} B/sample"
+    replayed = mcap_io.read_demonstration(tmp_path / "out-200000.mcap")
+    assert replayed.n_samples == 200_000  # the long one was read whole, not cut
+
+
+@pytest.mark.slow
+def test_replaying_a_canonical_log_grows_by_less_than_150_bytes_a_sample(tmp_path: Path) -> None:
+    def run(n: int) -> int:
+        log = write_log(tmp_path / f"log-{n}.mcap", n, seed=n)
+        return peak_bytes("record", "replay", str(log), "-o", str(tmp_path / f"out-{n}.mcap"), cwd=tmp_path)
+
+    per_sample = growth(20_000, 200_000, run)
+    assert per_sample < BOUND, f"record replay of an MCAP log: {per_sample:.0f} B/sample"
+    assert mcap_io.read_demonstration(tmp_path / "out-200000.mcap").n_samples == 200_000
