@@ -17,7 +17,6 @@ demonstrations with dynamic time warping (DTW) before the mixture is fitted; thi
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 
 from ripcli.core.arrays import FloatArray
 
@@ -145,6 +144,8 @@ def real_time(knots: FloatArray, duration: float, aligned: FloatArray) -> FloatA
     """Real time (s) at aligned time(s) ``aligned`` in [0, duration] of a segment with this timing map:
     duration * g(aligned / duration), g the PCHIP (monotone, C1) through (0, 0), the knots at equal
     steps, and (1, 1)."""
+    from scipy.interpolate import PchipInterpolator  # deferred: inspect and recognise --help load no scipy
+
     full = np.concatenate([[0.0], np.asarray(knots, dtype=np.float64), [1.0]])
     g = PchipInterpolator(np.linspace(0.0, 1.0, len(full)), full)
     u = np.clip(np.asarray(aligned, dtype=np.float64) / duration, 0.0, 1.0)
