@@ -5,10 +5,10 @@ PY     := $(VENV)/bin/python
 RIPCLI := $(VENV)/bin/ripcli
 DEMO   := demo-out
 
-.PHONY: help demo test test-slow lint bench bench-quick fixtures clean
+.PHONY: help demo test test-slow lint bench bench-quick bench-smoke fixtures clean
 
 help:
-	@echo "make demo | test | test-slow | lint | bench | bench-quick | fixtures | clean"
+	@echo "make demo | test | test-slow | lint | bench | bench-quick | bench-smoke | fixtures | clean"
 
 $(VENV)/.core: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -35,11 +35,17 @@ test-slow: $(VENV)/.test
 lint: $(VENV)/.test
 	$(PY) -m ruff check ripcli tests bench
 
+# the full report: every section in one run, docs/benchmarks.json and the markdown rendered from it
 bench: $(VENV)/.bench
 	$(PY) -m bench.run --out docs/benchmarks.md
 
+# quick runs never write docs/: bench/out/quick.md and .json
 bench-quick: $(VENV)/.bench
-	$(PY) -m bench.run --quick --out docs/benchmarks.md
+	$(PY) -m bench.run --quick
+
+# CI's check that the harness runs (two quick sections, < 60 s): bench/out/smoke.md and .json
+bench-smoke: $(VENV)/.test
+	$(PY) -m bench.run --quick --only cli rips --out bench/out/smoke.md
 
 fixtures: $(VENV)/.core
 	$(PY) -m tests.support.make_fixtures fixtures

@@ -20,6 +20,8 @@ import sys
 import time
 from typing import Any
 
+from bench import noise
+
 GOAL_S = 0.2
 HEAVY = ("numpy", "scipy", "matplotlib")
 
@@ -76,18 +78,22 @@ def run(quick: bool = False) -> dict[str, Any]:
         md.append(f"| `{name}` | {median[name]:.3f} | {min(values):.3f} | {max(values):.3f} | "
                   f"{cpu_median[name]:.3f} | {median[name] / floor:.2f} | {median[name] / click_time:.2f} | "
                   f"{', '.join(heavy.get(name, [])) or '-'} |")
-    start = max(median["ripcli --version"], median["ripcli --help"])
-    start_cpu = max(cpu_median["ripcli --version"], cpu_median["ripcli --help"])
+    # the goals repeat by repeat (bench.noise): the slower of --version and --help in each repeat
+    start_wall = noise.Spread.of(max(a, b) for a, b in zip(times["ripcli --version"], times["ripcli --help"],
+                                                            strict=True))
+    start_cpu = noise.Spread.of(max(a, b) for a, b in zip(cpu["ripcli --version"], cpu["ripcli --help"],
+                                                           strict=True))
+    over_click = noise.paired_ratio(start_cpu, cpu["python -c 'import click'"])
     clean = not heavy["ripcli --version"] and not heavy["ripcli --help"]
-    over_click = start / click_time
     return {
         "goals": [(f"`ripcli --version` and `--help` cost no more than importing click: <= 1.3x `python -c "
-                   f"'import click'` in the same run (now {over_click:.2f}x; CPU {start_cpu:.3f} s)",
-                   clean and over_click <= 1.3)],
+                   f"'import click'`'s CPU time in the same repeat ({noise.claim(over_click, 1.3)})",
+                   noise.both(clean, noise.at_most(over_click, 1.3)))],
         "title": "CLI start",
         "goal": f"`ripcli --version` and `ripcli --help` import neither numpy nor scipy and take <= {GOAL_S:g} s "
-                f"(median CPU time of the process, {start_cpu:.3f} s; wall {start:.3f} s on this machine's load)",
-        "met": clean and start_cpu <= GOAL_S,
+                f"CPU time of the process ({noise.claim(start_cpu, GOAL_S, spec='.3f', unit=' s')}; wall "
+                f"{start_wall.text('.3f')} s on this machine's load)",
+        "met": noise.both(clean, noise.at_most(start_cpu, GOAL_S)),
         "markdown": "\n".join(md),
         "version_median_s": median["ripcli --version"],
         "version_cpu_median_s": cpu_median["ripcli --version"],

@@ -33,7 +33,7 @@ The best peer is DMP or GMR, whichever has the smaller median Frechet distance (
 shapes (every fifth by name), folds 0 and 3.
 
 Run ``python -m bench.bench_lasa [--quick]``; the grid plot goes to docs/img/lasa-grid.png
-(quick: docs/img/lasa-grid-quick.png).
+(quick: bench/out/img/lasa-grid-quick.png, never docs/).
 """
 
 from __future__ import annotations
@@ -352,7 +352,7 @@ def _run(quick: bool) -> dict[str, Any]:
     best_peer = min(PEERS, key=lambda m: summary[m]["frechet"][0])
     ratio = robust["frechet"][0] / summary[best_peer]["frechet"][0]
     characterise_errors = sum(bool(i["error"]) for infos_ in infos.values() for i in infos_)
-    image = IMG / ("lasa-grid-quick.png" if quick else "lasa-grid.png")
+    image = Path(__file__).resolve().parent / "out" / "img" / "lasa-grid-quick.png" if quick else IMG / "lasa-grid.png"
     grid_plot(shapes, data, outcomes, image)
     n = len(shapes)
     fewer = len(robust["bad_shapes"]) < len(literal["bad_shapes"])

@@ -6,28 +6,31 @@
 over N demonstrations and I samples, the ratio time(N=12) / time(N=3) at I = 2000, and the total time of
 ``extract_rips`` + ``cull_rips`` on 10 demonstrations x 3 fiducials (6 templates): a random scene of
 2000 samples, and ripcli.simulate.scenarios' line drawing at ~2000 and ~6000 samples per demonstration.
-Times are the median of a few repeats (min and max kept; the machine is shared), in seconds; brute
-force runs once. ``run`` also writes the log-log plot of time against N and I to
-docs/img/rip-search.png (quick: docs/img/rip-search-quick.png).
+Times are CPU seconds, the median of repeats (min and max kept; the machine is shared); brute
+force runs once. The goals' figures follow bench.noise: the scaling ratio is taken repeat by repeat
+over >= 5 interleaved repeats of N=3 and N=12, and a min-max range that straddles a bar is "within
+noise". ``run`` also writes the log-log plot of time against N and I to
+docs/img/rip-search.png (quick: bench/out/img/rip-search-quick.png, never docs/).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from bench import noise
 from ripcli.characterise import culling, rip_search
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.simulate import scenarios
 
 SEED = 20261212
 IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
+QUICK_IMG = Path(__file__).resolve().parents[1] / "bench" / "out" / "img"
 TAU = (2e-3) ** 2  # m^2: a 2 mm spread tolerance on ~0.1 m trajectories
 
 
@@ -81,13 +84,9 @@ def scene_demos(rng: np.random.Generator, n_demos: int, n_samples: int) -> list[
 
 
 def timed(function: Callable[[], Any], repeats: int) -> tuple[dict[str, float], Any]:
-    """Median, min and max seconds over ``repeats`` calls, and the last call's result."""
-    times, result = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return {"median": float(np.median(times)), "min": min(times), "max": max(times)}, result
+    """Median, min and max CPU seconds over ``repeats`` calls, and the last call's result."""
+    spreads, last = noise.interleaved({"f": function}, repeats)
+    return spreads["f"].as_dict(), last["f"]
 
 
 def same(a: list[rip_search.RipTuple], b: list[rip_search.RipTuple]) -> bool:
@@ -100,6 +99,7 @@ def same(a: list[rip_search.RipTuple], b: list[rip_search.RipTuple]) -> bool:
 def run(quick: bool = False) -> dict[str, Any]:
     rng = np.random.default_rng(SEED)
     repeats = 3 if quick else 5
+    ratio_repeats = 3 if quick else noise.MIN_REPEATS
     brute_cases = [(2, 100), (2, 400), (3, 30), (3, 60)] if quick else \
         [(2, 100), (2, 400), (2, 1000), (3, 30), (3, 60), (3, 100), (3, 125)]
     brute = []
@@ -121,29 +121,39 @@ def run(quick: bool = False) -> dict[str, Any]:
                 seconds, found = timed(lambda f=features: rip_search.search_rips(f, TAU), repeats)
                 fast.append({"data": data, "n_demos": n_demos, "n_samples": n_samples, "fast_s": seconds["median"],
                              "fast_min_s": seconds["min"], "fast_max_s": seconds["max"], "n_rips": len(found)})
-    ratios = {}
-    for data in ("planted", "shared path"):
-        at_2000 = {r["n_demos"]: r["fast_s"] for r in fast if r["n_samples"] == 2000 and r["data"] == data}
-        ratios[data] = at_2000[12] / at_2000[3]
+    ratios, ratio_spreads = {}, {}
+    for data, make in (("planted", planted), ("shared path", shared_path)):
+        three, twelve = make(rng, 3, 2000), make(rng, 12, 2000)
+        spreads, _ = noise.interleaved({3: lambda f=three: rip_search.search_rips(f, TAU),
+                                        12: lambda f=twelve: rip_search.search_rips(f, TAU)}, ratio_repeats)
+        ratio_spreads[data] = noise.paired_ratio(spreads[12], spreads[3])
+        ratios[data] = ratio_spreads[data].median
 
-    extract = {}
+    extract, extract_spreads = {}, {}
     for name, demos in (("random scene, 2000 samples", scene_demos(rng, 10, 2000)),
                         ("line drawing, ~2000 samples (333 Hz)",
                          [scenarios.synthesise(rng=rng, rate=1000.0 / 3) for _ in range(10)]),
                         ("line drawing, ~6000 samples (1 kHz, decimated)",
                          [scenarios.synthesise(rng=rng) for _ in range(10)])):
-        seconds, culled = timed(lambda d=demos: culling.cull_rips(rip_search.extract_rips(d)), repeats)
-        extract[name] = {"seconds": seconds["median"], "min_s": seconds["min"], "max_s": seconds["max"],
+        spreads, last = noise.interleaved({"f": lambda d=demos: culling.cull_rips(rip_search.extract_rips(d))},
+                                          repeats)
+        culled, seconds = last["f"], spreads["f"]
+        extract_spreads[name] = seconds
+        extract[name] = {"seconds": seconds.median, "min_s": seconds.min, "max_s": seconds.max,
                          "samples": int(np.mean([d.n_samples for d in demos])),
                          "candidates": len(culled.verdicts), "kept": [r.label for r in culled.kept]}
     slowest_extract = max(e["seconds"] for e in extract.values())
-    met = (all(r["equal"] for r in brute) and max(ratios.values()) <= 6.0 and slowest_extract < 2.0)
-    image = IMG / ("rip-search-quick.png" if quick else "rip-search.png")
+    met = noise.both(all(r["equal"] for r in brute),
+                     *(noise.at_most(spread, 6.0) for spread in ratio_spreads.values()),
+                     *(noise.at_most(spread, 2.0) for spread in extract_spreads.values()))
+    ratio_text = "; ".join(f"{data} {spread.text()}" for data, spread in ratio_spreads.items())
+    image = QUICK_IMG / "rip-search-quick.png" if quick else IMG / "rip-search.png"  # quick never writes docs/
     plot(fast, image)
     return {
         "title": "RIP search (section 2.1.1): brute force vs fast, scaling in N and I",
-        "goal": "fast == brute force wherever brute force runs; time(N=12)/time(N=3) <= 6 at I = 2000; "
-                "extract + cull of 10 demonstrations x 3 fiducials (6 templates) under 2 s",
+        "goal": "fast == brute force wherever brute force runs; time(N=12)/time(N=3) <= 6 at I = 2000 (CPU "
+                f"time, repeat by repeat, median [min, max]: {ratio_text}); extract + cull of 10 demonstrations "
+                f"x 3 fiducials (6 templates) under 2 s (slowest median {slowest_extract:.2f} s)",
         "met": met,
         "markdown": _markdown(brute, fast, extract) + f"\n\n![RIP search time against N and I](img/{image.name})",
         "ratio_12_over_3_planted": ratios["planted"],
@@ -152,6 +162,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "brute_vs_fast": brute,
         "fast": fast,
         "ratio_12_over_3_at_2000": ratios,
+        "ratio_12_over_3_spread": {data: spread.as_dict() for data, spread in ratio_spreads.items()},
         "extract_10_demos_3_fiducials": extract,  # 6 templates: 3 displacements, 3 pairs
     }
 
