@@ -63,23 +63,25 @@ RESERVED = {"title", "goal", "met", "markdown", "goals"}
 # --- the run's stamp -------------------------------------------------------------------------------
 
 
-def _git(*args: str, root: Path = ROOT) -> str:
+def _git(*args: str, root: Path | None = None) -> str:
     try:
-        done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True)
+        done = subprocess.run(["git", *args], cwd=root or ROOT, capture_output=True, text=True, check=True)
     except (OSError, subprocess.CalledProcessError):
         return ""
     return done.stdout.strip()
 
 
-def code_files(name: str, root: Path = ROOT) -> list[Path]:
+def code_files(name: str, root: Path | None = None) -> list[Path]:
     """The files a section's figures depend on: ripcli/, bench's shared modules, its own bench file."""
+    root = root or ROOT
     files = sorted((root / "ripcli").rglob("*.py"))
     files += sorted(p for p in (root / "bench").glob("*.py") if not p.name.startswith("bench_") and p.name != "run.py")
     return files + [root / "bench" / f"bench_{name}.py"]
 
 
-def code_hash(name: str, root: Path = ROOT) -> str:
+def code_hash(name: str, root: Path | None = None) -> str:
     """A content hash (sha256, 16 hex digits) of :func:`code_files`: a dirty tree hashes as it is."""
+    root = root or ROOT
     digest = hashlib.sha256()
     for path in code_files(name, root):
         digest.update(path.relative_to(root).as_posix().encode() + b"\0")
@@ -126,7 +128,7 @@ def package_version(name: str) -> str:
         return "not installed"
 
 
-def run_stamp(command: str, quick: bool, root: Path = ROOT) -> dict[str, Any]:
+def run_stamp(command: str, quick: bool, root: Path | None = None) -> dict[str, Any]:
     """The run: its command, commit, whether tracked files differ from it, date, machine, start load."""
     return {"command": command, "quick": quick, "commit": _git("rev-parse", "HEAD", root=root) or "unknown",
             "dirty": bool(_git("status", "--porcelain", "--untracked-files=no", root=root)),
@@ -152,7 +154,8 @@ def jsonable(value: Any) -> Any:
     return str(value)
 
 
-def section_record(name: str, result: dict, seconds: float, run: int, root: Path = ROOT) -> dict[str, Any]:
+def section_record(name: str, result: dict, seconds: float, run: int,
+                   root: Path | None = None) -> dict[str, Any]:
     goals = []
     if "goal" in result:
         goals.append({"goal": result["goal"], "verdict": word(result.get("met")), "main": True})
@@ -163,7 +166,7 @@ def section_record(name: str, result: dict, seconds: float, run: int, root: Path
             "stale": False}
 
 
-def mark_stale(document: dict, root: Path = ROOT) -> None:
+def mark_stale(document: dict, root: Path | None = None) -> None:
     """Each section is stale if the code it depends on hashes differently now than at its stamp."""
     for name, section in document["sections"].items():
         section["stale"] = section["code_hash"] != code_hash(name, root)
@@ -295,7 +298,9 @@ def run_section(name: str, quick: bool) -> tuple[dict, float, bool]:
 
 
 def _is_full_report(out: Path) -> bool:
-    return out.resolve() in {(ROOT / FULL_OUT).resolve(), (ROOT / FULL_OUT.with_suffix(".json")).resolve()}
+    """docs/benchmarks.md or .json, in this tree or any other."""
+    out = out.resolve()
+    return out.parent.name == FULL_OUT.parent.name and out.with_suffix(".md").name == FULL_OUT.name
 
 
 def main(argv: list[str] | None = None) -> int:
