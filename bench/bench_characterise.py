@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import noise
 from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
 from ripcli.simulate import scenarios
@@ -109,12 +110,21 @@ def scaling(quick: bool) -> tuple[list[str], dict[str, Any]]:
         md.append(f"| {label} | {np.mean([d.n_samples for d in demos]):.0f} | {r['total']:.2f} | {r['rips']:.2f} | "
                   f"{r['mixtures']:.2f} | {r['calibration']:.2f} | {r['calibration'] / r['total']:.2f} | "
                   f"{'' if components is None else components} |")
-    ratio = large["total"] / small["total"]
-    md.append(f"\ntime({counts[1]}) / mean time({counts[0]}) = **{ratio:.2f}** (linear would be "
-              f"{counts[1] / counts[0]:g}; against each set of {counts[0]}: "
+    # repeat by repeat (bench.noise): the large set's time over the mean of the small sets' in that repeat
+    per_repeat = [runs[-1][2][r]["total"] / float(np.mean([t[r]["total"] for _, _, t in runs[:-1]]))
+                  for r in range(SCALING_REPEATS)]
+    ratio_spread = noise.Spread.of(per_repeat)
+    large_spread = noise.Spread.of(t["total"] for t in runs[-1][2])
+    share_spread = noise.Spread.of(max(t[r]["calibration"] / t[r]["total"] for _, _, t in runs)
+                                   for r in range(SCALING_REPEATS))
+    ratio = ratio_spread.median
+    md.append(f"\ntime({counts[1]}) / mean time({counts[0]}), repeat by repeat: **{ratio_spread.text()}** "
+              f"(median [min, max] of {SCALING_REPEATS}; linear would be "
+              f"{counts[1] / counts[0]:g}; medians against each set of {counts[0]}: "
               + ", ".join(f"{large['total'] / m['total']:.2f}" for m in medians[:-1]) + ").")
     shares = [m["calibration"] / m["total"] for m in medians]
-    return md, {"ratio": ratio, "large_s": large["total"], "share": max(shares), "counts": counts}
+    return md, {"ratio": ratio, "large_s": large["total"], "share": max(shares), "counts": counts,
+                "ratio_spread": ratio_spread, "large_spread": large_spread, "share_spread": share_spread}
 
 
 def calibration_fidelity(quick: bool) -> tuple[list[str], dict[str, Any]]:
@@ -185,6 +195,10 @@ def run(quick: bool = False) -> dict[str, Any]:
                     for key in ("total", "rips", "mixtures", "calibration")}
              for name, runs in rows.items()}
     default = stats["default (calibrate=True)"]["total"][0]
+    # the goal repeat by repeat (bench.noise): each repeat's median over the sets
+    default_spread = noise.Spread.of(
+        statistics.median(rows["default (calibrate=True)"][s * repeats + r]["total"] for s in range(sets))
+        for r in range(repeats))
     paper_only = stats["calibrate=False"]["total"][0]
     md = [f"{sets} set(s) of {N_DEMOS} synthesised line-drawing demonstrations at {RATE:g} Hz "
           f"({min(samples)}-{max(samples)} samples each), each characterised {repeats} times per configuration; "
@@ -204,12 +218,15 @@ def run(quick: bool = False) -> dict[str, Any]:
     return {
         "goals": [
             (f"time({n_large} demonstrations) / time({n_small}) <= {SCALING_GOAL_RATIO:g} at 1 kHz and equal "
-             f"length ({n_large} against the mean of its disjoint sets of {n_small}; now "
-             f"{scale['ratio']:.2f})", None if quick else scale["ratio"] <= SCALING_GOAL_RATIO),
-            (f"12 demonstrations of the 1 kHz line drawing in <= {SCALING_GOAL_S:g} s (now "
-             f"{scale['large_s']:.1f} s)", None if quick else scale["large_s"] <= SCALING_GOAL_S),
-            (f"calibration <= {CALIBRATION_GOAL_SHARE:.0%} of characterise's time (worst share "
-             f"{scale['share']:.2f})", scale["share"] <= CALIBRATION_GOAL_SHARE),
+             f"length ({n_large} against the mean of its disjoint sets of {n_small}, repeat by repeat; "
+             f"{noise.claim(scale['ratio_spread'], SCALING_GOAL_RATIO)})",
+             None if quick else noise.at_most(scale["ratio_spread"], SCALING_GOAL_RATIO)),
+            (f"12 demonstrations of the 1 kHz line drawing in <= {SCALING_GOAL_S:g} s CPU "
+             f"({noise.claim(scale['large_spread'], SCALING_GOAL_S, spec='.1f', unit=' s')})",
+             None if quick else noise.at_most(scale["large_spread"], SCALING_GOAL_S)),
+            (f"calibration <= {CALIBRATION_GOAL_SHARE:.0%} of characterise's time (each repeat's worst share "
+             f"over the runs: {noise.claim(scale['share_spread'], CALIBRATION_GOAL_SHARE)})",
+             noise.at_most(scale["share_spread"], CALIBRATION_GOAL_SHARE)),
             (f"cheap leave-one-out calibration keeps the held-out-vs-wrong decisions ({fidelity['agree']}/"
              f"{fidelity['total']} agree with full refits; LOO scores within {fidelity['worst']:.2f} nats/sample, "
              f"median {fidelity['median_difference']:.2f}; warm EM refits: {fidelity['warm_agree']}/"
@@ -217,15 +234,17 @@ def run(quick: bool = False) -> dict[str, Any]:
              fidelity["agree"] == fidelity["total"]),
         ],
         "scaling_ratio": scale["ratio"],
+        "scaling_ratio_spread": scale["ratio_spread"].as_dict(),
         "twelve_demos_1khz_s": scale["large_s"],
         "worst_calibration_share": scale["share"],
         "loo_max_abs_difference": fidelity["worst"],
         "loo_median_abs_difference": fidelity["median_difference"],
         "calibration_speedup_downdate_over_full": fidelity["speedup"],
         "title": "Characterise: 3 line-drawing demonstrations end to end",
-        "goal": f"pipeline.characterise of {N_DEMOS} line-drawing demonstrations (100 Hz) in < {GOAL_S:g} s, "
-                "median, with the default configuration (calibration included)",
-        "met": default < GOAL_S,
+        "goal": f"pipeline.characterise of {N_DEMOS} line-drawing demonstrations (100 Hz) in <= {GOAL_S:g} s CPU, "
+                "with the default configuration (calibration included; each repeat's median over the sets: "
+                f"{noise.claim(default_spread, GOAL_S, unit=' s')})",
+        "met": noise.at_most(default_spread, GOAL_S),
         "markdown": "\n".join(md),
         "default_median_s": default,
         "calibrate_false_median_s": paper_only,

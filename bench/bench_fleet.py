@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import noise
 from bench.bench_recognise import build_logs, build_models
 from ripcli.api import fleet
 from tests.support.dask_cluster import dask_cluster
@@ -43,7 +44,7 @@ def overhead(pool: fleet.Pool, n: int) -> float:
 
 
 def run(quick: bool) -> dict:
-    n_logs, n_models, runs, n_trivial = (16, 2, 1, 300) if quick else (40, 4, 3, 2000)
+    n_logs, n_models, runs, n_trivial = (16, 2, 1, 300) if quick else (40, 4, noise.MIN_REPEATS, 2000)
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         root = Path(tmp)
         (root / "models").mkdir()

@@ -325,7 +325,7 @@ def _run(quick: bool) -> dict[str, Any]:
            *segment_table(results["line drawing"]), "",
            "Line drawing, per fold (held-out log-likelihood per sample, K):", "",
            *fold_table(results["line drawing"]), ""]
-    speed_rows = [] if quick else speed(max(segments, key=lambda s: len(s.pieces[0].times)), repeats=3)
+    speed_rows = [] if quick else speed(max(segments, key=lambda s: len(s.pieces[0].times)), repeats=5)
     if speed_rows:
         md += speed_table(speed_rows) + [""]
     out: dict[str, Any] = {

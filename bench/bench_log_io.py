@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
+from bench import noise
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.io import mcap as mcap_io
 
@@ -46,14 +47,15 @@ def raw_iteration(path: Path, log_time_order: bool = False, validate_crcs: bool 
 
 
 def timed(fn, *args, **kwargs) -> tuple[float, object]:
-    start = time.perf_counter()
+    """CPU seconds (the machine is shared) of one call, and its value."""
+    start = time.process_time()
     value = fn(*args, **kwargs)
-    return time.perf_counter() - start, value
+    return time.process_time() - start, value
 
 
 def run(quick: bool = False) -> dict:
     seconds = 60.0 if quick else 600.0
-    repeats = 3
+    repeats = noise.MIN_REPEATS
     demo = long_demo(seconds, np.random.default_rng(20261212))
     with tempfile.TemporaryDirectory(prefix="ripcli-bench-") as folder:
         path = Path(folder) / "long.mcap"
@@ -94,8 +96,9 @@ def run(quick: bool = False) -> dict:
     return {
         "title": "Log loading (canonical MCAP)",
         "goal": f"read_demonstration at >= {GOAL}x the raw mcap iteration rate on a "
-                f"{seconds / 60:g}-minute 1 kHz log",
-        "met": bool(ratio >= GOAL and exact),
+                f"{seconds / 60:g}-minute 1 kHz log, exact (rate ratio repeat by repeat, CPU time: "
+                f"{noise.claim(noise.Spread.of(ratios), GOAL, at='>=')})",
+        "met": noise.both(noise.at_least(noise.Spread.of(ratios), GOAL), exact),
         "markdown": table,
         "samples": n,
         "file_mb": round(size / 1e6, 2),

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import noise
 from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
 from ripcli.io import mcap as mcap_io
@@ -116,7 +117,7 @@ def run(quick: bool) -> dict:
         samples = [mcap_io.read_demonstration(path).n_samples for path, _ in logs]
         library_seconds, library_cpu, pairs = time_library(model_paths, logs)
         ones, twos, one_cpus, two_cpus = [], [], [], []
-        for _ in range(1 if quick else 3):  # alternate so drifting machine load hits both alike
+        for _ in range(1 if quick else noise.MIN_REPEATS):  # interleaved: drifting load hits both alike
             seconds, cpu, one_out, _ = time_command(root / "models", logs, 1)
             ones.append(seconds)
             one_cpus.append(cpu)
@@ -152,10 +153,10 @@ def run(quick: bool) -> dict:
     ])
     return {
         "title": "Recognition throughput",
-        "goal": f"100 logs x 30 models in <= {GOAL_SECONDS:g} s with `ripcli recognise --jobs 2`, median, "
-                "identical output to --jobs 1"
+        "goal": f"100 logs x 30 models in <= {GOAL_SECONDS:g} s with `ripcli recognise --jobs 2` (wall: "
+                f"{noise.claim(noise.Spread.of(twos), GOAL_SECONDS, unit=' s')}), identical output to --jobs 1"
                 + (f" (quick: a {n_logs} x {n_models} subset, no verdict)" if quick else ""),
-        "met": None if quick else two_seconds <= GOAL_SECONDS and one_out == two_out,
+        "met": None if quick else noise.both(noise.at_most(noise.Spread.of(twos), GOAL_SECONDS), one_out == two_out),
         "markdown": markdown,
         "library_seconds": library_seconds,
         "jobs1_seconds": one_seconds,

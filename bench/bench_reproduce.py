@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import noise
 from ripcli import characterise as pipeline
 from ripcli import reproduce as R
 from ripcli.core.normalisation import FULL
@@ -43,12 +44,13 @@ from ripcli.simulate.stylus import tracking_error
 
 GOAL_S = 0.030           # robust line-drawing reproduction, median (issue 11: replanning rate)
 GOAL_GMR_RATIO = 3.0     # ... and at most this many times the GMR mean path's time in the same run
-# the outcome figures to keep (12 scenes): issues 11 and 15 -- every dip, no wall crossing, no skipped
-# point, line ends within 0.5 mm, tracking no worse than before the compact mixtures (0.7 mm)
-REFERENCE = {"robust": {"dipped": 12, "wall_crossings": 0, "skipped": 0, "max_line_error_mm": 0.5,
-                        "max_tracking_mm": 0.7},
-             "robust+wall": {"dipped": 12, "wall_crossings": 0, "skipped": 0, "max_line_error_mm": 0.5,
-                             "max_tracking_mm": 0.7}}
+# Specification (issues 11 and 15), per scene set: every dip, no wall crossing, no skipped point, line
+# ends within 0.5 mm. Compared on the real values (no rounding: 0.749 mm does not pass 0.7).
+SPECIFICATION = {"robust": {"dipped": 12, "wall_crossings": 0, "skipped": 0, "max_line_error_mm": 0.5},
+                 "robust+wall": {"dipped": 12, "wall_crossings": 0, "skipped": 0, "max_line_error_mm": 0.5}}
+# RATCHET, not a specification: max tracking error no worse than measured before the compact mixtures
+# (0.7 mm, the implementation's own figure then); a regression guard that may be lowered, never raised.
+RATCHET = {"robust": {"max_tracking_mm": 0.7}, "robust+wall": {"max_tracking_mm": 0.7}}
 DEMO_SEEDS = (100, 101, 102, 103)
 SCENE_SEEDS = tuple(range(2024, 2036))
 METHODS = ("robust", "literal", "gmr", "robust+wall")
@@ -101,21 +103,20 @@ def min_log_density(model: BehaviourModel, result: R.Reproduction) -> float:
 
 
 def interleaved_timings(model: BehaviourModel, scenes: list[dict], repeats: dict[str, int],
-                        n_scenes: dict[str, int]) -> tuple[dict[str, list[float]], dict[tuple[str, int], Any]]:
-    """CPU seconds of every method's reproductions and the last result per (method, scene): scene by
-    scene, each repeat running every method in turn, so a shared machine's drifting load hits all the
-    methods alike (timed one method after another, the robust / GMR ratio ranged 2.6-4.7 over runs
-    of the same code)."""
+                        n_scenes: dict[str, int]) -> tuple[dict[str, list[list[float]]], dict[tuple[str, int], Any]]:
+    """CPU seconds of every method's reproductions, per repeat and scene, and the last result per
+    (method, scene): repeat by repeat, each repeat running every scene and every method in turn, so a
+    shared machine's drifting load hits the methods alike and a ratio can be taken repeat by repeat
+    (timed one method after another, the robust / GMR ratio ranged 2.6-4.7 over runs of the same code)."""
     makers = {method: reproducer(method) for method in METHODS}
-    seconds: dict[str, list[float]] = {method: [] for method in METHODS}
+    seconds: dict[str, list[list[float]]] = {method: [[] for _ in range(repeats[method])] for method in METHODS}
     results: dict[tuple[str, int], Any] = {}
-    for k, scene in enumerate(scenes):
-        here = [method for method in METHODS if k < n_scenes[method]]
-        for r in range(max((repeats[method] for method in here), default=0)):
-            for method in here:
-                if r < repeats[method]:
+    for r in range(max(repeats.values())):
+        for k, scene in enumerate(scenes):
+            for method in METHODS:
+                if k < n_scenes[method] and r < repeats[method]:
                     times, results[method, k] = timed(lambda s=scene, f=makers[method]: f(model, s), 1)
-                    seconds[method] += times
+                    seconds[method][r] += times
     return seconds, results
 
 
@@ -126,7 +127,7 @@ def line_drawing_rows(model: BehaviourModel, scenes: list[dict], repeats: dict[s
     rows = []
     timings, results = interleaved_timings(model, scenes, repeats, n_scenes)
     for method in METHODS:
-        seconds, outcomes = timings[method], []
+        seconds, outcomes = [t for repeat in timings[method] for t in repeat], []
         for k, scene in enumerate(scenes[:n_scenes[method]]):
             result = results[method, k]
             run = R.execute(result, rng=np.random.default_rng(k))
@@ -138,7 +139,8 @@ def line_drawing_rows(model: BehaviourModel, scenes: list[dict], repeats: dict[s
                 "evaluations": result.total_evaluations, "tracking_max": tracking_error(run).max,
                 "min_log_density": min_log_density(model, result)})
         rows.append({
-            "method": method, "median_ms": 1e3 * statistics.median(seconds), "min_ms": 1e3 * min(seconds),
+            "method": method, "median_ms": 1e3 * statistics.median(seconds),
+            "per_repeat_s": timings[method], "min_ms": 1e3 * min(seconds),
             "max_ms": 1e3 * max(seconds), "scenes": len(outcomes), "timings": len(seconds),
             "evaluations": statistics.median(o["evaluations"] for o in outcomes),
             "dipped": sum(o["dipped"] for o in outcomes), "wall_crossings": sum(o["wall"] for o in outcomes),
@@ -225,26 +227,37 @@ def run(quick: bool = False) -> dict[str, Any]:
     line_rows = line_drawing_rows(model, scenes, repeats, n_scenes)
     route_rows = two_route_rows(3 if quick else 7)
     robust = line_rows[0]
-    ratio = robust["median_ms"] / line_rows[2]["median_ms"]
     rows = {row["method"]: row for row in line_rows}
-    kept = all(rows[m]["dipped"] == ref["dipped"] * rows[m]["scenes"] // 12 and
-               rows[m]["wall_crossings"] == ref["wall_crossings"] and rows[m]["skipped"] == ref["skipped"] and
-               round(rows[m]["max_line_error_mm"], 2) <= ref["max_line_error_mm"] and
-               round(rows[m]["max_tracking_mm"], 1) <= ref["max_tracking_mm"]
-               for m, ref in REFERENCE.items()) if not quick else None
+    # the timing goals repeat by repeat (bench.noise): each repeat's median robust reproduction, and its
+    # total robust time over its total GMR time on the same scenes
+    robust_ms = noise.Spread.of(1e3 * statistics.median(repeat) for repeat in rows["robust"]["per_repeat_s"])
+    over_gmr = noise.paired_ratio([sum(repeat) for repeat in rows["robust"]["per_repeat_s"]],
+                                  [sum(repeat) for repeat in rows["gmr"]["per_repeat_s"]])
+    ratio = over_gmr.median
+    specified = all(rows[m]["dipped"] == ref["dipped"] * rows[m]["scenes"] // 12 and
+                    rows[m]["wall_crossings"] == ref["wall_crossings"] and rows[m]["skipped"] == ref["skipped"] and
+                    rows[m]["max_line_error_mm"] <= ref["max_line_error_mm"]
+                    for m, ref in SPECIFICATION.items()) if not quick else None
+    ratchet = all(rows[m]["max_tracking_mm"] <= ref["max_tracking_mm"]
+                  for m, ref in RATCHET.items()) if not quick else None
     return {
         "title": "Reproduction (section 2.2)",
-        "goal": f"robust reproduction of the line-drawing behaviour <= {GOAL_S * 1e3:.0f} ms median",
-        "met": robust["median_ms"] <= GOAL_S * 1e3,
-        "goals": [(f"robust line-drawing reproduction <= {GOAL_GMR_RATIO:g}x the GMR mean path's time in the "
-                   f"same run (now {ratio:.2f}x)", ratio <= GOAL_GMR_RATIO),
-                  ("every robust and robust+wall outcome figure (12 scenes): 12/12 dipped, 0 wall crossings, 0 "
-                   "skipped points, line ends <= 0.5 mm, max tracking <= 0.7 mm", kept)],
+        "goal": f"robust reproduction of the line-drawing behaviour <= {GOAL_S * 1e3:.0f} ms CPU (each repeat's "
+                f"median over the scenes: {noise.claim(robust_ms, GOAL_S * 1e3, spec='.1f', unit=' ms')})",
+        "met": noise.at_most(robust_ms, GOAL_S * 1e3),
+        "goals": [(f"robust line-drawing reproduction <= {GOAL_GMR_RATIO:g}x the GMR mean path's time on the "
+                   f"same scenes, repeat by repeat ({noise.claim(over_gmr, GOAL_GMR_RATIO)})",
+                   noise.at_most(over_gmr, GOAL_GMR_RATIO)),
+                  ("every robust and robust+wall outcome (12 scenes): 12/12 dipped, 0 wall crossings, 0 "
+                   "skipped points, line ends <= 0.5 mm", specified),
+                  ("ratchet (a regression guard, not a specification): robust and robust+wall max tracking <= "
+                   "0.7 mm, the figure before the compact mixtures", ratchet)],
         "markdown": markdown(line_rows, route_rows, len(model.segments),
                              [s.mixture.n_components for s in model.segments]),
         "robust_median_ms": robust["median_ms"],
         "gmr_median_ms": line_rows[2]["median_ms"],
-        "robust_over_gmr_time": robust["median_ms"] / line_rows[2]["median_ms"],
+        "robust_over_gmr_time": ratio,
+        "robust_over_gmr_spread": over_gmr.as_dict(),
         "line_drawing": line_rows,
         "two_routes": route_rows,
     }

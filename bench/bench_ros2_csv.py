@@ -16,14 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import noise
 from ripcli.io import csv_trace as csv_io
 from ripcli.io import mcap as mcap_io
 
 
 def _timed(fn, *args, **kwargs) -> tuple[float, object]:
-    start = time.perf_counter()
+    """CPU seconds (the machine is shared) of one call, and its value."""
+    start = time.process_time()
     value = fn(*args, **kwargs)
-    return time.perf_counter() - start, value
+    return time.process_time() - start, value
 
 
 def _rosbags_loop(path: Path) -> int:
@@ -45,7 +47,7 @@ def run(quick: bool = False) -> dict:
     rng = np.random.default_rng(20261217)
     times = [1_700_000_000_000_000_000 + 1_000_000 * k + k % 7 for k in range(n)]
     positions = rng.normal(scale=0.05, size=(n, 3))
-    repeats = 3
+    repeats = noise.MIN_REPEATS
     with tempfile.TemporaryDirectory(prefix="ripcli-bench-") as folder:
         bag = write_ros2_bag(Path(folder) / "bag", topic="/phantom/pose", times_ns=times, positions=positions,
                              tf_static={"object/cup": (0.1, 0.2, 0.0)}, directory=True)
@@ -68,15 +70,19 @@ def run(quick: bool = False) -> dict:
         csv_exact = read.tobytes() == values.tobytes() and bool(np.all(np.diff(times_ns) == 1_000_000))
     bag_s, peer_s = float(np.median(ours)), float(np.median(peer))
     csv_s, loadtxt_s = float(np.median(csv_ours)), float(np.median(csv_peer))
+    bag_ratio, csv_ratio = noise.paired_ratio(ours, peer), noise.paired_ratio(csv_ours, csv_peer)
     markdown = "\n".join([
+        f"CPU seconds, median of {repeats} interleaved repeats; ripcli / peer repeat by repeat, median [min, max].",
+        "",
         "| what | ripcli | peer | ripcli / peer | exact |",
         "|---|---|---|---|---|",
         f"| ROS 2 bag directory, {n} PoseStamped + /tf_static | {bag_s:.3f} s ({bag_s / n * 1e6:.1f} us/msg) | "
-        f"rosbags AnyReader + deserialize {peer_s:.3f} s | {bag_s / peer_s:.2f} | {bag_exact} |",
+        f"rosbags AnyReader + deserialize {peer_s:.3f} s | {bag_ratio.text()} | {bag_exact} |",
         f"| CSV, {rows} rows t,x,y,z | {csv_s:.3f} s ({csv_s / rows * 1e6:.1f} us/row) | numpy.loadtxt "
-        f"{loadtxt_s:.3f} s | {csv_s / loadtxt_s:.2f} | {csv_exact} |",
+        f"{loadtxt_s:.3f} s | {csv_ratio.text()} | {csv_exact} |",
     ])
     return {"title": "Foreign traces (ROS 2 bag, CSV)",
             "goal": "bags and CSV read exactly, at a cost near the library a user would use by hand",
             "met": bool(bag_exact and csv_exact), "markdown": markdown,
-            "bag_s": bag_s, "rosbags_loop_s": peer_s, "csv_s": csv_s, "loadtxt_s": loadtxt_s}
+            "bag_s": bag_s, "rosbags_loop_s": peer_s, "csv_s": csv_s, "loadtxt_s": loadtxt_s,
+            "bag_over_rosbags": bag_ratio.as_dict(), "csv_over_loadtxt": csv_ratio.as_dict()}
