@@ -1,4 +1,9 @@
-"""Shared fixtures: a seeded generator per test and a deterministic hypothesis profile in CI."""
+"""Shared fixtures: a seeded generator per test and a deterministic hypothesis profile in CI.
+
+Subprocesses run this tree's ripcli (the tree goes first on PYTHONPATH). Under CI=1 a skipped test
+fails instead (a missing tool, package or executable is the environment's defect, not the code's
+pass), unless it is marked ``may_skip_in_ci`` with the reason the skip is not the environment's.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +14,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
+from tests.support.environment import ROOT, in_ci
 from tests.support.seed import SEED
+
+os.environ["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
 
 settings.register_profile(
     "ci", derandomize=True, database=None, deadline=None, max_examples=60,
@@ -21,7 +29,19 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 def pytest_report_header(config: pytest.Config) -> str:
-    return f"ripcli test seed: {SEED} (set RIPCLI_TEST_SEED to change)"
+    return f"ripcli test seed: {SEED} (set RIPCLI_TEST_SEED to change)" + \
+        ("; CI=1: skips fail" if in_ci() else "")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    outcome = yield
+    report = outcome.get_result()
+    if not (in_ci() and report.skipped) or hasattr(report, "wasxfail") or item.get_closest_marker("may_skip_in_ci"):
+        return
+    reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+    report.outcome = "failed"
+    report.longrepr = f"CI=1: a test may not skip for its environment ({reason}); provide what it needs"
 
 
 @pytest.fixture

@@ -18,11 +18,11 @@ from mcap.reader import make_reader
 from ripcli.api import record as recording
 from ripcli.cli import cli
 from ripcli.io import mcap as mcap_io
+from tests.support.environment import RIPCLI
 from tests.support.make_fixtures import build, trace_samples, write_ros2_bag, write_trace_csv
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "fixtures"
-RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 
 
 def run(*args: object) -> Result:
@@ -327,14 +327,13 @@ def test_fixtures_rebuild_byte_for_byte(tmp_path: Path) -> None:
     assert sum(p.stat().st_size for p in FIXTURES.rglob("*") if p.is_file()) < 300_000
 
 
-@pytest.mark.skipif(not RIPCLI.exists(), reason="needs the installed .venv/bin/ripcli")
 def test_installed_ripcli_subprocess(tmp_path: Path) -> None:
     out = tmp_path / "trace.mcap"
-    done = subprocess.run([str(RIPCLI), "record", "replay", str(FIXTURES / "trace.csv"), "-o", str(out)],
+    done = subprocess.run([*RIPCLI, "record", "replay", str(FIXTURES / "trace.csv"), "-o", str(out)],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert out.read_bytes() == (FIXTURES / "trace.mcap").read_bytes()  # the sidecar was picked up
-    bad = subprocess.run([str(RIPCLI), "record", "replay", str(tmp_path / "missing.csv"), "-o", str(out)],
+    bad = subprocess.run([*RIPCLI, "record", "replay", str(tmp_path / "missing.csv"), "-o", str(out)],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 1 and bad.stdout == ""
     assert bad.stderr.strip() == f"ripcli: error: {tmp_path / 'missing.csv'}: no such file"

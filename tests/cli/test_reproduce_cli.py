@@ -15,10 +15,10 @@ from mcap.reader import make_reader
 from ripcli import reproduce as R
 from ripcli.cli import cli
 from ripcli.io.model_file import save_model
+from tests.support.environment import RIPCLI
 from tests.support.hand_models import SCENE, arc_model
 
 ROOT = Path(__file__).resolve().parents[2]
-RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 
 
 def run(*args: object) -> Result:
@@ -267,7 +267,7 @@ def test_obstacle_swallowing_a_rip(tmp_path: Path, files: tuple[Path, Path]) -> 
 def test_installed_command_runs(tmp_path: Path, files: tuple[Path, Path]) -> None:
     model, scene = files
     out = tmp_path / "path.json"
-    done = subprocess.run([str(RIPCLI), "reproduce", str(model), "--fiducials", str(scene), "-o", str(out),
+    done = subprocess.run([*RIPCLI, "reproduce", str(model), "--fiducials", str(scene), "-o", str(out),
                            "--simulate", "--json"], capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["tracking_error"]["max_m"] < 0.005

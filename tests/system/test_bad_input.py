@@ -42,12 +42,11 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, ModelFileError, RipcliWarning
 from ripcli.io import mcap as mcap_io
 from ripcli.io.model_file import MAX_FILE_BYTES, model_from_dict, model_from_text, payload_digest
+from tests.support.environment import RIPCLI
 from tests.support.seed import SEED
 
 ROOT = Path(__file__).resolve().parents[2]
-RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 FIXTURES = ROOT / "fixtures"
-HAS_PLOT = "plot" in cli.list_commands(None)
 BIG_FILE = 64 * 1024 * 1024  # inputs larger than this are fingerprinted by stat, not hashed
 
 
@@ -584,8 +583,6 @@ def test_the_corpus_is_large_and_covers_every_command() -> None:
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_bad_input_is_one_line_and_changes_nothing(valid: Valid, tmp_path: Path, name: str) -> None:
-    if name.startswith("plot") and not HAS_PLOT:
-        pytest.skip("ripcli plot is not there yet")
     build, code = CASES[name]
     (tmp_path / "out").mkdir()
     bad = build(valid, tmp_path)
@@ -656,8 +653,6 @@ def test_verify_reports_the_digest_of_an_intact_model(valid: Valid) -> None:
 
 def test_real_subprocesses_report_one_line(valid: Valid, tmp_path: Path) -> None:
     """The installed command, as CI runs it: exit 1, one line on stderr, no traceback."""
-    if not RIPCLI.exists():
-        pytest.skip("needs the installed .venv/bin/ripcli")
     (tmp_path / "out").mkdir()
     sparse = _sparse(valid, tmp_path / "huge.json")
     nan_scene = _text(tmp_path, "nan.json", json.dumps(_scene_with()).replace("0.17", "NaN"))
@@ -669,7 +664,7 @@ def test_real_subprocesses_report_one_line(valid: Valid, tmp_path: Path) -> None
     ]
     before = fingerprints(valid.root, tmp_path)
     for args, fragment in runs:
-        done = subprocess.run([str(RIPCLI), *map(str, args)], capture_output=True, text=True, timeout=120)
+        done = subprocess.run([*RIPCLI, *map(str, args)], capture_output=True, text=True, timeout=120)
         assert done.returncode == 1, (args, done.stderr)
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("ripcli: error: ") and fragment in lines[0], done.stderr
@@ -726,7 +721,7 @@ def test_reproduce_refuses_an_absurd_number_of_samples(valid: Valid, tmp_path: P
     document["segments"][1]["duration"]["mean"] = 1e6
     model = write_json(tmp_path / "long.json", with_digest(document))
     try:
-        done = subprocess.run([str(RIPCLI), "reproduce", str(model), "--fiducials", str(valid.scene), "-o",
+        done = subprocess.run([*RIPCLI, "reproduce", str(model), "--fiducials", str(valid.scene), "-o",
                                str(tmp_path / "p.csv")], capture_output=True, text=True, timeout=30)
     except subprocess.TimeoutExpired:  # the bug ran for minutes; 30 s leaves room for a loaded machine's start-up
         pytest.fail("reproduce ran for more than 30 s instead of refusing")

@@ -45,12 +45,11 @@ from ripcli.io import csv_trace as csv_io
 from ripcli.io import mcap as mcap_io
 from ripcli.io import scene
 from ripcli.io.model_file import load_model
+from tests.support.environment import RIPCLI
 
 ROOT = Path(__file__).resolve().parents[2]
-RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 LOGS = sorted((ROOT / "fixtures" / "line-drawing").glob("demo-*.mcap"))
 SCENE = ROOT / "fixtures" / "scenes" / "line-drawing-new.json"
-needs_ripcli = pytest.mark.skipif(not RIPCLI.exists(), reason="needs the installed .venv/bin/ripcli")
 ADDRESS_SPACE = 4 * 1024**3  # a regression must fail the test, not exhaust the machine
 
 
@@ -113,7 +112,7 @@ def run_measured(args: list[object], tmp_path: Path, *, timeout: float = 60.0) -
 
     with out.open("wb") as stdout, err.open("wb") as stderr:
         started = time.perf_counter()
-        process = subprocess.Popen([str(RIPCLI), *map(str, args)], stdout=stdout, stderr=stderr,
+        process = subprocess.Popen([*RIPCLI, *map(str, args)], stdout=stdout, stderr=stderr,
                                    preexec_fn=limit)
         while True:
             pid, status, usage = os.wait4(process.pid, os.WNOHANG)
@@ -144,7 +143,6 @@ def write_trace(path: Path, rows: list[tuple[float, ...]], header: str = "t,x,y"
 
 
 # ----------------------------------------------------- 1. a library's warning hung the CLI (growing memory)
-@needs_ripcli
 def test_a_missing_glyph_warning_is_one_line_and_the_plot_of_a_cjk_fiducial_succeeds(tmp_path: Path) -> None:
     """matplotlib warns for each glyph DejaVu Sans lacks; showing that warning inside the
     recording context appended it to the list being shown, forever (~57 MB/s)."""
@@ -161,7 +159,6 @@ def test_a_missing_glyph_warning_is_one_line_and_the_plot_of_a_cjk_fiducial_succ
     assert all(line.startswith(("ripcli: warning: ", "wrote ")) for line in run.lines), run.stderr
 
 
-@needs_ripcli
 def test_a_numpy_overflow_warning_is_one_line_and_the_command_ends(tmp_path: Path) -> None:
     """Positions near 1e300 m overflow numpy's arithmetic (RuntimeWarning) in characterise."""
     logs = []
@@ -444,7 +441,6 @@ def test_a_decompression_bomb_fails_fast_in_the_readers(frames: dict[str, bytes]
             assert "corrupt MCAP" in str(caught.value)
 
 
-@needs_ripcli
 @pytest.mark.parametrize("layout", ["cut", "unindexed"])  # the issue's two files; "indexed" in-process above
 def test_a_decompression_bomb_costs_recognise_and_replay_little(model: Path, frames: dict[str, bytes],
                                                                 tmp_path: Path, layout: str) -> None:
@@ -516,7 +512,6 @@ def test_a_chunk_of_zeros_within_its_claim_is_refused_not_walked(tmp_path: Path)
 
 
 # ---------------------------------------------------------------- 5. --rate 1e9 allocated 12 GB
-@needs_ripcli
 def test_an_absurd_resampling_rate_is_refused_before_allocating(tmp_path: Path) -> None:
     run = run_measured(["record", "replay", ROOT / "fixtures" / "trace.csv", "-o", tmp_path / "r.mcap",
                         "--rate", "1e9"], tmp_path)

@@ -36,19 +36,19 @@ from mcap.reader import make_reader
 
 from ripcli.cli import cli
 from ripcli.core.demonstration import Demonstration, FiducialTrack
+from ripcli.errors import RipcliError
 from ripcli.io import csv_trace as csv_io
 from ripcli.io import mcap as mcap_io
 from ripcli.io import path_file as path_io
 from ripcli.io.model_file import dumps_model, load_model, save_model
 from ripcli.io.scene import read_scene
 from ripcli.reproduce import check_scene_fiducials, reproduce
+from tests.support.environment import RIPCLI
 from tests.support.seed import SEED
 
 ROOT = Path(__file__).resolve().parents[2]
-RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 FIXTURE_LOGS = sorted((ROOT / "fixtures" / "line-drawing").glob("demo-*.mcap"))
 SCENE = ROOT / "fixtures" / "scenes" / "line-drawing-new.json"
-needs_ripcli = pytest.mark.skipif(not RIPCLI.exists(), reason="needs the installed .venv/bin/ripcli")
 
 
 # ------------------------------------------------------------------------------------- the writers
@@ -104,11 +104,11 @@ def writers(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Writer]:
             write(root / f"p{i}{suffix}", i)
             versions.append((root / f"p{i}{suffix}").read_bytes())
         found[f"path{suffix}"] = Writer(suffix, write, tuple(versions), load)
-    try:
-        from ripcli.io import figures as plotting
+    from ripcli.io import figures as plotting
 
+    try:
         plotting.require_matplotlib()
-    except Exception:  # noqa: BLE001 - no matplotlib: the figure writer is skipped
+    except RipcliError:  # matplotlib is not installed (only that): the figure test skips, CI=1 fails it
         return found
     first = mcap_io.read_demonstration(FIXTURE_LOGS[0])
 
@@ -146,8 +146,8 @@ def time_one_write(writer: Writer, folder: Path) -> float:
 # ------------------------------------------------------------------------------- kill and check
 def check_folder(folder: Path, expected: dict[str, tuple[tuple[bytes, ...], Callable[[Path], object]]]) -> str:
     """Every file in ``folder`` is an expected target, complete (one of its versions, and it loads),
-    or a hidden ``.<target>.<random>.part`` temporary of one. Returns 'absent', 'complete' or
-    'complete+part' for the first target; the temporaries are then removed."""
+    or a hidden ``.<target>.<random>.part`` temporary of one. Returns 'absent', 'absent+part', 'complete'
+    or 'complete+part' for the first target; the temporaries are then removed."""
     strays = [p for p in folder.iterdir() if p.name not in expected]
     assert all(p.name.endswith(".part") and any(p.name.startswith(f".{name}.") for name in expected)
                for p in strays), strays
@@ -158,9 +158,8 @@ def check_folder(folder: Path, expected: dict[str, tuple[tuple[bytes, ...], Call
             assert (folder / name).read_bytes() in versions, f"{folder / name} is not one complete output"
             load(folder / name)
     first = folder / next(iter(expected))
-    if not first.exists():
-        return "absent"
-    return "complete+part" if strays else "complete"
+    state = "complete" if first.exists() else "absent"
+    return f"{state}+part" if strays else state
 
 
 def fork_and_kill(write: Callable[[int], None], delay: float) -> None:
@@ -184,7 +183,7 @@ def kill_writers(writer: Writer, folder: Path, rng: np.random.Generator, kills: 
     folder.mkdir()
     period = time_one_write(writer, folder)
     target = folder / f"target{writer.suffix}"
-    outcomes = {"absent": 0, "complete": 0, "complete+part": 0}
+    outcomes = dict.fromkeys(OUTCOMES, 0)
     for delay in rng.uniform(0.0, 3.0 * period, size=kills):
         fork_and_kill(lambda i: writer.write(target, i), float(delay))
         outcomes[check_folder(folder, {target.name: (writer.versions, writer.load)})] += 1
@@ -194,6 +193,7 @@ def kill_writers(writer: Writer, folder: Path, rng: np.random.Generator, kills: 
 
 
 KINDS = ["log", "model", "path.csv", "path.json", "path.mcap", "figure"]
+OUTCOMES = ("absent", "absent+part", "complete", "complete+part")
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -201,14 +201,50 @@ def test_sigkill_leaves_the_target_absent_or_complete(writers: dict[str, Writer]
                                                       kind: str) -> None:
     if kind not in writers:
         pytest.skip("matplotlib is not installed")
-    outcomes = kill_writers(writers[kind], tmp_path / kind, np.random.default_rng([SEED, KINDS.index(kind)]), 3)
-    assert sum(outcomes.values()) == 3
+    # three kills at random moments: whatever they hit, check_folder asserts absent-or-complete
+    kill_writers(writers[kind], tmp_path / kind, np.random.default_rng([SEED, KINDS.index(kind)]), 3)
+
+
+def test_sigkill_mid_write_leaves_no_partial_target(writers: dict[str, Writer], tmp_path: Path) -> None:
+    """SIGKILL sent as soon as the log writer's temporary file is seen on disk: the kill lands inside a
+    write (its temporary is left, shorter than any complete log), and the target is absent or complete."""
+    writer = writers["log"]
+    folder = tmp_path / "log"
+    folder.mkdir()
+    target = folder / f"target{writer.suffix}"
+    mid_write = 0
+    for attempt in range(10):
+        pid = os.fork()
+        if pid == 0:  # the child: never returns into pytest
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    for i in range(10**9):
+                        writer.write(target, attempt + i)
+            finally:
+                os._exit(0)
+        deadline = time.monotonic() + 60
+        while not any(p.name.endswith(".part") for p in folder.iterdir()):
+            assert time.monotonic() < deadline, "the writer never made its temporary file"
+            time.sleep(0.001)
+        os.kill(pid, signal.SIGKILL)
+        _, status = os.waitpid(pid, 0)
+        assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL
+        parts = [p for p in folder.iterdir() if p.name.endswith(".part")]
+        if parts:
+            assert all(len(p.read_bytes()) < min(map(len, writer.versions)) for p in parts), "a complete .part"
+        outcome = check_folder(folder, {target.name: (writer.versions, writer.load)})
+        assert outcome in OUTCOMES
+        mid_write += outcome.endswith("+part")
+        if mid_write:
+            break
+    assert mid_write == 1, "no SIGKILL landed inside a write in 10 attempts"
 
 
 @pytest.mark.slow
 def test_sigkill_at_many_moments(writers: dict[str, Writer], tmp_path: Path) -> None:
     """40 kills per kind of output: most land mid-write, and every target is absent or complete."""
-    totals = {"absent": 0, "complete": 0, "complete+part": 0}
+    totals = dict.fromkeys(OUTCOMES, 0)
     for index, kind in enumerate(KINDS):
         if kind not in writers:
             continue
@@ -217,7 +253,7 @@ def test_sigkill_at_many_moments(writers: dict[str, Writer], tmp_path: Path) -> 
             totals[key] += count
     assert sum(totals.values()) >= 200
     # kills that left a temporary file were inside a write; a healthy share proves the moments vary
-    assert totals["complete+part"] + totals["absent"] > 0.2 * sum(totals.values()), totals
+    assert totals["complete+part"] + totals["absent+part"] + totals["absent"] > 0.2 * sum(totals.values()), totals
 
 
 def test_two_writers_on_one_target_leave_one_complete_file(writers: dict[str, Writer], tmp_path: Path) -> None:
@@ -247,7 +283,7 @@ def test_two_writers_on_one_target_leave_one_complete_file(writers: dict[str, Wr
 # --------------------------------------------------------------------------------- the real CLI
 def run_reference(args: list[str], cwd: Path) -> float:
     started = time.perf_counter()
-    done = subprocess.run([str(RIPCLI), "-q", *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+    done = subprocess.run([*RIPCLI, "-q", *args], cwd=cwd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     return time.perf_counter() - started
 
@@ -256,7 +292,7 @@ def kill_cli(args: list[str], cwd: Path, delay: float) -> tuple[int, float | Non
     """The exit code of a run sent SIGKILL ``delay`` seconds after its start, and its running time if it
     finished before that (None if it was killed)."""
     started = time.perf_counter()
-    process = subprocess.Popen([str(RIPCLI), "-q", *args], cwd=cwd, stdout=subprocess.DEVNULL,
+    process = subprocess.Popen([*RIPCLI, "-q", *args], cwd=cwd, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
     try:
         code = process.wait(timeout=delay)
@@ -304,22 +340,17 @@ def cli_kills(command: str, folder: Path, rng: np.random.Generator, kills: int) 
     return interrupted
 
 
-@needs_ripcli
 def test_sigkill_of_the_real_cli(tmp_path: Path) -> None:
     cli_kills("synth", tmp_path / "synth", np.random.default_rng([SEED, 7]), 2)
 
 
 @pytest.mark.slow
-@needs_ripcli
 @pytest.mark.parametrize("command", ["synth", "characterise", "reproduce", "plot"])
 def test_sigkill_of_the_real_cli_at_many_moments(tmp_path: Path, command: str) -> None:
-    if command == "plot" and "plot" not in cli.list_commands(None):
-        pytest.skip("ripcli plot is not there yet")
     interrupted = cli_kills(command, tmp_path / command, np.random.default_rng([SEED, 8, len(command)]), 10)
     assert interrupted >= 5  # most runs were really killed, not finished before the signal
 
 
-@needs_ripcli
 def test_two_cli_runs_on_one_output(tmp_path: Path) -> None:
     """Two `record synth` runs with different seeds into one directory at once: every file is one
     run's complete file, and neither run fails."""
@@ -328,7 +359,7 @@ def test_two_cli_runs_on_one_output(tmp_path: Path) -> None:
         run_reference(["record", "synth", "--demos", "2", "--seed", str(seed), "--rate", "200", "-o", f"ref{seed}"],
                       tmp_path)
         references[seed] = {p.name: p.read_bytes() for p in (tmp_path / f"ref{seed}").iterdir()}
-    processes = [subprocess.Popen([str(RIPCLI), "-q", "record", "synth", "--demos", "2", "--seed", str(seed),
+    processes = [subprocess.Popen([*RIPCLI, "-q", "record", "synth", "--demos", "2", "--seed", str(seed),
                                    "--rate", "200", "-o", "shared"], cwd=tmp_path, stderr=subprocess.PIPE)
                  for seed in (1, 2)]
     for process in processes:
@@ -340,7 +371,6 @@ def test_two_cli_runs_on_one_output(tmp_path: Path) -> None:
         mcap_io.read_demonstration(path)
 
 
-@needs_ripcli
 def test_sigterm_mid_write_removes_the_temporary_and_exits_143(writers: dict[str, Writer], tmp_path: Path) -> None:
     """SIGTERM sent as soon as the output's temporary file appears: no output, no temporary.
 
@@ -353,7 +383,7 @@ def test_sigterm_mid_write_removes_the_temporary_and_exits_143(writers: dict[str
     for attempt in range(5):
         out = tmp_path / f"out{attempt}"
         out.mkdir()
-        process = subprocess.Popen([str(RIPCLI), "record", "replay", str(source), "-o", str(out / "copy.mcap")],
+        process = subprocess.Popen([*RIPCLI, "record", "replay", str(source), "-o", str(out / "copy.mcap")],
                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 120
         while process.poll() is None and not any(p.name.endswith(".part") for p in out.iterdir()):

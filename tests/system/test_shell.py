@@ -20,9 +20,9 @@ from click.testing import CliRunner
 from ripcli.cli import cli
 from ripcli.io import mcap as mcap_io
 from ripcli.io.model_file import load_model
+from tests.support.environment import RIPCLI, ripcli_bin
 
 ROOT = Path(__file__).resolve().parents[2]
-RIPCLI = str(ROOT / ".venv" / "bin" / "ripcli")
 FIXTURES = ROOT / "fixtures"
 DEMOS = sorted(str(p) for p in (FIXTURES / "line-drawing").glob("demo-*.mcap"))
 SCENE = FIXTURES / "scenes" / "line-drawing-new.json"
@@ -48,12 +48,12 @@ def ripcli(*args: object, stdin: bytes | str | None = None, cwd: Path | None = N
 def ripcli_process(*args: object) -> subprocess.CompletedProcess:
     """The installed command in its own process (characterise: a warning raised in-process by a
     library would meet pytest's warning filters, which the CLI does not run under)."""
-    return subprocess.run([RIPCLI, *map(str, args)], capture_output=True, timeout=300)
+    return subprocess.run([*RIPCLI, *map(str, args)], capture_output=True, timeout=300)
 
 
 def pipeline(command: str, cwd: Path) -> subprocess.CompletedProcess:
     """A real shell pipeline with the installed ripcli first on PATH."""
-    env = {**os.environ, "PATH": f"{Path(RIPCLI).parent}{os.pathsep}{os.environ['PATH']}"}
+    env = {**os.environ, "PATH": f"{ripcli_bin()}{os.pathsep}{os.environ['PATH']}"}
     return subprocess.run(["bash", "-o", "pipefail", "-c", command], capture_output=True, timeout=300, cwd=cwd,
                           env=env)
 
@@ -258,7 +258,7 @@ def test_stdout_closed_early_exits_141_quietly(model: Path, args: list[str], tak
     env = {key: value for key, value in os.environ.items() if key != "PYTHONUNBUFFERED"}
     if unbuffered:
         env["PYTHONUNBUFFERED"] = "1"
-    command = [RIPCLI, *(str(model) if a == "MODEL" else a for a in args)]
+    command = [*RIPCLI, *(str(model) if a == "MODEL" else a for a in args)]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     assert process.stdout is not None
     if take == "line":
