@@ -18,7 +18,7 @@ import pytest
 from ripcli import gmm
 from ripcli.errors import ModelFileError, RipcliWarning
 from ripcli.gmm import GaussianMixture
-from ripcli.io.model_file import dumps_model, load_model, model_from_dict, model_to_dict, save_model
+from ripcli.io.model_file import VERSION, dumps_model, load_model, model_from_dict, model_to_dict, save_model
 from ripcli.model import BehaviourModel, Calibration, ModelRip, SegmentModel
 from tests.support.random_models import SCHEMA, random_mixture
 
@@ -294,3 +294,52 @@ def test_size_limit_is_checked_before_reading(tmp_path: Path) -> None:
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ModelFileError, match="no such model file"):
         load_model(tmp_path / "absent.json")
+
+
+# --- files written by the real earlier commits (fixtures/models/README.md names each commit) -------
+
+OLD_MODELS = Path(__file__).resolve().parents[2] / "fixtures" / "models"
+VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4")
+
+
+def _covariance_from_file(entries: list[float], blocks: list[list[int]] | None, dims: int) -> np.ndarray:
+    """docs/model-format.md's layout, read independently of the reader: the lower triangle (row by row)
+    of the full matrix, or of each block in turn (1.3+), zeros between blocks."""
+    covariance = np.zeros((dims, dims))
+    values = iter(entries)
+    for block in blocks or [list(range(dims))]:
+        for i in range(len(block)):
+            for j in range(i + 1):
+                covariance[block[i], block[j]] = covariance[block[j], block[i]] = next(values)
+    assert next(values, None) is None
+    return covariance
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_file_written_by_the_commit_of_each_format_version_loads_verified(version: str) -> None:
+    path = OLD_MODELS / f"line-drawing-{version}.json"
+    document = json.loads(path.read_text())
+    assert document["version"] == version
+    model = load_model(path, verify=True, require_digest=True)  # the old commit's digest, checked
+    assert model.name == "line-drawing" and list(model.fiducials) == document["fiducials"]
+    assert len(model.rips) == len(document["rips"])
+    for rip, stored in zip(model.rips, document["rips"], strict=True):
+        assert rip.kind == stored["kind"] and list(rip.fiducials) == stored["fiducials"]
+        np.testing.assert_array_equal(rip.offset, stored["offset"])
+    assert len(model.segments) == len(document["segments"])
+    for segment, stored in zip(model.segments, document["segments"], strict=True):
+        mixture, raw = segment.mixture, stored["mixture"]
+        dims = mixture.means.shape[1]
+        np.testing.assert_array_equal(mixture.means, raw["means"])
+        np.testing.assert_array_equal(mixture.weights, raw.get("weights", [1.0]))
+        blocks = raw.get("blocks") or [None] * len(raw["means"])
+        for covariance, entries, block in zip(mixture.covariances, raw["covariances"], blocks, strict=True):
+            np.testing.assert_array_equal(covariance, _covariance_from_file(entries, block, dims))
+    # today's writer keeps everything the old file said: written as 1.4, read back the same
+    assert_models_equal(model, model_from_dict(json.loads(dumps_model(model))))
+
+
+def test_the_old_files_cover_every_format_version() -> None:
+    major, minor = VERSION
+    assert {f"line-drawing-{major}.{m}.json" for m in range(minor + 1)} <= {p.name for p in OLD_MODELS.iterdir()}, \
+        "a new format version needs a file written by its commit in fixtures/models/ (README.md there)"
