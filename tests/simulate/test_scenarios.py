@@ -233,9 +233,9 @@ def test_a_low_start_rises_before_crossing_to_the_cup() -> None:
 def test_generation_is_fast() -> None:
     best = math.inf
     for seed in range(3):
-        begin = time.perf_counter()
+        begin = time.process_time()  # CPU time: a loaded machine does not stretch it
         synthesise(rng=np.random.default_rng(seed), rate=1000.0)
-        best = min(best, time.perf_counter() - begin)
+        best = min(best, time.process_time() - begin)
     assert best < 0.05  # measured ~3 ms
 
 

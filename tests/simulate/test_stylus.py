@@ -252,9 +252,9 @@ def test_a_ten_second_trajectory_simulates_fast() -> None:
     r = np.column_stack([0.05 * np.sin(np.pi * t), 0.03 * np.cos(2 * t), 0.02 * np.sin(3 * t)])
     best = math.inf
     for _ in range(3):
-        begin = time.perf_counter()
+        begin = time.process_time()  # CPU time: a loaded machine does not stretch it
         simulate(t, r, rng=np.random.default_rng(15))
-        best = min(best, time.perf_counter() - begin)
+        best = min(best, time.process_time() - begin)
     assert best < 0.1  # measured ~2 ms (lfilter fast path)
 
 

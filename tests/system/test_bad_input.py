@@ -587,9 +587,9 @@ def test_bad_input_is_one_line_and_changes_nothing(valid: Valid, tmp_path: Path,
     (tmp_path / "out").mkdir()
     bad = build(valid, tmp_path)
     before = fingerprints(valid.root, tmp_path)
-    started = time.perf_counter()
+    started = time.process_time()  # CPU time (in-process): a loaded machine does not stretch it
     result = invoke(*bad.args)
-    elapsed = time.perf_counter() - started
+    elapsed = time.process_time() - started
     assert result.exit_code == code, result.output
     assert result.exception is None or isinstance(result.exception, SystemExit), result.exc_info
     assert "Traceback" not in result.output and "internal error" not in result.stderr, result.stderr
@@ -604,7 +604,7 @@ def test_bad_input_is_one_line_and_changes_nothing(valid: Valid, tmp_path: Path,
     assert sorted((tmp_path / "out").iterdir()) == [] or name == "record synth/output onto a file"
     if name == "record synth/output onto a file":
         assert [p.name for p in (tmp_path / "out").iterdir()] == ["demos"]
-    assert elapsed < 10, f"{name} took {elapsed:.1f} s to refuse"
+    assert elapsed < 10, f"{name} took {elapsed:.1f} s of CPU to refuse"
 
 
 def test_ten_million_components_fail_fast(valid: Valid, tmp_path: Path) -> None:

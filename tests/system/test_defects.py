@@ -429,11 +429,11 @@ def test_a_decompression_bomb_fails_fast_in_the_readers(frames: dict[str, bytes]
     path = tmp_path / "bomb.mcap"
     path.write_bytes(bomb_log(compression, frames[bomb], claimed, layout))
     for read in (mcap_io.read_pose_log, mcap_io.read_demonstration):
-        started = time.perf_counter()
+        started = time.process_time()  # CPU time: a loaded machine does not stretch it (deadline: wall)
         with memory_cap(), deadline(20), warnings.catch_warnings(), pytest.raises(LogError) as caught:
             warnings.simplefilter("ignore")
             read(path)
-        assert time.perf_counter() - started < 2.0, (read.__name__, time.perf_counter() - started)
+        assert time.process_time() - started < 2.0, (read.__name__, time.process_time() - started)
         assert str(caught.value).startswith(f"{path}: ") and "Memory" not in str(caught.value), caught.value
         if layout == "cut":
             assert "nothing can be recovered" in str(caught.value)
@@ -505,10 +505,10 @@ def test_a_chunk_of_zeros_within_its_claim_is_refused_not_walked(tmp_path: Path)
     frame = zstd_rle_frame(zeros, single_segment=False)
     path = tmp_path / "zeros.mcap"
     path.write_bytes(bomb_log("zstd", frame, zeros, "indexed"))
-    started = time.perf_counter()
+    started = time.process_time()  # CPU time: a loaded machine does not stretch it (deadline: wall)
     with memory_cap(), deadline(20), pytest.raises(LogError, match="holds a record of opcode 0x00"):
         mcap_io.read_pose_log(path)
-    assert time.perf_counter() - started < 2.0
+    assert time.process_time() - started < 2.0
 
 
 # ---------------------------------------------------------------- 5. --rate 1e9 allocated 12 GB
