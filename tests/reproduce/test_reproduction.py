@@ -38,9 +38,10 @@ from tests.support.hand_models import (
     rips_ab,
 )
 
-# "known good" Nelder-Mead evaluation counts of the arc model (ARC_MODEL with the tail, SCENE);
-# a change that makes reproduction slower fails here (allowed: +20 %)
-PINNED_EVALUATIONS = {"robust": 790, "literal": 8830}
+# RATCHET, not a specification: the implementation's own Nelder-Mead evaluation counts on the arc model
+# (ARC_MODEL with the tail, SCENE) when they were last lowered; a change that makes reproduction slower
+# fails here (allowed: +20 %). Lower them when the code gets cheaper; never raise them to pass.
+RATCHET_EVALUATIONS = {"robust": 790, "literal": 8830}
 
 
 @pytest.fixture(scope="module")
@@ -233,7 +234,9 @@ def test_path_follows_the_demonstrated_route(arc_result: R.Reproduction) -> None
     first = samples[: int(DURATION * 200)]
     assert distance_to(first, world_route(arc_result, arc())).max() < 2 * NOISE
     segment = arc_result.segments[0]
-    assert segment.n_accepted == 98 and segment.n_skipped == 0
+    # every optimised time is accepted (section 2.2.2 step 3 skips none), the pins are the segment's ends
+    assert segment.n_skipped == 0 and segment.pinned[0] and segment.pinned[-1]
+    assert segment.n_accepted == len(segment.grid) - np.count_nonzero(segment.pinned)
     assert segment.converged.all()
 
 
@@ -244,8 +247,8 @@ def test_translate_tail_is_anchored_at_its_start_rip(arc_result: R.Reproduction)
     np.testing.assert_allclose(arc_result.positions[-1], SCENE["b"] + [0, 0, 0.05], atol=2 * NOISE)
 
 
-def test_evaluation_counts_stay_within_the_pinned_budget() -> None:
-    for variant, pinned in PINNED_EVALUATIONS.items():
+def test_ratchet_evaluation_counts_stay_within_their_budget() -> None:
+    for variant, pinned in RATCHET_EVALUATIONS.items():
         result = R.reproduce(arc_model(), SCENE, config=R.ReproductionConfig(variant=variant))
         assert result.total_evaluations <= pinned * 1.2, (variant, result.total_evaluations)
 
