@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
@@ -112,6 +113,180 @@ def test_fast_search_equals_brute_force_on_generated_inputs(data: st.DataObject,
     assert as_lists(fast) == as_lists(brute)
 
 
+# --- an independent naive reference of the whole rule (steps 1-3) on tiny inputs ----------------------
+# Written from the rule as _tuple_search's docstring states it, in plain Python loops over pairs and
+# chains: no helper of the module (no _representatives, _runs, _saddle_pieces, sq_dist, tuple_stats).
+# The inputs are dyadic (coordinates k / 256 m, I_k - 1 a power of two, N in {2, 4}, sqrt(tau) a
+# multiple of 1/256): every sum, mean and variance is then exact in floating point, so ties are real
+# ties and both implementations must agree bit for bit.
+
+
+def naive_rips(features: list[np.ndarray], tau: float, *, anchor: int = 0, window: float = 0.02,
+               time_scale: float | None = None) -> list[tuple[list[int], float, list[list[int]]]]:
+    n, sizes = len(features), [len(x) for x in features]
+    s = 10.0 * math.sqrt(tau) if time_scale is None else time_scale
+    stay = 2.0 * math.sqrt(tau)
+    x = [[[float(v) for v in row] for row in f] for f in features]
+
+    def dist2(a: list[float], b: list[float]) -> float:
+        return sum((p - q) ** 2 for p, q in zip(a, b, strict=True))
+
+    def phase(k: int, i: int) -> float:
+        return i / (sizes[k] - 1) if sizes[k] > 1 else 0.0
+
+    def variance_of(tup: list[int]) -> tuple[float, list[float]]:
+        mean = [sum(x[k][tup[k]][d] for k in range(n)) / n for d in range(len(x[0][0]))]
+        return sum(dist2(x[k][tup[k]], mean) for k in range(n)) / n, mean
+
+    # step 1: one anchored tuple per anchor sample, nearest in space-time, ties to the lowest index
+    candidates = []
+    for t in range(sizes[anchor]):
+        tup = []
+        for k in range(n):
+            if k == anchor:
+                tup.append(t)
+                continue
+            costs = [dist2(x[k][i], x[anchor][t]) + (s * phase(k, i) - s * phase(anchor, t)) ** 2
+                     for i in range(sizes[k])]
+            tup.append(costs.index(min(costs)))
+        if variance_of(tup)[0] < tau:
+            candidates.append(tup)
+    if not candidates:
+        return []
+    windows = [max(1, math.floor(window * (size - 1))) for size in sizes]
+
+    # step 2: runs, single linkage
+    m = len(candidates)
+    neighbours: list[set[int]] = [set() for _ in range(m)]
+    for i in range(m):
+        for j in range(i + 1, m):
+            a, b = candidates[i], candidates[j]
+            if abs(b[anchor] - a[anchor]) > windows[anchor]:
+                continue
+            ok = []
+            for k in range(n):
+                near = abs(b[k] - a[k]) <= windows[k]
+                if not near and j == i + 1:  # consecutive: staying in a small box, or the same place
+                    lo, hi = min(a[k], b[k]), max(a[k], b[k])
+                    box = [max(x[k][r][d] for r in range(lo, hi + 1)) - min(x[k][r][d] for r in range(lo, hi + 1))
+                           for d in range(len(x[k][0]))]
+                    near = math.sqrt(sum(v * v for v in box)) <= stay or (
+                        k != anchor and math.sqrt(dist2(x[k][a[k]], x[k][b[k]])) <= stay)
+                ok.append(near)
+            if all(ok):
+                neighbours[i].add(j)
+                neighbours[j].add(i)
+    runs, seen = [], set()
+    for i in range(m):  # components, numbered by their first candidate in anchor order
+        if i in seen:
+            continue
+        stack, run = [i], set()
+        while stack:
+            c = stack.pop()
+            if c not in run:
+                run.add(c)
+                stack.extend(neighbours[c] - run)
+        seen |= run
+        runs.append(sorted(run))
+
+    # step 3: pieces at the saddles between significant minima; one representative each
+    variance = [variance_of(c)[0] for c in candidates]
+    order = sorted(range(m), key=lambda c: (variance[c], candidates[c]))
+    rank = {c: r for r, c in enumerate(order)}
+
+    def step(k: int, i: int) -> float:
+        if sizes[k] < 2:
+            return 0.0
+        before, after = max(i - 1, 0), min(i + 1, sizes[k] - 1)
+        return math.sqrt(dist2(x[k][after], x[k][before])) / (after - before)
+
+    speed = [sum(step(k, c[k]) for k in range(n)) for c in candidates]
+    out = []
+    for run in runs:
+        r = [rank[c] for c in run]
+        v = [variance[c] for c in run]
+        minima = [min(range(len(run)), key=lambda i: r[i])]  # the run's best always counts
+        for c in range(len(run)):
+            if c == minima[0] or (c > 0 and r[c - 1] < r[c]) or (c + 1 < len(run) and r[c + 1] < r[c]):
+                continue  # not a local minimum
+            saddles = []
+            for direction in (-1, 1):  # the highest-ranked element before the nearest lower one
+                j, highest = c + direction, None
+                while 0 <= j < len(run) and r[j] > r[c]:
+                    highest = j if highest is None or r[j] > r[highest] else highest
+                    j += direction
+                if 0 <= j < len(run):
+                    saddles.append(highest)
+            saddle = min(saddles, key=lambda i: r[i])
+            if v[saddle] >= max(4.0 * v[c], 0.25 * tau):
+                minima.append(c)
+        minima.sort()
+        cuts = [a + max(range(b - a + 1), key=lambda i: (v[a + i], -i))  # the first highest between them
+                for a, b in zip(minima, minima[1:], strict=False)]
+        bounds = [0, *cuts, len(run)]
+        for lo, hi in zip(bounds, bounds[1:], strict=False):
+            piece = run[lo:hi]
+            best = min(piece, key=lambda c: rank[c])
+            close = [c for c in piece if variance[c] <= variance[best] + 0.1 * tau]
+            chosen = min(close, key=lambda c: (speed[c], rank[c]))
+            span = [[min(candidates[c][k] for c in piece), max(candidates[c][k] for c in piece)] for k in range(n)]
+            out.append((candidates[chosen], variance[chosen], span))
+    return out
+
+
+@given(
+    data=st.data(),
+    n_demos=st.sampled_from([2, 4]),
+    dims=st.integers(1, 3),
+    spread=st.sampled_from([2, 3]),
+    time_scale=st.sampled_from([None, 0.0]),
+    window=st.sampled_from([0.02, 0.3]),
+)
+def test_search_rips_equals_a_naive_reference_of_steps_1_to_3(data: st.DataObject, n_demos: int, dims: int,
+                                                             spread: int, time_scale: float | None,
+                                                             window: float) -> None:
+    sizes = data.draw(st.lists(st.sampled_from([2, 3, 5, 9, 17]), min_size=n_demos, max_size=n_demos))
+    features = [np.array(data.draw(st.lists(st.lists(st.integers(0, 4), min_size=dims, max_size=dims),
+                                            min_size=n, max_size=n)), dtype=float) / 256 for n in sizes]
+    tau = (spread / 256) ** 2
+    anchor = data.draw(st.integers(0, n_demos - 1))
+    expected = naive_rips(features, tau, anchor=anchor, window=window, time_scale=time_scale)
+    found = rip_search.search_rips(features, tau, anchor=anchor, window=window, time_scale=time_scale)
+    assert [(r.sample_indices.tolist(), r.variance, r.span.tolist()) for r in found] == expected
+
+
+@given(data=st.data(), n_demos=st.sampled_from([2, 4]), spread=st.sampled_from([2, 3, 4]),
+       time_scale=st.sampled_from([None, 0.0]))
+def test_search_rips_equals_the_naive_reference_along_one_shared_path(data: st.DataObject, n_demos: int,
+                                                                     spread: int, time_scale: float | None) -> None:
+    """Long runs (every demonstration on one path, a sample or two apart): variance profiles with several
+    minima and saddles, where step 3's persistence rule decides."""
+    path = np.cumsum(np.array(data.draw(st.lists(st.lists(st.integers(-2, 2), min_size=2, max_size=2),
+                                                 min_size=17, max_size=17))), axis=0)
+    features = [(path + np.array(data.draw(st.lists(st.lists(st.integers(-2, 2), min_size=2, max_size=2),
+                                                    min_size=17, max_size=17)))) / 256 for _ in range(n_demos)]
+    tau = (spread / 256) ** 2
+    expected = naive_rips(features, tau, time_scale=time_scale)
+    found = rip_search.search_rips(features, tau, time_scale=time_scale)
+    assert [(r.sample_indices.tolist(), r.variance, r.span.tolist()) for r in found] == expected
+
+
+def test_the_naive_reference_on_a_case_worked_by_hand() -> None:
+    """The reference itself, on a case worked by hand (window 1 sample, stay radius 2/256): a dwells at
+    both ends, b moves steadily; the candidates [0,0] [1,0] | [2,2] | [3,4] [4,4] make three runs (b
+    jumps 2 samples between them, and its box over the jump is 2 sqrt(2)/256 wide); of equal spreads
+    the one where the demonstrations move least represents its run: [0,0] (a at rest, b's step
+    sqrt(2)/256) over [1,0], and [4,4] (a at rest) over [3,4]."""
+    a = np.array([[0, 0], [0, 0], [2, 2], [4, 4], [4, 4]], dtype=float) / 256
+    b = np.array([[0, 0], [1, 1], [2, 2], [3, 3], [4, 4]], dtype=float) / 256
+    found = naive_rips([a, b], (1 / 256) ** 2, time_scale=0.0)
+    assert found == [([0, 0], 0.0, [[0, 1], [0, 0]]), ([2, 2], 0.0, [[2, 2], [2, 2]]),
+                     ([4, 4], 0.0, [[3, 4], [4, 4]])]
+    assert [(r.sample_indices.tolist(), r.span.tolist()) for r in rip_search.search_rips([a, b], (1 / 256) ** 2,
+                                                                                         time_scale=0.0)] == \
+        [(tup, span) for tup, _, span in found]
+
+
 def test_representatives_satisfy_the_rule_independently(rng: np.random.Generator) -> None:
     """Each tuple is in S (eq. 5 by numpy's var), anchored (step 1 by an independent argmin) and inside
     its span."""
@@ -133,7 +308,9 @@ def test_representatives_satisfy_the_rule_independently(rng: np.random.Generator
 
 
 def test_every_tuple_of_the_papers_set_has_a_close_candidate(rng: np.random.Generator) -> None:
-    """The stated recall bound (time_scale = 0): T in S -> sigma^2(A(T_a)) <= sigma^2(T) + |x_a - mu|^2."""
+    """The stated recall bound (time_scale = 0): T in S -> sigma^2(A(T_a)) <= sigma^2(T) + |x_a - mu|^2;
+    so a tuple of the paper's set whose bound is below tau has its anchor sample inside a RIP that
+    search_rips returns (its candidate A(T_a) joins a piece, whose span covers it)."""
     features, _ = planted_features(rng, [25, 22, 24], [np.array([0.0, 0.01, 0.0])], dwell=3, noise=1e-3)
     tau = (3e-3) ** 2
     grid = np.stack(np.meshgrid(*[np.arange(len(x)) for x in features], indexing="ij"), -1).reshape(-1, 3)
@@ -141,6 +318,9 @@ def test_every_tuple_of_the_papers_set_has_a_close_candidate(rng: np.random.Gene
     variance = np.var(points, axis=1).sum(axis=1)
     members = grid[variance < tau]
     assert len(members) > 10
+    found = rip_search.search_rips(features, tau, time_scale=0.0)
+    assert found
+    covered = 0
     for tup in members:
         anchor_point = features[0][tup[0]]
         candidate = [tup[0]] + [space_time_nearest(features[k], anchor_point, 0.0, 0.0) for k in (1, 2)]
@@ -148,6 +328,13 @@ def test_every_tuple_of_the_papers_set_has_a_close_candidate(rng: np.random.Gene
         own = np.array([features[k][tup[k]] for k in range(3)])
         bound = np.var(own, axis=0).sum() + np.sum((anchor_point - own.mean(axis=0)) ** 2)
         assert np.var(pts, axis=0).sum() <= bound + 1e-18
+        if bound < tau * (1 - 1e-9):  # the candidate is in S: some RIP's piece holds it
+            assert any(r.span[0, 0] <= tup[0] <= r.span[0, 1] for r in found), tup
+            covered += 1
+    assert covered > 0
+    for r in found:  # and what search_rips returns is in the paper's set S (eq. 5)
+        pts = np.array([features[k][r.sample_indices[k]] for k in range(3)])
+        assert np.var(pts, axis=0).sum() < tau
 
 
 def test_a_dwell_longer_than_the_window_is_one_rip(rng: np.random.Generator) -> None:
