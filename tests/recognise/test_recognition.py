@@ -457,6 +457,48 @@ def reference_score(model: BehaviourModel, demo: Demonstration) -> dict:
             "samples": matched.tolist(), "distances": distances, "rip_lls": rip_ll}
 
 
+def brute_force_matches(model: BehaviourModel, demo: Demonstration) -> tuple[list[int], float]:
+    """The matching rule by exhaustion, independent of recognition's place_rips, match_costs and
+    ordered_assignment: each RIP placed by ``ModelRip.locate`` at the log's fixed fiducials (section
+    2.2.1), the cost of each (RIP, sample) written from matching's stated formula, and the least total
+    over EVERY strictly increasing assignment of samples to the RIPs (all C(n, R) of them)."""
+    fiducials = {name: track.positions[0] for name, track in demo.fiducials.items()}
+    d, duration = demo.n_dims, demo.times[-1] - demo.times[0]
+    cap = d / 2 * recognition.MATCH_CAP_SPREADS**2
+    cost = np.empty((len(model.rips), demo.n_samples))
+    for r, rip in enumerate(model.rips):
+        spread = max(rip.spread, recognition.SPREAD_FLOOR)
+        time_spread = max(rip.time_spread, recognition.TIME_SPREAD_FLOOR)
+        for i in range(demo.n_samples):
+            spatial = d / 2 * (np.linalg.norm(demo.positions[i] - rip.locate(fiducials)) / spread) ** 2
+            prior = 0.5 * (((demo.times[i] - demo.times[0]) / duration - rip.normalised_time) / time_spread) ** 2
+            cost[r, i] = -np.log(np.exp(-spatial) + np.exp(-cap)) + prior
+    every = np.array(list(itertools.combinations(range(demo.n_samples), len(model.rips))))
+    totals = cost[np.arange(len(model.rips)), every].sum(axis=1)
+    best = int(np.argmin(totals))
+    return every[best].tolist(), float(totals[best])
+
+
+def test_matching_equals_brute_force_over_every_ordered_assignment_on_short_logs(line_model) -> None:
+    """Short logs (12-22 samples, so all C(n, 6) assignments can be tried), right and wrong drawings,
+    several seeds: the fast scorer and match_rips find the assignment exhaustion finds."""
+    model, _, _ = line_model
+    assert all(all(len(track.times) == 1 for track in demo.fiducials.values()) for demo in line_model[1])
+    checked = 0
+    for seed, variant in itertools.product(range(3), ("correct", "skip-dip", "line-elsewhere", "reversed")):
+        demo = scenarios.synthesise(rng=np.random.default_rng([SEED, 40, seed]), variant=variant, rate=100.0)
+        step = max(1, demo.n_samples // (12 + 5 * seed))  # 12-22 samples
+        short = replace(demo, times=demo.times[::step], positions=demo.positions[::step])
+        expected, total = brute_force_matches(model, short)
+        assert [m.sample for m in recognition.score_demonstration(model, short).rip_matches] == expected
+        matched = recognition.match_rips(model, short)
+        assert matched.tolist() == expected
+        costs, _ = recognition.match_costs(model, short)
+        assert costs[np.arange(len(expected)), expected].sum() == pytest.approx(total, rel=1e-12)
+        checked += 1
+    assert checked == 12
+
+
 def moved_cup(demo: Demonstration) -> Demonstration:
     """The same log with the ink cup's track given twice (not fixed): RIPs placed at every sample."""
     cup = demo.fiducials["ink_cup"]
