@@ -17,6 +17,7 @@ LOO_REFITS = ("warm", "full", "downdate")
 NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
 COVARIANCES = ("select", "full")
 SELECTIONS = ("loo", "bic")
+EMS = ("default", "literal")  # literal: section 2.1.4 as written (segment_fit.fit_segment)
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,9 @@ class CharacteriseConfig:
     loo_refit: str = "downdate"     # calibration's refits: "warm" (EM from the full fit), "full" (fit_segment)
     #                                 or "downdate" (one M-step from the full fit's statistics)
     loo_em_iterations: int = 100    # "warm": EM steps per leave-one-out refit at most
+    em: str = "default"             # "literal": the split/merge EM of section 2.1.4 as written (all
+    #                                 `iterations`, the last mixture, the eigenvalue floor, pi < K/S);
+    #                                 floor, selection and covariance options then do not apply
 
     def as_dict(self) -> dict[str, Any]:
         return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
@@ -55,7 +59,8 @@ class CharacteriseConfig:
                 "max_doubles": self.max_doubles, "covariance": self.covariance, "selection": self.selection,
                 "normalisation": self.normalisation,
                 "templates": list(self.templates), "transit_quorum": self.transit_quorum,
-                "calibrate": self.calibrate, "loo_refit": self.loo_refit}
+                "calibrate": self.calibrate, "loo_refit": self.loo_refit,
+                **({"em": self.em} if self.em != "default" else {})}  # absent: default (older models' bytes)
 
     def __post_init__(self) -> None:
         if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:
@@ -66,6 +71,8 @@ class CharacteriseConfig:
             raise ValueError(f"covariance must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}.")
         if self.selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}.")
+        if self.em not in EMS:
+            raise ValueError(f"em must be one of {', '.join(EMS)}, got {self.em!r}.")
         if self.normalisation not in NORMALISATIONS:
             raise ValueError(f"normalisation must be one of {', '.join(NORMALISATIONS)}, "
                              f"got {self.normalisation!r}.")

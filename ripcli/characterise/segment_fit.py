@@ -29,6 +29,8 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
     if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
         raise DataError(f"segment {index} ({segment_label(segment, kept)}) is too short to fit: "
                         f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
+    if config.em == "literal":
+        return fit_literal(samples, config, rng)
     if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
         return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                            min_eigenvalue=config.covariance_floor, covariance=config.covariance)
@@ -38,6 +40,21 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                        floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),
                        covariance=config.covariance, groups=groups)
+
+
+LITERAL_EIGENVALUE_FLOOR = 1e-2  # step 3's "some minimum" on every eigenvalue, in standardised units
+
+
+def fit_literal(samples: FloatArray, config: CharacteriseConfig, rng: np.random.Generator) -> MixtureFit:
+    """Section 2.1.4 as written, the paper's baseline (``--em literal``): one random component (step 1),
+    EM to convergence (2) with every covariance's eigenvalues kept above a minimum (3, the
+    standardised floor LITERAL_EIGENVALUE_FLOOR), elimination of components with pi < K/S, S the
+    resampled rows (4), merge (5) and split by eq. 12 (6) from the last mixture, for all
+    ``config.iterations`` outer iterations (7-8: no patience, no reverting to a better one), and the
+    last mixture kept. Full covariances; no criterion chooses anything."""
+    return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
+                       min_eigenvalue=LITERAL_EIGENVALUE_FLOOR, patience=None, revert_worse=False, keep="last",
+                       covariance="full")
 
 
 def physical_floor(segment: Segment, config: CharacteriseConfig) -> FloatArray:

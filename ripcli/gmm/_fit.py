@@ -80,11 +80,13 @@ class MixtureFit:
     """What :func:`fit_mixture` returns.
 
     mixture : GaussianMixture           the best by ``criterion_name`` over all outer iterations, X's units
+                                        (``keep="last"``: the last outer iteration's, the paper's)
     criterion : float                   its value (nats for "mml"; -2 x nats + penalty for "bic")
     criterion_name : str                "mml" or "bic"
     log_likelihood : float              nats per sample, mean log G(x) of ``mixture`` on X
     n_components : int
-    best_iteration : int                1-based outer iteration that produced ``mixture``
+    best_iteration : int                1-based outer iteration that produced ``mixture`` (``keep="last"``:
+                                        the last one run)
     history : tuple of FitProgress      one per outer iteration run
     moves : tuple of str                the ``move`` of each outer iteration
     converged : bool                    the EM runs behind ``mixture`` converged within max_em
@@ -159,7 +161,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
                 merge_threshold: float = 0.1, patience: int | None = 10, revert_worse: bool = True,
                 accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None,
                 floor: FloatArray | None = None, n_effective: float | None = None,
-                covariance: Literal["full", "select"] = "full", groups: object | None = None) -> MixtureFit:
+                covariance: Literal["full", "select"] = "full", groups: object | None = None,
+                keep: Literal["best", "last"] = "best") -> MixtureFit:
     r"""The split/merge EM of section 2.1.4: fit a Gaussian mixture of unknown size to X (S, D).
 
     Each column is standardised (mean 0, std 1; a constant column keeps std 1) and the result mapped
@@ -217,6 +220,12 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     criterion reported is then -2 n_effective x that held-out mean log-likelihood (``criterion_name``
     "loo"), so lower is still better.
 
+    ``keep="last"`` returns the mixture of the last outer iteration run (after its EM and elimination),
+    whatever its criterion: section 2.1.4 as written keeps no best-so-far, it stops at the iteration
+    limit (steps 7-8). With ``patience=None, revert_worse=False`` it is the paper's loop (the baseline
+    ``characterise --em literal`` runs); not with ``groups`` or ``covariance="select"``, which choose
+    among the iterations by construction.
+
     Every EM run uses SQUAREM acceleration unless ``accelerate=False`` (see :func:`em`); EM runs that
     exhaust ``max_em`` produce one ConvergenceWarning at the end. ``callback`` receives a
     :class:`FitProgress` after every outer iteration. Deterministic: the same X and the same seeded
@@ -239,6 +248,10 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         raise ValueError(f"`criterion` must be one of {sorted(CRITERIA)}, got {criterion!r}.")
     if covariance not in ("full", "select") or (covariance == "select" and criterion != "bic"):
         raise ValueError(f"`covariance` must be 'full' or (with criterion 'bic') 'select', got {covariance!r}.")
+    if keep not in ("best", "last"):
+        raise ValueError(f"`keep` must be 'best' or 'last', got {keep!r}.")
+    if keep == "last" and (groups is not None or covariance != "full"):
+        raise ValueError("`keep='last'` (the paper's last mixture) takes no `groups` and covariance='full'.")
     score = CRITERIA[criterion]
     n = len(samples)
     evidence = float(n if n_effective is None else n_effective)
@@ -312,6 +325,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         if stop_reason != "max_outer":
             break
 
+    last = candidate  # the last outer iteration's mixture (keep="last")
     if unconverged_runs:
         warnings.warn(
             f"fit_mixture: {unconverged_runs} EM run(s) stopped at max_em={max_em} before the mean "
@@ -371,6 +385,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
                 per_size[size] = _Best(value, structured, in_units, candidate.iteration, candidate.converged,
                                        total_log_lik / n)
         best = min(per_size.values(), key=lambda b: b.value)
+    if keep == "last":
+        best = last
     return MixtureFit(
         mixture=best.in_units, criterion=best.value, criterion_name=criterion if groups is None else "loo",
         log_likelihood=best.log_likelihood,

@@ -590,3 +590,42 @@ def test_mixture_from_responsibilities_is_the_weighted_moments_floored() -> None
     np.testing.assert_allclose(got.weights, resp.sum(axis=0) / 200, rtol=1e-12)
     with pytest.raises(ValueError, match="weight on every component"):
         gmm.mixture_from_responsibilities(X, np.column_stack([np.ones(200), np.zeros(200)]), min_eigenvalue=1e-3)
+
+
+# --- keep="last": section 2.1.4 as written keeps the last mixture -----------------------------------
+
+
+def _three_blobs(seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.vstack([rng.normal(size=(150, 2)), rng.normal(size=(150, 2)) + [4, 0],
+                      rng.normal(size=(150, 2)) + [0, 5]])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_papers_loop_keeps_the_last_mixture_not_the_best(seed: int) -> None:
+    X = _three_blobs(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        last = gmm.fit_mixture(X, rng=np.random.default_rng(seed), max_outer=20, patience=None,
+                               revert_worse=False, keep="last")
+        best = gmm.fit_mixture(X, rng=np.random.default_rng(seed), max_outer=20, patience=None,
+                               revert_worse=False)
+    assert len(last.history) == 20 and last.stop_reason == "max_outer"  # every iteration runs
+    assert [p.criterion for p in last.history] == [p.criterion for p in best.history]  # the same search
+    final = last.history[-1]
+    assert last.best_iteration == 20 and last.n_components == final.n_components
+    assert last.criterion == final.criterion
+    assert float(np.mean(gmm.log_density(X, last.mixture))) == pytest.approx(final.log_likelihood, rel=1e-12)
+    # the default keeps the best criterion seen, which the paper's loop does not
+    assert best.criterion == min(p.criterion for p in best.history)
+    assert best.best_iteration < 20 and best.n_components != last.n_components
+
+
+def test_keep_last_refuses_what_chooses_among_iterations() -> None:
+    X = _three_blobs(0)
+    with pytest.raises(ValueError, match="keep='last'"):
+        gmm.fit_mixture(X, rng=np.random.default_rng(0), keep="last", groups=np.repeat([0, 1, 2], 150))
+    with pytest.raises(ValueError, match="keep='last'"):
+        gmm.fit_mixture(X, rng=np.random.default_rng(0), keep="last", covariance="select")
+    with pytest.raises(ValueError, match="`keep` must be 'best' or 'last'"):
+        gmm.fit_mixture(X, rng=np.random.default_rng(0), keep="first")  # type: ignore[arg-type]
