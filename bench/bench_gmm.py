@@ -21,7 +21,9 @@ one included; both methods see the same cuts.) Per fold and method:
 
 Methods: ``ripcli`` (``pipeline.fit_segment`` with the default ``CharacteriseConfig``: what
 ``ripcli characterise`` fits), ``ripcli 0.5`` (the same with ripcli 0.5's selection: floor relative
-to each column's spread, every resampled row counted as an observation), ``sklearn BIC``
+to each column's spread, every resampled row counted as an observation), ``ripcli literal EM`` (the
+paper's baseline, ``characterise --em literal``: section 2.1.4 as written, 45 iterations, the last
+mixture), ``sklearn BIC``
 (``sklearn.mixture.GaussianMixture``, full covariances, K = 1..15, lowest BIC; its defaults on the
 raw columns) and ``sklearn BIC std`` (the
 same sweep on standardised columns with ``reg_covar`` = 1e-2 -- ripcli's eigenvalue floor as a
@@ -58,6 +60,8 @@ CONFIG = pipeline.CharacteriseConfig(calibrate=False)
 # ripcli <= 0.5's selection, side by side: the floor relative to each column's spread, every row an observation
 OLD_CONFIG = pipeline.CharacteriseConfig(calibrate=False, covariance_floor=0.01, observation_interval=None,
                                         covariance="full")
+# the paper's baseline: section 2.1.4 as written (characterise --em literal)
+LITERAL_CONFIG = pipeline.CharacteriseConfig(calibrate=False, em="literal")
 DOMINATED = 0.9  # a component taking this share of its responsibility from one piece is that piece's
 LINE_SEEDS = {True: (0,), False: (0, 1, 2)}       # characterisations (quick, full)
 LINE_DEMOS = {True: 4, False: 5}                  # demonstrations per characterisation
@@ -133,6 +137,10 @@ def fit_ripcli_old(segment: Segment, seed: int) -> gmm.GaussianMixture:
     return pipeline.fit_segment(segment, OLD_CONFIG, np.random.default_rng(seed)).mixture
 
 
+def fit_ripcli_literal(segment: Segment, seed: int) -> gmm.GaussianMixture:
+    return pipeline.fit_segment(segment, LITERAL_CONFIG, np.random.default_rng(seed)).mixture
+
+
 def dominated_share(segment: Segment, mixture: gmm.GaussianMixture) -> tuple[int, int]:
     """Components taking >= DOMINATED of their responsibility from one piece, and all components."""
     resp = np.array([gmm.responsibilities(resample_piece(piece, N_POINTS), mixture).sum(axis=0)
@@ -162,9 +170,9 @@ def fit_sklearn_standardised(segment: Segment, seed: int) -> gmm.GaussianMixture
 
 
 METHODS: dict[str, Callable[[Segment, int], gmm.GaussianMixture]] = {
-    "ripcli": fit_ripcli, "ripcli 0.5": fit_ripcli_old, "sklearn BIC": fit_sklearn,
-    "sklearn BIC std": fit_sklearn_standardised}
-PEERS = ("ripcli 0.5", "sklearn BIC", "sklearn BIC std")
+    "ripcli": fit_ripcli, "ripcli 0.5": fit_ripcli_old, "ripcli literal EM": fit_ripcli_literal,
+    "sklearn BIC": fit_sklearn, "sklearn BIC std": fit_sklearn_standardised}
+PEERS = ("ripcli 0.5", "ripcli literal EM", "sklearn BIC", "sklearn BIC std")
 
 
 def evaluate(fold: Fold, seed: int) -> dict[str, dict[str, float]]:
@@ -332,7 +340,7 @@ def _run(quick: bool) -> dict[str, Any]:
         "title": "Gaussian mixtures (section 2.1.4): split/merge EM vs scikit-learn BIC sweep",
         "goal": "held-out log-likelihood per sample at least scikit-learn's BIC sweep (K = 1..15) on >= 2/3 of "
                 "the line-drawing folds and on LASA, median difference >= 0 (issue 15); ripcli 0.5's selection "
-                "side by side",
+                "and the paper's literal EM (`--em literal`) side by side",
         "met": all(summaries[d]["sklearn BIC"]["ripcli_better"] * 3 >= 2 * len(results[d])
                    and summaries[d]["sklearn BIC"]["ripcli_minus"][0] >= 0 for d in results),
         "markdown": "\n".join(md),
@@ -349,6 +357,7 @@ def _run(quick: bool) -> dict[str, Any]:
         out[f"{key}: ripcli one-piece components"] = summary["ripcli"]["dominated"]
         out[f"{key}: ripcli 0.5 one-piece components"] = summary["ripcli 0.5"]["dominated"]
         out[f"{key}: sklearn_bic K (median)"] = summary["sklearn BIC"]["K"][0]
+        out[f"{key}: ripcli literal EM K (median)"] = summary["ripcli literal EM"]["K"][0]
     out["folds"] = results
     out["speed"] = speed_rows
     return out
