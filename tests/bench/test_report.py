@@ -23,9 +23,12 @@ ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 
 
+@pytest.mark.may_skip_in_ci("until the first `make bench` by this harness, docs/benchmarks.md is the old hand-made one")
 def test_the_published_report_is_the_rendering_of_its_json():
     report, results = DOCS / "benchmarks.md", DOCS / "benchmarks.json"
     if not results.exists():
+        # once the harness has written the report, its JSON must be there
+        assert "Written by `bench/run.py`" not in report.read_text(), "docs/benchmarks.json is missing"
         pytest.skip("docs/benchmarks.json is not there yet (the next `make bench` writes it)")
     document = json.loads(results.read_text())
     assert report.read_text() == harness.render(document), \
