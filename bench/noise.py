@@ -127,10 +127,14 @@ def both(*verdicts: Verdict) -> Verdict:
 
 
 def word(verdict: Verdict) -> str:
-    """The report's word for a verdict."""
-    if verdict == NOISE:
+    """The report's word for a verdict (True, False, numpy's bools, None or NOISE)."""
+    if verdict is None:
+        return "see below"
+    if isinstance(verdict, str):
+        if verdict != NOISE:
+            raise ValueError(f"a verdict is True, False, None or {NOISE!r}, got {verdict!r}")
         return NOISE
-    return "met" if verdict is True else "not met" if verdict is False else "see below"
+    return "met" if bool(verdict) else "not met"
 
 
 def claim(spread: Spread, bar: float, *, at: str = "<=", spec: str = ".2f", unit: str = "") -> str:

@@ -52,6 +52,15 @@ def test_a_range_straddling_the_bar_is_within_noise_not_met():
     assert noise.at_least(spread, 4.0) == noise.NOISE
 
 
+def test_the_words_of_the_verdicts():
+    import numpy as np
+
+    assert [noise.word(v) for v in (True, False, None, noise.NOISE, np.bool_(True), np.bool_(False))] == \
+        ["met", "not met", "see below", "within noise", "met", "not met"]
+    with pytest.raises(ValueError, match="got 'maybe'"):
+        noise.word("maybe")
+
+
 def test_fewer_than_five_repeats_give_no_verdict():
     assert noise.at_most(noise.Spread.of([1.0, 1.0, 1.0, 1.0]), 2.0) is None
     assert noise.at_most(noise.Spread.of([1.0] * 5), 2.0) is True
