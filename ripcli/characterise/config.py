@@ -18,6 +18,7 @@ LOO_REFITS = ("warm", "full", "downdate")
 NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
 COVARIANCES = ("select", "full")
 SELECTIONS = ("loo", "bic")
+EMS = ("default", "literal")  # literal: section 2.1.4 as written (segment_fit.fit_segment)
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,9 @@ class CharacteriseConfig:
     loo_em_iterations: int = 100    # "warm": EM steps per leave-one-out refit at most
     align: str = "none"             # "none": the paper's p(x, T) over real time; "dtw": each segment's pieces
     #                                 registered to their DBA template first (characterise.alignment)
+    em: str = "default"             # "literal": the split/merge EM of section 2.1.4 as written (all
+    #                                 `iterations`, the last mixture, the eigenvalue floor, pi < K/S);
+    #                                 floor, selection and covariance options then do not apply
 
     def as_dict(self) -> dict[str, Any]:
         return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
@@ -59,7 +63,8 @@ class CharacteriseConfig:
                 "normalisation": self.normalisation,
                 "templates": list(self.templates), "transit_quorum": self.transit_quorum,
                 "calibrate": self.calibrate, "loo_refit": self.loo_refit,
-                **({"align": self.align} if self.align != "none" else {})}  # older models' bytes kept
+                **({"align": self.align} if self.align != "none" else {}),
+                **({"em": self.em} if self.em != "default" else {})}  # absent: default (older models' bytes kept)
 
     def __post_init__(self) -> None:
         if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:
@@ -72,6 +77,8 @@ class CharacteriseConfig:
             raise ValueError(f"align must be one of {', '.join(ALIGNMENTS)}, got {self.align!r}.")
         if self.selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}.")
+        if self.em not in EMS:
+            raise ValueError(f"em must be one of {', '.join(EMS)}, got {self.em!r}.")
         if self.normalisation not in NORMALISATIONS:
             raise ValueError(f"normalisation must be one of {', '.join(NORMALISATIONS)}, "
                              f"got {self.normalisation!r}.")

@@ -45,12 +45,11 @@ from ripcli.io import csv_trace as csv_io
 from ripcli.io import mcap as mcap_io
 from ripcli.io import scene
 from ripcli.io.model_file import load_model
+from tests.support.environment import RIPCLI
 
 ROOT = Path(__file__).resolve().parents[2]
-RIPCLI = ROOT / ".venv" / "bin" / "ripcli"
 LOGS = sorted((ROOT / "fixtures" / "line-drawing").glob("demo-*.mcap"))
 SCENE = ROOT / "fixtures" / "scenes" / "line-drawing-new.json"
-needs_ripcli = pytest.mark.skipif(not RIPCLI.exists(), reason="needs the installed .venv/bin/ripcli")
 ADDRESS_SPACE = 4 * 1024**3  # a regression must fail the test, not exhaust the machine
 
 
@@ -123,7 +122,7 @@ def run_measured(args: list[object], tmp_path: Path, *, timeout: float = 60.0) -
     out, err, report = tmp_path / ".stdout", tmp_path / ".stderr", tmp_path / ".usage"
     with out.open("wb") as stdout, err.open("wb") as stderr:
         started = time.perf_counter()
-        process = subprocess.Popen([sys.executable, "-c", _MEASURED, str(report), str(ADDRESS_SPACE), str(RIPCLI),
+        process = subprocess.Popen([sys.executable, "-c", _MEASURED, str(report), str(ADDRESS_SPACE), *RIPCLI,
                                     *map(str, args)], stdout=stdout, stderr=stderr, start_new_session=True)
         try:
             process.wait(timeout=timeout)
@@ -150,7 +149,6 @@ def write_trace(path: Path, rows: list[tuple[float, ...]], header: str = "t,x,y"
 
 
 # ----------------------------------------------------- 1. a library's warning hung the CLI (growing memory)
-@needs_ripcli
 def test_a_missing_glyph_warning_is_one_line_and_the_plot_of_a_cjk_fiducial_succeeds(tmp_path: Path) -> None:
     """matplotlib warns for each glyph DejaVu Sans lacks; showing that warning inside the
     recording context appended it to the list being shown, forever (~57 MB/s)."""
@@ -167,7 +165,6 @@ def test_a_missing_glyph_warning_is_one_line_and_the_plot_of_a_cjk_fiducial_succ
     assert all(line.startswith(("ripcli: warning: ", "wrote ")) for line in run.lines), run.stderr
 
 
-@needs_ripcli
 def test_a_numpy_overflow_warning_is_one_line_and_the_command_ends(tmp_path: Path) -> None:
     """Positions near 1e300 m overflow numpy's arithmetic (RuntimeWarning) in characterise."""
     logs = []
@@ -438,11 +435,11 @@ def test_a_decompression_bomb_fails_fast_in_the_readers(frames: dict[str, bytes]
     path = tmp_path / "bomb.mcap"
     path.write_bytes(bomb_log(compression, frames[bomb], claimed, layout))
     for read in (mcap_io.read_pose_log, mcap_io.read_demonstration):
-        started = time.perf_counter()
+        started = time.process_time()  # CPU time: a loaded machine does not stretch it (deadline: wall)
         with memory_cap(), deadline(20), warnings.catch_warnings(), pytest.raises(LogError) as caught:
             warnings.simplefilter("ignore")
             read(path)
-        assert time.perf_counter() - started < 2.0, (read.__name__, time.perf_counter() - started)
+        assert time.process_time() - started < 2.0, (read.__name__, time.process_time() - started)
         assert str(caught.value).startswith(f"{path}: ") and "Memory" not in str(caught.value), caught.value
         if layout == "cut":
             assert "nothing can be recovered" in str(caught.value)
@@ -450,7 +447,6 @@ def test_a_decompression_bomb_fails_fast_in_the_readers(frames: dict[str, bytes]
             assert "corrupt MCAP" in str(caught.value)
 
 
-@needs_ripcli
 @pytest.mark.parametrize("layout", ["cut", "unindexed"])  # the issue's two files; "indexed" in-process above
 def test_a_decompression_bomb_costs_recognise_and_replay_little(model: Path, frames: dict[str, bytes],
                                                                 tmp_path: Path, layout: str) -> None:
@@ -515,14 +511,13 @@ def test_a_chunk_of_zeros_within_its_claim_is_refused_not_walked(tmp_path: Path)
     frame = zstd_rle_frame(zeros, single_segment=False)
     path = tmp_path / "zeros.mcap"
     path.write_bytes(bomb_log("zstd", frame, zeros, "indexed"))
-    started = time.perf_counter()
+    started = time.process_time()  # CPU time: a loaded machine does not stretch it (deadline: wall)
     with memory_cap(), deadline(20), pytest.raises(LogError, match="holds a record of opcode 0x00"):
         mcap_io.read_pose_log(path)
-    assert time.perf_counter() - started < 2.0
+    assert time.process_time() - started < 2.0
 
 
 # ---------------------------------------------------------------- 5. --rate 1e9 allocated 12 GB
-@needs_ripcli
 def test_an_absurd_resampling_rate_is_refused_before_allocating(tmp_path: Path) -> None:
     run = run_measured(["record", "replay", ROOT / "fixtures" / "trace.csv", "-o", tmp_path / "r.mcap",
                         "--rate", "1e9"], tmp_path)
