@@ -64,12 +64,21 @@ _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
     """The model as the JSON document, digest included."""
     payload = _payload(model)
-    document: dict[str, Any] = {"format": FORMAT, "version": f"{VERSION[0]}.{VERSION[1]}",
+    major, minor = written_version(model)
+    document: dict[str, Any] = {"format": FORMAT, "version": f"{major}.{minor}",
                                 "name": model.name, "units": model.units}
     document.update(payload)
     document["provenance"] = dict(model.provenance)
     document["digest"] = payload_digest(payload)
     return document
+
+
+def written_version(model: BehaviourModel) -> tuple[int, int]:
+    """The format version a model is written at: the lowest from 1.4 on whose fields it uses, so a model
+    without a newer feature keeps its bytes and loads in readers of 1.4 without a warning."""
+    if any(segment.timing is not None for segment in model.segments):
+        return (1, 5)
+    return (1, 4)
 
 
 def _payload(model: BehaviourModel) -> dict[str, Any]:
