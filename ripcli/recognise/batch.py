@@ -12,9 +12,8 @@ score_demonstration.
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -24,18 +23,19 @@ from ripcli.core.demonstration import Demonstration
 from ripcli.model import BehaviourModel
 from ripcli.recognise.diagnosis import diagnose
 from ripcli.recognise.fast import (
+    SAMPLE_BLOCK,
     Pieces,
+    cut_pieces,
     full_piece_maps,
     interpolate_at,
-    log_view,
+    match_blocks,
     model_constants,
-    piece_weights,
     refine_anchors,
     rip_positions,
     score_demonstration,
     whitening,
 )
-from ripcli.recognise.matching import MATCH_CAP_SPREADS, RipMatch, check_log, rip_log_density
+from ripcli.recognise.matching import RipMatch, check_log, rip_log_density
 from ripcli.recognise.scoring import LOG_DENSITY_FLOOR, Score
 
 
@@ -71,7 +71,6 @@ class _BatchConstants:
     placed_alone: tuple[int, ...]  # the other models: each places its RIPs itself (rip_positions)
     padding: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     #                             (model, rank) of the DP's rows past each model's last RIP
-    workspace: threading.local = field(default_factory=threading.local)  # _workspace's arrays, per thread
 
 
 def _batchable(model: BehaviourModel) -> bool:
@@ -191,15 +190,15 @@ def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
         located[batch.displaced_rips] = fiducials[batch.displaced_from] + batch.displacements
     for b in batch.placed_alone:
         located[batch.rip_bounds[b]:batch.rip_bounds[b + 1]] = rip_positions(batch.models[b], demo)[:, 0, :]
-    distances, matched, anchors, anchor_distances = _match_batch(batch, demo, located)
+    approach, matched, anchors, anchor_distances = _match_batch(batch, demo, located)
     times, _ = interpolate_at(demo, anchors)
     rip_log_likelihoods = rip_log_density(anchor_distances, batch.spreads, demo.n_dims)
     pieces = _pieces_batch(batch, demo, anchors)
     raw = _piece_log_densities_batch(batch, pieces)
-    values = np.maximum(raw, LOG_DENSITY_FLOOR)
-    weighted = np.add.reduceat(pieces.weights * values, pieces.offsets)
-    totals = np.add.reduceat(pieces.weights, pieces.offsets)
     off_model = np.add.reduceat((raw <= LOG_DENSITY_FLOOR).astype(np.float64), pieces.offsets) / pieces.counts
+    values = np.maximum(raw, LOG_DENSITY_FLOOR, out=raw)
+    weighted = np.add.reduceat(np.multiply(pieces.weights, values, out=values), pieces.offsets)
+    totals = np.add.reduceat(pieces.weights, pieces.offsets)
     segment_scores = weighted / totals
     weighted_list, totals_list = weighted.tolist(), totals.tolist()
     columns = (matched.tolist(), times.tolist(), anchor_distances.tolist(), batch.spreads.tolist(),
@@ -223,128 +222,60 @@ def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
             log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term, rip_log_likelihood=rip_term,
             segment_scores=segment_scores[s0:s1], segment_durations=durations, segment_off_model=off_model[s0:s1],
             rip_matches=rip_matches, n_samples=demo.n_samples,
-            diagnosis=diagnose(model, demo, distances[r0:r1], rip_matches, off_model[s0:s1], durations)))
+            diagnosis=diagnose(model, demo, (approach[0][r0:r1], approach[1][r0:r1]), rip_matches,
+                               off_model[s0:s1], durations)))
     return scores
 
 
 def _match_batch(batch: _BatchConstants, demo: Demonstration,
-                 located: FloatArray) -> tuple[FloatArray, np.ndarray, FloatArray, FloatArray]:
-    """fast._match for every RIP of every model: the costs stacked (R, n), the dynamic programme of
-    ordered_assignment run for every model at once (padded to the most RIPs), then refine_anchors."""
-    d, n = demo.n_dims, demo.n_samples
-    n_rips, n_models, most = len(located), len(batch.models), int(batch.n_rips.max())
-    columns, tau = log_view(demo)
-    squared, work, distances, costs = (_workspace(batch, name, (n_rips, n))
-                                       for name in ("squared", "work", "distances", "costs"))
-    np.square(np.subtract(columns[0], located[:, 0, None], out=squared), out=squared)
-    for axis in range(1, d):
-        np.square(np.subtract(columns[axis], located[:, axis, None], out=work), out=work)
-        squared += work
-    np.sqrt(squared, out=distances)
-    spatial = np.multiply(squared, (0.5 * d / batch.spreads**2)[:, None], out=squared)
-    cap = 0.5 * d * MATCH_CAP_SPREADS**2
-    np.minimum(spatial, cap, out=costs)
-    near = np.flatnonzero(np.abs(np.subtract(spatial, cap, out=work), out=work) < 40.0)  # a few %
-    costs.reshape(-1)[near] = -np.logaddexp(-spatial.reshape(-1)[near], -cap)
-    prior = np.subtract(tau, batch.normalised_times[:, None], out=work)
-    prior /= batch.time_spreads[:, None]
-    np.square(prior, out=prior)
-    prior *= 0.5
-    costs += prior
-    totals = _workspace(batch, "totals", (n_models, most, n))  # F_r(i) of ordered_assignment, RIP r of every model
-    totals[batch.rip_model, batch.rip_rank] = costs
-    totals[batch.padding] = 0.0  # rows past a model's last RIP: never read, kept finite (no NaN warnings)
-    for r in range(1, most):
-        np.add(totals[:, r, 1:], np.minimum.accumulate(totals[:, r - 1], axis=1)[:, :-1], out=totals[:, r, 1:])
-        totals[:, r, 0] = np.inf  # nothing strictly earlier
-    indices = np.zeros((n_models, most), dtype=np.int64)
-    end = np.full(n_models, n)
-    every, samples = np.arange(n_models), np.arange(n)
-    rows, row = totals.reshape(n_models * most, n), _workspace(batch, "row", (n_models, n))
-    for k in range(most):  # the traceback: each model's k-th RIP from its last
-        rank = batch.n_rips - 1 - k
-        active = rank >= 0
-        np.take(rows, every * most + np.maximum(rank, 0), axis=0, out=row)
-        np.copyto(row, np.inf, where=samples >= end[:, None])
-        found = n - 1 - np.argmin(row[:, ::-1], axis=1)  # the latest least F_r before end
-        indices[every[active], rank[active]] = found[active]
-        end = np.where(active, found, end)
-    matched = indices[batch.rip_model, batch.rip_rank]
+                 located: FloatArray) -> tuple[tuple[np.ndarray, FloatArray], np.ndarray, FloatArray, FloatArray]:
+    """fast._match for every RIP of every model: fast.match_blocks over the stacked RIPs (each
+    model's chain its own), then refine_anchors."""
+    previous = np.where(batch.rip_rank > 0, np.arange(len(located)) - 1, -1)
+    lasts = batch.rip_bounds[1:] - 1
+    placed = np.broadcast_to(located[:, None, :], (len(located), demo.n_samples, demo.n_dims))
+    matched, approach = match_blocks(demo, placed, batch.spreads, batch.time_spreads, batch.normalised_times,
+                                     previous, lasts.tolist())
     anchors, anchor_distances = refine_anchors(demo.positions, located, matched)
-    return distances, matched, anchors, anchor_distances
+    return approach, matched, anchors, anchor_distances
 
 
 def _piece_log_densities_batch(batch: _BatchConstants, pieces: Pieces) -> FloatArray:
-    """fast._piece_log_densities of every model's pieces: its whitening product per component (into one
-    array), then the squares, sums and weights of every (component, row) pair in one pass each;
-    only the log-sum-exp of a segment of several components is left per segment."""
-    rows, offsets, counts = pieces.rows, pieces.offsets, pieces.counts
-    n_features = rows.shape[1] - 1
+    """fast._piece_log_densities of every model's pieces: its whitening product per component, the
+    squares, sums and weights per (component, row) pair, and the log-sum-exp of a segment of several
+    components, SAMPLE_BLOCK rows of a piece at a time (each row's value is computed alone)."""
+    offsets, counts = pieces.offsets, pieces.counts
     whiten, norms = whitening(batch, pieces)  # type: ignore[arg-type]  # the fields it reads, stacked
-    segments = batch.component_segments
-    spans = counts[segments]                                   # rows each component scores
-    starts = np.concatenate([[0], np.cumsum(spans)[:-1]])      # its first (component, row) pair
-    white = _workspace(batch, "white", (n_features, int(spans.sum())))
-    for c, (s, start, span) in enumerate(zip(segments.tolist(), starts.tolist(), spans.tolist(), strict=True)):
-        np.matmul(whiten[c], rows[offsets[s]:offsets[s] + span].T, out=white[:, start:start + span])
-    white *= white
-    component = np.repeat(np.arange(len(segments)), spans)
-    values = batch.log_weights[component] + -0.5 * (norms[component, 0] + white.sum(axis=0))
-    raw = np.empty(len(rows))
-    for components, o, m in zip(batch.component_slices, offsets.tolist(), counts.tolist(), strict=True):
-        k, first = components.stop - components.start, int(starts[components.start])
-        if k == 1:  # logsumexp of one term is the term
-            raw[o:o + m] = values[first:first + m]
-            continue
-        terms = values[first:first + k * m].reshape(k, m)
-        peak = terms.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
-        raw[o:o + m] = peak + np.log(np.exp(terms - peak).sum(axis=0))
+    raw = np.empty(int(counts.sum()))
+    for s, components in enumerate(batch.component_slices):
+        o, m = int(offsets[s]), int(counts[s])
+        k = components.stop - components.start
+        for lo in range(0, m, SAMPLE_BLOCK):
+            hi = min(lo + SAMPLE_BLOCK, m)
+            rows = pieces.rows_of(s, lo, hi).T
+            terms = np.empty((k, hi - lo))
+            for j, c in enumerate(range(components.start, components.stop)):
+                white = np.matmul(whiten[c], rows)
+                white *= white
+                terms[j] = batch.log_weights[c] + -0.5 * (norms[c, 0] + white.sum(axis=0))
+            if k == 1:  # logsumexp of one term is the term
+                raw[o + lo:o + hi] = terms[0]
+                continue
+            peak = terms.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
+            raw[o + lo:o + hi] = peak + np.log(np.exp(terms - peak).sum(axis=0))
     return raw
 
 
-def _workspace(batch: _BatchConstants, name: str, shape: tuple[int, ...]) -> FloatArray:
-    """A contiguous float array of ``shape`` kept with the batch for the next log of this thread
-    (threads scoring at once, as a Dask worker's, each have their own): the large per-log arrays
-    are written in place, not allocated, which had the allocator return them to the system and
-    fault them back in for every log (page faults were a third of the scoring time)."""
-    size = math.prod(shape)
-    buffers = batch.workspace.__dict__
-    buffer = buffers.get(name)
-    if buffer is None or len(buffer) < size:
-        buffer = buffers[name] = np.empty(size)
-    return buffer[:size].reshape(shape)
-
-
 def _pieces_batch(batch: _BatchConstants, demo: Demonstration, anchors: FloatArray) -> Pieces:
-    """fast._pieces of every model: the rows of each piece gathered by index from the log's samples and
-    its interpolated anchor points."""
+    """fast._pieces of every model: each piece between its interpolated anchor points."""
     n = demo.n_samples
     ends_u = np.append(anchors, [0.0, float(n - 1)])
     u_start, u_end = ends_u[batch.starts], ends_u[batch.ends]
     n_segments = len(u_start)
     ends_t, ends_p = interpolate_at(demo, np.concatenate([u_start, u_end]))
     t_start, t_end, p_start, p_end = ends_t[:n_segments], ends_t[n_segments:], ends_p[:n_segments], ends_p[n_segments:]
-    first = np.floor(u_start).astype(np.int64) + 1
-    stop = np.ceil(u_end).astype(np.int64)
-    spanned = u_end > u_start
-    counts = np.where(spanned, np.maximum(stop - first, 0) + 2, 1)
-    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    # the log's samples, then each piece's start point, then its end point
-    index = np.arange(int(counts.sum())) - np.repeat(offsets - first + 1, counts)
-    segments = np.arange(n_segments)
-    index[offsets] = n + segments
-    index[(offsets + counts - 1)[spanned]] = n + n_segments + segments[spanned]
-    times = np.concatenate([demo.times, t_start, t_end])
-    points = np.concatenate([demo.positions, p_start, p_end])
     origins, maps, lengths = _piece_frames_batch(batch, demo, p_start, p_end)
-    t_rel = times[index] - np.repeat(t_start, counts)
-    rows = _workspace(batch, "rows", (len(t_rel), demo.n_dims + 2))  # (t, p - origin, 1), in place
-    rows[:, 0] = t_rel
-    np.subtract(points[index], np.repeat(origins, counts, axis=0), out=rows[:, 1:-1])
-    rows[:, -1] = 1.0
-    weights, durations = piece_weights(t_rel, offsets, counts)
-    return Pieces(rows=rows, offsets=offsets, counts=counts, maps=maps, lengths=lengths, weights=weights,
-                  durations=durations)
+    return cut_pieces(demo, u_start, u_end, origins, maps, lengths, t_start, t_end, p_start, p_end)
 
 
 def _piece_frames_batch(batch: _BatchConstants, demo: Demonstration, p_start: FloatArray,

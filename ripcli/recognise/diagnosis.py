@@ -53,10 +53,13 @@ def _chance_hint(model: BehaviourModel, r: int, demo: Demonstration) -> str:
             f"(characterise --transit-quorum {TRANSIT_QUORUM} drops such RIPs)")
 
 
-def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, matches: Sequence[RipMatch],
+def diagnose(model: BehaviourModel, demo: Demonstration, approach: tuple[np.ndarray, FloatArray],
+             matches: Sequence[RipMatch],
              off_model: FloatArray, durations: FloatArray) -> tuple[str, ...]:
     """Human reasons a log departs from the model, worst first.
 
+    approach: (the sample, the distance) where the trace comes closest to each RIP ignoring order
+    (the first such sample; ``ripcli.recognise.fast.match_blocks``).
     Order of severity: steps out of order (the root cause of the misses that follow: a RIP missed in
     the model's order that the trace passes at another time); missed RIPs, most spreads first;
     segments mostly off their mixture; segments of a very different duration.
@@ -66,9 +69,7 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
     spreads = [effective_spread(rip) for rip in model.rips]  # Python floats: a few numbers, many uses
     # Where the trace comes closest to each RIP ignoring order. A RIP missed in the model's order but
     # passed closely out of order says "wrong order", not "never went there".
-    nearest_samples = np.argmin(distances, axis=1) if n_rips else np.zeros(0, dtype=np.int64)
-    closest = distances[np.arange(n_rips), nearest_samples].tolist()
-    nearest = nearest_samples.tolist()
+    nearest, closest = (np.asarray(values).tolist() for values in approach)
     off_model, durations = np.asarray(off_model).tolist(), np.asarray(durations).tolist()
     hit = [m.spreads <= MISSED_SPREADS for m in matches]
     # Out of order: the matcher gave up on the RIP in order (beyond its cap) though the trace does pass it.

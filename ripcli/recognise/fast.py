@@ -33,7 +33,6 @@ from ripcli.recognise.matching import (
     RipMatch,
     check_log,
     effective_spread,
-    ordered_assignment,
     place_rips,
     rip_log_density,
 )
@@ -184,7 +183,7 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     operations per RIP-free step and a few per segment.
     """
     constants = model_constants(model)
-    distances, matched, anchors, anchor_distances = _match(model, demo, constants)
+    approach, matched, anchors, anchor_distances = _match(model, demo, constants)
     rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
     pieces = _pieces(model, demo, constants, anchors)
     raw = _piece_log_densities(constants, pieces)
@@ -194,46 +193,111 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
                  rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
                  segment_off_model=off_model, rip_matches=rip_matches, n_samples=demo.n_samples,
-                 diagnosis=diagnose(model, demo, distances, rip_matches, off_model, durations))
+                 diagnosis=diagnose(model, demo, approach, rip_matches, off_model, durations))
 
 
 def _match(model: BehaviourModel, demo: Demonstration,
-           constants: ModelConstants) -> tuple[FloatArray, np.ndarray, FloatArray, FloatArray]:
+           constants: ModelConstants) -> tuple[tuple[np.ndarray, FloatArray], np.ndarray, FloatArray, FloatArray]:
     """match_costs, ordered_assignment and refine_matches for every RIP at once:
-    (distances (n_rips, n), matched samples, refined anchors, their distances)."""
+    ((nearest samples, closest distances) of each RIP, matched samples, refined anchors, their distances)."""
     check_log(model, demo)
     placed = rip_positions(model, demo)
-    d = demo.n_dims
-    columns, tau = log_view(demo)
-    if placed.strides[1] == 0:  # fixed RIPs: one position each, the sum of squares per axis
-        located = placed[:, 0, :]
-        squared = (columns[0] - located[:, 0, None]) ** 2
-        for axis in range(1, d):
-            squared += (columns[axis] - located[:, axis, None]) ** 2
-    else:
-        difference = demo.positions[None, :, :] - placed
-        squared = (difference * difference).sum(axis=2)
-    distances = np.sqrt(squared)
-    # match_costs' cost; softmin(a, cap) is min(a, cap) within e^-40 where |a - cap| >= 40, so the
-    # logarithms are only taken near the cap
-    spatial = squared * (0.5 * d / constants.spreads**2)[:, None]
-    cap = 0.5 * d * MATCH_CAP_SPREADS**2
-    costs = np.minimum(spatial, cap)
-    near = np.abs(spatial - cap) < 40.0
-    costs[near] = -np.logaddexp(-spatial[near], -cap)
-    costs += 0.5 * ((tau - constants.normalised_times[:, None]) / constants.time_spreads[:, None]) ** 2
-    matched, _ = ordered_assignment(costs)
+    n_rips = len(model.rips)
+    previous = np.arange(n_rips) - 1  # one model: RIP r follows r - 1
+    matched, nearest = match_blocks(demo, placed, constants.spreads, constants.time_spreads,
+                                    constants.normalised_times, previous, [n_rips - 1] if n_rips else [])
     anchors, anchor_distances = refine_anchors(demo.positions, placed[np.arange(len(matched)), matched], matched)
-    return distances, matched, anchors, anchor_distances
+    return nearest, matched, anchors, anchor_distances
+
+
+SAMPLE_BLOCK = 65_536  # samples scored at a time: the per-sample workspaces are (RIPs or features, SAMPLE_BLOCK)
+
+
+def match_blocks(demo: Demonstration, placed: FloatArray, spreads: FloatArray, time_spreads: FloatArray,
+                 normalised_times: FloatArray, previous: np.ndarray,
+                 lasts: Sequence[int]) -> tuple[np.ndarray, tuple[np.ndarray, FloatArray]]:
+    """match_costs and ordered_assignment of RIPs (R,) of one or more models, SAMPLE_BLOCK samples at a time.
+
+    placed (R, n, d): each RIP's position per sample (a broadcast view when its fiducials are fixed);
+    previous (R,): the RIP before each in its model's order (-1: its model's first); lasts: each
+    model's last RIP. The dynamic programme of ordered_assignment (F_r(i) = costs_r(i) + min_{j < i}
+    F_{r-1}(j)) runs over the blocks with each row's running minimum carried across them, and keeps
+    per sample only where each F_r was last least so far (4 bytes a RIP-sample, not the (R, n) F
+    table and four (R, n) cost workspaces): the traceback's "latest least F_r before i_{r+1}" is
+    that index at i_{r+1} - 1. Every cost and F value is computed as before, element by element, so
+    the matches are the same. Returns (matched (R,), (nearest sample (R,), closest distance (R,)) of
+    each RIP ignoring order, for ``diagnose``).
+    """
+    d, n = demo.n_dims, demo.n_samples
+    n_rips = len(spreads)
+    fixed = placed.strides[1] == 0
+    located = placed[:, 0, :] if fixed else None
+    scale = (0.5 * d / spreads**2)[:, None]
+    cap = 0.5 * d * MATCH_CAP_SPREADS**2
+    rank = np.zeros(n_rips, dtype=np.int64)
+    for g in range(n_rips):
+        rank[g] = 0 if previous[g] < 0 else rank[previous[g]] + 1
+    by_rank = [np.flatnonzero(rank == r) for r in range(int(rank.max()) + 1 if n_rips else 0)]
+    latest = np.empty((n_rips, n), dtype=np.int32 if n < 2**31 - 1 else np.int64)
+    running = np.full(n_rips, np.inf)          # min F_r over the samples before the block
+    where_least = np.full(n_rips, -1, dtype=np.int64)
+    nearest = np.zeros(n_rips, dtype=np.int64)
+    closest = np.full(n_rips, np.inf)
+    positions, times, duration = demo.positions, demo.times, demo.duration
+    for a in range(0, n, SAMPLE_BLOCK):
+        b = min(a + SAMPLE_BLOCK, n)
+        if fixed:  # one position each: the sum of squares per axis
+            squared = (positions[a:b, 0] - located[:, 0, None]) ** 2
+            for axis in range(1, d):
+                squared += (positions[a:b, axis] - located[:, axis, None]) ** 2
+        else:
+            difference = positions[None, a:b, :] - placed[:, a:b, :]
+            squared = (difference * difference).sum(axis=2)
+        distances = np.sqrt(squared)
+        if n_rips:
+            here = np.argmin(distances, axis=1)
+            values = distances[np.arange(n_rips), here]
+            better = values < closest  # strictly: the first sample of the least distance, as argmin
+            nearest[better], closest[better] = here[better] + a, values[better]
+        # match_costs' cost; softmin(a, cap) is min(a, cap) within e^-40 where |a - cap| >= 40, so the
+        # logarithms are only taken near the cap
+        spatial = squared * scale
+        costs = np.minimum(spatial, cap)
+        near = np.abs(spatial - cap) < 40.0
+        costs[near] = -np.logaddexp(-spatial[near], -cap)
+        tau = times[a:b] / duration
+        costs += 0.5 * ((tau - normalised_times[:, None]) / time_spreads[:, None]) ** 2
+        samples = np.arange(a, b)
+        least = np.empty_like(costs)  # min F_r over samples <= i
+        for r, rows in enumerate(by_rank):
+            if r:
+                before = previous[rows]
+                shifted = np.empty((len(rows), b - a))
+                shifted[:, 0] = running[before]
+                shifted[:, 1:] = least[before, :-1]
+                costs[rows] += shifted  # F_r(i) = costs_r(i) + min_{j < i} F_{r-1}(j)
+                if a == 0:
+                    costs[rows, 0] = np.inf  # nothing strictly earlier
+            least[rows] = np.minimum(np.minimum.accumulate(costs[rows], axis=1), running[rows, None])
+        at = np.maximum(np.maximum.accumulate(np.where(costs == least, samples, -1), axis=1), where_least[:, None])
+        latest[:, a:b] = at
+        running, where_least = least[:, -1].copy(), at[:, -1].copy()
+    matched = np.zeros(n_rips, dtype=np.int64)
+    for last in lasts:  # the traceback: i_r is where F_r was last least before i_{r+1}
+        g, end = int(last), n
+        while g >= 0:
+            end = matched[g] = int(latest[g, end - 1])
+            g = int(previous[g])
+    return matched, (nearest, closest)
 
 
 def _sample_term(raw: FloatArray, pieces: Pieces) -> tuple[float, FloatArray, FloatArray]:
     """The time-weighted mean of the floored log-densities over every piece, each segment's mean,
     and each segment's share of samples at the floor."""
-    values = np.maximum(raw, LOG_DENSITY_FLOOR)
-    weighted = np.add.reduceat(pieces.weights * values, pieces.offsets)
-    totals = np.add.reduceat(pieces.weights, pieces.offsets)
     off_model = np.add.reduceat((raw <= LOG_DENSITY_FLOOR).astype(np.float64), pieces.offsets) / pieces.counts
+    values = np.maximum(raw, LOG_DENSITY_FLOOR, out=raw)  # in place: raw is the caller's to give
+    weighted = np.add.reduceat(np.multiply(pieces.weights, values, out=values), pieces.offsets)
+    totals = np.add.reduceat(pieces.weights, pieces.offsets)
     weighted_sum, weight_total = 0.0, 0.0
     for part, total in zip(weighted.tolist(), totals.tolist(), strict=True):
         weighted_sum += part
@@ -301,54 +365,100 @@ def full_piece_maps(p_start: FloatArray, p_end: FloatArray,
 
 @dataclass(frozen=True, eq=False)
 class Pieces:
-    """Every segment's piece of a log, concatenated in segment order (``segment_pieces`` at once)."""
+    """Every segment's piece of a log, concatenated in segment order (``segment_pieces`` at once).
 
-    rows: FloatArray        # (M, d + 2): t from the piece's start, p - origin, 1
+    The rows (t from the piece's start, p - origin, 1) of M samples are not held (5 doubles a sample):
+    ``rows_of`` makes a block of them from the log's own arrays, unless ``rows`` holds them (a
+    segment aligned in time rewrites its t column).
+    """
+
     offsets: np.ndarray     # (S,) each piece's first row
     counts: np.ndarray      # (S,) rows of each piece
     maps: FloatArray        # (S, d, d) D R of each piece
     lengths: FloatArray     # (S,) length of each FULL piece, NaN for a piece shifted only
     weights: FloatArray     # (M,) trapezoid_weights of each piece
     durations: FloatArray   # (S,) s
+    times: FloatArray       # (n,) the log's
+    points: FloatArray      # (n, d) the log's
+    first: np.ndarray       # (S,) the log sample of each piece's second row
+    ends_t: FloatArray      # (S, 2) each piece's interpolated start and end time
+    ends_p: FloatArray      # (S, 2, d) ... and points
+    origins: FloatArray     # (S, d)
+    rows: FloatArray | None = None  # (M, d + 2), when held
+
+    @property
+    def n_features(self) -> int:
+        return self.points.shape[1] + 1
+
+    def rows_of(self, s: int, lo: int, hi: int) -> FloatArray:
+        """Rows lo..hi - 1 of piece s (hi - lo, d + 2): its start point, the log's samples, its end point."""
+        if self.rows is not None:
+            o = int(self.offsets[s])
+            return self.rows[o + lo:o + hi]
+        m, first, d = int(self.counts[s]), int(self.first[s]), self.points.shape[1]
+        t = np.empty(hi - lo)
+        p = np.empty((hi - lo, d))
+        inner_lo, inner_hi = max(lo, 1), min(hi, m - 1) if m > 1 else min(hi, 1)
+        if inner_hi > inner_lo:
+            t[inner_lo - lo:inner_hi - lo] = self.times[first + inner_lo - 1:first + inner_hi - 1]
+            p[inner_lo - lo:inner_hi - lo] = self.points[first + inner_lo - 1:first + inner_hi - 1]
+        if lo == 0:
+            t[0], p[0] = self.ends_t[s, 0], self.ends_p[s, 0]
+        if m > 1 and hi == m:
+            t[-1], p[-1] = self.ends_t[s, 1], self.ends_p[s, 1]
+        rows = np.empty((hi - lo, d + 2))
+        rows[:, 0] = t - self.ends_t[s, 0]
+        rows[:, 1:-1] = p - self.origins[s]
+        rows[:, -1] = 1.0
+        return rows
+
+
+def cut_pieces(demo: Demonstration, u_start: FloatArray, u_end: FloatArray, origins: FloatArray, maps: FloatArray,
+               lengths: FloatArray, t_start: FloatArray, t_end: FloatArray, p_start: FloatArray,
+               p_end: FloatArray) -> Pieces:
+    """The Pieces between anchors u_start and u_end (S,): a piece of no duration (a RIP on the first or
+    last sample) is its start point alone; the times from each piece's start are made (for the
+    weights) but not the rows."""
+    first = np.floor(u_start).astype(np.int64) + 1
+    stop = np.ceil(u_end).astype(np.int64)
+    spanned = u_end > u_start
+    counts = np.where(spanned, np.maximum(stop - first, 0) + 2, 1)
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    t_rel = np.empty(int(counts.sum()))
+    times = demo.times
+    for s, (o, m) in enumerate(zip(offsets.tolist(), counts.tolist(), strict=True)):
+        t_rel[o] = t_start[s]
+        if m > 1:
+            t_rel[o + 1:o + m - 1] = times[first[s]:first[s] + m - 2]
+            t_rel[o + m - 1] = t_end[s]
+        t_rel[o:o + m] -= t_start[s]
+    weights, durations = piece_weights(t_rel, offsets, counts)
+    return Pieces(offsets=offsets, counts=counts, maps=maps, lengths=lengths, weights=weights, durations=durations,
+                  times=times, points=demo.positions, first=first, ends_t=np.column_stack([t_start, t_end]),
+                  ends_p=np.stack([p_start, p_end], axis=1), origins=origins)
 
 
 def _pieces(model: BehaviourModel, demo: Demonstration, constants: ModelConstants, anchors: FloatArray) -> Pieces:
     """Cut and normalise the log at the anchors: what every mixture of the model scores."""
     n = demo.n_samples
-    n_segments = len(model.segments)
     ends_u = np.append(anchors, [0.0, float(n - 1)])  # index -2: the trace's start, -1: its end
     u_start = ends_u[[-2 if s is None else s for s in constants.starts]]
     u_end = ends_u[[-1 if e is None else e for e in constants.ends]]
     n_segments = len(u_start)
     ends_t, ends_p = interpolate_at(demo, np.concatenate([u_start, u_end]))
     t_start, t_end, p_start, p_end = ends_t[:n_segments], ends_t[n_segments:], ends_p[:n_segments], ends_p[n_segments:]
-    times, points = demo.times, demo.positions
-    time_parts, point_parts, counts = [], [], []
-    spans = zip(u_start.tolist(), u_end.tolist(), (np.floor(u_start).astype(np.int64) + 1).tolist(),
-                np.ceil(u_end).astype(np.int64).tolist(), strict=True)
-    for s, (u_first, u_last, first, stop) in enumerate(spans):
-        if u_last > u_first:
-            time_parts += [t_start[s:s + 1], times[first:stop], t_end[s:s + 1]]
-            point_parts += [p_start[s:s + 1], points[first:stop], p_end[s:s + 1]]
-            counts.append(max(stop - first, 0) + 2)
-        else:  # a piece of no duration (a RIP on the first or last sample)
-            time_parts.append(t_start[s:s + 1])
-            point_parts.append(p_start[s:s + 1])
-            counts.append(1)
     origins, maps, lengths = _piece_frames(model, demo, constants, t_start, p_start, p_end)
-    counts_array = np.array(counts)
-    offsets = np.concatenate([[0], np.cumsum(counts_array)[:-1]])
-    t_rel = np.concatenate(time_parts) - np.repeat(t_start, counts_array)
-    relative = np.concatenate(point_parts) - np.repeat(origins, counts_array, axis=0)
-    rows = np.column_stack([t_rel, relative, np.ones(len(t_rel))])  # (t from the piece's start, p - origin, 1)
-    weights, durations = piece_weights(t_rel, offsets, counts_array)
-    for s, segment in enumerate(model.segments):  # an aligned segment: each sample at its phase's time
-        if segment.timing is not None:
-            o, m = offsets[s], counts_array[s]
-            length = None if np.isnan(lengths[s]) else float(lengths[s])
-            rows[o:o + m, 0] = aligned_times(segment, relative[o:o + m] @ maps[s].T, length)
-    return Pieces(rows=rows, offsets=offsets, counts=counts_array, maps=maps, lengths=lengths, weights=weights,
-                  durations=durations)
+    pieces = cut_pieces(demo, u_start, u_end, origins, maps, lengths, t_start, t_end, p_start, p_end)
+    aligned = [s for s, segment in enumerate(model.segments) if segment.timing is not None]
+    if not aligned:
+        return pieces
+    rows = np.concatenate([pieces.rows_of(s, 0, int(m)) for s, m in enumerate(pieces.counts.tolist())])
+    for s in aligned:  # an aligned segment: each sample at its phase's time
+        o, m = pieces.offsets[s], pieces.counts[s]
+        length = None if np.isnan(lengths[s]) else float(lengths[s])
+        rows[o:o + m, 0] = aligned_times(model.segments[s], np.ascontiguousarray(rows[o:o + m, 1:-1]) @ maps[s].T,
+                                         length)
+    return replace(pieces, rows=rows)
 
 
 def piece_weights(t_rel: FloatArray, offsets: np.ndarray, counts: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -364,30 +474,34 @@ def piece_weights(t_rel: FloatArray, offsets: np.ndarray, counts: np.ndarray) ->
 
 
 def _piece_log_densities(constants: ModelConstants, pieces: Pieces) -> FloatArray:
-    """``observed_log_density`` of every piece's rows under its segment's mixture, concatenated (M,)."""
-    rows, offsets, counts = pieces.rows, pieces.offsets, pieces.counts
-    n_features = rows.shape[1] - 1
+    """``observed_log_density`` of every piece's rows under its segment's mixture, concatenated (M,),
+    SAMPLE_BLOCK rows at a time (each row's value is computed alone: the blocks change no sum)."""
+    offsets, counts = pieces.offsets, pieces.counts
+    n_features = pieces.n_features
     whiten, norms = whitening(constants, pieces)
-    raw = np.empty(len(rows))
+    raw = np.empty(int(counts.sum()))
     for s, components in enumerate(constants.component_slices):
-        k, o, m = components.stop - components.start, offsets[s], counts[s]
-        white = whiten[components].reshape(k * n_features, n_features + 1) @ rows[o:o + m].T
-        white *= white
-        values = constants.log_weights[components, None] + -0.5 * (
-            norms[components] + white.reshape(k, n_features, -1).sum(axis=1))
-        if k == 1:  # logsumexp of one term is the term
-            raw[o:o + m] = values[0]
-            continue
-        peak = values.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
-        raw[o:o + m] = peak + np.log(np.exp(values - peak).sum(axis=0))
+        k, o, m = components.stop - components.start, int(offsets[s]), int(counts[s])
+        stacked = whiten[components].reshape(k * n_features, n_features + 1)
+        for lo in range(0, m, SAMPLE_BLOCK):
+            hi = min(lo + SAMPLE_BLOCK, m)
+            white = stacked @ pieces.rows_of(s, lo, hi).T
+            white *= white
+            values = constants.log_weights[components, None] + -0.5 * (
+                norms[components] + white.reshape(k, n_features, -1).sum(axis=1))
+            if k == 1:  # logsumexp of one term is the term
+                raw[o + lo:o + hi] = values[0]
+                continue
+            peak = values.max(axis=0)  # finite: the weights sum to 1, so some log weight is finite
+            raw[o + lo:o + hi] = peak + np.log(np.exp(values - peak).sum(axis=0))
     return raw
 
 
 def whitening(constants: ModelConstants, pieces: Pieces) -> tuple[FloatArray, FloatArray]:
     """Each component's [L_k^-1 diag(1, D R) | -L_k^-1 mu_k] (K, d + 1, d + 2), which whitens a row
     (t, p - origin, 1) of its segment's piece, and its (d + 1) log 2 pi + log|Sigma_k + S| (K, 1)."""
-    rows, offsets, lengths, maps = pieces.rows, pieces.offsets, pieces.lengths, pieces.maps
-    n_segments, n_features = len(offsets), rows.shape[1] - 1
+    offsets, lengths, maps = pieces.offsets, pieces.lengths, pieces.maps
+    n_segments, n_features = len(offsets), pieces.n_features
     variances = constants.base_variances.copy()
     full = ~np.isnan(lengths)  # a FULL piece: x in units of its length (observation_variances)
     variances[full[constants.component_segments], 1] = ((OBSERVATION_STD / lengths) ** 2)[
