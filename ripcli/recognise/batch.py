@@ -21,9 +21,9 @@ import numpy as np
 from ripcli.core.arrays import FloatArray
 from ripcli.core.demonstration import Demonstration
 from ripcli.model import BehaviourModel
+from ripcli.recognise import fast
 from ripcli.recognise.diagnosis import diagnose
 from ripcli.recognise.fast import (
-    SAMPLE_BLOCK,
     Pieces,
     cut_pieces,
     full_piece_maps,
@@ -243,15 +243,14 @@ def _match_batch(batch: _BatchConstants, demo: Demonstration,
 def _piece_log_densities_batch(batch: _BatchConstants, pieces: Pieces) -> FloatArray:
     """fast._piece_log_densities of every model's pieces: its whitening product per component, the
     squares, sums and weights per (component, row) pair, and the log-sum-exp of a segment of several
-    components, SAMPLE_BLOCK rows of a piece at a time (each row's value is computed alone)."""
+    components, fast.SAMPLE_BLOCK rows of a piece at a time (each row's value is computed alone)."""
     offsets, counts = pieces.offsets, pieces.counts
     whiten, norms = whitening(batch, pieces)  # type: ignore[arg-type]  # the fields it reads, stacked
     raw = np.empty(int(counts.sum()))
     for s, components in enumerate(batch.component_slices):
         o, m = int(offsets[s]), int(counts[s])
         k = components.stop - components.start
-        for lo in range(0, m, SAMPLE_BLOCK):
-            hi = min(lo + SAMPLE_BLOCK, m)
+        for lo, hi in fast.row_blocks(m):
             rows = pieces.rows_of(s, lo, hi).T
             terms = np.empty((k, hi - lo))
             for j, c in enumerate(range(components.start, components.stop)):

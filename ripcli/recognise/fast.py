@@ -213,6 +213,16 @@ def _match(model: BehaviourModel, demo: Demonstration,
 SAMPLE_BLOCK = 65_536  # samples scored at a time: the per-sample workspaces are (RIPs or features, SAMPLE_BLOCK)
 
 
+def row_blocks(m: int) -> list[tuple[int, int]]:
+    """[lo, hi) blocks of SAMPLE_BLOCK of m rows, the last one never a single row of several: a
+    product with one column is a matrix-vector product, whose rounding differs from a matrix product's
+    (measured), so a block of one would change a score's last bits."""
+    bounds = list(range(0, m, SAMPLE_BLOCK)) + [m]
+    if len(bounds) > 2 and bounds[-1] - bounds[-2] == 1:
+        del bounds[-2]
+    return list(zip(bounds[:-1], bounds[1:], strict=True))
+
+
 def match_blocks(demo: Demonstration, placed: FloatArray, spreads: FloatArray, time_spreads: FloatArray,
                  normalised_times: FloatArray, previous: np.ndarray,
                  lasts: Sequence[int]) -> tuple[np.ndarray, tuple[np.ndarray, FloatArray]]:
@@ -483,8 +493,7 @@ def _piece_log_densities(constants: ModelConstants, pieces: Pieces) -> FloatArra
     for s, components in enumerate(constants.component_slices):
         k, o, m = components.stop - components.start, int(offsets[s]), int(counts[s])
         stacked = whiten[components].reshape(k * n_features, n_features + 1)
-        for lo in range(0, m, SAMPLE_BLOCK):
-            hi = min(lo + SAMPLE_BLOCK, m)
+        for lo, hi in row_blocks(m):
             white = stacked @ pieces.rows_of(s, lo, hi).T
             white *= white
             values = constants.log_weights[components, None] + -0.5 * (
