@@ -84,3 +84,36 @@ def test_replaying_a_canonical_log_grows_by_less_than_150_bytes_a_sample(tmp_pat
     per_sample = growth(20_000, 200_000, run)
     assert per_sample < BOUND, f"record replay of an MCAP log: {per_sample:.0f} B/sample"
     assert mcap_io.read_demonstration(tmp_path / "out-200000.mcap").n_samples == 200_000
+
+
+def stretched_line_drawing(path: Path, n: int, seed: int) -> Path:
+    """A simulated line-drawing take (seed ``seed``) stretched in time to n samples at 1 kHz."""
+    from ripcli.simulate import scenarios
+
+    demo = scenarios.synthesise("line-drawing", rng=np.random.default_rng(seed))
+    times = np.arange(n) / 1000.0
+    source = times * (demo.times[-1] / times[-1])
+    positions = np.column_stack([np.interp(source, demo.times, demo.positions[:, k]) for k in range(3)])
+    mcap_io.write_demonstration(path, Demonstration(times=times, positions=positions, fiducials=demo.fiducials,
+                                                    start_ns=1_700_000_000_000_000_000))
+    return path
+
+
+def test_recognising_a_long_log_grows_by_less_than_150_bytes_a_sample(tmp_path: Path) -> None:
+    # the scorer held (RIPs, n) cost and DP tables and the pieces' (n, d + 2) rows: 472 B/sample
+    takes = [str(stretched_line_drawing(tmp_path / f"take-{seed}.mcap", 3000, seed)) for seed in range(3)]
+    model = tmp_path / "model.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    subprocess.run([sys.executable, "-m", "ripcli", "-q", "characterise", *takes, "-o", str(model), "--seed", "0"],
+                   cwd=tmp_path, env=env, check=True, capture_output=True, timeout=600)
+
+    def run(n: int) -> int:
+        log = stretched_line_drawing(tmp_path / f"log-{n}.mcap", n, seed=7)
+        shown = subprocess.run([sys.executable, "-c", _LAUNCHER, sys.executable, "-m", "ripcli", "-q", "recognise",
+                                str(log), "-m", str(model)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                               check=True, timeout=600).stdout.split()
+        assert shown[1] in ("0", "3"), shown  # 3: scored, not recognised
+        return int(shown[0]) * 1024
+
+    per_sample = growth(20_000, 200_000, run)
+    assert per_sample < BOUND, f"recognise: {per_sample:.0f} B/sample"
