@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 SECTIONS = ["cli", "lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "loops", "log_io",
-            "recognise", "ros2_csv", "fleet", "oriented", "memory"]
+            "recognise", "ros2_csv", "fleet", "oriented", "memory",
+            "size"]
 
 
 def machine() -> str:

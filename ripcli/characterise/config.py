@@ -17,7 +17,7 @@ from ripcli.core.alignment import ALIGNMENTS
 LOO_REFITS = ("warm", "full", "downdate")
 NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
 COVARIANCES = ("select", "full")
-SELECTIONS = ("loo", "bic")
+SELECTIONS = ("loo", "loo-1se", "bic")
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,8 @@ class CharacteriseConfig:
     normalisation: str = "select"  # "select": a segment between RIPs FULL or TRANSLATE by held-out likelihood
     #                                (choose_normalisation); "full": the paper's FULL wherever the ends allow
     selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
-    #                                 likelihood (>= 3 demonstrations; fewer: BIC); "bic": by BIC alone
+    #                                 likelihood (>= 3 demonstrations; fewer: BIC); "loo-1se": the same, the
+    #                                 size by the one-standard-error rule (gmm.held_out_size); "bic": BIC alone
     templates: tuple[str, ...] = ("displacement", "pair")
     transit_quorum: int = 0         # RIPs passed in transit need this many demonstrations (0: the paper's
     #                                 culling keeps them; culling.chance_alignment, docs/design.md)

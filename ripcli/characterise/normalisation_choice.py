@@ -53,7 +53,7 @@ def normalisation_choosable(segment: Segment, config: CharacteriseConfig, frame:
     in the world's frame (``frame`` None), and the leave-one-out selection with the physical floor on
     >= MIN_LOO_PIECES demonstrations (the held-out likelihoods it compares)."""
     return (config.normalisation == "select" and segment.kind == FULL and frame is None
-            and config.selection == "loo" and config.covariance_floor is None
+            and config.selection in ("loo", "loo-1se") and config.covariance_floor is None
             and len(segment.pieces) >= MIN_LOO_PIECES)
 
 

@@ -33,11 +33,12 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
         return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                            min_eigenvalue=config.covariance_floor, covariance=config.covariance)
     groups = None
-    if config.selection == "loo" and len(segment.pieces) >= MIN_LOO_PIECES:
+    if config.selection in ("loo", "loo-1se") and len(segment.pieces) >= MIN_LOO_PIECES:
         groups = np.repeat(np.arange(len(segment.pieces)), config.samples_per_segment)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                        floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),
-                       covariance=config.covariance, groups=groups)
+                       covariance=config.covariance, groups=groups,
+                       size_rule="one-se" if config.selection == "loo-1se" else "best")
 
 
 def physical_floor(segment: Segment, config: CharacteriseConfig) -> FloatArray:

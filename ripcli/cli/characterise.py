@@ -47,9 +47,10 @@ from ripcli.io.model_file import checked_model_text
 @click.option("--max-doubles", default=None, type=click.IntRange(min=1),
               help="Most doubles the model may hold (paper section 4): components go where they buy the "
                    "most likelihood; at least the RIPs plus one component per segment.  [default: no limit]")
-@click.option("--selection", default="loo", show_default=True, type=click.Choice(["loo", "bic"]),
+@click.option("--selection", default="loo", show_default=True, type=click.Choice(["loo", "loo-1se", "bic"]),
               help="How each segment's components and covariance structures are chosen: by leave-one-"
-                   "demonstration-out likelihood (with >= 3 demonstrations) or by BIC alone.")
+                   "demonstration-out likelihood (with >= 3 demonstrations; loo-1se: the smallest size within "
+                   "one standard error of the best) or by BIC alone.")
 @click.option("--covariance", default="select", show_default=True, type=click.Choice(["select", "full"]),
               help="Covariances: full or block-diagonal per component, as the selection finds; full: the paper's.")
 @click.option("--normalisation", default="select", show_default=True, type=click.Choice(["select", "full"]),

@@ -45,7 +45,7 @@ reproduction (section 2.2) and the benchmarks.
 
 from ripcli.gmm._criteria import Criterion, bic, cross_validated_structure, message_length, select_structure
 from ripcli.gmm._em import EMResult, em, mixture_from_responsibilities
-from ripcli.gmm._fit import LOO_GROWTH_PATIENCE, FitProgress, MixtureFit, fit_mixture
+from ripcli.gmm._fit import LOO_GROWTH_PATIENCE, SIZE_RULES, FitProgress, MixtureFit, fit_mixture, held_out_size
 from ripcli.gmm._floor import RIDGE_SHARE, floor_eigenvalues
 from ripcli.gmm._loo import (
     GroupStatistics,
@@ -90,6 +90,7 @@ from ripcli.gmm._regression import condition, conditional_log_density, marginal,
 __all__ = [
     "LOG_2PI",
     "LOO_GROWTH_PATIENCE",
+    "SIZE_RULES",
     "RIDGE_SHARE",
     "WEIGHT_SUM_TOLERANCE",
     "Blocks",
@@ -114,6 +115,7 @@ __all__ = [
     "downdated_m_step",
     "em",
     "fit_mixture",
+    "held_out_size",
     "floor_eigenvalues",
     "free_parameters",
     "group_statistics",

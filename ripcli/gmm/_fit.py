@@ -138,6 +138,34 @@ class _Best:
     iteration: int
     converged: bool
     log_likelihood: float
+    per_group: FloatArray | None = None  # held-out mean log-likelihood per sample of each group, X's units
+
+
+SizeRule = Literal["best", "one-se"]
+SIZE_RULES = ("best", "one-se")
+
+
+def held_out_size(per_group: dict[int, FloatArray], rule: SizeRule = "best") -> int:
+    """The number of components a leave-one-group-out selection keeps, from every size's held-out scores.
+
+    ``per_group`` maps a size to its held-out mean log-likelihood per sample of each group (G,).
+    "best": the size of the highest mean (ties: the smaller). "one-se": the one-standard-error rule
+    (Breiman et al. 1984; Hastie, Tibshirani and Friedman, *Elements of Statistical Learning*, 7.10):
+    the smallest size whose mean is within one standard error of the best's, the standard error
+    being the spread of the best size's per-group scores over sqrt(G). More demonstrations shrink
+    the standard error as well as adding evidence, so the rule trims the components that buy less
+    than the groups' own variety, not a fixed share (docs/design.md, "Size against the number of
+    demonstrations", has the measurements).
+    """
+    if rule not in SIZE_RULES:
+        raise ValueError(f"`size_rule` must be one of {', '.join(SIZE_RULES)}, got {rule!r}.")
+    means = {size: float(np.mean(scores)) for size, scores in per_group.items()}
+    top = max(means, key=lambda size: (means[size], -size))
+    if rule == "best":
+        return top
+    scores = per_group[top]
+    error = float(np.std(scores, ddof=1)) / math.sqrt(len(scores)) if len(scores) > 1 else 0.0
+    return min(size for size, mean in means.items() if mean >= means[top] - error)
 
 
 def _loo_candidate(Z: FloatArray, labels: NDArray[np.int64], mixture: GaussianMixture, candidate: _Best,
@@ -149,9 +177,10 @@ def _loo_candidate(Z: FloatArray, labels: NDArray[np.int64], mixture: GaussianMi
     groups = group_labels(labels, len(Z))
     resp, log_densities = posterior(Z, mixture)
     statistics = label_statistics(Z, mixture, groups, resp)
-    held_out = float(np.mean(downdated_held_out(Z, groups, statistics, min_eigenvalue))) - log_scale
+    per_group = downdated_held_out(Z, groups, statistics, min_eigenvalue) - log_scale
+    held_out = float(np.mean(per_group))
     return _Best(-2.0 * evidence * held_out, mixture, affine_mixture(mixture, scale, offset), candidate.iteration,
-                 candidate.converged, float(log_densities.mean()) - log_scale)
+                 candidate.converged, float(log_densities.mean()) - log_scale, per_group)
 
 
 def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45, max_em: int = 500,
@@ -159,7 +188,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
                 merge_threshold: float = 0.1, patience: int | None = 10, revert_worse: bool = True,
                 accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None,
                 floor: FloatArray | None = None, n_effective: float | None = None,
-                covariance: Literal["full", "select"] = "full", groups: object | None = None) -> MixtureFit:
+                covariance: Literal["full", "select"] = "full", groups: object | None = None,
+                size_rule: SizeRule = "best") -> MixtureFit:
     r"""The split/merge EM of section 2.1.4: fit a Gaussian mixture of unknown size to X (S, D).
 
     Each column is standardised (mean 0, std 1; a constant column keeps std 1) and the result mapped
@@ -213,7 +243,9 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     held-out likelihood, elimination strikes, or a component would hold fewer observations than it
     has parameters. The winner is then refined by EM with its structures on all rows (if that lowers
     its held-out likelihood below another size's, that size is refined in turn, until the best is
-    refined). The
+    refined). ``size_rule`` (with ``groups``) is how the size is read from the held-out scores:
+    "best", the highest mean; "one-se", the smallest within one standard error of it
+    (:func:`held_out_size`). The
     criterion reported is then -2 n_effective x that held-out mean log-likelihood (``criterion_name``
     "loo"), so lower is still better.
 
@@ -235,6 +267,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         raise ValueError(f"`max_outer` must be an integer >= 1, got {max_outer!r}.")
     if patience is not None and (int(patience) != patience or patience < 1):
         raise ValueError(f"`patience` must be an integer >= 1 or None, got {patience!r}.")
+    if size_rule not in SIZE_RULES:
+        raise ValueError(f"`size_rule` must be one of {', '.join(SIZE_RULES)}, got {size_rule!r}.")
     if criterion not in CRITERIA:
         raise ValueError(f"`criterion` must be one of {sorted(CRITERIA)}, got {criterion!r}.")
     if covariance not in ("full", "select") or (covariance == "select" and criterion != "bic"):
@@ -351,12 +385,18 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
             per_size[size] = held_out(size, grown)
             misses = 0 if per_size[size].value < best.value else misses + 1
             best = min(best, per_size[size], key=lambda b: b.value)
+        def chosen() -> _Best:
+            if size_rule == "best":  # the held-out criterion's minimum, as before the rule was an option
+                return min(per_size.values(), key=lambda b: b.value)
+            return per_size[held_out_size({k: b.per_group for k, b in per_size.items()}, size_rule)]
+
+        best = chosen()
         while covariance == "select" and best.in_units.n_components in structures:
             # EM with its structure for the best candidate only (not one run a size), until the best is refined
             size = best.in_units.n_components
             refined = em_arrays(Z, best.standardised, max_em, tol, min_eigenvalue, accelerate, structures.pop(size))
             per_size[size] = _loo_candidate(Z, labels, refined.mixture, best, evidence, min_eigenvalue, scale, offset)
-            best = min(per_size.values(), key=lambda b: b.value)
+            best = chosen()
     elif covariance == "select":
         for size, candidate in list(per_size.items()):
             structured = select_structure(Z, candidate.standardised, min_eigenvalue=min_eigenvalue,

@@ -1,0 +1,133 @@
+"""Benchmark: the model's size and held-out likelihood against the number of demonstrations.
+
+    python -m bench.bench_size [--quick]
+
+One behaviour (ripcli.simulate.scenarios' line drawing, logged at 100 Hz), N = 3, 4, 6, 8, 12
+demonstrations of it (quick: 3, 6, 12), several demonstration sets (seeds; quick: one): each model's
+``n_doubles`` and its held-out likelihood, the mean over 8 further demonstrations of the same set
+(never used to fit) of ``score_demonstration``'s segment term (nats per sample, time-weighted; the
+same scoring for every setting). Settings: the default (``selection="loo"``), the one-standard-error
+size rule (``selection="loo-1se"``), and the default capped at 1.3 x the 3-demonstration model's
+doubles (``max_doubles``): what a size that does not grow costs. The goal (issue 27, 4): from 3 to 12
+demonstrations the default grows by at most 1.3x with held-out likelihood no worse. Writes the plot to
+docs/img/size.png (quick: docs/img/size-quick.png).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ripcli.characterise.config import CharacteriseConfig
+from ripcli.characterise.entry import characterise
+from ripcli.recognise.fast import score_demonstration
+from ripcli.simulate import scenarios
+
+SEEDS = (4, 5, 6)  # demonstration sets; 1-3 were the development seeds of the size rules (docs/design.md)
+HELD_OUT = 8
+GROWTH_GOAL = 1.3
+IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
+SETTINGS = ("default", "loo-1se", "capped 1.3x")
+
+
+def demonstrations(seed: int, n: int) -> list:
+    rng = np.random.default_rng(seed)
+    return [scenarios.synthesise("line-drawing", rng=rng, rate=100.0) for _ in range(n)]
+
+
+def fitted(train: list, setting: str, cap: int | None, seed: int):
+    config = CharacteriseConfig(calibrate=False, selection="loo-1se" if setting == "loo-1se" else "loo",
+                                max_doubles=cap if setting == "capped 1.3x" else None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return characterise(train, config, rng=np.random.default_rng(1000 + seed)).model
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    counts = (3, 6, 12) if quick else (3, 4, 6, 8, 12)
+    seeds = SEEDS[:1] if quick else SEEDS
+    rows = []
+    for seed in seeds:
+        demos = demonstrations(seed, max(counts) + HELD_OUT)
+        train, test = demos[:max(counts)], demos[max(counts):]
+        cap = None
+        for setting in SETTINGS:
+            for n in counts:
+                model = fitted(train[:n], setting, cap, seed)
+                if setting == "default" and n == min(counts):
+                    cap = int(GROWTH_GOAL * model.n_doubles)
+                held_out = float(np.mean([score_demonstration(model, d).sample_log_likelihood for d in test]))
+                rows.append({"setting": setting, "seed": seed, "n": n, "doubles": model.n_doubles,
+                             "components": [s.mixture.n_components for s in model.segments],
+                             "held_out": held_out})
+
+    def mean(setting: str, n: int, key: str) -> float:
+        return float(np.mean([r[key] for r in rows if r["setting"] == setting and r["n"] == n]))
+
+    lo, hi = min(counts), max(counts)
+    growth = {s: mean(s, hi, "doubles") / mean(s, lo, "doubles") for s in SETTINGS}
+    loss = {s: min(mean(s, n, "held_out") - mean("default", n, "held_out") for n in counts) for s in SETTINGS}
+    lines = ["| setting | " + " | ".join(f"N={n}: doubles, held-out nats/sample" for n in counts)
+             + f" | growth {lo} -> {hi} | worst held-out change vs default |",
+             "|---" * (len(counts) + 3) + "|"]
+    for s in SETTINGS:
+        cells = [f"{mean(s, n, 'doubles'):.0f}, {mean(s, n, 'held_out'):.2f}" for n in counts]
+        lines.append(f"| {s} | " + " | ".join(cells) + f" | {growth[s]:.2f}x | {loss[s]:+.2f} |")
+    meets = {s: growth[s] <= GROWTH_GOAL and loss[s] >= 0.0 for s in SETTINGS}
+    lines += ["", f"Means over demonstration sets (seeds {', '.join(map(str, seeds))}), held-out: {HELD_OUT} "
+              "further demonstrations per set. Per seed: "
+              + "; ".join(f"{r['setting']} s{r['seed']} N={r['n']}: {r['doubles']} ({r['held_out']:.2f})"
+                          for r in rows if r["n"] in (lo, hi)),
+              "", "Settings meeting both (growth <= 1.3x and held-out no worse than the default at every N): "
+              + (", ".join(s for s in SETTINGS if meets[s]) or "none")]
+    image = IMG / ("size-quick.png" if quick else "size.png")
+    plot(rows, counts, image)
+    return {"title": "Model size against the number of demonstrations",
+            "goal": f"the default model grows <= {GROWTH_GOAL}x from {lo} to {hi} line-drawing demonstrations "
+                    "with held-out likelihood no worse",
+            "met": bool(growth["default"] <= GROWTH_GOAL),
+            "default_growth": round(growth["default"], 3), "one_se_growth": round(growth["loo-1se"], 3),
+            "one_se_worst_held_out_change": round(loss["loo-1se"], 3),
+            "capped_worst_held_out_change": round(loss["capped 1.3x"], 3),
+            "plot": str(image.relative_to(IMG.parents[1])),
+            "markdown": "\n".join(lines), "rows": rows}
+
+
+def plot(rows: list[dict], counts: tuple[int, ...], image: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.6))
+    for setting in SETTINGS:
+        doubles = [np.mean([r["doubles"] for r in rows if r["setting"] == setting and r["n"] == n]) for n in counts]
+        held = [np.mean([r["held_out"] for r in rows if r["setting"] == setting and r["n"] == n]) for n in counts]
+        left.plot(counts, doubles, marker="o", label=setting)
+        right.plot(counts, held, marker="o", label=setting)
+    left.plot(counts, [GROWTH_GOAL * left.lines[0].get_ydata()[0]] * len(counts), "k:", label="1.3x at N=3")
+    left.set(xlabel="demonstrations", ylabel="doubles", title="model size")
+    right.set(xlabel="demonstrations", ylabel="nats per sample", title="held-out likelihood")
+    left.legend(fontsize=8)
+    fig.tight_layout()
+    image.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(image, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    result = run(args.quick)
+    print(result["markdown"])
+    print(json.dumps({k: v for k, v in result.items() if k not in ("markdown", "rows")}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
