@@ -385,6 +385,7 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
             per_size[size] = held_out(size, grown)
             misses = 0 if per_size[size].value < best.value else misses + 1
             best = min(best, per_size[size], key=lambda b: b.value)
+
         def chosen() -> _Best:
             if size_rule == "best":  # the held-out criterion's minimum, as before the rule was an option
                 return min(per_size.values(), key=lambda b: b.value)
