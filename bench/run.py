@@ -53,6 +53,7 @@ SECTIONS = [
     "fleet",
     "oriented",
     "memory",
+    "size",
 ]
 
 ROOT = Path(__file__).resolve().parent.parent
