@@ -33,16 +33,18 @@ __all__ = ["Fitting", "characterise_logs", "characterise_manifest", "file_sha256
 
 def characterise_logs(logs: Sequence[Path], *, name: str, seed: int, config: CharacteriseConfig,
                       output: Path | None = None, warn: Callable[[str], None] | None = None,
-                      callback: Callable[[Progress], None] | None = None) -> Characterisation:
+                      callback: Callable[[Progress], None] | None = None,
+                      sources: Sequence[str | Path] = ()) -> Characterisation:
     """Read the logs and characterise them: one model, the same whether alone or from a manifest.
 
     ``seed`` seeds every random choice (``np.random.default_rng(seed)``) and is kept in the provenance
     with each log's file name and SHA-256. ``output``: the model file, checked before the fit and
     written (atomically) after it; None writes nothing. ``warn`` hears what the fit's caller should be
     told about the logs (default: a RipcliWarning); ``callback`` hears characterise's Progress.
+    ``sources``: the command's other inputs (the ``--logs-from`` list), which ``output`` must not name.
     """
     if output is not None:
-        check_output_path(output, logs)
+        check_output_path(output, [*logs, *sources])
         output_suffix(output, (".json",), "model")  # a mistyped `-o demo.mcap` must not replace a log
     result = _fit(logs, name=name, seed=seed, config=config, warn=warn or _warning, callback=callback)
     if output is not None:
@@ -107,20 +109,25 @@ def fit_task(item: tuple[str, tuple[str, ...], str], fitting: Fitting) -> dict[s
 
 def characterise_manifest(behaviours: Sequence[tuple[str, Sequence[str]]], out_dir: Path, fitting: Fitting, *,
                           jobs: int, scheduler: str | None,
-                          on_done: Callable[[dict[str, Any]], None]) -> list[dict[str, Any]]:
+                          on_done: Callable[[dict[str, Any]], None],
+                          sources: Sequence[str | Path] = ()) -> list[dict[str, Any]]:
     """Fit every behaviour (name, its logs) of a manifest into ``out_dir``/name.json, ``jobs`` at a time
     in local processes or on the Dask cluster at ``scheduler``; each model file is written as soon as
     its fit is done, then ``on_done`` hears its outcome.
 
     An outcome: ``behaviour``, ``model`` (its path), ``summary`` (:func:`summary_json`, None on error),
     ``error`` (one line naming the behaviour, or None) and ``warnings`` (each naming the behaviour).
-    Returns the outcomes in manifest order. ``out_dir`` is made (and probed once) before any fit.
+    Returns the outcomes in manifest order. ``out_dir`` is made (and probed once) before any fit;
+    no model path may name a log or one of ``sources`` (the manifest itself: `-o .` beside it).
     """
+    targets = [out_dir / f"{name}.json" for name, _ in behaviours]
+    if out_dir.is_dir():  # every model path against every input, before the directory is touched
+        for target, (_, logs) in zip(targets, behaviours, strict=True):
+            check_output_path(target, [*logs, *sources], writable=False)
     make_output_directory(out_dir)  # before any fit: not one "cannot write" per behaviour after all of them
     items = []
-    for name, logs in behaviours:
-        target = out_dir / f"{name}.json"
-        check_output_path(target, logs, writable=False)  # the directory was probed once, above
+    for target, (name, logs) in zip(targets, behaviours, strict=True):
+        check_output_path(target, [*logs, *sources], writable=False)  # the directory was probed once, above
         items.append((name, tuple(logs), str(target)))
 
     def finished(index: int, outcome: dict[str, Any]) -> None:

@@ -23,7 +23,7 @@ from ripcli.api import fleet
 from ripcli.errors import ModelFileError, NotApplicableError, RipcliError, RipcliWarning
 from ripcli.io import manifest
 from ripcli.io import mcap as mcap_io
-from ripcli.io.model_file import load_model
+from ripcli.io.model_file import NotAModelError, load_model
 from ripcli.io.results import json_document_text, result_json, result_text
 from ripcli.model import BehaviourModel
 
@@ -52,11 +52,31 @@ class Recogniser:
         return json_document_text(outcomes, self.paths, self.models, self.threshold, code)
 
 
-def load_recogniser(model_args: Sequence[Path], threshold: float | None = None) -> Recogniser:
+def load_recogniser(model_args: Sequence[Path], threshold: float | None = None,
+                    warn: Callable[[str], None] | None = None) -> Recogniser:
     """The models of ``model_args`` (files, or directories of *.json model files); ModelFileError when
-    one cannot be read, or has no calibration to set a threshold from and ``threshold`` is None."""
-    paths = model_paths(model_args)
-    models = [load_model(path) for path in paths]
+    one cannot be read, or has no calibration to set a threshold from and ``threshold`` is None.
+
+    A directory's *.json file that is not a ripcli model document at all (a results file, a manifest:
+    JSON without the model's ``"format"``) is skipped, with one ``warn`` each (default: a
+    RipcliWarning); one that claims to be a model and fails to load is an error, as a file named
+    with ``-m`` is; a directory left with no model is an error."""
+    warn = warn or _warning
+    paths, models = [], []
+    for path, listed in _model_paths(model_args):
+        try:
+            model = load_model(path)
+        except NotAModelError as exc:
+            if not listed:
+                raise
+            warn(f"{exc} - skipped (a models directory's other files are ignored)")
+            continue
+        paths.append(path)
+        models.append(model)
+    for arg in model_args:
+        if arg.is_dir() and not any(arg.resolve() in p.resolve().parents for p in paths):
+            raise ModelFileError(f"{arg}: no ripcli model among its *.json files (give model files, or a "
+                                 "directory that has some).")
     for path, model in zip(paths, models, strict=True):
         if threshold is None and model.calibration is None:
             raise ModelFileError(f"{path}: model has no calibration to set a threshold from "
@@ -68,20 +88,29 @@ def model_paths(args: Sequence[Path]) -> list[Path]:
     """Files as given; directories expand to their *.json files, sorted by name; a file reached twice
     (``-m lib -m lib/a.json``) is kept once, where it first appears (scored twice it would only repeat
     its rows)."""
-    paths: list[Path] = []
+    return [path for path, _ in _model_paths(args)]
+
+
+def _model_paths(args: Sequence[Path]) -> list[tuple[Path, bool]]:
+    """model_paths, each with True when a directory listed it (rather than ``-m`` naming it)."""
+    paths: list[tuple[Path, bool]] = []
     for arg in args:
         if arg.is_dir():
             found = sorted(p for p in arg.glob("*.json") if p.is_file())
             if not found:
                 raise ModelFileError(f"{arg}: no model files (*.json) in this directory "
                                      "(give model files, or a directory that has some).")
-            paths.extend(found)
+            paths.extend((p, True) for p in found)
         else:
-            paths.append(arg)
-    first: dict[Path, Path] = {}
-    for path in paths:
-        first.setdefault(path.resolve(), path)
+            paths.append((arg, False))
+    first: dict[Path, tuple[Path, bool]] = {}
+    for path, listed in paths:
+        first.setdefault(path.resolve(), (path, listed))
     return list(first.values())
+
+
+def _warning(message: str) -> None:
+    warnings.warn(message, RipcliWarning, stacklevel=3)
 
 
 @dataclass(frozen=True)

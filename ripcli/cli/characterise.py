@@ -11,11 +11,21 @@ import click
 from ripcli.api.characterise import Fitting, characterise_logs, characterise_manifest, summary_json
 from ripcli.characterise import CharacteriseConfig
 from ripcli.characterise.rip_search import DEFAULT_THRESHOLD_FRACTION
-from ripcli.cli.common import EXIT_CODES_HELP, EXIT_ERROR, EXIT_OK, EXIT_USAGE, State, fail, json_text, state
+from ripcli.cli.common import (
+    EXIT_CODES_HELP,
+    EXIT_ERROR,
+    EXIT_OK,
+    EXIT_USAGE,
+    FiniteFloatRange,
+    State,
+    fail,
+    json_text,
+    state,
+)
 from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
 from ripcli.cli.progress import counter, progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
-from ripcli.cli.stdio import is_stdio, write_stdout
+from ripcli.cli.stdio import is_stdio, not_stdio, write_stdout
 from ripcli.io.manifest import read_manifest
 from ripcli.io.model_file import checked_model_text
 
@@ -34,7 +44,7 @@ from ripcli.io.model_file import checked_model_text
 @click.option("--name", default=None,
               help="Behaviour name stored in the model [default: output stem; 'behaviour' with -o -].")
 @click.option("--rip-threshold", default=DEFAULT_THRESHOLD_FRACTION, show_default=True,
-              type=click.FloatRange(min=0.0, min_open=True, max=1.0),
+              type=FiniteFloatRange(min=0.0, min_open=True, max=1.0),
               help="RIP spread tolerance as a fraction of the workspace diagonal.")
 @click.option("--transit-quorum", default=0, show_default=True, type=click.IntRange(min=0), metavar="N",
               help="Drop RIPs the manipulator passes in transit (at or above its median speed) unless N or "
@@ -93,7 +103,7 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
     with progress_callback(st) as callback:
         result = characterise_logs(logs, name=name or ("behaviour" if to_stdout else output.stem), seed=seed,
                                    config=config, output=None if to_stdout else output, warn=st.warn,
-                                   callback=callback)
+                                   callback=callback, sources=not_stdio([logs_from] if logs_from else []))
     if to_stdout:
         write_stdout(checked_model_text(result.model))
     if as_json:
@@ -123,7 +133,7 @@ def characterise_many(st: State, manifest: str, out_dir: Path, fitting: Fitting,
                 st.info(f"wrote {outcome['model']} ({outcome['summary']['n_doubles']} doubles)")
 
         outcomes = characterise_manifest(behaviours, out_dir, fitting, jobs=jobs, scheduler=scheduler,
-                                         on_done=finished)
+                                         on_done=finished, sources=not_stdio([manifest]))
     code = EXIT_ERROR if any(outcome["error"] for outcome in outcomes) else EXIT_OK
     if as_json:
         rows = [{key: outcome[key] for key in ("behaviour", "model", "error", "summary")} for outcome in outcomes]

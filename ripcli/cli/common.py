@@ -164,11 +164,19 @@ def _finite_or_null(value: Any) -> Any:
     return value
 
 
-def finite_float(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
-    """A click callback: a float option must be a finite number (``--threshold nan`` is a usage error)."""
-    if value is not None and not math.isfinite(value):
-        raise click.BadParameter(f"{value} is not a finite number.")
-    return value
+class FiniteFloatRange(click.FloatRange):
+    """click's FloatRange that also refuses NaN and the infinities: a usage error (exit 2) at parse
+    time, in click's message form (``--rate nan`` compares false with every bound, so FloatRange
+    passes it; every float option of ripcli is one of these, which tests/cli/test_options.py checks)."""
+
+    name = "float"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        number = click.types.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return super().convert(number, param, ctx)
+
 
 
 def fail(message: str, code: int = EXIT_ERROR) -> None:

@@ -10,7 +10,7 @@ import click
 
 from ripcli import recognise as recognition
 from ripcli.api.recognise import load_recogniser
-from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, finite_float, json_text, state
+from ripcli.cli.common import EXIT_ERROR, EXIT_NOT_RECOGNISED, EXIT_OK, FiniteFloatRange, json_text, state
 from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
 from ripcli.io.results import outcome_json
 
@@ -43,7 +43,7 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
 @click.option("-m", "--model", "model_args", multiple=True, required=True, metavar="MODEL",
               type=click.Path(path_type=Path),
               help="A model file, or a directory of model files (*.json); repeatable.")
-@click.option("--threshold", type=float, default=None, callback=finite_float,
+@click.option("--threshold", type=FiniteFloatRange(), default=None,
               help="Per-sample log-likelihood threshold for every model [default: each model's calibration].")
 @click.option("--json", "as_json", is_flag=True,
               help="Print every score, decision and diagnosis as JSON on stdout.")
@@ -66,7 +66,7 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
     if as_json and as_jsonl:
         raise click.UsageError("--json and --jsonl are exclusive: choose one document or one line per log")
     names = gather_logs(logs, logs_from)
-    recogniser = load_recogniser(model_args, threshold)
+    recogniser = load_recogniser(model_args, threshold, warn=st.warn)
     outcomes, code, skipped = [], EXIT_OK, 0
     with _progress(st, len(names)) as advance:
         for outcome in recogniser.score(names, jobs=jobs, scheduler=scheduler, render=as_json, on_done=advance):
@@ -111,6 +111,7 @@ def decision_table(outcomes: Sequence[dict[str, Any]]) -> Table:
     """One row per log: the best model, its score and threshold, the verdict, and why."""
     from rich.table import Table
 
+    shown = model_labels(outcomes)
     table = Table(title="Recognition", title_justify="left")
     for column, justify in [("log", "left"), ("best model", "left"), ("log-likelihood", "right"),
                             ("threshold", "right"), ("verdict", "left"), ("diagnosis", "left")]:
@@ -124,9 +125,20 @@ def decision_table(outcomes: Sequence[dict[str, Any]]) -> Table:
         best = next(r for r in outcome["results"] if r["model"] == decision["ranking"][0])
         verdict = "recognised" if decision["recognised"] else "unknown"
         diagnosis = "-" if decision["recognised"] else "; ".join(best["diagnosis"][:2]) or decision["reason"]
-        table.add_row(outcome["log"], best["model_name"], _fixed(best["log_likelihood"]),
+        table.add_row(outcome["log"], shown[best["model"]], _fixed(best["log_likelihood"]),
                       _fixed(best["threshold"]), verdict, diagnosis)
     return table
+
+
+def model_labels(outcomes: Sequence[dict[str, Any]]) -> dict[str, str]:
+    """Each model path's label in the table: its behaviour name, or, where two models of the run share
+    one (`a/model.json` and `b/model.json`, both named "model"), the name with its path."""
+    paths_of: dict[str, set[str]] = {}
+    for outcome in outcomes:
+        for result in outcome["results"]:
+            paths_of.setdefault(result["model_name"], set()).add(result["model"])
+    return {path: name if len(paths) == 1 else f"{name} ({path})"
+            for name, paths in paths_of.items() for path in paths}
 
 
 def _fixed(value: float | None) -> str:

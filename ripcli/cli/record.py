@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import click
 from rich.table import Table
 
 from ripcli.api import record as recording
-from ripcli.cli.common import EXIT_CODES_HELP, json_text, state
+from ripcli.cli.common import EXIT_CODES_HELP, FiniteFloatRange, json_text, state
 from ripcli.cli.stdio import is_stdio, not_stdio, one_stdin, read_stdin
 from ripcli.core.demonstration import Demonstration
 from ripcli.errors import OutputError
@@ -61,7 +62,7 @@ def _report(rows: Sequence[tuple[Path, Demonstration]], as_json: bool) -> None:
               help="Read the pose from the /tf transforms of this child frame (a tool tracked on /tf).")
 @click.option("--units", type=click.Choice(["m", "mm"]),
               help="Units of the trace [default: m; mm for /Geomagic/pose].")
-@click.option("--rate", type=click.FloatRange(min=0.0, min_open=True),
+@click.option("--rate", type=FiniteFloatRange(min=0.0, min_open=True),
               help="Resample onto a uniform grid at this rate, Hz (linear interpolation) "
                    "[default: as recorded].")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
@@ -97,7 +98,7 @@ def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | 
 @click.option("--demos", "n_demos", required=True, type=click.IntRange(min=1),
               help="How many demonstrations.")
 @click.option("--seed", required=True, type=click.IntRange(min=0), help="Seed; demo i uses child i of it.")
-@click.option("--rate", type=click.FloatRange(min=0.0, min_open=True),
+@click.option("--rate", type=FiniteFloatRange(min=0.0, min_open=True),
               help="Log rate, Hz [default: the scenario's, 1000].")
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Directory for demo-000.mcap, demo-001.mcap, ... (created if missing).")
@@ -115,6 +116,7 @@ def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | No
     if variant not in SCENARIOS[scenario]:
         raise click.BadParameter(f"{variant!r}; {scenario} has {', '.join(SCENARIOS[scenario])}",
                                  param_hint="--variant")
+    made = [parent for parent in (out_dir, *out_dir.parents) if not parent.exists()]
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -122,8 +124,15 @@ def synth(scenario: str, variant: str, n_demos: int, seed: int, rate: float | No
     rows = []
     demos = recording.synthesise_set(scenario, n=n_demos, seed=seed, variant=variant, rate=rate,
                                      turn_objects=turn_objects)
-    for index, demo in enumerate(demos):
-        path = out_dir / recording.demo_file_name(index)
-        mcap_io.write_demonstration(path, demo)
-        rows.append((path, demo))
+    try:
+        for index, demo in enumerate(demos):
+            path = out_dir / recording.demo_file_name(index)
+            mcap_io.write_demonstration(path, demo)
+            rows.append((path, demo))
+    except BaseException:
+        if not rows:  # nothing written: the directories this run made go too (a failed run leaves nothing)
+            for parent in made:
+                with contextlib.suppress(OSError):
+                    parent.rmdir()
+        raise
     _report(rows, as_json)

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from ripcli.api.reproduce import reproduce_behaviour
-from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, fail, json_text, state
+from ripcli.cli.common import EXIT_CODES_HELP, EXIT_USAGE, FiniteFloatRange, fail, json_text, state
 from ripcli.cli.stdio import is_stdio, not_stdio, one_stdin, read_stdin, write_stdout
 from ripcli.io import path_file as path_io
 from ripcli.io.files import check_output_path
@@ -38,10 +38,10 @@ MODEL.json or --fiducials may be - (stdin), not both.
 @click.option("--points", default=100, show_default=True, type=click.IntRange(min=3, max=100_000),
               help="Optimised points per segment (paper: 100).")
 @click.option("--rate", default=100.0, show_default=True,
-              type=click.FloatRange(min=0.0, min_open=True, max=1e5),
+              type=FiniteFloatRange(min=0.0, min_open=True, max=1e5),
               help="Sample rate of the written path, Hz.")
 @click.option("--simulate", is_flag=True, help="Execute the path on the simulated PD stylus (1 kHz).")
-@click.option("--min-radius", type=click.FloatRange(min=0.0, min_open=True, max=MAX_MIN_RADIUS), default=None,
+@click.option("--min-radius", type=FiniteFloatRange(min=0.0, min_open=True, max=MAX_MIN_RADIUS), default=None,
               metavar="R", help="Least radius of curvature of the path, m (extra cost term).")
 @click.option("--variant", type=click.Choice([ROBUST, LITERAL]), default=ROBUST, show_default=True,
               help="robust: all times at once, the GMR mean where it is likely, else the best mode on the "

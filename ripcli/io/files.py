@@ -17,6 +17,8 @@ sockets are refused.
 from __future__ import annotations
 
 import contextlib
+import errno
+import hashlib
 import io
 import os
 import signal
@@ -51,18 +53,61 @@ def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.
     """The target as a Path, after checking that its directory exists (and, with ``writable``, takes a
     new file) and it is not an input."""
     path = Path(target)
-    parent = path.parent if str(path.parent) else Path(".")
+    written = written_path(path)
+    parent = written.parent if str(written.parent) else Path(".")
     if not parent.is_dir():
-        raise OutputError(f"{path}: output directory {parent} does not exist (create it first).")
-    if path.is_dir():
+        shown = parent if written == path else f"{parent} (of the link's target {written})"
+        raise OutputError(f"{path}: output directory {shown} does not exist (create it first).")
+    if written.is_dir():
         raise OutputError(f"{path}: is a directory; give a file name.")
     if not _special_file(path) and writable:  # (a block device or a socket is refused) before the work
-        _check_writable(parent, f"{path}: cannot write in its directory {parent}", prefix=f".{path.name}.")
-    resolved = path.resolve()
+        _check_writable(parent, f"{path}: cannot write in its directory {parent}", prefix=temporary_prefix(written))
+    resolved = written.resolve()
     for source in inputs:
-        if Path(source).resolve() == resolved:
+        source_path = Path(source).resolve()
+        if source_path == resolved:
             raise OutputError(f"{path}: output would overwrite an input; choose another name.")
+        if source_path.is_dir() and source_path in resolved.parents:  # a bag directory's storage file
+            raise OutputError(f"{path}: output would write inside the input directory {source}; "
+                              f"choose another place.")
     return path
+
+
+def written_path(path: Path) -> Path:
+    """The file an output at ``path`` replaces: ``path`` itself, or, for a symbolic link (dangling or
+    not, through any chain of links), the link's final target, so ``-o current.json`` with
+    ``current.json -> v3.json`` writes v3.json and the link stays a link (docs/reliability.md).
+    A loop of links is an OutputError."""
+    if not path.is_symlink():
+        return path
+    try:
+        resolved = Path(os.path.realpath(path, strict=False))
+    except OSError as exc:
+        raise OutputError(f"{path}: is a symbolic link that cannot be followed ({exc.strerror or exc}).") from exc
+    if resolved.is_symlink():  # realpath gives up on a loop and returns a link
+        raise OutputError(f"{path}: is a loop of symbolic links; give a file name.")
+    return resolved
+
+
+_PART_SUFFIX = ".part"
+_RANDOM_CHARS = 8  # what tempfile.mkstemp puts between prefix and suffix
+
+
+def temporary_prefix(path: Path) -> str:
+    """The prefix of an output's temporary (``.<name>.`` before mkstemp's 8 random characters and
+    ``.part``), within the directory's longest file name: a name of up to NAME_MAX bytes is writable.
+    A name too long for ``.<name>.XXXXXXXX.part`` is cut and given 8 hex digits of its SHA-256
+    (``.<cut>~<digest>.``), so two long names sharing a start get different temporaries."""
+    name = os.fsencode(path.name)
+    try:
+        name_max = os.pathconf(path.parent if str(path.parent) else ".", "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    if len(name) + 2 + _RANDOM_CHARS + len(_PART_SUFFIX) <= name_max:
+        return f".{path.name}."
+    digest = hashlib.sha256(name).hexdigest()[:8]
+    keep = max(0, name_max - (3 + len(digest) + _RANDOM_CHARS + len(_PART_SUFFIX)))
+    return f".{os.fsdecode(name[:keep])}~{digest}."
 
 
 def make_output_directory(directory: str | os.PathLike[str]) -> Path:
@@ -86,7 +131,19 @@ def _check_writable(directory: Path, what: str, prefix: str = ".ripcli-probe.") 
     """OutputError ``what (reason); choose another directory`` unless a file can be created in
     ``directory``: written and removed as atomic_output's temporary would be (permission bits say
     nothing of a read-only mount, and nothing to root). Named like that temporary (``prefix``), so a
-    probe a kill leaves behind is the kind of file docs/reliability.md says may be deleted."""
+    probe a kill leaves behind is the kind of file docs/reliability.md says may be deleted.
+
+    Where the file system has O_TMPFILE (Linux: ext4, xfs, btrfs, tmpfs) the probe is an unnamed
+    file that never appears in the directory, so nothing that lists it (a ``recognise -m DIR``, a
+    watcher, a glob in the next command) can meet a half-made file there."""
+    unnamed = getattr(os, "O_TMPFILE", 0)
+    if unnamed:
+        try:
+            os.close(os.open(directory, unnamed | os.O_WRONLY, 0o600))
+            return
+        except OSError as exc:
+            if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL, errno.EISDIR):
+                raise OutputError(f"{what} ({exc.strerror or exc}); choose another directory") from exc
     try:
         fd, probe = tempfile.mkstemp(prefix=prefix, suffix=".part", dir=directory)
     except OSError as exc:
@@ -102,7 +159,7 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
     On any exception (or KeyboardInterrupt) the temporary file is removed and the target untouched;
     an OSError on the way (disk full, file system gone read-only) becomes an OutputError.
     """
-    path = check_output_path(target, writable=False)  # its own temporary is the test
+    path = written_path(check_output_path(target, writable=False))  # its own temporary is the test
     if _special_file(path):
         with _written_through(path, mode) as handle:
             yield handle
@@ -111,7 +168,7 @@ def atomic_output(target: str | os.PathLike[str], mode: str = "wb") -> Iterator[
     # the try below; otherwise one arriving just after mkstemp would leave the file behind
     held = _hold_termination()
     try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+        fd, tmp_name = tempfile.mkstemp(prefix=temporary_prefix(path), suffix=_PART_SUFFIX, dir=path.parent)
     except OSError as exc:
         _release_termination(held)
         raise OutputError(f"{path}: cannot write in {path.parent} ({exc.strerror}).") from exc

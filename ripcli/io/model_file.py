@@ -193,6 +193,12 @@ def checked_model_text(model: BehaviourModel, path: str | os.PathLike[str] = "-"
 
 # ---------------------------------------------------------------------------------------------- load
 
+class NotAModelError(ModelFileError):
+    """A JSON document that does not claim to be a ripcli model (no ``"format": FORMAT``): a results
+    file or a manifest, which a models directory may hold beside its models (``recognise -m DIR``
+    skips it with a warning); a document that claims to be a model and fails is a ModelFileError."""
+
+
 def load_model(path: str | os.PathLike[str], *, verify: bool = True,
                require_digest: bool = False) -> BehaviourModel:
     """Read and validate a model file; ModelFileError (naming the file) on any problem.
@@ -326,7 +332,7 @@ class _Reader:
     # -- the document
     def model(self, document: Any, *, verify: bool, require_digest: bool = False) -> BehaviourModel:
         if not isinstance(document, dict) or document.get("format") != FORMAT:
-            raise ModelFileError(f"{self.source}: not a ripcli model (expected \"format\": \"{FORMAT}\").")
+            raise NotAModelError(f"{self.source}: not a ripcli model (expected \"format\": \"{FORMAT}\").")
         self.version(document.get("version"))
         doc = self.obj(document, "model", _TOP_KEYS,
                        {"format", "version", "name", "n_dims", "fiducials", "rips", "segments"})

@@ -293,6 +293,10 @@ def synthesise(scenario: str = "line-drawing", *, rng: np.random.Generator, vari
     n_log = sample_count(run.times[-1], rate)
     ticks = np.floor(np.arange(n_log) * (stylus.rate / rate) + 1e-9).astype(np.int64)
     ticks = ticks[ticks < len(run.times)]
+    if len(ticks) < 2:  # a demonstration needs two samples: say which rate would give them
+        raise InputError(f"log rate {rate:g} Hz gives {len(ticks)} sample over this {run.times[-1]:.3f} s "
+                         f"demonstration; need at least 2 (use --rate {2.0 / max(run.times[-1], 1e-9):.3g} "
+                         f"or more).")
     tracks = {name: FiducialTrack.fixed(_fiducial(fiducials, name)) for name in LINE_DRAWING_FIDUCIALS}
     metadata: dict[str, object] = {"scenario": scenario, "variant": variant, "rate": float(rate),
                                    "source": "synth", "units": "m", "n_dims": 3}
