@@ -201,11 +201,11 @@ class DaskPool(Pool):
         timeout = CONNECT_TIMEOUT if timeout is None else timeout
         self.distributed = _import_distributed()
         self.address = address
-        # distributed logs connection chatter (a worker lost, a retry) at WARNING; the client's
-        # messages are ripcli's own, so only its errors get through while the pool is open
-        self._logger = logging.getLogger("distributed")
-        self._level = self._logger.level
-        self._logger.setLevel(logging.ERROR)
+        # distributed logs connection chatter (a worker lost, a retry, a task rescheduled) at WARNING
+        # and ERROR, through handlers of its own on "distributed" and "distributed.client" (which do
+        # not propagate): the client's messages are ripcli's own, so only CRITICAL ones get through
+        # while the pool is open (every such logger, not the parent only: a child's level is its own)
+        self._levels = _quiet_loggers(("distributed", "tornado"))
         # for the pool's lifetime: the setting is read whenever the client (re)connects
         import dask.config  # distributed's own dependency
 
@@ -288,7 +288,20 @@ class DaskPool(Pool):
         if self._config is not None:
             self._config.__exit__(None, None, None)
             self._config = None
-            self._logger.setLevel(self._level)
+            for name, level in self._levels.items():
+                logging.getLogger(name).setLevel(level)
+
+
+def _quiet_loggers(prefixes: tuple[str, ...]) -> dict[str, int]:
+    """Set every logger under ``prefixes`` (those that exist now) to CRITICAL; their levels before."""
+    names = {name for name in logging.Logger.manager.loggerDict
+             if any(name == prefix or name.startswith(prefix + ".") for prefix in prefixes)}
+    levels = {}
+    for name in sorted(names | set(prefixes)):
+        logger = logging.getLogger(name)
+        levels[name] = logger.level
+        logger.setLevel(logging.CRITICAL)
+    return levels
 
 
 def _check_scheduler(address: str, timeout: float) -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import logging
 import math
 import os
 import signal
@@ -108,12 +109,34 @@ def shown_warnings() -> Iterator[None]:
     recording context has ended: showing one inside it would record it again, forever.
     """
     caught: list[warnings.WarningMessage] = []
+    handler = _LibraryLog()
+    root = logging.getLogger()
+    root.addHandler(handler)  # a library's log records (matplotlib's, with no handler of their own)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RipcliWarning)
             yield
     finally:
-        show_warnings(caught)
+        root.removeHandler(handler)
+        show_warnings([item for item in caught if not (state().quiet and item.category is LibraryLog)])
+
+
+class LibraryLog(UserWarning):
+    """A library's log record (WARNING or above), shown as a foreign warning: one line, once each;
+    hidden by -q (it is about the library's own set-up, not about the data)."""
+
+
+class _LibraryLog(logging.Handler):
+    """Turns the log records that reach the root logger into LibraryLog warnings, so they are shown
+    in ripcli's form (``ripcli: warning: LibraryLog: matplotlib: ...``), never as raw lines."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        with suppress(Exception):  # a record whose arguments do not format: dropped, never raised
+            warnings.warn_explicit(f"{record.name}: {record.getMessage()}", LibraryLog,
+                                   record.pathname, record.lineno)
 
 
 def show_warnings(recorded: list[warnings.WarningMessage]) -> None:

@@ -213,6 +213,9 @@ def as_obstacles(items: Sequence[object]) -> tuple[Obstacle, ...]:
     return tuple(result)
 
 
+_BLOCK_VALUES = 1 << 21  # floats (16 MiB) in signed_distances' per-block temporaries
+
+
 @dataclass(frozen=True, eq=False)
 class ObstacleField:
     """Several obstacles stacked for vectorised signed distances (the reproduction cost's hot loop).
@@ -247,8 +250,41 @@ class ObstacleField:
     def __len__(self) -> int:
         return len(self.obstacles)
 
+    def near_box(self, low: FloatArray, high: FloatArray, margin: float) -> ObstacleField:
+        """The obstacles closer than ``margin`` (m) to the axis-aligned box [low, high] (each (d,), m),
+        in the same order: a point inside the box + margin can be within ``margin`` of no other.
+
+        Exact per shape: a sphere's distance to the box is |centre - clip(centre)| - radius; two boxes'
+        gap is the norm of their per-axis gaps."""
+        low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+        sphere_gap = np.linalg.norm(self.sphere_centres - np.clip(self.sphere_centres, low, high), axis=1) \
+            - self.sphere_radii
+        axis_gap = np.maximum(np.abs(self.box_centres - 0.5 * (low + high)) - self.box_halves
+                              - 0.5 * (high - low), 0.0)
+        keep_spheres = sphere_gap < margin
+        keep_boxes = np.linalg.norm(axis_gap, axis=1) < margin
+        kept = [o for o, k in zip(self.obstacles, np.concatenate([keep_spheres, keep_boxes]), strict=True) if k]
+        if len(kept) == len(self.obstacles):
+            return self
+        return ObstacleField(self.sphere_centres[keep_spheres], self.sphere_radii[keep_spheres],
+                             self.box_centres[keep_boxes], self.box_halves[keep_boxes], tuple(kept))
+
     def signed_distances(self, points: FloatArray) -> FloatArray:
-        """Signed distance of each point (n, d) to each obstacle, shape (n, n_obstacles), m."""
+        """Signed distance of each point (n, d) to each obstacle, shape (n, n_obstacles), m.
+
+        Computed in blocks of points, so the (points, obstacles, d) temporaries stay near
+        _BLOCK_VALUES floats whatever the counts (the result itself is (n, n_obstacles))."""
+        points = np.asarray(points, dtype=np.float64)
+        n_values = max(1, len(self.obstacles) * max(1, points.shape[-1] if points.ndim == 2 else 1))
+        block = max(1, _BLOCK_VALUES // n_values)
+        if len(points) <= block:
+            return self._signed_distances(points)
+        out = np.empty((len(points), len(self.obstacles)))
+        for first in range(0, len(points), block):
+            out[first:first + block] = self._signed_distances(points[first:first + block])
+        return out
+
+    def _signed_distances(self, points: FloatArray) -> FloatArray:
         parts = []
         if len(self.sphere_radii):
             offsets = points[:, None, :] - self.sphere_centres[None, :, :]

@@ -73,11 +73,44 @@ COMPONENT_EDGE = "#a07800"
 
 def require_matplotlib() -> None:
     """RipcliError (one line, with the install command) unless matplotlib can be imported."""
+    matplotlib_home()
     try:
         import matplotlib  # noqa: F401
     except ImportError as exc:
         raise RipcliError(f"plotting needs matplotlib, which is not installed - install it with "
                           f"{INSTALL_HINT}") from exc
+
+
+def matplotlib_home() -> None:
+    """Before matplotlib is first imported: when its config or cache directory cannot be made (an
+    unwritable HOME, a CI sandbox) and MPLCONFIGDIR is unset, point MPLCONFIGDIR at a private
+    temporary directory that is removed as the process ends. matplotlib would otherwise log two raw
+    lines on stderr and make a ``matplotlib-*`` directory in the temporary directory on every run."""
+    import sys
+
+    if "MPLCONFIGDIR" in os.environ or "matplotlib" in sys.modules:
+        return
+    home = os.path.expanduser("~")
+    places = (os.environ.get("XDG_CONFIG_HOME") or os.path.join(home, ".config"),
+              os.environ.get("XDG_CACHE_HOME") or os.path.join(home, ".cache"))
+    if all(_writable_directory(os.path.join(place, "matplotlib")) for place in places):
+        return
+    import atexit
+    import shutil
+    import tempfile
+
+    private = tempfile.mkdtemp(prefix="ripcli-matplotlib-")
+    atexit.register(shutil.rmtree, private, ignore_errors=True)
+    os.environ["MPLCONFIGDIR"] = private
+
+
+def _writable_directory(path: str) -> bool:
+    """matplotlib's test of its config and cache directories: made if need be, then writable."""
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK)
 
 
 def figure_format(path: str | os.PathLike[str]) -> str:

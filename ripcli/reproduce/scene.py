@@ -156,10 +156,42 @@ def segment_pins(segment: SegmentModel, normalisation: Normalisation,
     return start, end
 
 
-def check_obstacles(model: BehaviourModel, rip_positions: FloatArray, obstacles: Sequence[Obstacle], *,
-                    source: str | None = None) -> ObstacleField | None:
-    """The obstacles stacked for the cost; DataError if one swallows a RIP (the path must reach it).
+REACH_SIGMAS = 6.0   # a segment's reach: its components' means +- this many standard deviations
+REACH_MARGIN = 0.05  # m, with a quarter of the reach's diagonal: how far outside it an obstacle still counts
 
+
+def path_reach(model: BehaviourModel, rip_positions: FloatArray,
+               rotations: Sequence[FloatArray | None] | None = None) -> tuple[FloatArray, FloatArray]:
+    """An axis-aligned box (low, high), each (d,) m, that every reproduction in this scene stays in
+    with a wide margin: the RIPs' bounding box and each segment's mixture (every component's mean
+    +- REACH_SIGMAS standard deviations on each normalised axis, over its time range) mapped into
+    the world by the segment's normalisation (section 2.1.3 in the new scene). GMR's conditional
+    means and the optimiser's points lie where the density is (section 2.2.2), well inside it."""
+    d = model.n_dims
+    points = [np.asarray(rip_positions, dtype=np.float64).reshape(-1, d)]
+    for k, segment in enumerate(model.segments):
+        rotation = None if rotations is None else rotations[k]
+        normalisation = segment_normalisation(segment, rip_positions, rotation)
+        means = segment.mixture.means[:, 1:]
+        spread = REACH_SIGMAS * np.sqrt(np.maximum(np.diagonal(segment.mixture.covariances, axis1=1, axis2=2)[:, 1:],
+                                                   0.0))
+        low, high = (means - spread).min(axis=0), (means + spread).max(axis=0)
+        corners = np.array(np.meshgrid(*zip(low, high, strict=True), indexing="ij")).reshape(d, -1).T
+        points.append(normalisation.invert(corners))
+    stacked = np.concatenate(points)
+    return stacked.min(axis=0), stacked.max(axis=0)
+
+
+def check_obstacles(model: BehaviourModel, rip_positions: FloatArray, obstacles: Sequence[Obstacle], *,
+                    source: str | None = None,
+                    rotations: Sequence[FloatArray | None] | None = None) -> ObstacleField | None:
+    """The obstacles within the path's reach stacked for the cost; DataError if one swallows a RIP
+    (the path must reach it).
+
+    Obstacles farther than a quarter of the reach box's diagonal + REACH_MARGIN from :func:`path_reach` are left
+    out: none of them can come within the clearance margin of any path the model gives, and they
+    would cost memory and time per point (20,000 spheres far from the path once took 5.2 GB).
+    ``rotations``: each segment's object rotation (:func:`segment_rotations`; None: world axes).
     ``source`` (the scene file) starts every message when given.
     """
     prefix = "" if source is None else f"{source}: "
@@ -170,6 +202,11 @@ def check_obstacles(model: BehaviourModel, rip_positions: FloatArray, obstacles:
         field = ObstacleField.of(shapes, model.n_dims)
     except ValueError as exc:
         raise SceneError(f"{prefix}{exc} (give every obstacle {model.n_dims} coordinates)") from exc
+    if len(rip_positions) and model.segments:
+        low, high = path_reach(model, rip_positions, rotations)
+        field = field.near_box(low, high, 0.25 * float(np.linalg.norm(high - low)) + REACH_MARGIN)
+        if not len(field):  # every obstacle out of reach: the cost has none to keep clear of
+            return None
     if len(rip_positions):
         distance = field.signed_distances(rip_positions)
         inside = np.argwhere(distance < 0.0)
@@ -216,6 +253,6 @@ def check_scene(model: BehaviourModel, fiducials: Mapping[str, FloatArray],
     turned = check_scene_orientations(model, orientations, source=named)
     rip_positions = locate_rips(model, checked, turned)
     rotations = tuple(segment_rotations(model, turned))
-    field = check_obstacles(model, rip_positions, obstacles, source=source)
+    field = check_obstacles(model, rip_positions, obstacles, source=source, rotations=rotations)
     return CheckedScene(fiducials=checked, orientations=turned, rip_positions=rip_positions,
                         rotations=rotations, field=field)

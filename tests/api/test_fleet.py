@@ -248,6 +248,10 @@ def test_killing_a_worker_mid_run_still_gives_every_result_once(data: Path, tmp_
         process.wait(timeout=300)
         assert own.processing().keys() == {"w1"}
     assert process.returncode == expected.exit_code, stderr
+    # only ripcli's own lines reach stderr: the Dask client's log of the lost worker is not noise here
+    noise = [line for line in stderr.decode(errors="replace").splitlines() if line.strip()
+             and not line.startswith("ripcli: ")]
+    assert noise == [], noise[:5]
     stdout = b"".join(head) + rest
     bad = [line for line in stdout.splitlines() if not line.startswith(b'{"log": ')]
     assert bad == [], bad[:3]

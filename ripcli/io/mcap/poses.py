@@ -9,11 +9,9 @@ two agree. CDR payloads are decoded by ripcli.io.ros2 (rosbags), protobuf ones b
 
 from __future__ import annotations
 
-import json
 import re
 import warnings
-from itertools import chain, repeat
-from operator import contains
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -25,43 +23,52 @@ from ripcli.core.units import MAX_NS, NS_PER_S, fits_int64_ns
 from ripcli.errors import LogError, RipcliWarning, first_line
 from ripcli.io import protobuf as protobuf_io
 from ripcli.io import ros2 as ros2_io
+from ripcli.io import strict_json
 from ripcli.io.mcap.container import Content
 from ripcli.io.mcap.schemas import POSE_IN_FRAME
 
 MAX_STAMP_SEC = MAX_NS // NS_PER_S  # the largest whole second of an int64 ns time
 
 _NUM = rb"(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)"
-_POSITION = re.compile(rb'"pose":\{"position":\{"x":' + _NUM + rb',"y":' + _NUM + rb',"z":' + _NUM + rb"\}")
-_TIMESTAMP = re.compile(rb'"timestamp":\{"sec":([0-9]{1,10}),"nsec":([0-9]{1,9})\}')  # else strict
+_INT = rb"(0|[1-9][0-9]{0,9})"
+_NAME = rb'"((?:[\x20\x21\x23-\x5b\x5d-\x7e])*)"'  # printable ASCII, no quote or backslash: no escapes
+# the whole of a canonical payload, as ripcli's writer lays it out (ripcli.io.mcap.writer): a payload this
+# matches from its first byte to its last is one JSON object with each key once, so json.loads reads it
+# to the same numbers; any other payload (whitespace, key order, escapes, text around it) goes strict
+_CANONICAL = re.compile(
+    rb'^\{"timestamp":\{"sec":' + _INT + rb',"nsec":' + _INT + rb'\},"frame_id":' + _NAME
+    + rb',"pose":\{"position":\{"x":' + _NUM + rb',"y":' + _NUM + rb',"z":' + _NUM
+    + rb'\},"orientation":\{"x":' + _NUM + rb',"y":' + _NUM + rb',"z":' + _NUM + rb',"w":' + _NUM
+    + rb"\}\}\}$", re.MULTILINE)
 
 
 def fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArray, IntArray | None] | None:
-    """One regex over all payloads; None unless every message has exactly one canonical position.
+    """One regex over all payloads; None unless every payload is, whole, the canonical layout.
 
-    Exact: the regex admits only JSON number tokens, and float() of such a token is the value
-    json.loads gives. Any other layout falls back to the strict per-message decoder.
+    The fast path shadows ``strict_pose_json`` and must give its verdict: it takes only payloads that
+    are, from first byte to last, the writer's canonical object (so they are JSON, each key once, the
+    stamp checked as the strict decoder checks it), and float() of a JSON number token is the value
+    json.loads gives. Anything else returns None and the strict decoder reads it (tests check the two
+    agree on hostile payloads).
     """
     n = len(payloads)
     joined = b"\n".join(payloads)
-    if joined.count(b'"position"') != n or not all(map(contains, payloads, repeat(b'"position"'))):
+    if joined.count(b"\n") != n - 1:  # a newline inside a payload would let one payload hold two lines
         return None
-    matches = _POSITION.findall(joined)
+    matches = _CANONICAL.findall(joined)
     if len(matches) != n:
         return None
-    positions = np.fromiter(map(float, chain.from_iterable(matches)), dtype=np.float64, count=3 * n)
-    stamps = None
-    if want_stamps:
-        if joined.count(b'"timestamp"') != n or not all(map(contains, payloads, repeat(b'"timestamp"'))):
-            return None
-        found = _TIMESTAMP.findall(joined)
-        if len(found) != n:
-            return None
-        pairs = np.array([(int(s), int(ns)) for s, ns in found], dtype=np.int64).reshape(n, 2)
-        sec, nsec = pairs[:, 0], pairs[:, 1]  # fits_int64_ns, for every message at once (before sec * 1e9 wraps)
-        if np.any(nsec >= NS_PER_S) or np.any(sec > MAX_STAMP_SEC) or \
-                np.any((sec == MAX_STAMP_SEC) & (nsec > MAX_NS % NS_PER_S)):
-            return None  # the strict decoder says which message
-        stamps = pairs[:, 0] * NS_PER_S + pairs[:, 1]
+    positions = np.fromiter(map(float, chain.from_iterable(m[3:6] for m in matches)), dtype=np.float64,
+                            count=3 * n)
+    orientations = np.fromiter(map(float, chain.from_iterable(m[6:10] for m in matches)), dtype=np.float64,
+                               count=4 * n)
+    pairs = np.fromiter(map(int, chain.from_iterable(m[:2] for m in matches)), dtype=np.int64,
+                        count=2 * n).reshape(n, 2)
+    sec, nsec = pairs[:, 0], pairs[:, 1]  # fits_int64_ns, for every message at once (before sec * 1e9 wraps)
+    if not np.all(np.isfinite(positions)) or not np.all(np.isfinite(orientations)) or np.any(nsec >= NS_PER_S) or \
+            np.any(sec > MAX_STAMP_SEC) or np.any((sec == MAX_STAMP_SEC) & (nsec > MAX_NS % NS_PER_S)):
+        return None  # the strict decoder says which message
+    stamps = pairs[:, 0] * NS_PER_S + pairs[:, 1] if want_stamps else None
     return positions.reshape(n, 3), stamps
 
 
@@ -97,7 +104,7 @@ def strict_pose_json(path: Path, topic: str, payloads: list[bytes]) -> tuple[Flo
     frame_id = ""
     for i, payload in enumerate(payloads):
         try:
-            document = json.loads(payload)
+            document = strict_json.loads(payload, duplicate=strict_json.duplicate_key)
             positions[i] = [number_at(document, "pose", "position", axis) for axis in "xyz"]
             stamps[i] = stamp_at(document, "timestamp")
             if i == 0:
@@ -115,9 +122,8 @@ def decode_pose_json(path: Path, topic: str, payloads: list[bytes],
     fast = fast_pose_json(payloads, want_stamps)
     if fast is None:
         return strict_pose_json(path, topic, payloads)
-    match = re.search(rb'"frame_id":"((?:[^"\\]|\\.)*)"', payloads[0])
-    frame_id = json.loads(b'"' + match.group(1) + b'"') if match else ""
-    return fast[0], fast[1], frame_id
+    match = _CANONICAL.match(payloads[0])
+    return fast[0], fast[1], match.group(3).decode("ascii") if match else ""
 
 
 def decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[bytes],
