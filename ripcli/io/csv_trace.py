@@ -9,7 +9,8 @@ shortest repr of a float64. Times before 0 (a relative clock that starts negativ
 moving the clock origin to the first sample, with a warning; the shift is kept
 (``CsvTrace.origin_ns``) so the log's metadata can say where 0 was. Columns other than t, x, y, z
 are ignored, but a value beyond the header's columns is an error; whitespace around cells (also
-before a quoted one) is ignored; blank lines are skipped. Every error is a TraceError naming the
+before a quoted one, or after it, as Python's csv reads ``"t" ,"x"``) is ignored; blank lines are
+skipped; a quote that is never closed is an error naming the line it opened on. Every error is a TraceError naming the
 file and the line.
 """
 
@@ -100,10 +101,11 @@ def _uncommented(header: str) -> str:
 
 
 class _Dialect(csv.excel):
-    """The excel dialect, strict (an unterminated quote is an error, not a cell that eats the file),
-    skipping the spaces after a delimiter (so ``"t", "x", "y"`` is three quoted cells)."""
+    """The excel dialect, skipping the spaces after a delimiter (so ``"t", "x", "y"`` is three quoted
+    cells) and, as Python's csv does, taking what follows a closing quote into the cell (``"t" ,"x"``
+    is t and x once stripped). A quote never closed would make one cell of the rest of the file:
+    read_csv_trace refuses any cell that holds a line break, naming the line where it opened."""
 
-    strict = True
     skipinitialspace = True
 
 
@@ -160,9 +162,13 @@ def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> 
     reader = csv.reader(io.StringIO(text, newline=""), _dialect(text))
     line_no = 0
     previous = ""
+    row_start = 1  # the line the next row starts on: where an unclosed quote opened
     try:
         for cells in reader:
-            line_no = reader.line_num
+            line_no, opened, row_start = reader.line_num, row_start, reader.line_num + 1
+            if any("\n" in cell or "\r" in cell for cell in cells):
+                raise TraceError(f"{path}:{opened}: a quote opened on this line is never closed (its cell runs "
+                                 f"on to line {line_no}); close it, or drop it")
             if not cells or not any(cell.strip() for cell in cells):
                 continue
             if t_col is None:

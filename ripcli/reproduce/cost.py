@@ -142,7 +142,9 @@ class StepCost:
         X = np.asarray(X, dtype=np.float64)
         z = np.hstack([(X[:, :, None] * X[:, None, :]).reshape(len(X), -1), X, np.ones((len(X), 1))])
         terms = np.exp(z @ self.matrix.T).reshape(len(X), self.n_slices, self.n_components).sum(axis=2)
-        with np.errstate(divide="ignore"):
+        # a point far from everything underflows to log(0) = -inf, and a zero stencil weight times
+        # -inf is NaN: those rows are recomputed exactly below, so neither is worth a warning
+        with np.errstate(divide="ignore", invalid="ignore"):
             values = np.log(terms) @ self.weights + self.shift_total
         for i in np.flatnonzero(~(terms.min(axis=1) > _TINY)):
             points = self.anchor + self.fractions[:, None] * (X[i] - self.anchor)

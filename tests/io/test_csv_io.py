@@ -95,7 +95,7 @@ def test_positions_are_bit_exact(tmp_path_factory: pytest.TempPathFactory, value
     ("t,x,y\n1,1,2\n2,2,2\n1.5,2,2\n", ":4: timestamp 1.5 goes backwards"),
     ("t,x,y\n-1e10,1,2\n1,2,2\n", ":2: t = -1e10 s is outside"),
     ("t,x,y\n-9e9,1,2\n9e9,2,2\n", ":3: t = 9e9 s is more than 9.2e9 s after the first sample"),
-    ('t,x,y\n0,1,2\n"1,2\n', ":3: not a CSV row"),
+    ('t,x,y\n0,1,2\n"1,2\n', ":3: a quote opened on this line is never closed"),
     ("t,x,y\n1e10,1,2\n2e10,2,2\n", ":2: t = 1e10 s is outside"),
 ])
 def test_errors_name_file_and_line(tmp_path: Path, text: str, message: str) -> None:

@@ -180,7 +180,7 @@ def tool_frame_samples(path: Path, content: Content, topic: str | None,
         raise LogError(f"{path}: {wanted} carries {schema_name or '(no schema)'}, not a transform list "
                        f"({', '.join(TF_SCHEMAS)}) - --tool-frame reads the tool pose from /tf")
     payloads, log_list = content.messages.get(channel.id, ([], []))
-    rows, children = [], set()
+    rows, children, moving = [], set(), {}
     for i, (payload, log_time) in enumerate(zip(payloads, log_list, strict=True)):
         try:
             items = decode_transforms(path, content, channel, payload)
@@ -191,6 +191,8 @@ def tool_frame_samples(path: Path, content: Content, topic: str | None,
             children.add(child)
             if child.lstrip("/") == tool_frame.lstrip("/"):
                 rows.append((stamp, log_time, parent, translation, rotation))
+            else:
+                moving.setdefault(child.lstrip("/"), parent.lstrip("/"))
     if not rows:
         listed = ", ".join(sorted(children)) or "none"
         raise LogError(f"{path}: no transform of frame {tool_frame} on {wanted}; child frames: {listed}")
@@ -198,6 +200,10 @@ def tool_frame_samples(path: Path, content: Content, topic: str | None,
     if len(parents) > 1:
         raise LogError(f"{path}: frame {tool_frame} hangs under several parents on {wanted} "
                        f"({', '.join(parents)}); positions would mix frames")
+    if (parent := parents[0].lstrip("/")) in moving:  # tool -> wrist -> base, the wrist moving on /tf
+        raise LogError(f"{path}: frame {tool_frame} hangs under {parent}, which itself moves on {wanted} (under "
+                       f"{moving[parent]}); ripcli reads a tool pose in a fixed frame and does not compose "
+                       f"moving /tf chains - record the tool's pose in {moving[parent]} (or pass the pose topic)")
     stamps = np.array([r[0] for r in rows], dtype=np.int64)
     log_times = np.array([r[1] for r in rows], dtype=np.int64)
     positions = np.array([r[3] for r in rows], dtype=np.float64)
