@@ -9,7 +9,9 @@ most ``limit + 1`` bytes and refuses more than ``limit``.
 
 from __future__ import annotations
 
-from ripcli.io.files import read_at_most
+from typing import BinaryIO
+
+from ripcli.io.files import READ_BLOCK, read_at_most
 
 ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"  # a zstd frame's first bytes; never a CDR encapsulation header (00 0x)
 MIN_ZSTD_WINDOW = 1 << 23  # 8 MiB: what the zstd format asks every decoder to support
@@ -32,3 +34,19 @@ def unlz4(data: bytes | memoryview, limit: int) -> bytes:
     import lz4.frame  # the mcap package's optional dependency; only lz4 chunks need it
 
     return lz4.frame.LZ4FrameDecompressor().decompress(bytes(data), max_length=limit + 1)
+
+
+def zstd_size_at_most(handle: BinaryIO, limit: int) -> int:
+    """How many bytes the zstd frames read from ``handle`` decompress to, counted in blocks and thrown
+    away (memory: one block), stopping at ``limit + 1``: the check of a file another library will
+    decompress without a bound (rosbags' file-compressed bag storage). ZstdError if damaged."""
+    import zstandard
+
+    reader = zstandard.ZstdDecompressor().stream_reader(handle)
+    total = 0
+    while total <= limit:
+        block = reader.read(min(READ_BLOCK, limit + 1 - total))
+        if not block:
+            break
+        total += len(block)
+    return total

@@ -156,16 +156,46 @@ class Decoder:
             raise Ros2Error(f"fields do not match {TF_MESSAGE} ({first_line(exc)})") from exc
 
 
+class CompressionError(Ros2Error):
+    """A message's or storage file's zstd compression is damaged or decompresses past its cap: said
+    as such, not as the message's fields."""
+
+
 def _unzstd(data: bytes) -> bytes:
     import zstandard  # the mcap package's dependency
 
     try:
         out = unzstd(data, MAX_MESSAGE_BYTES)
     except zstandard.ZstdError as exc:
-        raise Ros2Error(f"a zstd-compressed message does not decompress ({first_line(exc)})") from exc
+        raise CompressionError(f"zstd-compressed, but it does not decompress ({first_line(exc)})") from exc
     if len(out) > MAX_MESSAGE_BYTES:
-        raise Ros2Error(f"a zstd-compressed message decompresses to over {MAX_MESSAGE_BYTES // 1024**2} MiB")
+        raise CompressionError(f"zstd-compressed, and decompresses to over the {MAX_MESSAGE_BYTES}-byte cap "
+                               f"for one message")
     return out
+
+
+MAX_STORAGE_BYTES = 2 * 1024**3  # one decompressed storage file, as ripcli.io.mcap's MAX_LOG_BYTES
+
+
+def check_compressed_storage(directory: Path) -> None:
+    """CompressionError naming the file unless every zstd-compressed storage file of a bag directory
+    (rosbag2 file compression) decompresses to at most MAX_STORAGE_BYTES (counted, not kept)."""
+    import zstandard
+
+    from ripcli.io.compression import zstd_size_at_most
+
+    for storage in storage_files(directory):
+        if not storage.name.endswith(".zstd"):
+            continue
+        with storage.open("rb") as handle:
+            try:
+                size = zstd_size_at_most(handle, MAX_STORAGE_BYTES)
+            except zstandard.ZstdError as exc:
+                raise CompressionError(f"{storage.name}: zstd-compressed, but it does not decompress "
+                                       f"({first_line(exc)})") from exc
+        if size > MAX_STORAGE_BYTES:
+            raise CompressionError(f"{storage.name}: zstd-compressed, and decompresses to over the "
+                                   f"{MAX_STORAGE_BYTES}-byte cap for one storage file")
 
 
 @dataclass(frozen=True)
@@ -197,9 +227,15 @@ def read_bag(path: str | os.PathLike[str], wanted: Callable[[str, str], bool]) -
     """
     rosbag2 = _rosbags().rosbag2
     path = Path(path)
+    if path.is_dir():
+        check_compressed_storage(path)  # before rosbags decompresses it, without a bound
     try:
         with rosbag2.Reader(path) as reader:
             meta = reader.storage.metadata if hasattr(reader, "storage") else reader.metadata
+            if getattr(meta, "compression_mode", None) == "message" and not hasattr(reader, "storage"):
+                # rosbags would zstd.decompress each payload without a bound; handed over compressed,
+                # they go through Decoder.message and ripcli.io.compression (MAX_MESSAGE_BYTES each)
+                reader.metadata = reader.metadata._replace(compression_mode=None)
             files = storage_files(path) if path.is_dir() else [path]
             storage = "mcap" if any(p.name.endswith((".mcap", ".mcap.zstd")) for p in files) else "sqlite3"
             topics, by_id = [], {}

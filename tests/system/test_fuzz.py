@@ -19,6 +19,7 @@ import functools
 import json
 import math
 import signal
+import time
 import unicodedata
 import warnings
 from collections.abc import Iterator
@@ -60,13 +61,19 @@ class Hang(BaseException):
     """Raised by the alarm; a BaseException so no ``except Exception`` in the code under test eats it."""
 
 
+CPU_SECONDS = 5.0  # per case: a parser that answers, but only after seconds of work, fails too
+
+
 @contextlib.contextmanager
-def no_hang(seconds: float = 10.0) -> Iterator[None]:
+def no_hang(seconds: float = 10.0, cpu_seconds: float = CPU_SECONDS) -> Iterator[None]:
+    """Fail a case that runs past ``seconds`` of wall clock (an alarm) or ``cpu_seconds`` of this
+    process's CPU time (``time.process_time``: a busy machine slows the clock, not the count)."""
     def ring(signum: int, frame: object) -> None:
         raise Hang(f"no answer within {seconds} s")
 
     previous = signal.signal(signal.SIGALRM, ring)
     signal.setitimer(signal.ITIMER_REAL, seconds)
+    started = time.process_time()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # unknown fields and the like warn; that is allowed
@@ -74,6 +81,8 @@ def no_hang(seconds: float = 10.0) -> Iterator[None]:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+        spent = time.process_time() - started
+        assert spent <= cpu_seconds, f"{spent:.2f} s of CPU for one case (bound {cpu_seconds} s)"
 
 
 # -------------------------------------------------------------------------------------- strategies
@@ -500,3 +509,232 @@ def test_log_readers_edited_bytes(small_log: tuple, folder: Path, data: st.DataO
 def test_log_readers_edited_bytes_thousands(small_log: tuple, folder: Path, data: st.DataObject) -> None:
     demo, content = small_log
     check_log(demo, data.draw(edited_bytes(content)), folder)
+
+
+# ------------------------------------------------- records and lines: cut, flipped, duplicated, reordered
+FUZZ = settings(settings.get_profile("fuzz"), suppress_health_check=[HealthCheck.too_slow,
+                                                                     HealthCheck.data_too_large])
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def mcap_records(data: bytes) -> list[bytes]:
+    """A well-formed MCAP file's records, each with its opcode and length (the magic bytes apart)."""
+    assert data.startswith(MCAP_MAGIC) and data.endswith(MCAP_MAGIC)
+    records, at, end = [], len(MCAP_MAGIC), len(data) - len(MCAP_MAGIC)
+    while at < end:
+        length = int.from_bytes(data[at + 1:at + 9], "little")
+        records.append(data[at:at + 9 + length])
+        at += 9 + length
+    assert at == end
+    return records
+
+
+@st.composite
+def shuffled_units(draw: st.DrawFn, units: list[bytes]) -> list[bytes]:
+    """1-3 edits of a list of records or lines: one duplicated, two swapped, one moved or dropped."""
+    units = list(units)
+    for _ in range(draw(st.integers(1, 3))):
+        if not units:
+            break
+        i, j = draw(st.integers(0, len(units) - 1)), draw(st.integers(0, len(units) - 1))
+        action = draw(st.sampled_from(["duplicate", "swap", "move", "drop"]))
+        if action == "duplicate":
+            units.insert(j, units[i])
+        elif action == "swap":
+            units[i], units[j] = units[j], units[i]
+        elif action == "move":
+            units.insert(j, units.pop(i))
+        else:
+            del units[i]
+    return units
+
+
+@st.composite
+def damaged(draw: st.DrawFn, data: bytes, split: object) -> bytes:
+    """A cut, bit flips, or records/lines duplicated and reordered (``split(data)`` -> units, joined back)."""
+    kind = draw(st.sampled_from(["cut", "flips", "units"]))
+    if kind == "cut":
+        return data[:draw(st.integers(0, len(data)))]
+    if kind == "flips":
+        edited = bytearray(data)
+        for _ in range(draw(st.integers(1, 4))):
+            edited[draw(st.integers(0, len(edited) - 1))] ^= 1 << draw(st.integers(0, 7))
+        return bytes(edited)
+    return split(draw(shuffled_units(split(data))))  # type: ignore[operator]
+
+
+def lines_of(data: bytes | list[bytes]) -> list[bytes] | bytes:
+    """bytes -> its lines (with their endings); a list of lines -> the bytes again."""
+    return data.splitlines(keepends=True) if isinstance(data, bytes) else b"".join(data)
+
+
+def records_of(data: bytes | list[bytes]) -> list[bytes] | bytes:
+    """An MCAP file -> its records; records -> the file again, between the two magics."""
+    return mcap_records(data) if isinstance(data, bytes) else MCAP_MAGIC + b"".join(data) + MCAP_MAGIC
+
+
+@functools.cache
+def csv_document() -> bytes:
+    rng = np.random.default_rng(SEED)
+    rows = "".join(f"{k / 100},{x!r},{y!r},{z!r}\n" for k, (x, y, z) in enumerate(rng.normal(size=(40, 3)) * 0.01))
+    return ("t,x,y,z\n" + rows).encode()
+
+
+def check_model_bytes(content: bytes, folder: Path) -> None:
+    path = folder / "fuzz-model.json"
+    path.write_bytes(content)
+    with no_hang():
+        try:
+            model = load_model(path)
+        except ModelFileError as exc:
+            assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+            return
+    assert_valid_model(model)
+
+
+def check_scene_bytes(content: bytes, folder: Path) -> None:
+    path = folder / "fuzz-scene.json"
+    path.write_bytes(content)
+    with no_hang():
+        try:
+            scene = read_scene(path)
+        except SceneError as exc:
+            assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+            return
+    assert_valid_scene(scene, from_file=True)
+
+
+def model_bytes() -> bytes:
+    return json.dumps(model_document(), indent=1).encode()  # one value a line: lines to reorder
+
+
+def scene_bytes() -> bytes:
+    return json.dumps(SCENE_DOCUMENT, indent=1).encode()
+
+
+@given(st.data())
+def test_csv_reader_damaged(folder: Path, data: st.DataObject) -> None:
+    check_csv(data.draw(damaged(csv_document(), lines_of)), folder)
+
+
+@given(st.data())
+def test_model_reader_damaged(folder: Path, data: st.DataObject) -> None:
+    check_model_bytes(data.draw(damaged(model_bytes(), lines_of)), folder)
+
+
+@given(st.data())
+def test_scene_reader_damaged(folder: Path, data: st.DataObject) -> None:
+    check_scene_bytes(data.draw(damaged(scene_bytes(), lines_of)), folder)
+
+
+@settings(suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(st.data())
+def test_mcap_container_damaged(small_log: tuple, folder: Path, data: st.DataObject) -> None:
+    demo, content = small_log
+    check_log(demo, data.draw(damaged(content, records_of)), folder)
+
+
+@pytest.mark.slow
+@FUZZ
+@given(st.data())
+def test_csv_reader_damaged_long(folder: Path, data: st.DataObject) -> None:
+    check_csv(data.draw(damaged(csv_document(), lines_of)), folder)
+
+
+@pytest.mark.slow
+@FUZZ
+@given(st.data())
+def test_model_reader_damaged_long(folder: Path, data: st.DataObject) -> None:
+    check_model_bytes(data.draw(damaged(model_bytes(), lines_of)), folder)
+
+
+@pytest.mark.slow
+@FUZZ
+@given(st.data())
+def test_scene_reader_damaged_long(folder: Path, data: st.DataObject) -> None:
+    check_scene_bytes(data.draw(damaged(scene_bytes(), lines_of)), folder)
+
+
+@pytest.mark.slow
+@FUZZ
+@given(st.data())
+def test_mcap_container_damaged_long(small_log: tuple, folder: Path, data: st.DataObject) -> None:
+    demo, content = small_log
+    check_log(demo, data.draw(damaged(content, records_of)), folder)
+
+
+# ------------------------------------------------------ through the CLI: one line, and nothing written
+def check_cli(args: list[object], source: Path, output: Path) -> None:
+    """``ripcli ARGS`` on a damaged ``source``: exit 0 with its output readable, or exit 1 with one
+    error line naming the source (never "internal error", never a traceback) and nothing at
+    ``output``, not even a temporary file."""
+    from click.testing import CliRunner
+
+    from ripcli.cli import cli
+
+    with no_hang(30.0, 15.0):
+        result = CliRunner().invoke(cli, ["-q", *map(str, args)])
+    errors = [line for line in result.stderr.splitlines() if line.startswith("ripcli: error: ")]
+    others = [line for line in result.stderr.splitlines()
+              if line.strip() and not line.startswith(("ripcli: error: ", "ripcli: warning: "))]
+    assert others == [] and "Traceback" not in result.output, result.stderr[-2000:]
+    leftovers = [p.name for p in output.parent.iterdir() if p.name.startswith(f".{output.name}")]
+    assert leftovers == []
+    if result.exit_code == 0:
+        assert errors == [] and output.exists()
+        return
+    assert result.exit_code == 1, result.output[-2000:]
+    assert len(errors) == 1 and "internal error" not in errors[0], result.stderr[-2000:]
+    assert errors[0].startswith(f"ripcli: error: {source}"), errors[0]
+    assert not output.exists()
+
+
+@settings(max_examples=20, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                                  HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_replay_of_a_damaged_log_or_trace_writes_nothing_on_refusal(small_log: tuple, tmp_path: Path,
+                                                                  data: st.DataObject) -> None:
+    _, content = small_log
+    if data.draw(st.booleans()):
+        source, damaged_bytes = tmp_path / "in.mcap", data.draw(damaged(content, records_of))
+    else:
+        source, damaged_bytes = tmp_path / "in.csv", data.draw(damaged(csv_document(), lines_of))
+    source.write_bytes(damaged_bytes)
+    output = tmp_path / "out.mcap"
+    output.unlink(missing_ok=True)
+    check_cli(["record", "replay", source, "-o", output], source, output)
+    if output.exists():
+        assert mcap_io.read_demonstration(output).n_samples >= 2
+
+
+@pytest.fixture(scope="module")
+def fitted_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A model characterised from the line-drawing fixture logs (few iterations: its shape, not its fit)."""
+    from click.testing import CliRunner
+
+    from ripcli.cli import cli
+
+    logs = sorted((Path(__file__).resolve().parents[2] / "fixtures" / "line-drawing").glob("demo-*.mcap"))
+    path = tmp_path_factory.mktemp("fitted") / "m.json"
+    made = CliRunner().invoke(cli, ["-q", "characterise", *map(str, logs), "-o", str(path), "--iterations", "2",
+                                    "--em-iterations", "20"])
+    assert made.exit_code == 0, made.output
+    return path
+
+
+LINE_DRAWING_SCENE = (Path(__file__).resolve().parents[2] / "fixtures" / "scenes" / "line-drawing-new.json")
+
+
+@settings(max_examples=20, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                                  HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_reproduce_in_a_damaged_scene_or_with_a_damaged_model_writes_nothing_on_refusal(
+        fitted_model: Path, tmp_path: Path, data: st.DataObject) -> None:
+    scene, model = tmp_path / "scene.json", tmp_path / "m.json"
+    scene.write_bytes(LINE_DRAWING_SCENE.read_bytes())
+    model.write_bytes(fitted_model.read_bytes())
+    source = data.draw(st.sampled_from([scene, model]))
+    source.write_bytes(data.draw(damaged(source.read_bytes(), lines_of)))
+    output = tmp_path / "path.csv"
+    output.unlink(missing_ok=True)
+    check_cli(["reproduce", model, "--fiducials", scene, "--points", "10", "-o", output], source, output)

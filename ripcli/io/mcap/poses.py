@@ -137,6 +137,8 @@ def decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[byt
     for i, payload in enumerate(payloads):
         try:
             message = decoder.pose(payload, schema_name)
+        except ros2_io.CompressionError as exc:  # the compression, not the message's fields
+            raise LogError(f"{path}: message {i} on {topic}: {exc}") from exc
         except ros2_io.Ros2Error as exc:
             raise LogError(f"{path}: message {i} on {topic} is not a valid {schema_name} ({exc})") from exc
         positions[i] = message.position
