@@ -18,15 +18,34 @@ MIN_ZSTD_WINDOW = 1 << 23  # 8 MiB: what the zstd format asks every decoder to s
 
 
 def unzstd(data: bytes | memoryview, limit: int, *, max_window_size: int = 0) -> bytes:
-    """The zstd frames in ``data`` decompressed, at most ``limit + 1`` bytes of them (ZstdError if damaged).
+    """The zstd frames in ``data`` decompressed, at most ``limit + 1`` bytes of them (ZstdError if damaged,
+    OverCap if the first frame states more than ``limit`` bytes).
 
     ``max_window_size`` bounds the window a frame may ask for (0: zstd's default limit). A frame cut
     short gives what it holds.
     """
     import zstandard  # the mcap package's dependency
 
+    claimed = stated_size(data)
+    if claimed > limit:  # said before a byte is made: the caller's "over the cap" at once
+        raise OverCap(f"its zstd frame states {claimed} bytes of content, over the {limit}-byte cap")
     reader = zstandard.ZstdDecompressor(max_window_size=max_window_size).stream_reader(data)
     return read_at_most(reader.read, limit + 1)
+
+
+class OverCap(ValueError):
+    """A compressed input whose own header states more bytes than the caller's cap."""
+
+
+def stated_size(data: bytes | memoryview) -> int:
+    """The content size the first zstd frame's header states (-1 when it states none or is unreadable)."""
+    import zstandard
+
+    try:
+        size = zstandard.frame_content_size(bytes(data[:18]))
+    except zstandard.ZstdError:
+        return -1
+    return size if size >= 0 else -1
 
 
 def unlz4(data: bytes | memoryview, limit: int) -> bytes:
@@ -42,6 +61,10 @@ def zstd_size_at_most(handle: BinaryIO, limit: int) -> int:
     decompress without a bound (rosbags' file-compressed bag storage). ZstdError if damaged."""
     import zstandard
 
+    head = handle.read(18)
+    if stated_size(head) > limit:
+        return stated_size(head)
+    handle.seek(0)
     reader = zstandard.ZstdDecompressor().stream_reader(handle)
     total = 0
     while total <= limit:

@@ -25,7 +25,7 @@ from typing import Any
 from ripcli.core import frames
 from ripcli.core.units import NS_PER_S
 from ripcli.errors import first_line
-from ripcli.io.compression import ZSTD_MAGIC, unzstd
+from ripcli.io.compression import ZSTD_MAGIC, OverCap, unzstd
 
 INSTALL = "pip install 'ripcli[ros2]'"
 MAX_MESSAGE_BYTES = 64 * 1024**2  # one decompressed message: a pose is ~100 bytes
@@ -166,6 +166,8 @@ def _unzstd(data: bytes) -> bytes:
 
     try:
         out = unzstd(data, MAX_MESSAGE_BYTES)
+    except OverCap as exc:
+        raise CompressionError(f"zstd-compressed, and {exc} for one message") from exc
     except zstandard.ZstdError as exc:
         raise CompressionError(f"zstd-compressed, but it does not decompress ({first_line(exc)})") from exc
     if len(out) > MAX_MESSAGE_BYTES:
@@ -232,10 +234,11 @@ def read_bag(path: str | os.PathLike[str], wanted: Callable[[str, str], bool]) -
     try:
         with rosbag2.Reader(path) as reader:
             meta = reader.storage.metadata if hasattr(reader, "storage") else reader.metadata
-            if getattr(meta, "compression_mode", None) == "message" and not hasattr(reader, "storage"):
+            if getattr(meta, "compression_mode", None) == "message":
                 # rosbags would zstd.decompress each payload without a bound; handed over compressed,
                 # they go through Decoder.message and ripcli.io.compression (MAX_MESSAGE_BYTES each)
-                reader.metadata = reader.metadata._replace(compression_mode=None)
+                holder = reader.storage if hasattr(reader, "storage") else reader
+                holder.metadata = meta._replace(compression_mode=None)
             files = storage_files(path) if path.is_dir() else [path]
             storage = "mcap" if any(p.name.endswith((".mcap", ".mcap.zstd")) for p in files) else "sqlite3"
             topics, by_id = [], {}

@@ -30,7 +30,7 @@ from ripcli.core.units import NS_PER_S
 from ripcli.errors import LogError, first_line
 from ripcli.io import protobuf as protobuf_io
 from ripcli.io import ros2 as ros2_io
-from ripcli.io.compression import MIN_ZSTD_WINDOW, ZSTD_MAGIC, unlz4, unzstd
+from ripcli.io.compression import MIN_ZSTD_WINDOW, ZSTD_MAGIC, OverCap, unlz4, unzstd, zstd_size_at_most
 from ripcli.io.files import read_bounded, read_errors
 from ripcli.io.mcap.schemas import FRAME_TRANSFORMS, POSE_IN_FRAME
 
@@ -102,9 +102,15 @@ def read_log_bytes(path: Path) -> bytes:
 
 
 def _unzstd_file(path: Path, data: bytes) -> bytes:
-    """A zstd-compressed storage file (rosbag2 file compression, ``*.mcap.zstd``), bounded."""
+    """A zstd-compressed storage file (rosbag2 file compression, ``*.mcap.zstd``), bounded: counted
+    first (one block in memory), so a frame that inflates past the cap is refused holding nothing."""
     try:
+        if zstd_size_at_most(io.BytesIO(data), MAX_LOG_BYTES) > MAX_LOG_BYTES:
+            raise LogError(f"{path}: zstd-compressed, and decompresses to over the {MAX_LOG_BYTES}-byte cap "
+                           f"for one log")
         out = unzstd(data, MAX_LOG_BYTES)
+    except OverCap as exc:
+        raise LogError(f"{path}: zstd-compressed, and {exc} for one log") from exc
     except zstandard.ZstdError as exc:
         raise LogError(f"{path}: zstd-compressed, but it does not decompress ({first_line(exc)})") from exc
     if len(out) > MAX_LOG_BYTES:
