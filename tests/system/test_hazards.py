@@ -15,7 +15,6 @@ import contextlib
 import ctypes
 import dataclasses
 import json
-import logging
 import os
 import resource
 import sqlite3
@@ -487,20 +486,27 @@ def test_models_of_one_file_name_in_two_folders_are_told_apart(model: Path, tmp_
 
 
 # ---------------------------------------------------------------------------------- Dask's own lines
-def test_the_dask_clients_log_lines_stay_off_stderr_while_a_pool_is_open(cluster: object,
-                                                                         capfd: pytest.CaptureFixture) -> None:
-    """distributed.client logs through a handler of its own at WARNING: a lost worker's lines leaked."""
-    from ripcli.api import fleet
-
-    before = {name: logging.getLogger(name).level for name in ("distributed", "distributed.client")}
-    capfd.readouterr()
-    with fleet.open_pool(2, cluster.address):  # type: ignore[attr-defined]
-        for name in ("distributed.client", "distributed.worker", "distributed.scheduler", "distributed"):
-            logging.getLogger(name).warning("a worker was lost (test)")
-            logging.getLogger(name).error("a task failed (test)")
-    captured = capfd.readouterr()
-    assert "(test)" not in captured.err and "(test)" not in captured.out, captured.err
-    assert {name: logging.getLogger(name).level for name in before} == before
+def test_the_dask_clients_log_lines_stay_off_stderr_while_a_pool_is_open(cluster: object) -> None:
+    """distributed.client logs through a stderr handler of its own at WARNING, which setting the
+    "distributed" logger's level left alone: a lost worker's lines leaked. A child process, as the
+    CLI runs (pytest's logging plugin takes distributed's handlers in this one)."""
+    code = f"""if True:
+        import logging
+        import distributed  # its logging set-up, as the pool's import would make it
+        from ripcli.api import fleet
+        names = ("distributed.client", "distributed.worker", "distributed.scheduler", "distributed")
+        before = [logging.getLogger(n).level for n in names]
+        with fleet.open_pool(2, {cluster.address!r}):  # type: ignore[attr-defined]
+            for name in names:
+                logging.getLogger(name).warning("a worker was lost (test)")
+                logging.getLogger(name).error("a task failed (test)")
+        assert [logging.getLogger(n).level for n in names] == before
+        print("done")
+        """
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0 and done.stdout == b"done\n", done.stderr.decode()[-2000:]
+    assert b"(test)" not in done.stderr, done.stderr.decode()[-2000:]
 
 
 # ------------------------------------------------------------------------- a moving /tf chain
