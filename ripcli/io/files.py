@@ -67,7 +67,8 @@ def check_output_path(target: str | os.PathLike[str], inputs: Iterable[str | os.
         source_path = Path(source).resolve()
         if source_path == resolved:
             raise OutputError(f"{path}: output would overwrite an input; choose another name.")
-        if source_path.is_dir() and source_path in resolved.parents:  # a bag directory's storage file
+        if source_path.is_dir() and source_path in resolved.parents and os.path.lexists(resolved):
+            # a file already inside an input directory may be part of it (a bag's storage file)
             raise OutputError(f"{path}: output would write inside the input directory {source}; "
                               f"choose another place.")
     return path
