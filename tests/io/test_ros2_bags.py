@@ -251,9 +251,12 @@ def test_a_zstd_frame_stating_a_huge_size_is_read_only_up_to_its_cap() -> None:
     the one bounded decompressor streams, so a message frame over the cap costs the cap, not the claim."""
     import zstandard
 
-    from ripcli.io.compression import unzstd
+    from ripcli.io.compression import OverCap, unzstd
 
     frame = zstandard.ZstdCompressor().compress(bytes(65 * 1024**2))  # states 65 MiB, ~2 KB on disk
     assert zstandard.frame_content_size(frame) == 65 * 1024**2
-    assert len(unzstd(frame, 1024)) == 1025
+    with pytest.raises(OverCap, match="states 68157440 bytes of content, over the 1024-byte cap"):
+        unzstd(frame, 1024)  # refused from its header, before a byte is made
+    unstated = zstandard.ZstdCompressor(write_content_size=False).compress(bytes(65 * 1024**2))
+    assert len(unzstd(unstated, 1024)) == 1025  # a frame that states nothing: read to the cap + 1
     assert unzstd(frame, 65 * 1024**2) == bytes(65 * 1024**2)

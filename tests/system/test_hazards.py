@@ -21,6 +21,7 @@ import sqlite3
 import struct
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from collections.abc import Iterator
@@ -62,17 +63,24 @@ def ripcli_process(args: list[object], *, env: dict[str, str] | None = None, cwd
             resource.setrlimit(resource.RLIMIT_AS, (address_space, address_space))
 
     full_env = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
-    process = subprocess.Popen([*RIPCLI, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               env={k: v for k, v in full_env.items() if v is not None}, cwd=cwd,
-                               preexec_fn=limit)
-    try:
-        out, err = process.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.communicate()
-        pytest.fail(f"ripcli {args} still running after {timeout} s")
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)  # the largest child so far: ours is the only big one
-    return process.returncode, out.decode(errors="replace"), err.decode(errors="replace"), usage.ru_maxrss * 1024
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        process = subprocess.Popen([*RIPCLI, *map(str, args)], stdout=out, stderr=err, cwd=cwd,
+                                   env={k: v for k, v in full_env.items() if v is not None}, preexec_fn=limit)
+        started = time.monotonic()
+        while True:
+            pid, status, usage = os.wait4(process.pid, os.WNOHANG)  # this child's own peak RSS
+            if pid:
+                break
+            if time.monotonic() - started > timeout:
+                process.kill()
+                os.wait4(process.pid, 0)
+                pytest.fail(f"ripcli {args} still running after {timeout} s")
+            time.sleep(0.01)
+        process.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        return (process.returncode, out.read().decode(errors="replace"), err.read().decode(errors="replace"),
+                usage.ru_maxrss * 1024)
 
 
 @contextlib.contextmanager
@@ -119,7 +127,7 @@ def test_a_non_finite_float_option_is_a_usage_error_before_any_work(model: Path,
     args = [model if a == "MODEL" else (str(a).replace("OUT", str(out)) if "OUT" in str(a) else a) for a in args]
     result = invoke(*args)
     assert result.exit_code == 2, result.output
-    assert f"Error: Invalid value for '{option}': '{value}' is not a finite number." in result.stderr
+    assert f"Error: Invalid value for '{option}': {value} is not a finite number." in result.stderr
     assert list(out.iterdir()) == []
 
 
