@@ -215,7 +215,7 @@ def test_model_file_keeps_the_frame_and_validates(rng: np.random.Generator, tmp_
     path = tmp_path / "m.json"
     save_model(path, model)
     document = json.loads(path.read_text())
-    assert document["version"] == f"{VERSION[0]}.{VERSION[1]}" and VERSION >= (1, 1)
+    assert document["version"] == "1.4" and VERSION >= (1, 1)  # written at the lowest version its fields need
     assert [r["frame"] for r in document["rips"]] == [WORLD, OBJECT, OBJECT]
     jsonschema.validate(document, SCHEMA)
     loaded = load_model(path)
