@@ -96,6 +96,8 @@ class SegmentModel:
     mixture : GaussianMixture over columns (t [s], x_n, y_n[, z_n])
     reference : ndarray of shape (3,) or None  the world direction a 3-D FULL frame's roll refers to
                 (ripcli.core.frames.roll_reference); None: world up (model format 1.0's rule)
+    routes : tuple of int or None  per component, the route of the demonstrations it models
+                (ripcli.characterise.routes; 0, 1, ...); None: one route (model formats <= 1.4)
     """
 
     start_rip: int | None
@@ -105,13 +107,49 @@ class SegmentModel:
     duration_std: float
     mixture: GaussianMixture
     reference: FloatArray | None = None
+    routes: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.routes is not None:
+            routes = tuple(int(r) for r in self.routes)
+            if len(routes) != self.mixture.n_components or set(routes) != set(range(max(routes) + 1)):
+                raise ValueError(f"a segment's routes must name one route per component ({self.mixture.n_components}),"
+                                 f" numbered 0, 1, ... without gaps, got {list(routes)}.")
+            object.__setattr__(self, "routes", routes)
         if self.reference is not None:
             reference = frozen_array(self.reference, ndim=1, name="reference")
             if reference.shape != (3,) or not np.isclose(np.linalg.norm(reference), 1.0, atol=1e-9):
                 raise ValueError(f"a segment's roll reference must be a unit 3-vector, got {reference.tolist()}.")
             object.__setattr__(self, "reference", reference)
+
+
+    @property
+    def n_routes(self) -> int:
+        """How many routes the demonstrations took through this segment (1 without ``routes``)."""
+        return 1 if self.routes is None else max(self.routes) + 1
+
+    @property
+    def route_weights(self) -> FloatArray:
+        """(n_routes,) each route's share of the mixture: its demonstrations' share of the segment's."""
+        routes = np.zeros(self.mixture.n_components, dtype=np.int64) if self.routes is None else np.array(self.routes)
+        return np.bincount(routes, weights=self.mixture.weights, minlength=self.n_routes)
+
+    @property
+    def majority_route(self) -> int:
+        """The route reproduction commits to: the largest share; equal shares (within 1e-9) to the lowest
+        number (characterise numbers routes by count, then by their earliest demonstration)."""
+        weights = self.route_weights
+        return int(np.flatnonzero(weights >= weights.max() - 1e-9)[0])
+
+    def route_mixture(self, route: int | None = None) -> GaussianMixture:
+        """The mixture of one route's components (default: the majority route), weights renormalised:
+        p(x, T | route). The whole mixture when the segment has one route."""
+        if self.routes is None or self.n_routes == 1:
+            return self.mixture
+        chosen = np.array(self.routes) == (self.majority_route if route is None else route)
+        weights = self.mixture.weights[chosen]
+        return GaussianMixture(weights=weights / weights.sum(), means=self.mixture.means[chosen],
+                               covariances=self.mixture.covariances[chosen])
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,8 +257,10 @@ class BehaviourModel:
 
     @property
     def segment_doubles(self) -> tuple[int, ...]:
-        """Doubles of each segment: its duration and its mixture's free parameters."""
-        return tuple(segment_doubles(segment.mixture) for segment in self.segments)
+        """Doubles of each segment: its duration and its mixture's free parameters (and with routes,
+        one route number per component, as the model file stores them)."""
+        return tuple(segment_doubles(segment.mixture) + (0 if segment.routes is None else len(segment.routes))
+                     for segment in self.segments)
 
 
 def segment_doubles(mixture: GaussianMixture) -> int:

@@ -302,6 +302,8 @@ def synthesise_set(scenario: str, *, n: int, seed: int, variant: str = "correct"
     if turn_objects:  # only then: the default scenario's demonstrations keep their bytes
         options["turn_objects"] = True
     for index, child in enumerate(demo_seeds(seed, n)):
+        if scenario in scenarios.DETOUR_SCENARIOS:  # its route depends on the demonstration's index
+            options["index"] = index
         demo = scenarios.synthesise(scenario, rng=np.random.default_rng(child), variant=variant, **options)
         # no n in the metadata: adding demonstrations leaves the earlier files byte-identical
         metadata = {**demo.metadata, "seed": seed, "demo_index": index, "ripcli_version": __version__}

@@ -39,6 +39,8 @@ class CharacteriseConfig:
     #                                (choose_normalisation); "full": the paper's FULL wherever the ends allow
     selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
     #                                 likelihood (>= 3 demonstrations; fewer: BIC); "bic": by BIC alone
+    routes: bool = True             # fit the routes of a segment apart (characterise.routes, docs/design.md
+    #                                 "Routes"); False: the paper's one mixture over all pieces
     templates: tuple[str, ...] = ("displacement", "pair")
     transit_quorum: int = 0         # RIPs passed in transit need this many demonstrations (0: the paper's
     #                                 culling keeps them; culling.chance_alignment, docs/design.md)
@@ -53,7 +55,7 @@ class CharacteriseConfig:
                 "covariance_floor": self.covariance_floor, "position_floor": self.position_floor,
                 "time_floor": self.time_floor, "observation_interval": self.observation_interval,
                 "max_doubles": self.max_doubles, "covariance": self.covariance, "selection": self.selection,
-                "normalisation": self.normalisation,
+                "normalisation": self.normalisation, "routes": self.routes,
                 "templates": list(self.templates), "transit_quorum": self.transit_quorum,
                 "calibrate": self.calibrate, "loo_refit": self.loo_refit}
 

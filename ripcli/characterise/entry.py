@@ -29,6 +29,7 @@ from ripcli.characterise.budget import budget_components, capped
 from ripcli.characterise.calibration import calibrate
 from ripcli.characterise.config import CharacteriseConfig, Progress
 from ripcli.characterise.normalisation_choice import choose_normalisation, normalisation_choosable
+from ripcli.characterise.routes import RoutedFit
 from ripcli.characterise.segment_fit import fit_segment, segment_label
 from ripcli.characterise.segmentation import segment_demonstrations
 from ripcli.core import rips
@@ -193,4 +194,5 @@ def segment_model(segment: Segment, fit: MixtureFit) -> SegmentModel:
     durations = segment.durations
     return SegmentModel(start_rip=segment.start_rip, end_rip=segment.end_rip, kind=segment.kind,
                         duration_mean=float(durations.mean()), duration_std=float(durations.std()),
-                        mixture=fit.mixture, reference=segment.reference)
+                        mixture=fit.mixture, reference=segment.reference,
+                        routes=fit.component_routes if isinstance(fit, RoutedFit) else None)

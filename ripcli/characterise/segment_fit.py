@@ -12,6 +12,7 @@ import numpy as np
 
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.rip_search import RelationalInterestPoint
+from ripcli.characterise.routes import detect_routes, fit_routes
 from ripcli.characterise.segmentation import segment_samples
 from ripcli.core.arrays import FloatArray
 from ripcli.core.normalisation import FULL, Segment
@@ -19,21 +20,37 @@ from ripcli.errors import DataError
 from ripcli.gmm import MixtureFit, fit_mixture
 
 MIN_LOO_PIECES = 3  # leave-one-out selection needs >= 2 demonstrations left to fit
+ROUTE_MIN_LOO_PIECES = 4  # a route's leave-one-out fits >= 3 of its demonstrations (docs/design.md, "Routes")
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
 
 def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, index: int = 0,
                 kept: Sequence[RelationalInterestPoint] = ()) -> MixtureFit:
-    """The split/merge EM of section 2.1.4 on one segment's resampled pieces."""
+    """The split/merge EM of section 2.1.4 on one segment's resampled pieces; where the pieces took
+    several routes (``ripcli.characterise.routes``, docs/design.md "Routes"), each route's pieces
+    fitted alone and the routes' mixtures combined (a ``routes.RoutedFit``)."""
     samples = segment_samples(segment, config.samples_per_segment)
     if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
         raise DataError(f"segment {index} ({segment_label(segment, kept)}) is too short to fit: "
                         f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
+    if config.routes:
+        labels = detect_routes(segment, config)
+        if labels.max() > 0:
+            return fit_routes(segment, labels, lambda part, part_rng: _fit_pieces(part, config, part_rng,
+                                                                                  ROUTE_MIN_LOO_PIECES), rng, config)
+    return _fit_pieces(segment, config, rng)
+
+
+def _fit_pieces(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator,
+                min_loo: int = MIN_LOO_PIECES) -> MixtureFit:
+    """Section 2.1.4's fit of one group of pieces (a segment, or one of its routes); leave-one-out
+    selection with at least ``min_loo`` pieces, fewer: the criterion on the independent observations."""
+    samples = segment_samples(segment, config.samples_per_segment)
     if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
         return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                            min_eigenvalue=config.covariance_floor, covariance=config.covariance)
     groups = None
-    if config.selection == "loo" and len(segment.pieces) >= MIN_LOO_PIECES:
+    if config.selection == "loo" and len(segment.pieces) >= min_loo:
         groups = np.repeat(np.arange(len(segment.pieces)), config.samples_per_segment)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                        floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),

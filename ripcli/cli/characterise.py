@@ -57,6 +57,10 @@ from ripcli.io.model_file import checked_model_text
                    "shifted only, whichever predicts a left-out demonstration better (select; with "
                    "--selection loo, >= 3 demonstrations whose chords turn >= 10 degrees), or always full "
                    "(pieces whose ends are under 5 mm apart, which have no direction, are shifted either way).")
+@click.option("--routes/--no-routes", default=True, show_default=True,
+              help="Where a segment's demonstrations went round something on different sides (routes), fit "
+                   "each route's demonstrations apart so the model keeps every route; --no-routes: the "
+                   "paper's one mixture over all of them.")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
@@ -67,7 +71,7 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
                  output: Path, seed: int, name: str | None, rip_threshold: float, transit_quorum: int,
                  iterations: int,
                  em_iterations: int, max_doubles: int | None, selection: str, covariance: str,
-                 normalisation: str, report: bool,
+                 normalisation: str, routes: bool, report: bool,
                  as_json: bool, jobs: int, scheduler: str | None) -> None:
     """Learn a behaviour model from two or more demonstration logs (paper section 2.1).
 
@@ -76,7 +80,7 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
     st = state()
     config = CharacteriseConfig(rip_threshold=rip_threshold, transit_quorum=transit_quorum, iterations=iterations,
                                 em_iterations=em_iterations, max_doubles=max_doubles, selection=selection,
-                                covariance=covariance, normalisation=normalisation)
+                                covariance=covariance, normalisation=normalisation, routes=routes)
     if manifest is not None:
         if logs or logs_from is not None or name is not None or report:
             raise click.UsageError("--manifest names the behaviours and their logs: give no LOG, --logs-from, "

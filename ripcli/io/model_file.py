@@ -29,10 +29,11 @@ from ripcli.io.files import read_bounded, read_errors, write_text_atomic
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 
 FORMAT = "ripcli-model"
-VERSION = (1, 4)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 5)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
+#                   1.5: segments[].routes (each component's route; absent: one route)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -52,6 +53,7 @@ _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips"
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
              "roll_reference"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference"}
+_SEGMENT_KEYS |= {"routes"}  # 1.5
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 
@@ -100,6 +102,8 @@ def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
     }
     if segment.reference is not None:
         out["roll_reference"] = _floats(segment.reference)
+    if segment.routes is not None:
+        out["routes"] = list(segment.routes)
     return out
 
 
@@ -422,13 +426,26 @@ class _Reader:
             if not is_unit_vector(reference):
                 raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
                                                           f"{float(np.linalg.norm(reference)):.6g}.")
+        mixture = self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1)
         return SegmentModel(
             start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"],
             duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
-            mixture=self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1),
-            reference=reference,
+            mixture=mixture, reference=reference, routes=self.routes(seg.get("routes"), f"{where}.routes", mixture),
         )
+
+    def routes(self, value: Any, where: str, mixture: GaussianMixture) -> tuple[int, ...] | None:
+        """segments[].routes (1.5): one route number per component, 0, 1, ... without gaps; absent: None."""
+        if value is None:
+            return None
+        k = mixture.n_components
+        listed = self.listing(value, where, MAX_COMPONENTS, nonempty=True)
+        if len(listed) != k:
+            raise self.fail(where, f"names {len(listed)} routes but the mixture has {k} components.")
+        routes = tuple(self.integer(v, f"{where}[{i}]", 0, k - 1) for i, v in enumerate(listed))
+        if set(routes) != set(range(max(routes) + 1)):
+            raise self.fail(where, f"routes must be numbered 0, 1, ... without gaps, got {list(routes)}.")
+        return routes
 
     def mixture(self, value: Any, where: str, n_features: int) -> GaussianMixture:
         mix = self.obj(value, where, _MIXTURE_KEYS, {"means", "covariances"})

@@ -60,7 +60,8 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
     pinned (normalised origin, and (1, 0[, 0]) for FULL) and not optimised. With ``min_radius`` the
     accepted points are then relaxed by :func:`relax_curvature`.
     """
-    density = segment_density(segment.mixture)
+    mixture = segment.route_mixture()  # one route: p(x, T | the majority route) (docs/design.md, "Routes")
+    density = segment_density(mixture)
     normalisation = segment_normalisation(segment, rip_positions, rotation)
     start_pin, end_pin = segment_pins(segment, normalisation, rip_positions)
     log_l = log_threshold(density, config)
@@ -87,7 +88,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
     if config.variant == ROBUST and config.blend > 0.0:
         width = min(config.blend * float(segment.duration_mean), config.blend_max)
         widths = (width, width)
-        if segment.kind == FULL and segment.mixture.n_components == 1 and config.blend_reach > 0.0:
+        if segment.kind == FULL and mixture.n_components == 1 and config.blend_reach > 0.0:
             widths = run_back_widths(density, grid, normalised, accepted & ~pinned, width, config.blend_reach,
                                      log_l, config.blend_max)
         blend_to_pins(grid, normalised, accepted, pinned, widths)

@@ -27,6 +27,14 @@ from ripcli.reproduce.values import (
 )
 
 
+import os
+MEAN_DROP = float(os.environ.get("RIP_MEAN_DROP", "inf"))
+def _trace_drop(v):
+    if os.environ.get("RIP_TRACE"):
+        with open(os.environ["RIP_TRACE"], "a") as f:
+            f.write(" ".join(f"{x:.4g}" for x in v) + "\n")
+
+
 @dataclass(frozen=True, eq=False)
 class ModeSearch:
     """What :func:`conditional_modes` reached per time and seed.
@@ -175,7 +183,8 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
     h = np.exp(log_h - log_h.max(axis=1, keepdims=True))
     h /= h.sum(axis=1, keepdims=True)
     gmr = np.einsum("nk,nki->ni", h, means)
-    search = distinct_modes(density, conditional_modes(density, grid, np.concatenate([means, gmr[:, None]], axis=1)))
+    climbed = conditional_modes(density, grid, np.concatenate([means, gmr[:, None]], axis=1))
+    search = distinct_modes(density, climbed)
     candidates = np.concatenate([search.points, gmr[:, None]], axis=1)             # (n, C, d), GMR mean last
     values = np.concatenate([search.log_densities, density.log_density(gmr, grid)[:, None]], axis=1)
     fixed_converged = np.concatenate([search.converged, np.ones((n, 1), dtype=bool)], axis=1)
@@ -186,8 +195,9 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
         candidates[at], out.pinned[at] = pins[:, None, :], True
         values[at] = density.log_density(pins, grid[at])[:, None]
     mean_kept = np.zeros(n, dtype=bool)
-    if config.keep_mean:
-        mean_kept = values[:, -1] >= log_l
+    if config.keep_mean:  # ... and not in a valley: about as likely as the mode it climbs to (docs/design.md)
+        mean_kept = (values[:, -1] >= log_l) & (values[:, -1] >= climbed.log_densities[:, -1] - MEAN_DROP)
+        _trace_drop(values[:, -1] - climbed.log_densities[:, -1])
     supported = offsets.max(axis=1) >= log_l
     if constraints is not None and constraints.field is not None and len(constraints.field):
         world = candidates @ constraints.to_world + constraints.origin                     # (n, C, d)

@@ -45,10 +45,12 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.frames import rotation_matrix, yaw_quaternion
 from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
+from ripcli.simulate.detour import DETOUR_SCENARIOS, synthesise_detour
 from ripcli.simulate.stylus import StylusParameters, simulate
 
 SCENARIOS: dict[str, tuple[str, ...]] = {
     "line-drawing": ("correct", "skip-dip", "line-elsewhere", "reversed"),
+    **DETOUR_SCENARIOS,  # ripcli.simulate.detour: routes round an undeclared post
 }
 LINE_DRAWING_FIDUCIALS = ("start", "ink_cup", "paper")
 
@@ -266,7 +268,7 @@ def synthesise(scenario: str = "line-drawing", *, rng: np.random.Generator, vari
                rate: float = 1000.0, scene: Mapping[str, FloatArray] | None = None,
                stylus: StylusParameters = _DEFAULT_STYLUS,
                geometry: LineDrawingGeometry = LineDrawingGeometry(), turn_objects: bool = False,
-               orientations: Mapping[str, FloatArray] | None = None) -> Demonstration:
+               orientations: Mapping[str, FloatArray] | None = None, index: int = 0) -> Demonstration:
     """One synthetic demonstration: the plan followed by the simulated stylus, logged at ``rate`` Hz.
 
     Draws from ``rng`` in this order: the scene (only when ``scene`` is None, see ``random_scene``,
@@ -274,9 +276,12 @@ def synthesise(scenario: str = "line-drawing", *, rng: np.random.Generator, vari
     sensor noise (``stylus.simulate``). The log samples the servo-rate reading at the latest tick at
     or before each k / rate (a logger polling the device), so times are servo ticks from 0.
     ``turn_objects`` (or a given ``orientations`` with a "paper" quaternion): the sheet is turned and
-    the paper fiducial carries its orientation.
+    the paper fiducial carries its orientation. A detour scenario (``ripcli.simulate.detour``) is
+    synthesised there: ``index`` (the demonstration's place in its set) chooses its route.
     """
     _check_scenario(scenario, variant)
+    if scenario in DETOUR_SCENARIOS:
+        return synthesise_detour(scenario, rng=rng, variant=variant, index=index, rate=rate, stylus=stylus)
     if not (0 < rate <= stylus.rate):
         raise InputError(f"log rate must be in (0, {stylus.rate:g}] Hz (the servo rate), got {rate} "
                          f"(use a lower --rate).")
