@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 SECTIONS = ["cli", "lasa", "lasa_recognition", "rips", "characterise", "gmm", "budget", "reproduce", "log_io",
-            "recognise", "ros2_csv", "fleet", "oriented"]
+            "recognise", "ros2_csv", "fleet", "oriented", "routes"]
 
 
 def machine() -> str:

@@ -63,9 +63,10 @@ def detect_routes(segment: Segment, config: CharacteriseConfig) -> IntArray:
     h_(N-1) say how far each group is from its nearest neighbour. Cutting into c groups leaves gap
     h_(N-c+1) between them and at most h_(N-c) inside one; the cut is taken where the gap is at least
     ``ROUTE_GAP_RATIO`` times the inside and at least ``ROUTE_GAP_FLOORS`` position floors, the c of the
-    largest ratio among those (no such c: one route; c < N, so at least one route has two pieces). Routes are numbered by count, most first; equal
-    counts by their earliest demonstration (so route 0, the one reproduction commits to, is the
-    majority, ties to the route of the lowest-numbered demonstration).
+    largest ratio among those (no such c: one route; c < N, so at least one route has two pieces).
+    Routes are numbered by count, most first; equal counts by their earliest demonstration (so route 0,
+    the one reproduction commits to, is the majority; a tie goes to the route of the lowest-numbered
+    demonstration).
     """
     n = len(segment.pieces)
     labels = np.zeros(n, dtype=np.int64)

@@ -20,7 +20,7 @@ from ripcli.errors import DataError
 from ripcli.gmm import MixtureFit, fit_mixture
 
 MIN_LOO_PIECES = 3  # leave-one-out selection needs >= 2 demonstrations left to fit
-ROUTE_MIN_LOO_PIECES = 4  # a route's leave-one-out fits >= 3 of its demonstrations (docs/design.md, "Routes")
+ROUTE_MIN_LOO_PIECES = 10**9  # a route is sized by the criterion, never by leave-one-out (docs/design.md, "Routes")
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
 

@@ -33,7 +33,7 @@ from ripcli.core.units import NS_PER_S
 from ripcli.errors import OutputError
 from ripcli.io import mcap as mcap_io
 from ripcli.io.files import check_output_path, output_suffix, write_bytes_atomic, write_text_atomic
-from ripcli.model import BehaviourModel
+from ripcli.model import BehaviourModel, SegmentModel
 from ripcli.reproduce import Reproduction
 from ripcli.simulate.stylus import StylusRun, tracking_error
 
@@ -58,6 +58,16 @@ def _floats(values: Any) -> list:
     return np.asarray(values, dtype=np.float64).tolist()
 
 
+def route_summary(segment: SegmentModel) -> dict[str, Any]:
+    """The route a segment's path follows (``SegmentModel.majority_route``), the routes' shares, and why."""
+    shares = segment.route_weights
+    chosen = segment.majority_route
+    tied = int(np.sum(shares >= shares.max() - 1e-9))
+    why = (f"the majority route: {shares[chosen]:.0%} of the demonstrations" if tied == 1 else
+           f"{tied} routes tie at {shares[chosen]:.0%} of the demonstrations: the lowest-numbered")
+    return {"chosen": chosen, "n_routes": segment.n_routes, "shares": _floats(shares), "why": why}
+
+
 def summary(reproduction: Reproduction, model: BehaviourModel, *,
             run: StylusRun | None = None) -> dict[str, Any]:
     """What a person or a script wants to know about a reproduction (JSON-compatible, deterministic)."""
@@ -72,6 +82,8 @@ def summary(reproduction: Reproduction, model: BehaviourModel, *,
             "not_converged": int((~path.converged).sum()), "log_threshold": path.log_threshold,
             "min_log_density": float(path.log_densities[path.accepted].min()),
         })
+        if segment.n_routes > 1:  # model format 1.5: the route the path committed to, and why
+            segments[-1]["route"] = route_summary(segment)
     document: dict[str, Any] = {
         "model": model.name, "variant": reproduction.variant, "n_dims": reproduction.n_dims,
         "duration_s": reproduction.duration, "knots": len(reproduction.times),

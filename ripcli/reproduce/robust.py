@@ -26,13 +26,21 @@ from ripcli.reproduce.values import (
     empty_points,
 )
 
+VALLEY_DROP = 3.0  # nats: a mean 20x less likely than two modes of p(x | T) lies between them (docs/design.md)
 
-import os
-MEAN_DROP = float(os.environ.get("RIP_MEAN_DROP", "inf"))
-def _trace_drop(v):
-    if os.environ.get("RIP_TRACE"):
-        with open(os.environ["RIP_TRACE"], "a") as f:
-            f.write(" ".join(f"{x:.4g}" for x in v) + "\n")
+
+def in_valley(mode_log_densities: FloatArray, mean_log_densities: FloatArray, log_l: float,
+              drop: float = VALLEY_DROP) -> np.ndarray:
+    """Per T, whether the GMR mean lies in a valley between modes: p(x | T) has two or more distinct modes
+    that pass step 3's threshold L, and the mean is less likely than the second best of them by more than
+    ``drop`` nats (a factor 20) -- the mean of two routes, which a path must never take (docs/design.md,
+    "Routes"). A mean on the flank of one mode, or on the ridge of a hand-over between two components,
+    is not in a valley. ``mode_log_densities`` (n, C): :func:`distinct_modes`'s (-inf: padding)."""
+    passing = np.where(mode_log_densities >= log_l, mode_log_densities, -np.inf)
+    if passing.shape[1] < 2:
+        return np.zeros(len(passing), dtype=bool)
+    second = np.sort(passing, axis=1)[:, -2]
+    return np.isfinite(second) & (mean_log_densities < second - drop)
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,7 +173,8 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
     climbs to from every component's conditional mean and from the GMR mean, and the GMR mean itself.
     The point at T is (reading of 2.2.2 and 3.2, docs/design.md):
 
-    * the GMR mean, when ``keep_mean`` and it passes step 3's own test (log p(x, T) >= log L): where
+    * the GMR mean, when ``keep_mean``, it is not in a valley between modes (:func:`in_valley`) and it
+      passes step 3's own test (log p(x, T) >= log L): where
       the mean is a likely point it follows the ridge through the components' hand-over instead of
       jumping from one wide component's axis to the next (section 3.2's 'squared' paths);
     * otherwise the mode with the best step cost (log p(x, T) plus the mid-point term from the last
@@ -195,9 +204,8 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
         candidates[at], out.pinned[at] = pins[:, None, :], True
         values[at] = density.log_density(pins, grid[at])[:, None]
     mean_kept = np.zeros(n, dtype=bool)
-    if config.keep_mean:  # ... and not in a valley: about as likely as the mode it climbs to (docs/design.md)
-        mean_kept = (values[:, -1] >= log_l) & (values[:, -1] >= climbed.log_densities[:, -1] - MEAN_DROP)
-        _trace_drop(values[:, -1] - climbed.log_densities[:, -1])
+    if config.keep_mean:
+        mean_kept = (values[:, -1] >= log_l) & ~in_valley(search.log_densities, values[:, -1], log_l)
     supported = offsets.max(axis=1) >= log_l
     if constraints is not None and constraints.field is not None and len(constraints.field):
         world = candidates @ constraints.to_world + constraints.origin                     # (n, C, d)

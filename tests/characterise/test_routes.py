@@ -1,0 +1,86 @@
+"""Routes (issue 27, goal 1): every route the demonstrations took round an undeclared post keeps a mode
+of p(x | T), for every default selection setting; the route split never happens on one route."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.support.detours import characterised, climb, demonstration_set, route_labels, separated_time
+
+
+def detour_segment(result, labels):
+    """The segment where the routes' pieces lie farthest apart (found from the data, not the model)."""
+    from ripcli.characterise import resample_piece
+
+    def spread(segment):
+        rows = np.stack([resample_piece(p, 50)[:, 1:] for p in segment.pieces])
+        return max(np.abs(rows[i] - rows[k]).max() for i in range(len(rows)) for k in range(len(rows))
+                   if labels[i] != labels[k])
+    return max(range(len(result.segments)), key=lambda s: spread(result.segments[s]))
+
+
+def assert_mode_per_route(scenario: str, variant: str, n: int, seed: int, selection: str) -> None:
+    demos = demonstration_set(scenario, variant, n, seed)
+    labels = route_labels(demos, scenario)
+    result = characterised(scenario, variant, n, seed, selection)
+    index = detour_segment(result, labels)
+    t, positions = separated_time(result.segments[index], labels)
+    mixture = result.model.segments[index].mixture  # recognition's full mixture: every route in it
+    routes = sorted(set(labels))
+    for r, mine in zip(routes, positions, strict=True):
+        mode = climb(mixture, t, mine.mean(axis=0))
+        near = [np.linalg.norm(pieces - mode, axis=1).min() for pieces in positions]
+        others = min(np.linalg.norm(mine[:, None] - pieces[None], axis=2).min()
+                     for q, pieces in enumerate(positions) if q != r)
+        assert int(np.argmin(near)) == r, (f"{scenario} {variant} seed {seed} {selection}: the mode climbed "
+                                           f"from route {r} lies nearer route {int(np.argmin(near))} ({near})")
+        assert near[r] <= 0.5 * others, (f"{scenario} {variant} seed {seed} {selection}: route {r}'s mode is "
+                                         f"{near[r]:.3g} from its demonstrations, the routes {others:.3g} apart")
+
+
+@pytest.mark.parametrize(("scenario", "variant", "n", "seed", "selection"), [
+    ("detour-3", "balanced", 9, 7, "loo"),
+    ("detour-3", "balanced", 9, 7, "bic"),
+    ("reach-3", "unbalanced", 8, 7, "loo"),
+])
+def test_every_route_keeps_a_mode(scenario: str, variant: str, n: int, seed: int, selection: str) -> None:
+    assert_mode_per_route(scenario, variant, n, seed, selection)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("selection", ["loo", "bic"])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize(("scenario", "variant", "n"), [
+    ("detour-2", "balanced", 8), ("detour-2", "unbalanced", 9), ("detour-3", "unbalanced-last", 8),
+    ("detour-4", "balanced", 12), ("reach-2", "unbalanced-last", 9), ("reach-3", "balanced", 9),
+])
+def test_every_route_keeps_a_mode_over_seeds(scenario: str, variant: str, n: int, seed: int, selection: str) -> None:
+    assert_mode_per_route(scenario, variant, n, seed, selection)
+
+
+def test_routes_are_detected_by_their_gap_and_numbered_by_count() -> None:
+    from ripcli.characterise import CharacteriseConfig
+    from ripcli.characterise.routes import detect_routes
+
+    demos = demonstration_set("reach-2", "unbalanced-last", 9, 3)
+    labels = route_labels(demos, "reach-2")
+    result = characterised("reach-2", "unbalanced-last", 9, 3)
+    found = detect_routes(result.segments[0], CharacteriseConfig())
+    majority = np.bincount(labels).argmax()
+    # the same partition as the ground truth, the majority numbered 0
+    assert [int(f == 0) for f in found] == [int(lab == majority) for lab in labels]
+    assert result.model.segments[0].routes is not None and result.model.segments[0].majority_route == 0
+    assert np.isclose(result.model.segments[0].route_weights[0], np.sum(np.array(labels) == majority) / 9)
+
+
+def test_one_route_is_never_split() -> None:
+    """Wrong variant `through`: one route (no detour), the same scenes' looseness; no segment splits."""
+    result = characterised("detour-2", "through", 8, 5)
+    assert all(segment.routes is None for segment in result.model.segments)
+
+
+def test_no_routes_is_the_papers_single_mixture() -> None:
+    result = characterised("detour-3", "balanced", 9, 7, routes=False)
+    assert all(segment.routes is None for segment in result.model.segments)
+    assert result.model.provenance["parameters"]["routes"] is False
