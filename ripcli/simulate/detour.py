@@ -187,6 +187,8 @@ def plan_detour(scenario: str, fiducials: Mapping[str, FloatArray], post: FloatA
         amount = g.detour + rng.uniform(-g.detour_jitter, g.detour_jitter)
         via = post.copy() if reach else np.array([*post[:2], begin[2]])
         lateral = np.sign(side) * (amount + (abs(side) - 1.0) * g.detour)  # wide-left: a detour further out
+        if not side:  # over the top: the hand wanders sideways as much as a side route's offset varies
+            lateral = rng.uniform(-g.detour_jitter, g.detour_jitter)
         via[:2] += lateral * left + rng.uniform(-1.0, 1.0) * g.along_jitter * travel / np.linalg.norm(travel)
         if height:
             via[2] = g.post_height + amount * height

@@ -64,14 +64,17 @@ def climb(mixture: GaussianMixture, t: float, start: np.ndarray) -> np.ndarray:
     return result.x
 
 
-def separated_time(segment: pipeline.RelationalInterestPoint | object, labels: list[int]) -> tuple[float, list]:
-    """The resampled index where the routes' mean pieces lie farthest apart, its time (s, mean over the
-    pieces), and per route the pieces' normalised positions there."""
+def separated_time(segment: object, labels: list[int]) -> tuple[float, list]:
+    """The resampled index where the routes' pieces lie farthest apart across the chord (the columns after
+    the first: timing moves pieces along it) -- the largest least distance between two pieces of
+    different routes --, its time (s, mean over the pieces), and per route the pieces' normalised
+    positions there."""
     from ripcli.characterise import resample_piece
 
     rows = np.stack([resample_piece(piece, 101) for piece in segment.pieces])          # (N, 101, 1 + d)
+    lateral = rows[:, :, 2:]
+    apart = np.array(labels)[:, None] != np.array(labels)[None, :]
+    gaps = np.linalg.norm(lateral[:, None] - lateral[None, :], axis=3)                  # (N, N, 101)
+    j = int(np.argmax(np.where(apart[:, :, None], gaps, np.inf).min(axis=(0, 1))))
     routes = sorted(set(labels))
-    means = np.stack([rows[[i for i, lab in enumerate(labels) if lab == r], :, 1:].mean(axis=0) for r in routes])
-    gaps = np.linalg.norm(means[:, None] - means[None, :], axis=3)                      # (R, R, 101)
-    j = int(np.argmax(gaps.min(axis=(0, 1), initial=np.inf, where=~np.eye(len(routes), dtype=bool)[:, :, None])))
     return float(rows[:, j, 0].mean()), [rows[[i for i, lab in enumerate(labels) if lab == r], j, 1:] for r in routes]

@@ -1,0 +1,98 @@
+"""The reproduced path commits to one route round an undeclared post (issue 27, goal 1): it clears the
+post as the demonstrations did (>= 0.75x their median clearance) in new scenes, takes the majority
+route when the counts are unbalanced, and ``--variant literal`` and 1.4 models keep working."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ripcli import reproduce as R
+from ripcli.simulate import detour
+from tests.support.detours import characterised, demonstration_set, median_clearance
+
+FRACTION = 0.75
+
+
+def new_scenes(scenario: str, seed: int, n: int) -> list[tuple[dict, np.ndarray]]:
+    return [detour.random_detour_scene(np.random.default_rng([seed, 5000 + k]), scenario) for k in range(n)]
+
+
+def clearance(rep: R.Reproduction, post: np.ndarray) -> float:
+    world = rep.spline(np.linspace(0.0, rep.times[-1], 4000))
+    return float(detour.post_distances(world, post, detour.DetourGeometry().post_height if len(post) == 3
+                                       else None).min())
+
+
+def side(rep: R.Reproduction, fiducials: dict, post: np.ndarray) -> float:
+    """The path's signed lateral offset (m, + left of the line's direction) where it passes the post."""
+    names = ("start", "target") if "target" in fiducials else ("button", "bin")
+    a, b = (np.asarray(fiducials[name])[:2] for name in names)
+    left = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
+    world = rep.spline(np.linspace(0.0, rep.times[-1], 4000))[:, :2]
+    along = (world - post[:2]) @ ((b - a) / np.linalg.norm(b - a))
+    near = np.abs(along) < 0.01
+    return float(np.median((world[near] - post[:2]) @ left))
+
+
+def assert_clears(scenario: str, variant: str, n: int, seed: int, selection: str = "loo", scenes: int = 2,
+                  method: str = "robust") -> None:
+    model = characterised(scenario, variant, n, seed, selection).model
+    need = FRACTION * median_clearance(demonstration_set(scenario, variant, n, seed))
+    for k, (fiducials, post) in enumerate(new_scenes(scenario, seed, scenes)):
+        rep = R.reproduce(model, fiducials, config=R.ReproductionConfig(variant=method))
+        got = clearance(rep, post)
+        assert got >= need, (f"{scenario} {variant} seed {seed} {selection} {method} scene {k}: the path passes "
+                             f"{got * 1e3:.1f} mm from the post's axis, the demonstrations' 0.75x median is "
+                             f"{need * 1e3:.1f} mm")
+
+
+@pytest.mark.parametrize(("scenario", "variant", "n", "seed"), [  # each ran through the post before
+    ("detour-3", "balanced", 9, 0), ("detour-2", "balanced", 8, 2), ("reach-3", "unbalanced", 8, 7),
+])
+def test_path_clears_the_undeclared_post(scenario: str, variant: str, n: int, seed: int) -> None:
+    assert_clears(scenario, variant, n, seed)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("selection", ["loo", "bic"])
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize(("scenario", "variant", "n"), [
+    ("detour-2", "balanced", 8), ("detour-2", "unbalanced", 9), ("detour-3", "balanced", 9),
+    ("detour-3", "unbalanced-last", 8), ("detour-4", "balanced", 12), ("reach-2", "unbalanced-last", 9),
+    ("reach-3", "balanced", 9),
+])
+def test_path_clears_the_undeclared_post_over_seeds(scenario: str, variant: str, n: int, seed: int,
+                                                   selection: str) -> None:
+    assert_clears(scenario, variant, n, seed, selection, scenes=3)
+
+
+@pytest.mark.parametrize(("scenario", "variant", "sign"), [("reach-2", "unbalanced-last", -1.0),
+                                                          ("detour-2", "unbalanced", 1.0)])
+def test_unbalanced_routes_take_the_majority(scenario: str, variant: str, sign: float) -> None:
+    """unbalanced: twice as many demonstrations go left (+); unbalanced-last: right (-)."""
+    model = characterised(scenario, variant, 9, 3).model
+    for fiducials, post in new_scenes(scenario, 3, 2):
+        offset = side(R.reproduce(model, fiducials), fiducials, post)
+        assert sign * offset > 0.04, f"{scenario} {variant}: the path passes {offset * 1e3:.1f} mm to the side"
+
+
+def test_literal_variant_commits_to_the_majority_route_too() -> None:
+    """The paper's Nelder-Mead on the committed route's density (where its search leaves the straight line
+    at all: on reach-3 it stays on it, a defect of the literal search, issue 27 goal 3)."""
+    model = characterised("reach-2", "unbalanced-last", 9, 3).model
+    need = FRACTION * median_clearance(demonstration_set("reach-2", "unbalanced-last", 9, 3))
+    for fiducials, post in new_scenes("reach-2", 3, 1):
+        rep = R.reproduce(model, fiducials, config=R.ReproductionConfig(variant="literal"))
+        assert side(rep, fiducials, post) < -0.04 and clearance(rep, post) >= need
+
+
+def test_kept_mean_never_lies_in_a_valley_between_modes() -> None:
+    """in_valley: two modes above L and a mean 20x less likely than the second is in a valley; one mode,
+    or a mean about as likely as the modes (a ridge), is not."""
+    from ripcli.reproduce.robust import in_valley  # here: the other tests also run on ripcli before routes
+
+    log_l = 0.0
+    modes = np.array([[5.0, 4.0], [5.0, -np.inf], [5.0, 4.0], [5.0, -1.0]])
+    means = np.array([0.5, 0.5, 3.5, 0.5])
+    assert in_valley(modes, means, log_l).tolist() == [True, False, False, False]
