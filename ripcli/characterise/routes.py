@@ -25,6 +25,7 @@ from ripcli.gmm import GaussianMixture, MixtureFit, log_density
 
 ROUTE_GAP_RATIO = 3.0   # a route split needs its gap >= this many times the largest gap inside a route
 ROUTE_GAP_FLOORS = 20.0  # ... and >= this many position floors (20 mm at the default 1 mm floor)
+MIN_ROUTE_PIECES = 2     # a route is demonstrated at least twice: one demonstration apart is an outlier
 ROUTE_POINTS = 50        # points per piece at which the pieces are compared (equal normalised times)
 
 
@@ -63,7 +64,7 @@ def detect_routes(segment: Segment, config: CharacteriseConfig) -> IntArray:
     h_(N-1) say how far each group is from its nearest neighbour. Cutting into c groups leaves gap
     h_(N-c+1) between them and at most h_(N-c) inside one; the cut is taken where the gap is at least
     ``ROUTE_GAP_RATIO`` times the inside and at least ``ROUTE_GAP_FLOORS`` position floors, the c of the
-    largest ratio among those (no such c: one route; c < N, so at least one route has two pieces).
+    largest ratio among those whose every group has ``MIN_ROUTE_PIECES`` pieces (no such c: one route).
     Routes are numbered by count, most first; equal counts by their earliest demonstration (so route 0,
     the one reproduction commits to, is the majority; a tie goes to the route of the lowest-numbered
     demonstration).
@@ -73,16 +74,18 @@ def detect_routes(segment: Segment, config: CharacteriseConfig) -> IntArray:
     if n < 2:
         return labels
     distances = piece_distances(segment)
-    heights = linkage(squareform(distances, checks=False), method="single")[:, 2]      # ascending, N - 1
-    best, best_ratio = 1, 0.0
-    for c in range(2, n):  # c = n would leave no route with two pieces to measure a spread inside one
+    tree = linkage(squareform(distances, checks=False), method="single")
+    heights = tree[:, 2]                                                                # ascending, N - 1
+    best_ratio, groups = 0.0, None
+    for c in range(2, n // MIN_ROUTE_PIECES + 1):
         gap, inside = heights[n - c], heights[n - c - 1]
         ratio = gap / inside if inside > 0 else np.inf
         if gap >= ROUTE_GAP_FLOORS * config.position_floor and ratio >= ROUTE_GAP_RATIO and ratio > best_ratio:
-            best, best_ratio = c, ratio
-    if best == 1:
+            cut = fcluster(tree, c, criterion="maxclust")
+            if np.bincount(cut)[1:].min() >= MIN_ROUTE_PIECES:  # fcluster numbers groups from 1
+                best_ratio, groups = ratio, cut
+    if groups is None:
         return labels
-    groups = fcluster(linkage(squareform(distances, checks=False), method="single"), best, criterion="maxclust")
     order = sorted(set(groups.tolist()), key=lambda g: (-int(np.sum(groups == g)), int(np.argmax(groups == g))))
     for route, group in enumerate(order):
         labels[groups == group] = route

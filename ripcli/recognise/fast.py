@@ -417,7 +417,8 @@ def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
     pieces = _pieces(model, demo, constants, anchors)
     scores = np.empty(len(mixture_sets))
     for m, mixtures in enumerate(mixture_sets):
-        variant = replace(model, segments=tuple(replace(segment, mixture=mixture) for segment, mixture
+        # a refit's components are not the model's: its routes (reproduction's, not scoring's) do not carry over
+        variant = replace(model, segments=tuple(replace(segment, mixture=mixture, routes=None) for segment, mixture
                                                 in zip(model.segments, mixtures, strict=True)), calibration=None)
         scores[m] = _sample_term(_piece_log_densities(model_constants(variant), pieces), pieces)[0] + rip_term
     return scores

@@ -72,7 +72,7 @@ def test_a_pair_roll_reference_round_trips_and_is_checked(rng: np.random.Generat
     path = tmp_path / "m.json"
     save_model(path, model)
     document = json.loads(path.read_text())
-    assert document["version"] == "1.4" and document["rips"][2]["roll_reference"] == [1.0, 0.0, 0.0]
+    assert document["version"] == "1.5" and document["rips"][2]["roll_reference"] == [1.0, 0.0, 0.0]
     assert all("roll_reference" not in rip for rip in document["rips"][:2])  # written only where it is not up
     jsonschema.validate(document, SCHEMA)
     loaded = load_model(path)
@@ -266,7 +266,7 @@ def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
         model = model_from_dict(document, source="m.json", verify=False)
     messages = [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
     assert any("ignoring unknown field(s) comment" in m for m in messages)
-    assert any("1.7 is newer than 1.4" in m for m in messages)
+    assert any("1.7 is newer than 1.5" in m for m in messages)
     assert len(model.rips) == 3
 
 

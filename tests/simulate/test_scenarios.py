@@ -41,7 +41,8 @@ def two_point_check(p: list[float], q: list[float]):
 
 
 def test_the_catalogue_names_the_four_line_drawing_variants() -> None:
-    assert SCENARIOS == {"line-drawing": ("correct", "skip-dip", "line-elsewhere", "reversed")}
+    assert SCENARIOS["line-drawing"] == ("correct", "skip-dip", "line-elsewhere", "reversed")
+    assert set(SCENARIOS) == {"line-drawing", "detour-2", "detour-3", "detour-4", "reach-2", "reach-3"}
 
 
 @pytest.mark.parametrize("seed", SEEDS)
