@@ -7,6 +7,7 @@ Core module (no files, no printing).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -20,7 +21,6 @@ from ripcli.errors import DataError
 from ripcli.gmm import MixtureFit, fit_mixture
 
 MIN_LOO_PIECES = 3  # leave-one-out selection needs >= 2 demonstrations left to fit
-ROUTE_MIN_LOO_PIECES = 10**9  # a route is sized by the criterion, never by leave-one-out (docs/design.md, "Routes")
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
 
 
@@ -36,21 +36,24 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
     if config.routes:
         labels = detect_routes(segment, config)
         if labels.max() > 0:
-            return fit_routes(segment, labels, lambda part, part_rng: _fit_pieces(part, config, part_rng,
-                                                                                  ROUTE_MIN_LOO_PIECES), rng, config)
+            # a route is sized by the criterion over every resampled row, never by leave-one-out
+            # (its few demonstrations differ in timing; docs/design.md, "Routes")
+            within = replace(config, observation_interval=None)
+            return fit_routes(segment, labels, lambda part, part_rng: _fit_pieces(part, within, part_rng, loo=False),
+                              rng, config)
     return _fit_pieces(segment, config, rng)
 
 
-def _fit_pieces(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator,
-                min_loo: int = MIN_LOO_PIECES) -> MixtureFit:
-    """Section 2.1.4's fit of one group of pieces (a segment, or one of its routes); leave-one-out
-    selection with at least ``min_loo`` pieces, fewer: the criterion on the independent observations."""
+def _fit_pieces(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, *,
+                loo: bool = True) -> MixtureFit:
+    """Section 2.1.4's fit of one group of pieces (a segment, or one of its routes): leave-one-out
+    selection (``config.selection``, ``loo``, >= MIN_LOO_PIECES pieces), else the criterion."""
     samples = segment_samples(segment, config.samples_per_segment)
     if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
         return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                            min_eigenvalue=config.covariance_floor, covariance=config.covariance)
     groups = None
-    if config.selection == "loo" and len(segment.pieces) >= min_loo:
+    if loo and config.selection == "loo" and len(segment.pieces) >= MIN_LOO_PIECES:
         groups = np.repeat(np.arange(len(segment.pieces)), config.samples_per_segment)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                        floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),

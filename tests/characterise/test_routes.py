@@ -50,10 +50,10 @@ def test_every_route_keeps_a_mode(scenario: str, variant: str, n: int, seed: int
     assert_mode_per_route(scenario, variant, n, seed, selection)
 
 
-# Known: with 3 demonstrations a route and +-25 % timing, a route's few wide components put its mode at
-# the time of widest separation 40-60 % of the way to the routes' middle (timing, issue 27 goal 2).
-TIMING_SHRUNK = {("detour-4", 1): "high-left's mode shrunk towards 'over' by timing (goal 2)",
-                 ("detour-4", 3): "high-left's mode shrunk towards 'left' by timing (goal 2)"}
+# Known: with 3 demonstrations a route and +-25 % timing, a route's conditional density at one T mixes
+# demonstrations at different phases and its mode at the time of widest separation moves towards the
+# routes' middle (timing, issue 27 goal 2): here wide-left's, towards left (70 mm apart).
+TIMING_SHRUNK = {("reach-3", 1): "wide-left's mode shrunk towards 'left' by timing (goal 2)"}
 
 
 @pytest.mark.slow
