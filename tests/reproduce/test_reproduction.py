@@ -774,7 +774,10 @@ def test_midpoint_term_is_the_step_costs() -> None:
 
 def test_robust_points_are_the_gmr_mean_where_it_is_likely_and_a_mode_where_not() -> None:
     """The reading of 2.2.2 / 3.2: on one route the path is the GMR mean wherever it clears L; on two
-    routes the mean (the empty middle) fails L and every point is a mode of p(x, T), on one route."""
+    routes the mean (the empty middle) fails L, or lies in a valley between the modes, and every point
+    is a mode of p(x, T), on one route."""
+    from ripcli.reproduce.robust import in_valley
+
     for model, kept in ((arc_model(tail=False), True), (bimodal_model(), False)):
         segment = model.segments[0]
         density = R.SegmentDensity(segment.mixture)
@@ -786,12 +789,17 @@ def test_robust_points_are_the_gmr_mean_where_it_is_likely_and_a_mode_where_not(
         inner = slice(1, -1)
         likely = density.log_density(mean, grid)[inner] >= log_l
         assert likely.all() == kept and (kept or not likely[20:-20].any())
-        at_mean = np.all(np.isclose(found.normalised[inner], mean[inner], atol=1e-12), axis=1)
-        np.testing.assert_array_equal(at_mean[likely], True)
         means, _ = density.slices(grid)
+        # ... unless the mean lies in a valley between two modes (robust.in_valley; issue 27: routes)
+        distinct = R.distinct_modes(density, R.conditional_modes(density, grid, np.concatenate(
+            [means, mean[:, None]], axis=1)))
+        kept_mean = likely & ~in_valley(distinct.log_densities, density.log_density(mean, grid), log_l)[inner]
+        assert kept or not kept_mean[20:-20].any()  # two routes: the mean is kept only where they meet
+        at_mean = np.all(np.isclose(found.normalised[inner], mean[inner], atol=1e-12), axis=1)
+        np.testing.assert_array_equal(at_mean[kept_mean], True)
         modes = R.conditional_modes(density, grid, means).points
         at_mode = np.isclose(found.normalised[inner, None, :], modes[inner], atol=1e-6).all(axis=2).any(axis=1)
-        assert np.all(at_mode[~likely]) and found.accepted.all() and found.n_evaluations.sum() == 0
+        assert np.all(at_mode[~kept_mean]) and found.accepted.all() and found.n_evaluations.sum() == 0
         lateral = found.normalised[20:-20, 1]
         assert np.all(np.sign(lateral) == np.sign(lateral[0]))
 
