@@ -466,7 +466,7 @@ MODELS: dict[str, tuple[Callable[[Valid, Path], Path], str]] = {
     "10^7 components": (_ten_million_components, "bytes is over the model file limit"),
     "old version": (_mutated(lambda doc: doc.__setitem__("version", "0.9")), "version 0.9 is not supported"),
     "newer major version": (_mutated(lambda doc: doc.__setitem__("version", "2.0")),
-                            r"version 2.0 is newer than this ripcli reads \(1.4\)"),
+                            r"version 2.0 is newer than this ripcli reads \(1.5\)"),
     "version not MAJOR.MINOR": (_mutated(lambda doc: doc.__setitem__("version", "1")), "MAJOR.MINOR"),
     "version in Arabic-Indic digits": (_mutated(lambda doc: doc.__setitem__("version", "\u0661.\u0660")),
                                        "MAJOR.MINOR"),
@@ -643,7 +643,7 @@ def test_tolerated_model_changes_load_with_a_warning(valid: Valid, tmp_path: Pat
     assert result.stdout.startswith(f"{path}: ok (sha256:")
     warnings_seen = [line for line in result.stderr.splitlines() if line.startswith("ripcli: warning: ")]
     assert len(warnings_seen) == 3, result.stderr
-    assert any("1.9 is newer than 1.4" in line for line in warnings_seen)
+    assert any("1.9 is newer than 1.5" in line for line in warnings_seen)
     assert any("ignoring unknown field(s) comment" in line for line in warnings_seen)
     assert any("rips[0]: ignoring unknown field(s) colour" in line for line in warnings_seen)
 
