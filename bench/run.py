@@ -54,6 +54,7 @@ SECTIONS = [
     "oriented",
     "memory",
     "size",
+    "routes",
 ]
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -42,6 +42,8 @@ class CharacteriseConfig:
     selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
     #                                 likelihood (>= 3 demonstrations; fewer: BIC); "loo-1se": the same, the
     #                                 size by the one-standard-error rule (gmm.held_out_size); "bic": BIC alone
+    routes: bool = True             # fit the routes of a segment apart (characterise.routes, docs/design.md
+    #                                 "Routes"); False: the paper's one mixture over all pieces
     templates: tuple[str, ...] = ("displacement", "pair")
     transit_quorum: int = 0         # RIPs passed in transit need this many demonstrations (0: the paper's
     #                                 culling keeps them; culling.chance_alignment, docs/design.md)
@@ -65,7 +67,8 @@ class CharacteriseConfig:
                 "templates": list(self.templates), "transit_quorum": self.transit_quorum,
                 "calibrate": self.calibrate, "loo_refit": self.loo_refit,
                 **({"align": self.align} if self.align != "none" else {}),
-                **({"em": self.em} if self.em != "default" else {})}  # absent: default (older models' bytes kept)
+                **({"em": self.em} if self.em != "default" else {}),
+                **({"routes": self.routes} if not self.routes else {})}  # absent: default (older models' bytes kept)
 
     def __post_init__(self) -> None:
         if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:
