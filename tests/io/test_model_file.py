@@ -72,7 +72,7 @@ def test_a_pair_roll_reference_round_trips_and_is_checked(rng: np.random.Generat
     path = tmp_path / "m.json"
     save_model(path, model)
     document = json.loads(path.read_text())
-    assert document["version"] == "1.5" and document["rips"][2]["roll_reference"] == [1.0, 0.0, 0.0]
+    assert document["version"] == "1.4" and document["rips"][2]["roll_reference"] == [1.0, 0.0, 0.0]
     assert all("roll_reference" not in rip for rip in document["rips"][:2])  # written only where it is not up
     jsonschema.validate(document, SCHEMA)
     loaded = load_model(path)
@@ -327,7 +327,7 @@ def test_a_1_4_model_loads_unchanged(rng: np.random.Generator) -> None:
 # --- files written by the real earlier commits (fixtures/models/README.md names each commit) -------
 
 OLD_MODELS = Path(__file__).resolve().parents[2] / "fixtures" / "models"
-VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4")
+VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5")
 
 
 def _covariance_from_file(entries: list[float], blocks: list[list[int]] | None, dims: int) -> np.ndarray:
