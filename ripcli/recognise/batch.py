@@ -49,7 +49,7 @@ class _BatchConstants:
     segment_bounds: np.ndarray    # (B + 1,) each model's segments
     rip_model: np.ndarray         # (R,) the model of each RIP
     rip_rank: np.ndarray          # (R,) its index in its model
-    spreads: FloatArray           # (R,) effective_spread
+    spreads: FloatArray           # (R,) m, matching.rip_tolerances
     time_spreads: FloatArray      # (R,)
     normalised_times: FloatArray  # (R,)
     starts: np.ndarray            # (S,) stacked RIP index of each segment's start; R: the trace's start

@@ -47,6 +47,10 @@ def calibration_from_held_out(demos: Sequence[Demonstration], model: BehaviourMo
         raise DataError(f"calibration needs at least 2 demonstrations (leave-one-out), got {len(demos)}.")
     training, loo = [], []
     full = [segment_model.mixture for segment_model in model.segments]
+    # Score with the RIP tolerances the calibrated model will have: they depend on how many
+    # demonstrations measured the RIPs (matching.demonstration_count reads it from the calibration).
+    n = len(demos)
+    model = replace(model, calibration=Calibration(training_scores=np.zeros(n), loo_scores=np.zeros(n)))
     for k, demo in enumerate(demos):
         refitted = []
         for s, segment in enumerate(segments):

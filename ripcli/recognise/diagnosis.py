@@ -17,10 +17,12 @@ from ripcli.core.arrays import FloatArray
 from ripcli.core.demonstration import Demonstration, median_speed
 from ripcli.core.rips import TRANSIT_QUORUM, TRANSIT_SHARE
 from ripcli.model import BehaviourModel
-from ripcli.recognise.matching import MATCH_CAP_SPREADS, RipMatch, effective_spread
+from ripcli.recognise.matching import MATCH_CAP_SPREADS, RipMatch, demonstration_count, rip_tolerances
 from ripcli.recognise.scoring import LOG_DENSITY_FLOOR
 
-MISSED_SPREADS = 4.0        # a RIP matched further than this many spreads away is reported as missed
+MISSED_SPREADS = 2.5        # a RIP matched further than this many tolerances away is reported as missed: a new
+#                             demonstration with RMS distance (the tolerance) lies beyond 2.5 of it with
+#                             probability 3e-4 in 3-D, 2e-3 in 2-D (chi-square), and the tolerance is an upper bound
 ORDER_SLACK = 0.25          # normalised time a RIP may drift before "reached late/early" is reported
 DURATION_RATIO = 2.0        # a piece this many times longer or shorter than trained is reported
 OFF_MODEL_FRACTION = 0.9    # a segment with this share of samples at the density floor is reported
@@ -37,6 +39,19 @@ def segment_name(model: BehaviourModel, s: int) -> str:
     start = "trace start" if segment.start_rip is None else f"RIP {segment.start_rip}"
     end = "trace end" if segment.end_rip is None else f"RIP {segment.end_rip}"
     return f"segment {s} ({start} -> {end})"
+
+
+def millimetres(metres: float) -> str:
+    """``0.85 mm``, ``2.1 mm``, ``15 mm``: two significant figures below 10 mm, whole millimetres above."""
+    mm = metres * 1000.0
+    return f"{mm:.0f} mm" if mm >= 9.95 else f"{mm:.1f} mm" if mm >= 0.995 else f"{mm:.2f} mm"
+
+
+def _missed_by(model: BehaviourModel, r: int, distance: float, tolerance: float) -> str:
+    """``RIP 3 (ink_cup) by 2.1 mm = 3.0 tolerances of 0.70 mm (spread 0.19 mm over 3 demonstrations)``."""
+    return (f"{rip_name(model, r)} by {millimetres(distance)} = {distance / tolerance:.1f} tolerances of "
+            f"{millimetres(tolerance)} (spread {millimetres(model.rips[r].spread)} over "
+            f"{demonstration_count(model)} demonstrations)")
 
 
 def _chance_hint(model: BehaviourModel, r: int, demo: Demonstration) -> str:
@@ -58,12 +73,13 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
     """Human reasons a log departs from the model, worst first.
 
     Order of severity: steps out of order (the root cause of the misses that follow: a RIP missed in
-    the model's order that the trace passes at another time); missed RIPs, most spreads first;
+    the model's order that the trace passes at another time); missed RIPs, most tolerances first
+    (``matching.rip_tolerance``: distances in mm and in the RIP's tolerance);
     segments mostly off their mixture; segments of a very different duration.
     """
     reasons: list[str] = []
     n_rips = len(model.rips)
-    spreads = [effective_spread(rip) for rip in model.rips]  # Python floats: a few numbers, many uses
+    spreads = rip_tolerances(model)  # Python floats: a few numbers, many uses
     # Where the trace comes closest to each RIP ignoring order. A RIP missed in the model's order but
     # passed closely out of order says "wrong order", not "never went there".
     nearest_samples = np.argmin(distances, axis=1) if n_rips else np.zeros(0, dtype=np.int64)
@@ -82,16 +98,14 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
         reasons.append(f"steps out of order: passes {rip_name(model, b)} at {demo.times[visit[b]]:.2f} s "
                        f"before {rip_name(model, a)} at {demo.times[visit[a]]:.2f} s")
     for m in sorted((m for m in matches if not hit[m.rip]), key=lambda m: -m.spreads):
-        near = f"{closest[m.rip] * 1000:.0f} mm at {demo.times[nearest[m.rip]]:.2f} s"
+        near = f"{millimetres(closest[m.rip])} at {demo.times[nearest[m.rip]]:.2f} s"
         if closest[m.rip] / spreads[m.rip] > MISSED_SPREADS:
-            reasons.append(f"missed {rip_name(model, m.rip)} by {closest[m.rip] * 1000:.0f} mm = "
-                           f"{closest[m.rip] / spreads[m.rip]:.0f} spreads (the trace's closest approach)"
-                           + _chance_hint(model, m.rip, demo))
+            reasons.append(f"missed {_missed_by(model, m.rip, closest[m.rip], spreads[m.rip])}, "
+                           "the trace's closest approach" + _chance_hint(model, m.rip, demo))
         else:
-            in_order = (f"missed {rip_name(model, m.rip)} in the model's order by "
-                        f"{m.distance * 1000:.0f} mm = {m.spreads:.0f} spreads")
-            reasons.append(f"{in_order} (passes within {near}, out of order)" if m.rip in out_of_order
-                           else f"{in_order} (closest approach {near})")
+            in_order = f"missed in the model's order {_missed_by(model, m.rip, m.distance, spreads[m.rip])}"
+            reasons.append(f"{in_order}; passes within {near}, out of order" if m.rip in out_of_order
+                           else f"{in_order}; closest approach {near}")
     for m in matches:
         expected = model.rips[m.rip].normalised_time
         if m.spreads <= MISSED_SPREADS and abs(m.normalised_time - expected) > ORDER_SLACK:

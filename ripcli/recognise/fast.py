@@ -32,10 +32,10 @@ from ripcli.recognise.matching import (
     TIME_SPREAD_FLOOR,
     RipMatch,
     check_log,
-    effective_spread,
     ordered_assignment,
     place_rips,
     rip_log_density,
+    rip_tolerances,
 )
 from ripcli.recognise.scoring import (
     LOG_DENSITY_FLOOR,
@@ -50,7 +50,7 @@ from ripcli.recognise.scoring import (
 class ModelConstants:
     """What scoring needs of a model, gathered once per model object (not per log)."""
 
-    spreads: FloatArray           # (n_rips,) effective_spread
+    spreads: FloatArray           # (n_rips,) m, matching.rip_tolerances
     time_spreads: FloatArray      # (n_rips,) max(time_spread, TIME_SPREAD_FLOOR)
     normalised_times: FloatArray  # (n_rips,)
     starts: tuple[int | None, ...]
@@ -89,7 +89,7 @@ def model_constants(model: BehaviourModel) -> ModelConstants:
     full = np.flatnonzero([segment.kind != TRANSLATE and segment.start_rip is not None and segment.end_rip is not None
                            and frame is None for segment, frame in zip(model.segments, frames, strict=True)])
     constants = ModelConstants(
-        spreads=np.array([effective_spread(rip) for rip in model.rips]),
+        spreads=np.array(rip_tolerances(model), dtype=np.float64).reshape(len(model.rips)),
         time_spreads=np.array([max(float(rip.time_spread), TIME_SPREAD_FLOOR) for rip in model.rips]),
         normalised_times=np.array([float(rip.normalised_time) for rip in model.rips]),
         starts=tuple(segment.start_rip for segment in model.segments),

@@ -17,6 +17,8 @@ every RIP at once.
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,11 +28,11 @@ from ripcli.core.demonstration import Demonstration
 from ripcli.errors import DataError, NotApplicableError
 from ripcli.model import BehaviourModel, ModelRip
 
-SPREAD_FLOOR = 0.004        # m: a RIP tighter than this is scored as this. The RIP search keeps the tuple
-#                             of least variance, so a kept spread from 2-5 demonstrations is optimistic
-#                             (0.1-0.5 mm for milestones drawn with 0.9 mm RMS), and chance alignments
-#                             of loose via points pass as RIPs; held-out demonstrations miss those by
-#                             up to ~15 mm, wrong behaviours miss real RIPs by 60-150 mm.
+SENSOR_RESOLUTION = 2.1e-5  # m per axis: the stylus's reading, 0.02 mm noise std and 0.02 mm encoder steps
+#                             (sqrt(0.02^2 + 0.02^2 / 12) = 0.021 mm, ripcli.simulate.stylus); the paper's
+#                             Phantom Premium reads to about 0.03 mm. No RIP is scored tighter than this.
+TOLERANCE_CONFIDENCE = 0.99  # a RIP's tolerance: the one-sided 99 % upper bound of its spread (rip_tolerance)
+FALLBACK_DEMONSTRATIONS = 2  # the count assumed for a model without calibration (the widest bound)
 TIME_SPREAD_FLOOR = 0.03    # normalised time: the order prior never pins a RIP tighter than 3 % of the log
 MATCH_CAP_SPREADS = 8.0     # beyond this the matcher treats a RIP as missed, wherever it is placed
 
@@ -44,8 +46,8 @@ class RipMatch:
     time : float             s, where the trace passes closest to the RIP within half a sample of it
     normalised_time : float  time / log duration (section 2.1.2's measure)
     distance : float         m, from the trace at ``time`` to the RIP's position
-    spreads : float          distance / max(spread, SPREAD_FLOOR)
-    log_likelihood : float   log N(x | rip, s^2/d I), s = max(spread, SPREAD_FLOOR); x in m
+    spreads : float          distance / the RIP's tolerance (``rip_tolerances``)
+    log_likelihood : float   log N(x | rip, s^2/d I), s = the RIP's tolerance; x in m
     """
 
     rip: int
@@ -106,9 +108,69 @@ def place_rips(model: BehaviourModel, demo: Demonstration) -> FloatArray:
     return placed
 
 
-def effective_spread(rip: ModelRip) -> float:
-    """m, the spread a RIP is scored with: its own, or SPREAD_FLOOR if tighter."""
-    return max(float(rip.spread), SPREAD_FLOOR)
+def demonstration_count(model: BehaviourModel) -> int:
+    """How many demonstrations measured the model's RIPs: its calibration's training scores (one per
+    demonstration, every RIP a tuple of one point from each), or FALLBACK_DEMONSTRATIONS without one."""
+    return FALLBACK_DEMONSTRATIONS if model.calibration is None else len(model.calibration.training_scores)
+
+
+def rip_tolerance(spread: float, n_demonstrations: int, n_dims: int) -> float:
+    r"""m, the spread a RIP is scored with: the TOLERANCE_CONFIDENCE upper bound of the RMS distance of a
+    new demonstration from the RIP, given the spread s its N demonstrations measured, floored at the
+    sensor's resolution (SENSOR_RESOLUTION sqrt(d), the RMS distance of a perfect repetition's reading).
+
+    With the N points normal about the RIP, per axis variance sigma^2, N s^2 / sigma^2 is chi-square
+    with d (N - 1) degrees of freedom (s^2 = eq. 5's variance, the mean squared distance to the tuple's
+    mean), and a new point lies from that mean with E|x - mean|^2 = d sigma^2 (1 + 1/N). So
+
+        tolerance = s sqrt(d (N + 1) / chi2_{1 - c}(d (N - 1))),  c = TOLERANCE_CONFIDENCE
+
+    (e.g. 3.7 s from 3 demonstrations in 3-D, 2.3 s from 6 in 2-D, 1.6 s from 20): few demonstrations
+    say little about the spread, and the RIP search keeps the tuple of least variance, so a kept
+    spread is optimistic (docs/design.md, "RIP tolerance").
+    """
+    n = max(int(n_demonstrations), 2)
+    dof = n_dims * (n - 1)
+    bound = float(spread) * math.sqrt(n_dims * (n + 1) / chi_square_quantile(1.0 - TOLERANCE_CONFIDENCE, dof))
+    return max(bound, SENSOR_RESOLUTION * math.sqrt(n_dims))
+
+
+def rip_tolerances(model: BehaviourModel) -> list[float]:
+    """m, each RIP's ``rip_tolerance`` in model order."""
+    n = demonstration_count(model)
+    return [rip_tolerance(rip.spread, n, model.n_dims) for rip in model.rips]
+
+
+def chi_square_cdf(x: float, dof: int) -> float:
+    """P(X <= x) for chi-square with ``dof`` degrees of freedom: the regularised lower incomplete gamma
+    P(dof/2, x/2) by its power series (Abramowitz and Stegun 6.5.29), which converges for every x."""
+    if x <= 0.0:
+        return 0.0
+    a, half = 0.5 * dof, 0.5 * x
+    term = total = 1.0 / a
+    k = 1
+    while term > 1e-17 * total:
+        term *= half / (a + k)
+        total += term
+        k += 1
+    return min(1.0, math.exp(a * math.log(half) - half - math.lgamma(a)) * total)
+
+
+@functools.cache
+def chi_square_quantile(probability: float, dof: int) -> float:
+    """The ``probability`` quantile (0 < probability < 1) of chi-square with ``dof`` >= 1 degrees of freedom,
+    by bisection on ``chi_square_cdf`` (our own, like calibration's Student's t: no scipy import)."""
+    if not (0.0 < probability < 1.0) or int(dof) != dof or dof < 1:
+        raise ValueError(f"need 0 < probability < 1 and an integer dof >= 1, got {probability!r}, {dof!r}.")
+    low, high = 0.0, float(dof) + 1.0
+    while chi_square_cdf(high, dof) < probability:
+        low, high = high, 2.0 * high
+    for _ in range(200):
+        middle = 0.5 * (low + high)
+        if middle in (low, high):
+            break
+        low, high = (middle, high) if chi_square_cdf(middle, dof) < probability else (low, middle)
+    return high
 
 
 def rip_log_density(distance: FloatArray, spread: float, n_dims: int) -> FloatArray:
@@ -135,8 +197,8 @@ def match_costs(model: BehaviourModel, demo: Demonstration,
     tau = demo.times / demo.duration
     cap = 0.5 * demo.n_dims * MATCH_CAP_SPREADS**2
     costs = np.empty_like(distances)
-    for r, rip in enumerate(model.rips):
-        spatial = 0.5 * demo.n_dims * (distances[r] / effective_spread(rip)) ** 2
+    for r, (rip, tolerance) in enumerate(zip(model.rips, rip_tolerances(model), strict=True)):
+        spatial = 0.5 * demo.n_dims * (distances[r] / tolerance) ** 2
         time_spread = max(float(rip.time_spread), TIME_SPREAD_FLOOR)
         costs[r] = -np.logaddexp(-spatial, -cap) + 0.5 * ((tau - rip.normalised_time) / time_spread) ** 2
     return costs, distances

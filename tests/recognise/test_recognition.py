@@ -95,9 +95,12 @@ def test_score_matches_closed_form() -> None:
     assert [m.sample for m in score.rip_matches] == [k]
     match = score.rip_matches[0]
     assert match.distance == pytest.approx(0.001)
-    assert match.spreads == pytest.approx(0.25)
+    # no calibration: the RIP's 4 mm spread counts as measured by 2 demonstrations, its tolerance the
+    # 99 % chi-square bound sqrt(d (N + 1) / chi2_0.01(d (N - 1))) spreads (matching.rip_tolerance)
+    tolerance = 0.004 * np.sqrt(2 * 3 / stats.chi2.ppf(0.01, 2))
+    assert match.spreads == pytest.approx(0.001 / tolerance)
     assert match.log_likelihood == pytest.approx(
-        multivariate_normal.logpdf(demo.positions[k], [0.0, 0.001], 0.004**2 / 2 * np.eye(2)))
+        multivariate_normal.logpdf(demo.positions[k], [0.0, 0.001], tolerance**2 / 2 * np.eye(2)))
     # TRANSLATE pieces: the first anchored at its end (no start RIP), the second at its start.
     anchor = demo.positions[k]
     pieces = [(slice(0, k + 1), model.segments[0]), (slice(k, None), model.segments[1])]
@@ -356,7 +359,7 @@ def test_skipping_the_dip_is_rejected_as_a_missed_ink_cup_rip(line_model) -> Non
     for seed in (2, 3):
         diagnosis = wrong(model, "skip-dip", seed).score.diagnosis
         assert diagnosis[0].startswith("missed RIP") and "ink_cup" in diagnosis[0]
-        assert diagnosis[0].endswith("spreads (the trace's closest approach)")  # a stop: no chance-alignment hint
+        assert diagnosis[0].endswith("demonstrations), the trace's closest approach")  # a stop: no chance-alignment hint
         assert not any(reason.startswith("missed") and "(paper)" in reason for reason in diagnosis)
 
 
@@ -365,7 +368,7 @@ def test_line_elsewhere_is_rejected_as_missed_paper_rips(line_model) -> None:
     for seed in (4, 5):
         diagnosis = wrong(model, "line-elsewhere", seed).score.diagnosis
         assert diagnosis[0].startswith("missed RIP") and "(paper)" in diagnosis[0]
-        assert "mm = " in diagnosis[0] and "spreads" in diagnosis[0]
+        assert "mm = " in diagnosis[0] and "tolerances of" in diagnosis[0]
         assert not any("in transit" in reason for reason in diagnosis)  # the line's ends are stops
 
 
@@ -429,7 +432,7 @@ def reference_score(model: BehaviourModel, demo: Demonstration) -> dict:
     costs, _ = recognition.match_costs(model, demo, placed)
     matched, _ = recognition.ordered_assignment(costs)
     anchors, distances = recognition.refine_matches(demo, placed, matched)
-    spreads = np.array([max(rip.spread, recognition.SPREAD_FLOOR) for rip in model.rips])
+    spreads = np.array(recognition.rip_tolerances(model))
     rip_ll = [multivariate_normal.logpdf(np.zeros(demo.n_dims), np.eye(demo.n_dims)[0] * dist,
                                          s**2 / demo.n_dims * np.eye(demo.n_dims))
               for dist, s in zip(distances, spreads, strict=True)]
