@@ -26,7 +26,7 @@ import numpy as np
 from ripcli.core.arrays import FloatArray
 from ripcli.core.demonstration import Demonstration
 from ripcli.errors import DataError, NotApplicableError
-from ripcli.model import BehaviourModel, ModelRip
+from ripcli.model import BehaviourModel
 
 SENSOR_RESOLUTION = 2.1e-5  # m per axis: the stylus's reading, 0.02 mm noise std and 0.02 mm encoder steps
 #                             (sqrt(0.02^2 + 0.02^2 / 12) = 0.021 mm, ripcli.simulate.stylus); the paper's

@@ -13,9 +13,9 @@ where <.>_samples is a time-weighted mean over the samples of every segment (``t
 so it is the plain per-sample mean for a uniformly sampled log and does not depend on the log's
 length or rate), each sample's log-density floored at log(1e-16) (the paper's reproduction threshold
 L, so one glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs, s_r = the RIP's
-tolerance (``ripcli.recognise.matching.rip_tolerance``). The RIP term weighs as much as the whole trace because RIPs are what "must be
-reproduced faithfully" (section 2.1.1): a trace that misses the ink cup must fail even if its shape
-between the RIPs looks right.
+tolerance (``ripcli.recognise.matching.rip_tolerance``). The RIP term weighs as much as the whole
+trace because RIPs are what "must be reproduced faithfully" (section 2.1.1): a trace that misses
+the ink cup must fail even if its shape between the RIPs looks right.
 
 These functions are the rule; ``ripcli.recognise.fast.score_demonstration`` computes the same score
 with the loops vectorised, and ``ripcli.recognise.batch`` for many models at once (tests check both

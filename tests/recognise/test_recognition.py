@@ -359,7 +359,8 @@ def test_skipping_the_dip_is_rejected_as_a_missed_ink_cup_rip(line_model) -> Non
     for seed in (2, 3):
         diagnosis = wrong(model, "skip-dip", seed).score.diagnosis
         assert diagnosis[0].startswith("missed RIP") and "ink_cup" in diagnosis[0]
-        assert diagnosis[0].endswith("demonstrations), the trace's closest approach")  # a stop: no chance-alignment hint
+        # a stop: no chance-alignment hint
+        assert diagnosis[0].endswith("demonstrations), the trace's closest approach")
         assert not any(reason.startswith("missed") and "(paper)" in reason for reason in diagnosis)
 
 

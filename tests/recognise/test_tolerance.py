@@ -91,7 +91,8 @@ def test_a_grasp_10_mm_off_a_rip_demonstrated_within_half_a_mm_is_rejected(preci
     """The defect: with every RIP scored at 4 mm or wider, a grasp 8-10 mm off a 0.2 mm RIP was accepted."""
     model, r, logs = precise_rip
     for log in logs:
-        result = recognition.evaluate(model, recognition.score_demonstration(model, grasp_off_rip(log, model, r, 0.010)))
+        grasp = grasp_off_rip(log, model, r, 0.010)
+        result = recognition.evaluate(model, recognition.score_demonstration(model, grasp))
         assert not result.recognised, (result.margin, result.score.diagnosis)
         found = MISSED.match(missed_reasons(result.score, r)[0])
         assert found and float(found[3]) == pytest.approx(10.0, abs=0.15)
