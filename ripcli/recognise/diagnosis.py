@@ -49,9 +49,10 @@ def millimetres(metres: float) -> str:
 
 def _missed_by(model: BehaviourModel, r: int, distance: float, tolerance: float) -> str:
     """``RIP 3 (ink_cup) by 2.1 mm = 3.0 tolerances of 0.70 mm (spread 0.19 mm over 3 demonstrations)``."""
-    return (f"{rip_name(model, r)} by {millimetres(distance)} = {distance / tolerance:.1f} tolerances of "
-            f"{millimetres(tolerance)} (spread {millimetres(model.rips[r].spread)} over "
-            f"{demonstration_count(model)} demonstrations)")
+    ratio = distance / tolerance
+    count = f"{ratio:.1f}" if ratio < 9.95 else f"{ratio:.0f}"
+    return (f"{rip_name(model, r)} by {millimetres(distance)} = {count} tolerances of {millimetres(tolerance)} "
+            f"(spread {millimetres(model.rips[r].spread)} over {demonstration_count(model)} demonstrations)")
 
 
 def _chance_hint(model: BehaviourModel, r: int, demo: Demonstration) -> str:

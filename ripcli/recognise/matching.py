@@ -29,8 +29,11 @@ from ripcli.errors import DataError, NotApplicableError
 from ripcli.model import BehaviourModel
 
 SENSOR_RESOLUTION = 2.1e-5  # m per axis: the stylus's reading, 0.02 mm noise std and 0.02 mm encoder steps
-#                             (sqrt(0.02^2 + 0.02^2 / 12) = 0.021 mm, ripcli.simulate.stylus); the paper's
-#                             Phantom Premium reads to about 0.03 mm. No RIP is scored tighter than this.
+#                             (sqrt(0.02^2 + 0.02^2 / 12) = 0.021 mm, ripcli.simulate.stylus)
+OBSERVATION_STD = 0.0005    # m per axis: measurement uncertainty of a log's positions (anchor placement to a
+#                             sample, encoder); scoring widens the segments' mixtures by it too. The floor
+#                             of a RIP's tolerance: floored at SENSOR_RESOLUTION instead, LASA lost 4 of
+#                             205 decisions (docs/design.md, "RIP tolerance")
 TOLERANCE_CONFIDENCE = 0.99  # a RIP's tolerance: the one-sided 99 % upper bound of its spread (rip_tolerance)
 FALLBACK_DEMONSTRATIONS = 2  # the count assumed for a model without calibration (the widest bound)
 TIME_SPREAD_FLOOR = 0.03    # normalised time: the order prior never pins a RIP tighter than 3 % of the log
@@ -114,10 +117,11 @@ def demonstration_count(model: BehaviourModel) -> int:
     return FALLBACK_DEMONSTRATIONS if model.calibration is None else len(model.calibration.training_scores)
 
 
-def rip_tolerance(spread: float, n_demonstrations: int, n_dims: int) -> float:
+def rip_tolerance(spread: float, n_demonstrations: int, n_dims: int, floor: float = OBSERVATION_STD) -> float:
     r"""m, the spread a RIP is scored with: the TOLERANCE_CONFIDENCE upper bound of the RMS distance of a
-    new demonstration from the RIP, given the spread s its N demonstrations measured, floored at the
-    sensor's resolution (SENSOR_RESOLUTION sqrt(d), the RMS distance of a perfect repetition's reading).
+    new demonstration from the RIP, given the spread s its N demonstrations measured, floored at
+    ``floor`` sqrt(d) (the RMS distance of a perfect repetition observed with per-axis std ``floor``:
+    OBSERVATION_STD by default, SENSOR_RESOLUTION for the sensor alone).
 
     With the N points normal about the RIP, per axis variance sigma^2, N s^2 / sigma^2 is chi-square
     with d (N - 1) degrees of freedom (s^2 = eq. 5's variance, the mean squared distance to the tuple's
@@ -132,7 +136,7 @@ def rip_tolerance(spread: float, n_demonstrations: int, n_dims: int) -> float:
     n = max(int(n_demonstrations), 2)
     dof = n_dims * (n - 1)
     bound = float(spread) * math.sqrt(n_dims * (n + 1) / chi_square_quantile(1.0 - TOLERANCE_CONFIDENCE, dof))
-    return max(bound, SENSOR_RESOLUTION * math.sqrt(n_dims))
+    return max(bound, floor * math.sqrt(n_dims))
 
 
 def rip_tolerances(model: BehaviourModel) -> list[float]:

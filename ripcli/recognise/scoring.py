@@ -35,10 +35,9 @@ from ripcli.core.normalisation import TRANSLATE, Normalisation, piece_in_object_
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import BehaviourModel, SegmentModel
 from ripcli.recognise.alignment import aligned_times
-from ripcli.recognise.matching import RipMatch
+from ripcli.recognise.matching import OBSERVATION_STD, RipMatch
 
 LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
-OBSERVATION_STD = 0.0005    # m: measurement uncertainty of a log's positions (anchor placement, encoder)
 OBSERVATION_TIME_STD = 0.01  # s: measurement uncertainty of a piece's times (an anchor placed to a sample)
 
 
