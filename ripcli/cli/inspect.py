@@ -12,6 +12,7 @@ from ripcli.cli.stdio import is_stdio, read_stdin
 from ripcli.gmm import mixture_blocks
 from ripcli.io.model_file import MAX_FILE_BYTES, load_model, model_from_text, model_to_dict
 from ripcli.model import BehaviourModel
+from ripcli.recognise.matching import rip_tolerances
 
 
 @click.command(epilog=EXIT_CODES_HELP)
@@ -57,8 +58,9 @@ def inspect_json(model: BehaviourModel) -> dict:
         "covariance_blocks": [[[list(b) for b in blocks] for blocks in mixture_blocks(s.mixture)]
                               for s in model.segments],
         "rips": [{"kind": r.kind, "fiducials": list(r.fiducials), "offset": [float(v) for v in r.offset],
-                  "K": r.K, "spread": r.spread, "normalised_time": r.normalised_time, "frame": r.frame}
-                 for r in model.rips],
+                  "K": r.K, "spread": r.spread, "tolerance": tolerance, "normalised_time": r.normalised_time,
+                  "frame": r.frame}
+                 for r, tolerance in zip(model.rips, rip_tolerances(model), strict=True)],
         "segments": [{"start_rip": s.start_rip, "end_rip": s.end_rip, "normalisation": s.kind,
                       "duration_mean": s.duration_mean, "duration_std": s.duration_std,
                       "n_components": s.mixture.n_components} for s in model.segments],

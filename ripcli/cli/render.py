@@ -58,14 +58,17 @@ def structure_label(mixture: GaussianMixture) -> str:
 
 
 def rips_table(model: BehaviourModel) -> Table:
-    """A model's RIPs, one row each: what, where (offset), how tight (spread) and when."""
+    """A model's RIPs, one row each: what, where (offset), how tight (spread, and the tolerance recognition
+    holds a log to: ripcli.recognise.matching.rip_tolerance) and when."""
+    from ripcli.recognise.matching import rip_tolerances  # numpy only, like the rest of inspect
+
     table = Table(title="RIPs", title_justify="left")
-    for column in ("RIP", "fiducial(s)", "type", "frame", "offset mm", "spread mm", "time"):
+    for column in ("RIP", "fiducial(s)", "type", "frame", "offset mm", "spread mm", "tolerance mm", "time"):
         table.add_column(column)
-    for i, rip in enumerate(model.rips):
+    for i, (rip, tolerance) in enumerate(zip(model.rips, rip_tolerances(model), strict=True)):
         kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
         table.add_row(str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
-                      f"{rip.spread * 1000:.2f}", f"{rip.normalised_time:.3f}")
+                      f"{rip.spread * 1000:.2f}", f"{tolerance * 1000:.2f}", f"{rip.normalised_time:.3f}")
     return table
 
 
