@@ -49,7 +49,7 @@ def test_tolerance_is_floored_at_the_observation_uncertainty_not_4_mm() -> None:
     assert recognition.rip_tolerance(4e-4, 3, 3) < 2e-3  # a RIP drawn within 0.4 mm is held to 1.5 mm, not 4
 
 
-@pytest.fixture(scope="module", params=[2, 3, 4])
+@pytest.fixture(scope="module", params=[1, 2, 3, 4])
 def precise_rip(request):
     """A calibrated 3-demonstration line-drawing model (seed = param) and its most precise RIP other
     than the trace's start, with three correct logs of other seeds."""
