@@ -47,11 +47,11 @@ def millimetres(metres: float) -> str:
     return f"{mm:.0f} mm" if mm >= 9.95 else f"{mm:.1f} mm" if mm >= 0.995 else f"{mm:.2f} mm"
 
 
-def _missed_by(model: BehaviourModel, r: int, distance: float, tolerance: float) -> str:
-    """``RIP 3 (ink_cup) by 2.1 mm = 3.0 tolerances of 0.70 mm (spread 0.19 mm over 3 demonstrations)``."""
+def _by(model: BehaviourModel, r: int, distance: float, tolerance: float) -> str:
+    """``by 2.1 mm = 3.0 tolerances of 0.70 mm (spread 0.19 mm over 3 demonstrations)``: mm first."""
     ratio = distance / tolerance
     count = f"{ratio:.1f}" if ratio < 9.95 else f"{ratio:.0f}"
-    return (f"{rip_name(model, r)} by {millimetres(distance)} = {count} tolerances of {millimetres(tolerance)} "
+    return (f"by {millimetres(distance)} = {count} tolerances of {millimetres(tolerance)} "
             f"(spread {millimetres(model.rips[r].spread)} over {demonstration_count(model)} demonstrations)")
 
 
@@ -101,10 +101,11 @@ def diagnose(model: BehaviourModel, demo: Demonstration, distances: FloatArray, 
     for m in sorted((m for m in matches if not hit[m.rip]), key=lambda m: -m.spreads):
         near = f"{millimetres(closest[m.rip])} at {demo.times[nearest[m.rip]]:.2f} s"
         if closest[m.rip] / spreads[m.rip] > MISSED_SPREADS:
-            reasons.append(f"missed {_missed_by(model, m.rip, closest[m.rip], spreads[m.rip])}, "
+            reasons.append(f"missed {rip_name(model, m.rip)} {_by(model, m.rip, closest[m.rip], spreads[m.rip])}, "
                            "the trace's closest approach" + _chance_hint(model, m.rip, demo))
         else:
-            in_order = f"missed in the model's order {_missed_by(model, m.rip, m.distance, spreads[m.rip])}"
+            in_order = (f"missed {rip_name(model, m.rip)} in the model's order "
+                        f"{_by(model, m.rip, m.distance, spreads[m.rip])}")
             reasons.append(f"{in_order}; passes within {near}, out of order" if m.rip in out_of_order
                            else f"{in_order}; closest approach {near}")
     for m in matches:
