@@ -76,6 +76,14 @@ def test_inspect_shows_the_model_and_its_size(characterised: dict) -> None:
     assert summary["n_doubles"] == model.n_doubles
     assert summary["n_components"] == [s.mixture.n_components for s in model.segments]
     assert len(summary["calibration"]["loo_scores"]) == 3
+    # each RIP's tolerance: its spread's 99 % chi-square bound from the 3 demonstrations, at least 0.5 mm per axis
+    from scipy.stats import chi2
+    d = model.n_dims
+    for rip, shown in zip(model.rips, summary["rips"], strict=True):
+        expected = max(rip.spread * np.sqrt(d * 4 / chi2.ppf(0.01, 2 * d)), 5e-4 * np.sqrt(d))
+        assert shown["spread"] == rip.spread and shown["tolerance"] == pytest.approx(expected, rel=1e-9)
+    table = run("inspect", path).stdout
+    assert "tolerance mm" in table and f"{summary['rips'][0]['tolerance'] * 1000:.2f}" in table
     verified = run("inspect", path, "--verify")
     assert verified.exit_code == 0 and "ok (sha256:" in verified.stdout
 
