@@ -12,10 +12,10 @@ model's segment); every sample is scored under its segment's mixture over (t, no
 where <.>_samples is a time-weighted mean over the samples of every segment (``trapezoid_weights``,
 so it is the plain per-sample mean for a uniformly sampled log and does not depend on the log's
 length or rate), each sample's log-density floored at log(1e-16) (the paper's reproduction threshold
-L, so one glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs, s_r = max(spread,
-SPREAD_FLOOR). The RIP term weighs as much as the whole trace because RIPs are what "must be
-reproduced faithfully" (section 2.1.1): a trace that misses the ink cup must fail even if its shape
-between the RIPs looks right.
+L, so one glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs, s_r = the RIP's
+tolerance (``ripcli.recognise.matching.rip_tolerance``). The RIP term weighs as much as the whole
+trace because RIPs are what "must be reproduced faithfully" (section 2.1.1): a trace that misses
+the ink cup must fail even if its shape between the RIPs looks right.
 
 These functions are the rule; ``ripcli.recognise.fast.score_demonstration`` computes the same score
 with the loops vectorised, and ``ripcli.recognise.batch`` for many models at once (tests check both
@@ -35,10 +35,9 @@ from ripcli.core.normalisation import TRANSLATE, Normalisation, piece_in_object_
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import BehaviourModel, SegmentModel
 from ripcli.recognise.alignment import aligned_times
-from ripcli.recognise.matching import RipMatch
+from ripcli.recognise.matching import OBSERVATION_STD, RipMatch
 
 LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
-OBSERVATION_STD = 0.0005    # m: measurement uncertainty of a log's positions (anchor placement, encoder)
 OBSERVATION_TIME_STD = 0.01  # s: measurement uncertainty of a piece's times (an anchor placed to a sample)
 
 
