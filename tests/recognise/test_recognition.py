@@ -471,7 +471,11 @@ def brute_force_matches(model: BehaviourModel, demo: Demonstration) -> tuple[lis
     cap = d / 2 * recognition.MATCH_CAP_SPREADS**2
     cost = np.empty((len(model.rips), demo.n_samples))
     for r, rip in enumerate(model.rips):
-        spread = max(rip.spread, recognition.SPREAD_FLOOR)
+        # the RIP's tolerance as matching states it, with scipy's chi-square (not matching's own quantile):
+        # the 99 % bound of a new point's RMS distance from N demonstrations, floored at 0.5 mm per axis
+        n = 2 if model.calibration is None else len(model.calibration.training_scores)
+        bound = rip.spread * np.sqrt(d * (n + 1) / stats.chi2.ppf(0.01, d * (n - 1)))
+        spread = max(bound, 0.0005 * np.sqrt(d))
         time_spread = max(rip.time_spread, recognition.TIME_SPREAD_FLOOR)
         for i in range(demo.n_samples):
             spatial = d / 2 * (np.linalg.norm(demo.positions[i] - rip.locate(fiducials)) / spread) ** 2
