@@ -277,8 +277,10 @@ def render(document: dict) -> str:
 def write(document: dict, out: Path) -> None:
     """The JSON beside the markdown, both replaced atomically."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    for path, text in ((out.with_suffix(".json"), json.dumps(document, indent=1, sort_keys=True) + "\n"),
-                       (out, render(document))):
+    stored = json.dumps(document, indent=1, sort_keys=True) + "\n"
+    # rendered from the stored text, so the markdown is what --render and tests/bench give from the JSON
+    # (a section's data dict in its insertion order rendered differently from the sorted JSON)
+    for path, text in ((out.with_suffix(".json"), stored), (out, render(json.loads(stored)))):
         part = path.with_name(path.name + ".part")
         part.write_text(text)
         os.replace(part, path)

@@ -218,3 +218,14 @@ def test_unknown_sections_are_refused(capsys):
 def test_every_registered_section_has_its_bench_file():
     for name in harness.SECTIONS:
         assert (ROOT / "bench" / f"bench_{name}.py").exists(), name
+
+
+def test_the_written_markdown_is_the_rendering_of_the_stored_json_whatever_the_key_order(tmp_path):
+    """A section's scalar data in insertion order (not sorted) rendered one way at run time and another
+    from the sorted JSON: the published report failed its own re-rendering test."""
+    document = harness.new_document(quick=False)
+    document["runs"].append(harness.run_stamp("make bench", quick=False))
+    document["sections"]["cli"] = harness.section_record("cli", {"title": "t", "zeta": 1.0, "alpha": 2.0}, 1.0, 0)
+    out = tmp_path / "report.md"
+    harness.write(document, out)
+    assert out.read_text() == harness.render(json.loads(out.with_suffix(".json").read_text()))
