@@ -12,11 +12,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from ripcli.characterise import rip_search
+from ripcli.core.alignment import ALIGNMENTS
 
 LOO_REFITS = ("warm", "full", "downdate")
 NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
 COVARIANCES = ("select", "full")
-SELECTIONS = ("loo", "bic")
+SELECTIONS = ("loo", "loo-1se", "bic")
+EMS = ("default", "literal")  # literal: section 2.1.4 as written (segment_fit.fit_segment)
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,10 @@ class CharacteriseConfig:
     normalisation: str = "select"  # "select": a segment between RIPs FULL or TRANSLATE by held-out likelihood
     #                                (choose_normalisation); "full": the paper's FULL wherever the ends allow
     selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
-    #                                 likelihood (>= 3 demonstrations; fewer: BIC); "bic": by BIC alone
+    #                                 likelihood (>= 3 demonstrations; fewer: BIC); "loo-1se": the same, the
+    #                                 size by the one-standard-error rule (gmm.held_out_size); "bic": BIC alone
+    routes: bool = True             # fit the routes of a segment apart (characterise.routes, docs/design.md
+    #                                 "Routes"); False: the paper's one mixture over all pieces
     templates: tuple[str, ...] = ("displacement", "pair")
     transit_quorum: int = 0         # RIPs passed in transit need this many demonstrations (0: the paper's
     #                                 culling keeps them; culling.chance_alignment, docs/design.md)
@@ -46,6 +51,11 @@ class CharacteriseConfig:
     loo_refit: str = "downdate"     # calibration's refits: "warm" (EM from the full fit), "full" (fit_segment)
     #                                 or "downdate" (one M-step from the full fit's statistics)
     loo_em_iterations: int = 100    # "warm": EM steps per leave-one-out refit at most
+    align: str = "none"             # "none": the paper's p(x, T) over real time; "dtw": each segment's pieces
+    #                                 registered to their DBA template first (characterise.alignment)
+    em: str = "default"             # "literal": the split/merge EM of section 2.1.4 as written (all
+    #                                 `iterations`, the last mixture, the eigenvalue floor, pi < K/S);
+    #                                 floor, selection and covariance options then do not apply
 
     def as_dict(self) -> dict[str, Any]:
         return {"rip_threshold": self.rip_threshold, "iterations": self.iterations,
@@ -55,7 +65,10 @@ class CharacteriseConfig:
                 "max_doubles": self.max_doubles, "covariance": self.covariance, "selection": self.selection,
                 "normalisation": self.normalisation,
                 "templates": list(self.templates), "transit_quorum": self.transit_quorum,
-                "calibrate": self.calibrate, "loo_refit": self.loo_refit}
+                "calibrate": self.calibrate, "loo_refit": self.loo_refit,
+                **({"align": self.align} if self.align != "none" else {}),
+                **({"em": self.em} if self.em != "default" else {}),
+                **({"routes": self.routes} if not self.routes else {})}  # absent: default (older models' bytes kept)
 
     def __post_init__(self) -> None:
         if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:
@@ -64,8 +77,12 @@ class CharacteriseConfig:
             raise ValueError(f"loo_refit must be one of {', '.join(LOO_REFITS)}, got {self.loo_refit!r}.")
         if self.covariance not in COVARIANCES:
             raise ValueError(f"covariance must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}.")
+        if self.align not in ALIGNMENTS:
+            raise ValueError(f"align must be one of {', '.join(ALIGNMENTS)}, got {self.align!r}.")
         if self.selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}.")
+        if self.em not in EMS:
+            raise ValueError(f"em must be one of {', '.join(EMS)}, got {self.em!r}.")
         if self.normalisation not in NORMALISATIONS:
             raise ValueError(f"normalisation must be one of {', '.join(NORMALISATIONS)}, "
                              f"got {self.normalisation!r}.")

@@ -7,11 +7,13 @@ Core module (no files, no printing).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.rip_search import RelationalInterestPoint
+from ripcli.characterise.routes import detect_routes, fit_routes
 from ripcli.characterise.segmentation import segment_samples
 from ripcli.core.arrays import FloatArray
 from ripcli.core.normalisation import FULL, Segment
@@ -24,20 +26,56 @@ MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mix
 
 def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, index: int = 0,
                 kept: Sequence[RelationalInterestPoint] = ()) -> MixtureFit:
-    """The split/merge EM of section 2.1.4 on one segment's resampled pieces."""
+    """The split/merge EM of section 2.1.4 on one segment's resampled pieces; where the pieces took
+    several routes (``ripcli.characterise.routes``, docs/design.md "Routes"), each route's pieces
+    fitted alone and the routes' mixtures combined (a ``routes.RoutedFit``)."""
     samples = segment_samples(segment, config.samples_per_segment)
     if len(samples) < MIN_SEGMENT_SAMPLES or np.ptp(samples[:, 0]) <= 0:
         raise DataError(f"segment {index} ({segment_label(segment, kept)}) is too short to fit: "
                         f"{len(samples)} samples spanning {np.ptp(samples[:, 0]):.3g} s.")
+    if config.em == "literal":  # the paper's baseline: one mixture over every piece
+        return fit_literal(samples, config, rng)
+    if config.routes:
+        labels = detect_routes(segment, config)
+        if labels.max() > 0:
+            # a route is sized by the criterion over every resampled row, never by leave-one-out
+            # (its few demonstrations differ in timing; docs/design.md, "Routes")
+            within = replace(config, observation_interval=None)
+            return fit_routes(segment, labels, lambda part, part_rng: _fit_pieces(part, within, part_rng, loo=False),
+                              rng, config)
+    return _fit_pieces(segment, config, rng)
+
+
+def _fit_pieces(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, *,
+                loo: bool = True) -> MixtureFit:
+    """Section 2.1.4's fit of one group of pieces (a segment, or one of its routes): leave-one-out
+    selection (``config.selection``, ``loo``, >= MIN_LOO_PIECES pieces), else the criterion."""
+    samples = segment_samples(segment, config.samples_per_segment)
     if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
         return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                            min_eigenvalue=config.covariance_floor, covariance=config.covariance)
     groups = None
-    if config.selection == "loo" and len(segment.pieces) >= MIN_LOO_PIECES:
+    if loo and config.selection in ("loo", "loo-1se") and len(segment.pieces) >= MIN_LOO_PIECES:
         groups = np.repeat(np.arange(len(segment.pieces)), config.samples_per_segment)
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                        floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),
-                       covariance=config.covariance, groups=groups)
+                       covariance=config.covariance, groups=groups,
+                       size_rule="one-se" if config.selection == "loo-1se" else "best")
+
+
+LITERAL_EIGENVALUE_FLOOR = 1e-2  # step 3's "some minimum" on every eigenvalue, in standardised units
+
+
+def fit_literal(samples: FloatArray, config: CharacteriseConfig, rng: np.random.Generator) -> MixtureFit:
+    """Section 2.1.4 as written, the paper's baseline (``--em literal``): one random component (step 1),
+    EM to convergence (2) with every covariance's eigenvalues kept above a minimum (3, the
+    standardised floor LITERAL_EIGENVALUE_FLOOR), elimination of components with pi < K/S, S the
+    resampled rows (4), merge (5) and split by eq. 12 (6) from the last mixture, for all
+    ``config.iterations`` outer iterations (7-8: no patience, no reverting to a better one), and the
+    last mixture kept. Full covariances; no criterion chooses anything."""
+    return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
+                       min_eigenvalue=LITERAL_EIGENVALUE_FLOOR, patience=None, revert_worse=False, keep="last",
+                       covariance="full")
 
 
 def physical_floor(segment: Segment, config: CharacteriseConfig) -> FloatArray:

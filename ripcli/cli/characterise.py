@@ -11,11 +11,21 @@ import click
 from ripcli.api.characterise import Fitting, characterise_logs, characterise_manifest, summary_json
 from ripcli.characterise import CharacteriseConfig
 from ripcli.characterise.rip_search import DEFAULT_THRESHOLD_FRACTION
-from ripcli.cli.common import EXIT_CODES_HELP, EXIT_ERROR, EXIT_OK, EXIT_USAGE, State, fail, json_text, state
+from ripcli.cli.common import (
+    EXIT_CODES_HELP,
+    EXIT_ERROR,
+    EXIT_OK,
+    EXIT_USAGE,
+    FiniteFloatRange,
+    State,
+    fail,
+    json_text,
+    state,
+)
 from ripcli.cli.many import gather_logs, logs_from_option, scheduler_option
 from ripcli.cli.progress import counter, progress_callback
 from ripcli.cli.render import model_summary_table, rip_report_table
-from ripcli.cli.stdio import is_stdio, write_stdout
+from ripcli.cli.stdio import is_stdio, not_stdio, write_stdout
 from ripcli.io.manifest import read_manifest
 from ripcli.io.model_file import checked_model_text
 
@@ -34,7 +44,7 @@ from ripcli.io.model_file import checked_model_text
 @click.option("--name", default=None,
               help="Behaviour name stored in the model [default: output stem; 'behaviour' with -o -].")
 @click.option("--rip-threshold", default=DEFAULT_THRESHOLD_FRACTION, show_default=True,
-              type=click.FloatRange(min=0.0, min_open=True, max=1.0),
+              type=FiniteFloatRange(min=0.0, min_open=True, max=1.0),
               help="RIP spread tolerance as a fraction of the workspace diagonal.")
 @click.option("--transit-quorum", default=0, show_default=True, type=click.IntRange(min=0), metavar="N",
               help="Drop RIPs the manipulator passes in transit (at or above its median speed) unless N or "
@@ -47,9 +57,10 @@ from ripcli.io.model_file import checked_model_text
 @click.option("--max-doubles", default=None, type=click.IntRange(min=1),
               help="Most doubles the model may hold (paper section 4): components go where they buy the "
                    "most likelihood; at least the RIPs plus one component per segment.  [default: no limit]")
-@click.option("--selection", default="loo", show_default=True, type=click.Choice(["loo", "bic"]),
+@click.option("--selection", default="loo", show_default=True, type=click.Choice(["loo", "loo-1se", "bic"]),
               help="How each segment's components and covariance structures are chosen: by leave-one-"
-                   "demonstration-out likelihood (with >= 3 demonstrations) or by BIC alone.")
+                   "demonstration-out likelihood (with >= 3 demonstrations; loo-1se: the smallest size within "
+                   "one standard error of the best) or by BIC alone.")
 @click.option("--covariance", default="select", show_default=True, type=click.Choice(["select", "full"]),
               help="Covariances: full or block-diagonal per component, as the selection finds; full: the paper's.")
 @click.option("--normalisation", default="select", show_default=True, type=click.Choice(["select", "full"]),
@@ -57,6 +68,18 @@ from ripcli.io.model_file import checked_model_text
                    "shifted only, whichever predicts a left-out demonstration better (select; with "
                    "--selection loo, >= 3 demonstrations whose chords turn >= 10 degrees), or always full "
                    "(pieces whose ends are under 5 mm apart, which have no direction, are shifted either way).")
+@click.option("--align", default="none", show_default=True, type=click.Choice(["none", "dtw"]),
+              help="Register each segment's pieces in time before the fit: dtw aligns them to their DTW "
+                   "barycentre, fits over aligned time and stores their typical timing (model format 1.5); "
+                   "a loop whose timing varies keeps its size. none: the paper's p(x, T) over real time.")
+@click.option("--em", "em", default="default", show_default=True, type=click.Choice(["default", "literal"]),
+              help="The split/merge EM: ripcli's (floor, selection and covariance as above), or literal: "
+                   "paper section 2.1.4 as written (all --iterations, the last mixture kept, an eigenvalue "
+                   "floor, components with pi < K/S destroyed; full covariances), the paper's baseline.")
+@click.option("--routes/--no-routes", default=True, show_default=True,
+              help="Where a segment's demonstrations went round something on different sides (routes), fit "
+                   "each route's demonstrations apart so the model keeps every route; --no-routes: the "
+                   "paper's one mixture over all of them.")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
@@ -67,7 +90,7 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
                  output: Path, seed: int, name: str | None, rip_threshold: float, transit_quorum: int,
                  iterations: int,
                  em_iterations: int, max_doubles: int | None, selection: str, covariance: str,
-                 normalisation: str, report: bool,
+                 normalisation: str, align: str, em: str, routes: bool, report: bool,
                  as_json: bool, jobs: int, scheduler: str | None) -> None:
     """Learn a behaviour model from two or more demonstration logs (paper section 2.1).
 
@@ -76,7 +99,8 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
     st = state()
     config = CharacteriseConfig(rip_threshold=rip_threshold, transit_quorum=transit_quorum, iterations=iterations,
                                 em_iterations=em_iterations, max_doubles=max_doubles, selection=selection,
-                                covariance=covariance, normalisation=normalisation)
+                                covariance=covariance, normalisation=normalisation, align=align, em=em,
+                                routes=routes)
     if manifest is not None:
         if logs or logs_from is not None or name is not None or report:
             raise click.UsageError("--manifest names the behaviours and their logs: give no LOG, --logs-from, "
@@ -93,7 +117,7 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
     with progress_callback(st) as callback:
         result = characterise_logs(logs, name=name or ("behaviour" if to_stdout else output.stem), seed=seed,
                                    config=config, output=None if to_stdout else output, warn=st.warn,
-                                   callback=callback)
+                                   callback=callback, sources=not_stdio([logs_from] if logs_from else []))
     if to_stdout:
         write_stdout(checked_model_text(result.model))
     if as_json:
@@ -123,7 +147,7 @@ def characterise_many(st: State, manifest: str, out_dir: Path, fitting: Fitting,
                 st.info(f"wrote {outcome['model']} ({outcome['summary']['n_doubles']} doubles)")
 
         outcomes = characterise_manifest(behaviours, out_dir, fitting, jobs=jobs, scheduler=scheduler,
-                                         on_done=finished)
+                                         on_done=finished, sources=not_stdio([manifest]))
     code = EXIT_ERROR if any(outcome["error"] for outcome in outcomes) else EXIT_OK
     if as_json:
         rows = [{key: outcome[key] for key in ("behaviour", "model", "error", "summary")} for outcome in outcomes]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import logging
 import math
 import os
 import signal
@@ -108,12 +109,34 @@ def shown_warnings() -> Iterator[None]:
     recording context has ended: showing one inside it would record it again, forever.
     """
     caught: list[warnings.WarningMessage] = []
+    handler = _LibraryLog()
+    root = logging.getLogger()
+    root.addHandler(handler)  # a library's log records (matplotlib's, with no handler of their own)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RipcliWarning)
             yield
     finally:
-        show_warnings(caught)
+        root.removeHandler(handler)
+        show_warnings([item for item in caught if not (state().quiet and item.category is LibraryLog)])
+
+
+class LibraryLog(UserWarning):
+    """A library's log record (WARNING or above), shown as a foreign warning: one line, once each;
+    hidden by -q (it is about the library's own set-up, not about the data)."""
+
+
+class _LibraryLog(logging.Handler):
+    """Turns the log records that reach the root logger into LibraryLog warnings, so they are shown
+    in ripcli's form (``ripcli: warning: LibraryLog: matplotlib: ...``), never as raw lines."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        with suppress(Exception):  # a record whose arguments do not format: dropped, never raised
+            warnings.warn_explicit(f"{record.name}: {record.getMessage()}", LibraryLog,
+                                   record.pathname, record.lineno)
 
 
 def show_warnings(recorded: list[warnings.WarningMessage]) -> None:
@@ -164,11 +187,19 @@ def _finite_or_null(value: Any) -> Any:
     return value
 
 
-def finite_float(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
-    """A click callback: a float option must be a finite number (``--threshold nan`` is a usage error)."""
-    if value is not None and not math.isfinite(value):
-        raise click.BadParameter(f"{value} is not a finite number.")
-    return value
+class FiniteFloatRange(click.FloatRange):
+    """click's FloatRange that also refuses NaN and the infinities: a usage error (exit 2) at parse
+    time, in click's message form (``--rate nan`` compares false with every bound, so FloatRange
+    passes it; every float option of ripcli is one of these, which tests/cli/test_options.py checks)."""
+
+    name = "float"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        number = click.types.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{number} is not a finite number.", param, ctx)
+        return super().convert(number, param, ctx)
+
 
 
 def fail(message: str, code: int = EXIT_ERROR) -> None:

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ripcli.core.alignment import TIMING_KNOTS, check_timing_knots
 from ripcli.core.frames import OBJECT, WORLD, is_unit_vector
 from ripcli.errors import DataError, ModelFileError, RipcliWarning, first_line
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
@@ -29,10 +30,12 @@ from ripcli.io.files import read_bounded, read_errors, write_text_atomic
 from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
 
 FORMAT = "ripcli-model"
-VERSION = (1, 4)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 5)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
+#                   1.5: segments[].timing (an aligned segment's timing map; absent: t is real time)
+#                   1.5: segments[].routes (each component's route; absent: one route)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -51,7 +54,8 @@ _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips"
              "calibration", "provenance", "digest"}
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
              "roll_reference"}
-_SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference"}
+_SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference",
+                 "timing", "routes"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 
@@ -61,12 +65,21 @@ _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
     """The model as the JSON document, digest included."""
     payload = _payload(model)
-    document: dict[str, Any] = {"format": FORMAT, "version": f"{VERSION[0]}.{VERSION[1]}",
+    major, minor = written_version(model)
+    document: dict[str, Any] = {"format": FORMAT, "version": f"{major}.{minor}",
                                 "name": model.name, "units": model.units}
     document.update(payload)
     document["provenance"] = dict(model.provenance)
     document["digest"] = payload_digest(payload)
     return document
+
+
+def written_version(model: BehaviourModel) -> tuple[int, int]:
+    """The format version a model is written at: the lowest from 1.4 on whose fields it uses, so a model
+    without a newer feature keeps its bytes and loads in readers of 1.4 without a warning."""
+    if any(segment.timing is not None or segment.routes is not None for segment in model.segments):
+        return (1, 5)
+    return (1, 4)
 
 
 def _payload(model: BehaviourModel) -> dict[str, Any]:
@@ -100,6 +113,10 @@ def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
     }
     if segment.reference is not None:
         out["roll_reference"] = _floats(segment.reference)
+    if segment.timing is not None:
+        out["timing"] = _floats(segment.timing)
+    if segment.routes is not None:
+        out["routes"] = list(segment.routes)
     return out
 
 
@@ -192,6 +209,12 @@ def checked_model_text(model: BehaviourModel, path: str | os.PathLike[str] = "-"
 
 
 # ---------------------------------------------------------------------------------------------- load
+
+class NotAModelError(ModelFileError):
+    """A JSON document that does not claim to be a ripcli model (no ``"format": FORMAT``): a results
+    file or a manifest, which a models directory may hold beside its models (``recognise -m DIR``
+    skips it with a warning); a document that claims to be a model and fails is a ModelFileError."""
+
 
 def load_model(path: str | os.PathLike[str], *, verify: bool = True,
                require_digest: bool = False) -> BehaviourModel:
@@ -326,7 +349,7 @@ class _Reader:
     # -- the document
     def model(self, document: Any, *, verify: bool, require_digest: bool = False) -> BehaviourModel:
         if not isinstance(document, dict) or document.get("format") != FORMAT:
-            raise ModelFileError(f"{self.source}: not a ripcli model (expected \"format\": \"{FORMAT}\").")
+            raise NotAModelError(f"{self.source}: not a ripcli model (expected \"format\": \"{FORMAT}\").")
         self.version(document.get("version"))
         doc = self.obj(document, "model", _TOP_KEYS,
                        {"format", "version", "name", "n_dims", "fiducials", "rips", "segments"})
@@ -422,13 +445,33 @@ class _Reader:
             if not is_unit_vector(reference):
                 raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
                                                           f"{float(np.linalg.norm(reference)):.6g}.")
+        timing = None
+        if seg.get("timing") is not None:
+            timing = self.vector(seg["timing"], f"{where}.timing", TIMING_KNOTS - 2)
+            try:
+                check_timing_knots(timing)
+            except ValueError as exc:
+                raise self.fail(f"{where}.timing", str(exc)) from exc
+        mixture = self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1)
         return SegmentModel(
-            start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"],
+            start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"], timing=timing,
             duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
-            mixture=self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1),
-            reference=reference,
+            mixture=mixture, reference=reference, routes=self.routes(seg.get("routes"), f"{where}.routes", mixture),
         )
+
+    def routes(self, value: Any, where: str, mixture: GaussianMixture) -> tuple[int, ...] | None:
+        """segments[].routes (1.5): one route number per component, 0, 1, ... without gaps; absent: None."""
+        if value is None:
+            return None
+        k = mixture.n_components
+        listed = self.listing(value, where, MAX_COMPONENTS, nonempty=True)
+        if len(listed) != k:
+            raise self.fail(where, f"names {len(listed)} routes but the mixture has {k} components.")
+        routes = tuple(self.integer(v, f"{where}[{i}]", 0, k - 1) for i, v in enumerate(listed))
+        if set(routes) != set(range(max(routes) + 1)):
+            raise self.fail(where, f"routes must be numbered 0, 1, ... without gaps, got {list(routes)}.")
+        return routes
 
     def mixture(self, value: Any, where: str, n_features: int) -> GaussianMixture:
         mix = self.obj(value, where, _MIXTURE_KEYS, {"means", "covariances"})

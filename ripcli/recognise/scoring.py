@@ -12,10 +12,10 @@ model's segment); every sample is scored under its segment's mixture over (t, no
 where <.>_samples is a time-weighted mean over the samples of every segment (``trapezoid_weights``,
 so it is the plain per-sample mean for a uniformly sampled log and does not depend on the log's
 length or rate), each sample's log-density floored at log(1e-16) (the paper's reproduction threshold
-L, so one glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs, s_r = max(spread,
-SPREAD_FLOOR). The RIP term weighs as much as the whole trace because RIPs are what "must be
-reproduced faithfully" (section 2.1.1): a trace that misses the ink cup must fail even if its shape
-between the RIPs looks right.
+L, so one glitch cannot dominate), and <.>_RIPs is the plain mean over RIPs, s_r = the RIP's
+tolerance (``ripcli.recognise.matching.rip_tolerance``). The RIP term weighs as much as the whole
+trace because RIPs are what "must be reproduced faithfully" (section 2.1.1): a trace that misses
+the ink cup must fail even if its shape between the RIPs looks right.
 
 These functions are the rule; ``ripcli.recognise.fast.score_demonstration`` computes the same score
 with the loops vectorised, and ``ripcli.recognise.batch`` for many models at once (tests check both
@@ -34,10 +34,10 @@ from ripcli.core.demonstration import Demonstration
 from ripcli.core.normalisation import TRANSLATE, Normalisation, piece_in_object_frame
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import BehaviourModel, SegmentModel
-from ripcli.recognise.matching import RipMatch
+from ripcli.recognise.alignment import aligned_times
+from ripcli.recognise.matching import OBSERVATION_STD, RipMatch
 
 LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
-OBSERVATION_STD = 0.0005    # m: measurement uncertainty of a log's positions (anchor placement, encoder)
 OBSERVATION_TIME_STD = 0.01  # s: measurement uncertainty of a piece's times (an anchor placed to a sample)
 
 
@@ -115,7 +115,8 @@ def segment_pieces(model: BehaviourModel, demo: Demonstration,
     segment has no start / end RIP): the interpolated anchor points plus the samples strictly
     between them. With integer anchors these are exactly the pieces characterise cuts (section
     2.1.3), normalised by the same rule: the anchors are the trace's own points, not the RIPs'
-    nominal positions.
+    nominal positions. Under a segment with a timing map (``--align dtw``) the time column is the
+    samples' aligned time (:func:`ripcli.recognise.alignment.aligned_times`).
     """
     anchors = np.asarray(anchors, dtype=np.float64)
     rows = []
@@ -134,7 +135,12 @@ def segment_pieces(model: BehaviourModel, demo: Demonstration,
         rotation = None if frame is None else demo.fiducials[frame].rotation_at(np.array([t_start]))[0]
         norm = log_piece_normalisation(segment, p_start if segment.start_rip is not None else None,
                                        p_end if segment.end_rip is not None else None, rotation)
-        rows.append((np.column_stack([times - t_start, norm.apply(points)]), norm))
+        normalised = norm.apply(points)
+        if segment.timing is None:
+            clock = times - t_start
+        else:  # an aligned model: each sample at the aligned time of its phase (recognise.alignment)
+            clock = aligned_times(segment, normalised, None if norm.kind == TRANSLATE else norm.length)
+        rows.append((np.column_stack([clock, normalised]), norm))
     return rows
 
 

@@ -56,11 +56,14 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                            field: ObstacleField | None = None, rotation: FloatArray | None = None) -> SegmentPath:
     """Section 2.2.2 (1)-(4) for one segment, then the low-pass filter, in the new scene.
 
-    T runs over ``config.points`` equal steps from 0 to the segment's mean duration. A RIP end is
+    T runs over ``config.points`` equal steps from 0 to the segment's mean duration (of aligned time for a
+    segment with a timing map: the knots then take the demonstrations' typical timing,
+    ``SegmentModel.real_time``, before the filter). A RIP end is
     pinned (normalised origin, and (1, 0[, 0]) for FULL) and not optimised. With ``min_radius`` the
     accepted points are then relaxed by :func:`relax_curvature`.
     """
-    density = segment_density(segment.mixture)
+    mixture = segment.route_mixture()  # one route: p(x, T | the majority route) (docs/design.md, "Routes")
+    density = segment_density(mixture)
     normalisation = segment_normalisation(segment, rip_positions, rotation)
     start_pin, end_pin = segment_pins(segment, normalisation, rip_positions)
     log_l = log_threshold(density, config)
@@ -84,10 +87,10 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
         raise DataError(f"segment {index}: only {np.count_nonzero(accepted)} of {n} points cleared the "
                         f"likelihood threshold; the model gives this scene no path (try --variant robust "
                         f"or more --points).")
-    if config.variant == ROBUST and config.blend > 0.0:
+    if config.shapes_joins and config.blend > 0.0:
         width = min(config.blend * float(segment.duration_mean), config.blend_max)
         widths = (width, width)
-        if segment.kind == FULL and segment.mixture.n_components == 1 and config.blend_reach > 0.0:
+        if segment.kind == FULL and mixture.n_components == 1 and config.blend_reach > 0.0:
             widths = run_back_widths(density, grid, normalised, accepted & ~pinned, width, config.blend_reach,
                                      log_l, config.blend_max)
         blend_to_pins(grid, normalised, accepted, pinned, widths)
@@ -96,9 +99,9 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                                        normalisation.origin, config, field)
         log_densities = density.log_density(normalised, grid)
         constrained |= accepted & ~pinned & (log_densities < log_l)
-    times = grid[accepted]
+    times = segment.real_time(grid[accepted])  # an aligned segment's clock mapped to its typical timing
     world = normalisation.invert(normalised[accepted])
-    width = config.smoothing
+    width = config.smoothing if config.variant == ROBUST or config.as_written else config.literal_smoothing
     if config.min_radius is not None and len(times) > 1:
         # the relaxation bends the path at the chord scale (min_radius / 2); filter at that scale too,
         # or the single points it moved leave knot-scale kinks in the spline
@@ -177,7 +180,7 @@ def reproduce_in_scene(model: BehaviourModel, scene: CheckedScene,
     times, positions = join_segments(paths, model)
     rip_times = passing_times(model, paths)
     stops = stop_times(model, rip_times)
-    if config.variant == ROBUST:
+    if config.shapes_joins:
         joined = positions
         if config.ease > 0.0:
             positions = ease_into_pauses(times, positions, stops, paths, config.ease)

@@ -95,9 +95,12 @@ def test_score_matches_closed_form() -> None:
     assert [m.sample for m in score.rip_matches] == [k]
     match = score.rip_matches[0]
     assert match.distance == pytest.approx(0.001)
-    assert match.spreads == pytest.approx(0.25)
+    # no calibration: the RIP's 4 mm spread counts as measured by 2 demonstrations, its tolerance the
+    # 99 % chi-square bound sqrt(d (N + 1) / chi2_0.01(d (N - 1))) spreads (matching.rip_tolerance)
+    tolerance = 0.004 * np.sqrt(2 * 3 / stats.chi2.ppf(0.01, 2))
+    assert match.spreads == pytest.approx(0.001 / tolerance)
     assert match.log_likelihood == pytest.approx(
-        multivariate_normal.logpdf(demo.positions[k], [0.0, 0.001], 0.004**2 / 2 * np.eye(2)))
+        multivariate_normal.logpdf(demo.positions[k], [0.0, 0.001], tolerance**2 / 2 * np.eye(2)))
     # TRANSLATE pieces: the first anchored at its end (no start RIP), the second at its start.
     anchor = demo.positions[k]
     pieces = [(slice(0, k + 1), model.segments[0]), (slice(k, None), model.segments[1])]
@@ -356,7 +359,8 @@ def test_skipping_the_dip_is_rejected_as_a_missed_ink_cup_rip(line_model) -> Non
     for seed in (2, 3):
         diagnosis = wrong(model, "skip-dip", seed).score.diagnosis
         assert diagnosis[0].startswith("missed RIP") and "ink_cup" in diagnosis[0]
-        assert diagnosis[0].endswith("spreads (the trace's closest approach)")  # a stop: no chance-alignment hint
+        # a stop: no chance-alignment hint
+        assert diagnosis[0].endswith("demonstrations), the trace's closest approach")
         assert not any(reason.startswith("missed") and "(paper)" in reason for reason in diagnosis)
 
 
@@ -365,7 +369,7 @@ def test_line_elsewhere_is_rejected_as_missed_paper_rips(line_model) -> None:
     for seed in (4, 5):
         diagnosis = wrong(model, "line-elsewhere", seed).score.diagnosis
         assert diagnosis[0].startswith("missed RIP") and "(paper)" in diagnosis[0]
-        assert "mm = " in diagnosis[0] and "spreads" in diagnosis[0]
+        assert "mm = " in diagnosis[0] and "tolerances of" in diagnosis[0]
         assert not any("in transit" in reason for reason in diagnosis)  # the line's ends are stops
 
 
@@ -429,7 +433,7 @@ def reference_score(model: BehaviourModel, demo: Demonstration) -> dict:
     costs, _ = recognition.match_costs(model, demo, placed)
     matched, _ = recognition.ordered_assignment(costs)
     anchors, distances = recognition.refine_matches(demo, placed, matched)
-    spreads = np.array([max(rip.spread, recognition.SPREAD_FLOOR) for rip in model.rips])
+    spreads = np.array(recognition.rip_tolerances(model))
     rip_ll = [multivariate_normal.logpdf(np.zeros(demo.n_dims), np.eye(demo.n_dims)[0] * dist,
                                          s**2 / demo.n_dims * np.eye(demo.n_dims))
               for dist, s in zip(distances, spreads, strict=True)]
@@ -455,6 +459,52 @@ def reference_score(model: BehaviourModel, demo: Demonstration) -> dict:
     return {"log_likelihood": sums / totals + np.mean(rip_ll), "rip_log_likelihood": np.mean(rip_ll),
             "segment_scores": segment_scores, "segment_durations": durations, "segment_off_model": off_model,
             "samples": matched.tolist(), "distances": distances, "rip_lls": rip_ll}
+
+
+def brute_force_matches(model: BehaviourModel, demo: Demonstration) -> tuple[list[int], float]:
+    """The matching rule by exhaustion, independent of recognition's place_rips, match_costs and
+    ordered_assignment: each RIP placed by ``ModelRip.locate`` at the log's fixed fiducials (section
+    2.2.1), the cost of each (RIP, sample) written from matching's stated formula, and the least total
+    over EVERY strictly increasing assignment of samples to the RIPs (all C(n, R) of them)."""
+    fiducials = {name: track.positions[0] for name, track in demo.fiducials.items()}
+    d, duration = demo.n_dims, demo.times[-1] - demo.times[0]
+    cap = d / 2 * recognition.MATCH_CAP_SPREADS**2
+    cost = np.empty((len(model.rips), demo.n_samples))
+    for r, rip in enumerate(model.rips):
+        # the RIP's tolerance as matching states it, with scipy's chi-square (not matching's own quantile):
+        # the 99 % bound of a new point's RMS distance from N demonstrations, floored at 0.5 mm per axis
+        n = 2 if model.calibration is None else len(model.calibration.training_scores)
+        bound = rip.spread * np.sqrt(d * (n + 1) / stats.chi2.ppf(0.01, d * (n - 1)))
+        spread = max(bound, 0.0005 * np.sqrt(d))
+        time_spread = max(rip.time_spread, recognition.TIME_SPREAD_FLOOR)
+        for i in range(demo.n_samples):
+            spatial = d / 2 * (np.linalg.norm(demo.positions[i] - rip.locate(fiducials)) / spread) ** 2
+            prior = 0.5 * (((demo.times[i] - demo.times[0]) / duration - rip.normalised_time) / time_spread) ** 2
+            cost[r, i] = -np.log(np.exp(-spatial) + np.exp(-cap)) + prior
+    every = np.array(list(itertools.combinations(range(demo.n_samples), len(model.rips))))
+    totals = cost[np.arange(len(model.rips)), every].sum(axis=1)
+    best = int(np.argmin(totals))
+    return every[best].tolist(), float(totals[best])
+
+
+def test_matching_equals_brute_force_over_every_ordered_assignment_on_short_logs(line_model) -> None:
+    """Short logs (12-22 samples, so all C(n, 6) assignments can be tried), right and wrong drawings,
+    several seeds: the fast scorer and match_rips find the assignment exhaustion finds."""
+    model, _, _ = line_model
+    assert all(all(len(track.times) == 1 for track in demo.fiducials.values()) for demo in line_model[1])
+    checked = 0
+    for seed, variant in itertools.product(range(3), ("correct", "skip-dip", "line-elsewhere", "reversed")):
+        demo = scenarios.synthesise(rng=np.random.default_rng([SEED, 40, seed]), variant=variant, rate=100.0)
+        step = max(1, demo.n_samples // (12 + 5 * seed))  # 12-22 samples
+        short = replace(demo, times=demo.times[::step], positions=demo.positions[::step])
+        expected, total = brute_force_matches(model, short)
+        assert [m.sample for m in recognition.score_demonstration(model, short).rip_matches] == expected
+        matched = recognition.match_rips(model, short)
+        assert matched.tolist() == expected
+        costs, _ = recognition.match_costs(model, short)
+        assert costs[np.arange(len(expected)), expected].sum() == pytest.approx(total, rel=1e-12)
+        checked += 1
+    assert checked == 12
 
 
 def moved_cup(demo: Demonstration) -> Demonstration:

@@ -38,9 +38,10 @@ from tests.support.hand_models import (
     rips_ab,
 )
 
-# "known good" Nelder-Mead evaluation counts of the arc model (ARC_MODEL with the tail, SCENE);
-# a change that makes reproduction slower fails here (allowed: +20 %)
-PINNED_EVALUATIONS = {"robust": 790, "literal": 8830}
+# RATCHET, not a specification: the implementation's own Nelder-Mead evaluation counts on the arc model
+# (ARC_MODEL with the tail, SCENE) when they were last lowered; a change that makes reproduction slower
+# fails here (allowed: +20 %). Lower them when the code gets cheaper; never raise them to pass.
+RATCHET_EVALUATIONS = {"robust": 790, "literal": 8830}  # literal: as_written (the reading spends fewer)
 
 
 @pytest.fixture(scope="module")
@@ -184,8 +185,12 @@ def test_robust_threshold_is_unit_free_and_literal_is_absolute() -> None:
     shift = (R.log_threshold(R.SegmentDensity(scaled), robust)
              - R.log_threshold(R.SegmentDensity(mixture), robust))
     assert shift == pytest.approx(-np.log(scale).sum(), abs=1e-6)  # exactly the density's change of units
-    literal = R.ReproductionConfig(variant="literal")
+    literal = R.ReproductionConfig(variant="literal", as_written=True)
     assert R.log_threshold(R.SegmentDensity(scaled), literal) == pytest.approx(math.log(1e-16))
+    # the literal reading's L is the robust level, as unit-free
+    reading = R.ReproductionConfig(variant="literal")
+    assert R.log_threshold(R.SegmentDensity(scaled), reading) == pytest.approx(
+        R.log_threshold(R.SegmentDensity(scaled), robust))
 
 
 def test_robust_skips_times_the_model_does_not_support_and_literal_does_not() -> None:
@@ -195,7 +200,7 @@ def test_robust_skips_times_the_model_does_not_support_and_literal_does_not() ->
     shifted = GaussianMixture(second.weights, second.means + [1.2, 0, 0, 0], second.covariances)
     model = model_of(SegmentModel(0, 1, FULL, DURATION, 0.1, join_mixtures(first, shifted)))
     robust = R.reproduce(model, SCENE).segments[0]
-    literal = R.reproduce(model, SCENE, config=R.ReproductionConfig(variant="literal")).segments[0]
+    literal = R.reproduce(model, SCENE, config=R.ReproductionConfig(variant="literal", as_written=True)).segments[0]
     skipped = robust.grid[~robust.accepted]
     assert len(skipped) >= 6 and skipped.min() > 0.8 and skipped.max() < 1.2
     assert literal.accepted.all()
@@ -233,7 +238,9 @@ def test_path_follows_the_demonstrated_route(arc_result: R.Reproduction) -> None
     first = samples[: int(DURATION * 200)]
     assert distance_to(first, world_route(arc_result, arc())).max() < 2 * NOISE
     segment = arc_result.segments[0]
-    assert segment.n_accepted == 98 and segment.n_skipped == 0
+    # every optimised time is accepted (section 2.2.2 step 3 skips none), the pins are the segment's ends
+    assert segment.n_skipped == 0 and segment.pinned[0] and segment.pinned[-1]
+    assert segment.n_accepted == len(segment.grid) - np.count_nonzero(segment.pinned)
     assert segment.converged.all()
 
 
@@ -244,9 +251,9 @@ def test_translate_tail_is_anchored_at_its_start_rip(arc_result: R.Reproduction)
     np.testing.assert_allclose(arc_result.positions[-1], SCENE["b"] + [0, 0, 0.05], atol=2 * NOISE)
 
 
-def test_evaluation_counts_stay_within_the_pinned_budget() -> None:
-    for variant, pinned in PINNED_EVALUATIONS.items():
-        result = R.reproduce(arc_model(), SCENE, config=R.ReproductionConfig(variant=variant))
+def test_ratchet_evaluation_counts_stay_within_their_budget() -> None:
+    for variant, pinned in RATCHET_EVALUATIONS.items():
+        result = R.reproduce(arc_model(), SCENE, config=R.ReproductionConfig(variant=variant, as_written=True))
         assert result.total_evaluations <= pinned * 1.2, (variant, result.total_evaluations)
 
 
@@ -261,7 +268,7 @@ def test_literal_variant_seeds_from_the_previous_point() -> None:
     # blend=0: the comparison is about seeding; the robust variant's end blend is tested on its own
     robust = R.reproduce(arc_model(tail=False), SCENE, config=R.ReproductionConfig(blend=0.0)).segments[0]
     literal = R.reproduce(arc_model(tail=False), SCENE,
-                          config=R.ReproductionConfig(variant="literal")).segments[0]
+                          config=R.ReproductionConfig(variant="literal", as_written=True)).segments[0]
     assert literal.log_threshold == pytest.approx(math.log(1e-16))
     # from the previous point with a 5 % simplex every step is a real search; the robust seed is the optimum
     assert literal.n_evaluations[1:-1].min() > robust.n_evaluations[1:-1].max()
@@ -774,7 +781,10 @@ def test_midpoint_term_is_the_step_costs() -> None:
 
 def test_robust_points_are_the_gmr_mean_where_it_is_likely_and_a_mode_where_not() -> None:
     """The reading of 2.2.2 / 3.2: on one route the path is the GMR mean wherever it clears L; on two
-    routes the mean (the empty middle) fails L and every point is a mode of p(x, T), on one route."""
+    routes the mean (the empty middle) fails L, or lies in a valley between the modes, and every point
+    is a mode of p(x, T), on one route."""
+    from ripcli.reproduce.robust import in_valley
+
     for model, kept in ((arc_model(tail=False), True), (bimodal_model(), False)):
         segment = model.segments[0]
         density = R.SegmentDensity(segment.mixture)
@@ -786,12 +796,17 @@ def test_robust_points_are_the_gmr_mean_where_it_is_likely_and_a_mode_where_not(
         inner = slice(1, -1)
         likely = density.log_density(mean, grid)[inner] >= log_l
         assert likely.all() == kept and (kept or not likely[20:-20].any())
-        at_mean = np.all(np.isclose(found.normalised[inner], mean[inner], atol=1e-12), axis=1)
-        np.testing.assert_array_equal(at_mean[likely], True)
         means, _ = density.slices(grid)
+        # ... unless the mean lies in a valley between two modes (robust.in_valley; issue 27: routes)
+        distinct = R.distinct_modes(density, R.conditional_modes(density, grid, np.concatenate(
+            [means, mean[:, None]], axis=1)))
+        kept_mean = likely & ~in_valley(distinct.log_densities, density.log_density(mean, grid), log_l)[inner]
+        assert kept or not kept_mean[20:-20].any()  # two routes: the mean is kept only where they meet
+        at_mean = np.all(np.isclose(found.normalised[inner], mean[inner], atol=1e-12), axis=1)
+        np.testing.assert_array_equal(at_mean[kept_mean], True)
         modes = R.conditional_modes(density, grid, means).points
         at_mode = np.isclose(found.normalised[inner, None, :], modes[inner], atol=1e-6).all(axis=2).any(axis=1)
-        assert np.all(at_mode[~likely]) and found.accepted.all() and found.n_evaluations.sum() == 0
+        assert np.all(at_mode[~kept_mean]) and found.accepted.all() and found.n_evaluations.sum() == 0
         lateral = found.normalised[20:-20, 1]
         assert np.all(np.sign(lateral) == np.sign(lateral[0]))
 

@@ -41,7 +41,11 @@ def two_point_check(p: list[float], q: list[float]):
 
 
 def test_the_catalogue_names_the_four_line_drawing_variants() -> None:
-    assert SCENARIOS == {"line-drawing": ("correct", "skip-dip", "line-elsewhere", "reversed")}
+    assert SCENARIOS["line-drawing"] == ("correct", "skip-dip", "line-elsewhere", "reversed")
+    assert {name: variants for name, variants in SCENARIOS.items() if name.startswith("loop-")} == dict.fromkeys(
+        ("loop-2d-15", "loop-2d-30", "loop-3d-15", "loop-3d-30"), ("correct", "slow", "shrunk", "partial", "square"))
+    assert {name for name in SCENARIOS if not name.startswith("loop-")} == {
+        "line-drawing", "detour-2", "detour-3", "detour-4", "reach-2", "reach-3"}
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -233,9 +237,9 @@ def test_a_low_start_rises_before_crossing_to_the_cup() -> None:
 def test_generation_is_fast() -> None:
     best = math.inf
     for seed in range(3):
-        begin = time.perf_counter()
+        begin = time.process_time()  # CPU time: a loaded machine does not stretch it
         synthesise(rng=np.random.default_rng(seed), rate=1000.0)
-        best = min(best, time.perf_counter() - begin)
+        best = min(best, time.process_time() - begin)
     assert best < 0.05  # measured ~3 ms
 
 
