@@ -7,16 +7,16 @@ their own, so a relative log path only works if ripcli resolves it against the c
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+
+from tests.support.processes import measured_run
 
 DASK = str(Path(sys.executable).with_name("dask"))
 
@@ -95,24 +95,7 @@ def _address(scheduler_file: Path, scheduler: subprocess.Popen) -> str:
     raise RuntimeError("dask scheduler did not write its address within 60 s")
 
 
-# Runs the command and writes its peak RSS (KiB) to the file named first. A child's ru_maxrss starts at
-# the RSS its parent had when it exec'd the command (the kernel carries the pre-exec high-water mark
-# over), so measured straight from pytest (~150 MiB and growing) it reports pytest, not the command.
-# This launcher is ~10 MiB, below any ripcli process, so the figure it reports is the command's own.
-_LAUNCHER = """
-import os, subprocess, sys
-process = subprocess.Popen(sys.argv[2:])
-_, status, usage = os.wait4(process.pid, 0)
-with open(sys.argv[1], "w") as out:
-    out.write(str(usage.ru_maxrss))
-sys.exit(os.waitstatus_to_exitcode(status))
-"""
-
-
-def peak_rss_mib(command: list[str], **kwargs: object) -> tuple[int, float, bytes]:
-    """Run ``command``; its exit code, its own peak resident memory in MiB, and stdout."""
-    with tempfile.TemporaryDirectory(prefix="peak-rss-") as tmp, open(os.devnull, "wb") as sink:
-        report = Path(tmp) / "maxrss"
-        process = subprocess.run([sys.executable, "-c", _LAUNCHER, str(report), *command], stdout=subprocess.PIPE,
-                                 stderr=sink, check=False, **kwargs)
-        return process.returncode, int(report.read_text()) / 1024, process.stdout
+def peak_rss_mib(command: list[str], *, cwd: Path | None = None) -> tuple[int, float, bytes]:
+    """Run ``command``; its exit code, its own peak resident memory in MiB (tests.support.processes), stdout."""
+    run = measured_run(command, cwd=cwd, timeout=600.0)
+    return run.code, run.peak_rss / 1024**2, run.stdout

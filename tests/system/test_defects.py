@@ -14,7 +14,6 @@ import io
 import json
 import os
 import re
-import resource
 import shutil
 import signal
 import socket
@@ -46,6 +45,7 @@ from ripcli.io import mcap as mcap_io
 from ripcli.io import scene
 from ripcli.io.model_file import load_model
 from tests.support.environment import RIPCLI
+from tests.support.processes import StillRunning, measured_run, memory_cap
 
 ROOT = Path(__file__).resolve().parents[2]
 LOGS = sorted((ROOT / "fixtures" / "line-drawing").glob("demo-*.mcap"))
@@ -75,20 +75,6 @@ def deadline(seconds: int) -> Iterator[None]:
         signal.signal(signal.SIGALRM, previous)
 
 
-@contextlib.contextmanager
-def memory_cap(extra: int = 1536 * 1024**2) -> Iterator[None]:
-    """Cap this process's address space at its current size + ``extra`` for the duration: a
-    regression raises MemoryError here instead of taking the machine (one did, at 24 GB)."""
-    size = next(int(line.split()[1]) * 1024 for line in Path("/proc/self/status").read_text().splitlines()
-                if line.startswith("VmSize:"))
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    resource.setrlimit(resource.RLIMIT_AS, (size + extra, hard))
-    try:
-        yield
-    finally:
-        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
-
-
 @dataclass(frozen=True)
 class Run:
     code: int
@@ -103,36 +89,15 @@ class Run:
         return [line for line in self.stderr.splitlines() if line.strip()]
 
 
-# A child's ru_maxrss starts at the RSS its parent had when it forked (the kernel carries the pre-exec
-# high-water mark over), so measured straight from pytest (150-350 MiB, growing with the tests run before)
-# it reports pytest, not the command. A ~10 MiB launcher runs the command and reports its own usage.
-_MEASURED = """
-import os, resource, subprocess, sys
-limit = int(sys.argv[2])
-process = subprocess.Popen(sys.argv[3:], preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_AS, (limit, limit)))
-_, status, usage = os.wait4(process.pid, 0)
-with open(sys.argv[1], "w") as out:
-    out.write(f"{usage.ru_utime + usage.ru_stime} {usage.ru_maxrss}")
-sys.exit(os.waitstatus_to_exitcode(status))
-"""
-
-
 def run_measured(args: list[object], tmp_path: Path, *, timeout: float = 60.0) -> Run:
-    """The installed ripcli in a subprocess, with its own CPU time and peak RSS (os.wait4 in a launcher)."""
-    out, err, report = tmp_path / ".stdout", tmp_path / ".stderr", tmp_path / ".usage"
-    with out.open("wb") as stdout, err.open("wb") as stderr:
-        started = time.perf_counter()
-        process = subprocess.Popen([sys.executable, "-c", _MEASURED, str(report), str(ADDRESS_SPACE), *RIPCLI,
-                                    *map(str, args)], stdout=stdout, stderr=stderr, start_new_session=True)
-        try:
-            process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
-            pytest.fail(f"ripcli {' '.join(map(str, args))} still running after {timeout:.0f} s")
-    cpu_seconds, max_rss = report.read_text().split()
-    return Run(process.returncode, out.read_text(errors="replace"), err.read_text(errors="replace"),
-               time.perf_counter() - started, float(cpu_seconds), int(max_rss) * 1024)
+    """The installed ripcli in a subprocess, with its own CPU time and peak RSS (tests.support.processes)."""
+    started = time.perf_counter()
+    try:
+        run = measured_run([*RIPCLI, *args], address_space=ADDRESS_SPACE, timeout=timeout)
+    except StillRunning as exc:
+        pytest.fail(f"ripcli {exc}")
+    return Run(run.code, run.stdout.decode(errors="replace"), run.stderr.decode(errors="replace"),
+               time.perf_counter() - started, run.cpu_seconds, run.peak_rss)
 
 
 @pytest.fixture(scope="module")

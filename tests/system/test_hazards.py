@@ -16,12 +16,10 @@ import ctypes
 import dataclasses
 import json
 import os
-import resource
 import sqlite3
 import struct
 import subprocess
 import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Iterator
@@ -42,6 +40,7 @@ from ripcli.io import scene as scene_io
 from ripcli.io.files import check_output_path, make_output_directory, write_bytes_atomic
 from ripcli.io.model_file import load_model, save_model
 from tests.support.make_fixtures import write_ros2_bag
+from tests.support.processes import StillRunning, measured_run, memory_cap
 from tests.support.seed import SEED
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,42 +57,13 @@ def invoke(*args: object, env: dict[str, str] | None = None) -> Result:
 def ripcli_process(args: list[object], *, env: dict[str, str] | None = None, cwd: Path | None = None,
                    address_space: int | None = None, timeout: float = 120.0) -> tuple[int, str, str, int]:
     """ripcli in a child process: (exit code, stdout, stderr, peak RSS in bytes of the child alone)."""
-    def limit() -> None:
-        if address_space is not None:
-            resource.setrlimit(resource.RLIMIT_AS, (address_space, address_space))
-
     full_env = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        process = subprocess.Popen([*RIPCLI, *map(str, args)], stdout=out, stderr=err, cwd=cwd,
-                                   env={k: v for k, v in full_env.items() if v is not None}, preexec_fn=limit)
-        started = time.monotonic()
-        while True:
-            pid, status, usage = os.wait4(process.pid, os.WNOHANG)  # this child's own peak RSS
-            if pid:
-                break
-            if time.monotonic() - started > timeout:
-                process.kill()
-                os.wait4(process.pid, 0)
-                pytest.fail(f"ripcli {args} still running after {timeout} s")
-            time.sleep(0.01)
-        process.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
-        return (process.returncode, out.read().decode(errors="replace"), err.read().decode(errors="replace"),
-                usage.ru_maxrss * 1024)
-
-
-@contextlib.contextmanager
-def memory_cap(extra: int = 1536 * 1024**2) -> Iterator[None]:
-    """This process's address space capped at its size + ``extra``: a regression is a MemoryError."""
-    size = next(int(line.split()[1]) * 1024 for line in Path("/proc/self/status").read_text().splitlines()
-                if line.startswith("VmSize:"))
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    resource.setrlimit(resource.RLIMIT_AS, (size + extra, hard))
     try:
-        yield
-    finally:
-        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+        run = measured_run([*RIPCLI, *args], env={k: v for k, v in full_env.items() if v is not None}, cwd=cwd,
+                           address_space=address_space, timeout=timeout)
+    except StillRunning as exc:
+        pytest.fail(f"ripcli {exc}")
+    return run.code, run.stdout.decode(errors="replace"), run.stderr.decode(errors="replace"), run.peak_rss
 
 
 @pytest.fixture(scope="module")

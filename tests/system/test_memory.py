@@ -19,20 +19,18 @@ import pytest
 
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.io import mcap as mcap_io
+from tests.support.processes import measured_run
 
 ROOT = Path(__file__).resolve().parents[2]
 BOUND = 150  # bytes of peak memory per extra input sample
-_LAUNCHER = ("import resource, subprocess, sys; code = subprocess.call(sys.argv[1:], stdout=subprocess.DEVNULL, "
-             "stderr=subprocess.DEVNULL); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, code)")
 
 
-def peak_bytes(*args: str, cwd: Path) -> int:
-    """Peak resident bytes of ``python -m ripcli -q *args`` in a child process; it must exit 0."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    shown = subprocess.run([sys.executable, "-c", _LAUNCHER, sys.executable, "-m", "ripcli", "-q", *args],
-                           cwd=cwd, env=env, capture_output=True, text=True, check=True, timeout=600).stdout.split()
-    assert shown[1] == "0", args
-    return int(shown[0]) * 1024  # ru_maxrss is in KiB on Linux
+def peak_bytes(*args: str, cwd: Path, codes: tuple[int, ...] = (0,)) -> int:
+    """Peak resident bytes of ``python -m ripcli -q *args`` alone (tests.support.processes); exit in ``codes``."""
+    run = measured_run([sys.executable, "-m", "ripcli", "-q", *args], cwd=cwd,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=600.0)
+    assert run.code in codes, (args, run.stderr[-500:])
+    return run.peak_rss
 
 
 def random_walk(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -109,11 +107,7 @@ def test_recognising_a_long_log_grows_by_less_than_150_bytes_a_sample(tmp_path: 
 
     def run(n: int) -> int:
         log = stretched_line_drawing(tmp_path / f"log-{n}.mcap", n, seed=7)
-        shown = subprocess.run([sys.executable, "-c", _LAUNCHER, sys.executable, "-m", "ripcli", "-q", "recognise",
-                                str(log), "-m", str(model)], cwd=tmp_path, env=env, capture_output=True, text=True,
-                               check=True, timeout=600).stdout.split()
-        assert shown[1] in ("0", "3"), shown  # 3: scored, not recognised
-        return int(shown[0]) * 1024
+        return peak_bytes("recognise", str(log), "-m", str(model), cwd=tmp_path, codes=(0, 3))  # 3: not recognised
 
     per_sample = growth(20_000, 200_000, run)
     assert per_sample < BOUND, f"recognise: {per_sample:.0f} B/sample"
