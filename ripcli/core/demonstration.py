@@ -107,6 +107,11 @@ class Demonstration:
     fiducials : mapping name -> FiducialTrack, the scene objects ("fiducials", section 2.1)
     start_ns : int                       ns, absolute log time of the first sample
     metadata : mapping of JSON-compatible values (scenario, source, seed, ...)
+    orientations : ndarray of shape (n, 4) or None
+                                         the tool's orientation (tool -> world) at each sample, unit
+                                         quaternions (qx, qy, qz, qw), 3-D traces only; made unit and
+                                         hemisphere-continuous here (q and -q are one rotation, so each
+                                         sample takes the sign nearer its predecessor); None: position only
     """
 
     times: FloatArray
@@ -114,6 +119,7 @@ class Demonstration:
     fiducials: Mapping[str, FiducialTrack]
     start_ns: int = 0
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    orientations: FloatArray | None = None
 
     def __post_init__(self) -> None:
         times = frozen_array(self.times, ndim=1, name="times")
@@ -136,6 +142,22 @@ class Demonstration:
         object.__setattr__(self, "fiducials", MappingProxyType(dict(self.fiducials)))
         object.__setattr__(self, "start_ns", int(self.start_ns))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+        if self.orientations is not None:
+            object.__setattr__(self, "orientations", self._tool_orientations(self.orientations))
+
+    def _tool_orientations(self, values: Any) -> FloatArray:
+        if self.positions.shape[1] != 3:
+            raise ValueError("a tool orientation needs a 3-D trace; this one is 2-D.")
+        q = np.array(unit_quaternions(values))
+        if len(q) != len(self.times):
+            raise ValueError(f"a demonstration needs one orientation per sample, got {len(q)} "
+                             f"for {len(self.times)} samples.")
+        return frozen_array(hemisphere_continuous(q), ndim=2, name="orientations")
+
+    @property
+    def oriented(self) -> bool:
+        """The trace carries the tool's orientation, not only its position."""
+        return self.orientations is not None
 
     @property
     def n_samples(self) -> int:
@@ -167,6 +189,17 @@ class Demonstration:
         index = track._index(self.times)
         rotations = track.rotation_at(track.times)[index]
         return to_object_frame(self.positions, track.positions[index], rotations)
+
+
+def hemisphere_continuous(quaternions: FloatArray) -> FloatArray:
+    """The same rotations with each quaternion's sign chosen so that consecutive ones have a
+    non-negative dot product (q and -q are one rotation; a trace must not jump between the two)."""
+    q = np.asarray(quaternions, dtype=np.float64)
+    if len(q) < 2:
+        return q.copy()
+    flips = np.concatenate([[False], np.einsum("ij,ij->i", q[1:], q[:-1]) < 0])
+    signs = np.where(np.logical_xor.accumulate(flips), -1.0, 1.0)
+    return q * signs[:, None]
 
 
 def speeds_at(demo: Demonstration, indices: Sequence[int] | np.ndarray) -> FloatArray:
