@@ -182,6 +182,22 @@ class SegmentPath(SegmentPoints):
         return int(np.count_nonzero(~self.accepted))
 
     @property
+    def oriented(self) -> bool:
+        """The path carries the tool's orientation, not only its position."""
+        return self.orientations is not None
+
+    def orientation_at(self, times: FloatArray) -> FloatArray:
+        """The tool's orientation at ``times`` (s), quaternions (m, 4): scipy's RotationSpline (cubic in
+        the rotation vector, continuous angular rate and acceleration) through the knots' orientations."""
+        if self.orientations is None:
+            raise ValueError("this reproduction is position-only: it has no orientation.")
+        from scipy.spatial.transform import Rotation, RotationSpline  # deferred: position-only paths
+
+        spline = RotationSpline(self.times, Rotation.from_quat(self.orientations))
+        at = np.clip(np.asarray(times, dtype=np.float64), self.times[0], self.times[-1])
+        return spline(at).as_quat()
+
+    @property
     def total_evaluations(self) -> int:
         return int(self.n_evaluations.sum())
 
@@ -202,6 +218,11 @@ class Reproduction:
     min_clearance : float or None           m, least signed distance of the spline (sampled at 1 kHz)
                                             to an obstacle; None without obstacles
     config : ReproductionConfig             the parameters used
+    orientations : ndarray of shape (n, 4) or None
+                                            the tool's orientation at each knot time (unit quaternions
+                                            qx, qy, qz, qw, one hemisphere along the path); None for a
+                                            position-only model. The curve through them is
+                                            :meth:`orientation_at` (issue 30)
     """
 
     times: FloatArray
@@ -213,9 +234,16 @@ class Reproduction:
     variant: str
     min_clearance: float | None = None
     config: ReproductionConfig = field(default_factory=ReproductionConfig)
+    orientations: FloatArray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "times", frozen_array(self.times, ndim=1, name="times"))
+        if self.orientations is not None:
+            orientations = frozen_array(self.orientations, ndim=2, name="orientations")
+            if orientations.shape != (len(self.times), 4):
+                raise ValueError(f"a reproduction needs one quaternion per knot, got shape {orientations.shape} "
+                                 f"for {len(self.times)} knots.")
+            object.__setattr__(self, "orientations", orientations)
         object.__setattr__(self, "positions", frozen_array(self.positions, ndim=2, name="positions"))
         object.__setattr__(self, "rip_positions",
                            frozen_array(self.rip_positions, ndim=2, name="rip_positions"))
@@ -230,6 +258,22 @@ class Reproduction:
     @property
     def n_dims(self) -> int:
         return int(self.positions.shape[1])
+
+    @property
+    def oriented(self) -> bool:
+        """The path carries the tool's orientation, not only its position."""
+        return self.orientations is not None
+
+    def orientation_at(self, times: FloatArray) -> FloatArray:
+        """The tool's orientation at ``times`` (s), quaternions (m, 4): scipy's RotationSpline (cubic in
+        the rotation vector, continuous angular rate and acceleration) through the knots' orientations."""
+        if self.orientations is None:
+            raise ValueError("this reproduction is position-only: it has no orientation.")
+        from scipy.spatial.transform import Rotation, RotationSpline  # deferred: position-only paths
+
+        spline = RotationSpline(self.times, Rotation.from_quat(self.orientations))
+        at = np.clip(np.asarray(times, dtype=np.float64), self.times[0], self.times[-1])
+        return spline(at).as_quat()
 
     @property
     def total_evaluations(self) -> int:
