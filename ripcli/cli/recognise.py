@@ -52,17 +52,49 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
               help="Worker processes scoring logs in parallel (output order never changes).")
 @scheduler_option
+@click.option("--follow", "follow", metavar="SOURCE", default=None,
+              help="Live: score SOURCE while it is recorded (a growing .mcap, '-' for an MCAP stream on stdin, "
+                   "or ws://HOST:PORT, a Foxglove WebSocket server); JSON-lines events on stdout.")
+@click.option("--until", type=FiniteFloatRange(min=0.0), default=None, metavar="SECONDS",
+              help="With --follow: end at this log time (s from the first sample).")
+@click.option("--idle", type=FiniteFloatRange(min=0.0, min_open=True), default=10.0, show_default=True,
+              metavar="SECONDS", help="With --follow: end after this long without new data.")
+@click.option("--topic", default=None, help="With --follow: the pose topic [default: as record replay].")
+@click.option("--fiducials", "fiducials_path", default=None, type=click.Path(dir_okay=False),
+              help="With --follow: the scene's fiducial file, for a log or server without /tf.")
 @click.pass_context
 def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None, model_args: tuple[Path, ...],
-              threshold: float | None, as_json: bool, as_jsonl: bool, jobs: int, scheduler: str | None) -> None:
+              threshold: float | None, as_json: bool, as_jsonl: bool, jobs: int, scheduler: str | None,
+              follow: str | None, until: float | None, idle: float, topic: str | None,
+              fiducials_path: str | None) -> None:
     """Score LOG files against behaviour models by log-likelihood and name the behaviour of each.
 
     A LOG of '-' reads the paths of the logs from stdin, one a line:
 
     \b
       find logs -name '*.mcap' | ripcli recognise - -m models/ --jsonl
+
+    With --follow SOURCE, one log is scored while it is recorded, from its start: a .mcap file
+    still being written (canonical or a log `record replay` reads; it ends at its footer), '-' (an
+    MCAP stream on stdin) or ws://HOST:PORT (a Foxglove WebSocket server such as foxglove_bridge;
+    needs `pip install 'ripcli[live]'`). It ends at the footer, --until, --idle or Ctrl-C (exit
+    130 after the final events). Events, one JSON object a line (docs/events.schema.json):
+    rip (a RIP passed, in order), progress (at most 2 a second per model), verdict (a model's
+    verdict on the log so far, whenever it changes; final: true once the log is complete),
+    ranking (the models, best first, whenever the order changes), error, end. The final verdict
+    is the one `recognise` gives the completed log.
     """
     st = state()
+    if follow is not None:
+        if logs or logs_from or as_json or jobs != 1 or scheduler:
+            raise click.UsageError("--follow scores one live SOURCE: give no LOG, --logs-from, --json, --jobs "
+                                   "or --scheduler with it")
+        from ripcli.cli.live import follow_command
+
+        ctx.exit(follow_command(st, follow, model_args, threshold, until=until, idle=idle, topic=topic,
+                                fiducials_path=fiducials_path))
+    if until is not None or topic is not None or fiducials_path is not None:
+        raise click.UsageError("--until, --topic and --fiducials apply to --follow")
     if as_json and as_jsonl:
         raise click.UsageError("--json and --jsonl are exclusive: choose one document or one line per log")
     names = gather_logs(logs, logs_from)

@@ -15,8 +15,9 @@ spoils a good one. No verdict of the offline rule is decided before the log ends
 before ``finish`` is ``final: false`` -- the offline verdict of the log as it stands -- and carries
 the log time at which it was reached; ``finish`` gives the one ``final: true``.
 
-Each provisional evaluation is the offline rule on the prefix (O(n) per evaluation), made at most
-every ``interval`` s of log time, so the events do not depend on how the samples were blocked.
+Each provisional evaluation is the offline rule on the prefix (O(n) per evaluation), made at the end
+of a block once ``interval`` s of log time have passed since the last one (at most once a block, so
+a burst of samples costs one evaluation). Only the final events are independent of the blocking.
 """
 
 from __future__ import annotations
@@ -118,19 +119,11 @@ class LiveRecogniser:
             return []
         if self._n and times[0] <= self._times[self._n - 1] or np.any(np.diff(times) <= 0):
             raise ValueError("sample times must increase strictly")
-        events: list[dict[str, Any]] = []
-        lo = 0
-        while lo < len(times):  # evaluate at each interval boundary the block crosses, whatever the blocking
-            hi = int(np.searchsorted(times, self._next_evaluation, side="left", sorter=None))
-            hi = max(hi, lo)
-            if hi >= len(times):
-                self._append(times[lo:], positions[lo:])
-                break
-            self._append(times[lo:hi + 1], positions[lo:hi + 1])
-            lo = hi + 1
-            events += self._evaluate(final=False)
-            self._next_evaluation = self.last_time + self.interval
-        return events
+        self._append(times, positions)
+        if self.last_time < self._next_evaluation:
+            return []
+        self._next_evaluation = self.last_time + self.interval  # at most one evaluation a block, on all of it
+        return self._evaluate(final=False)
 
     def _append(self, times: FloatArray, positions: FloatArray) -> None:
         need = self._n + len(times)
@@ -184,7 +177,7 @@ class LiveRecogniser:
         if self.finished is not None:
             return []
         events = self._evaluate(final=True)
-        events.append({"event": "end", "reason": reason, "time": self.last_time, "n_samples": self._n,
+        events.append({"event": "end", "final": True, "reason": reason, "time": self.last_time, "n_samples": self._n,
                        "label": self._label or "unknown"})
         return events
 

@@ -107,7 +107,7 @@ def test_line_drawing_and_its_wrong_variants_end_as_offline(line_model, variant:
             assert final["reason"]  # a wrong variant says why: a missed RIP, the order, or the score
 
 
-def test_events_do_not_depend_on_the_blocking(line_model) -> None:
+def test_final_events_do_not_depend_on_the_blocking(line_model) -> None:
     demo = one_demo("line-drawing", n=1, seed=5, rate=100.0)
     one = LiveRecogniser([line_model], n_dims=3, fiducials=demo.fiducials)
     by_sample = []
@@ -115,13 +115,18 @@ def test_events_do_not_depend_on_the_blocking(line_model) -> None:
         by_sample += one.feed(demo.times[i:i + 1], demo.positions[i:i + 1])
     by_sample += one.finish()
     other = LiveRecogniser([line_model], n_dims=3, fiducials=demo.fiducials)
-    assert run_live(other, demo, np.random.default_rng(9)) == by_sample
+    in_blocks = run_live(other, demo, np.random.default_rng(9))
+    assert [e for e in in_blocks if e["final"] is True] == [e for e in by_sample if e["final"] is True]
+    assert in_blocks[-1] == by_sample[-1]
+    whole = LiveRecogniser([line_model], n_dims=3, fiducials=demo.fiducials)  # one block: one evaluation
+    events = whole.feed(demo.times, demo.positions)
+    assert len([e for e in events if e["event"] == "verdict"]) == 1
 
 
 def test_progress_is_rate_limited_in_log_time(line_model) -> None:
     demo = one_demo("line-drawing", n=1, seed=6, rate=100.0)
     live = LiveRecogniser([line_model], n_dims=3, fiducials=demo.fiducials, interval=0.01, progress_rate=2.0)
-    events = run_live(live, demo, np.random.default_rng(1))
+    events = [e for i in range(0, demo.n_samples, 5) for e in live.feed(demo.times[i:i + 5], demo.positions[i:i + 5])]
     times = [e["time"] for e in events if e["event"] == "progress" and not e["final"]]
     assert len(times) >= 2 * demo.duration - 2
     assert np.all(np.diff(times) >= 0.5 - 1e-12)

@@ -1,0 +1,177 @@
+"""Live recognition from a growing source: ``follow_recognise`` (paper section 4; docs/cli.md, "Live recognition").
+
+A source is an MCAP log still being written (canonical, or a foreign log ripcli replays: a ROS 2 bag
+MCAP, Foxglove JSON or protobuf), ``-`` for an MCAP stream on stdin, or ``ws://HOST:PORT``, a Foxglove
+WebSocket server (``ripcli.io.live``), which is recorded to a canonical MCAP in a private temporary
+directory and followed like a file. ``ripcli.io.mcap.follow`` keeps the complete records so far as a
+valid MCAP prefix; each time records come, the prefix is read by the ordinary readers (so units,
+time source and fiducials are the offline ones: ``read_demonstration``'s for a canonical log,
+``record replay``'s for a foreign one) and the new samples go to ``ripcli.recognise.incremental``.
+The final verdict is the offline rule on the log the follower ended with.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ripcli.core.demonstration import Demonstration
+from ripcli.errors import LogError, RipcliError
+from ripcli.io import mcap as mcap_io
+from ripcli.io.mcap.follow import McapFollower
+from ripcli.model import BehaviourModel
+from ripcli.recognise.incremental import EVALUATION_INTERVAL, PROGRESS_RATE, LiveOutcome, LiveRecogniser
+
+Emit = Callable[[dict[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class LiveOptions:
+    """How a source is followed and read. until : s of log time; idle : s without new data."""
+
+    topic: str | None = None
+    fiducials_path: str | None = None
+    until: float | None = None
+    idle: float | None = 10.0
+    interval: float = EVALUATION_INTERVAL
+    progress_rate: float = PROGRESS_RATE
+    thresholds: Sequence[float | None] | None = None
+
+
+def is_websocket(source: str) -> bool:
+    return source.startswith(("ws://", "wss://"))
+
+
+def read_snapshot(path: Path, source: str, options: LiveOptions) -> Demonstration:
+    """The log in ``path`` (an MCAP prefix of ``source``) as a Demonstration: a canonical log as
+    ``recognise`` reads it, salvaged up to its last complete record; any other as ``record replay``."""
+    from ripcli.api.record import fiducial_source, replay  # the api layer's replay: units, fiducial files
+
+    with warnings.catch_warnings():  # a prefix has no footer: the salvage warning says nothing here
+        warnings.simplefilter("ignore")
+        log = mcap_io.read_pose_log(path, topic=options.topic, salvage=True)
+        if log.topic == mcap_io.POSE_TOPIC and log.metadata and options.fiducials_path is None:
+            n_dims = log.metadata.get("n_dims", 3)
+            return mcap_io.pose_log_to_demonstration(path, log, n_dims=int(n_dims) if n_dims in (2, 3) else 3)
+        fiducials = options.fiducials_path
+        if fiducials is None and source != "-" and not is_websocket(source):
+            found = fiducial_source(source, None)
+            fiducials = None if found is None else str(found)
+        return replay(path, fiducials_path=fiducials, topic=options.topic)
+
+
+def follow_recognise(source: str, models: Sequence[BehaviourModel], labels: Sequence[str], emit: Emit,
+                     options: LiveOptions = LiveOptions(), *, note: Callable[[str], None] = lambda _: None,
+                     stop: Callable[[], bool] = lambda: False) -> LiveOutcome:
+    """Follow ``source`` and score it under ``models``, calling ``emit(event)`` as events come; returns
+    the final outcome (the offline rule on the completed log). ``note`` gets one-line remarks for
+    stderr (how the log ended); KeyboardInterrupt ends the log (reason ``interrupt``) and is re-raised
+    after the final events."""
+    if is_websocket(source):
+        from ripcli.io.live import websocket_to_mcap  # optional extra: websockets
+
+        with websocket_to_mcap(source, topic=options.topic, note=note) as (path, writer_done):
+            return _follow(str(path), source, models, labels, emit, options, note, stop,
+                           finished=writer_done)
+    return _follow(source, source, models, labels, emit, options, note, stop)
+
+
+def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Sequence[str], emit: Emit,
+            options: LiveOptions, note: Callable[[str], None], stop: Callable[[], bool],
+            finished: Callable[[], bool] | None = None) -> LiveOutcome:
+    live: LiveRecogniser | None = None
+    demo: Demonstration | None = None
+    reason, interrupted = "footer", False
+    with McapFollower(path, idle=options.idle) as follower:
+        try:
+            for update in follower.updates():
+                if update.records:
+                    demo, live = _advance(follower.prefix_path, source, models, labels, emit, options, demo, live)
+                    if options.until is not None and demo is not None and demo.times[-1] > options.until:
+                        reason = "until"
+                        break
+                if update.ended:
+                    reason = update.ended
+                    break
+                if stop():
+                    reason = "stopped"
+                    break
+        except KeyboardInterrupt:
+            reason, interrupted = "interrupt", True
+        message = follower.end_message(reason)
+        if message:
+            note(message)
+        final = demo
+        if follower.bytes_complete and reason not in ("until", "interrupt"):
+            try:
+                final = _trimmed(read_snapshot(follower.prefix_path, source, options), options.until)
+            except LogError as exc:
+                if demo is None:
+                    raise LogError(f"{follower.name}: {_strip(str(exc), follower.prefix_path)}") from None
+    if final is None:
+        raise LogError(f"{follower.name}: the log ended ({reason}) before any pose sample")
+    live = _caught_up(final, models, labels, options, live)
+    for event in live.finish(reason):
+        emit(event)
+    assert live.finished is not None
+    if interrupted:
+        raise KeyboardInterrupt
+    return live.finished
+
+
+def _strip(message: str, prefix: Path) -> str:
+    return message.replace(f"{prefix}: ", "").replace(str(prefix), "the log")
+
+
+def _trimmed(demo: Demonstration, until: float | None) -> Demonstration:
+    if until is None or demo.times[-1] <= until:
+        return demo
+    n = max(int(np.searchsorted(demo.times, until, side="right")), 2)
+    return Demonstration(times=demo.times[:n], positions=demo.positions[:n], fiducials=demo.fiducials,
+                         start_ns=demo.start_ns, metadata=demo.metadata, orientations=None if
+                         demo.orientations is None else demo.orientations[:n])
+
+
+def _advance(prefix: Path, source: str, models: Sequence[BehaviourModel], labels: Sequence[str], emit: Emit,
+             options: LiveOptions, demo: Demonstration | None,
+             live: LiveRecogniser | None) -> tuple[Demonstration | None, LiveRecogniser | None]:
+    """Read the prefix again and feed the samples that are new."""
+    try:
+        snapshot = _trimmed(read_snapshot(prefix, source, options), options.until)
+    except RipcliError:
+        return demo, live  # no complete pose sample yet (a header, the schemas): wait for more
+    live = _caught_up(snapshot, models, labels, options, live, emit)
+    return snapshot, live
+
+
+def _caught_up(demo: Demonstration, models: Sequence[BehaviourModel], labels: Sequence[str],
+               options: LiveOptions, live: LiveRecogniser | None, emit: Emit | None = None) -> LiveRecogniser:
+    """``live`` fed up to the end of ``demo`` (a new one when the samples fed so far are not a prefix of it)."""
+    n = 0 if live is None else live.n_samples
+    if live is not None:
+        fed = live.demonstration()
+        if n > demo.n_samples or (fed is not None and not (np.array_equal(fed.times, demo.times[:n])
+                                                            and np.array_equal(fed.positions, demo.positions[:n]))):
+            live, n = None, 0  # the reader saw the log differently (its time source): start again, quietly
+            emit = None
+    if live is None:
+        live = LiveRecogniser(models, n_dims=demo.n_dims, fiducials=demo.fiducials, labels=labels,
+                              thresholds=options.thresholds, interval=options.interval,
+                              progress_rate=options.progress_rate, start_ns=demo.start_ns, metadata=demo.metadata)
+    live.set_fiducials(demo.fiducials)
+    if demo.n_samples > n:
+        events = live.feed(demo.times[n:], demo.positions[n:])
+        if emit is not None:
+            for event in events:
+                emit(event)
+    return live
+
+
+def source_name(source: str) -> str:
+    return "stdin" if source == "-" else source if is_websocket(source) else os.fspath(source)
