@@ -92,8 +92,9 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
         try:
             for update in follower.updates():
                 if update.records:
-                    demo, live = _advance(follower.prefix_path, source, models, labels, emit, options, demo, live)
-                    if options.until is not None and demo is not None and demo.times[-1] > options.until:
+                    demo, live, beyond = _advance(follower.prefix_path, source, models, labels, emit, options, demo,
+                                                  live)
+                    if beyond:
                         reason = "until"
                         break
                 if update.ended:
@@ -140,14 +141,15 @@ def _trimmed(demo: Demonstration, until: float | None) -> Demonstration:
 
 def _advance(prefix: Path, source: str, models: Sequence[BehaviourModel], labels: Sequence[str], emit: Emit,
              options: LiveOptions, demo: Demonstration | None,
-             live: LiveRecogniser | None) -> tuple[Demonstration | None, LiveRecogniser | None]:
-    """Read the prefix again and feed the samples that are new."""
+             live: LiveRecogniser | None) -> tuple[Demonstration | None, LiveRecogniser | None, bool]:
+    """Read the prefix again and feed the samples that are new; also whether the log is past --until."""
     try:
-        snapshot = _trimmed(read_snapshot(prefix, source, options), options.until)
+        whole = read_snapshot(prefix, source, options)
     except RipcliError:
-        return demo, live  # no complete pose sample yet (a header, the schemas): wait for more
+        return demo, live, False  # no complete pose sample yet (a header, the schemas): wait for more
+    snapshot = _trimmed(whole, options.until)
     live = _caught_up(snapshot, models, labels, options, live, emit)
-    return snapshot, live
+    return snapshot, live, snapshot is not whole
 
 
 def _caught_up(demo: Demonstration, models: Sequence[BehaviourModel], labels: Sequence[str],

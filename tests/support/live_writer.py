@@ -21,6 +21,24 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, IndexType, Writer
 
 
+class _Counted:
+    """A pipe as the writer wants a stream: it asks where it is (tell) for its indexes."""
+
+    def __init__(self, raw) -> None:
+        self.raw, self.position = raw, 0
+
+    def write(self, data: bytes) -> int:
+        self.raw.write(data)
+        self.position += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self.position
+
+    def flush(self) -> None:
+        self.raw.flush()
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("source")
@@ -40,7 +58,7 @@ def main(argv: list[str]) -> int:
         header = reader.get_header()
         metadata = list(reader.iter_metadata())
         messages = list(reader.iter_messages(log_time_order=True))
-    stream = sys.stdout.buffer if args.stdout else open(args.target, "wb")  # noqa: SIM115
+    stream = _Counted(sys.stdout.buffer) if args.stdout else open(args.target, "wb")  # noqa: SIM115
     writer = Writer(stream, chunk_size=args.chunk_size, compression=CompressionType.ZSTD,
                     index_types=IndexType.ALL, use_chunking=not args.unchunked, enable_crcs=True)
     writer.start(profile=header.profile, library="live_writer")
