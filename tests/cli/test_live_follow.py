@@ -24,7 +24,7 @@ from ripcli.io.model_file import load_model
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "fixtures" / "line-drawing" / "demo-001.mcap"
-MODELS = [ROOT / "fixtures" / "models" / "line-drawing-1.2.json", ROOT / "fixtures" / "models" / "line-drawing-1.5.json"]
+MODELS = [ROOT / "fixtures" / "models" / name for name in ("line-drawing-1.2.json", "line-drawing-1.5.json")]
 SCHEMA = json.loads((ROOT / "docs" / "events.schema.json").read_text())
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 RIPCLI = [sys.executable, "-m", "ripcli"]
@@ -167,7 +167,8 @@ def test_not_an_mcap_file_and_a_file_that_never_appears(tmp_path: Path) -> None:
     junk.write_bytes(b"hello, this is not a log at all")
     result = follow(str(junk))
     assert result.returncode == 1 and result.stdout == ""
-    assert result.stderr.strip() == f"ripcli: error: {junk}: not an MCAP file (starts with b'hello, t', not the MCAP magic)"
+    assert result.stderr.strip() == (f"ripcli: error: {junk}: not an MCAP file (starts with b'hello, t', "
+                                     "not the MCAP magic)")
     missing = follow(str(tmp_path / "never.mcap"), "--idle", "0.5")
     assert missing.returncode == 1 and "never appeared" in missing.stderr and "Traceback" not in missing.stderr
 
