@@ -76,22 +76,29 @@ def follow_recognise(source: str, models: Sequence[BehaviourModel], labels: Sequ
     if is_websocket(source):
         from ripcli.io.live import websocket_to_mcap  # optional extra: websockets
 
-        with websocket_to_mcap(source, topic=options.topic, note=note) as (path, writer_done):
+        with websocket_to_mcap(source, topic=options.topic, note=note) as (path, session):
             return _follow(str(path), source, models, labels, emit, options, note, stop,
-                           finished=writer_done)
+                           abort=lambda: session.failure, tf_seen=lambda: session.tf_seen)
     return _follow(source, source, models, labels, emit, options, note, stop)
 
 
 def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Sequence[str], emit: Emit,
             options: LiveOptions, note: Callable[[str], None], stop: Callable[[], bool],
-            finished: Callable[[], bool] | None = None) -> LiveOutcome:
+            abort: Callable[[], str | None] = lambda: None,
+            tf_seen: Callable[[], bool] | None = None) -> LiveOutcome:
     live: LiveRecogniser | None = None
     demo: Demonstration | None = None
     reason, interrupted = "footer", False
     with McapFollower(path, idle=options.idle) as follower:
+        if is_websocket(source):
+            follower.name = follower.display = source
         try:
-            for update in follower.updates():
+            for update in follower.updates(abort):
                 if update.records:
+                    if demo is None and tf_seen is not None and options.fiducials_path is None and not tf_seen():
+                        note(f"{source}: no /tf or /tf_static advertised and no --fiducials: the log's only "
+                             f"fiducial is 'start' (models needing others cannot score it)")
+                        tf_seen = None
                     demo, live, beyond = _advance(follower.prefix_path, source, models, labels, emit, options, demo,
                                                   live)
                     if beyond:

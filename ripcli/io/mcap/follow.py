@@ -61,6 +61,7 @@ class McapFollower:
         self.name = "stdin" if self.source == STDIN else self.source
         self.idle, self.poll, self.clock = idle, poll, clock
         self.wait_for_file = wait_for_file
+        self.display: str | None = None  # set for a recorded live source (its URL), named in end_message
         self._handle: IO[bytes] | None = None
         self._fd: int | None = None
         self._buffer = bytearray()   # bytes read past the last complete record
@@ -193,10 +194,14 @@ class McapFollower:
         ended = "footer" if self._footer else "eof" if self._eof else None
         return Update(moved, self._complete, ended)
 
-    def updates(self) -> Iterator[Update]:
-        """An Update each time new complete records came, until the log ends (the last Update says why)."""
+    def updates(self, abort: Callable[[], str | None] = lambda: None) -> Iterator[Update]:
+        """An Update each time new complete records came, until the log ends (the last Update says why);
+        ``abort()`` returning a message (the source's writer gave up) ends it with that LogError."""
         last_data = self.clock()
         while True:
+            failure = abort()
+            if failure:
+                raise LogError(failure)
             before = self._read
             update = self.poll_once()
             if self._read != before:
@@ -222,6 +227,8 @@ class McapFollower:
             return None
         if self._complete == 0 and self._handle is None and self._fd is None:
             return f"{self.name}: {why} and the file never appeared"
+        if self.display is not None:  # a live server recorded to a file: no footer is expected
+            return f"{self.display}: {why}; scored what came" if ended == "idle" else None
         tail = (f"; the last {self.truncated_tail} bytes are a record cut short" if self.truncated_tail else "")
         return (f"{self.name}: {why} before the log's footer (the writer stopped or crashed){tail}; "
                 f"scored the {self._complete} bytes of complete records")
