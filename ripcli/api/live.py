@@ -184,3 +184,46 @@ def _caught_up(demo: Demonstration, models: Sequence[BehaviourModel], labels: Se
 
 def source_name(source: str) -> str:
     return "stdin" if source == "-" else source if is_websocket(source) else os.fspath(source)
+
+
+def record_live(source: str, *, duration: float | None, idle: float | None = 10.0, topic: str | None = None,
+                fiducials_path: str | None = None, note: Callable[[str], None] = lambda _: None) -> Demonstration:
+    """``record replay`` of a live source: a Foxglove WebSocket server for ``duration`` s of log time (or
+    until ``idle`` s pass without data), or a growing MCAP until its footer, ``duration`` or ``idle``;
+    the Demonstration ``replay`` makes of what came, cut at ``duration``."""
+    options = LiveOptions(topic=topic, fiducials_path=fiducials_path, until=duration, idle=idle)
+    if is_websocket(source):
+        from ripcli.io.live import websocket_to_mcap
+
+        with websocket_to_mcap(source, topic=topic, note=note) as (path, session):
+            return _record(str(path), source, options, note, abort=lambda: session.failure)
+    return _record(source, source, options, note)
+
+
+def _record(path: str, source: str, options: LiveOptions, note: Callable[[str], None],
+            abort: Callable[[], str | None] = lambda: None) -> Demonstration:
+    demo: Demonstration | None = None
+    with McapFollower(path, idle=options.idle) as follower:
+        if is_websocket(source):
+            follower.name = follower.display = source
+        reason = "footer"
+        for update in follower.updates(abort):
+            if update.records and options.until is not None:
+                try:
+                    demo = read_snapshot(follower.prefix_path, source, options)
+                except RipcliError:
+                    demo = None
+                if demo is not None and demo.times[-1] >= options.until:
+                    reason = "until"
+                    break
+            if update.ended:
+                reason = update.ended
+                break
+        message = follower.end_message(reason)
+        if message and not (is_websocket(source) and reason == "idle" and options.until is None):
+            note(message)
+        try:
+            demo = read_snapshot(follower.prefix_path, source, options)
+        except LogError as exc:
+            raise LogError(f"{follower.name}: {_strip(str(exc), follower.prefix_path)}") from None
+    return _trimmed(demo, options.until)

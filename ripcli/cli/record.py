@@ -66,8 +66,17 @@ def _report(rows: Sequence[tuple[Path, Demonstration]], as_json: bool) -> None:
               help="Resample onto a uniform grid at this rate, Hz (linear interpolation) "
                    "[default: as recorded].")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
+@click.option("--follow", "follow", is_flag=True,
+              help="TRACE is an MCAP log still being written: read it as it grows, to its footer, --duration or "
+                   "--idle (a ws://HOST:PORT TRACE is always followed).")
+@click.option("--duration", type=FiniteFloatRange(min=0.0, min_open=True), default=None, metavar="SECONDS",
+              help="With ws://HOST:PORT (a Foxglove WebSocket server) or --follow: record this many seconds "
+                   "of log time.")
+@click.option("--idle", type=FiniteFloatRange(min=0.0, min_open=True), default=10.0, show_default=True,
+              metavar="SECONDS", help="With ws:// or --follow: stop after this long without new data.")
 def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | None, tool_frame: str | None,
-           units: str | None, rate: float | None, as_json: bool) -> None:
+           units: str | None, rate: float | None, as_json: bool, follow: bool, duration: float | None,
+           idle: float) -> None:
     """Turn a CSV trace (- for stdin), a ROS 2 bag or a Foxglove-style MCAP into one canonical log.
 
     \b
@@ -79,6 +88,26 @@ def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | 
     /tf and /tf_static children of the pose frame. Times are header stamps when all are
     non-zero, else log times. A fiducial named `start` is added at the first sample if missing.
     """
+    if follow or str(trace).startswith(("ws:/", "wss:/")):  # click's Path keeps ws:// as ws:/
+        from ripcli.api.live import record_live
+        from ripcli.cli.common import state
+
+        source = str(trace)
+        if source.startswith(("ws:/", "wss:/")) and "://" not in source:  # Path("ws://h:p") is "ws:/h:p"
+            source = source.replace(":/", "://", 1)
+        if tool_frame is not None or units is not None or rate is not None:
+            raise click.UsageError("--tool-frame, --units and --rate do not apply to a live source")
+        check_output_path(output, [] if "://" in source else [trace])
+        output_suffix(output, (".mcap",), "log")
+        st = state()
+        demo = record_live(source, duration=duration, idle=idle, topic=topic,
+                           fiducials_path=None if fiducials_path is None else str(fiducials_path),
+                           note=lambda message: st.stderr.print(f"ripcli: note: {message}"))
+        mcap_io.write_demonstration(output, demo)
+        _report([(output, demo)], as_json)
+        return
+    if duration is not None:
+        raise click.UsageError("--duration applies to a ws:// source or --follow")
     one_stdin(trace, fiducials_path)
     text = read_stdin("a CSV trace") if is_stdio(trace) else None
     fiducials_text = read_stdin("a fiducial file") if is_stdio(fiducials_path) else None

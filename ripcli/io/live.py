@@ -198,7 +198,7 @@ class Session:
                 frame = await asyncio.wait_for(socket.recv(), timeout)
             except TimeoutError:
                 advertised = ", ".join(sorted({c["topic"] for c in channels.values()})) or "none"
-                what = f"topic {self.topic} is" if self.topic else "no pose topic (PoseStamped, PoseInFrame, ...) is"
+                what = f"topic {self.topic} is not" if self.topic else "no pose topic (PoseStamped, PoseInFrame...) is"
                 raise InputError(f"{self.url}: {what} advertised (advertised: {advertised})"
                                  f"{'' if self.topic else '; pass --topic'}") from None
             if isinstance(frame, str):

@@ -30,11 +30,14 @@ EPOCH_NS = 1_700_000_000 * 10**9
 
 
 class Subscribers(foxglove.ServerListener):
-    def __init__(self) -> None:
+    def __init__(self, topic: str) -> None:
+        self.topic = topic
         self.count = 0
         self.lock = threading.Condition()
 
     def on_subscribe(self, client, channel) -> None:  # noqa: ANN001
+        if channel.topic != self.topic:  # count the pose subscriptions only
+            return
         with self.lock:
             self.count += 1
             self.lock.notify_all()
@@ -103,7 +106,7 @@ def main(argv: list[str]) -> int:
         tf = cdr_tf(typestore, int(ns[0]), fiducials)
         pose_schema = foxglove.Schema(name="geometry_msgs/msg/PoseStamped", encoding="ros2msg", data=b"")
         tf_schema = foxglove.Schema(name="tf2_msgs/msg/TFMessage", encoding="ros2msg", data=b"")
-    listener = Subscribers()
+    listener = Subscribers(args.topic)
     server = foxglove.start_server(port=args.port, server_listener=listener)
     port = server.port
     print(port, flush=True)
