@@ -29,6 +29,7 @@ from ripcli.model import BehaviourModel
 from ripcli.recognise.incremental import EVALUATION_INTERVAL, PROGRESS_RATE, LiveOutcome, LiveRecogniser
 
 Emit = Callable[[dict[str, Any]], None]
+LIVE_BUDGET = 0.5  # evaluations take at most about half of real time (recognise.incremental's budget)
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,7 @@ class LiveOptions:
     interval: float = EVALUATION_INTERVAL
     progress_rate: float = PROGRESS_RATE
     thresholds: Sequence[float | None] | None = None
+    budget: float | None = LIVE_BUDGET
 
 
 def is_websocket(source: str) -> bool:
@@ -172,7 +174,8 @@ def _caught_up(demo: Demonstration, models: Sequence[BehaviourModel], labels: Se
     if live is None:
         live = LiveRecogniser(models, n_dims=demo.n_dims, fiducials=demo.fiducials, labels=labels,
                               thresholds=options.thresholds, interval=options.interval,
-                              progress_rate=options.progress_rate, start_ns=demo.start_ns, metadata=demo.metadata)
+                              progress_rate=options.progress_rate, start_ns=demo.start_ns, metadata=demo.metadata,
+                              budget=options.budget)
     live.set_fiducials(demo.fiducials)
     if demo.n_samples > n:
         events = live.feed(demo.times[n:], demo.positions[n:])

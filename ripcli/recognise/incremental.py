@@ -17,11 +17,14 @@ the log time at which it was reached; ``finish`` gives the one ``final: true``.
 
 Each provisional evaluation is the offline rule on the prefix (O(n) per evaluation), made at the end
 of a block once ``interval`` s of log time have passed since the last one (at most once a block, so
-a burst of samples costs one evaluation). Only the final events are independent of the blocking.
+a burst of samples costs one evaluation). Only the final events are independent of the blocking. An
+evaluation costs O(n) (0.07 s for 30 models at 1000 samples, 0.23 s at 6500 on the benchmark
+machine), so on a live source ``budget`` spaces them by their cost to keep up (bench/bench_live.py).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -70,13 +73,15 @@ class LiveRecogniser:
     thresholds : per model, or None for each model's calibrated default (``decision.evaluate``)
     n_dims : 2 or 3; fiducials : the scene's tracks (``set_fiducials`` replaces them as they arrive)
     interval : s of log time between provisional evaluations; progress_rate : progress events per s
+    budget : with a value b, the next evaluation also waits (its cost) / b s of log time, so evaluating
+             takes at most about b of real time on a live source (the events then depend on the machine)
     """
 
     def __init__(self, models: Sequence[BehaviourModel], *, n_dims: int,
                  fiducials: Mapping[str, FiducialTrack] | None = None,
                  thresholds: Sequence[float | None] | None = None, labels: Sequence[str] | None = None,
                  interval: float = EVALUATION_INTERVAL, progress_rate: float = PROGRESS_RATE,
-                 start_ns: int = 0, metadata: Mapping[str, Any] | None = None) -> None:
+                 start_ns: int = 0, metadata: Mapping[str, Any] | None = None, budget: float | None = None) -> None:
         self.models = tuple(models)
         self.labels = tuple(labels) if labels is not None else tuple(model.name for model in self.models)
         self.thresholds = [None] * len(self.models) if thresholds is None else list(thresholds)
@@ -85,6 +90,8 @@ class LiveRecogniser:
         self.n_dims = int(n_dims)
         self.fiducials: dict[str, FiducialTrack] = dict(fiducials or {})
         self.interval, self.progress_rate = float(interval), float(progress_rate)
+        self.budget = budget  # share of wall time evaluations may take (None: every interval, deterministic)
+        self.evaluation_seconds = 0.0  # wall time of the last evaluation
         self.start_ns, self.metadata = int(start_ns), dict(metadata or {})
         self._times = np.empty(1024)
         self._positions = np.empty((1024, self.n_dims))
@@ -122,8 +129,12 @@ class LiveRecogniser:
         self._append(times, positions)
         if self.last_time < self._next_evaluation:
             return []
-        self._next_evaluation = self.last_time + self.interval  # at most one evaluation a block, on all of it
-        return self._evaluate(final=False)
+        started = time.perf_counter()
+        events = self._evaluate(final=False)  # at most one evaluation a block, on all of it
+        self.evaluation_seconds = time.perf_counter() - started
+        wait = self.interval if self.budget is None else max(self.interval, self.evaluation_seconds / self.budget)
+        self._next_evaluation = self.last_time + wait
+        return events
 
     def _append(self, times: FloatArray, positions: FloatArray) -> None:
         need = self._n + len(times)
