@@ -55,6 +55,7 @@ SECTIONS = [
     "memory",
     "size",
     "routes",
+    "live",
 ]
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -92,6 +92,7 @@ class LiveRecogniser:
         self.interval, self.progress_rate = float(interval), float(progress_rate)
         self.budget = budget  # share of wall time evaluations may take (None: every interval, deterministic)
         self.evaluation_seconds = 0.0  # wall time of the last evaluation
+        self.evaluations = 0           # provisional evaluations made
         self.start_ns, self.metadata = int(start_ns), dict(metadata or {})
         self._times = np.empty(1024)
         self._positions = np.empty((1024, self.n_dims))
@@ -132,6 +133,7 @@ class LiveRecogniser:
         started = time.perf_counter()
         events = self._evaluate(final=False)  # at most one evaluation a block, on all of it
         self.evaluation_seconds = time.perf_counter() - started
+        self.evaluations += 1
         wait = self.interval if self.budget is None else max(self.interval, self.evaluation_seconds / self.budget)
         self._next_evaluation = self.last_time + wait
         return events
