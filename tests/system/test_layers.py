@@ -51,7 +51,8 @@ THIRD_PARTY = {
     "front door": (),
 }
 # third-party packages that one module of a layer may import, and no other module
-ONE_MODULE = {"matplotlib": "ripcli.io.figures", "distributed": "ripcli.api.fleet", "dask": "ripcli.api.fleet"}
+ONE_MODULE = {"matplotlib": "ripcli.io.figures", "distributed": "ripcli.api.fleet", "dask": "ripcli.api.fleet",
+              "websockets": "ripcli.io.live"}
 
 SHELL_ONLY = ("click", "rich", "matplotlib")
 
