@@ -22,7 +22,8 @@ from ripcli.core.frames import OBJECT, WORLD, segment_object_frame
 from ripcli.core.rips import DISPLACEMENT, PAIR, check_pair_reference, check_rip_kind, locate_rip, rip_label
 from ripcli.gmm import GaussianMixture, free_parameters
 
-__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "SegmentModel"]
+__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "SegmentModel",
+           "SegmentOrientation"]
 
 PAUSE_SPEED = 0.01             # m/s: below this mean speed at a RIP the demonstrations rest there
 
@@ -45,6 +46,14 @@ class ModelRip:
                                     fiducial's own (x_rip = x_j + R_j offset; ripcli.core.frames)
     reference : ndarray (3,) or None  a 3-D pair's roll reference (ripcli.core.rips.pair_reference);
                                     None: world up (model formats <= 1.3)
+    orientation_spread : float or None  degrees, the RMS angle of the tool's orientations at the RIP
+                                    from their mean (ripcli.core.rotations.spread_degrees); None: the
+                                    demonstrations were position only
+    orientation : ndarray (4,) or None  the tool's mean orientation at the RIP (unit quaternion, x y z
+                                    w, w >= 0) relative to ``orientation_frame``; None where the
+                                    demonstrations do not agree on it (spread over
+                                    ripcli.characterise.orientation.LOOSE_DEGREES) or were position only
+    orientation_frame : str or None   the fiducial whose own axes ``orientation`` is in (None: the world's)
     """
 
     kind: str
@@ -57,12 +66,34 @@ class ModelRip:
     speed: float | None = None
     frame: str = WORLD
     reference: FloatArray | None = None
+    orientation_spread: float | None = None
+    orientation: FloatArray | None = None
+    orientation_frame: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
         check_rip_kind(self.kind, self.fiducials, self.K, self.frame)
         object.__setattr__(self, "reference", check_pair_reference(self.kind, self.offset, self.reference))
+        if self.orientation is not None or self.orientation_frame is not None or self.orientation_spread is not None:
+            self._check_orientation()
+
+    def _check_orientation(self) -> None:
+        if len(self.offset) != 3 or self.orientation_spread is None or not 0 <= self.orientation_spread <= 180:
+            raise ValueError("a RIP's tool orientation needs a 3-D RIP and a spread within 0..180 degrees.")
+        if self.orientation_frame is not None and self.orientation_frame not in self.fiducials:
+            raise ValueError(f"a RIP's orientation frame must be one of its fiducials {list(self.fiducials)}, "
+                             f"got {self.orientation_frame!r}.")
+        if self.orientation is not None:
+            q = frozen_array(self.orientation, ndim=1, name="orientation")
+            if q.shape != (4,) or not np.isclose(np.linalg.norm(q), 1.0, atol=1e-9):
+                raise ValueError(f"a RIP's orientation must be a unit quaternion (x, y, z, w), got {q.tolist()}.")
+            object.__setattr__(self, "orientation", q)
+
+    @property
+    def oriented(self) -> bool:
+        """The demonstrations agree on the tool's orientation at this RIP (it carries a mean rotation)."""
+        return self.orientation is not None
 
     @property
     def pauses(self) -> bool:
@@ -88,6 +119,27 @@ class ModelRip:
 
 
 @dataclass(frozen=True, eq=False)
+class SegmentOrientation:
+    """A segment's model of the tool's orientation (issue 30; docs/design.md, "The tool's orientation").
+
+    base : ndarray (4,)  the segment's mean rotation (unit quaternion, w >= 0) in the segment's
+           normalised axes (the rows of its Normalisation.rotation: the world's, the chord frame of a
+           FULL segment, or an object's), the point whose tangent space the mixture lives in
+    mixture : GaussianMixture over (t, normalised position, r1, r2, r3): r = log(base^-1 q), q the
+           tool's orientation in the normalised axes (ripcli.core.rotations.log_map), rad
+    """
+
+    base: FloatArray
+    mixture: GaussianMixture
+
+    def __post_init__(self) -> None:
+        base = frozen_array(self.base, ndim=1, name="base")
+        if base.shape != (4,) or not np.isclose(np.linalg.norm(base), 1.0, atol=1e-9):
+            raise ValueError(f"a segment's base rotation must be a unit quaternion, got {base.tolist()}.")
+        object.__setattr__(self, "base", base)
+
+
+@dataclass(frozen=True, eq=False)
 class SegmentModel:
     """One segment between consecutive anchors and its mixture over (t, normalised position).
 
@@ -103,6 +155,8 @@ class SegmentModel:
              real time (the paper's)
     routes : tuple of int or None  per component, the route of the demonstrations it models
                 (ripcli.characterise.routes; 0, 1, ...); None: one route (model formats <= 1.4)
+    orientation : SegmentOrientation or None  the tool's orientation with time and position (model
+                format 1.6); None: position only
     """
 
     start_rip: int | None
@@ -114,8 +168,12 @@ class SegmentModel:
     reference: FloatArray | None = None
     timing: FloatArray | None = None
     routes: tuple[int, ...] | None = None
+    orientation: SegmentOrientation | None = None
 
     def __post_init__(self) -> None:
+        if self.orientation is not None and self.orientation.mixture.n_features != self.mixture.n_features + 3:
+            raise ValueError(f"a segment's orientation mixture needs {self.mixture.n_features + 3} features (t, "
+                             f"space, a rotation vector), got {self.orientation.mixture.n_features}.")
         if self.timing is not None:
             object.__setattr__(self, "timing", check_timing_knots(self.timing))
         if self.routes is not None:
@@ -246,6 +304,17 @@ class BehaviourModel:
         return tuple(sorted({name for rip in self.rips for name in rip.fiducials}))
 
     @property
+    def oriented(self) -> bool:
+        """The model carries the tool's orientation (every segment a SegmentOrientation)."""
+        return bool(self.segments) and all(segment.orientation is not None for segment in self.segments)
+
+    @property
+    def orientation_fiducials(self) -> tuple[str, ...]:
+        """The fiducials whose orientation a scene must give to place the tool's orientation at the RIPs."""
+        return tuple(sorted({rip.orientation_frame for rip in self.rips
+                             if rip.oriented and rip.orientation_frame is not None}))
+
+    @property
     def oriented_fiducials(self) -> tuple[str, ...]:
         """The fiducials a scene must give with an orientation: those of object-frame RIPs."""
         return tuple(sorted({rip.object_frame for rip in self.rips if rip.object_frame is not None}))
@@ -266,8 +335,10 @@ class BehaviourModel:
 
     @property
     def rip_doubles(self) -> int:
-        """Doubles of the RIPs: each offset (d) and K for a pair."""
-        return sum(self.n_dims + (rip.K is not None) for rip in self.rips)
+        """Doubles of the RIPs: each offset (d) and K for a pair; with orientation, its spread (degrees)
+        and, where the demonstrations agree, its mean rotation (4)."""
+        return sum(self.n_dims + (rip.K is not None) + (rip.orientation_spread is not None) + 4 * rip.oriented
+                   for rip in self.rips)
 
     @property
     def segment_doubles(self) -> tuple[int, ...]:
@@ -275,6 +346,7 @@ class BehaviourModel:
         (with routes) one route number per component, as the model file stores them."""
         return tuple(segment_doubles(segment.mixture) + (0 if segment.timing is None else len(segment.timing))
                      + (0 if segment.routes is None else len(segment.routes))
+                     + (0 if segment.orientation is None else 4 + free_parameters(segment.orientation.mixture))
                      for segment in self.segments)
 
 

@@ -30,6 +30,7 @@ from ripcli.characterise.budget import budget_components, capped
 from ripcli.characterise.calibration import calibrate
 from ripcli.characterise.config import CharacteriseConfig, Progress
 from ripcli.characterise.normalisation_choice import choose_normalisation, normalisation_choosable
+from ripcli.characterise.orientation import RipOrientation, at_turns, candidate_orientations, with_orientation
 from ripcli.characterise.routes import RoutedFit
 from ripcli.characterise.segment_fit import fit_segment, segment_label
 from ripcli.characterise.segmentation import segment_demonstrations
@@ -54,6 +55,7 @@ class Characterisation:
     fits: tuple[MixtureFit, ...]
     threshold: float = 0.0  # m^2, the RIP variance threshold used
     provenance: Mapping[str, Any] = field(default_factory=dict)
+    orientations: tuple[RipOrientation | None, ...] = ()  # per candidate, the tool's (oriented demonstrations)
 
 
 def check_demonstrations(demos: Sequence[Demonstration], names: Sequence[str] | None = None) -> None:
@@ -109,6 +111,7 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     if not culled.kept:
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
                         "the demonstrations share no precise moment at that tolerance (try a larger value).")
+    culled = replace(culled, kept=at_turns(culled.kept, demos, radius))  # oriented demonstrations only
     warn_moved_fiducials(demos, culled.kept, radius)
     warn_transit_rips(culled.kept)
     rip_indices = np.array([rip.sample_indices for rip in culled.kept])
@@ -148,13 +151,14 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                        in zip(segments, fits, durations, timings, strict=True)),
         provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
     )
+    model = with_orientation(model, demos, rip_indices, segments, config, rng)  # issue 30: oriented demos only
     if config.calibrate:
         model = replace(model, calibration=calibrate(demos, model, segments, config, rng, culled.kept, notify,
                                                      caps))
     return Characterisation(model=model, candidates=candidates, verdicts=tuple(culled.verdicts),
                             kept=tuple(culled.kept), segments=segments, fits=tuple(fits),
                             threshold=rip_search.rip_threshold(demos, config.rip_threshold),
-                            provenance=model.provenance)
+                            provenance=model.provenance, orientations=candidate_orientations(demos, candidates))
 
 
 def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rip_search.RelationalInterestPoint],

@@ -27,15 +27,17 @@ from ripcli.errors import DataError, ModelFileError, RipcliWarning, first_line
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
 from ripcli.io import strict_json
 from ripcli.io.files import read_bounded, read_errors, write_text_atomic
-from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel, SegmentOrientation
 
 FORMAT = "ripcli-model"
-VERSION = (1, 5)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 6)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
 #                   1.5: segments[].timing (an aligned segment's timing map; absent: t is real time)
 #                   1.5: segments[].routes (each component's route; absent: one route)
+#                   1.6: rips[].orientation_spread, .orientation, .orientation_frame and
+#                   segments[].orientation (the tool's orientation; absent: position only)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -53,9 +55,9 @@ _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
              "calibration", "provenance", "digest"}
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
-             "roll_reference"}
+             "roll_reference", "orientation_spread", "orientation", "orientation_frame"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference",
-                 "timing", "routes"}
+                 "timing", "routes", "orientation"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 
@@ -77,6 +79,9 @@ def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
 def written_version(model: BehaviourModel) -> tuple[int, int]:
     """The format version a model is written at: the lowest from 1.4 on whose fields it uses, so a model
     without a newer feature keeps its bytes and loads in readers of 1.4 without a warning."""
+    if any(rip.orientation_spread is not None for rip in model.rips) or any(
+            segment.orientation is not None for segment in model.segments):
+        return (1, 6)
     if any(segment.timing is not None or segment.routes is not None for segment in model.segments):
         return (1, 5)
     return (1, 4)
@@ -102,6 +107,11 @@ def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
            "speed": None if rip.speed is None else float(rip.speed), "frame": rip.frame}
     if rip.reference is not None:
         out["roll_reference"] = _floats(rip.reference)
+    if rip.orientation_spread is not None:  # 1.6
+        out["orientation_spread"] = float(rip.orientation_spread)
+    if rip.orientation is not None:
+        out["orientation"] = _floats(rip.orientation)
+        out["orientation_frame"] = rip.orientation_frame
     return out
 
 
@@ -117,6 +127,9 @@ def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
         out["timing"] = _floats(segment.timing)
     if segment.routes is not None:
         out["routes"] = list(segment.routes)
+    if segment.orientation is not None:  # 1.6
+        out["orientation"] = {"base": _floats(segment.orientation.base),
+                              "mixture": _mixture_to_dict(segment.orientation.mixture)}
     return out
 
 
@@ -424,8 +437,45 @@ class _Reader:
                 raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
                                                            f"{float(np.linalg.norm(reference)):.6g}.")
             fields["reference"] = reference
+        fields.update(self.rip_orientation(rip, where, names))
         try:
             return ModelRip(kind=kind, fiducials=names, frame=frame, **fields)
+        except ValueError as exc:
+            raise self.fail(where, str(exc)) from exc
+
+    def rip_orientation(self, rip: dict[str, Any], where: str, names: tuple[str, ...]) -> dict[str, Any]:
+        """rips[].orientation_spread (degrees), .orientation (unit quaternion) and .orientation_frame (1.6)."""
+        fields: dict[str, Any] = {}
+        if rip.get("orientation_spread") is not None:
+            fields["orientation_spread"] = self.number(rip["orientation_spread"], f"{where}.orientation_spread",
+                                                       nonnegative=True, limit=180.0)
+        if rip.get("orientation") is not None:
+            if "orientation_spread" not in fields:
+                raise self.fail(f"{where}.orientation", "needs orientation_spread beside it.")
+            fields["orientation"] = self.unit_quaternion(rip["orientation"], f"{where}.orientation")
+            frame = rip.get("orientation_frame")
+            if frame is not None and frame not in names:
+                raise self.fail(f"{where}.orientation_frame", f"must be null or one of the RIP's fiducials "
+                                                              f"{list(names)}, got {_shown(frame)}.")
+            fields["orientation_frame"] = frame
+        return fields
+
+    def unit_quaternion(self, value: Any, where: str) -> np.ndarray:
+        q = self.vector(value, where, 4, limit=1.0 + 1e-6)
+        if not math.isclose(float(np.linalg.norm(q)), 1.0, abs_tol=1e-9):
+            raise self.fail(where, f"must be a unit quaternion (x, y, z, w), got length "
+                                   f"{float(np.linalg.norm(q)):.6g}.")
+        return q
+
+    def segment_orientation(self, value: Any, where: str, n_features: int) -> SegmentOrientation | None:
+        """segments[].orientation (1.6): the base rotation and the mixture over (t, space, r); absent: None."""
+        if value is None:
+            return None
+        orientation = self.obj(value, where, {"base", "mixture"}, {"base", "mixture"})
+        try:
+            return SegmentOrientation(base=self.unit_quaternion(orientation["base"], f"{where}.base"),
+                                      mixture=self.mixture(orientation["mixture"], f"{where}.mixture",
+                                                           n_features + 3))
         except ValueError as exc:
             raise self.fail(where, str(exc)) from exc
 
@@ -453,11 +503,14 @@ class _Reader:
             except ValueError as exc:
                 raise self.fail(f"{where}.timing", str(exc)) from exc
         mixture = self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1)
+        if seg.get("orientation") is not None and n_dims != 3:
+            raise self.fail(f"{where}.orientation", "only a 3-D model has the tool's orientation.")
         return SegmentModel(
             start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"], timing=timing,
             duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
             mixture=mixture, reference=reference, routes=self.routes(seg.get("routes"), f"{where}.routes", mixture),
+            orientation=self.segment_orientation(seg.get("orientation"), f"{where}.orientation", n_dims + 1),
         )
 
     def routes(self, value: Any, where: str, mixture: GaussianMixture) -> tuple[int, ...] | None:

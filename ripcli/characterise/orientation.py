@@ -1,0 +1,207 @@
+"""The tool's orientation in a model (issue 30; docs/design.md, "The tool's orientation"): at each RIP
+(section 2.1.1 extended) and along each segment (2.1.4 extended).
+
+Stage module: numpy only. RIP search and culling stay the paper's, over positions; a kept RIP then
+carries the tool's orientation at its samples, relative to the frame the demonstrations agree on best
+(:func:`rip_orientation`), and each segment a mixture over (t, normalised position, orientation in
+the tangent space at the segment's mean rotation) (:func:`segment_orientation`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ripcli.characterise.config import CharacteriseConfig
+from ripcli.characterise.rip_search import RelationalInterestPoint
+from ripcli.characterise.segment_fit import independent_observations, physical_floor
+from ripcli.characterise.segmentation import segment_samples
+from ripcli.core import rotations
+from ripcli.core.alignment import real_time
+from ripcli.core.arrays import FloatArray
+from ripcli.core.demonstration import Demonstration
+from ripcli.core.normalisation import Segment
+from ripcli.gmm import fit_mixture
+from ripcli.model import BehaviourModel, ModelRip, SegmentModel, SegmentOrientation
+
+LOOSE_DEGREES = 25.0      # a RIP whose orientations spread wider than this carries no mean orientation
+FRAME_TIE = 0.1           # a fiducial's frame is chosen over the world's only when 10 % tighter
+ORIENTATION_FLOOR = np.radians(1.0)  # rad: step 3's floor on a rotation-vector column (a hand's tremor)
+
+
+@dataclass(frozen=True, eq=False)
+class RipOrientation:
+    """The tool's orientation at one RIP over the demonstrations.
+
+    mean : (4,) unit quaternion, relative to ``frame``; spread : degrees (RMS angle from the mean);
+    frame : the fiducial whose axes it is in, or None (the world's)
+    """
+
+    mean: FloatArray
+    spread: float
+    frame: str | None
+
+    @property
+    def agrees(self) -> bool:
+        return self.spread <= LOOSE_DEGREES
+
+
+def relative_orientations(demo: Demonstration, samples: Sequence[int] | np.ndarray, frame: str | None) -> FloatArray:
+    """The tool's orientation at ``samples`` of ``demo`` in fiducial ``frame``'s axes (None: the world's):
+    q_j^-1 q_tool, shape (n, 4)."""
+    index = np.asarray(samples, dtype=np.int64)
+    assert demo.orientations is not None
+    tool = demo.orientations[index]
+    if frame is None:
+        return rotations.unit(tool)
+    fiducial = demo.fiducials[frame].orientation_at(demo.times[index])
+    return rotations.multiply(rotations.conjugate(rotations.unit(fiducial)), tool)
+
+
+def rip_orientation(demos: Sequence[Demonstration], samples: Sequence[int] | np.ndarray,
+                    fiducials: Sequence[str]) -> RipOrientation | None:
+    """The tool's orientation at one RIP (its sample in each demonstration), or None for position-only
+    demonstrations. Relative to the world's axes, or to one of the RIP's fiducials (oriented in every
+    demonstration) when the demonstrations agree on it FRAME_TIE better there: the tilt of a pour is the
+    cup's, whichever way the cup faces."""
+    if not all(demo.oriented for demo in demos):
+        return None
+    frames: list[str | None] = [None] + [name for name in fiducials if all(demo.fiducials[name].oriented
+                                                                           for demo in demos)]
+    best: RipOrientation | None = None
+    for frame in frames:
+        q = np.vstack([relative_orientations(demo, [i], frame) for demo, i in zip(demos, samples, strict=True)])
+        mean = rotations.mean_rotation(q)
+        spread = rotations.spread_degrees(q, mean)
+        if best is None or spread < best.spread * (1.0 - FRAME_TIE):
+            best = RipOrientation(mean=mean, spread=spread, frame=frame)
+    return best
+
+
+def oriented_rip(rip: ModelRip, found: RipOrientation | None) -> ModelRip:
+    """The model's RIP with its orientation: the spread always, the mean where the demonstrations agree."""
+    if found is None:
+        return rip
+    return replace(rip, orientation_spread=float(found.spread),
+                   orientation=found.mean if found.agrees else None,
+                   orientation_frame=found.frame if found.agrees else None)
+
+
+def piece_tangents(demo: Demonstration, first: int, stop: int, rotation: FloatArray) -> FloatArray:
+    """The tool's orientations over samples first..stop in a normalisation's axes (rows of ``rotation``
+    are the new axes in world coordinates: q_n = R q_tool), shape (n, 4), hemisphere-continuous."""
+    assert demo.orientations is not None
+    frame = rotations.from_matrix(rotation)
+    return rotations.multiply(frame, demo.orientations[first:stop + 1])
+
+
+def segment_orientation(segment: Segment, demos: Sequence[Demonstration], spans: Sequence[tuple[int, int]],
+                        config: CharacteriseConfig, rng: np.random.Generator,
+                        timing: FloatArray | None = None) -> SegmentOrientation:
+    """Section 2.1.4 over (t, normalised position, r): the tool's orientation in the segment's normalised
+    axes, r = log(base^-1 q) at the segment's mean rotation ``base``, resampled like the positions
+    (``segment_samples``) and fitted by the same split/merge EM with step 3's floor extended by
+    ORIENTATION_FLOOR on each r column. ``spans``: each demonstration's (first, last) sample of the piece;
+    ``timing``: an aligned segment's timing map (the orientation at aligned time u is read at the piece's
+    typical real time)."""
+    n = config.samples_per_segment
+    pieces = [piece_tangents(demo, first, stop, piece.normalisation.rotation)
+              for demo, (first, stop), piece in zip(demos, spans, segment.pieces, strict=True)]
+    base = rotations.mean_rotation(np.vstack(pieces))
+    duration = float(np.mean([demo.times[stop] - demo.times[first] for demo, (first, stop) in zip(demos, spans,
+                                                                                               strict=True)]))
+    columns = []
+    for demo, (first, stop), q in zip(demos, spans, pieces, strict=True):
+        times = demo.times[first:stop + 1] - demo.times[first]
+        grid = np.linspace(0.0, times[-1], n) if len(times) > 1 else times
+        if timing is not None and len(times) > 1:  # aligned clock u -> this piece's typical real time
+            grid = real_time(timing, duration, np.linspace(0.0, duration, n)) * (times[-1] / duration)
+        tangents = rotations.log_map(base, q)
+        columns.append(np.column_stack([np.interp(grid, times, tangents[:, i]) for i in range(3)]))
+    samples = np.hstack([segment_samples(segment, n), np.vstack(columns)])
+    floor = np.concatenate([physical_floor(segment, config), np.full(3, ORIENTATION_FLOOR**2)])
+    fit = fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations, floor=floor,
+                      n_effective=independent_observations(segment, config), covariance=config.covariance)
+    return SegmentOrientation(base=base, mixture=fit.mixture)
+
+
+def segment_spans(demos: Sequence[Demonstration], rip_indices: FloatArray, start_rip: int | None,
+                  end_rip: int | None) -> list[tuple[int, int]]:
+    """Each demonstration's (first, last) sample of a segment, as segmentation cuts it."""
+    return [(0 if start_rip is None else int(rip_indices[start_rip, k]),
+             demo.n_samples - 1 if end_rip is None else int(rip_indices[end_rip, k]))
+            for k, demo in enumerate(demos)]
+
+
+def with_orientation(model: BehaviourModel, demos: Sequence[Demonstration], rip_indices: FloatArray,
+                     segments: Sequence[Segment], config: CharacteriseConfig,
+                     rng: np.random.Generator) -> BehaviourModel:
+    """The model with the tool's orientation at every RIP and along every segment; the model unchanged
+    when any demonstration is position only. ``rng``: one seed per segment is drawn from it."""
+    if not demos or not all(demo.oriented for demo in demos):
+        return model
+    rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(demos))
+    rips = tuple(oriented_rip(rip, rip_orientation(demos, rip_indices[r], rip.fiducials))
+                 for r, rip in enumerate(model.rips))
+    seeds = rng.integers(0, 2**63 - 1, size=len(segments))
+    fitted: list[SegmentModel] = []
+    for seed, part, segment in zip(seeds, model.segments, segments, strict=True):
+        spans = segment_spans(demos, rip_indices, part.start_rip, part.end_rip)
+        fitted.append(replace(part, orientation=segment_orientation(segment, demos, spans, config,
+                                                                    np.random.default_rng(seed), part.timing)))
+    return replace(model, rips=rips, segments=tuple(fitted))
+
+
+def candidate_orientations(demos: Sequence[Demonstration],
+                           candidates: Sequence[RelationalInterestPoint]) -> tuple[RipOrientation | None, ...]:
+    """:func:`rip_orientation` of every RIP candidate (for the report); () for position-only demonstrations."""
+    if not all(demo.oriented for demo in demos):
+        return ()
+    return tuple(rip_orientation(demos, candidate.sample_indices, candidate.fiducials)
+                 for candidate in candidates)
+
+
+TURN_DEGREES = 5.0  # the tool must turn by more than this while resting at a RIP for the RIP to move to the turn
+
+
+def at_turns(kept: Sequence[RelationalInterestPoint], demos: Sequence[Demonstration],
+             radius: float) -> tuple[RelationalInterestPoint, ...]:
+    """The kept RIPs, each moved, in each demonstration, to the extreme of the tool's turn while it rests
+    there (docs/design.md, "The tool's orientation"): where the manipulator stays within ``radius`` (m,
+    culling.same_place_radius) of the RIP's sample, the sample whose orientation is farthest from the
+    orientation on arrival, if the tool turns there by more than TURN_DEGREES. The tuple search picks
+    any sample of a rest (its positions agree all through it); the demonstrations agree on the pour,
+    not on when within the rest they began it. A RIP keeps its place between its neighbours (the order
+    culling accepted). Position-only demonstrations: ``kept`` unchanged."""
+    if not kept or not all(demo.oriented for demo in demos):
+        return tuple(kept)
+    indices = np.array([rip.sample_indices for rip in kept])  # (n_rips, N)
+    moved = indices.copy()
+    for k, demo in enumerate(demos):
+        assert demo.orientations is not None
+        for r in range(len(kept)):
+            low = 0 if r == 0 else int(moved[r - 1, k]) + 1
+            high = demo.n_samples - 1 if r == len(kept) - 1 else int(indices[r + 1, k]) - 1
+            at = int(indices[r, k])
+            near = np.linalg.norm(demo.positions - demo.positions[at], axis=1) <= radius
+            first, last = at, at
+            while first > low and near[first - 1]:
+                first -= 1
+            while last < high and near[last + 1]:
+                last += 1
+            turn = np.degrees(rotations.angles(demo.orientations[first], demo.orientations[first:last + 1]))
+            if turn.max() > TURN_DEGREES:
+                moved[r, k] = first + int(np.argmax(turn))
+    if np.array_equal(moved, indices):
+        return tuple(kept)
+    out = []
+    for rip, samples in zip(kept, moved, strict=True):
+        times = np.array([demo.times[i] for demo, i in zip(demos, samples, strict=True)])
+        durations = np.array([demo.duration for demo in demos])
+        positions = None if rip.positions is None else np.array([demo.positions[i] for demo, i
+                                                                 in zip(demos, samples, strict=True)])
+        out.append(replace(rip, sample_indices=samples, times=times, normalised_times=times / durations,
+                           positions=positions))
+    return tuple(out)
