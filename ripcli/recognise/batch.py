@@ -36,7 +36,7 @@ from ripcli.recognise.fast import (
     whitening,
 )
 from ripcli.recognise.matching import RipMatch, check_log, rip_log_density
-from ripcli.recognise.scoring import LOG_DENSITY_FLOOR, Score
+from ripcli.recognise.scoring import LOG_DENSITY_FLOOR, Score, rip_orientation_term
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,6 +217,7 @@ def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
             weight_total += total
         sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
         rip_term = float(np.mean(rip_log_likelihoods[r0:r1]))
+        rip_term += rip_orientation_term(model, demo, columns[0][r0:r1])  # 0.0 unless both carry orientation
         durations = pieces.durations[s0:s1]
         scores.append(Score(
             log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term, rip_log_likelihood=rip_term,

@@ -18,7 +18,7 @@ from ripcli.core.demonstration import Demonstration, median_speed
 from ripcli.core.rips import TRANSIT_QUORUM, TRANSIT_SHARE
 from ripcli.model import BehaviourModel
 from ripcli.recognise.matching import MATCH_CAP_SPREADS, RipMatch, demonstration_count, rip_tolerances
-from ripcli.recognise.scoring import LOG_DENSITY_FLOOR
+from ripcli.recognise.scoring import LOG_DENSITY_FLOOR, rip_orientation_errors, rip_orientation_tolerances
 
 MISSED_SPREADS = 2.5        # a RIP matched further than this many tolerances away is reported as missed: a new
 #                             demonstration with RMS distance (the tolerance) lies beyond 2.5 of it with
@@ -109,6 +109,7 @@ def diagnose(model: BehaviourModel, demo: Demonstration, approach: tuple[np.ndar
                         f"{_by(model, m.rip, m.distance, spreads[m.rip])}")
             reasons.append(f"{in_order}; passes within {near}, out of order" if m.rip in out_of_order
                            else f"{in_order}; closest approach {near}")
+    reasons.extend(orientation_reasons(model, demo, matches, hit))
     for m in matches:
         expected = model.rips[m.rip].normalised_time
         if m.spreads <= MISSED_SPREADS and abs(m.normalised_time - expected) > ORDER_SLACK:
@@ -123,6 +124,26 @@ def diagnose(model: BehaviourModel, demo: Demonstration, approach: tuple[np.ndar
             reasons.append(f"{segment_name(model, s)} lasted {duration:.2f} s; trained "
                            f"{segment.duration_mean:.2f} ± {segment.duration_std:.2f} s")
     return tuple(reasons)
+
+
+def orientation_reasons(model: BehaviourModel, demo: Demonstration, matches: Sequence[RipMatch],
+                        hit: Sequence[bool]) -> list[str]:
+    """For each RIP reached in position but with the tool turned beyond MISSED_SPREADS of its orientation
+    tolerance (recognise.scoring.rip_orientation_errors), most tolerances first: ``wrong orientation at
+    RIP 1 (cup [object frame]) by 98 degrees = 27 tolerances of 3.6 degrees (spread 2.1 degrees over 6
+    demonstrations)``."""
+    if demo.orientations is None or not any(rip.orientation is not None for rip in model.rips):
+        return []
+    errors = rip_orientation_errors(model, demo, [m.sample for m in matches])
+    tolerances = rip_orientation_tolerances(model)
+    found = []
+    for r, (error, tolerance) in enumerate(zip(errors, tolerances, strict=True)):
+        if error is not None and tolerance is not None and hit[r] and error / tolerance > MISSED_SPREADS:
+            found.append((error / tolerance, r, error, tolerance))
+    return [f"wrong orientation at {rip_name(model, r)} by {np.degrees(error):.0f} degrees = {ratio:.0f} "
+            f"tolerances of {np.degrees(tolerance):.1f} degrees (spread {model.rips[r].orientation_spread:.1f} "
+            f"degrees over {demonstration_count(model)} demonstrations)"
+            for ratio, r, error, tolerance in sorted(found, reverse=True)]
 
 
 _MEDIAN_SPEEDS: weakref.WeakKeyDictionary[Demonstration, float] = weakref.WeakKeyDictionary()

@@ -42,6 +42,7 @@ from ripcli.recognise.scoring import (
     Score,
     log_piece_normalisation,
     observation_variances,
+    rip_orientation_term,
 )
 
 
@@ -189,6 +190,7 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     raw = _piece_log_densities(constants, pieces)
     sample_term, segment_scores, off_model = _sample_term(raw, pieces)
     rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
+    rip_term += rip_orientation_term(model, demo, matched.tolist())  # 0.0 unless both carry orientation
     durations = pieces.durations
     return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
                  rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
@@ -543,6 +545,7 @@ def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
     _, matched, anchors, anchor_distances = _match(model, demo, constants)
     rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
     rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
+    rip_term += rip_orientation_term(model, demo, matched.tolist())  # 0.0 unless both carry orientation
     pieces = _pieces(model, demo, constants, anchors)
     scores = np.empty(len(mixture_sets))
     for m, mixtures in enumerate(mixture_sets):

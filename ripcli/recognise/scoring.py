@@ -24,18 +24,26 @@ against this rule).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ripcli.core import normalisation
+from ripcli.core import normalisation, rotations
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.demonstration import Demonstration
 from ripcli.core.normalisation import TRANSLATE, Normalisation, piece_in_object_frame
 from ripcli.gmm import LOG_2PI, GaussianMixture
 from ripcli.model import BehaviourModel, SegmentModel
 from ripcli.recognise.alignment import aligned_times
-from ripcli.recognise.matching import OBSERVATION_STD, RipMatch
+from ripcli.recognise.matching import (
+    OBSERVATION_STD,
+    RipMatch,
+    demonstration_count,
+    rip_log_density,
+    rip_tolerance,
+    rip_tolerances,
+)
 
 LOG_DENSITY_FLOOR = float(np.log(1e-16))  # per-sample floor: the paper's likelihood threshold L (section 3)
 OBSERVATION_TIME_STD = 0.01  # s: measurement uncertainty of a piece's times (an anchor placed to a sample)
@@ -198,3 +206,55 @@ def observation_variances(n_features: int, kind: str, length: float) -> FloatArr
     if kind != TRANSLATE:
         variances[1] = (OBSERVATION_STD / length) ** 2
     return variances
+
+
+ORIENTATION_STD = np.radians(1.5)  # rad per axis: a tool orientation's measurement and tremor (its tolerance floor)
+
+
+def rip_orientation_tolerances(model: BehaviourModel) -> list[float | None]:
+    """rad, each RIP's orientation tolerance: ``matching.rip_tolerance`` of its spread over the
+    demonstrations (a rotation vector has 3 dimensions), floored at ORIENTATION_STD sqrt(3); None for a
+    RIP without an orientation."""
+    n = demonstration_count(model)
+    return [None if rip.orientation is None or rip.orientation_spread is None
+            else rip_tolerance(np.radians(rip.orientation_spread), n, 3, floor=ORIENTATION_STD) for rip in model.rips]
+
+
+def rip_orientation_errors(model: BehaviourModel, demo: Demonstration, samples: Sequence[int]) -> list[float | None]:
+    """rad, per RIP, how far the log's tool orientation is from the RIP's (None where either has none, or
+    the log does not give the orientation of the RIP's frame fiducial): the least angle over the rest
+    around the matched sample -- the samples, contiguous with it, within the RIP's position tolerance of
+    it -- as characterise places a RIP at the turn's extreme of a rest (docs/design.md, "The tool's
+    orientation")."""
+    out: list[float | None] = [None] * len(model.rips)
+    if demo.orientations is None:
+        return out
+    tolerances = rip_tolerances(model)
+    for r, (rip, at) in enumerate(zip(model.rips, samples, strict=True)):
+        frame = rip.orientation_frame
+        if rip.orientation is None or (frame is not None and not demo.fiducials[frame].oriented):
+            continue
+        near = np.linalg.norm(demo.positions - demo.positions[at], axis=1) <= tolerances[r]
+        apart = np.flatnonzero(~near)
+        first = int(apart[apart < at].max(initial=-1)) + 1
+        last = int(apart[apart > at].min(initial=demo.n_samples)) - 1
+        tool = demo.orientations[first:last + 1]
+        if frame is not None:
+            fiducial = demo.fiducials[frame].orientation_at(demo.times[first:last + 1])
+            tool = rotations.multiply(rotations.conjugate(fiducial), tool)
+        out[r] = float(rotations.angles(rip.orientation, tool).min())
+    return out
+
+
+def rip_orientation_term(model: BehaviourModel, demo: Demonstration, samples: Sequence[int]) -> float:
+    """nats: the orientation part of the headline's RIP term, sum_r log N(r_r | 0, (s_r^2 / 3) I) / n_rips
+    over the RIPs with an orientation the log can be held against (``rip_log_density`` of the angle
+    with the RIP's orientation tolerance), so the RIP term is the mean over RIPs of the joint
+    log-density of position and orientation; 0.0 for a position-only model or log."""
+    if demo.orientations is None or not any(rip.orientation is not None for rip in model.rips):
+        return 0.0
+    errors = rip_orientation_errors(model, demo, samples)
+    tolerances = rip_orientation_tolerances(model)
+    total = sum(float(rip_log_density(np.array(error), tolerance, 3)) for error, tolerance
+                in zip(errors, tolerances, strict=True) if error is not None and tolerance is not None)
+    return total / len(model.rips)

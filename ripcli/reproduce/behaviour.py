@@ -26,6 +26,7 @@ from ripcli.reproduce.density import log_threshold, segment_density
 from ripcli.reproduce.literal import (
     sequential_points,
 )
+from ripcli.reproduce.orientation import path_orientations
 from ripcli.reproduce.robust import (
     robust_points,
 )
@@ -195,4 +196,4 @@ def reproduce_in_scene(model: BehaviourModel, scene: CheckedScene,
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
                         rip_positions=rip_positions, rip_times=rip_times,
                         variant=config.variant, min_clearance=min_clearance(spline, times[-1], field, paths),
-                        config=config)
+                        config=config, orientations=path_orientations(model, paths, scene.orientations, len(times)))
