@@ -30,7 +30,7 @@ from ripcli.characterise.budget import budget_components, capped
 from ripcli.characterise.calibration import calibrate
 from ripcli.characterise.config import CharacteriseConfig, Progress
 from ripcli.characterise.normalisation_choice import choose_normalisation, normalisation_choosable
-from ripcli.characterise.orientation import RipOrientation, at_turns, candidate_orientations, with_orientation
+from ripcli.characterise.orientation import RipOrientation, candidate_orientations, culled_at_turns, with_orientation
 from ripcli.characterise.routes import RoutedFit
 from ripcli.characterise.segment_fit import fit_segment, segment_label
 from ripcli.characterise.segmentation import segment_demonstrations
@@ -111,7 +111,7 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     if not culled.kept:
         raise DataError(f"no relational interest point found at --rip-threshold {config.rip_threshold:g}; "
                         "the demonstrations share no precise moment at that tolerance (try a larger value).")
-    culled = replace(culled, kept=at_turns(culled.kept, demos, radius))  # oriented demonstrations only
+    culled = culled_at_turns(culled, demos, radius)  # oriented demonstrations only
     warn_moved_fiducials(demos, culled.kept, radius)
     warn_transit_rips(culled.kept)
     rip_indices = np.array([rip.sample_indices for rip in culled.kept])

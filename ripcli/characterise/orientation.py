@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ripcli.characterise.config import CharacteriseConfig
+from ripcli.characterise.culling import CullResult
 from ripcli.characterise.rip_search import RelationalInterestPoint
 from ripcli.characterise.segment_fit import independent_observations, physical_floor
 from ripcli.characterise.segmentation import segment_samples
@@ -205,3 +206,13 @@ def at_turns(kept: Sequence[RelationalInterestPoint], demos: Sequence[Demonstrat
         out.append(replace(rip, sample_indices=samples, times=times, normalised_times=times / durations,
                            positions=positions))
     return tuple(out)
+
+
+def culled_at_turns(culled: CullResult, demos: Sequence[Demonstration], radius: float) -> CullResult:
+    """Culling's result with its kept RIPs moved by :func:`at_turns` (their verdicts name the moved RIPs)."""
+    moved = at_turns(culled.kept, demos, radius)
+    if all(a is b for a, b in zip(moved, culled.kept, strict=True)):
+        return culled
+    swap = {id(old): new for old, new in zip(culled.kept, moved, strict=True)}
+    verdicts = tuple(replace(verdict, rip=swap.get(id(verdict.rip), verdict.rip)) for verdict in culled.verdicts)
+    return CullResult(kept=moved, verdicts=verdicts)

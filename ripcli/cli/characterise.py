@@ -124,7 +124,7 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
         st.stdout.print_json(json_text(summary_json(result, output)))
         return
     if report:
-        st.stdout.print(rip_report_table(result.verdicts, result.kept))
+        st.stdout.print(rip_report_table(result.verdicts, result.kept, result.orientations))
     if not st.quiet:
         st.stderr.print(model_summary_table(result.model))
         st.info(f"wrote {'the model to stdout' if to_stdout else output} ({result.model.n_doubles} doubles)")

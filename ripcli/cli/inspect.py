@@ -11,7 +11,7 @@ from ripcli.cli.render import model_summary_table, rips_table
 from ripcli.cli.stdio import is_stdio, read_stdin
 from ripcli.gmm import mixture_blocks
 from ripcli.io.model_file import MAX_FILE_BYTES, load_model, model_from_text, model_to_dict
-from ripcli.model import BehaviourModel
+from ripcli.model import BehaviourModel, ModelRip
 from ripcli.recognise.matching import rip_tolerances
 
 
@@ -41,6 +41,16 @@ def inspect(model_path: Path, as_json: bool, verify: bool) -> None:
                         f"log-likelihood {loo.min():.2f} .. {loo.max():.2f}")
 
 
+def rip_orientation_json(rip: ModelRip) -> dict:
+    """A RIP's tool orientation for ``inspect --json`` (model format 1.6): its spread in degrees, and where
+    the demonstrations agree, the mean quaternion and its frame; {} for a position-only RIP."""
+    if rip.orientation_spread is None:
+        return {}
+    return {"orientation_spread_degrees": rip.orientation_spread,
+            "orientation": None if rip.orientation is None else [float(v) for v in rip.orientation],
+            "orientation_frame": rip.orientation_frame}
+
+
 def inspect_json(model: BehaviourModel) -> dict:
     return {
         "name": model.name,
@@ -59,7 +69,7 @@ def inspect_json(model: BehaviourModel) -> dict:
                               for s in model.segments],
         "rips": [{"kind": r.kind, "fiducials": list(r.fiducials), "offset": [float(v) for v in r.offset],
                   "K": r.K, "spread": r.spread, "tolerance": tolerance, "normalised_time": r.normalised_time,
-                  "frame": r.frame}
+                  "frame": r.frame, **rip_orientation_json(r)}
                  for r, tolerance in zip(model.rips, rip_tolerances(model), strict=True)],
         "segments": [{"start_rip": s.start_rip, "end_rip": s.end_rip, "normalisation": s.kind,
                       "duration_mean": s.duration_mean, "duration_std": s.duration_std,

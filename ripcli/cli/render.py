@@ -18,21 +18,35 @@ def mm(values: Any) -> str:
     return "(" + ", ".join(f"{v:.1f}" for v in array) + ")"
 
 
-def rip_report_table(verdicts: Sequence[Any], kept: Sequence[Any]) -> Table:
-    """Every candidate RIP: what it is, how tight, when, and what became of it (2.1.1-2.1.2)."""
+def rip_report_table(verdicts: Sequence[Any], kept: Sequence[Any], orientations: Sequence[Any] = ()) -> Table:
+    """Every candidate RIP: what it is, how tight, when, and what became of it (2.1.1-2.1.2); with
+    ``orientations`` (characterise.orientation.RipOrientation per candidate) the tool's spread too."""
     kept_index = {id(rip): i for i, rip in enumerate(kept)}
     table = Table(title="Relational interest points (candidates)", title_justify="left")
-    for column, justify in [("#", "right"), ("fiducial(s)", "left"), ("type", "left"), ("frame", "left"),
-                            ("offset mm", "right"), ("spread mm", "right"), ("time", "right"),
-                            ("verdict", "left")]:
+    columns = [("#", "right"), ("fiducial(s)", "left"), ("type", "left"), ("frame", "left"),
+               ("offset mm", "right"), ("spread mm", "right"), ("time", "right"), ("verdict", "left")]
+    if orientations:
+        columns.insert(6, ("tool spread °", "right"))
+    for column, justify in columns:
         table.add_column(column, justify=justify)
     for i, verdict in enumerate(verdicts):
         rip = verdict.rip
         kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
         status = f"kept as RIP {kept_index[id(rip)]}" if verdict.kept else f"culled: {verdict.reason}"
-        table.add_row(str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
-                      f"{rip.spread * 1000:.2f}", f"{float(np.mean(rip.normalised_times)):.3f}", status)
+        row = [str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
+               f"{rip.spread * 1000:.2f}", f"{float(np.mean(rip.normalised_times)):.3f}", status]
+        if orientations:
+            row.insert(6, orientation_cell(orientations[i].spread, orientations[i].frame, orientations[i].agrees))
+        table.add_row(*row)
     return table
+
+
+def orientation_cell(spread: float | None, frame: str | None, agrees: bool) -> str:
+    """The tool's orientation at a RIP: ``2.1 (cup)``: its spread in degrees and the frame it is held in
+    (``world``); ``26 loose`` where the demonstrations do not agree on it; ``-`` without one."""
+    if spread is None:
+        return "-"
+    return f"{spread:.1f} ({frame or 'world'})" if agrees else f"{spread:.0f} loose"
 
 
 def model_summary_table(model: BehaviourModel) -> Table:
@@ -63,12 +77,17 @@ def rips_table(model: BehaviourModel) -> Table:
     from ripcli.recognise.matching import rip_tolerances  # numpy only, like the rest of inspect
 
     table = Table(title="RIPs", title_justify="left")
-    for column in ("RIP", "fiducial(s)", "type", "frame", "offset mm", "spread mm", "tolerance mm", "time"):
+    oriented = any(rip.orientation_spread is not None for rip in model.rips)
+    columns = ["RIP", "fiducial(s)", "type", "frame", "offset mm", "spread mm", "tolerance mm", "time"]
+    for column in columns + (["tool spread °"] if oriented else []):
         table.add_column(column)
     for i, (rip, tolerance) in enumerate(zip(model.rips, rip_tolerances(model), strict=True)):
         kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
-        table.add_row(str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
-                      f"{rip.spread * 1000:.2f}", f"{tolerance * 1000:.2f}", f"{rip.normalised_time:.3f}")
+        row = [str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
+               f"{rip.spread * 1000:.2f}", f"{tolerance * 1000:.2f}", f"{rip.normalised_time:.3f}"]
+        if oriented:
+            row.append(orientation_cell(rip.orientation_spread, rip.orientation_frame, rip.oriented))
+        table.add_row(*row)
     return table
 
 

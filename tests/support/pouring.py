@@ -16,9 +16,8 @@ START = np.array([0.0, 0.0, 0.1])
 
 def cup_pose(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """A cup 25-40 cm from the start, turned -60..60 degrees about the vertical."""
-    angle = rng.uniform(-np.pi / 3, np.pi / 3)
     position = np.array([0.3 + rng.uniform(-0.05, 0.1), rng.uniform(-0.15, 0.15), 0.0])
-    return position, Rotation.from_rotvec([0, 0, rng.uniform(-np.pi / 3, np.pi / 3)]).as_quat() if angle else None
+    return position, Rotation.from_rotvec([0, 0, rng.uniform(-np.pi / 3, np.pi / 3)]).as_quat()
 
 
 def pour_point(cup: np.ndarray, cup_q: np.ndarray) -> np.ndarray:
@@ -43,7 +42,7 @@ def pour(rng: np.random.Generator, *, variant: str = "correct", scene: tuple[np.
     tilt = {"correct": TILT_DEGREES, "no-tilt": 0.0, "wrong-way": -TILT_DEGREES}[variant]
     # the jug's own wobble: a constant offset per demonstration plus a slow drift
     wobble = Rotation.from_rotvec(rng.normal(0, np.radians(orientation_noise_deg), 3))
-    upright = Rotation.from_quat(cup_q) * Rotation.from_rotvec([0, 0, 0])  # facing the cup as it is carried
+    upright = Rotation.from_quat(cup_q)  # upright, facing the cup as it is carried
     poured = Rotation.from_quat(cup_q) * Rotation.from_rotvec([np.radians(tilt), 0, 0])
     keys = Slerp([0.0, 1.0], Rotation.concatenate([upright, poured]))
     phase = _minimum_jerk((t - carry - 0.2 * dwell) / (0.3 * dwell)) - _minimum_jerk((t - carry - 0.6 * dwell) /
