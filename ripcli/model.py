@@ -122,21 +122,46 @@ class ModelRip:
 class SegmentOrientation:
     """A segment's model of the tool's orientation (issue 30; docs/design.md, "The tool's orientation").
 
-    base : ndarray (4,)  the segment's mean rotation (unit quaternion, w >= 0) in the segment's
-           normalised axes (the rows of its Normalisation.rotation: the world's, the chord frame of a
-           FULL segment, or an object's), the point whose tangent space the mixture lives in
-    mixture : GaussianMixture over (t, normalised position, r1, r2, r3): r = log(base^-1 q), q the
-           tool's orientation in the normalised axes (ripcli.core.rotations.log_map), rad
+    base : ndarray (4,)  the segment's mean rotation (unit quaternion, w >= 0) in its orientation axes:
+           the point whose tangent space r lives in, r = log(base^-1 q) (rad,
+           ripcli.core.rotations.log_map), q the tool's orientation in those axes
+    mixture : GaussianMixture over (t, r1, r2, r3), t the segment's (aligned, with a timing map) time
+    frame : str or None  the orientation axes: this fiducial's own (that of the RIP orientation at the
+           segment's end, else at its start); None: the segment's normalised axes (the rows of its
+           Normalisation.rotation: the world's, a FULL segment's chord frame, or an object's)
+    routes : tuple of int or None  per component, the route (the segment's numbering) of the pieces it
+           models; None: one route
     """
 
     base: FloatArray
     mixture: GaussianMixture
+    frame: str | None = None
+    routes: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         base = frozen_array(self.base, ndim=1, name="base")
         if base.shape != (4,) or not np.isclose(np.linalg.norm(base), 1.0, atol=1e-9):
             raise ValueError(f"a segment's base rotation must be a unit quaternion, got {base.tolist()}.")
         object.__setattr__(self, "base", base)
+        if self.mixture.n_features != 4:
+            raise ValueError(f"a segment's orientation mixture is over (t, r1, r2, r3), got "
+                             f"{self.mixture.n_features} features.")
+        if self.routes is not None:
+            routes = tuple(int(r) for r in self.routes)
+            if len(routes) != self.mixture.n_components or min(routes) < 0:
+                raise ValueError(f"a segment orientation's routes must name one route per component "
+                                 f"({self.mixture.n_components}), got {list(routes)}.")
+            object.__setattr__(self, "routes", routes)
+
+    def route_mixture(self, route: int) -> GaussianMixture:
+        """The components of one route, weights renormalised (the whole mixture without routes, or when
+        no component is the route's)."""
+        if self.routes is None or route not in self.routes:
+            return self.mixture
+        chosen = np.array(self.routes) == route
+        weights = self.mixture.weights[chosen]
+        return GaussianMixture(weights=weights / weights.sum(), means=self.mixture.means[chosen],
+                               covariances=self.mixture.covariances[chosen])
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,7 +180,7 @@ class SegmentModel:
              real time (the paper's)
     routes : tuple of int or None  per component, the route of the demonstrations it models
                 (ripcli.characterise.routes; 0, 1, ...); None: one route (model formats <= 1.4)
-    orientation : SegmentOrientation or None  the tool's orientation with time and position (model
+    orientation : SegmentOrientation or None  the tool's orientation over the segment's time (model
                 format 1.6); None: position only
     """
 
@@ -171,9 +196,6 @@ class SegmentModel:
     orientation: SegmentOrientation | None = None
 
     def __post_init__(self) -> None:
-        if self.orientation is not None and self.orientation.mixture.n_features != self.mixture.n_features + 3:
-            raise ValueError(f"a segment's orientation mixture needs {self.mixture.n_features + 3} features (t, "
-                             f"space, a rotation vector), got {self.orientation.mixture.n_features}.")
         if self.timing is not None:
             object.__setattr__(self, "timing", check_timing_knots(self.timing))
         if self.routes is not None:
@@ -346,8 +368,14 @@ class BehaviourModel:
         (with routes) one route number per component, as the model file stores them."""
         return tuple(segment_doubles(segment.mixture) + (0 if segment.timing is None else len(segment.timing))
                      + (0 if segment.routes is None else len(segment.routes))
-                     + (0 if segment.orientation is None else 4 + free_parameters(segment.orientation.mixture))
+                     + (0 if segment.orientation is None else orientation_doubles(segment.orientation))
                      for segment in self.segments)
+
+
+def orientation_doubles(orientation: SegmentOrientation) -> int:
+    """Doubles of a segment's orientation: its base rotation (4), its mixture's free parameters (as
+    :func:`segment_doubles` counts them) and, with routes, one route number per component."""
+    return 4 + free_parameters(orientation.mixture) + (0 if orientation.routes is None else len(orientation.routes))
 
 
 def segment_doubles(mixture: GaussianMixture) -> int:

@@ -151,7 +151,7 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                        in zip(segments, fits, durations, timings, strict=True)),
         provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
     )
-    model = with_orientation(model, demos, rip_indices, segments, config, rng)  # issue 30: oriented demos only
+    model = with_orientation(model, demos, rip_indices, segments, config)  # issue 30: oriented demos only
     if config.calibrate:
         model = replace(model, calibration=calibrate(demos, model, segments, config, rng, culled.kept, notify,
                                                      caps))

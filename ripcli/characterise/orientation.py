@@ -9,6 +9,7 @@ the tangent space at the segment's mean rotation) (:func:`segment_orientation`).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -17,19 +18,21 @@ import numpy as np
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.culling import CullResult
 from ripcli.characterise.rip_search import RelationalInterestPoint
-from ripcli.characterise.segment_fit import independent_observations, physical_floor
-from ripcli.characterise.segmentation import segment_samples
+from ripcli.characterise.routes import detect_routes
+from ripcli.characterise.segment_fit import independent_observations
+from ripcli.characterise.segmentation import resample_piece
 from ripcli.core import rotations
 from ripcli.core.alignment import real_time
-from ripcli.core.arrays import FloatArray
+from ripcli.core.arrays import FloatArray, IntArray
 from ripcli.core.demonstration import Demonstration
 from ripcli.core.normalisation import Segment
-from ripcli.gmm import fit_mixture
+from ripcli.errors import ConvergenceWarning
+from ripcli.gmm import GaussianMixture, affine_mixture, em, free_parameters, mixture_from_responsibilities
 from ripcli.model import BehaviourModel, ModelRip, SegmentModel, SegmentOrientation
 
-LOOSE_DEGREES = 25.0      # a RIP whose orientations spread wider than this carries no mean orientation
+LOOSE_DEGREES = 10.0      # a RIP whose orientations spread wider than this carries no mean orientation
 FRAME_TIE = 0.1           # a fiducial's frame is chosen over the world's only when 10 % tighter
-ORIENTATION_FLOOR = np.radians(1.0)  # rad: step 3's floor on a rotation-vector column (a hand's tremor)
+ORIENTATION_FLOOR = np.radians(1.0)  # rad: step 3's floor on each rotation-vector column (a hand's tremor)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,42 +93,100 @@ def oriented_rip(rip: ModelRip, found: RipOrientation | None) -> ModelRip:
                    orientation_frame=found.frame if found.agrees else None)
 
 
-def piece_tangents(demo: Demonstration, first: int, stop: int, rotation: FloatArray) -> FloatArray:
-    """The tool's orientations over samples first..stop in a normalisation's axes (rows of ``rotation``
-    are the new axes in world coordinates: q_n = R q_tool), shape (n, 4), hemisphere-continuous."""
+def piece_orientations(demo: Demonstration, first: int, stop: int, rotation: FloatArray,
+                       frame: str | None = None) -> FloatArray:
+    """The tool's orientations over samples first..stop, shape (n, 4): in fiducial ``frame``'s axes at the
+    piece's start (q_j^-1 q_tool), or (None) in a normalisation's (rows of ``rotation`` are the new
+    axes in world coordinates: q_n = R q_tool)."""
     assert demo.orientations is not None
-    frame = rotations.from_matrix(rotation)
-    return rotations.multiply(frame, demo.orientations[first:stop + 1])
+    if frame is not None:
+        axes = rotations.conjugate(rotations.unit(demo.fiducials[frame].orientation_at(demo.times[[first]])[0]))
+    else:
+        axes = rotations.from_matrix(rotation)
+    return rotations.multiply(axes, demo.orientations[first:stop + 1])
+
+
+def segment_orientation_frame(model: BehaviourModel, segment: SegmentModel) -> str | None:
+    """The fiducial whose axes a segment's orientation is modelled in: that of the RIP orientation at its
+    end, else at its start; None (its normalised axes) when neither has one. The tool is held relative
+    to what it acts on (a jug faces the cup it is carried to), which the chord frame of a FULL segment
+    does not know: on pours to a cup turned -60..60 degrees the carry's orientation half-way was 15
+    degrees off in the chord frame and under 3 in the cup's (docs/design.md)."""
+    for index in (segment.end_rip, segment.start_rip):
+        if index is not None and model.rips[index].oriented and model.rips[index].orientation_frame is not None:
+            return model.rips[index].orientation_frame
+    return None
+
+
+MAX_ORIENTATION_COMPONENTS = 8
+
+
+def time_ordered_fit(samples: FloatArray, floor: FloatArray, n_effective: float, max_em: int,
+                     max_components: int = MAX_ORIENTATION_COMPONENTS) -> GaussianMixture:
+    """A mixture over (t, r) sized by BIC (``n_effective`` independent observations): for K = 1 ..
+    ``max_components``, EM (steps 2-3, ``floor`` per column as step 3's minimum eigenvalue, in units
+    where it is 1) from K components that each take an equal share of the rows in time order; the K
+    of the lowest BIC kept. Deterministic. The split/merge EM of section 2.1.4 stayed at one component
+    (a linear ramp of the tilt over the whole carry, 41 degrees off half-way) on one of three pour sets:
+    an orientation that holds still and then turns is an event in time, which components laid out along
+    t find and a split along the principal axis does not (docs/design.md, "The tool's orientation")."""
+    scale = 1.0 / np.sqrt(floor)
+    scaled = samples * scale
+    order = np.argsort(samples[:, 0], kind="stable")
+    best, best_score = None, np.inf
+    for k in range(1, min(max_components, len(samples) // 8) + 1):
+        resp = np.zeros((len(samples), k))
+        resp[order, np.minimum(np.arange(len(samples)) * k // len(samples), k - 1)] = 1.0
+        initial = mixture_from_responsibilities(scaled, resp, min_eigenvalue=1.0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            result = em(scaled, initial, max_iter=max_em, min_eigenvalue=1.0)
+        score = -2.0 * result.log_likelihood * n_effective + free_parameters(result.mixture) * np.log(n_effective)
+        if score < best_score - 1e-9:
+            best, best_score = result.mixture, score
+    assert best is not None
+    return affine_mixture(best, 1.0 / scale, np.zeros(len(scale)))
 
 
 def segment_orientation(segment: Segment, demos: Sequence[Demonstration], spans: Sequence[tuple[int, int]],
-                        config: CharacteriseConfig, rng: np.random.Generator,
-                        timing: FloatArray | None = None) -> SegmentOrientation:
-    """Section 2.1.4 over (t, normalised position, r): the tool's orientation in the segment's normalised
-    axes, r = log(base^-1 q) at the segment's mean rotation ``base``, resampled like the positions
-    (``segment_samples``) and fitted by the same split/merge EM with step 3's floor extended by
-    ORIENTATION_FLOOR on each r column. ``spans``: each demonstration's (first, last) sample of the piece;
-    ``timing``: an aligned segment's timing map (the orientation at aligned time u is read at the piece's
-    typical real time)."""
+                        config: CharacteriseConfig, timing: FloatArray | None = None,
+                        frame: str | None = None, labels: IntArray | None = None) -> SegmentOrientation:
+    """Section 2.1.4 over (t, r): the tool's orientation in fiducial ``frame``'s axes (None: the segment's
+    normalised axes; :func:`segment_orientation_frame`), r = log(base^-1 q) at the segment's mean
+    rotation ``base``, resampled at the positions' times (``segment_samples``; an aligned segment's
+    (``timing``) at the piece's typical real time for each aligned time), fitted by EM from components
+    laid out in time and sized by BIC (:func:`time_ordered_fit`), step 3's floor time_floor^2 on t and
+    ORIENTATION_FLOOR^2 on each r column. ``spans``: each demonstration's (first, last) sample;
+    ``labels``: each piece's route (the position fit's), one mixture per route then, combined by the
+    routes' shares of the pieces."""
     n = config.samples_per_segment
-    pieces = [piece_tangents(demo, first, stop, piece.normalisation.rotation)
+    pieces = [piece_orientations(demo, first, stop, piece.normalisation.rotation, frame)
               for demo, (first, stop), piece in zip(demos, spans, segment.pieces, strict=True)]
     base = rotations.mean_rotation(np.vstack(pieces))
-    duration = float(np.mean([demo.times[stop] - demo.times[first] for demo, (first, stop) in zip(demos, spans,
-                                                                                               strict=True)]))
-    columns = []
-    for demo, (first, stop), q in zip(demos, spans, pieces, strict=True):
+    duration = float(np.mean([demo.times[stop] - demo.times[first]
+                              for demo, (first, stop) in zip(demos, spans, strict=True)]))
+    rows = []
+    for demo, (first, stop), q, piece in zip(demos, spans, pieces, segment.pieces, strict=True):
         times = demo.times[first:stop + 1] - demo.times[first]
-        grid = np.linspace(0.0, times[-1], n) if len(times) > 1 else times
-        if timing is not None and len(times) > 1:  # aligned clock u -> this piece's typical real time
-            grid = real_time(timing, duration, np.linspace(0.0, duration, n)) * (times[-1] / duration)
+        clock = resample_piece(piece, n)[:, 0]  # the positions' time column (aligned time, if aligned)
+        grid = clock if timing is None else real_time(timing, duration, clock) * (times[-1] / duration)
         tangents = rotations.log_map(base, q)
-        columns.append(np.column_stack([np.interp(grid, times, tangents[:, i]) for i in range(3)]))
-    samples = np.hstack([segment_samples(segment, n), np.vstack(columns)])
-    floor = np.concatenate([physical_floor(segment, config), np.full(3, ORIENTATION_FLOOR**2)])
-    fit = fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations, floor=floor,
-                      n_effective=independent_observations(segment, config), covariance=config.covariance)
-    return SegmentOrientation(base=base, mixture=fit.mixture)
+        rows.append(np.column_stack([clock, *(np.interp(grid, times, tangents[:, i]) for i in range(3))]))
+    floor = np.concatenate([[config.time_floor**2], np.full(3, ORIENTATION_FLOOR**2)])
+    groups = np.zeros(len(pieces), dtype=np.int64) if labels is None else np.asarray(labels)
+    mixtures, routes = [], []
+    for route in range(int(groups.max()) + 1):
+        members = np.flatnonzero(groups == route)
+        samples = np.vstack([rows[i] for i in members])
+        fitted = time_ordered_fit(samples, floor, len(members) * independent_observations(segment, config)
+                                  / len(pieces), config.em_iterations)
+        mixtures.append((fitted, len(members) / len(pieces)))
+        routes += [route] * fitted.n_components
+    weights = np.concatenate([mixture.weights * share for mixture, share in mixtures])
+    mixture = GaussianMixture(weights=weights / weights.sum(), means=np.vstack([m.means for m, _ in mixtures]),
+                              covariances=np.concatenate([m.covariances for m, _ in mixtures]))
+    return SegmentOrientation(base=base, mixture=mixture, frame=frame,
+                              routes=None if labels is None else tuple(routes))
 
 
 def segment_spans(demos: Sequence[Demonstration], rip_indices: FloatArray, start_rip: int | None,
@@ -137,22 +198,23 @@ def segment_spans(demos: Sequence[Demonstration], rip_indices: FloatArray, start
 
 
 def with_orientation(model: BehaviourModel, demos: Sequence[Demonstration], rip_indices: FloatArray,
-                     segments: Sequence[Segment], config: CharacteriseConfig,
-                     rng: np.random.Generator) -> BehaviourModel:
-    """The model with the tool's orientation at every RIP and along every segment; the model unchanged
-    when any demonstration is position only. ``rng``: one seed per segment is drawn from it."""
+                     segments: Sequence[Segment], config: CharacteriseConfig) -> BehaviourModel:
+    """The model with the tool's orientation at every RIP and along every segment (no random choice);
+    the model unchanged when any demonstration is position only."""
     if not demos or not all(demo.oriented for demo in demos):
         return model
     rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(demos))
     rips = tuple(oriented_rip(rip, rip_orientation(demos, rip_indices[r], rip.fiducials))
                  for r, rip in enumerate(model.rips))
-    seeds = rng.integers(0, 2**63 - 1, size=len(segments))
+    model = replace(model, rips=rips)
     fitted: list[SegmentModel] = []
-    for seed, part, segment in zip(seeds, model.segments, segments, strict=True):
+    for part, segment in zip(model.segments, segments, strict=True):
         spans = segment_spans(demos, rip_indices, part.start_rip, part.end_rip)
-        fitted.append(replace(part, orientation=segment_orientation(segment, demos, spans, config,
-                                                                    np.random.default_rng(seed), part.timing)))
-    return replace(model, rips=rips, segments=tuple(fitted))
+        labels = detect_routes(segment, config) if part.n_routes > 1 else None
+        fitted.append(replace(part, orientation=segment_orientation(
+            segment, demos, spans, config, part.timing,
+            segment_orientation_frame(model, part), labels)))
+    return replace(model, segments=tuple(fitted))
 
 
 def candidate_orientations(demos: Sequence[Demonstration],

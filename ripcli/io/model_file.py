@@ -128,8 +128,11 @@ def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
     if segment.routes is not None:
         out["routes"] = list(segment.routes)
     if segment.orientation is not None:  # 1.6
-        out["orientation"] = {"base": _floats(segment.orientation.base),
-                              "mixture": _mixture_to_dict(segment.orientation.mixture)}
+        orientation = segment.orientation
+        out["orientation"] = {"base": _floats(orientation.base), "frame": orientation.frame,
+                              "mixture": _mixture_to_dict(orientation.mixture)}
+        if orientation.routes is not None:
+            out["orientation"]["routes"] = list(orientation.routes)
     return out
 
 
@@ -374,7 +377,7 @@ class _Reader:
                           enumerate(self.listing(doc["fiducials"], "fiducials", MAX_RIPS * 2)))
         rips = tuple(self.rip(v, f"rips[{i}]", n_dims, set(fiducials))
                      for i, v in enumerate(self.listing(doc["rips"], "rips", MAX_RIPS)))
-        segments = tuple(self.segment(v, f"segments[{i}]", n_dims, len(rips))
+        segments = tuple(self.segment(v, f"segments[{i}]", n_dims, len(rips), set(fiducials))
                          for i, v in enumerate(self.listing(doc["segments"], "segments", MAX_RIPS + 1,
                                                             nonempty=True)))
         calibration = self.calibration(doc["calibration"]) if doc.get("calibration") is not None else None
@@ -467,19 +470,30 @@ class _Reader:
                                    f"{float(np.linalg.norm(q)):.6g}.")
         return q
 
-    def segment_orientation(self, value: Any, where: str, n_features: int) -> SegmentOrientation | None:
-        """segments[].orientation (1.6): the base rotation and the mixture over (t, space, r); absent: None."""
+    def segment_orientation(self, value: Any, where: str, fiducials: set[str]) -> SegmentOrientation | None:
+        """segments[].orientation (1.6): the base rotation, the frame (a fiducial or null), the mixture over
+        (t, r1, r2, r3) and (with routes) each component's route. Absent: None."""
         if value is None:
             return None
-        orientation = self.obj(value, where, {"base", "mixture"}, {"base", "mixture"})
+        orientation = self.obj(value, where, {"base", "frame", "mixture", "routes"}, {"base", "mixture"})
+        frame = orientation.get("frame")
+        if frame is not None and frame not in fiducials:
+            raise self.fail(f"{where}.frame", f"must be null or one of the model's fiducials, got {_shown(frame)}.")
+        mixture = self.mixture(orientation["mixture"], f"{where}.mixture", 4)
+        routes = None
+        if orientation.get("routes") is not None:
+            listed = self.listing(orientation["routes"], f"{where}.routes", MAX_COMPONENTS, nonempty=True)
+            if len(listed) != mixture.n_components:
+                raise self.fail(f"{where}.routes", f"names {len(listed)} routes but the mixture has "
+                                                   f"{mixture.n_components} components.")
+            routes = tuple(self.integer(v, f"{where}.routes[{i}]", 0, MAX_COMPONENTS - 1) for i, v in enumerate(listed))
         try:
             return SegmentOrientation(base=self.unit_quaternion(orientation["base"], f"{where}.base"),
-                                      mixture=self.mixture(orientation["mixture"], f"{where}.mixture",
-                                                           n_features + 3))
+                                      mixture=mixture, frame=frame, routes=routes)
         except ValueError as exc:
             raise self.fail(where, str(exc)) from exc
 
-    def segment(self, value: Any, where: str, n_dims: int, n_rips: int) -> SegmentModel:
+    def segment(self, value: Any, where: str, n_dims: int, n_rips: int, fiducials: set[str]) -> SegmentModel:
         seg = self.obj(value, where, _SEGMENT_KEYS, _SEGMENT_REQUIRED)
         anchors = []
         for key in ("start_rip", "end_rip"):
@@ -510,7 +524,7 @@ class _Reader:
             duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
             mixture=mixture, reference=reference, routes=self.routes(seg.get("routes"), f"{where}.routes", mixture),
-            orientation=self.segment_orientation(seg.get("orientation"), f"{where}.orientation", n_dims + 1),
+            orientation=self.segment_orientation(seg.get("orientation"), f"{where}.orientation", fiducials),
         )
 
     def routes(self, value: Any, where: str, mixture: GaussianMixture) -> tuple[int, ...] | None:

@@ -1,19 +1,16 @@
 r"""The tool's orientation along a reproduced path (issue 30; docs/design.md, "The tool's orientation").
 
 Core module: numpy only. After the positions (section 2.2.2), each segment's orientation is read off
-its SegmentOrientation mixture over (t, x_n, r) at every accepted knot:
-
-    r(T) = sum_k h_k(T, x_n(T)) (mu_k^r + Sigma_k^{r,t} / Sigma_k^{t,t} (T - mu_k^t))
-
--- Gaussian mixture regression of r on T (the most likely orientation at T), with each component's
-weight h_k from the knot's (T, x_n), so where the demonstrations took several routes the orientation
-is the route's the path takes; the means are conditioned on T alone, so a detour round an obstacle
-(x_n far from every demonstration) does not extrapolate a component's linear gain on x into a
-wild rotation. At a RIP that carries an orientation the path's ends are bent onto it (the RIP's mean
-rotation, in the scene's frame of its fiducial), a correction linear in T across the segment in the
-tangent space, as positions are pinned at RIPs. The knot orientations are q_world = R^T exp_b(r)
-(R the segment normalisation's rotation, b its base rotation). Both variants, literal and robust,
-call it with their knots; an aligned segment's knots sit at its mixture's (aligned) times.
+its SegmentOrientation mixture over (t, r) at every accepted knot time T by Gaussian mixture
+regression, r(T) = E[r | t = T] (the most likely orientation at T; where the segment took several
+routes, the components of the route the positions take). At a RIP that carries an orientation the
+path's ends are bent onto it (the RIP's mean rotation, in the scene's frame of its fiducial), a
+correction across the segment in the tangent space weighted by the smoothstep 3u^2 - 2u^3 of the
+segment's phase u (so the correction turns no faster at a RIP than elsewhere), as positions are
+pinned at RIPs. The knot orientations are q_world = F^-1 exp_b(r): b the base rotation, F the
+world -> orientation axes (the scene's rotation of the segment's orientation fiducial, or the
+segment normalisation's rotation). Both variants, literal and robust, call it with their knots; an
+aligned segment's knots sit at its mixture's (aligned) times.
 """
 
 from __future__ import annotations
@@ -27,20 +24,14 @@ from ripcli.core import rotations
 from ripcli.core.arrays import FloatArray
 from ripcli.core.demonstration import hemisphere_continuous
 from ripcli.errors import RipcliWarning
-from ripcli.gmm import GaussianMixture, marginal, responsibilities
+from ripcli.gmm import GaussianMixture, regress
 from ripcli.model import BehaviourModel, ModelRip, SegmentModel
 from ripcli.reproduce.values import SegmentPath
 
 
-def conditional_tangents(mixture: GaussianMixture, times: FloatArray, normalised: FloatArray) -> FloatArray:
-    """r at each knot (module docstring): weights from (T, x_n), means regressed on T; shape (m, 3)."""
-    n_in = 1 + normalised.shape[1]
-    inputs = np.column_stack([times, normalised])
-    h = responsibilities(inputs, marginal(mixture, range(n_in)))                       # (m, K)
-    out = np.arange(n_in, n_in + 3)
-    gain = mixture.covariances[:, out, 0] / mixture.covariances[:, 0, 0][:, None]      # (K, 3)
-    means = mixture.means[None, :, out] + gain[None] * (times[:, None, None] - mixture.means[None, :, 0, None])
-    return np.einsum("mk,mko->mo", h, means)
+def conditional_tangents(mixture: GaussianMixture, times: FloatArray) -> FloatArray:
+    """r at each knot time: GMR of the (t, r) mixture on t (the module docstring), shape (m, 3)."""
+    return regress(mixture, np.asarray(times, dtype=np.float64))[0]
 
 
 def rip_world_orientation(rip: ModelRip, orientations: Mapping[str, FloatArray]) -> FloatArray | None:
@@ -52,18 +43,23 @@ def rip_world_orientation(rip: ModelRip, orientations: Mapping[str, FloatArray])
     return rotations.multiply(rotations.unit(orientations[rip.orientation_frame]), rip.orientation)
 
 
-def segment_orientations(segment: SegmentModel, path: SegmentPath, pins: tuple[FloatArray | None, FloatArray | None]
-                         ) -> FloatArray:
+def segment_orientations(segment: SegmentModel, path: SegmentPath, pins: tuple[FloatArray | None, FloatArray | None],
+                         orientations: Mapping[str, FloatArray]) -> FloatArray:
     """World quaternions (q, 4) at the path's accepted knots, bent onto the RIP orientations ``pins``
-    (start, end; None: not pinned)."""
+    (start, end; None: not pinned); ``orientations``: the scene's fiducial quaternions."""
     assert segment.orientation is not None
-    base, mixture = segment.orientation.base, segment.orientation.mixture
+    base = segment.orientation.base
+    mixture = segment.orientation.route_mixture(segment.majority_route)  # the route the positions take
     accepted = path.accepted
-    grid, normalised = path.grid[accepted], path.normalised[accepted]
-    r = conditional_tangents(mixture, grid, normalised)
-    frame = rotations.from_matrix(path.normalisation.rotation)  # world -> normalised axes
+    grid = path.grid[accepted]
+    r = conditional_tangents(mixture, grid)
+    if segment.orientation.frame is not None:  # world -> the fiducial's axes
+        frame = rotations.conjugate(rotations.unit(orientations[segment.orientation.frame]))
+    else:  # world -> the segment's normalised axes
+        frame = rotations.from_matrix(path.normalisation.rotation)
     span = grid[-1] - grid[0]
-    s = (grid - grid[0]) / span if span > 0 else np.zeros(len(grid))
+    u = (grid - grid[0]) / span if span > 0 else np.zeros(len(grid))
+    s = u * u * (3.0 - 2.0 * u)  # smoothstep: the correction's rate is 0 at both ends (no kink at a RIP)
     for pin, weight, at in ((pins[0], 1.0 - s, 0), (pins[1], s, -1)):
         if pin is not None:
             target = rotations.log_map(base, rotations.multiply(frame, pin)[None, :])[0]
@@ -92,7 +88,7 @@ def path_orientations(model: BehaviourModel, paths: Sequence[SegmentPath], orien
     for path, segment in zip(paths, model.segments, strict=True):
         pins = (None if segment.start_rip is None else at_rips[segment.start_rip],
                 None if segment.end_rip is None else at_rips[segment.end_rip])
-        q = segment_orientations(segment, path, pins)
+        q = segment_orientations(segment, path, pins, orientations)
         if parts and last_time is not None and abs(path.knot_times[0] - last_time) < 1e-12:
             parts[-1] = parts[-1][:-1]
         parts.append(q)

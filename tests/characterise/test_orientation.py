@@ -94,16 +94,16 @@ def test_segments_model_orientation_in_the_tangent_space():
     model = characterise(demos, CharacteriseConfig(calibrate=False), rng=np.random.default_rng(SEED)).model
     assert model.oriented
     for segment in model.segments:
-        assert segment.orientation.mixture.n_features == 1 + 3 + 3
+        assert segment.orientation.mixture.n_features == 1 + 3
         assert np.isclose(np.linalg.norm(segment.orientation.base), 1.0)
+    assert model.segments[0].orientation.frame == "cup"  # carried to the cup: held relative to it
     # n_doubles counts the orientation numbers as the model file stores them: each RIP's spread and mean
-    # rotation, each segment's base rotation and mixture (K - 1 free weights, means, covariance entries)
+    # rotation, each segment's base rotation and per component r's mean, cross covariance and covariance
     document = model_to_dict(model)
     stored = sum(count_numbers(rip.get(key)) for rip in document["rips"] for key in ("orientation_spread",
                                                                                     "orientation"))
-    stored += sum(count_numbers({k: v for k, v in segment["orientation"]["mixture"].items() if k != "blocks"
-                                 and k != "n_components"}) + 4 - ("weights" in segment["orientation"]["mixture"])
-                  for segment in document["segments"])
+    stored += sum(count_numbers(segment["orientation"]) - ("weights" in segment["orientation"]["mixture"])
+                  - 1 for segment in document["segments"])  # K - 1 free weights; n_components is no double
     position_part = replace(model, rips=tuple(replace(rip, orientation=None, orientation_spread=None,
                                                       orientation_frame=None) for rip in model.rips),
                             segments=tuple(replace(segment, orientation=None) for segment in model.segments))
