@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.frames import rotation_matrices, to_object_frame, unit_quaternions
 
+UNIT_ULPS = 4  # a tool quaternion whose length is within this many eps of 1 is kept bit for bit (not
+#                renormalised: normalising twice can move a component by an ulp, so a rewritten log would drift)
 LARGE_EXTENT = 5.0  # m: a desktop haptic trace or scene spanning more than this was surely given in mm
 
 
@@ -149,6 +151,9 @@ class Demonstration:
         if self.positions.shape[1] != 3:
             raise ValueError("a tool orientation needs a 3-D trace; this one is 2-D.")
         q = np.array(unit_quaternions(values))
+        given = np.asarray(values, dtype=np.float64)
+        exact = np.abs(np.linalg.norm(given, axis=1) - 1.0) <= UNIT_ULPS * np.finfo(np.float64).eps
+        q[exact] = given[exact]  # unit to rounding already: kept as given, so a log's round trip is exact
         if len(q) != len(self.times):
             raise ValueError(f"a demonstration needs one orientation per sample, got {len(q)} "
                              f"for {len(self.times)} samples.")

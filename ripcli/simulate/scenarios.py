@@ -47,12 +47,14 @@ from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
 from ripcli.simulate import loops
 from ripcli.simulate.detour import DETOUR_SCENARIOS, synthesise_detour
+from ripcli.simulate.pour import POUR_SCENARIOS, synthesise_pour
 from ripcli.simulate.stylus import StylusParameters, simulate
 
 SCENARIOS: dict[str, tuple[str, ...]] = {
     "line-drawing": ("correct", "skip-dip", "line-elsewhere", "reversed"),
     **dict.fromkeys(loops.LOOP_SCENARIOS, loops.LOOP_VARIANTS),  # ripcli.simulate.loops
     **DETOUR_SCENARIOS,  # ripcli.simulate.detour: routes round an undeclared post
+    **POUR_SCENARIOS,  # ripcli.simulate.pour: a jug tilted over a turning cup (the tool's orientation)
 }
 LINE_DRAWING_FIDUCIALS = ("start", "ink_cup", "paper")
 
@@ -279,13 +281,17 @@ def synthesise(scenario: str = "line-drawing", *, rng: np.random.Generator, vari
     or before each k / rate (a logger polling the device), so times are servo ticks from 0.
     ``turn_objects`` (or a given ``orientations`` with a "paper" quaternion): the sheet is turned and
     the paper fiducial carries its orientation. A detour scenario (``ripcli.simulate.detour``) is
-    synthesised there: ``index`` (the demonstration's place in its set) chooses its route.
+    synthesised there: ``index`` (the demonstration's place in its set) chooses its route. The pour
+    scenario (``ripcli.simulate.pour``) is synthesised there, with ``scene`` and ``orientations``.
     """
     _check_scenario(scenario, variant)
     if scenario in loops.LOOP_SCENARIOS:  # kinematic, no stylus: the timing is the point
         return loops.synthesise_loop(scenario, rng=rng, variant=variant, rate=rate, scene=scene)
     if scenario in DETOUR_SCENARIOS:
         return synthesise_detour(scenario, rng=rng, variant=variant, index=index, rate=rate, stylus=stylus)
+    if scenario in POUR_SCENARIOS:
+        return synthesise_pour(scenario, rng=rng, variant=variant, rate=rate, scene=scene,
+                               orientations=orientations, stylus=stylus)
     if not (0 < rate <= stylus.rate):
         raise InputError(f"log rate must be in (0, {stylus.rate:g}] Hz (the servo rate), got {rate} "
                          f"(use a lower --rate).")

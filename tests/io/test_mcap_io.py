@@ -532,3 +532,51 @@ def test_unchunked_log_is_read_record_by_record(tmp_path: Path) -> None:
     demo = mcap_io.read_demonstration(path)
     assert demo.start_ns == 100 and demo.times.tolist() == [0, 1e-9, 2e-9, 3e-9, 4e-9]
     assert demo.positions[:, 0].tolist() == [i / 3 for i in range(5)]
+
+
+def oriented_demo(rng: np.random.Generator, n: int = 300) -> Demonstration:
+    """A 3-D trace turning through more than a half turn (so -q neighbours would appear unchecked)."""
+    from scipy.spatial.transform import Rotation
+
+    angles = np.linspace(0.0, 1.8 * np.pi, n)[:, None] * np.array([0.3, -0.8, 0.5]) / np.linalg.norm([0.3, -0.8, 0.5])
+    quats = (Rotation.from_rotvec(angles) * Rotation.from_rotvec(rng.normal(0, 1e-3, (n, 3)))).as_quat()
+    return Demonstration(
+        times=np.arange(n) / 100.0, positions=np.cumsum(rng.normal(scale=1e-3, size=(n, 3)), axis=0),
+        fiducials={"cup": FiducialTrack.fixed([0.1, 0.0, 0.0], [0.0, 0.0, 0.6, 0.8])}, start_ns=START_NS,
+        metadata={"scenario": "test"}, orientations=quats)
+
+
+def test_the_tool_orientation_is_on_stylus_pose_as_foxglove_reads_it(tmp_path: Path, rng: np.random.Generator) -> None:
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+    from google.protobuf import json_format
+
+    demo = oriented_demo(rng)
+    path = tmp_path / "o.mcap"
+    mcap_io.write_demonstration(path, demo)
+    view = mcap_view(path)
+    poses = view["messages"]["/stylus/pose"]
+    assert {(s.name, s.encoding, c.message_encoding) for s, c, _ in poses} == {
+        ("foxglove.PoseInFrame", "jsonschema", "json")}
+    written = []
+    for schema, _, message in poses:
+        document = json.loads(message.data)
+        jsonschema.validate(document, json.loads(schema.data))
+        # Foxglove's own message definition takes every field (a misspelt key would be refused)
+        proto = json_format.ParseDict({k: v for k, v in document.items() if k != "timestamp"}, PoseInFrame())
+        written.append([getattr(proto.pose.orientation, k) for k in "xyzw"])
+    assert np.array_equal(np.array(written), demo.orientations)
+    assert view["metadata"]["ripcli.demonstration"]["tool_orientation"] == "true"
+    back = mcap_io.read_demonstration(path)
+    assert np.array_equal(back.orientations, demo.orientations)  # exact, bit for bit
+    assert mcap_io.demonstration_bytes(back) == path.read_bytes()  # a rewrite is idempotent
+    assert np.all(np.einsum("ij,ij->i", back.orientations[1:], back.orientations[:-1]) > 0)
+
+
+def test_a_position_only_log_stays_position_only(tmp_path: Path, rng: np.random.Generator) -> None:
+    demo = make_demo(rng)
+    path = tmp_path / "p.mcap"
+    mcap_io.write_demonstration(path, demo)
+    assert "tool_orientation" not in mcap_view(path)["metadata"]["ripcli.demonstration"]
+    assert mcap_io.read_demonstration(path).orientations is None
+    assert mcap_io.read_pose_log(path).orientations is not None  # the identity poses, read ...
+    assert mcap_io.tool_orientations(path, mcap_io.read_pose_log(path)) is None  # ... and stood for nothing

@@ -278,10 +278,11 @@ CANONICAL = (b'{"timestamp":{"sec":1,"nsec":2},"frame_id":"world","pose":{"posit
 
 def verdict(decode: object, payloads: list[bytes]) -> tuple:
     try:
-        positions, stamps, frame = decode(payloads)  # type: ignore[operator]
+        positions, stamps, frame, orientations = decode(payloads)  # type: ignore[operator]
     except LogError as exc:
         return ("error", str(exc))
-    return ("ok", positions.tobytes(), None if stamps is None else stamps.tobytes(), frame)
+    return ("ok", positions.tobytes(), None if stamps is None else stamps.tobytes(), frame,
+            None if orientations is None else orientations.tobytes())
 
 
 hostile_edits = st.sampled_from([

@@ -2,7 +2,8 @@
 
 Boundary subpackage (docs/log-format.md). The canonical log is one demonstration per file, profile "",
 JSON messages with Foxglove's well-known schemas so that Foxglove opens it as is: ``/stylus/pose``
-(foxglove.PoseInFrame, a message a sample, metres, frame "world"), ``/tf`` (foxglove.FrameTransforms,
+(foxglove.PoseInFrame, a message a sample, metres, frame "world"; the tool's orientation when the
+demonstration has one, metadata ``tool_orientation`` true, else the identity), ``/tf`` (foxglove.FrameTransforms,
 world -> object/<name>; metadata ``oriented_fiducials`` lists the fiducials whose rotation is real, so
 a round trip keeps points points), ``/scene/objects`` (foxglove.SceneUpdate) and the metadata record
 ``ripcli.demonstration``. It is written with zstd chunks, every index and all three CRCs, atomically,
@@ -35,6 +36,7 @@ from ripcli.io.mcap.reader import (
     pose_log_to_demonstration,
     read_demonstration,
     read_pose_log,
+    tool_orientations,
 )
 from ripcli.io.mcap.schemas import (
     FRAME_TRANSFORMS,
@@ -47,6 +49,7 @@ from ripcli.io.mcap.schemas import (
     SCHEMAS,
     TF_STATIC_TOPIC,
     TF_TOPIC,
+    TOOL_ORIENTATION,
     WORLD_FRAME,
     array_schema,
     object_schema,
@@ -74,9 +77,10 @@ __all__ = [
     "CHUNK_SIZE", "FRAME_TRANSFORMS", "IDENTITY_JSON", "KNOWN_SCHEMAS", "LIBRARY", "MAX_CHUNK_BYTES",
     "MAX_LOG_BYTES", "MCAP_MAGIC", "METADATA_NAME", "OBJECT_PREFIX", "POSE_IN_FRAME", "POSE_SCHEMAS",
     "POSE_TOPIC", "ROS2_POSE_TYPES", "SCENE_TOPIC", "SCENE_UPDATE", "SCHEMAS", "SQLITE_MAGIC", "TF_SCHEMAS",
-    "TF_STATIC_TOPIC", "TF_TOPIC", "WORLD_FRAME", "Content", "PoseLog", "array_schema", "decode_pose_json",
+    "TF_STATIC_TOPIC", "TF_TOPIC", "TOOL_ORIENTATION", "WORLD_FRAME", "Content", "PoseLog", "array_schema",
+    "decode_pose_json",
     "demonstration_bytes", "encode_demonstration", "estimate_rate", "fast_pose_json", "frame_transforms_payload",
     "load_content", "log_metadata", "log_orientations", "object_schema", "open_log", "pose_log_to_demonstration",
     "pose_payloads", "pose_schema", "read_demonstration", "read_pose_log", "sample_times_ns",
-    "scene_update_payload", "stamp_json", "strict_pose_json", "time_schema", "write_demonstration",
+    "scene_update_payload", "stamp_json", "strict_pose_json", "time_schema", "tool_orientations", "write_demonstration",
 ]

@@ -44,8 +44,10 @@ _CANONICAL = re.compile(
     + rb"\}\}\}$", re.MULTILINE)
 
 
-def fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArray, IntArray | None] | None:
-    """One regex over all payloads; None unless every payload is, whole, the canonical layout.
+def fast_pose_json(payloads: list[bytes],
+                   want_stamps: bool) -> tuple[FloatArray, IntArray | None, FloatArray] | None:
+    """(positions, stamps, orientations x, y, z, w) by one regex over all payloads; None unless every
+    payload is, whole, the canonical layout.
 
     The fast path shadows ``strict_pose_json`` and must give its verdict: it takes only payloads that
     are, from first byte to last, the writer's canonical object (so they are JSON, each key once, the
@@ -71,7 +73,7 @@ def fast_pose_json(payloads: list[bytes], want_stamps: bool) -> tuple[FloatArray
             np.any(sec > MAX_STAMP_SEC) or np.any((sec == MAX_STAMP_SEC) & (nsec > MAX_NS % NS_PER_S)):
         return None  # the strict decoder says which message
     stamps = pairs[:, 0] * NS_PER_S + pairs[:, 1] if want_stamps else None
-    return positions.reshape(n, 3), stamps
+    return positions.reshape(n, 3), stamps, orientations.reshape(n, 4)
 
 
 def field_at(document: Any, *keys: str) -> Any:
@@ -100,15 +102,25 @@ def stamp_at(document: Any, key: str) -> int:
     return sec * NS_PER_S + nsec
 
 
-def strict_pose_json(path: Path, topic: str, payloads: list[bytes]) -> tuple[FloatArray, IntArray, str]:
+def strict_pose_json(path: Path, topic: str,
+                     payloads: list[bytes]) -> tuple[FloatArray, IntArray, str, FloatArray | None]:
+    """(positions, stamps, first frame, orientations x, y, z, w or None), message by message.
+
+    ``pose.orientation`` is optional (hand-made logs leave it out): all messages have one, or none
+    (orientations None); a log where only some have one is refused, the first without one named."""
     positions = np.empty((len(payloads), 3))
+    orientations = np.empty((len(payloads), 4))
     stamps = np.empty(len(payloads), dtype=np.int64)
     frame_id = ""
+    with_orientation: bool | None = None
     for i, payload in enumerate(payloads):
         try:
             document = strict_json.loads(payload, duplicate=strict_json.duplicate_key)
             positions[i] = [number_at(document, "pose", "position", axis) for axis in "xyz"]
             stamps[i] = stamp_at(document, "timestamp")
+            has = "orientation" in document["pose"]  # a dict: number_at read pose.position
+            if has:
+                orientations[i] = [number_at(document, "pose", "orientation", axis) for axis in "xyzw"]
             if i == 0:
                 frame_id = str(document.get("frame_id", ""))
         except (ValueError, UnicodeDecodeError) as exc:
@@ -116,14 +128,22 @@ def strict_pose_json(path: Path, topic: str, payloads: list[bytes]) -> tuple[Flo
         except KeyError as exc:
             raise LogError(f"{path}: message {i} on {topic} is not a {POSE_IN_FRAME} "
                            f"(missing or invalid {exc.args[0]})") from exc
-    return positions, stamps, frame_id
+        if with_orientation is None:
+            with_orientation = has
+        elif has != with_orientation:
+            raise LogError(f"{path}: message {i} on {topic} {'has' if has else 'lacks'} pose.orientation but "
+                           f"message 0 {'lacks' if has else 'has'} it - a pose stream carries the orientation "
+                           f"in every message or in none")
+    return positions, stamps, frame_id, orientations if with_orientation else None
 
 
 def decode_pose_json(path: Path, topic: str, payloads: list[bytes] | Payloads,
-                     want_stamps: bool) -> tuple[FloatArray, IntArray | None, str]:
-    """The fast decoder a batch at a time; the strict one over every message if it declines any batch."""
+                     want_stamps: bool) -> tuple[FloatArray, IntArray | None, str, FloatArray | None]:
+    """(positions, stamps, first frame, orientations or None): the fast decoder a batch at a time; the
+    strict one over every message if it declines any batch."""
     n = len(payloads)
     positions = np.empty((n, 3))
+    orientations = np.empty((n, 4))
     stamps = np.empty(n, dtype=np.int64) if want_stamps else None
     frame_id, at = "", 0
     for batch in payload_batches(payloads):
@@ -131,13 +151,14 @@ def decode_pose_json(path: Path, topic: str, payloads: list[bytes] | Payloads,
         if fast is None:
             return strict_pose_json(path, topic, payloads)
         positions[at:at + len(batch)] = fast[0]
+        orientations[at:at + len(batch)] = fast[2]
         if stamps is not None:
             stamps[at:at + len(batch)] = fast[1]
         if at == 0:
             match = _CANONICAL.match(batch[0])
             frame_id = match.group(3).decode("ascii") if match else ""
         at += len(batch)
-    return positions, stamps, frame_id
+    return positions, stamps, frame_id, orientations
 
 
 def decode_pose_cdr(path: Path, topic: str, schema_name: str, payloads: list[bytes],

@@ -28,8 +28,17 @@ from ripcli.errors import LogError, RipcliWarning
 from ripcli.io import strict_json
 from ripcli.io.mcap.container import POSE_SCHEMAS, TF_SCHEMAS, Content, load_content
 from ripcli.io.mcap.poses import decode_pose_cdr, decode_pose_json, decode_pose_protobuf
-from ripcli.io.mcap.schemas import METADATA_NAME, POSE_IN_FRAME, POSE_TOPIC, TF_STATIC_TOPIC, TF_TOPIC, WORLD_FRAME
+from ripcli.io.mcap.schemas import (
+    METADATA_NAME,
+    POSE_IN_FRAME,
+    POSE_TOPIC,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    TOOL_ORIENTATION,
+    WORLD_FRAME,
+)
 from ripcli.io.mcap.tf import fiducial_tracks, fiducial_transforms, tool_frame_samples
+from ripcli.io.quaternions import checked_orientations, stream_orientations
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,7 +54,9 @@ class PoseLog:
     metadata : decoded ``ripcli.demonstration`` record ({} for a foreign log)
     profile : MCAP header profile ("" or "ros2", ...)
     truncated : True when the file was cut short and this is what could be recovered
-    orientations : ndarray (n, 4) float64 or None   the pose messages' quaternions (x, y, z, w), ROS 2
+    orientations : ndarray (n, 4) float64 or None   the pose messages' quaternions (x, y, z, w) as read
+                         (None: the messages have no orientation field); ``tool_orientations``: which
+                         of them a log stands for
     fiducial_rotations : name -> (m, 4) quaternions (x, y, z, w) of each fiducial track's entries
                          (``log_orientations``: which of them a log stands for)
     """
@@ -81,6 +92,22 @@ def log_orientations(log: PoseLog) -> dict[str, FloatArray]:
             warnings.warn(f"fiducial {name!r}: a /tf rotation is zero or non-finite; taking it as a point "
                           f"(orientation unknown)", RipcliWarning, stacklevel=2)
     return out
+
+
+def tool_orientations(path: str | os.PathLike[str], log: PoseLog) -> FloatArray | None:
+    """The tool's orientation (n, 4) a log stands for, or None (position only): in a ripcli log, the
+    poses' orientations when its metadata says ``tool_orientation`` (a position-only log writes the
+    identity); in a foreign one, the pose messages' unless every one is the identity or zero (the source
+    measured none: ``ripcli.io.quaternions``). A zero, non-finite or non-unit one is a LogError naming
+    the message."""
+    if log.orientations is None:
+        return None
+    where = lambda i: f"{path}: message {i} on {log.topic}"  # noqa: E731
+    if log.metadata:
+        if log.metadata.get(TOOL_ORIENTATION) is not True:
+            return None
+        return checked_orientations(log.orientations, where, LogError)
+    return stream_orientations(log.orientations, where, LogError)
 
 
 def _pose_channel(path: Path, content: Content, topic: str | None) -> Channel:
@@ -237,7 +264,7 @@ def _read_content(path: Path, content: Content, *, topic: str | None, canonical:
             raise LogError(f"{path}: {what} - nothing to read")
         log_times = _log_times_ns(path, pose_topic, log_list)
         if channel.message_encoding == "json":
-            positions, stamps, frame_id = decode_pose_json(path, pose_topic, payloads, use_stamps)
+            positions, stamps, frame_id, orientations = decode_pose_json(path, pose_topic, payloads, use_stamps)
         elif channel.message_encoding == "protobuf":
             positions, orientations, stamps, frame_id = decode_pose_protobuf(path, content, channel, payloads)
         else:
@@ -308,10 +335,11 @@ def pose_log_to_demonstration(path: str | os.PathLike[str], log: PoseLog, *, n_d
                                             orientations=oriented.get(name))
         except ValueError as exc:
             raise LogError(f"{path}: fiducial {name!r} on /tf: {exc}") from exc
+    tool = tool_orientations(path, log) if n_dims == 3 else None
     try:
         return Demonstration(times=(log.times_ns - start_ns) / NS_PER_S, positions=positions[:, :n_dims],
                              fiducials=fiducials, start_ns=start_ns,
-                             metadata=dict(log.metadata if metadata is None else metadata))
+                             metadata=dict(log.metadata if metadata is None else metadata), orientations=tool)
     except ValueError as exc:
         raise LogError(f"{path}: not a usable demonstration ({exc})") from exc
 

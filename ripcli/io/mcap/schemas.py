@@ -22,6 +22,7 @@ OBJECT_PREFIX = "object/"
 POSE_IN_FRAME = "foxglove.PoseInFrame"
 FRAME_TRANSFORMS = "foxglove.FrameTransforms"
 SCENE_UPDATE = "foxglove.SceneUpdate"
+TOOL_ORIENTATION = "tool_orientation"  # metadata key: true when /stylus/pose's orientations are the tool's
 
 
 def _number() -> dict:

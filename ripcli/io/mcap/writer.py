@@ -36,6 +36,7 @@ from ripcli.io.mcap.schemas import (
     SCENE_UPDATE,
     SCHEMAS,
     TF_TOPIC,
+    TOOL_ORIENTATION,
     WORLD_FRAME,
 )
 
@@ -79,13 +80,22 @@ def _xyz(point: Iterable[float]) -> str:
     return f'{{"x":{float(x)!r},"y":{float(y)!r},"z":{float(z)!r}}}'
 
 
-def pose_payloads(ns: IntArray, positions: FloatArray) -> list[bytes]:
-    """foxglove.PoseInFrame JSON per sample; f-strings (repr is exact and json.dumps-identical)."""
+def pose_payloads(ns: IntArray, positions: FloatArray, orientations: FloatArray | None = None) -> list[bytes]:
+    """foxglove.PoseInFrame JSON per sample; f-strings (repr is exact and json.dumps-identical).
+
+    ``orientations`` (n, 4) x, y, z, w: the tool's orientation on each pose (Foxglove draws its axes);
+    None: the identity on every pose (a position-only log, its bytes as before)."""
     full = positions if positions.shape[1] == 3 else np.column_stack([positions, np.zeros(len(positions))])
     out = []
-    for t, (x, y, z) in zip(ns.tolist(), full.tolist(), strict=True):
+    if orientations is None:
+        for t, (x, y, z) in zip(ns.tolist(), full.tolist(), strict=True):
+            out.append(f'{{"timestamp":{stamp_json(t)},"frame_id":"{WORLD_FRAME}","pose":{{"position":'
+                       f'{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":{IDENTITY_JSON}}}}}'.encode())
+        return out
+    for t, (x, y, z), (qx, qy, qz, qw) in zip(ns.tolist(), full.tolist(), orientations.tolist(), strict=True):
         out.append(f'{{"timestamp":{stamp_json(t)},"frame_id":"{WORLD_FRAME}","pose":{{"position":'
-                   f'{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":{IDENTITY_JSON}}}}}'.encode())
+                   f'{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":'
+                   f'{{"x":{qx!r},"y":{qy!r},"z":{qz!r},"w":{qw!r}}}}}}}'.encode())
     return out
 
 
@@ -165,6 +175,9 @@ def log_metadata(demo: Demonstration, ns: IntArray) -> dict[str, str]:
     oriented = sorted(name for name, track in demo.fiducials.items() if track.oriented)
     if oriented:  # absent when there are none: logs of point fiducials keep their bytes
         values["oriented_fiducials"] = oriented
+    values.pop(TOOL_ORIENTATION, None)  # stated by the trace itself, never copied from a source
+    if demo.oriented:  # absent for a position-only trace (identity poses): its log keeps its bytes
+        values[TOOL_ORIENTATION] = True
     values.update({
         "units": "m", "n_dims": demo.n_dims, "ripcli_version": __version__,
         "frames": {"positions": WORLD_FRAME, "fiducials": {n: OBJECT_PREFIX + n for n in demo.fiducials}}})
@@ -220,7 +233,9 @@ def encode_demonstration(stream: IO[bytes], demo: Demonstration) -> None:
         for block in range(next_sample, stop, PAYLOAD_BLOCK):  # samples strictly before the event
             end = min(block + PAYLOAD_BLOCK, stop)  # a block's payloads at a time: memory stays flat
             for i, t, payload in zip(range(block, end), ns[block:end].tolist(),
-                                     pose_payloads(ns[block:end], demo.positions[block:end]), strict=True):
+                                     pose_payloads(ns[block:end], demo.positions[block:end],
+                                                   None if demo.orientations is None
+                                                   else demo.orientations[block:end]), strict=True):
                 writer.add_message(pose_channel, t, payload, t, i)
         next_sample = max(next_sample, stop)
         if t_event is not None:
