@@ -10,7 +10,9 @@ them by linear interpolation onto a uniform grid; positions divided by 1000 when
 mm; fiducials from the log's /tf, then from the fiducial file (``--fiducials``, or the sidecar
 ``<trace stem>.fiducials.json``), whose entries replace the log's of the same name. Orientations
 come along: the log's /tf rotations (for a ripcli log, those of the fiducials it lists as oriented)
-and a file entry's "orientation"; a file entry given as a point is a point. A trace without
+and a file entry's "orientation"; a file entry given as a point is a point. The tool's
+orientation comes along when the source has it (CSV qx..qw or rx..rz, a log's pose orientations:
+``mcap_io.tool_orientations``), slerped with ``rate``. A trace without
 a ``start`` fiducial gets its first sample's position as ``start``. One trace makes one log: a bag
 holding several demonstrations must be cut first.
 """
@@ -56,6 +58,8 @@ class Trace:
     details : what the metadata should say about where it came from (topic, time source, ...)
     fiducial_rotations : name -> quaternions (m, 4) (x, y, z, w) aligned with that fiducial's times,
                    for the fiducials whose rotation the log stands for (``mcap_io.log_orientations``)
+    orientations : the tool's orientation (n, 4) unit quaternions, x, y, z, w, or None: the CSV's
+                   qx..qw / rx..rz columns, a log's pose orientations (``mcap_io.tool_orientations``)
     """
 
     times_ns: np.ndarray
@@ -64,6 +68,7 @@ class Trace:
     kind: str
     details: Mapping[str, Any]
     fiducial_rotations: Mapping[str, FloatArray] = field(default_factory=dict)  # name -> (m, 4) x, y, z, w
+    orientations: FloatArray | None = None  # (n, 4) x, y, z, w: the tool's, when the source has it
 
 
 BINARY_MAGICS = (mcap_io.MCAP_MAGIC, mcap_io.SQLITE_MAGIC, ZSTD_MAGIC)
@@ -110,7 +115,7 @@ def read_trace(path: str | os.PathLike[str], *, topic: str | None = None, tool_f
         details: dict[str, Any] = {"input": path.name, "input_format": "csv"}
         if trace.origin_ns:
             details["clock_origin_ns"] = trace.origin_ns
-        return Trace(trace.times_ns, trace.positions, {}, "csv", details)
+        return Trace(trace.times_ns, trace.positions, {}, "csv", details, orientations=trace.orientations)
     log = mcap_io.read_pose_log(path, topic=topic, salvage=True, tool_frame=tool_frame)
     n_dims = log.metadata.get("n_dims", 3) if log.metadata else 3
     if n_dims not in (2, 3):
@@ -124,7 +129,8 @@ def read_trace(path: str | os.PathLike[str], *, topic: str | None = None, tool_f
         details["salvaged"] = True
     fiducials = {name: (times, points[:, :n_dims]) for name, (times, points) in log.fiducials.items()}
     return Trace(log.times_ns, log.positions[:, :n_dims], fiducials, kind, details,
-                 fiducial_rotations=mcap_io.log_orientations(log))
+                 fiducial_rotations=mcap_io.log_orientations(log),
+                 orientations=mcap_io.tool_orientations(path, log) if n_dims == 3 else None)
 
 
 def resolve_units(trace: Trace, units: str | None, source: Path) -> str:
@@ -168,6 +174,15 @@ def resample_uniform(times_ns: np.ndarray, positions: FloatArray,
     at = (grid - times_ns[0]).astype(np.float64)
     columns = [np.interp(at, relative, positions[:, k]) for k in range(positions.shape[1])]
     return grid, np.column_stack(columns)
+
+
+def resample_orientations(times_ns: np.ndarray, orientations: FloatArray, grid: np.ndarray) -> FloatArray:
+    """The tool's orientation (n, 4) slerped onto ``grid`` (ns within the trace): the geodesic between the
+    samples either side, as ``resample_uniform`` interpolates positions linearly (q and -q alike)."""
+    from scipy.spatial.transform import Rotation, Slerp  # deferred: position-only replays never need it
+
+    relative = (times_ns - times_ns[0]).astype(np.float64)
+    return Slerp(relative, Rotation.from_quat(orientations))((grid - times_ns[0]).astype(np.float64)).as_quat()
 
 
 SLOW_SAMPLING_S = 1.0  # s: no stylus or tracker logs slower than one sample a second (t in ms or ns?)
@@ -247,11 +262,14 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
     divisor = UNITS[unit]
     warn_slow_sampling(trace.times_ns, trace_path)  # the trace's own clock: --rate would hide a t in ms
     times_ns, positions = trace.times_ns, trace.positions / divisor if divisor != 1.0 else trace.positions
+    orientations = trace.orientations  # a unit-free rotation: --units leaves it alone
     if rate is not None:
         try:
             times_ns, positions = resample_uniform(times_ns, positions, rate)
         except InputError as exc:
             raise InputError(f"{trace_path}: {exc}") from exc
+        if orientations is not None:
+            orientations = resample_orientations(trace.times_ns, orientations, times_ns)
     fid_path = fiducial_source(trace_path, fiducials_path)
     if fid_path is None and fiducials_text is None and not trace.fiducials and str(trace_path) != "-":
         warnings.warn(f"{trace_path}: no fiducial file (looked for {sidecar_fiducials(trace_path).name}, or pass "
@@ -281,7 +299,7 @@ def replay(trace_path: str | os.PathLike[str], *, fiducials_path: str | os.PathL
     warn_tool_frames(tracks, (times_ns - start_ns) / NS_PER_S, positions, trace_path)
     try:
         return Demonstration(times=(times_ns - start_ns) / NS_PER_S, positions=positions, fiducials=tracks,
-                             start_ns=start_ns, metadata=metadata)
+                             start_ns=start_ns, metadata=metadata, orientations=orientations)
     except ValueError as exc:
         raise InputError(f"{trace_path}: not a usable demonstration ({exc})") from exc
 

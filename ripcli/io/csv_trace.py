@@ -8,7 +8,12 @@ float rounding touches a timestamp; positions go through ``float()``, which is e
 shortest repr of a float64. Times before 0 (a relative clock that starts negative) are taken by
 moving the clock origin to the first sample, with a warning; the shift is kept
 (``CsvTrace.origin_ns``) so the log's metadata can say where 0 was. Columns other than t, x, y, z
-are ignored, but a value beyond the header's columns is an error; whitespace around cells (also
+are ignored, but a value beyond the header's columns is an error; the tool's orientation comes from
+columns ``qx, qy, qz, qw`` (a unit quaternion, the scalar last, as ROS and scipy write it) or
+``rx, ry, rz`` (a rotation vector: axis times angle in radians, as Universal Robots' TCP pose and
+OpenCV's rvec write it), 3-D traces only; a zero, non-finite or non-unit quaternion is an error naming
+its line (``ripcli.io.quaternions``, | |q| - 1 | <= 0.005), and a header naming only some of a set's
+columns, or both sets, is an error; whitespace around cells (also
 before a quoted one, or after it, as Python's csv reads ``"t" ,"x"``) is ignored; blank lines are
 skipped; a quote that is never closed is an error naming the line it opened on. Every error is a TraceError naming the
 file and the line.
@@ -24,6 +29,7 @@ from __future__ import annotations
 import codecs
 import csv
 import io
+import math
 import os
 import re
 import warnings
@@ -37,6 +43,7 @@ from numpy.typing import NDArray
 from ripcli.core.units import MAX_NS, NS_PER_S
 from ripcli.errors import RipcliWarning, TraceError
 from ripcli.io.files import MAX_STDIN_BYTES, read_errors, read_stdin_bounded
+from ripcli.io.quaternions import UNIT_TOLERANCE, checked_orientations
 
 # one way to match each number: "[0-9]+\.?[0-9]*" would backtrack quadratically on a long bad cell
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
@@ -56,12 +63,18 @@ class CsvTrace:
     positions : ndarray (n, d)       the file's units, d = n_dims
     n_dims : 2 or 3
     origin_ns : the file's t (ns) that became 0; 0 unless the file's times went below 0
+    orientations : ndarray (n, 4) x, y, z, w, unit, or None   the tool's orientation (qx..qw or rx..rz)
     """
 
     times_ns: NDArray[np.int64]
     positions: NDArray[np.float64]
     n_dims: int
     origin_ns: int = 0
+    orientations: NDArray[np.float64] | None = None
+
+
+QUATERNION_COLUMNS = ("qx", "qy", "qz", "qw")
+ROTATION_VECTOR_COLUMNS = ("rx", "ry", "rz")
 
 
 def parse_seconds_ns(text: str) -> int:
@@ -82,8 +95,8 @@ def _cut(text: str, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]]:
-    """Indices of t and of x, y[, z] in the header row."""
+def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int], list[int]]:
+    """Indices of t, of x, y[, z] and of the orientation's columns (qx..qw, rx..rz or none) in the header."""
     names = [cell.strip().lower() for cell in cells]
     if names:
         names[0] = _uncommented(names[0]).strip()
@@ -98,7 +111,30 @@ def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]
     for name in ["t", *dims]:
         if names.count(name) > 1:
             raise TraceError(f"{path}:{line_no}: header names column {name!r} twice")
-    return names.index("t"), [names.index(name) for name in dims]
+    return names.index("t"), [names.index(name) for name in dims], _orientation_columns(path, line_no, names, dims)
+
+
+def _orientation_columns(path: Path, line_no: int, names: list[str], dims: list[str]) -> list[int]:
+    """Indices of qx, qy, qz, qw or of rx, ry, rz; [] when the header names neither set."""
+    found = []
+    for columns in (QUATERNION_COLUMNS, ROTATION_VECTOR_COLUMNS):
+        present = [name for name in columns if name in names]
+        if present and len(present) < len(columns):
+            missing = ", ".join(name for name in columns if name not in names)
+            raise TraceError(f"{path}:{line_no}: header names {', '.join(present)} but not {missing} - an "
+                             f"orientation needs all of {','.join(columns)}")
+        for name in present:
+            if names.count(name) > 1:
+                raise TraceError(f"{path}:{line_no}: header names column {name!r} twice")
+        if present:
+            found.append(columns)
+    if len(found) > 1:
+        raise TraceError(f"{path}:{line_no}: header names both a quaternion (qx,qy,qz,qw) and a rotation vector "
+                         f"(rx,ry,rz) - keep one orientation")
+    if found and "z" not in dims:
+        raise TraceError(f"{path}:{line_no}: header names an orientation ({','.join(found[0])}) but no z - a "
+                         f"tool orientation needs a 3-D trace")
+    return [names.index(name) for name in found[0]] if found else []
 
 
 def _uncommented(header: str) -> str:
@@ -207,6 +243,9 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
     count, last = 0, None
     t_col: int | None = None
     dim_cols: list[int] = []
+    turn_cols: list[int] = []
+    turns: NDArray[np.float64] | None = None
+    block_turns: list[list[float]] = []
     reader = csv.reader(lines, _dialect(head))
     line_no = 0
     previous = ""
@@ -220,9 +259,11 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
             if not cells or not any(cell.strip() for cell in cells):
                 continue
             if t_col is None:
-                t_col, dim_cols = _columns(path, line_no, cells)
-                width, named = max(t_col, *dim_cols) + 1, len(cells)
+                t_col, dim_cols, turn_cols = _columns(path, line_no, cells)
+                width, named = max(t_col, *dim_cols, *turn_cols) + 1, len(cells)
                 positions = np.empty((capacity, len(dim_cols)), dtype=np.float64)
+                if turn_cols:
+                    turns = np.empty((capacity, len(turn_cols)), dtype=np.float64)
                 continue
             if len(cells) < width:
                 raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header needs {width}")
@@ -231,6 +272,12 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
                                  f"columns (a value under no column would be lost; name it in the header)")
             t = _cell_time(path, line_no, cells[t_col])
             block_rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
+            if turn_cols:  # only for a trace with an orientation: position-only rows pay nothing
+                turn = [_cell_float(path, line_no, cells[col], col) for col in turn_cols]
+                if len(turn) == 4 and not abs(math.sqrt(sum(v * v for v in turn)) - 1.0) <= UNIT_TOLERANCE:
+                    where = f"{path}:{line_no}"
+                    checked_orientations(np.array([turn]), lambda _, at=where: at, TraceError)
+                block_turns.append(turn)
             if last is not None and t <= last:
                 verb = "repeats" if t == last else "goes backwards"
                 raise TraceError(f"{path}:{line_no}: timestamp {_cut(cells[t_col].strip())} {verb} - t must "
@@ -241,11 +288,13 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
             last = t
             previous = cells[t_col]
             if len(block_times) == ROW_BLOCK:
+                _store_turns(turns, count, block_turns)
                 count = _store(times, positions, count, block_times, block_rows)
     except csv.Error as exc:
         raise TraceError(f"{path}:{reader.line_num}: not a CSV row ({str(exc)[:80]})") from exc
     if t_col is None:
         raise TraceError(f"{path}: empty file - expected a header row t,x,y[,z] and samples")
+    _store_turns(turns, count, block_turns)
     count = _store(times, positions, count, block_times, block_rows)
     if count < 2:
         raise TraceError(f"{path}: {count} sample(s) - a trace needs at least 2")
@@ -260,7 +309,24 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
     times_ns = times[:count]
     if origin:
         times_ns -= np.int64(origin)
-    return CsvTrace(times_ns, positions[:count], len(dim_cols), origin)
+    return CsvTrace(times_ns, positions[:count], len(dim_cols), origin,
+                    None if turns is None else _quaternions(turns[:count]))
+
+
+def _store_turns(turns: NDArray[np.float64] | None, count: int, block: list[list[float]]) -> None:
+    if turns is not None and block:
+        turns[count:count + len(block)] = block
+    block.clear()
+
+
+def _quaternions(turns: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit quaternions (n, 4) x, y, z, w from the rows read: checked quaternions as they are (unit to
+    rounding) or normalised, rotation vectors through scipy's Rotation (any finite one is a rotation)."""
+    if turns.shape[1] == 4:
+        return checked_orientations(turns, lambda i: f"row {i + 1}", TraceError)  # each row checked already
+    from scipy.spatial.transform import Rotation  # deferred: position-only traces never need it
+
+    return Rotation.from_rotvec(turns).as_quat()
 
 
 def _store(times: NDArray[np.int64], positions: NDArray[np.float64], count: int, block_times: list[int],

@@ -10,8 +10,9 @@ Boundary helper: no ripcli types, plain values out. Two jobs:
   bag's ROS 2 distribution (``ros_distro`` in metadata.yaml; else the latest). Message-compressed
   payloads (zstd frames) are decompressed first, so a storage file taken out of such a bag reads too.
 
-The pose message types: geometry_msgs PoseStamped, PoseWithCovarianceStamped, PointStamped,
-TransformStamped, nav_msgs Odometry; tf2_msgs TFMessage on /tf and /tf_static.
+The pose message types: geometry_msgs Pose (no header: log times), PoseStamped,
+PoseWithCovarianceStamped, PointStamped, TransformStamped, nav_msgs Odometry (each but PointStamped
+with the tool's orientation); tf2_msgs TFMessage on /tf and /tf_static.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from ripcli.io.compression import ZSTD_MAGIC, OverCap, unzstd
 INSTALL = "pip install 'ripcli[ros2]'"
 MAX_MESSAGE_BYTES = 64 * 1024**2  # one decompressed message: a pose is ~100 bytes
 
+POSE = "geometry_msgs/msg/Pose"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POSE_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
@@ -50,6 +52,7 @@ def _quaternion(q: Any) -> tuple[float, float, float, float]:
 
 # type -> message -> (position, orientation x, y, z, w); a point has no orientation
 POSE_TYPES: Mapping[str, Callable[[Any], tuple[tuple, tuple]]] = {
+    POSE: lambda m: (_vector(m.position), _quaternion(m.orientation)),  # no header: log times, no frame
     POSE_STAMPED: lambda m: (_vector(m.pose.position), _quaternion(m.pose.orientation)),
     POSE_WITH_COVARIANCE_STAMPED: lambda m: (_vector(m.pose.pose.position), _quaternion(m.pose.pose.orientation)),
     POINT_STAMPED: lambda m: (_vector(m.point), IDENTITY),
@@ -141,6 +144,8 @@ class Decoder:
         try:
             position, orientation = POSE_TYPES[msgtype](message)
             child = str(getattr(message, "child_frame_id", ""))
+            if msgtype == POSE:  # a bare Pose: a stamp of 0 (the reader takes the log times) and no frame
+                return Stamped(0, "", position, orientation, child)
             return Stamped(_stamp_ns(message.header), str(message.header.frame_id), position, orientation, child)
         except (AttributeError, TypeError) as exc:
             raise Ros2Error(f"fields do not match {msgtype} ({first_line(exc)})") from exc

@@ -48,6 +48,8 @@ def _ros2_message(typestore: Any, message_type: str, stamp_ns: int, frame_id: st
     orientation = types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
     pose = types["geometry_msgs/msg/Pose"](position=point, orientation=orientation)
     covariance = np.zeros(36)
+    if message_type == "geometry_msgs/msg/Pose":  # no header: the bag's log times are the times
+        return pose
     if message_type == "geometry_msgs/msg/PoseStamped":
         return types[message_type](header=header, pose=pose)
     if message_type == "geometry_msgs/msg/PointStamped":
