@@ -15,6 +15,15 @@ Boundary module. The output's extension picks the format; every file is written 
   foxglove.SceneUpdate (fiducials, and obstacles in the world frame), with ``--simulate`` the
   executed trajectory (the stylus reading at the servo rate) on ``/stylus/pose``, and a metadata
   record ``ripcli.reproduction`` holding the summary.
+
+A reproduction with the tool's orientation (``Reproduction.orientations``, issue 30) makes a pose path:
+the CSV gains ``qx,qy,qz,qw`` (``t,x,y,z,qx,qy,qz,qw``); the JSON (version 1.1) gains ``orientation``,
+the exact curve ``Reproduction.orientation_at`` evaluates (scipy's RotationSpline: on piece i,
+R(t) = R_i exp(r(u)) with R_i the knot's rotation ``knots[i]`` (x, y, z, w), u = t - breakpoints[i], and
+r(u) = sum_k coefficients[i][k] u^(3 - k) a rotation vector in rad, exp its rotation; r(0) = 0, so the
+curve passes every knot), and the samples' ``orientations``; the MCAP's path poses and the executed
+``/stylus/pose`` carry the orientation (the identity otherwise). Sampled quaternions are made
+hemisphere-continuous (q and -q are one rotation). A position-only reproduction's files keep their bytes.
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from ripcli.core.arrays import FloatArray
+from ripcli.core.demonstration import hemisphere_continuous
 from ripcli.core.obstacles import Obstacle, as_obstacles
 from ripcli.core.units import NS_PER_S
 from ripcli.errors import OutputError
@@ -41,10 +51,15 @@ from ripcli.simulate.stylus import StylusRun, tracking_error
 
 FORMAT = "ripcli-path"
 VERSION = "1.0"
+ORIENTED_VERSION = "1.1"  # a pose path: the orientation curve and samples (issue 30)
 FORMATS = (".csv", ".json", ".mcap")
 PATH_TOPIC = "/reproduce/path"
 POSES_IN_FRAME = "foxglove.PosesInFrame"
 METADATA_NAME = "ripcli.reproduction"
+ORIENTATION_CONVENTION = ("R(t) = R_i * exp(r_i(u)), u = t - breakpoints[i], breakpoints[i] <= t <= "
+                          "breakpoints[i + 1]; R_i the rotation of knots[i] (quaternion x, y, z, w, tool -> "
+                          "world); r_i(u) = sum_k coefficients[i][k] * u**(3 - k) a rotation vector in rad "
+                          "(axis * angle), exp(r) its rotation; r_i(0) = 0")
 SPLINE_CONVENTION = ("p(t) = sum_k coefficients[i][k] * (t - breakpoints[i])**(3 - k) for "
                      "breakpoints[i] <= t <= breakpoints[i + 1]; t in s, p in m")
 
@@ -109,18 +124,51 @@ def summary(reproduction: Reproduction, model: BehaviourModel, *,
         error = tracking_error(run)
         document["tracking_error"] = {"rms_m": error.rms, "max_m": error.max,
                                       "saturated_ticks": run.n_saturated, "ticks": len(run.times)}
+        if error.orientation_rms is not None:  # the gimbal's reading of the commanded orientation
+            document["tracking_error"].update({"orientation_rms_deg": error.orientation_rms,
+                                               "orientation_max_deg": error.orientation_max,
+                                               "orientation_source": "commanded path (passive gimbal)"})
     return document
+
+
+def sampled_orientations(reproduction: Reproduction, times: FloatArray) -> FloatArray | None:
+    """The tool's orientation (m, 4) at ``times``, hemisphere-continuous; None for a position-only path."""
+    if not reproduction.oriented:
+        return None
+    return hemisphere_continuous(reproduction.orientation_at(times))
+
+
+def sample_poses(reproduction: Reproduction, rate: float) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    """(times, positions, orientations or None) at ``rate`` Hz (``Reproduction.sample``'s times)."""
+    times, positions = reproduction.sample(rate)
+    return times, positions, sampled_orientations(reproduction, times)
 
 
 # ----------------------------------------------------------------------------------------------- CSV
 
-def csv_text(times: FloatArray, positions: FloatArray) -> str:
-    """``t,x,y[,z]`` rows; floats in Python's shortest round-trip form."""
+def csv_text(times: FloatArray, positions: FloatArray, orientations: FloatArray | None = None) -> str:
+    """``t,x,y[,z]`` rows (``t,x,y,z,qx,qy,qz,qw`` with orientations); shortest round-trip float text."""
     names = ("x", "y", "z")[: positions.shape[1]]
-    lines = [",".join(("t", *names))]
-    for t, row in zip(times.tolist(), positions.tolist(), strict=True):
-        lines.append(",".join(repr(v) for v in (t, *row)))
+    if orientations is None:
+        lines = [",".join(("t", *names))]
+        for t, row in zip(times.tolist(), positions.tolist(), strict=True):
+            lines.append(",".join(repr(v) for v in (t, *row)))
+        return "\n".join(lines) + "\n"
+    lines = [",".join(("t", *names, "qx", "qy", "qz", "qw"))]
+    for t, row, q in zip(times.tolist(), positions.tolist(), orientations.tolist(), strict=True):
+        lines.append(",".join(repr(v) for v in (t, *row, *q)))
     return "\n".join(lines) + "\n"
+
+
+def orientation_curve(reproduction: Reproduction) -> dict[str, Any]:
+    """The JSON ``orientation`` object: the exact curve ``Reproduction.orientation_at`` evaluates."""
+    from scipy.spatial.transform import Rotation, RotationSpline
+
+    knots = np.asarray(reproduction.orientations, dtype=np.float64)
+    curve = RotationSpline(reproduction.times, Rotation.from_quat(knots))
+    return {"kind": "rotation-vector cubic", "convention": ORIENTATION_CONVENTION,
+            "breakpoints": _floats(reproduction.times), "knots": _floats(knots),
+            "coefficients": _floats(np.transpose(curve.interpolator.c, (1, 0, 2)))}
 
 
 # ---------------------------------------------------------------------------------------------- JSON
@@ -129,9 +177,10 @@ def path_document(reproduction: Reproduction, model: BehaviourModel, rate: float
                   run: StylusRun | None = None) -> dict:
     """The .json document: the exact spline, its samples at ``rate`` Hz, and the summary."""
     spline = reproduction.spline
-    times, positions = reproduction.sample(rate)
+    times, positions, orientations = sample_poses(reproduction, rate)
     document: dict[str, Any] = {
-        "format": FORMAT, "version": VERSION, "units": {"t": "s", "position": "m"},
+        "format": FORMAT, "version": VERSION if orientations is None else ORIENTED_VERSION,
+        "units": {"t": "s", "position": "m"},
         "spline": {"kind": "cubic", "boundary": "clamped (zero velocity at both ends)",
                    "convention": SPLINE_CONVENTION, "breakpoints": _floats(spline.x),
                    "coefficients": _floats(np.transpose(spline.c, (1, 0, 2)))},
@@ -139,10 +188,17 @@ def path_document(reproduction: Reproduction, model: BehaviourModel, rate: float
         "samples": {"rate_hz": float(rate), "t": _floats(times), "positions": _floats(positions)},
         "summary": summary(reproduction, model, run=run),
     }
+    if orientations is not None:  # keys only then: a position-only document keeps its bytes
+        document["units"]["orientation"] = "unit quaternion x, y, z, w (tool -> world)"
+        document["orientation"] = orientation_curve(reproduction)
+        document["knots"]["orientations"] = _floats(reproduction.orientations)
+        document["samples"]["orientations"] = _floats(orientations)
     if run is not None:
         document["executed"] = {"rate_hz": 1.0 / float(run.times[1] - run.times[0]) if len(run.times) > 1
                                 else None, "t": _floats(run.times - run.times[0]),
                                 "positions": _floats(run.positions)}
+        if run.orientations is not None:
+            document["executed"]["orientations"] = _floats(run.orientations)
     return document
 
 
@@ -159,10 +215,15 @@ def _ns(seconds: FloatArray) -> np.ndarray:
     return np.rint(np.asarray(seconds, dtype=np.float64) * NS_PER_S).astype(np.int64)
 
 
-def _path_payload(positions: FloatArray) -> bytes:
+def _path_payload(positions: FloatArray, orientations: FloatArray | None = None) -> bytes:
     full = positions if positions.shape[1] == 3 else np.column_stack([positions, np.zeros(len(positions))])
-    poses = [f'{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":{mcap_io.IDENTITY_JSON}}}'
-             for x, y, z in full.tolist()]
+    if orientations is None:
+        poses = [f'{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":{mcap_io.IDENTITY_JSON}}}'
+                 for x, y, z in full.tolist()]
+    else:
+        poses = [f'{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},"orientation":'
+                 f'{{"x":{qx!r},"y":{qy!r},"z":{qz!r},"w":{qw!r}}}}}'
+                 for (x, y, z), (qx, qy, qz, qw) in zip(full.tolist(), orientations.tolist(), strict=True)]
     return (f'{{"timestamp":{mcap_io.stamp_json(0)},"frame_id":"{mcap_io.WORLD_FRAME}","poses":['
             + ",".join(poses) + "]}").encode()
 
@@ -207,12 +268,12 @@ def mcap_bytes(reproduction: Reproduction, model: BehaviourModel, fiducials: Map
     writer.add_message(channels[mcap_io.SCENE_TOPIC], 0, mcap_io.scene_update_payload(0, names), 0, 0)
     if obstacles:
         writer.add_message(channels[mcap_io.SCENE_TOPIC], 0, _obstacle_payload(obstacles), 0, 1)
-    _, positions = reproduction.sample(rate)
-    writer.add_message(channels[PATH_TOPIC], 0, _path_payload(positions), 0, 0)
+    _, positions, orientations = sample_poses(reproduction, rate)
+    writer.add_message(channels[PATH_TOPIC], 0, _path_payload(positions, orientations), 0, 0)
     if run is not None:
         ns = _ns(run.times - run.times[0])
-        for sequence, (t, payload) in enumerate(zip(ns.tolist(), mcap_io.pose_payloads(ns, run.positions),
-                                                    strict=True)):
+        payloads = mcap_io.pose_payloads(ns, run.positions, run.orientations)
+        for sequence, (t, payload) in enumerate(zip(ns.tolist(), payloads, strict=True)):
             writer.add_message(channels[mcap_io.POSE_TOPIC], t, payload, t, sequence)
     writer.finish()
     return buffer.getvalue()
@@ -226,7 +287,7 @@ def path_text(kind: str, reproduction: Reproduction, model: BehaviourModel, *, r
     if not (rate > 0 and np.isfinite(rate)):
         raise OutputError(f"sample rate must be positive, got {rate} Hz (use --rate).")
     if kind == ".csv":
-        return csv_text(*reproduction.sample(rate))
+        return csv_text(*sample_poses(reproduction, rate))
     if kind == ".json":
         document = path_document(reproduction, model, rate, run=run)
         return json.dumps(document, separators=(",", ":"), allow_nan=False) + "\n"
@@ -245,7 +306,7 @@ def write_path(target: str | os.PathLike[str], reproduction: Reproduction, model
     if not (rate > 0 and np.isfinite(rate)):
         raise OutputError(f"{target}: sample rate must be positive, got {rate} Hz (use --rate).")
     if kind == ".csv":
-        write_text_atomic(target, csv_text(*reproduction.sample(rate)))
+        write_text_atomic(target, csv_text(*sample_poses(reproduction, rate)))
     elif kind == ".json":
         document = path_document(reproduction, model, rate, run=run)
         write_text_atomic(target, json.dumps(document, separators=(",", ":"), allow_nan=False) + "\n")

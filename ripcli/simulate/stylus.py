@@ -105,6 +105,9 @@ class StylusRun:
     velocities : ndarray of shape (n, d)     m/s, v_k
     forces : ndarray of shape (n, d)         N, actuator force F_k after saturation (without gravity)
     n_saturated : int                        ticks at which the force limit was active
+    commanded_orientations : ndarray (n, 4) or None   the tool orientation commanded at each tick
+    orientations : ndarray (n, 4) or None    the gimbal's reading of the tool's orientation
+                                             (``follow_orientation``); None: a position-only run
     """
 
     times: FloatArray
@@ -114,6 +117,8 @@ class StylusRun:
     velocities: FloatArray
     forces: FloatArray
     n_saturated: int = 0
+    commanded_orientations: FloatArray | None = None
+    orientations: FloatArray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "times", frozen_array(self.times, ndim=1, name="times"))
@@ -122,6 +127,12 @@ class StylusRun:
             if array.shape != (len(self.times), array.shape[1]):
                 raise ValueError(f"`{name}` must have one row per time, got shape {array.shape}.")
             object.__setattr__(self, name, array)
+        for name in ("commanded_orientations", "orientations"):
+            if getattr(self, name) is not None:
+                array = frozen_array(getattr(self, name), ndim=2, name=name)
+                if array.shape != (len(self.times), 4):
+                    raise ValueError(f"`{name}` must be (n, 4) quaternions, one per time, got {array.shape}.")
+                object.__setattr__(self, name, array)
 
 
 @dataclass(frozen=True)
@@ -130,6 +141,8 @@ class TrackingError:
 
     rms: float  # m, root mean square over the ticks
     max: float  # m, largest
+    orientation_rms: float | None = None  # deg, angle between reading and command (None: position only)
+    orientation_max: float | None = None  # deg
 
 
 def simulate(times: FloatArray, setpoints: FloatArray, params: StylusParameters = StylusParameters(),
@@ -168,7 +181,41 @@ def simulate(times: FloatArray, setpoints: FloatArray, params: StylusParameters 
 def tracking_error(run: StylusRun) -> TrackingError:
     """RMS and maximum of |reading - set point| over the run's ticks, in metres."""
     distance = np.linalg.norm(run.positions - run.setpoints, axis=1)
-    return TrackingError(rms=float(np.sqrt(np.mean(distance**2))), max=float(distance.max()))
+    if run.orientations is None or run.commanded_orientations is None:
+        return TrackingError(rms=float(np.sqrt(np.mean(distance**2))), max=float(distance.max()))
+    dots = np.clip(np.abs(np.einsum("ij,ij->i", run.orientations, run.commanded_orientations)), 0.0, 1.0)
+    angles = np.degrees(2.0 * np.arccos(dots))  # q and -q alike
+    return TrackingError(rms=float(np.sqrt(np.mean(distance**2))), max=float(distance.max()),
+                         orientation_rms=float(np.sqrt(np.mean(angles**2))), orientation_max=float(angles.max()))
+
+
+GIMBAL_NOISE_DEG = 0.05  # deg, per-axis std of the gimbal encoders' reading noise (as the pour scenario's)
+
+
+def follow_orientation(run: StylusRun, commanded: FloatArray, *, rng: np.random.Generator,
+                       noise_deg: float = GIMBAL_NOISE_DEG) -> StylusRun:
+    """The run with the tool's orientation: the commanded path itself, read through the gimbal.
+
+    The Phantom Premium 1.5 exerts force, not torque: its wrist gimbal is passive and only measures
+    the tool's orientation. The simulated hand (or an ideal robot wrist) holds the tool at the commanded
+    orientation, so the reading is the command composed with the encoders' noise (a rotation vector of
+    per-axis std ``noise_deg``, one normal (ticks, 3) draw from ``rng``); ``tracking_error`` reports the
+    angle between the two. No orientation servo is simulated (a stated simplification: the position's
+    PD dynamics are not mirrored for the wrist).
+    """
+    from scipy.spatial.transform import Rotation  # deferred: position-only runs never need it
+
+    q = np.asarray(commanded, dtype=np.float64)
+    if q.shape != (len(run.times), 4):
+        raise InputError(f"commanded orientations must be (ticks, 4) = ({len(run.times)}, 4), got {q.shape}.")
+    reading = Rotation.from_quat(q)
+    if noise_deg > 0:
+        reading = reading * Rotation.from_rotvec(rng.normal(0.0, math.radians(noise_deg), size=(len(q), 3)))
+    read = reading.as_quat()
+    read *= np.where(np.einsum("ij,ij->i", read, q) < 0, -1.0, 1.0)[:, None]  # the command's hemisphere
+    return StylusRun(times=run.times, setpoints=run.setpoints, positions=run.positions,
+                     true_positions=run.true_positions, velocities=run.velocities, forces=run.forces,
+                     n_saturated=run.n_saturated, commanded_orientations=q, orientations=read)
 
 
 def _servo_reference(times: FloatArray, setpoints: FloatArray, rate: float) -> tuple[FloatArray, FloatArray]:
