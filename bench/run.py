@@ -55,6 +55,7 @@ SECTIONS = [
     "memory",
     "size",
     "routes",
+    "pour",
 ]
 
 ROOT = Path(__file__).resolve().parent.parent
