@@ -145,7 +145,9 @@ def time_ordered_fit(samples: FloatArray, floor: FloatArray, n_effective: float,
         if score < best_score - 1e-9:
             best, best_score = result.mixture, score
     assert best is not None
-    return affine_mixture(best, 1.0 / scale, np.zeros(len(scale)))
+    back = affine_mixture(best, 1.0 / scale, np.zeros(len(scale)))
+    covariances = 0.5 * (back.covariances + np.transpose(back.covariances, (0, 2, 1)))  # exactly symmetric
+    return GaussianMixture(weights=back.weights, means=back.means, covariances=covariances)
 
 
 def segment_orientation(segment: Segment, demos: Sequence[Demonstration], spans: Sequence[tuple[int, int]],

@@ -487,9 +487,9 @@ class _Reader:
                 raise self.fail(f"{where}.routes", f"names {len(listed)} routes but the mixture has "
                                                    f"{mixture.n_components} components.")
             routes = tuple(self.integer(v, f"{where}.routes[{i}]", 0, MAX_COMPONENTS - 1) for i, v in enumerate(listed))
+        base = self.unit_quaternion(orientation["base"], f"{where}.base")
         try:
-            return SegmentOrientation(base=self.unit_quaternion(orientation["base"], f"{where}.base"),
-                                      mixture=mixture, frame=frame, routes=routes)
+            return SegmentOrientation(base=base, mixture=mixture, frame=frame, routes=routes)
         except ValueError as exc:
             raise self.fail(where, str(exc)) from exc
 
