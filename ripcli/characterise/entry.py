@@ -158,7 +158,8 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     return Characterisation(model=model, candidates=candidates, verdicts=tuple(culled.verdicts),
                             kept=tuple(culled.kept), segments=segments, fits=tuple(fits),
                             threshold=rip_search.rip_threshold(demos, config.rip_threshold),
-                            provenance=model.provenance, orientations=candidate_orientations(demos, candidates))
+                            provenance=model.provenance,
+                            orientations=candidate_orientations(demos, [v.rip for v in culled.verdicts]))
 
 
 def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rip_search.RelationalInterestPoint],
