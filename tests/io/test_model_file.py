@@ -327,7 +327,8 @@ def test_a_1_4_model_loads_unchanged(rng: np.random.Generator) -> None:
 # --- files written by the real earlier commits (fixtures/models/README.md names each commit) -------
 
 OLD_MODELS = Path(__file__).resolve().parents[2] / "fixtures" / "models"
-VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5")
+VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5", "1.6")
+OLD_NAMES = {"1.6": "pour"}  # a line drawing has no tool orientation: 1.6's file is a pour (README.md there)
 
 
 def _covariance_from_file(entries: list[float], blocks: list[list[int]] | None, dims: int) -> np.ndarray:
@@ -345,11 +346,12 @@ def _covariance_from_file(entries: list[float], blocks: list[list[int]] | None, 
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_a_file_written_by_the_commit_of_each_format_version_loads_verified(version: str) -> None:
-    path = OLD_MODELS / f"line-drawing-{version}.json"
+    name = OLD_NAMES.get(version, "line-drawing")
+    path = OLD_MODELS / f"{name}-{version}.json"
     document = json.loads(path.read_text())
     assert document["version"] == version
     model = load_model(path, verify=True, require_digest=True)  # the old commit's digest, checked
-    assert model.name == "line-drawing" and list(model.fiducials) == document["fiducials"]
+    assert model.name == name and list(model.fiducials) == document["fiducials"]
     assert len(model.rips) == len(document["rips"])
     for rip, stored in zip(model.rips, document["rips"], strict=True):
         assert rip.kind == stored["kind"] and list(rip.fiducials) == stored["fiducials"]
@@ -369,5 +371,6 @@ def test_a_file_written_by_the_commit_of_each_format_version_loads_verified(vers
 
 def test_the_old_files_cover_every_format_version() -> None:
     major, minor = VERSION
-    assert {f"line-drawing-{major}.{m}.json" for m in range(minor + 1)} <= {p.name for p in OLD_MODELS.iterdir()}, \
+    assert {f"{OLD_NAMES.get(f'{major}.{m}', 'line-drawing')}-{major}.{m}.json" for m in range(minor + 1)} <= {
+        p.name for p in OLD_MODELS.iterdir()}, \
         "a new format version needs a file written by its commit in fixtures/models/ (README.md there)"

@@ -90,3 +90,18 @@ def test_the_digest_covers_the_orientation(oriented):
     document["rips"][_pour_index(document)]["orientation_spread"] += 0.5
     with pytest.raises(ModelFileError, match="digest mismatch"):
         model_from_dict(document, source="m.json")
+
+
+def test_the_1_6_fixture_reads_the_pours_tilt_in_the_cups_frame():
+    from pathlib import Path
+
+    from scipy.spatial.transform import Rotation
+
+    from ripcli.io.model_file import load_model
+
+    model = load_model(Path(__file__).resolve().parents[2] / "fixtures" / "models" / "pour-1.6.json",
+                       require_digest=True)
+    (pour,) = [rip for rip in model.rips if rip.orientation_frame == "cup"]
+    assert 0 < pour.orientation_spread < 5
+    np.testing.assert_allclose(np.degrees(Rotation.from_quat(pour.orientation).as_rotvec()), [0, 100, 0], atol=3)
+    assert model.oriented and all(segment.orientation.mixture.n_features == 4 for segment in model.segments)
