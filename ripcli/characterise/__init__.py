@@ -11,6 +11,8 @@ It owns, in pipeline order:
 - ``segment_fit``: one mixture per segment by split/merge EM (2.1.4), with the physical floor;
 - ``budget``: a ceiling on the model's size in doubles (section 4, ``--max-doubles``);
 - ``calibration``: leave-one-demonstration-out scores for recognition's default threshold;
+- ``orientation``: the tool's orientation at the RIPs and a (t, r) mixture per segment (oriented
+  demonstrations only; docs/design.md, "The tool's orientation in the model");
 - ``config``: ``CharacteriseConfig`` (the parameters) and ``Progress`` (what a callback hears);
 - ``entry``: ``characterise``, which runs them all.
 """

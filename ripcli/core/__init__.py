@@ -12,10 +12,12 @@ It owns:
   rule (MIN_SEGMENT_LENGTH) and the Subtrajectory and Segment values;
 - ``rips``: the RIP templates as geometry (eq. 1-3: placing a RIP in a scene, section 2.2.1) and the
   speed rule at a RIP; the search for RIPs is ripcli.characterise's;
-- ``obstacles``: a scene's obstacles as signed-distance shapes (reproduction's collision term).
+- ``obstacles``: a scene's obstacles as signed-distance shapes (reproduction's collision term);
+- ``rotations``: quaternion products, log/exp maps at a base rotation, the mean rotation and its spread
+  in degrees (the tool's orientation; no Euler angles).
 
 Import-free on purpose: ``ripcli --help`` imports this package without numpy. Import a module
 (``from ripcli.core.demonstration import Demonstration``).
 """
 
-__all__ = ["arrays", "demonstration", "frames", "normalisation", "obstacles", "rips", "units"]
+__all__ = ["arrays", "demonstration", "frames", "normalisation", "obstacles", "rips", "rotations", "units"]

@@ -19,6 +19,7 @@ The steps map onto modules and named functions:
 * timing ...... the joined path at rest at its pauses (:func:`ease_into_pauses`), smooth through the
   RIPs passed in motion (:func:`smooth_through_rips`)
 * clearance ... the joined path and the spline kept out of the obstacles
+* orientation . the tool's orientation at the knots of an oriented model (:func:`path_orientations`)
 * behaviour ... one segment (:func:`generate_subtrajectory`) and the whole behaviour (:func:`reproduce`)
 * gmr ......... the GMR mean path the paper argues against (:func:`gmr_path`)
 * execute ..... execution on the simulated PD-controlled stylus (:func:`execute`)
