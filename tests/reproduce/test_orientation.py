@@ -71,3 +71,18 @@ def test_a_position_only_model_makes_a_position_only_path():
     cup, cup_q = cup_pose(np.random.default_rng(1))
     path = reproduce(model, {"start": START, "cup": cup}, orientations={"cup": cup_q})
     assert not path.oriented
+
+
+def test_an_aligned_model_carries_the_orientation_too():
+    """``--align dtw``: the (t, r) mixture is on the aligned clock, the knots map it to real time."""
+    from ripcli.simulate.pour import pour_checks, random_pour_scene, synthesise_pour
+
+    rng = np.random.default_rng(SEED + 5)
+    demos = [synthesise_pour(rng=rng, rate=100.0) for _ in range(6)]
+    model = characterise(demos, CharacteriseConfig(calibrate=False, align="dtw"), rng=np.random.default_rng(0)).model
+    assert all(segment.timing is not None and segment.orientation is not None for segment in model.segments)
+    for k in range(3):
+        scene, orientations = random_pour_scene(np.random.default_rng([SEED, k]))
+        path = reproduce(model, scene, orientations=orientations)
+        check = pour_checks(path.spline(path.times), path.orientations, scene, orientations)
+        assert check.poured and check.orientation_error < 5.0 and check.position_error < 0.002
