@@ -41,7 +41,7 @@ from ripcli.cli import cli
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, LogError, ModelFileError, RipcliWarning
 from ripcli.io import mcap as mcap_io
-from ripcli.io.model_file import MAX_FILE_BYTES, model_from_dict, model_from_text, payload_digest
+from ripcli.io.model_file import MAX_FILE_BYTES, VERSION, model_from_dict, model_from_text, payload_digest
 from tests.support.environment import RIPCLI
 from tests.support.seed import SEED
 
@@ -465,7 +465,7 @@ MODELS: dict[str, tuple[Callable[[Valid, Path], Path], str]] = {
     "10^7 components": (_ten_million_components, "bytes is over the model file limit"),
     "old version": (_mutated(lambda doc: doc.__setitem__("version", "0.9")), "version 0.9 is not supported"),
     "newer major version": (_mutated(lambda doc: doc.__setitem__("version", "2.0")),
-                            r"version 2.0 is newer than this ripcli reads \(1.5\)"),
+                            rf"version 2.0 is newer than this ripcli reads \({VERSION[0]}.{VERSION[1]}\)"),
     "version not MAJOR.MINOR": (_mutated(lambda doc: doc.__setitem__("version", "1")), "MAJOR.MINOR"),
     "version in Arabic-Indic digits": (_mutated(lambda doc: doc.__setitem__("version", "\u0661.\u0660")),
                                        "MAJOR.MINOR"),
@@ -631,7 +631,7 @@ def test_ten_million_components_fail_fast(valid: Valid, tmp_path: Path) -> None:
 def test_tolerated_model_changes_load_with_a_warning(valid: Valid, tmp_path: Path) -> None:
     """Unknown fields and a newer minor version load (exit 0), each with one warning line."""
     document = valid.document
-    document["version"] = "1.9"
+    document["version"] = "1.99"  # newer than any minor version this ripcli reads
     document["comment"] = "from team B"
     document["rips"][0]["colour"] = "red"
     path = write_json(tmp_path / "newer.json", with_digest(document))
@@ -640,7 +640,7 @@ def test_tolerated_model_changes_load_with_a_warning(valid: Valid, tmp_path: Pat
     assert result.stdout.startswith(f"{path}: ok (sha256:")
     warnings_seen = [line for line in result.stderr.splitlines() if line.startswith("ripcli: warning: ")]
     assert len(warnings_seen) == 3, result.stderr
-    assert any("1.9 is newer than 1.5" in line for line in warnings_seen)
+    assert any(f"1.99 is newer than {VERSION[0]}.{VERSION[1]}" in line for line in warnings_seen)
     assert any("ignoring unknown field(s) comment" in line for line in warnings_seen)
     assert any("rips[0]: ignoring unknown field(s) colour" in line for line in warnings_seen)
 
