@@ -1,9 +1,10 @@
 """Foxglove protobuf messages (as the Foxglove SDK logs them) through ``mcap-protobuf-support``.
 
 Boundary helper (extra ``ripcli[foxglove]``): payload bytes + the channel's schema (a protobuf
-FileDescriptorSet, as MCAP carries it) -> plain values. Reads ``foxglove.PoseInFrame`` (the pose)
-and ``foxglove.FrameTransforms`` (fiducials on /tf, /tf_static); the message classes come from the
-schema in the file, so no generated code is needed and any version of the schemas reads.
+FileDescriptorSet, as MCAP carries it) -> plain values. Reads ``foxglove.PoseInFrame`` (the pose;
+``PosesInFrame`` of one pose a message too) and ``foxglove.FrameTransforms`` (fiducials on /tf,
+/tf_static); the message classes come from the schema in the file, so no generated code is needed
+and any version of the schemas reads.
 """
 
 from __future__ import annotations
@@ -18,6 +19,10 @@ INSTALL = "pip install 'ripcli[foxglove]'"
 
 class ProtobufError(ValueError):
     """A payload or schema that does not decode (the caller names the file and message)."""
+
+
+class SeveralPoses(ProtobufError):
+    """A foxglove.PosesInFrame holding other than one pose (args[0]: how many)."""
 
 
 class MissingProtobuf(ImportError):
@@ -53,10 +58,16 @@ class Decoder:
             raise ProtobufError(first_line(exc)) from exc
 
     def pose(self, schema: Any, payload: bytes | memoryview) -> tuple[int, str, tuple, tuple]:
-        """foxglove.PoseInFrame -> (timestamp ns, frame_id, position xyz, orientation xyzw)."""
+        """foxglove.PoseInFrame (or a PosesInFrame of one pose) -> (timestamp ns, frame_id, position xyz,
+        orientation xyzw)."""
         message = self.message(schema, payload)
         try:
-            pose = message.pose
+            if schema.name == "foxglove.PosesInFrame":
+                if len(message.poses) != 1:
+                    raise SeveralPoses(len(message.poses))
+                pose = message.poses[0]
+            else:
+                pose = message.pose
             return (_stamp_ns(message.timestamp), str(message.frame_id), _xyz(pose.position),
                     _xyzw(pose.orientation))
         except AttributeError as exc:

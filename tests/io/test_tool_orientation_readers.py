@@ -214,3 +214,44 @@ def test_csv_resampled_orientations_follow_the_geodesic(tmp_path: Path) -> None:
     middle = Rotation.from_quat(demo.orientations[1])
     assert abs(middle.magnitude() - math.radians(45)) < 1e-12
     assert np.allclose(middle.as_rotvec() / middle.magnitude(), [0, 0, 1], atol=1e-12)
+
+
+def poses_in_frame_json_log(path: Path, per_message: int = 1) -> Path:
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        schema = writer.register_schema("foxglove.PosesInFrame", "jsonschema", b"{}")
+        channel = writer.register_channel("/tracked", "json", schema)
+        for t, p, q in zip(TIMES, POSITIONS.tolist(), turning().tolist(), strict=True):
+            pose = {"position": dict(zip("xyz", p, strict=True)), "orientation": dict(zip("xyzw", q, strict=True))}
+            document = {"timestamp": {"sec": t // 10**9, "nsec": t % 10**9}, "frame_id": "world",
+                        "poses": [pose] * per_message}
+            writer.add_message(channel, log_time=t, publish_time=t, data=json.dumps(document).encode())
+        writer.finish()
+    return path
+
+
+def test_foxglove_poses_in_frame_of_one_pose_a_message_is_a_tool_trace(tmp_path: Path) -> None:
+    demo = recording.replay(poses_in_frame_json_log(tmp_path / "one.mcap"))
+    assert demo.positions.tobytes() == POSITIONS.tobytes()
+    assert same_rotations(demo.orientations, turning()) and continuous(demo.orientations)
+    with pytest.raises(LogError, match=r"message 0 on /tracked holds 2 poses - ripcli reads a foxglove.PosesInFrame "
+                                       r"trace as one tool pose per message"):
+        recording.replay(poses_in_frame_json_log(tmp_path / "two.mcap", 2))
+
+
+def test_foxglove_poses_in_frame_protobuf(tmp_path: Path) -> None:
+    from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+    from google.protobuf.timestamp_pb2 import Timestamp
+    from mcap_protobuf.writer import Writer as ProtobufWriter
+
+    path = tmp_path / "sdk.mcap"
+    with path.open("wb") as handle, ProtobufWriter(handle) as writer:
+        for t, p, q in zip(TIMES, POSITIONS.tolist(), turning().tolist(), strict=True):
+            message = PosesInFrame(timestamp=Timestamp(seconds=t // 10**9, nanos=t % 10**9), frame_id="world")
+            pose = message.poses.add()
+            pose.position.x, pose.position.y, pose.position.z = p
+            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = q
+            writer.write_message("/tracked", message, log_time=t, publish_time=t)
+    demo = recording.replay(path)
+    assert same_rotations(demo.orientations, turning()) and demo.positions.tobytes() == POSITIONS.tobytes()

@@ -41,7 +41,7 @@ from ripcli.io import protobuf as protobuf_io
 from ripcli.io import ros2 as ros2_io
 from ripcli.io.compression import MIN_ZSTD_WINDOW, ZSTD_MAGIC, OverCap, unlz4, unzstd, zstd_size_at_most
 from ripcli.io.files import read_bounded, read_errors
-from ripcli.io.mcap.schemas import FRAME_TRANSFORMS, POSE_IN_FRAME
+from ripcli.io.mcap.schemas import FRAME_TRANSFORMS, POSE_IN_FRAME, POSES_IN_FRAME
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 MAX_LOG_BYTES = 2 * 1024**3  # one demonstration; a 10-minute 1 kHz log is 37 MB
@@ -153,7 +153,8 @@ class Content:
 
 ROS2_POSE_TYPES = tuple(ros2_io.POSE_TYPES)
 # schema name -> the message encodings read
-POSE_SCHEMAS = {POSE_IN_FRAME: ("json", "protobuf"), **{name: ("cdr",) for name in ROS2_POSE_TYPES}}
+POSE_SCHEMAS = {POSE_IN_FRAME: ("json", "protobuf"), POSES_IN_FRAME: ("json", "protobuf"),
+                **{name: ("cdr",) for name in ROS2_POSE_TYPES}}
 TF_SCHEMAS = {FRAME_TRANSFORMS: ("json", "protobuf"), ros2_io.TF_MESSAGE: ("cdr",)}
 KNOWN_SCHEMAS = {**POSE_SCHEMAS, **TF_SCHEMAS}
 SQLITE_MAGIC = b"SQLite format 3\x00"

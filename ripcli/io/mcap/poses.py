@@ -27,7 +27,7 @@ from ripcli.io import protobuf as protobuf_io
 from ripcli.io import ros2 as ros2_io
 from ripcli.io import strict_json
 from ripcli.io.mcap.container import Content, Payloads, payload_batches
-from ripcli.io.mcap.schemas import POSE_IN_FRAME
+from ripcli.io.mcap.schemas import POSE_IN_FRAME, POSES_IN_FRAME
 
 MAX_STAMP_SEC = MAX_NS // NS_PER_S  # the largest whole second of an int64 ns time
 
@@ -102,8 +102,21 @@ def stamp_at(document: Any, key: str) -> int:
     return sec * NS_PER_S + nsec
 
 
-def strict_pose_json(path: Path, topic: str,
-                     payloads: list[bytes]) -> tuple[FloatArray, IntArray, str, FloatArray | None]:
+def _one_pose(path: Path, topic: str, i: int, document: Any, schema_name: str) -> Any:
+    """The message's pose: ``pose`` of a PoseInFrame, the only one of a PosesInFrame's ``poses``."""
+    if schema_name != POSES_IN_FRAME:
+        return document
+    poses = field_at(document, "poses")
+    if not isinstance(poses, list):
+        raise KeyError("poses")
+    if len(poses) != 1:
+        raise LogError(f"{path}: message {i} on {topic} holds {len(poses)} poses - ripcli reads a "
+                       f"{POSES_IN_FRAME} trace as one tool pose per message")
+    return {"pose": poses[0]}
+
+
+def strict_pose_json(path: Path, topic: str, payloads: list[bytes],
+                     schema_name: str = POSE_IN_FRAME) -> tuple[FloatArray, IntArray, str, FloatArray | None]:
     """(positions, stamps, first frame, orientations x, y, z, w or None), message by message.
 
     ``pose.orientation`` is optional (hand-made logs leave it out): all messages have one, or none
@@ -116,17 +129,20 @@ def strict_pose_json(path: Path, topic: str,
     for i, payload in enumerate(payloads):
         try:
             document = strict_json.loads(payload, duplicate=strict_json.duplicate_key)
-            positions[i] = [number_at(document, "pose", "position", axis) for axis in "xyz"]
+            pose = _one_pose(path, topic, i, document, schema_name)
+            positions[i] = [number_at(pose, "pose", "position", axis) for axis in "xyz"]
             stamps[i] = stamp_at(document, "timestamp")
-            has = "orientation" in document["pose"]  # a dict: number_at read pose.position
+            has = "orientation" in pose["pose"]  # a dict: number_at read pose.position
             if has:
-                orientations[i] = [number_at(document, "pose", "orientation", axis) for axis in "xyzw"]
+                orientations[i] = [number_at(pose, "pose", "orientation", axis) for axis in "xyzw"]
             if i == 0:
                 frame_id = str(document.get("frame_id", ""))
+        except LogError:
+            raise
         except (ValueError, UnicodeDecodeError) as exc:
             raise LogError(f"{path}: message {i} on {topic} is not JSON ({first_line(exc)})") from exc
         except KeyError as exc:
-            raise LogError(f"{path}: message {i} on {topic} is not a {POSE_IN_FRAME} "
+            raise LogError(f"{path}: message {i} on {topic} is not a {schema_name} "
                            f"(missing or invalid {exc.args[0]})") from exc
         if with_orientation is None:
             with_orientation = has
@@ -137,10 +153,12 @@ def strict_pose_json(path: Path, topic: str,
     return positions, stamps, frame_id, orientations if with_orientation else None
 
 
-def decode_pose_json(path: Path, topic: str, payloads: list[bytes] | Payloads,
-                     want_stamps: bool) -> tuple[FloatArray, IntArray | None, str, FloatArray | None]:
+def decode_pose_json(path: Path, topic: str, payloads: list[bytes] | Payloads, want_stamps: bool,
+                     schema_name: str = POSE_IN_FRAME) -> tuple[FloatArray, IntArray | None, str, FloatArray | None]:
     """(positions, stamps, first frame, orientations or None): the fast decoder a batch at a time; the
-    strict one over every message if it declines any batch."""
+    strict one over every message if it declines any batch (and for a PosesInFrame stream)."""
+    if schema_name != POSE_IN_FRAME:
+        return strict_pose_json(path, topic, payloads, schema_name)  # type: ignore[arg-type]
     n = len(payloads)
     positions = np.empty((n, 3))
     orientations = np.empty((n, 4))
@@ -199,6 +217,9 @@ def decode_pose_protobuf(path: Path, content: Content, channel: Channel,
     for i, payload in enumerate(payloads):
         try:
             stamp, frame, position, orientation = decoder.pose(schema, payload)
+        except protobuf_io.SeveralPoses as exc:
+            raise LogError(f"{path}: message {i} on {channel.topic} holds {exc.args[0]} poses - ripcli reads a "
+                           f"{POSES_IN_FRAME} trace as one tool pose per message") from exc
         except protobuf_io.ProtobufError as exc:
             raise LogError(f"{path}: message {i} on {channel.topic} is not a valid {schema.name} ({exc})") from exc
         positions[i], orientations[i], stamps[i] = position, orientation, stamp

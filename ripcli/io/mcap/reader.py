@@ -264,7 +264,8 @@ def _read_content(path: Path, content: Content, *, topic: str | None, canonical:
             raise LogError(f"{path}: {what} - nothing to read")
         log_times = _log_times_ns(path, pose_topic, log_list)
         if channel.message_encoding == "json":
-            positions, stamps, frame_id, orientations = decode_pose_json(path, pose_topic, payloads, use_stamps)
+            positions, stamps, frame_id, orientations = decode_pose_json(path, pose_topic, payloads, use_stamps,
+                                                                         schema_name)
         elif channel.message_encoding == "protobuf":
             positions, orientations, stamps, frame_id = decode_pose_protobuf(path, content, channel, payloads)
         else:

@@ -20,6 +20,7 @@ METADATA_NAME = "ripcli.demonstration"
 WORLD_FRAME = "world"
 OBJECT_PREFIX = "object/"
 POSE_IN_FRAME = "foxglove.PoseInFrame"
+POSES_IN_FRAME = "foxglove.PosesInFrame"  # read as a tool trace when each message holds one pose
 FRAME_TRANSFORMS = "foxglove.FrameTransforms"
 SCENE_UPDATE = "foxglove.SceneUpdate"
 TOOL_ORIENTATION = "tool_orientation"  # metadata key: true when /stylus/pose's orientations are the tool's
