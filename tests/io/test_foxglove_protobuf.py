@@ -83,7 +83,8 @@ def test_an_encoding_not_read_is_named_not_contradicted(tmp_path: Path) -> None:
     message = str(info.value)
     assert "no pose topic; found /stylus/pose (foxglove.PoseInFrame, flatbuffer encoding - read only as " \
            "json/protobuf)" in message
-    assert "supported types: foxglove.PoseInFrame (json/protobuf), geometry_msgs/msg/PoseStamped (cdr)" in message
+    assert "supported types: foxglove.PoseInFrame (json/protobuf), foxglove.PosesInFrame (json/protobuf), " \
+           "geometry_msgs/msg/Pose (cdr), geometry_msgs/msg/PoseStamped (cdr)" in message
     with pytest.raises(LogError, match="/stylus/pose is foxglove.PoseInFrame in flatbuffer encoding; ripcli reads "
                                        "foxglove.PoseInFrame as json or protobuf only"):
         mcap_io.read_pose_log(path, topic="/stylus/pose")
