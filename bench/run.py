@@ -56,6 +56,7 @@ SECTIONS = [
     "size",
     "routes",
     "live",
+    "pour",
 ]
 
 ROOT = Path(__file__).resolve().parent.parent

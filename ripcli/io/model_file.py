@@ -27,15 +27,17 @@ from ripcli.errors import DataError, ModelFileError, RipcliWarning, first_line
 from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
 from ripcli.io import strict_json
 from ripcli.io.files import read_bounded, read_errors, write_text_atomic
-from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel, SegmentOrientation
 
 FORMAT = "ripcli-model"
-VERSION = (1, 5)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 6)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
 #                   1.5: segments[].timing (an aligned segment's timing map; absent: t is real time)
 #                   1.5: segments[].routes (each component's route; absent: one route)
+#                   1.6: rips[].orientation_spread, .orientation, .orientation_frame and
+#                   segments[].orientation (the tool's orientation; absent: position only)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -53,9 +55,9 @@ _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
              "calibration", "provenance", "digest"}
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
-             "roll_reference"}
+             "roll_reference", "orientation_spread", "orientation", "orientation_frame"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference",
-                 "timing", "routes"}
+                 "timing", "routes", "orientation"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 
@@ -77,6 +79,9 @@ def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
 def written_version(model: BehaviourModel) -> tuple[int, int]:
     """The format version a model is written at: the lowest from 1.4 on whose fields it uses, so a model
     without a newer feature keeps its bytes and loads in readers of 1.4 without a warning."""
+    if any(rip.orientation_spread is not None for rip in model.rips) or any(
+            segment.orientation is not None for segment in model.segments):
+        return (1, 6)
     if any(segment.timing is not None or segment.routes is not None for segment in model.segments):
         return (1, 5)
     return (1, 4)
@@ -102,6 +107,11 @@ def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
            "speed": None if rip.speed is None else float(rip.speed), "frame": rip.frame}
     if rip.reference is not None:
         out["roll_reference"] = _floats(rip.reference)
+    if rip.orientation_spread is not None:  # 1.6
+        out["orientation_spread"] = float(rip.orientation_spread)
+    if rip.orientation is not None:
+        out["orientation"] = _floats(rip.orientation)
+        out["orientation_frame"] = rip.orientation_frame
     return out
 
 
@@ -117,6 +127,12 @@ def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
         out["timing"] = _floats(segment.timing)
     if segment.routes is not None:
         out["routes"] = list(segment.routes)
+    if segment.orientation is not None:  # 1.6
+        orientation = segment.orientation
+        out["orientation"] = {"base": _floats(orientation.base), "frame": orientation.frame,
+                              "mixture": _mixture_to_dict(orientation.mixture)}
+        if orientation.routes is not None:
+            out["orientation"]["routes"] = list(orientation.routes)
     return out
 
 
@@ -361,7 +377,7 @@ class _Reader:
                           enumerate(self.listing(doc["fiducials"], "fiducials", MAX_RIPS * 2)))
         rips = tuple(self.rip(v, f"rips[{i}]", n_dims, set(fiducials))
                      for i, v in enumerate(self.listing(doc["rips"], "rips", MAX_RIPS)))
-        segments = tuple(self.segment(v, f"segments[{i}]", n_dims, len(rips))
+        segments = tuple(self.segment(v, f"segments[{i}]", n_dims, len(rips), set(fiducials))
                          for i, v in enumerate(self.listing(doc["segments"], "segments", MAX_RIPS + 1,
                                                             nonempty=True)))
         calibration = self.calibration(doc["calibration"]) if doc.get("calibration") is not None else None
@@ -424,12 +440,60 @@ class _Reader:
                 raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
                                                            f"{float(np.linalg.norm(reference)):.6g}.")
             fields["reference"] = reference
+        fields.update(self.rip_orientation(rip, where, names))
         try:
             return ModelRip(kind=kind, fiducials=names, frame=frame, **fields)
         except ValueError as exc:
             raise self.fail(where, str(exc)) from exc
 
-    def segment(self, value: Any, where: str, n_dims: int, n_rips: int) -> SegmentModel:
+    def rip_orientation(self, rip: dict[str, Any], where: str, names: tuple[str, ...]) -> dict[str, Any]:
+        """rips[].orientation_spread (degrees), .orientation (unit quaternion) and .orientation_frame (1.6)."""
+        fields: dict[str, Any] = {}
+        if rip.get("orientation_spread") is not None:
+            fields["orientation_spread"] = self.number(rip["orientation_spread"], f"{where}.orientation_spread",
+                                                       nonnegative=True, limit=180.0)
+        if rip.get("orientation") is not None:
+            if "orientation_spread" not in fields:
+                raise self.fail(f"{where}.orientation", "needs orientation_spread beside it.")
+            fields["orientation"] = self.unit_quaternion(rip["orientation"], f"{where}.orientation")
+            frame = rip.get("orientation_frame")
+            if frame is not None and frame not in names:
+                raise self.fail(f"{where}.orientation_frame", f"must be null or one of the RIP's fiducials "
+                                                              f"{list(names)}, got {_shown(frame)}.")
+            fields["orientation_frame"] = frame
+        return fields
+
+    def unit_quaternion(self, value: Any, where: str) -> np.ndarray:
+        q = self.vector(value, where, 4, limit=1.0 + 1e-6)
+        if not math.isclose(float(np.linalg.norm(q)), 1.0, abs_tol=1e-9):
+            raise self.fail(where, f"must be a unit quaternion (x, y, z, w), got length "
+                                   f"{float(np.linalg.norm(q)):.6g}.")
+        return q
+
+    def segment_orientation(self, value: Any, where: str, fiducials: set[str]) -> SegmentOrientation | None:
+        """segments[].orientation (1.6): the base rotation, the frame (a fiducial or null), the mixture over
+        (t, r1, r2, r3) and (with routes) each component's route. Absent: None."""
+        if value is None:
+            return None
+        orientation = self.obj(value, where, {"base", "frame", "mixture", "routes"}, {"base", "mixture"})
+        frame = orientation.get("frame")
+        if frame is not None and frame not in fiducials:
+            raise self.fail(f"{where}.frame", f"must be null or one of the model's fiducials, got {_shown(frame)}.")
+        mixture = self.mixture(orientation["mixture"], f"{where}.mixture", 4)
+        routes = None
+        if orientation.get("routes") is not None:
+            listed = self.listing(orientation["routes"], f"{where}.routes", MAX_COMPONENTS, nonempty=True)
+            if len(listed) != mixture.n_components:
+                raise self.fail(f"{where}.routes", f"names {len(listed)} routes but the mixture has "
+                                                   f"{mixture.n_components} components.")
+            routes = tuple(self.integer(v, f"{where}.routes[{i}]", 0, MAX_COMPONENTS - 1) for i, v in enumerate(listed))
+        base = self.unit_quaternion(orientation["base"], f"{where}.base")
+        try:
+            return SegmentOrientation(base=base, mixture=mixture, frame=frame, routes=routes)
+        except ValueError as exc:
+            raise self.fail(where, str(exc)) from exc
+
+    def segment(self, value: Any, where: str, n_dims: int, n_rips: int, fiducials: set[str]) -> SegmentModel:
         seg = self.obj(value, where, _SEGMENT_KEYS, _SEGMENT_REQUIRED)
         anchors = []
         for key in ("start_rip", "end_rip"):
@@ -453,11 +517,14 @@ class _Reader:
             except ValueError as exc:
                 raise self.fail(f"{where}.timing", str(exc)) from exc
         mixture = self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1)
+        if seg.get("orientation") is not None and n_dims != 3:
+            raise self.fail(f"{where}.orientation", "only a 3-D model has the tool's orientation.")
         return SegmentModel(
             start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"], timing=timing,
             duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
             mixture=mixture, reference=reference, routes=self.routes(seg.get("routes"), f"{where}.routes", mixture),
+            orientation=self.segment_orientation(seg.get("orientation"), f"{where}.orientation", fiducials),
         )
 
     def routes(self, value: Any, where: str, mixture: GaussianMixture) -> tuple[int, ...] | None:
