@@ -24,11 +24,12 @@ import argparse
 import statistics
 import time
 import warnings
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from bench import noise
+from bench import noise, splits
 from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
 from ripcli.simulate import scenarios
@@ -127,22 +128,63 @@ def scaling(quick: bool) -> tuple[list[str], dict[str, Any]]:
                 "ratio_spread": ratio_spread, "large_spread": large_spread, "share_spread": share_spread}
 
 
+THRESHOLD_GAP_BAR = 1.0   # nats/sample: |cheap threshold - full threshold| (a factor e in density per sample)
+NEAR_SHIFT = 0.03        # m: a correct drawing shifted along x by up to this scores down through every threshold
+NEAR_DRAWINGS = 21        # near-threshold drawings per set, shifted evenly across the thresholds' crossings
+NEAR_MARGIN = 0.001       # m beyond the outermost crossings
+
+
+def crossing(score, threshold: float, low: float = 0.0, high: float = NEAR_SHIFT, steps: int = 14) -> float:
+    """The shift (m) at which ``score(shift)`` falls to ``threshold`` (bisection; the ends if it never does)."""
+    if score(low) < threshold:
+        return low
+    if score(high) >= threshold:
+        return high
+    for _ in range(steps):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if score(middle) >= threshold else (low, middle)
+    return 0.5 * (low + high)
+
+
+def fidelity_sets(quick: bool) -> list[tuple[str, int, list[int]]]:
+    """(part, demonstrations, seed) of the calibration sets (bench.splits: development and held-out seeds)."""
+    dev, held = splits.CALIBRATION_SEEDS[splits.DEVELOPMENT], splits.CALIBRATION_SEEDS[splits.HELD_OUT]
+    if quick:
+        return [(splits.DEVELOPMENT, 3, [41, dev[0]]), (splits.HELD_OUT, 3, [41, held[0]])]
+    return ([(splits.DEVELOPMENT, 3, [41, s]) for s in dev] + [(splits.DEVELOPMENT, 6, [41, 6]),
+                                                               (splits.DEVELOPMENT, 12, [41, 12])]
+            + [(splits.HELD_OUT, 3, [41, s]) for s in held] + [(splits.HELD_OUT, 6, [41, 1006])])
+
+
+def shifted(demo, offset: float):
+    """The drawing moved ``offset`` m along x, its fiducials where they were: a graded wrong drawing."""
+    return replace(demo, positions=demo.positions + np.array([offset, 0.0, 0.0]))
+
+
 def calibration_fidelity(quick: bool) -> tuple[list[str], dict[str, Any]]:
-    """The cheap leave-one-out refits (CHEAP) against full split/merge refits, on the same models."""
-    sets = [(3, [41, 0])] if quick else [(3, [41, 0]), (3, [41, 1]), (3, [41, 2]), (6, [41, 6]), (12, [41, 12])]
+    """The cheap leave-one-out refits (CHEAP) against full split/merge refits, on the same models: LOO
+    scores, the threshold gap, and the decisions on correct, wrong-variant and near-threshold drawings."""
+    sets = fidelity_sets(quick)
     md = ["", "Calibration: leave-one-out scores from the cheap refits (the default downdated M-step, "
           "`loo_refit=\"downdate\"`, and warm-started EM, `\"warm\"`) against full split/merge refits "
-          "(`\"full\"`), on the same models (100 Hz; CPU seconds); the decisions are held-out correct "
-          "drawings (5 per set) and one drawing of each wrong variant per set, each against the model's "
-          "threshold from either calibration.", "",
-          "| set | demonstrations | max abs LOO difference downdate / warm (nats/sample) | threshold downdate / "
-          "warm / full | calibration s downdate / warm / full | decisions that agree downdate / warm |",
-          "|---|---|---|---|---|---|"]
-    worst = dict.fromkeys(CHEAP, 0.0)
-    agree = dict.fromkeys(CHEAP, 0)
-    differences: dict[str, list[float]] = {mode: [] for mode in CHEAP}
-    total, speedups = 0, []
-    for index, (n, seed) in enumerate(sets):
+          "(`\"full\"`), on the same models (100 Hz; CPU seconds). Decisions: held-out correct drawings "
+          f"(5 per set), one drawing of each wrong variant, and {NEAR_DRAWINGS} near-threshold drawings -- a "
+          "correct drawing shifted along x, the shifts spread evenly from 1 mm before the shift at which its "
+          "score falls to the lowest of the three thresholds to 1 mm past the highest's (bisection) -- each "
+          "against the model's threshold from either calibration. Sets are development or held-out seeds "
+          "(bench/splits.py); the verdict is on the "
+          "held-out sets.", "",
+          "| set | part | demonstrations | max abs LOO difference downdate / warm (nats/sample) | threshold "
+          "downdate / warm / full | threshold gap downdate / warm | calibration s downdate / warm / full | "
+          "decisions that agree downdate / warm | near-threshold drawings that agree downdate / warm |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    stats = {part: {"worst": dict.fromkeys(CHEAP, 0.0), "gap": dict.fromkeys(CHEAP, 0.0),
+                    "agree": dict.fromkeys(CHEAP, 0), "near_agree": dict.fromkeys(CHEAP, 0),
+                    "total": 0, "near": 0, "differences": {mode: [] for mode in CHEAP}}
+             for part in (splits.DEVELOPMENT, splits.HELD_OUT)}
+    speedups = []
+    for index, (part, n, seed) in enumerate(sets):
+        st = stats[part]
         rng = np.random.default_rng(seed)
         demos = [scenarios.synthesise(rng=rng, rate=RATE) for _ in range(n)]
         tests = [scenarios.synthesise(rng=rng, rate=RATE) for _ in range(5)] + \
@@ -152,27 +194,49 @@ def calibration_fidelity(quick: bool) -> tuple[list[str], dict[str, Any]]:
         full = results["full"]["model"]
         scores = [recognition.score_demonstration(full, demo).log_likelihood for demo in tests]
         thresholds = {mode: recognition.default_threshold(r["model"].calibration) for mode, r in results.items()}
-        same = {}
+        def score_at(shift: float, base=tests[0], model=full) -> float:
+            return recognition.score_demonstration(model, shifted(base, shift)).log_likelihood
+
+        crossings = [crossing(score_at, t) for t in thresholds.values()]
+        shifts = np.linspace(max(min(crossings) - NEAR_MARGIN, 0.0), max(crossings) + NEAR_MARGIN, NEAR_DRAWINGS)
+        near = [score_at(float(d)) for d in shifts]
+        same, near_same, gaps, thr_gaps = {}, {}, {}, {}
         for mode in CHEAP:
             gap = np.abs(results[mode]["model"].calibration.loo_scores - full.calibration.loo_scores)
-            differences[mode] += gap.tolist()
-            worst[mode] = max(worst[mode], float(gap.max()))
-            same[mode] = sum((score >= thresholds[mode]) == (score >= thresholds["full"]) for score in scores)
-            agree[mode] += same[mode]
-        total += len(scores)
+            st["differences"][mode] += gap.tolist()
+            gaps[mode] = float(gap.max())
+            st["worst"][mode] = max(st["worst"][mode], gaps[mode])
+            thr_gaps[mode] = abs(thresholds[mode] - thresholds["full"])
+            st["gap"][mode] = max(st["gap"][mode], thr_gaps[mode])
+            same[mode] = sum((x >= thresholds[mode]) == (x >= thresholds["full"]) for x in scores)
+            near_same[mode] = sum((x >= thresholds[mode]) == (x >= thresholds["full"]) for x in near)
+            st["agree"][mode] += same[mode]
+            st["near_agree"][mode] += near_same[mode]
+        st["total"] += len(scores)
+        st["near"] += len(near)
         speedups.append(results["full"]["calibration"] / results["downdate"]["calibration"])
-        gaps = {mode: float(np.max(np.abs(results[mode]["model"].calibration.loo_scores
-                                          - full.calibration.loo_scores))) for mode in CHEAP}
-        md.append(f"| {index} | {n} | " + " / ".join(f"{gaps[m]:.3f}" for m in CHEAP) + " | "
+        md.append(f"| {index} | {part} | {n} | " + " / ".join(f"{gaps[m]:.3f}" for m in CHEAP) + " | "
                   + " / ".join(f"{thresholds[m]:.2f}" for m in (*CHEAP, "full")) + " | "
+                  + " / ".join(f"{thr_gaps[m]:.2f}" for m in CHEAP) + " | "
                   + " / ".join(f"{results[m]['calibration']:.2f}" for m in (*CHEAP, "full")) + " | "
-                  + " / ".join(f"{same[m]}/{len(scores)}" for m in CHEAP) + " |")
-    md.append("\nLOO score differences from full refits, median / max over all held-out demonstrations: "
-              + "; ".join(f"{mode} {statistics.median(differences[mode]):.2f} / {worst[mode]:.2f}"
-                          for mode in CHEAP) + " nats/sample.")
-    return md, {"worst": worst["downdate"], "agree": agree["downdate"], "total": total,
-                "warm_worst": worst["warm"], "warm_agree": agree["warm"],
-                "median_difference": statistics.median(differences["downdate"]),
+                  + " / ".join(f"{same[m]}/{len(scores)}" for m in CHEAP) + " | "
+                  + " / ".join(f"{near_same[m]}/{len(near)}" for m in CHEAP) + " |")
+    for part, st in stats.items():
+        md.append(f"\n{part} sets: LOO score differences from full refits, median / max over the held-out "
+                  "demonstrations: " + "; ".join(f"{mode} {statistics.median(st['differences'][mode]):.2f} / "
+                                                 f"{st['worst'][mode]:.2f}" for mode in CHEAP)
+                  + f" nats/sample; largest threshold gap downdate {st['gap']['downdate']:.2f}, warm "
+                  f"{st['gap']['warm']:.2f} (bar {THRESHOLD_GAP_BAR:g}); near-threshold drawings "
+                  f"{st['near_agree']['downdate']}/{st['near']} agree (downdate).")
+    held = stats[splits.HELD_OUT]
+    return md, {"worst": held["worst"]["downdate"], "agree": held["agree"]["downdate"], "total": held["total"],
+                "warm_worst": held["worst"]["warm"], "warm_agree": held["agree"]["warm"],
+                "gap": held["gap"]["downdate"], "warm_gap": held["gap"]["warm"],
+                "near": held["near"], "near_agree": held["near_agree"]["downdate"],
+                "median_difference": statistics.median(held["differences"]["downdate"]),
+                "development_gap": stats[splits.DEVELOPMENT]["gap"]["downdate"],
+                "development_agree": f"{stats[splits.DEVELOPMENT]['agree']['downdate']}/"
+                                     f"{stats[splits.DEVELOPMENT]['total']}",
                 "speedup": statistics.median(speedups)}
 
 
@@ -227,17 +291,22 @@ def run(quick: bool = False) -> dict[str, Any]:
             (f"calibration <= {CALIBRATION_GOAL_SHARE:.0%} of characterise's time (each repeat's worst share "
              f"over the runs: {noise.claim(scale['share_spread'], CALIBRATION_GOAL_SHARE)})",
              noise.at_most(scale["share_spread"], CALIBRATION_GOAL_SHARE)),
-            (f"cheap leave-one-out calibration keeps the held-out-vs-wrong decisions ({fidelity['agree']}/"
-             f"{fidelity['total']} agree with full refits; LOO scores within {fidelity['worst']:.2f} nats/sample, "
-             f"median {fidelity['median_difference']:.2f}; warm EM refits: {fidelity['warm_agree']}/"
-             f"{fidelity['total']}, within {fidelity['warm_worst']:.2f})",
-             fidelity["agree"] == fidelity["total"]),
+            (f"cheap leave-one-out calibration keeps the decisions of full refits on the held-out sets: "
+             f"correct and wrong drawings {fidelity['agree']}/{fidelity['total']}, near-threshold drawings "
+             f"{fidelity['near_agree']}/{fidelity['near']} agree, and the threshold gap <= {THRESHOLD_GAP_BAR:g} "
+             f"nats/sample (largest {fidelity['gap']:.2f}; development sets {fidelity['development_gap']:.2f}; "
+             f"LOO scores within {fidelity['worst']:.2f}, median {fidelity['median_difference']:.2f}; warm EM "
+             f"refits: {fidelity['warm_agree']}/{fidelity['total']}, gap {fidelity['warm_gap']:.2f})",
+             None if quick else (fidelity["agree"] == fidelity["total"] and fidelity["near_agree"] == fidelity["near"]
+                                 and fidelity["gap"] <= THRESHOLD_GAP_BAR)),
         ],
         "scaling_ratio": scale["ratio"],
         "scaling_ratio_spread": scale["ratio_spread"].as_dict(),
         "twelve_demos_1khz_s": scale["large_s"],
         "worst_calibration_share": scale["share"],
         "loo_max_abs_difference": fidelity["worst"],
+        "threshold_gap_downdate_held_out": fidelity["gap"],
+        "threshold_gap_downdate_development": fidelity["development_gap"],
         "loo_median_abs_difference": fidelity["median_difference"],
         "calibration_speedup_downdate_over_full": fidelity["speedup"],
         "title": "Characterise: 3 line-drawing demonstrations end to end",

@@ -27,7 +27,12 @@ mixture), ``sklearn BIC``
 (``sklearn.mixture.GaussianMixture``, full covariances, K = 1..15, lowest BIC; its defaults on the
 raw columns) and ``sklearn BIC std`` (the
 same sweep on standardised columns with ``reg_covar`` = 1e-2 -- ripcli's eigenvalue floor as a
-ridge). Ratios are per fold (peer / ripcli for time; ripcli - peer for held-out), then the median.
+ridge), and ``sklearn BIC std n_eff`` (standardised, the same ridge, the BIC counting ripcli's
+evidence -- ``independent_observations``, not every resampled row -- and the K boundary moved up
+to 30 while it is hit). The verdict is against the strongest of the three scikit-learn rows, chosen
+on the development folds (bench/splits.py) and judged on the held-out folds; the development and
+all-data tables are beside it. Ratios are per fold (peer / ripcli for time; ripcli - peer for
+held-out), then the median.
 A full run also times ripcli's configurations on one segment (default, no SQUAREM, the paper's
 literal loop).
 
@@ -47,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import splits
 from ripcli import characterise as pipeline
 from ripcli import gmm
 from ripcli.characterise.segmentation import resample_piece, segment_samples
@@ -63,10 +69,17 @@ OLD_CONFIG = pipeline.CharacteriseConfig(calibrate=False, covariance_floor=0.01,
 # the paper's baseline: section 2.1.4 as written (characterise --em literal)
 LITERAL_CONFIG = pipeline.CharacteriseConfig(calibrate=False, em="literal")
 DOMINATED = 0.9  # a component taking this share of its responsibility from one piece is that piece's
-LINE_SEEDS = {True: (0,), False: (0, 1, 2)}       # characterisations (quick, full)
 LINE_DEMOS = {True: 4, False: 5}                  # demonstrations per characterisation
-LASA_SHAPES = {True: 6, False: 30}
+LASA_QUICK_PER_PART = 3                           # quick: 3 development and 3 held-out shapes
 LASA_HELD_OUT = {True: (0,), False: tuple(range(7))}
+K_CEILING = 30          # the n_eff sweep moves its boundary up in steps of 5 while it is hit, to here
+STRONGEST = ("sklearn BIC", "sklearn BIC std", "sklearn BIC std n_eff")  # the peer's configurations
+
+
+def line_seeds(quick: bool) -> list[tuple[str, int]]:
+    """(part, seed) of the line-drawing characterisations (bench.splits): quick one of each part."""
+    return [(part, seed) for part, seeds in splits.LINE_DRAWING_SEEDS.items()
+            for seed in (seeds[:1] if quick else seeds)]
 
 
 @dataclass(frozen=True)
@@ -74,6 +87,7 @@ class Fold:
     """One held-out piece of one segment."""
 
     dataset: str       # "line drawing" or "LASA"
+    part: str          # bench.splits: "development" or "held-out"
     segment: str       # label of the segment (line drawing) or the shape (LASA)
     held_out: int      # index of the left-out piece
     train: Segment     # the other pieces
@@ -85,21 +99,22 @@ class Fold:
 # ----------------------------------------------------------------------------------------------
 
 
-def leave_one_out(dataset: str, label: str, segment: Segment, held_out: tuple[int, ...] | None) -> list[Fold]:
+def leave_one_out(dataset: str, label: str, segment: Segment, held_out: tuple[int, ...] | None,
+                  part: str) -> list[Fold]:
     indices = range(len(segment.pieces)) if held_out is None else held_out
-    return [Fold(dataset, label, k, replace(segment, pieces=segment.pieces[:k] + segment.pieces[k + 1:]),
+    return [Fold(dataset, part, label, k, replace(segment, pieces=segment.pieces[:k] + segment.pieces[k + 1:]),
                  resample_piece(segment.pieces[k], N_POINTS)) for k in indices]
 
 
 def line_drawing_folds(quick: bool) -> tuple[list[Fold], list[Segment]]:
     folds, segments = [], []
-    for seed in LINE_SEEDS[quick]:
+    for part, seed in line_seeds(quick):
         rng = np.random.default_rng([31, seed])
         demos = [scenarios.synthesise(rng=rng, rate=100.0) for _ in range(LINE_DEMOS[quick])]
         result = pipeline.characterise(demos, CONFIG, rng=np.random.default_rng(seed))
         for i, segment in enumerate(result.segments):
             label = f"set {seed} seg {i} ({segment.kind})"
-            folds += leave_one_out("line drawing", label, segment, None)
+            folds += leave_one_out("line drawing", label, segment, None, part)
             segments.append(segment)
     return folds, segments
 
@@ -116,11 +131,11 @@ def lasa_segment(name: str) -> Segment:
 def lasa_folds(quick: bool) -> list[Fold]:
     from bench import lasa
 
-    names = lasa.shape_names()
-    shapes = names[:: len(names) // LASA_SHAPES[quick]][:LASA_SHAPES[quick]]
+    shapes = splits.quick_lasa_shapes(LASA_QUICK_PER_PART) if quick else splits.lasa_shapes(splits.ALL,
+                                                                                          lasa.shape_names())
     folds = []
     for name in shapes:
-        folds += leave_one_out("LASA", name, lasa_segment(name), LASA_HELD_OUT[quick])
+        folds += leave_one_out("LASA", name, lasa_segment(name), LASA_HELD_OUT[quick], splits.lasa_part(name))
     return folds
 
 
@@ -148,15 +163,33 @@ def dominated_share(segment: Segment, mixture: gmm.GaussianMixture) -> tuple[int
     return int(np.sum(resp.max(axis=0) / np.maximum(resp.sum(axis=0), 1e-300) >= DOMINATED)), mixture.n_components
 
 
-def _sklearn_sweep(X: np.ndarray, seed: int, **options: float) -> gmm.GaussianMixture:
+def _sklearn_sweep(X: np.ndarray, seed: int, n_effective: float | None = None,
+                   ceiling: int = K_RANGE[-1], **options: float) -> gmm.GaussianMixture:
+    """scikit-learn's full-covariance mixtures for K = 1..15, the lowest BIC. With ``n_effective`` the BIC
+    counts that many observations (ripcli's evidence count: the log-likelihood scaled by n_eff / n, the
+    penalty log n_eff), and while the chosen K is the sweep's largest the sweep goes on, 5 sizes at a
+    time, up to ``ceiling``."""
     from sklearn.exceptions import ConvergenceWarning as SkConvergenceWarning
     from sklearn.mixture import GaussianMixture as SkMixture
 
+    def bic(model: SkMixture) -> float:
+        if n_effective is None:
+            return model.bic(X)
+        return -2.0 * model.score(X) * n_effective + model._n_parameters() * np.log(n_effective)
+
+    sizes = list(K_RANGE)
+    models: list[SkMixture] = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SkConvergenceWarning)
-        models = [SkMixture(k, covariance_type="full", random_state=seed, **options).fit(X) for k in K_RANGE]
-    best = models[int(np.argmin([m.bic(X) for m in models]))]
-    return gmm.GaussianMixture(best.weights_ / best.weights_.sum(), best.means_, best.covariances_)
+        while True:
+            models += [SkMixture(k, covariance_type="full", random_state=seed, **options).fit(X)
+                       for k in sizes[len(models):] if k <= len(X)]
+            best = int(np.argmin([bic(m) for m in models]))
+            if n_effective is None or best < len(models) - 1 or sizes[-1] >= ceiling:
+                break
+            sizes += list(range(sizes[-1] + 1, min(sizes[-1] + 5, ceiling) + 1))
+    chosen = models[best]
+    return gmm.GaussianMixture(chosen.weights_ / chosen.weights_.sum(), chosen.means_, chosen.covariances_)
 
 
 def fit_sklearn(segment: Segment, seed: int) -> gmm.GaussianMixture:
@@ -169,10 +202,20 @@ def fit_sklearn_standardised(segment: Segment, seed: int) -> gmm.GaussianMixture
     return gmm.affine_mixture(_sklearn_sweep((X - offset) / scale, seed, reg_covar=1e-2), scale, offset)
 
 
+def fit_sklearn_effective(segment: Segment, seed: int) -> gmm.GaussianMixture:
+    """Standardised columns, ripcli's ridge, ripcli's evidence count in the BIC, the K boundary moved."""
+    X = segment_samples(segment, N_POINTS)
+    offset, scale = gmm.column_scaling(X)
+    n_effective = pipeline.independent_observations(segment, CONFIG)
+    return gmm.affine_mixture(_sklearn_sweep((X - offset) / scale, seed, n_effective=n_effective,
+                                             ceiling=K_CEILING, reg_covar=1e-2), scale, offset)
+
+
 METHODS: dict[str, Callable[[Segment, int], gmm.GaussianMixture]] = {
     "ripcli": fit_ripcli, "ripcli 0.5": fit_ripcli_old, "ripcli literal EM": fit_ripcli_literal,
-    "sklearn BIC": fit_sklearn, "sklearn BIC std": fit_sklearn_standardised}
-PEERS = ("ripcli 0.5", "ripcli literal EM", "sklearn BIC", "sklearn BIC std")
+    "sklearn BIC": fit_sklearn, "sklearn BIC std": fit_sklearn_standardised,
+    "sklearn BIC std n_eff": fit_sklearn_effective}
+PEERS = ("ripcli 0.5", "ripcli literal EM", *STRONGEST)
 
 
 def evaluate(fold: Fold, seed: int) -> dict[str, dict[str, float]]:
@@ -309,25 +352,67 @@ def run(quick: bool = False) -> dict[str, Any]:
         return _run(quick)
 
 
+def strongest_peer(rows: list[dict]) -> str:
+    """The peer configuration (STRONGEST) with the highest median held-out log-likelihood on these rows
+    (the development folds: the peer is tuned on the same part ripcli's defaults may be)."""
+    return max(STRONGEST, key=lambda m: statistics.median(r["scores"][m]["held_out"] for r in rows))
+
+
+def goal_verdict(summary: dict[str, dict[str, Any]], peer: str, n_folds: int) -> bool:
+    """Level or above the peer on >= 2/3 of the folds, and the median difference >= 0."""
+    return summary[peer]["ripcli_better"] * 3 >= 2 * n_folds and summary[peer]["ripcli_minus"][0] >= 0
+
+
 def _run(quick: bool) -> dict[str, Any]:
     line, segments = line_drawing_folds(quick)
     datasets = {"line drawing": line, "LASA": lasa_folds(quick)}
     results: dict[str, list[dict]] = {}
     for dataset, folds in datasets.items():
-        results[dataset] = [{"segment": f.segment, "held_out_piece": f.held_out, "pieces": len(f.train.pieces) + 1,
-                             "scores": evaluate(f, seed)} for seed, f in enumerate(folds)]
-    summaries = {dataset: summarise(rows) for dataset, rows in results.items()}
-    md = []
+        results[dataset] = [{"segment": f.segment, "part": f.part, "held_out_piece": f.held_out,
+                             "pieces": len(f.train.pieces) + 1, "scores": evaluate(f, seed)}
+                            for seed, f in enumerate(folds)]
+    parts = (splits.HELD_OUT, splits.DEVELOPMENT, splits.ALL)
+    by_part = {d: {part: [r for r in rows if part == splits.ALL or r["part"] == part] for part in parts}
+               for d, rows in results.items()}
+    summaries = {d: {part: summarise(rows) for part, rows in p.items()} for d, p in by_part.items()}
+    strongest = {d: strongest_peer(p[splits.DEVELOPMENT]) for d, p in by_part.items()}
+    verdicts = {d: goal_verdict(summaries[d][splits.HELD_OUT], strongest[d], len(by_part[d][splits.HELD_OUT]))
+                for d in results}
+    md = ["Folds are split (bench/splits.py): LASA shapes into development and held-out halves, line-drawing "
+          f"characterisation seeds {splits.LINE_DRAWING_SEEDS[splits.DEVELOPMENT]} (development) and "
+          f"{splits.LINE_DRAWING_SEEDS[splits.HELD_OUT]} (held-out). The strongest scikit-learn configuration "
+          "(of " + ", ".join(f"`{m}`" for m in STRONGEST) + ") is chosen per data set by its median held-out "
+          "log-likelihood on the development folds; the verdict is ripcli against it on the held-out folds. "
+          "Every LASA default was chosen before the split on all 30 shapes (docs/design.md, \"Development and "
+          "held-out data\"): LASA's held-out half is held out from the peer's choice, not from ripcli's history.",
+          "", "| data set | strongest peer (development) | held-out folds ripcli at least level | median ripcli - "
+          "peer (held-out) | development | all |", "|---|---|---|---|---|---|"]
+    for d in results:
+        peer = strongest[d]
+        cells = []
+        for part in parts:
+            s, n = summaries[d][part][peer], len(by_part[d][part])
+            cells.append(f"{s['ripcli_better']}/{n}, {s['ripcli_minus'][0]:+.2f}")
+        held = summaries[d][splits.HELD_OUT][peer]
+        md.append(f"| {d} | {peer} | {held['ripcli_better']}/{len(by_part[d][splits.HELD_OUT])} | "
+                  f"{held['ripcli_minus'][0]:+.2f} | {cells[1]} | {cells[2]} |")
+    md.append("")
     for dataset, rows in results.items():
-        n_sets = len(LINE_SEEDS[quick])
+        n_sets = len(line_seeds(quick))
         where = (f"{len(set(r['segment'] for r in rows))} segments of {n_sets} characterisation(s) of "
                  f"{LINE_DEMOS[quick]} synthesised demonstrations at 100 Hz" if dataset == "line drawing" else
                  f"{len(set(r['segment'] for r in rows))} shapes, 7 demonstrations each as one (t, x, y) segment")
-        md += [f"**{dataset}**: {where}; {len(rows)} leave-one-piece-out folds, median [min, max] over folds.", "",
-               *method_table(summaries[dataset], len(rows)), ""]
-    md += [f"scikit-learn's sweep stops at K = {K_RANGE[-1]}: folds where it chose the ceiling: "
+        for part in parts:
+            n = len(by_part[dataset][part])
+            md += [f"**{dataset}, {part} folds**" + (f": {where}" if part == splits.ALL else "")
+                   + f"; {n} leave-one-piece-out folds, median [min, max] over folds.", "",
+                   *method_table(summaries[dataset][part], n), ""]
+    md += [f"scikit-learn's sweep stops at K = {K_RANGE[-1]} (the n_eff sweep moves on to {K_CEILING}): folds where "
+           "it chose its ceiling: "
            + ", ".join(f"{d} {sum(r['scores']['sklearn BIC']['K'] == K_RANGE[-1] for r in rows)}/{len(rows)} (raw), "
-                       f"{sum(r['scores']['sklearn BIC std']['K'] == K_RANGE[-1] for r in rows)}/{len(rows)} (std)"
+                       f"{sum(r['scores']['sklearn BIC std']['K'] == K_RANGE[-1] for r in rows)}/{len(rows)} (std), "
+                       f"{sum(r['scores']['sklearn BIC std n_eff']['K'] >= K_CEILING for r in rows)}/{len(rows)} "
+                       "(std n_eff)"
                        for d, rows in results.items()) + ".", ""]
     md += ["Line drawing, per segment (median held-out over its folds; the K chosen):", "",
            *segment_table(results["line drawing"]), "",
@@ -338,26 +423,38 @@ def _run(quick: bool) -> dict[str, Any]:
         md += speed_table(speed_rows) + [""]
     out: dict[str, Any] = {
         "title": "Gaussian mixtures (section 2.1.4): split/merge EM vs scikit-learn BIC sweep",
-        "goal": "held-out log-likelihood per sample at least scikit-learn's BIC sweep (K = 1..15) on >= 2/3 of "
-                "the line-drawing folds and on LASA, median difference >= 0 (issue 15); ripcli 0.5's selection "
-                "and the paper's literal EM (`--em literal`) side by side",
-        "met": all(summaries[d]["sklearn BIC"]["ripcli_better"] * 3 >= 2 * len(results[d])
-                   and summaries[d]["sklearn BIC"]["ripcli_minus"][0] >= 0 for d in results),
+        "goal": "held-out log-likelihood per sample at least the strongest scikit-learn BIC configuration's "
+                "(chosen on the development folds) on >= 2/3 of the held-out line-drawing folds and of the "
+                "held-out LASA folds, median difference >= 0 (issues 15, 28; "
+                + "; ".join(f"{d}: {strongest[d]}, {summaries[d][splits.HELD_OUT][strongest[d]]['ripcli_better']}/"
+                            f"{len(by_part[d][splits.HELD_OUT])}" for d in results)
+                + "); ripcli 0.5's selection and the paper's literal EM (`--em literal`) side by side",
+        "met": None if quick else all(verdicts.values()),
+        "goals": [(f"{d} alone (held-out folds, against {strongest[d]})", None if quick else verdicts[d])
+                  for d in results],
         "markdown": "\n".join(md),
     }
-    for dataset, summary in summaries.items():
+    for dataset in results:
         key = dataset.replace(" ", "_")
+        out[f"{key}: strongest peer (development)"] = strongest[dataset]
+        for part in parts:
+            summary = summaries[dataset][part]
+            tag = f"{key} {part}"
+            for peer in PEERS:
+                pk = peer.replace(" ", "_").replace("BIC", "bic")
+                out[f"{tag}: ripcli - {pk} held-out (median)"] = summary[peer]["ripcli_minus"][0]
+            out[f"{tag}: ripcli folds at least level with the strongest peer"] = (
+                f"{summary[strongest[dataset]]['ripcli_better']}/{len(by_part[dataset][part])}")
+        summary = summaries[dataset][splits.ALL]
         for peer in PEERS:
             pk = peer.replace(" ", "_").replace("BIC", "bic")
-            out[f"{key}: ripcli - {pk} held-out (median)"] = summary[peer]["ripcli_minus"][0]
-            out[f"{key}: {pk} / ripcli time (median)"] = summary[peer]["time_ratio"][0]
-        out[f"{key}: ripcli K (median)"] = summary["ripcli"]["K"][0]
-        out[f"{key}: ripcli folds at least level with sklearn_bic"] = (
-            f"{summary['sklearn BIC']['ripcli_better']}/{len(results[dataset])}")
-        out[f"{key}: ripcli one-piece components"] = summary["ripcli"]["dominated"]
-        out[f"{key}: ripcli 0.5 one-piece components"] = summary["ripcli 0.5"]["dominated"]
-        out[f"{key}: sklearn_bic K (median)"] = summary["sklearn BIC"]["K"][0]
-        out[f"{key}: ripcli literal EM K (median)"] = summary["ripcli literal EM"]["K"][0]
+            out[f"{key} all: {pk} / ripcli time (median)"] = summary[peer]["time_ratio"][0]
+        out[f"{key} all: ripcli K (median)"] = summary["ripcli"]["K"][0]
+        out[f"{key} all: ripcli one-piece components"] = summary["ripcli"]["dominated"]
+        out[f"{key} all: ripcli 0.5 one-piece components"] = summary["ripcli 0.5"]["dominated"]
+        out[f"{key} all: sklearn_bic K (median)"] = summary["sklearn BIC"]["K"][0]
+        out[f"{key} all: sklearn_bic_std_n_eff K (median)"] = summary["sklearn BIC std n_eff"]["K"][0]
+        out[f"{key} all: ripcli literal EM K (median)"] = summary["ripcli literal EM"]["K"][0]
     out["folds"] = results
     out["speed"] = speed_rows
     return out

@@ -28,9 +28,14 @@ any other). A shape counts against a method when any of its folds failed or went
 Time per fold is the wall-clock time of fitting plus producing one path (for ripcli: characterise
 + reproduce), with BLAS and OpenMP limited to one thread for every method.
 
-The best peer is DMP or GMR, whichever has the smaller median Frechet distance (ripcli's
-``gmr_path`` is a row for the paper's GMR-versus-optimisation question, not a peer). ``quick``: 6
-shapes (every fifth by name), folds 0 and 3.
+Split (bench/splits.py): 15 development and 15 held-out shapes. The peers are also tuned on the
+development shapes by the rule ripcli's defaults are held to (least median Frechet over the
+development folds): DMP's weights per dimension from DMP_WEIGHTS, GMR's components from GMR_SIZES,
+giving the rows "DMP tuned" and "GMR tuned" beside the defaults. The best peer is the peer row with
+the smallest median Frechet distance on the development shapes (ripcli's ``gmr_path`` is a row for
+the paper's GMR-versus-optimisation question, not a peer); the verdict is taken on the held-out
+shapes, the development and all-data tables beside it. ``quick``: the first 3 shapes of each part,
+folds 0 and 3.
 
 Run ``python -m bench.bench_lasa [--quick]``; the grid plot goes to docs/img/lasa-grid.png
 (quick: bench/out/img/lasa-grid-quick.png, never docs/).
@@ -42,13 +47,13 @@ import statistics
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench import lasa
+from bench import lasa, splits
 from ripcli import characterise as pipeline
 from ripcli import reproduce as R
 
@@ -59,8 +64,13 @@ SAMPLE_RATE = 200.0       # Hz, ripcli's spline sampled for comparison
 QUICK_SHAPES = 6
 QUICK_FOLDS = (0, 3)
 RIPCLI = ("ripcli robust", "ripcli literal", "ripcli gmr_path")
-PEERS = ("DMP", "GMR")
+PEERS = ("DMP", "GMR", "DMP tuned", "GMR tuned")
 METHODS = RIPCLI + PEERS
+# the peers' own parameter, tuned by the rule ripcli's defaults are held to: the least median Frechet
+# over the development folds (bench/splits.py); the held-out folds judge the choice
+DMP_WEIGHTS = (5, 10, 20, 50, 100)   # movement_primitives' n_weights_per_dim (its default 10)
+GMR_SIZES = (4, 8, 12, 16)           # components (this bench's default 8)
+QUICK_PER_PART = 3
 IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
 
 
@@ -100,24 +110,27 @@ def phase_mean(demos: list[lasa.LasaDemo]) -> tuple[np.ndarray, np.ndarray]:
     return phase * duration, np.mean(stack, axis=0)
 
 
-def dmp_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarray, seed: int) -> np.ndarray:
+def dmp_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarray, seed: int,
+             n_weights: int = 10) -> np.ndarray:
     from movement_primitives.dmp import DMP
 
     times, mean = phase_mean(train)
-    dmp = DMP(n_dims=2, execution_time=float(times[-1]), dt=float(times[1] - times[0]))
+    dmp = DMP(n_dims=2, execution_time=float(times[-1]), dt=float(times[1] - times[0]),
+              n_weights_per_dim=n_weights)
     dmp.imitate(times, mean)
     dmp.configure(start_y=start, goal_y=goal)
     return dmp.open_loop()[1]
 
 
-def gmr_peer_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarray, seed: int) -> np.ndarray:
+def gmr_peer_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarray, seed: int,
+                  components: int = GMR_COMPONENTS) -> np.ndarray:
     from gmr import GMM
     from sklearn.mixture import GaussianMixture
 
     samples = np.vstack([np.column_stack([d.times, d.positions]) for d in train])
-    fit = GaussianMixture(n_components=GMR_COMPONENTS, covariance_type="full",
+    fit = GaussianMixture(n_components=components, covariance_type="full",
                           random_state=seed).fit(samples)
-    gmm = GMM(n_components=GMR_COMPONENTS, priors=fit.weights_, means=fit.means_,
+    gmm = GMM(n_components=components, priors=fit.weights_, means=fit.means_,
               covariances=fit.covariances_)
     duration = float(np.mean([d.times[-1] for d in train]))
     times = np.linspace(0.0, duration, PHASE_SAMPLES)
@@ -127,6 +140,19 @@ def gmr_peer_path(train: list[lasa.LasaDemo], start: np.ndarray, goal: np.ndarra
 
 
 PEER_PATHS: dict[str, Callable[..., np.ndarray]] = {"DMP": dmp_path, "GMR": gmr_peer_path}
+
+
+def candidates() -> dict[str, Callable[..., np.ndarray]]:
+    """Every configuration of the peers tried on the development folds, by name ("DMP n=20", "GMR K=12")."""
+    out: dict[str, Callable[..., np.ndarray]] = {}
+    for n in DMP_WEIGHTS:
+        out[f"DMP n={n}"] = lambda *a, n=n: dmp_path(*a, n_weights=n)
+    for k in GMR_SIZES:
+        out[f"GMR K={k}"] = lambda *a, k=k: gmr_peer_path(*a, components=k)
+    return out
+
+
+DEFAULT_CANDIDATE = {"DMP": "DMP n=10", "GMR": f"GMR K={GMR_COMPONENTS}"}
 
 
 # ----------------------------------------------------------------------------------------- a fold
@@ -157,8 +183,10 @@ def one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
 
 
-def run_fold(demos: list[lasa.LasaDemo], fold: int, seed: int) -> tuple[list[Outcome], dict[str, Any]]:
-    """Every method on one leave-one-out fold; also what characterise found (RIPs, segments)."""
+def run_fold(demos: list[lasa.LasaDemo], fold: int, seed: int,
+             peers: dict[str, Callable[..., np.ndarray]]) -> tuple[list[Outcome], dict[str, Any]]:
+    """ripcli's methods and the named peer configurations on one leave-one-out fold; also what
+    characterise found (RIPs, segments)."""
     held = demos[fold]
     train = [d for k, d in enumerate(demos) if k != fold]
     shape = held.shape
@@ -198,13 +226,13 @@ def run_fold(demos: list[lasa.LasaDemo], fold: int, seed: int) -> tuple[list[Out
         except Exception as exc:  # noqa: BLE001 - a failed reproduction is a result to report
             outcome.error = one_line(exc)
         outcomes.append(outcome)
-    for method in PEERS:
+    for method, peer_path in peers.items():
         outcome = Outcome(shape, fold, method)
         started = time.perf_counter()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                path = PEER_PATHS[method](train, held.positions[0], held.positions[-1], seed)
+                path = peer_path(train, held.positions[0], held.positions[-1], seed)
             outcome.seconds = time.perf_counter() - started
             measure(outcome, path, held)
         except Exception as exc:  # noqa: BLE001
@@ -254,9 +282,9 @@ def method_table(summary: dict[str, dict[str, Any]], n_shapes: int) -> list[str]
 
 
 def shape_table(outcomes: list[Outcome], shapes: list[str], infos: dict[str, list[dict]],
-                spreads: dict[str, float]) -> list[str]:
-    out = ["| shape | spread mm | RIPs kept (fold 0) | " + " | ".join(METHODS) + " |",
-           "|---|---|---|" + "---|" * len(METHODS)]
+                spreads: dict[str, float], part_of: dict[str, str]) -> list[str]:
+    out = ["| shape | part | spread mm | RIPs kept (fold 0) | " + " | ".join(METHODS) + " |",
+           "|---|---|---|---|" + "---|" * len(METHODS)]
     for shape in shapes:
         cells = []
         for method in METHODS:
@@ -268,7 +296,7 @@ def shape_table(outcomes: list[Outcome], shapes: list[str], infos: dict[str, lis
             cells.append(cell + (f" ({', '.join(notes)})" if notes else ""))
         first = infos[shape][0]
         rips = ", ".join(first["rips"]) if first["rips"] is not None else "characterise failed"
-        out.append(f"| {shape} | {spreads[shape]:.1f} | {rips} | " + " | ".join(cells) + " |")
+        out.append(f"| {shape} | {part_of[shape]} | {spreads[shape]:.1f} | {rips} | " + " | ".join(cells) + " |")
     return out
 
 
@@ -330,60 +358,121 @@ def run(quick: bool = False) -> dict[str, Any]:
         return _run(quick)
 
 
+def _median_or_inf(values: list[float]) -> float:
+    """The median with a failed fold (NaN) counted as infinitely far: a configuration that fails loses."""
+    return statistics.median([v if np.isfinite(v) else np.inf for v in values]) if values else np.inf
+
+
+def tune_peers(outcomes: list[Outcome]) -> tuple[dict[str, str], dict[str, float]]:
+    """Per peer family, the candidate with the least median Frechet over these (development) outcomes."""
+    medians = {name: _median_or_inf([o.frechet for o in outcomes if o.method == name]) for name in candidates()}
+    chosen = {family: min((n for n in medians if n.startswith(family + " ")), key=medians.__getitem__)
+              for family in ("DMP", "GMR")}
+    return chosen, medians
+
+
+def as_rows(outcomes: list[Outcome], rows: dict[str, str]) -> list[Outcome]:
+    """ripcli's outcomes as they are; the peers' candidate outcomes renamed to their rows (a candidate
+    may stand for two rows: the default and the tuned one)."""
+    out = [o for o in outcomes if o.method in RIPCLI]
+    for row, name in rows.items():
+        out += [replace(o, method=row) for o in outcomes if o.method == name]
+    return out
+
+
 def _run(quick: bool) -> dict[str, Any]:
     started = time.perf_counter()
     folder = lasa.data_folder()
     names = lasa.shape_names(folder)
-    shapes = names[:: len(names) // QUICK_SHAPES][:QUICK_SHAPES] if quick else names
+    shapes = splits.quick_lasa_shapes(QUICK_PER_PART) if quick else splits.lasa_shapes(splits.ALL, names)
     folds = QUICK_FOLDS if quick else tuple(range(7))
     data = {shape: lasa.load_shape(shape, folder) for shape in shapes}
     spreads = {shape: shape_spread(data[shape]) for shape in shapes}
-    outcomes: list[Outcome] = []
+    part_of = {shape: splits.lasa_part(shape) for shape in shapes}
     infos: dict[str, list[dict]] = {}
-    for shape in shapes:
-        for fold in folds:
-            fold_outcomes, info = run_fold(data[shape], fold, seed=1000 * names.index(shape) + fold)
-            for o in fold_outcomes:
-                o.off_shape = not o.failed and o.frechet > spreads[shape]
-            outcomes += fold_outcomes
-            infos.setdefault(shape, []).append(info)
-    summary = summarise(outcomes)
-    robust, literal = summary["ripcli robust"], summary["ripcli literal"]
-    best_peer = min(PEERS, key=lambda m: summary[m]["frechet"][0])
-    ratio = robust["frechet"][0] / summary[best_peer]["frechet"][0]
+
+    def run_shapes(chosen: list[str], peers: dict[str, Callable[..., np.ndarray]]) -> list[Outcome]:
+        found = []
+        for shape in chosen:
+            for fold in folds:
+                fold_outcomes, info = run_fold(data[shape], fold, 1000 * names.index(shape) + fold, peers)
+                for o in fold_outcomes:
+                    o.off_shape = not o.failed and o.frechet > spreads[shape]
+                found += fold_outcomes
+                infos.setdefault(shape, []).append(info)
+        return found
+
+    # development first, every candidate; then the held-out shapes with the defaults and the tuned choice
+    development = run_shapes([s for s in shapes if part_of[s] == splits.DEVELOPMENT], candidates())
+    chosen, candidate_medians = tune_peers(development)
+    rows = {"DMP": DEFAULT_CANDIDATE["DMP"], "GMR": DEFAULT_CANDIDATE["GMR"],
+            "DMP tuned": chosen["DMP"], "GMR tuned": chosen["GMR"]}
+    needed = {name: candidates()[name] for name in dict.fromkeys(rows.values())}
+    held_out = run_shapes([s for s in shapes if part_of[s] == splits.HELD_OUT], needed)
+    outcomes = as_rows(development, rows) + as_rows(held_out, rows)
+    parts = (splits.HELD_OUT, splits.DEVELOPMENT, splits.ALL)
+    in_part = {part: [o for o in outcomes if part == splits.ALL or part_of[o.shape] == part] for part in parts}
+    summaries = {part: summarise(found) for part, found in in_part.items()}
+    n_shapes = {part: len({o.shape for o in found}) for part, found in in_part.items()}
+    best_peer = min(PEERS, key=lambda m: summaries[splits.DEVELOPMENT][m]["frechet"][0])
+    held = summaries[splits.HELD_OUT]
+    robust, literal = held["ripcli robust"], held["ripcli literal"]
+    ratio = robust["frechet"][0] / held[best_peer]["frechet"][0]
+    ratios = {part: summaries[part]["ripcli robust"]["frechet"][0] / summaries[part][best_peer]["frechet"][0]
+              for part in parts}
+    summary = summaries[splits.ALL]
     characterise_errors = sum(bool(i["error"]) for infos_ in infos.values() for i in infos_)
     image = Path(__file__).resolve().parent / "out" / "img" / "lasa-grid-quick.png" if quick else IMG / "lasa-grid.png"
     grid_plot(shapes, data, outcomes, image)
     n = len(shapes)
     fewer = len(robust["bad_shapes"]) < len(literal["bad_shapes"])
-    md = [f"{n} shapes x {len(folds)} leave-one-out folds ({len(shapes) * len(folds)} folds); every path "
-          f"and the held-out demonstration resampled to {N_POINTS} points by arc length; metrics in mm over "
-          f"the folds that gave a path. Best peer by median Frechet: **{best_peer}**; ripcli robust / "
-          f"{best_peer} median Frechet = **{ratio:.2f}**. ripcli's characterise failed on "
-          f"{characterise_errors} fold(s).", "",
-          *method_table(summary, n), "",
-          "Per shape: the demonstrations' spread (largest Frechet distance between two of them), the RIPs "
-          "ripcli kept on fold 0, and each method's median Frechet distance (mm) over the folds "
-          "(\"off\": folds above the spread):", "",
-          *shape_table(outcomes, shapes, infos, spreads), "",
-          "Failures and warnings:", "", *failure_lines(outcomes, infos), "",
-          f"![LASA grid](img/{image.name})", ""]
+    md = [f"{n} shapes x {len(folds)} leave-one-out folds ({len(shapes) * len(folds)} folds), split into "
+          f"{n_shapes[splits.DEVELOPMENT]} development and {n_shapes[splits.HELD_OUT]} held-out shapes "
+          "(bench/splits.py); every path and the held-out demonstration resampled to "
+          f"{N_POINTS} points by arc length; metrics in mm over the folds that gave a path. The peers are tuned "
+          "on the development shapes (least median Frechet): DMP's weights per dimension from "
+          f"{', '.join(map(str, DMP_WEIGHTS))} -> **{chosen['DMP']}**, GMR's components from "
+          f"{', '.join(map(str, GMR_SIZES))} -> **{chosen['GMR']}**; the best peer row on the development shapes: "
+          f"**{best_peer}**. The verdict is on the held-out shapes: ripcli robust / {best_peer} median Frechet = "
+          f"**{ratio:.2f}** (development {ratios[splits.DEVELOPMENT]:.2f}, all {ratios[splits.ALL]:.2f}). Every "
+          "ripcli default was chosen before the split on all 30 shapes (docs/design.md, \"Development and "
+          "held-out data\"), so the held-out half is held out from the peers' tuning, not from ripcli's history. "
+          f"ripcli's characterise failed on {characterise_errors} fold(s).", "",
+          "Peer candidates, median Frechet mm over the development folds (a failed fold counts as infinite):", "",
+          "| candidate | " + " | ".join(candidate_medians) + " |", "|---|" + "---|" * len(candidate_medians),
+          "| median Frechet mm | " + " | ".join(f"{v:.2f}" for v in candidate_medians.values()) + " |", ""]
+    for part in parts:
+        md += [f"**{part} shapes** ({n_shapes[part]}):", "", *method_table(summaries[part], n_shapes[part]), ""]
+    md += ["Per shape: its part, the demonstrations' spread (largest Frechet distance between two of them), "
+           "the RIPs ripcli kept on fold 0, and each method's median Frechet distance (mm) over the folds "
+           "(\"off\": folds above the spread):", "",
+           *shape_table(outcomes, shapes, infos, spreads, part_of), "",
+           "Failures and warnings:", "", *failure_lines(outcomes, infos), "",
+           f"![LASA grid](img/{image.name})", ""]
     return {
         "title": "LASA handwriting: reproduction (leave-one-out)",
-        "goal": ("ripcli robust's median Frechet below the best peer's (DMP, GMR), and the robust variant "
-                 "failing on fewer shapes than the literal one (failing: a fold with no path or an "
-                 "off-shape path)"),
+        "goal": ("on the held-out shapes, ripcli robust's median Frechet below the best peer's (DMP, GMR, each "
+                 "also tuned on the development shapes; the best row chosen there), and the robust variant "
+                 "failing on fewer held-out shapes than the literal one (failing: a fold with no path or an "
+                 f"off-shape path; {len(robust['bad_shapes'])} against {len(literal['bad_shapes'])})"),
         "met": None if quick else bool(ratio < 1.0 and fewer),  # a 12-fold subset measures no goal
         "markdown": "\n".join(md),
         "folds": len(shapes) * len(folds),
         "frechet_ratio_robust_to_best_peer": ratio,
+        "frechet_ratio_robust_to_best_peer_development": ratios[splits.DEVELOPMENT],
+        "frechet_ratio_robust_to_best_peer_all": ratios[splits.ALL],
         "best_peer": best_peer,
-        "robust_median_frechet_mm": robust["frechet"][0],
-        "literal_median_frechet_mm": literal["frechet"][0],
-        "robust_failed_shapes": len(robust["failed_shapes"]),
-        "literal_failed_shapes": len(literal["failed_shapes"]),
-        "robust_failed_or_off_shapes": len(robust["bad_shapes"]),
-        "literal_failed_or_off_shapes": len(literal["bad_shapes"]),
+        "dmp_tuned": chosen["DMP"],
+        "gmr_tuned": chosen["GMR"],
+        "robust_median_frechet_mm_held_out": robust["frechet"][0],
+        "robust_median_frechet_mm": summary["ripcli robust"]["frechet"][0],
+        "literal_median_frechet_mm": summary["ripcli literal"]["frechet"][0],
+        "robust_failed_shapes": len(summary["ripcli robust"]["failed_shapes"]),
+        "literal_failed_shapes": len(summary["ripcli literal"]["failed_shapes"]),
+        "robust_failed_or_off_shapes_held_out": len(robust["bad_shapes"]),
+        "literal_failed_or_off_shapes_held_out": len(literal["bad_shapes"]),
+        "robust_failed_or_off_shapes": len(summary["ripcli robust"]["bad_shapes"]),
+        "literal_failed_or_off_shapes": len(summary["ripcli literal"]["bad_shapes"]),
         "characterise_errors": characterise_errors,
         "seconds": time.perf_counter() - started,
     }

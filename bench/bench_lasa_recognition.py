@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import lasa
+from bench import lasa, splits
 from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
 from ripcli.model import BehaviourModel
@@ -195,6 +195,11 @@ def _run(quick: bool) -> dict[str, Any]:
     dtw_seconds = dtw_nearest(queries, resampled)
     table, accuracy = accuracy_table(queries)
     rates = open_set(queries)
+    # the split (bench/splits.py): every model is in every fold's 30-way decision; a query's part is its shape's
+    by_part = {part: [q for q in queries if splits.lasa_part(shapes[q.shape]) == part]
+               for part in (splits.HELD_OUT, splits.DEVELOPMENT)}
+    part_accuracy = {part: accuracy_table(found)[1] for part, found in by_part.items() if found}
+    part_auc = {part: open_set(found)["auc_margin"] for part, found in by_part.items() if found}
     ripcli_accuracy = next(value for key, value in accuracy.items() if key.startswith("ripcli decision"))
     dtw_accuracy = accuracy["DTW 1-NN (arc length, 200 points)"]
     ratio = ripcli_accuracy / dtw_accuracy if dtw_accuracy > 0 else float("nan")
@@ -202,6 +207,14 @@ def _run(quick: bool) -> dict[str, Any]:
     md = [f"{len(shapes)} models per fold x {len(folds)} fold(s); {n_queries} held-out demonstrations, each "
           f"scored under all {len(shapes)} models. ripcli accuracy (its decision) / DTW 1-NN accuracy = "
           f"**{ratio:.2f}**.", "", *table, "",
+          "By part (bench/splits.py; the query's shape; every model of the fold stays in the decision). "
+          "The ranking rule and the chance-alignment default were chosen on all 30 shapes before the split "
+          "(docs/design.md, \"Development and held-out data\"):", "",
+          "| part | queries | ripcli decision | ripcli largest margin | DTW 1-NN | AUC of the margin |",
+          "|---|---|---|---|---|---|",
+          *[f"| {part} | {len(by_part[part])} | {acc['ripcli decision (recognise_log, default thresholds)']:.3f} | "
+            f"{acc['ripcli largest margin (closed set)']:.3f} | {acc['DTW 1-NN (arc length, 200 points)']:.3f} | "
+            f"{part_auc[part]:.3f} |" for part, acc in part_accuracy.items()], "",
           "Open set, pooled over the queries: own-shape margin (positives) against the other models' "
           "margins (negatives).", "",
           "| quantity | value |", "|---|---|",
@@ -231,6 +244,9 @@ def _run(quick: bool) -> dict[str, Any]:
         "dtw_1nn_accuracy": dtw_accuracy,
         "accuracy_ratio_ripcli_to_dtw": ratio,
         "auc_margin": rates["auc_margin"],
+        **{f"ripcli_accuracy_decision_{part}": acc["ripcli decision (recognise_log, default thresholds)"]
+           for part, acc in part_accuracy.items()},
+        **{f"dtw_1nn_accuracy_{part}": acc["DTW 1-NN (arc length, 200 points)"] for part, acc in part_accuracy.items()},
         "characterise_errors": failed_models,
         "errors": len(errors),
         "seconds": time.perf_counter() - started,

@@ -1,0 +1,159 @@
+"""Mutation testing of the core modules with mutmut (>= 3): how much of the code the unit tests guard.
+
+``make mutation`` (``python -m bench.mutation``) copies the tracked tree (ripcli/, tests/, fixtures/,
+pyproject.toml) to ``bench/out/mutation/tree`` -- mutmut writes its ``mutants/`` copy and cache there,
+never in the working tree -- writes a ``setup.cfg`` naming the modules to mutate and their own unit
+tests (:data:`TARGETS`), runs ``mutmut run`` under ``nice`` and reads ``mutmut results --all true``.
+The scores land in ``bench/out/mutation.json``; the ``mutation`` section of the benchmark report
+(``bench/bench_mutation.py``) shows that file, so the score reaches docs/benchmarks.md through the
+harness like every other figure.
+
+Score per module: killed / (killed + survived + no tests), timeouts counted killed (mutmut's own
+rule); a suspicious or skipped mutant is listed, not scored. :data:`EQUIVALENT` names survivors
+judged equivalent (no test can kill them: the mutated code behaves the same), each with its reason;
+they are shown and excluded from the adjusted score, never from the raw one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "bench" / "out" / "mutation"
+RESULTS = ROOT / "bench" / "out" / "mutation.json"
+BAR = 0.80
+
+# module -> the unit tests that are its own (run against each of its mutants)
+TARGETS: dict[str, list[str]] = {
+    "ripcli/core/arrays.py": ["tests/core/"],
+    "ripcli/core/units.py": ["tests/core/"],
+    "ripcli/core/rips.py": ["tests/core/", "tests/characterise/test_rips.py"],
+    "ripcli/core/normalisation.py": ["tests/core/", "tests/characterise/test_segmentation.py"],
+    "ripcli/core/demonstration.py": ["tests/core/"],
+    "ripcli/core/frames.py": ["tests/core/"],
+    "ripcli/core/obstacles.py": ["tests/core/"],
+    "ripcli/core/alignment.py": ["tests/core/"],
+}
+
+# mutant name -> why no test can kill it (the mutated program behaves identically)
+EQUIVALENT: dict[str, str] = {}
+
+STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")
+
+
+def tracked(paths: list[str]) -> list[str]:
+    done = subprocess.run(["git", "ls-files", *paths], cwd=ROOT, capture_output=True, text=True, check=True)
+    return done.stdout.split()
+
+
+def prepare(targets: dict[str, list[str]], tree: Path) -> None:
+    """The tracked tree copied to ``tree`` (an old mutants/ cache kept), and its setup.cfg."""
+    for name in ("ripcli", "tests", "fixtures", "docs", "mutants"):  # a fresh run: the cache keys on the config too
+        shutil.rmtree(tree / name, ignore_errors=True)
+    for relative in tracked(["ripcli", "tests", "fixtures", "docs", "pyproject.toml"]):
+        target = tree / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / relative, target)
+    tests = sorted({t for paths in targets.values() for t in paths})
+    lines = ["[mutmut]", "source_paths=ripcli", "only_mutate=", *[f"    {m}" for m in targets],
+             "pytest_add_cli_args_test_selection=", *[f"    {t}" for t in tests], "also_copy=", "    tests/",
+             "    fixtures/", "    docs/", "    pyproject.toml", "pytest_add_cli_args=", "    -p",
+             "    no:cacheprovider", "    -q", "use_git_change_detection=false", ""]
+    # pyproject.toml has no [tool.mutmut]: mutmut reads setup.cfg
+    (tree / "setup.cfg").write_text("\n".join(lines))
+
+
+def module_of(mutant: str) -> str:
+    """``ripcli.core.rips.x_f__mutmut_3`` -> ``ripcli/core/rips.py``."""
+    dotted = mutant.rsplit("__mutmut_", 1)[0]
+    parts = dotted.split(".")
+    while parts:
+        candidate = "/".join(parts) + ".py"
+        if (ROOT / candidate).exists():
+            return candidate
+        parts.pop()
+    return dotted
+
+
+def score(statuses: dict[str, str], equivalent: dict[str, str]) -> dict[str, Any]:
+    """Per module and in all: killed, survived, no tests, timeout, score and adjusted score."""
+    by_module: dict[str, Counter] = {}
+    survivors: dict[str, list[str]] = {}
+    for name, status in statuses.items():
+        module = module_of(name)
+        by_module.setdefault(module, Counter())[status] += 1
+        if status in ("survived", "no tests"):
+            survivors.setdefault(module, []).append(name)
+    rows = {}
+    for module, counts in sorted(by_module.items()):
+        killed = counts["killed"] + counts["timeout"]
+        alive = counts["survived"] + counts["no tests"]
+        equal = sum(name in equivalent for name in survivors.get(module, []))
+        rows[module] = {"mutants": sum(counts.values()), "killed": killed, "survived": counts["survived"],
+                        "no_tests": counts["no tests"], "timeout": counts["timeout"],
+                        "other": sum(v for k, v in counts.items()
+                                     if k not in ("killed", "timeout", "survived", "no tests")),
+                        "equivalent": equal,
+                        "score": killed / (killed + alive) if killed + alive else float("nan"),
+                        "adjusted": killed / (killed + alive - equal) if killed + alive - equal else float("nan"),
+                        "survivors": sorted(survivors.get(module, []))}
+    return rows
+
+
+def run_mutmut(tree: Path, jobs: int) -> tuple[dict[str, str], float, str]:
+    env = {**os.environ, "PYTHONPATH": "", "CI": ""}
+    started = time.time()
+    done = subprocess.run(["nice", sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)],
+                          cwd=tree, env=env, capture_output=True, text=True)
+    seconds = time.time() - started
+    listing = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=tree, env=env,
+                             capture_output=True, text=True)
+    statuses = {}
+    for line in listing.stdout.splitlines():
+        match = STATUS.match(line)
+        if match:
+            statuses[match["name"]] = match["status"]
+    tail = "\n".join((done.stdout + done.stderr).strip().splitlines()[-5:])
+    return statuses, seconds, tail
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once (default 2)")
+    parser.add_argument("modules", nargs="*", help=f"a subset of {', '.join(TARGETS)}")
+    args = parser.parse_args(argv)
+    unknown = [m for m in args.modules if m not in TARGETS]
+    if unknown:
+        print(f"bench.mutation: error: not a target: {', '.join(unknown)}", file=sys.stderr)
+        return 2
+    targets = {m: TARGETS[m] for m in args.modules} if args.modules else TARGETS
+    tree = OUT / "tree"
+    tree.mkdir(parents=True, exist_ok=True)
+    prepare(targets, tree)
+    statuses, seconds, tail = run_mutmut(tree, args.jobs)
+    if not statuses:
+        print(f"bench.mutation: error: mutmut reported no mutants; its output ended:\n{tail}", file=sys.stderr)
+        return 1
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    document = {"commit": commit, "seconds": round(seconds, 1), "targets": targets, "bar": BAR,
+                "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT)}
+    RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
+    for module, row in document["modules"].items():
+        print(f"{module}: {row['killed']}/{row['killed'] + row['survived'] + row['no_tests']} killed "
+              f"({row['score']:.0%}), {row['survived']} survived, {row['no_tests']} no tests")
+    print(f"wrote {RESULTS} ({seconds:.0f} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
