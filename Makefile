@@ -5,10 +5,10 @@ PY     := $(VENV)/bin/python
 RIPCLI := $(VENV)/bin/ripcli
 DEMO   := demo-out
 
-.PHONY: help demo test test-slow lint bench bench-quick bench-smoke fixtures clean
+.PHONY: help demo test test-slow lint bench bench-quick bench-smoke mutation fixtures clean
 
 help:
-	@echo "make demo | test | test-slow | lint | bench | bench-quick | bench-smoke | fixtures | clean"
+	@echo "make demo | test | test-slow | lint | bench | bench-quick | bench-smoke | mutation | fixtures | clean"
 
 $(VENV)/.core: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +46,15 @@ bench-quick: $(VENV)/.bench
 # CI's check that the harness runs (two quick sections, < 60 s): bench/out/smoke.md and .json
 bench-smoke: $(VENV)/.test
 	$(PY) -m bench.run --quick --only cli rips --out bench/out/smoke.md
+
+# mutmut on the core modules against their own unit tests (minutes, under nice; not in CI): the
+# report's `mutation` section, merged into docs/benchmarks.md (scratch tree: bench/out/mutation/)
+$(VENV)/.mutation: $(VENV)/.test
+	$(PY) -m pip install -q -e '.[plot,test,lint,mutation]'
+	@touch $@
+
+mutation: $(VENV)/.mutation
+	$(PY) -m bench.run --only mutation --out docs/benchmarks.md
 
 fixtures: $(VENV)/.core
 	$(PY) -m tests.support.make_fixtures fixtures

@@ -51,6 +51,15 @@ EQUIVALENT: dict[str, str] = {}
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")
 
 
+def mutmut_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("mutmut")
+    except PackageNotFoundError:
+        return "not installed"
+
+
 def tracked(paths: list[str]) -> list[str]:
     done = subprocess.run(["git", "ls-files", *paths], cwd=ROOT, capture_output=True, text=True, check=True)
     return done.stdout.split()
@@ -145,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench.mutation: error: mutmut reported no mutants; its output ended:\n{tail}", file=sys.stderr)
         return 1
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    document = {"commit": commit, "seconds": round(seconds, 1), "targets": targets, "bar": BAR,
+    document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1), "targets": targets, "bar": BAR,
                 "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT)}
     RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
     for module, row in document["modules"].items():

@@ -56,6 +56,8 @@ SECTIONS = [
     "size",
     "routes",
 ]
+# Sections run only when named (--only): a full run keeps the stored one, with its own run stamp.
+ON_REQUEST = ["mutation"]
 
 ROOT = Path(__file__).resolve().parent.parent
 FULL_OUT = Path("docs/benchmarks.md")
@@ -176,6 +178,16 @@ def mark_stale(document: dict, root: Path | None = None) -> None:
         section["stale"] = section["code_hash"] != code_hash(name, root)
 
 
+def keep_on_request(stored: dict, document: dict) -> None:
+    """A fresh full run keeps the stored on-request sections (ON_REQUEST), each with its own run stamp."""
+    for name in ON_REQUEST:
+        if name in stored["sections"]:
+            section = dict(stored["sections"][name])
+            document["runs"].append(stored["runs"][section["run"]])
+            section["run"] = len(document["runs"]) - 1
+            document["sections"][name] = section
+
+
 def load_document(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
@@ -189,7 +201,8 @@ def new_document(quick: bool) -> dict:
 
 def _order(document: dict) -> list[str]:
     names = list(document["sections"])
-    return [n for n in SECTIONS if n in names] + sorted(n for n in names if n not in SECTIONS)
+    known = SECTIONS + ON_REQUEST
+    return [n for n in known if n in names] + sorted(n for n in names if n not in known)
 
 
 def _machine_lines(stamp: dict) -> list[str]:
@@ -323,10 +336,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench.run: error: --quick never writes {out} (the full report); give another --out",
               file=sys.stderr)
         return 2
-    unknown = [n for n in args.only or () if n not in SECTIONS]
+    unknown = [n for n in args.only or () if n not in SECTIONS + ON_REQUEST]
     if unknown:
-        print(f"bench.run: error: unknown section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}",
-              file=sys.stderr)
+        print(f"bench.run: error: unknown section(s) {', '.join(unknown)}; known: "
+              f"{', '.join(SECTIONS + ON_REQUEST)}", file=sys.stderr)
         return 2
     json_path = out.with_suffix(".json")
     stored = load_document(json_path)
@@ -343,6 +356,8 @@ def main(argv: list[str] | None = None) -> int:
               f"a {'quick' if args.quick else 'full'} run does not merge into it", file=sys.stderr)
         return 2
     document = stored if args.only and stored is not None else new_document(args.quick)
+    if not args.only and stored is not None and stored["quick"] == args.quick:
+        keep_on_request(stored, document)
     command = "make bench-quick" if args.quick else "make bench"
     if args.only:
         command = f"python -m bench.run {'--quick ' if args.quick else ''}--only {' '.join(args.only)}"

@@ -1,0 +1,57 @@
+"""Benchmark section: mutation score of the core modules against their own unit tests (mutmut >= 3).
+
+Runs ``bench.mutation`` (see there: a scratch copy of the tree, mutmut run under nice, the scores per
+module). A section run on request only (``make mutation`` = ``python -m bench.run --only mutation``):
+a full ``make bench`` keeps the last mutation section it finds, with its own run stamp, rather than
+spend the minutes again. ``--quick`` mutates only the two smallest modules (a smoke test of the
+machinery, no verdict).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from bench import mutation
+
+QUICK_TARGETS = ("ripcli/core/units.py", "ripcli/core/arrays.py")
+
+
+def table(document: dict[str, Any]) -> list[str]:
+    lines = ["| module | mutants | killed (timeouts incl.) | survived | no tests | score | equivalent survivors | "
+             "score without them |", "|---|---|---|---|---|---|---|---|"]
+    for module, row in document["modules"].items():
+        lines.append(f"| `{module}` | {row['mutants']} | {row['killed']} | {row['survived']} | {row['no_tests']} | "
+                     f"{row['score']:.1%} | {row['equivalent']} | {row['adjusted']:.1%} |")
+    return lines
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    modules = list(QUICK_TARGETS) if quick else list(mutation.TARGETS)
+    code = mutation.main(modules)
+    if code != 0:
+        raise RuntimeError(f"bench.mutation exited {code}")
+    document = json.loads(mutation.RESULTS.read_text())
+    rows = document["modules"]
+    scored = {m: r for m, r in rows.items() if r["killed"] + r["survived"] + r["no_tests"]}
+    below = [m for m, r in scored.items() if r["score"] < mutation.BAR]
+    killed = sum(r["killed"] for r in scored.values())
+    alive = sum(r["survived"] + r["no_tests"] for r in scored.values())
+    md = [f"mutmut {mutation.mutmut_version()} on {len(modules)} module(s), each against its own unit tests "
+          "(bench/mutation.py `TARGETS`); score = killed / (killed + survived + no tests), timeouts killed. "
+          f"{document['seconds']:.0f} s wall under nice.", "", *table(document), ""]
+    survivors = [(m, name) for m, r in scored.items() for name in r["survivors"]]
+    if survivors:
+        md += ["Surviving mutants (`mutmut show NAME` in bench/out/mutation/tree; equivalent ones say why):", ""]
+        md += [f"- `{name}`" + (f": equivalent, {mutation.EQUIVALENT[name]}" if name in mutation.EQUIVALENT else "")
+               for _, name in survivors[:60]]
+        if len(survivors) > 60:
+            md.append(f"- ... and {len(survivors) - 60} more")
+        md.append("")
+    return {"title": "Mutation testing: the core modules against their unit tests",
+            "goal": f"every core module >= {mutation.BAR:.0%} of its mutants killed by its own unit tests "
+                    f"({len(scored) - len(below)}/{len(scored)} modules; in all {killed}/{killed + alive})",
+            "met": None if quick else not below, "markdown": "\n".join(md),
+            "killed": killed, "mutants_scored": killed + alive,
+            "score_all": killed / (killed + alive) if killed + alive else float("nan"),
+            "modules": rows}
