@@ -1,12 +1,13 @@
 """Mutation testing of the core modules with mutmut (>= 3): how much of the code the unit tests guard.
 
-``make mutation`` (``python -m bench.mutation``) copies the tracked tree (ripcli/, tests/, fixtures/,
-pyproject.toml) to ``bench/out/mutation/tree`` -- mutmut writes its ``mutants/`` copy and cache there,
-never in the working tree -- writes a ``setup.cfg`` naming the modules to mutate and their own unit
-tests (:data:`TARGETS`), runs ``mutmut run`` under ``nice`` and reads ``mutmut results --all true``.
-The scores land in ``bench/out/mutation.json``; the ``mutation`` section of the benchmark report
-(``bench/bench_mutation.py``) shows that file, so the score reaches docs/benchmarks.md through the
-harness like every other figure.
+``make mutation`` (the report's ``mutation`` section, bench/bench_mutation.py, which calls
+``main`` here; ``python -m bench.mutation [MODULE...]`` alone writes only the JSON) copies the tracked
+tree (ripcli/, tests/, fixtures/, docs/, pyproject.toml) to ``bench/out/mutation/tree`` -- mutmut
+writes its ``mutants/`` copy and cache there, never in the working tree -- writes a ``setup.cfg``
+naming the module to mutate and its own unit tests (:data:`TARGETS`), runs ``mutmut run`` under
+``nice`` and reads ``mutmut results --all true``. Each module is run on its own (mutmut's test
+selection is one list for a run), so a mutant of a module meets only that module's tests. The
+scores land in ``bench/out/mutation.json``.
 
 Score per module: killed / (killed + survived + no tests), timeouts counted killed (mutmut's own
 rule); a suspicious or skipped mutant is listed, not scored. :data:`EQUIVALENT` names survivors
@@ -35,14 +36,14 @@ BAR = 0.80
 
 # module -> the unit tests that are its own (run against each of its mutants)
 TARGETS: dict[str, list[str]] = {
-    "ripcli/core/arrays.py": ["tests/core/"],
-    "ripcli/core/units.py": ["tests/core/"],
-    "ripcli/core/rips.py": ["tests/core/", "tests/characterise/test_rips.py"],
-    "ripcli/core/normalisation.py": ["tests/core/", "tests/characterise/test_segmentation.py"],
-    "ripcli/core/demonstration.py": ["tests/core/"],
-    "ripcli/core/frames.py": ["tests/core/"],
-    "ripcli/core/obstacles.py": ["tests/core/"],
-    "ripcli/core/alignment.py": ["tests/core/"],
+    "ripcli/core/arrays.py": ["tests/core/test_units_arrays.py"],
+    "ripcli/core/units.py": ["tests/core/test_units_arrays.py"],
+    "ripcli/core/rips.py": ["tests/characterise/test_rips.py"],
+    "ripcli/core/normalisation.py": ["tests/characterise/test_segmentation.py"],
+    "ripcli/core/demonstration.py": ["tests/core/test_demonstration.py", "tests/core/test_tool_orientation.py"],
+    "ripcli/core/frames.py": ["tests/core/test_frames.py", "tests/core/test_object_frames.py"],
+    "ripcli/core/obstacles.py": ["tests/core/test_obstacles.py"],
+    "ripcli/core/alignment.py": ["tests/core/test_alignment.py"],
 }
 
 # mutant name -> why no test can kill it (the mutated program behaves identically)
@@ -146,16 +147,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench.mutation: error: not a target: {', '.join(unknown)}", file=sys.stderr)
         return 2
     targets = {m: TARGETS[m] for m in args.modules} if args.modules else TARGETS
-    tree = OUT / "tree"
-    tree.mkdir(parents=True, exist_ok=True)
-    prepare(targets, tree)
-    statuses, seconds, tail = run_mutmut(tree, args.jobs)
-    if not statuses:
-        print(f"bench.mutation: error: mutmut reported no mutants; its output ended:\n{tail}", file=sys.stderr)
-        return 1
+    # one mutmut run per module, each against its own tests only (mutmut's test selection is global)
+    statuses, seconds = {}, 0.0
+    for module, tests in targets.items():
+        tree = OUT / "tree"
+        tree.mkdir(parents=True, exist_ok=True)
+        prepare({module: tests}, tree)
+        found, took, tail = run_mutmut(tree, args.jobs)
+        found = {name: status for name, status in found.items() if module_of(name) == module}
+        if not found:
+            print(f"bench.mutation: error: mutmut reported no mutants of {module}; its output ended:\n{tail}",
+                  file=sys.stderr)
+            return 1
+        print(f"{module}: {sum(v in ('killed', 'timeout') for v in found.values())}/{len(found)} killed "
+              f"({took:.0f} s)", file=sys.stderr, flush=True)
+        statuses.update(found)
+        seconds += took
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1), "targets": targets, "bar": BAR,
-                "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT)}
+    document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1), "targets": targets,
+                "bar": BAR, "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT)}
     RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
     for module, row in document["modules"].items():
         print(f"{module}: {row['killed']}/{row['killed'] + row['survived'] + row['no_tests']} killed "

@@ -229,3 +229,21 @@ def test_the_written_markdown_is_the_rendering_of_the_stored_json_whatever_the_k
     out = tmp_path / "report.md"
     harness.write(document, out)
     assert out.read_text() == harness.render(json.loads(out.with_suffix(".json").read_text()))
+
+
+def test_a_full_run_keeps_an_on_request_section_with_its_own_stamp(tree, tmp_path, monkeypatch):
+    # `make mutation` runs its section on request; a later `make bench` neither reruns nor drops it
+    root, calls = tree
+    monkeypatch.setattr(harness, "SECTIONS", ["fake_b"])
+    monkeypatch.setattr(harness, "ON_REQUEST", ["fake_a"])
+    out = tmp_path / "report.md"
+    assert harness.main(["--only", "fake_a", "--out", str(out)]) == 0
+    first = json.loads(out.with_suffix(".json").read_text())
+    assert harness.main(["--out", str(out)]) == 0
+    document = json.loads(out.with_suffix(".json").read_text())
+    assert calls == {"fake_a": 1, "fake_b": 1}
+    assert list(document["sections"]) == ["fake_a", "fake_b"]
+    kept = document["sections"]["fake_a"]
+    assert document["runs"][kept["run"]] == first["runs"][0]
+    assert document["runs"][document["sections"]["fake_b"]["run"]]["command"] == "make bench"
+    assert "Merged from 2 runs" in out.read_text()
