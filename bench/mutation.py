@@ -62,8 +62,11 @@ def mutmut_version() -> str:
 
 
 def tracked(paths: list[str]) -> list[str]:
-    done = subprocess.run(["git", "ls-files", *paths], cwd=ROOT, capture_output=True, text=True, check=True)
-    return done.stdout.split()
+    """The files git would commit under ``paths``: tracked ones and new ones not ignored (a test being
+    written counts), those deleted in the working tree left out."""
+    done = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", *paths], cwd=ROOT,
+                          capture_output=True, text=True, check=True)
+    return [p for p in dict.fromkeys(done.stdout.split()) if (ROOT / p).is_file()]
 
 
 def prepare(targets: dict[str, list[str]], tree: Path) -> None:
@@ -155,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         prepare({module: tests}, tree)
         found, took, tail = run_mutmut(tree, args.jobs)
         found = {name: status for name, status in found.items() if module_of(name) == module}
-        if not found:
+        if not found or all(status == "not checked" for status in found.values()):
             print(f"bench.mutation: error: mutmut reported no mutants of {module}; its output ended:\n{tail}",
                   file=sys.stderr)
             return 1

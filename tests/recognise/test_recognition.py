@@ -423,25 +423,87 @@ def test_observed_log_density_is_log_density_under_the_observed_mixture(kind: st
     assert np.array_equal(recognition.observed_log_density(rows, mixture, kind, length), expected)
 
 
+def stated_tolerance(model: BehaviourModel, rip: ModelRip, d: int) -> float:
+    """A RIP's tolerance as matching states it, with scipy's chi-square (not matching's own quantile):
+    the 99 % bound of a new point's RMS distance from N demonstrations, floored at 0.5 mm per axis."""
+    n = 2 if model.calibration is None else max(len(model.calibration.training_scores), 2)
+    return max(rip.spread * np.sqrt(d * (n + 1) / stats.chi2.ppf(0.01, d * (n - 1))), 0.0005 * np.sqrt(d))
+
+
 def reference_score(model: BehaviourModel, demo: Demonstration) -> dict:
-    """The score as the module docstring states it, step by step: the step functions (place_rips,
-    match_costs, ordered_assignment, refine_matches, segment_pieces) and scipy's multivariate normal
-    under Sigma_k + S, logsumexp over components, the floor and trapezoid weights written out."""
+    """The score as the module docstring states it, written out without recognition's steps: each RIP
+    placed by ``ModelRip.locate`` at the fiducials' positions at every sample time (a track holds its
+    last reading), the match costs from matching's stated formula (as ``brute_force_matches``), the
+    ordered assignment by dynamic programming over (RIP, sample), each anchor the closest point of the
+    two half-steps beside its sample, the pieces cut there and normalised by section 2.1.3's rule
+    (``ripcli.core.normalisation.piece_normalisation``, characterise's, tested on its own), and
+    scipy's multivariate normal under Sigma_k + S, logsumexp over components, the floor and trapezoid
+    weights. Fixed-frame, unaligned models only (the line drawing's)."""
     from scipy.special import logsumexp
 
-    placed = recognition.place_rips(model, demo)
-    costs, _ = recognition.match_costs(model, demo, placed)
-    matched, _ = recognition.ordered_assignment(costs)
-    anchors, distances = recognition.refine_matches(demo, placed, matched)
-    spreads = np.array(recognition.rip_tolerances(model))
-    rip_ll = [multivariate_normal.logpdf(np.zeros(demo.n_dims), np.eye(demo.n_dims)[0] * dist,
-                                         s**2 / demo.n_dims * np.eye(demo.n_dims))
+    from ripcli.core.normalisation import piece_normalisation
+
+    d, n = demo.n_dims, demo.n_samples
+    assert all(model.segment_frame(segment) is None and segment.timing is None for segment in model.segments)
+
+    def reading(track: FiducialTrack, t: float) -> np.ndarray:
+        return track.positions[max(int(np.searchsorted(track.times, t, side="right")) - 1, 0)]
+
+    placed = np.array([[rip.locate({name: reading(demo.fiducials[name], t) for name in rip.fiducials})
+                        for t in demo.times] for rip in model.rips])
+    spreads = [stated_tolerance(model, rip, d) for rip in model.rips]
+    duration = demo.times[-1] - demo.times[0]
+    cap = d / 2 * recognition.MATCH_CAP_SPREADS**2
+    cost = np.empty((len(model.rips), n))
+    for r, rip in enumerate(model.rips):
+        spatial = d / 2 * (np.linalg.norm(demo.positions - placed[r], axis=1) / spreads[r]) ** 2
+        time_spread = max(rip.time_spread, recognition.TIME_SPREAD_FLOOR)
+        prior = 0.5 * (((demo.times - demo.times[0]) / duration - rip.normalised_time) / time_spread) ** 2
+        cost[r] = -np.log(np.exp(-spatial) + np.exp(-cap)) + prior
+    # least total over strictly increasing samples: best[r, i] = cost[r, i] + min over j < i of best[r - 1, j]
+    best = np.full(cost.shape, np.inf)
+    best[0] = cost[0]
+    for r in range(1, len(cost)):
+        for i in range(r, n):
+            best[r, i] = cost[r, i] + best[r - 1, :i].min()
+    matched = [int(np.argmin(best[-1]))]
+    for r in range(len(cost) - 2, -1, -1):
+        matched.insert(0, int(np.argmin(best[r, :matched[0]])))
+    anchors, distances = [], []
+    for r, i in enumerate(matched):
+        target = placed[r, i]
+        u, nearest = float(i), float(np.linalg.norm(demo.positions[i] - target))
+        for j in (i - 1, i + 1):
+            if 0 <= j < n and np.any(demo.positions[j] != demo.positions[i]):
+                step = demo.positions[j] - demo.positions[i]
+                f = float(np.clip((target - demo.positions[i]) @ step / (step @ step), 0.0, 0.5))
+                distance = float(np.linalg.norm(demo.positions[i] + f * step - target))
+                if distance < nearest:
+                    u, nearest = i + f * (j - i), distance
+        anchors.append(u)
+        distances.append(nearest)
+    rip_ll = [multivariate_normal.logpdf(np.zeros(d), np.eye(d)[0] * dist, s**2 / d * np.eye(d))
               for dist, s in zip(distances, spreads, strict=True)]
+
+    def at(u: float) -> tuple[float, np.ndarray]:
+        i = min(int(np.floor(u)), n - 2)
+        return (demo.times[i] + (u - i) * (demo.times[i + 1] - demo.times[i]),
+                demo.positions[i] + (u - i) * (demo.positions[i + 1] - demo.positions[i]))
+
     segment_scores, durations, off_model, sums, totals = [], [], [], 0.0, 0.0
     s_p, s_t = recognition.OBSERVATION_STD, recognition.OBSERVATION_TIME_STD
-    for segment, (rows, norm) in zip(model.segments, recognition.segment_pieces(model, demo, anchors), strict=True):
+    for segment in model.segments:
+        u0 = 0.0 if segment.start_rip is None else anchors[segment.start_rip]
+        u1 = float(n - 1) if segment.end_rip is None else anchors[segment.end_rip]
+        (t0, p0), (t1, p1) = at(u0), at(u1)
+        inside = np.arange(int(np.floor(u0)) + 1, int(np.ceil(u1)))
+        times = np.concatenate([[t0], demo.times[inside], [t1]]) if u1 > u0 else np.array([t0])
+        points = np.vstack([p0, demo.positions[inside], p1]) if u1 > u0 else p0[None, :]
+        norm = piece_normalisation(segment.kind, p0 if segment.start_rip is not None else None,
+                                   p1 if segment.end_rip is not None else None, segment.reference)
+        rows = np.column_stack([times - t0, norm.apply(points)])
         mixture = segment.mixture
-        noise = [s_t**2] + [s_p**2] * demo.n_dims
+        noise = [s_t**2] + [s_p**2] * d
         if norm.kind == FULL:
             noise[1] = (s_p / norm.length) ** 2
         with np.errstate(divide="ignore"):
@@ -458,7 +520,7 @@ def reference_score(model: BehaviourModel, demo: Demonstration) -> dict:
         sums, totals = sums + np.sum(weights * values), totals + np.sum(weights)
     return {"log_likelihood": sums / totals + np.mean(rip_ll), "rip_log_likelihood": np.mean(rip_ll),
             "segment_scores": segment_scores, "segment_durations": durations, "segment_off_model": off_model,
-            "samples": matched.tolist(), "distances": distances, "rip_lls": rip_ll}
+            "samples": matched, "distances": distances, "rip_lls": rip_ll}
 
 
 def brute_force_matches(model: BehaviourModel, demo: Demonstration) -> tuple[list[int], float]:
@@ -471,11 +533,7 @@ def brute_force_matches(model: BehaviourModel, demo: Demonstration) -> tuple[lis
     cap = d / 2 * recognition.MATCH_CAP_SPREADS**2
     cost = np.empty((len(model.rips), demo.n_samples))
     for r, rip in enumerate(model.rips):
-        # the RIP's tolerance as matching states it, with scipy's chi-square (not matching's own quantile):
-        # the 99 % bound of a new point's RMS distance from N demonstrations, floored at 0.5 mm per axis
-        n = 2 if model.calibration is None else len(model.calibration.training_scores)
-        bound = rip.spread * np.sqrt(d * (n + 1) / stats.chi2.ppf(0.01, d * (n - 1)))
-        spread = max(bound, 0.0005 * np.sqrt(d))
+        spread = stated_tolerance(model, rip, d)
         time_spread = max(rip.time_spread, recognition.TIME_SPREAD_FLOOR)
         for i in range(demo.n_samples):
             spatial = d / 2 * (np.linalg.norm(demo.positions[i] - rip.locate(fiducials)) / spread) ** 2
