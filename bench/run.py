@@ -78,10 +78,13 @@ def _git(*args: str, root: Path | None = None) -> str:
 
 
 def code_files(name: str, root: Path | None = None) -> list[Path]:
-    """The files a section's figures depend on: ripcli/, bench's shared modules, its own bench file."""
+    """The files a section's figures depend on: ripcli/, bench's shared modules, its own bench file (and,
+    for the mutation score, tests/)."""
     root = root or ROOT
     files = sorted((root / "ripcli").rglob("*.py"))
     files += sorted(p for p in (root / "bench").glob("*.py") if not p.name.startswith("bench_") and p.name != "run.py")
+    if name == "mutation":  # the score measures the tests as much as the code
+        files += sorted((root / "tests").rglob("*.py"))
     return files + [root / "bench" / f"bench_{name}.py"]
 
 
