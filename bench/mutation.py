@@ -35,15 +35,15 @@ RESULTS = ROOT / "bench" / "out" / "mutation.json"
 BAR = 0.80
 
 # module -> the unit tests that are its own (run against each of its mutants)
-TARGETS: dict[str, list[str]] = {
+TARGETS: dict[str, list[str]] = {  # smallest first
     "ripcli/core/arrays.py": ["tests/core/test_units_arrays.py"],
     "ripcli/core/units.py": ["tests/core/test_units_arrays.py"],
     "ripcli/core/rips.py": ["tests/characterise/test_rips.py"],
     "ripcli/core/normalisation.py": ["tests/characterise/test_segmentation.py"],
+    "ripcli/core/alignment.py": ["tests/core/test_alignment.py"],
     "ripcli/core/demonstration.py": ["tests/core/test_demonstration.py", "tests/core/test_tool_orientation.py"],
     "ripcli/core/frames.py": ["tests/core/test_frames.py", "tests/core/test_object_frames.py"],
     "ripcli/core/obstacles.py": ["tests/core/test_obstacles.py"],
-    "ripcli/core/alignment.py": ["tests/core/test_alignment.py"],
 }
 
 # mutant name -> why no test can kill it (the mutated program behaves identically)
@@ -152,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     targets = {m: TARGETS[m] for m in args.modules} if args.modules else TARGETS
     # one mutmut run per module, each against its own tests only (mutmut's test selection is global)
     statuses, seconds = {}, 0.0
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     for module, tests in targets.items():
         tree = OUT / "tree"
         tree.mkdir(parents=True, exist_ok=True)
@@ -166,11 +167,13 @@ def main(argv: list[str] | None = None) -> int:
               f"({took:.0f} s)", file=sys.stderr, flush=True)
         statuses.update(found)
         seconds += took
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1), "targets": targets,
-                "bar": BAR, "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT)}
-    RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
-    for module, row in document["modules"].items():
+        # written after every module, so a long run stopped part-way keeps the modules it finished
+        document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1),
+                    "targets": {m: targets[m] for m in targets if any(module_of(n) == m for n in statuses)},
+                    "bar": BAR, "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT),
+                    "complete": len(statuses) > 0 and all(any(module_of(n) == m for n in statuses) for m in targets)}
+        RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
+    for module, row in json.loads(RESULTS.read_text())["modules"].items():
         print(f"{module}: {row['killed']}/{row['killed'] + row['survived'] + row['no_tests']} killed "
               f"({row['score']:.0%}), {row['survived']} survived, {row['no_tests']} no tests")
     print(f"wrote {RESULTS} ({seconds:.0f} s)", file=sys.stderr)
