@@ -47,7 +47,13 @@ TARGETS: dict[str, list[str]] = {  # smallest first
 }
 
 # mutant name -> why no test can kill it (the mutated program behaves identically)
-EQUIVALENT: dict[str, str] = {}
+EQUIVALENT: dict[str, str] = {
+    "ripcli.core.arrays.x_frozen_array__mutmut_7":
+        "drops `copy=True` from np.array, whose default is copy=True: the same call",
+    "ripcli.core.units.x_fits_int64_ns__mutmut_1":
+        "the default nanos 0 -> 1: s * 10^9 + 1 <= 2^63 - 1 exactly when s * 10^9 <= 2^63 - 1, since "
+        "2^63 - 1 is not a multiple of 10^9 (and 1 < 10^9): the same answer for every whole second",
+}
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")
 
