@@ -38,7 +38,7 @@ BAR = 0.80
 TARGETS: dict[str, list[str]] = {  # smallest first
     "ripcli/core/arrays.py": ["tests/core/test_units_arrays.py"],
     "ripcli/core/units.py": ["tests/core/test_units_arrays.py"],
-    "ripcli/core/rips.py": ["tests/characterise/test_rips.py"],
+    "ripcli/core/rips.py": ["tests/characterise/test_rips.py", "tests/core/test_rip_templates.py"],
     "ripcli/core/normalisation.py": ["tests/characterise/test_segmentation.py",
                                      "tests/core/test_normalisation_rules.py"],
     "ripcli/core/alignment.py": ["tests/core/test_alignment.py"],
