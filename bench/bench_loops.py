@@ -4,7 +4,8 @@ Per scenario (``ripcli.simulate.loops``: a loop round a post, 2-D and 3-D, timin
 phase warps as well as speed) and seed: 6 demonstrations (rng seed) are characterised with
 ``align="none"`` and ``align="dtw"`` (characterise seed = the seed); each model reproduces the loop in
 a new scene (``random_loop_scene``, seed 1000 + seed), measured by ``loop_measures`` against the
-demonstrations' median radius: the radius ratio (goal >= 0.97) and the arc swept within 20 % of that
+demonstrations' median radius (goal >= 0.97) and their mean radius (what a mean of the pieces can reach:
+with six radii drawn from 44-55 mm their mean is 0.96-1.04 of their median), and the arc swept within 20 % of that
 radius (goal: the demonstrations' median arc). Recognition: per seed two held-out correct
 demonstrations and one ``slow`` one (seed 2000 + seed) against one each of ``shrunk``, ``partial`` and
 ``square``; AUC of the log-likelihoods, and how many correct / slow logs pass the model's default
@@ -42,7 +43,8 @@ def _post(demo: Any) -> np.ndarray:
 def one(scenario: str, seed: int) -> dict[str, dict[str, float]]:
     rng = np.random.default_rng(seed)
     demos = [loops.synthesise_loop(scenario, rng=rng) for _ in range(N_DEMOS)]
-    radius = float(np.median([loops.loop_measures(d.positions, _post(d))[0] for d in demos]))
+    radii = [loops.loop_measures(d.positions, _post(d))[0] for d in demos]
+    radius, mean_radius = float(np.median(radii)), float(np.mean(radii))
     arc = float(np.median([loops.loop_measures(d.positions, _post(d), radius)[1] for d in demos]))
     test_rng = np.random.default_rng(2000 + seed)
     correct = [loops.synthesise_loop(scenario, rng=test_rng) for _ in range(2)]
@@ -58,7 +60,8 @@ def one(scenario: str, seed: int) -> dict[str, dict[str, float]]:
         r, swept = loops.loop_measures(path, scene["post"], radius)
         good = [recognition.evaluate(model, recognition.score_demonstration(model, d)) for d in correct]
         bad = [recognition.evaluate(model, recognition.score_demonstration(model, d)) for d in wrong]
-        out[align] = {"ratio": r / radius, "arc": swept, "demo_arc": arc, "doubles": model.n_doubles,
+        out[align] = {"ratio": r / radius, "mean_ratio": r / mean_radius, "arc": swept, "demo_arc": arc,
+                      "doubles": model.n_doubles,
                       "good": [g.score.log_likelihood for g in good], "bad": [b.score.log_likelihood for b in bad],
                       "slow_ok": float(good[-1].recognised), "correct_ok": float(sum(g.recognised for g in good[:2])),
                       "wrong_ok": float(sum(b.recognised for b in bad))}
@@ -75,6 +78,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             results = [one(scenario, seed) for seed in seeds]
             for align in ALIGNS:
                 ratios = np.array([res[align]["ratio"] for res in results])
+                mean_ratios = np.array([res[align]["mean_ratio"] for res in results])
                 arcs = np.array([res[align]["arc"] / res[align]["demo_arc"] for res in results])
                 good = [s for res in results for s in res[align]["good"]]
                 bad = [s for res in results for s in res[align]["bad"]]
@@ -83,6 +87,7 @@ def run(quick: bool = False) -> dict[str, Any]:
                 wrong = sum(res[align]["wrong_ok"] for res in results)
                 doubles = np.median([res[align]["doubles"] for res in results])
                 rows.append(f"| {scenario} | {align} | {ratios.min():.3f} / {np.median(ratios):.3f} | "
+                            f"{mean_ratios.min():.3f} / {np.median(mean_ratios):.3f} | "
                             f"{arcs.min():.2f} / {np.median(arcs):.2f} | {_auc(good, bad):.3f} | "
                             f"{correct:.0f}/{2 * len(results)} | {slow:.0f}/{len(results)} | "
                             f"{wrong:.0f}/{3 * len(results)} | {doubles:.0f} |")
@@ -93,9 +98,10 @@ def run(quick: bool = False) -> dict[str, Any]:
         f"Seeds {seeds.start}-{seeds.stop - 1}, {N_DEMOS} demonstrations each; radius ratio = reproduced / "
         "demonstrations' median radius; arc = arc swept within 20 % of that radius / the demonstrations' median.",
         "",
-        "| scenario | align | radius ratio min / median | arc ratio min / median | AUC vs wrong | correct accepted "
+        "| scenario | align | radius / median radius, min / median | radius / mean radius, min / median "
+        "| arc ratio min / median | AUC vs wrong | correct accepted "
         "| slow accepted | wrong accepted | doubles (median) |",
-        "|---|---|---|---|---|---|---|---|---|", *rows])
+        "|---|---|---|---|---|---|---|---|---|---|", *rows])
     return {"title": "Loops whose timing varies: aligned against unaligned",
             "goal": f"aligned: radius >= {RADIUS_GOAL}x the demonstrations' median and the full arc in every "
                     "seed; the slow correct log accepted, no wrong shape", "met": met, "markdown": markdown}

@@ -47,3 +47,15 @@ def align_segment(segment: Segment, n_points: int) -> tuple[Segment, FloatArray]
         pieces.append(Subtrajectory(times=clock, positions=positions, normalisation=piece.normalisation))
         fractions.append(at / (n_points - 1))
     return replace(segment, pieces=tuple(pieces)), timing_knots(np.array(fractions))
+
+
+def aligned_time_floor(segment: Segment, n_points: int) -> float:
+    r"""s: step 3's least time std of a component over an aligned segment (docs/design.md "Time alignment").
+
+    ``time_floor`` (0.1 s) says how well a person repeats timing; on the template's clock every piece is
+    at one phase at each aligned time, so that variation is gone and the floor only lowers each
+    component's slope x / T (the floor raises Sigma_TT, not Sigma_xT): a loop reproduced 0.86-0.94x its
+    radius (loop-2d-30 seeds 0, 2, 3). What is left is the clock's own resolution, one resampling step
+    D / (n - 1) read as a uniform error: D / ((n - 1) sqrt 12)."""
+    duration = float(np.mean(segment.durations))
+    return duration / ((n_points - 1) * np.sqrt(12.0))

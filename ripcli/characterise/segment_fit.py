@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ripcli.characterise.alignment import aligned_time_floor
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.rip_search import RelationalInterestPoint
 from ripcli.characterise.routes import detect_routes, fit_routes
@@ -80,12 +81,15 @@ def fit_literal(samples: FloatArray, config: CharacteriseConfig, rng: np.random.
 
 def physical_floor(segment: Segment, config: CharacteriseConfig) -> FloatArray:
     """Step 3's floor per column of (t, normalised space), as variances: time_floor^2 (s^2), and
-    position_floor^2 (m^2) mapped into the segment's frame (x of a FULL segment is divided by its length)."""
+    position_floor^2 (m^2) mapped into the segment's frame (x of a FULL segment is divided by its length).
+    Pieces aligned in time (``--align dtw``) have no timing left to vary: their time floor is the aligned
+    clock's own resolution (characterise.alignment.aligned_time_floor)."""
     d = segment.pieces[0].positions.shape[1]
     spatial = np.full(d, config.position_floor)
     if segment.kind == FULL:
         spatial[0] /= float(np.mean([piece.normalisation.length for piece in segment.pieces]))
-    return np.concatenate([[config.time_floor], spatial]) ** 2
+    time_floor = aligned_time_floor(segment, config.samples_per_segment) if config.align == "dtw" else config.time_floor
+    return np.concatenate([[time_floor], spatial]) ** 2
 
 
 def independent_observations(segment: Segment, config: CharacteriseConfig) -> float:

@@ -149,4 +149,6 @@ def real_time(knots: FloatArray, duration: float, aligned: FloatArray) -> FloatA
     full = np.concatenate([[0.0], np.asarray(knots, dtype=np.float64), [1.0]])
     g = PchipInterpolator(np.linspace(0.0, 1.0, len(full)), full)
     u = np.clip(np.asarray(aligned, dtype=np.float64) / duration, 0.0, 1.0)
-    return duration * g(u)
+    # the ends exactly: the PCHIP's g(1) may round to 1 + 2e-16, and a segment's last knot past its end
+    # RIP's time cut the joined spline there (a one-knot piece, a crash on loop-2d-30 seed 10)
+    return np.where(u >= 1.0, duration, np.minimum(duration * g(u), duration))

@@ -28,7 +28,15 @@ from ripcli.recognise.calibration import (
     student_t_quantile,
     threshold_scale,
 )
-from ripcli.recognise.decision import Decision, ModelResult, decide, evaluate, recognise_log
+from ripcli.recognise.decision import (
+    REJECT_TOLERANCES,
+    Decision,
+    ModelResult,
+    decide,
+    evaluate,
+    missed_rips,
+    recognise_log,
+)
 from ripcli.recognise.diagnosis import MISSED_SPREADS, diagnose
 from ripcli.recognise.fast import score_demonstration, scores_under_mixtures
 from ripcli.recognise.matching import (
@@ -64,13 +72,15 @@ from ripcli.recognise.scoring import (
 
 __all__ = [
     "LOG_DENSITY_FLOOR", "MATCH_CAP_SPREADS", "MISSED_SPREADS", "OBSERVATION_STD",
-    "OBSERVATION_TIME_STD", "SCALE_FLOOR", "SENSOR_RESOLUTION", "THRESHOLD_CONFIDENCE", "TIME_SPREAD_FLOOR",
+    "OBSERVATION_TIME_STD", "REJECT_TOLERANCES", "SCALE_FLOOR", "SENSOR_RESOLUTION", "THRESHOLD_CONFIDENCE",
+    "TIME_SPREAD_FLOOR",
     "TOLERANCE_CONFIDENCE",
     "Decision", "ModelResult", "RipMatch", "Score",
     "calibration_from_held_out", "check_log", "chi_square_quantile", "decide", "default_threshold",
     "demonstration_count", "diagnose",
     "evaluate", "log_piece_normalisation", "match_costs", "match_rips", "observed_log_density", "observed_mixture",
-    "ordered_assignment", "place_rips", "recognise_log", "refine_matches", "rip_log_density", "rip_tolerance",
+    "missed_rips", "ordered_assignment", "place_rips", "recognise_log", "refine_matches", "rip_log_density",
+    "rip_tolerance",
     "rip_tolerances", "score_demonstration",
     "score_demonstrations", "scores_under_mixtures", "segment_pieces", "segment_rows", "student_t_quantile",
     "threshold_scale", "trapezoid_weights",

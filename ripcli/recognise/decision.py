@@ -19,6 +19,17 @@ from ripcli.recognise.batch import score_demonstrations
 from ripcli.recognise.calibration import SCALE_FLOOR, default_threshold, threshold_scale
 from ripcli.recognise.scoring import Score
 
+REJECT_TOLERANCES = 3.0  # a log that passes a RIP this many of its tolerances away (or further) is not
+#                          recognised, whatever its score: RIPs "must be reproduced faithfully" (section
+#                          2.1.1), and a new demonstration lies so far off with probability ~1e-4 in 2-D
+#                          (the tolerance an upper bound of its RMS distance; docs/design.md "RIP tolerance")
+
+
+def missed_rips(score: Score, tolerances: float = REJECT_TOLERANCES) -> tuple[int, ...]:
+    """The RIPs the log passes (in the model's order) ``tolerances`` or more of their tolerances away (at
+    the bound itself too: a trace put exactly 3 tolerances off measures 3 less 1e-15)."""
+    return tuple(m.rip for m in score.rip_matches if m.spreads >= tolerances * (1.0 - 1e-9))
+
 
 @dataclass(frozen=True, eq=False)
 class ModelResult:
@@ -30,7 +41,8 @@ class ModelResult:
     threshold : float      nats/sample: recognised when score.log_likelihood >= threshold
     scale : float          nats/sample: the model's LOO spread (floored), the unit of ``margin``
     margin : float         (log_likelihood - threshold) / scale; comparable between models
-    recognised : bool
+    recognised : bool      the score clears the threshold and no RIP is missed (``missed``)
+    missed : tuple of int  RIPs passed REJECT_TOLERANCES or more tolerances away (:func:`missed_rips`)
     """
 
     model_index: int
@@ -40,6 +52,7 @@ class ModelResult:
     scale: float
     margin: float
     recognised: bool
+    missed: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,7 +85,8 @@ def _calibrated(calibration: Calibration) -> tuple[float, float]:
 
 def evaluate(model: BehaviourModel, score: Score, threshold: float | None = None,
              index: int = 0) -> ModelResult:
-    """A score against a model's threshold (its default from calibration unless ``threshold`` is given)."""
+    """A score against a model's threshold (its default from calibration unless ``threshold`` is given);
+    recognised only if it clears it and misses no RIP by REJECT_TOLERANCES (:func:`missed_rips`)."""
     if threshold is None:
         if model.calibration is None:
             raise DataError(f"model {model.name!r} has no calibration to set a threshold from; "
@@ -80,8 +94,10 @@ def evaluate(model: BehaviourModel, score: Score, threshold: float | None = None
         threshold = _calibrated(model.calibration)[0]
     scale = _calibrated(model.calibration)[1] if model.calibration is not None else SCALE_FLOOR
     margin = (score.log_likelihood - threshold) / scale
+    missed = missed_rips(score)
     return ModelResult(model_index=index, model_name=model.name, score=score, threshold=float(threshold),
-                       scale=scale, margin=float(margin), recognised=bool(score.log_likelihood >= threshold))
+                       scale=scale, margin=float(margin),
+                       recognised=bool(score.log_likelihood >= threshold) and not missed, missed=missed)
 
 
 def decide(results: Sequence[ModelResult]) -> Decision:
@@ -104,8 +120,9 @@ def decide(results: Sequence[ModelResult]) -> Decision:
         return Decision(results=ranked, winner=best.model_index, label=best.model_name,
                         reason=f"{best.model_name!r} clears its threshold by {best.margin:.1f} LOO "
                                f"spreads{runner}")
-    why = best.score.diagnosis[0] if best.score.diagnosis else (
-        f"log-likelihood {best.score.log_likelihood:.2f} below threshold {best.threshold:.2f}")
+    missed = [reason for reason in best.score.diagnosis if reason.startswith("missed RIP")]
+    why = (missed[0] if best.missed and missed else best.score.diagnosis[0] if best.score.diagnosis else
+           f"log-likelihood {best.score.log_likelihood:.2f} below threshold {best.threshold:.2f}")
     return Decision(results=ranked, winner=None, label="unknown",
                     reason=f"no model clears its threshold; closest {best.model_name!r}: {why}")
 

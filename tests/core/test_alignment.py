@@ -83,3 +83,17 @@ def test_timing_map_monotone_and_pinned(weights: list[float], duration: float) -
 def test_timing_knots_refused_unless_increasing() -> None:
     with pytest.raises(ValueError, match="increase strictly"):
         check_timing_knots([0.2, 0.1, 0.5])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.01, 1.0), min_size=TIMING_KNOTS - 1, max_size=TIMING_KNOTS - 1),
+       st.floats(0.05, 10.0))
+def test_timing_map_ends_exactly_at_the_duration(steps: list[float], duration: float) -> None:
+    """The map's last knot time is the segment's duration bit for bit, never past it: the end RIP's
+    time (start + duration) cut the joined spline at a knot 2e-16 before the last one (loop-2d-30
+    seed 10 crashed in fit_spline)."""
+    full = np.cumsum(steps) / np.sum(steps)
+    knots = check_timing_knots(full[:-1])
+    t = real_time(knots, duration, np.linspace(0.0, duration, 101))
+    assert t[-1] == duration and t[0] == 0.0
+    assert np.all(t <= duration)

@@ -74,6 +74,10 @@ def test_a_grasp_3_tolerances_off_a_precise_rip_is_diagnosed_as_missed_in_mm(pre
             assert not missed_reasons(scores[k], r), (k, scores[k].diagnosis)
             assert recognition.evaluate(model, scores[k]).recognised
         for k in (3, 5):
+            result = recognition.evaluate(model, scores[k])
+            assert not result.recognised and result.missed == (r,), (k, result.margin, result.missed)
+            decision = recognition.decide([result])
+            assert decision.label == "unknown" and MISSED.search(decision.reason.split(": ", 1)[1]), decision.reason
             reasons = missed_reasons(scores[k], r)
             assert len(reasons) == 1, (k, scores[k].diagnosis)
             found = MISSED.match(reasons[0])
