@@ -59,3 +59,4 @@ def aligned_time_floor(segment: Segment, n_points: int) -> float:
     D / (n - 1) read as a uniform error: D / ((n - 1) sqrt 12)."""
     duration = float(np.mean(segment.durations))
     return duration / ((n_points - 1) * np.sqrt(12.0))
+

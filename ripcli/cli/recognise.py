@@ -31,7 +31,9 @@ A log is recognised by a model when its per-sample log-likelihood reaches the
 model's threshold: by default the one-sided {recognition.THRESHOLD_CONFIDENCE:.0%} lower prediction
 bound (Student's t) of a new demonstration's score from the N leave-one-out scores
 characterise stores: mean - t(N-1) x max(their std, {recognition.SCALE_FLOOR:g}) x sqrt(1 + 1/N);
---threshold sets one for every model. Per log, the models whose threshold it clears
+--threshold sets one for every model. A log that passes a RIP {recognition.REJECT_TOLERANCES:g} or more of
+its tolerances away is not recognised, whatever its score (the reason names the RIP, in mm).
+Per log, the models whose threshold it clears
 are ranked by log-likelihood and the best wins; the others follow by their margin
 below their threshold (in leave-one-out spreads), the closest giving the reason."""
 

@@ -289,3 +289,24 @@ def test_installed_command_runs_in_a_subprocess(files) -> None:
     assert process.returncode == 3, process.stderr
     assert json.loads(process.stdout)["decisions"][0]["label"] == "unknown"
     assert process.stderr == ""
+
+
+def test_a_log_3_tolerances_off_a_precise_rip_is_unknown_naming_the_rip_in_mm(files, tmp_path: Path) -> None:
+    """Issue 27 goal 6: diagnosed AND rejected (it was diagnosed and recognised). The log is a correct
+    held-out demonstration with its trace near the most precise RIP moved 3 tolerances off, on disk."""
+    from tests.support.grasps import grasp_off_rip
+
+    model = load_model(files["model"])
+    r = min((r for r, rip in enumerate(model.rips) if rip.label != "start"), key=lambda r: model.rips[r].spread)
+    tolerance = recognition.rip_tolerances(model)[r]
+    log = scenarios.synthesise(rng=np.random.default_rng([SEED, 27]), rate=100.0)
+    paths = {}
+    for k in (1, 3):
+        paths[k] = tmp_path / f"off-{k}.mcap"
+        mcap_io.write_demonstration(paths[k], grasp_off_rip(log, model, r, k * tolerance))
+    result = run(paths[1], "--model", files["model"])
+    assert result.exit_code == 0, result.output
+    result = run(paths[3], "--model", files["model"])
+    assert result.exit_code == 3, result.output
+    row = next(line for line in result.stdout.splitlines() if "off-3.mcap" in line)
+    assert "unknown" in row and f"missed RIP {r} ({model.rips[r].label}) by {3 * tolerance * 1e3:.1f} mm" in row, row
