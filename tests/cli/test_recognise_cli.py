@@ -266,7 +266,18 @@ def test_a_model_given_twice_is_scored_once(files) -> None:
 
 def test_threshold_overrides_every_model(files) -> None:
     assert run(*logs(files, 0, 1), "--model", files["model"], "--threshold", "1e9").exit_code == 3
-    assert run(*logs(files, 2, 3), "--model", files["model"], "--threshold", "-1e9").exit_code == 0
+    assert run(*logs(files, 0, 1), "--model", files["model"], "--threshold", "-1e9").exit_code == 0
+
+
+def test_a_threshold_does_not_override_a_missed_rip(files) -> None:
+    """--threshold bounds the score; a RIP passed 3 or more tolerances off still rejects the log (the
+    skip-dip and line-elsewhere logs were accepted at --threshold -1e9 before)."""
+    result = run(*logs(files, 2, 3), "--model", files["model"], "--threshold", "-1e9", "--json")
+    assert result.exit_code == 3
+    document = json.loads(result.stdout)
+    assert [r["threshold"] for r in document["results"]] == [-1e9, -1e9]
+    assert not any(r["recognised"] for r in document["results"])
+    assert all("missed RIP" in d["reason"] for d in document["decisions"]), document["decisions"]
 
 
 @pytest.mark.parametrize("args", [["LOG"], ["--model", "MODEL"], ["LOG", "--model", "MODEL", "--jobs", "0"]])
