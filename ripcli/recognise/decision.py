@@ -25,10 +25,21 @@ REJECT_TOLERANCES = 3.0  # a log that passes a RIP this many of its tolerances a
 #                          (the tolerance an upper bound of its RMS distance; docs/design.md "RIP tolerance")
 
 
+CHANCE_MARK = "passed it in transit"  # the diagnosis's words for a RIP that may be a chance alignment
+
+
 def missed_rips(score: Score, tolerances: float = REJECT_TOLERANCES) -> tuple[int, ...]:
     """The RIPs the log passes (in the model's order) ``tolerances`` or more of their tolerances away (at
-    the bound itself too: a trace put exactly 3 tolerances off measures 3 less 1e-15)."""
-    return tuple(m.rip for m in score.rip_matches if m.spreads >= tolerances * (1.0 - 1e-9))
+    the bound itself too: a trace put exactly 3 tolerances off measures 3 less 1e-15), except a RIP the
+    diagnosis calls a likely chance alignment (fewer than TRANSIT_QUORUM demonstrations passed it in
+    transit, diagnosis._chance_hint): there the model, not the log, is in doubt, and the score decides
+    (a 3-demonstration line drawing whose three paths met in transit: 12 of 15 correct logs rejected
+    without this exception, 0 with it)."""
+    doubtful = {m.rip for m in score.rip_matches
+                if any(reason.startswith(f"missed RIP {m.rip} (") and CHANCE_MARK in reason
+                       for reason in score.diagnosis)}
+    return tuple(m.rip for m in score.rip_matches
+                 if m.spreads >= tolerances * (1.0 - 1e-9) and m.rip not in doubtful)
 
 
 @dataclass(frozen=True, eq=False)

@@ -105,3 +105,16 @@ def test_a_grasp_20_tolerances_off_a_precise_rip_is_rejected(precise_rip) -> Non
         assert not result.recognised, (result.margin, result.score.diagnosis)
         found = MISSED.match(missed_reasons(result.score, r)[0])
         assert found and float(found[3]) == pytest.approx(distance * 1e3, rel=0.06)
+
+
+def test_a_missed_rip_the_model_met_by_chance_in_transit_does_not_reject() -> None:
+    """The model of seed 5 keeps a pair RIP that its three demonstrations met in transit (spread 1.5 mm,
+    the diagnosis says so); new correct drawings miss it by 25-33 mm. The 3-tolerance rule must leave
+    that case to the score (12 of 15 correct logs were rejected with the rule alone, 1 without it)."""
+    _, model = calibrated_line_drawing(np.random.default_rng(5))
+    results = [recognition.evaluate(model, recognition.score_demonstration(
+        model, scenarios.synthesise(rng=np.random.default_rng([5, 200 + k]), rate=100.0))) for k in range(6)]
+    doubtful = [r for r in results if any("passed it in transit" in reason for reason in r.score.diagnosis)]
+    assert len(doubtful) >= 4                                  # the chance RIP is missed and named
+    assert all(r.missed == () for r in results)
+    assert sum(r.recognised for r in results) >= 5
