@@ -74,6 +74,10 @@ def test_a_grasp_3_tolerances_off_a_precise_rip_is_diagnosed_as_missed_in_mm(pre
             assert not missed_reasons(scores[k], r), (k, scores[k].diagnosis)
             assert recognition.evaluate(model, scores[k]).recognised
         for k in (3, 5):
+            result = recognition.evaluate(model, scores[k])
+            assert not result.recognised and result.missed == (r,), (k, result.margin, result.missed)
+            decision = recognition.decide([result])
+            assert decision.label == "unknown" and MISSED.search(decision.reason.split(": ", 1)[1]), decision.reason
             reasons = missed_reasons(scores[k], r)
             assert len(reasons) == 1, (k, scores[k].diagnosis)
             found = MISSED.match(reasons[0])
@@ -101,3 +105,16 @@ def test_a_grasp_20_tolerances_off_a_precise_rip_is_rejected(precise_rip) -> Non
         assert not result.recognised, (result.margin, result.score.diagnosis)
         found = MISSED.match(missed_reasons(result.score, r)[0])
         assert found and float(found[3]) == pytest.approx(distance * 1e3, rel=0.06)
+
+
+def test_a_missed_rip_the_model_met_by_chance_in_transit_does_not_reject() -> None:
+    """The model of seed 5 keeps a pair RIP that its three demonstrations met in transit (spread 1.5 mm,
+    the diagnosis says so); new correct drawings miss it by 25-33 mm. The 3-tolerance rule must leave
+    that case to the score (12 of 15 correct logs were rejected with the rule alone, 1 without it)."""
+    _, model = calibrated_line_drawing(np.random.default_rng(5))
+    results = [recognition.evaluate(model, recognition.score_demonstration(
+        model, scenarios.synthesise(rng=np.random.default_rng([5, 200 + k]), rate=100.0))) for k in range(6)]
+    doubtful = [r for r in results if any("passed it in transit" in reason for reason in r.score.diagnosis)]
+    assert len(doubtful) >= 4                                  # the chance RIP is missed and named
+    assert all(r.missed == () for r in results)
+    assert sum(r.recognised for r in results) >= 5
