@@ -18,6 +18,9 @@ before a quoted one, or after it, as Python's csv reads ``"t" ,"x"``) is ignored
 skipped; a quote that is never closed is an error naming the line it opened on. Every error is a TraceError naming the
 file and the line.
 
+Most files are plain (no quote, every row the header's width, finite numbers, t below 4e4 s): those are
+parsed by numpy.loadtxt in one call after the header (:func:`_parse_plain`, tested bit for bit against
+the row-by-row reader); any other file, and every error, goes row by row as follows.
 A file is streamed: one pass in 1 MiB blocks checks it is UTF-8, counts its line breaks (a bound on
 its rows, so the arrays are allocated once) and finds the header row; a second parses it row by row,
 a block of rows at a time into those float64 and int64 arrays. Memory does not grow with Python
@@ -215,22 +218,96 @@ def _has_header(text: str) -> bool:
     return any(line.strip() for line in lines[:-1])
 
 
-def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> CsvTrace:
+def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None, plain: bool = True) -> CsvTrace:
     """The trace in ``path`` (or in ``text``, which ``path`` then names: stdin).
 
     Errors: unreadable file, missing header, non-numeric or non-finite cell, short row, fewer than
     two samples, timestamps that repeat or go backwards, or span more than int64 ns.
+
+    ``plain`` (default): a file of plain rows is parsed by numpy.loadtxt a block at a time
+    (:func:`_parse_plain`), anything else row by row; False: always row by row (the reference the fast
+    path is tested against: both give the same arrays, bit for bit).
     """
     path = Path(path)
     if text is None and str(path) == "-":
         text = read_text(path)
     if text is not None:
         text = text[1:] if text.startswith("\ufeff") else text
-        return _parse(path, io.StringIO(text, newline=""), text.count("\n") + text.count("\r"), text)
+        trace = _parse_plain(path, io.StringIO(text, newline="")) if plain else None
+        return trace or _parse(path, io.StringIO(text, newline=""), text.count("\n") + text.count("\r"), text)
+    if plain:
+        with read_errors(path, TraceError, expected="a trace", action="read the trace"), \
+                path.open(encoding="utf-8-sig", newline="") as handle:
+            trace = _parse_plain(path, handle)
+        if trace is not None:
+            return trace
     breaks, head = _scan_file(path)
     with read_errors(path, TraceError, expected="a trace", action="read the trace"), \
             path.open(encoding="utf-8-sig", newline="") as handle:
         return _parse(path, handle, breaks, head)
+
+
+EXACT_SECONDS = 4e4  # s: below this, float(t) * 1e9 is within 0.01 ns of the decimal t * 1e9 (|t| 1e9 2^-52
+#                      < 0.01), so rounding it gives the exact ns wherever it is not near a half ns
+
+
+def _parse_plain(path: Path, lines: io.TextIOBase) -> CsvTrace | None:
+    """The fast path for the common file: no quote, every row exactly the header's cells, every cell a
+    finite number, |t| < EXACT_SECONDS away from a half ns, t strictly increasing, unit quaternions.
+    numpy.loadtxt (correctly rounded, as float() is) parses the rows after the header in one call; None
+    for any other file (not UTF-8 either), which :func:`_parse` then reads row by row and, if it is
+    wrong, names the line and the fault."""
+    line_no, header = 0, ""
+    try:
+        while not header.strip():
+            header = lines.readline()
+            line_no += 1
+            if not header:
+                return None
+        if '"' in header:
+            return None
+        cells = header.rstrip("\r\n").split(_dialect(header).delimiter)
+        t_col, dim_cols, turn_cols = _columns(path, line_no, cells)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy warns when no row follows the header: not plain
+            rows = np.loadtxt(lines, delimiter=_dialect(header).delimiter, comments=None, ndmin=2,
+                              dtype=np.float64)
+    except (TraceError, ValueError, Warning):  # a bad header, a cell, a row's width, UnicodeDecodeError
+        return None
+    if rows.shape[1] != len(cells):
+        return None
+    used = [t_col, *dim_cols, *turn_cols]
+    values = rows if used == list(range(rows.shape[1])) else rows[:, used]  # the common file: no copy
+    if not np.all(np.isfinite(values)):
+        return None
+    return _plain_trace(path, values, len(dim_cols), len(turn_cols))
+
+
+def _plain_trace(path: Path, values: NDArray[np.float64], n_dims: int, n_turns: int) -> CsvTrace | None:
+    """The trace of plain rows (t, position, orientation columns), or None where the row-by-row reader
+    must decide: times that need the decimal parse or do not increase, a non-unit quaternion, < 2 rows."""
+    if len(values) < 2 or not np.all(np.abs(values[:, 0]) < EXACT_SECONDS):
+        return None
+    scaled = values[:, 0] * float(NS_PER_S)
+    nearest = np.rint(scaled)
+    if np.any(np.abs(scaled - nearest) >= 0.48):  # near a half ns: the decimal parse rounds it
+        return None
+    times = nearest.astype(np.int64)
+    if np.any(np.diff(times) <= 0):
+        return None
+    turns = None
+    if n_turns:
+        turns = values[:, 1 + n_dims:]
+        if n_turns == 4 and np.any(np.abs(np.linalg.norm(turns, axis=1) - 1.0) > UNIT_TOLERANCE):
+            return None
+        turns = _quaternions(np.ascontiguousarray(turns))
+    origin = min(int(times[0]), 0)
+    if origin < 0:
+        warnings.warn(f"{path}: t starts at {_seconds(origin)} s, before 0; the clock origin is moved "
+                      f"to the first sample (the log keeps the shift as clock_origin_ns)",
+                      RipcliWarning, stacklevel=4)
+        times -= np.int64(origin)
+    return CsvTrace(times, values[:, 1:1 + n_dims], n_dims, origin, turns)
 
 
 def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace:
