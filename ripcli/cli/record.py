@@ -95,7 +95,8 @@ def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | 
 @click.option("--scenario", default="line-drawing", show_default=True, help="Scenario to synthesise.")
 @click.option("--variant", default="correct", show_default=True,
               help="Variant of the scenario (line-drawing: correct, skip-dip, line-elsewhere, reversed; "
-                   "detour-2/3/4, reach-2/3: balanced, unbalanced, unbalanced-last, through[, skip-press]).")
+                   "detour-2/3/4, turned-3, reach-2/3: balanced, unbalanced, unbalanced-last, dominant, through"
+                   "[, skip-press]).")
 @click.option("--demos", "n_demos", required=True, type=click.IntRange(min=1),
               help="How many demonstrations.")
 @click.option("--seed", required=True, type=click.IntRange(min=0), help="Seed; demo i uses child i of it.")

@@ -76,6 +76,29 @@ def route_summary(segment: SegmentModel) -> dict[str, Any]:
     return {"chosen": chosen, "n_routes": segment.n_routes, "shares": _floats(shares), "why": why}
 
 
+_CHOICE_WHY = {
+    "pin": "a RIP, pinned",
+    "mean": "the GMR mean (likely, and not between two modes)",
+    "mode-valley": "the paper's optimum, the best mode (the mean lies between two modes)",
+    "mode-unlikely": "the paper's optimum, the best mode (the mean is below step 3's L)",
+    "mode": "the paper's optimum, the best mode",
+    "nelder-mead": "Nelder-Mead (literal: from the previous point; robust: near an obstacle or across a dip below L)",
+    "rerouted": "rerouted: the route faded, the best supported point",
+    "skipped": "skipped by step 3 (nothing above L)",
+}
+
+
+def choice_summary(path: Any) -> dict[str, Any] | None:
+    """Per segment, why its points are what they are: how many T took each choice
+    (ripcli.reproduce.values.CHOICES) and one sentence naming them, most first (None: a GMR path)."""
+    counts = path.choice_counts()
+    if not counts:
+        return None
+    ranked = sorted(counts.items(), key=lambda item: (-item[1], item[0]))
+    why = "; ".join(f"{_CHOICE_WHY[name]} at {count} of {len(path.grid)} T" for name, count in ranked)
+    return {"counts": counts, "why": why}
+
+
 def summary(reproduction: Reproduction, model: BehaviourModel, *,
             run: StylusRun | None = None) -> dict[str, Any]:
     """What a person or a script wants to know about a reproduction (JSON-compatible, deterministic)."""
@@ -89,6 +112,7 @@ def summary(reproduction: Reproduction, model: BehaviourModel, *,
             "constrained": int(path.constrained.sum()), "evaluations": path.total_evaluations,
             "not_converged": int((~path.converged).sum()), "log_threshold": path.log_threshold,
             "min_log_density": float(path.log_densities[path.accepted].min()),
+            "choice": choice_summary(path),
         })
         if segment.n_routes > 1:  # model format 1.5: the route the path committed to, and why
             segments[-1]["route"] = route_summary(segment)

@@ -114,7 +114,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                        normalisation=normalisation, grid=grid, normalised=normalised,
                        log_densities=log_densities, accepted=accepted, pinned=pinned, constrained=constrained,
                        rerouted=rerouted, n_evaluations=evaluations, converged=converged, log_threshold=log_l,
-                       knot_times=start_time + times, knots=knots)
+                       knot_times=start_time + times, knots=knots, choices=points.choices)
 
 
 def passing_times(model: BehaviourModel, segments: Sequence[SegmentPath]) -> FloatArray:

@@ -25,6 +25,7 @@ from ripcli.reproduce.values import (
     ROBUST,
     ReproductionConfig,
     SegmentPoints,
+    choice_code,
     empty_points,
 )
 
@@ -270,12 +271,15 @@ def sequential_points(density: SegmentDensity, grid: FloatArray, start_pin: Floa
         if pin is not None:
             out.normalised[i], out.accepted[i], out.pinned[i] = pin, True, True
             out.log_densities[i] = density.log_density(pin[None], np.array([time]))[0]
+            out.choices[i] = choice_code("pin")
         else:
             point, evaluations, rerouted = nelder_mead_step(density, float(time), last, last_time, config, log_l,
                                                             constraints)
             out.normalised[i], out.log_densities[i], out.rerouted[i] = point.x, point.log_density, rerouted
             out.n_evaluations[i], out.converged[i], out.constrained[i] = evaluations, point.converged, point.constrained
             out.accepted[i] = accepts(point, log_l)
+            out.choices[i] = choice_code("skipped" if not out.accepted[i] else "rerouted" if rerouted
+                                         else "nelder-mead")
         if out.accepted[i]:
             last, last_time = out.normalised[i], float(time)
     return out

@@ -23,6 +23,7 @@ from ripcli.reproduce.literal import (
 from ripcli.reproduce.values import (
     ReproductionConfig,
     SegmentPoints,
+    choice_code,
     empty_points,
 )
 
@@ -204,8 +205,11 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
         candidates[at], out.pinned[at] = pins[:, None, :], True
         values[at] = density.log_density(pins, grid[at])[:, None]
     mean_kept = np.zeros(n, dtype=bool)
+    mode_why = np.full(n, choice_code("mode"), dtype=np.int8)  # why a mode, not the mean (the summary's)
     if config.keep_mean:
-        mean_kept = (values[:, -1] >= log_l) & ~in_valley(search.log_densities, values[:, -1], log_l)
+        valley = in_valley(search.log_densities, values[:, -1], log_l)
+        mean_kept = (values[:, -1] >= log_l) & ~valley
+        mode_why[:] = np.where(valley, choice_code("mode-valley"), choice_code("mode-unlikely"))
     supported = offsets.max(axis=1) >= log_l
     if constraints is not None and constraints.field is not None and len(constraints.field):
         world = candidates @ constraints.to_world + constraints.origin                     # (n, C, d)
@@ -226,6 +230,7 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
     for i in range(n):
         if out.pinned[i]:
             out.normalised[i], out.log_densities[i], out.accepted[i] = candidates[i, 0], values[i, 0], True
+            out.choices[i] = choice_code("pin")
             last = (i, mean)
             continue
         if last is None:
@@ -255,11 +260,15 @@ def robust_points(density: SegmentDensity, grid: FloatArray, start_pin: FloatArr
             out.normalised[i], out.log_densities[i], out.rerouted[i] = point.x, point.log_density, rerouted
             out.n_evaluations[i], out.converged[i], out.constrained[i] = evaluations, point.converged, point.constrained
             out.accepted[i] = accepts(point, log_l)
+            out.choices[i] = choice_code("skipped" if not out.accepted[i] else "rerouted" if rerouted
+                                         else "nelder-mead")
             if out.accepted[i]:
                 last = (i, -1)
             continue
         out.normalised[i], out.log_densities[i], out.accepted[i] = candidates[i, c], values[i, c], ok
         out.converged[i] = fixed_converged[i, c]
+        out.choices[i] = choice_code("skipped") if not ok else choice_code("rerouted") if out.rerouted[i] else \
+            choice_code("mean") if c == mean else mode_why[i]
         if ok:
             last = (i, c)
     return out

@@ -112,9 +112,30 @@ class ReproductionConfig:
 DEFAULT_CONFIG = ReproductionConfig()  # the default of every entry point's ``config`` (a frozen value)
 
 
+# why each T's point is what it is (SegmentPoints.choices; the reproduce summary counts them per segment)
+CHOICES = (
+    "skipped",         # step 3 rejected every candidate: no knot at this T
+    "pin",             # a RIP: not optimised
+    "mean",            # robust: the GMR mean, likely (>= L) and not in a valley between modes
+    "mode-valley",     # robust: the best mode (the paper's optimum), the mean lying between two modes
+    "mode-unlikely",   # robust: the best mode, the mean below step 3's L
+    "mode",            # robust: the best mode (keep_mean off)
+    "nelder-mead",     # the paper's search from the previous point (literal) or near obstacles / a
+    #                    step straddling a region below L (robust)
+    "rerouted",        # the route faded at T: the best supported point, searched again
+)
+
+
+def choice_code(name: str) -> int:
+    return CHOICES.index(name)
+
+
 @dataclass(frozen=True, eq=False)
 class SegmentPoints:
-    """Section 2.2.2's points of one segment before filtering (the per-T fields of :class:`SegmentPath`)."""
+    """Section 2.2.2's points of one segment before filtering (the per-T fields of :class:`SegmentPath`).
+
+    choices : (p,) int8 or None   per T, why its point is what it is: an index into :data:`CHOICES`
+    """
 
     normalised: FloatArray
     log_densities: FloatArray
@@ -124,6 +145,7 @@ class SegmentPoints:
     rerouted: np.ndarray
     n_evaluations: np.ndarray
     converged: np.ndarray
+    choices: np.ndarray | None = field(default=None, kw_only=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +192,17 @@ class SegmentPath(SegmentPoints):
             array = np.array(getattr(self, name), dtype=dtype)
             array.setflags(write=False)
             object.__setattr__(self, name, array)
+        if self.choices is not None:
+            choices = np.array(self.choices, dtype=np.int8)
+            choices.setflags(write=False)
+            object.__setattr__(self, "choices", choices)
+
+    def choice_counts(self) -> dict[str, int]:
+        """How many T took each of :data:`CHOICES` (an empty dict without ``choices``, e.g. GMR)."""
+        if self.choices is None:
+            return {}
+        counts = np.bincount(self.choices, minlength=len(CHOICES))
+        return {name: int(count) for name, count in zip(CHOICES, counts, strict=True) if count}
 
     @property
     def n_accepted(self) -> int:
@@ -299,4 +332,5 @@ def empty_points(n: int, d: int) -> SegmentPoints:
     return SegmentPoints(normalised=np.zeros((n, d)), log_densities=np.zeros(n),
                          accepted=np.zeros(n, dtype=bool), pinned=np.zeros(n, dtype=bool),
                          constrained=np.zeros(n, dtype=bool), rerouted=np.zeros(n, dtype=bool),
-                         n_evaluations=np.zeros(n, dtype=np.int64), converged=np.ones(n, dtype=bool))
+                         n_evaluations=np.zeros(n, dtype=np.int64), converged=np.ones(n, dtype=bool),
+                         choices=np.zeros(n, dtype=np.int8))

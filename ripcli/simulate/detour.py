@@ -9,6 +9,8 @@ routes only from the paths. Which route demonstration ``index`` takes is fixed b
 * ``balanced``: route ``index % R`` (R routes, equal counts);
 * ``unbalanced``: the pattern (0, 0, 1, ..., R-1) repeated: route 0 has about twice any other's count;
 * ``unbalanced-last``: the same with route R-1 the majority (so "the first route" is not the answer);
+* ``dominant``: the pattern (R-1, 0, R-1, 1, ..., R-1, R-2) repeated: route R-1 takes just over half and
+  the others share the rest (3 routes, 9 demonstrations: 2/2/5);
 * ``through``: a wrong variant, straight through the post (no detour);
 * ``skip-press`` (press-then-drop only): a wrong variant, no press at the button.
 
@@ -18,7 +20,10 @@ Scenarios (:data:`DETOUR_SCENARIOS`, their routes in :data:`ROUTES`):
   ``button`` (a short press), up, across to the ``bin`` past the post, down into the bin (a drop) and up;
   routes left / right (2), + over (3), + high-left (4): routes that differ in side or in height;
 * ``reach-2``, ``reach-3``: a 2-D reach from ``start`` to ``target`` (a pause) past a disc; routes
-  left / right (2), + wide-left (3).
+  left / right (2), + wide-left (3);
+* ``turned-3``: ``detour-3``'s task and routes in a scene turned about the vertical by a random angle
+  (uniform over the full turn, about the scene's centre), in every demonstration and every new scene:
+  left and right are the line's, not the world's.
 
 Each route's detour is a via point 70 mm (+-8 mm per demonstration) from the straight line at the post
 (or above its top), two minimum-jerk moves blended through it, so the demonstrations pass the post's axis
@@ -47,12 +52,14 @@ ROUTES: dict[str, tuple[tuple[str, tuple[float, float]], ...]] = {
     "detour-4": (("left", (1.0, 0.0)), ("right", (-1.0, 0.0)), ("over", (0.0, 1.0)), ("high-left", (1.0, 1.0))),
     "reach-2": (("left", (1.0, 0.0)), ("right", (-1.0, 0.0))),
     "reach-3": (("left", (1.0, 0.0)), ("right", (-1.0, 0.0)), ("wide-left", (2.0, 0.0))),
+    "turned-3": (("left", (1.0, 0.0)), ("right", (-1.0, 0.0)), ("over", (0.0, 1.0))),
 }
-_VARIANTS_3D = ("balanced", "unbalanced", "unbalanced-last", "through", "skip-press")
-_VARIANTS_2D = ("balanced", "unbalanced", "unbalanced-last", "through")
+_VARIANTS_3D = ("balanced", "unbalanced", "unbalanced-last", "dominant", "through", "skip-press")
+_VARIANTS_2D = ("balanced", "unbalanced", "unbalanced-last", "dominant", "through")
 DETOUR_SCENARIOS: dict[str, tuple[str, ...]] = {
-    name: _VARIANTS_3D if name.startswith("detour") else _VARIANTS_2D for name in ROUTES}
-DETOUR_FIDUCIALS = {"detour": ("start", "button", "bin"), "reach": ("start", "target")}
+    name: _VARIANTS_2D if name.startswith("reach") else _VARIANTS_3D for name in ROUTES}
+DETOUR_FIDUCIALS = {"detour": ("start", "button", "bin"), "reach": ("start", "target"),
+                    "turned": ("start", "button", "bin")}
 
 _DEFAULT_STYLUS = StylusParameters()
 _BLEND = 0.3  # fraction of the move to a via point that the move on from it overlaps
@@ -82,6 +89,9 @@ def route_index(variant: str, index: int, n_routes: int) -> int:
         return -1
     if variant == "balanced":
         return index % n_routes
+    if variant == "dominant":
+        slot = index % (2 * n_routes - 1)
+        return n_routes - 1 if slot % 2 == 0 else (slot - 1) // 2
     slot = index % (n_routes + 1)
     route = 0 if slot < 2 else slot - 1
     return n_routes - 1 - route if variant == "unbalanced-last" else route
@@ -116,6 +126,11 @@ def random_detour_scene(rng: np.random.Generator, scenario: str) -> tuple[dict[s
         np.linalg.norm(along)
     if len(post) == 3:
         post[2] = 0.0
+    if scenario.startswith("turned"):  # the whole scene about the vertical through its centre (0, 0)
+        angle = rng.uniform(-np.pi, np.pi)
+        turn = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
+        fiducials = {name: turn @ position for name, position in fiducials.items()}
+        post = turn @ post
     return fiducials, post
 
 

@@ -96,3 +96,44 @@ def test_kept_mean_never_lies_in_a_valley_between_modes() -> None:
     modes = np.array([[5.0, 4.0], [5.0, -np.inf], [5.0, 4.0], [5.0, -1.0]])
     means = np.array([0.5, 0.5, 3.5, 0.5])
     assert in_valley(modes, means, log_l).tolist() == [True, False, False, False]
+
+
+def test_every_segment_says_why_its_points_are_what_they_are() -> None:
+    """The reproduce summary's per-segment "choice" (issue 27 goal 3): every segment of the robust and the
+    literal path counts its T by choice; a T the robust variant says is the GMR mean is the route
+    mixture's regression mean there, and a T it says is the best mode is a maximum of p(x | T) (found
+    again by scipy's Nelder-Mead, tests.support.detours.climb, independent of the fixed-point iteration)."""
+    from ripcli.io.path_file import summary
+    from ripcli.reproduce.gmr import regress
+    from ripcli.reproduce.values import CHOICES
+    from tests.support.detours import climb
+
+    model = characterised("detour-2", "balanced", 8, 2).model
+    fiducials, _ = new_scenes("detour-2", 2, 1)[0]
+    for variant in ("robust", "literal"):
+        rep = R.reproduce(model, fiducials, config=R.ReproductionConfig(variant=variant))
+        entries = summary(rep, model)["segments"]
+        assert len(entries) == len(model.segments) > 1
+        for entry, path in zip(entries, rep.segments, strict=True):
+            counts = entry["choice"]["counts"]
+            assert sum(counts.values()) == len(path.grid) and set(counts) <= set(CHOICES)
+            assert counts.get("pin", 0) == int(path.pinned.sum())
+            assert counts.get("skipped", 0) == path.n_skipped
+            assert all(name.split("-")[0] in entry["choice"]["why"] or name in ("pin", "skipped")
+                       for name in counts if name != "nelder-mead")
+            if variant == "literal":
+                assert set(counts) <= {"pin", "nelder-mead", "rerouted", "skipped"}
+    rep = R.reproduce(model, fiducials, config=R.ReproductionConfig(blend=0.0))  # no bend onto the RIPs
+    checked = {"mean": 0, "mode": 0}
+    for path, segment in zip(rep.segments, model.segments, strict=True):
+        names = np.array(CHOICES)[path.choices]
+        mixture = segment.route_mixture()
+        means, _ = regress(mixture, path.grid)
+        for i in np.flatnonzero(names == "mean"):
+            assert np.allclose(path.normalised[i], means[i], atol=1e-9)
+            checked["mean"] += 1
+        for i in np.flatnonzero(np.char.startswith(names.astype(str), "mode")):
+            again = climb(mixture, float(path.grid[i]), path.normalised[i])
+            assert np.linalg.norm(again - path.normalised[i]) < 1e-3 * max(1.0, np.abs(path.normalised[i]).max())
+            checked["mode"] += 1
+    assert checked["mean"] > 0 and checked["mode"] > 0, checked
