@@ -1,7 +1,8 @@
 """Benchmark: routes round an object the scene does not declare (issue 27, goal 1).
 
 Demonstrations from ``ripcli.simulate.detour`` pass a post that is not a fiducial on 2, 3 or 4 routes
-(side or height), balanced or not. Per scenario, 10 demonstration sets (seeds 0-9; quick: 3 scenarios x
+(side or height), balanced or not, in scenes turned about the vertical (``turned-3``) and with one
+route taking just over half (``dominant``: 2/2/5). Per scenario, 10 demonstration sets (seeds 0-9; quick: 4 scenarios x
 3 seeds), each characterised (100 Hz logs, seed 1) and reproduced in 3 new scenes (quick: 2). Methods:
 ``robust`` (the default), ``literal`` (the paper's Nelder-Mead; one scene per set), ``gmr`` (the GMR mean
 path), ``bic`` (robust on a model fitted with ``--selection bic``) and ``no-routes`` (robust on the
@@ -38,7 +39,8 @@ from ripcli.api.record import synthesise_set
 from ripcli.simulate import detour
 
 SCENARIOS = (("detour-2", "balanced", 8), ("detour-3", "balanced", 9), ("reach-2", "unbalanced-last", 9),
-             ("detour-2", "unbalanced", 9), ("detour-4", "balanced", 12), ("reach-3", "balanced", 9))
+             ("detour-2", "unbalanced", 9), ("detour-4", "balanced", 12), ("reach-3", "balanced", 9),
+             ("turned-3", "dominant", 9), ("reach-3", "dominant", 9), ("detour-4", "unbalanced", 10))
 METHODS = ("robust", "literal", "gmr", "bic", "no-routes")
 GOAL_FRACTION = 0.75
 ON_ROUTE = 3.0  # spreads: a path within this of one route's demonstrations all along is on that route
@@ -166,7 +168,7 @@ def markdown(summary: list[dict[str, Any]], n_seeds: int) -> str:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    scenarios = SCENARIOS[:3] if quick else SCENARIOS
+    scenarios = SCENARIOS[:3] + SCENARIOS[6:7] if quick else SCENARIOS  # quick: a turned scene too
     seeds = range(3) if quick else range(10)
     rows = []
     with warnings.catch_warnings():
@@ -190,7 +192,7 @@ def run(quick: bool = False) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="3 scenarios x 3 seeds")
+    parser.add_argument("--quick", action="store_true", help="4 scenarios x 3 seeds")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args()
     result = run(quick=args.quick)

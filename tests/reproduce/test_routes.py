@@ -137,3 +137,28 @@ def test_every_segment_says_why_its_points_are_what_they_are() -> None:
             assert np.linalg.norm(again - path.normalised[i]) < 1e-3 * max(1.0, np.abs(path.normalised[i]).max())
             checked["mode"] += 1
     assert checked["mean"] > 0 and checked["mode"] > 0, checked
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_turned_scene_with_a_dominant_route_clears_the_post_over_it(seed: int) -> None:
+    """turned-3 (detour-3 in scenes turned about the vertical), 2/2/5 demonstrations left/right/over: the
+    path clears the post in new turned scenes and goes over it, the majority's route (its least
+    clearance is from the post's top: it passes above it)."""
+    assert_clears("turned-3", "dominant", 9, seed, scenes=2)
+    model = characterised("turned-3", "dominant", 9, seed).model
+    for fiducials, post in new_scenes("turned-3", seed, 2):
+        rep = R.reproduce(model, fiducials)
+        world = rep.spline(np.linspace(0.0, rep.times[-1], 4000))
+        near = np.linalg.norm(world[:, :2] - post[:2], axis=1) < detour.DetourGeometry().post_radius
+        assert near.any() and world[near, 2].min() > post[2] + detour.DetourGeometry().post_height
+
+
+@pytest.mark.xfail(strict=True, reason="detect_routes: the routes' gap is 2.83x the largest link inside a "
+                                       "route (55.1 vs 19.5 mm), under ROUTE_GAP_RATIO 3: one route found")
+def test_a_dominant_route_of_five_is_taken() -> None:
+    """reach-3 dominant (left / right / wide-left 2/2/5), set 1: the model keeps 3 routes and the path takes
+    wide-left, the majority's (its lateral offset at the post beyond left's 70 mm)."""
+    model = characterised("reach-3", "dominant", 9, 1).model
+    assert max(segment.n_routes for segment in model.segments) == 3
+    for fiducials, post in new_scenes("reach-3", 1, 2):
+        assert side(R.reproduce(model, fiducials), fiducials, post) > 0.105

@@ -43,3 +43,30 @@ def test_unknown_variant_is_named() -> None:
     with pytest.raises(InputError, match="variant 'skip-press' is unknown for reach-2"):
         scenarios.synthesise("reach-2", rng=np.random.default_rng(0), variant="skip-press")
     assert "detour-3" in scenarios.SCENARIOS
+
+
+def test_dominant_gives_one_route_just_over_half() -> None:
+    assert detour.route_counts("reach-3", "dominant", 9) == [2, 2, 5]
+    assert detour.route_counts("detour-4", "dominant", 7) == [1, 1, 1, 4]
+    assert detour.route_counts("reach-2", "dominant", 3) == [1, 2]
+    demos = list(synthesise_set("turned-3", n=9, seed=2, variant="dominant", rate=100.0))
+    assert [d.metadata["ground_truth"]["route"] for d in demos].count("over") == 5
+
+
+def test_turned_scenes_are_detour_3_scenes_turned_about_the_vertical() -> None:
+    """Same draws, then one turn: every distance between fiducials and the post is detour-3's, heights kept,
+    and the turn covers the full circle over scenes."""
+    angles = []
+    for seed in range(24):
+        plain, post = detour.random_detour_scene(np.random.default_rng(seed), "detour-3")
+        turned, turned_post = detour.random_detour_scene(np.random.default_rng(seed), "turned-3")
+        points = [*plain.values(), post]
+        moved = [*turned.values(), turned_post]
+        for i in range(len(points)):
+            assert moved[i][2] == pytest.approx(points[i][2], abs=1e-12)
+            for j in range(len(points)):
+                assert np.linalg.norm(moved[i] - moved[j]) == pytest.approx(np.linalg.norm(points[i] - points[j]),
+                                                                            abs=1e-12)
+        line = turned["bin"][:2] - turned["button"][:2]
+        angles.append(np.arctan2(line[1], line[0]))
+    assert np.ptp(angles) > 0.8 * 2 * np.pi
