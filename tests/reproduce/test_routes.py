@@ -26,10 +26,15 @@ def clearance(rep: R.Reproduction, post: np.ndarray) -> float:
 
 def side(rep: R.Reproduction, fiducials: dict, post: np.ndarray) -> float:
     """The path's signed lateral offset (m, + left of the line's direction) where it passes the post."""
+    return side_of(rep.spline(np.linspace(0.0, rep.times[-1], 4000)), fiducials, post)
+
+
+def side_of(positions: np.ndarray, fiducials: dict, post: np.ndarray) -> float:
+    """:func:`side` of any trace (a demonstration's positions)."""
     names = ("start", "target") if "target" in fiducials else ("button", "bin")
     a, b = (np.asarray(fiducials[name])[:2] for name in names)
     left = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
-    world = rep.spline(np.linspace(0.0, rep.times[-1], 4000))[:, :2]
+    world = np.asarray(positions)[:, :2]
     along = (world - post[:2]) @ ((b - a) / np.linalg.norm(b - a))
     near = np.abs(along) < 0.01
     return float(np.median((world[near] - post[:2]) @ left))
@@ -153,12 +158,18 @@ def test_turned_scene_with_a_dominant_route_clears_the_post_over_it(seed: int) -
         assert near.any() and world[near, 2].min() > post[2] + detour.DetourGeometry().post_height
 
 
-@pytest.mark.xfail(strict=True, reason="detect_routes: the routes' gap is 2.83x the largest link inside a "
-                                       "route (55.1 vs 19.5 mm), under ROUTE_GAP_RATIO 3: one route found")
 def test_a_dominant_route_of_five_is_taken() -> None:
     """reach-3 dominant (left / right / wide-left 2/2/5), set 1: the model keeps 3 routes and the path takes
-    wide-left, the majority's (its lateral offset at the post beyond left's 70 mm)."""
+    wide-left, the majority's (its lateral offset at the post beyond left's 70 mm). The routes' gap here is
+    2.83x the largest link inside a route (55.1 vs 19.5 mm): a ratio rule of 3 found one route."""
     model = characterised("reach-3", "dominant", 9, 1).model
     assert max(segment.n_routes for segment in model.segments) == 3
+    sides: dict[str, list[float]] = {}
+    for demo in demonstration_set("reach-3", "dominant", 9, 1):
+        truth = demo.metadata["ground_truth"]
+        at = {name: track.positions[0] for name, track in demo.fiducials.items()}
+        sides.setdefault(truth["route"], []).append(side_of(demo.positions, at, np.array(truth["post"])))
+    wide, left = np.median(sides["wide-left"]), np.median(sides["left"])
     for fiducials, post in new_scenes("reach-3", 1, 2):
-        assert side(R.reproduce(model, fiducials), fiducials, post) > 0.105
+        got = side(R.reproduce(model, fiducials), fiducials, post)
+        assert abs(got - wide) < abs(got - left), (got, wide, left)
