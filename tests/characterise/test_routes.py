@@ -53,7 +53,9 @@ def test_every_route_keeps_a_mode(scenario: str, variant: str, n: int, seed: int
 # Known: with 3 demonstrations a route and +-25 % timing, a route's conditional density at one T mixes
 # demonstrations at different phases and its mode at the time of widest separation moves towards the
 # routes' middle (timing, issue 27 goal 2): here wide-left's, towards left (70 mm apart).
-TIMING_SHRUNK = {("reach-3", 1): "wide-left's mode shrunk towards 'left' by timing (goal 2)"}
+# Measured: the mode lies 0.4-3.7 mm from wide-left's own curves, at 0.33 of the chord where they are at
+# 0.52 at this T (docs/design.md, "Routes: the gap ratio ...").
+TIMING_SHRUNK = {("reach-3", 1): "wide-left's mode is on its route one phase behind (timing, goal 2)"}
 
 
 @pytest.mark.slow
