@@ -12,9 +12,10 @@ diagonal, squared (``rip_threshold``).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +39,7 @@ from ripcli.characterise._tuple_search import (
 )
 from ripcli.core.arrays import FloatArray, IntArray, frozen_array
 from ripcli.core.demonstration import Demonstration, median_speed, speeds_at
-from ripcli.core.frames import OBJECT, WORLD, rotation_onto_x, same_rotation
+from ripcli.core.frames import OBJECT, WORLD, rotation_onto_x, same_rotation, to_object_frame
 from ripcli.core.rips import (
     DISPLACEMENT,
     KINDS,
@@ -69,6 +70,7 @@ OBJECT_FRAME_TIE = 1e-9
 # of a dip), below the several-mm disagreement of loosely repeated motion (the middle of a bowed line).
 DEFAULT_THRESHOLD_FRACTION = 0.006
 MAX_SEARCH_SAMPLES = 2000      # extract_rips searches a decimated copy of at most this many samples
+FEATURE_BLOCK = 65_536         # samples per block of template_features (the working memory's bound)
 
 
 # --- templates (eq. 1-3) and the RIP value ---------------------------------------------------------
@@ -168,8 +170,9 @@ class RelationalInterestPoint:
 
 def workspace_size(demos: Sequence[Demonstration]) -> float:
     """m: the diagonal of the axis-aligned bounding box of every manipulator sample of every demo."""
-    points = np.vstack([demo.positions for demo in demos])
-    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    highest = np.max([demo.positions.max(axis=0) for demo in demos], axis=0)
+    lowest = np.min([demo.positions.min(axis=0) for demo in demos], axis=0)
+    return float(np.linalg.norm(highest - lowest))
 
 
 def rip_threshold(demos: Sequence[Demonstration], fraction: float = DEFAULT_THRESHOLD_FRACTION) -> float:
@@ -185,13 +188,22 @@ def rip_threshold(demos: Sequence[Demonstration], fraction: float = DEFAULT_THRE
 
 def pair_length(demos: Sequence[Demonstration], ref1: str, ref2: str) -> float:
     """m: Lbar, the mean over demonstrations of the mean over samples of |x_ref1(t) - x_ref2(t)|."""
-    return float(np.mean([np.linalg.norm(demo.fiducial_at(ref1) - demo.fiducial_at(ref2), axis=1).mean()
-                          for demo in demos]))
+    return float(np.mean([pair_distances(demo, ref1, ref2).mean() for demo in demos]))
+
+
+def pair_distances(demo: Demonstration, ref1: str, ref2: str) -> FloatArray:
+    """m: |x_ref1(t) - x_ref2(t)| at every sample, shape (n,), computed FEATURE_BLOCK samples at a time."""
+    out = np.empty(demo.n_samples, dtype=np.float64)
+    for start in range(0, demo.n_samples, FEATURE_BLOCK):
+        times = demo.times[start:start + FEATURE_BLOCK]
+        out[start:start + FEATURE_BLOCK] = np.linalg.norm(demo.fiducial_at(ref1, times) - demo.fiducial_at(ref2, times),
+                                                          axis=1)
+    return out
 
 
 def template_features(demo: Demonstration, kind: str, fiducials: Sequence[str], *,
                       length: float | None = None, frame: str = WORLD,
-                      reference: FloatArray | None = None) -> FloatArray:
+                      reference: FloatArray | None = None, samples: slice | IntArray | None = None) -> FloatArray:
     """The demonstration's samples in a template's frame, shape (n, d), m.
 
     DISPLACEMENT (j,): x_rel,j(t) = x_m(t) - x_fid,j(t), eq. 3; with ``frame`` OBJECT, in fiducial
@@ -200,20 +212,39 @@ def template_features(demo: Demonstration, kind: str, fiducials: Sequence[str], 
     ripcli.core.frames.rotation_onto_x's roll about ``reference`` (None: world up; see :func:`pair_reference`),
     x scaled by length / |d(t)| so ref1 sits at x = length (default: |d(t)| itself, no scaling). A
     point of eq. 1 then has x = length (1 + K), lateral 0.
+    ``samples``: only these samples (a slice or indices; default every one), e.g. the decimated copy
+    the search reads. Each row depends on its own sample alone, so the rows are computed
+    FEATURE_BLOCK at a time: the working memory beyond the result is one block's, whatever the length.
     """
+    if kind not in (DISPLACEMENT, PAIR):
+        raise ValueError(f"template kind must be {DISPLACEMENT!r} or {PAIR!r}, got {kind!r}.")
+    selected = slice(None) if samples is None else samples
+    times, positions = demo.times[selected], demo.positions[selected]
+    out = np.empty(positions.shape, dtype=np.float64)
+    for start in range(0, len(times), FEATURE_BLOCK):
+        block = slice(start, start + FEATURE_BLOCK)
+        out[block] = _features_at(demo, kind, fiducials, times[block], positions[block], length, frame, reference)
+    return out
+
+
+def _features_at(demo: Demonstration, kind: str, fiducials: Sequence[str], times: FloatArray,
+                 positions: FloatArray, length: float | None, frame: str,
+                 reference: FloatArray | None) -> FloatArray:
+    """:func:`template_features` of the manipulator at ``positions`` (m, d) at ``times`` (m,)."""
     if kind == DISPLACEMENT:
         (name,) = fiducials
-        return demo.relative_in_frame(name) if frame == OBJECT else demo.relative_to(name)
-    if kind != PAIR:
-        raise ValueError(f"template kind must be {DISPLACEMENT!r} or {PAIR!r}, got {kind!r}.")
+        track = demo.fiducials[name]
+        if frame == OBJECT:
+            return to_object_frame(positions, track.at(times), track.rotation_at(times))
+        return positions - track.at(times)
     ref1, ref2 = fiducials
-    origin = demo.fiducial_at(ref2)
-    direction = demo.fiducial_at(ref1) - origin
+    origin = demo.fiducial_at(ref2, times)
+    direction = demo.fiducial_at(ref1, times) - origin
     # fiducial tracks are piecewise constant: one rotation per run of equal directions
     starts = np.flatnonzero(np.concatenate([[True], np.any(direction[1:] != direction[:-1], axis=1)]))
     runs = np.diff(np.append(starts, len(direction)))
     rotations = np.repeat(np.stack([rotation_onto_x(direction[i], reference) for i in starts]), runs, axis=0)
-    out = np.einsum("nij,nj->ni", rotations, demo.positions - origin)
+    out = np.einsum("nij,nj->ni", rotations, positions - origin)
     norms = np.linalg.norm(direction, axis=1)
     out[:, 0] *= (norms if length is None else length) / norms
     return out
@@ -256,13 +287,17 @@ def _decimate(x: FloatArray, max_samples: int) -> int:
     return max(1, math.ceil(len(x) / max_samples))
 
 
-def _refine_to_full_rate(features: Sequence[FloatArray], strides: Sequence[int], rip: RipTuple) -> IntArray:
-    """Original samples near a decimated tuple: within +-(stride - 1), the one nearest to its mean."""
-    out = np.empty(len(features), dtype=np.int64)
-    for k, (x, s) in enumerate(zip(features, strides, strict=True)):
+def _refine_to_full_rate(features_at: Callable[[int, slice], FloatArray], lengths: Sequence[int],
+                         strides: Sequence[int], rip: RipTuple) -> IntArray:
+    """Original samples near a decimated tuple: within +-(stride - 1), the one nearest to its mean.
+
+    ``features_at(k, samples)``: demonstration k's template features at those samples (only the
+    window around each tuple member is computed, never a whole full-rate track)."""
+    out = np.empty(len(lengths), dtype=np.int64)
+    for k, (n, s) in enumerate(zip(lengths, strides, strict=True)):
         centre = int(rip.sample_indices[k]) * s
-        lo, hi = max(0, centre - s + 1), min(len(x), centre + s)
-        out[k] = lo + int(np.argmin(sq_dist(x[lo:hi], rip.mean)))
+        lo, hi = max(0, centre - s + 1), min(n, centre + s)
+        out[k] = lo + int(np.argmin(sq_dist(features_at(k, slice(lo, hi)), rip.mean)))
     return out
 
 
@@ -295,26 +330,33 @@ def extract_rips(demos: Sequence[Demonstration], *, threshold_fraction: float = 
     for kind, fiducials, frame in _templates(names, kinds, turning_fiducials(demos)):
         length = reference = None
         if kind == PAIR:
-            separation = min(np.linalg.norm(d.fiducial_at(fiducials[0]) - d.fiducial_at(fiducials[1]),
-                                            axis=1).min() for d in demos)
+            separation = min(pair_distances(d, *fiducials).min() for d in demos)
             if separation < math.sqrt(threshold):
                 continue
             length = pair_length(demos, *fiducials)
             reference = pair_reference(demos, *fiducials)
-        features = [template_features(d, kind, fiducials, length=length, frame=frame, reference=reference)
-                    for d in demos]
-        decimated = [x[::s] for x, s in zip(features, strides, strict=True)]
+        features_at = functools.partial(_demo_features, demos, kind, fiducials, length, frame, reference)
+        decimated = [features_at(k, slice(None, None, s)) for k, s in enumerate(strides)]
         for found in search_rips(decimated, threshold, window=window):
-            rips.append(_make_rip(demos, features, strides, found, kind, fiducials, length, frame, reference,
+            rips.append(_make_rip(demos, features_at, strides, found, kind, fiducials, length, frame, reference,
                                   typical_speeds))
     return rips
 
 
-def _make_rip(demos: Sequence[Demonstration], features: Sequence[FloatArray], strides: Sequence[int],
-              found: RipTuple, kind: str, fiducials: tuple[str, ...], length: float | None,
-              frame: str, reference: FloatArray | None, typical_speeds: Sequence[float]) -> RelationalInterestPoint:
-    indices = _refine_to_full_rate(features, strides, found)
-    variance, mean = tuple_stats(features, indices[None, :])
+def _demo_features(demos: Sequence[Demonstration], kind: str, fiducials: tuple[str, ...], length: float | None,
+                   frame: str, reference: FloatArray | None, k: int, samples: slice) -> FloatArray:
+    """Demonstration k's :func:`template_features` at ``samples``."""
+    return template_features(demos[k], kind, fiducials, length=length, frame=frame, reference=reference,
+                             samples=samples)
+
+
+def _make_rip(demos: Sequence[Demonstration], features_at: Callable[[int, slice], FloatArray],
+              strides: Sequence[int], found: RipTuple, kind: str, fiducials: tuple[str, ...],
+              length: float | None, frame: str, reference: FloatArray | None,
+              typical_speeds: Sequence[float]) -> RelationalInterestPoint:
+    indices = _refine_to_full_rate(features_at, [demo.n_samples for demo in demos], strides, found)
+    points = [features_at(k, slice(int(i), int(i) + 1)) for k, i in enumerate(indices)]
+    variance, mean = tuple_stats(points, np.zeros((1, len(demos)), dtype=np.int64))
     durations = np.array([demo.duration for demo in demos])
     times = np.array([demo.times[i] for demo, i in zip(demos, indices, strict=True)])
     span = np.minimum(found.span * np.asarray(strides)[:, None],

@@ -31,6 +31,7 @@ KINDS = (DISPLACEMENT, PAIR)
 
 STOP_SHARE = 0.25              # a RIP the manipulator passes slower than this share of its median speed stops
 TRANSIT_SHARE = 1.0            # ... and one it passes at least at its median speed is on its way somewhere
+DIRECTION_BLOCK = 65_536      # samples at a time in pair_reference (its working memory's bound)
 TRANSIT_QUORUM = 4             # demonstrations a RIP passed in transit needs to be told from a chance alignment
 
 
@@ -54,8 +55,16 @@ def pair_reference(demos: Sequence[Demonstration], ref1: str, ref2: str) -> Floa
     None (world up, the pre-1.4 rule) for 2-D demonstrations and where the rule gives world up."""
     if demos[0].positions.shape[1] != 3:
         return None
-    directions = np.vstack([demo.fiducial_at(ref1) - demo.fiducial_at(ref2) for demo in demos])
-    reference = roll_reference(directions)
+    # the rule reads only the sum of the unit directions: summed a block of samples at a time, it is
+    # one chord whose direction is the sum's (memory: one block, not every sample of every demo)
+    total = np.zeros(3)
+    for demo in demos:
+        for start in range(0, demo.n_samples, DIRECTION_BLOCK):
+            times = demo.times[start:start + DIRECTION_BLOCK]
+            directions = demo.fiducial_at(ref1, times) - demo.fiducial_at(ref2, times)
+            norms = np.linalg.norm(directions, axis=1)
+            total += (directions[norms > 0] / norms[norms > 0, None]).sum(axis=0)
+    reference = roll_reference(total)
     return None if np.array_equal(reference, UP) else reference
 
 
