@@ -70,7 +70,7 @@ OBJECT_FRAME_TIE = 1e-9
 # of a dip), below the several-mm disagreement of loosely repeated motion (the middle of a bowed line).
 DEFAULT_THRESHOLD_FRACTION = 0.006
 MAX_SEARCH_SAMPLES = 2000      # extract_rips searches a decimated copy of at most this many samples
-FEATURE_BLOCK = 65_536         # samples per block of template_features (the working memory's bound)
+FEATURE_BLOCK = 16_384         # samples per block of template_features (the working memory's bound)
 
 
 # --- templates (eq. 1-3) and the RIP value ---------------------------------------------------------

@@ -31,7 +31,7 @@ KINDS = (DISPLACEMENT, PAIR)
 
 STOP_SHARE = 0.25              # a RIP the manipulator passes slower than this share of its median speed stops
 TRANSIT_SHARE = 1.0            # ... and one it passes at least at its median speed is on its way somewhere
-DIRECTION_BLOCK = 65_536      # samples at a time in pair_reference (its working memory's bound)
+DIRECTION_BLOCK = 16_384      # samples at a time in pair_reference (its working memory's bound)
 TRANSIT_QUORUM = 4             # demonstrations a RIP passed in transit needs to be told from a chance alignment
 
 
