@@ -190,6 +190,10 @@ def _unzstd_file(path: Path, data: bytes) -> bytes:
 
 def _bag_content(path: Path, bag: Path) -> Content:
     """A rosbag2 directory or .db3 file through rosbags, as the same Content an MCAP gives."""
+    if bag.is_dir():
+        for storage in ros2_io.storage_files(bag):
+            if storage.name.endswith(".mcap"):
+                check_storage_chunks(path, storage)  # rosbags decompresses its chunks without a bound
     try:
         found = ros2_io.read_bag(bag, lambda topic, msgtype: msgtype in KNOWN_SCHEMAS)
     except ros2_io.MissingRosbags as exc:
@@ -213,6 +217,55 @@ def _bag_content(path: Path, bag: Path) -> Content:
         if topic.payloads:
             content.messages[channel_id] = (topic.payloads, topic.log_times)
     return content
+
+
+_CHUNK_FIXED = struct.Struct("<QQQI")  # message start and end time, uncompressed size, uncompressed CRC
+
+
+def check_storage_chunks(path: Path, storage: Path) -> None:
+    """LogError naming the bag and its storage file unless every chunk of that MCAP storage file claims
+    at most MAX_CHUNK_BYTES and decompresses (through ``_decompress``, bounded by that claim) to exactly
+    what it claims: rosbags, which then reads the file, decompresses each chunk without a bound. The
+    records are walked from the file one at a time (one chunk in memory); anything else wrong with the
+    file is left for rosbags to say."""
+    try:
+        with storage.open("rb") as handle:
+            if handle.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                return
+            while head := handle.read(_RECORD_HEAD.size):
+                if len(head) < _RECORD_HEAD.size:
+                    return
+                opcode, length = _RECORD_HEAD.unpack(head)
+                if opcode == Opcode.FOOTER:
+                    return
+                if opcode != Opcode.CHUNK:
+                    handle.seek(length, os.SEEK_CUR)
+                    continue
+                if length > MAX_LOG_BYTES:
+                    raise ValueError(f"a chunk record of {length} bytes, over the {MAX_LOG_BYTES}-byte limit")
+                body = handle.read(length)
+                if len(body) < length:
+                    return
+                _check_chunk(body)
+    except (ValueError, OverCap, zstandard.ZstdError, RuntimeError, struct.error) as exc:
+        raise LogError(f"{path}: storage file {storage.name}: {first_line(exc)}") from exc
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the bag's storage file {storage.name} ({exc.strerror or exc})") from exc
+
+
+def _check_chunk(body: bytes) -> None:
+    """ValueError unless a chunk record's body decompresses, within its claim, to the size it claims."""
+    size = _CHUNK_FIXED.unpack_from(body)[2]
+    at = _CHUNK_FIXED.size
+    (name_length,) = struct.unpack_from("<I", body, at)
+    compression = bytes(body[at + 4:at + 4 + name_length]).decode("utf-8", "replace")
+    at += 4 + name_length
+    (records_length,) = struct.unpack_from("<Q", body, at)
+    records = memoryview(body)[at + 8:at + 8 + records_length]
+    out = _decompress(compression, records, size)
+    if len(out) != size:
+        raise ValueError(f"a chunk claims {size} uncompressed bytes and decompresses to "
+                         f"{'more' if len(out) > size else len(out)}")
 
 
 def _db3_content(path: Path, data: bytes, *, copy_needed: bool) -> Content:
