@@ -43,6 +43,7 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.frames import rotation_matrix, yaw_quaternion
 from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
+from ripcli.simulate.moves import MoveScript, minimum_jerk
 from ripcli.simulate.stylus import StylusParameters, simulate
 
 POUR_SCENARIOS: dict[str, tuple[str, ...]] = {"pour": ("correct", "no-tilt", "wrong-way")}
@@ -189,47 +190,15 @@ def pour_checks(positions: FloatArray, orientations: FloatArray, scene: Mapping[
                      poured=bool(tilt[index] >= geometry.poured_tilt and towards and position_error <= 0.01))
 
 
-def _minimum_jerk(tau: FloatArray) -> FloatArray:
-    """s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (the line drawing's submovement profile)."""
-    return tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
-
-
-def _bell(tau: FloatArray) -> FloatArray:
-    return 64.0 * (tau * (1.0 - tau)) ** 3
-
-
-class _PoseScript:
-    """Position moves (minimum-jerk submovements with bows) and orientation moves (minimum-jerk slerps
-    from the orientation in force to a key orientation), each starting when the last of its kind ends."""
+class _PoseScript(MoveScript):
+    """Position moves (ripcli.simulate.moves) and orientation moves (minimum-jerk slerps from the
+    orientation in force to a key orientation), each starting when the last of its kind ends."""
 
     def __init__(self, start: FloatArray, orientation: FloatArray, rng: np.random.Generator,
                  geometry: PourGeometry) -> None:
-        self.rng, self.g = rng, geometry
-        self.origin = np.array(start, dtype=np.float64)
-        self.at = self.origin.copy()
+        super().__init__(start, rng, geometry)
         self.orientation0 = np.array(orientation, dtype=np.float64)
-        self.free_at = 0.0
-        self.moves: list[tuple[float, float, FloatArray, FloatArray]] = []
         self.turns: list[tuple[float, float, FloatArray]] = []  # (begin, duration, target quaternion)
-        self.events: list[tuple[str, float]] = []
-
-    def spread(self) -> float:
-        return float(self.rng.uniform(1.0 - self.g.timing_spread, 1.0 + self.g.timing_spread))
-
-    def pause(self, seconds: float) -> None:
-        self.free_at += seconds * self.spread()
-
-    def mark(self, name: str) -> None:
-        self.events.append((name, self.free_at))
-
-    def move(self, target: FloatArray, base: float, speed: float, *, bow: FloatArray | None = None) -> float:
-        """To ``target`` in (base + distance / speed) s, varied; returns the move's duration."""
-        displacement = np.asarray(target, dtype=np.float64) - self.at
-        duration = (base + float(np.linalg.norm(displacement)) / (speed * self.spread())) * self.spread()
-        self.moves.append((self.free_at, duration, displacement, np.zeros(3) if bow is None else bow))
-        self.at = self.at + displacement
-        self.free_at += duration
-        return duration
 
     def turn(self, target: FloatArray, begin: float, duration: float) -> None:
         """Slerp to ``target`` (4,) from ``begin`` s over ``duration`` s (orientation only)."""
@@ -241,11 +210,6 @@ class _PoseScript:
         self.turn(target, self.free_at, duration)
         self.free_at += duration
 
-    def positions(self, times: FloatArray) -> FloatArray:
-        begin, duration, displacement, bow = (np.array(column) for column in zip(*self.moves, strict=True))
-        tau = np.clip((times[None, :] - begin[:, None]) / duration[:, None], 0.0, 1.0)
-        return self.origin + _minimum_jerk(tau).T @ displacement + _bell(tau).T @ bow
-
     def orientations(self, times: FloatArray) -> FloatArray:
         """(n, 4) the planned orientation at ``times``: the geodesic from each key to the next."""
         from scipy.spatial.transform import Rotation
@@ -256,7 +220,7 @@ class _PoseScript:
             step = (current.inv() * Rotation.from_quat(target)).as_rotvec()
             tau = np.clip((times - begin) / duration, 0.0, 1.0)
             later = times >= begin
-            moved = current * Rotation.from_rotvec(_minimum_jerk(tau[later])[:, None] * step)
+            moved = current * Rotation.from_rotvec(minimum_jerk(tau[later])[:, None] * step)
             out[later] = moved.as_quat()
             current = Rotation.from_quat(target)
         return out
@@ -330,7 +294,7 @@ def plan_pour(scene: Mapping[str, FloatArray], orientations: Mapping[str, FloatA
     tremor = math.radians(g.tremor) * np.sin(2 * math.pi * frequencies[None] * times[:, None, None]
                                              + phases[None]).sum(axis=1)
     hand = (planned * Rotation.from_rotvec(tremor)).as_quat()
-    return times, script.positions(times), hand, tuple(script.events)
+    return times, script.setpoints(times), hand, tuple(script.events)
 
 
 def synthesise_pour(scenario: str = "pour", *, rng: np.random.Generator, variant: str = "correct",

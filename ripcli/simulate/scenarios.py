@@ -27,7 +27,7 @@ happens at least ``rim_clearance[0]`` (1 cm) above the rim, less under a millime
 blend, and every descent below the rim is (nearly) vertical, inside the cup or over the paper, which
 keeps ``placement_margin`` away from the cup. (Measured over 1,600 demonstrations: the closest
 approach to the wall or rim is 12 mm.)
-Submovements that chain through a via point overlap by ``_BLEND`` of the first's duration (the
+Submovements that chain through a via point overlap by ``ripcli.simulate.moves.BLEND`` of the first's duration (the
 way people blend movements), which leaves the tip within 0.9 % of that move's horizontal travel of
 the via point when the next move starts -- millimetres, far inside these margins.
 """
@@ -47,6 +47,7 @@ from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
 from ripcli.simulate import loops
 from ripcli.simulate.detour import DETOUR_SCENARIOS, synthesise_detour
+from ripcli.simulate.moves import MoveScript
 from ripcli.simulate.pour import POUR_SCENARIOS, synthesise_pour
 from ripcli.simulate.stylus import StylusParameters, simulate
 
@@ -59,7 +60,6 @@ SCENARIOS: dict[str, tuple[str, ...]] = {
 LINE_DRAWING_FIDUCIALS = ("start", "ink_cup", "paper")
 
 _DEFAULT_STYLUS = StylusParameters()  # frozen: safe as a shared default
-_BLEND = 0.1  # fraction of a move's duration by which the next move through a via point overlaps it
 
 
 @dataclass(frozen=True)
@@ -361,53 +361,8 @@ def line_drawing_checks(positions: FloatArray, scene: Mapping[str, FloatArray],
 # --- the demonstrator's script ------------------------------------------------------------------
 
 
-def _minimum_jerk(tau: FloatArray) -> FloatArray:
-    """s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5: 0 -> 1 with zero velocity and acceleration at both ends."""
-    return tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
-
-
-def _bell(tau: FloatArray) -> FloatArray:
-    """64 tau^3 (1 - tau)^3: 0 at both ends (with zero slope and curvature), 1 at the middle."""
-    return 64.0 * (tau * (1.0 - tau)) ** 3
-
-
-class _Script:
-    """Builds a set-point trajectory as a sum of minimum-jerk submovements with bell-shaped bows.
-
-    Each move i adds displacement_i s(tau_i) + bow_i bell(tau_i), tau_i = clip((t - t_i) / T_i, 0, 1),
-    so the trajectory is twice continuously differentiable wherever moves start and end.
-    """
-
-    def __init__(self, start: FloatArray, rng: np.random.Generator, geometry: LineDrawingGeometry) -> None:
-        self.rng, self.g = rng, geometry
-        self.origin = np.array(start, dtype=np.float64)
-        self.at = self.origin.copy()  # m, where the moves so far end
-        self.free_at = 0.0  # s, when the last move ends (the next unblended move starts here)
-        self.moves: list[tuple[float, float, FloatArray, FloatArray]] = []  # (t_i, T_i, displacement, bow)
-        self.events: list[tuple[str, float]] = []
-
-    def spread(self) -> float:
-        return float(self.rng.uniform(1.0 - self.g.timing_spread, 1.0 + self.g.timing_spread))
-
-    def pause(self, seconds: float) -> None:
-        self.free_at += seconds * self.spread()
-
-    def mark(self, name: str) -> None:
-        self.events.append((name, self.free_at))
-
-    def move(self, target: FloatArray, base: float, speed: float, *, bow: FloatArray | None = None,
-             blend: bool = False) -> None:
-        """Move to ``target`` in (base + distance / speed) s, varied; ``blend`` overlaps the last move."""
-        displacement = np.asarray(target, dtype=np.float64) - self.at
-        duration = (base + float(np.linalg.norm(displacement)) / (speed * self.spread())) * self.spread()
-        begin = self.free_at
-        if blend and self.moves:
-            last_begin, last_duration, _, _ = self.moves[-1]
-            if last_begin + last_duration == self.free_at:  # no pause since: chain through the via point
-                begin = last_begin + (1.0 - _BLEND) * last_duration
-        self.moves.append((begin, duration, displacement, np.zeros(3) if bow is None else bow))
-        self.at = self.at + displacement
-        self.free_at = max(self.free_at, begin + duration)
+class _Script(MoveScript):
+    """The line drawing's moves (ripcli.simulate.moves): transfers, descents, rises, milestones."""
 
     def transfer(self, target: FloatArray) -> None:
         """An arc from one point at transfer height to another: higher in the middle, bowed sideways."""
@@ -450,10 +405,7 @@ class _Script:
     def plan(self, rate: float) -> DemonstrationPlan:
         n = sample_count(self.free_at, rate)
         times = np.arange(n) / rate
-        begin, duration, displacement, bow = (np.array(column) for column in zip(*self.moves, strict=True))
-        tau = np.clip((times[None, :] - begin[:, None]) / duration[:, None], 0.0, 1.0)
-        setpoints = self.origin + _minimum_jerk(tau).T @ displacement + _bell(tau).T @ bow
-        return DemonstrationPlan(times=times, setpoints=setpoints, events=tuple(self.events))
+        return DemonstrationPlan(times=times, setpoints=self.setpoints(times), events=tuple(self.events))
 
 
 def _dip(script: _Script, cup: FloatArray) -> None:
