@@ -144,7 +144,7 @@ def test_provisional_verdict_is_the_offline_rule_on_the_prefix(line_model) -> No
 
 
 def test_too_few_samples_and_a_missing_fiducial() -> None:
-    model = load_model(FIXTURE_MODELS[-1])
+    model = load_model([p for p in FIXTURE_MODELS if p.name.startswith("line-drawing")][-1])
     demo = one_demo("line-drawing", n=1, seed=2, rate=100.0)
     live = LiveRecogniser([model], n_dims=3, fiducials={k: v for k, v in demo.fiducials.items() if k != "paper"})
     events = live.feed(demo.times[:50], demo.positions[:50]) + live.finish()
