@@ -6,14 +6,15 @@ set's, calibrated) and
 * reproduced in 12 new scenes (quick: 6; the cup's position and yaw new, ``random_pour_scene``) by both
   variants: at the pour RIP's passing time, the angle between the path's orientation and the intended
   pour (``pour_target``: R_cup R_y(100 deg)), and the distance from the intended pour point;
-* held against 12 held-out pours (quick: 6) and as many ``no-tilt`` and ``wrong-way`` ones (the same
-  moves, the jug upright, or tilted the other way): the recognition AUC of the model's margin (correct
+* held against 12 held-out pours (quick: 6) and as many ``no-tilt``, ``wrong-way`` and ``wobble`` ones
+  (the same moves, the jug upright, tilted the other way, or a correct pour rocked 60 degrees mid-carry):
+  the recognition AUC of the model's margin (correct
   against each wrong variant; the Mann-Whitney statistic, ties half), and how many of each are
   recognised. The same logs with the orientation dropped, under the model of the same pours with the
   orientation dropped, are the baseline: what ripcli could tell before it kept the orientation.
 
 Goals: orientation error <= 5 degrees and position error <= 2 mm at the pour in every new scene, AUC
->= 0.99 against both wrong variants. Run ``python -m bench.bench_pour [--quick]``.
+>= 0.99 against every wrong variant. Run ``python -m bench.bench_pour [--quick]``.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ RATE = 100.0
 GOAL_DEGREES = 5.0
 GOAL_MM = 2.0
 GOAL_AUC = 0.99
-VARIANTS = ("no-tilt", "wrong-way")
+VARIANTS = ("no-tilt", "wrong-way", "wobble")
 
 
 def position_only(demo: Demonstration) -> Demonstration:
@@ -101,14 +102,14 @@ def markdown(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
             lines.append(f"| {row['seed']} | {row['pour_spread_degrees']:.2f} | {variant} | {len(values)} | "
                          f"{statistics.median(degrees):.2f} / {max(degrees):.2f} | "
                          f"{statistics.median(mm):.2f} / {max(mm):.2f} |")
-    lines += ["", "| seed | model | AUC vs no-tilt | AUC vs wrong-way | recognised: correct / no-tilt / wrong-way |",
-              "|---|---|---|---|---|"]
+    lines += ["", "| seed | model | " + " | ".join(f"AUC vs {v}" for v in VARIANTS) + " | recognised: "
+              + " / ".join(("correct", *VARIANTS)) + " |", "|---|---|" + "---|" * len(VARIANTS) + "---|"]
     for row in rows:
         for kind, margins in row["margins"].items():
             aucs = [auc(margins["correct"], margins[v]) for v in VARIANTS]
             counts = (" / ".join(f"{row['recognised'][v]}/{row['n_logs']}" for v in ("correct", *VARIANTS))
                       if kind == "oriented" else "-")
-            lines.append(f"| {row['seed']} | {kind} | {aucs[0]:.3f} | {aucs[1]:.3f} | {counts} |")
+            lines.append(f"| {row['seed']} | {kind} | " + " | ".join(f"{a:.3f}" for a in aucs) + f" | {counts} |")
     lines += ["", f"Worst over seeds: orientation error {summary['max_orientation_error_degrees']:.2f}°, position "
               f"error {summary['max_position_error_mm']:.2f} mm, AUC {summary['min_auc']:.3f} (position only: "
               f"{summary['baseline_min_auc']:.3f})."]
@@ -133,10 +134,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     return {
         "title": "The pour: the tool's orientation learnt, reproduced and recognised (issue 30)",
         "goal": (f"in {n} new scenes per seed the pour is within {GOAL_DEGREES:g} degrees and {GOAL_MM:g} mm; "
-                 f"held-out pours against no-tilt and wrong-way AUC >= {GOAL_AUC}"),
+                 f"held-out pours against {', '.join(VARIANTS)} AUC >= {GOAL_AUC}"),
         "met": reproduced and summary["min_auc"] >= GOAL_AUC,
         "goals": [[f"orientation <= {GOAL_DEGREES:g} deg and position <= {GOAL_MM:g} mm at the pour", reproduced],
-                  [f"AUC >= {GOAL_AUC} against both wrong variants", summary["min_auc"] >= GOAL_AUC]],
+                  [f"AUC >= {GOAL_AUC} against every wrong variant", summary["min_auc"] >= GOAL_AUC]],
         "markdown": markdown(rows, summary),
         **summary,
     }

@@ -40,9 +40,11 @@ from ripcli.recognise.scoring import (
     LOG_DENSITY_FLOOR,
     OBSERVATION_STD,
     Score,
+    headline,
     log_piece_normalisation,
     observation_variances,
     rip_orientation_term,
+    segment_orientation_term,
 )
 
 
@@ -191,11 +193,13 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     sample_term, segment_scores, off_model = _sample_term(raw, pieces)
     rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
     rip_term += rip_orientation_term(model, demo, matched.tolist())  # 0.0 unless both carry orientation
+    orientation_term = segment_orientation_term(model, demo, anchors)  # likewise
     durations = pieces.durations
-    return Score(log_likelihood=sample_term + rip_term, sample_log_likelihood=sample_term,
+    return Score(log_likelihood=headline(sample_term, rip_term, orientation_term), sample_log_likelihood=sample_term,
                  rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
                  segment_off_model=off_model, rip_matches=rip_matches, n_samples=demo.n_samples,
-                 diagnosis=diagnose(model, demo, approach, rip_matches, off_model, durations))
+                 diagnosis=diagnose(model, demo, approach, rip_matches, off_model, durations),
+                 orientation_log_likelihood=orientation_term)
 
 
 def _match(model: BehaviourModel, demo: Demonstration,
@@ -546,11 +550,13 @@ def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
     rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
     rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
     rip_term += rip_orientation_term(model, demo, matched.tolist())  # 0.0 unless both carry orientation
+    orientation_term = segment_orientation_term(model, demo, anchors)  # the model's: mixtures replace positions'
     pieces = _pieces(model, demo, constants, anchors)
     scores = np.empty(len(mixture_sets))
     for m, mixtures in enumerate(mixture_sets):
         # a refit's components are not the model's: its routes (reproduction's, not scoring's) do not carry over
         variant = replace(model, segments=tuple(replace(segment, mixture=mixture, routes=None) for segment, mixture
                                                 in zip(model.segments, mixtures, strict=True)), calibration=None)
-        scores[m] = _sample_term(_piece_log_densities(model_constants(variant), pieces), pieces)[0] + rip_term
+        scores[m] = headline(_sample_term(_piece_log_densities(model_constants(variant), pieces), pieces)[0],
+                             rip_term, orientation_term)
     return scores

@@ -33,7 +33,7 @@ from ripcli.core import normalisation, rotations
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.demonstration import Demonstration
 from ripcli.core.normalisation import TRANSLATE, Normalisation, piece_in_object_frame
-from ripcli.gmm import LOG_2PI, GaussianMixture
+from ripcli.gmm import LOG_2PI, GaussianMixture, regress
 from ripcli.model import BehaviourModel, SegmentModel
 from ripcli.recognise.alignment import aligned_times
 from ripcli.recognise.matching import (
@@ -62,6 +62,8 @@ class Score:
     rip_matches : tuple of RipMatch, one per RIP in model order
     n_samples : int                  samples in the log
     diagnosis : tuple of str         human reasons the log departs from the model, worst first
+    orientation_log_likelihood : float  the segments' orientation term (``segment_orientation_term``),
+                                     part of the headline; 0.0 for a position-only model or log
     """
 
     log_likelihood: float
@@ -73,6 +75,7 @@ class Score:
     rip_matches: tuple[RipMatch, ...]
     n_samples: int
     diagnosis: tuple[str, ...]
+    orientation_log_likelihood: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segment_scores", frozen_array(self.segment_scores, ndim=1,
@@ -82,6 +85,13 @@ class Score:
         object.__setattr__(self, "rip_matches", tuple(self.rip_matches))
         object.__setattr__(self, "diagnosis", tuple(self.diagnosis))
 
+
+
+def headline(sample_term: float, rip_term: float, orientation_term: float) -> float:
+    """The headline score: segment term + RIP term (+ the segments' orientation term, added only when
+    non-zero so a position-only score is bit-identical to what it was before orientation)."""
+    total = sample_term + rip_term
+    return total + orientation_term if orientation_term != 0.0 else total
 
 
 def log_piece_normalisation(segment: SegmentModel, start: FloatArray | None,
@@ -258,3 +268,145 @@ def rip_orientation_term(model: BehaviourModel, demo: Demonstration, samples: Se
     total = sum(float(rip_log_density(np.array(error), tolerance, 3)) for error, tolerance
                 in zip(errors, tolerances, strict=True) if error is not None and tolerance is not None)
     return total / len(model.rips)
+
+
+def segment_orientation_rows(model: BehaviourModel, demo: Demonstration,
+                             anchors: FloatArray) -> list[tuple[FloatArray, FloatArray] | None]:
+    """Per segment, the log's piece as the segment's orientation mixture sees it: rows (t, r1, r2, r3)
+    -- t the piece's clock (``segment_pieces``' time column: aligned time under a timing map), r =
+    log(base^-1 q) the tool's orientation in the segment's orientation axes (its frame fiducial's at the
+    piece's start, else its normalised axes; ``characterise.orientation.piece_orientations``' rule) at
+    the tangent space of its base -- and the samples' real times (s). An
+    interpolated end row takes the orientation of the nearest sample. None for a segment without an
+    orientation, or whose frame fiducial the log gives no orientation for; all None for a
+    position-only log."""
+    if demo.orientations is None or not any(segment.orientation is not None for segment in model.segments):
+        return [None] * len(model.segments)
+    anchors = np.asarray(anchors, dtype=np.float64)
+    out: list[tuple[FloatArray, FloatArray] | None] = []
+    for segment, (rows, norm) in zip(model.segments, segment_pieces(model, demo, anchors), strict=True):
+        orientation = segment.orientation
+        if orientation is None or (orientation.frame is not None and not demo.fiducials[orientation.frame].oriented):
+            out.append(None)
+            continue
+        u_start = 0.0 if segment.start_rip is None else float(anchors[segment.start_rip])
+        u_end = float(demo.n_samples - 1) if segment.end_rip is None else float(anchors[segment.end_rip])
+        inside = np.arange(int(np.floor(u_start)) + 1, int(np.ceil(u_end)))
+        ends = [int(np.rint(u_start)), int(np.rint(u_end))]
+        index = np.concatenate([ends[:1], inside, ends[1:]]) if u_end > u_start else np.array(ends[:1])
+        t_start, _ = interpolate(demo, u_start)
+        t_end, _ = interpolate(demo, u_end)
+        times = np.concatenate([[t_start], demo.times[inside], [t_end]]) if u_end > u_start else np.array([t_start])
+        if orientation.frame is not None:
+            axes = rotations.conjugate(rotations.unit(
+                demo.fiducials[orientation.frame].orientation_at(np.array([t_start]))[0]))
+        else:
+            axes = rotations.from_matrix(norm.rotation)
+        tangents = rotations.log_map(orientation.base, rotations.multiply(axes, demo.orientations[index]))
+        out.append((np.column_stack([rows[:, 0], tangents]), times))
+    return out
+
+
+ORIENTATION_WINDOW = 0.5  # s: the orientation term is the log's worst stretch of this long (a wobble, a wrong turn)
+
+
+def segment_orientation_term(model: BehaviourModel, demo: Demonstration, anchors: FloatArray,
+                             window: float = ORIENTATION_WINDOW) -> float:
+    """nats: the segments' orientation part of the headline: the least, over stretches of the log
+    ``window`` s long, of the time-weighted mean of log p(r_i | t_i) -- each sample's tool orientation
+    given its time under its segment's (t, r) mixture widened by the log's uncertainty
+    (OBSERVATION_TIME_STD on t, ORIENTATION_STD per r axis), floored at LOG_DENSITY_FLOOR (so one glitch
+    costs at most its share of a window). The position mixture already scores (t, x); log p(r | t) is
+    what orientation adds to a sample's joint log-density when the two are independent given time. The
+    worst stretch rather than the mean over the log: a correct pour that wobbles 60 degrees for half a
+    second of a 6 s log loses 2 nats on the mean (within the spread of correct pours) and ~30 on its
+    worst stretch (docs/design.md, "The tool's orientation in recognition"). The whole log's mean when
+    it is shorter than ``window``. 0.0 for a position-only model or log."""
+    values, times = [], []
+    for segment, found in zip(model.segments, segment_orientation_rows(model, demo, anchors), strict=True):
+        if found is None:
+            continue
+        rows, piece_times = found
+        assert segment.orientation is not None
+        mixture = segment.orientation.mixture
+        noise = np.diag([OBSERVATION_TIME_STD**2, *([ORIENTATION_STD**2] * 3)])
+        widened = GaussianMixture(weights=mixture.weights, means=mixture.means,
+                                  covariances=mixture.covariances + noise[None, :, :])
+        values.append(time_tolerant_log_density(rows, widened, orientation_inflation(model),
+                                                max(TIME_BAND_STDS * segment.duration_std, OBSERVATION_TIME_STD)))
+        times.append(piece_times)
+    if not values:
+        return 0.0
+    return worst_window_mean(np.concatenate(times), np.concatenate(values), window)
+
+
+FLAT_ANGLE = np.radians(120.0)  # rad: beyond this from the base (the row's or the mean's) r is not scored
+LOOSE_STD = np.radians(10.0)  # rad: a direction of orientation the demonstrations spread wider than this is not held
+
+
+def tight_log_density(rows: FloatArray, mixture: GaussianMixture, inflation: float = 1.0) -> FloatArray:
+    """Per row (t, r1, r2, r3), log N of r's error from the GMR mean at t along the directions in which
+    the conditional covariance at t (``gmm.regress``: the conditional mixture's moments) spreads at most
+    LOOSE_STD, floored at LOG_DENSITY_FLOOR; NaN where no direction is that tight. The demonstrations
+    agree on some axes of the tool's orientation and not others (a jug's yaw at rest is anyone's, its
+    tilt is not): a held-out log is held only to what they agree on, as a RIP loose in orientation
+    holds none (``characterise.orientation.LOOSE_DEGREES``). ``inflation`` multiplies the variances the
+    density is taken with (not the tightness test): few demonstrations under-measure a spread
+    (:func:`orientation_inflation`)."""
+    mean, covariance = regress(mixture, rows[:, 0])
+    eigenvalues, eigenvectors = np.linalg.eigh(covariance)                  # (m, 3), (m, 3, 3) columns
+    error = np.einsum("mij,mi->mj", eigenvectors, rows[:, 1:] - mean)        # along each direction
+    # far from the base the log map stretches and turns (a free yaw of 160 degrees reads as a 40-degree
+    # tilt): such rows are held to nothing, as a loose direction is not
+    flat = (np.linalg.norm(rows[:, 1:], axis=1) <= FLAT_ANGLE) & (np.linalg.norm(mean, axis=1) <= FLAT_ANGLE)
+    tight = (eigenvalues <= LOOSE_STD**2) & flat[:, None]
+    eigenvalues = eigenvalues * inflation
+    terms = np.where(tight, -0.5 * (error**2 / np.where(tight, eigenvalues, 1.0)
+                                    + np.log(2 * np.pi * np.where(tight, eigenvalues, 1.0))), 0.0)
+    values = np.maximum(terms.sum(axis=1), LOG_DENSITY_FLOOR)
+    return np.where(tight.any(axis=1), values, np.nan)
+
+
+TIME_BAND_STDS = 2.0  # a log's orientation is held to the model's within this many of the pieces' duration stds
+TIME_SHIFTS = 9       # shifts tried across that band
+
+
+def time_tolerant_log_density(rows: FloatArray, mixture: GaussianMixture, inflation: float,
+                              band: float) -> FloatArray:
+    """Per row, the best :func:`tight_log_density` over the row's time shifted by up to +-``band`` s
+    (TIME_SHIFTS evenly): the demonstrations do the same turn at times that vary by the pieces' own
+    timing spread, so a log that tilts 0.3 s later than the mixture's components expect is not wrong
+    (held to p(r | t) alone, a correct held-out pour whose carry ran slow lost 37 nats per sample through
+    its tilt, bench_pour seed 1); an orientation the demonstrations never held near that time still is."""
+    best = np.full(len(rows), np.nan)
+    for shift in np.linspace(-band, band, TIME_SHIFTS):
+        shifted = rows.copy()
+        shifted[:, 0] += shift
+        best = np.fmax(best, tight_log_density(shifted, mixture, inflation))
+    return best
+
+
+def orientation_inflation(model: BehaviourModel) -> float:
+    """The factor on a segment orientation's variances for a new log: ``matching.rip_tolerance``'s bound
+    on a new demonstration's squared distance, per axis, from the spread of N demonstrations in 3
+    dimensions, (N + 1) 3 / chi2_{1-c}(3 (N - 1)) (4.0 from 6 demonstrations, 2.2 from 20)."""
+    n = demonstration_count(model)
+    return rip_tolerance(1.0, n, 3, floor=0.0) ** 2 / 3.0
+
+
+def worst_window_mean(times: FloatArray, values: FloatArray, window: float) -> float:
+    """The least trapezoid-weighted mean of ``values`` over the samples within [t_i, t_i + window] for
+    every sample i that starts a full window (times non-decreasing); the whole mean when none does."""
+    weights = np.where(np.isnan(values), 0.0, trapezoid_weights(times))
+    values = np.where(np.isnan(values), 0.0, values)
+    if weights.sum() <= 0:
+        return 0.0
+    if times[-1] - times[0] < window:
+        return float(np.dot(weights, values) / weights.sum()) if weights.sum() > 0 else float(values.mean())
+    sums = np.concatenate([[0.0], np.cumsum(weights * values)])
+    totals = np.concatenate([[0.0], np.cumsum(weights)])
+    starts = np.flatnonzero(times + window <= times[-1])
+    stops = np.searchsorted(times, times[starts] + window, side="right")
+    spans = totals[stops] - totals[starts]
+    means = (sums[stops] - sums[starts]) / np.where(spans > 0, spans, 1.0)
+    return float(means[spans > 0].min())

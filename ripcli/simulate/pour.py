@@ -17,8 +17,10 @@ world: a behaviour only an object-frame RIP with orientation can learn. In the c
 point is ``pour_offset`` and the tilted jug's orientation is R_y(tilt), whatever the scene.
 
 Variants: ``correct``; ``no-tilt`` (the same moves and timing, the jug held upright over the cup);
-``wrong-way`` (tilted by -tilt about the same axis: the top of the jug away from the cup). The wrong
-variants reach every position milestone of the correct one: only the orientation tells them apart.
+``wrong-way`` (tilted by -tilt about the same axis: the top of the jug away from the cup); ``wobble``
+(a correct pour, but the jug rocks by up to WOBBLE_DEGREES (60) about its own x axis at WOBBLE_HZ
+through the middle half of the carry, a sin^2 envelope; no extra random draw). The wrong variants
+reach every position milestone of the correct one: only the orientation tells them apart.
 
 The demonstrator's care is the line drawing's (``ripcli.simulate.scenarios``): positions are sums of
 minimum-jerk submovements with bell-shaped bows, followed by the simulated PD stylus; milestone
@@ -45,7 +47,9 @@ from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
 from ripcli.simulate.stylus import StylusParameters, simulate
 
-POUR_SCENARIOS: dict[str, tuple[str, ...]] = {"pour": ("correct", "no-tilt", "wrong-way")}
+POUR_SCENARIOS: dict[str, tuple[str, ...]] = {"pour": ("correct", "no-tilt", "wrong-way", "wobble")}
+WOBBLE_DEGREES = 60.0  # the wobble variant's oscillation amplitude mid-carry
+WOBBLE_HZ = 1.5
 POUR_FIDUCIALS = ("start", "cup")
 
 _DEFAULT_STYLUS = StylusParameters()
@@ -158,7 +162,7 @@ def pour_target(scene: Mapping[str, FloatArray], orientations: Mapping[str, Floa
 
     check_pour("pour", variant)
     _, q = _cup_pose(scene, orientations)
-    angle = {"correct": 1.0, "no-tilt": 0.0, "wrong-way": -1.0}[variant] * geometry.tilt
+    angle = {"correct": 1.0, "no-tilt": 0.0, "wrong-way": -1.0, "wobble": 1.0}[variant] * geometry.tilt
     tilted = Rotation.from_quat(q) * Rotation.from_rotvec([0.0, math.radians(angle), 0.0])
     return pour_point(scene, orientations, geometry=geometry), tilted.as_quat()
 
@@ -295,14 +299,14 @@ def plan_pour(scene: Mapping[str, FloatArray], orientations: Mapping[str, FloatA
     across = np.array([-travel[1], travel[0], 0.0]) / max(float(np.linalg.norm(travel)), 1e-9)
     sideways = float(np.clip(rng.normal(0.0, g.arc_sideways), -2 * g.arc_sideways, 2 * g.arc_sideways))
     bow = sideways * across + [0.0, 0.0, rng.uniform(0.0, g.arc_rise)]
-    begin = script.free_at
+    begin = begin_carry = script.free_at
     carry = script.move(pour, 0.5, 0.35, bow=bow)
     upright = (cup_rotation * Rotation.from_rotvec(_rotvec_noise(rng, g.upright_std))).as_quat()
     script.turn(upright, begin + 0.1 * carry, 0.8 * carry)  # turning to face the cup on the way
     script.mark("pour_point")
     script.pause(0.25)
 
-    sign = {"correct": 1.0, "no-tilt": 0.0, "wrong-way": -1.0}[variant]
+    sign = {"correct": 1.0, "no-tilt": 0.0, "wrong-way": -1.0, "wobble": 1.0}[variant]
     angle = math.radians(g.tilt + rng.normal(0.0, g.tilt_std))
     tilted = (cup_rotation * Rotation.from_rotvec([0.0, sign * angle, 0.0])
               * Rotation.from_rotvec(_rotvec_noise(rng, g.axis_std))).as_quat()
@@ -329,6 +333,11 @@ def plan_pour(scene: Mapping[str, FloatArray], orientations: Mapping[str, FloatA
     phases = rng.uniform(0.0, 2 * math.pi, size=(2, 3))
     tremor = math.radians(g.tremor) * np.sin(2 * math.pi * frequencies[None] * times[:, None, None]
                                              + phases[None]).sum(axis=1)
+    if variant == "wobble":  # mid-carry: tau in [0.25, 0.75] of the carry, a sin^2 envelope
+        tau = np.clip(((times - begin_carry) / carry - 0.25) / 0.5, 0.0, 1.0)
+        rock = math.radians(WOBBLE_DEGREES) * np.sin(math.pi * tau) ** 2 * np.sin(2 * math.pi * WOBBLE_HZ
+                                                                                 * (times - begin_carry))
+        planned = planned * Rotation.from_rotvec(np.column_stack([rock, 0.0 * rock, 0.0 * rock]))
     hand = (planned * Rotation.from_rotvec(tremor)).as_quat()
     return times, script.positions(times), hand, tuple(script.events)
 

@@ -46,7 +46,7 @@ def test_the_catalogue_names_the_four_line_drawing_variants() -> None:
         ("loop-2d-15", "loop-2d-30", "loop-3d-15", "loop-3d-30"), ("correct", "slow", "shrunk", "partial", "square"))
     assert {name for name in SCENARIOS if not name.startswith("loop-")} == {
         "line-drawing", "detour-2", "detour-3", "detour-4", "reach-2", "reach-3", "pour"}
-    assert SCENARIOS["pour"] == ("correct", "no-tilt", "wrong-way")
+    assert SCENARIOS["pour"] == ("correct", "no-tilt", "wrong-way", "wobble")
 
 
 @pytest.mark.parametrize("seed", SEEDS)
