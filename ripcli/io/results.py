@@ -17,6 +17,8 @@ from json.encoder import encode_basestring_ascii
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ripcli import recognise as recognition
 from ripcli.model import BehaviourModel
 
@@ -49,9 +51,19 @@ def result_json(log: str, path: str, model: BehaviourModel,
                      for s, segment in enumerate(model.segments)],
         "rips": [{"index": m.rip, "label": model.rips[m.rip].label, "sample": m.sample, "time": m.time,
                   "distance": _number(m.distance), "spreads": _number(m.spreads),
-                  "log_likelihood": _number(m.log_likelihood)} for m in score.rip_matches],
+                  "log_likelihood": _number(m.log_likelihood), **_orientation_error(score, m.rip)}
+                 for m in score.rip_matches],
         "diagnosis": list(score.diagnosis),
     }
+
+
+def _orientation_error(score: recognition.Score, rip: int) -> dict[str, Any]:
+    """``{"orientation_error_degrees": ...}`` for a RIP whose orientation the log was held to (issue 30),
+    else nothing (so a position-only result keeps its bytes)."""
+    errors = score.rip_orientation_errors
+    if rip >= len(errors) or errors[rip] is None:
+        return {}
+    return {"orientation_error_degrees": _number(float(np.degrees(errors[rip])))}
 
 
 def result_text(log: str, path: str, model: BehaviourModel, result: recognition.ModelResult,
@@ -68,8 +80,9 @@ def result_text(log: str, path: str, model: BehaviourModel, result: recognition.
                                                     score.segment_durations.tolist(),
                                                     score.segment_off_model.tolist(), strict=True)]
     rips = [rip_heads[m.rip] + f'{m.sample},{pad3}"time": {number(m.time)},{pad3}"distance": {number(m.distance)},'
-            f'{pad3}"spreads": {number(m.spreads)},{pad3}"log_likelihood": {number(m.log_likelihood)}' + close
-            for m in score.rip_matches]
+            f'{pad3}"spreads": {number(m.spreads)},{pad3}"log_likelihood": {number(m.log_likelihood)}'
+            + "".join(f',{pad3}"{key}": {number(value)}' for key, value in _orientation_error(score, m.rip).items())
+            + close for m in score.rip_matches]
     fields = [f'"log": {text(log)}', f'"model": {text(path)}', f'"model_name": {text(result.model_name)}',
               f'"log_likelihood": {number(score.log_likelihood)}',
               f'"sample_log_likelihood": {number(score.sample_log_likelihood)}',

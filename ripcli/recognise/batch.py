@@ -40,7 +40,7 @@ from ripcli.recognise.scoring import (
     LOG_DENSITY_FLOOR,
     Score,
     headline,
-    rip_orientation_term,
+    rip_orientation_parts,
     segment_orientation_term,
 )
 
@@ -223,12 +223,14 @@ def _score_batch(batch: _BatchConstants, demo: Demonstration) -> list[Score]:
             weight_total += total
         sample_term = weighted_sum / weight_total if weight_total > 0 else LOG_DENSITY_FLOOR
         rip_term = float(np.mean(rip_log_likelihoods[r0:r1]))
-        rip_term += rip_orientation_term(model, demo, columns[0][r0:r1])  # 0.0 unless both carry orientation
+        rip_orientation, orientation_errors = rip_orientation_parts(model, demo, columns[0][r0:r1])
+        rip_term += rip_orientation  # 0.0 unless both carry orientation
         orientation_term = segment_orientation_term(model, demo, anchors[r0:r1])  # likewise
         durations = pieces.durations[s0:s1]
         scores.append(Score(
             log_likelihood=headline(sample_term, rip_term, orientation_term), sample_log_likelihood=sample_term,
             rip_log_likelihood=rip_term, orientation_log_likelihood=orientation_term,
+            rip_orientation_errors=orientation_errors,
             segment_scores=segment_scores[s0:s1], segment_durations=durations, segment_off_model=off_model[s0:s1],
             rip_matches=rip_matches, n_samples=demo.n_samples,
             diagnosis=diagnose(model, demo, (approach[0][r0:r1], approach[1][r0:r1]), rip_matches,

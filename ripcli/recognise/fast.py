@@ -43,6 +43,7 @@ from ripcli.recognise.scoring import (
     headline,
     log_piece_normalisation,
     observation_variances,
+    rip_orientation_parts,
     rip_orientation_term,
     segment_orientation_term,
 )
@@ -192,14 +193,15 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     raw = _piece_log_densities(constants, pieces)
     sample_term, segment_scores, off_model = _sample_term(raw, pieces)
     rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
-    rip_term += rip_orientation_term(model, demo, matched.tolist())  # 0.0 unless both carry orientation
+    rip_orientation, orientation_errors = rip_orientation_parts(model, demo, matched.tolist())
+    rip_term += rip_orientation  # 0.0 unless both carry orientation
     orientation_term = segment_orientation_term(model, demo, anchors)  # likewise
     durations = pieces.durations
     return Score(log_likelihood=headline(sample_term, rip_term, orientation_term), sample_log_likelihood=sample_term,
                  rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
                  segment_off_model=off_model, rip_matches=rip_matches, n_samples=demo.n_samples,
                  diagnosis=diagnose(model, demo, approach, rip_matches, off_model, durations),
-                 orientation_log_likelihood=orientation_term)
+                 orientation_log_likelihood=orientation_term, rip_orientation_errors=orientation_errors)
 
 
 def _match(model: BehaviourModel, demo: Demonstration,
@@ -543,7 +545,8 @@ def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
 
     The RIPs are the model's in every model', so matching them and cutting the log happen once:
     what calibration's training and leave-one-out scores of a demonstration share. Bit-identical
-    to score_demonstration (the same functions).
+    to score_demonstration (the same functions). The segments' orientation term is the model's own in
+    every model' (not refitted: docs/design.md, "The tool's orientation in recognition").
     """
     constants = model_constants(model)
     _, matched, anchors, anchor_distances = _match(model, demo, constants)

@@ -64,6 +64,8 @@ class Score:
     diagnosis : tuple of str         human reasons the log departs from the model, worst first
     orientation_log_likelihood : float  the segments' orientation term (``segment_orientation_term``),
                                      part of the headline; 0.0 for a position-only model or log
+    rip_orientation_errors : tuple    rad per RIP (``rip_orientation_errors``; None where either has no
+                                     orientation); () for a position-only model or log
     """
 
     log_likelihood: float
@@ -76,6 +78,7 @@ class Score:
     n_samples: int
     diagnosis: tuple[str, ...]
     orientation_log_likelihood: float = 0.0
+    rip_orientation_errors: tuple[float | None, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segment_scores", frozen_array(self.segment_scores, ndim=1,
@@ -254,6 +257,15 @@ def rip_orientation_errors(model: BehaviourModel, demo: Demonstration, samples: 
             tool = rotations.multiply(rotations.conjugate(fiducial), tool)
         out[r] = float(rotations.angles(rip.orientation, tool).min())
     return out
+
+
+def rip_orientation_parts(model: BehaviourModel, demo: Demonstration,
+                          samples: Sequence[int]) -> tuple[float, tuple[float | None, ...]]:
+    """:func:`rip_orientation_term` and the :func:`rip_orientation_errors` it is made of (() when the
+    model or the log is position only)."""
+    if demo.orientations is None or not any(rip.orientation is not None for rip in model.rips):
+        return 0.0, ()
+    return rip_orientation_term(model, demo, samples), tuple(rip_orientation_errors(model, demo, samples))
 
 
 def rip_orientation_term(model: BehaviourModel, demo: Demonstration, samples: Sequence[int]) -> float:
