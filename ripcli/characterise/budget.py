@@ -28,7 +28,8 @@ def budget_components(fits: Sequence[MixtureFit], budget: int, fixed: int = 0) -
     need = least_doubles(fits, fixed)
     if budget < need:
         raise DataError(f"--max-doubles {budget} is below the {need} doubles this model needs at least: "
-                        f"{fixed} for its RIPs and {need - fixed} for one component in each of its "
+                        f"{fixed} for its RIPs (and the tool's orientation, if any) and {need - fixed} for one "
+                        f"component in each of its "
                         f"{len(fits)} segments.")
     candidates = [[m for m in fit.by_size if m.n_components <= fit.n_components] or [fit.mixture] for fit in fits]
     values = [list(fit.by_size_criterion[:len(c)]) or [0.0] for fit, c in zip(fits, candidates, strict=True)]

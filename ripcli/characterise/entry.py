@@ -40,7 +40,7 @@ from ripcli.core.frames import OBJECT, segment_object_frame
 from ripcli.core.normalisation import Segment
 from ripcli.errors import DataError, RipcliWarning
 from ripcli.gmm import MixtureFit
-from ripcli.model import BehaviourModel, ModelRip, SegmentModel
+from ripcli.model import BehaviourModel, ModelRip, SegmentModel, orientation_doubles
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,18 +140,24 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     segments = tuple(chosen)
     notify(Progress("segment", len(segments), len(segments)))
     caps: list[int | None] = [None] * len(segments)
+
+    def assemble(fits: Sequence[MixtureFit]) -> BehaviourModel:
+        model = BehaviourModel(
+            name=name, n_dims=demos[0].n_dims, fiducials=tuple(sorted(demos[0].fiducials)),
+            rips=tuple(model_rip(rip, demos) for rip in culled.kept),
+            segments=tuple(segment_model(segment, fit, real, timing) for segment, fit, real, timing
+                           in zip(segments, fits, durations, timings, strict=True)),
+            provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
+        )
+        return with_orientation(model, demos, rip_indices, segments, config)  # issue 30: oriented demos only
+
     if config.max_doubles is not None:
         rip_doubles = sum(demos[0].n_dims + (rip.K is not None) for rip in culled.kept)
+        # the tool's orientation (issue 30) is not sized by the budget: its doubles are set aside first
+        rip_doubles += orientation_doubles_of(assemble(fits)) if all(demo.oriented for demo in demos) else 0
         caps = budget_components(fits, config.max_doubles, rip_doubles)
         fits = [capped(fit, cap) for fit, cap in zip(fits, caps, strict=True)]
-    model = BehaviourModel(
-        name=name, n_dims=demos[0].n_dims, fiducials=tuple(sorted(demos[0].fiducials)),
-        rips=tuple(model_rip(rip, demos) for rip in culled.kept),
-        segments=tuple(segment_model(segment, fit, real, timing) for segment, fit, real, timing
-                       in zip(segments, fits, durations, timings, strict=True)),
-        provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
-    )
-    model = with_orientation(model, demos, rip_indices, segments, config)  # issue 30: oriented demos only
+    model = assemble(fits)
     if config.calibrate:
         model = replace(model, calibration=calibrate(demos, model, segments, config, rng, culled.kept, notify,
                                                      caps))
@@ -160,6 +166,14 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                             threshold=rip_search.rip_threshold(demos, config.rip_threshold),
                             provenance=model.provenance,
                             orientations=candidate_orientations(demos, [v.rip for v in culled.verdicts]))
+
+
+def orientation_doubles_of(model: BehaviourModel) -> int:
+    """Doubles of a model's tool orientation alone: each RIP's spread and mean, each segment's
+    SegmentOrientation (``model.orientation_doubles``); 0 for a position-only model."""
+    rips = sum((rip.orientation_spread is not None) + 4 * rip.oriented for rip in model.rips)
+    return rips + sum(orientation_doubles(segment.orientation) for segment in model.segments
+                      if segment.orientation is not None)
 
 
 def warn_moved_fiducials(demos: Sequence[Demonstration], kept: Sequence[rip_search.RelationalInterestPoint],
