@@ -19,6 +19,7 @@ from ripcli.reproduce.behaviour import (
     passing_times,
 )
 from ripcli.reproduce.density import segment_density
+from ripcli.reproduce.orientation import path_orientations
 from ripcli.reproduce.scene import (
     check_scene,
     segment_normalisation,
@@ -44,7 +45,9 @@ def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
 
     Per segment the GMR mean E[x | T] on the same grid of T, RIP ends pinned as in :func:`reproduce`,
     mapped to the world and splined the same way (no optimiser, no threshold, no filter). Section 1:
-    "a mean path may not be highly probable in the density" -- it runs between two routes.
+    "a mean path may not be highly probable in the density" -- it runs between two routes. An oriented
+    model's path carries the tool's orientation at its knots by reproduce's rule
+    (``reproduce.orientation.path_orientations``: GMR of each segment's (t, r) mixture, pinned at the RIPs).
     """
     scene = check_scene(model, fiducials, orientations, warn=False)
     rip_positions, rotations = scene.rip_positions, scene.rotations
@@ -77,4 +80,4 @@ def gmr_path(model: BehaviourModel, fiducials: Mapping[str, FloatArray], *,
     spline = fit_spline(times, positions, stop_times(model, rip_times))
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
                         rip_positions=rip_positions, rip_times=rip_times, variant=GMR,
-                        config=config)
+                        config=config, orientations=path_orientations(model, paths, scene.orientations, len(times)))

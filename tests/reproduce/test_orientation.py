@@ -86,3 +86,19 @@ def test_an_aligned_model_carries_the_orientation_too():
         path = reproduce(model, scene, orientations=orientations)
         check = pour_checks(path.spline(path.times), path.orientations, scene, orientations)
         assert check.poured and check.orientation_error < 5.0 and check.position_error < 0.002
+
+
+def test_the_gmr_mean_path_carries_the_orientation_too(models):
+    from ripcli.reproduce.gmr import gmr_path
+
+    rng = np.random.default_rng(SEED + 200)
+    for model in models:
+        r = pour_index(model)
+        for _ in range(3):
+            cup, cup_q = cup_pose(rng)
+            path = gmr_path(model, {"start": START, "cup": cup}, orientations={"cup": cup_q})
+            assert path.oriented and path.orientations.shape == (len(path.times), 4)
+            wanted = (Rotation.from_quat(cup_q) * Rotation.from_rotvec([np.radians(TILT_DEGREES), 0, 0])).as_quat()
+            t = path.rip_times[r]
+            assert np.degrees(rotations.angles(path.orientation_at(np.array([t]))[0], wanted)) < 5.0
+            assert np.all(np.einsum("ij,ij->i", path.orientations[1:], path.orientations[:-1]) > 0)
