@@ -38,6 +38,7 @@ def test_record_synth_pour_writes_oriented_logs_and_replay_keeps_them(tmp_path: 
         np.testing.assert_array_equal(demo.orientations, q)
     again = ripcli("record", "synth", "--scenario", "pour", "--variant", "wrong-way", "--demos", 2, "--seed", 4,
                    "--rate", 100, "-o", tmp_path / "again")
+    assert again.returncode == 0, again.stderr
     assert [p.read_bytes() for p in logs] == [(tmp_path / "again" / p.name).read_bytes() for p in logs]
     copy = tmp_path / "copy.mcap"
     assert ripcli("record", "replay", logs[0], "-o", copy).returncode == 0

@@ -52,7 +52,7 @@ def test_plain_files_read_as_row_by_row(tmp_path_factory, steps, start, cells, d
     path's exact range and go row by row) give the same ns; positions the same floats."""
     t = start
     lines = [delimiter.join(["t", "force", "x", "y", "z"] if extra else ["t", "x", "y", "z"])]
-    for step, (x, y, z) in zip(steps, cells):
+    for step, (x, y, z) in zip(steps, cells[:len(steps)], strict=True):
         t += step
         row = [str(t), "9", x, y, z] if extra else [str(t), x, y, z]
         lines.append(delimiter.join(f" {c} " if spaces else c for c in row))
