@@ -28,6 +28,8 @@ The paper's steps map onto named functions, module by module:
 ``_criteria``  :func:`bic`, :func:`message_length`; covariance structures by BIC
                (:func:`select_structure`) or held out (:func:`cross_validated_structure`)
 ``_fit``       7-8. iteration: :func:`fit_mixture` (:class:`FitProgress`, :class:`MixtureFit`)
+``_divergence`` between two mixtures (not the paper's; ``ripcli diff``): :func:`cauchy_schwarz_divergence`
+               (closed form, symmetric), :func:`kl_monte_carlo` (with its standard error)
 ``_regression`` :func:`regress` (GMR), :func:`condition`, :func:`marginal`,
                :func:`conditional_log_density`, :func:`sample`
 
@@ -44,6 +46,7 @@ reproduction (section 2.2) and the benchmarks.
 """
 
 from ripcli.gmm._criteria import Criterion, bic, cross_validated_structure, message_length, select_structure
+from ripcli.gmm._divergence import KLEstimate, cauchy_schwarz_divergence, kl_monte_carlo, log_overlap
 from ripcli.gmm._em import EMResult, em, mixture_from_responsibilities
 from ripcli.gmm._fit import LOO_GROWTH_PATIENCE, SIZE_RULES, FitProgress, MixtureFit, fit_mixture, held_out_size
 from ripcli.gmm._floor import RIDGE_SHARE, floor_eigenvalues
@@ -99,6 +102,7 @@ __all__ = [
     "FitProgress",
     "GaussianMixture",
     "GroupStatistics",
+    "KLEstimate",
     "MixtureFit",
     "affine_mixture",
     "annihilate",
@@ -106,6 +110,7 @@ __all__ = [
     "bic",
     "block_mask",
     "block_partitions",
+    "cauchy_schwarz_divergence",
     "column_scaling",
     "condition",
     "conditional_log_density",
@@ -122,9 +127,11 @@ __all__ = [
     "held_out_by_group",
     "held_out_log_likelihood",
     "initial_mixture",
+    "kl_monte_carlo",
     "kmeans_mixture",
     "log_component_densities",
     "log_density",
+    "log_overlap",
     "marginal",
     "merge_candidates",
     "merge_components",
