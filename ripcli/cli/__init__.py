@@ -25,6 +25,9 @@ CONTEXT_SETTINGS = {"help_option_names": ["-h", "--help"], "max_content_width": 
 COMMANDS: dict[str, tuple[str, str, str]] = {
     "characterise": ("ripcli.cli.characterise", "characterise",
                      "Learn a behaviour model from two or more demonstration logs (paper section 2.1)."),
+    "diff": ("ripcli.cli.diff", "diff",
+             "Compare two behaviour models: RIPs, segments and reproduced behaviour; exit 3 if changed (- reads "
+             "stdin)."),
     "inspect": ("ripcli.cli.inspect", "inspect",
                 "Show a model's RIPs, segments, components and size in doubles (paper section 4); - reads stdin."),
     "plot": ("ripcli.cli.plot", "plot",

@@ -36,7 +36,7 @@ EXIT_TERMINATED = 143   # 128 + SIGTERM
 
 EXIT_CODES_HELP = (
     "Exit codes: 0 ok; 1 error (bad input, unwritable output); 2 usage error; "
-    "3 not recognised (recognise only)."
+    "3 not recognised (recognise) or changed (diff)."
 )
 
 

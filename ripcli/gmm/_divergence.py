@@ -11,7 +11,7 @@ approximations; two are kept here.
     (the sample standard deviation of log p - log q over sqrt(n)).
 
 Both are invariant under one invertible affine change of coordinates applied to both mixtures, so
-the units of the features (s, normalised space) do not matter. numpy and scipy only.
+the units of the features (s, normalised space) do not matter. numpy only.
 """
 
 from __future__ import annotations
@@ -19,8 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import logsumexp
-
 from ripcli.gmm._mixture import LOG_2PI, GaussianMixture, log_density, safe_log_weights
 from ripcli.gmm._regression import sample
 
@@ -48,7 +46,9 @@ def log_overlap(p: GaussianMixture, q: GaussianMixture) -> float:
     log_det = 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(axis=-1)
     log_gauss = -0.5 * (d * LOG_2PI + log_det + np.einsum("kld,kld->kl", z, z))
     log_w = safe_log_weights(p.weights)[:, None] + safe_log_weights(q.weights)[None, :]
-    return float(logsumexp(log_w + log_gauss))
+    terms = (log_w + log_gauss).ravel()
+    top = float(terms.max())  # logsumexp in numpy: the recognition commands load no scipy (tests/system)
+    return top + float(np.log(np.exp(terms - top).sum()))
 
 
 def cauchy_schwarz_divergence(p: GaussianMixture, q: GaussianMixture) -> float:

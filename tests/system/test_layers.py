@@ -5,8 +5,8 @@ module-level and deferred (function-local) imports alike, ``import x`` and ``fro
 ``TYPE_CHECKING`` blocks, ``importlib.import_module("...")`` with a literal name, and attribute uses
 of an imported ripcli module (``gmm._floor`` is an import of ``_floor``). Three rules hold:
 
-(a) layers point down: core < gmm < model < simulate < {reproduce, recognise} < characterise < io
-    < api < cli. A module imports its own layer freely and ``ripcli.errors`` from anywhere;
+(a) layers point down: core < gmm < model < simulate < {reproduce, recognise} < characterise < compare
+    < io < api < cli. A module imports its own layer freely and ``ripcli.errors`` from anywhere;
     reproduce and recognise are siblings and import neither each other. ``ripcli/__init__`` is the
     front door (lazy public names): it may name any layer, and the layers take only its dunders
     (``__version__``) from it. ``ripcli.__main__`` is the shell's.
@@ -34,7 +34,7 @@ import ripcli
 
 # rank of each layer: a module may import a layer of lower rank (and its own layer)
 RANK = {"core": 0, "gmm": 1, "model": 2, "simulate": 3, "reproduce": 4, "recognise": 4, "characterise": 5,
-        "io": 6, "api": 7, "cli": 8}
+        "compare": 6, "io": 7, "api": 8, "cli": 9}
 FRONT_DOOR = "ripcli"
 ERRORS = "ripcli.errors"
 
@@ -43,7 +43,8 @@ IO_LIBRARIES = ("mcap", "mcap_protobuf", "google.protobuf", "foxglove_schemas_pr
                 "lz4")
 # third-party packages a layer may import (the stdlib is always allowed)
 THIRD_PARTY = {
-    **{layer: SCIENCE for layer in ("core", "gmm", "model", "simulate", "reproduce", "recognise", "characterise")},
+    **{layer: SCIENCE for layer in ("core", "gmm", "model", "simulate", "reproduce", "recognise", "characterise",
+                                    "compare")},
     "io": (*SCIENCE, *IO_LIBRARIES),
     "api": SCIENCE,
     "cli": (*SCIENCE, "click", "rich"),
