@@ -32,7 +32,7 @@ def read_model(path: str | os.PathLike[str], stdin_text: str | None = None) -> B
     return load_model(path)
 
 
-def diff_files(a: str | os.PathLike[str], b: str | os.PathLike[str], *, tolerances: Tolerances = Tolerances(),
+def diff_files(a: str | os.PathLike[str], b: str | os.PathLike[str], *, tolerances: Tolerances | None = None,
                scenes: int = 8, seed: int = 0, stdin_text: str | None = None,
                output: str | os.PathLike[str] | None = None) -> ModelDiff:
     """Read A and B and compare them (``ripcli.compare.diff_models``); errors name both files.
@@ -45,7 +45,7 @@ def diff_files(a: str | os.PathLike[str], b: str | os.PathLike[str], *, toleranc
     model_a, model_b = read_model(a, stdin_text), read_model(b, stdin_text)
     try:
         result = diff_models(model_a, model_b, rng=np.random.default_rng(seed), n_scenes=scenes,
-                             tolerances=tolerances)
+                             tolerances=tolerances or Tolerances())
     except NotApplicableError as exc:
         raise NotApplicableError(f"{a} and {b}: {exc}") from exc
     except DataError as exc:

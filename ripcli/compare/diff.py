@@ -234,7 +234,7 @@ def _scene_comparison(a: BehaviourModel, b: BehaviourModel, index: int, fiducial
             paths[key] = reproduce_in_scene(model, checked).sample(SCORE_RATE)
         except (DataError, SceneError) as exc:
             return SceneComparison(index=index, frechet_mm=None, error=f"model {key.upper()}: {exc}")
-    (ta, pa), (tb, pb) = paths["a"], paths["b"]
+    (_, pa), (_, pb) = paths["a"], paths["b"]
     frechet = 1000.0 * discrete_frechet(resample_path(pa, PATH_POINTS), resample_path(pb, PATH_POINTS))
     scores: dict[str, float] = {}
     accepted: dict[str, bool | None] = {}

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from ripcli.gmm._mixture import LOG_2PI, GaussianMixture, log_density, safe_log_weights
 from ripcli.gmm._regression import sample
 
