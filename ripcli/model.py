@@ -20,9 +20,10 @@ from ripcli.core.alignment import check_timing_knots, real_time
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.frames import OBJECT, WORLD, segment_object_frame
 from ripcli.core.rips import DISPLACEMENT, PAIR, check_pair_reference, check_rip_kind, locate_rip, rip_label
-from ripcli.gmm import GaussianMixture, free_parameters
+from ripcli.gmm import GaussianMixture, MixtureStatistics, free_parameters
 
-__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "SegmentModel"]
+__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "RipStatistics",
+           "SegmentModel", "SegmentStatistics", "UpdateStatistics"]
 
 PAUSE_SPEED = 0.01             # m/s: below this mean speed at a RIP the demonstrations rest there
 
@@ -198,6 +199,7 @@ class BehaviourModel:
     calibration : Calibration or None
     provenance : JSON-compatible mapping (input digests, seed, parameters, version)
     units : str                  "m": positions in metres, times in seconds
+    statistics : UpdateStatistics or None  what ``characterise --update`` needs (``--updatable``, format 1.7)
     """
 
     name: str
@@ -208,8 +210,11 @@ class BehaviourModel:
     calibration: Calibration | None = None
     provenance: Mapping[str, Any] = field(default_factory=dict)
     units: str = "m"
+    statistics: UpdateStatistics | None = None
 
     def __post_init__(self) -> None:
+        if self.statistics is not None:
+            self.statistics.check(self)
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
         object.__setattr__(self, "rips", tuple(self.rips))
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -287,3 +292,76 @@ def segment_doubles(mixture: GaussianMixture) -> int:
 
 def _anchor(rip: int | None, otherwise: str) -> str:
     return otherwise if rip is None else f"RIP {rip}"
+
+
+# -------------------------------------------------------------------------------------------------
+# Sufficient statistics for updates (characterise --updatable / --update, model format 1.7)
+# -------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RipStatistics:
+    """What updating one RIP needs beyond its fields: the count of its points (eq. 4-5's N) and, for
+    a pair, the length Lbar (m) its frame's x is scaled to (None for a displacement)."""
+
+    n: int
+    length: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentStatistics:
+    """What updating one segment's mixture needs.
+
+    n : int                      demonstrations (pieces) the statistics hold
+    floor : ndarray (D,)         step 3's variance floor per column, as characterise used it
+    log_likelihood_min : float   nats/row, the training piece least explained by the mixture (its mean)
+    mixture : MixtureStatistics  per component N_k, sums and scatter, in the segment's normalised frame
+    """
+
+    n: int
+    floor: FloatArray
+    log_likelihood_min: float
+    mixture: MixtureStatistics
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "floor", frozen_array(self.floor, ndim=1, name="floor"))
+
+
+@dataclass(frozen=True, eq=False)
+class UpdateStatistics:
+    """A model's sufficient statistics: per RIP, per segment, and what culling's rule needs.
+
+    n_demonstrations : int         demonstrations the model was built from (updates included)
+    rip_variance_threshold : float m^2, eq. 5's variance threshold (2.1.1, 1.2.2) the RIPs were kept under
+    samples_per_segment : int      resampled rows per piece (characterise's)
+    rips, segments : one per model RIP / segment, in model order
+    """
+
+    n_demonstrations: int
+    rip_variance_threshold: float
+    samples_per_segment: int
+    rips: tuple[RipStatistics, ...]
+    segments: tuple[SegmentStatistics, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rips", tuple(self.rips))
+        object.__setattr__(self, "segments", tuple(self.segments))
+
+    def check(self, model: BehaviourModel) -> None:
+        """ValueError unless there is one entry per RIP and segment, each the shape of its mixture."""
+        if len(self.rips) != len(model.rips) or len(self.segments) != len(model.segments):
+            raise ValueError(f"statistics for {len(self.rips)} RIPs and {len(self.segments)} segments; the model "
+                             f"has {len(model.rips)} and {len(model.segments)}.")
+        for s, (stats, segment) in enumerate(zip(self.segments, model.segments, strict=True)):
+            if (stats.mixture.n_components, stats.mixture.n_features) != (segment.mixture.n_components,
+                                                                           segment.mixture.n_features) \
+                    or stats.floor.shape != (segment.mixture.n_features,):
+                raise ValueError(f"segment {s}'s statistics do not match its mixture "
+                                 f"({segment.mixture.n_components} components, {segment.mixture.n_features} features).")
+
+    @property
+    def n_doubles(self) -> int:
+        """Doubles stored for updates: 3 here, per RIP its count (and a pair's length), per segment its
+        count, floor, least piece likelihood and the mixture's statistics."""
+        return 3 + sum(1 + (r.length is not None) for r in self.rips) + sum(
+            2 + len(s.floor) + s.mixture.n_doubles for s in self.segments)

@@ -15,4 +15,4 @@ Functions that take values rather than paths are the lower layers' (``ripcli.cha
 ``ripcli.reproduce``, ``ripcli.recognise``); ``ripcli`` itself names the common ones (docs/library.md).
 """
 
-__all__ = ["characterise", "fleet", "plot", "recognise", "record", "reproduce"]
+__all__ = ["characterise", "diff", "fleet", "plot", "recognise", "record", "reproduce", "update"]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ import numpy as np
 
 from ripcli.api import fleet
 from ripcli.characterise import Characterisation, CharacteriseConfig, Progress, characterise
+from ripcli.characterise.update import check_updatable_config, with_statistics
 from ripcli.errors import RipcliError, RipcliWarning
 from ripcli.io import mcap as mcap_io
 from ripcli.io.files import check_output_path, make_output_directory, output_suffix
@@ -34,7 +35,7 @@ __all__ = ["Fitting", "characterise_logs", "characterise_manifest", "file_sha256
 def characterise_logs(logs: Sequence[Path], *, name: str, seed: int, config: CharacteriseConfig,
                       output: Path | None = None, warn: Callable[[str], None] | None = None,
                       callback: Callable[[Progress], None] | None = None,
-                      sources: Sequence[str | Path] = ()) -> Characterisation:
+                      sources: Sequence[str | Path] = (), updatable: bool = False) -> Characterisation:
     """Read the logs and characterise them: one model, the same whether alone or from a manifest.
 
     ``seed`` seeds every random choice (``np.random.default_rng(seed)``) and is kept in the provenance
@@ -42,11 +43,16 @@ def characterise_logs(logs: Sequence[Path], *, name: str, seed: int, config: Cha
     written (atomically) after it; None writes nothing. ``warn`` hears what the fit's caller should be
     told about the logs (default: a RipcliWarning); ``callback`` hears characterise's Progress.
     ``sources``: the command's other inputs (the ``--logs-from`` list), which ``output`` must not name.
+    ``updatable``: the model carries the statistics ``characterise --update`` needs (format 1.7).
     """
     if output is not None:
         check_output_path(output, [*logs, *sources])
         output_suffix(output, (".json",), "model")  # a mistyped `-o demo.mcap` must not replace a log
+    if updatable:
+        check_updatable_config(config)
     result = _fit(logs, name=name, seed=seed, config=config, warn=warn or _warning, callback=callback)
+    if updatable:
+        result = replace(result, model=with_statistics(result, config))
     if output is not None:
         save_model(output, result.model)
     return result

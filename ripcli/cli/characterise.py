@@ -9,6 +9,7 @@ from typing import Any
 import click
 
 from ripcli.api.characterise import Fitting, characterise_logs, characterise_manifest, summary_json
+from ripcli.api.update import update_json, update_logs
 from ripcli.characterise import CharacteriseConfig
 from ripcli.characterise.rip_search import DEFAULT_THRESHOLD_FRACTION
 from ripcli.cli.common import (
@@ -80,6 +81,12 @@ from ripcli.io.model_file import checked_model_text
               help="Where a segment's demonstrations went round something on different sides (routes), fit "
                    "each route's demonstrations apart so the model keeps every route; --no-routes: the "
                    "paper's one mixture over all of them.")
+@click.option("--updatable", is_flag=True,
+              help="Store the sufficient statistics --update needs (model format 1.7; their doubles are shown).")
+@click.option("--update", "update_from", metavar="MODEL.json", default=None,
+              type=click.Path(dir_okay=False, path_type=Path),
+              help="Update this model (made with --updatable) with the LOGs as new demonstrations, without the "
+                   "old logs; -o is the updated model.")
 @click.option("--report", is_flag=True, help="Print the audit table of every candidate RIP.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
@@ -90,8 +97,8 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
                  output: Path, seed: int, name: str | None, rip_threshold: float, transit_quorum: int,
                  iterations: int,
                  em_iterations: int, max_doubles: int | None, selection: str, covariance: str,
-                 normalisation: str, align: str, em: str, routes: bool, report: bool,
-                 as_json: bool, jobs: int, scheduler: str | None) -> None:
+                 normalisation: str, align: str, em: str, routes: bool, updatable: bool, update_from: Path | None,
+                 report: bool, as_json: bool, jobs: int, scheduler: str | None) -> None:
     """Learn a behaviour model from two or more demonstration logs (paper section 2.1).
 
     With --manifest, one model per behaviour, locally (--jobs) or on a Dask cluster (--scheduler).
@@ -114,10 +121,13 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
     to_stdout = is_stdio(output)
     if to_stdout and as_json:
         fail("-o - writes the model to stdout; --json would mix a summary into it (choose one)", EXIT_USAGE)
+    if update_from is not None:
+        ctx.exit(characterise_update(st, update_from, list(logs), output, seed, config, name, as_json))
     with progress_callback(st) as callback:
         result = characterise_logs(logs, name=name or ("behaviour" if to_stdout else output.stem), seed=seed,
                                    config=config, output=None if to_stdout else output, warn=st.warn,
-                                   callback=callback, sources=not_stdio([logs_from] if logs_from else []))
+                                   callback=callback, sources=not_stdio([logs_from] if logs_from else []),
+                                   updatable=updatable)
     if to_stdout:
         write_stdout(checked_model_text(result.model))
     if as_json:
@@ -127,7 +137,31 @@ def characterise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | No
         st.stdout.print(rip_report_table(result.verdicts, result.kept))
     if not st.quiet:
         st.stderr.print(model_summary_table(result.model))
-        st.info(f"wrote {'the model to stdout' if to_stdout else output} ({result.model.n_doubles} doubles)")
+        extra = "" if result.model.statistics is None else \
+            f" + {result.model.statistics.n_doubles} doubles of update statistics"
+        st.info(f"wrote {'the model to stdout' if to_stdout else output} ({result.model.n_doubles} doubles{extra})")
+
+
+def characterise_update(st: State, model: Path, logs: list[Path], output: Path, seed: int,
+                        config: CharacteriseConfig, name: str | None, as_json: bool) -> int:
+    """--update: the model updated with the logs (ripcli.api.update), a line per segment, the notes."""
+    to_stdout = is_stdio(output)
+    result = update_logs(model, logs, output=None if to_stdout else output, seed=seed, config=config, name=name)
+    if to_stdout:
+        write_stdout(checked_model_text(result.model))
+    if as_json:
+        st.stdout.print_json(json_text(update_json(result, None if to_stdout else output)))
+        return EXIT_OK
+    if not st.quiet:
+        for segment in result.segments:
+            st.info(f"segment {segment.index}: {segment.how} ({segment.components[0]} -> {segment.components[1]} "
+                    f"components; new pieces {segment.new_log_likelihood:.2f} nats/row, least training piece "
+                    f"{segment.training_least:.2f})")
+        for note in result.notes:
+            st.info(note)
+        st.info(f"wrote {'the model to stdout' if to_stdout else output} ({len(logs)} new demonstrations, "
+                f"{result.model.statistics.n_demonstrations} in all)")
+    return EXIT_OK
 
 
 def characterise_many(st: State, manifest: str, out_dir: Path, fitting: Fitting, jobs: int,

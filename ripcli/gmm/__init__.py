@@ -30,6 +30,9 @@ The paper's steps map onto named functions, module by module:
 ``_fit``       7-8. iteration: :func:`fit_mixture` (:class:`FitProgress`, :class:`MixtureFit`)
 ``_divergence`` between two mixtures (not the paper's; ``ripcli diff``): :func:`cauchy_schwarz_divergence`
                (closed form, symmetric), :func:`kl_monte_carlo` (with its standard error)
+``_update``    a mixture updated from stored sufficient statistics (``characterise --update``):
+               :class:`MixtureStatistics`, :func:`mixture_statistics`, :func:`combine_statistics`,
+               :func:`mixture_from_statistics`, :func:`incremental_em`
 ``_regression`` :func:`regress` (GMR), :func:`condition`, :func:`marginal`,
                :func:`conditional_log_density`, :func:`sample`
 
@@ -89,6 +92,13 @@ from ripcli.gmm._moves import (
     splittable_axes,
 )
 from ripcli.gmm._regression import condition, conditional_log_density, marginal, regress, sample
+from ripcli.gmm._update import (
+    MixtureStatistics,
+    combine_statistics,
+    incremental_em,
+    mixture_from_statistics,
+    mixture_statistics,
+)
 
 __all__ = [
     "LOG_2PI",
@@ -104,6 +114,7 @@ __all__ = [
     "GroupStatistics",
     "KLEstimate",
     "MixtureFit",
+    "MixtureStatistics",
     "affine_mixture",
     "annihilate",
     "bhattacharyya_distances",
@@ -112,6 +123,7 @@ __all__ = [
     "block_partitions",
     "cauchy_schwarz_divergence",
     "column_scaling",
+    "combine_statistics",
     "condition",
     "conditional_log_density",
     "covariance_blocks",
@@ -126,6 +138,7 @@ __all__ = [
     "group_statistics",
     "held_out_by_group",
     "held_out_log_likelihood",
+    "incremental_em",
     "initial_mixture",
     "kl_monte_carlo",
     "kmeans_mixture",
@@ -137,7 +150,9 @@ __all__ = [
     "merge_components",
     "message_length",
     "mixture_blocks",
+    "mixture_from_statistics",
     "mixture_from_responsibilities",
+    "mixture_statistics",
     "parameters_per_component",
     "principal_axes",
     "regress",

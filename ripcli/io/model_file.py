@@ -24,18 +24,29 @@ import numpy as np
 from ripcli.core.alignment import TIMING_KNOTS, check_timing_knots
 from ripcli.core.frames import OBJECT, WORLD, is_unit_vector
 from ripcli.errors import DataError, ModelFileError, RipcliWarning, first_line
-from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
+from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, MixtureStatistics, covariance_parameters, mixture_blocks
 from ripcli.io import strict_json
 from ripcli.io.files import read_bounded, read_errors, write_text_atomic
-from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.model import (
+    DISPLACEMENT,
+    PAIR,
+    BehaviourModel,
+    Calibration,
+    ModelRip,
+    RipStatistics,
+    SegmentModel,
+    SegmentStatistics,
+    UpdateStatistics,
+)
 
 FORMAT = "ripcli-model"
-VERSION = (1, 5)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 7)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
 #                   1.5: segments[].timing (an aligned segment's timing map; absent: t is real time)
 #                   1.5: segments[].routes (each component's route; absent: one route)
+#                   1.7: statistics (characterise --updatable: what --update needs; absent: not updatable)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -51,7 +62,7 @@ MIN_DURATION = 1e-6                # s: a segment's mean duration; shorter ones 
 _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only, like the schema
 
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
-             "calibration", "provenance", "digest"}
+             "calibration", "provenance", "digest", "statistics"}
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
              "roll_reference"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference",
@@ -77,6 +88,8 @@ def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
 def written_version(model: BehaviourModel) -> tuple[int, int]:
     """The format version a model is written at: the lowest from 1.4 on whose fields it uses, so a model
     without a newer feature keeps its bytes and loads in readers of 1.4 without a warning."""
+    if model.statistics is not None:  # issue 32: only an updatable model is 1.7
+        return (1, 7)
     if any(segment.timing is not None or segment.routes is not None for segment in model.segments):
         return (1, 5)
     return (1, 4)
@@ -92,6 +105,8 @@ def _payload(model: BehaviourModel) -> dict[str, Any]:
     if model.calibration is not None:
         payload["calibration"] = {"training_scores": _floats(model.calibration.training_scores),
                                   "loo_scores": _floats(model.calibration.loo_scores)}
+    if model.statistics is not None:
+        payload["statistics"] = _statistics_to_dict(model.statistics)
     return payload
 
 
@@ -368,10 +383,11 @@ class _Reader:
         provenance = doc.get("provenance", {})
         if not isinstance(provenance, dict):
             raise self.fail("provenance", "expected an object.")
+        statistics = _read_statistics(self, doc["statistics"], n_dims) if doc.get("statistics") is not None else None
         try:
             model = BehaviourModel(name=self.name(doc["name"], "name"), n_dims=n_dims, fiducials=fiducials,
                                    rips=rips, segments=segments, calibration=calibration,
-                                   provenance=provenance, units=units)
+                                   provenance=provenance, units=units, statistics=statistics)
         except ValueError as exc:
             raise self.fail("model", str(exc)) from exc
         if verify:
@@ -569,7 +585,7 @@ class _Reader:
             warnings.warn(f"{self.source}: no digest; cannot check the file for corruption.",
                           RipcliWarning, stacklevel=4)
             return
-        payload = {key: doc[key] for key in ("n_dims", "fiducials", "rips", "segments", "calibration")
+        payload = {key: doc[key] for key in ("n_dims", "fiducials", "rips", "segments", "calibration", "statistics")
                    if key in doc}
         try:
             actual = payload_digest(payload)
@@ -584,3 +600,75 @@ def _shown(value: Any) -> str:
     """A value for an error message: repr, cut short (a 10^5-character field stays one short line)."""
     text = repr(value)
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+# ------------------------------------------------------------- statistics (format 1.7, issue 32)
+
+MAX_COUNT = 1e9  # demonstrations, rows, a component's N_k
+
+
+def _statistics_to_dict(stats: UpdateStatistics) -> dict[str, Any]:
+    """``statistics``: counts, the RIP threshold, and per segment each component's N_k, sums and the
+    lower triangle (row-major) of its scatter, in the segment's normalised frame."""
+    def mixture(m: MixtureStatistics) -> dict[str, Any]:
+        rows, cols = np.tril_indices(m.n_features)
+        return {"counts": _floats(m.counts), "sums": [_floats(v) for v in m.sums],
+                "scatters": [_floats(c[rows, cols]) for c in m.scatters]}
+    return {"n_demonstrations": int(stats.n_demonstrations),
+            "rip_variance_threshold": float(stats.rip_variance_threshold),
+            "samples_per_segment": int(stats.samples_per_segment),
+            "rips": [{"n": int(r.n), "length": None if r.length is None else float(r.length)} for r in stats.rips],
+            "segments": [{"n": int(s.n), "floor": _floats(s.floor), "log_likelihood_min": float(s.log_likelihood_min),
+                          "mixture": mixture(s.mixture)} for s in stats.segments]}
+
+
+def _read_statistics(reader: _Reader, value: Any, n_dims: int) -> UpdateStatistics:
+    doc = reader.obj(value, "statistics", {"n_demonstrations", "rip_variance_threshold", "samples_per_segment",
+                                           "rips", "segments"},
+                     {"n_demonstrations", "rip_variance_threshold", "samples_per_segment", "rips", "segments"})
+    d = n_dims + 1
+    rows, cols = np.tril_indices(d)
+    rips = []
+    for i, item in enumerate(reader.listing(doc["rips"], "statistics.rips", MAX_RIPS)):
+        where = f"statistics.rips[{i}]"
+        entry = reader.obj(item, where, {"n", "length"}, {"n"})
+        length = entry.get("length")
+        rips.append(RipStatistics(n=reader.integer(entry["n"], f"{where}.n", 1, int(MAX_COUNT)),
+                                  length=None if length is None else reader.number(length, f"{where}.length",
+                                                                                   positive=True)))
+    segments = []
+    for i, item in enumerate(reader.listing(doc["segments"], "statistics.segments", MAX_RIPS + 1)):
+        where = f"statistics.segments[{i}]"
+        entry = reader.obj(item, where, {"n", "floor", "log_likelihood_min", "mixture"},
+                           {"n", "floor", "log_likelihood_min", "mixture"})
+        mix = reader.obj(entry["mixture"], f"{where}.mixture", {"counts", "sums", "scatters"},
+                         {"counts", "sums", "scatters"})
+        counts = reader.listing(mix["counts"], f"{where}.mixture.counts", MAX_COMPONENTS, nonempty=True)
+        k = len(counts)
+        counts = np.array([reader.number(v, f"{where}.mixture.counts[{j}]", nonnegative=True, limit=MAX_COUNT)
+                           for j, v in enumerate(counts)])
+        sums = [reader.vector(v, f"{where}.mixture.sums[{j}]", d, limit=MAX_COVARIANCE)
+                for j, v in enumerate(reader.listing(mix["sums"], f"{where}.mixture.sums", MAX_COMPONENTS))]
+        lowers = [reader.vector(v, f"{where}.mixture.scatters[{j}]", len(rows), limit=MAX_COVARIANCE)
+                  for j, v in enumerate(reader.listing(mix["scatters"], f"{where}.mixture.scatters", MAX_COMPONENTS))]
+        if len(sums) != k or len(lowers) != k:
+            raise reader.fail(f"{where}.mixture", f"expected {k} sums and scatters (one per count), got "
+                                                  f"{len(sums)} and {len(lowers)}.")
+        scatters = np.zeros((k, d, d))
+        for j, lower in enumerate(lowers):
+            scatters[j][rows, cols] = lower
+            scatters[j][cols, rows] = lower
+        floor = reader.vector(entry["floor"], f"{where}.floor", d, limit=MAX_COVARIANCE)
+        if np.any(floor <= 0):
+            raise reader.fail(f"{where}.floor", "every variance floor must be positive.")
+        segments.append(SegmentStatistics(
+            n=reader.integer(entry["n"], f"{where}.n", 1, int(MAX_COUNT)), floor=floor,
+            log_likelihood_min=reader.number(entry["log_likelihood_min"], f"{where}.log_likelihood_min",
+                                             limit=MAX_SCORE),
+            mixture=MixtureStatistics(counts, np.array(sums), scatters)))
+    return UpdateStatistics(
+        n_demonstrations=reader.integer(doc["n_demonstrations"], "statistics.n_demonstrations", 2, int(MAX_COUNT)),
+        rip_variance_threshold=reader.number(doc["rip_variance_threshold"], "statistics.rip_variance_threshold",
+                                             positive=True, limit=MAX_COVARIANCE),
+        samples_per_segment=reader.integer(doc["samples_per_segment"], "statistics.samples_per_segment", 2, 100_000),
+        rips=tuple(rips), segments=tuple(segments))

@@ -260,13 +260,13 @@ def test_a_key_given_twice_is_refused_not_last_wins(rng: np.random.Generator, tm
 def test_unknown_fields_warn_and_are_ignored(rng: np.random.Generator) -> None:
     document = _document(rng)
     document["comment"] = "from team B"
-    document["version"] = "1.7"
+    document["version"] = "1.9"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         model = model_from_dict(document, source="m.json", verify=False)
     messages = [str(w.message) for w in caught if issubclass(w.category, RipcliWarning)]
     assert any("ignoring unknown field(s) comment" in m for m in messages)
-    assert any("1.7 is newer than 1.5" in m for m in messages)
+    assert any("1.9 is newer than 1.7" in m for m in messages)
     assert len(model.rips) == 3
 
 

@@ -1,0 +1,350 @@
+r"""A model updated with new demonstrations, without the old logs (``characterise --updatable`` / ``--update``).
+
+Not a step of the paper, but its reading of RIPs as hypotheses "that can be rejected as newer
+trajectories are added to the dataset" (section 1, 2.1.1). Two functions:
+
+:func:`model_statistics`  what an update needs, taken off a characterisation (``--updatable``): per RIP
+    the count of its points (and a pair's frame length), per segment the count of pieces, step 3's
+    floor, the least-explained training piece's mean log-likelihood and, per component, N_k, the
+    sums and the scatter of the resampled rows in the segment's normalised frame
+    (``ripcli.gmm.mixture_statistics``); culling's variance threshold.
+:func:`update_model`  each new demonstration is matched to the model's RIPs (recognition's ordered
+    match, ``ripcli.recognise.matching``). A RIP that a new demonstration passes farther than its
+    tolerance (``rip_tolerance``), or passes within it only out of the model's temporal order, or
+    whose eq. 5 variance over old and new points would exceed the threshold it was kept under (2.1.1,
+    step 1.2.2) is contradicted: the paper rejects it. Rejecting a RIP joins the segments on either side,
+    whose mixture only the old pieces could refit, so the update then refuses, naming each RIP, the
+    demonstration and the reason (:class:`UpdateRefused`); re-characterise with every log. New RIP
+    candidates are never searched for: the old demonstrations, absent, could not confirm them.
+    Otherwise every RIP's mean, spread, time and speed are updated from its count (eq. 4-5), every
+    segment's pieces are cut at the matches and normalised as recognition does (its kind, roll
+    reference, object frame and, for an aligned segment, the aligned time), and its mixture updated
+    by incremental EM over the new rows with the stored statistics fixed (``ripcli.gmm.incremental_em``).
+    Where a new piece is still poorly explained (its mean log-likelihood more than POOR_MARGIN below
+    the least-explained training piece), the segment is refitted by the split/merge EM of 2.1.4 on
+    the new rows plus as many rows drawn from the old mixture as the old pieces had. Calibration
+    gains each new demonstration's training score and its leave-one-out score (under the model
+    updated without it); the old scores are kept as they were.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ripcli.characterise.config import CharacteriseConfig
+from ripcli.characterise.entry import Characterisation
+from ripcli.characterise.rip_search import template_features
+from ripcli.characterise.segment_fit import physical_floor
+from ripcli.characterise.segmentation import segment_samples
+from ripcli.core.demonstration import Demonstration, speeds_at
+from ripcli.core.rips import PAIR
+from ripcli.errors import DataError
+from ripcli.gmm import (
+    GaussianMixture,
+    MixtureStatistics,
+    fit_mixture,
+    incremental_em,
+    log_density,
+    log_overlap,
+    mixture_statistics,
+    sample,
+)
+from ripcli.model import (
+    BehaviourModel,
+    Calibration,
+    ModelRip,
+    RipStatistics,
+    SegmentModel,
+    SegmentStatistics,
+    UpdateStatistics,
+)
+from ripcli.recognise import (
+    check_log,
+    match_costs,
+    ordered_assignment,
+    place_rips,
+    rip_tolerance,
+    score_demonstration,
+    segment_rows,
+)
+
+__all__ = ["POOR_MARGIN", "RipRejection", "SegmentUpdate", "Update", "UpdateRefused", "model_statistics",
+           "update_model", "with_statistics"]
+
+POOR_MARGIN = 1.0  # nats/row: a new piece this far below the least-explained training piece is poorly explained
+REMEDY = ("re-characterise with --updatable (from the old logs), or pass the old logs with the new ones "
+          "to characterise")
+
+
+class UpdateRefused(DataError):
+    """The new demonstrations contradict the model's RIPs; the message names each, and why."""
+
+
+@dataclass(frozen=True)
+class RipRejection:
+    """A RIP a new demonstration contradicts: its index, label, the demonstration and why."""
+
+    rip: int
+    label: str
+    demonstration: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class SegmentUpdate:
+    """How one segment was updated: "statistics" (incremental EM) or "refit" (split/merge on the new
+    rows and rows drawn from the old mixture); the worst new piece's mean log-likelihood (nats/row)
+    against the least-explained training piece's."""
+
+    index: int
+    how: str
+    new_log_likelihood: float
+    training_least: float
+    components: tuple[int, int]  # before, after
+
+
+@dataclass(frozen=True, eq=False)
+class Update:
+    """The updated model and what the update did."""
+
+    model: BehaviourModel
+    segments: tuple[SegmentUpdate, ...]
+    n_new: int
+    notes: tuple[str, ...]
+
+
+# ---------------------------------------------------------------------------------------- --updatable
+
+def check_updatable_config(config: CharacteriseConfig) -> None:
+    """--updatable keeps the statistics of the default EM with step 3's physical floor only."""
+    if config.em != "default" or config.covariance_floor is not None:
+        raise DataError("--updatable needs the default EM with the physical floor (not --em literal or a "
+                        "relative covariance floor): an update refits with that floor.")
+
+
+def model_statistics(result: Characterisation, config: CharacteriseConfig) -> UpdateStatistics:
+    """The statistics ``update_model`` needs, from a characterisation (its normalised pieces and mixtures)."""
+    check_updatable_config(config)
+    model = result.model
+    n = len(result.segments[0].pieces)
+    rips = tuple(RipStatistics(n=len(rip.sample_indices),
+                               length=float(rip.offset[0] / (1.0 + rip.K)) if rip.kind == PAIR else None)
+                 for rip in result.kept)
+    segments = []
+    for segment, piece_model in zip(result.segments, model.segments, strict=True):
+        rows = segment_samples(segment, config.samples_per_segment)
+        per_piece = log_density(rows, piece_model.mixture).reshape(len(segment.pieces), -1).mean(axis=1)
+        segments.append(SegmentStatistics(n=len(segment.pieces), floor=physical_floor(segment, config),
+                                          log_likelihood_min=float(per_piece.min()),
+                                          mixture=mixture_statistics(rows, piece_model.mixture)))
+    return UpdateStatistics(n_demonstrations=n, rip_variance_threshold=float(result.threshold),
+                            samples_per_segment=config.samples_per_segment, rips=rips, segments=tuple(segments))
+
+
+def with_statistics(result: Characterisation, config: CharacteriseConfig) -> BehaviourModel:
+    """The characterised model carrying its update statistics (model format 1.7)."""
+    return replace(result.model, statistics=model_statistics(result, config))
+
+
+# ------------------------------------------------------------------------------------------ --update
+
+def _resample_rows(rows: np.ndarray, n: int) -> np.ndarray:
+    """A piece's rows (t, x...) at n times uniform over its t (characterise's resampling, 2.1.3)."""
+    t = rows[:, 0]
+    if len(rows) < 2 or t[-1] <= t[0]:
+        return np.repeat(rows[:1], n, axis=0)
+    grid = np.linspace(t[0], t[-1], n)
+    return np.column_stack([grid, *[np.interp(grid, t, rows[:, k]) for k in range(1, rows.shape[1])]])
+
+
+def _rip_features(rip: ModelRip, stats: RipStatistics, demo: Demonstration, index: int) -> np.ndarray:
+    """The demonstration's point at sample ``index`` in the RIP's template frame (eq. 3; a pair: eq. 1's frame
+    with x scaled to the stored length), as characterise measured the RIP's points."""
+    return template_features(demo, rip.kind, rip.fiducials, length=stats.length, frame=rip.frame,
+                             reference=rip.reference)[index]
+
+
+def _combined(mean: np.ndarray, variance: float, n: int, points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Eq. 4-5 over the n old points (their mean and mean squared distance) and the new ``points``."""
+    m = len(points)
+    total = (n * mean + points.sum(axis=0)) / (n + m)
+    squares = n * (variance + float(np.sum((mean - total) ** 2))) + float(np.sum((points - total) ** 2))
+    return total, squares / (n + m)
+
+
+def _match(model: BehaviourModel, demo: Demonstration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per RIP: the ordered match's sample, its distance (m), and the nearest pass's distance anywhere (m)."""
+    placed = place_rips(model, demo)
+    costs, distances = match_costs(model, demo, placed)
+    matched = ordered_assignment(costs)[0]
+    return matched, distances[np.arange(len(model.rips)), matched], distances.min(axis=1)
+
+
+def _rejections(model: BehaviourModel, stats: UpdateStatistics, demos: Sequence[Demonstration],
+                names: Sequence[str], matches: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> list[RipRejection]:
+    found = []
+    n_old = stats.n_demonstrations
+    for r, rip in enumerate(model.rips):
+        tolerance = rip_tolerance(rip.spread, n_old, model.n_dims)
+        for name, (_, at_match, nearest) in zip(names, matches, strict=True):
+            if at_match[r] <= tolerance:
+                continue
+            if nearest[r] <= tolerance:
+                reason = (f"out of temporal order: passes within {nearest[r] * 1000:.3g} mm only out of the "
+                          f"model's order (in order, {at_match[r] * 1000:.3g} mm; tolerance {tolerance * 1000:.3g} mm)")
+            else:
+                reason = f"too far: passes {nearest[r] * 1000:.3g} mm from it (tolerance {tolerance * 1000:.3g} mm)"
+            found.append(RipRejection(r, rip.label, name, reason))
+        points = np.array([_rip_features(rip, stats.rips[r], demo, int(match[0][r]))
+                           for demo, match in zip(demos, matches, strict=True)])
+        _, variance = _combined(rip.offset, rip.spread ** 2, stats.rips[r].n, points)
+        if variance > stats.rip_variance_threshold and not any(f.rip == r for f in found):
+            found.append(RipRejection(r, rip.label, ", ".join(names),
+                                      f"too far: its spread over old and new demonstrations would be "
+                                      f"{math.sqrt(variance) * 1000:.3g} mm, over the threshold "
+                                      f"{math.sqrt(stats.rip_variance_threshold) * 1000:.3g} mm it was kept under "
+                                      f"(2.1.1)"))
+    return found
+
+
+def _updated_rip(rip: ModelRip, stats: RipStatistics, demos: Sequence[Demonstration],
+                 matched: Sequence[np.ndarray], r: int) -> tuple[ModelRip, RipStatistics]:
+    indices = [int(m[r]) for m in matched]
+    points = np.array([_rip_features(rip, stats, demo, i) for demo, i in zip(demos, indices, strict=True)])
+    mean, variance = _combined(rip.offset, rip.spread ** 2, stats.n, points)  # a pair's x is length (1 + K)
+    times = np.array([demo.times[i] / demo.duration for demo, i in zip(demos, indices, strict=True)])
+    t_mean, t_var = _combined(np.array([rip.normalised_time]), rip.time_spread ** 2, stats.n, times[:, None])
+    n, m = stats.n, len(demos)
+    speed = None if rip.speed is None else float(
+        (n * rip.speed + sum(float(speeds_at(demo, [i])[0]) for demo, i in zip(demos, indices, strict=True))) / (n + m))
+    K = float(mean[0] / float(stats.length) - 1.0) if rip.kind == PAIR else None
+    return (replace(rip, offset=mean, K=K, spread=math.sqrt(variance), normalised_time=float(t_mean[0]),
+                    time_spread=math.sqrt(t_var), speed=speed), replace(stats, n=n + m))
+
+
+def _route_of(old: SegmentModel, mixture: GaussianMixture) -> tuple[int, ...] | None:
+    """Routes for a refitted mixture's components: each the route of the old component it overlaps most."""
+    if old.routes is None:
+        return None
+    routes = []
+    for k in range(mixture.n_components):
+        one = GaussianMixture(np.ones(1), mixture.means[k:k + 1], mixture.covariances[k:k + 1])
+        overlaps = [log_overlap(one, GaussianMixture(np.ones(1), old.mixture.means[j:j + 1],
+                                                     old.mixture.covariances[j:j + 1]))
+                    for j in range(old.mixture.n_components)]
+        routes.append(old.routes[int(np.argmax(overlaps))])
+    present = sorted(set(routes))  # renumber without gaps, in the old numbering's order
+    return tuple(present.index(r) for r in routes) if len(present) > 1 else None
+
+
+def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics, pieces: list[np.ndarray],
+                     durations: np.ndarray, config: CharacteriseConfig, rng: np.random.Generator,
+                     n_rows: int) -> tuple[SegmentModel, SegmentStatistics, SegmentUpdate]:
+    X_new = np.vstack(pieces)
+    mixture, total = incremental_em(segment.mixture, stats.mixture, X_new, min_eigenvalue=stats.floor)
+    scores = [float(log_density(p, mixture).mean()) for p in pieces]
+    how, routes = "statistics", segment.routes
+    if min(scores) < stats.log_likelihood_min - POOR_MARGIN:  # split/merge where the new pieces are poor
+        old_rows = sample(segment.mixture, stats.n * n_rows, rng)
+        X = np.vstack([old_rows, X_new])
+        fit = fit_mixture(X, rng=rng, max_outer=config.iterations, max_em=config.em_iterations, floor=stats.floor,
+                          covariance=config.covariance)
+        mixture, how = fit.mixture, "refit"
+        total = mixture_statistics(X, mixture)
+        routes = _route_of(segment, mixture)
+        scores = [float(log_density(p, mixture).mean()) for p in pieces]
+    n, m = stats.n, len(pieces)
+    mean, variance = _combined(np.array([segment.duration_mean]), segment.duration_std ** 2, n, durations[:, None])
+    updated = replace(segment, mixture=mixture, duration_mean=float(mean[0]), duration_std=math.sqrt(variance),
+                      routes=routes)
+    new_stats = SegmentStatistics(n=n + m, floor=stats.floor,
+                                  log_likelihood_min=min(stats.log_likelihood_min, min(scores)),
+                                  mixture=MixtureStatistics(total.counts, total.sums, total.scatters))
+    return updated, new_stats, SegmentUpdate(index, how, min(scores), stats.log_likelihood_min,
+                                             (segment.mixture.n_components, mixture.n_components))
+
+
+def _apply(model: BehaviourModel, demos: Sequence[Demonstration], names: Sequence[str],
+           config: CharacteriseConfig, rng: np.random.Generator) -> tuple[BehaviourModel, tuple[SegmentUpdate, ...]]:
+    stats = model.statistics
+    assert stats is not None
+    matches = [_match(model, demo) for demo in demos]
+    rejected = _rejections(model, stats, demos, names, matches)
+    if rejected:
+        listed = "; ".join(f"RIP {r.rip} ({r.label}) by {r.demonstration}: {r.reason}" for r in rejected)
+        raise UpdateRefused(f"the new demonstrations contradict the model's RIPs, which the paper then rejects "
+                            f"(2.1.1): {listed}. Rejecting a RIP joins the segments beside it, which only the old "
+                            f"pieces can refit: {REMEDY}.")
+    matched = [m[0] for m in matches]
+    new_rips, rip_stats = [], []
+    for r, rip in enumerate(model.rips):
+        updated, updated_stats = _updated_rip(rip, stats.rips[r], demos, matched, r)
+        new_rips.append(updated)
+        rip_stats.append(updated_stats)
+    times = [rip.normalised_time for rip in new_rips]
+    if any(b < a for a, b in zip(times, times[1:], strict=False)):
+        raise UpdateRefused(f"the updated RIPs would be out of temporal order (normalised times "
+                            f"{', '.join(f'{t:.3g}' for t in times)}): the new demonstrations contradict the "
+                            f"model's order (2.1.2); {REMEDY}.")
+    n_rows = stats.samples_per_segment
+    rows = [segment_rows(model, demo, match.astype(np.float64)) for demo, match in zip(demos, matched, strict=True)]
+    new_segments, segment_stats, report = [], [], []
+    for s, segment in enumerate(model.segments):
+        pieces = [_resample_rows(r[s], n_rows) for r in rows]
+        durations = np.array([float(r[s][-1, 0] - r[s][0, 0]) if segment.timing is None else
+                              _real_duration(demo, segment, match) for r, demo, match in
+                              zip(rows, demos, matched, strict=True)])
+        updated, updated_stats, done = _updated_segment(s, segment, stats.segments[s], pieces, durations, config,
+                                                        np.random.default_rng(rng.integers(0, 2**63 - 1)), n_rows)
+        new_segments.append(updated)
+        segment_stats.append(updated_stats)
+        report.append(done)
+    statistics = replace(stats, n_demonstrations=stats.n_demonstrations + len(demos), rips=tuple(rip_stats),
+                         segments=tuple(segment_stats))
+    return replace(model, rips=tuple(new_rips), segments=tuple(new_segments), statistics=statistics), tuple(report)
+
+
+def _real_duration(demo: Demonstration, segment: SegmentModel, matched: np.ndarray) -> float:
+    """s: an aligned segment's piece's real duration, from its anchors' sample times."""
+    start = 0 if segment.start_rip is None else int(matched[segment.start_rip])
+    end = demo.n_samples - 1 if segment.end_rip is None else int(matched[segment.end_rip])
+    return float(demo.times[end] - demo.times[start])
+
+
+def update_model(model: BehaviourModel, demos: Sequence[Demonstration], config: CharacteriseConfig, *,
+                 rng: np.random.Generator, names: Sequence[str] | None = None,
+                 provenance: Mapping[str, Any] | None = None) -> Update:
+    """The model updated with ``demos`` (module docstring): UpdateRefused when they contradict a RIP,
+    DataError when the model has no statistics or a demonstration does not fit it."""
+    names = list(names) if names is not None else [f"demonstration {i}" for i in range(len(demos))]
+    if model.statistics is None:
+        raise DataError(f"the model has no update statistics; {REMEDY}.")
+    if not demos:
+        raise DataError("--update needs at least one new demonstration.")
+    for name, demo in zip(names, demos, strict=True):
+        try:
+            check_log(model, demo)
+        except DataError as exc:
+            raise DataError(f"{name}: {exc}") from exc
+    updated, report = _apply(model, demos, names, config, rng)
+    calibration = model.calibration
+    if calibration is not None:
+        training, held_out = [], []
+        for i, demo in enumerate(demos):
+            training.append(score_demonstration(updated, demo).log_likelihood)
+            others = [d for j, d in enumerate(demos) if j != i]
+            without = model if not others else _apply(model, others, [n for j, n in enumerate(names) if j != i],
+                                                      config, np.random.default_rng([i, 1]))[0]
+            held_out.append(score_demonstration(without, demo).log_likelihood)
+        calibration = Calibration(training_scores=np.concatenate([calibration.training_scores, training]),
+                                  loo_scores=np.concatenate([calibration.loo_scores, held_out]))
+    notes = ("no new RIP candidates were searched for: the old demonstrations are not here to confirm them "
+             "(re-characterise with every log to find new RIPs)",)
+    merged = {**dict(model.provenance), **dict(provenance or {})}
+    return Update(model=replace(updated, calibration=calibration, provenance=merged), segments=report,
+                  n_new=len(demos), notes=notes)
