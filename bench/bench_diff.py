@@ -5,8 +5,9 @@ three characterise seeds (0, 1, 2) and every pair of fits is diffed: "same" pair
 task's fit (seed 0) is diffed against a model of each wrong variant of the same scenario fitted
 from logs of the same seeds: "changed" pairs. Reported per group: the largest RIP offset moved (mm),
 the largest segment Cauchy-Schwarz divergence (nats), the median Frechet distance of the reproduced
-paths (mm), and the verdict at the default tolerances (ripcli.compare.DEFAULT_TOLERANCE_MM,
-DEFAULT_TOLERANCE_DIVERGENCE). Goal: every same pair "same", every wrong variant "changed".
+paths (mm), the cross-recognition loss (the larger over the two models of the median drop in score,
+nats/sample, from its own reproduction to the other's), and the verdict at the default tolerances
+(ripcli.compare's DEFAULT_TOLERANCE_*). Goal: every same pair "same", every wrong variant "changed".
 
 Scenarios: line-drawing (correct; skip-dip, line-elsewhere, reversed), detour-2 (balanced; through,
 skip-press), loop-2d-15 (correct; shrunk, square). 3 demonstrations at 100 Hz; quick: fewer sets.
@@ -25,7 +26,14 @@ from typing import Any
 import numpy as np
 
 from ripcli import characterise as pipeline
-from ripcli.compare import DEFAULT_TOLERANCE_DIVERGENCE, DEFAULT_TOLERANCE_MM, ModelDiff, diff_models
+from ripcli.compare import (
+    DEFAULT_TOLERANCE_DIVERGENCE,
+    DEFAULT_TOLERANCE_MM,
+    DEFAULT_TOLERANCE_SCORE,
+    ModelDiff,
+    cross_recognition_loss,
+    diff_models,
+)
 from ripcli.simulate import scenarios
 
 CASES = {"line-drawing": ("correct", ("skip-dip", "line-elsewhere", "reversed")),
@@ -51,7 +59,9 @@ def fit(demos: list, seed: int, name: str):
 def figures(diff: ModelDiff) -> dict[str, Any]:
     offsets = [r.offset_moved_mm for r in diff.rips]
     divergences = [s.cauchy_schwarz for s in diff.segments if s.cauchy_schwarz is not None]
-    return {"offset_mm": max(offsets, default=0.0), "cs_nats": max(divergences, default=0.0),
+    scenes = [s for s in diff.scenes if s.frechet_mm is not None]
+    loss = max(cross_recognition_loss(scenes, "a", "b"), cross_recognition_loss(scenes, "b", "a")) if scenes else None
+    return {"offset_mm": max(offsets, default=0.0), "cs_nats": max(divergences, default=0.0), "loss_nats": loss,
             "frechet_mm": diff.frechet_median_mm, "same": diff.same,
             "first": diff.changes[0].message if diff.changes and not diff.same else ""}
 
@@ -75,7 +85,8 @@ def measure(quick: bool) -> list[dict[str, Any]]:
                                  **figures(d)})
                 except pipeline_errors() as exc:  # no RIP in common: refused, which is "changed" too
                     rows.append({"scenario": scenario, "pair": variant, "logs": log_seed, "expect": "changed",
-                                 "offset_mm": None, "cs_nats": None, "frechet_mm": None, "same": False,
+                                 "offset_mm": None, "cs_nats": None, "frechet_mm": None, "loss_nats": None,
+                                 "same": False,
                                  "first": f"refused: {exc}"})
     return rows
 
@@ -91,11 +102,13 @@ def _fmt(value: Any) -> str:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| scenario | pair | logs | expected | max offset moved mm | max CS nats | median Frechet mm | verdict |"
-             " first change |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scenario | pair | logs | expected | max offset moved mm | max CS nats | median Frechet mm | "
+             "cross-recognition loss nats/sample | verdict | first change |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['scenario']} | {r['pair']} | {r['logs']} | {r['expect']} | {_fmt(r['offset_mm'])} | "
-                     f"{_fmt(r['cs_nats'])} | {_fmt(r['frechet_mm'])} | {'same' if r['same'] else 'changed'} | "
+                     f"{_fmt(r['cs_nats'])} | {_fmt(r['frechet_mm'])} | {_fmt(r['loss_nats'])} | "
+                     f"{'same' if r['same'] else 'changed'} | "
                      f"{r['first'][:90]} |")
     return "\n".join(lines)
 
@@ -105,19 +118,20 @@ def run(quick: bool = False) -> dict[str, Any]:
     same = [r for r in rows if r["expect"] == "same"]
     changed = [r for r in rows if r["expect"] == "changed"]
     worst = {key: max((r[key] for r in same if r[key] is not None), default=0.0)
-             for key in ("offset_mm", "cs_nats", "frechet_mm")}
+             for key in ("offset_mm", "cs_nats", "frechet_mm", "loss_nats")}
     least = {key: min((r[key] for r in changed if r[key] is not None), default=None)
-             for key in ("offset_mm", "cs_nats", "frechet_mm")}
+             for key in ("offset_mm", "cs_nats", "frechet_mm", "loss_nats")}
     met = all(r["same"] for r in same) and not any(r["same"] for r in changed)
     return {
         "title": "Model diff: tolerances from measurement",
         "goal": "every refit of the same logs with another seed 'same', every wrong variant's model 'changed' "
-                f"(defaults {DEFAULT_TOLERANCE_MM:g} mm, {DEFAULT_TOLERANCE_DIVERGENCE:g} nats)",
+                f"(defaults {DEFAULT_TOLERANCE_MM:g} mm, {DEFAULT_TOLERANCE_DIVERGENCE:g} nats, "
+                f"{DEFAULT_TOLERANCE_SCORE:g} nats/sample)",
         "met": met,
         "same_pairs": len(same), "same_judged_same": sum(r["same"] for r in same),
         "wrong_pairs": len(changed), "wrong_judged_changed": sum(not r["same"] for r in changed),
         "same_worst_offset_mm": worst["offset_mm"], "same_worst_cs_nats": worst["cs_nats"],
-        "same_worst_frechet_mm": worst["frechet_mm"],
+        "same_worst_frechet_mm": worst["frechet_mm"], "same_worst_loss_nats": worst["loss_nats"],
         "rows": rows,
         "markdown": markdown(rows),
         **{f"wrong_least_{k}": v for k, v in least.items()},

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ripcli.compare import ModelDiff, Tolerances, diff_models
+from ripcli.compare import ModelDiff, Tolerances, cross_recognition_loss, diff_models
 from ripcli.errors import DataError, NotApplicableError
 from ripcli.io.files import check_output_path, write_text_atomic
 from ripcli.io.model_file import load_model, model_from_text
@@ -64,7 +64,8 @@ def diff_json(diff: ModelDiff, a: str, b: str) -> dict[str, Any]:
     """The --json document: verdict, changes (largest first), RIPs, segments, scenes; lengths in mm."""
     return {
         "a": a, "b": b, "verdict": diff.verdict, "same": diff.same,
-        "tolerances": {"mm": diff.tolerances.mm, "divergence_nats": diff.tolerances.divergence},
+        "tolerances": {"mm": diff.tolerances.mm, "divergence_nats": diff.tolerances.divergence,
+                       "score_nats_per_sample": diff.tolerances.score},
         "changes": [{"what": c.what, "value": _number(c.value), "structural": math.isinf(c.value),
                      "tolerance": c.tolerance, "exceeds": c.exceeds, "message": c.message} for c in diff.changes],
         "rips": {"matching": "hungarian on offset distance within each (kind, fiducials, frame)",
@@ -82,10 +83,20 @@ def diff_json(diff: ModelDiff, a: str, b: str) -> dict[str, Any]:
                                for s in diff.segments],
                      "unmatched_a": list(diff.unmatched_segments[0]), "unmatched_b": list(diff.unmatched_segments[1])},
         "behaviour": {"scenes": len(diff.scenes), "frechet_median_mm": diff.frechet_median_mm,
+                      "cross_recognition_loss": _losses(diff),
                       "per_scene": [{"index": s.index, "frechet_mm": s.frechet_mm,
                                      "scores": {k: _number(v) for k, v in s.scores.items()},
                                      "accepted": dict(s.accepted), "error": s.error} for s in diff.scenes]},
     }
+
+
+def _losses(diff: ModelDiff) -> dict[str, float | None] | None:
+    """nats/sample: how much lower A scores B's paths than its own ("a"), and B A's ("b")."""
+    scenes = [s for s in diff.scenes if s.frechet_mm is not None]
+    if not scenes:
+        return None
+    return {"a": _number(cross_recognition_loss(scenes, "a", "b")),
+            "b": _number(cross_recognition_loss(scenes, "b", "a"))}
 
 
 def write_report(path: Path, text: str, inputs: list[Path]) -> None:

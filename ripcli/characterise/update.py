@@ -76,7 +76,7 @@ from ripcli.recognise import (
 __all__ = ["POOR_MARGIN", "RipRejection", "SegmentUpdate", "Update", "UpdateRefused", "model_statistics",
            "update_model", "with_statistics"]
 
-POOR_MARGIN = 1.0  # nats/row: a new piece this far below the least-explained training piece is poorly explained
+POOR_MARGIN = 0.0  # nats/row: a new piece this far below the least-explained training piece is poorly explained
 REMEDY = ("re-characterise with --updatable (from the old logs), or pass the old logs with the new ones "
           "to characterise")
 
@@ -242,6 +242,14 @@ def _route_of(old: SegmentModel, mixture: GaussianMixture) -> tuple[int, ...] | 
     return tuple(present.index(r) for r in routes) if len(present) > 1 else None
 
 
+def _drawn_pieces(mixture: GaussianMixture, n: int, n_rows: int, rng: np.random.Generator) -> np.ndarray:
+    """n pseudo-pieces of n_rows rows each drawn from the old mixture, each sorted by time (a piece's rows
+    run forward in time, as a resampled piece's do)."""
+    rows = sample(mixture, n * n_rows, rng).reshape(n, n_rows, -1)
+    order = np.argsort(rows[:, :, 0], axis=1)
+    return np.take_along_axis(rows, order[:, :, None], axis=1).reshape(n * n_rows, -1)
+
+
 def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics, pieces: list[np.ndarray],
                      durations: np.ndarray, config: CharacteriseConfig, rng: np.random.Generator,
                      n_rows: int) -> tuple[SegmentModel, SegmentStatistics, SegmentUpdate]:
@@ -250,10 +258,13 @@ def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics
     scores = [float(log_density(p, mixture).mean()) for p in pieces]
     how, routes = "statistics", segment.routes
     if min(scores) < stats.log_likelihood_min - POOR_MARGIN:  # split/merge where the new pieces are poor
-        old_rows = sample(segment.mixture, stats.n * n_rows, rng)
+        old_rows = _drawn_pieces(segment.mixture, stats.n, n_rows, rng)
         X = np.vstack([old_rows, X_new])
+        groups = np.repeat(np.arange(stats.n + len(pieces)), n_rows)  # one group per (drawn or new) piece
         fit = fit_mixture(X, rng=rng, max_outer=config.iterations, max_em=config.em_iterations, floor=stats.floor,
-                          covariance=config.covariance)
+                          covariance=config.covariance,
+                          groups=groups if config.selection in ("loo", "loo-1se") else None,
+                          size_rule="one-se" if config.selection == "loo-1se" else "best")
         mixture, how = fit.mixture, "refit"
         total = mixture_statistics(X, mixture)
         routes = _route_of(segment, mixture)

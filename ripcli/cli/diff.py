@@ -9,7 +9,7 @@ import click
 from ripcli.api.diff import diff_files, diff_json
 from ripcli.cli.common import EXIT_NOT_RECOGNISED, EXIT_OK, FiniteFloatRange, json_text, state
 from ripcli.cli.stdio import is_stdio, one_stdin, read_stdin
-from ripcli.compare import DEFAULT_TOLERANCE_DIVERGENCE, DEFAULT_TOLERANCE_MM, Tolerances
+from ripcli.compare import DEFAULT_TOLERANCE_DIVERGENCE, DEFAULT_TOLERANCE_MM, DEFAULT_TOLERANCE_SCORE, Tolerances
 from ripcli.io.model_file import MAX_FILE_BYTES
 
 EPILOG = """\b
@@ -25,7 +25,7 @@ on offset distance. Segments are compared in their normalised frame (Cauchy-
 Schwarz divergence, closed form; Monte Carlo KL with its standard error), and
 both models are reproduced in --scenes seeded scenes generated from their
 fiducials: the paths' discrete Frechet distance (mm) and each path scored by
-the other model (cross-recognition)."""
+the other model (cross-recognition: how much lower, in nats/sample, than its own)."""
 
 
 @click.command(epilog=EPILOG)
@@ -37,6 +37,9 @@ the other model (cross-recognition)."""
 @click.option("--tolerance-divergence", type=FiniteFloatRange(min=0.0, min_open=True),
               default=DEFAULT_TOLERANCE_DIVERGENCE, show_default=True,
               help="Same behaviour when no segment's Cauchy-Schwarz divergence exceeds this (nats).")
+@click.option("--tolerance-score", type=FiniteFloatRange(min=0.0, min_open=True), default=DEFAULT_TOLERANCE_SCORE,
+              show_default=True, help="Same behaviour when neither model scores the other's reproduced paths more "
+                                      "than this below its own (nats/sample, median over the scenes).")
 @click.option("--scenes", type=click.IntRange(min=0, max=1000), default=8, show_default=True,
               help="Generated scenes both models are reproduced in (0: RIPs and segments only).")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
@@ -45,13 +48,15 @@ the other model (cross-recognition)."""
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the JSON document to this file (atomically).")
 @click.pass_context
-def diff(ctx: click.Context, a: Path, b: Path, tolerance_mm: float, tolerance_divergence: float, scenes: int,
+def diff(ctx: click.Context, a: Path, b: Path, tolerance_mm: float, tolerance_divergence: float,
+         tolerance_score: float, scenes: int,
          seed: int, as_json: bool, output: Path | None) -> None:
     """Compare two behaviour models: RIPs, segments and reproduced behaviour; exit 3 if changed (- reads stdin)."""
     st = state()
     one_stdin(a, b)
     stdin_text = read_stdin("a model file", MAX_FILE_BYTES) if is_stdio(a) or is_stdio(b) else None
-    result = diff_files(a, b, tolerances=Tolerances(mm=tolerance_mm, divergence=tolerance_divergence),
+    result = diff_files(a, b, tolerances=Tolerances(mm=tolerance_mm, divergence=tolerance_divergence,
+                                                    score=tolerance_score),
                         scenes=scenes, seed=seed, stdin_text=stdin_text, output=output)
     if as_json:
         st.stdout.print_json(json_text(diff_json(result, str(a), str(b))))

@@ -18,12 +18,14 @@ below io. numpy and scipy only; no files, no printing; every random choice from 
 from ripcli.compare.diff import (
     DEFAULT_TOLERANCE_DIVERGENCE,
     DEFAULT_TOLERANCE_MM,
+    DEFAULT_TOLERANCE_SCORE,
     Change,
     ModelDiff,
     RipChange,
     SceneComparison,
     SegmentChange,
     Tolerances,
+    cross_recognition_loss,
     diff_models,
 )
 from ripcli.compare.frechet import discrete_frechet, resample_path
@@ -33,6 +35,7 @@ from ripcli.compare.scenes import GENERIC_BOX, shared_scenes
 __all__ = [
     "DEFAULT_TOLERANCE_DIVERGENCE",
     "DEFAULT_TOLERANCE_MM",
+    "DEFAULT_TOLERANCE_SCORE",
     "GENERIC_BOX",
     "Change",
     "ModelDiff",
@@ -41,6 +44,7 @@ __all__ = [
     "SceneComparison",
     "SegmentChange",
     "Tolerances",
+    "cross_recognition_loss",
     "diff_models",
     "discrete_frechet",
     "match_model_rips",

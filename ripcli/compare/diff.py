@@ -20,6 +20,7 @@ infinite: always first). Models with no RIP in common are not two versions of on
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,28 +35,30 @@ from ripcli.model import BehaviourModel
 from ripcli.recognise import evaluate, score_demonstration
 from ripcli.reproduce import check_scene, reproduce_in_scene
 
-__all__ = ["DEFAULT_TOLERANCE_DIVERGENCE", "DEFAULT_TOLERANCE_MM", "Change", "ModelDiff", "RipChange",
-           "SceneComparison", "SegmentChange", "Tolerances", "diff_models"]
+__all__ = ["DEFAULT_TOLERANCE_DIVERGENCE", "DEFAULT_TOLERANCE_MM", "DEFAULT_TOLERANCE_SCORE", "Change", "ModelDiff",
+           "RipChange", "SceneComparison", "SegmentChange", "Tolerances", "cross_recognition_loss", "diff_models"]
 
 # Defaults from measurement (docs/design.md "Model diff"): refits of the same logs with other seeds stay
 # well inside them; models of the line drawing's wrong variants exceed them.
-DEFAULT_TOLERANCE_MM = 8.0          # mm: a RIP's offset moved, and the median Frechet distance of the paths
-DEFAULT_TOLERANCE_DIVERGENCE = 2.0  # nats: a segment's Cauchy-Schwarz divergence
+DEFAULT_TOLERANCE_MM = 25.0         # mm: a RIP's offset moved, and the median Frechet distance of the paths
+DEFAULT_TOLERANCE_DIVERGENCE = 4.0  # nats: a segment's Cauchy-Schwarz divergence
+DEFAULT_TOLERANCE_SCORE = 0.5       # nats/sample: cross-recognition's loss (own path vs the other's, one model)
 KL_SAMPLES = 20_000                 # Monte Carlo draws per KL direction
 PATH_POINTS = 200                   # points per path for the discrete Frechet distance (equal arc length)
 SCORE_RATE = 100.0                  # Hz: a reproduced path sampled as a log to be scored
-REJECTED_SHARE = 0.5                # cross-recognition: a change when the other model rejects more scenes
 
 
 @dataclass(frozen=True)
 class Tolerances:
-    """What "same behaviour" allows: mm (a RIP's offset, the median path distance), nats (CS divergence)."""
+    """What "same behaviour" allows: mm (a RIP's offset, the median path distance), nats (CS divergence),
+    nats/sample (cross-recognition: how much worse a model scores the other's path than its own)."""
 
     mm: float = DEFAULT_TOLERANCE_MM
     divergence: float = DEFAULT_TOLERANCE_DIVERGENCE
+    score: float = DEFAULT_TOLERANCE_SCORE
 
     def __post_init__(self) -> None:
-        for name in ("mm", "divergence"):
+        for name in ("mm", "divergence", "score"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"the {name} tolerance must be a positive number, got {value!r}.")
@@ -293,16 +296,20 @@ def _changes(a: BehaviourModel, b: BehaviourModel, pairing: RipPairing, rips: tu
                             f"the reproduced paths are {median:.3g} mm apart (median Frechet distance over "
                             f"{len(reproduced)} scenes)"))
         for judge, path, other in (("a", "b", "A"), ("b", "a", "B")):
-            own = [s for s in reproduced if s.accepted.get(f"{judge}_by_{judge}")]
-            if not own:
-                continue
-            rejected = sum(1 for s in own if not s.accepted.get(f"{path}_by_{judge}"))
-            share = rejected / len(own)
-            found.append(Change("cross-recognition", share, REJECTED_SHARE,
-                                f"model {other} rejects the other model's path in {rejected} of {len(own)} scenes "
-                                f"where it accepts its own"))
+            loss = cross_recognition_loss(reproduced, judge, path)
+            found.append(Change("cross-recognition", loss, tol.score,
+                                f"model {other} scores the other model's paths {loss:.3g} nats/sample below its own "
+                                f"(median over {len(reproduced)} scenes)"))
     found.sort(key=lambda c: -c.ratio)  # stable: structural changes in the order above, RIPs before segments
     return tuple(found)
+
+
+def cross_recognition_loss(scenes: Sequence[SceneComparison], judge: str, path: str) -> float:
+    """nats/sample: the median over scenes of how much lower model ``judge`` ("a" or "b") scores the other
+    model's path than its own (0 when it scores it as well or better)."""
+    losses = [s.scores[f"{judge}_by_{judge}"] - s.scores[f"{path}_by_{judge}"] for s in scenes]
+    value = float(np.median(losses))
+    return max(value, 0.0) if math.isfinite(value) else math.inf
 
 
 def _rip_list(model: BehaviourModel, indices: tuple[int, ...]) -> str:
