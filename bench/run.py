@@ -55,6 +55,8 @@ SECTIONS = [
     "memory",
     "size",
     "routes",
+    "diff",
+    "update",
 ]
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -9,10 +9,10 @@ trajectories are added to the dataset" (section 1, 2.1.1). Two functions:
     sums and the scatter of the resampled rows in the segment's normalised frame
     (``ripcli.gmm.mixture_statistics``); culling's variance threshold.
 :func:`update_model`  each new demonstration is matched to the model's RIPs (recognition's ordered
-    match, ``ripcli.recognise.matching``). A RIP that a new demonstration passes farther than its
-    tolerance (``rip_tolerance``), or passes within it only out of the model's temporal order, or
-    whose eq. 5 variance over old and new points would exceed the threshold it was kept under (2.1.1,
-    step 1.2.2) is contradicted: the paper rejects it. Rejecting a RIP joins the segments on either side,
+    match, ``ripcli.recognise.matching``). A RIP whose eq. 5 variance over old and new points would
+    exceed the threshold it was kept under (2.1.1, step 1.2.2) is contradicted -- too far, or out of
+    temporal order when the logs' nearest passes anywhere would keep it (2.1.2) -- and the paper
+    rejects it. Rejecting a RIP joins the segments on either side,
     whose mixture only the old pieces could refit, so the update then refuses, naming each RIP, the
     demonstration and the reason (:class:`UpdateRefused`); re-characterise with every log. New RIP
     candidates are never searched for: the old demonstrations, absent, could not confirm them.
@@ -68,7 +68,6 @@ from ripcli.recognise import (
     match_costs,
     ordered_assignment,
     place_rips,
-    rip_tolerance,
     score_demonstration,
     segment_rows,
 )
@@ -177,38 +176,45 @@ def _combined(mean: np.ndarray, variance: float, n: int, points: np.ndarray) -> 
     return total, squares / (n + m)
 
 
-def _match(model: BehaviourModel, demo: Demonstration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per RIP: the ordered match's sample, its distance (m), and the nearest pass's distance anywhere (m)."""
+def _match(model: BehaviourModel, demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
+    """Per RIP: the ordered match's sample (recognition's, in the model's order) and the nearest pass's
+    sample anywhere in the log."""
     placed = place_rips(model, demo)
     costs, distances = match_costs(model, demo, placed)
-    matched = ordered_assignment(costs)[0]
-    return matched, distances[np.arange(len(model.rips)), matched], distances.min(axis=1)
+    return ordered_assignment(costs)[0], distances.argmin(axis=1)
 
 
 def _rejections(model: BehaviourModel, stats: UpdateStatistics, demos: Sequence[Demonstration],
-                names: Sequence[str], matches: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> list[RipRejection]:
+                names: Sequence[str], matches: list[tuple[np.ndarray, np.ndarray]]) -> list[RipRejection]:
+    """The paper's tests on each RIP with the new points added: its eq. 5 variance over old and new
+    points must stay below the threshold it was kept under (2.1.1, step 1.2.2), the new points taken
+    where the logs pass it in the model's order (2.1.2). Over the threshold there, but not at the
+    logs' nearest passes anywhere: out of temporal order; over it at those too: too far."""
     found = []
-    n_old = stats.n_demonstrations
+    threshold = stats.rip_variance_threshold
     for r, rip in enumerate(model.rips):
-        tolerance = rip_tolerance(rip.spread, n_old, model.n_dims)
-        for name, (_, at_match, nearest) in zip(names, matches, strict=True):
-            if at_match[r] <= tolerance:
-                continue
-            if nearest[r] <= tolerance:
-                reason = (f"out of temporal order: passes within {nearest[r] * 1000:.3g} mm only out of the "
-                          f"model's order (in order, {at_match[r] * 1000:.3g} mm; tolerance {tolerance * 1000:.3g} mm)")
-            else:
-                reason = f"too far: passes {nearest[r] * 1000:.3g} mm from it (tolerance {tolerance * 1000:.3g} mm)"
-            found.append(RipRejection(r, rip.label, name, reason))
-        points = np.array([_rip_features(rip, stats.rips[r], demo, int(match[0][r]))
-                           for demo, match in zip(demos, matches, strict=True)])
-        _, variance = _combined(rip.offset, rip.spread ** 2, stats.rips[r].n, points)
-        if variance > stats.rip_variance_threshold and not any(f.rip == r for f in found):
-            found.append(RipRejection(r, rip.label, ", ".join(names),
-                                      f"too far: its spread over old and new demonstrations would be "
-                                      f"{math.sqrt(variance) * 1000:.3g} mm, over the threshold "
-                                      f"{math.sqrt(stats.rip_variance_threshold) * 1000:.3g} mm it was kept under "
-                                      f"(2.1.1)"))
+        n = stats.rips[r].n
+        ordered = np.array([_rip_features(rip, stats.rips[r], demo, int(m[0][r])) for demo, m in zip(demos, matches,
+                                                                                                   strict=True)])
+        _, variance = _combined(rip.offset, rip.spread ** 2, n, ordered)
+        if variance <= threshold:
+            continue
+        nearest = np.array([_rip_features(rip, stats.rips[r], demo, int(m[1][r])) for demo, m in zip(demos, matches,
+                                                                                                   strict=True)])
+        _, anywhere = _combined(rip.offset, rip.spread ** 2, n, nearest)
+        far = [name for name, point in zip(names, ordered, strict=True)
+               if float(np.sum((point - rip.offset) ** 2)) > threshold]
+        who = ", ".join(far) if far else ", ".join(names)
+        limit = math.sqrt(threshold) * 1000
+        if anywhere <= threshold:
+            reason = (f"out of temporal order: passed in the model's order its spread over old and new "
+                      f"demonstrations would be {math.sqrt(variance) * 1000:.3g} mm, over the {limit:.3g} mm it was "
+                      f"kept under; only out of order ({math.sqrt(anywhere) * 1000:.3g} mm) would it hold")
+        else:
+            gap = max(float(np.linalg.norm(point - rip.offset)) for point in nearest) * 1000
+            reason = (f"too far: the new demonstrations pass up to {gap:.3g} mm from it, and its spread over old and "
+                      f"new would be {math.sqrt(anywhere) * 1000:.3g} mm, over the {limit:.3g} mm it was kept under")
+        found.append(RipRejection(r, rip.label, who, reason))
     return found
 
 
