@@ -327,7 +327,7 @@ def test_a_1_4_model_loads_unchanged(rng: np.random.Generator) -> None:
 # --- files written by the real earlier commits (fixtures/models/README.md names each commit) -------
 
 OLD_MODELS = Path(__file__).resolve().parents[2] / "fixtures" / "models"
-VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5")
+VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5", "1.7")
 
 
 def _covariance_from_file(entries: list[float], blocks: list[list[int]] | None, dims: int) -> np.ndarray:
