@@ -42,6 +42,8 @@ from ripcli.characterise.rip_search import template_features
 from ripcli.characterise.segment_fit import physical_floor
 from ripcli.characterise.segmentation import segment_samples
 from ripcli.core.demonstration import Demonstration, speeds_at
+from ripcli.core.frames import roll_reference
+from ripcli.core.normalisation import FULL, MIN_SEGMENT_LENGTH, TRANSLATE, piece_normalisation
 from ripcli.core.rips import PAIR
 from ripcli.errors import DataError
 from ripcli.gmm import (
@@ -115,6 +117,7 @@ class Update:
     segments: tuple[SegmentUpdate, ...]
     n_new: int
     notes: tuple[str, ...]
+    rejected: tuple[RipRejection, ...] = ()  # RIPs of the old model dropped (their indices in the model as it was)
 
 
 # ---------------------------------------------------------------------------------------- --updatable
@@ -286,17 +289,124 @@ def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics
                                              (segment.mixture.n_components, mixture.n_components))
 
 
-def _apply(model: BehaviourModel, demos: Sequence[Demonstration], names: Sequence[str],
-           config: CharacteriseConfig, rng: np.random.Generator) -> tuple[BehaviourModel, tuple[SegmentUpdate, ...]]:
+def _joinable(model: BehaviourModel, r: int) -> str | None:
+    """Why RIP r cannot be dropped from the statistics alone (None: it can): its segments' old pieces are
+    redrawn from their mixtures in the new logs' scenes, which needs real time and world axes."""
+    beside = [s for s in model.segments if r in (s.start_rip, s.end_rip)]
+    if not beside:
+        return "no segment ends at it"
+    if any(s.timing is not None for s in beside):
+        return "a segment beside it is aligned in time (--align dtw)"
+    if any(model.segment_frame(s) is not None for s in beside) or model.rips[r].object_frame is not None:
+        return "it is in an object's frame"
+    if len(beside) == 1 and (beside[0].start_rip is None or beside[0].end_rip is None):
+        return "it is the behaviour's only anchor on that side"
+    return None
+
+
+def _drop_rip(model: BehaviourModel, r: int, demos: Sequence[Demonstration], matched: Sequence[np.ndarray],
+              config: CharacteriseConfig, rng: np.random.Generator) -> BehaviourModel:
+    """The model without RIP r (rejected, 2.1.1): the segments on either side joined into one, fitted by the
+    split/merge EM to pseudo-pieces. Each old piece of the two segments is redrawn from their mixtures
+    (rows of (t, x_n) drawn per segment, the second's t after the first's mean duration), mapped back to
+    the world with one new log's anchors and RIP r's place in that log's scene (the scene the old log
+    had is not stored), then normalised as the joined segment; the new logs are added afterwards by the
+    ordinary update. RIP indices after r move down by one."""
     stats = model.statistics
     assert stats is not None
-    matches = [_match(model, demo) for demo in demos]
-    rejected = _rejections(model, stats, demos, names, matches)
-    if rejected:
-        listed = "; ".join(f"RIP {r.rip} ({r.label}) by {r.demonstration}: {r.reason}" for r in rejected)
-        raise UpdateRefused(f"the new demonstrations contradict the model's RIPs, which the paper then rejects "
-                            f"(2.1.1): {listed}. Rejecting a RIP joins the segments beside it, which only the old "
-                            f"pieces can refit: {REMEDY}.")
+    n_rows = stats.samples_per_segment
+    before = next((k for k, s in enumerate(model.segments) if s.end_rip == r), None)
+    after = next((k for k, s in enumerate(model.segments) if s.start_rip == r), None)
+    parts = [k for k in (before, after) if k is not None]
+    start_rip = model.segments[before].start_rip if before is not None else None
+    end_rip = model.segments[after].end_rip if after is not None else None
+    geometry = []  # per new log: (its start anchor or None, RIP r's place, its end anchor or None)
+    for demo, match in zip(demos, matched, strict=True):
+        placed = place_rips(model, demo)
+        start = None if start_rip is None else demo.positions[int(match[start_rip])]
+        end = None if end_rip is None else demo.positions[int(match[end_rip])]
+        geometry.append((start, placed[r, int(match[r])], end))
+    kind = FULL if start_rip is not None and end_rip is not None and all(
+        np.linalg.norm(e - a) >= MIN_SEGMENT_LENGTH for a, _, e in geometry) else TRANSLATE
+    reference = roll_reference(np.array([e - a for a, _, e in geometry])) \
+        if kind == FULL and model.n_dims == 3 else None
+    n = stats.segments[parts[0]].n
+    pieces = []
+    for i in range(n):
+        start, via, end = geometry[i % len(geometry)]
+        joined = piece_normalisation(kind, start, end, reference)
+        rows, offset = [], 0.0
+        for k in parts:
+            segment = model.segments[k]
+            ends = (start, via) if k == before else (via, end)
+            own = piece_normalisation(segment.kind, ends[0] if segment.start_rip is not None else None,
+                                      ends[1] if segment.end_rip is not None else None, segment.reference)
+            drawn = sample(segment.mixture, n_rows, rng)
+            drawn = drawn[np.argsort(drawn[:, 0])]
+            rows.append(np.column_stack([drawn[:, 0] + offset, joined.apply(own.invert(drawn[:, 1:]))]))
+            offset += segment.duration_mean
+        piece = np.vstack(rows)
+        pieces.append(piece[np.linspace(0, len(piece) - 1, n_rows).round().astype(int)])
+    X = np.vstack(pieces)
+    lengths = [np.linalg.norm(e - a) for a, _, e in geometry] if kind == FULL else [1.0]
+    spatial = np.full(model.n_dims, config.position_floor)
+    spatial[0] /= float(np.mean(lengths)) if kind == FULL else 1.0
+    floor = np.concatenate([[config.time_floor], spatial]) ** 2
+    fit = fit_mixture(X, rng=rng, max_outer=config.iterations, max_em=config.em_iterations, floor=floor,
+                      covariance=config.covariance, groups=np.repeat(np.arange(n), n_rows))
+    joined_segment = SegmentModel(
+        start_rip=start_rip, end_rip=end_rip, kind=kind,
+        duration_mean=float(sum(model.segments[k].duration_mean for k in parts)),
+        duration_std=float(math.sqrt(sum(model.segments[k].duration_std ** 2 for k in parts))),
+        mixture=fit.mixture, reference=reference)
+    joined_stats = SegmentStatistics(
+        n=n, floor=floor, mixture=mixture_statistics(X, fit.mixture),
+        log_likelihood_min=float(min(log_density(p, fit.mixture).mean() for p in pieces)))
+
+    def moved(index: int | None) -> int | None:
+        return index if index is None or index < r else index - 1
+
+    segments, segment_stats = [], []
+    for k, segment in enumerate(model.segments):
+        if k == parts[0]:
+            segment, statistics = joined_segment, joined_stats
+        elif k in parts:
+            continue
+        else:
+            statistics = stats.segments[k]
+        segments.append(replace(segment, start_rip=moved(segment.start_rip), end_rip=moved(segment.end_rip)))
+        segment_stats.append(statistics)
+    kept = [rip for k, rip in enumerate(model.rips) if k != r]
+    statistics = replace(stats, rips=tuple(x for k, x in enumerate(stats.rips) if k != r),
+                         segments=tuple(segment_stats))
+    return replace(model, rips=tuple(kept), segments=tuple(segments), statistics=statistics)
+
+
+def _apply(model: BehaviourModel, demos: Sequence[Demonstration], names: Sequence[str],
+           config: CharacteriseConfig, rng: np.random.Generator,
+           dropped: list[RipRejection] | None = None) -> tuple[BehaviourModel, tuple[SegmentUpdate, ...]]:
+    """The update of ``model`` with ``demos``; each rejected RIP dropped first (``_drop_rip``, one at a time,
+    the first in temporal order), and recorded in ``dropped``."""
+    while True:
+        stats = model.statistics
+        assert stats is not None
+        matches = [_match(model, demo) for demo in demos]
+        rejected = _rejections(model, stats, demos, names, matches)
+        if not rejected:
+            break
+        blocked = [(r, _joinable(model, r.rip)) for r in rejected]
+        refused = [(r, why) for r, why in blocked if why is not None]
+        if refused or len(model.rips) - 1 < 1:
+            listed = "; ".join(f"RIP {r.rip} ({r.label}) by {r.demonstration}: {r.reason}"
+                               + (f" (cannot be dropped without the old logs: {why})" if why else "")
+                               for r, why in (refused or blocked))
+            raise UpdateRefused(f"the new demonstrations contradict the model's RIPs, which the paper then "
+                                f"rejects (2.1.1): {listed}; {REMEDY}.")
+        first = rejected[0]
+        if dropped is not None:
+            dropped.append(first)
+        model = _drop_rip(model, first.rip, demos, [m[0] for m in matches], config,
+                          np.random.default_rng(rng.integers(0, 2**63 - 1)))
     matched = [m[0] for m in matches]
     new_rips, rip_stats = [], []
     for r, rip in enumerate(model.rips):
@@ -348,7 +458,8 @@ def update_model(model: BehaviourModel, demos: Sequence[Demonstration], config: 
             check_log(model, demo)
         except DataError as exc:
             raise DataError(f"{name}: {exc}") from exc
-    updated, report = _apply(model, demos, names, config, rng)
+    dropped: list[RipRejection] = []
+    updated, report = _apply(model, demos, names, config, rng, dropped)
     calibration = model.calibration
     if calibration is not None:
         training, held_out = [], []
@@ -360,8 +471,10 @@ def update_model(model: BehaviourModel, demos: Sequence[Demonstration], config: 
             held_out.append(score_demonstration(without, demo).log_likelihood)
         calibration = Calibration(training_scores=np.concatenate([calibration.training_scores, training]),
                                   loo_scores=np.concatenate([calibration.loo_scores, held_out]))
-    notes = ("no new RIP candidates were searched for: the old demonstrations are not here to confirm them "
-             "(re-characterise with every log to find new RIPs)",)
+    notes = tuple(f"rejected RIP {r.rip} ({r.label}) of the model, {r.reason} ({r.demonstration}); the segments "
+                  f"beside it were joined and refitted from draws of their mixtures" for r in dropped) + (
+        "no new RIP candidates were searched for: the old demonstrations are not here to confirm them "
+        "(re-characterise with every log to find new RIPs)",)
     merged = {**dict(model.provenance), **dict(provenance or {})}
     return Update(model=replace(updated, calibration=calibration, provenance=merged), segments=report,
-                  n_new=len(demos), notes=notes)
+                  n_new=len(demos), notes=notes, rejected=tuple(dropped))

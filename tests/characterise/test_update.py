@@ -106,10 +106,27 @@ def test_a_model_without_statistics_is_refused_with_the_remedy(made, tmp_path):
 
 
 def test_a_contradicting_demonstration_rejects_the_rips_it_misses(made, tmp_path):
-    done = run("characterise", "--update", made["updatable"], made["wrong"][0], "-o", tmp_path / "x.json")
+    """A skip-dip demonstration passes nowhere near the dip: the paper rejects the cup's RIPs (2.1.1), and the
+    segments beside them are joined; what is left is the start and the line."""
+    target = tmp_path / "joined.json"
+    done = run("characterise", "--update", made["updatable"], made["wrong"][0], "-o", target)
+    assert done.exit_code == 0, done.output
+    assert "rejected RIP 1 (ink_cup)" in done.output and "too far" in done.output
+    model, before = load_model(target), load_model(made["updatable"])
+    assert [r.label for r in model.rips] == [r.label for r in before.rips if r.fiducials != ("ink_cup",)]
+    assert [(s.start_rip, s.end_rip) for s in model.segments][:2] == [(0, 1), (1, 2)]
+    assert model.statistics.n_demonstrations == 4
+    verdict = run("diff", made["updatable"], target)
+    assert verdict.exit_code == 3 and "ink_cup" in verdict.stdout.splitlines()[0]
+
+
+def test_a_rip_that_cannot_be_dropped_without_the_old_logs_refuses(made, tmp_path):
+    aligned = tmp_path / "aligned.json"
+    assert run("-q", "characterise", *LOGS, "--align", "dtw", "--updatable", "-o", aligned).exit_code == 0
+    done = run("characterise", "--update", aligned, made["wrong"][0], "-o", tmp_path / "x.json")
     assert done.exit_code == 1
     line = done.output.strip().splitlines()[-1]
-    assert "RIP 2 (ink_cup)" in line and "too far" in line and str(made["wrong"][0]) in line
+    assert "RIP 1 (ink_cup)" in line and "too far" in line and "aligned in time" in line
     assert "re-characterise" in line and not (tmp_path / "x.json").exists()
 
 
