@@ -61,4 +61,6 @@ def update_json(result: Update, output: Path | None) -> dict:
             "segments": [{"index": s.index, "how": s.how, "new_log_likelihood": s.new_log_likelihood,
                           "training_least": s.training_least, "components": list(s.components)}
                          for s in result.segments],
+            "rejected": [{"rip": r.rip, "label": r.label, "demonstration": r.demonstration, "reason": r.reason}
+                         for r in result.rejected],
             "notes": list(result.notes)}

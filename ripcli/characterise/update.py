@@ -12,11 +12,12 @@ trajectories are added to the dataset" (section 1, 2.1.1). Two functions:
     match, ``ripcli.recognise.matching``). A RIP whose eq. 5 variance over old and new points would
     exceed the threshold it was kept under (2.1.1, step 1.2.2) is contradicted -- too far, or out of
     temporal order when the logs' nearest passes anywhere would keep it (2.1.2) -- and the paper
-    rejects it. Rejecting a RIP joins the segments on either side,
-    whose mixture only the old pieces could refit, so the update then refuses, naming each RIP, the
-    demonstration and the reason (:class:`UpdateRefused`); re-characterise with every log. New RIP
+    rejects it. Rejecting a RIP joins the segments on either side; their old pieces are gone, so the
+    joined segment is refitted to pseudo-pieces drawn from their mixtures in the new logs' scenes
+    (``_drop_rip``). Where that needs the old logs (an aligned segment, an object frame) the update
+    refuses, naming each RIP, the demonstration and the reason (:class:`UpdateRefused`). New RIP
     candidates are never searched for: the old demonstrations, absent, could not confirm them.
-    Otherwise every RIP's mean, spread, time and speed are updated from its count (eq. 4-5), every
+    Then every RIP's mean, spread, time and speed are updated from its count (eq. 4-5), every
     segment's pieces are cut at the matches and normalised as recognition does (its kind, roll
     reference, object frame and, for an aligned segment, the aligned time), and its mixture updated
     by incremental EM over the new rows with the stored statistics fixed (``ripcli.gmm.incremental_em``).
