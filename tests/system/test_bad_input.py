@@ -640,7 +640,7 @@ def test_tolerated_model_changes_load_with_a_warning(valid: Valid, tmp_path: Pat
     assert result.stdout.startswith(f"{path}: ok (sha256:")
     warnings_seen = [line for line in result.stderr.splitlines() if line.startswith("ripcli: warning: ")]
     assert len(warnings_seen) == 3, result.stderr
-    assert any("1.9 is newer than 1.5" in line for line in warnings_seen)
+    assert any("1.9 is newer than 1.7" in line for line in warnings_seen)
     assert any("ignoring unknown field(s) comment" in line for line in warnings_seen)
     assert any("rips[0]: ignoring unknown field(s) colour" in line for line in warnings_seen)
 
