@@ -465,7 +465,7 @@ MODELS: dict[str, tuple[Callable[[Valid, Path], Path], str]] = {
     "10^7 components": (_ten_million_components, "bytes is over the model file limit"),
     "old version": (_mutated(lambda doc: doc.__setitem__("version", "0.9")), "version 0.9 is not supported"),
     "newer major version": (_mutated(lambda doc: doc.__setitem__("version", "2.0")),
-                            r"version 2.0 is newer than this ripcli reads \(1.5\)"),
+                            r"version 2.0 is newer than this ripcli reads \(1.7\)"),
     "version not MAJOR.MINOR": (_mutated(lambda doc: doc.__setitem__("version", "1")), "MAJOR.MINOR"),
     "version in Arabic-Indic digits": (_mutated(lambda doc: doc.__setitem__("version", "\u0661.\u0660")),
                                        "MAJOR.MINOR"),
