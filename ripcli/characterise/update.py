@@ -55,6 +55,7 @@ from ripcli.gmm import (
     log_density,
     log_overlap,
     mixture_statistics,
+    restructure,
     sample,
 )
 from ripcli.model import (
@@ -262,9 +263,13 @@ def _drawn_pieces(mixture: GaussianMixture, n: int, n_rows: int, rng: np.random.
 
 def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics, pieces: list[np.ndarray],
                      durations: np.ndarray, config: CharacteriseConfig, rng: np.random.Generator,
-                     n_rows: int) -> tuple[SegmentModel, SegmentStatistics, SegmentUpdate]:
+                     n_rows: int, restructure_moves: bool = True
+                     ) -> tuple[SegmentModel, SegmentStatistics, SegmentUpdate]:
     X_new = np.vstack(pieces)
-    mixture, total = incremental_em(segment.mixture, stats.mixture, X_new, min_eigenvalue=stats.floor)
+    start, old = segment.mixture, stats.mixture
+    if restructure_moves and segment.routes is None:  # split/merge on the statistics, judged by the new pieces
+        start, old, _ = restructure(segment.mixture, stats.mixture, pieces, min_eigenvalue=stats.floor)
+    mixture, total = incremental_em(start, old, X_new, min_eigenvalue=stats.floor)
     scores = [float(log_density(p, mixture).mean()) for p in pieces]
     how, routes = "statistics", segment.routes
     if min(scores) < stats.log_likelihood_min - POOR_MARGIN:  # split/merge where the new pieces are poor
@@ -385,7 +390,8 @@ def _drop_rip(model: BehaviourModel, r: int, demos: Sequence[Demonstration], mat
 
 def _apply(model: BehaviourModel, demos: Sequence[Demonstration], names: Sequence[str],
            config: CharacteriseConfig, rng: np.random.Generator,
-           dropped: list[RipRejection] | None = None) -> tuple[BehaviourModel, tuple[SegmentUpdate, ...]]:
+           dropped: list[RipRejection] | None = None, restructure_moves: bool = True
+           ) -> tuple[BehaviourModel, tuple[SegmentUpdate, ...]]:
     """The update of ``model`` with ``demos``; each rejected RIP dropped first (``_drop_rip``, one at a time,
     the first in temporal order), and recorded in ``dropped``."""
     while True:
@@ -428,7 +434,8 @@ def _apply(model: BehaviourModel, demos: Sequence[Demonstration], names: Sequenc
                               _real_duration(demo, segment, match) for r, demo, match in
                               zip(rows, demos, matched, strict=True)])
         updated, updated_stats, done = _updated_segment(s, segment, stats.segments[s], pieces, durations, config,
-                                                        np.random.default_rng(rng.integers(0, 2**63 - 1)), n_rows)
+                                                        np.random.default_rng(rng.integers(0, 2**63 - 1)), n_rows,
+                                                        restructure_moves)
         new_segments.append(updated)
         segment_stats.append(updated_stats)
         report.append(done)
@@ -446,7 +453,7 @@ def _real_duration(demo: Demonstration, segment: SegmentModel, matched: np.ndarr
 
 def update_model(model: BehaviourModel, demos: Sequence[Demonstration], config: CharacteriseConfig, *,
                  rng: np.random.Generator, names: Sequence[str] | None = None,
-                 provenance: Mapping[str, Any] | None = None) -> Update:
+                 provenance: Mapping[str, Any] | None = None, restructure_moves: bool = True) -> Update:
     """The model updated with ``demos`` (module docstring): UpdateRefused when they contradict a RIP,
     DataError when the model has no statistics or a demonstration does not fit it."""
     names = list(names) if names is not None else [f"demonstration {i}" for i in range(len(demos))]
@@ -460,7 +467,7 @@ def update_model(model: BehaviourModel, demos: Sequence[Demonstration], config: 
         except DataError as exc:
             raise DataError(f"{name}: {exc}") from exc
     dropped: list[RipRejection] = []
-    updated, report = _apply(model, demos, names, config, rng, dropped)
+    updated, report = _apply(model, demos, names, config, rng, dropped, restructure_moves)
     calibration = model.calibration
     if calibration is not None:
         training, held_out = [], []
@@ -468,7 +475,8 @@ def update_model(model: BehaviourModel, demos: Sequence[Demonstration], config: 
             training.append(score_demonstration(updated, demo).log_likelihood)
             others = [d for j, d in enumerate(demos) if j != i]
             without = model if not others else _apply(model, others, [n for j, n in enumerate(names) if j != i],
-                                                      config, np.random.default_rng([i, 1]))[0]
+                                                      config, np.random.default_rng([i, 1]),
+                                                      restructure_moves=restructure_moves)[0]
             held_out.append(score_demonstration(without, demo).log_likelihood)
         calibration = Calibration(training_scores=np.concatenate([calibration.training_scores, training]),
                                   loo_scores=np.concatenate([calibration.loo_scores, held_out]))

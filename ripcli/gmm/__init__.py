@@ -96,8 +96,11 @@ from ripcli.gmm._update import (
     MixtureStatistics,
     combine_statistics,
     incremental_em,
+    merge_statistics,
     mixture_from_statistics,
     mixture_statistics,
+    restructure,
+    split_statistics,
 )
 
 __all__ = [
@@ -153,6 +156,9 @@ __all__ = [
     "mixture_from_statistics",
     "mixture_from_responsibilities",
     "mixture_statistics",
+    "merge_statistics",
+    "restructure",
+    "split_statistics",
     "parameters_per_component",
     "principal_axes",
     "regress",

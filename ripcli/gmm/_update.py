@@ -20,8 +20,8 @@ from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.gmm._floor import check_floor, regularised_scatter
 from ripcli.gmm._mixture import GaussianMixture, check_samples, log_density, responsibilities
 
-__all__ = ["MixtureStatistics", "combine_statistics", "incremental_em", "mixture_statistics",
-           "mixture_from_statistics"]
+__all__ = ["MixtureStatistics", "combine_statistics", "incremental_em", "merge_statistics", "mixture_statistics",
+           "mixture_from_statistics", "restructure", "split_statistics"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,3 +131,99 @@ def incremental_em(mixture: GaussianMixture, old: MixtureStatistics, X_new: Floa
             break
         previous = score
     return current, total
+
+
+def split_statistics(statistics: MixtureStatistics, k: int) -> MixtureStatistics:
+    r"""Component k's statistics split in two along the principal axis of its scatter (the split of
+    section 2.1.4, made on statistics): its rows taken as Gaussian with covariance Sigma = C_k / N_k and
+    cut by the hyperplane through m_k normal to Sigma's leading eigenvector v (eigenvalue lambda), each
+    half holds N_k / 2 rows with mean m_k +- sqrt(2 lambda / pi) v and covariance Sigma - (2 / pi) lambda v v^T
+    (the half-normal's moments). The two halves' statistics add back to component k's exactly
+    (``combine_statistics``). The children take places k and K (the others keep theirs)."""
+    K = statistics.n_components
+    if not 0 <= k < K:
+        raise ValueError(f"component {k} of {K} cannot be split.")
+    n = float(statistics.counts[k])
+    if n <= 0:
+        raise ValueError(f"component {k} has no count to split.")
+    sigma = statistics.scatters[k] / n
+    values, vectors = np.linalg.eigh(0.5 * (sigma + sigma.T))
+    lam, v = max(float(values[-1]), 0.0), vectors[:, -1]
+    shift = np.sqrt(2.0 * lam / np.pi) * v
+    half_scatter = 0.5 * n * (sigma - (2.0 / np.pi) * lam * np.outer(v, v))
+    mean = statistics.means[k]
+    counts = np.append(statistics.counts, 0.5 * n)
+    counts[k] = 0.5 * n
+    sums = np.vstack([statistics.sums, 0.5 * n * (mean - shift)])
+    sums[k] = 0.5 * n * (mean + shift)
+    scatters = np.concatenate([statistics.scatters, half_scatter[None]], axis=0)
+    scatters[k] = half_scatter
+    return MixtureStatistics(counts, sums, scatters)
+
+
+def merge_statistics(statistics: MixtureStatistics, i: int, j: int) -> MixtureStatistics:
+    """Components i and j's statistics pooled into one (exact: the pairwise update of a scatter), at
+    place min(i, j); the other components keep their order."""
+    K = statistics.n_components
+    if i == j or not (0 <= i < K and 0 <= j < K):
+        raise ValueError(f"components {i} and {j} of {K} cannot be merged.")
+    a, b = sorted((i, j))
+    pair = combine_statistics(
+        MixtureStatistics(statistics.counts[a:a + 1], statistics.sums[a:a + 1], statistics.scatters[a:a + 1]),
+        MixtureStatistics(statistics.counts[b:b + 1], statistics.sums[b:b + 1], statistics.scatters[b:b + 1]))
+    keep = [c for c in range(K) if c != b]
+    counts, sums, scatters = (statistics.counts[keep].copy(), statistics.sums[keep].copy(),
+                              statistics.scatters[keep].copy())
+    counts[a], sums[a], scatters[a] = pair.counts[0], pair.sums[0], pair.scatters[0]
+    return MixtureStatistics(counts, sums, scatters)
+
+
+def restructure(mixture: GaussianMixture, old: MixtureStatistics, pieces: list[FloatArray], *,
+                min_eigenvalue: float | FloatArray, margin: float = 0.0,
+                max_moves: int | None = None) -> tuple[GaussianMixture, MixtureStatistics, int]:
+    """Split and merge moves on the old statistics (``split_statistics``, ``merge_statistics``), each
+    judged by the new pieces it has not seen: greedily, the move that most raises the new rows' mean
+    log-likelihood under the M-step of the moved statistics is made while it gains more than ``margin``
+    nats/row (a prediction, as leave-one-piece-out selection judges a size; the new rows are not fitted
+    until ``incremental_em`` runs after). Returns the mixture, the statistics and the moves made."""
+    X = check_samples(np.vstack(pieces), mixture.n_features)
+
+    def split_shape(shape: FloatArray, k: int) -> FloatArray:  # children keep the parent's block structure
+        return np.concatenate([shape, shape[k:k + 1]], axis=0)
+
+    def merge_shape(shape: FloatArray, i: int, j: int) -> FloatArray:
+        a, b = sorted((i, j))
+        merged = np.delete(shape, b, axis=0)
+        d = shape.shape[1]  # two block structures: their union need not be one, so the merge is full
+        same = np.array_equal(shape[a] != 0.0, shape[b] != 0.0)
+        merged[a] = shape[a] if same else np.eye(d) + 0.5 * np.ones((d, d))
+        return merged
+
+    def score(stats: MixtureStatistics, shape: FloatArray) -> tuple[float, GaussianMixture]:
+        k = stats.n_components
+        template = GaussianMixture(np.full(k, 1.0 / k), stats.means, shape)
+        fitted = mixture_from_statistics(stats, template, min_eigenvalue=min_eigenvalue)
+        return float(log_density(X, fitted).mean()), fitted
+
+    current, shape, fitted = old, mixture.covariances.copy(), mixture
+    best = float(log_density(X, mixture).mean())
+    moves, limit = 0, (2 * old.n_components + 2 if max_moves is None else int(max_moves))
+    while moves < limit:
+        K = current.n_components
+        candidates = [(split_statistics(current, k), split_shape(shape, k)) for k in range(K) if current.counts[k] > 0]
+        candidates += [(merge_statistics(current, i, j), merge_shape(shape, i, j))
+                       for i in range(K) for j in range(i + 1, K)]
+        if not candidates:
+            break
+        scored = []
+        for c, sh in candidates:
+            try:
+                scored.append(score(c, sh))
+            except ValueError:  # a moved component the floor cannot make positive definite: not a move
+                scored.append((-np.inf, mixture))
+        top = int(np.argmax([v for v, _ in scored]))
+        if scored[top][0] - best <= margin:
+            break
+        (current, shape), (best, fitted) = candidates[top], scored[top]
+        moves += 1
+    return fitted, current, moves

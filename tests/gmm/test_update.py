@@ -67,3 +67,87 @@ def test_an_update_raises_the_new_rows_likelihood_and_keeps_blocks_and_floor(rng
     assert np.all(np.linalg.eigvalsh(updated.covariances / np.sqrt(np.outer(floor, floor))) >= 1 - 1e-9)
     again = mixture_from_statistics(stats, mixture, min_eigenvalue=floor)
     assert again.n_components == 2 and abs(again.weights.sum() - 1.0) < 1e-12
+
+
+# ------------------------------------------------------------------ split and merge on statistics (restructure)
+
+from ripcli.gmm import MixtureStatistics, merge_statistics, restructure, split_statistics  # noqa: E402
+
+
+def _stats_of(X: np.ndarray) -> MixtureStatistics:
+    """One component's statistics of rows X by numpy's moments (an independent reference)."""
+    mean = X.mean(axis=0)
+    return MixtureStatistics(np.array([len(X)], float), X.sum(axis=0)[None], ((X - mean).T @ (X - mean))[None])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_split_statistics_are_the_halves_of_a_gaussian_cut_along_its_principal_axis(seed):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(3, 3))
+    cov = A @ A.T + 0.1 * np.eye(3)
+    X = rng.multivariate_normal(rng.normal(size=3), cov, size=200_000)
+    parent = _stats_of(X)
+    values, vectors = np.linalg.eigh(parent.scatters[0] / len(X))
+    side = (X - X.mean(axis=0)) @ vectors[:, -1] > 0  # the numpy halves, cut by the hyperplane
+    split = split_statistics(parent, 0)
+    assert split.n_components == 2
+    for k, half in ((0, X[side]), (1, X[~side])):  # child 0 on the +v side
+        ref = _stats_of(half)
+        assert split.counts[k] == pytest.approx(ref.counts[0], rel=0.01)
+        np.testing.assert_allclose(split.means[k], ref.means[0], atol=0.02 * np.sqrt(values[-1]))
+        np.testing.assert_allclose(split.scatters[k] / split.counts[k], ref.scatters[0] / ref.counts[0],
+                                   atol=0.02 * values[-1])
+    back = combine_statistics(MixtureStatistics(split.counts[:1], split.sums[:1], split.scatters[:1]),
+                              MixtureStatistics(split.counts[1:], split.sums[1:], split.scatters[1:]))
+    np.testing.assert_allclose(back.scatters[0], parent.scatters[0], rtol=1e-10)
+    np.testing.assert_allclose(back.sums[0], parent.sums[0], rtol=1e-10)
+
+
+def test_merge_statistics_are_numpys_moments_of_the_union_and_keep_the_others_in_order():
+    rng = np.random.default_rng(4)
+    parts = [rng.normal(size=(n, 2)) + 3 * k for k, n in enumerate((20, 35, 50))]
+    stats = MixtureStatistics(np.array([len(p) for p in parts], float), np.stack([p.sum(axis=0) for p in parts]),
+                              np.stack([_stats_of(p).scatters[0] for p in parts]))
+    merged = merge_statistics(stats, 2, 0)
+    ref = _stats_of(np.vstack([parts[0], parts[2]]))
+    assert merged.n_components == 2
+    np.testing.assert_allclose(merged.scatters[0], ref.scatters[0], rtol=1e-10)
+    np.testing.assert_allclose(merged.means[0], ref.means[0], rtol=1e-10)
+    np.testing.assert_allclose(merged.scatters[1], stats.scatters[1])
+    with pytest.raises(ValueError, match="cannot be merged"):
+        merge_statistics(stats, 1, 1)
+    with pytest.raises(ValueError, match="cannot be split"):
+        split_statistics(stats, 3)
+
+
+FLOOR2 = np.full(2, 1e-6)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_restructure_splits_a_component_over_two_clusters_that_new_rows_confirm(seed):
+    rng = np.random.default_rng(seed)
+    centres = np.array([[-4.0, 0.0], [4.0, 0.0]])
+    old_rows = np.vstack([rng.normal(size=(150, 2)) + c for c in centres])
+    one_fit = one(old_rows.mean(axis=0), np.cov(old_rows.T, bias=True))  # K too small, as a 3-piece fit chose
+    new = [np.vstack([rng.normal(size=(60, 2)) + c for c in centres])]
+    before = float(log_density(new[0], one_fit).mean())
+    mixture, stats, moves = restructure(one_fit, _stats_of(old_rows), new, min_eigenvalue=FLOOR2)
+    assert moves >= 1 and mixture.n_components >= 2
+    assert float(log_density(new[0], mixture).mean()) > before + 0.1
+    assert stats.counts.sum() == pytest.approx(300.0)
+    assert mixture.means[:, 0].min() < -2.0 and mixture.means[:, 0].max() > 2.0  # one child on each cluster
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_restructure_leaves_a_gaussian_alone_and_merges_a_needless_split(seed):
+    rng = np.random.default_rng(seed)
+    old_rows = rng.normal(size=(400, 2)) * [3.0, 1.0]
+    new = [rng.normal(size=(400, 2)) * [3.0, 1.0]]
+    single = one(old_rows.mean(axis=0), np.cov(old_rows.T, bias=True))
+    mixture, _, moves = restructure(single, _stats_of(old_rows), new, min_eigenvalue=FLOOR2)
+    assert moves == 0 and mixture is single
+    halves = split_statistics(_stats_of(old_rows), 0)  # a needless split of one Gaussian: merged back
+    two = mixture_from_statistics(halves, GaussianMixture(np.full(2, 0.5), halves.means, np.stack([np.eye(2)] * 2)),
+                                  min_eigenvalue=FLOOR2)
+    merged, stats, moves = restructure(two, halves, new, min_eigenvalue=FLOOR2)
+    assert moves >= 1 and merged.n_components == 1
