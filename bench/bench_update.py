@@ -45,15 +45,26 @@ def _quiet(fn, *args, **kwargs):
         return fn(*args, **kwargs)
 
 
-def built(train: list, name: str) -> tuple[Any, Any]:
+def built(train: list, name: str, restructure_moves: bool = True) -> tuple[Any, Any]:
     """(full refit on all of ``train``, 3 + 1 + 1 by updates), both seed 0."""
+    full, (updated,) = built_both(train, name, (restructure_moves,))
+    return full, updated
+
+
+def built_both(train: list, name: str, moves: tuple[bool, ...] = (True, False)) -> tuple[Any, tuple[Any, ...]]:
+    """(full refit on all of ``train``, one 3 + 1 + 1 update per entry of ``moves``: with or without the
+    split/merge moves on the statistics), all seed 0."""
     config = pipeline.CharacteriseConfig()
     full = _quiet(pipeline.characterise, train, config, rng=np.random.default_rng(0), name=name).model
     first = _quiet(pipeline.characterise, train[:3], config, rng=np.random.default_rng(0), name=name)
-    model = with_statistics(first, config)
-    for k in range(3, len(train)):
-        model = _quiet(update_model, model, [train[k]], config, rng=np.random.default_rng(k)).model
-    return full, replace(model, name=name)
+    out = []
+    for flag in moves:
+        model = with_statistics(first, config)
+        for k in range(3, len(train)):
+            model = _quiet(update_model, model, [train[k]], config, rng=np.random.default_rng(k),
+                           restructure_moves=flag).model
+        out.append(replace(model, name=name))
+    return full, tuple(out)
 
 
 def scores(model: Any, demos: list) -> list[float]:
@@ -72,7 +83,7 @@ def accepted(model: Any, demos: list) -> float:
     return float(np.mean([evaluate(model, score_demonstration(model, d)).recognised for d in demos]))
 
 
-def row(task: str, full: Any, updated: Any, held: list, wrong: list) -> dict[str, Any]:
+def row(task: str, full: Any, updated: Any, held: list, wrong: list, without: Any = None) -> dict[str, Any]:
     s_full, s_upd = scores(full, held), scores(updated, held)
     diff = diff_models(full, updated, rng=np.random.default_rng(0))
     out = {"task": task, "held_out_full": float(np.mean(s_full)), "held_out_update": float(np.mean(s_upd)),
@@ -81,6 +92,10 @@ def row(task: str, full: Any, updated: Any, held: list, wrong: list) -> dict[str
            "accepted_full": accepted(full, held), "accepted_update": accepted(updated, held),
            "components_full": sum(s.mixture.n_components for s in full.segments),
            "components_update": sum(s.mixture.n_components for s in updated.segments)}
+    if without is not None:  # the update without the split/merge moves on the statistics
+        out["held_out_update_no_moves"] = float(np.mean(scores(without, held)))
+        out["gap_nats_no_moves"] = float(np.mean(s_full) - out["held_out_update_no_moves"])
+        out["components_update_no_moves"] = sum(s.mixture.n_components for s in without.segments)
     if wrong:
         out["wrong_rejected_full"] = 1.0 - accepted(full, wrong)
         out["wrong_rejected_update"] = 1.0 - accepted(updated, wrong)
@@ -95,11 +110,11 @@ def line_rows(seeds: tuple[int, ...]) -> list[dict[str, Any]]:
         wrong = [scenarios.synthesise(rng=np.random.default_rng(c), rate=100.0, variant="skip-dip")
                  for c in children[8:]]
         try:
-            full, updated = built(demos[:5], "line-drawing")
+            full, (updated, without) = built_both(demos[:5], "line-drawing")
         except Exception as exc:  # noqa: BLE001 - a refused update is a result (the reason is shown)
             rows.append({"task": f"line-drawing {seed}", "error": str(exc).splitlines()[0][:160]})
             continue
-        rows.append(row(f"line-drawing {seed}", full, updated, demos[5:], wrong))
+        rows.append(row(f"line-drawing {seed}", full, updated, demos[5:], wrong, without))
     return rows
 
 
@@ -109,11 +124,11 @@ def lasa_rows(quick: bool) -> list[dict[str, Any]]:
     for name in names:
         demos = [lasa.to_demonstration(d) for d in lasa.load_shape(name)]
         try:
-            full, updated = built(demos[:5], name)
+            full, (updated, without) = built_both(demos[:5], name)
         except Exception as exc:  # noqa: BLE001
             rows.append({"task": f"LASA {name}", "error": str(exc).splitlines()[0][:160]})
             continue
-        rows.append(row(f"LASA {name}", full, updated, demos[5:], []))
+        rows.append(row(f"LASA {name}", full, updated, demos[5:], [], without))
     return rows
 
 
@@ -124,12 +139,13 @@ def _fmt(value: Any) -> str:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    head = ["task", "held-out full", "held-out update", "gap nats/sample", "diff Frechet mm", "diff verdict",
+    head = ["task", "held-out full", "held-out update", "gap nats/sample", "gap without moves", "diff Frechet mm",
+            "diff verdict",
             "accepted full", "accepted update", "skip-dip rejected full", "skip-dip rejected update",
-            "components full", "components update", "error"]
-    keys = ["task", "held_out_full", "held_out_update", "gap_nats", "frechet_mm", "diff_verdict", "accepted_full",
-            "accepted_update", "wrong_rejected_full", "wrong_rejected_update", "components_full",
-            "components_update", "error"]
+            "components full", "components update", "components without moves", "error"]
+    keys = ["task", "held_out_full", "held_out_update", "gap_nats", "gap_nats_no_moves", "frechet_mm",
+            "diff_verdict", "accepted_full", "accepted_update", "wrong_rejected_full", "wrong_rejected_update",
+            "components_full", "components_update", "components_update_no_moves", "error"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(r.get(k)) for k in keys) + " |")
@@ -145,6 +161,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         "goal": f"held-out likelihood within {GOAL_NATS} nats/sample of the full refit on every task",
         "met": bool(done) and len(within) == len(rows),
         "tasks": len(rows), "updated": len(done), "within_goal": len(within),
+        "within_goal_without_moves": sum(abs(r.get("gap_nats_no_moves", np.inf)) <= GOAL_NATS for r in done),
+        "median_gap_nats_without_moves": (float(np.median([r["gap_nats_no_moves"] for r in done
+                                                           if "gap_nats_no_moves" in r])) if done else None),
         "worst_gap_nats": max((abs(r["gap_nats"]) for r in done), default=None),
         "median_gap_nats": float(np.median([r["gap_nats"] for r in done])) if done else None,
         "same_by_diff": sum(r["diff_verdict"] == "same behaviour" for r in done),

@@ -19,8 +19,13 @@ trajectories are added to the dataset" (section 1, 2.1.1). Two functions:
     candidates are never searched for: the old demonstrations, absent, could not confirm them.
     Then every RIP's mean, spread, time and speed are updated from its count (eq. 4-5), every
     segment's pieces are cut at the matches and normalised as recognition does (its kind, roll
-    reference, object frame and, for an aligned segment, the aligned time), and its mixture updated
-    by incremental EM over the new rows with the stored statistics fixed (``ripcli.gmm.incremental_em``).
+    reference, object frame and, for an aligned segment, the aligned time). Its mixture's structure is
+    revised first by split and merge moves on the stored statistics (``ripcli.gmm.restructure``: a
+    component split along its scatter's principal axis, as 2.1.4 splits, or two pooled), each made
+    only when it raises the new rows' likelihood by more than MOVE_MARGIN before they are fitted (a
+    prediction, as leave-one-piece-out selection judges a size; not for a segment with routes); then
+    it is updated by incremental EM over the new rows with the stored statistics fixed
+    (``ripcli.gmm.incremental_em``).
     Where a new piece is still poorly explained (its mean log-likelihood more than POOR_MARGIN below
     the least-explained training piece), the segment is refitted by the split/merge EM of 2.1.4 on
     the new rows plus as many rows drawn from the old mixture as the old pieces had. Calibration
@@ -79,6 +84,7 @@ from ripcli.recognise import (
 __all__ = ["POOR_MARGIN", "RipRejection", "SegmentUpdate", "Update", "UpdateRefused", "model_statistics",
            "update_model", "with_statistics"]
 
+MOVE_MARGIN = 0.0  # nats/row: a split or merge on the statistics is made when it raises the new rows' likelihood more
 POOR_MARGIN = 0.0  # nats/row: a new piece this far below the least-explained training piece is poorly explained
 REMEDY = ("re-characterise with --updatable (from the old logs), or pass the old logs with the new ones "
           "to characterise")
@@ -268,7 +274,8 @@ def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics
     X_new = np.vstack(pieces)
     start, old = segment.mixture, stats.mixture
     if restructure_moves and segment.routes is None:  # split/merge on the statistics, judged by the new pieces
-        start, old, _ = restructure(segment.mixture, stats.mixture, pieces, min_eigenvalue=stats.floor)
+        start, old, _ = restructure(segment.mixture, stats.mixture, pieces, min_eigenvalue=stats.floor,
+                                   margin=MOVE_MARGIN)
     mixture, total = incremental_em(start, old, X_new, min_eigenvalue=stats.floor)
     scores = [float(log_density(p, mixture).mean()) for p in pieces]
     how, routes = "statistics", segment.routes
