@@ -6,6 +6,7 @@ the same 5 at once (seed 0 both). Reported per task:
 
 * held-out likelihood: the mean per-sample log-likelihood (recognition's score) of demonstrations
   neither model saw, under each; goal: the update within 0.2 nats/sample of the full refit;
+  also for the update without the split/merge moves on the statistics (``restructure_moves=False``);
 * reproduction: ``ripcli diff`` of the full refit against the update (8 generated scenes): the
   median Frechet distance of their reproductions (mm) and the verdict at the default tolerances;
 * recognition: the share of held-out correct demonstrations each model accepts (its own calibrated

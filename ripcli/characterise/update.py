@@ -26,9 +26,9 @@ trajectories are added to the dataset" (section 1, 2.1.1). Two functions:
     prediction, as leave-one-piece-out selection judges a size; not for a segment with routes); then
     it is updated by incremental EM over the new rows with the stored statistics fixed
     (``ripcli.gmm.incremental_em``).
-    Where a new piece is still poorly explained (its mean log-likelihood more than POOR_MARGIN below
-    the least-explained training piece), the segment is refitted by the split/merge EM of 2.1.4 on
-    the new rows plus as many rows drawn from the old mixture as the old pieces had. Calibration
+    (With DRAWN_REFIT, off by default since the measurement in docs/design.md, a segment whose new piece
+    is still explained more than POOR_MARGIN below the least-explained training piece is refitted by
+    the split/merge EM of 2.1.4 on the new rows plus as many rows drawn from the old mixture.) Calibration
     gains each new demonstration's training score and its leave-one-out score (under the model
     updated without it); the old scores are kept as they were.
 """
@@ -84,6 +84,7 @@ from ripcli.recognise import (
 __all__ = ["POOR_MARGIN", "RipRejection", "SegmentUpdate", "Update", "UpdateRefused", "model_statistics",
            "update_model", "with_statistics"]
 
+DRAWN_REFIT = False  # the refit from rows drawn from the old mixture where a new piece is poor (docs/design.md)
 MOVE_MARGIN = 0.0  # nats/row: a split or merge on the statistics is made when it raises the new rows' likelihood more
 POOR_MARGIN = 0.0  # nats/row: a new piece this far below the least-explained training piece is poorly explained
 REMEDY = ("re-characterise with --updatable (from the old logs), or pass the old logs with the new ones "
@@ -106,8 +107,9 @@ class RipRejection:
 
 @dataclass(frozen=True)
 class SegmentUpdate:
-    """How one segment was updated: "statistics" (incremental EM) or "refit" (split/merge on the new
-    rows and rows drawn from the old mixture); the worst new piece's mean log-likelihood (nats/row)
+    """How one segment was updated: "statistics" (incremental EM), "split-merge" (moves on the statistics,
+    then incremental EM) or "refit" (split/merge on the new rows and rows drawn from the old mixture,
+    only with DRAWN_REFIT); the worst new piece's mean log-likelihood (nats/row)
     against the least-explained training piece's."""
 
     index: int
@@ -273,13 +275,14 @@ def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics
                      ) -> tuple[SegmentModel, SegmentStatistics, SegmentUpdate]:
     X_new = np.vstack(pieces)
     start, old = segment.mixture, stats.mixture
+    how, moves = "statistics", 0
     if restructure_moves and segment.routes is None:  # split/merge on the statistics, judged by the new pieces
-        start, old, _ = restructure(segment.mixture, stats.mixture, pieces, min_eigenvalue=stats.floor,
-                                   margin=MOVE_MARGIN)
+        start, old, moves = restructure(segment.mixture, stats.mixture, pieces, min_eigenvalue=stats.floor,
+                                           margin=MOVE_MARGIN)
     mixture, total = incremental_em(start, old, X_new, min_eigenvalue=stats.floor)
     scores = [float(log_density(p, mixture).mean()) for p in pieces]
-    how, routes = "statistics", segment.routes
-    if min(scores) < stats.log_likelihood_min - POOR_MARGIN:  # split/merge where the new pieces are poor
+    how, routes = ("split-merge" if moves else how), segment.routes
+    if DRAWN_REFIT and min(scores) < stats.log_likelihood_min - POOR_MARGIN:  # the new pieces poorly explained
         old_rows = _drawn_pieces(segment.mixture, stats.n, n_rows, rng)
         X = np.vstack([old_rows, X_new])
         groups = np.repeat(np.arange(stats.n + len(pieces)), n_rows)  # one group per (drawn or new) piece
