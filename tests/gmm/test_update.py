@@ -151,3 +151,19 @@ def test_restructure_leaves_a_gaussian_alone_and_merges_a_needless_split(seed):
                                   min_eigenvalue=FLOOR2)
     merged, stats, moves = restructure(two, halves, new, min_eigenvalue=FLOOR2)
     assert moves >= 1 and merged.n_components == 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_restructure_keeps_each_components_block_structure(seed):
+    rng = np.random.default_rng(seed)
+    old_rows = np.column_stack([rng.normal(size=300), np.r_[rng.normal(size=150) - 4, rng.normal(size=150) + 4],
+                                rng.normal(size=300)])
+    cov = np.cov(old_rows.T, bias=True)
+    cov[0, 1:] = cov[1:, 0] = 0.0  # time independent of space: a block-diagonal component
+    single = one(old_rows.mean(axis=0), cov)
+    new = [np.column_stack([rng.normal(size=100), np.r_[rng.normal(size=50) - 4, rng.normal(size=50) + 4],
+                            rng.normal(size=100)])]
+    mixture, _, moves = restructure(single, _stats_of(old_rows), new, min_eigenvalue=np.full(3, 1e-6))
+    assert moves >= 1
+    np.testing.assert_array_equal(mixture.covariances[:, 0, 1:], 0.0)
+    assert np.all(mixture.covariances[:, 1, 2] != 0.0)
