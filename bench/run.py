@@ -57,6 +57,8 @@ SECTIONS = [
     "routes",
     "live",
     "pour",
+    "diff",
+    "update",
 ]
 # Sections run only when named (--only): a full run keeps the stored one, with its own run stamp.
 ON_REQUEST = ["mutation"]

@@ -28,6 +28,11 @@ The paper's steps map onto named functions, module by module:
 ``_criteria``  :func:`bic`, :func:`message_length`; covariance structures by BIC
                (:func:`select_structure`) or held out (:func:`cross_validated_structure`)
 ``_fit``       7-8. iteration: :func:`fit_mixture` (:class:`FitProgress`, :class:`MixtureFit`)
+``_divergence`` between two mixtures (not the paper's; ``ripcli diff``): :func:`cauchy_schwarz_divergence`
+               (closed form, symmetric), :func:`kl_monte_carlo` (with its standard error)
+``_update``    a mixture updated from stored sufficient statistics (``characterise --update``):
+               :class:`MixtureStatistics`, :func:`mixture_statistics`, :func:`combine_statistics`,
+               :func:`mixture_from_statistics`, :func:`incremental_em`
 ``_regression`` :func:`regress` (GMR), :func:`condition`, :func:`marginal`,
                :func:`conditional_log_density`, :func:`sample`
 
@@ -44,6 +49,7 @@ reproduction (section 2.2) and the benchmarks.
 """
 
 from ripcli.gmm._criteria import Criterion, bic, cross_validated_structure, message_length, select_structure
+from ripcli.gmm._divergence import KLEstimate, cauchy_schwarz_divergence, kl_monte_carlo, log_overlap
 from ripcli.gmm._em import EMResult, em, mixture_from_responsibilities
 from ripcli.gmm._fit import LOO_GROWTH_PATIENCE, SIZE_RULES, FitProgress, MixtureFit, fit_mixture, held_out_size
 from ripcli.gmm._floor import RIDGE_SHARE, floor_eigenvalues
@@ -86,6 +92,16 @@ from ripcli.gmm._moves import (
     splittable_axes,
 )
 from ripcli.gmm._regression import condition, conditional_log_density, marginal, regress, sample
+from ripcli.gmm._update import (
+    MixtureStatistics,
+    combine_statistics,
+    incremental_em,
+    merge_statistics,
+    mixture_from_statistics,
+    mixture_statistics,
+    restructure,
+    split_statistics,
+)
 
 __all__ = [
     "LOG_2PI",
@@ -99,14 +115,18 @@ __all__ = [
     "FitProgress",
     "GaussianMixture",
     "GroupStatistics",
+    "KLEstimate",
     "MixtureFit",
+    "MixtureStatistics",
     "affine_mixture",
     "annihilate",
     "bhattacharyya_distances",
     "bic",
     "block_mask",
     "block_partitions",
+    "cauchy_schwarz_divergence",
     "column_scaling",
+    "combine_statistics",
     "condition",
     "conditional_log_density",
     "covariance_blocks",
@@ -121,16 +141,24 @@ __all__ = [
     "group_statistics",
     "held_out_by_group",
     "held_out_log_likelihood",
+    "incremental_em",
     "initial_mixture",
+    "kl_monte_carlo",
     "kmeans_mixture",
     "log_component_densities",
     "log_density",
+    "log_overlap",
     "marginal",
     "merge_candidates",
     "merge_components",
     "message_length",
     "mixture_blocks",
+    "mixture_from_statistics",
     "mixture_from_responsibilities",
+    "mixture_statistics",
+    "merge_statistics",
+    "restructure",
+    "split_statistics",
     "parameters_per_component",
     "principal_axes",
     "regress",
