@@ -20,9 +20,10 @@ from ripcli.core.alignment import check_timing_knots, real_time
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.core.frames import OBJECT, WORLD, segment_object_frame
 from ripcli.core.rips import DISPLACEMENT, PAIR, check_pair_reference, check_rip_kind, locate_rip, rip_label
-from ripcli.gmm import GaussianMixture, free_parameters
+from ripcli.gmm import GaussianMixture, MixtureStatistics, free_parameters
 
-__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "SegmentModel"]
+__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "RipStatistics",
+           "SegmentModel", "SegmentOrientation", "SegmentStatistics", "UpdateStatistics"]
 
 PAUSE_SPEED = 0.01             # m/s: below this mean speed at a RIP the demonstrations rest there
 
@@ -45,6 +46,14 @@ class ModelRip:
                                     fiducial's own (x_rip = x_j + R_j offset; ripcli.core.frames)
     reference : ndarray (3,) or None  a 3-D pair's roll reference (ripcli.core.rips.pair_reference);
                                     None: world up (model formats <= 1.3)
+    orientation_spread : float or None  degrees, the RMS angle of the tool's orientations at the RIP
+                                    from their mean (ripcli.core.rotations.spread_degrees); None: the
+                                    demonstrations were position only
+    orientation : ndarray (4,) or None  the tool's mean orientation at the RIP (unit quaternion, x y z
+                                    w, w >= 0) relative to ``orientation_frame``; None where the
+                                    demonstrations do not agree on it (spread over
+                                    ripcli.characterise.orientation.LOOSE_DEGREES) or were position only
+    orientation_frame : str or None   the fiducial whose own axes ``orientation`` is in (None: the world's)
     """
 
     kind: str
@@ -57,12 +66,34 @@ class ModelRip:
     speed: float | None = None
     frame: str = WORLD
     reference: FloatArray | None = None
+    orientation_spread: float | None = None
+    orientation: FloatArray | None = None
+    orientation_frame: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
         check_rip_kind(self.kind, self.fiducials, self.K, self.frame)
         object.__setattr__(self, "reference", check_pair_reference(self.kind, self.offset, self.reference))
+        if self.orientation is not None or self.orientation_frame is not None or self.orientation_spread is not None:
+            self._check_orientation()
+
+    def _check_orientation(self) -> None:
+        if len(self.offset) != 3 or self.orientation_spread is None or not 0 <= self.orientation_spread <= 180:
+            raise ValueError("a RIP's tool orientation needs a 3-D RIP and a spread within 0..180 degrees.")
+        if self.orientation_frame is not None and self.orientation_frame not in self.fiducials:
+            raise ValueError(f"a RIP's orientation frame must be one of its fiducials {list(self.fiducials)}, "
+                             f"got {self.orientation_frame!r}.")
+        if self.orientation is not None:
+            q = frozen_array(self.orientation, ndim=1, name="orientation")
+            if q.shape != (4,) or not np.isclose(np.linalg.norm(q), 1.0, atol=1e-9):
+                raise ValueError(f"a RIP's orientation must be a unit quaternion (x, y, z, w), got {q.tolist()}.")
+            object.__setattr__(self, "orientation", q)
+
+    @property
+    def oriented(self) -> bool:
+        """The demonstrations agree on the tool's orientation at this RIP (it carries a mean rotation)."""
+        return self.orientation is not None
 
     @property
     def pauses(self) -> bool:
@@ -88,6 +119,52 @@ class ModelRip:
 
 
 @dataclass(frozen=True, eq=False)
+class SegmentOrientation:
+    """A segment's model of the tool's orientation (issue 30; docs/design.md, "The tool's orientation").
+
+    base : ndarray (4,)  the segment's mean rotation (unit quaternion, w >= 0) in its orientation axes:
+           the point whose tangent space r lives in, r = log(base^-1 q) (rad,
+           ripcli.core.rotations.log_map), q the tool's orientation in those axes
+    mixture : GaussianMixture over (t, r1, r2, r3), t the segment's (aligned, with a timing map) time
+    frame : str or None  the orientation axes: this fiducial's own (that of the RIP orientation at the
+           segment's end, else at its start); None: the segment's normalised axes (the rows of its
+           Normalisation.rotation: the world's, a FULL segment's chord frame, or an object's)
+    routes : tuple of int or None  per component, the route (the segment's numbering) of the pieces it
+           models; None: one route
+    """
+
+    base: FloatArray
+    mixture: GaussianMixture
+    frame: str | None = None
+    routes: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        base = frozen_array(self.base, ndim=1, name="base")
+        if base.shape != (4,) or not np.isclose(np.linalg.norm(base), 1.0, atol=1e-9):
+            raise ValueError(f"a segment's base rotation must be a unit quaternion, got {base.tolist()}.")
+        object.__setattr__(self, "base", base)
+        if self.mixture.n_features != 4:
+            raise ValueError(f"a segment's orientation mixture is over (t, r1, r2, r3), got "
+                             f"{self.mixture.n_features} features.")
+        if self.routes is not None:
+            routes = tuple(int(r) for r in self.routes)
+            if len(routes) != self.mixture.n_components or min(routes) < 0:
+                raise ValueError(f"a segment orientation's routes must name one route per component "
+                                 f"({self.mixture.n_components}), got {list(routes)}.")
+            object.__setattr__(self, "routes", routes)
+
+    def route_mixture(self, route: int) -> GaussianMixture:
+        """The components of one route, weights renormalised (the whole mixture without routes, or when
+        no component is the route's)."""
+        if self.routes is None or route not in self.routes:
+            return self.mixture
+        chosen = np.array(self.routes) == route
+        weights = self.mixture.weights[chosen]
+        return GaussianMixture(weights=weights / weights.sum(), means=self.mixture.means[chosen],
+                               covariances=self.mixture.covariances[chosen])
+
+
+@dataclass(frozen=True, eq=False)
 class SegmentModel:
     """One segment between consecutive anchors and its mixture over (t, normalised position).
 
@@ -103,6 +180,8 @@ class SegmentModel:
              real time (the paper's)
     routes : tuple of int or None  per component, the route of the demonstrations it models
                 (ripcli.characterise.routes; 0, 1, ...); None: one route (model formats <= 1.4)
+    orientation : SegmentOrientation or None  the tool's orientation over the segment's time (model
+                format 1.6); None: position only
     """
 
     start_rip: int | None
@@ -114,6 +193,7 @@ class SegmentModel:
     reference: FloatArray | None = None
     timing: FloatArray | None = None
     routes: tuple[int, ...] | None = None
+    orientation: SegmentOrientation | None = None
 
     def __post_init__(self) -> None:
         if self.timing is not None:
@@ -198,6 +278,7 @@ class BehaviourModel:
     calibration : Calibration or None
     provenance : JSON-compatible mapping (input digests, seed, parameters, version)
     units : str                  "m": positions in metres, times in seconds
+    statistics : UpdateStatistics or None  what ``characterise --update`` needs (``--updatable``, format 1.7)
     """
 
     name: str
@@ -208,8 +289,11 @@ class BehaviourModel:
     calibration: Calibration | None = None
     provenance: Mapping[str, Any] = field(default_factory=dict)
     units: str = "m"
+    statistics: UpdateStatistics | None = None
 
     def __post_init__(self) -> None:
+        if self.statistics is not None:
+            self.statistics.check(self)
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
         object.__setattr__(self, "rips", tuple(self.rips))
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -246,6 +330,17 @@ class BehaviourModel:
         return tuple(sorted({name for rip in self.rips for name in rip.fiducials}))
 
     @property
+    def oriented(self) -> bool:
+        """The model carries the tool's orientation (every segment a SegmentOrientation)."""
+        return bool(self.segments) and all(segment.orientation is not None for segment in self.segments)
+
+    @property
+    def orientation_fiducials(self) -> tuple[str, ...]:
+        """The fiducials whose orientation a scene must give to place the tool's orientation at the RIPs."""
+        return tuple(sorted({rip.orientation_frame for rip in self.rips
+                             if rip.oriented and rip.orientation_frame is not None}))
+
+    @property
     def oriented_fiducials(self) -> tuple[str, ...]:
         """The fiducials a scene must give with an orientation: those of object-frame RIPs."""
         return tuple(sorted({rip.object_frame for rip in self.rips if rip.object_frame is not None}))
@@ -266,8 +361,10 @@ class BehaviourModel:
 
     @property
     def rip_doubles(self) -> int:
-        """Doubles of the RIPs: each offset (d) and K for a pair."""
-        return sum(self.n_dims + (rip.K is not None) for rip in self.rips)
+        """Doubles of the RIPs: each offset (d) and K for a pair; with orientation, its spread (degrees)
+        and, where the demonstrations agree, its mean rotation (4)."""
+        return sum(self.n_dims + (rip.K is not None) + (rip.orientation_spread is not None) + 4 * rip.oriented
+                   for rip in self.rips)
 
     @property
     def segment_doubles(self) -> tuple[int, ...]:
@@ -275,7 +372,14 @@ class BehaviourModel:
         (with routes) one route number per component, as the model file stores them."""
         return tuple(segment_doubles(segment.mixture) + (0 if segment.timing is None else len(segment.timing))
                      + (0 if segment.routes is None else len(segment.routes))
+                     + (0 if segment.orientation is None else orientation_doubles(segment.orientation))
                      for segment in self.segments)
+
+
+def orientation_doubles(orientation: SegmentOrientation) -> int:
+    """Doubles of a segment's orientation: its base rotation (4), its mixture's free parameters (as
+    :func:`segment_doubles` counts them) and, with routes, one route number per component."""
+    return 4 + free_parameters(orientation.mixture) + (0 if orientation.routes is None else len(orientation.routes))
 
 
 def segment_doubles(mixture: GaussianMixture) -> int:
@@ -287,3 +391,76 @@ def segment_doubles(mixture: GaussianMixture) -> int:
 
 def _anchor(rip: int | None, otherwise: str) -> str:
     return otherwise if rip is None else f"RIP {rip}"
+
+
+# -------------------------------------------------------------------------------------------------
+# Sufficient statistics for updates (characterise --updatable / --update, model format 1.7)
+# -------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RipStatistics:
+    """What updating one RIP needs beyond its fields: the count of its points (eq. 4-5's N) and, for
+    a pair, the length Lbar (m) its frame's x is scaled to (None for a displacement)."""
+
+    n: int
+    length: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentStatistics:
+    """What updating one segment's mixture needs.
+
+    n : int                      demonstrations (pieces) the statistics hold
+    floor : ndarray (D,)         step 3's variance floor per column, as characterise used it
+    log_likelihood_min : float   nats/row, the training piece least explained by the mixture (its mean)
+    mixture : MixtureStatistics  per component N_k, sums and scatter, in the segment's normalised frame
+    """
+
+    n: int
+    floor: FloatArray
+    log_likelihood_min: float
+    mixture: MixtureStatistics
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "floor", frozen_array(self.floor, ndim=1, name="floor"))
+
+
+@dataclass(frozen=True, eq=False)
+class UpdateStatistics:
+    """A model's sufficient statistics: per RIP, per segment, and what culling's rule needs.
+
+    n_demonstrations : int         demonstrations the model was built from (updates included)
+    rip_variance_threshold : float m^2, eq. 5's variance threshold (2.1.1, 1.2.2) the RIPs were kept under
+    samples_per_segment : int      resampled rows per piece (characterise's)
+    rips, segments : one per model RIP / segment, in model order
+    """
+
+    n_demonstrations: int
+    rip_variance_threshold: float
+    samples_per_segment: int
+    rips: tuple[RipStatistics, ...]
+    segments: tuple[SegmentStatistics, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rips", tuple(self.rips))
+        object.__setattr__(self, "segments", tuple(self.segments))
+
+    def check(self, model: BehaviourModel) -> None:
+        """ValueError unless there is one entry per RIP and segment, each the shape of its mixture."""
+        if len(self.rips) != len(model.rips) or len(self.segments) != len(model.segments):
+            raise ValueError(f"statistics for {len(self.rips)} RIPs and {len(self.segments)} segments; the model "
+                             f"has {len(model.rips)} and {len(model.segments)}.")
+        for s, (stats, segment) in enumerate(zip(self.segments, model.segments, strict=True)):
+            if (stats.mixture.n_components, stats.mixture.n_features) != (segment.mixture.n_components,
+                                                                           segment.mixture.n_features) \
+                    or stats.floor.shape != (segment.mixture.n_features,):
+                raise ValueError(f"segment {s}'s statistics do not match its mixture "
+                                 f"({segment.mixture.n_components} components, {segment.mixture.n_features} features).")
+
+    @property
+    def n_doubles(self) -> int:
+        """Doubles stored for updates: 3 here, per RIP its count (and a pair's length), per segment its
+        count, floor, least piece likelihood and the mixture's statistics."""
+        return 3 + sum(1 + (r.length is not None) for r in self.rips) + sum(
+            2 + len(s.floor) + s.mixture.n_doubles for s in self.segments)

@@ -8,11 +8,19 @@ float rounding touches a timestamp; positions go through ``float()``, which is e
 shortest repr of a float64. Times before 0 (a relative clock that starts negative) are taken by
 moving the clock origin to the first sample, with a warning; the shift is kept
 (``CsvTrace.origin_ns``) so the log's metadata can say where 0 was. Columns other than t, x, y, z
-are ignored, but a value beyond the header's columns is an error; whitespace around cells (also
+are ignored, but a value beyond the header's columns is an error; the tool's orientation comes from
+columns ``qx, qy, qz, qw`` (a unit quaternion, the scalar last, as ROS and scipy write it) or
+``rx, ry, rz`` (a rotation vector: axis times angle in radians, as Universal Robots' TCP pose and
+OpenCV's rvec write it), 3-D traces only; a zero, non-finite or non-unit quaternion is an error naming
+its line (``ripcli.io.quaternions``, | |q| - 1 | <= 0.005), and a header naming only some of a set's
+columns, or both sets, is an error; whitespace around cells (also
 before a quoted one, or after it, as Python's csv reads ``"t" ,"x"``) is ignored; blank lines are
 skipped; a quote that is never closed is an error naming the line it opened on. Every error is a TraceError naming the
 file and the line.
 
+Most files are plain (no quote, every row the header's width, finite numbers, t below 4e4 s): those are
+parsed by numpy.loadtxt in one call after the header (:func:`_parse_plain`, tested bit for bit against
+the row-by-row reader); any other file, and every error, goes row by row as follows.
 A file is streamed: one pass in 1 MiB blocks checks it is UTF-8, counts its line breaks (a bound on
 its rows, so the arrays are allocated once) and finds the header row; a second parses it row by row,
 a block of rows at a time into those float64 and int64 arrays. Memory does not grow with Python
@@ -24,6 +32,7 @@ from __future__ import annotations
 import codecs
 import csv
 import io
+import math
 import os
 import re
 import warnings
@@ -37,6 +46,7 @@ from numpy.typing import NDArray
 from ripcli.core.units import MAX_NS, NS_PER_S
 from ripcli.errors import RipcliWarning, TraceError
 from ripcli.io.files import MAX_STDIN_BYTES, read_errors, read_stdin_bounded
+from ripcli.io.quaternions import UNIT_TOLERANCE, checked_orientations
 
 # one way to match each number: "[0-9]+\.?[0-9]*" would backtrack quadratically on a long bad cell
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
@@ -56,12 +66,18 @@ class CsvTrace:
     positions : ndarray (n, d)       the file's units, d = n_dims
     n_dims : 2 or 3
     origin_ns : the file's t (ns) that became 0; 0 unless the file's times went below 0
+    orientations : ndarray (n, 4) x, y, z, w, unit, or None   the tool's orientation (qx..qw or rx..rz)
     """
 
     times_ns: NDArray[np.int64]
     positions: NDArray[np.float64]
     n_dims: int
     origin_ns: int = 0
+    orientations: NDArray[np.float64] | None = None
+
+
+QUATERNION_COLUMNS = ("qx", "qy", "qz", "qw")
+ROTATION_VECTOR_COLUMNS = ("rx", "ry", "rz")
 
 
 def parse_seconds_ns(text: str) -> int:
@@ -82,8 +98,8 @@ def _cut(text: str, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]]:
-    """Indices of t and of x, y[, z] in the header row."""
+def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int], list[int]]:
+    """Indices of t, of x, y[, z] and of the orientation's columns (qx..qw, rx..rz or none) in the header."""
     names = [cell.strip().lower() for cell in cells]
     if names:
         names[0] = _uncommented(names[0]).strip()
@@ -98,7 +114,30 @@ def _columns(path: Path, line_no: int, cells: list[str]) -> tuple[int, list[int]
     for name in ["t", *dims]:
         if names.count(name) > 1:
             raise TraceError(f"{path}:{line_no}: header names column {name!r} twice")
-    return names.index("t"), [names.index(name) for name in dims]
+    return names.index("t"), [names.index(name) for name in dims], _orientation_columns(path, line_no, names, dims)
+
+
+def _orientation_columns(path: Path, line_no: int, names: list[str], dims: list[str]) -> list[int]:
+    """Indices of qx, qy, qz, qw or of rx, ry, rz; [] when the header names neither set."""
+    found = []
+    for columns in (QUATERNION_COLUMNS, ROTATION_VECTOR_COLUMNS):
+        present = [name for name in columns if name in names]
+        if present and len(present) < len(columns):
+            missing = ", ".join(name for name in columns if name not in names)
+            raise TraceError(f"{path}:{line_no}: header names {', '.join(present)} but not {missing} - an "
+                             f"orientation needs all of {','.join(columns)}")
+        for name in present:
+            if names.count(name) > 1:
+                raise TraceError(f"{path}:{line_no}: header names column {name!r} twice")
+        if present:
+            found.append(columns)
+    if len(found) > 1:
+        raise TraceError(f"{path}:{line_no}: header names both a quaternion (qx,qy,qz,qw) and a rotation vector "
+                         f"(rx,ry,rz) - keep one orientation")
+    if found and "z" not in dims:
+        raise TraceError(f"{path}:{line_no}: header names an orientation ({','.join(found[0])}) but no z - a "
+                         f"tool orientation needs a 3-D trace")
+    return [names.index(name) for name in found[0]] if found else []
 
 
 def _uncommented(header: str) -> str:
@@ -179,22 +218,96 @@ def _has_header(text: str) -> bool:
     return any(line.strip() for line in lines[:-1])
 
 
-def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None) -> CsvTrace:
+def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None, plain: bool = True) -> CsvTrace:
     """The trace in ``path`` (or in ``text``, which ``path`` then names: stdin).
 
     Errors: unreadable file, missing header, non-numeric or non-finite cell, short row, fewer than
     two samples, timestamps that repeat or go backwards, or span more than int64 ns.
+
+    ``plain`` (default): a file of plain rows is parsed by numpy.loadtxt a block at a time
+    (:func:`_parse_plain`), anything else row by row; False: always row by row (the reference the fast
+    path is tested against: both give the same arrays, bit for bit).
     """
     path = Path(path)
     if text is None and str(path) == "-":
         text = read_text(path)
     if text is not None:
         text = text[1:] if text.startswith("\ufeff") else text
-        return _parse(path, io.StringIO(text, newline=""), text.count("\n") + text.count("\r"), text)
+        trace = _parse_plain(path, io.StringIO(text, newline="")) if plain else None
+        return trace or _parse(path, io.StringIO(text, newline=""), text.count("\n") + text.count("\r"), text)
+    if plain:
+        with read_errors(path, TraceError, expected="a trace", action="read the trace"), \
+                path.open(encoding="utf-8-sig", newline="") as handle:
+            trace = _parse_plain(path, handle)
+        if trace is not None:
+            return trace
     breaks, head = _scan_file(path)
     with read_errors(path, TraceError, expected="a trace", action="read the trace"), \
             path.open(encoding="utf-8-sig", newline="") as handle:
         return _parse(path, handle, breaks, head)
+
+
+EXACT_SECONDS = 4e4  # s: below this, float(t) * 1e9 is within 0.01 ns of the decimal t * 1e9 (|t| 1e9 2^-52
+#                      < 0.01), so rounding it gives the exact ns wherever it is not near a half ns
+
+
+def _parse_plain(path: Path, lines: io.TextIOBase) -> CsvTrace | None:
+    """The fast path for the common file: no quote, every row exactly the header's cells, every cell a
+    finite number, |t| < EXACT_SECONDS away from a half ns, t strictly increasing, unit quaternions.
+    numpy.loadtxt (correctly rounded, as float() is) parses the rows after the header in one call; None
+    for any other file (not UTF-8 either), which :func:`_parse` then reads row by row and, if it is
+    wrong, names the line and the fault."""
+    line_no, header = 0, ""
+    try:
+        while not header.strip():
+            header = lines.readline()
+            line_no += 1
+            if not header:
+                return None
+        if '"' in header:
+            return None
+        cells = header.rstrip("\r\n").split(_dialect(header).delimiter)
+        t_col, dim_cols, turn_cols = _columns(path, line_no, cells)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy warns when no row follows the header: not plain
+            rows = np.loadtxt(lines, delimiter=_dialect(header).delimiter, comments=None, ndmin=2,
+                              dtype=np.float64)
+    except (TraceError, ValueError, Warning):  # a bad header, a cell, a row's width, UnicodeDecodeError
+        return None
+    if rows.shape[1] != len(cells):
+        return None
+    used = [t_col, *dim_cols, *turn_cols]
+    values = rows if used == list(range(rows.shape[1])) else rows[:, used]  # the common file: no copy
+    if not np.all(np.isfinite(values)):
+        return None
+    return _plain_trace(path, values, len(dim_cols), len(turn_cols))
+
+
+def _plain_trace(path: Path, values: NDArray[np.float64], n_dims: int, n_turns: int) -> CsvTrace | None:
+    """The trace of plain rows (t, position, orientation columns), or None where the row-by-row reader
+    must decide: times that need the decimal parse or do not increase, a non-unit quaternion, < 2 rows."""
+    if len(values) < 2 or not np.all(np.abs(values[:, 0]) < EXACT_SECONDS):
+        return None
+    scaled = values[:, 0] * float(NS_PER_S)
+    nearest = np.rint(scaled)
+    if np.any(np.abs(scaled - nearest) >= 0.48):  # near a half ns: the decimal parse rounds it
+        return None
+    times = nearest.astype(np.int64)
+    if np.any(np.diff(times) <= 0):
+        return None
+    turns = None
+    if n_turns:
+        turns = values[:, 1 + n_dims:]
+        if n_turns == 4 and np.any(np.abs(np.linalg.norm(turns, axis=1) - 1.0) > UNIT_TOLERANCE):
+            return None
+        turns = _quaternions(np.ascontiguousarray(turns))
+    origin = min(int(times[0]), 0)
+    if origin < 0:
+        warnings.warn(f"{path}: t starts at {_seconds(origin)} s, before 0; the clock origin is moved "
+                      f"to the first sample (the log keeps the shift as clock_origin_ns)",
+                      RipcliWarning, stacklevel=4)
+        times -= np.int64(origin)
+    return CsvTrace(times, values[:, 1:1 + n_dims], n_dims, origin, turns)
 
 
 def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace:
@@ -207,6 +320,9 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
     count, last = 0, None
     t_col: int | None = None
     dim_cols: list[int] = []
+    turn_cols: list[int] = []
+    turns: NDArray[np.float64] | None = None
+    block_turns: list[list[float]] = []
     reader = csv.reader(lines, _dialect(head))
     line_no = 0
     previous = ""
@@ -220,9 +336,11 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
             if not cells or not any(cell.strip() for cell in cells):
                 continue
             if t_col is None:
-                t_col, dim_cols = _columns(path, line_no, cells)
-                width, named = max(t_col, *dim_cols) + 1, len(cells)
+                t_col, dim_cols, turn_cols = _columns(path, line_no, cells)
+                width, named = max(t_col, *dim_cols, *turn_cols) + 1, len(cells)
                 positions = np.empty((capacity, len(dim_cols)), dtype=np.float64)
+                if turn_cols:
+                    turns = np.empty((capacity, len(turn_cols)), dtype=np.float64)
                 continue
             if len(cells) < width:
                 raise TraceError(f"{path}:{line_no}: row has {len(cells)} cells, the header needs {width}")
@@ -231,6 +349,12 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
                                  f"columns (a value under no column would be lost; name it in the header)")
             t = _cell_time(path, line_no, cells[t_col])
             block_rows.append([_cell_float(path, line_no, cells[col], col) for col in dim_cols])
+            if turn_cols:  # only for a trace with an orientation: position-only rows pay nothing
+                turn = [_cell_float(path, line_no, cells[col], col) for col in turn_cols]
+                if len(turn) == 4 and not abs(math.sqrt(sum(v * v for v in turn)) - 1.0) <= UNIT_TOLERANCE:
+                    where = f"{path}:{line_no}"
+                    checked_orientations(np.array([turn]), lambda _, at=where: at, TraceError)
+                block_turns.append(turn)
             if last is not None and t <= last:
                 verb = "repeats" if t == last else "goes backwards"
                 raise TraceError(f"{path}:{line_no}: timestamp {_cut(cells[t_col].strip())} {verb} - t must "
@@ -241,11 +365,13 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
             last = t
             previous = cells[t_col]
             if len(block_times) == ROW_BLOCK:
+                _store_turns(turns, count, block_turns)
                 count = _store(times, positions, count, block_times, block_rows)
     except csv.Error as exc:
         raise TraceError(f"{path}:{reader.line_num}: not a CSV row ({str(exc)[:80]})") from exc
     if t_col is None:
         raise TraceError(f"{path}: empty file - expected a header row t,x,y[,z] and samples")
+    _store_turns(turns, count, block_turns)
     count = _store(times, positions, count, block_times, block_rows)
     if count < 2:
         raise TraceError(f"{path}: {count} sample(s) - a trace needs at least 2")
@@ -260,7 +386,24 @@ def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace
     times_ns = times[:count]
     if origin:
         times_ns -= np.int64(origin)
-    return CsvTrace(times_ns, positions[:count], len(dim_cols), origin)
+    return CsvTrace(times_ns, positions[:count], len(dim_cols), origin,
+                    None if turns is None else _quaternions(turns[:count]))
+
+
+def _store_turns(turns: NDArray[np.float64] | None, count: int, block: list[list[float]]) -> None:
+    if turns is not None and block:
+        turns[count:count + len(block)] = block
+    block.clear()
+
+
+def _quaternions(turns: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit quaternions (n, 4) x, y, z, w from the rows read: checked quaternions as they are (unit to
+    rounding) or normalised, rotation vectors through scipy's Rotation (any finite one is a rotation)."""
+    if turns.shape[1] == 4:
+        return checked_orientations(turns, lambda i: f"row {i + 1}", TraceError)  # each row checked already
+    from scipy.spatial.transform import Rotation  # deferred: position-only traces never need it
+
+    return Rotation.from_rotvec(turns).as_quat()
 
 
 def _store(times: NDArray[np.int64], positions: NDArray[np.float64], count: int, block_times: list[int],

@@ -24,18 +24,32 @@ import numpy as np
 from ripcli.core.alignment import TIMING_KNOTS, check_timing_knots
 from ripcli.core.frames import OBJECT, WORLD, is_unit_vector
 from ripcli.errors import DataError, ModelFileError, RipcliWarning, first_line
-from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, covariance_parameters, mixture_blocks
+from ripcli.gmm import WEIGHT_SUM_TOLERANCE, GaussianMixture, MixtureStatistics, covariance_parameters, mixture_blocks
 from ripcli.io import strict_json
 from ripcli.io.files import read_bounded, read_errors, write_text_atomic
-from ripcli.model import DISPLACEMENT, PAIR, BehaviourModel, Calibration, ModelRip, SegmentModel
+from ripcli.model import (
+    DISPLACEMENT,
+    PAIR,
+    BehaviourModel,
+    Calibration,
+    ModelRip,
+    RipStatistics,
+    SegmentModel,
+    SegmentOrientation,
+    SegmentStatistics,
+    UpdateStatistics,
+)
 
 FORMAT = "ripcli-model"
-VERSION = (1, 5)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 7)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
 #                   1.5: segments[].timing (an aligned segment's timing map; absent: t is real time)
 #                   1.5: segments[].routes (each component's route; absent: one route)
+#                   1.6: rips[].orientation_spread, .orientation, .orientation_frame and
+#                   segments[].orientation (the tool's orientation; absent: position only)
+#                   1.7: statistics (characterise --updatable: what --update needs; absent: not updatable)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -51,11 +65,11 @@ MIN_DURATION = 1e-6                # s: a segment's mean duration; shorter ones 
 _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only, like the schema
 
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
-             "calibration", "provenance", "digest"}
+             "calibration", "provenance", "digest", "statistics"}
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
-             "roll_reference"}
+             "roll_reference", "orientation_spread", "orientation", "orientation_frame"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference",
-                 "timing", "routes"}
+                 "timing", "routes", "orientation"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
 _MIXTURE_KEYS = {"n_components", "weights", "means", "covariances", "blocks"}
 
@@ -77,6 +91,11 @@ def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
 def written_version(model: BehaviourModel) -> tuple[int, int]:
     """The format version a model is written at: the lowest from 1.4 on whose fields it uses, so a model
     without a newer feature keeps its bytes and loads in readers of 1.4 without a warning."""
+    if model.statistics is not None:  # issue 32: only an updatable model is 1.7
+        return (1, 7)
+    if any(rip.orientation_spread is not None for rip in model.rips) or any(
+            segment.orientation is not None for segment in model.segments):
+        return (1, 6)
     if any(segment.timing is not None or segment.routes is not None for segment in model.segments):
         return (1, 5)
     return (1, 4)
@@ -92,6 +111,8 @@ def _payload(model: BehaviourModel) -> dict[str, Any]:
     if model.calibration is not None:
         payload["calibration"] = {"training_scores": _floats(model.calibration.training_scores),
                                   "loo_scores": _floats(model.calibration.loo_scores)}
+    if model.statistics is not None:
+        payload["statistics"] = _statistics_to_dict(model.statistics)
     return payload
 
 
@@ -102,6 +123,11 @@ def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
            "speed": None if rip.speed is None else float(rip.speed), "frame": rip.frame}
     if rip.reference is not None:
         out["roll_reference"] = _floats(rip.reference)
+    if rip.orientation_spread is not None:  # 1.6
+        out["orientation_spread"] = float(rip.orientation_spread)
+    if rip.orientation is not None:
+        out["orientation"] = _floats(rip.orientation)
+        out["orientation_frame"] = rip.orientation_frame
     return out
 
 
@@ -117,6 +143,12 @@ def _segment_to_dict(segment: SegmentModel) -> dict[str, Any]:
         out["timing"] = _floats(segment.timing)
     if segment.routes is not None:
         out["routes"] = list(segment.routes)
+    if segment.orientation is not None:  # 1.6
+        orientation = segment.orientation
+        out["orientation"] = {"base": _floats(orientation.base), "frame": orientation.frame,
+                              "mixture": _mixture_to_dict(orientation.mixture)}
+        if orientation.routes is not None:
+            out["orientation"]["routes"] = list(orientation.routes)
     return out
 
 
@@ -361,17 +393,18 @@ class _Reader:
                           enumerate(self.listing(doc["fiducials"], "fiducials", MAX_RIPS * 2)))
         rips = tuple(self.rip(v, f"rips[{i}]", n_dims, set(fiducials))
                      for i, v in enumerate(self.listing(doc["rips"], "rips", MAX_RIPS)))
-        segments = tuple(self.segment(v, f"segments[{i}]", n_dims, len(rips))
+        segments = tuple(self.segment(v, f"segments[{i}]", n_dims, len(rips), set(fiducials))
                          for i, v in enumerate(self.listing(doc["segments"], "segments", MAX_RIPS + 1,
                                                             nonempty=True)))
         calibration = self.calibration(doc["calibration"]) if doc.get("calibration") is not None else None
         provenance = doc.get("provenance", {})
         if not isinstance(provenance, dict):
             raise self.fail("provenance", "expected an object.")
+        statistics = _read_statistics(self, doc["statistics"], n_dims) if doc.get("statistics") is not None else None
         try:
             model = BehaviourModel(name=self.name(doc["name"], "name"), n_dims=n_dims, fiducials=fiducials,
                                    rips=rips, segments=segments, calibration=calibration,
-                                   provenance=provenance, units=units)
+                                   provenance=provenance, units=units, statistics=statistics)
         except ValueError as exc:
             raise self.fail("model", str(exc)) from exc
         if verify:
@@ -424,12 +457,60 @@ class _Reader:
                 raise self.fail(f"{where}.roll_reference", f"must be a unit vector, got length "
                                                            f"{float(np.linalg.norm(reference)):.6g}.")
             fields["reference"] = reference
+        fields.update(self.rip_orientation(rip, where, names))
         try:
             return ModelRip(kind=kind, fiducials=names, frame=frame, **fields)
         except ValueError as exc:
             raise self.fail(where, str(exc)) from exc
 
-    def segment(self, value: Any, where: str, n_dims: int, n_rips: int) -> SegmentModel:
+    def rip_orientation(self, rip: dict[str, Any], where: str, names: tuple[str, ...]) -> dict[str, Any]:
+        """rips[].orientation_spread (degrees), .orientation (unit quaternion) and .orientation_frame (1.6)."""
+        fields: dict[str, Any] = {}
+        if rip.get("orientation_spread") is not None:
+            fields["orientation_spread"] = self.number(rip["orientation_spread"], f"{where}.orientation_spread",
+                                                       nonnegative=True, limit=180.0)
+        if rip.get("orientation") is not None:
+            if "orientation_spread" not in fields:
+                raise self.fail(f"{where}.orientation", "needs orientation_spread beside it.")
+            fields["orientation"] = self.unit_quaternion(rip["orientation"], f"{where}.orientation")
+            frame = rip.get("orientation_frame")
+            if frame is not None and frame not in names:
+                raise self.fail(f"{where}.orientation_frame", f"must be null or one of the RIP's fiducials "
+                                                              f"{list(names)}, got {_shown(frame)}.")
+            fields["orientation_frame"] = frame
+        return fields
+
+    def unit_quaternion(self, value: Any, where: str) -> np.ndarray:
+        q = self.vector(value, where, 4, limit=1.0 + 1e-6)
+        if not math.isclose(float(np.linalg.norm(q)), 1.0, abs_tol=1e-9):
+            raise self.fail(where, f"must be a unit quaternion (x, y, z, w), got length "
+                                   f"{float(np.linalg.norm(q)):.6g}.")
+        return q
+
+    def segment_orientation(self, value: Any, where: str, fiducials: set[str]) -> SegmentOrientation | None:
+        """segments[].orientation (1.6): the base rotation, the frame (a fiducial or null), the mixture over
+        (t, r1, r2, r3) and (with routes) each component's route. Absent: None."""
+        if value is None:
+            return None
+        orientation = self.obj(value, where, {"base", "frame", "mixture", "routes"}, {"base", "mixture"})
+        frame = orientation.get("frame")
+        if frame is not None and frame not in fiducials:
+            raise self.fail(f"{where}.frame", f"must be null or one of the model's fiducials, got {_shown(frame)}.")
+        mixture = self.mixture(orientation["mixture"], f"{where}.mixture", 4)
+        routes = None
+        if orientation.get("routes") is not None:
+            listed = self.listing(orientation["routes"], f"{where}.routes", MAX_COMPONENTS, nonempty=True)
+            if len(listed) != mixture.n_components:
+                raise self.fail(f"{where}.routes", f"names {len(listed)} routes but the mixture has "
+                                                   f"{mixture.n_components} components.")
+            routes = tuple(self.integer(v, f"{where}.routes[{i}]", 0, MAX_COMPONENTS - 1) for i, v in enumerate(listed))
+        base = self.unit_quaternion(orientation["base"], f"{where}.base")
+        try:
+            return SegmentOrientation(base=base, mixture=mixture, frame=frame, routes=routes)
+        except ValueError as exc:
+            raise self.fail(where, str(exc)) from exc
+
+    def segment(self, value: Any, where: str, n_dims: int, n_rips: int, fiducials: set[str]) -> SegmentModel:
         seg = self.obj(value, where, _SEGMENT_KEYS, _SEGMENT_REQUIRED)
         anchors = []
         for key in ("start_rip", "end_rip"):
@@ -453,11 +534,14 @@ class _Reader:
             except ValueError as exc:
                 raise self.fail(f"{where}.timing", str(exc)) from exc
         mixture = self.mixture(seg["mixture"], f"{where}.mixture", n_dims + 1)
+        if seg.get("orientation") is not None and n_dims != 3:
+            raise self.fail(f"{where}.orientation", "only a 3-D model has the tool's orientation.")
         return SegmentModel(
             start_rip=anchors[0], end_rip=anchors[1], kind=seg["normalisation"], timing=timing,
             duration_mean=self.duration(duration["mean"], f"{where}.duration.mean"),
             duration_std=self.number(duration["std"], f"{where}.duration.std", nonnegative=True),
             mixture=mixture, reference=reference, routes=self.routes(seg.get("routes"), f"{where}.routes", mixture),
+            orientation=self.segment_orientation(seg.get("orientation"), f"{where}.orientation", fiducials),
         )
 
     def routes(self, value: Any, where: str, mixture: GaussianMixture) -> tuple[int, ...] | None:
@@ -569,7 +653,7 @@ class _Reader:
             warnings.warn(f"{self.source}: no digest; cannot check the file for corruption.",
                           RipcliWarning, stacklevel=4)
             return
-        payload = {key: doc[key] for key in ("n_dims", "fiducials", "rips", "segments", "calibration")
+        payload = {key: doc[key] for key in ("n_dims", "fiducials", "rips", "segments", "calibration", "statistics")
                    if key in doc}
         try:
             actual = payload_digest(payload)
@@ -584,3 +668,75 @@ def _shown(value: Any) -> str:
     """A value for an error message: repr, cut short (a 10^5-character field stays one short line)."""
     text = repr(value)
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+# ------------------------------------------------------------- statistics (format 1.7, issue 32)
+
+MAX_COUNT = 1e9  # demonstrations, rows, a component's N_k
+
+
+def _statistics_to_dict(stats: UpdateStatistics) -> dict[str, Any]:
+    """``statistics``: counts, the RIP threshold, and per segment each component's N_k, sums and the
+    lower triangle (row-major) of its scatter, in the segment's normalised frame."""
+    def mixture(m: MixtureStatistics) -> dict[str, Any]:
+        rows, cols = np.tril_indices(m.n_features)
+        return {"counts": _floats(m.counts), "sums": [_floats(v) for v in m.sums],
+                "scatters": [_floats(c[rows, cols]) for c in m.scatters]}
+    return {"n_demonstrations": int(stats.n_demonstrations),
+            "rip_variance_threshold": float(stats.rip_variance_threshold),
+            "samples_per_segment": int(stats.samples_per_segment),
+            "rips": [{"n": int(r.n), "length": None if r.length is None else float(r.length)} for r in stats.rips],
+            "segments": [{"n": int(s.n), "floor": _floats(s.floor), "log_likelihood_min": float(s.log_likelihood_min),
+                          "mixture": mixture(s.mixture)} for s in stats.segments]}
+
+
+def _read_statistics(reader: _Reader, value: Any, n_dims: int) -> UpdateStatistics:
+    doc = reader.obj(value, "statistics", {"n_demonstrations", "rip_variance_threshold", "samples_per_segment",
+                                           "rips", "segments"},
+                     {"n_demonstrations", "rip_variance_threshold", "samples_per_segment", "rips", "segments"})
+    d = n_dims + 1
+    rows, cols = np.tril_indices(d)
+    rips = []
+    for i, item in enumerate(reader.listing(doc["rips"], "statistics.rips", MAX_RIPS)):
+        where = f"statistics.rips[{i}]"
+        entry = reader.obj(item, where, {"n", "length"}, {"n"})
+        length = entry.get("length")
+        rips.append(RipStatistics(n=reader.integer(entry["n"], f"{where}.n", 1, int(MAX_COUNT)),
+                                  length=None if length is None else reader.number(length, f"{where}.length",
+                                                                                   positive=True)))
+    segments = []
+    for i, item in enumerate(reader.listing(doc["segments"], "statistics.segments", MAX_RIPS + 1)):
+        where = f"statistics.segments[{i}]"
+        entry = reader.obj(item, where, {"n", "floor", "log_likelihood_min", "mixture"},
+                           {"n", "floor", "log_likelihood_min", "mixture"})
+        mix = reader.obj(entry["mixture"], f"{where}.mixture", {"counts", "sums", "scatters"},
+                         {"counts", "sums", "scatters"})
+        counts = reader.listing(mix["counts"], f"{where}.mixture.counts", MAX_COMPONENTS, nonempty=True)
+        k = len(counts)
+        counts = np.array([reader.number(v, f"{where}.mixture.counts[{j}]", nonnegative=True, limit=MAX_COUNT)
+                           for j, v in enumerate(counts)])
+        sums = [reader.vector(v, f"{where}.mixture.sums[{j}]", d, limit=MAX_COVARIANCE)
+                for j, v in enumerate(reader.listing(mix["sums"], f"{where}.mixture.sums", MAX_COMPONENTS))]
+        lowers = [reader.vector(v, f"{where}.mixture.scatters[{j}]", len(rows), limit=MAX_COVARIANCE)
+                  for j, v in enumerate(reader.listing(mix["scatters"], f"{where}.mixture.scatters", MAX_COMPONENTS))]
+        if len(sums) != k or len(lowers) != k:
+            raise reader.fail(f"{where}.mixture", f"expected {k} sums and scatters (one per count), got "
+                                                  f"{len(sums)} and {len(lowers)}.")
+        scatters = np.zeros((k, d, d))
+        for j, lower in enumerate(lowers):
+            scatters[j][rows, cols] = lower
+            scatters[j][cols, rows] = lower
+        floor = reader.vector(entry["floor"], f"{where}.floor", d, limit=MAX_COVARIANCE)
+        if np.any(floor <= 0):
+            raise reader.fail(f"{where}.floor", "every variance floor must be positive.")
+        segments.append(SegmentStatistics(
+            n=reader.integer(entry["n"], f"{where}.n", 1, int(MAX_COUNT)), floor=floor,
+            log_likelihood_min=reader.number(entry["log_likelihood_min"], f"{where}.log_likelihood_min",
+                                             limit=MAX_SCORE),
+            mixture=MixtureStatistics(counts, np.array(sums), scatters)))
+    return UpdateStatistics(
+        n_demonstrations=reader.integer(doc["n_demonstrations"], "statistics.n_demonstrations", 2, int(MAX_COUNT)),
+        rip_variance_threshold=reader.number(doc["rip_variance_threshold"], "statistics.rip_variance_threshold",
+                                             positive=True, limit=MAX_COVARIANCE),
+        samples_per_segment=reader.integer(doc["samples_per_segment"], "statistics.samples_per_segment", 2, 100_000),
+        rips=tuple(rips), segments=tuple(segments))

@@ -26,6 +26,7 @@ from ripcli.reproduce.density import log_threshold, segment_density
 from ripcli.reproduce.literal import (
     sequential_points,
 )
+from ripcli.reproduce.orientation import path_orientations
 from ripcli.reproduce.robust import (
     robust_points,
 )
@@ -114,7 +115,7 @@ def generate_subtrajectory(segment: SegmentModel, index: int, start_time: float,
                        normalisation=normalisation, grid=grid, normalised=normalised,
                        log_densities=log_densities, accepted=accepted, pinned=pinned, constrained=constrained,
                        rerouted=rerouted, n_evaluations=evaluations, converged=converged, log_threshold=log_l,
-                       knot_times=start_time + times, knots=knots)
+                       knot_times=start_time + times, knots=knots, choices=points.choices)
 
 
 def passing_times(model: BehaviourModel, segments: Sequence[SegmentPath]) -> FloatArray:
@@ -195,4 +196,4 @@ def reproduce_in_scene(model: BehaviourModel, scene: CheckedScene,
     return Reproduction(times=times, positions=positions, spline=spline, segments=tuple(paths),
                         rip_positions=rip_positions, rip_times=rip_times,
                         variant=config.variant, min_clearance=min_clearance(spline, times[-1], field, paths),
-                        config=config)
+                        config=config, orientations=path_orientations(model, paths, scene.orientations, len(times)))

@@ -1,0 +1,191 @@
+"""Mutation testing of the core modules with mutmut (>= 3): how much of the code the unit tests guard.
+
+``make mutation`` (the report's ``mutation`` section, bench/bench_mutation.py, which calls
+``main`` here; ``python -m bench.mutation [MODULE...]`` alone writes only the JSON) copies the tracked
+tree (ripcli/, tests/, fixtures/, docs/, pyproject.toml) to ``bench/out/mutation/tree`` -- mutmut
+writes its ``mutants/`` copy and cache there, never in the working tree -- writes a ``setup.cfg``
+naming the module to mutate and its own unit tests (:data:`TARGETS`), runs ``mutmut run`` under
+``nice`` and reads ``mutmut results --all true``. Each module is run on its own (mutmut's test
+selection is one list for a run), so a mutant of a module meets only that module's tests. The
+scores land in ``bench/out/mutation.json``.
+
+Score per module: killed / (killed + survived + no tests), timeouts counted killed (mutmut's own
+rule); a suspicious or skipped mutant is listed, not scored. :data:`EQUIVALENT` names survivors
+judged equivalent (no test can kill them: the mutated code behaves the same), each with its reason;
+they are shown and excluded from the adjusted score, never from the raw one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "bench" / "out" / "mutation"
+RESULTS = ROOT / "bench" / "out" / "mutation.json"
+BAR = 0.80
+
+# module -> the unit tests that are its own (run against each of its mutants)
+TARGETS: dict[str, list[str]] = {  # smallest first
+    "ripcli/core/arrays.py": ["tests/core/test_units_arrays.py"],
+    "ripcli/core/units.py": ["tests/core/test_units_arrays.py"],
+    "ripcli/core/rips.py": ["tests/characterise/test_rips.py", "tests/core/test_rip_templates.py"],
+    "ripcli/core/normalisation.py": ["tests/characterise/test_segmentation.py",
+                                     "tests/core/test_normalisation_rules.py"],
+    "ripcli/core/alignment.py": ["tests/core/test_alignment.py"],
+    "ripcli/core/demonstration.py": ["tests/core/test_demonstration.py", "tests/core/test_tool_orientation.py"],
+    "ripcli/core/frames.py": ["tests/core/test_frames.py", "tests/core/test_object_frames.py"],
+    "ripcli/core/obstacles.py": ["tests/core/test_obstacles.py"],
+}
+
+# mutant name -> why no test can kill it (the mutated program behaves identically)
+EQUIVALENT: dict[str, str] = {
+    "ripcli.core.arrays.x_frozen_array__mutmut_7":
+        "drops `copy=True` from np.array, whose default is copy=True: the same call",
+    "ripcli.core.units.x_fits_int64_ns__mutmut_1":
+        "the default nanos 0 -> 1: s * 10^9 + 1 <= 2^63 - 1 exactly when s * 10^9 <= 2^63 - 1, since "
+        "2^63 - 1 is not a multiple of 10^9 (and 1 < 10^9): the same answer for every whole second",
+}
+
+STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")
+
+
+def mutmut_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("mutmut")
+    except PackageNotFoundError:
+        return "not installed"
+
+
+def tracked(paths: list[str]) -> list[str]:
+    """The files git would commit under ``paths``: tracked ones and new ones not ignored (a test being
+    written counts), those deleted in the working tree left out."""
+    done = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", *paths], cwd=ROOT,
+                          capture_output=True, text=True, check=True)
+    return [p for p in dict.fromkeys(done.stdout.split()) if (ROOT / p).is_file()]
+
+
+def prepare(targets: dict[str, list[str]], tree: Path) -> None:
+    """The tracked tree copied to ``tree`` (an old mutants/ cache kept), and its setup.cfg."""
+    for name in ("ripcli", "tests", "fixtures", "docs", "mutants"):  # a fresh run: the cache keys on the config too
+        shutil.rmtree(tree / name, ignore_errors=True)
+    for relative in tracked(["ripcli", "tests", "fixtures", "docs", "pyproject.toml"]):
+        target = tree / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / relative, target)
+    tests = sorted({t for paths in targets.values() for t in paths})
+    lines = ["[mutmut]", "source_paths=ripcli", "only_mutate=", *[f"    {m}" for m in targets],
+             "pytest_add_cli_args_test_selection=", *[f"    {t}" for t in tests], "also_copy=", "    tests/",
+             "    fixtures/", "    docs/", "    pyproject.toml", "pytest_add_cli_args=", "    -p",
+             "    no:cacheprovider", "    -q", "use_git_change_detection=false", ""]
+    # pyproject.toml has no [tool.mutmut]: mutmut reads setup.cfg
+    (tree / "setup.cfg").write_text("\n".join(lines))
+
+
+def module_of(mutant: str) -> str:
+    """``ripcli.core.rips.x_f__mutmut_3`` -> ``ripcli/core/rips.py``."""
+    dotted = mutant.rsplit("__mutmut_", 1)[0]
+    parts = dotted.split(".")
+    while parts:
+        candidate = "/".join(parts) + ".py"
+        if (ROOT / candidate).exists():
+            return candidate
+        parts.pop()
+    return dotted
+
+
+def score(statuses: dict[str, str], equivalent: dict[str, str]) -> dict[str, Any]:
+    """Per module and in all: killed, survived, no tests, timeout, score and adjusted score."""
+    by_module: dict[str, Counter] = {}
+    survivors: dict[str, list[str]] = {}
+    for name, status in statuses.items():
+        module = module_of(name)
+        by_module.setdefault(module, Counter())[status] += 1
+        if status in ("survived", "no tests"):
+            survivors.setdefault(module, []).append(name)
+    rows = {}
+    for module, counts in sorted(by_module.items()):
+        killed = counts["killed"] + counts["timeout"]
+        alive = counts["survived"] + counts["no tests"]
+        equal = sum(name in equivalent for name in survivors.get(module, []))
+        rows[module] = {"mutants": sum(counts.values()), "killed": killed, "survived": counts["survived"],
+                        "no_tests": counts["no tests"], "timeout": counts["timeout"],
+                        "other": sum(v for k, v in counts.items()
+                                     if k not in ("killed", "timeout", "survived", "no tests")),
+                        "equivalent": equal,
+                        "score": killed / (killed + alive) if killed + alive else float("nan"),
+                        "adjusted": killed / (killed + alive - equal) if killed + alive - equal else float("nan"),
+                        "survivors": sorted(survivors.get(module, []))}
+    return rows
+
+
+def run_mutmut(tree: Path, jobs: int) -> tuple[dict[str, str], float, str]:
+    env = {**os.environ, "PYTHONPATH": "", "CI": ""}
+    started = time.time()
+    done = subprocess.run(["nice", sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)],
+                          cwd=tree, env=env, capture_output=True, text=True)
+    seconds = time.time() - started
+    listing = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=tree, env=env,
+                             capture_output=True, text=True)
+    statuses = {}
+    for line in listing.stdout.splitlines():
+        match = STATUS.match(line)
+        if match:
+            statuses[match["name"]] = match["status"]
+    tail = "\n".join((done.stdout + done.stderr).strip().splitlines()[-5:])
+    return statuses, seconds, tail
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once (default 2)")
+    parser.add_argument("modules", nargs="*", help=f"a subset of {', '.join(TARGETS)}")
+    args = parser.parse_args(argv)
+    unknown = [m for m in args.modules if m not in TARGETS]
+    if unknown:
+        print(f"bench.mutation: error: not a target: {', '.join(unknown)}", file=sys.stderr)
+        return 2
+    targets = {m: TARGETS[m] for m in args.modules} if args.modules else TARGETS
+    # one mutmut run per module, each against its own tests only (mutmut's test selection is global)
+    statuses, seconds = {}, 0.0
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    for module, tests in targets.items():
+        tree = OUT / "tree"
+        tree.mkdir(parents=True, exist_ok=True)
+        prepare({module: tests}, tree)
+        found, took, tail = run_mutmut(tree, args.jobs)
+        found = {name: status for name, status in found.items() if module_of(name) == module}
+        if not found or all(status == "not checked" for status in found.values()):
+            print(f"bench.mutation: error: mutmut reported no mutants of {module}; its output ended:\n{tail}",
+                  file=sys.stderr)
+            return 1
+        print(f"{module}: {sum(v in ('killed', 'timeout') for v in found.values())}/{len(found)} killed "
+              f"({took:.0f} s)", file=sys.stderr, flush=True)
+        statuses.update(found)
+        seconds += took
+        # written after every module, so a long run stopped part-way keeps the modules it finished
+        document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1),
+                    "targets": {m: targets[m] for m in targets if any(module_of(n) == m for n in statuses)},
+                    "bar": BAR, "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT),
+                    "complete": len(statuses) > 0 and all(any(module_of(n) == m for n in statuses) for m in targets)}
+        RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
+    for module, row in json.loads(RESULTS.read_text())["modules"].items():
+        print(f"{module}: {row['killed']}/{row['killed'] + row['survived'] + row['no_tests']} killed "
+              f"({row['score']:.0%}), {row['survived']} survived, {row['no_tests']} no tests")
+    print(f"wrote {RESULTS} ({seconds:.0f} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
