@@ -215,22 +215,6 @@ class SegmentPath(SegmentPoints):
         return int(np.count_nonzero(~self.accepted))
 
     @property
-    def oriented(self) -> bool:
-        """The path carries the tool's orientation, not only its position."""
-        return self.orientations is not None
-
-    def orientation_at(self, times: FloatArray) -> FloatArray:
-        """The tool's orientation at ``times`` (s), quaternions (m, 4): scipy's RotationSpline (cubic in
-        the rotation vector, continuous angular rate and acceleration) through the knots' orientations."""
-        if self.orientations is None:
-            raise ValueError("this reproduction is position-only: it has no orientation.")
-        from scipy.spatial.transform import Rotation, RotationSpline  # deferred: position-only paths
-
-        spline = RotationSpline(self.times, Rotation.from_quat(self.orientations))
-        at = np.clip(np.asarray(times, dtype=np.float64), self.times[0], self.times[-1])
-        return spline(at).as_quat()
-
-    @property
     def total_evaluations(self) -> int:
         return int(self.n_evaluations.sum())
 
