@@ -247,14 +247,16 @@ def read_csv_trace(path: str | os.PathLike[str], *, text: str | None = None, pla
         return _parse(path, handle, breaks, head)
 
 
-EXACT_SECONDS = 4e4  # s: below this, float(t) * 1e9 is within 0.01 ns of the decimal t * 1e9 (|t| 1e9 2^-52
-#                      < 0.01), so rounding it gives the exact ns wherever it is not near a half ns
+T_WIDTH = 32  # bytes of a t cell on the fast path (numpy.savetxt's %.18e: 24); one this long may be cut
+DECIMAL_DIGITS = 28  # the decimal context's precision: parse_seconds_ns's product is exact up to it
+TIME_BLOCK = 1 << 16  # t cells parsed at a time (bounds the string temporaries)
 
 
 def _parse_plain(path: Path, lines: io.TextIOBase) -> CsvTrace | None:
     """The fast path for the common file: no quote, every row exactly the header's cells, every cell a
-    finite number, |t| < EXACT_SECONDS away from a half ns, t strictly increasing, unit quaternions.
-    numpy.loadtxt (correctly rounded, as float() is) parses the rows after the header in one call; None
+    finite number, t strictly increasing, unit quaternions. numpy.loadtxt parses the rows after the
+    header in one call: positions as float64 (correctly rounded, as float() is), the t cells as bytes,
+    which :func:`_plain_times` turns into exact ns by the decimal rule of :func:`parse_seconds_ns`. None
     for any other file (not UTF-8 either), which :func:`_parse` then reads row by row and, if it is
     wrong, names the line and the fault."""
     line_no, header = 0, ""
@@ -266,48 +268,162 @@ def _parse_plain(path: Path, lines: io.TextIOBase) -> CsvTrace | None:
                 return None
         if '"' in header:
             return None
-        cells = header.rstrip("\r\n").split(_dialect(header).delimiter)
+        delimiter = _dialect(header).delimiter
+        cells = header.rstrip("\r\n").split(delimiter)
         t_col, dim_cols, turn_cols = _columns(path, line_no, cells)
+        if _holds_nul(path, lines):  # numpy's bytes drop a trailing NUL the row-by-row reader refuses
+            return None
+        layout = np.dtype([(f"c{i}", f"S{T_WIDTH}" if i == t_col else np.float64) for i in range(len(cells))])
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # numpy warns when no row follows the header: not plain
-            rows = np.loadtxt(lines, delimiter=_dialect(header).delimiter, comments=None, ndmin=2,
-                              dtype=np.float64)
+            rows = np.loadtxt(lines, delimiter=delimiter, comments=None, ndmin=1, dtype=layout)
     except (TraceError, ValueError, Warning):  # a bad header, a cell, a row's width, UnicodeDecodeError
         return None
-    if rows.shape[1] != len(cells):
+    if len(rows) < 2:
         return None
-    used = [t_col, *dim_cols, *turn_cols]
-    values = rows if used == list(range(rows.shape[1])) else rows[:, used]  # the common file: no copy
+    values = np.column_stack([rows[f"c{col}"] for col in (*dim_cols, *turn_cols)])
     if not np.all(np.isfinite(values)):
         return None
-    return _plain_trace(path, values, len(dim_cols), len(turn_cols))
+    times = _plain_times(rows[f"c{t_col}"])
+    del rows
+    if times is None:
+        return None
+    return _plain_trace(path, times, values, len(dim_cols), len(turn_cols))
 
 
-def _plain_trace(path: Path, values: NDArray[np.float64], n_dims: int, n_turns: int) -> CsvTrace | None:
-    """The trace of plain rows (t, position, orientation columns), or None where the row-by-row reader
-    must decide: times that need the decimal parse or do not increase, a non-unit quaternion, < 2 rows."""
-    if len(values) < 2 or not np.all(np.abs(values[:, 0]) < EXACT_SECONDS):
+def _holds_nul(path: Path, lines: io.TextIOBase) -> bool:
+    """True if the file (or stdin's text) has a NUL character anywhere (one pass in 1 MiB blocks)."""
+    if isinstance(lines, io.StringIO):
+        return "\x00" in lines.getvalue()
+    with path.open("rb") as raw:
+        return any(b"\x00" in block for block in iter(lambda: raw.read(1 << 20), b""))
+
+
+def _plain_times(cells: NDArray[np.bytes_]) -> NDArray[np.int64] | None:
+    """The t cells (bytes, as numpy.loadtxt keeps them) -> int64 ns, each equal to
+    ``parse_seconds_ns(cell.strip())``; None where the row-by-row reader must decide (a cell that is no
+    decimal number, is past +-9.2e9 s, or may have been cut at T_WIDTH). :func:`_decimal_ns` parses the
+    usual cells a block at a time; any cell it cannot prove goes through parse_seconds_ns itself."""
+    times = np.empty(len(cells), dtype=np.int64)
+    for start in range(0, len(cells), TIME_BLOCK):
+        block = np.ascontiguousarray(cells[start:start + TIME_BLOCK])
+        if np.any(np.strings.str_len(block) >= T_WIDTH):
+            return None
+        ns = _fixed_point_ns(block)
+        if ns is not None:
+            times[start:start + len(block)] = ns
+            continue
+        ns, proven = _decimal_ns(np.strings.strip(block))
+        for i in np.flatnonzero(~proven):
+            raw = bytes(block[i])
+            if not raw.isascii():
+                return None
+            try:
+                ns[i] = parse_seconds_ns(raw.decode("ascii").strip())
+            except (ValueError, ArithmeticError):  # not a number, or 1e12 s or more
+                return None
+            if not -MAX_NS <= int(ns[i]) <= MAX_NS:
+                return None
+        times[start:start + len(block)] = ns
+    return times
+
+
+def _fixed_point_ns(cells: NDArray[np.bytes_]) -> NDArray[np.int64] | None:
+    """The ns of cells a fixed format wrote (``%.3f``: every cell the same length, digits and one point
+    in the same column, < 9e9 s), column by column; None for any other block (:func:`_decimal_ns`).
+    The same decimal rule: digits down to the ns exactly, the next digit and any later non-zero one
+    round half to even."""
+    width = int(np.strings.str_len(cells[:1])[0])
+    if not 0 < width < cells.itemsize:
         return None
-    scaled = values[:, 0] * float(NS_PER_S)
-    nearest = np.rint(scaled)
-    if np.any(np.abs(scaled - nearest) >= 0.48):  # near a half ns: the decimal parse rounds it
+    matrix = cells.view(np.uint8).reshape(len(cells), cells.itemsize)
+    head = bytes(cells[0])
+    point = head.find(b".")
+    point = width if point < 0 else point
+    if point > 10 or np.any(matrix[:, width] != 0) or (point < width and np.any(matrix[:, point] != ord("."))):
         return None
-    times = nearest.astype(np.int64)
+    digits = [j for j in range(width) if j != point]
+    if not 0 < len(digits) <= DECIMAL_DIGITS or (point == 10 and np.any(matrix[:, 0] > ord("8"))):  # >= 9e9 s
+        return None
+    values = matrix[:, digits] - np.uint8(ord("0"))  # a byte below '0' wraps past 9
+    if np.any(values > 9):
+        return None
+    ns = np.zeros(len(cells), dtype=np.int64)
+    up = np.zeros(len(cells), dtype=bool)
+    for k, j in enumerate(digits):
+        power = (point - 1 - j if j < point else point - j) + 9
+        if power >= 0:
+            ns += values[:, k].astype(np.int64) * np.int64(10 ** power)
+        elif power == -1:
+            first = values[:, k]
+            later = np.any(values[:, k + 1:] != 0, axis=1)
+            up = (first > 5) | ((first == 5) & (later | (ns % 2 == 1)))
+    return ns + up
+
+
+def _decimal_ns(cells: NDArray[np.bytes_]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """(ns, proven) for cells of fewer than T_WIDTH bytes, whitespace stripped: where ``proven``, ns is
+    exactly ``parse_seconds_ns(cell)``. Proven: ``[+-]digits[.digits][(e|E)[+-]digits]`` (>= 1 mantissa
+    digit, <= 4 exponent digits, <= 28 significant digits, so that the row-by-row reader's Decimal
+    product, 28 digits, is exact too), |t| < 9.2e9 s. The rule is the decimal one: the digits are
+    shifted by the exponent + 9 places (no arithmetic on them), the integer ns are the digits before the
+    point, and the rest rounds them half to even (the first digit after the point, then any later
+    non-zero digit)."""
+    negative = np.strings.startswith(cells, b"-")
+    body = np.strings.slice(cells, (negative | np.strings.startswith(cells, b"+")).astype(np.intp), None)
+    mantissa, marker, exponent = np.strings.partition(np.strings.lower(body), b"e")
+    exp_negative = np.strings.startswith(exponent, b"-")
+    exp_digits = np.strings.slice(exponent, (exp_negative | np.strings.startswith(exponent, b"+")).astype(np.intp),
+                                  None)
+    has_exp = np.strings.str_len(marker) > 0
+    exp_ok = ~has_exp | (np.strings.isdigit(exp_digits) & (np.strings.str_len(exp_digits) <= 4))
+    shift = np.where(has_exp & exp_ok, exp_digits, b"0").astype(np.int64)
+    shift = np.where(exp_negative, -shift, shift)
+    head, _, fraction = np.strings.partition(mantissa, b".")
+    head_len, fraction_len = np.strings.str_len(head), np.strings.str_len(fraction)
+    proven = (exp_ok & (head_len + fraction_len > 0) & ((head_len == 0) | np.strings.isdigit(head))
+              & ((fraction_len == 0) | np.strings.isdigit(fraction)))
+    digits = np.strings.add(head, fraction)
+    significant = np.strings.lstrip(digits, b"0")
+    n_digits = np.strings.str_len(significant)
+    point = head_len + shift + 9 - (np.strings.str_len(digits) - n_digits)  # digits before the ns point
+    point = np.where(proven & (n_digits > 0), point, 0)
+    proven &= (point <= 19) & (n_digits <= DECIMAL_DIGITS)  # past int64 ns; a product Decimal rounds
+    point = np.where(proven, point, 0)
+    whole = np.strings.ljust(np.strings.slice(significant, 0, np.maximum(point, 0)), np.maximum(point, 0), b"0")
+    ns = np.where(point > 0, whole, b"0").astype(np.uint64)
+    rest = np.strings.slice(significant, np.maximum(point, 0), None)
+    first = np.strings.slice(rest, 0, 1).astype("S1").view(np.uint8).astype(np.int64) - ord("0")
+    first = np.where((point < 0) | (first < 0), 0, first)  # below the first dropped place: a 0 there
+    later = np.where(point < 0, n_digits > 0,
+                     np.strings.str_len(np.strings.rstrip(np.strings.slice(rest, 1, None), b"0")) > 0)
+    up = (first > 5) | ((first == 5) & (later | (ns % 2 == 1)))
+    proven &= ns < np.uint64(MAX_NS)
+    magnitude = np.where(proven, ns + up, 0).astype(np.int64)
+    return np.where(negative, -magnitude, magnitude), proven
+
+
+def _plain_trace(path: Path, times: NDArray[np.int64], values: NDArray[np.float64], n_dims: int,
+                 n_turns: int) -> CsvTrace | None:
+    """The trace of plain rows (exact ns; position, orientation columns), or None where the row-by-row
+    reader must decide: times that do not increase or span more than int64 ns, a non-unit quaternion."""
     if np.any(np.diff(times) <= 0):
         return None
     turns = None
     if n_turns:
-        turns = values[:, 1 + n_dims:]
+        turns = values[:, n_dims:]
         if n_turns == 4 and np.any(np.abs(np.linalg.norm(turns, axis=1) - 1.0) > UNIT_TOLERANCE):
             return None
         turns = _quaternions(np.ascontiguousarray(turns))
     origin = min(int(times[0]), 0)
     if origin < 0:
+        if int(times[-1]) - origin > MAX_NS:
+            return None
         warnings.warn(f"{path}: t starts at {_seconds(origin)} s, before 0; the clock origin is moved "
                       f"to the first sample (the log keeps the shift as clock_origin_ns)",
                       RipcliWarning, stacklevel=4)
         times -= np.int64(origin)
-    return CsvTrace(times, values[:, 1:1 + n_dims], n_dims, origin, turns)
+    return CsvTrace(times, values[:, :n_dims], n_dims, origin, turns)
 
 
 def _parse(path: Path, lines: io.TextIOBase, breaks: int, head: str) -> CsvTrace:

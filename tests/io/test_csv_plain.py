@@ -109,3 +109,103 @@ def test_not_utf8_is_named(tmp_path: Path) -> None:
     with pytest.raises(TraceError, match="not UTF-8"):
         read_csv_trace(path)
     np.testing.assert_equal(path.read_bytes(), b"t,x,y\n0,0,0\n0.1,\xff,1\n")
+
+
+# epoch-scale times (issue 28, goal 5): the fast path parses the t cells' digits itself; every way of
+# writing a decimal number of seconds must give parse_seconds_ns's ns, bit for bit
+
+def _render(value: Decimal, kind: str, places: int, plus: bool) -> str:
+    """``value`` s written as a program would: fixed with ``places`` decimals (Python's format rounds
+    half to even), an exponent with ``places`` mantissa decimals (``e+9`` as Decimal writes it, ``E+09``
+    as C's printf), or the shortest str."""
+    if kind == "fixed":
+        text = f"{value:.{places}f}"
+    elif kind == "exponent":
+        text = f"{value:.{places}e}"
+    elif kind == "printf":
+        mantissa, exponent = f"{value:.{places}E}".split("E")
+        text = f"{mantissa}E{exponent[0]}{int(exponent[1:]):02d}"
+    else:
+        text = str(value)
+    return "+" + text if plus and not text.startswith("-") else text
+
+
+_epochs = st.one_of(st.integers(1_600_000_000, 1_800_000_000), st.integers(0, 9_000_000_000),
+                    st.integers(-4_000_000_000, 0), st.integers(-100, 100))
+
+
+@settings(max_examples=200, deadline=None)
+@given(epoch=_epochs, fractions=st.lists(st.integers(0, 10**13 - 1), min_size=2, max_size=40, unique=True),
+       digits=st.integers(0, 13), kind=st.sampled_from(["fixed", "exponent", "printf", "str"]),
+       extra=st.integers(0, 4), mixed=st.booleans(), plus=st.booleans(),
+       ties=st.lists(st.integers(0, 10**9 - 1), max_size=4), spaces=st.booleans())
+def test_epoch_times_read_as_row_by_row(tmp_path_factory, epoch, fractions, digits, kind, extra, mixed, plus,
+                                        ties, spaces) -> None:
+    """Epoch seconds (and |t| up to 9e9 s, negative ones) with 0-17 decimals, signs, exponents (1.7e+9,
+    E+09), half-ns ties (x.yyyyyyyyy5: exactly half, and just past it), one format for the whole file
+    (the fixed-point columns) or one per cell: the fast path's ns are the row-by-row reader's."""
+    values = {Decimal(epoch) + Decimal(f % 10**digits) / 10**digits for f in fractions}
+    values |= {Decimal(epoch) + Decimal(f"0.{tie:09d}5") for tie in ties}          # exactly half a ns
+    values |= {Decimal(epoch) + Decimal(f"0.{tie:09d}5001") for tie in ties[:2]}   # just past half
+    decimals = max(digits, 10 if ties else 0, 13 if ties[:2] else 0) + extra
+    rng = np.random.default_rng(len(values))
+    lines = ["t,x,y"]
+    for k, value in enumerate(sorted(values)):
+        cell_kind = ["fixed", "exponent", "str", kind][int(rng.integers(4))] if mixed else kind
+        places = max(decimals + (len(str(abs(int(value)))) - 1 if cell_kind in ("exponent", "printf") else 0), 0)
+        cell = _render(value, cell_kind, places, plus)
+        lines.append(f"{' ' + cell + ' ' if spaces and k % 3 == 0 else cell},{k},{-k}")
+    path = tmp_path_factory.mktemp("epoch") / "trace.csv"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    _same(path)
+
+
+@pytest.mark.parametrize("cells", [
+    ["1700000000.000", "1700000000.001", "1700000000.002"],                 # the benchmark's format
+    ["1700000000.0000000005", "1700000000.0000000015", "1700000000.0000000025"],  # ties: 0, 2, 2 -> repeats
+    ["1700000000.0000000015", "1700000000.0000000025", "1700000000.0000000035"],  # ties: 2, 2: a repeat
+    ["1.700000000000000000e+09", "1.700000000001000000e+09", "1.700000000002000000e+09"],  # savetxt's %.18e
+    ["1.7e9", "1.7000000001E9", "+1.7000000002e+9"],
+    ["-1.5", "-.5", "0.25"],                                                 # negative: the origin moves
+    ["9223372036.854775806", "9223372036.854775807", "9223372036.8547758075"],  # int64's end
+    ["0", "1e-3", "12345678.9e-5"],
+    ["8999999999.999999999", "9000000000.000000000", "9000000000.000000001"],  # the fixed path's edge
+    ["-9000000000", "0", "1"],                                               # span past int64 from origin
+    ["1700000000.12345678901234567", "1700000000.123456789012345679", "1700000001"],  # long cells
+    ["1700000000.0\x00", "1700000000.1", "1700000000.2"],                   # a NUL after a number
+    ["1700000000.1234567885000000001", "1700000000.1234567895000000001", "1700000001"],  # 29 digits:
+    ["1700000000.12345678850000000010", "1700000000.5", "1700000000.6"],   # Decimal's 28 round twice
+    ["1.700000000123456717e+09", "1.700000000124456717e+09", "1.700000000125456717e+09"],  # %.18e
+    ["1700000000.1", "1700000000.2 ", "\t1700000000.3"],                     # whitespace
+    ["1700000000.1", "1700000000.2", "1_700000000.3"],                       # not a number
+    ["1700000000.1", "1700000000.2", "1e12"],                                # past MAX_EXPONENT
+])
+def test_epoch_cells_read_as_row_by_row(tmp_path: Path, cells: list[str]) -> None:
+    path = tmp_path / "trace.csv"
+    path.write_text("t,x,y\n" + "".join(f"{c},{k},{k}\n" for k, c in enumerate(cells)), encoding="utf-8")
+    _same(path)
+
+
+def test_epoch_seconds_take_the_fast_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The benchmark's file (epoch seconds, 3 places) and numpy.savetxt's %.18e are read by the fast path
+    (the row-by-row reader is not called) to the exact ns: 1.7e9 s is past float64's ns (2^-22 s apart)."""
+    from ripcli.io import csv_trace
+
+    def row_by_row(*args, **kwargs):
+        raise AssertionError("read row by row")
+
+    n = 3000
+    fixed = tmp_path / "fixed.csv"
+    fixed.write_text("t,x,y,z\n" + "".join(f"{1_700_000_000 + k // 1000}.{k % 1000:03d},{k},0.5,-1\n"
+                                            for k in range(n)))
+    saved = tmp_path / "saved.csv"
+    saved.write_text("t,x,y\n" + "".join(f"{Decimal(1_700_000_000) + Decimal(k) / 1000 + Decimal('1e-9'):.18e},"
+                                         f"{k},{k}\n" for k in range(n)))
+    expected = {fixed: [1_700_000_000_000_000_000 + 1_000_000 * k for k in range(n)],
+                saved: [1_700_000_000_000_000_001 + 1_000_000 * k for k in range(n)]}
+    reference = {path: read_csv_trace(path, plain=False).times_ns.tolist() for path in expected}
+    monkeypatch.setattr(csv_trace, "_parse", row_by_row)
+    for path, times in expected.items():
+        trace = read_csv_trace(path)
+        assert trace.times_ns.tolist() == times == reference[path]
+        assert trace.positions[:, 0].tolist() == list(range(n))
