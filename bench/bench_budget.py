@@ -3,13 +3,15 @@
 For budgets from the least a model can hold (its RIPs and one component per segment) upwards, and
 unbudgeted (what the criterion chooses), it reports:
 
-* ``line drawing``: four synthesised demonstrations (seeds 100-103, as bench_reproduce), the model's
+* ``line drawing``: four synthesised demonstrations (as bench_reproduce: development seeds 100-103 and
+  held-out 1000-1003, bench/splits.py), the model's
   doubles and the held-out log-likelihood per sample: every piece of every segment left out in turn,
   the segment refitted on the others with the same component cap, the piece scored (nats; higher is
   better);
-* ``LASA``: per shape of a subset, leave-one-demonstration-out: the discrete Frechet distance (mm) of
-  the robust reproduction to the held-out demonstration, and the 30-way (here: subset-way) recognition
-  decision's accuracy over the held-out demonstrations, models calibrated at the same budget.
+* ``LASA``: per shape of a subset (half of each part of the split), leave-one-demonstration-out: the
+  discrete Frechet distance (mm) of the robust reproduction to the left-out demonstration, and the
+  30-way (here: subset-way) recognition decision's accuracy over the left-out demonstrations, models
+  calibrated at the same budget; reported per part of the query's shape.
 
 A budget is "minimum + extra" doubles, so one row means the same slack for every model. The budgeted
 models reuse one unbudgeted characterisation per training set (``pipeline.budget_components`` and
@@ -27,14 +29,14 @@ from typing import Any
 
 import numpy as np
 
-from bench import lasa
+from bench import lasa, splits
+from bench.bench_reproduce import line_drawing_demos
 from ripcli import characterise as pipeline
 from ripcli import gmm
 from ripcli import recognise as recognition
 from ripcli import reproduce as R
 from ripcli.characterise.segmentation import resample_piece
 from ripcli.model import BehaviourModel
-from ripcli.simulate import scenarios
 
 EXTRAS = (0, 15, 30, 60, 120, None)   # doubles above the minimum; None: unbudgeted
 CONFIG = pipeline.CharacteriseConfig(calibrate=False)
@@ -67,22 +69,22 @@ def held_out(result: pipeline.Characterisation, caps: list[int | None]) -> float
     return float(statistics.median(values))
 
 
-def line_rows() -> list[dict[str, Any]]:
-    demos = [scenarios.synthesise(rng=np.random.default_rng(seed), rate=100.0) for seed in (100, 101, 102, 103)]
+def line_rows(part: str = splits.DEVELOPMENT) -> list[dict[str, Any]]:
+    demos = line_drawing_demos(part)  # bench_reproduce's: development 100-103, held-out 1000-1003
     result = pipeline.characterise(demos, CONFIG, rng=np.random.default_rng(1))
     rows = []
     for extra in EXTRAS:
         model, caps = budgeted(result, extra)
-        rows.append({"extra": extra, "doubles": model.n_doubles, "held_out": held_out(result, caps)})
+        rows.append({"part": part, "extra": extra, "doubles": model.n_doubles, "held_out": held_out(result, caps)})
     return rows
 
 
 def lasa_rows(quick: bool) -> list[dict[str, Any]]:
-    names = lasa.shape_names()
-    shapes = names[:: len(names) // LASA_SHAPES[quick]][:LASA_SHAPES[quick]]
+    shapes = splits.quick_lasa_shapes(LASA_SHAPES[quick] // 2)  # as many of each part (bench/splits.py)
     data = {shape: lasa.load_shape(shape) for shape in shapes}
-    frechet: dict[Any, list[float]] = {extra: [] for extra in EXTRAS}
-    right: dict[Any, int] = {extra: 0 for extra in EXTRAS}
+    parts = (splits.HELD_OUT, splits.DEVELOPMENT)
+    frechet: dict[Any, list[float]] = {(extra, part): [] for extra in EXTRAS for part in parts}
+    right: dict[Any, int] = {(extra, part): 0 for extra in EXTRAS for part in parts}
     doubles: dict[Any, list[int]] = {extra: [] for extra in EXTRAS}
     queries = 0
     for fold in LASA_FOLDS[quick]:
@@ -105,13 +107,15 @@ def lasa_rows(quick: bool) -> list[dict[str, Any]]:
                 _, path = R.reproduce(models[s], scene).sample(200.0)
                 ours = lasa.resample_arclength(path / lasa.MM, 100)
                 theirs = lasa.resample_arclength(held.positions, 100)
-                frechet[extra].append(float(lasa.discrete_frechet(ours, theirs)))
+                part = splits.lasa_part(shape)
+                frechet[extra, part].append(float(lasa.discrete_frechet(ours, theirs)))
                 decision = recognition.recognise_log(lasa.to_demonstration(held), models)
-                right[extra] += decision.winner == s
-        queries += len(shapes)
-    return [{"extra": extra, "doubles": statistics.median(doubles[extra]),
-             "frechet_mm": statistics.median(frechet[extra]), "frechet_mean_mm": statistics.fmean(frechet[extra]),
-             "accuracy": right[extra] / queries, "queries": queries} for extra in EXTRAS]
+                right[extra, part] += decision.winner == s
+        queries += len(shapes) // 2  # per part
+    return [{"part": part, "extra": extra, "doubles": statistics.median(doubles[extra]),
+             "frechet_mm": statistics.median(frechet[extra, part]),
+             "frechet_mean_mm": statistics.fmean(frechet[extra, part]),
+             "accuracy": right[extra, part] / queries, "queries": queries} for part in parts for extra in EXTRAS]
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -119,26 +123,29 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     with threadpool_limits(limits=1), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        line, shapes = line_rows(), lasa_rows(quick)
+        line = line_rows(splits.HELD_OUT) + line_rows(splits.DEVELOPMENT)
+        shapes = lasa_rows(quick)
 
     def label(extra: int | None) -> str:
         return "unbudgeted" if extra is None else f"minimum + {extra}"
 
-    md = ["Line drawing (4 demonstrations): doubles and median held-out log-likelihood per sample "
-          "(leave one piece out, same cap):", "",
-          "| budget | doubles | held-out nats/sample |", "|---|---|---|"]
-    md += [f"| {label(r['extra'])} | {r['doubles']} | {r['held_out']:.2f} |"
+    md = ["Line drawing (4 demonstrations; bench/splits.py: held-out part 1000-1003 first, development part "
+          "100-103 beside it): doubles and median left-out log-likelihood per sample (leave one piece out, "
+          "same cap):", "",
+          "| part | budget | doubles | left-out nats/sample |", "|---|---|---|---|"]
+    md += [f"| {r['part']} | {label(r['extra'])} | {r['doubles']} | {r['held_out']:.2f} |"
            for r in line]
-    md += ["", f"LASA ({LASA_SHAPES[quick]} shapes, folds {', '.join(map(str, LASA_FOLDS[quick]))}; "
-               f"{shapes[0]['queries']} held-out demonstrations): median doubles, robust reproduction's discrete "
-               f"Frechet distance to the held-out demonstration (mm), recognition decision among the subset:", "",
-           "| budget | doubles (median) | Frechet mm median | Frechet mm mean | recognition accuracy |",
-           "|---|---|---|---|---|"]
-    md += [f"| {label(r['extra'])} | {r['doubles']:.0f} | {r['frechet_mm']:.2f} | "
+    md += ["", f"LASA ({LASA_SHAPES[quick]} shapes, half of each part of the split, folds "
+               f"{', '.join(map(str, LASA_FOLDS[quick]))}; {shapes[0]['queries']} left-out demonstrations per "
+               "part): median doubles (all shapes), robust reproduction's discrete Frechet distance to the "
+               "left-out demonstration (mm), recognition decision among the subset, per part of the query's shape:",
+           "", "| part | budget | doubles (median) | Frechet mm median | Frechet mm mean | recognition accuracy |",
+           "|---|---|---|---|---|---|"]
+    md += [f"| {r['part']} | {label(r['extra'])} | {r['doubles']:.0f} | {r['frechet_mm']:.2f} | "
            f"{r['frechet_mean_mm']:.2f} | {r['accuracy']:.3f} |" for r in shapes]
     return {"title": "Model size budget (characterise --max-doubles)",
-            "goal": "held-out likelihood, LASA Frechet and recognition accuracy against the budget (issue 15; "
-                    "a comparison, no pass mark)",
+            "goal": "left-out likelihood, LASA Frechet and recognition accuracy against the budget (issue 15; "
+                    "a comparison, no pass mark; per part of the development / held-out split)",
             "met": None, "markdown": "\n".join(md), "line_drawing": line, "lasa": shapes}
 
 

@@ -11,7 +11,8 @@ demonstrations and one ``slow`` one (seed 2000 + seed) against one each of ``shr
 ``square``; AUC of the log-likelihoods, and how many correct / slow logs pass the model's default
 threshold and how many wrong ones do.
 
-Run ``python -m bench.run [--quick] --only loops`` (quick: 3 scenarios x 3 seeds; full: 4 x 10).
+Run ``python -m bench.run [--quick] --only loops`` (quick: 3 scenarios x 1 development + 2 held-out seeds;
+full: 4 x (10 + 10); bench/splits.py: the verdict on the held-out seeds 1000-1009, development 0-9 beside it).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import splits
 from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
 from ripcli import reproduce as R
@@ -40,17 +42,25 @@ def _post(demo: Any) -> np.ndarray:
     return demo.fiducials["post"].positions[0]
 
 
+def _rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """(demonstrations, test logs, scene): a development seed's older streams (seed, 2000 + seed,
+    1000 + seed), a held-out seed's own keyed streams (bench/splits.py)."""
+    if splits.seed_part(seed) == splits.DEVELOPMENT:
+        return (np.random.default_rng(seed), np.random.default_rng(2000 + seed),
+                np.random.default_rng(1000 + seed))
+    return tuple(splits.held_out_rng(splits.LOOPS_KEY, seed, stream) for stream in range(3))
+
+
 def one(scenario: str, seed: int) -> dict[str, dict[str, float]]:
-    rng = np.random.default_rng(seed)
+    rng, test_rng, scene_rng = _rngs(seed)
     demos = [loops.synthesise_loop(scenario, rng=rng) for _ in range(N_DEMOS)]
     radii = [loops.loop_measures(d.positions, _post(d))[0] for d in demos]
     radius, mean_radius = float(np.median(radii)), float(np.mean(radii))
     arc = float(np.median([loops.loop_measures(d.positions, _post(d), radius)[1] for d in demos]))
-    test_rng = np.random.default_rng(2000 + seed)
     correct = [loops.synthesise_loop(scenario, rng=test_rng) for _ in range(2)]
     correct.append(loops.synthesise_loop(scenario, rng=test_rng, variant="slow"))
     wrong = [loops.synthesise_loop(scenario, rng=test_rng, variant=v) for v in ("shrunk", "partial", "square")]
-    scene = loops.random_loop_scene(np.random.default_rng(1000 + seed), loops.LOOP_SCENARIOS[scenario][0])
+    scene = loops.random_loop_scene(scene_rng, loops.LOOP_SCENARIOS[scenario][0])
     out = {}
     for align in ALIGNS:
         model = pipeline.characterise(demos, pipeline.CharacteriseConfig(align=align),
@@ -70,12 +80,14 @@ def one(scenario: str, seed: int) -> dict[str, dict[str, float]]:
 
 def run(quick: bool = False) -> dict[str, Any]:
     scenarios = ("loop-2d-15", "loop-2d-30", "loop-3d-30") if quick else tuple(loops.LOOP_SCENARIOS)
-    seeds = range(3) if quick else range(10)
-    rows, met = [], True
+    parts = {part: seeds[:(1 if part == splits.DEVELOPMENT else 2) if quick else None]
+             for part, seeds in splits.LOOPS_SEEDS.items()}  # quick: 1 development seed, 2 held out
+    rows, met, development_met = [], True, True
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for scenario in scenarios:
-            results = [one(scenario, seed) for seed in seeds]
+        for scenario, part in ((scenario, part) for part in (splits.HELD_OUT, splits.DEVELOPMENT)
+                               for scenario in scenarios):
+            results = [one(scenario, seed) for seed in parts[part]]
             for align in ALIGNS:
                 ratios = np.array([res[align]["ratio"] for res in results])
                 mean_ratios = np.array([res[align]["mean_ratio"] for res in results])
@@ -86,25 +98,34 @@ def run(quick: bool = False) -> dict[str, Any]:
                 correct = sum(res[align]["correct_ok"] for res in results)
                 wrong = sum(res[align]["wrong_ok"] for res in results)
                 doubles = np.median([res[align]["doubles"] for res in results])
-                rows.append(f"| {scenario} | {align} | {ratios.min():.3f} / {np.median(ratios):.3f} | "
+                rows.append(f"| {part} | {scenario} | {align} | {ratios.min():.3f} / {np.median(ratios):.3f} | "
                             f"{mean_ratios.min():.3f} / {np.median(mean_ratios):.3f} | "
                             f"{arcs.min():.2f} / {np.median(arcs):.2f} | {_auc(good, bad):.3f} | "
                             f"{correct:.0f}/{2 * len(results)} | {slow:.0f}/{len(results)} | "
                             f"{wrong:.0f}/{3 * len(results)} | {doubles:.0f} |")
                 if align == "dtw":
-                    met &= bool(ratios.min() >= RADIUS_GOAL and arcs.min() >= 0.97 and slow == len(results)
-                                and wrong == 0)
+                    ok = bool(ratios.min() >= RADIUS_GOAL and arcs.min() >= 0.97 and slow == len(results)
+                              and wrong == 0)
+                    if part == splits.HELD_OUT:
+                        met &= ok
+                    else:
+                        development_met &= ok
+    seeds = {part: f"{min(s)}-{max(s)}" if len(s) > 1 else str(s[0]) for part, s in parts.items()}
     markdown = "\n".join([
-        f"Seeds {seeds.start}-{seeds.stop - 1}, {N_DEMOS} demonstrations each; radius ratio = reproduced / "
+        f"Held-out seeds {seeds[splits.HELD_OUT]} (the verdict), development seeds {seeds[splits.DEVELOPMENT]} "
+        f"(beside it; bench/splits.py), {N_DEMOS} demonstrations each; radius ratio = reproduced / "
         "demonstrations' median radius; arc = arc swept within 20 % of that radius / the demonstrations' median.",
         "",
-        "| scenario | align | radius / median radius, min / median | radius / mean radius, min / median "
+        "| part | scenario | align | radius / median radius, min / median | radius / mean radius, min / median "
         "| arc ratio min / median | AUC vs wrong | correct accepted "
         "| slow accepted | wrong accepted | doubles (median) |",
-        "|---|---|---|---|---|---|---|---|---|---|", *rows])
+        "|---|---|---|---|---|---|---|---|---|---|---|", *rows])
+    development = "holds" if development_met else "fails"
     return {"title": "Loops whose timing varies: aligned against unaligned",
             "goal": f"aligned: radius >= {RADIUS_GOAL}x the demonstrations' median and the full arc in every "
-                    "seed; the slow correct log accepted, no wrong shape", "met": met, "markdown": markdown}
+                    f"held-out seed ({seeds[splits.HELD_OUT]}; on the development seeds it {development}); the "
+                    "slow correct log accepted, no wrong shape", "met": met, "markdown": markdown,
+            "development_met": development_met}
 
 
 if __name__ == "__main__":

@@ -11,7 +11,12 @@ RIP at the line's ends. Recognition: 6 held-out turned demonstrations (seeds 500
 the line drawn in the sheet's other corner (``line-elsewhere``, seeds 600-605), under the oriented
 model's default threshold.
 
-Run ``python -m bench.bench_oriented [--quick] [--json]`` (quick: 4 scenes, 3 + 3 logs).
+The verdict is taken on a held-out part (bench/splits.py: new demonstrations 1000-1005, scenes 1000-1011,
+logs 1100-1105 and 1200-1205, each kind from its own keyed stream), the development part above (the
+seeds the section was built on) beside it.
+
+Run ``python -m bench.bench_oriented [--quick] [--json]`` (quick: held out 4 scenes, 3 + 3 logs;
+development 2 scenes, 2 + 2 logs).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import splits
 from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
 from ripcli import reproduce as R
@@ -31,16 +37,12 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.model import BehaviourModel
 from ripcli.simulate import scenarios
 
-DEMO_SEEDS = tuple(range(300, 306))
-SCENE_SEEDS = tuple(range(4000, 4012))
-HELD_OUT_SEEDS = tuple(range(500, 506))
-ELSEWHERE_SEEDS = tuple(range(600, 606))
 GOAL_M = 0.001
 RATE = 100.0
 
 
-def turned_demo(seed: int, variant: str = "correct") -> Demonstration:
-    return scenarios.synthesise(rng=np.random.default_rng(seed), rate=RATE, variant=variant, turn_objects=True)
+def turned_demo(rng: np.random.Generator, variant: str = "correct") -> Demonstration:
+    return scenarios.synthesise(rng=rng, rate=RATE, variant=variant, turn_objects=True)
 
 
 def without_orientations(demo: Demonstration) -> Demonstration:
@@ -55,9 +57,9 @@ def characterise(demos: list[Demonstration], name: str, calibrate: bool) -> Beha
     return pipeline.characterise(demos, config, rng=np.random.default_rng(1), name=name).model
 
 
-def line_end_errors(model: BehaviourModel, scene_seed: int, oriented: bool) -> tuple[float, float]:
+def line_end_errors(model: BehaviourModel, scene_rng: np.random.Generator, oriented: bool) -> tuple[float, float]:
     """m: distance from the true line start and end to the nearest point of the reproduced path."""
-    positions, yaw = scenarios.random_turned_scene(np.random.default_rng(scene_seed))
+    positions, yaw = scenarios.random_turned_scene(scene_rng)
     orientations = {"paper": scenarios.yaw_quaternion(yaw)} if oriented else None
     result = R.reproduce(model, positions, orientations=orientations)
     _, path = result.sample(1000.0)
@@ -65,11 +67,25 @@ def line_end_errors(model: BehaviourModel, scene_seed: int, oriented: bool) -> t
     return tuple(float(np.linalg.norm(path - point, axis=1).min()) for point in (start, end))  # type: ignore
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    scene_seeds = SCENE_SEEDS[:4] if quick else SCENE_SEEDS
-    held_out = HELD_OUT_SEEDS[:3] if quick else HELD_OUT_SEEDS
-    elsewhere = ELSEWHERE_SEEDS[:3] if quick else ELSEWHERE_SEEDS
-    demos = [turned_demo(seed) for seed in DEMO_SEEDS]
+STREAMS = {"demos": 0, "scenes": 1, "correct": 2, "elsewhere": 3}
+
+
+def draw(part: str, kind: str, seed: int) -> np.random.Generator:
+    """A development seed's older ``default_rng(seed)``; a held-out seed's own keyed stream per kind
+    (bench/splits.py: held-out demonstrations 1000-1005 and scenes 1000-1011 share numbers, not draws)."""
+    if part == splits.DEVELOPMENT:
+        return np.random.default_rng(seed)
+    return splits.held_out_rng(splits.ORIENTED_KEY, seed, STREAMS[kind])
+
+
+def measure(part: str, quick: bool) -> dict[str, Any]:
+    """Both models from one part's demonstrations, reproduced in its scenes, recognising its logs."""
+    seeds = splits.ORIENTED_SEEDS[part]
+    n_scenes, n_logs = (4, 3) if part == splits.HELD_OUT else (2, 2)
+    scene_seeds = seeds["scenes"][:n_scenes] if quick else seeds["scenes"]
+    held_out = seeds["correct"][:n_logs] if quick else seeds["correct"]
+    elsewhere = seeds["elsewhere"][:n_logs] if quick else seeds["elsewhere"]
+    demos = [turned_demo(draw(part, "demos", seed)) for seed in seeds["demos"]]
     yaws = [float(np.degrees(scenarios.paper_yaw({"paper": d.fiducials["paper"].orientations[0]}))) for d in demos]
     started = time.perf_counter()
     oriented = characterise(demos, "turned-paper", calibrate=True)
@@ -77,45 +93,60 @@ def run(quick: bool = False) -> dict[str, Any]:
     points = characterise([without_orientations(d) for d in demos], "turned-paper-points", calibrate=False)
     rows, errors = [], {"oriented": [], "points": []}
     for seed in scene_seeds:
-        _, yaw = scenarios.random_turned_scene(np.random.default_rng(seed))
-        e_o = line_end_errors(oriented, seed, oriented=True)
-        e_p = line_end_errors(points, seed, oriented=False)
+        _, yaw = scenarios.random_turned_scene(draw(part, "scenes", seed))
+        e_o = line_end_errors(oriented, draw(part, "scenes", seed), oriented=True)
+        e_p = line_end_errors(points, draw(part, "scenes", seed), oriented=False)
         errors["oriented"] += list(e_o)
         errors["points"] += list(e_p)
-        rows.append(f"| {seed} | {np.degrees(yaw):.0f} | {e_o[0] * 1000:.2f} / {e_o[1] * 1000:.2f} | "
+        rows.append(f"| {part} | {seed} | {np.degrees(yaw):.0f} | {e_o[0] * 1000:.2f} / {e_o[1] * 1000:.2f} | "
                     f"{e_p[0] * 1000:.1f} / {e_p[1] * 1000:.1f} |")
     decisions = {"held-out": [], "line-elsewhere": []}
-    for label, seeds, variant in (("held-out", held_out, "correct"), ("line-elsewhere", elsewhere, "line-elsewhere")):
-        for seed in seeds:
-            decision = recognition.recognise_log(turned_demo(seed, variant), [oriented])
+    for label, kind, variant in (("held-out", "correct", "correct"), ("line-elsewhere", "elsewhere", "line-elsewhere")):
+        for seed in {"correct": held_out, "elsewhere": elsewhere}[kind]:
+            decision = recognition.recognise_log(turned_demo(draw(part, kind, seed), variant), [oriented])
             decisions[label].append((decision.winner == 0, decision.results[0].score.log_likelihood))
-    worst_o, worst_p = max(errors["oriented"]), max(errors["points"])
+    worst_o = max(errors["oriented"])
     recognised = sum(ok for ok, _ in decisions["held-out"])
     rejected = sum(not ok for ok, _ in decisions["line-elsewhere"])
-    frames = ", ".join(f"{r.label}" for r in oriented.rips)
-    markdown = "\n".join([
-        f"Demonstration yaws (deg): {', '.join(f'{y:.0f}' for y in yaws)}. Oriented model's RIPs: {frames}.",
-        "",
-        "| scene seed | yaw deg | oriented: start / end error mm | point-only: start / end error mm |",
-        "|---|---|---|---|", *rows, "",
-        "| logs | recognised by the oriented model | log-likelihoods |",
-        "|---|---|---|",
-        *(f"| {label} ({len(v)}) | {sum(ok for ok, _ in v)} | {', '.join(f'{s:.1f}' for _, s in v)} |"
-          for label, v in decisions.items()),
-    ])
+    return {"part": part, "yaws": yaws, "rips": ", ".join(f"{r.label}" for r in oriented.rips), "rows": rows,
+            "decisions": decisions, "errors": errors, "learn_s": learn_s,
+            "met": worst_o <= GOAL_M and recognised == len(held_out) and rejected == len(elsewhere),
+            "recognised": f"{recognised}/{len(held_out)}", "rejected": f"{rejected}/{len(elsewhere)}",
+            "worst_mm": worst_o * 1000}
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    parts = {part: measure(part, quick) for part in (splits.HELD_OUT, splits.DEVELOPMENT)}
+    test, development = parts[splits.HELD_OUT], parts[splits.DEVELOPMENT]
+    errors = test["errors"]
+    worst_o, worst_p = max(errors["oriented"]), max(errors["points"])
+    lines = ["The verdict on held-out demonstrations, scenes and logs (new seeds, bench/splits.py); the "
+             "development part (demonstrations 300-305, scenes 4000-, logs 500-, 600-) beside it."]
+    for part, m in parts.items():
+        lines += ["", f"{part}: demonstration yaws (deg): {', '.join(f'{y:.0f}' for y in m['yaws'])}. Oriented "
+                      f"model's RIPs: {m['rips']}."]
+    lines += ["", "| part | scene seed | yaw deg | oriented: start / end error mm | point-only: start / end error mm |",
+              "|---|---|---|---|---|", *test["rows"], *development["rows"], "",
+              "| part | logs | recognised by the oriented model | log-likelihoods |", "|---|---|---|---|"]
+    lines += [f"| {part} | {label} ({len(v)}) | {sum(ok for ok, _ in v)} | {', '.join(f'{s:.1f}' for _, s in v)} |"
+              for part, m in parts.items() for label, v in m["decisions"].items()]
     return {
         "title": "Oriented fiducials: the paper turned on the table",
         "goal": f"oriented model's line ends within {GOAL_M * 1000:.0f} mm in every new scene; held-out "
-                f"recognised, line-elsewhere rejected",
-        "met": worst_o <= GOAL_M and recognised == len(held_out) and rejected == len(elsewhere),
-        "markdown": markdown,
+                f"recognised, line-elsewhere rejected (held-out part: worst {test['worst_mm']:.2f} mm, "
+                f"{test['recognised']} recognised, {test['rejected']} rejected; development part: worst "
+                f"{development['worst_mm']:.2f} mm, {development['recognised']}, {development['rejected']})",
+        "met": test["met"],
+        "development_met": development["met"],
+        "markdown": "\n".join(lines),
         "oriented_worst_mm": round(worst_o * 1000, 3),
         "oriented_median_mm": round(float(np.median(errors["oriented"])) * 1000, 3),
         "point_only_worst_mm": round(worst_p * 1000, 1),
         "point_only_median_mm": round(float(np.median(errors["points"])) * 1000, 1),
-        "held_out_recognised": f"{recognised}/{len(held_out)}",
-        "line_elsewhere_rejected": f"{rejected}/{len(elsewhere)}",
-        "characterise_s": round(learn_s, 1),
+        "held_out_recognised": test["recognised"],
+        "line_elsewhere_rejected": test["rejected"],
+        "development_worst_mm": round(development["worst_mm"], 3),
+        "characterise_s": round(test["learn_s"], 1),
     }
 
 

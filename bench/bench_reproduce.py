@@ -18,6 +18,11 @@ rim given as 444 ball obstacles: the extra cost term of section 1). A second tab
 three on a two-route model (half the demonstrations pass left of the line, half right), where the
 mean path runs through the empty middle.
 
+The outcome specification is judged on a held-out part (bench/splits.py): a model characterised from
+new demonstrations (1000-1003) reproduced once in 12 new scenes (1000-1011; quick: 2, robust+wall 1),
+by robust and robust+wall; the development part above (the model and scenes that chose the join
+low-pass) is beside it. The timing goals tune nothing and stay on the development part.
+
 Run ``python -m bench.bench_reproduce [--quick] [--json]``.
 """
 
@@ -32,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import noise
+from bench import noise, splits
 from ripcli import characterise as pipeline
 from ripcli import reproduce as R
 from ripcli.core.normalisation import FULL
@@ -51,14 +56,32 @@ SPECIFICATION = {"robust": {"dipped": 12, "wall_crossings": 0, "skipped": 0, "ma
 # RATCHET, not a specification: max tracking error no worse than measured before the compact mixtures
 # (0.7 mm, the implementation's own figure then); a regression guard that may be lowered, never raised.
 RATCHET = {"robust": {"max_tracking_mm": 0.7}, "robust+wall": {"max_tracking_mm": 0.7}}
-DEMO_SEEDS = (100, 101, 102, 103)
-SCENE_SEEDS = tuple(range(2024, 2036))
+DEMO_SEEDS = splits.REPRODUCE_SEEDS[splits.DEVELOPMENT]
+SCENE_SEEDS = splits.REPRODUCE_SCENES[splits.DEVELOPMENT]
 METHODS = ("robust", "literal", "gmr", "robust+wall")
 SLOW = ("literal", "robust+wall")  # about 1-2 s each: fewer scenes and repeats
 
 
-def line_drawing_model() -> BehaviourModel:
-    demos = [scenarios.synthesise(rng=np.random.default_rng(seed), rate=100.0) for seed in DEMO_SEEDS]
+def line_drawing_demos(part: str = splits.DEVELOPMENT) -> list:
+    """The line-drawing model's 4 demonstrations of a part (bench/splits.py): development seeds 100-103
+    (``default_rng(seed)``), held-out 1000-1003 (keyed streams)."""
+    return [scenarios.synthesise(rng=line_drawing_rng(part, seed, 0), rate=100.0)
+            for seed in splits.REPRODUCE_SEEDS[part]]
+
+
+def line_drawing_rng(part: str, seed: int, stream: int) -> np.random.Generator:
+    """Stream 0: a demonstration, 1: a scene."""
+    if part == splits.DEVELOPMENT:
+        return np.random.default_rng(seed)
+    return splits.held_out_rng(splits.REPRODUCE_KEY, seed, stream)
+
+
+def line_drawing_scenes(part: str, count: int | None = None) -> list[dict]:
+    return [scenarios.random_scene(line_drawing_rng(part, seed, 1)) for seed in splits.REPRODUCE_SCENES[part][:count]]
+
+
+def line_drawing_model(part: str = splits.DEVELOPMENT) -> BehaviourModel:
+    demos = line_drawing_demos(part)
     config = pipeline.CharacteriseConfig(calibrate=False)  # calibration serves recognition only
     return pipeline.characterise(demos, config, rng=np.random.default_rng(1), name="line-drawing").model
 
@@ -102,18 +125,19 @@ def min_log_density(model: BehaviourModel, result: R.Reproduction) -> float:
     return min(values)
 
 
-def interleaved_timings(model: BehaviourModel, scenes: list[dict], repeats: dict[str, int],
-                        n_scenes: dict[str, int]) -> tuple[dict[str, list[list[float]]], dict[tuple[str, int], Any]]:
+def interleaved_timings(model: BehaviourModel, scenes: list[dict], repeats: dict[str, int], n_scenes: dict[str, int],
+                        methods: tuple[str, ...] = METHODS) -> tuple[dict[str, list[list[float]]],
+                                                                   dict[tuple[str, int], Any]]:
     """CPU seconds of every method's reproductions, per repeat and scene, and the last result per
     (method, scene): repeat by repeat, each repeat running every scene and every method in turn, so a
     shared machine's drifting load hits the methods alike and a ratio can be taken repeat by repeat
     (timed one method after another, the robust / GMR ratio ranged 2.6-4.7 over runs of the same code)."""
-    makers = {method: reproducer(method) for method in METHODS}
-    seconds: dict[str, list[list[float]]] = {method: [[] for _ in range(repeats[method])] for method in METHODS}
+    makers = {method: reproducer(method) for method in methods}
+    seconds: dict[str, list[list[float]]] = {method: [[] for _ in range(repeats[method])] for method in methods}
     results: dict[tuple[str, int], Any] = {}
     for r in range(max(repeats.values())):
         for k, scene in enumerate(scenes):
-            for method in METHODS:
+            for method in methods:
                 if k < n_scenes[method] and r < repeats[method]:
                     times, results[method, k] = timed(lambda s=scene, f=makers[method]: f(model, s), 1)
                     seconds[method][r] += times
@@ -121,12 +145,12 @@ def interleaved_timings(model: BehaviourModel, scenes: list[dict], repeats: dict
 
 
 def line_drawing_rows(model: BehaviourModel, scenes: list[dict], repeats: dict[str, int],
-                      n_scenes: dict[str, int]) -> list[dict]:
+                      n_scenes: dict[str, int], methods: tuple[str, ...] = METHODS) -> list[dict]:
     """Every method on its first ``n_scenes[method]`` scenes, each reproduction timed ``repeats[method]`` times
     (:func:`interleaved_timings`), and the outcomes of executing each scene's path on the stylus."""
     rows = []
-    timings, results = interleaved_timings(model, scenes, repeats, n_scenes)
-    for method in METHODS:
+    timings, results = interleaved_timings(model, scenes, repeats, n_scenes, methods)
+    for method in methods:
         seconds, outcomes = [t for repeat in timings[method] for t in repeat], []
         for k, scene in enumerate(scenes[:n_scenes[method]]):
             result = results[method, k]
@@ -195,7 +219,8 @@ def two_route_rows(repeats: int) -> list[dict]:
 # --------------------------------------------------------------------------------------------------
 
 
-def markdown(line_rows: list[dict], route_rows: list[dict], n_segments: int, n_components: list[int]) -> str:
+def markdown(line_rows: list[dict], route_rows: list[dict], n_segments: int, n_components: list[int],
+             held_rows: list[dict]) -> str:
     robust = line_rows[0]["median_ms"]
     out = [f"Line-drawing model: {n_segments} segments, components per segment {n_components}, "
            "100 points per segment; new scenes (timings: CPU time of reproductions, over scenes x repeats). "
@@ -209,6 +234,13 @@ def markdown(line_rows: list[dict], route_rows: list[dict], n_segments: int, n_c
                    f"{r['evaluations']:.0f} | {r['dipped']}/{r['scenes']} | {r['wall_crossings']} | "
                    f"{r['max_line_error_mm']:.2f} | {r['skipped']} | {r['max_tracking_mm']:.1f} | "
                    f"{r['worst_min_log_density']:.1f} |")
+    out += ["", "Held-out part (bench/splits.py: a model from demonstrations 1000-1003, new scenes 1000-; the "
+            "specification's verdict), one reproduction per scene:", "",
+            "| method | scenes | dipped | wall crossings | max line error mm | skipped points | max tracking mm | "
+            "worst min log p |", "|---|---|---|---|---|---|---|---|"]
+    out += [f"| {r['method']} | {r['scenes']} | {r['dipped']}/{r['scenes']} | {r['wall_crossings']} | "
+            f"{r['max_line_error_mm']:.2f} | {r['skipped']} | {r['max_tracking_mm']:.1f} | "
+            f"{r['worst_min_log_density']:.1f} |" for r in held_rows]
     out += ["", "Two-route model (half the demonstrations bow 5 cm left, half right):", "",
             "| method | median ms | min log p along path | least lateral offset mm | one route |",
             "|---|---|---|---|---|"]
@@ -218,10 +250,32 @@ def markdown(line_rows: list[dict], route_rows: list[dict], n_segments: int, n_c
     return "\n".join(out) + "\n"
 
 
+def specified(rows: dict[str, dict]) -> bool:
+    """Every robust and robust+wall outcome meets SPECIFICATION (dips counted per 12 scenes)."""
+    return all(rows[m]["dipped"] == ref["dipped"] * rows[m]["scenes"] // 12 and
+               rows[m]["wall_crossings"] == ref["wall_crossings"] and rows[m]["skipped"] == ref["skipped"] and
+               rows[m]["max_line_error_mm"] <= ref["max_line_error_mm"] for m, ref in SPECIFICATION.items())
+
+
+def held_out_rows(quick: bool) -> list[dict]:
+    """The specification's methods on the held-out part (bench/splits.py): a model from new demonstrations
+    (1000-1003) reproduced in new scenes (1000-1011; quick: robust 2, robust+wall 1), once each."""
+    model = line_drawing_model(splits.HELD_OUT)
+    scenes = line_drawing_scenes(splits.HELD_OUT, 2 if quick else None)
+    methods = tuple(SPECIFICATION)
+    n_scenes = {m: (1 if m in SLOW else 2) if quick else len(scenes) for m in methods}
+    return line_drawing_rows(model, scenes, dict.fromkeys(methods, 1), n_scenes, methods)
+
+
+def outcome_text(rows: dict[str, dict]) -> str:
+    return "; ".join(f"{m} {rows[m]['dipped']}/{rows[m]['scenes']} dipped, {rows[m]['wall_crossings']} wall, "
+                     f"{rows[m]['skipped']} skipped, line ends <= {rows[m]['max_line_error_mm']:.2f} mm"
+                     for m in SPECIFICATION)
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     model = line_drawing_model()
-    seeds = SCENE_SEEDS[:4] if quick else SCENE_SEEDS
-    scenes = [scenarios.random_scene(np.random.default_rng(seed)) for seed in seeds]
+    scenes = line_drawing_scenes(splits.DEVELOPMENT, 4 if quick else None)
     repeats = {m: (1 if quick else 3) if m in SLOW else (3 if quick else 7) for m in METHODS}
     n_scenes = {m: 2 if quick and m in SLOW else len(scenes) for m in METHODS}
     line_rows = line_drawing_rows(model, scenes, repeats, n_scenes)
@@ -234,10 +288,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     over_gmr = noise.paired_ratio([sum(repeat) for repeat in rows["robust"]["per_repeat_s"]],
                                   [sum(repeat) for repeat in rows["gmr"]["per_repeat_s"]])
     ratio = over_gmr.median
-    specified = all(rows[m]["dipped"] == ref["dipped"] * rows[m]["scenes"] // 12 and
-                    rows[m]["wall_crossings"] == ref["wall_crossings"] and rows[m]["skipped"] == ref["skipped"] and
-                    rows[m]["max_line_error_mm"] <= ref["max_line_error_mm"]
-                    for m, ref in SPECIFICATION.items()) if not quick else None
+    held = {row["method"]: row for row in held_out_rows(quick)}
+    verdict = specified(held) if not quick else None  # the held-out part decides; development beside it
+    development = "holds" if specified(rows) else "fails"
     ratchet = all(rows[m]["max_tracking_mm"] <= ref["max_tracking_mm"]
                   for m, ref in RATCHET.items()) if not quick else None
     return {
@@ -248,12 +301,15 @@ def run(quick: bool = False) -> dict[str, Any]:
         "goals": [(f"robust line-drawing reproduction <= {GOAL_GMR_RATIO:g}x the GMR mean path's time on the "
                    f"same scenes, repeat by repeat ({noise.claim(over_gmr, GOAL_GMR_RATIO)})",
                    noise.at_most(over_gmr, GOAL_GMR_RATIO)),
-                  ("every robust and robust+wall outcome (12 scenes): 12/12 dipped, 0 wall crossings, 0 "
-                   "skipped points, line ends <= 0.5 mm", specified),
+                  ("every robust and robust+wall outcome on the held-out part (a model from demonstrations "
+                   "1000-1003, 12 new scenes; bench/splits.py): 12/12 dipped, 0 wall crossings, 0 skipped points, "
+                   f"line ends <= 0.5 mm (held out: {outcome_text(held)}; on the development part, demonstrations "
+                   f"100-103 and scenes 2024-2035, it {development}: {outcome_text(rows)})", verdict),
                   ("ratchet (a regression guard, not a specification): robust and robust+wall max tracking <= "
                    "0.7 mm, the figure before the compact mixtures", ratchet)],
         "markdown": markdown(line_rows, route_rows, len(model.segments),
-                             [s.mixture.n_components for s in model.segments]),
+                             [s.mixture.n_components for s in model.segments], list(held.values())),
+        "held_out": list(held.values()),
         "robust_median_ms": robust["median_ms"],
         "gmr_median_ms": line_rows[2]["median_ms"],
         "robust_over_gmr_time": ratio,

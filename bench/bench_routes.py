@@ -2,8 +2,9 @@
 
 Demonstrations from ``ripcli.simulate.detour`` pass a post that is not a fiducial on 2, 3 or 4 routes
 (side or height), balanced or not, in scenes turned about the vertical (``turned-3``) and with one
-route taking just over half (``dominant``: 2/2/5). Per scenario, 10 demonstration sets (seeds 0-9; quick: 4 scenarios x
-3 seeds), each characterised (100 Hz logs, seed 1) and reproduced in 3 new scenes (quick: 2). Methods:
+route taking just over half (``dominant``: 2/2/5). Per scenario, 10 held-out demonstration sets (seeds
+1000-1009: the verdict) and 10 development ones (0-9, beside it; bench/splits.py; quick: 4 scenarios x
+2 + 1 seeds), each characterised (100 Hz logs, seed 1) and reproduced in 3 new scenes (quick: 2). Methods:
 ``robust`` (the default), ``literal`` (the paper's Nelder-Mead; one scene per set), ``gmr`` (the GMR mean
 path), ``bic`` (robust on a model fitted with ``--selection bic``) and ``no-routes`` (robust on the
 paper's one mixture per segment, ``--no-routes``: what ripcli did before routes). Per method:
@@ -33,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import splits
 from ripcli import characterise as pipeline
 from ripcli import reproduce as R
 from ripcli.api.record import synthesise_set
@@ -149,18 +151,21 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def markdown(summary: list[dict[str, Any]], n_seeds: int) -> str:
-    lines = [f"Demonstrations pass a post the scene does not declare; {n_seeds} demonstration sets per scenario, "
+def markdown(summary: list[dict[str, Any]], seeds: dict[str, str]) -> str:
+    lines = [f"Demonstrations pass a post the scene does not declare; demonstration sets {seeds[splits.HELD_OUT]} "
+             f"(held out: the verdict) and {seeds[splits.DEVELOPMENT]} (development, beside it; bench/splits.py) "
+             "per scenario, "
              "each reproduced in new scenes (literal: one per set). Clearance from the post's axis; "
              f"'cleared': paths >= {GOAL_FRACTION}x the demonstrations' median clearance; 'one route': within "
              f"{ON_ROUTE:g} spreads of one route's demonstrations all along; stray: largest distance from the "
              "nearest demonstration of that route, in their spreads.", "",
-             "| scenario | method | paths | least clearance mm | median mm | demos' median mm | least / demos' | "
-             "cleared | one route | majority route | stray median | stray max |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| part | scenario | method | paths | least clearance mm | median mm | demos' median mm | "
+             "least / demos' | cleared | one route | majority route | stray median | stray max |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in summary:
         majority = "-" if row["majority"] is None else f"{row['majority']:.0%}"
-        lines.append(f"| {row['scenario']} | {row['method']} | {row['paths']} | {row['least_clearance_mm']:.1f} | "
+        lines.append(f"| {row['part']} | {row['scenario']} | {row['method']} | {row['paths']} | "
+                     f"{row['least_clearance_mm']:.1f} | "
                      f"{row['median_clearance_mm']:.1f} | {row['demo_median_clearance_mm']:.1f} | "
                      f"{row['least_fraction']:.2f} | {row['cleared']}/{row['paths']} | {row['one_route']:.0%} | "
                      f"{majority} | {row['median_stray']:.1f} | {row['max_stray']:.1f} |")
@@ -169,22 +174,32 @@ def markdown(summary: list[dict[str, Any]], n_seeds: int) -> str:
 
 def run(quick: bool = False) -> dict[str, Any]:
     scenarios = SCENARIOS[:3] + SCENARIOS[6:7] if quick else SCENARIOS  # quick: a turned scene too
-    seeds = range(3) if quick else range(10)
-    rows = []
+    parts = {part: seeds[:(1 if part == splits.DEVELOPMENT else 2) if quick else None]
+             for part, seeds in splits.ROUTES_SEEDS.items()}  # quick: 1 development set, 2 held out
+    summary = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the synthetic sets' chance-alignment warnings are not the subject
-        for scenario, variant, n in scenarios:
-            rows += path_rows(scenario, variant, n, seeds, 2 if quick else 3)
-    summary = summarise(rows)
-    robust = [row for row in summary if row["method"] == "robust"]
-    met = all(row["cleared"] == row["paths"] and row["one_route"] == 1.0 and row["majority"] in (None, 1.0)
-              for row in robust)
+        for part in (splits.HELD_OUT, splits.DEVELOPMENT):
+            rows = []
+            for scenario, variant, n in scenarios:
+                rows += path_rows(scenario, variant, n, parts[part], 2 if quick else 3)
+            summary += [{"part": part, **row} for row in summarise(rows)]
+
+    def holds(part: str) -> bool:
+        return all(row["cleared"] == row["paths"] and row["one_route"] == 1.0 and row["majority"] in (None, 1.0)
+                   for row in summary if row["method"] == "robust" and row["part"] == part)
+
+    robust = [row for row in summary if row["method"] == "robust" and row["part"] == splits.HELD_OUT]
+    seeds = {part: f"{min(s)}-{max(s)}" if len(s) > 1 else str(s[0]) for part, s in parts.items()}
     return {
         "title": "Routes round an undeclared object (issue 27, goal 1)",
         "goal": (f"the default reproduction clears the object by >= {GOAL_FRACTION}x the demonstrations' median "
-                 "clearance on every path, stays on one route, and takes the majority route when unbalanced"),
-        "met": met,
-        "markdown": markdown(summary, len(seeds)),
+                 "clearance on every path, stays on one route, and takes the majority route when unbalanced "
+                 f"(held-out sets {seeds[splits.HELD_OUT]}; on the development sets "
+                 f"{seeds[splits.DEVELOPMENT]} it {'holds' if holds(splits.DEVELOPMENT) else 'fails'})"),
+        "met": holds(splits.HELD_OUT),
+        "development_met": holds(splits.DEVELOPMENT),
+        "markdown": markdown(summary, seeds),
         "robust_least_fraction": min(row["least_fraction"] for row in robust),
         "rows": summary,
     }

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+import numpy as np
+
 DEVELOPMENT = "development"
 HELD_OUT = "held-out"
 ALL = "all"
@@ -40,6 +42,30 @@ HELD_OUT_FROM = 1000
 # the synthetic seeds each bench uses, per part (full runs; quick runs take the first of each)
 LINE_DRAWING_SEEDS = {DEVELOPMENT: (0, 1, 2), HELD_OUT: (1000, 1001, 1002)}     # bench_gmm, key 31
 CALIBRATION_SEEDS = {DEVELOPMENT: (0, 1, 2), HELD_OUT: (1000, 1001, 1002)}      # bench_characterise, key 41
+# the sections split in wave 13 (each verdict on the held-out seeds, the development figure beside it)
+ROUTES_SEEDS = {DEVELOPMENT: tuple(range(10)), HELD_OUT: tuple(range(1000, 1010))}  # synthesise_set(seed=)
+LOOPS_SEEDS = {DEVELOPMENT: tuple(range(10)), HELD_OUT: tuple(range(1000, 1010))}   # bench_loops, key 61
+# bench_reproduce and bench_budget (key 51): the line-drawing model's 4 demonstrations, and the scenes it is
+# reproduced in. The development scenes keep their older numbers 2024-2035 (``default_rng(seed)``,
+# measured before the split: they chose the join low-pass), development despite the rule above.
+REPRODUCE_SEEDS = {DEVELOPMENT: (100, 101, 102, 103), HELD_OUT: (1000, 1001, 1002, 1003)}
+REPRODUCE_SCENES = {DEVELOPMENT: tuple(range(2024, 2036)), HELD_OUT: tuple(range(1000, 1012))}
+# bench_oriented (key 71): demonstrations 300-305, scenes 4000-4011, recognition logs 500-505 (correct)
+# and 600-605 (line elsewhere) in development, older numbers again; held out: new seeds of each kind
+ORIENTED_SEEDS = {DEVELOPMENT: {"demos": tuple(range(300, 306)), "scenes": tuple(range(4000, 4012)),
+                                "correct": tuple(range(500, 506)), "elsewhere": tuple(range(600, 606))},
+                  HELD_OUT: {"demos": tuple(range(1000, 1006)), "scenes": tuple(range(1000, 1012)),
+                             "correct": tuple(range(1100, 1106)), "elsewhere": tuple(range(1200, 1206))}}
+REPRODUCE_KEY, LOOPS_KEY, ORIENTED_KEY = 51, 61, 71
+
+
+def held_out_rng(key: int, seed: int, stream: int = 0) -> np.random.Generator:
+    """The generator of one held-out draw: ``default_rng([key, seed, stream])`` (a bench's key, a seed
+    >= HELD_OUT_FROM, one stream per use: demonstrations, scene, test logs), a stream no development
+    measurement drew from (the development draws keep their older ``default_rng(seed)`` forms)."""
+    if seed < HELD_OUT_FROM:
+        raise ValueError(f"seed {seed} is a development seed (held-out seeds are >= {HELD_OUT_FROM})")
+    return np.random.default_rng([key, seed, stream])
 
 
 def lasa_part(shape: str) -> str:
