@@ -4,6 +4,7 @@ reference computed here by other means."""
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import math
 
@@ -49,6 +50,54 @@ def test_quick_subsets_hold_both_parts_and_seeds_are_split():
         assert all(splits.seed_part(s) == "development" for s in seeds["development"])
         assert all(splits.seed_part(s) == "held-out" for s in seeds["held-out"])
     assert splits.lasa_shapes("all", ["Zshape", "Angle", "Nope"]) == ["Angle", "Zshape"]
+
+
+SECTION_SEEDS = {"routes": splits.ROUTES_SEEDS, "loops": splits.LOOPS_SEEDS,
+                 "reproduce demonstrations": splits.REPRODUCE_SEEDS, "reproduce scenes": splits.REPRODUCE_SCENES,
+                 **{f"oriented {kind}": {part: splits.ORIENTED_SEEDS[part][kind] for part in splits.ORIENTED_SEEDS}
+                    for kind in ("demos", "scenes", "correct", "elsewhere")}}
+
+
+@pytest.mark.parametrize("name", sorted(SECTION_SEEDS))
+def test_the_sections_split_in_wave_13_hold_disjoint_parts(name):
+    """Every held-out seed is >= 1000 and no development seed is held out (the development seeds of
+    reproduce and oriented keep older numbers, some >= 1000: they must not reappear as held out)."""
+    parts = SECTION_SEEDS[name]
+    held, dev = set(parts["held-out"]), set(parts["development"])
+    assert held and dev and not held & dev
+    assert min(held) >= splits.HELD_OUT_FROM
+
+
+def test_held_out_streams_are_none_of_the_development_draws():
+    """A held-out seed's draws come from keyed streams: not the development ``default_rng(n)`` streams
+    (bench_loops' development scenes are default_rng(1000 + seed): the held-out seed 1000 drawn with
+    default_rng(1000) would have reused one), and one stream per kind of draw."""
+    with pytest.raises(ValueError, match="development seed"):
+        splits.held_out_rng(splits.LOOPS_KEY, 999)
+    development_draws = {tuple(np.random.default_rng(n).integers(0, 2**62, 4)) for n in range(0, 5000)}
+    held = [tuple(splits.held_out_rng(key, seed, stream).integers(0, 2**62, 4))
+            for key in (splits.REPRODUCE_KEY, splits.LOOPS_KEY, splits.ORIENTED_KEY)
+            for seed in (1000, 1001, 1005, 1011) for stream in range(4)]
+    assert len(set(held)) == len(held)
+    assert not development_draws & set(held)
+
+
+def test_the_reproduce_specification_is_judged_per_part():
+    """bench_reproduce's outcome rule on rows built here: one dip missing or one skipped point fails it,
+    a quick part (2 scenes) needs 2 dips."""
+    spec = importlib.import_module("bench.bench_reproduce")
+
+    def row(scenes, dipped, skipped=0, error=0.2):
+        return {"scenes": scenes, "dipped": dipped, "wall_crossings": 0, "skipped": skipped,
+                "max_line_error_mm": error}
+
+    assert spec.specified({"robust": row(12, 12), "robust+wall": row(12, 12)})
+    assert not spec.specified({"robust": row(12, 11), "robust+wall": row(12, 12)})
+    assert not spec.specified({"robust": row(12, 12), "robust+wall": row(12, 12, skipped=1)})
+    assert not spec.specified({"robust": row(12, 12, error=0.51), "robust+wall": row(12, 12)})
+    assert not spec.specified({"robust": row(24, 12), "robust+wall": row(12, 12)})
+    assert spec.specified({"robust": row(2, 2), "robust+wall": row(1, 1)})
+    assert not spec.specified({"robust": row(2, 1), "robust+wall": row(1, 1)})
 
 
 def _rows(scores: dict[str, list[float]]) -> list[dict]:
