@@ -18,9 +18,10 @@ before a quoted one, or after it, as Python's csv reads ``"t" ,"x"``) is ignored
 skipped; a quote that is never closed is an error naming the line it opened on. Every error is a TraceError naming the
 file and the line.
 
-Most files are plain (no quote, every row the header's width, finite numbers, t below 4e4 s): those are
-parsed by numpy.loadtxt in one call after the header (:func:`_parse_plain`, tested bit for bit against
-the row-by-row reader); any other file, and every error, goes row by row as follows.
+Most files are plain (no quote, every row the header's width, finite numbers): those are parsed by
+numpy.loadtxt in one call after the header, the t cells kept as bytes and turned into exact ns by the
+same decimal rule (:func:`_parse_plain`, tested bit for bit against the row-by-row reader); any other
+file, and every error, goes row by row as follows.
 A file is streamed: one pass in 1 MiB blocks checks it is UTF-8, counts its line breaks (a bound on
 its rows, so the arrays are allocated once) and finds the header row; a second parses it row by row,
 a block of rows at a time into those float64 and int64 arrays. Memory does not grow with Python
