@@ -22,8 +22,9 @@ from ripcli.core.frames import OBJECT, WORLD, segment_object_frame
 from ripcli.core.rips import DISPLACEMENT, PAIR, check_pair_reference, check_rip_kind, locate_rip, rip_label
 from ripcli.gmm import GaussianMixture, MixtureStatistics, free_parameters
 
-__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "RipStatistics",
-           "SegmentModel", "SegmentOrientation", "SegmentStatistics", "UpdateStatistics"]
+__all__ = ["DISPLACEMENT", "PAIR", "PAUSE_SPEED", "BehaviourModel", "Calibration", "ModelRip", "OrientationStatistics",
+           "RipOrientationStatistics", "RipStatistics", "SegmentModel", "SegmentOrientation", "SegmentStatistics",
+           "UpdateStatistics"]
 
 PAUSE_SPEED = 0.01             # m/s: below this mean speed at a RIP the demonstrations rest there
 
@@ -398,13 +399,61 @@ def _anchor(rip: int | None, otherwise: str) -> str:
 # -------------------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True, eq=False)
+class RipOrientationStatistics:
+    """What updating a RIP's tool orientation needs (an oriented model, issue 30 + 32): over its n points'
+    relative orientations q_i (unit quaternions in ``frame``'s axes, None: the world's),
+    ``outer`` = sum_i q_i q_i^T (4, 4), whose leading eigenvector is the mean (Markley et al. 2007:
+    ``ripcli.core.rotations.mean_rotation``); at that mean m, ``tangent_sum`` = sum_i log(m^-1 q_i) (3,)
+    and ``squares`` = sum_i |log(m^-1 q_i)|^2 (rad^2), the RMS spread's numerator. Kept for a loose RIP
+    too (no mean in the model): ``frame`` is the one its spread was measured in."""
+
+    frame: str | None
+    outer: FloatArray
+    tangent_sum: FloatArray
+    squares: float
+
+    def __post_init__(self) -> None:
+        outer = frozen_array(self.outer, ndim=2, name="outer")
+        tangent = frozen_array(self.tangent_sum, ndim=1, name="tangent_sum")
+        if outer.shape != (4, 4) or tangent.shape != (3,) or not (np.isfinite(self.squares) and self.squares >= 0):
+            raise ValueError("a RIP's orientation statistics need a 4x4 outer-product sum, a 3-vector tangent "
+                             "sum and a non-negative sum of squared angles.")
+        object.__setattr__(self, "outer", outer)
+        object.__setattr__(self, "tangent_sum", tangent)
+
+    @property
+    def n_doubles(self) -> int:
+        """10 free entries of the symmetric outer-product sum, 3 tangent sums, 1 sum of squares."""
+        return 14
+
+
 @dataclass(frozen=True)
 class RipStatistics:
     """What updating one RIP needs beyond its fields: the count of its points (eq. 4-5's N) and, for
-    a pair, the length Lbar (m) its frame's x is scaled to (None for a displacement)."""
+    a pair, the length Lbar (m) its frame's x is scaled to (None for a displacement); for an oriented
+    model, its orientation's statistics (None: position only)."""
 
     n: int
     length: float | None = None
+    orientation: RipOrientationStatistics | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class OrientationStatistics:
+    """What updating a segment's orientation mixture over (t, r) needs (SegmentOrientation, issue 30):
+    step 3's floor per column as the fit used it (s^2, rad^2) and per component N_k, sums and scatter
+    in the tangent space at the segment's orientation base."""
+
+    floor: FloatArray
+    mixture: MixtureStatistics
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "floor", frozen_array(self.floor, ndim=1, name="floor"))
+
+    @property
+    def n_doubles(self) -> int:
+        return len(self.floor) + self.mixture.n_doubles
 
 
 @dataclass(frozen=True, eq=False)
@@ -421,6 +470,7 @@ class SegmentStatistics:
     floor: FloatArray
     log_likelihood_min: float
     mixture: MixtureStatistics
+    orientation: OrientationStatistics | None = None  # an oriented model's (t, r) mixture's statistics
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "floor", frozen_array(self.floor, ndim=1, name="floor"))
@@ -457,10 +507,17 @@ class UpdateStatistics:
                     or stats.floor.shape != (segment.mixture.n_features,):
                 raise ValueError(f"segment {s}'s statistics do not match its mixture "
                                  f"({segment.mixture.n_components} components, {segment.mixture.n_features} features).")
+            if stats.orientation is not None and (segment.orientation is None or (
+                    stats.orientation.mixture.n_components != segment.orientation.mixture.n_components
+                    or stats.orientation.floor.shape != (4,))):
+                raise ValueError(f"segment {s}'s orientation statistics do not match its orientation mixture.")
 
     @property
     def n_doubles(self) -> int:
         """Doubles stored for updates: 3 here, per RIP its count (and a pair's length), per segment its
-        count, floor, least piece likelihood and the mixture's statistics."""
-        return 3 + sum(1 + (r.length is not None) for r in self.rips) + sum(
-            2 + len(s.floor) + s.mixture.n_doubles for s in self.segments)
+        count, floor, least piece likelihood and the mixture's statistics; an oriented model's orientation
+        statistics (RipOrientationStatistics, OrientationStatistics) besides."""
+        return 3 + sum(1 + (r.length is not None) + (0 if r.orientation is None else r.orientation.n_doubles)
+                       for r in self.rips) + sum(
+            2 + len(s.floor) + s.mixture.n_doubles + (0 if s.orientation is None else s.orientation.n_doubles)
+            for s in self.segments)

@@ -23,6 +23,7 @@ import numpy as np
 from ripcli.api import fleet
 from ripcli.characterise import Characterisation, CharacteriseConfig, Progress, characterise
 from ripcli.characterise.update import check_updatable_config, with_statistics
+from ripcli.core.demonstration import Demonstration
 from ripcli.errors import RipcliError, RipcliWarning
 from ripcli.io import mcap as mcap_io
 from ripcli.io.files import check_output_path, make_output_directory, output_suffix
@@ -50,16 +51,17 @@ def characterise_logs(logs: Sequence[Path], *, name: str, seed: int, config: Cha
         output_suffix(output, (".json",), "model")  # a mistyped `-o demo.mcap` must not replace a log
     if updatable:
         check_updatable_config(config)
-    result = _fit(logs, name=name, seed=seed, config=config, warn=warn or _warning, callback=callback)
+    result, demos = _fit(logs, name=name, seed=seed, config=config, warn=warn or _warning, callback=callback)
     if updatable:
-        result = replace(result, model=with_statistics(result, config))
+        result = replace(result, model=with_statistics(result, config, demos))
     if output is not None:
         save_model(output, result.model)
     return result
 
 
 def _fit(logs: Sequence[Path], *, name: str, seed: int, config: CharacteriseConfig,
-         warn: Callable[[str], None], callback: Callable[[Progress], None] | None) -> Characterisation:
+         warn: Callable[[str], None], callback: Callable[[Progress], None] | None
+         ) -> tuple[Characterisation, list[Demonstration]]:
     demos = [mcap_io.read_demonstration(path) for path in logs]
     for path, demo in zip(logs, demos, strict=True):
         if demo.metadata.get("salvaged"):
@@ -67,7 +69,7 @@ def _fit(logs: Sequence[Path], *, name: str, seed: int, config: CharacteriseConf
                  f"{demo.duration:.3f} s); it may end before the behaviour does")
     provenance = {"logs": [{"file": path.name, "sha256": file_sha256(path)} for path in logs], "seed": seed}
     return characterise(demos, config, rng=np.random.default_rng(seed), name=name,
-                        names=[str(p) for p in logs], provenance=provenance, callback=callback)
+                        names=[str(p) for p in logs], provenance=provenance, callback=callback), demos
 
 
 def _warning(message: str) -> None:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ripcli.compare import ModelDiff, Tolerances, cross_recognition_loss, diff_models
+from ripcli.compare import ModelDiff, SegmentChange, Tolerances, cross_recognition_loss, diff_models
 from ripcli.errors import DataError, NotApplicableError
 from ripcli.io.files import check_output_path, write_text_atomic
 from ripcli.io.model_file import load_model, model_from_text
@@ -65,13 +65,16 @@ def diff_json(diff: ModelDiff, a: str, b: str) -> dict[str, Any]:
     return {
         "a": a, "b": b, "verdict": diff.verdict, "same": diff.same,
         "tolerances": {"mm": diff.tolerances.mm, "divergence_nats": diff.tolerances.divergence,
-                       "score_nats_per_sample": diff.tolerances.score},
+                       "score_nats_per_sample": diff.tolerances.score, "degrees": diff.tolerances.degrees},
         "changes": [{"what": c.what, "value": _number(c.value), "structural": math.isinf(c.value),
                      "tolerance": c.tolerance, "exceeds": c.exceeds, "message": c.message} for c in diff.changes],
         "rips": {"matching": "hungarian on offset distance within each (kind, fiducials, frame)",
                  "pairs": [{"a": r.a, "b": r.b, "label": r.label, "offset_moved_mm": r.offset_moved_mm,
                             "spread_change_mm": r.spread_change_mm, "time_moved": r.time_moved,
-                            "time_moved_s": r.time_moved_s, "K_change": r.K_change} for r in diff.rips],
+                            "time_moved_s": r.time_moved_s, "K_change": r.K_change,
+                            "orientation": r.orientation, "orientation_degrees": r.orientation_degrees,
+                            "orientation_spread_change_degrees": r.orientation_spread_change_degrees}
+                           for r in diff.rips],
                  "removed": [{"a": i, "label": diff.a_labels[i]} for i in diff.pairing.removed],
                  "added": [{"b": j, "label": diff.b_labels[j]} for j in diff.pairing.added],
                  "order_crossed": diff.pairing.crossed},
@@ -79,7 +82,8 @@ def diff_json(diff: ModelDiff, a: str, b: str) -> dict[str, Any]:
                                 "components": list(s.components), "doubles": list(s.doubles),
                                 "normalisation": list(s.normalisation), "cauchy_schwarz_nats": s.cauchy_schwarz,
                                 "kl_ab_nats": None if s.kl_ab is None else {"value": s.kl_ab[0], "se": s.kl_ab[1]},
-                                "kl_ba_nats": None if s.kl_ba is None else {"value": s.kl_ba[0], "se": s.kl_ba[1]}}
+                                "kl_ba_nats": None if s.kl_ba is None else {"value": s.kl_ba[0], "se": s.kl_ba[1]},
+                                "orientation": _orientation(s)}
                                for s in diff.segments],
                      "unmatched_a": list(diff.unmatched_segments[0]), "unmatched_b": list(diff.unmatched_segments[1])},
         "behaviour": {"scenes": len(diff.scenes), "frechet_median_mm": diff.frechet_median_mm,
@@ -88,6 +92,17 @@ def diff_json(diff: ModelDiff, a: str, b: str) -> dict[str, Any]:
                                      "scores": {k: _number(v) for k, v in s.scores.items()},
                                      "accepted": dict(s.accepted), "error": s.error} for s in diff.scenes]},
     }
+
+
+def _orientation(segment: SegmentChange) -> dict[str, Any] | None:
+    """A segment's orientation mixtures compared (None when neither model has one)."""
+    if segment.orientation is None:
+        return None if segment.oriented == (False, False) else {"oriented": list(segment.oriented)}
+    o = segment.orientation
+    return {"oriented": list(segment.oriented), "how": o.how, "cauchy_schwarz_nats": o.cauchy_schwarz,
+            "kl_ab_nats": None if o.kl_ab is None else {"value": o.kl_ab[0], "se": o.kl_ab[1]},
+            "kl_ba_nats": None if o.kl_ba is None else {"value": o.kl_ba[0], "se": o.kl_ba[1]},
+            "path_degrees": o.path_degrees}
 
 
 def _losses(diff: ModelDiff) -> dict[str, float | None] | None:

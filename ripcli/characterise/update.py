@@ -44,9 +44,17 @@ import numpy as np
 
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.entry import Characterisation
+from ripcli.characterise.orientation import relative_orientations, rip_orientation
 from ripcli.characterise.rip_search import template_features
 from ripcli.characterise.segment_fit import physical_floor
 from ripcli.characterise.segmentation import segment_samples
+from ripcli.characterise.update_orientation import (
+    orientation_rows,
+    rip_orientation_statistics,
+    segment_orientation_statistics,
+    updated_rip_orientation,
+    updated_segment_orientation,
+)
 from ripcli.core.demonstration import Demonstration, speeds_at
 from ripcli.core.frames import roll_reference
 from ripcli.core.normalisation import FULL, MIN_SEGMENT_LENGTH, TRANSLATE, piece_normalisation
@@ -139,28 +147,50 @@ def check_updatable_config(config: CharacteriseConfig) -> None:
                         "relative covariance floor): an update refits with that floor.")
 
 
-def model_statistics(result: Characterisation, config: CharacteriseConfig) -> UpdateStatistics:
-    """The statistics ``update_model`` needs, from a characterisation (its normalised pieces and mixtures)."""
+def model_statistics(result: Characterisation, config: CharacteriseConfig,
+                     demos: Sequence[Demonstration] | None = None) -> UpdateStatistics:
+    """The statistics ``update_model`` needs, from a characterisation (its normalised pieces and mixtures);
+    an oriented model's orientation statistics too (``update_orientation``), which need the ``demos``."""
     check_updatable_config(config)
     model = result.model
     n = len(result.segments[0].pieces)
-    rips = tuple(RipStatistics(n=len(rip.sample_indices),
-                               length=float(rip.offset[0] / (1.0 + rip.K)) if rip.kind == PAIR else None)
-                 for rip in result.kept)
+    oriented = demos is not None and model.oriented
+    if model.oriented and demos is None:
+        raise ValueError("an oriented model's update statistics need its demonstrations.")
+    rips = []
+    for rip, found in zip(result.kept, model.rips, strict=True):
+        orientation = None
+        if oriented and found.orientation_spread is not None:
+            assert demos is not None
+            frame = found.orientation_frame if found.oriented else rip_orientation(
+                demos, rip.sample_indices, rip.fiducials).frame  # type: ignore[union-attr]
+            q = np.vstack([relative_orientations(demo, [i], frame)
+                           for demo, i in zip(demos, rip.sample_indices, strict=True)])
+            orientation = rip_orientation_statistics(q, frame)
+        rips.append(RipStatistics(n=len(rip.sample_indices),
+                                  length=float(rip.offset[0] / (1.0 + rip.K)) if rip.kind == PAIR else None,
+                                  orientation=orientation))
+    rip_indices = np.array([rip.sample_indices for rip in result.kept], dtype=np.int64).reshape(-1, n)
+    orientations = segment_orientation_statistics(model, demos, rip_indices, result.segments,
+                                                  config.samples_per_segment, config.time_floor) \
+        if demos is not None and model.oriented else [None] * len(model.segments)
     segments = []
-    for segment, piece_model in zip(result.segments, model.segments, strict=True):
+    for segment, piece_model, turned in zip(result.segments, model.segments, orientations, strict=True):
         rows = segment_samples(segment, config.samples_per_segment)
         per_piece = log_density(rows, piece_model.mixture).reshape(len(segment.pieces), -1).mean(axis=1)
         segments.append(SegmentStatistics(n=len(segment.pieces), floor=physical_floor(segment, config),
                                           log_likelihood_min=float(per_piece.min()),
-                                          mixture=mixture_statistics(rows, piece_model.mixture)))
+                                          mixture=mixture_statistics(rows, piece_model.mixture),
+                                          orientation=turned))
     return UpdateStatistics(n_demonstrations=n, rip_variance_threshold=float(result.threshold),
                             samples_per_segment=config.samples_per_segment, rips=rips, segments=tuple(segments))
 
 
-def with_statistics(result: Characterisation, config: CharacteriseConfig) -> BehaviourModel:
-    """The characterised model carrying its update statistics (model format 1.7)."""
-    return replace(result.model, statistics=model_statistics(result, config))
+def with_statistics(result: Characterisation, config: CharacteriseConfig,
+                    demos: Sequence[Demonstration] | None = None) -> BehaviourModel:
+    """The characterised model carrying its update statistics (model format 1.7; an oriented model's need
+    its ``demos``)."""
+    return replace(result.model, statistics=model_statistics(result, config, demos))
 
 
 # ------------------------------------------------------------------------------------------ --update
@@ -246,6 +276,19 @@ def _updated_rip(rip: ModelRip, stats: RipStatistics, demos: Sequence[Demonstrat
                     time_spread=math.sqrt(t_var), speed=speed), replace(stats, n=n + m))
 
 
+def _with_rip_orientation(model: BehaviourModel, r: int, rip: ModelRip, stats: RipStatistics, old_n: int,
+                          demos: Sequence[Demonstration], matched: Sequence[np.ndarray]
+                          ) -> tuple[ModelRip, RipStatistics]:
+    """The updated RIP's tool orientation from its stored statistics and the new logs (``update_orientation``);
+    unchanged for a position-only RIP."""
+    if stats.orientation is None:
+        return rip, stats
+    turned, orientation = updated_rip_orientation(model, r, stats.orientation, old_n, demos,
+                                                  [int(m[r]) for m in matched])
+    return replace(rip, orientation_spread=turned.orientation_spread, orientation=turned.orientation,
+                   orientation_frame=turned.orientation_frame), replace(stats, orientation=orientation)
+
+
 def _route_of(old: SegmentModel, mixture: GaussianMixture) -> tuple[int, ...] | None:
     """Routes for a refitted mixture's components: each the route of the old component it overlaps most."""
     if old.routes is None:
@@ -315,6 +358,8 @@ def _joinable(model: BehaviourModel, r: int) -> str | None:
         return "a segment beside it is aligned in time (--align dtw)"
     if any(model.segment_frame(s) is not None for s in beside) or model.rips[r].object_frame is not None:
         return "it is in an object's frame"
+    if model.oriented:
+        return "the model carries the tool's orientation, whose pieces cannot be redrawn in a scene"
     if len(beside) == 1 and (beside[0].start_rip is None or beside[0].end_rip is None):
         return "it is the behaviour's only anchor on that side"
     return None
@@ -428,6 +473,8 @@ def _apply(model: BehaviourModel, demos: Sequence[Demonstration], names: Sequenc
     new_rips, rip_stats = [], []
     for r, rip in enumerate(model.rips):
         updated, updated_stats = _updated_rip(rip, stats.rips[r], demos, matched, r)
+        updated, updated_stats = _with_rip_orientation(model, r, updated, updated_stats, stats.rips[r].n, demos,
+                                                       matched)
         new_rips.append(updated)
         rip_stats.append(updated_stats)
     times = [rip.normalised_time for rip in new_rips]
@@ -438,14 +485,23 @@ def _apply(model: BehaviourModel, demos: Sequence[Demonstration], names: Sequenc
     n_rows = stats.samples_per_segment
     rows = [segment_rows(model, demo, match.astype(np.float64)) for demo, match in zip(demos, matched, strict=True)]
     new_segments, segment_stats, report = [], [], []
+    resampled = [[_resample_rows(r[s], n_rows) for s in range(len(model.segments))] for r in rows]
+    turned = [orientation_rows(model, demo, match, [p[:, 0] for p in pieces]) if model.oriented
+              else [None] * len(model.segments) for demo, match, pieces in zip(demos, matched, resampled, strict=True)]
     for s, segment in enumerate(model.segments):
-        pieces = [_resample_rows(r[s], n_rows) for r in rows]
+        pieces = [r[s] for r in resampled]
         durations = np.array([float(r[s][-1, 0] - r[s][0, 0]) if segment.timing is None else
                               _real_duration(demo, segment, match) for r, demo, match in
                               zip(rows, demos, matched, strict=True)])
         updated, updated_stats, done = _updated_segment(s, segment, stats.segments[s], pieces, durations, config,
                                                         np.random.default_rng(rng.integers(0, 2**63 - 1)), n_rows,
                                                         restructure_moves)
+        if segment.orientation is not None and stats.segments[s].orientation is not None:
+            oriented_pieces = [t[s] for t in turned if t[s] is not None]
+            orientation, orientation_stats = updated_segment_orientation(
+                segment.orientation, stats.segments[s].orientation, oriented_pieces)  # type: ignore[arg-type]
+            updated = replace(updated, orientation=orientation)
+            updated_stats = replace(updated_stats, orientation=orientation_stats)
         new_segments.append(updated)
         segment_stats.append(updated_stats)
         report.append(done)

@@ -10,12 +10,15 @@ Not a step of the paper: models passed between teams are compared at three level
                doubles, the Cauchy-Schwarz divergence and a Monte Carlo KL in the segment's normalised
                frame, ``ripcli.gmm``), per scene (both reproductions, their Frechet distance in mm and
                each scored by the other model); a verdict against :class:`Tolerances`, largest change first
+``orientation`` the tool's orientation of oriented models: per RIP the angle between the means, per segment
+               the orientation mixtures (one mapped into the other's tangent base) compared
 
 Rank: above characterise (it reproduces with ``ripcli.reproduce`` and scores with ``ripcli.recognise``),
 below io. numpy and scipy only; no files, no printing; every random choice from the Generator passed in.
 """
 
 from ripcli.compare.diff import (
+    DEFAULT_TOLERANCE_DEGREES,
     DEFAULT_TOLERANCE_DIVERGENCE,
     DEFAULT_TOLERANCE_MM,
     DEFAULT_TOLERANCE_SCORE,
@@ -33,6 +36,7 @@ from ripcli.compare.matching import RipPairing, match_model_rips, match_segments
 from ripcli.compare.scenes import GENERIC_BOX, shared_scenes
 
 __all__ = [
+    "DEFAULT_TOLERANCE_DEGREES",
     "DEFAULT_TOLERANCE_DIVERGENCE",
     "DEFAULT_TOLERANCE_MM",
     "DEFAULT_TOLERANCE_SCORE",

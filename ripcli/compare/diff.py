@@ -27,7 +27,9 @@ import numpy as np
 
 from ripcli.compare.frechet import discrete_frechet, resample_path
 from ripcli.compare.matching import RipPairing, match_model_rips, match_segments, offset_distance
+from ripcli.compare.orientation import OrientationSegmentChange, rip_orientation_change, segment_orientation_change
 from ripcli.compare.scenes import shared_scenes
+from ripcli.core import rotations
 from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.errors import DataError, NotApplicableError, SceneError
 from ripcli.gmm import cauchy_schwarz_divergence, kl_monte_carlo
@@ -35,14 +37,16 @@ from ripcli.model import BehaviourModel
 from ripcli.recognise import evaluate, score_demonstration
 from ripcli.reproduce import check_scene, reproduce_in_scene
 
-__all__ = ["DEFAULT_TOLERANCE_DIVERGENCE", "DEFAULT_TOLERANCE_MM", "DEFAULT_TOLERANCE_SCORE", "Change", "ModelDiff",
-           "RipChange", "SceneComparison", "SegmentChange", "Tolerances", "cross_recognition_loss", "diff_models"]
+__all__ = ["DEFAULT_TOLERANCE_DEGREES", "DEFAULT_TOLERANCE_DIVERGENCE", "DEFAULT_TOLERANCE_MM",
+           "DEFAULT_TOLERANCE_SCORE", "Change", "ModelDiff", "RipChange", "SceneComparison", "SegmentChange",
+           "Tolerances", "cross_recognition_loss", "diff_models"]
 
 # Defaults from measurement (docs/design.md "Model diff"): refits of the same logs with other seeds stay
 # well inside them; models of the line drawing's wrong variants exceed them.
 DEFAULT_TOLERANCE_MM = 25.0         # mm: a RIP's offset moved, and the median Frechet distance of the paths
 DEFAULT_TOLERANCE_DIVERGENCE = 4.0  # nats: a segment's Cauchy-Schwarz divergence
 DEFAULT_TOLERANCE_SCORE = 0.5       # nats/sample: cross-recognition's loss (own path vs the other's, one model)
+DEFAULT_TOLERANCE_DEGREES = 5.0     # degrees: a RIP's mean orientation, a segment's orientation path, the paths'
 KL_SAMPLES = 20_000                 # Monte Carlo draws per KL direction
 PATH_POINTS = 200                   # points per path for the discrete Frechet distance (equal arc length)
 SCORE_RATE = 100.0                  # Hz: a reproduced path sampled as a log to be scored
@@ -51,14 +55,16 @@ SCORE_RATE = 100.0                  # Hz: a reproduced path sampled as a log to 
 @dataclass(frozen=True)
 class Tolerances:
     """What "same behaviour" allows: mm (a RIP's offset, the median path distance), nats (CS divergence),
-    nats/sample (cross-recognition: how much worse a model scores the other's path than its own)."""
+    nats/sample (cross-recognition: how much worse a model scores the other's path than its own), degrees
+    (the tool's orientation: a RIP's mean, a segment's orientation path, the reproduced paths')."""
 
     mm: float = DEFAULT_TOLERANCE_MM
     divergence: float = DEFAULT_TOLERANCE_DIVERGENCE
     score: float = DEFAULT_TOLERANCE_SCORE
+    degrees: float = DEFAULT_TOLERANCE_DEGREES
 
     def __post_init__(self) -> None:
-        for name in ("mm", "divergence", "score"):
+        for name in ("mm", "divergence", "score", "degrees"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"the {name} tolerance must be a positive number, got {value!r}.")
@@ -67,7 +73,9 @@ class Tolerances:
 @dataclass(frozen=True)
 class RipChange:
     """One RIP of A paired with one of B: label, offset_moved_mm, spread_change_mm (B - A),
-    time_moved (normalised, B - A), time_moved_s (at A's mean total duration), K_change (pairs)."""
+    time_moved (normalised, B - A), time_moved_s (at A's mean total duration), K_change (pairs); the tool's
+    orientation (``compare.orientation.rip_orientation_change``): orientation (status, None: position only),
+    orientation_degrees (the angle between the means), orientation_spread_change_degrees (B - A)."""
 
     a: int
     b: int
@@ -77,6 +85,9 @@ class RipChange:
     time_moved: float
     time_moved_s: float
     K_change: float | None
+    orientation: str | None = None
+    orientation_degrees: float | None = None
+    orientation_spread_change_degrees: float | None = None
 
 
 @dataclass(frozen=True)
@@ -88,6 +99,7 @@ class SegmentChange:
     normalisation : (A's, B's) kinds; divergences only when they agree
     cauchy_schwarz : nats (None: no common frame)
     kl_ab, kl_ba : (value, standard error) nats of KL(A || B), KL(B || A) (None: no common frame)
+    orientation : the orientation mixtures compared (None: neither has one); oriented : (A's, B's) have one
     """
 
     a: int
@@ -100,6 +112,8 @@ class SegmentChange:
     cauchy_schwarz: float | None
     kl_ab: tuple[float, float] | None
     kl_ba: tuple[float, float] | None
+    orientation: OrientationSegmentChange | None = None
+    oriented: tuple[bool, bool] = (False, False)
 
 
 @dataclass(frozen=True)
@@ -196,10 +210,12 @@ def diff_models(a: BehaviourModel, b: BehaviourModel, *, rng: np.random.Generato
 def _rip_change(a: BehaviourModel, b: BehaviourModel, i: int, j: int, total_a: float) -> RipChange:
     ra, rb = a.rips[i], b.rips[j]
     moved = rb.normalised_time - ra.normalised_time
+    status, angle, spread = rip_orientation_change(ra, rb)
     return RipChange(a=i, b=j, label=ra.label, offset_moved_mm=1000.0 * offset_distance(ra, rb),
                      spread_change_mm=1000.0 * (rb.spread - ra.spread), time_moved=float(moved),
                      time_moved_s=float(moved * total_a),
-                     K_change=None if ra.K is None else float((rb.K or 0.0) - ra.K))
+                     K_change=None if ra.K is None else float((rb.K or 0.0) - ra.K),
+                     orientation=status, orientation_degrees=angle, orientation_spread_change_degrees=spread)
 
 
 def _anchors(start: int | None, end: int | None) -> str:
@@ -220,21 +236,36 @@ def _segment_change(a: BehaviourModel, b: BehaviourModel, s: int, t: int, rng: n
                          duration_change_s=float(sb.duration_mean - sa.duration_mean),
                          components=(sa.mixture.n_components, sb.mixture.n_components),
                          doubles=(a.segment_doubles[s], b.segment_doubles[t]), normalisation=(sa.kind, sb.kind),
-                         cauchy_schwarz=cs, kl_ab=kl_ab, kl_ba=kl_ba)
+                         cauchy_schwarz=cs, kl_ab=kl_ab, kl_ba=kl_ba,
+                         orientation=segment_orientation_change(sa.orientation, sb.orientation, rng=rng,
+                                                                kl_samples=kl_samples),
+                         oriented=(sa.orientation is not None, sb.orientation is not None))
 
 
-def _path_as_log(times: np.ndarray, positions: np.ndarray, fiducials: dict, orientations: dict) -> Demonstration:
+def _path_as_log(times: np.ndarray, positions: np.ndarray, fiducials: dict, orientations: dict,
+                 tool: np.ndarray | None = None) -> Demonstration:
     tracks = {name: FiducialTrack.fixed(position, orientations.get(name)) for name, position in fiducials.items()}
-    return Demonstration(times=times - times[0], positions=positions, fiducials=tracks)
+    return Demonstration(times=times - times[0], positions=positions, fiducials=tracks, orientations=tool)
+
+
+def _tool(reproduction: object, times: np.ndarray) -> np.ndarray | None:
+    """The path's tool orientation at ``times`` (one hemisphere along it), None for a position-only path."""
+    if getattr(reproduction, "orientations", None) is None:
+        return None
+    q = rotations.unit(reproduction.orientation_at(times))  # type: ignore[attr-defined]
+    flips = np.cumsum(np.r_[False, np.sum(q[1:] * q[:-1], axis=1) < 0]) % 2 == 1
+    return np.where(flips[:, None], -q, q)
 
 
 def _scene_comparison(a: BehaviourModel, b: BehaviourModel, index: int, fiducials: dict,
                       orientations: dict) -> SceneComparison:
-    paths = {}
+    paths, tools = {}, {}
     for key, model in (("a", a), ("b", b)):
         try:
             checked = check_scene(model, fiducials, orientations, source=f"generated scene {index}", warn=False)
-            paths[key] = reproduce_in_scene(model, checked).sample(SCORE_RATE)
+            reproduction = reproduce_in_scene(model, checked)
+            paths[key] = reproduction.sample(SCORE_RATE)
+            tools[key] = _tool(reproduction, paths[key][0])  # the tool's orientation scored too (issue 30)
         except (DataError, SceneError) as exc:
             return SceneComparison(index=index, frechet_mm=None, error=f"model {key.upper()}: {exc}")
     (_, pa), (_, pb) = paths["a"], paths["b"]
@@ -242,7 +273,7 @@ def _scene_comparison(a: BehaviourModel, b: BehaviourModel, index: int, fiducial
     scores: dict[str, float] = {}
     accepted: dict[str, bool | None] = {}
     for path_key, (times, positions) in paths.items():
-        log = _path_as_log(times, positions, fiducials, orientations)
+        log = _path_as_log(times, positions, fiducials, orientations, tools[path_key])
         for model_key, model in (("a", a), ("b", b)):
             key = f"{path_key}_by_{model_key}"
             try:
@@ -268,6 +299,7 @@ def _changes(a: BehaviourModel, b: BehaviourModel, pairing: RipPairing, rips: tu
     for rip in rips:
         found.append(Change("rip offset", rip.offset_moved_mm, tol.mm,
                             f"RIP {rip.a} ({rip.label}) moved {rip.offset_moved_mm:.3g} mm (B's RIP {rip.b})"))
+        found.extend(_rip_orientation_changes(a, b, rip, tol))
     for side, (model, other) in enumerate(((a, "B"), (b, "A"))):
         if unmatched[side]:
             names = ", ".join(f"{k} ({_anchors(model.segments[k].start_rip, model.segments[k].end_rip)})"
@@ -284,6 +316,7 @@ def _changes(a: BehaviourModel, b: BehaviourModel, pairing: RipPairing, rips: tu
             found.append(Change("segment divergence", seg.cauchy_schwarz, tol.divergence,
                                 f"segment {seg.a} ({seg.anchors}): Cauchy-Schwarz divergence "
                                 f"{seg.cauchy_schwarz:.3g} nats"))
+        found.extend(_segment_orientation_changes(seg, tol))
     reproduced = [s for s in scenes if s.frechet_mm is not None]
     if scenes and len(reproduced) < len(scenes):
         failed = len(scenes) - len(reproduced)
@@ -302,6 +335,49 @@ def _changes(a: BehaviourModel, b: BehaviourModel, pairing: RipPairing, rips: tu
                                 f"(median over {len(reproduced)} scenes)"))
     found.sort(key=lambda c: -c.ratio)  # stable: structural changes in the order above, RIPs before segments
     return tuple(found)
+
+
+def _rip_orientation_changes(a: BehaviourModel, b: BehaviourModel, rip: RipChange, tol: Tolerances) -> list[Change]:
+    """A paired RIP's orientation: its mean's angle against the degrees tolerance; a mean only one model
+    has, or means in different axes, a structural change."""
+    where = f"RIP {rip.a} ({rip.label})"
+    if rip.orientation == "both":
+        assert rip.orientation_degrees is not None
+        spread = "" if rip.orientation_spread_change_degrees is None else \
+            f", spread {rip.orientation_spread_change_degrees:+.3g} degrees"
+        return [Change("rip orientation", rip.orientation_degrees, tol.degrees,
+                       f"{where}: the tool's orientation turned {rip.orientation_degrees:.3g} degrees{spread}")]
+    if rip.orientation == "frames":
+        return [Change("rip orientation", math.inf, 1.0,
+                       f"{where}: the tool's orientation is in {a.rips[rip.a].orientation_frame or 'the world'}'s "
+                       f"axes in A, {b.rips[rip.b].orientation_frame or 'the world'}'s in B")]
+    if rip.orientation in ("appeared", "disappeared"):
+        spreads = (a.rips[rip.a].orientation_spread, b.rips[rip.b].orientation_spread)
+        shown = "/".join("none" if x is None else f"{x:.3g}" for x in spreads)
+        return [Change("rip orientation", math.inf, 1.0,
+                       f"{where}: the demonstrations agree on the tool's orientation in "
+                       f"{'B only' if rip.orientation == 'appeared' else 'A only'} (spread A/B {shown} degrees)")]
+    return []
+
+
+def _segment_orientation_changes(seg: SegmentChange, tol: Tolerances) -> list[Change]:
+    """A paired segment's orientation mixtures: their Cauchy-Schwarz divergence against the divergence
+    tolerance (the GMR paths' angle is reported, not judged: it does not separate refits of the same
+    behaviour from wrong variants, docs/design.md "Model diff: the tool's orientation"); a mixture one model
+    has, or mixtures in different axes, a structural change."""
+    where = f"segment {seg.a} ({seg.anchors})"
+    if seg.oriented[0] != seg.oriented[1]:
+        return [Change("segment orientation", math.inf, 1.0,
+                       f"{where} models the tool's orientation in {'A' if seg.oriented[0] else 'B'} only")]
+    change = seg.orientation
+    if change is None:
+        return []
+    if change.path_degrees is None:
+        return [Change("segment orientation", math.inf, 1.0, f"{where}: the orientation mixtures are in other axes")]
+    assert change.cauchy_schwarz is not None
+    return [Change("segment orientation", change.cauchy_schwarz, tol.divergence,
+                   f"{where}: the tool's orientation mixtures' Cauchy-Schwarz divergence {change.cauchy_schwarz:.3g} "
+                   f"nats ({change.how}; GMR paths up to {change.path_degrees:.3g} degrees apart)")]
 
 
 def cross_recognition_loss(scenes: Sequence[SceneComparison], judge: str, path: str) -> float:

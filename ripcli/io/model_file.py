@@ -33,6 +33,8 @@ from ripcli.model import (
     BehaviourModel,
     Calibration,
     ModelRip,
+    OrientationStatistics,
+    RipOrientationStatistics,
     RipStatistics,
     SegmentModel,
     SegmentOrientation,
@@ -682,12 +684,71 @@ def _statistics_to_dict(stats: UpdateStatistics) -> dict[str, Any]:
         rows, cols = np.tril_indices(m.n_features)
         return {"counts": _floats(m.counts), "sums": [_floats(v) for v in m.sums],
                 "scatters": [_floats(c[rows, cols]) for c in m.scatters]}
+    def rip(r: RipStatistics) -> dict[str, Any]:
+        out: dict[str, Any] = {"n": int(r.n), "length": None if r.length is None else float(r.length)}
+        if r.orientation is not None:  # an oriented model's (issue 30): omitted for position-only RIPs
+            rows, cols = np.tril_indices(4)
+            out["orientation"] = {"frame": r.orientation.frame, "outer": _floats(r.orientation.outer[rows, cols]),
+                                  "tangent_sum": _floats(r.orientation.tangent_sum),
+                                  "squares": float(r.orientation.squares)}
+        return out
+
+    def segment(s: SegmentStatistics) -> dict[str, Any]:
+        out = {"n": int(s.n), "floor": _floats(s.floor), "log_likelihood_min": float(s.log_likelihood_min),
+               "mixture": mixture(s.mixture)}
+        if s.orientation is not None:
+            out["orientation"] = {"floor": _floats(s.orientation.floor), "mixture": mixture(s.orientation.mixture)}
+        return out
     return {"n_demonstrations": int(stats.n_demonstrations),
             "rip_variance_threshold": float(stats.rip_variance_threshold),
             "samples_per_segment": int(stats.samples_per_segment),
-            "rips": [{"n": int(r.n), "length": None if r.length is None else float(r.length)} for r in stats.rips],
-            "segments": [{"n": int(s.n), "floor": _floats(s.floor), "log_likelihood_min": float(s.log_likelihood_min),
-                          "mixture": mixture(s.mixture)} for s in stats.segments]}
+            "rips": [rip(r) for r in stats.rips],
+            "segments": [segment(s) for s in stats.segments]}
+
+
+def _read_mixture_statistics(reader: _Reader, value: Any, where: str, d: int) -> MixtureStatistics:
+    rows, cols = np.tril_indices(d)
+    mix = reader.obj(value, where, {"counts", "sums", "scatters"}, {"counts", "sums", "scatters"})
+    counts = reader.listing(mix["counts"], f"{where}.counts", MAX_COMPONENTS, nonempty=True)
+    k = len(counts)
+    counts = np.array([reader.number(v, f"{where}.counts[{j}]", nonnegative=True, limit=MAX_COUNT)
+                       for j, v in enumerate(counts)])
+    sums = [reader.vector(v, f"{where}.sums[{j}]", d, limit=MAX_COVARIANCE)
+            for j, v in enumerate(reader.listing(mix["sums"], f"{where}.sums", MAX_COMPONENTS))]
+    lowers = [reader.vector(v, f"{where}.scatters[{j}]", len(rows), limit=MAX_COVARIANCE)
+              for j, v in enumerate(reader.listing(mix["scatters"], f"{where}.scatters", MAX_COMPONENTS))]
+    if len(sums) != k or len(lowers) != k:
+        raise reader.fail(where, f"expected {k} sums and scatters (one per count), got {len(sums)} and {len(lowers)}.")
+    scatters = np.zeros((k, d, d))
+    for j, lower in enumerate(lowers):
+        scatters[j][rows, cols] = lower
+        scatters[j][cols, rows] = lower
+    return MixtureStatistics(counts, np.array(sums), scatters)
+
+
+def _read_floor(reader: _Reader, value: Any, where: str, d: int) -> np.ndarray:
+    floor = reader.vector(value, where, d, limit=MAX_COVARIANCE)
+    if np.any(floor <= 0):
+        raise reader.fail(where, "every variance floor must be positive.")
+    return floor
+
+
+def _read_rip_orientation(reader: _Reader, value: Any, where: str) -> RipOrientationStatistics:
+    entry = reader.obj(value, where, {"frame", "outer", "tangent_sum", "squares"},
+                       {"frame", "outer", "tangent_sum", "squares"})
+    frame = entry["frame"]
+    if frame is not None and not isinstance(frame, str):
+        raise reader.fail(f"{where}.frame", "must be a fiducial's name or null.")
+    rows, cols = np.tril_indices(4)
+    lower = reader.vector(entry["outer"], f"{where}.outer", 10, limit=MAX_COUNT)
+    outer = np.zeros((4, 4))
+    outer[rows, cols] = lower
+    outer[cols, rows] = lower
+    return RipOrientationStatistics(frame=frame, outer=outer,
+                                    tangent_sum=reader.vector(entry["tangent_sum"], f"{where}.tangent_sum", 3,
+                                                              limit=MAX_COUNT),
+                                    squares=reader.number(entry["squares"], f"{where}.squares", nonnegative=True,
+                                                          limit=MAX_COUNT))
 
 
 def _read_statistics(reader: _Reader, value: Any, n_dims: int) -> UpdateStatistics:
@@ -695,45 +756,36 @@ def _read_statistics(reader: _Reader, value: Any, n_dims: int) -> UpdateStatisti
                                            "rips", "segments"},
                      {"n_demonstrations", "rip_variance_threshold", "samples_per_segment", "rips", "segments"})
     d = n_dims + 1
-    rows, cols = np.tril_indices(d)
     rips = []
     for i, item in enumerate(reader.listing(doc["rips"], "statistics.rips", MAX_RIPS)):
         where = f"statistics.rips[{i}]"
-        entry = reader.obj(item, where, {"n", "length"}, {"n"})
+        entry = reader.obj(item, where, {"n", "length", "orientation"}, {"n"})
         length = entry.get("length")
+        turned = entry.get("orientation")
         rips.append(RipStatistics(n=reader.integer(entry["n"], f"{where}.n", 1, int(MAX_COUNT)),
                                   length=None if length is None else reader.number(length, f"{where}.length",
-                                                                                   positive=True)))
+                                                                                   positive=True),
+                                  orientation=None if turned is None else _read_rip_orientation(
+                                      reader, turned, f"{where}.orientation")))
     segments = []
     for i, item in enumerate(reader.listing(doc["segments"], "statistics.segments", MAX_RIPS + 1)):
         where = f"statistics.segments[{i}]"
-        entry = reader.obj(item, where, {"n", "floor", "log_likelihood_min", "mixture"},
+        entry = reader.obj(item, where, {"n", "floor", "log_likelihood_min", "mixture", "orientation"},
                            {"n", "floor", "log_likelihood_min", "mixture"})
-        mix = reader.obj(entry["mixture"], f"{where}.mixture", {"counts", "sums", "scatters"},
-                         {"counts", "sums", "scatters"})
-        counts = reader.listing(mix["counts"], f"{where}.mixture.counts", MAX_COMPONENTS, nonempty=True)
-        k = len(counts)
-        counts = np.array([reader.number(v, f"{where}.mixture.counts[{j}]", nonnegative=True, limit=MAX_COUNT)
-                           for j, v in enumerate(counts)])
-        sums = [reader.vector(v, f"{where}.mixture.sums[{j}]", d, limit=MAX_COVARIANCE)
-                for j, v in enumerate(reader.listing(mix["sums"], f"{where}.mixture.sums", MAX_COMPONENTS))]
-        lowers = [reader.vector(v, f"{where}.mixture.scatters[{j}]", len(rows), limit=MAX_COVARIANCE)
-                  for j, v in enumerate(reader.listing(mix["scatters"], f"{where}.mixture.scatters", MAX_COMPONENTS))]
-        if len(sums) != k or len(lowers) != k:
-            raise reader.fail(f"{where}.mixture", f"expected {k} sums and scatters (one per count), got "
-                                                  f"{len(sums)} and {len(lowers)}.")
-        scatters = np.zeros((k, d, d))
-        for j, lower in enumerate(lowers):
-            scatters[j][rows, cols] = lower
-            scatters[j][cols, rows] = lower
-        floor = reader.vector(entry["floor"], f"{where}.floor", d, limit=MAX_COVARIANCE)
-        if np.any(floor <= 0):
-            raise reader.fail(f"{where}.floor", "every variance floor must be positive.")
+        turned = entry.get("orientation")
+        orientation = None
+        if turned is not None:
+            block = reader.obj(turned, f"{where}.orientation", {"floor", "mixture"}, {"floor", "mixture"})
+            orientation = OrientationStatistics(
+                floor=_read_floor(reader, block["floor"], f"{where}.orientation.floor", 4),
+                mixture=_read_mixture_statistics(reader, block["mixture"], f"{where}.orientation.mixture", 4))
         segments.append(SegmentStatistics(
-            n=reader.integer(entry["n"], f"{where}.n", 1, int(MAX_COUNT)), floor=floor,
+            n=reader.integer(entry["n"], f"{where}.n", 1, int(MAX_COUNT)),
+            floor=_read_floor(reader, entry["floor"], f"{where}.floor", d),
             log_likelihood_min=reader.number(entry["log_likelihood_min"], f"{where}.log_likelihood_min",
                                              limit=MAX_SCORE),
-            mixture=MixtureStatistics(counts, np.array(sums), scatters)))
+            mixture=_read_mixture_statistics(reader, entry["mixture"], f"{where}.mixture", d),
+            orientation=orientation))
     return UpdateStatistics(
         n_demonstrations=reader.integer(doc["n_demonstrations"], "statistics.n_demonstrations", 2, int(MAX_COUNT)),
         rip_variance_threshold=reader.number(doc["rip_variance_threshold"], "statistics.rip_variance_threshold",
