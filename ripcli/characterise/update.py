@@ -550,6 +550,12 @@ def update_model(model: BehaviourModel, demos: Sequence[Demonstration], config: 
                   f"beside it were joined and refitted from draws of their mixtures" for r in dropped) + (
         "no new RIP candidates were searched for: the old demonstrations are not here to confirm them "
         "(re-characterise with every log to find new RIPs)",)
+    stats = model.statistics
+    if model.oriented and (any(r.orientation is None for r, rip in zip(stats.rips, model.rips, strict=True)
+                               if rip.orientation_spread is not None)
+                           or any(s.orientation is None for s in stats.segments)):
+        notes += ("the tool's orientation was kept as it was where the model's statistics have none for it "
+                  "(a model made --updatable before orientation statistics: re-characterise with --updatable)",)
     merged = {**dict(model.provenance), **dict(provenance or {})}
     return Update(model=replace(updated, calibration=calibration, provenance=merged), segments=report,
                   n_new=len(demos), notes=notes, rejected=tuple(dropped))

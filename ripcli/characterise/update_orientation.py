@@ -47,8 +47,8 @@ from ripcli.model import (
 from ripcli.recognise import rip_tolerances
 from ripcli.recognise.scoring import segment_orientation_rows
 
-__all__ = ["mean_from_outer", "orientation_rows", "rip_orientation_statistics", "segment_orientation_statistics",
-           "updated_rip_orientation", "updated_segment_orientation"]
+__all__ = ["combine_rip_orientation", "mean_from_outer", "orientation_rows", "rip_orientation_statistics",
+           "segment_orientation_statistics", "updated_rip_orientation", "updated_segment_orientation"]
 
 
 def mean_from_outer(outer: np.ndarray) -> np.ndarray:
@@ -96,25 +96,34 @@ def updated_rip_orientation(model: BehaviourModel, r: int, stats: RipOrientation
     Logs without the orientation (of the tool, or of the frame's fiducial) add none."""
     rip = model.rips[r]
     frame = stats.frame
-    old_mean = mean_from_outer(stats.outer)
-    chosen = [demo for demo in demos if demo.oriented and (frame is None or demo.fiducials[frame].oriented)]
     q = np.array([relative_orientations(demo, [_rest_sample(model, r, demo, int(at), frame, rip.orientation)],
                                         frame)[0]
-                  for demo, at in zip(demos, matched, strict=True) if demo in chosen]).reshape(-1, 4)
+                  for demo, at in zip(demos, matched, strict=True)
+                  if demo.oriented and (frame is None or demo.fiducials[frame].oriented)]).reshape(-1, 4)
+    mean, spread, combined = combine_rip_orientation(stats, n, q)
+    agrees = spread <= LOOSE_DEGREES
+    updated = replace(rip, orientation_spread=spread, orientation=mean if agrees else None,
+                      orientation_frame=frame if agrees else None)
+    return updated, combined
+
+
+def combine_rip_orientation(stats: RipOrientationStatistics, n: int, q: np.ndarray
+                            ) -> tuple[np.ndarray, float, RipOrientationStatistics]:
+    """The mean (4,) and RMS spread (degrees) over ``n`` old points (``stats``) and new ones ``q`` (m, 4),
+    and the statistics of all of them (module docstring: the mean exact, the old points' squared angles
+    by the parallel-axis rule in the old mean's tangent space)."""
+    q = rotations.unit(np.asarray(q, dtype=np.float64).reshape(-1, 4)) if len(q) else np.zeros((0, 4))
+    old_mean = mean_from_outer(stats.outer)
     outer = stats.outer + q.T @ q
     mean = mean_from_outer(outer)
     d = rotations.log_map(old_mean, mean[None, :])[0]
     old_squares = max(stats.squares - 2.0 * float(d @ stats.tangent_sum) + n * float(d @ d), 0.0)
     new_tangent, new_squares = _sums(q, mean) if len(q) else (np.zeros(3), 0.0)
     total = n + len(q)
-    spread = float(np.degrees(np.sqrt((old_squares + new_squares) / total)))
-    spread = min(spread, 180.0)
-    agrees = spread <= LOOSE_DEGREES
-    updated = replace(rip, orientation_spread=spread, orientation=mean if agrees else None,
-                      orientation_frame=frame if agrees else None)
-    return updated, RipOrientationStatistics(frame=frame, outer=outer,
-                                             tangent_sum=stats.tangent_sum - n * d + new_tangent,
-                                             squares=old_squares + new_squares)
+    spread = min(float(np.degrees(np.sqrt((old_squares + new_squares) / total))), 180.0)
+    return mean, spread, RipOrientationStatistics(frame=stats.frame, outer=outer,
+                                                  tangent_sum=stats.tangent_sum - n * d + new_tangent,
+                                                  squares=old_squares + new_squares)
 
 
 def _resampled(rows: np.ndarray, grid: np.ndarray) -> np.ndarray:
