@@ -501,6 +501,11 @@ class UpdateStatistics:
         if len(self.rips) != len(model.rips) or len(self.segments) != len(model.segments):
             raise ValueError(f"statistics for {len(self.rips)} RIPs and {len(self.segments)} segments; the model "
                              f"has {len(model.rips)} and {len(model.segments)}.")
+        for r, (stats, rip) in enumerate(zip(self.rips, model.rips, strict=True)):
+            frame = None if stats.orientation is None else stats.orientation.frame
+            if frame is not None and frame not in rip.fiducials:
+                raise ValueError(f"RIP {r}'s orientation statistics are in {frame!r}'s axes, not one of its "
+                                 f"fiducials {list(rip.fiducials)}.")
         for s, (stats, segment) in enumerate(zip(self.segments, model.segments, strict=True)):
             if (stats.mixture.n_components, stats.mixture.n_features) != (segment.mixture.n_components,
                                                                            segment.mixture.n_features) \

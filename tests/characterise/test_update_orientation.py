@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import json
 import warnings
+from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -18,8 +20,9 @@ from ripcli.characterise.update_orientation import (
     updated_segment_orientation,
 )
 from ripcli.core import rotations
+from ripcli.errors import ModelFileError
 from ripcli.gmm import GaussianMixture, mixture_statistics
-from ripcli.io.model_file import dumps_model, model_from_text
+from ripcli.io.model_file import dumps_model, model_from_dict, model_from_text
 from ripcli.model import OrientationStatistics, SegmentOrientation
 from ripcli.recognise import recognise_log
 from ripcli.simulate.pour import synthesise_pour
@@ -148,3 +151,12 @@ def test_an_oriented_updatable_model_stores_and_counts_its_orientation_statistic
             assert stored.frame == rip.orientation_frame
             _, vectors = np.linalg.eigh(stored.outer)
             assert np.degrees(rotations.angles(vectors[:, -1], rip.orientation)) < 1e-6
+    jsonschema.validate(doc, json.loads((Path(__file__).parents[2] / "docs" / "model.schema.json").read_text()))
+    bad = json.loads(dumps_model(model))
+    bad["statistics"]["rips"][1]["orientation"]["frame"] = "nowhere"
+    with pytest.raises(ModelFileError, match=r"m.json: .*RIP 1's orientation statistics are in 'nowhere'"):
+        model_from_dict(bad, source="m.json", verify=False)
+    bad = json.loads(dumps_model(model))
+    bad["statistics"]["segments"][0]["orientation"]["floor"] = [1.0, 0.0, 1.0, 1.0]
+    with pytest.raises(ModelFileError, match=r"m.json: statistics.segments\[0\].orientation.floor"):
+        model_from_dict(bad, source="m.json", verify=False)
