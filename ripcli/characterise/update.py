@@ -93,6 +93,7 @@ __all__ = ["POOR_MARGIN", "RipRejection", "SegmentUpdate", "Update", "UpdateRefu
            "update_model", "with_statistics"]
 
 DRAWN_REFIT = False  # the refit from rows drawn from the old mixture where a new piece is poor (docs/design.md)
+MOVE_BIC = False  # each split/merge a BIC test (the new pieces' gain, old + new evidence): off, measured (design.md)
 MOVE_MARGIN = 0.0  # nats/row: a split or merge on the statistics is made when it raises the new rows' likelihood more
 POOR_MARGIN = 0.0  # nats/row: a new piece this far below the least-explained training piece is poorly explained
 REMEDY = ("re-characterise with --updatable (from the old logs), or pass the old logs with the new ones "
@@ -321,7 +322,9 @@ def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics
     how, moves = "statistics", 0
     if restructure_moves and segment.routes is None:  # split/merge on the statistics, judged by the new pieces
         start, old, moves = restructure(segment.mixture, stats.mixture, pieces, min_eigenvalue=stats.floor,
-                                           margin=MOVE_MARGIN)
+                                        margin=MOVE_MARGIN,
+                                        n_effective=_new_observations(durations, n_rows, config)
+                                        * (stats.n + len(pieces)) / len(pieces) if MOVE_BIC else None)
     mixture, total = incremental_em(start, old, X_new, min_eigenvalue=stats.floor)
     scores = [float(log_density(p, mixture).mean()) for p in pieces]
     how, routes = ("split-merge" if moves else how), segment.routes
@@ -346,6 +349,15 @@ def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics
                                   mixture=MixtureStatistics(total.counts, total.sums, total.scatters))
     return updated, new_stats, SegmentUpdate(index, how, min(scores), stats.log_likelihood_min,
                                              (segment.mixture.n_components, mixture.n_components))
+
+
+def _new_observations(durations: np.ndarray, n_rows: int, config: CharacteriseConfig) -> float:
+    """The new pieces' independent observations (with MOVE_BIC, scaled to the old and new pieces' count
+    for the BIC's n), as model selection counts a segment's
+    (``segment_fit.independent_observations``: at most one per observation_interval, at most n_rows a piece)."""
+    if config.observation_interval is None:
+        return float(len(durations) * n_rows)
+    return max(float(np.minimum(n_rows, 1.0 + np.asarray(durations) / config.observation_interval).sum()), 1.0)
 
 
 def _joinable(model: BehaviourModel, r: int) -> str | None:

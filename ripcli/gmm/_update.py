@@ -18,7 +18,7 @@ import numpy as np
 
 from ripcli.core.arrays import FloatArray, frozen_array
 from ripcli.gmm._floor import check_floor, regularised_scatter
-from ripcli.gmm._mixture import GaussianMixture, check_samples, log_density, responsibilities
+from ripcli.gmm._mixture import GaussianMixture, check_samples, free_parameters, log_density, responsibilities
 
 __all__ = ["MixtureStatistics", "combine_statistics", "incremental_em", "merge_statistics", "mixture_statistics",
            "mixture_from_statistics", "restructure", "split_statistics"]
@@ -180,12 +180,18 @@ def merge_statistics(statistics: MixtureStatistics, i: int, j: int) -> MixtureSt
 
 def restructure(mixture: GaussianMixture, old: MixtureStatistics, pieces: list[FloatArray], *,
                 min_eigenvalue: float | FloatArray, margin: float = 0.0,
-                max_moves: int | None = None) -> tuple[GaussianMixture, MixtureStatistics, int]:
+                max_moves: int | None = None,
+                n_effective: float | None = None) -> tuple[GaussianMixture, MixtureStatistics, int]:
     """Split and merge moves on the old statistics (``split_statistics``, ``merge_statistics``), each
     judged by the new pieces it has not seen: greedily, the move that most raises the new rows' mean
     log-likelihood under the M-step of the moved statistics is made while it gains more than ``margin``
     nats/row (a prediction, as leave-one-piece-out selection judges a size; the new rows are not fitted
-    until ``incremental_em`` runs after). Returns the mixture, the statistics and the moves made."""
+    until ``incremental_em`` runs after). Returns the mixture, the statistics and the moves made.
+
+    ``n_effective`` (the new pieces' independent observations) makes each move a BIC test on the new
+    pieces: the gain in their total log-likelihood, mean gain x ``n_effective``, must exceed half the
+    change in free parameters times log(``n_effective``) (a split adds 1 + D + D (D + 1) / 2, a merge
+    removes as many, so a merge that costs the new rows a little is made); None: the unpenalised rule."""
     X = check_samples(np.vstack(pieces), mixture.n_features)
 
     def split_shape(shape: FloatArray, k: int) -> FloatArray:  # children keep the parent's block structure
@@ -205,6 +211,13 @@ def restructure(mixture: GaussianMixture, old: MixtureStatistics, pieces: list[F
         fitted = mixture_from_statistics(stats, template, min_eigenvalue=min_eigenvalue)
         return float(log_density(X, fitted).mean()), fitted
 
+    def penalised(value: float, model: GaussianMixture, base: float, base_model: GaussianMixture) -> float:
+        gain = value - base
+        if n_effective is None:
+            return gain
+        penalty = 0.5 * (free_parameters(model) - free_parameters(base_model)) * np.log(n_effective)
+        return gain - penalty / n_effective
+
     current, shape, fitted = old, mixture.covariances.copy(), mixture
     best = float(log_density(X, mixture).mean())
     moves, limit = 0, (2 * old.n_components + 2 if max_moves is None else int(max_moves))
@@ -221,8 +234,9 @@ def restructure(mixture: GaussianMixture, old: MixtureStatistics, pieces: list[F
                 scored.append(score(c, sh))
             except ValueError:  # a moved component the floor cannot make positive definite: not a move
                 scored.append((-np.inf, mixture))
-        top = int(np.argmax([v for v, _ in scored]))
-        if scored[top][0] - best <= margin:
+        gains = [penalised(v, m, best, fitted) if np.isfinite(v) else -np.inf for v, m in scored]
+        top = int(np.argmax(gains))
+        if gains[top] <= margin:
             break
         (current, shape), (best, fitted) = candidates[top], scored[top]
         moves += 1

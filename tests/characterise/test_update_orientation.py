@@ -160,3 +160,27 @@ def test_an_oriented_updatable_model_stores_and_counts_its_orientation_statistic
     bad["statistics"]["segments"][0]["orientation"]["floor"] = [1.0, 0.0, 1.0, 1.0]
     with pytest.raises(ModelFileError, match=r"m.json: statistics.segments\[0\].orientation.floor"):
         model_from_dict(bad, source="m.json", verify=False)
+
+
+def test_the_cli_updates_an_oriented_model_from_mcap_logs(tmp_path):
+    from click.testing import CliRunner
+
+    from ripcli.cli import cli
+    from ripcli.io.model_file import load_model
+
+    def run(*args):
+        return CliRunner().invoke(cli, [str(a) for a in args])
+
+    assert run("record", "synth", "--scenario", "pour", "--demos", 5, "--seed", 3, "--rate", 100,
+               "-o", tmp_path / "logs").exit_code == 0
+    logs = sorted((tmp_path / "logs").glob("*.mcap"))
+    done = run("-q", "characterise", *logs[:3], "--updatable", "-o", tmp_path / "m3.json")
+    assert done.exit_code == 0, done.output
+    done = run("characterise", "--update", tmp_path / "m3.json", *logs[3:], "-o", tmp_path / "m5.json")
+    assert done.exit_code == 0, done.output
+    before, after = load_model(tmp_path / "m3.json"), load_model(tmp_path / "m5.json")
+    r = _pour_rip(after)
+    assert after.statistics.n_demonstrations == 5
+    assert np.trace(after.statistics.rips[r].orientation.outer) == pytest.approx(5.0)
+    assert after.rips[r].orientation_spread != before.rips[r].orientation_spread
+    assert np.degrees(rotations.angles(after.rips[r].orientation, before.rips[r].orientation)) < 3.0

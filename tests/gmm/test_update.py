@@ -167,3 +167,34 @@ def test_restructure_keeps_each_components_block_structure(seed):
     assert moves >= 1
     np.testing.assert_array_equal(mixture.covariances[:, 0, 1:], 0.0)
     assert np.all(mixture.covariances[:, 1, 2] != 0.0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_restructure_as_a_bic_test_splits_only_on_enough_evidence(seed):
+    rng = np.random.default_rng(seed)
+    centres = np.array([[-1.5, 0.0], [1.5, 0.0]])  # two overlapping clusters: a split gains a little per row
+    old_rows = np.vstack([rng.normal(size=(150, 2)) + c for c in centres])
+    one_fit = one(old_rows.mean(axis=0), np.cov(old_rows.T, bias=True))
+    new = [np.vstack([rng.normal(size=(60, 2)) + c for c in centres])]
+    plain = restructure(one_fit, _stats_of(old_rows), new, min_eigenvalue=FLOOR2, max_moves=1)
+    gain = float(log_density(new[0], plain[0]).mean() - log_density(new[0], one_fit).mean())
+    assert plain[2] == 1 and gain > 0
+    k = 1 + 2 + 3  # a split's new free parameters in 2-D: a weight, a mean, a covariance
+    # the BIC's threshold: gain * n > k / 2 log n; below the n where they meet no split, above it the split
+    ns = np.logspace(0.3, 6, 400)
+    meet = ns[np.argmax(gain * ns > 0.5 * k * np.log(ns))]
+    few = restructure(one_fit, _stats_of(old_rows), new, min_eigenvalue=FLOOR2, max_moves=1, n_effective=meet / 1.5)
+    many = restructure(one_fit, _stats_of(old_rows), new, min_eigenvalue=FLOOR2, max_moves=1, n_effective=meet * 1.5)
+    assert few[2] == 0 and few[0] is one_fit
+    assert many[2] == 1 and many[0].n_components == 2
+
+
+def test_restructure_as_a_bic_test_merges_a_needless_split_on_little_evidence():
+    rng = np.random.default_rng(9)
+    old_rows = rng.normal(size=(400, 2)) * [3.0, 1.0]
+    new = [rng.normal(size=(40, 2)) * [3.0, 1.0]]
+    halves = split_statistics(_stats_of(old_rows), 0)
+    two = mixture_from_statistics(halves, GaussianMixture(np.full(2, 0.5), halves.means, np.stack([np.eye(2)] * 2)),
+                                  min_eigenvalue=FLOOR2)
+    merged, _, moves = restructure(two, halves, new, min_eigenvalue=FLOOR2, n_effective=8.0)
+    assert moves == 1 and merged.n_components == 1
