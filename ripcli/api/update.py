@@ -57,7 +57,12 @@ def update_json(result: Update, output: Path | None) -> dict:
             "n_doubles": model.n_doubles,
             "statistics_doubles": None if model.statistics is None else model.statistics.n_doubles,
             "rips": [{"index": i, "label": r.label, "offset": [float(v) for v in r.offset], "spread": r.spread,
-                      "normalised_time": r.normalised_time} for i, r in enumerate(model.rips)],
+                      "normalised_time": r.normalised_time,
+                      **({} if r.orientation_spread is None else {  # an oriented model's (issue 30)
+                          "orientation_spread_degrees": r.orientation_spread,
+                          "orientation": None if r.orientation is None else [float(v) for v in r.orientation],
+                          "orientation_frame": r.orientation_frame})}
+                     for i, r in enumerate(model.rips)],
             "segments": [{"index": s.index, "how": s.how, "new_log_likelihood": s.new_log_likelihood,
                           "training_least": s.training_least, "components": list(s.components)}
                          for s in result.segments],

@@ -176,11 +176,14 @@ def test_the_cli_updates_an_oriented_model_from_mcap_logs(tmp_path):
     logs = sorted((tmp_path / "logs").glob("*.mcap"))
     done = run("-q", "characterise", *logs[:3], "--updatable", "-o", tmp_path / "m3.json")
     assert done.exit_code == 0, done.output
-    done = run("characterise", "--update", tmp_path / "m3.json", *logs[3:], "-o", tmp_path / "m5.json")
+    done = run("characterise", "--update", tmp_path / "m3.json", *logs[3:], "-o", tmp_path / "m5.json", "--json")
     assert done.exit_code == 0, done.output
+    reported = json.loads(done.stdout)["rips"]
     before, after = load_model(tmp_path / "m3.json"), load_model(tmp_path / "m5.json")
     r = _pour_rip(after)
     assert after.statistics.n_demonstrations == 5
     assert np.trace(after.statistics.rips[r].orientation.outer) == pytest.approx(5.0)
     assert after.rips[r].orientation_spread != before.rips[r].orientation_spread
+    assert reported[r]["orientation_spread_degrees"] == after.rips[r].orientation_spread
+    assert reported[r]["orientation_frame"] == "cup" and len(reported[r]["orientation"]) == 4
     assert np.degrees(rotations.angles(after.rips[r].orientation, before.rips[r].orientation)) < 3.0
