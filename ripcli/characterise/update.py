@@ -277,15 +277,14 @@ def _updated_rip(rip: ModelRip, stats: RipStatistics, demos: Sequence[Demonstrat
                     time_spread=math.sqrt(t_var), speed=speed), replace(stats, n=n + m))
 
 
-def _with_rip_orientation(model: BehaviourModel, r: int, rip: ModelRip, stats: RipStatistics, old_n: int,
+def _with_rip_orientation(model: BehaviourModel, r: int, rip: ModelRip, stats: RipStatistics,
                           demos: Sequence[Demonstration], matched: Sequence[np.ndarray]
                           ) -> tuple[ModelRip, RipStatistics]:
     """The updated RIP's tool orientation from its stored statistics and the new logs (``update_orientation``);
     unchanged for a position-only RIP."""
     if stats.orientation is None:
         return rip, stats
-    turned, orientation = updated_rip_orientation(model, r, stats.orientation, old_n, demos,
-                                                  [int(m[r]) for m in matched])
+    turned, orientation = updated_rip_orientation(model, r, stats.orientation, demos, [int(m[r]) for m in matched])
     return replace(rip, orientation_spread=turned.orientation_spread, orientation=turned.orientation,
                    orientation_frame=turned.orientation_frame), replace(stats, orientation=orientation)
 
@@ -485,8 +484,7 @@ def _apply(model: BehaviourModel, demos: Sequence[Demonstration], names: Sequenc
     new_rips, rip_stats = [], []
     for r, rip in enumerate(model.rips):
         updated, updated_stats = _updated_rip(rip, stats.rips[r], demos, matched, r)
-        updated, updated_stats = _with_rip_orientation(model, r, updated, updated_stats, stats.rips[r].n, demos,
-                                                       matched)
+        updated, updated_stats = _with_rip_orientation(model, r, updated, updated_stats, demos, matched)
         new_rips.append(updated)
         rip_stats.append(updated_stats)
     times = [rip.normalised_time for rip in new_rips]

@@ -89,29 +89,32 @@ def _rest_sample(model: BehaviourModel, r: int, demo: Demonstration, at: int, fr
     return int(samples[int(np.argmin(angles))])
 
 
-def updated_rip_orientation(model: BehaviourModel, r: int, stats: RipOrientationStatistics, n: int,
+def updated_rip_orientation(model: BehaviourModel, r: int, stats: RipOrientationStatistics,
                             demos: Sequence[Demonstration], matched: Sequence[int]
                             ) -> tuple[ModelRip, RipOrientationStatistics]:
-    """RIP r with its orientation updated by the new logs' points (module docstring); ``n`` old points.
-    Logs without the orientation (of the tool, or of the frame's fiducial) add none."""
+    """RIP r with its orientation updated by the new logs' points (module docstring). Logs without the
+    orientation (of the tool, or of the frame's fiducial) add none."""
     rip = model.rips[r]
     frame = stats.frame
     q = np.array([relative_orientations(demo, [_rest_sample(model, r, demo, int(at), frame, rip.orientation)],
                                         frame)[0]
                   for demo, at in zip(demos, matched, strict=True)
                   if demo.oriented and (frame is None or demo.fiducials[frame].oriented)]).reshape(-1, 4)
-    mean, spread, combined = combine_rip_orientation(stats, n, q)
+    mean, spread, combined = combine_rip_orientation(stats, q)
     agrees = spread <= LOOSE_DEGREES
     updated = replace(rip, orientation_spread=spread, orientation=mean if agrees else None,
                       orientation_frame=frame if agrees else None)
     return updated, combined
 
 
-def combine_rip_orientation(stats: RipOrientationStatistics, n: int, q: np.ndarray
+def combine_rip_orientation(stats: RipOrientationStatistics, q: np.ndarray
                             ) -> tuple[np.ndarray, float, RipOrientationStatistics]:
-    """The mean (4,) and RMS spread (degrees) over ``n`` old points (``stats``) and new ones ``q`` (m, 4),
-    and the statistics of all of them (module docstring: the mean exact, the old points' squared angles
-    by the parallel-axis rule in the old mean's tangent space)."""
+    """The mean (4,) and RMS spread (degrees) over the old points (``stats``; their count is the trace of
+    the outer-product sum, each unit q adding 1, so logs without an orientation that updated the
+    positions do not skew it) and new ones ``q`` (m, 4), and the statistics of all of them (module
+    docstring: the mean exact, the old points' squared angles by the parallel-axis rule in the old
+    mean's tangent space)."""
+    n = float(np.trace(stats.outer))
     q = rotations.unit(np.asarray(q, dtype=np.float64).reshape(-1, 4)) if len(q) else np.zeros((0, 4))
     old_mean = mean_from_outer(stats.outer)
     outer = stats.outer + q.T @ q

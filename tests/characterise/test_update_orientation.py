@@ -40,7 +40,7 @@ def test_the_updated_rip_mean_is_the_mean_of_all_points_and_the_spread_within_a_
     rng = np.random.default_rng(seed)
     q = _cluster(rng, 9, 4.0)
     old, new = q[:4], q[4:]
-    mean, spread, stats = combine_rip_orientation(rip_orientation_statistics(old, "cup"), 4, new)
+    mean, spread, stats = combine_rip_orientation(rip_orientation_statistics(old, "cup"), new)
     reference = Rotation.from_quat(q).mean()  # scipy: the same eigenvector definition, computed independently
     assert np.degrees(rotations.angles(mean, reference.as_quat())) < 1e-9
     angles = (Rotation.from_quat(q) * reference.inv()).magnitude()
@@ -48,8 +48,12 @@ def test_the_updated_rip_mean_is_the_mean_of_all_points_and_the_spread_within_a_
     assert stats.frame == "cup" and np.trace(stats.outer) == pytest.approx(9.0)  # each q q^T has trace 1
     # a second update from the combined statistics: still every point's mean
     more = _cluster(np.random.default_rng(seed + 100), 3, 4.0)
-    mean2, _, _ = combine_rip_orientation(stats, 9, more)
+    mean2, _, _ = combine_rip_orientation(stats, more)
     assert np.degrees(rotations.angles(mean2, Rotation.from_quat(np.vstack([q, more])).mean().as_quat())) < 1e-9
+    # logs without an orientation add no point: the mean and spread stay (the count is the outer sum's trace)
+    mean3, spread3, same = combine_rip_orientation(stats, np.zeros((0, 4)))
+    assert np.degrees(rotations.angles(mean3, mean)) < 1e-9 and spread3 == pytest.approx(spread, abs=1e-9)
+    assert np.trace(same.outer) == pytest.approx(9.0)
 
 
 def test_an_update_with_one_component_is_the_maximum_likelihood_gaussian_of_all_rows():
