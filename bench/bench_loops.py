@@ -9,9 +9,14 @@ with six radii drawn from 44-55 mm their mean is 0.96-1.04 of their median), and
 radius (goal: the demonstrations' median arc). Recognition: per seed two held-out correct
 demonstrations and one ``slow`` one (seed 2000 + seed) against one each of ``shrunk``, ``partial`` and
 ``square``; AUC of the log-likelihoods, and how many correct / slow logs pass the model's default
-threshold and how many wrong ones do.
+threshold and how many wrong ones do -- with the worst-stretch rule (``recognise.stretch_fails``, the
+default for an aligned model; an unaligned model has no aligned piece to hold) and with the paper's score
+alone (``stretch=False``, ``recognise --no-stretch``); and the AUC of the worst stretch.
 
-Run ``python -m bench.run [--quick] --only loops`` (quick: 3 scenarios x 3 seeds; full: 4 x 10).
+Seeds by part (bench/splits.py): development 0-9, held out 1000-1009; the verdict is the held-out
+rows' (the worst-stretch rule's window and floor were chosen on the development seeds).
+
+Run ``python -m bench.run [--quick] --only loops`` (quick: 3 scenarios x seeds 0, 1, 1000; full: 4 x 20).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import splits
 from ripcli import characterise as pipeline
 from ripcli import recognise as recognition
 from ripcli import reproduce as R
@@ -29,6 +35,8 @@ from ripcli.simulate import loops
 N_DEMOS = 6
 ALIGNS = ("none", "dtw")
 RADIUS_GOAL = 0.97
+SEEDS = {splits.DEVELOPMENT: tuple(range(10)), splits.HELD_OUT: tuple(range(1000, 1010))}
+QUICK_SEEDS = {splits.DEVELOPMENT: (0, 1), splits.HELD_OUT: (1000,)}
 
 
 def _auc(positive: list[float], negative: list[float]) -> float:
@@ -58,23 +66,30 @@ def one(scenario: str, seed: int) -> dict[str, dict[str, float]]:
         rep = R.reproduce(model, scene)
         path = rep.spline(np.linspace(0.0, rep.times[-1], 4000))
         r, swept = loops.loop_measures(path, scene["post"], radius)
-        good = [recognition.evaluate(model, recognition.score_demonstration(model, d)) for d in correct]
-        bad = [recognition.evaluate(model, recognition.score_demonstration(model, d)) for d in wrong]
+        good_scores = [recognition.score_demonstration(model, d) for d in correct]
+        bad_scores = [recognition.score_demonstration(model, d) for d in wrong]
+        good = [recognition.evaluate(model, score) for score in good_scores]
+        bad = [recognition.evaluate(model, score) for score in bad_scores]
+        paper = [recognition.evaluate(model, score, stretch=False) for score in bad_scores]
         out[align] = {"ratio": r / radius, "mean_ratio": r / mean_radius, "arc": swept, "demo_arc": arc,
                       "doubles": model.n_doubles,
                       "good": [g.score.log_likelihood for g in good], "bad": [b.score.log_likelihood for b in bad],
                       "slow_ok": float(good[-1].recognised), "correct_ok": float(sum(g.recognised for g in good[:2])),
-                      "wrong_ok": float(sum(b.recognised for b in bad))}
+                      "wrong_ok": float(sum(b.recognised for b in bad)),
+                      "wrong_paper_ok": float(sum(p.recognised for p in paper)),
+                      "good_stretch": [g.score.worst_stretch for g in good],
+                      "bad_stretch": [b.score.worst_stretch for b in bad]}
     return out
 
 
 def run(quick: bool = False) -> dict[str, Any]:
     scenarios = ("loop-2d-15", "loop-2d-30", "loop-3d-30") if quick else tuple(loops.LOOP_SCENARIOS)
-    seeds = range(3) if quick else range(10)
+    parts = QUICK_SEEDS if quick else SEEDS
     rows, met = [], True
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for scenario in scenarios:
+        for scenario, (part, seeds) in ((scenario, item) for scenario in scenarios for item in parts.items()):
+            assert all(splits.seed_part(seed) == part for seed in seeds)
             results = [one(scenario, seed) for seed in seeds]
             for align in ALIGNS:
                 ratios = np.array([res[align]["ratio"] for res in results])
@@ -85,26 +100,34 @@ def run(quick: bool = False) -> dict[str, Any]:
                 slow = sum(res[align]["slow_ok"] for res in results)
                 correct = sum(res[align]["correct_ok"] for res in results)
                 wrong = sum(res[align]["wrong_ok"] for res in results)
+                wrong_paper = sum(res[align]["wrong_paper_ok"] for res in results)
+                good_stretch = [s for res in results for s in res[align]["good_stretch"]]
+                bad_stretch = [s for res in results for s in res[align]["bad_stretch"]]
+                stretch_auc = (f"{_auc(good_stretch, bad_stretch):.3f}" if not np.isnan(good_stretch).any()
+                               else "-")
                 doubles = np.median([res[align]["doubles"] for res in results])
-                rows.append(f"| {scenario} | {align} | {ratios.min():.3f} / {np.median(ratios):.3f} | "
+                rows.append(f"| {scenario} | {part} | {align} | {ratios.min():.3f} / {np.median(ratios):.3f} | "
                             f"{mean_ratios.min():.3f} / {np.median(mean_ratios):.3f} | "
-                            f"{arcs.min():.2f} / {np.median(arcs):.2f} | {_auc(good, bad):.3f} | "
+                            f"{arcs.min():.2f} / {np.median(arcs):.2f} | {_auc(good, bad):.3f} | {stretch_auc} | "
                             f"{correct:.0f}/{2 * len(results)} | {slow:.0f}/{len(results)} | "
-                            f"{wrong:.0f}/{3 * len(results)} | {doubles:.0f} |")
-                if align == "dtw":
+                            f"{wrong:.0f}/{3 * len(results)} | {wrong_paper:.0f}/{3 * len(results)} | {doubles:.0f} |")
+                if align == "dtw" and part == splits.HELD_OUT:
                     met &= bool(ratios.min() >= RADIUS_GOAL and arcs.min() >= 0.97 and slow == len(results)
                                 and wrong == 0)
     markdown = "\n".join([
-        f"Seeds {seeds.start}-{seeds.stop - 1}, {N_DEMOS} demonstrations each; radius ratio = reproduced / "
+        f"Seeds: development {', '.join(map(str, parts[splits.DEVELOPMENT]))}; held out "
+        f"{', '.join(map(str, parts[splits.HELD_OUT]))} (the verdict's); {N_DEMOS} demonstrations each; "
+        "radius ratio = reproduced / "
         "demonstrations' median radius; arc = arc swept within 20 % of that radius / the demonstrations' median.",
         "",
-        "| scenario | align | radius / median radius, min / median | radius / mean radius, min / median "
-        "| arc ratio min / median | AUC vs wrong | correct accepted "
-        "| slow accepted | wrong accepted | doubles (median) |",
-        "|---|---|---|---|---|---|---|---|---|---|", *rows])
+        "| scenario | seeds | align | radius / median radius, min / median | radius / mean radius, min / median "
+        "| arc ratio min / median | AUC vs wrong | AUC of the worst stretch | correct accepted "
+        "| slow accepted | wrong accepted | wrong accepted, paper's score | doubles (median) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|", *rows])
     return {"title": "Loops whose timing varies: aligned against unaligned",
-            "goal": f"aligned: radius >= {RADIUS_GOAL}x the demonstrations' median and the full arc in every "
-                    "seed; the slow correct log accepted, no wrong shape", "met": met, "markdown": markdown}
+            "goal": f"aligned, held-out seeds: radius >= {RADIUS_GOAL}x the demonstrations' median and the full "
+                    "arc in every seed; the slow correct log accepted, no wrong shape",
+            "met": met, "markdown": markdown}
 
 
 if __name__ == "__main__":

@@ -252,15 +252,23 @@ class Calibration:
 
     training_scores : ndarray of shape (N,)  under the model fitted to all of them
     loo_scores : ndarray of shape (N,)       each under the model refitted without it (leave-one-out)
+    loo_stretches : ndarray of shape (N,) or None  each one's worst stretch under the same refit
+                                             (``Score.worst_stretch``; format 1.8); None: not calibrated
     """
 
     training_scores: FloatArray
     loo_scores: FloatArray
+    loo_stretches: FloatArray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "training_scores", frozen_array(self.training_scores, ndim=1,
                                                                   name="training_scores"))
         object.__setattr__(self, "loo_scores", frozen_array(self.loo_scores, ndim=1, name="loo_scores"))
+        if self.loo_stretches is not None:
+            object.__setattr__(self, "loo_stretches", frozen_array(self.loo_stretches, ndim=1, name="loo_stretches"))
+            if len(self.loo_stretches) != len(self.loo_scores):
+                raise ValueError(f"calibration needs one worst stretch per leave-one-out score, got "
+                                 f"{len(self.loo_stretches)} for {len(self.loo_scores)}.")
         if len(self.loo_scores) < 2 or len(self.training_scores) != len(self.loo_scores):
             raise ValueError(f"calibration needs one training and one leave-one-out score per demonstration "
                              f"(>= 2), got {len(self.training_scores)} and {len(self.loo_scores)}.")

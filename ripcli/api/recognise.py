@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,14 +53,16 @@ class Recogniser:
 
 
 def load_recogniser(model_args: Sequence[Path], threshold: float | None = None,
-                    warn: Callable[[str], None] | None = None) -> Recogniser:
+                    warn: Callable[[str], None] | None = None, *, stretch: bool = True) -> Recogniser:
     """The models of ``model_args`` (files, or directories of *.json model files); ModelFileError when
     one cannot be read, or has no calibration to set a threshold from and ``threshold`` is None.
 
     A directory's *.json file that is not a ripcli model document at all (a results file, a manifest:
     JSON without the model's ``"format"``) is skipped, with one ``warn`` each (default: a
     RipcliWarning); one that claims to be a model and fails to load is an error, as a file named
-    with ``-m`` is; a directory left with no model is an error."""
+    with ``-m`` is; a directory left with no model is an error. ``stretch=False`` (``--no-stretch``) drops
+    each model's worst-stretch calibration (``Calibration.loo_stretches``), so the paper's score and the
+    RIP rule alone decide (``recognise.evaluate``)."""
     warn = warn or _warning
     paths, models = [], []
     for path, listed in _model_paths(model_args):
@@ -71,6 +73,8 @@ def load_recogniser(model_args: Sequence[Path], threshold: float | None = None,
                 raise
             warn(f"{exc} - skipped (a models directory's other files are ignored)")
             continue
+        if not stretch and model.calibration is not None and model.calibration.loo_stretches is not None:
+            model = replace(model, calibration=replace(model.calibration, loo_stretches=None))
         paths.append(path)
         models.append(model)
     for arg in model_args:

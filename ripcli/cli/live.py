@@ -36,9 +36,10 @@ def human_line(event: dict[str, Any]) -> str:
 
 
 def follow_command(st: Any, source: str, model_args: Sequence[Path], threshold: float | None, *,
-                   until: float | None, idle: float, topic: str | None, fiducials_path: str | None) -> int:
+                   until: float | None, idle: float, topic: str | None, fiducials_path: str | None,
+                   stretch: bool = True) -> int:
     """Run one live session; the exit code (0 recognised, 3 unknown, 1 no model could score, 130 Ctrl-C)."""
-    recogniser = load_recogniser(model_args, threshold, warn=st.warn)
+    recogniser = load_recogniser(model_args, threshold, warn=st.warn, stretch=stretch)
     labels = [str(path) for path in recogniser.paths]
     human = sys.stdout.isatty()
 

@@ -31,8 +31,13 @@ A log is recognised by a model when its per-sample log-likelihood reaches the
 model's threshold: by default the one-sided {recognition.THRESHOLD_CONFIDENCE:.0%} lower prediction
 bound (Student's t) of a new demonstration's score from the N leave-one-out scores
 characterise stores: mean - t(N-1) x max(their std, {recognition.SCALE_FLOOR:g}) x sqrt(1 + 1/N);
---threshold sets one for every model. A log that passes a RIP {recognition.REJECT_TOLERANCES:g} or more of
-its tolerances away is not recognised, whatever its score (the reason names the RIP, in mm).
+--threshold sets one for every model. A model with aligned segments (characterise
+--align dtw) also bounds the worst 0.25 s stretch of each aligned segment's per-sample
+log-likelihood by the same bound of its leave-one-out worst stretches (with a floor
+of {recognition.STRETCH_SCALE_FLOOR:g} on their std): a shape wrong over part of a segment is not averaged
+away by the rest; --no-stretch turns that off (the paper's score alone). A log that
+passes a RIP {recognition.REJECT_TOLERANCES:g} or more of its tolerances away is not recognised,
+whatever its score (the reason names the RIP, in mm).
 Per log, the models whose threshold it clears
 are ranked by log-likelihood and the best wins; the others follow by their margin
 below their threshold (in leave-one-out spreads), the closest giving the reason."""
@@ -47,6 +52,9 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
               help="A model file, or a directory of model files (*.json); repeatable.")
 @click.option("--threshold", type=FiniteFloatRange(), default=None,
               help="Per-sample log-likelihood threshold for every model [default: each model's calibration].")
+@click.option("--stretch/--no-stretch", default=True, show_default=True,
+              help="Hold an aligned model's worst 0.5 s stretch to its calibrated bound (--no-stretch: the "
+                   "paper's mean score and the RIP rule alone).")
 @click.option("--json", "as_json", is_flag=True,
               help="Print every score, decision and diagnosis as JSON on stdout.")
 @click.option("--jsonl", "as_jsonl", is_flag=True,
@@ -66,7 +74,7 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
               help="With --follow: the scene's fiducial file, for a log or server without /tf.")
 @click.pass_context
 def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None, model_args: tuple[Path, ...],
-              threshold: float | None, as_json: bool, as_jsonl: bool, jobs: int, scheduler: str | None,
+              threshold: float | None, stretch: bool, as_json: bool, as_jsonl: bool, jobs: int, scheduler: str | None,
               follow: str | None, until: float | None, idle: float, topic: str | None,
               fiducials_path: str | None) -> None:
     """Score LOG files against behaviour models by log-likelihood and name the behaviour of each.
@@ -94,13 +102,13 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
         from ripcli.cli.live import follow_command
 
         ctx.exit(follow_command(st, follow, model_args, threshold, until=until, idle=idle, topic=topic,
-                                fiducials_path=fiducials_path))
+                                fiducials_path=fiducials_path, stretch=stretch))
     if until is not None or topic is not None or fiducials_path is not None:
         raise click.UsageError("--until, --topic and --fiducials apply to --follow")
     if as_json and as_jsonl:
         raise click.UsageError("--json and --jsonl are exclusive: choose one document or one line per log")
     names = gather_logs(logs, logs_from)
-    recogniser = load_recogniser(model_args, threshold, warn=st.warn)
+    recogniser = load_recogniser(model_args, threshold, warn=st.warn, stretch=stretch)
     outcomes, code, skipped = [], EXIT_OK, 0
     with _progress(st, len(names)) as advance:
         for outcome in recogniser.score(names, jobs=jobs, scheduler=scheduler, render=as_json, on_done=advance):

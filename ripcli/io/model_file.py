@@ -41,7 +41,7 @@ from ripcli.model import (
 )
 
 FORMAT = "ripcli-model"
-VERSION = (1, 7)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 8)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
@@ -50,6 +50,7 @@ VERSION = (1, 7)  # 1.1: segments[].roll_reference (absent in 1.0 files: world u
 #                   1.6: rips[].orientation_spread, .orientation, .orientation_frame and
 #                   segments[].orientation (the tool's orientation; absent: position only)
 #                   1.7: statistics (characterise --updatable: what --update needs; absent: not updatable)
+#                   1.8: calibration.loo_stretches (the worst-stretch rule's calibration; absent: rule off)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -91,6 +92,8 @@ def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
 def written_version(model: BehaviourModel) -> tuple[int, int]:
     """The format version a model is written at: the lowest from 1.4 on whose fields it uses, so a model
     without a newer feature keeps its bytes and loads in readers of 1.4 without a warning."""
+    if model.calibration is not None and model.calibration.loo_stretches is not None:  # issue 27: worst stretch
+        return (1, 8)
     if model.statistics is not None:  # issue 32: only an updatable model is 1.7
         return (1, 7)
     if any(rip.orientation_spread is not None for rip in model.rips) or any(
@@ -111,6 +114,8 @@ def _payload(model: BehaviourModel) -> dict[str, Any]:
     if model.calibration is not None:
         payload["calibration"] = {"training_scores": _floats(model.calibration.training_scores),
                                   "loo_scores": _floats(model.calibration.loo_scores)}
+        if model.calibration.loo_stretches is not None:
+            payload["calibration"]["loo_stretches"] = _floats(model.calibration.loo_stretches)
     if model.statistics is not None:
         payload["statistics"] = _statistics_to_dict(model.statistics)
     return payload
@@ -630,14 +635,19 @@ class _Reader:
         return seconds
 
     def calibration(self, value: Any) -> Calibration:
-        cal = self.obj(value, "calibration", {"training_scores", "loo_scores"}, {"training_scores", "loo_scores"})
+        cal = self.obj(value, "calibration", {"training_scores", "loo_scores", "loo_stretches"},
+                       {"training_scores", "loo_scores"})
         scores = []
-        for key in ("training_scores", "loo_scores"):
+        for key in ("training_scores", "loo_scores", "loo_stretches"):
+            if key not in cal:
+                scores.append(None)
+                continue
             entries = self.listing(cal[key], f"calibration.{key}", MAX_CALIBRATION, nonempty=True)
             scores.append([self.number(v, f"calibration.{key}[{i}]", limit=MAX_SCORE)
                            for i, v in enumerate(entries)])
         try:
-            return Calibration(training_scores=np.array(scores[0]), loo_scores=np.array(scores[1]))
+            return Calibration(training_scores=np.array(scores[0]), loo_scores=np.array(scores[1]),
+                               loo_stretches=None if scores[2] is None else np.array(scores[2]))
         except ValueError as exc:
             raise self.fail("calibration", str(exc).removeprefix("calibration ")) from exc
 

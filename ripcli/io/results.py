@@ -43,6 +43,7 @@ def result_json(log: str, path: str, model: BehaviourModel,
         "threshold": _number(result.threshold),
         "margin": _number(result.margin),
         "recognised": result.recognised,
+        **_stretch_fields(result),
         "n_samples": score.n_samples,
         "segments": [{"index": s, "start_rip": segment.start_rip, "end_rip": segment.end_rip,
                       "log_likelihood": _number(score.segment_scores[s]),
@@ -55,6 +56,20 @@ def result_json(log: str, path: str, model: BehaviourModel,
                  for m in score.rip_matches],
         "diagnosis": list(score.diagnosis),
     }
+
+
+def _stretch_fields(result: recognition.ModelResult) -> dict[str, Any]:
+    """The worst-stretch rule's fields (issue 27) for a model with aligned segments, else nothing (so
+    an unaligned model's result keeps its bytes): the worst stretch (nats/sample), its segment and the
+    log time it begins (s), and the threshold it is held to (null: the rule is off)."""
+    score = result.score
+    if score.segment_stretches is None:
+        return {}
+    s = score.worst_segment
+    return {"worst_stretch": _number(score.worst_stretch), "worst_stretch_segment": s,
+            "worst_stretch_time": None if s is None or score.segment_stretch_times is None
+            else _number(float(score.segment_stretch_times[s])),
+            "stretch_threshold": None if result.stretch_threshold is None else _number(result.stretch_threshold)}
 
 
 def _orientation_error(score: recognition.Score, rip: int) -> dict[str, Any]:
@@ -88,7 +103,10 @@ def result_text(log: str, path: str, model: BehaviourModel, result: recognition.
               f'"sample_log_likelihood": {number(score.sample_log_likelihood)}',
               f'"rip_log_likelihood": {number(score.rip_log_likelihood)}',
               f'"threshold": {number(result.threshold)}', f'"margin": {number(result.margin)}',
-              f'"recognised": {"true" if result.recognised else "false"}', f'"n_samples": {score.n_samples}',
+              f'"recognised": {"true" if result.recognised else "false"}',
+              *(f'"{key}": {"null" if value is None else _int_text(value) if isinstance(value, int) else number(value)}'
+                for key, value in _stretch_fields(result).items()),
+              f'"n_samples": {score.n_samples}',
               '"segments": ' + _list_text(segments, pad1, pad2), '"rips": ' + _list_text(rips, pad1, pad2),
               '"diagnosis": ' + _list_text([text(reason) for reason in score.diagnosis], pad1, pad2)]
     return "{" + pad1 + ("," + pad1).join(fields) + "\n" + " " * (JSON_INDENT * level) + "}"

@@ -22,9 +22,11 @@ and stops there; this subpackage is our reading of it, in four steps, one module
 from ripcli.recognise.batch import score_demonstrations
 from ripcli.recognise.calibration import (
     SCALE_FLOOR,
+    STRETCH_SCALE_FLOOR,
     THRESHOLD_CONFIDENCE,
     calibration_from_held_out,
     default_threshold,
+    stretch_threshold,
     student_t_quantile,
     threshold_scale,
 )
@@ -36,6 +38,7 @@ from ripcli.recognise.decision import (
     evaluate,
     missed_rips,
     recognise_log,
+    stretch_fails,
 )
 from ripcli.recognise.diagnosis import MISSED_SPREADS, diagnose
 from ripcli.recognise.fast import score_demonstration, scores_under_mixtures
@@ -67,7 +70,9 @@ from ripcli.recognise.scoring import (
     observed_mixture,
     segment_pieces,
     segment_rows,
+    segment_stretches,
     trapezoid_weights,
+    worst_stretch,
 )
 
 __all__ = [
@@ -84,4 +89,6 @@ __all__ = [
     "rip_tolerances", "score_demonstration",
     "score_demonstrations", "scores_under_mixtures", "segment_pieces", "segment_rows", "student_t_quantile",
     "threshold_scale", "trapezoid_weights",
+    # the worst-stretch rule (issue 27)
+    "STRETCH_SCALE_FLOOR", "segment_stretches", "stretch_fails", "stretch_threshold", "worst_stretch",
 ]

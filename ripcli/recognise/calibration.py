@@ -22,7 +22,7 @@ from ripcli.core.normalisation import Segment
 from ripcli.errors import DataError
 from ripcli.gmm import GaussianMixture
 from ripcli.model import BehaviourModel, Calibration
-from ripcli.recognise.fast import scores_under_mixtures
+from ripcli.recognise.fast import scores_and_stretches_under_mixtures
 
 THRESHOLD_CONFIDENCE = 0.99  # the default threshold: a one-sided 99 % lower prediction bound of a new score
 SCALE_FLOOR = 2.0           # nats/sample: the smallest LOO spread trusted (2-5 demonstrations estimate it
@@ -31,12 +31,15 @@ SCALE_FLOOR = 2.0           # nats/sample: the smallest LOO spread trusted (2-5 
 
 def calibration_from_held_out(demos: Sequence[Demonstration], model: BehaviourModel, segments: Sequence[Segment],
                               refit: Callable[[Segment, int], GaussianMixture], *,
-                              callback: Callable[[int, int], None] | None = None) -> Calibration:
+                              callback: Callable[[int, int], None] | None = None,
+                              stretch: bool = True) -> Calibration:
     """Training and leave-one-out scores of the demonstrations a model was characterised from.
 
     segments : the Segment of each model segment (ripcli.characterise.segmentation), pieces in ``demos`` order
     refit(segment, index) : fits segment ``index``'s mixture to the given pieces (characterise's fit)
     callback(done, total) : called after each held-out demonstration (total = len(demos))
+    stretch : also keep each LOO score's worst stretch (``Calibration.loo_stretches``), the calibration of
+              the worst-stretch rule (:func:`stretch_threshold`)
     Training score k = score_demonstration(model, demo_k). LOO score k = the same under the model whose
     segment mixtures were refitted without demo k's pieces; the RIPs are kept, so LOO measures how
     the mixtures generalise (a held-out demonstration that misses a RIP is a different behaviour).
@@ -45,7 +48,7 @@ def calibration_from_held_out(demos: Sequence[Demonstration], model: BehaviourMo
         raise ValueError(f"{len(segments)} segments given for a model with {len(model.segments)}.")
     if len(demos) < 2:
         raise DataError(f"calibration needs at least 2 demonstrations (leave-one-out), got {len(demos)}.")
-    training, loo = [], []
+    training, loo, stretches = [], [], []
     full = [segment_model.mixture for segment_model in model.segments]
     # Score with the RIP tolerances the calibrated model will have: they depend on how many
     # demonstrations measured the RIPs (matching.demonstration_count reads it from the calibration).
@@ -58,12 +61,15 @@ def calibration_from_held_out(demos: Sequence[Demonstration], model: BehaviourMo
                 raise ValueError(f"segment {s} has {len(segment.pieces)} pieces for "
                                  f"{len(demos)} demonstrations.")
             refitted.append(refit(replace(segment, pieces=segment.pieces[:k] + segment.pieces[k + 1:]), s))
-        both = scores_under_mixtures(model, demo, (full, refitted))  # one matching for both scores
+        both, worst = scores_and_stretches_under_mixtures(model, demo, (full, refitted))  # one matching for both
         training.append(float(both[0]))
         loo.append(float(both[1]))
+        stretches.append(float(worst[1]))
         if callback is not None:
             callback(k + 1, len(demos))
-    return Calibration(training_scores=np.array(training), loo_scores=np.array(loo))
+    kept = stretch and not np.isnan(stretches).any()  # NaN: no aligned segment, no rule to calibrate
+    return Calibration(training_scores=np.array(training), loo_scores=np.array(loo),
+                       loo_stretches=np.array(stretches) if kept else None)
 
 
 def threshold_scale(calibration: Calibration) -> float:
@@ -87,6 +93,25 @@ def default_threshold(calibration: Calibration) -> float:
     n = len(loo)
     quantile = student_t_quantile(THRESHOLD_CONFIDENCE, max(n - 1, 1))
     return float(np.mean(loo)) - quantile * threshold_scale(calibration) * math.sqrt(1.0 + 1.0 / n)
+
+
+STRETCH_SCALE_FLOOR = 1.0  # nats/sample: the smallest LOO spread of the worst stretch trusted (docs/design.md,
+#                            "Worst stretch": aligned loop models' spreads 0.15-1.8; the least floor that kept
+#                            every correct and slow development loop, 4 scenarios x 10 seeds)
+
+
+def stretch_threshold(calibration: Calibration) -> float | None:
+    """nats/sample: :func:`default_threshold`'s bound for the worst stretch (``Score.worst_stretch``), from the
+    LOO worst stretches of the same calibration pieces (``Calibration.loo_stretches``): mean - t_{N-1}(c) s
+    sqrt(1 + 1/N), s = max(std, STRETCH_SCALE_FLOOR); None for a calibration without them (a model written
+    before format 1.8: the rule is off and the paper's score alone decides)."""
+    stretches = calibration.loo_stretches
+    if stretches is None:
+        return None
+    n = len(stretches)
+    quantile = student_t_quantile(THRESHOLD_CONFIDENCE, max(n - 1, 1))
+    spread = max(float(np.std(stretches, ddof=1)) if n > 1 else 0.0, STRETCH_SCALE_FLOOR)
+    return float(np.mean(stretches)) - quantile * spread * math.sqrt(1.0 + 1.0 / n)
 
 
 def _student_t_cdf(t: float, dof: int) -> float:

@@ -18,7 +18,13 @@ from ripcli.core.demonstration import Demonstration, median_speed
 from ripcli.core.rips import TRANSIT_QUORUM, TRANSIT_SHARE
 from ripcli.model import BehaviourModel
 from ripcli.recognise.matching import MATCH_CAP_SPREADS, RipMatch, demonstration_count, rip_tolerances
-from ripcli.recognise.scoring import LOG_DENSITY_FLOOR, rip_orientation_errors, rip_orientation_tolerances
+from ripcli.recognise.scoring import (
+    LOG_DENSITY_FLOOR,
+    STRETCH_WINDOW,
+    Score,
+    rip_orientation_errors,
+    rip_orientation_tolerances,
+)
 
 MISSED_SPREADS = 2.5        # a RIP matched further than this many tolerances away is reported as missed: a new
 #                             demonstration with RMS distance (the tolerance) lies beyond 2.5 of it with
@@ -155,3 +161,15 @@ def _median_speed(demo: Demonstration) -> float:
     if known is None:
         known = _MEDIAN_SPEEDS[demo] = median_speed(demo)
     return known
+
+
+def stretch_reason(model: BehaviourModel, score: Score, threshold: float) -> str:
+    """The worst-stretch rule's reason (``decision.stretch_fails``), naming the segment and the log's
+    time where its worst stretch begins: "worst stretch: segment 2 (RIP 1 (post) -> end) from 1.85 s
+    for 0.5 s at -14.20 nats/sample, below its threshold -6.31"."""
+    s = score.worst_segment
+    assert s is not None and score.segment_stretch_times is not None
+    start = float(score.segment_stretch_times[s])
+    span = min(STRETCH_WINDOW, float(score.segment_durations[s]))
+    return (f"worst stretch: {segment_name(model, s)} from {start:.2f} s for {span:.2g} s at "
+            f"{score.worst_stretch:.2f} nats/sample, below its threshold {threshold:.2f}")

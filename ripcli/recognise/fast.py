@@ -46,6 +46,7 @@ from ripcli.recognise.scoring import (
     rip_orientation_parts,
     rip_orientation_term,
     segment_orientation_term,
+    segment_stretches,
 )
 
 
@@ -191,6 +192,7 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
     rip_matches, rip_log_likelihoods = _rip_matches(model, demo, constants, matched, anchors, anchor_distances)
     pieces = _pieces(model, demo, constants, anchors)
     raw = _piece_log_densities(constants, pieces)
+    stretches, stretch_times = piece_stretches(model, raw, pieces)  # before _sample_term weighs raw in place
     sample_term, segment_scores, off_model = _sample_term(raw, pieces)
     rip_term = float(np.mean(rip_log_likelihoods)) if rip_matches else 0.0
     rip_orientation, orientation_errors = rip_orientation_parts(model, demo, matched.tolist())
@@ -201,7 +203,35 @@ def score_demonstration(model: BehaviourModel, demo: Demonstration) -> Score:
                  rip_log_likelihood=rip_term, segment_scores=segment_scores, segment_durations=durations,
                  segment_off_model=off_model, rip_matches=rip_matches, n_samples=demo.n_samples,
                  diagnosis=diagnose(model, demo, approach, rip_matches, off_model, durations),
-                 orientation_log_likelihood=orientation_term, rip_orientation_errors=orientation_errors)
+                 orientation_log_likelihood=orientation_term, rip_orientation_errors=orientation_errors,
+                 segment_stretches=stretches, segment_stretch_times=stretch_times)
+
+
+def piece_times(pieces: Pieces) -> FloatArray:
+    """s, the log time of every row of every piece (concatenated, (M,)): its interpolated start, the
+    log's samples, its interpolated end -- the real clock, not an aligned segment's time column."""
+    out = np.empty(int(pieces.counts.sum()))
+    for s, (o, m) in enumerate(zip(pieces.offsets.tolist(), pieces.counts.tolist(), strict=True)):
+        out[o] = pieces.ends_t[s, 0]
+        if m > 1:
+            first = int(pieces.first[s])
+            out[o + 1:o + m - 1] = pieces.times[first:first + m - 2]
+            out[o + m - 1] = pieces.ends_t[s, 1]
+    return out
+
+
+def piece_stretches(model: BehaviourModel, raw: FloatArray,
+                    pieces: Pieces) -> tuple[FloatArray | None, FloatArray | None]:
+    """``scoring.segment_stretches`` of the floored log-densities ``raw`` (not modified) of every aligned
+    piece over the log's real time, with the pieces' trapezoid weights: (values (S,), start times (S,)),
+    NaN for a segment without a timing map; (None, None) for a model with no aligned segment (the rule
+    is for aligned pieces: docs/design.md, "Worst stretch")."""
+    aligned = np.array([segment.timing is not None for segment in model.segments])
+    if not aligned.any():
+        return None, None
+    values, times = segment_stretches(piece_times(pieces), np.maximum(raw, LOG_DENSITY_FLOOR), pieces.weights,
+                                      pieces.offsets, pieces.counts)
+    return np.where(aligned, values, np.nan), np.where(aligned, times, np.nan)
 
 
 def _match(model: BehaviourModel, demo: Demonstration,
@@ -540,13 +570,21 @@ def whitening(constants: ModelConstants, pieces: Pieces) -> tuple[FloatArray, Fl
 
 def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
                           mixture_sets: Sequence[Sequence[GaussianMixture]]) -> FloatArray:
+    """:func:`scores_and_stretches_under_mixtures`' scores alone."""
+    return scores_and_stretches_under_mixtures(model, demo, mixture_sets)[0]
+
+
+def scores_and_stretches_under_mixtures(model: BehaviourModel, demo: Demonstration,
+                                        mixture_sets: Sequence[Sequence[GaussianMixture]]
+                                        ) -> tuple[FloatArray, FloatArray]:
     """``score_demonstration(model', demo).log_likelihood`` for each model' that is ``model`` with its
     segment mixtures replaced by one of ``mixture_sets`` (one mixture per segment each), shape (M,).
 
     The RIPs are the model's in every model', so matching them and cutting the log happen once:
     what calibration's training and leave-one-out scores of a demonstration share. Bit-identical
     to score_demonstration (the same functions). The segments' orientation term is the model's own in
-    every model' (not refitted: docs/design.md, "The tool's orientation in recognition").
+    every model' (not refitted: docs/design.md, "The tool's orientation in recognition"). Also each
+    model's worst stretch (``Score.worst_stretch``: the least of ``piece_stretches``), shape (M,).
     """
     constants = model_constants(model)
     _, matched, anchors, anchor_distances = _match(model, demo, constants)
@@ -556,10 +594,13 @@ def scores_under_mixtures(model: BehaviourModel, demo: Demonstration,
     orientation_term = segment_orientation_term(model, demo, anchors)  # the model's: mixtures replace positions'
     pieces = _pieces(model, demo, constants, anchors)
     scores = np.empty(len(mixture_sets))
+    worst = np.empty(len(mixture_sets))
     for m, mixtures in enumerate(mixture_sets):
         # a refit's components are not the model's: its routes (reproduction's, not scoring's) do not carry over
         variant = replace(model, segments=tuple(replace(segment, mixture=mixture, routes=None) for segment, mixture
                                                 in zip(model.segments, mixtures, strict=True)), calibration=None)
-        scores[m] = headline(_sample_term(_piece_log_densities(model_constants(variant), pieces), pieces)[0],
-                             rip_term, orientation_term)
-    return scores
+        raw = _piece_log_densities(model_constants(variant), pieces)
+        stretches = piece_stretches(model, raw, pieces)[0]
+        worst[m] = float(np.nanmin(stretches)) if stretches is not None else float("nan")
+        scores[m] = headline(_sample_term(raw, pieces)[0], rip_term, orientation_term)
+    return scores, worst

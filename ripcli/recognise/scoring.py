@@ -57,6 +57,11 @@ class Score:
     sample_log_likelihood : float    the segment term alone, time-weighted mean over samples
     rip_log_likelihood : float       the RIP term alone, mean over RIPs (0.0 for a model without RIPs)
     segment_scores : ndarray (n_segments,)     time-weighted mean log-density of each segment's samples
+    segment_stretches : ndarray (n_segments,) or None  each aligned segment's worst STRETCH_WINDOW s stretch
+                                     of the same floored log-densities (:func:`worst_stretch`; NaN for a
+                                     segment without a timing map); None for a model with no aligned
+                                     segment. Not part of the headline: ``decision.stretch_fails`` holds it
+    segment_stretch_times : ndarray (n_segments,) or None  s, log time at which each worst stretch begins
     segment_durations : ndarray (n_segments,)  s, duration of each matched piece
     segment_off_model : ndarray (n_segments,)  share of each piece's samples below the density floor
     rip_matches : tuple of RipMatch, one per RIP in model order
@@ -79,12 +84,31 @@ class Score:
     diagnosis: tuple[str, ...]
     orientation_log_likelihood: float = 0.0
     rip_orientation_errors: tuple[float | None, ...] = ()
+    segment_stretches: FloatArray | None = None
+    segment_stretch_times: FloatArray | None = None
+
+    @property
+    def worst_stretch(self) -> float:
+        """nats/sample: the least of ``segment_stretches`` (:func:`worst_stretch`), NaN when none was computed."""
+        if self.segment_stretches is None or np.isnan(self.segment_stretches).all():
+            return float("nan")
+        return float(np.nanmin(self.segment_stretches))
+
+    @property
+    def worst_segment(self) -> int | None:
+        """The segment whose worst stretch is the log's (the first of equals), None when none was computed."""
+        if self.segment_stretches is None or np.isnan(self.segment_stretches).all():
+            return None
+        return int(np.nanargmin(self.segment_stretches))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segment_scores", frozen_array(self.segment_scores, ndim=1,
                                                                  name="segment_scores"))
         for name in ("segment_durations", "segment_off_model"):
             object.__setattr__(self, name, frozen_array(getattr(self, name), ndim=1, name=name))
+        for name in ("segment_stretches", "segment_stretch_times"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, frozen_array(getattr(self, name), ndim=1, name=name))
         object.__setattr__(self, "rip_matches", tuple(self.rip_matches))
         object.__setattr__(self, "diagnosis", tuple(self.diagnosis))
 
@@ -422,3 +446,47 @@ def worst_window_mean(times: FloatArray, values: FloatArray, window: float) -> f
     spans = totals[stops] - totals[starts]
     means = (sums[stops] - sums[starts]) / np.where(spans > 0, spans, 1.0)
     return float(means[spans > 0].min())
+
+
+STRETCH_WINDOW = 0.25  # s: the worst-stretch rule's window (docs/design.md, "Worst stretch": 0.25-2 s measured)
+
+
+def worst_stretch(times: FloatArray, values: FloatArray, weights: FloatArray,
+                  window: float = STRETCH_WINDOW) -> tuple[float, float]:
+    """(the least weighted mean of ``values`` over a stretch of ``window`` s, the time it begins).
+
+    A stretch starts at a sample i and holds the samples with t_i <= t <= t_i + window, for every i that
+    starts a full window (t_i + window <= t_last); each mean weighs samples by ``weights`` (the piece's
+    trapezoid weights, as the segment's mean does). A piece shorter than ``window`` is one stretch: its
+    whole mean, beginning at its first sample. The mean over a segment averages a shape that is wrong
+    over a part of it (a loop shrunk over half its sweep) with the rest; its worst stretch does not
+    (docs/design.md, "Worst stretch"). Times non-decreasing; an empty piece gives (NaN, NaN).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    weights = np.asarray(weights, dtype=np.float64)
+    if len(times) == 0:
+        return float("nan"), float("nan")
+    total = float(weights.sum())
+    if times[-1] - times[0] < window or total <= 0:
+        mean = float(np.dot(weights, values) / total) if total > 0 else float(values.mean())
+        return mean, float(times[0])
+    sums = np.concatenate([[0.0], np.cumsum(weights * values)])
+    totals = np.concatenate([[0.0], np.cumsum(weights)])
+    starts = np.flatnonzero(times + window <= times[-1])
+    stops = np.searchsorted(times, times[starts] + window, side="right")
+    spans = totals[stops] - totals[starts]
+    means = np.where(spans > 0, (sums[stops] - sums[starts]) / np.where(spans > 0, spans, 1.0), np.inf)
+    at = int(np.argmin(means))
+    return float(means[at]), float(times[starts[at]])
+
+
+def segment_stretches(times: FloatArray, values: FloatArray, weights: FloatArray, offsets: np.ndarray,
+                      counts: np.ndarray, window: float = STRETCH_WINDOW) -> tuple[FloatArray, FloatArray]:
+    """:func:`worst_stretch` of each segment's piece (concatenated rows, ``offsets`` / ``counts`` per piece):
+    (values (S,) nats/sample, start times (S,) s)."""
+    out = np.empty(len(offsets))
+    at = np.empty(len(offsets))
+    for s, (o, m) in enumerate(zip(np.asarray(offsets).tolist(), np.asarray(counts).tolist(), strict=True)):
+        out[s], at[s] = worst_stretch(times[o:o + m], values[o:o + m], weights[o:o + m], window)
+    return out, at
