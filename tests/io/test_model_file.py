@@ -327,7 +327,7 @@ def test_a_1_4_model_loads_unchanged(rng: np.random.Generator) -> None:
 # --- files written by the real earlier commits (fixtures/models/README.md names each commit) -------
 
 OLD_MODELS = Path(__file__).resolve().parents[2] / "fixtures" / "models"
-VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5", "1.6", "1.7")
+VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5", "1.6", "1.7", "1.8")
 OLD_NAMES = {"1.6": "pour"}  # a line drawing has no tool orientation: 1.6's file is a pour (README.md there)
 
 

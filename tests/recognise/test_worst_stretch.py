@@ -200,3 +200,16 @@ def test_an_unaligned_model_has_no_stretch_rule(loop_sets) -> None:
     result = evaluate(plain, score)
     assert result.stretch_threshold is None
     assert "worst_stretch" not in result_json("l", "m", plain, result)
+
+
+def test_the_1_8_file_of_its_commit_reads_its_worst_stretches() -> None:
+    """fixtures/models/line-drawing-1.8.json (written by the commit that introduced the field): the LOO worst
+    stretches are read as written and set the rule's threshold by the formula of docs/cli.md."""
+    path = Path(__file__).resolve().parents[2] / "fixtures" / "models" / "line-drawing-1.8.json"
+    stored = json.loads(path.read_text())["calibration"]["loo_stretches"]
+    model = load_model(path, verify=True, require_digest=True)
+    np.testing.assert_array_equal(model.calibration.loo_stretches, stored)
+    from scipy.stats import t as student_t
+    n = len(stored)
+    want = np.mean(stored) - student_t.ppf(0.99, n - 1) * max(np.std(stored, ddof=1), 1.0) * np.sqrt(1 + 1 / n)
+    assert stretch_threshold(model.calibration) == pytest.approx(want, rel=1e-9)
