@@ -480,16 +480,21 @@ def update_model(model: BehaviourModel, demos: Sequence[Demonstration], config: 
     updated, report = _apply(model, demos, names, config, rng, dropped, restructure_moves)
     calibration = model.calibration
     if calibration is not None:
-        training, held_out = [], []
+        training, held_out, stretches = [], [], []
         for i, demo in enumerate(demos):
             training.append(score_demonstration(updated, demo).log_likelihood)
             others = [d for j, d in enumerate(demos) if j != i]
             without = model if not others else _apply(model, others, [n for j, n in enumerate(names) if j != i],
                                                       config, np.random.default_rng([i, 1]),
                                                       restructure_moves=restructure_moves)[0]
-            held_out.append(score_demonstration(without, demo).log_likelihood)
+            held_out_score = score_demonstration(without, demo)
+            held_out.append(held_out_score.log_likelihood)
+            stretches.append(held_out_score.worst_stretch)
+        kept = calibration.loo_stretches is not None and not np.isnan(stretches).any()  # the worst-stretch rule's
         calibration = Calibration(training_scores=np.concatenate([calibration.training_scores, training]),
-                                  loo_scores=np.concatenate([calibration.loo_scores, held_out]))
+                                  loo_scores=np.concatenate([calibration.loo_scores, held_out]),
+                                  loo_stretches=np.concatenate([calibration.loo_stretches, stretches]) if kept
+                                  else None)
     notes = tuple(f"rejected RIP {r.rip} ({r.label}) of the model, {r.reason} ({r.demonstration}); the segments "
                   f"beside it were joined and refitted from draws of their mixtures" for r in dropped) + (
         "no new RIP candidates were searched for: the old demonstrations are not here to confirm them "

@@ -213,3 +213,22 @@ def test_the_1_8_file_of_its_commit_reads_its_worst_stretches() -> None:
     n = len(stored)
     want = np.mean(stored) - student_t.ppf(0.99, n - 1) * max(np.std(stored, ddof=1), 1.0) * np.sqrt(1 + 1 / n)
     assert stretch_threshold(model.calibration) == pytest.approx(want, rel=1e-9)
+
+
+def test_an_update_keeps_the_rule_calibrated() -> None:
+    """``characterise --update`` of an aligned model adds the new demonstration's LOO worst stretch beside its
+    LOO score (without it the updated model would silently lose the rule)."""
+    from ripcli.characterise.update import update_model, with_statistics
+
+    rng = np.random.default_rng([SEEDS[0], 32])
+    demos = [loops.synthesise_loop(SCENARIO, rng=rng) for _ in range(6)]
+    config = CharacteriseConfig(align="dtw")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = with_statistics(characterise(demos[:5], config, rng=np.random.default_rng(SEEDS[0])), config)
+        updated = update_model(model, demos[5:], config, rng=np.random.default_rng(1)).model
+    assert model.calibration.loo_stretches is not None
+    stretches = updated.calibration.loo_stretches
+    assert stretches is not None and len(stretches) == len(updated.calibration.loo_scores) == 6
+    np.testing.assert_array_equal(stretches[:5], model.calibration.loo_stretches)
+    assert np.isfinite(stretches).all()
