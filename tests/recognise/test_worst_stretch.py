@@ -232,3 +232,42 @@ def test_an_update_keeps_the_rule_calibrated() -> None:
     assert stretches is not None and len(stretches) == len(updated.calibration.loo_scores) == 6
     np.testing.assert_array_equal(stretches[:5], model.calibration.loo_stretches)
     assert np.isfinite(stretches).all()
+
+
+def test_the_cli_end_to_end_on_mcap_logs(tmp_path: Path) -> None:
+    """record synth -> characterise --align dtw -> recognise --json on partial loops: rejected, the reason naming
+    the segment and time, the fields in --json; --no-stretch: the paper's score alone decides."""
+    from click.testing import CliRunner
+
+    from ripcli.cli import cli
+
+    def run(*args: str) -> str:
+        result = CliRunner().invoke(cli, ["-q", *args])
+        assert result.exit_code in (0, 3), result.output
+        return result.output
+
+    run("record", "synth", "--scenario", SCENARIO, "--demos", "6", "--seed", str(SEEDS[0]), "--rate", "100",
+        "-o", str(tmp_path / "demos"))
+    run("record", "synth", "--scenario", SCENARIO, "--variant", "partial", "--demos", "2", "--seed",
+        str(SEEDS[1]), "--rate", "100", "-o", str(tmp_path / "wrong"))
+    model = tmp_path / "loop.json"
+    run("characterise", *sorted(str(p) for p in (tmp_path / "demos").glob("*.mcap")), "--align", "dtw",
+        "--seed", "0", "-o", str(model))
+    document = json.loads(model.read_text())
+    assert document["version"] == "1.8"
+    segments = document["segments"]
+    logs = sorted(str(p) for p in (tmp_path / "wrong").glob("*.mcap"))
+    on = json.loads(run("recognise", *logs, "-m", str(model), "--json"))
+    off = json.loads(run("recognise", *logs, "-m", str(model), "--json", "--no-stretch"))
+    for result, decision, plain in zip(on["results"], on["decisions"], off["results"], strict=True):
+        assert not result["recognised"] and result["worst_stretch"] < result["stretch_threshold"]
+        s, at = result["worst_stretch_segment"], result["worst_stretch_time"]
+        ends = [("trace start" if e is None else f"RIP {e}") if k == "start_rip" else
+                ("trace end" if e is None else f"RIP {e}")
+                for k, e in (("start_rip", segments[s]["start_rip"]), ("end_rip", segments[s]["end_rip"]))]
+        reason = (f"worst stretch: segment {s} ({ends[0]} -> {ends[1]}) from {at:.2f} s for 0.25 s at "
+                  f"{result['worst_stretch']:.2f} nats/sample, below its threshold {result['stretch_threshold']:.2f}")
+        assert decision["reason"].endswith(reason) or result["log_likelihood"] < result["threshold"]
+        assert plain["stretch_threshold"] is None and plain["worst_stretch"] == result["worst_stretch"]
+        assert plain["recognised"] == (plain["log_likelihood"] >= plain["threshold"] and
+                                       all(r["spreads"] < 3.0 for r in plain["rips"]))
