@@ -58,11 +58,13 @@ def test_worst_stretch_is_the_least_window_mean(gaps: list[float], data, window:
     values = np.array(data.draw(st.lists(st.floats(-40.0, 10.0), min_size=len(times), max_size=len(times))))
     weights = trapezoid_weights(times)
     got, at = worst_stretch(times, values, weights, window)
-    want, want_at = brute_force(times, values, weights, window)
+    want, _ = brute_force(times, values, weights, window)
     assert got == pytest.approx(want, rel=1e-9, abs=1e-9)
-    # where it begins: a window starting there has the least mean (ties may start elsewhere)
-    assert brute_force(times[times >= at], values[times >= at], weights[times >= at], window)[0] <= got + 1e-9 \
-        or at == want_at
+    # where it begins: a sample time whose window has that least mean
+    assert at in times
+    if times[-1] - times[0] >= window:
+        inside = (times >= at) & (times <= at + window)
+        assert np.sum(weights[inside] * values[inside]) / weights[inside].sum() == pytest.approx(got, abs=1e-9)
 
 
 def test_a_dip_over_part_of_a_piece_is_found_where_the_mean_hides_it() -> None:
