@@ -45,6 +45,9 @@ class CharacteriseConfig:
     routes: bool = True             # fit the routes of a segment apart (characterise.routes, docs/design.md
     #                                 "Routes"); False: the paper's one mixture over all pieces
     templates: tuple[str, ...] = ("displacement", "pair")
+    orientation_rips: bool = True   # oriented demonstrations: also search RIPs precise in the tool's orientation
+    #                                 relative to a turning fiducial and loose in position (characterise.
+    #                                 orientation.extract_orientation_rips); False: position templates only
     transit_quorum: int = 0         # RIPs passed in transit need this many demonstrations (0: the paper's
     #                                 culling keeps them; culling.chance_alignment, docs/design.md)
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
@@ -68,7 +71,8 @@ class CharacteriseConfig:
                 "calibrate": self.calibrate, "loo_refit": self.loo_refit,
                 **({"align": self.align} if self.align != "none" else {}),
                 **({"em": self.em} if self.em != "default" else {}),
-                **({"routes": self.routes} if not self.routes else {})}  # absent: default (older models' bytes kept)
+                **({"routes": self.routes} if not self.routes else {}),
+                **({"orientation_rips": False} if not self.orientation_rips else {})}  # absent: default (older models' bytes kept)
 
     def __post_init__(self) -> None:
         if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:

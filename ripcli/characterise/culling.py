@@ -123,11 +123,13 @@ def contradicts(a: RelationalInterestPoint, b: RelationalInterestPoint) -> bool:
     return bool(np.any(step == 0) or (np.any(step > 0) and np.any(step < 0)))
 
 
-def _template(rip: RelationalInterestPoint) -> tuple[str, tuple[str, ...], str]:
-    return rip.kind, rip.fiducials, rip.frame
+def _template(rip: RelationalInterestPoint) -> tuple[str, tuple[str, ...], str, bool]:
+    return rip.kind, rip.fiducials, rip.frame, rip.orientation_spread is not None  # orientation: its own template
 
 
 def _via(rip: RelationalInterestPoint) -> str:
+    if rip.orientation_spread is not None:
+        return f"the tool's orientation relative to {rip.fiducials[0]}"
     if rip.kind == DISPLACEMENT:
         return f"fiducial {rip.fiducials[0]}" + (" in its own frame" if rip.frame == OBJECT else "")
     return f"fiducials {rip.fiducials[0]}, {rip.fiducials[1]}"

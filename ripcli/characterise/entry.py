@@ -30,7 +30,13 @@ from ripcli.characterise.budget import budget_components, capped
 from ripcli.characterise.calibration import calibrate
 from ripcli.characterise.config import CharacteriseConfig, Progress
 from ripcli.characterise.normalisation_choice import choose_normalisation, normalisation_choosable
-from ripcli.characterise.orientation import RipOrientation, candidate_orientations, culled_at_turns, with_orientation
+from ripcli.characterise.orientation import (
+    RipOrientation,
+    candidate_orientations,
+    culled_at_turns,
+    extract_orientation_rips,
+    with_orientation,
+)
 from ripcli.characterise.routes import RoutedFit
 from ripcli.characterise.segment_fit import fit_segment, segment_label
 from ripcli.characterise.segmentation import segment_demonstrations
@@ -105,6 +111,8 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
     notify(Progress("rips", 0, 1, "searching"))
     candidates = tuple(rip_search.extract_rips(demos, threshold_fraction=config.rip_threshold,
                                                kinds=config.templates))
+    if config.orientation_rips and "displacement" in config.templates:  # issue 30: oriented demonstrations only
+        candidates += tuple(extract_orientation_rips(demos, rip_search.rip_threshold(demos, config.rip_threshold)))
     radius = culling.same_place_radius(rip_search.rip_threshold(demos, config.rip_threshold))  # one dwell, m
     culled = culling.cull_rips(candidates, radius=radius, transit_quorum=config.transit_quorum)
     notify(Progress("rips", 1, 1, f"{len(culled.kept)} kept of {len(candidates)}"))

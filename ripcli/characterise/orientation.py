@@ -17,14 +17,25 @@ import numpy as np
 
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.culling import CullResult
-from ripcli.characterise.rip_search import RelationalInterestPoint
+from ripcli.characterise.rip_search import (
+    DEFAULT_WINDOW,
+    MAX_SEARCH_SAMPLES,
+    SAME_PLACE_SPREADS,
+    RelationalInterestPoint,
+    search_rips,
+    template_features,
+    tuple_stats,
+    turning_fiducials,
+)
 from ripcli.characterise.routes import detect_routes
 from ripcli.characterise.segment_fit import independent_observations
 from ripcli.characterise.segmentation import resample_piece
 from ripcli.core import rotations
 from ripcli.core.alignment import real_time
 from ripcli.core.arrays import FloatArray, IntArray
-from ripcli.core.demonstration import Demonstration
+from ripcli.core.demonstration import Demonstration, median_speed, speeds_at
+from ripcli.core.frames import OBJECT
+from ripcli.core.rips import DISPLACEMENT
 from ripcli.core.normalisation import Segment
 from ripcli.errors import ConvergenceWarning
 from ripcli.gmm import GaussianMixture, affine_mixture, em, free_parameters, mixture_from_responsibilities
@@ -280,3 +291,71 @@ def culled_at_turns(culled: CullResult, demos: Sequence[Demonstration], radius: 
     swap = {id(old): new for old, new in zip(culled.kept, moved, strict=True)}
     verdicts = tuple(replace(verdict, rip=swap.get(id(verdict.rip), verdict.rip)) for verdict in culled.verdicts)
     return CullResult(kept=moved, verdicts=verdicts)
+
+
+# --- orientation-only RIPs (issue 30, goal 2: precise in orientation, loose in position) -----------
+
+ORIENTATION_TOLERANCE = 5.0  # deg: the spread below which the demonstrations agree on the tool's orientation
+#                              (the position threshold's ~3x a precise milestone's repeatability, here
+#                              the pour's and the brush's 1.5-2 degrees; docs/design.md)
+LOOSE_POSITION = SAME_PLACE_SPREADS  # x sqrt(tau): a position spread at or below this is a position RIP's job
+
+
+def orientation_features(demo: Demonstration, frame: str, samples: slice | IntArray) -> FloatArray:
+    """The tool's orientation relative to fiducial ``frame`` as the rotation matrix's 9 entries over
+    sqrt(2), shape (n, 9): Euclidean distance between two rows is 2 sin(theta / 2) ~ theta (rad), the
+    chordal metric on SO(3), with no double cover to resolve (q and -q give one matrix) and no base
+    rotation to distort about, so eq. 4-5's variance over these rows is a mean squared angle."""
+    index = np.arange(demo.n_samples)[samples]
+    q = relative_orientations(demo, index, frame)
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    matrix = np.column_stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                              2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                              2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)])
+    return matrix / np.sqrt(2.0)
+
+
+def extract_orientation_rips(demos: Sequence[Demonstration], threshold: float, *,
+                             tolerance: float = ORIENTATION_TOLERANCE, window: float = DEFAULT_WINDOW,
+                             max_samples: int = MAX_SEARCH_SAMPLES) -> list[RelationalInterestPoint]:
+    """RIP candidates found by the tool's orientation (section 2.1.1's search on another template):
+    for each turning oriented fiducial j (``turning_fiducials``: one whose frame a fixed world
+    orientation does not already explain), the tuple search of eq. 4-5 (``search_rips``, the same
+    runs and pieces) on :func:`orientation_features` relative to j with tau_o = ``tolerance``^2
+    (deg -> rad), on a copy decimated to at most ``max_samples`` samples. A tuple found is kept only
+    where its position spread in j's frame is above LOOSE_POSITION sqrt(``threshold``) (m^2, the
+    position tau): where the positions agree too, the position templates find the moment, and
+    culling would keep theirs. Each is a DISPLACEMENT RIP of j in j's frame (offset: the mean
+    position there, spread: that loose spread) with ``orientation_spread`` (degrees) set; culling
+    (2.1.2) then treats it as one more template. [] for position-only demonstrations."""
+    if len(demos) < 2 or not all(demo.oriented for demo in demos):
+        return []
+    tau = np.radians(tolerance) ** 2
+    loose = LOOSE_POSITION * np.sqrt(threshold)
+    strides = [max(1, -(-demo.n_samples // max_samples)) for demo in demos]
+    typical = [median_speed(demo) for demo in demos]
+    durations = np.array([demo.duration for demo in demos])
+    out: list[RelationalInterestPoint] = []
+    for name in turning_fiducials(demos):
+        features = [orientation_features(demo, name, slice(None, None, s)) for demo, s in zip(demos, strides, strict=True)]
+        for found in search_rips(features, float(tau), window=window):
+            indices = np.minimum(found.sample_indices * strides, [demo.n_samples - 1 for demo in demos])
+            points = [template_features(demo, DISPLACEMENT, (name,), frame=OBJECT, samples=np.array([i]))
+                      for demo, i in zip(demos, indices, strict=True)]
+            variance, mean = tuple_stats(points, np.zeros((1, len(demos)), dtype=np.int64))
+            spread = float(np.sqrt(variance[0]))
+            if spread <= loose:
+                continue
+            times = np.array([demo.times[i] for demo, i in zip(demos, indices, strict=True)])
+            span = np.minimum(found.span * np.asarray(strides)[:, None],
+                              np.array([demo.n_samples - 1 for demo in demos])[:, None])
+            span_times = np.array([demo.times[row] for demo, row in zip(demos, span, strict=True)])
+            out.append(RelationalInterestPoint(
+                kind=DISPLACEMENT, fiducials=(name,), sample_indices=indices, times=times,
+                normalised_times=times / durations, offset=mean[0], K=None, spread=spread,
+                normalised_spans=span_times / durations[:, None], frame=OBJECT,
+                positions=np.array([demo.positions[i] for demo, i in zip(demos, indices, strict=True)]),
+                relative_speeds=np.array([speeds_at(demo, [i])[0] / t if t > 0 else 0.0
+                                          for demo, i, t in zip(demos, indices, typical, strict=True)]),
+                orientation_spread=float(np.degrees(np.sqrt(found.variance)))))
+    return out

@@ -99,6 +99,11 @@ class RelationalInterestPoint:
     relative_speeds : ndarray (N,) or None      the manipulator's speed at T_k over the demonstration's
                                                 median speed (:func:`speeds_at`, :func:`median_speed`);
                                                 None: unknown
+    orientation_spread : float or None          degrees: found by the tool's orientation relative to
+                                                fiducial j (ripcli.characterise.orientation.
+                                                extract_orientation_rips), the RMS angle of the tuple
+                                                there; ``spread`` is then its (loose) position spread.
+                                                None: found by position (eq. 1-3)
     """
 
     kind: str
@@ -114,6 +119,7 @@ class RelationalInterestPoint:
     reference: FloatArray | None = None
     positions: FloatArray | None = None
     relative_speeds: FloatArray | None = None
+    orientation_spread: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fiducials", tuple(self.fiducials))
@@ -157,7 +163,10 @@ class RelationalInterestPoint:
 
     @property
     def label(self) -> str:
-        """``ink_cup``, ``paper [object frame]`` or ``paper<-start (K=0.25)``."""
+        """``ink_cup``, ``paper [object frame]`` or ``paper<-start (K=0.25)``; an orientation-found RIP
+        ``canvas [tool orientation]``."""
+        if self.orientation_spread is not None:
+            return f"{self.fiducials[0]} [tool orientation]"
         return rip_label(self.kind, self.fiducials, self.K, self.frame)
 
     def locate(self, fiducials: Mapping[str, FloatArray],

@@ -342,3 +342,6 @@ def synthesise_pour(scenario: str = "pour", *, rng: np.random.Generator, variant
                                    "source": "synth", "units": "m", "n_dims": 3}
     return Demonstration(times=run.times[ticks] - run.times[0], positions=run.positions[ticks],
                          fiducials=tracks, start_ns=0, metadata=metadata, orientations=read.as_quat())
+
+
+PoseScript = _PoseScript  # the demonstrator's pose script, shared with ripcli.simulate.brush

@@ -46,6 +46,7 @@ from ripcli.core.frames import rotation_matrix, yaw_quaternion
 from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
 from ripcli.simulate import loops
+from ripcli.simulate.brush import BRUSH_SCENARIOS, synthesise_brush
 from ripcli.simulate.detour import DETOUR_SCENARIOS, synthesise_detour
 from ripcli.simulate.moves import MoveScript
 from ripcli.simulate.pour import POUR_SCENARIOS, synthesise_pour
@@ -56,6 +57,7 @@ SCENARIOS: dict[str, tuple[str, ...]] = {
     **dict.fromkeys(loops.LOOP_SCENARIOS, loops.LOOP_VARIANTS),  # ripcli.simulate.loops
     **DETOUR_SCENARIOS,  # ripcli.simulate.detour: routes round an undeclared post
     **POUR_SCENARIOS,  # ripcli.simulate.pour: a jug tilted over a turning cup (the tool's orientation)
+    **BRUSH_SCENARIOS,  # ripcli.simulate.brush: a brush's angle to a turned canvas, anywhere along a stroke
 }
 LINE_DRAWING_FIDUCIALS = ("start", "ink_cup", "paper")
 
@@ -292,6 +294,9 @@ def synthesise(scenario: str = "line-drawing", *, rng: np.random.Generator, vari
     if scenario in POUR_SCENARIOS:
         return synthesise_pour(scenario, rng=rng, variant=variant, rate=rate, scene=scene,
                                orientations=orientations, stylus=stylus)
+    if scenario in BRUSH_SCENARIOS:
+        return synthesise_brush(scenario, rng=rng, variant=variant, rate=rate, scene=scene,
+                                orientations=orientations, stylus=stylus)
     if not (0 < rate <= stylus.rate):
         raise InputError(f"log rate must be in (0, {stylus.rate:g}] Hz (the servo rate), got {rate} "
                          f"(use a lower --rate).")
