@@ -5,12 +5,12 @@ Core module (numpy, scipy's ``Rotation``). A demonstrator holds a brush (the sty
 tip; the stylus's gimbal reads its orientation) and:
 
 1. waits at ``start`` (a dwell, the brush loosely upright with a loose yaw);
-2. carries it to a point above the canvas, turning it on the way to ``angle`` (45 deg) about the canvas's
-   own +y axis (the brush leans along the canvas's +x, the stroke's direction);
-3. lowers it onto the canvas at a point ``touch`` along the canvas's +x axis that varies uniformly by
-   +-``touch_range`` (40 mm) from demonstration to demonstration, strokes ``stroke`` (30 mm) along +x
-   holding the angle, and lifts off;
-4. carries it away to a loose end point, turning it back upright, and stops.
+2. carries it, as it was held at the start, to ``hover`` above a point ``touch`` along the canvas's +x
+   axis that varies uniformly by +-``touch_range`` (40 mm) from demonstration to demonstration;
+3. lowers it onto the canvas there, leaning it on the way down to ``angle`` (45 deg) about the
+   canvas's own +y axis (the brush leans along +x, the stroke's direction), strokes ``stroke`` (30 mm)
+   along +x holding the angle, and lifts off, straightening it loosely (a random yaw) on the way up;
+4. carries it away to a loose end point and stops.
 
 The canvas is an oriented fiducial (its centre and its yaw about +z, uniform over +-180 deg), so the
 angle is fixed in the canvas's frame and turns with it in the world; no position is repeated to within
@@ -164,26 +164,26 @@ def plan_brush(scene: Mapping[str, FloatArray], orientations: Mapping[str, Float
     travel = above[:2] - script.at[:2]
     across = np.array([-travel[1], travel[0], 0.0]) / max(float(np.linalg.norm(travel)), 1e-9)
     sideways = float(np.clip(rng.normal(0.0, g.arc_sideways), -2 * g.arc_sideways, 2 * g.arc_sideways))
-    begin = script.free_at
-    carry = script.move(above, 0.5, 0.35, bow=sideways * across + [0.0, 0.0, rng.uniform(0.0, g.arc_rise)])
+    script.move(above, 0.5, 0.35, bow=sideways * across + [0.0, 0.0, rng.uniform(0.0, g.arc_rise)])
     angle = math.radians(g.angle + (WRONG_DEGREES if variant == "wrong-angle" else 0.0)
                          + rng.normal(0.0, g.angle_std))
     held = (canvas_rotation * Rotation.from_rotvec([0.0, angle, 0.0]) * Rotation.from_rotvec(noise(g.axis_std))).as_quat()
-    script.turn(held, begin + 0.1 * carry, 0.8 * carry)  # leaning the brush on the way
-    script.move(touch, 0.3, 0.15)
+    begin = script.free_at
+    descent = script.move(touch, 0.3, 0.15)
+    script.turn(held, begin, 0.9 * descent)  # leaning the brush onto the canvas as it comes down
     script.mark("touch")
     script.move(touch + axes @ np.array([g.stroke, 0.0, 0.0]), 0.3, 0.1)
     script.mark("stroke")
-    script.move(script.at + [0.0, 0.0, g.hover], 0.3, 0.15)
+    begin = script.free_at
+    lift = script.move(script.at + [0.0, 0.0, g.hover], 0.3, 0.15)
+    script.turn(rest(Rotation.identity(), float(rng.uniform(-1.0, 1.0)) * math.radians(g.loose_yaw)),
+                begin + 0.1 * lift, 0.9 * lift)  # and straightening it, loosely, as it lifts off
     away = -travel / max(float(np.linalg.norm(travel)), 1e-9)
     half = np.array(g.workspace[:2]) / 2 - 0.015
     end = script.at + [*(rng.uniform(*g.retreat) * away), rng.uniform(0.0, 0.03)]
     end[:2] = np.clip(end[:2], -half, half)
     end[2] = min(end[2], g.workspace[2] - 0.015)
-    begin = script.free_at
-    leave = script.move(end, 0.4, 0.3)
-    script.turn(rest(Rotation.identity(), float(rng.uniform(-1.0, 1.0)) * math.radians(g.loose_yaw)),
-                begin + 0.2 * leave, 0.7 * leave)
+    script.move(end, 0.4, 0.3)
     script.pause(0.3)
 
     times = np.arange(sample_count(script.free_at, rate)) / rate
