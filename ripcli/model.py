@@ -54,6 +54,9 @@ class ModelRip:
                                     demonstrations do not agree on it (spread over
                                     ripcli.characterise.orientation.LOOSE_DEGREES) or were position only
     orientation_frame : str or None   the fiducial whose own axes ``orientation`` is in (None: the world's)
+    by_orientation : bool           found by the tool's orientation relative to its fiducial, not by its
+                                    position (ripcli.characterise.orientation.extract_orientation_rips;
+                                    format 1.8): precise in ``orientation``, loose in position (``spread``)
     """
 
     kind: str
@@ -69,6 +72,7 @@ class ModelRip:
     orientation_spread: float | None = None
     orientation: FloatArray | None = None
     orientation_frame: str | None = None
+    by_orientation: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "offset", frozen_array(self.offset, ndim=1, name="offset"))
@@ -77,6 +81,10 @@ class ModelRip:
         object.__setattr__(self, "reference", check_pair_reference(self.kind, self.offset, self.reference))
         if self.orientation is not None or self.orientation_frame is not None or self.orientation_spread is not None:
             self._check_orientation()
+        if self.by_orientation and (self.orientation is None or self.frame != OBJECT
+                                    or self.orientation_frame != self.fiducials[0]):
+            raise ValueError("a RIP found by the tool's orientation needs a displacement in its fiducial's frame "
+                             "with a mean orientation in that frame.")
 
     def _check_orientation(self) -> None:
         if len(self.offset) != 3 or self.orientation_spread is None or not 0 <= self.orientation_spread <= 180:
@@ -102,7 +110,10 @@ class ModelRip:
 
     @property
     def label(self) -> str:
-        """A short human name: ``ink_cup``, ``paper [object frame]`` or ``paper<-start (K=0.25)``."""
+        """A short human name: ``ink_cup``, ``paper [object frame]`` or ``paper<-start (K=0.25)``; a RIP
+        found by the tool's orientation ``canvas [tool orientation]``."""
+        if self.by_orientation:
+            return f"{self.fiducials[0]} [tool orientation]"
         return rip_label(self.kind, self.fiducials, self.K, self.frame)
 
     @property

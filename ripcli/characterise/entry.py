@@ -157,7 +157,8 @@ def characterise(demos: Sequence[Demonstration], config: CharacteriseConfig = Ch
                            in zip(segments, fits, durations, timings, strict=True)),
             provenance={**dict(provenance or {}), "parameters": config.as_dict(), "ripcli_version": __version__},
         )
-        return with_orientation(model, demos, rip_indices, segments, config)  # issue 30: oriented demos only
+        return with_orientation(model, demos, rip_indices, segments, config,  # issue 30: oriented demos only
+                                [rip.orientation_spread is not None for rip in culled.kept])
 
     if config.max_doubles is not None:
         rip_doubles = sum(demos[0].n_dims + (rip.K is not None) for rip in culled.kept)

@@ -76,14 +76,15 @@ def relative_orientations(demo: Demonstration, samples: Sequence[int] | np.ndarr
 
 
 def rip_orientation(demos: Sequence[Demonstration], samples: Sequence[int] | np.ndarray,
-                    fiducials: Sequence[str]) -> RipOrientation | None:
+                    fiducials: Sequence[str], *, fiducial_only: bool = False) -> RipOrientation | None:
     """The tool's orientation at one RIP (its sample in each demonstration), or None for position-only
     demonstrations. Relative to the world's axes, or to one of the RIP's fiducials (oriented in every
     demonstration) when the demonstrations agree on it FRAME_TIE better there: the tilt of a pour is the
-    cup's, whichever way the cup faces."""
+    cup's, whichever way the cup faces. ``fiducial_only``: the fiducials' frames alone (an orientation-only
+    RIP, found in its fiducial's frame)."""
     if not all(demo.oriented for demo in demos):
         return None
-    frames: list[str | None] = [None] + [name for name in fiducials if all(demo.fiducials[name].oriented
+    frames: list[str | None] = ([] if fiducial_only else [None]) + [name for name in fiducials if all(demo.fiducials[name].oriented
                                                                            for demo in demos)]
     best: RipOrientation | None = None
     for frame in frames:
@@ -211,13 +212,19 @@ def segment_spans(demos: Sequence[Demonstration], rip_indices: FloatArray, start
 
 
 def with_orientation(model: BehaviourModel, demos: Sequence[Demonstration], rip_indices: FloatArray,
-                     segments: Sequence[Segment], config: CharacteriseConfig) -> BehaviourModel:
+                     segments: Sequence[Segment], config: CharacteriseConfig,
+                     by_orientation: Sequence[bool] = ()) -> BehaviourModel:
     """The model with the tool's orientation at every RIP and along every segment (no random choice);
-    the model unchanged when any demonstration is position only."""
+    the model unchanged when any demonstration is position only. ``by_orientation``: per RIP, found by
+    :func:`extract_orientation_rips` (its orientation is then in its fiducial's frame, the one it was
+    found in, and the model's RIP says so: ``ModelRip.by_orientation``)."""
     if not demos or not all(demo.oriented for demo in demos):
         return model
     rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(demos))
-    rips = tuple(oriented_rip(rip, rip_orientation(demos, rip_indices[r], rip.fiducials))
+    found = list(by_orientation) + [False] * (len(model.rips) - len(by_orientation))
+    rips = tuple(replace(oriented_rip(rip, rip_orientation(demos, rip_indices[r], rip.fiducials,
+                                                           fiducial_only=True)), by_orientation=True)
+                 if found[r] else oriented_rip(rip, rip_orientation(demos, rip_indices[r], rip.fiducials))
                  for r, rip in enumerate(model.rips))
     model = replace(model, rips=rips)
     fitted: list[SegmentModel] = []

@@ -48,7 +48,8 @@ def rip_orientation_json(rip: ModelRip) -> dict:
         return {}
     return {"orientation_spread_degrees": rip.orientation_spread,
             "orientation": None if rip.orientation is None else [float(v) for v in rip.orientation],
-            "orientation_frame": rip.orientation_frame}
+            "orientation_frame": rip.orientation_frame,
+            **({"found_by": "orientation"} if rip.by_orientation else {})}  # 1.8: precise in orientation only
 
 
 def inspect_json(model: BehaviourModel) -> dict:

@@ -32,6 +32,7 @@ def rip_report_table(verdicts: Sequence[Any], kept: Sequence[Any], orientations:
     for i, verdict in enumerate(verdicts):
         rip = verdict.rip
         kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
+        kind = "tool orientation" if getattr(rip, "orientation_spread", None) is not None else kind
         status = f"kept as RIP {kept_index[id(rip)]}" if verdict.kept else f"culled: {verdict.reason}"
         row = [str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
                f"{rip.spread * 1000:.2f}", f"{float(np.mean(rip.normalised_times)):.3f}", status]
@@ -83,6 +84,7 @@ def rips_table(model: BehaviourModel) -> Table:
         table.add_column(column)
     for i, (rip, tolerance) in enumerate(zip(model.rips, rip_tolerances(model), strict=True)):
         kind = rip.kind if rip.K is None else f"{rip.kind} K={rip.K:.3f}"
+        kind = "tool orientation" if rip.by_orientation else kind
         row = [str(i), "/".join(rip.fiducials), kind, frame_label(rip), mm(rip.offset),
                f"{rip.spread * 1000:.2f}", f"{tolerance * 1000:.2f}", f"{rip.normalised_time:.3f}"]
         if oriented:

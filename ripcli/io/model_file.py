@@ -41,7 +41,7 @@ from ripcli.model import (
 )
 
 FORMAT = "ripcli-model"
-VERSION = (1, 7)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
+VERSION = (1, 8)  # 1.1: segments[].roll_reference (absent in 1.0 files: world up); 1.2: rips[].frame (absent: world);
 #                   1.3: mixture.blocks (block-diagonal covariances, only the blocks stored; absent: full) and
 #                   no weights for a single component (its weight is 1); 1.4: rips[].roll_reference
 #                   (a 3-D pair's; absent: world up)
@@ -50,6 +50,8 @@ VERSION = (1, 7)  # 1.1: segments[].roll_reference (absent in 1.0 files: world u
 #                   1.6: rips[].orientation_spread, .orientation, .orientation_frame and
 #                   segments[].orientation (the tool's orientation; absent: position only)
 #                   1.7: statistics (characterise --updatable: what --update needs; absent: not updatable)
+#                   1.8: rips[].found_by ("orientation": a RIP precise in the tool's orientation, loose in
+#                   position; absent: found by position)
 
 MAX_FILE_BYTES = 8 * 1024 * 1024   # a line-drawing model is ~10 KB
 MAX_RIPS = 256
@@ -67,7 +69,7 @@ _VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.([0-9]{1,6})")  # ASCII digits only
 _TOP_KEYS = {"format", "version", "name", "units", "n_dims", "fiducials", "rips", "segments",
              "calibration", "provenance", "digest", "statistics"}
 _RIP_KEYS = {"kind", "fiducials", "offset", "K", "spread", "normalised_time", "time_spread", "speed", "frame",
-             "roll_reference", "orientation_spread", "orientation", "orientation_frame"}
+             "roll_reference", "orientation_spread", "orientation", "orientation_frame", "found_by"}
 _SEGMENT_KEYS = {"start_rip", "end_rip", "normalisation", "duration", "mixture", "roll_reference",
                  "timing", "routes", "orientation"}
 _SEGMENT_REQUIRED = {"start_rip", "end_rip", "normalisation", "duration", "mixture"}
@@ -91,6 +93,8 @@ def model_to_dict(model: BehaviourModel) -> dict[str, Any]:
 def written_version(model: BehaviourModel) -> tuple[int, int]:
     """The format version a model is written at: the lowest from 1.4 on whose fields it uses, so a model
     without a newer feature keeps its bytes and loads in readers of 1.4 without a warning."""
+    if any(rip.by_orientation for rip in model.rips):  # issue 30: orientation-only RIPs
+        return (1, 8)
     if model.statistics is not None:  # issue 32: only an updatable model is 1.7
         return (1, 7)
     if any(rip.orientation_spread is not None for rip in model.rips) or any(
@@ -128,6 +132,8 @@ def _rip_to_dict(rip: ModelRip) -> dict[str, Any]:
     if rip.orientation is not None:
         out["orientation"] = _floats(rip.orientation)
         out["orientation_frame"] = rip.orientation_frame
+    if rip.by_orientation:  # 1.8
+        out["found_by"] = "orientation"
     return out
 
 
@@ -458,6 +464,10 @@ class _Reader:
                                                            f"{float(np.linalg.norm(reference)):.6g}.")
             fields["reference"] = reference
         fields.update(self.rip_orientation(rip, where, names))
+        if rip.get("found_by") is not None:
+            if rip["found_by"] != "orientation":
+                raise self.fail(f"{where}.found_by", f"expected \"orientation\" or absent, got {_shown(rip['found_by'])}.")
+            fields["by_orientation"] = True
         try:
             return ModelRip(kind=kind, fiducials=names, frame=frame, **fields)
         except ValueError as exc:

@@ -238,7 +238,10 @@ def rip_orientation_errors(model: BehaviourModel, demo: Demonstration, samples: 
     the log does not give the orientation of the RIP's frame fiducial): the least angle over the rest
     around the matched sample -- the samples, contiguous with it, within the RIP's position tolerance of
     it -- as characterise places a RIP at the turn's extreme of a rest (docs/design.md, "The tool's
-    orientation")."""
+    orientation"). A RIP found by the tool's orientation (``ModelRip.by_orientation``) is a hold, not a
+    rest: its error is the least, over the window, of the largest angle over HOLD_SECONDS of samples
+    (the orientation must be held there, not swept through on the way to another: a brush leant to
+    75 degrees passes within a few degrees of 45 on the way; docs/design.md "Orientation-only RIPs")."""
     out: list[float | None] = [None] * len(model.rips)
     if demo.orientations is None:
         return out
@@ -255,8 +258,24 @@ def rip_orientation_errors(model: BehaviourModel, demo: Demonstration, samples: 
         if frame is not None:
             fiducial = demo.fiducials[frame].orientation_at(demo.times[first:last + 1])
             tool = rotations.multiply(rotations.conjugate(fiducial), tool)
-        out[r] = float(rotations.angles(rip.orientation, tool).min())
+        angles = rotations.angles(rip.orientation, tool)
+        if rip.by_orientation:
+            angles = held_angles(angles, demo.times[first:last + 1])
+        out[r] = float(angles.min())
     return out
+
+
+HOLD_SECONDS = 0.2  # s: how long a log must hold an orientation-only RIP's orientation to meet it
+
+
+def held_angles(angles: FloatArray, times: FloatArray) -> FloatArray:
+    """rad: at each sample, the largest of ``angles`` over the HOLD_SECONDS from it (shorter at the end:
+    the window's last sample's own angle when the window is shorter than the hold)."""
+    if len(angles) < 2:
+        return angles
+    period = float(np.median(np.diff(times)))
+    width = max(1, min(len(angles), int(round(HOLD_SECONDS / period)) + 1 if period > 0 else 1))
+    return np.lib.stride_tricks.sliding_window_view(angles, width).max(axis=1)
 
 
 def rip_orientation_parts(model: BehaviourModel, demo: Demonstration,
