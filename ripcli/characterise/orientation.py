@@ -257,7 +257,8 @@ def at_turns(kept: Sequence[RelationalInterestPoint], demos: Sequence[Demonstrat
     orientation on arrival, if the tool turns there by more than TURN_DEGREES. The tuple search picks
     any sample of a rest (its positions agree all through it); the demonstrations agree on the pour,
     not on when within the rest they began it. A RIP keeps its place between its neighbours (the order
-    culling accepted). Position-only demonstrations: ``kept`` unchanged."""
+    culling accepted); one found by the tool's orientation (:func:`extract_orientation_rips`) stays where
+    the demonstrations agree on it. Position-only demonstrations: ``kept`` unchanged."""
     if not kept or not all(demo.oriented for demo in demos):
         return tuple(kept)
     indices = np.array([rip.sample_indices for rip in kept])  # (n_rips, N)
@@ -275,7 +276,7 @@ def at_turns(kept: Sequence[RelationalInterestPoint], demos: Sequence[Demonstrat
             while last < high and near[last + 1]:
                 last += 1
             turn = np.degrees(rotations.angles(demo.orientations[first], demo.orientations[first:last + 1]))
-            if turn.max() > TURN_DEGREES:
+            if turn.max() > TURN_DEGREES and kept[r].orientation_spread is None:  # found by orientation: stays
                 moved[r, k] = first + int(np.argmax(turn))
     if np.array_equal(moved, indices):
         return tuple(kept)
