@@ -8,7 +8,7 @@ tip; the stylus's gimbal reads its orientation) and:
 2. carries it, as it was held at the start, to ``hover`` above a point ``touch`` along the canvas's +x
    axis that varies uniformly by +-``touch_range`` (40 mm) from demonstration to demonstration;
 3. lowers it onto the canvas there, leaning it on the way down to ``angle`` (45 deg) about the
-   canvas's own +y axis (the brush leans along +x, the stroke's direction), strokes ``stroke`` (30 mm)
+   canvas's own +y axis (the brush leans along +x, the stroke's direction), strokes ``stroke`` (10 mm)
    along +x holding the angle, and lifts off, straightening it loosely (a random yaw) on the way up;
 4. carries it away to a loose end point and stops.
 
@@ -55,7 +55,7 @@ class BrushGeometry:
     surface: float = 0.01            # m, the canvas's surface above its fiducial (the table)
     touch: float = 0.0               # m, the touch point's mean along the canvas's +x from its centre
     touch_range: float = 0.04        # m, the touch point varies uniformly by +- this along +x
-    stroke: float = 0.03             # m, the stroke's length along +x
+    stroke: float = 0.01             # m, the stroke's length along +x (short: strokes +-40 mm apart do not cross)
     hover: float = 0.04              # m, above the touch point where the brush comes down from
     angle: float = 45.0              # deg, the brush's lean about the canvas's +y axis
     angle_std: float = 1.0           # deg, per-demonstration std of the angle
