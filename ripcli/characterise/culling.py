@@ -50,13 +50,22 @@ def same_moment(a: RelationalInterestPoint, b: RelationalInterestPoint,
     stops (:func:`stops`) farther than ``radius`` (m) from the other. A span is the run of tuples a RIP
     represents, so along a path every demonstration shares it can cover a whole movement; a stop at
     another place within it is a milestone of its own (an insertion at the end of a shared descent,
-    a grasp below a hover), a point passed in motion is not (positions or speeds unknown: times only)."""
+    a grasp below a hover), a point passed in motion is not (positions or speeds unknown: times only).
+    A span found by the tool's orientation (``orientation_spread`` set on either RIP) is one hold of an
+    orientation the demonstrations agree on: a RIP whose span overlaps it (widened by ``window``) in
+    every demonstration is the same visit, stop or not (the position RIP is preferred and carries the
+    orientation; a pour's jug faces the cup from the end of the carry through the tilt, docs/design.md
+    "Orientation-only RIPs")."""
     def inside(t: FloatArray, spans: FloatArray) -> NDArray[np.bool_]:
         return (spans[:, 0] - window <= t) & (t <= spans[:, 1] + window)
 
     close = np.abs(a.normalised_times - b.normalised_times) <= window
     apart = np.zeros(len(close), dtype=bool) if a.positions is None or b.positions is None \
         else np.linalg.norm(a.positions - b.positions, axis=1) > radius
+    if a.orientation_spread is not None or b.orientation_spread is not None:  # a hold: spans overlap
+        overlap = (a.normalised_spans[:, 0] - window <= b.normalised_spans[:, 1]) & \
+                  (b.normalised_spans[:, 0] - window <= a.normalised_spans[:, 1])
+        return bool(np.all(close | overlap))
     a_in_b = inside(a.normalised_times, b.normalised_spans) & ~(apart & stops(a))
     b_in_a = inside(b.normalised_times, a.normalised_spans) & ~(apart & stops(b))
     return bool(np.all(close | a_in_b | b_in_a))
@@ -162,11 +171,17 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
        the world frame) is kept and the other reported as its duplicate.
     2. Order: the survivors in ascending time variance (the paper's metric, ties by preference); each
        is accepted unless it ``contradicts`` one already accepted.
+
+    Candidates found by the tool's orientation (``orientation_spread`` set; characterise.orientation.
+    extract_orientation_rips) come after every position candidate in both steps: they only add RIPs,
+    and never take a position candidate's place, so the position RIPs are the paper's whatever the
+    orientations say (docs/design.md "Orientation-only RIPs").
     """
     rips = list(rips)
     if len({rip.n_demos for rip in rips}) > 1:
         raise DataError("cull_rips - every RIP must span the same demonstrations - got differing counts.")
-    preference = sorted(range(len(rips)), key=lambda i: (rips[i].kind != DISPLACEMENT, _spread_key(rips[i]),
+    preference = sorted(range(len(rips)), key=lambda i: (rips[i].orientation_spread is not None,
+                                                         rips[i].kind != DISPLACEMENT, _spread_key(rips[i]),
                                                          rips[i].time_variance, i))
     reasons = {i: _chance_reason(rips[i], transit_quorum) for i in preference
                if chance_alignment(rips[i], transit_quorum)}
@@ -180,7 +195,7 @@ def cull_rips(rips: Sequence[RelationalInterestPoint], *, window: float = DEFAUL
             reasons[i] = f"duplicate of candidate #{twin} (same moment via {_via(rips[twin])})"
     rank = {i: r for r, i in enumerate(preference)}
     accepted: list[int] = []
-    for i in sorted(leaders, key=lambda i: (rips[i].time_variance, rank[i])):
+    for i in sorted(leaders, key=lambda i: (rips[i].orientation_spread is not None, rips[i].time_variance, rank[i])):
         rival = next((j for j in accepted if contradicts(rips[i], rips[j])), None)
         if rival is None:
             accepted.append(i)

@@ -40,6 +40,7 @@ from ripcli.core.normalisation import Segment
 from ripcli.errors import ConvergenceWarning
 from ripcli.gmm import GaussianMixture, affine_mixture, em, free_parameters, mixture_from_responsibilities
 from ripcli.model import BehaviourModel, ModelRip, SegmentModel, SegmentOrientation
+from ripcli.recognise.scoring import HOLD_SECONDS
 
 LOOSE_DEGREES = 10.0      # a RIP whose orientations spread wider than this carries no mean orientation
 FRAME_TIE = 0.1           # a fiducial's frame is chosen over the world's only when 10 % tighter
@@ -335,7 +336,10 @@ def extract_orientation_rips(demos: Sequence[Demonstration], threshold: float, *
     position tau): where the positions agree too, the position templates find the moment, and
     culling would keep theirs. Each is a DISPLACEMENT RIP of j in j's frame (offset: the mean
     position there, spread: that loose spread) with ``orientation_spread`` (degrees) set; culling
-    (2.1.2) then treats it as one more template. [] for position-only demonstrations."""
+    (2.1.2) then treats it as one more template. And only where every demonstration holds the tool's
+    orientation there (:func:`holds`): a tuple in the middle of turns is a chance alignment (each
+    demonstration sweeping through orientations has one free time to meet the others; the pour's
+    jug turning to its loose end yaw gave one on one seed of 20). [] for position-only demonstrations."""
     if len(demos) < 2 or not all(demo.oriented for demo in demos):
         return []
     tau = np.radians(tolerance) ** 2
@@ -352,7 +356,7 @@ def extract_orientation_rips(demos: Sequence[Demonstration], threshold: float, *
                       for demo, i in zip(demos, indices, strict=True)]
             variance, mean = tuple_stats(points, np.zeros((1, len(demos)), dtype=np.int64))
             spread = float(np.sqrt(variance[0]))
-            if spread <= loose:
+            if spread <= loose or not all(holds(demo, int(i), tolerance) for demo, i in zip(demos, indices, strict=True)):
                 continue
             times = np.array([demo.times[i] for demo, i in zip(demos, indices, strict=True)])
             span = np.minimum(found.span * np.asarray(strides)[:, None],
@@ -367,3 +371,17 @@ def extract_orientation_rips(demos: Sequence[Demonstration], threshold: float, *
                                           for demo, i, t in zip(demos, indices, typical, strict=True)]),
                 orientation_spread=float(np.degrees(np.sqrt(found.variance)))))
     return out
+
+
+def holds(demo: Demonstration, sample: int, tolerance: float = ORIENTATION_TOLERANCE) -> bool:
+    """The tool's orientation at ``sample`` is held: within ``tolerance`` degrees of it for HOLD_SECONDS
+    (recognition's hold, ripcli.recognise.scoring) over some stretch of samples that includes it."""
+    assert demo.orientations is not None
+    period = demo.duration / max(1, demo.n_samples - 1)
+    width = max(1, int(round(HOLD_SECONDS / period)) if period > 0 else 1)
+    first, last = max(0, sample - width), min(demo.n_samples - 1, sample + width)
+    angles = np.degrees(rotations.angles(demo.orientations[sample], demo.orientations[first:last + 1]))
+    if len(angles) <= width:
+        return bool(angles.max() <= tolerance)
+    worst = np.lib.stride_tricks.sliding_window_view(angles, width + 1).max(axis=1)  # stretches of HOLD_SECONDS
+    return bool(worst.min() <= tolerance)
