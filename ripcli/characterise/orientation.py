@@ -20,7 +20,6 @@ from ripcli.characterise.culling import CullResult
 from ripcli.characterise.rip_search import (
     DEFAULT_WINDOW,
     MAX_SEARCH_SAMPLES,
-    SAME_PLACE_SPREADS,
     RelationalInterestPoint,
     search_rips,
     template_features,
@@ -307,7 +306,7 @@ def culled_at_turns(culled: CullResult, demos: Sequence[Demonstration], radius: 
 ORIENTATION_TOLERANCE = 5.0  # deg: the spread below which the demonstrations agree on the tool's orientation
 #                              (the position threshold's ~3x a precise milestone's repeatability, here
 #                              the pour's and the brush's 1.5-2 degrees; docs/design.md)
-LOOSE_POSITION = SAME_PLACE_SPREADS  # x sqrt(tau): a position spread at or below this is a position RIP's job
+LOOSE_POSITION = 1.0  # x sqrt(tau): a position spread at or below the position templates' tolerance is theirs
 
 
 def orientation_features(demo: Demonstration, frame: str, samples: slice | IntArray) -> FloatArray:

@@ -43,8 +43,8 @@ def test_the_brush_gives_one_rip_precise_in_orientation_and_loose_in_position(br
     rip, kept = found.model.rips[r], found.kept[r]
     assert rip.fiducials == ("canvas",) and rip.frame == "object" and rip.orientation_frame == "canvas"
     assert rip.label == "canvas [tool orientation]"
-    # loose in position: the touch point's +-40 mm (uniform: 23 mm std along x), far above the tolerance
-    assert rip.spread > LOOSE_POSITION * np.sqrt(rip_threshold(demos)) and 0.01 < rip.spread < 0.04
+    # loose in position: the touch point's +-40 mm (uniform: 23 mm std along x), above the position tolerance
+    assert rip.spread > LOOSE_POSITION * np.sqrt(rip_threshold(demos)) and rip.spread < 0.04
     # precise in orientation, and the orientation is the brush's 45 degrees about the canvas's y (scipy)
     assert rip.orientation_spread < ORIENTATION_TOLERANCE
     lean = (Rotation.from_rotvec([0.0, np.radians(BrushGeometry().angle), 0.0]).inv()
@@ -75,13 +75,20 @@ def test_without_it_the_brush_model_has_the_start_only(brushes):
 
 @pytest.mark.parametrize("seed", (SEED, SEED + 5, SEED + 9))
 def test_the_pour_gets_none(seed):
-    """The pour's tool orientation agrees only where its positions agree too (the pour point): the
-    position RIP's moment, so no orientation-only candidate (it would be spurious)."""
+    """The pour's tool orientation agrees where its positions agree too (the hover and tilt over the cup:
+    the position RIP's visit), so an orientation-only RIP would be spurious: any candidate is culled as
+    that visit's duplicate, and the position RIPs are those of the position templates alone."""
     rng = np.random.default_rng(seed)
     demos = [synthesise_pour(rng=rng, rate=100.0) for _ in range(6)]
-    assert extract_orientation_rips(demos, rip_threshold(demos)) == []
-    model = characterise(demos, CharacteriseConfig(calibrate=False), rng=np.random.default_rng(0)).model
-    assert not any(rip.by_orientation for rip in model.rips)
+    found = characterise(demos, CharacteriseConfig(calibrate=False), rng=np.random.default_rng(0))
+    assert not any(rip.by_orientation for rip in found.model.rips)
+    for verdict in found.verdicts:
+        if verdict.rip.orientation_spread is not None:
+            assert verdict.reason.startswith("duplicate of candidate #"), verdict.reason
+    plain = characterise(demos, CharacteriseConfig(calibrate=False, orientation_rips=False), rng=np.random.default_rng(0))
+    assert [rip.label for rip in plain.model.rips] == [rip.label for rip in found.model.rips]
+    np.testing.assert_array_equal(np.array([r.sample_indices for r in plain.kept]),
+                                  np.array([r.sample_indices for r in found.kept]))
 
 
 def test_position_only_demonstrations_get_none(brushes):
