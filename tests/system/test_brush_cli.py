@@ -14,7 +14,7 @@ from ripcli.cli import cli
 
 
 def run(*args: object) -> Result:
-    return CliRunner().invoke(cli, [str(a) for a in args])
+    return CliRunner().invoke(cli, [str(a) for a in args], env={"COLUMNS": "250"})  # rich: one line a row
 
 
 @pytest.fixture(scope="module")
