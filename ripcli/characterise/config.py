@@ -71,8 +71,8 @@ class CharacteriseConfig:
                 "calibrate": self.calibrate, "loo_refit": self.loo_refit,
                 **({"align": self.align} if self.align != "none" else {}),
                 **({"em": self.em} if self.em != "default" else {}),
-                **({"routes": self.routes} if not self.routes else {}),
-                **({"orientation_rips": False} if not self.orientation_rips else {})}  # absent: default (older models' bytes kept)
+                **({"routes": self.routes} if not self.routes else {}),  # absent: default (older models' bytes kept)
+                **({"orientation_rips": False} if not self.orientation_rips else {})}
 
     def __post_init__(self) -> None:
         if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:

@@ -34,8 +34,8 @@ from ripcli.core.alignment import real_time
 from ripcli.core.arrays import FloatArray, IntArray
 from ripcli.core.demonstration import Demonstration, median_speed, speeds_at
 from ripcli.core.frames import OBJECT
-from ripcli.core.rips import DISPLACEMENT
 from ripcli.core.normalisation import Segment
+from ripcli.core.rips import DISPLACEMENT
 from ripcli.errors import ConvergenceWarning
 from ripcli.gmm import GaussianMixture, affine_mixture, em, free_parameters, mixture_from_responsibilities
 from ripcli.model import BehaviourModel, ModelRip, SegmentModel, SegmentOrientation
@@ -84,8 +84,8 @@ def rip_orientation(demos: Sequence[Demonstration], samples: Sequence[int] | np.
     RIP, found in its fiducial's frame)."""
     if not all(demo.oriented for demo in demos):
         return None
-    frames: list[str | None] = ([] if fiducial_only else [None]) + [name for name in fiducials if all(demo.fiducials[name].oriented
-                                                                           for demo in demos)]
+    oriented = [name for name in fiducials if all(demo.fiducials[name].oriented for demo in demos)]
+    frames: list[str | None] = ([] if fiducial_only else [None]) + oriented
     best: RipOrientation | None = None
     for frame in frames:
         q = np.vstack([relative_orientations(demo, [i], frame) for demo, i in zip(demos, samples, strict=True)])
@@ -348,14 +348,16 @@ def extract_orientation_rips(demos: Sequence[Demonstration], threshold: float, *
     durations = np.array([demo.duration for demo in demos])
     out: list[RelationalInterestPoint] = []
     for name in turning_fiducials(demos):
-        features = [orientation_features(demo, name, slice(None, None, s)) for demo, s in zip(demos, strides, strict=True)]
+        features = [orientation_features(demo, name, slice(None, None, s))
+                    for demo, s in zip(demos, strides, strict=True)]
         for found in search_rips(features, float(tau), window=window):
             indices = np.minimum(found.sample_indices * strides, [demo.n_samples - 1 for demo in demos])
             points = [template_features(demo, DISPLACEMENT, (name,), frame=OBJECT, samples=np.array([i]))
                       for demo, i in zip(demos, indices, strict=True)]
             variance, mean = tuple_stats(points, np.zeros((1, len(demos)), dtype=np.int64))
             spread = float(np.sqrt(variance[0]))
-            if spread <= loose or not all(holds(demo, int(i), tolerance) for demo, i in zip(demos, indices, strict=True)):
+            held = all(holds(demo, int(i), tolerance) for demo, i in zip(demos, indices, strict=True))
+            if spread <= loose or not held:
                 continue
             times = np.array([demo.times[i] for demo, i in zip(demos, indices, strict=True)])
             span = np.minimum(found.span * np.asarray(strides)[:, None],

@@ -125,7 +125,7 @@ def replay(trace: Path, output: Path, fiducials_path: Path | None, topic: str | 
 @click.option("--variant", default="correct", show_default=True,
               help="Variant of the scenario (line-drawing: correct, skip-dip, line-elsewhere, reversed; "
                    "detour-2/3/4, turned-3, reach-2/3: balanced, unbalanced, unbalanced-last, dominant, through"
-                   "[, skip-press]; pour: correct, no-tilt, wrong-way, wobble).")
+                   "[, skip-press]; pour: correct, no-tilt, wrong-way, wobble; brush: correct, wrong-angle).")
 @click.option("--demos", "n_demos", required=True, type=click.IntRange(min=1),
               help="How many demonstrations.")
 @click.option("--seed", required=True, type=click.IntRange(min=0), help="Seed; demo i uses child i of it.")

@@ -466,7 +466,8 @@ class _Reader:
         fields.update(self.rip_orientation(rip, where, names))
         if rip.get("found_by") is not None:
             if rip["found_by"] != "orientation":
-                raise self.fail(f"{where}.found_by", f"expected \"orientation\" or absent, got {_shown(rip['found_by'])}.")
+                raise self.fail(f"{where}.found_by",
+                                f"expected \"orientation\" or absent, got {_shown(rip['found_by'])}.")
             fields["by_orientation"] = True
         try:
             return ModelRip(kind=kind, fiducials=names, frame=frame, **fields)

@@ -167,7 +167,8 @@ def plan_brush(scene: Mapping[str, FloatArray], orientations: Mapping[str, Float
     script.move(above, 0.5, 0.35, bow=sideways * across + [0.0, 0.0, rng.uniform(0.0, g.arc_rise)])
     angle = math.radians(g.angle + (WRONG_DEGREES if variant == "wrong-angle" else 0.0)
                          + rng.normal(0.0, g.angle_std))
-    held = (canvas_rotation * Rotation.from_rotvec([0.0, angle, 0.0]) * Rotation.from_rotvec(noise(g.axis_std))).as_quat()
+    held = (canvas_rotation * Rotation.from_rotvec([0.0, angle, 0.0])
+            * Rotation.from_rotvec(noise(g.axis_std))).as_quat()
     begin = script.free_at
     descent = script.move(touch, 0.3, 0.15)
     script.turn(held, begin, 0.9 * descent)  # leaning the brush onto the canvas as it comes down

@@ -85,7 +85,8 @@ def test_the_pour_gets_none(seed):
     for verdict in found.verdicts:
         if verdict.rip.orientation_spread is not None:
             assert verdict.reason.startswith("duplicate of candidate #"), verdict.reason
-    plain = characterise(demos, CharacteriseConfig(calibrate=False, orientation_rips=False), rng=np.random.default_rng(0))
+    plain = characterise(demos, CharacteriseConfig(calibrate=False, orientation_rips=False),
+                         rng=np.random.default_rng(0))
     assert [rip.label for rip in plain.model.rips] == [rip.label for rip in found.model.rips]
     np.testing.assert_array_equal(np.array([r.sample_indices for r in plain.kept]),
                                   np.array([r.sample_indices for r in found.kept]))
