@@ -328,7 +328,8 @@ def test_a_1_4_model_loads_unchanged(rng: np.random.Generator) -> None:
 
 OLD_MODELS = Path(__file__).resolve().parents[2] / "fixtures" / "models"
 VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5", "1.6", "1.7")
-OLD_NAMES = {"1.6": "pour"}  # a line drawing has no tool orientation: 1.6's file is a pour (README.md there)
+OLD_NAMES = {"1.6": "pour", "1.8": "brush"}  # a line drawing has no tool orientation: 1.6's file is a pour, 1.8's
+#                                             a brush (README.md there)
 
 
 def _covariance_from_file(entries: list[float], blocks: list[list[int]] | None, dims: int) -> np.ndarray:
