@@ -165,13 +165,16 @@ def summary_json(result: Characterisation, output: Path) -> dict[str, Any]:
         "n_doubles": model.n_doubles,
         "threshold_spread_m": float(np.sqrt(result.threshold)),
         "rips": [{"index": i, "kind": rip.kind, "fiducials": list(rip.fiducials), "offset": list(rip.offset),
-                  "K": rip.K, "spread": rip.spread, "normalised_time": rip.normalised_time, "frame": rip.frame}
+                  "K": rip.K, "spread": rip.spread, "normalised_time": rip.normalised_time, "frame": rip.frame,
+                  **({"found_by": "orientation"} if rip.by_orientation else {})}
                  for i, rip in enumerate(model.rips)],
         "candidates": [{"fiducials": list(v.rip.fiducials), "kind": v.rip.kind, "frame": v.rip.frame,
                         "kept": v.kept,
                         "rip": kept_index.get(id(v.rip)), "reason": v.reason,
                         "spread": float(v.rip.spread),
-                        "normalised_time": float(np.mean(v.rip.normalised_times))} for v in result.verdicts],
+                        "normalised_time": float(np.mean(v.rip.normalised_times)),
+                        **({"found_by": "orientation", "orientation_spread_degrees": v.rip.orientation_spread}
+                           if v.rip.orientation_spread is not None else {})} for v in result.verdicts],
         "segments": [{"index": i, "start_rip": s.start_rip, "end_rip": s.end_rip, "normalisation": s.kind,
                       "duration_mean": s.duration_mean, "n_components": s.mixture.n_components,
                       "converged": fit.converged}

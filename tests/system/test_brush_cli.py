@@ -44,6 +44,17 @@ def test_the_report_and_inspect_show_the_orientation_rip_in_degrees_and_mm(folde
     assert json.loads((folder / "brush.json").read_text())["version"] == "1.8"
 
 
+def test_characterise_json_names_the_orientation_rip(folder: Path) -> None:
+    result = run("-q", "characterise", *sorted((folder / "logs").glob("*.mcap")), "--seed", 0, "--name", "brush",
+                 "-o", folder / "again.json", "--json")
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.output)
+    (rip,) = [rip for rip in document["rips"] if rip.get("found_by") == "orientation"]
+    assert rip["fiducials"] == ["canvas"] and rip["frame"] == "object"
+    (candidate,) = [c for c in document["candidates"] if c.get("found_by") == "orientation"]
+    assert candidate["kept"] and 0 < candidate["orientation_spread_degrees"] < 5
+
+
 def test_recognise_rejects_the_wrong_angle_naming_the_rip(folder: Path) -> None:
     result = run("recognise", "-m", folder / "brush.json", *sorted((folder / "wrong").glob("*.mcap")), "--json")
     document = json.loads(result.output)
