@@ -68,3 +68,29 @@ def test_held_angles_is_the_largest_angle_over_the_hold_by_brute_force():
     np.testing.assert_array_equal(held_angles(angles, times), expected)
     short = angles[:5]
     assert held_angles(short, times[:5]).tolist() == [short.max()]
+
+
+def test_an_angle_swept_through_is_not_held():
+    """A log that sweeps through the RIP's orientation at 180 deg/s without stopping is 9 degrees from it
+    at best over any 0.2 s (the least angle alone would be 0)."""
+    from pathlib import Path
+
+    from scipy.spatial.transform import Rotation
+
+    from ripcli.core.demonstration import Demonstration, FiducialTrack
+    from ripcli.io.model_file import load_model
+    from ripcli.recognise.scoring import rip_orientation_errors
+
+    model = load_model(Path(__file__).resolve().parents[2] / "fixtures" / "models" / "brush-1.8.json")
+    (r,) = [r for r, rip in enumerate(model.rips) if rip.by_orientation]
+    identity = np.array([0.0, 0.0, 0.0, 1.0])
+    fiducials = {"canvas": FiducialTrack.fixed(np.zeros(3), identity),
+                 "start": FiducialTrack.fixed(np.array([0.1, 0.1, 0.1]))}
+    at = model.rips[r].locate({"canvas": np.zeros(3), "start": np.array([0.1, 0.1, 0.1])}, {"canvas": identity})
+    times = np.arange(101) * 0.01
+    sweep = Rotation.from_quat(model.rips[r].orientation) * Rotation.from_rotvec(
+        np.column_stack([0 * times, np.radians(180.0 * (times - 0.5)), 0 * times]))
+    demo = Demonstration(times=times, positions=np.tile(at, (101, 1)), fiducials=fiducials,
+                         orientations=sweep.as_quat())
+    error = rip_orientation_errors(model, demo, [50] * len(model.rips))[r]
+    assert np.degrees(error) == pytest.approx(180.0 * HOLD_SECONDS / 2, abs=0.5)
