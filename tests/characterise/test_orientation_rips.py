@@ -73,7 +73,7 @@ def test_without_it_the_brush_model_has_the_start_only(brushes):
     assert plain.provenance["parameters"]["orientation_rips"] is False
 
 
-@pytest.mark.parametrize("seed", (SEED, SEED + 5, SEED + 9))
+@pytest.mark.parametrize("seed", (SEED, SEED + 9, SEED + 11))  # +9: a hold overlapping the pour; +11: a turn, not held
 def test_the_pour_gets_none(seed):
     """The pour's tool orientation agrees where its positions agree too (the hover and tilt over the cup:
     the position RIP's visit), so an orientation-only RIP would be spurious: any candidate is culled as
