@@ -45,8 +45,9 @@ def test_the_catalogue_names_the_four_line_drawing_variants() -> None:
     assert {name: variants for name, variants in SCENARIOS.items() if name.startswith("loop-")} == dict.fromkeys(
         ("loop-2d-15", "loop-2d-30", "loop-3d-15", "loop-3d-30"), ("correct", "slow", "shrunk", "partial", "square"))
     assert {name for name in SCENARIOS if not name.startswith("loop-")} == {
-        "line-drawing", "detour-2", "detour-3", "detour-4", "reach-2", "reach-3", "turned-3", "pour"}
+        "line-drawing", "detour-2", "detour-3", "detour-4", "reach-2", "reach-3", "turned-3", "pour", "brush"}
     assert SCENARIOS["pour"] == ("correct", "no-tilt", "wrong-way", "wobble")
+    assert SCENARIOS["brush"] == ("correct", "wrong-angle")
 
 
 @pytest.mark.parametrize("seed", SEEDS)
