@@ -329,6 +329,8 @@ def test_a_1_4_model_loads_unchanged(rng: np.random.Generator) -> None:
 OLD_MODELS = Path(__file__).resolve().parents[2] / "fixtures" / "models"
 VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4", "1.5", "1.6", "1.7", "1.8")
 OLD_NAMES = {"1.6": "pour"}  # a line drawing has no tool orientation: 1.6's file is a pour (README.md there)
+# more than one file of a version: each of its new fields came from its own commit
+EXTRA_FILES = (("1.8", "brush"),)
 
 
 def _covariance_from_file(entries: list[float], blocks: list[list[int]] | None, dims: int) -> np.ndarray:
@@ -344,9 +346,9 @@ def _covariance_from_file(entries: list[float], blocks: list[list[int]] | None, 
     return covariance
 
 
-@pytest.mark.parametrize("version", VERSIONS)
-def test_a_file_written_by_the_commit_of_each_format_version_loads_verified(version: str) -> None:
-    name = OLD_NAMES.get(version, "line-drawing")
+@pytest.mark.parametrize(("version", "name"),
+                         [(v, OLD_NAMES.get(v, "line-drawing")) for v in VERSIONS] + list(EXTRA_FILES))
+def test_a_file_written_by_the_commit_of_each_format_version_loads_verified(version: str, name: str) -> None:
     path = OLD_MODELS / f"{name}-{version}.json"
     document = json.loads(path.read_text())
     assert document["version"] == version
