@@ -13,6 +13,7 @@ The final verdict is the offline rule on the log the follower ended with.
 from __future__ import annotations
 
 import os
+import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -91,18 +92,22 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
     live: LiveRecogniser | None = None
     demo: Demonstration | None = None
     reason, interrupted = "footer", False
+    next_read = 0.0  # monotonic time of the next re-read of the prefix (spaced by its cost under a budget)
     with McapFollower(path, idle=options.idle) as follower:
         if is_websocket(source):
             follower.name = follower.display = source
         try:
             for update in follower.updates(abort):
-                if update.records:
+                if update.records and time.monotonic() >= next_read:
                     if demo is None and tf_seen is not None and options.fiducials_path is None and not tf_seen():
                         note(f"{source}: no /tf or /tf_static advertised and no --fiducials: the log's only "
                              f"fiducial is 'start' (models needing others cannot score it)")
                         tf_seen = None
+                    started = time.monotonic()
                     demo, live, beyond = _advance(follower.prefix_path, source, models, labels, emit, options, demo,
                                                   live)
+                    if options.budget is not None:  # re-reading the prefix costs O(log): keep it a share of real time
+                        next_read = time.monotonic() + (time.monotonic() - started) / options.budget
                     if beyond:
                         reason = "until"
                         break
@@ -165,12 +170,9 @@ def _caught_up(demo: Demonstration, models: Sequence[BehaviourModel], labels: Se
                options: LiveOptions, live: LiveRecogniser | None, emit: Emit | None = None) -> LiveRecogniser:
     """``live`` fed up to the end of ``demo`` (a new one when the samples fed so far are not a prefix of it)."""
     n = 0 if live is None else live.n_samples
-    if live is not None:
-        fed = live.demonstration()
-        if n > demo.n_samples or (fed is not None and not (np.array_equal(fed.times, demo.times[:n])
-                                                            and np.array_equal(fed.positions, demo.positions[:n]))):
-            live, n = None, 0  # the reader saw the log differently (its time source): start again, quietly
-            emit = None
+    if live is not None and not live.agrees(demo.times, demo.positions):  # a bounded check, not every sample
+        live, n = None, 0  # the reader saw the log differently (its time source): start again, quietly
+        emit = None
     if live is None:
         live = LiveRecogniser(models, n_dims=demo.n_dims, fiducials=demo.fiducials, labels=labels,
                               thresholds=options.thresholds, interval=options.interval,

@@ -15,11 +15,21 @@ spoils a good one. No verdict of the offline rule is decided before the log ends
 before ``finish`` is ``final: false`` -- the offline verdict of the log as it stands -- and carries
 the log time at which it was reached; ``finish`` gives the one ``final: true``.
 
-Each provisional evaluation is the offline rule on the prefix (O(n) per evaluation), made at the end
-of a block once ``interval`` s of log time have passed since the last one (at most once a block, so
-a burst of samples costs one evaluation). Only the final events are independent of the blocking. An
-evaluation costs O(n) (0.07 s for 30 models at 1000 samples, 0.23 s at 6500 on the benchmark
-machine), so on a live source ``budget`` spaces them by their cost to keep up (bench/bench_live.py).
+Each provisional evaluation is the offline rule on a bounded view of the prefix, made at the end of a
+block once ``interval`` s of log time have passed since the last one (at most once a block, so a
+burst of samples costs one evaluation). The view is the prefix itself while it has at most
+VIEW_SAMPLES samples (16 s at 1 kHz: a whole demonstration, so there the provisional verdict is the
+rule on the prefix exactly); past that, every ``stride``-th sample and the last one, the stride a
+power of two doubled whenever the view would pass VIEW_SAMPLES (so it keeps between VIEW_SAMPLES / 2
+and VIEW_SAMPLES + 1 samples, is kept up to date as samples come, and the score stays the rule's
+time-weighted mean on a coarser grid). An evaluation thus costs at most the rule on VIEW_SAMPLES
+samples however long the log (about 0.2 s for 30 models, 0.01 s for one; docs/design.md, "Live
+recognition"), and on a live source ``budget`` spaces evaluations by their cost to keep up. The
+milestones (``rip``) are found on every sample as it comes, and ``finish`` scores the whole log.
+Only the final events are independent of the blocking and of the view.
+
+The samples are kept in float64 chunks of CHUNK samples (8 (d + 1) bytes a sample, nothing else per
+sample); ``demonstration`` joins them (the final evaluation only).
 """
 
 from __future__ import annotations
@@ -41,6 +51,8 @@ from ripcli.recognise.diagnosis import MISSED_SPREADS
 from ripcli.recognise.fast import rip_positions, score_demonstration
 from ripcli.recognise.matching import check_log, rip_tolerances
 
+VIEW_SAMPLES = 1 << 14    # samples a provisional evaluation scores at most (+1: the last sample)
+CHUNK = 1 << 16           # samples a storage chunk
 EVALUATION_INTERVAL = 0.1  # s of log time between provisional evaluations (10 per second)
 PROGRESS_RATE = 2.0        # progress events per model per second of log time, at most
 
@@ -94,9 +106,12 @@ class LiveRecogniser:
         self.evaluation_seconds = 0.0  # wall time of the last evaluation
         self.evaluations = 0           # provisional evaluations made
         self.start_ns, self.metadata = int(start_ns), dict(metadata or {})
-        self._times = np.empty(1024)
-        self._positions = np.empty((1024, self.n_dims))
+        self._chunks: list[np.ndarray] = []  # (CHUNK, 1 + d) each: time, position; the last one filling
         self._n = 0
+        self._last = np.zeros(1 + self.n_dims)  # the last sample (time, position)
+        self._stride = 1                       # the view: samples whose index is a multiple of this
+        self._view = np.empty((VIEW_SAMPLES + 1, 1 + self.n_dims))
+        self._view_n = 0
         self._next_evaluation = 0.0
         self._states = [_ModelState() for _ in self.models]
         self._ranking: tuple[int, ...] | None = None
@@ -111,7 +126,12 @@ class LiveRecogniser:
 
     @property
     def last_time(self) -> float:
-        return float(self._times[self._n - 1]) if self._n else 0.0
+        return float(self._last[0]) if self._n else 0.0
+
+    @property
+    def stride(self) -> int:
+        """The view's stride: 1 while provisional evaluations score every sample."""
+        return self._stride
 
     def set_fiducials(self, fiducials: Mapping[str, FiducialTrack]) -> None:
         """The scene as known now (from a log's metadata or /tf as it arrives)."""
@@ -125,7 +145,7 @@ class LiveRecogniser:
             raise RuntimeError("feed after finish")
         if not len(times):
             return []
-        if self._n and times[0] <= self._times[self._n - 1] or np.any(np.diff(times) <= 0):
+        if self._n and times[0] <= self._last[0] or np.any(np.diff(times) <= 0):
             raise ValueError("sample times must increase strictly")
         self._append(times, positions)
         if self.last_time < self._next_evaluation:
@@ -139,23 +159,74 @@ class LiveRecogniser:
         return events
 
     def _append(self, times: FloatArray, positions: FloatArray) -> None:
-        need = self._n + len(times)
-        if need > len(self._times):
-            size = max(need, 2 * len(self._times))
-            self._times = np.resize(self._times, size)
-            grown = np.empty((size, self.n_dims))
-            grown[:self._n] = self._positions[:self._n]
-            self._positions = grown
-        self._times[self._n:need] = times
-        self._positions[self._n:need] = positions
-        self._n = need
+        n0, count = self._n, len(times)
+        done = 0
+        while done < count:  # into the chunks
+            at = self._n % CHUNK
+            if at == 0:
+                self._chunks.append(np.empty((CHUNK, 1 + self.n_dims)))
+            take = min(CHUNK - at, count - done)
+            chunk = self._chunks[-1]
+            chunk[at:at + take, 0] = times[done:done + take]
+            chunk[at:at + take, 1:] = positions[done:done + take]
+            self._n += take
+            done += take
+        self._last[0], self._last[1:] = times[-1], positions[-1]
+        while True:  # into the view: indices n0 .. n0 + count - 1 that are multiples of the stride
+            first = (-n0) % self._stride
+            selected = 0 if first >= count else (count - 1 - first) // self._stride + 1
+            if self._view_n + selected <= VIEW_SAMPLES:
+                break
+            kept = (self._view_n + 1) // 2  # double the stride: keep the even view positions
+            self._view[:kept] = self._view[0:self._view_n:2]
+            self._view_n, self._stride = kept, 2 * self._stride
+        if selected:
+            rows = slice(self._view_n, self._view_n + selected)
+            self._view[rows, 0] = times[first::self._stride]
+            self._view[rows, 1:] = positions[first::self._stride]
+            self._view_n += selected
+
+    def samples(self, lo: int, hi: int) -> tuple[FloatArray, FloatArray]:
+        """Samples lo .. hi - 1 fed so far: (times (m,), positions (m, d)), copied out of the chunks."""
+        hi = min(hi, self._n)
+        lo = min(max(lo, 0), hi)
+        parts = [self._chunks[c][max(lo - c * CHUNK, 0):min(hi - c * CHUNK, CHUNK)]
+                 for c in range(lo // CHUNK, (hi - 1) // CHUNK + 1)] if hi > lo else []
+        rows = np.concatenate(parts) if parts else np.empty((0, 1 + self.n_dims))
+        return rows[:, 0].copy(), rows[:, 1:].copy()
+
+    def agrees(self, times: FloatArray, positions: FloatArray) -> bool:
+        """Whether the samples fed so far are a prefix of ``times``, ``positions``, checked at the view's
+        samples and the last one (a bounded number: the follower's guard against a reader that sees the
+        log differently, e.g. another time source)."""
+        n = self._n
+        if n == 0:
+            return True
+        if len(times) < n:
+            return False
+        index = np.append(np.arange(self._view_n) * self._stride, n - 1)
+        fed = np.vstack([self._view[:self._view_n], self._last[None, :]])
+        return bool(np.array_equal(fed[:, 0], np.asarray(times)[index])
+                    and np.array_equal(fed[:, 1:], np.asarray(positions)[index]))
 
     def demonstration(self) -> Demonstration | None:
         """The log so far as a Demonstration (None before two samples)."""
         if self._n < 2:
             return None
-        return Demonstration(times=self._times[:self._n].copy(), positions=self._positions[:self._n].copy(),
-                             fiducials=self.fiducials, start_ns=self.start_ns, metadata=self.metadata)
+        times, positions = self.samples(0, self._n)
+        return Demonstration(times=times, positions=positions, fiducials=self.fiducials, start_ns=self.start_ns,
+                             metadata=self.metadata)
+
+    def view(self) -> Demonstration | None:
+        """What a provisional evaluation scores: the log so far while it has at most VIEW_SAMPLES samples,
+        else every ``stride``-th sample and the last (None before two samples)."""
+        if self._n < 2:
+            return None
+        rows = self._view[:self._view_n]
+        if (self._n - 1) % self._stride:
+            rows = np.vstack([rows, self._last[None, :]])
+        return Demonstration(times=rows[:, 0].copy(), positions=rows[:, 1:].copy(), fiducials=self.fiducials,
+                             start_ns=self.start_ns, metadata=self.metadata)
 
     # -------------------------------------------------------------------------------------- the rule
 
@@ -195,7 +266,7 @@ class LiveRecogniser:
         return events
 
     def _evaluate(self, *, final: bool) -> list[dict[str, Any]]:
-        demo = self.demonstration()
+        demo = self.demonstration() if final else self.view()
         now = self.last_time
         if demo is None:
             if final:
@@ -211,8 +282,9 @@ class LiveRecogniser:
                                "message": message, "final": final})
                 state.error = message
         decision = decide(results) if results else None
+        block = None if final else self._new_samples()
         for result in results:
-            events += self._model_events(demo, result, final)
+            events += self._model_events(result, final, block)
         if decision is not None:
             ranking = tuple(result.model_index for result in decision.results)
             if final or ranking != self._ranking or decision.label != self._label:
@@ -224,23 +296,36 @@ class LiveRecogniser:
             self.finished = LiveOutcome(decision, tuple(results), errors, self._n)
         return events
 
-    def _model_events(self, demo: Demonstration, result: ModelResult, final: bool) -> list[dict[str, Any]]:
+    def _new_samples(self) -> tuple[int, Demonstration] | None:
+        """The samples the passage search has not seen (since the last evaluation: a bounded number), from
+        one before them (a Demonstration needs two), as (index of its first sample, Demonstration)."""
+        pending = [state.checked for state, model in zip(self._states, self.models, strict=True)
+                   if state.reported_rips < len(model.rips)]
+        if not pending or min(pending) >= self._n:
+            return None
+        lo = max(min(min(pending), self._n - 2), 0)
+        times, positions = self.samples(lo, self._n)
+        return lo, Demonstration(times=times, positions=positions, fiducials=self.fiducials, start_ns=self.start_ns)
+
+    def _model_events(self, result: ModelResult, final: bool,
+                      block: tuple[int, Demonstration] | None) -> list[dict[str, Any]]:
         index = result.model_index
         model, state, label = self.models[index], self._states[index], self.labels[index]
-        score, now = result.score, float(demo.times[-1])
+        score, now = result.score, self.last_time
         events: list[dict[str, Any]] = []
         tolerances = rip_tolerances(model)
         if final:  # the offline rule's matches, every RIP
             for match in score.rip_matches:
                 events.append(self._rip_event(index, match.rip, match.spreads <= MISSED_SPREADS, match.time,
                                               match.distance, tolerances[match.rip], final=True))
-        else:
-            events += self._passages(index, demo, tolerances)
+        elif block is not None:
+            events += self._passages(index, block, tolerances)
+        extra = {} if final else {"stride": self._stride}
         if final or now - state.last_progress >= 1.0 / self.progress_rate:
             segment = state.reported_rips if not final else sum(m.spreads <= MISSED_SPREADS for m in score.rip_matches)
-            events.append({"event": "progress", "model": label, "time": now, "n_samples": demo.n_samples,
+            events.append({"event": "progress", "model": label, "time": now, "n_samples": self._n,
                            "segment": min(segment, len(model.segments) - 1),
-                           "log_likelihood": score.log_likelihood, "final": final})
+                           "log_likelihood": score.log_likelihood, "final": final, **extra})
             state.last_progress = now
         if final or result.recognised != state.recognised:
             why = (f"clears its threshold by {result.margin:.1f} LOO spreads" if result.recognised else
@@ -248,7 +333,7 @@ class LiveRecogniser:
                    f"log-likelihood {score.log_likelihood:.2f} below threshold {result.threshold:.2f}")
             events.append({"event": "verdict", "model": label, "time": now, "final": final,
                            "recognised": result.recognised, "log_likelihood": score.log_likelihood,
-                           "threshold": result.threshold, "margin": result.margin, "reason": why})
+                           "threshold": result.threshold, "margin": result.margin, "reason": why, **extra})
             state.recognised = result.recognised
         return events
 
@@ -258,20 +343,23 @@ class LiveRecogniser:
                 "reached": bool(reached), "time": float(time), "distance_mm": float(distance) * 1000.0,
                 "spreads": float(distance) / tolerance, "tolerance_mm": tolerance * 1000.0, "final": final}
 
-    def _passages(self, index: int, demo: Demonstration, tolerances: Sequence[float]) -> list[dict[str, Any]]:
+    def _passages(self, index: int, block: tuple[int, Demonstration],
+                  tolerances: Sequence[float]) -> list[dict[str, Any]]:
         """Milestones while the log is recorded: the trace passes the model's next RIP in order when it enters
         the ball of MISSED_SPREADS tolerances round it and leaves it again; the event gives the closest
         approach inside. Geometry only (no time prior: the log's duration is not known yet), so a RIP the
-        trace misses is not reported until ``finish``, which gives the offline rule's match of every RIP."""
+        trace misses is not reported until ``finish``, which gives the offline rule's match of every RIP.
+        Every sample is seen once, as it comes (``block``: the samples from index lo on)."""
         model, state = self.models[index], self._states[index]
         events: list[dict[str, Any]] = []
-        n = demo.n_samples
+        lo, demo = block
+        n = lo + demo.n_samples
         placed = rip_positions(model, demo)
-        i = state.checked
+        i = max(state.checked, lo)
         while i < n and state.reported_rips < len(model.rips):
             r = state.reported_rips
             ball = MISSED_SPREADS * tolerances[r]
-            distances = np.linalg.norm(demo.positions[i:] - placed[r, i:], axis=1)
+            distances = np.linalg.norm(demo.positions[i - lo:] - placed[r, i - lo:], axis=1)
             if not state.inside:
                 entered = np.flatnonzero(distances <= ball)
                 if not len(entered):
@@ -285,7 +373,7 @@ class LiveRecogniser:
             if stop:
                 k = int(np.argmin(distances[:stop]))
                 if distances[k] < state.best[0]:
-                    state.best = (float(distances[k]), float(demo.times[i + k]))
+                    state.best = (float(distances[k]), float(demo.times[i - lo + k]))
             if not len(left):
                 i = n
                 break
