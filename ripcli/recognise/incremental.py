@@ -105,6 +105,8 @@ class LiveRecogniser:
         self.budget = budget  # share of wall time evaluations may take (None: every interval, deterministic)
         self.evaluation_seconds = 0.0  # wall time of the last evaluation
         self.evaluations = 0           # provisional evaluations made
+        self.evaluation_cpu = 0.0      # CPU time (time.process_time) of the last evaluation
+        self.scored_samples = 0        # samples the last evaluation scored (the view's)
         self.start_ns, self.metadata = int(start_ns), dict(metadata or {})
         self._chunks: list[np.ndarray] = []  # (CHUNK, 1 + d) each: time, position; the last one filling
         self._n = 0
@@ -150,9 +152,10 @@ class LiveRecogniser:
         self._append(times, positions)
         if self.last_time < self._next_evaluation:
             return []
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         events = self._evaluate(final=False)  # at most one evaluation a block, on all of it
         self.evaluation_seconds = time.perf_counter() - started
+        self.evaluation_cpu = time.process_time() - cpu
         self.evaluations += 1
         wait = self.interval if self.budget is None else max(self.interval, self.evaluation_seconds / self.budget)
         self._next_evaluation = self.last_time + wait
@@ -273,6 +276,7 @@ class LiveRecogniser:
                 self.finished = LiveOutcome(None, (), {}, self._n)
             return []
         results, errors = self.score(demo)
+        self.scored_samples = demo.n_samples
         events: list[dict[str, Any]] = []
         for index, message in errors.items():
             state = self._states[index]
