@@ -26,7 +26,7 @@ from bench.bench_recognise import build_models
 from ripcli.api.live import LIVE_BUDGET
 from ripcli.core.demonstration import Demonstration
 from ripcli.io.model_file import load_model
-from ripcli.recognise.incremental import LiveRecogniser
+from ripcli.recognise.incremental import EVALUATION_INTERVAL, LiveRecogniser
 from ripcli.simulate import scenarios
 
 RATE = 1000.0
@@ -118,3 +118,88 @@ def run(quick: bool = False) -> dict:
                     f"{GOAL_LATENCY * 1000:g} ms",
             "met": None if quick else bool(keeps_up and median <= GOAL_LATENCY),
             "median_latency": median, "keeps_up": keeps_up, "rows": rows, "markdown": "\n".join(lines)}
+
+
+HOUR = 3600.0
+STREAM_BLOCK = 1000        # samples fed at a time in the long stream (1 s at 1 kHz; feeding cost is per sample)
+MEMORY_BOUND = 400e6       # bytes of peak RSS (issue 29's bound for a bag)
+GROWTH_BOUND = 100.0       # bytes of RSS growth per sample while streaming
+
+
+def _rss() -> float:
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0  # Linux: KiB
+
+
+def long_stream(model_paths: list[str], seconds: float, seed: int = 31) -> dict:
+    """In a child process: a line drawing at 1 kHz followed by the stylus wandering (a slow random walk) until
+    ``seconds`` of log time, fed to a LiveRecogniser in 1 s blocks. Provisional evaluations every 0.1 s over
+    the first 20 s and the last 80 s (their CPU cost: start, and end over the last 20 s), every 60 s between (so the hour takes
+    minutes, not an hour); then ``finish``, the offline rule on every sample. Peak RSS before and after."""
+    models = [load_model(path) for path in model_paths]
+    rng = np.random.default_rng(seed)
+    demo = scenarios.synthesise(rng=rng, variant="correct", rate=RATE)
+    live = LiveRecogniser(models, n_dims=demo.n_dims, fiducials=demo.fiducials, interval=EVALUATION_INTERVAL)
+    live.score(demo)  # constants and batches made, the modules loaded: the baseline is the recogniser's own
+    baseline = _rss()
+    n_total = int(seconds * RATE)
+    costs: list[tuple[float, int, float, int]] = []  # (log time, samples so far, CPU s, samples scored)
+    position = demo.positions[-1]
+    t0 = float(demo.times[-1])
+    fed, quarter, rss_quarter = 0, n_total // 4, baseline
+    while fed < n_total:
+        if fed < demo.n_samples:
+            times, positions = demo.times[fed:fed + STREAM_BLOCK], demo.positions[fed:fed + STREAM_BLOCK]
+        else:
+            k = min(STREAM_BLOCK, n_total - fed)
+            times = t0 + (fed - demo.n_samples + 1 + np.arange(k)) / RATE
+            positions = position + np.cumsum(rng.normal(0.0, 2e-5, (k, demo.n_dims)), axis=0)
+            position = positions[-1]
+        now = float(times[-1])
+        live.interval = EVALUATION_INTERVAL if now < 20.0 or now >= seconds - 80.0 else 60.0
+        before = live.evaluations
+        live.feed(times, positions)
+        fed += len(times)
+        if fed - len(times) < quarter <= fed:
+            rss_quarter, quarter = _rss(), fed
+        if live.evaluations > before:
+            costs.append((now, fed, live.evaluation_cpu, live.scored_samples))
+    streaming = _rss()
+    started = time.process_time()
+    live.finish()
+    final_cpu = time.process_time() - started
+    start = [c for c in costs if 10.0 <= c[0] <= 20.0]  # the view is the log itself there, up to 16 384 samples
+    end = [c for c in costs if c[0] > seconds - 20.0]
+    return {"seconds": seconds, "samples": fed, "models": len(models), "baseline": baseline, "streaming": streaming,
+            "peak": _rss(), "growth_per_sample": (streaming - rss_quarter) / (fed - quarter), "final_cpu": final_cpu,
+            "start_cost": float(np.median([c[2] for c in start])), "end_cost": float(np.median([c[2] for c in end])),
+            "start_scored": max(c[3] for c in start), "end_scored": max(c[3] for c in end), "stride": live.stride}
+
+
+def stream_table(model_paths: list[str], counts: tuple[int, ...], seconds: float) -> dict:
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # a fresh process each: its own peak RSS
+    rows = []
+    for count in counts:
+        with context.Pool(1) as pool:
+            rows.append(pool.apply(long_stream, (model_paths[:count], seconds)))
+    lines = ["| models | stream, s | samples | stride at the end | CPU of one evaluation at 10-20 s, s | ... in the "
+             "last 20 s, s | samples scored: start / end | latency bound at the end, s | final evaluation CPU, s | "
+             "RSS growth while streaming, B/sample | peak RSS, MB |", "|---" * 11 + "|"]
+    for r in rows:
+        bound = max(EVALUATION_INTERVAL, r["end_cost"] / LIVE_BUDGET) + r["end_cost"]
+        r["latency_bound"] = bound
+        lines.append(f"| {r['models']} | {r['seconds']:g} | {r['samples']} | {r['stride']} | {r['start_cost']:.3f} | "
+                     f"{r['end_cost']:.3f} | {r['start_scored']} / {r['end_scored']} | {bound:.2f} | "
+                     f"{r['final_cpu']:.1f} | {r['growth_per_sample']:.1f} | {r['peak'] / 1e6:.0f} |")
+    bounded = all(r["peak"] <= MEMORY_BOUND and r["growth_per_sample"] <= GROWTH_BOUND
+                  and r["end_cost"] <= 1.5 * r["start_cost"] + 0.005 for r in rows)
+    lines += ["", f"A line drawing at {RATE:g} Hz, then the stylus wandering until {seconds:g} s, fed in "
+              f"{STREAM_BLOCK}-sample blocks in a fresh process per row. Bounds: peak RSS <= {MEMORY_BOUND / 1e6:g} MB "
+              f"(ru_maxrss, including the final evaluation), RSS growth while streaming <= {GROWTH_BOUND:g} B/sample (from a quarter of the stream to its end), "
+              "and the CPU of one provisional evaluation at the end <= 1.5x its cost at 10-20 s (+5 ms). Latency "
+              f"bound: the spacing under the {LIVE_BUDGET:g} budget plus one evaluation, max({EVALUATION_INTERVAL:g}, "
+              f"cost / {LIVE_BUDGET:g}) + cost. The final evaluation is the offline rule on every sample (what "
+              "`recognise` costs on the whole log)."]
+    return {"rows": rows, "bounded": bounded, "markdown": "\n".join(lines)}

@@ -36,11 +36,13 @@ def human_line(event: dict[str, Any]) -> str:
 
 
 def follow_command(st: Any, source: str, model_args: Sequence[Path], threshold: float | None, *,
-                   until: float | None, idle: float, topic: str | None, fiducials_path: str | None) -> int:
-    """Run one live session; the exit code (0 recognised, 3 unknown, 1 no model could score, 130 Ctrl-C)."""
+                   until: float | None, idle: float, topic: str | None, fiducials_path: str | None,
+                   as_jsonl: bool = False) -> int:
+    """Run one live session; the exit code (0 recognised, 3 unknown, 1 no model could score, 130 Ctrl-C).
+    Events are JSON lines, or lines of text (``human_line``) when stdout is a terminal and not ``as_jsonl``."""
     recogniser = load_recogniser(model_args, threshold, warn=st.warn)
     labels = [str(path) for path in recogniser.paths]
-    human = sys.stdout.isatty()
+    human = sys.stdout.isatty() and not as_jsonl
 
     def emit(event: dict[str, Any]) -> None:
         click.echo(printable(human_line(event)) if human else json_text(event))

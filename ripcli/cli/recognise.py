@@ -56,7 +56,8 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
 @scheduler_option
 @click.option("--follow", "follow", metavar="SOURCE", default=None,
               help="Live: score SOURCE while it is recorded (a growing .mcap, '-' for an MCAP stream on stdin, "
-                   "or ws://HOST:PORT, a Foxglove WebSocket server); JSON-lines events on stdout.")
+                   "or ws://HOST:PORT, a Foxglove WebSocket server); JSON-lines events on stdout (a line of "
+                   "text each on a terminal; --jsonl keeps JSON lines there too).")
 @click.option("--until", type=FiniteFloatRange(min=0.0), default=None, metavar="SECONDS",
               help="With --follow: end at this log time (s from the first sample).")
 @click.option("--idle", type=FiniteFloatRange(min=0.0, min_open=True), default=10.0, show_default=True,
@@ -84,7 +85,8 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
     rip (a RIP passed, in order), progress (at most 2 a second per model), verdict (a model's
     verdict on the log so far, whenever it changes; final: true once the log is complete),
     ranking (the models, best first, whenever the order changes), error, end. The final verdict
-    is the one `recognise` gives the completed log.
+    is the one `recognise` gives the completed log. On a terminal each event is a line of text
+    instead; --jsonl keeps the JSON lines there too (--json is not for --follow).
     """
     st = state()
     if follow is not None:
@@ -94,7 +96,7 @@ def recognise(ctx: click.Context, logs: tuple[Path, ...], logs_from: str | None,
         from ripcli.cli.live import follow_command
 
         ctx.exit(follow_command(st, follow, model_args, threshold, until=until, idle=idle, topic=topic,
-                                fiducials_path=fiducials_path))
+                                fiducials_path=fiducials_path, as_jsonl=as_jsonl))
     if until is not None or topic is not None or fiducials_path is not None:
         raise click.UsageError("--until, --topic and --fiducials apply to --follow")
     if as_json and as_jsonl:
