@@ -134,8 +134,8 @@ def _rss() -> float:
 def long_stream(model_paths: list[str], seconds: float, seed: int = 31) -> dict:
     """In a child process: a line drawing at 1 kHz followed by the stylus wandering (a slow random walk) until
     ``seconds`` of log time, fed to a LiveRecogniser in 1 s blocks. Provisional evaluations every 0.1 s over
-    the first 20 s and the last 80 s (their CPU cost: start, and end over the last 20 s), every 60 s between (so the hour takes
-    minutes, not an hour); then ``finish``, the offline rule on every sample. Peak RSS before and after."""
+    the first 20 s and the last 80 s (their CPU cost: start, and end over the last 20 s), every 60 s between
+    (so the hour takes minutes, not an hour); then ``finish``, the offline rule on every sample. Peak RSS before and after."""
     models = [load_model(path) for path in model_paths]
     rng = np.random.default_rng(seed)
     demo = scenarios.synthesise(rng=rng, variant="correct", rate=RATE)
@@ -197,7 +197,8 @@ def stream_table(model_paths: list[str], counts: tuple[int, ...], seconds: float
                   and r["end_cost"] <= 1.5 * r["start_cost"] + 0.005 for r in rows)
     lines += ["", f"A line drawing at {RATE:g} Hz, then the stylus wandering until {seconds:g} s, fed in "
               f"{STREAM_BLOCK}-sample blocks in a fresh process per row. Bounds: peak RSS <= {MEMORY_BOUND / 1e6:g} MB "
-              f"(ru_maxrss, including the final evaluation), RSS growth while streaming <= {GROWTH_BOUND:g} B/sample (from a quarter of the stream to its end), "
+              f"(ru_maxrss, including the final evaluation), RSS growth while streaming <= {GROWTH_BOUND:g} B/sample "
+              "(from a quarter of the stream to its end), "
               "and the CPU of one provisional evaluation at the end <= 1.5x its cost at 10-20 s (+5 ms). Latency "
               f"bound: the spacing under the {LIVE_BUDGET:g} budget plus one evaluation, max({EVALUATION_INTERVAL:g}, "
               f"cost / {LIVE_BUDGET:g}) + cost. The final evaluation is the offline rule on every sample (what "

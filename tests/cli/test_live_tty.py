@@ -55,7 +55,8 @@ def test_a_terminal_gets_a_line_of_text_per_event_ending_with_the_offline_verdic
     document = offline()
     assert lines and not any(line.lstrip().startswith("{") for line in lines)
     at = r"^\s*\d+\.\d{3} s  "
-    rip = re.compile(at + r"(?P<model>\S+): RIP (?P<rip>\d+) \(.*\) (reached|missed), \d+\.\d\d mm = \d+\.\d\d tolerances")
+    rip = re.compile(at + r"(?P<model>\S+): RIP (?P<rip>\d+) \(.*\) (reached|missed), "
+                     r"\d+\.\d\d mm = \d+\.\d\d tolerances")
     assert any(rip.match(line) for line in lines)
     for result in document["results"]:
         verdict = "RECOGNISED" if result["recognised"] else "not recognised"

@@ -1,5 +1,5 @@
-"""``ws://HOST:PORT``: a Foxglove SDK WebSocket server in another process publishing a log's poses (JSON or CDR)
-at its rate, followed by ``recognise --follow`` (also across a server restart) and recorded by ``record replay``."""
+"""``ws://HOST:PORT``: a Foxglove SDK WebSocket server in another process publishing a log's poses (JSON, CDR or
+protobuf, the SDK's own typed channels) at its rate, followed by ``recognise --follow`` (also across a server restart) and recorded by ``record replay``."""
 
 from __future__ import annotations
 
@@ -53,7 +53,7 @@ def final_verdict(stdout: str) -> dict:
     return next(e for e in events if e["event"] == "verdict" and e["final"])
 
 
-@pytest.mark.parametrize("encoding", ["json", "cdr"])
+@pytest.mark.parametrize("encoding", ["json", "cdr", "protobuf"])
 def test_a_server_publishing_poses_is_recognised_as_offline(encoding: str) -> None:
     with Server("--encoding", encoding, "--speed", "4") as server:
         result = ripcli("recognise", "--follow", server.url, "-m", str(MODEL), "--idle", "1.5")

@@ -28,8 +28,8 @@ def long_log(seed: int, seconds: float, rate: float = 1000.0) -> Demonstration:
     k = int(seconds * rate) - demo.n_samples
     times = demo.times[-1] + np.arange(1, k + 1) / rate
     positions = demo.positions[-1] + np.cumsum(rng.normal(0.0, 2e-5, (k, demo.n_dims)), axis=0)
-    return Demonstration(times=np.concatenate([demo.times, times]), positions=np.concatenate([demo.positions, positions]),
-                         fiducials=demo.fiducials)
+    return Demonstration(times=np.concatenate([demo.times, times]),
+                         positions=np.concatenate([demo.positions, positions]), fiducials=demo.fiducials)
 
 
 def expected_view(demo: Demonstration, n: int, stride: int) -> Demonstration:

@@ -1,12 +1,13 @@
 """A Foxglove SDK WebSocket server in another process, publishing a log's poses at the log's rate.
 
-    python -m tests.support.foxglove_server LOG.mcap --encoding json|cdr [--speed X] [--clients N]
+    python -m tests.support.foxglove_server LOG.mcap --encoding json|cdr|protobuf [--speed X] [--clients N]
         [--restart-after N --down S] [--no-tf] [--topic T] [--port P]
 
 Prints its port on the first line of stdout, waits until ``--clients`` clients subscribed to the pose
-topic, then publishes each sample (foxglove.PoseInFrame as JSON, or geometry_msgs/msg/PoseStamped as
-CDR through rosbags) at its log time / ``speed``, and the fiducials once on /tf_static (FrameTransforms
-JSON, or tf2_msgs/msg/TFMessage CDR) before the first pose. ``--restart-after N`` stops the server
+topic, then publishes each sample (foxglove.PoseInFrame as JSON, or as protobuf by the SDK's own typed
+channels, foxglove.channels.PoseInFrameChannel, or geometry_msgs/msg/PoseStamped as CDR through rosbags)
+at its log time / ``speed``, and the fiducials once on /tf_static (FrameTransforms JSON or protobuf, or
+tf2_msgs/msg/TFMessage CDR) before the first pose. ``--restart-after N`` stops the server
 after N samples, waits S seconds, starts it again on the same port, waits for the clients to subscribe
 again and goes on from sample N (a bridge restarted mid-stream). Exits when every sample is sent.
 """
@@ -78,7 +79,7 @@ def cdr_tf(typestore, t: int, fiducials: dict) -> bytes:  # noqa: ANN001
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("log")
-    parser.add_argument("--encoding", choices=("json", "cdr"), default="json")
+    parser.add_argument("--encoding", choices=("json", "cdr", "protobuf"), default="json")
     parser.add_argument("--speed", type=float, default=1.0)
     parser.add_argument("--clients", type=int, default=1)
     parser.add_argument("--restart-after", type=int, default=None)
@@ -98,6 +99,19 @@ def main(argv: list[str]) -> int:
                                       data=json.dumps(SCHEMAS[POSE_IN_FRAME]).encode())
         tf_schema = foxglove.Schema(name=FRAME_TRANSFORMS, encoding="jsonschema",
                                     data=json.dumps(SCHEMAS[FRAME_TRANSFORMS]).encode())
+    elif args.encoding == "protobuf":  # the SDK encodes: its typed channels and message classes
+        from foxglove import messages
+
+        payloads = [messages.PoseInFrame(timestamp=messages.Timestamp(sec=t // 10**9, nsec=t % 10**9), frame_id="world",
+                                         pose=messages.Pose(position=messages.Vector3(x=float(p[0]), y=float(p[1]),
+                                                                                      z=float(p[2])),
+                                                            orientation=messages.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)))
+                    for t, p in zip(ns.tolist(), positions, strict=True)]
+        t0 = int(ns[0])
+        tf = messages.FrameTransforms(transforms=[messages.FrameTransform(
+            timestamp=messages.Timestamp(sec=t0 // 10**9, nsec=t0 % 10**9), parent_frame_id="world",
+            child_frame_id=f"object/{name}", translation=messages.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            rotation=messages.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)) for name, p in fiducials.items()])
     else:
         from rosbags.typesys import Stores, get_typestore
 
@@ -110,9 +124,15 @@ def main(argv: list[str]) -> int:
     server = foxglove.start_server(port=args.port, server_listener=listener)
     port = server.port
     print(port, flush=True)
-    pose_channel = foxglove.Channel(args.topic, schema=pose_schema, message_encoding=args.encoding)
-    tf_channel = None if args.no_tf else foxglove.Channel("/tf_static", schema=tf_schema,
-                                                          message_encoding=args.encoding)
+    if args.encoding == "protobuf":
+        from foxglove.channels import FrameTransformsChannel, PoseInFrameChannel
+
+        pose_channel = PoseInFrameChannel(args.topic)
+        tf_channel = None if args.no_tf else FrameTransformsChannel("/tf_static")
+    else:
+        pose_channel = foxglove.Channel(args.topic, schema=pose_schema, message_encoding=args.encoding)
+        tf_channel = None if args.no_tf else foxglove.Channel("/tf_static", schema=tf_schema,
+                                                              message_encoding=args.encoding)
     listener.wait(args.clients)
     time.sleep(0.3)  # the /tf_static subscriptions follow the pose one
     if tf_channel is not None:
