@@ -135,7 +135,8 @@ def long_stream(model_paths: list[str], seconds: float, seed: int = 31) -> dict:
     """In a child process: a line drawing at 1 kHz followed by the stylus wandering (a slow random walk) until
     ``seconds`` of log time, fed to a LiveRecogniser in 1 s blocks. Provisional evaluations every 0.1 s over
     the first 20 s and the last 80 s (their CPU cost: start, and end over the last 20 s), every 60 s between
-    (so the hour takes minutes, not an hour); then ``finish``, the offline rule on every sample. Peak RSS before and after."""
+    (so the hour takes minutes, not an hour); then ``finish``, the offline rule on every sample. Peak RSS
+    before and after."""
     models = [load_model(path) for path in model_paths]
     rng = np.random.default_rng(seed)
     demo = scenarios.synthesise(rng=rng, variant="correct", rate=RATE)

@@ -1,5 +1,6 @@
 """``ws://HOST:PORT``: a Foxglove SDK WebSocket server in another process publishing a log's poses (JSON, CDR or
-protobuf, the SDK's own typed channels) at its rate, followed by ``recognise --follow`` (also across a server restart) and recorded by ``record replay``."""
+protobuf, the SDK's own typed channels) at its rate, followed by ``recognise --follow`` (also across a server
+restart) and recorded by ``record replay``."""
 
 from __future__ import annotations
 

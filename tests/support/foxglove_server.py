@@ -102,10 +102,11 @@ def main(argv: list[str]) -> int:
     elif args.encoding == "protobuf":  # the SDK encodes: its typed channels and message classes
         from foxglove import messages
 
-        payloads = [messages.PoseInFrame(timestamp=messages.Timestamp(sec=t // 10**9, nsec=t % 10**9), frame_id="world",
-                                         pose=messages.Pose(position=messages.Vector3(x=float(p[0]), y=float(p[1]),
-                                                                                      z=float(p[2])),
-                                                            orientation=messages.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)))
+        upright = messages.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        payloads = [messages.PoseInFrame(
+            timestamp=messages.Timestamp(sec=t // 10**9, nsec=t % 10**9), frame_id="world",
+            pose=messages.Pose(position=messages.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                               orientation=upright))
                     for t, p in zip(ns.tolist(), positions, strict=True)]
         t0 = int(ns[0])
         tf = messages.FrameTransforms(transforms=[messages.FrameTransform(
