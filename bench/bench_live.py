@@ -11,7 +11,11 @@ samples), correct and wrong variants. Reported:
   evaluations made, and each verdict event's latency: from the arrival of the deciding sample (the
   first sample after which the offline rule on the log so far gives that verdict, found by
   bisection) to the event. The goal (issue 31): median latency <= 50 ms, keeping up (lag < 0.1 s).
-Quick: 6 models, one log.
+- a long stream (a second table): a line drawing then an hour of wandering at 1 kHz (3.6 M samples), 1 and
+  30 models, each in a fresh process: peak RSS (ru_maxrss), RSS growth per sample, and the CPU of one
+  provisional evaluation at the start and the end of the hour (the goal: memory bounded over a 1-hour
+  stream, <= 400 MB as issue 29's, <= 100 B/sample, the evaluation cost not growing).
+Quick: 6 models, one log, a 5-minute stream.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from bench.bench_recognise import build_models
 from ripcli.api.live import LIVE_BUDGET
 from ripcli.core.demonstration import Demonstration
 from ripcli.io.model_file import load_model
-from ripcli.recognise.incremental import EVALUATION_INTERVAL, LiveRecogniser
+from ripcli.recognise.incremental import EVALUATION_INTERVAL, VIEW_SAMPLES, LiveRecogniser
 from ripcli.simulate import scenarios
 
 RATE = 1000.0
@@ -111,13 +115,22 @@ def run(quick: bool = False) -> dict:
     lines += ["", f"{n_models} models at {RATE:g} Hz in {BLOCK}-sample blocks at the log's real rate, evaluation "
               f"budget {LIVE_BUDGET:g} of real time. Latency: from the deciding sample's arrival to the verdict event "
               f"(median over every verdict event of the runs: {median:.3f} s; goal <= {GOAL_LATENCY:g} s). "
-              "Each provisional evaluation is the offline rule on the whole log so far (O(n)), so the spacing "
-              "between evaluations, and with it the latency, grows along the log."]
+              "Each provisional evaluation is the offline rule on the log so far while it has at most "
+              f"{VIEW_SAMPLES} samples (all of these logs), on every stride-th sample past that (below)."]
+    with tempfile.TemporaryDirectory() as directory:  # the long stream (a second table), a child process a row
+        paths = [str(path) for path in build_models(Path(directory), 3, n_models)]
+        stream = stream_table(paths, (1, n_models), 300.0 if quick else HOUR)
+    lines += ["", stream["markdown"]]
+    memory_goal = (f"memory bounded over a {'5-minute' if quick else '1-hour'} stream: peak RSS <= "
+                   f"{MEMORY_BOUND / 1e6:g} MB, growth <= {GROWTH_BOUND:g} B/sample, provisional evaluation cost "
+                   "not growing")
     return {"title": "Live recognition (recognise --follow)",
             "goal": f"keeps up with a {RATE:g} Hz stream against {n_models} models; median verdict latency <= "
                     f"{GOAL_LATENCY * 1000:g} ms",
             "met": None if quick else bool(keeps_up and median <= GOAL_LATENCY),
-            "median_latency": median, "keeps_up": keeps_up, "rows": rows, "markdown": "\n".join(lines)}
+            "goals": [(memory_goal, None if quick else stream["bounded"])],
+            "median_latency": median, "keeps_up": keeps_up, "rows": rows, "stream": stream["rows"],
+            "markdown": "\n".join(lines)}
 
 
 HOUR = 3600.0
@@ -187,13 +200,15 @@ def stream_table(model_paths: list[str], counts: tuple[int, ...], seconds: float
             rows.append(pool.apply(long_stream, (model_paths[:count], seconds)))
     lines = ["| models | stream, s | samples | stride at the end | CPU of one evaluation at 10-20 s, s | ... in the "
              "last 20 s, s | samples scored: start / end | latency bound at the end, s | final evaluation CPU, s | "
-             "RSS growth while streaming, B/sample | peak RSS, MB |", "|---" * 11 + "|"]
+             "RSS growth while streaming, B/sample | peak RSS while streaming, MB | peak RSS with the final, MB |",
+             "|---" * 12 + "|"]
     for r in rows:
         bound = max(EVALUATION_INTERVAL, r["end_cost"] / LIVE_BUDGET) + r["end_cost"]
         r["latency_bound"] = bound
         lines.append(f"| {r['models']} | {r['seconds']:g} | {r['samples']} | {r['stride']} | {r['start_cost']:.3f} | "
                      f"{r['end_cost']:.3f} | {r['start_scored']} / {r['end_scored']} | {bound:.2f} | "
-                     f"{r['final_cpu']:.1f} | {r['growth_per_sample']:.1f} | {r['peak'] / 1e6:.0f} |")
+                     f"{r['final_cpu']:.1f} | {r['growth_per_sample']:.1f} | {r['streaming'] / 1e6:.0f} | "
+                     f"{r['peak'] / 1e6:.0f} |")
     bounded = all(r["peak"] <= MEMORY_BOUND and r["growth_per_sample"] <= GROWTH_BOUND
                   and r["end_cost"] <= 1.5 * r["start_cost"] + 0.005 for r in rows)
     lines += ["", f"A line drawing at {RATE:g} Hz, then the stylus wandering until {seconds:g} s, fed in "

@@ -114,6 +114,7 @@ class LiveRecogniser:
         self._stride = 1                       # the view: samples whose index is a multiple of this
         self._view = np.empty((VIEW_SAMPLES + 1, 1 + self.n_dims))
         self._view_n = 0
+        self._joined: tuple[FloatArray, FloatArray] | None = None  # the samples once ``finish`` joined them
         self._next_evaluation = 0.0
         self._states = [_ModelState() for _ in self.models]
         self._ranking: tuple[int, ...] | None = None
@@ -212,13 +213,28 @@ class LiveRecogniser:
         return bool(np.array_equal(fed[:, 0], np.asarray(times)[index])
                     and np.array_equal(fed[:, 1:], np.asarray(positions)[index]))
 
-    def demonstration(self) -> Demonstration | None:
-        """The log so far as a Demonstration (None before two samples)."""
+    def demonstration(self, *, release: bool = False) -> Demonstration | None:
+        """The log so far as a Demonstration (None before two samples). ``release`` (the final evaluation):
+        the chunks are joined into the Demonstration's arrays and freed one by one as they are copied, so
+        the samples are held about once, not twice, at the end of a long log."""
         if self._n < 2:
             return None
-        times, positions = self.samples(0, self._n)
-        return Demonstration(times=times, positions=positions, fiducials=self.fiducials, start_ns=self.start_ns,
+        if release and self._joined is None and len(self._chunks) > 1:
+            times, positions = np.empty(self._n), np.empty((self._n, self.n_dims))
+            for c in range(len(self._chunks)):
+                lo, hi = c * CHUNK, min((c + 1) * CHUNK, self._n)
+                times[lo:hi], positions[lo:hi] = self._chunks[c][:hi - lo, 0], self._chunks[c][:hi - lo, 1:]
+                self._chunks[c] = np.empty((0, 1 + self.n_dims))
+            self._joined = (times, positions)
+        if self._joined is not None:
+            times, positions = self._joined
+        else:
+            times, positions = self.samples(0, self._n)
+        demo = Demonstration(times=times, positions=positions, fiducials=self.fiducials, start_ns=self.start_ns,
                              metadata=self.metadata)
+        if self._joined is not None:  # keep the Demonstration's (read-only) copies, not a second set
+            self._joined = (demo.times, demo.positions)
+        return demo
 
     def view(self) -> Demonstration | None:
         """What a provisional evaluation scores: the log so far while it has at most VIEW_SAMPLES samples,
@@ -269,7 +285,7 @@ class LiveRecogniser:
         return events
 
     def _evaluate(self, *, final: bool) -> list[dict[str, Any]]:
-        demo = self.demonstration() if final else self.view()
+        demo = self.demonstration(release=True) if final else self.view()
         now = self.last_time
         if demo is None:
             if final:
