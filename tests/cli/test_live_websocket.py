@@ -54,7 +54,7 @@ def final_verdict(stdout: str) -> dict:
     return next(e for e in events if e["event"] == "verdict" and e["final"])
 
 
-@pytest.mark.parametrize("encoding", ["json", "cdr", "protobuf"])
+@pytest.mark.parametrize("encoding", ["json", "cdr", pytest.param("protobuf", marks=pytest.mark.slow)])
 def test_a_server_publishing_poses_is_recognised_as_offline(encoding: str) -> None:
     with Server("--encoding", encoding, "--speed", "4") as server:
         result = ripcli("recognise", "--follow", server.url, "-m", str(MODEL), "--idle", "1.5")
