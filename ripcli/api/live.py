@@ -31,6 +31,7 @@ from ripcli.recognise.incremental import EVALUATION_INTERVAL, PROGRESS_RATE, Liv
 
 Emit = Callable[[dict[str, Any]], None]
 LIVE_BUDGET = 0.5  # evaluations take at most about half of real time (recognise.incremental's budget)
+READ_FREE = 0.25   # s: a re-read of the prefix costing more (a long log) puts the next one off by cost / budget
 
 
 @dataclass(frozen=True)
@@ -93,12 +94,18 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
     demo: Demonstration | None = None
     reason, interrupted = "footer", False
     next_read = 0.0  # monotonic time of the next re-read of the prefix (spaced by its cost under a budget)
+    pending = False  # records came that are not read yet (put off to next_read)
     with McapFollower(path, idle=options.idle) as follower:
         if is_websocket(source):
             follower.name = follower.display = source
         try:
-            for update in follower.updates(abort):
-                if update.records and time.monotonic() >= next_read:
+            def due() -> bool:
+                return pending and time.monotonic() >= next_read
+
+            for update in follower.updates(abort, due):
+                pending = pending or update.records > 0
+                if pending and time.monotonic() >= next_read:
+                    pending = False
                     if demo is None and tf_seen is not None and options.fiducials_path is None and not tf_seen():
                         note(f"{source}: no /tf or /tf_static advertised and no --fiducials: the log's only "
                              f"fiducial is 'start' (models needing others cannot score it)")
@@ -106,8 +113,9 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
                     started = time.monotonic()
                     demo, live, beyond = _advance(follower.prefix_path, source, models, labels, emit, options, demo,
                                                   live)
-                    if options.budget is not None:  # re-reading the prefix costs O(log): keep it a share of real time
-                        next_read = time.monotonic() + (time.monotonic() - started) / options.budget
+                    cost = time.monotonic() - started
+                    if options.budget is not None and cost > READ_FREE:  # re-reading costs O(log): past READ_FREE
+                        next_read = time.monotonic() + cost / options.budget  # keep it a share of real time
                     if beyond:
                         reason = "until"
                         break

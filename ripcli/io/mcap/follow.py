@@ -194,9 +194,11 @@ class McapFollower:
         ended = "footer" if self._footer else "eof" if self._eof else None
         return Update(moved, self._complete, ended)
 
-    def updates(self, abort: Callable[[], str | None] = lambda: None) -> Iterator[Update]:
+    def updates(self, abort: Callable[[], str | None] = lambda: None,
+                due: Callable[[], bool] = lambda: False) -> Iterator[Update]:
         """An Update each time new complete records came, until the log ends (the last Update says why);
-        ``abort()`` returning a message (the source's writer gave up) ends it with that LogError."""
+        ``abort()`` returning a message (the source's writer gave up) ends it with that LogError; ``due()``
+        returning True asks for an Update of no new records (a consumer that put records off, now ready)."""
         last_data = self.clock()
         while True:
             failure = abort()
@@ -210,6 +212,9 @@ class McapFollower:
                 yield update
                 if update.ended:
                     return
+                continue
+            if due():
+                yield Update(0, self._complete)
                 continue
             if self.idle is not None and self.clock() - last_data >= self.idle:
                 yield Update(0, self._complete, "idle")
