@@ -50,7 +50,8 @@ below their threshold (in leave-one-out spreads), the closest giving the reason.
 @click.option("--json", "as_json", is_flag=True,
               help="Print every score, decision and diagnosis as JSON on stdout.")
 @click.option("--jsonl", "as_jsonl", is_flag=True,
-              help="Stream one JSON line per log (input order) as logs finish; memory stays flat.")
+              help="Stream one JSON line per log (input order) as logs finish; memory stays flat. With --follow: "
+                   "JSON-lines events on a terminal too.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
               help="Worker processes scoring logs in parallel (output order never changes).")
 @scheduler_option
