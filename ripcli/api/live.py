@@ -31,7 +31,7 @@ from ripcli.recognise.incremental import EVALUATION_INTERVAL, PROGRESS_RATE, Liv
 
 Emit = Callable[[dict[str, Any]], None]
 LIVE_BUDGET = 0.5  # evaluations take at most about half of real time (recognise.incremental's budget)
-READ_FREE = 0.25   # s: a re-read of the prefix costing more (a long log) puts the next one off by cost / budget
+READ_SPACED = 1 << 17  # samples: past this (a long log) a re-read of the prefix puts the next off by cost / budget
 
 
 @dataclass(frozen=True)
@@ -114,8 +114,8 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
                     demo, live, beyond = _advance(follower.prefix_path, source, models, labels, emit, options, demo,
                                                   live)
                     cost = time.monotonic() - started
-                    if options.budget is not None and cost > READ_FREE:  # re-reading costs O(log): past READ_FREE
-                        next_read = time.monotonic() + cost / options.budget  # keep it a share of real time
+                    if options.budget is not None and live is not None and live.n_samples > READ_SPACED:
+                        next_read = time.monotonic() + cost / options.budget  # re-reading costs O(log): a share
                     if beyond:
                         reason = "until"
                         break
