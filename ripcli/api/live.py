@@ -13,6 +13,7 @@ The final verdict is the offline rule on the log the follower ended with.
 from __future__ import annotations
 
 import os
+import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ from ripcli.recognise.incremental import EVALUATION_INTERVAL, PROGRESS_RATE, Liv
 
 Emit = Callable[[dict[str, Any]], None]
 LIVE_BUDGET = 0.5  # evaluations take at most about half of real time (recognise.incremental's budget)
+READ_SPACED = 1 << 17  # samples: past this (a long log) a re-read of the prefix puts the next off by cost / budget
 
 
 @dataclass(frozen=True)
@@ -91,18 +93,29 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
     live: LiveRecogniser | None = None
     demo: Demonstration | None = None
     reason, interrupted = "footer", False
+    next_read = 0.0  # monotonic time of the next re-read of the prefix (spaced by its cost under a budget)
+    pending = False  # records came that are not read yet (put off to next_read)
     with McapFollower(path, idle=options.idle) as follower:
         if is_websocket(source):
             follower.name = follower.display = source
         try:
-            for update in follower.updates(abort):
-                if update.records:
+            def due() -> bool:
+                return pending and time.monotonic() >= next_read
+
+            for update in follower.updates(abort, due):
+                pending = pending or update.records > 0
+                if pending and time.monotonic() >= next_read:
+                    pending = False
                     if demo is None and tf_seen is not None and options.fiducials_path is None and not tf_seen():
                         note(f"{source}: no /tf or /tf_static advertised and no --fiducials: the log's only "
                              f"fiducial is 'start' (models needing others cannot score it)")
                         tf_seen = None
+                    started = time.monotonic()
                     demo, live, beyond = _advance(follower.prefix_path, source, models, labels, emit, options, demo,
                                                   live)
+                    cost = time.monotonic() - started
+                    if options.budget is not None and live is not None and live.n_samples > READ_SPACED:
+                        next_read = time.monotonic() + cost / options.budget  # re-reading costs O(log): a share
                     if beyond:
                         reason = "until"
                         break
@@ -165,12 +178,9 @@ def _caught_up(demo: Demonstration, models: Sequence[BehaviourModel], labels: Se
                options: LiveOptions, live: LiveRecogniser | None, emit: Emit | None = None) -> LiveRecogniser:
     """``live`` fed up to the end of ``demo`` (a new one when the samples fed so far are not a prefix of it)."""
     n = 0 if live is None else live.n_samples
-    if live is not None:
-        fed = live.demonstration()
-        if n > demo.n_samples or (fed is not None and not (np.array_equal(fed.times, demo.times[:n])
-                                                            and np.array_equal(fed.positions, demo.positions[:n]))):
-            live, n = None, 0  # the reader saw the log differently (its time source): start again, quietly
-            emit = None
+    if live is not None and not live.agrees(demo.times, demo.positions):  # a bounded check, not every sample
+        live, n = None, 0  # the reader saw the log differently (its time source): start again, quietly
+        emit = None
     if live is None:
         live = LiveRecogniser(models, n_dims=demo.n_dims, fiducials=demo.fiducials, labels=labels,
                               thresholds=options.thresholds, interval=options.interval,
