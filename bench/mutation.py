@@ -45,6 +45,22 @@ TARGETS: dict[str, list[str]] = {  # smallest first
     "ripcli/core/demonstration.py": ["tests/core/test_demonstration.py", "tests/core/test_tool_orientation.py"],
     "ripcli/core/frames.py": ["tests/core/test_frames.py", "tests/core/test_object_frames.py"],
     "ripcli/core/obstacles.py": ["tests/core/test_obstacles.py"],
+    # the modules issue 28 names: RIP search and culling, segmentation, the mixture fit, recognition's scoring
+    "ripcli/characterise/culling.py": ["tests/characterise/test_rips.py", "tests/characterise/test_culling.py"],
+    "ripcli/characterise/segmentation.py": ["tests/characterise/test_segmentation.py",
+                                            "tests/characterise/test_segment_bounds.py"],
+    "ripcli/recognise/scoring.py": ["tests/recognise/test_recognition.py", "tests/recognise/test_scoring.py",
+                                    # the fast ones of this file (its others characterise pours: 18 s a mutant)
+                                    "tests/recognise/test_orientation_segments.py::"
+                                    "test_worst_window_mean_is_the_brute_force_minimum",
+                                    "tests/recognise/test_orientation_segments.py::"
+                                    "test_tight_log_density_is_scipys_normal_on_the_tight_directions"],
+    "ripcli/gmm/_em.py": ["tests/gmm/test_gmm.py", "tests/gmm/test_em.py"],
+    "ripcli/characterise/rip_search.py": ["tests/characterise/test_rips.py",
+                                          "tests/characterise/test_rip_search_memory.py"],
+    "ripcli/characterise/_tuple_search.py": ["tests/characterise/test_rips.py"],
+    "ripcli/gmm/_moves.py": ["tests/gmm/test_gmm.py"],
+    "ripcli/gmm/_criteria.py": ["tests/gmm/test_gmm.py", "tests/gmm/test_size_rule.py"],
 }
 
 # mutant name -> why no test can kill it (the mutated program behaves identically)
@@ -160,6 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     # one mutmut run per module, each against its own tests only (mutmut's test selection is global)
     statuses, seconds = {}, 0.0
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    # a run of some modules keeps the stored results of the other targets (each with its own commit and time)
+    stored = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    runs = {m: r for m, r in stored.get("runs", {}).items() if m in TARGETS and m not in targets}
+    statuses.update({n: s for n, s in stored.get("statuses", {}).items() if module_of(n) in runs})
     for module, tests in targets.items():
         tree = OUT / "tree"
         tree.mkdir(parents=True, exist_ok=True)
@@ -173,12 +193,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{module}: {sum(v in ('killed', 'timeout') for v in found.values())}/{len(found)} killed "
               f"({took:.0f} s)", file=sys.stderr, flush=True)
         statuses.update(found)
-        seconds += took
+        runs[module] = {"commit": commit, "seconds": round(took, 1), "tests": tests}
         # written after every module, so a long run stopped part-way keeps the modules it finished
+        seconds = sum(r["seconds"] for r in runs.values())
         document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1),
-                    "targets": {m: targets[m] for m in targets if any(module_of(n) == m for n in statuses)},
+                    "targets": {m: TARGETS[m] for m in TARGETS if m in runs}, "runs": runs,
                     "bar": BAR, "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT),
-                    "complete": len(statuses) > 0 and all(any(module_of(n) == m for n in statuses) for m in targets)}
+                    "statuses": dict(sorted(statuses.items())),
+                    "not_run": [m for m in TARGETS if m not in runs],
+                    "complete": all(m in runs for m in TARGETS)}
         RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
     for module, row in json.loads(RESULTS.read_text())["modules"].items():
         print(f"{module}: {row['killed']}/{row['killed'] + row['survived'] + row['no_tests']} killed "
