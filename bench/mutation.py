@@ -70,6 +70,16 @@ EQUIVALENT: dict[str, str] = {
     "ripcli.core.units.x_fits_int64_ns__mutmut_1":
         "the default nanos 0 -> 1: s * 10^9 + 1 <= 2^63 - 1 exactly when s * 10^9 <= 2^63 - 1, since "
         "2^63 - 1 is not a multiple of 10^9 (and 1 < 10^9): the same answer for every whole second",
+    # culling: `step` is np.sign of integer differences (-1, 0 or 1) and any zero already answered True
+    "ripcli.characterise.culling.x_contradicts__mutmut_11":
+        "`step > 0` -> `step >= 0` after `np.any(step == 0)` returned False: no step is 0, the same test",
+    "ripcli.characterise.culling.x_contradicts__mutmut_14":
+        "`step < 0` -> `step <= 0` after `np.any(step == 0)` returned False: no step is 0, the same test",
+    "ripcli.characterise.culling.x_contradicts__mutmut_15":
+        "`step < 0` -> `step < 1` on signs (-1, 0, 1) with no 0 left: the same test",
+    "ripcli.characterise.culling.x_cull_rips__mutmut_1":
+        "the default transit_quorum 0 -> 1: chance_alignment needs n_demos < quorum, and no RIP has fewer "
+        "than 1 demonstration, so neither default drops anything",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")
@@ -163,6 +173,25 @@ def run_mutmut(tree: Path, jobs: int) -> tuple[dict[str, str], float, str]:
     return statuses, seconds, tail
 
 
+def survivor_diffs(tree: Path, module: str, names: list[str]) -> str:
+    """Each surviving mutant as a unified diff of its function against the original, read from mutmut's
+    mutated copy of ``module`` (what ``mutmut show NAME`` prints, without a process per mutant)."""
+    import ast
+    import difflib
+
+    source = (tree / "mutants" / module).read_text()
+    functions = {node.name: ast.get_source_segment(source, node) or "" for node in ast.walk(ast.parse(source))
+                 if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)}
+    out = []
+    for name in names:
+        function = name.rsplit(".", 1)[-1]
+        original = functions.get(function.rsplit("__mutmut_", 1)[0] + "__mutmut_orig", "")
+        mutated = functions.get(function, "")
+        diff = difflib.unified_diff(original.splitlines(), mutated.splitlines(), lineterm="", n=1)
+        out += [f"# {name}", *list(diff)[2:], ""]
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once (default 2)")
@@ -192,6 +221,11 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         print(f"{module}: {sum(v in ('killed', 'timeout') for v in found.values())}/{len(found)} killed "
               f"({took:.0f} s)", file=sys.stderr, flush=True)
+        alive = sorted(n for n, v in found.items() if v in ("survived", "no tests"))
+        try:  # for reading the survivors (the tree is reset by the next module's run)
+            (OUT / (module.replace("/", "_") + ".survivors.txt")).write_text(survivor_diffs(tree, module, alive))
+        except (OSError, SyntaxError, ValueError) as error:
+            print(f"bench.mutation: survivors of {module} not written: {error}", file=sys.stderr)
         statuses.update(found)
         runs[module] = {"commit": commit, "seconds": round(took, 1), "tests": tests}
         # written after every module, so a long run stopped part-way keeps the modules it finished

@@ -230,3 +230,24 @@ def test_the_window_and_radius_reach_same_moment() -> None:
     insertion = pair([400, 400], positions=[[0, 0, 0.1]] * 2, speeds=[0.1, 0.1])
     assert culling.cull_rips([descent, insertion]).verdicts[1].reason.startswith("duplicate")
     assert [v.kept for v in culling.cull_rips([descent, insertion], radius=0.05).verdicts] == [True, True]
+
+
+def test_one_demonstration_culls_by_its_own_order() -> None:
+    late, early = rip([700], fiducials=("ink",)), rip([200], fiducials=("paper",))
+    result = culling.cull_rips([late, early])
+    assert result.kept == (early, late)
+
+
+def test_close_times_are_one_moment_even_where_both_stop_apart() -> None:
+    # the time rule stands alone: a stop 0.1 m away does not part two RIPs passed within the window
+    a = rip([500, 500], positions=[[0, 0, 0]] * 2, speeds=[0.1, 0.1])
+    b = pair([250, 250], positions=[[0, 0, 0.1]] * 2, speeds=[0.1, 0.1])
+    assert culling.same_moment(a, b, window=0.25, radius=0.05)          # 0.25 apart: on the window
+    assert not culling.same_moment(a, b, window=0.2499, radius=0.05)
+    assert not culling.same_moment(a, b, window=0.2499)                  # radius inf: the own spans agree
+
+
+def test_moved_fiducials_refuses_rips_of_other_demonstrations() -> None:
+    demos = [demo_with_cup([(0, [0, 0, 0])])] * 3
+    with pytest.raises(ValueError, match="zip"):
+        culling.moved_fiducials(demos, [rip([2, 2])], radius=0.01)
