@@ -80,6 +80,48 @@ EQUIVALENT: dict[str, str] = {
     "ripcli.characterise.culling.x_cull_rips__mutmut_1":
         "the default transit_quorum 0 -> 1: chance_alignment needs n_demos < quorum, and no RIP has fewer "
         "than 1 demonstration, so neither default drops anything",
+    "ripcli.characterise.segmentation.x_segment_bounds__mutmut_7":
+        "`np.asarray(rip_indices, dtype=np.int64)` -> dtype=None: every index is read through int(), which truncates as the int64 cast does",
+    "ripcli.characterise.segmentation.x_segment_bounds__mutmut_9":
+        "the int64 dtype dropped: every index is read through int(), which truncates as the int64 cast does",
+    "ripcli.characterise.segmentation.x_segment_bounds__mutmut_11":
+        "reshape(-2, N): numpy takes any negative size as the one to infer, as -1",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_7":
+        "`np.asarray(rip_indices, dtype=np.int64)` -> dtype=None: every index is read through int(), which truncates as the int64 cast does",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_9":
+        "the int64 dtype dropped: every index is read through int(), which truncates as the int64 cast does",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_11":
+        "reshape(-2, N): numpy takes any negative size as the one to infer, as -1",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_62":
+        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_65":
+        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_66":
+        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_77":
+        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_80":
+        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_81":
+        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_89":
+        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_92":
+        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_93":
+        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_98":
+        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_102":
+        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_103":
+        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per demonstration: never of different lengths",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_28":
+        "the last sample n - 1 -> n + 1 for a segment with no end RIP: only used as a slice end (times/positions[first:stop + 1]), which numpy clips to the same samples",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_58":
+        "rotation_at(times[first:first + 2])[0]: the first of the rows is still the rotation at times[first]",
+    "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_70":
+        "demos[0].n_dims -> demos[1].n_dims: every demonstration of a set has the same dimension (checked before segmentation; a set has >= 2)",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")
@@ -156,10 +198,11 @@ def score(statuses: dict[str, str], equivalent: dict[str, str]) -> dict[str, Any
     return rows
 
 
-def run_mutmut(tree: Path, jobs: int) -> tuple[dict[str, str], float, str]:
+def run_mutmut(tree: Path, jobs: int, names: list[str] | None = None) -> tuple[dict[str, str], float, str]:
+    """``mutmut run`` in ``tree`` (only the mutants ``names``, if given) and every mutant's status."""
     env = {**os.environ, "PYTHONPATH": "", "CI": ""}
     started = time.time()
-    done = subprocess.run(["nice", sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)],
+    done = subprocess.run(["nice", sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs), *(names or [])],
                           cwd=tree, env=env, capture_output=True, text=True)
     seconds = time.time() - started
     listing = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=tree, env=env,
@@ -180,8 +223,9 @@ def survivor_diffs(tree: Path, module: str, names: list[str]) -> str:
     import difflib
 
     source = (tree / "mutants" / module).read_text()
-    functions = {node.name: ast.get_source_segment(source, node) or "" for node in ast.walk(ast.parse(source))
-                 if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)}
+    lines = source.splitlines()
+    functions = {node.name: "\n".join(lines[node.lineno - 1:node.end_lineno]) for node in ast.walk(ast.parse(source))
+                 if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and "__mutmut_" in node.name}
     out = []
     for name in names:
         function = name.rsplit(".", 1)[-1]
@@ -195,6 +239,9 @@ def survivor_diffs(tree: Path, module: str, names: list[str]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once (default 2)")
+    parser.add_argument("--again", action="store_true",
+                        help="re-run only each module's stored survivors (valid while the module is unchanged "
+                             "since its stored run and its tests were only added to: a killed mutant stays killed)")
     parser.add_argument("modules", nargs="*", help=f"a subset of {', '.join(TARGETS)}")
     args = parser.parse_args(argv)
     unknown = [m for m in args.modules if m not in TARGETS]
@@ -213,8 +260,21 @@ def main(argv: list[str] | None = None) -> int:
         tree = OUT / "tree"
         tree.mkdir(parents=True, exist_ok=True)
         prepare({module: tests}, tree)
-        found, took, tail = run_mutmut(tree, args.jobs)
+        again, before = None, stored.get("runs", {}).get(module)
+        if args.again:
+            unchanged = before is not None and subprocess.run(
+                ["git", "diff", "--quiet", before["commit"], "--", module], cwd=ROOT).returncode == 0
+            if not unchanged:
+                print(f"bench.mutation: error: --again needs a stored run of {module} at a commit with the same "
+                      f"source", file=sys.stderr)
+                return 2
+            previous = {n: v for n, v in stored["statuses"].items() if module_of(n) == module}
+            again = sorted(n for n, v in previous.items() if v in ("survived", "no tests"))
+        found, took, tail = run_mutmut(tree, args.jobs, again)
         found = {name: status for name, status in found.items() if module_of(name) == module}
+        if again is not None:
+            found = {**previous, **{n: found[n] for n in again if n in found}}
+            took += before["seconds"]
         if not found or all(status == "not checked" for status in found.values()):
             print(f"bench.mutation: error: mutmut reported no mutants of {module}; its output ended:\n{tail}",
                   file=sys.stderr)
@@ -227,7 +287,8 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, SyntaxError, ValueError) as error:
             print(f"bench.mutation: survivors of {module} not written: {error}", file=sys.stderr)
         statuses.update(found)
-        runs[module] = {"commit": commit, "seconds": round(took, 1), "tests": tests}
+        runs[module] = {"commit": commit if again is None else before["commit"], "seconds": round(took, 1),
+                        "tests": tests, "survivors_rerun_at": commit if again is not None else None}
         # written after every module, so a long run stopped part-way keeps the modules it finished
         seconds = sum(r["seconds"] for r in runs.values())
         document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1),

@@ -163,3 +163,108 @@ def test_segment_bounds_reads_one_column_per_demonstration(n: int) -> None:
     demos = [along_x([0.01] * 10) for _ in range(n)]
     flat = np.array([[4] * n, [6] * n]).ravel()            # a flat list reshapes to (n_rips, N)
     assert segment_bounds(demos, flat) == [(None, 0), (0, 1), (1, None)]
+
+
+# --- kill tests from the mutation run (bench/mutation.py): away from the origin, at the bars, turning objects
+
+
+def shifted(d: Demonstration, by: list[float]) -> Demonstration:
+    return Demonstration(d.times, d.positions + np.array(by), d.fiducials)
+
+
+def test_reach_is_measured_from_the_anchor_away_from_the_origin() -> None:
+    reach = shifted(along_x([0.003, 0.003, 0.0, 0.0, 0.0]), [1.0, -2.0])   # reaches 6 mm from the RIP
+    short = shifted(along_x([0.002, 0.002, 0.0, 0.0, 0.0]), [1.0, -2.0])   # 4 mm
+    assert segment_bounds([reach, reach], np.array([[0, 0]])) == [(0, None)]
+    assert segment_bounds([reach, short], np.array([[0, 0]])) == []
+
+
+def test_the_reach_counts_the_pieces_last_sample_and_nothing_beyond() -> None:
+    # after the RIP at sample 0 only the trace's last sample leaves it
+    tail = along_x([0.0, 0.0, 0.0, 0.006])
+    assert segment_bounds([tail, tail], np.array([[0, 0]])) == [(0, None)]
+    # before the RIP at sample 3 nothing moves; the sample after it (outside the piece) is 1 cm away
+    head = along_x([0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0])
+    assert segment_bounds([head, head], np.array([[3, 3]])) == [(0, None)]
+
+
+def test_a_two_sample_piece_is_resampled_too() -> None:
+    piece = Subtrajectory(np.array([0.0, 2.0]), np.array([[0.0, 1.0], [4.0, 3.0]]),
+                          normalisation_between(np.zeros(2), None))
+    np.testing.assert_allclose(resample_piece(piece, 3), [[0.0, 0.0, 1.0], [1.0, 2.0, 2.0], [2.0, 4.0, 3.0]])
+
+
+def test_segment_kind_at_exactly_the_minimum_length_away_from_the_origin() -> None:
+    a = demo(np.array([[0.0, 1.0], [0.0, 1.0], [0.005, 1.0]]))       # a chord of exactly 5 mm, 1 m from 0
+    b = demo(np.array([[0.25, 0.5], [0.25, 0.5], [0.25, 0.5 + 0.0625]]))
+    assert np.linalg.norm(a.positions[2] - a.positions[0]) == 0.005
+    assert segment_kind([a, b], [(0, 2), (0, 2)], 0, 1) == FULL
+    c = demo(np.array([[0.0, 1.0], [0.0, 1.0], [0.00488, 1.0]]))
+    assert segment_kind([b, c], [(0, 2), (0, 2)], 0, 1) == TRANSLATE
+    with pytest.raises(ValueError, match="zip"):
+        segment_kind([a, b], [(0, 2)], 0, 1)
+
+
+def test_a_translate_segment_between_rips_is_shifted_only_though_one_chord_is_long() -> None:
+    # one demonstration's chord is 3 mm: the segment is TRANSLATE, so the other's 2 cm piece is not turned
+    s = np.linspace(0.0, 1.0, 6)[:, None]
+    short = demo(s * [0.003, 0.0, 0.0] + [0.2, 0.1, 0.0])
+    long = demo(s * [0.0, 0.02, 0.0] + [0.5, 0.5, 0.5])
+    (segment,) = segment_demonstrations([short, long], np.array([[0, 0], [5, 5]]))
+    assert segment.kind == TRANSLATE and segment.reference is None
+    np.testing.assert_allclose(segment.pieces[1].positions, s * [0.0, 0.02, 0.0], atol=1e-15)
+    half = np.sqrt(0.5)
+    box = {"box": FiducialTrack(np.array([0.0]), np.zeros((1, 3)), np.array([[0.0, 0.0, half, half]]))}
+    short, long = demo(short.positions, box), demo(long.positions, box)
+    (segment,) = segment_demonstrations([short, long], np.array([[0, 0], [5, 5]]), frames=["box", "box"])
+    # in the box's frame (90 degrees about z) +y world is +x: shifted to the start, not scaled
+    np.testing.assert_allclose(segment.pieces[1].positions, s * [0.02, 0.0, 0.0], atol=1e-15)
+
+
+def test_each_piece_keeps_the_map_that_made_it() -> None:
+    s = np.linspace(0.0, 1.0, 11)[:, None]
+    one = demo(s * [0.1, 0.05, 0.0] + s * (1 - s) * [0.0, 0.0, 0.05] + [0.3, -0.2, 1.0])
+    for segment in segment_demonstrations([one, one], np.array([[2, 2], [8, 8]])):
+        for piece, (first, last) in zip(segment.pieces, [(0, 2), (0, 2)] if segment.start_rip is None else
+                                        [(2, 8)] * 2 if segment.end_rip == 1 else [(8, 10)] * 2, strict=True):
+            np.testing.assert_allclose(piece.normalisation.apply(one.positions[first:last + 1]), piece.positions)
+            np.testing.assert_allclose(piece.normalisation.invert(piece.positions), one.positions[first:last + 1],
+                                       atol=1e-12)
+
+
+def test_the_roll_reference_reads_the_chords_not_the_positions() -> None:
+    s = np.linspace(0.0, 1.0, 11)[:, None]
+    high = demo(s * [0.1, 0.0, 0.0] + s * (1 - s) * [0.0, 0.0, 0.05] + [0.0, 0.0, 2.0])   # level, 2 m up
+    (segment,) = segment_demonstrations([high, high], np.array([[0, 0], [10, 10]]))
+    np.testing.assert_array_equal(segment.reference, [0.0, 0.0, 1.0])
+    steep = demo(s * [0.0, 0.0, 0.1] + s * (1 - s) * [0.0, 0.05, 0.0] + [2.0, 0.0, 0.0])  # vertical, 2 m aside
+    (segment,) = segment_demonstrations([steep, steep], np.array([[0, 0], [10, 10]]))
+    np.testing.assert_array_equal(segment.reference, [1.0, 0.0, 0.0])
+    # the frame's third axis follows the reference (+x), so the bow along y is lateral (second axis)
+    middle = segment.pieces[0].positions[5]
+    assert middle[0] == pytest.approx(0.5) and abs(middle[1]) == pytest.approx(0.0125) and middle[2] == pytest.approx(
+        0.0, abs=1e-12)
+
+
+def test_the_object_frame_is_taken_at_the_pieces_start() -> None:
+    # the box turns 90 degrees about z at t = 3: a segment from sample 5 sees the turned box
+    half = np.sqrt(0.5)
+    box = FiducialTrack(np.array([0.0, 3.0]), np.zeros((2, 3)), np.array([[0.0, 0.0, 0.0, 1.0],
+                                                                           [0.0, 0.0, half, half]]))
+    s = np.linspace(0.0, 1.0, 6)[:, None]
+    positions = np.vstack([np.zeros((5, 3)), s * [0.0, 0.1, 0.0] + s * (1 - s) * [0.0, 0.0, 0.04]])
+    one = demo(positions, {"box": box})
+    own = [seg for seg in segment_demonstrations([one, one], np.array([[5, 5], [10, 10]]), frames=["box", "box"])
+           if seg.start_rip == 0][0]
+    # in the turned box's axes the chord (world +y) is +x and the bow stays on z
+    np.testing.assert_allclose(own.pieces[0].normalisation.apply(positions[[10]]), [[1.0, 0.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(own.pieces[0].positions[3], [0.6, 0.0, 0.24 * 0.04], atol=1e-12)
+    turned_x = own.pieces[0].normalisation.apply(positions[[5]] + [0.0, 0.0, 0.01])
+    np.testing.assert_allclose(turned_x, [[0.0, 0.0, 0.01]], atol=1e-12)
+    np.testing.assert_array_equal(own.reference, [0.0, 0.0, 1.0])
+
+
+def test_without_rips_there_is_no_anchor_to_normalise_to() -> None:
+    demos = [along_x([0.01] * 9), along_x([0.01] * 5)]
+    with pytest.raises(ValueError, match="a segment needs at least one anchor"):
+        segment_demonstrations(demos, np.zeros((0, 2)))
