@@ -81,47 +81,63 @@ EQUIVALENT: dict[str, str] = {
         "the default transit_quorum 0 -> 1: chance_alignment needs n_demos < quorum, and no RIP has fewer "
         "than 1 demonstration, so neither default drops anything",
     "ripcli.characterise.segmentation.x_segment_bounds__mutmut_7":
-        "`np.asarray(rip_indices, dtype=np.int64)` -> dtype=None: every index is read through int(), which truncates as the int64 cast does",
+        "`np.asarray(rip_indices, dtype=np.int64)` -> dtype=None: every index is read through int(), which truncates "
+        "as the int64 cast does",
     "ripcli.characterise.segmentation.x_segment_bounds__mutmut_9":
         "the int64 dtype dropped: every index is read through int(), which truncates as the int64 cast does",
     "ripcli.characterise.segmentation.x_segment_bounds__mutmut_11":
         "reshape(-2, N): numpy takes any negative size as the one to infer, as -1",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_7":
-        "`np.asarray(rip_indices, dtype=np.int64)` -> dtype=None: every index is read through int(), which truncates as the int64 cast does",
+        "`np.asarray(rip_indices, dtype=np.int64)` -> dtype=None: every index is read through int(), which truncates "
+        "as the int64 cast does",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_9":
         "the int64 dtype dropped: every index is read through int(), which truncates as the int64 cast does",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_11":
         "reshape(-2, N): numpy takes any negative size as the one to infer, as -1",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_62":
-        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: "
+        "never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_65":
-        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: "
+        "never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_66":
-        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans, lists this function builds one per demonstration: "
+        "never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_77":
-        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per "
+        "demonstration: never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_80":
-        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per "
+        "demonstration: never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_81":
-        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans (the chords), lists this function builds one per "
+        "demonstration: never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_89":
-        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration:"
+        " never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_92":
-        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration:"
+        " never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_93":
-        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and rotations, lists this function builds one per demonstration:"
+        " never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_98":
-        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per "
+        "demonstration: never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_102":
-        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per "
+        "demonstration: never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_103":
-        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per demonstration: never of different lengths",
+        "`zip(..., strict=True)` loosened over demos and spans and rotations, lists this function builds one per "
+        "demonstration: never of different lengths",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_28":
-        "the last sample n - 1 -> n + 1 for a segment with no end RIP: only used as a slice end (times/positions[first:stop + 1]), which numpy clips to the same samples",
+        "the last sample n - 1 -> n + 1 for a segment with no end RIP: only used as a slice end "
+        "(times/positions[first:stop + 1]), which numpy clips to the same samples",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_58":
         "rotation_at(times[first:first + 2])[0]: the first of the rows is still the rotation at times[first]",
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_70":
-        "demos[0].n_dims -> demos[1].n_dims: every demonstration of a set has the same dimension (checked before segmentation; a set has >= 2)",
+        "demos[0].n_dims -> demos[1].n_dims: every demonstration of a set has the same dimension (checked before "
+        "segmentation; a set has >= 2)",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")
