@@ -49,13 +49,18 @@ TARGETS: dict[str, list[str]] = {  # smallest first
     "ripcli/characterise/culling.py": ["tests/characterise/test_rips.py", "tests/characterise/test_culling.py"],
     "ripcli/characterise/segmentation.py": ["tests/characterise/test_segmentation.py",
                                             "tests/characterise/test_segment_bounds.py"],
-    "ripcli/recognise/scoring.py": ["tests/recognise/test_recognition.py", "tests/recognise/test_scoring.py",
-                                    # the fast ones of this file (its others characterise pours: 18 s a mutant)
-                                    "tests/recognise/test_orientation_segments.py::"
-                                    "test_worst_window_mean_is_the_brute_force_minimum",
-                                    "tests/recognise/test_orientation_segments.py::"
-                                    "test_tight_log_density_is_scipys_normal_on_the_tight_directions"],
-    "ripcli/gmm/_em.py": ["tests/gmm/test_gmm.py", "tests/gmm/test_em.py"],
+    # scoring's own tests: the rule step by step, and the fast ones of test_recognition / orientation_segments
+    # (their others characterise a line model or pours first: seconds to 18 s a mutant)
+    "ripcli/recognise/scoring.py": ["tests/recognise/test_scoring.py", *[
+        f"tests/recognise/{name}" for name in (
+            "test_orientation_segments.py::test_worst_window_mean_is_the_brute_force_minimum",
+            "test_orientation_segments.py::test_tight_log_density_is_scipys_normal_on_the_tight_directions",
+            "test_recognition.py::test_score_matches_closed_form",
+            "test_recognition.py::test_observed_mixture_adds_measurement_noise_in_normalised_units",
+            "test_recognition.py::test_anchors_are_refined_between_samples",
+            "test_recognition.py::test_pieces_are_normalised_exactly_as_characterise_does",
+            "test_recognition.py::test_observed_log_density_is_log_density_under_the_observed_mixture")]],
+    "ripcli/gmm/_em.py": ["tests/gmm/test_em.py"],
     "ripcli/characterise/rip_search.py": ["tests/characterise/test_rips.py",
                                           "tests/characterise/test_rip_search_memory.py"],
     "ripcli/characterise/_tuple_search.py": ["tests/characterise/test_rips.py"],
