@@ -257,12 +257,41 @@ def survivor_diffs(tree: Path, module: str, names: list[str]) -> str:
     return "\n".join(out)
 
 
+def write_results(commit: str, runs: dict[str, Any], statuses: dict[str, str]) -> None:
+    """bench/out/mutation.json from the runs kept and made: per module its run (commit, seconds, tests, hash,
+    stale), the scores, every mutant's status; the targets not run listed."""
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    document = {"commit": commit, "mutmut": mutmut_version(),
+                "seconds": round(sum(r["seconds"] for r in runs.values()), 1),
+                "targets": {m: TARGETS[m] for m in TARGETS if m in runs}, "runs": runs,
+                "bar": BAR, "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT),
+                "statuses": dict(sorted(statuses.items())),
+                "not_run": [m for m in TARGETS if m not in runs],
+                "complete": all(m in runs for m in TARGETS)}
+    RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
+
+
+def content_hash(module: str, tests: list[str]) -> str:
+    """sha256 (16 hex digits) of what a module's score depends on: its source, its test files, tests/conftest.py."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for relative in [module, *sorted({t.split("::")[0] for t in tests}), "tests/conftest.py"]:
+        path = ROOT / relative
+        digest.update(relative.encode() + b"\0" + (path.read_bytes() if path.exists() else b"<missing>") + b"\0")
+    return digest.hexdigest()[:16]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once (default 2)")
     parser.add_argument("--again", action="store_true",
                         help="re-run only each module's stored survivors (valid while the module is unchanged "
                              "since its stored run and its tests were only added to: a killed mutant stays killed)")
+    parser.add_argument("--reuse", action="store_true",
+                        help="skip a module whose stored run saw the same source and tests (content_hash)")
+    parser.add_argument("--stored-only", action="store_true",
+                        help="run no mutant: rewrite the results from the stored runs, a changed module marked stale")
     parser.add_argument("modules", nargs="*", help=f"a subset of {', '.join(TARGETS)}")
     args = parser.parse_args(argv)
     unknown = [m for m in args.modules if m not in TARGETS]
@@ -275,9 +304,18 @@ def main(argv: list[str] | None = None) -> int:
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     # a run of some modules keeps the stored results of the other targets (each with its own commit and time)
     stored = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-    runs = {m: r for m, r in stored.get("runs", {}).items() if m in TARGETS and m not in targets}
+    fresh = {m for m, r in stored.get("runs", {}).items()
+             if m in TARGETS and r.get("hash") == content_hash(m, TARGETS[m])}
+    kept = {m for m in stored.get("runs", {}) if m in TARGETS and (
+        m not in targets or args.stored_only or (args.reuse and m in fresh))}
+    runs = {m: {**r, "stale": m not in fresh} for m, r in stored.get("runs", {}).items() if m in kept}
     statuses.update({n: s for n, s in stored.get("statuses", {}).items() if module_of(n) in runs})
+    if args.stored_only or all(m in kept for m in targets):
+        targets = {}
+        write_results(commit, runs, statuses)
     for module, tests in targets.items():
+        if module in kept:
+            continue
         tree = OUT / "tree"
         tree.mkdir(parents=True, exist_ok=True)
         prepare({module: tests}, tree)
@@ -309,16 +347,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench.mutation: survivors of {module} not written: {error}", file=sys.stderr)
         statuses.update(found)
         runs[module] = {"commit": commit if again is None else before["commit"], "seconds": round(took, 1),
-                        "tests": tests, "survivors_rerun_at": commit if again is not None else None}
+                        "tests": tests, "survivors_rerun_at": commit if again is not None else None,
+                        "hash": content_hash(module, tests), "stale": False}
         # written after every module, so a long run stopped part-way keeps the modules it finished
-        seconds = sum(r["seconds"] for r in runs.values())
-        document = {"commit": commit, "mutmut": mutmut_version(), "seconds": round(seconds, 1),
-                    "targets": {m: TARGETS[m] for m in TARGETS if m in runs}, "runs": runs,
-                    "bar": BAR, "equivalent": EQUIVALENT, "modules": score(statuses, EQUIVALENT),
-                    "statuses": dict(sorted(statuses.items())),
-                    "not_run": [m for m in TARGETS if m not in runs],
-                    "complete": all(m in runs for m in TARGETS)}
-        RESULTS.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
+        write_results(commit, runs, statuses)
+    seconds = sum(r["seconds"] for r in runs.values())
     for module, row in json.loads(RESULTS.read_text())["modules"].items():
         print(f"{module}: {row['killed']}/{row['killed'] + row['survived'] + row['no_tests']} killed "
               f"({row['score']:.0%}), {row['survived']} survived, {row['no_tests']} no tests")
