@@ -129,3 +129,35 @@ def test_the_mutation_score_per_module():
     assert units["survivors"] == ["ripcli.core.units.x_f__mutmut_2", "ripcli.core.units.x_g__mutmut_1"]
     assert (arrays["score"], arrays["other"]) == (1.0, 1)
     assert mutation.module_of("ripcli.core.frames.xǁFrameǁlocate__mutmut_7") == "ripcli/core/frames.py"
+
+
+def test_stored_mutation_runs_are_kept_while_their_module_and_tests_are_unchanged(tmp_path, monkeypatch):
+    import json
+
+    from bench import mutation
+
+    (tmp_path / "ripcli" / "core").mkdir(parents=True)
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "ripcli" / "core" / "units.py").write_text("x = 1\n")
+    (tmp_path / "tests" / "test_units.py").write_text("def test(): pass\n")
+    monkeypatch.setattr(mutation, "ROOT", tmp_path)
+    monkeypatch.setattr(mutation, "RESULTS", tmp_path / "out" / "mutation.json")
+    monkeypatch.setattr(mutation, "TARGETS", {"ripcli/core/units.py": ["tests/test_units.py::test"],
+                                              "ripcli/core/arrays.py": ["tests/test_units.py"]})
+    before = mutation.content_hash("ripcli/core/units.py", ["tests/test_units.py::test"])
+    assert before == mutation.content_hash("ripcli/core/units.py", ["tests/test_units.py"])  # the file, not the node
+    run = {"commit": "c0ffee", "seconds": 12.0, "tests": ["tests/test_units.py::test"], "hash": before}
+    statuses = {"ripcli.core.units.x_f__mutmut_1": "killed", "ripcli.core.units.x_f__mutmut_2": "survived"}
+    mutation.write_results("c0ffee", {"ripcli/core/units.py": run}, statuses)
+    assert mutation.main(["--stored-only"]) == 0
+    document = json.loads(mutation.RESULTS.read_text())
+    assert document["runs"]["ripcli/core/units.py"]["stale"] is False
+    assert document["modules"]["ripcli/core/units.py"]["score"] == 0.5
+    assert document["not_run"] == ["ripcli/core/arrays.py"] and not document["complete"]
+    assert mutation.main(["--reuse", "ripcli/core/units.py"]) == 0      # fresh: kept, mutmut never started
+    (tmp_path / "tests" / "test_units.py").write_text("def test(): assert 1\n")
+    assert mutation.content_hash("ripcli/core/units.py", ["tests/test_units.py"]) != before
+    assert mutation.main(["--stored-only"]) == 0
+    document = json.loads(mutation.RESULTS.read_text())
+    assert document["runs"]["ripcli/core/units.py"]["stale"] is True
+    assert document["statuses"] == statuses
