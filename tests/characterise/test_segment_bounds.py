@@ -268,3 +268,25 @@ def test_without_rips_there_is_no_anchor_to_normalise_to() -> None:
     demos = [along_x([0.01] * 9), along_x([0.01] * 5)]
     with pytest.raises(ValueError, match="a segment needs at least one anchor"):
         segment_demonstrations(demos, np.zeros((0, 2)))
+
+
+def test_the_roll_of_an_object_frame_segment_follows_the_box_as_it_was_at_the_pieces_start() -> None:
+    # the box turns 90 degrees about world y at t = 3 (R e_x = -e_z, R e_z = e_x): a piece from sample 5 along
+    # world +y bowing up is, in the turned box, along +y bowing towards -x: lateral (+y once the chord is +x)
+    half = np.sqrt(0.5)
+    box = FiducialTrack(np.array([0.0, 3.0]), np.zeros((2, 3)), np.array([[0.0, 0.0, 0.0, 1.0],
+                                                                           [0.0, half, 0.0, half]]))
+    s = np.linspace(0.0, 1.0, 6)[:, None]
+    positions = np.vstack([np.zeros((5, 3)), s * [0.0, 0.1, 0.0] + s * (1 - s) * [0.0, 0.0, 0.04]])
+    one = demo(positions, {"box": box})
+    own = [seg for seg in segment_demonstrations([one, one], np.array([[5, 5], [10, 10]]), frames=["box", "box"])
+           if seg.start_rip == 0][0]
+    np.testing.assert_allclose(own.pieces[0].positions[3], [0.6, 0.24 * 0.04, 0.0], atol=1e-12)
+    # along world x bowing up: in the box along its z (vertical there), so the reference is the box's +x,
+    # the bow (box -x) lies along it: the third axis, negative
+    positions = np.vstack([np.zeros((5, 3)), s * [0.1, 0.0, 0.0] + s * (1 - s) * [0.0, 0.0, 0.04]])
+    one = demo(positions, {"box": box})
+    own = [seg for seg in segment_demonstrations([one, one], np.array([[5, 5], [10, 10]]), frames=["box", "box"])
+           if seg.start_rip == 0][0]
+    np.testing.assert_array_equal(own.reference, [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(own.pieces[0].positions[3], [0.6, 0.0, -0.24 * 0.04], atol=1e-12)

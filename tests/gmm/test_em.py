@@ -293,3 +293,18 @@ def test_bad_iteration_options_are_refused(options: dict, message: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         assert em(X, start(X), max_iter=1, tol=0.0).n_iter == 1
+
+
+def test_squarem_tries_exactly_eight_steps_halving_towards_minus_one() -> None:
+    # a = -1 - 2^-k after k halvings; with weights 0.5 -/+ x f(a), f(a) = -2a - a^2 / 2 (ratio 0.5), the step
+    # is valid from f(a) <= 0.5 / x: x = 0.3305 first at k = 7 (the eighth try), x = 0.332 only at k = 8
+    def f(k: int) -> float:
+        a = -1.0 - 2.0**-k
+        return -2.0 * a - 0.5 * a * a
+
+    assert 0.5 / f(6) < 0.3305 <= 0.5 / f(7) < 0.332 <= 0.5 / f(8)
+    eighth = geometric([-0.3305, 0.3305], [[0.0], [0.0]], [[[0.0]], [[0.0]]], 0.5)
+    jump = _em._extrapolate(*eighth[:3])
+    assert jump is not None
+    np.testing.assert_allclose(jump[0], eighth[0][0] + f(7) * eighth[3][0], atol=1e-12)
+    assert _em._extrapolate(*geometric([-0.332, 0.332], [[0.0], [0.0]], [[[0.0]], [[0.0]]], 0.5)[:3]) is None
