@@ -308,3 +308,41 @@ def test_squarem_tries_exactly_eight_steps_halving_towards_minus_one() -> None:
     assert jump is not None
     np.testing.assert_allclose(jump[0], eighth[0][0] + f(7) * eighth[3][0], atol=1e-12)
     assert _em._extrapolate(*geometric([-0.332, 0.332], [[0.0], [0.0]], [[[0.0]], [[0.0]]], 0.5)[:3]) is None
+
+
+def test_squarem_steps_exactly_at_the_bar_and_keeps_a_zero_weight() -> None:
+    # a = -|r| / |v| = -(1 + 1e-3), the bar itself: still a step, theta0 - 2 a r + a^2 v = 3 x^2
+    x = 1.0 + 1e-3
+    theta0 = parameters([0.5, 0.5], [[0.0], [0.0]], [[[1.0]], [[1.0]]])
+    theta1 = parameters([0.5, 0.5], [[x], [0.0]], [[[1.0]], [[1.0]]])
+    theta2 = parameters([0.5, 0.5], [[1.0 + 2.0 * x], [0.0]], [[[1.0]], [[1.0]]])
+    jump = _em._extrapolate(theta0, theta1, theta2)
+    assert jump is not None
+    assert jump[1][0, 0] == pytest.approx(-2.0 * -x * x + x * x * 1.0)   # theta0 - 2 a r + a^2 v
+    # a component at weight 0 stays at 0: a valid step (weights >= 0)
+    theta0 = parameters([0.5, 0.5, 0.0], [[0.0], [1.0], [2.0]], [[[1.0]], [[1.0]], [[1.0]]])
+    d = parameters([0.1, -0.1, 0.0], [[0.0], [0.0], [0.0]], [[[0.0]], [[0.0]], [[0.0]]])
+    theta1 = tuple(a + b for a, b in zip(theta0, d, strict=True))
+    theta2 = tuple(a + 0.5 * b for a, b in zip(theta1, d, strict=True))
+    jump = _em._extrapolate(theta0, theta1, theta2)
+    assert jump is not None
+    np.testing.assert_allclose(jump[0], [0.7, 0.3, 0.0], atol=1e-12)
+
+
+def test_em_arrays_is_plain_em_by_default_and_unconverged_before_any_step() -> None:
+    X = two_clusters(12, n=40)
+    initial = start(X)
+    plain = em(X, initial, max_iter=50, tol=1e-9, min_eigenvalue=1e-2)
+    direct = _em.em_arrays(X, initial, 50, 1e-9, 1e-2)
+    np.testing.assert_array_equal(direct.history, plain.history)
+    nothing = _em.em_arrays(X, initial, 0, 1e-9, 1e-2)
+    assert nothing.converged is False and nothing.n_iter == 0 and len(nothing.history) == 1
+
+
+def test_mixture_from_responsibilities_takes_any_positive_total() -> None:
+    X = two_clusters(13, n=10)
+    resp = np.column_stack([np.ones(10), np.zeros(10)])
+    resp[3] = [0.5, 0.5]                                  # the second component's total: 0.5
+    mixture = mixture_from_responsibilities(X, resp, min_eigenvalue=1e-2)
+    np.testing.assert_allclose(mixture.weights, [9.5 / 10, 0.5 / 10])
+    np.testing.assert_allclose(mixture.means[1], X[3])
