@@ -143,6 +143,57 @@ EQUIVALENT: dict[str, str] = {
     "ripcli.characterise.segmentation.x_segment_demonstrations__mutmut_70":
         "demos[0].n_dims -> demos[1].n_dims: every demonstration of a set has the same dimension (checked before "
         "segmentation; a set has >= 2)",
+    # EM (section 2.1.4)
+    "ripcli.gmm._em.x__extrapolate__mutmut_5":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__extrapolate__mutmut_8":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__extrapolate__mutmut_9":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__extrapolate__mutmut_18":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__extrapolate__mutmut_22":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__extrapolate__mutmut_23":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__extrapolate__mutmut_63":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__extrapolate__mutmut_67":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__extrapolate__mutmut_68":
+        "`zip(..., strict=True)` loosened over the three Parameters tuples (weights, means, covariances): "
+        "always three long",
+    "ripcli.gmm._em.x__m_step__mutmut_14":
+        "an empty component divided by 2.0 instead of 1.0: its mean and scatter are then replaced by the old "
+        "ones, so the divisor is never seen",
+    "ripcli.gmm._em.x_em_arrays__mutmut_48":
+        "`len(history) > max_iter` -> `>=` after an accelerated first step: at len == max_iter the loop then "
+        "takes the same EM step the second step would, and stops, no extrapolation either way",
+    "ripcli.gmm._em.x_em_arrays__mutmut_62":
+        "`continue` -> `break` where converged or past max_iter: the loop condition exits on exactly those",
+    "ripcli.gmm._em.x_mixture_from_responsibilities__mutmut_5":
+        "resp's float64 dtype dropped: every use of resp is a product or sum with X's float64, which promotes"
+        " exactly (an int or float32 converts without rounding)",
+    "ripcli.gmm._em.x_mixture_from_responsibilities__mutmut_7":
+        "resp's float64 dtype dropped: every use of resp is a product or sum with X's float64, which promotes"
+        " exactly (an int or float32 converts without rounding)",
+    "ripcli.gmm._em.x_mixture_from_responsibilities__mutmut_24":
+        "the placeholder means/covariances sized by n instead of K: _m_step reads them only for an empty "
+        "component, which the check before refuses",
+    "ripcli.gmm._em.x_mixture_from_responsibilities__mutmut_29":
+        "the placeholder means None: _m_step reads them only for an empty component, which the check before "
+        "refuses",
+    "ripcli.gmm._em.x_mixture_from_responsibilities__mutmut_30":
+        "the placeholder covariances None: _m_step reads them only for an empty component, which the check "
+        "before refuses",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")

@@ -346,3 +346,61 @@ def test_mixture_from_responsibilities_takes_any_positive_total() -> None:
     mixture = mixture_from_responsibilities(X, resp, min_eigenvalue=1e-2)
     np.testing.assert_allclose(mixture.weights, [9.5 / 10, 0.5 / 10])
     np.testing.assert_allclose(mixture.means[1], X[3])
+
+
+def test_the_samples_must_have_the_mixtures_features() -> None:
+    X = two_clusters(14, n=10)
+    with pytest.raises(ValueError, match=r"^`X` has 3 features but the mixture has 2\.$"):
+        em(np.column_stack([X, X[:, 0]]), start(X))
+
+
+def test_the_defaults_are_500_steps_tol_1e_6_floor_1e_6_plain_em() -> None:
+    X = two_clusters(15, n=40)
+    default = em(X, start(X))
+    explicit = em(X, start(X), max_iter=500, tol=1e-6, min_eigenvalue=1e-6, accelerate=False)
+    np.testing.assert_array_equal(default.history, explicit.history)
+    np.testing.assert_array_equal(default.mixture.covariances, explicit.mixture.covariances)
+
+
+def test_the_warning_reports_the_last_gain() -> None:
+    X = two_clusters(16, n=40)
+    with pytest.warns(ConvergenceWarning) as caught:
+        result = em(X, start(X), max_iter=3, tol=0.0)
+    gain = float(str(caught[0].message).split("last gain ")[1].split(")")[0])
+    assert gain == pytest.approx(result.history[-1] - result.history[-2], rel=1e-2) and gain > 0
+
+
+@pytest.mark.parametrize("accelerate", [False, True])
+def test_a_gain_of_exactly_tol_has_converged(accelerate: bool) -> None:
+    # one component: the first M-step is the maximum-likelihood Gaussian, the second gives it back bit for
+    # bit, a gain of exactly 0.0 = tol
+    X = two_clusters(17, n=30)
+    initial = GaussianMixture(np.array([1.0]), np.array([[0.3, 0.1]]), np.eye(2)[None])
+    result = em(X, initial, max_iter=10, tol=0.0, min_eigenvalue=1e-6, accelerate=accelerate)
+    assert result.converged and result.n_iter == 2
+    assert result.history[2] == result.history[1]
+    assert result.log_likelihood == result.history[-1]
+
+
+def test_a_cap_reached_after_two_steps_still_takes_the_extrapolated_step() -> None:
+    rng = np.random.default_rng(0)
+    X = np.vstack([rng.normal(0.0, 1.0, size=(80, 2)), rng.normal([1.2, 0.0], 1.0, size=(80, 2))])
+    initial = GaussianMixture(np.array([0.5, 0.5]), np.array([[-1.0, 0.5], [2.0, -0.5]]), np.array([np.eye(2)] * 2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        fast = em(X, initial, max_iter=3, tol=0.0, min_eigenvalue=1e-3, accelerate=True)
+        plain = em(X, initial, max_iter=3, tol=0.0, min_eigenvalue=1e-3)
+    np.testing.assert_array_equal(fast.history[:3], plain.history[:3])
+    assert fast.n_iter == 3 and fast.history[3] > plain.history[3]          # the jump, better than a step
+    assert fast.log_likelihood == fast.history[-1] != fast.history[1]
+
+
+def test_an_empty_component_is_kept_without_dividing_by_zero() -> None:
+    X = two_clusters(18, n=20)
+    initial = GaussianMixture(np.array([0.5, 0.5]), np.array([X.mean(axis=0), [1e3, 1e3]]),
+                              np.array([np.eye(2), np.eye(2) * 1e-2]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        warnings.simplefilter("error", RuntimeWarning)
+        result = em(X, initial, max_iter=1, min_eigenvalue=1e-3)
+    assert result.mixture.weights[1] == 0.0
