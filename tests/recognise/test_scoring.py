@@ -387,3 +387,115 @@ def test_segment_orientation_term_is_the_worst_window_of_the_widened_tight_densi
     for window in (0.5, 0.3, 5.0):
         expected = brute_worst_window(times, best, window)
         assert scoring.segment_orientation_term(model, demo, anchors, window) == pytest.approx(expected, rel=1e-6)
+
+
+# --- kill tests from the mutation run (bench/mutation.py) ----------------------------------------------------
+
+
+def test_headline_adds_an_orientation_term_of_one_too() -> None:
+    assert scoring.headline(1.0, 2.0, 1.0) == 4.0
+
+
+def test_the_observed_mixture_of_a_translate_piece_widens_x_in_metres() -> None:
+    mixture = GaussianMixture(np.array([1.0]), np.zeros((1, 3)), np.eye(3)[None] * 0.01)
+    widened = scoring.observed_mixture(mixture, TRANSLATE, 0.01)
+    np.testing.assert_allclose(np.diag(widened.covariances[0]), [0.01 + 1e-4, *([0.01 + OBSERVATION_STD**2] * 2)])
+
+
+def model_with(rips: tuple[ModelRip, ...], n_demonstrations: int | None = None) -> BehaviourModel:
+    from ripcli.model import Calibration
+
+    base = oriented_model()
+    calibration = None if n_demonstrations is None else Calibration(np.zeros(n_demonstrations),
+                                                                    np.zeros(n_demonstrations))
+    return BehaviourModel(name="t", n_dims=3, fiducials=("a", "b"), rips=rips, segments=base.segments,
+                          calibration=calibration)
+
+
+def oriented_rip(fiducial: str, degrees: float, spread: float | None = 4.0, frame: str | None = None,
+                 time: float = 0.0) -> ModelRip:
+    return ModelRip(DISPLACEMENT, (fiducial,), np.zeros(3), None, 0.001, time, orientation_spread=spread,
+                    orientation=None if degrees is None else z_turn(degrees), orientation_frame=frame)
+
+
+def test_rip_orientation_errors_need_one_sample_per_rip_and_read_every_rip() -> None:
+    plain = ModelRip(DISPLACEMENT, ("a",), np.zeros(3), None, 0.001, 0.0)
+    model = model_with((plain, oriented_rip("b", 30.0, time=1.0)))
+    errors = scoring.rip_orientation_errors(model, rest_demo(TURNS), [10, 2])
+    assert errors[0] is None and errors[1] == pytest.approx(math.radians(6.0))   # after a RIP without one
+    with pytest.raises(ValueError, match="zip"):
+        scoring.rip_orientation_errors(model, rest_demo(TURNS), [2])
+
+
+def test_the_rest_is_found_around_the_match_wherever_the_trace_is() -> None:
+    far = rest_demo(TURNS)
+    far = Demonstration(far.times, far.positions + [1.0, 2.0, 0.5], far.fiducials, orientations=far.orientations)
+    model = oriented_model()
+    assert scoring.rip_orientation_errors(model, far, [2, 10])[0] == pytest.approx(math.radians(6.0))
+    # the rest's least angle at its first sample (34 degrees at sample 0), and a rest running to the end
+    turns = [34.0, 42.0, 50.0, 45.0, 38.0, 31.0, 30.0, 30.0, 30.0, 30.0, 30.0]
+    assert scoring.rip_orientation_errors(model, rest_demo(turns), [2, 10])[0] == pytest.approx(math.radians(4.0))
+    still = Demonstration(np.arange(6) * 0.1, np.zeros((6, 3)), rest_demo(TURNS).fiducials,
+                          orientations=np.array([z_turn(t) for t in [50.0, 50.0, 45.0, 40.0, 37.0, 33.0]]))
+    assert scoring.rip_orientation_errors(model, still, [1, 5])[0] == pytest.approx(math.radians(3.0))
+
+
+def test_a_sample_exactly_at_the_position_tolerance_is_part_of_the_rest() -> None:
+    model = oriented_model()
+    tolerance = scoring.rip_tolerances(model)[0]
+    positions = np.zeros((5, 3))
+    positions[3] = [tolerance, 0.0, 0.0]
+    positions[4] = [1.0, 0.0, 0.0]
+    demo = Demonstration(np.arange(5) * 0.1, positions, rest_demo(TURNS).fiducials,
+                         orientations=np.array([z_turn(t) for t in [50.0, 50.0, 50.0, 31.0, 30.0]]))
+    assert np.linalg.norm(positions[3] - positions[1]) == tolerance
+    assert scoring.rip_orientation_errors(model, demo, [1, 4])[0] == pytest.approx(math.radians(1.0))
+
+
+def test_a_turning_frame_fiducial_is_read_at_each_sample_of_the_rest() -> None:
+    # a turns from 0 to 20 degrees at t = 0.25: the rest's samples 0-2 see 0, samples 3-4 see 20
+    turning = {"a": FiducialTrack(np.array([0.0, 0.25]), np.zeros((2, 3)), np.array([z_turn(0.0), z_turn(20.0)])),
+               "b": FiducialTrack.fixed([0.06, 0.0, 0.0])}
+    turns = [60.0, 60.0, 60.0, 51.0, 60.0, 31.0, 30.0, 30.0, 30.0, 30.0, 30.0]
+    model = oriented_model(frame="a")
+    # in a's frame: 60, 60, 60, 31, 40 -> 1 degree from the RIP's 30 at sample 3
+    assert scoring.rip_orientation_errors(model, rest_demo(turns, turning), [1, 10])[0] == pytest.approx(
+        math.radians(1.0))
+
+
+def test_the_rip_orientation_term_with_every_rip_oriented_or_none_scored() -> None:
+    both = model_with((oriented_rip("a", 30.0), oriented_rip("b", 30.0, time=1.0)), n_demonstrations=6)
+    tolerance = reference_tolerance(4.0, 6)
+    variance = tolerance**2 / 3
+
+    def density(error: float) -> float:
+        return -1.5 * math.log(2 * math.pi * variance) - 0.5 * error**2 / variance
+
+    expected = (density(math.radians(6.0)) + density(0.0)) / 2
+    assert scoring.rip_orientation_term(both, rest_demo(TURNS), [2, 10]) == pytest.approx(expected, rel=1e-9)
+    # an orientation in a frame the log gives no orientation for (no error) scores nothing
+    framed = model_with((oriented_rip("a", 30.0), oriented_rip("b", 30.0, frame="b", time=1.0)), n_demonstrations=6)
+    assert scoring.rip_orientation_errors(framed, rest_demo(TURNS), [2, 10])[1] is None
+    assert scoring.rip_orientation_term(framed, rest_demo(TURNS), [2, 10]) == pytest.approx(
+        density(math.radians(6.0)) / 2, rel=1e-9)
+    spread_only = model_with((oriented_rip("a", None), oriented_rip("b", 30.0, time=1.0)))
+    assert scoring.rip_orientation_tolerances(spread_only)[0] is None
+
+
+def test_a_model_without_rips_has_no_rip_orientation_term() -> None:
+    base = oriented_model()
+    segment = SegmentModel(None, None, TRANSLATE, 2.0, 0.1, base.segments[0].mixture)
+    model = BehaviourModel(name="t", n_dims=3, fiducials=("a", "b"), rips=(), segments=(segment,))
+    assert scoring.rip_orientation_term(model, rest_demo(TURNS), []) == 0.0
+
+
+def test_a_score_freezes_its_arrays_and_tuples() -> None:
+    score = scoring.Score(-1.0, -0.5, -0.5, [1.0, 2.0], [0.5, 0.5], [0.0, 0.1], [], 10, ["a"])
+    assert isinstance(score.segment_scores, np.ndarray) and not score.segment_scores.flags.writeable
+    assert not score.segment_durations.flags.writeable and not score.segment_off_model.flags.writeable
+    assert score.rip_matches == () and score.diagnosis == ("a",)
+    for field in ("segment_scores", "segment_durations", "segment_off_model"):
+        arrays = {"segment_scores": [1.0], "segment_durations": [1.0], "segment_off_model": [0.0], field: [[1.0]]}
+        with pytest.raises(ValueError, match=rf"^`{field}` must have 1 dimension\(s\), got shape \(1, 1\)\.$"):
+            scoring.Score(-1.0, -0.5, -0.5, arrays["segment_scores"], arrays["segment_durations"],
+                          arrays["segment_off_model"], (), 1, ())
