@@ -194,6 +194,40 @@ EQUIVALENT: dict[str, str] = {
     "ripcli.gmm._em.x_mixture_from_responsibilities__mutmut_30":
         "the placeholder covariances None: _m_step reads them only for an empty component, which the check "
         "before refuses",
+    # recognition's scoring rule
+    "ripcli.recognise.scoring.x_headline__mutmut_4":
+        "`if orientation_term != 0.0 or True`: adds a term of 0.0, and x + 0.0 == x bit for bit (only -0.0 "
+        "turns +0.0, a score no log has)",
+    "ripcli.recognise.scoring.x_observed_log_density__mutmut_100":
+        "the fallback for a non-finite peak 0.0 -> 1.0: the peak is non-finite only when every value is -inf "
+        "(or NaN), and c + log(sum(exp(-inf))) is -inf (NaN) for any finite c",
+    "ripcli.recognise.scoring.x_observed_log_density__mutmut_40":
+        "rows' float64 dtype dropped: the product with the float64 precision promotes an int or float32 row "
+        "exactly",
+    "ripcli.recognise.scoring.x_observed_log_density__mutmut_42":
+        "rows' float64 dtype dropped: the product with the float64 precision promotes an int or float32 row "
+        "exactly",
+    "ripcli.recognise.scoring.x_observed_log_density__mutmut_87":
+        "reshape(k, d, -2): numpy takes any negative size as the one to infer",
+    "ripcli.recognise.scoring.x_orientation_inflation__mutmut_12":
+        "rip_tolerance's floor 0 -> its default OBSERVATION_STD (0.5 mm) sqrt(3): the tolerance of a spread "
+        "of 1 is >= 1, far above it, for every N",
+    "ripcli.recognise.scoring.x_rip_orientation_errors__mutmut_36":
+        "`apart < at` -> `<=`: the matched sample is never apart from itself (distance 0 <= a tolerance >= 0)",
+    "ripcli.recognise.scoring.x_rip_orientation_errors__mutmut_44":
+        "`apart > at` -> `>=`: the matched sample is never apart from itself (distance 0 <= a tolerance >= 0)",
+    "ripcli.recognise.scoring.x_rip_orientation_term__mutmut_29":
+        "`zip(errors, tolerances, strict=True)` loosened: both lists are one per model RIP",
+    "ripcli.recognise.scoring.x_rip_orientation_term__mutmut_32":
+        "`zip(errors, tolerances, strict=True)` loosened: both lists are one per model RIP",
+    "ripcli.recognise.scoring.x_rip_orientation_term__mutmut_33":
+        "`zip(errors, tolerances, strict=True)` loosened: both lists are one per model RIP",
+    "ripcli.recognise.scoring.x_segment_orientation_term__mutmut_4":
+        "`zip(segments, segment_orientation_rows(...), strict=True)` loosened: the rows are one per segment",
+    "ripcli.recognise.scoring.x_segment_orientation_term__mutmut_7":
+        "`zip(segments, segment_orientation_rows(...), strict=True)` loosened: the rows are one per segment",
+    "ripcli.recognise.scoring.x_segment_orientation_term__mutmut_14":
+        "`zip(segments, segment_orientation_rows(...), strict=True)` loosened: the rows are one per segment",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")

@@ -5,6 +5,7 @@ interpolation and rotations about one axis worked by hand."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -499,3 +500,76 @@ def test_a_score_freezes_its_arrays_and_tuples() -> None:
         with pytest.raises(ValueError, match=rf"^`{field}` must have 1 dimension\(s\), got shape \(1, 1\)\.$"):
             scoring.Score(-1.0, -0.5, -0.5, arrays["segment_scores"], arrays["segment_durations"],
                           arrays["segment_off_model"], (), 1, ())
+
+
+def conditional_tight_reference(rows: np.ndarray, mean: np.ndarray, covariance: np.ndarray,
+                                inflation: float) -> np.ndarray:
+    """One Gaussian over (t, r): r | t by the Gaussian conditioning formulas, its eigen-directions of
+    variance <= (10 deg)^2 scored (variance x inflation) by scipy, floored; NaN where none (no 120-degree
+    rows here)."""
+    out = []
+    for t, *r in rows:
+        centre = mean[1:] + covariance[1:, 0] / covariance[0, 0] * (t - mean[0])
+        spread = covariance[1:, 1:] - np.outer(covariance[1:, 0], covariance[0, 1:]) / covariance[0, 0]
+        values, vectors = np.linalg.eigh(spread)
+        error = vectors.T @ (np.array(r) - centre)
+        tight = values <= math.radians(10) ** 2
+        if not tight.any():
+            out.append(np.nan)
+            continue
+        out.append(max(sum(stats.norm(0.0, math.sqrt(v * inflation)).logpdf(e)
+                           for v, e, keep in zip(values, error, tight, strict=True) if keep), FLOOR))
+    return np.array(out)
+
+
+def test_the_orientation_term_widens_time_and_shifts_within_two_duration_stds() -> None:
+    # r3 follows t (2 rad/s): the log's time noise and the time band both matter
+    covariance = np.diag([0.25, math.radians(2) ** 2, math.radians(2) ** 2, math.radians(2) ** 2])
+    covariance[0, 3] = covariance[3, 0] = 0.5
+    covariance[3, 3] += 4 * 0.25
+    mean = np.array([1.0, 0.0, 0.0, math.radians(33.0)])
+    base = oriented_model(n_demonstrations=6)
+    orientation = SegmentOrientation(base=z_turn(0.0), mixture=GaussianMixture(np.array([1.0]), mean[None],
+                                                                                 covariance[None]))
+    segment = SegmentModel(0, 1, FULL, 2.0, 0.1, base.segments[0].mixture, orientation=orientation)
+    model = BehaviourModel(name="t", n_dims=3, fiducials=("a", "b"), rips=base.rips, segments=(segment,),
+                           calibration=base.calibration)
+    demo = rest_demo(TURNS)
+    anchors = np.array([2.0, 10.0])
+    (found,) = scoring.segment_orientation_rows(model, demo, anchors)
+    rows, times = found
+    widened = covariance + np.diag([0.01**2, *([math.radians(1.5) ** 2] * 3)])
+    inflation = inflation_reference(6)
+    band = 2.0 * 0.1
+    best = np.nanmax([conditional_tight_reference(rows + [shift, 0, 0, 0], mean, widened, inflation)
+                      for shift in np.linspace(-band, band, 9)], axis=0)
+    assert np.ptp(best) > 1 and best.max() > FLOOR + 10
+    assert scoring.segment_orientation_term(model, demo, anchors, 0.3) == pytest.approx(
+        brute_worst_window(times, best, 0.3), rel=1e-6)
+
+
+def test_the_orientation_term_reads_every_oriented_segment() -> None:
+    base = oriented_model(n_demonstrations=6)
+    plain = SegmentModel(None, 0, TRANSLATE, 0.2, 0.05, base.segments[0].mixture)
+    model = BehaviourModel(name="t", n_dims=3, fiducials=("a", "b"), rips=base.rips,
+                           segments=(plain, base.segments[0]), calibration=base.calibration)
+    demo = rest_demo(TURNS)
+    anchors = np.array([2.0, 10.0])
+    alone = scoring.segment_orientation_term(base, demo, anchors, 0.3)
+    assert scoring.segment_orientation_rows(model, demo, anchors)[0] is None
+    assert scoring.segment_orientation_term(model, demo, anchors, 0.3) == alone != 0.0
+
+
+def test_rip_orientation_parts_with_every_rip_oriented() -> None:
+    both = model_with((oriented_rip("a", 30.0), oriented_rip("b", 30.0, time=1.0)), n_demonstrations=6)
+    term, errors = scoring.rip_orientation_parts(both, rest_demo(TURNS), [2, 10])
+    assert term == scoring.rip_orientation_term(both, rest_demo(TURNS), [2, 10]) != 0.0
+    assert errors == (pytest.approx(math.radians(6.0)), pytest.approx(0.0, abs=1e-7))
+
+
+def test_a_dead_component_costs_no_log_of_zero() -> None:
+    mixture = GaussianMixture(np.array([1.0, 0.0]), np.zeros((2, 2)), np.array([np.eye(2)] * 2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        value = scoring.observed_log_density(np.zeros((1, 2)), mixture, TRANSLATE, 1.0)
+    assert np.isfinite(value).all()
