@@ -228,6 +228,18 @@ EQUIVALENT: dict[str, str] = {
         "`zip(segments, segment_orientation_rows(...), strict=True)` loosened: the rows are one per segment",
     "ripcli.recognise.scoring.x_segment_orientation_term__mutmut_14":
         "`zip(segments, segment_orientation_rows(...), strict=True)` loosened: the rows are one per segment",
+    "ripcli.recognise.scoring.x_segment_orientation_rows__mutmut_9":
+        "anchors' float64 dtype dropped: each is read through float() and np.floor/np.rint, the same for an "
+        "int or float32 anchor",
+    "ripcli.recognise.scoring.x_segment_orientation_rows__mutmut_11":
+        "anchors' float64 dtype dropped: each is read through float() and np.floor/np.rint, the same for an "
+        "int or float32 anchor",
+    "ripcli.recognise.scoring.x_segment_orientation_rows__mutmut_15":
+        "`zip(segments, segment_pieces(...), strict=True)` loosened: the pieces are one per segment",
+    "ripcli.recognise.scoring.x_segment_orientation_rows__mutmut_18":
+        "`zip(segments, segment_pieces(...), strict=True)` loosened: the pieces are one per segment",
+    "ripcli.recognise.scoring.x_segment_orientation_rows__mutmut_25":
+        "`zip(segments, segment_pieces(...), strict=True)` loosened: the pieces are one per segment",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")

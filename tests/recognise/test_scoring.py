@@ -573,3 +573,48 @@ def test_a_dead_component_costs_no_log_of_zero() -> None:
         warnings.simplefilter("error", RuntimeWarning)
         value = scoring.observed_log_density(np.zeros((1, 2)), mixture, TRANSLATE, 1.0)
     assert np.isfinite(value).all()
+
+
+def test_log_piece_normalisation_in_an_objects_frame() -> None:
+    # R: 90 degrees about world x (object y = world z); a chord along world x, a point 1 cm above its middle
+    half = math.sqrt(0.5)
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    assert np.allclose(FiducialTrack(np.array([0.0]), np.zeros((1, 3)), np.array([[half, 0, 0, half]])).rotation_at(
+        np.array([0.0]))[0], rotation)
+    mixture = oriented_model().segments[0].mixture
+    start, end, point = np.array([0.2, 0.0, 0.0]), np.array([0.3, 0.0, 0.0]), np.array([[0.25, 0.0, 0.01]])
+    full = SegmentModel(0, 1, FULL, 2.0, 0.1, mixture)
+    # in the object's axes the rise is along its y: lateral, not the third axis
+    np.testing.assert_allclose(scoring.log_piece_normalisation(full, start, end, rotation).apply(point),
+                               [[0.5, 0.01, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(scoring.log_piece_normalisation(full, start, end).apply(point),
+                               [[0.5, 0.0, 0.01]], atol=1e-12)
+    translate = SegmentModel(0, 1, TRANSLATE, 2.0, 0.1, mixture)
+    np.testing.assert_allclose(scoring.log_piece_normalisation(translate, start, end, rotation).apply(point),
+                               [[0.05, 0.01, 0.0]], atol=1e-12)
+    # one anchor: the world's rule (shifted to it), whatever the rotation
+    np.testing.assert_allclose(scoring.log_piece_normalisation(translate, None, end, rotation).apply(point),
+                               [[-0.05, 0.0, 0.01]], atol=1e-12)
+
+
+def test_orientation_rows_of_the_head_the_tail_and_a_piece_of_no_duration() -> None:
+    base = oriented_model()
+    orientation = base.segments[0].orientation
+    mixture = base.segments[0].mixture
+    segments = (SegmentModel(None, 0, TRANSLATE, 0.2, 0.05, mixture, orientation=orientation),
+                base.segments[0],
+                SegmentModel(1, None, TRANSLATE, 0.2, 0.05, mixture, orientation=orientation))
+    model = BehaviourModel(name="t", n_dims=3, fiducials=("a", "b"), rips=base.rips, segments=segments)
+    demo = rest_demo(TURNS)
+    head, middle, tail = scoring.segment_orientation_rows(model, demo, np.array([2.0, 8.0]))
+    np.testing.assert_allclose(head[1], demo.times[:3])
+    np.testing.assert_allclose(head[0][:, 3], np.radians(TURNS[:3]), atol=1e-9)
+    np.testing.assert_allclose(tail[1], demo.times[8:])
+    np.testing.assert_allclose(tail[0][:, 0], demo.times[8:] - demo.times[8], atol=1e-12)
+    np.testing.assert_allclose(tail[0][:, 3], np.radians(TURNS[8:]), atol=1e-9)
+    assert len(middle[1]) == 7
+    # the last RIP on the last sample: a tail of one row, at that sample
+    *_, tail = scoring.segment_orientation_rows(model, demo, np.array([2.0, 10.0]))
+    assert tail[0].shape == (1, 4)
+    np.testing.assert_allclose(tail[1], [demo.times[10]])
+    np.testing.assert_allclose(tail[0][0], [0.0, 0.0, 0.0, math.radians(TURNS[10])], atol=1e-9)
