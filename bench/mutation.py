@@ -240,6 +240,25 @@ EQUIVALENT: dict[str, str] = {
         "`zip(segments, segment_pieces(...), strict=True)` loosened: the pieces are one per segment",
     "ripcli.recognise.scoring.x_segment_orientation_rows__mutmut_25":
         "`zip(segments, segment_pieces(...), strict=True)` loosened: the pieces are one per segment",
+    "ripcli.recognise.scoring.x_segment_pieces__mutmut_3":
+        "anchors' float64 dtype dropped: each is read through float(), the same for an int or float32 anchor",
+    "ripcli.recognise.scoring.x_segment_pieces__mutmut_5":
+        "anchors' float64 dtype dropped: each is read through float(), the same for an int or float32 anchor",
+    "ripcli.recognise.scoring.x_worst_window_mean__mutmut_19":
+        "a NaN value replaced by 1.0 instead of 0.0: its weight is 0 already, so it adds 0 to every sum "
+        "either way",
+    "ripcli.recognise.scoring.x_worst_window_mean__mutmut_27":
+        "`< window` -> `<=`: at a span of exactly one window the only window is the whole log, whose mean the"
+        " short-log branch gives too (the same weights)",
+    "ripcli.recognise.scoring.x_worst_window_mean__mutmut_29":
+        "the `weights.sum() > 0` guard in the short-log branch changed: a sum <= 0 has returned 0.0 three "
+        "lines before, so the guard is always true",
+    "ripcli.recognise.scoring.x_worst_window_mean__mutmut_36":
+        "the `weights.sum() > 0` guard in the short-log branch changed: a sum <= 0 has returned 0.0 three "
+        "lines before, so the guard is always true",
+    "ripcli.recognise.scoring.x_worst_window_mean__mutmut_38":
+        "the `weights.sum() > 0` guard in the short-log branch changed: a sum <= 0 has returned 0.0 three "
+        "lines before, so the guard is always true",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")

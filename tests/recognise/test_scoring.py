@@ -618,3 +618,73 @@ def test_orientation_rows_of_the_head_the_tail_and_a_piece_of_no_duration() -> N
     assert tail[0].shape == (1, 4)
     np.testing.assert_allclose(tail[1], [demo.times[10]])
     np.testing.assert_allclose(tail[0][0], [0.0, 0.0, 0.0, math.radians(TURNS[10])], atol=1e-9)
+
+
+def test_segment_pieces_in_a_turning_objects_frame_and_a_tail_of_no_duration() -> None:
+    from ripcli.core.frames import OBJECT
+
+    half = math.sqrt(0.5)
+    # a is upright until t = 0.1, then turned 90 degrees about world x (its y = world z)
+    a = FiducialTrack(np.array([0.0, 0.1]), np.zeros((2, 3)), np.array([[0.0, 0.0, 0.0, 1.0], [half, 0, 0, half]]))
+    s = np.linspace(0.0, 1.0, 9)[:, None]
+    positions = np.vstack([np.zeros((2, 3)), s * [0.1, 0.0, 0.0] + s * (1 - s) * [0.0, 0.0, 0.04]])  # 11 samples
+    demo = Demonstration(np.arange(11) * 0.1, positions, {"a": a})
+    rips = tuple(ModelRip(DISPLACEMENT, ("a",), np.zeros(3), None, 0.001, t, frame=OBJECT) for t in (0.2, 1.0))
+    mixture = oriented_model().segments[0].mixture
+    model = BehaviourModel(name="t", n_dims=3, fiducials=("a",), rips=rips, segments=(
+        SegmentModel(0, 1, FULL, 0.8, 0.1, mixture), SegmentModel(1, None, TRANSLATE, 0.1, 0.05, mixture)))
+    (rows, norm), (tail, _) = scoring.segment_pieces(model, demo, np.array([2.0, 10.0]))
+    # in a's turned axes the bow (world z) is lateral: its y; the clock from the piece's start
+    np.testing.assert_allclose(rows[:, 0], np.arange(9) * 0.1, atol=1e-12)
+    np.testing.assert_allclose(rows[4, 1:], [0.5, 0.25 * 0.04, 0.0], atol=1e-12)
+    np.testing.assert_allclose(tail, [[0.0, 0.0, 0.0, 0.0]], atol=1e-12)
+
+
+def test_segment_pieces_under_a_timing_map_take_the_aligned_time() -> None:
+    from ripcli.recognise.alignment import aligned_times
+
+    base = arc_like_model()
+    timing = np.linspace(0.0, 1.0, 9)[1:-1] ** 1.5
+    segments = tuple(SegmentModel(s.start_rip, s.end_rip, s.kind, s.duration_mean, s.duration_std, s.mixture,
+                                  timing=timing) for s in base.segments)
+    model = BehaviourModel(name="t", n_dims=3, fiducials=base.fiducials, rips=base.rips, segments=segments)
+    u = np.arange(11) / 10.0
+    x = 0.04 * u**2                                           # slow, then fast along x
+    y = 0.02 * np.sin(np.pi * np.clip((u - 0.2) / 0.4, 0.0, 1.0)) ** 4   # a bow early in the middle piece
+    demo = Demonstration(u, np.column_stack([x, y, np.zeros(11)]), rest_demo(TURNS).fiducials)
+    anchors = np.array([2.0, 6.0])
+    pieces = scoring.segment_pieces(model, demo, anchors)
+    chord = float(np.linalg.norm(demo.positions[6] - demo.positions[2]))
+    for segment, (rows, _) in zip(segments, pieces, strict=True):
+        length = chord if segment.kind == FULL else None
+        np.testing.assert_allclose(rows[:, 0], aligned_times(segment, rows[:, 1:], length), atol=1e-12)
+    plain = scoring.segment_pieces(base, demo, anchors)
+    assert not np.allclose(plain[1][0][:, 0], pieces[1][0][:, 0])
+    assert not np.allclose(aligned_times(segments[1], pieces[1][0][:, 1:], None), pieces[1][0][:, 0])
+
+
+def arc_like_model() -> BehaviourModel:
+    """RIPs at samples 2 and 6 of rest_demo; a FULL middle whose mixture runs along x in 0.4 s, bowing in y;
+    TRANSLATE head and tail."""
+    s = np.linspace(0, 1, 60)
+    middle = np.column_stack([s * 0.4, s, 0.3 * np.sin(np.pi * s), np.zeros_like(s)])
+    ends = np.column_stack([s * 0.4, s * 0.04, np.zeros_like(s), np.zeros_like(s)])
+
+    def mixture(samples: np.ndarray) -> GaussianMixture:
+        parts = np.array_split(samples, 4)
+        return GaussianMixture(np.full(4, 0.25), np.array([p.mean(axis=0) for p in parts]),
+                               np.array([np.cov(p.T, bias=True) + np.eye(4) * 1e-4 for p in parts]))
+
+    rips = (ModelRip(DISPLACEMENT, ("a",), np.zeros(3), None, 0.001, 0.2),
+            ModelRip(DISPLACEMENT, ("b",), np.zeros(3), None, 0.001, 0.6))
+    return BehaviourModel(name="t", n_dims=3, fiducials=("a", "b"), rips=rips, segments=(
+        SegmentModel(None, 0, TRANSLATE, 0.2, 0.05, mixture(ends)),
+        SegmentModel(0, 1, FULL, 0.4, 0.05, mixture(middle)),
+        SegmentModel(1, None, TRANSLATE, 0.4, 0.05, mixture(ends))))
+
+
+def test_worst_window_mean_of_a_log_that_starts_late() -> None:
+    times = 10.0 + np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+    values = np.array([0.0, 0.0, -4.0, 0.0, 0.0])
+    assert scoring.worst_window_mean(times, values, 5.0) == pytest.approx(-1.0)     # shorter: the whole mean
+    assert scoring.worst_window_mean(times, values, 0.5) == pytest.approx(-1.6)
