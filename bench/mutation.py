@@ -259,6 +259,20 @@ EQUIVALENT: dict[str, str] = {
     "ripcli.recognise.scoring.x_worst_window_mean__mutmut_38":
         "the `weights.sum() > 0` guard in the short-log branch changed: a sum <= 0 has returned 0.0 three "
         "lines before, so the guard is always true",
+    "ripcli.recognise.scoring.x_tight_log_density__mutmut_18":
+        "einsum's subscripts upper-cased (\"MIJ,MI->MJ\"): the same contraction",
+    "ripcli.recognise.scoring.x_tight_log_density__mutmut_63":
+        "the placeholder variance of a loose direction 1.0 -> 2.0: its term is dropped by the outer "
+        "np.where(tight, ..., 0.0)",
+    "ripcli.recognise.scoring.x_tight_log_density__mutmut_74":
+        "the placeholder variance of a loose direction 1.0 -> 2.0 inside the log: its term is dropped by the "
+        "outer np.where(tight, ..., 0.0)",
+    "ripcli.recognise.scoring.x_time_tolerant_log_density__mutmut_15":
+        "`+= shift` -> `-= shift`: the shifts are linspace(-band, band, 9), symmetric about 0, so the best "
+        "over them is the same (to an ulp)",
+    "ripcli.recognise.scoring.x_trapezoid_weights__mutmut_8":
+        "`weights[:-1] += gaps / 2` -> `=`: weights starts at zeros, so the first update is the same either "
+        "way",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")

@@ -688,3 +688,19 @@ def test_worst_window_mean_of_a_log_that_starts_late() -> None:
     values = np.array([0.0, 0.0, -4.0, 0.0, 0.0])
     assert scoring.worst_window_mean(times, values, 5.0) == pytest.approx(-1.0)     # shorter: the whole mean
     assert scoring.worst_window_mean(times, values, 0.5) == pytest.approx(-1.6)
+
+
+def test_two_samples_share_their_one_gap() -> None:
+    np.testing.assert_array_equal(scoring.trapezoid_weights(np.array([1.0, 1.5])), [0.25, 0.25])
+
+
+def test_the_tight_and_flat_bars_are_inclusive() -> None:
+    loose2 = scoring.LOOSE_STD**2
+    at_bar = orientation_mixture([loose2, 1.0, 1.0])                       # exactly LOOSE_STD: still held
+    assert np.isfinite(scoring.tight_log_density(np.array([[1.0, 0.0, 0.0, 0.0]]), at_bar)).all()
+    mixture = orientation_mixture([math.radians(2) ** 2] * 3)
+    edge = np.array([[1.0, scoring.FLAT_ANGLE, 0.0, 0.0]])               # |r| exactly 120 degrees: scored
+    assert np.linalg.norm(edge[0, 1:]) == scoring.FLAT_ANGLE
+    assert scoring.tight_log_density(edge, mixture)[0] == pytest.approx(FLOOR)
+    far_mean = orientation_mixture([math.radians(2) ** 2] * 3, [scoring.FLAT_ANGLE, 0.0, 0.0])
+    assert np.isfinite(scoring.tight_log_density(np.array([[1.0, 2.0, 0.0, 0.0]]), far_mean)).all()
