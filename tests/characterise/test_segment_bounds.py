@@ -271,11 +271,13 @@ def test_without_rips_there_is_no_anchor_to_normalise_to() -> None:
 
 
 def test_the_roll_of_an_object_frame_segment_follows_the_box_as_it_was_at_the_pieces_start() -> None:
-    # the box turns 90 degrees about world y at t = 3 (R e_x = -e_z, R e_z = e_x): a piece from sample 5 along
-    # world +y bowing up is, in the turned box, along +y bowing towards -x: lateral (+y once the chord is +x)
+    # the box turns 90 degrees about world y at t = 3 (R e_x = -e_z, R e_z = e_x), and back at t = 8: a piece
+    # from sample 5 along world +y bowing up is, in the box turned as it was then, along +y bowing towards -x:
+    # lateral (+y once the chord is +x)
     half = np.sqrt(0.5)
-    box = FiducialTrack(np.array([0.0, 3.0]), np.zeros((2, 3)), np.array([[0.0, 0.0, 0.0, 1.0],
-                                                                           [0.0, half, 0.0, half]]))
+    box = FiducialTrack(np.array([0.0, 3.0, 8.0]), np.zeros((3, 3)), np.array([[0.0, 0.0, 0.0, 1.0],
+                                                                                [0.0, half, 0.0, half],
+                                                                                [0.0, 0.0, 0.0, 1.0]]))
     s = np.linspace(0.0, 1.0, 6)[:, None]
     positions = np.vstack([np.zeros((5, 3)), s * [0.0, 0.1, 0.0] + s * (1 - s) * [0.0, 0.0, 0.04]])
     one = demo(positions, {"box": box})

@@ -457,9 +457,9 @@ def test_a_turning_frame_fiducial_is_read_at_each_sample_of_the_rest() -> None:
     # a turns from 0 to 20 degrees at t = 0.25: the rest's samples 0-2 see 0, samples 3-4 see 20
     turning = {"a": FiducialTrack(np.array([0.0, 0.25]), np.zeros((2, 3)), np.array([z_turn(0.0), z_turn(20.0)])),
                "b": FiducialTrack.fixed([0.06, 0.0, 0.0])}
-    turns = [60.0, 60.0, 60.0, 51.0, 60.0, 31.0, 30.0, 30.0, 30.0, 30.0, 30.0]
+    turns = [31.0, 60.0, 60.0, 55.0, 60.0, 31.0, 30.0, 30.0, 30.0, 30.0, 30.0]
     model = oriented_model(frame="a")
-    # in a's frame: 60, 60, 60, 31, 40 -> 1 degree from the RIP's 30 at sample 3
+    # in a's frame: 31, 60, 60, 35, 40 -> 1 degree from the RIP's 30 at sample 0 (5 at sample 3)
     assert scoring.rip_orientation_errors(model, rest_demo(turns, turning), [1, 10])[0] == pytest.approx(
         math.radians(1.0))
 
@@ -624,8 +624,9 @@ def test_segment_pieces_in_a_turning_objects_frame_and_a_tail_of_no_duration() -
     from ripcli.core.frames import OBJECT
 
     half = math.sqrt(0.5)
-    # a is upright until t = 0.1, then turned 90 degrees about world x (its y = world z)
-    a = FiducialTrack(np.array([0.0, 0.1]), np.zeros((2, 3)), np.array([[0.0, 0.0, 0.0, 1.0], [half, 0, 0, half]]))
+    # a is upright until t = 0.1, then turned 90 degrees about world x (its y = world z), upright again from 0.5
+    a = FiducialTrack(np.array([0.0, 0.1, 0.5]), np.zeros((3, 3)), np.array([[0.0, 0.0, 0.0, 1.0], [half, 0, 0, half],
+                                                                             [0.0, 0.0, 0.0, 1.0]]))
     s = np.linspace(0.0, 1.0, 9)[:, None]
     positions = np.vstack([np.zeros((2, 3)), s * [0.1, 0.0, 0.0] + s * (1 - s) * [0.0, 0.0, 0.04]])  # 11 samples
     demo = Demonstration(np.arange(11) * 0.1, positions, {"a": a})
