@@ -57,7 +57,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         md += ["Targets not scored yet (no stored run): " + ", ".join(f"`{m}`" for m in not_run) + ".", ""]
     survivors = [(m, name) for m, r in scored.items() for name in r["survivors"]]
     if survivors:
-        md += ["Surviving mutants (`mutmut show NAME` in bench/out/mutation/tree; equivalent ones say why):", ""]
+        md += ["Surviving mutants (their diffs: bench/out/mutation/<module>.survivors.txt; equivalent ones say why):",
+               ""]
         md += [f"- `{name}`" + (f": equivalent, {mutation.EQUIVALENT[name]}" if name in mutation.EQUIVALENT else "")
                for _, name in survivors[:60]]
         if len(survivors) > 60:
