@@ -273,6 +273,14 @@ EQUIVALENT: dict[str, str] = {
     "ripcli.recognise.scoring.x_trapezoid_weights__mutmut_8":
         "`weights[:-1] += gaps / 2` -> `=`: weights starts at zeros, so the first update is the same either "
         "way",
+    "ripcli.recognise.scoring.x_segment_pieces__mutmut_71":
+        "the end anchor passed for a segment without an end RIP: such a segment has a start RIP (segmentation"
+        " refuses a model without RIPs), and a TRANSLATE piece shifts to its start",
+    "ripcli.recognise.scoring.x_segment_pieces__mutmut_85":
+        "the piece's length passed for a TRANSLATE piece too: its length is 1.0, the scale aligned_times uses"
+        " for None",
+    "ripcli.recognise.scoring.x_worst_window_mean__mutmut_77":
+        "the placeholder divisor of an empty window 1.0 -> 2.0: such windows are dropped by means[spans > 0]",
 }
 
 STATUS = re.compile(r"^\s*(?P<name>[\w.]+__mutmut_\d+): (?P<status>[\w ]+?)\s*$")

@@ -429,10 +429,10 @@ def test_rip_orientation_errors_need_one_sample_per_rip_and_read_every_rip() -> 
 
 
 def test_the_rest_is_found_around_the_match_wherever_the_trace_is() -> None:
-    far = rest_demo(TURNS)
+    far = rest_demo([34.0, 42.0, 50.0, 45.0, 38.0, 31.0, 30.0, 30.0, 30.0, 30.0, 30.0])
     far = Demonstration(far.times, far.positions + [1.0, 2.0, 0.5], far.fiducials, orientations=far.orientations)
     model = oriented_model()
-    assert scoring.rip_orientation_errors(model, far, [2, 10])[0] == pytest.approx(math.radians(6.0))
+    assert scoring.rip_orientation_errors(model, far, [2, 10])[0] == pytest.approx(math.radians(4.0))
     # the rest's least angle at its first sample (34 degrees at sample 0), and a rest running to the end
     turns = [34.0, 42.0, 50.0, 45.0, 38.0, 31.0, 30.0, 30.0, 30.0, 30.0, 30.0]
     assert scoring.rip_orientation_errors(model, rest_demo(turns), [2, 10])[0] == pytest.approx(math.radians(4.0))
@@ -544,8 +544,9 @@ def test_the_orientation_term_widens_time_and_shifts_within_two_duration_stds() 
     best = np.nanmax([conditional_tight_reference(rows + [shift, 0, 0, 0], mean, widened, inflation)
                       for shift in np.linspace(-band, band, 9)], axis=0)
     assert np.ptp(best) > 1 and best.max() > FLOOR + 10
-    assert scoring.segment_orientation_term(model, demo, anchors, 0.3) == pytest.approx(
-        brute_worst_window(times, best, 0.3), rel=1e-6)
+    for window in (0.3, 0.8, 5.0):                               # the worst stretch, and the whole log
+        assert scoring.segment_orientation_term(model, demo, anchors, window) == pytest.approx(
+            brute_worst_window(times, best, window), rel=1e-9)
 
 
 def test_the_orientation_term_reads_every_oriented_segment() -> None:
@@ -705,3 +706,31 @@ def test_the_tight_and_flat_bars_are_inclusive() -> None:
     assert scoring.tight_log_density(edge, mixture)[0] == pytest.approx(FLOOR)
     far_mean = orientation_mixture([math.radians(2) ** 2] * 3, [scoring.FLAT_ANGLE, 0.0, 0.0])
     assert np.isfinite(scoring.tight_log_density(np.array([[1.0, 2.0, 0.0, 0.0]]), far_mean)).all()
+
+
+def test_log_piece_normalisation_keeps_the_segments_roll_reference_and_kind() -> None:
+    # a chord along world y; the segment's roll refers to world +x: a point off the chord in x is on the
+    # third axis (with world up it would be lateral)
+    mixture = oriented_model().segments[0].mixture
+    start, end, point = np.array([0.0, 0.2, 0.0]), np.array([0.0, 0.3, 0.0]), np.array([[0.01, 0.25, 0.0]])
+    full = SegmentModel(0, 1, FULL, 2.0, 0.1, mixture, reference=np.array([1.0, 0.0, 0.0]))
+    got = scoring.log_piece_normalisation(full, start, end).apply(point)[0]
+    assert got[0] == pytest.approx(0.5) and abs(got[2]) == pytest.approx(0.01) and got[1] == pytest.approx(0.0,
+                                                                                                          abs=1e-12)
+    upright = np.eye(3)
+    got = scoring.log_piece_normalisation(full, start, end, upright).apply(point)[0]
+    assert abs(got[2]) == pytest.approx(0.01) and got[1] == pytest.approx(0.0, abs=1e-12)
+    translate = SegmentModel(0, 1, TRANSLATE, 2.0, 0.1, mixture)
+    np.testing.assert_allclose(scoring.log_piece_normalisation(translate, start, end).apply(point),
+                               [[0.01, 0.05, 0.0]], atol=1e-12)
+
+
+def test_worst_window_mean_skips_stretches_with_nothing_scored() -> None:
+    times = np.arange(20) * 0.1
+    values = np.full(20, 2.0)
+    values[5:15] = np.nan                                     # a second with nothing held
+    values[16] = 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        got = scoring.worst_window_mean(times, values, 0.5)
+    assert got == pytest.approx(brute_worst_window(times, values, 0.5)) and got > 1.0
