@@ -456,6 +456,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         tree = OUT / "tree"
         tree.mkdir(parents=True, exist_ok=True)
+        seen = content_hash(module, tests)  # what the copy holds (a file edited during the run is not in it)
         prepare({module: tests}, tree)
         again, before = None, stored.get("runs", {}).get(module)
         if args.again:
@@ -486,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
         statuses.update(found)
         runs[module] = {"commit": commit if again is None else before["commit"], "seconds": round(took, 1),
                         "tests": tests, "survivors_rerun_at": commit if again is not None else None,
-                        "hash": content_hash(module, tests), "stale": False}
+                        "hash": seen, "stale": seen != content_hash(module, tests)}
         # written after every module, so a long run stopped part-way keeps the modules it finished
         write_results(commit, runs, statuses)
     seconds = sum(r["seconds"] for r in runs.values())
