@@ -443,10 +443,16 @@ def time_tolerant_log_density(rows: FloatArray, mixture: GaussianMixture, inflat
 
 def orientation_inflation(model: BehaviourModel) -> float:
     """The factor on a segment orientation's variances for a new log: ``matching.rip_tolerance``'s bound
-    on a new demonstration's squared distance, per axis, from the spread of N demonstrations in 3
-    dimensions, (N + 1) 3 / chi2_{1-c}(3 (N - 1)) (4.0 from 6 demonstrations, 2.2 from 20)."""
+    on a new demonstration's squared distance from the spread of N demonstrations in 3 dimensions, taken
+    per axis of that distance, (N + 1) / chi2_{1-c}(3 (N - 1)) (1.34 from 6 demonstrations), and never
+    below 1 (the fit's own variances: from 10 demonstrations on the bound is under 1 and would narrow them).
+
+    Not the full per-axis factor 3 (N + 1) / chi2 (4.0 from 6), which bounds a new point's variance
+    against the per-axis estimate: measured on the pour bench (5 seeds x 12 held-out logs per variant),
+    it accepts every correct pour but lets 60-degree wobbles through (AUC 0.944, 5/12 accepted at seed 1)
+    where this factor keeps AUC >= 0.993 (docs/design.md, "The tool's orientation in recognition")."""
     n = demonstration_count(model)
-    return rip_tolerance(1.0, n, 3, floor=0.0) ** 2 / 3.0
+    return max(1.0, rip_tolerance(1.0, n, 3, floor=0.0) ** 2 / 3.0)
 
 
 def worst_window_mean(times: FloatArray, values: FloatArray, window: float) -> float:
