@@ -17,7 +17,7 @@ from ripcli.core.alignment import ALIGNMENTS
 LOO_REFITS = ("warm", "full", "downdate")
 NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
 COVARIANCES = ("select", "full")
-SELECTIONS = ("loo", "loo-1se", "bic")
+SELECTIONS = ("loo", "loo-1se", "loo-lean", "loo-flat", "bic")
 EMS = ("default", "literal")  # literal: section 2.1.4 as written (segment_fit.fit_segment)
 
 
@@ -41,7 +41,9 @@ class CharacteriseConfig:
     #                                (choose_normalisation); "full": the paper's FULL wherever the ends allow
     selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
     #                                 likelihood (>= 3 demonstrations; fewer: BIC); "loo-1se": the same, the
-    #                                 size by the one-standard-error rule (gmm.held_out_size); "bic": BIC alone
+    #                                 size by the one-standard-error rule (gmm.held_out_size); "loo-lean" /
+    #                                 "loo-flat": every double priced 0.25 / 2 held-out nats per demonstration,
+    #                                 structures by majority vote (segment_fit.DOUBLE_COST); "bic": BIC alone
     routes: bool = True             # fit the routes of a segment apart (characterise.routes, docs/design.md
     #                                 "Routes"); False: the paper's one mixture over all pieces
     templates: tuple[str, ...] = ("displacement", "pair")

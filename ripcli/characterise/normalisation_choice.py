@@ -16,7 +16,7 @@ from ripcli import gmm
 from ripcli.characterise.calibration import warm_refit
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.rip_search import RelationalInterestPoint
-from ripcli.characterise.segment_fit import MIN_LOO_PIECES, fit_segment, physical_floor
+from ripcli.characterise.segment_fit import MIN_LOO_PIECES, SIZE_RULE, fit_segment, physical_floor
 from ripcli.characterise.segmentation import segment_samples
 from ripcli.core.arrays import FloatArray
 from ripcli.core.normalisation import FULL, TRANSLATE, Segment, Subtrajectory, piece_normalisation
@@ -53,7 +53,7 @@ def normalisation_choosable(segment: Segment, config: CharacteriseConfig, frame:
     in the world's frame (``frame`` None), and the leave-one-out selection with the physical floor on
     >= MIN_LOO_PIECES demonstrations (the held-out likelihoods it compares)."""
     return (config.normalisation == "select" and segment.kind == FULL and frame is None
-            and config.selection in ("loo", "loo-1se") and config.covariance_floor is None
+            and config.selection in SIZE_RULE and config.covariance_floor is None
             and len(segment.pieces) >= MIN_LOO_PIECES)
 
 

@@ -23,6 +23,19 @@ from ripcli.gmm import MixtureFit, fit_mixture
 
 MIN_LOO_PIECES = 3  # leave-one-out selection needs >= 2 demonstrations left to fit
 MIN_SEGMENT_SAMPLES = 8  # fewer resampled points than this cannot support a mixture over 3-4 features
+# the leave-one-out selections' size rules; "loo-lean" and "loo-flat" price every double in held-out nats
+# per demonstration (gmm.held_out_size "per-double") and vote structures by majority (docs/design.md,
+# "Size against the number of demonstrations: where the doubles go")
+SIZE_RULE = {"loo": "best", "loo-1se": "one-se", "loo-lean": "per-double", "loo-flat": "per-double"}
+DOUBLE_COST = {"loo-lean": 0.25, "loo-flat": 2.0}  # nats of held-out likelihood per demonstration a double
+ROUTE_EVIDENCE_PIECES = 3  # loo-lean/flat: a route's criterion counts at most this many pieces' rows
+
+
+def selection_options(config: CharacteriseConfig) -> dict:
+    """``fit_mixture``'s size_rule, double_cost and structure_vote for ``config.selection`` (a loo one)."""
+    cost = DOUBLE_COST.get(config.selection, 0.0)
+    return {"size_rule": SIZE_RULE.get(config.selection, "best"), "double_cost": cost,
+            "structure_vote": "majority" if cost else "all-but-one"}
 
 
 def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, index: int = 0,
@@ -42,26 +55,33 @@ def fit_segment(segment: Segment, config: CharacteriseConfig, rng: np.random.Gen
             # a route is sized by the criterion over every resampled row, never by leave-one-out
             # (its few demonstrations differ in timing; docs/design.md, "Routes")
             within = replace(config, observation_interval=None)
-            return fit_routes(segment, labels, lambda part, part_rng: _fit_pieces(part, within, part_rng, loo=False),
+            return fit_routes(segment, labels,
+                              lambda part, part_rng: _fit_pieces(part, within, part_rng, loo=False, route=True),
                               rng, config)
     return _fit_pieces(segment, config, rng)
 
 
 def _fit_pieces(segment: Segment, config: CharacteriseConfig, rng: np.random.Generator, *,
-                loo: bool = True) -> MixtureFit:
+                loo: bool = True, route: bool = False) -> MixtureFit:
     """Section 2.1.4's fit of one group of pieces (a segment, or one of its routes): leave-one-out
-    selection (``config.selection``, ``loo``, >= MIN_LOO_PIECES pieces), else the criterion."""
+    selection (``config.selection``, ``loo``, >= MIN_LOO_PIECES pieces), else the criterion. A route
+    (``route``) under a priced selection ("loo-lean", "loo-flat") counts at most ROUTE_EVIDENCE_PIECES
+    pieces' rows as its criterion's evidence: more demonstrations of one route are more rows of the
+    same curve, not more of its shape."""
     samples = segment_samples(segment, config.samples_per_segment)
     if config.covariance_floor is not None:  # the relative floor, every resampled row an observation
         return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
                            min_eigenvalue=config.covariance_floor, covariance=config.covariance)
     groups = None
-    if loo and config.selection in ("loo", "loo-1se") and len(segment.pieces) >= MIN_LOO_PIECES:
+    if loo and config.selection in SIZE_RULE and len(segment.pieces) >= MIN_LOO_PIECES:
         groups = np.repeat(np.arange(len(segment.pieces)), config.samples_per_segment)
+    evidence = independent_observations(segment, config)
+    if route and config.selection in DOUBLE_COST:
+        evidence = min(evidence, float(ROUTE_EVIDENCE_PIECES * config.samples_per_segment))
     return fit_mixture(samples, rng=rng, max_outer=config.iterations, max_em=config.em_iterations,
-                       floor=physical_floor(segment, config), n_effective=independent_observations(segment, config),
+                       floor=physical_floor(segment, config), n_effective=evidence,
                        covariance=config.covariance, groups=groups,
-                       size_rule="one-se" if config.selection == "loo-1se" else "best")
+                       **(selection_options(config) if groups is not None else {}))
 
 
 LITERAL_EIGENVALUE_FLOOR = 1e-2  # step 3's "some minimum" on every eigenvalue, in standardised units

@@ -45,7 +45,7 @@ import numpy as np
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.entry import Characterisation
 from ripcli.characterise.rip_search import template_features
-from ripcli.characterise.segment_fit import physical_floor
+from ripcli.characterise.segment_fit import SIZE_RULE, physical_floor, selection_options
 from ripcli.characterise.segmentation import segment_samples
 from ripcli.core.demonstration import Demonstration, speeds_at
 from ripcli.core.frames import roll_reference
@@ -288,8 +288,8 @@ def _updated_segment(index: int, segment: SegmentModel, stats: SegmentStatistics
         groups = np.repeat(np.arange(stats.n + len(pieces)), n_rows)  # one group per (drawn or new) piece
         fit = fit_mixture(X, rng=rng, max_outer=config.iterations, max_em=config.em_iterations, floor=stats.floor,
                           covariance=config.covariance,
-                          groups=groups if config.selection in ("loo", "loo-1se") else None,
-                          size_rule="one-se" if config.selection == "loo-1se" else "best")
+                          groups=groups if config.selection in SIZE_RULE else None,
+                          **(selection_options(config) if config.selection in SIZE_RULE else {}))
         mixture, how = fit.mixture, "refit"
         total = mixture_statistics(X, mixture)
         routes = _route_of(segment, mixture)

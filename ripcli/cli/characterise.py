@@ -58,10 +58,13 @@ from ripcli.io.model_file import checked_model_text
 @click.option("--max-doubles", default=None, type=click.IntRange(min=1),
               help="Most doubles the model may hold (paper section 4): components go where they buy the "
                    "most likelihood; at least the RIPs plus one component per segment.  [default: no limit]")
-@click.option("--selection", default="loo", show_default=True, type=click.Choice(["loo", "loo-1se", "bic"]),
+@click.option("--selection", default="loo", show_default=True,
+              type=click.Choice(["loo", "loo-1se", "loo-lean", "loo-flat", "bic"]),
               help="How each segment's components and covariance structures are chosen: by leave-one-"
                    "demonstration-out likelihood (with >= 3 demonstrations; loo-1se: the smallest size within "
-                   "one standard error of the best) or by BIC alone.")
+                   "one standard error of the best; loo-lean / loo-flat: every double must buy 0.25 / 2 nats "
+                   "of held-out likelihood per demonstration, so the size grows less with the number of "
+                   "demonstrations) or by BIC alone.")
 @click.option("--covariance", default="select", show_default=True, type=click.Choice(["select", "full"]),
               help="Covariances: full or block-diagonal per component, as the selection finds; full: the paper's.")
 @click.option("--normalisation", default="select", show_default=True, type=click.Choice(["select", "full"]),

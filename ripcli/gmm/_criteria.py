@@ -152,8 +152,13 @@ def select_structure(X: FloatArray, mixture: GaussianMixture, *, min_eigenvalue:
     return GaussianMixture(*theta)
 
 
+StructureVote = Literal["all-but-one", "majority"]
+STRUCTURE_VOTES = ("all-but-one", "majority")
+
+
 def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMixture, *,
-                              min_eigenvalue: float | FloatArray) -> tuple[Blocks, ...]:
+                              min_eigenvalue: float | FloatArray,
+                              vote: StructureVote = "all-but-one") -> tuple[Blocks, ...]:
     r"""Each component's block structure by leave-one-group-out likelihood, responsibilities held fixed.
 
     With the responsibilities r of ``mixture`` fixed, components decouple: for every group g (a
@@ -165,7 +170,15 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
     linear in the rows: the other groups' moments come from the per-group sufficient statistics
     (:func:`group_statistics`, downdated as in :func:`downdated_m_step`), each row is scored once per
     structure; K x groups x 15 small factorisations for D = 4.
+
+    ``vote`` is how many groups a coarser structure must win on: "all-but-one" (G - 1, the default),
+    or "majority" (at least half). G - 1 of G is a bar that rises with the number of demonstrations
+    (2 of 3, 11 of 12): with more demonstrations the full covariance wins by default, and the model
+    grows by its couplings alone (docs/design.md, "Size against the number of demonstrations:
+    where the doubles go"); at G = 3 the two votes agree.
     """
+    if vote not in STRUCTURE_VOTES:
+        raise ValueError(f"`vote` must be one of {', '.join(STRUCTURE_VOTES)}, got {vote!r}.")
     samples = check_samples(X, mixture.n_features)
     labels = group_labels(groups, len(samples))
     d = mixture.n_features
@@ -194,7 +207,8 @@ def cross_validated_structure(X: FloatArray, groups: object, mixture: GaussianMi
         else:  # the same (K, P, m) and (m, K) layouts as the copies above
             scores, weights = log_n[g], resp[g * blocks[1]:(g + 1) * blocks[1]]
         per_group[g] = np.einsum("kpj,jk->kp", scores, weights)
-    agreed = (per_group > per_group[..., :1]).sum(axis=0) >= n_groups - 1  # (K, P): beats full on G - 1 groups
+    wins = (per_group > per_group[..., :1]).sum(axis=0)  # (K, P): groups on which P beats full
+    agreed = wins >= n_groups - 1 if vote == "all-but-one" else 2 * wins >= n_groups
     agreed[:, 0] = True  # the full covariance is always a candidate
     total = np.where(agreed, per_group.sum(axis=0), -np.inf)
     return tuple(partitions[int(b)] for b in np.argmax(total, axis=1))

@@ -21,7 +21,14 @@ from numpy.typing import NDArray
 
 from ripcli.core.arrays import FloatArray
 from ripcli.errors import ConvergenceWarning
-from ripcli.gmm._criteria import CRITERIA, Criterion, cross_validated_structure, select_structure
+from ripcli.gmm._criteria import (
+    CRITERIA,
+    STRUCTURE_VOTES,
+    Criterion,
+    StructureVote,
+    cross_validated_structure,
+    select_structure,
+)
 from ripcli.gmm._em import check_iteration_options, em_arrays
 from ripcli.gmm._floor import check_floor, floor_structured
 from ripcli.gmm._loo import check_groups, downdated_held_out, group_labels, label_statistics
@@ -31,6 +38,7 @@ from ripcli.gmm._mixture import (
     block_masks,
     check_samples,
     column_scaling,
+    free_parameters,
     log_density,
     parameters_per_component,
     posterior,
@@ -143,11 +151,12 @@ class _Best:
     per_group: FloatArray | None = None  # held-out mean log-likelihood per sample of each group, X's units
 
 
-SizeRule = Literal["best", "one-se"]
-SIZE_RULES = ("best", "one-se")
+SizeRule = Literal["best", "one-se", "per-double"]
+SIZE_RULES = ("best", "one-se", "per-double")
 
 
-def held_out_size(per_group: dict[int, FloatArray], rule: SizeRule = "best") -> int:
+def held_out_size(per_group: dict[int, FloatArray], rule: SizeRule = "best", *,
+                  doubles: dict[int, int] | None = None, observations: float = 1.0, cost: float = 0.0) -> int:
     """The number of components a leave-one-group-out selection keeps, from every size's held-out scores.
 
     ``per_group`` maps a size to its held-out mean log-likelihood per sample of each group (G,).
@@ -158,6 +167,14 @@ def held_out_size(per_group: dict[int, FloatArray], rule: SizeRule = "best") -> 
     the standard error as well as adding evidence, so the rule trims the components that buy less
     than the groups' own variety, not a fixed share (docs/design.md, "Size against the number of
     demonstrations", has the measurements).
+
+    "per-double": each stored double must buy ``cost`` nats of held-out likelihood per demonstration:
+    the size of the highest mean x ``observations`` (the independent observations a group holds, so
+    the mean per sample becomes nats per demonstration) - ``cost`` x ``doubles[size]`` (its free
+    parameters; ties: the smaller). The price is in the units of one new demonstration, not of the
+    rows fitted, so more demonstrations of one behaviour buy a component only where it predicts the
+    next demonstration better by its price: a size that converges with the number of
+    demonstrations, at what the behaviour's shape needs (docs/design.md, "where the doubles go").
     """
     if rule not in SIZE_RULES:
         raise ValueError(f"`size_rule` must be one of {', '.join(SIZE_RULES)}, got {rule!r}.")
@@ -165,6 +182,10 @@ def held_out_size(per_group: dict[int, FloatArray], rule: SizeRule = "best") -> 
     top = max(means, key=lambda size: (means[size], -size))
     if rule == "best":
         return top
+    if rule == "per-double":
+        if doubles is None or not (math.isfinite(cost) and cost > 0) or not observations > 0:
+            raise ValueError("`size_rule='per-double'` needs the doubles of every size and a cost > 0.")
+        return max(means, key=lambda size: (means[size] * observations - cost * doubles[size], -size))
     scores = per_group[top]
     error = float(np.std(scores, ddof=1)) / math.sqrt(len(scores)) if len(scores) > 1 else 0.0
     return min(size for size, mean in means.items() if mean >= means[top] - error)
@@ -191,7 +212,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
                 accelerate: bool = True, callback: Callable[[FitProgress], None] | None = None,
                 floor: FloatArray | None = None, n_effective: float | None = None,
                 covariance: Literal["full", "select"] = "full", groups: object | None = None,
-                keep: Literal["best", "last"] = "best", size_rule: SizeRule = "best") -> MixtureFit:
+                keep: Literal["best", "last"] = "best", size_rule: SizeRule = "best", double_cost: float = 0.0,
+                structure_vote: StructureVote = "all-but-one") -> MixtureFit:
     r"""The split/merge EM of section 2.1.4: fit a Gaussian mixture of unknown size to X (S, D).
 
     Each column is standardised (mean 0, std 1; a constant column keeps std 1) and the result mapped
@@ -247,7 +269,9 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
     its held-out likelihood below another size's, that size is refined in turn, until the best is
     refined). ``size_rule`` (with ``groups``) is how the size is read from the held-out scores:
     "best", the highest mean; "one-se", the smallest within one standard error of it
-    (:func:`held_out_size`). The
+    (:func:`held_out_size`); "per-double", the highest held-out likelihood per demonstration less
+    ``double_cost`` nats per free parameter (n_effective / groups observations a group). ``structure_vote``
+    is :func:`cross_validated_structure`'s ``vote``. The
     criterion reported is then -2 n_effective x that held-out mean log-likelihood (``criterion_name``
     "loo"), so lower is still better.
 
@@ -277,6 +301,10 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         raise ValueError(f"`patience` must be an integer >= 1 or None, got {patience!r}.")
     if size_rule not in SIZE_RULES:
         raise ValueError(f"`size_rule` must be one of {', '.join(SIZE_RULES)}, got {size_rule!r}.")
+    if (size_rule == "per-double") != (double_cost != 0.0) or not (math.isfinite(double_cost) and double_cost >= 0):
+        raise ValueError(f"`double_cost` must be > 0 with size_rule='per-double' and 0 otherwise, got {double_cost!r}.")
+    if structure_vote not in STRUCTURE_VOTES:
+        raise ValueError(f"`structure_vote` must be one of {', '.join(STRUCTURE_VOTES)}, got {structure_vote!r}.")
     if criterion not in CRITERIA:
         raise ValueError(f"`criterion` must be one of {sorted(CRITERIA)}, got {criterion!r}.")
     if covariance not in ("full", "select") or (covariance == "select" and criterion != "bic"):
@@ -372,7 +400,8 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
             chosen = candidate.standardised
             if covariance == "select":  # the blocks of the converged fit: the structured M-step, no EM yet
                 structures[size] = block_masks(
-                    cross_validated_structure(Z, labels, chosen, min_eigenvalue=min_eigenvalue), samples.shape[1])
+                    cross_validated_structure(Z, labels, chosen, min_eigenvalue=min_eigenvalue, vote=structure_vote),
+                    samples.shape[1])
                 chosen = GaussianMixture(chosen.weights, chosen.means,
                                          floor_structured(chosen.covariances, structures[size], min_eigenvalue))
             return _loo_candidate(Z, labels, chosen, candidate, evidence, min_eigenvalue, scale, offset)
@@ -402,7 +431,9 @@ def fit_mixture(X: FloatArray, *, rng: np.random.Generator, max_outer: int = 45,
         def chosen() -> _Best:
             if size_rule == "best":  # the held-out criterion's minimum, as before the rule was an option
                 return min(per_size.values(), key=lambda b: b.value)
-            return per_size[held_out_size({k: b.per_group for k, b in per_size.items()}, size_rule)]
+            return per_size[held_out_size({k: b.per_group for k, b in per_size.items()}, size_rule,
+                                          doubles={k: free_parameters(b.in_units) for k, b in per_size.items()},
+                                          observations=evidence / (int(labels.max()) + 1), cost=double_cost)]
 
         best = chosen()
         while covariance == "select" and best.in_units.n_components in structures:
