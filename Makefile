@@ -5,10 +5,10 @@ PY     := $(VENV)/bin/python
 RIPCLI := $(VENV)/bin/ripcli
 DEMO   := demo-out
 
-.PHONY: help demo test test-slow lint bench bench-quick bench-smoke mutation fixtures clean
+.PHONY: help demo test test-slow lint bench bench-quick bench-smoke bench-hour mutation fixtures clean
 
 help:
-	@echo "make demo | test | test-slow | lint | bench | bench-quick | bench-smoke | mutation | fixtures | clean"
+	@echo "make demo | test | test-slow | lint | bench | bench-quick | bench-smoke | bench-hour | mutation | fixtures | clean"
 
 $(VENV)/.core: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +38,10 @@ lint: $(VENV)/.test
 # the full report: every section in one run, docs/benchmarks.json and the markdown rendered from it
 bench: $(VENV)/.bench
 	$(PY) -m bench.run --out docs/benchmarks.md
+
+# every command on 1-hour traces (3.6 M samples; 20-40 min): bench/memory-hour.json, which `memory` renders
+bench-hour: $(VENV)/.bench
+	$(PY) -m bench.bench_memory --hour
 
 # quick runs never write docs/: bench/out/quick.md and .json
 bench-quick: $(VENV)/.bench

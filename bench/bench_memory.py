@@ -9,7 +9,12 @@ that runs only that command. Bytes per sample is the growth of the peak between 
 input samples, so the interpreter's and the libraries' baseline cancels; characterise reads three
 takes, so its input is 3n samples. Goal: every command <= 100 B/sample.
 
-``--hour`` (script only) also runs a 1-hour trace (3.6 M samples) against the 400 MB goal.
+``--hour`` (``python -m bench.bench_memory --hour``, or ``make bench-hour``) runs every command on
+1-hour takes (3.6 M samples at 1 kHz; characterise on three of them) against the 400 MB goal and stores
+the result in HOUR_FILE (bench/memory-hour.json, tracked, with the commit it measured); the ``memory``
+section renders that file as its "1-hour trace" table and goal, or says it was never run. It is not
+part of ``make bench``: it costs about 20-40 min (writing the takes, then replay of a CSV and of an
+MCAP, characterise, recognise, each in a child process; see the table's seconds).
 """
 
 from __future__ import annotations
@@ -25,6 +30,8 @@ import numpy as np
 
 GOAL_BYTES = 100.0   # per input sample, over the baseline
 GOAL_HOUR_MB = 400.0  # a 1-hour trace at 1 kHz, each command
+HOUR_SAMPLES = 3_600_000
+HOUR_FILE = Path(__file__).resolve().parent / "memory-hour.json"
 RATE = 1000.0        # Hz
 TAKES = 3
 
@@ -131,7 +138,11 @@ def run(quick: bool = False) -> dict:
         ok = ok and all(code in (0, 3) for *_, code in points)  # 3: recognise's "not recognised"
         cells = " | ".join(f"{n:,} | {mb:.0f} | {s:.1f} | {code}" for n, mb, s, code in points)
         lines.append(f"| {name} | {cells} | {per:.0f} |")
+    hour_lines, hour_met = hour_table()
+    lines += ["", *hour_lines]
     return {
+        "goals": [(f"a 1-hour trace at 1 kHz ({HOUR_SAMPLES:,} samples) replays, characterises (with two more "
+                   f"like it) and is recognised in <= {GOAL_HOUR_MB:g} MB peak each", hour_met)],
         "title": "Memory per input sample",
         "goal": f"every command <= {GOAL_BYTES:g} B/sample of peak memory (growth {sizes[0]:.0e} -> {sizes[1]:.0e})",
         "met": bool(ok and worst <= GOAL_BYTES),
@@ -143,17 +154,56 @@ def run(quick: bool = False) -> dict:
 
 def hour(folder: Path) -> dict[str, tuple[int, float, float, int]]:
     """Each command on 1-hour takes (3.6 M samples at 1 kHz)."""
-    return {name: points[0] for name, points in measure((3_600_000,), folder).items()}
+    return {name: points[0] for name, points in measure((HOUR_SAMPLES,), folder).items()}
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True, cwd=HOUR_FILE.parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def store_hour(found: dict[str, tuple[int, float, float, int]], path: Path = HOUR_FILE) -> dict:
+    """The 1-hour result as HOUR_FILE holds it (written atomically): rows, commit, date."""
+    document = {"commit": _commit(), "date": time.strftime("%Y-%m-%d", time.gmtime()), "goal_mb": GOAL_HOUR_MB,
+                "rows": [{"command": name, "input_samples": n, "peak_mb": round(mb, 1), "seconds": round(s, 1),
+                          "exit": code} for name, (n, mb, s, code) in found.items()]}
+    part = path.with_name(f".{path.name}.part")
+    part.write_text(json.dumps(document, indent=1) + "\n")
+    part.replace(path)
+    return document
+
+
+def hour_table(path: Path = HOUR_FILE) -> tuple[list[str], bool | None]:
+    """The "1-hour trace" table and its verdict (None: never run) from HOUR_FILE."""
+    if not path.is_file():
+        return [f"**1-hour trace:** not measured (run `python -m bench.bench_memory --hour`; it writes "
+                f"{path.name})."], None
+    document = json.loads(path.read_text())
+    met = all(row["peak_mb"] <= GOAL_HOUR_MB and row["exit"] in (0, 3) for row in document["rows"]
+              if row["command"] != "inspect")
+    lines = [f"**1-hour trace** ({HOUR_SAMPLES:,} samples at 1 kHz; characterise reads three such takes, fitted "
+             f"at 1 sample in 4: ripcli.characterise.fit_rate), measured at commit `{document['commit']}` on "
+             f"{document['date']} by `python -m bench.bench_memory --hour`:", "",
+             "| command | input samples | peak MB | s | exit | <= 400 MB |", "|---|---:|---:|---:|---:|---|"]
+    lines += [f"| {row['command']} | {row['input_samples']:,} | {row['peak_mb']:.0f} | {row['seconds']:.0f} | "
+              f"{row['exit']} | {'met' if row['peak_mb'] <= GOAL_HOUR_MB else 'NOT met'} |"
+              for row in document["rows"]]
+    if document.get("note"):
+        lines += ["", f"Note: {document['note']}."]
+    return lines, met
 
 
 def main(argv: list[str]) -> int:
     if "--hour" in argv:
         with tempfile.TemporaryDirectory(prefix="ripcli-bench-memory-") as tmp:
             found = hour(Path(tmp))
-        for name, (n, mb, seconds, code) in found.items():
-            print(f"{name}: {n:,} samples, peak {mb:.0f} MB, {seconds:.1f} s, exit {code}"
-                  f" - {'met' if mb <= GOAL_HOUR_MB else 'NOT met'} (<= {GOAL_HOUR_MB:g} MB)")
-        return 0
+        store_hour(found)
+        lines, met = hour_table()
+        print("\n".join(lines))
+        return 0 if met else 1
     result = run(quick="--quick" in argv)
     print(result["markdown"])
     return 0 if result["met"] else 1

@@ -22,6 +22,7 @@ import numpy as np
 
 from ripcli.api import fleet
 from ripcli.characterise import Characterisation, CharacteriseConfig, Progress, characterise
+from ripcli.characterise.fit_rate import MAX_FIT_SAMPLES, fit_stride, for_the_fit
 from ripcli.characterise.update import check_updatable_config, with_statistics
 from ripcli.errors import RipcliError, RipcliWarning
 from ripcli.io import mcap as mcap_io
@@ -35,7 +36,8 @@ __all__ = ["Fitting", "characterise_logs", "characterise_manifest", "file_sha256
 def characterise_logs(logs: Sequence[Path], *, name: str, seed: int, config: CharacteriseConfig,
                       output: Path | None = None, warn: Callable[[str], None] | None = None,
                       callback: Callable[[Progress], None] | None = None,
-                      sources: Sequence[str | Path] = (), updatable: bool = False) -> Characterisation:
+                      sources: Sequence[str | Path] = (), updatable: bool = False,
+                      max_fit_samples: int = MAX_FIT_SAMPLES) -> Characterisation:
     """Read the logs and characterise them: one model, the same whether alone or from a manifest.
 
     ``seed`` seeds every random choice (``np.random.default_rng(seed)``) and is kept in the provenance
@@ -44,13 +46,16 @@ def characterise_logs(logs: Sequence[Path], *, name: str, seed: int, config: Cha
     told about the logs (default: a RipcliWarning); ``callback`` hears characterise's Progress.
     ``sources``: the command's other inputs (the ``--logs-from`` list), which ``output`` must not name.
     ``updatable``: the model carries the statistics ``characterise --update`` needs (format 1.7).
+    ``max_fit_samples``: a log longer than this is fitted on 1 sample in k (ripcli.characterise.fit_rate),
+    decimated as it is read, so one log at full rate is in memory at a time.
     """
     if output is not None:
         check_output_path(output, [*logs, *sources])
         output_suffix(output, (".json",), "model")  # a mistyped `-o demo.mcap` must not replace a log
     if updatable:
         check_updatable_config(config)
-    result = _fit(logs, name=name, seed=seed, config=config, warn=warn or _warning, callback=callback)
+    result = _fit(logs, name=name, seed=seed, config=config, warn=warn or _warning, callback=callback,
+                  max_fit_samples=max_fit_samples)
     if updatable:
         result = replace(result, model=with_statistics(result, config))
     if output is not None:
@@ -59,13 +64,24 @@ def characterise_logs(logs: Sequence[Path], *, name: str, seed: int, config: Cha
 
 
 def _fit(logs: Sequence[Path], *, name: str, seed: int, config: CharacteriseConfig,
-         warn: Callable[[str], None], callback: Callable[[Progress], None] | None) -> Characterisation:
-    demos = [mcap_io.read_demonstration(path) for path in logs]
-    for path, demo in zip(logs, demos, strict=True):
+         warn: Callable[[str], None], callback: Callable[[Progress], None] | None,
+         max_fit_samples: int = MAX_FIT_SAMPLES) -> Characterisation:
+    demos, strides = [], []
+    for path in logs:  # one log at full rate at a time: a long one is decimated for the fit as it is read
+        demo = mcap_io.read_demonstration(path)
         if demo.metadata.get("salvaged"):
             warn(f"{path}: salvaged from a truncated recording ({demo.n_samples} samples, "
                  f"{demo.duration:.3f} s); it may end before the behaviour does")
-    provenance = {"logs": [{"file": path.name, "sha256": file_sha256(path)} for path in logs], "seed": seed}
+        fitted = for_the_fit(demo, max_fit_samples)
+        strides.append(fit_stride(demo.n_samples, max_fit_samples))
+        if fitted is not demo:
+            warn(f"{path}: {demo.n_samples:,} samples; the fit reads 1 sample in {strides[-1]} "
+                 f"({fitted.n_samples:,}, at most {max_fit_samples:,} a log)")
+        del demo
+        demos.append(fitted)
+    provenance = {"logs": [{"file": path.name, "sha256": file_sha256(path),
+                            **({"fit_stride": stride} if stride > 1 else {})}
+                           for path, stride in zip(logs, strides, strict=True)], "seed": seed}
     return characterise(demos, config, rng=np.random.default_rng(seed), name=name,
                         names=[str(p) for p in logs], provenance=provenance, callback=callback)
 

@@ -111,3 +111,34 @@ def test_recognising_a_long_log_grows_by_less_than_150_bytes_a_sample(tmp_path: 
 
     per_sample = growth(20_000, 200_000, run)
     assert per_sample < BOUND, f"recognise: {per_sample:.0f} B/sample"
+
+
+def test_reading_a_long_canonical_log_holds_each_sample_about_once(tmp_path: Path) -> None:
+    # the reader held the poses' identity orientations (32 B/sample) and the Demonstration copied the
+    # reader's times and positions: 110 B/sample at the read's peak (RSS, 1e6 samples), now ~50
+    import tracemalloc
+
+    n = 200_000
+    log = write_log(tmp_path / "long.mcap", n, seed=3)
+    tracemalloc.start()
+    try:
+        demo = mcap_io.read_demonstration(log)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert demo.n_samples == n and demo.orientations is None
+    assert peak / n < 75, f"read_demonstration: {peak / n:.0f} B/sample at its peak"  # data alone: 32
+
+
+@pytest.mark.slow
+def test_recognising_a_one_hour_trace_peaks_under_400_mb(tmp_path: Path) -> None:
+    # issue 29: a 1-hour trace at 1 kHz (3.6 M samples) recognised in <= 400 MB (431 MB before the reader
+    # stopped holding identity orientations and a second copy of the samples; 264 MB after)
+    takes = [str(stretched_line_drawing(tmp_path / f"take-{seed}.mcap", 3000, seed)) for seed in range(3)]
+    model = tmp_path / "model.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    subprocess.run([sys.executable, "-m", "ripcli", "-q", "characterise", *takes, "-o", str(model), "--seed", "0"],
+                   cwd=tmp_path, env=env, check=True, capture_output=True, timeout=600)
+    log = stretched_line_drawing(tmp_path / "hour.mcap", 3_600_000, seed=7)
+    peak = peak_bytes("recognise", str(log), "-m", str(model), cwd=tmp_path, codes=(0, 3))
+    assert peak <= 400 * 2**20, f"recognise of a 1-hour trace: {peak / 2**20:.0f} MB"

@@ -29,6 +29,8 @@ from ripcli.io import strict_json
 from ripcli.io.mcap.container import Content, Payloads, payload_batches
 from ripcli.io.mcap.schemas import POSE_IN_FRAME, POSES_IN_FRAME
 
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])  # x, y, z, w
+
 MAX_STAMP_SEC = MAX_NS // NS_PER_S  # the largest whole second of an int64 ns time
 
 _NUM = rb"(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)"
@@ -156,12 +158,14 @@ def strict_pose_json(path: Path, topic: str, payloads: list[bytes],
 def decode_pose_json(path: Path, topic: str, payloads: list[bytes] | Payloads, want_stamps: bool,
                      schema_name: str = POSE_IN_FRAME) -> tuple[FloatArray, IntArray | None, str, FloatArray | None]:
     """(positions, stamps, first frame, orientations or None): the fast decoder a batch at a time; the
-    strict one over every message if it declines any batch (and for a PosesInFrame stream)."""
+    strict one over every message if it declines any batch (and for a PosesInFrame stream). The fast
+    decoder gives None for the orientations when every pose's is exactly the identity (0, 0, 0, 1), what
+    a position-only log writes (``reader.tool_orientations`` reads None so)."""
     if schema_name != POSE_IN_FRAME:
         return strict_pose_json(path, topic, payloads, schema_name)  # type: ignore[arg-type]
     n = len(payloads)
     positions = np.empty((n, 3))
-    orientations = np.empty((n, 4))
+    orientations = None  # until a pose is not the identity: a position-only log's (n, 4) is never held
     stamps = np.empty(n, dtype=np.int64) if want_stamps else None
     frame_id, at = "", 0
     for batch in payload_batches(payloads):
@@ -169,7 +173,11 @@ def decode_pose_json(path: Path, topic: str, payloads: list[bytes] | Payloads, w
         if fast is None:
             return strict_pose_json(path, topic, payloads)
         positions[at:at + len(batch)] = fast[0]
-        orientations[at:at + len(batch)] = fast[2]
+        if orientations is None and not np.all(fast[2] == IDENTITY):
+            orientations = np.empty((n, 4))
+            orientations[:at] = IDENTITY
+        if orientations is not None:
+            orientations[at:at + len(batch)] = fast[2]
         if stamps is not None:
             stamps[at:at + len(batch)] = fast[1]
         if at == 0:

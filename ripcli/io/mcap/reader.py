@@ -27,7 +27,7 @@ from ripcli.core.units import MAX_NS, NS_PER_S
 from ripcli.errors import LogError, RipcliWarning
 from ripcli.io import strict_json
 from ripcli.io.mcap.container import POSE_SCHEMAS, TF_SCHEMAS, Content, load_content
-from ripcli.io.mcap.poses import decode_pose_cdr, decode_pose_json, decode_pose_protobuf
+from ripcli.io.mcap.poses import IDENTITY, decode_pose_cdr, decode_pose_json, decode_pose_protobuf
 from ripcli.io.mcap.schemas import (
     METADATA_NAME,
     POSE_IN_FRAME,
@@ -100,7 +100,9 @@ def tool_orientations(path: str | os.PathLike[str], log: PoseLog) -> FloatArray 
     identity); in a foreign one, the pose messages' unless every one is the identity or zero (the source
     measured none: ``ripcli.io.quaternions``). A zero, non-finite or non-unit one is a LogError naming
     the message."""
-    if log.orientations is None:
+    if log.orientations is None:  # none in the messages, or every one the identity (decode_pose_json)
+        if log.metadata and log.metadata.get(TOOL_ORIENTATION) is True and log.schema_name == POSE_IN_FRAME:
+            return np.tile(IDENTITY, (len(log.times_ns), 1))
         return None
     where = lambda i: f"{path}: message {i} on {log.topic}"  # noqa: E731
     if log.metadata:
@@ -320,8 +322,10 @@ def _n_dims(path: Path, metadata: Mapping[str, Any]) -> int:
 
 
 def pose_log_to_demonstration(path: str | os.PathLike[str], log: PoseLog, *, n_dims: int = 3,
-                              metadata: Mapping[str, Any] | None = None) -> Demonstration:
-    """A Demonstration from a PoseLog: times from the first sample, positions (n, n_dims) as logged."""
+                              metadata: Mapping[str, Any] | None = None, hand_over: bool = False) -> Demonstration:
+    """A Demonstration from a PoseLog: times from the first sample, positions (n, n_dims) as logged.
+    ``hand_over``: the caller drops ``log``, so its positions become the Demonstration's (made read-only,
+    not copied: a long log is held once)."""
     path = Path(path)
     positions = log.positions
     if n_dims == 2 and np.any(log.positions[:, 2] != 0):
@@ -337,8 +341,13 @@ def pose_log_to_demonstration(path: str | os.PathLike[str], log: PoseLog, *, n_d
         except ValueError as exc:
             raise LogError(f"{path}: fiducial {name!r} on /tf: {exc}") from exc
     tool = tool_orientations(path, log) if n_dims == 3 else None
+    times = (log.times_ns - start_ns).astype(np.float64)
+    times /= NS_PER_S  # in place: (t - t0) / 1e9 exactly as before, one float array made
+    times.setflags(write=False)  # read-only and owned: the Demonstration takes these arrays, not copies
+    if hand_over and n_dims == 3 and positions.flags.owndata:
+        positions.setflags(write=False)
     try:
-        return Demonstration(times=(log.times_ns - start_ns) / NS_PER_S, positions=positions[:, :n_dims],
+        return Demonstration(times=times, positions=positions if n_dims == 3 else positions[:, :n_dims],
                              fiducials=fiducials, start_ns=start_ns,
                              metadata=dict(log.metadata if metadata is None else metadata), orientations=tool)
     except ValueError as exc:
@@ -353,6 +362,6 @@ def read_demonstration(path: str | os.PathLike[str]) -> Demonstration:
     """
     path = Path(path)
     log = _scan(path, topic=None, salvage=False, canonical=True)
-    return pose_log_to_demonstration(path, log, n_dims=_n_dims(path, log.metadata))
+    return pose_log_to_demonstration(path, log, n_dims=_n_dims(path, log.metadata), hand_over=True)
 
 
