@@ -578,5 +578,6 @@ def test_a_position_only_log_stays_position_only(tmp_path: Path, rng: np.random.
     mcap_io.write_demonstration(path, demo)
     assert "tool_orientation" not in mcap_view(path)["metadata"]["ripcli.demonstration"]
     assert mcap_io.read_demonstration(path).orientations is None
-    assert mcap_io.read_pose_log(path).orientations is not None  # the identity poses, read ...
-    assert mcap_io.tool_orientations(path, mcap_io.read_pose_log(path)) is None  # ... and stood for nothing
+    # the identity poses are read and not held (issue 29: 32 B/sample of a long log), and stand for nothing
+    assert mcap_io.read_pose_log(path).orientations is None
+    assert mcap_io.tool_orientations(path, mcap_io.read_pose_log(path)) is None

@@ -152,7 +152,9 @@ def strict_pose_json(path: Path, topic: str, payloads: list[bytes],
             raise LogError(f"{path}: message {i} on {topic} {'has' if has else 'lacks'} pose.orientation but "
                            f"message 0 {'lacks' if has else 'has'} it - a pose stream carries the orientation "
                            f"in every message or in none")
-    return positions, stamps, frame_id, orientations if with_orientation else None
+    if not with_orientation or np.all(orientations == IDENTITY):  # as decode_pose_json's fast path gives it
+        return positions, stamps, frame_id, None
+    return positions, stamps, frame_id, orientations
 
 
 def decode_pose_json(path: Path, topic: str, payloads: list[bytes] | Payloads, want_stamps: bool,
