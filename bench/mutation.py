@@ -54,6 +54,8 @@ TARGETS: dict[str, list[str]] = {  # smallest first
     "ripcli/recognise/scoring.py": ["tests/recognise/test_scoring.py", *[
         f"tests/recognise/{name}" for name in (
             "test_orientation_segments.py::test_worst_window_mean_is_the_brute_force_minimum",
+            "test_worst_stretch.py::test_worst_stretch_is_the_least_window_mean",
+            "test_worst_stretch.py::test_a_dip_over_part_of_a_piece_is_found_where_the_mean_hides_it",
             "test_orientation_segments.py::test_tight_log_density_is_scipys_normal_on_the_tight_directions",
             "test_recognition.py::test_score_matches_closed_form",
             "test_recognition.py::test_observed_mixture_adds_measurement_noise_in_normalised_units",
