@@ -17,7 +17,7 @@ from ripcli.core.alignment import ALIGNMENTS
 LOO_REFITS = ("warm", "full", "downdate")
 NORMALISATIONS = ("select", "full")  # between two RIPs: FULL or TRANSLATE by held-out likelihood; always FULL
 COVARIANCES = ("select", "full")
-SELECTIONS = ("loo", "loo-1se", "bic")
+SELECTIONS = ("loo", "loo-1se", "loo-lean", "loo-flat", "bic")
 EMS = ("default", "literal")  # literal: section 2.1.4 as written (segment_fit.fit_segment)
 
 
@@ -41,10 +41,15 @@ class CharacteriseConfig:
     #                                (choose_normalisation); "full": the paper's FULL wherever the ends allow
     selection: str = "loo"          # "loo": components and structures by leave-one-demonstration-out
     #                                 likelihood (>= 3 demonstrations; fewer: BIC); "loo-1se": the same, the
-    #                                 size by the one-standard-error rule (gmm.held_out_size); "bic": BIC alone
+    #                                 size by the one-standard-error rule (gmm.held_out_size); "loo-lean" /
+    #                                 "loo-flat": every double priced 0.25 / 2 held-out nats per demonstration,
+    #                                 structures by majority vote (segment_fit.DOUBLE_COST); "bic": BIC alone
     routes: bool = True             # fit the routes of a segment apart (characterise.routes, docs/design.md
     #                                 "Routes"); False: the paper's one mixture over all pieces
     templates: tuple[str, ...] = ("displacement", "pair")
+    orientation_rips: bool = True   # oriented demonstrations: also search RIPs precise in the tool's orientation
+    #                                 relative to a turning fiducial and loose in position (characterise.
+    #                                 orientation.extract_orientation_rips); False: position templates only
     transit_quorum: int = 0         # RIPs passed in transit need this many demonstrations (0: the paper's
     #                                 culling keeps them; culling.chance_alignment, docs/design.md)
     calibrate: bool = True          # leave-one-out scores for recognition's default threshold
@@ -68,7 +73,8 @@ class CharacteriseConfig:
                 "calibrate": self.calibrate, "loo_refit": self.loo_refit,
                 **({"align": self.align} if self.align != "none" else {}),
                 **({"em": self.em} if self.em != "default" else {}),
-                **({"routes": self.routes} if not self.routes else {})}  # absent: default (older models' bytes kept)
+                **({"routes": self.routes} if not self.routes else {}),  # absent: default (older models' bytes kept)
+                **({"orientation_rips": False} if not self.orientation_rips else {})}
 
     def __post_init__(self) -> None:
         if int(self.transit_quorum) != self.transit_quorum or self.transit_quorum < 0:

@@ -17,18 +17,29 @@ import numpy as np
 
 from ripcli.characterise.config import CharacteriseConfig
 from ripcli.characterise.culling import CullResult
-from ripcli.characterise.rip_search import RelationalInterestPoint
+from ripcli.characterise.rip_search import (
+    DEFAULT_WINDOW,
+    MAX_SEARCH_SAMPLES,
+    RelationalInterestPoint,
+    search_rips,
+    template_features,
+    tuple_stats,
+    turning_fiducials,
+)
 from ripcli.characterise.routes import detect_routes
 from ripcli.characterise.segment_fit import independent_observations
 from ripcli.characterise.segmentation import resample_piece
 from ripcli.core import rotations
 from ripcli.core.alignment import real_time
 from ripcli.core.arrays import FloatArray, IntArray
-from ripcli.core.demonstration import Demonstration
+from ripcli.core.demonstration import Demonstration, median_speed, speeds_at
+from ripcli.core.frames import OBJECT
 from ripcli.core.normalisation import Segment
+from ripcli.core.rips import DISPLACEMENT
 from ripcli.errors import ConvergenceWarning
 from ripcli.gmm import GaussianMixture, affine_mixture, em, free_parameters, mixture_from_responsibilities
 from ripcli.model import BehaviourModel, ModelRip, SegmentModel, SegmentOrientation
+from ripcli.recognise.scoring import HOLD_SECONDS
 
 LOOSE_DEGREES = 10.0      # a RIP whose orientations spread wider than this carries no mean orientation
 FRAME_TIE = 0.1           # a fiducial's frame is chosen over the world's only when 10 % tighter
@@ -65,15 +76,16 @@ def relative_orientations(demo: Demonstration, samples: Sequence[int] | np.ndarr
 
 
 def rip_orientation(demos: Sequence[Demonstration], samples: Sequence[int] | np.ndarray,
-                    fiducials: Sequence[str]) -> RipOrientation | None:
+                    fiducials: Sequence[str], *, fiducial_only: bool = False) -> RipOrientation | None:
     """The tool's orientation at one RIP (its sample in each demonstration), or None for position-only
     demonstrations. Relative to the world's axes, or to one of the RIP's fiducials (oriented in every
     demonstration) when the demonstrations agree on it FRAME_TIE better there: the tilt of a pour is the
-    cup's, whichever way the cup faces."""
+    cup's, whichever way the cup faces. ``fiducial_only``: the fiducials' frames alone (an orientation-only
+    RIP, found in its fiducial's frame)."""
     if not all(demo.oriented for demo in demos):
         return None
-    frames: list[str | None] = [None] + [name for name in fiducials if all(demo.fiducials[name].oriented
-                                                                           for demo in demos)]
+    oriented = [name for name in fiducials if all(demo.fiducials[name].oriented for demo in demos)]
+    frames: list[str | None] = ([] if fiducial_only else [None]) + oriented
     best: RipOrientation | None = None
     for frame in frames:
         q = np.vstack([relative_orientations(demo, [i], frame) for demo, i in zip(demos, samples, strict=True)])
@@ -200,13 +212,19 @@ def segment_spans(demos: Sequence[Demonstration], rip_indices: FloatArray, start
 
 
 def with_orientation(model: BehaviourModel, demos: Sequence[Demonstration], rip_indices: FloatArray,
-                     segments: Sequence[Segment], config: CharacteriseConfig) -> BehaviourModel:
+                     segments: Sequence[Segment], config: CharacteriseConfig,
+                     by_orientation: Sequence[bool] = ()) -> BehaviourModel:
     """The model with the tool's orientation at every RIP and along every segment (no random choice);
-    the model unchanged when any demonstration is position only."""
+    the model unchanged when any demonstration is position only. ``by_orientation``: per RIP, found by
+    :func:`extract_orientation_rips` (its orientation is then in its fiducial's frame, the one it was
+    found in, and the model's RIP says so: ``ModelRip.by_orientation``)."""
     if not demos or not all(demo.oriented for demo in demos):
         return model
     rip_indices = np.asarray(rip_indices, dtype=np.int64).reshape(-1, len(demos))
-    rips = tuple(oriented_rip(rip, rip_orientation(demos, rip_indices[r], rip.fiducials))
+    found = list(by_orientation) + [False] * (len(model.rips) - len(by_orientation))
+    rips = tuple(replace(oriented_rip(rip, rip_orientation(demos, rip_indices[r], rip.fiducials,
+                                                           fiducial_only=True)), by_orientation=True)
+                 if found[r] else oriented_rip(rip, rip_orientation(demos, rip_indices[r], rip.fiducials))
                  for r, rip in enumerate(model.rips))
     model = replace(model, rips=rips)
     fitted: list[SegmentModel] = []
@@ -239,7 +257,8 @@ def at_turns(kept: Sequence[RelationalInterestPoint], demos: Sequence[Demonstrat
     orientation on arrival, if the tool turns there by more than TURN_DEGREES. The tuple search picks
     any sample of a rest (its positions agree all through it); the demonstrations agree on the pour,
     not on when within the rest they began it. A RIP keeps its place between its neighbours (the order
-    culling accepted). Position-only demonstrations: ``kept`` unchanged."""
+    culling accepted); one found by the tool's orientation (:func:`extract_orientation_rips`) stays where
+    the demonstrations agree on it. Position-only demonstrations: ``kept`` unchanged."""
     if not kept or not all(demo.oriented for demo in demos):
         return tuple(kept)
     indices = np.array([rip.sample_indices for rip in kept])  # (n_rips, N)
@@ -257,7 +276,7 @@ def at_turns(kept: Sequence[RelationalInterestPoint], demos: Sequence[Demonstrat
             while last < high and near[last + 1]:
                 last += 1
             turn = np.degrees(rotations.angles(demo.orientations[first], demo.orientations[first:last + 1]))
-            if turn.max() > TURN_DEGREES:
+            if turn.max() > TURN_DEGREES and kept[r].orientation_spread is None:  # found by orientation: stays
                 moved[r, k] = first + int(np.argmax(turn))
     if np.array_equal(moved, indices):
         return tuple(kept)
@@ -280,3 +299,90 @@ def culled_at_turns(culled: CullResult, demos: Sequence[Demonstration], radius: 
     swap = {id(old): new for old, new in zip(culled.kept, moved, strict=True)}
     verdicts = tuple(replace(verdict, rip=swap.get(id(verdict.rip), verdict.rip)) for verdict in culled.verdicts)
     return CullResult(kept=moved, verdicts=verdicts)
+
+
+# --- orientation-only RIPs (issue 30, goal 2: precise in orientation, loose in position) -----------
+
+ORIENTATION_TOLERANCE = 5.0  # deg: the spread below which the demonstrations agree on the tool's orientation
+#                              (the position threshold's ~3x a precise milestone's repeatability, here
+#                              the pour's and the brush's 1.5-2 degrees; docs/design.md)
+LOOSE_POSITION = 1.0  # x sqrt(tau): a position spread at or below the position templates' tolerance is theirs
+
+
+def orientation_features(demo: Demonstration, frame: str, samples: slice | IntArray) -> FloatArray:
+    """The tool's orientation relative to fiducial ``frame`` as the rotation matrix's 9 entries over
+    sqrt(2), shape (n, 9): Euclidean distance between two rows is 2 sin(theta / 2) ~ theta (rad), the
+    chordal metric on SO(3), with no double cover to resolve (q and -q give one matrix) and no base
+    rotation to distort about, so eq. 4-5's variance over these rows is a mean squared angle."""
+    index = np.arange(demo.n_samples)[samples]
+    q = relative_orientations(demo, index, frame)
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    matrix = np.column_stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                              2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                              2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)])
+    return matrix / np.sqrt(2.0)
+
+
+def extract_orientation_rips(demos: Sequence[Demonstration], threshold: float, *,
+                             tolerance: float = ORIENTATION_TOLERANCE, window: float = DEFAULT_WINDOW,
+                             max_samples: int = MAX_SEARCH_SAMPLES) -> list[RelationalInterestPoint]:
+    """RIP candidates found by the tool's orientation (section 2.1.1's search on another template):
+    for each turning oriented fiducial j (``turning_fiducials``: one whose frame a fixed world
+    orientation does not already explain), the tuple search of eq. 4-5 (``search_rips``, the same
+    runs and pieces) on :func:`orientation_features` relative to j with tau_o = ``tolerance``^2
+    (deg -> rad), on a copy decimated to at most ``max_samples`` samples. A tuple found is kept only
+    where its position spread in j's frame is above LOOSE_POSITION sqrt(``threshold``) (m^2, the
+    position tau): where the positions agree too, the position templates find the moment, and
+    culling would keep theirs. Each is a DISPLACEMENT RIP of j in j's frame (offset: the mean
+    position there, spread: that loose spread) with ``orientation_spread`` (degrees) set; culling
+    (2.1.2) then treats it as one more template. And only where every demonstration holds the tool's
+    orientation there (:func:`holds`): a tuple in the middle of turns is a chance alignment (each
+    demonstration sweeping through orientations has one free time to meet the others; the pour's
+    jug turning to its loose end yaw gave one on one seed of 20). [] for position-only demonstrations."""
+    if len(demos) < 2 or not all(demo.oriented for demo in demos):
+        return []
+    tau = np.radians(tolerance) ** 2
+    loose = LOOSE_POSITION * np.sqrt(threshold)
+    strides = [max(1, -(-demo.n_samples // max_samples)) for demo in demos]
+    typical = [median_speed(demo) for demo in demos]
+    durations = np.array([demo.duration for demo in demos])
+    out: list[RelationalInterestPoint] = []
+    for name in turning_fiducials(demos):
+        features = [orientation_features(demo, name, slice(None, None, s))
+                    for demo, s in zip(demos, strides, strict=True)]
+        for found in search_rips(features, float(tau), window=window):
+            indices = np.minimum(found.sample_indices * strides, [demo.n_samples - 1 for demo in demos])
+            points = [template_features(demo, DISPLACEMENT, (name,), frame=OBJECT, samples=np.array([i]))
+                      for demo, i in zip(demos, indices, strict=True)]
+            variance, mean = tuple_stats(points, np.zeros((1, len(demos)), dtype=np.int64))
+            spread = float(np.sqrt(variance[0]))
+            held = all(holds(demo, int(i), tolerance) for demo, i in zip(demos, indices, strict=True))
+            if spread <= loose or not held:
+                continue
+            times = np.array([demo.times[i] for demo, i in zip(demos, indices, strict=True)])
+            span = np.minimum(found.span * np.asarray(strides)[:, None],
+                              np.array([demo.n_samples - 1 for demo in demos])[:, None])
+            span_times = np.array([demo.times[row] for demo, row in zip(demos, span, strict=True)])
+            out.append(RelationalInterestPoint(
+                kind=DISPLACEMENT, fiducials=(name,), sample_indices=indices, times=times,
+                normalised_times=times / durations, offset=mean[0], K=None, spread=spread,
+                normalised_spans=span_times / durations[:, None], frame=OBJECT,
+                positions=np.array([demo.positions[i] for demo, i in zip(demos, indices, strict=True)]),
+                relative_speeds=np.array([speeds_at(demo, [i])[0] / t if t > 0 else 0.0
+                                          for demo, i, t in zip(demos, indices, typical, strict=True)]),
+                orientation_spread=float(np.degrees(np.sqrt(found.variance)))))
+    return out
+
+
+def holds(demo: Demonstration, sample: int, tolerance: float = ORIENTATION_TOLERANCE) -> bool:
+    """The tool's orientation at ``sample`` is held: within ``tolerance`` degrees of it for HOLD_SECONDS
+    (recognition's hold, ripcli.recognise.scoring) over some stretch of samples that includes it."""
+    assert demo.orientations is not None
+    period = demo.duration / max(1, demo.n_samples - 1)
+    width = max(1, int(round(HOLD_SECONDS / period)) if period > 0 else 1)
+    first, last = max(0, sample - width), min(demo.n_samples - 1, sample + width)
+    angles = np.degrees(rotations.angles(demo.orientations[sample], demo.orientations[first:last + 1]))
+    if len(angles) <= width:
+        return bool(angles.max() <= tolerance)
+    worst = np.lib.stride_tricks.sliding_window_view(angles, width + 1).max(axis=1)  # stretches of HOLD_SECONDS
+    return bool(worst.min() <= tolerance)

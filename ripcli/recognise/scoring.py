@@ -57,6 +57,11 @@ class Score:
     sample_log_likelihood : float    the segment term alone, time-weighted mean over samples
     rip_log_likelihood : float       the RIP term alone, mean over RIPs (0.0 for a model without RIPs)
     segment_scores : ndarray (n_segments,)     time-weighted mean log-density of each segment's samples
+    segment_stretches : ndarray (n_segments,) or None  each aligned segment's worst STRETCH_WINDOW s stretch
+                                     of the same floored log-densities (:func:`worst_stretch`; NaN for a
+                                     segment without a timing map); None for a model with no aligned
+                                     segment. Not part of the headline: ``decision.stretch_fails`` holds it
+    segment_stretch_times : ndarray (n_segments,) or None  s, log time at which each worst stretch begins
     segment_durations : ndarray (n_segments,)  s, duration of each matched piece
     segment_off_model : ndarray (n_segments,)  share of each piece's samples below the density floor
     rip_matches : tuple of RipMatch, one per RIP in model order
@@ -79,12 +84,31 @@ class Score:
     diagnosis: tuple[str, ...]
     orientation_log_likelihood: float = 0.0
     rip_orientation_errors: tuple[float | None, ...] = ()
+    segment_stretches: FloatArray | None = None
+    segment_stretch_times: FloatArray | None = None
+
+    @property
+    def worst_stretch(self) -> float:
+        """nats/sample: the least of ``segment_stretches`` (:func:`worst_stretch`), NaN when none was computed."""
+        if self.segment_stretches is None or np.isnan(self.segment_stretches).all():
+            return float("nan")
+        return float(np.nanmin(self.segment_stretches))
+
+    @property
+    def worst_segment(self) -> int | None:
+        """The segment whose worst stretch is the log's (the first of equals), None when none was computed."""
+        if self.segment_stretches is None or np.isnan(self.segment_stretches).all():
+            return None
+        return int(np.nanargmin(self.segment_stretches))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segment_scores", frozen_array(self.segment_scores, ndim=1,
                                                                  name="segment_scores"))
         for name in ("segment_durations", "segment_off_model"):
             object.__setattr__(self, name, frozen_array(getattr(self, name), ndim=1, name=name))
+        for name in ("segment_stretches", "segment_stretch_times"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, frozen_array(getattr(self, name), ndim=1, name=name))
         object.__setattr__(self, "rip_matches", tuple(self.rip_matches))
         object.__setattr__(self, "diagnosis", tuple(self.diagnosis))
 
@@ -238,7 +262,10 @@ def rip_orientation_errors(model: BehaviourModel, demo: Demonstration, samples: 
     the log does not give the orientation of the RIP's frame fiducial): the least angle over the rest
     around the matched sample -- the samples, contiguous with it, within the RIP's position tolerance of
     it -- as characterise places a RIP at the turn's extreme of a rest (docs/design.md, "The tool's
-    orientation")."""
+    orientation"). A RIP found by the tool's orientation (``ModelRip.by_orientation``) is a hold, not a
+    rest: its error is the least, over the window, of the largest angle over HOLD_SECONDS of samples
+    (the orientation must be held there, not swept through on the way to another: a brush leant to
+    75 degrees passes within a few degrees of 45 on the way; docs/design.md "Orientation-only RIPs")."""
     out: list[float | None] = [None] * len(model.rips)
     if demo.orientations is None:
         return out
@@ -255,8 +282,24 @@ def rip_orientation_errors(model: BehaviourModel, demo: Demonstration, samples: 
         if frame is not None:
             fiducial = demo.fiducials[frame].orientation_at(demo.times[first:last + 1])
             tool = rotations.multiply(rotations.conjugate(fiducial), tool)
-        out[r] = float(rotations.angles(rip.orientation, tool).min())
+        angles = rotations.angles(rip.orientation, tool)
+        if rip.by_orientation:
+            angles = held_angles(angles, demo.times[first:last + 1])
+        out[r] = float(angles.min())
     return out
+
+
+HOLD_SECONDS = 0.2  # s: how long a log must hold an orientation-only RIP's orientation to meet it
+
+
+def held_angles(angles: FloatArray, times: FloatArray) -> FloatArray:
+    """rad: at each sample, the largest of ``angles`` over the HOLD_SECONDS from it (shorter at the end:
+    the window's last sample's own angle when the window is shorter than the hold)."""
+    if len(angles) < 2:
+        return angles
+    period = float(np.median(np.diff(times)))
+    width = max(1, min(len(angles), int(round(HOLD_SECONDS / period)) + 1 if period > 0 else 1))
+    return np.lib.stride_tricks.sliding_window_view(angles, width).max(axis=1)
 
 
 def rip_orientation_parts(model: BehaviourModel, demo: Demonstration,
@@ -400,10 +443,16 @@ def time_tolerant_log_density(rows: FloatArray, mixture: GaussianMixture, inflat
 
 def orientation_inflation(model: BehaviourModel) -> float:
     """The factor on a segment orientation's variances for a new log: ``matching.rip_tolerance``'s bound
-    on a new demonstration's squared distance, per axis, from the spread of N demonstrations in 3
-    dimensions, (N + 1) 3 / chi2_{1-c}(3 (N - 1)) (4.0 from 6 demonstrations, 2.2 from 20)."""
+    on a new demonstration's squared distance from the spread of N demonstrations in 3 dimensions, taken
+    per axis of that distance, (N + 1) / chi2_{1-c}(3 (N - 1)) (1.34 from 6 demonstrations), and never
+    below 1 (the fit's own variances: from 10 demonstrations on the bound is under 1 and would narrow them).
+
+    Not the full per-axis factor 3 (N + 1) / chi2 (4.0 from 6), which bounds a new point's variance
+    against the per-axis estimate: measured on the pour bench (5 seeds x 12 held-out logs per variant),
+    it accepts every correct pour but lets 60-degree wobbles through (AUC 0.944, 5/12 accepted at seed 1)
+    where this factor keeps AUC >= 0.993 (docs/design.md, "The tool's orientation in recognition")."""
     n = demonstration_count(model)
-    return rip_tolerance(1.0, n, 3, floor=0.0) ** 2 / 3.0
+    return max(1.0, rip_tolerance(1.0, n, 3, floor=0.0) ** 2 / 3.0)
 
 
 def worst_window_mean(times: FloatArray, values: FloatArray, window: float) -> float:
@@ -422,3 +471,47 @@ def worst_window_mean(times: FloatArray, values: FloatArray, window: float) -> f
     spans = totals[stops] - totals[starts]
     means = (sums[stops] - sums[starts]) / np.where(spans > 0, spans, 1.0)
     return float(means[spans > 0].min())
+
+
+STRETCH_WINDOW = 0.25  # s: the worst-stretch rule's window (docs/design.md, "Worst stretch": 0.25-2 s measured)
+
+
+def worst_stretch(times: FloatArray, values: FloatArray, weights: FloatArray,
+                  window: float = STRETCH_WINDOW) -> tuple[float, float]:
+    """(the least weighted mean of ``values`` over a stretch of ``window`` s, the time it begins).
+
+    A stretch starts at a sample i and holds the samples with t_i <= t <= t_i + window, for every i that
+    starts a full window (t_i + window <= t_last); each mean weighs samples by ``weights`` (the piece's
+    trapezoid weights, as the segment's mean does). A piece shorter than ``window`` is one stretch: its
+    whole mean, beginning at its first sample. The mean over a segment averages a shape that is wrong
+    over a part of it (a loop shrunk over half its sweep) with the rest; its worst stretch does not
+    (docs/design.md, "Worst stretch"). Times non-decreasing; an empty piece gives (NaN, NaN).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    weights = np.asarray(weights, dtype=np.float64)
+    if len(times) == 0:
+        return float("nan"), float("nan")
+    total = float(weights.sum())
+    if times[-1] - times[0] < window or total <= 0:
+        mean = float(np.dot(weights, values) / total) if total > 0 else float(values.mean())
+        return mean, float(times[0])
+    sums = np.concatenate([[0.0], np.cumsum(weights * values)])
+    totals = np.concatenate([[0.0], np.cumsum(weights)])
+    starts = np.flatnonzero(times + window <= times[-1])
+    stops = np.searchsorted(times, times[starts] + window, side="right")
+    spans = totals[stops] - totals[starts]
+    means = np.where(spans > 0, (sums[stops] - sums[starts]) / np.where(spans > 0, spans, 1.0), np.inf)
+    at = int(np.argmin(means))
+    return float(means[at]), float(times[starts[at]])
+
+
+def segment_stretches(times: FloatArray, values: FloatArray, weights: FloatArray, offsets: np.ndarray,
+                      counts: np.ndarray, window: float = STRETCH_WINDOW) -> tuple[FloatArray, FloatArray]:
+    """:func:`worst_stretch` of each segment's piece (concatenated rows, ``offsets`` / ``counts`` per piece):
+    (values (S,) nats/sample, start times (S,) s)."""
+    out = np.empty(len(offsets))
+    at = np.empty(len(offsets))
+    for s, (o, m) in enumerate(zip(np.asarray(offsets).tolist(), np.asarray(counts).tolist(), strict=True)):
+        out[s], at[s] = worst_stretch(times[o:o + m], values[o:o + m], weights[o:o + m], window)
+    return out, at

@@ -4,6 +4,7 @@ reference computed here by other means."""
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import math
 
@@ -49,6 +50,54 @@ def test_quick_subsets_hold_both_parts_and_seeds_are_split():
         assert all(splits.seed_part(s) == "development" for s in seeds["development"])
         assert all(splits.seed_part(s) == "held-out" for s in seeds["held-out"])
     assert splits.lasa_shapes("all", ["Zshape", "Angle", "Nope"]) == ["Angle", "Zshape"]
+
+
+SECTION_SEEDS = {"routes": splits.ROUTES_SEEDS, "loops": splits.LOOPS_SEEDS,
+                 "reproduce demonstrations": splits.REPRODUCE_SEEDS, "reproduce scenes": splits.REPRODUCE_SCENES,
+                 **{f"oriented {kind}": {part: splits.ORIENTED_SEEDS[part][kind] for part in splits.ORIENTED_SEEDS}
+                    for kind in ("demos", "scenes", "correct", "elsewhere")}}
+
+
+@pytest.mark.parametrize("name", sorted(SECTION_SEEDS))
+def test_the_sections_split_in_wave_13_hold_disjoint_parts(name):
+    """Every held-out seed is >= 1000 and no development seed is held out (the development seeds of
+    reproduce and oriented keep older numbers, some >= 1000: they must not reappear as held out)."""
+    parts = SECTION_SEEDS[name]
+    held, dev = set(parts["held-out"]), set(parts["development"])
+    assert held and dev and not held & dev
+    assert min(held) >= splits.HELD_OUT_FROM
+
+
+def test_held_out_streams_are_none_of_the_development_draws():
+    """A held-out seed's draws come from keyed streams: not the development ``default_rng(n)`` streams
+    (bench_loops' development scenes are default_rng(1000 + seed): the held-out seed 1000 drawn with
+    default_rng(1000) would have reused one), and one stream per kind of draw."""
+    with pytest.raises(ValueError, match="development seed"):
+        splits.held_out_rng(splits.LOOPS_KEY, 999)
+    development_draws = {tuple(np.random.default_rng(n).integers(0, 2**62, 4)) for n in range(0, 5000)}
+    held = [tuple(splits.held_out_rng(key, seed, stream).integers(0, 2**62, 4))
+            for key in (splits.REPRODUCE_KEY, splits.LOOPS_KEY, splits.ORIENTED_KEY)
+            for seed in (1000, 1001, 1005, 1011) for stream in range(4)]
+    assert len(set(held)) == len(held)
+    assert not development_draws & set(held)
+
+
+def test_the_reproduce_specification_is_judged_per_part():
+    """bench_reproduce's outcome rule on rows built here: one dip missing or one skipped point fails it,
+    a quick part (2 scenes) needs 2 dips."""
+    spec = importlib.import_module("bench.bench_reproduce")
+
+    def row(scenes, dipped, skipped=0, error=0.2):
+        return {"scenes": scenes, "dipped": dipped, "wall_crossings": 0, "skipped": skipped,
+                "max_line_error_mm": error}
+
+    assert spec.specified({"robust": row(12, 12), "robust+wall": row(12, 12)})
+    assert not spec.specified({"robust": row(12, 11), "robust+wall": row(12, 12)})
+    assert not spec.specified({"robust": row(12, 12), "robust+wall": row(12, 12, skipped=1)})
+    assert not spec.specified({"robust": row(12, 12, error=0.51), "robust+wall": row(12, 12)})
+    assert not spec.specified({"robust": row(24, 12), "robust+wall": row(12, 12)})
+    assert spec.specified({"robust": row(2, 2), "robust+wall": row(1, 1)})
+    assert not spec.specified({"robust": row(2, 1), "robust+wall": row(1, 1)})
 
 
 def _rows(scores: dict[str, list[float]]) -> list[dict]:
@@ -129,3 +178,35 @@ def test_the_mutation_score_per_module():
     assert units["survivors"] == ["ripcli.core.units.x_f__mutmut_2", "ripcli.core.units.x_g__mutmut_1"]
     assert (arrays["score"], arrays["other"]) == (1.0, 1)
     assert mutation.module_of("ripcli.core.frames.xǁFrameǁlocate__mutmut_7") == "ripcli/core/frames.py"
+
+
+def test_stored_mutation_runs_are_kept_while_their_module_and_tests_are_unchanged(tmp_path, monkeypatch):
+    import json
+
+    from bench import mutation
+
+    (tmp_path / "ripcli" / "core").mkdir(parents=True)
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "ripcli" / "core" / "units.py").write_text("x = 1\n")
+    (tmp_path / "tests" / "test_units.py").write_text("def test(): pass\n")
+    monkeypatch.setattr(mutation, "ROOT", tmp_path)
+    monkeypatch.setattr(mutation, "RESULTS", tmp_path / "out" / "mutation.json")
+    monkeypatch.setattr(mutation, "TARGETS", {"ripcli/core/units.py": ["tests/test_units.py::test"],
+                                              "ripcli/core/arrays.py": ["tests/test_units.py"]})
+    before = mutation.content_hash("ripcli/core/units.py", ["tests/test_units.py::test"])
+    assert before == mutation.content_hash("ripcli/core/units.py", ["tests/test_units.py"])  # the file, not the node
+    run = {"commit": "c0ffee", "seconds": 12.0, "tests": ["tests/test_units.py::test"], "hash": before}
+    statuses = {"ripcli.core.units.x_f__mutmut_1": "killed", "ripcli.core.units.x_f__mutmut_2": "survived"}
+    mutation.write_results("c0ffee", {"ripcli/core/units.py": run}, statuses)
+    assert mutation.main(["--stored-only"]) == 0
+    document = json.loads(mutation.RESULTS.read_text())
+    assert document["runs"]["ripcli/core/units.py"]["stale"] is False
+    assert document["modules"]["ripcli/core/units.py"]["score"] == 0.5
+    assert document["not_run"] == ["ripcli/core/arrays.py"] and not document["complete"]
+    assert mutation.main(["--reuse", "ripcli/core/units.py"]) == 0      # fresh: kept, mutmut never started
+    (tmp_path / "tests" / "test_units.py").write_text("def test(): assert 1\n")
+    assert mutation.content_hash("ripcli/core/units.py", ["tests/test_units.py"]) != before
+    assert mutation.main(["--stored-only"]) == 0
+    document = json.loads(mutation.RESULTS.read_text())
+    assert document["runs"]["ripcli/core/units.py"]["stale"] is True
+    assert document["statuses"] == statuses
