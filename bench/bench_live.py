@@ -12,9 +12,12 @@ samples), correct and wrong variants. Reported:
   first sample after which the offline rule on the log so far gives that verdict, found by
   bisection) to the event. The goal (issue 31): median latency <= 50 ms, keeping up (lag < 0.1 s).
 - a long stream (a second table): a line drawing then an hour of wandering at 1 kHz (3.6 M samples), 1 and
-  30 models, each in a fresh process: peak RSS (ru_maxrss), RSS growth per sample, and the CPU of one
+  30 models, each in a fresh process: peak RSS (VmHWM), RSS growth per sample, and the CPU of one
   provisional evaluation at the start and the end of the hour (the goal: memory bounded over a 1-hour
   stream, <= 400 MB as issue 29's, <= 100 B/sample, the evaluation cost not growing).
+- following a growing canonical file (a third table): the same hour written by the canonical writer and read
+  a chunk at a time by ``ripcli.io.mcap.growing.GrowingLog``: the CPU of one update at the start and the end
+  (the goal: not growing), against a re-read of the whole prefix (what each update cost before).
 Quick: 6 models, one log, a 5-minute stream.
 """
 
@@ -121,6 +124,8 @@ def run(quick: bool = False) -> dict:
         paths = [str(path) for path in build_models(Path(directory), 3, n_models)]
         stream = stream_table(paths, (1, n_models), 300.0 if quick else HOUR)
     lines += ["", stream["markdown"]]
+    follow = follow_table(300.0 if quick else HOUR)
+    lines += ["", follow["markdown"]]
     memory_goal = (f"memory bounded over a {'5-minute' if quick else '1-hour'} stream: peak RSS <= "
                    f"{MEMORY_BOUND / 1e6:g} MB, growth <= {GROWTH_BOUND:g} B/sample, provisional evaluation cost "
                    "not growing")
@@ -128,8 +133,12 @@ def run(quick: bool = False) -> dict:
             "goal": f"keeps up with a {RATE:g} Hz stream against {n_models} models; median verdict latency <= "
                     f"{GOAL_LATENCY * 1000:g} ms",
             "met": None if quick else bool(keeps_up and median <= GOAL_LATENCY),
-            "goals": [(memory_goal, None if quick else stream["bounded"])],
+            "goals": [(memory_goal, None if quick else stream["bounded"]),
+                      (f"following a growing canonical file, an update's cost does not grow with the log "
+                       f"(over the last 60 s of a {'5-minute' if quick else '1-hour'} log <= 1.5x its cost "
+                       "at the start, +5 ms)", None if quick else follow["bounded"])],
             "median_latency": median, "keeps_up": keeps_up, "rows": rows, "stream": stream["rows"],
+            "follow": follow["row"],
             "markdown": "\n".join(lines)}
 
 
@@ -140,8 +149,14 @@ GROWTH_BOUND = 100.0       # bytes of RSS growth per sample while streaming
 
 
 def _rss() -> float:
-    import resource
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0  # Linux: KiB
+    """This process's peak resident set (VmHWM), in bytes. Not ``ru_maxrss``: Linux carries that across fork and
+    exec, so a child spawned by the report's grown parent would report the parent's peak (740 MB in the full run
+    at 2945df6, against the 344 MB of a child of a small process); VmHWM belongs to the child's own memory map."""
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) * 1024.0  # kB
+    raise RuntimeError("/proc/self/status has no VmHWM (Linux only)")
 
 
 def long_stream(model_paths: list[str], seconds: float, seed: int = 31) -> dict:
@@ -190,6 +205,83 @@ def long_stream(model_paths: list[str], seconds: float, seed: int = 31) -> dict:
             "start_scored": max(c[3] for c in start), "end_scored": max(c[3] for c in end), "stride": live.stride}
 
 
+def wandering_log(seconds: float, seed: int = 31) -> Demonstration:
+    """A line drawing at RATE then the stylus wandering (a slow random walk) until ``seconds`` of log time."""
+    rng = np.random.default_rng(seed)
+    demo = scenarios.synthesise(rng=rng, variant="correct", rate=RATE)
+    k = int(seconds * RATE) - demo.n_samples
+    times = np.concatenate([demo.times, demo.times[-1] + (1 + np.arange(k)) / RATE])
+    walk = demo.positions[-1] + np.cumsum(rng.normal(0.0, 2e-5, (k, demo.n_dims)), axis=0)
+    return Demonstration(times=times, positions=np.vstack([demo.positions, walk]), fiducials=demo.fiducials,
+                         metadata=demo.metadata)
+
+
+def follow_costs(seconds: float) -> dict:
+    """In a child process: the canonical log of ``wandering_log(seconds)`` read as ``recognise --follow`` reads
+    a growing file, a top-level record (a chunk, about 5 s at 1 kHz) at a time: the CPU of one update
+    (GrowingLog.feed of the new records + take) at the start and over the last 60 s, against the re-read
+    of the whole prefix (``read_snapshot``, what every update cost before, and what a foreign log's still
+    costs) at 20 s and at the end."""
+    from ripcli.api.live import LiveOptions, read_snapshot
+    from ripcli.io.mcap.growing import GrowingLog
+    from ripcli.io.mcap.writer import demonstration_bytes
+
+    data = demonstration_bytes(wandering_log(seconds))
+    starts, at = [], 8
+    while at + 9 <= len(data):
+        starts.append(at)
+        at += 9 + int.from_bytes(data[at + 1:at + 9], "little")
+    growing = GrowingLog(Path("hour.mcap"))
+    costs: list[tuple[float, float, int]] = []  # (log time at the end of the update, CPU s, new samples)
+    last, prefix_at = 0.0, {}
+    bounds = [0, *starts[1:], len(data)]
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        started = time.process_time()
+        growing.feed(data[lo:hi])
+        samples = growing.take()
+        cost = time.process_time() - started
+        if samples is not None and len(samples.times):
+            last = float(samples.times[-1])
+            costs.append((last, cost, len(samples.times)))
+            if last >= 20.0 and "start" not in prefix_at:
+                prefix_at["start"] = hi
+    prefix_at["end"] = len(data)
+    reread = {}
+    with tempfile.TemporaryDirectory() as directory:
+        for key, end in prefix_at.items():
+            path = Path(directory) / f"{key}.mcap"
+            path.write_bytes(data[:end] if key == "start" else data[:end - 1])  # no footer: a log being written
+            started = time.process_time()
+            read_snapshot(path, str(path), LiveOptions())
+            reread[key] = time.process_time() - started
+    start = [c for c in costs if c[0] <= 20.0]
+    end = [c for c in costs if c[0] > last - 60.0]
+    return {"seconds": seconds, "bytes": len(data), "samples": growing.n_samples, "fallback": growing.fallback,
+            "start_cost": float(np.median([c[1] for c in start])), "end_cost": float(np.median([c[1] for c in end])),
+            "start_samples": int(np.median([c[2] for c in start])), "end_samples": int(np.median([c[2] for c in end])),
+            "reread_start": reread["start"], "reread_end": reread["end"]}
+
+
+def follow_table(seconds: float) -> dict:
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        r = pool.apply(follow_costs, (seconds,))
+    lines = ["| log, s | samples | file MB | one update at the start: CPU s (samples) | ... over the last 60 s | "
+             "re-reading the prefix at 20 s, CPU s | ... at the end | fallback |", "|---" * 8 + "|",
+             f"| {r['seconds']:g} | {r['samples']} | {r['bytes'] / 1e6:.0f} | {r['start_cost']:.4f} "
+             f"({r['start_samples']}) | {r['end_cost']:.4f} ({r['end_samples']}) | {r['reread_start']:.3f} | "
+             f"{r['reread_end']:.1f} | {r['fallback'] or 'none'} |", "",
+             "Following a growing canonical file (`recognise --follow FILE`): the log above written by the canonical "
+             "writer (zstd chunks of 256 KiB) and read a top-level record at a time, as the follower hands over "
+             "complete records. An update is `GrowingLog`'s parse of the new records and decode of their samples "
+             "(medians over updates); the re-read is the whole prefix through the offline reader "
+             "(`read_snapshot`, a footer-less file): what every update cost before, and what a foreign log "
+             "(ROS 2 bag, Foxglove) still costs, spaced by cost / budget."]
+    bounded = r["fallback"] is None and r["end_cost"] <= 1.5 * r["start_cost"] + 0.005  # updates of one chunk each
+    return {"row": r, "bounded": bounded, "markdown": "\n".join(lines)}
+
+
 def stream_table(model_paths: list[str], counts: tuple[int, ...], seconds: float) -> dict:
     import multiprocessing
 
@@ -213,7 +305,8 @@ def stream_table(model_paths: list[str], counts: tuple[int, ...], seconds: float
                   and r["end_cost"] <= 1.5 * r["start_cost"] + 0.005 for r in rows)
     lines += ["", f"A line drawing at {RATE:g} Hz, then the stylus wandering until {seconds:g} s, fed in "
               f"{STREAM_BLOCK}-sample blocks in a fresh process per row. Bounds: peak RSS <= {MEMORY_BOUND / 1e6:g} MB "
-              f"(ru_maxrss, including the final evaluation), RSS growth while streaming <= {GROWTH_BOUND:g} B/sample "
+              f"(VmHWM of the child process, including the final evaluation), RSS growth while streaming <= "
+              f"{GROWTH_BOUND:g} B/sample "
               "(from a quarter of the stream to its end), "
               "and the CPU of one provisional evaluation at the end <= 1.5x its cost at 10-20 s (+5 ms). Latency "
               f"bound: the spacing under the {LIVE_BUDGET:g} budget plus one evaluation, max({EVALUATION_INTERVAL:g}, "

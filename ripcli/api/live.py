@@ -2,12 +2,14 @@
 
 A source is an MCAP log still being written (canonical, or a foreign log ripcli replays: a ROS 2 bag
 MCAP, Foxglove JSON or protobuf), ``-`` for an MCAP stream on stdin, or ``ws://HOST:PORT``, a Foxglove
-WebSocket server (``ripcli.io.live``), which is recorded to a canonical MCAP in a private temporary
-directory and followed like a file. ``ripcli.io.mcap.follow`` keeps the complete records so far as a
-valid MCAP prefix; each time records come, the prefix is read by the ordinary readers (so units,
-time source and fiducials are the offline ones: ``read_demonstration``'s for a canonical log,
-``record replay``'s for a foreign one) and the new samples go to ``ripcli.recognise.incremental``.
-The final verdict is the offline rule on the log the follower ended with.
+WebSocket server (``ripcli.io.live``), which is recorded (with the server's schemas) to an MCAP in a
+private temporary directory and followed like a file. ``ripcli.io.mcap.follow`` keeps the complete
+records so far as a valid MCAP prefix. A canonical log is read as it grows, the new records only
+(``ripcli.io.mcap.growing.GrowingLog``, which gives what ``read_snapshot`` gives for the same prefix);
+any other, or one that turns out not to be canonical, is re-read by the ordinary readers each time
+records come (so units, time source and fiducials are the offline ones: ``record replay``'s for a
+foreign log). The new samples go to ``ripcli.recognise.incremental``; the final verdict is the
+offline rule on the log the follower ended with.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from ripcli.core.demonstration import Demonstration
 from ripcli.errors import LogError, RipcliError
 from ripcli.io import mcap as mcap_io
 from ripcli.io.mcap.follow import McapFollower
+from ripcli.io.mcap.growing import GrowingLog
 from ripcli.model import BehaviourModel
 from ripcli.recognise.incremental import EVALUATION_INTERVAL, PROGRESS_RATE, LiveOutcome, LiveRecogniser
 
@@ -95,7 +98,10 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
     reason, interrupted = "footer", False
     next_read = 0.0  # monotonic time of the next re-read of the prefix (spaced by its cost under a budget)
     pending = False  # records came that are not read yet (put off to next_read)
-    with McapFollower(path, idle=options.idle) as follower:
+    # a canonical log is read record by record as it comes (O(new) per update); any other, or one that
+    # turns out not to be canonical (growing.fallback), by re-reading the prefix
+    growing = GrowingLog(Path(path)) if options.topic is None and options.fiducials_path is None else None
+    with McapFollower(path, idle=options.idle, keep_new=growing is not None) as follower:
         if is_websocket(source):
             follower.name = follower.display = source
         try:
@@ -104,18 +110,25 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
 
             for update in follower.updates(abort, due):
                 pending = pending or update.records > 0
+                if growing is not None:
+                    growing.feed(follower.take_new())  # every batch, read or not: the records are held once
                 if pending and time.monotonic() >= next_read:
                     pending = False
                     if demo is None and tf_seen is not None and options.fiducials_path is None and not tf_seen():
                         note(f"{source}: no /tf or /tf_static advertised and no --fiducials: the log's only "
                              f"fiducial is 'start' (models needing others cannot score it)")
                         tf_seen = None
-                    started = time.monotonic()
-                    demo, live, beyond = _advance(follower.prefix_path, source, models, labels, emit, options, demo,
-                                                  live)
-                    cost = time.monotonic() - started
-                    if options.budget is not None and live is not None and live.n_samples > READ_SPACED:
-                        next_read = time.monotonic() + cost / options.budget  # re-reading costs O(log): a share
+                    beyond = False
+                    if growing is not None and growing.fallback is None and (live is None or live.n_samples
+                                                                             == growing.n_samples):
+                        live, beyond = _advance_growing(growing, models, labels, emit, options, live)
+                    if growing is None or growing.fallback is not None:
+                        started = time.monotonic()
+                        demo, live, beyond = _advance(follower.prefix_path, source, models, labels, emit, options,
+                                                      demo, live)
+                        cost = time.monotonic() - started
+                        if options.budget is not None and live is not None and live.n_samples > READ_SPACED:
+                            next_read = time.monotonic() + cost / options.budget  # re-reading costs O(log)
                     if beyond:
                         reason = "until"
                         break
@@ -130,12 +143,12 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
         message = follower.end_message(reason)
         if message:
             note(message)
-        final = demo
+        final = demo if demo is not None or live is None else live.demonstration()
         if follower.bytes_complete and reason not in ("until", "interrupt"):
             try:
                 final = _trimmed(read_snapshot(follower.prefix_path, source, options), options.until)
             except LogError as exc:
-                if demo is None:
+                if final is None:
                     raise LogError(f"{follower.name}: {_strip(str(exc), follower.prefix_path)}") from None
     if final is None:
         raise LogError(f"{follower.name}: the log ended ({reason}) before any pose sample")
@@ -146,6 +159,22 @@ def _follow(path: str, source: str, models: Sequence[BehaviourModel], labels: Se
     if interrupted:
         raise KeyboardInterrupt
     return live.finished
+
+
+def _advance_growing(growing: GrowingLog, models: Sequence[BehaviourModel], labels: Sequence[str], emit: Emit,
+                     options: LiveOptions, live: LiveRecogniser | None) -> tuple[LiveRecogniser | None, bool]:
+    """Feed the samples that came (``GrowingLog.take``); also whether the log is past --until."""
+    samples = growing.take(options.until)
+    if samples is None:
+        return live, False
+    if live is None:
+        live = _recogniser(models, labels, options, samples.n_dims, samples.fiducials, samples.start_ns,
+                           samples.metadata)
+    live.set_fiducials(samples.fiducials)
+    if len(samples.times):
+        for event in live.feed(samples.times, samples.positions):
+            emit(event)
+    return live, samples.beyond
 
 
 def _strip(message: str, prefix: Path) -> str:
@@ -182,10 +211,7 @@ def _caught_up(demo: Demonstration, models: Sequence[BehaviourModel], labels: Se
         live, n = None, 0  # the reader saw the log differently (its time source): start again, quietly
         emit = None
     if live is None:
-        live = LiveRecogniser(models, n_dims=demo.n_dims, fiducials=demo.fiducials, labels=labels,
-                              thresholds=options.thresholds, interval=options.interval,
-                              progress_rate=options.progress_rate, start_ns=demo.start_ns, metadata=demo.metadata,
-                              budget=options.budget)
+        live = _recogniser(models, labels, options, demo.n_dims, demo.fiducials, demo.start_ns, demo.metadata)
     live.set_fiducials(demo.fiducials)
     if demo.n_samples > n:
         events = live.feed(demo.times[n:], demo.positions[n:])
@@ -193,6 +219,13 @@ def _caught_up(demo: Demonstration, models: Sequence[BehaviourModel], labels: Se
             for event in events:
                 emit(event)
     return live
+
+
+def _recogniser(models: Sequence[BehaviourModel], labels: Sequence[str], options: LiveOptions, n_dims: int,
+                fiducials: Any, start_ns: int, metadata: Any) -> LiveRecogniser:
+    return LiveRecogniser(models, n_dims=n_dims, fiducials=fiducials, labels=labels, thresholds=options.thresholds,
+                          interval=options.interval, progress_rate=options.progress_rate, start_ns=start_ns,
+                          metadata=metadata, budget=options.budget)
 
 
 def source_name(source: str) -> str:

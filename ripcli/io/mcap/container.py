@@ -312,7 +312,7 @@ def _check_crcs(path: Path, data: bytes, footer: tuple[int, int, int]) -> None:
             raise LogError(f"{path}: data CRC mismatch - the file is corrupt (re-record or restore it)")
 
 
-def _wanted(schemas: Mapping[int, Schema], channel: Channel) -> bool:
+def wanted_channel(schemas: Mapping[int, Schema], channel: Channel) -> bool:
     schema = schemas.get(channel.schema_id)
     return schema is not None and schema.name in KNOWN_SCHEMAS
 
@@ -330,7 +330,7 @@ def _read_indexed(data: bytes) -> Content | None:
         content.counts = dict(summary.statistics.channel_message_counts)
     for record in reader.iter_metadata():
         content.metadata.setdefault(record.name, dict(record.metadata))
-    wanted = {c.id for c in content.channels.values() if _wanted(content.schemas, c)}
+    wanted = {c.id for c in content.channels.values() if wanted_channel(content.schemas, c)}
     if wanted:
         for chunk in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             _chunk_messages(data, chunk.chunk_start_offset, wanted, content.messages)
@@ -401,7 +401,7 @@ def _read_indexed_file(handle: IO[bytes], size: int) -> Content | None:
         content.counts = dict(summary.statistics.channel_message_counts)
     for record in reader.iter_metadata():
         content.metadata.setdefault(record.name, dict(record.metadata))
-    wanted = {c.id for c in content.channels.values() if _wanted(content.schemas, c)}
+    wanted = {c.id for c in content.channels.values() if wanted_channel(content.schemas, c)}
     read_chunk = _chunk_reader(handle, size, wanted)
     for chunk in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
         head = _read_at(handle, chunk.chunk_start_offset, _RECORD_HEAD.size)
@@ -517,6 +517,22 @@ def _chunk_messages(data: bytes, offset: int, wanted: set[int],
         raise ValueError(f"the last record of the chunk at byte {where} runs past the chunk")
 
 
+def take_record(content: Content, record: Any) -> Message | None:
+    """Put a schema, channel, metadata or header record read in file order into ``content``; a message
+    is the caller's to keep or not (returned), any other record is dropped."""
+    if isinstance(record, Message):
+        return record
+    if isinstance(record, Schema):
+        content.schemas[record.id] = record
+    elif isinstance(record, Channel):
+        content.channels[record.id] = record
+    elif isinstance(record, Metadata):
+        content.metadata.setdefault(record.name, dict(record.metadata))
+    elif isinstance(record, Header):
+        content.profile = record.profile
+    return None
+
+
 def _read_stream(data: bytes, *, tolerate_truncation: bool) -> Content:
     """Read record by record from the start; with tolerate_truncation (a file with no footer), by
     the strict salvage scan, stopping at the first record that does not check out."""
@@ -524,20 +540,13 @@ def _read_stream(data: bytes, *, tolerate_truncation: bool) -> Content:
     records = _salvage_records(data, strict=not tolerate_truncation)
     try:
         for record in records:
-            if isinstance(record, Schema):
-                content.schemas[record.id] = record
-            elif isinstance(record, Channel):
-                content.channels[record.id] = record
-            elif isinstance(record, Message):
-                channel = content.channels.get(record.channel_id)
-                if channel is not None and _wanted(content.schemas, channel):
-                    bucket = content.messages.setdefault(record.channel_id, ([], []))
-                    bucket[0].append(record.data)
-                    bucket[1].append(record.log_time)
-            elif isinstance(record, Metadata):
-                content.metadata.setdefault(record.name, dict(record.metadata))
-            elif isinstance(record, Header):
-                content.profile = record.profile
+            message = take_record(content, record)
+            if message is not None:
+                channel = content.channels.get(message.channel_id)
+                if channel is not None and wanted_channel(content.schemas, channel):
+                    bucket = content.messages.setdefault(message.channel_id, ([], []))
+                    bucket[0].append(message.data)
+                    bucket[1].append(message.log_time)
     except Exception:  # noqa: BLE001 - in a cut-short file any failure marks the end of what is readable
         if not tolerate_truncation:
             raise
@@ -594,10 +603,7 @@ def _salvage_records(data: bytes, *, strict: bool = False) -> Iterator[Any]:
         if end > len(data) or opcode not in (*_RECORD_READERS, Opcode.CHUNK, Opcode.MESSAGE):
             return  # cut inside this record, the data section ended, or damage
         try:
-            if opcode == Opcode.CHUNK:
-                records = list(_salvage_chunk(data, position))
-            else:
-                records = [_exact(_RECORD_READERS.get(opcode), memoryview(data)[body_at:end], opcode)]
+            records = parse_record(data, position)
         except Exception:  # noqa: BLE001 - whatever a damaged record provokes, it ends the scan
             if strict:
                 raise
@@ -606,6 +612,19 @@ def _salvage_records(data: bytes, *, strict: bool = False) -> Iterator[Any]:
         position = end
     if strict:
         raise ValueError("the data section has no DataEnd record")
+
+
+def parse_record(data: bytes, position: int) -> list[Any]:
+    """The records of the whole top-level record at ``position`` of ``data``: a chunk's schemas, channels
+    and messages (all checked before any is given), or the one record, parsed to exactly its length
+    (ValueError, struct.error or the mcap reader's error where it does not check out)."""
+    opcode, length = _RECORD_HEAD.unpack_from(data, position)
+    if opcode == Opcode.CHUNK:
+        return list(_salvage_chunk(data, position))
+    if opcode not in _RECORD_READERS and opcode != Opcode.MESSAGE:
+        raise ValueError(f"opcode {opcode:#x} is not a record of the data section")
+    body_at = position + _RECORD_HEAD.size
+    return [_exact(_RECORD_READERS.get(opcode), memoryview(data)[body_at:body_at + length], opcode)]
 
 
 def _salvage_chunk(data: bytes, offset: int) -> Iterator[Any]:

@@ -56,7 +56,7 @@ class McapFollower:
 
     def __init__(self, source: str | os.PathLike[str], *, idle: float | None = 10.0,
                  poll: float = POLL_INTERVAL, clock: Callable[[], float] = time.monotonic,
-                 wait_for_file: bool = True) -> None:
+                 wait_for_file: bool = True, keep_new: bool = False) -> None:
         self.source = str(source)
         self.name = "stdin" if self.source == STDIN else self.source
         self.idle, self.poll, self.clock = idle, poll, clock
@@ -72,6 +72,7 @@ class McapFollower:
         self._eof = False
         self._dir: Path | None = None
         self._prefix: IO[bytes] | None = None
+        self._new: list[bytes] | None = [] if keep_new else None  # complete records not taken yet
 
     # -------------------------------------------------------------------------------------- lifetime
 
@@ -93,6 +94,12 @@ class McapFollower:
         """A valid MCAP file of the complete records so far (with the footer once it came)."""
         assert self._dir is not None, "use McapFollower as a context manager"
         return self._dir / "prefix.mcap"
+
+    def take_new(self) -> bytes:
+        """The complete records that came since the last call (``keep_new``; the first starts with the magic)."""
+        assert self._new is not None, "McapFollower(keep_new=True)"
+        records, self._new = b"".join(self._new), []
+        return records
 
     @property
     def bytes_complete(self) -> int:
@@ -175,8 +182,11 @@ class McapFollower:
             at, moved = end, moved + 1
         if at:
             assert self._prefix is not None
-            self._prefix.write(bytes(buffer[:at]))
+            records = bytes(buffer[:at])
+            self._prefix.write(records)
             self._prefix.flush()
+            if self._new is not None:
+                self._new.append(records)
             del buffer[:at]
             self._complete += at
         if self._complete + len(buffer) > MAX_LOG_BYTES:

@@ -112,7 +112,7 @@ def tool_orientations(path: str | os.PathLike[str], log: PoseLog) -> FloatArray 
     return stream_orientations(log.orientations, where, LogError)
 
 
-def _pose_channel(path: Path, content: Content, topic: str | None) -> Channel:
+def pose_channel(path: Path, content: Content, topic: str | None) -> Channel:
     """The one pose channel: ``topic``'s, or the only pose-typed one (or the only /stylus/pose).
 
     One rule for every reader (recognise, characterise, plot, record replay): a topic that two
@@ -210,7 +210,7 @@ def _sim_time_start(stamps: IntArray, zero: np.ndarray, log_times: IntArray) -> 
 SIM_TIME_START_INTERVALS = 10  # a first stamp of 0 is sim time's start if the next comes within this many intervals
 
 
-def _decode_metadata(path: Path, record: Mapping[str, str] | None) -> dict[str, Any]:
+def decode_metadata(path: Path, record: Mapping[str, str] | None) -> dict[str, Any]:
     if record is None:
         return {}
     values = {}
@@ -236,6 +236,8 @@ def _scan(path: Path, *, topic: str | None, salvage: bool, canonical: bool,
 def _log_times_ns(path: Path, topic: str, log_list: list[int] | array) -> IntArray:
     """The messages' log times as int64 ns (a streamed channel's unsigned array viewed, not copied)."""
     if not isinstance(log_list, array):
+        if log_list and max(log_list) > MAX_NS:  # a damaged record's u64 (the salvage scan reads it)
+            raise LogError(f"{path}: a log time on {topic} is past {MAX_NS} ns (year 2262) - not a time ripcli reads")
         return np.array(log_list, dtype=np.int64)
     times = np.frombuffer(log_list, dtype=np.uint64)
     if len(times) and int(times.max()) > MAX_NS:
@@ -255,7 +257,7 @@ def _read_content(path: Path, content: Content, *, topic: str | None, canonical:
         pose_topic, schema_name, positions, orientations, stamps, log_times, frame_id = tool_frame_samples(
             path, content, topic, tool_frame)
     else:
-        channel = _pose_channel(path, content, POSE_TOPIC if canonical else topic)
+        channel = pose_channel(path, content, POSE_TOPIC if canonical else topic)
         pose_topic, schema_name = channel.topic, content.schema_name(channel)
         if canonical and schema_name != POSE_IN_FRAME:
             raise LogError(f"{path}: {POSE_TOPIC} is {schema_name}, not {POSE_IN_FRAME} - not a ripcli log "
@@ -286,7 +288,7 @@ def _read_content(path: Path, content: Content, *, topic: str | None, canonical:
         raise LogError(f"{path}: non-finite position on {pose_topic}")
     entries = fiducial_transforms(path, content, frame_id or WORLD_FRAME, use_stamps, tool_frame)
     tracks, rotations = fiducial_tracks(entries, int(times_ns[0]), dedupe=not canonical)
-    metadata = _decode_metadata(path, content.metadata.get(METADATA_NAME))
+    metadata = decode_metadata(path, content.metadata.get(METADATA_NAME))
     if content.truncated:
         span = (times_ns[-1] - times_ns[0]) / NS_PER_S
         warnings.warn(f"{path}: truncated MCAP; recovered {len(times_ns)} samples on {pose_topic} "
