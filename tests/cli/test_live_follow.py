@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -150,9 +151,12 @@ def test_ctrl_c_gives_the_final_events_and_exit_130(tmp_path: Path) -> None:
     models = [arg for path in MODELS for arg in ("-m", str(path))]
     process = subprocess.Popen([*RIPCLI, "recognise", "--follow", str(target), *models], env=ENV, cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
+    ready, _, _ = select.select([process.stdout], [], [], 60.0)  # interrupt once it follows: an event came,
+    assert ready, "no event within 60 s"                            # not at a fixed time (a loaded machine
+    first = process.stdout.readline()                               # may still be importing after 3 s)
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=60)
+    out = first + out
     recorder.kill()
     recorder.wait()
     assert process.returncode == 130, err
