@@ -71,7 +71,7 @@ def conditional_modes(density: SegmentDensity, times: FloatArray, seeds: FloatAr
     x = (sum_k r_k C_k^{-1})^{-1} sum_k r_k C_k^{-1} mu_k(T). Iterating this map is a
     minorise-maximise step (Jensen's bound on log sum_k is a concave quadratic in x, maximised
     exactly), so log p(x, T) never decreases; with one component it lands on mu_k(T), the
-    conditional mean, in one step (and stops there: the map no longer depends on x). ``seeds``
+    conditional mean, in one step (so that is returned without iterating: the map does not depend on x). ``seeds``
     (n, S, d): S starts per time. A point stops when its step is below ``xtol`` times the smallest
     conditional standard deviation, or after ``maxiter`` steps.
     """
@@ -79,6 +79,11 @@ def conditional_modes(density: SegmentDensity, times: FloatArray, seeds: FloatAr
     points = np.array(seeds, dtype=np.float64)
     n, s, d = points.shape
     means, offsets = density.slices(times)                                      # (n, K, d), (n, K)
+    if density.n_components == 1:  # r = 1: the map's one value, from any seed, is the conditional mean
+        points[:] = means[:, :1]
+        return ModeSearch(points=points, log_densities=density.log_density(points.reshape(n * s, d),
+                                                                            np.repeat(times, s)).reshape(n, s),
+                          iterations=np.ones((n, s), dtype=np.int64), converged=np.ones((n, s), dtype=bool))
     weighted_means = np.einsum("kij,nkj->nki", density.precisions, means)       # C_k^{-1} mu_k(T)
     flat = points.reshape(n * s, d)
     owner = np.repeat(np.arange(n), s)
@@ -97,9 +102,6 @@ def conditional_modes(density: SegmentDensity, times: FloatArray, seeds: FloatAr
         moved = np.linalg.solve(matrix, target[..., None])[..., 0]
         flat[active] = moved
         iterations[active] += 1
-        if density.n_components == 1:  # r = 1 exactly: the map is constant, its first value is the mode
-            converged[active] = True
-            break
         done = np.abs(moved - x).max(axis=1) <= tolerance
         converged[active[done]] = True
         active = active[~done]
