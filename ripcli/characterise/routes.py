@@ -23,9 +23,12 @@ from ripcli.core.arrays import IntArray
 from ripcli.core.normalisation import FULL, Segment
 from ripcli.gmm import GaussianMixture, MixtureFit, log_density
 
-ROUTE_GAP_RATIO = 2.5   # a route split needs its gap >= this many times the largest gap inside a route
-#                        (docs/design.md, "Routes": true routes measured down to 2.83 -- and one at
-#                        2.0-2.5 --, a line-drawing set of one route up to 2.26)
+ROUTE_GAP_RATIO = 2.0   # a route split needs its gap >= this many times the largest gap inside a route
+#                        (docs/design.md, "Routes: the gap ratio 2.5 -> 2.0": on 270 development route
+#                        sets the true cut's ratio is >= 2.01; one-route segments whose gap passes the
+#                        floor reach 1.92, and 2.26 / 2.98 / 6.2 on line-drawing sets whose transfer arcs
+#                        fall into two groups; a missed route sends the path through the object, a spurious
+#                        split only fits each group alone)
 ROUTE_GAP_FLOORS = 20.0  # ... and >= this many position floors (20 mm at the default 1 mm floor)
 MIN_ROUTE_PIECES = 2     # a route is demonstrated at least twice: one demonstration apart is an outlier
 ROUTE_POINTS = 50        # points per piece at which the pieces are compared (equal normalised times)

@@ -87,6 +87,28 @@ def test_routes_are_detected_by_their_gap_and_numbered_by_count() -> None:
     assert np.isclose(result.model.segments[0].route_weights[0], np.sum(np.array(labels) == majority) / 9)
 
 
+@pytest.mark.parametrize("scenario, variant, n, seed", [
+    ("detour-4", "unbalanced", 10, 2),     # true cut's gap ratio 2.43: one route under the 2.5 bar
+    ("detour-4", "balanced", 12, 2016),    # 2.30
+    ("reach-3", "dominant", 9, 2008),      # 2.50
+])
+def test_routes_whose_gap_is_2_to_2_5_times_the_inside_are_found(scenario: str, variant: str, n: int,
+                                                                   seed: int) -> None:
+    """Development sets whose routes the 2.5 bar merged (their paths then ran between routes): every route
+    is found, the same partition as the ground truth."""
+    from ripcli.characterise import CharacteriseConfig
+    from ripcli.characterise.routes import detect_routes
+
+    demos = demonstration_set(scenario, variant, n, seed)
+    labels = np.array(route_labels(demos, scenario))
+    result = characterised(scenario, variant, n, seed)
+    routed = [i for i, segment in enumerate(result.model.segments) if segment.routes is not None]
+    assert len(routed) == 1  # the detour's segment, and no other
+    found = detect_routes(result.segments[routed[0]], CharacteriseConfig())
+    pairs = {(int(a), int(b)) for a, b in zip(labels, found, strict=True)}
+    assert len(pairs) == len(set(labels)) == len(set(found.tolist()))  # a bijection: the same partition
+
+
 def test_one_route_is_never_split() -> None:
     """Wrong variant `through`: one route (no detour), the same scenes' looseness; no segment splits."""
     result = characterised("detour-2", "through", 8, 5)
