@@ -37,7 +37,7 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.frames import rotation_matrix, yaw_quaternion
 from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
-from ripcli.simulate.pour import PoseScript
+from ripcli.simulate.pour import PoseScript, oriented_fiducial, start_away_from
 from ripcli.simulate.stylus import StylusParameters, simulate
 
 BRUSH_SCENARIOS: dict[str, tuple[str, ...]] = {"brush": ("correct", "wrong-angle")}
@@ -90,25 +90,14 @@ def random_brush_scene(rng: np.random.Generator, *, geometry: BrushGeometry = Br
     reach = half - g.margin - (abs(g.touch) + g.touch_range + g.stroke)
     yaw = float(rng.uniform(-math.pi, math.pi))
     canvas = np.array([*rng.uniform(-reach, reach), 0.0])
-    for _ in range(10_000):
-        start = np.array([*rng.uniform(-half + 0.02, half - 0.02), rng.uniform(*g.start_height)])
-        if np.linalg.norm(start[:2] - canvas[:2]) >= g.start_gap:
-            break
-    else:  # unreachable with the default geometry
-        raise InputError("brush geometry: no start fits the workspace away from the canvas.")
+    start = start_away_from(rng, half, g.start_height, canvas, g.start_gap,
+                            "brush geometry: no start fits the workspace away from the canvas.")
     return {"canvas": canvas, "start": start}, {"canvas": yaw_quaternion(yaw)}
 
 
 def _canvas_pose(scene: Mapping[str, FloatArray],
                  orientations: Mapping[str, FloatArray] | None) -> tuple[FloatArray, FloatArray]:
-    if "canvas" not in scene:
-        raise SceneError(f"scene has no fiducial 'canvas'; brush needs {', '.join(BRUSH_FIDUCIALS)}, got "
-                         f"{', '.join(scene) or 'none'} (add it to the scene).")
-    canvas = np.array(scene["canvas"], dtype=np.float64)
-    if canvas.shape != (3,) or not np.all(np.isfinite(canvas)):
-        raise SceneError(f"fiducial 'canvas' must be a finite 3-D position in m, got {scene['canvas']!r}.")
-    q = np.asarray((orientations or {}).get("canvas", [0.0, 0.0, 0.0, 1.0]), dtype=np.float64)
-    return canvas, q / np.linalg.norm(q)
+    return oriented_fiducial(scene, orientations, "canvas", "brush", BRUSH_FIDUCIALS)
 
 
 def brush_target(scene: Mapping[str, FloatArray], orientations: Mapping[str, FloatArray] | None = None, *,

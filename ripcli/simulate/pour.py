@@ -127,25 +127,39 @@ def random_pour_scene(rng: np.random.Generator, *, geometry: PourGeometry = Pour
     yaw = float(rng.uniform(-math.pi, math.pi))
     cup = np.array([*rng.uniform(-reach, reach), 0.0])
     pour = pour_point({"cup": cup}, {"cup": yaw_quaternion(yaw)}, geometry=g)
-    for _ in range(10_000):
-        start = np.array([*rng.uniform(-half + 0.02, half - 0.02), rng.uniform(*g.start_height)])
-        if np.linalg.norm(start[:2] - pour[:2]) >= g.start_gap:
-            break
-    else:  # unreachable with the default geometry
-        raise InputError("pour geometry: no start fits the workspace away from the pour point.")
+    start = start_away_from(rng, half, g.start_height, pour, g.start_gap,
+                            "pour geometry: no start fits the workspace away from the pour point.")
     return {"start": start, "cup": cup}, {"cup": yaw_quaternion(yaw)}
+
+
+def start_away_from(rng: np.random.Generator, half: FloatArray, heights: tuple[float, float], point: FloatArray,
+                    gap: float, failure: str) -> FloatArray:
+    """A start position in the workspace (``half`` its x, y half-extent, 2 cm in from the edge) at least
+    ``gap`` from ``point`` in x, y (rejection sampling; InputError ``failure`` if none fits)."""
+    for _ in range(10_000):
+        start = np.array([*rng.uniform(-half + 0.02, half - 0.02), rng.uniform(*heights)])
+        if np.linalg.norm(start[:2] - point[:2]) >= gap:
+            return start
+    raise InputError(failure)  # unreachable with the default geometries
+
+
+def oriented_fiducial(scene: Mapping[str, FloatArray], orientations: Mapping[str, FloatArray] | None, name: str,
+                      task: str, needed: tuple[str, ...]) -> tuple[FloatArray, FloatArray]:
+    """The position (3,) m and unit quaternion (identity if none is given) of the scene's fiducial ``name``
+    (SceneError naming what ``task`` needs when it is missing or not a finite 3-D position)."""
+    if name not in scene:
+        raise SceneError(f"scene has no fiducial '{name}'; {task} needs {', '.join(needed)}, got "
+                         f"{', '.join(scene) or 'none'} (add it to the scene).")
+    position = np.array(scene[name], dtype=np.float64)
+    if position.shape != (3,) or not np.all(np.isfinite(position)):
+        raise SceneError(f"fiducial '{name}' must be a finite 3-D position in m, got {scene[name]!r}.")
+    q = np.asarray((orientations or {}).get(name, [0.0, 0.0, 0.0, 1.0]), dtype=np.float64)
+    return position, q / np.linalg.norm(q)
 
 
 def _cup_pose(scene: Mapping[str, FloatArray],
               orientations: Mapping[str, FloatArray] | None) -> tuple[FloatArray, FloatArray]:
-    if "cup" not in scene:
-        raise SceneError(f"scene has no fiducial 'cup'; pour needs {', '.join(POUR_FIDUCIALS)}, got "
-                         f"{', '.join(scene) or 'none'} (add it to the scene).")
-    cup = np.array(scene["cup"], dtype=np.float64)
-    if cup.shape != (3,) or not np.all(np.isfinite(cup)):
-        raise SceneError(f"fiducial 'cup' must be a finite 3-D position in m, got {scene['cup']!r}.")
-    q = np.asarray((orientations or {}).get("cup", [0.0, 0.0, 0.0, 1.0]), dtype=np.float64)
-    return cup, q / np.linalg.norm(q)
+    return oriented_fiducial(scene, orientations, "cup", "pour", POUR_FIDUCIALS)
 
 
 def pour_point(scene: Mapping[str, FloatArray], orientations: Mapping[str, FloatArray] | None = None, *,

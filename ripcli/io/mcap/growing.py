@@ -67,6 +67,7 @@ class GrowingLog:
         self._log_times = array("Q")          # ... and their log times
         self._tf_count = 0                    # /tf messages when the fiducials were last made
         self._fiducials: dict[str, FiducialTrack] = {}
+        self._decoded: dict[str, Any] | None = None  # the metadata record, once it came and decoded
         self._start_ns: int | None = None
         self._last_ns = -1
         self._frame_id = ""
@@ -164,6 +165,9 @@ class GrowingLog:
                        start_ns=self._start_ns, metadata=metadata, n_dims=n_dims, beyond=beyond)
 
     def _metadata(self) -> dict[str, Any] | None:
+        """The ``ripcli.demonstration`` record, decoded once (the first record of that name is the one read)."""
+        if self._decoded is not None:
+            return self._decoded
         record = self._content.metadata.get(METADATA_NAME)
         if record is None:
             if self._pose is not None and self._payloads:
@@ -177,6 +181,7 @@ class GrowingLog:
         if not metadata:
             self.fallback = f"an empty {METADATA_NAME} record (the offline reader replays such a log)"
             return None
+        self._decoded = metadata
         return metadata
 
     def _decode(self, payloads: list[bytes], ns: np.ndarray, n_dims: int) -> FloatArray | None:
