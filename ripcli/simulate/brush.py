@@ -39,6 +39,7 @@ from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
 from ripcli.simulate.pour import PoseScript, oriented_fiducial, start_away_from
 from ripcli.simulate.stylus import StylusParameters, simulate
+from ripcli.simulate.variants import check_variant
 
 BRUSH_SCENARIOS: dict[str, tuple[str, ...]] = {"brush": ("correct", "wrong-angle")}
 BRUSH_FIDUCIALS = ("canvas", "start")
@@ -75,11 +76,7 @@ class BrushGeometry:
 
 
 def check_brush(scenario: str, variant: str) -> None:
-    if scenario not in BRUSH_SCENARIOS:
-        raise InputError(f"scenario {scenario!r} is unknown; known: {', '.join(BRUSH_SCENARIOS)}.")
-    if variant not in BRUSH_SCENARIOS[scenario]:
-        raise InputError(f"variant {variant!r} is unknown for {scenario}; known: "
-                         f"{', '.join(BRUSH_SCENARIOS[scenario])}.")
+    check_variant(BRUSH_SCENARIOS, scenario, variant)
 
 
 def random_brush_scene(rng: np.random.Generator, *, geometry: BrushGeometry = BrushGeometry()

@@ -43,6 +43,7 @@ from ripcli.core.demonstration import Demonstration, FiducialTrack
 from ripcli.core.units import sample_count
 from ripcli.errors import InputError
 from ripcli.simulate.stylus import StylusParameters, simulate
+from ripcli.simulate.variants import check_variant
 
 # route: (lateral sign, height step): lateral offsets of DETOUR m left (+) / right (-) of the line's
 # direction, and heights of DETOUR m above the side routes' transfer height, at the post
@@ -261,9 +262,5 @@ def post_distances(positions: FloatArray, post: FloatArray, height: float | None
 
 
 def check_detour(scenario: str, variant: str) -> None:
-    if scenario not in DETOUR_SCENARIOS:
-        raise InputError(f"scenario {scenario!r} is unknown; known: {', '.join(DETOUR_SCENARIOS)}.")
-    if variant not in DETOUR_SCENARIOS[scenario]:
-        raise InputError(f"variant {variant!r} is unknown for {scenario}; known: "
-                         f"{', '.join(DETOUR_SCENARIOS[scenario])}.")
+    check_variant(DETOUR_SCENARIOS, scenario, variant)
 

@@ -47,6 +47,7 @@ from ripcli.core.units import sample_count
 from ripcli.errors import InputError, SceneError
 from ripcli.simulate.moves import MoveScript, minimum_jerk
 from ripcli.simulate.stylus import StylusParameters, simulate
+from ripcli.simulate.variants import check_variant
 
 POUR_SCENARIOS: dict[str, tuple[str, ...]] = {"pour": ("correct", "no-tilt", "wrong-way", "wobble")}
 WOBBLE_DEGREES = 60.0  # the wobble variant's oscillation amplitude mid-carry
@@ -106,11 +107,7 @@ class PourCheck:
 
 
 def check_pour(scenario: str, variant: str) -> None:
-    if scenario not in POUR_SCENARIOS:
-        raise InputError(f"scenario {scenario!r} is unknown; known: {', '.join(POUR_SCENARIOS)}.")
-    if variant not in POUR_SCENARIOS[scenario]:
-        raise InputError(f"variant {variant!r} is unknown for {scenario}; known: "
-                         f"{', '.join(POUR_SCENARIOS[scenario])}.")
+    check_variant(POUR_SCENARIOS, scenario, variant)
 
 
 def random_pour_scene(rng: np.random.Generator, *, geometry: PourGeometry = PourGeometry()

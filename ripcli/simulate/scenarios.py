@@ -51,6 +51,7 @@ from ripcli.simulate.detour import DETOUR_SCENARIOS, synthesise_detour
 from ripcli.simulate.moves import MoveScript
 from ripcli.simulate.pour import POUR_SCENARIOS, synthesise_pour
 from ripcli.simulate.stylus import StylusParameters, simulate
+from ripcli.simulate.variants import check_variant
 
 SCENARIOS: dict[str, tuple[str, ...]] = {
     "line-drawing": ("correct", "skip-dip", "line-elsewhere", "reversed"),
@@ -525,11 +526,7 @@ def _yaw_matrix(yaw: float) -> FloatArray:
 
 
 def _check_scenario(scenario: str, variant: str) -> None:
-    if scenario not in SCENARIOS:
-        raise InputError(f"scenario {scenario!r} is unknown; known: {', '.join(SCENARIOS)}.")
-    if variant not in SCENARIOS[scenario]:
-        raise InputError(f"variant {variant!r} is unknown for {scenario}; known: "
-                         f"{', '.join(SCENARIOS[scenario])}.")
+    check_variant(SCENARIOS, scenario, variant)
 
 
 def _fiducial(scene: Mapping[str, FloatArray], name: str) -> FloatArray:
